@@ -254,6 +254,33 @@ class ObservationCovariance:
                                      allow_singular=self.singular, path=self.path)
 
 
+    def scaled_groups(self, groups: Groups, factors) -> ObservationCovariance:
+        """Σ with the variances of every group g of ``groups`` multiplied by ``factors[g]``
+        (> 0): D Σ D with D = diag(√factor of each observation's group), so cross-group
+        correlations (full matrix) keep their correlation coefficients. What robust
+        reweighting (factor 1/w) and variance components (factor σ_k²) do to Σ."""
+        f = np.asarray(factors, dtype=float).reshape(-1)
+        if f.size != groups.n_groups or groups.n_obs != self.n_obs:
+            raise ValueError("one factor per group of a grouping of these observations")
+        per_obs = np.empty(self.n_obs)
+        for g_ids, idx in groups.by_dimension.values():
+            per_obs[idx] = f[g_ids][:, None]
+        root = np.sqrt(per_obs)
+        if self.kind == "diagonal":
+            return ObservationCovariance("diagonal", self.n_obs, sigmas=self.sigmas * root,
+                                         allow_singular=self.singular, path=self.path)
+        if self.kind == "dense":
+            return ObservationCovariance("dense", self.n_obs,
+                                         dense=self.dense * root[:, None] * root[None, :],
+                                         allow_singular=self.singular, path=self.path)
+        stacks = {}
+        for d, (_g, idx) in self.groups.by_dimension.items():
+            r = root[idx]
+            stacks[d] = self.blocks[d] * r[:, :, None] * r[:, None, :]
+        return ObservationCovariance("blocks", self.n_obs, groups=self.groups, blocks=stacks,
+                                     allow_singular=self.singular, path=self.path)
+
+
 def _same_groups(a: Groups, b: Groups | None) -> bool:
     return b is not None and a.n_groups == b.n_groups and np.array_equal(a.order, b.order) and \
         np.array_equal(a.offsets, b.offsets)

@@ -3,9 +3,8 @@ that the tests reject most clearly, re-estimate, re-test — until no group is r
 on the removals is reached, or every rejected group is needed to determine the parameters.
 
 ``data_snooping`` is estimator-agnostic: it only needs ``estimate(keep)``, an estimate from the
-groups ``keep`` (original group ids). ``snoop_linear`` and ``snoop_explicit`` supply it for the
-linear Gauss–Markov model and for explicit formulas by subsetting the rows of the design (the
-variables), the observations, the covariance and the groups.
+groups ``keep`` (original group ids). ``snoop(problem)`` takes it from an
+``engine.problem.Problem`` (linear, explicit and implicit formulas, point models).
 
 Which group goes first: the smallest p-value among the rejected groups (groups of different
 dimension are compared by p-value, the B-method's common currency); among groups of the same
@@ -17,7 +16,6 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy import special
 
 from .covariance import ObservationCovariance
 from .diagnostics import summarize
@@ -29,9 +27,16 @@ from .errors import (
     RankDeficient,
     SingularConstraints,
 )
-from .gauss_markov import adjust_linear, as_matrix, as_vector
 from .groups import Groups
-from .result import EstimationResult, TestOptions
+from .problem import (
+    ExplicitProblem,
+    ImplicitProblem,
+    LinearProblem,
+    PointProblem,
+    Problem,
+    observations_of,
+)
+from .result import EstimationResult
 
 Estimate = Callable[[np.ndarray], EstimationResult]
 
@@ -85,13 +90,6 @@ class SnoopingResult:
 def default_max_removals(n_groups: int) -> int:
     """At most a quarter of the groups (at least one), and at most 10."""
     return int(min(10, max(1, n_groups // 4)))
-
-
-def observations_of(groups: Groups, keep: np.ndarray) -> np.ndarray:
-    """Original indices of the observations of the groups ``keep``, ascending (the order of
-    the observations in ``groups.subset(keep)``)."""
-    parts = [groups.members(int(g)) for g in keep]
-    return np.sort(np.concatenate(parts)) if parts else np.zeros(0, dtype=np.int64)
 
 
 def data_snooping(estimate: Estimate, n_groups: int, *, max_removals: int | None = None,
@@ -180,131 +178,52 @@ def data_snooping(estimate: Estimate, n_groups: int, *, max_removals: int | None
                           max_removals=int(max_removals), stopped=stopped)
 
 
-def _group_test(w: np.ndarray, S: np.ndarray) -> tuple[float, float]:
-    """Test statistic (z = −w/σ_w, or sqrt(X/d)) and p-value of a misclosure w, D(w) = S."""
-    d = w.size
-    X = float(w @ np.linalg.solve(S, w))
-    if d == 1:
-        return float(-w[0] / np.sqrt(S[0, 0])), float(special.chdtrc(1, X))
-    return float(np.sqrt(X / d)), float(special.chdtrc(d, X))
+def snoop(problem: Problem, *, max_removals: int | None = None) -> SnoopingResult:
+    """Data snooping of any ``engine.problem.Problem``: removed groups are reported with the
+    problem's indices and, where the problem can predict them, tested against the final
+    estimate."""
+    out = data_snooping(problem.estimate, problem.n_groups, max_removals=max_removals,
+                        groups=problem.groups, predict=problem.predict)
+    for rem in out.removed:
+        rem.indices = problem.removed_indices(rem.group)
+    out.kept_observations = problem.kept_observations(out.kept_groups)
+    out.diagnostic_indices = problem.diagnostic_indices(out.kept_groups)
+    return out
 
 
-def _prepare(n: int, covariance: ObservationCovariance | None,
-             groups: Groups | Sequence[Sequence[int]] | None) -> tuple[ObservationCovariance,
-                                                                        Groups]:
-    if not isinstance(groups, Groups):
-        groups = Groups(n, groups)
-    return (ObservationCovariance.identity(n) if covariance is None else covariance), groups
-
-
-def snoop_linear(design_matrix, observations, *, constant=None,
-                 covariance: ObservationCovariance | None = None,
-                 groups: Groups | Sequence[Sequence[int]] | None = None,
-                 parameter_names: Sequence[str] | None = None,
-                 parameters_of_interest: Sequence[str | int] | None = None,
-                 options: TestOptions | None = None,
-                 max_removals: int | None = None) -> SnoopingResult:
-    """``adjust_linear`` with data snooping. Removed groups are tested against the final
-    estimate too (predicted misclosure w = A_g x̂ + a_g − l_g, D(w) = Σ_gg + A_g Σ_x̂x̂ A_gᵀ),
-    unless the covariance is a full matrix (then the removed observations correlate with the
-    kept ones and this simple test does not apply)."""
-    A = as_matrix(design_matrix, ("design_matrix",), "design_matrix")
-    n = A.shape[0]
-    lvec = as_vector(observations, n, ("observations",), "observations")
-    a = np.zeros(n) if constant is None else as_vector(constant, n, ("constant",), "constant")
-    full_cov, groups = _prepare(n, covariance, groups)
-    common = {"parameter_names": parameter_names,
-              "parameters_of_interest": parameters_of_interest, "options": options}
-
-    def estimate(keep: np.ndarray) -> EstimationResult:
-        if keep.size == groups.n_groups:
-            return adjust_linear(A, lvec, constant=a, covariance=covariance, groups=groups,
-                                 **common)
-        cov, sub = full_cov.subset(groups, keep)
-        obs = observations_of(groups, keep)
-        return adjust_linear(A[obs], lvec[obs], constant=a[obs], covariance=cov, groups=sub,
-                             **common)
-
-    def predict(final: EstimationResult, g: int) -> tuple[float, float] | None:
-        if full_cov.kind == "dense":
-            return None
-        idx = groups.members(g)
-        one, sub = full_cov.subset(groups, [g])
-        S = one.group_blocks(sub)[idx.size][0]
-        Ag = A[idx]
-        w = Ag @ final.values + a[idx] - lvec[idx]
-        return _group_test(w, S + Ag @ final.covariance_theoretical @ Ag.T)
-
-    return data_snooping(estimate, groups.n_groups, max_removals=max_removals, groups=groups,
-                         predict=predict)
+def snoop_linear(design_matrix, observations, *, max_removals: int | None = None,
+                 **kwargs) -> SnoopingResult:
+    """``adjust_linear`` with data snooping (keywords of ``LinearProblem``). Removed groups
+    are tested against the final estimate too (``LinearProblem.predict``)."""
+    return snoop(LinearProblem(design_matrix, observations, **kwargs),
+                 max_removals=max_removals)
 
 
 def snoop_explicit(model: str, variables: Mapping[str, Sequence[float]] | None,
                    observations: Sequence[float], parameters: Mapping[str, float], *,
-                   covariance: ObservationCovariance | None = None,
-                   groups: Groups | None = None,
-                   parameters_of_interest: Sequence[str | int] | None = None,
-                   options: TestOptions | None = None, max_iterations: int = 500,
-                   tolerance: float = 1e-8,
-                   max_removals: int | None = None) -> SnoopingResult:
+                   max_removals: int | None = None, **kwargs) -> SnoopingResult:
     """``fit_explicit`` with data snooping: each re-estimate takes the variables' rows and the
     observations of the kept groups (groups of several observations move together) and starts
     from the estimate of all observations (so the result does not depend on the order in
     which candidates were tried)."""
-    from .expression_fit import fit_explicit
+    return snoop(ExplicitProblem(model, variables, observations, parameters, **kwargs),
+                 max_removals=max_removals)
 
-    lvec = as_vector(observations, None, ("observations",), "observations")
-    n = lvec.size
-    full_cov, groups = _prepare(n, covariance, groups)
-    cols = {k: np.asarray(v, dtype=float) for k, v in (variables or {}).items()}
-    common = {"parameters_of_interest": parameters_of_interest, "options": options,
-              "max_iterations": max_iterations, "tolerance": tolerance}
-    start = dict(parameters)
 
-    def estimate(keep: np.ndarray) -> EstimationResult:
-        if keep.size == groups.n_groups:
-            r = fit_explicit(model, variables, observations, parameters, covariance=covariance,
-                             groups=groups, **common)
-            start.update(zip(r.parameter_names, r.values.tolist(), strict=True))
-            return r
-        cov, sub = full_cov.subset(groups, keep)
-        obs = observations_of(groups, keep)
-        return fit_explicit(model, {k: v[obs] for k, v in cols.items()}, lvec[obs], start,
-                            covariance=cov, groups=sub, **common)
-
-    return data_snooping(estimate, groups.n_groups, max_removals=max_removals, groups=groups)
+def snoop_implicit(constraint, observed, parameters, *, max_removals: int | None = None,
+                   **kwargs) -> SnoopingResult:
+    """``fit_implicit`` with data snooping: every point is one group."""
+    return snoop(ImplicitProblem(constraint, observed, parameters, **kwargs),
+                 max_removals=max_removals)
 
 
 def snoop_points(fit: Callable[..., EstimationResult], points: np.ndarray,
-                 covariance: ObservationCovariance | None, *, start=None,
-                 options: TestOptions | None = None,
-                 parameters_of_interest: Sequence[str | int] | None = None,
-                 max_iterations: int = 100, max_removals: int | None = None) -> SnoopingResult:
+                 covariance: ObservationCovariance | None, *, max_removals: int | None = None,
+                 **kwargs) -> SnoopingResult:
     """A point model (``fit(points, covariance, start=…, options=…, parameters_of_interest=…,
     max_iterations=…)``, e.g. ``fit_point_model``) with data snooping: every point is one
     group; each re-estimate takes the kept points with their covariance and starts from
     ``start`` (default: the model's direct solution of the kept points). Removed ``indices``
     and the diagnostics' ``indices`` are the points' constraint indices; ``kept_observations``
     the kept points' coordinates (point-major)."""
-    P = np.asarray(points, dtype=float)
-    n, d = P.shape
-    coords = Groups.uniform(n, d)
-    full_cov = ObservationCovariance.identity(n * d) if covariance is None else covariance
-    common = {"start": start, "options": options,
-              "parameters_of_interest": parameters_of_interest,
-              "max_iterations": max_iterations}
-
-    def estimate(keep: np.ndarray) -> EstimationResult:
-        if keep.size == n:
-            return fit(P, covariance, **common)
-        cov, _sub = full_cov.subset(coords, keep)
-        return fit(P[keep], cov, **common)
-
-    out = data_snooping(estimate, n, max_removals=max_removals)
-    c = out.result.diagnostics.groups.n_obs // max(out.kept_groups.size, 1) \
-        if out.result.diagnostics is not None else 1
-    for rem in out.removed:
-        rem.indices = list(range(rem.group * c, rem.group * c + c))
-    out.kept_observations = observations_of(coords, out.kept_groups)
-    out.diagnostic_indices = (out.kept_groups[:, None] * c + np.arange(c)).reshape(-1)
-    return out
+    return snoop(PointProblem(fit, points, covariance, **kwargs), max_removals=max_removals)

@@ -129,9 +129,6 @@ class ExpressionFitRequest(StrictModel):
             if self.observations is not None:
                 raise ValueError("observations are for explicit models (model); an implicit "
                                  "model takes observed")
-            if self.options is not None and self.options.outliers != "none":
-                raise ValueError("options.outliers: data snooping is available for explicit "
-                                 "models (model), not yet for implicit ones (constraint)")
             if cov is not None and (cov.sigmas is not None or cov.matrix is not None):
                 raise ValueError("an implicit model takes covariance as sigma, per_variable or "
                                  "blocks")

@@ -402,12 +402,34 @@ def test_api_expression_snooping(client: TestClient) -> None:
     keep = [k for k in range(12) if k != 7]
     assert [d["indices"] for d in doc["diagnostics"]] == [[k] for k in keep]
     assert np.allclose(doc["parameters"]["values"], naive_fit(A[keep], lv[keep], 0.1)[0])
-    implicit = {"constraint": "x - a", "observed": {"x": [1.0, 2.0, 3.0]},
-                "parameters": {"a": 0}, "options": {"outliers": "snooping"}}
-    r = client.post("/v1/fit/expression", json=implicit)
-    assert r.status_code == 422 and "implicit" in r.json()["detail"]
     bad = dict(body, options={"outliers": "ransac"})
     assert client.post("/v1/fit/expression", json=bad).status_code == 422
+
+
+def test_api_implicit_snooping_matches_refit_without_the_blunder(client: TestClient) -> None:
+    """Implicit formula (circle as a constraint): the planted blunder at point 5 is removed,
+    the kept estimate equals an independent fit of the other points, and the diagnostics
+    name the kept points' constraints."""
+    rng = np.random.default_rng(1)
+    phi = np.linspace(0.0, 5.0, 20)
+    x = 1 + 3 * np.cos(phi) + rng.normal(0, 0.01, 20)
+    y = -2 + 3 * np.sin(phi) + rng.normal(0, 0.01, 20)
+    x[5] += 0.3
+    body = {"constraint": "(x-a)**2 + (y-b)**2 - r**2",
+            "observed": {"x": x.tolist(), "y": y.tolist()},
+            "parameters": {"a": 0, "b": 0, "r": 2}, "covariance": {"sigma": 0.01},
+            "options": {"outliers": "snooping"}}
+    doc = ok(client.post("/v1/fit/expression", json=body))
+    out = doc["outliers"]
+    assert [r["group"] for r in out["removed"]] == [5] and out["removed"][0]["indices"] == [5]
+    keep = [k for k in range(20) if k != 5]
+    assert [d["indices"] for d in doc["diagnostics"]] == [[k] for k in keep]
+    assert out["kept_indices"] == [c for k in keep for c in (2 * k, 2 * k + 1)]
+    ref = ok(client.post("/v1/fit/expression", json={
+        **body, "observed": {"x": x[keep].tolist(), "y": y[keep].tolist()}, "options": None}))
+    assert np.allclose(doc["parameters"]["values"], ref["parameters"]["values"], atol=1e-9)
+    assert np.allclose(doc["covariance"]["theoretical"], ref["covariance"]["theoretical"],
+                       rtol=1e-6)
 
 
 def test_api_snooping_option_not_offered_elsewhere(client: TestClient) -> None:

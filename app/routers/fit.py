@@ -55,6 +55,13 @@ def solve_expression(req: ExpressionFitRequest) -> dict:
         grp = (convert.groups(n_obs, req.groups) if req.groups is not None
                else Groups.uniform(n_points, len(names)))
         cov = convert.implicit_covariance(req.covariance, names, n_points, grp)
+        snoop = convert.snooping(req.options)
+        if snoop is not None:
+            from engine.robust import snoop_implicit
+            return serialize.snooping(snoop_implicit(
+                req.constraint, req.observed, req.parameters, variables=req.variables,
+                covariance=cov, groups=grp, parameter_constraints=req.parameter_constraints,
+                unit_vectors=req.unit_vectors, **common, **snoop))
         result = engine.fit_implicit(req.constraint, req.observed, req.parameters,
                                      variables=req.variables, covariance=cov, groups=grp,
                                      parameter_constraints=req.parameter_constraints,
