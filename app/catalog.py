@@ -12,11 +12,12 @@ from engine.covariance import ObservationCovariance, build_covariance
 from engine.errors import InvalidInput
 from engine.groups import Groups
 from engine.models.base import PointModel, as_points, fit_point_model
+from engine.problem import PointProblem
 from engine.result import EstimationResult
-from engine.robust import snoop_points
 from schemas.catalog import PointCovariance, PointsRequest
 
 from . import convert, serialize
+from .estimation import run
 from .problems import json_safe
 
 
@@ -77,15 +78,8 @@ def fit_points(model: PointModel, req: PointsRequest,
     P = as_points(req.points, model.point_dim)
     cov = point_covariance(req.covariance, len(P), model.point_dim)
     fit = fitter or (lambda *a, **k: fit_point_model(model, *a, **k))
-    snoop = convert.snooping(req.options)
-    if snoop is not None:
-        s = snoop_points(fit, P, cov, start=start_vector(model, req.start),
-                         options=convert.options(req.options),
-                         parameters_of_interest=req.parameters_of_interest,
-                         max_iterations=req.max_iterations, **snoop)
-        return serialize.snooping(s, response(s.result))
-    result = fit(P, cov, start=start_vector(model, req.start),
-                 options=convert.options(req.options),
-                 parameters_of_interest=req.parameters_of_interest,
-                 max_iterations=req.max_iterations)
-    return response(result)
+    problem = PointProblem(fit, P, cov, start=start_vector(model, req.start),
+                           options=convert.options(req.options),
+                           parameters_of_interest=req.parameters_of_interest,
+                           max_iterations=req.max_iterations, model=model)
+    return run(problem, req.options, response)

@@ -24,13 +24,6 @@ def options(spec: TestOptions | None) -> EngineTestOptions:
                                 if v is not None and k not in OUTLIER_FIELDS})
 
 
-def snooping(spec: TestOptions | None) -> dict[str, Any] | None:
-    """``{"max_removals": …}`` when the request asks for data snooping, else None."""
-    if spec is None or getattr(spec, "outliers", "none") != "snooping":
-        return None
-    return {"max_removals": spec.max_removals}
-
-
 def groups(n_obs: int, members: list[list[int]] | None) -> Groups:
     return Groups(n_obs, members)
 

@@ -114,3 +114,17 @@ class EstimationOptions(TestOptions):
     max_removals: Annotated[int, Field(strict=True, ge=0, le=1000)] | None = Field(
         None, description="Snooping: at most this many groups are removed (default: a quarter "
                           "of the groups, at least 1, at most 10).")
+
+    @model_validator(mode="after")
+    def _one_strategy(self) -> EstimationOptions:
+        chosen = [name for name in STRATEGIES
+                  if getattr(self, name, None) not in (None, "none", False)]
+        if len(chosen) > 1:
+            raise ValueError(f"options: choose one of {', '.join(STRATEGIES)} (got "
+                             f"{', '.join(chosen)})")
+        return self
+
+
+STRATEGIES = ("outliers", "robust", "ransac", "variance_components")
+"""Options that choose how the estimate is computed; at most one per request."""
+

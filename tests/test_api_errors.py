@@ -308,13 +308,13 @@ def test_body_limit_from_environment(monkeypatch: pytest.MonkeyPatch) -> None:
 
 # -- compute limits and internal errors --------------------------------------------------------
 def test_compute_timeout(monkeypatch: pytest.MonkeyPatch) -> None:
-    import app.routers.adjust as adjust
+    import engine.problem as problem_module
 
     def slow(*args, **kwargs):
         time.sleep(1.0)
         raise AssertionError("the result of a timed-out computation must be discarded")
 
-    monkeypatch.setattr(adjust, "adjust_linear", slow)
+    monkeypatch.setattr(problem_module, "adjust_linear", slow)
     c = TestClient(create_app(Settings(max_seconds=0.05)))
     t0 = time.perf_counter()
     doc = problem(c.post(URL, json=GOOD), 503, "compute_timeout")
@@ -324,12 +324,12 @@ def test_compute_timeout(monkeypatch: pytest.MonkeyPatch) -> None:
 
 def test_engine_bug_is_a_generic_500(monkeypatch: pytest.MonkeyPatch,
                                      caplog: pytest.LogCaptureFixture) -> None:
-    import app.routers.adjust as adjust
+    import engine.problem as problem_module
 
     def broken(*args, **kwargs):
         raise RuntimeError("secret internal state 0xdeadbeef")
 
-    monkeypatch.setattr(adjust, "adjust_linear", broken)
+    monkeypatch.setattr(problem_module, "adjust_linear", broken)
     c = TestClient(create_app(Settings()))
     with caplog.at_level(logging.ERROR, logger="baarda"):
         r = c.post(URL, json=GOOD)

@@ -6,12 +6,13 @@ from typing import Annotated
 
 from fastapi import APIRouter, Body, Depends
 
-from engine.gauss_markov import adjust_linear, as_matrix
-from engine.robust import snoop_linear
+from engine.gauss_markov import as_matrix
+from engine.problem import LinearProblem
 from schemas.linear import LINEAR_EXAMPLE, LinearAdjustmentRequest
 from schemas.result import EstimationResponse
 
-from .. import convert, serialize
+from .. import convert
+from ..estimation import run
 from ..responses import ORJSONResponse
 from ..settings import Settings, get_settings
 from .common import ESTIMATION_ERRORS, estimate
@@ -25,18 +26,11 @@ def solve_linear(req: LinearAdjustmentRequest) -> dict:
     n = A.shape[0]
     grp = convert.groups(n, req.groups)
     cov = convert.covariance(req.covariance, n, grp)
-    snoop = convert.snooping(req.options)
-    if snoop is not None:
-        return serialize.snooping(snoop_linear(
-            A, req.observations, constant=req.constant, covariance=cov, groups=grp,
-            parameter_names=req.parameter_names,
-            parameters_of_interest=req.parameters_of_interest,
-            options=convert.options(req.options), **snoop))
-    result = adjust_linear(A, req.observations, constant=req.constant, covariance=cov,
-                           groups=grp, parameter_names=req.parameter_names,
-                           parameters_of_interest=req.parameters_of_interest,
-                           options=convert.options(req.options))
-    return serialize.estimation(result)
+    problem = LinearProblem(A, req.observations, constant=req.constant, covariance=cov,
+                            groups=grp, parameter_names=req.parameter_names,
+                            parameters_of_interest=req.parameters_of_interest,
+                            options=convert.options(req.options))
+    return run(problem, req.options)
 
 
 @router.post("/linear", response_model=EstimationResponse, responses=ESTIMATION_ERRORS,

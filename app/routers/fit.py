@@ -8,10 +8,12 @@ from typing import Annotated
 from fastapi import APIRouter, Body, Depends
 
 from engine.groups import Groups
+from engine.problem import ExplicitProblem, ImplicitProblem
 from schemas.expression import EXPLICIT_EXAMPLE, IMPLICIT_EXAMPLE, ExpressionFitRequest
 from schemas.result import EstimationResponse
 
-from .. import convert, serialize
+from .. import convert
+from ..estimation import run
 from ..problems import ProblemError
 from ..responses import ORJSONResponse
 from ..settings import Settings, get_settings
@@ -33,7 +35,7 @@ def _engine():
 
 def solve_expression(req: ExpressionFitRequest) -> dict:
     """Request → engine → response document (runs in a worker thread)."""
-    engine = _engine()
+    _engine()
     opts = convert.options(req.options)
     common = {"parameters_of_interest": req.parameters_of_interest, "options": opts,
               "max_iterations": req.max_iterations, "tolerance": req.tolerance}
@@ -41,32 +43,19 @@ def solve_expression(req: ExpressionFitRequest) -> dict:
         n = len(req.observations)
         grp = convert.groups(n, req.groups)
         cov = convert.covariance(req.covariance, n, grp)
-        snoop = convert.snooping(req.options)
-        if snoop is not None:
-            from engine.robust import snoop_explicit
-            return serialize.snooping(snoop_explicit(
-                req.model, req.variables or {}, req.observations, req.parameters,
-                covariance=cov, groups=grp, **common, **snoop))
-        result = engine.fit_explicit(req.model, req.variables or {}, req.observations,
-                                     req.parameters, covariance=cov, groups=grp, **common)
+        problem = ExplicitProblem(req.model, req.variables or {}, req.observations,
+                                  req.parameters, covariance=cov, groups=grp, **common)
     else:
         names, n_points = convert.implicit_layout(req.observed)
         n_obs = n_points * len(names)
         grp = (convert.groups(n_obs, req.groups) if req.groups is not None
                else Groups.uniform(n_points, len(names)))
         cov = convert.implicit_covariance(req.covariance, names, n_points, grp)
-        snoop = convert.snooping(req.options)
-        if snoop is not None:
-            from engine.robust import snoop_implicit
-            return serialize.snooping(snoop_implicit(
-                req.constraint, req.observed, req.parameters, variables=req.variables,
-                covariance=cov, groups=grp, parameter_constraints=req.parameter_constraints,
-                unit_vectors=req.unit_vectors, **common, **snoop))
-        result = engine.fit_implicit(req.constraint, req.observed, req.parameters,
-                                     variables=req.variables, covariance=cov, groups=grp,
-                                     parameter_constraints=req.parameter_constraints,
-                                     unit_vectors=req.unit_vectors, **common)
-    return serialize.estimation(result)
+        problem = ImplicitProblem(req.constraint, req.observed, req.parameters,
+                                  variables=req.variables, covariance=cov, groups=grp,
+                                  parameter_constraints=req.parameter_constraints,
+                                  unit_vectors=req.unit_vectors, **common)
+    return run(problem, req.options)
 
 
 @router.post("/expression", response_model=EstimationResponse,
