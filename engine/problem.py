@@ -160,6 +160,24 @@ class ExplicitProblem(Problem):
         return fit_explicit(self.model, {k: v[sl] for k, v in self.cols.items()}, self.l[sl],
                             self.start, covariance=cov, groups=groups, **self.common)
 
+    def predict(self, result, g):
+        """w = f_g(x̂) − l_g, D(w) = Σ_gg + J_g Σ_x̂x̂ J_gᵀ (first order; J_g = ∂f_g/∂x at x̂);
+        not with a full covariance matrix (see ``LinearProblem.predict``)."""
+        from .expression_fit import compiled
+
+        if self.cov.kind == "dense":
+            return None
+        names = list(result.parameter_names)
+        idx = self.groups.members(g)
+        env = {**{k: v[idx] for k, v in self.cols.items()},
+               **dict(zip(names, result.values, strict=True))}
+        expr = compiled(self.model, (*names, *self.cols), ("model",))
+        f = np.broadcast_to(expr.evaluate(env), (idx.size,))
+        J = np.broadcast_to(expr.gradient(names, env), (idx.size, len(names)))
+        one, sub = self.cov.subset(self.groups, [g])
+        S = one.group_blocks(sub)[idx.size][0]
+        return group_test(f - self.l[idx], S + J @ result.covariance_theoretical @ J.T)
+
 
 class _PointRows(Problem):
     """Problems whose observation groups are the rows (points) of an I×d array with c

@@ -115,8 +115,8 @@ class SnoopingRemoval(BaseModel):
                                                                "was removed.")
     final_test_statistic: Number = Field(None, description="Its test against the final "
                                                            "estimate (predicted misclosure), "
-                                                           "where computed (linear model, "
-                                                           "no full covariance matrix).")
+                                                           "where computed (not with a full "
+                                                           "covariance matrix).")
     final_p_value: Number = None
 
 

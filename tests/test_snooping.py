@@ -12,6 +12,7 @@ import json
 import numpy as np
 import pytest
 from fastapi.testclient import TestClient
+from scipy import stats
 
 from app.main import create_app
 from app.routers.intersection2d import EXAMPLE as INTERSECTION_EXAMPLE
@@ -310,6 +311,32 @@ def test_explicit_formula_snooping_matches_linear_and_moves_groups_together() ->
     keep = np.delete(np.arange(12), [6, 7])
     assert np.allclose(s.result.values, naive_fit(A[keep], lv[keep], 0.1)[0], rtol=1e-7)
     assert s.kept_observations.tolist() == keep.tolist()
+
+
+def test_explicit_nonlinear_removed_group_tested_against_final_model() -> None:
+    """Exponential decay with a blunder: the removed observation's predicted misclosure
+    w = f(x̂; t_7) − l_7 with D(w) = σ² + J Σ_x̂x̂ Jᵀ, J by central differences (independent of
+    the engine's symbolic derivative)."""
+    rng = np.random.default_rng(4)
+    t = np.linspace(0.0, 4.0, 15)
+
+    def f(x, tt):
+        return x[0] * np.exp(-x[1] * tt)
+
+    lv = f([5.0, 0.7], t) + rng.normal(0, 0.02, t.size)
+    lv[9] += 0.4
+    cov = build_covariance(15, Groups(15), sigma=0.02)
+    s = snoop_explicit("a*exp(-b*t)", {"t": t.tolist()}, lv.tolist(), {"a": 4.0, "b": 0.5},
+                       covariance=cov)
+    assert [r.group for r in s.removed] == [9]
+    x = s.result.values
+    h = 1e-6
+    J = np.array([(f(x + h * e, t[9]) - f(x - h * e, t[9])) / (2 * h) for e in np.eye(2)])
+    w = f(x, t[9]) - lv[9]
+    z = -w / np.sqrt(0.02 ** 2 + J @ s.result.covariance_theoretical @ J)
+    r = s.removed[0]
+    assert r.final_test_statistic == pytest.approx(z, rel=1e-6)
+    assert r.final_p_value == pytest.approx(2 * stats.norm.sf(abs(z)), rel=1e-6)
 
 
 # -- HTTP -------------------------------------------------------------------------------------
