@@ -71,9 +71,9 @@ def response(result) -> dict[str, Any]:
     return doc
 
 
-def fit_points(model: PointModel, req: PointsRequest,
-               fitter: Callable[..., EstimationResult] | None = None) -> dict[str, Any]:
-    """A points request through ``model`` (runs in a worker thread). ``fitter`` replaces
+def points_problem(model: PointModel, req: PointsRequest,
+                   fitter: Callable[..., EstimationResult] | None = None) -> PointProblem:
+    """A points request as an engine problem of ``model``. ``fitter`` replaces
     ``fit_point_model(model, …)`` for models with checks of their own (same keywords)."""
     P = as_points(req.points, model.point_dim)
     cov = point_covariance(req.covariance, len(P), model.point_dim)
@@ -81,5 +81,13 @@ def fit_points(model: PointModel, req: PointsRequest,
     problem = PointProblem(fit, P, cov, start=start_vector(model, req.start),
                            options=convert.options(req.options),
                            parameters_of_interest=req.parameters_of_interest,
-                           max_iterations=req.max_iterations, model=model)
-    return run(problem, req.options, response)
+                           max_iterations=req.max_iterations, model=model,
+                           priors=convert.prior(req.priors))
+    return problem
+
+
+def fit_points(model: PointModel, req: PointsRequest,
+               fitter: Callable[..., EstimationResult] | None = None) -> dict[str, Any]:
+    """A points request through ``model`` (runs in a worker thread); ``fitter`` as for
+    ``points_problem``."""
+    return run(points_problem(model, req, fitter), req.options, response)

@@ -10,9 +10,11 @@ import numpy as np
 from engine.covariance import ObservationCovariance, build_covariance
 from engine.errors import EngineError, InvalidCovariance, InvalidInput
 from engine.groups import Groups
+from engine.priors import ParameterPrior
 from engine.result import TestOptions as EngineTestOptions
 from schemas.common import Covariance, TestOptions
 from schemas.expression import ExpressionCovariance
+from schemas.priors import Priors
 
 OUTLIER_FIELDS = ("outliers", "max_removals")
 
@@ -21,7 +23,8 @@ def options(spec: TestOptions | None) -> EngineTestOptions:
     if spec is None:
         return EngineTestOptions()
     return EngineTestOptions(**{k: v for k, v in spec.model_dump().items()
-                                if v is not None and k not in OUTLIER_FIELDS})
+                                if v is not None and k not in OUTLIER_FIELDS
+                                and k in TestOptions.model_fields})
 
 
 def groups(n_obs: int, members: list[list[int]] | None) -> Groups:
@@ -106,3 +109,11 @@ def _per_variable_error(exc: EngineError, names: list[str], per: dict[str, Any])
         return InvalidCovariance(f"the standard deviation of '{name}' at point {point} must not "
                                  f"be negative, got {value}", path=where)
     return exc
+
+
+def prior(spec: Priors | None) -> ParameterPrior | None:
+    """The request's ``priors`` as an engine prior (validated there, with paths)."""
+    if spec is None:
+        return None
+    return ParameterPrior.build(spec.parameters, spec.mean, sigmas=spec.covariance.sigmas,
+                                matrix=spec.covariance.matrix)

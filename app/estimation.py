@@ -8,9 +8,14 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Any
 
+from engine.errors import InvalidInput
+from engine.m_estimation import m_estimate
+from engine.priors import compare_prior
 from engine.problem import Problem
+from engine.ransac import ransac
 from engine.result import EstimationResult
 from engine.robust import snoop
+from engine.variance_components import estimate_variance_components
 from schemas.common import TestOptions
 
 from . import serialize
@@ -21,7 +26,45 @@ Document = Callable[[EstimationResult], dict[str, Any]]
 def run(problem: Problem, spec: TestOptions | None,
         document: Document = serialize.estimation) -> dict[str, Any]:
     """Estimate ``problem`` as ``spec`` (the request's ``options``) asks."""
+    _check_prior_strategy(problem, spec)
+    if spec is not None and getattr(spec, "ransac", None) is not None:
+        r = ransac(problem, **spec.ransac.model_dump())
+        return serialize.ransac(r, document(r.result))
+    if spec is not None and getattr(spec, "robust", None) is not None:
+        o = spec.robust
+        m = m_estimate(problem, o.norm, tuning=o.tuning, argument=o.argument,
+                       outlier_fraction=o.outlier_fraction, outlier_range=o.outlier_range,
+                       max_iterations=o.max_iterations)
+        return serialize.robust(m, document(m.result))
+    if spec is not None and getattr(spec, "variance_components", None) is not None:
+        o = spec.variance_components
+        vc = estimate_variance_components(problem, o.model, components=o.components,
+                                          scale=o.scale, method=o.method,
+                                          max_iterations=o.max_iterations,
+                                          tolerance=o.tolerance)
+        return serialize.variance_components(vc, document(vc.result))
     if spec is not None and getattr(spec, "outliers", "none") == "snooping":
         s = snoop(problem, max_removals=spec.max_removals)
-        return serialize.snooping(s, document(s.result))
-    return document(problem.estimate())
+        return _with_prior(serialize.snooping(s, document(s.result)), problem, s.result,
+                           s.kept_groups)
+    result = problem.estimate()
+    return _with_prior(document(result), problem, result)
+
+
+def _check_prior_strategy(problem: Problem, spec: TestOptions | None) -> None:
+    """Priors combine with the plain estimate and data snooping only (so far)."""
+    if problem.prior is None or spec is None:
+        return
+    for name in ("ransac", "robust", "variance_components"):
+        if getattr(spec, name, None) is not None:
+            raise InvalidInput(f"priors cannot be combined with options.{name} (only with the "
+                               "plain estimate and options.outliers = snooping)",
+                               path=("priors",))
+
+
+def _with_prior(doc: dict[str, Any], problem: Problem, result: EstimationResult,
+                keep=None) -> dict[str, Any]:
+    """``doc`` with the ``priors`` section (seed ch. 9 comparison) when the problem has one."""
+    if problem.prior is not None:
+        doc["priors"] = serialize.prior_comparison(compare_prior(problem, result, keep))
+    return doc

@@ -8,8 +8,11 @@ from typing import Any
 
 import numpy as np
 
+from engine.m_estimation import RobustResult
+from engine.ransac import RansacResult
 from engine.result import EstimationResult, Extreme, GroupDiagnostics, StatisticalTest
 from engine.robust import SnoopingResult
+from engine.variance_components import VarianceComponentsResult
 
 from .problems import json_safe
 
@@ -186,3 +189,116 @@ def snooping(s: SnoopingResult, doc: dict[str, Any] | None = None) -> dict[str, 
         "iterations": int(s.iterations), "max_removals": int(s.max_removals),
         "stopped": s.stopped, "kept_indices": obs.tolist()}
     return doc
+
+
+def ransac(r: RansacResult, doc: dict[str, Any] | None = None) -> dict[str, Any]:
+    """The response of an estimation with a RANSAC / MSAC start: the final estimate (``doc``,
+    default ``estimation(r.result)``) with group numbers and indices mapped back to the
+    original points (as ``snooping``), plus ``ransac``."""
+    if doc is None:
+        doc = estimation(r.result)
+    groups = r.inliers.tolist()
+    obs = np.asarray(r.kept_observations)
+    index = obs if r.diagnostic_indices is None else np.asarray(r.diagnostic_indices)
+    for entry in doc["diagnostics"]:
+        entry["group"] = groups[entry["group"]]
+        entry["indices"] = index[np.asarray(entry["indices"], dtype=np.int64)].tolist()
+    doc["ransac"] = {
+        "method": r.scoring, "seed": int(r.seed), "seed_given": bool(r.seed_given),
+        "iterations": int(r.iterations), "degenerate_samples": int(r.degenerate_samples),
+        "required_iterations": _number(r.required_iterations),
+        "max_iterations": int(r.max_iterations), "confidence": float(r.confidence),
+        "sample_size": int(r.sample_size), "threshold": float(r.threshold),
+        "threshold_default": bool(r.threshold_default), "inlier_ratio": float(r.inlier_ratio),
+        "inliers": groups, "kept_indices": obs.tolist(),
+        "rejected": [{"point": q.point, "indices": list(q.indices),
+                      "distance": _number(q.distance),
+                      "test_statistic": _number(q.test_statistic),
+                      "p_value": _number(q.p_value), "rejected": q.rejected}
+                     for q in r.rejected],
+        "refinements": int(r.refinements), "consensus_stable": bool(r.consensus_stable),
+        "stopped": r.stopped, "best_sample": [int(i) for i in r.best_sample]}
+    return doc
+
+
+def robust(r: RobustResult, doc: dict[str, Any] | None = None) -> dict[str, Any]:
+    """The response of a robust M-estimation: least squares from the inliers (``doc``, default
+    ``estimation(r.result)``) with group numbers and observation indices mapped back to the
+    original problem (as ``snooping``), plus ``robust``."""
+    if doc is None:
+        doc = estimation(r.result)
+    groups = r.inliers.tolist()
+    obs = np.asarray(r.kept_observations)
+    index = obs if r.diagnostic_indices is None else np.asarray(r.diagnostic_indices)
+    for entry in doc["diagnostics"]:
+        entry["group"] = groups[entry["group"]]
+        entry["indices"] = index[np.asarray(entry["indices"], dtype=np.int64)].tolist()
+    doc["robust"] = {
+        "method": "m_estimation", "norm": r.norm, "tuning": float(r.tuning),
+        "tuning_source": r.tuning_source, "outlier_fraction": _number(r.outlier_fraction),
+        "outlier_range": _number(r.outlier_range), "argument": r.argument, "start": r.start,
+        "iterations": int(r.iterations),
+        "parameters": {"names": list(r.parameter_names), "values": column(r.robust_values)},
+        "weights": column(r.weights), "arguments": column(r.arguments), "inliers": groups,
+        "excluded": [{"group": e.group, "indices": list(e.indices),
+                      "argument": _number(e.argument), "weight": _number(e.weight),
+                      "test_statistic": _number(e.test_statistic), "chi2": _number(e.chi2),
+                      "p_value": _number(e.p_value), "reason": e.reason,
+                      "final_test_statistic": _number(e.final_test_statistic),
+                      "final_p_value": _number(e.final_p_value)} for e in r.excluded],
+        "history": json_safe([vars(h) for h in r.history]),
+        "kept_indices": obs.tolist()}
+    return doc
+
+
+def variance_components(v: VarianceComponentsResult,
+                        doc: dict[str, Any] | None = None) -> dict[str, Any]:
+    """The response of an estimation with variance components: the estimate with the
+    estimated components (``doc``, default ``estimation(v.result)``) plus
+    ``variance_components``."""
+    if doc is None:
+        doc = estimation(v.result)
+    doc["variance_components"] = {
+        "model": v.model, "method": v.method,
+        "components": [{"name": c.name, "variance": float(c.variance), "std": _number(c.std),
+                        "redundancy": float(c.redundancy), "omega": float(c.omega),
+                        "groups": c.groups, "at_zero": bool(c.at_zero)}
+                       for c in v.components],
+        "covariance": column(v.covariance), "correlation": column(v.correlation),
+        "precision": v.precision, "separable": bool(v.separable),
+        "converged": bool(v.converged), "iterations": int(v.iterations),
+        "tolerance": float(v.tolerance), "history": json_safe(v.history),
+        "group_factors": column(v.group_factors), "messages": list(v.messages)}
+    return doc
+
+
+def _prior_estimate(e) -> dict[str, Any] | None:
+    if e is None:
+        return None
+    std = np.sqrt(np.clip(np.diag(e.covariance_theoretical), 0.0, None))
+    emp = e.covariance_empirical
+    return {"values": column(e.values), "std": column(std),
+            "std_empirical": None if emp is None else column(
+                np.sqrt(np.clip(np.diag(emp), 0.0, None))),
+            "covariance": {"theoretical": column(e.covariance_theoretical),
+                           "empirical": column(emp)}}
+
+
+def prior_comparison(c) -> dict[str, Any]:
+    """``engine.priors.PriorComparison`` → the response's ``priors`` section."""
+    test = None
+    if c.chi2 is not None:
+        test = {"chi2": _number(c.chi2), "dimension": int(c.dimension),
+                "test_statistic": _number(c.test_statistic), "p_value": _number(c.p_value),
+                "alpha": float(c.alpha), "critical_value": float(c.critical_value),
+                "accepted": bool(c.accepted)}
+    return {
+        "parameters": list(c.parameters), "group": int(c.group),
+        "in_estimate": bool(c.in_estimate),
+        "prior": {"values": column(c.mean),
+                  "std": column(np.sqrt(np.diag(c.covariance))),
+                  "covariance": column(c.covariance)},
+        "posterior": _prior_estimate(c.posterior),
+        "data_only": _prior_estimate(c.data_only),
+        "data_only_reason": c.data_only_reason,
+        "test": test, "verdict": c.verdict, "message": c.message}

@@ -9,6 +9,7 @@ from fastapi import Request
 
 DEFAULT_MAX_BODY_BYTES = 20 * 1024 * 1024
 DEFAULT_MAX_SECONDS = 60.0
+DEFAULT_MAX_MONTE_CARLO_SAMPLES = 2000
 
 
 def _env_number(name: str, default: float, kind: type) -> float:
@@ -28,16 +29,20 @@ def _env_number(name: str, default: float, kind: type) -> float:
 @dataclass(frozen=True)
 class Settings:
     """``max_body_bytes``: largest accepted request body (413 beyond it);
-    ``max_seconds``: wall-clock limit of one computation (503 beyond it)."""
+    ``max_seconds``: wall-clock limit of one computation (503 beyond it);
+    ``max_monte_carlo_samples``: largest K of ``/v1/check/monte-carlo`` (413 beyond it)."""
 
     max_body_bytes: int = DEFAULT_MAX_BODY_BYTES
     max_seconds: float = DEFAULT_MAX_SECONDS
+    max_monte_carlo_samples: int = DEFAULT_MAX_MONTE_CARLO_SAMPLES
 
     @classmethod
     def from_env(cls) -> Settings:
         return cls(
             max_body_bytes=int(_env_number("BAARDA_MAX_BODY_BYTES", DEFAULT_MAX_BODY_BYTES, int)),
             max_seconds=float(_env_number("BAARDA_MAX_SECONDS", DEFAULT_MAX_SECONDS, float)),
+            max_monte_carlo_samples=int(_env_number("BAARDA_MAX_MONTE_CARLO_SAMPLES",
+                                                    DEFAULT_MAX_MONTE_CARLO_SAMPLES, int)),
         )
 
 

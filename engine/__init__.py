@@ -11,7 +11,10 @@ from .expression_fit import fit_explicit, fit_implicit
 from .gauss_helmert import fit_gauss_helmert
 from .gauss_markov import adjust_linear, fit_nonlinear
 from .groups import Groups
+from .m_estimation import RobustResult, m_estimate
 from .manifolds import Euclidean, ParameterSpace, Rotation3, UnitVector
+from .monte_carlo import MonteCarloReport, monte_carlo_check
+from .ransac import RansacResult, ransac
 from .result import EstimationResult, TestOptions
 from .robust import SnoopingResult, data_snooping, snoop_explicit, snoop_linear, snoop_points
 
@@ -20,8 +23,11 @@ __all__ = [
     "EstimationResult",
     "Euclidean",
     "Groups",
+    "MonteCarloReport",
     "ObservationCovariance",
     "ParameterSpace",
+    "RansacResult",
+    "RobustResult",
     "Rotation3",
     "SnoopingResult",
     "TestOptions",
@@ -33,6 +39,9 @@ __all__ = [
     "fit_gauss_helmert",
     "fit_implicit",
     "fit_nonlinear",
+    "m_estimate",
+    "monte_carlo_check",
+    "ransac",
     "snoop_explicit",
     "snoop_linear",
     "snoop_points",

@@ -94,4 +94,4 @@ def assemble_result(*, names: list[str], values: np.ndarray, factor: LeastSquare
         residuals=np.asarray(residual if observation_residuals is None
                              else observation_residuals, dtype=float),
         variance_factor=vf, diagnostics=diag, summary=summary, convergence=convergence,
-        parameters_of_interest=interest, extras=extras or {})
+        parameters_of_interest=interest, extras=extras or {}, factor=factor)

@@ -17,6 +17,7 @@ from .gauss_helmert import fit_gauss_helmert
 from .gauss_markov import as_vector, fit_nonlinear
 from .groups import Groups
 from .manifolds import Euclidean, ParameterSpace, UnitVector
+from .priors import ParameterPrior
 from .result import EstimationResult, TestOptions
 
 
@@ -62,8 +63,12 @@ def _check_disjoint(**named: Sequence[str]) -> None:
             seen[name] = kind
 
 
-def _check_used(expressions: Sequence[SafeExpression], names: Sequence[str]) -> None:
+def _check_used(expressions: Sequence[SafeExpression], names: Sequence[str],
+                priors: ParameterPrior | None = None) -> None:
+    """Every parameter occurs in the model (or has a prior, which determines it)."""
     used = set().union(*(e.used_names for e in expressions))
+    if priors is not None:
+        used |= set(priors.parameters)
     for name in names:
         if name not in used:
             raise InvalidInput(f"parameter '{name}' does not occur in the model, so the data "
@@ -76,14 +81,16 @@ def fit_explicit(model: str, variables: Mapping[str, Sequence[float]] | None,
                  groups: Groups | None = None,
                  parameters_of_interest: Sequence[str | int] | None = None,
                  options: TestOptions | None = None, max_iterations: int = 500,
-                 tolerance: float = 1e-8) -> EstimationResult:
-    """l + v = f(x; variables) with f the formula ``model``: e.g. ``b1*(1-exp(-b2*x))``."""
+                 tolerance: float = 1e-8,
+                 priors: ParameterPrior | None = None) -> EstimationResult:
+    """l + v = f(x; variables) with f the formula ``model``: e.g. ``b1*(1-exp(-b2*x))``.
+    ``priors``: a Gaussian prior on some parameters (``engine.priors``)."""
     names, x0 = _start_values(parameters)
     lvec = as_vector(observations, None, ("observations",), "observations")
     cols, _ = _columns(variables, "variables", lvec.size)
     _check_disjoint(parameters=names, variables=list(cols))
     expr = compiled(model, (*names, *cols), ("model",))
-    _check_used([expr], names)
+    _check_used([expr], names, priors)
     n = lvec.size
 
     def env(x: np.ndarray) -> dict:
@@ -99,7 +106,7 @@ def fit_explicit(model: str, variables: Mapping[str, Sequence[float]] | None,
     return fit_nonlinear(f, jac, x0, lvec, covariance=covariance, groups=groups,
                          parameter_names=names, parameters_of_interest=parameters_of_interest,
                          options=options, max_iterations=max_iterations, tolerance=tolerance,
-                         extras={"model": model})
+                         extras={"model": model}, priors=priors)
 
 
 def fit_implicit(constraint: str | Sequence[str], observed: Mapping[str, Sequence[float]],
@@ -111,14 +118,16 @@ def fit_implicit(constraint: str | Sequence[str], observed: Mapping[str, Sequenc
                  options: TestOptions | None = None, max_iterations: int = 100,
                  tolerance: float = 1e-8,
                  parameter_constraints: Sequence[str] | None = None,
-                 unit_vectors: Sequence[Sequence[str]] | None = None) -> EstimationResult:
+                 unit_vectors: Sequence[Sequence[str]] | None = None,
+                 priors: ParameterPrior | None = None) -> EstimationResult:
     """g(x, y; variables) = 0 per point, y the observed values of that point (all ``observed``
     names; point-major order l = [x_0, y_0, x_1, y_1, …]). One or several constraint formulas
     per point; each point is one observation group and one constraint group.
 
     ``parameter_constraints``: formulas h(x) = 0 over the parameters, held exactly.
     ``unit_vectors``: groups of consecutive parameters forming a unit vector (updated in its
-    tangent space; start values are normalised)."""
+    tangent space; start values are normalised).
+    ``priors``: a Gaussian prior on some parameters (not on unit vectors; ``engine.priors``)."""
     names, x0 = _start_values(parameters)
     if not observed:
         raise InvalidInput("name at least one observed quantity", path=("observed",))
@@ -132,7 +141,7 @@ def fit_implicit(constraint: str | Sequence[str], observed: Mapping[str, Sequenc
     all_names = [*names, *obs_names, *var_cols]
     exprs = [compiled(t, tuple(all_names), ("constraint",) if isinstance(constraint, str)
                       else ("constraint", k)) for k, t in enumerate(texts)]
-    _check_used(exprs, names)
+    _check_used(exprs, names, priors)
     d = len(obs_names)
     L = np.stack([obs_cols[k] for k in obs_names], axis=1)
     n_obs = n_pts * d
@@ -184,7 +193,7 @@ def fit_implicit(constraint: str | Sequence[str], observed: Mapping[str, Sequenc
                              parameters_of_interest=parameters_of_interest, options=options,
                              max_iterations=max_iterations, tolerance=tolerance,
                              parameter_constraint=h,
-                             extras={"constraint": texts, "observed": obs_names})
+                             extras={"constraint": texts, "observed": obs_names}, priors=priors)
 
 
 def _parameter_space(names: list[str], unit_vectors: Sequence[Sequence[str]] | None

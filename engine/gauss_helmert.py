@@ -36,6 +36,7 @@ from .errors import (
 from .groups import Groups
 from .linalg import LeastSquaresFactor
 from .manifolds import ParameterSpace
+from .priors import ParameterPrior, prior_block
 from .result import Convergence, EstimationResult, TestOptions
 
 Constraint = Callable[[np.ndarray, np.ndarray], np.ndarray]
@@ -73,7 +74,8 @@ def fit_gauss_helmert(constraint: Constraint, jacobian_x: Constraint, jacobian_y
                       parameter_constraint: tuple[Callable, Callable] | None = None,
                       options: TestOptions | None = None, max_iterations: int = 100,
                       tolerance: float = 1e-8, extras: dict | None = None,
-                      observations_path: tuple = ("observed",)) -> EstimationResult:
+                      observations_path: tuple = ("observed",),
+                      priors: ParameterPrior | None = None) -> EstimationResult:
     """Estimate x from ``observations`` (I×d: one row per group) with constraints
     ``constraint(x, Y) -> (I, c)``, Jacobians ``jacobian_x(x, Y) -> (I, c, U)`` (w.r.t. the
     ambient parameter vector) and ``jacobian_y(x, Y) -> (I, c, d)``. ``covariance`` is over the
@@ -87,7 +89,7 @@ def fit_gauss_helmert(constraint: Constraint, jacobian_x: Constraint, jacobian_y
         [block], start, space=space, parameter_names=parameter_names,
         parameters_of_interest=parameters_of_interest,
         parameter_constraint=parameter_constraint, options=options,
-        max_iterations=max_iterations, tolerance=tolerance, extras=extras)
+        max_iterations=max_iterations, tolerance=tolerance, extras=extras, priors=priors)
 
 
 class _Block:
@@ -144,17 +146,23 @@ def fit_gauss_helmert_blocks(blocks: Sequence[ObservationBlock], start, *,
                              parameter_constraint: tuple[Callable, Callable] | None = None,
                              options: TestOptions | None = None, max_iterations: int = 100,
                              tolerance: float = 1e-8,
-                             extras: dict | None = None) -> EstimationResult:
+                             extras: dict | None = None,
+                             priors: ParameterPrior | None = None) -> EstimationResult:
     """``fit_gauss_helmert`` with several uniform blocks of observation groups (e.g. point
     pairs and plane pairs): every block has its own I_b×d_b observations, covariance and c_b
     constraints per row; the quasi Gauss–Markov rows of all blocks are stacked. ``fitted`` and
     ``residuals`` concatenate the blocks' values (each point-major) in block order, and the
     diagnostics have one constraint group per row of every block, in block order (groups of
-    mixed dimension when the c_b differ)."""
+    mixed dimension when the c_b differ). ``priors``: a Gaussian prior on some (Euclidean)
+    parameters as one more block after the others, with the constraint x_P − y = 0 for its
+    pseudo-observations y = μ (``engine.priors.prior_block``)."""
     if len(blocks) == 0:
         raise InvalidInput("observations must be a non-empty I×d array", path=("observed",))
     x = np.asarray(start, dtype=float).copy()
     space = space or ParameterSpace.euclidean_space(x.size)
+    if priors is not None:
+        blocks = [*blocks, prior_block(priors, parameter_names_for(space.report_size,
+                                                                   parameter_names), space)]
     prepared = [_Block(b, space) for b in blocks]
     if x.size != space.size:
         raise InvalidInput(f"{x.size} start values for {space.size} parameter components",

@@ -16,6 +16,7 @@ from .errors import InvalidInput, NonFiniteResult, NotEnoughObservations
 from .groups import Groups
 from .levenberg_marquardt import minimise
 from .linalg import LeastSquaresFactor
+from .priors import ParameterPrior, augment_linear, augment_model, augment_observations
 from .result import Convergence, EstimationResult, TestOptions
 
 
@@ -77,12 +78,20 @@ def adjust_linear(design_matrix, observations, *, constant=None,
                   groups: Groups | Sequence[Sequence[int]] | None = None,
                   parameter_names: Sequence[str] | None = None,
                   parameters_of_interest: Sequence[str | int] | None = None,
-                  options: TestOptions | None = None) -> EstimationResult:
-    """Linear Gauss–Markov model E(l) = A x + a, D(l) = Σ: estimate with full self-diagnosis."""
+                  options: TestOptions | None = None,
+                  priors: ParameterPrior | None = None) -> EstimationResult:
+    """Linear Gauss–Markov model E(l) = A x + a, D(l) = Σ: estimate with full self-diagnosis.
+    ``priors``: a Gaussian prior on some parameters, appended as one more observation group
+    (``engine.priors``; the estimate is the MAP one, seed (5.39))."""
     A = as_matrix(design_matrix, ("design_matrix",), "design_matrix")
     n, u = A.shape
     lvec = as_vector(observations, n, ("observations",), "observations")
     a = np.zeros(n) if constant is None else as_vector(constant, n, ("constant",), "constant")
+    if priors is not None:
+        groups, covariance = _setup(n, 0, covariance, groups, None, None)[:2]
+        A, lvec, a, covariance, groups = augment_linear(
+            A, lvec, a, covariance, groups, priors, parameter_names_for(u, parameter_names))
+        n = A.shape[0]
     groups, cov, names, interest = _setup(n, u, covariance, groups, parameter_names,
                                           parameters_of_interest)
     factor = LeastSquaresFactor(cov.whiten(A), names)
@@ -109,14 +118,22 @@ def fit_nonlinear(model: Callable[[np.ndarray], np.ndarray],
                   parameter_names: Sequence[str] | None = None,
                   parameters_of_interest: Sequence[str | int] | None = None,
                   options: TestOptions | None = None, max_iterations: int = 500,
-                  tolerance: float = 1e-8, extras: dict | None = None) -> EstimationResult:
+                  tolerance: float = 1e-8, extras: dict | None = None,
+                  priors: ParameterPrior | None = None) -> EstimationResult:
     """Non-linear Gauss–Markov model l + v = f(x) by trust-region Levenberg–Marquardt
     (``engine.levenberg_marquardt``): converged when the undamped Gauss–Newton step is below
     ``tolerance`` σ for every parameter; otherwise ``NotConverged`` with the history. The
-    covariance is taken at the estimate from the undamped normal equations."""
+    covariance is taken at the estimate from the undamped normal equations. ``priors``: as for
+    ``adjust_linear`` (its pseudo-observations follow the observations in ``fitted``)."""
     x = as_vector(start, None, ("parameters",), "start values").copy()
     lvec = as_vector(observations, None, ("observations",), "observations")
     n, u = lvec.size, x.size
+    if priors is not None:
+        groups, covariance = _setup(n, 0, covariance, groups, None, None)[:2]
+        model, jacobian, lvec = augment_model(model, jacobian, lvec, priors,
+                                              parameter_names_for(u, parameter_names))
+        covariance, groups = augment_observations(covariance, groups, priors.covariance)
+        n = lvec.size
     groups, cov, names, interest = _setup(n, u, covariance, groups, parameter_names,
                                           parameters_of_interest)
     redundancy = n - u

@@ -10,14 +10,26 @@ diagnostics' indices back to the original problem."""
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Callable, Mapping, Sequence
 
 import numpy as np
 from scipy import special
 
+from .assemble import parameter_names_for
 from .covariance import ObservationCovariance
+from .errors import InvalidInput
 from .gauss_markov import adjust_linear, as_matrix, as_vector
 from .groups import Groups
+from .priors import (
+    ParameterPrior,
+    attach_prior,
+    prior_group,
+    prior_prediction,
+    prior_truth,
+    split_prior,
+    with_prior_mean,
+)
 from .result import EstimationResult, TestOptions
 
 
@@ -44,6 +56,7 @@ class Problem:
 
     groups: Groups
     cov: ObservationCovariance
+    prior: ParameterPrior | None = None   # the last group, after the data's (engine.priors)
 
     @property
     def n_groups(self) -> int:
@@ -86,6 +99,28 @@ class Problem:
         """What a removed group's ``indices`` name (its observations by default)."""
         return self.groups.members(int(g)).tolist()
 
+    def with_observations(self, values: np.ndarray) -> Problem:
+        """The same problem with the N observations ``values`` (original order, point-major
+        for point rows); iterative ones start from this problem's start values (after its
+        first full estimate: that estimate). The Monte Carlo self-check's samples."""
+        new = copy.copy(self)
+        values = np.asarray(values, dtype=float).reshape(-1)
+        if self.prior is not None:              # the prior's k pseudo-observations come last
+            values, new.prior = with_prior_mean(self.prior, values)
+        new._set_observations(values)
+        return new
+
+    def _set_observations(self, values: np.ndarray) -> None:
+        raise NotImplementedError
+
+    def model_observations(self, values: np.ndarray,
+                           names: Sequence[str] | None = None) -> np.ndarray:
+        """E(l) at the parameters ``values`` (in the order ``names``, default that of the
+        estimate), where the model gives it explicitly."""
+        raise InvalidInput("true parameter values cannot be given for this kind of problem: "
+                           "its truth is its own estimate (the adjusted observations)",
+                           path=("truth",))
+
 
 class LinearProblem(Problem):
     """E(l) = A x + a, D(l) = Σ (``adjust_linear``)."""
@@ -95,7 +130,8 @@ class LinearProblem(Problem):
                  groups: Groups | Sequence[Sequence[int]] | None = None,
                  parameter_names: Sequence[str] | None = None,
                  parameters_of_interest: Sequence[str | int] | None = None,
-                 options: TestOptions | None = None) -> None:
+                 options: TestOptions | None = None,
+                 priors: ParameterPrior | None = None) -> None:
         self.A = as_matrix(design_matrix, ("design_matrix",), "design_matrix")
         n = self.A.shape[0]
         self.l = as_vector(observations, n, ("observations",), "observations")
@@ -105,15 +141,20 @@ class LinearProblem(Problem):
         self.cov = ObservationCovariance.identity(n) if covariance is None else covariance
         self.common = {"parameter_names": parameter_names,
                        "parameters_of_interest": parameters_of_interest, "options": options}
+        attach_prior(self, priors, parameter_names_for(self.A.shape[1], parameter_names),
+                     options)
 
     def _estimate(self, cov, groups, obs):
+        cov, groups, obs, prior = split_prior(self, cov, groups, obs)
         sl = slice(None) if obs is None else obs
         return adjust_linear(self.A[sl], self.l[sl], constant=self.a[sl], covariance=cov,
-                             groups=groups, **self.common)
+                             groups=groups, priors=prior, **self.common)
 
     def predict(self, result, g):
         """w = A_g x̂ + a_g − l_g, D(w) = Σ_gg + A_g Σ_x̂x̂ A_gᵀ; not with a full covariance
         matrix (the group then correlates with the kept observations)."""
+        if g == prior_group(self):
+            return prior_prediction(self.prior, self.prior_names, result)
         if self.cov.kind == "dense":
             return None
         idx = self.groups.members(g)
@@ -122,6 +163,15 @@ class LinearProblem(Problem):
         Ag = self.A[idx]
         w = Ag @ result.values + self.a[idx] - self.l[idx]
         return group_test(w, S + Ag @ result.covariance_theoretical @ Ag.T)
+
+    def _set_observations(self, values):
+        self.l = as_vector(values, self.A.shape[0], ("observations",), "observations")
+
+    def model_observations(self, values, names=None):
+        """A x + a."""
+        return prior_truth(self, self.A @ np.asarray(values, dtype=float) + self.a, values,
+                           self.prior_names if self.prior is not None and names is None
+                           else names)
 
 
 class ExplicitProblem(Problem):
@@ -134,7 +184,7 @@ class ExplicitProblem(Problem):
                  groups: Groups | None = None,
                  parameters_of_interest: Sequence[str | int] | None = None,
                  options: TestOptions | None = None, max_iterations: int = 500,
-                 tolerance: float = 1e-8) -> None:
+                 tolerance: float = 1e-8, priors: ParameterPrior | None = None) -> None:
         self.model = model
         self.l = as_vector(observations, None, ("observations",), "observations")
         n = self.l.size
@@ -146,25 +196,30 @@ class ExplicitProblem(Problem):
         self.common = {"parameters_of_interest": parameters_of_interest, "options": options,
                        "max_iterations": max_iterations, "tolerance": tolerance}
         self._first = True
+        attach_prior(self, priors, list(parameters), options)
 
     def _estimate(self, cov, groups, obs):
         from .expression_fit import fit_explicit
 
+        cov, groups, obs, prior = split_prior(self, cov, groups, obs)
         if self._first and obs is None:
             r = fit_explicit(self.model, self.variables, self.l, self.start, covariance=cov,
-                             groups=groups, **self.common)
+                             groups=groups, priors=prior, **self.common)
             self.start.update(zip(r.parameter_names, r.values.tolist(), strict=True))
             self._first = False
             return r
         sl = slice(None) if obs is None else obs
         return fit_explicit(self.model, {k: v[sl] for k, v in self.cols.items()}, self.l[sl],
-                            self.start, covariance=cov, groups=groups, **self.common)
+                            self.start, covariance=cov, groups=groups, priors=prior,
+                            **self.common)
 
     def predict(self, result, g):
         """w = f_g(x̂) − l_g, D(w) = Σ_gg + J_g Σ_x̂x̂ J_gᵀ (first order; J_g = ∂f_g/∂x at x̂);
         not with a full covariance matrix (see ``LinearProblem.predict``)."""
         from .expression_fit import compiled
 
+        if g == prior_group(self):
+            return prior_prediction(self.prior, self.prior_names, result)
         if self.cov.kind == "dense":
             return None
         names = list(result.parameter_names)
@@ -178,6 +233,20 @@ class ExplicitProblem(Problem):
         S = one.group_blocks(sub)[idx.size][0]
         return group_test(f - self.l[idx], S + J @ result.covariance_theoretical @ J.T)
 
+    def _set_observations(self, values):
+        self.l = as_vector(values, self.l.size, ("observations",), "observations")
+        self.start, self._first = dict(self.start), True
+
+    def model_observations(self, values, names=None):
+        """f(x; variables) for the parameters ``values`` in the order ``names``."""
+        from .expression_fit import compiled
+
+        names = list(self.start) if names is None else list(names)
+        expr = compiled(self.model, (*names, *self.cols), ("model",))
+        env = {**self.cols, **dict(zip(names, np.asarray(values, dtype=float), strict=True))}
+        return prior_truth(self, np.array(np.broadcast_to(expr.evaluate(env), (self.l.size,)),
+                                          dtype=float), values, names)
+
 
 class _PointRows(Problem):
     """Problems whose observation groups are the rows (points) of an I×d array with c
@@ -185,19 +254,27 @@ class _PointRows(Problem):
 
     n_constraints_per_row: int | None = None
 
-    def _remember(self, result: EstimationResult, n_rows: int) -> EstimationResult:
+    def _remember(self, result: EstimationResult, n_rows: int,
+                  prior: ParameterPrior | None = None) -> EstimationResult:
         if result.diagnostics is not None and n_rows:
-            self.n_constraints_per_row = result.diagnostics.groups.n_obs // n_rows
+            extra = 0 if prior is None else prior.size
+            self.n_constraints_per_row = (result.diagnostics.groups.n_obs - extra) // n_rows
         return result
 
     def diagnostic_indices(self, keep):
         c = self.n_constraints_per_row or 1
         keep = np.asarray(keep, dtype=np.int64)
-        return (keep[:, None] * c + np.arange(c)).reshape(-1)
+        pg = prior_group(self)
+        rows = keep if pg is None else keep[keep != pg]
+        out = (rows[:, None] * c + np.arange(c)).reshape(-1)
+        if pg is not None and np.any(keep == pg):      # the prior's k constraints come last
+            out = np.concatenate([out, pg * c + np.arange(self.prior.size)])
+        return out
 
     def removed_indices(self, g):
         c = self.n_constraints_per_row or 1
-        return list(range(int(g) * c, int(g) * c + c))
+        size = self.prior.size if int(g) == prior_group(self) else c
+        return list(range(int(g) * c, int(g) * c + size))
 
 
 class ImplicitProblem(_PointRows):
@@ -209,7 +286,8 @@ class ImplicitProblem(_PointRows):
                  parameters: Mapping[str, float], *,
                  variables: Mapping[str, Sequence[float]] | None = None,
                  covariance: ObservationCovariance | None = None,
-                 groups: Groups | None = None, **kwargs) -> None:
+                 groups: Groups | None = None, priors: ParameterPrior | None = None,
+                 **kwargs) -> None:
         self.constraint = constraint
         self.names = list(observed)
         self.observed = {k: np.asarray(v, dtype=float) for k, v in observed.items()}
@@ -222,20 +300,27 @@ class ImplicitProblem(_PointRows):
         self.start = dict(parameters)
         self.kwargs = kwargs
         self._first = True
+        attach_prior(self, priors, list(parameters), kwargs.get("options"))
 
     def _estimate(self, cov, groups, obs):
         from .expression_fit import fit_implicit
 
+        cov, groups, obs, prior = split_prior(self, cov, groups, obs)
         d = max(len(self.names), 1)
         rows = None if obs is None else obs[::d] // d
         sl = slice(None) if rows is None else rows
         r = fit_implicit(self.constraint, {k: v[sl] for k, v in self.observed.items()},
                          self.start, variables={k: v[sl] for k, v in self.variables.items()}
-                         or None, covariance=cov, groups=groups, **self.kwargs)
+                         or None, covariance=cov, groups=groups, priors=prior, **self.kwargs)
         if self._first and rows is None:
             self.start.update(zip(r.parameter_names, r.values.tolist(), strict=True))
             self._first = False
-        return self._remember(r, groups.n_groups)
+        return self._remember(r, groups.n_groups, prior)
+
+    def _set_observations(self, values):
+        V = values.reshape(-1, max(len(self.names), 1))
+        self.observed = {k: V[:, j].copy() for j, k in enumerate(self.names)}
+        self.start, self._first = dict(self.start), True
 
 
 class PointProblem(_PointRows):
@@ -246,7 +331,8 @@ class PointProblem(_PointRows):
                  covariance: ObservationCovariance | None, *, start=None,
                  options: TestOptions | None = None,
                  parameters_of_interest: Sequence[str | int] | None = None,
-                 max_iterations: int = 100, model=None) -> None:
+                 max_iterations: int = 100, model=None,
+                 priors: ParameterPrior | None = None) -> None:
         self.fit = fit
         self.P = np.asarray(points, dtype=float)
         n, d = self.P.shape
@@ -256,10 +342,42 @@ class PointProblem(_PointRows):
         self.common = {"start": start, "options": options,
                        "parameters_of_interest": parameters_of_interest,
                        "max_iterations": max_iterations}
+        attach_prior(self, priors, [] if model is None else list(model.parameter_names),
+                     options)
 
     def _estimate(self, cov, groups, obs):
+        cov, groups, obs, prior = split_prior(self, cov, groups, obs)
         d = self.P.shape[1]
+        kw = self.common if prior is None else {**self.common, "priors": prior}
         if obs is None:
-            return self._remember(self.fit(self.P, cov, **self.common), self.P.shape[0])
+            return self._remember(self.fit(self.P, cov, **kw), self.P.shape[0], prior)
         rows = obs[::d] // d
-        return self._remember(self.fit(self.P[rows], cov, **self.common), rows.size)
+        return self._remember(self.fit(self.P[rows], cov, **kw), rows.size, prior)
+
+    def _set_observations(self, values):
+        self.P = values.reshape(self.P.shape)
+
+    def predict(self, result, g):
+        """The constraints of point g (not used in ``result``) against it, seed 6.5.1 for a
+        new point: misclosure w = g(x̂, p_g), D(w) = B Σ_g Bᵀ + A Σ_x̂x̂ Aᵀ (first order; B =
+        ∂g/∂p at p_g, A = ∂g/∂x in the report coordinates of ``result.covariance_theoretical``:
+        the ambient Jacobian times ∂x/∂δ times (∂report/∂δ)⁺). None without a ``model``."""
+        from .manifolds import ParameterSpace
+
+        if g == prior_group(self):
+            return prior_prediction(self.prior, self.prior_names, result)
+        m = self.model
+        if m is None:
+            return None
+        x = m.ambient(result.values)
+        space = m.space() or ParameterSpace.euclidean_space(x.size)
+        x = space.normalise(x)
+        p = self.P[int(g)][None, :]
+        w = np.asarray(m.constraint(x, p), dtype=float).reshape(-1)
+        c = w.size
+        B = np.asarray(m.jacobian_y(x, p), dtype=float).reshape(c, -1)
+        A = np.asarray(m.jacobian_x(x, p), dtype=float).reshape(c, -1) \
+            @ space.ambient_jacobian(x) @ np.linalg.pinv(space.report_jacobian(x))
+        one, sub = self.cov.subset(self.groups, [int(g)])
+        S = one.group_blocks(sub)[self.P.shape[1]][0]
+        return group_test(w, B @ S @ B.T + A @ result.covariance_theoretical @ A.T)

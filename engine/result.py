@@ -127,6 +127,9 @@ class EstimationResult:
     convergence: Convergence | None = None
     parameters_of_interest: list[int] | None = None
     extras: dict[str, Any] = field(default_factory=dict)
+    factor: Any = field(default=None, repr=False, compare=False)
+    """The ``LeastSquaresFactor`` of the whitened (linearised) design at the estimate, for
+    strategies that need more than the diagnostics (variance components' information)."""
 
     @property
     def std(self) -> np.ndarray:

@@ -4,7 +4,7 @@ the estimation skeleton."""
 
 from __future__ import annotations
 
-from typing import Annotated, Any
+from typing import Annotated, Any, Literal
 
 from pydantic import Field, model_validator
 
@@ -17,6 +17,7 @@ from .common import (
     Vector,
     exactly_one,
 )
+from .priors import Priors
 from .result import EstimationResponse
 
 
@@ -37,6 +38,39 @@ class PointCovariance(StrictModel):
         return self
 
 
+class RansacOptions(StrictModel):
+    """RANSAC / MSAC start: minimal samples solved directly, scored by the normalised
+    (Sampson) distance of every point, then the rigorous estimate from the consensus."""
+
+    threshold: Annotated[FiniteFloat, Field(gt=0)] | None = Field(
+        None, description="Largest distance of an inlier in units of its standard deviation: "
+                          "sqrt(X) with X = gᵀ(BΣBᵀ)⁻¹g the first-order (Sampson) χ² of the "
+                          "point's constraints (for one constraint |g|/σ_g). Default: sqrt of "
+                          "the χ²_c critical value of the test level (options.alpha, B-method)"
+                          ", 3.29 for α0 = 0.001 and one constraint per point.")
+    confidence: Annotated[FiniteFloat, Field(gt=0, lt=1)] = Field(
+        0.999, description="Probability of drawing at least one all-inlier sample: the number "
+                           "of samples adapts to the best inlier ratio ε found, "
+                           "log(1 − confidence)/log(1 − ε^m).")
+    max_iterations: Annotated[int, Field(strict=True, ge=1, le=100000)] = Field(
+        1000, description="At most this many samples (degenerate ones included).")
+    seed: Annotated[int, Field(strict=True, ge=0, lt=2 ** 53)] | None = Field(
+        None, description="Seed of numpy's default generator; omitted: one is drawn. Echoed "
+                          "in `ransac.seed`: the same seed gives the same response.")
+    scoring: Literal["msac", "ransac"] = Field(
+        "msac", description="`msac`: minimise Σ min(X_j, threshold²) (truncated quadratic); "
+                            "`ransac`: maximise the number of inliers.")
+
+
+class CatalogOptions(EstimationOptions):
+    """Estimation options of the point catalog, plus the RANSAC / MSAC start."""
+
+    ransac: RansacOptions | None = Field(
+        None, description="Robust start by RANSAC / MSAC; the response is the rigorous "
+                          "estimate from the consensus, with `ransac` reporting the inliers and"
+                          " the test of every rejected point against the final estimate.")
+
+
 class PointsRequest(StrictModel):
     """Points observed with uncertainty; each point is one observation group."""
 
@@ -47,8 +81,14 @@ class PointsRequest(StrictModel):
         None, description="Start values by parameter name (default: the model's direct "
                           "solution).")
     parameters_of_interest: ParametersOfInterest = None
-    options: EstimationOptions | None = None
+    priors: Priors | None = Field(None, description="Prior information (mean and "
+                                                   "covariance) on some parameters; see "
+                                                   "`Priors`.")
+    options: CatalogOptions | None = None
     max_iterations: Annotated[int, Field(strict=True, ge=1, le=1000)] = 100
+
+
+EstimationResponse.model_rebuild()      # its report fields name classes defined after it
 
 
 class CatalogResponse(EstimationResponse):

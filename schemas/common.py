@@ -101,6 +101,81 @@ class TestOptions(StrictModel):
         return self
 
 
+class RobustOptions(StrictModel):
+    """Robust M-estimation by iteratively reweighted least squares (engine.m_estimation). The
+    response is least squares from the inliers the robust fit finds (groups with weight 0, and
+    groups the outlier test rejects against the robust fit, are excluded), with honest
+    diagnostics; `robust` reports the robust fit, the weights and the excluded groups."""
+
+    norm: Literal["huber", "biweight", "truncated"] = Field(
+        description="`huber` (convex), `biweight` (Tukey, redescending) or `truncated` "
+                    "(truncated quadratic, seed (1.52): weights 1 or 0). Redescending norms "
+                    "start from the Huber estimate.")
+    tuning: Annotated[float, Field(strict=True, gt=0, allow_inf_nan=False)] | None = Field(
+        None, description="Tuning constant c in units of the argument. Defaults: huber 1.345, "
+                          "biweight 4.685 (95 % efficiency at the normal distribution); "
+                          "truncated: the critical value of the one-dimensional outlier test "
+                          "(3.29 at alpha = 0.001), or derived from `outlier_fraction`.")
+    argument: Literal["normalised", "whitened"] = Field(
+        "normalised", description="Argument u of the weight function per group. `normalised` "
+                                  "(default): sqrt(Ω_i / r_i), Ω_i = v_iᵀΣ_ii⁻¹v_i, r_i the "
+                                  "group's least-squares redundancy (for a scalar |v|/σ_v, "
+                                  "Baarda's normalised residual). `whitened`: sqrt(Ω_i) (for "
+                                  "a scalar |v|/σ, as statsmodels RLM with a fixed scale).")
+    outlier_fraction: Annotated[float, Field(strict=True, gt=0, lt=1)] | None = Field(
+        None, description="Truncated only: the expected fraction ε of outliers; with "
+                          "`outlier_range` the cut-off follows from description length (seed "
+                          "ch. 1.7): k² = 2 ln((1−ε)/ε) + 2 ln(R/√(2π)).")
+    outlier_range: Annotated[float, Field(strict=True, gt=0, allow_inf_nan=False)] | None = \
+        Field(None, description="Truncated only: R, the width of the outliers' uniform "
+                                "distribution in units of the argument's standard deviation "
+                                "(e.g. 256 px / σ = 5.8 px gives 44.1).")
+    max_iterations: Annotated[int, Field(strict=True, ge=1, le=1000)] = Field(
+        100, description="At most this many reweightings (per phase: Huber start, then the "
+                         "redescending norm).")
+
+    @model_validator(mode="after")
+    def _mdl_cutoff(self) -> RobustOptions:
+        mdl = self.outlier_fraction is not None or self.outlier_range is not None
+        if mdl and self.norm != "truncated":
+            raise ValueError("robust: outlier_fraction and outlier_range derive the cut-off of "
+                             "the truncated quadratic; use them with norm = truncated")
+        if mdl and self.tuning is not None:
+            raise ValueError("robust: give tuning or outlier_fraction/outlier_range (the "
+                             "cut-off is derived from them), not both")
+        if mdl and (self.outlier_fraction is None or self.outlier_range is None):
+            raise ValueError("robust: the description-length cut-off needs both "
+                             "outlier_fraction and outlier_range")
+        return self
+
+
+class VarianceComponentsOptions(StrictModel):
+    """Variance component estimation (seed ch. 8): one variance factor per component of the
+    stated covariance, estimated by REML (Förstner's iteration); the estimate is then
+    computed with the estimated components."""
+
+    model: Literal["per_group", "constant_plus_scale"] = Field(
+        "per_group", description="`per_group`: each named component owns observation groups "
+                                 "(`components`). `constant_plus_scale`: D(group g) = "
+                                 "(σ1² + σ2² s_g²) Σ_g with `scale` s_g per group (seed 8.1).")
+    components: dict[str, list[Index]] | None = Field(
+        None, description="per_group: component name → its observation group ids (0-based, "
+                          "as in `diagnostics[].group`; for point data: point indices); every "
+                          "group in exactly one component.",
+        examples=[{"distances": [0, 1, 2], "directions": [3, 4, 5]}])
+    scale: Vector | None = Field(None, description="constant_plus_scale: s_g per observation "
+                                                   "group.")
+    method: Literal["scoring", "multiplicative"] = Field(
+        "scoring", description="`scoring`: Fisher scoring of the REML score (fast; the "
+                               "multiplicative step where a component would fall). "
+                               "`multiplicative`: seed (8.3) only, σ_j² ← f_j² σ_j² (slow when "
+                               "components are correlated). Same fixed point.")
+    max_iterations: Annotated[int, Field(strict=True, ge=1, le=10000)] = Field(
+        100, description="Iterations allowed (each is a full estimate).")
+    tolerance: Annotated[float, Field(strict=True, gt=0, lt=1)] = Field(
+        1e-6, description="Converged when every |f_j² − 1| is below this.")
+
+
 class EstimationOptions(TestOptions):
     """Test options plus what to do about outliers (the endpoints that support it: the linear
     adjustment, explicit formulas and the point-model catalog)."""
@@ -114,6 +189,12 @@ class EstimationOptions(TestOptions):
     max_removals: Annotated[int, Field(strict=True, ge=0, le=1000)] | None = Field(
         None, description="Snooping: at most this many groups are removed (default: a quarter "
                           "of the groups, at least 1, at most 10).")
+    robust: RobustOptions | None = Field(
+        None, description="Robust M-estimation (IRLS); the estimate is least squares from the "
+                          "inliers it finds, reported in `robust`.")
+    variance_components: VarianceComponentsOptions | None = Field(
+        None, description="Variance component estimation (seed ch. 8); the estimate uses the "
+                          "estimated components, reported in `variance_components`.")
 
     @model_validator(mode="after")
     def _one_strategy(self) -> EstimationOptions:

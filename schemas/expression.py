@@ -21,6 +21,7 @@ from .common import (
     Vector,
     exactly_one,
 )
+from .priors import Priors
 
 MAX_ITERATIONS = 10_000
 
@@ -92,6 +93,9 @@ class ExpressionFitRequest(StrictModel):
     covariance: ExpressionCovariance | None = None
     groups: Groups = None
     parameters_of_interest: ParametersOfInterest = None
+    priors: Priors | None = Field(None, description="Prior information (mean and "
+                                                   "covariance) on some parameters; see "
+                                                   "`Priors`.")
     options: EstimationOptions | None = None
     max_iterations: Annotated[int, Field(strict=True, ge=1, le=MAX_ITERATIONS)] = 500
     tolerance: Annotated[float, Field(strict=True, gt=0, le=1, allow_inf_nan=False)] = Field(

@@ -13,6 +13,7 @@ from .common import (
     StrictModel,
     Vector,
 )
+from .priors import Priors
 
 # Seed ch. 6.3: straight line y = x1 + x2 t through four points, sigma = 0.5.
 LINEAR_EXAMPLE = {
@@ -22,6 +23,11 @@ LINEAR_EXAMPLE = {
     "parameter_names": ["intercept", "slope"],
     "options": {"delta0": 4},
 }
+
+# The same line with a pre-calibrated slope (seed ch. 9): MAP estimate, the prior as group 4.
+LINEAR_PRIOR_EXAMPLE = {**LINEAR_EXAMPLE,
+                        "priors": {"parameters": ["slope"], "mean": [0.70],
+                                   "covariance": {"sigmas": [0.02]}}}
 
 
 class LinearAdjustmentRequest(StrictModel):
@@ -39,4 +45,7 @@ class LinearAdjustmentRequest(StrictModel):
     parameter_names: list[str] | None = Field(None, description="Names of the U parameters; "
                                                                 "default x1, x2, …")
     parameters_of_interest: ParametersOfInterest = None
+    priors: Priors | None = Field(None, description="Prior information (mean and "
+                                                   "covariance) on some parameters; see "
+                                                   "`Priors`.")
     options: EstimationOptions | None = None

@@ -162,3 +162,214 @@ class EstimationResponse(BaseModel):
     extras: dict[str, Any] | None = Field(None, description="Model-specific additions.")
     outliers: OutlierReport | None = Field(None, description="Only with `options.outliers`: "
                                                              "the data snooping report.")
+    priors: PriorReport | None = Field(None, description="Only with `priors`: the prior "
+                                                     "compared with the data-only estimate "
+                                                     "(seed ch. 9).")
+    variance_components: VarianceComponentsReport | None = Field(
+        None, description="Only with `options.variance_components`: the estimated variance "
+                          "components (the rest of the response is the estimate with them).")
+    robust: RobustReport | None = Field(None, description="Only with `options.robust`: the "
+                                                          "robust M-estimation report.")
+    ransac: RansacReport | None = Field(None, description="Only with `options.ransac`: the "
+                                                          "RANSAC / MSAC report.")
+
+
+class RansacRejection(BaseModel):
+    point: int = Field(description="Original point number.")
+    indices: list[int] = Field(description="Its constraint indices.")
+    distance: Number = Field(description="Its distance from the final estimate as scored: "
+                                         "sqrt(X), X = gᵀ(BΣBᵀ)⁻¹g (σ units).")
+    test_statistic: Number = Field(description="Its test against the final estimate: "
+                                               "misclosure w = g(x̂, p) with D(w) = BΣBᵀ + "
+                                               "AΣ_x̂x̂Aᵀ; z = −w/σ_w for one constraint, "
+                                               "sqrt(X/c) for c.")
+    p_value: Number
+    rejected: bool | None = Field(description="Whether that test rejects at the configured "
+                                              "level (α_c of the B-method).")
+
+
+class RansacReport(BaseModel):
+    """What RANSAC / MSAC did. The rest of the response is the rigorous estimate from the
+    inliers; its `diagnostics` (`group`, `indices`) and `summary` (`at`) use the original
+    point numbers and constraint indices."""
+
+    method: str = Field(description="`msac` or `ransac` (the scoring).")
+    seed: int = Field(description="Seed of the sampling (given or drawn): repeat it to get "
+                                  "the same response.")
+    seed_given: bool
+    iterations: int = Field(description="Minimal samples drawn (degenerate ones included).")
+    degenerate_samples: int = Field(description="Samples the direct solution refused.")
+    required_iterations: Number = Field(description="log(1 − confidence)/log(1 − ε^m) for the "
+                                                    "best inlier ratio ε (null: infinite).")
+    max_iterations: int
+    confidence: float
+    sample_size: int = Field(description="m, the points of a minimal sample.")
+    threshold: float = Field(description="Inlier threshold on sqrt(X) (σ units).")
+    threshold_default: bool = Field(description="Whether it is the default: sqrt of the χ²_c "
+                                                "critical value of the test level.")
+    inlier_ratio: float
+    inliers: list[int] = Field(description="Original numbers of the points of the final "
+                                           "estimate, ascending.")
+    kept_indices: list[int] = Field(description="Original indices of the coordinates of the "
+                                                "final estimate: `fitted[k]` and "
+                                                "`residuals[k]` belong to `kept_indices[k]`.")
+    rejected: list[RansacRejection] = Field(description="The other points, each tested "
+                                                        "against the final estimate.")
+    refinements: int = Field(description="Rigorous estimates of the local optimisation "
+                                         "(consensus → estimate → consensus).")
+    consensus_stable: bool = Field(description="Whether the final estimate reproduces its "
+                                               "own consensus.")
+    stopped: str
+    best_sample: list[int] = Field(description="The minimal sample of the best hypothesis.")
+
+
+class RobustStep(BaseModel):
+    iteration: int
+    norm: str = Field(description="The norm of this reweighting (`huber` for the start of a "
+                                  "redescending norm).")
+    objective: float = Field(description="Σ ρ(u_i) at the estimate the weights came from.")
+    max_weight_change: float
+    max_parameter_change: float = Field(description="In units of the least-squares std.")
+    zero_weights: int
+
+
+class RobustExclusion(BaseModel):
+    group: int = Field(description="Original group number.")
+    indices: list[int] = Field(description="Original observation (point models: constraint) "
+                                           "indices of the group.")
+    argument: Number = Field(description="Its argument u at the robust fit.")
+    weight: Number = Field(description="Its final weight.")
+    test_statistic: Number = Field(description="Its outlier test against the robust fit "
+                                               "(normalised: z for a scalar, sqrt(X̃/d)).")
+    chi2: Number = Field(description="X̃ = d·u² (normalised argument).")
+    p_value: Number
+    reason: str = Field(description="`weight 0` and/or `rejected by the outlier test against "
+                                    "the robust fit`.")
+    final_test_statistic: Number = Field(None, description="Its test against the final "
+                                                           "estimate (predicted misclosure), "
+                                                           "where computed (linear model, "
+                                                           "no full covariance matrix).")
+    final_p_value: Number = None
+
+
+class RobustReport(BaseModel):
+    """What robust M-estimation did. The rest of the response is least squares from the
+    inliers; its `diagnostics` (`group`, `indices`) and `summary` (`at`) use the original group
+    numbers and observation indices."""
+
+    method: str = Field(description="`m_estimation`.")
+    norm: str
+    tuning: float = Field(description="Tuning constant c in units of the argument.")
+    tuning_source: str = Field(description="`given`, `default`, `test` (critical value of the "
+                                           "1-D outlier test) or `mdl` (description length).")
+    outlier_fraction: Number = None
+    outlier_range: Number = None
+    argument: str = Field(description="`normalised` (sqrt(Ω_i/r_i)) or `whitened` "
+                                      "(sqrt(Ω_i)).")
+    start: str = Field(description="Where the iteration started.")
+    iterations: int
+    parameters: dict[str, Any] = Field(description="The robust (IRLS) estimate: `names`, "
+                                                   "`values`.")
+    weights: list[Number] = Field(description="Final weight per original group.")
+    arguments: list[Number] = Field(description="Argument u per original group at the robust "
+                                                "fit (signed as z = −v/σ_v for scalars).")
+    inliers: list[int] = Field(description="Original groups of the final estimate.")
+    excluded: list[RobustExclusion]
+    history: list[RobustStep]
+    kept_indices: list[int] = Field(description="Original indices of the observations of the "
+                                                "final estimate: `fitted[k]` and "
+                                                "`residuals[k]` belong to `kept_indices[k]`.")
+
+
+class VarianceComponentEstimate(BaseModel):
+    name: str = Field(description="Component name (`constant`, `scale` for "
+                                  "constant_plus_scale).")
+    variance: float = Field(description="σ̂_j²: the factor of the stated covariance of its "
+                                        "groups (1: the stated precision fits).")
+    std: Number = Field(description="Standard deviation of σ̂_j² (see `precision`); null when "
+                                    "the components are not separable.")
+    redundancy: float = Field(description="r_j: the component's share of the redundancy (the "
+                                          "shares sum to the total redundancy R).")
+    omega: float = Field(description="Ω_j: its share of the weighted sum of squared residuals "
+                                     "(σ̂_j² scaled Ω_j / r_j = 1 at convergence).")
+    groups: list[int] | None = Field(None, description="per_group: the groups it owns.")
+    at_zero: bool = Field(description="The component went to zero and is held at the floor.")
+
+
+class VarianceComponentsReport(BaseModel):
+    """Variance component estimation (seed ch. 8). The rest of the response is the estimate
+    with the covariance Σ_g of every group multiplied by `group_factors[g]`."""
+
+    model: str = Field(description="`per_group` or `constant_plus_scale`.")
+    method: str = Field(description="`scoring` or `multiplicative`.")
+    components: list[VarianceComponentEstimate]
+    covariance: list[list[Number]] | None = Field(description="Covariance of the σ̂_j² (see "
+                                                              "`precision`).")
+    correlation: list[list[Number]] | None
+    precision: str = Field(description="How `std` and `covariance` are computed.")
+    separable: bool = Field(description="Whether the data tell the components apart (no "
+                                        "correlation of their estimates beyond 0.99).")
+    converged: bool
+    iterations: int
+    tolerance: float
+    history: list[dict[str, Any]] = Field(description="Per iteration: `variances` used, "
+                                                      "update `factors` f_j², `redundancy` "
+                                                      "shares.")
+    group_factors: list[float] = Field(description="Factor of the stated covariance of each "
+                                                   "observation group in the final estimate.")
+    messages: list[str]
+
+
+class PriorEstimate(BaseModel):
+    """The prior's parameters in one estimate (in the order of `priors.parameters`)."""
+
+    values: list[Number]
+    std: list[Number] = Field(description="Theoretical standard deviations (σ0² = 1).")
+    std_empirical: list[Number] | None = Field(description="Scaled by that estimate's σ̂0²; "
+                                                           "null when its redundancy is 0.")
+    covariance: ParameterCovariance
+
+
+class PriorValues(BaseModel):
+    values: list[Number] = Field(description="The prior mean μ.")
+    std: list[Number]
+    covariance: list[list[Number]] = Field(description="Σ_P.")
+
+
+class PriorTest(BaseModel):
+    """Test of the prior against the data-only estimate (seed ch. 9: pre-calibration vs in-situ
+    self-calibration): d = x̂_data − μ, D(d) = Σ_x̂x̂,data + Σ_P (theoretical), X = dᵀD(d)⁻¹d ~
+    χ²_k. For a linear model X equals the prior group's χ² in the joint adjustment."""
+
+    chi2: Number = Field(description="X = dᵀ D(d)⁻¹ d.")
+    dimension: int = Field(description="k, the number of prior parameters.")
+    test_statistic: Number = Field(description="−d/σ_d for k = 1 (the group convention "
+                                               "z = −v/σ_v), sqrt(X/k) otherwise.")
+    p_value: Number
+    alpha: float = Field(description="Significance for dimension k (B-method, as for the "
+                                     "groups).")
+    critical_value: float = Field(description="χ²_k critical value.")
+    accepted: bool = Field(description="Whether the prior is consistent with the data.")
+
+
+class PriorReport(BaseModel):
+    """Prior information compared with the data (seed ch. 9). The prior is also one group of
+    `diagnostics` (number `group`), tested like the others; data snooping may remove it."""
+
+    parameters: list[str]
+    group: int = Field(description="The prior's group number in `diagnostics` (= number of "
+                                   "data groups).")
+    in_estimate: bool = Field(description="Whether the estimate uses the prior (false when "
+                                          "data snooping removed it).")
+    prior: PriorValues
+    posterior: PriorEstimate | None = Field(description="The maximum a posteriori estimate "
+                                                        "(the response's parameters); null "
+                                                        "when the prior is not in the "
+                                                        "estimate.")
+    data_only: PriorEstimate | None = Field(description="The estimate from the data alone "
+                                                        "(kept data groups); null when the "
+                                                        "data alone do not determine it.")
+    data_only_reason: str | None
+    test: PriorTest | None = Field(description="Null when there is no data-only estimate.")
+    verdict: str = Field(description="consistent, contradicts or untestable.")
+    message: str

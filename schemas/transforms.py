@@ -7,8 +7,8 @@ from typing import Annotated, Literal
 
 from pydantic import Field, model_validator
 
-from .catalog import PointCovariance
-from .common import Matrix, ParametersOfInterest, StrictModel, TestOptions, Vector
+from .catalog import CatalogOptions, PointCovariance
+from .common import Matrix, ParametersOfInterest, StrictModel, Vector
 
 
 class TransformRequest(StrictModel):
@@ -31,7 +31,9 @@ class TransformRequest(StrictModel):
     transfer_covariance: PointCovariance | None = Field(
         None, description="Uncertainty of the transfer points (omitted: exact).")
     parameters_of_interest: ParametersOfInterest = None
-    options: TestOptions | None = None
+    options: CatalogOptions | None = Field(
+        None, description="Test options; `outliers` (data snooping) and `ransac` (RANSAC / "
+                          "MSAC over the pairs) for point pairs without `planes`.")
     max_iterations: Annotated[int, Field(strict=True, ge=1, le=1000)] = 100
 
 

@@ -5,7 +5,8 @@ A ``Scenario`` is an estimation task with known truth x̃ and known observation 
 one engine path on them, optionally telling the engine a deliberately mis-scaled covariance
 c·Σ_ll. ``run`` collects what the engine reports into arrays (one row per sample), and the
 ``*_test`` functions turn them into statistical tests whose critical values come from
-scipy.stats. Every test returns a ``Check`` (statistic, acceptance region, p-value).
+scipy.stats. Every test returns a ``Check`` (statistic, acceptance region, p-value); the tests
+themselves are those of the engine's self-check, ``engine.monte_carlo``.
 
 All tests here are exact under H0 for a linear model with Gaussian noise, except the
 covariance tests of Koch/PCV and Nagao, which are asymptotic in K (and say so); for the
@@ -20,154 +21,26 @@ from functools import cache
 from typing import Any
 
 import numpy as np
-from scipy import stats
 
 from engine.covariance import build_covariance
 from engine.expression_fit import fit_explicit, fit_implicit
 from engine.gauss_helmert import fit_gauss_helmert
 from engine.gauss_markov import adjust_linear, fit_nonlinear
 from engine.groups import Groups
+from engine.monte_carlo import (  # noqa: F401 (the engine's statistics, used from here)
+    ALPHA,
+    Check,
+    bias_test,
+    binomial_test,
+    covariance_lr_test,
+    mean_variance_factor_test,
+    nagao_test,
+    uniformity_test,
+    whitened_scatter_test,
+)
 from engine.result import EstimationResult, TestOptions
 
-ALPHA = 0.001                       # significance of every calibration test
 FALSE_ALARM_OPTIONS = TestOptions(alpha=0.05)   # so that false alarms are frequent enough
-
-
-# -- tests ------------------------------------------------------------------------------------
-@dataclass(frozen=True)
-class Check:
-    """One statistical test: accepted iff p_value ≥ alpha; [lower, upper] is the acceptance
-    region of the statistic (for the information of the reader)."""
-
-    name: str
-    statistic: float
-    lower: float
-    upper: float
-    p_value: float
-    alpha: float = ALPHA
-    detail: str = ""
-
-    @property
-    def accepted(self) -> bool:
-        return bool(self.p_value >= self.alpha)
-
-    def __str__(self) -> str:
-        verdict = "accepted" if self.accepted else "REJECTED"
-        extra = f"; {self.detail}" if self.detail else ""
-        return (f"{self.name}: {self.statistic:.6g} in [{self.lower:.6g}, {self.upper:.6g}]? "
-                f"p = {self.p_value:.3g} -> {verdict}{extra}")
-
-
-def _two_sided(name: str, statistic: float, dist, alpha: float, detail: str = "") -> Check:
-    p = float(min(1.0, 2.0 * min(dist.cdf(statistic), dist.sf(statistic))))
-    return Check(name, float(statistic), float(dist.ppf(alpha / 2)), float(dist.isf(alpha / 2)),
-                 p, alpha, detail)
-
-
-def _upper(name: str, statistic: float, dist, alpha: float, detail: str = "") -> Check:
-    return Check(name, float(statistic), 0.0, float(dist.isf(alpha)), float(dist.sf(statistic)),
-                 alpha, detail)
-
-
-def mean_variance_factor_test(vf: np.ndarray, redundancy: int, alpha: float = ALPHA) -> Check:
-    """Seed (28.143)–(28.144): s² = mean of the K σ̂0²; K·R·s² = Σ_k Ω_k ~ χ²(K·R) (the Ω_k are
-    independent χ²_R), i.e. s² ~ F(K·R, ∞). Two-sided."""
-    vf = np.asarray(vf, dtype=float)
-    kr = vf.size * redundancy
-    return _two_sided("K·R·mean(σ̂0²) ~ χ²(K·R)", kr * vf.mean(), stats.chi2(kr), alpha,
-                      detail=f"mean σ̂0² = {vf.mean():.5f}, K·R = {kr}")
-
-
-def _whiten(X: np.ndarray, Sigma: np.ndarray) -> np.ndarray:
-    L = np.linalg.cholesky(Sigma)
-    return np.linalg.solve(L, X.T).T
-
-
-def whitened_scatter_test(X: np.ndarray, Sigma: np.ndarray, alpha: float = ALPHA) -> Check:
-    """z_k = L⁻¹ x̂_k with Σ = L Lᵀ. Under H0 (D(x̂) = Σ, Gaussian) the z_k are i.i.d.
-    N(μ, I_U), so Σ_k |z_k − z̄|² ~ χ²((K−1)·U) exactly, whatever the mean (so this does not
-    mix the covariance check with the bias check). Two-sided: too small a scatter (Σ
-    pessimistic) fails as well as too large a one. It is the trace part of the comparison;
-    the tests below also look at the shape."""
-    K, U = X.shape
-    Z = _whiten(X - X.mean(axis=0), Sigma)
-    dof = (K - 1) * U
-    return _two_sided("Σ|z_k − z̄|² ~ χ²((K−1)·U)", float(np.sum(Z * Z)), stats.chi2(dof),
-                      alpha, detail=f"per component: {np.round(np.sum(Z * Z, 0) / (K - 1), 3)}")
-
-
-def _relative_sample_covariance(X: np.ndarray, Sigma: np.ndarray) -> tuple[np.ndarray, int]:
-    """Σ^{-1/2} Σ̂ Σ^{-T/2} (with the Cholesky factor) and its degrees of freedom n = K − 1;
-    Σ̂ is the sample covariance (28.145) about the sample mean (28.146)."""
-    K = X.shape[0]
-    Z = _whiten(X - X.mean(axis=0), Sigma)
-    n = K - 1
-    return Z.T @ Z / n, n
-
-
-def covariance_lr_test(X: np.ndarray, Sigma: np.ndarray, alpha: float = ALPHA) -> Check:
-    """PCV (4.358) = seed (28.147) (Koch 1999, (2.205)): the likelihood-ratio statistic for
-    H0: E(Σ̂) = Σ,
-
-        X² = (K−1) [ln(det Σ / det Σ̂) − U + tr(Σ̂ Σ⁻¹)]  ~ χ²(U(U+1)/2)   (approximately),
-
-    computed from the eigenvalues of the relative matrix M = L⁻¹ Σ̂ L⁻ᵀ (X² = n Σ (μ − ln μ − 1)).
-    The χ² law holds for K → ∞; we apply Box's (1949) correction factor
-    ρ = 1 − (2U² + 3U − 1) / (6 n (U+1)) (Anderson, Multivariate Analysis, 10.8), after which
-    ρX² follows χ² with an error O(n⁻²). Two-sided, as in the seed's example (6.33)."""
-    M, n = _relative_sample_covariance(X, Sigma)
-    U = M.shape[0]
-    mu = np.linalg.eigvalsh(M)
-    raw = n * float(np.sum(mu - np.log(mu) - 1.0))
-    rho = 1.0 - (2 * U * U + 3 * U - 1) / (6.0 * n * (U + 1))
-    return _two_sided("Box-corrected LR (PCV 4.358) ~ χ²(U(U+1)/2)", rho * raw,
-                      stats.chi2(U * (U + 1) // 2), alpha,
-                      detail=f"uncorrected X² = {raw:.4g}, eigenvalues of Σ⁻¹Σ̂ "
-                             f"{np.round(mu, 3).tolist()}")
-
-
-def nagao_test(X: np.ndarray, Sigma: np.ndarray, alpha: float = ALPHA) -> Check:
-    """Nagao (1973): W = (n/2) tr((Σ⁻¹Σ̂ − I)²) ~ χ²(U(U+1)/2) asymptotically under H0: Σ̂
-    estimates Σ (the score-type counterpart of the LR test, sensitive to every element of
-    Σ̂ − Σ, variances and correlations alike). Upper-tailed."""
-    M, n = _relative_sample_covariance(X, Sigma)
-    U = M.shape[0]
-    D = M - np.eye(U)
-    return _upper("Nagao W ~ χ²(U(U+1)/2)", 0.5 * n * float(np.sum(D * D)),
-                  stats.chi2(U * (U + 1) // 2), alpha)
-
-
-def bias_test(X: np.ndarray, truth: np.ndarray, Sigma: np.ndarray,
-              alpha: float = ALPHA) -> Check:
-    """Seed (28.148)–(28.149): the mean m of the K estimates is N(x̃, Σ/K) under H0, so its
-    Mahalanobis distance K (m − x̃)ᵀ Σ⁻¹ (m − x̃) ~ χ²(U). Two-sided as in the seed (6.34): an
-    implausibly small distance means the estimates know the truth (e.g. start values returned)."""
-    K, U = X.shape
-    dm = X.mean(axis=0) - truth
-    z = _whiten(dm[None, :], Sigma)[0]
-    sd = np.sqrt(np.diag(Sigma) / K)
-    return _two_sided("K (m − x̃)ᵀ Σ⁻¹ (m − x̃) ~ χ²(U)", K * float(z @ z), stats.chi2(U), alpha,
-                      detail=f"(m − x̃)/σ_m = {np.round(dm / sd, 2).tolist()}")
-
-
-def binomial_test(name: str, flags: np.ndarray, p: float, alpha: float = ALPHA) -> Check:
-    """Exact two-sided binomial test of the rate of ``flags`` (independent Bernoulli) against p;
-    the region shown is the central 1 − alpha interval of the count."""
-    flags = np.asarray(flags, dtype=bool).ravel()
-    k, n = int(flags.sum()), int(flags.size)
-    res = stats.binomtest(k, n, p)
-    dist = stats.binom(n, p)
-    return Check(name, k, float(dist.ppf(alpha / 2)), float(dist.isf(alpha / 2)),
-                 float(res.pvalue), alpha, detail=f"rate {k / n:.4f} of {n} vs {p:.4f}")
-
-
-def uniformity_test(p_values: np.ndarray, alpha: float = ALPHA) -> Check:
-    """Kolmogorov–Smirnov test of independent p-values against U(0, 1)."""
-    p = np.asarray(p_values, dtype=float).ravel()
-    res = stats.kstest(p, "uniform")
-    crit = float(stats.kstwo.isf(alpha, p.size))
-    return Check("KS distance of p-values from U(0,1)", float(res.statistic), 0.0, crit,
-                 float(res.pvalue), alpha, detail=f"{p.size} p-values, mean {p.mean():.4f}")
 
 
 # -- running a scenario -----------------------------------------------------------------------

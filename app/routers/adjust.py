@@ -8,7 +8,7 @@ from fastapi import APIRouter, Body, Depends
 
 from engine.gauss_markov import as_matrix
 from engine.problem import LinearProblem
-from schemas.linear import LINEAR_EXAMPLE, LinearAdjustmentRequest
+from schemas.linear import LINEAR_EXAMPLE, LINEAR_PRIOR_EXAMPLE, LinearAdjustmentRequest
 from schemas.result import EstimationResponse
 
 from .. import convert
@@ -20,8 +20,8 @@ from .common import ESTIMATION_ERRORS, estimate
 router = APIRouter(prefix="/v1/adjust", tags=["adjustment"])
 
 
-def solve_linear(req: LinearAdjustmentRequest) -> dict:
-    """Request → engine → response document (runs in a worker thread)."""
+def linear_problem(req: LinearAdjustmentRequest) -> LinearProblem:
+    """The request as an engine problem."""
     A = as_matrix(req.design_matrix, ("design_matrix",), "design_matrix")
     n = A.shape[0]
     grp = convert.groups(n, req.groups)
@@ -29,8 +29,14 @@ def solve_linear(req: LinearAdjustmentRequest) -> dict:
     problem = LinearProblem(A, req.observations, constant=req.constant, covariance=cov,
                             groups=grp, parameter_names=req.parameter_names,
                             parameters_of_interest=req.parameters_of_interest,
-                            options=convert.options(req.options))
-    return run(problem, req.options)
+                            options=convert.options(req.options),
+                            priors=convert.prior(req.priors))
+    return problem
+
+
+def solve_linear(req: LinearAdjustmentRequest) -> dict:
+    """Request → engine → response document (runs in a worker thread)."""
+    return run(linear_problem(req), req.options)
 
 
 @router.post("/linear", response_model=EstimationResponse, responses=ESTIMATION_ERRORS,
@@ -38,12 +44,17 @@ def solve_linear(req: LinearAdjustmentRequest) -> dict:
 async def linear(
     req: Annotated[LinearAdjustmentRequest, Body(openapi_examples={
         "regression": {"summary": "Seed ch. 6.3: straight line through four points",
-                       "value": LINEAR_EXAMPLE}})],
+                       "value": LINEAR_EXAMPLE},
+        "prior": {"summary": "The same line with prior information on the slope (MAP "
+                             "estimate; `priors` compares prior and data)",
+                  "value": LINEAR_PRIOR_EXAMPLE}})],
     settings: Annotated[Settings, Depends(get_settings)],
 ) -> ORJSONResponse:
     """Estimate x in E(l) = A x + a, D(l) = Σ, with both parameter covariances, the variance
     factor test and, per observation group, redundancy, test statistic, estimated error, MDB
     and sensitivity. Residuals are v = fitted − observed; z = −v/σ_v. With
     `options.outliers = "snooping"` rejected groups are removed one at a time (see `outliers`
-    in the response); the estimate is then that of the kept observations."""
+    in the response); the estimate is then that of the kept observations. `priors` adds prior
+    information on parameters as one more observation group (see `priors` in the
+    response)."""
     return await estimate(lambda: solve_linear(req), settings)

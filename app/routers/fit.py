@@ -33,12 +33,13 @@ def _engine():
     return expression_fit
 
 
-def solve_expression(req: ExpressionFitRequest) -> dict:
-    """Request → engine → response document (runs in a worker thread)."""
+def expression_problem(req: ExpressionFitRequest) -> ExplicitProblem | ImplicitProblem:
+    """The request as an engine problem."""
     _engine()
     opts = convert.options(req.options)
     common = {"parameters_of_interest": req.parameters_of_interest, "options": opts,
-              "max_iterations": req.max_iterations, "tolerance": req.tolerance}
+              "max_iterations": req.max_iterations, "tolerance": req.tolerance,
+              "priors": convert.prior(req.priors)}
     if req.model is not None:
         n = len(req.observations)
         grp = convert.groups(n, req.groups)
@@ -55,7 +56,12 @@ def solve_expression(req: ExpressionFitRequest) -> dict:
                                   variables=req.variables, covariance=cov, groups=grp,
                                   parameter_constraints=req.parameter_constraints,
                                   unit_vectors=req.unit_vectors, **common)
-    return run(problem, req.options)
+    return problem
+
+
+def solve_expression(req: ExpressionFitRequest) -> dict:
+    """Request → engine → response document (runs in a worker thread)."""
+    return run(expression_problem(req), req.options)
 
 
 @router.post("/expression", response_model=EstimationResponse,

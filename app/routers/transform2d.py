@@ -9,12 +9,14 @@ from fastapi import APIRouter, Body, Depends
 
 from engine.errors import InvalidInput
 from engine.models import transform2d
-from engine.models.transforms_common import TransformModel, as_pairs, fit_transform
+from engine.models.pairs import PairProblem
+from engine.models.transforms_common import TransformModel, as_pairs
 from schemas.catalog import CatalogResponse
 from schemas.transforms import Transform2DRequest, TransformRequest
 
 from .. import convert
 from ..catalog import point_covariance, response
+from ..estimation import run
 from ..responses import ORJSONResponse
 from ..settings import Settings, get_settings
 from .common import ESTIMATION_ERRORS, estimate
@@ -40,9 +42,20 @@ EXAMPLE_HOMOGRAPHY = {
     "transfer": [[400, 250]],
 }
 
+# eight control points, two of them mismatched: MSAC finds and tests them
+EXAMPLE_RANSAC = {
+    "kind": "similarity",
+    "source": [[0, 0], [10, 0], [10, 10], [0, 10], [5, 5], [2, 8], [8, 3], [4, 1]],
+    "target": [[100.003, 50.008], [109.003, 52.987], [106.809, 61.504], [96.995, 59.006],
+               [103.004, 56.003], [99.4, 57.805], [105.093, 55.498], [103.295, 52.106]],
+    "target_covariance": {"sigma": 0.01},
+    "options": {"ransac": {"seed": 1}},
+}
+
 
 def fit_pairs(model: TransformModel, req: TransformRequest) -> dict[str, Any]:
-    """A pairs request through ``model`` (runs in a worker thread)."""
+    """A pairs request through ``model`` (runs in a worker thread), with the request's
+    strategy (``app.estimation.run``: data snooping, RANSAC over the pairs, …)."""
     S, T = as_pairs(req.source, req.target, model.dim)
     n, d = S.shape
     src = point_covariance(req.source_covariance, n, d, path=("source_covariance",))
@@ -54,11 +67,11 @@ def fit_pairs(model: TransformModel, req: TransformRequest) -> dict[str, Any]:
                                path=("transfer_covariance",))
         trf = point_covariance(req.transfer_covariance, len(req.transfer), d,
                                path=("transfer_covariance",))
-    result = fit_transform(model, S, T, src, tgt, transfer=req.transfer,
-                           transfer_covariance=trf, options=convert.options(req.options),
-                           parameters_of_interest=req.parameters_of_interest,
-                           max_iterations=req.max_iterations)
-    return response(result)
+    problem = PairProblem(model, S, T, src, tgt, transfer=req.transfer,
+                          transfer_covariance=trf, options=convert.options(req.options),
+                          parameters_of_interest=req.parameters_of_interest,
+                          max_iterations=req.max_iterations)
+    return run(problem, req.options, response)
 
 
 @router.post("/transform2d", response_model=CatalogResponse, responses=ESTIMATION_ERRORS,
@@ -69,7 +82,10 @@ async def transform2d_endpoint(
         "similarity": {"summary": "Seed ch. 6.4: similarity from five points, source fixed",
                        "value": EXAMPLE},
         "homography": {"summary": "Homography from six pairs, both point sets observed, one "
-                                  "point transferred", "value": EXAMPLE_HOMOGRAPHY}})],
+                                  "point transferred", "value": EXAMPLE_HOMOGRAPHY},
+        "ransac": {"summary": "MSAC over eight pairs with two mismatches (seeded), then the "
+                              "rigorous estimate from the six inliers",
+                   "value": EXAMPLE_RANSAC}})],
     settings: Annotated[Settings, Depends(get_settings)],
 ) -> ORJSONResponse:
     """Rigorous estimate of a plane transformation t = T(s) from pairs (source_i, target_i),
@@ -79,5 +95,7 @@ async def transform2d_endpoint(
     scale, angle, translation; the 2×3 matrix; homography: unit H and H/h33) with both
     covariances, and `geometry.transfer` the requested points with their covariance.
     Too few pairs, coincident or collinear points (affine, homography) and a target that is a
-    mirror image (rigid, similarity) are a 422 `degenerate_configuration`."""
+    mirror image (rigid, similarity) are a 422 `degenerate_configuration`.
+    `options.outliers = "snooping"` removes rejected pairs one by one; `options.ransac` finds
+    the consensus of minimal samples first (RANSAC / MSAC, `ransac` in the response)."""
     return await estimate(lambda: fit_pairs(transform2d.model_for(req.kind), req), settings)

@@ -11,6 +11,7 @@ from fastapi import APIRouter, Body, Depends
 from engine.errors import InvalidInput
 from engine.models import transform3d
 from schemas.catalog import CatalogResponse
+from schemas.common import STRATEGIES
 from schemas.transforms import Transform3DRequest
 
 from .. import convert
@@ -74,6 +75,10 @@ def fit_pairs3d(model, req: Transform3DRequest) -> dict[str, Any]:
     ``transform3d.fit_transform3d`` (runs in a worker thread)."""
     if req.planes is None:
         return fit_pairs(model, req)
+    for name in STRATEGIES:
+        if getattr(req.options, name, None) not in (None, "none", False):
+            raise InvalidInput(f"options.{name} is available for point pairs alone, not with "
+                               "planes", path=("options", name))
     n = len(req.source)
     if len(req.target) != n:
         raise InvalidInput(f"source and target must have the same number of points (got {n} "

@@ -5,7 +5,7 @@ presentation of derived quantities with both covariances."""
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -13,6 +13,7 @@ from ..covariance import ObservationCovariance
 from ..errors import InvalidInput, NotEnoughObservations
 from ..gauss_helmert import fit_gauss_helmert
 from ..manifolds import ParameterSpace
+from ..priors import ParameterPrior
 from ..result import EstimationResult, TestOptions
 
 
@@ -79,6 +80,11 @@ class PointModel:
     def space(self) -> ParameterSpace | None:
         return None
 
+    def ambient(self, report: np.ndarray) -> np.ndarray:
+        """The ambient parameter vector of parameters given in report coordinates (the same
+        vector unless the model's space reports something else, e.g. a plane's offset)."""
+        return np.asarray(report, dtype=float)
+
     def initial(self, points: np.ndarray, weights: np.ndarray) -> np.ndarray:
         raise NotImplementedError
 
@@ -143,10 +149,12 @@ def fit_point_model(model: PointModel, points, covariance: ObservationCovariance
                     *, start: Sequence[float] | None = None,
                     options: TestOptions | None = None,
                     parameters_of_interest: Sequence[str | int] | None = None,
-                    max_iterations: int = 100, tolerance: float = 1e-8) -> EstimationResult:
+                    max_iterations: int = 100, tolerance: float = 1e-8,
+                    priors: ParameterPrior | None = None) -> EstimationResult:
     """Rigorous (geometric, maximum-likelihood) fit of ``model`` to ``points`` with their
     covariance, started from the model's direct solution (or ``start``); the result carries
-    ``extras["geometry"]`` and ``extras["initial"]``."""
+    ``extras["geometry"]`` and ``extras["initial"]``. ``priors``: a Gaussian prior on some of
+    the model's (Euclidean) parameters, one more group after the points (``engine.priors``)."""
     P, cov, weights = prepare_points(model, points, covariance)
     x0 = model.initial(P, weights) if start is None else np.asarray(start, dtype=float)
     result = fit_gauss_helmert(model.constraint, model.jacobian_x, model.jacobian_y, x0, P,
@@ -154,9 +162,10 @@ def fit_point_model(model: PointModel, points, covariance: ObservationCovariance
                                parameter_names=list(model.parameter_names),
                                parameters_of_interest=parameters_of_interest, options=options,
                                max_iterations=max_iterations, tolerance=tolerance,
-                               observations_path=("points",))
+                               observations_path=("points",), priors=priors)
     x = result.extras["ambient_parameters"]
-    result.extras["geometry"] = present(model.geometry(x, result), result)
+    points_only = result if priors is None else replace(result, fitted=result.fitted[:P.size])
+    result.extras["geometry"] = present(model.geometry(x, points_only), result)
     result.extras["initial"] = np.asarray(x0, dtype=float)
     result.extras["model"] = model.name
     result.extras["parameter_representation"] = model.representation

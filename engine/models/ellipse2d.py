@@ -520,7 +520,8 @@ def _ellipse_of_conditioned(k: np.ndarray, m: np.ndarray, s: float) -> np.ndarra
 def fit_ellipse(points, covariance: ObservationCovariance | None = None, *,
                 start: Sequence[float] | None = None, options: TestOptions | None = None,
                 parameters_of_interest: Sequence[str | int] | None = None,
-                max_iterations: int = 100, tolerance: float = 1e-8) -> EstimationResult:
+                max_iterations: int = 100, tolerance: float = 1e-8,
+                priors=None) -> EstimationResult:
     """Geometric (ML) ellipse fit with the degeneracy checks: raises
     ``DegenerateConfiguration`` naming the degeneracy when the points are coincident or
     collinear, when the best conic is not an ellipse (hyperbola, parabola, lines), or when the
@@ -534,7 +535,7 @@ def fit_ellipse(points, covariance: ObservationCovariance | None = None, *,
     algebraic_type = conic_type(taubin(q, weights))
     messages: list[str] = []
     kw = dict(options=options, parameters_of_interest=parameters_of_interest,
-              max_iterations=max_iterations, tolerance=tolerance)
+              max_iterations=max_iterations, tolerance=tolerance, priors=priors)
     if start is not None:
         start = np.asarray(start, dtype=float)
         if start.shape != (5,) or not np.all(np.isfinite(start)):

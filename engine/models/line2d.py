@@ -143,7 +143,8 @@ class Line2D(PointModel):
 def fit_line2d(points, covariance: ObservationCovariance | None = None, *,
                start: Sequence[float] | None = None, options: TestOptions | None = None,
                parameters_of_interest: Sequence[str | int] | None = None,
-               max_iterations: int = 100, tolerance: float = 1e-8) -> EstimationResult:
+               max_iterations: int = 100, tolerance: float = 1e-8,
+               priors=None) -> EstimationResult:
     """Rigorous straight-line fit to 2-D points with (per point, possibly correlated)
     covariance; adds Horn's principal moments and form factor e1/e2 to ``geometry.line``.
     Degenerate input (fewer than 2 distinct points, isotropic scatter) is refused even when
@@ -152,7 +153,8 @@ def fit_line2d(points, covariance: ObservationCovariance | None = None, *,
     _m, e, _V = check_configuration(P, w)
     result = fit_point_model(Line2D(), P, cov, start=start, options=options,
                              parameters_of_interest=parameters_of_interest,
-                             max_iterations=max_iterations, tolerance=tolerance)
+                             max_iterations=max_iterations, tolerance=tolerance,
+                             priors=priors)
     result.values = np.array([wrap_angle(result.values[0]), result.values[1]])
     result.extras["geometry"]["line"].update({
         "form_factor": float(np.sqrt(e[0] / e[1])),

@@ -272,7 +272,8 @@ def planarity(result: EstimationResult, points: np.ndarray, covariance: Observat
 def fit_plane3d(points, covariance: ObservationCovariance | None = None, *,
                 start: Sequence[float] | None = None, options: TestOptions | None = None,
                 parameters_of_interest: Sequence[str | int] | None = None,
-                max_iterations: int = 100, tolerance: float = 1e-8) -> EstimationResult:
+                max_iterations: int = 100, tolerance: float = 1e-8,
+                priors=None) -> EstimationResult:
     """ML plane through ``points`` (I×3) with their covariance (point-major; σ, per-coordinate
     σ or 3×3 blocks per point). ``start`` is a Hessian form [nx, ny, nz, d]. The result adds
     ``extras["planarity"]`` (see ``planarity``)."""
@@ -288,7 +289,8 @@ def fit_plane3d(points, covariance: ObservationCovariance | None = None, *,
     x0 = model.ambient(direct if start is None else start)
     result = fit_point_model(model, P, cov, start=x0, options=options,
                              parameters_of_interest=parameters_of_interest,
-                             max_iterations=max_iterations, tolerance=tolerance)
+                             max_iterations=max_iterations, tolerance=tolerance,
+                             priors=priors)
     result.extras["initial"] = direct if start is None else start
     # the headline centroid form from the covariance of the centred tangent coordinates
     # (N⁻¹ of the final linearisation): the report covariance of [n, d] loses ~ε·(|m|/spread)²

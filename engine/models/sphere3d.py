@@ -148,7 +148,8 @@ def sphericity(result: EstimationResult, points: np.ndarray, covariance: Observa
 def fit_sphere3d(points, covariance: ObservationCovariance | None = None, *,
                  start: Sequence[float] | None = None, options: TestOptions | None = None,
                  parameters_of_interest: Sequence[str | int] | None = None,
-                 max_iterations: int = 100, tolerance: float = 1e-8) -> EstimationResult:
+                 max_iterations: int = 100, tolerance: float = 1e-8,
+                 priors=None) -> EstimationResult:
     """ML sphere through ``points`` (I×3, I ≥ 4) with their covariance; ``start`` is
     [cx, cy, cz, r]. The result adds ``extras["sphericity"]``."""
     P, cov, w = prepare_points(Sphere3D(), points, covariance)
@@ -159,7 +160,8 @@ def fit_sphere3d(points, covariance: ObservationCovariance | None = None, *,
             raise InvalidInput("a sphere start is [cx, cy, cz, r]", path=("start",))
     result = fit_point_model(Sphere3D(), P, cov, start=direct if start is None else start,
                              options=options, parameters_of_interest=parameters_of_interest,
-                             max_iterations=max_iterations, tolerance=tolerance)
+                             max_iterations=max_iterations, tolerance=tolerance,
+                             priors=priors)
     alpha = (options or TestOptions()).alpha_variance_factor
     result.extras["sphericity"] = sphericity(result, P, cov, alpha)
     return result

@@ -1,0 +1,228 @@
+"""``POST /v1/compare/expression`` and ``POST /v1/compare/points``: model selection among
+candidates fitted to the same observations (``engine.model_selection``). A candidate that
+cannot be fitted is reported with its error; the others are still compared. All failing is
+the first candidate's error (422) with every candidate's error in ``candidates``."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Annotated, Any
+
+from fastapi import APIRouter, Body, Depends
+
+from engine.errors import EngineError, InvalidInput
+from engine.model_selection import (
+    EXPLICIT_CRITERIA,
+    POINT_CRITERIA,
+    Comparison,
+    compare_explicit,
+    compare_points,
+    point_normals,
+)
+from engine.models.base import PointModel, as_points, fit_point_model
+from engine.models.circle2d import Circle2D
+from engine.models.ellipse2d import Ellipse2D, fit_ellipse
+from engine.models.line2d import Line2D, fit_line2d
+from engine.models.plane3d import Plane3D, fit_plane3d
+from engine.models.sphere3d import Sphere3D, fit_sphere3d
+from engine.problem import ExplicitProblem, PointProblem
+from engine.result import EstimationResult
+from schemas.compare import (
+    EXPRESSION_EXAMPLE,
+    POINTS_EXAMPLE,
+    CompareResponse,
+    ExpressionCompareRequest,
+    PointsCompareRequest,
+)
+
+from .. import convert, serialize
+from ..catalog import point_covariance, response, start_vector
+from ..problems import format_path, json_safe
+from ..responses import ORJSONResponse
+from ..settings import Settings, get_settings
+from .common import ESTIMATION_ERRORS, estimate
+
+router = APIRouter(prefix="/v1/compare", tags=["model selection"])
+
+# catalog name -> (model, fitter with fit_point_model's keywords; None: fit_point_model)
+CATALOG: dict[str, tuple[Callable[[], PointModel], Callable[..., EstimationResult] | None]] = {
+    "line2d": (Line2D, fit_line2d), "circle2d": (Circle2D, None),
+    "ellipse2d": (Ellipse2D, fit_ellipse), "plane3d": (Plane3D, fit_plane3d),
+    "sphere3d": (Sphere3D, fit_sphere3d),
+}
+
+CRITERIA_TEXT = {
+    "aic": "AIC = −2 ln L + 2k (points: Kanatani's G-AIC plus the likelihood constant "
+           "N ln 2π + ln det Σ, k = U + d·I)",
+    "aicc": "AICc = AIC + 2k(k+1)/(N−k−1) (null for N − k − 1 ≤ 0)",
+    "bic": "BIC = −2 ln L + k ln N",
+    "geometric_aic": "Kanatani's G-AIC = Ω + 2(d·I + U), d the dimension of the model manifold",
+    "geometric_mdl": "Kanatani's G-MDL = Ω + (d·I + U) ln(L/ε)², L = parameter_range, ε² the "
+                     "mean coordinate variance",
+    "description_length": "bits, seed (1.50) without outliers: each parameter over the range R "
+                          "to σ/√n, the observations (points: foot on the model and normal "
+                          "offset) to the resolution ε; a difference ΔΦ is a likelihood ratio "
+                          "2^ΔΦ",
+}
+
+
+def _moved(path: tuple, i: int) -> tuple:
+    """An error path of candidate ``i``'s own inputs, inside the compare request."""
+    if path and path[0] in ("model", "parameters", "start", "max_iterations"):
+        return ("candidates", i, *path)
+    return path
+
+
+def _failure(exc: EngineError, i: int) -> dict[str, Any]:
+    path = _moved(exc.path, i)
+    return {"code": exc.code, "detail": exc.detail, "path": format_path(path) if path else None,
+            "extra": json_safe(exc.extra) or None}
+
+
+def _fit_all(names: list[str], models: list[str], fits: list[Callable[[], Any]]):
+    """Run every candidate's fit; the successes and a row per candidate (failures filled)."""
+    done, rows = [], []
+    first: tuple[EngineError, int] | None = None
+    for i, (name, model, fit) in enumerate(zip(names, models, fits, strict=True)):
+        row: dict[str, Any] = {"name": name, "model": model, "status": "ok"}
+        try:
+            done.append((i, name, fit()))
+        except EngineError as exc:
+            row.update(status="failed", error=_failure(exc, i))
+            first = first or (exc, i)
+        rows.append(row)
+    if not done:
+        exc, i = first
+        raise type(exc)(f"every candidate failed; candidate '{names[i]}': {exc.detail}",
+                        path=_moved(exc.path, i),
+                        **{**exc.extra, "candidates": [r["error"] for r in rows]})
+    return done, rows
+
+
+def _document(comparison: Comparison, done, rows, docs, criteria, include: bool) -> dict:
+    by_name = {s.name: s for s in comparison.scores}
+    for (i, name, _res), doc in zip(done, docs, strict=True):
+        s = by_name[name]
+        rows[i].update(
+            parameters=doc["parameters"], variance_factor=doc["variance_factor"],
+            verdict=doc["summary"]["verdict"], n_parameters=s.n_parameters,
+            n_latent=s.n_latent, k=s.k, omega=s.omega,
+            likelihood_variance_factor=s.variance_factor, log_likelihood=s.log_likelihood,
+            criteria={c: s.criteria.get(c) for c in criteria},
+            estimation=doc if include else None)
+    rankings = {c: {"criterion": r.criterion, "order": r.order, "values": r.values,
+                    "differences": r.differences, "weights": r.weights,
+                    "preferred": r.preferred} for c, r in comparison.rankings.items()}
+    return json_safe({
+        "kind": comparison.kind, "variance": comparison.variance,
+        "variance_source": comparison.variance_source,
+        "n_observations": comparison.scores[0].n_observations,
+        "parameter_range": comparison.parameter_range, "resolution": comparison.resolution,
+        "criteria": {c: CRITERIA_TEXT[c] for c in criteria},
+        "preferred": {c: r["preferred"] for c, r in rankings.items()},
+        "rankings": rankings, "candidates": rows})
+
+
+def solve_expression(req: ExpressionCompareRequest) -> dict[str, Any]:
+    """Fit every explicit candidate (same observations, covariance, groups) and compare."""
+    n = len(req.observations)
+    grp = convert.groups(n, req.groups)
+    cov = convert.covariance(req.covariance, n, grp)
+    opts = convert.options(req.options)
+    names = [c.name for c in req.candidates]
+    if len(set(names)) != len(names):
+        raise InvalidInput("candidate names must be distinct", path=("candidates",))
+
+    def fitter(c):
+        return lambda: ExplicitProblem(c.model, req.variables or {}, req.observations,
+                                       c.parameters, covariance=cov, groups=grp, options=opts,
+                                       max_iterations=req.max_iterations,
+                                       tolerance=req.tolerance).estimate()
+
+    done, rows = _fit_all(names, [c.model for c in req.candidates],
+                          [fitter(c) for c in req.candidates])
+    comparison = compare_explicit([(nm, r) for _i, nm, r in done], cov, variance=req.variance,
+                                  parameter_range=req.parameter_range,
+                                  resolution=req.resolution)
+    docs = [serialize.estimation(r) for _i, _nm, r in done]
+    return _document(comparison, done, rows, docs, EXPLICIT_CRITERIA, req.include_estimation)
+
+
+def solve_points(req: PointsCompareRequest) -> dict[str, Any]:
+    """Fit every catalog candidate to the same points and compare (geometric criteria)."""
+    dim = len(req.points[0])
+    for i, c in enumerate(req.candidates):
+        if CATALOG[c.model][0]().point_dim != dim:
+            raise InvalidInput(f"candidate '{c.model}' needs points of dimension "
+                               f"{CATALOG[c.model][0]().point_dim}, the points have {dim}",
+                               path=("candidates", i, "model"))
+    P = as_points(req.points, dim)
+    cov = point_covariance(req.covariance, len(P), dim)
+    opts = convert.options(req.options)
+    names = [c.name or c.model for c in req.candidates]
+    if len(set(names)) != len(names):
+        raise InvalidInput("candidate names must be distinct (give `name` to candidates of the"
+                           " same model)", path=("candidates",))
+    models = [CATALOG[c.model][0]() for c in req.candidates]
+
+    def fitter(c, model):
+        custom = CATALOG[c.model][1]
+
+        def fit():
+            f = custom or (lambda *a, **k: fit_point_model(model, *a, **k))
+            start = start_vector(model, c.start)
+            result = PointProblem(f, P, cov, start=start, options=opts,
+                                  max_iterations=req.max_iterations, model=model).estimate()
+            return result, point_normals(model, result, dim)
+        return fit
+
+    done, rows = _fit_all(names, [c.model for c in req.candidates],
+                          [fitter(c, m) for c, m in zip(req.candidates, models, strict=True)])
+    comparison = compare_points([(nm, r, nr) for _i, nm, (r, nr) in done], cov, dim,
+                                variance=req.variance, parameter_range=req.parameter_range,
+                                resolution=req.resolution)
+    docs = [response(r) for _i, _nm, (r, _nr) in done]
+    done = [(i, nm, r) for i, nm, (r, _nr) in done]
+    return _document(comparison, done, rows, docs, POINT_CRITERIA, req.include_estimation)
+
+
+@router.post("/expression", response_model=CompareResponse, responses=ESTIMATION_ERRORS,
+             summary="Compare explicit models on the same observations (AIC, AICc, BIC, "
+                     "description length)")
+async def expression(
+    req: Annotated[ExpressionCompareRequest, Body(openapi_examples={
+        "polynomial_degree": {"summary": "Line, parabola or cubic for a curved profile",
+                              "value": EXPRESSION_EXAMPLE}})],
+    settings: Annotated[Settings, Depends(get_settings)],
+) -> ORJSONResponse:
+    """Every candidate formula is fitted to the same `observations`, `variables`,
+    `covariance` and `groups` (as /v1/fit/expression), then scored by the correctly
+    normalised Gaussian log-likelihood: σ0² known, −2 ln L = Ω + N ln 2π + ln det Σ with k = U;
+    σ0² estimated (`variance`), the profile likelihood with σ̂0² = Ω/N and k = U + 1. Criteria:
+    AIC, AICc, BIC and the description length in bits of seed ch. 1.7. Per criterion: the
+    ranking, differences to the best, Akaike weights and the preferred candidate. Only
+    candidates in one request are comparable (same observations and covariance). A candidate
+    that fails (not converged, rank deficient, …) is listed with its error; if all fail, the
+    first candidate's error is the 422."""
+    return await estimate(lambda: solve_expression(req), settings)
+
+
+@router.post("/points", response_model=CompareResponse, responses=ESTIMATION_ERRORS,
+             summary="Compare catalog point models on the same points (geometric AIC / MDL, "
+                     "description length)")
+async def points(
+    req: Annotated[PointsCompareRequest, Body(openapi_examples={
+        "line_circle_ellipse": {"summary": "Points on an arc: line, circle or ellipse?",
+                                "value": POINTS_EXAMPLE}})],
+    settings: Annotated[Settings, Depends(get_settings)],
+) -> ORJSONResponse:
+    """Every candidate catalog model (line2d, circle2d, ellipse2d for 2-D points; plane3d,
+    sphere3d for 3-D points) is fitted to the same points and covariance (as /v1/fit/<model>).
+    The true points are latent parameters (d per point, d = 1 for a curve in the plane, 2 for a
+    surface in space), so the criteria are Kanatani's geometric AIC = Ω + 2(d·I + U) and
+    geometric MDL, `aic` (the same with the likelihood's constant) and the description length
+    of seed ch. 1.7 (a point coded by its foot on the model and its normal offset). With
+    `variance` = `estimated`, σ0² is estimated as Ω/R of the candidate with the most
+    parameters and used for all."""
+    return await estimate(lambda: solve_points(req), settings)
+

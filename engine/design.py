@@ -1,0 +1,488 @@
+"""Design mode: the precision and reliability of a planned experiment, before any observation
+is made (seed ch. 6: the quantities of the self-diagnosis that do not depend on residuals).
+
+Everything here follows from the Jacobians at the planned parameters (and, in a Gauss–Helmert
+model, the planned points) and from the observations' covariance: the theoretical covariance
+Σ_x̂x̂ = N⁻¹, the redundancy numbers, the MDB, the sensitivity factors and the effect of an
+MDB-sized error on the parameters. The linearised model is factorised once
+(``LeastSquaresFactor``) and ``engine.diagnostics.diagnose_groups`` is run with zero residuals;
+only its residual-free columns are kept, so no test, residual or variance factor can leak into a
+design. Rank deficiency raises ``RankDeficient`` naming the undetermined combinations."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from scipy import linalg
+
+from .assemble import interest_indices, parameter_names_for
+from .covariance import ObservationCovariance
+from .diagnostics import diagnose_groups, summarize
+from .errors import InvalidInput, NonFiniteResult, NotEnoughObservations, RankDeficient
+from .gauss_helmert import ObservationBlock, _Block
+from .gauss_markov import _setup, as_matrix, as_vector
+from .groups import Groups
+from .linalg import LeastSquaresFactor
+from .manifolds import ParameterSpace
+from .models.base import fit_point_model, prepare_points
+from .models.basis import _explain
+from .models.intersection2d import Intersection2D, fit_intersection2d
+from .models.transforms_common import as_pairs, covariance_blocks, fit_transform, pair_covariance
+from .models.triangulation import (
+    PARAMETER_NAMES,
+    REPRESENTATION,
+    _model,
+    _observations,
+    triangulate,
+)
+from .result import Extreme, TestOptions, VarianceFactor
+from .stats import TestLevels
+
+OFF_MODEL_SIGMA = 1.0   # planned points farther off the model (in σ of g) earn a message
+
+
+@dataclass
+class DesignDiagnostics:
+    """Per group: the residual-free part of ``GroupDiagnostics`` (NaN where a group has zero
+    redundancy) and ``mdb_effect`` (G×U): the parameter change ∇x_i = N⁻¹AᵀW H_i ∇_i caused
+    by an error ∇_i of MDB size in the group's least detectable direction (scalar: +MDB)."""
+
+    groups: Groups
+    redundancy: np.ndarray
+    redundancy_min: np.ndarray
+    mdb: np.ndarray
+    mdb_direction: np.ndarray          # group-major flat unit vectors of ∇_i (NaN: unavailable)
+    mdb_effect: np.ndarray
+    sensitivity: np.ndarray
+    sensitivity_of_interest: np.ndarray | None
+    available: np.ndarray
+    reasons: dict[int, str]
+    critical_values: dict[int, float]
+    alpha_by_dimension: dict[int, float]
+    delta0: float
+
+    @property
+    def n_groups(self) -> int:
+        return self.groups.n_groups
+
+
+@dataclass
+class DesignSummary:
+    min_redundancy_number: Extreme
+    max_mdb: Extreme
+    max_sensitivity: Extreme
+    max_sensitivity_of_interest: Extreme | None
+    verdict: str            # ok | weak | undetermined
+    messages: list[str]
+
+
+@dataclass
+class Design:
+    """Precision and reliability of a planned configuration (σ0² = 1)."""
+
+    parameter_names: list[str]
+    values: np.ndarray | None               # planned parameters (None: a linear model)
+    covariance_theoretical: np.ndarray
+    redundancy: int
+    diagnostics: DesignDiagnostics
+    summary: DesignSummary
+    parameters_of_interest: list[int] | None = None
+    extras: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def std(self) -> np.ndarray:
+        return np.sqrt(np.clip(np.diag(self.covariance_theoretical), 0.0, None))
+
+
+# -- the core ------------------------------------------------------------------------------------
+def _mdb_directions(factor: LeastSquaresFactor, cov: ObservationCovariance, groups: Groups,
+                    mdb: np.ndarray, available: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """∇_i of MDB size along the least detectable direction (the eigenvector of the smallest
+    eigenvalue of M_i = D(w_i), seed (6.74); sign: largest component positive) and its effect
+    E F Q'_iᵀ ∇_i on the parameters, Q' = L⁻ᵀ Q (N⁻¹AᵀW = F Qᵀ L⁻¹: the QR factor's pieces)."""
+    EF = factor.EF
+    Qp = cov.unwhiten_transpose(factor.Q)
+    direction = np.full(groups.n_obs, np.nan)
+    effect = np.full((groups.n_groups, EF.shape[0]), np.nan)
+    Wbar = cov.weight_group_blocks(groups)
+    for d, (gids, idx) in groups.by_dimension.items():
+        ok = available[gids]
+        g, rows = gids[ok], idx[ok]
+        pos = (groups.offsets[g][:, None] + np.arange(d)).ravel()
+        if d == 1:
+            u = np.ones((g.size, 1))
+        else:
+            Qg = Qp[rows]
+            M = Wbar[d][ok] - Qg @ np.swapaxes(Qg, -1, -2)
+            u = np.linalg.eigh(0.5 * (M + np.swapaxes(M, -1, -2)))[1][..., 0]
+            big = np.take_along_axis(u, np.argmax(np.abs(u), axis=1)[:, None], axis=1)
+            u = u * np.where(big < 0, -1.0, 1.0)
+        direction[pos] = u.ravel()
+        nabla = u * mdb[g][:, None]
+        effect[g] = np.einsum("gdu,gd->gu", Qp[rows], nabla) @ EF.T
+    return direction, effect
+
+
+def design_from_factor(factor: LeastSquaresFactor, cov: ObservationCovariance, groups: Groups,
+                       *, names: list[str], values: np.ndarray | None, redundancy: int,
+                       options: TestOptions | None = None, interest: list[int] | None = None,
+                       extras: dict | None = None) -> Design:
+    """The design of a linearised Gauss–Markov model whose whitened design is ``factor``
+    (for a Gauss–Helmert model: the quasi Gauss–Markov model of its constraints)."""
+    levels = TestLevels(options)
+    diag = diagnose_groups(factor, cov, groups, np.zeros(groups.n_obs), levels, interest)
+    direction, effect = _mdb_directions(factor, cov, groups, diag.mdb, diag.available)
+    # summarize() with zero residuals and no variance-factor test judges the geometry only
+    vf = VarianceFactor(estimate=1.0 if redundancy > 0 else None, redundancy=redundancy,
+                        omega=float(redundancy), test=None,
+                        reason="the redundancy is zero: every observation is needed to fix the "
+                        "parameters, no error can be detected")
+    s = summarize(diag, vf, interest is not None)
+    verdict = "undetermined" if redundancy <= 0 else ("weak" if s.verdict == "weak" else "ok")
+    messages = list(s.messages) if verdict != "ok" else [
+        "every group is controlled: redundancy numbers and sensitivity factors are acceptable"]
+    summary = DesignSummary(s.min_redundancy_number, s.max_mdb, s.max_sensitivity,
+                            s.max_sensitivity_of_interest, verdict, messages)
+    dd = DesignDiagnostics(
+        groups=groups, redundancy=diag.redundancy, redundancy_min=diag.redundancy_min,
+        mdb=diag.mdb, mdb_direction=direction, mdb_effect=effect, sensitivity=diag.sensitivity,
+        sensitivity_of_interest=diag.sensitivity_of_interest, available=diag.available,
+        reasons=diag.reasons, critical_values=diag.critical_values,
+        alpha_by_dimension=diag.alpha_by_dimension, delta0=diag.delta0)
+    return Design(parameter_names=names,
+                  values=None if values is None else np.asarray(values, dtype=float),
+                  covariance_theoretical=factor.covariance(), redundancy=int(redundancy),
+                  diagnostics=dd, summary=summary, parameters_of_interest=interest,
+                  extras=extras or {})
+
+
+# -- Gauss–Markov models -------------------------------------------------------------------------
+def design_linear(design_matrix, *, covariance: ObservationCovariance | None = None,
+                  groups: Groups | Sequence[Sequence[int]] | None = None,
+                  parameter_names: Sequence[str] | None = None,
+                  parameters_of_interest: Sequence[str | int] | None = None,
+                  options: TestOptions | None = None) -> Design:
+    """Design of E(l) = A x + a, D(l) = Σ: it depends on A and Σ only."""
+    A = as_matrix(design_matrix, ("design_matrix",), "design_matrix")
+    n, u = A.shape
+    groups, cov, names, interest = _setup(n, u, covariance, groups, parameter_names,
+                                          parameters_of_interest)
+    factor = LeastSquaresFactor(cov.whiten(A), names)
+    return design_from_factor(factor, cov, groups, names=names, values=None,
+                              redundancy=n - u, options=options, interest=interest)
+
+
+def design_explicit(model: str, variables: Mapping[str, Sequence[float]] | None,
+                    parameters: Mapping[str, float], *, n_observations: int | None = None,
+                    covariance: ObservationCovariance | None = None,
+                    groups: Groups | Sequence[Sequence[int]] | None = None,
+                    parameters_of_interest: Sequence[str | int] | None = None,
+                    options: TestOptions | None = None) -> Design:
+    """Design of l + v = f(x; variables), linearised at the planned parameters: one planned
+    observation per row of ``variables`` (or ``n_observations`` without variables)."""
+    from .expression_fit import _check_disjoint, _check_used, _columns, _start_values, compiled
+
+    names, x = _start_values(parameters)
+    cols, n = _columns(variables, "variables", None)
+    if n is None:
+        if n_observations is None:
+            raise InvalidInput("without variables, give the number of planned observations",
+                               path=("n_observations",))
+        n = int(n_observations)
+    elif n_observations is not None and n_observations != n:
+        raise InvalidInput(f"n_observations is {n_observations}, the variables have {n} rows",
+                           path=("n_observations",))
+    _check_disjoint(parameters=names, variables=list(cols))
+    expr = compiled(model, (*names, *cols), ("model",))
+    _check_used([expr], names)
+    groups, cov, names, interest = _setup(n, len(names), covariance, groups, names,
+                                          parameters_of_interest)
+    env = {**cols, **dict(zip(names, x, strict=True))}
+    f = np.broadcast_to(expr.evaluate(env), (n,))
+    J = np.broadcast_to(expr.gradient(names, env), (n, len(names)))
+    for what, a in (("model", f), ("Jacobian of the model", J)):
+        if not np.all(np.isfinite(a)):
+            raise NonFiniteResult(f"the {what} is not finite at the planned parameters",
+                                  path=("parameters",))
+    factor = LeastSquaresFactor(cov.whiten(np.array(J, dtype=float)), names,
+                                path=("parameters",))
+    return design_from_factor(factor, cov, groups, names=names, values=x,
+                              redundancy=n - len(names), options=options, interest=interest,
+                              extras={"model": model, "planned_observations": np.array(f)})
+
+
+# -- Gauss–Helmert models ------------------------------------------------------------------------
+def _constraint_covariance(Sgg: np.ndarray) -> tuple[ObservationCovariance, Groups]:
+    """D(c_g) = B Σ Bᵀ of I groups of c constraints (as the Gauss–Helmert solver forms it)."""
+    n, c = Sgg.shape[:2]
+    groups = Groups.uniform(n, c)
+    if c == 1:
+        return ObservationCovariance("diagonal", n, sigmas=np.sqrt(Sgg[:, 0, 0])), groups
+    return ObservationCovariance("blocks", n * c, blocks={c: Sgg}, groups=groups), groups
+
+
+def design_gauss_helmert(constraint, jacobian_x, jacobian_y, parameters, points, *,
+                         covariance: ObservationCovariance,
+                         space: ParameterSpace | None = None,
+                         parameter_names: Sequence[str] | None = None,
+                         parameters_of_interest: Sequence[str | int] | None = None,
+                         parameter_constraint: tuple | None = None,
+                         options: TestOptions | None = None, points_path: tuple = ("points",),
+                         extras: dict | None = None) -> Design:
+    """Design of g(x, y_i) = 0 per planned point y_i (rows of ``points``, I×d), linearised at
+    the planned (ambient) parameters and points as ``fit_gauss_helmert`` linearises at its
+    estimate: the quasi Gauss–Markov model c_g + v_g = X Δx, D(c_g) = B Σ Bᵀ (seed 7.115,
+    6.5.1). The groups are the constraint groups (one per point). ``parameter_constraint``
+    = (h, ∂h/∂x) restricts the corrections to the null space of ∂h/∂x."""
+    x = np.asarray(parameters, dtype=float).copy()
+    space = space or ParameterSpace.euclidean_space(x.size)
+    if x.size != space.size:
+        raise InvalidInput(f"{x.size} planned values for {space.size} parameter components",
+                           path=("parameters",))
+    try:
+        x = space.normalise(x)
+    except ValueError as exc:
+        raise InvalidInput(str(exc), path=("parameters",)) from exc
+    names = parameter_names_for(space.report_size, parameter_names)
+    interest = interest_indices(names, parameters_of_interest)
+    block = _Block(ObservationBlock(constraint, jacobian_x, jacobian_y, points, covariance,
+                                    points_path), space)
+    cg, Bx, _By, Sgg, Lgg = block.linearise(x, block.L)
+    n_pts, c = cg.shape
+    cov_g, groups = _constraint_covariance(Sgg)
+    Xw = cov_g.whiten(Bx.reshape(n_pts * c, -1))
+    E, H = None, 0
+    if parameter_constraint is not None:
+        h = np.asarray(parameter_constraint[0](x), dtype=float).ravel()
+        H = h.size
+        Hx = np.asarray(parameter_constraint[1](x), dtype=float).reshape(H, -1) \
+            @ space.ambient_jacobian(x)
+        E = linalg.null_space(Hx)
+        if E.shape[1] != space.tangent_size - H:
+            raise InvalidInput("the parameter constraints are not independent",
+                               path=("parameter_constraints",))
+        if np.max(np.abs(h)) > 1e-8 * max(1.0, float(np.max(np.abs(x)))):
+            raise InvalidInput("the planned parameters violate the parameter constraints "
+                               f"(largest |h| = {np.max(np.abs(h)):.3g})",
+                               path=("parameters",))
+    redundancy = n_pts * c - space.tangent_size + H
+    if redundancy < 0:
+        raise NotEnoughObservations(f"{n_pts * c} constraints cannot determine "
+                                    f"{space.tangent_size - H} free parameters",
+                                    path=points_path)
+    rep = space.report_jacobian(x)
+    pmap = (rep if E is None else rep @ E) if not space.euclidean or E is not None else None
+    factor = LeastSquaresFactor(Xw if E is None else Xw @ E, names, parameter_map=pmap,
+                                path=("parameters",))
+    wc = np.linalg.solve(Lgg, cg[..., None])[..., 0]       # misclosures in σ of g
+    off = np.sqrt(np.einsum("ic,ic->i", wc, wc))
+    design = design_from_factor(factor, cov_g, groups, names=names,
+                                values=space.report_values(x), redundancy=redundancy,
+                                options=options, interest=interest,
+                                extras={**(extras or {}), "ambient_parameters": x})
+    worst = int(np.argmax(off)) if off.size else 0
+    if off.size and off[worst] > OFF_MODEL_SIGMA:
+        design.summary.messages.append(
+            f"planned point {worst} lies {off[worst]:.3g} σ off the model at the planned "
+            "parameters (largest misclosure): the design is linearised at the points as given")
+    return design
+
+
+def design_implicit(constraint: str | Sequence[str], observed: Mapping[str, Sequence[float]],
+                    parameters: Mapping[str, float], *,
+                    variables: Mapping[str, Sequence[float]] | None = None,
+                    covariance: ObservationCovariance | None = None,
+                    parameters_of_interest: Sequence[str | int] | None = None,
+                    options: TestOptions | None = None,
+                    parameter_constraints: Sequence[str] | None = None,
+                    unit_vectors: Sequence[Sequence[str]] | None = None) -> Design:
+    """Design of g(x, y; variables) = 0 per planned point (``observed``, point-major), as
+    ``fit_implicit`` models it, linearised at the planned parameters and points."""
+    from .expression_fit import (
+        _check_disjoint,
+        _check_used,
+        _columns,
+        _parameter_space,
+        _start_values,
+        compiled,
+    )
+
+    names, x0 = _start_values(parameters)
+    if not observed:
+        raise InvalidInput("name at least one observed quantity", path=("observed",))
+    obs_cols, n_pts = _columns(observed, "observed", None)
+    var_cols, _ = _columns(variables, "variables", n_pts)
+    obs_names = list(obs_cols)
+    _check_disjoint(parameters=names, observed=obs_names, variables=list(var_cols))
+    texts = [constraint] if isinstance(constraint, str) else list(constraint)
+    if not texts:
+        raise InvalidInput("give at least one constraint", path=("constraint",))
+    exprs = [compiled(t, (*names, *obs_names, *var_cols), ("constraint",)
+                      if isinstance(constraint, str) else ("constraint", k))
+             for k, t in enumerate(texts)]
+    _check_used(exprs, names)
+    d = len(obs_names)
+    Y0 = np.stack([obs_cols[k] for k in obs_names], axis=1)
+    cov = ObservationCovariance.identity(n_pts * d) if covariance is None else covariance
+
+    def env(x, Y):
+        return {**dict(zip(names, x, strict=True)),
+                **{k: Y[:, j] for j, k in enumerate(obs_names)}, **var_cols}
+
+    def stack(x, Y, wrt):
+        ev = env(x, Y)
+        if wrt is None:
+            return np.stack([np.broadcast_to(e.evaluate(ev), (n_pts,)) for e in exprs], axis=1)
+        return np.stack([np.broadcast_to(e.gradient(wrt, ev), (n_pts, len(wrt)))
+                         for e in exprs], axis=1)
+
+    h = None
+    if parameter_constraints:
+        hx = [compiled(t, tuple(names), ("parameter_constraints", k))
+              for k, t in enumerate(parameter_constraints)]
+
+        def h_value(x):
+            e = dict(zip(names, x, strict=True))
+            return np.array([float(np.asarray(c.evaluate(e)).reshape(-1)[0]) for c in hx])
+
+        def h_jacobian(x):
+            e = dict(zip(names, x, strict=True))
+            return np.vstack([c.gradient(names, e)[0] for c in hx])
+
+        h = (h_value, h_jacobian)
+    return design_gauss_helmert(
+        lambda x, Y: stack(x, Y, None), lambda x, Y: stack(x, Y, names),
+        lambda x, Y: stack(x, Y, obs_names), x0, Y0, covariance=cov,
+        space=_parameter_space(names, unit_vectors), parameter_names=names,
+        parameters_of_interest=parameters_of_interest, parameter_constraint=h,
+        options=options, points_path=("observed",),
+        extras={"constraint": texts, "observed": obs_names})
+
+
+def design_point_model(model, points, covariance: ObservationCovariance | None = None, *,
+                       parameters: Sequence[float] | None = None, fit=None,
+                       options: TestOptions | None = None,
+                       parameters_of_interest: Sequence[str | int] | None = None) -> Design:
+    """Design of a catalog point model (``engine.models.base.PointModel``) at planned points.
+    ``parameters`` (report coordinates, which are the ambient ones of the catalog's point
+    models) default to the fit of the planned points — they lie on the model, so the fit
+    reproduces them — by ``fit(points, covariance, …)`` (default ``fit_point_model``)."""
+    P, cov, _w = prepare_points(model, points, covariance)
+    source = "given"
+    if parameters is None:
+        fitter = fit or (lambda *a, **k: fit_point_model(model, *a, **k))
+        parameters = fitter(P, cov, options=options).values
+        source = "fit of the planned points"
+    return design_gauss_helmert(
+        model.constraint, model.jacobian_x, model.jacobian_y, parameters, P, covariance=cov,
+        space=model.space(), parameter_names=list(model.parameter_names),
+        parameters_of_interest=parameters_of_interest, options=options,
+        extras={"model": model.name, "parameters_from": source,
+                "parameter_representation": model.representation})
+
+
+def design_transform(model, source, target,
+                     source_covariance: ObservationCovariance | None = None,
+                     target_covariance: ObservationCovariance | None = None, *,
+                     options: TestOptions | None = None,
+                     parameters_of_interest: Sequence[str | int] | None = None) -> Design:
+    """Design of a transformation (``engine.models.transforms_common.TransformModel``) from
+    planned pairs: the target points are where the planned transformation maps the source
+    points; its parameters are the fit of the planned pairs (which reproduces them). Without
+    ``source_covariance`` the source is fixed (Gauss–Markov)."""
+    d = model.dim
+    S, T = as_pairs(source, target, d)
+    fitted = fit_transform(model, S, T, source_covariance, target_covariance, options=options)
+    x = fitted.extras["ambient_parameters"]       # centred: model.m_s, model.m_t now set
+    n = len(S)
+    cov = pair_covariance(covariance_blocks(source_covariance, n, d, 0.0,
+                                            ("source_covariance",)),
+                          covariance_blocks(target_covariance, n, d, 1.0,
+                                            ("target_covariance",)))
+    ms, mt = model.m_s, model.m_t
+
+    def constraint(x, Y):
+        return model.apply(x, Y[:, :d] - ms) - (Y[:, d:] - mt)
+
+    def jac_y(x, Y):
+        Jp = model.jacobian_p(x, Y[:, :d] - ms)
+        return np.concatenate([Jp, -np.broadcast_to(np.eye(d), Jp.shape)], axis=2)
+
+    return design_gauss_helmert(
+        constraint, lambda x, Y: model.jacobian_x(x, Y[:, :d] - ms), jac_y, x, np.c_[S, T],
+        covariance=cov, space=model.space(), parameter_names=list(model.parameter_names),
+        parameters_of_interest=parameters_of_interest, options=options,
+        points_path=("source",),
+        extras={"model": model.name, "parameters_from": "fit of the planned pairs",
+                "source_observed": source_covariance is not None,
+                "parameter_representation": model.representation})
+
+
+
+def design_basis(x, basis, *, covariance: ObservationCovariance | None = None,
+                 options: TestOptions | None = None,
+                 parameters_of_interest: Sequence[str | int] | None = None) -> Design:
+    """Design of a linear combination of basis functions (``engine.models.basis``) observed at
+    the planned abscissae ``x``: the linear model with A = basis.design(x)."""
+    xv = as_vector(x, None, ("x",), "x")
+    basis.prepare(xv)
+    A = basis.design(xv)
+    dead = np.flatnonzero(np.max(np.abs(A), axis=0) <= 1e-9 * max(1.0, float(np.abs(A).max())))
+    if dead.size:      # a column of rounding noise (sin(πk) at integers k) passes a rank test
+        k = basis.names[int(dead[0])]
+        raise RankDeficient(f"the basis function of {k} vanishes at every planned x, so its "
+                            "coefficient is undetermined", path=("basis",),
+                            null_space=[{k: 1.0}])
+    try:
+        d = design_linear(A, covariance=covariance, parameter_names=basis.names,
+                          parameters_of_interest=parameters_of_interest, options=options)
+    except RankDeficient as exc:
+        raise _explain(exc, basis) from None
+    d.extras.update({"model": f"{basis.kind} basis",
+                     "parameter_representation": basis.description()})
+    return d
+
+
+def design_intersection2d(lines, *, options: TestOptions | None = None,
+                          parameters_of_interest: Sequence[str | int] | None = None) -> Design:
+    """Design of the intersection of planned lines (``LineObservation``s through the planned
+    point): the point is the fit of the planned lines (which reproduces it)."""
+    lines = list(lines)
+    X = fit_intersection2d(lines, options=options).values
+    n = len(lines)
+    Y = np.c_[[ln.offset for ln in lines], [ln.angle for ln in lines]]
+    cov = ObservationCovariance("blocks", 2 * n, blocks={2: np.array([ln.covariance
+                                                                      for ln in lines])},
+                                groups=Groups.uniform(n, 2), allow_singular=True,
+                                path=("lines",))
+    model = Intersection2D(np.array([ln.point for ln in lines]))
+    return design_gauss_helmert(
+        model.constraint, model.jacobian_x, model.jacobian_y, X, Y, covariance=cov,
+        parameter_names=list(model.parameter_names),
+        parameters_of_interest=parameters_of_interest, options=options, points_path=("lines",),
+        extras={"model": "intersection2d", "parameters_from": "fit of the planned lines",
+                "parameter_representation": model.representation})
+
+
+def design_triangulation(rays=None, views=None, *, options: TestOptions | None = None,
+                         parameters_of_interest: Sequence[str | int] | None = None) -> Design:
+    """Design of a triangulation from planned rays and/or views (``RayObservation``,
+    ``ViewObservation``) pointing at the planned point: the point is their fit, which
+    reproduces it (with the triangulation's checks: parallel rays, zero baseline, …)."""
+    X = triangulate(rays, views, options=options).values
+    obs = _observations(rays, views)
+    f, jac = _model(obs)
+    n = len(obs)
+    cov = ObservationCovariance("blocks", 2 * n, blocks={2: np.array([o.cov for o in obs])},
+                                groups=Groups.uniform(n, 2))
+    minus_identity = np.broadcast_to(-np.eye(2), (n, 2, 2))
+    return design_gauss_helmert(
+        lambda x, Y: f(x) - Y, lambda x, Y: jac(x), lambda x, Y: minus_identity, X,
+        np.array([o.observed for o in obs]), covariance=cov,
+        parameter_names=list(PARAMETER_NAMES), parameters_of_interest=parameters_of_interest,
+        options=options, points_path=("rays",) if rays else ("views",),
+        extras={"model": "triangulation", "parameters_from": "fit of the planned rays/views",
+                "parameter_representation": REPRESENTATION})
