@@ -6,6 +6,7 @@
 """
 
 from .covariance import ObservationCovariance, build_covariance
+from .design import Design, design_linear
 from .errors import EngineError
 from .expression_fit import fit_explicit, fit_implicit
 from .gauss_helmert import fit_gauss_helmert
@@ -13,28 +14,53 @@ from .gauss_markov import adjust_linear, fit_nonlinear
 from .groups import Groups
 from .m_estimation import RobustResult, m_estimate
 from .manifolds import Euclidean, ParameterSpace, Rotation3, UnitVector
+from .model_selection import Comparison, compare_explicit, compare_points
 from .monte_carlo import MonteCarloReport, monte_carlo_check
+from .priors import ParameterPrior
+from .problem import ExplicitProblem, ImplicitProblem, LinearProblem, PointProblem, Problem
 from .ransac import RansacResult, ransac
 from .result import EstimationResult, TestOptions
-from .robust import SnoopingResult, data_snooping, snoop_explicit, snoop_linear, snoop_points
+from .robust import (
+    SnoopingResult,
+    data_snooping,
+    snoop,
+    snoop_explicit,
+    snoop_implicit,
+    snoop_linear,
+    snoop_points,
+)
+from .variance_components import VarianceComponentsResult, estimate_variance_components
 
 __all__ = [
+    "Comparison",
+    "Design",
     "EngineError",
     "EstimationResult",
     "Euclidean",
+    "ExplicitProblem",
     "Groups",
+    "ImplicitProblem",
+    "LinearProblem",
     "MonteCarloReport",
     "ObservationCovariance",
+    "ParameterPrior",
     "ParameterSpace",
+    "PointProblem",
+    "Problem",
     "RansacResult",
     "RobustResult",
     "Rotation3",
     "SnoopingResult",
     "TestOptions",
     "UnitVector",
+    "VarianceComponentsResult",
     "adjust_linear",
     "build_covariance",
+    "compare_explicit",
+    "compare_points",
     "data_snooping",
+    "design_linear",
+    "estimate_variance_components",
     "fit_explicit",
     "fit_gauss_helmert",
     "fit_implicit",
@@ -42,7 +68,9 @@ __all__ = [
     "m_estimate",
     "monte_carlo_check",
     "ransac",
+    "snoop",
     "snoop_explicit",
+    "snoop_implicit",
     "snoop_linear",
     "snoop_points",
 ]
