@@ -4,6 +4,7 @@ name, and the response with ``geometry`` and ``representation``."""
 from __future__ import annotations
 
 from collections.abc import Callable
+from functools import partial
 from typing import Any
 
 import numpy as np
@@ -12,13 +13,37 @@ from engine.covariance import ObservationCovariance, build_covariance
 from engine.errors import InvalidInput
 from engine.groups import Groups
 from engine.models.base import PointModel, as_points, fit_point_model
+from engine.models.circle2d import Circle2D
+from engine.models.ellipse2d import Ellipse2D, fit_ellipse
+from engine.models.line2d import Line2D, fit_line2d
+from engine.models.plane3d import Plane3D, fit_plane3d
+from engine.models.sphere3d import Sphere3D, fit_sphere3d
 from engine.problem import PointProblem
 from engine.result import EstimationResult
-from schemas.catalog import PointCovariance, PointsRequest
+from schemas.catalog import CATALOG_POINT_MODEL_NAMES, PointCovariance, PointsRequest
 
 from . import convert, serialize
 from .estimation import run
 from .problems import json_safe
+
+PointFitter = Callable[..., EstimationResult]
+
+CATALOG_POINT_MODELS: dict[str, tuple[Callable[[], PointModel], PointFitter | None]] = {
+    "circle2d": (Circle2D, None), "ellipse2d": (Ellipse2D, fit_ellipse),
+    "line2d": (Line2D, fit_line2d), "plane3d": (Plane3D, fit_plane3d),
+    "sphere3d": (Sphere3D, fit_sphere3d)}
+"""Catalog name → (model, fitter with ``fit_point_model``'s keywords but without the model;
+None: ``fit_point_model`` itself): the one registry of ``/v1/fit/<name>``, ``/v1/design/<name>``,
+``/v1/check/monte-carlo`` and ``/v1/compare/points``."""
+assert tuple(CATALOG_POINT_MODELS) == CATALOG_POINT_MODEL_NAMES
+
+
+def catalog_model(name: str) -> tuple[PointModel, PointFitter]:
+    """A fresh model of the catalog's point model ``name`` and its fitter
+    ``fit(points, covariance, *, start, options, …)``."""
+    make, fitter = CATALOG_POINT_MODELS[name]
+    model = make()
+    return model, fitter or partial(fit_point_model, model)
 
 
 def point_covariance(spec: PointCovariance | None, n_points: int, dim: int,
@@ -71,13 +96,11 @@ def response(result) -> dict[str, Any]:
     return doc
 
 
-def points_problem(model: PointModel, req: PointsRequest,
-                   fitter: Callable[..., EstimationResult] | None = None) -> PointProblem:
-    """A points request as an engine problem of ``model``. ``fitter`` replaces
-    ``fit_point_model(model, …)`` for models with checks of their own (same keywords)."""
+def points_problem(name: str, req: PointsRequest) -> PointProblem:
+    """A points request as an engine problem of the catalog's point model ``name``."""
+    model, fit = catalog_model(name)
     P = as_points(req.points, model.point_dim)
     cov = point_covariance(req.covariance, len(P), model.point_dim)
-    fit = fitter or (lambda *a, **k: fit_point_model(model, *a, **k))
     problem = PointProblem(fit, P, cov, start=start_vector(model, req.start),
                            options=convert.options(req.options),
                            parameters_of_interest=req.parameters_of_interest,
@@ -86,8 +109,7 @@ def points_problem(model: PointModel, req: PointsRequest,
     return problem
 
 
-def fit_points(model: PointModel, req: PointsRequest,
-               fitter: Callable[..., EstimationResult] | None = None) -> dict[str, Any]:
-    """A points request through ``model`` (runs in a worker thread); ``fitter`` as for
-    ``points_problem``."""
-    return run(points_problem(model, req, fitter), req.options, response)
+def fit_points(name: str, req: PointsRequest) -> dict[str, Any]:
+    """A points request through the catalog's point model ``name`` (runs in a worker
+    thread)."""
+    return run(points_problem(name, req), req.options, response)

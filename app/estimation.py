@@ -35,14 +35,16 @@ def run(problem: Problem, spec: TestOptions | None,
         m = m_estimate(problem, o.norm, tuning=o.tuning, argument=o.argument,
                        outlier_fraction=o.outlier_fraction, outlier_range=o.outlier_range,
                        max_iterations=o.max_iterations)
-        return serialize.robust(m, document(m.result))
+        return _with_prior(serialize.robust(m, document(m.result)), problem, m.result,
+                           m.inliers)
     if spec is not None and getattr(spec, "variance_components", None) is not None:
         o = spec.variance_components
         vc = estimate_variance_components(problem, o.model, components=o.components,
                                           scale=o.scale, method=o.method,
                                           max_iterations=o.max_iterations,
                                           tolerance=o.tolerance)
-        return serialize.variance_components(vc, document(vc.result))
+        return _with_prior(serialize.variance_components(vc, document(vc.result)), problem,
+                           vc.result, variance_scale=vc.group_factors)
     if spec is not None and getattr(spec, "outliers", "none") == "snooping":
         s = snoop(problem, max_removals=spec.max_removals)
         return _with_prior(serialize.snooping(s, document(s.result)), problem, s.result,
@@ -52,19 +54,23 @@ def run(problem: Problem, spec: TestOptions | None,
 
 
 def _check_prior_strategy(problem: Problem, spec: TestOptions | None) -> None:
-    """Priors combine with the plain estimate and data snooping only (so far)."""
+    """Priors combine with every strategy but RANSAC, whose minimal samples and hypotheses
+    come from the data alone."""
     if problem.prior is None or spec is None:
         return
-    for name in ("ransac", "robust", "variance_components"):
-        if getattr(spec, name, None) is not None:
-            raise InvalidInput(f"priors cannot be combined with options.{name} (only with the "
-                               "plain estimate and options.outliers = snooping)",
-                               path=("priors",))
+    if getattr(spec, "ransac", None) is not None:
+        raise InvalidInput("priors cannot be combined with options.ransac: its minimal "
+                           "samples and hypotheses are drawn from the data points alone, so "
+                           "the prior would take part only in the final estimate, not in the "
+                           "search for the consensus; use options.robust (the prior is then "
+                           "one group, downweighted like any other) or options.outliers = "
+                           "snooping", path=("priors",))
 
 
 def _with_prior(doc: dict[str, Any], problem: Problem, result: EstimationResult,
-                keep=None) -> dict[str, Any]:
+                keep=None, variance_scale=None) -> dict[str, Any]:
     """``doc`` with the ``priors`` section (seed ch. 9 comparison) when the problem has one."""
     if problem.prior is not None:
-        doc["priors"] = serialize.prior_comparison(compare_prior(problem, result, keep))
+        doc["priors"] = serialize.prior_comparison(compare_prior(problem, result, keep,
+                                                                 variance_scale))
     return doc

@@ -43,7 +43,8 @@ def _test(t: StatisticalTest | None) -> dict[str, Any] | None:
             "upper": _number(t.upper), "accepted": bool(t.accepted), "alpha": float(t.alpha)}
 
 
-def _extreme(e: Extreme | None) -> dict[str, Any] | None:
+def extreme(e: Extreme | None) -> dict[str, Any] | None:
+    """A summary extreme (value, group, acceptable, threshold) as JSON."""
     if e is None:
         return None
     return {"value": _number(e.value), "at": None if e.at is None else int(e.at),
@@ -51,7 +52,7 @@ def _extreme(e: Extreme | None) -> dict[str, Any] | None:
             "threshold": _number(e.threshold)}
 
 
-def _per_group(values: np.ndarray, diag: GroupDiagnostics,
+def per_group(values: np.ndarray, diag: GroupDiagnostics,
                blank: np.ndarray | None = None) -> list:
     """Group-major flat values → one entry per group: a number for d = 1, a list for d > 1;
     ``None`` for the groups flagged in ``blank``."""
@@ -75,7 +76,8 @@ def _per_group(values: np.ndarray, diag: GroupDiagnostics,
     return out
 
 
-def _indices(diag: GroupDiagnostics) -> list[list[int]]:
+def group_indices(diag: GroupDiagnostics) -> list[list[int]]:
+    """The observation indices of every group, in group order."""
     groups = diag.groups
     if len(groups.by_dimension) == 1:
         (_d, (gids, idx)), = groups.by_dimension.items()
@@ -94,13 +96,13 @@ def diagnostics(diag: GroupDiagnostics | None) -> list[dict[str, Any]]:
     reasons = [diag.reasons.get(g) for g in range(n)] if diag.reasons else [None] * n
     cols = {
         "group": range(n),
-        "indices": _indices(diag),
-        "residual": _per_group(diag.residual, diag),
+        "indices": group_indices(diag),
+        "residual": per_group(diag.residual, diag),
         "redundancy": column(diag.redundancy),
         "redundancy_min": column(diag.redundancy_min),
         "test_statistic": column(diag.test_statistic),
         "p_value": column(diag.p_value),
-        "estimated_error": _per_group(diag.estimated_error, diag, blank=~available),
+        "estimated_error": per_group(diag.estimated_error, diag, blank=~available),
         "mdb": column(diag.mdb),
         "sensitivity": column(diag.sensitivity),
     }
@@ -140,12 +142,12 @@ def estimation(result: EstimationResult) -> dict[str, Any]:
                             "reason": vf.reason},
         "diagnostics": diagnostics(result.diagnostics),
         "summary": {
-            "max_residual": _extreme(s.max_residual),
-            "min_redundancy_number": _extreme(s.min_redundancy_number),
-            "max_test_statistic": _extreme(s.max_test_statistic),
-            "max_mdb": _extreme(s.max_mdb),
-            "max_sensitivity": _extreme(s.max_sensitivity),
-            "max_sensitivity_of_interest": _extreme(s.max_sensitivity_of_interest),
+            "max_residual": extreme(s.max_residual),
+            "min_redundancy_number": extreme(s.min_redundancy_number),
+            "max_test_statistic": extreme(s.max_test_statistic),
+            "max_mdb": extreme(s.max_mdb),
+            "max_sensitivity": extreme(s.max_sensitivity),
+            "max_sensitivity_of_interest": extreme(s.max_sensitivity_of_interest),
             "verdict": s.verdict,
             "messages": list(s.messages),
         },
@@ -268,7 +270,8 @@ def variance_components(v: VarianceComponentsResult,
         "precision": v.precision, "separable": bool(v.separable),
         "converged": bool(v.converged), "iterations": int(v.iterations),
         "tolerance": float(v.tolerance), "history": json_safe(v.history),
-        "group_factors": column(v.group_factors), "messages": list(v.messages)}
+        "group_factors": column(v.group_factors),
+        "fixed_groups": [int(g) for g in v.fixed_groups], "messages": list(v.messages)}
     return doc
 
 

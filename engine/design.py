@@ -16,27 +16,27 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from scipy import linalg
 
 from .assemble import interest_indices, parameter_names_for
 from .covariance import ObservationCovariance
 from .diagnostics import diagnose_groups, summarize
 from .errors import InvalidInput, NonFiniteResult, NotEnoughObservations, RankDeficient
-from .gauss_helmert import ObservationBlock, _Block
-from .gauss_markov import _setup, as_matrix, as_vector
+from .expression_fit import columns, explicit_model, implicit_model
+from .gauss_helmert import ObservationBlock, PreparedBlock, constraint_null_space
+from .gauss_markov import as_matrix, as_vector, setup_observations
 from .groups import Groups
 from .linalg import LeastSquaresFactor
 from .manifolds import ParameterSpace
 from .models.base import fit_point_model, prepare_points
-from .models.basis import _explain
+from .models.basis import basis_design, explain_rank_deficiency
 from .models.intersection2d import Intersection2D, fit_intersection2d
-from .models.transforms_common import as_pairs, covariance_blocks, fit_transform, pair_covariance
+from .models.transforms_common import fit_transform, pair_block, pair_covariance, pair_inputs
 from .models.triangulation import (
     PARAMETER_NAMES,
     REPRESENTATION,
-    _model,
-    _observations,
+    ray_observations,
     triangulate,
+    triangulation_block,
 )
 from .result import Extreme, TestOptions, VarianceFactor
 from .stats import TestLevels
@@ -168,8 +168,8 @@ def design_linear(design_matrix, *, covariance: ObservationCovariance | None = N
     """Design of E(l) = A x + a, D(l) = Σ: it depends on A and Σ only."""
     A = as_matrix(design_matrix, ("design_matrix",), "design_matrix")
     n, u = A.shape
-    groups, cov, names, interest = _setup(n, u, covariance, groups, parameter_names,
-                                          parameters_of_interest)
+    groups, cov, names, interest = setup_observations(n, u, covariance, groups,
+                                                      parameter_names, parameters_of_interest)
     factor = LeastSquaresFactor(cov.whiten(A), names)
     return design_from_factor(factor, cov, groups, names=names, values=None,
                               redundancy=n - u, options=options, interest=interest)
@@ -183,10 +183,7 @@ def design_explicit(model: str, variables: Mapping[str, Sequence[float]] | None,
                     options: TestOptions | None = None) -> Design:
     """Design of l + v = f(x; variables), linearised at the planned parameters: one planned
     observation per row of ``variables`` (or ``n_observations`` without variables)."""
-    from .expression_fit import _check_disjoint, _check_used, _columns, _start_values, compiled
-
-    names, x = _start_values(parameters)
-    cols, n = _columns(variables, "variables", None)
+    n = columns(variables, "variables", None)[1]
     if n is None:
         if n_observations is None:
             raise InvalidInput("without variables, give the number of planned observations",
@@ -195,14 +192,11 @@ def design_explicit(model: str, variables: Mapping[str, Sequence[float]] | None,
     elif n_observations is not None and n_observations != n:
         raise InvalidInput(f"n_observations is {n_observations}, the variables have {n} rows",
                            path=("n_observations",))
-    _check_disjoint(parameters=names, variables=list(cols))
-    expr = compiled(model, (*names, *cols), ("model",))
-    _check_used([expr], names)
-    groups, cov, names, interest = _setup(n, len(names), covariance, groups, names,
-                                          parameters_of_interest)
-    env = {**cols, **dict(zip(names, x, strict=True))}
-    f = np.broadcast_to(expr.evaluate(env), (n,))
-    J = np.broadcast_to(expr.gradient(names, env), (n, len(names)))
+    m = explicit_model(model, variables, parameters, n)
+    groups, cov, names, interest = setup_observations(n, len(m.names), covariance, groups,
+                                                      m.names, parameters_of_interest)
+    x = m.start
+    f, J = m.value(x), m.jacobian(x)
     for what, a in (("model", f), ("Jacobian of the model", J)):
         if not np.all(np.isfinite(a)):
             raise NonFiniteResult(f"the {what} is not finite at the planned parameters",
@@ -224,19 +218,19 @@ def _constraint_covariance(Sgg: np.ndarray) -> tuple[ObservationCovariance, Grou
     return ObservationCovariance("blocks", n * c, blocks={c: Sgg}, groups=groups), groups
 
 
-def design_gauss_helmert(constraint, jacobian_x, jacobian_y, parameters, points, *,
-                         covariance: ObservationCovariance,
+def design_gauss_helmert(block: ObservationBlock, parameters, *,
                          space: ParameterSpace | None = None,
                          parameter_names: Sequence[str] | None = None,
                          parameters_of_interest: Sequence[str | int] | None = None,
                          parameter_constraint: tuple | None = None,
-                         options: TestOptions | None = None, points_path: tuple = ("points",),
+                         options: TestOptions | None = None,
                          extras: dict | None = None) -> Design:
-    """Design of g(x, y_i) = 0 per planned point y_i (rows of ``points``, I×d), linearised at
-    the planned (ambient) parameters and points as ``fit_gauss_helmert`` linearises at its
-    estimate: the quasi Gauss–Markov model c_g + v_g = X Δx, D(c_g) = B Σ Bᵀ (seed 7.115,
-    6.5.1). The groups are the constraint groups (one per point). ``parameter_constraint``
-    = (h, ∂h/∂x) restricts the corrections to the null space of ∂h/∂x."""
+    """Design of g(x, y_i) = 0 per planned point y_i (the rows of ``block.observations``, I×d),
+    linearised at the planned (ambient) parameters and points as ``fit_gauss_helmert``
+    linearises at its estimate: the quasi Gauss–Markov model c_g + v_g = X Δx, D(c_g) =
+    B Σ Bᵀ (seed 7.115, 6.5.1). The groups are the constraint groups (one per point).
+    ``parameter_constraint`` = (h, ∂h/∂x) restricts the corrections to the null space of
+    ∂h/∂x."""
     x = np.asarray(parameters, dtype=float).copy()
     space = space or ParameterSpace.euclidean_space(x.size)
     if x.size != space.size:
@@ -248,22 +242,15 @@ def design_gauss_helmert(constraint, jacobian_x, jacobian_y, parameters, points,
         raise InvalidInput(str(exc), path=("parameters",)) from exc
     names = parameter_names_for(space.report_size, parameter_names)
     interest = interest_indices(names, parameters_of_interest)
-    block = _Block(ObservationBlock(constraint, jacobian_x, jacobian_y, points, covariance,
-                                    points_path), space)
-    cg, Bx, _By, Sgg, Lgg = block.linearise(x, block.L)
+    prepared = PreparedBlock(block, space)
+    cg, Bx, _By, Sgg, Lgg = prepared.linearise(x, prepared.L)
     n_pts, c = cg.shape
     cov_g, groups = _constraint_covariance(Sgg)
     Xw = cov_g.whiten(Bx.reshape(n_pts * c, -1))
     E, H = None, 0
     if parameter_constraint is not None:
-        h = np.asarray(parameter_constraint[0](x), dtype=float).ravel()
+        h, _Hx, E = constraint_null_space(parameter_constraint, x, space)
         H = h.size
-        Hx = np.asarray(parameter_constraint[1](x), dtype=float).reshape(H, -1) \
-            @ space.ambient_jacobian(x)
-        E = linalg.null_space(Hx)
-        if E.shape[1] != space.tangent_size - H:
-            raise InvalidInput("the parameter constraints are not independent",
-                               path=("parameter_constraints",))
         if np.max(np.abs(h)) > 1e-8 * max(1.0, float(np.max(np.abs(x)))):
             raise InvalidInput("the planned parameters violate the parameter constraints "
                                f"(largest |h| = {np.max(np.abs(h)):.3g})",
@@ -272,7 +259,7 @@ def design_gauss_helmert(constraint, jacobian_x, jacobian_y, parameters, points,
     if redundancy < 0:
         raise NotEnoughObservations(f"{n_pts * c} constraints cannot determine "
                                     f"{space.tangent_size - H} free parameters",
-                                    path=points_path)
+                                    path=block.path)
     rep = space.report_jacobian(x)
     pmap = (rep if E is None else rep @ E) if not space.euclidean or E is not None else None
     factor = LeastSquaresFactor(Xw if E is None else Xw @ E, names, parameter_map=pmap,
@@ -300,66 +287,18 @@ def design_implicit(constraint: str | Sequence[str], observed: Mapping[str, Sequ
                     parameter_constraints: Sequence[str] | None = None,
                     unit_vectors: Sequence[Sequence[str]] | None = None) -> Design:
     """Design of g(x, y; variables) = 0 per planned point (``observed``, point-major), as
-    ``fit_implicit`` models it, linearised at the planned parameters and points."""
-    from .expression_fit import (
-        _check_disjoint,
-        _check_used,
-        _columns,
-        _parameter_space,
-        _start_values,
-        compiled,
-    )
-
-    names, x0 = _start_values(parameters)
-    if not observed:
-        raise InvalidInput("name at least one observed quantity", path=("observed",))
-    obs_cols, n_pts = _columns(observed, "observed", None)
-    var_cols, _ = _columns(variables, "variables", n_pts)
-    obs_names = list(obs_cols)
-    _check_disjoint(parameters=names, observed=obs_names, variables=list(var_cols))
-    texts = [constraint] if isinstance(constraint, str) else list(constraint)
-    if not texts:
-        raise InvalidInput("give at least one constraint", path=("constraint",))
-    exprs = [compiled(t, (*names, *obs_names, *var_cols), ("constraint",)
-                      if isinstance(constraint, str) else ("constraint", k))
-             for k, t in enumerate(texts)]
-    _check_used(exprs, names)
-    d = len(obs_names)
-    Y0 = np.stack([obs_cols[k] for k in obs_names], axis=1)
-    cov = ObservationCovariance.identity(n_pts * d) if covariance is None else covariance
-
-    def env(x, Y):
-        return {**dict(zip(names, x, strict=True)),
-                **{k: Y[:, j] for j, k in enumerate(obs_names)}, **var_cols}
-
-    def stack(x, Y, wrt):
-        ev = env(x, Y)
-        if wrt is None:
-            return np.stack([np.broadcast_to(e.evaluate(ev), (n_pts,)) for e in exprs], axis=1)
-        return np.stack([np.broadcast_to(e.gradient(wrt, ev), (n_pts, len(wrt)))
-                         for e in exprs], axis=1)
-
-    h = None
-    if parameter_constraints:
-        hx = [compiled(t, tuple(names), ("parameter_constraints", k))
-              for k, t in enumerate(parameter_constraints)]
-
-        def h_value(x):
-            e = dict(zip(names, x, strict=True))
-            return np.array([float(np.asarray(c.evaluate(e)).reshape(-1)[0]) for c in hx])
-
-        def h_jacobian(x):
-            e = dict(zip(names, x, strict=True))
-            return np.vstack([c.gradient(names, e)[0] for c in hx])
-
-        h = (h_value, h_jacobian)
+    ``fit_implicit`` models it (``implicit_model``), linearised at the planned parameters and
+    points."""
+    m = implicit_model(constraint, observed, parameters, variables=variables,
+                       parameter_constraints=parameter_constraints, unit_vectors=unit_vectors)
+    cov = ObservationCovariance.identity(m.points.size) if covariance is None else covariance
+    block = ObservationBlock(m.constraint, m.jacobian_x, m.jacobian_y, m.points, cov,
+                             ("observed",))
     return design_gauss_helmert(
-        lambda x, Y: stack(x, Y, None), lambda x, Y: stack(x, Y, names),
-        lambda x, Y: stack(x, Y, obs_names), x0, Y0, covariance=cov,
-        space=_parameter_space(names, unit_vectors), parameter_names=names,
-        parameters_of_interest=parameters_of_interest, parameter_constraint=h,
-        options=options, points_path=("observed",),
-        extras={"constraint": texts, "observed": obs_names})
+        block, m.start, space=m.space, parameter_names=m.names,
+        parameters_of_interest=parameters_of_interest,
+        parameter_constraint=m.parameter_constraint, options=options,
+        extras={"constraint": m.texts, "observed": m.observed})
 
 
 def design_point_model(model, points, covariance: ObservationCovariance | None = None, *,
@@ -376,9 +315,10 @@ def design_point_model(model, points, covariance: ObservationCovariance | None =
         fitter = fit or (lambda *a, **k: fit_point_model(model, *a, **k))
         parameters = fitter(P, cov, options=options).values
         source = "fit of the planned points"
+    block = ObservationBlock(model.constraint, model.jacobian_x, model.jacobian_y, P, cov,
+                             ("points",))
     return design_gauss_helmert(
-        model.constraint, model.jacobian_x, model.jacobian_y, parameters, P, covariance=cov,
-        space=model.space(), parameter_names=list(model.parameter_names),
+        block, parameters, space=model.space(), parameter_names=list(model.parameter_names),
         parameters_of_interest=parameters_of_interest, options=options,
         extras={"model": model.name, "parameters_from": source,
                 "parameter_representation": model.representation})
@@ -393,33 +333,16 @@ def design_transform(model, source, target,
     planned pairs: the target points are where the planned transformation maps the source
     points; its parameters are the fit of the planned pairs (which reproduces them). Without
     ``source_covariance`` the source is fixed (Gauss–Markov)."""
-    d = model.dim
-    S, T = as_pairs(source, target, d)
+    S, T, Ss, St = pair_inputs(model, source, target, source_covariance, target_covariance)
     fitted = fit_transform(model, S, T, source_covariance, target_covariance, options=options)
     x = fitted.extras["ambient_parameters"]       # centred: model.m_s, model.m_t now set
-    n = len(S)
-    cov = pair_covariance(covariance_blocks(source_covariance, n, d, 0.0,
-                                            ("source_covariance",)),
-                          covariance_blocks(target_covariance, n, d, 1.0,
-                                            ("target_covariance",)))
-    ms, mt = model.m_s, model.m_t
-
-    def constraint(x, Y):
-        return model.apply(x, Y[:, :d] - ms) - (Y[:, d:] - mt)
-
-    def jac_y(x, Y):
-        Jp = model.jacobian_p(x, Y[:, :d] - ms)
-        return np.concatenate([Jp, -np.broadcast_to(np.eye(d), Jp.shape)], axis=2)
-
     return design_gauss_helmert(
-        constraint, lambda x, Y: model.jacobian_x(x, Y[:, :d] - ms), jac_y, x, np.c_[S, T],
-        covariance=cov, space=model.space(), parameter_names=list(model.parameter_names),
+        pair_block(model, S, T, pair_covariance(Ss, St), ("source",)), x,
+        space=model.space(), parameter_names=list(model.parameter_names),
         parameters_of_interest=parameters_of_interest, options=options,
-        points_path=("source",),
         extras={"model": model.name, "parameters_from": "fit of the planned pairs",
                 "source_observed": source_covariance is not None,
                 "parameter_representation": model.representation})
-
 
 
 def design_basis(x, basis, *, covariance: ObservationCovariance | None = None,
@@ -428,19 +351,12 @@ def design_basis(x, basis, *, covariance: ObservationCovariance | None = None,
     """Design of a linear combination of basis functions (``engine.models.basis``) observed at
     the planned abscissae ``x``: the linear model with A = basis.design(x)."""
     xv = as_vector(x, None, ("x",), "x")
-    basis.prepare(xv)
-    A = basis.design(xv)
-    dead = np.flatnonzero(np.max(np.abs(A), axis=0) <= 1e-9 * max(1.0, float(np.abs(A).max())))
-    if dead.size:      # a column of rounding noise (sin(πk) at integers k) passes a rank test
-        k = basis.names[int(dead[0])]
-        raise RankDeficient(f"the basis function of {k} vanishes at every planned x, so its "
-                            "coefficient is undetermined", path=("basis",),
-                            null_space=[{k: 1.0}])
+    A = basis_design(basis, xv, "planned")
     try:
         d = design_linear(A, covariance=covariance, parameter_names=basis.names,
                           parameters_of_interest=parameters_of_interest, options=options)
     except RankDeficient as exc:
-        raise _explain(exc, basis) from None
+        raise explain_rank_deficiency(exc, basis) from None
     d.extras.update({"model": f"{basis.kind} basis",
                      "parameter_representation": basis.description()})
     return d
@@ -459,10 +375,11 @@ def design_intersection2d(lines, *, options: TestOptions | None = None,
                                 groups=Groups.uniform(n, 2), allow_singular=True,
                                 path=("lines",))
     model = Intersection2D(np.array([ln.point for ln in lines]))
+    block = ObservationBlock(model.constraint, model.jacobian_x, model.jacobian_y, Y, cov,
+                             ("lines",))
     return design_gauss_helmert(
-        model.constraint, model.jacobian_x, model.jacobian_y, X, Y, covariance=cov,
-        parameter_names=list(model.parameter_names),
-        parameters_of_interest=parameters_of_interest, options=options, points_path=("lines",),
+        block, X, parameter_names=list(model.parameter_names),
+        parameters_of_interest=parameters_of_interest, options=options,
         extras={"model": "intersection2d", "parameters_from": "fit of the planned lines",
                 "parameter_representation": model.representation})
 
@@ -473,16 +390,10 @@ def design_triangulation(rays=None, views=None, *, options: TestOptions | None =
     ``ViewObservation``) pointing at the planned point: the point is their fit, which
     reproduces it (with the triangulation's checks: parallel rays, zero baseline, …)."""
     X = triangulate(rays, views, options=options).values
-    obs = _observations(rays, views)
-    f, jac = _model(obs)
-    n = len(obs)
-    cov = ObservationCovariance("blocks", 2 * n, blocks={2: np.array([o.cov for o in obs])},
-                                groups=Groups.uniform(n, 2))
-    minus_identity = np.broadcast_to(-np.eye(2), (n, 2, 2))
+    block = triangulation_block(ray_observations(rays, views),
+                                ("rays",) if rays else ("views",))
     return design_gauss_helmert(
-        lambda x, Y: f(x) - Y, lambda x, Y: jac(x), lambda x, Y: minus_identity, X,
-        np.array([o.observed for o in obs]), covariance=cov,
-        parameter_names=list(PARAMETER_NAMES), parameters_of_interest=parameters_of_interest,
-        options=options, points_path=("rays",) if rays else ("views",),
+        block, X, parameter_names=list(PARAMETER_NAMES),
+        parameters_of_interest=parameters_of_interest, options=options,
         extras={"model": "triangulation", "parameters_from": "fit of the planned rays/views",
                 "parameter_representation": REPRESENTATION})

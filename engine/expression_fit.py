@@ -6,6 +6,7 @@ Gauss–Helmert model. Jacobians are symbolic."""
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
@@ -28,7 +29,8 @@ def compiled(text: str, names: tuple[str, ...], path: tuple) -> SafeExpression:
     return SafeExpression(text, names, path=path)
 
 
-def _start_values(parameters: Mapping[str, float]) -> tuple[list[str], np.ndarray]:
+def start_values(parameters: Mapping[str, float]) -> tuple[list[str], np.ndarray]:
+    """Parameter names and their (finite) start values, in the given order."""
     if not parameters:
         raise InvalidInput("give start values for at least one parameter", path=("parameters",))
     names = list(parameters)
@@ -43,8 +45,9 @@ def _start_values(parameters: Mapping[str, float]) -> tuple[list[str], np.ndarra
     return names, np.array(x0)
 
 
-def _columns(data: Mapping[str, Sequence[float]] | None, key: str,
-             n: int | None) -> tuple[dict[str, np.ndarray], int | None]:
+def columns(data: Mapping[str, Sequence[float]] | None, key: str,
+            n: int | None) -> tuple[dict[str, np.ndarray], int | None]:
+    """Named columns of equal length (``n`` if given) and that length (None: no columns)."""
     out = {}
     for name, values in (data or {}).items():
         v = as_vector(values, n, (key, name), f"{key} '{name}'")
@@ -53,7 +56,8 @@ def _columns(data: Mapping[str, Sequence[float]] | None, key: str,
     return out, n
 
 
-def _check_disjoint(**named: Sequence[str]) -> None:
+def check_disjoint(**named: Sequence[str]) -> None:
+    """No name is declared twice (e.g. as a parameter and as a variable)."""
     seen: dict[str, str] = {}
     for kind, names in named.items():
         for name in names:
@@ -63,7 +67,7 @@ def _check_disjoint(**named: Sequence[str]) -> None:
             seen[name] = kind
 
 
-def _check_used(expressions: Sequence[SafeExpression], names: Sequence[str],
+def check_used(expressions: Sequence[SafeExpression], names: Sequence[str],
                 priors: ParameterPrior | None = None) -> None:
     """Every parameter occurs in the model (or has a prior, which determines it)."""
     used = set().union(*(e.used_names for e in expressions))
@@ -73,6 +77,45 @@ def _check_used(expressions: Sequence[SafeExpression], names: Sequence[str],
         if name not in used:
             raise InvalidInput(f"parameter '{name}' does not occur in the model, so the data "
                                "cannot determine it", path=("parameters", name))
+
+
+@dataclass
+class ExplicitModel:
+    """A parsed explicit formula f(x; variables) over ``n`` rows, with its parameters' names
+    and start values."""
+
+    text: str
+    names: list[str]
+    start: np.ndarray
+    variables: dict[str, np.ndarray]
+    n: int
+    expression: SafeExpression
+
+    def _env(self, x: np.ndarray) -> dict:
+        return {**self.variables, **dict(zip(self.names, x, strict=True))}
+
+    def value(self, x: np.ndarray) -> np.ndarray:
+        """f(x) (n)."""
+        return np.broadcast_to(self.expression.evaluate(self._env(x)), (self.n,))
+
+    def jacobian(self, x: np.ndarray) -> np.ndarray:
+        """∂f/∂x (n×U)."""
+        return np.broadcast_to(self.expression.gradient(self.names, self._env(x)),
+                               (self.n, len(self.names)))
+
+
+def explicit_model(model: str, variables: Mapping[str, Sequence[float]] | None,
+                   parameters: Mapping[str, float], n: int,
+                   priors: ParameterPrior | None = None) -> ExplicitModel:
+    """The formula ``model`` over ``n`` rows: the ``parameters`` (start values) and
+    ``variables`` (columns of n rows), checked: names disjoint, every parameter used (or with
+    a prior)."""
+    names, x0 = start_values(parameters)
+    cols, _ = columns(variables, "variables", n)
+    check_disjoint(parameters=names, variables=list(cols))
+    expr = compiled(model, (*names, *cols), ("model",))
+    check_used([expr], names, priors)
+    return ExplicitModel(model, names, x0, cols, n, expr)
 
 
 def fit_explicit(model: str, variables: Mapping[str, Sequence[float]] | None,
@@ -85,28 +128,98 @@ def fit_explicit(model: str, variables: Mapping[str, Sequence[float]] | None,
                  priors: ParameterPrior | None = None) -> EstimationResult:
     """l + v = f(x; variables) with f the formula ``model``: e.g. ``b1*(1-exp(-b2*x))``.
     ``priors``: a Gaussian prior on some parameters (``engine.priors``)."""
-    names, x0 = _start_values(parameters)
     lvec = as_vector(observations, None, ("observations",), "observations")
-    cols, _ = _columns(variables, "variables", lvec.size)
-    _check_disjoint(parameters=names, variables=list(cols))
-    expr = compiled(model, (*names, *cols), ("model",))
-    _check_used([expr], names, priors)
-    n = lvec.size
-
-    def env(x: np.ndarray) -> dict:
-        return {**cols, **dict(zip(names, x, strict=True))}
-
-    def f(x: np.ndarray) -> np.ndarray:
-        return np.broadcast_to(expr.evaluate(env(x)), (n,))
-
-    def jac(x: np.ndarray) -> np.ndarray:
-        J = expr.gradient(names, env(x))
-        return np.broadcast_to(J, (n, len(names)))
-
-    return fit_nonlinear(f, jac, x0, lvec, covariance=covariance, groups=groups,
-                         parameter_names=names, parameters_of_interest=parameters_of_interest,
+    m = explicit_model(model, variables, parameters, lvec.size, priors)
+    return fit_nonlinear(m.value, m.jacobian, m.start, lvec, covariance=covariance,
+                         groups=groups, parameter_names=m.names,
+                         parameters_of_interest=parameters_of_interest,
                          options=options, max_iterations=max_iterations, tolerance=tolerance,
                          extras={"model": model}, priors=priors)
+
+
+@dataclass
+class ImplicitModel:
+    """Parsed implicit constraints g(x, y; variables) = 0 per point: the parameters' names,
+    start values and space (None: Euclidean), the observed names and points (I×d,
+    point-major), and the parameter constraints (h, ∂h/∂x) or None."""
+
+    texts: list[str]
+    names: list[str]
+    start: np.ndarray
+    observed: list[str]
+    points: np.ndarray
+    variables: dict[str, np.ndarray]
+    expressions: list[SafeExpression]
+    space: ParameterSpace | None
+    parameter_constraint: tuple | None
+
+    def _env(self, x: np.ndarray, Y: np.ndarray) -> dict:
+        e = dict(zip(self.names, x, strict=True))
+        e.update({k: Y[:, j] for j, k in enumerate(self.observed)})
+        e.update(self.variables)
+        return e
+
+    def constraint(self, x: np.ndarray, Y: np.ndarray) -> np.ndarray:
+        """g (I×c)."""
+        ev, n = self._env(x, Y), len(self.points)
+        return np.stack([np.broadcast_to(e.evaluate(ev), (n,)) for e in self.expressions],
+                        axis=1)
+
+    def _gradient(self, x: np.ndarray, Y: np.ndarray, wrt: list[str]) -> np.ndarray:
+        ev, n = self._env(x, Y), len(self.points)
+        return np.stack([np.broadcast_to(e.gradient(wrt, ev), (n, len(wrt)))
+                         for e in self.expressions], axis=1)
+
+    def jacobian_x(self, x: np.ndarray, Y: np.ndarray) -> np.ndarray:
+        """∂g/∂x (I×c×U)."""
+        return self._gradient(x, Y, self.names)
+
+    def jacobian_y(self, x: np.ndarray, Y: np.ndarray) -> np.ndarray:
+        """∂g/∂y (I×c×d)."""
+        return self._gradient(x, Y, self.observed)
+
+
+def implicit_model(constraint: str | Sequence[str], observed: Mapping[str, Sequence[float]],
+                   parameters: Mapping[str, float], *,
+                   variables: Mapping[str, Sequence[float]] | None = None,
+                   parameter_constraints: Sequence[str] | None = None,
+                   unit_vectors: Sequence[Sequence[str]] | None = None,
+                   priors: ParameterPrior | None = None) -> ImplicitModel:
+    """The constraint formula(s) over ``parameters`` (start values), ``observed`` and
+    ``variables`` (columns, one row per point), checked: names disjoint, every parameter used
+    (or with a prior); ``parameter_constraints`` and ``unit_vectors`` as for
+    ``fit_implicit``."""
+    names, x0 = start_values(parameters)
+    if not observed:
+        raise InvalidInput("name at least one observed quantity", path=("observed",))
+    obs_cols, n_pts = columns(observed, "observed", None)
+    var_cols, _ = columns(variables, "variables", n_pts)
+    obs_names = list(obs_cols)
+    check_disjoint(parameters=names, observed=obs_names, variables=list(var_cols))
+    texts = [constraint] if isinstance(constraint, str) else list(constraint)
+    if not texts:
+        raise InvalidInput("give at least one constraint", path=("constraint",))
+    all_names = (*names, *obs_names, *var_cols)
+    exprs = [compiled(t, all_names, ("constraint",) if isinstance(constraint, str)
+                      else ("constraint", k)) for k, t in enumerate(texts)]
+    check_used(exprs, names, priors)
+    points = np.stack([obs_cols[k] for k in obs_names], axis=1)
+    space = parameter_space(names, unit_vectors)
+    h = None
+    if parameter_constraints:
+        hx = [compiled(t, tuple(names), ("parameter_constraints", k))
+              for k, t in enumerate(parameter_constraints)]
+
+        def h_value(x):
+            e = dict(zip(names, x, strict=True))
+            return np.array([float(np.asarray(c.evaluate(e)).reshape(-1)[0]) for c in hx])
+
+        def h_jacobian(x):
+            e = dict(zip(names, x, strict=True))
+            return np.vstack([c.gradient(names, e)[0] for c in hx])
+
+        h = (h_value, h_jacobian)
+    return ImplicitModel(texts, names, x0, obs_names, points, var_cols, exprs, space, h)
 
 
 def fit_implicit(constraint: str | Sequence[str], observed: Mapping[str, Sequence[float]],
@@ -128,22 +241,10 @@ def fit_implicit(constraint: str | Sequence[str], observed: Mapping[str, Sequenc
     ``unit_vectors``: groups of consecutive parameters forming a unit vector (updated in its
     tangent space; start values are normalised).
     ``priors``: a Gaussian prior on some parameters (not on unit vectors; ``engine.priors``)."""
-    names, x0 = _start_values(parameters)
-    if not observed:
-        raise InvalidInput("name at least one observed quantity", path=("observed",))
-    obs_cols, n_pts = _columns(observed, "observed", None)
-    var_cols, _ = _columns(variables, "variables", n_pts)
-    obs_names = list(obs_cols)
-    _check_disjoint(parameters=names, observed=obs_names, variables=list(var_cols))
-    texts = [constraint] if isinstance(constraint, str) else list(constraint)
-    if not texts:
-        raise InvalidInput("give at least one constraint", path=("constraint",))
-    all_names = [*names, *obs_names, *var_cols]
-    exprs = [compiled(t, tuple(all_names), ("constraint",) if isinstance(constraint, str)
-                      else ("constraint", k)) for k, t in enumerate(texts)]
-    _check_used(exprs, names, priors)
-    d = len(obs_names)
-    L = np.stack([obs_cols[k] for k in obs_names], axis=1)
+    m = implicit_model(constraint, observed, parameters, variables=variables,
+                       parameter_constraints=parameter_constraints, unit_vectors=unit_vectors,
+                       priors=priors)
+    n_pts, d = m.points.shape
     n_obs = n_pts * d
     if groups is not None and not (groups.n_groups == n_pts and
                                    np.all(groups.dimension == d) and
@@ -152,52 +253,17 @@ def fit_implicit(constraint: str | Sequence[str], observed: Mapping[str, Sequenc
                            "custom groups are not supported", path=("groups",))
     if covariance is None:
         covariance = ObservationCovariance.identity(n_obs)
-
-    def env(x: np.ndarray, Y: np.ndarray) -> dict:
-        e = dict(zip(names, x, strict=True))
-        e.update({k: Y[:, j] for j, k in enumerate(obs_names)})
-        e.update(var_cols)
-        return e
-
-    def g(x, Y):
-        ev = env(x, Y)
-        return np.stack([np.broadcast_to(e.evaluate(ev), (n_pts,)) for e in exprs], axis=1)
-
-    def gx(x, Y):
-        ev = env(x, Y)
-        return np.stack([np.broadcast_to(e.gradient(names, ev), (n_pts, len(names)))
-                         for e in exprs], axis=1)
-
-    def gy(x, Y):
-        ev = env(x, Y)
-        return np.stack([np.broadcast_to(e.gradient(obs_names, ev), (n_pts, d))
-                         for e in exprs], axis=1)
-
-    space = _parameter_space(names, unit_vectors)
-    h = None
-    if parameter_constraints:
-        hx = [compiled(t, tuple(names), ("parameter_constraints", k))
-              for k, t in enumerate(parameter_constraints)]
-
-        def h_value(x):
-            e = dict(zip(names, x, strict=True))
-            return np.array([float(np.asarray(c.evaluate(e)).reshape(-1)[0]) for c in hx])
-
-        def h_jacobian(x):
-            e = dict(zip(names, x, strict=True))
-            return np.vstack([c.gradient(names, e)[0] for c in hx])
-
-        h = (h_value, h_jacobian)
-    return fit_gauss_helmert(g, gx, gy, x0, L, covariance=covariance, space=space,
-                             parameter_names=names,
+    return fit_gauss_helmert(m.constraint, m.jacobian_x, m.jacobian_y, m.start, m.points,
+                             covariance=covariance, space=m.space, parameter_names=m.names,
                              parameters_of_interest=parameters_of_interest, options=options,
                              max_iterations=max_iterations, tolerance=tolerance,
-                             parameter_constraint=h,
-                             extras={"constraint": texts, "observed": obs_names}, priors=priors)
+                             parameter_constraint=m.parameter_constraint,
+                             extras={"constraint": m.texts, "observed": m.observed},
+                             priors=priors)
 
 
-def _parameter_space(names: list[str], unit_vectors: Sequence[Sequence[str]] | None
-                     ) -> ParameterSpace | None:
+def parameter_space(names: list[str], unit_vectors: Sequence[Sequence[str]] | None
+                    ) -> ParameterSpace | None:
     """Euclidean parameters, with the named consecutive groups as unit vectors."""
     if not unit_vectors:
         return None

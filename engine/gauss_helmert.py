@@ -92,8 +92,9 @@ def fit_gauss_helmert(constraint: Constraint, jacobian_x: Constraint, jacobian_y
         max_iterations=max_iterations, tolerance=tolerance, extras=extras, priors=priors)
 
 
-class _Block:
-    """An ``ObservationBlock`` validated, with its d×d covariance blocks."""
+class PreparedBlock:
+    """An ``ObservationBlock`` validated, with its d×d covariance blocks; ``linearise`` gives
+    the quasi Gauss–Markov model of its constraints (seed 7.115)."""
 
     def __init__(self, block: ObservationBlock, space: ParameterSpace) -> None:
         path = block.path
@@ -121,6 +122,8 @@ class _Block:
         return cg, By, By @ self.Sigma @ np.swapaxes(By, 1, 2)
 
     def linearise(self, x: np.ndarray, Y: np.ndarray):
+        """c_g, B_x = ∂g/∂x (tangent coordinates), B_y, Σ_gg and its Cholesky factor at
+        (x, Y)."""
         b, n_pts, space = self.block, self.n, self.space
         cg, By, Sgg = self.contradictions(x, Y)
         c = cg.shape[1]
@@ -137,6 +140,20 @@ class _Block:
                 " depends on, or the constraint does not depend on them",
                 path=(*self.path, i)) from None
         return cg, Bx, By, Sgg, Lgg
+
+
+def constraint_null_space(parameter_constraint: tuple[Callable, Callable], x: np.ndarray,
+                          space: ParameterSpace) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """h(x), H_x = ∂h/∂x in tangent coordinates and a basis E of its null space: the
+    corrections that keep h(x) = 0 to first order (the constraints must be independent)."""
+    h = np.asarray(parameter_constraint[0](x), dtype=float).ravel()
+    Hx = np.asarray(parameter_constraint[1](x), dtype=float).reshape(h.size, -1) \
+        @ space.ambient_jacobian(x)
+    E = linalg.null_space(Hx)
+    if E.shape[1] != space.tangent_size - h.size:
+        raise InvalidInput("the parameter constraints are not independent",
+                           path=("parameter_constraints",))
+    return h, Hx, E
 
 
 def fit_gauss_helmert_blocks(blocks: Sequence[ObservationBlock], start, *,
@@ -163,7 +180,7 @@ def fit_gauss_helmert_blocks(blocks: Sequence[ObservationBlock], start, *,
     if priors is not None:
         blocks = [*blocks, prior_block(priors, parameter_names_for(space.report_size,
                                                                    parameter_names), space)]
-    prepared = [_Block(b, space) for b in blocks]
+    prepared = [PreparedBlock(b, space) for b in blocks]
     if x.size != space.size:
         raise InvalidInput(f"{x.size} start values for {space.size} parameter components",
                            path=("parameters",))
@@ -189,14 +206,8 @@ def fit_gauss_helmert_blocks(blocks: Sequence[ObservationBlock], start, *,
         dp = np.zeros(space.tangent_size)
         E = None
         if parameter_constraint is not None:
-            h = np.asarray(parameter_constraint[0](x), dtype=float).ravel()
-            Hx = np.asarray(parameter_constraint[1](x), dtype=float).reshape(h.size, -1) \
-                @ space.ambient_jacobian(x)
+            h, Hx, E = constraint_null_space(parameter_constraint, x, space)
             dp = -np.linalg.pinv(Hx) @ h
-            E = linalg.null_space(Hx)
-            if E.shape[1] != space.tangent_size - h.size:
-                raise InvalidInput("the parameter constraints are not independent",
-                                   path=("parameter_constraints",))
         design = Xw if E is None else Xw @ E
         rep = space.report_jacobian(x)
         pmap = (rep if E is None else rep @ E) if not space.euclidean or E is not None else None

@@ -50,7 +50,11 @@ def as_vector(value, n: int | None, path: tuple, name: str) -> np.ndarray:
     return v
 
 
-def _setup(n_obs: int, n_params: int, covariance, groups, names, interest):
+def setup_observations(n_obs: int, n_params: int, covariance, groups, names, interest
+                       ) -> tuple[Groups, ObservationCovariance, list[str], list[int] | None]:
+    """Checked groups (default: one per observation), covariance (default: identity; regular,
+    following the groups), parameter names and indices of interest of a Gauss–Markov model
+    with ``n_obs`` observations and ``n_params`` parameters."""
     if not isinstance(groups, Groups):
         groups = Groups(n_obs, groups)
     if groups.n_obs != n_obs:
@@ -88,12 +92,12 @@ def adjust_linear(design_matrix, observations, *, constant=None,
     lvec = as_vector(observations, n, ("observations",), "observations")
     a = np.zeros(n) if constant is None else as_vector(constant, n, ("constant",), "constant")
     if priors is not None:
-        groups, covariance = _setup(n, 0, covariance, groups, None, None)[:2]
+        groups, covariance = setup_observations(n, 0, covariance, groups, None, None)[:2]
         A, lvec, a, covariance, groups = augment_linear(
             A, lvec, a, covariance, groups, priors, parameter_names_for(u, parameter_names))
         n = A.shape[0]
-    groups, cov, names, interest = _setup(n, u, covariance, groups, parameter_names,
-                                          parameters_of_interest)
+    groups, cov, names, interest = setup_observations(n, u, covariance, groups,
+                                                      parameter_names, parameters_of_interest)
     factor = LeastSquaresFactor(cov.whiten(A), names)
     x = factor.solve(cov.whiten(lvec - a))
     fitted = A @ x + a
@@ -129,13 +133,13 @@ def fit_nonlinear(model: Callable[[np.ndarray], np.ndarray],
     lvec = as_vector(observations, None, ("observations",), "observations")
     n, u = lvec.size, x.size
     if priors is not None:
-        groups, covariance = _setup(n, 0, covariance, groups, None, None)[:2]
+        groups, covariance = setup_observations(n, 0, covariance, groups, None, None)[:2]
         model, jacobian, lvec = augment_model(model, jacobian, lvec, priors,
                                               parameter_names_for(u, parameter_names))
         covariance, groups = augment_observations(covariance, groups, priors.covariance)
         n = lvec.size
-    groups, cov, names, interest = _setup(n, u, covariance, groups, parameter_names,
-                                          parameters_of_interest)
+    groups, cov, names, interest = setup_observations(n, u, covariance, groups,
+                                                      parameter_names, parameters_of_interest)
     redundancy = n - u
 
     def evaluate(xv):

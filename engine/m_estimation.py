@@ -33,7 +33,7 @@ The argument u of group i:
 A weight w scales the group's covariance by 1/w (``problem.estimate(variance_scale=1/w)``). A
 weight 0 cannot be an infinite variance: such a group leaves the estimate (``keep``) where the
 problem can still test it (``predict``: normalised argument, no full covariance matrix);
-otherwise (whitened argument, implicit formulas, a full covariance matrix) it stays with weight
+otherwise (whitened argument, a full covariance matrix) it stays with weight
 ``ZERO_WEIGHT`` = 1e-12, i.e. with an influence on the parameters below 10⁻¹² of a full group,
 so that its residual — needed to let it come back — exists. The final estimate drops it.
 
@@ -49,7 +49,12 @@ d_i the dimension of the group's diagnostic test). At the robust fit outliers do
 residuals towards them (no masking), so the test finds them; good groups see about the
 residuals of a least-squares fit of the good groups, so they are rejected at about α. The
 robust (IRLS) values, the weights, the history and each excluded group's tests (at the robust
-fit, and where the problem can predict it, against the final estimate) are reported beside."""
+fit, and where the problem can predict it, against the final estimate) are reported beside.
+
+A prior (``engine.priors``) is the problem's last group and is treated like any other: a prior
+that contradicts the data is downweighted and excluded (the final estimate is then the
+data-only one); where its exclusion leaves the problem undetermined the engine's error says
+so. A prior the data cannot check (redundancy 0) keeps weight 1."""
 
 from __future__ import annotations
 

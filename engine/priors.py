@@ -427,11 +427,13 @@ def _part(result: EstimationResult, idx: np.ndarray) -> Estimate:
                     None if emp is None else emp[ix].copy())
 
 
-def compare_prior(problem, result: EstimationResult, keep: np.ndarray | None = None
-                  ) -> PriorComparison:
+def compare_prior(problem, result: EstimationResult, keep: np.ndarray | None = None,
+                  variance_scale: np.ndarray | None = None) -> PriorComparison:
     """The seed ch. 9 comparison for ``problem`` (with a prior) and its estimate ``result``
     from the groups ``keep`` (original ids; default all): the data-only estimate from the
-    kept data groups, the MAP estimate, and the test of the prior against the data."""
+    kept data groups, the MAP estimate, and the test of the prior against the data.
+    ``variance_scale`` (per original group, as ``Problem.estimate``; e.g. estimated variance
+    components) scales Σ of the data-only estimate and Σ_P in the test."""
     prior: ParameterPrior = problem.prior
     names = problem.prior_names
     g = prior_group(problem)
@@ -442,17 +444,19 @@ def compare_prior(problem, result: EstimationResult, keep: np.ndarray | None = N
     data_keep = keep[keep != g]
     data_only, reason = None, None
     try:
-        data = result if not in_estimate else problem.estimate(data_keep)
+        data = result if not in_estimate else problem.estimate(data_keep, variance_scale)
     except EngineError as exc:      # the same problem with the prior was estimable
         reason = f"the data alone do not determine the estimate: {exc.detail}"
     else:
         data_only = _part(data, idx)
     levels = TestLevels(problem.prior_options)
+    tested = prior if variance_scale is None else \
+        prior.with_covariance(float(variance_scale[g]) * prior.covariance)
     k = prior.size
     alpha, crit = levels.alpha(k), levels.chi2_critical(k)
     chi2 = z = p = accepted = None
     if data_only is not None:
-        chi2, z, p = _prior_test(prior, data_only.values, data_only.covariance_theoretical)
+        chi2, z, p = _prior_test(tested, data_only.values, data_only.covariance_theoretical)
         accepted = bool(chi2 <= crit)
     if accepted is None:
         verdict = "untestable"

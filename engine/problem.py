@@ -254,6 +254,20 @@ class _PointRows(Problem):
 
     n_constraints_per_row: int | None = None
 
+    def _point_test(self, result: EstimationResult, g: int, space, x: np.ndarray,
+                    w: np.ndarray, B: np.ndarray, Jx: np.ndarray) -> tuple[float, float]:
+        """The test of point g's misclosure w = g(x̂, p_g) against ``result``, seed 6.5.1 for a
+        new point: D(w) = B Σ_g Bᵀ + A Σ_x̂x̂ Aᵀ (first order; B = ∂g/∂p at p_g, A = ∂g/∂x in
+        the report coordinates of ``result.covariance_theoretical``: the ambient Jacobian
+        ``Jx`` times ∂x/∂δ times (∂report/∂δ)⁺ at the ambient x̂ = ``x`` of ``space``)."""
+        c = w.size
+        B = B.reshape(c, -1)
+        A = Jx.reshape(c, -1) @ space.ambient_jacobian(x) @ \
+            np.linalg.pinv(space.report_jacobian(x))
+        one, sub = self.cov.subset(self.groups, [int(g)])
+        S = one.group_blocks(sub)[B.shape[1]][0]
+        return group_test(w, B @ S @ B.T + A @ result.covariance_theoretical @ A.T)
+
     def _remember(self, result: EstimationResult, n_rows: int,
                   prior: ParameterPrior | None = None) -> EstimationResult:
         if result.diagnostics is not None and n_rows:
@@ -317,6 +331,27 @@ class ImplicitProblem(_PointRows):
             self._first = False
         return self._remember(r, groups.n_groups, prior)
 
+    def predict(self, result, g):
+        """The constraints of point g (not used in ``result``) against it, as
+        ``PointProblem.predict``: w = g(x̂, p_g) from the compiled formulas, D(w) = B Σ_g Bᵀ +
+        A Σ_x̂x̂ Aᵀ (unit vectors: A mapped to report coordinates)."""
+        from .expression_fit import implicit_model
+        from .manifolds import ParameterSpace
+
+        if g == prior_group(self):
+            return prior_prediction(self.prior, self.prior_names, result)
+        i = int(g)
+        names = list(result.parameter_names)
+        m = implicit_model(self.constraint, {k: v[i:i + 1] for k, v in self.observed.items()},
+                           dict(zip(names, result.values, strict=True)),
+                           variables={k: v[i:i + 1] for k, v in self.variables.items()} or None,
+                           unit_vectors=self.kwargs.get("unit_vectors"), priors=self.prior)
+        space = m.space or ParameterSpace.euclidean_space(len(names))
+        x = space.normalise(m.start)
+        w = m.constraint(x, m.points)[0]
+        B, Jx = m.jacobian_y(x, m.points)[0], m.jacobian_x(x, m.points)[0]
+        return self._point_test(result, g, space, x, w, B, Jx)
+
     def _set_observations(self, values):
         V = values.reshape(-1, max(len(self.names), 1))
         self.observed = {k: V[:, j].copy() for j, k in enumerate(self.names)}
@@ -374,10 +409,6 @@ class PointProblem(_PointRows):
         x = space.normalise(x)
         p = self.P[int(g)][None, :]
         w = np.asarray(m.constraint(x, p), dtype=float).reshape(-1)
-        c = w.size
-        B = np.asarray(m.jacobian_y(x, p), dtype=float).reshape(c, -1)
-        A = np.asarray(m.jacobian_x(x, p), dtype=float).reshape(c, -1) \
-            @ space.ambient_jacobian(x) @ np.linalg.pinv(space.report_jacobian(x))
-        one, sub = self.cov.subset(self.groups, [int(g)])
-        S = one.group_blocks(sub)[self.P.shape[1]][0]
-        return group_test(w, B @ S @ B.T + A @ result.covariance_theoretical @ A.T)
+        return self._point_test(result, g, space, x, w,
+                                np.asarray(m.jacobian_y(x, p), dtype=float),
+                                np.asarray(m.jacobian_x(x, p), dtype=float))

@@ -16,9 +16,10 @@ the current c_g instead of the printed σ_01² factors, which cancel):
     v̂ᵀWV_jWv̂ = Σ_g a_jg Ω_g / c_g,      tr(WV_jWΣ_v̂v̂) = Σ_g a_jg r_g / c_g =: t_j.
 
 Component j's shares of Ω and of the redundancy are Ω_j = σ_j² Σ_g a_jg Ω_g/c_g and
-r_j = σ_j² t_j; they sum to Ω and R (seed (8.22), corrected), and f_j² = Ω_j / r_j
-(per group: Ω_j and r_j are plain sums over the component's groups). The fixed point f_j² = 1
-is a zero of the REML score ½(v̂ᵀWV_jWv̂ − t_j): the REML estimate. At it Ω = R, so the final
+r_j = σ_j² t_j; they sum to Ω and R (seed (8.22), corrected; less a fixed prior's shares, see
+priors below), and f_j² = Ω_j / r_j (per group: Ω_j and r_j are plain sums over the
+component's groups). The fixed point f_j² = 1 is a zero of the REML score
+½(v̂ᵀWV_jWv̂ − t_j): the REML estimate. At it Ω = R (without a fixed prior), so the final
 estimate's σ̂0² is 1. The multiplicative step converges linearly, slowly when the components'
 estimates are correlated; the default takes Fisher scoring steps on the same score (same fixed
 point, a handful of iterations), never dropping a component below a tenth of its value. A
@@ -35,7 +36,17 @@ Precision: the inverse of the REML (Fisher) information I_jk = ½ tr(P V_j P V_k
 P = W − W A N⁻¹ Aᵀ W = W Σ_v̂v̂ W, at the estimate. In whitened rows (Q: orthonormal basis of
 the whitened design, h_n = ‖Q_n‖², d_jn = a_jg(n)/c_g(n)) it is
 ½[Σ_n d_jn d_kn (1 − 2h_n) + tr(QᵀD_jQ QᵀD_kQ)], O(N·U²·J) and no N×N matrix. For one
-component this is 2σ̂⁴/r."""
+component this is 2σ̂⁴/r.
+
+Priors (``engine.priors``: the last group of the problem): by default the prior keeps its
+stated covariance Σ_P — a fixed, known part of Σ (a_jg = 0 for every j, c_g = 1): it is the
+pre-calibration's own precision, not something these data re-estimate, and it must not
+silently join a data component. The score and the information above hold unchanged (the
+fixed group enters only through W and Σ_v̂v̂). Naming the prior's group id as a ``per_group``
+component of its own estimates its own factor σ_P² (the in-situ check of the
+pre-calibration's precision, seed ch. 9: σ_P² ≫ 1 says the prior is too optimistic); it may
+not share a component with data groups. ``constant_plus_scale`` takes one s per data group
+and keeps the prior fixed."""
 
 from __future__ import annotations
 
@@ -45,6 +56,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .errors import InvalidInput, NotConverged
+from .priors import prior_group
 from .problem import Problem
 from .result import EstimationResult
 
@@ -95,12 +107,17 @@ class VarianceComponentsResult:
     messages: list[str] = field(default_factory=list)
     converged: bool = True
     precision: str = PRECISION
+    fixed_groups: list[int] = field(default_factory=list)
+    """Groups in no component, keeping their stated covariance (factor 1): a prior not named
+    in ``components``."""
 
 
 def _coefficients(problem: Problem, model: str, components, scale, path
                   ) -> tuple[list[str], np.ndarray, list[list[int]] | None]:
-    """Names, a (J×G) and, per group model, the groups of each component."""
+    """Names, a (J×G) and, per group model, the groups of each component. A prior's group
+    in no component has a zero column (it keeps its stated covariance; module doc)."""
     G = problem.n_groups
+    pg = prior_group(problem)
     if model not in MODELS:
         raise InvalidInput(f"unknown variance component model '{model}' (models: "
                            f"{', '.join(MODELS)})", path=(*path, "model"))
@@ -112,16 +129,21 @@ def _coefficients(problem: Problem, model: str, components, scale, path
             raise InvalidInput("constant_plus_scale needs `scale`: one s per observation group",
                                path=(*path, "scale"))
         s = np.asarray(scale, dtype=float).reshape(-1)
-        if s.size != G:
-            raise InvalidInput(f"scale must have one value per observation group ({G}), got "
-                               f"{s.size}", path=(*path, "scale"))
+        G_data = G if pg is None else pg
+        if s.size != G_data:
+            with_prior = "" if pg is None else \
+                " (data groups only: the prior keeps its stated covariance)"
+            raise InvalidInput(f"scale must have one value per observation group ({G_data}"
+                               f"{with_prior}), got {s.size}", path=(*path, "scale"))
         if not np.all(np.isfinite(s)):
             raise InvalidInput("scale contains a non-finite number",
                                path=(*path, "scale", int(np.argmax(~np.isfinite(s)))))
         if not np.any(s != 0):
             raise InvalidInput("scale is zero for every group: the scale-dependent component "
                                "has no effect and cannot be estimated", path=(*path, "scale"))
-        return ["constant", "scale"], np.vstack([np.ones(G), s * s]), None
+        a = np.zeros((2, G))
+        a[:, :G_data] = np.vstack([np.ones(G_data), s * s])
+        return ["constant", "scale"], a, None
     if scale is not None:
         raise InvalidInput("per_group takes `components`, not `scale`", path=(*path, "scale"))
     if not components:
@@ -148,12 +170,20 @@ def _coefficients(problem: Problem, model: str, components, scale, path
                                    path=(*cpath, k))
             owner[g] = j
         members.append(sorted(int(g) for g in ids))
-    missing = np.flatnonzero(owner < 0)
+        if pg is not None and pg in members[-1] and len(members[-1]) > 1:
+            raise InvalidInput(f"group {pg} is the prior: it can be a component of its own "
+                               f"(its own factor, the in-situ check of its precision), not share"
+                               f" component '{name}' with observation groups", path=cpath)
+    missing = np.flatnonzero((owner < 0) & (np.arange(G) != (-1 if pg is None else pg)))
     if missing.size:
         raise InvalidInput(f"groups {missing[:10].tolist()} belong to no component: every group"
-                           " belongs to exactly one component", path=(*path, "components"))
+                           " belongs to exactly one component" + (
+                               "" if pg is None else f" (except the prior, group {pg}, which "
+                               "keeps its stated covariance unless named)"),
+                           path=(*path, "components"))
     a = np.zeros((len(names), G))
-    a[owner, np.arange(G)] = 1.0
+    owned = owner >= 0
+    a[owner[owned], np.flatnonzero(owned)] = 1.0
     return names, a, members
 
 
@@ -290,8 +320,9 @@ def estimate_variance_components(problem: Problem, model: str = "per_group", *,
     if not (np.isfinite(tolerance) and tolerance > 0):
         raise InvalidInput("tolerance must be positive", path=(*path, "tolerance"))
     names, a, members = _coefficients(problem, model, components, scale, path)
+    fixed = ~np.any(a != 0, axis=0)         # a prior keeping its stated covariance
     if model == "per_group":
-        _check_uncorrelated(problem, np.argmax(a, axis=0), "components",
+        _check_uncorrelated(problem, np.where(fixed, -1, np.argmax(a, axis=0)), "components",
                             (*path, "components"))
     else:
         _check_uncorrelated(problem, np.arange(problem.n_groups), "groups", (*path, "scale"))
@@ -300,7 +331,7 @@ def estimate_variance_components(problem: Problem, model: str = "per_group", *,
     theta = np.ones(J)
     history: list[dict] = []
     for it in range(1, max_iterations + 1):
-        c = theta @ a
+        c = theta @ a + fixed
         result = problem.estimate(variance_scale=c)
         diag = result.diagnostics
         if diag is None or diag.n_groups != problem.n_groups or result.factor is None:
@@ -341,6 +372,11 @@ def estimate_variance_components(problem: Problem, model: str = "per_group", *,
                            f"{float(np.max(np.abs(f2 - 1.0))):.3g}, tolerance {tolerance:g})",
                            path=(*path, "max_iterations"), history=history)
     messages: list[str] = []
+    fixed_groups = np.flatnonzero(fixed).tolist()
+    if fixed_groups:
+        messages.append(f"the prior (group {fixed_groups[0]}) keeps its stated covariance: a "
+                        "known component, the pre-calibration's own precision; name its group "
+                        "as a component of its own to estimate its factor")
     info = _information(result, a, c)
     cov, corr, separable = _precision(info, names, messages)
     out = []
@@ -362,4 +398,5 @@ def estimate_variance_components(problem: Problem, model: str = "per_group", *,
     return VarianceComponentsResult(
         result=result, model=model, components=out, covariance=cov, correlation=corr,
         separable=separable, iterations=len(history), history=history, group_factors=c,
-        tolerance=float(tolerance), method=method, messages=messages)
+        tolerance=float(tolerance), method=method, messages=messages,
+        fixed_groups=fixed_groups)

@@ -20,6 +20,9 @@ from .common import (
 from .priors import Priors
 from .result import EstimationResponse
 
+CATALOG_POINT_MODEL_NAMES = ("circle2d", "ellipse2d", "line2d", "plane3d", "sphere3d")
+"""The catalog's point models (``/v1/fit/<name>``; ``app.catalog.CATALOG_POINT_MODELS``)."""
+
 
 class PointCovariance(StrictModel):
     """Uncertainty of the points: exactly one form. Default σ = 1 for every coordinate."""

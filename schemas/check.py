@@ -9,13 +9,10 @@ from typing import Annotated, Literal
 
 from pydantic import ConfigDict, Field, model_validator
 
-from .catalog import PointsRequest
+from .catalog import CATALOG_POINT_MODEL_NAMES, PointsRequest
 from .common import FiniteFloat, StrictModel, exactly_one
 from .expression import ExpressionFitRequest
 from .linear import LINEAR_EXAMPLE, LinearAdjustmentRequest
-
-CATALOG_MODELS = ("circle2d", "ellipse2d", "line2d", "plane3d", "sphere3d")
-"""The point models of the catalog that the check can simulate (``/v1/fit/<model>``)."""
 
 # the seed's straight line (ch. 6.3) with its true parameters, as in Example 6.3.19
 MONTE_CARLO_LINEAR_EXAMPLE = {"linear": LINEAR_EXAMPLE, "samples": 200, "seed": 15,
@@ -41,8 +38,8 @@ MONTE_CARLO_CATALOG_EXAMPLE = {
 class CatalogProblem(PointsRequest):
     """A catalog point model by name and its points request (as for ``/v1/fit/<model>``)."""
 
-    model: Literal[CATALOG_MODELS] = Field(description="The catalog model "  # type: ignore[valid-type]
-                                                       "(`/v1/fit/<model>`).")
+    model: Literal[CATALOG_POINT_MODEL_NAMES] = Field(  # type: ignore[valid-type]
+        description="The catalog model (`/v1/fit/<model>`).")
 
 
 class MonteCarloRequest(StrictModel):

@@ -161,10 +161,16 @@ class VarianceComponentsOptions(StrictModel):
     components: dict[str, list[Index]] | None = Field(
         None, description="per_group: component name → its observation group ids (0-based, "
                           "as in `diagnostics[].group`; for point data: point indices); every "
-                          "group in exactly one component.",
+                          "group in exactly one component. With `priors`, the prior is the "
+                          "group after the data's (`priors.group`): left out, it keeps its "
+                          "stated covariance (a known component: the pre-calibration's own "
+                          "precision); named as a component of its own, its factor is "
+                          "estimated too (the in-situ check of the pre-calibration's "
+                          "precision, seed ch. 9).",
         examples=[{"distances": [0, 1, 2], "directions": [3, 4, 5]}])
     scale: Vector | None = Field(None, description="constant_plus_scale: s_g per observation "
-                                                   "group.")
+                                                   "group (with `priors`: per data group; the "
+                                                   "prior keeps its stated covariance).")
     method: Literal["scoring", "multiplicative"] = Field(
         "scoring", description="`scoring`: Fisher scoring of the REML score (fast; the "
                                "multiplicative step where a component would fall). "

@@ -8,7 +8,7 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
-from .catalog import PointCovariance
+from .catalog import CATALOG_POINT_MODEL_NAMES, PointCovariance
 from .common import (
     Covariance,
     FiniteFloat,
@@ -22,8 +22,7 @@ from .result import Parameters, VarianceFactor
 Number = float | None
 Name = Annotated[str, Field(min_length=1, max_length=100)]
 PositiveFloat = Annotated[float, Field(strict=True, gt=0, allow_inf_nan=False)]
-POINT_MODELS = ("line2d", "circle2d", "ellipse2d", "plane3d", "sphere3d")
-PointModelName = Literal["line2d", "circle2d", "ellipse2d", "plane3d", "sphere3d"]
+PointModelName = Literal[CATALOG_POINT_MODEL_NAMES]  # type: ignore[valid-type]
 MAX_CANDIDATES = 20
 
 # A curved profile 1 + 0.25 t + 0.1 t² with noise σ = 0.05: line, parabola or cubic?

@@ -43,6 +43,19 @@ IMPLICIT_EXAMPLE = {
     "covariance": {"per_variable": {"x": {"sigma": 0.02}, "y": {"sigma": 0.02}}},
 }
 
+# Fourteen points (σ = 0.01, simulated) on the ellipse with centre (5, 2) and semi-axes 3 and
+# 1.5; point 4 is displaced 0.15 off the ellipse: data snooping removes it.
+IMPLICIT_SNOOPING_EXAMPLE = {
+    "constraint": "(x-xc)**2/a**2+(y-yc)**2/b**2-1",
+    "observed": {"x": [8.0026, 7.7082, 6.8722, 5.6863, 4.3163, 3.1215, 2.295, 2.0063, 2.3037,
+                       3.1242, 4.3054, 5.6767, 6.8862, 7.6932],
+                 "y": [1.9915, 2.6535, 3.1773, 3.4597, 3.6151, 3.1722, 2.6464, 1.9955, 1.3391,
+                       0.8307, 0.5385, 0.5363, 0.84, 1.3611]},
+    "parameters": {"xc": 4.8, "yc": 2.1, "a": 2.8, "b": 1.6},
+    "covariance": {"per_variable": {"x": {"sigma": 0.01}, "y": {"sigma": 0.01}}},
+    "options": {"outliers": "snooping"},
+}
+
 
 class VariableSigma(StrictModel):
     """Standard deviation of one observed variable: one value or one per point (0 allowed:

@@ -317,6 +317,9 @@ class VarianceComponentsReport(BaseModel):
                                                       "shares.")
     group_factors: list[float] = Field(description="Factor of the stated covariance of each "
                                                    "observation group in the final estimate.")
+    fixed_groups: list[int] = Field(default_factory=list, description="Groups in no "
+                                    "component, keeping their stated covariance (factor 1): a "
+                                    "prior not named in `components`.")
     messages: list[str]
 
 

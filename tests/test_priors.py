@@ -526,12 +526,14 @@ def test_bad_priors_are_422_with_paths(prior, path):
     assert r.json()["errors"][0]["path"] == path
 
 
-def test_priors_refuse_other_strategies():
-    body = {**LINEAR, "priors": {"parameters": ["slope"], "mean": [0.7],
-                                 "covariance": {"sigmas": [0.01]}},
-            "options": {"robust": {"norm": "huber"}}}
-    r = client.post("/v1/adjust/linear", json=body)
+def test_priors_refuse_ransac_and_say_why():
+    """RANSAC's minimal samples come from the data alone: priors are refused with it."""
+    body = {"points": _arc(n=10, seed=5).tolist(), "covariance": {"sigma": 0.01},
+            "priors": {"parameters": ["cx"], "mean": [2.0], "covariance": {"sigmas": [0.01]}},
+            "options": {"ransac": {"seed": 1}}}
+    r = client.post("/v1/fit/circle2d", json=body)
     assert r.status_code == 422 and r.json()["errors"][0]["path"] == "priors"
+    assert "minimal samples" in r.json()["detail"]
 
 
 def test_monte_carlo_self_check_resamples_the_prior():

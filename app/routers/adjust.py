@@ -8,7 +8,13 @@ from fastapi import APIRouter, Body, Depends
 
 from engine.gauss_markov import as_matrix
 from engine.problem import LinearProblem
-from schemas.linear import LINEAR_EXAMPLE, LINEAR_PRIOR_EXAMPLE, LinearAdjustmentRequest
+from schemas.linear import (
+    LINEAR_EXAMPLE,
+    LINEAR_PRIOR_EXAMPLE,
+    LINEAR_ROBUST_EXAMPLE,
+    LINEAR_VARIANCE_COMPONENTS_EXAMPLE,
+    LinearAdjustmentRequest,
+)
 from schemas.result import EstimationResponse
 
 from .. import convert
@@ -47,7 +53,14 @@ async def linear(
                        "value": LINEAR_EXAMPLE},
         "prior": {"summary": "The same line with prior information on the slope (MAP "
                              "estimate; `priors` compares prior and data)",
-                  "value": LINEAR_PRIOR_EXAMPLE}})],
+                  "value": LINEAR_PRIOR_EXAMPLE},
+        "robust": {"summary": "A line with one blunder: robust M-estimation (Tukey's "
+                              "biweight) gives it weight 0",
+                   "value": LINEAR_ROBUST_EXAMPLE},
+        "variance_components": {"summary": "Levelling and GNSS heights with mis-stated "
+                                           "precisions: one variance factor per observation "
+                                           "type (REML)",
+                                "value": LINEAR_VARIANCE_COMPONENTS_EXAMPLE}})],
     settings: Annotated[Settings, Depends(get_settings)],
 ) -> ORJSONResponse:
     """Estimate x in E(l) = A x + a, D(l) = Σ, with both parameter covariances, the variance

@@ -10,15 +10,9 @@ from typing import Annotated, Any
 from fastapi import APIRouter, Body, Depends
 
 from engine.errors import InvalidInput
-from engine.models.circle2d import Circle2D
-from engine.models.ellipse2d import Ellipse2D, fit_ellipse
-from engine.models.line2d import Line2D, fit_line2d
-from engine.models.plane3d import Plane3D, fit_plane3d
-from engine.models.sphere3d import Sphere3D, fit_sphere3d
 from engine.monte_carlo import Check, MonteCarloReport, monte_carlo_check
 from engine.problem import Problem
 from schemas.check import (
-    CATALOG_MODELS,
     MONTE_CARLO_CATALOG_EXAMPLE,
     MONTE_CARLO_IMPLICIT_EXAMPLE,
     MONTE_CARLO_LINEAR_EXAMPLE,
@@ -36,12 +30,6 @@ from .common import ESTIMATION_ERRORS, estimate
 from .fit import expression_problem
 
 router = APIRouter(prefix="/v1/check", tags=["self-check"])
-
-POINT_MODELS = {"circle2d": (Circle2D, None), "ellipse2d": (Ellipse2D, fit_ellipse),
-                "line2d": (Line2D, fit_line2d), "plane3d": (Plane3D, fit_plane3d),
-                "sphere3d": (Sphere3D, fit_sphere3d)}
-"""Catalog name → (model, fitter) as the ``/v1/fit/<model>`` routers use them."""
-assert tuple(POINT_MODELS) == CATALOG_MODELS
 
 TIME_SHARE = 0.8
 """The simulation stops at this share of the server's time limit (the rest: the statistics
@@ -61,8 +49,7 @@ def _problem(req: MonteCarloRequest) -> Problem:
         return linear_problem(sub)
     if name == "expression":
         return expression_problem(sub)
-    model, fitter = POINT_MODELS[sub.model]
-    return points_problem(model(), sub, fitter)
+    return points_problem(sub.model, sub)
 
 
 def _check(c: Check | None, **more: Any) -> dict[str, Any] | None:

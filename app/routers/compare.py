@@ -19,14 +19,8 @@ from engine.model_selection import (
     compare_points,
     point_normals,
 )
-from engine.models.base import PointModel, as_points, fit_point_model
-from engine.models.circle2d import Circle2D
-from engine.models.ellipse2d import Ellipse2D, fit_ellipse
-from engine.models.line2d import Line2D, fit_line2d
-from engine.models.plane3d import Plane3D, fit_plane3d
-from engine.models.sphere3d import Sphere3D, fit_sphere3d
+from engine.models.base import as_points
 from engine.problem import ExplicitProblem, PointProblem
-from engine.result import EstimationResult
 from schemas.compare import (
     EXPRESSION_EXAMPLE,
     POINTS_EXAMPLE,
@@ -36,20 +30,13 @@ from schemas.compare import (
 )
 
 from .. import convert, serialize
-from ..catalog import point_covariance, response, start_vector
+from ..catalog import catalog_model, point_covariance, response, start_vector
 from ..problems import format_path, json_safe
 from ..responses import ORJSONResponse
 from ..settings import Settings, get_settings
 from .common import ESTIMATION_ERRORS, estimate
 
 router = APIRouter(prefix="/v1/compare", tags=["model selection"])
-
-# catalog name -> (model, fitter with fit_point_model's keywords; None: fit_point_model)
-CATALOG: dict[str, tuple[Callable[[], PointModel], Callable[..., EstimationResult] | None]] = {
-    "line2d": (Line2D, fit_line2d), "circle2d": (Circle2D, None),
-    "ellipse2d": (Ellipse2D, fit_ellipse), "plane3d": (Plane3D, fit_plane3d),
-    "sphere3d": (Sphere3D, fit_sphere3d),
-}
 
 CRITERIA_TEXT = {
     "aic": "AIC = −2 ln L + 2k (points: Kanatani's G-AIC plus the likelihood constant "
@@ -151,10 +138,11 @@ def solve_expression(req: ExpressionCompareRequest) -> dict[str, Any]:
 def solve_points(req: PointsCompareRequest) -> dict[str, Any]:
     """Fit every catalog candidate to the same points and compare (geometric criteria)."""
     dim = len(req.points[0])
-    for i, c in enumerate(req.candidates):
-        if CATALOG[c.model][0]().point_dim != dim:
+    models = [catalog_model(c.model) for c in req.candidates]
+    for i, (c, (model, _fit)) in enumerate(zip(req.candidates, models, strict=True)):
+        if model.point_dim != dim:
             raise InvalidInput(f"candidate '{c.model}' needs points of dimension "
-                               f"{CATALOG[c.model][0]().point_dim}, the points have {dim}",
+                               f"{model.point_dim}, the points have {dim}",
                                path=("candidates", i, "model"))
     P = as_points(req.points, dim)
     cov = point_covariance(req.covariance, len(P), dim)
@@ -163,13 +151,9 @@ def solve_points(req: PointsCompareRequest) -> dict[str, Any]:
     if len(set(names)) != len(names):
         raise InvalidInput("candidate names must be distinct (give `name` to candidates of the"
                            " same model)", path=("candidates",))
-    models = [CATALOG[c.model][0]() for c in req.candidates]
 
-    def fitter(c, model):
-        custom = CATALOG[c.model][1]
-
+    def fitter(c, model, f):
         def fit():
-            f = custom or (lambda *a, **k: fit_point_model(model, *a, **k))
             start = start_vector(model, c.start)
             result = PointProblem(f, P, cov, start=start, options=opts,
                                   max_iterations=req.max_iterations, model=model).estimate()
@@ -177,7 +161,8 @@ def solve_points(req: PointsCompareRequest) -> dict[str, Any]:
         return fit
 
     done, rows = _fit_all(names, [c.model for c in req.candidates],
-                          [fitter(c, m) for c, m in zip(req.candidates, models, strict=True)])
+                          [fitter(c, m, f)
+                           for c, (m, f) in zip(req.candidates, models, strict=True)])
     comparison = compare_points([(nm, r, nr) for _i, nm, (r, nr) in done], cov, dim,
                                 variance=req.variance, parameter_range=req.parameter_range,
                                 resolution=req.resolution)

@@ -28,12 +28,7 @@ from engine.groups import Groups
 from engine.models import transform2d, transform3d
 from engine.models.base import PointModel, as_points
 from engine.models.basis import ExponentialBasis, FourierBasis, PolynomialBasis
-from engine.models.circle2d import Circle2D
-from engine.models.ellipse2d import Ellipse2D, fit_ellipse
 from engine.models.intersection2d import line_from_homogeneous, line_from_point_direction
-from engine.models.line2d import Line2D, fit_line2d
-from engine.models.plane3d import Plane3D, fit_plane3d
-from engine.models.sphere3d import Sphere3D, fit_sphere3d
 from engine.models.triangulation import RayObservation, ViewObservation
 from schemas.basis import PolynomialBasisSpec
 from schemas.design import (
@@ -53,10 +48,10 @@ from schemas.design import (
 )
 
 from .. import convert
-from ..catalog import point_covariance
+from ..catalog import catalog_model, point_covariance
 from ..problems import json_safe
 from ..responses import ORJSONResponse
-from ..serialize import _extreme, _indices, _per_group, column, test_levels
+from ..serialize import column, extreme, group_indices, per_group, test_levels
 from ..settings import Settings, get_settings
 from .common import ESTIMATION_ERRORS, estimate
 
@@ -72,11 +67,11 @@ def document(d: Design) -> dict[str, Any]:
     effect = column(diag.mdb_effect)
     cols: dict[str, Any] = {
         "group": range(n),
-        "indices": _indices(diag),
+        "indices": group_indices(diag),
         "redundancy": column(diag.redundancy),
         "redundancy_min": column(diag.redundancy_min),
         "mdb": column(diag.mdb),
-        "mdb_direction": _per_group(diag.mdb_direction, diag, blank=~available),
+        "mdb_direction": per_group(diag.mdb_direction, diag, blank=~available),
         "mdb_effect": [e if a else None for e, a in zip(effect, available.tolist(),
                                                         strict=True)],
         "sensitivity": column(diag.sensitivity),
@@ -95,10 +90,10 @@ def document(d: Design) -> dict[str, Any]:
         "redundancy": int(d.redundancy),
         "diagnostics": [dict(zip(keys, row, strict=True))
                         for row in zip(*cols.values(), strict=True)],
-        "summary": {"min_redundancy_number": _extreme(s.min_redundancy_number),
-                    "max_mdb": _extreme(s.max_mdb),
-                    "max_sensitivity": _extreme(s.max_sensitivity),
-                    "max_sensitivity_of_interest": _extreme(s.max_sensitivity_of_interest),
+        "summary": {"min_redundancy_number": extreme(s.min_redundancy_number),
+                    "max_mdb": extreme(s.max_mdb),
+                    "max_sensitivity": extreme(s.max_sensitivity),
+                    "max_sensitivity_of_interest": extreme(s.max_sensitivity_of_interest),
                     "verdict": s.verdict, "messages": list(s.messages)},
         "test_levels": test_levels(diag),
     }
@@ -192,7 +187,8 @@ def _planned(model: PointModel, values: dict[str, float] | None) -> np.ndarray |
     return np.array([values[k] for k in names])
 
 
-def plan_points(model: PointModel, fit, req: DesignPointsRequest) -> Design:
+def plan_points(name: str, req: DesignPointsRequest) -> Design:
+    model, fit = catalog_model(name)
     P = as_points(req.points, model.point_dim)
     cov = point_covariance(req.covariance, len(P), model.point_dim)
     return design_point_model(model, P, cov, parameters=_planned(model, req.parameters),
@@ -206,35 +202,34 @@ def _on(points, digits: int = 6) -> list[list[float]]:
 
 _t = np.linspace(0.0, 2.0, 8)
 _u, _w = np.meshgrid(np.linspace(0.3, 1.3, 3), np.linspace(0.0, 2.0, 4))
-POINT_MODELS: dict[str, tuple[Callable[[], PointModel], Any, str, dict]] = {
-    "circle2d": (Circle2D, None, "Circle: eight planned points on a 2 rad arc",
+POINT_EXAMPLES: dict[str, tuple[str, dict]] = {
+    "circle2d": ("Circle: eight planned points on a 2 rad arc",
                  {"points": _on(np.c_[2 + 5 * np.cos(_t), -1 + 5 * np.sin(_t)]),
                   "covariance": {"sigma": 0.01}, "parameters_of_interest": ["r"]}),
-    "line2d": (Line2D, fit_line2d, "Line: five planned points 1 m apart, planned φ and d",
+    "line2d": ("Line: five planned points 1 m apart, planned φ and d",
                {"points": _on(np.c_[np.arange(5.0), 0.5 * np.arange(5.0) + 1]),
                 "covariance": {"sigma": 0.01},
                 "parameters": {"phi": float(np.arctan2(1, -0.5)),
                                "d": float(1 / np.hypot(1, 0.5))}}),
-    "ellipse2d": (Ellipse2D, fit_ellipse, "Ellipse: ten planned points over 270°",
+    "ellipse2d": ("Ellipse: ten planned points over 270°",
                   {"points": _on(np.c_[412 + 86 * np.cos(np.linspace(0, 4.7, 10)),
                                        305 + 51 * np.sin(np.linspace(0, 4.7, 10))]),
                    "covariance": {"sigma": 0.5}}),
-    "sphere3d": (Sphere3D, fit_sphere3d, "Sphere: twelve planned points on one side",
+    "sphere3d": ("Sphere: twelve planned points on one side",
                  {"points": _on(np.c_[(np.cos(_u) * np.cos(_w)).ravel(),
                                       (np.cos(_u) * np.sin(_w)).ravel(),
                                       np.sin(_u).ravel()] * 0.1 + [1.25, -0.4, 0.9]),
                   "covariance": {"sigma": 0.0005}}),
-    "plane3d": (Plane3D, fit_plane3d, "Plane: six planned points on a tilted roof patch",
+    "plane3d": ("Plane: six planned points on a tilted roof patch",
                 {"points": _on([[x, y, 0.5 * y + 2] for x in (0.0, 4.0, 8.0)
                                 for y in (0.0, 3.0)]),
                  "covariance": {"sigma": 0.003}}),
 }
 
 
-def _point_endpoint(name: str, make: Callable[[], PointModel], fit, summary: str,
-                    example: dict) -> None:
+def _point_endpoint(name: str, summary: str, example: dict) -> None:
     async def endpoint(req, settings) -> ORJSONResponse:
-        return await _run(lambda: plan_points(make(), fit, req), settings)
+        return await _run(lambda: plan_points(name, req), settings)
 
     # real objects, not strings: the example is local to this function
     endpoint.__annotations__ = {
@@ -252,8 +247,8 @@ def _point_endpoint(name: str, make: Callable[[], PointModel], fit, summary: str
                 summary=f"Design of the {name} model at planned points")(endpoint)
 
 
-for _name, (_make, _fit, _summary, _example) in POINT_MODELS.items():
-    _point_endpoint(_name, _make, _fit, _summary, _example)
+for _name, (_summary, _example) in POINT_EXAMPLES.items():
+    _point_endpoint(_name, _summary, _example)
 
 
 # -- transformations ------------------------------------------------------------------------------

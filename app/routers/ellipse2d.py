@@ -7,7 +7,6 @@ from typing import Annotated, Any
 
 from fastapi import APIRouter, Body, Depends
 
-from engine.models.ellipse2d import Ellipse2D, fit_ellipse
 from schemas.catalog import CatalogResponse, PointsRequest
 
 from ..catalog import fit_points
@@ -28,7 +27,7 @@ EXAMPLE = {"points": [[412.13, 249.41], [436.85, 259.32], [459.56, 275.2], [477.
 
 def fit(req: PointsRequest) -> dict[str, Any]:
     """Request → engine (with the ellipse's degeneracy checks) → response document."""
-    return fit_points(Ellipse2D(), req, fit_ellipse)
+    return fit_points("ellipse2d", req)
 
 
 @router.post("/ellipse2d", response_model=CatalogResponse, responses=ESTIMATION_ERRORS,

@@ -9,7 +9,12 @@ from fastapi import APIRouter, Body, Depends
 
 from engine.groups import Groups
 from engine.problem import ExplicitProblem, ImplicitProblem
-from schemas.expression import EXPLICIT_EXAMPLE, IMPLICIT_EXAMPLE, ExpressionFitRequest
+from schemas.expression import (
+    EXPLICIT_EXAMPLE,
+    IMPLICIT_EXAMPLE,
+    IMPLICIT_SNOOPING_EXAMPLE,
+    ExpressionFitRequest,
+)
 from schemas.result import EstimationResponse
 
 from .. import convert
@@ -73,7 +78,10 @@ async def expression(
         "explicit": {"summary": "Explicit model: NIST Misra1a-like exponential",
                      "value": EXPLICIT_EXAMPLE},
         "implicit": {"summary": "Implicit constraint: circle through six points",
-                     "value": IMPLICIT_EXAMPLE}})],
+                     "value": IMPLICIT_EXAMPLE},
+        "implicit_snooping": {"summary": "Implicit ellipse with one displaced point: data "
+                                         "snooping over the Gauss–Helmert model removes it",
+                              "value": IMPLICIT_SNOOPING_EXAMPLE}})],
     settings: Annotated[Settings, Depends(get_settings)],
 ) -> ORJSONResponse:
     """`model`: l + v = f(x, variables), fitted by Levenberg–Marquardt. `constraint`:

@@ -7,7 +7,6 @@ from typing import Annotated, Any
 
 from fastapi import APIRouter, Body, Depends
 
-from engine.models.line2d import Line2D, fit_line2d
 from schemas.catalog import CatalogResponse, PointsRequest
 
 from ..catalog import fit_points
@@ -26,9 +25,20 @@ EXAMPLE = {"points": [[2.0131, -4.0], [1.9934, -2.5], [2.0046, -1.0], [1.9898, 0
                                      [[1e-4, 0], [0, 1e-4]], [[1e-4, 0], [0, 1e-4]],
                                      [[1e-4, 0], [0, 1e-4]]]}}
 
+# fourteen points (σ = 0.02, simulated) on y = 0.5 x + 1, 0 ≤ x ≤ 13, and six gross outliers
+# (points 0, 6, 13, 14, 15, 19) uniform in the box around them
+RANSAC_EXAMPLE = {
+    "points": [[2.0124, 8.3174], [3.009, 2.4878], [4.9945, 3.4818], [1.034, 1.5077],
+               [9.014, 5.4945], [9.9819, 5.9974], [2.5637, -0.7155], [6.0202, 4.0375],
+               [12.9941, 7.4734], [4.0152, 3.0124], [1.9777, 2.0366], [0.0336, 1.0015],
+               [11.9902, 7.017], [12.7596, 3.668], [2.7845, 6.6381], [0.2843, -1.2275],
+               [6.9873, 4.5343], [10.9783, 6.4946], [7.9883, 5.0157], [0.4357, 7.9272]],
+    "covariance": {"sigma": 0.02},
+    "options": {"ransac": {"seed": 42}}}
+
 
 def fit(req: PointsRequest) -> dict[str, Any]:
-    return fit_points(Line2D(), req, fit_line2d)
+    return fit_points("line2d", req)
 
 
 @router.post("/line2d", response_model=CatalogResponse, responses=ESTIMATION_ERRORS,
@@ -37,7 +47,10 @@ async def line2d(
     req: Annotated[PointsRequest, Body(openapi_examples={
         "vertical_edge": {"summary": "A vertical edge x ≈ 2 (φ = 0): the normal form has no "
                                      "singularity there, unlike y = m x + c",
-                          "value": EXAMPLE}})],
+                          "value": EXAMPLE},
+        "ransac": {"summary": "20 points, 6 of them gross outliers: an MSAC start (fixed seed), "
+                              "then the rigorous fit of the consensus",
+                   "value": RANSAC_EXAMPLE}})],
     settings: Annotated[Settings, Depends(get_settings)],
 ) -> ORJSONResponse:
     """Total-least-squares line (orthogonal, maximum-likelihood distances) through points that

@@ -7,7 +7,6 @@ from typing import Annotated, Any
 
 from fastapi import APIRouter, Body, Depends
 
-from engine.models.plane3d import Plane3D, fit_plane3d
 from schemas.catalog import CatalogResponse, PointsRequest
 
 from ..catalog import fit_points
@@ -50,7 +49,7 @@ SCANNER_EXAMPLE = {"points": POINTS, "covariance": {"blocks": SCANNER_BLOCKS}}
 
 def fit(req: PointsRequest) -> dict[str, Any]:
     """A points request through the plane model (runs in a worker thread)."""
-    return fit_points(Plane3D(), req, fit_plane3d)
+    return fit_points("plane3d", req)
 
 
 @router.post("/plane3d", response_model=CatalogResponse, responses=ESTIMATION_ERRORS,

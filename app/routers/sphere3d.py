@@ -7,7 +7,6 @@ from typing import Annotated, Any
 
 from fastapi import APIRouter, Body, Depends
 
-from engine.models.sphere3d import Sphere3D, fit_sphere3d
 from schemas.catalog import CatalogResponse, PointsRequest
 
 from ..catalog import fit_points
@@ -29,7 +28,7 @@ EXAMPLE = {"points": [[1.14923, -0.40024, 0.89951], [1.16184, -0.44741, 0.8996],
 
 def fit(req: PointsRequest) -> dict[str, Any]:
     """A points request through the sphere model (runs in a worker thread)."""
-    return fit_points(Sphere3D(), req, fit_sphere3d)
+    return fit_points("sphere3d", req)
 
 
 @router.post("/sphere3d", response_model=CatalogResponse, responses=ESTIMATION_ERRORS,

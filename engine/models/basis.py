@@ -245,7 +245,9 @@ def _condition(A: np.ndarray) -> float | None:
     return float(s[0] / s[-1]) if s[-1] > 0 else None
 
 
-def _explain(exc: RankDeficient, basis: Basis) -> RankDeficient:
+def explain_rank_deficiency(exc: RankDeficient, basis: Basis) -> RankDeficient:
+    """``exc`` (from the linear model of ``basis``) with the undetermined basis functions
+    named (Fourier: cos/sin and ω; exponential: the rate)."""
     names = set()
     for combo in exc.extra.get("null_space", []):
         names |= set(combo)
@@ -267,6 +269,28 @@ def _explain(exc: RankDeficient, basis: Basis) -> RankDeficient:
                          + exc.detail + suffix, path=("basis",), **exc.extra)
 
 
+def basis_design(basis: Basis, x: np.ndarray, where: str = "given") -> np.ndarray:
+    """A = ``basis.design(x)`` after ``basis.prepare(x)``. A polynomial or Fourier basis
+    function (|f| ≤ 1 on the data) that vanishes at every x raises ``RankDeficient``: its
+    column of rounding noise (sin(πk) at integers k) would pass a column-scaled rank test.
+    ``where`` names the abscissae in the message (given, planned)."""
+    basis.prepare(x)
+    A = basis.design(x)
+    names = basis.names
+    if not isinstance(basis, ExponentialBasis):
+        dead = np.flatnonzero(np.max(np.abs(A), axis=0) <= 1e-9)
+        if dead.size:
+            k = int(dead[0])
+            what = names[k] + (f" (the {'cosine' if names[k][0] == 'a' else 'sine'} at ω = "
+                               f"{basis.omega[int(names[k][1:]) - 1]:.12g}, e.g. a sine at "
+                               "the Nyquist frequency of a uniform grid)"
+                               if isinstance(basis, FourierBasis) else "")
+            raise RankDeficient(f"the basis is rank deficient: the basis function of {what} "
+                                f"vanishes at every {where} x, so its coefficient is "
+                                "undetermined", path=("basis",), null_space=[{names[k]: 1.0}])
+    return A
+
+
 def fit_basis(x, y, basis: Basis, *, covariance: ObservationCovariance | None = None,
               predict_at: Sequence[float] | None = None,
               new_observation_sigma: float | None = None, confidence: float = 0.95,
@@ -281,27 +305,13 @@ def fit_basis(x, y, basis: Basis, *, covariance: ObservationCovariance | None = 
     if not 0 < confidence < 1:
         raise InvalidInput(f"confidence must lie in (0, 1), got {confidence}",
                            path=("confidence",))
-    basis.prepare(xv)
-    A = basis.design(xv)
+    A = basis_design(basis, xv)
     names = basis.names
-    if not isinstance(basis, ExponentialBasis):
-        # |basis function| ≤ 1 on the data; a column of rounding noise (sin(πk) at integers k)
-        # would pass a column-scaled rank test
-        dead = np.flatnonzero(np.max(np.abs(A), axis=0) <= 1e-9)
-        if dead.size:
-            k = int(dead[0])
-            what = names[k] + (f" (the {'cosine' if names[k][0] == 'a' else 'sine'} at ω = "
-                               f"{basis.omega[int(names[k][1:]) - 1]:.12g}, e.g. a sine at "
-                               "the Nyquist frequency of a uniform grid)"
-                               if isinstance(basis, FourierBasis) else "")
-            raise RankDeficient(f"the basis is rank deficient: the basis function of {what} "
-                                "vanishes at every given x, so its coefficient is undetermined",
-                                path=("basis",), null_space=[{names[k]: 1.0}])
     try:
         result = adjust_linear(A, yv, covariance=covariance, parameter_names=names,
                                parameters_of_interest=parameters_of_interest, options=options)
     except RankDeficient as exc:
-        raise _explain(exc, basis) from None
+        raise explain_rank_deficiency(exc, basis) from None
     cov = covariance or ObservationCovariance.identity(xv.size)
     cond = _condition(cov.whiten(A))
     extra: dict = {"condition_number": cond}

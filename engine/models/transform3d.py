@@ -38,6 +38,7 @@ from .transforms_common import (
     covariance_blocks,
     direct_weights,
     fit_transform,
+    pair_block,
     pair_covariance,
     procrustes,
     rms_scale,
@@ -708,18 +709,7 @@ def fit_transform3d(model: TransformModel, source, target,
 
     blocks = []
     if n:
-        def constraint(x, Y):
-            return model.apply(x, Y[:, :3] - ms) - (Y[:, 3:] - mt)
-
-        def jac_x(x, Y):
-            return model.jacobian_x(x, Y[:, :3] - ms)
-
-        def jac_y(x, Y):
-            Jp = model.jacobian_p(x, Y[:, :3] - ms)
-            return np.concatenate([Jp, -np.broadcast_to(np.eye(3), Jp.shape)], axis=2)
-
-        blocks.append(ObservationBlock(constraint, jac_x, jac_y, np.c_[S, T],
-                                       pair_covariance(Ss, St), ("source",)))
+        blocks.append(pair_block(model, S, T, pair_covariance(Ss, St), ("source",)))
     Lp = np.c_[As, At]
     Bp = np.zeros((len(As), 8, 8))
     Bp[:, :4, :4] = Cs

@@ -30,7 +30,7 @@ from scipy import stats
 
 from ..covariance import ObservationCovariance
 from ..errors import DegenerateConfiguration, InvalidInput
-from ..gauss_helmert import fit_gauss_helmert
+from ..gauss_helmert import ObservationBlock, fit_gauss_helmert_blocks
 from ..groups import Groups
 from ..manifolds import ParameterSpace
 from ..result import EstimationResult, TestOptions
@@ -314,6 +314,42 @@ def _transfer_block(model: TransformModel, x: np.ndarray, result: EstimationResu
     }
 
 
+def pair_inputs(model: TransformModel, source, target,
+                source_covariance: ObservationCovariance | None,
+                target_covariance: ObservationCovariance | None
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The pairs (source, target: n×d each, enough of them for ``model``) and their d×d
+    covariance blocks (source default 0: fixed; target default σ = 1)."""
+    d = model.dim
+    S, T = as_pairs(source, target, d)
+    n = len(S)
+    check_count(model, n)
+    Ss = covariance_blocks(source_covariance, n, d, 0.0, ("source_covariance",))
+    St = covariance_blocks(target_covariance, n, d, 1.0, ("target_covariance",))
+    return S, T, Ss, St
+
+
+def pair_block(model: TransformModel, S: np.ndarray, T: np.ndarray,
+               covariance: ObservationCovariance, path: tuple = ("observed",)
+               ) -> ObservationBlock:
+    """The Gauss–Helmert block of the pairs, one group [s_i, t_i] each, in the model's centred
+    coordinates (``model.m_s``, ``model.m_t``): T(x; s − m_s) − (t − m_t) = 0."""
+    d = model.dim
+    ms, mt = model.m_s, model.m_t
+
+    def constraint(x, Y):
+        return model.apply(x, Y[:, :d] - ms) - (Y[:, d:] - mt)
+
+    def jac_x(x, Y):
+        return model.jacobian_x(x, Y[:, :d] - ms)
+
+    def jac_y(x, Y):
+        Jp = model.jacobian_p(x, Y[:, :d] - ms)
+        return np.concatenate([Jp, -np.broadcast_to(np.eye(d), Jp.shape)], axis=2)
+
+    return ObservationBlock(constraint, jac_x, jac_y, np.c_[S, T], covariance, path)
+
+
 def fit_transform(model: TransformModel, source, target,
                   source_covariance: ObservationCovariance | None = None,
                   target_covariance: ObservationCovariance | None = None, *,
@@ -327,35 +363,22 @@ def fit_transform(model: TransformModel, source, target,
     ``transfer`` points (with an optional covariance) are mapped with their covariance into
     ``extras["geometry"]["transfer"]``."""
     d = model.dim
-    S, T = as_pairs(source, target, d)
-    n = len(S)
     if transfer is None and transfer_covariance is not None:
         raise InvalidInput("transfer_covariance needs transfer points", path=(
             "transfer_covariance",))
-    check_count(model, n)
-    Ss = covariance_blocks(source_covariance, n, d, 0.0, ("source_covariance",))
-    St = covariance_blocks(target_covariance, n, d, 1.0, ("target_covariance",))
+    S, T, Ss, St = pair_inputs(model, source, target, source_covariance, target_covariance)
+    n = len(S)
     alpha = (options or TestOptions()).alpha
     w = direct_weights(Ss, St, rms_scale(S, T))
     model.m_s, model.m_t = S.mean(axis=0), T.mean(axis=0)
     ms, mt = model.m_s, model.m_t
     x0 = model.initial(S - ms, T - mt, w, alpha)
     cov = pair_covariance(Ss, St)
-
-    def constraint(x, Y):
-        return model.apply(x, Y[:, :d] - ms) - (Y[:, d:] - mt)
-
-    def jac_x(x, Y):
-        return model.jacobian_x(x, Y[:, :d] - ms)
-
-    def jac_y(x, Y):
-        Jp = model.jacobian_p(x, Y[:, :d] - ms)
-        return np.concatenate([Jp, -np.broadcast_to(np.eye(d), Jp.shape)], axis=2)
-
-    result = fit_gauss_helmert(constraint, jac_x, jac_y, x0, np.c_[S, T], covariance=cov,
-                               space=model.space(), parameter_names=list(model.parameter_names),
-                               parameters_of_interest=parameters_of_interest, options=options,
-                               max_iterations=max_iterations, tolerance=tolerance)
+    result = fit_gauss_helmert_blocks([pair_block(model, S, T, cov)], x0, space=model.space(),
+                                      parameter_names=list(model.parameter_names),
+                                      parameters_of_interest=parameters_of_interest,
+                                      options=options, max_iterations=max_iterations,
+                                      tolerance=tolerance)
     x = result.extras["ambient_parameters"]
     geometry = present(model.geometry(x, result), result)
     if transfer is not None:

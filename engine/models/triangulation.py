@@ -41,7 +41,7 @@ from ..errors import (
     InvalidInput,
     NotEnoughObservations,
 )
-from ..gauss_helmert import fit_gauss_helmert
+from ..gauss_helmert import ObservationBlock, fit_gauss_helmert_blocks
 from ..groups import Groups
 from ..manifolds import tangent_basis
 from ..result import EstimationResult, TestOptions
@@ -204,7 +204,7 @@ def _depths(obs: list[_Obs], X: np.ndarray) -> np.ndarray:
     return out
 
 
-def _model(obs: list[_Obs]):
+def projection_model(obs: list[_Obs]):
     """f(X) (n×2) and ∂f/∂X (n×2×3). Finite on both sides of a centre (a point behind a ray
     is projected through the antipodal direction), so an iteration may pass there; the
     cheirality of the estimate is checked afterwards."""
@@ -237,6 +237,20 @@ def _model(obs: list[_Obs]):
         return out
 
     return f, jac
+
+
+def triangulation_block(obs: list[_Obs], path: tuple = ("observed",)) -> ObservationBlock:
+    """g_k(X, y_k) = f_k(X) − y_k = 0: a Gauss–Markov model written as Gauss–Helmert (B = −I),
+    so that v_g = v = fitted − observed and the constraint groups are the observations (one
+    group of two per ray or view)."""
+    f, jac = projection_model(obs)
+    n = len(obs)
+    cov = ObservationCovariance("blocks", 2 * n, blocks={2: np.array([o.cov for o in obs])},
+                                groups=Groups.uniform(n, 2))
+    minus_identity = np.broadcast_to(-np.eye(2), (n, 2, 2))
+    return ObservationBlock(lambda x, Y: f(x) - Y, lambda x, Y: jac(x),
+                            lambda x, Y: minus_identity, np.array([o.observed for o in obs]),
+                            cov, path)
 
 
 def ray_midpoint(centers: np.ndarray, directions: np.ndarray,
@@ -380,7 +394,9 @@ def rule_of_thumb(X: np.ndarray, centers: np.ndarray, sigma_angle: np.ndarray,
     return out
 
 
-def _observations(rays, views) -> list[_Obs]:
+def ray_observations(rays, views) -> list[_Obs]:
+    """The rays, then the views, as observations of the point (two direction components
+    each)."""
     obs = [_ray(k, r) for k, r in enumerate(rays or [])]
     obs += [_view(k, v) for k, v in enumerate(views or [])]
     return obs
@@ -396,7 +412,7 @@ def triangulate(rays: Sequence[RayObservation] | None = None,
     the point, per-ray depths and distances, the parallax, and the rule-of-thumb precision
     (seed ch. 38) beside the achieved one. Degenerate configurations (parallel rays, zero
     baseline, a point behind a camera) raise ``DegenerateConfiguration``."""
-    obs = _observations(rays, views)
+    obs = ray_observations(rays, views)
     if len(obs) < 2:
         raise NotEnoughObservations(f"a triangulation needs at least 2 rays or views, got "
                                     f"{len(obs)}", path=("rays",) if rays else ("views",))
@@ -433,20 +449,11 @@ def triangulate(rays: Sequence[RayObservation] | None = None,
             f"{_label(obs[i])} (depth {depth0[i]:.4g} along its viewing direction): the rays do "
             "not meet in front of their centres (diverging rays, or a direction pointing away "
             "from the point)", path=obs[i].path, depth=float(depth0[i]))
-    f, jac = _model(obs)
-    n = len(obs)
-    groups = Groups.uniform(n, 2)
-    cov = ObservationCovariance("blocks", 2 * n, blocks={2: np.array([o.cov for o in obs])},
-                                groups=groups)
-    L = np.array([o.observed for o in obs])
-    minus_identity = np.broadcast_to(-np.eye(2), (n, 2, 2))
-    # g_k(X, y_k) = f_k(X) − y_k = 0: a Gauss–Markov model written as Gauss–Helmert (B = −I),
-    # so that v_g = v = fitted − observed and the constraint groups are the observations
-    result = fit_gauss_helmert(lambda x, Y: f(x) - Y, lambda x, Y: jac(x),
-                               lambda x, Y: minus_identity, X0, L, covariance=cov,
-                               parameter_names=list(PARAMETER_NAMES),
-                               parameters_of_interest=parameters_of_interest, options=options,
-                               max_iterations=max_iterations, tolerance=tolerance)
+    result = fit_gauss_helmert_blocks([triangulation_block(obs)], X0,
+                                      parameter_names=list(PARAMETER_NAMES),
+                                      parameters_of_interest=parameters_of_interest,
+                                      options=options, max_iterations=max_iterations,
+                                      tolerance=tolerance)
     depth = _depths(obs, result.values)
     if np.any(depth <= 0):
         i = int(np.argmin(depth))
