@@ -5,6 +5,9 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 HOST   ?= 127.0.0.1
 PORT   ?= 8000
+# Debian's Chromium, for the end-to-end browser test (the only system package baarda needs)
+CHROMIUM ?= /usr/bin/chromium
+SUDO   := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 
 .PHONY: run test lint bench clean venv
 
@@ -19,12 +22,16 @@ $(STAMP): pyproject.toml
 run: $(STAMP)
 	$(BIN)/uvicorn app.main:app --host $(HOST) --port $(PORT)
 
-test: $(STAMP)
-	$(BIN)/ruff check app engine schemas tests bench
-	$(BIN)/python -m pytest
+$(CHROMIUM):
+	$(SUDO) apt-get update -q
+	DEBIAN_FRONTEND=noninteractive $(SUDO) apt-get install -y -q --no-install-recommends chromium
+
+test: $(STAMP) $(CHROMIUM)
+	$(BIN)/ruff check app engine schemas tests bench baarda
+	BAARDA_CHROMIUM=$(CHROMIUM) $(BIN)/python -m pytest
 
 lint: $(STAMP)
-	$(BIN)/ruff check app engine schemas tests bench
+	$(BIN)/ruff check app engine schemas tests bench baarda
 
 bench: $(STAMP)
 	$(BIN)/python bench/run_all.py

@@ -1,0 +1,1 @@
+"""baarda's command line (``baarda``) and Python client (``baarda.client``)."""
