@@ -19,7 +19,7 @@ MAX_DENSE = 4000
 _SYM_TOL = 1e-9
 
 
-def _finite_array(value, path: tuple, name: str) -> np.ndarray:
+def finite_array(value, path: tuple, name: str) -> np.ndarray:
     try:
         a = np.asarray(value, dtype=float)
     except (TypeError, ValueError) as exc:
@@ -30,7 +30,7 @@ def _finite_array(value, path: tuple, name: str) -> np.ndarray:
     return a
 
 
-def _check_symmetric(S: np.ndarray, path: tuple, what: str) -> None:
+def check_symmetric(S: np.ndarray, path: tuple, what: str) -> None:
     scale = np.max(np.abs(S), axis=(-1, -2), keepdims=True) + 1e-300
     asym = np.abs(S - np.swapaxes(S, -1, -2)) / scale
     if np.any(asym > _SYM_TOL):
@@ -88,7 +88,7 @@ class ObservationCovariance:
         elif kind == "blocks":
             for d, S in blocks.items():
                 gids = groups.by_dimension[d][0]
-                _check_symmetric(S, (*path, "blocks"), "covariance block")
+                check_symmetric(S, (*path, "blocks"), "covariance block")
 
                 def path_of(b, gids=gids):
                     return (*path, "blocks", int(gids[b]))
@@ -99,7 +99,7 @@ class ObservationCovariance:
                 else:
                     self._chol_blocks[d] = L
         elif kind == "dense":
-            _check_symmetric(dense, (*path, "matrix"), "covariance matrix")
+            check_symmetric(dense, (*path, "matrix"), "covariance matrix")
             try:
                 self._chol_dense = linalg.cholesky(dense, lower=True, check_finite=False)
             except linalg.LinAlgError:
@@ -315,7 +315,7 @@ def build_covariance(n_obs: int, groups: Groups, *, sigma: float | None = None,
     if not given:
         return ObservationCovariance.identity(n_obs)
     if sigma is not None:
-        s = _finite_array(sigma, (*path, "sigma"), "sigma")
+        s = finite_array(sigma, (*path, "sigma"), "sigma")
         if s.ndim != 0:
             raise InvalidInput("sigma must be one number", path=(*path, "sigma"))
         if s <= 0 and not (allow_singular and s == 0):
@@ -324,7 +324,7 @@ def build_covariance(n_obs: int, groups: Groups, *, sigma: float | None = None,
         return ObservationCovariance("diagonal", n_obs, sigmas=np.full(n_obs, float(s)),
                                      allow_singular=allow_singular, path=path)
     if sigmas is not None:
-        s = _finite_array(sigmas, (*path, "sigmas"), "sigmas")
+        s = finite_array(sigmas, (*path, "sigmas"), "sigmas")
         if s.shape != (n_obs,):
             raise InvalidInput(f"sigmas must have one entry per observation ({n_obs}), got "
                                f"shape {s.shape}", path=(*path, "sigmas"))
@@ -335,7 +335,7 @@ def build_covariance(n_obs: int, groups: Groups, *, sigma: float | None = None,
             raise ComputeLimitExceeded(f"a full covariance matrix is accepted for at most "
                                        f"{MAX_DENSE} observations (got {n_obs}); give blocks per"
                                        " group instead", path=(*path, "matrix"))
-        M = _finite_array(matrix, (*path, "matrix"), "covariance matrix")
+        M = finite_array(matrix, (*path, "matrix"), "covariance matrix")
         if M.shape != (n_obs, n_obs):
             raise InvalidInput(f"covariance matrix must be {n_obs}×{n_obs}, got shape {M.shape}",
                                path=(*path, "matrix"))
@@ -348,7 +348,7 @@ def build_covariance(n_obs: int, groups: Groups, *, sigma: float | None = None,
     for d, (gids, _idx) in groups.by_dimension.items():
         mats = []
         for g in gids:
-            B = _finite_array(blocks[g], (*path, "blocks", int(g)), "covariance block")
+            B = finite_array(blocks[g], (*path, "blocks", int(g)), "covariance block")
             if B.shape != (d, d):
                 raise InvalidInput(f"block {int(g)} must be {d}×{d} (its group has {d} "
                                    f"observations), got shape {B.shape}",

@@ -32,7 +32,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 from scipy import special
 
-from .covariance import ObservationCovariance, _check_symmetric, _finite_array
+from .covariance import ObservationCovariance, check_symmetric, finite_array
 from .errors import EngineError, InvalidCovariance, InvalidInput, NotEnoughObservations
 from .groups import Groups
 from .manifolds import Euclidean, ParameterSpace
@@ -77,7 +77,7 @@ class ParameterPrior:
                                    f"{seen[name]} and {j})", path=(*path, "parameters", j))
             seen[name] = j
         k = len(names)
-        mu = _finite_array(mean, (*path, "mean"), "prior mean")
+        mu = finite_array(mean, (*path, "mean"), "prior mean")
         if mu.shape != (k,):
             raise InvalidInput(f"the prior mean needs one value per prior parameter ({k}), got "
                                f"shape {mu.shape}", path=(*path, "mean"))
@@ -86,7 +86,7 @@ class ParameterPrior:
             raise InvalidInput("give the prior covariance as exactly one of sigmas, matrix",
                                path=cpath)
         if sigmas is not None:
-            s = _finite_array(sigmas, (*cpath, "sigmas"), "prior sigmas")
+            s = finite_array(sigmas, (*cpath, "sigmas"), "prior sigmas")
             if s.shape != (k,):
                 raise InvalidInput(f"sigmas needs one standard deviation per prior parameter "
                                    f"({k}), got shape {s.shape}", path=(*cpath, "sigmas"))
@@ -97,11 +97,11 @@ class ParameterPrior:
                                         f"positive, got {s[i]}", path=(*cpath, "sigmas", i))
             S = np.diag(s * s)
         else:
-            S = _finite_array(matrix, (*cpath, "matrix"), "prior covariance matrix")
+            S = finite_array(matrix, (*cpath, "matrix"), "prior covariance matrix")
             if S.shape != (k, k):
                 raise InvalidInput(f"the prior covariance matrix must be {k}×{k}, got shape "
                                    f"{S.shape}", path=(*cpath, "matrix"))
-            _check_symmetric(S, (*cpath, "matrix"), "prior covariance matrix")
+            check_symmetric(S, (*cpath, "matrix"), "prior covariance matrix")
             S = 0.5 * (S + S.T)
             try:
                 np.linalg.cholesky(S)
@@ -324,7 +324,7 @@ def with_prior_mean(prior: ParameterPrior, values: np.ndarray
     if values.size <= k:
         raise InvalidInput(f"expected the observations followed by the {k} prior values, got "
                            f"{values.size} values", path=("observations",))
-    mean = _finite_array(values[-k:], (*prior.path, "mean"), "prior mean")
+    mean = finite_array(values[-k:], (*prior.path, "mean"), "prior mean")
     return values[:-k], replace(prior, mean=mean)
 
 

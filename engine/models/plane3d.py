@@ -56,7 +56,7 @@ from .base import (
 COLLINEAR = 1e-9           # σ₂/σ₁ of the weighted centred points below this: collinear
 
 
-def _positive_sign(v: np.ndarray) -> np.ndarray:
+def positive_sign(v: np.ndarray) -> np.ndarray:
     """v with its component of largest magnitude made positive (a reproducible sign)."""
     return v if v[int(np.argmax(np.abs(v)))] >= 0 else -v
 
@@ -188,7 +188,7 @@ def centroid_block(n: np.ndarray, d: float, T: np.ndarray, St: np.ndarray,
     b = np.linalg.solve(Saa, St[:2, 2])
     X0 = r0 + (d - n @ r0) * n + T @ b
     _, U = np.linalg.eigh(Saa)
-    q1 = _positive_sign(T @ U[:, 0])
+    q1 = positive_sign(T @ U[:, 0])
     q2 = np.cross(n, q1)
     J = np.zeros((3, 3))
     J[0] = np.r_[-b, 1.0]
@@ -229,7 +229,7 @@ def direct_plane(points: np.ndarray, weights: np.ndarray | None = None) -> np.nd
     d = float(n @ m)
     spread = s[0] / np.sqrt(w.sum())
     if abs(d) <= 1e-12 * (np.linalg.norm(m) + spread):
-        n = _positive_sign(n)
+        n = positive_sign(n)
         d = float(n @ m)
     elif d < 0:
         n, d = -n, -d

@@ -29,7 +29,7 @@ from .base import (
     fit_point_model,
     prepare_points,
 )
-from .plane3d import COLLINEAR, _positive_sign, surface_test
+from .plane3d import COLLINEAR, positive_sign, surface_test
 
 COPLANAR = 1e-9            # σ₃/σ₁ of the weighted centred points below this: coplanar
 
@@ -74,7 +74,7 @@ class Sphere3D(PointModel):
         T = tangent_basis(e)
         St = T.T @ result.covariance_theoretical[:3, :3] @ T / r ** 2
         _, U = np.linalg.eigh(St)
-        a1 = _positive_sign(T @ U[:, 0])
+        a1 = positive_sign(T @ U[:, 0])
         a2 = np.cross(n0, a1)
         J = np.zeros((4, 4))
         J[0] = np.r_[-e, -1.0]                     # offset along n0 at T0: n0·(T − T0)

@@ -33,7 +33,6 @@ from .base import GeometryBlock, as_points, present
 from .transforms_common import (
     DEGENERATE_RTOL,
     TransformModel,
-    _transfer_block,
     check_spread,
     covariance_blocks,
     direct_weights,
@@ -42,6 +41,7 @@ from .transforms_common import (
     pair_covariance,
     procrustes,
     rms_scale,
+    transfer_block,
     weighted_linear,
 )
 
@@ -732,7 +732,7 @@ def fit_transform3d(model: TransformModel, source, target,
         Pq = as_points(transfer, 3, ("transfer",))
         Cp = None if transfer_covariance is None else covariance_blocks(
             transfer_covariance, len(Pq), 3, 0.0, ("transfer_covariance",))
-        geometry["transfer"] = _transfer_block(model, x, result,
+        geometry["transfer"] = transfer_block(model, x, result,
                                                _tangent_covariance(model, x, blocks, Ys), Pq, Cp)
     result.extras["geometry"] = geometry
     result.extras["initial"] = model.report(model.inner_space().normalise(x0))

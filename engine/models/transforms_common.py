@@ -280,7 +280,7 @@ def tangent_covariance(model: TransformModel, x: np.ndarray, Y: np.ndarray,
     return 0.5 * (C + C.T)
 
 
-def _transfer_block(model: TransformModel, x: np.ndarray, result: EstimationResult,
+def transfer_block(model: TransformModel, x: np.ndarray, result: EstimationResult,
                     tangent_cov: np.ndarray, points: np.ndarray,
                     cov_blocks: np.ndarray | None) -> dict:
     """T(x̂; p_j) with Σ_q = J_δ Σ_δδ J_δᵀ + J_p Σ_pp J_pᵀ per point (first order, in the
@@ -387,7 +387,7 @@ def fit_transform(model: TransformModel, source, target,
             transfer_covariance, len(P), d, 0.0, ("transfer_covariance",))
         Ct = tangent_covariance(model, x, result.fitted.reshape(n, 2 * d),
                                 cov.group_blocks(Groups.uniform(n, 2 * d))[2 * d])
-        geometry["transfer"] = _transfer_block(model, x, result, Ct, P, Cp)
+        geometry["transfer"] = transfer_block(model, x, result, Ct, P, Cp)
     result.extras["geometry"] = geometry
     result.extras["initial"] = model.report(model.inner_space().normalise(
         np.asarray(x0, dtype=float)))
