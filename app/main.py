@@ -6,10 +6,11 @@ import importlib
 import importlib.metadata
 import pkgutil
 
-from fastapi import FastAPI
+from fastapi import Depends, FastAPI
 
-from . import problems, routers
+from . import examples, problems, routers
 from .limits import BodySizeLimitMiddleware
+from .report.negotiation import advertise_html, remember_request
 from .responses import ORJSONResponse
 from .settings import Settings
 
@@ -21,7 +22,11 @@ minimal detectable biases and sensitivity factors.
 
 Conventions: residuals v = fitted − observed; test statistic z = −v/σ_v; δ0 = 4.13 by default
 (α0 = 0.001, β0 = 0.8); angles in radians. Errors are RFC 9457 `application/problem+json`
-documents with a stable `code` and the JSON path of the offending field."""
+documents with a stable `code` and the JSON path of the offending field.
+
+Every estimation endpoint also answers `Accept: text/html` with a self-contained HTML quality
+report of its result (charts of seed Fig. 6.2, flagged observations); `POST /v1/report`
+renders a stored result document the same way."""
 
 
 # every module of app/routers that defines ``router`` is served (health first for the docs)
@@ -40,12 +45,15 @@ def _version() -> str:
 def create_app(settings: Settings | None = None) -> FastAPI:
     """A configured app; ``settings`` default to the environment (``BAARDA_*``)."""
     app = FastAPI(title="baarda", version=_version(), description=DESCRIPTION,
-                  default_response_class=ORJSONResponse)
+                  default_response_class=ORJSONResponse,
+                  dependencies=[Depends(remember_request)])      # Accept: text/html → report
     app.state.settings = settings or Settings.from_env()
     problems.install(app)
     app.add_middleware(BodySizeLimitMiddleware, settings=lambda: app.state.settings)
     for name in ROUTER_MODULES:
         app.include_router(importlib.import_module(f"{routers.__name__}.{name}").router)
+    advertise_html(app)         # text/html (the quality report) on every estimation route
+    examples.install(app)       # stored example responses (schemas/examples/) in /openapi.json
     return app
 
 

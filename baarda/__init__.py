@@ -1,1 +1,5 @@
-"""baarda's command line (``baarda``) and Python client (``baarda.client``)."""
+"""baarda's command line (``baarda``, baarda.cli) and Python client (baarda.client)."""
+
+from .client import BaardaError, Client
+
+__all__ = ["BaardaError", "Client"]

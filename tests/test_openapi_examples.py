@@ -35,4 +35,7 @@ def _reject(token):
 def test_example_answers_200_with_strict_json(path, body):
     r = client.post(path, json=body)
     assert r.status_code == 200, r.text[:500]
+    if r.headers["content-type"].startswith("text/html"):      # /v1/report: the HTML page
+        assert r.text.startswith("<!DOCTYPE html>")
+        return
     json.loads(r.text, parse_constant=_reject)

@@ -5,10 +5,14 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Any
 
+import orjson
+from fastapi.responses import HTMLResponse
+
 from schemas.problem import Problem
 
 from ..limits import run_limited
-from ..responses import ORJSONResponse
+from ..report import negotiation, render_report
+from ..responses import ORJSONResponse, dumps
 from ..settings import Settings
 
 
@@ -26,6 +30,18 @@ ESTIMATION_ERRORS: dict[int | str, dict[str, Any]] = {
 }
 
 
-async def estimate(work: Callable[[], dict[str, Any]], settings: Settings) -> ORJSONResponse:
-    """Run ``work`` (engine call + serialisation) in a worker thread under the time limit."""
-    return ORJSONResponse(await run_limited(work, settings))
+async def estimate(work: Callable[[], dict[str, Any]],
+                   settings: Settings) -> ORJSONResponse | HTMLResponse:
+    """Run ``work`` (engine call + serialisation) in a worker thread under the time limit.
+    With ``Accept: text/html`` on an estimation endpoint the answer is the HTML quality report
+    of the JSON document (rendered in the same worker thread, under the same limit)."""
+    request = negotiation.current_request()
+    html, body = await negotiation.html_wanted(request)
+    if not html:
+        return ORJSONResponse(await run_limited(work, settings), headers={"Vary": "Accept"})
+
+    def report() -> str:
+        return render_report(orjson.loads(dumps(work())), request=body,
+                             title=f"Quality report: {request.url.path}")
+
+    return HTMLResponse(await run_limited(report, settings), headers={"Vary": "Accept"})

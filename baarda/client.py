@@ -1,0 +1,441 @@
+"""The Python client of the baarda service: one typed method per endpoint.
+
+``Client(url)`` talks HTTP to a running service (``make run``); ``Client()`` runs the same app
+in-process. Local mode sends the same HTTP requests through the same FastAPI app (an ASGI
+transport driven by a private event loop thread), so validation, error documents and response
+JSON are exactly those of the server. Requests are pydantic models from ``schemas`` or plain
+dicts; responses are parsed into the endpoint's response model (``schemas.result``,
+``schemas.catalog``, …). Errors raise ``BaardaError`` with the problem+json ``code``,
+``detail`` and field ``path``.
+
+    from baarda.client import Client
+    with Client() as c:                       # or Client("http://127.0.0.1:8000")
+        r = c.fit("circle2d", {"points": [[1, 0], [0, 1], [-1, 0], [0, -1.02]],
+                               "covariance": {"sigma": 0.01}})
+        print(r.parameters.values, r.variance_factor.estimate)
+"""
+
+from __future__ import annotations
+
+import asyncio
+import threading
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from typing import Any, TypeVar
+
+import httpx
+from pydantic import BaseModel, ValidationError
+
+from schemas.basis import BasisRequest, BasisResponse
+from schemas.camera import CameraRequest
+from schemas.catalog import CATALOG_POINT_MODEL_NAMES, CatalogResponse, PointsRequest
+from schemas.check import MonteCarloRequest, MonteCarloResponse
+from schemas.compare import CompareResponse, ExpressionCompareRequest, PointsCompareRequest
+from schemas.design import (
+    DesignBasisRequest,
+    DesignExpressionRequest,
+    DesignIntersectionRequest,
+    DesignLinearRequest,
+    DesignPointsRequest,
+    DesignResponse,
+    DesignTransform2DRequest,
+    DesignTransform3DRequest,
+    DesignTriangulationRequest,
+)
+from schemas.expression import ExpressionFitRequest
+from schemas.intersection2d import IntersectionRequest
+from schemas.linear import LinearAdjustmentRequest
+from schemas.propagation import (
+    AreaRequest,
+    CircularityRequest,
+    ExpressionRequest,
+    MatrixInverseRequest,
+    MotionRequest,
+    PropagationResponse,
+    RotationRequest,
+)
+from schemas.result import EstimationResponse
+from schemas.transforms import Transform2DRequest, Transform3DRequest
+from schemas.triangulation import TriangulationRequest
+
+R = TypeVar("R", bound=BaseModel)
+Body = BaseModel | Mapping[str, Any]
+Progress = Callable[[int, int], None]
+
+DEFAULT_TIMEOUT = 120.0
+MOTION_OPERATIONS = ("compose", "invert", "relative", "convert")
+
+
+@dataclass(frozen=True)
+class Endpoint:
+    """One POST endpoint: its path (``{model}``/``{operation}`` filled in by the method), the
+    client method that calls it, and its request and response models."""
+
+    path: str
+    method: str
+    request: type[BaseModel] | None
+    response: type[BaseModel] | None
+
+
+ENDPOINTS: tuple[Endpoint, ...] = (
+    Endpoint("/v1/adjust/linear", "adjust_linear", LinearAdjustmentRequest, EstimationResponse),
+    Endpoint("/v1/fit/expression", "fit_expression", ExpressionFitRequest, EstimationResponse),
+    *(Endpoint(f"/v1/fit/{m}", "fit", PointsRequest, CatalogResponse)
+      for m in CATALOG_POINT_MODEL_NAMES),
+    Endpoint("/v1/fit/basis", "fit_basis", BasisRequest, BasisResponse),
+    Endpoint("/v1/fit/camera", "fit_camera", CameraRequest, CatalogResponse),
+    Endpoint("/v1/fit/intersection2d", "fit_intersection2d", IntersectionRequest,
+             CatalogResponse),
+    Endpoint("/v1/fit/transform2d", "fit_transform2d", Transform2DRequest, CatalogResponse),
+    Endpoint("/v1/fit/transform3d", "fit_transform3d", Transform3DRequest, CatalogResponse),
+    Endpoint("/v1/fit/triangulation", "fit_triangulation", TriangulationRequest,
+             CatalogResponse),
+    Endpoint("/v1/check/monte-carlo", "check_monte_carlo", MonteCarloRequest,
+             MonteCarloResponse),
+    Endpoint("/v1/compare/expression", "compare_expression", ExpressionCompareRequest,
+             CompareResponse),
+    Endpoint("/v1/compare/points", "compare_points", PointsCompareRequest, CompareResponse),
+    Endpoint("/v1/design/linear", "design_linear", DesignLinearRequest, DesignResponse),
+    Endpoint("/v1/design/expression", "design_expression", DesignExpressionRequest,
+             DesignResponse),
+    *(Endpoint(f"/v1/design/{m}", "design", DesignPointsRequest, DesignResponse)
+      for m in CATALOG_POINT_MODEL_NAMES),
+    Endpoint("/v1/design/transform2d", "design_transform2d", DesignTransform2DRequest,
+             DesignResponse),
+    Endpoint("/v1/design/transform3d", "design_transform3d", DesignTransform3DRequest,
+             DesignResponse),
+    Endpoint("/v1/design/basis", "design_basis", DesignBasisRequest, DesignResponse),
+    Endpoint("/v1/design/intersection2d", "design_intersection2d", DesignIntersectionRequest,
+             DesignResponse),
+    Endpoint("/v1/design/triangulation", "design_triangulation", DesignTriangulationRequest,
+             DesignResponse),
+    Endpoint("/v1/propagate/motion/{operation}", "propagate_motion", MotionRequest,
+             PropagationResponse),
+    Endpoint("/v1/propagate/rotation", "propagate_rotation", RotationRequest,
+             PropagationResponse),
+    Endpoint("/v1/propagate/area", "propagate_area", AreaRequest, PropagationResponse),
+    Endpoint("/v1/propagate/circularity", "propagate_circularity", CircularityRequest,
+             PropagationResponse),
+    Endpoint("/v1/propagate/matrix-inverse", "propagate_matrix_inverse", MatrixInverseRequest,
+             PropagationResponse),
+    Endpoint("/v1/propagate/expression", "propagate_expression", ExpressionRequest,
+             PropagationResponse),
+    Endpoint("/v1/report", "report", None, None),
+)
+"""Every POST endpoint of the service and the method that calls it (tests/test_client.py
+checks the list against the app's routes)."""
+
+
+class BaardaError(Exception):
+    """An error answer of the service (RFC 9457 problem+json): HTTP ``status``, stable
+    ``code``, human ``detail``, the field ``errors`` (each with ``path``, ``loc``, ``detail``)
+    and ``path``, the first offending field (or None). ``document`` is the whole problem
+    document. Connection failures have status 0 and code ``connection_error``."""
+
+    def __init__(self, status: int, code: str, detail: str, *,
+                 errors: list[dict[str, Any]] | None = None,
+                 document: dict[str, Any] | None = None) -> None:
+        self.status = status
+        self.code = code
+        self.detail = detail
+        self.errors = errors or []
+        self.path: str | None = next((e.get("path") for e in self.errors if e.get("path")),
+                                     None)
+        self.document = document or {}
+        where = f" (at {self.path})" if self.path else ""
+        super().__init__(f"{code}: {detail}{where}")
+
+    @classmethod
+    def from_response(cls, response: httpx.Response) -> BaardaError:
+        try:
+            doc = response.json()
+        except ValueError:
+            doc = None
+        if isinstance(doc, dict) and "code" in doc:
+            return cls(int(doc.get("status") or response.status_code), str(doc["code"]),
+                       str(doc.get("detail", "")), errors=doc.get("errors"), document=doc)
+        text = response.text.strip().replace("\n", " ")[:300]
+        return cls(response.status_code, f"http_{response.status_code}",
+                   text or response.reason_phrase)
+
+
+class _LocalTransport(httpx.BaseTransport):
+    """Sends requests to an ASGI app in this process: httpx's (async) ASGI transport run on a
+    private event loop in a daemon thread, so it also works where a loop is already running
+    (notebooks) and never keeps the interpreter from exiting."""
+
+    def __init__(self, app: Any) -> None:
+        # an unhandled error answers 500 (problem+json) as the server would, not a traceback
+        self._asgi = httpx.ASGITransport(app=app, raise_app_exceptions=False)
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self._thread: threading.Thread | None = None
+        self._lock = threading.Lock()
+
+    def _started(self) -> asyncio.AbstractEventLoop:
+        with self._lock:
+            if self._loop is None:
+                self._loop = asyncio.new_event_loop()
+                self._thread = threading.Thread(target=self._loop.run_forever, daemon=True,
+                                                name="baarda-local")
+                self._thread.start()
+            return self._loop
+
+    async def _send(self, request: httpx.Request) -> httpx.Response:
+        response = await self._asgi.handle_async_request(request)
+        content = await response.aread()
+        return httpx.Response(response.status_code, headers=response.headers, content=content)
+
+    def handle_request(self, request: httpx.Request) -> httpx.Response:
+        body = request.read()
+        forwarded = httpx.Request(request.method, request.url, headers=request.headers,
+                                  content=body)
+        return asyncio.run_coroutine_threadsafe(self._send(forwarded), self._started()).result()
+
+    def close(self) -> None:
+        with self._lock:
+            loop, thread, self._loop, self._thread = self._loop, self._thread, None, None
+        if loop is not None and thread is not None:
+            loop.call_soon_threadsafe(loop.stop)
+            thread.join(10)
+            if not thread.is_alive():
+                loop.close()
+
+
+def _body(request: Body) -> Any:
+    """The JSON body: a pydantic request as the fields that were set, a mapping as it is."""
+    if isinstance(request, BaseModel):
+        return request.model_dump(mode="json", exclude_unset=True)
+    if isinstance(request, Mapping):
+        return dict(request)
+    raise TypeError(f"a request is a pydantic model or a dict, got {type(request).__name__}")
+
+
+class Client:
+    """The baarda service over HTTP (``url``) or in-process (``url=None``, the default).
+
+    ``timeout``: seconds per request (HTTP). ``settings``: local mode only, the service
+    limits (``app.settings.Settings``; default from the ``BAARDA_*`` environment)."""
+
+    def __init__(self, url: str | None = None, *, timeout: float = DEFAULT_TIMEOUT,
+                 settings: Any = None) -> None:
+        if url and "://" not in url:
+            url = f"http://{url}"
+        self.url = url.rstrip("/") if url else None
+        self._app = None
+        if self.url is None:
+            from app.main import create_app
+            self._app = create_app(settings)
+            transport: httpx.BaseTransport = _LocalTransport(self._app)
+            self._http = httpx.Client(transport=transport, base_url="http://baarda.local",
+                                      timeout=timeout)
+        else:
+            self._http = httpx.Client(base_url=self.url, timeout=timeout)
+
+    @property
+    def local(self) -> bool:
+        """Whether the service runs in this process."""
+        return self.url is None
+
+    def close(self) -> None:
+        self._http.close()
+
+    def __enter__(self) -> Client:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # -- raw access -------------------------------------------------------------------------
+    def _send(self, method: str, path: str, json: Any = None,
+              headers: dict[str, str] | None = None) -> httpx.Response:
+        try:
+            r = self._http.request(method, path, json=json, headers=headers)
+        except httpx.TimeoutException as exc:
+            raise BaardaError(0, "client_timeout", f"no answer from {self.url} within the "
+                              f"timeout ({exc})") from exc
+        except httpx.TransportError as exc:
+            raise BaardaError(0, "connection_error", f"cannot reach {self.url}: {exc}") from exc
+        if r.status_code >= 400:
+            raise BaardaError.from_response(r)
+        return r
+
+    def post(self, path: str, request: Body) -> dict[str, Any]:
+        """POST ``request`` to ``path`` (e.g. ``/v1/fit/circle2d``); the response JSON."""
+        return self._send("POST", path, _body(request)).json()
+
+    def get(self, path: str) -> Any:
+        return self._send("GET", path).json()
+
+    def _call(self, path: str, request: Body, response: type[R]) -> R:
+        return response.model_validate(self.post(path, request))
+
+    # -- service ------------------------------------------------------------------------------
+    def health(self) -> dict[str, str]:
+        return self.get("/v1/health")
+
+    def version(self) -> dict[str, str]:
+        return self.get("/v1/version")
+
+    # -- estimation ---------------------------------------------------------------------------
+    def adjust_linear(self, request: LinearAdjustmentRequest | Body) -> EstimationResponse:
+        """``POST /v1/adjust/linear``: linear Gauss–Markov adjustment."""
+        return self._call("/v1/adjust/linear", request, EstimationResponse)
+
+    def fit_expression(self, request: ExpressionFitRequest | Body) -> EstimationResponse:
+        """``POST /v1/fit/expression``: explicit or implicit model formula."""
+        return self._call("/v1/fit/expression", request, EstimationResponse)
+
+    def fit(self, model: str, request: PointsRequest | Body) -> CatalogResponse:
+        """``POST /v1/fit/<model>``: a catalog point model (circle2d, ellipse2d, line2d,
+        plane3d, sphere3d)."""
+        return self._call(f"/v1/fit/{_point_model(model)}", request, CatalogResponse)
+
+    def fit_basis(self, request: BasisRequest | Body) -> BasisResponse:
+        return self._call("/v1/fit/basis", request, BasisResponse)
+
+    def fit_camera(self, request: CameraRequest | Body) -> CatalogResponse:
+        return self._call("/v1/fit/camera", request, CatalogResponse)
+
+    def fit_intersection2d(self, request: IntersectionRequest | Body) -> CatalogResponse:
+        return self._call("/v1/fit/intersection2d", request, CatalogResponse)
+
+    def fit_transform2d(self, request: Transform2DRequest | Body) -> CatalogResponse:
+        return self._call("/v1/fit/transform2d", request, CatalogResponse)
+
+    def fit_transform3d(self, request: Transform3DRequest | Body) -> CatalogResponse:
+        return self._call("/v1/fit/transform3d", request, CatalogResponse)
+
+    def fit_triangulation(self, request: TriangulationRequest | Body) -> CatalogResponse:
+        return self._call("/v1/fit/triangulation", request, CatalogResponse)
+
+    # -- self-check ---------------------------------------------------------------------------
+    def check_monte_carlo(self, request: MonteCarloRequest | Body, *,
+                          progress: Progress | None = None) -> MonteCarloResponse:
+        """``POST /v1/check/monte-carlo``. ``progress(k, K)`` is called after each sample in
+        local mode (over HTTP the server gives no progress)."""
+        return MonteCarloResponse.model_validate(
+            self.monte_carlo_document(request, progress=progress))
+
+    def monte_carlo_document(self, request: MonteCarloRequest | Body, *,
+                             progress: Progress | None = None) -> dict[str, Any]:
+        """The Monte Carlo response JSON; see ``check_monte_carlo``."""
+        if progress is None or not self.local:
+            return self.post("/v1/check/monte-carlo", request)
+        return self._local_monte_carlo(_body(request), progress)
+
+    def _local_monte_carlo(self, body: Any, progress: Progress) -> dict[str, Any]:
+        """The check router's computation with a progress callback: the request validated by
+        its model, the problem built by ``app.routers.check`` and the report turned into the
+        same document; an invalid request goes through the app for its exact 422."""
+        from app.problems import field_error, json_safe
+        from app.routers import check
+        from engine.errors import EngineError
+        from engine.monte_carlo import monte_carlo_check
+        try:
+            req = MonteCarloRequest.model_validate(body)
+        except ValidationError:
+            return self.post("/v1/check/monte-carlo", body)
+        settings = self._app.state.settings
+        budget = check.TIME_SHARE * settings.max_seconds
+        if req.max_seconds is not None:
+            budget = min(budget, req.max_seconds)
+        try:
+            problem = check._problem(req)
+            report = monte_carlo_check(problem, req.samples, req.seed, truth=req.truth,
+                                       noise_scale=req.noise_scale, alpha=req.alpha,
+                                       deadline=time.monotonic() + budget, progress=progress,
+                                       max_samples=settings.max_monte_carlo_samples)
+        except EngineError as exc:
+            errors = [field_error(exc.path, exc.detail)] if exc.path else None
+            doc = {"status": exc.status, "code": exc.code, "detail": exc.detail,
+                   "instance": "/v1/check/monte-carlo", "errors": errors,
+                   **json_safe(exc.extra)}
+            raise BaardaError(exc.status, exc.code, exc.detail, errors=errors,
+                              document=doc) from exc
+        return check.document(report)
+
+    # -- model selection ----------------------------------------------------------------------
+    def compare_expression(self, request: ExpressionCompareRequest | Body) -> CompareResponse:
+        return self._call("/v1/compare/expression", request, CompareResponse)
+
+    def compare_points(self, request: PointsCompareRequest | Body) -> CompareResponse:
+        return self._call("/v1/compare/points", request, CompareResponse)
+
+    # -- design -------------------------------------------------------------------------------
+    def design_linear(self, request: DesignLinearRequest | Body) -> DesignResponse:
+        return self._call("/v1/design/linear", request, DesignResponse)
+
+    def design_expression(self, request: DesignExpressionRequest | Body) -> DesignResponse:
+        return self._call("/v1/design/expression", request, DesignResponse)
+
+    def design(self, model: str, request: DesignPointsRequest | Body) -> DesignResponse:
+        """``POST /v1/design/<model>`` for a catalog point model."""
+        return self._call(f"/v1/design/{_point_model(model)}", request, DesignResponse)
+
+    def design_transform2d(self, request: DesignTransform2DRequest | Body) -> DesignResponse:
+        return self._call("/v1/design/transform2d", request, DesignResponse)
+
+    def design_transform3d(self, request: DesignTransform3DRequest | Body) -> DesignResponse:
+        return self._call("/v1/design/transform3d", request, DesignResponse)
+
+    def design_basis(self, request: DesignBasisRequest | Body) -> DesignResponse:
+        return self._call("/v1/design/basis", request, DesignResponse)
+
+    def design_intersection2d(self, request: DesignIntersectionRequest | Body
+                              ) -> DesignResponse:
+        return self._call("/v1/design/intersection2d", request, DesignResponse)
+
+    def design_triangulation(self, request: DesignTriangulationRequest | Body
+                             ) -> DesignResponse:
+        return self._call("/v1/design/triangulation", request, DesignResponse)
+
+    # -- propagation --------------------------------------------------------------------------
+    def propagate_motion(self, operation: str, request: MotionRequest | Body
+                         ) -> PropagationResponse:
+        """``POST /v1/propagate/motion/<operation>``: compose, invert, relative or convert."""
+        if operation not in MOTION_OPERATIONS:
+            raise ValueError(f"operation must be one of {', '.join(MOTION_OPERATIONS)}, "
+                             f"got {operation!r}")
+        return self._call(f"/v1/propagate/motion/{operation}", request, PropagationResponse)
+
+    def propagate_rotation(self, request: RotationRequest | Body) -> PropagationResponse:
+        return self._call("/v1/propagate/rotation", request, PropagationResponse)
+
+    def propagate_area(self, request: AreaRequest | Body) -> PropagationResponse:
+        return self._call("/v1/propagate/area", request, PropagationResponse)
+
+    def propagate_circularity(self, request: CircularityRequest | Body
+                              ) -> PropagationResponse:
+        return self._call("/v1/propagate/circularity", request, PropagationResponse)
+
+    def propagate_matrix_inverse(self, request: MatrixInverseRequest | Body
+                                 ) -> PropagationResponse:
+        return self._call("/v1/propagate/matrix-inverse", request, PropagationResponse)
+
+    def propagate_expression(self, request: ExpressionRequest | Body) -> PropagationResponse:
+        return self._call("/v1/propagate/expression", request, PropagationResponse)
+
+    # -- report -------------------------------------------------------------------------------
+    def report(self, document: BaseModel | Mapping[str, Any], *,
+               request: Body | None = None, title: str | None = None) -> str:
+        """``POST /v1/report``: the HTML quality report of a response document (the JSON
+        of any estimation endpoint, as a dict or a parsed response model). ``request``: the
+        request that produced it (adds the picture of the data for catalog models)."""
+        if isinstance(document, BaseModel):
+            document = document.model_dump(mode="json")
+        body: dict[str, Any] = dict(document)
+        if request is not None or title is not None:
+            body = {"result": body}
+            if request is not None:
+                body["request"] = _body(request)
+            if title is not None:
+                body["title"] = title
+        return self._send("POST", "/v1/report", body, headers={"Accept": "text/html"}).text
+
+
+def _point_model(model: str) -> str:
+    if model not in CATALOG_POINT_MODEL_NAMES:
+        raise ValueError(f"model must be one of {', '.join(CATALOG_POINT_MODEL_NAMES)}, "
+                         f"got {model!r}")
+    return model

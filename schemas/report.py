@@ -1,0 +1,76 @@
+"""The request of ``POST /v1/report``: an estimation response document, bare or wrapped with the
+request that produced it."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from pydantic import BaseModel, ConfigDict, Field
+
+from .common import StrictModel
+
+
+class ReportRequest(StrictModel):
+    """A result with its request (the catalog pictures need the request's points)."""
+
+    result: dict[str, Any] = Field(description="The response document of an estimation "
+                                               "endpoint (`EstimationResponse` or "
+                                               "`CatalogResponse`).")
+    request: dict[str, Any] | None = Field(None, description="The request that produced it "
+                                                             "(optional).")
+    title: str | None = Field(None, max_length=200, description="Title of the page.")
+
+
+Num = float | None
+
+
+class _Open(BaseModel):
+    """Members beyond the ones named are allowed (and shown where the report knows them)."""
+
+    model_config = ConfigDict(extra="allow")
+
+
+class ReportParameters(_Open):
+    names: list[str]
+    values: list[Num]
+    std: list[Num]
+    std_empirical: list[Num] | None = None
+
+
+class ReportCovariance(_Open):
+    theoretical: list[list[Num]]
+    empirical: list[list[Num]] | None = None
+
+
+class ReportGroup(_Open):
+    group: int
+    indices: list[int]
+    residual: Num | list[Num] = None
+    redundancy: Num = None
+    redundancy_min: Num = None
+    test_statistic: Num = None
+    p_value: Num = None
+    estimated_error: Num | list[Num] = None
+    mdb: Num = None
+    sensitivity: Num = None
+    outlier: bool | None = None
+    available: bool | None = None
+    reason: str | None = None
+
+
+class ReportSummary(_Open):
+    verdict: str
+    messages: list[str] = Field(default_factory=list)
+
+
+class ReportDocument(_Open):
+    """What the report needs of a result document: the parameters, their covariance, the
+    diagnostics and the summary. Members that are null may be left out; everything else of the
+    response (variance factor, geometry, strategy reports, …) is shown when present."""
+
+    parameters: ReportParameters
+    covariance: ReportCovariance
+    diagnostics: list[ReportGroup]
+    summary: ReportSummary
+    variance_factor: dict[str, Any] | None = None
+    test_levels: dict[str, Any] | None = None

@@ -1,0 +1,326 @@
+"""The ``baarda`` command (baarda.cli.main): the seed ch. 6.3 regression as ``adjust
+design.json`` (summary numbers against a dense numpy computation), circles from CSV against the
+engine and scipy, exit codes, a batch, the Monte Carlo progress bar, ``--html``, ``--url``
+against a live server, and the installed console script."""
+
+import json
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy.optimize import least_squares
+
+from app.catalog import catalog_model, point_covariance
+from baarda.cli import main
+from schemas.catalog import PointCovariance
+from schemas.design import LINEAR_DESIGN_EXAMPLE
+from tests.live_server import live_server
+
+T = np.array([-1.0, 1.0, 2.0, 14.0])
+Y = np.array([0.1271, 1.8932, 3.0604, 10.9139])
+SIGMA, DELTA0 = 0.5, 4.0
+DESIGN = {"design_matrix": np.c_[np.ones(4), T].tolist(), "observations": Y.tolist(),
+          "covariance": {"sigma": SIGMA}, "parameter_names": ["intercept", "slope"],
+          "options": {"delta0": DELTA0}}
+
+ANGLES = np.linspace(0.0, 2 * np.pi, 9)[:-1]
+NOISE = np.array([[0.01, -0.004], [0.0, 0.012], [-0.008, 0.003], [0.004, -0.01],
+                  [0.006, 0.007], [-0.012, 0.0], [0.002, -0.006], [-0.003, 0.009]])
+POINTS = np.c_[1.0 + 2.0 * np.cos(ANGLES), -0.5 + 2.0 * np.sin(ANGLES)] + NOISE
+SIGMAS = np.array([0.01, 0.02, 0.01, 0.015, 0.01, 0.03, 0.01, 0.02])
+NUMBER = r"(-?[\d.]+(?:e[-+]?\d+)?)"
+
+
+def run(capsys, *argv):
+    code = main([str(a) for a in argv])
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def seed_oracle():
+    """Dense Gauss–Markov of the seed's line (σ0² = 1 for the theoretical values)."""
+    A = np.c_[np.ones(4), T]
+    W = np.eye(4) / SIGMA**2
+    Ninv = np.linalg.inv(A.T @ W @ A)
+    x = Ninv @ A.T @ W @ Y
+    v = A @ x - Y
+    Qvv = SIGMA**2 * np.eye(4) - A @ Ninv @ A.T
+    r = np.diag(Qvv @ W)
+    return {"x": x, "std": np.sqrt(np.diag(Ninv)), "s2": v @ W @ v / 2, "v": v, "r": r,
+            "z": -v / np.sqrt(np.diag(Qvv)), "mdb": DELTA0 * SIGMA / np.sqrt(r),
+            "mu": np.sqrt((1 - r) / r)}
+
+
+def extreme(out, label):
+    m = re.search(re.escape(label) + r"\s+" + NUMBER + r"\s+(\d+)\s+(\S+)\s+(\S+)", out)
+    assert m, f"no line {label!r} in\n{out}"
+    return float(m.group(1)), int(m.group(2)), m.group(3), m.group(4)
+
+
+@pytest.fixture()
+def design_json(tmp_path):
+    path = tmp_path / "design.json"
+    path.write_text(json.dumps(DESIGN))
+    return path
+
+
+def write_csv(path, points, sigmas=None):
+    lines = ["# circle, σ per point in column s" if sigmas is not None else "# a circle",
+             "x,y,s" if sigmas is not None else "x, y"]
+    for i, p in enumerate(points):
+        row = [repr(float(c)) for c in p] + ([repr(float(sigmas[i]))] if sigmas is not None
+                                             else [])
+        lines.append(", ".join(row) + ("  # first" if i == 0 else ""))
+    path.write_text("\n".join(lines) + "\n\n")
+    return path
+
+
+def geometric_circle(points, sigmas):
+    def f(p):
+        return (np.hypot(points[:, 0] - p[0], points[:, 1] - p[1]) - p[2]) / sigmas
+    return least_squares(f, [0.0, 0.0, 1.0], xtol=1e-15, ftol=1e-15, gtol=1e-15).x
+
+
+def test_adjust_prints_the_seed_summary_numbers(capsys, design_json):
+    o = seed_oracle()
+    code, out, _ = run(capsys, "adjust", design_json)
+    assert code == 0
+    s2 = float(re.search(r"σ̂0² = " + NUMBER, out).group(1))
+    assert s2 == pytest.approx(o["s2"], rel=1e-5)
+    assert s2 == pytest.approx(0.7168, abs=1e-4)                   # seed (6.28), squared
+    assert re.search(r"redundancy R = 2\b", out)
+    assert "F(2, inf) test accepted" in out
+    for i, name in enumerate(("intercept", "slope")):
+        m = re.search(rf"^\s+{name}\s+{NUMBER}\s+{NUMBER}\s+{NUMBER}", out, re.M)
+        assert float(m.group(1)) == pytest.approx(o["x"][i], rel=1e-7)
+        assert float(m.group(2)) == pytest.approx(o["std"][i], rel=1e-3)
+        assert float(m.group(3)) == pytest.approx(o["std"][i] * np.sqrt(o["s2"]), rel=1e-3)
+    value, at, _, ok = extreme(out, "maximal residual |v|")
+    assert (value, at) == (pytest.approx(np.abs(o["v"]).max(), rel=1e-5),
+                           int(np.abs(o["v"]).argmax()))
+    value, at, threshold, ok = extreme(out, "minimal redundancy number")
+    assert (value, at, threshold, ok) == (pytest.approx(o["r"].min(), rel=1e-5), 3, "0.1",
+                                          "NO")
+    value, at, _, ok = extreme(out, "maximal test statistic |z|")
+    assert (value, at, ok) == (pytest.approx(np.abs(o["z"]).max(), rel=1e-5), 3, "yes")
+    value, at, _, _ = extreme(out, "largest minimal detectable bias")
+    assert (value, at) == (pytest.approx(o["mdb"].max(), rel=1e-5), 3)
+    value, at, threshold, ok = extreme(out, "maximal sensitivity factor")
+    assert (value, at, threshold, ok) == (pytest.approx(o["mu"].max(), rel=1e-5), 3, "10",
+                                          "yes")
+    assert "verdict: weak" in out
+    assert "flagged groups (the outlier test rejects): none" in out
+
+
+def test_adjust_json_is_the_response_document(capsys, design_json):
+    code, out, _ = run(capsys, "adjust", design_json, "--json")
+    assert code == 0
+    doc = json.loads(out)
+    o = seed_oracle()
+    np.testing.assert_allclose(doc["parameters"]["values"], o["x"], rtol=1e-12)
+    np.testing.assert_allclose([d["redundancy"] for d in doc["diagnostics"]], o["r"],
+                               rtol=1e-10)
+    np.testing.assert_allclose([d["test_statistic"] for d in doc["diagnostics"]], o["z"],
+                               rtol=1e-10)
+
+
+def test_snooping_flag_removes_a_blunder(capsys, tmp_path):
+    t = np.arange(8.0)
+    y = 1.0 + 0.5 * t + np.array([0.01, -0.02, 0.0, 0.015, 0.8, -0.01, 0.02, -0.005])
+    path = tmp_path / "line.json"
+    path.write_text(json.dumps({"design_matrix": np.c_[np.ones(8), t].tolist(),
+                                "observations": y.tolist(), "covariance": {"sigma": 0.02}}))
+    code, out, _ = run(capsys, "adjust", path, "--snooping")
+    assert code == 0
+    assert re.search(r"data snooping: removed groups 4 \(z = ", out)
+    # the final estimate is the fit of the seven others
+    keep = np.arange(8) != 4
+    x = np.linalg.lstsq(np.c_[np.ones(8), t][keep], y[keep], rcond=None)[0]
+    m = re.search(rf"^\s+x1\s+{NUMBER}", out, re.M)
+    assert float(m.group(1)) == pytest.approx(x[0], rel=1e-7)
+
+
+def test_fit_circle_csv_json_equals_the_engine_and_scipy(capsys, tmp_path):
+    csv = write_csv(tmp_path / "points.csv", POINTS)
+    code, out, _ = run(capsys, "fit", "circle2d", csv, "--sigma", "0.01", "--json")
+    assert code == 0
+    doc = json.loads(out)
+    _, fit = catalog_model("circle2d")
+    engine = fit(POINTS, point_covariance(PointCovariance(sigma=0.01), 8, 2))
+    np.testing.assert_allclose(doc["parameters"]["values"], engine.values, rtol=1e-12)
+    np.testing.assert_allclose(doc["parameters"]["std"], engine.std, rtol=1e-12)
+    assert doc["variance_factor"]["estimate"] == pytest.approx(
+        engine.variance_factor.estimate, rel=1e-12)
+    np.testing.assert_allclose(doc["parameters"]["values"],
+                               geometric_circle(POINTS, np.full(8, 0.01)), atol=1e-9)
+
+
+def test_sigmas_column_by_name_weights_each_point(capsys, tmp_path):
+    csv = write_csv(tmp_path / "weighted.csv", POINTS, SIGMAS)
+    code, out, _ = run(capsys, "fit", "circle2d", csv, "--sigmas-column", "s", "--json")
+    assert code == 0
+    doc = json.loads(out)
+    ref = geometric_circle(POINTS, SIGMAS)
+    np.testing.assert_allclose(doc["parameters"]["values"], ref, atol=1e-9)
+    omega = np.sum(((np.hypot(*(POINTS - ref[:2]).T) - ref[2]) / SIGMAS) ** 2)
+    assert doc["variance_factor"]["omega"] == pytest.approx(omega, rel=1e-6)
+    code, summary, _ = run(capsys, "fit", "circle2d", csv, "--sigmas-column", "2")
+    assert code == 0
+    r = float(re.search(rf"circle\.radius\s+{NUMBER}", summary).group(1))
+    assert r == pytest.approx(ref[2], rel=1e-7)
+
+
+def test_batch_of_files_with_progress(capsys, tmp_path):
+    a = write_csv(tmp_path / "a.csv", POINTS)
+    b = write_csv(tmp_path / "b.csv", POINTS + np.array([5.0, 0.0]))
+    code, out, err = run(capsys, "fit", "circle2d", a, b, "--sigma", "0.01", "--json",
+                         "--progress")
+    assert code == 0
+    docs = json.loads(out)
+    va, vb = (np.array(docs[str(p)]["parameters"]["values"]) for p in (a, b))
+    np.testing.assert_allclose(vb - va, [5.0, 0.0, 0.0], atol=1e-9)   # shifted by (5, 0)
+    assert "2/2 100%" in err
+
+
+def test_batch_goes_on_after_a_failing_file(capsys, tmp_path):
+    a = write_csv(tmp_path / "a.csv", POINTS)
+    bad = write_csv(tmp_path / "bad.csv", POINTS[:2])
+    code, out, err = run(capsys, "fit", "circle2d", bad, a, "--sigma", "0.01")
+    assert code == 1
+    assert "error 422 not_enough_observations" in err and "at points:" in err
+    assert "verdict: ok" in out
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["fit", "circle2d", "missing.csv"], "no such file"),
+    (["fit", "hyperbola", "x.csv"], "invalid choice"),
+    (["frobnicate"], "invalid choice"),
+    (["adjust"], "required"),
+    (["fit", "circle2d", "--sigma", "1", "--sigmas-column", "2", "x.csv"], "not allowed"),
+])
+def test_usage_errors_exit_2(capsys, argv, message):
+    code, _, err = run(capsys, *argv)
+    assert code == 2
+    assert message in err
+
+
+def test_input_file_errors_exit_2(capsys, tmp_path, design_json):
+    bad = tmp_path / "bad.csv"
+    bad.write_text("x,y\n1,2\n3,oops\n")
+    code, _, err = run(capsys, "fit", "circle2d", bad)
+    assert (code, "bad.csv:3: not a number: 'oops'" in err) == (2, True)
+    code, _, err = run(capsys, "fit", "sphere3d", write_csv(tmp_path / "c.csv", POINTS))
+    assert (code, "expected 3 coordinate columns" in err) == (2, True)
+    broken = tmp_path / "broken.json"
+    broken.write_text("{\"design_matrix\": [[1]],")
+    code, _, err = run(capsys, "adjust", broken)
+    assert (code, "invalid JSON" in err) == (2, True)
+    code, _, err = run(capsys, "fit", "circle2d", bad, design_json, "--html", tmp_path / "r")
+    assert code == 2
+    code, _, err = run(capsys, "adjust", design_json, "--seed", "3")
+    assert (code, "--ransac" in err) == (2, True)
+
+
+def test_estimation_problems_exit_1_with_code_detail_and_path(capsys, tmp_path, design_json):
+    csv = write_csv(tmp_path / "points.csv", POINTS)
+    code, out, err = run(capsys, "fit", "circle2d", csv, "--sigma", "-1")
+    assert code == 1
+    assert "error 422 invalid_covariance" in err
+    assert "at covariance.sigma:" in err
+    assert out == ""
+    code, out, err = run(capsys, "fit", "circle2d", csv, "--sigma", "-1", "--json")
+    assert code == 1
+    problem = json.loads(out)
+    assert (problem["code"], problem["errors"][0]["path"]) == ("invalid_covariance",
+                                                               "covariance.sigma")
+    typo = tmp_path / "typo.json"
+    typo.write_text(json.dumps({**DESIGN, "observation": [1.0]}))
+    code, _, err = run(capsys, "adjust", typo)
+    assert (code, "validation_error" in err, "at observation:" in err) == (1, True, True)
+
+
+def test_design_summary_has_the_redundancy_numbers(capsys, tmp_path):
+    path = tmp_path / "plan.json"
+    path.write_text(json.dumps(LINEAR_DESIGN_EXAMPLE))
+    code, out, _ = run(capsys, "design", "linear", path)
+    assert code == 0
+    value, at, _, ok = extreme(out, "minimal redundancy number")
+    assert (value, at, ok) == (pytest.approx(seed_oracle()["r"].min(), rel=1e-5), 3, "NO")
+
+
+def test_monte_carlo_with_progress_bar(capsys, design_json):
+    code, out, err = run(capsys, "check", "monte-carlo", design_json, "--samples", 40,
+                         "--seed", 7, "--progress")
+    assert code == 0
+    assert "samples: 40 used of 40 done (40 requested" in out
+    assert "seed 7" in out
+    assert "Monte Carlo [" in err and "40/40 100%" in err
+    code, out, err = run(capsys, "check", "monte-carlo", design_json, "--samples", 1)
+    assert (code, "at samples:" in err) == (1, True)
+
+
+def test_html_report(capsys, tmp_path):
+    csv = write_csv(tmp_path / "points.csv", POINTS)
+    target = tmp_path / "report.html"
+    code, out, err = run(capsys, "fit", "circle2d", csv, "--sigma", "0.01", "--html", target)
+    assert code == 0
+    html = target.read_text()
+    assert "<html" in html.lower() and "fit circle2d" in html
+    assert f"wrote {target}" in err
+    saved = tmp_path / "doc.json"
+    code, out, _ = run(capsys, "fit", "circle2d", csv, "--sigma", "0.01", "--json")
+    saved.write_text(out)
+    again = tmp_path / "again.html"
+    code, _, _ = run(capsys, "report", saved, "--html", again)
+    assert code == 0 and "<html" in again.read_text().lower()
+
+
+def test_url_mode_gives_the_local_answers(capsys, tmp_path, design_json):
+    csv = write_csv(tmp_path / "points.csv", POINTS)
+    with live_server() as url:
+        _, remote_json, _ = run(capsys, "adjust", design_json, "--json", "--url", url)
+        _, remote_text, _ = run(capsys, "fit", "circle2d", csv, "--sigma", "0.01", "--url",
+                                url)
+        code, _, err = run(capsys, "fit", "circle2d", csv, "--sigma", "-1", "--url", url)
+        assert (code, "invalid_covariance" in err) == (1, True)
+    _, local_json, _ = run(capsys, "adjust", design_json, "--json")
+    _, local_text, _ = run(capsys, "fit", "circle2d", csv, "--sigma", "0.01")
+    assert json.loads(remote_json) == json.loads(local_json)
+    assert remote_text == local_text
+    code, _, err = run(capsys, "adjust", design_json, "--url", url, "--timeout", "5")
+    assert (code, "connection_error" in err) == (1, True)
+
+
+def test_help_and_version(capsys):
+    code, out, _ = run(capsys, "--help")
+    assert code == 0 and "usage: baarda" in out and "monte" in out.lower()
+    code, out, _ = run(capsys, "--version")
+    assert code == 0 and out.startswith("baarda ")
+
+
+def test_console_script_is_installed(tmp_path, design_json):
+    script = Path(sys.executable).parent / "baarda"
+    assert script.exists(), f"{script} is missing: reinstall with pip install -e ."
+    done = subprocess.run([script, "adjust", design_json, "--json"], capture_output=True,
+                          text=True, timeout=60)
+    assert done.returncode == 0, done.stderr
+    assert json.loads(done.stdout)["variance_factor"]["estimate"] == pytest.approx(
+        seed_oracle()["s2"], rel=1e-12)
+
+
+def test_propagate_area_summary_against_the_shoelace_formula(capsys, tmp_path):
+    V = np.array([[0.0, 0.0], [4.0, 0.0], [5.0, 3.0], [2.0, 5.0], [-1.0, 2.0]])
+    path = tmp_path / "polygon.json"
+    path.write_text(json.dumps({"vertices": V.tolist(), "covariance": {"sigma": 0.1}}))
+    code, out, _ = run(capsys, "propagate", "area", path)
+    assert code == 0
+    x, y = V.T
+    area = 0.5 * np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y)
+    # ∂A/∂x_i = (y_{i+1} − y_{i−1})/2, ∂A/∂y_i = (x_{i−1} − x_{i+1})/2
+    J = np.c_[np.roll(y, -1) - np.roll(y, 1), np.roll(x, 1) - np.roll(x, -1)].ravel() / 2
+    assert float(re.search(rf"value: {NUMBER}", out).group(1)) == pytest.approx(area)
+    std = float(re.search(rf"std: \[{NUMBER}\]", out).group(1))
+    assert std == pytest.approx(0.1 * np.linalg.norm(J), rel=1e-3)

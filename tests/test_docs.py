@@ -1,0 +1,241 @@
+"""The documentation cannot go stale.
+
+- Every POST operation of /openapi.json answering JSON (all but the HTML report) shows an
+  example response for each request example;
+  the stored responses (schemas/examples/) equal what the API answers now for their request
+  (numbers to rtol 1e-6; trimmed lists compared on the entries kept) and validate against the
+  operation's response model. Regenerate them with ``python -m app.examples``.
+- docs/: every ```json block is a request (``<!-- request: POST /v1/... -->``, optionally
+  ``as=NAME``), posted and expected to answer 200, or a quoted response
+  (``<!-- response: NAME -->``), a partial answer whose every number must equal the live
+  answer of request NAME to the digits printed. Relative links between the pages resolve.
+"""
+
+from __future__ import annotations
+
+import importlib
+import json
+import math
+import re
+from pathlib import Path
+
+import pytest
+from fastapi.routing import APIRoute
+from fastapi.testclient import TestClient
+
+from app.examples import VOLATILE, request_examples, trim
+from app.main import ROUTER_MODULES, create_app
+from schemas.examples import load
+
+ROOT = Path(__file__).resolve().parents[1]
+DOCS = ROOT / "docs"
+APP = create_app()
+CLIENT = TestClient(APP)
+SPEC = APP.openapi()
+STORED = load()
+REQUESTS = list(request_examples(SPEC))
+RTOL, ATOL = 1e-6, 1e-9
+REGENERATE = "regenerate the stored answers with `python -m app.examples`"
+
+
+def mismatches(stored, live, pointer="", rtol=RTOL, atol=ATOL):
+    """JSON pointers where ``stored`` and ``live`` differ (numbers within the tolerance)."""
+    if isinstance(stored, dict):
+        if not isinstance(live, dict) or set(stored) != set(live):
+            return [f"{pointer}: keys {sorted(stored) if isinstance(stored, dict) else stored}"
+                    f" vs {sorted(live) if isinstance(live, dict) else live}"]
+        return [m for k in stored if k not in VOLATILE
+                for m in mismatches(stored[k], live[k], f"{pointer}/{k}", rtol, atol)]
+    if isinstance(stored, list):
+        if not isinstance(live, list) or len(stored) != len(live):
+            return [f"{pointer}: list of {len(stored)} vs {live!r:.80}"]
+        return [m for i, (s, v) in enumerate(zip(stored, live, strict=True))
+                for m in mismatches(s, v, f"{pointer}/{i}", rtol, atol)]
+    if isinstance(stored, bool) or isinstance(live, bool) or stored is None or live is None:
+        return [] if stored == live else [f"{pointer}: {stored!r} vs {live!r}"]
+    if isinstance(stored, int | float) and isinstance(live, int | float):
+        ok = math.isclose(stored, live, rel_tol=rtol, abs_tol=atol)
+        return [] if ok else [f"{pointer}: {stored!r} vs {live!r}"]
+    return [] if stored == live else [f"{pointer}: {stored!r:.120} vs {live!r:.120}"]
+
+
+# --- example responses in the OpenAPI document ---------------------------------------------
+
+
+def _json_200(path: str) -> dict | None:
+    return SPEC["paths"][path]["post"]["responses"]["200"].get("content", {}).get(
+        "application/json")
+
+
+def test_every_post_operation_has_a_response_example_per_request_example():
+    missing = []
+    for path, ops in SPEC["paths"].items():
+        if "post" not in ops:
+            continue
+        media = _json_200(path)
+        if media is None:       # the HTML report: its answer is a page, not a document
+            assert set(ops["post"]["responses"]["200"]["content"]) == {"text/html"}, path
+            continue
+        names = {n for p, n, _, _ in REQUESTS if p == path}
+        shown = set(media.get("examples") or {})
+        if not shown or names - shown:
+            missing.append(f"{path}: {sorted(names - shown) or 'no example'}")
+    assert not missing, f"no example response for {missing}: {REGENERATE}"
+
+
+def test_no_stored_answer_without_its_request():
+    requested = {(p, n) for p, n, _, _ in REQUESTS}
+    orphans = [(p, n) for p, by_name in STORED.items() for n in by_name if (p, n) not in requested]
+    assert not orphans, f"stored answers without a request example: {orphans}: {REGENERATE}"
+
+
+def test_response_examples_say_what_was_trimmed():
+    for path, by_name in STORED.items():
+        for name, ex in by_name.items():
+            shown = _json_200(path)["examples"][name]
+            assert shown["value"] == ex["value"]
+            for pointer, cut in ex["trimmed"].items():
+                assert f"`{pointer}` ({cut['kept']} of {cut['of']})" in shown["description"]
+
+
+@pytest.mark.parametrize("path, name, url, body",
+                         [pytest.param(*r, id=f"{r[0]}:{r[1]}") for r in REQUESTS])
+def test_stored_answer_is_what_the_api_answers_now(path, name, url, body):
+    stored = STORED.get(path, {}).get(name)
+    assert stored is not None, f"no stored answer for {path} {name}: {REGENERATE}"
+    assert stored["url"] == url
+    r = CLIENT.post(url, json=body)
+    assert r.status_code == 200, r.text[:300]
+    cuts: dict = {}
+    live = trim(r.json(), "", cuts)
+    assert cuts == stored["trimmed"], REGENERATE
+    diff = mismatches(stored["value"], live)
+    assert not diff, f"{path} {name} changed at {diff[:5]}: {REGENERATE}"
+
+
+def _response_models():
+    for name in ROUTER_MODULES:
+        for route in importlib.import_module(f"app.routers.{name}").router.routes:
+            if isinstance(route, APIRoute) and "POST" in route.methods and route.path in STORED:
+                yield route.path, route.response_model
+
+
+@pytest.mark.parametrize("path, model", [pytest.param(p, m, id=p) for p, m in _response_models()])
+def test_response_examples_validate_against_the_response_model(path, model):
+    assert model is not None, f"{path} declares no response model"
+    for ex in STORED[path].values():
+        model.model_validate(ex["value"])
+
+
+def test_response_models_cover_every_stored_operation():
+    assert {p for p, _ in _response_models()} == set(STORED)
+
+
+# --- docs/ -----------------------------------------------------------------------------------
+
+MARKER = re.compile(r"<!--\s*(request|response):\s*(.*?)\s*-->\s*\n```json\n(.*?)\n```",
+                    re.S)
+JSON_BLOCK = re.compile(r"^```json\s*$", re.M)
+PAGES = sorted(DOCS.glob("*.md"))
+
+
+class Printed(float):
+    """A number quoted in the docs, with the precision it is printed to."""
+
+    def __new__(cls, text: str) -> Printed:
+        number = super().__new__(cls, float(text))
+        mantissa, _, exponent = text.lower().partition("e")
+        decimals = len(mantissa.partition(".")[2])
+        number.half_unit = 0.5 * 10.0 ** (int(exponent or 0) - decimals)
+        return number
+
+
+def _blocks():
+    for page in PAGES:
+        text = page.read_text(encoding="utf-8")
+        for kind, head, body in MARKER.findall(text):
+            yield page.name, kind, head, body
+
+
+def _requests():
+    for page, kind, head, body in _blocks():
+        if kind == "request":
+            m = re.fullmatch(r"POST\s+(\S+)(?:\s+as=(\S+))?", head)
+            assert m, f"{page}: bad request marker {head!r}"
+            yield page, m.group(1), m.group(2), json.loads(body)
+
+
+DOC_REQUESTS = list(_requests())
+ANSWERS: dict[str, dict] = {}
+
+
+def test_docs_exist_and_are_linked():
+    names = {p.name for p in PAGES}
+    assert "README.md" in names and len(names) >= 11, names
+    index = (DOCS / "README.md").read_text(encoding="utf-8")
+    for name in names - {"README.md"}:
+        assert f"({name})" in index, f"docs/README.md does not link {name}"
+    assert "(docs/README.md)" in (ROOT / "README.md").read_text(encoding="utf-8")
+
+
+def test_every_json_block_is_marked():
+    for page in PAGES:
+        text = page.read_text(encoding="utf-8")
+        assert len(JSON_BLOCK.findall(text)) == len(MARKER.findall(text)), (
+            f"{page.name}: a ```json block without a request/response marker")
+
+
+def test_relative_links_resolve():
+    for page in PAGES:
+        for target in re.findall(r"\]\(([^)#:\s]+)(?:#[^)]*)?\)", page.read_text("utf-8")):
+            assert (page.parent / target).exists(), f"{page.name}: broken link {target}"
+
+
+@pytest.mark.parametrize("page, url, name, body",
+                         [pytest.param(*r, id=f"{r[0]}:{r[1]}:{i}")
+                          for i, r in enumerate(DOC_REQUESTS)])
+def test_every_request_in_the_docs_answers_200(page, url, name, body):
+    r = CLIENT.post(url, json=body)
+    assert r.status_code == 200, f"{page}: {url} answered {r.status_code}: {r.text[:400]}"
+    if name:
+        ANSWERS[name] = r.json()
+
+
+def _subset_mismatches(quoted, live, pointer=""):
+    """Where the quoted (partial) answer differs from the live one, to the printed digits."""
+    if isinstance(quoted, dict):
+        if not isinstance(live, dict):
+            return [f"{pointer}: not an object"]
+        return [m for k, v in quoted.items()
+                for m in (_subset_mismatches(v, live[k], f"{pointer}/{k}") if k in live
+                          else [f"{pointer}/{k}: not in the answer"])]
+    if isinstance(quoted, list):
+        if not isinstance(live, list) or len(quoted) != len(live):
+            return [f"{pointer}: list of {len(quoted)} vs {live!r:.60}"]
+        return [m for i, (q, v) in enumerate(zip(quoted, live, strict=True))
+                for m in _subset_mismatches(q, v, f"{pointer}/{i}")]
+    if isinstance(quoted, Printed):
+        ok = isinstance(live, int | float) and abs(live - quoted) <= quoted.half_unit * 1.0001
+        return [] if ok else [f"{pointer}: printed {float(quoted)!r}, answer {live!r}"]
+    return [] if quoted == live else [f"{pointer}: printed {quoted!r}, answer {live!r}"]
+
+
+QUOTED = [(page, head, body) for page, kind, head, body in _blocks() if kind == "response"]
+
+
+@pytest.mark.parametrize("page, name, body",
+                         [pytest.param(*q, id=f"{q[0]}:{q[1]}") for q in QUOTED])
+def test_quoted_numbers_are_what_the_api_answers(page, name, body):
+    request = [(u, b) for _, u, n, b in DOC_REQUESTS if n == name]
+    assert len(request) == 1, f"{page}: response {name!r} needs exactly one request as={name}"
+    url, req = request[0]
+    if name not in ANSWERS:
+        r = CLIENT.post(url, json=req)
+        assert r.status_code == 200, r.text[:300]
+        ANSWERS[name] = r.json()
+    diff = _subset_mismatches(json.loads(body, parse_float=Printed), ANSWERS[name])
+    assert not diff, f"{page}: quoted numbers differ from the answer: {diff[:6]}"
+
+
+def test_the_tutorial_quotes_the_seed_example():
+    assert any(page == "linear-adjustment.md" for page, _, _ in QUOTED)
