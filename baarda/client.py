@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import asyncio
 import threading
-import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any, TypeVar
@@ -331,21 +330,12 @@ class Client:
         from app.problems import field_error, json_safe
         from app.routers import check
         from engine.errors import EngineError
-        from engine.monte_carlo import monte_carlo_check
         try:
             req = MonteCarloRequest.model_validate(body)
         except ValidationError:
             return self.post("/v1/check/monte-carlo", body)
-        settings = self._app.state.settings
-        budget = check.TIME_SHARE * settings.max_seconds
-        if req.max_seconds is not None:
-            budget = min(budget, req.max_seconds)
         try:
-            problem = check._problem(req)
-            report = monte_carlo_check(problem, req.samples, req.seed, truth=req.truth,
-                                       noise_scale=req.noise_scale, alpha=req.alpha,
-                                       deadline=time.monotonic() + budget, progress=progress,
-                                       max_samples=settings.max_monte_carlo_samples)
+            return check.check_monte_carlo(req, self._app.state.settings, progress)
         except EngineError as exc:
             errors = [field_error(exc.path, exc.detail)] if exc.path else None
             doc = {"status": exc.status, "code": exc.code, "detail": exc.detail,
@@ -353,7 +343,6 @@ class Client:
                    **json_safe(exc.extra)}
             raise BaardaError(exc.status, exc.code, exc.detail, errors=errors,
                               document=doc) from exc
-        return check.document(report)
 
     # -- model selection ----------------------------------------------------------------------
     def compare_expression(self, request: ExpressionCompareRequest | Body) -> CompareResponse:

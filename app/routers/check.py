@@ -5,6 +5,7 @@ it."""
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from typing import Annotated, Any
 
 from fastapi import APIRouter, Body, Depends
@@ -95,8 +96,10 @@ def document(rep: MonteCarloReport) -> dict[str, Any]:
     return json_safe(doc)
 
 
-def check_monte_carlo(req: MonteCarloRequest, settings: Settings) -> dict[str, Any]:
-    """Request → engine → response document (runs in a worker thread)."""
+def check_monte_carlo(req: MonteCarloRequest, settings: Settings,
+                      progress: Callable[[int, int], None] | None = None) -> dict[str, Any]:
+    """Request → engine → response document (runs in a worker thread); ``progress(k, K)``
+    after every sample (the CLI's progress bar)."""
     budget = TIME_SHARE * settings.max_seconds
     if req.max_seconds is not None:
         budget = min(budget, req.max_seconds)
@@ -104,7 +107,7 @@ def check_monte_carlo(req: MonteCarloRequest, settings: Settings) -> dict[str, A
     problem = _problem(req)
     report = monte_carlo_check(problem, req.samples, req.seed, truth=req.truth,
                                noise_scale=req.noise_scale, alpha=req.alpha, deadline=deadline,
-                               max_samples=settings.max_monte_carlo_samples)
+                               progress=progress, max_samples=settings.max_monte_carlo_samples)
     return document(report)
 
 
