@@ -33,6 +33,7 @@ from schemas.check import MonteCarloRequest, MonteCarloResponse
 from schemas.compare import CompareResponse, ExpressionCompareRequest, PointsCompareRequest
 from schemas.design import (
     DesignBasisRequest,
+    DesignCameraRequest,
     DesignExpressionRequest,
     DesignIntersectionRequest,
     DesignLinearRequest,
@@ -107,6 +108,7 @@ ENDPOINTS: tuple[Endpoint, ...] = (
     Endpoint("/v1/design/basis", "design_basis", DesignBasisRequest, DesignResponse),
     Endpoint("/v1/design/intersection2d", "design_intersection2d", DesignIntersectionRequest,
              DesignResponse),
+    Endpoint("/v1/design/camera", "design_camera", DesignCameraRequest, DesignResponse),
     Endpoint("/v1/design/triangulation", "design_triangulation", DesignTriangulationRequest,
              DesignResponse),
     Endpoint("/v1/propagate/motion/{operation}", "propagate_motion", MotionRequest,
@@ -374,6 +376,9 @@ class Client:
     def design_intersection2d(self, request: DesignIntersectionRequest | Body
                               ) -> DesignResponse:
         return self._call("/v1/design/intersection2d", request, DesignResponse)
+
+    def design_camera(self, request: DesignCameraRequest | Body) -> DesignResponse:
+        return self._call("/v1/design/camera", request, DesignResponse)
 
     def design_triangulation(self, request: DesignTriangulationRequest | Body
                              ) -> DesignResponse:

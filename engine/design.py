@@ -26,11 +26,32 @@ from .gauss_helmert import ObservationBlock, PreparedBlock, constraint_null_spac
 from .gauss_markov import as_matrix, as_vector, setup_observations
 from .groups import Groups
 from .linalg import LeastSquaresFactor
-from .manifolds import ParameterSpace
-from .models.base import fit_point_model, prepare_points
+from .manifolds import ParameterSpace, UnitVector
+from .models.base import as_points, fit_point_model, prepare_points
 from .models.basis import basis_design, explain_rank_deficiency
+from .models.camera import PARAMETER_NAMES as CAMERA_PARAMETER_NAMES
+from .models.camera import REPRESENTATION as CAMERA_REPRESENTATION
+from .models.camera import (
+    calibrate_camera,
+    camera_block,
+    camera_geometry,
+    original_units_map,
+    project,
+)
 from .models.intersection2d import Intersection2D, fit_intersection2d
-from .models.transforms_common import fit_transform, pair_block, pair_covariance, pair_inputs
+from .models.transform3d import (
+    as_planes,
+    fit_transform3d,
+    plane_covariance_blocks,
+    plane_pair_block,
+)
+from .models.transforms_common import (
+    covariance_blocks,
+    fit_transform,
+    pair_block,
+    pair_covariance,
+    pair_inputs,
+)
 from .models.triangulation import (
     PARAMETER_NAMES,
     REPRESENTATION,
@@ -218,7 +239,7 @@ def _constraint_covariance(Sgg: np.ndarray) -> tuple[ObservationCovariance, Grou
     return ObservationCovariance("blocks", n * c, blocks={c: Sgg}, groups=groups), groups
 
 
-def design_gauss_helmert(block: ObservationBlock, parameters, *,
+def design_gauss_helmert(block: ObservationBlock | Sequence[ObservationBlock], parameters, *,
                          space: ParameterSpace | None = None,
                          parameter_names: Sequence[str] | None = None,
                          parameters_of_interest: Sequence[str | int] | None = None,
@@ -230,7 +251,9 @@ def design_gauss_helmert(block: ObservationBlock, parameters, *,
     linearises at its estimate: the quasi Gauss–Markov model c_g + v_g = X Δx, D(c_g) =
     B Σ Bᵀ (seed 7.115, 6.5.1). The groups are the constraint groups (one per point).
     ``parameter_constraint`` = (h, ∂h/∂x) restricts the corrections to the null space of
-    ∂h/∂x."""
+    ∂h/∂x. Several blocks (as ``fit_gauss_helmert_blocks`` takes them; the same number of
+    constraints per group in each) are stacked in their order."""
+    blocks = [block] if isinstance(block, ObservationBlock) else list(block)
     x = np.asarray(parameters, dtype=float).copy()
     space = space or ParameterSpace.euclidean_space(x.size)
     if x.size != space.size:
@@ -242,8 +265,14 @@ def design_gauss_helmert(block: ObservationBlock, parameters, *,
         raise InvalidInput(str(exc), path=("parameters",)) from exc
     names = parameter_names_for(space.report_size, parameter_names)
     interest = interest_indices(names, parameters_of_interest)
-    prepared = PreparedBlock(block, space)
-    cg, Bx, _By, Sgg, Lgg = prepared.linearise(x, prepared.L)
+    parts = []
+    for b in blocks:
+        prepared = PreparedBlock(b, space)
+        parts.append(prepared.linearise(x, prepared.L))
+    if len({p[0].shape[1] for p in parts}) != 1:
+        raise InvalidInput("the observation blocks of a design need the same number of "
+                           "constraints per group", path=blocks[1].path)
+    cg, Bx, Sgg, Lgg = (np.concatenate([p[k] for p in parts]) for k in (0, 1, 3, 4))
     n_pts, c = cg.shape
     cov_g, groups = _constraint_covariance(Sgg)
     Xw = cov_g.whiten(Bx.reshape(n_pts * c, -1))
@@ -259,7 +288,7 @@ def design_gauss_helmert(block: ObservationBlock, parameters, *,
     if redundancy < 0:
         raise NotEnoughObservations(f"{n_pts * c} constraints cannot determine "
                                     f"{space.tangent_size - H} free parameters",
-                                    path=block.path)
+                                    path=blocks[0].path)
     rep = space.report_jacobian(x)
     pmap = (rep if E is None else rep @ E) if not space.euclidean or E is not None else None
     factor = LeastSquaresFactor(Xw if E is None else Xw @ E, names, parameter_map=pmap,
@@ -397,3 +426,103 @@ def design_triangulation(rays=None, views=None, *, options: TestOptions | None =
         parameters_of_interest=parameters_of_interest, options=options,
         extras={"model": "triangulation", "parameters_from": "fit of the planned rays/views",
                 "parameter_representation": REPRESENTATION})
+
+
+def design_camera(points_3d, points_2d=None, *, projection=None,
+                  covariance_2d: ObservationCovariance | None = None,
+                  covariance_3d: ObservationCovariance | None = None,
+                  predict: Sequence[Sequence[float]] | None = None,
+                  options: TestOptions | None = None) -> Design:
+    """Design of a DLT camera calibration (``engine.models.camera``) from planned control
+    points and either their planned image points (which should lie on a projection) or a
+    planned projection matrix P (3×4, any scale; the image points are then π(P X̃)). The
+    parameters are those of the calibration of the planned correspondences (started at P),
+    which reproduces the planned camera; the design is linearised there in the calibration's
+    conditioned parameters p̄ and reported, like the calibration, for p (unit 12-vector,
+    covariance J Σ_p̄ Jᵀ, MDB effects J ∇p̄), with the camera's K, R, C and their
+    theoretical covariance in ``extras["geometry"]``. Coplanar or collinear control points
+    raise ``DegenerateConfiguration`` (the DLT cannot determine P)."""
+    X = as_points(points_3d, 3, ("points_3d",))
+    if (points_2d is None) == (projection is None):
+        raise InvalidInput("give the planned image points or the planned projection matrix "
+                           "(exactly one)", path=("points_2d",))
+    start, source = None, "calibration of the planned image points"
+    if projection is not None:
+        start = as_matrix(projection, ("projection",), "projection")
+        if start.shape != (3, 4):
+            raise InvalidInput(f"projection must be a 3×4 matrix, got shape {start.shape}",
+                               path=("projection",))
+        depth = np.c_[X, np.ones(len(X))] @ start[2]
+        scale = float(np.max(np.abs(start[2]))) * max(1.0, float(np.max(np.abs(X))))
+        if not np.all(np.abs(depth) > 1e-12 * scale):
+            i = int(np.argmin(np.abs(depth)))
+            raise InvalidInput(f"control point {i} lies in the principal plane of the planned "
+                               "camera (depth 0): its image is at infinity",
+                               path=("points_3d", i))
+        points_2d = project(start, X)
+        source = "calibration of the image points projected by the planned P"
+    fitted = calibrate_camera(X, points_2d, covariance_2d, covariance_3d, start=start,
+                              options=options)
+    T, U = fitted.extras["conditioning"]["T"], fitted.extras["conditioning"]["U"]
+    pb = (T @ fitted.values.reshape(3, 4) @ np.linalg.inv(U)).ravel()
+    pb /= np.linalg.norm(pb)
+    x = np.asarray(points_2d, dtype=float)
+    n = len(X)
+    S2 = (np.broadcast_to(np.eye(2), (n, 2, 2)).copy() if covariance_2d is None
+          else covariance_2d.group_blocks(Groups.uniform(n, 2))[2])
+    S3 = (np.zeros((n, 3, 3)) if covariance_3d is None
+          else covariance_3d.group_blocks(Groups.uniform(n, 3))[3])
+    d = design_gauss_helmert(camera_block(X, x, S2, S3, T, U), pb,
+                             space=ParameterSpace([UnitVector(12)]),
+                             parameter_names=list(CAMERA_PARAMETER_NAMES), options=options)
+    p, J = original_units_map(pb, T, U, X)
+    C = J @ d.covariance_theoretical @ J.T
+    d.covariance_theoretical = 0.5 * (C + C.T)
+    d.values = p
+    d.diagnostics.mdb_effect = d.diagnostics.mdb_effect @ J.T
+    d.extras = {"model": "camera", "parameters_from": source,
+                "points_3d_observed": covariance_3d is not None,
+                "parameter_representation": CAMERA_REPRESENTATION,
+                "geometry": camera_geometry(p, X, predict, d.covariance_theoretical)}
+    return d
+
+
+def design_transform3d(model, source, target,
+                       source_covariance: ObservationCovariance | None = None,
+                       target_covariance: ObservationCovariance | None = None, *,
+                       planes_source=None, planes_target=None, planes_source_covariance=None,
+                       planes_target_covariance=None, options: TestOptions | None = None,
+                       parameters_of_interest: Sequence[str | int] | None = None) -> Design:
+    """Design of a spatial transformation from planned point pairs and/or plane pairs (Hessian
+    form, target = T(source)), as ``fit_transform3d`` models them: its parameters are the fit
+    of the planned pairs (which reproduces them); the groups are the point pairs, then the
+    plane pairs (three constraints each). Without planes it is ``design_transform``."""
+    if planes_source is None:
+        return design_transform(model, source, target, source_covariance, target_covariance,
+                                options=options, parameters_of_interest=parameters_of_interest)
+    fitted = fit_transform3d(model, source, target, source_covariance, target_covariance,
+                             planes_source=planes_source, planes_target=planes_target,
+                             planes_source_covariance=planes_source_covariance,
+                             planes_target_covariance=planes_target_covariance,
+                             options=options)
+    x = fitted.extras["ambient_parameters"]       # centred: model.m_s, model.m_t now set
+    blocks = []
+    n = 0 if source is None else len(source)
+    if n:
+        S, T = as_points(source, 3, ("source",)), as_points(target, 3, ("target",))
+        Ss = covariance_blocks(source_covariance, n, 3, 0.0, ("source_covariance",))
+        St = covariance_blocks(target_covariance, n, 3, 1.0, ("target_covariance",))
+        blocks.append(pair_block(model, S, T, pair_covariance(Ss, St), ("source",)))
+    As = as_planes(planes_source, ("planes", "source"))
+    At = as_planes(planes_target, ("planes", "target"))
+    blocks.append(plane_pair_block(
+        model, As, At,
+        plane_covariance_blocks(planes_source_covariance, As, ("planes", "source_covariance")),
+        plane_covariance_blocks(planes_target_covariance, At, ("planes", "target_covariance"))))
+    return design_gauss_helmert(
+        blocks, x, space=model.space(), parameter_names=list(model.parameter_names),
+        parameters_of_interest=parameters_of_interest, options=options,
+        extras={"model": model.name, "parameters_from": "fit of the planned pairs",
+                "source_observed": source_covariance is not None,
+                "observation_blocks": fitted.extras["observation_blocks"],
+                "parameter_representation": model.representation})

@@ -26,6 +26,7 @@ from .common import (
 from .expression import ExpressionCovariance
 from .intersection2d import LineInput
 from .result import Extreme, TestLevels
+from .transforms import PlanePair
 from .triangulation import Ray, View
 
 # seed ch. 6.3's straight line through four points (t = −1, 1, 2, 14), σ = 0.5: the point at
@@ -163,6 +164,20 @@ class DesignTransform2DRequest(DesignTransformRequest):
 
 class DesignTransform3DRequest(DesignTransformRequest):
     kind: Literal["rigid", "similarity", "affine"]
+    source: list[Vector] = Field(default_factory=list, description="Planned source points; "
+                                                                   "may be empty with planes.")
+    target: list[Vector] = Field(default_factory=list, description="Their images under the "
+                                                                   "planned transformation.")
+    planes: list[PlanePair] | None = Field(
+        None, min_length=1, description="Planned plane pairs (Hessian form, target = "
+                                        "T(source)) beside or instead of the points, as for "
+                                        "`/v1/fit/transform3d`; listed after the point pairs.")
+
+    @model_validator(mode="after")
+    def _points_or_planes(self) -> DesignTransform3DRequest:
+        if not self.planes and not self.source:
+            raise ValueError("give point pairs (source, target) or plane pairs (planes)")
+        return self
 
 
 class DesignBasisRequest(StrictModel):
@@ -198,6 +213,32 @@ class DesignTriangulationRequest(StrictModel):
     def _rays_or_views(self) -> DesignTriangulationRequest:
         if not self.rays and not self.views:
             raise ValueError("give planned rays and/or views")
+        return self
+
+
+class DesignCameraRequest(StrictModel):
+    """Planned control points of a DLT camera calibration and where the planned camera images
+    them: the planned image points, or the planned projection matrix (then the image points
+    are its projections π(P X̃))."""
+
+    points_3d: list[Vector] = Field(min_length=1, description="Planned 3D control points "
+                                                              "[X, Y, Z], not all coplanar.")
+    points_2d: list[Vector] | None = Field(
+        None, min_length=1, description="Their planned image points [u, v] (on a projection "
+                                        "of the control points); or give `projection`.")
+    projection: Matrix | None = Field(None, description="Planned projection matrix P (3×4, "
+                                                        "any scale); or give `points_2d`.")
+    covariance: PointCovariance | None = Field(None, description="Uncertainty of the image "
+                                                                 "points; default σ = 1.")
+    covariance_3d: PointCovariance | None = Field(
+        None, description="Uncertainty of the control points; omitted: they are exact.")
+    predict: list[Vector] | None = Field(None, max_length=1000, description="3D points whose "
+                                         "projections' planned precision is wanted.")
+    options: TestOptions | None = None
+
+    @model_validator(mode="after")
+    def _image_points_or_projection(self) -> DesignCameraRequest:
+        exactly_one(self, ("points_2d", "projection"), "the planned image")
         return self
 
 

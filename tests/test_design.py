@@ -12,6 +12,7 @@ import pytest
 from fastapi import FastAPI
 from fastapi.testclient import TestClient
 from scipy import stats
+from scipy.spatial.transform import Rotation
 
 from app.main import app
 from app.routers import design as design_router
@@ -364,8 +365,11 @@ def test_catalog_design_equals_estimation_on_planned_observations(path):
     only = FastAPI()
     only.include_router(design_router.router)
     op = only.openapi()["paths"][path]["post"]
-    (example,) = op["requestBody"]["content"]["application/json"]["examples"].values()
-    body = example["value"]
+    for example in op["requestBody"]["content"]["application/json"]["examples"].values():
+        _design_equals_fit(path, example["value"])
+
+
+def _design_equals_fit(path: str, body: dict) -> None:
     des = client.post(path, json=body)
     assert des.status_code == 200, des.text
     des = des.json()
@@ -435,3 +439,181 @@ def test_implicit_unit_vector_and_parameter_constraint_designs():
     np.testing.assert_allclose(held.covariance_theoretical[:2, :2],
                                known.covariance_theoretical, rtol=1e-9)
     assert abs(held.covariance_theoretical[2, 2]) < 1e-20
+
+
+# -- camera calibration (DLT) ---------------------------------------------------------------------
+def _camera_plan():
+    from app.routers.design import CAMERA_EXAMPLE
+    X = np.array(CAMERA_EXAMPLE["points_3d"])
+    P = np.array(CAMERA_EXAMPLE["projection"])
+    rng = np.random.default_rng(17)
+    G = rng.normal(size=(len(X), 2, 2)) * 0.3
+    S2 = G @ np.swapaxes(G, 1, 2) + np.diag([0.2, 0.3])
+    cov2 = ObservationCovariance("blocks", 2 * len(X), blocks={2: S2},
+                                 groups=Groups.uniform(len(X), 2))
+    return X, P, S2, cov2
+
+
+def test_camera_design_equals_dense_oracle_and_calibration_of_exact_points():
+    """Dense oracle: the Gauss–Markov model of the reprojections x_i = π(P X̃_i), A = ∂π/∂p
+    (original units, independent of the calibration's conditioning) restricted to the tangent
+    space of |p| = 1 (basis E ⟂ p): Σ_p = E N⁻¹ Eᵀ, per point 2×2 groups."""
+    from engine.design import design_camera
+    from engine.models.camera import calibrate_camera, project
+
+    X, P, S2, cov2 = _camera_plan()
+    d = design_camera(X, projection=P, covariance_2d=cov2)
+    p = d.values
+    q = P.ravel() / np.linalg.norm(P)
+    np.testing.assert_allclose(p, q * np.sign(p @ q), atol=1e-12)
+    assert d.redundancy == 2 * len(X) - 11
+    # dense oracle
+    xh = np.c_[X, np.ones(len(X))]
+    A = np.zeros((2 * len(X), 12))
+    for i, Xi in enumerate(xh):
+        w = P.ravel()[8:] @ Xi
+        u, v = (P[:2] @ Xi) / w
+        A[2 * i, 0:4], A[2 * i, 8:12] = Xi / w, -u * Xi / w
+        A[2 * i + 1, 4:8], A[2 * i + 1, 8:12] = Xi / w, -v * Xi / w
+    A *= np.linalg.norm(P)                         # ∂π/∂p at p = P/|P|
+    E = np.linalg.svd(p[None, :])[2][1:].T        # 12×11, ⟂ p
+    S = np.zeros((2 * len(X), 2 * len(X)))
+    for i in range(len(X)):
+        S[2 * i:2 * i + 2, 2 * i:2 * i + 2] = S2[i]
+    oracle, Ni = dense_oracle(A @ E, S, [[2 * i, 2 * i + 1] for i in range(len(X))])
+    oracle["effect"] = oracle["effect"] @ E.T
+    _check(d, oracle, E @ Ni @ E.T, rtol=1e-6)
+    # the full calibration of the exact planned image points
+    r = calibrate_camera(X, project(P, X), cov2)
+    for key in ("redundancy", "redundancy_min", "mdb", "sensitivity"):
+        np.testing.assert_allclose(getattr(d.diagnostics, key), getattr(r.diagnostics, key),
+                                   rtol=1e-6, err_msg=key)
+    np.testing.assert_allclose(d.covariance_theoretical, r.covariance_theoretical, rtol=1e-6,
+                               atol=1e-6 * np.abs(r.covariance_theoretical).max())
+    # the camera's planned precision equals the calibration's (K, R, C by propagation)
+    for part in ("focal_u", "focal_v", "skew"):
+        assert d.extras["geometry"]["camera"][part]["std"] == pytest.approx(
+            r.extras["geometry"]["camera"][part]["std"], rel=1e-6)
+
+
+def test_camera_design_api_image_points_observed_3d_and_coplanar_plan():
+    from app.routers.design import CAMERA_EXAMPLE
+    from engine.models.camera import project
+
+    X = np.array(CAMERA_EXAMPLE["points_3d"])
+    x = project(np.array(CAMERA_EXAMPLE["projection"]), X)
+    body = {"points_3d": X.tolist(), "points_2d": x.tolist(), "covariance": {"sigma": 0.5},
+            "covariance_3d": {"sigma": 0.01}}
+    des = client.post("/v1/design/camera", json=body)
+    assert des.status_code == 200, des.text
+    des = des.json()
+    assert des["extras"]["parameters_from"] == "calibration of the planned image points"
+    fit = client.post("/v1/fit/camera", json=body).json()
+    assert des["redundancy"] == fit["variance_factor"]["redundancy"] == 9
+    np.testing.assert_allclose(des["parameters"]["std"], fit["parameters"]["std"], rtol=1e-6)
+    for key in ("redundancy", "redundancy_min", "mdb", "sensitivity"):
+        np.testing.assert_allclose([g[key] for g in des["diagnostics"]],
+                                   [g[key] for g in fit["diagnostics"]], rtol=1e-6, err_msg=key)
+    # from the planned P: the same design as from its exact image points
+    via_p = client.post("/v1/design/camera", json={
+        **{k: v for k, v in body.items() if k != "points_2d"},
+        "projection": CAMERA_EXAMPLE["projection"]}).json()
+    np.testing.assert_allclose([g["mdb"] for g in via_p["diagnostics"]],
+                               [g["mdb"] for g in des["diagnostics"]], rtol=1e-9)
+    # coplanar control points: P is not determined (a plane gives only a homography)
+    flat = X.copy()
+    flat[:, 2] = -10.0
+    r = client.post("/v1/design/camera", json={"points_3d": flat.tolist(),
+                                               "projection": CAMERA_EXAMPLE["projection"]})
+    assert r.status_code == 422, r.text
+    assert r.json()["code"] == "degenerate_configuration"
+    assert "coplanar" in r.json()["detail"] and "rank 8 of 11" in r.json()["detail"]
+    both = client.post("/v1/design/camera", json={**body, "projection": [[0] * 4] * 3})
+    assert both.status_code == 422
+
+
+# -- transform3d with plane pairs -----------------------------------------------------------------
+def _skew(a):
+    return np.array([[0, -a[2], a[1]], [a[2], 0, -a[0]], [-a[1], a[0], 0]])
+
+
+def test_transform3d_planes_design_equals_dense_oracle_and_fit_of_exact_pairs():
+    """Rigid motion from two exact point pairs and three plane pairs (source fixed). Dense
+    oracle (Gauss–Markov, uncentred, left small rotation δr and t): t_i = R s_i + t, per plane
+    the tangent coordinates Qᵀ n_t (n_t = R n_s) and d_t = d_s + (R n_s)·t, with Jacobians
+    −[R s]×, I; −Qᵀ[R n]×; (R n × t)ᵀ, (R n)ᵀ. Redundancy numbers and sensitivities are
+    invariant under regular maps within a group, Σ_tt under the rotation's parametrisation."""
+    from engine.design import design_transform3d
+    from engine.models import transform3d
+    from engine.models.transform3d import fit_transform3d
+
+    rng = np.random.default_rng(8)
+    Rm = Rotation.from_rotvec([0.1, -0.2, 0.4]).as_matrix()
+    t = np.array([50.0, -20.0, 3.0])
+    S = np.array([[0.0, 0.0, 0.0], [9.0, 2.0, 1.0]])
+    T = S @ Rm.T + t
+    ns = np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [0.0, 0.6, 0.8]])
+    ds = np.array([0.5, 10.0, 4.0])
+    nt = ns @ Rm.T
+    dt = ds + nt @ t
+    G = rng.normal(size=(3, 4, 4)) * np.array([5e-4, 5e-4, 5e-4, 2e-3])
+    Ct = G @ np.swapaxes(G, 1, 2)
+    sig = 0.003
+    tc = ObservationCovariance.identity(6).scaled(sig ** 2)
+    args = {"planes_source": np.c_[ns, ds], "planes_target": np.c_[nt, dt],
+            "planes_source_covariance": np.zeros((3, 4, 4)), "planes_target_covariance": Ct}
+    d = design_transform3d(transform3d.model_for("rigid"), S, T, None, tc, **args)
+    assert d.redundancy == 2 * 3 + 3 * 3 - 6
+    # oracle
+    rows, blocks = [], []
+    for s in S:
+        rows.append(np.c_[-_skew(Rm @ s), np.eye(3)])
+        blocks.append(np.eye(3) * sig ** 2)
+    for n, C in zip(nt, Ct, strict=True):
+        Q = np.linalg.svd(n[None, :])[2][1:].T              # 3×2 ⟂ n
+        rows.append(np.r_[np.c_[-Q.T @ _skew(n), np.zeros((2, 3))], [np.r_[np.cross(n, t), n]]])
+        Tm = np.zeros((3, 4))
+        Tm[:2, :3], Tm[2, 3] = Q.T, 1.0
+        blocks.append(Tm @ C @ Tm.T)
+    A = np.vstack(rows)
+    Sd = np.zeros((15, 15))
+    for g, B in enumerate(blocks):
+        Sd[3 * g:3 * g + 3, 3 * g:3 * g + 3] = B
+    oracle, Ni = dense_oracle(A, Sd, [[3 * g, 3 * g + 1, 3 * g + 2] for g in range(5)])
+    dd = d.diagnostics
+    for key in ("redundancy", "redundancy_min", "sensitivity"):
+        np.testing.assert_allclose(getattr(dd, key), oracle[key], rtol=1e-6, err_msg=key)
+    np.testing.assert_allclose(d.covariance_theoretical[3:, 3:], Ni[3:, 3:], rtol=1e-6)
+    # point pairs: the same constraint as the oracle's observations, so the same MDB
+    np.testing.assert_allclose(dd.mdb[:2], oracle["mdb"][:2], rtol=1e-6)
+    # the full estimation of the exact planned pairs (started off the truth by the solver)
+    r = fit_transform3d(transform3d.model_for("rigid"), S, T, None, tc, **args)
+    for key in ("redundancy", "redundancy_min", "mdb", "sensitivity"):
+        np.testing.assert_allclose(getattr(dd, key), getattr(r.diagnostics, key), rtol=1e-6,
+                                   err_msg=key)
+    np.testing.assert_allclose(d.covariance_theoretical, r.covariance_theoretical, rtol=1e-6,
+                               atol=1e-9 * np.abs(r.covariance_theoretical).max())
+
+
+def test_transform3d_planes_design_api_and_undetermined_plan():
+    from app.routers.design import TRANSFORM3D_PLANES_EXAMPLE
+
+    body = TRANSFORM3D_PLANES_EXAMPLE
+    des = client.post("/v1/design/transform3d", json=body)
+    assert des.status_code == 200, des.text
+    des = des.json()
+    assert len(des["diagnostics"]) == 3 + 2
+    assert des["diagnostics"][3]["indices"] == [9, 10, 11]
+    fit = client.post("/v1/fit/transform3d", json=body).json()
+    assert des["redundancy"] == fit["variance_factor"]["redundancy"] == 3 * 5 - 6
+    for key in ("redundancy", "mdb", "sensitivity"):
+        np.testing.assert_allclose([g[key] for g in des["diagnostics"]],
+                                   [g[key] for g in fit["diagnostics"]], rtol=1e-6, err_msg=key)
+    # planes alone with parallel normals (and no points): the rotation is undetermined
+    flat = {"kind": "rigid", "planes": [
+        {"source": [0, 0, 1, 0], "target": [0, 0, 1, 1], "target_covariance": np.eye(4).tolist()},
+        {"source": [0, 0, 1, 2], "target": [0, 0, 1, 3], "target_covariance": np.eye(4).tolist()}]}
+    r = client.post("/v1/design/transform3d", json=flat)
+    assert r.status_code == 422, r.text
+    assert r.json()["code"] == "degenerate_configuration"
+    assert "rotation is undetermined" in r.json()["detail"]

@@ -1,6 +1,7 @@
 """``POST /v1/design/...``: design mode — precision and reliability of a planned experiment
 without observations (covariance σ0² = 1, redundancy numbers, MDB, sensitivity), for the
-linear model, formulas and the catalog's point models and transformations."""
+linear model, formulas, the catalog's point models and transformations (point and plane
+pairs) and the camera calibration."""
 
 from __future__ import annotations
 
@@ -14,6 +15,7 @@ from engine.covariance import build_covariance
 from engine.design import (
     Design,
     design_basis,
+    design_camera,
     design_explicit,
     design_implicit,
     design_intersection2d,
@@ -22,6 +24,7 @@ from engine.design import (
     design_transform,
     design_triangulation,
 )
+from engine.design import design_transform3d as design_pairs_and_planes3d
 from engine.errors import InvalidInput
 from engine.gauss_markov import as_matrix
 from engine.groups import Groups
@@ -36,6 +39,7 @@ from schemas.design import (
     IMPLICIT_DESIGN_EXAMPLE,
     LINEAR_DESIGN_EXAMPLE,
     DesignBasisRequest,
+    DesignCameraRequest,
     DesignExpressionRequest,
     DesignIntersectionRequest,
     DesignLinearRequest,
@@ -54,6 +58,7 @@ from ..responses import ORJSONResponse
 from ..serialize import column, extreme, group_indices, per_group, test_levels
 from ..settings import Settings, get_settings
 from .common import ESTIMATION_ERRORS, estimate
+from .transform3d import pairs_and_planes
 
 router = APIRouter(prefix="/v1/design", tags=["design"])
 
@@ -274,6 +279,19 @@ TRANSFORM3D_EXAMPLE = {
     "target": _on(np.asarray(_src3, dtype=float) @ np.array([[_c, -_s, 0], [_s, _c, 0],
                                                              [0, 0, 1]]).T + [512, 1043, 97]),
     "target_covariance": {"sigma": 0.003}}
+# three of those control points and two reference planes (floor z = 0, wall x = 10), exact
+# under the planned motion; normals σ = 0.5 mrad, distances σ = 2 mm
+_R3 = np.array([[_c, -_s, 0], [_s, _c, 0], [0, 0, 1]])
+_n3 = np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0]]) @ _R3.T
+_SIG3 = [[2.5e-7, 0, 0, 0], [0, 2.5e-7, 0, 0], [0, 0, 2.5e-7, 0], [0, 0, 0, 4e-6]]
+TRANSFORM3D_PLANES_EXAMPLE = {
+    **TRANSFORM3D_EXAMPLE, "source": _src3[:3], "target": TRANSFORM3D_EXAMPLE["target"][:3],
+    "planes": [{"source": [0.0, 0.0, 1.0, 0.0],
+                "target": [*_on(_n3[0], 9), round(float(_n3[0] @ [512, 1043, 97]), 6)],
+                "target_covariance": _SIG3},
+               {"source": [1.0, 0.0, 0.0, 10.0],
+                "target": [*_on(_n3[1], 9), round(10 + float(_n3[1] @ [512, 1043, 97]), 6)],
+                "target_covariance": _SIG3}]}
 
 
 @router.post("/transform2d", response_model=DesignResponse, responses=ESTIMATION_ERRORS,
@@ -296,12 +314,27 @@ async def design_transform2d(
 async def design_transform3d(
     req: Annotated[DesignTransform3DRequest, Body(openapi_examples={
         "rigid": {"summary": "Five control points, a planned rigid motion, σ = 3 mm",
-                  "value": TRANSFORM3D_EXAMPLE}})],
+                  "value": TRANSFORM3D_EXAMPLE},
+        "planes": {"summary": "Three control points and two reference planes",
+                   "value": TRANSFORM3D_PLANES_EXAMPLE}})],
     settings: Annotated[Settings, Depends(get_settings)],
 ) -> ORJSONResponse:
-    """As `/v1/design/transform2d` for rigid, similarity and affine transformations in space
-    (point pairs; plane correspondences are not planned here)."""
-    return await _run(lambda: plan_pairs(transform3d.model_for(req.kind), req), settings)
+    """As `/v1/design/transform2d` for rigid, similarity and affine transformations in space,
+    from planned point pairs and/or plane pairs (`planes`, Hessian form n·x = d, target =
+    T(source), as for `/v1/fit/transform3d`; one group of three constraints each, after the
+    point pairs). Planes that leave a parameter undetermined are a 422
+    `degenerate_configuration` naming it."""
+    return await _run(lambda: plan_pairs3d(req), settings)
+
+
+def plan_pairs3d(req: DesignTransform3DRequest) -> Design:
+    model = transform3d.model_for(req.kind)
+    if req.planes is None:
+        return plan_pairs(model, req)
+    inputs = pairs_and_planes(req)
+    return design_pairs_and_planes3d(
+        model, *inputs["pairs"], **inputs["planes"], options=convert.options(req.options),
+        parameters_of_interest=req.parameters_of_interest)
 
 
 # -- basis, intersection, triangulation -----------------------------------------------------------
@@ -405,3 +438,46 @@ async def design_triangulation_endpoint(
     their fit. Per ray or view (a group of two): redundancy, MDB, its effect on the point,
     sensitivity."""
     return await _run(lambda: plan_triangulation(req), settings)
+
+
+# -- camera calibration ---------------------------------------------------------------------------
+def plan_camera(req: DesignCameraRequest) -> Design:
+    n = len(req.points_3d)
+    return design_camera(
+        req.points_3d, req.points_2d, projection=req.projection,
+        covariance_2d=point_covariance(req.covariance, n, 2, path=("covariance",)),
+        covariance_3d=point_covariance(req.covariance_3d, n, 3, path=("covariance_3d",)),
+        predict=req.predict, options=convert.options(req.options))
+
+
+# the ten control points of /v1/fit/camera's example (Horn 6.5's arm-eye camera) and its DLT
+# camera rounded to 0.01 (depth-normalised), image points with σ = 0.5
+CAMERA_EXAMPLE = {
+    "points_3d": [[20.7, 0.0, -10.0], [4.7, 0.0, -10.0], [12.7, 8.0, -10.0],
+                  [12.7, -8.0, -10.0], [12.7, 0.0, -2.0], [12.7, 0.0, -18.0],
+                  [7.27, 0.22, -11.5], [9.44, 5.3, -8.87], [10.05, -5.48, -14.27],
+                  [6.83, -2.22, -15.69]],
+    "projection": [[-427.01, 2135.94, -279.59, 40919.1], [-1500.04, 2.82, 1573.51, 73018.82],
+                   [-0.84, 0.0, -0.54, 79.96]],
+    "covariance": {"sigma": 0.5},
+    "predict": [[12.7, 0.0, -10.0]]}
+
+
+@router.post("/camera", response_model=DesignResponse, responses=ESTIMATION_ERRORS,
+             summary="Design of a DLT camera calibration from planned control points")
+async def design_camera_endpoint(
+    req: Annotated[DesignCameraRequest, Body(openapi_examples={
+        "horn_6_5": {"summary": "Ten control points, a planned camera, σ = 0.5 pixel",
+                     "value": CAMERA_EXAMPLE}})],
+    settings: Annotated[Settings, Depends(get_settings)],
+) -> ORJSONResponse:
+    """Planned control points with either their planned image points (`points_2d`, on a
+    projection of the points) or a planned projection matrix (`projection`: the image points
+    are then π(P X̃)), as `/v1/fit/camera` models them (3D points exact without
+    `covariance_3d`). The parameters are the calibration of the planned correspondences,
+    which reproduces the planned camera (`extras.parameters_from`). Per control point (a
+    group of two reprojection constraints): redundancy, MDB (pixels), its effect on p,
+    sensitivity; `extras.geometry` gives the planned precision of K, R, C (and of the
+    projections of `predict` points). Coplanar or collinear control points: 422 (the DLT
+    cannot determine P)."""
+    return await _run(lambda: plan_camera(req), settings)

@@ -69,6 +69,34 @@ EXAMPLE_AFFINE_PLANES = {
 }
 
 
+def pairs_and_planes(req) -> dict[str, Any]:
+    """The point pairs (source, target and their covariances) and the plane pairs (keywords
+    of ``fit_transform3d`` and ``design_pairs_and_planes3d``) of a request with ``planes``."""
+    n = len(req.source)
+    if len(req.target) != n:
+        raise InvalidInput(f"source and target must have the same number of points (got {n} "
+                           f"and {len(req.target)})", path=("target",))
+    src = tgt = None
+    if n:
+        src = point_covariance(req.source_covariance, n, 3, path=("source_covariance",))
+        tgt = point_covariance(req.target_covariance, n, 3, path=("target_covariance",))
+
+    def matrix(m, i, which):
+        a = np.zeros((4, 4)) if m is None else np.asarray(m, dtype=float)
+        if a.shape != (4, 4):
+            raise InvalidInput(f"{which} must be a 4×4 matrix", path=("planes", i, which))
+        return a
+
+    planes = req.planes
+    return {"pairs": (req.source, req.target, src, tgt), "planes": {
+        "planes_source": [p.source for p in planes],
+        "planes_target": [p.target for p in planes],
+        "planes_source_covariance": np.array([matrix(p.source_covariance, i, "source_covariance")
+                                              for i, p in enumerate(planes)]),
+        "planes_target_covariance": np.array([matrix(p.target_covariance, i, "target_covariance")
+                                              for i, p in enumerate(planes)])}}
+
+
 def fit_pairs3d(model, req: Transform3DRequest) -> dict[str, Any]:
     """A transform3d request through ``model``: point pairs alone go through
     ``transform2d.fit_pairs``; with ``planes`` both blocks go through
@@ -79,14 +107,7 @@ def fit_pairs3d(model, req: Transform3DRequest) -> dict[str, Any]:
         if getattr(req.options, name, None) not in (None, "none", False):
             raise InvalidInput(f"options.{name} is available for point pairs alone, not with "
                                "planes", path=("options", name))
-    n = len(req.source)
-    if len(req.target) != n:
-        raise InvalidInput(f"source and target must have the same number of points (got {n} "
-                           f"and {len(req.target)})", path=("target",))
-    src = tgt = None
-    if n:
-        src = point_covariance(req.source_covariance, n, 3, path=("source_covariance",))
-        tgt = point_covariance(req.target_covariance, n, 3, path=("target_covariance",))
+    inputs = pairs_and_planes(req)
     trf = None
     if req.transfer_covariance is not None:
         if req.transfer is None:
@@ -94,21 +115,9 @@ def fit_pairs3d(model, req: Transform3DRequest) -> dict[str, Any]:
                                path=("transfer_covariance",))
         trf = point_covariance(req.transfer_covariance, len(req.transfer), 3,
                                path=("transfer_covariance",))
-
-    def matrix(m, i, which):
-        a = np.zeros((4, 4)) if m is None else np.asarray(m, dtype=float)
-        if a.shape != (4, 4):
-            raise InvalidInput(f"{which} must be a 4×4 matrix", path=("planes", i, which))
-        return a
-
-    cs = [matrix(p.source_covariance, i, "source_covariance") for i, p in enumerate(req.planes)]
-    ct = [matrix(p.target_covariance, i, "target_covariance") for i, p in enumerate(req.planes)]
     result = transform3d.fit_transform3d(
-        model, req.source, req.target, src, tgt,
-        planes_source=[p.source for p in req.planes],
-        planes_target=[p.target for p in req.planes],
-        planes_source_covariance=np.array(cs), planes_target_covariance=np.array(ct),
-        transfer=req.transfer, transfer_covariance=trf, options=convert.options(req.options),
+        model, *inputs["pairs"], **inputs["planes"], transfer=req.transfer,
+        transfer_covariance=trf, options=convert.options(req.options),
         parameters_of_interest=req.parameters_of_interest, max_iterations=req.max_iterations)
     return response(result)
 

@@ -25,6 +25,7 @@ lies near the camera's principal plane (a34 ≈ 0, notes 6.1); here P is a unit 
 from __future__ import annotations
 
 from collections.abc import Sequence
+from types import SimpleNamespace
 
 import numpy as np
 from scipy import stats
@@ -37,7 +38,7 @@ from ..errors import (
     InvalidInput,
     NotEnoughObservations,
 )
-from ..gauss_helmert import fit_gauss_helmert
+from ..gauss_helmert import ObservationBlock, fit_gauss_helmert
 from ..groups import Groups
 from ..manifolds import ParameterSpace, UnitVector
 from ..result import EstimationResult, TestOptions
@@ -240,6 +241,72 @@ def _planarity(X: np.ndarray, S3: np.ndarray, alpha: float) -> None:
             path=("points_3d",), planarity_statistic=omega)
 
 
+
+def camera_block(X: np.ndarray, x: np.ndarray, S2: np.ndarray, S3: np.ndarray, T: np.ndarray,
+                 U: np.ndarray, path: tuple = ("points_2d",)) -> ObservationBlock:
+    """The Gauss–Helmert block of the calibration: parameters the conditioned p̄ (P̄ = T P U⁻¹,
+    ambient 12-vector), per point the observations y_i = [X, Y, Z, u, v] with the 5×5 covariance
+    diag(S3_i, S2_i) (S3 = 0: fixed 3D points) and the two constraints
+    g_i = π(T⁻¹ P̄ U X̃_i) − x_i."""
+    n = len(X)
+    Tinv = np.linalg.inv(T)
+    Y = np.c_[X, x]
+    Sigma = np.zeros((n, 5, 5))
+    Sigma[:, :3, :3] = S3
+    Sigma[:, 3:, 3:] = S2
+    cov = ObservationCovariance("blocks", 5 * n, blocks={5: Sigma}, groups=Groups.uniform(n, 5),
+                                allow_singular=True)
+    minus_i = np.broadcast_to(-np.eye(2), (n, 2, 2))
+
+    def parts(pb, Yc):
+        P = Tinv @ pb.reshape(3, 4) @ U
+        Xh = _homogeneous(Yc[:, :3])
+        q = Xh @ P.T
+        return P, Xh, q
+
+    def g(pb, Yc):
+        _, _, q = parts(pb, Yc)
+        return q[:, :2] / q[:, 2:3] - Yc[:, 3:]
+
+    def jpi(q):
+        J = np.zeros((len(q), 2, 3))
+        J[:, 0, 0] = J[:, 1, 1] = 1.0 / q[:, 2]
+        J[:, :, 2] = -q[:, :2] / q[:, 2:3] ** 2
+        return J
+
+    def gx(pb, Yc):
+        _, Xh, q = parts(pb, Yc)
+        dq = np.einsum("ar,nc->narc", Tinv, Xh @ U.T).reshape(n, 3, 12)
+        return jpi(q) @ dq
+
+    def gy(pb, Yc):
+        P, _, q = parts(pb, Yc)
+        return np.concatenate([jpi(q) @ P[:, :3], minus_i], axis=2)
+
+    return ObservationBlock(g, gx, gy, Y, cov, path)
+
+
+def original_units_map(pb: np.ndarray, T: np.ndarray, U: np.ndarray,
+                       X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """p = s N(vec(T⁻¹ P̄ U)) with s = ±1 putting most points ``X`` in front, and its Jacobian
+    ∂p/∂p̄ (12×12) mapping covariances Σ_p = J Σ_p̄ Jᵀ."""
+    Tinv = np.linalg.inv(T)
+    Praw = Tinv @ np.asarray(pb, dtype=float).reshape(3, 4) @ U
+    w3 = _homogeneous(X) @ Praw[2]
+    sign = 1.0 if np.sum(np.sign(w3)) >= 0 else -1.0
+    norm = np.linalg.norm(Praw)
+    p = sign * Praw.ravel() / norm
+    return p, sign * (np.eye(12) - np.outer(p, p)) / norm @ np.kron(Tinv, U.T)
+
+
+def camera_geometry(p: np.ndarray, X: np.ndarray, predict,
+                    covariance: np.ndarray) -> dict:
+    """``extras["geometry"]`` of P = p (camera K, R, C; projection; predicted) with the
+    theoretical covariances propagated from ``covariance`` (12×12 of p; no empirical one)."""
+    return present(_geometry(p, X, predict),
+                   SimpleNamespace(covariance_theoretical=covariance, covariance_empirical=None))
+
+
 def calibrate_camera(points_3d, points_2d, covariance_2d: ObservationCovariance | None = None,
                      covariance_3d: ObservationCovariance | None = None, *,
                      predict: Sequence[Sequence[float]] | None = None,
@@ -274,58 +341,20 @@ def calibrate_camera(points_3d, points_2d, covariance_2d: ObservationCovariance 
     if covariance_3d is not None:
         _planarity(X, S3, opts.alpha)
     T, U = info["T"], info["U"]
-    Tinv = np.linalg.inv(T)
     if start is not None:
         Ps = np.asarray(start, dtype=float).reshape(3, 4)
         pb0 = (T @ Ps @ np.linalg.inv(U)).ravel()
     else:
         pb0 = info["P_conditioned"].ravel()
-    Y = np.c_[X, x]
-    Sigma = np.zeros((n, 5, 5))
-    Sigma[:, :3, :3] = S3
-    Sigma[:, 3:, 3:] = S2
-    cov = ObservationCovariance("blocks", 5 * n, blocks={5: Sigma}, groups=Groups.uniform(n, 5),
-                                allow_singular=True)
-    minus_i = np.broadcast_to(-np.eye(2), (n, 2, 2))
-
-    def parts(pb, Yc):
-        P = Tinv @ pb.reshape(3, 4) @ U
-        Xh = _homogeneous(Yc[:, :3])
-        q = Xh @ P.T
-        return P, Xh, q
-
-    def g(pb, Yc):
-        _, _, q = parts(pb, Yc)
-        return q[:, :2] / q[:, 2:3] - Yc[:, 3:]
-
-    def jpi(q):
-        J = np.zeros((len(q), 2, 3))
-        J[:, 0, 0] = J[:, 1, 1] = 1.0 / q[:, 2]
-        J[:, :, 2] = -q[:, :2] / q[:, 2:3] ** 2
-        return J
-
-    def gx(pb, Yc):
-        _, Xh, q = parts(pb, Yc)
-        dq = np.einsum("ar,nc->narc", Tinv, Xh @ U.T).reshape(n, 3, 12)
-        return jpi(q) @ dq
-
-    def gy(pb, Yc):
-        P, _, q = parts(pb, Yc)
-        return np.concatenate([jpi(q) @ P[:, :3], minus_i], axis=2)
-
-    result = fit_gauss_helmert(g, gx, gy, pb0, Y, covariance=cov,
+    block = camera_block(X, x, S2, S3, T, U)
+    result = fit_gauss_helmert(block.constraint, block.jacobian_x, block.jacobian_y, pb0,
+                               block.observations, covariance=block.covariance,
                                space=ParameterSpace([UnitVector(12)]),
                                parameter_names=list(PARAMETER_NAMES), options=options,
                                max_iterations=max_iterations, tolerance=tolerance)
     # back to the original units: p = s N(vec(T⁻¹ P̄ U)), Σ_p = J Σ_p̄ Jᵀ
-    pb = result.extras["ambient_parameters"]
-    Praw = Tinv @ pb.reshape(3, 4) @ U
     Xfit = result.fitted.reshape(n, 5)[:, :3]
-    w3 = _homogeneous(Xfit) @ Praw[2]
-    sign = 1.0 if np.sum(np.sign(w3)) >= 0 else -1.0
-    norm = np.linalg.norm(Praw)
-    p = sign * Praw.ravel() / norm
-    Jmap = sign * (np.eye(12) - np.outer(p, p)) / norm @ np.kron(Tinv, U.T)
+    p, Jmap = original_units_map(result.extras["ambient_parameters"], T, U, Xfit)
     for attr in ("covariance_theoretical", "covariance_empirical"):
         C = getattr(result, attr)
         if C is not None:

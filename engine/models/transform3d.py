@@ -630,6 +630,25 @@ def _tangent_covariance(model, x: np.ndarray, blocks, Ys) -> np.ndarray:
     return 0.5 * (C + C.T)
 
 
+def plane_pair_block(model: TransformModel, As: np.ndarray, At: np.ndarray, Cs: np.ndarray,
+                     Ct: np.ndarray) -> ObservationBlock:
+    """The Gauss–Helmert block of the plane pairs (``as_planes`` I×4 each, covariances from
+    ``plane_covariance_blocks``): observations [n_s, d_s, n_t, d_t] (I×8) with the 8×8 blocks
+    diag(Cs_i, Ct_i) and three constraints per pair (``PlaneConstraints``, for an affinity
+    ``AffinePlaneConstraints``) in the centred coordinates ``model.m_s``, ``model.m_t``."""
+    Lp = np.c_[As, At]
+    Bp = np.zeros((len(As), 8, 8))
+    Bp[:, :4, :4] = Cs
+    Bp[:, 4:, 4:] = Ct
+    affine = isinstance(model, Affine3D)
+    pc = AffinePlaneConstraints(model, Lp) if affine else PlaneConstraints(model, Lp)
+    return ObservationBlock(
+        pc.constraint, pc.jacobian_x, pc.jacobian_y, Lp,
+        ObservationCovariance("blocks", Lp.size, blocks={8: Bp},
+                              groups=Groups.uniform(len(Lp), 8), allow_singular=True,
+                              path=("planes",)), ("planes",))
+
+
 def fit_transform3d(model: TransformModel, source, target,
                     source_covariance: ObservationCovariance | None = None,
                     target_covariance: ObservationCovariance | None = None, *,
@@ -710,16 +729,7 @@ def fit_transform3d(model: TransformModel, source, target,
     blocks = []
     if n:
         blocks.append(pair_block(model, S, T, pair_covariance(Ss, St), ("source",)))
-    Lp = np.c_[As, At]
-    Bp = np.zeros((len(As), 8, 8))
-    Bp[:, :4, :4] = Cs
-    Bp[:, 4:, 4:] = Ct
-    pc = AffinePlaneConstraints(model, Lp) if affine else PlaneConstraints(model, Lp)
-    blocks.append(ObservationBlock(
-        pc.constraint, pc.jacobian_x, pc.jacobian_y, Lp,
-        ObservationCovariance("blocks", Lp.size, blocks={8: Bp},
-                              groups=Groups.uniform(len(Lp), 8), allow_singular=True,
-                              path=("planes",)), ("planes",)))
+    blocks.append(plane_pair_block(model, As, At, Cs, Ct))
     result = fit_gauss_helmert_blocks(
         blocks, x0, space=model.space(), parameter_names=list(model.parameter_names),
         parameters_of_interest=parameters_of_interest, options=options,
