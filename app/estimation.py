@@ -19,6 +19,7 @@ from engine.variance_components import estimate_variance_components
 from schemas.common import TestOptions
 
 from . import serialize
+from .limits import check_problem_size
 
 Document = Callable[[EstimationResult], dict[str, Any]]
 
@@ -26,6 +27,7 @@ Document = Callable[[EstimationResult], dict[str, Any]]
 def run(problem: Problem, spec: TestOptions | None,
         document: Document = serialize.estimation) -> dict[str, Any]:
     """Estimate ``problem`` as ``spec`` (the request's ``options``) asks."""
+    check_problem_size(problem)     # BAARDA_MAX_OBSERVATIONS / BAARDA_MAX_PARAMETERS → 413
     _check_prior_strategy(problem, spec)
     if spec is not None and getattr(spec, "ransac", None) is not None:
         r = ransac(problem, **spec.ransac.model_dump())

@@ -1,23 +1,27 @@
-"""Limits: request body size (a pure ASGI middleware) and compute time (worker thread with a
-wall-clock limit)."""
+"""Limits: request body size (a pure ASGI middleware), problem size (observations and
+parameters, checked before estimating) and compute time (worker thread with a wall-clock limit
+and a cooperative deadline that ends the abandoned computation, engine/deadline.py)."""
 
 from __future__ import annotations
 
 import logging
 from collections.abc import Callable
+from contextvars import ContextVar
 from typing import TypeVar
 
 import anyio
 from starlette.exceptions import HTTPException
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
-from engine.errors import EngineError
+from engine.deadline import DeadlineExceeded, deadline_after
+from engine.errors import ComputeLimitExceeded, EngineError
 
 from .problems import ProblemError, problem
 from .settings import Settings
 
 logger = logging.getLogger("baarda")
 T = TypeVar("T")
+_settings: ContextVar[Settings | None] = ContextVar("baarda_settings", default=None)
 
 
 class BodyTooLarge(HTTPException):
@@ -95,10 +99,14 @@ async def run_limited(fn: Callable[[], T], settings: Settings) -> T:
             # abandon_on_cancel: on timeout we stop waiting and answer 503 at once. Python
             # cannot kill a thread, so the computation runs on in the background until it
             # finishes and its result is discarded. An abandoned thread no longer holds its
-            # thread-pool token, so the limit bounds the client's wait, not the CPU spent.
-            return await anyio.to_thread.run_sync(fn, abandon_on_cancel=True)
+            # thread-pool token. The deadline (checked in the engine's iteration loops) ends
+            # that abandoned computation at its next iteration, so it does not keep a core
+            # busy; a single long step (one factorisation) still runs to its end.
+            return await anyio.to_thread.run_sync(_limited(fn, settings), abandon_on_cancel=True)
     except (EngineError, ProblemError):
         raise
+    except DeadlineExceeded:
+        pass                    # the deadline passed just before the wait was cancelled
     except Exception as exc:
         logger.error("engine failure", exc_info=(type(exc), exc, exc.__traceback__))
         raise ProblemError(500, "internal_error",
@@ -108,3 +116,44 @@ async def run_limited(fn: Callable[[], T], settings: Settings) -> T:
                        f"the computation did not finish within {settings.max_seconds:g} s "
                        "(BAARDA_MAX_SECONDS); reduce the problem size or the number of "
                        "iterations", limit_seconds=settings.max_seconds)
+
+
+def _limited(fn: Callable[[], T], settings: Settings) -> Callable[[], T]:
+    """``fn`` run under the deadline ``settings.max_seconds``, with ``settings`` visible to
+    ``check_problem_size`` (in the worker thread)."""
+    def call() -> T:
+        token = _settings.set(settings)
+        try:
+            with deadline_after(settings.max_seconds):
+                return fn()
+        finally:
+            _settings.reset(token)
+    return call
+
+
+def _n_parameters(problem: object) -> int:
+    design = getattr(problem, "A", None)
+    if design is not None:
+        return int(design.shape[1])
+    start = getattr(problem, "start", None)
+    if start is not None:
+        return len(start)
+    return len(getattr(getattr(problem, "model", None), "parameter_names", ()))
+
+
+def check_problem_size(problem: object) -> None:
+    """413 ``limit_exceeded`` when ``problem`` (an engine Problem) has more observations than
+    ``max_observations`` or more parameters than ``max_parameters`` (BAARDA_MAX_OBSERVATIONS,
+    BAARDA_MAX_PARAMETERS) of the settings of the running request (defaults outside one)."""
+    settings = _settings.get() or Settings()
+    cov = getattr(problem, "cov", None)
+    n_obs = int(cov.n_obs) if cov is not None else 0
+    if n_obs > settings.max_observations:
+        raise ComputeLimitExceeded(
+            f"the problem has {n_obs} observations; at most {settings.max_observations} are "
+            "accepted (BAARDA_MAX_OBSERVATIONS)", limit=settings.max_observations)
+    n_params = _n_parameters(problem)
+    if n_params > settings.max_parameters:
+        raise ComputeLimitExceeded(
+            f"the problem has {n_params} parameters; at most {settings.max_parameters} are "
+            "accepted (BAARDA_MAX_PARAMETERS)", limit=settings.max_parameters)

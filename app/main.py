@@ -8,7 +8,7 @@ import pkgutil
 
 from fastapi import Depends, FastAPI
 
-from . import examples, problems, routers
+from . import examples, problems, routers, security
 from .limits import BodySizeLimitMiddleware
 from .report.negotiation import advertise_html, remember_request
 from .responses import ORJSONResponse
@@ -50,6 +50,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.state.settings = settings or Settings.from_env()
     problems.install(app)
     app.add_middleware(BodySizeLimitMiddleware, settings=lambda: app.state.settings)
+    security.install(app, app.state.settings)   # API key, CORS, security headers (outermost)
     for name in ROUTER_MODULES:
         app.include_router(importlib.import_module(f"{routers.__name__}.{name}").router)
     advertise_html(app)         # text/html (the quality report) on every estimation route

@@ -181,7 +181,13 @@ async def http_exception_handler(request: Request,
     status = exc.status_code
     code = HTTP_CODES.get(status, f"http_{status}")
     detail = exc.detail if isinstance(exc.detail, str) else str(exc.detail)
-    if status == 404 and detail == "Not Found":
+    if status == 400 and detail == "There was an error parsing the body":
+        # FastAPI's answer when the JSON decoder fails other than by a syntax error
+        # (RecursionError on deeply nested arrays): still a malformed body
+        code = "malformed_json"
+        detail = ("the request body could not be parsed as JSON (it is nested too deeply or "
+                  "not decodable)")
+    elif status == 404 and detail == "Not Found":
         detail = f"there is no endpoint at {request.url.path}; the API is described at /docs"
     elif status == 405 and detail == "Method Not Allowed":
         allowed = (exc.headers or {}).get("Allow") or (exc.headers or {}).get("allow")

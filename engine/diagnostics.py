@@ -84,7 +84,8 @@ def diagnose_groups(factor: LeastSquaresFactor, cov: ObservationCovariance, grou
         if d == 1:
             i = idx[:, 0]
             wb = Wbar[1][:, 0, 0]
-            m = wb - np.einsum("ij,ij->i", Qp[i], Qp[i])
+            Qi = Qp if np.array_equal(i, np.arange(Qp.shape[0])) else Qp[i]   # no N×U copy
+            m = wb - np.einsum("ij,ij->i", Qi, Qi)
             r = m / wb
             ok = r > REDUNDANCY_TOL
             g, i, m, wb, wi = gids[ok], i[ok], m[ok], wb[ok], w[i[ok]]
@@ -92,12 +93,13 @@ def diagnose_groups(factor: LeastSquaresFactor, cov: ObservationCovariance, grou
             X = wi * wi / m
             out["chi2"][g] = X
             out["test_statistic"][g] = -wi / np.sqrt(m)
-            out["p_value"][g] = special.chdtrc(1, X)
+            out["p_value"][g] = special.erfc(np.sqrt(0.5 * X))   # = chdtrc(1, X), 100× faster
             est_err[pos[ok, 0]] = -wi / m
             out["mdb"][g] = delta0 / np.sqrt(m)
             out["sensitivity"][g] = np.sqrt(np.clip(wb - m, 0.0, None) / m)
             if S is not None:
-                sens_k[g] = np.sqrt(np.einsum("ij,ij->i", S[i], S[i]) / m)
+                Si = S[i]
+                sens_k[g] = np.sqrt(np.einsum("ij,ij->i", Si, Si) / m)
         else:
             Qg = Qp[idx]                                      # G_d × d × U
             P = Qg @ np.swapaxes(Qg, -1, -2)

@@ -13,7 +13,7 @@ import numpy as np
 
 from .covariance import ObservationCovariance
 from .errors import InvalidInput
-from .expression import SafeExpression
+from .expression import SafeExpression, validate_names
 from .gauss_helmert import fit_gauss_helmert
 from .gauss_markov import as_vector, fit_nonlinear
 from .groups import Groups
@@ -36,6 +36,7 @@ def start_values(parameters: Mapping[str, float]) -> tuple[list[str], np.ndarray
     names = list(parameters)
     x0 = []
     for name in names:
+        validate_names([name], path=("parameters", name))   # the path names the parameter
         value = parameters[name]
         if isinstance(value, bool) or not isinstance(value, (int, float)) or \
                 not np.isfinite(value):
@@ -50,6 +51,7 @@ def columns(data: Mapping[str, Sequence[float]] | None, key: str,
     """Named columns of equal length (``n`` if given) and that length (None: no columns)."""
     out = {}
     for name, values in (data or {}).items():
+        validate_names([name], path=(key, name))
         v = as_vector(values, n, (key, name), f"{key} '{name}'")
         n = v.size
         out[name] = v

@@ -25,6 +25,7 @@ from scipy import linalg
 
 from .assemble import assemble_result, interest_indices, parameter_names_for
 from .covariance import ObservationCovariance
+from .deadline import check_deadline
 from .errors import (
     EngineError,
     InvalidInput,
@@ -288,6 +289,7 @@ def fit_gauss_helmert_blocks(blocks: Sequence[ObservationBlock], start, *,
     merit = None
     previous_ratio = np.inf
     for it in range(1, max_iterations + 1):
+        check_deadline()
         s = solve(x, Ys)
         if n_con is None:
             n_con = sum(pb.n * c for pb, c in zip(prepared, s["c"], strict=True))

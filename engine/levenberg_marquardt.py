@@ -17,6 +17,7 @@ from collections.abc import Callable
 import numpy as np
 from scipy import optimize
 
+from .deadline import check_deadline
 from .errors import NonFiniteResult, NotConverged
 
 EPS = np.finfo(float).eps
@@ -55,6 +56,7 @@ def minimise(evaluate: Callable, linearise: Callable, x0: np.ndarray, redundancy
     radius = None
     ratio = float("inf")
     for it in range(1, max_iterations + 1):
+        check_deadline()
         J = linearise(x)
         norms = np.sqrt(np.einsum("ij,ij->j", J, J))
         scale = norms if scale is None else np.maximum(scale, norms)

@@ -10,7 +10,7 @@ import numpy as np
 from scipy import linalg
 from scipy.linalg import lapack
 
-from .errors import RankDeficient
+from .errors import NotEnoughObservations, RankDeficient
 
 RANK_RTOL = 1e-11
 
@@ -56,6 +56,9 @@ class LeastSquaresFactor:
                  ) -> None:
         A = np.asarray(whitened_design, dtype=float)
         u = A.shape[1]
+        if A.shape[0] < u:   # wide: QR would give a non-square R; U − N directions are free
+            raise NotEnoughObservations(f"{A.shape[0]} observations (constraints) cannot "
+                                        f"determine {u} parameters", path=path)
         self.names = list(names)
         self.parameter_map = parameter_map  # E: x = E t (None: identity)
         norms = np.sqrt(np.einsum("ij,ij->j", A, A))

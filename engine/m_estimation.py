@@ -63,6 +63,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy import special, stats
 
+from .deadline import check_deadline
 from .diagnostics import summarize
 from .errors import (
     DegenerateConfiguration,
@@ -295,6 +296,7 @@ def _irls(estimate: _Estimator, args: _Arguments, norm: Norm,
     (estimate, its kept groups, its weights)."""
     result, kept, weights = state
     for _ in range(max_iterations):
+        check_deadline()
         u = args.values(result, kept, weights)
         w = norm.weight(u)
         try:

@@ -25,6 +25,7 @@ from typing import Literal
 
 import numpy as np
 
+from .deadline import check_deadline
 from .diagnostics import summarize
 from .errors import DegenerateConfiguration, EngineError, InvalidInput, NotEnoughObservations
 from .models.base import PointModel, point_weights
@@ -177,6 +178,7 @@ def ransac(problem: PointProblem, *, threshold: float | None = None, confidence:
     drawn = degenerate = 0
     needed = float("inf")
     while drawn < min(max_iterations, needed):
+        check_deadline()
         drawn += 1
         sample = np.sort(rng.choice(n, m, replace=False))
         try:

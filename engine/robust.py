@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .covariance import ObservationCovariance
+from .deadline import check_deadline
 from .diagnostics import summarize
 from .errors import (
     DegenerateConfiguration,
@@ -109,12 +110,18 @@ def data_snooping(estimate: Estimate, n_groups: int, *, max_removals: int | None
         raise InvalidInput("max_removals must not be negative", path=("options", "max_removals"))
     kept = np.arange(n_groups)
     result = estimate(kept)
+    if result.variance_factor.redundancy <= 0:
+        raise NotEnoughObservations(
+            "data snooping needs redundancy: the observations only just determine the "
+            "parameters (redundancy 0), so no observation can be tested; add observations or "
+            "drop options.outliers", path=("options", "outliers"))
     removed: list[Removal] = []
     refused: list[Refusal] = []
     refused_ids: set[int] = set()
     iteration = 1
     stopped = "no group is rejected"
     while True:
+        check_deadline()
         diag = result.diagnostics
         if diag is None:
             stopped = "the estimate has no diagnostics"

@@ -3,7 +3,7 @@ request that produced it."""
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Annotated, Any
 
 from pydantic import BaseModel, ConfigDict, Field
 
@@ -21,7 +21,8 @@ class ReportRequest(StrictModel):
     title: str | None = Field(None, max_length=200, description="Title of the page.")
 
 
-Num = float | None
+Num = Annotated[float, Field(allow_inf_nan=False)] | None
+"""A number of a result document: the service writes null, never NaN or ±Infinity."""
 
 
 class _Open(BaseModel):

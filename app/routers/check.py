@@ -10,7 +10,7 @@ from typing import Annotated, Any
 
 from fastapi import APIRouter, Body, Depends
 
-from engine.errors import InvalidInput
+from engine.errors import EngineError, InvalidInput
 from engine.monte_carlo import Check, MonteCarloReport, monte_carlo_check
 from engine.problem import Problem
 from schemas.check import (
@@ -104,10 +104,19 @@ def check_monte_carlo(req: MonteCarloRequest, settings: Settings,
     if req.max_seconds is not None:
         budget = min(budget, req.max_seconds)
     deadline = time.monotonic() + budget
-    problem = _problem(req)
-    report = monte_carlo_check(problem, req.samples, req.seed, truth=req.truth,
-                               noise_scale=req.noise_scale, alpha=req.alpha, deadline=deadline,
-                               progress=progress, max_samples=settings.max_monte_carlo_samples)
+    try:
+        problem = _problem(req)
+        report = monte_carlo_check(problem, req.samples, req.seed, truth=req.truth,
+                                   noise_scale=req.noise_scale, alpha=req.alpha,
+                                   deadline=deadline, progress=progress,
+                                   max_samples=settings.max_monte_carlo_samples)
+    except EngineError as exc:
+        # errors of the inner problem point into it: design_matrix → linear.design_matrix
+        if exc.path and exc.path[0] not in MonteCarloRequest.model_fields:
+            name = next(k for k in ("linear", "expression", "catalog")
+                        if getattr(req, k) is not None)
+            exc.path = (name, *exc.path)
+        raise
     return document(report)
 
 

@@ -44,6 +44,7 @@ def _duplicates(values: np.ndarray, given: np.ndarray, what: str, unit: str,
                 names: list[list[str]], path: tuple) -> None:
     """Refuse values that coincide (within rounding): their basis functions are equal (up to
     sign: a negative frequency repeats the positive one)."""
+    values = [float(v) for v in values]      # Python floats: a difference beyond range is inf
     for i in range(len(values)):
         for j in range(i):
             if abs(values[i] - values[j]) <= 1e-12 * max(abs(values[i]), abs(values[j]), 1e-300):
