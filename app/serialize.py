@@ -196,18 +196,27 @@ def estimation(result: EstimationResult) -> dict[str, Any]:
 
 
 
+def map_to_original(doc: dict[str, Any], kept_groups, kept_observations,
+                    diagnostic_indices=None) -> np.ndarray:
+    """Renumber ``doc``'s diagnostics from an estimate of the kept groups to the original
+    problem: ``group`` → ``kept_groups[group]``, ``indices`` through ``diagnostic_indices``
+    (default: the kept observations). Returns the kept observations' original indices."""
+    groups = np.asarray(kept_groups).tolist()
+    obs = np.asarray(kept_observations)
+    index = obs if diagnostic_indices is None else np.asarray(diagnostic_indices)
+    for entry in doc["diagnostics"]:
+        entry["group"] = groups[entry["group"]]
+        entry["indices"] = index[np.asarray(entry["indices"], dtype=np.int64)].tolist()
+    return obs
+
+
 def snooping(s: SnoopingResult, doc: dict[str, Any] | None = None) -> dict[str, Any]:
     """The response of an estimation with data snooping: the final estimate (``doc``, default
     ``estimation(s.result)``) with group numbers and observation indices mapped back to the
     original problem, plus ``outliers``."""
     if doc is None:
         doc = estimation(s.result)
-    groups = s.kept_groups.tolist()
-    obs = np.asarray(s.kept_observations)
-    index = obs if s.diagnostic_indices is None else np.asarray(s.diagnostic_indices)
-    for entry in doc["diagnostics"]:
-        entry["group"] = groups[entry["group"]]
-        entry["indices"] = index[np.asarray(entry["indices"], dtype=np.int64)].tolist()
+    obs = map_to_original(doc, s.kept_groups, s.kept_observations, s.diagnostic_indices)
     removed = []
     for r in s.removed:
         err = column(r.estimated_error)
@@ -233,11 +242,7 @@ def ransac(r: RansacResult, doc: dict[str, Any] | None = None) -> dict[str, Any]
     if doc is None:
         doc = estimation(r.result)
     groups = r.inliers.tolist()
-    obs = np.asarray(r.kept_observations)
-    index = obs if r.diagnostic_indices is None else np.asarray(r.diagnostic_indices)
-    for entry in doc["diagnostics"]:
-        entry["group"] = groups[entry["group"]]
-        entry["indices"] = index[np.asarray(entry["indices"], dtype=np.int64)].tolist()
+    obs = map_to_original(doc, r.inliers, r.kept_observations, r.diagnostic_indices)
     doc["ransac"] = {
         "method": r.scoring, "seed": int(r.seed), "seed_given": bool(r.seed_given),
         "iterations": int(r.iterations), "degenerate_samples": int(r.degenerate_samples),
@@ -263,11 +268,7 @@ def robust(r: RobustResult, doc: dict[str, Any] | None = None) -> dict[str, Any]
     if doc is None:
         doc = estimation(r.result)
     groups = r.inliers.tolist()
-    obs = np.asarray(r.kept_observations)
-    index = obs if r.diagnostic_indices is None else np.asarray(r.diagnostic_indices)
-    for entry in doc["diagnostics"]:
-        entry["group"] = groups[entry["group"]]
-        entry["indices"] = index[np.asarray(entry["indices"], dtype=np.int64)].tolist()
+    obs = map_to_original(doc, r.inliers, r.kept_observations, r.diagnostic_indices)
     doc["robust"] = {
         "method": "m_estimation", "norm": r.norm, "tuning": float(r.tuning),
         "tuning_source": r.tuning_source, "outlier_fraction": _number(r.outlier_fraction),
