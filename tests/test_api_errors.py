@@ -16,21 +16,18 @@ from app.main import create_app
 from app.problems import format_path
 from app.settings import Settings
 from engine.errors import ExpressionError, NotConverged
+from tests.api import strict_json
 
 URL = "/v1/adjust/linear"
 GOOD = {"design_matrix": [[1, -1], [1, 1], [1, 2], [1, 14]],
         "observations": [0.1271, 1.8932, 3.0604, 10.9139], "covariance": {"sigma": 0.5}}
 
 
-def _reject_constant(token: str) -> None:
-    raise AssertionError(f"non-JSON constant {token} in response")
-
-
 def problem(response, status: int, code: str) -> dict:
     """Check the problem envelope and return the parsed document."""
     assert response.status_code == status, response.text
     assert response.headers["content-type"] == "application/problem+json"
-    doc = json.loads(response.text, parse_constant=_reject_constant)
+    doc = strict_json(response)
     assert doc["status"] == status
     assert doc["code"] == code
     assert doc["type"] == f"https://baarda.dev/problems/{code}"
@@ -384,7 +381,7 @@ def test_json_guard_never_emits_nan_or_infinity() -> None:
     for cls in (responses.ORJSONResponse, responses.ProblemResponse):
         body = cls(content).body.decode()
         assert "NaN" not in body and "Infinity" not in body
-        parsed = json.loads(body, parse_constant=_reject_constant)
+        parsed = strict_json(body)
         assert parsed == {"a": None, "b": None, "c": None, "d": [1.0, None, None], "e": None,
                           "f": [None], "g": 1.5}
 

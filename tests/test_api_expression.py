@@ -3,8 +3,6 @@ values) and implicit models (a circle against an independent orthogonal-distance
 
 from __future__ import annotations
 
-import json
-
 import numpy as np
 import pytest
 from fastapi.testclient import TestClient
@@ -14,6 +12,7 @@ from app.main import create_app
 from app.settings import Settings
 from schemas.expression import EXPLICIT_EXAMPLE, IMPLICIT_EXAMPLE
 from schemas.result import EstimationResponse
+from tests.api import strict_json
 
 URL = "/v1/fit/expression"
 
@@ -32,20 +31,16 @@ CIRCLE = {"constraint": "(x-xc)**2+(y-yc)**2-r**2", "observed": {"x": CX, "y": C
           "parameters": {"xc": 1.5, "yc": 0.5, "r": 2.5}}
 
 
-def _reject_constant(token: str) -> None:
-    raise AssertionError(f"non-JSON constant {token} in response")
-
-
 def ok(response) -> dict:
     assert response.status_code == 200, response.text
     assert response.headers["content-type"] == "application/json"
-    return json.loads(response.text, parse_constant=_reject_constant)
+    return strict_json(response)
 
 
 def problem(response, status: int, code: str) -> dict:
     assert response.status_code == status, response.text
     assert response.headers["content-type"] == "application/problem+json"
-    doc = json.loads(response.text, parse_constant=_reject_constant)
+    doc = strict_json(response)
     assert doc["code"] == code and doc["status"] == status
     return doc
 

@@ -3,8 +3,6 @@ parameters of interest and zero redundancy, against independent dense numpy comp
 
 from __future__ import annotations
 
-import json
-
 import numpy as np
 import pytest
 from fastapi.testclient import TestClient
@@ -12,21 +10,13 @@ from fastapi.testclient import TestClient
 from app.main import create_app
 from app.settings import Settings
 from schemas.result import EstimationResponse
+from tests.api import strict_json
 
 T = [-1.0, 1.0, 2.0, 14.0]
 Y = [0.1271, 1.8932, 3.0604, 10.9139]
 DESIGN = [[1.0, t] for t in T]
 SEED = {"design_matrix": DESIGN, "observations": Y, "covariance": {"sigma": 0.5},
         "options": {"delta0": 4}}
-
-
-def _reject_constant(token: str) -> None:
-    raise AssertionError(f"non-JSON constant {token} in response")
-
-
-def strict_json(response) -> dict:
-    """Parse a response with a parser that refuses NaN and Infinity."""
-    return json.loads(response.text, parse_constant=_reject_constant)
 
 
 @pytest.fixture(scope="module")

@@ -7,7 +7,6 @@ DESIGN.md) promises a careful user — never a 500, never a NaN, never a 200 for
 
 from __future__ import annotations
 
-import json
 from typing import Any
 
 import numpy as np
@@ -16,6 +15,7 @@ from fastapi.testclient import TestClient
 
 from app.main import create_app
 from app.settings import Settings
+from tests.api import strict_json
 
 MAX_BODY = 1_000_000
 CLIENT = TestClient(create_app(Settings(max_body_bytes=MAX_BODY, max_seconds=10.0)))
@@ -338,10 +338,6 @@ CASES: list[tuple[str, str, str, Any, int, str, str | None, str | None]] = [
 ]
 
 
-def _reject_constant(token: str) -> None:
-    raise AssertionError(f"non-JSON constant {token} in the response")
-
-
 def test_the_catalogue_is_broad() -> None:
     assert len({c[0] for c in CASES}) == len(CASES) >= 40
     endpoints = {c[2] for c in CASES}
@@ -361,7 +357,7 @@ def test_bad_input(name: str, method: str, url: str, body: Any, status: int, cod
         r = CLIENT.request(method, url, json=body)
     assert r.status_code == status, r.text[:2000]
     assert r.headers["content-type"] == "application/problem+json"
-    doc = json.loads(r.text, parse_constant=_reject_constant)
+    doc = strict_json(r)
     assert doc["status"] == status and doc["code"] == code, doc
     assert doc["type"] == f"https://baarda.dev/problems/{code}"
     assert doc["instance"] == url
@@ -393,7 +389,7 @@ def test_non_convergence_carries_the_history() -> None:
     r = CLIENT.post("/v1/fit/expression", json={**EXP, "model": "b1*exp(b2*x)",
                                                 "parameters": {"b1": 1, "b2": 1}})
     assert r.status_code == 422
-    doc = json.loads(r.text, parse_constant=_reject_constant)
+    doc = strict_json(r)
     assert doc["code"] == "not_converged"
     assert [e["path"] for e in doc["errors"]] == ["parameters"]
     history = doc["history"]

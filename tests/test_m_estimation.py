@@ -9,7 +9,6 @@ for the description-length cut-off; a Monte Carlo rate with an exact binomial te
 
 from __future__ import annotations
 
-import json
 from functools import partial
 
 import numpy as np
@@ -29,7 +28,7 @@ from engine.models.base import fit_point_model
 from engine.models.circle2d import Circle2D
 from engine.problem import LinearProblem, PointProblem
 from engine.result import TestOptions
-from schemas.result import EstimationResponse
+from tests.api import ok
 from tests.montecarlo import binomial_test
 
 SM_FIT = {"update_scale": False, "start_scale": 1.0, "conv": "coefs", "tol": 1e-14,
@@ -325,20 +324,9 @@ def test_monte_carlo_good_groups_excluded_at_about_alpha() -> None:
 
 
 # -- HTTP -------------------------------------------------------------------------------------
-def _reject_constant(token: str) -> None:
-    raise AssertionError(f"non-JSON constant {token} in response")
-
-
 @pytest.fixture(scope="module")
 def client() -> TestClient:
     return TestClient(create_app(Settings()))
-
-
-def ok(response) -> dict:
-    assert response.status_code == 200, response.text
-    doc = json.loads(response.text, parse_constant=_reject_constant)
-    EstimationResponse.model_validate(doc)
-    return doc
 
 
 def test_api_linear_robust_maps_back_and_matches_engine(client: TestClient) -> None:

@@ -7,8 +7,6 @@ tests at a lenient level."""
 
 from __future__ import annotations
 
-import json
-
 import numpy as np
 import pytest
 from fastapi.testclient import TestClient
@@ -23,7 +21,7 @@ from engine.gauss_markov import adjust_linear
 from engine.groups import Groups
 from engine.result import TestOptions
 from engine.robust import data_snooping, default_max_removals, snoop_explicit, snoop_linear
-from schemas.result import EstimationResponse
+from tests.api import ok
 from tests.montecarlo import binomial_test
 
 T_SEED = [-1.0, 1.0, 2.0, 14.0]
@@ -340,20 +338,9 @@ def test_explicit_nonlinear_removed_group_tested_against_final_model() -> None:
 
 
 # -- HTTP -------------------------------------------------------------------------------------
-def _reject_constant(token: str) -> None:
-    raise AssertionError(f"non-JSON constant {token} in response")
-
-
 @pytest.fixture(scope="module")
 def client() -> TestClient:
     return TestClient(create_app(Settings()))
-
-
-def ok(response) -> dict:
-    assert response.status_code == 200, response.text
-    doc = json.loads(response.text, parse_constant=_reject_constant)
-    EstimationResponse.model_validate(doc)
-    return doc
 
 
 def test_api_linear_snooping_maps_back_to_original_indices(client: TestClient) -> None:

@@ -10,7 +10,6 @@ Monte Carlo with fixed seeds and lenient exact binomial tests."""
 from __future__ import annotations
 
 import itertools
-import json
 
 import numpy as np
 import pytest
@@ -27,7 +26,7 @@ from engine.models.base import fit_point_model
 from engine.models.circle2d import Circle2D
 from engine.problem import ExplicitProblem, ImplicitProblem, LinearProblem, PointProblem
 from engine.variance_components import estimate_variance_components as vce
-from schemas.result import EstimationResponse
+from tests.api import ok
 from tests.montecarlo import binomial_test
 
 
@@ -471,17 +470,6 @@ def test_engine_rejects_bad_options_with_path(kwargs, path) -> None:
 @pytest.fixture(scope="module")
 def client() -> TestClient:
     return TestClient(create_app(Settings()))
-
-
-def _reject_constant(token: str) -> None:
-    raise AssertionError(f"non-JSON constant {token} in response")
-
-
-def ok(response) -> dict:
-    assert response.status_code == 200, response.text
-    doc = json.loads(response.text, parse_constant=_reject_constant)
-    EstimationResponse.model_validate(doc)
-    return doc
 
 
 def test_api_linear_per_group(client: TestClient) -> None:

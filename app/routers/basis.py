@@ -50,15 +50,18 @@ EXPONENTIAL_EXAMPLE = {
     "predict_at": [10.0]}
 
 
-def solve(req: BasisRequest) -> dict[str, Any]:
-    spec = req.basis
+def basis_of(spec):
+    """The engine's basis for a request's ``basis`` (polynomial, Fourier or exponential)."""
     if isinstance(spec, PolynomialBasisSpec):
-        basis = PolynomialBasis(spec.degree)
-    elif spec.kind == "fourier":
-        basis = FourierBasis(spec.frequencies, spec.angular_frequencies, constant=spec.constant,
-                             origin=spec.origin)
-    else:
-        basis = ExponentialBasis(spec.rates, constant=spec.constant, origin=spec.origin)
+        return PolynomialBasis(spec.degree)
+    if spec.kind == "fourier":
+        return FourierBasis(spec.frequencies, spec.angular_frequencies, constant=spec.constant,
+                            origin=spec.origin)
+    return ExponentialBasis(spec.rates, constant=spec.constant, origin=spec.origin)
+
+
+def solve(req: BasisRequest) -> dict[str, Any]:
+    basis = basis_of(req.basis)
     x = as_vector(req.x, None, ("x",), "x")
     n = x.size
     cov = None

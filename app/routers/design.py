@@ -30,10 +30,7 @@ from engine.gauss_markov import as_matrix
 from engine.groups import Groups
 from engine.models import transform2d, transform3d
 from engine.models.base import PointModel, as_points
-from engine.models.basis import ExponentialBasis, FourierBasis, PolynomialBasis
-from engine.models.intersection2d import line_from_homogeneous, line_from_point_direction
 from engine.models.triangulation import RayObservation, ViewObservation
-from schemas.basis import PolynomialBasisSpec
 from schemas.design import (
     EXPLICIT_DESIGN_EXAMPLE,
     IMPLICIT_DESIGN_EXAMPLE,
@@ -57,7 +54,9 @@ from ..problems import json_safe
 from ..responses import ORJSONResponse
 from ..serialize import column, extreme, group_indices, per_group, test_levels
 from ..settings import Settings, get_settings
+from .basis import basis_of
 from .common import ESTIMATION_ERRORS, estimate
+from .intersection2d import uncertain_lines
 from .transform3d import pairs_and_planes
 
 router = APIRouter(prefix="/v1/design", tags=["design"])
@@ -339,14 +338,7 @@ def plan_pairs3d(req: DesignTransform3DRequest) -> Design:
 
 # -- basis, intersection, triangulation -----------------------------------------------------------
 def plan_basis(req: DesignBasisRequest) -> Design:
-    spec = req.basis
-    if isinstance(spec, PolynomialBasisSpec):
-        basis = PolynomialBasis(spec.degree)
-    elif spec.kind == "fourier":
-        basis = FourierBasis(spec.frequencies, spec.angular_frequencies, constant=spec.constant,
-                             origin=spec.origin)
-    else:
-        basis = ExponentialBasis(spec.rates, constant=spec.constant, origin=spec.origin)
+    basis = basis_of(req.basis)
     n = len(req.x)
     c = req.covariance
     cov = None if c is None else build_covariance(n, Groups(n), sigma=c.sigma, sigmas=c.sigmas,
@@ -374,17 +366,7 @@ async def design_basis_endpoint(
 
 
 def plan_intersection(req: DesignIntersectionRequest) -> Design:
-    lines = []
-    for i, ln in enumerate(req.lines):
-        path = ("lines", i)
-        if ln.homogeneous is not None:
-            lines.append(line_from_homogeneous(ln.homogeneous, ln.covariance, path=path))
-        else:
-            lines.append(line_from_point_direction(ln.point, ln.direction,
-                                                   covariance=ln.covariance,
-                                                   sigma_offset=ln.sigma_offset,
-                                                   sigma_angle=ln.sigma_angle, path=path))
-    return design_intersection2d(lines, options=convert.options(req.options),
+    return design_intersection2d(uncertain_lines(req), options=convert.options(req.options),
                                  parameters_of_interest=req.parameters_of_interest)
 
 

@@ -45,7 +45,8 @@ HOMOGENEOUS_EXAMPLE = {"lines": [
      "covariance": [[4e-4, 1e-5], [1e-5, 2.5e-5]]}]}
 
 
-def solve(req: IntersectionRequest) -> dict[str, Any]:
+def uncertain_lines(req) -> list:
+    """The request's lines (homogeneous, or point and direction) as uncertain lines."""
     lines = []
     for i, ln in enumerate(req.lines):
         path = ("lines", i)
@@ -56,6 +57,11 @@ def solve(req: IntersectionRequest) -> dict[str, Any]:
                                                    covariance=ln.covariance,
                                                    sigma_offset=ln.sigma_offset,
                                                    sigma_angle=ln.sigma_angle, path=path))
+    return lines
+
+
+def solve(req: IntersectionRequest) -> dict[str, Any]:
+    lines = uncertain_lines(req)
     start = None
     if req.start is not None:
         names = list(Intersection2D.parameter_names)
