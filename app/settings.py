@@ -12,6 +12,9 @@ DEFAULT_MAX_SECONDS = 60.0
 DEFAULT_MAX_MONTE_CARLO_SAMPLES = 2000
 DEFAULT_MAX_OBSERVATIONS = 1_000_000
 DEFAULT_MAX_PARAMETERS = 1000
+DEFAULT_MAX_BATCH_ITEMS = 1000
+DEFAULT_MAX_BATCH_SECONDS = 120.0
+BATCH_EXECUTORS = ("process", "inline", "dask")
 
 
 def _env_number(name: str, default: float, kind: type) -> float:
@@ -45,6 +48,15 @@ def _env_api_keys() -> tuple[str, ...]:
     return tuple(keys)
 
 
+def _env_batch_executor() -> dict[str, str | None]:
+    """``BAARDA_DASK_SCHEDULER`` (the operator's cluster, e.g. ``tcp://10.0.0.5:8786``) and
+    ``BAARDA_BATCH_EXECUTOR`` (default: ``dask`` when a scheduler is given, else ``process``)."""
+    scheduler = os.environ.get("BAARDA_DASK_SCHEDULER", "").strip() or None
+    kind = os.environ.get("BAARDA_BATCH_EXECUTOR", "").strip().lower()
+    return {"batch_executor": kind or ("dask" if scheduler else "process"),
+            "dask_scheduler": scheduler}
+
+
 @dataclass(frozen=True)
 class Settings:
     """``max_body_bytes``: largest accepted request body (413 beyond it);
@@ -52,7 +64,12 @@ class Settings:
     ``max_monte_carlo_samples``: largest K of ``/v1/check/monte-carlo`` (413 beyond it);
     ``max_observations`` / ``max_parameters``: largest problem estimated (413 beyond it);
     ``api_keys``: accepted ``X-API-Key`` values (empty: no authentication, see app/security.py);
-    ``cors_origins``: origins allowed by CORS (empty: no CORS headers; ``*``: any origin)."""
+    ``cors_origins``: origins allowed by CORS (empty: no CORS headers; ``*``: any origin);
+    ``max_batch_items`` / ``max_batch_seconds``: largest ``/v1/batch`` (422 beyond it) and its
+    overall deadline (unfinished items answer 503); ``batch_executor``: what runs batch items
+    (``process``: local process pool, ``inline``: the serving process, ``dask``: the Dask
+    cluster at ``dask_scheduler``); ``batch_workers``: size of the process pool (None: the
+    number of cores). See docs/batches.md."""
 
     max_body_bytes: int = DEFAULT_MAX_BODY_BYTES
     max_seconds: float = DEFAULT_MAX_SECONDS
@@ -61,6 +78,19 @@ class Settings:
     max_parameters: int = DEFAULT_MAX_PARAMETERS
     api_keys: tuple[str, ...] = field(default=(), repr=False)      # secrets: not in repr
     cors_origins: tuple[str, ...] = ()
+    max_batch_items: int = DEFAULT_MAX_BATCH_ITEMS
+    max_batch_seconds: float = DEFAULT_MAX_BATCH_SECONDS
+    batch_executor: str = "process"
+    batch_workers: int | None = None
+    dask_scheduler: str | None = None
+
+    def __post_init__(self) -> None:
+        if self.batch_executor not in BATCH_EXECUTORS:
+            raise ValueError(f"batch_executor (BAARDA_BATCH_EXECUTOR) must be one of "
+                             f"{', '.join(BATCH_EXECUTORS)}, got {self.batch_executor!r}")
+        if self.batch_executor == "dask" and not self.dask_scheduler:
+            raise ValueError("batch_executor 'dask' needs the scheduler address "
+                             "(BAARDA_DASK_SCHEDULER=tcp://host:port)")
 
     @classmethod
     def from_env(cls) -> Settings:
@@ -74,6 +104,13 @@ class Settings:
             max_parameters=int(_env_number("BAARDA_MAX_PARAMETERS", DEFAULT_MAX_PARAMETERS, int)),
             api_keys=_env_api_keys(),
             cors_origins=_env_list("BAARDA_CORS_ORIGINS"),
+            max_batch_items=int(_env_number("BAARDA_MAX_BATCH_ITEMS", DEFAULT_MAX_BATCH_ITEMS,
+                                            int)),
+            max_batch_seconds=float(_env_number("BAARDA_MAX_BATCH_SECONDS",
+                                                DEFAULT_MAX_BATCH_SECONDS, float)),
+            batch_workers=(int(_env_number("BAARDA_BATCH_WORKERS", 1, int))
+                           if os.environ.get("BAARDA_BATCH_WORKERS", "").strip() else None),
+            **_env_batch_executor(),
         )
 
 

@@ -27,6 +27,7 @@ import httpx
 from pydantic import BaseModel, ValidationError
 
 from schemas.basis import BasisRequest, BasisResponse
+from schemas.batch import BatchRequest, BatchResponse
 from schemas.camera import CameraRequest
 from schemas.catalog import CATALOG_POINT_MODEL_NAMES, CatalogResponse, PointsRequest
 from schemas.check import MonteCarloRequest, MonteCarloResponse
@@ -44,8 +45,26 @@ from schemas.design import (
     DesignTriangulationRequest,
 )
 from schemas.expression import ExpressionFitRequest
+from schemas.gauge import (
+    GaugeCompareRequest,
+    GaugeCompareResponse,
+    STransformRequest,
+    STransformResponse,
+)
 from schemas.intersection2d import IntersectionRequest
 from schemas.linear import LinearAdjustmentRequest
+from schemas.match_tools import (
+    LocalAffinityRequest,
+    LocalAffinityResponse,
+    NoiseSuppressionRequest,
+    NoiseSuppressionResponse,
+    SurfaceSlopeRequest,
+    SurfaceSlopeResponse,
+    TripletCheckRequest,
+    TripletCheckResponse,
+)
+from schemas.matching import LsmRequest, LsmResponse, PrecisionRequest, PrecisionResponse
+from schemas.network import NetworkRequest, NetworkResponse
 from schemas.propagation import (
     AreaRequest,
     CircularityRequest,
@@ -55,6 +74,7 @@ from schemas.propagation import (
     PropagationResponse,
     RotationRequest,
 )
+from schemas.relative_pose import RelativePoseRequest
 from schemas.result import EstimationResponse
 from schemas.transforms import Transform2DRequest, Transform3DRequest
 from schemas.triangulation import TriangulationRequest
@@ -80,6 +100,7 @@ class Endpoint:
 
 ENDPOINTS: tuple[Endpoint, ...] = (
     Endpoint("/v1/adjust/linear", "adjust_linear", LinearAdjustmentRequest, EstimationResponse),
+    Endpoint("/v1/adjust/network", "adjust_network", NetworkRequest, NetworkResponse),
     Endpoint("/v1/fit/expression", "fit_expression", ExpressionFitRequest, EstimationResponse),
     *(Endpoint(f"/v1/fit/{m}", "fit", PointsRequest, CatalogResponse)
       for m in CATALOG_POINT_MODEL_NAMES),
@@ -90,6 +111,8 @@ ENDPOINTS: tuple[Endpoint, ...] = (
     Endpoint("/v1/fit/transform2d", "fit_transform2d", Transform2DRequest, CatalogResponse),
     Endpoint("/v1/fit/transform3d", "fit_transform3d", Transform3DRequest, CatalogResponse),
     Endpoint("/v1/fit/triangulation", "fit_triangulation", TriangulationRequest,
+             CatalogResponse),
+    Endpoint("/v1/fit/relative-pose", "fit_relative_pose", RelativePoseRequest,
              CatalogResponse),
     Endpoint("/v1/check/monte-carlo", "check_monte_carlo", MonteCarloRequest,
              MonteCarloResponse),
@@ -122,7 +145,21 @@ ENDPOINTS: tuple[Endpoint, ...] = (
              PropagationResponse),
     Endpoint("/v1/propagate/expression", "propagate_expression", ExpressionRequest,
              PropagationResponse),
+    Endpoint("/v1/match/triplet-check", "match_triplet_check", TripletCheckRequest,
+             TripletCheckResponse),
+    Endpoint("/v1/match/local-affinity", "match_local_affinity", LocalAffinityRequest,
+             LocalAffinityResponse),
+    Endpoint("/v1/match/surface-slope", "match_surface_slope", SurfaceSlopeRequest,
+             SurfaceSlopeResponse),
+    Endpoint("/v1/filters/noise-suppression", "filters_noise_suppression",
+             NoiseSuppressionRequest, NoiseSuppressionResponse),
+    Endpoint("/v1/gauge/s-transform", "gauge_s_transform", STransformRequest,
+             STransformResponse),
+    Endpoint("/v1/gauge/compare", "gauge_compare", GaugeCompareRequest, GaugeCompareResponse),
+    Endpoint("/v1/match/lsm", "match_lsm", LsmRequest, LsmResponse),
+    Endpoint("/v1/match/precision", "match_precision", PrecisionRequest, PrecisionResponse),
     Endpoint("/v1/report", "report", None, None),
+    Endpoint("/v1/batch", "batch", BatchRequest, BatchResponse),
 )
 """Every POST endpoint of the service and the method that calls it (tests/test_client.py
 checks the list against the app's routes)."""
@@ -283,6 +320,10 @@ class Client:
         """``POST /v1/adjust/linear``: linear Gauss–Markov adjustment."""
         return self._call("/v1/adjust/linear", request, EstimationResponse)
 
+    def adjust_network(self, request: NetworkRequest | Body) -> NetworkResponse:
+        """``POST /v1/adjust/network``: geodetic network adjustment (1D, 2D, 3D)."""
+        return self._call("/v1/adjust/network", request, NetworkResponse)
+
     def fit_expression(self, request: ExpressionFitRequest | Body) -> EstimationResponse:
         """``POST /v1/fit/expression``: explicit or implicit model formula."""
         return self._call("/v1/fit/expression", request, EstimationResponse)
@@ -309,6 +350,9 @@ class Client:
 
     def fit_triangulation(self, request: TriangulationRequest | Body) -> CatalogResponse:
         return self._call("/v1/fit/triangulation", request, CatalogResponse)
+
+    def fit_relative_pose(self, request: RelativePoseRequest | Body) -> CatalogResponse:
+        return self._call("/v1/fit/relative-pose", request, CatalogResponse)
 
     # -- self-check ---------------------------------------------------------------------------
     def check_monte_carlo(self, request: MonteCarloRequest | Body, *,
@@ -409,6 +453,50 @@ class Client:
 
     def propagate_expression(self, request: ExpressionRequest | Body) -> PropagationResponse:
         return self._call("/v1/propagate/expression", request, PropagationResponse)
+
+    # -- matching tools (seed ch. 26, 30, 31, 32) ---------------------------------------------
+    def match_triplet_check(self, request: TripletCheckRequest | Body) -> TripletCheckResponse:
+        """``POST /v1/match/triplet-check``: χ² closure test of three pairwise results."""
+        return self._call("/v1/match/triplet-check", request, TripletCheckResponse)
+
+    def match_local_affinity(self, request: LocalAffinityRequest | Body
+                             ) -> LocalAffinityResponse:
+        """``POST /v1/match/local-affinity``: local affinity of a homography, decomposed."""
+        return self._call("/v1/match/local-affinity", request, LocalAffinityResponse)
+
+    def match_surface_slope(self, request: SurfaceSlopeRequest | Body) -> SurfaceSlopeResponse:
+        """``POST /v1/match/surface-slope``: plane slope from an affine match."""
+        return self._call("/v1/match/surface-slope", request, SurfaceSlopeResponse)
+
+    def filters_noise_suppression(self, request: NoiseSuppressionRequest | Body
+                                  ) -> NoiseSuppressionResponse:
+        """``POST /v1/filters/noise-suppression``: σ_n̄/σ_n of a filter on white noise."""
+        return self._call("/v1/filters/noise-suppression", request, NoiseSuppressionResponse)
+
+    # -- gauge --------------------------------------------------------------------------------
+    def gauge_s_transform(self, request: STransformRequest | Body) -> STransformResponse:
+        """``POST /v1/gauge/s-transform``: a covariance moved to another datum."""
+        return self._call("/v1/gauge/s-transform", request, STransformResponse)
+
+    def gauge_compare(self, request: GaugeCompareRequest | Body) -> GaugeCompareResponse:
+        """``POST /v1/gauge/compare``: a covariance against a criterion matrix."""
+        return self._call("/v1/gauge/compare", request, GaugeCompareResponse)
+
+    # -- batch --------------------------------------------------------------------------------
+    def batch(self, request: BatchRequest | Body) -> BatchResponse:
+        """``POST /v1/batch``: many requests in one (``{"items": [{"id", "path", "body"}]}``);
+        per item its ``status`` and the endpoint's ``result`` or its problem ``error``. A
+        failing item does not raise; a batch of the wrong shape does (422)."""
+        return self._call("/v1/batch", request, BatchResponse)
+
+    # -- matching -----------------------------------------------------------------------------
+    def match_lsm(self, request: LsmRequest | Body) -> LsmResponse:
+        """``POST /v1/match/lsm``: least squares matching of two patches with covariance."""
+        return self._call("/v1/match/lsm", request, LsmResponse)
+
+    def match_precision(self, request: PrecisionRequest | Body) -> PrecisionResponse:
+        """``POST /v1/match/precision``: the precision potential of one patch."""
+        return self._call("/v1/match/precision", request, PrecisionResponse)
 
     # -- report -------------------------------------------------------------------------------
     def report(self, document: BaseModel | Mapping[str, Any], *,

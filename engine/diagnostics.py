@@ -14,12 +14,16 @@ With the outlier model l + v = A x + H_i ∇ (seed (6.72)–(6.76), PCV 4.6):
                     redundancy_min: the smallest eigenvalue of the pencil (M_i, W̄_i).
 
 When Σ is block diagonal along the groups these are exactly the formulas of DESIGN.md (R_ii =
-Σ_v_iv_i W_ii). Nothing N×N is formed: with the QR factor Ã D⁻¹ = Q R of the whitened design,
-K_i N⁻¹ K_iᵀ = Q'_i Q'_iᵀ where Q' = L⁻ᵀ Q (N×U)."""
+Σ_v_iv_i W_ii). Nothing N×N is formed: the factor supplies, through ``factor.projector(cov)``,
+the hat-matrix diagonal, the blocks P_i and the sensitivity-of-interest factor S (P^k_i =
+S_i S_iᵀ); the statistics below are one code path for the dense QR factor
+(``engine.linalg.DenseProjector``: K_i N⁻¹ K_iᵀ = Q'_i Q'_iᵀ, Q' = L⁻ᵀ Q) and the sparse LDLᵀ
+factor (``engine.sparse.SparseProjector``: entries of the selected inverse)."""
 
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
 import numpy as np
 from scipy import special, stats
@@ -30,17 +34,13 @@ from .linalg import LeastSquaresFactor
 from .result import Extreme, GroupDiagnostics, Summary, VarianceFactor
 from .stats import TestLevels
 
+if TYPE_CHECKING:
+    from .sparse import SparseNormalFactor
+
 REDUNDANCY_TOL = 1e-9
 MIN_REDUNDANCY = 0.1
 MAX_SENSITIVITY = 10.0
 CHANCE_LEVEL = 0.01  # rejections more frequent than chance at this level make a result suspect
-
-
-def _interest_factor(factor: LeastSquaresFactor, interest: Sequence[int]) -> np.ndarray:
-    """T L_k⁻ᵀ with T = ((E F)[k])ᵀ: then P^k_i = S_i S_iᵀ with S = Q' T L_k⁻ᵀ."""
-    T = factor.EF[list(interest)].T                      # U_red × k
-    Lk = np.linalg.cholesky(T.T @ T)                     # N⁻¹_kk = Tᵀ T
-    return np.linalg.solve(Lk, T.T).T                    # T L_k⁻ᵀ
 
 
 def _lambda_max_pencil(P: np.ndarray, C: np.ndarray) -> np.ndarray:
@@ -51,22 +51,20 @@ def _lambda_max_pencil(P: np.ndarray, C: np.ndarray) -> np.ndarray:
     return np.linalg.eigvalsh(X)[..., -1]
 
 
-def diagnose_groups(factor: LeastSquaresFactor, cov: ObservationCovariance, groups: Groups,
-                    residual: np.ndarray, levels: TestLevels,
+def diagnose_groups(factor: LeastSquaresFactor | SparseNormalFactor, cov: ObservationCovariance,
+                    groups: Groups, residual: np.ndarray, levels: TestLevels,
                     interest: Sequence[int] | None = None) -> GroupDiagnostics:
     """Per-group diagnostics of a (linearised) Gauss–Markov model whose whitened design was
-    factorised in ``factor``; ``residual`` is v = fitted − observed."""
+    factorised in ``factor`` (dense ``LeastSquaresFactor`` or ``SparseNormalFactor``; the
+    sparse one needs Σ block diagonal along the groups); ``residual`` is v = fitted −
+    observed."""
     v = np.asarray(residual, dtype=float)
     n_groups = groups.n_groups
-    Q = factor.Q
-    Qp = cov.unwhiten_transpose(Q)                      # L⁻ᵀ Q
-    # hat-matrix diagonal (A N⁻¹ Aᵀ W)_jj = (L Q)_j · (L⁻ᵀ Q)_j; with Σ block diagonal along
-    # the groups its per-group sums equal those of ‖Q_j‖², which need no extra product
-    h = np.einsum("ij,ij->i", cov.color(Q), Qp) if cov.kind == "dense" else \
-        np.einsum("ij,ij->i", Q, Q)
     w = cov.weight(v)
     Wbar = cov.weight_group_blocks(groups)
-    S = Qp @ _interest_factor(factor, interest) if interest else None
+    proj = factor.projector(cov)
+    h = proj.hat_diagonal()
+    S = proj.interest_projection(interest) if interest else None
 
     nan = np.full(n_groups, np.nan)
     out = {k: nan.copy() for k in ("redundancy", "redundancy_min", "test_statistic", "chi2",
@@ -84,8 +82,7 @@ def diagnose_groups(factor: LeastSquaresFactor, cov: ObservationCovariance, grou
         if d == 1:
             i = idx[:, 0]
             wb = Wbar[1][:, 0, 0]
-            Qi = Qp if np.array_equal(i, np.arange(Qp.shape[0])) else Qp[i]   # no N×U copy
-            m = wb - np.einsum("ij,ij->i", Qi, Qi)
+            m = wb - proj.projection_blocks(idx)[:, 0, 0]
             r = m / wb
             ok = r > REDUNDANCY_TOL
             g, i, m, wb, wi = gids[ok], i[ok], m[ok], wb[ok], w[i[ok]]
@@ -101,8 +98,7 @@ def diagnose_groups(factor: LeastSquaresFactor, cov: ObservationCovariance, grou
                 Si = S[i]
                 sens_k[g] = np.sqrt(np.einsum("ij,ij->i", Si, Si) / m)
         else:
-            Qg = Qp[idx]                                      # G_d × d × U
-            P = Qg @ np.swapaxes(Qg, -1, -2)
+            P = proj.projection_blocks(idx)
             Wb = Wbar[d]
             M = Wb - P
             M = 0.5 * (M + np.swapaxes(M, -1, -2))

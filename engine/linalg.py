@@ -116,3 +116,48 @@ class LeastSquaresFactor:
         EF = self.EF
         C = EF @ EF.T
         return 0.5 * (C + C.T)
+
+    # -- diagnostics protocol -------------------------------------------------------------------
+    def projector(self, cov) -> DenseProjector:
+        """What ``engine.diagnostics.diagnose_groups`` needs, for observations with covariance
+        ``cov`` (an ``engine.covariance.ObservationCovariance``)."""
+        return DenseProjector(self, cov)
+
+
+class DenseProjector:
+    """Diagnostic projections of the dense QR factor. With K = W A and Q' = L_Σ⁻ᵀ Q (N×U):
+    K N⁻¹ Kᵀ = Q' Q'ᵀ, never formed beyond the blocks asked for.
+
+    The protocol (shared with ``engine.sparse.SparseProjector``): ``hat_diagonal()``,
+    ``projection_blocks(index)`` and ``interest_projection(interest)``."""
+
+    def __init__(self, factor: LeastSquaresFactor, cov) -> None:
+        self.factor = factor
+        self.cov = cov
+        self.Qp = cov.unwhiten_transpose(factor.Q)          # L⁻ᵀ Q
+
+    def hat_diagonal(self) -> np.ndarray:
+        """(A N⁻¹ Aᵀ W)_jj = (L Q)_j · (L⁻ᵀ Q)_j; with Σ block diagonal along the groups its
+        per-group sums equal those of ‖Q_j‖² (the whitened hat diagonal), which need no extra
+        product."""
+        Q = self.factor.Q
+        if self.cov.kind == "dense":
+            return np.einsum("ij,ij->i", self.cov.color(Q), self.Qp)
+        return np.einsum("ij,ij->i", Q, Q)
+
+    def projection_blocks(self, index: np.ndarray) -> np.ndarray:
+        """P_g = K_g N⁻¹ K_gᵀ (G×d×d) for the observation groups ``index`` (G×d)."""
+        Qp = self.Qp
+        if index.shape[1] == 1:
+            i = index[:, 0]
+            Qi = Qp if np.array_equal(i, np.arange(Qp.shape[0])) else Qp[i]   # no N×U copy
+            return np.einsum("ij,ij->i", Qi, Qi)[:, None, None]
+        Qg = Qp[index]                                      # G × d × U
+        return Qg @ np.swapaxes(Qg, -1, -2)
+
+    def interest_projection(self, interest: Sequence[int]) -> np.ndarray:
+        """S (N×k) with P^k_g = S_g S_gᵀ, the part of P_g acting on the parameters of interest
+        with the others as nuisance: S = Q' T L_k⁻ᵀ, T = ((E F)[k])ᵀ, L_k = chol(N⁻¹_kk)."""
+        T = self.factor.EF[list(interest)].T                 # U_red × k
+        Lk = np.linalg.cholesky(T.T @ T)                     # N⁻¹_kk = Tᵀ T
+        return self.Qp @ np.linalg.solve(Lk, T.T).T          # Q' T L_k⁻ᵀ

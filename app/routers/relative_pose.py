@@ -1,0 +1,91 @@
+"""``POST /v1/fit/relative-pose``: rotation and baseline direction of two calibrated views from
+affine correspondences (seed ch. 29, corrected Jacobians) with covariance, per-correspondence
+tests, and zero-baseline detection (seed ch. 37)."""
+
+from __future__ import annotations
+
+from typing import Annotated, Any
+
+from fastapi import APIRouter, Body, Depends
+
+from engine.models.relative_pose import correspondence_covariance, fit_relative_pose
+from schemas.catalog import CatalogResponse
+from schemas.relative_pose import RelativePoseRequest
+
+from .. import convert
+from ..catalog import response
+from ..responses import ORJSONResponse
+from ..settings import Settings, get_settings
+from .common import ESTIMATION_ERRORS, estimate
+
+router = APIRouter(prefix="/v1/fit", tags=["catalog"])
+
+# four points 4–8 units in front of camera 1 on local planes, camera 2 one unit to the right
+# (b ≈ [0.99, 0.05, 0.10]) and turned by 0.15 rad; noise σ = 2e-4 (points), 2e-3 (affinities)
+GENERAL_EXAMPLE = {
+    "correspondences": [
+        {"point1": [0.12513, 0.39718], "point2": [-0.16823, 0.37693],
+         "affinity": [[1.0395, -0.0544], [-0.0515, 1.0142]]},
+        {"point1": [0.27518, -0.2749], "point2": [-0.0388, -0.30821],
+         "affinity": [[1.0643, -0.109], [0.0639, 1.0111]]},
+        {"point1": [-0.19984, 0.37358], "point2": [-0.5845, 0.3708],
+         "affinity": [[1.0712, -0.0637], [-0.0464, 1.0807]]},
+        {"point1": [-0.49504, 0.32113], "point2": [-0.95311, 0.32708],
+         "affinity": [[1.2718, -0.1267], [-0.0462, 1.1431]]}],
+    "covariance": {"sigma_point": 0.0002, "sigma_affinity": 0.002}}
+
+# the same camera turned by the same rotation without moving: the zero-baseline hypothesis
+# is accepted and the rotation-only model answers
+ROTATION_EXAMPLE = {
+    "correspondences": [
+        {"point1": [0.12472, 0.39696], "point2": [-0.02972, 0.37192],
+         "affinity": [[0.9755, -0.0117], [-0.0484, 0.9764]]},
+        {"point1": [0.27532, -0.27484], "point2": [0.12287, -0.28616],
+         "affinity": [[0.9492, -0.0151], [0.0499, 0.9829]]},
+        {"point1": [-0.20009, 0.37361], "point2": [-0.36361, 0.36353],
+         "affinity": [[1.0788, -0.0049], [-0.0473, 1.028]]}],
+    "covariance": {"sigma_point": 0.0002, "sigma_affinity": 0.002}}
+
+
+def run(req: RelativePoseRequest) -> dict[str, Any]:
+    cs = req.correspondences
+    sigma = req.covariance
+    cov = correspondence_covariance(
+        len(cs), blocks=[c.covariance for c in cs], point1=[c.point1_covariance for c in cs],
+        point2=[c.point2_covariance for c in cs],
+        affinity=[c.affinity_covariance for c in cs],
+        sigma_point=None if sigma is None else sigma.sigma_point,
+        sigma_affinity=None if sigma is None else sigma.sigma_affinity)
+    start = None if req.start is None else (req.start.rotation_vector, req.start.baseline)
+    K2 = req.K2 if req.K2 is not None else req.K1
+    result = fit_relative_pose([c.point1 for c in cs], [c.point2 for c in cs],
+                               [c.affinity for c in cs], cov, K1=req.K1, K2=K2,
+                               model=req.model, start=start,
+                               options=convert.options(req.options),
+                               parameters_of_interest=req.parameters_of_interest,
+                               max_iterations=req.max_iterations)
+    return response(result)
+
+
+@router.post("/relative-pose", response_model=CatalogResponse, responses=ESTIMATION_ERRORS,
+             summary="Relative pose (R, baseline direction) from affine correspondences")
+async def relative_pose(
+    req: Annotated[RelativePoseRequest, Body(openapi_examples={
+        "general": {"summary": "Four affine correspondences, normalised coordinates",
+                    "value": GENERAL_EXAMPLE},
+        "pure_rotation": {"summary": "A camera that only turned: zero baseline detected",
+                          "value": ROTATION_EXAMPLE}})],
+    settings: Annotated[Settings, Depends(get_settings)],
+) -> ORJSONResponse:
+    """Relative orientation of two calibrated views from affine correspondences (points and
+    local affinities, e.g. from least squares matching), seed ch. 29 with the corrected
+    Jacobians: each correspondence gives 3 constraints on E = S(b)Rᵀ, so two determine the 5
+    degrees of freedom (redundancy 3I − 5). Gauss–Helmert estimate from a multi-start with
+    cheirality, with the full self-diagnosis per correspondence (one 3-dim group).
+    `model: auto` first tests the zero-baseline hypothesis (seed ch. 37; rotation-only model
+    x̃₂ ≅ R x̃₁, A = local affinity of H = R; Ω₀ against χ²(6I − 3)): accepted, the answer is
+    the rotation-only model with its covariance and `extras.baseline.determinable = false`.
+    `extras.accepted_model` says which model answered. `geometry`: `pose` (5×5 tangent
+    covariance of δr, δb), `baseline`, `rotation_vector`, `rotation_matrix`, `quaternion`,
+    `essential_matrix`, `translation` (OpenCV's t = −R b)."""
+    return await estimate(lambda: run(req), settings)

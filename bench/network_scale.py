@@ -1,0 +1,222 @@
+"""Scale of the network adjustment (issue 7): a 2D network of P points (jittered grid, each
+station observing directions and distances to its 5 nearest neighbours: ≈ 10 observations per
+point, 3 points fixed) for P = 10³, 3·10³, 10⁴, fully diagnosed, through the engine and through
+HTTP in-process. Prints per size: the phases (request validation, build, Gauss–Newton per
+iteration and the factorisations in it, datum detection, the diagnostics with the selected
+inverse, point covariances and ellipses, serialisation), the peak memory (tracemalloc of the
+engine call; the process's peak RSS), the memory a dense path would need (design N·U·8 bytes,
+normal matrix / covariance U²·8 bytes), and the growth exponents t ∝ P^k. Asserts nothing.
+Each size runs in its own process (so that the peak RSS is that size's), after a warm-up on a
+small network (numba's JIT compilation of the selected inverse is not timed).
+
+Run: .venv/bin/python bench/network_scale.py [P ...] [--no-http] [--no-tracemalloc]"""
+
+from __future__ import annotations
+
+import json
+import os
+import resource
+import subprocess
+import sys
+import time
+import tracemalloc
+from collections import defaultdict
+from contextlib import contextmanager
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
+
+import numpy as np  # noqa: E402
+
+SIZES = (1_000, 3_000, 10_000)
+TIMED = defaultdict(float)
+COUNTS = defaultdict(int)
+
+
+def _timed(owner, attribute: str, label: str) -> None:
+    """Wrap ``owner.attribute`` (a module function or a class method) to add its wall time to
+    TIMED[label] (the benchmark's own instrumentation; the engine is not changed)."""
+    inner = getattr(owner, attribute)
+
+    def wrapper(*args, **kwargs):
+        t0 = time.perf_counter()
+        try:
+            return inner(*args, **kwargs)
+        finally:
+            TIMED[label] += time.perf_counter() - t0
+            COUNTS[label] += 1
+
+    setattr(owner, attribute, wrapper)
+
+
+def instrument() -> None:
+    import engine.network.adjust as adjust
+    import engine.sparse.factor as factor
+
+    _timed(adjust, "parse", "build")
+    _timed(adjust, "_stochastic", "build")
+    _timed(adjust.datum, "detect", "datum detection")
+    _timed(adjust, "_gauss_newton", "gauss-newton")
+    _timed(factor.SparseNormalFactor, "__init__", "factorisation")
+    _timed(factor, "takahashi_csc", "selected inverse")
+    _timed(adjust, "diagnose_groups", "diagnostics")
+
+
+@contextmanager
+def clock(into: dict, key: str):
+    t0 = time.perf_counter()
+    yield
+    into[key] = time.perf_counter() - t0
+
+
+def rss_mb() -> float:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0    # Linux: kB
+
+
+def one(points: int, http: bool, trace: bool) -> dict:
+    """Measure one size (in this process)."""
+    from app.responses import dumps
+    from app.routers.network import network_document
+    from bench.network_generator import generate_network
+    from engine.network import adjust_network
+    from schemas.network import NetworkRequest
+
+    instrument()
+    warm = generate_network(60, seed=2).request            # numba JIT, pydantic: not timed
+    adjust_network(NetworkRequest.model_validate({**warm, "solver": "sparse"}).spec())
+    out: dict = {"P": points, "rss_start_mb": rss_mb()}
+    with clock(out, "generate"):
+        net = generate_network(points, seed=1)
+    with clock(out, "validate"):
+        req = NetworkRequest.model_validate(net.request)
+        spec = req.spec()
+    TIMED.clear()
+    COUNTS.clear()
+    with clock(out, "engine"):
+        result = adjust_network(spec)
+    with clock(out, "document"):
+        doc = network_document(req, result)
+    with clock(out, "dumps"):
+        body = dumps(doc)
+    out["phases"] = dict(TIMED)
+    out["counts"] = dict(COUNTS)
+    out["iterations"] = result.convergence.iterations
+    out["solver"] = result.solver
+    out["N"] = int(result.solver["observations"])
+    out["U"] = int(result.solver["unknowns"])
+    out["response_mb"] = len(body) / 1e6
+    out["verdict"] = result.summary.verdict
+    out["sigma0_squared"] = result.variance_factor.estimate
+    out["rss_engine_mb"] = rss_mb()
+    del doc, body
+    if trace:
+        tracemalloc.start()
+        adjust_network(spec)
+        out["tracemalloc_engine_mb"] = tracemalloc.get_traced_memory()[1] / 1e6
+        tracemalloc.stop()
+    del result
+    if http:
+        import orjson
+        from fastapi.testclient import TestClient
+
+        from app.main import create_app
+        from app.settings import Settings
+
+        client = TestClient(create_app(Settings(max_seconds=600.0)))
+        payload = orjson.dumps(net.request)
+        out["request_mb"] = len(payload) / 1e6
+        with clock(out, "http"):
+            r = client.post("/v1/adjust/network", content=payload,
+                            headers={"Content-Type": "application/json"})
+        out["http_status"] = r.status_code
+        out["rss_http_mb"] = rss_mb()
+    return out
+
+
+def _seconds(x: float) -> str:
+    return f"{x:8.2f}"
+
+
+def report(rows: list[dict]) -> None:
+    print("2D network, ≈10 observations per point (5 neighbours: directions + distances), "
+          f"3 fixed points; {os.cpu_count()} cores")
+    for r in rows:
+        ph = r["phases"]
+        it = max(r["iterations"], 1)
+        other = r["engine"] - sum(ph.get(k, 0.0) for k in ("build", "datum detection",
+                                                            "gauss-newton", "diagnostics"))
+        print(f"\nP = {r['P']}: N = {r['N']} observations, U = {r['U']} unknowns, "
+              f"{r['iterations']} Gauss–Newton iterations, nnz(N) = "
+              f"{r['solver']['nnz_normal']}, nnz(L) = {r['solver']['nnz_factor']}, "
+              f"verdict {r['verdict']}, σ̂0² = {r['sigma0_squared']:.3f}")
+        print(f"  {'generate (bench)':34s}{_seconds(r['generate'])} s")
+        print(f"  {'request validation (pydantic)':34s}{_seconds(r['validate'])} s")
+        print(f"  {'build (parse, whitening)':34s}{_seconds(ph.get('build', 0.0))} s")
+        print(f"  {'datum detection':34s}{_seconds(ph.get('datum detection', 0.0))} s")
+        print(f"  {'Gauss–Newton, per iteration':34s}{_seconds(ph.get('gauss-newton', 0) / it)}"
+              f" s  (total {ph.get('gauss-newton', 0.0):.2f} s)")
+        print(f"  {'  factorisations (AMD + LDLᵀ)':34s}"
+              f"{_seconds(ph.get('factorisation', 0.0))} s  "
+              f"({r['counts'].get('factorisation', 0)} of them, all phases)")
+        print(f"  {'diagnostics':34s}{_seconds(ph.get('diagnostics', 0.0))} s")
+        print(f"  {'  selected inverse (Takahashi)':34s}"
+              f"{_seconds(ph.get('selected inverse', 0.0))} s  "
+              f"({r['counts'].get('selected inverse', 0)} of them, all phases)")
+        print(f"  {'covariances, ellipses, rest':34s}{_seconds(other)} s")
+        print(f"  {'engine total':34s}{_seconds(r['engine'])} s")
+        print(f"  {'serialisation (document + JSON)':34s}"
+              f"{_seconds(r['document'] + r['dumps'])} s  ({r['response_mb']:.1f} MB)")
+        if "http" in r:
+            print(f"  {'HTTP in-process (total)':34s}{_seconds(r['http'])} s  "
+                  f"(status {r['http_status']}, request {r['request_mb']:.1f} MB)")
+        dense_design = r["N"] * r["U"] * 8 / 1e6
+        dense_normal = r["U"] ** 2 * 8 / 1e6
+        mem = f"  peak RSS {r['rss_engine_mb']:.0f} MB after the engine"
+        if "rss_http_mb" in r:
+            mem += f", {r['rss_http_mb']:.0f} MB after HTTP"
+        mem += f" (process start {r['rss_start_mb']:.0f} MB)"
+        if "tracemalloc_engine_mb" in r:
+            mem += f"; engine peak (tracemalloc) {r['tracemalloc_engine_mb']:.0f} MB"
+        print(mem)
+        print(f"  dense path would need: design N·U·8 = {dense_design:,.0f} MB, "
+              f"normal matrix U²·8 = {dense_normal:,.0f} MB")
+    if len(rows) >= 2:
+        P = np.log([r["P"] for r in rows])
+        print("\ngrowth exponents k (t ∝ P^k, least squares over the sizes):")
+        for label, key in (("engine total", "engine"), ("HTTP total", "http")):
+            if all(key in r for r in rows):
+                k = np.polyfit(P, np.log([r[key] for r in rows]), 1)[0]
+                print(f"  {label:30s} {k:.2f}")
+        for label in ("gauss-newton", "diagnostics", "selected inverse", "factorisation"):
+            t = [r["phases"].get(label, 0.0) for r in rows]
+            if all(x > 0 for x in t):
+                print(f"  {label:30s} {np.polyfit(P, np.log(t), 1)[0]:.2f}")
+        if all("tracemalloc_engine_mb" in r for r in rows):
+            m = [r["tracemalloc_engine_mb"] for r in rows]
+            print(f"  {'engine peak memory':30s} {np.polyfit(P, np.log(m), 1)[0]:.2f}")
+
+
+def main(argv: list[str]) -> None:
+    if argv[:1] == ["--one"]:
+        print(json.dumps(one(int(argv[1]), "--no-http" not in argv,
+                             "--no-tracemalloc" not in argv)))
+        return
+    flags = [a for a in argv if a.startswith("--")]
+    sizes = [int(a) for a in argv if not a.startswith("--")] or list(SIZES)
+    rows = []
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(
+        [str(ROOT), *filter(None, [os.environ.get("PYTHONPATH")])])}
+    for p in sizes:
+        done = subprocess.run([sys.executable, __file__, "--one", str(p), *flags],
+                              capture_output=True, text=True, env=env, cwd=ROOT, check=False)
+        if done.returncode != 0:
+            print(f"P = {p} failed:\n{done.stderr[-2000:]}")
+            continue
+        rows.append(json.loads(done.stdout.strip().splitlines()[-1]))
+    report(rows)
+
+
+if __name__ == "__main__":
+    main(sys.argv[1:] if Path(sys.argv[0]).name == "network_scale.py" else [])

@@ -1,0 +1,597 @@
+"""Least squares matching of two image patches (seed ch. 27, 28) with an honest covariance.
+
+Model, in the patch coordinates of ``engine.matching.patches`` (x = col, y = row, origin at
+the patch centre), T maps patch-1 coordinates into patch 2: T(x) = A x + t.
+
+* ``asymmetric`` (ALSM, seed (27.12)–(27.13), (27.53)–(27.74)): on the pixel grid x_i of
+  patch 1, e_i = g₂(T(x_i)) − (a g₁(x_i) + b) = 0 + noise; patch 2 is interpolated.
+* ``symmetric`` (Sym-LSM, seed ch. 28, (28.1)–(28.13)): both patches move half-way. The
+  half transformation B(x) = M x + c with B∘B = T (A = M², t = (M + I) c, (28.26)) and the
+  half radiometry f = s g + τ (a = s², b = τ(1 + s), (28.27)). On the pixel grid x_i of the
+  middle frame, e_i = (g₂(B x_i) − τ)/s − (s g₁(B⁻¹ x_i) + τ): the unknown mean signal f of
+  (28.9)–(28.13) eliminated, so the redundancy is K − U (≈ (28.24) K_g + K_h − (U + √(K_gK_h))).
+  Swapping the patches gives exactly the negated residuals at the inverse parameters, hence
+  exactly the inverse estimate.
+
+Parameter sets: ``shift`` (tx, ty; A fixed at the approximation A₀), ``shift_scale``
+(tx, ty, scale: A = scale·A₀), ``affine`` (a11, a21, a12, a22, tx, ty: column-wise vec, seed
+(26.2)/(28.4)); plus ``contrast`` a and ``brightness`` b unless radiometry is off (a = 1, b = 0).
+In symmetric mode the estimated parameters are the half ones; the result reports the full ones
+with the covariance propagated through the squaring (28.28)–(28.29).
+
+Estimating equation: Σ_i (J_s,i e_i − E[J_s,i e_i]) / D_i = 0, solved by Newton steps with
+B = J_sᵀ W J_n (J_n = ∂e/∂θ from the interpolants' gradients). J_s takes the geometric columns
+from Gaussian-derivative gradients (σ = 1 px) interpolated like the grey values — of the
+template on its own grid (asymmetric: ∇g₂(T x) = a A⁻ᵀ∇g₁(x) at the solution), of the mean
+signal of both warped patches (symmetric, (27.69)/(28.18)). Their noise is uncorrelated with
+the residual's at the same point (antisymmetric kernel) and 12× smaller than that of the
+interpolant's own gradient, whose product with the interpolated noise of e would otherwise
+pull the shift towards half pixels and inflate the true variance beyond the reported one
+(measured: +30 … 100 % at σ_n/σ_∇g ≈ 0.2). The radiometric columns are exact; their
+errors-in-variables expectation (aσ₁² for the contrast) is removed. Noise-free data give the
+exact solution whatever J_s is.
+
+Interpolation-aware variances (ch. 27.7, with the errata): interpolating white noise of σ²
+gives variance q² σ² (q² = Σ w², (27.140), (28.102)) and correlations between neighbouring
+interpolated values (27.223). The weights use D(e_i) = α₂² σ₂² q²₂ᵢ + α₁² σ₁² q²₁ᵢ (27.74), so
+that σ̂0² is unbiased; the correlations (≤ ½, neglected by the seed) are kept in the covariance
+of the estimate by the sandwich Σ = B⁻¹ (J_sᵀ W Σ_ee W J_s) B⁻ᵀ with Σ_ee = Σ_k α_k² σ_k² Φ_k Φ_kᵀ
+(Φ_k the sparse interpolation matrix, never formed densely; O(K·S·U)), and in the effective
+redundancy R_eff = E(Ω) = K − 2 tr(B⁻¹ J_sᵀWΣ_eeWJ_n) + tr(J_nᵀWJ_n Σ) of σ̂0² = Ω / R_eff.
+Without them (``interpolation_aware=False``: D(e_i) = α₂²σ₂² + α₁²σ₁², Σ = B⁻¹ J_sᵀWJ_s B⁻ᵀ,
+R = K − U) σ̂0² is biased low.
+
+A dedicated Gauss–Newton loop rather than ``engine.gauss_markov.fit_nonlinear``: the
+observations themselves (the resampled grey values), their weights (q² depends on the
+sub-pixel position, α on the contrast) and the set of pixels in the overlap all change with
+the parameters at every iteration, and ch. 28 prescribes its own stopping rule
+(max_u |Δθ_u|/σ_θu < 0.1) and freezing of the overlap (< 0.5 σ). The linear algebra is the
+engine's (``LeastSquaresFactor``: QR, rank test naming the undetermined combinations), the
+variance factor test is ``engine.stats.variance_factor_test``."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from scipy import linalg
+
+from ..deadline import check_deadline
+from ..errors import (
+    ComputeLimitExceeded,
+    DegenerateConfiguration,
+    InvalidInput,
+    NotConverged,
+    RankDeficient,
+)
+from ..linalg import LeastSquaresFactor
+from ..result import StatisticalTest
+from ..stats import variance_factor_test
+from . import patches as pt
+
+GEOMETRIC = {"shift": ["tx", "ty"], "shift_scale": ["tx", "ty", "scale"],
+             "affine": ["a11", "a21", "a12", "a22", "tx", "ty"]}
+RADIOMETRIC = ["contrast", "brightness"]
+MODES = ("asymmetric", "symmetric")
+MIN_SIZE = 5
+MIN_OVERLAP = 25
+MAX_GREY = 1e12
+MAX_PIXELS = 512 * 512
+TEXTURE_FACTOR = 2.0
+MAX_REFREEZE = 3
+UNFREEZE_RATIO = 3.0
+
+
+def affine_from_keypoints(scale1: float, orientation1: float, scale2: float,
+                          orientation2: float) -> np.ndarray:
+    """Approximate A = (s₂/s₁) R(φ₂ − φ₁) from two keypoints (seed l.17889), R(φ) =
+    [[cos φ, −sin φ], [sin φ, cos φ]] in the patch coordinates (x right, y down: a positive
+    angle turns x towards y). The patches are centred on the keypoints, so t = 0."""
+    for v, name in ((scale1, "scale1"), (scale2, "scale2")):
+        if not (np.isfinite(v) and v > 0):
+            raise InvalidInput(f"keypoint {name} must be positive", path=("approximate",
+                                                                          "keypoints", name))
+    d = orientation2 - orientation1
+    return (scale2 / scale1) * np.array([[np.cos(d), -np.sin(d)], [np.sin(d), np.cos(d)]])
+
+
+# -- geometric parameterisation ---------------------------------------------------------------
+
+def _generators(kind: str, M0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """dM/dp_k (U_g×2×2) and dc/dp_k (U_g×2); M and c are linear in p."""
+    if kind == "shift":
+        GM = np.zeros((2, 2, 2))
+        Gc = np.eye(2)
+    elif kind == "shift_scale":
+        GM = np.stack([np.zeros((2, 2)), np.zeros((2, 2)), M0])
+        Gc = np.array([[1.0, 0.0], [0.0, 1.0], [0.0, 0.0]])
+    else:
+        GM = np.zeros((6, 2, 2))
+        GM[0, 0, 0] = GM[1, 1, 0] = GM[2, 0, 1] = GM[3, 1, 1] = 1.0
+        Gc = np.zeros((6, 2))
+        Gc[4, 0] = Gc[5, 1] = 1.0
+    return GM, Gc
+
+
+def _transform(kind: str, p: np.ndarray, M0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    if kind == "shift":
+        return M0.copy(), p[:2].copy()
+    if kind == "shift_scale":
+        return p[2] * M0, p[:2].copy()
+    return np.array([[p[0], p[2]], [p[1], p[3]]]), p[4:6].copy()
+
+
+def _start_geometric(kind: str, M: np.ndarray, c: np.ndarray) -> np.ndarray:
+    if kind == "shift":
+        return c.copy()
+    if kind == "shift_scale":
+        return np.array([c[0], c[1], 1.0])
+    return np.array([M[0, 0], M[1, 0], M[0, 1], M[1, 1], c[0], c[1]])
+
+
+def smooth_gradient(images: tuple[np.ndarray, np.ndarray], smp: pt.Samples) -> np.ndarray:
+    """The gradient images interpolated with the weights of ``smp`` (K×2)."""
+    return np.column_stack([np.einsum("ks,ks->k", smp.weights, im.ravel()[smp.index])
+                            for im in images])
+
+
+def half_transformation(A: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """B with B∘B = T: M = A^{1/2} (principal root, real), c = (M + I)⁻¹ t (seed Alg. 5,
+    step 1; the requirement is det A > 0 and a real root, errata (28.6.5))."""
+    if np.linalg.det(A) <= 0:
+        raise DegenerateConfiguration("the approximate affinity has det(A) <= 0 (a mirror "
+                                      "image): no symmetric half transformation",
+                                      path=("approximate",))
+    M = linalg.sqrtm(A)
+    if np.iscomplexobj(M):
+        if np.max(np.abs(M.imag)) > 1e-9 * max(1.0, np.max(np.abs(M.real))):
+            raise DegenerateConfiguration("the approximate affinity has no real square root "
+                                          "(rotation by about 180°)", path=("approximate",))
+        M = M.real
+    return M, np.linalg.solve(M + np.eye(2), t)
+
+
+def full_parameters(kind: str, radiometric: bool, theta: np.ndarray, M0: np.ndarray
+                    ) -> tuple[np.ndarray, np.ndarray]:
+    """Symmetric mode: the full parameters ψ (same names as the half ones θ) and J = ∂ψ/∂θ,
+    seed (28.26)–(28.28): A = M², t = (M + I) c, scale = σ², a = s², b = τ(1 + s)."""
+    ug = len(GEOMETRIC[kind])
+    M, c = _transform(kind, theta[:ug], M0)
+    GM, Gc = _generators(kind, M0)
+    A, t = M @ M, (M + np.eye(2)) @ c
+    J = np.zeros((theta.size, theta.size))
+    if kind == "affine":
+        psi_g = np.array([A[0, 0], A[1, 0], A[0, 1], A[1, 1], t[0], t[1]])
+        for k in range(ug):
+            dA = GM[k] @ M + M @ GM[k]
+            dt = GM[k] @ c + (M + np.eye(2)) @ Gc[k]
+            J[:ug, k] = [dA[0, 0], dA[1, 0], dA[0, 1], dA[1, 1], dt[0], dt[1]]
+    else:
+        psi_g = np.r_[t, [theta[2] ** 2]] if kind == "shift_scale" else t
+        for k in range(ug):
+            J[:2, k] = GM[k] @ c + (M + np.eye(2)) @ Gc[k]
+        if kind == "shift_scale":
+            J[2, 2] = 2 * theta[2]
+    if not radiometric:
+        return psi_g, J
+    s, tau = theta[ug], theta[ug + 1]
+    J[ug, ug] = 2 * s
+    J[ug + 1, ug] = tau
+    J[ug + 1, ug + 1] = 1 + s
+    return np.r_[psi_g, s * s, tau * (1 + s)], J
+
+
+# -- evaluation -------------------------------------------------------------------------------
+
+@dataclass
+class _Evaluation:
+    valid: np.ndarray
+    e: np.ndarray
+    J: np.ndarray
+    Jn: np.ndarray
+    var: np.ndarray
+    bias: np.ndarray
+    s1: pt.Samples | None
+    s2: pt.Samples
+    alpha1: float
+    alpha2: float
+
+
+@dataclass
+class MatchResult:
+    """Everything ``match`` returns. Covariances are labelled: ``covariance_theoretical``
+    (σ0² = 1, the stated noise) and ``covariance_empirical`` (× σ̂0²)."""
+
+    mode: str
+    parameter_set: str
+    radiometric: bool
+    interpolation: str
+    interpolation_aware: bool
+    names: list[str]
+    values: np.ndarray
+    covariance_theoretical: np.ndarray
+    covariance_empirical: np.ndarray
+    A: np.ndarray
+    t: np.ndarray
+    contrast: float
+    brightness: float
+    variance_factor: float
+    omega: float
+    redundancy: int
+    redundancy_effective: float
+    variance_factor_test: StatisticalTest
+    n_observations: int
+    sigma_n: tuple[float, float]
+    noise: list[dict[str, Any]]
+    stopping: dict[str, Any]
+    history: list[dict[str, Any]]
+    half: dict[str, Any] | None = None
+    point_covariance_theoretical: np.ndarray = field(default_factory=lambda: np.zeros((2, 2)))
+    point_covariance_empirical: np.ndarray = field(default_factory=lambda: np.zeros((2, 2)))
+    residuals: dict[str, Any] = field(default_factory=dict)
+
+
+def _as_patch(value: Any, path: tuple) -> np.ndarray:
+    try:
+        g = np.asarray(value, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise InvalidInput("a patch must be a rectangular 2-D array of numbers",
+                           path=path) from exc
+    if g.ndim != 2:
+        raise InvalidInput(f"a patch must be a 2-D array, got {g.ndim} dimensions", path=path)
+    if g.size > MAX_PIXELS:
+        raise ComputeLimitExceeded(f"a patch may have at most {MAX_PIXELS} pixels, got "
+                                   f"{g.shape[0]}×{g.shape[1]}", path=path)
+    if min(g.shape) < MIN_SIZE:
+        raise InvalidInput(f"a patch needs at least {MIN_SIZE}×{MIN_SIZE} pixels, got "
+                           f"{g.shape[0]}×{g.shape[1]}", path=path)
+    bad = ~np.isfinite(g)
+    if bad.any():
+        i, j = map(int, np.argwhere(bad)[0])
+        raise InvalidInput("a patch contains a non-finite value", path=(*path, i, j))
+    big = np.abs(g) > MAX_GREY
+    if big.any():
+        i, j = map(int, np.argwhere(big)[0])
+        raise InvalidInput(f"grey values must lie within ±{MAX_GREY:g}", path=(*path, i, j))
+    return g
+
+
+def texture_check(patch: np.ndarray, sigma: float, names: list[str], path: tuple) -> None:
+    """Refuse a patch whose gradients cannot determine the shift: the eigenvalues λ of the
+    structure tensor Σ∇g∇gᵀ must exceed TEXTURE_FACTOR × the pure-noise expectation
+    K σ_n² Σd² (Σd² = ½ for central differences). A constant patch determines no geometric
+    parameter (nor the contrast); a 1-D texture (an edge, stripes) not the shift along it."""
+    G = pt.gradient_on_grid(patch)
+    S = G.T @ G
+    noise = TEXTURE_FACTOR * len(G) * sigma * sigma * pt.CENTRAL_DIFFERENCE_NOISE
+    lam, vec = np.linalg.eigh(S)
+    tiny = 1e-12 * max(1.0, float(np.max(np.abs(patch)))) ** 2 * len(G)
+    if lam[1] <= max(noise, tiny):
+        geometric = [n for n in names if n not in ("brightness",)]
+        raise RankDeficient("too little texture: the patch is (nearly) constant or its "
+                            f"gradients are not above the noise (≤ {TEXTURE_FACTOR:g}× the "
+                            "gradient energy of the noise alone), so the matching cannot "
+                            f"determine {', '.join(geometric)}",
+                            path=path, null_space=[{n: 1.0} for n in geometric])
+    if lam[0] <= max(noise, tiny):
+        d = vec[:, 0] * np.sign(vec[np.argmax(np.abs(vec[:, 0])), 0])
+        angle = float(np.degrees(np.arctan2(d[1], d[0])))
+        raise RankDeficient(
+            "too little texture: the patch has a one-dimensional texture (an edge or "
+            f"stripes), so the shift along the edge, direction ({d[0]:.3f}, {d[1]:.3f}) = "
+            f"{angle:.1f}° from the x axis, cannot be determined (gradient energy across it "
+            f"is {lam[0] / (len(G) * max(sigma, 1e-300) ** 2 * 0.5):.2g} times that of the "
+            "noise)", path=path,
+            null_space=[{"tx": round(float(d[0]), 10), "ty": round(float(d[1]), 10)}])
+
+
+def _noise(patch: np.ndarray, given: float | None, path: tuple) -> tuple[float, dict]:
+    if given is not None:
+        if not (np.isfinite(given) and given >= 0):
+            raise InvalidInput("sigma_n must be finite and non-negative", path=path)
+        return float(given), {"sigma": float(given), "estimated": False, "method": "given"}
+    est = pt.estimate_noise(patch, path=path)
+    return est.sigma, {"sigma": est.sigma, "estimated": True, "method": est.method,
+                       "start": est.start, "iterations": est.iterations,
+                       "n_values": est.n_values}
+
+
+def match(patch1: Any, patch2: Any, *, mode: str = "symmetric", parameters: str = "affine",
+          radiometric: bool = True, approximate_A: Any = None, approximate_t: Any = None,
+          approximate_radiometric: tuple[float, float] = (1.0, 0.0),
+          sigma_n: tuple[float | None, float | None] = (None, None),
+          interpolation: str = "bicubic", interpolation_aware: bool = True,
+          max_iterations: int = 50, stop_ratio: float = 0.1, freeze_ratio: float = 0.5,
+          alpha_variance_factor: float = 0.001) -> MatchResult:
+    """Match ``patch1`` (template / left) to ``patch2``: T and (a, b) with
+    g₂(T(x)) = a g₁(x) + b. Stopping rule of ch. 28 (Alg. 5 step 8): converged when
+    max_u |Δθ_u|/σ_θu < ``stop_ratio`` and the overlap at the estimate is the one used;
+    the overlap is frozen while the steps are below ``freeze_ratio`` σ (l.15975).
+    Raises NotConverged (with ``history``), RankDeficient (too little texture),
+    DegenerateConfiguration (overlap too small, mirroring), InvalidInput."""
+    if mode not in MODES:
+        raise InvalidInput(f"mode must be one of {', '.join(MODES)}", path=("mode",))
+    if parameters not in GEOMETRIC:
+        raise InvalidInput(f"parameters must be one of {', '.join(GEOMETRIC)}",
+                           path=("parameters",))
+    if interpolation not in pt.INTERPOLATIONS:
+        raise InvalidInput(f"interpolation must be one of {', '.join(pt.INTERPOLATIONS)}",
+                           path=("interpolation",))
+    g1 = _as_patch(patch1, ("patch1",))
+    g2 = _as_patch(patch2, ("patch2",))
+    if mode == "symmetric" and g1.shape != g2.shape:
+        raise InvalidInput(f"symmetric matching needs patches of equal size, got "
+                           f"{g1.shape[0]}×{g1.shape[1]} and {g2.shape[0]}×{g2.shape[1]}",
+                           path=("patch2",))
+    try:
+        A0 = np.eye(2) if approximate_A is None else np.asarray(approximate_A, dtype=float)
+        t0 = np.zeros(2) if approximate_t is None else np.asarray(approximate_t, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise InvalidInput("the approximate transformation must be a 2×2 matrix and a "
+                           "2-vector of numbers", path=("approximate",)) from exc
+    if A0.shape != (2, 2) or t0.shape != (2,) or not (np.all(np.isfinite(A0))
+                                                      and np.all(np.isfinite(t0))):
+        raise InvalidInput("the approximate transformation must be a finite 2×2 matrix and "
+                           "a 2-vector", path=("approximate",))
+    if abs(np.linalg.det(A0)) < 1e-12:
+        raise DegenerateConfiguration("the approximate affinity is singular",
+                                      path=("approximate",))
+    names = GEOMETRIC[parameters] + (RADIOMETRIC if radiometric else [])
+    ug = len(GEOMETRIC[parameters])
+    s1, info1 = _noise(g1, sigma_n[0], ("sigma_n", 0))
+    s2, info2 = _noise(g2, sigma_n[1], ("sigma_n", 1))
+    if s1 == 0 and s2 == 0:
+        raise InvalidInput("the noise of at least one patch must be positive",
+                           path=("sigma_n",))
+    texture_check(g1, s1 if s1 > 0 else s2, names, ("patch1",))
+    if mode == "symmetric":
+        texture_check(g2, s2 if s2 > 0 else s1, names, ("patch2",))
+
+    a0, b0 = map(float, approximate_radiometric)
+    if radiometric and not a0 > 0:
+        raise InvalidInput("the approximate contrast must be positive",
+                           path=("approximate", "contrast"))
+    if mode == "symmetric":
+        M0, c0 = half_transformation(A0, t0)
+        sr = np.sqrt(a0)
+        rad0 = np.array([sr, b0 / (1 + sr)])
+    else:
+        M0, c0 = A0, t0
+        rad0 = np.array([a0, b0])
+    theta = _start_geometric(parameters, M0, c0)
+    if radiometric:
+        theta = np.r_[theta, rad0]
+    GM, Gc = _generators(parameters, M0)
+    X = pt.grid(g1.shape)
+    q1_grid = g1.ravel()
+    smooth1 = pt.smoothed_gradient_images(g1)
+    smooth2 = pt.smoothed_gradient_images(g2)
+    smooth1_grid = np.column_stack([smooth1[0].ravel(), smooth1[1].ravel()])
+
+    def evaluate(th: np.ndarray, frozen: np.ndarray | None) -> _Evaluation:
+        M, c = _transform(parameters, th[:ug], M0)
+        p2 = X @ M.T + c
+        if mode == "symmetric":
+            if np.linalg.det(M) <= 0:
+                raise DegenerateConfiguration("the estimated affinity became a mirror image "
+                                              "(det ≤ 0)", path=("patch2",))
+            Minv = np.linalg.inv(M)
+            p1 = (X - c) @ Minv.T
+            valid = pt.inside(g2.shape, p2, interpolation) & pt.inside(g1.shape, p1,
+                                                                       interpolation)
+        else:
+            p1 = X
+            valid = pt.inside(g2.shape, p2, interpolation)
+        if frozen is not None:    # frozen overlap: it may lose pixels, never gain them
+            valid = frozen & valid
+        n = int(valid.sum())
+        if n < max(MIN_OVERLAP, len(th) + 1):
+            raise DegenerateConfiguration(f"the overlap is too small ({n} pixels) at the "
+                                          "current parameters: the patches do not overlap "
+                                          "enough or the iteration diverged",
+                                          path=("approximate",))
+        Xv, p2v = X[valid], p2[valid]
+        smp2 = pt.sample(g2, p2v, interpolation)
+        if radiometric:
+            if mode == "symmetric":
+                s, tau = th[ug], th[ug + 1]
+                if not s > 0:
+                    raise DegenerateConfiguration("the estimated contrast became ≤ 0",
+                                                  path=("patch2",))
+                al2, al1, beta = 1 / s, s, tau * (1 + 1 / s)
+            else:
+                al2, al1, beta = 1.0, th[ug], th[ug + 1]
+        else:
+            al2, al1, beta = 1.0, 1.0, 0.0
+        # ∂p2/∂p_k = G_M[k] x + G_c[k]
+        dp2 = np.einsum("kab,nb->nka", GM, Xv) + Gc[None, :, :]
+        Minv = np.linalg.inv(M)
+        # J_n: the derivative of e (from the interpolants' gradients, noisy but unbiased);
+        # J_s: the Jacobian of the estimating equation, from Gaussian-derivative gradients
+        # interpolated like the grey values (their noise is uncorrelated with that of the
+        # residual at the same point: the derivative kernel is antisymmetric)
+        Jn = al2 * np.einsum("na,nka->nk", smp2.gradient, dp2)
+        if mode == "symmetric":
+            p1v = p1[valid]
+            smp1 = pt.sample(g1, p1v, interpolation)
+            v1, q1 = smp1.value, smp1.q2
+            # p1 = M⁻¹(x − c): ∂p1/∂p_k = −M⁻¹(G_M[k] p1 + G_c[k])
+            dp1 = -(np.einsum("kab,nb->nka", GM, p1v) + Gc[None, :, :]) @ Minv.T
+            Jn = Jn - al1 * np.einsum("na,nka->nk", smp1.gradient, dp1)
+            # mean-signal gradient in the middle frame (seed (27.69), (28.18)):
+            # ∇f̂ = ½(α₂ Mᵀ∇g₂(Bx) + α₁ M⁻ᵀ∇g₁(B⁻¹x)); ∂e/∂p_k ≈ (M⁻ᵀ∇f̂)·dp2_k − (Mᵀ∇f̂)·dp1_k
+            fa = al2 * smooth_gradient(smooth2, smp2) @ M
+            fb = al1 * smooth_gradient(smooth1, smp1) @ Minv
+            fhat = 0.5 * (fa + fb)
+            Jg = (np.einsum("na,nka->nk", fhat @ Minv, dp2)
+                  - np.einsum("na,nka->nk", fhat @ M, dp1))
+        else:
+            smp1 = None
+            v1, q1 = q1_grid[valid], np.ones(n)
+            # template gradient (on its own grid, independent of the noise of patch 2):
+            # ∇g₂(T x) = a A⁻ᵀ ∇g₁(x) at the solution
+            grad1 = al1 * smooth1_grid[valid] @ Minv
+            Jg = np.einsum("na,nka->nk", grad1, dp2)
+        bias_g = np.zeros_like(Jg)
+        e = al2 * smp2.value - al1 * v1 - beta
+        if radiometric:
+            if mode == "symmetric":
+                Jr = np.column_stack([-(smp2.value - tau) / (s * s) - v1,
+                                      np.full(n, -(1 + 1 / s))])
+                bias_r = np.column_stack([-s2 ** 2 * smp2.q2 / s ** 3 + s * s1 ** 2 * q1,
+                                          np.zeros(n)])
+            else:       # errors in the template: E[−g₁ e] = a σ₁²
+                Jr = np.column_stack([-v1, -np.ones(n)])
+                bias_r = np.column_stack([np.full(n, al1 * s1 ** 2), np.zeros(n)])
+            J = np.hstack([Jg, Jr])
+            Jn = np.hstack([Jn, Jr])
+            bias = np.hstack([bias_g, bias_r])
+        else:
+            J, bias = Jg, bias_g
+        if interpolation_aware:
+            var = al2 ** 2 * s2 ** 2 * smp2.q2 + al1 ** 2 * s1 ** 2 * q1
+        else:
+            var = np.full(n, al2 ** 2 * s2 ** 2 + al1 ** 2 * s1 ** 2)
+        return _Evaluation(valid=valid, e=e, J=J, Jn=Jn, var=var, bias=bias, s1=smp1, s2=smp2,
+                           alpha1=al1, alpha2=al2)
+
+    history: list[dict[str, Any]] = []
+    frozen: np.ndarray | None = None
+    converged = False
+    refrozen = 0
+    previous: np.ndarray | None = None
+    for it in range(max_iterations + 1):
+        check_deadline()
+        ev = evaluate(theta, frozen)
+        w = 1 / np.sqrt(ev.var)
+        factor = LeastSquaresFactor(ev.J * w[:, None], names, path=("patch1",))
+        rw = ev.e * w
+        # estimating equation Σ (J_i e_i − E[J_i e_i]) / D_i = 0: the expectation of the
+        # product of the noise in the Jacobian and in the residual is removed (it would pull
+        # the shift towards half-pixel positions and shrink the contrast: errors in variables)
+        grad = ev.J.T @ (ev.e / ev.var) - ev.bias.T @ (1 / ev.var)
+        Ninv = factor.covariance()
+        bread = ev.J.T @ (ev.Jn / ev.var[:, None])      # ∂(estimating equation)/∂θ
+        try:
+            Binv = np.linalg.inv(bread)
+        except np.linalg.LinAlgError as exc:
+            raise RankDeficient("the matching's normal equations are singular",
+                                path=("patch1",), null_space=[]) from exc
+        delta = -Binv @ grad
+        cov1 = Binv @ np.linalg.inv(Ninv) @ Binv.T           # B⁻¹ (J_sᵀWJ_s) B⁻ᵀ
+        std = np.sqrt(np.clip(np.diag(cov1), 1e-300, None))
+        ratios = np.abs(delta) / std
+        k = int(np.argmax(ratios))
+        omega = float(rw @ rw)
+        n = int(ev.valid.sum())
+        history.append({"iteration": it, "values": theta.tolist(), "omega": omega,
+                        "variance_factor": omega / (n - len(theta)), "n_observations": n,
+                        "max_step_ratio": float(ratios[k]), "max_step_parameter": names[k],
+                        "overlap_frozen": frozen is not None})
+        if ratios[k] < stop_ratio:
+            now = evaluate(theta, None).valid
+            if np.array_equal(now, ev.valid) or refrozen >= MAX_REFREEZE:
+                converged = True     # (after MAX_REFREEZE: pixels exactly on the border
+                break                # flip; the frozen overlap is inside both patches)
+            frozen = now          # the overlap at the estimate differs: iterate on it
+            refrozen += 1
+            continue
+        if it == max_iterations:
+            break
+        theta = theta + delta
+        # the overlap is frozen once the steps are below freeze_ratio σ (l.15975), or when it
+        # flips between two sets near the estimate (then their intersection); a large step
+        # releases it
+        if ratios[k] >= UNFREEZE_RATIO:
+            frozen = None
+        elif ratios[k] < freeze_ratio:
+            frozen = ev.valid
+        elif previous is not None and not np.array_equal(previous, ev.valid):
+            frozen = previous & ev.valid
+        previous = ev.valid
+    if not converged:
+        last = history[-1]
+        raise NotConverged(f"least squares matching did not converge in {max_iterations} "
+                           f"iterations (last max |step|/sigma = {last['max_step_ratio']:.3g} "
+                           f"for {last['max_step_parameter']}, stop below {stop_ratio})",
+                           path=("max_iterations",), history=history)
+
+    n, u = len(ev.e), len(theta)
+    if interpolation_aware:
+        # Σ = B⁻¹ (J_sᵀ W Σ_ee W J_s) B⁻ᵀ, Σ_ee = Σ_k α_k² σ_k² Φ_k Φ_kᵀ; E(Ω) = K − 2 tr(B⁻¹
+        # J_sᵀWΣ_eeWJ_n) + tr(J_nᵀWJ_n B⁻¹ J_sᵀWΣ_eeWJ_s B⁻ᵀ)
+        WJs = ev.J / ev.var[:, None]
+        WJn = ev.Jn / ev.var[:, None]
+        both = np.hstack([WJs, WJn])
+        Mmat = np.zeros((2 * u, 2 * u))
+        B2 = pt.scatter_transpose(ev.s2, both, g2.size)
+        Mmat += (ev.alpha2 * s2) ** 2 * (B2.T @ B2)
+        if ev.s1 is not None:
+            B1 = pt.scatter_transpose(ev.s1, both, g1.size)
+            Mmat += (ev.alpha1 * s1) ** 2 * (B1.T @ B1)
+        else:      # template on its own grid: Φ₁ is a selection of distinct pixels
+            Mmat += (ev.alpha1 * s1) ** 2 * (both.T @ both)
+        Mss, Msn = Mmat[:u, :u], Mmat[:u, u:]
+        cov = Binv @ Mss @ Binv.T
+        cov = 0.5 * (cov + cov.T)
+        Nn = ev.Jn.T @ WJn
+        r_eff = float(n - 2 * np.trace(Binv @ Msn) + np.trace(Nn @ cov))
+    else:
+        cov = 0.5 * (cov1 + cov1.T)
+        r_eff = float(n - u)
+    vf = omega / r_eff
+    test = variance_factor_test(vf, r_eff, alpha_variance_factor)
+    residuals = _residual_summary(ev, Ninv, g1.shape)
+    if mode == "symmetric":
+        psi, Jpsi = full_parameters(parameters, radiometric, theta, M0)
+        half = {"names": names, "values": theta, "covariance_theoretical": cov,
+                "covariance_empirical": vf * cov}
+        values, cov_full = psi, Jpsi @ cov @ Jpsi.T
+    else:
+        half, values, cov_full = None, theta, cov
+    cov_full = 0.5 * (cov_full + cov_full.T)
+    if parameters == "affine":
+        A = np.array([[values[0], values[2]], [values[1], values[3]]])
+        t = values[4:6].copy()
+        it_t = [4, 5]
+    else:
+        A = (values[2] if parameters == "shift_scale" else 1.0) * A0
+        t = values[:2].copy()
+        it_t = [0, 1]
+    a, b = (values[ug], values[ug + 1]) if radiometric else (1.0, 0.0)
+    pc = cov_full[np.ix_(it_t, it_t)]
+    return MatchResult(
+        mode=mode, parameter_set=parameters, radiometric=radiometric,
+        interpolation=interpolation, interpolation_aware=interpolation_aware, names=names,
+        values=np.asarray(values, dtype=float), covariance_theoretical=cov_full,
+        covariance_empirical=vf * cov_full, A=A, t=t, contrast=float(a), brightness=float(b),
+        variance_factor=vf, omega=omega, redundancy=n - u, redundancy_effective=r_eff,
+        variance_factor_test=test, n_observations=n, sigma_n=(s1, s2), noise=[info1, info2],
+        stopping={"criterion": "max_step_ratio", "rule": "max_u |delta_u|/sigma_u < "
+                  f"{stop_ratio} (seed ch. 28, Alg. 5 step 8) with the overlap unchanged",
+                  "threshold": stop_ratio, "max_step_ratio": history[-1]["max_step_ratio"],
+                  "parameter": history[-1]["max_step_parameter"],
+                  "iterations": len(history) - 1},
+        history=history, half=half, point_covariance_theoretical=pc,
+        point_covariance_empirical=vf * pc, residuals=residuals)
+
+
+def _residual_summary(ev: _Evaluation, Ninv: np.ndarray, shape: tuple[int, int]
+                      ) -> dict[str, Any]:
+    """The extremes of the pixel residuals (seed ch. 6, per pixel, O(K·U²)): redundancy
+    numbers r_i = 1 − w_i J_i N⁻¹ J_iᵀ and normalised residuals z_i = e_i/(σ_e,i √r_i) (the
+    correlation of interpolated neighbours neglected: a screening value), with the pixel
+    ([row, col] of the reference grid: patch 1 (asymmetric) or the middle frame)."""
+    w = 1 / np.sqrt(ev.var)
+    Jw = ev.J * w[:, None]
+    r = 1 - np.einsum("ij,jk,ik->i", Jw, Ninv, Jw)
+    r = np.clip(r, 1e-12, None)
+    z = ev.e * w / np.sqrt(r)
+    k = int(np.argmax(np.abs(z)))
+    flat = np.flatnonzero(ev.valid)
+    row, col = divmod(int(flat[k]), shape[1])
+    return {"rms_whitened": float(np.sqrt(np.mean((ev.e * w) ** 2))),
+            "max_abs_normalised": float(abs(z[k])), "at": [row, col],
+            "min_redundancy_number": float(r.min()),
+            "mean_redundancy_number": float(r.mean())}

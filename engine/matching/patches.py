@@ -1,0 +1,222 @@
+"""Image patches for least squares matching: centred coordinates, local interpolation with its
+gradient and its noise propagation, and a robust estimate of the image noise.
+
+Axis convention (used throughout ``engine.matching``): a patch is ``array[row][col]``; the
+patch coordinates are x = col − (W−1)/2, y = row − (H−1)/2, i.e. the origin is the patch
+centre (the centre of the middle pixel for odd sizes), x to the right, y downwards.
+
+Interpolation is local and explicit (seed 27.7): bilinear (27.212–27.214) or cubic convolution
+(Keys a = −½, Catmull–Rom, seed (27.231)/(28.86)) with its exact derivative (M₁ = D M₀,
+(27.242)/(28.96)). Each interpolated value is Σ_s w_s g_s over a 2×2 or 4×4 support, so the
+noise of the interpolated values is known exactly: variance factor q² = Σ w_s² (bilinear
+(27.140); cubic (28.102), *not* the printed (27.248), see the errata) and the correlations
+between neighbouring interpolated values (27.223) follow from the shared support.
+(scipy's ``map_coordinates(order=3)`` is a prefiltered B-spline with unbounded support, which
+would make this propagation expensive; order 1 equals our bilinear.)"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import ndimage, stats
+
+from ..errors import InvalidInput
+
+INTERPOLATIONS = ("bilinear", "bicubic")
+
+
+def centre(shape: tuple[int, int]) -> tuple[float, float]:
+    """(cx, cy): the array position (col, row) of the patch origin."""
+    h, w = shape
+    return (w - 1) / 2.0, (h - 1) / 2.0
+
+
+def grid(shape: tuple[int, int]) -> np.ndarray:
+    """Patch coordinates (x, y) of every pixel, row-major, shape (H·W, 2)."""
+    h, w = shape
+    cx, cy = centre(shape)
+    yy, xx = np.mgrid[0:h, 0:w]
+    return np.column_stack([xx.ravel() - cx, yy.ravel() - cy]).astype(float)
+
+
+def kernel_1d(r: np.ndarray, kind: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Offsets (S,), weights and derivative weights (K×S) for fractional positions r ∈ [0, 1).
+
+    bilinear: w = [1 − r, r] (27.212); bicubic (Keys a = −½, (27.243)–(27.246)):
+    w = ½[−r + 2r² − r³, 2 − 5r² + 3r³, r + 4r² − 3r³, −r² + r³] at offsets −1, 0, 1, 2."""
+    r = np.asarray(r, dtype=float)[:, None]
+    if kind == "bilinear":
+        off = np.array([0, 1])
+        w = np.hstack([1 - r, r])
+        dw = np.hstack([-np.ones_like(r), np.ones_like(r)])
+    elif kind == "bicubic":
+        off = np.array([-1, 0, 1, 2])
+        r2, r3 = r * r, r * r * r
+        w = 0.5 * np.hstack([-r + 2 * r2 - r3, 2 - 5 * r2 + 3 * r3, r + 4 * r2 - 3 * r3,
+                             -r2 + r3])
+        dw = 0.5 * np.hstack([-1 + 4 * r - 3 * r2, -10 * r + 9 * r2, 1 + 8 * r - 9 * r2,
+                              -2 * r + 3 * r2])
+    else:
+        raise InvalidInput(f"interpolation must be one of {', '.join(INTERPOLATIONS)}",
+                           path=("interpolation",))
+    return off, w, dw
+
+
+def support_margin(kind: str) -> tuple[int, int]:
+    """Pixels needed below and above the integer part: (0, 1) bilinear, (1, 2) bicubic."""
+    return (0, 1) if kind == "bilinear" else (1, 2)
+
+
+INSIDE_TOLERANCE = 1e-6
+
+
+def inside(image_shape: tuple[int, int], points: np.ndarray, kind: str) -> np.ndarray:
+    """Which patch-coordinate points have their interpolation support in the image. A point
+    within ``INSIDE_TOLERANCE`` of a pixel column/row counts as on it (the support pixel that
+    would be outside then has weight ≈ 0; ``sample`` clips it), so the overlap does not
+    flicker with rounding at integer positions."""
+    h, w = image_shape
+    cx, cy = centre(image_shape)
+    lo, hi = support_margin(kind)
+    u, v = points[:, 0] + cx, points[:, 1] + cy
+    t = INSIDE_TOLERANCE
+    return ((np.floor(u + t) - lo >= 0) & (np.floor(u - t) + hi <= w - 1)
+            & (np.floor(v + t) - lo >= 0) & (np.floor(v - t) + hi <= h - 1))
+
+
+@dataclass
+class Samples:
+    """Interpolated values at K points with the gradient (d/dx, d/dy) of the interpolant, and
+    the interpolation as a sparse K×(H·W) matrix: row i has weights ``weights[i]`` at the flat
+    pixel indices ``index[i]``. ``q2`` = Σ_s w_s² is the noise variance factor, ``q2_gradient``
+    its derivative with respect to (x, y)."""
+
+    value: np.ndarray
+    gradient: np.ndarray
+    index: np.ndarray
+    weights: np.ndarray
+    q2_gradient: np.ndarray
+
+    @property
+    def q2(self) -> np.ndarray:
+        return np.einsum("ij,ij->i", self.weights, self.weights)
+
+
+def sample(image: np.ndarray, points: np.ndarray, kind: str) -> Samples:
+    """Interpolate ``image`` at patch-coordinate ``points`` (K×2, (x, y)). Points whose
+    support leaves the image use the nearest border pixels (callers select with ``inside``)."""
+    h, w = image.shape
+    cx, cy = centre(image.shape)
+    u = points[:, 0] + cx
+    v = points[:, 1] + cy
+    iu, iv = np.floor(u), np.floor(v)
+    off, wu, dwu = kernel_1d(u - iu, kind)
+    _, wv, dwv = kernel_1d(v - iv, kind)
+    cols = np.clip(iu.astype(int)[:, None] + off[None, :], 0, w - 1)      # K×S
+    rows = np.clip(iv.astype(int)[:, None] + off[None, :], 0, h - 1)
+    flat = rows[:, :, None] * w + cols[:, None, :]                         # K×S(row)×S(col)
+    vals = image.ravel()[flat]
+    value = np.einsum("kr,kc,krc->k", wv, wu, vals)
+    gx = np.einsum("kr,kc,krc->k", wv, dwu, vals)
+    gy = np.einsum("kr,kc,krc->k", dwv, wu, vals)
+    weights = (wv[:, :, None] * wu[:, None, :]).reshape(len(points), -1)
+    qu, qv = np.einsum("ks,ks->k", wu, wu), np.einsum("ks,ks->k", wv, wv)
+    dqu, dqv = 2 * np.einsum("ks,ks->k", wu, dwu), 2 * np.einsum("ks,ks->k", wv, dwv)
+    return Samples(value=value, gradient=np.column_stack([gx, gy]),
+                   index=flat.reshape(len(points), -1), weights=weights,
+                   q2_gradient=np.column_stack([dqu * qv, qu * dqv]))
+
+
+def scatter_transpose(samples: Samples, rows: np.ndarray, n_pixels: int) -> np.ndarray:
+    """Φᵀ X for the interpolation matrix Φ (K×n_pixels) and X (K×U), without forming Φ."""
+    idx = samples.index.ravel()
+    return np.column_stack([
+        np.bincount(idx, weights=(samples.weights * rows[:, u:u + 1]).ravel(),
+                    minlength=n_pixels) for u in range(rows.shape[1])])
+
+
+def gradient_on_grid(image: np.ndarray) -> np.ndarray:
+    """Gradient (d/dx, d/dy) of the bicubic interpolant at the pixels (= central differences,
+    the derivative weights ½[−1, 0, 1] at r = 0), borders one-sided; shape (H·W, 2)."""
+    gy, gx = np.gradient(np.asarray(image, dtype=float))
+    return np.column_stack([gx.ravel(), gy.ravel()])
+
+
+GRADIENT_SMOOTHING = 1.0
+"""σ (pixels) of the Gaussian-derivative gradients of the matching's estimating equation."""
+
+
+def smoothed_gradient_images(image: np.ndarray, sigma: float = GRADIENT_SMOOTHING
+                             ) -> tuple[np.ndarray, np.ndarray]:
+    """(∂/∂x, ∂/∂y) of the Gaussian-smoothed image (scipy, σ px, borders mirrored). White
+    noise of σ_n gives gradient noise of variance σ_n²/(8π σ⁴) (seed (28.135), (32.29)):
+    12.6× less than central differences at σ = 1."""
+    g = np.asarray(image, dtype=float)
+    gx = ndimage.gaussian_filter(g, sigma, order=(0, 1), mode="mirror", truncate=3.0)
+    gy = ndimage.gaussian_filter(g, sigma, order=(1, 0), mode="mirror", truncate=3.0)
+    return gx, gy
+
+
+CENTRAL_DIFFERENCE_NOISE = 0.5
+"""Σ d_k² of the central difference ½[−1, 0, 1]: the noise variance factor of a gradient."""
+
+
+# -- image noise ------------------------------------------------------------------------------
+
+IMMERKAER = np.array([[1.0, -2.0, 1.0], [-2.0, 4.0, -2.0], [1.0, -2.0, 1.0]])
+"""Difference of two discrete Laplacians (Immerkær 1996): a high-pass that suppresses smooth
+signal (it annihilates every polynomial of degree < 2 in x or in y); Σ H² = 36, so white noise
+of σ_n gives a response of standard deviation 6 σ_n."""
+
+TRUNCATION_K = 2.5
+
+
+def _truncated_factor(k: float) -> float:
+    """E[z² | |z| < k] for z ~ N(0, 1): 1 − 2kφ(k)/(2Φ(k) − 1)."""
+    return float(1 - 2 * k * stats.norm.pdf(k) / (2 * stats.norm.cdf(k) - 1))
+
+
+@dataclass
+class NoiseEstimate:
+    sigma: float
+    start: float
+    iterations: int
+    n_values: int
+    method: str
+
+
+def estimate_noise(image: np.ndarray, path: tuple = ("patch",)) -> NoiseEstimate:
+    """σ_n of white noise from one patch, seed ch. 28.8.2 (Förstner 2000) in the robust form the
+    notes recommend: the homogeneity measure is the high-pass response r = H ∗ g (Immerkær
+    mask, Σ H² = 36, instead of |∇g|², which textured patches inflate); start
+    σ⁰ = 1.4826·median|r| / 6 (MAD, robust); then the fixed point of the truncated second
+    moment, σ² ← mean(r² | |r| < k·6σ) / (36 c(k)), k = 2.5, c(k) = E[z² | |z| < k] (the ch. 28
+    iteration (28.140)–(28.141) with the consistency factor of a truncated normal instead of
+    (e−1)/(e−2) of a truncated exponential), iterated to a relative change < 1e-9."""
+    g = np.asarray(image, dtype=float)
+    if min(g.shape) < 3:
+        raise InvalidInput("a patch needs at least 3×3 pixels to estimate its noise", path=path)
+    r = ndimage.correlate(g, IMMERKAER, mode="constant")[1:-1, 1:-1].ravel()
+    scale = float(np.sqrt(np.sum(IMMERKAER ** 2)))
+    start = 1.4826 * float(np.median(np.abs(r))) / scale
+    if not start > 0:
+        spread = float(np.sqrt(np.mean(r * r))) / scale
+        if not spread > 0:
+            raise InvalidInput("the noise cannot be estimated: the patch has no high-frequency "
+                               "content (constant or a linear ramp); give sigma_n", path=path)
+        start = spread
+    c = _truncated_factor(TRUNCATION_K)
+    sigma, it = start, 0
+    for it in range(1, 101):  # noqa: B007 - the count is reported
+        keep = np.abs(r) < TRUNCATION_K * scale * sigma
+        new = float(np.sqrt(np.mean(r[keep] ** 2) / (scale * scale * c))) if keep.any() \
+            else sigma
+        done = abs(new - sigma) <= 1e-9 * sigma
+        sigma = new
+        if done:
+            break
+    return NoiseEstimate(sigma=sigma, start=start, iterations=it, n_values=int(r.size),
+                         method=("MAD of the Immerkaer high-pass (sum H^2 = 36) as start, then "
+                                 "the truncated second moment (k = 2.5, seed ch. 28.8.2 "
+                                 "iteration with a normal consistency factor)"))

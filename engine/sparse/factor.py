@@ -1,0 +1,349 @@
+"""Sparse normal equations for large networks: N = ÃᵀÃ of a whitened sparse design (never
+densified), column-scaled, ordered by AMD and factorised by qdldl as P N_s Pᵀ = (I+L) D (I+L)ᵀ;
+selected entries of N⁻¹ by the Takahashi recurrences (seed ch. 9 'sparseinv', ch. 17)."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+import qdldl
+import scipy.sparse as sp
+
+from ..deadline import check_deadline
+from ..errors import InvalidInput, NotEnoughObservations, RankDeficient
+from ..linalg import LeastSquaresFactor, _describe_combinations
+from .takahashi import group_grams, lookup_pairs, supernodes, takahashi_csc
+
+PIVOT_RTOL = 1e-10     # pivots of the unit-diagonal scaled N below this: rank deficient
+_NULL_SHIFT = 1e-8     # shift of the regularised factor used to find null directions
+_NULL_RTOL = 1e-8      # Ritz values below this (scaled N) are null directions
+_SOLVE_CHUNK = 256     # right-hand sides per chunk in dense fallbacks
+_MAX_SOLVE_GROUPS = 32  # more groups/blocks outside the pattern: augment the pattern instead
+
+
+def _upper(N: sp.csc_matrix) -> sp.csc_matrix:
+    U = sp.triu(N, format="csc")
+    U.sort_indices()
+    return U
+
+
+class SparseNormalFactor:
+    """Sparse counterpart of ``engine.linalg.LeastSquaresFactor`` for a whitened design Ã
+    (N×U, scipy.sparse). N⁻¹ is in σ0² = 1 units (the theoretical covariance); it is never
+    formed densely: use ``variances``, ``covariance_blocks`` or ``selected_inverse``.
+
+    ``nnz_normal``: stored entries of N (both triangles); ``nnz_factor``: of the strictly
+    lower L; ``min_pivot``: smallest pivot of the unit-diagonal scaled N. Rank deficiency is
+    a pivot ≤ ``PIVOT_RTOL`` (1e-10): the normal equations square the condition number, so
+    this is stricter than the dense QR test (singular values ≤ 1e-11 relative)."""
+
+    ordering = "AMD"
+
+    def __init__(self, whitened_design, names: Sequence[str],
+                 path: tuple = ("parameters",)) -> None:
+        A = sp.csr_matrix(whitened_design, dtype=float)
+        A.sum_duplicates()
+        A.sort_indices()
+        n, u = A.shape
+        self.names = [str(x) for x in names]
+        if len(self.names) != u:
+            raise InvalidInput(f"{len(self.names)} parameter names for {u} parameters",
+                               path=path)
+        if not np.all(np.isfinite(A.data)):
+            raise InvalidInput("the design contains a non-finite number", path=path)
+        if u == 0:
+            raise InvalidInput("the design has no parameters", path=path)
+        if n < u:
+            raise NotEnoughObservations(f"{n} observations (constraints) cannot determine {u} "
+                                        "parameters", path=path)
+        self.n_params = u
+        self.n_obs = n
+        norms = np.sqrt(np.asarray(A.multiply(A).sum(axis=0)).ravel())
+        zero = norms == 0
+        if zero.any():
+            combos = [{self.names[j]: 1.0} for j in np.flatnonzero(zero)]
+            raise RankDeficient(LeastSquaresFactor._message(combos), path=path,
+                                null_space=combos)
+        self.scale = norms
+        self.design = A                                   # whitened Ã (CSR)
+        As = (A @ sp.diags(1.0 / norms)).tocsr()
+        Ns = (As.T @ As).tocsc()
+        Ns.sort_indices()
+        self.nnz_normal = int(Ns.nnz)
+        D = None
+        try:
+            solver = qdldl.Solver(_upper(Ns), upper=True)
+            L, D, perm = solver.factors()
+        except RuntimeError:    # a zero pivot: qdldl refuses
+            pass
+        if D is None or not np.all(D > PIVOT_RTOL):
+            combos = self._null_combinations(Ns)
+            raise RankDeficient(LeastSquaresFactor._message(combos), path=path,
+                                null_space=combos,
+                                min_pivot=None if D is None else float(np.min(D)))
+        L = sp.csc_matrix(L)
+        L.sort_indices()
+        self._solver = solver
+        self.L = L
+        self.D = np.asarray(D, dtype=float)
+        self.perm = np.asarray(perm, dtype=np.int64)
+        self.iperm = np.empty_like(self.perm)
+        self.iperm[self.perm] = np.arange(u)
+        self.nnz_factor = int(L.nnz)
+        self.min_pivot = float(self.D.min())
+        self._design_scaled = As                          # Ã S⁻¹ (CSR)
+        self._normal = Ns                                 # N_s = S⁻¹ N S⁻¹ (CSC)
+        self._sel: _Selected | None = None
+        self._selected: sp.csc_matrix | None = None
+
+    # -- rank deficiency ------------------------------------------------------------------------
+    def _null_combinations(self, Ns: sp.csc_matrix) -> list[dict[str, float]]:
+        """Null directions of the scaled N by block inverse iteration with the regularised
+        factor of N_s + δI, then Rayleigh–Ritz on N_s; named in the original parameters."""
+        u = Ns.shape[0]
+        shifted = qdldl.Solver(_upper((Ns + _NULL_SHIFT * sp.eye(u, format="csc")).tocsc()),
+                               upper=True)
+        _, Dr, _ = shifted.factors()
+        m = min(u, int(np.sum(Dr < np.sqrt(_NULL_SHIFT))) + 3)
+        V = np.random.default_rng(0).standard_normal((u, m))
+        for _ in range(4):
+            V = np.column_stack([shifted.solve(V[:, c]) for c in range(m)])
+            V, _ = np.linalg.qr(V)
+            check_deadline()
+        H = V.T @ (Ns @ V)
+        theta, W = np.linalg.eigh(0.5 * (H + H.T))
+        null = theta <= _NULL_RTOL
+        if not null.any():
+            null[0] = True
+        Y = (V @ W[:, null]) / self.scale[:, None]
+        return _describe_combinations(Y, self.names)
+
+    # -- solutions ------------------------------------------------------------------------------
+    def _solve_scaled(self, rhs: np.ndarray) -> np.ndarray:
+        """N_s⁻¹ rhs (rhs U or U×k)."""
+        if rhs.ndim == 1:
+            return self._solver.solve(rhs)
+        out = np.empty_like(rhs)
+        for c in range(rhs.shape[1]):
+            out[:, c] = self._solver.solve(np.ascontiguousarray(rhs[:, c]))
+            if c % 64 == 63:
+                check_deadline()
+        return out
+
+    def solve_normal(self, rhs: np.ndarray) -> np.ndarray:
+        """N⁻¹ rhs for rhs of U rows (vector or U×k)."""
+        r = np.asarray(rhs, dtype=float)
+        if r.shape[0] != self.n_params:
+            raise InvalidInput(f"right-hand side has {r.shape[0]} rows, expected "
+                               f"{self.n_params}")
+        s = self.scale if r.ndim == 1 else self.scale[:, None]
+        return self._solve_scaled(r / s) / s
+
+    def solve(self, whitened_rhs: np.ndarray) -> np.ndarray:
+        """argmin ‖Ã x − b̃‖ = N⁻¹ Ãᵀ b̃, with one step of refinement on the residual
+        (corrected semi-normal equations, Björck): accuracy close to that of QR."""
+        b = np.asarray(whitened_rhs, dtype=float)
+        A = self.design
+        x = self.solve_normal(A.T @ b)
+        return x + self.solve_normal(A.T @ (b - A @ x))
+
+    # -- selected inverse -----------------------------------------------------------------------
+    def _own(self) -> _Selected:
+        """The selected inverse on the pattern of this factor (Takahashi, cached)."""
+        if self._sel is None:
+            self._sel = _Selected(self.L, self.D, self.perm, self.iperm)
+        return self._sel
+
+    def _augmented(self, cliques: sp.csr_matrix) -> _Selected:
+        """Selected inverse of the same N on its pattern augmented by explicit zeros so that
+        the column set of every row of ``cliques`` (m×U) is a clique: a fresh AMD + qdldl
+        factorisation and Takahashi; then all those pairs are found."""
+        C = sp.csr_matrix((np.ones(cliques.nnz), cliques.indices, cliques.indptr),
+                          shape=cliques.shape)
+        pattern = (C.T @ C).tocoo()
+        Ns = self._normal.tocoo()
+        full = sp.csc_matrix((np.concatenate([Ns.data, np.zeros(pattern.nnz)]),
+                              (np.concatenate([Ns.row, pattern.row]),
+                               np.concatenate([Ns.col, pattern.col]))), shape=Ns.shape)
+        L, D, perm = qdldl.Solver(_upper(full), upper=True).factors()
+        check_deadline()
+        perm = np.asarray(perm, dtype=np.int64)
+        iperm = np.empty_like(perm)
+        iperm[perm] = np.arange(perm.size)
+        return _Selected(sp.csc_matrix(L), np.asarray(D, dtype=float), perm, iperm)
+
+    def selected_inverse(self) -> sp.csc_matrix:
+        """Entries of N⁻¹ on the pattern of L + Lᵀ (which contains that of N), in the original
+        parameter order, symmetric (both triangles stored)."""
+        if self._selected is None:
+            sel = self._own()
+            Zx, Zd = sel.Z
+            L = sel.L
+            cols = np.repeat(np.arange(self.n_params), np.diff(L.indptr))
+            r = self.perm[L.indices]
+            c = self.perm[cols]
+            s = self.scale
+            off = Zx / (s[r] * s[c])
+            diag_idx = self.perm
+            rows = np.concatenate([r, c, diag_idx])
+            cc = np.concatenate([c, r, diag_idx])
+            vals = np.concatenate([off, off, Zd / s[diag_idx] ** 2])
+            Z = sp.csc_matrix((vals, (rows, cc)), shape=(self.n_params, self.n_params))
+            Z.sort_indices()
+            self._selected = Z
+        return self._selected
+
+    def variances(self) -> np.ndarray:
+        """diag N⁻¹ (U,)."""
+        _, Zd = self._own().Z
+        return Zd[self.iperm] / self.scale ** 2
+
+    def covariance_blocks(self, index_blocks: np.ndarray) -> np.ndarray:
+        """Blocks N⁻¹[b, b] (B×d×d) for index rows b of ``index_blocks`` (B×d): from the
+        selected inverse where the entries lie in its pattern; the others (e.g. relative
+        covariances of far-apart points) by solves if few, else from the selected inverse on
+        the pattern augmented by the blocks."""
+        idx = np.asarray(index_blocks, dtype=np.int64)
+        if idx.ndim != 2 or (idx.size and (idx.min() < 0 or idx.max() >= self.n_params)):
+            raise InvalidInput("index blocks must be a B×d array of parameter indices")
+        d = idx.shape[1]
+        vals, found = self._own().pairs(idx)
+        missing = np.flatnonzero(~found)
+        if missing.size > _MAX_SOLVE_GROUPS:
+            rows = np.repeat(np.arange(missing.size), d)
+            cl = sp.csr_matrix((np.ones(rows.size), (rows, idx[missing].ravel())),
+                               shape=(missing.size, self.n_params))
+            vals[missing] = self._augmented(cl).pairs(idx[missing])[0]
+        elif missing.size:
+            need = np.unique(idx[missing])
+            where = np.full(self.n_params, -1, dtype=np.int64)
+            where[need] = np.arange(need.size)
+            for start in range(0, need.size, _SOLVE_CHUNK):
+                part = need[start:start + _SOLVE_CHUNK]
+                E = np.zeros((self.n_params, part.size))
+                E[part, np.arange(part.size)] = 1.0
+                X = self._solve_scaled(E)             # columns of N_s⁻¹ = S N⁻¹ S
+                for b in missing:
+                    for a2 in range(d):
+                        k = where[idx[b, a2]] - start
+                        if 0 <= k < part.size:
+                            vals[b, :, a2] = X[idx[b], k]
+            vals[missing] = 0.5 * (vals[missing] + np.swapaxes(vals[missing], -1, -2))
+        s = self.scale[idx]
+        return vals / (s[:, :, None] * s[:, None, :])
+
+    def covariance(self):
+        """Not available: a sparse factor never forms the dense U×U covariance."""
+        raise NotImplementedError("the sparse factor does not form the dense covariance; use "
+                                  "variances(), covariance_blocks() or selected_inverse()")
+
+    # -- diagnostics protocol -------------------------------------------------------------------
+    def whitened_grams(self, index: np.ndarray) -> np.ndarray:
+        """Ã_g N⁻¹ Ã_gᵀ (G×d×d) for row groups ``index`` (G×d) of the whitened design, from
+        the selected inverse. Pairs of a group's columns lie in the pattern of N whenever one
+        row of the group holds them all (a full covariance block whitens so); the others by
+        solves with the group's rows if few, else from the selected inverse on the pattern
+        augmented by the groups' columns."""
+        idx = np.asarray(index, dtype=np.int64)
+        out, ok = self._own().grams(self._design_scaled, idx)
+        missing = np.flatnonzero(~ok)
+        d = idx.shape[1]
+        if missing.size > _MAX_SOLVE_GROUPS:
+            H = sp.csr_matrix((np.ones(missing.size * d), (np.repeat(np.arange(missing.size), d),
+                                                           idx[missing].ravel())),
+                              shape=(missing.size, self.n_obs))
+            aug = self._augmented((H @ abs(self._design_scaled)).tocsr())
+            out[missing] = aug.grams(self._design_scaled, idx[missing])[0]
+            return out
+        per = max(1, _SOLVE_CHUNK // max(d, 1))
+        for start in range(0, missing.size, per):
+            gs = missing[start:start + per]
+            At = self.design[idx[gs].ravel()]              # (m·d)×U sparse
+            G = np.asarray(At @ self.solve_normal(At.T.toarray()))
+            for k, g in enumerate(gs):                     # keep the diagonal blocks
+                blk = G[k * d:(k + 1) * d, k * d:(k + 1) * d]
+                out[g] = 0.5 * (blk + blk.T)
+        return out
+
+    def projector(self, cov) -> SparseProjector:
+        """What ``engine.diagnostics.diagnose_groups`` needs, for observations with covariance
+        ``cov`` (block diagonal along the groups: kind ``diagonal`` or ``blocks``)."""
+        return SparseProjector(self, cov)
+
+
+class _Selected:
+    """Z = (P N_s Pᵀ)⁻¹ on the pattern of a factor (L, D, perm) of the scaled N, with lookups
+    in the original (scaled) parameter indices."""
+
+    def __init__(self, L: sp.csc_matrix, D: np.ndarray, perm: np.ndarray,
+                 iperm: np.ndarray) -> None:
+        L.sort_indices()
+        self.L = L
+        self.Lp = L.indptr.astype(np.int64)
+        self.Li = L.indices.astype(np.int64)
+        self.iperm = iperm
+        check_deadline()
+        self.Z = takahashi_csc(L.shape[0], self.Lp, self.Li, L.data, D,
+                               supernodes(self.Lp, self.Li))
+        check_deadline()
+
+    def pairs(self, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Blocks Z[b, b] (B×d×d) of N_s⁻¹ and whether each block lies in the pattern."""
+        B, d = idx.shape
+        pi = self.iperm[idx]
+        vals, found = lookup_pairs(self.Lp, self.Li, *self.Z, np.repeat(pi, d, axis=1).ravel(),
+                                   np.tile(pi, (1, d)).ravel())
+        return vals.reshape(B, d, d), found.reshape(B, d * d).all(axis=1)
+
+    def grams(self, As: sp.csr_matrix, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """As_g N_s⁻¹ As_gᵀ for row groups ``idx`` of the scaled design, and whether found."""
+        return group_grams(As.indptr.astype(np.int64), self.iperm[As.indices], As.data,
+                           self.Lp, self.Li, *self.Z, idx)
+
+
+class SparseProjector:
+    """Diagnostic projections of a sparse factor (protocol of ``engine.linalg.DenseProjector``):
+    K = W A = L_Σ⁻ᵀ Ã with Σ = L_Σ L_Σᵀ block diagonal along the groups."""
+
+    def __init__(self, factor: SparseNormalFactor, cov) -> None:
+        if cov.kind == "dense":
+            raise InvalidInput("the sparse solver needs the covariance of the observations "
+                               "block diagonal along the groups (sigmas or blocks), not a full "
+                               "matrix", path=cov.path)
+        if cov.n_obs != factor.n_obs:
+            raise InvalidInput(f"covariance of {cov.n_obs} observations for a design of "
+                               f"{factor.n_obs}", path=cov.path)
+        self.factor = factor
+        self.cov = cov
+        self._hat: np.ndarray | None = None
+
+    def hat_diagonal(self) -> np.ndarray:
+        """(Ã N⁻¹ Ãᵀ)_jj: the whitened hat-matrix diagonal (N,)."""
+        if self._hat is None:
+            n = self.factor.n_obs
+            self._hat = self.factor.whitened_grams(np.arange(n).reshape(-1, 1))[:, 0, 0]
+        return self._hat
+
+    def projection_blocks(self, index: np.ndarray) -> np.ndarray:
+        """P_g = K_g N⁻¹ K_gᵀ (G×d×d) = L_g⁻ᵀ (Ã_g N⁻¹ Ã_gᵀ) L_g⁻¹ for groups ``index`` (G×d)."""
+        idx = np.asarray(index, dtype=np.int64)
+        d = idx.shape[1]
+        Gm = self.hat_diagonal()[idx][:, :, None] if d == 1 else self.factor.whitened_grams(idx)
+        X = np.zeros((self.cov.n_obs, d))
+        X[idx] = Gm
+        Y = self.cov.unwhiten_transpose(X)[idx]             # L_g⁻ᵀ G_g
+        X[idx] = np.swapaxes(Y, -1, -2)                     # G_g L_g⁻¹
+        P = self.cov.unwhiten_transpose(X)[idx]
+        return 0.5 * (P + np.swapaxes(P, -1, -2))
+
+    def interest_projection(self, interest: Sequence[int]) -> np.ndarray:
+        """S (N×k) with P^k_g = S_g S_gᵀ: S = K N⁻¹ E_k chol(N⁻¹_kk)⁻ᵀ (k solves)."""
+        k = list(interest)
+        f = self.factor
+        E = np.zeros((f.n_params, len(k)))
+        E[k, np.arange(len(k))] = 1.0
+        X = f.solve_normal(E)                               # N⁻¹ E_k
+        Lk = np.linalg.cholesky(0.5 * (X[k] + X[k].T))
+        T = np.linalg.solve(Lk, X.T).T                      # N⁻¹ E_k L_k⁻ᵀ
+        return self.cov.unwhiten_transpose(np.asarray(f.design @ T))

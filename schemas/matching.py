@@ -1,0 +1,169 @@
+"""Requests and responses of image matching (``/v1/match/lsm``, ``/v1/match/precision``).
+
+Axis convention: a patch is ``array[row][col]`` (row-major JSON, or a PNG); patch coordinates
+are x = col − (W−1)/2, y = row − (H−1)/2: the origin is the patch centre (the centre of the
+middle pixel for odd sizes), x to the right, y downwards. The transformation T maps patch-1
+coordinates into patch 2: T(x) = A x + t; grey values g₂(T(x)) = contrast·g₁(x) + brightness."""
+
+from __future__ import annotations
+
+from typing import Annotated, Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, WithJsonSchema, model_validator
+
+from .common import FiniteFloat, Matrix, StrictModel, Vector
+
+PositiveFloat = Annotated[float, Field(strict=True, gt=0, allow_inf_nan=False)]
+NonNegativeFloat = Annotated[float, Field(strict=True, ge=0, allow_inf_nan=False)]
+
+
+class PngPatch(StrictModel):
+    """A grey-value patch as a base64-encoded PNG, 8-bit (0…255) or 16-bit (0…65535) grey;
+    colour images are averaged over their channels (seed l.16044). Grey values are used as
+    stored (no scaling)."""
+
+    png_base64: str = Field(min_length=1, description="The PNG file, base64-encoded.")
+
+
+PATCH_JSON_SCHEMA = {"anyOf": [
+    {"type": "array", "items": {"type": "array", "items": {"type": "number"}}},
+    {"type": "object", "properties": {"png_base64": {"type": "string", "minLength": 1}},
+     "required": ["png_base64"], "additionalProperties": False}]}
+
+Patch = Annotated[
+    Any,
+    WithJsonSchema(PATCH_JSON_SCHEMA),
+    Field(description="The patch: a JSON 2-D array `array[row][col]` of grey values (at least "
+                      "5×5), or `{\"png_base64\": …}`. x = column, y = row, origin at the "
+                      "patch centre ((W−1)/2, (H−1)/2). Checked by the service (so that "
+                      "errors point at the offending element: `patch1[3][7]`).")]
+
+
+class Keypoints(StrictModel):
+    """Scale and orientation of the two keypoints the patches are centred on: A ≈ (s₂/s₁)
+    R(φ₂ − φ₁) (seed l.17889), t = 0. Angles in radians, measured in the patch coordinates
+    (from x towards y, i.e. clockwise on screen since y points down)."""
+
+    scale1: PositiveFloat
+    orientation1_rad: FiniteFloat
+    scale2: PositiveFloat
+    orientation2_rad: FiniteFloat
+
+
+class Approximation(StrictModel):
+    """Approximate transformation (default: identity). Give at most one of `shift`, `affine`,
+    `keypoints`; `contrast`/`brightness` start the radiometric parameters."""
+
+    shift: Vector | None = Field(None, description="[tx, ty]: A = I.")
+    affine: Matrix | None = Field(None, description="2×3 [[a11, a12, tx], [a21, a22, ty]].")
+    keypoints: Keypoints | None = None
+    contrast: PositiveFloat = 1.0
+    brightness: FiniteFloat = 0.0
+
+    @model_validator(mode="after")
+    def _at_most_one(self) -> Approximation:
+        given = [n for n in ("shift", "affine", "keypoints") if getattr(self, n) is not None]
+        if len(given) > 1:
+            raise ValueError(f"approximate: give at most one of shift, affine, keypoints (got "
+                             f"{', '.join(given)})")
+        return self
+
+
+class LsmRequest(StrictModel):
+    patch1: Patch
+    patch2: Patch
+    mode: Literal["asymmetric", "symmetric"] = Field(
+        "symmetric", description="`asymmetric`: patch 1 is the template on its own grid, "
+                                 "patch 2 is resampled (ALSM, seed ch. 27); the patches may "
+                                 "differ in size. `symmetric`: both patches move half-way "
+                                 "(Sym-LSM, seed ch. 28); equal sizes; swapping the patches "
+                                 "gives the inverse transformation.")
+    parameters: Literal["shift", "shift_scale", "affine"] = Field(
+        "affine", description="`shift`: tx, ty (A fixed at the approximation); `shift_scale`:"
+                              " tx, ty, scale (A = scale·A_approx); `affine`: a11, a21, a12, "
+                              "a22, tx, ty (column-wise).")
+    radiometric: bool = Field(True, description="Estimate contrast and brightness (else 1, "
+                                                "0).")
+    approximate: Approximation | None = None
+    sigma_n: NonNegativeFloat | list[NonNegativeFloat] | None = Field(
+        None, description="Noise σ of the grey values: one number for both patches or "
+                          "[σ₁, σ₂] (0 = noise-free template). Omitted: estimated from each "
+                          "patch (robust high-pass MAD start, then the truncated-moment "
+                          "iteration of seed ch. 28.8.2); the response says how.")
+    interpolation: Literal["bilinear", "bicubic"] = Field(
+        "bicubic", description="Resampling: bilinear or cubic convolution (Keys a = −½).")
+    interpolation_aware: bool = Field(
+        True, description="Weights with the reduced variance of interpolated noise (q², seed "
+                          "ch. 27.7 corrected) and covariance with their correlations "
+                          "(sandwich). `false`: plain σ² weights and N⁻¹ (σ̂0² biased low).")
+    max_iterations: Annotated[int, Field(strict=True, ge=1, le=200)] = 50
+    stop_ratio: Annotated[float, Field(strict=True, gt=0, le=1)] = Field(
+        0.1, description="Stop when every |Δθ_u| < stop_ratio·σ_θu (seed ch. 28).")
+    alpha_variance_factor: Annotated[float, Field(strict=True, gt=0, lt=1)] = Field(
+        0.001, description="Two-sided significance of the variance factor test.")
+
+    @model_validator(mode="after")
+    def _sigma_pair(self) -> LsmRequest:
+        if isinstance(self.sigma_n, list) and len(self.sigma_n) != 2:
+            raise ValueError("sigma_n: one number or a list [sigma1, sigma2]")
+        return self
+
+
+class PrecisionRequest(StrictModel):
+    patch: Patch
+    parameters: Literal["shift", "shift_scale", "affine"] = "shift"
+    radiometric: bool = True
+    sigma_n: NonNegativeFloat | None = Field(
+        None, description="Noise σ of this patch (omitted: estimated from it).")
+    second_patch_noise: NonNegativeFloat | None = Field(
+        None, description="Noise σ of the patch it will be matched with (omitted: the same as "
+                          "this one; 0: the other patch is a noise-free template).")
+    bias_corrected: bool = Field(
+        True, description="Remove the noise's contribution to the squared gradients.")
+    mode: Literal["asymmetric", "symmetric"] = Field(
+        "symmetric", description="The matching planned: fixes the window it will use (the "
+                                 "patch less the interpolation support, one pixel more for "
+                                 "symmetric matching).")
+    interpolation: Literal["bilinear", "bicubic"] = "bicubic"
+    whole_patch: bool = Field(False, description="Use every pixel of the patch instead.")
+
+
+class Covariances(BaseModel):
+    theoretical: list[list[float]] = Field(description="From the stated (or estimated) noise,"
+                                                       " σ0² = 1.")
+    empirical: list[list[float]] = Field(description="theoretical × σ̂0².")
+
+
+class LsmResponse(BaseModel):
+    model_config = ConfigDict(extra="allow")
+
+    parameter_names: list[str]
+    values: list[float]
+    std: list[float] = Field(description="From the theoretical covariance.")
+    covariance: Covariances
+    transformation: dict[str, Any] = Field(description="A (2×2), t, contrast, brightness; "
+                                                       "T(x) = A x + t maps patch 1 into "
+                                                       "patch 2.")
+    point_pair: dict[str, Any] = Field(description="The patch-1 centre and its image in patch "
+                                                   "2, with the 2×2 covariance of the latter.")
+    variance_factor: dict[str, Any]
+    redundancy: int
+    n_observations: int
+    noise: list[dict[str, Any]]
+    stopping: dict[str, Any]
+    history: list[dict[str, Any]]
+    half: dict[str, Any] | None = None
+    convention: str
+
+
+class PrecisionResponse(BaseModel):
+    model_config = ConfigDict(extra="allow")
+
+    parameter_names: list[str]
+    std: list[float]
+    covariance: list[list[float]]
+    sigma_n: float
+    second_patch_noise: float
+    noise: dict[str, Any]
+    closed_form: dict[str, Any]
+    convention: str

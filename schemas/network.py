@@ -1,0 +1,447 @@
+"""``POST /v1/adjust/network``: geodetic networks of points in 1D (heights), 2D (plane) or 3D
+with levelling, distances, directions, angles, zenith angles, coordinate observations and GNSS
+baselines (issue 7).
+
+Conventions: a local Cartesian frame with x east, y north, z up; the azimuth of A→B is
+atan2(Δx, Δy), counted clockwise from north (+y). No earth curvature, refraction, or
+instrument / target heights: the observations are reduced to the marks.
+
+The schema checks types; everything else is checked once, by the engine (engine/network,
+a library in its own right), which names the JSON path of the offending field: coordinate
+lengths for the dimension, observation types the dimension allows (1D: height_difference,
+coordinates; 2D: distance, direction, angle, coordinates; 3D: all), covariance shapes, unique
+point names, unknown point names, degenerate geometry, the datum choice, standard deviations
+that are not positive."""
+
+from __future__ import annotations
+
+from typing import Annotated, Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+from .common import FiniteFloat, Matrix, StrictModel, TestOptions, Vector, exactly_one
+from .result import Convergence, GroupDiagnostic, Number, Summary, TestLevels, VarianceFactor
+
+AngleUnit = Literal["rad", "gon", "deg"]
+PointName = Annotated[str, Field(min_length=1, max_length=200,
+                                 description="A point name (as in `points[].name`).")]
+PositiveFloat = Annotated[float, Field(strict=True, gt=0, allow_inf_nan=False)]
+NonNegativeFloat = Annotated[float, Field(strict=True, ge=0, allow_inf_nan=False)]
+
+SCALAR_STD = ("Standard deviation of this observation (angles in `angle_unit`). Default: the "
+              "model of its type in `std_models`.")
+
+
+class _Observation(StrictModel):
+    model_config = ConfigDict(extra="forbid", validate_by_name=True, validate_by_alias=True,
+                              serialize_by_alias=True)
+
+
+class _VectorObservation(_Observation):
+    covariance: Matrix | None = None
+    std: list[PositiveFloat] | None = None
+
+    @model_validator(mode="after")
+    def _one_form(self) -> _VectorObservation:
+        exactly_one(self, ("covariance", "std"), f"a {self.type} observation")
+        return self
+
+
+class HeightDifference(_Observation):
+    """h_to − h_from: levelling (1D), or the z difference in 3D."""
+
+    type: Literal["height_difference"]
+    from_: PointName = Field(alias="from")
+    to: PointName
+    value: FiniteFloat = Field(description="h_to − h_from (length units).")
+    std: PositiveFloat | None = Field(None, description=SCALAR_STD)
+    distance: PositiveFloat | None = Field(None, description="1D only: length of the "
+                                                             "levelling line, the d of the "
+                                                             "std model (default 0: σ = a). "
+                                                             "3D uses the horizontal distance "
+                                                             "of the approximate coordinates.")
+
+
+class Distance(_Observation):
+    """Horizontal distance sqrt(Δx² + Δy²) (2D and 3D)."""
+
+    type: Literal["distance"]
+    from_: PointName = Field(alias="from")
+    to: PointName
+    value: FiniteFloat = Field(description="Horizontal distance (length units).")
+    std: PositiveFloat | None = Field(None, description=SCALAR_STD)
+
+
+class SlopeDistance(_Observation):
+    """Spatial distance sqrt(Δx² + Δy² + Δz²) (3D only)."""
+
+    type: Literal["slope_distance"]
+    from_: PointName = Field(alias="from")
+    to: PointName
+    value: FiniteFloat = Field(description="Slope distance (length units).")
+    std: PositiveFloat | None = Field(None, description=SCALAR_STD)
+
+
+class Direction(_Observation):
+    """Horizontal direction: azimuth(station → to) − orientation of its set (2D and 3D)."""
+
+    type: Literal["direction"]
+    station: PointName
+    to: PointName
+    value: FiniteFloat = Field(description="Circle reading in `angle_unit`.")
+    set: str | None = Field(None, min_length=1, max_length=200,
+                            description="The set (one instrument set-up with one unknown "
+                                        "orientation, the circle reading of north) this "
+                                        "direction belongs to. Default: the station name, "
+                                        "i.e. one set per station. Sets are named freely; "
+                                        "all directions of a set share its station.")
+    std: PositiveFloat | None = Field(None, description=SCALAR_STD)
+
+
+class Angle(_Observation):
+    """Horizontal angle at the station: azimuth(station → to) − azimuth(station → from),
+    clockwise (2D and 3D)."""
+
+    type: Literal["angle"]
+    station: PointName
+    from_: PointName = Field(alias="from", description="The backsight (left) point.")
+    to: PointName = Field(description="The foresight (right) point.")
+    value: FiniteFloat = Field(description="Angle in `angle_unit`.")
+    std: PositiveFloat | None = Field(None, description=SCALAR_STD)
+
+
+class ZenithAngle(_Observation):
+    """Zenith angle of from → to, counted from +z (up): atan2(horizontal distance, Δz)
+    (3D only)."""
+
+    type: Literal["zenith_angle"]
+    from_: PointName = Field(alias="from")
+    to: PointName
+    value: FiniteFloat = Field(description="Zenith angle in `angle_unit` (0 up, a quarter "
+                                           "turn horizontal).")
+    std: PositiveFloat | None = Field(None, description=SCALAR_STD)
+
+
+class CoordinateObservation(_VectorObservation):
+    """Observed coordinates of one point (all dimensions): one d-dimensional group."""
+
+    type: Literal["coordinates"]
+    point: PointName
+    value: Vector = Field(description="The coordinates, as in `points[].coordinates` "
+                                      "(d values).")
+    covariance: Matrix | None = Field(None, description="d×d covariance (length units²); "
+                                                        "give this or `std`.")
+    std: list[PositiveFloat] | None = Field(None, description="d standard deviations "
+                                                              "(diagonal covariance).")
+
+
+class GnssBaseline(_VectorObservation):
+    """A GNSS baseline vector to − from = [Δx, Δy, Δz] in the local frame (3D only): one
+    three-dimensional group."""
+
+    type: Literal["gnss_baseline"]
+    from_: PointName = Field(alias="from")
+    to: PointName
+    value: Vector = Field(description="[Δx, Δy, Δz] (length units).")
+    covariance: Matrix | None = Field(None, description="3×3 covariance (length units²); "
+                                                        "give this or `std`.")
+    std: list[PositiveFloat] | None = Field(None, description="3 standard deviations "
+                                                              "(diagonal covariance).")
+
+
+Observation = Annotated[HeightDifference | Distance | SlopeDistance | Direction | Angle
+                        | ZenithAngle | CoordinateObservation | GnssBaseline,
+                        Field(discriminator="type")]
+
+class NetworkPoint(StrictModel):
+    name: PointName = Field(description="Unique name of the point.")
+    coordinates: Vector = Field(description="1D: [h]; 2D: [x, y]; 3D: [x, y, z] (x east, "
+                                            "y north, z up). Fixed points: the given values; "
+                                            "free points: approximate values (the start of "
+                                            "the iteration).")
+    fixed: bool = Field(False, description="A fixed (control) point keeps its coordinates; "
+                                           "a free one is estimated.")
+
+
+class LengthStdModel(StrictModel):
+    """σ = a + b·d: d the observed distance (distances, slope distances); for height
+    differences the horizontal distance of the approximate coordinates (3D) or the
+    observation's `distance` (1D)."""
+
+    a: NonNegativeFloat = Field(description="Constant part (length units).")
+    b: NonNegativeFloat = Field(0.0, description="Distance-proportional part "
+                                                 "(dimensionless, e.g. 2e-6 = 2 ppm).")
+
+
+class AngleStdModel(StrictModel):
+    """σ = a + b/d: d the horizontal distance (directions), the slope distance (zenith
+    angles), both from the approximate coordinates; for an angle 1/d = √(1/d₁² + 1/d₂²) of
+    its two sights. b/d is in radians, converted to `angle_unit`."""
+
+    a: NonNegativeFloat = Field(description="Constant part in `angle_unit`.")
+    b: NonNegativeFloat = Field(0.0, description="Centring part: a length (length units); "
+                                                 "b/d radians, converted to `angle_unit`.")
+
+
+class StdModels(StrictModel):
+    """A priori standard deviations per observation type, for the scalar observations that
+    give no `std` of their own."""
+
+    distance: LengthStdModel | None = None
+    slope_distance: LengthStdModel | None = None
+    height_difference: LengthStdModel | None = None
+    direction: AngleStdModel | None = None
+    angle: AngleStdModel | None = None
+    zenith_angle: AngleStdModel | None = None
+
+
+class Datum(StrictModel):
+    """The gauge of a free network (seed ch. 15): the minimum-norm condition (the
+    S-transformation) on the datum points — their coordinates change as little as possible,
+    in the least-squares sense, from the approximate coordinates."""
+
+    points: list[PointName] | None = Field(None, min_length=1,
+                                           description="Datum points (default: all points).")
+
+
+class NetworkRequest(StrictModel):
+    """A geodetic network: points, observations between them and their precision.
+
+    Frame: local Cartesian, x east, y north, z up; azimuth = atan2(Δx, Δy), clockwise from
+    north. No earth curvature, refraction, or instrument / target heights. Every observation
+    is one observation group (coordinates and GNSS baselines: a d-dimensional group).
+    A network without enough fixed points is free: its datum defect (translations, rotation,
+    scale as the observations leave them open) is detected and fixed by `datum`."""
+
+    dimension: Literal[1, 2, 3] = Field(description="1: heights; 2: plane; 3: space.")
+    angle_unit: AngleUnit = Field("rad", description="Unit of every angle value and angle "
+                                                     "std (and of the angles in the answer): "
+                                                     "`rad`, `gon` (400 a turn) or `deg`.")
+    points: list[NetworkPoint] = Field(min_length=1)
+    observations: list[Observation] = Field(min_length=1, description="Each one group.")
+    std_models: StdModels | None = Field(None, description="Default standard deviations "
+                                                           "per observation type.")
+    datum: Datum | None = Field(None, description="Free networks only: the minimum-norm "
+                                                  "gauge. Omitted, a free network uses all "
+                                                  "points; refused when fixed points already "
+                                                  "fix the datum.")
+    relative: list[Annotated[list[PointName], Field(min_length=2, max_length=2)]] | None = (
+        Field(None, description="Point pairs [from, to] for relative error ellipses of "
+                                "to − from."))
+    solver: Literal["auto", "dense", "sparse"] = Field(
+        "auto", description="`auto`: dense QR for small networks (up to 300 unknowns), else "
+                            "sparse normal equations with AMD ordering, sparse LDLᵀ and the "
+                            "selected inverse. The answers agree to rounding.")
+    options: TestOptions | None = None
+
+    def spec(self) -> dict[str, Any]:
+        """The request as plain data for ``engine.network.adjust_network`` (the JSON keys:
+        ``from``, not ``from_``)."""
+        return self.model_dump(by_alias=True)
+
+
+# --- response (documentation of the contract; serialised in app/routers/network.py) ---------
+
+
+class Ellipse(BaseModel):
+    """Standard (1σ) error ellipse of a 2D point (or of a 2D coordinate difference)."""
+
+    semi_major: Number = Field(description="Theoretical (σ0² = 1), length units.")
+    semi_minor: Number
+    azimuth: Number = Field(description="Azimuth of the semi-major axis in `angle_unit`, "
+                                        "clockwise from north, in [0, half turn).")
+    semi_major_empirical: Number = Field(description="σ̂0-scaled; null when the redundancy "
+                                                     "is 0.")
+    semi_minor_empirical: Number
+
+
+class Ellipsoid(BaseModel):
+    """Standard (1σ) error ellipsoid of a 3D point."""
+
+    semi_axes: list[Number] = Field(description="Theoretical semi-axes, descending.")
+    axes: list[list[Number]] = Field(description="Unit axis vectors [x, y, z], one per "
+                                                 "semi-axis, in the same order.")
+    semi_axes_empirical: list[Number] | None = None
+
+
+class PointResult(BaseModel):
+    name: str
+    fixed: bool
+    coordinates: list[Number]
+    std: list[Number] = Field(description="Theoretical standard deviations (σ0² = 1); zeros "
+                                          "for fixed points.")
+    std_empirical: list[Number] | None = Field(description="σ̂0-scaled; null when the "
+                                                           "redundancy is 0.")
+    covariance: list[list[Number]] = Field(description="d×d theoretical covariance.")
+    covariance_empirical: list[list[Number]] | None
+    ellipse: Ellipse | None = None
+    ellipsoid: Ellipsoid | None = None
+
+
+class OrientationResult(BaseModel):
+    set: str
+    station: str
+    value: Number = Field(description="Orientation unknown (circle reading of north) in "
+                                      "`angle_unit`.")
+    std: Number
+    std_empirical: Number
+
+
+class RelativeResult(BaseModel):
+    model_config = ConfigDict(validate_by_name=True, validate_by_alias=True,
+                              serialize_by_alias=True)
+
+    from_: str = Field(alias="from")
+    to: str
+    difference: list[Number] = Field(description="Coordinates of `to` − `from`.")
+    covariance: list[list[Number]]
+    covariance_empirical: list[list[Number]] | None = None
+    ellipse: Ellipse | None = None
+    ellipsoid: Ellipsoid | None = None
+
+
+class Gauge(BaseModel):
+    defect: int = Field(description="Datum defect: dimension of the null space.")
+    freedoms: list[str] = Field(description="What the observations leave undetermined.")
+    method: str
+    datum_points: list[str]
+
+
+class ObservationResult(BaseModel):
+    model_config = ConfigDict(extra="allow")
+
+    type: str
+    observed: Number | list[Number]
+    fitted: Number | list[Number]
+    std: Number | list[Number] = Field(description="A priori standard deviation (angles in "
+                                                   "`angle_unit`).")
+
+
+class Solver(BaseModel):
+    path: Literal["sparse", "dense"]
+    unknowns: int
+    observations: int
+    nnz_normal: int | None = None
+    nnz_factor: int | None = None
+    ordering: str | None = None
+
+
+class NetworkResponse(BaseModel):
+    """Coordinates with both covariances and ellipses, orientations, the gauge and, per
+    observation, the full self-diagnosis (seed ch. 6). Angles and angular residuals in
+    `angle_unit`."""
+
+    model_config = ConfigDict(extra="allow")
+
+    dimension: int
+    angle_unit: AngleUnit
+    points: list[PointResult]
+    orientations: list[OrientationResult]
+    relative: list[RelativeResult]
+    gauge: Gauge | None
+    observations: list[ObservationResult]
+    diagnostics: list[GroupDiagnostic] = Field(description="One per observation (in request "
+                                                           "order), as every estimation "
+                                                           "endpoint; angle residuals, "
+                                                           "estimated errors and MDBs in "
+                                                           "`angle_unit`.")
+    variance_factor: VarianceFactor
+    summary: Summary
+    test_levels: TestLevels
+    convergence: Convergence | None
+    solver: Solver
+
+
+# --- request examples ---------------------------------------------------------------------
+
+_GNSS_COVARIANCE = [[9e-6, 1e-6, 2e-6], [1e-6, 9e-6, 2e-6], [2e-6, 2e-6, 4e-5]]
+
+
+def _directions(rows: list[tuple[str, str, float]]) -> list[dict[str, Any]]:
+    return [{"type": "direction", "station": s, "to": t, "value": v} for s, t, v in rows]
+
+
+def _lines(kind: str, rows: list[tuple[str, str, float]]) -> list[dict[str, Any]]:
+    return [{"type": kind, "from": a, "to": b, "value": v} for a, b, v in rows]
+
+
+# A levelling loop A-B-C-D with a diagonal; A is the benchmark (simulated, σ per line).
+LEVELLING_EXAMPLE: dict[str, Any] = {
+    "dimension": 1,
+    "points": [{"name": "A", "coordinates": [100.0], "fixed": True},
+               {"name": "B", "coordinates": [101.2]}, {"name": "C", "coordinates": [103.0]},
+               {"name": "D", "coordinates": [99.9]}],
+    "observations": [
+        {"type": "height_difference", "from": "A", "to": "B", "value": 1.2351, "std": 0.001},
+        {"type": "height_difference", "from": "B", "to": "C", "value": 1.7665, "std": 0.0012},
+        {"type": "height_difference", "from": "C", "to": "D", "value": -3.1240, "std": 0.001},
+        {"type": "height_difference", "from": "D", "to": "A", "value": 0.1234, "std": 0.0008},
+        {"type": "height_difference", "from": "A", "to": "C", "value": 3.0022, "std": 0.0015}],
+}
+
+# A braced quadrilateral: A and B fixed, C and D new; directions (gon) at every station to the
+# three others and all six distances (simulated: σ 0.5 mgon, 2 mm).
+QUADRILATERAL_EXAMPLE: dict[str, Any] = {
+    "dimension": 2,
+    "angle_unit": "gon",
+    "points": [{"name": "A", "coordinates": [1000.0, 1000.0], "fixed": True},
+               {"name": "B", "coordinates": [1412.345, 1021.678], "fixed": True},
+               {"name": "C", "coordinates": [1398.7, 1387.6]},
+               {"name": "D", "coordinates": [1015.4, 1402.2]}],
+    "observations": _directions([
+        ("A", "B", 88.8003), ("A", "C", 43.0437), ("A", "D", 394.5860),
+        ("B", "A", 175.6980), ("B", "C", 276.6808), ("B", "D", 227.6923),
+        ("C", "A", 40.8149), ("C", "B", 387.5550), ("C", "D", 92.3150),
+        ("D", "A", 277.7656), ("D", "B", 223.9747), ("D", "C", 177.7239)]) + _lines(
+        "distance", [("A", "B", 412.9147), ("A", "C", 556.1358), ("A", "D", 402.4070),
+                     ("B", "C", 366.2293), ("B", "D", 549.7875), ("C", "D", 383.6046)]),
+    "std_models": {"direction": {"a": 0.0005, "b": 0.0},
+                   "distance": {"a": 0.002, "b": 0.0}},
+    "relative": [["C", "D"]],
+}
+
+# A free network of five points (no control): directions (gon) and distances; the datum is
+# the minimum-norm condition on P1-P4 (simulated: σ 0.5 mgon, 2 mm).
+FREE_NETWORK_EXAMPLE: dict[str, Any] = {
+    "dimension": 2,
+    "angle_unit": "gon",
+    "points": [{"name": "P1", "coordinates": [500.0, 500.0]},
+               {"name": "P2", "coordinates": [812.4, 531.9]},
+               {"name": "P3", "coordinates": [905.2, 846.3]},
+               {"name": "P4", "coordinates": [603.7, 1001.5]},
+               {"name": "P5", "coordinates": [689.1, 742.8]}],
+    "observations": _directions([
+        ("P1", "P2", 244.6502), ("P1", "P3", 206.1078), ("P1", "P4", 164.1093),
+        ("P1", "P5", 193.2521), ("P2", "P1", 297.9374), ("P2", "P3", 22.6879),
+        ("P2", "P4", 377.7923), ("P2", "P5", 370.7350), ("P3", "P1", 168.8557),
+        ("P3", "P2", 132.1480), ("P3", "P4", 244.1401), ("P3", "P5", 185.4417),
+        ("P4", "P1", 148.8958), ("P4", "P2", 109.2914), ("P4", "P3", 66.1796),
+        ("P4", "P5", 115.6164), ("P5", "P1", 397.1091), ("P5", "P2", 321.3040),
+        ("P5", "P3", 226.5488), ("P5", "P4", 134.6850)]) + _lines(
+        "distance", [("P1", "P2", 314.0246), ("P1", "P3", 533.0231), ("P1", "P4", 512.1062),
+                     ("P1", "P5", 307.7527), ("P2", "P3", 327.8099), ("P2", "P4", 513.8857),
+                     ("P2", "P5", 244.3024), ("P3", "P4", 339.1022), ("P3", "P5", 239.6045),
+                     ("P4", "P5", 272.4315)]),
+    "std_models": {"direction": {"a": 0.0005, "b": 0.0},
+                   "distance": {"a": 0.002, "b": 0.0}},
+    "datum": {"points": ["P1", "P2", "P3", "P4"]},
+}
+
+# A small GNSS network: G1 fixed, six baselines with full 3×3 covariances (simulated).
+GNSS_EXAMPLE: dict[str, Any] = {
+    "dimension": 3,
+    "points": [{"name": "G1", "coordinates": [0.0, 0.0, 350.0], "fixed": True},
+               {"name": "G2", "coordinates": [2345.7, 312.5, 362.8]},
+               {"name": "G3", "coordinates": [1987.1, 2456.8, 401.2]},
+               {"name": "G4", "coordinates": [-312.3, 2102.0, 377.5]}],
+    "observations": [
+        {"type": "gnss_baseline", "from": a, "to": b, "value": v,
+         "covariance": _GNSS_COVARIANCE}
+        for a, b, v in [("G1", "G2", [2345.6823, 312.4545, 12.7908]),
+                        ("G1", "G3", [1987.1216, 2456.7892, 51.2263]),
+                        ("G2", "G3", [-358.5567, 2144.3322, 38.4501]),
+                        ("G2", "G4", [-2658.0196, 1789.5274, 14.7060]),
+                        ("G3", "G4", [-2299.4661, -354.8077, -23.7377]),
+                        ("G4", "G1", [312.3447, -2101.9833, -27.4950])]],
+    "relative": [["G2", "G4"]],
+}
