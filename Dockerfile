@@ -7,11 +7,13 @@ ENV PYTHONDONTWRITEBYTECODE=1 \
 
 WORKDIR /srv/baarda
 
-COPY pyproject.toml README.md ./
+COPY pyproject.toml README.md constraints.txt ./
 COPY app ./app
 COPY engine ./engine
 COPY schemas ./schemas
-RUN pip install . \
+COPY baarda ./baarda
+# the versions the tests passed with; numba caches its compiled kernels in the user's home
+RUN pip install -c constraints.txt . \
     && useradd --create-home --uid 10001 baarda
 
 USER baarda
