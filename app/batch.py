@@ -16,7 +16,6 @@ let anyone make the server open connections inside its network (SSRF).
 
 from __future__ import annotations
 
-import asyncio
 import atexit
 import json
 import logging
@@ -43,8 +42,9 @@ from engine.executors import (
 )
 from schemas.batch import BatchItem
 
+from .inprocess import LocalTransport
 from .problems import ProblemError, problem
-from .report.negotiation import _api_routes
+from .report.negotiation import api_routes
 from .settings import Settings
 
 logger = logging.getLogger("baarda")
@@ -61,7 +61,7 @@ DASK_CONNECT_TIMEOUT = 10.0
 # -- shape of a batch ---------------------------------------------------------------------------
 def batchable_routes(app: FastAPI) -> Iterator[APIRoute]:
     """The POST routes of ``app`` that take and answer JSON, except ``NOT_BATCHABLE``."""
-    for route in _api_routes(app.routes):
+    for route in api_routes(app.routes):
         if ("POST" in route.methods and route.body_field is not None
                 and route.path not in NOT_BATCHABLE
                 and not (isinstance(route.response_class, type)
@@ -100,36 +100,18 @@ def check_items(items: Sequence[BatchItem], app: FastAPI, settings: Settings) ->
 
 
 # -- worker side --------------------------------------------------------------------------------
-class _Served:
-    """The app of one Settings in this process, reached through an ASGI transport on a
-    private event loop (a daemon thread, shared by every Settings)."""
-
-    _loop: asyncio.AbstractEventLoop | None = None
-    _lock = threading.Lock()
-    _apps: dict[Settings, httpx.ASGITransport] = {}  # noqa: RUF012 (one per process)
-
-    @classmethod
-    def transport(cls, settings: Settings) -> tuple[httpx.ASGITransport,
-                                                    asyncio.AbstractEventLoop]:
-        with cls._lock:
-            if cls._loop is None:
-                cls._loop = asyncio.new_event_loop()
-                threading.Thread(target=cls._loop.run_forever, daemon=True,
-                                 name="baarda-batch").start()
-            if settings not in cls._apps:
-                from .main import create_app
-                # an unhandled error answers 500 (problem+json) as the server would
-                cls._apps[settings] = httpx.ASGITransport(app=create_app(settings),
-                                                          raise_app_exceptions=False)
-            return cls._apps[settings], cls._loop
+_served: dict[Settings, LocalTransport] = {}
+_served_lock = threading.Lock()
 
 
-async def _post(transport: httpx.ASGITransport, path: str, body: bytes) -> tuple[int, bytes]:
-    request = httpx.Request("POST", _BASE_URL + path, content=body,
-                            headers={"content-type": "application/json",
-                                     "accept": "application/json"})
-    response = await transport.handle_async_request(request)
-    return response.status_code, await response.aread()
+def _transport(settings: Settings) -> LocalTransport:
+    """The app of ``settings`` in this process, built at first use and kept (one private
+    event loop thread each)."""
+    with _served_lock:
+        if settings not in _served:
+            from .main import create_app
+            _served[settings] = LocalTransport(create_app(settings), thread_name="baarda-batch")
+        return _served[settings]
 
 
 def run_item(path: str, body: bytes, settings: Settings | None = None,
@@ -141,8 +123,10 @@ def run_item(path: str, body: bytes, settings: Settings | None = None,
     settings = settings or Settings.from_env()
     if deadline is not None and time.time() >= deadline:
         return 503, orjson.dumps(not_finished(path, settings))
-    transport, loop = _Served.transport(settings)
-    return asyncio.run_coroutine_threadsafe(_post(transport, path, body), loop).result()
+    response = _transport(settings).handle_request(httpx.Request(
+        "POST", _BASE_URL + path, content=body,
+        headers={"content-type": "application/json", "accept": "application/json"}))
+    return response.status_code, response.content
 
 
 # -- service side -------------------------------------------------------------------------------

@@ -5,6 +5,8 @@ from __future__ import annotations
 import importlib
 import importlib.metadata
 import pkgutil
+from collections.abc import AsyncIterator
+from contextlib import asynccontextmanager
 
 from fastapi import Depends, FastAPI
 
@@ -42,10 +44,19 @@ def _version() -> str:
         return "0.1.0"
 
 
+@asynccontextmanager
+async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+    """On shutdown, stop the batch executors' worker processes (uvicorn re-raises SIGTERM
+    after its shutdown, so ``atexit`` alone would leave them orphaned)."""
+    yield
+    from .batch import close_executors  # lazily: app.batch builds apps in its workers
+    close_executors()
+
+
 def create_app(settings: Settings | None = None) -> FastAPI:
     """A configured app; ``settings`` default to the environment (``BAARDA_*``)."""
     app = FastAPI(title="baarda", version=_version(), description=DESCRIPTION,
-                  default_response_class=ORJSONResponse,
+                  default_response_class=ORJSONResponse, lifespan=lifespan,
                   dependencies=[Depends(remember_request)])      # Accept: text/html → report
     app.state.settings = settings or Settings.from_env()
     problems.install(app)

@@ -12,7 +12,15 @@ import numpy as np
 
 from engine.m_estimation import RobustResult
 from engine.ransac import RansacResult
-from engine.result import EstimationResult, Extreme, GroupDiagnostics, StatisticalTest
+from engine.result import (
+    Convergence,
+    EstimationResult,
+    Extreme,
+    GroupDiagnostics,
+    StatisticalTest,
+    Summary,
+    VarianceFactor,
+)
 from engine.robust import SnoopingResult
 from engine.variance_components import VarianceComponentsResult
 
@@ -91,7 +99,7 @@ def group_indices(diag: GroupDiagnostics) -> list[list[int]]:
 def diagnostics(diag: GroupDiagnostics | None) -> list[dict[str, Any]]:
     """One JSON row per group. 10⁵ rows of fresh containers: the cyclic GC, which would rescan
     them again and again, is paused meanwhile (1.5–2× faster)."""
-    with _gc_paused():
+    with gc_paused():
         return _diagnostics(diag)
 
 
@@ -136,7 +144,7 @@ def _diagnostics(diag: GroupDiagnostics | None) -> list[dict[str, Any]]:
 
 
 @contextmanager
-def _gc_paused():
+def gc_paused():
     """Pause the cyclic garbage collector while building many small acyclic containers (the
     objects are still freed by reference counting); restored only by whoever paused it."""
     paused = gc.isenabled()
@@ -158,11 +166,34 @@ def test_levels(diag: GroupDiagnostics | None) -> dict[str, Any] | None:
                                 for d, c in sorted(diag.critical_values.items())}}
 
 
+def variance_factor(vf: VarianceFactor) -> dict[str, Any]:
+    return {"estimate": _number(vf.estimate), "redundancy": int(vf.redundancy),
+            "omega": _number(vf.omega), "test": _test(vf.test), "reason": vf.reason}
+
+
+def summary(s: Summary) -> dict[str, Any]:
+    return {
+        "max_residual": extreme(s.max_residual),
+        "min_redundancy_number": extreme(s.min_redundancy_number),
+        "max_test_statistic": extreme(s.max_test_statistic),
+        "max_mdb": extreme(s.max_mdb),
+        "max_sensitivity": extreme(s.max_sensitivity),
+        "max_sensitivity_of_interest": extreme(s.max_sensitivity_of_interest),
+        "verdict": s.verdict,
+        "messages": list(s.messages),
+    }
+
+
+def convergence(conv: Convergence | None) -> dict[str, Any] | None:
+    if conv is None:
+        return None
+    return {"converged": bool(conv.converged), "iterations": int(conv.iterations),
+            "method": conv.method, "criterion": getattr(conv, "criterion", ""),
+            "history": json_safe(conv.history)}
+
+
 def estimation(result: EstimationResult) -> dict[str, Any]:
     """The full response document of an estimation endpoint."""
-    vf = result.variance_factor
-    s = result.summary
-    conv = result.convergence
     doc: dict[str, Any] = {
         "parameters": {"names": list(result.parameter_names), "values": column(result.values),
                        "std": column(result.std), "std_empirical": column(result.std_empirical)},
@@ -170,24 +201,10 @@ def estimation(result: EstimationResult) -> dict[str, Any]:
                        "empirical": column(result.covariance_empirical)},
         "fitted": column(result.fitted),
         "residuals": column(result.residuals),
-        "variance_factor": {"estimate": _number(vf.estimate), "redundancy": int(vf.redundancy),
-                            "omega": _number(vf.omega), "test": _test(vf.test),
-                            "reason": vf.reason},
+        "variance_factor": variance_factor(result.variance_factor),
         "diagnostics": diagnostics(result.diagnostics),
-        "summary": {
-            "max_residual": extreme(s.max_residual),
-            "min_redundancy_number": extreme(s.min_redundancy_number),
-            "max_test_statistic": extreme(s.max_test_statistic),
-            "max_mdb": extreme(s.max_mdb),
-            "max_sensitivity": extreme(s.max_sensitivity),
-            "max_sensitivity_of_interest": extreme(s.max_sensitivity_of_interest),
-            "verdict": s.verdict,
-            "messages": list(s.messages),
-        },
-        "convergence": None if conv is None else {
-            "converged": bool(conv.converged), "iterations": int(conv.iterations),
-            "method": conv.method, "criterion": getattr(conv, "criterion", ""),
-            "history": json_safe(conv.history)},
+        "summary": summary(result.summary),
+        "convergence": convergence(result.convergence),
         "test_levels": test_levels(result.diagnostics),
     }
     if result.extras:

@@ -17,8 +17,6 @@ dicts; responses are parsed into the endpoint's response model (``schemas.result
 
 from __future__ import annotations
 
-import asyncio
-import threading
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any, TypeVar
@@ -198,48 +196,6 @@ class BaardaError(Exception):
                    text or response.reason_phrase)
 
 
-class _LocalTransport(httpx.BaseTransport):
-    """Sends requests to an ASGI app in this process: httpx's (async) ASGI transport run on a
-    private event loop in a daemon thread, so it also works where a loop is already running
-    (notebooks) and never keeps the interpreter from exiting."""
-
-    def __init__(self, app: Any) -> None:
-        # an unhandled error answers 500 (problem+json) as the server would, not a traceback
-        self._asgi = httpx.ASGITransport(app=app, raise_app_exceptions=False)
-        self._loop: asyncio.AbstractEventLoop | None = None
-        self._thread: threading.Thread | None = None
-        self._lock = threading.Lock()
-
-    def _started(self) -> asyncio.AbstractEventLoop:
-        with self._lock:
-            if self._loop is None:
-                self._loop = asyncio.new_event_loop()
-                self._thread = threading.Thread(target=self._loop.run_forever, daemon=True,
-                                                name="baarda-local")
-                self._thread.start()
-            return self._loop
-
-    async def _send(self, request: httpx.Request) -> httpx.Response:
-        response = await self._asgi.handle_async_request(request)
-        content = await response.aread()
-        return httpx.Response(response.status_code, headers=response.headers, content=content)
-
-    def handle_request(self, request: httpx.Request) -> httpx.Response:
-        body = request.read()
-        forwarded = httpx.Request(request.method, request.url, headers=request.headers,
-                                  content=body)
-        return asyncio.run_coroutine_threadsafe(self._send(forwarded), self._started()).result()
-
-    def close(self) -> None:
-        with self._lock:
-            loop, thread, self._loop, self._thread = self._loop, self._thread, None, None
-        if loop is not None and thread is not None:
-            loop.call_soon_threadsafe(loop.stop)
-            thread.join(10)
-            if not thread.is_alive():
-                loop.close()
-
-
 def _body(request: Body) -> Any:
     """The JSON body: a pydantic request as the fields that were set, a mapping as it is."""
     if isinstance(request, BaseModel):
@@ -262,9 +218,10 @@ class Client:
         self.url = url.rstrip("/") if url else None
         self._app = None
         if self.url is None:
+            from app.inprocess import LocalTransport
             from app.main import create_app
             self._app = create_app(settings)
-            transport: httpx.BaseTransport = _LocalTransport(self._app)
+            transport: httpx.BaseTransport = LocalTransport(self._app)
             self._http = httpx.Client(transport=transport, base_url="http://baarda.local",
                                       timeout=timeout)
         else:

@@ -18,17 +18,21 @@ import scipy.sparse as sp
 from scipy.sparse import linalg as spla
 
 
-def grid_design(n_unknowns: int, seed: int = 0, reach: int = 1) -> sp.csr_matrix:
-    """Whitened design of a jittered square grid of ≈ n_unknowns / 2 points, observed to all
-    neighbours within ``reach`` grid steps (1: the 8 neighbours)."""
+def grid_network(nx: int, ny: int, seed: int = 0, reach: int = 1, datum: bool = True,
+                 azimuths: bool = True) -> tuple[sp.csr_matrix, list[str]]:
+    """Whitened design and parameter names of a 2-D network: points on a jittered nx×ny grid
+    (100 m spacing; unknowns x, y per point), distances (σ 2–5 mm) and directions (azimuth
+    derivatives, σ 1e-5 rad) to all neighbours within ``reach`` grid steps (1: the 8
+    neighbours), nearest first; with ``datum`` three coordinate observations (point 0: x, y;
+    point 1: y) fix the datum. Without ``datum`` the defect is 2 (translations), or 3 without
+    ``azimuths`` (rotation). Also used by tests/test_sparse_factor.py and
+    test_sparse_diagnostics.py."""
     rng = np.random.default_rng(seed)
-    nx = int(np.ceil(np.sqrt(n_unknowns / 2)))
-    ny = int(np.ceil(n_unknowns / 2 / nx))
     gx, gy = np.meshgrid(np.arange(nx, dtype=float), np.arange(ny, dtype=float), indexing="ij")
     xy = np.c_[gx.ravel(), gy.ravel()] * 100.0 + rng.uniform(-20, 20, (nx * ny, 2))
     idx = np.arange(nx * ny).reshape(nx, ny)
-    offsets = [(di, dj) for di in range(0, reach + 1) for dj in range(-reach, reach + 1)
-               if (di, dj) > (0, 0)]
+    offsets = sorted(((di, dj) for di in range(0, reach + 1) for dj in range(-reach, reach + 1)
+                      if (di, dj) > (0, 0)), key=lambda o: (o[0]**2 + o[1]**2, -o[0], -o[1]))
     pairs = np.concatenate([
         np.c_[idx[:nx - di, max(0, -dj):ny - max(0, dj)].ravel(),
               idx[di:, max(0, dj):ny - max(0, -dj) or None].ravel()] for di, dj in offsets])
@@ -41,11 +45,21 @@ def grid_design(n_unknowns: int, seed: int = 0, reach: int = 1) -> sp.csr_matrix
     dist = np.c_[-d / r[:, None], d / r[:, None]] / rng.uniform(0.002, 0.005, m)[:, None]
     az = np.c_[-d[:, 1], d[:, 0], d[:, 1], -d[:, 0]] / r2[:, None] / 1e-5
     u = 2 * nx * ny
-    A = sp.csr_matrix((np.concatenate([dist, az]).ravel(), (np.repeat(np.arange(2 * m), 4),
-                                                          np.concatenate([cols, cols]).ravel())),
-                      shape=(2 * m, u))
-    fix = sp.csr_matrix((np.full(3, 1e3), ([0, 1, 2], [0, 1, 3])), shape=(3, u))
-    return sp.vstack([A, fix]).tocsr()
+    k = 2 if azimuths else 1
+    A = sp.csr_matrix((np.concatenate([dist, az][:k]).ravel(),
+                       (np.repeat(np.arange(k * m), 4), np.concatenate([cols] * k).ravel())),
+                      shape=(k * m, u))
+    if datum:
+        fix = sp.csr_matrix((np.full(3, 1e3), ([0, 1, 2], [0, 1, 3])), shape=(3, u))
+        A = sp.vstack([A, fix]).tocsr()
+    return A, [f"P{p}.{c}" for p in range(nx * ny) for c in "xy"]
+
+
+def grid_design(n_unknowns: int, seed: int = 0, reach: int = 1) -> sp.csr_matrix:
+    """``grid_network`` of ≈ n_unknowns / 2 points, datum by three coordinates."""
+    nx = int(np.ceil(np.sqrt(n_unknowns / 2)))
+    ny = int(np.ceil(n_unknowns / 2 / nx))
+    return grid_network(nx, ny, seed, reach)[0]
 
 
 def timed(fn):

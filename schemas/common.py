@@ -11,6 +11,10 @@ from pydantic import BaseModel, ConfigDict, Field, PlainValidator, WithJsonSchem
 
 FiniteFloat = Annotated[float, Field(strict=True, allow_inf_nan=False)]
 """A JSON number (integers accepted); NaN, ±Infinity, strings and booleans are rejected."""
+PositiveFloat = Annotated[float, Field(strict=True, gt=0, allow_inf_nan=False)]
+NonNegativeFloat = Annotated[float, Field(strict=True, ge=0, allow_inf_nan=False)]
+Probability = Annotated[float, Field(strict=True, gt=0, lt=1)]
+"""A significance level or probability strictly between 0 and 1."""
 
 Vector = list[FiniteFloat]
 Matrix = list[list[FiniteFloat]]

@@ -10,9 +10,16 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from .common import FiniteFloat, Matrix, StrictModel, Vector, exactly_one
-
-Probability = Annotated[float, Field(strict=True, gt=0, lt=1)]
+from .common import (
+    FiniteFloat,
+    Matrix,
+    PositiveFloat,
+    Probability,
+    StrictModel,
+    Vector,
+    exactly_one,
+)
+from .matching import LSM_COVARIANCE_DESCRIPTION, LsmCovarianceChoice, LsmResult
 
 
 class _Response(BaseModel):
@@ -34,15 +41,28 @@ class ChiSquareTest(BaseModel):
 
 # -- triplet closure (ch. 26) -------------------------------------------------------------------
 class TripletTransformation(StrictModel):
-    """One pairwise matching result."""
+    """One pairwise matching result: `parameters` (with `covariance`), or `lsm`."""
 
-    parameters: Vector = Field(description="shift: [p1, p2]; affine: [a11, a21, a12, a22, p1, "
-                                           "p2] (column-wise, seed (26.2)); "
-                                           "affine_radiometric: the affine six and [s, t] of "
-                                           "the intensity map g ↦ s·g + t (26.3).")
+    parameters: Vector | None = Field(None, description="shift: [p1, p2]; affine: [a11, a21, "
+                                      "a12, a22, p1, p2] (column-wise, seed (26.2)); "
+                                      "affine_radiometric: the affine six and [s, t] of the "
+                                      "intensity map g ↦ s·g + t (26.3).")
     covariance: Matrix | None = Field(None, description="Covariance of `parameters` (d×d). "
                                                         "Required unless `joint_covariance` "
                                                         "is given.")
+    lsm: LsmResult | None = Field(None, description="Instead of `parameters` and `covariance`:"
+                                  " the answer of `POST /v1/match/lsm` for this pair i→j with "
+                                  "patch 1 from image i, patch 2 from image j (its tx, ty, "
+                                  "contrast, brightness are p1, p2, s, t; maps first_to_second)."
+                                  " Use the same patch of an image in both of its pairs.")
+
+    @model_validator(mode="after")
+    def _parameters_or_lsm(self) -> TripletTransformation:
+        exactly_one(self, ("parameters", "lsm"), "transformation")
+        if self.lsm is not None and self.covariance is not None:
+            raise ValueError("transformation: an lsm result brings its covariance; do not "
+                             "give covariance as well")
+        return self
 
 
 class TripletCrossCovariances(StrictModel):
@@ -60,10 +80,12 @@ class TripletCheckRequest(StrictModel):
 
     model: Literal["shift", "affine", "affine_radiometric"] = Field(
         description="Parameters per result: 2 (shift), 6 (affine) or 8 (affine + radiometric).")
-    maps: Literal["first_to_second", "second_to_first"] = Field(
-        description="Direction of each result of the pair i→j: first_to_second: x_j = A x_i + "
-                    "p (and g_j = s g_i + t); second_to_first: x_i = A x_j + p, the seed's "
-                    "convention in ch. 26/27 (then G₁G₂G₃ = I).")
+    maps: Literal["first_to_second", "second_to_first"] | None = Field(
+        None, description="Direction of each result of the pair i→j: first_to_second: x_j = "
+                          "A x_i + p (and g_j = s g_i + t), LSM's direction; second_to_first: "
+                          "x_i = A x_j + p, the seed's convention in ch. 26/27 (then G₁G₂G₃ = "
+                          "I). Required unless every transformation is an `lsm` result "
+                          "(then first_to_second).")
     chain: Literal["cyclic", "open"] = Field(
         "cyclic", description="cyclic: the results are for the pairs 1→2, 2→3, 3→1 and "
                               "their composition must be the identity; open: 1→2, 2→3, 1→3 "
@@ -81,6 +103,18 @@ class TripletCheckRequest(StrictModel):
                           "nearly singular for near-identity transformations (the statistic "
                           "explodes), so use it with care.")
     alpha: Probability = Field(0.001, description="Significance level of the χ² test.")
+    lsm_covariance: LsmCovarianceChoice = Field("theoretical",
+                                                description=LSM_COVARIANCE_DESCRIPTION)
+
+    @model_validator(mode="after")
+    def _direction(self) -> TripletCheckRequest:
+        lsm = [t.lsm is not None for t in self.transformations]
+        if self.maps is None and not all(lsm):
+            raise ValueError("maps is required unless every transformation is an lsm result")
+        if self.maps == "second_to_first" and any(lsm):
+            raise ValueError("lsm results map patch 1 (image i) into patch 2 (image j): use "
+                             "maps first_to_second (or omit it)")
+        return self
 
 
 class TripletCheckResponse(_Response):
@@ -114,10 +148,9 @@ class LocalAffinityRequest(StrictModel):
                                                         "the first eight entries (H33 fixed).")
     decompose: bool = Field(True, description="Decompose A into scale, rotations and shears "
                                               "(needs det A > 0).")
-    window_half_width: Annotated[float, Field(strict=True, gt=0, allow_inf_nan=False)] | None \
-        = Field(None, description="Report the exact largest deviation of H from its local "
-                                  "affinity over the square window |dᵢ| ≤ w around each "
-                                  "point (in the units of x).")
+    window_half_width: PositiveFloat | None = Field(
+        None, description="Report the exact largest deviation of H from its local affinity over "
+                          "the square window |dᵢ| ≤ w around each point (in the units of x).")
     similarity_threshold: Annotated[float, Field(strict=True, ge=1, allow_inf_nan=False)] = \
         Field(1.5, description="A counts as a scaled rotation when cond(A) ≤ this (seed "
                                "ch. 31.6: 1.5).")

@@ -11,10 +11,15 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, WithJsonSchema, model_validator
 
-from .common import FiniteFloat, Matrix, StrictModel, Vector
-
-PositiveFloat = Annotated[float, Field(strict=True, gt=0, allow_inf_nan=False)]
-NonNegativeFloat = Annotated[float, Field(strict=True, ge=0, allow_inf_nan=False)]
+from .common import (
+    FiniteFloat,
+    Matrix,
+    NonNegativeFloat,
+    PositiveFloat,
+    Probability,
+    StrictModel,
+    Vector,
+)
 
 
 class PngPatch(StrictModel):
@@ -99,7 +104,7 @@ class LsmRequest(StrictModel):
     max_iterations: Annotated[int, Field(strict=True, ge=1, le=200)] = 50
     stop_ratio: Annotated[float, Field(strict=True, gt=0, le=1)] = Field(
         0.1, description="Stop when every |Δθ_u| < stop_ratio·σ_θu (seed ch. 28).")
-    alpha_variance_factor: Annotated[float, Field(strict=True, gt=0, lt=1)] = Field(
+    alpha_variance_factor: Probability = Field(
         0.001, description="Two-sided significance of the variance factor test.")
 
     @model_validator(mode="after")
@@ -167,3 +172,33 @@ class PrecisionResponse(BaseModel):
     noise: dict[str, Any]
     closed_form: dict[str, Any]
     convention: str
+
+
+class LsmResult(BaseModel):
+    """An answer of `POST /v1/match/lsm` used as the input of another endpoint: paste the
+    whole response (other fields are ignored) or just these three. Its conventions: T(x) =
+    A x + t maps patch-1 coordinates into patch 2, g₂(T x) = contrast·g₁(x) + brightness;
+    the parameters in the order of `parameter_names`."""
+
+    model_config = ConfigDict(extra="ignore")
+
+    parameter_names: list[str] = Field(description="As answered, e.g. [a11, a21, a12, a22, "
+                                                   "tx, ty, contrast, brightness].")
+    values: Vector
+    covariance: LsmCovariances = Field(description="Both covariances as answered; the "
+                                                   "request's `lsm_covariance` says which one "
+                                                   "is used.")
+
+
+class LsmCovariances(BaseModel):
+    model_config = ConfigDict(extra="ignore")
+
+    theoretical: Matrix
+    empirical: Matrix
+
+
+LsmCovarianceChoice = Literal["theoretical", "empirical"]
+LSM_COVARIANCE_DESCRIPTION = (
+    "Which covariance of the LSM results (`lsm` inputs) is used: `theoretical` (from the "
+    "stated or estimated grey-value noise, σ0² = 1: the tests downstream then also test that "
+    "noise model) or `empirical` (× each match's σ̂0²).")

@@ -19,14 +19,31 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from .common import FiniteFloat, Matrix, StrictModel, TestOptions, Vector, exactly_one
-from .result import Convergence, GroupDiagnostic, Number, Summary, TestLevels, VarianceFactor
+from .common import (
+    FiniteFloat,
+    Index,
+    Matrix,
+    NonNegativeFloat,
+    PositiveFloat,
+    StrictModel,
+    TestOptions,
+    Vector,
+    exactly_one,
+)
+from .result import (
+    Convergence,
+    GroupDiagnostic,
+    Number,
+    OutlierReport,
+    Summary,
+    TestLevels,
+    VarianceComponentsReport,
+    VarianceFactor,
+)
 
 AngleUnit = Literal["rad", "gon", "deg"]
 PointName = Annotated[str, Field(min_length=1, max_length=200,
                                  description="A point name (as in `points[].name`).")]
-PositiveFloat = Annotated[float, Field(strict=True, gt=0, allow_inf_nan=False)]
-NonNegativeFloat = Annotated[float, Field(strict=True, ge=0, allow_inf_nan=False)]
 
 SCALAR_STD = ("Standard deviation of this observation (angles in `angle_unit`). Default: the "
               "model of its type in `std_models`.")
@@ -47,14 +64,22 @@ class _VectorObservation(_Observation):
         return self
 
 
-class HeightDifference(_Observation):
+class _FromTo(_Observation):
+    """A scalar observation of the line from → to (subclasses fix `type` and describe
+    `value`)."""
+
+    type: str
+    from_: PointName = Field(alias="from")
+    to: PointName
+    value: FiniteFloat
+    std: PositiveFloat | None = Field(None, description=SCALAR_STD)
+
+
+class HeightDifference(_FromTo):
     """h_to − h_from: levelling (1D), or the z difference in 3D."""
 
     type: Literal["height_difference"]
-    from_: PointName = Field(alias="from")
-    to: PointName
     value: FiniteFloat = Field(description="h_to − h_from (length units).")
-    std: PositiveFloat | None = Field(None, description=SCALAR_STD)
     distance: PositiveFloat | None = Field(None, description="1D only: length of the "
                                                              "levelling line, the d of the "
                                                              "std model (default 0: σ = a). "
@@ -62,24 +87,18 @@ class HeightDifference(_Observation):
                                                              "of the approximate coordinates.")
 
 
-class Distance(_Observation):
+class Distance(_FromTo):
     """Horizontal distance sqrt(Δx² + Δy²) (2D and 3D)."""
 
     type: Literal["distance"]
-    from_: PointName = Field(alias="from")
-    to: PointName
     value: FiniteFloat = Field(description="Horizontal distance (length units).")
-    std: PositiveFloat | None = Field(None, description=SCALAR_STD)
 
 
-class SlopeDistance(_Observation):
+class SlopeDistance(_FromTo):
     """Spatial distance sqrt(Δx² + Δy² + Δz²) (3D only)."""
 
     type: Literal["slope_distance"]
-    from_: PointName = Field(alias="from")
-    to: PointName
     value: FiniteFloat = Field(description="Slope distance (length units).")
-    std: PositiveFloat | None = Field(None, description=SCALAR_STD)
 
 
 class Direction(_Observation):
@@ -110,16 +129,13 @@ class Angle(_Observation):
     std: PositiveFloat | None = Field(None, description=SCALAR_STD)
 
 
-class ZenithAngle(_Observation):
+class ZenithAngle(_FromTo):
     """Zenith angle of from → to, counted from +z (up): atan2(horizontal distance, Δz)
     (3D only)."""
 
     type: Literal["zenith_angle"]
-    from_: PointName = Field(alias="from")
-    to: PointName
     value: FiniteFloat = Field(description="Zenith angle in `angle_unit` (0 up, a quarter "
                                            "turn horizontal).")
-    std: PositiveFloat | None = Field(None, description=SCALAR_STD)
 
 
 class CoordinateObservation(_VectorObservation):
@@ -195,6 +211,55 @@ class StdModels(StrictModel):
     zenith_angle: AngleStdModel | None = None
 
 
+class NetworkVarianceComponents(StrictModel):
+    """Variance components of a network (seed ch. 8): one variance factor σ_k² per observation
+    type (default) or per named set of observations, by Förstner's multiplicative iteration
+    (seed (8.3)); the answer is the adjustment with every stated covariance multiplied by its
+    component's σ̂_k² (the observations' `std` in the answer are the rescaled ones)."""
+
+    components: dict[str, list[Index]] | None = Field(
+        None, description="Component name → its observations (0-based indices into "
+                          "`observations`, as `diagnostics[].group`); every observation in "
+                          "exactly one component. Default: one component per observation "
+                          "type (`distance`, `direction`, ...).",
+        examples=[{"EDM 1": [0, 1, 2], "EDM 2": [3, 4], "directions": [5, 6, 7, 8]}])
+    method: Literal["multiplicative", "scoring"] = Field(
+        "multiplicative", description="`multiplicative` (seed (8.3)): σ_k² ← σ_k² Ω_k / r_k. "
+                                      "`scoring` is refused for networks (422): its REML "
+                                      "information needs dense U×U products of the normal "
+                                      "matrix, which the sparse path never forms.")
+    max_iterations: Annotated[int, Field(strict=True, ge=1, le=10000)] = Field(
+        100, description="Iterations allowed (each a full adjustment).")
+    tolerance: Annotated[float, Field(strict=True, gt=0, lt=1)] = Field(
+        1e-6, description="Converged when every relative change |Ω_k/r_k − 1| is below this.")
+
+
+class NetworkOptions(TestOptions):
+    """Test options, and what to do about outliers or the precision of the observation
+    types (at most one of `outliers` = snooping and `variance_components`)."""
+
+    outliers: Literal["none", "snooping"] = Field(
+        "none", description="`snooping`: Baarda's iterated data snooping. Adjust, remove the "
+                            "rejected observation with the smallest p-value, re-adjust and "
+                            "re-test, until none is rejected or `max_removals` is reached. An "
+                            "observation whose removal would leave a point undetermined, change"
+                            " the datum defect or leave no redundancy is kept and reported in "
+                            "`outliers.refused`.")
+    max_removals: Annotated[int, Field(strict=True, ge=0, le=1000)] | None = Field(
+        None, description="Snooping: at most this many observations are removed (default: a "
+                          "quarter of them, at least 1, at most 10).")
+    variance_components: NetworkVarianceComponents | None = Field(
+        None, description="Variance components per observation type (seed ch. 8), reported "
+                          "in `variance_components`.")
+
+    @model_validator(mode="after")
+    def _one_strategy(self) -> NetworkOptions:
+        if self.outliers == "snooping" and self.variance_components is not None:
+            raise ValueError("options: choose outliers = snooping or variance_components, "
+                             "not both")
+        return self
+
+
 class Datum(StrictModel):
     """The gauge of a free network (seed ch. 15): the minimum-norm condition (the
     S-transformation) on the datum points — their coordinates change as little as possible,
@@ -232,7 +297,7 @@ class NetworkRequest(StrictModel):
         "auto", description="`auto`: dense QR for small networks (up to 300 unknowns), else "
                             "sparse normal equations with AMD ordering, sparse LDLᵀ and the "
                             "selected inverse. The answers agree to rounding.")
-    options: TestOptions | None = None
+    options: NetworkOptions | None = None
 
     def spec(self) -> dict[str, Any]:
         """The request as plain data for ``engine.network.adjust_network`` (the JSON keys:
@@ -312,9 +377,16 @@ class ObservationResult(BaseModel):
 
     type: str
     observed: Number | list[Number]
-    fitted: Number | list[Number]
+    fitted: Number | list[Number] = Field(description="f(x̂). With data snooping, for a "
+                                                      "removed observation: its value "
+                                                      "predicted by the final estimate (null "
+                                                      "when that needs an orientation the "
+                                                      "final estimate no longer has).")
     std: Number | list[Number] = Field(description="A priori standard deviation (angles in "
-                                                   "`angle_unit`).")
+                                                   "`angle_unit`; with variance components: "
+                                                   "rescaled by the component's σ̂_k).")
+    removed: bool | None = Field(None, description="With data snooping only: whether data "
+                                                   "snooping removed this observation.")
 
 
 class Solver(BaseModel):
@@ -350,6 +422,16 @@ class NetworkResponse(BaseModel):
     test_levels: TestLevels
     convergence: Convergence | None
     solver: Solver
+    outliers: OutlierReport | None = Field(None, description="With `options.outliers` = "
+                                           "snooping: what data snooping did. Groups are "
+                                           "observations (request order), `indices` their "
+                                           "rows; `diagnostics` cover the kept observations, "
+                                           "with their original numbers.")
+    variance_components: VarianceComponentsReport | None = Field(
+        None, description="With `options.variance_components`: one component per "
+                          "observation type (`model` per_type) or per named set "
+                          "(`per_group`); `groups` are observation indices, `group_factors` "
+                          "the factor of each observation's stated covariance.")
 
 
 # --- request examples ---------------------------------------------------------------------

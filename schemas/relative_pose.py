@@ -5,9 +5,17 @@ from __future__ import annotations
 
 from typing import Annotated, Literal
 
-from pydantic import Field
+from pydantic import Field, model_validator
 
-from .common import FiniteFloat, Matrix, ParametersOfInterest, StrictModel, TestOptions, Vector
+from .common import (
+    Matrix,
+    ParametersOfInterest,
+    PositiveFloat,
+    StrictModel,
+    TestOptions,
+    Vector,
+)
+from .matching import LSM_COVARIANCE_DESCRIPTION, LsmCovarianceChoice, LsmResult
 
 
 class AffineCorrespondence(StrictModel):
@@ -15,12 +23,26 @@ class AffineCorrespondence(StrictModel):
     [x1, y1, x2, y2, a11, a21, a12, a22] (the affinity column-wise, seed convention), tested
     together (3 constraints in the general model, 6 in the rotation-only model)."""
 
-    point1: Vector = Field(description="Point [x, y] in image 1 (normalised image coordinates, "
-                                       "or pixels [u, v] when K1 is given).")
-    point2: Vector = Field(description="Corresponding point [x, y] in image 2 (same units).")
-    affinity: Matrix = Field(description="Local affinity A (2×2, rows [[a11, a12], [a21, a22]])"
-                                         " mapping image-1 neighbourhoods to image 2: "
-                                         "d point2 = A · d point1 (same units).")
+    point1: Vector | None = Field(None, description="Point [x, y] in image 1 (normalised "
+                                  "image coordinates, or pixels [u, v] when K1 is given).")
+    point2: Vector | None = Field(None, description="Corresponding point [x, y] in image 2 "
+                                                    "(same units).")
+    affinity: Matrix | None = Field(None, description="Local affinity A (2×2, rows [[a11, "
+                                    "a12], [a21, a22]]) mapping image-1 neighbourhoods to "
+                                    "image 2: d point2 = A · d point1 (same units).")
+    lsm: LsmResult | None = Field(None, description="Instead of point1, point2, affinity and "
+                                  "their covariances: the answer of `POST /v1/match/lsm` "
+                                  "(parameters: affine) of a patch of image 1 (patch 1) and "
+                                  "one of image 2; needs K1 (pixels), `patch1_centre` and "
+                                  "`patch2_centre`. point1 = patch1_centre, point2 = "
+                                  "patch2_centre + t, affinity = A; the 8×8 covariance from "
+                                  "LSM's (the centres exact).")
+    patch1_centre: Vector | None = Field(None, description="With `lsm`: the pixel [u, v] = "
+                                         "(column, row) of image 1 at the centre of patch 1 "
+                                         "(array position ((W−1)/2, (H−1)/2)); integer u, v "
+                                         "at pixel centres, as K assumes.")
+    patch2_centre: Vector | None = Field(None, description="With `lsm`: the pixel [u, v] of "
+                                                           "image 2 at the centre of patch 2.")
     covariance: Matrix | None = Field(None, description="Full 8×8 covariance of [x1, y1, x2, "
                                                         "y2, a11, a21, a12, a22] (the affinity "
                                                         "column-wise).")
@@ -32,14 +54,35 @@ class AffineCorrespondence(StrictModel):
                                                "squares matching; instead of "
                                                "covariance.sigma_affinity.")
 
+    @model_validator(mode="after")
+    def _explicit_or_lsm(self) -> AffineCorrespondence:
+        explicit = ("point1", "point2", "affinity")
+        if self.lsm is None:
+            missing = [n for n in explicit if getattr(self, n) is None]
+            if missing:
+                raise ValueError(f"correspondence: give point1, point2 and affinity, or lsm "
+                                 f"(missing {', '.join(missing)})")
+            if self.patch1_centre is not None or self.patch2_centre is not None:
+                raise ValueError("correspondence: patch1_centre and patch2_centre go with lsm")
+            return self
+        extra = [n for n in (*explicit, "covariance", "point1_covariance", "point2_covariance",
+                             "affinity_covariance") if getattr(self, n) is not None]
+        if extra:
+            raise ValueError(f"correspondence: lsm replaces {', '.join(extra)}; give one or "
+                             "the other")
+        if self.patch1_centre is None or self.patch2_centre is None:
+            raise ValueError("correspondence: lsm needs patch1_centre and patch2_centre (the "
+                             "image pixels [u, v] of the two patch centres)")
+        return self
+
 
 class SigmaModel(StrictModel):
     """The default uncertainty of every correspondence without its own: independent, isotropic
     standard deviations of the point coordinates and of the affinity entries."""
 
-    sigma_point: Annotated[FiniteFloat, Field(gt=0)] | None = Field(
+    sigma_point: PositiveFloat | None = Field(
         None, description="Standard deviation of each point coordinate (units of the points).")
-    sigma_affinity: Annotated[FiniteFloat, Field(gt=0)] | None = Field(
+    sigma_affinity: PositiveFloat | None = Field(
         None, description="Standard deviation of each affinity entry (dimensionless for equal "
                           "units in both images).")
 
@@ -78,3 +121,5 @@ class RelativePoseRequest(StrictModel):
     parameters_of_interest: ParametersOfInterest = None
     options: TestOptions | None = None
     max_iterations: Annotated[int, Field(strict=True, ge=1, le=1000)] = 100
+    lsm_covariance: LsmCovarianceChoice = Field("theoretical",
+                                                description=LSM_COVARIANCE_DESCRIPTION)

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from typing import Annotated, Any
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from .common import StrictModel
 
@@ -64,10 +64,46 @@ class ReportSummary(_Open):
     messages: list[str] = Field(default_factory=list)
 
 
+def is_network_document(doc: Any) -> bool:
+    """Whether ``doc`` is the answer of ``POST /v1/adjust/network`` (``points``, no
+    ``parameters``) rather than a parameter-vector estimation result."""
+    return isinstance(doc, dict) and "points" in doc and "parameters" not in doc
+
+
+class ReportPoint(_Open):
+    name: str
+    fixed: bool = False
+    coordinates: list[Num]
+    std: list[Num] | None = None
+    covariance: list[list[Num]] | None = None
+
+
+class ReportObservation(_Open):
+    type: str
+
+
+class ReportNetworkDocument(_Open):
+    """What the report needs of a network answer (``POST /v1/adjust/network``): the points,
+    the observations, their diagnostics and the summary; gauge, solver, orientations, relative
+    ellipses and the variance factor are shown when present."""
+
+    dimension: int = Field(ge=1, le=3)
+    angle_unit: str = "rad"
+    points: list[ReportPoint]
+    observations: list[ReportObservation]
+    diagnostics: list[ReportGroup]
+    summary: ReportSummary
+    gauge: dict[str, Any] | None = None
+    solver: dict[str, Any] | None = None
+    variance_factor: dict[str, Any] | None = None
+    test_levels: dict[str, Any] | None = None
+
+
 class ReportDocument(_Open):
     """What the report needs of a result document: the parameters, their covariance, the
     diagnostics and the summary. Members that are null may be left out; everything else of the
-    response (variance factor, geometry, strategy reports, …) is shown when present."""
+    response (variance factor, geometry, strategy reports, …) is shown when present. A network
+    answer (``points``, no ``parameters``) is validated as ``ReportNetworkDocument``."""
 
     parameters: ReportParameters
     covariance: ReportCovariance
@@ -75,3 +111,10 @@ class ReportDocument(_Open):
     summary: ReportSummary
     variance_factor: dict[str, Any] | None = None
     test_levels: dict[str, Any] | None = None
+
+    @model_validator(mode="wrap")
+    @classmethod
+    def _network_variant(cls, data: Any, handler: Any) -> Any:
+        if is_network_document(data):
+            return ReportNetworkDocument.model_validate(data)
+        return handler(data)

@@ -293,3 +293,53 @@ def test_client_batch_method():
                                                          ("too-few", 422, False)]
     assert r.items[2].error.code == "not_enough_observations"
     assert r.items[0].result["parameters"]["names"] == ["intercept", "slope"]
+
+
+def test_sigterm_to_the_server_stops_its_batch_workers():
+    """uvicorn re-raises SIGTERM after shutting down, so atexit hooks never run: the app's
+    lifespan must close the process pool, or its workers outlive the server as orphans."""
+    import contextlib
+    import os
+    import signal
+    import socket
+    import subprocess
+    import sys
+
+    import httpx
+    import psutil
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    env = {**os.environ, "BAARDA_BATCH_EXECUTOR": "process", "BAARDA_BATCH_WORKERS": "1"}
+    server = subprocess.Popen([sys.executable, "-m", "uvicorn", "app.main:app", "--host",
+                               "127.0.0.1", "--port", str(port), "--log-level", "warning"],
+                              env=env)
+    workers: list = []
+    try:
+        url = f"http://127.0.0.1:{port}"
+        deadline = time.monotonic() + 60
+        while True:
+            try:
+                if httpx.get(f"{url}/v1/health", timeout=2).status_code == 200:
+                    break
+            except httpx.TransportError:
+                pass
+            assert time.monotonic() < deadline, "the server did not start"
+            time.sleep(0.2)
+        items = [{"path": "/v1/fit/circle2d", "body": CIRCLE}] * 2
+        r = httpx.post(f"{url}/v1/batch", json={"items": items}, timeout=120)
+        assert r.status_code == 200 and r.json()["ok"] == 2
+        assert r.json()["executor"] == "process"
+        workers = psutil.Process(server.pid).children(recursive=True)
+        assert workers, "the process pool started no worker processes"
+        server.send_signal(signal.SIGTERM)
+        server.wait(timeout=60)
+        _, alive = psutil.wait_procs(workers, timeout=20)
+        assert not alive, f"batch workers outlived the server: {[p.pid for p in alive]}"
+    finally:
+        if server.poll() is None:
+            server.kill()
+        for p in workers:            # never leave orphans behind, even when the test fails
+            with contextlib.suppress(psutil.NoSuchProcess):
+                p.kill()

@@ -670,3 +670,25 @@ def test_not_converged_reports_the_history(monkeypatch):
     res = adjust_network(spec)
     assert res.convergence.converged and res.convergence.method == "gauss-newton"
     assert res.convergence.iterations > 2
+
+
+def test_exact_observations_converge_at_the_rounding_floor():
+    """Noise-free distances: σ̂0 ≈ 0, so steps in σ̂0-scaled units stall above 1e-8 at the
+    rounding floor; the iteration must stop there (not report non-convergence) with the
+    true coordinates."""
+    ctrl = {"A": (0.0, 0.0), "B": (50.0, 0.0), "C": (20.0, 40.0)}
+    new = {"P": (1000.0, 300.0), "Q": (1100.0, -200.0)}
+    true = {**ctrl, **new}
+    points = [{"name": n, "coordinates": list(c), "fixed": True} for n, c in ctrl.items()] + \
+             [{"name": n, "coordinates": [c[0] + 0.3, c[1] - 0.2]} for n, c in new.items()]
+    pairs = [("A", "P"), ("B", "P"), ("C", "P"), ("A", "Q"), ("B", "Q"), ("C", "Q"),
+             ("P", "Q")]
+    obs = [{"type": "distance", "from": a, "to": b, "std": 0.002,
+            "value": float(np.hypot(*np.subtract(true[b], true[a])))} for a, b in pairs]
+    spec = {"dimension": 2, "angle_unit": "rad", "points": points, "observations": obs}
+    for solver in ("dense", "sparse"):
+        r = adjust_network({**spec, "solver": solver})
+        got = dict(zip(r.point_names, r.coordinates, strict=True))
+        for n, c in new.items():
+            np.testing.assert_allclose(got[n], c, atol=1e-9)
+        assert r.convergence.converged and "rounding" in r.convergence.criterion

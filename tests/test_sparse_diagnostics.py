@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 
+from bench.sparse_selected_inverse import grid_network
 from engine.covariance import build_covariance
 from engine.diagnostics import diagnose_groups
 from engine.errors import InvalidInput
@@ -16,7 +17,6 @@ from engine.result import TestOptions
 from engine.sparse import SparseNormalFactor, assemble_sparse_result
 from engine.stats import TestLevels
 from tests.oracle import naive_diagnostics
-from tests.test_sparse_factor import grid_network
 
 # geometry (no residuals): 1e-9 relative, entry by entry
 GEOMETRY = ("redundancy", "redundancy_min", "mdb", "sensitivity", "sensitivity_of_interest")

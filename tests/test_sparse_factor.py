@@ -8,45 +8,11 @@ import scipy.sparse as sp
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from bench.sparse_selected_inverse import grid_network
 from engine.errors import InvalidInput, NotEnoughObservations, RankDeficient
 from engine.linalg import LeastSquaresFactor
 from engine.sparse import SparseNormalFactor
 from engine.sparse.takahashi import supernodes, takahashi_csc
-
-
-def grid_network(nx: int, ny: int, seed: int = 0, datum: bool = True, azimuths: bool = True):
-    """Whitened design of a 2-D network: points on a jittered nx×ny grid (unknowns x, y per
-    point), distances and directions (azimuth derivatives) to the 8 neighbours with random σ;
-    with ``datum`` three coordinate observations (point 0: x, y; point 1: y) fix the datum.
-    Without ``datum`` the defect is 2 (translations), or 3 without ``azimuths`` (rotation)."""
-    rng = np.random.default_rng(seed)
-    gx, gy = np.meshgrid(np.arange(nx, dtype=float), np.arange(ny, dtype=float), indexing="ij")
-    xy = np.c_[gx.ravel(), gy.ravel()] * 100.0 + rng.uniform(-20, 20, (nx * ny, 2))
-    idx = np.arange(nx * ny).reshape(nx, ny)
-    pairs = []
-    for di, dj in ((1, 0), (0, 1), (1, 1), (1, -1)):
-        a = idx[max(0, -di):nx - max(0, di), max(0, -dj):ny - max(0, dj)]
-        b = idx[max(0, di):nx - max(0, -di) or None, max(0, dj):ny - max(0, -dj) or None]
-        pairs.append(np.c_[a.ravel(), b.ravel()])
-    pairs = np.concatenate(pairs)
-    i, j = pairs[:, 0], pairs[:, 1]
-    d = xy[j] - xy[i]
-    r2 = np.einsum("ij,ij->i", d, d)
-    r = np.sqrt(r2)
-    m = len(pairs)
-    cols = np.c_[2 * i, 2 * i + 1, 2 * j, 2 * j + 1]
-    dist = np.c_[-d / r[:, None], d / r[:, None]] / rng.uniform(0.002, 0.005, m)[:, None]
-    az = np.c_[-d[:, 1], d[:, 0], d[:, 1], -d[:, 0]] / r2[:, None] / 1e-5
-    k = 2 if azimuths else 1
-    rows = np.repeat(np.arange(k * m), 4)
-    data = np.concatenate([dist, az][:k]).ravel()
-    A = sp.csr_matrix((data, (rows, np.concatenate([cols] * k).ravel())),
-                      shape=(k * m, 2 * nx * ny))
-    if datum:
-        fix = sp.csr_matrix((np.full(3, 1e3), ([0, 1, 2], [0, 1, 3])), shape=(3, 2 * nx * ny))
-        A = sp.vstack([A, fix]).tocsr()
-    names = [f"P{k}.{c}" for k in range(nx * ny) for c in "xy"]
-    return A, names
 
 
 def random_design(n, u, density, seed):

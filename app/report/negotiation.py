@@ -16,12 +16,16 @@ from typing import Any
 from fastapi import FastAPI, Request
 from fastapi.routing import APIRoute
 
+from schemas.network import NetworkResponse
 from schemas.result import EstimationResponse
 
 HTML = "text/html"
 HTML_DESCRIPTION = ("The estimation document (`application/json`), or with `Accept: text/html`"
                     " the self-contained HTML quality report of it (the same as posting the "
                     "document to `/v1/report`).")
+
+REPORTED = (EstimationResponse, NetworkResponse)
+"""Response models of the routes that answer the HTML report (and advertise it)."""
 
 _request: ContextVar[Request | None] = ContextVar("baarda_request", default=None)
 
@@ -69,7 +73,7 @@ def prefers_html(accept: str | None) -> bool:
 def is_estimation_route(request: Request) -> bool:
     route = request.scope.get("route")
     model = getattr(route, "response_model", None)
-    return isinstance(model, type) and issubclass(model, EstimationResponse)
+    return isinstance(model, type) and issubclass(model, REPORTED)
 
 
 async def html_wanted(request: Request | None) -> tuple[bool, dict | None]:
@@ -85,21 +89,22 @@ async def html_wanted(request: Request | None) -> tuple[bool, dict | None]:
     return True, body if isinstance(body, dict) else None
 
 
-def _api_routes(routes) -> Iterator[APIRoute]:
+def api_routes(routes) -> Iterator[APIRoute]:
+    """Every ``APIRoute`` in ``routes``, included routers flattened."""
     for route in routes:
         if isinstance(route, APIRoute):
             yield route
         elif hasattr(route, "original_router"):        # an included router (FastAPI ≥ 0.16x)
-            yield from _api_routes(route.original_router.routes)
+            yield from api_routes(route.original_router.routes)
         elif hasattr(route, "routes"):
-            yield from _api_routes(route.routes)
+            yield from api_routes(route.routes)
 
 
 def advertise_html(app: FastAPI) -> None:
     """Document ``text/html`` as the second 200 media type of every estimation route."""
-    for route in _api_routes(app.routes):
+    for route in api_routes(app.routes):
         if isinstance(route.response_model, type) \
-                and issubclass(route.response_model, EstimationResponse):
+                and issubclass(route.response_model, REPORTED):
             ok = dict(route.responses.get(200, {}))     # the dicts are shared: copy them
             ok.setdefault("description", HTML_DESCRIPTION)
             ok["content"] = {**ok.get("content", {}), HTML: {"schema": {"type": "string"}}}

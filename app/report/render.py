@@ -10,7 +10,9 @@ from typing import Any
 import numpy as np
 from jinja2 import ChainableUndefined, Environment, FileSystemLoader, Undefined, select_autoescape
 
-from . import charts, context, pictures
+from schemas.report import is_network_document
+
+from . import charts, context, network, pictures
 
 TEMPLATES = Path(__file__).resolve().parent.parent / "templates"
 
@@ -84,6 +86,8 @@ def render_report(doc: dict, *, title: str | None = None, request: dict | None =
     """The quality report of a response document ``doc`` (as a dict) as an HTML page.
     ``request``: the request that produced it (optional; catalog pictures need its points)."""
     doc = doc if isinstance(doc, dict) else {}
+    if is_network_document(doc):
+        return render_network(doc, title=title)
     ctx = context.build(doc)
     per_entry, per_group = _flags(doc, ctx.removals)
     diagnostics = [d for d in (doc.get("diagnostics") or []) if isinstance(d, dict)]
@@ -99,3 +103,30 @@ def render_report(doc: dict, *, title: str | None = None, request: dict | None =
         title=title or "baarda quality report", model=model, c=ctx, panels=panels,
         heatmap=heatmap, picture=picture, max_rows=context.MAX_ROWS,
         dense=charts.DENSE, probability=pictures.PROBABILITY)
+
+
+def render_network(doc: dict, *, title: str | None = None) -> str:
+    """The quality report of a network answer (``POST /v1/adjust/network``): everything it
+    needs is in the answer (points, observations with their end points), not the request."""
+    diagnostics = [d for d in (doc.get("diagnostics") or []) if isinstance(d, dict)]
+    ctx = context.build({**doc, "diagnostics": []})       # its table rows are not used here
+    ctx.n_groups = len(diagnostics)
+    net = network.build(doc)
+    observations = doc.get("observations") if isinstance(doc.get("observations"), list) else []
+    for row in ctx.summary:                 # name the observation of each extreme
+        at = row.get("at")
+        if isinstance(at, int) and 0 <= at < len(observations) \
+                and isinstance(observations[at], dict):
+            o = observations[at]
+            row["at"] = f"{at}: {o.get('type')} {network.observation_label(o)}"
+    def flagged(i: int, d: dict) -> bool:     # css is per observation, d["group"] its number
+        g = d.get("group", i)
+        return isinstance(g, int) and 0 <= g < len(net.css) and net.css[g] == "flagged"
+
+    per_entry = np.array([flagged(i, d) for i, d in enumerate(diagnostics)], dtype=bool)
+    panels = charts.diagnostics_panels(diagnostics, ctx.test_levels, per_entry)
+    model = f"geodetic network, {net.dimension}D, angles in {net.unit}"
+    return _env.get_template("network.html").render(
+        title=title or "baarda network quality report", model=model, c=ctx, net=net,
+        panels=panels, plan=network.network_plan(doc, net), dense=charts.DENSE,
+        rows_cap=network.OBSERVATION_ROWS)

@@ -11,6 +11,7 @@ from fastapi import APIRouter, Body, Depends
 from engine.errors import EngineError
 from engine.matching.affinity import local_affinity
 from engine.matching.filters import noise_suppression
+from engine.matching.pipeline import triplet_parameters
 from engine.matching.slope import slope_general, slope_rectified
 from engine.matching.triplet import triplet_check, triplet_input
 from schemas.match_tools import (
@@ -47,11 +48,29 @@ def solve_triplet(req: TripletCheckRequest) -> dict[str, Any]:
     if req.cross_covariances is not None:
         cross = {_PAIRS[k]: v for k, v in req.cross_covariances.model_dump().items()
                  if v is not None}
-    inp = triplet_input([t.parameters for t in req.transformations],
-                        [t.covariance for t in req.transformations], req.model, cross=cross,
+    parameters, covariances, from_lsm = [], [], []
+    for i, t in enumerate(req.transformations):
+        if t.lsm is None:
+            parameters.append(t.parameters)
+            covariances.append(t.covariance)
+            continue
+        theta, cov = triplet_parameters(
+            t.lsm.parameter_names, t.lsm.values, getattr(t.lsm.covariance, req.lsm_covariance),
+            req.model, ("transformations", i, "lsm"))
+        parameters.append(theta)
+        covariances.append(None if req.joint_covariance is not None else cov)
+        from_lsm.append(i)
+    inp = triplet_input(parameters, covariances, req.model, cross=cross,
                         joint=req.joint_covariance, rho=req.correlation)
-    return json_safe(triplet_check(inp, req.model, maps=req.maps, chain=req.chain,
-                                   alpha=req.alpha))
+    out = triplet_check(inp, req.model, maps=req.maps or "first_to_second", chain=req.chain,
+                        alpha=req.alpha)
+    if from_lsm:
+        out["lsm_inputs"] = {
+            "transformations": from_lsm, "covariance": req.lsm_covariance,
+            "mapping": "a11, a21, a12, a22 = LSM's a11, a21, a12, a22; p1, p2 = tx, ty; "
+                       "s, t = contrast, brightness; Σ_θθ = the same rows and columns of "
+                       "LSM's covariance (replaced by joint_covariance when given)"}
+    return json_safe(out)
 
 
 def solve_slope(req: SurfaceSlopeRequest) -> dict[str, Any]:

@@ -11,7 +11,8 @@ from fastapi import APIRouter, Body, Depends
 
 from engine.errors import ComputeLimitExceeded
 from engine.network import ErrorEllipses, NetworkResult, adjust_network
-from engine.result import EstimationResult
+from engine.network.observations import parse
+from engine.network.strategies import network_variance_components, snoop_network
 from schemas.network import (
     FREE_NETWORK_EXAMPLE,
     GNSS_EXAMPLE,
@@ -131,22 +132,58 @@ def _per_observation(values: np.ndarray, offsets: np.ndarray, scalar: bool) -> l
             for a, b in zip(offsets[:-1].tolist(), offsets[1:].tolist(), strict=True)]
 
 
-def _observations(req: NetworkRequest, r: NetworkResult) -> list[dict[str, Any]]:
+def _observations(req: NetworkRequest, r: NetworkResult, kept: np.ndarray | None = None,
+                  misclosures: dict[int, np.ndarray] | None = None) -> list[dict[str, Any]]:
+    """One entry per request observation. With data snooping (``kept``: the original numbers
+    of ``r``'s observations) every entry says whether it was removed; a removed one has its
+    request value, std and the ``fitted`` value the final estimate predicts (observed +
+    ``misclosures[g]``; null if not predicted)."""
     offsets = np.asarray(r.observation_offsets)
     scalar = bool(np.array_equal(offsets, np.arange(len(offsets))))
     observed = _per_observation(r.observed, offsets, scalar)
     fitted = _per_observation(r.fitted, offsets, scalar)
     std = _per_observation(r.observation_std, offsets, scalar)
+    rows = list(zip(observed, fitted, std, strict=True))
+    position = {int(g): k for k, g in enumerate(np.arange(len(rows)) if kept is None
+                                               else np.asarray(kept))}
     out = []
-    for o, ob, f, s in zip(req.observations, observed, fitted, std, strict=True):
+    for g, o in enumerate(req.observations):
         entry: dict[str, Any] = {"type": o.type}
         for key in _POINT_KEYS[o.type]:
             entry["from" if key == "from_" else key] = getattr(o, key)
         if o.type == "direction" and o.set is None:
             entry["set"] = o.station
-        entry.update(observed=ob, fitted=f, std=s)
+        if g in position:
+            ob, f, s = rows[position[g]]
+            entry.update(observed=ob, fitted=f, std=s)
+        else:
+            entry.update(_removed_entry(req, o, (misclosures or {}).get(g)))
+        if kept is not None:
+            entry["removed"] = g not in position
         out.append(entry)
     return out
+
+
+def _removed_entry(req: NetworkRequest, o: Any, w: np.ndarray | None) -> dict[str, Any]:
+    """observed (the request's value), fitted = observed + w, std (request or std model)."""
+    value = np.atleast_1d(np.asarray(o.value, dtype=float))
+    fitted = None if w is None else serialize.column(value + np.asarray(w, dtype=float))
+    if isinstance(o, CoordinateObservation | GnssBaseline):
+        std = (o.std if o.std is not None else
+               serialize.column(np.sqrt(np.diag(np.asarray(o.covariance, dtype=float)))))
+        return {"observed": value.tolist(), "fitted": fitted, "std": list(std)}
+    return {"observed": float(value[0]), "fitted": None if fitted is None else fitted[0],
+            "std": _scalar_std(req, o)}
+
+
+def _scalar_std(req: NetworkRequest, o: Any) -> float | None:
+    """The a priori std of a removed scalar observation: its own, else its std model (from a
+    one-observation parse of the request, so the model's rules apply unchanged)."""
+    if o.std is not None:
+        return float(o.std)
+    model = parse({**req.spec(), "observations": [o.model_dump(by_alias=True)]})
+    unit = model.unit if model.row_angular[0] else 1.0
+    return float(np.sqrt(model.blocks[0].cov[0, 0, 0]) / unit)
 
 
 def _gauge(r: NetworkResult) -> dict[str, Any] | None:
@@ -159,33 +196,44 @@ def _gauge(r: NetworkResult) -> dict[str, Any] | None:
 
 def _self_diagnosis(r: NetworkResult) -> dict[str, Any]:
     """Diagnostics, variance factor, summary, convergence and test levels, serialised by
-    ``app.serialize.estimation`` as for every estimation endpoint (the network's unknowns and
-    coordinates are reported per point instead of as a parameter vector)."""
-    empty = np.empty(0)
-    shell = EstimationResult(parameter_names=[], values=empty,
-                             covariance_theoretical=np.empty((0, 0)), covariance_empirical=None,
-                             fitted=empty, residuals=empty, variance_factor=r.variance_factor,
-                             diagnostics=r.diagnostics, summary=r.summary,
-                             convergence=r.convergence)
-    doc = serialize.estimation(shell)
-    return {k: doc[k] for k in ("diagnostics", "variance_factor", "summary", "test_levels",
-                                "convergence")}
+    the pieces of ``app.serialize.estimation`` as for every estimation endpoint (the network's
+    unknowns and coordinates are reported per point instead of as a parameter vector)."""
+    return {"diagnostics": serialize.diagnostics(r.diagnostics),
+            "variance_factor": serialize.variance_factor(r.variance_factor),
+            "summary": serialize.summary(r.summary),
+            "test_levels": serialize.test_levels(r.diagnostics),
+            "convergence": serialize.convergence(r.convergence)}
 
 
-def network_document(req: NetworkRequest, r: NetworkResult) -> dict[str, Any]:
+def network_document(req: NetworkRequest, r: NetworkResult, kept: np.ndarray | None = None,
+                     misclosures: dict[int, np.ndarray] | None = None) -> dict[str, Any]:
     """The response document of ``POST /v1/adjust/network`` (schemas.network.NetworkResponse).
-    Built with the cyclic GC paused (10⁵ small containers, as ``serialize.diagnostics``)."""
-    with serialize._gc_paused():
+    Built with the cyclic GC paused (10⁵ small containers, as ``serialize.diagnostics``).
+    ``kept``/``misclosures``: data snooping (``_observations``)."""
+    with serialize.gc_paused():
         return {"dimension": r.dimension, "angle_unit": r.angle_unit, "points": _points(r),
                 "orientations": _orientations(r), "relative": _relative(r),
-                "gauge": _gauge(r), "observations": _observations(req, r),
+                "gauge": _gauge(r), "observations": _observations(req, r, kept, misclosures),
                 **_self_diagnosis(r), "solver": json_safe(r.solver)}
 
 
 def solve_network(req: NetworkRequest, settings: Settings) -> dict[str, Any]:
-    """Request → engine → response document (runs in a worker thread)."""
+    """Request → engine → response document (runs in a worker thread); with
+    ``options.outliers`` = snooping or ``options.variance_components`` through
+    ``engine.network.strategies``, serialised as for every estimation endpoint."""
     check_size(req, settings)
-    result = adjust_network(req.spec(), convert.options(req.options))
+    spec, options, o = req.spec(), convert.options(req.options), req.options
+    if o is not None and o.variance_components is not None:
+        vc = o.variance_components
+        v = network_variance_components(spec, options, components=vc.components,
+                                        method=vc.method, max_iterations=vc.max_iterations,
+                                        tolerance=vc.tolerance)
+        return serialize.variance_components(v, network_document(req, v.result))
+    if o is not None and o.outliers == "snooping":
+        s = snoop_network(spec, options, max_removals=o.max_removals)
+        doc = network_document(req, s.result, s.snooping.kept_groups, s.misclosures)
+        return serialize.snooping(s.snooping, doc)
+    result = adjust_network(spec, options)
     return network_document(req, result)
 
 

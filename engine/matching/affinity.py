@@ -54,13 +54,27 @@ def homography_matrix(value: Any, path: Path = ("homography",)) -> np.ndarray:
     return H
 
 
-def affinity_at(H: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
-    """y(x), A = ∂y/∂x (31.9) and y_h."""
-    yh_vec = H @ np.array([x[0], x[1], 1.0])
-    yh = float(yh_vec[2])
-    y = yh_vec[:2] / yh
-    A = (H[:2, :2] - np.outer(y, H[2, :2])) / yh
+def affinity_at(H: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, Any]:
+    """y(x), A = ∂y/∂x = (A_H − y pᵀ)/y_h (31.9) and y_h, at one point x (2: y 2, A 2×2, y_h a
+    float) or vectorised over points (n×2: y n×2, A n×2×2, y_h n). The one implementation of
+    the local affinity of a homography (also the rotation-only relative pose, H = R)."""
+    x = np.asarray(x, dtype=float)
+    X = x.reshape(-1, 2)
+    q = X @ H[:, :2].T + H[:, 2]
+    yh = q[:, 2]
+    y = q[:, :2] / yh[:, None]
+    A = (H[None, :2, :2] - y[:, :, None] * H[None, 2:3, :2]) / yh[:, None, None]
+    if x.ndim == 1:
+        return y[0], A[0], float(yh[0])
     return y, A, yh
+
+
+def affinity_dx(H: np.ndarray, A: np.ndarray, yh: np.ndarray) -> np.ndarray:
+    """∂A_ij/∂x_k = −(A_ik p_j + A_ij p_k)/y_h (n×2×2×2, indices i, j, k) from the vectorised
+    ``affinity_at``; p = H[2, :2]."""
+    p = H[2, :2]
+    return -(np.einsum("nik,j->nijk", A, p) + np.einsum("nij,k->nijk", A, p)) \
+        / yh[:, None, None, None]
 
 
 def affinity_jacobian(H: np.ndarray, x: np.ndarray) -> np.ndarray:

@@ -66,6 +66,7 @@ from ..errors import (
     RankDeficient,
 )
 from ..linalg import LeastSquaresFactor
+from ..propagation.common import finite_array
 from ..result import StatisticalTest
 from ..stats import variance_factor_test
 from . import patches as pt
@@ -233,23 +234,13 @@ class MatchResult:
 
 
 def _as_patch(value: Any, path: tuple) -> np.ndarray:
-    try:
-        g = np.asarray(value, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise InvalidInput("a patch must be a rectangular 2-D array of numbers",
-                           path=path) from exc
-    if g.ndim != 2:
-        raise InvalidInput(f"a patch must be a 2-D array, got {g.ndim} dimensions", path=path)
+    g = finite_array(value, path, "a patch (rows of grey values)", (None, None))
     if g.size > MAX_PIXELS:
         raise ComputeLimitExceeded(f"a patch may have at most {MAX_PIXELS} pixels, got "
                                    f"{g.shape[0]}×{g.shape[1]}", path=path)
     if min(g.shape) < MIN_SIZE:
         raise InvalidInput(f"a patch needs at least {MIN_SIZE}×{MIN_SIZE} pixels, got "
                            f"{g.shape[0]}×{g.shape[1]}", path=path)
-    bad = ~np.isfinite(g)
-    if bad.any():
-        i, j = map(int, np.argwhere(bad)[0])
-        raise InvalidInput("a patch contains a non-finite value", path=(*path, i, j))
     big = np.abs(g) > MAX_GREY
     if big.any():
         i, j = map(int, np.argwhere(big)[0])

@@ -36,6 +36,7 @@ from ..errors import (
 )
 from ..gauss_helmert import fit_gauss_helmert
 from ..groups import Groups
+from ..propagation.common import finite_array
 from ..result import EstimationResult, TestOptions
 from .base import GeometryBlock, present
 
@@ -53,18 +54,6 @@ class LineObservation:
     angle: float
     covariance: np.ndarray
     offset: float = 0.0
-
-
-def _vector(value, size: int, path: tuple, name: str) -> np.ndarray:
-    try:
-        v = np.asarray(value, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise InvalidInput(f"{name} must be {size} numbers", path=path) from exc
-    if v.shape != (size,):
-        raise InvalidInput(f"{name} must be {size} numbers, got shape {v.shape}", path=path)
-    if not np.all(np.isfinite(v)):
-        raise InvalidInput(f"{name} contains a non-finite number", path=path)
-    return v
 
 
 def _psd(C: np.ndarray, path: tuple, what: str) -> np.ndarray:
@@ -89,8 +78,8 @@ def line_from_point_direction(point, direction, *, covariance=None,
     offset across itself at ``point`` (along the left normal of the direction) and of its
     direction angle: ``covariance`` 2×2 of [offset, angle], or ``sigma_offset`` and
     ``sigma_angle`` (radians; a missing one is 0: known exactly)."""
-    p = _vector(point, 2, (*path, "point"), "point")
-    t = _vector(direction, 2, (*path, "direction"), "direction")
+    p = finite_array(point, (*path, "point"), "point", (2,))
+    t = finite_array(direction, (*path, "direction"), "direction", (2,))
     if not np.hypot(*t) > 0:
         raise InvalidInput("the direction of a line must not be the zero vector",
                            path=(*path, "direction"))
@@ -137,7 +126,7 @@ def line_from_homogeneous(line, covariance, *, path: tuple = ()) -> LineObservat
     covariance of l (may be singular, e.g. rank 2 for a normalised l). Its direction is
     t = (b, −a)/|(a, b)| (so n = (a, b)/|(a, b)| is the left normal); it is converted to the
     centroid form at the point of the line with the smallest lateral uncertainty."""
-    lv = _vector(line, 3, (*path, "homogeneous"), "homogeneous")
+    lv = finite_array(line, (*path, "homogeneous"), "homogeneous", (3,))
     a, b, c = lv
     h = float(np.hypot(a, b))
     if not h > 1e-12 * max(abs(c), 1e-300):

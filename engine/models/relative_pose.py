@@ -52,6 +52,8 @@ from ..errors import (
 from ..gauss_helmert import ObservationBlock, fit_gauss_helmert_blocks
 from ..groups import Groups
 from ..manifolds import ParameterSpace, Rotation3, UnitVector, skew, tangent_basis
+from ..matching.affinity import affinity_at, affinity_dx
+from ..propagation.common import finite_array
 from ..result import EstimationResult, TestOptions
 from .base import GeometryBlock, present
 from .transform3d import left_jacobian, quaternion_jacobian
@@ -89,24 +91,12 @@ class Correspondences:
         return Y @ self.T.T + self.t
 
 
-def _array(value, shape: tuple, path: tuple, name: str) -> np.ndarray:
-    try:
-        a = np.asarray(value, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise InvalidInput(f"{name} must be numbers", path=path) from exc
-    if a.shape != shape:
-        raise InvalidInput(f"{name} must have shape {shape}, got {a.shape}", path=path)
-    if not np.all(np.isfinite(a)):
-        raise InvalidInput(f"{name} contains a non-finite number", path=path)
-    return a
-
-
 def _calibration(K, path: tuple) -> tuple[np.ndarray, np.ndarray]:
     """M, m with x_normalised = M x_pixel + m from K (3×3, upper part affine: last row
     ∝ [0, 0, 1])."""
     if K is None:
         return np.eye(2), np.zeros(2)
-    K = _array(K, (3, 3), path, "calibration matrix")
+    K = finite_array(K, path, "calibration matrix", (3, 3))
     if K[2, 2] == 0 or np.any(K[2, :2] != 0):
         raise InvalidInput("the calibration matrix must have last row [0, 0, k] with k ≠ 0",
                            path=path)
@@ -136,11 +126,11 @@ def correspondences(points1, points2, affinities, K1=None, K2=None,
     if lengths != (n, n):
         raise InvalidInput(f"points1, points2 and affinities must be equally long, got {n}, "
                            f"{lengths[0]}, {lengths[1]}", path=path)
-    x1 = np.array([_array(v, (2,), (*path, i, "point1"), "point1")
+    x1 = np.array([finite_array(v, (*path, i, "point1"), "point1", (2,))
                    for i, v in enumerate(points1)])
-    x2 = np.array([_array(v, (2,), (*path, i, "point2"), "point2")
+    x2 = np.array([finite_array(v, (*path, i, "point2"), "point2", (2,))
                    for i, v in enumerate(points2)])
-    A = np.array([_array(v, (2, 2), (*path, i, "affinity"), "affinity")
+    A = np.array([finite_array(v, (*path, i, "affinity"), "affinity", (2, 2))
                   for i, v in enumerate(affinities)])
     scale = np.max(np.abs(A), axis=(1, 2))
     det = np.linalg.det(A)
@@ -183,7 +173,7 @@ def correspondence_covariance(n: int, *, blocks: Sequence | None = None,
         p = (*path, i)
         full = item(blocks, i)
         if full is not None:
-            out[i] = _array(full, (8, 8), (*p, "covariance"), "covariance")
+            out[i] = finite_array(full, (*p, "covariance"), "covariance", (8, 8))
             continue
         for sl, given, sigma, size, name, default in (
                 (slice(0, 2), item(point1, i), sigma_point, 2, "point1_covariance",
@@ -193,7 +183,7 @@ def correspondence_covariance(n: int, *, blocks: Sequence | None = None,
                 (slice(4, 8), item(affinity, i), sigma_affinity, 4, "affinity_covariance",
                  "sigma_affinity")):
             if given is not None:
-                out[i, sl, sl] = _array(given, (size, size), (*p, name), name)
+                out[i, sl, sl] = finite_array(given, (*p, name), name, (size, size))
             elif sigma is not None:
                 out[i, sl, sl] = sigma ** 2 * np.eye(size)
             else:
@@ -346,23 +336,15 @@ def rotation_constraints(R: np.ndarray, Yn: np.ndarray) -> np.ndarray:
     """g_i = [π(R x̃₁) − x₂; vec(J(x₁)) − vec A] (I×6), J = (R₁:₂,₁:₂ − π(Rx̃₁) R₃,₁:₂)/w,
     w = (R x̃₁)₃: the local affinity of the homography R, seed (29.220)."""
     n = len(Yn)
-    q = _hom(Yn[:, :2]) @ R.T
-    w = q[:, 2]
-    zp = q[:, :2] / w[:, None]
-    J = (R[None, :2, :2] - zp[:, :, None] * R[None, 2:3, :2]) / w[:, None, None]
+    zp, J, _ = affinity_at(R, Yn[:, :2])
     return np.c_[zp - Yn[:, 2:4], J.transpose(0, 2, 1).reshape(n, 4) - Yn[:, 4:]]
 
 
 def rotation_jacobian_y(R: np.ndarray, Yn: np.ndarray) -> np.ndarray:
     """∂g/∂y (I×6×8): ∂π/∂x₁ = J, ∂J_ij/∂x_k = −(J_ik R_3j + J_ij R_3k)/w, −I for x₂ and A."""
     n = len(Yn)
-    q = _hom(Yn[:, :2]) @ R.T
-    w = q[:, 2]
-    zp = q[:, :2] / w[:, None]
-    J = (R[None, :2, :2] - zp[:, :, None] * R[None, 2:3, :2]) / w[:, None, None]
-    h = R[2, :2]
-    dJ = -(np.einsum("nik,j->nijk", J, h) + np.einsum("nij,k->nijk", J, h)) / w[:, None, None,
-                                                                                   None]
+    _, J, w = affinity_at(R, Yn[:, :2])
+    dJ = affinity_dx(R, J, w)
     B = np.zeros((n, 6, 8))
     B[:, :2, :2] = J
     B[:, :2, 2:4] = -np.eye(2)
@@ -375,9 +357,7 @@ def rotation_jacobian_r(R: np.ndarray, Yn: np.ndarray) -> np.ndarray:
     """∂g/∂δr (I×6×3) for R ← exp(S(δr)) R: dq = −S(q) δr, dH_{:,j} = −S(H_{:,j}) δr."""
     n = len(Yn)
     q = _hom(Yn[:, :2]) @ R.T
-    w = q[:, 2]
-    zp = q[:, :2] / w[:, None]
-    J = (R[None, :2, :2] - zp[:, :, None] * R[None, 2:3, :2]) / w[:, None, None]
+    zp, J, w = affinity_at(R, Yn[:, :2])
     dq = -_skews(q)                           # n×3×3
     dzp = (dq[:, :2] - zp[:, :, None] * dq[:, 2:3]) / w[:, None, None]
     dH = np.stack([-skew(R[:, j]) for j in range(2)])              # j×3×3: d(H_{:,j})
@@ -775,8 +755,8 @@ def fit_relative_pose(points1, points2, affinities, covariance: ObservationCovar
                        "the rotation-only model was requested")}
     else:
         if start is not None:
-            r0 = _array(start[0], (3,), ("start", "rotation_vector"), "start rotation vector")
-            b0 = _array(start[1], (3,), ("start", "baseline"), "start baseline")
+            r0 = finite_array(start[0], ("start", "rotation_vector"), "start rotation vector", (3,))
+            b0 = finite_array(start[1], ("start", "baseline"), "start baseline", (3,))
             if not np.linalg.norm(b0) > 0:
                 raise InvalidInput("the start baseline is the zero vector",
                                    path=("start", "baseline"))

@@ -44,6 +44,7 @@ from ..errors import (
 from ..gauss_helmert import ObservationBlock, fit_gauss_helmert_blocks
 from ..groups import Groups
 from ..manifolds import tangent_basis
+from ..propagation.common import finite_array
 from ..result import EstimationResult, TestOptions
 from .base import GeometryBlock, present
 
@@ -101,18 +102,6 @@ class _Obs:
         return ("rays" if self.kind == "ray" else "views", self.index)
 
 
-def _array(value, shape: tuple, path: tuple, name: str) -> np.ndarray:
-    try:
-        a = np.asarray(value, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise InvalidInput(f"{name} must be numbers", path=path) from exc
-    if a.shape != shape:
-        raise InvalidInput(f"{name} must have shape {shape}, got {a.shape}", path=path)
-    if not np.all(np.isfinite(a)):
-        raise InvalidInput(f"{name} contains a non-finite number", path=path)
-    return a
-
-
 def _covariance_2x2(C: np.ndarray, path: tuple, what: str) -> np.ndarray:
     C = 0.5 * (C + C.T)
     w = np.linalg.eigvalsh(C)
@@ -124,8 +113,8 @@ def _covariance_2x2(C: np.ndarray, path: tuple, what: str) -> np.ndarray:
 
 def _ray(k: int, r: RayObservation) -> _Obs:
     path = ("rays", k)
-    Z = _array(r.center, (3,), (*path, "center"), "center")
-    d = _array(r.direction, (3,), (*path, "direction"), "direction")
+    Z = finite_array(r.center, (*path, "center"), "center", (3,))
+    d = finite_array(r.direction, (*path, "direction"), "direction", (3,))
     nd = float(np.linalg.norm(d))
     if not nd > 0:
         raise InvalidInput("the direction of the ray is the zero vector",
@@ -141,8 +130,8 @@ def _ray(k: int, r: RayObservation) -> _Obs:
                                     path=(*path, "sigma_angle"))
         C = s * s * np.eye(2)
     else:
-        S = _array(r.direction_covariance, (3, 3), (*path, "direction_covariance"),
-                   "direction_covariance")
+        S = finite_array(r.direction_covariance, (*path, "direction_covariance"),
+                         "direction_covariance", (3, 3))
         if np.max(np.abs(S - S.T)) > 1e-9 * (np.max(np.abs(S)) + 1e-300):
             raise InvalidCovariance("direction_covariance is not symmetric",
                                     path=(*path, "direction_covariance"))
@@ -158,12 +147,12 @@ def _ray(k: int, r: RayObservation) -> _Obs:
 
 def _view(k: int, v: ViewObservation) -> _Obs:
     path = ("views", k)
-    P = _array(v.P, (3, 4), (*path, "P"), "P")
-    x = _array(v.point, (2,), (*path, "point"), "point")
+    P = finite_array(v.P, (*path, "P"), "P", (3, 4))
+    x = finite_array(v.point, (*path, "point"), "point", (2,))
     if v.sigma is not None and v.covariance is not None:
         raise InvalidInput("give at most one of sigma and covariance", path=path)
     if v.covariance is not None:
-        C = _covariance_2x2(_array(v.covariance, (2, 2), (*path, "covariance"), "covariance"),
+        C = _covariance_2x2(finite_array(v.covariance, (*path, "covariance"), "covariance", (2, 2)),
                             (*path, "covariance"), "the image point covariance")
     else:
         s = 1.0 if v.sigma is None else float(v.sigma)
@@ -440,7 +429,7 @@ def triangulate(rays: Sequence[RayObservation] | None = None,
             f"{par['std_of_most_significant']:.3g} rad (critical value {k_crit:.3g})",
             path=("rays",) if rays else ("views",), parallax_angle=par["max_angle"],
             parallax_significance=par["max_significance"])
-    X0 = _start(obs) if start is None else _array(start, (3,), ("start",), "start")
+    X0 = _start(obs) if start is None else finite_array(start, ("start",), "start", (3,))
     depth0 = _depths(obs, X0)
     if np.any(depth0 <= 0):
         i = int(np.argmin(depth0))

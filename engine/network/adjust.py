@@ -32,6 +32,7 @@ from .observations import NetworkModel, parse
 from .result import ErrorEllipses, GaugeInfo, NetworkResult
 
 TOLERANCE = 1e-8
+ROUNDING_STEP = 1e-6
 MAX_ITERATIONS = 50
 DENSE_MAX_UNKNOWNS = 300
 DENSE_MAX_ENTRIES = 2_000_000
@@ -160,6 +161,7 @@ def _gauss_newton(model: NetworkModel, Linv: sp.csr_matrix, observed: np.ndarray
         else:
             om_try = np.inf
         accepted = bool(np.isfinite(om_try))
+        omega_before = omega
         history.append({"iteration": it, "omega": om_try if accepted else omega,
                         "step": t if accepted else 0.0, "max_step_over_sigma": bound,
                         "refactorised": fresh})
@@ -167,6 +169,13 @@ def _gauss_newton(model: NetworkModel, Linv: sp.csr_matrix, observed: np.ndarray
             x, f, J, r, omega = x_try, f_try, J_try, r_try, om_try
         if bound < TOLERANCE:
             return x, history, f"step below {TOLERANCE:g} standard deviations"
+        # the rounding floor: with (nearly) exact data σ̂0 is tiny and the step in its units
+        # stalls above the tolerance; a step of a fresh factor that is below ROUNDING_STEP a
+        # priori standard deviations and no longer reduces Ω is as converged as it gets
+        theoretical = bound * float(np.clip(s0, 1e-4, 1.0))
+        if fresh and theoretical < ROUNDING_STEP and om_try >= omega_before * (1 - 1e-12):
+            return x, history, (f"stationary within rounding (step {theoretical:.2g} a priori "
+                                "standard deviations, Ω no longer decreases)")
         if not accepted and fresh:
             if bound < 1e-4:
                 return x, history, "stationary within rounding"
@@ -249,12 +258,19 @@ def _pairs(spec: dict, model: NetworkModel) -> list[tuple[int, int]]:
 
 
 # -- the entry point --------------------------------------------------------------------------
-def adjust_network(spec: dict[str, Any], options: TestOptions | None = None) -> NetworkResult:
+def adjust_network(spec: dict[str, Any], options: TestOptions | None = None, *,
+                   variance_scale: np.ndarray | None = None) -> NetworkResult:
     """Adjust the network ``spec`` (the request of POST /v1/adjust/network as plain data:
     dimension, angle_unit, points, observations, std_models, datum, relative, solver) with
-    the test levels ``options``. Raises engine.errors with request paths."""
+    the test levels ``options``; ``variance_scale`` (one factor per observation, optional)
+    multiplies each observation's stated covariance (variance components,
+    ``engine.network.strategies``). Raises engine.errors with request paths."""
     levels = TestLevels(options)
     model = parse(spec)
+    if variance_scale is not None:
+        scale = np.asarray(variance_scale, dtype=float).reshape(model.n_obs)
+        for b in model.blocks:
+            b.cov = b.cov * scale[b.obs][:, None, None]
     pairs = _pairs(spec, model)
     dp, datum_given = _datum_points(spec, model)
     groups, cov, Linv = _stochastic(model)
@@ -345,6 +361,9 @@ def adjust_network(spec: dict[str, Any], options: TestOptions | None = None) -> 
     s2 = vf.estimate
     X, o = model.split(x)
     coords = X + model.origin
+    control = np.flatnonzero(model.fixed)       # fixed points exactly as given (no round trip
+    if control.size:                            # through the origin, which may cost an ulp)
+        coords[control] = [spec["points"][p]["coordinates"] for p in control]
     std = np.sqrt(np.clip(np.einsum("pii->pi", pt_cov), 0.0, None))
     pt_emp = pt_cov * s2 if s2 is not None else None
 
@@ -403,7 +422,8 @@ def adjust_network(spec: dict[str, Any], options: TestOptions | None = None) -> 
         parameter_names=list(model.parameter_names), values=values, gauge=gauge,
         solver={"path": solver.path, "unknowns": int(keep.size), "observations": int(N),
                 "nnz_normal": solver.nnz_normal, "nnz_factor": solver.nnz_factor,
-                "ordering": "AMD" if solver.path == "sparse" else None})
+                "ordering": "AMD" if solver.path == "sparse" else None},
+        covariance_blocks=blocks_of)
 
 
 def wrap_positive(a: np.ndarray) -> np.ndarray:

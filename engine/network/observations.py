@@ -28,6 +28,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from ..errors import DegenerateConfiguration, InvalidCovariance, InvalidInput
+from ..propagation.common import finite_array
 
 ANGLE_UNITS = {"rad": 1.0, "gon": np.pi / 200.0, "deg": np.pi / 180.0}
 ANGULAR = {"direction", "angle", "zenith_angle"}
@@ -257,18 +258,6 @@ def _number(value, path: tuple, what: str) -> float:
     return x
 
 
-def _vector(value, n: int, path: tuple, what: str) -> np.ndarray:
-    try:
-        a = np.asarray(value, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise InvalidInput(f"{what} must be a list of {n} numbers", path=path) from exc
-    if a.shape != (n,):
-        raise InvalidInput(f"{what} must have {n} entries, got shape {a.shape}", path=path)
-    if not np.all(np.isfinite(a)):
-        raise InvalidInput(f"{what} contains a non-finite number", path=path)
-    return a
-
-
 def _covariance(o: dict, m: int, path: tuple, scale: float) -> np.ndarray:
     cov = o.get("covariance")
     std = o.get("std")
@@ -283,7 +272,7 @@ def _covariance(o: dict, m: int, path: tuple, scale: float) -> np.ndarray:
                                path=(*path, "covariance"))
         return C
     if std is not None:
-        s = _vector(np.atleast_1d(std), m, (*path, "std"), "std") * scale
+        s = finite_array(np.atleast_1d(std), (*path, "std"), "std", (m,)) * scale
         if not np.all(s > 0):
             raise InvalidCovariance("std must be positive", path=(*path, "std"))
         return np.diag(s ** 2)
@@ -317,8 +306,8 @@ def parse(spec: dict[str, Any]) -> NetworkModel:
                                path=("points", p, "name"))
         index[name] = p
         names.append(name)
-        X[p] = _vector(pt.get("coordinates"), dim, ("points", p, "coordinates"),
-                       f"coordinates of a {dim}D point")
+        X[p] = finite_array(pt.get("coordinates"), ("points", p, "coordinates"),
+                            f"coordinates of a {dim}D point", (dim,))
         fixed[p] = bool(pt.get("fixed", False))
     origin = X.mean(axis=0)
     X0 = X - origin
@@ -367,7 +356,7 @@ def parse(spec: dict[str, Any]) -> NetworkModel:
             std = o.get("std")
             if std is not None:
                 if isinstance(std, (list, tuple)):
-                    std = _vector(std, 1, (*path, "std"), "std")[0]
+                    std = finite_array(std, (*path, "std"), "std", (1,))[0]
                 s = _number(std, (*path, "std"), "std") * scale
                 if not s > 0:
                     raise InvalidCovariance(f"std must be positive, got {std}",
@@ -379,7 +368,7 @@ def parse(spec: dict[str, Any]) -> NetworkModel:
                                        f"std_models.{kind}", path=(*path, "std"))
                 rec["cov"].append(None)
         else:
-            value = _vector(o.get("value"), m, (*path, "value"), "value")
+            value = finite_array(o.get("value"), (*path, "value"), "value", (m,))
             if kind == "coordinates":
                 value = value - origin
             C = _covariance(o, m, path, 1.0)

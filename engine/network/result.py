@@ -4,6 +4,7 @@ request, angles in ``angle_unit`` (the engine computes in radians and converts a
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -79,7 +80,13 @@ class NetworkResult:
     orientations in angle_unit) in internal order. ``gauge``: None when fixed points (or
     coordinate observations) fix the datum, else GaugeInfo. ``solver``: {"path": "dense" |
     "sparse", "unknowns": U, "observations": N (rows), "nnz_normal", "nnz_factor",
-    "ordering": "AMD" | None}."""
+    "ordering": "AMD" | None}.
+
+    ``covariance_blocks(index_arrays)``: theoretical Σ_x̂x̂ blocks (list of m×m) for index
+    arrays into ``parameter_names``, internal units (coordinates, orientations in radians), in
+    the reported datum — what ``engine.network.strategies`` needs to test a removed observation
+    against the final estimate. ``parameters_of_interest``: always None (the strategies of
+    ``engine.robust`` read it)."""
 
     dimension: int
     angle_unit: str
@@ -116,3 +123,6 @@ class NetworkResult:
     values: np.ndarray
     gauge: GaugeInfo | None
     solver: dict[str, Any]
+    covariance_blocks: Callable[[list[np.ndarray]], list[np.ndarray]] | None = field(
+        default=None, repr=False, compare=False)
+    parameters_of_interest: list[str] | None = None
