@@ -42,6 +42,7 @@ from schemas.design import (
     DesignTransform3DRequest,
     DesignTriangulationRequest,
 )
+from schemas.design_network import DesignNetworkRequest, DesignNetworkResponse
 from schemas.expression import ExpressionFitRequest
 from schemas.gauge import (
     GaugeCompareRequest,
@@ -118,6 +119,8 @@ ENDPOINTS: tuple[Endpoint, ...] = (
              CompareResponse),
     Endpoint("/v1/compare/points", "compare_points", PointsCompareRequest, CompareResponse),
     Endpoint("/v1/design/linear", "design_linear", DesignLinearRequest, DesignResponse),
+    Endpoint("/v1/design/network", "design_network", DesignNetworkRequest,
+             DesignNetworkResponse),
     Endpoint("/v1/design/expression", "design_expression", DesignExpressionRequest,
              DesignResponse),
     *(Endpoint(f"/v1/design/{m}", "design", DesignPointsRequest, DesignResponse)
@@ -357,6 +360,10 @@ class Client:
     # -- design -------------------------------------------------------------------------------
     def design_linear(self, request: DesignLinearRequest | Body) -> DesignResponse:
         return self._call("/v1/design/linear", request, DesignResponse)
+
+    def design_network(self, request: DesignNetworkRequest | Body) -> DesignNetworkResponse:
+        """``POST /v1/design/network``: planned precision and reliability of a network."""
+        return self._call("/v1/design/network", request, DesignNetworkResponse)
 
     def design_expression(self, request: DesignExpressionRequest | Body) -> DesignResponse:
         return self._call("/v1/design/expression", request, DesignResponse)

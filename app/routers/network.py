@@ -33,7 +33,7 @@ from .common import ESTIMATION_ERRORS, estimate
 router = APIRouter(prefix="/v1/adjust", tags=["adjustment"])
 
 # which request keys name the points of each observation type, in the order of the answer
-_POINT_KEYS = {"height_difference": ("from_", "to"), "distance": ("from_", "to"),
+POINT_KEYS = {"height_difference": ("from_", "to"), "distance": ("from_", "to"),
                "slope_distance": ("from_", "to"), "zenith_angle": ("from_", "to"),
                "gnss_baseline": ("from_", "to"), "direction": ("station", "to", "set"),
                "angle": ("station", "from_", "to"), "coordinates": ("point",)}
@@ -77,7 +77,7 @@ def _shape_key(dimension: int) -> str | None:
     return {2: "ellipse", 3: "ellipsoid"}.get(dimension)
 
 
-def _points(r: NetworkResult) -> list[dict[str, Any]]:
+def points_json(r: NetworkResult) -> list[dict[str, Any]]:
     n = len(r.point_names)
     cov_emp = (serialize.column(r.covariance_empirical) if r.covariance_empirical is not None
                else [None] * n)
@@ -106,7 +106,7 @@ def _orientations(r: NetworkResult) -> list[dict[str, Any]]:
                                         serialize.column(r.orientation_std), emp, strict=True)]
 
 
-def _relative(r: NetworkResult) -> list[dict[str, Any]]:
+def relative_json(r: NetworkResult) -> list[dict[str, Any]]:
     n = len(r.relative_pairs)
     if n == 0:
         return []
@@ -149,7 +149,7 @@ def _observations(req: NetworkRequest, r: NetworkResult, kept: np.ndarray | None
     out = []
     for g, o in enumerate(req.observations):
         entry: dict[str, Any] = {"type": o.type}
-        for key in _POINT_KEYS[o.type]:
+        for key in POINT_KEYS[o.type]:
             entry["from" if key == "from_" else key] = getattr(o, key)
         if o.type == "direction" and o.set is None:
             entry["set"] = o.station
@@ -211,8 +211,8 @@ def network_document(req: NetworkRequest, r: NetworkResult, kept: np.ndarray | N
     Built with the cyclic GC paused (10⁵ small containers, as ``serialize.diagnostics``).
     ``kept``/``misclosures``: data snooping (``_observations``)."""
     with serialize.gc_paused():
-        return {"dimension": r.dimension, "angle_unit": r.angle_unit, "points": _points(r),
-                "orientations": _orientations(r), "relative": _relative(r),
+        return {"dimension": r.dimension, "angle_unit": r.angle_unit, "points": points_json(r),
+                "orientations": _orientations(r), "relative": relative_json(r),
                 "gauge": _gauge(r), "observations": _observations(req, r, kept, misclosures),
                 **_self_diagnosis(r), "solver": json_safe(r.solver)}
 

@@ -1,0 +1,79 @@
+"""Design mode for geodetic networks: the precision and reliability of a planned network
+(approximate coordinates, planned observations without values) before it is measured.
+
+The planned observations are computed at the approximate coordinates (orientation unknowns
+0: a direction is planned as the azimuth), so the network is linearised at the plan; the
+adjustment of these noise-free observations (``adjust_network``: dense or sparse solver, the
+datum of free networks) then gives the theoretical covariances (σ0² = 1), redundancy numbers,
+MDBs and sensitivity factors — they depend on the geometry and the stochastic model only."""
+
+from __future__ import annotations
+
+import copy
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from ..diagnostics import summarize
+from ..result import TestOptions, VarianceFactor
+from .adjust import adjust_network
+from .observations import parse
+from .result import NetworkResult
+
+NO_TEST_REASON = ("design mode: there are no observations, so no variance factor can be "
+                  "estimated or tested (covariances are theoretical, σ0² = 1)")
+
+
+@dataclass
+class NetworkDesign:
+    """The adjustment of the planned (noise-free) observations and the verdict on the
+    geometry: ``verdict`` ok | weak | undetermined (no redundancy), with ``messages``."""
+
+    result: NetworkResult
+    redundancy: int
+    verdict: str
+    messages: list[str]
+
+
+def planned_observations(spec: dict[str, Any]) -> dict[str, Any]:
+    """A copy of ``spec`` whose observation values are those of the approximate coordinates
+    (any given values are ignored): f(X0) with the orientations 0, angles in angle_unit
+    (directions in [0, a turn)), coordinates absolute."""
+    plan = copy.deepcopy(spec)
+    for o in plan.get("observations") or []:         # placeholders, so that parse accepts them
+        if isinstance(o, dict) and o.get("value") is None:
+            m = {"coordinates": spec.get("dimension", 2), "gnss_baseline": 3}.get(o.get("type"))
+            o["value"] = 0.0 if m is None else [0.0] * m
+    model = parse(plan)
+    x = model.start()
+    x[model.n_point_params:] = 0.0
+    f, _ = model.evaluate(x, jacobian=False)
+    unit = model.unit
+    for g, o in enumerate(plan["observations"]):
+        a, b = int(model.obs_rows[g]), int(model.obs_rows[g + 1])
+        v = f[a:b].copy()
+        if model.obs_kind[g] == "coordinates":
+            v = v + model.origin
+        elif model.row_angular[a]:
+            v = (np.mod(v, 2 * np.pi) if model.obs_kind[g] == "direction" else v) / unit
+        o["value"] = float(v[0]) if isinstance(o["value"], int | float) else v.tolist()
+    return plan
+
+
+def design_network(spec: dict[str, Any], options: TestOptions | None = None) -> NetworkDesign:
+    """Design of the network ``spec`` (the request of POST /v1/adjust/network, observation
+    values optional and ignored): ``adjust_network`` of the planned observations; the
+    verdict judges the geometry only (redundancy numbers ≥ 0.1, sensitivity ≤ 10; seed ch. 6),
+    as ``engine.design.design_from_factor``. Empirical quantities are meaningless here (σ̂0 of
+    exact data is rounding) and are dropped by the caller."""
+    result = adjust_network(planned_observations(spec), options)
+    R = int(result.variance_factor.redundancy)
+    vf = VarianceFactor(estimate=1.0 if R > 0 else None, redundancy=R, omega=float(R),
+                        test=None, reason=NO_TEST_REASON)
+    s = summarize(result.diagnostics, vf, False)
+    verdict = "undetermined" if R <= 0 else ("weak" if s.verdict == "weak" else "ok")
+    messages = list(s.messages) if verdict != "ok" else [
+        "every observation is controlled: redundancy numbers and sensitivity factors are "
+        "acceptable"]
+    return NetworkDesign(result=result, redundancy=R, verdict=verdict, messages=messages)
