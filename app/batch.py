@@ -10,8 +10,11 @@ Service side: ``check_items`` rejects a batch of the wrong shape (422: unknown p
 batch, the HTML report, too many items); ``run_batch`` sends the items to the executor of the
 settings (engine/executors.py: inline, local process pool or the operator's Dask cluster,
 created at first use and reused) under the batch deadline ``max_batch_seconds`` and answers per
-item. Executors are never chosen by a request: a request naming an address to connect to would
-let anyone make the server open connections inside its network (SSRF).
+item. The pool and Dask get the items in chunks (about four per worker; one task each, the
+items of a chunk run one after the other, each under its own limit, the batch deadline
+checked before each); an item a chunk did not finish by the deadline answers 503. Executors
+are never chosen by a request: a request naming an address to connect to would let anyone
+make the server open connections inside its network (SSRF).
 """
 
 from __future__ import annotations

@@ -9,6 +9,16 @@ not finished by then is cancelled where the engine can: queued calls are dropped
 call cannot be interrupted from outside (neither a pool worker nor a Dask task) and runs on to
 its own end, so ``fn`` should bound its own time.
 
+The process pool and Dask send the calls in chunks (``chunk_size``; by default about
+``CHUNKS_PER_WORKER`` chunks per worker, at least one call each): one task per chunk instead of
+one per call, so the per-task cost of the engine (pickling, scheduling, a round trip) is paid a
+few times per worker, not once per call. In the worker a chunk runs its calls one after the
+other, each call's exception kept as that call's outcome (a failing call never fails its
+chunk), and checks the deadline before each call: calls of a chunk not started by the deadline
+are not finished, and a chunk started past it runs none. A chunk still running at the deadline
+is abandoned whole (its calls are not finished, also those it had finished), so smaller chunks
+(``chunk_size=1``: one task per call) give a finer answer at the deadline.
+
 For the process pool and Dask, ``fn`` must be an importable module-level callable (it is sent
 by reference) and arguments and results picklable; the workers import ``fn``'s module once and
 keep it. No web imports here: the service's worker function lives in app/batch.py.
@@ -19,12 +29,18 @@ from __future__ import annotations
 import concurrent.futures as cf
 import multiprocessing
 import os
+import pickle
 import threading
 import time
+import traceback
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any, ClassVar
+
+CHUNKS_PER_WORKER = 4
+"""Default number of chunks per worker: several, so that a slow chunk does not leave the other
+workers idle at the end of a batch; few, so that the per-task cost stays small."""
 
 
 @dataclass(frozen=True)
@@ -54,8 +70,10 @@ class Executor(ABC):
 
     @abstractmethod
     def map(self, fn: Callable[..., Any], calls: Sequence[tuple[Any, ...]],
-            timeout: float | None = None) -> list[Outcome]:
-        """``fn(*args)`` for every ``args`` in ``calls``; one Outcome each, in input order."""
+            timeout: float | None = None, *, chunk_size: int | None = None) -> list[Outcome]:
+        """``fn(*args)`` for every ``args`` in ``calls``; one Outcome each, in input order.
+        ``chunk_size``: calls per task for the engines that send tasks to workers (default:
+        about ``CHUNKS_PER_WORKER`` chunks per worker)."""
 
     def close(self) -> None:  # noqa: B027 (nothing to release by default)
         """Release the workers (the executor may not be used afterwards)."""
@@ -75,6 +93,97 @@ def _remaining(deadline: float | None) -> float | None:
     return None if deadline is None else max(0.0, deadline - time.monotonic())
 
 
+def chunk_bounds(n: int, workers: int, chunk_size: int | None = None) -> list[tuple[int, int]]:
+    """``(start, stop)`` of consecutive chunks covering ``range(n)``: of ``chunk_size`` calls
+    (the last one shorter), or by default ``min(n, CHUNKS_PER_WORKER · workers)`` chunks whose
+    sizes differ by at most one."""
+    if n <= 0:
+        return []
+    if chunk_size is not None:
+        if chunk_size < 1:
+            raise ValueError(f"chunk_size must be ≥ 1, got {chunk_size}")
+        return [(i, min(n, i + chunk_size)) for i in range(0, n, chunk_size)]
+    k = min(n, CHUNKS_PER_WORKER * max(1, workers))
+    q, r = divmod(n, k)
+    bounds, start = [], 0
+    for j in range(k):
+        stop = start + q + (j < r)
+        bounds.append((start, stop))
+        start = stop
+    return bounds
+
+
+class RemoteTraceback(Exception):
+    """The traceback of an exception raised in a worker (set as its ``__cause__``)."""
+
+    def __str__(self) -> str:
+        return str(self.args[0]) if self.args else ""
+
+
+_NOT_FINISHED = 0
+_VALUE = 1
+_ERROR = 2
+
+
+def run_chunk(fn: Callable[..., Any], calls: Sequence[tuple[Any, ...]],
+              deadline: float | None) -> list[tuple[int, Any, str | None]]:
+    """Worker side of a chunk: ``fn(*args)`` for each call in turn, unless the deadline
+    (``time.time()`` seconds) has passed before it starts; per call ``(kind, value or
+    exception, formatted traceback)``. An exception is kept as its call's outcome."""
+    out: list[tuple[int, Any, str | None]] = []
+    for args in calls:
+        if deadline is not None and time.time() >= deadline:
+            out.append((_NOT_FINISHED, None, None))
+            continue
+        try:
+            out.append((_VALUE, fn(*args), None))
+        except Exception as exc:
+            try:                # an exception that cannot travel back would fail the chunk
+                pickle.dumps(exc)
+            except Exception:
+                exc = RuntimeError(f"{type(exc).__name__}: {exc}")
+            out.append((_ERROR, exc, traceback.format_exc()))
+    return out
+
+
+def _unpack(results: Sequence[tuple[int, Any, str | None]]) -> list[Outcome]:
+    out = []
+    for kind, value, tb in results:
+        if kind == _VALUE:
+            out.append(Outcome(value=value))
+        elif kind == _ERROR:
+            if tb is not None and value.__cause__ is None:
+                value.__cause__ = RemoteTraceback(tb)
+            out.append(Outcome(error=value))
+        else:
+            out.append(Outcome(finished=False))
+    return out
+
+
+def _chunked(fn: Callable[..., Any], calls: Sequence[tuple[Any, ...]], workers: int,
+             chunk_size: int | None, timeout: float | None
+             ) -> tuple[list[tuple[int, int]], list[tuple[Any, ...]]]:
+    """The chunks of ``calls`` and, per chunk, the arguments of ``run_chunk`` (the deadline
+    as wall-clock time, which the workers share with this process)."""
+    wall_deadline = None if timeout is None else time.time() + max(0.0, timeout)
+    bounds = chunk_bounds(len(calls), workers, chunk_size)
+    return bounds, [(fn, list(calls[a:b]), wall_deadline) for a, b in bounds]
+
+
+def _spread(bounds: Sequence[tuple[int, int]], chunk_outcomes: Sequence[Outcome]
+            ) -> list[Outcome]:
+    """Per call, from per chunk outcomes: a chunk's value is the list of its calls' results;
+    a chunk not finished, or that failed as a whole (a lost worker), gives that outcome to
+    each of its calls."""
+    out: list[Outcome] = []
+    for (a, b), chunk in zip(bounds, chunk_outcomes, strict=True):
+        if chunk.ok:
+            out.extend(_unpack(chunk.value))
+        else:
+            out.extend([chunk] * (b - a))
+    return out
+
+
 class InlineExecutor(Executor):
     """The calls one after the other in the calling thread. The deadline is checked before
     each call: calls not started by then are not finished; the running one runs to its end."""
@@ -86,7 +195,7 @@ class InlineExecutor(Executor):
         return 1
 
     def map(self, fn: Callable[..., Any], calls: Sequence[tuple[Any, ...]],
-            timeout: float | None = None) -> list[Outcome]:
+            timeout: float | None = None, *, chunk_size: int | None = None) -> list[Outcome]:
         deadline = _deadline(timeout)
         out = []
         for args in calls:
@@ -151,13 +260,14 @@ class LocalProcessExecutor(Executor):
             return self._pool
 
     def map(self, fn: Callable[..., Any], calls: Sequence[tuple[Any, ...]],
-            timeout: float | None = None) -> list[Outcome]:
+            timeout: float | None = None, *, chunk_size: int | None = None) -> list[Outcome]:
         deadline = _deadline(timeout)
+        bounds, chunks = _chunked(fn, calls, self._workers, chunk_size, timeout)
         try:
-            futures = [self._current().submit(fn, *args) for args in calls]
+            futures = [self._current().submit(run_chunk, *args) for args in chunks]
         except cf.BrokenExecutor:                       # broken while submitting: once more
-            futures = [self._current().submit(fn, *args) for args in calls]
-        return _collect(futures, _remaining(deadline))
+            futures = [self._current().submit(run_chunk, *args) for args in chunks]
+        return _spread(bounds, _collect(futures, _remaining(deadline)))
 
     def close(self) -> None:
         with self._lock:
@@ -188,12 +298,18 @@ class DaskExecutor(Executor):
         return int(sum(w.get("nthreads", 1) for w in info.get("workers", {}).values())) or 1
 
     def map(self, fn: Callable[..., Any], calls: Sequence[tuple[Any, ...]],
-            timeout: float | None = None) -> list[Outcome]:
-        from distributed import wait
-
+            timeout: float | None = None, *, chunk_size: int | None = None) -> list[Outcome]:
         if not calls:
             return []
-        futures = self._client.map(fn, *zip(*calls, strict=True), pure=False)
+        workers = self.workers if chunk_size is None else 1
+        bounds, chunks = _chunked(fn, calls, workers, chunk_size, timeout)
+        return _spread(bounds, self._map(chunks, timeout))
+
+    def _map(self, chunks: Sequence[tuple[Any, ...]], timeout: float | None) -> list[Outcome]:
+        """One task per chunk; the per chunk outcomes."""
+        from distributed import wait
+
+        futures = [self._client.submit(run_chunk, *args, pure=False) for args in chunks]
         try:
             with self._client.as_current():     # wait() uses the current client
                 wait(futures, timeout=timeout)

@@ -6,6 +6,7 @@ deadline gives per-item 503s in bounded time."""
 
 from __future__ import annotations
 
+import os
 import time
 from typing import Any
 
@@ -20,6 +21,7 @@ from app.batch import close_executors
 from app.main import create_app
 from app.settings import Settings
 from baarda.client import Client
+from engine.executors import chunk_bounds
 from schemas.batch import BATCH_EXAMPLE, BatchResponse
 from schemas.linear import LINEAR_EXAMPLE
 from schemas.propagation import MOTION_EXAMPLES, POLYGON_EXAMPLE
@@ -157,6 +159,28 @@ def test_every_executor_gives_identical_answers(inline, process, dask):
     assert items[0] == items[1] == items[2]
 
 
+def test_chunks_of_items_answer_like_inline_in_order(inline, process, dask):
+    """21 items (the mixed batch thrice, ids made unique) go to the workers in chunks of 2–6
+    items (2 pool workers: 8 chunks; 1 Dask worker: 4), each chunk holding failing items: every
+    executor answers item by item what inline does, in input order; the polygon's area is the
+    shoelace value."""
+    items = [{**item, "id": f"{k}-{item.get('id')}"} for k in range(3) for item in MIXED]
+    answers = {name: post_batch(client, items)
+               for name, client in (("inline", inline), ("process", process), ("dask", dask))}
+    for name, doc in answers.items():
+        assert doc["executor"] == name and (doc["count"], doc["ok"], doc["failed"]) == (21, 12, 9)
+        assert [a["id"] for a in doc["items"]] == [item["id"] for item in items]
+        assert [a["index"] for a in doc["items"]] == list(range(21))
+    expected = stable(answers["inline"]["items"])
+    assert stable(answers["process"]["items"]) == expected
+    assert stable(answers["dask"]["items"]) == expected
+    V = np.array(POLYGON_EXAMPLE["vertices"], float)
+    area = 0.5 * np.sum(V[:, 0] * np.roll(V[:, 1], -1) - np.roll(V[:, 0], -1) * V[:, 1])
+    for k in range(3):
+        assert answers["dask"]["items"][7 * k + 2]["result"]["value"] == pytest.approx(
+            area, rel=1e-14)
+
+
 def test_a_single_item_runs_inline(process):
     doc = post_batch(process, MIXED[:1])
     assert (doc["executor"], doc["ok"]) == ("inline", 1)
@@ -254,6 +278,31 @@ def test_process_batch_deadline_returns_in_bounded_time(process):
     for answer in doc["items"][1:]:
         assert answer["error"]["code"] == "compute_timeout"
         assert "BAARDA_MAX_BATCH_SECONDS" in answer["error"]["detail"]
+
+
+def test_chunked_batch_deadline_gives_per_item_503s_in_bounded_time(process):
+    """8 circle fits, then 12 fits of seconds each. On 2 pool workers: 8 chunks of 3, 3, 3, 3,
+    2, 2, 2, 2 items. Chunks 1–2 (six circle fits) finish; chunk 3 (two circles, then a slow
+    fit) is running at the 1.5 s deadline and is abandoned whole; the later chunks are running
+    a slow fit or start past the deadline: per-item 503s, and the batch returns at the
+    deadline. (More cores: more, smaller chunks; the same rule.)"""
+    settings = Settings(max_seconds=2.0, max_batch_seconds=1.5)
+    client = TestClient(create_app(settings))
+    items = [{"id": k, "path": "/v1/fit/circle2d", "body": CIRCLE if k < 8 else SLOW}
+             for k in range(20)]
+    start = time.perf_counter()
+    doc = post_batch(client, items)
+    assert time.perf_counter() - start < 1.5 + 1.0
+    assert doc["executor"] == "process"
+    n_ok = max(b for _, b in chunk_bounds(20, os.cpu_count() or 1) if b <= 8)  # 6 on 2 cores
+    assert [a["status"] for a in doc["items"]] == [200] * n_ok + [503] * (20 - n_ok)
+    first = stable(doc["items"][0]["result"])
+    assert first == alone(client, items[0])[1]
+    assert all(stable(a["result"]) == first for a in doc["items"][:n_ok])
+    for answer in doc["items"][n_ok:]:
+        assert answer["error"]["code"] == "compute_timeout"
+        assert "BAARDA_MAX_BATCH_SECONDS" in answer["error"]["detail"]
+    time.sleep(2.0)         # the abandoned fits end at their own 2 s limit
 
 
 def test_unreachable_cluster_is_503(monkeypatch):

@@ -14,11 +14,14 @@ import pytest
 from distributed import LocalCluster
 
 from engine.executors import (
+    CHUNKS_PER_WORKER,
     DaskExecutor,
     Executor,
     InlineExecutor,
     LocalProcessExecutor,
     Outcome,
+    RemoteTraceback,
+    chunk_bounds,
 )
 
 CALLS = [(1.0, 4.0), (3.0, 0.0), (10.0, 5.0), (-7.0, 2.0)]
@@ -27,6 +30,13 @@ CALLS = [(1.0, 4.0), (3.0, 0.0), (10.0, 5.0), (-7.0, 2.0)]
 @pytest.fixture(scope="module")
 def pool() -> LocalProcessExecutor:
     with LocalProcessExecutor(2) as executor:
+        yield executor
+
+
+@pytest.fixture(scope="module")
+def one_worker() -> LocalProcessExecutor:
+    with LocalProcessExecutor(1) as executor:
+        executor.map(time.sleep, [(0.0,)])                          # worker started
         yield executor
 
 
@@ -55,11 +65,12 @@ def test_values_and_errors_in_input_order(executor: Executor) -> None:
 
 
 def test_calls_past_the_deadline_are_not_finished(executor: Executor) -> None:
-    """Pool and Dask: the running calls are abandoned at the deadline, the queued ones
-    dropped. Inline: the call running at the deadline ends first; the rest never start."""
+    """One call per task. Pool and Dask: the running calls are abandoned at the deadline,
+    the queued ones dropped. Inline: the call running at the deadline ends first; the rest
+    never start."""
     executor.map(time.sleep, [(0.0,)] * executor.workers)          # workers started
     start = time.monotonic()
-    out = executor.map(time.sleep, [(0.0,)] + [(1.2,)] * 5, timeout=0.5)
+    out = executor.map(time.sleep, [(0.0,)] + [(1.2,)] * 5, timeout=0.5, chunk_size=1)
     elapsed = time.monotonic() - start
     inline = isinstance(executor, InlineExecutor)
     assert elapsed < (1.2 if inline else 0.5) + 0.5
@@ -73,7 +84,7 @@ def test_calls_past_the_deadline_are_not_finished(executor: Executor) -> None:
 def test_workers_are_other_processes_started_once(pool: LocalProcessExecutor) -> None:
     first = {o.value for o in pool.map(os.getpid, [()] * 8)}
     again = {o.value for o in pool.map(os.getpid, [()] * 8)}
-    assert os.getpid() not in first and len(first) <= 2 and again <= first
+    assert os.getpid() not in first | again and len(first | again) <= 2   # 2 workers in all
     assert InlineExecutor().map(os.getpid, [()])[0].value == os.getpid()
 
 
@@ -93,3 +104,61 @@ def test_the_pool_never_forks() -> None:
 
 def test_dask_reports_its_workers(dask: DaskExecutor) -> None:
     assert dask.workers == 1 and dask.name == "dask"
+
+
+def test_chunk_bounds_cover_the_calls_in_order() -> None:
+    assert chunk_bounds(0, 2) == []
+    assert chunk_bounds(3, 2) == [(0, 1), (1, 2), (2, 3)]               # at least one call
+    assert chunk_bounds(10, 1) == [(0, 3), (3, 6), (6, 8), (8, 10)]     # 4 per worker
+    assert chunk_bounds(7, 2, chunk_size=3) == [(0, 3), (3, 6), (6, 7)]
+    for n in (1, 5, 8, 9, 200, 1001):
+        bounds = chunk_bounds(n, 2)
+        sizes = [b - a for a, b in bounds]
+        assert len(bounds) == min(n, 2 * CHUNKS_PER_WORKER) and max(sizes) - min(sizes) <= 1
+        assert [a for a, _ in bounds[1:]] == [b for _, b in bounds[:-1]]
+        assert (bounds[0][0], bounds[-1][1]) == (0, n)
+    with pytest.raises(ValueError, match="chunk_size"):
+        chunk_bounds(3, 1, chunk_size=0)
+
+
+@pytest.mark.parametrize("chunk_size", [None, 1, 3, 100])
+def test_chunks_answer_like_inline_and_keep_errors_per_call(executor: Executor,
+                                                             chunk_size: int | None) -> None:
+    """Chunks of every size (one chunk of all 41 calls included) give the inline outcomes in
+    input order; a failing call (0/0, 1/0) fails alone, its chunk's other calls answer."""
+    calls = [(float(k), float(k % 7)) for k in range(41)]        # k % 7 == 0: a ZeroDivision
+    out = executor.map(operator.truediv, calls, chunk_size=chunk_size)
+    assert [o.value for o in out] == [None if b == 0 else a / b for a, b in calls]
+    assert [type(o.error) for o in out] == [ZeroDivisionError if b == 0 else type(None)
+                                            for _, b in calls]
+    assert all(o.finished for o in out)
+    if not isinstance(executor, InlineExecutor):        # the worker's traceback travels back
+        cause = out[0].error.__cause__
+        assert isinstance(cause, RemoteTraceback) and "ZeroDivisionError" in str(cause)
+
+
+def test_a_chunk_stops_at_the_deadline_between_calls(one_worker: LocalProcessExecutor) -> None:
+    """One worker, chunks of 3: chunk 1 (no sleep) finishes; chunk 2 is running at the
+    0.5 s deadline, abandoned whole; in the worker its second and third 0.7 s sleeps never
+    start (deadline checked between calls), nor do chunk 3's: the worker is free again after
+    one 0.7 s sleep, not six."""
+    start = time.monotonic()
+    out = one_worker.map(time.sleep, [(0.0,)] * 3 + [(0.7,)] * 6, timeout=0.5,
+                         chunk_size=3)
+    assert time.monotonic() - start < 0.5 + 0.4
+    assert [o.finished for o in out] == [True] * 3 + [False] * 6
+    assert [o.ok for o in out] == [True] * 3 + [False] * 6
+    assert [o.value for o in one_worker.map(operator.mul, [(6, 7)])] == [42]
+    assert 0.65 < time.monotonic() - start < 1.2
+
+
+def test_a_chunk_started_past_the_deadline_runs_nothing(one_worker: LocalProcessExecutor
+                                                         ) -> None:
+    """Chunks queued behind a call that outlasts the deadline (cf. app/batch.py, whose items
+    answer 503 then): every call not finished, and the worker is free right after the long
+    call (the queued chunk was dropped, or ran none of its 1 s sleeps)."""
+    start = time.monotonic()
+    out = one_worker.map(time.sleep, [(0.6,)] + [(1.0,)] * 4, timeout=0.3, chunk_size=1)
+    assert [o.finished for o in out] == [False] * 5
+    assert [o.value for o in one_worker.map(operator.mul, [(2, 3)])] == [6]
+    assert time.monotonic() - start < 1.5
