@@ -24,8 +24,9 @@ from engine.network.strategies import (
     network_variance_components,
     snoop_network,
 )
-from schemas.network import QUADRILATERAL_EXAMPLE, NetworkResponse
+from schemas.network import QUADRILATERAL_EXAMPLE
 from tests.api import strict_json
+from tests.test_api_network import post
 from tests.test_network_engine import GON, Oracle
 
 CLIENT = TestClient(create_app(Settings()))
@@ -242,12 +243,6 @@ def test_variance_component_refusals():
 
 
 # -- HTTP -------------------------------------------------------------------------------------
-def post(body: dict) -> dict:
-    r = CLIENT.post(URL, json=body)
-    assert r.status_code == 200, r.text[:500]
-    doc = strict_json(r)
-    NetworkResponse.model_validate(doc)
-    return doc
 
 
 def test_http_snooping_and_variance_components_blocks():
