@@ -233,7 +233,8 @@ class MatchResult:
     residuals: dict[str, Any] = field(default_factory=dict)
 
 
-def _as_patch(value: Any, path: tuple) -> np.ndarray:
+def as_patch(value: Any, path: tuple) -> np.ndarray:
+    """A grey-value patch as a finite 2-D float array (rows × columns), size-checked."""
     g = finite_array(value, path, "a patch (rows of grey values)", (None, None))
     if g.size > MAX_PIXELS:
         raise ComputeLimitExceeded(f"a patch may have at most {MAX_PIXELS} pixels, got "
@@ -277,7 +278,8 @@ def texture_check(patch: np.ndarray, sigma: float, names: list[str], path: tuple
             null_space=[{"tx": round(float(d[0]), 10), "ty": round(float(d[1]), 10)}])
 
 
-def _noise(patch: np.ndarray, given: float | None, path: tuple) -> tuple[float, dict]:
+def patch_noise(patch: np.ndarray, given: float | None, path: tuple) -> tuple[float, dict]:
+    """The patch's noise σ_n (given, or estimated robustly, seed ch. 28.8.2) and how."""
     if given is not None:
         if not (np.isfinite(given) and given >= 0):
             raise InvalidInput("sigma_n must be finite and non-negative", path=path)
@@ -309,8 +311,8 @@ def match(patch1: Any, patch2: Any, *, mode: str = "symmetric", parameters: str 
     if interpolation not in pt.INTERPOLATIONS:
         raise InvalidInput(f"interpolation must be one of {', '.join(pt.INTERPOLATIONS)}",
                            path=("interpolation",))
-    g1 = _as_patch(patch1, ("patch1",))
-    g2 = _as_patch(patch2, ("patch2",))
+    g1 = as_patch(patch1, ("patch1",))
+    g2 = as_patch(patch2, ("patch2",))
     if mode == "symmetric" and g1.shape != g2.shape:
         raise InvalidInput(f"symmetric matching needs patches of equal size, got "
                            f"{g1.shape[0]}×{g1.shape[1]} and {g2.shape[0]}×{g2.shape[1]}",
@@ -330,8 +332,8 @@ def match(patch1: Any, patch2: Any, *, mode: str = "symmetric", parameters: str 
                                       path=("approximate",))
     names = GEOMETRIC[parameters] + (RADIOMETRIC if radiometric else [])
     ug = len(GEOMETRIC[parameters])
-    s1, info1 = _noise(g1, sigma_n[0], ("sigma_n", 0))
-    s2, info2 = _noise(g2, sigma_n[1], ("sigma_n", 1))
+    s1, info1 = patch_noise(g1, sigma_n[0], ("sigma_n", 0))
+    s2, info2 = patch_noise(g2, sigma_n[1], ("sigma_n", 1))
     if s1 == 0 and s2 == 0:
         raise InvalidInput("the noise of at least one patch must be positive",
                            path=("sigma_n",))

@@ -24,7 +24,7 @@ import numpy as np
 from ..errors import InvalidInput, RankDeficient
 from ..linalg import LeastSquaresFactor
 from . import patches as pt
-from .lsm import GEOMETRIC, RADIOMETRIC, _as_patch, _noise, texture_check
+from .lsm import GEOMETRIC, RADIOMETRIC, as_patch, patch_noise, texture_check
 
 
 @dataclass
@@ -95,9 +95,9 @@ def precision_potential(patch, *, parameters: str = "shift", radiometric: bool =
     """Predicted covariance of matching ``patch`` (seed (28.79) generalised to the patch's own
     gradients) over the window ``window_mask`` of the matching (``whole_patch``: every
     pixel). ``second_patch_noise``: σ of the other patch (default: the same as this one)."""
-    g = _as_patch(patch, ("patch",))
+    g = as_patch(patch, ("patch",))
     names = GEOMETRIC[parameters] + (RADIOMETRIC if radiometric else [])
-    s1, info = _noise(g, sigma_n, ("sigma_n",))
+    s1, info = patch_noise(g, sigma_n, ("sigma_n",))
     s2 = s1 if second_patch_noise is None else float(second_patch_noise)
     if s1 == 0 and s2 == 0:
         raise InvalidInput("the noise must be positive", path=("sigma_n",))
