@@ -13,12 +13,14 @@ import numpy as np
 from engine.m_estimation import RobustResult
 from engine.ransac import RansacResult
 from engine.result import (
+    Conditioning,
     Convergence,
     EstimationResult,
     Extreme,
     GroupDiagnostics,
     StatisticalTest,
     Summary,
+    TestStatisticExtreme,
     VarianceFactor,
 )
 from engine.robust import SnoopingResult
@@ -54,12 +56,22 @@ def _test(t: StatisticalTest | None) -> dict[str, Any] | None:
 
 
 def extreme(e: Extreme | None) -> dict[str, Any] | None:
-    """A summary extreme (value, group, acceptable, threshold) as JSON."""
+    """A summary extreme (value, group, acceptable, threshold; for the largest test statistic
+    also its familywise p-value and threshold) as JSON."""
     if e is None:
         return None
-    return {"value": _number(e.value), "at": None if e.at is None else int(e.at),
-            "acceptable": None if e.acceptable is None else bool(e.acceptable),
-            "threshold": _number(e.threshold)}
+    out = {"value": _number(e.value), "at": None if e.at is None else int(e.at),
+           "acceptable": None if e.acceptable is None else bool(e.acceptable),
+           "threshold": _number(e.threshold)}
+    if isinstance(e, TestStatisticExtreme):
+        out["p_value_familywise"] = _number(e.p_value_familywise)
+        out["threshold_familywise"] = _number(e.threshold_familywise)
+    return out
+
+
+def conditioning(c: Conditioning) -> dict[str, Any]:
+    return {"value": _number(c.value), "digits_lost": _number(c.digits_lost),
+            "acceptable": None if c.acceptable is None else bool(c.acceptable)}
 
 
 def per_group(values: np.ndarray, diag: GroupDiagnostics,
@@ -122,24 +134,27 @@ def _diagnostics(diag: GroupDiagnostics | None) -> list[dict[str, Any]]:
         "estimated_error": per_group(diag.estimated_error, diag, blank=~available),
         "mdb": column(diag.mdb),
         "sensitivity": column(diag.sensitivity),
+        "influence": column(diag.influence),
     }
     if diag.sensitivity_of_interest is not None:
         cols["sensitivity_of_interest"] = column(diag.sensitivity_of_interest)
+        cols["influence_of_interest"] = column(diag.influence_of_interest)
     cols["outlier"] = outlier
     cols["available"] = available.tolist()
     cols["reason"] = reasons
     if diag.sensitivity_of_interest is None:       # dict literals: 2× faster than dict(zip())
         return [{"group": g, "indices": i, "residual": v, "redundancy": r,
                  "redundancy_min": rm, "test_statistic": z, "p_value": p,
-                 "estimated_error": e, "mdb": m, "sensitivity": s, "outlier": o,
-                 "available": a, "reason": why}
-                for g, i, v, r, rm, z, p, e, m, s, o, a, why
+                 "estimated_error": e, "mdb": m, "sensitivity": s, "influence": f,
+                 "outlier": o, "available": a, "reason": why}
+                for g, i, v, r, rm, z, p, e, m, s, f, o, a, why
                 in zip(*cols.values(), strict=True)]
     return [{"group": g, "indices": i, "residual": v, "redundancy": r,
              "redundancy_min": rm, "test_statistic": z, "p_value": p,
-             "estimated_error": e, "mdb": m, "sensitivity": s,
-             "sensitivity_of_interest": sk, "outlier": o, "available": a, "reason": why}
-            for g, i, v, r, rm, z, p, e, m, s, sk, o, a, why
+             "estimated_error": e, "mdb": m, "sensitivity": s, "influence": f,
+             "sensitivity_of_interest": sk, "influence_of_interest": fk, "outlier": o,
+             "available": a, "reason": why}
+            for g, i, v, r, rm, z, p, e, m, s, f, sk, fk, o, a, why
             in zip(*cols.values(), strict=True)]
 
 
@@ -179,6 +194,8 @@ def summary(s: Summary) -> dict[str, Any]:
         "max_mdb": extreme(s.max_mdb),
         "max_sensitivity": extreme(s.max_sensitivity),
         "max_sensitivity_of_interest": extreme(s.max_sensitivity_of_interest),
+        "max_influence": extreme(s.max_influence),
+        "conditioning": conditioning(s.conditioning),
         "verdict": s.verdict,
         "messages": list(s.messages),
     }

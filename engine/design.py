@@ -19,7 +19,7 @@ import numpy as np
 
 from .assemble import interest_indices, parameter_names_for
 from .covariance import ObservationCovariance
-from .diagnostics import diagnose_groups, summarize
+from .diagnostics import conditioning_message, diagnose_groups, summarize
 from .errors import InvalidInput, NonFiniteResult, NotEnoughObservations, RankDeficient
 from .expression_fit import columns, explicit_model, implicit_model
 from .gauss_helmert import ObservationBlock, PreparedBlock, constraint_null_space
@@ -59,7 +59,7 @@ from .models.triangulation import (
     triangulate,
     triangulation_block,
 )
-from .result import Extreme, TestOptions, VarianceFactor
+from .result import Conditioning, Extreme, TestOptions, VarianceFactor
 from .stats import TestLevels
 
 OFF_MODEL_SIGMA = 1.0   # planned points farther off the model (in σ of g) earn a message
@@ -89,6 +89,17 @@ class DesignDiagnostics:
     def n_groups(self) -> int:
         return self.groups.n_groups
 
+    @property
+    def influence(self) -> np.ndarray:
+        """δ0 μ: the largest shift of a function of the parameters, in its standard
+        deviations, by an undetectable (MDB-sized) error in the group."""
+        return self.delta0 * self.sensitivity
+
+    @property
+    def influence_of_interest(self) -> np.ndarray | None:
+        s = self.sensitivity_of_interest
+        return None if s is None else self.delta0 * s
+
 
 @dataclass
 class DesignSummary:
@@ -98,6 +109,8 @@ class DesignSummary:
     max_sensitivity_of_interest: Extreme | None
     verdict: str            # ok | weak | undetermined
     messages: list[str]
+    max_influence: Extreme | None = None
+    conditioning: Conditioning | None = None
 
 
 @dataclass
@@ -164,9 +177,11 @@ def design_from_factor(factor: LeastSquaresFactor, cov: ObservationCovariance, g
     s = summarize(diag, vf, interest is not None)
     verdict = "undetermined" if redundancy <= 0 else ("weak" if s.verdict == "weak" else "ok")
     messages = list(s.messages) if verdict != "ok" else [
+        *([conditioning_message(s.conditioning)] if s.conditioning.acceptable is False else []),
         "every group is controlled: redundancy numbers and sensitivity factors are acceptable"]
     summary = DesignSummary(s.min_redundancy_number, s.max_mdb, s.max_sensitivity,
-                            s.max_sensitivity_of_interest, verdict, messages)
+                            s.max_sensitivity_of_interest, verdict, messages,
+                            s.max_influence, s.conditioning)
     dd = DesignDiagnostics(
         groups=groups, redundancy=diag.redundancy, redundancy_min=diag.redundancy_min,
         mdb=diag.mdb, mdb_direction=direction, mdb_effect=effect, sensitivity=diag.sensitivity,

@@ -31,8 +31,15 @@ from scipy import special, stats
 from .covariance import ObservationCovariance
 from .groups import Groups
 from .linalg import LeastSquaresFactor
-from .result import Extreme, GroupDiagnostics, Summary, VarianceFactor
-from .stats import TestLevels
+from .result import (
+    Conditioning,
+    Extreme,
+    GroupDiagnostics,
+    Summary,
+    TestStatisticExtreme,
+    VarianceFactor,
+)
+from .stats import TestLevels, familywise_p_value, familywise_threshold
 
 if TYPE_CHECKING:
     from .sparse import SparseNormalFactor
@@ -40,7 +47,10 @@ if TYPE_CHECKING:
 REDUNDANCY_TOL = 1e-9
 MIN_REDUNDANCY = 0.1
 MAX_SENSITIVITY = 10.0
-CHANCE_LEVEL = 0.01  # rejections more frequent than chance at this level make a result suspect
+COUNT_LEVEL_RATIO = 0.1  # rejection counts more frequent than chance at a tenth of
+# alpha_familywise make a result suspect (the familywise test of the largest statistic
+# spends the rest of the false-alarm budget)
+DOUBLE_DIGITS = 53 * np.log10(2.0)  # significant decimal digits of a double (15.95)
 
 
 def _lambda_max_pencil(P: np.ndarray, C: np.ndarray) -> np.ndarray:
@@ -134,22 +144,37 @@ def diagnose_groups(factor: LeastSquaresFactor | SparseNormalFactor, cov: Observ
         mdb=out["mdb"], sensitivity=out["sensitivity"], sensitivity_of_interest=sens_k,
         outlier=outlier, available=available, reasons=reasons, critical_values=crit,
         alpha_by_dimension={d: levels.alpha(d) for d in groups.by_dimension},
-        delta0=delta0)
+        delta0=delta0, alpha_familywise=levels.options.alpha_familywise,
+        normal_condition=getattr(factor, "normal_condition", None))
+
+
+TIE_RTOL = 1e-9  # extremes equal within this relative tolerance: the lowest group wins
 
 
 def _extreme(values: np.ndarray, *, largest: bool, threshold: float | None,
              acceptable_if_below: bool = True, absolute: bool = False) -> Extreme:
+    """The extreme of ``values`` with its group; ties (equal within ``TIE_RTOL``, relative) go
+    to the lowest group, so that ``at`` does not depend on the last bits of a computation."""
     a = np.abs(values) if absolute else values
     finite = np.isfinite(a)
     if not finite.any():
         return Extreme(value=None, at=None, acceptable=None, threshold=threshold)
-    at = int(np.nanargmax(np.where(finite, a, -np.inf)) if largest
-             else np.nanargmin(np.where(finite, a, np.inf)))
+    best = float(np.max(a[finite]) if largest else np.min(a[finite]))
+    at = int(np.flatnonzero(finite & (np.abs(a - best) <= TIE_RTOL * abs(best)))[0])
     value = float(a[at])
     acceptable = None
     if threshold is not None:
         acceptable = value <= threshold if acceptable_if_below else value >= threshold
     return Extreme(value=value, at=at, acceptable=acceptable, threshold=threshold)
+
+
+def _descending(values: np.ndarray, index: np.ndarray) -> np.ndarray:
+    """``index`` ordered by decreasing ``values[index]``, near-ties (9 significant digits) by
+    increasing index."""
+    x = values[index]
+    exponent = np.floor(np.log10(np.abs(x), out=np.zeros_like(x), where=x != 0))
+    rounded = np.round(x / 10.0 ** exponent, 8) * 10.0 ** exponent
+    return index[np.lexsort((index, -rounded))]
 
 
 def group_residual_norms(diag: GroupDiagnostics) -> np.ndarray:
@@ -161,11 +186,15 @@ def group_residual_norms(diag: GroupDiagnostics) -> np.ndarray:
 
 def summarize(diag: GroupDiagnostics | None, vf: VarianceFactor,
               has_interest: bool, group_ids: np.ndarray | None = None) -> Summary:
-    """Extremes with acceptability (redundancy ≥ 0.1, sensitivity ≤ 10, no test rejected) and a
-    one-word verdict: ``ok``, ``weak`` (geometry), ``suspect`` or ``unchecked`` (no redundancy,
-    nothing can be tested). ``suspect``: the variance factor test rejects, or more groups fail
-    their outlier test than chance explains (binomial tail below ``CHANCE_LEVEL``: with 10⁶
-    good observations about α·10⁶ fail by chance; with ten groups one rejection suffices).
+    """Extremes with acceptability (redundancy ≥ 0.1, sensitivity ≤ 10, hence influence ≤
+    10 δ0, no test rejected), the conditioning of the normal equations and a one-word
+    verdict: ``ok``, ``weak`` (geometry), ``suspect`` or ``unchecked`` (no redundancy, nothing
+    can be tested). ``suspect``: the variance factor test rejects; or the largest test
+    statistic is more extreme than chance explains over all tested groups (familywise p-value,
+    Šidák, below ``alpha_familywise``); or more groups fail their outlier test than chance
+    explains (binomial tail below ``alpha_familywise``·``COUNT_LEVEL_RATIO``: with 10⁶ good
+    observations about α·10⁶ fail by chance, while many moderate errors each stay below the
+    familywise threshold).
 
     ``group_ids`` (optional) labels the groups of ``diag`` in ``at`` and in the messages, e.g.
     with their numbers in the original problem after data snooping removed some."""
@@ -174,23 +203,65 @@ def summarize(diag: GroupDiagnostics | None, vf: VarianceFactor,
                       else (lambda g: int(group_ids[int(g)])))
 
 
+def tested_counts(diag: GroupDiagnostics) -> dict[int, int]:
+    """Number of tested (available) groups per dimension."""
+    dims, counts = np.unique(diag.groups.dimension[diag.available], return_counts=True)
+    return {int(d): int(c) for d, c in zip(dims, counts, strict=True)}
+
+
+def _max_test_statistic(diag: GroupDiagnostics) -> TestStatisticExtreme:
+    e = _extreme(diag.test_statistic, largest=True, threshold=None, absolute=True)
+    out = TestStatisticExtreme(value=e.value, at=e.at, acceptable=e.acceptable,
+                               threshold=e.threshold)
+    counts = tested_counts(diag)
+    if e.at is None or not counts:
+        return out
+    out.acceptable = not bool(diag.outlier[e.at])
+    out.p_value_familywise = familywise_p_value(e.value, counts)
+    out.threshold_familywise = familywise_threshold(diag.alpha_familywise, counts)
+    return out
+
+
+def _conditioning(kappa: float | None) -> Conditioning:
+    if kappa is None or not np.isfinite(kappa):
+        return Conditioning(value=None, digits_lost=None, acceptable=None)
+    digits = float(np.log10(max(kappa, 1.0)))
+    return Conditioning(value=float(kappa), digits_lost=digits,
+                        acceptable=digits <= 0.5 * DOUBLE_DIGITS)
+
+
+def conditioning_message(c: Conditioning) -> str:
+    """What a condition number that costs more than half of the digits means."""
+    return (f"the normal equations (column-scaled) have condition number {c.value:.3g}: about "
+            f"{c.digits_lost:.1f} of the {DOUBLE_DIGITS:.0f} significant digits of double "
+            "precision can be lost in solving them, so the parameters and their covariance may "
+            "be accurate to only a few digits; centre or rescale the parameters, choose a "
+            "better-conditioned representation (e.g. an orthogonal basis), or add observations "
+            "that separate them")
+
+
 def _summarize(diag: GroupDiagnostics | None, vf: VarianceFactor, has_interest: bool,
                label) -> Summary:
     messages: list[str] = []
     none = Extreme(value=None, at=None, acceptable=None)
     if diag is None:
-        return Summary(none, none, none, none, none, none if has_interest else None,
-                       "unchecked", ["no diagnostics"])
+        return Summary(none, none, TestStatisticExtreme(None, None, None), none, none,
+                       none if has_interest else None, "unchecked", ["no diagnostics"])
+    delta0 = diag.delta0
     max_res = _extreme(group_residual_norms(diag), largest=True, threshold=None)
     min_red = _extreme(diag.redundancy_min, largest=False, threshold=MIN_REDUNDANCY,
                        acceptable_if_below=False)
-    max_test = _extreme(diag.test_statistic, largest=True, threshold=None, absolute=True)
-    if max_test.at is not None:
-        max_test.acceptable = not bool(diag.outlier[max_test.at])
+    max_test = _max_test_statistic(diag)
     max_mdb = _extreme(diag.mdb, largest=True, threshold=None)
     max_sens = _extreme(diag.sensitivity, largest=True, threshold=MAX_SENSITIVITY)
+    max_infl = _extreme(diag.influence, largest=True, threshold=delta0 * MAX_SENSITIVITY)
     max_sens_k = (_extreme(diag.sensitivity_of_interest, largest=True,
                            threshold=MAX_SENSITIVITY) if has_interest else None)
+    conditioning = _conditioning(diag.normal_condition)
+
+    def finish(verdict: str) -> Summary:
+        return _relabel(Summary(max_res, min_red, max_test, max_mdb, max_sens, max_sens_k,
+                                verdict, messages, max_infl, conditioning), label)
 
     unavailable = np.flatnonzero(~diag.available)
     if unavailable.size:
@@ -200,13 +271,16 @@ def _summarize(diag: GroupDiagnostics | None, vf: VarianceFactor, has_interest: 
             threshold=MIN_REDUNDANCY)
         max_sens = Extreme(value=None, at=int(unavailable[0]), acceptable=False,
                            threshold=MAX_SENSITIVITY)
+        max_infl = Extreme(value=None, at=int(unavailable[0]), acceptable=False,
+                           threshold=delta0 * MAX_SENSITIVITY)
         messages.append(f"{unavailable.size} group(s) have zero redundancy (first: group "
                         f"{label(unavailable[0])}): errors there are undetectable and their "
                         "influence on the parameters is unbounded")
+    if conditioning.acceptable is False:
+        messages.append(conditioning_message(conditioning))
     if vf.estimate is None:
         messages.append(vf.reason or "no redundancy: the variance factor cannot be estimated")
-        return _relabel(Summary(max_res, min_red, max_test, max_mdb, max_sens, max_sens_k,
-                                "unchecked", messages), label)
+        return finish("unchecked")
     suspect = False
     if vf.test is not None and not vf.test.accepted:
         suspect = True
@@ -214,24 +288,37 @@ def _summarize(diag: GroupDiagnostics | None, vf: VarianceFactor, has_interest: 
         messages.append(f"the estimated variance factor {vf.estimate:.4g} is significantly "
                         f"{side} than 1 (accepted range [{vf.test.lower:.4g}, "
                         f"{vf.test.upper:.4g}]): model and stated uncertainty do not fit the data")
+    p_fw = max_test.p_value_familywise
+    if p_fw is not None and p_fw < diag.alpha_familywise:
+        suspect = True
+        g = max_test.at
+        n_tested = int(diag.available.sum())
+        messages.append(
+            f"the largest test statistic {max_test.value:.3g} at group {label(g)} (p = "
+            f"{diag.p_value[g]:.2g}) is more extreme than chance explains over the "
+            f"{n_tested} tested group(s): familywise p = {p_fw:.2g} < alpha_familywise = "
+            f"{diag.alpha_familywise:g} (threshold {max_test.threshold_familywise:.3g}); "
+            f"group {label(g)} probably holds an outlier: check it, or let data snooping find "
+            "and remove it (options.outliers: snooping)")
     n_out = int(diag.outlier.sum())
     if n_out:
         worst = np.flatnonzero(diag.outlier)
-        order = [label(g) for g in worst[np.argsort(-diag.chi2[worst])][:10]]
-        tested = diag.available
-        dims, counts = np.unique(diag.groups.dimension[tested], return_counts=True)
-        expected = float(sum(c * diag.alpha_by_dimension[int(d)] for d, c in zip(
-            dims, counts, strict=True)))
+        order = [label(g) for g in _descending(diag.chi2, worst)[:10]]
+        counts = tested_counts(diag)
+        expected = float(sum(c * diag.alpha_by_dimension[d] for d, c in counts.items()))
         # more rejections than chance explains? (Poisson-binomial tail ≈ binomial at mean α)
-        n_tested = int(tested.sum())
+        n_tested = int(diag.available.sum())
         p_chance = float(stats.binom.sf(n_out - 1, n_tested, expected / max(n_tested, 1)))
         text = (f"{n_out} group(s) fail the outlier test; largest test statistics at groups "
                 f"{order}; {expected:.3g} expected by chance")
-        if p_chance < CHANCE_LEVEL:
+        if p_chance < COUNT_LEVEL_RATIO * diag.alpha_familywise:
             suspect = True
-            messages.append(text)
+            messages.append(text + f" (probability {p_chance:.2g}): more than chance explains")
+        elif not suspect:
+            messages.append(text + f" (probability {p_chance:.2g}; familywise p of the "
+                            f"largest = {p_fw:.2g}): consistent with good data")
         else:
-            messages.append(text + f" (probability {p_chance:.2g}): consistent with good data")
+            messages.append(text)
     weak = False
     if min_red.acceptable is False:
         weak = True
@@ -243,23 +330,25 @@ def _summarize(diag: GroupDiagnostics | None, vf: VarianceFactor, has_interest: 
         weak = True
         messages.append(f"sensitivity factor {max_sens.value:.3g} at group "
                         f"{label(max_sens.at)} exceeds {MAX_SENSITIVITY:g}: an undetectable "
-                        "error there moves the parameters"
-                        f" by more than {MAX_SENSITIVITY:g} times their standard deviation")
+                        "error there (as large as its MDB) can move a function of the "
+                        f"parameters by {max_infl.value:.3g} times its standard deviation "
+                        f"(influence δ0·μ, δ0 = {delta0:.3g})")
     if max_sens_k is not None and max_sens_k.acceptable is False:
         weak = True
         messages.append(f"sensitivity factor of the parameters of interest {max_sens_k.value:.3g}"
-                        f" at group {label(max_sens_k.at)} exceeds {MAX_SENSITIVITY:g}")
+                        f" at group {label(max_sens_k.at)} exceeds {MAX_SENSITIVITY:g}: an "
+                        "undetectable error there can move a function of them by "
+                        f"{delta0 * max_sens_k.value:.3g} times its standard deviation")
     verdict = "suspect" if suspect else ("weak" if weak else "ok")
     if verdict == "ok":
         messages.append("no reason to doubt the model, the data or the configuration")
-    return _relabel(Summary(max_res, min_red, max_test, max_mdb, max_sens, max_sens_k, verdict,
-                            messages), label)
+    return finish(verdict)
 
 
 def _relabel(s: Summary, label) -> Summary:
     """``at`` of every extreme as labelled group numbers."""
     for e in (s.max_residual, s.min_redundancy_number, s.max_test_statistic, s.max_mdb,
-              s.max_sensitivity, s.max_sensitivity_of_interest):
+              s.max_sensitivity, s.max_sensitivity_of_interest, s.max_influence):
         if e is not None and e.at is not None:
             e.at = label(e.at)
     return s

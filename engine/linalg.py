@@ -13,6 +13,37 @@ from scipy.linalg import lapack
 from .errors import NotEnoughObservations, RankDeficient
 
 RANK_RTOL = 1e-11
+STRUCTURAL_RTOL = 1e-13   # relative singular values below this (or 10·√N·eps if larger) are
+# zero to working precision: a defect of the model; between it and RANK_RTOL: a combination
+# determined in exact arithmetic but not resolvable in double precision
+
+
+def rank_defect_kind(relative_singular_values: np.ndarray, n_rows: int) -> str:
+    """``structural`` when every small singular value (relative to the largest) is at the
+    rounding level of a QR of n_rows rows, else ``numerical``."""
+    rounding = max(STRUCTURAL_RTOL, 10.0 * np.sqrt(n_rows) * np.finfo(float).eps)
+    return "structural" if np.all(relative_singular_values <= rounding) else "numerical"
+
+
+def rank_message(combos: list[dict[str, float]], kind: str, condition: float) -> str:
+    """The 422 detail of a rank defect: which combinations, and whether they are not
+    determined at all (structural) or only not resolvable in double precision (numerical)."""
+    listed = "; ".join(format_combination(c) for c in combos)
+    n = len(combos)
+    s = "s" if n > 1 else ""
+    if kind == "structural":
+        return (f"the observations do not determine {n} parameter combination{s}: {listed}. "
+                "Add observations or constraints (or fix a datum) that determine them")
+    return (f"{n} parameter combination{s} cannot be resolved in double precision: {listed}. "
+            f"They are determined in exact arithmetic, but the column-scaled design has "
+            f"condition number {condition:.3g} (normal equations {condition * condition:.3g}),"
+            " so rounding errors swamp them. Centre or rescale the parameters, use a "
+            "better-conditioned representation (e.g. an orthogonal basis), or add observations "
+            "that separate them")
+
+
+def _finite(x: float) -> float | None:
+    return float(x) if np.isfinite(x) else None
 
 
 def _describe_combinations(null: np.ndarray, names: Sequence[str]) -> list[dict[str, float]]:
@@ -66,7 +97,8 @@ class LeastSquaresFactor:
         if zero.any():
             combos = [{self._names_full()[j]: 1.0} for j in np.flatnonzero(zero)] \
                 if parameter_map is None else self._combos(np.eye(u)[:, zero])
-            raise RankDeficient(self._message(combos), path=path, null_space=combos)
+            raise RankDeficient(self._message(combos), path=path, null_space=combos,
+                                defect="structural")
         self.scale = norms
         Q, R = np.linalg.qr(A / norms, mode="reduced")
         s = np.linalg.svd(R, compute_uv=False)
@@ -76,8 +108,11 @@ class LeastSquaresFactor:
         if small.any():
             _, _, Vt = np.linalg.svd(R)
             combos = self._combos(Vt[small].T / norms[:, None])
-            raise RankDeficient(self._message(combos), path=path, null_space=combos,
-                                singular_values=s.tolist())
+            kind = rank_defect_kind(s[small] / s[0], A.shape[0])
+            raise RankDeficient(rank_message(combos, kind, self.condition), path=path,
+                                null_space=combos, singular_values=s.tolist(),
+                                defect=kind, condition_number=_finite(self.condition),
+                                normal_condition_number=_finite(self.condition ** 2))
         self.Q = Q
         self.R = R
         # F = (R D)⁻¹ : N⁻¹ = F Fᵀ in the (reduced) parameters t
@@ -85,6 +120,11 @@ class LeastSquaresFactor:
         if info != 0:  # pragma: no cover - excluded by the rank test above
             raise RankDeficient("the normal equations are singular", path=path)
         self.F = Rinv / norms[:, None]
+
+    @property
+    def normal_condition(self) -> float:
+        """Condition number of the column-scaled normal equations, κ(D⁻¹ÃᵀÃD⁻¹) = κ(R)²."""
+        return self.condition ** 2
 
     def _names_full(self) -> list[str]:
         return self.names
@@ -95,11 +135,7 @@ class LeastSquaresFactor:
 
     @staticmethod
     def _message(combos: list[dict[str, float]]) -> str:
-        listed = "; ".join(format_combination(c) for c in combos)
-        n = len(combos)
-        return (f"the observations do not determine {n} parameter combination"
-                f"{'s' if n > 1 else ''}: {listed}. Add observations or constraints (or fix a "
-                "datum) that determine them")
+        return rank_message(combos, "structural", np.nan)
 
     # -- solution -------------------------------------------------------------------------------
     def solve(self, whitened_rhs: np.ndarray) -> np.ndarray:

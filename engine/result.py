@@ -16,7 +16,9 @@ class TestOptions:
 
     ``alpha`` is the significance of one-dimensional outlier tests; groups of dimension d are
     tested with the α_d that gives the same δ0 at power β0 (Baarda's B-method).
-    ``alpha_variance_factor`` is the two-sided significance of the global test."""
+    ``alpha_variance_factor`` is the two-sided significance of the global test;
+    ``alpha_familywise`` the significance of the largest test statistic over all tested groups
+    (Šidák), which makes the verdict ``suspect``."""
 
     __test__ = False  # not a pytest test class
 
@@ -24,6 +26,7 @@ class TestOptions:
     beta0: float = 0.8
     delta0: float | None = None
     alpha_variance_factor: float = 0.001
+    alpha_familywise: float = 0.01
 
 
 @dataclass
@@ -57,7 +60,11 @@ class GroupDiagnostics:
     group-major: group g owns ``residual[groups.offsets[g]:groups.offsets[g+1]]``. For the
     Gauss–Helmert model these are the residuals of the constraints (seed 6.5.1).
     Entries of unavailable groups (zero redundancy) are NaN in the arrays; ``available`` says
-    which, and ``reasons`` says why. The web layer emits ``null`` for them, never NaN."""
+    which, and ``reasons`` says why. The web layer emits ``null`` for them, never NaN.
+    ``influence`` = δ0·``sensitivity``: the largest shift of any function of the parameters,
+    in units of its standard deviation, that an error of the group's MDB size causes.
+    ``normal_condition``: condition number of the column-scaled normal equations (None when
+    the factor does not know it)."""
 
     groups: Any
     residual: np.ndarray
@@ -76,10 +83,23 @@ class GroupDiagnostics:
     critical_values: dict[int, float] = field(default_factory=dict)
     alpha_by_dimension: dict[int, float] = field(default_factory=dict)
     delta0: float = 4.13
+    alpha_familywise: float = 0.01
+    normal_condition: float | None = None
 
     @property
     def n_groups(self) -> int:
         return self.groups.n_groups
+
+    @property
+    def influence(self) -> np.ndarray:
+        """δ0 μ per group (seed (6.26)/(6.75) times δ0)."""
+        return self.delta0 * self.sensitivity
+
+    @property
+    def influence_of_interest(self) -> np.ndarray | None:
+        """δ0 μ_k per group for the parameters of interest (seed (6.27)/(6.76) times δ0)."""
+        s = self.sensitivity_of_interest
+        return None if s is None else self.delta0 * s
 
 
 @dataclass
@@ -91,15 +111,39 @@ class Extreme:
 
 
 @dataclass
+class TestStatisticExtreme(Extreme):
+    """The largest test statistic with its familywise p-value (the probability under H0 that
+    the largest statistic over all tested groups is at least this one) and the familywise
+    critical value at ``alpha_familywise``, in the unit of the statistic."""
+
+    __test__ = False  # not a pytest test class
+
+    p_value_familywise: float | None = None
+    threshold_familywise: float | None = None
+
+
+@dataclass
+class Conditioning:
+    """Condition number κ of the column-scaled normal equations, the decimal digits it costs
+    (log10 κ) and whether at least half of the double-precision digits remain."""
+
+    value: float | None
+    digits_lost: float | None
+    acceptable: bool | None
+
+
+@dataclass
 class Summary:
     max_residual: Extreme
     min_redundancy_number: Extreme
-    max_test_statistic: Extreme
+    max_test_statistic: TestStatisticExtreme
     max_mdb: Extreme
     max_sensitivity: Extreme
     max_sensitivity_of_interest: Extreme | None
     verdict: str
     messages: list[str]
+    max_influence: Extreme = field(default_factory=lambda: Extreme(None, None, None))
+    conditioning: Conditioning = field(default_factory=lambda: Conditioning(None, None, None))
 
 
 @dataclass

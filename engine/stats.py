@@ -10,7 +10,7 @@ from __future__ import annotations
 from functools import lru_cache
 
 import numpy as np
-from scipy import optimize, stats
+from scipy import optimize, special, stats
 
 from .errors import InvalidInput
 from .result import StatisticalTest, TestOptions
@@ -67,6 +67,7 @@ class TestLevels:
         _check_probability(o.alpha, "alpha")
         _check_probability(o.beta0, "beta0")
         _check_probability(o.alpha_variance_factor, "alpha_variance_factor")
+        _check_probability(o.alpha_familywise, "alpha_familywise")
         if o.delta0 is not None:
             self.delta0 = float(o.delta0)
             self.alpha1 = alpha_for_dimension(self.delta0, o.beta0, 1)
@@ -83,6 +84,36 @@ class TestLevels:
 
     def chi2_critical(self, dimension: int) -> float:
         return float(stats.chi2.isf(self.alpha(dimension), dimension))
+
+
+def _exceedance(statistic: float, dimension: int) -> float:
+    """P(T ≥ t) for one group's statistic under H0: T = |z| (d = 1) or sqrt(X/d), X ~ χ²_d."""
+    return float(special.chdtrc(dimension, dimension * statistic * statistic))
+
+
+def familywise_p_value(statistic: float, counts: dict[int, int]) -> float:
+    """P(max_g T_g ≥ t) under H0 over ``counts[d]`` tested groups of dimension d, each
+    through its own distribution (Šidák: 1 − Π_g (1 − P(T_g ≥ t)); for the |z| of correlated
+    residuals Šidák's inequality makes it an upper bound)."""
+    each = [(n, _exceedance(statistic, d)) for d, n in counts.items() if n]
+    if any(p >= 1.0 for _, p in each):
+        return 1.0
+    return float(-np.expm1(sum(n * np.log1p(-p) for n, p in each)))
+
+
+def familywise_threshold(alpha: float, counts: dict[int, int]) -> float:
+    """The statistic t* with ``familywise_p_value(t*, counts) = alpha``: the critical value of
+    the largest test statistic (a z value for scalars, sqrt(X/d) for groups)."""
+    _check_probability(alpha, "alpha_familywise")
+    if len(counts) == 1:        # closed form: P(T ≥ t*) = 1 − (1 − α)^(1/n)
+        (d, n), = counts.items()
+        each = -np.expm1(np.log1p(-alpha) / n)
+        return float(np.sqrt(stats.chi2.isf(each, d) / d))
+    hi = 1.0
+    while familywise_p_value(hi, counts) > alpha:
+        hi *= 2.0
+    return float(optimize.brentq(lambda t: familywise_p_value(t, counts) - alpha, 0.0, hi,
+                                 xtol=1e-12, rtol=1e-12))
 
 
 def variance_factor_test(estimate: float, redundancy: int, alpha: float) -> StatisticalTest:

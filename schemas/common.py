@@ -96,6 +96,10 @@ class TestOptions(StrictModel):
     alpha_variance_factor: FiniteFloat | None = Field(None, description="Two-sided "
                                                       "significance of the variance factor "
                                                       "test (default 0.001).")
+    alpha_familywise: FiniteFloat | None = Field(None, description="Significance of the "
+                                                 "largest test statistic over all tested "
+                                                 "groups (familywise, Šidák; default 0.01): "
+                                                 "below it the verdict is `suspect`.")
 
     @model_validator(mode="after")
     def _alpha_or_delta0(self) -> TestOptions:

@@ -25,7 +25,7 @@ from .common import (
 )
 from .expression import ExpressionCovariance
 from .intersection2d import LineInput
-from .result import Extreme, TestLevels
+from .result import Conditioning, Extreme, TestLevels
 from .transforms import PlanePair
 from .triangulation import Ray, View
 
@@ -271,10 +271,18 @@ class DesignGroup(BaseModel):
     mdb_effect: list[Number] | None = Field(
         description="Change of the parameters caused by an error mdb · mdb_direction in the "
                     "group (Gauss–Helmert: in the contradiction c_g = −g of its constraints).")
-    sensitivity: Number = Field(description="Largest influence of an undetectable error on "
-                                            "the parameters, in units of their std.")
+    sensitivity: Number = Field(description="Sensitivity factor μ (seed (6.26)/(6.75)): an "
+                                            "error of MDB size moves a function of the "
+                                            "parameters by up to δ0·μ (`influence`) times its "
+                                            "standard deviation.")
+    influence: Number = Field(None, description="δ0·μ: the largest shift of any function of "
+                                                "the parameters, in units of its standard "
+                                                "deviation, by an undetectable (MDB-sized) "
+                                                "error in this group.")
     sensitivity_of_interest: Number = Field(None, description="Only when parameters of "
                                                               "interest were named.")
+    influence_of_interest: Number = Field(None, description="Only when parameters of interest"
+                                                            " were named: δ0·μ for them.")
     available: bool = Field(description="False for a group of zero redundancy (its errors "
                                         "are undetectable).")
     reason: str | None
@@ -285,6 +293,9 @@ class DesignSummary(BaseModel):
     max_mdb: Extreme
     max_sensitivity: Extreme
     max_sensitivity_of_interest: Extreme | None
+    max_influence: Extreme | None = Field(None, description="Largest `influence` δ0·μ; "
+                                          "acceptable if ≤ 10·δ0.")
+    conditioning: Conditioning | None = None
     verdict: Literal["ok", "weak", "undetermined"] = Field(
         description="ok: every group is controlled; weak: a redundancy number below 0.1 or "
                     "a sensitivity factor above 10 (or groups without redundancy); "

@@ -50,19 +50,41 @@ class GroupDiagnostic(BaseModel):
     indices: list[int] = Field(description="Observations (or constraints) of the group.")
     residual: Number | list[Number] = Field(description="v = fitted − observed; a number for "
                                                         "a scalar group, a list for d > 1.")
-    redundancy: Number = Field(description="tr R_ii (the redundancy numbers sum to R).")
-    redundancy_min: Number = Field(description="Smallest eigenvalue of R_ii (r_i for a "
-                                               "scalar).")
-    test_statistic: Number = Field(description="z = −v/σ_v for a scalar, sqrt(X/d) for a "
+    redundancy: Number = Field(description="tr R_ii of R = Σ_v̂v̂ W (the redundancy numbers "
+                                           "sum to R). With observations correlated across "
+                                           "groups R is not symmetric and a group's share "
+                                           "may exceed 1 (or be negative): use "
+                                           "`redundancy_min`, which lies in [0, 1].")
+    redundancy_min: Number = Field(description="Smallest eigenvalue of the pencil (Σ_ww, W_ii)"
+                                               " with w = Wv: for uncorrelated groups the "
+                                               "smallest eigenvalue of R_ii (r_i for a "
+                                               "scalar); with correlations the decorrelated "
+                                               "redundancy, always in [0, 1]; the MDB, the "
+                                               "test and the sensitivity use it.")
+    test_statistic: Number = Field(description="z = −w/σ_w with w = Σ⁻¹v (= −v/σ_v for "
+                                               "uncorrelated observations) for a scalar, "
+                                               "sqrt(X/d) with X = wᵢᵀ Σ_wᵢwᵢ⁻¹ wᵢ for a "
                                                "group.")
     p_value: Number
-    estimated_error: Number | list[Number] = Field(description="−v/r for a scalar, the group "
-                                                               "analogue otherwise.")
-    mdb: Number = Field(description="Minimal detectable bias at δ0.")
-    sensitivity: Number = Field(description="Largest influence of an undetectable error on the"
-                                            " parameters, in units of their std.")
+    estimated_error: Number | list[Number] = Field(description="−Σ_wᵢwᵢ⁻¹ wᵢ (−v/r for an "
+                                                               "uncorrelated scalar).")
+    mdb: Number = Field(description="Minimal detectable bias at δ0: δ0 sqrt(λmax(Σ_wᵢwᵢ⁻¹)) "
+                                    "(δ0 σ/√r for an uncorrelated scalar).")
+    sensitivity: Number = Field(description="Sensitivity factor μ (seed (6.26)/(6.75)): an "
+                                            "error of MDB size moves a function of the "
+                                            "parameters by up to δ0·μ (`influence`) times its "
+                                            "standard deviation; μ alone is that effect per "
+                                            "unit of non-centrality.")
+    influence: Number = Field(None, description="δ0·μ: the largest shift of any function of "
+                                                "the parameters, in units of its standard "
+                                                "deviation, that an undetectable (MDB-sized) "
+                                                "error in this group causes.")
     sensitivity_of_interest: Number = Field(None, description="Only when parameters of "
-                                                              "interest were named.")
+                                                              "interest were named: μ for "
+                                                              "them, the others as nuisance.")
+    influence_of_interest: Number = Field(None, description="Only when parameters of interest"
+                                                            " were named: δ0·μ for functions "
+                                                            "of them.")
     outlier: bool | None = Field(description="Whether the test rejects; null when it cannot "
                                              "be carried out.")
     available: bool
@@ -76,15 +98,47 @@ class Extreme(BaseModel):
     threshold: Number
 
 
+class TestStatisticExtreme(Extreme):
+    """The largest test statistic (|z| for scalars, sqrt(X/d) for groups); `acceptable`:
+    its own test does not reject."""
+
+    p_value_familywise: Number = Field(None, description="Probability under H0 that the "
+                                       "largest test statistic over all tested groups is at "
+                                       "least this one (Šidák over the groups, each through "
+                                       "its own distribution). Below "
+                                       "`options.alpha_familywise`: verdict `suspect`.")
+    threshold_familywise: Number = Field(None, description="Critical value of the largest "
+                                         "test statistic at `options.alpha_familywise` "
+                                         "(default 0.01), in the unit of the statistic: a z "
+                                         "for scalars, sqrt(X/d) for groups.")
+
+
+class Conditioning(BaseModel):
+    value: Number = Field(description="Condition number of the column-scaled normal "
+                                      "equations (λmax/λmin).")
+    digits_lost: Number = Field(description="log10 of it: the decimal digits rounding can "
+                                            "cost in solving the normal equations (of about "
+                                            "16).")
+    acceptable: bool | None = Field(description="Whether at least half of the digits "
+                                                "remain (digits_lost ≤ 8); otherwise a message"
+                                                " says so.")
+
+
 class Summary(BaseModel):
     max_residual: Extreme
     min_redundancy_number: Extreme
-    max_test_statistic: Extreme
+    max_test_statistic: TestStatisticExtreme
     max_mdb: Extreme
     max_sensitivity: Extreme
     max_sensitivity_of_interest: Extreme | None
-    verdict: str = Field(description="ok, weak (geometry), suspect (a test rejects) or "
-                                     "unchecked (no redundancy).")
+    max_influence: Extreme | None = Field(None, description="Largest `influence` δ0·μ; "
+                                          "acceptable if ≤ 10·δ0 (the sensitivity threshold "
+                                          "10 times δ0).")
+    conditioning: Conditioning | None = None
+    verdict: str = Field(description="ok, weak (geometry), suspect (a test rejects, the "
+                                     "largest test statistic is more extreme than chance "
+                                     "explains, or more groups are rejected than chance "
+                                     "explains) or unchecked (no redundancy).")
     messages: list[str]
 
 

@@ -53,6 +53,7 @@ from ..catalog import catalog_model, point_covariance
 from ..problems import json_safe
 from ..responses import ORJSONResponse
 from ..serialize import column, extreme, group_indices, per_group, test_levels
+from ..serialize import conditioning as serialize_conditioning
 from ..settings import Settings, get_settings
 from .basis import basis_of
 from .common import ESTIMATION_ERRORS, estimate
@@ -79,9 +80,11 @@ def document(d: Design) -> dict[str, Any]:
         "mdb_effect": [e if a else None for e, a in zip(effect, available.tolist(),
                                                         strict=True)],
         "sensitivity": column(diag.sensitivity),
+        "influence": column(diag.influence),
     }
     if diag.sensitivity_of_interest is not None:
         cols["sensitivity_of_interest"] = column(diag.sensitivity_of_interest)
+        cols["influence_of_interest"] = column(diag.influence_of_interest)
     cols["available"] = available.tolist()
     cols["reason"] = [diag.reasons.get(g) for g in range(n)]
     keys = list(cols)
@@ -98,6 +101,8 @@ def document(d: Design) -> dict[str, Any]:
                     "max_mdb": extreme(s.max_mdb),
                     "max_sensitivity": extreme(s.max_sensitivity),
                     "max_sensitivity_of_interest": extreme(s.max_sensitivity_of_interest),
+                    "max_influence": extreme(s.max_influence),
+                    "conditioning": serialize_conditioning(s.conditioning),
                     "verdict": s.verdict, "messages": list(s.messages)},
         "test_levels": test_levels(diag),
     }

@@ -9,10 +9,16 @@ from collections.abc import Sequence
 import numpy as np
 import qdldl
 import scipy.sparse as sp
+import scipy.sparse.linalg as spla
 
 from ..deadline import check_deadline
 from ..errors import InvalidInput, NotEnoughObservations, RankDeficient
-from ..linalg import LeastSquaresFactor, _describe_combinations
+from ..linalg import (
+    LeastSquaresFactor,
+    _describe_combinations,
+    rank_defect_kind,
+    rank_message,
+)
 from .takahashi import group_grams, lookup_pairs, supernodes, takahashi_csc
 
 PIVOT_RTOL = 1e-10     # pivots of the unit-diagonal scaled N below this: rank deficient
@@ -20,6 +26,21 @@ _NULL_SHIFT = 1e-8     # shift of the regularised factor used to find null direc
 _NULL_RTOL = 1e-8      # Ritz values below this (scaled N) are null directions
 _SOLVE_CHUNK = 256     # right-hand sides per chunk in dense fallbacks
 _MAX_SOLVE_GROUPS = 32  # more groups/blocks outside the pattern: augment the pattern instead
+
+
+def _extreme_eigenvalue_ratio(Ns: sp.csc_matrix, solver) -> float:
+    """λmax/λmin of the scaled normal matrix (see ``SparseNormalFactor.normal_condition``)."""
+    u = Ns.shape[0]
+    if u <= 200:
+        ev = np.linalg.eigvalsh(Ns.toarray())
+        return float(ev[-1] / ev[0]) if ev[0] > 0 else np.inf
+    v0 = np.ones(u) / np.sqrt(u)       # fixed start: the same answer on every run
+    lam_max = spla.eigsh(Ns, k=1, which="LA", tol=1e-3, v0=v0, return_eigenvectors=False)[0]
+    inverse = spla.LinearOperator((u, u), matvec=lambda x: solver.solve(np.ravel(x)),
+                                  dtype=float)
+    inv_min = spla.eigsh(inverse, k=1, which="LA", tol=1e-3, v0=v0,
+                         return_eigenvectors=False)[0]
+    return float(lam_max * inv_min)
 
 
 def _upper(N: sp.csc_matrix) -> sp.csc_matrix:
@@ -64,7 +85,7 @@ class SparseNormalFactor:
         if zero.any():
             combos = [{self.names[j]: 1.0} for j in np.flatnonzero(zero)]
             raise RankDeficient(LeastSquaresFactor._message(combos), path=path,
-                                null_space=combos)
+                                null_space=combos, defect="structural")
         self.scale = norms
         self.design = A                                   # whitened Ã (CSR)
         As = (A @ sp.diags(1.0 / norms)).tocsr()
@@ -79,9 +100,17 @@ class SparseNormalFactor:
             pass
         if D is None or not np.all(D > PIVOT_RTOL):
             combos = self._null_combinations(Ns)
-            raise RankDeficient(LeastSquaresFactor._message(combos), path=path,
-                                null_space=combos,
-                                min_pivot=None if D is None else float(np.min(D)))
+            # pivots of N_s are squared singular values: compare their roots with the QR test
+            kind = "structural" if D is None else rank_defect_kind(
+                np.sqrt(np.clip(D[D <= PIVOT_RTOL], 0.0, None) / max(float(np.max(D)), 1.0)),
+                n)
+            kappa = None if D is None else float(np.max(D) / max(float(np.min(D)), 1e-300))
+            raise RankDeficient(
+                rank_message(combos, kind, np.sqrt(kappa) if kappa else np.inf)
+                if kind == "numerical" else LeastSquaresFactor._message(combos),
+                path=path, null_space=combos, defect=kind,
+                min_pivot=None if D is None else float(np.min(D)),
+                normal_condition_number=kappa)
         L = sp.csc_matrix(L)
         L.sort_indices()
         self._solver = solver
@@ -96,6 +125,16 @@ class SparseNormalFactor:
         self._normal = Ns                                 # N_s = S⁻¹ N S⁻¹ (CSC)
         self._sel: _Selected | None = None
         self._selected: sp.csc_matrix | None = None
+        self._condition: float | None = None
+
+    @property
+    def normal_condition(self) -> float:
+        """Condition number of the column-scaled normal equations N_s = S⁻¹NS⁻¹, λmax/λmin:
+        exact (dense eigenvalues) up to 200 parameters, else Lanczos (ARPACK) on N_s and on
+        N_s⁻¹ through the factor, to about three digits."""
+        if self._condition is None:
+            self._condition = _extreme_eigenvalue_ratio(self._normal, self._solver)
+        return self._condition
 
     # -- rank deficiency ------------------------------------------------------------------------
     def _null_combinations(self, Ns: sp.csc_matrix) -> list[dict[str, float]]:
