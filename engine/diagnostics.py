@@ -227,7 +227,7 @@ def _conditioning(kappa: float | None) -> Conditioning:
         return Conditioning(value=None, digits_lost=None, acceptable=None)
     digits = float(np.log10(max(kappa, 1.0)))
     return Conditioning(value=float(kappa), digits_lost=digits,
-                        acceptable=digits <= 0.5 * DOUBLE_DIGITS)
+                        acceptable=bool(digits <= 0.5 * DOUBLE_DIGITS))
 
 
 def conditioning_message(c: Conditioning) -> str:
