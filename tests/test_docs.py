@@ -56,7 +56,27 @@ def mismatches(stored, live, pointer="", rtol=RTOL, atol=ATOL):
     if isinstance(stored, int | float) and isinstance(live, int | float):
         ok = math.isclose(stored, live, rel_tol=rtol, abs_tol=atol)
         return [] if ok else [f"{pointer}: {stored!r} vs {live!r}"]
+    if isinstance(stored, str) and isinstance(live, str) and same_text(stored, live):
+        return []
     return [] if stored == live else [f"{pointer}: {stored!r:.120} vs {live!r:.120}"]
+
+
+NUMBER = re.compile(r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?")
+
+
+def same_text(stored: str, live: str) -> bool:
+    """Messages equal but for decimal numbers printed in them, each within one unit of its
+    last printed digit (a value on a rounding boundary may print either way on another
+    machine); integers (group numbers, counts) must be equal."""
+    if NUMBER.sub("#", stored) != NUMBER.sub("#", live):
+        return False
+    for a, b in zip(NUMBER.findall(stored), NUMBER.findall(live), strict=True):
+        if a == b:
+            continue
+        if not re.search(r"[.eE]", a + b) or \
+                abs(float(a) - float(b)) > 2.0001 * Printed(a).half_unit:
+            return False
+    return True
 
 
 # --- example responses in the OpenAPI document ---------------------------------------------
@@ -214,9 +234,12 @@ def _subset_mismatches(quoted, live, pointer=""):
             return [f"{pointer}: list of {len(quoted)} vs {live!r:.60}"]
         return [m for i, (q, v) in enumerate(zip(quoted, live, strict=True))
                 for m in _subset_mismatches(q, v, f"{pointer}/{i}")]
-    if isinstance(quoted, Printed):
-        ok = isinstance(live, int | float) and abs(live - quoted) <= quoted.half_unit * 1.0001
+    if isinstance(quoted, Printed):      # half a unit of the last digit, and a rounding's slack
+        ok = isinstance(live, int | float) and abs(live - quoted) <= quoted.half_unit * 1.0001 \
+            + 1e-9 * abs(quoted)
         return [] if ok else [f"{pointer}: printed {float(quoted)!r}, answer {live!r}"]
+    if isinstance(quoted, str) and isinstance(live, str) and same_text(quoted, live):
+        return []
     return [] if quoted == live else [f"{pointer}: printed {quoted!r}, answer {live!r}"]
 
 
@@ -239,3 +262,12 @@ def test_quoted_numbers_are_what_the_api_answers(page, name, body):
 
 def test_the_tutorial_quotes_the_seed_example():
     assert any(page == "linear-adjustment.md" for page, _, _ in QUOTED)
+
+
+def test_messages_compare_decimals_to_their_printed_digits_and_integers_exactly():
+    assert same_text("familywise p = 1.1e-05 at group 7", "familywise p = 1.2e-05 at group 7")
+    assert same_text("factor 21.87 is", "factor 21.88 is")
+    assert not same_text("factor 21.87 is", "factor 21.90 is")
+    assert not same_text("at group 7", "at group 8")
+    assert not same_text("groups [7, 9]", "groups [9, 7]")
+    assert not same_text("is larger", "is smaller")
