@@ -136,7 +136,9 @@ def data_snooping(estimate: Estimate, n_groups: int, *, max_removals: int | None
         if len(removed) >= max_removals:
             stopped = f"max_removals ({max_removals}) reached"
             break
-        flagged.sort(key=lambda j: (float(diag.p_value[j]), -float(diag.chi2[j])))
+        # near-ties (9 significant digits) go to the lowest group: the same on every machine
+        flagged.sort(key=lambda j: (float(f"{diag.p_value[j]:.8e}"),
+                                    -float(f"{diag.chi2[j]:.8e}"), j))
         accepted = None
         for j in flagged:
             g = int(kept[j])

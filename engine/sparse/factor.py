@@ -9,7 +9,7 @@ from collections.abc import Sequence
 import numpy as np
 import qdldl
 import scipy.sparse as sp
-import scipy.sparse.linalg as spla
+from scipy import linalg
 
 from ..deadline import check_deadline
 from ..errors import InvalidInput, NotEnoughObservations, RankDeficient
@@ -25,22 +25,43 @@ PIVOT_RTOL = 1e-10     # pivots of the unit-diagonal scaled N below this: rank d
 _NULL_SHIFT = 1e-8     # shift of the regularised factor used to find null directions
 _NULL_RTOL = 1e-8      # Ritz values below this (scaled N) are null directions
 _SOLVE_CHUNK = 256     # right-hand sides per chunk in dense fallbacks
+_CONDITION_STEPS = 30   # Lanczos steps on N_s for the condition number estimate
+_CONDITION_SOLVES = 15  # ... and on N_s⁻¹ (one solve each)
 _MAX_SOLVE_GROUPS = 32  # more groups/blocks outside the pattern: augment the pattern instead
 
 
 def _extreme_eigenvalue_ratio(Ns: sp.csc_matrix, solver) -> float:
-    """λmax/λmin of the scaled normal matrix (see ``SparseNormalFactor.normal_condition``)."""
+    """λmax/λmin of the scaled normal matrix (see ``SparseNormalFactor.normal_condition``):
+    dense eigenvalues up to 200 parameters, else the largest Ritz values of short Lanczos
+    runs on N_s and on N_s⁻¹ (one solve with the factor per step) from a fixed start."""
     u = Ns.shape[0]
     if u <= 200:
         ev = np.linalg.eigvalsh(Ns.toarray())
         return float(ev[-1] / ev[0]) if ev[0] > 0 else np.inf
-    v0 = np.ones(u) / np.sqrt(u)       # fixed start: the same answer on every run
-    lam_max = spla.eigsh(Ns, k=1, which="LA", tol=1e-3, v0=v0, return_eigenvectors=False)[0]
-    inverse = spla.LinearOperator((u, u), matvec=lambda x: solver.solve(np.ravel(x)),
-                                  dtype=float)
-    inv_min = spla.eigsh(inverse, k=1, which="LA", tol=1e-3, v0=v0,
-                         return_eigenvectors=False)[0]
-    return float(lam_max * inv_min)
+    start = np.random.default_rng(0).standard_normal(u)
+    return (_largest_ritz_value(lambda x: Ns @ x, start, _CONDITION_STEPS)
+            * _largest_ritz_value(solver.solve, start, _CONDITION_SOLVES))
+
+
+def _largest_ritz_value(apply, x: np.ndarray, steps: int) -> float:
+    """Largest eigenvalue estimate (a lower bound) of the SPD operator ``apply`` from
+    ``steps`` Lanczos steps with full reorthogonalisation."""
+    dot = np.einsum                     # einsum, not BLAS: no thread start-up per small product
+    V = np.empty((steps, x.size))
+    alpha, beta = [], []
+    q = x / np.sqrt(dot("i,i->", x, x))
+    for k in range(steps):
+        V[k] = q
+        y = np.asarray(apply(q), dtype=float)
+        alpha.append(float(dot("i,i->", q, y)))
+        y -= dot("kj,k->j", V[:k + 1], dot("kj,j->k", V[:k + 1], y))   # reorthogonalise
+        b = float(np.sqrt(dot("i,i->", y, y)))
+        if b <= 1e-12 * abs(alpha[-1]):
+            break
+        beta.append(b)
+        q = y / b
+    m = len(alpha)
+    return float(linalg.eigvalsh_tridiagonal(np.array(alpha), np.array(beta[:m - 1]))[-1])
 
 
 def _upper(N: sp.csc_matrix) -> sp.csc_matrix:
@@ -130,8 +151,8 @@ class SparseNormalFactor:
     @property
     def normal_condition(self) -> float:
         """Condition number of the column-scaled normal equations N_s = S⁻¹NS⁻¹, λmax/λmin:
-        exact (dense eigenvalues) up to 200 parameters, else Lanczos (ARPACK) on N_s and on
-        N_s⁻¹ through the factor, to about three digits."""
+        exact (dense eigenvalues) up to 200 parameters, else estimated by short Lanczos runs
+        (a lower bound, usually to a few digits)."""
         if self._condition is None:
             self._condition = _extreme_eigenvalue_ratio(self._normal, self._solver)
         return self._condition
