@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from fastapi.testclient import TestClient
-from scipy import linalg
+from scipy import linalg, stats
 
 from app.main import create_app
 from app.settings import Settings
@@ -236,3 +236,23 @@ def test_ties_go_to_the_lowest_group():
     assert _extreme(r, largest=False, threshold=0.1, acceptable_if_below=False).at == 1
     # a real difference is not a tie
     assert _extreme(np.array([3.0, 3.0 * (1 + 1e-6)]), largest=True, threshold=None).at == 1
+
+
+# -- options ---------------------------------------------------------------------------------
+
+def test_every_test_options_schema_has_alpha_familywise(client):
+    schemas = client.app.openapi()["components"]["schemas"]
+    with_levels = [n for n, s in schemas.items()
+                   if {"alpha", "beta0", "delta0"} <= set(s.get("properties", {}))]
+    assert {"TestOptions", "EstimationOptions", "NetworkOptions"} <= set(with_levels)
+    assert all("alpha_familywise" in schemas[n]["properties"] for n in with_levels)
+
+
+def test_alpha_familywise_sets_the_familywise_threshold(client):
+    body = _docs_request("reading-the-self-diagnosis.md", "correlated")
+    for a in (0.05, 0.001):
+        s = _post(client, {**body, "options": {"alpha_familywise": a}})["summary"]
+        assert s["max_test_statistic"]["threshold_familywise"] == pytest.approx(
+            stats.norm.isf((1 - (1 - a) ** (1 / 6)) / 2), rel=1e-9)
+    bad = _post(client, {**body, "options": {"alpha_familywise": 1.5}}, status=422)
+    assert "alpha_familywise" in json.dumps(bad)
