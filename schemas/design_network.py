@@ -75,8 +75,10 @@ class DesignNetworkObservation(BaseModel):
     redundancy_min: Number
     mdb: Number = Field(description="Minimal detectable bias in the observation's unit "
                                     "(angles in `angle_unit`): δ0 σ/√r for a scalar.")
-    sensitivity: Number = Field(description="Largest influence of an undetectable error on "
-                                            "the unknowns, in units of their std.")
+    sensitivity: Number = Field(description="Sensitivity factor μ: an undetectable "
+                                            "(MDB-sized) error moves a function of the "
+                                            "unknowns by up to δ0·μ times its standard "
+                                            "deviation.")
     available: bool
     reason: str | None
 
