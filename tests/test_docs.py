@@ -3,8 +3,9 @@
 - Every POST operation of /openapi.json answering JSON (all but the HTML report) shows an
   example response for each request example;
   the stored responses (schemas/examples/) equal what the API answers now for their request
-  (numbers to rtol 1e-6; trimmed lists compared on the entries kept) and validate against the
-  operation's response model. Regenerate them with ``python -m app.examples``.
+  (numbers to rtol 1e-6, iteration histories and start values to 1e-3, printed decimals in
+  messages to their last digit; trimmed lists compared on the entries kept) and validate
+  against the operation's response model. Regenerate them with ``python -m app.examples``.
 - docs/: every ```json block is a request (``<!-- request: POST /v1/... -->``, optionally
   ``as=NAME``), posted and expected to answer 200, or a quoted response
   (``<!-- response: NAME -->``), a partial answer whose every number must equal the live
@@ -35,6 +36,10 @@ SPEC = APP.openapi()
 STORED = load()
 REQUESTS = list(request_examples(SPEC))
 RTOL, ATOL = 1e-6, 1e-9
+PATH_RTOL = 1e-3
+"""How an iteration got there (its history, its start values) depends on the rounding of
+each step and of the closed-form start: compared to 1e-3 only (the result to 1e-6)."""
+PATH_KEYS = frozenset({"history", "start"})
 REGENERATE = "regenerate the stored answers with `python -m app.examples`"
 
 
@@ -45,7 +50,8 @@ def mismatches(stored, live, pointer="", rtol=RTOL, atol=ATOL):
             return [f"{pointer}: keys {sorted(stored) if isinstance(stored, dict) else stored}"
                     f" vs {sorted(live) if isinstance(live, dict) else live}"]
         return [m for k in stored if k not in VOLATILE
-                for m in mismatches(stored[k], live[k], f"{pointer}/{k}", rtol, atol)]
+                for m in mismatches(stored[k], live[k], f"{pointer}/{k}",
+                                    max(rtol, PATH_RTOL) if k in PATH_KEYS else rtol, atol)]
     if isinstance(stored, list):
         if not isinstance(live, list) or len(stored) != len(live):
             return [f"{pointer}: list of {len(stored)} vs {live!r:.80}"]
