@@ -10,8 +10,15 @@ With the outlier model l + v = A x + H_i ∇ (seed (6.72)–(6.76), PCV 4.6):
 - sensitivity:      √λmax(P_i, M_i), P_i = K_i N⁻¹ K_iᵀ   (= √((1−r)/r) (6.26), (6.75))
 - of interest:      √λmax(P_i^k, M_i), P_i^k the part of P_i acting on parameters k with the
                     others as nuisance                 (= √(ū/r) (6.27), (6.76))
-- redundancy:       tr R_ii (R = I − A N⁻¹Aᵀ W), which sums to the total redundancy;
-                    redundancy_min: the smallest eigenvalue of the pencil (M_i, W̄_i).
+- influence:        δ0 μ: the largest shift of any function of the parameters, in its standard
+                    deviations, by an error of MDB size (``GroupDiagnostics.influence``)
+- redundancy:       tr R_ii (R = I − A N⁻¹Aᵀ W = Σ_vv W (6.73)), which sums to the total
+                    redundancy (with correlations across groups R is not symmetric and a
+                    share may exceed 1); redundancy_min: the smallest eigenvalue of the pencil
+                    (M_i, W̄_i), in [0, 1] (for a scalar the decorrelated r̄ = M_i/W̄_i).
+
+With a full Σ these are the general forms: w = Σ⁻¹v, M_i = D(w_i); a scalar reads as the
+uncorrelated formulas with σ̄ = 1/√W̄_i (σ of l_i given the others) and r̄.
 
 When Σ is block diagonal along the groups these are exactly the formulas of DESIGN.md (R_ii =
 Σ_v_iv_i W_ii). Nothing N×N is formed: the factor supplies, through ``factor.projector(cov)``,

@@ -20,6 +20,7 @@ EXTREMES = [
     ("max_mdb", "largest minimal detectable bias", "∇₀l"),
     ("max_sensitivity", "largest sensitivity factor", "μ ≤ 10"),
     ("max_sensitivity_of_interest", "largest sensitivity (parameters of interest)", "μ ≤ 10"),
+    ("max_influence", "largest influence δ0·μ (σ of a parameter function)", "δ0·μ ≤ 10·δ0"),
 ]
 
 REDUNDANCY_MIN = 0.1
