@@ -256,3 +256,22 @@ def test_alpha_familywise_sets_the_familywise_threshold(client):
             stats.norm.isf((1 - (1 - a) ** (1 / 6)) / 2), rel=1e-9)
     bad = _post(client, {**body, "options": {"alpha_familywise": 1.5}}, status=422)
     assert "alpha_familywise" in json.dumps(bad)
+
+
+def test_sparse_rank_defects_say_whether_they_are_structural_or_numerical():
+    import scipy.sparse as sp
+
+    from engine.errors import RankDeficient
+    u = 300
+    chain = sp.diags([np.ones(u - 1), -np.ones(u - 1)], [0, 1], shape=(u - 1, u))
+    differences = sp.vstack([chain, 2.0 * chain])          # only differences: the sum is free
+    anchor = sp.csr_matrix(np.r_[1e-5, np.zeros(u - 1)][None, :])    # too weak to resolve it
+    names = [f"p{j}" for j in range(u)]
+    with pytest.raises(RankDeficient) as exact:
+        SparseNormalFactor(differences, names)
+    assert exact.value.extra["defect"] == "structural"
+    assert "do not determine" in exact.value.detail
+    with pytest.raises(RankDeficient) as weak:
+        SparseNormalFactor(sp.vstack([differences, anchor]), names)
+    assert weak.value.extra["defect"] == "numerical"
+    assert "cannot be resolved in double precision" in weak.value.detail

@@ -121,10 +121,9 @@ class SparseNormalFactor:
             pass
         if D is None or not np.all(D > PIVOT_RTOL):
             combos = self._null_combinations(Ns)
-            # pivots of N_s are squared singular values: compare their roots with the QR test
+            # pivots of the unit-diagonal N_s at the rounding level of forming it: structural
             kind = "structural" if D is None else rank_defect_kind(
-                np.sqrt(np.clip(D[D <= PIVOT_RTOL], 0.0, None) / max(float(np.max(D)), 1.0)),
-                n)
+                np.clip(D[D <= PIVOT_RTOL], 0.0, None) / max(float(np.max(D)), 1.0), n)
             kappa = None if D is None else float(np.max(D) / max(float(np.min(D)), 1e-300))
             raise RankDeficient(
                 rank_message(combos, kind, np.sqrt(kappa) if kappa else np.inf)
