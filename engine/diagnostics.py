@@ -239,12 +239,14 @@ def _conditioning(kappa: float | None) -> Conditioning:
 
 def conditioning_message(c: Conditioning) -> str:
     """What a condition number that costs more than half of the digits means."""
-    return (f"the normal equations (column-scaled) have condition number {c.value:.3g}: about "
-            f"{c.digits_lost:.1f} of the {DOUBLE_DIGITS:.0f} significant digits of double "
-            "precision can be lost in solving them, so the parameters and their covariance may "
-            "be accurate to only a few digits; centre or rescale the parameters, choose a "
-            "better-conditioned representation (e.g. an orthogonal basis), or add observations "
-            "that separate them")
+    lost = (f"all {DOUBLE_DIGITS:.0f} significant digits of double precision can be lost in "
+            "the covariance" if c.digits_lost >= DOUBLE_DIGITS else
+            f"up to {c.digits_lost:.1f} of the {DOUBLE_DIGITS:.0f} significant digits of double "
+            "precision can be lost in the covariance")
+    return (f"the normal equations (column-scaled) have condition number {c.value:.3g}: {lost}, "
+            f"and about {min(0.5 * c.digits_lost, DOUBLE_DIGITS):.1f} in the parameters of a "
+            "well-fitting model; centre or rescale the parameters, choose a better-conditioned "
+            "representation (e.g. an orthogonal basis), or add observations that separate them")
 
 
 def _summarize(diag: GroupDiagnostics | None, vf: VarianceFactor, has_interest: bool,
