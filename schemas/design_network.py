@@ -79,6 +79,9 @@ class DesignNetworkObservation(BaseModel):
                                             "(MDB-sized) error moves a function of the "
                                             "unknowns by up to δ0·μ times its standard "
                                             "deviation.")
+    influence: Number = Field(None, description="δ0·μ: the largest shift of a function of the "
+                                                "unknowns, in its standard deviations, by an "
+                                                "undetectable (MDB-sized) error.")
     available: bool
     reason: str | None
 

@@ -52,6 +52,7 @@ def design_document(req: DesignNetworkRequest, d: NetworkDesign) -> dict[str, An
     flat_std = serialize.column(r.observation_std)
     red, red_min = serialize.column(diag.redundancy), serialize.column(diag.redundancy_min)
     mdb, sens = serialize.column(diag.mdb), serialize.column(diag.sensitivity)
+    infl = serialize.column(diag.influence)
     obs = []
     for g, o in enumerate(req.observations):
         a, b = offsets[g], offsets[g + 1]
@@ -64,7 +65,7 @@ def design_document(req: DesignNetworkRequest, d: NetworkDesign) -> dict[str, An
         entry.update(planned=flat_obs[a] if one else flat_obs[a:b],
                      std=flat_std[a] if one else flat_std[a:b],
                      redundancy=red[g], redundancy_min=red_min[g], mdb=mdb[g],
-                     sensitivity=sens[g], available=bool(diag.available[g]),
+                     sensitivity=sens[g], influence=infl[g], available=bool(diag.available[g]),
                      reason=diag.reasons.get(g))
         obs.append(entry)
     s = r.summary
@@ -79,6 +80,8 @@ def design_document(req: DesignNetworkRequest, d: NetworkDesign) -> dict[str, An
                         "max_mdb": serialize.extreme(s.max_mdb),
                         "max_sensitivity": serialize.extreme(s.max_sensitivity),
                         "max_sensitivity_of_interest": None,
+                        "max_influence": serialize.extreme(s.max_influence),
+                        "conditioning": serialize.conditioning(s.conditioning),
                         "verdict": d.verdict, "messages": list(d.messages)},
             "variance_factor": None, "variance_factor_reason": NO_TEST_REASON,
             "test_levels": serialize.test_levels(diag), "solver": json_safe(r.solver),
