@@ -20,9 +20,11 @@ STRUCTURAL_RTOL = 1e-13   # relative singular values below this (or 10·√N·ep
 
 def rank_defect_kind(relative_singular_values: np.ndarray, n_rows: int) -> str:
     """``structural`` when every small singular value (relative to the largest) is at the
-    rounding level of a QR of n_rows rows, else ``numerical``."""
+    rounding level of a QR of n_rows rows, ``numerical`` when none is, else ``mixed``."""
     rounding = max(STRUCTURAL_RTOL, 10.0 * np.sqrt(n_rows) * np.finfo(float).eps)
-    return "structural" if np.all(relative_singular_values <= rounding) else "numerical"
+    at_rounding = np.asarray(relative_singular_values) <= rounding
+    return "structural" if at_rounding.all() else ("numerical" if not at_rounding.any()
+                                                   else "mixed")
 
 
 def rank_message(combos: list[dict[str, float]], kind: str, condition: float) -> str:
@@ -34,6 +36,12 @@ def rank_message(combos: list[dict[str, float]], kind: str, condition: float) ->
     if kind == "structural":
         return (f"the observations do not determine {n} parameter combination{s}: {listed}. "
                 "Add observations or constraints (or fix a datum) that determine them")
+    if kind == "mixed":
+        return (f"the observations do not determine {n} parameter combinations: {listed}. "
+                "Some are not determined at all, the others are determined in exact arithmetic "
+                f"but not resolvable in double precision (the column-scaled design has "
+                f"condition number {condition:.3g}). Add observations, constraints or a datum, "
+                "and centre or rescale the parameters")
     return (f"{n} parameter combination{s} cannot be resolved in double precision: {listed}. "
             f"They are determined in exact arithmetic, but the column-scaled design has "
             f"condition number {condition:.3g} (normal equations {condition * condition:.3g}),"

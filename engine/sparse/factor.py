@@ -126,8 +126,7 @@ class SparseNormalFactor:
                 np.clip(D[D <= PIVOT_RTOL], 0.0, None) / max(float(np.max(D)), 1.0), n)
             kappa = None if D is None else float(np.max(D) / max(float(np.min(D)), 1e-300))
             raise RankDeficient(
-                rank_message(combos, kind, np.sqrt(kappa) if kappa else np.inf)
-                if kind == "numerical" else LeastSquaresFactor._message(combos),
+                rank_message(combos, kind, np.sqrt(kappa) if kappa else np.inf),
                 path=path, null_space=combos, defect=kind,
                 min_pivot=None if D is None else float(np.min(D)),
                 normal_condition_number=kappa)
