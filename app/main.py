@@ -27,8 +27,8 @@ Conventions: residuals v = fitted − observed; test statistic z = −v/σ_v; δ
 documents with a stable `code` and the JSON path of the offending field.
 
 Every estimation endpoint also answers `Accept: text/html` with a self-contained HTML quality
-report of its result (charts of seed Fig. 6.2, flagged observations); `POST /v1/report`
-renders a stored result document the same way."""
+report of its result (the charts of Förstner's lecture notes, Fig. 6.2, flagged observations);
+`POST /v1/report` renders a stored result document the same way."""
 
 
 # every module of app/routers that defines ``router`` is served (health first for the docs)
@@ -55,7 +55,9 @@ async def lifespan(app: FastAPI) -> AsyncIterator[None]:
 
 def create_app(settings: Settings | None = None) -> FastAPI:
     """A configured app; ``settings`` default to the environment (``BAARDA_*``)."""
+    # docs_url/redoc_url None: /docs and /redoc are served with local assets (routers/page.py)
     app = FastAPI(title="baarda", version=_version(), description=DESCRIPTION,
+                  docs_url=None, redoc_url=None,
                   default_response_class=ORJSONResponse, lifespan=lifespan,
                   dependencies=[Depends(remember_request)])      # Accept: text/html → report
     app.state.settings = settings or Settings.from_env()

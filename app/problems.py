@@ -188,7 +188,8 @@ async def http_exception_handler(request: Request,
         detail = ("the request body could not be parsed as JSON (it is nested too deeply or "
                   "not decodable)")
     elif status == 404 and detail == "Not Found":
-        detail = f"there is no endpoint at {request.url.path}; the API is described at /docs"
+        detail = (f"there is no endpoint at {request.url.path}; the API is described at /docs "
+                  "(Swagger UI), /redoc (ReDoc) and /openapi.json, served here")
     elif status == 405 and detail == "Method Not Allowed":
         allowed = (exc.headers or {}).get("Allow") or (exc.headers or {}).get("allow")
         detail = f"{request.method} is not allowed on {request.url.path}" + (

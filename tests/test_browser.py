@@ -272,3 +272,73 @@ def test_page_is_served_outside_the_api(openapi):
     static = Path(__file__).resolve().parent.parent / "app" / "static"
     for f in static.iterdir():
         assert not re.search(r"(https?:)?//[a-z0-9.-]+\.[a-z]{2,}", f.read_text()), f.name
+
+
+def _operations(openapi: dict) -> list[tuple[str, str]]:
+    return [(method.upper(), path) for path, item in openapi["paths"].items()
+            for method in item if method in ("get", "post", "put", "delete", "patch")]
+
+
+@pytest.fixture
+def offline_page(browser, server):
+    """A page whose every request to a host other than the test server is aborted (and
+    recorded): the API documentation must work on a network without internet."""
+    host = urlsplit(server).netloc
+    context = browser.new_context(viewport={"width": 1280, "height": 800})
+    blocked: list[str] = []
+
+    def guard(route):
+        url = route.request.url
+        if urlsplit(url).scheme in ("http", "https", "ws", "wss") \
+                and urlsplit(url).netloc != host:
+            blocked.append(url)
+            route.abort("internetdisconnected")
+        else:
+            route.continue_()
+
+    context.route("**/*", guard)
+    pg = context.new_page()
+    pg.set_default_timeout(TIMEOUT_MS)
+    pg.blocked = blocked
+    pg.console_errors = []
+    pg.on("pageerror", lambda e: pg.console_errors.append(str(e)))
+    pg.csp_refused = []
+    pg.on("console", lambda m: "Content Security Policy" in m.text
+          and pg.csp_refused.append(m.text))
+    yield pg
+    context.close()
+
+
+def test_swagger_ui_renders_every_operation_offline(offline_page, server, openapi):
+    pg = offline_page
+    ARTIFACTS.mkdir(exist_ok=True)
+    assert pg.goto(server + "/docs").status == 200
+    pg.wait_for_selector(".opblock-summary-path")
+    operations = _operations(openapi)
+    shown = pg.locator(".opblock-summary").evaluate_all(
+        "els => els.map(e => [e.querySelector('.opblock-summary-method').textContent,"
+        " e.querySelector('.opblock-summary-path').getAttribute('data-path')])")
+    assert sorted(map(tuple, shown)) == sorted(operations)
+    assert len(operations) > 40
+    assert pg.locator(".info .title").inner_text().startswith("baarda")
+    pg.screenshot(path=str(ARTIFACTS / "docs-swagger-offline.png"))
+    assert not pg.blocked, f"/docs asked other hosts: {pg.blocked}"
+    assert not pg.console_errors, pg.console_errors
+    assert not pg.csp_refused, pg.csp_refused           # it needs nothing the policy refuses
+
+
+def test_redoc_renders_every_operation_offline(offline_page, server, openapi):
+    pg = offline_page
+    ARTIFACTS.mkdir(exist_ok=True)
+    assert pg.goto(server + "/redoc").status == 200
+    pg.wait_for_selector("[data-section-id^='operation/']", timeout=3 * TIMEOUT_MS)
+    sections = pg.locator("[data-section-id^='operation/']").count()
+    operations = _operations(openapi)
+    assert sections == len(operations)
+    summary = openapi["paths"]["/v1/adjust/linear"]["post"]["summary"]
+    expect(pg.get_by_role("heading", name=summary).first).to_be_attached()
+    pg.screenshot(path=str(ARTIFACTS / "docs-redoc-offline.png"))
+    assert not pg.blocked, f"/redoc asked other hosts: {pg.blocked}"
+    assert not pg.console_errors, pg.console_errors
+    # the one thing the page's policy refuses is ReDoc's hard-coded Redocly logo on a CDN
+    assert all("cdn.redoc.ly" in m for m in pg.csp_refused), pg.csp_refused
