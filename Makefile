@@ -2,38 +2,54 @@
 PYTHON ?= python3
 VENV   := .venv
 BIN    := $(VENV)/bin
-STAMP  := $(VENV)/.installed
+# two stamps: the runtime dependencies (`make run`), then the dev extra on top (`make test`)
+RUN_STAMP := $(VENV)/.installed-run
+DEV_STAMP := $(VENV)/.installed-dev
 HOST   ?= 127.0.0.1
 PORT   ?= 8000
 # Debian's Chromium, for the end-to-end browser test (the only system package baarda needs)
 CHROMIUM ?= /usr/bin/chromium
 SUDO   := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 
-.PHONY: run test lint bench clean venv
+.PHONY: run test test-fast lint bench clean venv venv-run
 
-venv: $(STAMP)
+venv: $(DEV_STAMP)
+venv-run: $(RUN_STAMP)
 
-$(STAMP): pyproject.toml constraints.txt
+# runtime only; then compile the sparse solver's numba kernels into numba's cache, so the first
+# sparse network a fresh service answers does not wait for the compiler (app/warmup.py)
+$(RUN_STAMP): pyproject.toml constraints.txt
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -c constraints.txt -e '.[dev]'
-	touch $(STAMP)
+	$(BIN)/python -m pip install --quiet -c constraints.txt -e .
+	$(BIN)/python -m app.warmup
+	touch $(RUN_STAMP)
 
-run: $(STAMP)
+$(DEV_STAMP): $(RUN_STAMP)
+	$(BIN)/python -m pip install --quiet -c constraints.txt -e '.[dev]'
+	touch $(DEV_STAMP)
+
+run: $(RUN_STAMP)
 	$(BIN)/uvicorn app.main:app --host $(HOST) --port $(PORT)
 
 $(CHROMIUM):
 	$(SUDO) apt-get update -q
 	DEBIAN_FRONTEND=noninteractive $(SUDO) apt-get install -y -q --no-install-recommends chromium
 
-test: $(STAMP) $(CHROMIUM)
+# everything (CI's command): lint, then every test, slow and browser ones included
+test: $(DEV_STAMP) $(CHROMIUM)
 	$(BIN)/ruff check app engine schemas tests bench baarda
 	BAARDA_CHROMIUM=$(CHROMIUM) $(BIN)/python -m pytest
 
-lint: $(STAMP)
+# the development lane (about a minute on 2 cores): no Monte Carlo calibrations, fuzzing,
+# docs snapshots, library comparisons, and no browser
+test-fast: $(DEV_STAMP)
+	$(BIN)/python -m pytest -m "not slow and not browser"
+
+lint: $(DEV_STAMP)
 	$(BIN)/ruff check app engine schemas tests bench baarda
 
-bench: $(STAMP)
+bench: $(DEV_STAMP)
 	$(BIN)/python bench/run_all.py
 
 clean:

@@ -10,7 +10,7 @@ from contextlib import asynccontextmanager
 
 from fastapi import Depends, FastAPI
 
-from . import examples, problems, routers, security
+from . import examples, problems, routers, security, warmup
 from .limits import BodySizeLimitMiddleware
 from .report.negotiation import advertise_html, remember_request
 from .responses import ORJSONResponse
@@ -48,6 +48,7 @@ def _version() -> str:
 async def lifespan(app: FastAPI) -> AsyncIterator[None]:
     """On shutdown, stop the batch executors' worker processes (uvicorn re-raises SIGTERM
     after its shutdown, so ``atexit`` alone would leave them orphaned)."""
+    warmup.start_in_background()    # numba's sparse kernels, off the first request (issue 18)
     yield
     from .batch import close_executors  # lazily: app.batch builds apps in its workers
     close_executors()

@@ -418,7 +418,7 @@ class Client:
     def propagate_expression(self, request: ExpressionRequest | Body) -> PropagationResponse:
         return self._call("/v1/propagate/expression", request, PropagationResponse)
 
-    # -- matching tools (seed ch. 26, 30, 31, 32) ---------------------------------------------
+    # -- matching tools (Förstner ch. 26, 30, 31, 32) ---------------------------------------------
     def match_triplet_check(self, request: TripletCheckRequest | Body) -> TripletCheckResponse:
         """``POST /v1/match/triplet-check``: χ² closure test of three pairwise results."""
         return self._call("/v1/match/triplet-check", request, TripletCheckResponse)

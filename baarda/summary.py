@@ -1,7 +1,7 @@
-"""Terminal summaries of response documents, after the seed's summary of a self-diagnosis
-(Example 6.4.24: σ̂0², the parameters with their standard deviations, then maximal residual,
-minimal redundancy number, maximal test statistic, largest minimal detectable bias and
-sensitivity factors, each with where it occurs)."""
+"""Terminal summaries of response documents, after the summary box of a self-diagnosis in
+Förstner's lecture notes (Example 6.4.24: σ̂0², the parameters with their standard deviations,
+then maximal residual, minimal redundancy number, maximal test statistic, largest minimal
+detectable bias and sensitivity factors, each with where it occurs)."""
 
 from __future__ import annotations
 

@@ -19,7 +19,6 @@ import pytest
 from playwright.sync_api import expect, sync_playwright
 from scipy import optimize, stats
 
-from app.main import create_app
 from app.routers.circle2d import EXAMPLE as CIRCLE_EXAMPLE
 from tests.live_server import live_server
 
@@ -39,11 +38,6 @@ def server() -> Iterator[str]:
     """The app served by uvicorn on a free localhost port, in a background thread."""
     with live_server() as url:
         yield url
-
-
-@pytest.fixture(scope="module")
-def openapi() -> dict:
-    return create_app().openapi()
 
 
 @pytest.fixture(scope="module")
@@ -254,12 +248,9 @@ def test_bad_csv_shows_the_error(page, server):
     _only_local(pg, server)
 
 
-def test_page_is_served_outside_the_api(openapi):
+def test_page_is_served_outside_the_api(openapi, client):
     """``/`` and ``/static`` are served with a same-origin content security policy, are not
     part of the OpenAPI document, and the page's files name no other host."""
-    from fastapi.testclient import TestClient
-
-    client = TestClient(create_app())
     r = client.get("/")
     assert r.status_code == 200 and r.headers["content-type"].startswith("text/html")
     assert "default-src 'self'" in r.headers["content-security-policy"]

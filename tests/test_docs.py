@@ -98,6 +98,7 @@ def test_response_examples_say_what_was_trimmed():
                 assert f"`{pointer}` ({cut['kept']} of {cut['of']})" in shown["description"]
 
 
+@pytest.mark.slow                                   # a docs snapshot: every request posted
 @pytest.mark.parametrize("path, name, url, body",
                          [pytest.param(*r, id=f"{r[0]}:{r[1]}") for r in REQUESTS])
 def test_stored_answer_is_what_the_api_answers_now(path, name, url, body):
@@ -191,6 +192,7 @@ def test_relative_links_resolve():
             assert (page.parent / target).exists(), f"{page.name}: broken link {target}"
 
 
+@pytest.mark.slow                                   # a docs snapshot: every request posted
 @pytest.mark.parametrize("page, url, name, body",
                          [pytest.param(*r, id=f"{r[0]}:{r[1]}:{i}")
                           for i, r in enumerate(DOC_REQUESTS)])
@@ -223,6 +225,7 @@ def _subset_mismatches(quoted, live, pointer=""):
 QUOTED = [(page, head, body) for page, kind, head, body in _blocks() if kind == "response"]
 
 
+@pytest.mark.slow                                   # a docs snapshot: every request posted
 @pytest.mark.parametrize("page, name, body",
                          [pytest.param(*q, id=f"{q[0]}:{q[1]}") for q in QUOTED])
 def test_quoted_numbers_are_what_the_api_answers(page, name, body):

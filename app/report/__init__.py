@@ -1,4 +1,4 @@
-"""The HTML quality report of an estimation result (seed ch. 6): ``render_report(doc)``."""
+"""The HTML quality report of an estimation result (Förstner ch. 6): ``render_report(doc)``."""
 
 from __future__ import annotations
 

@@ -1,6 +1,6 @@
 """SVG charts of the self-diagnosis with matplotlib (Figure objects, no pyplot state): the
-per-group panels of seed Fig. 6.2 and the correlation heat map of the parameters. Text is drawn
-as paths, so the SVG needs no font and loads nothing."""
+per-group panels of Förstner's Fig. 6.2 and the correlation heat map of the parameters. Text is
+drawn as paths, so the SVG needs no font and loads nothing."""
 
 from __future__ import annotations
 
@@ -69,7 +69,7 @@ def _panel(ax, x: np.ndarray, y: np.ndarray, flagged: np.ndarray, *, stems: bool
 
 def diagnostics_panels(diagnostics: list[dict], test_levels: dict | None,
                        flagged: np.ndarray, observed: np.ndarray | None = None) -> str | None:
-    """Seed Fig. 6.2: per group (x: group number) the observation l (``observed``, scalar
+    """Förstner's Fig. 6.2: per group (x: group number) the observation l (``observed``, scalar
     groups only), residual, normalised residual / test statistic with the critical values,
     redundancy number with the 0.1 threshold, estimated error, MDB and sensitivity with the
     threshold 10. Panels without any value are left out; for groups of d > 1 the residual and

@@ -1,7 +1,7 @@
 """What the report shows, taken from a response document (any estimation endpoint): the verdict,
-the variance factor test, the parameters, the summary of extremes (seed Example 6.4.24), the
-per-group diagnostics (seed Fig. 6.2), the geometry and the strategy reports. Every field may
-be missing (design documents, hand-made results): the report shows what there is."""
+the variance factor test, the parameters, the summary of extremes (Förstner's Example 6.4.24), the
+per-group diagnostics (Förstner's Fig. 6.2), the geometry and the strategy reports. Every
+field may be missing (design documents, hand-made results): the report shows what there is."""
 
 from __future__ import annotations
 

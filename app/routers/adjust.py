@@ -49,7 +49,7 @@ def solve_linear(req: LinearAdjustmentRequest) -> dict:
              summary="Linear least-squares adjustment with self-diagnosis")
 async def linear(
     req: Annotated[LinearAdjustmentRequest, Body(openapi_examples={
-        "regression": {"summary": "Seed ch. 6.3: straight line through four points",
+        "regression": {"summary": "Förstner ch. 6.3: straight line through four points",
                        "value": LINEAR_EXAMPLE},
         "prior": {"summary": "The same line with prior information on the slope (MAP "
                              "estimate; `priors` compares prior and data)",

@@ -33,7 +33,7 @@ router = APIRouter(prefix="/v1", tags=["batch"])
              summary="Many independent requests in one, answered per item")
 async def batch(
     req: Annotated[BatchRequest, Body(openapi_examples={
-        "mixed": {"summary": "The seed's regression, a circle fit and a circle with too few "
+        "mixed": {"summary": "Förstner's regression, a circle fit and a circle with too few "
                              "points (a per-item 422, the others unaffected)",
                   "value": BATCH_EXAMPLE}})],
     request: Request,

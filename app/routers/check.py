@@ -121,10 +121,10 @@ def check_monte_carlo(req: MonteCarloRequest, settings: Settings,
 
 
 @router.post("/monte-carlo", response_model=MonteCarloResponse, responses=ESTIMATION_ERRORS,
-             summary="Monte Carlo self-check of an estimation (seed 28.8.3)")
+             summary="Monte Carlo self-check of an estimation (Förstner 28.8.3)")
 async def monte_carlo(
     req: Annotated[MonteCarloRequest, Body(openapi_examples={
-        "linear": {"summary": "Seed Example 6.3.19: the straight line with its true "
+        "linear": {"summary": "Förstner Example 6.3.19: the straight line with its true "
                               "parameters, 200 samples",
                    "value": MONTE_CARLO_LINEAR_EXAMPLE},
         "implicit": {"summary": "A circle as an implicit formula (Gauss–Helmert), truth = "

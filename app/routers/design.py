@@ -126,7 +126,7 @@ def plan_linear(req: DesignLinearRequest) -> Design:
                      "observations")
 async def linear(
     req: Annotated[DesignLinearRequest, Body(openapi_examples={
-        "regression": {"summary": "Seed ch. 6.3's line through four points: a leverage point",
+        "regression": {"summary": "Förstner ch. 6.3's line through four points: a leverage point",
                        "value": LINEAR_DESIGN_EXAMPLE}})],
     settings: Annotated[Settings, Depends(get_settings)],
 ) -> ORJSONResponse:
@@ -297,7 +297,7 @@ TRANSFORM3D_PLANES_EXAMPLE = {
              summary="Design of a plane transformation from planned point pairs")
 async def design_transform2d(
     req: Annotated[DesignTransform2DRequest, Body(openapi_examples={
-        "similarity": {"summary": "Seed ch. 6.4's five source points, a planned similarity",
+        "similarity": {"summary": "Förstner ch. 6.4's five source points, a planned similarity",
                        "value": TRANSFORM2D_EXAMPLE}})],
     settings: Annotated[Settings, Depends(get_settings)],
 ) -> ORJSONResponse:

@@ -210,7 +210,7 @@ def solve_compare(req: GaugeCompareRequest, settings: Settings) -> dict[str, Any
                      "S-transformation, seed ch. 15)")
 async def s_transform_endpoint(
     req: Annotated[STransformRequest, Body(openapi_examples={
-        "levelling_triangle": {"summary": "Seed ch. 15: levelling triangle, pseudo-inverse "
+        "levelling_triangle": {"summary": "Förstner ch. 15: levelling triangle, pseudo-inverse "
                                           "moved to point 1", "value": LEVELLING_EXAMPLE},
         "distance_network": {"summary": "Braced square with A and the direction A→B held, "
                                         "moved to the minimum-norm gauge of all points",

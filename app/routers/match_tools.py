@@ -100,7 +100,7 @@ def _paths(prefix: str, fn):
 
 @router.post("/v1/match/triplet-check", response_model=TripletCheckResponse,
              responses=ESTIMATION_ERRORS, tags=["matching"],
-             summary="Closure test of three pairwise matching results (seed ch. 26)")
+             summary="Closure test of three pairwise matching results (Förstner ch. 26)")
 async def triplet_check_endpoint(
     req: Annotated[TripletCheckRequest, Body(openapi_examples={
         "affine_cyclic": {"summary": "Three affine results 1→2, 2→3, 3→1, independent",
@@ -122,7 +122,7 @@ async def triplet_check_endpoint(
 
 @router.post("/v1/match/local-affinity", response_model=LocalAffinityResponse,
              responses=ESTIMATION_ERRORS, tags=["matching"],
-             summary="Local affinity of a homography and its decomposition (seed ch. 31)")
+             summary="Local affinity of a homography and its decomposition (Förstner ch. 31)")
 async def local_affinity_endpoint(
     req: Annotated[LocalAffinityRequest, Body(openapi_examples={
         "seed_vector": {"summary": "The notes' test homography at (30, 10), uncertain H, "
@@ -146,7 +146,7 @@ async def local_affinity_endpoint(
 
 @router.post("/v1/match/surface-slope", response_model=SurfaceSlopeResponse,
              responses=ESTIMATION_ERRORS, tags=["matching"],
-             summary="Surface slope from an affine match (seed ch. 30)")
+             summary="Surface slope from an affine match (Förstner ch. 30)")
 async def surface_slope_endpoint(
     req: Annotated[SurfaceSlopeRequest, Body(openapi_examples={
         "rectified": {"summary": "Rectified pair, the notes' test vector (A0 = 10, A1 = 0.3, "
@@ -174,9 +174,9 @@ async def noise_suppression_endpoint(
     req: Annotated[NoiseSuppressionRequest, Body(openapi_examples={
         "laplacian_of_gaussian": {"summary": "2D Laplacian of Gaussian, σ = 1.7, σ_n = 2",
                                   "value": NOISE_GAUSS_EXAMPLE},
-        "binomial": {"summary": "1D binomial of order 4 (seed: c² = 35/128)",
+        "binomial": {"summary": "1D binomial of order 4 (Förstner: c² = 35/128)",
                      "value": NOISE_BINOMIAL_EXAMPLE},
-        "scharr": {"summary": "An explicit kernel: the Scharr derivative (seed (28.81))",
+        "scharr": {"summary": "An explicit kernel: the Scharr derivative (Förstner (28.81))",
                    "value": NOISE_KERNEL_EXAMPLE}})],
     settings: Annotated[Settings, Depends(get_settings)],
 ) -> ORJSONResponse:

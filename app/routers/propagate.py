@@ -146,7 +146,7 @@ async def propagate_motions(
 
 
 @router.post("/rotation", response_model=PropagationResponse, responses=ESTIMATION_ERRORS,
-             summary="Rotation parametrisations with covariance (seed ch. 35, 40, 41)")
+             summary="Rotation parametrisations with covariance (Förstner ch. 35, 40, 41)")
 async def propagate_rotation(
     req: Annotated[RotationRequest, Body(openapi_examples={
         "euler_to_quaternion": {"summary": "Yaw, pitch, roll (intrinsic zyx) → quaternion "
@@ -169,10 +169,10 @@ async def propagate_rotation(
 
 
 @router.post("/area", response_model=PropagationResponse, responses=ESTIMATION_ERRORS,
-             summary="Area of a polygon or volume of a closed surface with σ (seed ch. 25)")
+             summary="Area of a polygon or volume of a closed surface with σ (Förstner ch. 25)")
 async def propagate_area(
     req: Annotated[AreaRequest, Body(openapi_examples={
-        "polygon": {"summary": "Pentagon, σ = 0.1 (seed ch. 25: A = 20, σ_A = 0.6285)",
+        "polygon": {"summary": "Pentagon, σ = 0.1 (Förstner ch. 25: A = 20, σ_A = 0.6285)",
                     "value": POLYGON_EXAMPLE},
         "volume": {"summary": "A 2 × 1.5 × 1 box as 12 triangles, σ = 5 mm",
                    "value": VOLUME_EXAMPLE}})],
@@ -188,7 +188,7 @@ async def propagate_area(
 
 
 @router.post("/circularity", response_model=PropagationResponse, responses=ESTIMATION_ERRORS,
-             summary="Test whether four points lie on a circle (seed ch. 22)")
+             summary="Test whether four points lie on a circle (Förstner ch. 22)")
 async def propagate_circularity(
     req: Annotated[CircularityRequest, Body(openapi_examples={
         "nearly_cocircular": {"summary": "Four points measured on a circle of radius 10, "
@@ -205,7 +205,7 @@ async def propagate_circularity(
 
 @router.post("/matrix-inverse", response_model=PropagationResponse,
              responses=ESTIMATION_ERRORS,
-             summary="Inverse of an uncertain matrix (seed ch. 14)")
+             summary="Inverse of an uncertain matrix (Förstner ch. 14)")
 async def propagate_matrix_inverse(
     req: Annotated[MatrixInverseRequest, Body(openapi_examples={
         "calibration": {"summary": "Inverse of a camera calibration matrix with uncertain "
@@ -221,7 +221,7 @@ async def propagate_matrix_inverse(
 
 
 @router.post("/expression", response_model=PropagationResponse, responses=ESTIMATION_ERRORS,
-             summary="Formulas of uncertain inputs, first or second order (seed ch. 12)")
+             summary="Formulas of uncertain inputs, first or second order (Förstner ch. 12)")
 async def propagate_expression_endpoint(
     req: Annotated[ExpressionRequest, Body(openapi_examples={
         "polar": {"summary": "Distance and direction of a point, second order",

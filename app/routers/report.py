@@ -29,7 +29,7 @@ _WRAPPED = TypeAdapter(ReportRequest)
 SEED_63_RESULT: dict[str, Any] = orjson.loads(dumps(solve_linear(
     LinearAdjustmentRequest.model_validate(LINEAR_EXAMPLE))))
 EXAMPLES = {
-    "seed_6_3": {"summary": "The result of the seed ch. 6.3 regression (four observations) "
+    "seed_6_3": {"summary": "The result of the Förstner ch. 6.3 regression (four observations) "
                             "with its request",
                  "value": {"result": SEED_63_RESULT, "request": LINEAR_EXAMPLE,
                            "title": "Seed ch. 6.3: straight line through four points"}},

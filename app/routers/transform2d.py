@@ -79,7 +79,7 @@ def fit_pairs(model: TransformModel, req: TransformRequest) -> dict[str, Any]:
                      "homography)")
 async def transform2d_endpoint(
     req: Annotated[Transform2DRequest, Body(openapi_examples={
-        "similarity": {"summary": "Seed ch. 6.4: similarity from five points, source fixed",
+        "similarity": {"summary": "Förstner ch. 6.4: similarity from five points, source fixed",
                        "value": EXAMPLE},
         "homography": {"summary": "Homography from six pairs, both point sets observed, one "
                                   "point transferred", "value": EXAMPLE_HOMOGRAPHY},

@@ -1,0 +1,48 @@
+"""Start-up work that would otherwise fall on the first request: the compiled selected
+inversion of the sparse network solver (numba, ``engine/sparse/takahashi.py``).
+
+numba compiles on first call and keeps the machine code in its on-disk cache
+(``__pycache__`` beside the source, or ``NUMBA_CACHE_DIR``): the first call ever compiles
+(about 15–20 s on a 2-core machine), later processes load the cache (about 1–2 s). ``make venv``
+and ``make run`` compile once at install (``python -m app.warmup``); the service warms up again
+at start in a background thread, so that a first sparse network does not wait for it
+(``BAARDA_WARM_UP=0`` turns that off, as the tests do)."""
+
+from __future__ import annotations
+
+import os
+import threading
+import time
+
+from schemas.network import QUADRILATERAL_EXAMPLE, NetworkRequest
+
+
+def warm_up() -> float:
+    """Solve the quadrilateral example network on the sparse path (every compiled kernel of
+    the selected inversion runs once); returns the seconds it took."""
+    from .routers.network import solve_network  # lazily: the router imports the engine
+    from .settings import Settings
+
+    started = time.perf_counter()
+    request = NetworkRequest.model_validate({**QUADRILATERAL_EXAMPLE, "solver": "sparse"})
+    doc = solve_network(request, Settings())
+    if doc["solver"]["path"] != "sparse":            # the warm-up must reach the kernels
+        raise RuntimeError(f"warm-up took the {doc['solver']['path']} path")
+    return time.perf_counter() - started
+
+
+def enabled() -> bool:
+    return os.environ.get("BAARDA_WARM_UP", "1").strip().lower() not in ("0", "false", "no")
+
+
+def start_in_background() -> threading.Thread | None:
+    """``warm_up`` in a daemon thread (the service answers meanwhile); None when disabled."""
+    if not enabled():
+        return None
+    thread = threading.Thread(target=warm_up, name="baarda-warm-up", daemon=True)
+    thread.start()
+    return thread
+
+
+if __name__ == "__main__":
+    print(f"baarda warm-up: the sparse network solver is compiled ({warm_up():.1f} s)")

@@ -1,0 +1,63 @@
+"""What every test shares: one app per session, and the two lanes.
+
+- ``slow``: Monte Carlo calibrations, fuzzing, docs snapshots (every request of docs/ and of
+  the OpenAPI examples posted and compared) and comparisons with other libraries. Besides
+  explicit ``@pytest.mark.slow``, a test is slow when its module is in ``SLOW_MODULES`` or its
+  name says it is a Monte Carlo run (``SLOW_NAMES``).
+- ``browser``: drives headless Chromium (every test using the ``browser`` fixture).
+
+``make test`` runs everything (CI's command); ``make test-fast`` runs
+``-m "not slow and not browser"`` for development."""
+
+from __future__ import annotations
+
+import os
+import re
+from collections.abc import Iterator
+
+import pytest
+
+# the service's start-up warm-up (app/warmup.py) would compete with the tests for the cores
+os.environ.setdefault("BAARDA_WARM_UP", "0")
+
+SLOW_MODULES = frozenset({
+    "test_fuzz_openapi",            # schemathesis over every operation
+    "test_library_comparison",      # scikit-image, OpenCV
+    "test_openapi_examples",        # every OpenAPI example request posted
+    "test_monte_carlo",             # false-alarm rates of the outlier tests
+    "test_check_monte_carlo",       # POST /v1/check/monte-carlo
+})
+SLOW_NAMES = re.compile(r"monte_carlo|false_alarm|_is_calibrated|calibrated_for|"
+                        r"removed_at_about_alpha|excluded_at_about_alpha")
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    for item in items:
+        module = item.module.__name__.rsplit(".", 1)[-1] if item.module else ""
+        if "browser" in getattr(item, "fixturenames", ()):
+            item.add_marker(pytest.mark.browser)
+        if module in SLOW_MODULES or SLOW_NAMES.search(item.name):
+            item.add_marker(pytest.mark.slow)
+
+
+@pytest.fixture(scope="session")
+def app():
+    """The app with default settings, built once per session."""
+    from app.main import create_app
+    from app.settings import Settings
+
+    return create_app(Settings())
+
+
+@pytest.fixture(scope="session")
+def client(app) -> Iterator:
+    """A TestClient of the session's app (tests that need other settings build their own)."""
+    from fastapi.testclient import TestClient
+
+    yield TestClient(app)
+
+
+@pytest.fixture(scope="session")
+def openapi(app) -> dict:
+    """The OpenAPI document of the session's app."""
+    return app.openapi()
