@@ -1,13 +1,18 @@
 """The ``baarda`` command: estimation with self-diagnosis from the terminal.
 
     baarda fit circle2d points.csv --sigma 0.01 --html report.html
-    baarda adjust design.json
+    baarda adjust design.json --fail-on suspect
+    baarda network network.json --html plan.html
     baarda check monte-carlo request.json --samples 500 --seed 1
+    baarda report result.json --request request.json
 
 Runs the engine in-process by default (``baarda.client.Client()``), or against a service with
 ``--url``. Prints a summary (``--json``: the response JSON). Exit status: 0 done, 1 the
 service rejected the problem (its code, detail and field path on stderr), 2 usage or input
-file error."""
+file error, 3 the verdict is at or beyond ``--fail-on`` (weak or suspect).
+
+Nothing heavy is imported before the arguments are parsed (no pydantic, numpy or httpx), so
+``baarda --help`` and usage errors answer at once."""
 
 from __future__ import annotations
 
@@ -18,16 +23,25 @@ import os
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any
-
-from schemas.catalog import CATALOG_POINT_MODEL_NAMES
+from typing import TYPE_CHECKING, Any
 
 from . import summary
-from .client import MOTION_OPERATIONS, BaardaError, Client
 from .inputs import InputFileError, read_json, read_points
 from .progress import Bar
 
-EXIT_OK, EXIT_PROBLEM, EXIT_USAGE = 0, 1, 2
+if TYPE_CHECKING:
+    from .client import BaardaError, Client
+
+EXIT_OK, EXIT_PROBLEM, EXIT_USAGE, EXIT_VERDICT = 0, 1, 2, 3
+
+# copies, so that parsing needs no pydantic (tests/test_cli.py checks they are the same):
+# schemas.catalog.CATALOG_POINT_MODEL_NAMES and baarda.client.MOTION_OPERATIONS
+CATALOG_POINT_MODEL_NAMES = ("circle2d", "ellipse2d", "line2d", "plane3d", "sphere3d")
+MOTION_OPERATIONS = ("compose", "invert", "relative", "convert")
+
+# --fail-on: how bad each verdict is; "unchecked" (no redundancy) and a design's
+# "undetermined" count as weak and suspect: nothing was checked / nothing is determined
+VERDICT_SEVERITY = {"ok": 0, "weak": 1, "unchecked": 1, "suspect": 2, "undetermined": 2}
 
 FIT_JSON_MODELS = ("expression", "basis", "camera", "intersection2d", "transform2d",
                    "transform3d", "triangulation")
@@ -41,6 +55,37 @@ class UsageError(Exception):
     """Wrong use of the command (exit status 2)."""
 
 
+def _positive(text: str) -> float:
+    """argparse type: a finite number > 0 (else a usage error, exit status 2)."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not (value > 0 and value != float("inf")):
+        raise argparse.ArgumentTypeError(f"must be a finite number > 0, got {text}")
+    return value
+
+
+def _probability(text: str) -> float:
+    value = _positive(text)
+    if value >= 1:
+        raise argparse.ArgumentTypeError(f"must lie in (0, 1), got {text}")
+    return value
+
+
+def _count(minimum: int) -> Callable[[str], int]:
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+        if value < minimum:
+            raise argparse.ArgumentTypeError(f"must be at least {minimum}, got {text}")
+        return value
+    parse.__name__ = f"integer ≥ {minimum}"
+    return parse
+
+
 def _point_dim(model: str) -> int:
     from app.catalog import catalog_model
     return catalog_model(model)[0].point_dim
@@ -52,17 +97,29 @@ def _parser() -> argparse.ArgumentParser:
     out = common.add_argument_group("service and output")
     out.add_argument("--url", help="a running baarda service (default: run in-process)")
     out.add_argument("--json", action="store_true", help="print the response JSON")
-    out.add_argument("--timeout", type=float, default=120.0,
+    out.add_argument("--timeout", type=_positive, default=120.0,
                      help="seconds to wait for the service (default 120)")
     out.add_argument("--progress", action=argparse.BooleanOptionalAction, default=None,
                      help="progress bar on stderr (default: when stderr is a terminal)")
 
-    est = argparse.ArgumentParser(add_help=False)
+    gate = argparse.ArgumentParser(add_help=False)
+    gate.add_argument("--fail-on", choices=("weak", "suspect"),
+                      help="exit status 3 when the verdict is this or worse (weak: also "
+                           "suspect and unchecked; suspect: a test rejects): a gate for "
+                           "scripts and CI")
+
+    levels = argparse.ArgumentParser(add_help=False)
+    lev = levels.add_argument_group("test levels").add_mutually_exclusive_group()
+    lev.add_argument("--delta0", type=_positive, help="non-centrality δ0 (default 4.13)")
+    lev.add_argument("--alpha", type=_probability, help="significance of the outlier tests "
+                                                        "(default 0.001)")
+
+    est = argparse.ArgumentParser(add_help=False, parents=[gate, levels])
     est.add_argument("--html", metavar="FILE", help="write the HTML quality report to FILE")
     g = est.add_argument_group("estimation options (override those of a JSON request)")
     sig = g.add_mutually_exclusive_group()
-    sig.add_argument("--sigma", type=float, help="one standard deviation for every coordinate "
-                                                 "(or observation)")
+    sig.add_argument("--sigma", type=_positive, help="one standard deviation for every "
+                                                     "coordinate (or observation)")
     sig.add_argument("--sigmas-column", metavar="COL",
                      help="CSV column (0-based index or header name) with one standard "
                           "deviation per point")
@@ -73,11 +130,8 @@ def _parser() -> argparse.ArgumentParser:
     strat.add_argument("--ransac", action="store_true",
                        help="RANSAC/MSAC start (catalog point models)")
     g.add_argument("--seed", type=int, help="RANSAC seed")
-    g.add_argument("--max-removals", type=int, help="data snooping: at most this many groups")
-    lev = g.add_mutually_exclusive_group()
-    lev.add_argument("--delta0", type=float, help="non-centrality δ0 (default 4.13)")
-    lev.add_argument("--alpha", type=float, help="significance of the outlier tests "
-                                                 "(default 0.001)")
+    g.add_argument("--max-removals", type=_count(0),
+                   help="data snooping: at most this many groups")
 
     p = argparse.ArgumentParser(prog="baarda", description=__doc__.split("\n\n")[0],
                                 epilog="Run `baarda COMMAND --help` for a command's options.")
@@ -106,14 +160,31 @@ def _parser() -> argparse.ArgumentParser:
                                    "(with --model) of points.")
     c.add_argument("kind", choices=("monte-carlo",))
     c.add_argument("file", metavar="FILE")
-    c.add_argument("--samples", type=int, help="K, the number of samples")
+    c.add_argument("--samples", type=_count(1), help="K, the number of samples")
     c.add_argument("--seed", type=int, help="seed of the simulation")
-    c.add_argument("--noise-scale", type=float, help="simulate with c·σ")
+    c.add_argument("--noise-scale", type=_positive, help="simulate with c·σ")
     c.add_argument("--model", choices=CATALOG_POINT_MODEL_NAMES,
                    help="FILE holds points (CSV or a points request) of this catalog model")
-    c.add_argument("--sigma", type=float, help="with --model and a CSV: σ of the coordinates")
+    c.add_argument("--sigma", type=_positive,
+                   help="with --model and a CSV: σ of the coordinates")
 
-    d = sub.add_parser("design", parents=[common], help="plan precision and reliability",
+    n = sub.add_parser("network", parents=[common, gate, levels],
+                       help="geodetic network adjustment",
+                       description="Adjust a geodetic network (/v1/adjust/network) from a "
+                                   "NetworkRequest JSON: points, observations (levelling, "
+                                   "distances, directions, angles, GNSS baselines, …); "
+                                   "prints the verdict, the points with their error "
+                                   "ellipses and the flagged observations.")
+    n.add_argument("file", metavar="FILE")
+    n.add_argument("--html", metavar="FILE",
+                   help="write the HTML report (the network plan with ellipses) to FILE")
+    n.add_argument("--snooping", action="store_true", help="Baarda's data snooping")
+    n.add_argument("--max-removals", type=_count(0),
+                   help="data snooping: at most this many observations")
+    n.add_argument("--solver", choices=("auto", "dense", "sparse"),
+                   help="dense QR or sparse normal equations (default auto)")
+
+    d = sub.add_parser("design", parents=[common, gate], help="plan precision and reliability",
                        description="Precision and reliability of a planned configuration "
                                    "(/v1/design/<kind>) from a request JSON.")
     d.add_argument("kind", choices=DESIGN_KINDS, metavar="KIND",
@@ -134,8 +205,13 @@ def _parser() -> argparse.ArgumentParser:
 
     r = sub.add_parser("report", parents=[common], help="HTML report of a stored response",
                        description="Write the HTML quality report (--html FILE, default "
-                                   "report.html) of a response JSON saved with --json.")
+                                   "report.html) of a response JSON saved with --json. Give "
+                                   "the request too (--request, or FILE as "
+                                   '{"result": …, "request": …}) for the pictures of the '
+                                   "data: points, fitted entity, residual vectors.")
     r.add_argument("file", metavar="FILE")
+    r.add_argument("--request", metavar="FILE",
+                   help="the request that produced the response (points or network)")
     r.add_argument("--html", metavar="FILE", help="where to write it (default report.html)")
     return p
 
@@ -152,16 +228,17 @@ def _version() -> str:
 def _options(args: argparse.Namespace, request: dict[str, Any]) -> dict[str, Any]:
     """The request with the command-line estimation options merged into ``options``."""
     opts = dict(request.get("options") or {})
+    robust, ransac, seed = (getattr(args, k, None) for k in ("robust", "ransac", "seed"))
     if args.snooping:
         opts["outliers"] = "snooping"
-    if args.robust:
-        opts["robust"] = {**(opts.get("robust") or {}), "norm": args.robust}
-    if args.ransac or (args.seed is not None and "ransac" in opts):
+    if robust:
+        opts["robust"] = {**(opts.get("robust") or {}), "norm": robust}
+    if ransac or (seed is not None and "ransac" in opts):
         ransac = dict(opts.get("ransac") or {})
-        if args.seed is not None:
-            ransac["seed"] = args.seed
+        if seed is not None:
+            ransac["seed"] = seed
         opts["ransac"] = ransac
-    elif args.seed is not None:
+    elif seed is not None:
         raise UsageError("--seed is the RANSAC seed: use it with --ransac")
     if args.max_removals is not None:
         opts["max_removals"] = args.max_removals
@@ -205,7 +282,7 @@ def _json_request(path: str, args: argparse.Namespace) -> dict[str, Any]:
 
 
 # -- running ---------------------------------------------------------------------------------
-Job = tuple[str, str, dict[str, Any], Callable[[Client], dict[str, Any]]]
+Job = tuple[str, str, dict[str, Any], Callable[["Client"], dict[str, Any]]]
 """(file, title, request body, call): one request of the command."""
 
 
@@ -225,6 +302,11 @@ def _jobs(args: argparse.Namespace, progress: bool) -> list[Job]:
     if cmd == "adjust":
         bodies = [(p, _options(args, _json_request(p, args))) for p in args.files]
         return [(p, f"adjust {p}", b, _post("/v1/adjust/linear", b)) for p, b in bodies]
+    if cmd == "network":
+        body = _options(args, _json_request(args.file, args))
+        if args.solver is not None:
+            body["solver"] = args.solver
+        return [(args.file, f"network {args.file}", body, _post("/v1/adjust/network", body))]
     if cmd == "check":
         body = _monte_carlo_request(args)
         bar = Bar("Monte Carlo") if progress else None
@@ -292,13 +374,28 @@ def _write_html(client: Client, doc: dict[str, Any], path: str, title: str,
 
 def _report(args: argparse.Namespace, client: Client) -> int:
     doc = read_json(args.file)
+    request = read_json(args.request) if args.request else None
+    if "result" in doc and isinstance(doc["result"], dict):      # a /v1/report body
+        if request is not None and doc.get("request") is not None:
+            raise UsageError(f"{args.file} holds its request already: drop --request")
+        doc, request = doc["result"], request if request is not None else doc.get("request")
     target = args.html or "report.html"
-    _write_html(client, doc, target, f"report {args.file}")
+    _write_html(client, doc, target, f"report {args.file}", request)
     print(f"wrote {target}", file=sys.stderr)
     return EXIT_OK
 
 
+def _verdict_fails(doc: dict[str, Any], fail_on: str | None) -> str | None:
+    """The verdict of ``doc`` when it is at or beyond ``fail_on``, else None."""
+    verdict = (doc.get("summary") or {}).get("verdict")
+    if fail_on is None or verdict is None:
+        return None
+    return verdict if VERDICT_SEVERITY.get(verdict, 2) >= VERDICT_SEVERITY[fail_on] else None
+
+
 def _run(args: argparse.Namespace) -> int:
+    from .client import BaardaError, Client
+
     args.html = getattr(args, "html", None)
     show_progress = args.progress if args.progress is not None else sys.stderr.isatty()
     if args.command == "report":
@@ -343,6 +440,13 @@ def _run(args: argparse.Namespace) -> int:
         print(json.dumps(out, indent=2, ensure_ascii=False))
     if args.html and status == EXIT_OK:
         print(f"wrote {args.html}", file=sys.stderr)
+    failed = {source: v for source, doc in documents.items() if "error" not in doc
+              and (v := _verdict_fails(doc, getattr(args, "fail_on", None)))}
+    for source, verdict in failed.items():
+        print(f"baarda: {source}: verdict {verdict} (--fail-on {args.fail_on})",
+              file=sys.stderr)
+    if failed and status == EXIT_OK:
+        return EXIT_VERDICT
     return status
 
 
@@ -353,6 +457,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         args = parser.parse_args(argv)
     except SystemExit as exc:           # --help, --version (0) and usage errors (2)
         return int(exc.code or 0)
+    from .client import BaardaError
+
     try:
         return _run(args)
     except (UsageError, InputFileError) as exc:

@@ -71,6 +71,8 @@ def _test_line(test: dict[str, Any] | None) -> str:
 
 def _parameters(p: dict[str, Any], empirical: bool = True) -> list[str]:
     names = p.get("names") or []
+    if not names:               # a network: its points are the unknowns (_network_points)
+        return []
     values = p.get("values") or [None] * len(names)
     std = p.get("std") or [None] * len(names)
     header = ["parameter", "value", "std (σ0² = 1)"]
@@ -188,6 +190,23 @@ def _verdict(verdict: Any, messages: Iterable[str] | None, what: str = "") -> li
             *(f"  {m}" for m in messages or [])]
 
 
+def _network_points(points: list[dict[str, Any]] | None) -> list[str]:
+    """A network's points: coordinates, standard deviations and the standard error ellipse."""
+    if not points:
+        return []
+    rows = [["point", "fixed", "coordinates", "std", "ellipse a, b, azimuth"]]
+    for p in points[:MAX_ROWS]:
+        e = p.get("ellipse") or {}
+        rows.append([str(p.get("name")), "yes" if p.get("fixed") else "",
+                     num(p.get("coordinates"), 10), num(p.get("std"), 3),
+                     f"{num(e.get('semi_major'), 3)}, {num(e.get('semi_minor'), 3)}, "
+                     f"{num(e.get('azimuth'), 4)}" if e else "–"])
+    out = table(rows)
+    if len(points) > MAX_ROWS:
+        out.append(f"  … and {len(points) - MAX_ROWS} more points (see --json)")
+    return out
+
+
 def estimation(doc: dict[str, Any], title: str = "") -> str:
     """An estimation response (``EstimationResponse``, ``CatalogResponse``)."""
     s = doc.get("summary") or {}
@@ -203,6 +222,7 @@ def estimation(doc: dict[str, Any], title: str = "") -> str:
                         f" after {c.get('iterations')} iterations ({c.get('method')})")
     return sections(title, _verdict(s.get("verdict"), s.get("messages")), variance,
                     _parameters(doc.get("parameters") or {}), _geometry(doc.get("geometry")),
+                    _network_points(doc.get("points") if "dimension" in doc else None),
                     _extremes(s) + _test_levels(doc.get("test_levels")),
                     _flagged(doc.get("diagnostics") or []), _reports(doc))
 

@@ -224,14 +224,31 @@ def test_input_file_errors_exit_2(capsys, tmp_path, design_json):
     assert (code, "--ransac" in err) == (2, True)
 
 
+@pytest.mark.parametrize("argv, message", [
+    (["fit", "circle2d", "p.csv", "--sigma", "-1"], "--sigma: must be a finite number > 0"),
+    (["fit", "circle2d", "p.csv", "--sigma", "nan"], "--sigma: must be a finite number > 0"),
+    (["adjust", "d.json", "--alpha", "1.5"], "--alpha: must lie in (0, 1)"),
+    (["adjust", "d.json", "--max-removals", "-1"], "--max-removals: must be at least 0"),
+    (["check", "monte-carlo", "d.json", "--samples", "0"], "--samples: must be at least 1"),
+    (["adjust", "d.json", "--fail-on", "bad"], "invalid choice"),
+    (["network", "n.json", "--solver", "qr"], "invalid choice"),
+])
+def test_bad_option_values_are_usage_errors_exit_2(capsys, argv, message):
+    """Refused while parsing, before any file is read or anything is estimated."""
+    code, out, err = run(capsys, *argv)
+    assert (code, out) == (2, "")
+    assert message in err
+
+
 def test_estimation_problems_exit_1_with_code_detail_and_path(capsys, tmp_path, design_json):
-    csv = write_csv(tmp_path / "points.csv", POINTS)
-    code, out, err = run(capsys, "fit", "circle2d", csv, "--sigma", "-1")
+    request = tmp_path / "points.json"          # σ < 0 inside a request: the service's 422
+    request.write_text(json.dumps({"points": POINTS.tolist(), "covariance": {"sigma": -1}}))
+    code, out, err = run(capsys, "fit", "circle2d", request)
     assert code == 1
     assert "error 422 invalid_covariance" in err
     assert "at covariance.sigma:" in err
     assert out == ""
-    code, out, err = run(capsys, "fit", "circle2d", csv, "--sigma", "-1", "--json")
+    code, out, err = run(capsys, "fit", "circle2d", request, "--json")
     assert code == 1
     problem = json.loads(out)
     assert (problem["code"], problem["errors"][0]["path"]) == ("invalid_covariance",
@@ -284,7 +301,9 @@ def test_url_mode_gives_the_local_answers(capsys, tmp_path, design_json):
         _, remote_json, _ = run(capsys, "adjust", design_json, "--json", "--url", url)
         _, remote_text, _ = run(capsys, "fit", "circle2d", csv, "--sigma", "0.01", "--url",
                                 url)
-        code, _, err = run(capsys, "fit", "circle2d", csv, "--sigma", "-1", "--url", url)
+        bad = tmp_path / "bad.json"
+        bad.write_text(json.dumps({"points": POINTS.tolist(), "covariance": {"sigma": -1}}))
+        code, _, err = run(capsys, "fit", "circle2d", bad, "--url", url)
         assert (code, "invalid_covariance" in err) == (1, True)
     _, local_json, _ = run(capsys, "adjust", design_json, "--json")
     _, local_text, _ = run(capsys, "fit", "circle2d", csv, "--sigma", "0.01")
@@ -324,3 +343,115 @@ def test_propagate_area_summary_against_the_shoelace_formula(capsys, tmp_path):
     assert float(re.search(rf"value: {NUMBER}", out).group(1)) == pytest.approx(area)
     std = float(re.search(rf"std: \[{NUMBER}\]", out).group(1))
     assert std == pytest.approx(0.1 * np.linalg.norm(J), rel=1e-3)
+
+
+def test_fail_on_gates_on_the_verdict(capsys, tmp_path, design_json):
+    """The regression's leverage point makes it weak (r = 0.025 < 0.1, the oracle); a 30σ
+    blunder makes it suspect: --fail-on exits 3 at or beyond its level, after the summary."""
+    assert seed_oracle()["r"].min() < 0.1
+    code, out, err = run(capsys, "adjust", design_json, "--fail-on", "weak")
+    assert code == 3 and "verdict: weak" in out
+    assert "verdict weak (--fail-on weak)" in err
+    code, out, _ = run(capsys, "adjust", design_json, "--fail-on", "suspect")
+    assert code == 0 and "verdict: weak" in out
+    blunder = tmp_path / "blunder.json"
+    y = Y.copy()
+    y[1] += 30 * SIGMA
+    blunder.write_text(json.dumps({**DESIGN, "observations": y.tolist()}))
+    code, _, err = run(capsys, "adjust", blunder, "--fail-on", "suspect")
+    assert (code, "verdict suspect" in err) == (3, True)
+    code, _, _ = run(capsys, "adjust", blunder, "--fail-on", "suspect", "--json")
+    assert code == 3
+    code, _, _ = run(capsys, "adjust", blunder)               # no gate: the verdict is printed
+    assert code == 0
+
+
+LEVELLING = {"dimension": 1,
+             "points": [{"name": "A", "coordinates": [100.0], "fixed": True},
+                        {"name": "B", "coordinates": [101.2]},
+                        {"name": "C", "coordinates": [103.0]},
+                        {"name": "D", "coordinates": [99.9]}],
+             "observations": [
+                 {"type": "height_difference", "from": "A", "to": "B", "value": 1.2351,
+                  "std": 0.001},
+                 {"type": "height_difference", "from": "B", "to": "C", "value": 1.7665,
+                  "std": 0.0012},
+                 {"type": "height_difference", "from": "C", "to": "D", "value": -3.124,
+                  "std": 0.001},
+                 {"type": "height_difference", "from": "D", "to": "A", "value": 0.1234,
+                  "std": 0.0008},
+                 {"type": "height_difference", "from": "A", "to": "C", "value": 3.0022,
+                  "std": 0.0015}]}
+
+
+def test_network_command_prints_the_heights_of_a_weighted_least_squares(capsys, tmp_path):
+    """A levelling network with A fixed: heights and their σ from numpy's weighted least
+    squares of the five height differences."""
+    path = tmp_path / "levelling.json"
+    path.write_text(json.dumps(LEVELLING))
+    names = ["B", "C", "D"]
+    A = np.zeros((5, 3))
+    l, s = np.empty(5), np.empty(5)
+    for i, o in enumerate(LEVELLING["observations"]):
+        for sign, p in ((-1, o["from"]), (1, o["to"])):
+            if p != "A":
+                A[i, names.index(p)] += sign
+        l[i] = o["value"] + (100.0 if o["from"] == "A" else 0) - (100.0 if o["to"] == "A" else 0)
+        s[i] = o["std"]
+    W = np.diag(1 / s**2)
+    Ninv = np.linalg.inv(A.T @ W @ A)
+    h = Ninv @ A.T @ W @ l
+    code, out, _ = run(capsys, "network", path)
+    assert code == 0, out
+    for name, height, std in zip(names, h, np.sqrt(np.diag(Ninv)), strict=True):
+        m = re.search(rf"^  {name}\s+\[{NUMBER}\]\s+\[{NUMBER}\]", out, re.M)
+        assert m, out
+        assert float(m.group(1)) == pytest.approx(height, abs=1e-6)     # 10 digits printed
+        assert float(m.group(2)) == pytest.approx(std, rel=2e-3)        # 3 digits printed
+    v = A @ h - l
+    assert re.search(rf"Ω = vᵀWv = {NUMBER}", out).group(1) == f"{v @ W @ v:.6g}"
+    code, out, _ = run(capsys, "network", path, "--json", "--solver", "sparse")
+    doc = json.loads(out)
+    assert doc["solver"]["path"] == "sparse"
+    np.testing.assert_allclose([p["coordinates"][0] for p in doc["points"][1:]], h, atol=1e-9)
+    code, _, _ = run(capsys, "network", path, "--snooping", "--fail-on", "weak")
+    assert code in (0, 3)
+
+
+def test_report_takes_the_request_for_the_picture(capsys, tmp_path):
+    """``baarda report`` of a saved answer: with the request (``--request`` or a
+    {"result", "request"} file) the report has the picture of the points; without, not."""
+    request = {"points": POINTS.tolist(), "covariance": {"sigma": 0.01}}
+    req = tmp_path / "request.json"
+    req.write_text(json.dumps(request))
+    code, out, _ = run(capsys, "fit", "circle2d", req, "--json")
+    assert code == 0
+    result = tmp_path / "result.json"
+    result.write_text(out)
+    for argv in (["report", result, "--request", req, "--html", tmp_path / "a.html"],
+                 ["report", result, "--html", tmp_path / "b.html"]):
+        assert run(capsys, *argv)[0] == 0
+    both = tmp_path / "both.json"
+    both.write_text(json.dumps({"result": json.loads(out), "request": request}))
+    assert run(capsys, "report", both, "--html", tmp_path / "c.html")[0] == 0
+    assert run(capsys, "report", both, "--request", req)[0] == 2     # two requests: refused
+    with_picture = [(tmp_path / f"{n}.html").read_text() for n in "abc"]
+    assert ['id="geometry-picture"' in h for h in with_picture] == [True, False, True]
+
+
+def test_help_is_fast_and_imports_no_heavy_module():
+    """``baarda --help`` parses without pydantic, numpy or httpx (lazy imports) and the CLI's
+    copies of the model names are the contract's."""
+    from baarda import cli, client
+    from schemas.catalog import CATALOG_POINT_MODEL_NAMES
+
+    assert cli.CATALOG_POINT_MODEL_NAMES == CATALOG_POINT_MODEL_NAMES
+    assert cli.MOTION_OPERATIONS == client.MOTION_OPERATIONS
+    probe = ("import sys, time; t = time.perf_counter(); from baarda.cli import main\n"
+             "try:\n    main(['--help'])\nexcept SystemExit:\n    pass\n"
+             "print(sorted(m for m in ('pydantic', 'numpy', 'httpx', 'scipy') "
+             "if m in sys.modules)); print(time.perf_counter() - t, file=sys.stderr)")
+    done = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True,
+                          timeout=60, cwd=Path(__file__).resolve().parents[1])
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.strip().splitlines()[-1] == "[]"
