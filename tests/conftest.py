@@ -1,7 +1,9 @@
 """What every test shares: one app per session, and the two lanes.
 
-- ``slow``: Monte Carlo calibrations, fuzzing, docs snapshots (every request of docs/ and of
-  the OpenAPI examples posted and compared) and comparisons with other libraries. Besides
+- ``slow``: Monte Carlo calibrations, fuzzing (schemathesis, hypothesis property tests), docs
+  snapshots (every request of docs/ and of the OpenAPI examples posted and compared),
+  comparisons with other libraries, and tests that start worker pools or fresh interpreters.
+  Besides
   explicit ``@pytest.mark.slow``, a test is slow when its module is in ``SLOW_MODULES`` or its
   name says it is a Monte Carlo run (``SLOW_NAMES``).
 - ``browser``: drives headless Chromium (every test using the ``browser`` fixture).
@@ -26,9 +28,15 @@ SLOW_MODULES = frozenset({
     "test_openapi_examples",        # every OpenAPI example request posted
     "test_monte_carlo",             # false-alarm rates of the outlier tests
     "test_check_monte_carlo",       # POST /v1/check/monte-carlo
+    "test_executors",               # process pools and Dask clusters started and killed
+    "test_batch",                   # the same behind /v1/batch
 })
-SLOW_NAMES = re.compile(r"monte_carlo|false_alarm|_is_calibrated|calibrated_for|"
-                        r"removed_at_about_alpha|excluded_at_about_alpha")
+SLOW_NAMES = re.compile(
+    r"monte_carlo|false_alarm|_is_calibrated|calibrated_for|calibrated_invariants|"
+    r"removed_at_about_alpha|excluded_at_about_alpha|with_power_beta0|selection_rates|"
+    r"test_property_|"                          # hypothesis property tests (fuzzing)
+    r"console_script|lets_python_exit|"         # fresh interpreters importing everything
+    r"large_network|/v1/batch")                 # big renders, a batch's worker pool
 
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:

@@ -112,9 +112,30 @@ def test_seed_example_report_validates_and_shows_everything():
     assert vf["σ0² = 1 accepted"] == "yes"
     params = section_table(root, "parameters")
     assert params[0] == ["parameter", "value", "std (theoretical, σ0² = 1)",
-                         "std (empirical, σ̂0²-scaled)"]
+                         "std (empirical, σ̂0²-scaled)", "95% interval (theoretical, normal)",
+                         "95% interval (empirical, Student tR)"]
+    # 95 % intervals: x ± 1.959964 σ (normal) and x ± t_2(0.975) σ̂, Student's t with two
+    # degrees of freedom in closed form: t_p = (2p − 1)/√(2p(1 − p)) = 4.3027
+    k_t = 0.95 / np.sqrt(2 * 0.975 * 0.025)
     for row, xi, si, ei in zip(params[1:], x, std, std_emp, strict=True):
-        assert [float(v) for v in row[1:]] == pytest.approx([xi, si, ei], rel=1e-5)
+        assert [float(v) for v in row[1:4]] == pytest.approx([xi, si, ei], rel=1e-5)
+        interval = [float(v) for v in row[4].strip("[]").split(",")]
+        assert interval == pytest.approx([xi - 1.959964 * si, xi + 1.959964 * si], rel=1e-6)
+        interval = [float(v) for v in row[5].strip("[]").split(",")]
+        assert interval == pytest.approx([xi - k_t * ei, xi + k_t * ei], rel=1e-6)
+    # the key figures under the verdict: N, U, R, σ̂0 and the verdict
+    figures = text(root.find(".//*[@id='key-figures']"))
+    assert figures.startswith("4 observations in 4 groups · 2 unknowns · redundancy R = 2 · "
+                              f"σ̂0 = {np.sqrt(s0):.4g}")
+    assert figures.endswith("verdict weak")
+    # the largest test statistic's threshold in its own unit: δ0 = 4, β0 = 0.8 give
+    # z_crit = 4 − Φ⁻¹(0.8) = 3.1584 (not the χ² value 9.975)
+    z_crit = 4 - norm.ppf(0.8)
+    largest = {row[0]: row for row in section_table(root, "summary")}[
+        "largest test statistic"]
+    assert float(largest[3]) == pytest.approx(z_crit, rel=1e-5)
+    assert largest[5] == "yes" and max(abs(z)) < z_crit
+    assert f"rejected above {z_crit:.4g}" in text(root.find(".//section[@id='summary']"))
     rows = table(root, "observation-table")
     assert [float(c[3]) for _, c in rows] == pytest.approx(red, rel=1e-3)
     assert [float(c[4]) for _, c in rows] == pytest.approx(z, rel=1e-3)
@@ -345,3 +366,67 @@ def test_ten_thousand_groups_render_with_a_capped_table():
     assert f"showing 300 of {n} groups" in note
     assert len(svgs(root)) == 2
     assert len(page) < 3_000_000
+
+
+def test_circle_with_a_30_sigma_outlier_points_at_it():
+    """σ = 0.01 on a 10-unit circle: the residual vectors and ellipses are magnified by a
+    stated factor (1, 2 or 5 × 10^k) so that they show; the flagged point's residual vector
+    is drawn apart (red) and points from the blunder towards the circle."""
+    from app.report.pictures import K2, magnification, point_residuals
+
+    rng = np.random.default_rng(30)
+    t = np.linspace(0, 2 * np.pi, 16, endpoint=False)
+    P = np.column_stack([5 * np.cos(t), 5 * np.sin(t)]) + rng.normal(0, 0.01, (16, 2))
+    P[6] += 0.30 * np.array([np.cos(t[6]), np.sin(t[6])])      # 30 σ outward
+    req = {"points": P.tolist(), "covariance": {"sigma": 0.01}}
+    doc = client.post("/v1/fit/circle2d", json=req).json()
+    (cx, cy, _), d, _ = circle_oracle(P)
+    # the residual vectors v = fitted − observed: the blunder's points back to the circle
+    V = point_residuals(doc, 16)
+    radial = (P[6] - [cx, cy]) / np.hypot(*(P[6] - [cx, cy]))
+    assert V[6] @ radial == pytest.approx(-d[6], rel=1e-6) and d[6] > 0.2
+    # the factor: 6 % of the 10-unit extent over the typical size, capped so that the longest
+    # residual stays within half the picture; ellipses k σ = 0.0245 → ×10
+    flagged = np.array([g["outlier"] is True for g in doc["diagnostics"]])
+    assert flagged[6]
+    factor = magnification(P, V, [1e-4 * np.eye(2)] * 16, flagged)
+    extent = np.ptp(P, axis=0).max()
+    typical = max(np.percentile(np.hypot(*V[~flagged].T), 95), K2 * 0.01)
+    bound = min(0.06 * extent / typical, 0.5 * extent / np.hypot(*V[6]))
+    assert factor in {1, 2, 5, 10, 20, 50, 100} and bound / 2.5 <= factor <= bound
+    assert factor >= 10                      # the ellipses (0.0245) become ≥ 0.245 long
+    page = client.post("/v1/fit/circle2d", json=req, headers=HTML).text
+    root = parse(page)
+    caption = text(root.find(".//section[@id='geometry-picture']//figcaption"))
+    assert f"magnified {factor:g}×" in caption and "residual vectors" in caption
+    assert 'id="flagged-residuals"' in page and 'id="flagged-points"' in page
+    figures = text(root.find(".//*[@id='key-figures']"))
+    assert figures.startswith("32 observations in 16 groups · 3 unknowns · redundancy R = 13")
+
+
+def test_several_rejections_from_one_blunder_suggest_snooping():
+    """A blunder in a line fit with a leverage point: its residual spreads, two tests reject;
+    the report says so and suggests data snooping; with snooping it does not."""
+    from app.report.context import spread_note
+
+    diagnostics = [{"group": 0, "outlier": True, "test_statistic": 4.1},
+                   {"group": 1, "outlier": False, "test_statistic": 1.0},
+                   {"group": 2, "outlier": True, "test_statistic": -6.3}]
+    note = spread_note(diagnostics, {})
+    assert note.startswith("2 groups are rejected") and "at group 2 (-6.3)" in note
+    assert '"outliers": "snooping"' in note
+    assert spread_note(diagnostics, {"outliers": {}}) is None
+    assert spread_note(diagnostics[:2], {}) is None
+    xs = np.array([0.0, 1, 2, 3, 4, 5, 6, 7])
+    l = 1.0 + 0.5 * xs
+    l[0] += 3.0                                          # 30 σ
+    req = {"design_matrix": np.column_stack([np.ones(8), xs]).tolist(),
+           "observations": l.tolist(), "covariance": {"sigma": 0.1}}
+    *_, z, _ = linear_oracle(np.column_stack([np.ones(8), xs]), l, 0.1)
+    rejected = int((abs(z) > Z_CRIT).sum())
+    assert rejected >= 2                                 # the spread, independently
+    root = parse(client.post("/v1/adjust/linear", json=req, headers=HTML).text)
+    assert text(root.find(".//*[@id='spread']")).startswith(f"{rejected} groups are rejected")
+    snooped = parse(client.post("/v1/adjust/linear", headers=HTML, json={
+        **req, "options": {"outliers": "snooping"}}).text)
+    assert snooped.find(".//*[@id='spread']") is None

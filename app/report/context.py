@@ -9,6 +9,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+from scipy import stats
 
 MAX_ROWS = 300
 """Rows of the per-observation table: every flagged group and the first others up to this."""
@@ -24,6 +25,8 @@ EXTREMES = [
 
 REDUNDANCY_MIN = 0.1
 SENSITIVITY_MAX = 10.0
+CONFIDENCE = 0.95
+"""Probability of the parameters' confidence intervals."""
 
 
 @dataclass
@@ -66,6 +69,10 @@ class Context:
     convergence: dict | None = None
     redundancy: Any = None
     strategies: dict[str, Any] = field(default_factory=dict)
+    n_observations: int | None = None
+    n_unknowns: int | None = None
+    sigma0: float | None = None
+    spread: str | None = None
 
 
 def _list(value: Any) -> list:
@@ -87,12 +94,32 @@ def _finite(v: Any) -> float | None:
     return f if np.isfinite(f) else None
 
 
+def _interval(value: Any, std: Any, k: float | None) -> list[float] | None:
+    v, s = _finite(value), _finite(std)
+    return None if v is None or s is None or k is None else [v - k * s, v + k * s]
+
+
+def interval_factors(redundancy: Any) -> tuple[float, float | None]:
+    """Half-width factors of the two-sided ``CONFIDENCE`` intervals: the normal quantile with
+    the theoretical σ (σ0 known) and Student's t with R degrees of freedom with the empirical
+    σ̂ (σ0 estimated from R; what statsmodels and lmfit report); None without redundancy."""
+    q = 0.5 + CONFIDENCE / 2
+    r = _finite(redundancy)
+    return float(stats.norm.ppf(q)), (float(stats.t.ppf(q, r)) if r and r > 0 else None)
+
+
 def parameter_rows(doc: dict) -> list[dict]:
     p = _dict(doc.get("parameters"))
     names = _list(p.get("names"))
     cols = {k: _list(p.get(k)) for k in ("values", "std", "std_empirical")}
-    return [{"name": n, **{k: (c[i] if i < len(c) else None) for k, c in cols.items()}}
+    k_theoretical, k_empirical = interval_factors(_dict(doc.get("variance_factor"))
+                                                  .get("redundancy"))
+    rows = [{"name": n, **{k: (c[i] if i < len(c) else None) for k, c in cols.items()}}
             for i, n in enumerate(names)]
+    for r in rows:
+        r["interval"] = _interval(r["values"], r["std"], k_theoretical)
+        r["interval_empirical"] = _interval(r["values"], r["std_empirical"], k_empirical)
+    return rows
 
 
 def removals(doc: dict) -> list[Removal]:
@@ -161,16 +188,53 @@ def observation_rows(diagnostics: list[dict], removed: list[Removal]) -> tuple[l
     return rows, flagged
 
 
-def summary_rows(summary: dict) -> list[dict]:
+def test_threshold(levels: dict | None, dimension: int) -> float | None:
+    """The critical value in the unit of the test statistic: a group of dimension d is
+    rejected when its statistic sqrt(X/d) exceeds sqrt(χ²_d critical value / d) (3.29 for a
+    scalar at α = 0.001), the ``test_levels.critical_values`` being those of X."""
+    c = _finite(_dict(_dict(levels).get("critical_values")).get(str(dimension)))
+    return None if c is None or c < 0 else float(np.sqrt(c / dimension))
+
+
+def _dimension(d: dict) -> int:
+    v = d.get("residual")
+    return len(v) if isinstance(v, list) and v else 1
+
+
+def summary_rows(summary: dict, levels: dict | None = None,
+                 diagnostics: list[dict] | None = None) -> list[dict]:
     out = []
+    by_group = {d.get("group"): d for d in diagnostics or []}
     for key, label, rule in EXTREMES:
         e = summary.get(key)
         if not isinstance(e, dict):
             continue
+        threshold = e.get("threshold")
+        if key == "max_test_statistic" and threshold is None:
+            at = by_group.get(e.get("at"))
+            dims = list(_dict(_dict(levels).get("critical_values")))
+            dim = _dimension(at) if at else (int(dims[0]) if len(dims) == 1 else None)
+            threshold = test_threshold(levels, dim) if dim else None
+            rule = "√(X/d) ≤ √(χ²_d critical value / d)" if threshold is not None else rule
         out.append({"label": label, "value": e.get("value"), "at": e.get("at"),
-                    "threshold": e.get("threshold"), "rule": rule,
-                    "acceptable": e.get("acceptable")})
+                    "threshold": threshold, "rule": rule, "acceptable": e.get("acceptable")})
     return out
+
+
+def spread_note(diagnostics: list[dict], strategies: dict) -> str | None:
+    """When several groups are rejected and no strategy ran: one blunder spreads into the
+    residuals of the others (v = −R e: an error in one observation moves every residual its
+    redundancy matrix couples to it), so test one group at a time."""
+    rejected = [d for d in diagnostics if d.get("outlier") is True]
+    if len(rejected) < 2 or strategies:
+        return None
+    worst = max(rejected, key=lambda d: abs(_finite(d.get("test_statistic")) or 0.0))
+    return (f"{len(rejected)} groups are rejected. A single blunder spreads into the "
+            "residuals of the observations it is coupled to, so several tests can reject "
+            f"because of one error: the largest test statistic, at group {worst.get('group')} "
+            f"({_fmt(worst.get('test_statistic'))}), is the first suspect. Re-run with "
+            '"options": {"outliers": "snooping"} (data snooping removes one group at a time '
+            "and tests again) to see which groups remain rejected.")
 
 
 def geometry_rows(doc: dict) -> list[dict]:
@@ -205,12 +269,22 @@ def build(doc: dict) -> Context:
     rows, flagged = observation_rows(diagnostics, removed)
     strategies = {k: doc[k] for k in ("outliers", "robust", "ransac", "variance_components",
                                       "priors") if isinstance(doc.get(k), dict)}
+    vf = _dict(doc.get("variance_factor"))
+    fitted = doc.get("fitted")
+    n_obs = (len(fitted) if isinstance(fitted, list)
+             else sum(len(_list(d.get("indices"))) for d in diagnostics) or None)
+    estimate = _finite(vf.get("estimate"))
     return Context(
+        n_observations=n_obs,
+        n_unknowns=len(_list(_dict(doc.get("parameters")).get("names"))) or None,
+        sigma0=float(np.sqrt(estimate)) if estimate is not None and estimate >= 0 else None,
+        spread=spread_note(diagnostics, strategies),
         verdict=str(summary.get("verdict") or "unknown"),
         messages=[str(m) for m in _list(summary.get("messages"))],
         variance_factor=doc.get("variance_factor") if isinstance(doc.get("variance_factor"),
                                                                  dict) else None,
-        parameters=parameter_rows(doc), summary=summary_rows(summary),
+        parameters=parameter_rows(doc),
+        summary=summary_rows(summary, _dict(doc.get("test_levels")), diagnostics),
         test_levels=_test_levels(doc.get("test_levels")),
         rows=rows, n_groups=len(diagnostics) + len(removed), n_flagged=flagged,
         removals=removed, geometry=geometry_rows(doc),

@@ -12,6 +12,7 @@ from matplotlib.figure import Figure
 from scipy.stats import chi2, norm
 
 from .charts import DENSE, FLAG, MAIN, style, svg
+from .network import nice
 
 PROBABILITY = 0.95
 K2 = float(np.sqrt(chi2.ppf(PROBABILITY, 2)))
@@ -84,7 +85,78 @@ def _theoretical(block: dict) -> np.ndarray | None:
     return _matrix(((block.get("covariance") or {}).get("theoretical")) or [[None]])
 
 
-def _draw_points(ax, P: np.ndarray, flagged: np.ndarray, covs: list[np.ndarray] | None) -> None:
+def point_residuals(doc: dict, n: int) -> np.ndarray | None:
+    """v = fitted − observed per point (n×2, NaN for a point a strategy did not keep), from
+    the answer's ``fitted`` and ``residuals`` (two coordinates per point, in the order of the
+    kept points); None when they do not fit ``n`` points."""
+    fitted, residuals = doc.get("fitted"), doc.get("residuals")
+    if not isinstance(fitted, list) or not isinstance(residuals, list) or len(residuals) % 2:
+        return None
+    try:
+        R = np.array([np.nan if v is None else v for v in residuals], dtype=float).reshape(-1, 2)
+    except (TypeError, ValueError):
+        return None
+    kept = next((doc[k]["kept_indices"] for k in ("outliers", "robust", "ransac")
+                 if isinstance(doc.get(k), dict) and isinstance(doc[k].get("kept_indices"),
+                                                                list)), None)
+    out = np.full((n, 2), np.nan)
+    if kept is None:
+        if len(R) != n:
+            return None
+        out[:] = R
+    else:
+        idx = np.asarray(kept, dtype=int) if kept else np.zeros(0, int)
+        if len(idx) != len(R) or (len(idx) and (idx.min() < 0 or idx.max() >= n)):
+            return None
+        out[idx] = R
+    return out
+
+
+def magnification(P: np.ndarray, V: np.ndarray | None, covs: list[np.ndarray] | None,
+                  flagged: np.ndarray) -> float:
+    """One factor (1, 2 or 5 × 10^k, at least 1) for residual vectors and point ellipses, so
+    that the typical ones (95th percentile of the unflagged points) are about 6 % of the
+    picture and the longest residual at most half of it: at σ = 0.01 on a 10-unit circle the
+    ellipses become visible and a 30σ blunder's residual points at its point."""
+    extent = float(np.ptp(P, axis=0).max()) or 1.0
+    typical, longest = [], 0.0
+    good = ~flagged[:len(P)] if len(flagged) >= len(P) else np.ones(len(P), bool)
+    if V is not None:
+        length = np.hypot(V[:, 0], V[:, 1])
+        ok = np.isfinite(length)
+        if (ok & good).any():
+            typical.append(float(np.percentile(length[ok & good], 95)))
+        if ok.any():
+            longest = float(length[ok].max())
+    if covs is not None:
+        typical.append(K2 * float(np.sqrt(max(np.linalg.eigvalsh(C).max() for C in covs))))
+    top = max(typical, default=0.0)
+    if top <= 0:
+        return 1.0
+    factor = 0.06 * extent / top
+    if longest > 0:
+        factor = min(factor, 0.5 * extent / longest)
+    return nice(factor) if factor > 1 else 1.0
+
+
+def _draw_residuals(ax, P: np.ndarray, V: np.ndarray, flagged: np.ndarray,
+                    factor: float) -> None:
+    """Residual vectors v (from the observed point towards the fitted one), ``factor``×."""
+    bad = flagged[:len(P)] if len(flagged) >= len(P) else np.zeros(len(P), bool)
+    ok = np.isfinite(V).all(axis=1)
+    for which, color, label, gid in ((ok & ~bad, "#555", "residual vectors", None),
+                                     (ok & bad, FLAG, "residuals of flagged points",
+                                      "flagged-residuals")):
+        if which.any():
+            ax.quiver(P[which, 0], P[which, 1], V[which, 0], V[which, 1], angles="xy",
+                      scale_units="xy", scale=1 / factor, color=color, width=0.003,
+                      label=f"{label} (×{factor:g})", gid=gid)
+            ends = P[which] + factor * V[which]
+            ax.update_datalim(ends)
+
+
+def _draw_points(ax, P: np.ndarray, flagged: np.ndarray, covs: list[np.ndarray] | None,
+                 factor: float = 1.0) -> None:
     bad = flagged[:len(P)] if len(flagged) >= len(P) else np.zeros(len(P), bool)
     if len(P) > DENSE:          # a density of hexagonal cells: every point counted
         ax.hexbin(P[~bad, 0], P[~bad, 1], gridsize=90, mincnt=1, cmap="Blues", linewidths=0,
@@ -97,7 +169,7 @@ def _draw_points(ax, P: np.ndarray, flagged: np.ndarray, covs: list[np.ndarray] 
                 label="flagged / removed", gid="flagged-points")
     if covs is not None and len(P) <= 500:
         for p, C in zip(P, covs, strict=False):
-            e = ellipse(p, C)
+            e = ellipse(p, C * factor ** 2)
             ax.plot(e[:, 0], e[:, 1], color="#777", lw=0.5)
 
 
@@ -303,12 +375,20 @@ def geometry_picture(doc: dict, request: dict | None, flagged: np.ndarray) -> Pi
             if P is None:
                 return None
             covs = point_covariances(request.get("covariance"), len(P), 2)
-            _draw_points(ax, P, flagged, covs)
+            V = point_residuals(doc, len(P)) if len(P) <= 500 else None
+            factor = magnification(P, V, covs if len(P) <= 500 else None, flagged)
+            _draw_points(ax, P, flagged, covs, factor)
+            if V is not None:
+                _draw_residuals(ax, P, V, flagged, factor)
             what = (_line2d(ax, geometry, P) if model == "line"
                     else PLANAR[model](ax, geometry))
             what = f"the observed points, the fitted {model}, {what}"
+            if V is not None:
+                what += (f"the residual vectors v = fitted − observed (from each point towards "
+                         f"its fitted position; flagged ones red) magnified {factor:g}×, ")
             if covs is not None and len(P) <= 500:
-                what += "each point's confidence ellipse (grey); "
+                what += (f"each point's confidence ellipse (grey) magnified {factor:g}×"
+                         if factor != 1 else "each point's confidence ellipse (grey)") + "; "
         if not what:
             return None
         ax.set_aspect("equal", adjustable="datalim")

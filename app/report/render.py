@@ -99,8 +99,11 @@ def render_report(doc: dict, *, title: str | None = None, request: dict | None =
                if isinstance(cov.get("theoretical"), list) else None)
     picture = pictures.geometry_picture(doc, request, per_group)
     model = context.as_dict(doc.get("extras")).get("model")
+    k_normal, k_student = context.interval_factors(
+        (ctx.variance_factor or {}).get("redundancy"))
     return _env.get_template("report.html").render(
         title=title or "baarda quality report", model=model, c=ctx, panels=panels,
+        confidence_pct=f"{context.CONFIDENCE:.0%}", k_normal=k_normal, k_student=k_student,
         heatmap=heatmap, picture=picture, max_rows=context.MAX_ROWS,
         dense=charts.DENSE, probability=pictures.PROBABILITY)
 
