@@ -5,8 +5,17 @@
   the stored responses (schemas/examples/) equal what the API answers now for their request
   (numbers to rtol 1e-6; trimmed lists compared on the entries kept) and validate against the
   operation's response model. Regenerate them with ``python -m app.examples``.
-- docs/: every ```json block is a request (``<!-- request: POST /v1/... -->``, optionally
-  ``as=NAME``), posted and expected to answer 200, or a quoted response
+- docs/: every request is a ```sh block after ``<!-- request: POST /v1/... -->`` (optionally
+  ``as=NAME``) that shows it as a curl command against `make run`, method and path visible::
+
+      curl -s -X POST http://127.0.0.1:8000/v1/... \\
+        -H 'Content-Type: application/json' -d @- <<'JSON'
+      {the request}
+      JSON
+
+  The command's method and path must be the marker's; the JSON between the heredoc lines is
+  posted and expected to answer 200 (and, in the slow lane, one curl per page is run as
+  written against a live server). Every ```json block is a quoted response
   (``<!-- response: NAME -->``), a partial answer whose every number must equal the live
   answer of request NAME to the digits printed. Relative links between the pages resolve.
 """
@@ -17,6 +26,8 @@ import importlib
 import json
 import math
 import re
+import shutil
+import subprocess
 from pathlib import Path
 
 import pytest
@@ -134,9 +145,14 @@ def test_response_models_cover_every_stored_operation():
 
 # --- docs/ -----------------------------------------------------------------------------------
 
-MARKER = re.compile(r"<!--\s*(request|response):\s*(.*?)\s*-->\s*\n```json\n(.*?)\n```",
+MARKER = re.compile(r"<!--\s*(request|response):\s*(.*?)\s*-->\s*\n```(?:json|sh)\n(.*?)\n```",
                     re.S)
-JSON_BLOCK = re.compile(r"^```json\s*$", re.M)
+JSON_BLOCK = re.compile(r"^```(?:json|sh)\s*$", re.M)
+BASE = "http://127.0.0.1:8000"
+"""Where `make run` serves: the address every curl command in docs/ uses."""
+CURL = re.compile(r"curl -s -X (?P<method>[A-Z]+) " + re.escape(BASE) + r"(?P<path>/\S+) \\\n"
+                  r"  -H 'Content-Type: application/json' -d @- <<'JSON'\n"
+                  r"(?P<body>.*)\nJSON", re.S)
 PAGES = sorted(DOCS.glob("*.md"))
 
 
@@ -158,12 +174,24 @@ def _blocks():
             yield page.name, kind, head, body
 
 
+def visible_request(page: str, head: str, block: str) -> tuple[str, str | None, str]:
+    """(path, name, JSON text) of a request block: the curl command of the visible form, its
+    method and path checked against the marker."""
+    m = re.fullmatch(r"(POST)\s+(\S+)(?:\s+as=(\S+))?", head)
+    assert m, f"{page}: bad request marker {head!r}"
+    c = CURL.fullmatch(block)
+    assert c, (f"{page}: the request for {m.group(2)} is not shown as a curl command "
+               f"(curl -s -X POST {BASE}/v1/... -d @- <<'JSON' … JSON): {block[:120]!r}")
+    assert (c["method"], c["path"]) == (m.group(1), m.group(2)), (
+        f"{page}: the curl command posts to {c['method']} {c['path']}, the marker says {head}")
+    return c["path"], m.group(3), c["body"]
+
+
 def _requests():
     for page, kind, head, body in _blocks():
         if kind == "request":
-            m = re.fullmatch(r"POST\s+(\S+)(?:\s+as=(\S+))?", head)
-            assert m, f"{page}: bad request marker {head!r}"
-            yield page, m.group(1), m.group(2), json.loads(body)
+            path, name, text = visible_request(page, head, body)
+            yield page, path, name, json.loads(text)
 
 
 DOC_REQUESTS = list(_requests())
@@ -183,7 +211,51 @@ def test_every_json_block_is_marked():
     for page in PAGES:
         text = page.read_text(encoding="utf-8")
         assert len(JSON_BLOCK.findall(text)) == len(MARKER.findall(text)), (
-            f"{page.name}: a ```json block without a request/response marker")
+            f"{page.name}: a ```json or ```sh block without a request/response marker")
+
+
+def test_every_request_shows_method_path_and_a_curl_command():
+    """The visible form: 52 requests, each a curl command whose method and path (checked
+    against the marker by ``visible_request``) a reader sees; responses stay JSON."""
+    kinds = {}
+    for page, kind, head, body in _blocks():
+        kinds.setdefault(kind, 0)
+        kinds[kind] += 1
+        if kind == "request":
+            assert body.startswith(f"curl -s -X POST {BASE}/v1/"), (page, head)
+        else:
+            assert not body.startswith("curl"), (page, head)
+    assert kinds["request"] == len(DOC_REQUESTS) >= 52
+    with pytest.raises(AssertionError, match="not shown as a curl command"):
+        visible_request("x.md", "POST /v1/adjust/linear", '{"observations": [1]}')
+    with pytest.raises(AssertionError, match="the marker says"):
+        visible_request("x.md", "POST /v1/adjust/linear",
+                        f"curl -s -X POST {BASE}/v1/fit/basis \\\n"
+                        "  -H 'Content-Type: application/json' -d @- <<'JSON'\n{}\nJSON")
+
+
+@pytest.mark.slow                                   # a live server and one curl per page
+def test_curl_commands_work_as_written():
+    """The first request of every page, run by bash exactly as printed (only the port is the
+    test server's), answers what the API answers in-process."""
+    from tests.live_server import live_server
+
+    bash, curl = shutil.which("bash"), shutil.which("curl")
+    assert bash and curl, "the docs test needs bash and curl (apt-get install curl)"
+    firsts: dict[str, str] = {}
+    for page, kind, _, body in _blocks():
+        if kind == "request":
+            firsts.setdefault(page, body)
+    assert len(firsts) >= 15
+    with live_server() as url:
+        for page, command in firsts.items():
+            done = subprocess.run([bash, "-c", command.replace(BASE, url)], capture_output=True,
+                                  text=True, timeout=120)
+            assert done.returncode == 0, (page, done.stderr)
+            live = json.loads(done.stdout)
+            c = CURL.fullmatch(command)
+            expected = CLIENT.post(c["path"], json=json.loads(c["body"])).json()
+            assert not mismatches(expected, live), (page, mismatches(expected, live)[:3])
 
 
 def test_relative_links_resolve():
