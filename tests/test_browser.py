@@ -30,7 +30,8 @@ TIMEOUT_MS = 10_000
 MODELS = {"circle2d": "/v1/fit/circle2d", "line2d": "/v1/fit/line2d",
           "ellipse2d": "/v1/fit/ellipse2d", "plane3d": "/v1/fit/plane3d",
           "sphere3d": "/v1/fit/sphere3d", "transform2d": "/v1/fit/transform2d",
-          "linear": "/v1/adjust/linear", "expression": "/v1/fit/expression"}
+          "linear": "/v1/adjust/linear", "expression": "/v1/fit/expression",
+          "network": "/v1/adjust/network"}
 
 
 @pytest.fixture(scope="module")
@@ -209,7 +210,7 @@ def test_every_example_round_trips_through_the_form(page, server, openapi):
             assert json.loads(pg.text_content("#request-json")) == examples[name]["value"], \
                 (model, name)
             runs += 1
-    assert runs >= 14
+    assert runs >= 18
     _only_local(pg, server)
 
 
@@ -304,7 +305,7 @@ def test_swagger_ui_renders_every_operation_offline(offline_page, server, openap
     pg = offline_page
     ARTIFACTS.mkdir(exist_ok=True)
     assert pg.goto(server + "/docs").status == 200
-    pg.wait_for_selector(".opblock-summary-path")
+    pg.wait_for_selector(".opblock-summary-path", timeout=3 * TIMEOUT_MS)
     operations = _operations(openapi)
     shown = pg.locator(".opblock-summary").evaluate_all(
         "els => els.map(e => [e.querySelector('.opblock-summary-method').textContent,"
@@ -333,3 +334,81 @@ def test_redoc_renders_every_operation_offline(offline_page, server, openapi):
     assert not pg.console_errors, pg.console_errors
     # the one thing the page's policy refuses is ReDoc's hard-coded Redocly logo on a CDN
     assert all("cdn.redoc.ly" in m for m in pg.csp_refused), pg.csp_refused
+
+
+def _plot_pixels(pg, path: Path) -> tuple[int, int]:
+    """Screenshot of the page's plot: (pixels that are not white, red ones)."""
+    from PIL import Image
+
+    pg.locator("#plot svg").screenshot(path=str(path))
+    im = np.asarray(Image.open(path).convert("RGB")).astype(int)
+    ink = (im.sum(axis=2) < 3 * 235).sum()
+    red = ((im[..., 0] > 150) & (im[..., 1] < 110) & (im[..., 2] < 110)).sum()
+    return int(ink), int(red)
+
+
+def test_the_page_draws_the_data_the_fit_and_the_flagged_point(page, server):
+    """A circle with one 30σ outlier: the plot on the page (the report's picture) shows the
+    points, the circle and the flagged point with its residual vector, red in the
+    screenshot; the caption states the magnification."""
+    pg = page
+    ARTIFACTS.mkdir(exist_ok=True)
+    t = np.linspace(0, 2 * np.pi, 16, endpoint=False)
+    rng = np.random.default_rng(30)
+    P = np.column_stack([5 * np.cos(t), 5 * np.sin(t)]) + rng.normal(0, 0.01, (16, 2))
+    P[6] += 0.30 * np.array([np.cos(t[6]), np.sin(t[6])])
+    pg.select_option("#model", "circle2d")
+    pg.fill("#csv", "x,y\n" + "\n".join(f"{x!r},{y!r}" for x, y in P.tolist()))
+    pg.fill("#sigma", "0.01")
+    pg.click("#run")
+    pg.wait_for_selector("#plot svg", timeout=3 * TIMEOUT_MS)     # the report renders it
+    expect(pg.locator("#plot-box")).to_be_visible()
+    assert pg.locator("#plot svg #flagged-points").count() == 1
+    assert pg.locator("#plot svg #flagged-residuals").count() == 1
+    assert re.search(r"magnified \d+×", pg.text_content("#plot-caption"))
+    ink, red = _plot_pixels(pg, ARTIFACTS / "browser-plot-circle.png")
+    assert ink > 5000 and red > 100, (ink, red)     # drawn, and the flagged point in red
+    pg.screenshot(path=str(ARTIFACTS / "browser-plot-circle-page.png"))
+    assert pg.text_content("#verdict-text") == "suspect"
+    _only_local(pg, server)
+
+
+def test_a_pasted_network_shows_its_plan_with_ellipses(page, server, openapi):
+    """The network model takes a pasted request (JSON); the plan with the error ellipses is
+    drawn on the page, the σ fields (per observation in the JSON) are hidden, and switching
+    back to a points model gives its own labels and no stale data, file name or result."""
+    pg = page
+    ARTIFACTS.mkdir(exist_ok=True)
+    pg.select_option("#model", "circle2d")
+    pg.set_input_files("#csv-file", files=[{"name": "points.csv", "mimeType": "text/csv",
+                                            "buffer": b"x,y\n0,1\n1,0\n0,-1\n-1,0.01\n"}])
+    expect(pg.locator("#csv")).to_have_value(re.compile("0,-1"))
+    pg.select_option("#model", "network")
+    assert pg.input_value("#csv") == "" and pg.input_value("#csv-file") == ""
+    assert pg.is_hidden("#uncertainty") and pg.is_hidden("#csv-file-row")
+    assert pg.text_content("#csv-label").startswith("Network request (JSON")
+    assert pg.locator("#outliers option[value=ransac]").is_disabled()
+    assert pg.locator("#outliers option[value=robust-huber]").is_disabled()
+    example = openapi["paths"]["/v1/adjust/network"]["post"]["requestBody"]["content"][
+        "application/json"]["examples"]["quadrilateral"]["value"]
+    pg.fill("#csv", json.dumps(example))
+    with pg.expect_response(lambda r: r.url.endswith("/v1/adjust/network")) as answer:
+        pg.click("#run")
+    assert answer.value.status == 200
+    pg.wait_for_selector("#plot svg", timeout=3 * TIMEOUT_MS)     # the report renders it
+    assert json.loads(pg.text_content("#request-json")) == example
+    caption = pg.text_content("#plot-caption")
+    assert "ellipses" in caption and re.search(r"magnified [\d.]+×", caption)
+    ink, _ = _plot_pixels(pg, ARTIFACTS / "browser-plot-network.png")
+    assert ink > 3000, ink
+    pg.screenshot(path=str(ARTIFACTS / "browser-network-page.png"))
+    # back to a linear adjustment: its own labels, the network's data and plan are gone
+    pg.select_option("#model", "linear")
+    assert pg.text_content("#sigma-label") == "σ: standard deviation of every observation"
+    assert pg.text_content("#csv-label") == "CSV, one observation per line"
+    assert pg.input_value("#csv") == "" and pg.is_hidden("#plot-box")
+    assert pg.is_visible("#uncertainty")
+    pg.select_option("#model", "transform2d")
+    assert pg.text_content("#sigma-label") == ("σ: standard deviation of every target "
+                                                "coordinate")
+    _only_local(pg, server)

@@ -27,6 +27,23 @@ const MODELS = {
   expression: {label: "explicit formula l = f(x; p)", path: "/v1/fit/expression",
                kind: "explicit", ransac: false,
                help: "Each line: the error-free variables, then the observation l."},
+  network: {label: "geodetic network (JSON)", path: "/v1/adjust/network", kind: "network",
+            ransac: false, robust: false,
+            help: "Paste a network request: points (fixed or not), observations with their " +
+                  "σ; the plan shows the points with their error ellipses."},
+};
+
+// the labels that depend on the kind of model: what a line of data is, what σ applies to
+const DATA_LABEL = {
+  points: "CSV, one point per line", pairs: "CSV, one point pair per line",
+  linear: "CSV, one observation per line", explicit: "CSV, one observation per line",
+  network: "Network request (JSON: dimension, points, observations)",
+};
+const SIGMA_LABEL = {
+  points: "σ: standard deviation of every observed coordinate",
+  pairs: "σ: standard deviation of every target coordinate",
+  linear: "σ: standard deviation of every observation",
+  explicit: "σ: standard deviation of every observation",
 };
 
 const CSV_HELP = {
@@ -36,6 +53,9 @@ const CSV_HELP = {
     " an optional header names the parameters: intercept,slope,l.",
   explicit: () => "A header naming the variables and the observation, e.g. x,l; then one " +
     "observation per line.",
+  network: () => 'A /v1/adjust/network request, e.g. {"dimension": 2, "points": [{"name": ' +
+    '"A", "coordinates": [0, 0], "fixed": true}, …], "observations": [{"type": "distance", ' +
+    '"from": "A", "to": "B", "value": 100.0, "std": 0.002}, …]}; σ per observation.',
 };
 
 const SIGMA_NAMES = new Set(["sigma", "σ", "std", "s"]);
@@ -176,9 +196,33 @@ function deepMerge(base, extra) {
   return out;
 }
 
+/** A pasted network request (a JSON object). */
+function networkRequest() {
+  let value;
+  try {
+    value = JSON.parse($("csv").value);
+  } catch (e) {
+    throw new InputError(`network: not valid JSON (${e.message})`);
+  }
+  if (!isObject(value)) throw new InputError("network: give a JSON object");
+  return value;
+}
+
 /** The JSON body of the chosen endpoint from the form. */
 function buildRequest() {
   const model = MODELS[$("model").value];
+  if (model.kind === "network") {
+    let body = networkRequest();
+    const options = strategyOptions();
+    if (Object.keys(options).length) {
+      body = {...body, options: deepMerge(isObject(body.options) ? body.options : {}, options)};
+    }
+    const extra = extraFields();
+    for (const [k, v] of Object.entries(extra)) {
+      body[k] = k === "options" && isObject(v) && isObject(body[k]) ? deepMerge(body[k], v) : v;
+    }
+    return {path: model.path, body, title: `baarda: ${model.label}`};
+  }
   const csv = takeSigmas(parseCsv($("csv").value));
   const cov = covariance(csv.sigmas);
   const body = {};
@@ -303,6 +347,13 @@ function applyExample(name, value) {
     sig = setSigma(rest.target_covariance); delete rest.target_covariance;
     if (sig.rest) rest.target_covariance = sig.rest;
     header = model.columns;
+  } else if (model.kind === "network") {
+    $("outliers").value = rest.options && rest.options.outliers === "snooping" ? "snooping"
+      : "none";
+    $("sigma").value = "";
+    $("extra").value = "";
+    $("csv").value = JSON.stringify(value, null, 1);
+    return;
   } else if (model.kind === "linear") {
     rows = rest.design_matrix.map((a, i) => [...a, rest.observations[i]]);
     if (rest.parameter_names) header = [...rest.parameter_names, "l"];
@@ -366,6 +417,9 @@ function clearMessages() {
 
 /** Forgets the previous answer, so an error is never shown next to an old result. */
 function clearResults() {
+  $("plot-box").hidden = true;
+  $("plot").textContent = "";
+  $("plot-caption").textContent = "";
   $("verdict").hidden = true;
   $("verdict").textContent = "";
   $("parameters").textContent = "";
@@ -460,6 +514,20 @@ function showJson(doc) {
   $("download-json").href = lastJsonUrl;
 }
 
+/** The report's picture of the data (points, fitted entity, flagged observations, residual
+ * vectors and ellipses) or the network plan, shown on the page itself; the SVG comes from
+ * our own /v1/report (text drawn as paths, no script). */
+function showPlot(html) {
+  const page = new DOMParser().parseFromString(html, "text/html");
+  const figure = page.querySelector("#geometry-picture figure, #network-plan figure");
+  const svg = figure && figure.querySelector("svg");
+  if (!svg) return;
+  $("plot").append(document.importNode(svg, true));
+  const caption = figure.querySelector("figcaption");
+  $("plot-caption").textContent = caption ? caption.textContent : "";
+  $("plot-box").hidden = false;
+}
+
 async function showReport(doc, request) {
   const frame = $("report");
   const note = $("report-note");
@@ -479,6 +547,7 @@ async function showReport(doc, request) {
       return;
     }
     const html = await r.text();
+    showPlot(html);
     frame.onload = () => {
       try {
         const d = frame.contentDocument;
@@ -540,17 +609,36 @@ async function run(event) {
 }
 
 // ---------------------------------------------------------------- wiring
+let previousKind = null;
+
 function onModelChange() {
   const name = $("model").value;
   const model = MODELS[name];
   $("model-help").textContent = model.help;
   $("csv-help").textContent = CSV_HELP[model.kind](model);
+  $("csv-label").textContent = DATA_LABEL[model.kind];
   $("csv").placeholder = model.columns ? model.columns.join(",") + "\n…" : "";
   $("kind-row").hidden = model.kind !== "pairs";
   $("formula-row").hidden = model.kind !== "explicit";
-  const ransac = $("outliers").querySelector("option[value=ransac]");
-  ransac.disabled = !model.ransac;
-  if (!model.ransac && $("outliers").value === "ransac") $("outliers").value = "none";
+  const network = model.kind === "network";
+  $("csv-file-row").hidden = network;
+  $("uncertainty").hidden = network;               // σ per observation in the network JSON
+  if (!network) $("sigma-label").textContent = SIGMA_LABEL[model.kind];
+  // another kind of data: the old data, file name and results would not fit the new model
+  if (previousKind !== null && previousKind !== model.kind) {
+    $("csv").value = "";
+    $("extra").value = "";
+    clearResults();
+    clearMessages();
+  }
+  $("csv-file").value = "";
+  previousKind = model.kind;
+  for (const [value, allowed] of [["ransac", model.ransac],
+                                  ["robust-huber", model.robust !== false],
+                                  ["robust-biweight", model.robust !== false]]) {
+    $("outliers").querySelector(`option[value=${value}]`).disabled = !allowed;
+    if (!allowed && $("outliers").value === value) $("outliers").value = "none";
+  }
   fillExamples();
 }
 
