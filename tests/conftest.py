@@ -50,11 +50,13 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
 
 @pytest.fixture(scope="session")
 def app():
-    """The app with default settings, built once per session."""
-    from app.main import create_app
-    from app.settings import Settings
+    """The service's module-level app (``app.main.app``, settings from the environment),
+    built once per session; test modules that import it share it and its OpenAPI document
+    (built on first use, then cached by FastAPI). Tests that need other settings build
+    their own with ``create_app(Settings(...))``."""
+    from app.main import app as service
 
-    return create_app(Settings())
+    return service
 
 
 @pytest.fixture(scope="session")

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from scipy.optimize import least_squares
 
-from app.main import create_app
+from app.main import app
 from baarda.client import ENDPOINTS, BaardaError, Client
 from schemas.catalog import CatalogResponse
 from schemas.check import MONTE_CARLO_LINEAR_EXAMPLE, MonteCarloResponse
@@ -18,7 +18,7 @@ from schemas.linear import LINEAR_EXAMPLE, LinearAdjustmentRequest
 from schemas.result import EstimationResponse
 from tests.live_server import live_server
 
-SPEC = create_app().openapi()
+SPEC = app.openapi()                 # shared with every module using app.main.app
 POST_PATHS = {p for p, ops in SPEC["paths"].items() if "post" in ops}
 
 T = np.array([-1.0, 1.0, 2.0, 14.0])

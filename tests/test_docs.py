@@ -35,12 +35,12 @@ from fastapi.routing import APIRoute
 from fastapi.testclient import TestClient
 
 from app.examples import VOLATILE, request_examples, trim
-from app.main import ROUTER_MODULES, create_app
+from app.main import ROUTER_MODULES, app
 from schemas.examples import load
 
 ROOT = Path(__file__).resolve().parents[1]
 DOCS = ROOT / "docs"
-APP = create_app()
+APP = app                           # the module-level app (OpenAPI built once a session)
 CLIENT = TestClient(APP)
 SPEC = APP.openapi()
 STORED = load()

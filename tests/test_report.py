@@ -15,7 +15,7 @@ from fastapi.testclient import TestClient
 from scipy.optimize import least_squares
 from scipy.stats import chi2, norm
 
-from app.main import create_app
+from app.main import app
 from app.report import render_report
 from app.report.negotiation import prefers_html
 from app.routers.adjust import solve_linear  # noqa: F401  (the report example is built with it)
@@ -29,7 +29,7 @@ from schemas.linear import (
     LINEAR_VARIANCE_COMPONENTS_EXAMPLE,
 )
 
-client = TestClient(create_app())
+client = TestClient(app)          # the module-level app: its OpenAPI document is built once
 HTML = {"Accept": "text/html"}
 Z_CRIT = norm.ppf(1 - 0.001 / 2)          # 3.29: two-sided α0 = 0.001
 
