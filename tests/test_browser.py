@@ -1,8 +1,12 @@
 """End to end in a real headless Chromium (Debian's ``chromium``, driven by Playwright): the
 page at ``/`` loads an OpenAPI example, posts it to the endpoint, shows the verdict, the
-parameters, the JSON and the HTML report with its plots; bad input shows the error with its
-code and field path; the page talks to no host but the test server. Screenshots are saved in
-``test-artifacts/``."""
+parameters, the JSON and the HTML report with its plots; the picture of the data (flagged
+point, residual vectors) and a pasted network's plan are drawn on the page (checked on
+screenshots); labels follow the model; bad input shows the error with its code and field path;
+the page talks to no host but the test server; ``/docs`` and ``/redoc`` render every operation
+with every request to another host blocked. Screenshots are saved in ``test-artifacts/``.
+Every test here that opens a page is marked ``browser`` (tests/conftest.py); without Chromium
+they fail with the command that installs it."""
 
 from __future__ import annotations
 
