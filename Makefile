@@ -41,10 +41,10 @@ test: $(DEV_STAMP) $(CHROMIUM)
 	$(BIN)/ruff check app engine schemas tests bench baarda
 	BAARDA_CHROMIUM=$(CHROMIUM) $(BIN)/python -m pytest
 
-# the development lane (about a minute on 2 cores): no Monte Carlo calibrations, fuzzing,
-# docs snapshots, library comparisons, and no browser
+# the development lane (about a minute on 2 cores, spread over them by pytest-xdist): no Monte
+# Carlo calibrations, fuzzing, docs snapshots, library comparisons, worker pools, no browser
 test-fast: $(DEV_STAMP)
-	$(BIN)/python -m pytest -m "not slow and not browser"
+	$(BIN)/python -m pytest -m "not slow and not browser" -n auto
 
 lint: $(DEV_STAMP)
 	$(BIN)/ruff check app engine schemas tests bench baarda

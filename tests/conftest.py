@@ -36,7 +36,9 @@ SLOW_NAMES = re.compile(
     r"removed_at_about_alpha|excluded_at_about_alpha|with_power_beta0|selection_rates|"
     r"test_property_|"                          # hypothesis property tests (fuzzing)
     r"console_script|lets_python_exit|"         # fresh interpreters importing everything
-    r"large_network|/v1/batch")                 # big renders, a batch's worker pool
+    r"large_network|/v1/batch|"                 # big renders, a batch's worker pool
+    r"ten_thousand|many_observations|medium_network|generator_network|"   # scale
+    r"unbiased_where")                          # simulation studies of a bias
 
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
