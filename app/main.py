@@ -10,7 +10,7 @@ from contextlib import asynccontextmanager
 
 from fastapi import Depends, FastAPI
 
-from . import examples, problems, routers, security
+from . import examples, problems, routers, security, warmup
 from .limits import BodySizeLimitMiddleware
 from .report.negotiation import advertise_html, remember_request
 from .responses import ORJSONResponse
@@ -27,8 +27,8 @@ Conventions: residuals v = fitted − observed; test statistic z = −v/σ_v; δ
 documents with a stable `code` and the JSON path of the offending field.
 
 Every estimation endpoint also answers `Accept: text/html` with a self-contained HTML quality
-report of its result (charts of seed Fig. 6.2, flagged observations); `POST /v1/report`
-renders a stored result document the same way."""
+report of its result (the charts of Förstner's lecture notes, Fig. 6.2, flagged observations);
+`POST /v1/report` renders a stored result document the same way."""
 
 
 # every module of app/routers that defines ``router`` is served (health first for the docs)
@@ -48,6 +48,7 @@ def _version() -> str:
 async def lifespan(app: FastAPI) -> AsyncIterator[None]:
     """On shutdown, stop the batch executors' worker processes (uvicorn re-raises SIGTERM
     after its shutdown, so ``atexit`` alone would leave them orphaned)."""
+    warmup.start_in_background()    # numba's sparse kernels, off the first request (issue 18)
     yield
     from .batch import close_executors  # lazily: app.batch builds apps in its workers
     close_executors()
@@ -55,7 +56,9 @@ async def lifespan(app: FastAPI) -> AsyncIterator[None]:
 
 def create_app(settings: Settings | None = None) -> FastAPI:
     """A configured app; ``settings`` default to the environment (``BAARDA_*``)."""
+    # docs_url/redoc_url None: /docs and /redoc are served with local assets (routers/page.py)
     app = FastAPI(title="baarda", version=_version(), description=DESCRIPTION,
+                  docs_url=None, redoc_url=None,
                   default_response_class=ORJSONResponse, lifespan=lifespan,
                   dependencies=[Depends(remember_request)])      # Accept: text/html → report
     app.state.settings = settings or Settings.from_env()

@@ -1,8 +1,12 @@
 """End to end in a real headless Chromium (Debian's ``chromium``, driven by Playwright): the
 page at ``/`` loads an OpenAPI example, posts it to the endpoint, shows the verdict, the
-parameters, the JSON and the HTML report with its plots; bad input shows the error with its
-code and field path; the page talks to no host but the test server. Screenshots are saved in
-``test-artifacts/``."""
+parameters, the JSON and the HTML report with its plots; the picture of the data (flagged
+point, residual vectors) and a pasted network's plan are drawn on the page (checked on
+screenshots); labels follow the model; bad input shows the error with its code and field path;
+the page talks to no host but the test server; ``/docs`` and ``/redoc`` render every operation
+with every request to another host blocked. Screenshots are saved in ``test-artifacts/``.
+Every test here that opens a page is marked ``browser`` (tests/conftest.py); without Chromium
+they fail with the command that installs it."""
 
 from __future__ import annotations
 
@@ -19,7 +23,6 @@ import pytest
 from playwright.sync_api import expect, sync_playwright
 from scipy import optimize, stats
 
-from app.main import create_app
 from app.routers.circle2d import EXAMPLE as CIRCLE_EXAMPLE
 from tests.live_server import live_server
 
@@ -31,7 +34,8 @@ TIMEOUT_MS = 10_000
 MODELS = {"circle2d": "/v1/fit/circle2d", "line2d": "/v1/fit/line2d",
           "ellipse2d": "/v1/fit/ellipse2d", "plane3d": "/v1/fit/plane3d",
           "sphere3d": "/v1/fit/sphere3d", "transform2d": "/v1/fit/transform2d",
-          "linear": "/v1/adjust/linear", "expression": "/v1/fit/expression"}
+          "linear": "/v1/adjust/linear", "expression": "/v1/fit/expression",
+          "network": "/v1/adjust/network"}
 
 
 @pytest.fixture(scope="module")
@@ -39,11 +43,6 @@ def server() -> Iterator[str]:
     """The app served by uvicorn on a free localhost port, in a background thread."""
     with live_server() as url:
         yield url
-
-
-@pytest.fixture(scope="module")
-def openapi() -> dict:
-    return create_app().openapi()
 
 
 @pytest.fixture(scope="module")
@@ -215,7 +214,7 @@ def test_every_example_round_trips_through_the_form(page, server, openapi):
             assert json.loads(pg.text_content("#request-json")) == examples[name]["value"], \
                 (model, name)
             runs += 1
-    assert runs >= 14
+    assert runs >= 18
     _only_local(pg, server)
 
 
@@ -254,12 +253,9 @@ def test_bad_csv_shows_the_error(page, server):
     _only_local(pg, server)
 
 
-def test_page_is_served_outside_the_api(openapi):
+def test_page_is_served_outside_the_api(openapi, client):
     """``/`` and ``/static`` are served with a same-origin content security policy, are not
     part of the OpenAPI document, and the page's files name no other host."""
-    from fastapi.testclient import TestClient
-
-    client = TestClient(create_app())
     r = client.get("/")
     assert r.status_code == 200 and r.headers["content-type"].startswith("text/html")
     assert "default-src 'self'" in r.headers["content-security-policy"]
@@ -272,3 +268,151 @@ def test_page_is_served_outside_the_api(openapi):
     static = Path(__file__).resolve().parent.parent / "app" / "static"
     for f in static.iterdir():
         assert not re.search(r"(https?:)?//[a-z0-9.-]+\.[a-z]{2,}", f.read_text()), f.name
+
+
+def _operations(openapi: dict) -> list[tuple[str, str]]:
+    return [(method.upper(), path) for path, item in openapi["paths"].items()
+            for method in item if method in ("get", "post", "put", "delete", "patch")]
+
+
+@pytest.fixture
+def offline_page(browser, server):
+    """A page whose every request to a host other than the test server is aborted (and
+    recorded): the API documentation must work on a network without internet."""
+    host = urlsplit(server).netloc
+    context = browser.new_context(viewport={"width": 1280, "height": 800})
+    blocked: list[str] = []
+
+    def guard(route):
+        url = route.request.url
+        if urlsplit(url).scheme in ("http", "https", "ws", "wss") \
+                and urlsplit(url).netloc != host:
+            blocked.append(url)
+            route.abort("internetdisconnected")
+        else:
+            route.continue_()
+
+    context.route("**/*", guard)
+    pg = context.new_page()
+    pg.set_default_timeout(TIMEOUT_MS)
+    pg.blocked = blocked
+    pg.console_errors = []
+    pg.on("pageerror", lambda e: pg.console_errors.append(str(e)))
+    pg.csp_refused = []
+    pg.on("console", lambda m: "Content Security Policy" in m.text
+          and pg.csp_refused.append(m.text))
+    yield pg
+    context.close()
+
+
+def test_swagger_ui_renders_every_operation_offline(offline_page, server, openapi):
+    pg = offline_page
+    ARTIFACTS.mkdir(exist_ok=True)
+    assert pg.goto(server + "/docs").status == 200
+    pg.wait_for_selector(".opblock-summary-path", timeout=3 * TIMEOUT_MS)
+    operations = _operations(openapi)
+    shown = pg.locator(".opblock-summary").evaluate_all(
+        "els => els.map(e => [e.querySelector('.opblock-summary-method').textContent,"
+        " e.querySelector('.opblock-summary-path').getAttribute('data-path')])")
+    assert sorted(map(tuple, shown)) == sorted(operations)
+    assert len(operations) > 40
+    assert pg.locator(".info .title").inner_text().startswith("baarda")
+    pg.screenshot(path=str(ARTIFACTS / "docs-swagger-offline.png"))
+    assert not pg.blocked, f"/docs asked other hosts: {pg.blocked}"
+    assert not pg.console_errors, pg.console_errors
+    assert not pg.csp_refused, pg.csp_refused           # it needs nothing the policy refuses
+
+
+def test_redoc_renders_every_operation_offline(offline_page, server, openapi):
+    pg = offline_page
+    ARTIFACTS.mkdir(exist_ok=True)
+    assert pg.goto(server + "/redoc").status == 200
+    pg.wait_for_selector("[data-section-id^='operation/']", timeout=3 * TIMEOUT_MS)
+    sections = pg.locator("[data-section-id^='operation/']").count()
+    operations = _operations(openapi)
+    assert sections == len(operations)
+    summary = openapi["paths"]["/v1/adjust/linear"]["post"]["summary"]
+    expect(pg.get_by_role("heading", name=summary).first).to_be_attached()
+    pg.screenshot(path=str(ARTIFACTS / "docs-redoc-offline.png"))
+    assert not pg.blocked, f"/redoc asked other hosts: {pg.blocked}"
+    assert not pg.console_errors, pg.console_errors
+    # the one thing the page's policy refuses is ReDoc's hard-coded Redocly logo on a CDN
+    assert all("cdn.redoc.ly" in m for m in pg.csp_refused), pg.csp_refused
+
+
+def _plot_pixels(pg, path: Path) -> tuple[int, int]:
+    """Screenshot of the page's plot: (pixels that are not white, red ones)."""
+    from PIL import Image
+
+    pg.locator("#plot svg").screenshot(path=str(path))
+    im = np.asarray(Image.open(path).convert("RGB")).astype(int)
+    ink = (im.sum(axis=2) < 3 * 235).sum()
+    red = ((im[..., 0] > 150) & (im[..., 1] < 110) & (im[..., 2] < 110)).sum()
+    return int(ink), int(red)
+
+
+def test_the_page_draws_the_data_the_fit_and_the_flagged_point(page, server):
+    """A circle with one 30σ outlier: the plot on the page (the report's picture) shows the
+    points, the circle and the flagged point with its residual vector, red in the
+    screenshot; the caption states the magnification."""
+    pg = page
+    ARTIFACTS.mkdir(exist_ok=True)
+    t = np.linspace(0, 2 * np.pi, 16, endpoint=False)
+    rng = np.random.default_rng(30)
+    P = np.column_stack([5 * np.cos(t), 5 * np.sin(t)]) + rng.normal(0, 0.01, (16, 2))
+    P[6] += 0.30 * np.array([np.cos(t[6]), np.sin(t[6])])
+    pg.select_option("#model", "circle2d")
+    pg.fill("#csv", "x,y\n" + "\n".join(f"{x!r},{y!r}" for x, y in P.tolist()))
+    pg.fill("#sigma", "0.01")
+    pg.click("#run")
+    pg.wait_for_selector("#plot svg", timeout=3 * TIMEOUT_MS)     # the report renders it
+    expect(pg.locator("#plot-box")).to_be_visible()
+    assert pg.locator("#plot svg #flagged-points").count() == 1
+    assert pg.locator("#plot svg #flagged-residuals").count() == 1
+    assert re.search(r"magnified \d+×", pg.text_content("#plot-caption"))
+    ink, red = _plot_pixels(pg, ARTIFACTS / "browser-plot-circle.png")
+    assert ink > 5000 and red > 100, (ink, red)     # drawn, and the flagged point in red
+    pg.screenshot(path=str(ARTIFACTS / "browser-plot-circle-page.png"))
+    assert pg.text_content("#verdict-text") == "suspect"
+    _only_local(pg, server)
+
+
+def test_a_pasted_network_shows_its_plan_with_ellipses(page, server, openapi):
+    """The network model takes a pasted request (JSON); the plan with the error ellipses is
+    drawn on the page, the σ fields (per observation in the JSON) are hidden, and switching
+    back to a points model gives its own labels and no stale data, file name or result."""
+    pg = page
+    ARTIFACTS.mkdir(exist_ok=True)
+    pg.select_option("#model", "circle2d")
+    pg.set_input_files("#csv-file", files=[{"name": "points.csv", "mimeType": "text/csv",
+                                            "buffer": b"x,y\n0,1\n1,0\n0,-1\n-1,0.01\n"}])
+    expect(pg.locator("#csv")).to_have_value(re.compile("0,-1"))
+    pg.select_option("#model", "network")
+    assert pg.input_value("#csv") == "" and pg.input_value("#csv-file") == ""
+    assert pg.is_hidden("#uncertainty") and pg.is_hidden("#csv-file-row")
+    assert pg.text_content("#csv-label").startswith("Network request (JSON")
+    assert pg.locator("#outliers option[value=ransac]").is_disabled()
+    assert pg.locator("#outliers option[value=robust-huber]").is_disabled()
+    example = openapi["paths"]["/v1/adjust/network"]["post"]["requestBody"]["content"][
+        "application/json"]["examples"]["quadrilateral"]["value"]
+    pg.fill("#csv", json.dumps(example))
+    with pg.expect_response(lambda r: r.url.endswith("/v1/adjust/network")) as answer:
+        pg.click("#run")
+    assert answer.value.status == 200
+    pg.wait_for_selector("#plot svg", timeout=3 * TIMEOUT_MS)     # the report renders it
+    assert json.loads(pg.text_content("#request-json")) == example
+    caption = pg.text_content("#plot-caption")
+    assert "ellipses" in caption and re.search(r"magnified [\d.]+×", caption)
+    ink, _ = _plot_pixels(pg, ARTIFACTS / "browser-plot-network.png")
+    assert ink > 3000, ink
+    pg.screenshot(path=str(ARTIFACTS / "browser-network-page.png"))
+    # back to a linear adjustment: its own labels, the network's data and plan are gone
+    pg.select_option("#model", "linear")
+    assert pg.text_content("#sigma-label") == "σ: standard deviation of every observation"
+    assert pg.text_content("#csv-label") == "CSV, one observation per line"
+    assert pg.input_value("#csv") == "" and pg.is_hidden("#plot-box")
+    assert pg.is_visible("#uncertainty")
+    pg.select_option("#model", "transform2d")
+    assert pg.text_content("#sigma-label") == ("σ: standard deviation of every target "
+                                                "coordinate")
+    _only_local(pg, server)
