@@ -2,9 +2,12 @@
 the step minimises the linearised weighted sum of squares within ‖D h‖ ≤ Δ, D the running
 maximum of the column norms of the whitened Jacobian (Marquardt's scaling). The damping λ that
 puts the step on the trust-region boundary is found from the SVD of the scaled Jacobian's
-triangular factor, so each iteration costs one QR of N×U and work in U×U.
+triangular factor, so each iteration costs one QR of N×U and work in U×U; after a rejected
+step the factor is reused. Each step gets the geodesic acceleration of Transtrum & Sethna
+(2012) (one more evaluation of the model), which lets the trust region grow in curved valleys
+(NIST's Bennett5 and MGH09 converge in tens instead of hundreds of iterations).
 
-Convergence (the criterion of DESIGN / seed Algorithm 2, line 13): the undamped Gauss–Newton step
+Convergence (Förstner's lecture notes, Algorithm 2, line 13): the undamped Gauss–Newton step
 is below ``tolerance`` times the standard deviation of every parameter (the smaller of the
 theoretical and the empirical one at the current point). A run whose trust region collapses is
 converged only if even the full Gauss–Newton step could not reduce Ω beyond rounding;
@@ -42,11 +45,39 @@ def _lambda_for_radius(s: np.ndarray, c: np.ndarray, radius: float) -> float:
     return float(np.exp(optimize.brentq(gap, lo, hi, xtol=1e-6)))
 
 
+def _accelerated(evaluate: Callable, x, r, omega, J, Q, Ub, s, V, scale, p, lam, predicted,
+                 h: float = 0.1, limit: float = 0.75):
+    """The step p + q/2 with the geodesic acceleration q (Transtrum & Sethna 2012): the
+    damped least-squares solution of J̃ q = −f̃_vv, f̃_vv the second directional derivative
+    of the whitened model along the velocity p, by a finite difference of r along p. Kept
+    only where it is small against the velocity (2‖q‖ ≤ 0.75‖p‖) and the second-order model
+    predicts a reduction; returns (step, its predicted reduction)."""
+    dx = p / scale
+    try:
+        _f, r_h, _om = evaluate(x + h * dx)
+    except NonFiniteResult:
+        return p, predicted
+    jv = J @ dx
+    fvv = (2.0 / h) * ((r - r_h) / h - jv)        # r = l̃ − f̃: f̃(x+hv) − f̃(x) = r − r_h
+    q = _damped(s, -(Ub.T @ (Q.T @ fvv)), V, lam)
+    pn = float(np.linalg.norm(p))
+    if not np.all(np.isfinite(q)) or 2.0 * float(np.linalg.norm(q)) > limit * pn:
+        return p, predicted
+    step = p + 0.5 * q
+    model = r - J @ (step / scale) - 0.5 * fvv      # second-order model of the residuals
+    pred = omega - float(model @ model)
+    if not pred > 0:
+        return p, predicted
+    return step, pred
+
+
 def minimise(evaluate: Callable, linearise: Callable, x0: np.ndarray, redundancy: int, *,
-             max_iterations: int, tolerance: float, whitened_observations: np.ndarray):
+             max_iterations: int, tolerance: float, whitened_observations: np.ndarray,
+             acceleration: bool = True):
     """Minimise Ω(x) = ‖r(x)‖² with ``evaluate(x) -> (f, r, Ω)`` (r whitened l − f) and
     ``linearise(x) -> J̃`` (whitened ∂f/∂x); ``whitened_observations`` (l̃) sets the rounding
-    level of Ω. Returns (x, f, r, Ω, history, criterion)."""
+    level of Ω. ``acceleration``: add the geodesic acceleration to each step. Returns
+    (x, f, r, Ω, history, criterion)."""
     l_norm = float(np.linalg.norm(whitened_observations))
     x = np.array(x0, dtype=float)
     f, r, omega = evaluate(x)
@@ -55,36 +86,38 @@ def minimise(evaluate: Callable, linearise: Callable, x0: np.ndarray, redundancy
     scale = None
     radius = None
     ratio = float("inf")
+    moved = True
     for it in range(1, max_iterations + 1):
         check_deadline()
-        J = linearise(x)
-        norms = np.sqrt(np.einsum("ij,ij->j", J, J))
-        scale = norms if scale is None else np.maximum(scale, norms)
-        scale = np.where(scale > 0, scale, 1.0)
-        Q, R = np.linalg.qr(J / scale, mode="reduced")
-        Ub, s, Vt = np.linalg.svd(R)
-        V = Vt.T
-        c = Ub.T @ (Q.T @ r)
-        full_rank = s[-1] > 1e-13 * s[0]
-        if full_rank:
-            p_gn = V @ (c / s)
-            sigma = np.sqrt(np.einsum("ij,j->i", V ** 2, 1 / s ** 2)) / scale
-            # empirical σ if smaller, but not below 1e-4 of the theoretical one (exact data)
-            s0 = np.sqrt(omega / redundancy) if redundancy > 0 else 1.0
-            sigma = sigma * float(np.clip(s0, 1e-4, 1.0))
-            ratio = float(np.max(np.abs(p_gn / scale) / sigma))
-            if ratio < tolerance:
-                x_try = x + p_gn / scale
-                f_try, r_try, om_try = evaluate(x_try)
-                if om_try <= omega * (1 + 1e-12) + 1e-300:
-                    x, f, r, omega = x_try, f_try, r_try, om_try
-                history.append({"iteration": it, "omega": omega, "damping": 0.0,
-                                "max_step_over_sigma": ratio, "accepted": True})
-                return x, f, r, omega, history, \
-                    f"undamped step below {tolerance:g} standard deviations"
-        else:
-            p_gn = None
-            ratio = float("inf")
+        if moved:      # after a rejected step x, J and its factors are those of the last one
+            J = linearise(x)
+            norms = np.sqrt(np.einsum("ij,ij->j", J, J))
+            scale = norms if scale is None else np.maximum(scale, norms)
+            scale = np.where(scale > 0, scale, 1.0)
+            Q, R = np.linalg.qr(J / scale, mode="reduced")
+            Ub, s, Vt = np.linalg.svd(R)
+            V = Vt.T
+            c = Ub.T @ (Q.T @ r)
+            full_rank = s[-1] > 1e-13 * s[0]
+            if full_rank:
+                p_gn = V @ (c / s)
+                sigma = np.sqrt(np.einsum("ij,j->i", V ** 2, 1 / s ** 2)) / scale
+                # empirical σ if smaller, but not below 1e-4 of the theoretical one (exact data)
+                s0 = np.sqrt(omega / redundancy) if redundancy > 0 else 1.0
+                sigma = sigma * float(np.clip(s0, 1e-4, 1.0))
+                ratio = float(np.max(np.abs(p_gn / scale) / sigma))
+                if ratio < tolerance:
+                    x_try = x + p_gn / scale
+                    f_try, r_try, om_try = evaluate(x_try)
+                    if om_try <= omega * (1 + 1e-12) + 1e-300:
+                        x, f, r, omega = x_try, f_try, r_try, om_try
+                    history.append({"iteration": it, "omega": omega, "damping": 0.0,
+                                    "max_step_over_sigma": ratio, "accepted": True})
+                    return x, f, r, omega, history, \
+                        f"undamped step below {tolerance:g} standard deviations"
+            else:
+                p_gn = None
+                ratio = float("inf")
         if radius is None:
             xn = np.linalg.norm(scale * x)
             radius = 100.0 * xn if xn > 0 else 100.0
@@ -95,9 +128,16 @@ def minimise(evaluate: Callable, linearise: Callable, x0: np.ndarray, redundancy
             lam = _lambda_for_radius(s, c, radius)
             p = _damped(s, c, V, lam) if lam > 0 or p_gn is None else p_gn
         pnorm = float(np.linalg.norm(p))
+        if it == 1:
+            radius = min(radius, pnorm)
         a = s * (Vt @ p)                                  # rotated J̃ h
         predicted = float(2 * c @ a - a @ a)              # ‖r‖² − ‖r − J̃h‖²
-        x_try = x + p / scale
+        dirder = -float(a @ a + lam * pnorm ** 2)         # MINPACK's directional derivative
+        step = p
+        if acceleration and lam > 0:     # damped: far from the solution, curvature matters
+            step, predicted = _accelerated(evaluate, x, r, omega, J, Q, Ub, s, V, scale, p,
+                                           lam, predicted)
+        x_try = x + step / scale
         try:
             f_try, r_try, om_try = evaluate(x_try)
         except NonFiniteResult:
@@ -107,23 +147,32 @@ def minimise(evaluate: Callable, linearise: Callable, x0: np.ndarray, redundancy
         # radius update of MINPACK's lmder
         if rho <= 0.25:
             actual = 1.0 - om_try / omega if np.isfinite(om_try) and omega > 0 else -np.inf
-            dirder = -predicted / omega if omega > 0 else 0.0
-            temp = 0.5 if actual >= 0 else 0.5 * dirder / (dirder + 0.5 * actual)
+            dd = dirder / omega if omega > 0 else 0.0
+            temp = 0.5 if actual >= 0 else 0.5 * dd / (dd + 0.5 * actual)
             if not np.isfinite(om_try) or 0.01 * om_try >= omega or not (temp >= 0.1):
                 temp = 0.1
             radius = temp * min(radius, 10.0 * pnorm)
         elif lam == 0.0 or rho >= 0.75:
             radius = 2.0 * pnorm
+        moved = accepted
         if accepted:
             x, f, r, omega = x_try, f_try, r_try, om_try
         history.append({"iteration": it, "omega": omega, "damping": lam,
                         "max_step_over_sigma": ratio, "accepted": accepted})
+        # rounding level: that of the whitened observations and model values (l̃ − r)
+        level = l_norm + float(np.linalg.norm(whitened_observations - r))
+        if not accepted and lam == 0.0 and full_rank and \
+                float(c @ c) <= 1e3 * EPS * omega + (1e3 * EPS * level) ** 2:
+            # the full Gauss–Newton step failed although it promised less than rounding:
+            # take it if Ω rose only by rounding (as on convergence)
+            history[-1]["predicted_reduction"] = float(c @ c)
+            if om_try <= omega * (1 + 1e-12) + 1e-300:
+                x, f, r, omega = x_try, f_try, r_try, om_try
+            return x, f, r, omega, history, "stationary within rounding"
         if radius <= 1e-14 * max(np.linalg.norm(scale * x), 1e-300):
             # the trust region has collapsed: stationary to working precision?
             predicted_gn = float(c @ c) if full_rank else float(c[s > 1e-13 * s[0]] @ c[
                 s > 1e-13 * s[0]])
-            # rounding level: that of the whitened observations and model values (l̃ − r)
-            level = l_norm + float(np.linalg.norm(whitened_observations - r))
             floor = 1e-10 * omega + (1e3 * EPS * level) ** 2 + 1e-300
             history[-1]["predicted_reduction"] = predicted_gn
             if full_rank and predicted_gn <= floor:

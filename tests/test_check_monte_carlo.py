@@ -279,13 +279,13 @@ def test_false_alarm_rate_matches_configured_alpha(client):
 # -- failures, bounds, time, reproducibility --------------------------------------------------
 def test_failed_samples_are_counted_not_raised(client):
     """Observations exactly on the model, started at the truth: the problem itself converges
-    at once, but noisy samples need more than 1 (resp. 4) iterations."""
+    at once, but noisy samples need more than 1 (resp. 3) iterations."""
     none = post(client, {**misra_request(max_iterations=1), "samples": 30, "seed": 3})
     assert none["samples"]["failed"] == {"not_converged": 30} and none["samples"]["used"] == 0
     assert "not_converged" in none["samples"]["failure_examples"]
     assert none["verdict"] == "inconclusive" and none["parameters"] is None
     assert set(none["tests"]["reasons"]) == {"variance_factor", "covariance", "bias"}
-    some = post(client, {**misra_request(max_iterations=4), "samples": 40, "seed": 3})
+    some = post(client, {**misra_request(max_iterations=3), "samples": 40, "seed": 3})
     s = some["samples"]
     assert s["failed"]["not_converged"] > 0 and s["used"] > 0
     assert s["used"] + s["failed"]["not_converged"] == s["done"] == 40

@@ -36,7 +36,7 @@ def test_all_27_datasets_are_there():
 @pytest.mark.parametrize("name, start", CASES)
 def test_certified_values_from_the_nist_start(name, start):
     d, variables, y = load(name)
-    r = fit_explicit(d["model"], variables, y, d[start], max_iterations=5000)
+    r = fit_explicit(d["model"], variables, y, d[start])        # the default 500 iterations
     names = d["parameters"]
     assert r.parameter_names == names
     cert = np.array([d["certified_values"][p] for p in names])
@@ -60,3 +60,25 @@ def test_certified_values_from_the_nist_start(name, start):
     # σ̂0 equals NIST's residual standard deviation
     assert np.sqrt(r.variance_factor.estimate) == pytest.approx(
         d["residual_standard_deviation"], rel=1e-6 if name != "Lanczos1" else 5e-2)
+
+
+@pytest.mark.parametrize("name, start", [("Bennett5", "start1"), ("Bennett5", "start2"),
+                                         ("MGH09", "start1")])
+def test_hardest_starts_through_the_api_with_its_defaults(name, start):
+    """The problem-starts on which plain Levenberg–Marquardt (MINPACK's lmder needs 750
+    Jacobians for Bennett5 from start 1) exhausts the endpoint's default 500 iterations."""
+    from fastapi.testclient import TestClient
+
+    from app.main import create_app
+    from tests.api import ok
+
+    d, variables, y = load(name)
+    doc = ok(TestClient(create_app()).post("/v1/fit/expression", json={
+        "model": d["model"], "variables": variables, "observations": y.tolist(),
+        "parameters": d[start]}))
+    assert doc["convergence"]["converged"] and doc["convergence"]["iterations"] <= 500
+    cert = [d["certified_values"][p] for p in d["parameters"]]
+    cert_se = [d["certified_std_errors"][p] for p in d["parameters"]]
+    assert doc["parameters"]["names"] == d["parameters"]
+    np.testing.assert_allclose(doc["parameters"]["values"], cert, rtol=1e-6)
+    np.testing.assert_allclose(doc["parameters"]["std_empirical"], cert_se, rtol=1e-4)
