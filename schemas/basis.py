@@ -23,7 +23,7 @@ from .common import (
 class PolynomialBasisSpec(StrictModel):
     """Polynomial of the given degree, estimated in the Chebyshev basis on the data range
     scaled to [−1, 1] (coefficients also reported for powers of the scaled variable and, when
-    well conditioned, of x)."""
+    a rounding-error bound of the conversion leaves at least 8 digits, of x)."""
 
     kind: Literal["polynomial"]
     degree: Annotated[int, Field(strict=True, ge=0, le=100)]

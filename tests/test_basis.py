@@ -4,6 +4,11 @@ coverage of the confidence and prediction bands, non-harmonic frequencies (with 
 closed-form normal matrix of 2.6 as an independent check), exponentials with known rates,
 rank-deficient bases, invariances, and the API."""
 
+import json
+import math
+from fractions import Fraction
+from pathlib import Path
+
 import numpy as np
 import pytest
 from fastapi.testclient import TestClient
@@ -50,7 +55,18 @@ def test_degree_6_on_badly_scaled_x_where_raw_normal_equations_fail():
     raw_cond = np.linalg.cond(Vs)
     assert raw_cond > 1e15 and coef["raw_power_condition_number"] > 1e15
     assert coef["condition_number"] < 3.0      # nearly orthogonal Chebyshev design
-    assert "monomial" not in r.extras["geometry"] and "not reported" in coef["monomial"]
+    # the raw-power coefficients themselves are accurate (no cancellation in the conversion):
+    # exact expansion of truth(x − 1005) in rational arithmetic
+    exact = np.array([float(sum(Fraction(truth.coef[k]) * math.comb(k, j) * (-1005) ** (k - j)
+                                for k in range(j, 7))) for j in range(7)])
+    mono = r.extras["geometry"]["monomial"]
+    assert "monomial" not in coef
+    err = np.abs(np.array(mono["coefficients"]["value"]) - exact)
+    assert np.all(err <= np.array(mono["error_bound"])) and mono["correct_digits"] >= 8
+    assert np.all(err <= 1e-13 * np.abs(exact))
+    # … but evaluating them in double precision cancels ~15.5 digits: Σ|m_j| x^j / max|y|
+    lost = np.log10(np.max(np.abs(V) @ np.abs(exact)) / np.max(np.abs(y)))
+    assert mono["evaluation_digits_lost"] == pytest.approx(lost, abs=0.01) and lost > 15
     # the scaled-power form is exact and well conditioned: p_j = truth_j · 5^j
     sp = r.extras["geometry"]["scaled_power"]["coefficients"]["value"]
     np.testing.assert_allclose(sp, truth.coef * 5.0 ** np.arange(7), atol=1e-11)
@@ -290,7 +306,11 @@ def test_api_basis():
     np.testing.assert_allclose(doc["prediction"]["value"], fit(POLYNOMIAL_EXAMPLE[
         "predict_at"]), atol=1e-9)
     assert doc["parameters"]["names"] == [f"c{k}" for k in range(7)]
-    assert set(doc["geometry"]) == {"coefficients", "scaled_power"}
+    assert set(doc["geometry"]) == {"coefficients", "scaled_power", "monomial"}
+    mono = doc["geometry"]["monomial"]
+    np.testing.assert_allclose(mono["coefficients"]["value"], fit.convert().coef, rtol=1e-6)
+    assert mono["correct_digits"] >= 8 and mono["evaluation_digits_lost"] > 14
+    assert len(mono["error_bound"]) == 7 and "correct significant digits" in mono["note"]
     assert doc["geometry"]["coefficients"]["raw_power_condition_number"] > 1e15
     assert doc["prediction"]["new_observation"]["sigma"] == 0.01
     assert len(doc["diagnostics"]) == 11
@@ -318,3 +338,71 @@ def test_api_basis():
     bad = client.post("/v1/fit/basis", json={**POLYNOMIAL_EXAMPLE, "basis": {
         "kind": "spline"}})
     assert bad.json()["code"] == "validation_error"
+
+
+FILIP = json.loads((Path(__file__).parent / "data" / "nist_linear" / "Filip.json").read_text())
+
+
+def exact_least_squares(x: np.ndarray, y: np.ndarray, degree: int) -> list[Fraction]:
+    """The monomial least-squares coefficients of the float data, in rational arithmetic
+    (normal equations solved by Gaussian elimination on Fractions: no rounding at all)."""
+    xs, ys = [Fraction(v) for v in x], [Fraction(v) for v in y]
+    K = degree + 1
+    powers = [[xi ** j for j in range(2 * K - 1)] for xi in xs]
+    N = [[sum(p[i + j] for p in powers) for j in range(K)] for i in range(K)]
+    b = [sum(p[i] * yi for p, yi in zip(powers, ys, strict=True)) for i in range(K)]
+    for col in range(K):
+        piv = N[col][col]
+        for row in range(col + 1, K):
+            f = N[row][col] / piv
+            N[row] = [a - f * c for a, c in zip(N[row], N[col], strict=True)]
+            b[row] -= f * b[col]
+    out = [Fraction(0)] * K
+    for i in reversed(range(K)):
+        out[i] = (b[i] - sum(N[i][j] * out[j] for j in range(i + 1, K))) / N[i][i]
+    return out
+
+
+def test_filip_monomial_coefficients_against_nist_certified_values():
+    """NIST StRD Filip (degree 10, raw-power condition 5.2e9): the monomial coefficients
+    converted from the Chebyshev fit carry ≥ 12 digits, within the reported error bound of
+    the exact least-squares solution; the standard errors are NIST's."""
+    x, y = np.array(FILIP["x"]), np.array(FILIP["y"])
+    cert = np.array(FILIP["certified_values"])
+    exact = np.array([float(v) for v in exact_least_squares(x, y, 10)])
+    # the transcribed data reproduce the certified values (to the 15 digits printed)
+    np.testing.assert_allclose(exact, cert, rtol=1e-14)
+    r = fit_basis(x, y, PolynomialBasis(10))
+    coef = r.extras["geometry"]["coefficients"]
+    assert coef["raw_power_condition_number"] == pytest.approx(5.2e9, rel=0.01)
+    mono = r.extras["geometry"]["monomial"]
+    value = np.array(mono["coefficients"]["value"])
+    bound = np.array(mono["error_bound"])
+    assert np.all(np.abs(value - exact) <= bound)
+    lre = -np.log10(np.abs(value - cert) / np.abs(cert))
+    assert lre.min() >= 12.5 and mono["correct_digits"] >= 12
+    assert lre.min() >= mono["correct_digits"] - 0.3        # the bound is not far off
+    assert "5.21e+09" in mono["note"] and "correct significant digits" in mono["note"]
+    np.testing.assert_allclose(mono["coefficients"]["std_empirical"],
+                               FILIP["certified_std_errors"], rtol=1e-10)
+    assert r.variance_factor.omega == pytest.approx(FILIP["residual_sum_of_squares"],
+                                                    rel=1e-12)
+    assert r.variance_factor.redundancy == FILIP["degrees_of_freedom"]
+
+
+def test_monomials_withheld_when_the_bound_says_the_digits_are_gone():
+    """exp(x) on [−1, 1] at degree 12: the Chebyshev coefficients carry absolute errors
+    ≈ u‖c‖, and T_12 = 2048 t^12 + … turns that into 1e-12 in m12 ≈ 1/12! = 2e-9: only ~3
+    digits survive (the withheld message says so with the bound)."""
+    x = np.linspace(-1.0, 1.0, 200)
+    r = fit_basis(x, np.exp(x), PolynomialBasis(12))
+    assert "monomial" not in r.extras["geometry"]
+    msg = r.extras["geometry"]["coefficients"]["monomial"]
+    assert "not reported" in msg and "can err by up to" in msg and "m12" in msg
+    # the digits are really gone: the high Chebyshev coefficient's rounding alone
+    c = r.values
+    floor = np.finfo(float).eps / 2 * np.linalg.norm(c) * 2.0 ** 11 / (1 / math.factorial(12))
+    assert floor > 1e-8
+    # at degree 6 the same data keep ≥ 8 digits in every monomial coefficient
+    r6 = fit_basis(x, np.exp(x), PolynomialBasis(6))
+    assert r6.extras["geometry"]["monomial"]["correct_digits"] >= 8

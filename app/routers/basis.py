@@ -104,8 +104,9 @@ async def basis(
     """Estimate the coefficients of y(x) = Σ_j c_j f_j(x) from observations y_i with their
     covariance (each y_i one observation group with the full self-diagnosis). `basis.kind`:
     `polynomial` (Chebyshev basis on the scaled data range; `geometry` also gives the
-    coefficients of the scaled powers and, when well conditioned, of the raw powers x^j, with
-    the condition numbers of both designs), `fourier` (sines and cosines at given frequencies,
+    coefficients of the scaled powers and of the raw powers x^j — these with a bound on their
+    rounding error, withheld when it leaves fewer than 8 digits — and the condition numbers of
+    both designs), `fourier` (sines and cosines at given frequencies,
     with amplitudes and phases), `exponential` (given rates). `prediction` gives the function
     at `predict_at` with theoretical and empirical standard deviations and bands, and the
     prediction band of a new observation. A rank-deficient basis (a duplicate frequency or

@@ -6,9 +6,9 @@ predictions and their confidence and prediction bands.
   normal equations with raw powers x^j are unusable: their condition is cond(V)² with V the
   Vandermonde matrix (the notes: 9e34 at degree 6 on [0, 1000]); with the scaled Chebyshev
   basis the design is nearly orthogonal and is solved by QR (never normal equations). The
-  coefficients of the powers of the scaled variable t, and of x itself when the raw-power
-  design is well enough conditioned for them to mean something in double precision, are
-  reported with their covariance (exact linear maps).
+  coefficients of the powers of the scaled variable t, and of x itself when a bound on the
+  rounding error of the conversion (``PolynomialBasis.monomial_error_bound``) guarantees at
+  least 8 correct digits in each, are reported with their covariance (exact linear maps).
 - Sines and cosines at given, not necessarily harmonic, frequencies (Horn 2.6), with an
   optional constant: a0 + Σ a_j cos(ω_j (x − x_o)) + b_j sin(ω_j (x − x_o)); amplitudes and
   phases follow. Horn's closed-form sums (l.526–534, brackets missing as printed) are not
@@ -34,9 +34,9 @@ from ..gauss_markov import adjust_linear, as_vector
 from ..result import EstimationResult, TestOptions
 from .base import GeometryBlock, present
 
-# the raw-power (column-scaled, whitened) design condition above which monomial coefficients
-# of x are not reported: beyond it half of the 16 digits are lost to the change of basis
-MONOMIAL_CONDITION_LIMIT = 1e8
+# the monomial coefficients of x are reported when their error bound guarantees at least this
+# many correct significant digits in every coefficient (half of double precision's 16)
+MONOMIAL_DIGITS = 8.0
 EPS = np.finfo(float).eps
 
 
@@ -115,15 +115,49 @@ class PolynomialBasis:
             P[:p.size, k] = p
         return P
 
-    def monomial_matrix(self) -> np.ndarray:
-        """M with (coefficients of x^j) = M c: t^k = ((x − m)/h)^k expanded binomially."""
+    def shift_matrix(self) -> np.ndarray:
+        """S with (coefficients of x^j) = S (coefficients of t^k): t^k = ((x − m)/h)^k
+        expanded binomially."""
         m, h = self._scale()
         K = self.degree + 1
         S = np.zeros((K, K))
         for k in range(K):
             for j in range(k + 1):
                 S[j, k] = math.comb(k, j) * (-m) ** (k - j) / h ** k
-        return S @ self.scaled_power_matrix()
+        return S
+
+    def monomial_matrix(self) -> np.ndarray:
+        """M = S P with (coefficients of x^j) = M c."""
+        return self.shift_matrix() @ self.scaled_power_matrix()
+
+    def monomial_error_bound(self, c: np.ndarray, Aw: np.ndarray,
+                             rw: np.ndarray) -> np.ndarray:
+        """Bound on |fl(M c) − M c*| per monomial coefficient, c* the exact least-squares
+        Chebyshev coefficients, for M c formed in double precision (u = ε/2):
+
+        - the conversion: S, P, their product and M c each carry rounding errors bounded
+          componentwise by γ_n |S||P||c| with γ_n = n u/(1 − n u), n = 3K + 6 (Higham,
+          Accuracy and Stability of Numerical Algorithms, 2002, (3.11)–(3.13)), which also
+          covers the rounding of c itself;
+        - the solution: the first-order forward error of the column-scaled least-squares
+          solution c̃ = D c, ‖δc̃‖ ≤ u κ (1 + κ ‖r‖/(σ_max ‖c̃‖)) ‖c̃‖ (Golub & Van Loan,
+          Matrix Computations, Thm 5.3.1, perturbations of relative size u in A and y), κ the
+          condition of the column-scaled whitened design Aw and r the whitened residuals rw,
+          taken through |M| as |M| D⁻¹ ‖δc̃‖.
+        """
+        K = self.degree + 1
+        u = EPS / 2
+        gamma = (3 * K + 6) * u / (1 - (3 * K + 6) * u)
+        S, P = self.shift_matrix(), self.scaled_power_matrix()
+        conversion = gamma * (np.abs(S) @ (np.abs(P) @ np.abs(c)))
+        norms = np.sqrt(np.einsum("ij,ij->j", Aw, Aw))
+        sv = np.linalg.svd(Aw / norms, compute_uv=False)
+        kappa = sv[0] / sv[-1]
+        ct = float(np.linalg.norm(c * norms))
+        if ct == 0:
+            return conversion
+        dct = u * kappa * (1 + kappa * float(np.linalg.norm(rw)) / (sv[0] * ct)) * ct
+        return conversion + np.abs(S @ P) @ (dct / norms)
 
     def raw_power_design(self, x: np.ndarray) -> np.ndarray:
         with np.errstate(over="ignore", invalid="ignore"):
@@ -334,18 +368,47 @@ def fit_basis(x, y, basis: Basis, *, covariance: ObservationCovariance | None = 
             "scaled_power", [("coefficients", len(names))], P @ result.values, P,
             f"coefficients p_j of y = Σ_j p_j t^j in the scaled variable t = (x − {m:.12g})/"
             f"{h:.12g} (well conditioned); order [p0, …, p{basis.degree}]"))
-        if raw_cond is not None and raw_cond < MONOMIAL_CONDITION_LIMIT:
-            M = basis.monomial_matrix()
+        M = basis.monomial_matrix()
+        with np.errstate(all="ignore"):
+            mono = M @ result.values
+            bound = basis.monomial_error_bound(result.values, cov.whiten(A),
+                                               cov.whiten(result.residuals))
+            relative = bound / np.abs(mono)
+        finite = bool(np.all(np.isfinite(mono)) and np.all(np.isfinite(bound)))
+        worst = int(np.argmax(np.where(np.isnan(relative), np.inf, relative))) if finite else 0
+        digits = float(-np.log10(relative[worst])) if finite and relative[worst] > 0 \
+            else (16.0 if finite else 0.0)
+        raw = "∞" if raw_cond is None else f"{raw_cond:.3g}"
+        if finite and digits >= MONOMIAL_DIGITS:
+            # evaluating Σ m_j x^j in double precision: rounding ≈ u Σ_j |m_j| |x|^j
+            with np.errstate(all="ignore"):
+                terms = np.abs(basis.raw_power_design(xv)) @ np.abs(mono)
+                lost = float(np.log10(max(np.max(terms) / max(np.max(np.abs(result.fitted)),
+                                                                1e-300), 1.0)))
             blocks.append(GeometryBlock(
-                "monomial", [("coefficients", len(names))], M @ result.values, M,
+                "monomial", [("coefficients", len(names))], mono, M,
                 f"coefficients m_j of y = Σ_j m_j x^j (raw powers of x, the form of numpy."
-                f"polynomial.polynomial.polyfit); order [m0, …, m{basis.degree}]"))
+                f"polynomial.polynomial.polyfit); order [m0, …, m{basis.degree}]",
+                extra={"error_bound": bound, "correct_digits": digits,
+                       "evaluation_digits_lost": lost, "note": (
+                    f"converted from the Chebyshev coefficients in double precision; "
+                    f"error_bound bounds each coefficient's error from rounding (conversion "
+                    f"and least-squares solution), so every coefficient has at least "
+                    f"{digits:.1f} correct significant digits (m{worst} is the least "
+                    f"accurate). The raw-power design has condition {raw}: do not fit with "
+                    f"raw powers, and evaluating Σ m_j x^j in double precision on the data "
+                    f"range loses up to {lost:.1f} of the 16 digits to cancellation (the "
+                    "Chebyshev form is evaluated stably)")}))
         else:
             extra["monomial"] = (
-                "the coefficients of the raw powers x^j are not reported: their design has "
-                f"condition {'∞' if raw_cond is None else f'{raw_cond:.3g}'} (limit "
-                f"{MONOMIAL_CONDITION_LIMIT:.0e}), so in double precision they would carry "
-                "fewer than half of their digits; use the Chebyshev or scaled-power form")
+                "the coefficients of the raw powers x^j are not reported: converting the "
+                "Chebyshev coefficients to them in double precision can err by up to "
+                + (f"{bound[worst]:.3g} in m{worst} (relative error bound "
+                   f"{relative[worst]:.3g}: {max(digits, 0.0):.1f} correct digits guaranteed, "
+                   f"fewer than {MONOMIAL_DIGITS:.0f})" if finite
+                   else "more than their values (overflow)")
+                + f"; the raw-power design has condition {raw}. Use the Chebyshev or "
+                "scaled-power form")
     elif isinstance(basis, FourierBasis):
         blocks += _amplitude_phase(basis, result.values)
     result.extras["geometry"] = present(blocks, result)
