@@ -181,7 +181,18 @@ def summary(s: Summary) -> dict[str, Any]:
         "max_sensitivity_of_interest": extreme(s.max_sensitivity_of_interest),
         "verdict": s.verdict,
         "messages": list(s.messages),
+        "linearity": linearity(s.linearity),
     }
+
+
+def linearity(lin) -> dict[str, Any] | None:
+    """``summary.linearity`` (engine.linearity.Linearity) as JSON; None if not computed."""
+    if lin is None:
+        return None
+    return {"value": _number(lin.value), "threshold": _number(lin.threshold),
+            "acceptable": None if lin.acceptable is None else bool(lin.acceptable),
+            "measure": lin.measure, "value_theoretical": _number(lin.value_theoretical),
+            "bias": None if lin.bias is None else json_safe(np.asarray(lin.bias))}
 
 
 def convergence(conv: Convergence | None) -> dict[str, Any] | None:

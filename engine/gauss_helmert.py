@@ -23,6 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import linalg
 
+from . import linearity
 from .assemble import assemble_result, interest_indices, parameter_names_for
 from .covariance import ObservationCovariance
 from .deadline import check_deadline
@@ -36,7 +37,7 @@ from .errors import (
 )
 from .groups import Groups
 from .linalg import LeastSquaresFactor
-from .manifolds import ParameterSpace
+from .manifolds import Euclidean, ParameterSpace
 from .priors import ParameterPrior, prior_block
 from .result import Convergence, EstimationResult, TestOptions
 
@@ -395,9 +396,27 @@ def fit_gauss_helmert_blocks(blocks: Sequence[ObservationBlock], start, *,
                               method="gauss-helmert")
     fitted = np.concatenate([Y.ravel() for Y in Ys])
     residuals = np.concatenate([(Y - pb.L).ravel() for pb, Y in zip(prepared, Ys, strict=True)])
-    return assemble_result(names=names, values=space.report_values(x), factor=s["factor"],
-                           cov=cov_g, groups=con_groups, residual=v_g, omega=s["omega"],
-                           redundancy=int(redundancy), options=options, interest=interest,
-                           fitted=fitted, observation_residuals=residuals,
-                           convergence=convergence,
-                           extras={**(extras or {}), "ambient_parameters": x})
+    result = assemble_result(names=names, values=space.report_values(x), factor=s["factor"],
+                             cov=cov_g, groups=con_groups, residual=v_g, omega=s["omega"],
+                             redundancy=int(redundancy), options=options, interest=interest,
+                             fitted=fitted, observation_residuals=residuals,
+                             convergence=convergence,
+                             extras={**(extras or {}), "ambient_parameters": x})
+    s0 = 1.0 if result.variance_factor.estimate is None else \
+        float(np.sqrt(result.variance_factor.estimate))
+    def jacobians(xv, Yv, with_x=True):
+        """Per block (∂g/∂x in tangent coordinates or None, ∂g/∂y)."""
+        out = []
+        for pb, Y in zip(prepared, Yv, strict=True):
+            b, shape = pb.block, (pb.n, -1)
+            By = np.asarray(b.jacobian_y(xv, Y), dtype=float).reshape(*shape, pb.d)
+            Bx = (np.asarray(b.jacobian_x(xv, Y), dtype=float).reshape(
+                *shape, space.size) @ space.ambient_jacobian(xv)) if with_x else None
+            out.append((Bx, By))
+        return out
+
+    lin = linearity.gauss_helmert(jacobians, space.plus, x, Ys, [pb.Sigma for pb in prepared],
+                                  s0, s["E"])
+    if not all(isinstance(b, Euclidean) for b in space.blocks):
+        lin.bias = None                # tangent coordinates: not the reported parameters
+    return linearity.attach(result, lin)

@@ -10,6 +10,7 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
+from . import linearity
 from .assemble import assemble_result, interest_indices, parameter_names_for
 from .covariance import ObservationCovariance
 from .errors import InvalidInput, NonFiniteResult, NotEnoughObservations
@@ -103,9 +104,10 @@ def adjust_linear(design_matrix, observations, *, constant=None,
     fitted = A @ x + a
     v = fitted - lvec
     vt = cov.whiten(v)
-    return assemble_result(names=names, values=x, factor=factor, cov=cov, groups=groups,
-                           residual=v, omega=float(vt @ vt), redundancy=n - u, options=options,
-                           interest=interest, fitted=fitted)
+    return linearity.attach(assemble_result(
+        names=names, values=x, factor=factor, cov=cov, groups=groups, residual=v,
+        omega=float(vt @ vt), redundancy=n - u, options=options, interest=interest,
+        fitted=fitted), linearity.linear())
 
 
 def _check_finite(value: np.ndarray, what: str, x: np.ndarray, names: list[str]) -> None:
@@ -165,6 +167,10 @@ def fit_nonlinear(model: Callable[[np.ndarray], np.ndarray],
     v = f - lvec
     convergence = Convergence(converged=True, iterations=len(history) - 1, history=history,
                               method="levenberg-marquardt", criterion=criterion)
-    return assemble_result(names=names, values=x, factor=factor, cov=cov, groups=groups,
-                           residual=v, omega=omega, redundancy=redundancy, options=options,
-                           interest=interest, fitted=f, convergence=convergence, extras=extras)
+    result = assemble_result(names=names, values=x, factor=factor, cov=cov, groups=groups,
+                             residual=v, omega=omega, redundancy=redundancy, options=options,
+                             interest=interest, fitted=f, convergence=convergence,
+                             extras=extras)
+    s0 = 1.0 if result.variance_factor.estimate is None else \
+        float(np.sqrt(result.variance_factor.estimate))
+    return linearity.attach(result, linearity.gauss_markov(linearise, x, Jt, s0))

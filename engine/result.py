@@ -100,6 +100,7 @@ class Summary:
     max_sensitivity_of_interest: Extreme | None
     verdict: str
     messages: list[str]
+    linearity: Any = None           # engine.linearity.Linearity of an iterative estimate
 
 
 @dataclass

@@ -76,6 +76,21 @@ class Extreme(BaseModel):
     threshold: Number
 
 
+class Linearity(BaseModel):
+    """Whether the first-order covariance can be trusted: the second-order bias of the
+    estimate in standard deviations (docs/reading-the-self-diagnosis.md#linearity)."""
+
+    value: Number = Field(description="Mahalanobis norm √(bᵀ Σ⁻¹ b) of the second-order bias "
+                                      "b (empirical covariance); 0 for linear models.")
+    threshold: Number
+    acceptable: bool | None = Field(description="value ≤ threshold; otherwise the verdict "
+                                                "is at least `weak`.")
+    measure: str = Field(description="What was computed.")
+    value_theoretical: Number = Field(None, description="The same with σ0 = 1.")
+    bias: list[float] | None = Field(None, description="The bias vector b of the "
+                                                       "parameters (empirical).")
+
+
 class Summary(BaseModel):
     max_residual: Extreme
     min_redundancy_number: Extreme
@@ -86,6 +101,9 @@ class Summary(BaseModel):
     verdict: str = Field(description="ok, weak (geometry), suspect (a test rejects) or "
                                      "unchecked (no redundancy).")
     messages: list[str]
+    linearity: Linearity | None = Field(None, description="Second-order (non-linearity) "
+                                                          "check of an iterative estimate; "
+                                                          "null where not computed.")
 
 
 class Convergence(BaseModel):

@@ -1,0 +1,230 @@
+"""Is the first-order covariance to be trusted? The second-order bias of an iterative estimate
+in units of its standard deviation.
+
+The estimate x̂(l) of a non-linear model is biased at second order in the noise (Box 1971,
+"Bias in nonlinear estimation"; Förstner's lecture notes on the second-order bias of
+estimates): b = E(x̂) − x̃ = O(σ²), while its standard deviation is O(σ). The measure is the
+Mahalanobis norm of that bias,
+
+    value = √(bᵀ Σ_x̂x̂⁻¹ b),
+
+the bias in standard deviations along the worst direction; it grows linearly with σ. A bias of
+this size moves the estimates' distribution off its confidence region: the mean squared
+Mahalanobis distance of the estimates from the truth is about U + value² (plus the
+second-order change of the covariance, of the same origin), and first-order tests and
+confidence regions are then too optimistic. Linear models have value 0.
+
+- Gauss–Markov l + v = f(x) (Box 1971, (2.4)): with the whitened Jacobian J̃, N = J̃ᵀJ̃ and
+  the second directional derivatives of the whitened model along the columns u_k of a
+  factor of Σ_x̂x̂ = Σ_k u_k u_kᵀ, d = Σ_k f̃''[u_k, u_k],
+
+      b = −½ N⁻¹ J̃ᵀ d,    value = ‖J̃ b‖ (σ0 = 1).
+
+- Gauss–Helmert g(x, ỹ_i) = 0 per group: x̂, ỹ and the Lagrange multipliers λ solve
+  F = [Σ⁻¹(ỹ − l) + Bᵀλ; Σ_i A_iᵀλ_i; g] = 0 (A = ∂g/∂x, B = ∂g/∂y), linear in l. Expanded
+  at the noise-free solution (λ = 0): K z'' = −F''[z', z'], so b = −½ K⁻¹ E F''[z', z'] with
+  K the Gauss–Newton KKT matrix and, per group, E F'' = (2 E[∂B/∂θ[δθ]ᵀ δλ],
+  2 Σ_i E[∂A_i/∂θ[δθ]ᵀ δλ_i], E g''[δθ, δθ]) from the first-order joint covariance of
+  (δx, δỹ_i, δλ_i) and the second derivatives of g. K⁻¹ is applied through the reduced normal
+  equations, as in one Gauss–Helmert step.
+
+Second derivatives come from central differences of the analytic Jacobians: U directions for
+Gauss–Markov (O(N·U²)), U + d coordinate directions for Gauss–Helmert (O(N·(U + d)²)); no
+N×N matrix. The covariance is the theoretical one scaled by σ̂0² (empirical, when there is
+redundancy): the bias grows with the actual noise.
+
+Default threshold 0.3: in the Monte Carlo tests (tests/test_linearity.py) a value up to 0.3
+keeps the mean squared Mahalanobis distance of the estimates within 10 % of U and the bias
+of every parameter below 0.3 standard deviations; the ellipse on a 90° arc at σ = 0.02 (mean
+Mahalanobis 7.6 against U = 5) has about 0.7."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .errors import EngineError
+
+THRESHOLD = 0.3
+MEASURE = ("second-order bias of the estimate (Box 1971) in standard deviations: its "
+           "Mahalanobis norm √(bᵀ Σ⁻¹ b), empirical covariance (σ̂0²-scaled)")
+LINEAR = "linear model: no second-order bias (value 0)"
+
+
+@dataclass
+class Linearity:
+    """``value`` the bias in standard deviations (None: not computed), ``bias`` the bias
+    vector of the parameters (report coordinates when they are the solver's), ``measure``
+    what was computed, ``acceptable`` value ≤ threshold."""
+
+    value: float | None
+    threshold: float
+    acceptable: bool | None
+    measure: str
+    bias: np.ndarray | None = field(default=None, repr=False)
+    value_theoretical: float | None = None
+    bias_theoretical: np.ndarray | None = field(default=None, repr=False)
+
+    @property
+    def message(self) -> str | None:
+        if self.acceptable is not False:
+            return None
+        return (f"the estimate is not linear enough for its covariance: its second-order "
+                f"bias is {self.value:.2g} standard deviations (threshold "
+                f"{self.threshold:g}), so the stated standard deviations, tests and "
+                "confidence regions are too optimistic; use more or better spread "
+                "observations (e.g. a longer arc), a better-conditioned parametrisation, or "
+                "check with POST /v1/check/monte-carlo")
+
+
+def linear() -> Linearity:
+    """A linear model: value 0."""
+    return Linearity(0.0, THRESHOLD, True, LINEAR, None, 0.0)
+
+
+def _verdict(bias: np.ndarray, normal: np.ndarray, s0: float,
+             threshold: float = THRESHOLD) -> Linearity:
+    """Linearity from the theoretical bias b (σ0 = 1) and normal matrix N: value
+    = s0 √(bᵀ N b) (b scales with σ0², its standard deviation with σ0)."""
+    if not np.all(np.isfinite(bias)):
+        return _not_computable("non-finite derivatives")
+    theo = float(np.sqrt(max(float(bias @ normal @ bias), 0.0)))
+    value = s0 * theo
+    return Linearity(value, threshold, bool(value <= threshold), MEASURE,
+                     s0 * s0 * bias, theo, bias)
+
+
+def _factor(C: np.ndarray) -> np.ndarray:
+    """Columns u_k with Σ_k u_k u_kᵀ = C (C symmetric positive semi-definite)."""
+    w, V = np.linalg.eigh(0.5 * (C + C.T))
+    return V * np.sqrt(np.clip(w, 0.0, None))
+
+
+def _not_computable(why: str) -> Linearity:
+    return Linearity(None, THRESHOLD, None, f"{MEASURE}; not computable here ({why})")
+
+
+def gauss_markov(linearise: Callable[[np.ndarray], np.ndarray], x: np.ndarray,
+                 J: np.ndarray, s0: float, *, step: float = 1e-3) -> Linearity:
+    """Box's second-order bias of l + v = f(x): ``linearise(x) -> J̃`` the whitened Jacobian,
+    ``J`` = J̃ at the estimate ``x``, ``s0`` = σ̂0 (1 when unknown)."""
+    N = J.T @ J
+    try:
+        C = np.linalg.inv(N)
+        d = np.zeros(J.shape[0])
+        for u in _factor(C).T:
+            if np.any(u):
+                d += (linearise(x + step * u) - linearise(x - step * u)) @ u / (2 * step)
+    except (EngineError, np.linalg.LinAlgError) as exc:
+        return _not_computable(str(exc))
+    bias = -0.5 * C @ (J.T @ d)
+    return _verdict(bias, N, s0)
+
+
+def gauss_helmert(jacobians: Callable[[np.ndarray, Sequence[np.ndarray]], list],
+                  plus: Callable[[np.ndarray, np.ndarray], np.ndarray], x: np.ndarray,
+                  Ys: Sequence[np.ndarray], sigmas: Sequence[np.ndarray], s0: float,
+                  null_space: np.ndarray | None = None, *, step: float = 1e-3) -> Linearity:
+    """Second-order bias of the Gauss–Helmert estimate (``_gauss_helmert``), or a value of
+    None where the derivatives cannot be evaluated."""
+    try:
+        with np.errstate(all="ignore"):
+            return _gauss_helmert(jacobians, plus, x, Ys, sigmas, s0, null_space, step=step)
+    except (EngineError, np.linalg.LinAlgError) as exc:
+        return _not_computable(str(exc))
+
+
+def _gauss_helmert(jacobians, plus, x, Ys, sigmas, s0, null_space, *, step):
+    """Second-order bias of the Gauss–Helmert estimate. ``jacobians(x, Ys, with_x=True)``
+    gives per block (A, B): ∂g/∂x in tangent coordinates (I×c×k; None unless ``with_x``) and
+    ∂g/∂y (I×c×d) at the parameters x and
+    fitted observations Ys (I×d per block); ``plus(x, δ)`` the tangent update; ``sigmas`` the
+    d×d covariance per group (I×d×d per block); ``null_space`` E of the parameter
+    constraints' Jacobian (the free directions), if any."""
+    Ys = [np.asarray(Y, dtype=float) for Y in Ys]
+    base = jacobians(x, Ys)
+    k = base[0][0].shape[2]
+    Ms = [np.linalg.inv(B @ S @ np.swapaxes(B, 1, 2)) for (_, B), S in
+          zip(base, sigmas, strict=True)]
+    N = sum(np.einsum("icu,icd,idv->uv", A, M, A) for (A, _), M in zip(base, Ms, strict=True))
+    E = np.eye(k) if null_space is None else null_space
+    Cxx = E @ np.linalg.inv(E.T @ N @ E) @ E.T
+    hx = step * np.sqrt(np.clip(np.diag(Cxx), 0.0, None))
+    hx = np.where(hx > 0, hx, step * 1e-8)
+    # ∂A/∂x_m, ∂B/∂x_m by central differences along the tangent coordinates (shared by all
+    # groups), ∂B/∂y_n along the observation coordinates (per group its own step)
+    dAx = [np.zeros((*A.shape, k)) for A, _ in base]           # I×c×k×k: g_xx
+    dBx = [np.zeros((*B.shape[:2], k, B.shape[2])) for _, B in base]   # I×c×k×d: g_xy
+    for m in range(k):
+        e = np.zeros(k)
+        e[m] = hx[m]
+        hi, lo = jacobians(plus(x, e), Ys), jacobians(plus(x, -e), Ys)
+        for b, ((Ah, Bh), (Al, Bl)) in enumerate(zip(hi, lo, strict=True)):
+            dAx[b][..., m] = (Ah - Al) / (2 * hx[m])
+            dBx[b][:, :, m, :] = (Bh - Bl) / (2 * hx[m])
+    dBy = []
+    for b, ((_, B), S) in enumerate(zip(base, sigmas, strict=True)):
+        d = B.shape[2]
+        sd = np.sqrt(np.clip(np.einsum("idd->id", S), 0.0, None))
+        hy = step * np.where(sd > 0, sd, 1e-8 * (np.abs(Ys[b]) + 1.0))
+        G = np.zeros((*B.shape, d))                             # I×c×d×d: g_yy
+        for n in range(d):
+            shifted_hi = [Y.copy() for Y in Ys]
+            shifted_lo = [Y.copy() for Y in Ys]
+            shifted_hi[b][:, n] += hy[:, n]
+            shifted_lo[b][:, n] -= hy[:, n]
+            Bh = jacobians(x, shifted_hi, with_x=False)[b][1]
+            Bl = jacobians(x, shifted_lo, with_x=False)[b][1]
+            G[..., n] = (Bh - Bl) / (2 * hy[:, n, None, None])
+        dBy.append(0.5 * (G + np.swapaxes(G, 2, 3)))
+    rhs_x = np.zeros(k)
+    for (A, B), M, S, gxx, gxy, gyy in zip(base, Ms, sigmas, dAx, dBx, dBy, strict=True):
+        gxx = 0.5 * (gxx + np.swapaxes(gxx, 2, 3))
+        n_pts, _, d = B.shape
+        # first-order responses to the noise e of the group: δx = P e + (rest), δλ, δỹ
+        G_ = np.einsum("icu,icj,ijd->iud", A, M, B)             # Aᵀ M B (I×k×d)
+        P = -np.einsum("uv,ivd->iud", Cxx, G_)                   # Cov(δx, e) = P Σ
+        Lx, Le = M @ A, M @ B                                     # δλ = Lx δx + Le e
+        SBt = S @ np.swapaxes(B, 1, 2)                            # Σ Bᵀ (I×d×c)
+        Yx, Ye = -SBt @ Lx, np.eye(d) - SBt @ Le                  # δỹ = Yx δx + Ye e
+        Cxe = P @ S                                               # I×k×d
+        Cex = np.swapaxes(Cxe, 1, 2)
+
+        def cov(Ta_x, Ta_e, Tb_x, Tb_e, Cxe=Cxe, Cex=Cex, S=S):
+            """Cov(Ta [δx; e], Tb [δx; e]) per group."""
+            return (Ta_x @ Cxx @ np.swapaxes(Tb_x, 1, 2) + Ta_x @ Cxe @ np.swapaxes(Tb_e, 1, 2)
+                    + Ta_e @ Cex @ np.swapaxes(Tb_x, 1, 2)
+                    + Ta_e @ S @ np.swapaxes(Tb_e, 1, 2))
+
+        Ix = np.broadcast_to(np.eye(k), (n_pts, k, k))
+        Zx = np.zeros((n_pts, k, d))
+        C_xy = cov(Ix, Zx, Yx, Ye)                                # k×d
+        C_yy = cov(Yx, Ye, Yx, Ye)                                # d×d
+        C_lx = cov(Lx, Le, Ix, Zx)                                # c×k
+        C_ly = cov(Lx, Le, Yx, Ye)                                # c×d
+        s3 = (np.einsum("icuv,uv->ic", gxx, Cxx) + 2 * np.einsum("icud,iud->ic", gxy, C_xy)
+              + np.einsum("icde,ide->ic", gyy, C_yy))
+        s1 = 2 * (np.einsum("icud,icu->id", gxy, C_lx) + np.einsum("icde,ice->id", gyy, C_ly))
+        s2 = 2 * (np.einsum("icuv,icv->u", gxx, C_lx) + np.einsum("icud,icd->u", gxy, C_ly))
+        r1, r2, r3 = -0.5 * s1, -0.5 * s2, -0.5 * s3
+        # K Δ = r: N Δx = r2 − Σ Aᵀ M (B Σ r1 − r3)
+        t = np.einsum("icd,ide,ie->ic", B, S, r1) - r3
+        rhs_x += r2 - np.einsum("icu,icj,ij->u", A, M, t)
+    bias = Cxx @ rhs_x
+    return _verdict(bias, N, s0)
+
+
+def attach(result, linearity: Linearity):
+    """``result.summary.linearity`` set; an unacceptable value makes an ``ok`` verdict
+    ``weak`` and adds its message. Returns ``result``."""
+    s = result.summary
+    s.linearity = linearity
+    message = linearity.message
+    if message is not None:
+        if s.verdict == "ok":
+            s.verdict = "weak"
+            s.messages = [m for m in s.messages if not m.startswith("no reason to doubt")]
+        s.messages.append(message)
+    return result
