@@ -33,10 +33,12 @@ Gauss–Markov (O(N·U²)), U + d coordinate directions for Gauss–Helmert (O(N
 N×N matrix. The covariance is the theoretical one scaled by σ̂0² (empirical, when there is
 redundancy): the bias grows with the actual noise.
 
-Default threshold 0.3: in the Monte Carlo tests (tests/test_linearity.py) a value up to 0.3
-keeps the mean squared Mahalanobis distance of the estimates within 10 % of U and the bias
-of every parameter below 0.3 standard deviations; the ellipse on a 90° arc at σ = 0.02 (mean
-Mahalanobis 7.6 against U = 5) has about 0.7."""
+Default threshold 0.3 (tests/test_linearity.py): the predicted bias vector matches the Monte
+Carlo mean on three models; an ellipse arc at value 0.17 has χ²_U-like squared Mahalanobis
+distances of its estimates (mean within 10 % of U, 95 % coverage kept), one at 2.3 a mean
+above ten times U. A bias of 0.3 σ alone costs a 95 % confidence region 1–2 points of
+coverage; the covariance changes at the same order, so near the threshold it may already be
+20–50 % too small in the worst direction — the threshold is a warning level, not a guarantee."""
 
 from __future__ import annotations
 
@@ -216,15 +218,26 @@ def _gauss_helmert(jacobians, plus, x, Ys, sigmas, s0, null_space, *, step):
     return _verdict(bias, N, s0)
 
 
-def attach(result, linearity: Linearity):
-    """``result.summary.linearity`` set; an unacceptable value makes an ``ok`` verdict
-    ``weak`` and adds its message. Returns ``result``."""
-    s = result.summary
-    s.linearity = linearity
-    message = linearity.message
+def judged(summary, linearity: Linearity | None):
+    """``summary`` with its ``linearity`` set: an unacceptable value makes an ``ok`` verdict
+    ``weak`` and adds its message. Returns ``summary``."""
+    summary.linearity = linearity
+    message = None if linearity is None else linearity.message
     if message is not None:
-        if s.verdict == "ok":
-            s.verdict = "weak"
-            s.messages = [m for m in s.messages if not m.startswith("no reason to doubt")]
-        s.messages.append(message)
+        if summary.verdict == "ok":
+            summary.verdict = "weak"
+            summary.messages = [m for m in summary.messages
+                                if not m.startswith("no reason to doubt")]
+        summary.messages.append(message)
+    return summary
+
+
+def attach(result, linearity: Linearity):
+    """``result`` with ``summary.linearity`` judged (``judged``)."""
+    judged(result.summary, linearity)
     return result
+
+
+def carried(old, new):
+    """A rebuilt summary ``new`` (after removing groups) keeping the linearity of ``old``."""
+    return judged(new, getattr(old, "linearity", None))

@@ -63,6 +63,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy import special, stats
 
+from . import linearity
 from .deadline import check_deadline
 from .diagnostics import summarize
 from .errors import (
@@ -437,8 +438,9 @@ def m_estimate(problem: Problem, norm: str = "huber", *, tuning: float | None = 
         excluded.append(ex)
     messages = []
     if out_ids and final.diagnostics is not None:
-        final.summary = summarize(final.diagnostics, final.variance_factor,
-                                  final.parameters_of_interest is not None, group_ids=inliers)
+        final.summary = linearity.carried(final.summary, summarize(
+            final.diagnostics, final.variance_factor,
+            final.parameters_of_interest is not None, group_ids=inliers))
         messages.append(f"robust {norm} estimate: {len(out_ids)} group(s) excluded ("
                         f"{', '.join(map(str, out_ids[:10]))}{', …' if len(out_ids) > 10 else ''}"
                         "); the estimate and its diagnostics are least squares from the others")

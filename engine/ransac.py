@@ -25,6 +25,7 @@ from typing import Literal
 
 import numpy as np
 
+from . import linearity
 from .deadline import check_deadline
 from .diagnostics import summarize
 from .errors import DegenerateConfiguration, EngineError, InvalidInput, NotEnoughObservations
@@ -247,8 +248,9 @@ def ransac(problem: PointProblem, *, threshold: float | None = None, confidence:
                                       distance=float(np.sqrt(X_final[j])),
                                       test_statistic=stat, p_value=p, rejected=rej))
     if result.diagnostics is not None:
-        result.summary = summarize(result.diagnostics, result.variance_factor,
-                                   result.parameters_of_interest is not None, group_ids=inliers)
+        result.summary = linearity.carried(result.summary, summarize(
+            result.diagnostics, result.variance_factor,
+            result.parameters_of_interest is not None, group_ids=inliers))
     stopped = ("confidence reached" if drawn >= needed else
                f"max_iterations ({max_iterations}) reached")
     return RansacResult(

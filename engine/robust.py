@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from . import linearity
 from .covariance import ObservationCovariance
 from .deadline import check_deadline
 from .diagnostics import summarize
@@ -176,8 +177,9 @@ def data_snooping(estimate: Estimate, n_groups: int, *, max_removals: int | None
             if out is not None:
                 rem.final_test_statistic, rem.final_p_value = out
     if removed and result.diagnostics is not None:
-        result.summary = summarize(result.diagnostics, result.variance_factor,
-                                   result.parameters_of_interest is not None, group_ids=kept)
+        result.summary = linearity.carried(result.summary, summarize(
+            result.diagnostics, result.variance_factor,
+            result.parameters_of_interest is not None, group_ids=kept))
     kept_obs = (observations_of(groups, kept) if groups is not None
                 else np.arange(result.fitted.size))
     return SnoopingResult(result=result, kept_groups=kept, kept_observations=kept_obs,

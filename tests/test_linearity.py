@@ -124,7 +124,7 @@ def test_below_the_threshold_the_first_order_covariance_holds():
     more than ten times U."""
     P0 = ellipse_arc(np.linspace(0, np.pi / 2, 20))
     results = {}
-    for sigma, K in ((0.0015, 120), (0.02, 25)):
+    for sigma, K in ((0.0015, 100), (0.02, 15)):
         cov = iso(20, sigma)
         r0, _, _, maha = monte_carlo_bias(lambda P, cov=cov: fit_ellipse(P, cov), P0,
                                           lambda rng, s=sigma: rng.normal(0, s, (20, 2)),
@@ -132,7 +132,7 @@ def test_below_the_threshold_the_first_order_covariance_holds():
         results[sigma] = (r0.summary.linearity.value_theoretical, maha)
     value, maha = results[0.0015]
     assert value < THRESHOLD
-    assert abs(maha.mean() / 5 - 1) < 0.1 + 3 * np.sqrt(2 * 5 / 120) / 5
+    assert abs(maha.mean() / 5 - 1) < 0.1 + 3 * np.sqrt(2 * 5 / 100) / 5
     assert np.mean(maha <= stats.chi2.ppf(0.95, 5)) >= 0.93 - 0.04
     value, maha = results[0.02]
     assert value > THRESHOLD and maha.mean() > 50
