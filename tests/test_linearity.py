@@ -170,3 +170,36 @@ def test_api_reports_linearity_and_the_weak_verdict():
         "design_matrix": [[1, 0], [1, 1], [1, 2], [1, 3]],
         "observations": [0.1, 1.1, 1.9, 3.2]}))["summary"]["linearity"]
     assert lin_doc["value"] == 0 and lin_doc["acceptable"] is True
+
+
+
+def test_network_bias_equals_the_same_model_as_a_formula_fit():
+    """A point from three distances (/v1/adjust/network's engine, its own observation
+    equations and Jacobians) and the same model written as a formula (symbolic Jacobians):
+    the same second-order bias; and it grows with σ as it should (b ∝ σ², value ∝ σ)."""
+    from engine.network.adjust import adjust_network
+
+    known = {"A": [0.0, 0.0], "B": [10.0, 0.0], "D": [-10.0, 0.5]}
+    P = np.array([5.0, 0.7])
+    d0 = np.array([np.linalg.norm(P - np.array(v)) for v in known.values()])
+    d = d0 + np.array([0.02, -0.03, 0.01])
+    values = {}
+    for sigma in (0.01, 0.02):
+        net = adjust_network({
+            "dimension": 2, "angle_unit": "gon",
+            "points": [{"name": k, "coordinates": v, "fixed": True} for k, v in known.items()]
+            + [{"name": "P", "coordinates": P.tolist()}],
+            "observations": [{"type": "distance", "from": k, "to": "P", "value": float(di)}
+                             for k, di in zip(known, d, strict=True)],
+            "std_models": {"distance": {"a": sigma, "b": 0.0}}})
+        xa = np.array([v[0] for v in known.values()])
+        ya = np.array([v[1] for v in known.values()])
+        fit = fit_explicit("sqrt((px - xa)**2 + (py - ya)**2)", {"xa": xa, "ya": ya}, d,
+                           {"px": P[0], "py": P[1]}, covariance=sigmas(3, sigma))
+        np.testing.assert_allclose(net.values, fit.values, atol=1e-9)
+        ln, lf = net.summary.linearity, fit.summary.linearity
+        np.testing.assert_allclose(ln.bias_theoretical, lf.bias_theoretical, rtol=1e-4,
+                                   atol=1e-12)
+        assert ln.value == pytest.approx(lf.value, rel=1e-4)
+        values[sigma] = ln.value_theoretical
+    assert values[0.02] == pytest.approx(2 * values[0.01], rel=1e-3)

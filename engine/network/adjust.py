@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 import scipy.sparse as sp
 
+from .. import linearity
 from ..assemble import variance_factor
 from ..covariance import ObservationCovariance
 from ..deadline import check_deadline
@@ -257,6 +258,25 @@ def _pairs(spec: dict, model: NetworkModel) -> list[tuple[int, int]]:
     return out
 
 
+# networks up to this many free unknowns get the second-order bias check (2 U evaluations)
+LINEARITY_MAX_UNKNOWNS = 200
+
+
+def _linearity(model: NetworkModel, Linv, x: np.ndarray, keep: np.ndarray, vf):
+    """``engine.linearity.gauss_markov`` in the unknowns ``keep`` (the datum held by the
+    others); None for larger networks."""
+    if keep.size > LINEARITY_MAX_UNKNOWNS:
+        return None
+
+    def linearise(xk: np.ndarray) -> np.ndarray:
+        xx = x.copy()
+        xx[keep] = xk
+        return (Linv @ model.evaluate(xx)[1]).tocsc()[:, keep].toarray()
+
+    s0 = 1.0 if vf.estimate is None else float(np.sqrt(vf.estimate))
+    return linearity.gauss_markov(linearise, x[keep], linearise(x[keep]), s0)
+
+
 # -- the entry point --------------------------------------------------------------------------
 def adjust_network(spec: dict[str, Any], options: TestOptions | None = None, *,
                    variance_scale: np.ndarray | None = None) -> NetworkResult:
@@ -314,7 +334,8 @@ def adjust_network(spec: dict[str, Any], options: TestOptions | None = None, *,
     vf = variance_factor(float(vw @ vw), redundancy, levels)
     diag = diagnose_groups(solver.factor, cov, groups, v, levels, None)
     diag = _in_units(diag, model)
-    summary = summarize(diag, vf, False)
+    summary = linearity.judged(summarize(diag, vf, False),
+                               _linearity(model, Linv, x, keep, vf))
     convergence = Convergence(converged=True, iterations=len(history) - 1, history=history,
                               method="gauss-newton", criterion=criterion)
 
