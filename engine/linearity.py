@@ -113,12 +113,13 @@ def gauss_markov(linearise: Callable[[np.ndarray], np.ndarray], x: np.ndarray,
     """Box's second-order bias of l + v = f(x): ``linearise(x) -> J̃`` the whitened Jacobian,
     ``J`` = J̃ at the estimate ``x``, ``s0`` = σ̂0 (1 when unknown)."""
     N = J.T @ J
+    h = step * float(np.clip(s0, 1e-6, 1.0))     # steps of ~1e-3 actual standard deviations
     try:
         C = np.linalg.inv(N)
         d = np.zeros(J.shape[0])
         for u in _factor(C).T:
             if np.any(u):
-                d += (linearise(x + step * u) - linearise(x - step * u)) @ u / (2 * step)
+                d += (linearise(x + h * u) - linearise(x - h * u)) @ u / (2 * h)
     except (EngineError, np.linalg.LinAlgError) as exc:
         return _not_computable(str(exc))
     bias = -0.5 * C @ (J.T @ d)
