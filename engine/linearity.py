@@ -154,6 +154,7 @@ def _gauss_helmert(jacobians, plus, x, Ys, sigmas, s0, null_space, *, step):
     N = sum(np.einsum("icu,icd,idv->uv", A, M, A) for (A, _), M in zip(base, Ms, strict=True))
     E = np.eye(k) if null_space is None else null_space
     Cxx = E @ np.linalg.inv(E.T @ N @ E) @ E.T
+    step = step * float(np.clip(s0, 1e-6, 1.0))     # ~1e-3 actual standard deviations
     hx = step * np.sqrt(np.clip(np.diag(Cxx), 0.0, None))
     hx = np.where(hx > 0, hx, step * 1e-8)
     # ∂A/∂x_m, ∂B/∂x_m by central differences along the tangent coordinates (shared by all
