@@ -144,6 +144,7 @@ class Summary:
     messages: list[str]
     max_influence: Extreme = field(default_factory=lambda: Extreme(None, None, None))
     conditioning: Conditioning = field(default_factory=lambda: Conditioning(None, None, None))
+    linearity: Any = None           # engine.linearity.Linearity of an iterative estimate
 
 
 @dataclass
