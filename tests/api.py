@@ -4,6 +4,8 @@ of a 200 estimation answer."""
 from __future__ import annotations
 
 import json
+import re
+from pathlib import Path
 from typing import Any
 
 from schemas.result import EstimationResponse
@@ -25,3 +27,15 @@ def ok(response) -> dict:
     doc = strict_json(response)
     EstimationResponse.model_validate(doc)
     return doc
+
+
+DOCS = Path(__file__).resolve().parents[1] / "docs"
+
+
+def docs_request(page: str, name: str) -> dict:
+    """The JSON body of the request ``as=NAME`` on docs/PAGE (its curl command's here-document)."""
+    text = (DOCS / page).read_text(encoding="utf-8")
+    m = re.search(rf"<!--\s*request:\s*POST \S+ as={re.escape(name)}\s*-->\s*\n```sh\n"
+                  r".*?<<'JSON'\n(.*?)\nJSON\n```", text, re.S)
+    assert m, f"{page} has no request as={name}"
+    return json.loads(m.group(1))

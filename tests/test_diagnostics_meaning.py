@@ -11,7 +11,6 @@
 from __future__ import annotations
 
 import json
-import re
 from pathlib import Path
 
 import numpy as np
@@ -24,6 +23,7 @@ from app.settings import Settings
 from engine.diagnostics import _extreme
 from engine.sparse.factor import SparseNormalFactor
 from engine.stats import delta0_for
+from tests.api import docs_request
 
 DOCS = Path(__file__).resolve().parents[1] / "docs"
 DELTA0 = delta0_for(0.001, 0.8)
@@ -40,14 +40,6 @@ def _post(client, body, status=200):
     return r.json()
 
 
-def _docs_request(page: str, name: str) -> dict:
-    text = (DOCS / page).read_text(encoding="utf-8")
-    m = re.search(rf"<!--\s*request:\s*POST /v1/adjust/linear as={name}\s*-->\s*\n```json\n"
-                  r"(.*?)\n```", text, re.S)
-    assert m, f"{page} has no request as={name}"
-    return json.loads(m.group(1))
-
-
 def _dense(A, Sigma):
     """W, N, N⁻¹ and D(w) = W − W A N⁻¹ Aᵀ W (w = W v)."""
     W = np.linalg.inv(Sigma)
@@ -60,7 +52,7 @@ def _dense(A, Sigma):
 # -- influence = δ0·μ: the worst shift of a parameter function by an MDB-sized error ---------
 
 def test_influence_of_a_scalar_is_the_shift_an_mdb_sized_error_causes(client):
-    body = _docs_request("reading-the-self-diagnosis.md", "correlated")
+    body = docs_request("reading-the-self-diagnosis.md", "correlated")
     body = {**body, "parameters_of_interest": ["slope"]}
     A, lv = np.array(body["design_matrix"], float), np.array(body["observations"], float)
     Sigma = np.array(body["covariance"]["matrix"], float)
@@ -125,7 +117,7 @@ def test_influence_of_a_point_is_the_worst_shift_over_error_directions(client):
 # -- correlated observations: the docs' general definitions are what the API answers ----------
 
 def test_correlated_observations_follow_the_documented_general_forms(client):
-    body = _docs_request("reading-the-self-diagnosis.md", "correlated")
+    body = docs_request("reading-the-self-diagnosis.md", "correlated")
     A, lv = np.array(body["design_matrix"], float), np.array(body["observations"], float)
     Sigma = np.array(body["covariance"]["matrix"], float)
     W, _, Ninv, Sww = _dense(A, Sigma)
@@ -249,7 +241,7 @@ def test_every_test_options_schema_has_alpha_familywise(client):
 
 
 def test_alpha_familywise_sets_the_familywise_threshold(client):
-    body = _docs_request("reading-the-self-diagnosis.md", "correlated")
+    body = docs_request("reading-the-self-diagnosis.md", "correlated")
     for a in (0.05, 0.001):
         s = _post(client, {**body, "options": {"alpha_familywise": a}})["summary"]
         assert s["max_test_statistic"]["threshold_familywise"] == pytest.approx(

@@ -170,17 +170,13 @@ def test_the_braced_quadrilateral_with_12_mm_on_a_distance_is_suspect():
     among 18 observations, one rejection, the variance factor accepted. The count rule alone
     called that "consistent with good data"; the largest statistic is not."""
     import copy
-    import json
-    import re
-    from pathlib import Path
 
     from fastapi.testclient import TestClient
 
     from app.main import create_app
+    from tests.api import docs_request
 
-    text = (Path(__file__).resolve().parents[1] / "docs" / "networks.md").read_text("utf-8")
-    body = json.loads(re.search(r"<!-- request: POST /v1/adjust/network as=quad -->\s*\n"
-                                r"```json\n(.*?)\n```", text, re.S).group(1))
+    body = docs_request("networks.md", "quad")
     body = copy.deepcopy(body)
     k = next(i for i, o in enumerate(body["observations"])
              if o["type"] == "distance" and {o["from"], o["to"]} == {"A", "D"})
