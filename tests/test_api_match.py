@@ -129,7 +129,7 @@ def test_bad_input_is_problem_json_with_path(over, code, path):
     if path is not None:
         assert doc["errors"][0]["path"].startswith(path), doc
     if code == "not_converged":
-        assert len(doc["history"]) == 2
+        assert len([h for h in doc["history"] if h["level"] == 0]) == 2
     if code == "rank_deficient":
         assert "constant" in doc["detail"]
 

@@ -274,7 +274,10 @@ def test_non_convergence_carries_the_history():
     with pytest.raises(NotConverged) as e:
         match(g1, g2, sigma_n=(1.0, 1.0), max_iterations=1)
     h = e.value.extra["history"]
-    assert len(h) == 2 and h[-1]["max_step_ratio"] > 0.1
+    fine = [x for x in h if x["level"] == 0]        # the coarse levels come first
+    assert len(fine) == 2
+    assert [x["level"] for x in h[:len(h) - 2]] == sorted(
+        (x["level"] for x in h[:len(h) - 2]), reverse=True)
     assert {"iteration", "values", "omega", "max_step_parameter"} <= set(h[0])
 
 

@@ -51,24 +51,28 @@ variance factor test is ``engine.stats.variance_factor_test``."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-from typing import Any
+from dataclasses import dataclass, field, replace
+from typing import Any, NoReturn
 
 import numpy as np
-from scipy import linalg
+from scipy import linalg, ndimage
 
+from ..covariance import build_covariance
 from ..deadline import check_deadline
+from ..diagnostics import diagnose_groups, summarize
 from ..errors import (
     ComputeLimitExceeded,
     DegenerateConfiguration,
+    EngineError,
     InvalidInput,
     NotConverged,
     RankDeficient,
 )
+from ..groups import Groups
 from ..linalg import LeastSquaresFactor
 from ..propagation.common import finite_array
-from ..result import StatisticalTest
-from ..stats import variance_factor_test
+from ..result import StatisticalTest, Summary, VarianceFactor
+from ..stats import TestLevels, variance_factor_test
 from . import patches as pt
 
 GEOMETRIC = {"shift": ["tx", "ty"], "shift_scale": ["tx", "ty", "scale"],
@@ -82,6 +86,12 @@ MAX_PIXELS = 512 * 512
 TEXTURE_FACTOR = 2.0
 MAX_REFREEZE = 3
 UNFREEZE_RATIO = 3.0
+COARSE_LEVELS = (4.0, 2.0, 1.0)
+COARSE_ITERATIONS = 15
+COARSE_STOP = 0.5
+SWITCH_RATIO = 1.0
+INDEFINITE_TOL = 0.02
+MAX_CONDITION = 1e6
 
 
 def affine_from_keypoints(scale1: float, orientation1: float, scale2: float,
@@ -231,6 +241,8 @@ class MatchResult:
     point_covariance_theoretical: np.ndarray = field(default_factory=lambda: np.zeros((2, 2)))
     point_covariance_empirical: np.ndarray = field(default_factory=lambda: np.zeros((2, 2)))
     residuals: dict[str, Any] = field(default_factory=dict)
+    summary: Summary | None = None
+    ambiguity: Any = None
 
 
 def as_patch(value: Any, path: tuple) -> np.ndarray:
@@ -290,19 +302,291 @@ def patch_noise(patch: np.ndarray, given: float | None, path: tuple) -> tuple[fl
                        "n_values": est.n_values}
 
 
+class _Problem:
+    """One matching problem on fixed images: the residuals e(θ), the Jacobian J_s of the
+    estimating equation, the derivative J_n of e and the variances D(e_i) at θ."""
+
+    def __init__(self, g1: np.ndarray, g2: np.ndarray, *, mode: str, kind: str,
+                 radiometric: bool, M0: np.ndarray, sigma: tuple[float, float],
+                 interpolation: str, interpolation_aware: bool) -> None:
+        self.g1, self.g2, self.mode, self.kind = g1, g2, mode, kind
+        self.radiometric, self.M0, self.sigma = radiometric, M0, sigma
+        self.interpolation, self.interpolation_aware = interpolation, interpolation_aware
+        self.ug = len(GEOMETRIC[kind])
+        self.GM, self.Gc = _generators(kind, M0)
+        self.X = pt.grid(g1.shape)
+        self.smooth1 = pt.smoothed_gradient_images(g1)
+        self.smooth2 = pt.smoothed_gradient_images(g2)
+        self.smooth1_grid = np.column_stack([self.smooth1[0].ravel(), self.smooth1[1].ravel()])
+
+    def evaluate(self, th: np.ndarray, frozen: np.ndarray | None) -> _Evaluation:
+        g1, g2, X, ug = self.g1, self.g2, self.X, self.ug
+        GM, Gc, interpolation, mode = self.GM, self.Gc, self.interpolation, self.mode
+        s1, s2 = self.sigma
+        M, c = _transform(self.kind, th[:ug], self.M0)
+        if not np.all(np.isfinite(th)) or abs(np.linalg.det(M)) < 1e-9:
+            raise DegenerateConfiguration("the estimated affinity became singular: the "
+                                          "iteration diverged", path=("approximate",),
+                                          failed_check="singular_affinity")
+        p2 = X @ M.T + c
+        Minv = np.linalg.inv(M)
+        if mode == "symmetric":
+            if np.linalg.det(M) <= 0:
+                raise DegenerateConfiguration("the estimated affinity became a mirror image "
+                                              "(det ≤ 0)", path=("patch2",),
+                                              failed_check="singular_affinity")
+            p1 = (X - c) @ Minv.T
+            valid = pt.inside(g2.shape, p2, interpolation) & pt.inside(g1.shape, p1,
+                                                                       interpolation)
+        else:
+            p1 = X
+            valid = pt.inside(g2.shape, p2, interpolation)
+        if frozen is not None:    # frozen overlap: it may lose pixels, never gain them
+            valid = frozen & valid
+        n = int(valid.sum())
+        if n < max(MIN_OVERLAP, len(th) + 1):
+            raise DegenerateConfiguration(f"the overlap is too small ({n} pixels) at the "
+                                          "current parameters: the patches do not overlap "
+                                          "enough or the iteration left the search window",
+                                          path=("approximate",),
+                                          failed_check="outside_search_window")
+        Xv, p2v = X[valid], p2[valid]
+        smp2 = pt.sample(g2, p2v, interpolation)
+        if self.radiometric:
+            if mode == "symmetric":
+                s, tau = th[ug], th[ug + 1]
+                if not s > 0:
+                    raise DegenerateConfiguration("the estimated contrast became ≤ 0",
+                                                  path=("patch2",),
+                                                  failed_check="non_positive_contrast")
+                al2, al1, beta = 1 / s, s, tau * (1 + 1 / s)
+            else:
+                al2, al1, beta = 1.0, th[ug], th[ug + 1]
+        else:
+            al2, al1, beta = 1.0, 1.0, 0.0
+        # ∂p2/∂p_k = G_M[k] x + G_c[k]
+        dp2 = np.einsum("kab,nb->nka", GM, Xv) + Gc[None, :, :]
+        # J_n: the derivative of e (from the interpolants' gradients, noisy but unbiased);
+        # J_s: the Jacobian of the estimating equation, from Gaussian-derivative gradients
+        # interpolated like the grey values (their noise is uncorrelated with that of the
+        # residual at the same point: the derivative kernel is antisymmetric)
+        Jn = al2 * np.einsum("na,nka->nk", smp2.gradient, dp2)
+        if mode == "symmetric":
+            p1v = p1[valid]
+            smp1 = pt.sample(g1, p1v, interpolation)
+            v1, q1 = smp1.value, smp1.q2
+            # p1 = M⁻¹(x − c): ∂p1/∂p_k = −M⁻¹(G_M[k] p1 + G_c[k])
+            dp1 = -(np.einsum("kab,nb->nka", GM, p1v) + Gc[None, :, :]) @ Minv.T
+            Jn = Jn - al1 * np.einsum("na,nka->nk", smp1.gradient, dp1)
+            # mean-signal gradient in the middle frame (seed (27.69), (28.18)):
+            # ∇f̂ = ½(α₂ Mᵀ∇g₂(Bx) + α₁ M⁻ᵀ∇g₁(B⁻¹x)); ∂e/∂p_k ≈ (M⁻ᵀ∇f̂)·dp2_k − (Mᵀ∇f̂)·dp1_k
+            fa = al2 * smooth_gradient(self.smooth2, smp2) @ M
+            fb = al1 * smooth_gradient(self.smooth1, smp1) @ Minv
+            fhat = 0.5 * (fa + fb)
+            Jg = (np.einsum("na,nka->nk", fhat @ Minv, dp2)
+                  - np.einsum("na,nka->nk", fhat @ M, dp1))
+        else:
+            smp1 = None
+            v1, q1 = g1.ravel()[valid], np.ones(n)
+            # template gradient (on its own grid, independent of the noise of patch 2):
+            # ∇g₂(T x) = a A⁻ᵀ ∇g₁(x) at the solution
+            grad1 = al1 * self.smooth1_grid[valid] @ Minv
+            Jg = np.einsum("na,nka->nk", grad1, dp2)
+        bias_g = np.zeros_like(Jg)
+        e = al2 * smp2.value - al1 * v1 - beta
+        if self.radiometric:
+            if mode == "symmetric":
+                Jr = np.column_stack([-(smp2.value - tau) / (s * s) - v1,
+                                      np.full(n, -(1 + 1 / s))])
+                bias_r = np.column_stack([-s2 ** 2 * smp2.q2 / s ** 3 + s * s1 ** 2 * q1,
+                                          np.zeros(n)])
+            else:       # errors in the template: E[−g₁ e] = a σ₁²
+                Jr = np.column_stack([-v1, -np.ones(n)])
+                bias_r = np.column_stack([np.full(n, al1 * s1 ** 2), np.zeros(n)])
+            J = np.hstack([Jg, Jr])
+            Jn = np.hstack([Jn, Jr])
+            bias = np.hstack([bias_g, bias_r])
+        else:
+            J, bias = Jg, bias_g
+        if self.interpolation_aware:
+            var = al2 ** 2 * s2 ** 2 * smp2.q2 + al1 ** 2 * s1 ** 2 * q1
+        else:
+            var = np.full(n, al2 ** 2 * s2 ** 2 + al1 ** 2 * s1 ** 2)
+        return _Evaluation(valid=valid, e=e, J=J, Jn=Jn, var=var, bias=bias, s1=smp1, s2=smp2,
+                           alpha1=al1, alpha2=al2)
+
+
+@dataclass
+class _Run:
+    theta: np.ndarray
+    ev: _Evaluation
+    Ninv: np.ndarray
+    omega: float
+    converged: bool
+    history: list[dict[str, Any]]
+
+
+def _iterate(prob: _Problem, theta: np.ndarray, names: list[str], *, max_iterations: int,
+             stop_ratio: float, freeze_ratio: float, level: float = 0.0,
+             refine: bool = True) -> _Run:
+    """Two phases. (1) Gauss–Newton on Ω = eᵀWe: N = J_nᵀ W J_n is positive (semi)definite by
+    construction, every step goes downhill in the linearisation, far from the solution too.
+    (2) Once the steps are below ``SWITCH_RATIO`` σ (and if ``refine``): Newton steps on the
+    estimating equation Σ (J_s,i e_i − E[J_s,i e_i]) / D_i = 0 (its fixed point is free of the
+    noise-correlation bias), B = J_sᵀ W J_n — near the solution J_n ≈ J_s up to noise, so B
+    is positive definite there; should its symmetric part not be, the step is the
+    Gauss–Newton one. Stopping rule of ch. 28 in phase 2 (max_u |Δθ_u|/σ_θu < ``stop_ratio``,
+    overlap unchanged; phase 1 alone with ``refine=False``); the overlap is frozen while the
+    steps are below ``freeze_ratio`` σ (l.15975)."""
+    history: list[dict[str, Any]] = []
+    frozen: np.ndarray | None = None
+    converged = False
+    refrozen = 0
+    previous: np.ndarray | None = None
+    phase = "gauss_newton"
+    for it in range(max_iterations + 1):
+        check_deadline()
+        ev = prob.evaluate(theta, frozen)
+        w = 1 / np.sqrt(ev.var)
+        rw = ev.e * w
+        Nn_inv = LeastSquaresFactor(ev.Jn * w[:, None], names, path=("patch1",)).covariance()
+        step = phase
+        if phase == "estimating_equation":
+            # estimating equation Σ (J_i e_i − E[J_i e_i]) / D_i = 0: the expectation of the
+            # product of the noise in the Jacobian and in the residual is removed (it would
+            # pull the shift towards half-pixel positions and shrink the contrast)
+            grad = ev.J.T @ (ev.e / ev.var) - ev.bias.T @ (1 / ev.var)
+            bread = ev.J.T @ (ev.Jn / ev.var[:, None])
+            if _positive_definite(bread, ev.Jn.T @ (ev.Jn / ev.var[:, None])):
+                Binv = np.linalg.inv(bread)
+                delta = -Binv @ grad
+                cov1 = Binv @ (ev.J.T @ (ev.J / ev.var[:, None])) @ Binv.T
+            else:
+                step = "gauss_newton"
+        if step == "gauss_newton":
+            delta = -Nn_inv @ (ev.Jn.T @ (ev.e / ev.var))
+            cov1 = Nn_inv
+        std = np.sqrt(np.clip(np.diag(cov1), 1e-300, None))
+        ratios = np.abs(delta) / std
+        k = int(np.argmax(ratios))
+        omega = float(rw @ rw)
+        n = int(ev.valid.sum())
+        history.append({"iteration": it, "level": level, "step": step,
+                        "values": theta.tolist(), "omega": omega,
+                        "variance_factor": omega / max(n - len(theta), 1),
+                        "n_observations": n, "max_step_ratio": float(ratios[k]),
+                        "max_step_parameter": names[k], "overlap_frozen": frozen is not None})
+        if not np.all(np.isfinite(delta)):
+            break
+        if phase == "gauss_newton" and refine and ratios[k] < SWITCH_RATIO:
+            phase = "estimating_equation"
+            continue
+        if ratios[k] < stop_ratio and (phase == "estimating_equation" or not refine):
+            now = prob.evaluate(theta, None).valid
+            if np.array_equal(now, ev.valid) or refrozen >= MAX_REFREEZE:
+                converged = True     # (after MAX_REFREEZE: pixels exactly on the border
+                break                # flip; the frozen overlap is inside both patches)
+            frozen = now          # the overlap at the estimate differs: iterate on it
+            refrozen += 1
+            continue
+        if it == max_iterations:
+            break
+        theta = theta + delta
+        # the overlap is frozen once the steps are below freeze_ratio σ (l.15975), or when it
+        # flips between two sets near the estimate (then their intersection); a large step
+        # releases it
+        if ratios[k] >= UNFREEZE_RATIO:
+            frozen = None
+        elif ratios[k] < freeze_ratio:
+            frozen = ev.valid
+        elif previous is not None and not np.array_equal(previous, ev.valid):
+            frozen = previous & ev.valid
+        previous = ev.valid
+    w = 1 / np.sqrt(ev.var)
+    Ninv = LeastSquaresFactor(ev.J * w[:, None], names, path=("patch1",)).covariance()
+    return _Run(theta=theta, ev=ev, Ninv=Ninv, omega=omega, converged=converged,
+                history=history)
+
+
+def _relative_eigenvalue(B: np.ndarray, N: np.ndarray) -> float:
+    """The smallest eigenvalue of the symmetric part of B relative to the positive definite
+    N (generalised eigenproblem); −inf if not computable."""
+    try:
+        lam = linalg.eigh(0.5 * (B + B.T), N, eigvals_only=True)
+    except (linalg.LinAlgError, ValueError):
+        return -np.inf
+    return float(lam[0]) if np.all(np.isfinite(lam)) else -np.inf
+
+
+def _positive_definite(B: np.ndarray, N: np.ndarray) -> bool:
+    """Is the symmetric part of B positive definite, by at least INDEFINITE_TOL relative to
+    N?"""
+    return _relative_eigenvalue(B, N) > INDEFINITE_TOL
+
+
+def pyramid_levels(shape: tuple[int, int]) -> list[float]:
+    """The smoothing σ (px) of the coarse-to-fine levels: 4, 2, 1 while σ ≤ min(size)/5."""
+    return [s for s in COARSE_LEVELS if s <= min(shape) / 5]
+
+
+def _smooth(g: np.ndarray, sigma: float) -> np.ndarray:
+    return ndimage.gaussian_filter(g, sigma, mode="mirror", truncate=3.0)
+
+
+def _coarse_to_fine(g1: np.ndarray, g2: np.ndarray, *, mode: str, radiometric: bool,
+                    M0: np.ndarray, c0: np.ndarray, rad0: np.ndarray,
+                    sigma: tuple[float, float], interpolation: str,
+                    history: list[dict[str, Any]]) -> tuple[np.ndarray, np.ndarray]:
+    """The shift (and radiometry) refined on Gaussian-smoothed copies of both patches, coarse
+    to fine (a Gaussian pyramid without subsampling, so that small patches keep their
+    pixels): smoothing with σ widens the basin of convergence to about σ…2σ. A level that
+    fails (overlap lost, no convergence) leaves the previous start."""
+    names = GEOMETRIC["shift"] + (RADIOMETRIC if radiometric else [])
+    c, rad = c0.copy(), rad0.copy()
+    for level in pyramid_levels(g1.shape):
+        f = 1 / (2 * np.sqrt(np.pi) * level)       # noise σ factor of the smoothing (32.28)
+        prob = _Problem(_smooth(g1, level), _smooth(g2, level), mode=mode, kind="shift",
+                        radiometric=radiometric, M0=M0, sigma=(sigma[0] * f, sigma[1] * f),
+                        interpolation=interpolation, interpolation_aware=False)
+        theta = np.r_[c, rad] if radiometric else c.copy()
+        try:
+            run = _iterate(prob, theta, names, max_iterations=COARSE_ITERATIONS,
+                           stop_ratio=COARSE_STOP, freeze_ratio=0.5, level=level,
+                           refine=False)
+        except EngineError:
+            continue
+        history.extend(run.history)
+        if np.all(np.isfinite(run.theta)) and (not radiometric or run.theta[2] > 0 or
+                                               mode == "asymmetric"):
+            c = run.theta[:2]
+            if radiometric:
+                rad = run.theta[2:4]
+    return c, rad
+
+
+def _fail(detail: str, check: str, history: list, path: tuple = ("patch2",)) -> NoReturn:
+    raise DegenerateConfiguration(detail, path=path, failed_check=check, history=history)
+
+
 def match(patch1: Any, patch2: Any, *, mode: str = "symmetric", parameters: str = "affine",
           radiometric: bool = True, approximate_A: Any = None, approximate_t: Any = None,
           approximate_radiometric: tuple[float, float] = (1.0, 0.0),
           sigma_n: tuple[float | None, float | None] = (None, None),
           interpolation: str = "bicubic", interpolation_aware: bool = True,
           max_iterations: int = 50, stop_ratio: float = 0.1, freeze_ratio: float = 0.5,
-          alpha_variance_factor: float = 0.001) -> MatchResult:
+          alpha_variance_factor: float = 0.001, coarse_to_fine: bool = True,
+          ambiguity: bool = True, alpha_ambiguity: float = 0.05) -> MatchResult:
     """Match ``patch1`` (template / left) to ``patch2``: T and (a, b) with
-    g₂(T(x)) = a g₁(x) + b. Stopping rule of ch. 28 (Alg. 5 step 8): converged when
-    max_u |Δθ_u|/σ_θu < ``stop_ratio`` and the overlap at the estimate is the one used;
-    the overlap is frozen while the steps are below ``freeze_ratio`` σ (l.15975).
+    g₂(T(x)) = a g₁(x) + b. Coarse to fine (``coarse_to_fine``: the shift on smoothed
+    copies first), then Gauss–Newton on the original patches until the stopping rule of
+    ch. 28 (Alg. 5 step 8): max_u |Δθ_u|/σ_θu < ``stop_ratio`` and the overlap at the estimate
+    is the one used; the overlap is frozen while the steps are below ``freeze_ratio`` σ
+    (l.15975). ``ambiguity``: look for a second, different position that fits about as well
+    (``engine.matching.ambiguity``).
     Raises NotConverged (with ``history``), RankDeficient (too little texture),
-    DegenerateConfiguration (overlap too small, mirroring), InvalidInput."""
+    DegenerateConfiguration (overlap too small, the match left the search window, mirroring,
+    non-positive contrast, an indefinite normal matrix, a negative variance factor, a
+    non-finite standard deviation: ``failed_check`` says which), InvalidInput."""
     if mode not in MODES:
         raise InvalidInput(f"mode must be one of {', '.join(MODES)}", path=("mode",))
     if parameters not in GEOMETRIC:
@@ -331,7 +615,6 @@ def match(patch1: Any, patch2: Any, *, mode: str = "symmetric", parameters: str 
         raise DegenerateConfiguration("the approximate affinity is singular",
                                       path=("approximate",))
     names = GEOMETRIC[parameters] + (RADIOMETRIC if radiometric else [])
-    ug = len(GEOMETRIC[parameters])
     s1, info1 = patch_noise(g1, sigma_n[0], ("sigma_n", 0))
     s2, info2 = patch_noise(g2, sigma_n[1], ("sigma_n", 1))
     if s1 == 0 and s2 == 0:
@@ -352,170 +635,76 @@ def match(patch1: Any, patch2: Any, *, mode: str = "symmetric", parameters: str 
     else:
         M0, c0 = A0, t0
         rad0 = np.array([a0, b0])
+    history: list[dict[str, Any]] = []
+    if coarse_to_fine:
+        c0, rad0 = _coarse_to_fine(g1, g2, mode=mode, radiometric=radiometric, M0=M0, c0=c0,
+                                   rad0=rad0, sigma=(s1, s2), interpolation=interpolation,
+                                   history=history)
     theta = _start_geometric(parameters, M0, c0)
     if radiometric:
         theta = np.r_[theta, rad0]
-    GM, Gc = _generators(parameters, M0)
-    X = pt.grid(g1.shape)
-    q1_grid = g1.ravel()
-    smooth1 = pt.smoothed_gradient_images(g1)
-    smooth2 = pt.smoothed_gradient_images(g2)
-    smooth1_grid = np.column_stack([smooth1[0].ravel(), smooth1[1].ravel()])
-
-    def evaluate(th: np.ndarray, frozen: np.ndarray | None) -> _Evaluation:
-        M, c = _transform(parameters, th[:ug], M0)
-        p2 = X @ M.T + c
-        if mode == "symmetric":
-            if np.linalg.det(M) <= 0:
-                raise DegenerateConfiguration("the estimated affinity became a mirror image "
-                                              "(det ≤ 0)", path=("patch2",))
-            Minv = np.linalg.inv(M)
-            p1 = (X - c) @ Minv.T
-            valid = pt.inside(g2.shape, p2, interpolation) & pt.inside(g1.shape, p1,
-                                                                       interpolation)
-        else:
-            p1 = X
-            valid = pt.inside(g2.shape, p2, interpolation)
-        if frozen is not None:    # frozen overlap: it may lose pixels, never gain them
-            valid = frozen & valid
-        n = int(valid.sum())
-        if n < max(MIN_OVERLAP, len(th) + 1):
-            raise DegenerateConfiguration(f"the overlap is too small ({n} pixels) at the "
-                                          "current parameters: the patches do not overlap "
-                                          "enough or the iteration diverged",
-                                          path=("approximate",))
-        Xv, p2v = X[valid], p2[valid]
-        smp2 = pt.sample(g2, p2v, interpolation)
-        if radiometric:
-            if mode == "symmetric":
-                s, tau = th[ug], th[ug + 1]
-                if not s > 0:
-                    raise DegenerateConfiguration("the estimated contrast became ≤ 0",
-                                                  path=("patch2",))
-                al2, al1, beta = 1 / s, s, tau * (1 + 1 / s)
-            else:
-                al2, al1, beta = 1.0, th[ug], th[ug + 1]
-        else:
-            al2, al1, beta = 1.0, 1.0, 0.0
-        # ∂p2/∂p_k = G_M[k] x + G_c[k]
-        dp2 = np.einsum("kab,nb->nka", GM, Xv) + Gc[None, :, :]
-        Minv = np.linalg.inv(M)
-        # J_n: the derivative of e (from the interpolants' gradients, noisy but unbiased);
-        # J_s: the Jacobian of the estimating equation, from Gaussian-derivative gradients
-        # interpolated like the grey values (their noise is uncorrelated with that of the
-        # residual at the same point: the derivative kernel is antisymmetric)
-        Jn = al2 * np.einsum("na,nka->nk", smp2.gradient, dp2)
-        if mode == "symmetric":
-            p1v = p1[valid]
-            smp1 = pt.sample(g1, p1v, interpolation)
-            v1, q1 = smp1.value, smp1.q2
-            # p1 = M⁻¹(x − c): ∂p1/∂p_k = −M⁻¹(G_M[k] p1 + G_c[k])
-            dp1 = -(np.einsum("kab,nb->nka", GM, p1v) + Gc[None, :, :]) @ Minv.T
-            Jn = Jn - al1 * np.einsum("na,nka->nk", smp1.gradient, dp1)
-            # mean-signal gradient in the middle frame (seed (27.69), (28.18)):
-            # ∇f̂ = ½(α₂ Mᵀ∇g₂(Bx) + α₁ M⁻ᵀ∇g₁(B⁻¹x)); ∂e/∂p_k ≈ (M⁻ᵀ∇f̂)·dp2_k − (Mᵀ∇f̂)·dp1_k
-            fa = al2 * smooth_gradient(smooth2, smp2) @ M
-            fb = al1 * smooth_gradient(smooth1, smp1) @ Minv
-            fhat = 0.5 * (fa + fb)
-            Jg = (np.einsum("na,nka->nk", fhat @ Minv, dp2)
-                  - np.einsum("na,nka->nk", fhat @ M, dp1))
-        else:
-            smp1 = None
-            v1, q1 = q1_grid[valid], np.ones(n)
-            # template gradient (on its own grid, independent of the noise of patch 2):
-            # ∇g₂(T x) = a A⁻ᵀ ∇g₁(x) at the solution
-            grad1 = al1 * smooth1_grid[valid] @ Minv
-            Jg = np.einsum("na,nka->nk", grad1, dp2)
-        bias_g = np.zeros_like(Jg)
-        e = al2 * smp2.value - al1 * v1 - beta
-        if radiometric:
-            if mode == "symmetric":
-                Jr = np.column_stack([-(smp2.value - tau) / (s * s) - v1,
-                                      np.full(n, -(1 + 1 / s))])
-                bias_r = np.column_stack([-s2 ** 2 * smp2.q2 / s ** 3 + s * s1 ** 2 * q1,
-                                          np.zeros(n)])
-            else:       # errors in the template: E[−g₁ e] = a σ₁²
-                Jr = np.column_stack([-v1, -np.ones(n)])
-                bias_r = np.column_stack([np.full(n, al1 * s1 ** 2), np.zeros(n)])
-            J = np.hstack([Jg, Jr])
-            Jn = np.hstack([Jn, Jr])
-            bias = np.hstack([bias_g, bias_r])
-        else:
-            J, bias = Jg, bias_g
-        if interpolation_aware:
-            var = al2 ** 2 * s2 ** 2 * smp2.q2 + al1 ** 2 * s1 ** 2 * q1
-        else:
-            var = np.full(n, al2 ** 2 * s2 ** 2 + al1 ** 2 * s1 ** 2)
-        return _Evaluation(valid=valid, e=e, J=J, Jn=Jn, var=var, bias=bias, s1=smp1, s2=smp2,
-                           alpha1=al1, alpha2=al2)
-
-    history: list[dict[str, Any]] = []
-    frozen: np.ndarray | None = None
-    converged = False
-    refrozen = 0
-    previous: np.ndarray | None = None
-    for it in range(max_iterations + 1):
-        check_deadline()
-        ev = evaluate(theta, frozen)
-        w = 1 / np.sqrt(ev.var)
-        factor = LeastSquaresFactor(ev.J * w[:, None], names, path=("patch1",))
-        rw = ev.e * w
-        # estimating equation Σ (J_i e_i − E[J_i e_i]) / D_i = 0: the expectation of the
-        # product of the noise in the Jacobian and in the residual is removed (it would pull
-        # the shift towards half-pixel positions and shrink the contrast: errors in variables)
-        grad = ev.J.T @ (ev.e / ev.var) - ev.bias.T @ (1 / ev.var)
-        Ninv = factor.covariance()
-        bread = ev.J.T @ (ev.Jn / ev.var[:, None])      # ∂(estimating equation)/∂θ
-        try:
-            Binv = np.linalg.inv(bread)
-        except np.linalg.LinAlgError as exc:
-            raise RankDeficient("the matching's normal equations are singular",
-                                path=("patch1",), null_space=[]) from exc
-        delta = -Binv @ grad
-        cov1 = Binv @ np.linalg.inv(Ninv) @ Binv.T           # B⁻¹ (J_sᵀWJ_s) B⁻ᵀ
-        std = np.sqrt(np.clip(np.diag(cov1), 1e-300, None))
-        ratios = np.abs(delta) / std
-        k = int(np.argmax(ratios))
-        omega = float(rw @ rw)
-        n = int(ev.valid.sum())
-        history.append({"iteration": it, "values": theta.tolist(), "omega": omega,
-                        "variance_factor": omega / (n - len(theta)), "n_observations": n,
-                        "max_step_ratio": float(ratios[k]), "max_step_parameter": names[k],
-                        "overlap_frozen": frozen is not None})
-        if ratios[k] < stop_ratio:
-            now = evaluate(theta, None).valid
-            if np.array_equal(now, ev.valid) or refrozen >= MAX_REFREEZE:
-                converged = True     # (after MAX_REFREEZE: pixels exactly on the border
-                break                # flip; the frozen overlap is inside both patches)
-            frozen = now          # the overlap at the estimate differs: iterate on it
-            refrozen += 1
-            continue
-        if it == max_iterations:
-            break
-        theta = theta + delta
-        # the overlap is frozen once the steps are below freeze_ratio σ (l.15975), or when it
-        # flips between two sets near the estimate (then their intersection); a large step
-        # releases it
-        if ratios[k] >= UNFREEZE_RATIO:
-            frozen = None
-        elif ratios[k] < freeze_ratio:
-            frozen = ev.valid
-        elif previous is not None and not np.array_equal(previous, ev.valid):
-            frozen = previous & ev.valid
-        previous = ev.valid
-    if not converged:
+    prob = _Problem(g1, g2, mode=mode, kind=parameters, radiometric=radiometric, M0=M0,
+                    sigma=(s1, s2), interpolation=interpolation,
+                    interpolation_aware=interpolation_aware)
+    try:
+        run = _iterate(prob, theta, names, max_iterations=max_iterations,
+                       stop_ratio=stop_ratio, freeze_ratio=freeze_ratio)
+    except DegenerateConfiguration as exc:
+        exc.extra.setdefault("history", history)
+        raise
+    history.extend(run.history)
+    if not run.converged:
         last = history[-1]
         raise NotConverged(f"least squares matching did not converge in {max_iterations} "
                            f"iterations (last max |step|/sigma = {last['max_step_ratio']:.3g} "
                            f"for {last['max_step_parameter']}, stop below {stop_ratio})",
                            path=("max_iterations",), history=history)
+    result = _statistics(prob, run, names, history, A0=A0, info=(info1, info2),
+                         alpha_variance_factor=alpha_variance_factor, stop_ratio=stop_ratio)
+    if ambiguity:
+        from .ambiguity import assess
+        result.ambiguity = assess(result, g1, g2, alpha=alpha_ambiguity, rerun=lambda A, t: match(
+            g1, g2, mode=mode, parameters=parameters, radiometric=radiometric,
+            approximate_A=A, approximate_t=t, approximate_radiometric=(result.contrast,
+                                                                       result.brightness),
+            sigma_n=result.sigma_n, interpolation=interpolation,
+            interpolation_aware=interpolation_aware, max_iterations=max_iterations,
+            stop_ratio=stop_ratio, freeze_ratio=freeze_ratio,
+            alpha_variance_factor=alpha_variance_factor, coarse_to_fine=False,
+            ambiguity=False))
+    return result
 
+
+def _statistics(prob: _Problem, run: _Run, names: list[str], history: list, *,
+                A0: np.ndarray, info: tuple[dict, dict], alpha_variance_factor: float,
+                stop_ratio: float) -> MatchResult:
+    """Covariance (sandwich), effective redundancy, variance factor and the consistency
+    checks of a converged match."""
+    ev, theta, omega = run.ev, run.theta, run.omega
+    mode, parameters, radiometric = prob.mode, prob.kind, prob.radiometric
+    s1, s2 = prob.sigma
+    g1, g2, ug, M0 = prob.g1, prob.g2, prob.ug, prob.M0
     n, u = len(ev.e), len(theta)
-    if interpolation_aware:
+    if history[-1].get("step") == "gauss_newton":
+        # the estimating equation's derivative was not positive definite at the end: the
+        # estimate is the Gauss–Newton one (least squares with J_n), its statistics too
+        ev = replace(ev, J=ev.Jn, bias=np.zeros_like(ev.bias))
+        w = 1 / np.sqrt(ev.var)
+        run = replace(run, ev=ev, Ninv=LeastSquaresFactor(
+            ev.J * w[:, None], names, path=("patch1",)).covariance())
+    WJs = ev.J / ev.var[:, None]
+    WJn = ev.Jn / ev.var[:, None]
+    bread = ev.J.T @ WJn                     # ∂(estimating equation)/∂θ = J_sᵀ W J_n
+    lam = _relative_eigenvalue(bread, ev.J.T @ WJs)
+    if not lam > INDEFINITE_TOL:
+        _fail("the derivative of the estimating equation at the match, J_sᵀ W J_n, is "
+              f"singular or indefinite (smallest eigenvalue {lam:.3g} relative to J_sᵀ W J_s):"
+              " the template and the matched patch do not show the same texture there",
+              "indefinite_normal_matrix", history)
+    Binv = np.linalg.inv(bread)
+    if prob.interpolation_aware:
         # Σ = B⁻¹ (J_sᵀ W Σ_ee W J_s) B⁻ᵀ, Σ_ee = Σ_k α_k² σ_k² Φ_k Φ_kᵀ; E(Ω) = K − 2 tr(B⁻¹
         # J_sᵀWΣ_eeWJ_n) + tr(J_nᵀWJ_n B⁻¹ J_sᵀWΣ_eeWJ_s B⁻ᵀ)
-        WJs = ev.J / ev.var[:, None]
-        WJn = ev.Jn / ev.var[:, None]
         both = np.hstack([WJs, WJn])
         Mmat = np.zeros((2 * u, 2 * u))
         B2 = pt.scatter_transpose(ev.s2, both, g2.size)
@@ -531,10 +720,18 @@ def match(patch1: Any, patch2: Any, *, mode: str = "symmetric", parameters: str 
         Nn = ev.Jn.T @ WJn
         r_eff = float(n - 2 * np.trace(Binv @ Msn) + np.trace(Nn @ cov))
     else:
-        cov = 0.5 * (cov1 + cov1.T)
+        cov = Binv @ (ev.J.T @ WJs) @ Binv.T
+        cov = 0.5 * (cov + cov.T)
         r_eff = float(n - u)
+    if not (np.isfinite(r_eff) and r_eff > 0):
+        _fail(f"the effective redundancy {r_eff:.3g} is not positive: the overlap is too small "
+              "for the parameters", "negative_variance_factor", history)
     vf = omega / r_eff
+    if not (np.isfinite(vf) and vf >= 0):
+        _fail(f"the variance factor {vf:.3g} is negative or not finite",
+              "negative_variance_factor", history)
     test = variance_factor_test(vf, r_eff, alpha_variance_factor)
+    Ninv = run.Ninv
     residuals = _residual_summary(ev, Ninv, g1.shape)
     if mode == "symmetric":
         psi, Jpsi = full_parameters(parameters, radiometric, theta, M0)
@@ -553,21 +750,54 @@ def match(patch1: Any, patch2: Any, *, mode: str = "symmetric", parameters: str 
         t = values[:2].copy()
         it_t = [0, 1]
     a, b = (values[ug], values[ug + 1]) if radiometric else (1.0, 0.0)
+    if not (np.linalg.det(A) > 1e-6 and np.linalg.cond(A) < MAX_CONDITION):
+        _fail(f"the estimated affinity is singular or a mirror image (det A = "
+              f"{np.linalg.det(A):.3g}): not a match", "singular_affinity", history)
+    if radiometric and not a > 0:
+        _fail(f"the estimated contrast {a:.3g} is not positive: not a match",
+              "non_positive_contrast", history)
+    if not pt.inside(g2.shape, t[None, :], prob.interpolation)[0]:
+        _fail(f"the matched point ({t[0]:.3g}, {t[1]:.3g}) lies outside the search window "
+              f"(patch 2, {g2.shape[1]}×{g2.shape[0]} pixels, less the interpolation border)",
+              "outside_search_window", history)
+    std = np.sqrt(np.diag(cov_full)) if np.all(np.diag(cov_full) >= 0) else None
+    if std is None or not np.all(np.isfinite(std)) or not np.all(np.isfinite(values)):
+        _fail("a standard deviation is not finite", "non_finite_std", history)
     pc = cov_full[np.ix_(it_t, it_t)]
     return MatchResult(
         mode=mode, parameter_set=parameters, radiometric=radiometric,
-        interpolation=interpolation, interpolation_aware=interpolation_aware, names=names,
+        interpolation=prob.interpolation, interpolation_aware=prob.interpolation_aware,
+        names=names,
         values=np.asarray(values, dtype=float), covariance_theoretical=cov_full,
         covariance_empirical=vf * cov_full, A=A, t=t, contrast=float(a), brightness=float(b),
         variance_factor=vf, omega=omega, redundancy=n - u, redundancy_effective=r_eff,
-        variance_factor_test=test, n_observations=n, sigma_n=(s1, s2), noise=[info1, info2],
+        variance_factor_test=test, n_observations=n, sigma_n=(s1, s2), noise=list(info),
         stopping={"criterion": "max_step_ratio", "rule": "max_u |delta_u|/sigma_u < "
                   f"{stop_ratio} (seed ch. 28, Alg. 5 step 8) with the overlap unchanged",
                   "threshold": stop_ratio, "max_step_ratio": history[-1]["max_step_ratio"],
                   "parameter": history[-1]["max_step_parameter"],
-                  "iterations": len(history) - 1},
+                  "iterations": len(run.history) - 1},
         history=history, half=half, point_covariance_theoretical=pc,
-        point_covariance_empirical=vf * pc, residuals=residuals)
+        point_covariance_empirical=vf * pc, residuals=residuals,
+        summary=_summary(ev, Ninv, vf, r_eff, test))
+
+
+def _summary(ev: _Evaluation, Ninv: np.ndarray, vf: float, r_eff: float,
+             test: StatisticalTest) -> Summary:
+    """The shared self-diagnosis (``engine.diagnostics.summarize``) over the pixels as
+    scalar observations of the linearised model (whitened J_s; the correlation of
+    interpolated neighbours neglected: a screening) with the variance factor test on the
+    effective redundancy."""
+    n = len(ev.e)
+    w = 1 / np.sqrt(ev.var)
+    factor = LeastSquaresFactor(ev.J * w[:, None], [str(i) for i in range(ev.J.shape[1])])
+    groups = Groups(n)
+    cov = build_covariance(n, groups, sigmas=np.sqrt(ev.var))
+    levels = TestLevels()
+    diag = diagnose_groups(factor, cov, groups, ev.e, levels)
+    vfac = VarianceFactor(estimate=vf, redundancy=round(r_eff), omega=vf * r_eff,
+                          test=test)
+    return summarize(diag, vfac, False)
 
 
 def _residual_summary(ev: _Evaluation, Ninv: np.ndarray, shape: tuple[int, int]

@@ -1,0 +1,154 @@
+"""Is a least squares match ambiguous? Whether another position within the search window
+fits about as well as the one found.
+
+1. A dense scan of the normalised cross-correlation ρ of the central part of patch 1 over
+   every integer position of patch 2 (``ncc_map``).
+2. The local maxima of ρ farther than ``EXCLUSION`` px from the match are the candidates, the
+   best first. With a linear radiometric fit, the residual variance is ∝ 1 − ρ², so
+   (1 − ρ_c²)/(1 − ρ_best²) is a cheap proxy of the ratio of the variance factors; a
+   candidate whose proxy already exceeds ``PROXY_FACTOR`` × the critical value is not
+   competing.
+3. Least squares matching restarted at a competing candidate (its result is the second-best
+   solution if it converges more than ``SAME_SOLUTION`` px from the match). The two fits are
+   compared by the F-test on their variance factors: value = σ̂0²(second)/σ̂0²(match),
+   critical value F_{1−α}(R₂, R₁) (Förstner's lecture notes, ch. 6, the F-test of two
+   variance estimates); the match is unambiguous when value > threshold. A value below 1
+   means the other position fits *better*: the match found is a secondary minimum."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.lib.stride_tricks import sliding_window_view
+from scipy import ndimage, stats
+
+from ..errors import EngineError
+from . import patches as pt
+
+EXCLUSION = 2.0
+SAME_SOLUTION = 1.0
+PROXY_FACTOR = 4.0
+MAX_RESTARTS = 2
+MIN_SEARCH = 2
+
+
+@dataclass
+class Ambiguity:
+    """value = σ̂0²(second)/σ̂0²(match) (None: no other position competes), threshold the
+    F quantile, acceptable: not ambiguous."""
+
+    value: float | None
+    threshold: float | None
+    acceptable: bool
+    alpha: float
+    method: str
+    second: dict[str, Any] | None = None
+    candidates: list[dict[str, Any]] = field(default_factory=list)
+    message: str = ""
+
+
+def ncc_map(template: np.ndarray, image: np.ndarray) -> np.ndarray:
+    """ρ of ``template`` at every position where it lies wholly inside ``image``
+    (valid correlation, (H−h+1)×(W−w+1)); 0 where a window is constant."""
+    win = sliding_window_view(image, template.shape)
+    t = template - template.mean()
+    tn = np.sqrt(np.sum(t * t))
+    wm = win.mean(axis=(2, 3), keepdims=True)
+    wc = win - wm
+    num = np.einsum("ijkl,kl->ij", wc, t)
+    den = np.sqrt(np.einsum("ijkl,ijkl->ij", wc, wc)) * tn
+    return np.where(den > 0, num / np.where(den > 0, den, 1.0), 0.0)
+
+
+def scan(g1: np.ndarray, g2: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The NCC map of the central part of patch 1 over patch 2 and, per map cell, the patch-2
+    coordinate (x, y) at which the patch-1 centre then lies. The central part leaves patch 2
+    at least ±MIN_SEARCH px (± a fifth of its size) of search range in each axis."""
+    h2, w2 = g2.shape
+    h1, w1 = g1.shape
+    sizes = []
+    for n1, n2 in ((h1, h2), (w1, w2)):
+        r = max(MIN_SEARCH, n2 // 5)
+        m = min(n1, n2 - 2 * r)
+        m -= (n1 - m) % 2           # keep the template centred on the patch-1 centre
+        sizes.append(max(m, 3))
+    mh, mw = sizes
+    oy, ox = (h1 - mh) // 2, (w1 - mw) // 2
+    template = g1[oy:oy + mh, ox:ox + mw]
+    rho = ncc_map(template, g2)
+    cx2, cy2 = pt.centre(g2.shape)
+    # the template's centre (= patch-1 centre) at map cell (i, j) is at array (j + (mw−1)/2,
+    # i + (mh−1)/2) of patch 2
+    ii, jj = np.mgrid[0:rho.shape[0], 0:rho.shape[1]]
+    pos = np.stack([jj + (mw - 1) / 2 - cx2, ii + (mh - 1) / 2 - cy2], -1)
+    return rho, pos
+
+
+def assess(result: Any, g1: np.ndarray, g2: np.ndarray, *, alpha: float,
+           rerun: Callable[[np.ndarray, np.ndarray], Any]) -> Ambiguity:
+    """Ambiguity of ``result`` (an ``engine.matching.lsm.MatchResult``); ``rerun(A, t)``
+    matches again from the approximation (A, t)."""
+    method = ("dense NCC scan of the central part of patch 1 over patch 2, local maxima "
+              f"> {EXCLUSION:g} px from the match restarted by least squares matching (at most "
+              f"{MAX_RESTARTS}); F-test of the variance factors, value = "
+              "vf(second)/vf(match), ambiguous when value <= F_(1-alpha)(R2, R1)")
+    rho, pos = scan(g1, g2)
+    dist = np.hypot(*(pos - result.t).transpose(2, 0, 1))
+    near = dist <= EXCLUSION
+    if rho.size <= 1 or near.all():
+        return Ambiguity(None, None, True, alpha, method,
+                         message="the search window leaves no other position to compare")
+    rho_best = float(rho[near].max()) if near.any() else float(rho.max())
+    peaks = (rho == ndimage.maximum_filter(rho, size=3, mode="constant", cval=-np.inf))
+    cand = np.flatnonzero((peaks & ~near).ravel())
+    cand = cand[np.argsort(-rho.ravel()[cand])]
+    r1 = result.redundancy_effective
+    listed: list[dict[str, Any]] = []
+    for flat in cand[:MAX_RESTARTS]:
+        i, j = divmod(int(flat), rho.shape[1])
+        r = float(rho[i, j])
+        proxy = (1 - r * r) / max(1 - rho_best * rho_best, 1e-12)
+        entry = {"position": pos[i, j].tolist(), "ncc": r, "ncc_match": rho_best,
+                 "proxy": float(proxy)}
+        listed.append(entry)
+        if proxy > PROXY_FACTOR * float(stats.f.ppf(1 - alpha, r1, r1)):
+            entry["restarted"] = False      # the candidates are sorted: none competes
+            break
+        entry["restarted"] = True
+        try:
+            other = rerun(result.A, pos[i, j])
+        except EngineError as exc:
+            entry["outcome"] = exc.code
+            continue
+        moved = float(np.hypot(*(other.t - result.t)))
+        entry["outcome"] = "converged"
+        entry["t"] = other.t.tolist()
+        entry["variance_factor"] = other.variance_factor
+        if moved <= SAME_SOLUTION:
+            entry["outcome"] = "same solution"
+            continue
+        value = other.variance_factor / result.variance_factor
+        threshold = float(stats.f.ppf(1 - alpha, other.redundancy_effective, r1))
+        acceptable = bool(value > threshold)
+        second = {"t": other.t.tolist(), "A": other.A.tolist(),
+                  "variance_factor": other.variance_factor,
+                  "redundancy_effective": other.redundancy_effective}
+        if acceptable:
+            msg = (f"the best other position ({other.t[0]:.2f}, {other.t[1]:.2f}) fits "
+                   f"{value:.3g}× worse (F-test: significantly worse above {threshold:.3g})")
+        elif value < 1:
+            msg = (f"another position ({other.t[0]:.2f}, {other.t[1]:.2f}) fits better "
+                   f"(variance factor ratio {value:.3g}): the match found is probably a "
+                   "secondary minimum")
+        else:
+            msg = (f"another position ({other.t[0]:.2f}, {other.t[1]:.2f}) fits about as well "
+                   f"(variance factor ratio {value:.3g} <= {threshold:.3g}): the match is "
+                   "ambiguous (repetitive texture?)")
+        return Ambiguity(float(value), threshold, acceptable, alpha, method, second, listed,
+                         msg)
+    return Ambiguity(None, None, True, alpha, method, None, listed,
+                     "no other position within the search window fits comparably "
+                     "(NCC scan and restarts)")
