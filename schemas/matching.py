@@ -20,6 +20,7 @@ from .common import (
     StrictModel,
     Vector,
 )
+from .result import Summary
 
 
 class PngPatch(StrictModel):
@@ -106,6 +107,22 @@ class LsmRequest(StrictModel):
         0.1, description="Stop when every |Δθ_u| < stop_ratio·σ_θu (seed ch. 28).")
     alpha_variance_factor: Probability = Field(
         0.001, description="Two-sided significance of the variance factor test.")
+    coarse_to_fine: bool = Field(
+        True, description="Refine the shift on Gaussian-smoothed copies of both patches "
+                          "(σ = 4, 2, 1 px while σ ≤ size/5) before the full model: widens "
+                          "the basin of convergence from about a pixel to several.")
+    ncc_start: bool = Field(
+        True, description="Start from the best position of a dense normalised "
+                          "cross-correlation scan of patch 1 over patch 2 when it correlates "
+                          "clearly better (by 0.05) than the approximation and lies more "
+                          "than 1.5 px from it (only when the approximate A is within 0.25 "
+                          "of the identity).")
+    ambiguity: bool = Field(
+        True, description="Check whether another position in patch 2 fits about as well "
+                          "(`summary.ambiguity`; about doubles the time when a competitor "
+                          "is restarted).")
+    alpha_ambiguity: Probability = Field(
+        0.05, description="Significance of the ambiguity F-test.")
 
     @model_validator(mode="after")
     def _sigma_pair(self) -> LsmRequest:
@@ -139,8 +156,41 @@ class Covariances(BaseModel):
     empirical: list[list[float]] = Field(description="theoretical × σ̂0².")
 
 
+class Ambiguity(BaseModel):
+    model_config = ConfigDict(extra="allow")
+
+    value: float | None = Field(description="σ̂0²(second-best position) / σ̂0²(match): how "
+                                            "much worse the best other position within the "
+                                            "search window fits; null when none competes.")
+    threshold: float | None = Field(description="F_(1−α)(R₂, R₁): the other position fits "
+                                                "significantly worse above it.")
+    acceptable: bool = Field(description="Not ambiguous (value > threshold, or no competitor)."
+                             " false makes the verdict `suspect`.")
+    alpha: float
+    method: str
+    second: dict[str, Any] | None = Field(None, description="The second-best solution (t, A, "
+                                                            "its variance factor).")
+    candidates: list[dict[str, Any]] = Field(default_factory=list, description="NCC peaks "
+                                             "examined and what their restart gave.")
+    message: str
+
+
+class MatchSummary(Summary):
+    """The shared self-diagnosis over the pixels (each a scalar observation of the linearised
+    model), plus the matching's `ambiguity`; `verdict` is `suspect` when the variance factor
+    test rejects, more pixels fail their outlier test than chance explains, or the match is
+    ambiguous."""
+
+    model_config = ConfigDict(extra="allow")
+
+    ambiguity: Ambiguity | None = None
+
+
 class LsmResponse(BaseModel):
     model_config = ConfigDict(extra="allow")
+
+    summary: MatchSummary
+    verdict: str = Field(description="= summary.verdict: ok, weak, suspect.")
 
     parameter_names: list[str]
     values: list[float]

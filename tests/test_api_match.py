@@ -122,7 +122,8 @@ def _body(**over):
     ({"sigma_n": [1.0, 2.0, 3.0]}, "validation_error", None),
     ({"mode": "sideways"}, "validation_error", "mode"),
     ({"max_iterations": 1}, "not_converged", "max_iterations"),
-    ({"approximate": {"shift": [19.0, 0.0]}}, "degenerate_configuration", "approximate"),
+    ({"approximate": {"shift": [19.0, 0.0]}, "ncc_start": False}, "degenerate_configuration",
+     "approximate"),
 ])
 def test_bad_input_is_problem_json_with_path(over, code, path):
     doc = _problem(client.post("/v1/match/lsm", json=_body(**over)), code)
@@ -165,3 +166,44 @@ def test_edge_patch_names_the_shift_along_the_edge():
                                json={"patch": body["patch1"], "sigma_n": 1.0}),
                    "rank_deficient")
     assert "along the edge" in doc["detail"]
+
+
+def test_answer_has_the_shared_summary_verdict_and_ambiguity():
+    g1, g2 = _patches()
+    a = _ok(client.post("/v1/match/lsm", json={"patch1": g1.tolist(), "patch2": g2.tolist(),
+                                               "sigma_n": 1.5}))
+    sm = a["summary"]
+    assert a["verdict"] == sm["verdict"] == "ok"
+    assert {"max_residual", "min_redundancy_number", "max_test_statistic",
+            "messages"} <= set(sm)
+    amb = sm["ambiguity"]
+    assert amb["acceptable"] is True and {"value", "threshold", "method"} <= set(amb)
+    # the pixel redundancy numbers sum to the redundancy of the linearised model
+    assert 0 < sm["min_redundancy_number"]["value"] < 1
+
+
+def _camera(shift_x: int):
+    from tests.textures import image
+    g = image("camera")
+    rng = np.random.default_rng(1)
+    x, y = 300, 200
+    g1 = g[y - 10:y + 11, x - 10:x + 11] + rng.normal(0, 2, (21, 21))
+    g2 = g[y - 10:y + 11, x - 10 + shift_x:x + 11 + shift_x] + rng.normal(0, 2, (21, 21))
+    return g1, g2
+
+
+def test_self_contradictory_matches_are_422_that_say_which():
+    """The patch-1 centre lies 11 px left of patch 2's centre (outside it, though 10 columns
+    overlap): `outside_search_window`; a negative image: `non_positive_contrast`."""
+    g1, g2 = _camera(11)
+    body = {"patch1": g1.tolist(), "patch2": g2.tolist(), "sigma_n": 2.0,
+            "mode": "asymmetric", "parameters": "shift", "ncc_start": False,
+            "approximate": {"shift": [-11.0, 0.0]}}
+    doc = _problem(client.post("/v1/match/lsm", json=body), "degenerate_configuration")
+    assert doc["failed_check"] == "outside_search_window" and "outside" in doc["detail"]
+    assert doc["history"]
+    g1, g2 = _camera(0)
+    body = {"patch1": g1.tolist(), "patch2": (255 - g2).tolist(), "sigma_n": 2.0,
+            "mode": "asymmetric"}
+    doc = _problem(client.post("/v1/match/lsm", json=body), "degenerate_configuration")
+    assert doc["failed_check"] == "non_positive_contrast"

@@ -284,8 +284,11 @@ def test_non_convergence_carries_the_history():
 def test_patches_that_do_not_overlap_are_refused():
     g1, g2 = pair(shape=(15, 15))
     with pytest.raises(DegenerateConfiguration) as e:
-        match(g1, g2, sigma_n=(1.0, 1.0), approximate_t=[14.0, 0.0])
+        match(g1, g2, sigma_n=(1.0, 1.0), approximate_t=[14.0, 0.0], search_start=False)
     assert "overlap" in e.value.detail
+    # the NCC scan replaces the hopeless approximation by the best correlating position
+    r = match(g1, g2, sigma_n=(1.0, 1.0), approximate_t=[14.0, 0.0])
+    assert r.start["ncc_search"] and np.hypot(*(r.t - T_TRUE)) < 0.1
 
 
 @pytest.mark.parametrize("bad, path", [

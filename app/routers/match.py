@@ -16,6 +16,7 @@ from schemas.matching import LsmRequest, LsmResponse, PrecisionRequest, Precisio
 
 from ..images import patch_array
 from ..responses import ORJSONResponse
+from ..serialize import summary
 from ..settings import Settings, get_settings
 from .common import ESTIMATION_ERRORS, estimate
 
@@ -94,7 +95,9 @@ def solve_lsm(req: LsmRequest) -> dict[str, Any]:
               sigma_n=_sigma_pair(req.sigma_n), interpolation=req.interpolation,
               interpolation_aware=req.interpolation_aware,
               max_iterations=req.max_iterations, stop_ratio=req.stop_ratio,
-              alpha_variance_factor=req.alpha_variance_factor)
+              alpha_variance_factor=req.alpha_variance_factor,
+              coarse_to_fine=req.coarse_to_fine, search_start=req.ncc_start,
+              ambiguity=req.ambiguity, alpha_ambiguity=req.alpha_ambiguity)
     h2, w2 = np.shape(g2)
     h1, w1 = np.shape(g1)
     half = None
@@ -104,6 +107,8 @@ def solve_lsm(req: LsmRequest) -> dict[str, Any]:
                 "parameter_names": r.half["names"], "values": _m(r.half["values"]),
                 "covariance": {"theoretical": _m(r.half["covariance_theoretical"]),
                                "empirical": _m(r.half["covariance_empirical"])}}
+    sm = summary(r.summary)
+    sm["ambiguity"] = None if r.ambiguity is None else asdict(r.ambiguity)
     test = asdict(r.variance_factor_test)
     test["distribution"] = f"F({r.redundancy_effective:.2f}, inf)"
     return {
@@ -125,7 +130,7 @@ def solve_lsm(req: LsmRequest) -> dict[str, Any]:
                             "test": test},
         "redundancy": r.redundancy, "n_observations": r.n_observations,
         "noise": r.noise, "stopping": r.stopping, "history": r.history, "half": half,
-        "residuals": r.residuals,
+        "residuals": r.residuals, "start": r.start, "summary": sm, "verdict": sm["verdict"],
         "mode": r.mode, "parameter_set": r.parameter_set, "interpolation": r.interpolation,
         "interpolation_aware": r.interpolation_aware, "convention": CONVENTION,
     }

@@ -90,6 +90,9 @@ COARSE_LEVELS = (4.0, 2.0, 1.0)
 COARSE_ITERATIONS = 15
 COARSE_STOP = 0.5
 SWITCH_RATIO = 1.0
+SEARCH_MAX_DISTORTION = 0.25
+SEARCH_RADIUS = 1.5
+SEARCH_MARGIN = 0.05
 INDEFINITE_TOL = 0.02
 MAX_CONDITION = 1e6
 
@@ -243,6 +246,7 @@ class MatchResult:
     residuals: dict[str, Any] = field(default_factory=dict)
     summary: Summary | None = None
     ambiguity: Any = None
+    start: dict[str, Any] = field(default_factory=dict)
 
 
 def as_patch(value: Any, path: tuple) -> np.ndarray:
@@ -525,7 +529,8 @@ def _positive_definite(B: np.ndarray, N: np.ndarray) -> bool:
 
 
 def pyramid_levels(shape: tuple[int, int]) -> list[float]:
-    """The smoothing σ (px) of the coarse-to-fine levels: 4, 2, 1 while σ ≤ min(size)/5."""
+    """The smoothing σ (px) of the coarse-to-fine levels: 4, 2, 1 while σ ≤ min(size)/5
+    (of patch 1)."""
     return [s for s in COARSE_LEVELS if s <= min(shape) / 5]
 
 
@@ -575,14 +580,17 @@ def match(patch1: Any, patch2: Any, *, mode: str = "symmetric", parameters: str 
           interpolation: str = "bicubic", interpolation_aware: bool = True,
           max_iterations: int = 50, stop_ratio: float = 0.1, freeze_ratio: float = 0.5,
           alpha_variance_factor: float = 0.001, coarse_to_fine: bool = True,
-          ambiguity: bool = True, alpha_ambiguity: float = 0.05) -> MatchResult:
+          search_start: bool = True, ambiguity: bool = True,
+          alpha_ambiguity: float = 0.05) -> MatchResult:
     """Match ``patch1`` (template / left) to ``patch2``: T and (a, b) with
-    g₂(T(x)) = a g₁(x) + b. Coarse to fine (``coarse_to_fine``: the shift on smoothed
-    copies first), then Gauss–Newton on the original patches until the stopping rule of
-    ch. 28 (Alg. 5 step 8): max_u |Δθ_u|/σ_θu < ``stop_ratio`` and the overlap at the estimate
-    is the one used; the overlap is frozen while the steps are below ``freeze_ratio`` σ
-    (l.15975). ``ambiguity``: look for a second, different position that fits about as well
-    (``engine.matching.ambiguity``).
+    g₂(T(x)) = a g₁(x) + b. Start: the approximation, or — ``search_start``, when A_approx is
+    near the identity — the best position of a dense NCC scan of patch 1 over patch 2 if it
+    correlates better by SEARCH_MARGIN and lies > SEARCH_RADIUS px away. Coarse to fine
+    (``coarse_to_fine``: the shift on smoothed copies first), then Gauss–Newton on the
+    original patches until the stopping rule of ch. 28 (Alg. 5 step 8): max_u |Δθ_u|/σ_θu <
+    ``stop_ratio`` and the overlap at the estimate is the one used; the overlap is frozen
+    while the steps are below ``freeze_ratio`` σ (l.15975). ``ambiguity``: look for a
+    second, different position that fits about as well (``engine.matching.ambiguity``).
     Raises NotConverged (with ``history``), RankDeficient (too little texture),
     DegenerateConfiguration (overlap too small, the match left the search window, mirroring,
     non-positive contrast, an indefinite normal matrix, a negative variance factor, a
@@ -636,6 +644,19 @@ def match(patch1: Any, patch2: Any, *, mode: str = "symmetric", parameters: str 
         M0, c0 = A0, t0
         rad0 = np.array([a0, b0])
     history: list[dict[str, Any]] = []
+    start = {"approximate_t": t0.tolist(), "ncc_search": False}
+    if search_start and np.max(np.abs(A0 - np.eye(2))) < SEARCH_MAX_DISTORTION:
+        from .ambiguity import scan
+        rho, pos = scan(g1, g2)
+        k = int(np.argmax(rho))
+        best, at = float(rho.ravel()[k]), pos.reshape(-1, 2)[k]
+        d = np.hypot(*(pos - t0).transpose(2, 0, 1))
+        here = float(rho[d <= SEARCH_RADIUS].max()) if (d <= SEARCH_RADIUS).any() else -1.0
+        start.update(ncc_best=best, ncc_best_at=at.tolist(), ncc_at_approximation=here)
+        if best > here + SEARCH_MARGIN and np.hypot(*(at - t0)) > SEARCH_RADIUS:
+            start["ncc_search"] = True
+            t0 = at.copy()
+            c0 = np.linalg.solve(M0 + np.eye(2), t0) if mode == "symmetric" else t0.copy()
     if coarse_to_fine:
         c0, rad0 = _coarse_to_fine(g1, g2, mode=mode, radiometric=radiometric, M0=M0, c0=c0,
                                    rad0=rad0, sigma=(s1, s2), interpolation=interpolation,
@@ -661,6 +682,7 @@ def match(patch1: Any, patch2: Any, *, mode: str = "symmetric", parameters: str 
                            path=("max_iterations",), history=history)
     result = _statistics(prob, run, names, history, A0=A0, info=(info1, info2),
                          alpha_variance_factor=alpha_variance_factor, stop_ratio=stop_ratio)
+    result.start = start
     if ambiguity:
         from .ambiguity import assess
         result.ambiguity = assess(result, g1, g2, alpha=alpha_ambiguity, rerun=lambda A, t: match(
@@ -671,7 +693,12 @@ def match(patch1: Any, patch2: Any, *, mode: str = "symmetric", parameters: str 
             interpolation_aware=interpolation_aware, max_iterations=max_iterations,
             stop_ratio=stop_ratio, freeze_ratio=freeze_ratio,
             alpha_variance_factor=alpha_variance_factor, coarse_to_fine=False,
-            ambiguity=False))
+            search_start=False, ambiguity=False))
+        if not result.ambiguity.acceptable and result.summary is not None:
+            sm = result.summary
+            sm.messages = [m for m in sm.messages if not m.startswith("no reason to doubt")]
+            sm.messages.append(result.ambiguity.message)
+            sm.verdict = "suspect"
     return result
 
 

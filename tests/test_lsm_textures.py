@@ -1,0 +1,136 @@
+"""Least squares matching on real textures (scikit-image's sample images camera, astronaut,
+brick, grass, text, moon; ``tests.textures``): convergence within the documented range and
+at 8 px shifts, answers that never contradict themselves, and the verdict (false `suspect`
+on correct matches, detection of wrong ones). The truth is the affinity used to resample the
+image (scipy's cubic B-spline, independent of the matching's cubic convolution)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from engine.errors import EngineError
+from engine.matching import patches as pt
+from engine.matching.lsm import match
+from tests.textures import IMAGES, pairs
+
+PER_IMAGE = 8
+CORRECT = 0.5          # px: a match within this of the truth is correct
+
+
+def _consistent(r, shape2) -> None:
+    """What a 200 may never say: a mirrored or singular affinity, a non-positive contrast, a
+    point outside patch 2, a non-positive variance factor or redundancy, a non-finite std."""
+    assert np.linalg.det(r.A) > 0 and r.contrast > 0
+    assert pt.inside(shape2, r.t[None, :], "bicubic")[0]
+    assert r.variance_factor > 0 and r.redundancy_effective > 0
+    std = np.sqrt(np.diag(r.covariance_theoretical))
+    assert np.all(np.isfinite(std)) and np.all(std > 0)
+
+
+def _run(mode, size, search, shift, **kw):
+    ok = total = 0
+    for k, name in enumerate(IMAGES):
+        for p in pairs(name, PER_IMAGE, seed=k, size=size, search=search, shift=shift):
+            total += 1
+            try:
+                r = match(p.patch1, p.patch2, mode=mode, sigma_n=(2.0, 2.0), ambiguity=False,
+                          **kw)
+            except EngineError:
+                continue
+            _consistent(r, p.patch2.shape)
+            ok += np.hypot(*(r.t - p.t)) < CORRECT
+    return ok, total
+
+
+@pytest.mark.parametrize("mode, size, search, shift", [
+    ("asymmetric", 21, 31, 2.0),      # documented range: template in a larger search patch
+    ("symmetric", 21, 21, 2.0),
+    ("asymmetric", 21, 41, 8.0),      # shifts up to 8 px where the search patch allows it
+    ("symmetric", 31, 31, 8.0),
+])
+def test_both_modes_converge_on_real_textures(mode, size, search, shift):
+    """Affine + radiometric, rotation ±10°, scale 0.9–1.1, gain 0.8–1.2, offset ±20, noise
+    σ = 2: at least 95 % of the 48 textured pairs end within 0.5 px of the truth (before the
+    Gauss–Newton approach phase and coarse-to-fine, asymmetric 21×21 in 31×31 converged on
+    15 of 48)."""
+    ok, total = _run(mode, size, search, shift)
+    assert total == 6 * PER_IMAGE
+    assert ok >= 0.95 * total, (ok, total)
+
+
+def test_without_coarse_to_fine_large_shifts_fail_more_often():
+    """The coarse levels and the NCC start are what make 8 px work: without them, the same
+    asymmetric pairs converge correctly far less often."""
+    ok, total = _run("asymmetric", 21, 41, 8.0, coarse_to_fine=False, search_start=False)
+    assert ok < 0.8 * total, (ok, total)
+
+
+def test_verdict_on_correct_and_on_wrong_matches():
+    """Pure shifts (shift-only model, so that the model is right), asymmetric 21×21 in a
+    41×41 search patch. Started at the truth: correct matches, at most 5 % `suspect`.
+    Started 4–9 px away without the coarse levels and the NCC start: the matches that end
+    more than 1.5 px from the truth (secondary minima) must be `suspect` (variance factor
+    rejected or ambiguity: a restart elsewhere fits better)."""
+    rng = np.random.default_rng(0)
+    good = good_suspect = wrong = wrong_suspect = 0
+    for k, name in enumerate(IMAGES):
+        for p in pairs(name, PER_IMAGE, seed=k, size=21, search=41, rotation_deg=0.0,
+                       scale=(1.0, 1.0)):
+            for start in ("truth", "off"):
+                a = rng.uniform(0, 2 * np.pi)
+                t0 = p.t if start == "truth" else p.t + rng.uniform(4, 9) * np.array(
+                    [np.cos(a), np.sin(a)])
+                try:
+                    r = match(p.patch1, p.patch2, mode="asymmetric", parameters="shift",
+                              sigma_n=(2.0, 2.0), approximate_t=t0,
+                              coarse_to_fine=start == "truth", search_start=start == "truth")
+                except EngineError:
+                    continue
+                _consistent(r, p.patch2.shape)
+                d = np.hypot(*(r.t - p.t))
+                suspect = r.summary.verdict == "suspect"
+                if not r.ambiguity.acceptable:
+                    assert suspect
+                if d < CORRECT:
+                    good += 1
+                    good_suspect += suspect
+                elif d > 1.5:
+                    wrong += 1
+                    wrong_suspect += suspect
+    assert good >= 60 and good_suspect <= 0.05 * good, (good, good_suspect)
+    assert wrong >= 5 and wrong_suspect == wrong, (wrong, wrong_suspect)
+
+
+def test_ambiguity_of_a_repeated_texture():
+    """A periodic texture (period 8 px in x) in a 41×41 search patch: the position one period
+    away fits as well, the match is ambiguous and `suspect`; an aperiodic texture is not."""
+    yy, xx = np.mgrid[0:41, 0:41].astype(float)
+    rng = np.random.default_rng(3)
+
+    def periodic(x, y):
+        return 128 + 40 * np.cos(2 * np.pi * x / 8) + 30 * np.cos(2 * np.pi * y / 13 + 1)
+
+    g2 = periodic(xx - 20 - 0.3, yy - 20 + 0.2) + rng.normal(0, 1, (41, 41))
+    y1, x1 = np.mgrid[0:21, 0:21].astype(float)
+    g1 = periodic(x1 - 10, y1 - 10) + rng.normal(0, 1, (21, 21))
+    r = match(g1, g2, mode="asymmetric", parameters="shift", sigma_n=(1.0, 1.0))
+    assert not r.ambiguity.acceptable and r.summary.verdict == "suspect"
+    assert r.ambiguity.value < r.ambiguity.threshold
+    assert abs(abs(r.ambiguity.second["t"][0] - r.t[0]) - 8) < 0.5
+    p = pairs("camera", 1, seed=0, size=21, search=41)[0]
+    q = match(p.patch1, p.patch2, mode="asymmetric", sigma_n=(2.0, 2.0))
+    assert q.ambiguity.acceptable and q.summary.verdict == "ok"
+
+
+def test_unrelated_patches_are_never_accepted():
+    """Patch 2 from another image: a 422 or a `suspect` verdict, never an `ok`."""
+    a = pairs("brick", 6, seed=1, size=21, search=31)
+    b = pairs("text", 6, seed=2, size=21, search=31)
+    for p, q in zip(a, b, strict=True):
+        try:
+            r = match(p.patch1, q.patch2, mode="asymmetric", sigma_n=(2.0, 2.0))
+        except EngineError:
+            continue
+        _consistent(r, q.patch2.shape)
+        assert r.summary.verdict == "suspect"
