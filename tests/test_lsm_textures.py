@@ -12,7 +12,7 @@ import pytest
 from engine.errors import EngineError
 from engine.matching import patches as pt
 from engine.matching.lsm import match
-from tests.textures import IMAGES, pairs
+from tests.textures import IMAGES, crop, pairs, textured_centres, warp
 
 PER_IMAGE = 8
 CORRECT = 0.5          # px: a match within this of the truth is correct
@@ -134,3 +134,26 @@ def test_unrelated_patches_are_never_accepted():
             continue
         _consistent(r, q.patch2.shape)
         assert r.summary.verdict == "suspect"
+
+
+@pytest.mark.parametrize("name", ["brick", "text", "moon"])
+def test_symmetric_precision_is_honest_on_real_textures(name):
+    """Monte Carlo (120 noise realisations, σ = 2 in both patches, symmetric affine +
+    radiometric, 21×21): the empirical spread of every parameter over the reported one (√ of
+    the mean reported variance) lies in [0.85, 1.15] — on patches with one weak direction
+    (brick, moon: σ_tx ≈ 0.1–0.2 px against 0.03 px across) where, before the noise of both
+    patches' gradients was removed from the bread B = J_sᵀ W J_n, it was 1.3–1.4."""
+    rng = np.random.default_rng(5)
+    centre = textured_centres(name, 3, 21, rng)[1]
+    A, t = np.array([[1.03, 0.05], [-0.04, 0.98]]), np.array([0.4, -0.3])
+    f1 = crop(name, centre, (21, 21))
+    f2 = warp(name, centre, (21, 21), A, t, 1.1, 5.0)
+    values, variances = [], []
+    for _ in range(120):
+        r = match(f1 + rng.normal(0, 2, f1.shape), f2 + rng.normal(0, 2, f2.shape),
+                  mode="symmetric", sigma_n=(2.0, 2.0), approximate_A=A, approximate_t=t,
+                  ambiguity=False, coarse_to_fine=False, search_start=False)
+        values.append(r.values)
+        variances.append(np.diag(r.covariance_theoretical))
+    ratio = np.std(values, axis=0, ddof=1) / np.sqrt(np.mean(variances, axis=0))
+    assert np.all((ratio > 0.85) & (ratio < 1.15)), ratio

@@ -210,6 +210,10 @@ class _Evaluation:
     s2: pt.Samples
     alpha1: float
     alpha2: float
+    a1: np.ndarray | None = None      # δJ_s,iu = a1_iu·(∇_s n₁)(p1_i) + a2_iu·(∇_s n₂)(p2_i)
+    a2: np.ndarray | None = None      # (K×U_g×2; the geometric columns' noise)
+    dp1: np.ndarray | None = None     # ∂p1/∂θ_u, ∂p2/∂θ_u (K×U_g×2): δJ_n,iv = α₂ ∇n₂·dp2 −
+    dp2: np.ndarray | None = None     # α₁ ∇n₁·dp1 (the interpolants' gradients)
 
 
 @dataclass
@@ -319,9 +323,18 @@ class _Problem:
         self.ug = len(GEOMETRIC[kind])
         self.GM, self.Gc = _generators(kind, M0)
         self.X = pt.grid(g1.shape)
-        self.smooth1 = pt.smoothed_gradient_images(g1)
-        self.smooth2 = pt.smoothed_gradient_images(g2)
+        self.gradient_sigma = pt.GRADIENT_SMOOTHING
+        self.smooth1 = pt.smoothed_gradient_images(g1, self.gradient_sigma)
+        self.smooth2 = pt.smoothed_gradient_images(g2, self.gradient_sigma)
         self.smooth1_grid = np.column_stack([self.smooth1[0].ravel(), self.smooth1[1].ravel()])
+        self._matrices: dict[int, tuple] = {}
+
+    def gradient_matrices(self, which: int) -> tuple:
+        """The sparse maps pixel noise → Gaussian-derivative gradient of patch ``which``."""
+        if which not in self._matrices:
+            g = self.g1 if which == 1 else self.g2
+            self._matrices[which] = pt.smoothed_gradient_matrices(g.shape, self.gradient_sigma)
+        return self._matrices[which]
 
     def evaluate(self, th: np.ndarray, frozen: np.ndarray | None) -> _Evaluation:
         g1, g2, X, ug = self.g1, self.g2, self.X, self.ug
@@ -389,6 +402,8 @@ class _Problem:
             fhat = 0.5 * (fa + fb)
             Jg = (np.einsum("na,nka->nk", fhat @ Minv, dp2)
                   - np.einsum("na,nka->nk", fhat @ M, dp1))
+            h = dp2 @ Minv.T - dp1 @ M.T              # J_g,iu = f̂_i · h_iu
+            a2, a1 = 0.5 * al2 * h @ M.T, 0.5 * al1 * h @ Minv.T
         else:
             smp1 = None
             v1, q1 = g1.ravel()[valid], np.ones(n)
@@ -396,6 +411,7 @@ class _Problem:
             # ∇g₂(T x) = a A⁻ᵀ ∇g₁(x) at the solution
             grad1 = al1 * self.smooth1_grid[valid] @ Minv
             Jg = np.einsum("na,nka->nk", grad1, dp2)
+            a1, a2 = al1 * dp2 @ Minv.T, None
         bias_g = np.zeros_like(Jg)
         e = al2 * smp2.value - al1 * v1 - beta
         if self.radiometric:
@@ -417,7 +433,8 @@ class _Problem:
         else:
             var = np.full(n, al2 ** 2 * s2 ** 2 + al1 ** 2 * s1 ** 2)
         return _Evaluation(valid=valid, e=e, J=J, Jn=Jn, var=var, bias=bias, s1=smp1, s2=smp2,
-                           alpha1=al1, alpha2=al2)
+                           alpha1=al1, alpha2=al2, a1=a1, a2=a2,
+                           dp1=dp1 if mode == "symmetric" else None, dp2=dp2)
 
 
 @dataclass
@@ -712,7 +729,8 @@ def _statistics(prob: _Problem, run: _Run, names: list[str], history: list, *,
     s1, s2 = prob.sigma
     g1, g2, ug, M0 = prob.g1, prob.g2, prob.ug, prob.M0
     n, u = len(ev.e), len(theta)
-    if history[-1].get("step") == "gauss_newton":
+    fallback = history[-1].get("step") == "gauss_newton"
+    if fallback:
         # the estimating equation's derivative was not positive definite at the end: the
         # estimate is the Gauss–Newton one (least squares with J_n), its statistics too
         ev = replace(ev, J=ev.Jn, bias=np.zeros_like(ev.bias))
@@ -722,11 +740,16 @@ def _statistics(prob: _Problem, run: _Run, names: list[str], history: list, *,
     WJs = ev.J / ev.var[:, None]
     WJn = ev.Jn / ev.var[:, None]
     bread = ev.J.T @ WJn                     # ∂(estimating equation)/∂θ = J_sᵀ W J_n
+    if not fallback and ev.a1 is not None:
+        bread = bread.copy()
+        bread[:ug, :ug] -= _bread_noise(prob, ev)
     lam = _relative_eigenvalue(bread, ev.J.T @ WJs)
     if not lam > INDEFINITE_TOL:
-        _fail("the derivative of the estimating equation at the match, J_sᵀ W J_n, is "
-              f"singular or indefinite (smallest eigenvalue {lam:.3g} relative to J_sᵀ W J_s):"
-              " the template and the matched patch do not show the same texture there",
+        _fail("the derivative of the estimating equation at the match, J_sᵀ W J_n (less the "
+              "noise's own contribution), is singular or indefinite (smallest eigenvalue "
+              f"{lam:.3g} relative to J_sᵀ W J_s): the patches do not show the same texture "
+              "there, or in one direction the texture is not above the noise (fewer "
+              "parameters, e.g. `shift`, or a larger patch may do)",
               "indefinite_normal_matrix", history)
     Binv = np.linalg.inv(bread)
     if prob.interpolation_aware:
@@ -807,6 +830,37 @@ def _statistics(prob: _Problem, run: _Run, names: list[str], history: list, *,
         history=history, half=half, point_covariance_theoretical=pc,
         point_covariance_empirical=vf * pc, residuals=residuals,
         summary=_summary(ev, Ninv, vf, r_eff, test))
+
+
+def _bread_noise(prob: _Problem, ev: _Evaluation) -> np.ndarray:
+    """E[δ_sᵀ W δ_n] for the geometric columns: the expectation of the product of the noise
+    of J_s (Gaussian-derivative gradients, δ_s,u = D_u n) and that of J_n (the interpolants'
+    gradients, δ_n,v = E_v n) in B = J_sᵀ W J_n. In symmetric mode both contain the noise of
+    both patches, positively correlated, so that B is too large in a weak texture direction
+    and the covariance B⁻¹(…)B⁻ᵀ too small (measured 1.3–1.4× in σ); the unbiased bread is
+    B − Σ_i w_i Σ_p D_u[i,p] S_p E_v[i,p]. Row-wise sparse products: O(K·S·U²). In
+    asymmetric mode J_s holds the template's noise and J_n that of patch 2: zero."""
+    if ev.a2 is None or ev.dp1 is None:
+        return np.zeros((ev.a1.shape[1],) * 2)
+    s1, s2 = prob.sigma
+    ug = ev.a1.shape[1]
+    w = 1 / ev.var
+    out = np.zeros((ug, ug))
+    for smp, a, dp, alpha, sig2, which in (
+            (ev.s1, ev.a1, ev.dp1, -ev.alpha1, s1 * s1, 1),
+            (ev.s2, ev.a2, ev.dp2, ev.alpha2, s2 * s2, 2)):
+        idx, wts, gw = smp.index, smp.weights, smp.gradient_weights
+        # D_u[i,p] E_v[i,p] is non-zero only on the interpolation support of sample i:
+        # R_cd[i] = Σ_s (Φ G_c)_i[idx_s] · ∂_d φ_is, (Φ G_c)_i[idx_s] = Σ_t φ_it G_c[idx_t, idx_s]
+        R = np.empty((len(idx), 2, 2))
+        for c, G in enumerate(prob.gradient_matrices(which)):
+            n_s = idx.shape[1]
+            pairs = np.asarray(G[np.repeat(idx, n_s, axis=1).ravel(),
+                                 np.tile(idx, (1, n_s)).ravel()]).reshape(len(idx), n_s, n_s)
+            row = np.einsum("kt,kts->ks", wts, pairs)
+            R[:, c, :] = np.einsum("ks,ksd->kd", row, gw)
+        out += sig2 * alpha * np.einsum("k,kuc,kvd,kcd->uv", w, a, dp, R)
+    return out
 
 
 def _summary(ev: _Evaluation, Ninv: np.ndarray, vf: float, r_eff: float,

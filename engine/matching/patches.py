@@ -19,7 +19,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import ndimage, stats
+from scipy import ndimage, sparse, stats
 
 from ..errors import InvalidInput
 
@@ -97,6 +97,7 @@ class Samples:
     index: np.ndarray
     weights: np.ndarray
     q2_gradient: np.ndarray
+    gradient_weights: np.ndarray | None = None     # K×S×2: the weights of d/dx, d/dy
 
     @property
     def q2(self) -> np.ndarray:
@@ -121,11 +122,13 @@ def sample(image: np.ndarray, points: np.ndarray, kind: str) -> Samples:
     gx = np.einsum("kr,kc,krc->k", wv, dwu, vals)
     gy = np.einsum("kr,kc,krc->k", dwv, wu, vals)
     weights = (wv[:, :, None] * wu[:, None, :]).reshape(len(points), -1)
+    gw = np.stack([(wv[:, :, None] * dwu[:, None, :]).reshape(len(points), -1),
+                   (dwv[:, :, None] * wu[:, None, :]).reshape(len(points), -1)], -1)
     qu, qv = np.einsum("ks,ks->k", wu, wu), np.einsum("ks,ks->k", wv, wv)
     dqu, dqv = 2 * np.einsum("ks,ks->k", wu, dwu), 2 * np.einsum("ks,ks->k", wv, dwv)
     return Samples(value=value, gradient=np.column_stack([gx, gy]),
                    index=flat.reshape(len(points), -1), weights=weights,
-                   q2_gradient=np.column_stack([dqu * qv, qu * dqv]))
+                   q2_gradient=np.column_stack([dqu * qv, qu * dqv]), gradient_weights=gw)
 
 
 def scatter_transpose(samples: Samples, rows: np.ndarray, n_pixels: int) -> np.ndarray:
@@ -156,6 +159,34 @@ def smoothed_gradient_images(image: np.ndarray, sigma: float = GRADIENT_SMOOTHIN
     gx = ndimage.gaussian_filter(g, sigma, order=(0, 1), mode="mirror", truncate=3.0)
     gy = ndimage.gaussian_filter(g, sigma, order=(1, 0), mode="mirror", truncate=3.0)
     return gx, gy
+
+
+def smoothed_gradient_matrices(shape: tuple[int, int], sigma: float = GRADIENT_SMOOTHING
+                               ) -> tuple[sparse.csr_matrix, sparse.csr_matrix]:
+    """The linear maps of ``smoothed_gradient_images`` as sparse (H·W)×(H·W) matrices on the
+    row-major flattened patch: G_x = S_rows ⊗ D_cols, G_y = D_rows ⊗ S_cols with the 1-D
+    smoothing S and derivative D of scipy's filters (same kernels, mirrored borders); about
+    (6σ + 1)² entries per row."""
+    h, w = shape
+
+    def one(n: int, order: int) -> sparse.csr_matrix:
+        m = ndimage.gaussian_filter1d(np.eye(n), sigma, axis=0, order=order, mode="mirror",
+                                      truncate=3.0)
+        return sparse.csr_matrix(np.where(np.abs(m) > 0, m, 0.0))
+
+    gx = sparse.kron(one(h, 0), one(w, 1), format="csr")
+    gy = sparse.kron(one(h, 1), one(w, 0), format="csr")
+    return gx, gy
+
+
+def interpolation_matrix(samples: Samples, n_pixels: int, derivative: int | None = None
+                         ) -> sparse.csr_matrix:
+    """Φ (K×n_pixels, sparse): row i holds the interpolation weights of sample i (or, with
+    ``derivative`` 0 / 1, those of the interpolant's d/dx / d/dy)."""
+    k, s = samples.index.shape
+    w = samples.weights if derivative is None else samples.gradient_weights[:, :, derivative]
+    return sparse.csr_matrix((w.ravel(), samples.index.ravel(), np.arange(0, k * s + 1, s)),
+                             shape=(k, n_pixels))
 
 
 CENTRAL_DIFFERENCE_NOISE = 0.5
