@@ -91,11 +91,14 @@ class LsmRequest(StrictModel):
     radiometric: bool = Field(True, description="Estimate contrast and brightness (else 1, "
                                                 "0).")
     approximate: Approximation | None = None
-    sigma_n: NonNegativeFloat | list[NonNegativeFloat] | None = Field(
+    sigma_n: NonNegativeFloat | list[NonNegativeFloat | None] | None = Field(
         None, description="Noise σ of the grey values: one number for both patches or "
-                          "[σ₁, σ₂] (0 = noise-free template). Omitted: estimated from each "
-                          "patch (robust high-pass MAD start, then the truncated-moment "
-                          "iteration of seed ch. 28.8.2); the response says how.")
+                          "[σ₁, σ₂] (0 = noise-free template). Omitted (or one of the pair "
+                          "null): estimated from the residuals of the match (Ω/R_eff = 1; one "
+                          "common σ when both are omitted), started from a single-patch "
+                          "estimate (robust high-pass, ch. 28.8.2) that texture inflates; "
+                          "`noise` reports it with its std and whether it is reliable, and "
+                          "the variance factor test is then not applicable.")
     interpolation: Literal["bilinear", "bicubic"] = Field(
         "bicubic", description="Resampling: bilinear or cubic convolution (Keys a = −½).")
     interpolation_aware: bool = Field(

@@ -237,9 +237,12 @@ def test_noise_estimate_in_match_is_reported():
     r = match(g1 + rng.normal(0, 2, g1.shape), g2 + rng.normal(0, 2, g2.shape),
               mode="symmetric", parameters="affine")
     for info in r.noise:
-        assert info["estimated"] and "Immerkaer" in info["method"]
+        assert info["estimated"] and "residuals" in info["method"]
         assert info["sigma"] == pytest.approx(2.0, rel=0.15)
-    assert r.noise[0]["start"] > 0
+        assert info["relative_std"] == pytest.approx(1 / np.sqrt(2 * r.redundancy_effective))
+        single = info["single_patch_estimate"]
+        assert "Immerkaer" in single["method"] and single["start"] > 0
+    assert r.variance_factor == pytest.approx(1.0, abs=0.02)     # by construction
 
 
 # -- refusals ---------------------------------------------------------------------------------

@@ -157,3 +157,59 @@ def test_symmetric_precision_is_honest_on_real_textures(name):
         variances.append(np.diag(r.covariance_theoretical))
     ratio = np.std(values, axis=0, ddof=1) / np.sqrt(np.mean(variances, axis=0))
     assert np.all((ratio > 0.85) & (ratio < 1.15)), ratio
+
+
+def test_noise_estimated_from_the_residuals_when_sigma_n_is_omitted():
+    """σ_n omitted (noise 2 added): the estimate from the residuals of the match lies within
+    15 % of 2 on band-limited textures, is reported reliable, and gives the standard
+    deviations of the answer with σ_n = 2 given to within 15 %; its reported relative std
+    1/√(2 R_eff) is the Monte Carlo spread of the estimate (30 noise realisations)."""
+    for k, name in enumerate(("camera", "grass", "text")):
+        for p in pairs(name, 2, seed=k, size=21, search=31):
+            r = match(p.patch1, p.patch2, mode="asymmetric", ambiguity=False)
+            given = match(p.patch1, p.patch2, mode="asymmetric", ambiguity=False,
+                          sigma_n=(2.0, 2.0))
+            for noise in r.noise:
+                assert noise["estimated"] and noise["reliable"]
+                assert abs(noise["sigma"] - 2.0) < 0.3, noise
+            ratio = np.sqrt(np.diag(r.covariance_theoretical)
+                            / np.diag(given.covariance_theoretical))
+            assert np.all(np.abs(ratio - 1) < 0.15), ratio
+            assert r.summary.verdict == "ok"
+    rng = np.random.default_rng(4)
+    c = textured_centres("brick", 1, 21, rng)[0]
+    f1, f2 = crop("brick", c, (21, 21)), warp("brick", c, (21, 21), np.eye(2),
+                                              np.array([0.3, 0.2]))
+    est, rel = [], []
+    for _ in range(30):
+        r = match(f1 + rng.normal(0, 2, f1.shape), f2 + rng.normal(0, 2, f2.shape),
+                  mode="symmetric", parameters="shift", ambiguity=False,
+                  coarse_to_fine=False, search_start=False, approximate_t=[0.3, 0.2])
+        est.append(r.noise[0]["sigma"])
+        rel.append(r.noise[0]["relative_std"])
+    assert abs(np.mean(est) - 2.0) < 0.1
+    assert 0.6 < np.std(est, ddof=1) / np.mean(est) / np.mean(rel) < 1.5
+
+
+def test_single_patch_noise_estimate_is_fooled_by_sharp_texture_the_residual_one_less():
+    """Sharp (unblurred) grass, pure shift, noise 2: the single-patch (Immerkær) estimate is
+    inflated by the texture (> 2× the noise); the estimate from the residuals is far closer,
+    though above 2 — aliased texture does not interpolate exactly, and that model error is
+    part of the match's real scatter."""
+    import tests.textures as tx
+    old = tx.PSF
+    tx.PSF = 0.0
+    tx.image.cache_clear()
+    tx._spline.cache_clear()
+    try:
+        for p in pairs("grass", 4, seed=3, size=21, search=31, rotation_deg=0.0,
+                       scale=(1.0, 1.0)):
+            r = match(p.patch1, p.patch2, mode="asymmetric", parameters="shift",
+                      ambiguity=False)
+            single = r.noise[0]["single_patch_estimate"]["sigma"]
+            assert single > 4.0
+            assert r.noise[0]["sigma"] < 0.7 * single
+    finally:
+        tx.PSF = old
+        tx.image.cache_clear()
+        tx._spline.cache_clear()

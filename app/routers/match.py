@@ -59,7 +59,7 @@ def _sigma_pair(value) -> tuple[float | None, float | None]:
     if value is None:
         return None, None
     if isinstance(value, list):
-        return float(value[0]), float(value[1])
+        return tuple(None if v is None else float(v) for v in value)
     return float(value), float(value)
 
 

@@ -55,7 +55,7 @@ from dataclasses import dataclass, field, replace
 from typing import Any, NoReturn
 
 import numpy as np
-from scipy import linalg, ndimage
+from scipy import linalg, ndimage, optimize
 
 from ..covariance import build_covariance
 from ..deadline import check_deadline
@@ -93,6 +93,8 @@ SWITCH_RATIO = 1.0
 SEARCH_MAX_DISTORTION = 0.25
 SEARCH_RADIUS = 1.5
 SEARCH_MARGIN = 0.05
+MIN_NOISE_REDUNDANCY = 50
+NOISE_EXCESS = 1.5
 INDEFINITE_TOL = 0.02
 MAX_CONDITION = 1e6
 
@@ -251,6 +253,7 @@ class MatchResult:
     summary: Summary | None = None
     ambiguity: Any = None
     start: dict[str, Any] = field(default_factory=dict)
+    noise_from_residuals: bool = False
 
 
 def as_patch(value: Any, path: tuple) -> np.ndarray:
@@ -642,6 +645,9 @@ def match(patch1: Any, patch2: Any, *, mode: str = "symmetric", parameters: str 
     names = GEOMETRIC[parameters] + (RADIOMETRIC if radiometric else [])
     s1, info1 = patch_noise(g1, sigma_n[0], ("sigma_n", 0))
     s2, info2 = patch_noise(g2, sigma_n[1], ("sigma_n", 1))
+    omitted = (sigma_n[0] is None, sigma_n[1] is None)
+    if all(omitted):        # one camera: a common σ, started from the less textured patch
+        s1 = s2 = min(s1, s2)
     if s1 == 0 and s2 == 0:
         raise InvalidInput("the noise of at least one patch must be positive",
                            path=("sigma_n",))
@@ -699,6 +705,12 @@ def match(patch1: Any, patch2: Any, *, mode: str = "symmetric", parameters: str 
                            path=("max_iterations",), history=history)
     result = _statistics(prob, run, names, history, A0=A0, info=(info1, info2),
                          alpha_variance_factor=alpha_variance_factor, stop_ratio=stop_ratio)
+    if any(omitted):
+        result = _noise_from_residuals(prob, run, result, names, history, omitted,
+                                       homogeneous=(info1, info2), A0=A0,
+                                       alpha_variance_factor=alpha_variance_factor,
+                                       max_iterations=max_iterations, stop_ratio=stop_ratio,
+                                       freeze_ratio=freeze_ratio)
     result.start = start
     if ambiguity:
         from .ambiguity import assess
@@ -830,6 +842,88 @@ def _statistics(prob: _Problem, run: _Run, names: list[str], history: list, *,
         history=history, half=half, point_covariance_theoretical=pc,
         point_covariance_empirical=vf * pc, residuals=residuals,
         summary=_summary(ev, Ninv, vf, r_eff, test))
+
+
+def _noise_from_residuals(prob: _Problem, run: _Run, result: MatchResult, names: list[str],
+                          history: list, omitted: tuple[bool, bool], *,
+                          homogeneous: tuple[dict, dict], A0: np.ndarray,
+                          alpha_variance_factor: float, max_iterations: int,
+                          stop_ratio: float, freeze_ratio: float) -> MatchResult:
+    """σ_n of the patches whose noise was not given, from the residuals of the match (the
+    difference of the two patches after matching, which texture does not inflate, unlike
+    any single-patch estimate): the σ that makes Ω/R_eff = 1 under D(e_i) = α₂²σ₂²q₂ᵢ +
+    α₁²σ₁²q₁ᵢ — one common σ when both are omitted (σ̂ = σ_start·√σ̂0²), else the omitted one
+    with the other fixed (root of Σ e_i²/D_i(σ) = R_eff); then the weights and the
+    statistics again (twice at most). Its precision: σ̂²·R_eff/σ² ~ χ²(R_eff), relative std
+    1/√(2 R_eff). It absorbs model errors (interpolation of aliased texture, a non-affine
+    distortion, a wrong match), so it is reported unreliable when R_eff < MIN_NOISE_REDUNDANCY
+    or when it exceeds NOISE_EXCESS × the single-patch (Immerkær) estimate — itself an upper
+    bound. With the noise estimated from the residuals, σ̂0² = 1 by construction: the
+    variance factor test is not applicable (omitted from the verdict)."""
+    sig = list(prob.sigma)
+    for _ in range(2):
+        ev = run.ev
+        r_eff = result.redundancy_effective
+        if all(omitted):
+            k = np.sqrt(result.variance_factor)
+            sig = [sig[0] * k, sig[1] * k]
+        else:
+            u = 0 if omitted[0] else 1
+            q_u = ev.s1.q2 if u == 0 and ev.s1 is not None else (
+                np.ones(len(ev.e)) if u == 0 else ev.s2.q2)
+            alpha_u = ev.alpha1 if u == 0 else ev.alpha2
+            known = ev.var - (alpha_u * sig[u]) ** 2 * q_u
+            known = np.clip(known, 1e-300, None)
+            def f(x: float, e2=ev.e ** 2, known=known, a=alpha_u, q=q_u, r=r_eff) -> float:
+                return float(np.sum(e2 / (known + (a * x) ** 2 * q))) - r
+            hi = max(sig[u], 1e-6)
+            while f(hi) > 0 and hi < 1e12:
+                hi *= 4
+            sig[u] = float(optimize.brentq(f, 0.0, hi)) if f(0.0) > 0 else 0.0
+            if sig[0] == 0 and sig[1] == 0:
+                break
+        prob = _Problem(prob.g1, prob.g2, mode=prob.mode, kind=prob.kind,
+                        radiometric=prob.radiometric, M0=prob.M0, sigma=(sig[0], sig[1]),
+                        interpolation=prob.interpolation,
+                        interpolation_aware=prob.interpolation_aware)
+        run = _iterate(prob, run.theta, names, max_iterations=max_iterations,
+                       stop_ratio=stop_ratio, freeze_ratio=freeze_ratio)
+        if not run.converged:
+            break
+        result = _statistics(prob, run, names, history + run.history, A0=A0,
+                             info=homogeneous, alpha_variance_factor=alpha_variance_factor,
+                             stop_ratio=stop_ratio)
+    r_eff = result.redundancy_effective
+    rel = 1 / np.sqrt(2 * r_eff)
+    noise = []
+    for k in (0, 1):
+        if not omitted[k]:
+            noise.append(homogeneous[k])
+            continue
+        single = homogeneous[k]["sigma"]
+        reasons = []
+        if r_eff < MIN_NOISE_REDUNDANCY:
+            reasons.append(f"only {r_eff:.0f} residual degrees of freedom")
+        if sig[k] > NOISE_EXCESS * single:
+            reasons.append(f"it exceeds {NOISE_EXCESS:g}× the single-patch estimate "
+                           f"{single:.3g}: the residuals contain more than noise (model "
+                           "error or a wrong match)")
+        if sig[k] == 0:
+            reasons.append("the given noise of the other patch already explains the residuals")
+        noise.append({"sigma": sig[k], "estimated": True,
+                      "method": "from the residuals of the match: Omega/R_eff = 1 under the "
+                                "stated noise model" + (" (one common sigma for both patches)"
+                                                        if all(omitted) else ""),
+                      "std": sig[k] * rel, "relative_std": rel,
+                      "reliable": not reasons, "why_unreliable": reasons or None,
+                      "single_patch_estimate": homogeneous[k]})
+    result.noise = noise
+    result.noise_from_residuals = True
+    if result.summary is not None:
+        sm = result.summary
+        sm.messages.append("the noise was estimated from these residuals (variance factor = 1 "
+                           "by construction: no variance factor test)")
+    return result
 
 
 def _bread_noise(prob: _Problem, ev: _Evaluation) -> np.ndarray:
