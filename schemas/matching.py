@@ -255,3 +255,75 @@ LSM_COVARIANCE_DESCRIPTION = (
     "Which covariance of the LSM results (`lsm` inputs) is used: `theoretical` (from the "
     "stated or estimated grey-value noise, σ0² = 1: the tests downstream then also test that "
     "noise model) or `empirical` (× each match's σ̂0²).")
+
+
+class Keypoint(StrictModel):
+    """A point of image 1 to be matched, in OpenCV's pixel coordinates: the origin at the
+    centre of the top-left pixel, x to the right (column), y down (row); pixel (row r,
+    column c) has its centre at (x, y) = (c, r)."""
+
+    x: FiniteFloat
+    y: FiniteFloat
+    shift: Vector | None = Field(None, description="Approximate [dx, dy]: the point lies near "
+                                                   "(x + dx, y + dy) in image 2 (default 0).")
+    affine: Matrix | None = Field(
+        None, description="Approximate local affinity 2×3 [[a11, a12, dx], [a21, a22, dy]]: "
+                          "a point u pixels from the keypoint in image 1 lies A·u from "
+                          "(x + dx, y + dy) in image 2. At most one of shift, affine.")
+    patch_size: Annotated[int, Field(strict=True, ge=5, le=201)] | None = Field(
+        None, description="Odd patch size in pixels (default: the request's).")
+
+    @model_validator(mode="after")
+    def _one_approximation(self) -> Keypoint:
+        if self.shift is not None and self.affine is not None:
+            raise ValueError("a keypoint takes at most one of shift, affine")
+        return self
+
+
+class MatchPointsRequest(StrictModel):
+    """Least squares matching of many keypoints of an image pair, each exactly as
+    `POST /v1/match/lsm` would match the two patches cut around it."""
+
+    image1: Patch
+    image2: Patch
+    keypoints: Annotated[list[Keypoint], Field(min_length=1, max_length=5000)]
+    patch_size: Annotated[int, Field(strict=True, ge=5, le=201)] = Field(
+        21, description="Odd size of patch 1 (the template) around each keypoint.")
+    search_margin: Annotated[int, Field(strict=True, ge=0, le=100)] = Field(
+        5, description="Asymmetric mode: patch 2 is larger by this many pixels on each side "
+                       "(the search window). Symmetric mode: patch 2 has the size of patch 1.")
+    mode: Literal["asymmetric", "symmetric"] = "asymmetric"
+    parameters: Literal["shift", "shift_scale", "affine"] = "affine"
+    radiometric: bool = True
+    sigma_n: NonNegativeFloat | list[NonNegativeFloat | None] | None = Field(
+        None, description="As in `/v1/match/lsm`: the grey-value noise of image 1 and 2.")
+    interpolation: Literal["bilinear", "bicubic"] = "bicubic"
+    coarse_to_fine: bool = True
+    ncc_start: bool = True
+    ambiguity: bool = True
+    compact: bool = Field(False, description="Per keypoint only the matched point, its std "
+                                             "and the verdict (or the error).")
+
+    @model_validator(mode="after")
+    def _odd(self) -> MatchPointsRequest:
+        sizes = [self.patch_size] + [k.patch_size for k in self.keypoints if k.patch_size]
+        if any(s % 2 == 0 for s in sizes):
+            raise ValueError("patch sizes must be odd (the keypoint's pixel is the centre)")
+        if isinstance(self.sigma_n, list) and len(self.sigma_n) != 2:
+            raise ValueError("sigma_n: one number or a list [sigma1, sigma2]")
+        return self
+
+
+class MatchPointsResponse(BaseModel):
+    model_config = ConfigDict(extra="allow")
+
+    points: list[dict[str, Any]] = Field(
+        description="One entry per keypoint, in order: `x2, y2` (the keypoint's image in "
+                    "image 2, OpenCV pixel coordinates) with its 2×2 `covariance` and `std`, "
+                    "`verdict`, and unless compact the whole `/v1/match/lsm` answer of its "
+                    "patches (`match`); or `error` (code, detail, failed_check) for this "
+                    "keypoint alone.")
+    n_matched: int
+    n_failed: int
+    verdicts: dict[str, int]
+    convention: str

@@ -10,7 +10,7 @@ import numpy as np
 from fastapi import APIRouter, Body, Depends
 
 from engine.errors import InvalidInput
-from engine.matching.lsm import affine_from_keypoints, match
+from engine.matching.lsm import MatchResult, affine_from_keypoints, match
 from engine.matching.precision import precision_potential
 from schemas.matching import LsmRequest, LsmResponse, PrecisionRequest, PrecisionResponse
 
@@ -98,8 +98,14 @@ def solve_lsm(req: LsmRequest) -> dict[str, Any]:
               alpha_variance_factor=req.alpha_variance_factor,
               coarse_to_fine=req.coarse_to_fine, search_start=req.ncc_start,
               ambiguity=req.ambiguity, alpha_ambiguity=req.alpha_ambiguity)
-    h2, w2 = np.shape(g2)
-    h1, w1 = np.shape(g1)
+    return lsm_document(r, np.shape(g1), np.shape(g2))
+
+
+def lsm_document(r: MatchResult, shape1: tuple[int, int], shape2: tuple[int, int]
+                 ) -> dict[str, Any]:
+    """The answer of `/v1/match/lsm` for an engine result."""
+    h2, w2 = shape2
+    h1, w1 = shape1
     half = None
     if r.half is not None:
         half = {"description": "the estimated half transformation B (B∘B = T) and half "

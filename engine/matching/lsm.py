@@ -923,6 +923,15 @@ def _noise_from_residuals(prob: _Problem, run: _Run, result: MatchResult, names:
         sm = result.summary
         sm.messages.append("the noise was estimated from these residuals (variance factor = 1 "
                            "by construction: no variance factor test)")
+        excess = [k for k in (0, 1) if omitted[k]
+                  and sig[k] > NOISE_EXCESS * homogeneous[k]["sigma"]]
+        if excess:
+            sm.messages = [m for m in sm.messages if not m.startswith("no reason to doubt")]
+            k = excess[0]
+            sm.messages.append(f"the residuals are larger than the noise of the patches "
+                               f"({sig[k]:.3g} against {homogeneous[k]['sigma']:.3g} from the "
+                               "patch alone): model error or a wrong match")
+            sm.verdict = "suspect"
     return result
 
 
