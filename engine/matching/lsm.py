@@ -87,7 +87,8 @@ TEXTURE_FACTOR = 2.0
 MAX_REFREEZE = 3
 UNFREEZE_RATIO = 3.0
 COARSE_LEVELS = (4.0, 2.0, 1.0)
-COARSE_ITERATIONS = 15
+COARSE_ITERATIONS = 10
+COARSE_STOP_SHIFT = 0.05     # a coarse level stops at steps below 0.05 σ_level px
 COARSE_STOP = 0.5
 SWITCH_RATIO = 1.0
 SEARCH_MAX_DISTORTION = 0.25
@@ -452,7 +453,7 @@ class _Run:
 
 def _iterate(prob: _Problem, theta: np.ndarray, names: list[str], *, max_iterations: int,
              stop_ratio: float, freeze_ratio: float, level: float = 0.0,
-             refine: bool = True) -> _Run:
+             refine: bool = True, stop_shift: float | None = None) -> _Run:
     """Two phases. (1) Gauss–Newton on Ω = eᵀWe: N = J_nᵀ W J_n is positive (semi)definite by
     construction, every step goes downhill in the linearisation, far from the solution too.
     (2) Once the steps are below ``SWITCH_RATIO`` σ (and if ``refine``): Newton steps on the
@@ -505,7 +506,9 @@ def _iterate(prob: _Problem, theta: np.ndarray, names: list[str], *, max_iterati
         if phase == "gauss_newton" and refine and ratios[k] < SWITCH_RATIO:
             phase = "estimating_equation"
             continue
-        if ratios[k] < stop_ratio and (phase == "estimating_equation" or not refine):
+        small = (ratios[k] < stop_ratio if stop_shift is None
+                 else float(np.max(np.abs(delta[:2]))) < stop_shift)
+        if small and (phase == "estimating_equation" or not refine):
             now = prob.evaluate(theta, None).valid
             if np.array_equal(now, ev.valid) or refrozen >= MAX_REFREEZE:
                 converged = True     # (after MAX_REFREEZE: pixels exactly on the border
@@ -577,7 +580,7 @@ def _coarse_to_fine(g1: np.ndarray, g2: np.ndarray, *, mode: str, radiometric: b
         try:
             run = _iterate(prob, theta, names, max_iterations=COARSE_ITERATIONS,
                            stop_ratio=COARSE_STOP, freeze_ratio=0.5, level=level,
-                           refine=False)
+                           refine=False, stop_shift=COARSE_STOP_SHIFT * level)
         except EngineError:
             continue
         history.extend(run.history)
