@@ -71,9 +71,9 @@ def test_verdict_on_correct_and_on_wrong_matches():
     41×41 search patch. Started at the truth: correct matches, at most 5 % `suspect`.
     Started 4–9 px away without the coarse levels and the NCC start: the matches that end
     more than 1.5 px from the truth (secondary minima) must be `suspect` (variance factor
-    rejected or ambiguity: a restart elsewhere fits better)."""
+    rejected or ambiguity: a restart elsewhere fits better), unless refused (422)."""
     rng = np.random.default_rng(0)
-    good = good_suspect = wrong = wrong_suspect = 0
+    good = good_suspect = wrong = wrong_suspect = refused = 0
     for k, name in enumerate(IMAGES):
         for p in pairs(name, PER_IMAGE, seed=k, size=21, search=41, rotation_deg=0.0,
                        scale=(1.0, 1.0)):
@@ -86,6 +86,7 @@ def test_verdict_on_correct_and_on_wrong_matches():
                               sigma_n=(2.0, 2.0), approximate_t=t0,
                               coarse_to_fine=start == "truth", search_start=start == "truth")
                 except EngineError:
+                    refused += start == "off"
                     continue
                 _consistent(r, p.patch2.shape)
                 d = np.hypot(*(r.t - p.t))
@@ -99,7 +100,7 @@ def test_verdict_on_correct_and_on_wrong_matches():
                     wrong += 1
                     wrong_suspect += suspect
     assert good >= 60 and good_suspect <= 0.05 * good, (good, good_suspect)
-    assert wrong >= 5 and wrong_suspect == wrong, (wrong, wrong_suspect)
+    assert wrong >= 3 and wrong_suspect == wrong, (wrong, wrong_suspect, refused)
 
 
 def test_ambiguity_of_a_repeated_texture():

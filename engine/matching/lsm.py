@@ -55,7 +55,7 @@ from dataclasses import dataclass, field, replace
 from typing import Any, NoReturn
 
 import numpy as np
-from scipy import linalg, ndimage, optimize
+from scipy import linalg, ndimage, optimize, stats
 
 from ..covariance import build_covariance
 from ..deadline import check_deadline
@@ -96,6 +96,7 @@ SEARCH_RADIUS = 1.5
 SEARCH_MARGIN = 0.05
 MIN_NOISE_REDUNDANCY = 50
 NOISE_EXCESS = 1.5
+CONTRAST_Z = float(stats.norm.isf(0.001))   # one-sided test of contrast > 0
 INDEFINITE_TOL = 0.02
 MAX_CONDITION = 1e6
 
@@ -821,6 +822,12 @@ def _statistics(prob: _Problem, run: _Run, names: list[str], history: list, *,
     if radiometric and not a > 0:
         _fail(f"the estimated contrast {a:.3g} is not positive: not a match",
               "non_positive_contrast", history)
+    if radiometric:
+        sa = float(np.sqrt(max(cov_full[ug, ug] * max(vf, 1.0), 0.0)))
+        if not a > CONTRAST_Z * sa:
+            _fail(f"the estimated contrast {a:.3g} is not significantly positive (σ = {sa:.3g},"
+                  f" below {CONTRAST_Z:g} σ): patch 1 does not appear in patch 2",
+                  "non_positive_contrast", history)
     if not pt.inside(g2.shape, t[None, :], prob.interpolation)[0]:
         _fail(f"the matched point ({t[0]:.3g}, {t[1]:.3g}) lies outside the search window "
               f"(patch 2, {g2.shape[1]}×{g2.shape[0]} pixels, less the interpolation border)",
