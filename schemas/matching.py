@@ -20,6 +20,7 @@ from .common import (
     StrictModel,
     Vector,
 )
+from .result import Summary
 
 
 class PngPatch(StrictModel):
@@ -90,11 +91,14 @@ class LsmRequest(StrictModel):
     radiometric: bool = Field(True, description="Estimate contrast and brightness (else 1, "
                                                 "0).")
     approximate: Approximation | None = None
-    sigma_n: NonNegativeFloat | list[NonNegativeFloat] | None = Field(
+    sigma_n: NonNegativeFloat | list[NonNegativeFloat | None] | None = Field(
         None, description="Noise σ of the grey values: one number for both patches or "
-                          "[σ₁, σ₂] (0 = noise-free template). Omitted: estimated from each "
-                          "patch (robust high-pass MAD start, then the truncated-moment "
-                          "iteration of seed ch. 28.8.2); the response says how.")
+                          "[σ₁, σ₂] (0 = noise-free template). Omitted (or one of the pair "
+                          "null): estimated from the residuals of the match (Ω/R_eff = 1; one "
+                          "common σ when both are omitted), started from a single-patch "
+                          "estimate (robust high-pass, ch. 28.8.2) that texture inflates; "
+                          "`noise` reports it with its std and whether it is reliable, and "
+                          "the variance factor test is then not applicable.")
     interpolation: Literal["bilinear", "bicubic"] = Field(
         "bicubic", description="Resampling: bilinear or cubic convolution (Keys a = −½).")
     interpolation_aware: bool = Field(
@@ -106,6 +110,22 @@ class LsmRequest(StrictModel):
         0.1, description="Stop when every |Δθ_u| < stop_ratio·σ_θu (seed ch. 28).")
     alpha_variance_factor: Probability = Field(
         0.001, description="Two-sided significance of the variance factor test.")
+    coarse_to_fine: bool = Field(
+        True, description="Refine the shift on Gaussian-smoothed copies of both patches "
+                          "(σ = 4, 2, 1 px while σ ≤ size/5) before the full model: widens "
+                          "the basin of convergence from about a pixel to several.")
+    ncc_start: bool = Field(
+        True, description="Start from the best position of a dense normalised "
+                          "cross-correlation scan of patch 1 over patch 2 when it correlates "
+                          "clearly better (by 0.05) than the approximation and lies more "
+                          "than 1.5 px from it (only when the approximate A is within 0.25 "
+                          "of the identity).")
+    ambiguity: bool = Field(
+        True, description="Check whether another position in patch 2 fits about as well "
+                          "(`summary.ambiguity`; about doubles the time when a competitor "
+                          "is restarted).")
+    alpha_ambiguity: Probability = Field(
+        0.05, description="Significance of the ambiguity F-test.")
 
     @model_validator(mode="after")
     def _sigma_pair(self) -> LsmRequest:
@@ -139,8 +159,41 @@ class Covariances(BaseModel):
     empirical: list[list[float]] = Field(description="theoretical × σ̂0².")
 
 
+class Ambiguity(BaseModel):
+    model_config = ConfigDict(extra="allow")
+
+    value: float | None = Field(description="σ̂0²(second-best position) / σ̂0²(match): how "
+                                            "much worse the best other position within the "
+                                            "search window fits; null when none competes.")
+    threshold: float | None = Field(description="F_(1−α)(R₂, R₁): the other position fits "
+                                                "significantly worse above it.")
+    acceptable: bool = Field(description="Not ambiguous (value > threshold, or no competitor)."
+                             " false makes the verdict `suspect`.")
+    alpha: float
+    method: str
+    second: dict[str, Any] | None = Field(None, description="The second-best solution (t, A, "
+                                                            "its variance factor).")
+    candidates: list[dict[str, Any]] = Field(default_factory=list, description="NCC peaks "
+                                             "examined and what their restart gave.")
+    message: str
+
+
+class MatchSummary(Summary):
+    """The shared self-diagnosis over the pixels (each a scalar observation of the linearised
+    model), plus the matching's `ambiguity`; `verdict` is `suspect` when the variance factor
+    test rejects, more pixels fail their outlier test than chance explains, or the match is
+    ambiguous."""
+
+    model_config = ConfigDict(extra="allow")
+
+    ambiguity: Ambiguity | None = None
+
+
 class LsmResponse(BaseModel):
     model_config = ConfigDict(extra="allow")
+
+    summary: MatchSummary
+    verdict: str = Field(description="= summary.verdict: ok, weak, suspect.")
 
     parameter_names: list[str]
     values: list[float]
@@ -202,3 +255,75 @@ LSM_COVARIANCE_DESCRIPTION = (
     "Which covariance of the LSM results (`lsm` inputs) is used: `theoretical` (from the "
     "stated or estimated grey-value noise, σ0² = 1: the tests downstream then also test that "
     "noise model) or `empirical` (× each match's σ̂0²).")
+
+
+class Keypoint(StrictModel):
+    """A point of image 1 to be matched, in OpenCV's pixel coordinates: the origin at the
+    centre of the top-left pixel, x to the right (column), y down (row); pixel (row r,
+    column c) has its centre at (x, y) = (c, r)."""
+
+    x: FiniteFloat
+    y: FiniteFloat
+    shift: Vector | None = Field(None, description="Approximate [dx, dy]: the point lies near "
+                                                   "(x + dx, y + dy) in image 2 (default 0).")
+    affine: Matrix | None = Field(
+        None, description="Approximate local affinity 2×3 [[a11, a12, dx], [a21, a22, dy]]: "
+                          "a point u pixels from the keypoint in image 1 lies A·u from "
+                          "(x + dx, y + dy) in image 2. At most one of shift, affine.")
+    patch_size: Annotated[int, Field(strict=True, ge=5, le=201)] | None = Field(
+        None, description="Odd patch size in pixels (default: the request's).")
+
+    @model_validator(mode="after")
+    def _one_approximation(self) -> Keypoint:
+        if self.shift is not None and self.affine is not None:
+            raise ValueError("a keypoint takes at most one of shift, affine")
+        return self
+
+
+class MatchPointsRequest(StrictModel):
+    """Least squares matching of many keypoints of an image pair, each exactly as
+    `POST /v1/match/lsm` would match the two patches cut around it."""
+
+    image1: Patch
+    image2: Patch
+    keypoints: Annotated[list[Keypoint], Field(min_length=1, max_length=5000)]
+    patch_size: Annotated[int, Field(strict=True, ge=5, le=201)] = Field(
+        21, description="Odd size of patch 1 (the template) around each keypoint.")
+    search_margin: Annotated[int, Field(strict=True, ge=0, le=100)] = Field(
+        5, description="Asymmetric mode: patch 2 is larger by this many pixels on each side "
+                       "(the search window). Symmetric mode: patch 2 has the size of patch 1.")
+    mode: Literal["asymmetric", "symmetric"] = "asymmetric"
+    parameters: Literal["shift", "shift_scale", "affine"] = "affine"
+    radiometric: bool = True
+    sigma_n: NonNegativeFloat | list[NonNegativeFloat | None] | None = Field(
+        None, description="As in `/v1/match/lsm`: the grey-value noise of image 1 and 2.")
+    interpolation: Literal["bilinear", "bicubic"] = "bicubic"
+    coarse_to_fine: bool = True
+    ncc_start: bool = True
+    ambiguity: bool = True
+    compact: bool = Field(False, description="Per keypoint only the matched point, its std "
+                                             "and the verdict (or the error).")
+
+    @model_validator(mode="after")
+    def _odd(self) -> MatchPointsRequest:
+        sizes = [self.patch_size] + [k.patch_size for k in self.keypoints if k.patch_size]
+        if any(s % 2 == 0 for s in sizes):
+            raise ValueError("patch sizes must be odd (the keypoint's pixel is the centre)")
+        if isinstance(self.sigma_n, list) and len(self.sigma_n) != 2:
+            raise ValueError("sigma_n: one number or a list [sigma1, sigma2]")
+        return self
+
+
+class MatchPointsResponse(BaseModel):
+    model_config = ConfigDict(extra="allow")
+
+    points: list[dict[str, Any]] = Field(
+        description="One entry per keypoint, in order: `x2, y2` (the keypoint's image in "
+                    "image 2, OpenCV pixel coordinates) with its 2×2 `covariance` and `std`, "
+                    "`verdict`, and unless compact the whole `/v1/match/lsm` answer of its "
+                    "patches (`match`); or `error` (code, detail, failed_check) for this "
+                    "keypoint alone.")
+    n_matched: int
+    n_failed: int
+    verdicts: dict[str, int]
+    convention: str

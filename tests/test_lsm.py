@@ -237,9 +237,12 @@ def test_noise_estimate_in_match_is_reported():
     r = match(g1 + rng.normal(0, 2, g1.shape), g2 + rng.normal(0, 2, g2.shape),
               mode="symmetric", parameters="affine")
     for info in r.noise:
-        assert info["estimated"] and "Immerkaer" in info["method"]
+        assert info["estimated"] and "residuals" in info["method"]
         assert info["sigma"] == pytest.approx(2.0, rel=0.15)
-    assert r.noise[0]["start"] > 0
+        assert info["relative_std"] == pytest.approx(1 / np.sqrt(2 * r.redundancy_effective))
+        single = info["single_patch_estimate"]
+        assert "Immerkaer" in single["method"] and single["start"] > 0
+    assert r.variance_factor == pytest.approx(1.0, abs=0.02)     # by construction
 
 
 # -- refusals ---------------------------------------------------------------------------------
@@ -274,15 +277,21 @@ def test_non_convergence_carries_the_history():
     with pytest.raises(NotConverged) as e:
         match(g1, g2, sigma_n=(1.0, 1.0), max_iterations=1)
     h = e.value.extra["history"]
-    assert len(h) == 2 and h[-1]["max_step_ratio"] > 0.1
+    fine = [x for x in h if x["level"] == 0]        # the coarse levels come first
+    assert len(fine) == 2
+    assert [x["level"] for x in h[:len(h) - 2]] == sorted(
+        (x["level"] for x in h[:len(h) - 2]), reverse=True)
     assert {"iteration", "values", "omega", "max_step_parameter"} <= set(h[0])
 
 
 def test_patches_that_do_not_overlap_are_refused():
     g1, g2 = pair(shape=(15, 15))
     with pytest.raises(DegenerateConfiguration) as e:
-        match(g1, g2, sigma_n=(1.0, 1.0), approximate_t=[14.0, 0.0])
+        match(g1, g2, sigma_n=(1.0, 1.0), approximate_t=[14.0, 0.0], search_start=False)
     assert "overlap" in e.value.detail
+    # the NCC scan replaces the hopeless approximation by the best correlating position
+    r = match(g1, g2, sigma_n=(1.0, 1.0), approximate_t=[14.0, 0.0])
+    assert r.start["ncc_search"] and np.hypot(*(r.t - T_TRUE)) < 0.1
 
 
 @pytest.mark.parametrize("bad, path", [

@@ -10,12 +10,13 @@ import numpy as np
 from fastapi import APIRouter, Body, Depends
 
 from engine.errors import InvalidInput
-from engine.matching.lsm import affine_from_keypoints, match
+from engine.matching.lsm import MatchResult, affine_from_keypoints, match
 from engine.matching.precision import precision_potential
 from schemas.matching import LsmRequest, LsmResponse, PrecisionRequest, PrecisionResponse
 
 from ..images import patch_array
 from ..responses import ORJSONResponse
+from ..serialize import summary
 from ..settings import Settings, get_settings
 from .common import ESTIMATION_ERRORS, estimate
 
@@ -58,7 +59,7 @@ def _sigma_pair(value) -> tuple[float | None, float | None]:
     if value is None:
         return None, None
     if isinstance(value, list):
-        return float(value[0]), float(value[1])
+        return tuple(None if v is None else float(v) for v in value)
     return float(value), float(value)
 
 
@@ -94,9 +95,17 @@ def solve_lsm(req: LsmRequest) -> dict[str, Any]:
               sigma_n=_sigma_pair(req.sigma_n), interpolation=req.interpolation,
               interpolation_aware=req.interpolation_aware,
               max_iterations=req.max_iterations, stop_ratio=req.stop_ratio,
-              alpha_variance_factor=req.alpha_variance_factor)
-    h2, w2 = np.shape(g2)
-    h1, w1 = np.shape(g1)
+              alpha_variance_factor=req.alpha_variance_factor,
+              coarse_to_fine=req.coarse_to_fine, search_start=req.ncc_start,
+              ambiguity=req.ambiguity, alpha_ambiguity=req.alpha_ambiguity)
+    return lsm_document(r, np.shape(g1), np.shape(g2))
+
+
+def lsm_document(r: MatchResult, shape1: tuple[int, int], shape2: tuple[int, int]
+                 ) -> dict[str, Any]:
+    """The answer of `/v1/match/lsm` for an engine result."""
+    h2, w2 = shape2
+    h1, w1 = shape1
     half = None
     if r.half is not None:
         half = {"description": "the estimated half transformation B (B∘B = T) and half "
@@ -104,6 +113,8 @@ def solve_lsm(req: LsmRequest) -> dict[str, Any]:
                 "parameter_names": r.half["names"], "values": _m(r.half["values"]),
                 "covariance": {"theoretical": _m(r.half["covariance_theoretical"]),
                                "empirical": _m(r.half["covariance_empirical"])}}
+    sm = summary(r.summary)
+    sm["ambiguity"] = None if r.ambiguity is None else asdict(r.ambiguity)
     test = asdict(r.variance_factor_test)
     test["distribution"] = f"F({r.redundancy_effective:.2f}, inf)"
     return {
@@ -125,7 +136,7 @@ def solve_lsm(req: LsmRequest) -> dict[str, Any]:
                             "test": test},
         "redundancy": r.redundancy, "n_observations": r.n_observations,
         "noise": r.noise, "stopping": r.stopping, "history": r.history, "half": half,
-        "residuals": r.residuals,
+        "residuals": r.residuals, "start": r.start, "summary": sm, "verdict": sm["verdict"],
         "mode": r.mode, "parameter_set": r.parameter_set, "interpolation": r.interpolation,
         "interpolation_aware": r.interpolation_aware, "convention": CONVENTION,
     }
