@@ -8,13 +8,15 @@ keeps it, with one private event loop thread.
 
 Service side: ``check_items`` rejects a batch of the wrong shape (422: unknown path, nested
 batch, the HTML report, too many items); ``run_batch`` sends the items to the executor of the
-settings (engine/executors.py: inline, local process pool or the operator's Dask cluster,
-created at first use and reused) under the batch deadline ``max_batch_seconds`` and answers per
-item. The pool and Dask get the items in chunks (about four per worker; one task each, the
-items of a chunk run one after the other, each under its own limit, the batch deadline
-checked before each); an item a chunk did not finish by the deadline answers 503. Executors
-are never chosen by a request: a request naming an address to connect to would let anyone
-make the server open connections inside its network (SSRF).
+settings (engine/executors.py: inline, the app's own supervised workers of app/workers.py,
+the same pool as its single requests, which wait for at most one running chunk, or the
+operator's Dask cluster, created at first use and reused) under the batch deadline
+``max_batch_seconds`` and answers per item. The pool and Dask get the items in chunks (about
+four per worker; one task each, the items of a chunk run one after the other, each under its
+own limit, the batch deadline checked before each); an item a chunk did not finish by the
+deadline answers 503 (on the pool, a chunk still running then is stopped with its worker).
+Executors are never chosen by a request: a request naming an address to connect to would let
+anyone make the server open connections inside its network (SSRF).
 """
 
 from __future__ import annotations
@@ -26,7 +28,6 @@ import re
 import threading
 import time
 from collections.abc import Iterator, Sequence
-from dataclasses import replace
 from typing import Any
 
 import httpx
@@ -40,11 +41,11 @@ from engine.executors import (
     DaskExecutor,
     Executor,
     InlineExecutor,
-    LocalProcessExecutor,
     Outcome,
 )
 from schemas.batch import BatchItem
 
+from . import workers
 from .inprocess import LocalTransport
 from .problems import ProblemError, problem
 from .report.negotiation import api_routes
@@ -107,7 +108,7 @@ _served: dict[Settings, LocalTransport] = {}
 _served_lock = threading.Lock()
 
 
-def _transport(settings: Settings) -> LocalTransport:
+def transport(settings: Settings) -> LocalTransport:
     """The app of ``settings`` in this process, built at first use and kept (one private
     event loop thread each)."""
     with _served_lock:
@@ -126,7 +127,7 @@ def run_item(path: str, body: bytes, settings: Settings | None = None,
     settings = settings or Settings.from_env()
     if deadline is not None and time.time() >= deadline:
         return 503, orjson.dumps(not_finished(path, settings))
-    response = _transport(settings).handle_request(httpx.Request(
+    response = transport(settings).handle_request(httpx.Request(
         "POST", _BASE_URL + path, content=body,
         headers={"content-type": "application/json", "accept": "application/json"}))
     return response.status_code, response.content
@@ -155,32 +156,34 @@ _executors_lock = threading.Lock()
 
 
 def _key(settings: Settings) -> tuple[str, Any]:
-    if settings.batch_executor == "dask":
-        return "dask", settings.dask_scheduler
-    return "process", settings.batch_workers
+    return "dask", settings.dask_scheduler
 
 
-def executor_for(settings: Settings, n_items: int) -> Executor:
-    """The executor of ``settings`` (inline for a single item), created at first use and
-    reused. A Dask scheduler that cannot be reached: 503 ``executor_unavailable``."""
-    if n_items <= 1 or settings.batch_executor == "inline":
+def executor_for(settings: Settings, n_items: int, app: FastAPI | None = None) -> Executor:
+    """The executor of ``settings``: ``process``, the app's own workers (app/workers.py: the
+    pool that serves its single requests, no second one; also a single item of any executor);
+    inline for a single item when the app serves without workers (tests); Dask created at first use and reused. A Dask scheduler
+    that cannot be reached: 503 ``executor_unavailable``."""
+    if settings.batch_executor == "inline":
         return _INLINE
+    pool = workers.serving(app) if app is not None else None
+    if n_items <= 1:
+        return pool or _INLINE
+    if settings.batch_executor == "process":
+        return _INLINE if app is None else workers.pool_of(app)
     key = _key(settings)
     with _executors_lock:
         if key not in _executors:
-            if key[0] == "dask":
-                try:
-                    _executors[key] = DaskExecutor(str(settings.dask_scheduler),
-                                                   connect_timeout=DASK_CONNECT_TIMEOUT)
-                except (OSError, TimeoutError) as exc:
-                    logger.error("cannot reach the Dask scheduler %s: %s",
-                                 settings.dask_scheduler, exc)
-                    raise ProblemError(503, "executor_unavailable",
-                                       "the Dask cluster that runs batches "
-                                       "(BAARDA_DASK_SCHEDULER) cannot be reached; try "
-                                       "again later") from None
-            else:
-                _executors[key] = LocalProcessExecutor(settings.batch_workers)
+            try:
+                _executors[key] = DaskExecutor(str(settings.dask_scheduler),
+                                               connect_timeout=DASK_CONNECT_TIMEOUT)
+            except (OSError, TimeoutError) as exc:
+                logger.error("cannot reach the Dask scheduler %s: %s",
+                             settings.dask_scheduler, exc)
+                raise ProblemError(503, "executor_unavailable",
+                                   "the Dask cluster that runs batches "
+                                   "(BAARDA_DASK_SCHEDULER) cannot be reached; try "
+                                   "again later") from None
         return _executors[key]
 
 
@@ -197,8 +200,8 @@ def _discard(executor: Executor) -> None:
 
 @atexit.register
 def close_executors(settings: Settings | None = None) -> None:
-    """Close the executor of ``settings``, or every executor started by this process (at
-    exit); the next batch starts a new one."""
+    """Close the Dask client of ``settings``, or every one opened by this process (at exit);
+    the next batch opens a new one. (The process pool is the app's: ``workers.stop``.)"""
     with _executors_lock:
         keys = list(_executors) if settings is None else [_key(settings)]
         executors = [_executors.pop(k) for k in keys if k in _executors]
@@ -233,13 +236,14 @@ def _answer(index: int, item: BatchItem, outcome: Outcome, settings: Settings
             "result": doc if ok else None, "error": None if ok else doc}
 
 
-def run_batch(items: Sequence[BatchItem], settings: Settings) -> dict[str, Any]:
-    """Run the (checked) items on the executor of ``settings`` under the batch deadline; the
-    batch answer document. Blocking: call it from a worker thread."""
+def run_batch(items: Sequence[BatchItem], settings: Settings,
+              app: FastAPI | None = None) -> dict[str, Any]:
+    """Run the (checked) items on the executor of ``settings`` (the workers of ``app``)
+    under the batch deadline; the batch answer document. Blocking: call it from a thread."""
     start = time.perf_counter()
-    executor = executor_for(settings, len(items))
+    executor = executor_for(settings, len(items), app)
     # the items are authenticated with the batch: the workers get no keys (nor CORS)
-    worker = replace(settings, api_keys=(), cors_origins=())
+    worker = workers.worker_settings(settings)
     deadline = time.time() + settings.max_batch_seconds
     calls = [(item.path, json.dumps(item.body, separators=(",", ":")).encode(), worker,
               deadline) for item in items]
@@ -248,7 +252,7 @@ def run_batch(items: Sequence[BatchItem], settings: Settings) -> dict[str, Any]:
     except Exception as exc:        # the executor failed as a whole (a lost cluster)
         logger.error("batch executor %s failed", executor.name,
                      exc_info=(type(exc), exc, exc.__traceback__))
-        if executor is not _INLINE:
+        if isinstance(executor, DaskExecutor):
             _discard(executor)
         raise ProblemError(503, "executor_unavailable",
                            f"the {executor.name} executor that runs batches failed; try "

@@ -10,11 +10,13 @@ from contextvars import ContextVar
 from typing import TypeVar
 
 import anyio
+import numpy as np
 from starlette.exceptions import HTTPException
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from engine.deadline import DeadlineExceeded, deadline_after
 from engine.errors import ComputeLimitExceeded, EngineError
+from engine.executors import in_worker, retire_after_this_call
 
 from .problems import ProblemError, problem
 from .settings import Settings
@@ -90,10 +92,39 @@ class BodySizeLimitMiddleware:
         await response(scope, receive, send)
 
 
+def memory_exhausted(settings: Settings) -> ProblemError:
+    """413 ``memory_limit_exceeded``: the computation needed more memory than a worker may
+    use; the worker retires after answering (a fresh one replaces it)."""
+    retire_after_this_call()
+    if in_worker():
+        limit = settings.worker_memory_mb
+        return ProblemError(413, "memory_limit_exceeded",
+                            f"the computation needs more memory than a worker may use "
+                            f"({limit} MB, BAARDA_WORKER_MEMORY_MB); reduce the problem size",
+                            limit_bytes=limit << 20)
+    return ProblemError(413, "memory_limit_exceeded",
+                        "the computation needs more memory than the server can give it; "
+                        "reduce the problem size")
+
+
 async def run_limited(fn: Callable[[], T], settings: Settings) -> T:
     """Run ``fn`` (engine work) in a worker thread with the wall-clock limit
-    ``settings.max_seconds``. EngineErrors pass through; anything else is logged and becomes a
-    500 ``internal_error`` (no internals in the response)."""
+    ``settings.max_seconds``. EngineErrors pass through; a MemoryError is a 413
+    ``memory_limit_exceeded``; anything else is logged and becomes a 500 ``internal_error``
+    (no internals in the response). In a worker process (app/workers.py) the thread is never
+    abandoned: the cooperative deadline ends iterative work, and the supervisor kills the
+    worker whose single long step outlasts the limit."""
+    if in_worker():
+        try:
+            return await anyio.to_thread.run_sync(_limited(fn, settings))
+        except (EngineError, ProblemError):
+            raise
+        except DeadlineExceeded:
+            raise _timeout(settings) from None
+        except MemoryError:
+            raise memory_exhausted(settings) from None
+        except Exception as exc:
+            raise _internal(exc) from None
     try:
         with anyio.move_on_after(settings.max_seconds):
             # abandon_on_cancel: on timeout we stop waiting and answer 503 at once. Python
@@ -107,15 +138,25 @@ async def run_limited(fn: Callable[[], T], settings: Settings) -> T:
         raise
     except DeadlineExceeded:
         pass                    # the deadline passed just before the wait was cancelled
+    except MemoryError:
+        raise memory_exhausted(settings) from None
     except Exception as exc:
-        logger.error("engine failure", exc_info=(type(exc), exc, exc.__traceback__))
-        raise ProblemError(500, "internal_error",
-                           "an unexpected error occurred in the computation; it has been "
-                           "logged. Please report it with the request that caused it") from None
-    raise ProblemError(503, "compute_timeout",
-                       f"the computation did not finish within {settings.max_seconds:g} s "
-                       "(BAARDA_MAX_SECONDS); reduce the problem size or the number of "
-                       "iterations", limit_seconds=settings.max_seconds)
+        raise _internal(exc) from None
+    raise _timeout(settings)
+
+
+def _internal(exc: Exception) -> ProblemError:
+    logger.error("engine failure", exc_info=(type(exc), exc, exc.__traceback__))
+    return ProblemError(500, "internal_error",
+                        "an unexpected error occurred in the computation; it has been "
+                        "logged. Please report it with the request that caused it")
+
+
+def _timeout(settings: Settings) -> ProblemError:
+    return ProblemError(503, "compute_timeout",
+                        f"the computation did not finish within {settings.max_seconds:g} s "
+                        "(BAARDA_MAX_SECONDS); reduce the problem size or the number of "
+                        "iterations", limit_seconds=settings.max_seconds)
 
 
 def _limited(fn: Callable[[], T], settings: Settings) -> Callable[[], T]:
@@ -144,7 +185,9 @@ def _n_parameters(problem: object) -> int:
 def check_problem_size(problem: object) -> None:
     """413 ``limit_exceeded`` when ``problem`` (an engine Problem) has more observations than
     ``max_observations`` or more parameters than ``max_parameters`` (BAARDA_MAX_OBSERVATIONS,
-    BAARDA_MAX_PARAMETERS) of the settings of the running request (defaults outside one)."""
+    BAARDA_MAX_PARAMETERS) of the settings of the running request (defaults outside one), a
+    group larger than ``max_group_dimension`` or a predicted cost above
+    ``max_predicted_cost`` (``predicted_cost``), before any of it is computed."""
     settings = _settings.get() or Settings()
     cov = getattr(problem, "cov", None)
     n_obs = int(cov.n_obs) if cov is not None else 0
@@ -157,3 +200,33 @@ def check_problem_size(problem: object) -> None:
         raise ComputeLimitExceeded(
             f"the problem has {n_params} parameters; at most {settings.max_parameters} are "
             "accepted (BAARDA_MAX_PARAMETERS)", limit=settings.max_parameters)
+    groups = getattr(problem, "groups", None)
+    dims = (np.ones(0) if groups is None else np.asarray(groups.dimension, dtype=float))
+    if dims.size and dims.max() > settings.max_group_dimension:
+        i = int(np.argmax(dims))
+        raise ComputeLimitExceeded(
+            f"observation group {i} has dimension {int(dims[i])}; groups of at most "
+            f"{settings.max_group_dimension} observations are accepted "
+            "(BAARDA_MAX_GROUP_DIMENSION): its dense O(d³) steps (the group's covariance, "
+            "redundancy and test) would take too long; split it into smaller groups",
+            limit=settings.max_group_dimension, group=i, dimension=int(dims[i]))
+    cost = predicted_cost(dims, n_obs, n_params)
+    if cost["total"] > settings.max_predicted_cost:
+        raise ComputeLimitExceeded(
+            f"the predicted cost of the estimation is {cost['total']:.3g} floating-point "
+            f"operations (Σ d_i³ = {cost['groups']:.3g} for the groups' dense steps, "
+            f"N·U² = {cost['diagnostics']:.3g} for the diagnostics with N = {n_obs} "
+            f"observations and U = {n_params} parameters, U³ = {cost['normal']:.3g}); at most "
+            f"{settings.max_predicted_cost:.3g} are accepted (BAARDA_MAX_PREDICTED_COST)",
+            limit=settings.max_predicted_cost, predicted_cost=cost)
+
+
+def predicted_cost(dims: np.ndarray, n_obs: int, n_params: int) -> dict[str, float]:
+    """Operation counts of the dense steps of an estimation: Σ d_i³ (per group of dimension
+    d_i: its covariance factor, R_ii and its eigenvalues), N·U² (the diagonal blocks of
+    A N⁻¹ Aᵀ, the diagnostics) and U³ (the normal equations)."""
+    groups = float(np.sum(dims ** 3))
+    diagnostics = float(n_obs) * float(n_params) ** 2
+    normal = float(n_params) ** 3
+    return {"groups": groups, "diagnostics": diagnostics, "normal": normal,
+            "total": groups + diagnostics + normal}

@@ -10,7 +10,7 @@ from contextlib import asynccontextmanager
 
 from fastapi import Depends, FastAPI
 
-from . import examples, problems, routers, security
+from . import examples, problems, routers, security, workers
 from .limits import BodySizeLimitMiddleware
 from .report.negotiation import advertise_html, remember_request
 from .responses import ORJSONResponse
@@ -46,11 +46,16 @@ def _version() -> str:
 
 @asynccontextmanager
 async def lifespan(app: FastAPI) -> AsyncIterator[None]:
-    """On shutdown, stop the batch executors' worker processes (uvicorn re-raises SIGTERM
-    after its shutdown, so ``atexit`` alone would leave them orphaned)."""
-    yield
-    from .batch import close_executors  # lazily: app.batch builds apps in its workers
-    close_executors()
+    """Start the supervised computation workers (app/workers.py); on shutdown stop them and
+    the batch executors (uvicorn re-raises SIGTERM after its shutdown, so ``atexit`` alone
+    would leave them orphaned)."""
+    workers.start(app)
+    try:
+        yield
+    finally:
+        workers.stop(app)
+        from .batch import close_executors  # lazily: app.batch builds apps in its workers
+        close_executors()
 
 
 def create_app(settings: Settings | None = None) -> FastAPI:
@@ -60,6 +65,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                   dependencies=[Depends(remember_request)])      # Accept: text/html → report
     app.state.settings = settings or Settings.from_env()
     problems.install(app)
+    app.add_middleware(workers.WorkerMiddleware, fastapi_app=app)   # computations → workers
     app.add_middleware(BodySizeLimitMiddleware, settings=lambda: app.state.settings)
     security.install(app, app.state.settings)   # API key, CORS, security headers (outermost)
     for name in ROUTER_MODULES:

@@ -48,6 +48,9 @@ TITLES = {
     "request_too_large": "Request body too large",
     "unsupported_media_type": "Unsupported media type",
     "compute_timeout": "Computation timed out",
+    "memory_limit_exceeded": "Memory limit exceeded",
+    "overloaded": "The service is busy",
+    "worker_lost": "The computation was lost",
     "not_available": "Not available",
     "internal_error": "Internal server error",
 }
@@ -197,6 +200,15 @@ async def http_exception_handler(request: Request,
                    **getattr(exc, "extra", {}))
 
 
+async def memory_error_handler(request: Request, exc: MemoryError) -> ProblemResponse:
+    """A MemoryError outside the computation (decoding or validating a body): 413, and a
+    worker retires after answering."""
+    from .limits import memory_exhausted
+
+    err = memory_exhausted(request.app.state.settings)
+    return problem(request, err.status, err.code, err.detail, **err.extra)
+
+
 async def unhandled_error_handler(request: Request, exc: Exception) -> ProblemResponse:
     logger.error("unhandled error on %s %s", request.method, request.url.path,
                  exc_info=(type(exc), exc, exc.__traceback__))
@@ -215,4 +227,5 @@ def install(app: FastAPI) -> None:
     app.add_exception_handler(ProblemError, problem_error_handler)
     app.add_exception_handler(RequestValidationError, validation_error_handler)
     app.add_exception_handler(StarletteHTTPException, http_exception_handler)
+    app.add_exception_handler(MemoryError, memory_error_handler)
     app.add_exception_handler(Exception, unhandled_error_handler)

@@ -14,6 +14,11 @@ DEFAULT_MAX_OBSERVATIONS = 1_000_000
 DEFAULT_MAX_PARAMETERS = 1000
 DEFAULT_MAX_BATCH_ITEMS = 1000
 DEFAULT_MAX_BATCH_SECONDS = 120.0
+DEFAULT_WORKER_MEMORY_MB = 4096
+DEFAULT_WORKER_MAX_TASKS = 1000
+DEFAULT_WORKER_RECYCLE_MB = 1536
+DEFAULT_MAX_GROUP_DIMENSION = 1000
+DEFAULT_MAX_PREDICTED_COST = 2e10
 BATCH_EXECUTORS = ("process", "inline", "dask")
 
 
@@ -48,6 +53,26 @@ def _env_api_keys() -> tuple[str, ...]:
     return tuple(keys)
 
 
+def _env_count(name: str) -> int | None:
+    """A count ≥ 0 from the environment (None when unset)."""
+    raw = os.environ.get(name, "").strip()
+    if not raw:
+        return None
+    try:
+        value = int(raw)
+    except ValueError:
+        raise ValueError(f"environment variable {name} must be an int, got {raw!r}") from None
+    if value < 0:
+        raise ValueError(f"environment variable {name} must be ≥ 0, got {raw!r}")
+    return value
+
+
+def _env_workers() -> int | None:
+    """``BAARDA_WORKERS`` (``BAARDA_BATCH_WORKERS``, its former name, where it is unset)."""
+    value = _env_count("BAARDA_WORKERS")
+    return _env_count("BAARDA_BATCH_WORKERS") if value is None else value
+
+
 def _env_batch_executor() -> dict[str, str | None]:
     """``BAARDA_DASK_SCHEDULER`` (the operator's cluster, e.g. ``tcp://10.0.0.5:8786``) and
     ``BAARDA_BATCH_EXECUTOR`` (default: ``dask`` when a scheduler is given, else ``process``)."""
@@ -68,8 +93,18 @@ class Settings:
     ``max_batch_items`` / ``max_batch_seconds``: largest ``/v1/batch`` (422 beyond it) and its
     overall deadline (unfinished items answer 503); ``batch_executor``: what runs batch items
     (``process``: local process pool, ``inline``: the serving process, ``dask``: the Dask
-    cluster at ``dask_scheduler``); ``batch_workers``: size of the process pool (None: the
-    number of cores). See docs/batches.md."""
+    cluster at ``dask_scheduler``).
+
+    Workers (app/workers.py): ``workers`` supervised worker processes run every computation
+    of the served app and the ``process`` batches (None: one per core; 0: none, everything
+    runs in the serving process as in tests); ``queue_size``: computations that may wait for
+    a worker (None: four per worker; beyond it 503 with Retry-After); ``worker_memory_mb``:
+    address-space limit of a worker (a computation beyond it answers 413
+    ``memory_limit_exceeded``); ``worker_max_tasks`` / ``worker_recycle_mb``: a worker is
+    replaced after that many tasks or when its resident memory has grown above that;
+    ``max_group_dimension`` / ``max_predicted_cost``: largest observation group and largest
+    predicted cost (Σ d_i³ + N·U² + U³ floating-point operations) estimated (413 beyond).
+    See docs/performance.md and docs/batches.md."""
 
     max_body_bytes: int = DEFAULT_MAX_BODY_BYTES
     max_seconds: float = DEFAULT_MAX_SECONDS
@@ -81,8 +116,14 @@ class Settings:
     max_batch_items: int = DEFAULT_MAX_BATCH_ITEMS
     max_batch_seconds: float = DEFAULT_MAX_BATCH_SECONDS
     batch_executor: str = "process"
-    batch_workers: int | None = None
+    workers: int | None = None
     dask_scheduler: str | None = None
+    queue_size: int | None = None
+    worker_memory_mb: int = DEFAULT_WORKER_MEMORY_MB
+    worker_max_tasks: int = DEFAULT_WORKER_MAX_TASKS
+    worker_recycle_mb: int = DEFAULT_WORKER_RECYCLE_MB
+    max_group_dimension: int = DEFAULT_MAX_GROUP_DIMENSION
+    max_predicted_cost: float = DEFAULT_MAX_PREDICTED_COST
 
     def __post_init__(self) -> None:
         if self.batch_executor not in BATCH_EXECUTORS:
@@ -108,8 +149,18 @@ class Settings:
                                             int)),
             max_batch_seconds=float(_env_number("BAARDA_MAX_BATCH_SECONDS",
                                                 DEFAULT_MAX_BATCH_SECONDS, float)),
-            batch_workers=(int(_env_number("BAARDA_BATCH_WORKERS", 1, int))
-                           if os.environ.get("BAARDA_BATCH_WORKERS", "").strip() else None),
+            workers=_env_workers(),
+            queue_size=_env_count("BAARDA_QUEUE_SIZE"),
+            worker_memory_mb=int(_env_number("BAARDA_WORKER_MEMORY_MB",
+                                             DEFAULT_WORKER_MEMORY_MB, int)),
+            worker_max_tasks=int(_env_number("BAARDA_WORKER_MAX_TASKS",
+                                             DEFAULT_WORKER_MAX_TASKS, int)),
+            worker_recycle_mb=int(_env_number("BAARDA_WORKER_RECYCLE_MB",
+                                              DEFAULT_WORKER_RECYCLE_MB, int)),
+            max_group_dimension=int(_env_number("BAARDA_MAX_GROUP_DIMENSION",
+                                                DEFAULT_MAX_GROUP_DIMENSION, int)),
+            max_predicted_cost=float(_env_number("BAARDA_MAX_PREDICTED_COST",
+                                                 DEFAULT_MAX_PREDICTED_COST, float)),
             **_env_batch_executor(),
         )
 

@@ -101,21 +101,28 @@ def main(seconds: float = 10.0) -> None:
     import orjson
 
     body = orjson.dumps(request_body())
-    env = {k: v for k, v in os.environ.items() if not k.startswith("BAARDA_API_KEYS")}
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("BAARDA_API_KEYS",
+                                                                      "BAARDA_WORKERS"))}
     results = {}
     with tempfile.TemporaryDirectory() as tmp:
-        port = free_port()
-        server = start("app.main:app", port, env, ROOT)
-        try:
-            url = f"http://127.0.0.1:{port}/v1/fit/circle2d"
-            first = httpx.post(url, content=body, headers={"content-type": "application/json"})
-            first.raise_for_status()
-            payload = Path(tmp) / "payload.json"
-            payload.write_bytes(first.content)
-            results["baarda /v1/fit/circle2d"] = asyncio.run(drive(url, body, seconds))
-        finally:
-            server.terminate()
-            server.wait(10)
+        payload = Path(tmp) / "payload.json"
+        # before (BAARDA_WORKERS=0: computed in the serving process) and after (supervised
+        # worker processes, the default), in the same run
+        for label, workers in (("baarda, in-process", {"BAARDA_WORKERS": "0"}),
+                               ("baarda, workers", {})):
+            port = free_port()
+            server = start("app.main:app", port, {**env, **workers}, ROOT)
+            try:
+                url = f"http://127.0.0.1:{port}/v1/fit/circle2d"
+                first = httpx.post(url, content=body,
+                                   headers={"content-type": "application/json"})
+                first.raise_for_status()
+                payload.write_bytes(first.content)
+                asyncio.run(drive(url, body, 1.0))                  # warm-up
+                results[label] = asyncio.run(drive(url, body, seconds))
+            finally:
+                server.terminate()
+                server.wait(10)
         port = free_port()
         server = start("http_circle_vs_bare:bare", port,
                        {**env, "BAARDA_BENCH_PAYLOAD": str(payload)}, ROOT / "bench")
@@ -131,8 +138,10 @@ def main(seconds: float = 10.0) -> None:
         print(f"   {label:<26} {r['rps']:8.1f} req/s  p50 {r['p50'] * 1e3:7.1f} ms  "
               f"p99 {r['p99'] * 1e3:7.1f} ms  ({r['n']} requests, {r['errors']} errors, "
               f"response {r['size']:,} B)")
-    ours, bare_ = results.values()
-    print(f"   baarda reaches {ours['rps'] / bare_['rps']:.1%} of the bare endpoint's rate")
+    before, ours, bare_ = results.values()
+    print(f"   baarda reaches {ours['rps'] / bare_['rps']:.1%} of the bare endpoint's rate; "
+          f"workers vs in-process: {ours['rps'] / before['rps']:.1%} of the rate, p50 "
+          f"{ours['p50'] / before['p50']:.1%}")
 
 
 if __name__ == "__main__":

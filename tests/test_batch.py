@@ -320,12 +320,12 @@ def test_settings_from_the_environment(monkeypatch):
     monkeypatch.setenv("BAARDA_DASK_SCHEDULER", "tcp://10.0.0.5:8786")
     monkeypatch.setenv("BAARDA_MAX_BATCH_ITEMS", "50")
     s = Settings.from_env()
-    assert (s.batch_executor, s.dask_scheduler, s.max_batch_items, s.batch_workers) == (
+    assert (s.batch_executor, s.dask_scheduler, s.max_batch_items, s.workers) == (
         "dask", "tcp://10.0.0.5:8786", 50, None)
     monkeypatch.setenv("BAARDA_BATCH_EXECUTOR", "process")
     monkeypatch.setenv("BAARDA_BATCH_WORKERS", "3")
     s = Settings.from_env()
-    assert (s.batch_executor, s.batch_workers) == ("process", 3)
+    assert (s.batch_executor, s.workers) == ("process", 3)
     monkeypatch.setenv("BAARDA_BATCH_EXECUTOR", "threads")
     with pytest.raises(ValueError, match="BAARDA_BATCH_EXECUTOR"):
         Settings.from_env()

@@ -99,7 +99,7 @@ def test_a_lost_worker_fails_its_calls_and_the_pool_recovers() -> None:
 def test_the_pool_never_forks() -> None:
     with pytest.raises(ValueError, match="never forks"):
         LocalProcessExecutor(1, start_method="fork")
-    assert LocalProcessExecutor(1)._context.get_start_method() == "spawn"
+    assert LocalProcessExecutor(1)._context.get_start_method() == "forkserver"
 
 
 def test_dask_reports_its_workers(dask: DaskExecutor) -> None:
@@ -139,9 +139,8 @@ def test_chunks_answer_like_inline_and_keep_errors_per_call(executor: Executor,
 
 def test_a_chunk_stops_at_the_deadline_between_calls(one_worker: LocalProcessExecutor) -> None:
     """One worker, chunks of 3: chunk 1 (no sleep) finishes; chunk 2 is running at the
-    0.5 s deadline, abandoned whole; in the worker its second and third 0.7 s sleeps never
-    start (deadline checked between calls), nor do chunk 3's: the worker is free again after
-    one 0.7 s sleep, not six."""
+    0.5 s deadline, abandoned whole: its worker is killed and replaced (chunk 3 never starts),
+    so the pool answers again soon after the deadline, not after six 0.7 s sleeps."""
     start = time.monotonic()
     out = one_worker.map(time.sleep, [(0.0,)] * 3 + [(0.7,)] * 6, timeout=0.5,
                          chunk_size=3)
@@ -149,7 +148,8 @@ def test_a_chunk_stops_at_the_deadline_between_calls(one_worker: LocalProcessExe
     assert [o.finished for o in out] == [True] * 3 + [False] * 6
     assert [o.ok for o in out] == [True] * 3 + [False] * 6
     assert [o.value for o in one_worker.map(operator.mul, [(6, 7)])] == [42]
-    assert 0.65 < time.monotonic() - start < 1.2
+    assert time.monotonic() - start < 1.2
+    assert one_worker.stats["killed"] >= 1
 
 
 def test_a_chunk_started_past_the_deadline_runs_nothing(one_worker: LocalProcessExecutor

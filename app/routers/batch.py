@@ -49,4 +49,4 @@ async def batch(
     inline."""
     check_items(req.items, request.app, settings)
     return ORJSONResponse(await anyio.to_thread.run_sync(partial(run_batch, req.items,
-                                                                 settings)))
+                                                                 settings, request.app)))

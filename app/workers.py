@@ -1,0 +1,208 @@
+"""Supervised computation workers: every computation of the served app runs in a worker
+process that the server can stop (engine/executors.py, ``LocalProcessExecutor``).
+
+- The app's lifespan starts ``settings.workers`` workers (``start``) and stops them
+  (``stop``); ``workers=0``, or an app used without its lifespan (tests with TestClient), runs
+  everything in the serving process as before (threads under the cooperative deadline).
+- ``WorkerMiddleware`` forwards every POST to a computing endpoint (all POST routes but
+  ``/v1/batch``, which sends its items to the same workers) as raw bytes: the worker decodes,
+  validates, computes and serialises it with the same app (``serve``, through
+  ``app.inprocess.LocalTransport``) and its answer goes back unchanged. The serving process
+  never decodes a large body nor runs engine code, so its event loop stays free (``/v1/health``
+  answers while workers compute).
+- At ``max_seconds`` the request answers 503 ``compute_timeout`` and its worker is killed and
+  replaced (a single LAPACK call cannot be interrupted otherwise); a worker above its memory
+  cap answers 413 ``memory_limit_exceeded`` and is replaced; a worker lost mid-request
+  answers 503 ``worker_lost``; every worker busy and ``queue_size`` requests waiting: 503
+  ``overloaded`` with ``Retry-After`` at once (admission control).
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import replace
+from functools import partial
+from typing import Any
+
+import anyio
+import httpx
+from fastapi import FastAPI
+from fastapi.routing import APIRoute
+from starlette.requests import Request
+from starlette.types import ASGIApp, Message, Receive, Scope, Send
+
+from engine.executors import LocalProcessExecutor, Outcome, PoolBusy, WorkerLost
+
+from .problems import problem
+from .settings import Settings
+
+logger = logging.getLogger("baarda")
+
+BATCH_PATH = "/v1/batch"
+_BASE_URL = "http://baarda.worker"
+FORWARDED_HEADERS = frozenset({b"content-type", b"accept", b"content-encoding"})
+"""Request headers a worker sees (the API key and CORS are the serving process's)."""
+_OWN_HEADERS = frozenset({"content-length", "x-content-type-options", "referrer-policy",
+                          "x-frame-options", "server", "date"})
+"""Response headers of the worker's app that the serving process sets itself."""
+
+
+def worker_settings(settings: Settings) -> Settings:
+    """The settings of the app inside a worker: no keys, no CORS (the serving process checks
+    them), no workers of its own, batches inline."""
+    return replace(settings, api_keys=(), cors_origins=(), workers=0, batch_executor="inline")
+
+
+# -- worker side --------------------------------------------------------------------------------
+def warm(settings: Settings) -> None:
+    """Worker initializer: the app of ``settings`` built and one request served, so the
+    first real request pays no import or start-up."""
+    from .batch import transport
+
+    transport(settings).handle_request(httpx.Request("GET", _BASE_URL + "/v1/health"))
+
+
+def serve(path: str, query: bytes, body: bytes, headers: list[tuple[bytes, bytes]],
+          settings: Settings) -> tuple[int, list[tuple[str, str]], bytes]:
+    """Worker function: ``body`` POSTed to ``path`` of the app of ``settings`` in this
+    process; the status, headers and body of its answer."""
+    from .batch import transport
+
+    url = _BASE_URL + path + (("?" + query.decode("latin-1")) if query else "")
+    response = transport(settings).handle_request(httpx.Request(
+        "POST", url, content=body, headers=[(k.decode("latin-1"), v.decode("latin-1"))
+                                             for k, v in headers]))
+    return response.status_code, list(response.headers.items()), response.content
+
+
+# -- service side -------------------------------------------------------------------------------
+def new_pool(settings: Settings) -> LocalProcessExecutor:
+    """The supervised pool of ``settings`` (not started)."""
+    return LocalProcessExecutor(
+        settings.workers, preload=["app.worker_env", "app.main"],
+        queue_size=settings.queue_size, memory_bytes=settings.worker_memory_mb << 20,
+        max_calls=settings.worker_max_tasks, recycle_bytes=settings.worker_recycle_mb << 20,
+        initializer=warm, initargs=(worker_settings(settings),))
+
+
+def pool_of(app: FastAPI) -> LocalProcessExecutor:
+    """The app's pool, created at first use (started by ``call``/``map`` or ``start``)."""
+    pool = getattr(app.state, "pool", None)
+    if pool is None:
+        pool = app.state.pool = new_pool(app.state.settings)
+    return pool
+
+
+def serving(app: FastAPI) -> LocalProcessExecutor | None:
+    """The app's pool when the lifespan started it (requests are forwarded), else None."""
+    return getattr(app.state, "pool", None) if getattr(app.state, "serving", False) else None
+
+
+def start(app: FastAPI) -> None:
+    """Lifespan start: the workers of ``settings.workers`` (none when it is 0)."""
+    if app.state.settings.workers == 0:
+        return
+    pool_of(app).start()
+    app.state.serving = True
+
+
+def stop(app: FastAPI) -> None:
+    """Lifespan end (also on SIGTERM): every worker stopped; no orphans."""
+    app.state.serving = False
+    pool = getattr(app.state, "pool", None)
+    app.state.pool = None
+    if pool is not None:
+        pool.close()
+
+
+def _forwarded_routes(app: FastAPI) -> list[Any]:
+    return [r.path_regex for r in app.routes
+            if isinstance(r, APIRoute) and "POST" in r.methods and r.path != BATCH_PATH]
+
+
+class WorkerMiddleware:
+    """Forwards the POSTs to computing endpoints of ``fastapi_app`` to its workers (when they
+    serve), with admission control and the hard deadline ``max_seconds``."""
+
+    def __init__(self, app: ASGIApp, fastapi_app: FastAPI) -> None:
+        self.app = app
+        self.fastapi_app = fastapi_app
+        self._routes: list[Any] | None = None
+
+    def _forwards(self, path: str) -> bool:
+        if self._routes is None:
+            self._routes = _forwarded_routes(self.fastapi_app)
+        return any(r.match(path) for r in self._routes)
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        pool = serving(self.fastapi_app) if scope["type"] == "http" else None
+        if pool is None or scope["method"] != "POST" or not self._forwards(scope["path"]):
+            await self.app(scope, receive, send)
+            return
+        body = await _read_body(receive)
+        if body is None:
+            return                                       # the client went away
+        settings: Settings = self.fastapi_app.state.settings
+        headers = [(k, v) for k, v in scope.get("headers", ()) if k in FORWARDED_HEADERS]
+        call = partial(pool.call, serve, (scope["path"], scope.get("query_string", b""), body,
+                                          headers, worker_settings(settings)),
+                       settings.max_seconds, admit=True)
+        try:
+            outcome = await anyio.to_thread.run_sync(call)
+        except PoolBusy as busy:
+            await _problem(scope, receive, send, 503, "overloaded",
+                           f"all {pool.workers} workers are busy and {pool.queue_size} requests "
+                           f"are waiting (BAARDA_WORKERS, BAARDA_QUEUE_SIZE); retry after "
+                           f"{busy.retry_after:g} s",
+                           headers={"Retry-After": f"{busy.retry_after:g}"},
+                           retry_after_seconds=busy.retry_after)
+            return
+        await self._answer(scope, receive, send, outcome, settings)
+
+    @staticmethod
+    async def _answer(scope: Scope, receive: Receive, send: Send, outcome: Outcome,
+                      settings: Settings) -> None:
+        if not outcome.finished:
+            await _problem(scope, receive, send, 503, "compute_timeout",
+                           f"the computation did not finish within {settings.max_seconds:g} s "
+                           "(BAARDA_MAX_SECONDS) and was stopped; reduce the problem size or "
+                           "the number of iterations", limit_seconds=settings.max_seconds)
+            return
+        if isinstance(outcome.error, WorkerLost):
+            logger.error("worker lost on %s: %s", scope["path"], outcome.error)
+            await _problem(scope, receive, send, 503, "worker_lost",
+                           "the worker process running this computation ended abruptly (it "
+                           "was killed or ran out of memory); it has been replaced. Retry, or "
+                           "reduce the problem size", headers={"Retry-After": "1"})
+            return
+        if outcome.error is not None:
+            err = outcome.error
+            logger.error("worker failure on %s", scope["path"],
+                         exc_info=(type(err), err, err.__traceback__))
+            await _problem(scope, receive, send, 500, "internal_error",
+                           "an unexpected error occurred while handling the request; it has "
+                           "been logged. Please report it with the request that caused it")
+            return
+        status, headers, content = outcome.value
+        raw = [(k.encode("latin-1"), v.encode("latin-1")) for k, v in headers
+               if k.lower() not in _OWN_HEADERS]
+        raw.append((b"content-length", str(len(content)).encode()))
+        await send({"type": "http.response.start", "status": status, "headers": raw})
+        await send({"type": "http.response.body", "body": content})
+
+
+async def _read_body(receive: Receive) -> bytes | None:
+    chunks: list[bytes] = []
+    while True:
+        message: Message = await receive()
+        if message["type"] == "http.disconnect":
+            return None
+        chunks.append(message.get("body", b""))
+        if not message.get("more_body", False):
+            return b"".join(chunks)
+
+
+async def _problem(scope: Scope, receive: Receive, send: Send, status: int, code: str,
+                   detail: str, headers: dict[str, str] | None = None, **extra: Any) -> None:
+    response = problem(Request(scope), status, code, detail, headers=headers, **extra)
+    await response(scope, receive, send)
