@@ -161,9 +161,10 @@ def _key(settings: Settings) -> tuple[str, Any]:
 
 def executor_for(settings: Settings, n_items: int, app: FastAPI | None = None) -> Executor:
     """The executor of ``settings``: ``process``, the app's own workers (app/workers.py: the
-    pool that serves its single requests, no second one; also a single item of any executor);
-    inline for a single item when the app serves without workers (tests); Dask created at first use and reused. A Dask scheduler
-    that cannot be reached: 503 ``executor_unavailable``."""
+    pool that serves its single requests, no second one; also a single item of any
+    executor); inline for a single item when the app serves without workers (tests); Dask
+    created at first use and reused. A Dask scheduler that cannot be reached: 503
+    ``executor_unavailable``."""
     if settings.batch_executor == "inline":
         return _INLINE
     pool = workers.serving(app) if app is not None else None

@@ -23,7 +23,22 @@ from .settings import Settings
 
 logger = logging.getLogger("baarda")
 T = TypeVar("T")
+WORKER_GRACE = 1.0
+"""Seconds the cooperative deadline in a worker process comes after ``max_seconds``: the
+supervisor stops the worker at ``max_seconds`` itself (app/workers.py); the cooperative one is
+the backstop of batch items, which run under the batch deadline."""
 _settings: ContextVar[Settings | None] = ContextVar("baarda_settings", default=None)
+_fast: ContextVar[bool] = ContextVar("baarda_fast_path", default=False)
+FAST_PATH_MAX_COST = 1e7
+"""Largest predicted cost (``predicted_cost``, operations: milliseconds) computed on the fast
+path in the serving process; above it the request goes to a worker."""
+FAST_PATH_SECONDS = 0.5
+"""Cooperative deadline of the fast path; past it the request goes to a worker."""
+
+
+class NeedsWorker(Exception):
+    """A request on the fast path (app/workers.py) that is not small after all: its
+    predicted cost or its time passed the fast path's bounds; a worker computes it."""
 
 
 class BodyTooLarge(HTTPException):
@@ -107,16 +122,17 @@ def memory_exhausted(settings: Settings) -> ProblemError:
                         "reduce the problem size")
 
 
-async def run_limited(fn: Callable[[], T], settings: Settings) -> T:
+async def run_limited(fn: Callable[[], T], settings: Settings, *, fast: bool = False) -> T:
     """Run ``fn`` (engine work) in a worker thread with the wall-clock limit
     ``settings.max_seconds``. EngineErrors pass through; a MemoryError is a 413
     ``memory_limit_exceeded``; anything else is logged and becomes a 500 ``internal_error``
     (no internals in the response). In a worker process (app/workers.py) the thread is never
     abandoned: the cooperative deadline ends iterative work, and the supervisor kills the
-    worker whose single long step outlasts the limit."""
+    worker whose single long step outlasts the limit. ``fast``: the fast path of the serving
+    process (``FAST_PATH_*``); ``NeedsWorker`` when the request is not small after all."""
     if in_worker():
         try:
-            return await anyio.to_thread.run_sync(_limited(fn, settings))
+            return await anyio.to_thread.run_sync(_limited(fn, settings, WORKER_GRACE))
         except (EngineError, ProblemError):
             raise
         except DeadlineExceeded:
@@ -125,16 +141,18 @@ async def run_limited(fn: Callable[[], T], settings: Settings) -> T:
             raise memory_exhausted(settings) from None
         except Exception as exc:
             raise _internal(exc) from None
+    seconds = min(settings.max_seconds, FAST_PATH_SECONDS) if fast else settings.max_seconds
     try:
-        with anyio.move_on_after(settings.max_seconds):
+        with anyio.move_on_after(seconds):
             # abandon_on_cancel: on timeout we stop waiting and answer 503 at once. Python
             # cannot kill a thread, so the computation runs on in the background until it
             # finishes and its result is discarded. An abandoned thread no longer holds its
             # thread-pool token. The deadline (checked in the engine's iteration loops) ends
             # that abandoned computation at its next iteration, so it does not keep a core
             # busy; a single long step (one factorisation) still runs to its end.
-            return await anyio.to_thread.run_sync(_limited(fn, settings), abandon_on_cancel=True)
-    except (EngineError, ProblemError):
+            return await anyio.to_thread.run_sync(_limited(fn, settings, fast=fast),
+                                                  abandon_on_cancel=True)
+    except (EngineError, ProblemError, NeedsWorker):
         raise
     except DeadlineExceeded:
         pass                    # the deadline passed just before the wait was cancelled
@@ -142,6 +160,8 @@ async def run_limited(fn: Callable[[], T], settings: Settings) -> T:
         raise memory_exhausted(settings) from None
     except Exception as exc:
         raise _internal(exc) from None
+    if fast:
+        raise NeedsWorker
     raise _timeout(settings)
 
 
@@ -159,16 +179,21 @@ def _timeout(settings: Settings) -> ProblemError:
                         "iterations", limit_seconds=settings.max_seconds)
 
 
-def _limited(fn: Callable[[], T], settings: Settings) -> Callable[[], T]:
-    """``fn`` run under the deadline ``settings.max_seconds``, with ``settings`` visible to
-    ``check_problem_size`` (in the worker thread)."""
+def _limited(fn: Callable[[], T], settings: Settings, grace: float = 0.0, *,
+             fast: bool = False) -> Callable[[], T]:
+    """``fn`` run under the deadline ``settings.max_seconds`` (+ ``grace``; the fast path's
+    on it), with ``settings`` visible to ``check_problem_size`` (in the worker thread)."""
+    seconds = min(settings.max_seconds, FAST_PATH_SECONDS) if fast else \
+        settings.max_seconds + grace
+
     def call() -> T:
-        token = _settings.set(settings)
+        token, fast_token = _settings.set(settings), _fast.set(fast)
         try:
-            with deadline_after(settings.max_seconds):
+            with deadline_after(seconds):
                 return fn()
         finally:
             _settings.reset(token)
+            _fast.reset(fast_token)
     return call
 
 
@@ -211,6 +236,8 @@ def check_problem_size(problem: object) -> None:
             "redundancy and test) would take too long; split it into smaller groups",
             limit=settings.max_group_dimension, group=i, dimension=int(dims[i]))
     cost = predicted_cost(dims, n_obs, n_params)
+    if _fast.get() and cost["total"] > FAST_PATH_MAX_COST:
+        raise NeedsWorker
     if cost["total"] > settings.max_predicted_cost:
         raise ComputeLimitExceeded(
             f"the predicted cost of the estimation is {cost['total']:.3g} floating-point "

@@ -27,11 +27,11 @@ from typing import Any
 import anyio
 import httpx
 from fastapi import FastAPI
-from fastapi.routing import APIRoute
 from starlette.requests import Request
+from starlette.responses import Response
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
-from engine.executors import LocalProcessExecutor, Outcome, PoolBusy, WorkerLost
+from engine.executors import LocalProcessExecutor, PoolBusy, WorkerLost
 
 from .problems import problem
 from .settings import Settings
@@ -116,13 +116,33 @@ def stop(app: FastAPI) -> None:
 
 
 def _forwarded_routes(app: FastAPI) -> list[Any]:
-    return [r.path_regex for r in app.routes
-            if isinstance(r, APIRoute) and "POST" in r.methods and r.path != BATCH_PATH]
+    from .report.negotiation import api_routes
+
+    return [r.path_regex for r in api_routes(app.routes)
+            if "POST" in r.methods and r.path != BATCH_PATH]
+
+
+FAST_PATHS = frozenset({"/v1/adjust/linear", "/v1/fit/circle2d", "/v1/fit/ellipse2d",
+                        "/v1/fit/line2d", "/v1/fit/plane3d", "/v1/fit/sphere3d",
+                        "/v1/fit/transform2d"})
+"""Endpoints whose every computation goes through ``app.estimation.run``, so that
+``check_problem_size`` predicts its cost before anything costly: a small request there may
+take the fast path in the serving process (app/limits.py, ``FAST_PATH_*``)."""
+FAST_PATH_MAX_BYTES = 32 * 1024
+"""Largest body of the fast path (decoded and validated on the event loop: microseconds)."""
+
+
+def fast_path(scope: Scope) -> bool:
+    """Whether the middleware let this request through for the fast path."""
+    return bool(scope.get("baarda.fast_path"))
 
 
 class WorkerMiddleware:
     """Forwards the POSTs to computing endpoints of ``fastapi_app`` to its workers (when they
-    serve), with admission control and the hard deadline ``max_seconds``."""
+    serve), with admission control and the hard deadline ``max_seconds``. A small request to
+    one of ``FAST_PATHS`` goes through the serving process instead (``fast_path``): its cost,
+    predicted before computing, must be tiny and its time short, else it is sent to a worker
+    after all (``NeedsWorker``, app/limits.py)."""
 
     def __init__(self, app: ASGIApp, fastapi_app: FastAPI) -> None:
         self.app = app
@@ -142,53 +162,73 @@ class WorkerMiddleware:
         body = await _read_body(receive)
         if body is None:
             return                                       # the client went away
-        settings: Settings = self.fastapi_app.state.settings
-        headers = [(k, v) for k, v in scope.get("headers", ()) if k in FORWARDED_HEADERS]
-        call = partial(pool.call, serve, (scope["path"], scope.get("query_string", b""), body,
-                                          headers, worker_settings(settings)),
-                       settings.max_seconds, admit=True)
-        try:
-            outcome = await anyio.to_thread.run_sync(call)
-        except PoolBusy as busy:
-            await _problem(scope, receive, send, 503, "overloaded",
-                           f"all {pool.workers} workers are busy and {pool.queue_size} requests "
-                           f"are waiting (BAARDA_WORKERS, BAARDA_QUEUE_SIZE); retry after "
-                           f"{busy.retry_after:g} s",
-                           headers={"Retry-After": f"{busy.retry_after:g}"},
-                           retry_after_seconds=busy.retry_after)
+        if scope["path"] in FAST_PATHS and len(body) <= FAST_PATH_MAX_BYTES:
+            scope["baarda.fast_path"] = True
+            await self.app(scope, _replay(body, receive), send)
             return
-        await self._answer(scope, receive, send, outcome, settings)
+        response = await computed(scope, body, self.fastapi_app)
+        await response(scope, receive, send)
 
-    @staticmethod
-    async def _answer(scope: Scope, receive: Receive, send: Send, outcome: Outcome,
-                      settings: Settings) -> None:
-        if not outcome.finished:
-            await _problem(scope, receive, send, 503, "compute_timeout",
-                           f"the computation did not finish within {settings.max_seconds:g} s "
-                           "(BAARDA_MAX_SECONDS) and was stopped; reduce the problem size or "
-                           "the number of iterations", limit_seconds=settings.max_seconds)
-            return
-        if isinstance(outcome.error, WorkerLost):
-            logger.error("worker lost on %s: %s", scope["path"], outcome.error)
-            await _problem(scope, receive, send, 503, "worker_lost",
-                           "the worker process running this computation ended abruptly (it "
-                           "was killed or ran out of memory); it has been replaced. Retry, or "
-                           "reduce the problem size", headers={"Retry-After": "1"})
-            return
-        if outcome.error is not None:
-            err = outcome.error
-            logger.error("worker failure on %s", scope["path"],
-                         exc_info=(type(err), err, err.__traceback__))
-            await _problem(scope, receive, send, 500, "internal_error",
-                           "an unexpected error occurred while handling the request; it has "
-                           "been logged. Please report it with the request that caused it")
-            return
-        status, headers, content = outcome.value
-        raw = [(k.encode("latin-1"), v.encode("latin-1")) for k, v in headers
-               if k.lower() not in _OWN_HEADERS]
-        raw.append((b"content-length", str(len(content)).encode()))
-        await send({"type": "http.response.start", "status": status, "headers": raw})
-        await send({"type": "http.response.body", "body": content})
+
+def _replay(body: bytes, receive: Receive) -> Receive:
+    sent = False
+
+    async def replay() -> Message:
+        nonlocal sent
+        if not sent:
+            sent = True
+            return {"type": "http.request", "body": body, "more_body": False}
+        return await receive()
+
+    return replay
+
+
+async def computed(scope: Scope, body: bytes, app: FastAPI) -> Response:
+    """The answer of a worker of ``app`` to the POST of ``body`` (``scope``: its path, query
+    and headers), or the problem document of the pool: 503 ``overloaded`` (admission),
+    ``compute_timeout`` (killed at the deadline), ``worker_lost``."""
+    pool = pool_of(app)
+    settings: Settings = app.state.settings
+    headers = [(k, v) for k, v in scope.get("headers", ()) if k in FORWARDED_HEADERS]
+    call = partial(pool.call, serve, (scope["path"], scope.get("query_string", b""), body,
+                                      headers, worker_settings(settings)),
+                   settings.max_seconds, admit=True)
+    request = Request(scope)
+    try:
+        outcome = await anyio.to_thread.run_sync(call)
+    except PoolBusy as busy:
+        return problem(request, 503, "overloaded",
+                       f"all {pool.workers} workers are busy and {pool.queue_size} requests "
+                       f"are waiting (BAARDA_WORKERS, BAARDA_QUEUE_SIZE); retry after "
+                       f"{busy.retry_after:g} s",
+                       headers={"Retry-After": f"{busy.retry_after:g}"},
+                       retry_after_seconds=busy.retry_after)
+    if not outcome.finished:
+        return problem(request, 503, "compute_timeout",
+                       f"the computation did not finish within {settings.max_seconds:g} s "
+                       "(BAARDA_MAX_SECONDS) and was stopped; reduce the problem size or the "
+                       "number of iterations", limit_seconds=settings.max_seconds)
+    if isinstance(outcome.error, WorkerLost):
+        logger.error("worker lost on %s: %s", scope["path"], outcome.error)
+        return problem(request, 503, "worker_lost",
+                       "the worker process running this computation ended abruptly (it was "
+                       "killed or ran out of memory); it has been replaced. Retry, or reduce "
+                       "the problem size", headers={"Retry-After": "1"})
+    if outcome.error is not None:
+        err = outcome.error
+        logger.error("worker failure on %s", scope["path"],
+                     exc_info=(type(err), err, err.__traceback__))
+        return problem(request, 500, "internal_error",
+                       "an unexpected error occurred while handling the request; it has been "
+                       "logged. Please report it with the request that caused it")
+    status, answer_headers, content = outcome.value
+    response = Response(content, status_code=status)
+    for key, value in answer_headers:
+        if key.lower() not in _OWN_HEADERS and key.lower() != "content-type":
+            response.headers.append(key, value)
+        elif key.lower() == "content-type":
+            response.headers["content-type"] = value
+    return response
 
 
 async def _read_body(receive: Receive) -> bytes | None:
@@ -200,9 +240,3 @@ async def _read_body(receive: Receive) -> bytes | None:
         chunks.append(message.get("body", b""))
         if not message.get("more_body", False):
             return b"".join(chunks)
-
-
-async def _problem(scope: Scope, receive: Receive, send: Send, status: int, code: str,
-                   detail: str, headers: dict[str, str] | None = None, **extra: Any) -> None:
-    response = problem(Request(scope), status, code, detail, headers=headers, **extra)
-    await response(scope, receive, send)

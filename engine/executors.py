@@ -401,6 +401,11 @@ class LocalProcessExecutor(Executor):
     def workers(self) -> int:
         return self._workers
 
+    def pids(self) -> list[int]:
+        """Process ids of the workers in service or starting."""
+        with self._cond:
+            return [w.process.pid for w in self._all if w.process.pid is not None]
+
     # -- workers ------------------------------------------------------------------------------
     def start(self) -> None:
         """Start every worker and the supervisor (idempotent; ``call`` starts them too)."""

@@ -8,6 +8,7 @@ import socket
 import threading
 import time
 from collections.abc import Iterator
+from typing import Any
 
 import uvicorn
 
@@ -15,13 +16,15 @@ from app.main import create_app
 
 
 @contextlib.contextmanager
-def live_server(timeout: float = 10.0) -> Iterator[str]:
-    """The base URL of a running server; stopped on exit."""
+def live_server(timeout: float = 10.0, app: Any = None) -> Iterator[str]:
+    """The base URL of a running server (of ``app``, default ``create_app()``; its lifespan
+    runs, so it serves with its worker processes); stopped on exit."""
     sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
     sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
     sock.bind(("127.0.0.1", 0))
     port = sock.getsockname()[1]
-    server = uvicorn.Server(uvicorn.Config(create_app(), log_level="warning"))
+    server = uvicorn.Server(uvicorn.Config(app if app is not None else create_app(),
+                                           log_level="warning"))
     thread = threading.Thread(target=server.run, kwargs={"sockets": [sock]}, daemon=True)
     thread.start()
     deadline = time.monotonic() + timeout
