@@ -56,7 +56,7 @@ logger = logging.getLogger("baarda")
 BATCH_PATH = "/v1/batch"
 NOT_BATCHABLE = frozenset({BATCH_PATH, "/v1/report"})
 """POST endpoints an item may not name: the batch itself and the HTML report."""
-_PLAIN_PATH = re.compile(r"^(/[A-Za-z0-9_\-]+)+$")
+_PLAIN_PATH = re.compile(r"(/[A-Za-z0-9_\-]+)+")    # whole path (fullmatch: no newline)
 _BASE_URL = "http://baarda.batch"
 DASK_CONNECT_TIMEOUT = 10.0
 """Seconds to reach the Dask scheduler before a batch answers 503 ``executor_unavailable``."""
@@ -95,7 +95,8 @@ def check_items(items: Sequence[BatchItem], app: FastAPI, settings: Settings) ->
                                        f"{item.path} cannot be an item of a batch (a batch "
                                        "holds requests of the JSON estimation, design, check "
                                        "and propagation endpoints)"))
-        elif not _PLAIN_PATH.match(item.path) or not any(r.match(item.path) for r in routes):
+        elif not _PLAIN_PATH.fullmatch(item.path) or not any(r.match(item.path)
+                                                              for r in routes):
             errors.append(_shape_error(loc, "unknown_path",
                                        f"{item.path!r} is not a JSON POST endpoint of this "
                                        "service (see /docs); paths have no query string"))

@@ -13,7 +13,7 @@ import numpy as np
 from PIL import Image, UnidentifiedImageError
 from pydantic import TypeAdapter, ValidationError
 
-from engine.errors import InvalidInput
+from engine.errors import ComputeLimitExceeded, InvalidInput
 from schemas.common import Matrix
 from schemas.matching import PngPatch
 
@@ -43,6 +43,14 @@ def decode_png(data: str, path: tuple) -> np.ndarray:
                 arr = np.asarray(rgb, dtype=float)[..., :3].mean(axis=2)
             else:
                 arr = np.asarray(im.convert("L"), dtype=float)
+    except Image.DecompressionBombError as exc:            # a pixel count beyond Pillow's
+        raise ComputeLimitExceeded(                         # guard: refused before decoding
+            f"the PNG declares too many pixels ({exc}); a patch may have at most "
+            f"{MAX_PIXELS}", path=(*path, "png_base64"), limit=MAX_PIXELS) from None
+    except ValueError as exc:       # e.g. "Decompressed Data Too Large" (a text-chunk bomb)
+        raise InvalidInput(f"png_base64 is not an acceptable PNG ({exc}): its chunks "
+                           "decompress to more than Pillow allows",
+                           path=(*path, "png_base64")) from None
     except (UnidentifiedImageError, OSError, SyntaxError) as exc:
         raise InvalidInput(f"png_base64 is not a readable PNG ({exc})",
                            path=(*path, "png_base64")) from exc

@@ -15,6 +15,7 @@ from .limits import BodySizeLimitMiddleware
 from .report.negotiation import advertise_html, remember_request
 from .responses import ORJSONResponse
 from .settings import Settings
+from .strict_json import StrictJSONMiddleware
 
 DESCRIPTION = """Estimation with self-diagnosis: post observations, their uncertainty and a
 model; get the estimated parameters with both covariance matrices (theoretical, σ0² = 1, and
@@ -65,6 +66,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                   dependencies=[Depends(remember_request)])      # Accept: text/html → report
     app.state.settings = settings or Settings.from_env()
     problems.install(app)
+    app.add_middleware(StrictJSONMiddleware)        # duplicate keys, surrogates, magnitudes
     app.add_middleware(workers.WorkerMiddleware, fastapi_app=app)   # computations → workers
     app.add_middleware(BodySizeLimitMiddleware, settings=lambda: app.state.settings)
     security.install(app, app.state.settings)   # API key, CORS, security headers (outermost)

@@ -50,10 +50,14 @@ TITLES = {
     "compute_timeout": "Computation timed out",
     "memory_limit_exceeded": "Memory limit exceeded",
     "overloaded": "The service is busy",
+    "cors_refused": "CORS preflight refused",
     "worker_lost": "The computation was lost",
     "not_available": "Not available",
     "internal_error": "Internal server error",
 }
+
+MAX_ERRORS = 50
+"""Field errors listed in a problem document; ``errors_truncated`` counts the others."""
 
 HTTP_CODES = {400: "bad_request", 404: "not_found", 405: "method_not_allowed",
               413: "request_too_large", 415: "unsupported_media_type"}
@@ -166,17 +170,18 @@ async def validation_error_handler(request: Request,
                        f"the request body must be JSON (Content-Type: application/json), got "
                        f"Content-Type: {content_type}")
     errors = []
-    for e in raw:
+    for e in raw[:MAX_ERRORS]:
         loc = _body_loc(e.get("loc", ()))
         msg = str(e.get("msg", "invalid value"))
         if e.get("type") == "missing" and not loc:
             msg = "a JSON request body is required"
         errors.append(field_error(loc, msg, type=e.get("type")))
     first = errors[0] if errors else None
-    detail = (f"{len(errors)} field(s) do not match the schema; first: "
+    detail = (f"{len(raw)} field(s) do not match the schema; first: "
               f"{first['path'] or '(body)'}: {first['detail']}" if first
               else "the request does not match the schema")
-    return problem(request, 422, "validation_error", detail, errors=errors)
+    extra = {"errors_truncated": len(raw) - MAX_ERRORS} if len(raw) > MAX_ERRORS else {}
+    return problem(request, 422, "validation_error", detail, errors=errors, **extra)
 
 
 async def http_exception_handler(request: Request,

@@ -19,9 +19,10 @@ import hmac
 from collections.abc import Callable
 
 from fastapi import FastAPI
-from starlette.datastructures import MutableHeaders
+from starlette.datastructures import Headers, MutableHeaders
 from starlette.middleware.cors import CORSMiddleware
 from starlette.requests import Request
+from starlette.responses import Response
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from .problems import problem, unhandled_error_handler
@@ -126,13 +127,31 @@ class SecurityHeadersMiddleware:
             await response(scope, receive, send_with_headers)
 
 
+class ProblemCORSMiddleware(CORSMiddleware):
+    """Starlette's CORS, with a refused preflight answered as problem+json (400
+    ``cors_refused``, naming what was refused) instead of plain text."""
+
+    def preflight_response(self, request_headers: Headers) -> Response:
+        response = super().preflight_response(request_headers)
+        if response.status_code != 400:
+            return response
+        refused = response.body.decode("latin-1").removeprefix("Disallowed CORS ")
+        doc = problem(None, 400, "cors_refused",
+                      f"the CORS preflight is refused: its {refused} is not allowed "
+                      "(BAARDA_CORS_ORIGINS)", refused=refused.split(", "))
+        for name, value in response.headers.items():
+            if name.lower() not in ("content-length", "content-type"):
+                doc.headers[name] = value
+        return doc
+
+
 def install(app: FastAPI, settings: Settings) -> None:
     """Add the middlewares, innermost first: API key, CORS (so a 401 carries CORS headers
     and preflights are answered before the key check), security headers (outermost)."""
     app.add_middleware(APIKeyMiddleware, settings=lambda: app.state.settings)
     if settings.cors_origins:
         origins = list(settings.cors_origins)
-        app.add_middleware(CORSMiddleware, allow_origins=origins,
+        app.add_middleware(ProblemCORSMiddleware, allow_origins=origins,
                            allow_methods=["GET", "POST", "OPTIONS"],
                            allow_headers=["Content-Type", "Accept", API_KEY_HEADER],
                            expose_headers=["WWW-Authenticate"], max_age=600)

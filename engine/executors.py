@@ -364,7 +364,8 @@ class LocalProcessExecutor(Executor):
     """Seconds a retiring or closing worker gets to exit before it is killed."""
 
     def __init__(self, workers: int | None = None, *, start_method: str = "forkserver",
-                 preload: Sequence[str] = (), queue_size: int | None = None, memory_bytes: int | None = None,
+                 preload: Sequence[str] = (), queue_size: int | None = None,
+                 memory_bytes: int | None = None,
                  max_calls: int | None = None, recycle_bytes: int | None = None,
                  blas_threads: int | None = None,
                  initializer: Callable[..., Any] | None = None,

@@ -86,14 +86,18 @@ class TestOptions(StrictModel):
     delta0 = 4.13 (Baarda's B-method: the same delta0 for groups of every dimension). Give
     `alpha` or `delta0`, not both: the other one follows from beta0."""
 
-    alpha: FiniteFloat | None = Field(None, description="Significance of one-dimensional "
-                                                        "outlier tests (default 0.001).")
-    beta0: FiniteFloat | None = Field(None, description="Power of the tests (default 0.8).")
-    delta0: FiniteFloat | None = Field(None, description="Non-centrality (lower bound of a "
+    alpha: FiniteFloat | None = Field(None, ge=1e-12,
+                                      description="Significance of one-dimensional "
+                                                  "outlier tests (default 0.001).")
+    beta0: FiniteFloat | None = Field(None, ge=0.01, le=0.9999,
+                                      description="Power of the tests (default 0.8).")
+    delta0: FiniteFloat | None = Field(None, le=100,
+                                       description="Non-centrality (lower bound of a "
                                                          "detectable error in units of its "
                                                          "standard deviation); default: from "
                                                          "alpha and beta0 (4.13).")
-    alpha_variance_factor: FiniteFloat | None = Field(None, description="Two-sided "
+    alpha_variance_factor: FiniteFloat | None = Field(None, ge=1e-12,
+                                                      description="Two-sided "
                                                       "significance of the variance factor "
                                                       "test (default 0.001).")
 

@@ -43,8 +43,9 @@ class DesignNetworkRequest(NetworkRequest):
         obs = []
         for o in data["observations"]:
             if isinstance(o, dict) and "value" not in o:
+                kind = o.get("type")            # the schema refuses a type of the wrong kind
                 m = {"coordinates": dim if isinstance(dim, int) else 2,
-                     "gnss_baseline": 3}.get(o.get("type"))
+                     "gnss_baseline": 3}.get(kind) if isinstance(kind, str) else None
                 o = {**o, "value": 0.0 if m is None else [0.0] * m}
             obs.append(o)
         data["observations"] = obs

@@ -9,6 +9,7 @@ import numpy as np
 from fastapi import APIRouter, Body, Depends
 
 from engine.errors import InvalidInput
+from engine.gauss_markov import as_matrix
 from engine.models import transform3d
 from schemas.catalog import CatalogResponse
 from schemas.common import STRATEGIES
@@ -82,7 +83,7 @@ def pairs_and_planes(req) -> dict[str, Any]:
         tgt = point_covariance(req.target_covariance, n, 3, path=("target_covariance",))
 
     def matrix(m, i, which):
-        a = np.zeros((4, 4)) if m is None else np.asarray(m, dtype=float)
+        a = np.zeros((4, 4)) if m is None else as_matrix(m, ("planes", i, which), which)
         if a.shape != (4, 4):
             raise InvalidInput(f"{which} must be a 4×4 matrix", path=("planes", i, which))
         return a

@@ -1,0 +1,230 @@
+"""The JSON a request body may hold, checked once before the schema sees it
+(``StrictJSONMiddleware``): what pydantic cannot see, or sees too late.
+
+- **Duplicate keys** (``{"sigma": 1, "sigma": 2}``): the client meant one of them; 422.
+- **Lone UTF-16 surrogates** (``"\\ud800"``): not Unicode, so no answer could echo them; 422.
+- **NUL characters** in strings, and strings longer than ``MAX_STRING_CHARS`` (names,
+  labels; images and formulas, ``LONG_STRINGS``, have their own bounds); 422.
+- **Integers** beyond 64 bits (thousands of digits included); 422 with their size.
+- **Numbers** of extreme magnitude: every number must be 0 or of magnitude in
+  [``MIN_MAGNITUDE``, ``MAX_MAGNITUDE``]: products of a few such numbers (weights, normal
+  equations, propagated covariances) then stay finite in floating point, so a 200 never
+  carries an overflow (``/v1/report``, which renders a result document, is exempt).
+- **Compressed bodies** (``Content-Encoding``, or the gzip magic bytes): 415, plainly said.
+
+At most ``MAX_ERRORS`` errors are listed (``errors_truncated``: how many more); the walk stops
+there. Bodies above ``OFF_LOOP_BYTES`` are decoded in a worker thread, not on the event loop.
+Malformed JSON is left to FastAPI (400 ``malformed_json`` with line and column)."""
+
+from __future__ import annotations
+
+import json
+import math
+from typing import Any
+
+import anyio
+from starlette.requests import Request
+from starlette.types import ASGIApp, Message, Receive, Scope, Send
+
+from .problems import field_error, problem
+
+MAX_MAGNITUDE = 1e50
+MIN_MAGNITUDE = 1e-50
+MAX_INTEGER = 2 ** 63 - 1
+MAX_ERRORS = 50
+MAX_STRING_CHARS = 10_000
+LONG_STRINGS = frozenset({"png_base64", "model", "expression", "constraint"})
+"""Keys whose strings may be longer: images (bounded by the body size) and formulas (whose
+parser has its own limit, with its own message)."""
+OFF_LOOP_BYTES = 64 * 1024
+EXEMPT_MAGNITUDE = frozenset({"/v1/report"})
+"""Paths whose numbers are not bounded in magnitude (documents, not problems)."""
+
+
+class _Object(dict):
+    """A decoded JSON object that remembers the keys it had more than once."""
+
+    __slots__ = ("duplicates",)
+
+
+def _pairs(pairs: list[tuple[str, Any]]) -> dict:
+    obj = _Object()
+    duplicates: list[str] = []
+    for key, value in pairs:
+        if key in obj:
+            duplicates.append(key)
+        obj[key] = value
+    obj.duplicates = duplicates
+    return obj
+
+
+class _LongInteger:
+    """An integer literal too long to convert (its digit count)."""
+
+    __slots__ = ("digits",)
+
+    def __init__(self, text: str) -> None:
+        self.digits = len(text.lstrip("-"))
+
+
+def _integer(text: str) -> int | _LongInteger:
+    return int(text) if len(text) <= 20 else _LongInteger(text)
+
+
+def _string_problem(s: str) -> str | None:
+    if s.isascii():
+        return "the string contains a NUL character" if "\x00" in s else None
+    try:
+        s.encode("utf-8")
+    except UnicodeEncodeError:
+        return ("the string contains a lone UTF-16 surrogate (an unpaired \\ud800–\\udfff "
+                "escape), which is not a Unicode character")
+    return "the string contains a NUL character" if "\x00" in s else None
+
+
+def _number_problem(x: Any, magnitudes: bool) -> str | None:
+    if isinstance(x, _LongInteger):
+        return (f"an integer with {x.digits} digits; integers must fit in 64 bits "
+                f"(|n| ≤ {MAX_INTEGER})")
+    if isinstance(x, bool):
+        return None
+    if isinstance(x, int):
+        if abs(x) > MAX_INTEGER:
+            return f"the integer {x} does not fit in 64 bits (|n| ≤ {MAX_INTEGER})"
+        x = float(x)
+        if not magnitudes:
+            return None
+    if not math.isfinite(x):
+        return None             # NaN, ±Infinity: the schema's own (finite) check names them
+    if magnitudes and x != 0.0 and not MIN_MAGNITUDE <= abs(x) <= MAX_MAGNITUDE:
+        return (f"the number {x:g} is out of the range the service computes with: every "
+                f"number must be 0 or of magnitude between {MIN_MAGNITUDE:g} and "
+                f"{MAX_MAGNITUDE:g}; rescale the input (other units)")
+    return None
+
+
+def check(value: Any, *, magnitudes: bool = True) -> tuple[list[dict[str, Any]], int]:
+    """The first ``MAX_ERRORS`` field errors of decoded JSON ``value`` and how many more
+    there are (counted up to ten times ``MAX_ERRORS``, then the walk stops)."""
+    errors: list[dict[str, Any]] = []
+    more = 0
+    stack: list[tuple[tuple, Any]] = [((), value)]
+
+    def add(loc: tuple, detail: str, kind: str) -> bool:
+        nonlocal more
+        if len(errors) < MAX_ERRORS:
+            errors.append(field_error(loc, detail, type=kind))
+        else:
+            more += 1
+        return len(errors) + more < 10 * MAX_ERRORS
+
+    while stack:
+        loc, node = stack.pop()
+        if isinstance(node, dict):
+            for key in getattr(node, "duplicates", ()):
+                if not add((*loc, key), f"duplicate key {key!r}: the object has it more than "
+                                        "once; send it once", "duplicate_key"):
+                    return errors, more
+            for key, item in reversed(list(node.items())):
+                why = _string_problem(key)
+                if why is not None:
+                    if not add(loc, f"a key: {why}", "invalid_string"):
+                        return errors, more
+                    continue
+                stack.append(((*loc, key), item))
+        elif isinstance(node, list):
+            stack.extend(((*loc, i), item) for i, item in reversed(list(enumerate(node))))
+        elif isinstance(node, str):
+            why = _string_problem(node)
+            if why is None and len(node) > MAX_STRING_CHARS and not (
+                    loc and loc[-1] in LONG_STRINGS):
+                why = (f"the string has {len(node)} characters; at most {MAX_STRING_CHARS} "
+                       "are accepted")
+            if why is not None and not add(loc, why, "invalid_string"):
+                return errors, more
+        elif node is not None and not isinstance(node, bool):
+            why = _number_problem(node, magnitudes)
+            if why is not None and not add(loc, why, "number_out_of_range"):
+                return errors, more
+    return errors, more
+
+
+def _decode_and_check(body: bytes, magnitudes: bool) -> tuple[list[dict[str, Any]], int]:
+    try:
+        value = json.loads(body, object_pairs_hook=_pairs, parse_int=_integer)
+    except (ValueError, RecursionError, UnicodeDecodeError):
+        return [], 0                # malformed: FastAPI's own decoder answers it (400)
+    return check(value, magnitudes=magnitudes)
+
+
+def _is_json(scope: Scope) -> bool:
+    for name, value in scope.get("headers", ()):
+        if name == b"content-type":
+            media = value.split(b";")[0].strip().lower()
+            return media == b"application/json" or media.endswith(b"+json")
+    return True                     # no Content-Type: FastAPI decodes it as JSON
+
+
+class StrictJSONMiddleware:
+    """Refuses POST bodies with the faults above before the route decodes them."""
+
+    def __init__(self, app: ASGIApp) -> None:
+        self.app = app
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] != "http" or scope["method"] not in ("POST", "PUT", "PATCH"):
+            await self.app(scope, receive, send)
+            return
+        encoding = next((v for k, v in scope.get("headers", ()) if k == b"content-encoding"),
+                        b"identity").strip().lower()
+        if encoding not in (b"", b"identity"):
+            await self._refuse(scope, receive, send, 415, "unsupported_media_type",
+                               f"the request body is encoded (Content-Encoding: "
+                               f"{encoding.decode('latin-1')}); send it as plain JSON, "
+                               "uncompressed")
+            return
+        chunks: list[bytes] = []
+        while True:
+            message: Message = await receive()
+            if message["type"] == "http.disconnect":
+                return
+            chunks.append(message.get("body", b""))
+            if not message.get("more_body", False):
+                break
+        body = b"".join(chunks)
+        if body[:2] == b"\x1f\x8b":
+            await self._refuse(scope, receive, send, 415, "unsupported_media_type",
+                               "the request body is gzip-compressed; send it as plain JSON, "
+                               "uncompressed (without Content-Encoding)")
+            return
+        if body and _is_json(scope):
+            magnitudes = scope["path"] not in EXEMPT_MAGNITUDE
+            if len(body) > OFF_LOOP_BYTES:
+                errors, more = await anyio.to_thread.run_sync(_decode_and_check, body,
+                                                              magnitudes)
+            else:
+                errors, more = _decode_and_check(body, magnitudes)
+            if errors:
+                first = errors[0]
+                total = len(errors) + more
+                extra = {"errors_truncated": more} if more else {}
+                await self._refuse(scope, receive, send, 422, "validation_error",
+                                   f"{total}{'+' if more else ''} field(s) do not match the "
+                                   f"schema; first: {first['path'] or '(body)'}: "
+                                   f"{first['detail']}", errors=errors, **extra)
+                return
+        sent = False
+
+        async def replay() -> Message:
+            nonlocal sent
+            if not sent:
+                sent = True
+                return {"type": "http.request", "body": body, "more_body": False}
+            return await receive()
+
+        await self.app(scope, replay, send)
+
+    @staticmethod
+    async def _refuse(scope: Scope, receive: Receive, send: Send, status: int, code: str,
+                      detail: str, **extra: Any) -> None:
+        await problem(Request(scope), status, code, detail, **extra)(scope, receive, send)
