@@ -8,7 +8,9 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Any
 
-from engine.errors import InvalidInput
+import numpy as np
+
+from engine.errors import InvalidInput, NonFiniteResult
 from engine.m_estimation import m_estimate
 from engine.priors import compare_prior
 from engine.problem import Problem
@@ -31,12 +33,14 @@ def run(problem: Problem, spec: TestOptions | None,
     _check_prior_strategy(problem, spec)
     if spec is not None and getattr(spec, "ransac", None) is not None:
         r = ransac(problem, **spec.ransac.model_dump())
+        check_finite(r.result)
         return serialize.ransac(r, document(r.result))
     if spec is not None and getattr(spec, "robust", None) is not None:
         o = spec.robust
         m = m_estimate(problem, o.norm, tuning=o.tuning, argument=o.argument,
                        outlier_fraction=o.outlier_fraction, outlier_range=o.outlier_range,
                        max_iterations=o.max_iterations)
+        check_finite(m.result)
         return _with_prior(serialize.robust(m, document(m.result)), problem, m.result,
                            m.inliers)
     if spec is not None and getattr(spec, "variance_components", None) is not None:
@@ -45,14 +49,29 @@ def run(problem: Problem, spec: TestOptions | None,
                                           scale=o.scale, method=o.method,
                                           max_iterations=o.max_iterations,
                                           tolerance=o.tolerance)
+        check_finite(vc.result)
         return _with_prior(serialize.variance_components(vc, document(vc.result)), problem,
                            vc.result, variance_scale=vc.group_factors)
     if spec is not None and getattr(spec, "outliers", "none") == "snooping":
         s = snoop(problem, max_removals=spec.max_removals)
+        check_finite(s.result)
         return _with_prior(serialize.snooping(s, document(s.result)), problem, s.result,
                            s.kept_groups)
     result = problem.estimate()
+    check_finite(result)
     return _with_prior(document(result), problem, result)
+
+
+def check_finite(result: EstimationResult) -> None:
+    """422 ``non_finite_model`` when an estimate or its covariance overflowed: a 200 never
+    carries a null where a number is promised."""
+    for name, value in (("values", result.values),
+                        ("covariance_theoretical", result.covariance_theoretical)):
+        if value is not None and not np.all(np.isfinite(value)):
+            raise NonFiniteResult(
+                f"the estimate overflowed (non-finite {name.replace('_', ' ')}); rescale the "
+                "input (other units, centred coordinates) so that values are of moderate "
+                "magnitude")
 
 
 def _check_prior_strategy(problem: Problem, spec: TestOptions | None) -> None:

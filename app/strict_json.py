@@ -13,17 +13,21 @@
 - **Compressed bodies** (``Content-Encoding``, or the gzip magic bytes): 415, plainly said.
 
 At most ``MAX_ERRORS`` errors are listed (``errors_truncated``: how many more); the walk stops
-there. Bodies above ``OFF_LOOP_BYTES`` are decoded in a worker thread, not on the event loop.
+there. Bodies above ``OFF_LOOP_BYTES`` are decoded in a worker thread, not on the event loop;
+routes of ``PreparsedJSONRoute`` (``/v1/batch``) take that decoded body as it is.
 Malformed JSON is left to FastAPI (400 ``malformed_json`` with line and column)."""
 
 from __future__ import annotations
 
 import json
 import math
+from collections.abc import Callable, Coroutine
 from typing import Any
 
 import anyio
+from fastapi.routing import APIRoute
 from starlette.requests import Request
+from starlette.responses import Response
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from .problems import field_error, problem
@@ -149,12 +153,39 @@ def check(value: Any, *, magnitudes: bool = True) -> tuple[list[dict[str, Any]],
     return errors, more
 
 
-def _decode_and_check(body: bytes, magnitudes: bool) -> tuple[list[dict[str, Any]], int]:
+_MALFORMED = object()
+
+
+def _decode_and_check(body: bytes, magnitudes: bool
+                      ) -> tuple[Any, list[dict[str, Any]], int]:
     try:
         value = json.loads(body, object_pairs_hook=_pairs, parse_int=_integer)
     except (ValueError, RecursionError, UnicodeDecodeError):
-        return [], 0                # malformed: FastAPI's own decoder answers it (400)
-    return check(value, magnitudes=magnitudes)
+        return _MALFORMED, [], 0    # malformed: FastAPI's own decoder answers it (400)
+    return (value, *check(value, magnitudes=magnitudes))
+
+
+class PreparsedRequest(Request):
+    """A request whose ``json()`` is the body ``StrictJSONMiddleware`` decoded already (off
+    the event loop for large bodies), not a second decode on the loop."""
+
+    async def json(self) -> Any:
+        if "baarda.json" in self.scope:
+            return self.scope["baarda.json"]
+        return await super().json()
+
+
+class PreparsedJSONRoute(APIRoute):
+    """Route class of routers whose bodies are large and decoded in the serving process
+    (``/v1/batch``): FastAPI reads the middleware's decoded body."""
+
+    def get_route_handler(self) -> Callable[[Request], Coroutine[Any, Any, Response]]:
+        handler = super().get_route_handler()
+
+        async def preparsed(request: Request) -> Response:
+            return await handler(PreparsedRequest(request.scope, request.receive))
+
+        return preparsed
 
 
 def _is_json(scope: Scope) -> bool:
@@ -200,10 +231,12 @@ class StrictJSONMiddleware:
         if body and _is_json(scope):
             magnitudes = scope["path"] not in EXEMPT_MAGNITUDE
             if len(body) > OFF_LOOP_BYTES:
-                errors, more = await anyio.to_thread.run_sync(_decode_and_check, body,
-                                                              magnitudes)
+                value, errors, more = await anyio.to_thread.run_sync(_decode_and_check, body,
+                                                                     magnitudes)
             else:
-                errors, more = _decode_and_check(body, magnitudes)
+                value, errors, more = _decode_and_check(body, magnitudes)
+            if value is not _MALFORMED:
+                scope["baarda.json"] = value
             if errors:
                 first = errors[0]
                 total = len(errors) + more

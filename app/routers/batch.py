@@ -14,9 +14,11 @@ from schemas.batch import BATCH_EXAMPLE, BatchRequest, BatchResponse
 from ..batch import check_items, run_batch
 from ..responses import ORJSONResponse
 from ..settings import Settings, get_settings
+from ..strict_json import PreparsedJSONRoute
 from .common import ESTIMATION_ERRORS
 
-router = APIRouter(prefix="/v1", tags=["batch"])
+# the batch body is decoded (off the event loop) once, by the strict JSON middleware
+router = APIRouter(prefix="/v1", tags=["batch"], route_class=PreparsedJSONRoute)
 
 
 @router.post("/batch", response_model=BatchResponse,
