@@ -218,9 +218,9 @@ def _answer(index: int, item: BatchItem, outcome: Outcome, settings: Settings
         status, doc = 503, not_finished(item.path, settings)
     elif outcome.error is None:
         status, content = outcome.value
-        try:
-            doc = orjson.loads(content)
-        except orjson.JSONDecodeError:
+        if content[:1] == b"{" and content.rstrip()[-1:] == b"}":
+            doc = orjson.Fragment(content)    # the item's own JSON, spliced in as it is
+        else:
             logger.error("batch item %d (%s) answered %d without JSON", index, item.path,
                          status)
             status, doc = 500, None
@@ -241,7 +241,8 @@ def _answer(index: int, item: BatchItem, outcome: Outcome, settings: Settings
 def run_batch(items: Sequence[BatchItem], settings: Settings,
               app: FastAPI | None = None) -> dict[str, Any]:
     """Run the (checked) items on the executor of ``settings`` (the workers of ``app``)
-    under the batch deadline; the batch answer document. Blocking: call it from a thread."""
+    under the batch deadline; the batch answer document (the items' answers as
+    ``orjson.Fragment``: never decoded here). Blocking: call it from a thread."""
     start = time.perf_counter()
     executor = executor_for(settings, len(items), app)
     # the items are authenticated with the batch: the workers get no keys (nor CORS)

@@ -28,6 +28,14 @@ class ORJSONResponse(JSONResponse):
     def render(self, content: Any) -> bytes:
         return dumps(content)
 
+    @classmethod
+    def from_bytes(cls, body: bytes, status_code: int = 200) -> ORJSONResponse:
+        """A response of JSON already rendered (e.g. in a worker thread)."""
+        response = cls(None, status_code=status_code)
+        response.body = body
+        response.headers["content-length"] = str(len(body))
+        return response
+
 
 class ProblemResponse(ORJSONResponse):
     """RFC 9457 problem document."""

@@ -3,7 +3,6 @@ run by the configured executor (local process pool, inline or a Dask cluster; ap
 
 from __future__ import annotations
 
-from functools import partial
 from typing import Annotated
 
 import anyio
@@ -12,7 +11,7 @@ from fastapi import APIRouter, Body, Depends, Request
 from schemas.batch import BATCH_EXAMPLE, BatchRequest, BatchResponse
 
 from ..batch import check_items, run_batch
-from ..responses import ORJSONResponse
+from ..responses import ORJSONResponse, dumps
 from ..settings import Settings, get_settings
 from ..strict_json import PreparsedJSONRoute
 from .common import ESTIMATION_ERRORS
@@ -50,5 +49,8 @@ async def batch(
     local process pool by default, or the operator's Dask cluster; a single item runs
     inline."""
     check_items(req.items, request.app, settings)
-    return ORJSONResponse(await anyio.to_thread.run_sync(partial(run_batch, req.items,
-                                                                 settings, request.app)))
+
+    def answer() -> bytes:      # run and rendered in a thread: the event loop stays free
+        return dumps(run_batch(req.items, settings, request.app))
+
+    return ORJSONResponse.from_bytes(await anyio.to_thread.run_sync(answer))
