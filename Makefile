@@ -38,3 +38,8 @@ bench: $(STAMP)
 
 clean:
 	rm -rf $(VENV) .pytest_cache build *.egg-info
+
+# the long fuzz run: schemathesis against a live server, ≥ 20,000 requests, 0 server errors
+.PHONY: fuzz
+fuzz: $(STAMP)
+	$(BIN)/python bench/fuzz_openapi.py --requests 20000

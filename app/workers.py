@@ -23,6 +23,7 @@ import logging
 from dataclasses import replace
 from functools import partial
 from typing import Any
+from urllib.parse import quote
 
 import anyio
 import httpx
@@ -64,8 +65,8 @@ def warm(settings: Settings) -> None:
 
 def serve(path: str, query: bytes, body: bytes, headers: list[tuple[bytes, bytes]],
           settings: Settings) -> tuple[int, list[tuple[str, str]], bytes]:
-    """Worker function: ``body`` POSTed to ``path`` of the app of ``settings`` in this
-    process; the status, headers and body of its answer."""
+    """Worker function: ``body`` POSTed to ``path`` (percent-encoded) of the app of
+    ``settings`` in this process; the status, headers and body of its answer."""
     from .batch import transport
 
     url = _BASE_URL + path + (("?" + query.decode("latin-1")) if query else "")
@@ -190,8 +191,12 @@ async def computed(scope: Scope, body: bytes, app: FastAPI) -> Response:
     pool = pool_of(app)
     settings: Settings = app.state.settings
     headers = [(k, v) for k, v in scope.get("headers", ()) if k in FORWARDED_HEADERS]
-    call = partial(pool.call, serve, (scope["path"], scope.get("query_string", b""), body,
-                                      headers, worker_settings(settings)),
+    # the path as it came (percent-encoded), so that any path the server took reaches the
+    # worker's app unchanged
+    raw_path = scope.get("raw_path") or quote(scope["path"]).encode("ascii")
+    call = partial(pool.call, serve, (raw_path.decode("latin-1"),
+                                      scope.get("query_string", b""), body, headers,
+                                      worker_settings(settings)),
                    settings.max_seconds, admit=True)
     request = Request(scope)
     try:
