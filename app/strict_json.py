@@ -30,10 +30,11 @@ from starlette.requests import Request
 from starlette.responses import Response
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
+from schemas.common import MAX_MAGNITUDE
+
 from .problems import field_error, problem
 
-MAX_MAGNITUDE = 1e50
-MIN_MAGNITUDE = 1e-50
+MIN_MAGNITUDE = 1e-50           # MAX_MAGNITUDE: schemas/common.py (in the OpenAPI schema)
 MAX_INTEGER = 2 ** 63 - 1
 MAX_ERRORS = 50
 MAX_STRING_CHARS = 10_000

@@ -9,8 +9,13 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, PlainValidator, WithJsonSchema, model_validator
 
-FiniteFloat = Annotated[float, Field(strict=True, allow_inf_nan=False)]
-"""A JSON number (integers accepted); NaN, ±Infinity, strings and booleans are rejected."""
+MAX_MAGNITUDE = 1e50
+"""Largest magnitude of a number in a request (app/strict_json.py also refuses nonzero
+magnitudes below 1e-50, which a JSON schema cannot say)."""
+FiniteFloat = Annotated[float, Field(strict=True, allow_inf_nan=False, ge=-MAX_MAGNITUDE,
+                                     le=MAX_MAGNITUDE)]
+"""A JSON number (integers accepted) of magnitude ≤ 1e50; NaN, ±Infinity, strings and
+booleans are rejected."""
 PositiveFloat = Annotated[float, Field(strict=True, gt=0, allow_inf_nan=False)]
 NonNegativeFloat = Annotated[float, Field(strict=True, ge=0, allow_inf_nan=False)]
 Probability = Annotated[float, Field(strict=True, gt=0, lt=1)]
@@ -18,7 +23,7 @@ Probability = Annotated[float, Field(strict=True, gt=0, lt=1)]
 
 Vector = list[FiniteFloat]
 Matrix = list[list[FiniteFloat]]
-Index = Annotated[int, Field(strict=True)]
+Index = Annotated[int, Field(strict=True, ge=-(2 ** 63), le=2 ** 63 - 1)]
 
 
 def _parameter_ref(value: Any) -> str | int:
