@@ -56,8 +56,9 @@ def worker_settings(settings: Settings) -> Settings:
 
 # -- worker side --------------------------------------------------------------------------------
 def warm(settings: Settings) -> None:
-    """Worker initializer: the app of ``settings`` built and one request served, so the
-    first real request pays no import or start-up."""
+    """Worker initializer: the app of ``settings`` built (unless the fork server built it
+    already, app/worker_app.py) and one request served, so the first real request pays no
+    import or start-up."""
     from .batch import transport
 
     transport(settings).handle_request(httpx.Request("GET", _BASE_URL + "/v1/health"))
@@ -80,7 +81,7 @@ def serve(path: str, query: bytes, body: bytes, headers: list[tuple[bytes, bytes
 def new_pool(settings: Settings) -> LocalProcessExecutor:
     """The supervised pool of ``settings`` (not started)."""
     return LocalProcessExecutor(
-        settings.workers, preload=["app.worker_env", "app.main"],
+        settings.workers, preload=["app.worker_env", "app.main", "app.worker_app"],
         queue_size=settings.queue_size, memory_bytes=settings.worker_memory_mb << 20,
         max_calls=settings.worker_max_tasks, recycle_bytes=settings.worker_recycle_mb << 20,
         initializer=warm, initargs=(worker_settings(settings),))
@@ -131,6 +132,9 @@ FAST_PATHS = frozenset({"/v1/adjust/linear", "/v1/fit/circle2d", "/v1/fit/ellips
 take the fast path in the serving process (app/limits.py, ``FAST_PATH_*``)."""
 FAST_PATH_MAX_BYTES = 32 * 1024
 """Largest body of the fast path (decoded and validated on the event loop: microseconds)."""
+FAST_PATH_CONCURRENCY = 1
+"""Fast-path computations at a time; more small requests go to the workers (each one holds
+the serving process's GIL for milliseconds, which the event loop would otherwise queue for)."""
 
 
 def fast_path(scope: Scope) -> bool:
@@ -149,6 +153,7 @@ class WorkerMiddleware:
         self.app = app
         self.fastapi_app = fastapi_app
         self._routes: list[Any] | None = None
+        self._fast_running = 0
 
     def _forwards(self, path: str) -> bool:
         if self._routes is None:
@@ -163,9 +168,14 @@ class WorkerMiddleware:
         body = await _read_body(receive)
         if body is None:
             return                                       # the client went away
-        if scope["path"] in FAST_PATHS and len(body) <= FAST_PATH_MAX_BYTES:
+        if (scope["path"] in FAST_PATHS and len(body) <= FAST_PATH_MAX_BYTES
+                and self._fast_running < FAST_PATH_CONCURRENCY):
             scope["baarda.fast_path"] = True
-            await self.app(scope, _replay(body, receive), send)
+            self._fast_running += 1
+            try:
+                await self.app(scope, _replay(body, receive), send)
+            finally:
+                self._fast_running -= 1
             return
         response = await computed(scope, body, self.fastapi_app)
         await response(scope, receive, send)

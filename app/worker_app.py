@@ -1,0 +1,10 @@
+"""Imported by the workers' fork server (app/workers.py) after the app: the app a worker
+serves, built once for the settings of the environment, so that every worker forked from the
+server (replacements after a kill included) starts with it built. The fork server stays
+single-threaded: the app's event loop thread starts in each worker, at its first request."""
+
+from .batch import transport
+from .settings import Settings
+from .workers import worker_settings
+
+transport(worker_settings(Settings.from_env()))
