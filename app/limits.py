@@ -131,8 +131,8 @@ async def run_limited(fn: Callable[[], T], settings: Settings, *, fast: bool = F
     worker whose single long step outlasts the limit. ``fast``: the fast path of the serving
     process (``FAST_PATH_*``); ``NeedsWorker`` when the request is not small after all."""
     if in_worker():
-        try:
-            return await anyio.to_thread.run_sync(_limited(fn, settings, WORKER_GRACE))
+        try:                # one request at a time: the worker's own loop thread computes
+            return _limited(fn, settings, WORKER_GRACE)()
         except (EngineError, ProblemError):
             raise
         except DeadlineExceeded:

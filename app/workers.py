@@ -132,7 +132,7 @@ FAST_PATHS = frozenset({"/v1/adjust/linear", "/v1/fit/circle2d", "/v1/fit/ellips
 take the fast path in the serving process (app/limits.py, ``FAST_PATH_*``)."""
 FAST_PATH_MAX_BYTES = 32 * 1024
 """Largest body of the fast path (decoded and validated on the event loop: microseconds)."""
-FAST_PATH_CONCURRENCY = 1
+FAST_PATH_CONCURRENCY = 2
 """Fast-path computations at a time; more small requests go to the workers (each one holds
 the serving process's GIL for milliseconds, which the event loop would otherwise queue for)."""
 

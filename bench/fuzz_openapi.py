@@ -5,7 +5,7 @@ bodies alike, until at least ``--requests`` requests (default 20,000) have been 
 than the limits' 503s (``compute_timeout``, ``overloaded``, ``worker_lost``). Prints the
 figures and the first server errors; the exit status is 1 when there were any.
 
-    .venv/bin/python bench/fuzz_openapi.py [--requests 20000] [--seed 15]
+    .venv/bin/python bench/fuzz_openapi.py [--requests 20000] [--seed 15] [--seconds S]
 """
 
 from __future__ import annotations
@@ -39,6 +39,8 @@ def main() -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--requests", type=int, default=20_000)
     ap.add_argument("--seed", type=int, default=15)
+    ap.add_argument("--seconds", type=float, default=None,
+                    help="stop after this long even below --requests (prints what it sent)")
     args = ap.parse_args()
     port = free_port()
     env = {**os.environ, "BAARDA_MAX_SECONDS": "5", "BAARDA_MAX_BODY_BYTES": str(2 << 20),
@@ -63,8 +65,11 @@ def main() -> int:
         modes = (GenerationMode.POSITIVE, GenerationMode.NEGATIVE)
         per = max(1, args.requests // (len(operations) * len(modes)) + 1)
         round_ = 0
-        while sent < args.requests:
+        stop = None if args.seconds is None else time.monotonic() + args.seconds
+        while sent < args.requests and (stop is None or time.monotonic() < stop):
             for op in operations:
+                if stop is not None and time.monotonic() > stop:
+                    break
                 for mode in modes:
                     @seed(args.seed + round_)
                     @settings(max_examples=per, deadline=None, database=None,

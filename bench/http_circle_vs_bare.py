@@ -69,7 +69,7 @@ def start(app: str, port: int, env: dict, app_dir: Path) -> subprocess.Popen:
     raise RuntimeError(f"{app} did not start")
 
 
-async def drive(url: str, body: bytes, seconds: float) -> dict:
+async def drive(url: str, body: bytes, seconds: float, concurrency: int = CONCURRENCY) -> dict:
     import httpx
 
     latencies: list[float] = []
@@ -78,7 +78,7 @@ async def drive(url: str, body: bytes, seconds: float) -> dict:
     deadline = time.perf_counter() + seconds
     headers = {"content-type": "application/json"}
     async with httpx.AsyncClient(timeout=30, limits=httpx.Limits(
-            max_connections=CONCURRENCY)) as client:
+            max_connections=concurrency)) as client:
         async def worker():
             nonlocal errors, size
             while time.perf_counter() < deadline:
@@ -89,7 +89,7 @@ async def drive(url: str, body: bytes, seconds: float) -> dict:
                 errors += r.status_code != 200
 
         t0 = time.perf_counter()
-        await asyncio.gather(*(worker() for _ in range(CONCURRENCY)))
+        await asyncio.gather(*(worker() for _ in range(concurrency)))
         elapsed = time.perf_counter() - t0
     q = statistics.quantiles(latencies, n=100)
     return {"rps": len(latencies) / elapsed, "p50": q[49], "p99": q[98], "n": len(latencies),
@@ -120,6 +120,8 @@ def main(seconds: float = 10.0) -> None:
                 payload.write_bytes(first.content)
                 asyncio.run(drive(url, body, 1.0))                  # warm-up
                 results[label] = asyncio.run(drive(url, body, seconds))
+                results[label + ", 1 connection"] = asyncio.run(drive(url, body, seconds / 2,
+                                                                      1))
             finally:
                 server.terminate()
                 server.wait(10)
@@ -138,10 +140,11 @@ def main(seconds: float = 10.0) -> None:
         print(f"   {label:<26} {r['rps']:8.1f} req/s  p50 {r['p50'] * 1e3:7.1f} ms  "
               f"p99 {r['p99'] * 1e3:7.1f} ms  ({r['n']} requests, {r['errors']} errors, "
               f"response {r['size']:,} B)")
-    before, ours, bare_ = results.values()
+    before, before1, ours, ours1, bare_ = results.values()
     print(f"   baarda reaches {ours['rps'] / bare_['rps']:.1%} of the bare endpoint's rate; "
           f"workers vs in-process: {ours['rps'] / before['rps']:.1%} of the rate, p50 "
-          f"{ours['p50'] / before['p50']:.1%}")
+          f"{ours['p50'] / before['p50']:.1%}; one connection: p50 "
+          f"{ours1['p50'] / before1['p50']:.1%}")
 
 
 if __name__ == "__main__":
