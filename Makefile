@@ -54,3 +54,8 @@ bench: $(DEV_STAMP)
 
 clean:
 	rm -rf $(VENV) .pytest_cache build *.egg-info
+
+# the long fuzz run: schemathesis against a live server, ≥ 20,000 requests, 0 server errors
+.PHONY: fuzz
+fuzz: $(STAMP)
+	$(BIN)/python bench/fuzz_openapi.py --requests 20000

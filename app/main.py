@@ -10,11 +10,12 @@ from contextlib import asynccontextmanager
 
 from fastapi import Depends, FastAPI
 
-from . import examples, problems, routers, security, warmup
+from . import examples, problems, routers, security, warmup, workers
 from .limits import BodySizeLimitMiddleware
 from .report.negotiation import advertise_html, remember_request
 from .responses import ORJSONResponse
 from .settings import Settings
+from .strict_json import StrictJSONMiddleware
 
 DESCRIPTION = """Estimation with self-diagnosis: post observations, their uncertainty and a
 model; get the estimated parameters with both covariance matrices (theoretical, σ0² = 1, and
@@ -46,12 +47,18 @@ def _version() -> str:
 
 @asynccontextmanager
 async def lifespan(app: FastAPI) -> AsyncIterator[None]:
-    """On shutdown, stop the batch executors' worker processes (uvicorn re-raises SIGTERM
-    after its shutdown, so ``atexit`` alone would leave them orphaned)."""
-    warmup.start_in_background()    # numba's sparse kernels, off the first request (issue 18)
-    yield
-    from .batch import close_executors  # lazily: app.batch builds apps in its workers
-    close_executors()
+    """Start the supervised computation workers (app/workers.py); on shutdown stop them and
+    the batch executors (uvicorn re-raises SIGTERM after its shutdown, so ``atexit`` alone
+    would leave them orphaned)."""
+    workers.start(app)
+    if workers.serving(app) is None:   # no workers: numba's sparse kernels warm up here
+        warmup.start_in_background()   # (issue 18); the workers' fork server warms them itself
+    try:
+        yield
+    finally:
+        workers.stop(app)
+        from .batch import close_executors  # lazily: app.batch builds apps in its workers
+        close_executors()
 
 
 def create_app(settings: Settings | None = None) -> FastAPI:
@@ -63,6 +70,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                   dependencies=[Depends(remember_request)])      # Accept: text/html → report
     app.state.settings = settings or Settings.from_env()
     problems.install(app)
+    app.add_middleware(StrictJSONMiddleware)        # duplicate keys, surrogates, magnitudes
+    app.add_middleware(workers.WorkerMiddleware, fastapi_app=app)   # computations → workers
     app.add_middleware(BodySizeLimitMiddleware, settings=lambda: app.state.settings)
     security.install(app, app.state.settings)   # API key, CORS, security headers (outermost)
     for name in ROUTER_MODULES:

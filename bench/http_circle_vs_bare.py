@@ -69,7 +69,7 @@ def start(app: str, port: int, env: dict, app_dir: Path) -> subprocess.Popen:
     raise RuntimeError(f"{app} did not start")
 
 
-async def drive(url: str, body: bytes, seconds: float) -> dict:
+async def drive(url: str, body: bytes, seconds: float, concurrency: int = CONCURRENCY) -> dict:
     import httpx
 
     latencies: list[float] = []
@@ -78,7 +78,7 @@ async def drive(url: str, body: bytes, seconds: float) -> dict:
     deadline = time.perf_counter() + seconds
     headers = {"content-type": "application/json"}
     async with httpx.AsyncClient(timeout=30, limits=httpx.Limits(
-            max_connections=CONCURRENCY)) as client:
+            max_connections=concurrency)) as client:
         async def worker():
             nonlocal errors, size
             while time.perf_counter() < deadline:
@@ -89,7 +89,7 @@ async def drive(url: str, body: bytes, seconds: float) -> dict:
                 errors += r.status_code != 200
 
         t0 = time.perf_counter()
-        await asyncio.gather(*(worker() for _ in range(CONCURRENCY)))
+        await asyncio.gather(*(worker() for _ in range(concurrency)))
         elapsed = time.perf_counter() - t0
     q = statistics.quantiles(latencies, n=100)
     return {"rps": len(latencies) / elapsed, "p50": q[49], "p99": q[98], "n": len(latencies),
@@ -101,21 +101,30 @@ def main(seconds: float = 10.0) -> None:
     import orjson
 
     body = orjson.dumps(request_body())
-    env = {k: v for k, v in os.environ.items() if not k.startswith("BAARDA_API_KEYS")}
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("BAARDA_API_KEYS",
+                                                                      "BAARDA_WORKERS"))}
     results = {}
     with tempfile.TemporaryDirectory() as tmp:
-        port = free_port()
-        server = start("app.main:app", port, env, ROOT)
-        try:
-            url = f"http://127.0.0.1:{port}/v1/fit/circle2d"
-            first = httpx.post(url, content=body, headers={"content-type": "application/json"})
-            first.raise_for_status()
-            payload = Path(tmp) / "payload.json"
-            payload.write_bytes(first.content)
-            results["baarda /v1/fit/circle2d"] = asyncio.run(drive(url, body, seconds))
-        finally:
-            server.terminate()
-            server.wait(10)
+        payload = Path(tmp) / "payload.json"
+        # before (BAARDA_WORKERS=0: computed in the serving process) and after (supervised
+        # worker processes, the default), in the same run
+        for label, workers in (("baarda, in-process", {"BAARDA_WORKERS": "0"}),
+                               ("baarda, workers", {})):
+            port = free_port()
+            server = start("app.main:app", port, {**env, **workers}, ROOT)
+            try:
+                url = f"http://127.0.0.1:{port}/v1/fit/circle2d"
+                first = httpx.post(url, content=body,
+                                   headers={"content-type": "application/json"})
+                first.raise_for_status()
+                payload.write_bytes(first.content)
+                asyncio.run(drive(url, body, 1.0))                  # warm-up
+                results[label] = asyncio.run(drive(url, body, seconds))
+                results[label + ", 1 connection"] = asyncio.run(drive(url, body, seconds / 2,
+                                                                      1))
+            finally:
+                server.terminate()
+                server.wait(10)
         port = free_port()
         server = start("http_circle_vs_bare:bare", port,
                        {**env, "BAARDA_BENCH_PAYLOAD": str(payload)}, ROOT / "bench")
@@ -131,8 +140,11 @@ def main(seconds: float = 10.0) -> None:
         print(f"   {label:<26} {r['rps']:8.1f} req/s  p50 {r['p50'] * 1e3:7.1f} ms  "
               f"p99 {r['p99'] * 1e3:7.1f} ms  ({r['n']} requests, {r['errors']} errors, "
               f"response {r['size']:,} B)")
-    ours, bare_ = results.values()
-    print(f"   baarda reaches {ours['rps'] / bare_['rps']:.1%} of the bare endpoint's rate")
+    before, before1, ours, ours1, bare_ = results.values()
+    print(f"   baarda reaches {ours['rps'] / bare_['rps']:.1%} of the bare endpoint's rate; "
+          f"workers vs in-process: {ours['rps'] / before['rps']:.1%} of the rate, p50 "
+          f"{ours['p50'] / before['p50']:.1%}; one connection: p50 "
+          f"{ours1['p50'] / before1['p50']:.1%}")
 
 
 if __name__ == "__main__":

@@ -9,8 +9,13 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, PlainValidator, WithJsonSchema, model_validator
 
-FiniteFloat = Annotated[float, Field(strict=True, allow_inf_nan=False)]
-"""A JSON number (integers accepted); NaN, ±Infinity, strings and booleans are rejected."""
+MAX_MAGNITUDE = 1e50
+"""Largest magnitude of a number in a request (app/strict_json.py also refuses nonzero
+magnitudes below 1e-50, which a JSON schema cannot say)."""
+FiniteFloat = Annotated[float, Field(strict=True, allow_inf_nan=False, ge=-MAX_MAGNITUDE,
+                                     le=MAX_MAGNITUDE)]
+"""A JSON number (integers accepted) of magnitude ≤ 1e50; NaN, ±Infinity, strings and
+booleans are rejected."""
 PositiveFloat = Annotated[float, Field(strict=True, gt=0, allow_inf_nan=False)]
 NonNegativeFloat = Annotated[float, Field(strict=True, ge=0, allow_inf_nan=False)]
 Probability = Annotated[float, Field(strict=True, gt=0, lt=1)]
@@ -18,7 +23,7 @@ Probability = Annotated[float, Field(strict=True, gt=0, lt=1)]
 
 Vector = list[FiniteFloat]
 Matrix = list[list[FiniteFloat]]
-Index = Annotated[int, Field(strict=True)]
+Index = Annotated[int, Field(strict=True, ge=-(2 ** 63), le=2 ** 63 - 1)]
 
 
 def _parameter_ref(value: Any) -> str | int:
@@ -86,14 +91,18 @@ class TestOptions(StrictModel):
     delta0 = 4.13 (Baarda's B-method: the same delta0 for groups of every dimension). Give
     `alpha` or `delta0`, not both: the other one follows from beta0."""
 
-    alpha: FiniteFloat | None = Field(None, description="Significance of one-dimensional "
-                                                        "outlier tests (default 0.001).")
-    beta0: FiniteFloat | None = Field(None, description="Power of the tests (default 0.8).")
-    delta0: FiniteFloat | None = Field(None, description="Non-centrality (lower bound of a "
+    alpha: FiniteFloat | None = Field(None, ge=1e-12,
+                                      description="Significance of one-dimensional "
+                                                  "outlier tests (default 0.001).")
+    beta0: FiniteFloat | None = Field(None, ge=0.01, le=0.9999,
+                                      description="Power of the tests (default 0.8).")
+    delta0: FiniteFloat | None = Field(None, le=100,
+                                       description="Non-centrality (lower bound of a "
                                                          "detectable error in units of its "
                                                          "standard deviation); default: from "
                                                          "alpha and beta0 (4.13).")
-    alpha_variance_factor: FiniteFloat | None = Field(None, description="Two-sided "
+    alpha_variance_factor: FiniteFloat | None = Field(None, ge=1e-12,
+                                                      description="Two-sided "
                                                       "significance of the variance factor "
                                                       "test (default 0.001).")
     alpha_familywise: FiniteFloat | None = Field(None, description="Significance of the "

@@ -3,7 +3,6 @@ run by the configured executor (local process pool, inline or a Dask cluster; ap
 
 from __future__ import annotations
 
-from functools import partial
 from typing import Annotated
 
 import anyio
@@ -12,11 +11,13 @@ from fastapi import APIRouter, Body, Depends, Request
 from schemas.batch import BATCH_EXAMPLE, BatchRequest, BatchResponse
 
 from ..batch import check_items, run_batch
-from ..responses import ORJSONResponse
+from ..responses import ORJSONResponse, dumps
 from ..settings import Settings, get_settings
+from ..strict_json import PreparsedJSONRoute
 from .common import ESTIMATION_ERRORS
 
-router = APIRouter(prefix="/v1", tags=["batch"])
+# the batch body is decoded (off the event loop) once, by the strict JSON middleware
+router = APIRouter(prefix="/v1", tags=["batch"], route_class=PreparsedJSONRoute)
 
 
 @router.post("/batch", response_model=BatchResponse,
@@ -48,5 +49,8 @@ async def batch(
     local process pool by default, or the operator's Dask cluster; a single item runs
     inline."""
     check_items(req.items, request.app, settings)
-    return ORJSONResponse(await anyio.to_thread.run_sync(partial(run_batch, req.items,
-                                                                 settings)))
+
+    def answer() -> bytes:      # run and rendered in a thread: the event loop stays free
+        return dumps(run_batch(req.items, settings, request.app))
+
+    return ORJSONResponse.from_bytes(await anyio.to_thread.run_sync(answer))
