@@ -302,8 +302,14 @@ def adjust_network(spec: dict[str, Any], options: TestOptions | None = None, *,
     solver_class = _choose_solver(spec.get("solver") or "auto", N, keep.size)
     x, history, criterion = _gauss_newton(model, Linv, observed, x, keep, solver_class,
                                           redundancy)
+    held_by_observation = any(b.kind == "coordinates" for b in model.blocks)
+
+    def whitened_jacobian(x_: np.ndarray) -> sp.csr_matrix:
+        return (Linv @ model.evaluate(x_)[1]).tocsr()
+
     if k:
-        x = datum.align(model, x, defect, dp)
+        x = datum.align(model, x, defect, dp,
+                        jacobian=whitened_jacobian if held_by_observation else None)
     check_deadline()
     f, J = model.evaluate(x)
     Jfull = (Linv @ J).tocsr()
@@ -335,7 +341,9 @@ def adjust_network(spec: dict[str, Any], options: TestOptions | None = None, *,
         return out
 
     if k:
-        G = datum.field_columns(model, defect.fields, model.split(x)[0], center, Jfull)
+        at_x = datum.refit(model, defect, Jfull, model.split(x)[0]) if held_by_observation \
+            else defect
+        G = datum.field_columns(model, at_x.fields, model.split(x)[0], center, Jfull)
 
         def solve_sigma0(R: np.ndarray) -> np.ndarray:
             out = np.zeros_like(R)

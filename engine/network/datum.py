@@ -4,7 +4,14 @@ Candidate gauge freedoms are affine vector fields X ↦ t + M (X − c) on the f
 (translations: M = 0; rotations: M skew; scale: M = I), c the centroid of the datum points.
 Their parameter columns H get the matching change of the orientation unknowns by projection
 (o components = −(A_oᵀA_o)⁻¹A_oᵀ A_p H_p: a rotation about z turns every orientation with it).
-The combinations with ‖Ã h‖ ≤ tol ‖Ã‖ ‖h‖ (whitened Jacobian) are the datum defect.
+The defect is decided from the numbers (``detect``): in the column-scaled whitened Jacobian
+(unit columns, so the tolerance is relative to the columns involved, not to ‖Ã‖, which the
+heavily weighted orientation columns dominate), candidate fields that are combinations of
+others on the free points are dropped first (seven fields on two 3D points: their
+combination is the zero vector, not a freedom), the combinations with singular value ≤
+``NULL_RTOL`` are the numerical defect, and each is verified: its field must change no
+observation by more than ``STRUCTURAL_RTOL`` of its σ (else: an ill-conditioned datum, a 422
+with the condition number).
 
 The estimate is computed in a gauge-fixed reduced problem (k parameters held, chosen by pivoted
 QR on the datum points' rows of the gauge basis G), then moved to the minimum-norm datum:
@@ -16,16 +23,20 @@ S = I − G (GᵀWG)⁻¹ GᵀW, W = 1 on the datum points' coordinates, with lo
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
 from scipy import linalg
 
-from ..errors import InvalidInput
+from ..errors import DegenerateConfiguration, InvalidInput
 from .observations import NetworkModel
 
-NULL_RTOL = 1e-8
+NULL_RTOL = 1e-6        # singular values of the column-scaled design along the fields
+FIELD_RTOL = 1e-8       # a field that is a combination of others on the free points (to this)
+FIXED_RTOL = 1e-5       # a field moving the fixed points by less than this (relative) is tested
+STRUCTURAL_RTOL = 1e-10  # a freedom changes no observation by more than this (in σ)
 
 
 @dataclass
@@ -86,7 +97,7 @@ def field_columns(model: NetworkModel, fields: list[Candidate], X: np.ndarray,
 
 def spectral_norm(Jw: sp.csr_matrix, iterations: int = 8) -> float:
     """‖Ã‖₂: exact for small designs, else by power iteration on ÃᵀÃ (a few percent are
-    enough for a tolerance)."""
+    enough for a condition number)."""
     if Jw.shape[1] <= 50:
         return float(np.linalg.norm(Jw.toarray(), 2))
     v = np.random.default_rng(1).standard_normal(Jw.shape[1])
@@ -104,58 +115,192 @@ def spectral_norm(Jw: sp.csr_matrix, iterations: int = 8) -> float:
 @dataclass
 class Defect:
     """The datum defect: ``fields`` (k combined affine fields), their names, ``columns``
-    G (U×k, at the approximate coordinates), the center of the fields."""
+    G (U×k, at the approximate coordinates), the center of the fields; ``singular_values``:
+    ‖Â ĝ‖/‖ĝ‖ of the defect's directions in the column-scaled design (round-off)."""
 
     fields: list[Candidate]
     names: list[str]
     columns: np.ndarray
     center: np.ndarray
+    singular_values: np.ndarray | None = None
+    pivots: list[int] | None = None
+    radius: float = 1.0
 
     @property
     def k(self) -> int:
         return len(self.fields)
 
 
+def _no_defect(model: NetworkModel, center: np.ndarray) -> Defect:
+    return Defect([], [], np.zeros((model.n_params, 0)), center, np.zeros(0))
+
+
+def _values(fields: list[Candidate], Xp: np.ndarray, center: np.ndarray) -> np.ndarray:
+    """Displacements (n·dim × k) of the fields at the points Xp."""
+    if not fields:
+        return np.zeros((Xp.size, 0))
+    return np.stack([(fl.t + (Xp - center) @ fl.M.T).ravel() for fl in fields], axis=1)
+
+
+def _vanishing(free_vals: np.ndarray, fixed_vals: np.ndarray) -> np.ndarray:
+    """Coefficient combinations (kc × m) of the candidate fields that move the free points
+    (‖free_vals c‖ = 1 each, orthogonal there) and leave the fixed points in place (‖fixed_vals
+    c‖ ≤ ``FIXED_RTOL``, choosing freely among fields that vanish on the free points). With
+    few free points some fields vanish on them or repeat others (seven fields on the six
+    coordinates of two 3D points): such a combination is the zero vector of the parameters,
+    not a freedom."""
+    Wf, sf, Vt = np.linalg.svd(free_vals, full_matrices=True)
+    r = int(np.sum(sf > FIELD_RTOL * sf[0])) if sf.size and sf[0] > 0 else 0
+    Y = Vt[:r].T / sf[:r]                                   # ‖free_vals Y e_i‖ = 1
+    Z = Vt[r:].T                                            # fields zero on the free points
+    if fixed_vals.shape[0] == 0 or r == 0:
+        return Y
+    T = fixed_vals @ Y
+    FZ = fixed_vals @ Z
+    alpha = -np.linalg.lstsq(FZ, T, rcond=None)[0] if Z.shape[1] else np.zeros((0, r))
+    T = T + FZ @ alpha
+    _, st, Wt = np.linalg.svd(T, full_matrices=True)
+    st_all = np.zeros(r)
+    st_all[: st.size] = st
+    keep = Wt[st_all <= FIXED_RTOL].T                       # r × m
+    return (Y + Z @ alpha) @ keep
+
+
 def detect(model: NetworkModel, Jw: sp.csr_matrix, X: np.ndarray, center: np.ndarray,
            radius: float) -> Defect:
-    """Which combinations of the candidate freedoms lie in the null space of Ã."""
-    cands = candidates(model.dim, radius)
-    H = field_columns(model, cands, X, center, Jw)
-    norms = np.linalg.norm(H, axis=0)
-    live = norms > 0
-    cands = [c for c, ok in zip(cands, live, strict=True) if ok]
-    H = H[:, live] / norms[live]
-    if not cands:
-        return Defect([], [], np.zeros((model.n_params, 0)), center)
-    B = np.asarray(Jw @ H)
-    R = linalg.qr(B, mode="r")[0][: B.shape[1]] if B.shape[0] >= B.shape[1] else B
-    _, s, Vt = np.linalg.svd(R)
-    s_full = np.zeros(len(cands))
-    s_full[: s.size] = s
-    null = s_full <= NULL_RTOL * max(spectral_norm(Jw), 1e-300)
-    if not null.any():
-        return Defect([], [], np.zeros((model.n_params, 0)), center)
-    V = Vt[null].T                                          # kc × k (Vt is kc × kc)
-    # reduced form with pivots chosen in the order of preference
-    piv: list[int] = []
+    """Which combinations of the candidate freedoms lie in the null space of Ã.
+
+    Only fields that leave the fixed points in place can be datum freedoms (a rotation about
+    the axis through two fixed 3D points, about one fixed 2D point; ``_vanishing``); a field
+    that moves the free points alone (one point's height) is a defect of the configuration
+    that the solver names (RankDeficient), not a datum. In the column-scaled design Â = Ã S⁻¹
+    (S the column norms: every column has norm 1, so the tolerance is relative to the scale
+    of the columns involved, not to ‖Ã‖, which heavily weighted orientation columns dominate)
+    those fields are ĥ = S h, orthonormalised (Q R = Ĥ), and the singular values of Â Q,
+    ‖Â ĥ‖/‖ĥ‖ over their span, ≤ ``NULL_RTOL`` are the numerical defect. Each reported freedom
+    is then verified (``verify``): its field must leave every observation unchanged to first
+    order and the fixed points in place. A numerical null direction that fails is an
+    ill-conditioned datum (DegenerateConfiguration with the condition number), never a
+    minimum-norm constraint that would change the estimate."""
+    found = _null_space(model, Jw, X, center, radius)
+    if found is None:
+        return _no_defect(model, center)
+    cands, V, s_null, S = found
+    piv: list[int] = []                     # reduced form, pivots in the order of preference
     for i in _preference(cands):
         trial = [*piv, i]
-        if np.linalg.matrix_rank(V[trial], tol=1e-6) == len(trial):
+        if np.linalg.matrix_rank(V[trial], tol=1e-6 * np.abs(V).max()) == len(trial):
             piv = trial
         if len(piv) == V.shape[1]:
             break
     piv.sort()
+    fields = _reduced_fields(cands, V, piv, radius)
+    defect = Defect(fields, [f.name for f in fields],
+                    field_columns(model, fields, X, center, Jw), center, s_null, piv, radius)
+    verify(model, Jw, defect, S, s_null, X)
+    return defect
+
+
+def _null_space(model: NetworkModel, Jw: sp.csr_matrix, X: np.ndarray, center: np.ndarray,
+                radius: float, k: int | None = None):
+    """(candidates, coefficients V (kc × k) of the null combinations, their singular values,
+    column norms S), or None: the null space of Â on the fields that leave the fixed points
+    in place, by ``NULL_RTOL`` or (``k`` given) the k smallest."""
+    cands = candidates(model.dim, radius)
+    free_pts = np.flatnonzero(~model.fixed)
+    fixed_pts = np.flatnonzero(model.fixed)
+    if free_pts.size == 0:
+        return None
+    E = _vanishing(_values(cands, X[free_pts], center), _values(cands, X[fixed_pts], center))
+    if E.shape[1] == 0:
+        return None
+    H = field_columns(model, cands, X, center, Jw) @ E
+    S = np.sqrt(np.asarray(Jw.multiply(Jw).sum(axis=0)).ravel())
+    S = np.where(S > 0, S, 1.0)
+    _, Rh = np.linalg.qr(H * S[:, None])
+    dr = np.abs(np.diag(Rh))
+    if dr.min() <= FIELD_RTOL * dr.max():  # pragma: no cover - excluded by _vanishing
+        raise InvalidInput("the candidate datum fields are degenerate", path=("points",))
+    B = np.asarray(Jw @ H) @ np.linalg.inv(Rh)              # Â Q (N×m)
+    R = linalg.qr(B, mode="r")[0][: B.shape[1]] if B.shape[0] >= B.shape[1] else B
+    _, s, Vt = np.linalg.svd(R)
+    s_full = np.zeros(H.shape[1])
+    s_full[: s.size] = s
+    if k is None:
+        null = s_full <= NULL_RTOL
+    else:
+        null = np.zeros(s_full.size, dtype=bool)
+        null[s_full.size - k:] = True
+    if not null.any():
+        return None
+    return cands, E @ np.linalg.solve(Rh, Vt[null].T), s_full[null], S
+
+
+def _reduced_fields(cands: list[Candidate], V: np.ndarray, piv: list[int], radius: float
+                    ) -> list[Candidate]:
+    """The null combinations V in reduced form (coefficient 1 at its own pivot, 0 at the
+    others), each scaled to largest component 1, named after its pivot."""
     C = V @ np.linalg.inv(V[piv])                           # C[piv] = I
-    C[np.abs(C) < 1e-12] = 0.0
-    fields, names = [], []
+    C[np.abs(C) < 1e-12 * np.abs(C).max()] = 0.0
+    fields = []
     for j, p in enumerate(piv):
-        coef = C[:, j] / norms[live]
+        coef = C[:, j]
         t = sum(c * f.t for c, f in zip(coef, cands, strict=True))
         M = sum(c * f.M for c, f in zip(coef, cands, strict=True))
-        s = 1.0 / np.max(np.abs(np.concatenate([t, M.ravel() * radius])))
-        fields.append(Candidate(cands[p].name, t * s, M * s))
-        names.append(cands[p].name)
-    return Defect(fields, names, field_columns(model, fields, X, center, Jw), center)
+        sc = 1.0 / np.max(np.abs(np.concatenate([t, M.ravel() * radius])))
+        fields.append(Candidate(cands[p].name, t * sc, M * sc))
+    return fields
+
+
+def refit(model: NetworkModel, defect: Defect, Jw: sp.csr_matrix, X: np.ndarray) -> Defect:
+    """The defect's freedoms at other coordinates X (Jacobian Jw there), same pivots: a
+    rotation about a point that a coordinate observation holds turns about that point's
+    estimate, not its approximate position, so the fields are taken where they act."""
+    found = _null_space(model, Jw, X, defect.center, defect.radius, k=defect.k)
+    if found is None:  # pragma: no cover - k > 0
+        return defect
+    cands, V, s_null, _ = found
+    fields = _reduced_fields(cands, V, defect.pivots, defect.radius)
+    return Defect(fields, defect.names, field_columns(model, fields, X, defect.center, Jw),
+                  defect.center, s_null, defect.pivots, defect.radius)
+
+
+def verify(model: NetworkModel, Jw: sp.csr_matrix, defect: Defect, S: np.ndarray,
+           singular: np.ndarray, X: np.ndarray) -> None:
+    """Every reported freedom must be a freedom. Its field g, scaled so that the parameter it
+    moves most moves by one unit of 1/S_j (the change that alone would move the observations
+    by one standard deviation), must change every observation by at most ``STRUCTURAL_RTOL``
+    of its standard deviation to first order (|(Ã g)_i|, Ã whitened), and it must move no
+    fixed point by more than ``STRUCTURAL_RTOL`` of its largest move of a free point. Else the
+    defect was found numerically, not structurally: DegenerateConfiguration (an
+    ill-conditioned datum) with the condition number ‖Â‖₂/s of the column-scaled design."""
+    bad = []
+    for j, name in enumerate(defect.names):
+        g = defect.columns[:, j]
+        size = float(np.max(np.abs(g * S)))
+        change = float(np.max(np.abs(Jw @ g))) / size if size > 0 else np.inf
+        fl = [defect.fields[j]]
+        moved = float(np.max(np.abs(_values(fl, X[~model.fixed], defect.center))))
+        held = float(np.max(np.abs(_values(fl, X[model.fixed], defect.center)), initial=0.0))
+        held = held / moved if moved > 0 else np.inf
+        if change > STRUCTURAL_RTOL or held > STRUCTURAL_RTOL:
+            bad.append((name, change, held))
+    if not bad:
+        return
+    Js = Jw @ sp.diags(1.0 / S)
+    cond = spectral_norm(Js.tocsr()) / max(float(np.min(singular)), 1e-300)
+    listed = "; ".join(
+        f"{n} (a move along it by one standard deviation of the most moved coordinate "
+        f"changes the observations by {c:.2g} of theirs"
+        + (f" and moves the fixed points by {h:.2g} of the free points' move" if h > 0 else "")
+        + ")" for n, c, h in bad)
+    raise DegenerateConfiguration(
+        f"ill-conditioned datum: the observations barely determine {listed}. The condition "
+        f"number of the column-scaled design along it is {cond:.3g}. It is not a datum defect "
+        "(the observations or the fixed points do fix it), so no minimum-norm datum is chosen; "
+        "improve the geometry (e.g. control points not nearly on one vertical or line) or add "
+        "observations that determine it", path=("points",), condition_number=cond,
+        freedoms=[n for n, _, _ in bad])
 
 
 def datum_weights(model: NetworkModel, datum_points: np.ndarray) -> np.ndarray:
@@ -225,10 +370,13 @@ def _omega(field: Candidate) -> float:
 
 
 def align(model: NetworkModel, x: np.ndarray, defect: Defect, datum_points: np.ndarray,
-          max_iterations: int = 50) -> np.ndarray:
+          max_iterations: int = 50,
+          jacobian: Callable[[np.ndarray], sp.csr_matrix] | None = None) -> np.ndarray:
     """Move the estimate along the defect's group (exact finite transformations) until the
     datum points are closest to their approximate coordinates (the minimum-norm condition).
-    Gauge-invariant functions of x are unchanged (to rounding)."""
+    Gauge-invariant functions of x are unchanged (to rounding). With ``jacobian`` (whitened
+    Ã at x) the fields are refitted at every step (``refit``): needed when a freedom turns
+    about a free point held by a coordinate observation."""
     x = x.copy()
     X, o = model.split(x)
     free_pts = np.flatnonzero(~model.fixed)
@@ -237,6 +385,11 @@ def align(model: NetworkModel, x: np.ndarray, defect: Defect, datum_points: np.n
     c = defect.center
     scale = max(np.abs(X0).max(), 1.0)
     for _ in range(max_iterations):
+        if jacobian is not None:
+            free = model.pcol >= 0
+            x[model.pcol[free]] = X[free]
+            x[model.n_point_params:] = o
+            defect = refit(model, defect, jacobian(x), X)
         Xd = X[dp]
         F = np.stack([(fl.t + (Xd - c) @ fl.M.T).ravel() for fl in defect.fields], axis=1)
         r = (X0[dp] - Xd).ravel()

@@ -1,0 +1,357 @@
+"""Networks over the configuration space (issue 20): hypothesis draws 1D, 2D and 3D networks —
+random layouts, random mixtures of every observation type, 0 to 3 fixed points, free networks
+with datum subsets, direction sets of one or many directions, dense and sparse solvers —
+simulates the observations from known coordinates with noise, and compares baarda with the
+independent dense reference of ``tests/network_reference.py``: the datum defect and its
+freedoms, the redundancy, coordinates, point and orientation covariances, σ̂0², redundancy
+numbers and w-tests, or the same refusal. A sample runs in the normal lane, hundreds of
+networks in the slow one. Failures it found are kept below as named regression tests."""
+
+from __future__ import annotations
+
+import itertools
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from engine.errors import DegenerateConfiguration, EngineError
+from engine.network import adjust_network
+from tests.network_reference import UNITS, Reference, ReferenceRefusal, azimuth, wrap
+
+DATA = Path(__file__).parent / "data"
+TYPES = {1: ["height_difference", "coordinates"],
+         2: ["distance", "direction", "angle", "coordinates"],
+         3: ["height_difference", "distance", "slope_distance", "direction", "angle",
+             "zenith_angle", "coordinates", "gnss_baseline"]}
+STD = {"height_difference": 0.002, "distance": 0.003, "slope_distance": 0.003,
+       "direction": 1e-5, "angle": 1.4e-5, "zenith_angle": 2e-5}      # lengths; angles in rad
+
+
+def _spd(rng, m, sigma):
+    A = rng.normal(size=(m, m))
+    C = A @ A.T / m + np.eye(m)
+    return sigma ** 2 * C / np.mean(np.diag(C))
+
+
+def simulate(dim: int, n: int, n_fixed: int, types: list[str], density: float, n_sets: int,
+             datum: str, solver: str, unit: str, seed: int) -> tuple[dict, np.ndarray]:
+    """A network spec (observations simulated from the true coordinates with noise,
+    approximate coordinates within a few cm) and the true coordinates."""
+    rng = np.random.default_rng(seed)
+    while True:                                   # points at least 60 m apart (horizontally)
+        if dim == 1:
+            T = rng.uniform(-30, 30, size=(n, 1))
+            break
+        T = np.column_stack([rng.uniform(-500, 500, size=(n, 2)),
+                             rng.uniform(-40, 40, size=(n, 1))])[:, :dim]
+        h = T[:, :2]
+        dist = np.hypot(*(h[:, None, :] - h[None, :, :]).transpose(2, 0, 1))
+        if np.min(dist + 1e9 * np.eye(n)) > 60:
+            break
+    T = T + rng.uniform(-2000, 2000, size=dim).round()
+    names = [f"P{i}" for i in range(n)]
+    fixed = set(rng.choice(n, size=n_fixed, replace=False).tolist())
+    orient = rng.uniform(0, 2 * np.pi, size=(n, n_sets))
+    u = UNITS[unit]
+    obs = []
+    pairs = list(itertools.combinations(range(n), 2))
+
+    def noisy(value, sigma):
+        return value + rng.normal(0, sigma)
+
+    for a, b in pairs:
+        if rng.random() < 0.5:
+            a, b = b, a
+        D = T[b] - T[a]
+        for kind in types:
+            if kind in ("direction", "angle", "coordinates") or rng.random() > density:
+                continue
+            o = {"type": kind, "from": names[a], "to": names[b]}
+            if kind == "height_difference":
+                o.update(value=noisy(D[-1], STD[kind]), std=STD[kind])
+            elif kind == "distance":
+                o.update(value=noisy(np.hypot(D[0], D[1]), STD[kind]), std=STD[kind])
+            elif kind == "slope_distance":
+                o.update(value=noisy(np.linalg.norm(D), STD[kind]), std=STD[kind])
+            elif kind == "zenith_angle":
+                z = np.arccos(D[2] / np.linalg.norm(D))
+                o.update(value=noisy(z, STD[kind]) / u, std=STD[kind] / u)
+            elif kind == "gnss_baseline":
+                C = _spd(rng, 3, 0.004)
+                o.update(value=(D + np.linalg.cholesky(C) @ rng.normal(size=3)).tolist(),
+                         covariance=C.tolist())
+            obs.append(o)
+    if "direction" in types:
+        for s in range(n):
+            targets = [t for t in range(n) if t != s and rng.random() < density]
+            for t in targets:
+                k = int(rng.integers(n_sets))
+                val = noisy(azimuth(T[t] - T[s]) - orient[s, k], STD["direction"])
+                obs.append({"type": "direction", "station": names[s], "to": names[t],
+                            "set": f"{names[s]}/{k}", "value": np.mod(val, 2 * np.pi) / u,
+                            "std": STD["direction"] / u})
+    if "angle" in types:
+        for s in range(n):
+            for f, t in itertools.combinations([p for p in range(n) if p != s], 2):
+                if rng.random() < density / 2:
+                    val = noisy(azimuth(T[t] - T[s]) - azimuth(T[f] - T[s]), STD["angle"])
+                    obs.append({"type": "angle", "station": names[s], "from": names[f],
+                                "to": names[t], "value": np.mod(val, 2 * np.pi) / u,
+                                "std": STD["angle"] / u})
+    if "coordinates" in types:
+        for p in range(n):
+            if p not in fixed and rng.random() < 0.3:
+                C = _spd(rng, dim, 0.02)
+                val = T[p] + np.linalg.cholesky(C) @ rng.normal(size=dim)
+                obs.append({"type": "coordinates", "point": names[p], "value": val.tolist(),
+                            "covariance": C.tolist()})
+    rng.shuffle(obs)
+    if not obs:
+        obs.append({"type": TYPES[dim][0], "from": names[0], "to": names[1],
+                    "value": float(T[1, -1] - T[0, -1]), "std": 0.002}
+                   if dim != 2 else {"type": "distance", "from": names[0], "to": names[1],
+                                     "value": float(np.hypot(*(T[1] - T[0]))), "std": 0.003})
+    approx = T + np.where(np.isin(np.arange(n), list(fixed))[:, None], 0.0,
+                          rng.normal(0, 0.03, size=T.shape))
+    spec = {"dimension": dim, "angle_unit": unit, "solver": solver,
+            "points": [{"name": names[p], "coordinates": approx[p].tolist(),
+                        "fixed": p in fixed} for p in range(n)],
+            "observations": obs}
+    free = [p for p in range(n) if p not in fixed]
+    if datum == "subset" and len(free) >= 2 and (not fixed or rng.random() < 0.2):
+        size = int(rng.integers(2, len(free) + 1))
+        spec["datum"] = {"points": [names[p] for p in rng.choice(free, size, replace=False)]}
+    return spec, T
+
+
+@st.composite
+def networks(draw):
+    dim = draw(st.sampled_from([1, 2, 3]))
+    n = draw(st.integers(3, 6))
+    types = draw(st.lists(st.sampled_from(TYPES[dim]), min_size=1, unique=True))
+    return simulate(dim=dim, n=n, n_fixed=draw(st.integers(0, min(3, n - 1))), types=types,
+                    density=draw(st.floats(0.4, 1.0)), n_sets=draw(st.integers(1, 2)),
+                    datum=draw(st.sampled_from(["all", "subset"])),
+                    solver=draw(st.sampled_from(["dense", "sparse"])),
+                    unit=draw(st.sampled_from(["rad", "gon", "deg"])),
+                    seed=draw(st.integers(0, 2 ** 32 - 1)))[0]
+
+
+# -- the comparison -----------------------------------------------------------------------------
+def compare(spec: dict) -> str:
+    """baarda against the reference on ``spec``; returns what was compared ("adjusted" or the
+    refusal) and fails on any disagreement."""
+    try:
+        ref = Reference(spec).adjust()
+        refusal = None
+    except ReferenceRefusal as exc:
+        ref, refusal = None, exc.kind
+    try:
+        res = adjust_network(spec)
+        error = None
+    except DegenerateConfiguration as exc:
+        raise AssertionError(f"baarda refused a network the reference adjusts or refuses "
+                             f"otherwise ({refusal}): {exc.detail}") from exc
+    except EngineError as exc:
+        res, error = None, exc
+    if refusal is not None:
+        assert error is not None, f"the reference refuses ({refusal}), baarda answers"
+        expected = {"rank": {"rank_deficient", "not_enough_observations"},
+                    "datum": {"invalid_input"}, "datum_given": {"invalid_input"}}[refusal]
+        if refusal == "rank" and "datum" in spec:    # either refusal may come first
+            expected = expected | {"invalid_input"}
+        assert error.code in expected, (refusal, error.code, error.detail)
+        return refusal
+    assert error is None, f"baarda refuses ({error.code}: {error.detail}), the reference adjusts"
+    k = ref["k"]
+    gauge = res.gauge
+    assert (gauge.defect if gauge else 0) == k, (gauge, ref["freedoms"])
+    if k:
+        assert sorted(gauge.freedoms) == ref["freedoms"]
+    vf = res.variance_factor
+    assert vf.redundancy == ref["redundancy"]
+    d = res.dimension
+    std = np.sqrt(np.clip(np.einsum("pii->pi", ref["covariance"]), 0, None))
+    scale = np.max(std) if std.size else 1.0
+    np.testing.assert_allclose(res.coordinates, ref["coordinates"], rtol=0,
+                               atol=1e-5 * scale + 1e-9)
+    np.testing.assert_allclose(res.covariance, ref["covariance"], rtol=0,
+                               atol=1e-6 * scale ** 2)
+    if ref["sigma0_squared"] is not None:
+        assert vf.estimate == pytest.approx(ref["sigma0_squared"], rel=1e-6, abs=1e-12)
+        np.testing.assert_allclose(res.covariance_empirical,
+                                   ref["covariance"] * ref["sigma0_squared"], rtol=0,
+                                   atol=1e-6 * scale ** 2 * ref["sigma0_squared"])
+    else:
+        assert vf.estimate is None
+    u = UNITS[res.angle_unit]
+    if len(res.set_names):
+        ostd = np.sqrt(np.clip(ref["orientation_var"], 0, None))
+        np.testing.assert_allclose(res.orientation_std * u, ostd, rtol=1e-5,
+                                   atol=1e-6 * ostd.max())
+        # the orientation itself lives in the same datum
+        np.testing.assert_allclose(wrap(res.orientation * u - ref["orientation"]), 0,
+                                   atol=1e-5 * ostd.max() + 1e-12)
+    diag = res.diagnostics
+    np.testing.assert_allclose(diag.redundancy, ref["redundancy_numbers"], rtol=0, atol=1e-6)
+    assert diag.redundancy.sum() == pytest.approx(ref["redundancy"], abs=1e-6)
+    for g, t in enumerate(ref["tests"]):
+        if t is None:
+            continue
+        if np.isnan(t):
+            assert not diag.available[g], g
+        else:
+            assert diag.available[g], g
+            assert diag.test_statistic[g] == pytest.approx(t, rel=1e-5, abs=1e-6), g
+    assert d == spec["dimension"]
+    return "adjusted"
+
+
+SAMPLE = settings(max_examples=30, deadline=None, derandomize=True, database=None,
+                  suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
+MANY = settings(max_examples=400, deadline=None, derandomize=True, database=None,
+                suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
+
+
+@SAMPLE
+@given(networks())
+def test_crosscheck_sample(spec):
+    compare(spec)
+
+
+@pytest.mark.slow
+@MANY
+@given(networks())
+def test_crosscheck_many(spec):
+    compare(spec)
+
+
+def test_the_draws_mostly_adjust_and_cover_every_case():
+    """The generator is informative: most draws are adjusted (not refused), and the sample
+    covers free networks with and without datum subsets, fixed points, both solvers and every
+    dimension."""
+    outcomes = {}
+    kinds = set()
+    for seed in range(40):
+        r = np.random.default_rng(seed)
+        dim = int(r.integers(1, 4))
+        n = int(r.integers(3, 7))
+        types = list(r.choice(TYPES[dim], size=int(r.integers(1, len(TYPES[dim]) + 1)),
+                              replace=False))
+        spec, _ = simulate(dim, n, int(r.integers(0, min(3, n - 1) + 1)), types, 0.8,
+                           int(r.integers(1, 3)), "subset" if seed % 2 else "all",
+                           "sparse" if seed % 3 else "dense", "gon", seed)
+        out = compare(spec)
+        outcomes[out] = outcomes.get(out, 0) + 1
+        fixed = sum(p["fixed"] for p in spec["points"])
+        kinds.add((dim, fixed > 0, "datum" in spec))
+    assert outcomes.get("adjusted", 0) >= 26, outcomes
+    assert {k[0] for k in kinds} == {1, 2, 3}
+
+
+# -- the reference itself -----------------------------------------------------------------------
+def test_reference_partials_are_the_derivatives_of_its_observation_functions():
+    spec, _ = simulate(3, 5, 1, TYPES[3], 1.0, 2, "all", "dense", "rad", 7)
+    ref = Reference(spec)
+    x = ref.start()
+    _, J = ref.model(x)
+    Jn = np.zeros_like(J)
+    for j in range(ref.U):
+        h = 1e-4 if j < ref.n_coord else 1e-7
+        e = np.zeros(ref.U)
+        e[j] = h
+        fp, _ = ref.model(x + e)
+        fm, _ = ref.model(x - e)
+        dv = fp - fm
+        dv[ref.angular] = wrap(dv[ref.angular])
+        Jn[:, j] = dv / (2 * h)
+    np.testing.assert_allclose(J, Jn, rtol=1e-6, atol=1e-9 * np.abs(J).max())
+
+
+def test_reference_levelling_line_in_closed_form():
+    """The reference on a levelling line A(fixed)–B–C with equal σ: B and C each observed
+    twice from A's side, closed forms of the two-observation mean."""
+    spec = {"dimension": 1, "points": [
+        {"name": "A", "coordinates": [0.0], "fixed": True}, {"name": "B", "coordinates": [1.0]}],
+        "observations": [{"type": "height_difference", "from": "A", "to": "B", "value": 1.002,
+                          "std": 0.002},
+                         {"type": "height_difference", "from": "A", "to": "B", "value": 0.998,
+                          "std": 0.002}]}
+    ref = Reference(spec).adjust()
+    assert ref["coordinates"][1, 0] == pytest.approx(1.0, abs=1e-12)
+    assert ref["covariance"][1, 0, 0] == pytest.approx(0.002 ** 2 / 2, rel=1e-12)
+    assert ref["sigma0_squared"] == pytest.approx(2 * 0.002 ** 2 / 0.002 ** 2, rel=1e-9)
+    np.testing.assert_allclose(ref["redundancy_numbers"], [0.5, 0.5], atol=1e-12)
+
+
+# -- named regression tests -------------------------------------------------------------------
+def test_3d_two_fixed_points_has_no_datum_defect():
+    """Issue 20: A and B fixed, C and D free, direction sets at every point, six slope
+    distances and six zenith angles. Seven candidate fields on the six coordinates of C and
+    D have a combination that vanishes there; it was taken for a 'rotation about z' (defect
+    1, redundancy 15, σ̂0² = 4.67, C's height held at 98.04). The dense reference: no
+    defect, redundancy 14, σ̂0² = 0.689, C's height 98.0075 (true 98.00)."""
+    spec = json.loads((DATA / "network_3d_two_fixed_points.json").read_text())
+    ref = Reference(spec).adjust()
+    assert ref["k"] == 0 and ref["redundancy"] == 14
+    assert ref["sigma0_squared"] == pytest.approx(0.689, abs=5e-4)
+    assert ref["coordinates"][2, 2] == pytest.approx(98.0075, abs=5e-5)
+    for solver in ("dense", "sparse"):
+        res = adjust_network({**spec, "solver": solver})
+        assert res.gauge is None
+        assert res.variance_factor.redundancy == 14
+        assert res.solver["path"] == solver
+        compare({**spec, "solver": solver})
+
+
+def _vertical_pair(delta: float) -> dict:
+    """A and B fixed, B (nearly) vertically above A; C, D free; directions (none between A
+    and B), slope distances: a rotation about the vertical through A moves nothing that B's
+    observations see when δ = 0."""
+    P = {"A": [0.0, 0.0, 0.0], "B": [delta, 0.0, 100.0], "C": [300.0, 50.0, 20.0],
+         "D": [80.0, 310.0, -15.0]}
+    X = {n: np.array(c) for n, c in P.items()}
+    obs = []
+    for a, b in itertools.permutations(P, 2):
+        if {a, b} != {"A", "B"}:
+            obs.append({"type": "direction", "station": a, "to": b, "std": 1e-5,
+                        "value": float(azimuth(X[b] - X[a]))})
+    for a, b in itertools.combinations(P, 2):
+        obs.append({"type": "slope_distance", "from": a, "to": b, "std": 1e-3,
+                    "value": float(np.linalg.norm(X[b] - X[a]))})
+    return {"dimension": 3, "observations": obs,
+            "points": [{"name": n, "coordinates": c, "fixed": n in "AB"} for n, c in P.items()]}
+
+
+def test_exact_vertical_control_is_a_rotation_defect():
+    res = adjust_network(_vertical_pair(0.0))
+    assert res.gauge.freedoms == ["rotation about z"]
+    assert res.variance_factor.redundancy == 7
+    compare(_vertical_pair(0.0))
+
+
+@pytest.mark.parametrize("solver", ["dense", "sparse"])
+def test_nearly_vertical_control_is_an_ill_conditioned_datum(solver):
+    """B 1 mm off A's vertical (100 m above): the rotation about the vertical is determined
+    (a move by one σ changes B's distances by 6.6e-7 σ), but barely: no minimum-norm datum,
+    a 422 that says so with the condition number (the reference's singular value of the
+    column-scaled design along that rotation gives the same order)."""
+    spec = {**_vertical_pair(1e-3), "solver": solver}
+    with pytest.raises(DegenerateConfiguration, match="ill-conditioned datum") as info:
+        adjust_network(spec)
+    assert info.value.extra["freedoms"] == ["rotation about z"]
+    ref = Reference(spec)
+    x = ref.start()
+    _, J = ref.model(x)
+    Jw = ref.Lw @ J
+    s = np.linalg.svd(Jw / np.linalg.norm(Jw, axis=0), compute_uv=False)
+    assert info.value.extra["condition_number"] == pytest.approx(s[0] / s[-1], rel=0.5)
+    assert s[-1] / s[0] > 1e-9                     # not a defect for the reference either
+
+
+def test_control_1_m_off_the_vertical_is_adjusted():
+    compare(_vertical_pair(1.0))
