@@ -263,14 +263,19 @@ class Reference:
         return (Vt[null].T / scale[:, None]), s_all
 
     def _gn(self, x, k, max_iterations=60):
+        """Gauss–Newton with minimum-norm (pseudo-inverse) steps, to the rounding floor: a
+        column-scaled step below 1e-8, or below 1e-6 and no longer shrinking."""
+        previous = np.inf
         for _ in range(max_iterations):
             v, _, Jw, scale = self._linear(x)
             U_, s, Vt = np.linalg.svd(Jw / scale, full_matrices=False)
             r = self.U - k
             dx = -(Vt[:r].T @ ((U_[:, :r].T @ (self.Lw @ v)) / s[:r])) / scale
             x = x + dx
-            if np.max(np.abs(dx * scale)) < 1e-9:         # ≈ 1e-9 σ: at the rounding floor
+            step = np.max(np.abs(dx * scale))
+            if step < 1e-8 or (step < 1e-6 and step > 0.5 * previous):
                 return x
+            previous = step
         raise AssertionError("the reference Gauss–Newton did not converge")
 
     def weights(self):
@@ -312,7 +317,7 @@ class Reference:
             if np.max(np.abs((G @ move)[w > 0])) < 1e-12 * max(1.0, np.abs(x).max()):
                 break
         v, J, Jw, scale = self._linear(x)
-        Us, s, Vt = np.linalg.svd(Jw / scale, full_matrices=False)
+        _, s, Vt = np.linalg.svd(Jw / scale, full_matrices=False)
         r = self.U - k
         Npinv = (Vt[:r].T / s[:r] ** 2) @ Vt[:r] / np.outer(scale, scale)
         if k:

@@ -15,10 +15,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, given, note, settings
 from hypothesis import strategies as st
 
-from engine.errors import DegenerateConfiguration, EngineError
+from engine.errors import DegenerateConfiguration, EngineError, RankDeficient
 from engine.network import adjust_network
 from tests.network_reference import UNITS, Reference, ReferenceRefusal, azimuth, wrap
 
@@ -133,12 +133,12 @@ def networks(draw):
     dim = draw(st.sampled_from([1, 2, 3]))
     n = draw(st.integers(3, 6))
     types = draw(st.lists(st.sampled_from(TYPES[dim]), min_size=1, unique=True))
-    return simulate(dim=dim, n=n, n_fixed=draw(st.integers(0, min(3, n - 1))), types=types,
-                    density=draw(st.floats(0.4, 1.0)), n_sets=draw(st.integers(1, 2)),
-                    datum=draw(st.sampled_from(["all", "subset"])),
-                    solver=draw(st.sampled_from(["dense", "sparse"])),
-                    unit=draw(st.sampled_from(["rad", "gon", "deg"])),
-                    seed=draw(st.integers(0, 2 ** 32 - 1)))[0]
+    return {"dim": dim, "n": n, "n_fixed": draw(st.integers(0, min(3, n - 1))),
+            "types": types, "density": draw(st.floats(0.4, 1.0)),
+            "n_sets": draw(st.integers(1, 2)), "datum": draw(st.sampled_from(["all", "subset"])),
+            "solver": draw(st.sampled_from(["dense", "sparse"])),
+            "unit": draw(st.sampled_from(["rad", "gon", "deg"])),
+            "seed": draw(st.integers(0, 2 ** 32 - 1))}
 
 
 # -- the comparison -----------------------------------------------------------------------------
@@ -219,15 +219,17 @@ MANY = settings(max_examples=400, deadline=None, derandomize=True, database=None
 
 @SAMPLE
 @given(networks())
-def test_crosscheck_sample(spec):
-    compare(spec)
+def test_crosscheck_sample(params):
+    note(repr(params))
+    compare(simulate(**params)[0])
 
 
 @pytest.mark.slow
 @MANY
 @given(networks())
-def test_crosscheck_many(spec):
-    compare(spec)
+def test_crosscheck_many(params):
+    note(repr(params))
+    compare(simulate(**params)[0])
 
 
 def test_the_draws_mostly_adjust_and_cover_every_case():
@@ -355,3 +357,82 @@ def test_nearly_vertical_control_is_an_ill_conditioned_datum(solver):
 
 def test_control_1_m_off_the_vertical_is_adjusted():
     compare(_vertical_pair(1.0))
+
+
+def test_heights_unobserved_between_two_fixed_points_are_not_a_datum():
+    """3D, A and B fixed, C and D free, horizontal distances only: C's and D's heights are
+    undetermined. On two free points the seven candidate fields span every displacement, so
+    the heights looked like a datum defect ('translation z, rotation about z, rotation about
+    x', then refused as datum points that cannot fix it); they are no datum freedom — those
+    fields move the fixed points — and the solver names them."""
+    P = {"A": [0.0, 0.0, 10.0], "B": [400.0, 30.0, 12.0], "C": [350.0, 380.0, 8.0],
+         "D": [-20.0, 300.0, 15.0]}
+    obs = [{"type": "distance", "from": a, "to": b, "std": 0.003,
+            "value": float(np.hypot(*np.subtract(P[b], P[a])[:2]))}
+           for a, b in itertools.combinations(P, 2)]
+    spec = {"dimension": 3, "observations": obs,
+            "points": [{"name": n, "coordinates": c, "fixed": n in "AB"} for n, c in P.items()]}
+    with pytest.raises(RankDeficient) as info:
+        adjust_network(spec)
+    assert info.value.extra["null_space"] == [{"C.z": 1.0}, {"D.z": 1.0}]
+    assert compare(spec) == "rank"
+
+
+def test_rotation_about_a_point_held_by_its_coordinate_observation():
+    """A 2D free network whose only coordinate observation holds P2: the remaining freedom
+    is the rotation about P2's estimate, not about its approximate position. The minimum-norm
+    move used the fields of the approximate coordinates, so it changed the fit (Ω 0.152454
+    for the optimum's 0.152453) and the coordinates by 1e-5 m."""
+    params = {"dim": 2, "n": 3, "n_fixed": 0, "types": ["coordinates", "distance", "direction",
+                                                        "angle"], "density": 0.8, "n_sets": 2,
+              "datum": "subset", "solver": "sparse", "unit": "gon", "seed": 25}
+    spec = simulate(**params)[0]
+    assert [o["point"] for o in spec["observations"] if o["type"] == "coordinates"] == ["P2"]
+    assert adjust_network(spec).gauge.freedoms == ["rotation"]
+    for solver in ("dense", "sparse"):
+        assert compare({**spec, "solver": solver}) == "adjusted"
+
+
+def test_3d_rotation_about_a_point_held_by_its_coordinate_observation():
+    params = {"dim": 3, "n": 4, "n_fixed": 0, "types": ["height_difference", "coordinates",
+                                                        "slope_distance"], "density": 0.8,
+              "n_sets": 1, "datum": "all", "solver": "sparse", "unit": "gon", "seed": 20}
+    spec = simulate(**params)[0]
+    assert [o["point"] for o in spec["observations"] if o["type"] == "coordinates"] == ["P1"]
+    assert adjust_network(spec).gauge.freedoms == ["rotation about z"]
+    assert compare(spec) == "adjusted"
+
+
+def test_rotation_about_the_tilted_axis_of_two_fixed_points_turns_orientations_unequally():
+    """3D, two fixed points, one free point, slope distances and single-direction sets: the
+    freedom is the rotation about the (tilted) line through the fixed points. It turns the
+    azimuths of the directions by different amounts; the minimum-norm move shifted every
+    orientation by the same rate, leaving residuals in the directions (Ω 1.192275 for the
+    optimum's 1.192264)."""
+    params = {"dim": 3, "n": 3, "n_fixed": 2, "types": ["direction", "slope_distance"],
+              "density": 0.8898335404643567, "n_sets": 2, "datum": "all", "solver": "dense",
+              "unit": "gon", "seed": 876799266}
+    spec = simulate(**params)[0]
+    res = adjust_network(spec)
+    assert res.gauge.defect == 1
+    assert res.variance_factor.omega == pytest.approx(
+        Reference(spec).adjust()["sigma0_squared"] * res.variance_factor.redundancy,
+        rel=1e-9)
+    assert compare(spec) == "adjusted"
+
+
+@pytest.mark.parametrize("params", [
+    {"dim": 2, "n": 3, "n_fixed": 0, "types": ["direction", "distance", "angle"],
+     "density": 0.6692768732548902, "n_sets": 2, "datum": "all", "solver": "dense",
+     "unit": "deg", "seed": 1929881700},
+    {"dim": 2, "n": 3, "n_fixed": 0, "types": ["angle", "coordinates", "direction", "distance"],
+     "density": 0.5402261715887522, "n_sets": 1, "datum": "subset", "solver": "dense",
+     "unit": "rad", "seed": 1285768816}])
+def test_gauss_newton_steps_below_the_resolution_of_omega_are_taken(params):
+    """Small free networks at 2 km from the origin: near the optimum the rounding of the
+    residuals makes Ω noisy at 1e-9 (relative), more than the decrease of a 4e-6 σ step, so
+    the step halving refused the Gauss–Newton step fifty times: 'no convergence'."""
+    spec = simulate(**params)[0]
+    res = adjust_network(spec)
+    assert res.convergence.iterations < 15
+    assert compare(spec) == "adjusted"

@@ -33,6 +33,7 @@ from .result import ErrorEllipses, GaugeInfo, NetworkResult
 
 TOLERANCE = 1e-8
 ROUNDING_STEP = 1e-6
+OMEGA_RESOLUTION = 1e-8   # relative: decreases of Ω below this are not resolved by rounding
 MAX_ITERATIONS = 50
 DENSE_MAX_UNKNOWNS = 300
 DENSE_MAX_ENTRIES = 2_000_000
@@ -148,6 +149,9 @@ def _gauss_newton(model: NetworkModel, Linv: sp.csr_matrix, observed: np.ndarray
         col = np.sqrt(np.asarray(Jw.multiply(Jw).sum(axis=0)).ravel())
         s0 = np.sqrt(omega / redundancy) if redundancy > 0 else 1.0
         bound = float(np.max(np.abs(dx) * col) / np.clip(s0, 1e-4, 1.0)) if dx.size else 0.0
+        # a step whose predicted decrease ‖Ã dx‖² is below the resolution of Ω (rounding of
+        # the residuals of large coordinates) is taken whole: comparing Ω's there is noise
+        tiny = float(np.sum(np.square(Jw @ dx))) <= OMEGA_RESOLUTION * omega
         t = 1.0
         for _ in range(30):
             x_try = x.copy()
@@ -155,7 +159,8 @@ def _gauss_newton(model: NetworkModel, Linv: sp.csr_matrix, observed: np.ndarray
             f_try, J_try = model.evaluate(x_try, columns=cmap)
             r_try = -(Linv @ model.residual(f_try, observed))
             om_try = float(r_try @ r_try)
-            if np.isfinite(om_try) and om_try <= omega * (1 + 1e-10) + 1e-300:
+            if np.isfinite(om_try) and (om_try <= omega * (1 + 1e-10) + 1e-300 or (
+                    tiny and t == 1.0 and om_try <= omega * (1 + 1e-6))):
                 break
             t *= 0.5
         else:

@@ -149,7 +149,7 @@ def _vanishing(free_vals: np.ndarray, fixed_vals: np.ndarray) -> np.ndarray:
     few free points some fields vanish on them or repeat others (seven fields on the six
     coordinates of two 3D points): such a combination is the zero vector of the parameters,
     not a freedom."""
-    Wf, sf, Vt = np.linalg.svd(free_vals, full_matrices=True)
+    _, sf, Vt = np.linalg.svd(free_vals, full_matrices=True)
     r = int(np.sum(sf > FIELD_RTOL * sf[0])) if sf.size and sf[0] > 0 else 0
     Y = Vt[:r].T / sf[:r]                                   # ‖free_vals Y e_i‖ = 1
     Z = Vt[r:].T                                            # fields zero on the free points
@@ -403,5 +403,27 @@ def align(model: NetworkModel, x: np.ndarray, defect: Defect, datum_points: np.n
             break
     free = model.pcol >= 0
     x[model.pcol[free]] = X[free]
-    x[model.n_point_params:] = o
+    x[model.n_point_params:] = _orientations(model, X, o)
     return x
+
+
+def _orientations(model: NetworkModel, X: np.ndarray, o: np.ndarray) -> np.ndarray:
+    """The orientation unknowns that fit the directions best at coordinates X: per set the
+    weighted mean of azimuth − direction (exact: the directions are linear in o). A rotation
+    about a tilted axis (two fixed 3D points) turns the azimuths of a set by different
+    amounts, so the orientations do not simply follow its rate of turn."""
+    o = o.copy()
+    n_sets = o.size
+    if n_sets == 0:
+        return o
+    num = np.zeros(n_sets)
+    den = np.zeros(n_sets)
+    for b in model.blocks:
+        if b.kind == "direction":
+            D = X[b.pts["to"]] - X[b.pts["station"]]
+            r = np.arctan2(D[:, 0], D[:, 1]) - o[b.sets] - b.value[:, 0]
+            r = np.pi - np.mod(np.pi - r, 2.0 * np.pi)
+            w = 1.0 / b.cov[:, 0, 0]
+            num += np.bincount(b.sets, r * w, n_sets)
+            den += np.bincount(b.sets, w, n_sets)
+    return o + num / np.where(den > 0, den, 1.0)
