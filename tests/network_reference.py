@@ -19,8 +19,8 @@ RANK_RTOL = 1e-9          # singular values of the column-scaled design below th
 
 class ReferenceRefusal(Exception):
     """What the reference says cannot be adjusted: ``kind`` is "rank" (a null space that is
-    not a datum freedom), "datum" (the datum points cannot fix the defect) or "datum_given"
-    (a datum is given but there is no defect)."""
+    not a datum freedom), "datum" (the datum points cannot fix the defect), "datum_given"
+    (a datum is given but there is no defect) or "diverged" (its Gauss–Newton got nowhere)."""
 
     def __init__(self, kind: str, detail: str) -> None:
         super().__init__(detail)
@@ -89,6 +89,7 @@ class Reference:
             self.Lw[k:k + r["m"], k:k + r["m"]] = np.linalg.inv(L)
             self.Sigma[k:k + r["m"], k:k + r["m"]] = r["cov"]
             k += r["m"]
+        self.pairs = [tuple(p) for p in spec.get("relative") or []]
         dp = (spec.get("datum") or {}).get("points")
         self.datum_given = dp is not None
         self.datum_points = [index[n] for n in dp] if dp is not None else list(free)
@@ -263,20 +264,42 @@ class Reference:
         return (Vt[null].T / scale[:, None]), s_all
 
     def _gn(self, x, k, max_iterations=60):
-        """Gauss–Newton with minimum-norm (pseudo-inverse) steps, to the rounding floor: a
-        column-scaled step below 1e-8, or below 1e-6 and no longer shrinking."""
+        """Gauss–Newton with minimum-norm (pseudo-inverse) steps and step halving, to the
+        rounding floor: a column-scaled step below 1e-8, or below 1e-6 and no longer
+        shrinking. ReferenceRefusal("diverged") if it gets nowhere."""
         previous = np.inf
         for _ in range(max_iterations):
             v, _, Jw, scale = self._linear(x)
             U_, s, Vt = np.linalg.svd(Jw / scale, full_matrices=False)
             r = self.U - k
+            if not (np.all(np.isfinite(s)) and s[r - 1] > 1e-12 * s[0]):
+                raise ReferenceRefusal("diverged", "the Jacobian lost rank on the way")
             dx = -(Vt[:r].T @ ((U_[:, :r].T @ (self.Lw @ v)) / s[:r])) / scale
-            x = x + dx
+            omega = float(np.sum((self.Lw @ v) ** 2))
+            t = 1.0
+            for _ in range(40):
+                vt = self.residual(self.model(x + t * dx)[0])
+                if float(np.sum((self.Lw @ vt) ** 2)) <= omega * (1 + 1e-8) + 1e-20:
+                    break
+                t *= 0.5
+            x = x + t * dx
             step = np.max(np.abs(dx * scale))
             if step < 1e-8 or (step < 1e-6 and step > 0.5 * previous):
                 return x
             previous = step
-        raise AssertionError("the reference Gauss–Newton did not converge")
+        raise ReferenceRefusal("diverged", "the reference Gauss–Newton did not converge")
+
+    def stationarity(self, coordinates, orientations) -> tuple[float, float]:
+        """Ω and the largest column-scaled gradient ‖(Ã S⁻¹)ᵀ ṽ‖∞ / ‖ṽ‖ at the given
+        coordinates (P×d) and orientations (radians, in the order of the sets)."""
+        x = np.zeros(self.U)
+        free = self.col >= 0
+        x[self.col[free]] = np.asarray(coordinates)[free]
+        x[self.n_coord:] = orientations
+        v, _, Jw, scale = self._linear(x)
+        vw = self.Lw @ v
+        g = (Jw / scale).T @ vw
+        return float(vw @ vw), float(np.max(np.abs(g)) / max(np.linalg.norm(vw), 1e-300))
 
     def weights(self):
         w = np.zeros(self.U)
@@ -358,4 +381,18 @@ class Reference:
         return {"k": k, "freedoms": freedoms, "redundancy": redundancy, "coordinates": X,
                 "orientation": o, "covariance": pcov, "orientation_var": ovar,
                 "sigma0_squared": s2, "residual": v, "redundancy_numbers": np.array(red),
-                "tests": test, "singular_values": s_all}
+                "tests": test, "singular_values": s_all, "relative": self._relative(Cov)}
+
+    def _relative(self, Cov):
+        """Covariances of the coordinate differences (to − from) of the requested pairs."""
+        out = []
+        index = {n: i for i, n in enumerate(self.names)}
+        d = self.dim
+        for a, b in self.pairs:
+            T = np.zeros((d, self.U))
+            for p, sign in ((index[b], 1.0), (index[a], -1.0)):
+                for ax in range(d):
+                    if self.col[p, ax] >= 0:
+                        T[ax, self.col[p, ax]] += sign
+            out.append(T @ Cov @ T.T)
+        return np.array(out).reshape(len(self.pairs), d, d)

@@ -122,6 +122,7 @@ def simulate(dim: int, n: int, n_fixed: int, types: list[str], density: float, n
                         "fixed": p in fixed} for p in range(n)],
             "observations": obs}
     free = [p for p in range(n) if p not in fixed]
+    spec["relative"] = [[names[a], names[b]] for a, b in pairs if rng.random() < 0.3]
     if datum == "subset" and len(free) >= 2 and (not fixed or rng.random() < 0.2):
         size = int(rng.integers(2, len(free) + 1))
         spec["datum"] = {"points": [names[p] for p in rng.choice(free, size, replace=False)]}
@@ -158,6 +159,19 @@ def compare(spec: dict) -> str:
                              f"otherwise ({refusal}): {exc.detail}") from exc
     except EngineError as exc:
         res, error = None, exc
+    if refusal == "diverged":
+        if error is not None:           # both fail: baarda says why
+            assert error.code in {"not_converged", "rank_deficient"}, (error.code, error.detail)
+            return "both diverged"
+        # baarda converged where the reference did not: its answer must be a stationary
+        # point of the reference's own model, with the same Ω
+        reference = Reference(spec)
+        order = [res.set_names.index(name) for name in reference.sets]
+        omega, gradient = reference.stationarity(
+            res.coordinates, res.orientation[order] * UNITS[res.angle_unit])
+        assert omega == pytest.approx(res.variance_factor.omega, rel=1e-6, abs=1e-12)
+        assert gradient < 1e-6, gradient
+        return "checked stationary"
     if refusal is not None:
         assert error is not None, f"the reference refuses ({refusal}), baarda answers"
         expected = {"rank": {"rank_deficient", "not_enough_observations"},
@@ -196,6 +210,10 @@ def compare(spec: dict) -> str:
         # the orientation itself lives in the same datum
         np.testing.assert_allclose(wrap(res.orientation * u - ref["orientation"]), 0,
                                    atol=1e-5 * ostd.max() + 1e-12)
+    np.testing.assert_allclose(res.relative_covariance, ref["relative"], rtol=0,
+                               atol=1e-6 * scale ** 2)
+    v = ref["residual"] / np.where(res.observation_angular, u, 1.0)
+    assert np.all(np.abs(res.residual - v) <= 1e-5 * res.observation_std + 1e-12)
     diag = res.diagnostics
     np.testing.assert_allclose(diag.redundancy, ref["redundancy_numbers"], rtol=0, atol=1e-6)
     assert diag.redundancy.sum() == pytest.approx(ref["redundancy"], abs=1e-6)
@@ -435,4 +453,53 @@ def test_gauss_newton_steps_below_the_resolution_of_omega_are_taken(params):
     spec = simulate(**params)[0]
     res = adjust_network(spec)
     assert res.convergence.iterations < 15
+    assert compare(spec) == "adjusted"
+
+
+# -- through HTTP -----------------------------------------------------------------------------
+def test_http_3d_two_fixed_points_and_ill_conditioned_datum():
+    from fastapi.testclient import TestClient
+
+    from app.main import create_app
+    from app.settings import Settings
+    from tests.api import strict_json
+
+    client = TestClient(create_app(Settings()))
+    spec = json.loads((DATA / "network_3d_two_fixed_points.json").read_text())
+    ref = Reference(spec).adjust()
+    r = client.post("/v1/adjust/network", json=spec)
+    assert r.status_code == 200
+    doc = strict_json(r)
+    assert doc["gauge"] is None
+    assert doc["variance_factor"]["redundancy"] == ref["redundancy"] == 14
+    assert doc["variance_factor"]["estimate"] == pytest.approx(ref["sigma0_squared"], rel=1e-8)
+    C = doc["points"][2]
+    assert C["name"] == "C"
+    np.testing.assert_allclose(C["coordinates"], ref["coordinates"][2], atol=1e-7)
+    np.testing.assert_allclose(C["covariance"], ref["covariance"][2], rtol=1e-6, atol=1e-12)
+
+    r = client.post("/v1/adjust/network", json=_vertical_pair(1e-3))
+    assert r.status_code == 422
+    assert r.headers["content-type"].startswith("application/problem+json")
+    doc = strict_json(r)
+    assert doc["code"] == "degenerate_configuration"
+    assert doc["detail"].startswith("ill-conditioned datum")
+    assert "condition number" in doc["detail"]
+    assert doc["condition_number"] > 1e6 and doc["freedoms"] == ["rotation about z"]
+    assert doc["errors"][0]["path"] == "points"
+
+
+def test_a_freedom_of_the_linearisation_only_is_moved_along_the_solutions():
+    """3D free triangle, three slope distances and one horizontal distance, no redundancy:
+    the rotation about the horizontal line of the distance keeps it to first order only, so
+    the exact rotation of the minimum-norm move left the solutions (Ω 4.2e-8 instead of 0,
+    heights off by 9e-6 m); the fit and the move are alternated to the minimum-norm
+    solution."""
+    params = {"dim": 3, "n": 3, "n_fixed": 0, "types": ["slope_distance", "distance"],
+              "density": 0.7259582085582537, "n_sets": 2, "datum": "all", "solver": "dense",
+              "unit": "deg", "seed": 4072546238}
+    spec = simulate(**params)[0]
+    res = adjust_network(spec)
+    assert res.gauge.defect == 5 and res.variance_factor.redundancy == 0
+    assert res.variance_factor.omega < 1e-16
     assert compare(spec) == "adjusted"

@@ -33,6 +33,7 @@ from .result import ErrorEllipses, GaugeInfo, NetworkResult
 
 TOLERANCE = 1e-8
 ROUNDING_STEP = 1e-6
+ALIGN_ROUNDS = 20        # fit / minimum-norm move alternations for linearised freedoms
 OMEGA_RESOLUTION = 1e-8   # relative: decreases of Ω below this are not resolved by rounding
 MAX_ITERATIONS = 50
 DENSE_MAX_UNKNOWNS = 300
@@ -315,6 +316,20 @@ def adjust_network(spec: dict[str, Any], options: TestOptions | None = None, *,
     if k:
         x = datum.align(model, x, defect, dp,
                         jacobian=whitened_jacobian if held_by_observation else None)
+        symmetric = datum.exact(model, Linv, observed, x, defect)
+        if not symmetric:
+            # freedoms of the linearisation only: the minimum-norm move leaves the solutions
+            # at second order; alternate the fit (held parameters at their moved values) and
+            # the move along the freedoms refitted where they act, to the minimum-norm
+            # solution (its first-order condition Gᵀ W (x − x₀) = 0 on the solutions)
+            scale = max(float(np.abs(model.X0).max()), 1.0)
+            for _ in range(ALIGN_ROUNDS):
+                x_fit = _gauss_newton(model, Linv, observed, x, keep, solver_class,
+                                      redundancy)[0]
+                x = datum.align(model, x_fit, defect, dp, jacobian=whitened_jacobian)
+                step = np.abs(x - x_fit)[: model.n_point_params]
+                if np.max(step, initial=0.0) <= 1e-12 * scale:
+                    break
     check_deadline()
     f, J = model.evaluate(x)
     Jfull = (Linv @ J).tocsr()
@@ -346,8 +361,8 @@ def adjust_network(spec: dict[str, Any], options: TestOptions | None = None, *,
         return out
 
     if k:
-        at_x = datum.refit(model, defect, Jfull, model.split(x)[0]) if held_by_observation \
-            else defect
+        at_x = datum.refit(model, defect, Jfull, model.split(x)[0]) \
+            if held_by_observation or not symmetric else defect
         G = datum.field_columns(model, at_x.fields, model.split(x)[0], center, Jfull)
 
         def solve_sigma0(R: np.ndarray) -> np.ndarray:

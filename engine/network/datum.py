@@ -290,16 +290,16 @@ def verify(model: NetworkModel, Jw: sp.csr_matrix, defect: Defect, S: np.ndarray
     Js = Jw @ sp.diags(1.0 / S)
     cond = spectral_norm(Js.tocsr()) / max(float(np.min(singular)), 1e-300)
     listed = "; ".join(
-        f"{n} (a move along it by one standard deviation of the most moved coordinate "
-        f"changes the observations by {c:.2g} of theirs"
-        + (f" and moves the fixed points by {h:.2g} of the free points' move" if h > 0 else "")
-        + ")" for n, c, h in bad)
+        f"the {n} (along it the observations change by at most {c:.2g} σ per σ of the most "
+        "moved coordinate"
+        + (f", and it moves the fixed points by {h:.2g} of the free points' move"
+           if h > STRUCTURAL_RTOL else "") + ")" for n, c, h in bad)
     raise DegenerateConfiguration(
-        f"ill-conditioned datum: the observations barely determine {listed}. The condition "
-        f"number of the column-scaled design along it is {cond:.3g}. It is not a datum defect "
-        "(the observations or the fixed points do fix it), so no minimum-norm datum is chosen; "
-        "improve the geometry (e.g. control points not nearly on one vertical or line) or add "
-        "observations that determine it", path=("points",), condition_number=cond,
+        f"ill-conditioned datum: the observations barely determine {listed}; condition "
+        f"number {cond:.3g} of the column-scaled design. It is not a datum defect, so no "
+        "minimum-norm datum is chosen: improve the geometry (e.g. control points not nearly "
+        "on one vertical or one line) or add observations that determine it",
+        path=("points",), condition_number=cond,
         freedoms=[n for n, _, _ in bad])
 
 
@@ -405,6 +405,33 @@ def align(model: NetworkModel, x: np.ndarray, defect: Defect, datum_points: np.n
     x[model.pcol[free]] = X[free]
     x[model.n_point_params:] = _orientations(model, X, o)
     return x
+
+
+def exact(model: NetworkModel, Linv: sp.csr_matrix, observed: np.ndarray, x: np.ndarray,
+          defect: Defect, turn: float = 1e-3, rtol: float = 1e-6) -> bool:
+    """Whether the defect's fields are exact symmetries of the observations (their finite
+    flows, by a turn of 1e-3, change no whitened residual by more than 1e-6 after the
+    orientations are re-fitted) or freedoms of the linearisation only — in 3D a rotation
+    about the horizontal line of a distance keeps it to first order, not to second — whose
+    minimum-norm move leaves the solutions and must be corrected (``adjust_network``)."""
+    X, o = model.split(x)
+    free_pts = np.flatnonzero(~model.fixed)
+    f0, _ = model.evaluate(x, jacobian=False)
+    r0 = Linv @ model.residual(f0, observed)
+    tau = turn * defect.radius               # a turn of ``turn``, a shift of turn × radius
+    for fl in defect.fields:
+        E, e = _flow(Candidate("", fl.t * tau, fl.M * tau), defect.center)
+        Xm = X.copy()
+        Xm[free_pts] = X[free_pts] @ E.T + e
+        xm = x.copy()
+        free = model.pcol >= 0
+        xm[model.pcol[free]] = Xm[free]
+        xm[model.n_point_params:] = _orientations(model, Xm, o + _omega(fl) * tau)
+        f1, _ = model.evaluate(xm, jacobian=False)
+        r1 = Linv @ model.residual(f1, observed)
+        if not np.max(np.abs(r1 - r0), initial=0.0) <= rtol:
+            return False
+    return True
 
 
 def _orientations(model: NetworkModel, X: np.ndarray, o: np.ndarray) -> np.ndarray:
