@@ -149,7 +149,8 @@ def _vanishing(free_vals: np.ndarray, fixed_vals: np.ndarray) -> np.ndarray:
     few free points some fields vanish on them or repeat others (seven fields on the six
     coordinates of two 3D points): such a combination is the zero vector of the parameters,
     not a freedom."""
-    _, sf, Vt = np.linalg.svd(free_vals, full_matrices=True)
+    kc = free_vals.shape[1]                 # thin SVDs: only the kc×kc right factor is needed
+    _, sf, Vt = np.linalg.svd(free_vals, full_matrices=free_vals.shape[0] < kc)
     r = int(np.sum(sf > FIELD_RTOL * sf[0])) if sf.size and sf[0] > 0 else 0
     Y = Vt[:r].T / sf[:r]                                   # ‖free_vals Y e_i‖ = 1
     Z = Vt[r:].T                                            # fields zero on the free points
@@ -159,7 +160,7 @@ def _vanishing(free_vals: np.ndarray, fixed_vals: np.ndarray) -> np.ndarray:
     FZ = fixed_vals @ Z
     alpha = -np.linalg.lstsq(FZ, T, rcond=None)[0] if Z.shape[1] else np.zeros((0, r))
     T = T + FZ @ alpha
-    _, st, Wt = np.linalg.svd(T, full_matrices=True)
+    _, st, Wt = np.linalg.svd(T, full_matrices=T.shape[0] < r)
     st_all = np.zeros(r)
     st_all[: st.size] = st
     keep = Wt[st_all <= FIXED_RTOL].T                       # r × m
