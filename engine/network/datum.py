@@ -4,14 +4,15 @@ Candidate gauge freedoms are affine vector fields X ↦ t + M (X − c) on the f
 (translations: M = 0; rotations: M skew; scale: M = I), c the centroid of the datum points.
 Their parameter columns H get the matching change of the orientation unknowns by projection
 (o components = −(A_oᵀA_o)⁻¹A_oᵀ A_p H_p: a rotation about z turns every orientation with it).
-The defect is decided from the numbers (``detect``): in the column-scaled whitened Jacobian
-(unit columns, so the tolerance is relative to the columns involved, not to ‖Ã‖, which the
-heavily weighted orientation columns dominate), candidate fields that are combinations of
-others on the free points are dropped first (seven fields on two 3D points: their
-combination is the zero vector, not a freedom), the combinations with singular value ≤
-``NULL_RTOL`` are the numerical defect, and each is verified: its field must change no
-observation by more than ``STRUCTURAL_RTOL`` of its σ (else: an ill-conditioned datum, a 422
-with the condition number).
+The defect is decided from the numbers (``detect``). Only combinations that leave the fixed
+points in place can be datum freedoms (``_vanishing``; fields that are combinations of others
+on the free points — seven fields on two 3D points — are the zero vector, not a freedom). In
+the column-scaled whitened Jacobian (unit columns, so the tolerance is relative to the
+columns involved, not to ‖Ã‖, which heavily weighted orientation columns dominate) the
+combinations with singular value ≤ ``NULL_RTOL`` are the numerical defect, and each is
+verified (``verify``): its field must change no observation by more than ``STRUCTURAL_RTOL``
+of its σ and move no fixed point (else: an ill-conditioned datum, a 422 with the condition
+number, never a minimum-norm datum).
 
 The estimate is computed in a gauge-fixed reduced problem (k parameters held, chosen by pivoted
 QR on the datum points' rows of the gauge basis G), then moved to the minimum-norm datum:
@@ -19,7 +20,11 @@ coordinates by the exact (finite) transformation of the defect's group that brin
 points closest to their approximate coordinates (so that distances, angles and residuals stay
 exactly those of the reduced solution), covariance blocks by the S-transformation (15.6), (15.9)
 S = I − G (GᵀWG)⁻¹ GᵀW, W = 1 on the datum points' coordinates, with low-rank corrections
-(``engine.gauge.GaugeCovariance``: Σ₀ W G by k solves) — no dense U×U."""
+(``engine.gauge.GaugeCovariance``: Σ₀ W G by k solves) — no dense U×U. The orientations are
+re-fitted after the move (``_orientations``); fields that turn about a free point held by a
+coordinate observation are refitted where they act (``refit``), and freedoms of the
+linearisation only (``exact`` fails) are followed by alternating fit and move
+(``engine.network.adjust``)."""
 
 from __future__ import annotations
 
