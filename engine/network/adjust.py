@@ -316,7 +316,9 @@ def adjust_network(spec: dict[str, Any], options: TestOptions | None = None, *,
     if k:
         x = datum.align(model, x, defect, dp,
                         jacobian=whitened_jacobian if held_by_observation else None)
-        symmetric = datum.exact(model, Linv, observed, x, defect)
+        here = datum.refit(model, defect, whitened_jacobian(x), model.split(x)[0]) \
+            if held_by_observation else defect
+        symmetric = datum.exact(model, Linv, observed, x, here)
         if not symmetric:
             # freedoms of the linearisation only: the minimum-norm move leaves the solutions
             # at second order; alternate the fit (held parameters at their moved values) and
