@@ -34,6 +34,8 @@ from .result import ErrorEllipses, GaugeInfo, NetworkResult
 
 TOLERANCE = 1e-8
 ROUNDING_STEP = 1e-6
+ALIGN_ROUNDS = 20        # fit / minimum-norm move alternations for linearised freedoms
+OMEGA_RESOLUTION = 1e-8   # relative: decreases of Ω below this are not resolved by rounding
 MAX_ITERATIONS = 50
 DENSE_MAX_UNKNOWNS = 300
 DENSE_MAX_ENTRIES = 2_000_000
@@ -149,6 +151,9 @@ def _gauss_newton(model: NetworkModel, Linv: sp.csr_matrix, observed: np.ndarray
         col = np.sqrt(np.asarray(Jw.multiply(Jw).sum(axis=0)).ravel())
         s0 = np.sqrt(omega / redundancy) if redundancy > 0 else 1.0
         bound = float(np.max(np.abs(dx) * col) / np.clip(s0, 1e-4, 1.0)) if dx.size else 0.0
+        # a step whose predicted decrease ‖Ã dx‖² is below the resolution of Ω (rounding of
+        # the residuals of large coordinates) is taken whole: comparing Ω's there is noise
+        tiny = float(np.sum(np.square(Jw @ dx))) <= OMEGA_RESOLUTION * omega
         t = 1.0
         for _ in range(30):
             x_try = x.copy()
@@ -156,7 +161,8 @@ def _gauss_newton(model: NetworkModel, Linv: sp.csr_matrix, observed: np.ndarray
             f_try, J_try = model.evaluate(x_try, columns=cmap)
             r_try = -(Linv @ model.residual(f_try, observed))
             om_try = float(r_try @ r_try)
-            if np.isfinite(om_try) and om_try <= omega * (1 + 1e-10) + 1e-300:
+            if np.isfinite(om_try) and (om_try <= omega * (1 + 1e-10) + 1e-300 or (
+                    tiny and t == 1.0 and om_try <= omega * (1 + 1e-6))):
                 break
             t *= 0.5
         else:
@@ -322,8 +328,30 @@ def adjust_network(spec: dict[str, Any], options: TestOptions | None = None, *,
     solver_class = _choose_solver(spec.get("solver") or "auto", N, keep.size)
     x, history, criterion = _gauss_newton(model, Linv, observed, x, keep, solver_class,
                                           redundancy)
+    held_by_observation = any(b.kind == "coordinates" for b in model.blocks)
+
+    def whitened_jacobian(x_: np.ndarray) -> sp.csr_matrix:
+        return (Linv @ model.evaluate(x_)[1]).tocsr()
+
     if k:
-        x = datum.align(model, x, defect, dp)
+        x = datum.align(model, x, defect, dp,
+                        jacobian=whitened_jacobian if held_by_observation else None)
+        here = datum.refit(model, defect, whitened_jacobian(x), model.split(x)[0]) \
+            if held_by_observation else defect
+        symmetric = datum.exact(model, Linv, observed, x, here)
+        if not symmetric:
+            # freedoms of the linearisation only: the minimum-norm move leaves the solutions
+            # at second order; alternate the fit (held parameters at their moved values) and
+            # the move along the freedoms refitted where they act, to the minimum-norm
+            # solution (its first-order condition Gᵀ W (x − x₀) = 0 on the solutions)
+            scale = max(float(np.abs(model.X0).max()), 1.0)
+            for _ in range(ALIGN_ROUNDS):
+                x_fit = _gauss_newton(model, Linv, observed, x, keep, solver_class,
+                                      redundancy)[0]
+                x = datum.align(model, x_fit, defect, dp, jacobian=whitened_jacobian)
+                step = np.abs(x - x_fit)[: model.n_point_params]
+                if np.max(step, initial=0.0) <= 1e-12 * scale:
+                    break
     check_deadline()
     f, J = model.evaluate(x)
     Jfull = (Linv @ J).tocsr()
@@ -356,7 +384,9 @@ def adjust_network(spec: dict[str, Any], options: TestOptions | None = None, *,
         return out
 
     if k:
-        G = datum.field_columns(model, defect.fields, model.split(x)[0], center, Jfull)
+        at_x = datum.refit(model, defect, Jfull, model.split(x)[0]) \
+            if held_by_observation or not symmetric else defect
+        G = datum.field_columns(model, at_x.fields, model.split(x)[0], center, Jfull)
 
         def solve_sigma0(R: np.ndarray) -> np.ndarray:
             out = np.zeros_like(R)
