@@ -57,5 +57,5 @@ clean:
 
 # the long fuzz run: schemathesis against a live server, ≥ 20,000 requests, 0 server errors
 .PHONY: fuzz
-fuzz: $(STAMP)
+fuzz: $(DEV_STAMP)
 	$(BIN)/python bench/fuzz_openapi.py --requests 20000
