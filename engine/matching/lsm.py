@@ -330,9 +330,26 @@ class _Problem:
         self.X = pt.grid(g1.shape)
         self.gradient_sigma = pt.GRADIENT_SMOOTHING
         self.smooth1 = pt.smoothed_gradient_images(g1, self.gradient_sigma)
-        self.smooth2 = pt.smoothed_gradient_images(g2, self.gradient_sigma)
         self.smooth1_grid = np.column_stack([self.smooth1[0].ravel(), self.smooth1[1].ravel()])
+        self._smooth2: tuple[np.ndarray, np.ndarray] | None = None
         self._matrices: dict[int, tuple] = {}
+
+    @property
+    def smooth2(self) -> tuple[np.ndarray, np.ndarray]:
+        """The Gaussian-derivative gradient images of patch 2 (symmetric mode only; lazy)."""
+        if self._smooth2 is None:
+            self._smooth2 = pt.smoothed_gradient_images(self.g2, self.gradient_sigma)
+        return self._smooth2
+
+    def overlap(self, th: np.ndarray) -> np.ndarray:
+        """The pixels of the reference grid whose samples lie inside the patch(es) at θ (the
+        ``valid`` of ``evaluate`` with the overlap not frozen, without the sampling)."""
+        M, c = _transform(self.kind, th[:self.ug], self.M0)
+        valid = pt.inside(self.g2.shape, self.X @ M.T + c, self.interpolation)
+        if self.mode == "symmetric":
+            valid &= pt.inside(self.g1.shape, (self.X - c) @ np.linalg.inv(M).T,
+                               self.interpolation)
+        return valid
 
     def gradient_matrices(self, which: int) -> tuple:
         """The sparse maps pixel noise → Gaussian-derivative gradient of patch ``which``."""
@@ -475,7 +492,6 @@ def _iterate(prob: _Problem, theta: np.ndarray, names: list[str], *, max_iterati
         ev = prob.evaluate(theta, frozen)
         w = 1 / np.sqrt(ev.var)
         rw = ev.e * w
-        Nn_inv = LeastSquaresFactor(ev.Jn * w[:, None], names, path=("patch1",)).covariance()
         step = phase
         if phase == "estimating_equation":
             # estimating equation Σ (J_i e_i − E[J_i e_i]) / D_i = 0: the expectation of the
@@ -490,6 +506,10 @@ def _iterate(prob: _Problem, theta: np.ndarray, names: list[str], *, max_iterati
             else:
                 step = "gauss_newton"
         if step == "gauss_newton":
+            # (only here: in the estimating-equation phase a rank-deficient J_n makes J_nᵀWJ_n
+            # singular, so the positive-definiteness test fails and this branch raises)
+            Nn_inv = LeastSquaresFactor(ev.Jn * w[:, None], names,
+                                        path=("patch1",)).covariance()
             delta = -Nn_inv @ (ev.Jn.T @ (ev.e / ev.var))
             cov1 = Nn_inv
         std = np.sqrt(np.clip(np.diag(cov1), 1e-300, None))
@@ -510,7 +530,7 @@ def _iterate(prob: _Problem, theta: np.ndarray, names: list[str], *, max_iterati
         small = (ratios[k] < stop_ratio if stop_shift is None
                  else float(np.max(np.abs(delta[:2]))) < stop_shift)
         if small and (phase == "estimating_equation" or not refine):
-            now = prob.evaluate(theta, None).valid
+            now = prob.overlap(theta)
             if np.array_equal(now, ev.valid) or refrozen >= MAX_REFREEZE:
                 converged = True     # (after MAX_REFREEZE: pixels exactly on the border
                 break                # flip; the frozen overlap is inside both patches)

@@ -45,18 +45,24 @@ def kernel_1d(r: np.ndarray, kind: str) -> tuple[np.ndarray, np.ndarray, np.ndar
 
     bilinear: w = [1 − r, r] (27.212); bicubic (Keys a = −½, (27.243)–(27.246)):
     w = ½[−r + 2r² − r³, 2 − 5r² + 3r³, r + 4r² − 3r³, −r² + r³] at offsets −1, 0, 1, 2."""
-    r = np.asarray(r, dtype=float)[:, None]
+    r = np.asarray(r, dtype=float)
     if kind == "bilinear":
         off = np.array([0, 1])
-        w = np.hstack([1 - r, r])
-        dw = np.hstack([-np.ones_like(r), np.ones_like(r)])
+        w = np.empty((r.size, 2))
+        w[:, 0], w[:, 1] = 1 - r, r
+        dw = np.empty((r.size, 2))
+        dw[:, 0], dw[:, 1] = -1.0, 1.0
     elif kind == "bicubic":
         off = np.array([-1, 0, 1, 2])
         r2, r3 = r * r, r * r * r
-        w = 0.5 * np.hstack([-r + 2 * r2 - r3, 2 - 5 * r2 + 3 * r3, r + 4 * r2 - 3 * r3,
-                             -r2 + r3])
-        dw = 0.5 * np.hstack([-1 + 4 * r - 3 * r2, -10 * r + 9 * r2, 1 + 8 * r - 9 * r2,
-                              -2 * r + 3 * r2])
+        w = np.empty((r.size, 4))
+        w[:, 0], w[:, 1] = -r + 2 * r2 - r3, 2 - 5 * r2 + 3 * r3
+        w[:, 2], w[:, 3] = r + 4 * r2 - 3 * r3, -r2 + r3
+        w *= 0.5
+        dw = np.empty((r.size, 4))
+        dw[:, 0], dw[:, 1] = -1 + 4 * r - 3 * r2, -10 * r + 9 * r2
+        dw[:, 2], dw[:, 3] = 1 + 8 * r - 9 * r2, -2 * r + 3 * r2
+        dw *= 0.5
     else:
         raise InvalidInput(f"interpolation must be one of {', '.join(INTERPOLATIONS)}",
                            path=("interpolation",))
@@ -116,19 +122,22 @@ def sample(image: np.ndarray, points: np.ndarray, kind: str) -> Samples:
     _, wv, dwv = kernel_1d(v - iv, kind)
     cols = np.clip(iu.astype(int)[:, None] + off[None, :], 0, w - 1)      # K×S
     rows = np.clip(iv.astype(int)[:, None] + off[None, :], 0, h - 1)
-    flat = rows[:, :, None] * w + cols[:, None, :]                         # K×S(row)×S(col)
+    k, n_s = len(points), off.size
+    flat = (rows[:, :, None] * w + cols[:, None, :]).reshape(k, -1)        # K×S(row)·S(col)
     vals = image.ravel()[flat]
-    value = np.einsum("kr,kc,krc->k", wv, wu, vals)
-    gx = np.einsum("kr,kc,krc->k", wv, dwu, vals)
-    gy = np.einsum("kr,kc,krc->k", dwv, wu, vals)
-    weights = (wv[:, :, None] * wu[:, None, :]).reshape(len(points), -1)
-    gw = np.stack([(wv[:, :, None] * dwu[:, None, :]).reshape(len(points), -1),
-                   (dwv[:, :, None] * wu[:, None, :]).reshape(len(points), -1)], -1)
+    weights = (wv[:, :, None] * wu[:, None, :]).reshape(k, -1)
+    gw = np.empty((k, n_s, n_s, 2))
+    np.multiply(wv[:, :, None], dwu[:, None, :], out=gw[..., 0])
+    np.multiply(dwv[:, :, None], wu[:, None, :], out=gw[..., 1])
+    gw = gw.reshape(k, -1, 2)
+    value = np.einsum("ks,ks->k", weights, vals)
+    gradient = np.einsum("ksd,ks->kd", gw, vals)
     qu, qv = np.einsum("ks,ks->k", wu, wu), np.einsum("ks,ks->k", wv, wv)
-    dqu, dqv = 2 * np.einsum("ks,ks->k", wu, dwu), 2 * np.einsum("ks,ks->k", wv, dwv)
-    return Samples(value=value, gradient=np.column_stack([gx, gy]),
-                   index=flat.reshape(len(points), -1), weights=weights,
-                   q2_gradient=np.column_stack([dqu * qv, qu * dqv]), gradient_weights=gw)
+    q2_gradient = np.empty((k, 2))
+    q2_gradient[:, 0] = 2 * np.einsum("ks,ks->k", wu, dwu) * qv
+    q2_gradient[:, 1] = qu * 2 * np.einsum("ks,ks->k", wv, dwv)
+    return Samples(value=value, gradient=gradient, index=flat, weights=weights,
+                   q2_gradient=q2_gradient, gradient_weights=gw)
 
 
 def scatter_transpose(samples: Samples, rows: np.ndarray, n_pixels: int) -> np.ndarray:
