@@ -328,6 +328,8 @@ class _Problem:
         self.ug = len(GEOMETRIC[kind])
         self.GM, self.Gc = _generators(kind, M0)
         self.X = pt.grid(g1.shape)
+        # ∂p2/∂p_k = G_M[k] x + G_c[k] on the whole reference grid (linear in x, not in θ)
+        self.dp2_grid = np.einsum("kab,nb->nka", self.GM, self.X) + self.Gc[None, :, :]
         self.gradient_sigma = pt.GRADIENT_SMOOTHING
         self.smooth1 = pt.smoothed_gradient_images(g1, self.gradient_sigma)
         self.smooth1_grid = np.column_stack([self.smooth1[0].ravel(), self.smooth1[1].ravel()])
@@ -389,7 +391,7 @@ class _Problem:
                                           "enough or the iteration left the search window",
                                           path=("approximate",),
                                           failed_check="outside_search_window")
-        Xv, p2v = X[valid], p2[valid]
+        p2v = p2[valid]
         smp2 = pt.sample(g2, p2v, interpolation)
         if self.radiometric:
             if mode == "symmetric":
@@ -403,8 +405,7 @@ class _Problem:
                 al2, al1, beta = 1.0, th[ug], th[ug + 1]
         else:
             al2, al1, beta = 1.0, 1.0, 0.0
-        # ∂p2/∂p_k = G_M[k] x + G_c[k]
-        dp2 = np.einsum("kab,nb->nka", GM, Xv) + Gc[None, :, :]
+        dp2 = self.dp2_grid[valid]                # ∂p2/∂p_k = G_M[k] x + G_c[k]
         # J_n: the derivative of e (from the interpolants' gradients, noisy but unbiased);
         # J_s: the Jacobian of the estimating equation, from Gaussian-derivative gradients
         # interpolated like the grey values (their noise is uncorrelated with that of the

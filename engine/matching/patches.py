@@ -120,8 +120,8 @@ def sample(image: np.ndarray, points: np.ndarray, kind: str) -> Samples:
     iu, iv = np.floor(u), np.floor(v)
     off, wu, dwu = kernel_1d(u - iu, kind)
     _, wv, dwv = kernel_1d(v - iv, kind)
-    cols = np.clip(iu.astype(int)[:, None] + off[None, :], 0, w - 1)      # K×S
-    rows = np.clip(iv.astype(int)[:, None] + off[None, :], 0, h - 1)
+    cols = np.minimum(np.maximum(iu.astype(int)[:, None] + off[None, :], 0), w - 1)   # K×S
+    rows = np.minimum(np.maximum(iv.astype(int)[:, None] + off[None, :], 0), h - 1)
     k, n_s = len(points), off.size
     flat = (rows[:, :, None] * w + cols[:, None, :]).reshape(k, -1)        # K×S(row)·S(col)
     vals = image.ravel()[flat]
