@@ -88,14 +88,16 @@ def scan(g1: np.ndarray, g2: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def assess(result: Any, g1: np.ndarray, g2: np.ndarray, *, alpha: float,
-           rerun: Callable[[np.ndarray, np.ndarray], Any]) -> Ambiguity:
+           rerun: Callable[[np.ndarray, np.ndarray], Any],
+           scanned: tuple[np.ndarray, np.ndarray] | None = None) -> Ambiguity:
     """Ambiguity of ``result`` (an ``engine.matching.lsm.MatchResult``); ``rerun(A, t)``
-    matches again from the approximation (A, t)."""
+    matches again from the approximation (A, t); ``scanned``: ``scan(g1, g2)`` if already
+    computed (the NCC start)."""
     method = ("dense NCC scan of the central part of patch 1 over patch 2, local maxima "
               f"> {EXCLUSION:g} px from the match restarted by least squares matching (at most "
               f"{MAX_RESTARTS}); F-test of the variance factors, value = "
               "vf(second)/vf(match), ambiguous when value <= F_(1-alpha)(R2, R1)")
-    rho, pos = scan(g1, g2)
+    rho, pos = scan(g1, g2) if scanned is None else scanned
     dist = np.hypot(*(pos - result.t).transpose(2, 0, 1))
     near = dist <= EXCLUSION
     if rho.size <= 1 or near.all():

@@ -693,9 +693,10 @@ def match(patch1: Any, patch2: Any, *, mode: str = "symmetric", parameters: str 
         rad0 = np.array([a0, b0])
     history: list[dict[str, Any]] = []
     start = {"approximate_t": t0.tolist(), "ncc_search": False}
+    scanned = None
     if search_start and np.max(np.abs(A0 - np.eye(2))) < SEARCH_MAX_DISTORTION:
         from .ambiguity import scan
-        rho, pos = scan(g1, g2)
+        rho, pos = scanned = scan(g1, g2)
         k = int(np.argmax(rho))
         best, at = float(rho.ravel()[k]), pos.reshape(-1, 2)[k]
         d = np.hypot(*(pos - t0).transpose(2, 0, 1))
@@ -739,7 +740,8 @@ def match(patch1: Any, patch2: Any, *, mode: str = "symmetric", parameters: str 
     result.start = start
     if ambiguity:
         from .ambiguity import assess
-        result.ambiguity = assess(result, g1, g2, alpha=alpha_ambiguity, rerun=lambda A, t: match(
+        result.ambiguity = assess(result, g1, g2, alpha=alpha_ambiguity, scanned=scanned,
+                                  rerun=lambda A, t: match(
             g1, g2, mode=mode, parameters=parameters, radiometric=radiometric,
             approximate_A=A, approximate_t=t, approximate_radiometric=(result.contrast,
                                                                        result.brightness),
