@@ -17,6 +17,7 @@ would make this propagation expensive; order 1 equals our bilinear.)"""
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 from scipy import ndimage, sparse, stats
@@ -96,18 +97,41 @@ class Samples:
     """Interpolated values at K points with the gradient (d/dx, d/dy) of the interpolant, and
     the interpolation as a sparse K×(H·W) matrix: row i has weights ``weights[i]`` at the flat
     pixel indices ``index[i]``. ``q2`` = Σ_s w_s² is the noise variance factor, ``q2_gradient``
-    its derivative with respect to (x, y)."""
+    its derivative with respect to (x, y). The 2-D weights are the products of the 1-D ones
+    (K×S each: ``wx``, ``wy`` and their derivatives ``dwx``, ``dwy``), formed on first use."""
 
     value: np.ndarray
     gradient: np.ndarray
     index: np.ndarray
-    weights: np.ndarray
-    q2_gradient: np.ndarray
-    gradient_weights: np.ndarray | None = None     # K×S×2: the weights of d/dx, d/dy
+    wx: np.ndarray
+    wy: np.ndarray
+    dwx: np.ndarray
+    dwy: np.ndarray
+
+    @cached_property
+    def weights(self) -> np.ndarray:
+        return (self.wy[:, :, None] * self.wx[:, None, :]).reshape(len(self.wx), -1)
+
+    @cached_property
+    def gradient_weights(self) -> np.ndarray:
+        """K×S²×2: the weights of d/dx, d/dy."""
+        k, n_s = self.wx.shape
+        gw = np.empty((k, n_s, n_s, 2))
+        np.multiply(self.wy[:, :, None], self.dwx[:, None, :], out=gw[..., 0])
+        np.multiply(self.dwy[:, :, None], self.wx[:, None, :], out=gw[..., 1])
+        return gw.reshape(k, -1, 2)
+
+    @cached_property
+    def q2(self) -> np.ndarray:
+        """Σ_s w_s² = (Σ wx²)(Σ wy²)."""
+        return (np.einsum("ks,ks->k", self.wx, self.wx)
+                * np.einsum("ks,ks->k", self.wy, self.wy))
 
     @property
-    def q2(self) -> np.ndarray:
-        return np.einsum("ij,ij->i", self.weights, self.weights)
+    def q2_gradient(self) -> np.ndarray:
+        qx, qy = (np.einsum("ks,ks->k", w, w) for w in (self.wx, self.wy))
+        return np.column_stack([2 * np.einsum("ks,ks->k", self.wx, self.dwx) * qy,
+                                qx * 2 * np.einsum("ks,ks->k", self.wy, self.dwy)])
 
 
 def sample(image: np.ndarray, points: np.ndarray, kind: str) -> Samples:
@@ -122,22 +146,15 @@ def sample(image: np.ndarray, points: np.ndarray, kind: str) -> Samples:
     _, wv, dwv = kernel_1d(v - iv, kind)
     cols = np.minimum(np.maximum(iu.astype(int)[:, None] + off[None, :], 0), w - 1)   # K×S
     rows = np.minimum(np.maximum(iv.astype(int)[:, None] + off[None, :], 0), h - 1)
-    k, n_s = len(points), off.size
-    flat = (rows[:, :, None] * w + cols[:, None, :]).reshape(k, -1)        # K×S(row)·S(col)
+    flat = rows[:, :, None] * w + cols[:, None, :]                         # K×S(row)×S(col)
     vals = image.ravel()[flat]
-    weights = (wv[:, :, None] * wu[:, None, :]).reshape(k, -1)
-    gw = np.empty((k, n_s, n_s, 2))
-    np.multiply(wv[:, :, None], dwu[:, None, :], out=gw[..., 0])
-    np.multiply(dwv[:, :, None], wu[:, None, :], out=gw[..., 1])
-    gw = gw.reshape(k, -1, 2)
-    value = np.einsum("ks,ks->k", weights, vals)
-    gradient = np.einsum("ksd,ks->kd", gw, vals)
-    qu, qv = np.einsum("ks,ks->k", wu, wu), np.einsum("ks,ks->k", wv, wv)
-    q2_gradient = np.empty((k, 2))
-    q2_gradient[:, 0] = 2 * np.einsum("ks,ks->k", wu, dwu) * qv
-    q2_gradient[:, 1] = qu * 2 * np.einsum("ks,ks->k", wv, dwv)
-    return Samples(value=value, gradient=gradient, index=flat, weights=weights,
-                   q2_gradient=q2_gradient, gradient_weights=gw)
+    along = np.einsum("krc,kc->kr", vals, wu)          # interpolated along x, per support row
+    along_d = np.einsum("krc,kc->kr", vals, dwu)
+    value = np.einsum("kr,kr->k", along, wv)
+    gradient = np.column_stack([np.einsum("kr,kr->k", along_d, wv),
+                                np.einsum("kr,kr->k", along, dwv)])
+    return Samples(value=value, gradient=gradient, index=flat.reshape(len(points), -1),
+                   wx=wu, wy=wv, dwx=dwu, dwy=dwv)
 
 
 def scatter_transpose(samples: Samples, rows: np.ndarray, n_pixels: int) -> np.ndarray:
