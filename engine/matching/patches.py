@@ -142,8 +142,9 @@ def sample(image: np.ndarray, points: np.ndarray, kind: str) -> Samples:
     u = points[:, 0] + cx
     v = points[:, 1] + cy
     iu, iv = np.floor(u), np.floor(v)
-    off, wu, dwu = kernel_1d(u - iu, kind)
-    _, wv, dwv = kernel_1d(v - iv, kind)
+    k = len(points)
+    off, w_uv, dw_uv = kernel_1d(np.concatenate([u - iu, v - iv]), kind)   # both axes at once
+    wu, wv, dwu, dwv = w_uv[:k], w_uv[k:], dw_uv[:k], dw_uv[k:]
     cols = np.minimum(np.maximum(iu.astype(int)[:, None] + off[None, :], 0), w - 1)   # K×S
     rows = np.minimum(np.maximum(iv.astype(int)[:, None] + off[None, :], 0), h - 1)
     flat = rows[:, :, None] * w + cols[:, None, :]                         # K×S(row)×S(col)
@@ -153,7 +154,7 @@ def sample(image: np.ndarray, points: np.ndarray, kind: str) -> Samples:
     value = np.einsum("kr,kr->k", along, wv)
     gradient = np.column_stack([np.einsum("kr,kr->k", along_d, wv),
                                 np.einsum("kr,kr->k", along, dwv)])
-    return Samples(value=value, gradient=gradient, index=flat.reshape(len(points), -1),
+    return Samples(value=value, gradient=gradient, index=flat.reshape(k, -1),
                    wx=wu, wy=wv, dwx=dwu, dwy=dwv)
 
 
