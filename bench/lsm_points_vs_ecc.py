@@ -12,10 +12,19 @@ tracker). Ours: asymmetric affine LSM with contrast and brightness, σ_n = 2 giv
 output, with (default) and without the ambiguity check. ECC: template = patch 1, input =
 patch 2, warp started at the same integer offset, 50 iterations or ε = 1e-6, gaussFiltSize 1.
 
+The keypoints are matched one after the other by the single-patch engine (not vectorised).
+On the shared 2-core test machine (load 4–6) the times vary ±50 % between runs, ECC's too: run
+it twice. Output of 2026-12-25 (load 5.9 → 5.2):
+
+    ours, ambiguity on   19.61 ms/keypoint (93.5× ECC)  answered 951/1000, within 0.5 px 945
+    ours, ambiguity off  14.23 ms/keypoint (67.9× ECC)  answered 951/1000, within 0.5 px 945
+    OpenCV ECC affine     0.21 ms/keypoint ( 1.0× ECC)  answered 1000/1000, within 0.5 px 993
+
 Run: .venv/bin/python bench/lsm_points_vs_ecc.py [n_keypoints]   (default 1000)"""
 
 from __future__ import annotations
 
+import os
 import sys
 import time
 from pathlib import Path
@@ -92,6 +101,7 @@ def main() -> None:
     n = int(sys.argv[1]) if len(sys.argv) > 1 else 1000
     g1, g2, pts, truth, _ = scene(n)
     n = len(pts)
+    load0 = os.getloadavg()[0]
     rows = []
     for name, run in (("ours, ambiguity on", lambda: ours(g1, g2, pts, truth, True)),
                       ("ours, ambiguity off", lambda: ours(g1, g2, pts, truth, False)),
@@ -103,7 +113,8 @@ def main() -> None:
         rows.append((name, dt, ok.sum(), good.sum(), np.sqrt(np.mean(err[good] ** 2)),
                      verdicts))
     print(f"{n} keypoints, {SIZE}×{SIZE} patches in {SIZE + 2 * MARGIN}×{SIZE + 2 * MARGIN}, "
-          f"camera, affine 1.02·R(3°), noise σ = {SIGMA}")
+          f"camera, affine 1.02·R(3°), noise σ = {SIGMA}; load average "
+          f"{load0:.2f} before, {os.getloadavg()[0]:.2f} after ({os.cpu_count()} CPUs)")
     ecc_time = rows[-1][1]
     for name, dt, ok, good, rms, verdicts in rows:
         print(f"  {name:22s} {1e3 * dt / n:7.2f} ms/keypoint ({dt / ecc_time:5.1f}× ECC)  "
