@@ -328,11 +328,30 @@ class _Problem:
         self.ug = len(GEOMETRIC[kind])
         self.GM, self.Gc = _generators(kind, M0)
         self.X = pt.grid(g1.shape)
+        # ∂p2/∂p_k = G_M[k] x + G_c[k] on the whole reference grid (linear in x, not in θ)
+        self.dp2_grid = np.einsum("kab,nb->nka", self.GM, self.X) + self.Gc[None, :, :]
         self.gradient_sigma = pt.GRADIENT_SMOOTHING
         self.smooth1 = pt.smoothed_gradient_images(g1, self.gradient_sigma)
-        self.smooth2 = pt.smoothed_gradient_images(g2, self.gradient_sigma)
         self.smooth1_grid = np.column_stack([self.smooth1[0].ravel(), self.smooth1[1].ravel()])
+        self._smooth2: tuple[np.ndarray, np.ndarray] | None = None
         self._matrices: dict[int, tuple] = {}
+
+    @property
+    def smooth2(self) -> tuple[np.ndarray, np.ndarray]:
+        """The Gaussian-derivative gradient images of patch 2 (symmetric mode only; lazy)."""
+        if self._smooth2 is None:
+            self._smooth2 = pt.smoothed_gradient_images(self.g2, self.gradient_sigma)
+        return self._smooth2
+
+    def overlap(self, th: np.ndarray) -> np.ndarray:
+        """The pixels of the reference grid whose samples lie inside the patch(es) at θ (the
+        ``valid`` of ``evaluate`` with the overlap not frozen, without the sampling)."""
+        M, c = _transform(self.kind, th[:self.ug], self.M0)
+        valid = pt.inside(self.g2.shape, self.X @ M.T + c, self.interpolation)
+        if self.mode == "symmetric":
+            valid &= pt.inside(self.g1.shape, (self.X - c) @ np.linalg.inv(M).T,
+                               self.interpolation)
+        return valid
 
     def gradient_matrices(self, which: int) -> tuple:
         """The sparse maps pixel noise → Gaussian-derivative gradient of patch ``which``."""
@@ -372,7 +391,7 @@ class _Problem:
                                           "enough or the iteration left the search window",
                                           path=("approximate",),
                                           failed_check="outside_search_window")
-        Xv, p2v = X[valid], p2[valid]
+        p2v = p2[valid]
         smp2 = pt.sample(g2, p2v, interpolation)
         if self.radiometric:
             if mode == "symmetric":
@@ -386,8 +405,7 @@ class _Problem:
                 al2, al1, beta = 1.0, th[ug], th[ug + 1]
         else:
             al2, al1, beta = 1.0, 1.0, 0.0
-        # ∂p2/∂p_k = G_M[k] x + G_c[k]
-        dp2 = np.einsum("kab,nb->nka", GM, Xv) + Gc[None, :, :]
+        dp2 = self.dp2_grid[valid]                # ∂p2/∂p_k = G_M[k] x + G_c[k]
         # J_n: the derivative of e (from the interpolants' gradients, noisy but unbiased);
         # J_s: the Jacobian of the estimating equation, from Gaussian-derivative gradients
         # interpolated like the grey values (their noise is uncorrelated with that of the
@@ -475,7 +493,6 @@ def _iterate(prob: _Problem, theta: np.ndarray, names: list[str], *, max_iterati
         ev = prob.evaluate(theta, frozen)
         w = 1 / np.sqrt(ev.var)
         rw = ev.e * w
-        Nn_inv = LeastSquaresFactor(ev.Jn * w[:, None], names, path=("patch1",)).covariance()
         step = phase
         if phase == "estimating_equation":
             # estimating equation Σ (J_i e_i − E[J_i e_i]) / D_i = 0: the expectation of the
@@ -490,6 +507,10 @@ def _iterate(prob: _Problem, theta: np.ndarray, names: list[str], *, max_iterati
             else:
                 step = "gauss_newton"
         if step == "gauss_newton":
+            # (only here: in the estimating-equation phase a rank-deficient J_n makes J_nᵀWJ_n
+            # singular, so the positive-definiteness test fails and this branch raises)
+            Nn_inv = LeastSquaresFactor(ev.Jn * w[:, None], names,
+                                        path=("patch1",)).covariance()
             delta = -Nn_inv @ (ev.Jn.T @ (ev.e / ev.var))
             cov1 = Nn_inv
         std = np.sqrt(np.clip(np.diag(cov1), 1e-300, None))
@@ -510,7 +531,7 @@ def _iterate(prob: _Problem, theta: np.ndarray, names: list[str], *, max_iterati
         small = (ratios[k] < stop_ratio if stop_shift is None
                  else float(np.max(np.abs(delta[:2]))) < stop_shift)
         if small and (phase == "estimating_equation" or not refine):
-            now = prob.evaluate(theta, None).valid
+            now = prob.overlap(theta)
             if np.array_equal(now, ev.valid) or refrozen >= MAX_REFREEZE:
                 converged = True     # (after MAX_REFREEZE: pixels exactly on the border
                 break                # flip; the frozen overlap is inside both patches)
@@ -672,9 +693,10 @@ def match(patch1: Any, patch2: Any, *, mode: str = "symmetric", parameters: str 
         rad0 = np.array([a0, b0])
     history: list[dict[str, Any]] = []
     start = {"approximate_t": t0.tolist(), "ncc_search": False}
+    scanned = None
     if search_start and np.max(np.abs(A0 - np.eye(2))) < SEARCH_MAX_DISTORTION:
         from .ambiguity import scan
-        rho, pos = scan(g1, g2)
+        rho, pos = scanned = scan(g1, g2)
         k = int(np.argmax(rho))
         best, at = float(rho.ravel()[k]), pos.reshape(-1, 2)[k]
         d = np.hypot(*(pos - t0).transpose(2, 0, 1))
@@ -718,7 +740,8 @@ def match(patch1: Any, patch2: Any, *, mode: str = "symmetric", parameters: str 
     result.start = start
     if ambiguity:
         from .ambiguity import assess
-        result.ambiguity = assess(result, g1, g2, alpha=alpha_ambiguity, rerun=lambda A, t: match(
+        result.ambiguity = assess(result, g1, g2, alpha=alpha_ambiguity, scanned=scanned,
+                                  rerun=lambda A, t: match(
             g1, g2, mode=mode, parameters=parameters, radiometric=radiometric,
             approximate_A=A, approximate_t=t, approximate_radiometric=(result.contrast,
                                                                        result.brightness),

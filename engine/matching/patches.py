@@ -17,6 +17,7 @@ would make this propagation expensive; order 1 equals our bilinear.)"""
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 from scipy import ndimage, sparse, stats
@@ -45,18 +46,24 @@ def kernel_1d(r: np.ndarray, kind: str) -> tuple[np.ndarray, np.ndarray, np.ndar
 
     bilinear: w = [1 − r, r] (27.212); bicubic (Keys a = −½, (27.243)–(27.246)):
     w = ½[−r + 2r² − r³, 2 − 5r² + 3r³, r + 4r² − 3r³, −r² + r³] at offsets −1, 0, 1, 2."""
-    r = np.asarray(r, dtype=float)[:, None]
+    r = np.asarray(r, dtype=float)
     if kind == "bilinear":
         off = np.array([0, 1])
-        w = np.hstack([1 - r, r])
-        dw = np.hstack([-np.ones_like(r), np.ones_like(r)])
+        w = np.empty((r.size, 2))
+        w[:, 0], w[:, 1] = 1 - r, r
+        dw = np.empty((r.size, 2))
+        dw[:, 0], dw[:, 1] = -1.0, 1.0
     elif kind == "bicubic":
         off = np.array([-1, 0, 1, 2])
         r2, r3 = r * r, r * r * r
-        w = 0.5 * np.hstack([-r + 2 * r2 - r3, 2 - 5 * r2 + 3 * r3, r + 4 * r2 - 3 * r3,
-                             -r2 + r3])
-        dw = 0.5 * np.hstack([-1 + 4 * r - 3 * r2, -10 * r + 9 * r2, 1 + 8 * r - 9 * r2,
-                              -2 * r + 3 * r2])
+        w = np.empty((r.size, 4))
+        w[:, 0], w[:, 1] = -r + 2 * r2 - r3, 2 - 5 * r2 + 3 * r3
+        w[:, 2], w[:, 3] = r + 4 * r2 - 3 * r3, -r2 + r3
+        w *= 0.5
+        dw = np.empty((r.size, 4))
+        dw[:, 0], dw[:, 1] = -1 + 4 * r - 3 * r2, -10 * r + 9 * r2
+        dw[:, 2], dw[:, 3] = 1 + 8 * r - 9 * r2, -2 * r + 3 * r2
+        dw *= 0.5
     else:
         raise InvalidInput(f"interpolation must be one of {', '.join(INTERPOLATIONS)}",
                            path=("interpolation",))
@@ -90,18 +97,41 @@ class Samples:
     """Interpolated values at K points with the gradient (d/dx, d/dy) of the interpolant, and
     the interpolation as a sparse K×(H·W) matrix: row i has weights ``weights[i]`` at the flat
     pixel indices ``index[i]``. ``q2`` = Σ_s w_s² is the noise variance factor, ``q2_gradient``
-    its derivative with respect to (x, y)."""
+    its derivative with respect to (x, y). The 2-D weights are the products of the 1-D ones
+    (K×S each: ``wx``, ``wy`` and their derivatives ``dwx``, ``dwy``), formed on first use."""
 
     value: np.ndarray
     gradient: np.ndarray
     index: np.ndarray
-    weights: np.ndarray
-    q2_gradient: np.ndarray
-    gradient_weights: np.ndarray | None = None     # K×S×2: the weights of d/dx, d/dy
+    wx: np.ndarray
+    wy: np.ndarray
+    dwx: np.ndarray
+    dwy: np.ndarray
+
+    @cached_property
+    def weights(self) -> np.ndarray:
+        return (self.wy[:, :, None] * self.wx[:, None, :]).reshape(len(self.wx), -1)
+
+    @cached_property
+    def gradient_weights(self) -> np.ndarray:
+        """K×S²×2: the weights of d/dx, d/dy."""
+        k, n_s = self.wx.shape
+        gw = np.empty((k, n_s, n_s, 2))
+        np.multiply(self.wy[:, :, None], self.dwx[:, None, :], out=gw[..., 0])
+        np.multiply(self.dwy[:, :, None], self.wx[:, None, :], out=gw[..., 1])
+        return gw.reshape(k, -1, 2)
+
+    @cached_property
+    def q2(self) -> np.ndarray:
+        """Σ_s w_s² = (Σ wx²)(Σ wy²)."""
+        return (np.einsum("ks,ks->k", self.wx, self.wx)
+                * np.einsum("ks,ks->k", self.wy, self.wy))
 
     @property
-    def q2(self) -> np.ndarray:
-        return np.einsum("ij,ij->i", self.weights, self.weights)
+    def q2_gradient(self) -> np.ndarray:
+        qx, qy = (np.einsum("ks,ks->k", w, w) for w in (self.wx, self.wy))
+        return np.column_stack([2 * np.einsum("ks,ks->k", self.wx, self.dwx) * qy,
+                                qx * 2 * np.einsum("ks,ks->k", self.wy, self.dwy)])
 
 
 def sample(image: np.ndarray, points: np.ndarray, kind: str) -> Samples:
@@ -112,23 +142,20 @@ def sample(image: np.ndarray, points: np.ndarray, kind: str) -> Samples:
     u = points[:, 0] + cx
     v = points[:, 1] + cy
     iu, iv = np.floor(u), np.floor(v)
-    off, wu, dwu = kernel_1d(u - iu, kind)
-    _, wv, dwv = kernel_1d(v - iv, kind)
-    cols = np.clip(iu.astype(int)[:, None] + off[None, :], 0, w - 1)      # K×S
-    rows = np.clip(iv.astype(int)[:, None] + off[None, :], 0, h - 1)
+    k = len(points)
+    off, w_uv, dw_uv = kernel_1d(np.concatenate([u - iu, v - iv]), kind)   # both axes at once
+    wu, wv, dwu, dwv = w_uv[:k], w_uv[k:], dw_uv[:k], dw_uv[k:]
+    cols = np.minimum(np.maximum(iu.astype(int)[:, None] + off[None, :], 0), w - 1)   # K×S
+    rows = np.minimum(np.maximum(iv.astype(int)[:, None] + off[None, :], 0), h - 1)
     flat = rows[:, :, None] * w + cols[:, None, :]                         # K×S(row)×S(col)
     vals = image.ravel()[flat]
-    value = np.einsum("kr,kc,krc->k", wv, wu, vals)
-    gx = np.einsum("kr,kc,krc->k", wv, dwu, vals)
-    gy = np.einsum("kr,kc,krc->k", dwv, wu, vals)
-    weights = (wv[:, :, None] * wu[:, None, :]).reshape(len(points), -1)
-    gw = np.stack([(wv[:, :, None] * dwu[:, None, :]).reshape(len(points), -1),
-                   (dwv[:, :, None] * wu[:, None, :]).reshape(len(points), -1)], -1)
-    qu, qv = np.einsum("ks,ks->k", wu, wu), np.einsum("ks,ks->k", wv, wv)
-    dqu, dqv = 2 * np.einsum("ks,ks->k", wu, dwu), 2 * np.einsum("ks,ks->k", wv, dwv)
-    return Samples(value=value, gradient=np.column_stack([gx, gy]),
-                   index=flat.reshape(len(points), -1), weights=weights,
-                   q2_gradient=np.column_stack([dqu * qv, qu * dqv]), gradient_weights=gw)
+    along = np.einsum("krc,kc->kr", vals, wu)          # interpolated along x, per support row
+    along_d = np.einsum("krc,kc->kr", vals, dwu)
+    value = np.einsum("kr,kr->k", along, wv)
+    gradient = np.column_stack([np.einsum("kr,kr->k", along_d, wv),
+                                np.einsum("kr,kr->k", along, dwv)])
+    return Samples(value=value, gradient=gradient, index=flat.reshape(k, -1),
+                   wx=wu, wy=wv, dwx=dwu, dwy=dwv)
 
 
 def scatter_transpose(samples: Samples, rows: np.ndarray, n_pixels: int) -> np.ndarray:
