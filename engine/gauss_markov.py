@@ -99,8 +99,9 @@ def adjust_linear(design_matrix, observations, *, constant=None,
         n = A.shape[0]
     groups, cov, names, interest = setup_observations(n, u, covariance, groups,
                                                       parameter_names, parameters_of_interest)
-    factor = LeastSquaresFactor(cov.whiten(A), names)
-    x = factor.solve(cov.whiten(lvec - a))
+    bt = cov.whiten(lvec - a)
+    factor = LeastSquaresFactor(cov.whiten(A), names, rhs=bt)
+    x = factor.solve(bt)
     fitted = A @ x + a
     v = fitted - lvec
     vt = cov.whiten(v)

@@ -8,7 +8,7 @@ from collections.abc import Sequence
 
 import numpy as np
 from scipy import linalg
-from scipy.linalg import lapack
+from scipy.linalg import blas, lapack
 
 from .errors import NotEnoughObservations, RankDeficient
 
@@ -84,18 +84,40 @@ def format_combination(combo: dict[str, float]) -> str:
     return " + ".join(parts).replace("+ -", "- ")
 
 
+CHUNK_ROWS = 8192   # rows per block of the tall-skinny QR: a block and its R stay in cache
+
+
+def _triangular_factor(blocks) -> np.ndarray:
+    """R of the stacked row blocks (each a copy the QR may overwrite) by a tall-skinny QR
+    (TSQR: Demmel et al. 2012): each block's Householder R, then the R of the stacked Rs.
+    Same backward error as one Householder QR of the whole matrix, no Q formed, no
+    temporary beyond one block."""
+    Rs = []
+    for block in blocks:
+        qr, _tau, _work, _info = lapack.dgeqrf(block, overwrite_a=1)
+        k = min(qr.shape)
+        Rs.append(np.triu(qr[:k]))
+    if len(Rs) == 1:
+        return Rs[0]
+    return _triangular_factor([np.vstack(Rs)])
+
+
 class LeastSquaresFactor:
     """QR factor of a whitened design Ã (N×U): Ã D⁻¹ = Q R with D the column norms.
 
+    R comes from a blocked tall-skinny QR (``_triangular_factor``); Q = Ã D⁻¹ R⁻¹ is formed
+    only when asked for (``Q``, by a triangular solve in place). Given ``rhs`` (the whitened
+    observations), Qᵀ rhs comes out of the same Householder sweep (R of [ÃD⁻¹ | rhs]), so
+    ``solve(rhs)`` has the accuracy of a Householder QR whatever the conditioning.
     Gives the solution, N⁻¹ = (ÃᵀÃ)⁻¹ and the pieces the diagnostics need, in O(N·U²) time
     and O(N·U) memory. Raises ``RankDeficient`` naming the null-space directions."""
 
     def __init__(self, whitened_design: np.ndarray, names: Sequence[str],
-                 parameter_map: np.ndarray | None = None, path: tuple = ("design_matrix",)
-                 ) -> None:
+                 parameter_map: np.ndarray | None = None, path: tuple = ("design_matrix",),
+                 rhs: np.ndarray | None = None) -> None:
         A = np.asarray(whitened_design, dtype=float)
-        u = A.shape[1]
-        if A.shape[0] < u:   # wide: QR would give a non-square R; U − N directions are free
+        n, u = A.shape
+        if n < u:   # wide: QR would give a non-square R; U − N directions are free
             raise NotEnoughObservations(f"{A.shape[0]} observations (constraints) cannot "
                                         f"determine {u} parameters", path=path)
         self.names = list(names)
@@ -108,7 +130,15 @@ class LeastSquaresFactor:
             raise RankDeficient(self._message(combos), path=path, null_space=combos,
                                 defect="structural")
         self.scale = norms
-        Q, R = np.linalg.qr(A / norms, mode="reduced")
+        scaled = np.divide(A, norms, order="C")              # the one N×U copy: becomes Q
+        b = None if rhs is None else np.asarray(rhs, dtype=float).reshape(n)
+        step = max(CHUNK_ROWS, 4 * (u + 1))
+        blocks = (np.array(scaled[i:i + step], order="F") if b is None else    # own copies:
+                  np.column_stack([scaled[i:i + step], b[i:i + step]])        # overwritten
+                  for i in range(0, n, step))
+        Raug = _triangular_factor(blocks)
+        R = np.ascontiguousarray(Raug[:u, :u])
+        self._rhs, self._qtb = (None, None) if b is None else (rhs, Raug[:u, u].copy())
         s = np.linalg.svd(R, compute_uv=False)
         self.singular_values = s
         self.condition = float(s[0] / s[-1]) if s[-1] > 0 else np.inf
@@ -121,13 +151,25 @@ class LeastSquaresFactor:
                                 null_space=combos, singular_values=s.tolist(),
                                 defect=kind, condition_number=_finite(self.condition),
                                 normal_condition_number=_finite(self.condition ** 2))
-        self.Q = Q
         self.R = R
+        self._design = A
+        self._scaled = scaled
+        self._Q: np.ndarray | None = None
         # F = (R D)⁻¹ : N⁻¹ = F Fᵀ in the (reduced) parameters t
         Rinv, info = lapack.dtrtri(R, lower=0)   # direct LAPACK: no per-call overhead
         if info != 0:  # pragma: no cover - excluded by the rank test above
             raise RankDeficient("the normal equations are singular", path=path)
         self.F = Rinv / norms[:, None]
+
+    @property
+    def Q(self) -> np.ndarray:
+        """The orthonormal factor Q = Ã D⁻¹ R⁻¹ (N×U), by one in-place triangular solve on the
+        scaled copy of the design (its rows: Rᵀ qⱼ = ãⱼ / D)."""
+        if self._Q is None:
+            Qt = blas.dtrsm(1.0, self.R, self._scaled.T, side=0, lower=0, trans_a=1,
+                            overwrite_b=1)
+            self._Q, self._scaled = Qt.T, None
+        return self._Q
 
     @property
     def normal_condition(self) -> float:
@@ -147,8 +189,15 @@ class LeastSquaresFactor:
 
     # -- solution -------------------------------------------------------------------------------
     def solve(self, whitened_rhs: np.ndarray) -> np.ndarray:
-        """argmin ‖Ã t − b̃‖ in the reduced parameters t."""
-        return self.F @ (self.Q.T @ whitened_rhs)
+        """argmin ‖Ã t − b̃‖ in the reduced parameters t. For the ``rhs`` given at construction
+        from the Householder sweep (t = F Qᵀb̃); otherwise from Qᵀb̃ with one step of
+        refinement on the residual (corrected semi-normal equations, Björck 1987)."""
+        if self._qtb is not None and whitened_rhs is self._rhs:
+            return self.F @ self._qtb
+        b = np.asarray(whitened_rhs, dtype=float)
+        Q = self.Q
+        t = self.F @ (Q.T @ b)
+        return t + self.F @ (Q.T @ (b - self._design @ t))
 
     @property
     def EF(self) -> np.ndarray:
@@ -178,25 +227,38 @@ class DenseProjector:
     def __init__(self, factor: LeastSquaresFactor, cov) -> None:
         self.factor = factor
         self.cov = cov
-        self.Qp = cov.unwhiten_transpose(factor.Q)          # L⁻ᵀ Q
+        self._Qp: np.ndarray | None = None
+        self._h: np.ndarray | None = None
+
+    @property
+    def Qp(self) -> np.ndarray:
+        """L⁻ᵀ Q (N×U), formed on first use (scalar observations with a diagonal Σ need it
+        only for the parameters of interest)."""
+        if self._Qp is None:
+            self._Qp = self.cov.unwhiten_transpose(self.factor.Q)
+        return self._Qp
 
     def hat_diagonal(self) -> np.ndarray:
         """(A N⁻¹ Aᵀ W)_jj = (L Q)_j · (L⁻ᵀ Q)_j; with Σ block diagonal along the groups its
         per-group sums equal those of ‖Q_j‖² (the whitened hat diagonal), which need no extra
         product."""
-        Q = self.factor.Q
-        if self.cov.kind == "dense":
-            return np.einsum("ij,ij->i", self.cov.color(Q), self.Qp)
-        return np.einsum("ij,ij->i", Q, Q)
+        if self._h is None:
+            Q = self.factor.Q
+            self._h = np.einsum("ij,ij->i", self.cov.color(Q), self.Qp) \
+                if self.cov.kind == "dense" else np.einsum("ij,ij->i", Q, Q)
+        return self._h
 
     def projection_blocks(self, index: np.ndarray) -> np.ndarray:
-        """P_g = K_g N⁻¹ K_gᵀ (G×d×d) for the observation groups ``index`` (G×d)."""
-        Qp = self.Qp
+        """P_g = K_g N⁻¹ K_gᵀ (G×d×d) for the observation groups ``index`` (G×d); for scalars
+        with a diagonal Σ, P_jj = ‖q_j‖² / σ_j² from the hat diagonal (no N×U product)."""
         if index.shape[1] == 1:
             i = index[:, 0]
+            if self.cov.kind == "diagonal":
+                return (self.hat_diagonal()[i] / self.cov.sigmas[i] ** 2)[:, None, None]
+            Qp = self.Qp
             Qi = Qp if np.array_equal(i, np.arange(Qp.shape[0])) else Qp[i]   # no N×U copy
             return np.einsum("ij,ij->i", Qi, Qi)[:, None, None]
-        Qg = Qp[index]                                      # G × d × U
+        Qg = self.Qp[index]                                 # G × d × U
         return Qg @ np.swapaxes(Qg, -1, -2)
 
     def interest_projection(self, interest: Sequence[int]) -> np.ndarray:

@@ -1,4 +1,7 @@
-"""Critical values, non-centrality δ0 and p-values, all from scipy.stats (never from tables).
+"""Critical values, non-centrality δ0 and p-values, all from scipy (never from tables): the
+root finding through scipy.stats, the per-estimation values through the scipy.special functions
+that scipy.stats.chi2 itself calls (same numbers, without the generic distribution machinery),
+critical values cached per level and dimension.
 
 Baarda's B-method (DESIGN.md): one-dimensional tests use significance α0 and power β0, which
 fix the non-centrality δ0 (δ0(0.001, 0.8) = 4.13). A group of dimension d is tested with the
@@ -55,6 +58,20 @@ def alpha_for_dimension(delta0: float, beta0: float, dimension: int) -> float:
     return float(np.exp(optimize.brentq(power_minus_beta, lo, hi, xtol=1e-12)))
 
 
+@lru_cache(maxsize=1024)
+def chi2_isf(alpha: float, dimension: int) -> float:
+    """χ²_{d,1−α}: ``scipy.stats.chi2.isf(alpha, d)`` (which is ``special.chdtri``), cached."""
+    return float(special.chdtri(dimension, alpha))
+
+
+@lru_cache(maxsize=1024)
+def _variance_factor_bounds(alpha: float, redundancy: int) -> tuple[float, float]:
+    """The two-sided acceptance region of σ̂0² ~ χ²_R / R: chi2.ppf(α/2) and chi2.isf(α/2)
+    over R, through the special functions scipy.stats.chi2 uses."""
+    lower = 2.0 * special.gammaincinv(redundancy / 2.0, alpha / 2.0) / redundancy
+    return float(lower), chi2_isf(alpha / 2.0, redundancy) / redundancy
+
+
 class TestLevels:
     """The resolved test levels of one estimation: δ0, and α and the χ² critical value per
     group dimension."""
@@ -83,7 +100,7 @@ class TestLevels:
         return self._alpha[dimension]
 
     def chi2_critical(self, dimension: int) -> float:
-        return float(stats.chi2.isf(self.alpha(dimension), dimension))
+        return chi2_isf(self.alpha(dimension), dimension)
 
 
 def _exceedance(statistic: float, dimension: int) -> float:
@@ -108,7 +125,7 @@ def familywise_threshold(alpha: float, counts: dict[int, int]) -> float:
     if len(counts) == 1:        # closed form: P(T ≥ t*) = 1 − (1 − α)^(1/n)
         (d, n), = counts.items()
         each = -np.expm1(np.log1p(-alpha) / n)
-        return float(np.sqrt(stats.chi2.isf(each, d) / d))
+        return float(np.sqrt(chi2_isf(float(each), d) / d))
     hi = 1.0
     while familywise_p_value(hi, counts) > alpha:
         hi *= 2.0
@@ -118,12 +135,10 @@ def familywise_threshold(alpha: float, counts: dict[int, int]) -> float:
 
 def variance_factor_test(estimate: float, redundancy: int, alpha: float) -> StatisticalTest:
     """Two-sided test of σ̂0² against σ0² = 1: under H0, σ̂0² ~ F(R, ∞) = χ²_R / R (seed 6.77)."""
-    chi2 = stats.chi2
-    lower = float(chi2.ppf(alpha / 2, redundancy) / redundancy)
-    upper = float(chi2.isf(alpha / 2, redundancy) / redundancy)
+    lower, upper = _variance_factor_bounds(float(alpha), int(redundancy))
     omega = estimate * redundancy
-    p_two_sided = float(min(1.0, 2 * min(chi2.cdf(omega, redundancy),
-                                         chi2.sf(omega, redundancy))))
+    p_two_sided = float(min(1.0, 2 * min(special.chdtr(redundancy, omega),
+                                         special.chdtrc(redundancy, omega))))
     return StatisticalTest(
         statistic=float(estimate),
         distribution=f"F({redundancy}, inf)",
