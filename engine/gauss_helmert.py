@@ -25,7 +25,7 @@ from scipy import linalg
 
 from . import linearity
 from .assemble import assemble_result, interest_indices, parameter_names_for
-from .covariance import ObservationCovariance
+from .covariance import ObservationCovariance, _batched_lower_solve
 from .deadline import check_deadline
 from .errors import (
     EngineError,
@@ -201,9 +201,9 @@ def fit_gauss_helmert_blocks(blocks: Sequence[ObservationBlock], start, *,
 
     def solve(x: np.ndarray, Ys: list[np.ndarray]):
         parts = [pb.linearise(x, Y) for pb, Y in zip(prepared, Ys, strict=True)]
-        Xw = np.concatenate([np.linalg.solve(Lgg, Bx).reshape(pb.n * cg.shape[1], -1)
+        Xw = np.concatenate([_batched_lower_solve(Lgg, Bx).reshape(pb.n * cg.shape[1], -1)
                              for pb, (cg, Bx, _, _, Lgg) in zip(prepared, parts, strict=True)])
-        cw = np.concatenate([np.linalg.solve(Lgg, cg[..., None])[..., 0].ravel()
+        cw = np.concatenate([_batched_lower_solve(Lgg, cg).ravel()
                              for cg, _, _, _, Lgg in parts])
         dp = np.zeros(space.tangent_size)
         E = None
@@ -213,14 +213,16 @@ def fit_gauss_helmert_blocks(blocks: Sequence[ObservationBlock], start, *,
         design = Xw if E is None else Xw @ E
         rep = space.report_jacobian(x)
         pmap = (rep if E is None else rep @ E) if not space.euclidean or E is not None else None
-        factor = LeastSquaresFactor(design, names, parameter_map=pmap, path=("parameters",))
-        t = factor.solve(cw - Xw @ dp)
+        rhs = cw - Xw @ dp
+        factor = LeastSquaresFactor(design, names, parameter_map=pmap, path=("parameters",),
+                                    rhs=rhs)
+        t = factor.solve(rhs)
         dx = dp + (t if E is None else E @ t)
         us, vs, Sggs = [], [], []
         omega = 0.0
         for pb, (cg, Bx, By, Sgg, _) in zip(prepared, parts, strict=True):
             u = cg - np.einsum("icu,u->ic", Bx, dx)
-            lam = np.linalg.solve(Sgg, u[..., None])[..., 0]
+            lam = _batched_lower_solve(Sgg, u)          # 1×1 blocks: a division
             us.append(u)
             vs.append(np.einsum("idk,ick,ic->id", pb.Sigma, By, lam))
             Sggs.append(Sgg)
@@ -238,9 +240,12 @@ def fit_gauss_helmert_blocks(blocks: Sequence[ObservationBlock], start, *,
             for pb, Y in zip(prepared, Ys, strict=True):
                 try:
                     cg, By, Sgg = pb.contradictions(x, Y)
-                    lam = np.linalg.solve(Sgg, cg[..., None])[..., 0]
+                    with np.errstate(divide="ignore", invalid="ignore"):
+                        lam = _batched_lower_solve(Sgg, cg)
                 except (np.linalg.LinAlgError, NonFiniteResult):
                     return Ys, np.inf          # not a usable point: the step is shortened
+                if not np.all(np.isfinite(lam)):
+                    return Ys, np.inf
                 Y_new = pb.L + np.einsum("idk,ick,ic->id", pb.Sigma, By, lam)
                 omega += float(np.einsum("ic,ic->", cg, lam))
                 sd = pb.sd_obs
@@ -258,7 +263,7 @@ def fit_gauss_helmert_blocks(blocks: Sequence[ObservationBlock], start, *,
         m = np.zeros(space.tangent_size)
         for pb, Y in zip(prepared, Yp, strict=True):
             cg, Bx, _, Sgg, _ = pb.linearise(x, Y)
-            lam = np.linalg.solve(Sgg, cg[..., None])[..., 0]
+            lam = _batched_lower_solve(Sgg, cg)
             m += np.einsum("icu,ic->u", Bx, lam)
         return m
 
