@@ -26,7 +26,16 @@ Document = Callable[[EstimationResult], dict[str, Any]]
 
 def run(problem: Problem, spec: TestOptions | None,
         document: Document = serialize.estimation) -> dict[str, Any]:
-    """Estimate ``problem`` as ``spec`` (the request's ``options``) asks."""
+    """Estimate ``problem`` as ``spec`` (the request's ``options``) asks; its diagnostics as
+    ``options.diagnostics`` and ``options.layout`` ask."""
+    which = getattr(spec, "diagnostics", "all")
+    layout = getattr(spec, "layout", "rows")
+    return serialize.shape_diagnostics(_run(problem, spec, document, which, layout), which,
+                                       layout)
+
+
+def _run(problem: Problem, spec: TestOptions | None, document: Document, which: str,
+         layout: str) -> dict[str, Any]:
     check_problem_size(problem)     # BAARDA_MAX_OBSERVATIONS / BAARDA_MAX_PARAMETERS → 413
     _check_prior_strategy(problem, spec)
     if spec is not None and getattr(spec, "ransac", None) is not None:
@@ -52,6 +61,9 @@ def run(problem: Problem, spec: TestOptions | None,
         return _with_prior(serialize.snooping(s, document(s.result)), problem, s.result,
                            s.kept_groups)
     result = problem.estimate()
+    if document is serialize.estimation:     # built in the asked shape: no rows in between
+        return _with_prior(serialize.estimation(result, which=which, layout=layout), problem,
+                           result)
     return _with_prior(document(result), problem, result)
 
 

@@ -108,41 +108,70 @@ def group_indices(diag: GroupDiagnostics) -> list[list[int]]:
     return groups.members_list()
 
 
-def diagnostics(diag: GroupDiagnostics | None) -> list[dict[str, Any]]:
-    """One JSON row per group. 10⁵ rows of fresh containers: the cyclic GC, which would rescan
-    them again and again, is paused meanwhile (1.5–2× faster)."""
+def diagnostics(diag: GroupDiagnostics | None, which: str = "all",
+                layout: str = "rows") -> list[dict[str, Any]] | dict[str, list]:
+    """The per-group diagnostics: one JSON row per group (``layout="rows"``) or one array per
+    field (``"columns"``, far smaller and faster for 10⁵+ groups), of every group
+    (``which="all"``), of the flagged ones only (``"flagged"``: outlier test rejects) or of
+    none. 10⁵ rows of fresh containers: the cyclic GC, which would rescan them again and
+    again, is paused meanwhile (1.5–2× faster)."""
     with gc_paused():
-        return _diagnostics(diag)
+        cols = _columns(diag, which)
+        if layout == "columns":
+            return cols
+        return _rows(cols)
 
 
-def _diagnostics(diag: GroupDiagnostics | None) -> list[dict[str, Any]]:
+def _columns(diag: GroupDiagnostics | None, which: str = "all") -> dict[str, list]:
     if diag is None:
-        return []
+        return {k: [] for k in DIAGNOSTIC_FIELDS}
     n = diag.n_groups
     available = np.asarray(diag.available, dtype=bool)
+    if which == "none":
+        keep = np.zeros(0, dtype=np.int64)
+    elif which == "flagged":
+        keep = np.flatnonzero(np.asarray(diag.outlier, dtype=bool) & available)
+    else:
+        keep = None
+
+    def pick(values):
+        return values if keep is None else [values[i] for i in keep.tolist()]
+
+    def col(a):
+        return column(a if keep is None else np.asarray(a)[keep])
+
     outlier = [bool(o) if a else None for o, a in zip(np.asarray(diag.outlier).tolist(),
                                                       available.tolist(), strict=True)]
     reasons = [diag.reasons.get(g) for g in range(n)] if diag.reasons else [None] * n
     cols = {
-        "group": range(n),
-        "indices": group_indices(diag),
-        "residual": per_group(diag.residual, diag),
-        "redundancy": column(diag.redundancy),
-        "redundancy_min": column(diag.redundancy_min),
-        "test_statistic": column(diag.test_statistic),
-        "p_value": column(diag.p_value),
-        "estimated_error": per_group(diag.estimated_error, diag, blank=~available),
-        "mdb": column(diag.mdb),
-        "sensitivity": column(diag.sensitivity),
-        "influence": column(diag.influence),
+        "group": list(range(n)) if keep is None else keep.tolist(),
+        "indices": pick(group_indices(diag)),
+        "residual": pick(per_group(diag.residual, diag)),
+        "redundancy": col(diag.redundancy),
+        "redundancy_min": col(diag.redundancy_min),
+        "test_statistic": col(diag.test_statistic),
+        "p_value": col(diag.p_value),
+        "estimated_error": pick(per_group(diag.estimated_error, diag, blank=~available)),
+        "mdb": col(diag.mdb),
+        "sensitivity": col(diag.sensitivity),
+        "influence": col(diag.influence),
     }
     if diag.sensitivity_of_interest is not None:
-        cols["sensitivity_of_interest"] = column(diag.sensitivity_of_interest)
-        cols["influence_of_interest"] = column(diag.influence_of_interest)
-    cols["outlier"] = outlier
-    cols["available"] = available.tolist()
-    cols["reason"] = reasons
-    if diag.sensitivity_of_interest is None:       # dict literals: 2× faster than dict(zip())
+        cols["sensitivity_of_interest"] = col(diag.sensitivity_of_interest)
+        cols["influence_of_interest"] = col(diag.influence_of_interest)
+    cols["outlier"] = pick(outlier)
+    cols["available"] = pick(available.tolist())
+    cols["reason"] = pick(reasons)
+    return cols
+
+
+DIAGNOSTIC_FIELDS = ("group", "indices", "residual", "redundancy", "redundancy_min",
+                     "test_statistic", "p_value", "estimated_error", "mdb", "sensitivity",
+                     "influence", "outlier", "available", "reason")
+
+
+def _rows(cols: dict[str, list]) -> list[dict[str, Any]]:
+    if "sensitivity_of_interest" not in cols:      # dict literals: 2× faster than dict(zip())
         return [{"group": g, "indices": i, "residual": v, "redundancy": r,
                  "redundancy_min": rm, "test_statistic": z, "p_value": p,
                  "estimated_error": e, "mdb": m, "sensitivity": s, "influence": f,
@@ -156,6 +185,26 @@ def _diagnostics(diag: GroupDiagnostics | None) -> list[dict[str, Any]]:
              "available": a, "reason": why}
             for g, i, v, r, rm, z, p, e, m, s, f, sk, fk, o, a, why
             in zip(*cols.values(), strict=True)]
+
+
+def shape_diagnostics(doc: dict[str, Any], which: str = "all",
+                      layout: str = "rows") -> dict[str, Any]:
+    """``doc`` (any estimation answer, diagnostics as rows) with its diagnostics reduced to
+    ``which`` groups and laid out as ``layout`` (``options.diagnostics`` / ``options.layout``);
+    idempotent, a no-op for all / rows."""
+    rows = doc.get("diagnostics")
+    if not isinstance(rows, list) or (which == "all" and layout == "rows"):
+        return doc
+    if which == "none":
+        rows = []
+    elif which == "flagged":
+        rows = [r for r in rows if r.get("outlier")]
+    if layout == "columns":
+        keys = list(rows[0]) if rows else list(DIAGNOSTIC_FIELDS)
+        doc["diagnostics"] = {k: [r.get(k) for r in rows] for k in keys}
+    else:
+        doc["diagnostics"] = rows
+    return doc
 
 
 @contextmanager
@@ -220,8 +269,10 @@ def convergence(conv: Convergence | None) -> dict[str, Any] | None:
             "history": json_safe(conv.history)}
 
 
-def estimation(result: EstimationResult) -> dict[str, Any]:
-    """The full response document of an estimation endpoint."""
+def estimation(result: EstimationResult, *, which: str = "all",
+               layout: str = "rows") -> dict[str, Any]:
+    """The full response document of an estimation endpoint; ``which`` / ``layout``: the
+    diagnostics asked for (``options.diagnostics`` / ``options.layout``)."""
     doc: dict[str, Any] = {
         "parameters": {"names": list(result.parameter_names), "values": column(result.values),
                        "std": column(result.std), "std_empirical": column(result.std_empirical)},
@@ -230,7 +281,7 @@ def estimation(result: EstimationResult) -> dict[str, Any]:
         "fitted": column(result.fitted),
         "residuals": column(result.residuals),
         "variance_factor": variance_factor(result.variance_factor),
-        "diagnostics": diagnostics(result.diagnostics),
+        "diagnostics": diagnostics(result.diagnostics, which, layout),
         "summary": summary(result.summary),
         "convergence": convergence(result.convergence),
         "test_levels": test_levels(result.diagnostics),

@@ -9,6 +9,8 @@ import math
 from collections.abc import Iterable, Sequence
 from typing import Any
 
+from schemas.result import diagnostic_rows
+
 MAX_ROWS = 20
 """At most this many flagged groups (or rejected points) are listed."""
 
@@ -224,7 +226,7 @@ def estimation(doc: dict[str, Any], title: str = "") -> str:
                     _parameters(doc.get("parameters") or {}), _geometry(doc.get("geometry")),
                     _network_points(doc.get("points") if "dimension" in doc else None),
                     _extremes(s) + _test_levels(doc.get("test_levels")),
-                    _flagged(doc.get("diagnostics") or []), _reports(doc))
+                    _flagged(diagnostic_rows(doc.get("diagnostics"))), _reports(doc))
 
 
 def design(doc: dict[str, Any], title: str = "") -> str:

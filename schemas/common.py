@@ -210,6 +210,15 @@ class EstimationOptions(TestOptions):
         None, description="Variance component estimation (seed ch. 8); the estimate uses the "
                           "estimated components, reported in `variance_components`.")
 
+    diagnostics: Literal["all", "flagged", "none"] = Field(
+        "all", description="Which groups' diagnostics the answer lists: `all`, `flagged` (only "
+                           "the groups the outlier test rejects) or `none`. The estimate, the "
+                           "summary and the verdict always cover every group.")
+    layout: Literal["rows", "columns"] = Field(
+        "rows", description="`rows`: `diagnostics` is a list with one object per group; "
+                            "`columns`: one object with one array per field (same fields, "
+                            "same order of groups): smaller and faster for large problems.")
+
     @model_validator(mode="after")
     def _one_strategy(self) -> EstimationOptions:
         chosen = [name for name in STRATEGIES

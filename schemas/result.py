@@ -91,6 +91,40 @@ class GroupDiagnostic(BaseModel):
     reason: str | None
 
 
+class DiagnosticColumns(BaseModel):
+    """The diagnostics with `options.layout` = `columns`: the fields of `GroupDiagnostic`, one
+    array each, entry k of every array belonging to the group `group[k]`."""
+
+    group: list[int]
+    indices: list[list[int]]
+    residual: list[Number | list[Number]]
+    redundancy: list[Number]
+    redundancy_min: list[Number]
+    test_statistic: list[Number]
+    p_value: list[Number]
+    estimated_error: list[Number | list[Number]]
+    mdb: list[Number]
+    sensitivity: list[Number]
+    influence: list[Number] = Field(default_factory=list)
+    sensitivity_of_interest: list[Number] | None = None
+    influence_of_interest: list[Number] | None = None
+    outlier: list[bool | None]
+    available: list[bool]
+    reason: list[str | None]
+
+
+def diagnostic_rows(diagnostics: list | dict | None) -> list[dict[str, Any]]:
+    """The diagnostics of an answer as one dict per group, whichever ``options.layout`` it
+    has (rows are returned as they are, columns are zipped into rows)."""
+    if isinstance(diagnostics, list):
+        return diagnostics
+    if not isinstance(diagnostics, dict):
+        return []
+    keys = [k for k, v in diagnostics.items() if isinstance(v, list)]
+    return [dict(zip(keys, values, strict=True))       # a malformed (ragged) document: cut
+            for values in zip(*(diagnostics[k] for k in keys), strict=False)]
+
+
 class Extreme(BaseModel):
     value: Number
     at: int | None = Field(description="Group where the extreme occurs.")
@@ -227,7 +261,9 @@ class EstimationResponse(BaseModel):
     residuals: list[Number] = Field(description="v = fitted − observed (with data snooping: "
                                                 "kept observations only, see `fitted`).")
     variance_factor: VarianceFactor
-    diagnostics: list[GroupDiagnostic]
+    diagnostics: list[GroupDiagnostic] | DiagnosticColumns = Field(
+        description="Per group (`options.layout`: `rows`, the default) or per field "
+                    "(`columns`); only the groups `options.diagnostics` asks for.")
     summary: Summary
     convergence: Convergence | None
     test_levels: TestLevels

@@ -11,6 +11,8 @@ from typing import Any
 import numpy as np
 from scipy import stats
 
+from schemas.result import diagnostic_rows
+
 MAX_ROWS = 300
 """Rows of the per-observation table: every flagged group and the first others up to this."""
 
@@ -265,7 +267,7 @@ def _test_levels(value: Any) -> dict | None:
 
 def build(doc: dict) -> Context:
     summary = _dict(doc.get("summary"))
-    diagnostics = [d for d in _list(doc.get("diagnostics")) if isinstance(d, dict)]
+    diagnostics = [d for d in diagnostic_rows(doc.get("diagnostics")) if isinstance(d, dict)]
     removed = removals(doc)
     rows, flagged = observation_rows(diagnostics, removed)
     strategies = {k: doc[k] for k in ("outliers", "robust", "ransac", "variance_components",

@@ -11,6 +11,8 @@ import numpy as np
 from matplotlib.figure import Figure
 from scipy.stats import chi2, norm
 
+from schemas.result import diagnostic_rows
+
 from .charts import DENSE, FLAG, MAIN, style, svg
 from .network import nice
 
@@ -270,7 +272,7 @@ def _transform2d(ax, doc: dict, request: dict, flagged: np.ndarray) -> str:
     covs = point_covariances(request.get("target_covariance"), len(T), 2)
     _draw_points(ax, T, flagged, covs)
     res = {}
-    for g in doc.get("diagnostics") or []:
+    for g in diagnostic_rows(doc.get("diagnostics")):
         v = g.get("residual")
         idx = g.get("indices") or []
         if isinstance(v, list) and len(v) == 2 and None not in v and len(idx) == 2 \

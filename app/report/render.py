@@ -11,6 +11,7 @@ import numpy as np
 from jinja2 import ChainableUndefined, Environment, FileSystemLoader, Undefined, select_autoescape
 
 from schemas.report import is_network_document
+from schemas.result import diagnostic_rows
 
 from . import charts, context, network, pictures
 
@@ -45,7 +46,7 @@ _env.filters["num"] = number
 def _flags(doc: dict, removed: list[context.Removal]) -> tuple[np.ndarray, np.ndarray]:
     """Flags per diagnostics entry (the test rejects) and per group number (rejected or
     removed by the strategy)."""
-    diagnostics = [d for d in (doc.get("diagnostics") or []) if isinstance(d, dict)]
+    diagnostics = [d for d in diagnostic_rows(doc.get("diagnostics")) if isinstance(d, dict)]
     per_entry = np.array([d.get("outlier") is True for d in diagnostics], dtype=bool)
     groups = [d.get("group") for d in diagnostics] + [r.group for r in removed]
     size = max([g for g in groups if isinstance(g, int) and g >= 0] + [-1]) + 1
@@ -90,7 +91,7 @@ def render_report(doc: dict, *, title: str | None = None, request: dict | None =
         return render_network(doc, title=title)
     ctx = context.build(doc)
     per_entry, per_group = _flags(doc, ctx.removals)
-    diagnostics = [d for d in (doc.get("diagnostics") or []) if isinstance(d, dict)]
+    diagnostics = [d for d in diagnostic_rows(doc.get("diagnostics")) if isinstance(d, dict)]
     p = doc.get("parameters") if isinstance(doc.get("parameters"), dict) else {}
     cov = doc.get("covariance") if isinstance(doc.get("covariance"), dict) else {}
     panels = charts.diagnostics_panels(diagnostics, ctx.test_levels, per_entry,
@@ -111,7 +112,7 @@ def render_report(doc: dict, *, title: str | None = None, request: dict | None =
 def render_network(doc: dict, *, title: str | None = None) -> str:
     """The quality report of a network answer (``POST /v1/adjust/network``): everything it
     needs is in the answer (points, observations with their end points), not the request."""
-    diagnostics = [d for d in (doc.get("diagnostics") or []) if isinstance(d, dict)]
+    diagnostics = [d for d in diagnostic_rows(doc.get("diagnostics")) if isinstance(d, dict)]
     ctx = context.build({**doc, "diagnostics": []})       # its table rows are not used here
     ctx.n_groups = len(diagnostics)
     net = network.build(doc)
