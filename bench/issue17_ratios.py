@@ -146,7 +146,7 @@ def main() -> None:
     a = p.parse_args()
     if a.case:
         sys.path.insert(0, a.tree)
-        import engine  # noqa: F401  - the tree's engine, before any bench module's path
+        import engine  # the tree's engine, before any bench module's path
         assert Path(engine.__file__).resolve().is_relative_to(Path(a.tree).resolve())
         print(json.dumps(measure(a.case)))
         return

@@ -151,13 +151,37 @@ def _mdb_directions(factor: LeastSquaresFactor, cov: ObservationCovariance, grou
         else:
             Qg = Qp[rows]
             M = Wbar[d][ok] - Qg @ np.swapaxes(Qg, -1, -2)
-            u = np.linalg.eigh(0.5 * (M + np.swapaxes(M, -1, -2)))[1][..., 0]
-            big = np.take_along_axis(u, np.argmax(np.abs(u), axis=1)[:, None], axis=1)
-            u = u * np.where(big < 0, -1.0, 1.0)
+            u = _least_detectable_direction(0.5 * (M + np.swapaxes(M, -1, -2)))
         direction[pos] = u.ravel()
         nabla = u * mdb[g][:, None]
         effect[g] = np.einsum("gdu,gd->gu", Qp[rows], nabla) @ EF.T
     return direction, effect
+
+
+TIE_RTOL = 1e-9   # eigenvalues equal within this (relative): one eigenspace, no preferred axis
+
+
+def _least_detectable_direction(M: np.ndarray) -> np.ndarray:
+    """Unit eigenvector of the smallest eigenvalue of each M_i (G×d×d), sign: largest
+    component positive. When the smallest eigenvalue is multiple (an isotropic group: any
+    direction in its eigenspace is least detectable) the canonical one: the projection onto
+    that eigenspace of the coordinate axis it keeps best (the lowest axis on ties), so the
+    answer does not depend on the rounding of the factorisation."""
+    w, V = np.linalg.eigh(M)
+    u = V[..., 0]
+    tied = (w - w[:, :1]) <= TIE_RTOL * np.maximum(np.abs(w).max(axis=1, keepdims=True),
+                                                    np.finfo(float).tiny)
+    multiple = tied[:, 1]
+    if multiple.any():
+        Vt = V[multiple] * tied[multiple][:, None, :]            # the tied eigenvectors only
+        P = Vt @ np.swapaxes(Vt, -1, -2)                         # projector on the eigenspace
+        keep = np.round(np.einsum("gii->gi", P), 9)
+        axis = np.argmax(keep, axis=1)                            # first maximum: lowest axis
+        c = np.take_along_axis(P, axis[:, None, None], axis=2)[..., 0]
+        u = u.copy()
+        u[multiple] = c / np.linalg.norm(c, axis=1, keepdims=True)
+    big = np.take_along_axis(u, np.argmax(np.abs(u), axis=1)[:, None], axis=1)
+    return u * np.where(big < 0, -1.0, 1.0)
 
 
 def design_from_factor(factor: LeastSquaresFactor, cov: ObservationCovariance, groups: Groups,

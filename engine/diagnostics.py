@@ -161,7 +161,8 @@ TIE_RTOL = 1e-9  # extremes equal within this relative tolerance: the lowest gro
 def _extreme(values: np.ndarray, *, largest: bool, threshold: float | None,
              acceptable_if_below: bool = True, absolute: bool = False) -> Extreme:
     """The extreme of ``values`` with its group; ties (equal within ``TIE_RTOL``, relative) go
-    to the lowest group, so that ``at`` does not depend on the last bits of a computation."""
+    to the lowest group, so that ``at`` does not depend on the last bits of a computation; a
+    value equal to the threshold within ``TIE_RTOL`` is acceptable, for the same reason."""
     a = np.abs(values) if absolute else values
     finite = np.isfinite(a)
     if not finite.any():
@@ -170,8 +171,10 @@ def _extreme(values: np.ndarray, *, largest: bool, threshold: float | None,
     at = int(np.flatnonzero(finite & (np.abs(a - best) <= TIE_RTOL * abs(best)))[0])
     value = float(a[at])
     acceptable = None
-    if threshold is not None:
-        acceptable = value <= threshold if acceptable_if_below else value >= threshold
+    if threshold is not None:        # at the threshold within TIE_RTOL: acceptable, whatever
+        slack = TIE_RTOL * abs(threshold)                      # the last bits of the value
+        acceptable = value <= threshold + slack if acceptable_if_below else \
+            value >= threshold - slack
     return Extreme(value=value, at=at, acceptable=acceptable, threshold=threshold)
 
 

@@ -65,7 +65,7 @@ def chi2_isf(alpha: float, dimension: int) -> float:
 
 
 @lru_cache(maxsize=1024)
-def _variance_factor_bounds(alpha: float, redundancy: int) -> tuple[float, float]:
+def _variance_factor_bounds(alpha: float, redundancy: float) -> tuple[float, float]:
     """The two-sided acceptance region of σ̂0² ~ χ²_R / R: chi2.ppf(α/2) and chi2.isf(α/2)
     over R, through the special functions scipy.stats.chi2 uses."""
     lower = 2.0 * special.gammaincinv(redundancy / 2.0, alpha / 2.0) / redundancy
@@ -135,7 +135,7 @@ def familywise_threshold(alpha: float, counts: dict[int, int]) -> float:
 
 def variance_factor_test(estimate: float, redundancy: int, alpha: float) -> StatisticalTest:
     """Two-sided test of σ̂0² against σ0² = 1: under H0, σ̂0² ~ F(R, ∞) = χ²_R / R (seed 6.77)."""
-    lower, upper = _variance_factor_bounds(float(alpha), int(redundancy))
+    lower, upper = _variance_factor_bounds(float(alpha), float(redundancy))
     omega = estimate * redundancy
     p_two_sided = float(min(1.0, 2 * min(special.chdtr(redundancy, omega),
                                          special.chdtrc(redundancy, omega))))
