@@ -152,7 +152,7 @@ class LeastSquaresFactor:
                                 defect=kind, condition_number=_finite(self.condition),
                                 normal_condition_number=_finite(self.condition ** 2))
         self.R = R
-        self._design = A
+        self._design = A if b is None else None   # with rhs: Ã = Q R D, no copy kept alive
         self._scaled = scaled
         self._Q: np.ndarray | None = None
         # F = (R D)⁻¹ : N⁻¹ = F Fᵀ in the (reduced) parameters t
@@ -197,7 +197,8 @@ class LeastSquaresFactor:
         b = np.asarray(whitened_rhs, dtype=float)
         Q = self.Q
         t = self.F @ (Q.T @ b)
-        return t + self.F @ (Q.T @ (b - self._design @ t))
+        fitted = self._design @ t if self._design is not None else Q @ (self.R @ (self.scale * t))
+        return t + self.F @ (Q.T @ (b - fitted))
 
     @property
     def EF(self) -> np.ndarray:
