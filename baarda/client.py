@@ -62,7 +62,14 @@ from schemas.match_tools import (
     TripletCheckRequest,
     TripletCheckResponse,
 )
-from schemas.matching import LsmRequest, LsmResponse, PrecisionRequest, PrecisionResponse
+from schemas.matching import (
+    LsmRequest,
+    LsmResponse,
+    MatchPointsRequest,
+    MatchPointsResponse,
+    PrecisionRequest,
+    PrecisionResponse,
+)
 from schemas.network import NetworkRequest, NetworkResponse
 from schemas.propagation import (
     AreaRequest,
@@ -159,6 +166,7 @@ ENDPOINTS: tuple[Endpoint, ...] = (
     Endpoint("/v1/gauge/compare", "gauge_compare", GaugeCompareRequest, GaugeCompareResponse),
     Endpoint("/v1/match/lsm", "match_lsm", LsmRequest, LsmResponse),
     Endpoint("/v1/match/precision", "match_precision", PrecisionRequest, PrecisionResponse),
+    Endpoint("/v1/match/points", "match_points", MatchPointsRequest, MatchPointsResponse),
     Endpoint("/v1/report", "report", None, None),
     Endpoint("/v1/batch", "batch", BatchRequest, BatchResponse),
 )
@@ -461,6 +469,10 @@ class Client:
     def match_precision(self, request: PrecisionRequest | Body) -> PrecisionResponse:
         """``POST /v1/match/precision``: the precision potential of one patch."""
         return self._call("/v1/match/precision", request, PrecisionResponse)
+
+    def match_points(self, request: MatchPointsRequest | Body) -> MatchPointsResponse:
+        """``POST /v1/match/points``: a keypoint list of an image pair, each matched by LSM."""
+        return self._call("/v1/match/points", request, MatchPointsResponse)
 
     # -- report -------------------------------------------------------------------------------
     def report(self, document: BaseModel | Mapping[str, Any], *,

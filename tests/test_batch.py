@@ -44,7 +44,9 @@ MIXED = [
     {"id": "bad-operation", "path": "/v1/propagate/motion/bogus", "body": {}},
 ]
 # 40 random points and a tiny threshold: RANSAC runs all 100000 samples (seconds)
-SLOW = {"points": np.random.default_rng(3).uniform(-10, 10, (40, 2)).round(4).tolist(),
+# about 17 s alone on a quiet 2-core machine (RANSAC scores every point in 10⁵ draws): far past
+# every deadline below, however fast the engine gets
+SLOW = {"points": np.random.default_rng(3).uniform(-10, 10, (400, 2)).round(4).tolist(),
         "covariance": {"sigma": 0.01},
         "options": {"ransac": {"seed": 1, "max_iterations": 100000, "threshold": 0.01,
                                "confidence": 0.999999}}}
