@@ -102,7 +102,7 @@ def _check_prior_strategy(problem: Problem, spec: TestOptions | None) -> None:
 
 def _with_prior(doc: dict[str, Any], problem: Problem, result: EstimationResult,
                 keep=None, variance_scale=None) -> dict[str, Any]:
-    """``doc`` with the ``priors`` section (seed ch. 9 comparison) when the problem has one."""
+    """``doc`` with the ``priors`` section (Förstner ch. 9 comparison) when the problem has one."""
     if problem.prior is not None:
         doc["priors"] = serialize.prior_comparison(compare_prior(problem, result, keep,
                                                                  variance_scale))

@@ -1,5 +1,5 @@
 """Patches from requests: JSON 2-D arrays pass through (the engine checks shape and values),
-base64 PNG (8/16-bit grey; colour averaged over its channels, seed l.16044) is decoded with
+base64 PNG (8/16-bit grey; colour averaged over its channels, Förstner Part IV) is decoded with
 Pillow into a float array. Decoding errors are ``InvalidInput`` with the field's path."""
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""``POST /v1/check/monte-carlo``: the Monte Carlo self-check of an estimation (seed 6.3.3,
+"""``POST /v1/check/monte-carlo``: the Monte Carlo self-check of an estimation (Förstner 6.3.3,
 App. 28.8.3). The problem is one estimation request of the service (linear adjustment,
 formula, or a catalog point model); the check simulates samples from it and tests what the
 estimator reports."""
@@ -14,7 +14,7 @@ from .common import FiniteFloat, StrictModel, exactly_one
 from .expression import ExpressionFitRequest
 from .linear import LINEAR_EXAMPLE, LinearAdjustmentRequest
 
-# the seed's straight line (ch. 6.3) with its true parameters, as in Example 6.3.19
+# Förstner's straight line (ch. 6.3) with its true parameters, as in Example 6.3.19
 MONTE_CARLO_LINEAR_EXAMPLE = {"linear": LINEAR_EXAMPLE, "samples": 200, "seed": 15,
                               "truth": {"intercept": 0.5, "slope": 1.0}}
 # six points of a circle (the expression example), 100 samples
@@ -57,7 +57,7 @@ class MonteCarloRequest(StrictModel):
                                                              "with the model's name.")
     samples: Annotated[int, Field(strict=True, ge=1)] = Field(
         200, description="K, the number of simulated samples: at least U + 2, at most the "
-                         "server's limit (default 2000) and K·N ≤ 2·10⁶. The seed recommends "
+                         "server's limit (default 2000) and K·N ≤ 2·10⁶. Förstner recommends "
                          "K > 25 and more than U(U+1)/2.")
     seed: Annotated[int, Field(strict=True, ge=0, lt=2 ** 53)] | None = Field(
         None, description="Seed of numpy's default generator; omitted: one is drawn. Echoed: "

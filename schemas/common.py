@@ -126,7 +126,7 @@ class RobustOptions(StrictModel):
 
     norm: Literal["huber", "biweight", "truncated"] = Field(
         description="`huber` (convex), `biweight` (Tukey, redescending) or `truncated` "
-                    "(truncated quadratic, seed (1.52): weights 1 or 0). Redescending norms "
+                    "(truncated quadratic, Förstner (1.52): weights 1 or 0). Redescending norms "
                     "start from the Huber estimate.")
     tuning: Annotated[float, Field(strict=True, gt=0, allow_inf_nan=False)] | None = Field(
         None, description="Tuning constant c in units of the argument. Defaults: huber 1.345, "
@@ -141,7 +141,7 @@ class RobustOptions(StrictModel):
                                   "a scalar |v|/σ, as statsmodels RLM with a fixed scale).")
     outlier_fraction: Annotated[float, Field(strict=True, gt=0, lt=1)] | None = Field(
         None, description="Truncated only: the expected fraction ε of outliers; with "
-                          "`outlier_range` the cut-off follows from description length (seed "
+                          "`outlier_range` the cut-off follows from description length (Förstner "
                           "ch. 1.7): k² = 2 ln((1−ε)/ε) + 2 ln(R/√(2π)).")
     outlier_range: Annotated[float, Field(strict=True, gt=0, allow_inf_nan=False)] | None = \
         Field(None, description="Truncated only: R, the width of the outliers' uniform "
@@ -167,14 +167,14 @@ class RobustOptions(StrictModel):
 
 
 class VarianceComponentsOptions(StrictModel):
-    """Variance component estimation (seed ch. 8): one variance factor per component of the
+    """Variance component estimation (Förstner ch. 8): one variance factor per component of the
     stated covariance, estimated by REML (Förstner's iteration); the estimate is then
     computed with the estimated components."""
 
     model: Literal["per_group", "constant_plus_scale"] = Field(
         "per_group", description="`per_group`: each named component owns observation groups "
                                  "(`components`). `constant_plus_scale`: D(group g) = "
-                                 "(σ1² + σ2² s_g²) Σ_g with `scale` s_g per group (seed 8.1).")
+                                 "(σ1² + σ2² s_g²) Σ_g with `scale` s_g per group (Förstner 8.1).")
     components: dict[str, list[Index]] | None = Field(
         None, description="per_group: component name → its observation group ids (0-based, "
                           "as in `diagnostics[].group`; for point data: point indices); every "
@@ -183,7 +183,7 @@ class VarianceComponentsOptions(StrictModel):
                           "stated covariance (a known component: the pre-calibration's own "
                           "precision); named as a component of its own, its factor is "
                           "estimated too (the in-situ check of the pre-calibration's "
-                          "precision, seed ch. 9).",
+                          "precision, Förstner ch. 9).",
         examples=[{"distances": [0, 1, 2], "directions": [3, 4, 5]}])
     scale: Vector | None = Field(None, description="constant_plus_scale: s_g per observation "
                                                    "group (with `priors`: per data group; the "
@@ -191,7 +191,7 @@ class VarianceComponentsOptions(StrictModel):
     method: Literal["scoring", "multiplicative"] = Field(
         "scoring", description="`scoring`: Fisher scoring of the REML score (fast; the "
                                "multiplicative step where a component would fall). "
-                               "`multiplicative`: seed (8.3) only, σ_j² ← f_j² σ_j² (slow when "
+                               "`multiplicative`: Förstner (8.3) only, σ_j² ← f_j² σ_j² (slow when "
                                "components are correlated). Same fixed point.")
     max_iterations: Annotated[int, Field(strict=True, ge=1, le=10000)] = Field(
         100, description="Iterations allowed (each is a full estimate).")
@@ -216,7 +216,7 @@ class EstimationOptions(TestOptions):
         None, description="Robust M-estimation (IRLS); the estimate is least squares from the "
                           "inliers it finds, reported in `robust`.")
     variance_components: VarianceComponentsOptions | None = Field(
-        None, description="Variance component estimation (seed ch. 8); the estimate uses the "
+        None, description="Variance component estimation (Förstner ch. 8); the estimate uses the "
                           "estimated components, reported in `variance_components`.")
 
     diagnostics: Literal["all", "flagged", "none"] = Field(

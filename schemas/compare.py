@@ -1,6 +1,6 @@
 """``POST /v1/compare/expression`` and ``/v1/compare/points``: candidate models fitted to the
 same observations with the same covariance, ranked by AIC, AICc, BIC, Kanatani's geometric
-AIC / MDL and the description length of seed ch. 1.7 (``engine.model_selection``)."""
+AIC / MDL and the description length of Förstner ch. 1.7 (``engine.model_selection``)."""
 
 from __future__ import annotations
 
@@ -60,10 +60,10 @@ class _CompareOptions(StrictModel):
                           " of the points along the model) are coded in the description "
                           "length, and Kanatani's reference length L of the geometric MDL. "
                           "Default: the largest extent of the observed values (of one "
-                          "coordinate, for points), like the seed's image size.")
+                          "coordinate, for points), like Förstner's image size.")
     resolution: PositiveFloat = Field(
         1.0, description="Resolution ε to which observations are coded in the description "
-                         "length (seed ch. 1.7: 1/8 pixel). Shifts every candidate's length by"
+                         "length (Förstner ch. 1.7: 1/8 pixel). Shifts every candidate's length by"
                          " the same −N lb ε bits: differences do not depend on it.")
     options: TestOptions | None = Field(None, description="Test levels of each candidate's "
                                                           "self-diagnosis (its verdict).")

@@ -29,7 +29,7 @@ from .result import Conditioning, Extreme, TestLevels
 from .transforms import PlanePair
 from .triangulation import Ray, View
 
-# seed ch. 6.3's straight line through four points (t = −1, 1, 2, 14), σ = 0.5: the point at
+# Förstner ch. 6.3's straight line through four points (t = −1, 1, 2, 14), σ = 0.5: the point at
 # t = 14 is a leverage point with a small redundancy number
 LINEAR_DESIGN_EXAMPLE = {
     "design_matrix": [[1, -1], [1, 1], [1, 2], [1, 14]],
@@ -271,7 +271,7 @@ class DesignGroup(BaseModel):
     mdb_effect: list[Number] | None = Field(
         description="Change of the parameters caused by an error mdb · mdb_direction in the "
                     "group (Gauss–Helmert: in the contradiction c_g = −g of its constraints).")
-    sensitivity: Number = Field(description="Sensitivity factor μ (seed (6.26)/(6.75)): an "
+    sensitivity: Number = Field(description="Sensitivity factor μ (Förstner (6.26)/(6.75)): an "
                                             "error of MDB size moves a function of the "
                                             "parameters by up to δ0·μ (`influence`) times its "
                                             "standard deviation.")

@@ -1,6 +1,6 @@
 """Requests and responses of ``/v1/gauge/s-transform`` and ``/v1/gauge/compare``: a covariance
 matrix of U parameters with a gauge freedom (a free network's coordinates), the freedom as H
-(U×k) or as a gauge type with approximate coordinates, and the datum (seed ch. 15). The schema
+(U×k) or as a gauge type with approximate coordinates, and the datum (Förstner ch. 15). The schema
 checks types and structure; shapes, symmetry, ranks and the regularity of HᵀWH are checked by
 the engine (engine/gauge.py), which names the offending field."""
 
@@ -127,7 +127,7 @@ class STransformRequest(GaugeSpec):
                                            "adjusted with held coordinates: zero rows there).")
     mode: Literal["singular", "regular"] = Field(
         "singular", description="`singular`: Σ' = SΣSᵀ with S = I − H(HᵀWH)⁻¹HᵀW, U×U of "
-                                "rank U − k (seed (15.6), (15.9)). `regular`: Σ_r = S_rΣS_rᵀ "
+                                "rank U − k (Förstner (15.6), (15.9)). `regular`: Σ_r = S_rΣS_rᵀ "
                                 "of the U − k non-datum parameters with S_r = [−H₂H₁⁻¹, I], "
                                 "equal to fixing the k datum parameters (15.18)–(15.20).")
     weights: Vector | None = Field(None, description="Datum weight per parameter, in [0, 1] "
@@ -140,7 +140,7 @@ class STransformRequest(GaugeSpec):
     datum_parameters: list[Index] | None = Field(
         None, description="Regular mode: the k parameters (indices) that fix the gauge.")
     x: Vector | None = Field(None, description="A correction vector Δx (U): returned as SΔx "
-                                               "(seed (15.8)) or S_rΔx (15.19).")
+                                               "(Förstner (15.8)) or S_rΔx (15.19).")
     input_weights: Vector | None = Field(
         None, description="Optional check: the gauge Σ is in (weights per parameter; all 1 "
                           "for a pseudo-inverse). Then HᵀW_inΣ = 0 must hold (15.11), which "

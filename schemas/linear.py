@@ -24,7 +24,7 @@ LINEAR_EXAMPLE = {
     "options": {"delta0": 4},
 }
 
-# The same line with a pre-calibrated slope (seed ch. 9): MAP estimate, the prior as group 4.
+# The same line with a pre-calibrated slope (Förstner ch. 9): MAP estimate, the prior as group 4.
 LINEAR_PRIOR_EXAMPLE = {**LINEAR_EXAMPLE,
                         "priors": {"parameters": ["slope"], "mean": [0.70],
                                    "covariance": {"sigmas": [0.02]}}}

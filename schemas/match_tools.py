@@ -1,4 +1,4 @@
-"""Requests and responses of the small matching tools (seed ch. 26, 30, 31, 32): the closure
+"""Requests and responses of the small matching tools (Förstner ch. 26, 30, 31, 32): the closure
 test of an image triplet, the local affinity of a homography, the surface slope from an affine
 match and the noise suppression factors of smoothing and derivative filters. The schema checks
 types and structure; shapes, covariances and degenerate configurations are checked by the
@@ -44,7 +44,7 @@ class TripletTransformation(StrictModel):
     """One pairwise matching result: `parameters` (with `covariance`), or `lsm`."""
 
     parameters: Vector | None = Field(None, description="shift: [p1, p2]; affine: [a11, a21, "
-                                      "a12, a22, p1, p2] (column-wise, seed (26.2)); "
+                                      "a12, a22, p1, p2] (column-wise, Förstner (26.2)); "
                                       "affine_radiometric: the affine six and [s, t] of the "
                                       "intensity map g ↦ s·g + t (26.3).")
     covariance: Matrix | None = Field(None, description="Covariance of `parameters` (d×d). "
@@ -76,14 +76,14 @@ class TripletCrossCovariances(StrictModel):
 
 class TripletCheckRequest(StrictModel):
     """Three pairwise matching results of an image triplet that must compose to the identity
-    (seed ch. 26)."""
+    (Förstner ch. 26)."""
 
     model: Literal["shift", "affine", "affine_radiometric"] = Field(
         description="Parameters per result: 2 (shift), 6 (affine) or 8 (affine + radiometric).")
     maps: Literal["first_to_second", "second_to_first"] | None = Field(
         None, description="Direction of each result of the pair i→j: first_to_second: x_j = "
                           "A x_i + p (and g_j = s g_i + t), LSM's direction; second_to_first: "
-                          "x_i = A x_j + p, the seed's convention in ch. 26/27 (then G₁G₂G₃ = "
+                          "x_i = A x_j + p, Förstner's convention in ch. 26/27 (then G₁G₂G₃ = "
                           "I). Required unless every transformation is an `lsm` result "
                           "(then first_to_second).")
     chain: Literal["cyclic", "open"] = Field(
@@ -99,7 +99,7 @@ class TripletCheckRequest(StrictModel):
                           "of [θ₁; θ₂; θ₃].")
     correlation: FiniteFloat | None = Field(
         None, description="Correlation model Cov(θᵢ, θⱼ) = ρ Σᵢ^½ Σⱼ^½ with this ρ ∈ [−0.5, "
-                          "1). ρ = −0.5 is seed (26.25); it makes the misclosure covariance "
+                          "1). ρ = −0.5 is Förstner (26.25); it makes the misclosure covariance "
                           "nearly singular for near-identity transformations (the statistic "
                           "explodes), so use it with care.")
     alpha: Probability = Field(0.001, description="Significance level of the χ² test.")
@@ -152,7 +152,7 @@ class LocalAffinityRequest(StrictModel):
         None, description="Report the exact largest deviation of H from its local affinity over "
                           "the square window |dᵢ| ≤ w around each point (in the units of x).")
     similarity_threshold: Annotated[float, Field(strict=True, ge=1, allow_inf_nan=False)] = \
-        Field(1.5, description="A counts as a scaled rotation when cond(A) ≤ this (seed "
+        Field(1.5, description="A counts as a scaled rotation when cond(A) ≤ this (Förstner "
                                "ch. 31.6: 1.5).")
 
 

@@ -25,7 +25,7 @@ from .result import Summary
 
 class PngPatch(StrictModel):
     """A grey-value patch as a base64-encoded PNG, 8-bit (0…255) or 16-bit (0…65535) grey;
-    colour images are averaged over their channels (seed l.16044). Grey values are used as
+    colour images are averaged over their channels (Förstner Part IV). Grey values are used as
     stored (no scaling)."""
 
     png_base64: str = Field(min_length=1, description="The PNG file, base64-encoded.")
@@ -47,7 +47,7 @@ Patch = Annotated[
 
 class Keypoints(StrictModel):
     """Scale and orientation of the two keypoints the patches are centred on: A ≈ (s₂/s₁)
-    R(φ₂ − φ₁) (seed l.17889), t = 0. Angles in radians, measured in the patch coordinates
+    R(φ₂ − φ₁) (Förstner Part IV), t = 0. Angles in radians, measured in the patch coordinates
     (from x towards y, i.e. clockwise on screen since y points down)."""
 
     scale1: PositiveFloat
@@ -80,9 +80,9 @@ class LsmRequest(StrictModel):
     patch2: Patch
     mode: Literal["asymmetric", "symmetric"] = Field(
         "symmetric", description="`asymmetric`: patch 1 is the template on its own grid, "
-                                 "patch 2 is resampled (ALSM, seed ch. 27); the patches may "
+                                 "patch 2 is resampled (ALSM, Förstner ch. 27); the patches may "
                                  "differ in size. `symmetric`: both patches move half-way "
-                                 "(Sym-LSM, seed ch. 28); equal sizes; swapping the patches "
+                                 "(Sym-LSM, Förstner ch. 28); equal sizes; swapping the patches "
                                  "gives the inverse transformation.")
     parameters: Literal["shift", "shift_scale", "affine"] = Field(
         "affine", description="`shift`: tx, ty (A fixed at the approximation); `shift_scale`:"
@@ -102,12 +102,12 @@ class LsmRequest(StrictModel):
     interpolation: Literal["bilinear", "bicubic"] = Field(
         "bicubic", description="Resampling: bilinear or cubic convolution (Keys a = −½).")
     interpolation_aware: bool = Field(
-        True, description="Weights with the reduced variance of interpolated noise (q², seed "
+        True, description="Weights with the reduced variance of interpolated noise (q², Förstner "
                           "ch. 27.7 corrected) and covariance with their correlations "
                           "(sandwich). `false`: plain σ² weights and N⁻¹ (σ̂0² biased low).")
     max_iterations: Annotated[int, Field(strict=True, ge=1, le=200)] = 50
     stop_ratio: Annotated[float, Field(strict=True, gt=0, le=1)] = Field(
-        0.1, description="Stop when every |Δθ_u| < stop_ratio·σ_θu (seed ch. 28).")
+        0.1, description="Stop when every |Δθ_u| < stop_ratio·σ_θu (Förstner ch. 28).")
     alpha_variance_factor: Probability = Field(
         0.001, description="Two-sided significance of the variance factor test.")
     coarse_to_fine: bool = Field(

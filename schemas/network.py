@@ -212,9 +212,9 @@ class StdModels(StrictModel):
 
 
 class NetworkVarianceComponents(StrictModel):
-    """Variance components of a network (seed ch. 8): one variance factor σ_k² per observation
+    """Variance components of a network (Förstner ch. 8): one variance factor σ_k² per observation
     type (default) or per named set of observations, by Förstner's multiplicative iteration
-    (seed (8.3)); the answer is the adjustment with every stated covariance multiplied by its
+    (Förstner (8.3)); the answer is the adjustment with every stated covariance multiplied by its
     component's σ̂_k² (the observations' `std` in the answer are the rescaled ones)."""
 
     components: dict[str, list[Index]] | None = Field(
@@ -224,7 +224,7 @@ class NetworkVarianceComponents(StrictModel):
                           "type (`distance`, `direction`, ...).",
         examples=[{"EDM 1": [0, 1, 2], "EDM 2": [3, 4], "directions": [5, 6, 7, 8]}])
     method: Literal["multiplicative", "scoring"] = Field(
-        "multiplicative", description="`multiplicative` (seed (8.3)): σ_k² ← σ_k² Ω_k / r_k. "
+        "multiplicative", description="`multiplicative` (Förstner (8.3)): σ_k² ← σ_k² Ω_k / r_k. "
                                       "`scoring` is refused for networks (422): its REML "
                                       "information needs dense U×U products of the normal "
                                       "matrix, which the sparse path never forms.")
@@ -249,7 +249,7 @@ class NetworkOptions(TestOptions):
         None, description="Snooping: at most this many observations are removed (default: a "
                           "quarter of them, at least 1, at most 10).")
     variance_components: NetworkVarianceComponents | None = Field(
-        None, description="Variance components per observation type (seed ch. 8), reported "
+        None, description="Variance components per observation type (Förstner ch. 8), reported "
                           "in `variance_components`.")
 
     @model_validator(mode="after")
@@ -261,7 +261,7 @@ class NetworkOptions(TestOptions):
 
 
 class Datum(StrictModel):
-    """The gauge of a free network (seed ch. 15): the minimum-norm condition (the
+    """The gauge of a free network (Förstner ch. 15): the minimum-norm condition (the
     S-transformation) on the datum points — their coordinates change as little as possible,
     in the least-squares sense, from the approximate coordinates."""
 
@@ -400,7 +400,7 @@ class Solver(BaseModel):
 
 class NetworkResponse(BaseModel):
     """Coordinates with both covariances and ellipses, orientations, the gauge and, per
-    observation, the full self-diagnosis (seed ch. 6). Angles and angular residuals in
+    observation, the full self-diagnosis (Förstner ch. 6). Angles and angular residuals in
     `angle_unit`."""
 
     model_config = ConfigDict(extra="allow")

@@ -30,7 +30,7 @@ class Priors(StrictModel):
     appended to the observations as one more group (its `group` number is the number of data
     groups, its pseudo-observations follow the observations in `fitted` / `residuals`), so the
     self-diagnosis tests it like any other group, and the estimate is the maximum a posteriori
-    one. The response's `priors` compares it with the estimate from the data alone (seed ch. 9).
+    one. The response's `priors` compares it with the estimate from the data alone (Förstner ch. 9).
     Parameters on manifolds (unit vectors, rotations, plane normals) cannot carry a prior."""
 
     parameters: list[str] = Field(min_length=1, description="Names of the parameters the "

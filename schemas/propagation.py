@@ -88,7 +88,7 @@ class MotionRequest(StrictModel):
                                                  "meant: `exponential` s = [r; t] with "
                                                  "exp(A(s))·M, or `partially_exponential` "
                                                  "ζ = [ρ; τ] with rotation exp(S(ρ))·R and "
-                                                 "translation Z + τ (seed ch. 18). The "
+                                                 "translation Z + τ (Förstner ch. 18). The "
                                                  "result is given in the same one (for "
                                                  "convert: in `to`).")
     cross_covariance: Matrix | None = Field(None, description="6×6 Cov(d₁, d₂) between the "

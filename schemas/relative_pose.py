@@ -20,7 +20,7 @@ from .matching import LSM_COVARIANCE_DESCRIPTION, LsmCovarianceChoice, LsmResult
 
 class AffineCorrespondence(StrictModel):
     """One affine correspondence: one observation group of 8 values
-    [x1, y1, x2, y2, a11, a21, a12, a22] (the affinity column-wise, seed convention), tested
+    [x1, y1, x2, y2, a11, a21, a12, a22] (the affinity column-wise, Förstner's convention), tested
     together (3 constraints in the general model, 6 in the rotation-only model)."""
 
     point1: Vector | None = Field(None, description="Point [x, y] in image 1 (normalised "

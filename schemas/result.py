@@ -70,7 +70,7 @@ class GroupDiagnostic(BaseModel):
                                                                "uncorrelated scalar).")
     mdb: Number = Field(description="Minimal detectable bias at δ0: δ0 sqrt(λmax(Σ_wᵢwᵢ⁻¹)) "
                                     "(δ0 σ/√r for an uncorrelated scalar).")
-    sensitivity: Number = Field(description="Sensitivity factor μ (seed (6.26)/(6.75)): an "
+    sensitivity: Number = Field(description="Sensitivity factor μ (Förstner (6.26)/(6.75)): an "
                                             "error of MDB size moves a function of the "
                                             "parameters by up to δ0·μ (`influence`) times its "
                                             "standard deviation; μ alone is that effect per "
@@ -251,7 +251,7 @@ class OutlierReport(BaseModel):
 
 
 class EstimationResponse(BaseModel):
-    """Estimated parameters, both covariances and the self-diagnosis (seed ch. 6)."""
+    """Estimated parameters, both covariances and the self-diagnosis (Förstner ch. 6)."""
 
     parameters: Parameters
     covariance: ParameterCovariance
@@ -272,7 +272,7 @@ class EstimationResponse(BaseModel):
                                                              "the data snooping report.")
     priors: PriorReport | None = Field(None, description="Only with `priors`: the prior "
                                                      "compared with the data-only estimate "
-                                                     "(seed ch. 9).")
+                                                     "(Förstner ch. 9).")
     variance_components: VarianceComponentsReport | None = Field(
         None, description="Only with `options.variance_components`: the estimated variance "
                           "components (the rest of the response is the estimate with them).")
@@ -405,7 +405,7 @@ class VarianceComponentEstimate(BaseModel):
 
 
 class VarianceComponentsReport(BaseModel):
-    """Variance component estimation (seed ch. 8). The rest of the response is the estimate
+    """Variance component estimation (Förstner ch. 8). The rest of the response is the estimate
     with the covariance Σ_g of every group multiplied by `group_factors[g]`."""
 
     model: str = Field(description="`per_group` or `constant_plus_scale`.")
@@ -448,7 +448,7 @@ class PriorValues(BaseModel):
 
 
 class PriorTest(BaseModel):
-    """Test of the prior against the data-only estimate (seed ch. 9: pre-calibration vs in-situ
+    """Test of the prior against the data-only estimate (Förstner ch. 9: pre-calibration vs in-situ
     self-calibration): d = x̂_data − μ, D(d) = Σ_x̂x̂,data + Σ_P (theoretical), X = dᵀD(d)⁻¹d ~
     χ²_k. For a linear model X equals the prior group's χ² in the joint adjustment."""
 
@@ -464,7 +464,7 @@ class PriorTest(BaseModel):
 
 
 class PriorReport(BaseModel):
-    """Prior information compared with the data (seed ch. 9). The prior is also one group of
+    """Prior information compared with the data (Förstner ch. 9). The prior is also one group of
     `diagnostics` (number `group`), tested like the others; data snooping may remove it."""
 
     parameters: list[str]

@@ -39,7 +39,7 @@ class TransformRequest(StrictModel):
 
 class Transform2DRequest(TransformRequest):
     kind: Literal["rigid", "similarity", "affine", "homography"] = Field(
-        description="rigid (angle, tx, ty); similarity (a, b, c, d of seed (6.62)); affine "
+        description="rigid (angle, tx, ty); similarity (a, b, c, d of Förstner (6.62)); affine "
                     "(a11, a12, a21, a22, tx, ty); homography (unit 3×3 H, 8 degrees of "
                     "freedom).")
 
@@ -71,7 +71,7 @@ class Transform3DRequest(TransformRequest):
     planes: list[PlanePair] | None = Field(
         None, min_length=1, description=(
             "Plane correspondences beside or instead of the points (rigid, similarity and "
-            "affine; seed ch. 19.5/21). Each pair is one observation group with three "
+            "affine; Förstner ch. 19.5/21). Each pair is one observation group with three "
             "constraints, listed after the point pairs in the diagnostics. An affinity needs "
             "e.g. 4 planes in general position, or 3 points and 3 planes."))
 

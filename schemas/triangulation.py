@@ -64,7 +64,7 @@ class TriangulationRequest(StrictModel):
     views: list[View] | None = Field(None, description="Views (projection matrix, image "
                                                        "point).")
     start: dict[str, FiniteFloat] | None = Field(
-        None, description="Start values {X, Y, Z} (default: the weighted ray midpoint, seed "
+        None, description="Start values {X, Y, Z} (default: the weighted ray midpoint, Förstner "
                           "(39.12) iterated with (39.21)).")
     parameters_of_interest: ParametersOfInterest = None
     options: TestOptions | None = None

@@ -1,4 +1,4 @@
-"""``POST /v1/check/monte-carlo``: the Monte Carlo self-check of an estimation (seed 6.3.3,
+"""``POST /v1/check/monte-carlo``: the Monte Carlo self-check of an estimation (Förstner 6.3.3,
 App. 28.8.3; ``engine.monte_carlo``). The problem is built exactly as its own endpoint builds
 it."""
 
@@ -138,7 +138,7 @@ async def monte_carlo(
     """Simulate K observation vectors l_k = l̃ + e_k, e_k ~ N(0, c²Σ) from the problem (l̃:
     its fitted or adjusted observations, or f(x̃) for given true parameters; zero-variance
     observations stay fixed), estimate each exactly as its endpoint would (without outlier
-    strategies), and test (seed 28.8.3) the mean variance factor (K·R·s² ~ χ²(K·R)), the
+    strategies), and test (Förstner 28.8.3) the mean variance factor (K·R·s² ~ χ²(K·R)), the
     empirical against the theoretical covariance of the estimates (Box-corrected likelihood
     ratio, plus the exact trace test) and the bias of their mean (χ²(U)), each with its
     acceptance region, p-value and confidence intervals; plus the false-alarm rate of the

@@ -1,5 +1,5 @@
 """``POST /v1/fit/circle2d``: geometric circle fit with centre/radius and circle-segment
-uncertainty (seed ch. 33)."""
+uncertainty (Förstner ch. 33)."""
 
 from __future__ import annotations
 

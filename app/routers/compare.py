@@ -46,7 +46,7 @@ CRITERIA_TEXT = {
     "geometric_aic": "Kanatani's G-AIC = Ω + 2(d·I + U), d the dimension of the model manifold",
     "geometric_mdl": "Kanatani's G-MDL = Ω + (d·I + U) ln(L/ε)², L = parameter_range, ε² the "
                      "mean coordinate variance",
-    "description_length": "bits, seed (1.50) without outliers: each parameter over the range R "
+    "description_length": "bits, Förstner (1.50) without outliers: each parameter over the range R "
                           "to σ/√n, the observations (points: foot on the model and normal "
                           "offset) to the resolution ε; a difference ΔΦ is a likelihood ratio "
                           "2^ΔΦ",
@@ -184,7 +184,7 @@ async def expression(
     `covariance` and `groups` (as /v1/fit/expression), then scored by the correctly
     normalised Gaussian log-likelihood: σ0² known, −2 ln L = Ω + N ln 2π + ln det Σ with k = U;
     σ0² estimated (`variance`), the profile likelihood with σ̂0² = Ω/N and k = U + 1. Criteria:
-    AIC, AICc, BIC and the description length in bits of seed ch. 1.7. Per criterion: the
+    AIC, AICc, BIC and the description length in bits of Förstner ch. 1.7. Per criterion: the
     ranking, differences to the best, Akaike weights and the preferred candidate. Only
     candidates in one request are comparable (same observations and covariance). A candidate
     that fails (not converged, rank deficient, …) is listed with its error; if all fail, the
@@ -206,7 +206,7 @@ async def points(
     The true points are latent parameters (d per point, d = 1 for a curve in the plane, 2 for a
     surface in space), so the criteria are Kanatani's geometric AIC = Ω + 2(d·I + U) and
     geometric MDL, `aic` (the same with the likelihood's constant) and the description length
-    of seed ch. 1.7 (a point coded by its foot on the model and its normal offset). With
+    of Förstner ch. 1.7 (a point coded by its foot on the model and its normal offset). With
     `variance` = `estimated`, σ0² is estimated as Ω/R of the candidate with the most
     parameters and used for all."""
     return await estimate(lambda: solve_points(req), settings)

@@ -1,5 +1,5 @@
 """``POST /v1/fit/ellipse2d``: geometric ellipse fit with the uncertainty of centre, semi-axes
-and angle, of the conic (seed ch. 23) and of the shape matrix."""
+and angle, of the conic (Förstner ch. 23) and of the shape matrix."""
 
 from __future__ import annotations
 
@@ -43,7 +43,7 @@ async def ellipse2d(
     centre and radius matrix (cx, cy, rho, e1, e2), regular also for circles. `geometry`:
     `ellipse` (centre, semi-axes a ≥ b, major-axis angle in (−π/2, π/2], with a circularity
     test and `angle_determined`), `conic` (spectrally normalised 6-vector, rank-5 covariance),
-    `conic_minimal` (seed (23.10)) and `shape_matrix`. Coincident or collinear points, points
+    `conic_minimal` (Förstner (23.10)) and `shape_matrix`. Coincident or collinear points, points
     whose best conic is a hyperbola, parabola or pair of lines, and ellipses whose minor axis
     is not resolved from the points' scatter are a 422 `degenerate_configuration` naming the
     degeneracy (`conic_type`)."""

@@ -1,6 +1,6 @@
 """``POST /v1/gauge/s-transform`` and ``POST /v1/gauge/compare``: a covariance with a gauge
 freedom moved to another datum (singular or regular S-transformation), and compared with a
-criterion matrix on the gauge-invariant functions (seed ch. 15, engine/gauge.py)."""
+criterion matrix on the gauge-invariant functions (Förstner ch. 15, engine/gauge.py)."""
 
 from __future__ import annotations
 
@@ -39,13 +39,13 @@ from .common import ESTIMATION_ERRORS, estimate
 
 router = APIRouter(prefix="/v1/gauge", tags=["gauge"])
 
-NOTE = ("An S-transformation acts on covariances and on corrections (differentials) Δx, seed "
+NOTE = ("An S-transformation acts on covariances and on corrections (differentials) Δx, Förstner "
         "ch. 15 footnote: it changes the datum the uncertainty refers to, not the mean "
         "coordinates. To compare the coordinates of two estimates, first bring them into one "
         "frame by a K-transformation (a similarity fitted between them, Molenaar 1981); then "
         "S-transform their covariances to the same datum.")
 COMPARE_NOTE = ("λ are the generalised eigenvalues of J_rᵀCJ_r and J_rᵀQJ_r, J_r = null(Hᵀ) "
-                "orthonormal (seed (15.28), S read as S_rᵀ): the ratios of variances "
+                "orthonormal (Förstner (15.28), S read as S_rᵀ): the ratios of variances "
                 "fᵀCf / fᵀQf over the gauge-invariant functions f (fᵀH = 0). They do not depend "
                 "on the gauge C and Q are given in, nor on datum weights.")
 
@@ -207,7 +207,7 @@ def solve_compare(req: GaugeCompareRequest, settings: Settings) -> dict[str, Any
 
 @router.post("/s-transform", response_model=STransformResponse, responses=ESTIMATION_ERRORS,
              summary="Move a covariance to another datum (singular or regular "
-                     "S-transformation, seed ch. 15)")
+                     "S-transformation, Förstner ch. 15)")
 async def s_transform_endpoint(
     req: Annotated[STransformRequest, Body(openapi_examples={
         "levelling_triangle": {"summary": "Förstner ch. 15: levelling triangle, pseudo-inverse "
@@ -221,7 +221,7 @@ async def s_transform_endpoint(
 ) -> ORJSONResponse:
     """The covariance Σ (U×U) of parameters with a gauge freedom H (U×k), e.g. a free
     network's coordinates, moved to the datum W = Diag(w): singular mode
-    Σ' = SΣSᵀ, S = I − H(HᵀWH)⁻¹HᵀW (seed (15.6), (15.9)), with HᵀWΣ' = 0 and rank U − k;
+    Σ' = SΣSᵀ, S = I − H(HᵀWH)⁻¹HᵀW (Förstner (15.6), (15.9)), with HᵀWΣ' = 0 and rank U − k;
     all weights 1 gives the minimum-trace (pseudo-inverse) gauge. Regular mode: Σ_r of the
     non-datum parameters, equal to fixing the k datum parameters. H comes as a matrix or
     from `gauge_type` / `freedoms` with approximate `coordinates` (translations, rotations
@@ -236,7 +236,7 @@ async def s_transform_endpoint(
 @router.post("/compare", response_model=GaugeCompareResponse,
              responses=ESTIMATION_ERRORS,
              summary="Compare a covariance with a criterion matrix on the gauge-invariant "
-                     "functions (seed (15.28))")
+                     "functions (Förstner (15.28))")
 async def compare_endpoint(
     req: Annotated[GaugeCompareRequest, Body(openapi_examples={
         "isotropic": {"summary": "Braced square against σ = 1 mm per coordinate",

@@ -1,5 +1,5 @@
-"""``POST /v1/match/lsm`` (least squares matching of two patches, seed ch. 27/28) and
-``POST /v1/match/precision`` (the precision potential of one patch, seed ch. 28.6)."""
+"""``POST /v1/match/lsm`` (least squares matching of two patches, Förstner ch. 27/28) and
+``POST /v1/match/precision`` (the precision potential of one patch, Förstner ch. 28.6)."""
 
 from __future__ import annotations
 
@@ -109,7 +109,7 @@ def lsm_document(r: MatchResult, shape1: tuple[int, int], shape2: tuple[int, int
     half = None
     if r.half is not None:
         half = {"description": "the estimated half transformation B (B∘B = T) and half "
-                               "radiometry (s, τ): f = s·g1 + τ, g2 = s·f + τ (seed 28.2)",
+                               "radiometry (s, τ): f = s·g1 + τ, g2 = s·f + τ (Förstner 28.2)",
                 "parameter_names": r.half["names"], "values": _m(r.half["values"]),
                 "covariance": {"theoretical": _m(r.half["covariance_theoretical"]),
                                "empirical": _m(r.half["covariance_empirical"])}}
@@ -162,12 +162,12 @@ async def lsm_endpoint(
                                         "(σ_n = 0.5 given)", "value": EXAMPLE}})],
     settings: Annotated[Settings, Depends(get_settings)],
 ) -> ORJSONResponse:
-    """Least squares matching (seed ch. 27, 28): T(x) = A x + t and g2(T(x)) = contrast·g1(x)
+    """Least squares matching (Förstner ch. 27, 28): T(x) = A x + t and g2(T(x)) = contrast·g1(x)
     + brightness, estimated asymmetrically (patch 1 the template) or symmetrically (both
     patches move half-way). Returns the estimate with both covariances (theoretical from the
     noise σ_n, empirical × σ̂0²), the variance factor with its F-test, the stopping rule that
     ended the iteration and its history, and the matched point pair (patch-1 centre and its
-    image in patch 2) with its 2×2 covariance. Variances are interpolation-aware (seed 27.7
+    image in patch 2) with its 2×2 covariance. Variances are interpolation-aware (Förstner 27.7
     corrected). Too little texture (a constant patch, an edge) is a 422 `rank_deficient`
     naming what cannot be determined; non-convergence a 422 `not_converged` with the
     history."""
@@ -183,6 +183,6 @@ async def precision_endpoint(
     settings: Annotated[Settings, Depends(get_settings)],
 ) -> ORJSONResponse:
     """Predicted standard deviations of the shift (and affine, radiometric) parameters from
-    the patch's gradients and its noise (seed ch. 28.6, (28.79) generalised):
+    the patch's gradients and its noise (Förstner ch. 28.6, (28.79) generalised):
     Σ = (σ₁² + σ₂²)(Σ a aᵀ − noise part)⁻¹; plus the closed form of (28.79)."""
     return await estimate(lambda: solve_precision(req), settings)

@@ -1,5 +1,5 @@
 """``POST /v1/match/triplet-check``, ``/v1/match/local-affinity``, ``/v1/match/surface-slope``
-and ``/v1/filters/noise-suppression``: the small tools around affine matches (seed ch. 26,
+and ``/v1/filters/noise-suppression``: the small tools around affine matches (Förstner ch. 26,
 30, 31, 32)."""
 
 from __future__ import annotations
@@ -113,9 +113,9 @@ async def triplet_check_endpoint(
     s, t) must compose to the identity. Returns the misclosure c (the parameters of the
     composed transformation minus those of the identity, or of the direct 1→3 result for an
     open chain), its covariance Σ_cc = J Σ_θθ Jᵀ by first-order propagation through the matrix
-    product, and the test X = cᵀ Σ_cc⁻¹ c ~ χ²_d (seed (26.27); d = 2, 6 or 8). The results
+    product, and the test X = cᵀ Σ_cc⁻¹ c ~ χ²_d (Förstner (26.27); d = 2, 6 or 8). The results
     are independent unless cross-covariances, a joint covariance or the correlation model of
-    seed (26.25) (`correlation` = ρ) are given. A misclosure covariance of reduced rank is
+    Förstner (26.25) (`correlation` = ρ) are given. A misclosure covariance of reduced rank is
     tested in its determined directions (fewer degrees of freedom, with a warning)."""
     return await estimate(lambda: solve_triplet(req), settings)
 
@@ -129,7 +129,7 @@ async def local_affinity_endpoint(
                                    "window ±10", "value": LOCAL_AFFINITY_EXAMPLE}})],
     settings: Annotated[Settings, Depends(get_settings)],
 ) -> ORJSONResponse:
-    """Per point x: A = ∂y/∂x = (A_H − y pᵀ)/y_h (seed (31.9)) and the affine map [A | a],
+    """Per point x: A = ∂y/∂x = (A_H − y pᵀ)/y_h (Förstner (31.9)) and the affine map [A | a],
     a = y − A x; its decomposition (det A > 0) into scale √det A, rotations (SVD, A = R·S,
     A = S·R; radians), the exponential parameters p1…p4 of A = exp(Σ pᵢBᵢ) (31.22)–(31.26),
     the shear measure d_s and the condition number (cond ≈ e^{2 d_s}, the corrected (31.34)),
@@ -169,7 +169,7 @@ async def surface_slope_endpoint(
 @router.post("/v1/filters/noise-suppression", response_model=NoiseSuppressionResponse,
              responses=ESTIMATION_ERRORS, tags=["filters"],
              summary="Noise suppression factors of smoothing and derivative filters "
-                     "(seed ch. 32)")
+                     "(Förstner ch. 32)")
 async def noise_suppression_endpoint(
     req: Annotated[NoiseSuppressionRequest, Body(openapi_examples={
         "laplacian_of_gaussian": {"summary": "2D Laplacian of Gaussian, σ = 1.7, σ_n = 2",
@@ -181,7 +181,7 @@ async def noise_suppression_endpoint(
     settings: Annotated[Settings, Depends(get_settings)],
 ) -> ORJSONResponse:
     """σ_n̄ = c σ_n for white noise filtered with the kernel H: c² = Σ H² of the discrete
-    kernel (exact), and for box, binomial and Gaussian filters also the seed's continuous
+    kernel (exact), and for box, binomial and Gaussian filters also Förstner's continuous
     approximation in the kernel width (Table 32.2, (32.25)–(32.31), the Laplacian of Gaussian
     corrected to 1/(2πσ⁶)) with its relative difference; the approximations hold for large
     kernels only."""

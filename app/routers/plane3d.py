@@ -1,5 +1,5 @@
 """``POST /v1/fit/plane3d``: plane through 3-D points with arbitrary point covariances
-(Gauss–Helmert, seed ch. 19/20), presented in centroid form, with the planarity test."""
+(Gauss–Helmert, Förstner ch. 19/20), presented in centroid form, with the planarity test."""
 
 from __future__ import annotations
 
@@ -64,7 +64,7 @@ async def plane3d(
 ) -> ORJSONResponse:
     """Maximum-likelihood plane through 3-D points, each with its own (also anisotropic,
     correlated) 3×3 covariance: the sum of the squared Mahalanobis distances
-    (n·p − d)²/(nᵀΣn) is minimised (Gauss–Helmert model, seed ch. 19.3.2/20). The parameters
+    (n·p − d)²/(nᵀΣn) is minimised (Gauss–Helmert model, Förstner ch. 19.3.2/20). The parameters
     are the Hessian form `nx, ny, nz, d` (plane n·X = d, covariance singular along [n; 0]);
     `start` takes them by name. `geometry.centroid` is the well-conditioned headline: the
     centroid (point of least cross-plane variance), the in-plane axes q1, q2 and the diagonal

@@ -1,6 +1,6 @@
 """``POST /v1/propagate/...``: uncertainty utilities. Each takes quantities with their
 covariance and returns the result with covariance, standard deviations, the Jacobian used and
-the representation (seed ch. 12, 14, 18, 22, 25, 35, 40, 41)."""
+the representation (Förstner ch. 12, 14, 18, 22, 25, 35, 40, 41)."""
 
 from __future__ import annotations
 
@@ -126,7 +126,7 @@ def solve_expression(req: ExpressionRequest) -> dict[str, Any]:
 
 @router.post("/motion/{operation}", response_model=PropagationResponse,
              responses=ESTIMATION_ERRORS, summary="Uncertain motions: compose, invert, "
-                                                  "relative, convert (seed ch. 18)")
+                                                  "relative, convert (Förstner ch. 18)")
 async def propagate_motions(
     operation: Annotated[Literal["compose", "invert", "relative", "convert"],
                          Path(description="compose: M₂·M₁; invert: M⁻¹; relative: M₁⁻¹·M₂; "
@@ -234,6 +234,6 @@ async def propagate_expression_endpoint(
     """Formulas in the safe language of `/v1/fit/expression` (numbers, declared names, + − *
     / **, and exp, log, sqrt, sin, cos, tan, asin, acos, atan, atan2, sinh, cosh, tanh,
     abs). Order 1: f(μ) and JΣJᵀ. Order 2 (Gaussian inputs): the mean f(μ) + ½tr(HΣ) and
-    the covariance JΣJᵀ + ½[tr(HᵢΣHⱼΣ)] (seed (12.12) and the corrected (12.20)), the
+    the covariance JΣJᵀ + ½[tr(HᵢΣHⱼΣ)] (Förstner (12.12) and the corrected (12.20)), the
     Hessians by central differences of the analytic gradient, and a linearisation check."""
     return await estimate(lambda: solve_expression(req), settings)

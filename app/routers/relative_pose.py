@@ -1,6 +1,6 @@
 """``POST /v1/fit/relative-pose``: rotation and baseline direction of two calibrated views from
-affine correspondences (seed ch. 29, corrected Jacobians) with covariance, per-correspondence
-tests, and zero-baseline detection (seed ch. 37)."""
+affine correspondences (Förstner ch. 29, corrected Jacobians) with covariance, per-correspondence
+tests, and zero-baseline detection (Förstner ch. 37)."""
 
 from __future__ import annotations
 
@@ -113,11 +113,11 @@ async def relative_pose(
     settings: Annotated[Settings, Depends(get_settings)],
 ) -> ORJSONResponse:
     """Relative orientation of two calibrated views from affine correspondences (points and
-    local affinities, e.g. from least squares matching), seed ch. 29 with the corrected
+    local affinities, e.g. from least squares matching), Förstner ch. 29 with the corrected
     Jacobians: each correspondence gives 3 constraints on E = S(b)Rᵀ, so two determine the 5
     degrees of freedom (redundancy 3I − 5). Gauss–Helmert estimate from a multi-start with
     cheirality, with the full self-diagnosis per correspondence (one 3-dim group).
-    `model: auto` first tests the zero-baseline hypothesis (seed ch. 37; rotation-only model
+    `model: auto` first tests the zero-baseline hypothesis (Förstner ch. 37; rotation-only model
     x̃₂ ≅ R x̃₁, A = local affinity of H = R; Ω₀ against χ²(6I − 3)): accepted, the answer is
     the rotation-only model with its covariance and `extras.baseline.determinable = false`.
     `extras.accepted_model` says which model answered. `geometry`: `pose` (5×5 tangent

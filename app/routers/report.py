@@ -1,4 +1,4 @@
-"""``POST /v1/report``: the HTML quality report of an estimation result (seed ch. 6)."""
+"""``POST /v1/report``: the HTML quality report of an estimation result (Förstner ch. 6)."""
 
 from __future__ import annotations
 
@@ -25,7 +25,7 @@ router = APIRouter(prefix="/v1", tags=["report"])
 _RESULT = TypeAdapter(ReportDocument)
 _WRAPPED = TypeAdapter(ReportRequest)
 
-# the response of /v1/adjust/linear to its seed ch. 6.3 example, computed once at start-up
+# the response of /v1/adjust/linear to its Förstner ch. 6.3 example, computed once at start-up
 SEED_63_RESULT: dict[str, Any] = orjson.loads(dumps(solve_linear(
     LinearAdjustmentRequest.model_validate(LINEAR_EXAMPLE))))
 EXAMPLES = {
@@ -77,7 +77,7 @@ async def report(
 ) -> HTMLResponse:
     """One self-contained page: the verdict, the variance factor test, the parameters with
     both standard deviations and their correlations (heat map), the summary of extremes with
-    the thresholds, the diagnostics per observation group as charts (seed Fig. 6.2) and as a
+    the thresholds, the diagnostics per observation group as charts (Förstner Fig. 6.2) and as a
     table with the flagged rows, the strategy reports (snooping, robust, RANSAC, variance
     components, priors) and, for 2-D / 3-D catalog models with their request, a picture of
     the points, the fitted entity and 95 % confidence ellipses. The same page is the answer

@@ -23,7 +23,7 @@ from .common import ESTIMATION_ERRORS, estimate
 
 router = APIRouter(prefix="/v1/fit", tags=["catalog"])
 
-# seed ch. 6.4 (Example 6.4.23/24): five points, fixed source, target σ = 0.01
+# Förstner ch. 6.4 (Example 6.4.23/24): five points, fixed source, target σ = 0.01
 EXAMPLE = {"kind": "similarity",
            "source": [[-7.0, 7.0], [1.0, 1.0], [2.0, 2.0], [-1.0, -2.0], [-2.0, -1.0]],
            "target": [[-14.4841, 8.5003], [4.5033, 0.5121], [6.0026, 3.0038],

@@ -1,5 +1,5 @@
 """``POST /v1/fit/transform3d``: absolute orientation — rigid, similarity or affine spatial
-transformation from point pairs (Horn 6.6 corrected, seed ch. 18.6)."""
+transformation from point pairs (Horn 6.6 corrected, Förstner ch. 18.6)."""
 
 from __future__ import annotations
 

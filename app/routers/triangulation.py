@@ -1,5 +1,5 @@
-"""``POST /v1/fit/triangulation``: a 3D point from rays and/or views (seed ch. 39) with
-covariance, per-ray tests, and the rule-of-thumb precision of seed ch. 38 beside the
+"""``POST /v1/fit/triangulation``: a 3D point from rays and/or views (Förstner ch. 39) with
+covariance, per-ray tests, and the rule-of-thumb precision of Förstner ch. 38 beside the
 achieved one."""
 
 from __future__ import annotations
@@ -85,12 +85,12 @@ async def triangulation(
                  "value": RAYS_EXAMPLE}})],
     settings: Annotated[Settings, Depends(get_settings)],
 ) -> ORJSONResponse:
-    """Maximum-likelihood triangulation (seed ch. 39, corrected): each ray or view is one
+    """Maximum-likelihood triangulation (Förstner ch. 39, corrected): each ray or view is one
     observation group of two — a ray's direction error in the tangent plane of its observed
     direction (radians), a view's reprojection error (pixels) — tested with the full
     self-diagnosis. `geometry.point` gives the point with both covariances, per ray the depth,
     range, distance and angle to the estimate, the parallax, the eigenvalues of the normal
-    matrix, and `precision`: the rule of thumb of seed (38.14) (predicted lateral and depth
+    matrix, and `precision`: the rule of thumb of Förstner (38.14) (predicted lateral and depth
     standard deviations) beside the achieved ones. Fewer than two rays, parallel rays (point
     at infinity, with the parallax angle), a zero baseline and a point behind a camera are
     answered with 422."""
