@@ -29,6 +29,7 @@ import math
 import re
 import shutil
 import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -54,13 +55,65 @@ PATH_KEYS = frozenset({"history", "start"})
 REGENERATE = "regenerate the stored answers with `python -m app.examples`"
 
 
+EPS = sys.float_info.epsilon
+CONDITION_KEYS = frozenset({"condition_number", "raw_power_condition_number",
+                            "normal_condition_number"})
+"""Condition numbers κ: computed in double precision, a κ near 1/ε is itself only known to
+a relative error of about κ·ε (it depends on the BLAS kernel)."""
+
+
+def same_condition(stored: float, live: float, rtol: float = RTOL) -> bool:
+    """κ equal within rtol plus the rounding of its own computation, 10·κ·ε relative."""
+    kappa = max(abs(stored), abs(live))
+    return abs(stored - live) <= (rtol + 10.0 * kappa * EPS) * kappa
+
+
+def _numeric(*values) -> bool:
+    return all(isinstance(v, int | float) and not isinstance(v, bool) for v in values)
+
+
+ROUNDING_STEPS = 2
+"""An iteration that ends at the rounding floor may take a step more or less on another BLAS
+kernel, and end on either of two stopping rules of that floor: the iteration count may differ
+by this much, the stopping rule's wording freely, never whether it converged."""
+
+
+def same_cuts(stored: dict, live: dict) -> bool:
+    """The trimmed lists of a stored and a live answer: equal, but for the length of an
+    iteration history (``ROUNDING_STEPS``)."""
+    if set(stored) != set(live):
+        return False
+    return all(stored[k]["kept"] == live[k]["kept"] and (
+        abs(stored[k]["of"] - live[k]["of"]) <= ROUNDING_STEPS
+        if k.rsplit("/", 1)[-1] in PATH_KEYS else stored[k]["of"] == live[k]["of"])
+        for k in stored)
+
+
 def mismatches(stored, live, pointer="", rtol=RTOL, atol=ATOL):
     """JSON pointers where ``stored`` and ``live`` differ (numbers within the tolerance)."""
+    if isinstance(stored, dict) and pointer.endswith("/convergence") and isinstance(live, dict) \
+            and _numeric(stored.get("iterations"), live.get("iterations")):
+        if abs(stored["iterations"] - live["iterations"]) > ROUNDING_STEPS:
+            return [f"{pointer}/iterations: {stored['iterations']} vs {live['iterations']}"]
+        stored = {k: v for k, v in stored.items() if k not in ("iterations", "criterion")}
+        live = {k: v for k, v in live.items() if k not in ("iterations", "criterion")}
     if isinstance(stored, dict):
         if not isinstance(live, dict) or set(stored) != set(live):
             return [f"{pointer}: keys {sorted(stored) if isinstance(stored, dict) else stored}"
                     f" vs {sorted(live) if isinstance(live, dict) else live}"]
-        return [m for k in stored if k not in VOLATILE
+        conditions = [k for k in stored if k in CONDITION_KEYS and _numeric(stored[k], live[k])]
+        if pointer.endswith("/conditioning") and _numeric(stored.get("value"), live.get("value")):
+            conditions.append("value")
+        bad = [f"{pointer}/{k}: {stored[k]!r} vs {live[k]!r}" for k in conditions
+               if not same_condition(stored[k], live[k], rtol)]
+        if pointer.endswith("/conditioning") and "value" in conditions:   # log10 of κ
+            kappa = max(stored["value"], live["value"])
+            if abs(stored["digits_lost"] - live["digits_lost"]) > (
+                    rtol + math.log10(1.0 + 10.0 * kappa * EPS)):
+                bad.append(f"{pointer}/digits_lost: {stored['digits_lost']!r} vs "
+                           f"{live['digits_lost']!r}")
+            conditions.append("digits_lost")
+        return bad + [m for k in stored if k not in VOLATILE and k not in conditions
                 for m in mismatches(stored[k], live[k], f"{pointer}/{k}",
                                     max(rtol, PATH_RTOL) if k in PATH_KEYS else rtol, atol)]
     if isinstance(stored, list):
@@ -146,7 +199,7 @@ def test_stored_answer_is_what_the_api_answers_now(path, name, url, body):
     assert r.status_code == 200, r.text[:300]
     cuts: dict = {}
     live = trim(r.json(), "", cuts)
-    assert cuts == stored["trimmed"], REGENERATE
+    assert same_cuts(stored["trimmed"], cuts), REGENERATE
     diff = mismatches(stored["value"], live)
     assert not diff, f"{path} {name} changed at {diff[:5]}: {REGENERATE}"
 

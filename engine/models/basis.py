@@ -378,7 +378,9 @@ def fit_basis(x, y, basis: Basis, *, covariance: ObservationCovariance | None = 
         worst = int(np.argmax(np.where(np.isnan(relative), np.inf, relative))) if finite else 0
         digits = float(-np.log10(relative[worst])) if finite and relative[worst] > 0 \
             else (16.0 if finite else 0.0)
-        raw = "∞" if raw_cond is None else f"{raw_cond:.3g}"
+        # a condition number near 1/ε is itself known only to about its order of magnitude
+        raw = ("∞" if raw_cond is None else f"{raw_cond:.3g}"
+               if raw_cond * np.finfo(float).eps < 1e-3 else f"of order 1e{np.log10(raw_cond):.0f}")
         if finite and digits >= MONOMIAL_DIGITS:
             # evaluating Σ m_j x^j in double precision: rounding ≈ u Σ_j |m_j| |x|^j
             with np.errstate(all="ignore"):
