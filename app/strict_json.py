@@ -247,18 +247,23 @@ class StrictJSONMiddleware:
                                    f"schema; first: {first['path'] or '(body)'}: "
                                    f"{first['detail']}", errors=errors, **extra)
                 return
-        sent = False
-
-        async def replay() -> Message:
-            nonlocal sent
-            if not sent:
-                sent = True
-                return {"type": "http.request", "body": body, "more_body": False}
-            return await receive()
-
-        await self.app(scope, replay, send)
+        await self.app(scope, replayed(body, receive), send)
 
     @staticmethod
     async def _refuse(scope: Scope, receive: Receive, send: Send, status: int, code: str,
                       detail: str, **extra: Any) -> None:
         await problem(Request(scope), status, code, detail, **extra)(scope, receive, send)
+
+
+def replayed(body: bytes, receive: Receive) -> Receive:
+    """A ``receive`` that hands the app the body already read, then the connection's own."""
+    sent = False
+
+    async def replay() -> Message:
+        nonlocal sent
+        if not sent:
+            sent = True
+            return {"type": "http.request", "body": body, "more_body": False}
+        return await receive()
+
+    return replay

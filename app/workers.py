@@ -36,6 +36,7 @@ from engine.executors import LocalProcessExecutor, PoolBusy, WorkerLost
 
 from .problems import problem
 from .settings import Settings
+from .strict_json import replayed
 
 logger = logging.getLogger("baarda")
 
@@ -173,25 +174,12 @@ class WorkerMiddleware:
             scope["baarda.fast_path"] = True
             self._fast_running += 1
             try:
-                await self.app(scope, _replay(body, receive), send)
+                await self.app(scope, replayed(body, receive), send)
             finally:
                 self._fast_running -= 1
             return
         response = await computed(scope, body, self.fastapi_app)
         await response(scope, receive, send)
-
-
-def _replay(body: bytes, receive: Receive) -> Receive:
-    sent = False
-
-    async def replay() -> Message:
-        nonlocal sent
-        if not sent:
-            sent = True
-            return {"type": "http.request", "body": body, "more_body": False}
-        return await receive()
-
-    return replay
 
 
 async def computed(scope: Scope, body: bytes, app: FastAPI) -> Response:

@@ -13,8 +13,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import socket
-import subprocess
 import sys
 import time
 from collections import Counter
@@ -25,14 +23,12 @@ import schemathesis
 from hypothesis import HealthCheck, Phase, given, seed, settings
 from schemathesis import GenerationMode
 
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from bench.serving import served
+
 ROOT = Path(__file__).resolve().parent.parent
 LIMIT_CODES = {"compute_timeout", "overloaded", "worker_lost"}
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def main() -> int:
@@ -42,24 +38,13 @@ def main() -> int:
     ap.add_argument("--seconds", type=float, default=None,
                     help="stop after this long even below --requests (prints what it sent)")
     args = ap.parse_args()
-    port = free_port()
     env = {**os.environ, "BAARDA_MAX_SECONDS": "5", "BAARDA_MAX_BODY_BYTES": str(2 << 20),
            "BAARDA_MAX_MONTE_CARLO_SAMPLES": "200"}
-    server = subprocess.Popen([sys.executable, "-m", "uvicorn", "app.main:app", "--host",
-                               "127.0.0.1", "--port", str(port), "--log-level", "critical",
-                               "--no-access-log"], cwd=ROOT, env=env)
-    url = f"http://127.0.0.1:{port}"
     statuses: Counter = Counter()
     failures: list[str] = []
     sent = 0
     start = time.monotonic()
-    try:
-        for _ in range(600):
-            try:
-                if httpx.get(url + "/v1/health", timeout=1).status_code == 200:
-                    break
-            except httpx.HTTPError:
-                time.sleep(0.1)
+    with served(env) as (url, _):
         schema = schemathesis.openapi.from_url(url + "/openapi.json")
         operations = [op.ok() for op in schema.get_all_operations()]
         modes = (GenerationMode.POSITIVE, GenerationMode.NEGATIVE)
@@ -104,9 +89,6 @@ def main() -> int:
                     if httpx.get(url + "/v1/health", timeout=30).status_code != 200:
                         failures.append(f"health failed after {op.path}")
             round_ += 1
-    finally:
-        server.terminate()
-        server.wait(30)
     elapsed = time.monotonic() - start
     print(f"fuzz: {sent} requests over {len(operations)} operations in {elapsed:.0f} s "
           f"({sent / elapsed:.0f} req/s); statuses {dict(sorted(statuses.items(), key=str))}; "

@@ -24,10 +24,8 @@ import base64
 import gzip
 import json
 import os
-import socket
 import statistics
 import struct
-import subprocess
 import sys
 import time
 import zlib
@@ -38,13 +36,11 @@ import httpx
 import numpy as np
 import psutil
 
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from bench.serving import served
+
 ROOT = Path(__file__).resolve().parent.parent
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def _png_bomb() -> str:
@@ -148,20 +144,9 @@ def main() -> None:
     args = ap.parse_args()
     workers = os.cpu_count() or 1
     concurrency = 2 * workers + 2          # the workers plus some queue
-    port = free_port()
     env = {**os.environ, "BAARDA_MAX_SECONDS": str(args.max_seconds),
            "BAARDA_MAX_PREDICTED_COST": "1e12", "BAARDA_MAX_GROUP_DIMENSION": "4000"}
-    server = subprocess.Popen([sys.executable, "-m", "uvicorn", "app.main:app", "--host",
-                               "127.0.0.1", "--port", str(port), "--log-level", "critical",
-                               "--no-access-log"], cwd=ROOT, env=env)
-    url = f"http://127.0.0.1:{port}"
-    try:
-        for _ in range(600):
-            try:
-                if httpx.get(url + "/v1/health", timeout=1).status_code == 200:
-                    break
-            except httpx.HTTPError:
-                time.sleep(0.1)
+    with served(env) as (url, server):
         time.sleep(3.0)                    # the workers warm up
         proc = psutil.Process(server.pid)
         samples: list[tuple[float, float]] = []
@@ -180,9 +165,6 @@ def main() -> None:
         result = asyncio.run(sampled())
         _, final = rss_mb(proc)
         replaced = len(seen - final)
-    finally:
-        server.terminate()
-        server.wait(30)
     st, lat = result["statuses"], result["latencies"]
     n = sum(sum(c.values()) for c in st.values())
     print(f"load and fault: {args.seconds:g} s, {workers} workers, concurrency {concurrency}, "
