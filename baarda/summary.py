@@ -9,8 +9,6 @@ import math
 from collections.abc import Iterable, Sequence
 from typing import Any
 
-from schemas.result import diagnostic_rows
-
 MAX_ROWS = 20
 """At most this many flagged groups (or rejected points) are listed."""
 
@@ -222,6 +220,8 @@ def estimation(doc: dict[str, Any], title: str = "") -> str:
         c = doc["convergence"]
         variance.append(f"convergence: {'converged' if c.get('converged') else 'NOT converged'}"
                         f" after {c.get('iterations')} iterations ({c.get('method')})")
+    from schemas.result import diagnostic_rows  # lazily: `baarda --help` loads no pydantic
+
     return sections(title, _verdict(s.get("verdict"), s.get("messages")), variance,
                     _parameters(doc.get("parameters") or {}), _geometry(doc.get("geometry")),
                     _network_points(doc.get("points") if "dimension" in doc else None),
