@@ -36,7 +36,8 @@ EXIT_OK, EXIT_PROBLEM, EXIT_USAGE, EXIT_VERDICT = 0, 1, 2, 3
 
 # copies, so that parsing needs no pydantic (tests/test_cli.py checks they are the same):
 # schemas.catalog.CATALOG_POINT_MODEL_NAMES and baarda.client.MOTION_OPERATIONS
-CATALOG_POINT_MODEL_NAMES = ("circle2d", "ellipse2d", "line2d", "plane3d", "sphere3d")
+CATALOG_POINT_MODEL_NAMES = ("circle2d", "ellipse2d", "line2d", "plane3d", "sphere3d",
+                             "cylinder3d")
 MOTION_OPERATIONS = ("compose", "invert", "relative", "convert")
 
 # --fail-on: how bad each verdict is; "unchecked" (no redundancy) and a design's

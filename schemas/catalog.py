@@ -20,8 +20,10 @@ from .common import (
 from .priors import Priors
 from .result import EstimationResponse
 
-CATALOG_POINT_MODEL_NAMES = ("circle2d", "ellipse2d", "line2d", "plane3d", "sphere3d")
-"""The catalog's point models (``/v1/fit/<name>``; ``app.catalog.CATALOG_POINT_MODELS``)."""
+CATALOG_POINT_MODEL_NAMES = ("circle2d", "ellipse2d", "line2d", "plane3d", "sphere3d",
+                             "cylinder3d")
+"""The names of the catalog's point models (``/v1/fit/<name>``): those of the registry
+``app.catalog.POINT_MODELS`` (checked there at import; the schemas import no app module)."""
 
 
 class PointCovariance(StrictModel):

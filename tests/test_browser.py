@@ -23,7 +23,7 @@ import pytest
 from playwright.sync_api import expect, sync_playwright
 from scipy import optimize, stats
 
-from app.routers.circle2d import EXAMPLE as CIRCLE_EXAMPLE
+from app.catalog_examples import CIRCLE2D_EXAMPLE as CIRCLE_EXAMPLE
 from tests.live_server import live_server
 
 CHROMIUM = os.environ.get("BAARDA_CHROMIUM", "/usr/bin/chromium")

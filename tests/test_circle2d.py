@@ -9,8 +9,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy import optimize, stats
 
+from app.catalog_examples import CIRCLE2D_EXAMPLE as EXAMPLE
 from app.main import app
-from app.routers.circle2d import EXAMPLE
 from engine.covariance import build_covariance
 from engine.errors import DegenerateConfiguration, NotEnoughObservations
 from engine.groups import Groups

@@ -13,7 +13,8 @@ import numpy as np
 import pytest
 from scipy.optimize import least_squares
 
-from app.catalog import catalog_model, point_covariance
+from app.adapters.points import point_covariance
+from app.catalog import catalog_model
 from baarda.cli import main
 from schemas.catalog import PointCovariance
 from schemas.design import LINEAR_DESIGN_EXAMPLE

@@ -220,7 +220,7 @@ client = TestClient(app)
 
 
 def test_api_fit_design_and_check_of_cylinder3d():
-    from app.models import POINT_MODELS
+    from app.catalog import POINT_MODELS
 
     example = POINT_MODELS["cylinder3d"].examples[0].value
     resp = client.post("/v1/fit/cylinder3d", json=example)

@@ -13,9 +13,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy import optimize, stats
 
-from app.catalog import response
+from app.catalog_examples import ELLIPSE2D_EXAMPLE as EXAMPLE
+from app.documents.catalog import geometry_document as response
 from app.main import app
-from app.routers.ellipse2d import EXAMPLE
 from engine.covariance import build_covariance
 from engine.errors import DegenerateConfiguration, NotEnoughObservations
 from engine.groups import Groups

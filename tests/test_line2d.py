@@ -10,8 +10,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy import optimize, stats
 
+from app.catalog_examples import LINE2D_EXAMPLE as EXAMPLE
 from app.main import app
-from app.routers.line2d import EXAMPLE
 from engine.covariance import build_covariance
 from engine.errors import DegenerateConfiguration, NotEnoughObservations
 from engine.groups import Groups

@@ -12,8 +12,9 @@ from hypothesis import strategies as st
 from scipy import optimize, stats
 from scipy.spatial.transform import Rotation
 
+from app.catalog_examples import PLANE3D_EXAMPLE as EXAMPLE
+from app.catalog_examples import PLANE3D_SCANNER_EXAMPLE as SCANNER_EXAMPLE
 from app.main import app
-from app.routers.plane3d import EXAMPLE, SCANNER_EXAMPLE
 from engine.covariance import build_covariance
 from engine.errors import DegenerateConfiguration, NotEnoughObservations
 from engine.groups import Groups

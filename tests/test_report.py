@@ -15,11 +15,10 @@ from fastapi.testclient import TestClient
 from scipy.optimize import least_squares
 from scipy.stats import chi2, norm
 
+from app.catalog_examples import CIRCLE2D_RANSAC_EXAMPLE as RANSAC_EXAMPLE
 from app.main import app
 from app.report import render_report
 from app.report.negotiation import prefers_html
-from app.routers.adjust import solve_linear  # noqa: F401  (the report example is built with it)
-from app.routers.circle2d import RANSAC_EXAMPLE
 from app.routers.report import EXAMPLES
 from schemas.expression import IMPLICIT_SNOOPING_EXAMPLE
 from schemas.linear import (

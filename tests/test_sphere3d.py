@@ -11,8 +11,8 @@ from hypothesis import strategies as st
 from scipy import optimize, stats
 from scipy.spatial.transform import Rotation
 
+from app.catalog_examples import SPHERE3D_EXAMPLE as EXAMPLE
 from app.main import app
-from app.routers.sphere3d import EXAMPLE
 from engine.covariance import build_covariance
 from engine.errors import DegenerateConfiguration, NotEnoughObservations
 from engine.groups import Groups

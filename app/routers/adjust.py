@@ -6,8 +6,6 @@ from typing import Annotated
 
 from fastapi import APIRouter, Body, Depends
 
-from engine.gauss_markov import as_matrix
-from engine.problem import LinearProblem
 from schemas.linear import (
     LINEAR_EXAMPLE,
     LINEAR_PRIOR_EXAMPLE,
@@ -17,27 +15,13 @@ from schemas.linear import (
 )
 from schemas.result import EstimationResponse
 
-from .. import convert
+from ..adapters.linear import linear_problem
 from ..estimation import run
 from ..responses import ORJSONResponse
 from ..settings import Settings, get_settings
 from .common import ESTIMATION_ERRORS, estimate
 
 router = APIRouter(prefix="/v1/adjust", tags=["adjustment"])
-
-
-def linear_problem(req: LinearAdjustmentRequest) -> LinearProblem:
-    """The request as an engine problem."""
-    A = as_matrix(req.design_matrix, ("design_matrix",), "design_matrix")
-    n = A.shape[0]
-    grp = convert.groups(n, req.groups)
-    cov = convert.covariance(req.covariance, n, grp)
-    problem = LinearProblem(A, req.observations, constant=req.constant, covariance=cov,
-                            groups=grp, parameter_names=req.parameter_names,
-                            parameters_of_interest=req.parameters_of_interest,
-                            options=convert.options(req.options),
-                            priors=convert.prior(req.priors))
-    return problem
 
 
 def solve_linear(req: LinearAdjustmentRequest) -> dict:

@@ -11,11 +11,12 @@ from fastapi import APIRouter, Body, Depends
 from engine.covariance import build_covariance
 from engine.gauss_markov import as_vector
 from engine.groups import Groups
-from engine.models.basis import ExponentialBasis, FourierBasis, PolynomialBasis, fit_basis
-from schemas.basis import BasisRequest, BasisResponse, PolynomialBasisSpec
+from engine.models.basis import fit_basis
+from schemas.basis import BasisRequest, BasisResponse
 
 from .. import convert
-from ..catalog import response
+from ..adapters.basis import basis_of
+from ..documents.catalog import geometry_document
 from ..problems import json_safe
 from ..responses import ORJSONResponse
 from ..settings import Settings, get_settings
@@ -50,16 +51,6 @@ EXPONENTIAL_EXAMPLE = {
     "predict_at": [10.0]}
 
 
-def basis_of(spec):
-    """The engine's basis for a request's ``basis`` (polynomial, Fourier or exponential)."""
-    if isinstance(spec, PolynomialBasisSpec):
-        return PolynomialBasis(spec.degree)
-    if spec.kind == "fourier":
-        return FourierBasis(spec.frequencies, spec.angular_frequencies, constant=spec.constant,
-                            origin=spec.origin)
-    return ExponentialBasis(spec.rates, constant=spec.constant, origin=spec.origin)
-
-
 def solve(req: BasisRequest) -> dict[str, Any]:
     basis = basis_of(req.basis)
     x = as_vector(req.x, None, ("x",), "x")
@@ -76,7 +67,7 @@ def solve(req: BasisRequest) -> dict[str, Any]:
                        options=convert.options(req.options),
                        parameters_of_interest=req.parameters_of_interest)
     prediction = result.extras.pop("prediction", None)
-    doc = response(result)
+    doc = geometry_document(result)
     if prediction is not None:
         doc["prediction"] = json_safe(prediction)
         doc["representation"]["prediction"] = {

@@ -15,7 +15,8 @@ from schemas.camera import CameraRequest
 from schemas.catalog import CatalogResponse
 
 from .. import convert
-from ..catalog import point_covariance, response
+from ..adapters.points import point_covariance
+from ..documents.catalog import geometry_document
 from ..responses import ORJSONResponse
 from ..settings import Settings, get_settings
 from .common import ESTIMATION_ERRORS, estimate
@@ -51,7 +52,7 @@ def run(req: CameraRequest) -> dict[str, Any]:
     result = calibrate_camera(req.points_3d, req.points_2d, cov2, cov3, predict=req.predict,
                               start=start, options=convert.options(req.options),
                               max_iterations=req.max_iterations)
-    return response(result)
+    return geometry_document(result)
 
 
 @router.post("/camera", response_model=CatalogResponse, responses=ESTIMATION_ERRORS,

@@ -30,7 +30,9 @@ from schemas.compare import (
 )
 
 from .. import convert, serialize
-from ..catalog import catalog_model, point_covariance, response, start_vector
+from ..adapters.points import point_covariance, start_vector
+from ..catalog import catalog_model
+from ..documents.catalog import geometry_document
 from ..problems import format_path, json_safe
 from ..responses import ORJSONResponse
 from ..settings import Settings, get_settings
@@ -166,7 +168,7 @@ def solve_points(req: PointsCompareRequest) -> dict[str, Any]:
     comparison = compare_points([(nm, r, nr) for _i, nm, (r, nr) in done], cov, dim,
                                 variance=req.variance, parameter_range=req.parameter_range,
                                 resolution=req.resolution)
-    docs = [response(r) for _i, _nm, (r, _nr) in done]
+    docs = [geometry_document(r) for _i, _nm, (r, _nr) in done]
     done = [(i, nm, r) for i, nm, (r, _nr) in done]
     return _document(comparison, done, rows, docs, POINT_CRITERIA, req.include_estimation)
 

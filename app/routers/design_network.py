@@ -19,11 +19,12 @@ from schemas.design_network import (
 )
 
 from .. import convert, serialize
+from ..adapters.network import POINT_KEYS, check_size
+from ..documents.network import points_json, relative_json
 from ..problems import json_safe
 from ..responses import ORJSONResponse
 from ..settings import Settings, get_settings
 from .common import ESTIMATION_ERRORS, estimate
-from .network import POINT_KEYS, check_size, points_json, relative_json
 
 router = APIRouter(prefix="/v1/design", tags=["design"])
 

@@ -12,14 +12,13 @@ from engine.errors import InvalidInput
 from engine.models.intersection2d import (
     Intersection2D,
     fit_intersection2d,
-    line_from_homogeneous,
-    line_from_point_direction,
 )
 from schemas.catalog import CatalogResponse
 from schemas.intersection2d import IntersectionRequest
 
 from .. import convert
-from ..catalog import response
+from ..adapters.intersection import uncertain_lines
+from ..documents.catalog import geometry_document
 from ..responses import ORJSONResponse
 from ..settings import Settings, get_settings
 from .common import ESTIMATION_ERRORS, estimate
@@ -45,21 +44,6 @@ HOMOGENEOUS_EXAMPLE = {"lines": [
      "covariance": [[4e-4, 1e-5], [1e-5, 2.5e-5]]}]}
 
 
-def uncertain_lines(req) -> list:
-    """The request's lines (homogeneous, or point and direction) as uncertain lines."""
-    lines = []
-    for i, ln in enumerate(req.lines):
-        path = ("lines", i)
-        if ln.homogeneous is not None:
-            lines.append(line_from_homogeneous(ln.homogeneous, ln.covariance, path=path))
-        else:
-            lines.append(line_from_point_direction(ln.point, ln.direction,
-                                                   covariance=ln.covariance,
-                                                   sigma_offset=ln.sigma_offset,
-                                                   sigma_angle=ln.sigma_angle, path=path))
-    return lines
-
-
 def solve(req: IntersectionRequest) -> dict[str, Any]:
     lines = uncertain_lines(req)
     start = None
@@ -73,7 +57,7 @@ def solve(req: IntersectionRequest) -> dict[str, Any]:
                                 parameters_of_interest=req.parameters_of_interest,
                                 max_iterations=req.max_iterations)
     reps = result.extras.pop("observation_representation")
-    doc = response(result)
+    doc = geometry_document(result)
     doc["representation"]["observations"] = {"order": ["offset", "angle"],
                                              "description": reps}
     return doc

@@ -15,7 +15,7 @@ from schemas.catalog import CatalogResponse
 from schemas.relative_pose import RelativePoseRequest
 
 from .. import convert
-from ..catalog import response
+from ..documents.catalog import geometry_document
 from ..responses import ORJSONResponse
 from ..settings import Settings, get_settings
 from .common import ESTIMATION_ERRORS, estimate
@@ -91,7 +91,7 @@ def run(req: RelativePoseRequest) -> dict[str, Any]:
                                options=convert.options(req.options),
                                parameters_of_interest=req.parameters_of_interest,
                                max_iterations=req.max_iterations)
-    doc = response(result)
+    doc = geometry_document(result)
     if from_lsm:
         doc.setdefault("extras", {})["lsm_inputs"] = {
             "correspondences": from_lsm, "covariance": req.lsm_covariance,

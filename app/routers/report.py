@@ -13,11 +13,12 @@ from pydantic import TypeAdapter, ValidationError
 from schemas.linear import LINEAR_EXAMPLE, LinearAdjustmentRequest
 from schemas.report import ReportDocument, ReportRequest
 
+from ..adapters.linear import linear_problem
+from ..estimation import run
 from ..limits import run_limited
 from ..report import render_report
 from ..responses import dumps
 from ..settings import Settings, get_settings
-from .adjust import solve_linear
 from .common import ESTIMATION_ERRORS
 
 router = APIRouter(prefix="/v1", tags=["report"])
@@ -26,8 +27,9 @@ _RESULT = TypeAdapter(ReportDocument)
 _WRAPPED = TypeAdapter(ReportRequest)
 
 # the response of /v1/adjust/linear to its Förstner ch. 6.3 example, computed once at start-up
-SEED_63_RESULT: dict[str, Any] = orjson.loads(dumps(solve_linear(
-    LinearAdjustmentRequest.model_validate(LINEAR_EXAMPLE))))
+_SEED_63 = LinearAdjustmentRequest.model_validate(LINEAR_EXAMPLE)
+SEED_63_RESULT: dict[str, Any] = orjson.loads(dumps(run(linear_problem(_SEED_63),
+                                                        _SEED_63.options)))
 EXAMPLES = {
     "seed_6_3": {"summary": "The result of the Förstner ch. 6.3 regression (four observations) "
                             "with its request",

@@ -7,15 +7,13 @@ from typing import Annotated, Any
 
 from fastapi import APIRouter, Body, Depends
 
-from engine.errors import InvalidInput
 from engine.models import transform2d
-from engine.models.pairs import PairProblem
-from engine.models.transforms_common import TransformModel, as_pairs
+from engine.models.transforms_common import TransformModel
 from schemas.catalog import CatalogResponse
 from schemas.transforms import Transform2DRequest, TransformRequest
 
-from .. import convert
-from ..catalog import point_covariance, response
+from ..adapters.transforms import pairs_problem
+from ..documents.catalog import geometry_document
 from ..estimation import run
 from ..responses import ORJSONResponse
 from ..settings import Settings, get_settings
@@ -56,22 +54,7 @@ EXAMPLE_RANSAC = {
 def fit_pairs(model: TransformModel, req: TransformRequest) -> dict[str, Any]:
     """A pairs request through ``model`` (runs in a worker thread), with the request's
     strategy (``app.estimation.run``: data snooping, RANSAC over the pairs, …)."""
-    S, T = as_pairs(req.source, req.target, model.dim)
-    n, d = S.shape
-    src = point_covariance(req.source_covariance, n, d, path=("source_covariance",))
-    tgt = point_covariance(req.target_covariance, n, d, path=("target_covariance",))
-    trf = None
-    if req.transfer_covariance is not None:
-        if req.transfer is None:
-            raise InvalidInput("transfer_covariance needs transfer points",
-                               path=("transfer_covariance",))
-        trf = point_covariance(req.transfer_covariance, len(req.transfer), d,
-                               path=("transfer_covariance",))
-    problem = PairProblem(model, S, T, src, tgt, transfer=req.transfer,
-                          transfer_covariance=trf, options=convert.options(req.options),
-                          parameters_of_interest=req.parameters_of_interest,
-                          max_iterations=req.max_iterations)
-    return run(problem, req.options, response)
+    return run(pairs_problem(model, req), req.options, geometry_document)
 
 
 @router.post("/transform2d", response_model=CatalogResponse, responses=ESTIMATION_ERRORS,

@@ -5,22 +5,21 @@ from __future__ import annotations
 
 from typing import Annotated, Any
 
-import numpy as np
 from fastapi import APIRouter, Body, Depends
 
 from engine.errors import InvalidInput
-from engine.gauss_markov import as_matrix
 from engine.models import transform3d
 from schemas.catalog import CatalogResponse
 from schemas.common import STRATEGIES
 from schemas.transforms import Transform3DRequest
 
 from .. import convert
-from ..catalog import point_covariance, response
+from ..adapters.transforms import pairs_and_planes, pairs_problem, transfer_covariance
+from ..documents.catalog import geometry_document
+from ..estimation import run
 from ..responses import ORJSONResponse
 from ..settings import Settings, get_settings
 from .common import ESTIMATION_ERRORS, estimate
-from .transform2d import fit_pairs
 
 router = APIRouter(prefix="/v1/fit", tags=["catalog"])
 
@@ -70,57 +69,23 @@ EXAMPLE_AFFINE_PLANES = {
 }
 
 
-def pairs_and_planes(req) -> dict[str, Any]:
-    """The point pairs (source, target and their covariances) and the plane pairs (keywords
-    of ``fit_transform3d`` and ``design_pairs_and_planes3d``) of a request with ``planes``."""
-    n = len(req.source)
-    if len(req.target) != n:
-        raise InvalidInput(f"source and target must have the same number of points (got {n} "
-                           f"and {len(req.target)})", path=("target",))
-    src = tgt = None
-    if n:
-        src = point_covariance(req.source_covariance, n, 3, path=("source_covariance",))
-        tgt = point_covariance(req.target_covariance, n, 3, path=("target_covariance",))
-
-    def matrix(m, i, which):
-        a = np.zeros((4, 4)) if m is None else as_matrix(m, ("planes", i, which), which)
-        if a.shape != (4, 4):
-            raise InvalidInput(f"{which} must be a 4×4 matrix", path=("planes", i, which))
-        return a
-
-    planes = req.planes
-    return {"pairs": (req.source, req.target, src, tgt), "planes": {
-        "planes_source": [p.source for p in planes],
-        "planes_target": [p.target for p in planes],
-        "planes_source_covariance": np.array([matrix(p.source_covariance, i, "source_covariance")
-                                              for i, p in enumerate(planes)]),
-        "planes_target_covariance": np.array([matrix(p.target_covariance, i, "target_covariance")
-                                              for i, p in enumerate(planes)])}}
-
-
 def fit_pairs3d(model, req: Transform3DRequest) -> dict[str, Any]:
     """A transform3d request through ``model``: point pairs alone go through
-    ``transform2d.fit_pairs``; with ``planes`` both blocks go through
+    the one dispatcher (``app.estimation.run``); with ``planes`` both blocks go through
     ``transform3d.fit_transform3d`` (runs in a worker thread)."""
     if req.planes is None:
-        return fit_pairs(model, req)
+        return run(pairs_problem(model, req), req.options, geometry_document)
     for name in STRATEGIES:
         if getattr(req.options, name, None) not in (None, "none", False):
             raise InvalidInput(f"options.{name} is available for point pairs alone, not with "
                                "planes", path=("options", name))
     inputs = pairs_and_planes(req)
-    trf = None
-    if req.transfer_covariance is not None:
-        if req.transfer is None:
-            raise InvalidInput("transfer_covariance needs transfer points",
-                               path=("transfer_covariance",))
-        trf = point_covariance(req.transfer_covariance, len(req.transfer), 3,
-                               path=("transfer_covariance",))
+    trf = transfer_covariance(req, 3)
     result = transform3d.fit_transform3d(
         model, *inputs["pairs"], **inputs["planes"], transfer=req.transfer,
         transfer_covariance=trf, options=convert.options(req.options),
         parameters_of_interest=req.parameters_of_interest, max_iterations=req.max_iterations)
-    return response(result)
+    return geometry_document(result)
 
 
 @router.post("/transform3d", response_model=CatalogResponse, responses=ESTIMATION_ERRORS,

@@ -19,7 +19,7 @@ from schemas.catalog import CatalogResponse
 from schemas.triangulation import TriangulationRequest
 
 from .. import convert
-from ..catalog import response
+from ..documents.catalog import geometry_document
 from ..responses import ORJSONResponse
 from ..settings import Settings, get_settings
 from .common import ESTIMATION_ERRORS, estimate
@@ -72,7 +72,7 @@ def run(req: TriangulationRequest) -> dict[str, Any]:
                          options=convert.options(req.options),
                          parameters_of_interest=req.parameters_of_interest,
                          max_iterations=req.max_iterations)
-    return response(result)
+    return geometry_document(result)
 
 
 @router.post("/triangulation", response_model=CatalogResponse, responses=ESTIMATION_ERRORS,
