@@ -52,7 +52,7 @@ async def lifespan(app: FastAPI) -> AsyncIterator[None]:
     would leave them orphaned)."""
     workers.start(app)
     if workers.serving(app) is None:   # no workers: numba's sparse kernels warm up here
-        warmup.start_in_background()   # (issue 18); the workers' fork server warms them itself
+        warmup.start_in_background()   # (app/warmup.py); the workers' fork server warms them itself
     try:
         yield
     finally:

@@ -56,6 +56,16 @@ TITLES = {
     "internal_error": "Internal server error",
 }
 
+ENGINE_STATUS = {"limit_exceeded": 413}
+"""HTTP status of an engine error (``engine.errors``) by its code; every other engine error
+is a 422 (the request is well-formed, the problem it states cannot be estimated)."""
+
+
+def engine_status(exc: EngineError) -> int:
+    """The HTTP status of an engine error."""
+    return ENGINE_STATUS.get(exc.code, 422)
+
+
 MAX_ERRORS = 50
 """Field errors listed in a problem document; ``errors_truncated`` counts the others."""
 
@@ -133,7 +143,8 @@ def problem(request: Request | None, status: int, code: str, detail: str, *,
 # -- handlers -----------------------------------------------------------------------------------
 async def engine_error_handler(request: Request, exc: EngineError) -> ProblemResponse:
     errors = [field_error(exc.path, exc.detail)] if exc.path else None
-    return problem(request, exc.status, exc.code, exc.detail, errors=errors, **exc.extra)
+    return problem(request, engine_status(exc), exc.code, exc.detail, errors=errors,
+                   **exc.extra)
 
 
 async def problem_error_handler(request: Request, exc: ProblemError) -> ProblemResponse:

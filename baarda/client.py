@@ -341,7 +341,7 @@ class Client:
         """The check router's computation with a progress callback: the request validated by
         its model, the problem built by ``app.routers.check`` and the report turned into the
         same document; an invalid request goes through the app for its exact 422."""
-        from app.problems import field_error, json_safe
+        from app.problems import engine_status, field_error, json_safe
         from app.routers import check
         from engine.errors import EngineError
         try:
@@ -352,10 +352,11 @@ class Client:
             return check.check_monte_carlo(req, self._app.state.settings, progress)
         except EngineError as exc:
             errors = [field_error(exc.path, exc.detail)] if exc.path else None
-            doc = {"status": exc.status, "code": exc.code, "detail": exc.detail,
+            status = engine_status(exc)
+            doc = {"status": status, "code": exc.code, "detail": exc.detail,
                    "instance": "/v1/check/monte-carlo", "errors": errors,
                    **json_safe(exc.extra)}
-            raise BaardaError(exc.status, exc.code, exc.detail, errors=errors,
+            raise BaardaError(status, exc.code, exc.detail, errors=errors,
                               document=doc) from exc
 
     # -- model selection ----------------------------------------------------------------------

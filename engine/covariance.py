@@ -1,6 +1,6 @@
-"""Covariance of the observations, D(l) = Σ (seed (6.4), (7.3)): one σ, one σ per observation,
+"""Covariance of the observations, D(l) = Σ (Förstner (6.4), (7.3)): one σ, one σ per observation,
 blocks per observation group, or a full matrix. Validated once (finite, symmetric, positive
-definite — or semi-definite where the model allows it, seed 6.5.2), factorised once.
+definite — or semi-definite where the model allows it, Förstner 6.5.2), factorised once.
 
 The block and diagonal forms never build an N×N matrix. The full form is the user's own N×N
 input; it is factorised with a dense Cholesky and therefore bounded by ``MAX_DENSE``."""

@@ -1,5 +1,5 @@
 """Design mode: the precision and reliability of a planned experiment, before any observation
-is made (seed ch. 6: the quantities of the self-diagnosis that do not depend on residuals).
+is made (Förstner ch. 6: the quantities of the self-diagnosis that do not depend on residuals).
 
 Everything here follows from the Jacobians at the planned parameters (and, in a Gauss–Helmert
 model, the planned points) and from the observations' covariance: the theoretical covariance
@@ -135,7 +135,7 @@ class Design:
 def _mdb_directions(factor: LeastSquaresFactor, cov: ObservationCovariance, groups: Groups,
                     mdb: np.ndarray, available: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """∇_i of MDB size along the least detectable direction (the eigenvector of the smallest
-    eigenvalue of M_i = D(w_i), seed (6.74); sign: largest component positive) and its effect
+    eigenvalue of M_i = D(w_i), Förstner (6.74); sign: largest component positive) and its effect
     E F Q'_iᵀ ∇_i on the parameters, Q' = L⁻ᵀ Q (N⁻¹AᵀW = F Qᵀ L⁻¹: the QR factor's pieces)."""
     EF = factor.EF
     Qp = cov.unwhiten_transpose(factor.Q)
@@ -288,7 +288,7 @@ def design_gauss_helmert(block: ObservationBlock | Sequence[ObservationBlock], p
     """Design of g(x, y_i) = 0 per planned point y_i (the rows of ``block.observations``, I×d),
     linearised at the planned (ambient) parameters and points as ``fit_gauss_helmert``
     linearises at its estimate: the quasi Gauss–Markov model c_g + v_g = X Δx, D(c_g) =
-    B Σ Bᵀ (seed 7.115, 6.5.1). The groups are the constraint groups (one per point).
+    B Σ Bᵀ (Förstner 7.115, 6.5.1). The groups are the constraint groups (one per point).
     ``parameter_constraint`` = (h, ∂h/∂x) restricts the corrections to the null space of
     ∂h/∂x. Several blocks (as ``fit_gauss_helmert_blocks`` takes them; the same number of
     constraints per group in each) are stacked in their order."""

@@ -1,8 +1,8 @@
-"""The self-diagnosis of seed ch. 6, per observation group, in O(N·U²).
+"""The self-diagnosis of Förstner ch. 6, per observation group, in O(N·U²).
 
 For group i (rows H_i) let w_i = (W v)_i, K_i = (W A)_i, W̄_i = (W)_ii and
 M_i = W̄_i − K_i N⁻¹ K_iᵀ = D(w_i) (the covariance of the group's weighted residuals).
-With the outlier model l + v = A x + H_i ∇ (seed (6.72)–(6.76), PCV 4.6):
+With the outlier model l + v = A x + H_i ∇ (Förstner (6.72)–(6.76), PCV 4.6):
 
 - test:             X_i = w_iᵀ M_i⁻¹ w_i ~ χ²_d ; scalar z_i = −w_i/√M_i = −v_i/σ_v_i (6.48)
 - estimated error:  ∇̂_i = −M_i⁻¹ w_i            (= −v/r for a scalar, (6.53))
@@ -20,7 +20,7 @@ With the outlier model l + v = A x + H_i ∇ (seed (6.72)–(6.76), PCV 4.6):
 With a full Σ these are the general forms: w = Σ⁻¹v, M_i = D(w_i); a scalar reads as the
 uncorrelated formulas with σ̄ = 1/√W̄_i (σ of l_i given the others) and r̄.
 
-When Σ is block diagonal along the groups these are exactly the formulas of DESIGN.md (R_ii =
+When Σ is block diagonal along the groups these are exactly the scalar formulas of Förstner ch. 6 (R_ii =
 Σ_v_iv_i W_ii). Nothing N×N is formed: the factor supplies, through ``factor.projector(cov)``,
 the hat-matrix diagonal, the blocks P_i and the sensitivity-of-interest factor S (P^k_i =
 S_i S_iᵀ); the statistics below are one code path for the dense QR factor

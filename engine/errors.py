@@ -1,7 +1,8 @@
 """Errors the engine raises. Each carries a stable machine-readable ``code``, a ``detail``
 a person can act on, and where it applies the ``path`` of the offending input (a tuple of
 keys/indices, e.g. ``("covariance", "blocks", 3)``). The web layer turns them into
-RFC 9457 problem documents; the engine knows nothing about HTTP."""
+RFC 9457 problem documents and maps each ``code`` to its HTTP status (``app.problems``);
+the engine knows nothing about HTTP."""
 
 from __future__ import annotations
 
@@ -14,7 +15,6 @@ class EngineError(Exception):
     """Base class: an input the engine cannot turn into an estimate."""
 
     code = "engine_error"
-    status = 422
 
     def __init__(self, detail: str, path: Path = (), **extra: Any) -> None:
         super().__init__(detail)
@@ -80,7 +80,6 @@ class ComputeLimitExceeded(EngineError):
     """The problem exceeds a configured size or time limit."""
 
     code = "limit_exceeded"
-    status = 413
 
 
 class DegenerateConfiguration(EngineError):

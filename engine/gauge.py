@@ -1,11 +1,11 @@
 """Gauge freedom: S-transformations of covariance matrices, reduced coordinates and the
-comparison of a covariance with a criterion matrix (seed ch. 15, corrected per the notes'
+comparison of a covariance with a criterion matrix (Förstner ch. 15, corrected per the notes'
 errata), plus the gauge change of a sparse solution through callables (no U×U matrix).
 
 Conventions. U parameters, k gauge freedoms. ``H`` (U×k) spans the gauge freedoms (the null
 space of the normal matrix of a free network): translations, rotations about the centroid and
 scale of the approximate coordinates, centred and scaled for conditioning. ``weights`` w (U,)
-in [0, 1] choose the datum: W = Diag(w) (seed (15.5)). S-transformations act on covariances
+in [0, 1] choose the datum: W = Diag(w) (Förstner (15.5)). S-transformations act on covariances
 and on corrections (differentials) Δx, not on coordinates themselves (footnote of ch. 15):
 comparing the coordinates of two estimates needs a K-transformation (a similarity fitted
 between them) first.
@@ -49,7 +49,7 @@ GAUGE_TYPES: dict[str, dict[int, tuple[str, ...]]] = {
     "rigid": {2: FREEDOMS[2][:3], 3: FREEDOMS[3][:6]},
     "similarity": {2: FREEDOMS[2], 3: FREEDOMS[3]},
 }
-"""Shorthands of the seed notes: 1D height 1; 2D translation 2, rigid 3, similarity 4;
+"""Shorthands of Förstner's notes: 1D height 1; 2D translation 2, rigid 3, similarity 4;
 3D translation 3, rigid 6, similarity 7."""
 
 RANK_RTOL = 1e-9          # eigenvalue λ counts when λ > RANK_RTOL · λ_max
@@ -102,7 +102,7 @@ def gauge_basis(coordinates: Any, freedoms: Sequence[str] | None = None, *,
                 gauge_type: str | None = None, index: Any = None,
                 n_parameters: int | None = None, path: Path = ("coordinates",)) -> Gauge:
     """H (U×k) of the named ``freedoms`` (or a ``gauge_type``) for approximate
-    ``coordinates`` (P×D, D = 1, 2, 3), seed (15.1)–(15.4) linearised: translations are 1 in
+    ``coordinates`` (P×D, D = 1, 2, 3), Förstner (15.1)–(15.4) linearised: translations are 1 in
     their coordinate, rotations ω × (x − x̄)/s, scale (x − x̄)/s (x̄ centroid, s RMS radius).
 
     ``index`` (P×D ints, −1 for coordinates that are no parameters) places the rows; default
@@ -277,7 +277,7 @@ def _rel(num: float, den: float) -> float:
 # -- S-transformations (dense) -----------------------------------------------------------------
 def s_matrix(H: np.ndarray, weights: np.ndarray | None = None,
              names: Sequence[str] | None = None) -> np.ndarray:
-    """The singular S-matrix S = I − H (HᵀWH)⁻¹ HᵀW (U×U), seed (15.6): an oblique projector
+    """The singular S-matrix S = I − H (HᵀWH)⁻¹ HᵀW (U×U), Förstner (15.6): an oblique projector
     with S H = 0 (15.7), symmetric only for W ∝ I."""
     U, k = H.shape
     w = _weights(weights, U, ("weights",))
@@ -286,7 +286,7 @@ def s_matrix(H: np.ndarray, weights: np.ndarray | None = None,
 
 
 def reduced_basis(H: np.ndarray) -> np.ndarray:
-    """J_r = null(Hᵀ): U×(U−k) with orthonormal columns, J_rᵀJ_r = I_{U−k} (seed (15.23),
+    """J_r = null(Hᵀ): U×(U−k) with orthonormal columns, J_rᵀJ_r = I_{U−k} (Förstner (15.23),
     corrected), spanning the gauge-invariant (estimable) functions."""
     return linalg.null_space(H.T, rcond=CONDITION_RTOL ** 0.5)
 
@@ -347,7 +347,7 @@ def s_transform(covariance: Any, H: Any, weights: Any = None, *, mode: str = "si
                 weights_path: Path = ("weights",)) -> STransform:
     """Move a (possibly singular) covariance Σ (U×U) to the gauge of ``weights``.
 
-    ``mode="singular"``: Σ' = S Σ Sᵀ (seed (15.9)), HᵀWΣ' = 0 (15.11), rank U − k.
+    ``mode="singular"``: Σ' = S Σ Sᵀ (Förstner (15.9)), HᵀWΣ' = 0 (15.11), rank U − k.
     ``mode="regular"``: the datum is k parameters (``datum_parameters``, or 0/1 weights with k
     ones) with H₁ = H[datum] regular; S_r = [−H₂H₁⁻¹, I] over the others (15.18) and
     Σ_r = S_r Σ S_rᵀ (15.20), (U−k)×(U−k), which equals fixing the datum parameters.
@@ -444,7 +444,7 @@ def _regular_datum(datum_parameters, weights, U: int, k: int, path: Path) -> np.
 # -- criterion matrices ------------------------------------------------------------------------
 @dataclass
 class Comparison:
-    """λ of (J_rᵀCJ_r, J_rᵀQJ_r) = λ(S_rCS_rᵀ, S_rQS_rᵀ) (seed (15.28), S read as S_rᵀ).
+    """λ of (J_rᵀCJ_r, J_rᵀQJ_r) = λ(S_rCS_rᵀ, S_rQS_rᵀ) (Förstner (15.28), S read as S_rᵀ).
     ``precise_enough``: λ_max ≤ 1 (+ tolerance), i.e. every gauge-invariant function is at
     least as precise under C as under Q. ``worst_function``: the U coefficients f (unit norm,
     largest entry positive) of the function with the largest ratio fᵀCf / fᵀQf = λ_max; with
@@ -467,7 +467,7 @@ def compare_covariances(C: Any, Q: Any, H: Any, *, c_path: Path = ("covariance",
                         ) -> Comparison:
     """Compare a covariance C with a criterion Q (both U×U, any gauge or regular) on the
     gauge-invariant functions J_r = null(Hᵀ): generalised eigenvalues of J_rᵀCJ_r and
-    J_rᵀQJ_r, seed (15.28)–(15.31), computed in the equivalent basis S_rᵀ (k datum
+    J_rᵀQJ_r, Förstner (15.28)–(15.31), computed in the equivalent basis S_rᵀ (k datum
     parameters by pivoted QR of Hᵀ) in O(U²k) plus the (U−k)² eigenproblem. Independent of
     the gauges C and Q are given in, since J_rᵀS = J_rᵀ (and S_rS = S_r) for every
     S = I − H(HᵀWH)⁻¹HᵀW. Raises InvalidCovariance if Q is singular on those functions."""
@@ -516,7 +516,7 @@ def compare_covariances(C: Any, Q: Any, H: Any, *, c_path: Path = ("covariance",
 
 def _regular_sandwich(S: np.ndarray, datum: np.ndarray, rest: np.ndarray, T: np.ndarray
                       ) -> np.ndarray:
-    """S_r Σ S_rᵀ for S_r = [−T, I] (datum columns, then the rest), seed (15.20):
+    """S_r Σ S_rᵀ for S_r = [−T, I] (datum columns, then the rest), Förstner (15.20):
     Σ₂₂ − TΣ₁₂ − Σ₂₁Tᵀ + TΣ₁₁Tᵀ, O(U²k)."""
     TS12 = T @ S[np.ix_(rest, datum)].T
     out = S[np.ix_(rest, rest)] - TS12 - TS12.T + T @ S[np.ix_(datum, datum)] @ T.T
@@ -606,6 +606,6 @@ class GaugeCovariance:
                 + Ha @ self.C @ Hb.T)
 
     def transform(self, dx: np.ndarray) -> np.ndarray:
-        """S Δx = Δx − H M⁻¹HᵀW Δx (seed (15.8)), O(U·k)."""
+        """S Δx = Δx − H M⁻¹HᵀW Δx (Förstner (15.8)), O(U·k)."""
         dx = np.asarray(dx, dtype=float)
         return dx - self.H @ np.linalg.solve(self._M, self.H.T @ (self.weights * dx))

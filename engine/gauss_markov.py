@@ -1,4 +1,4 @@
-"""Gauss–Markov model l + v = f(x), D(l) = Σ (seed (6.4), (6.65)).
+"""Gauss–Markov model l + v = f(x), D(l) = Σ (Förstner (6.4), (6.65)).
 
 Linear: f(x) = A x + a, solved in one step. Non-linear: Gauss–Newton with Levenberg–Marquardt
 safeguarding; convergence when the undamped step is below ``tolerance`` times the parameters'
@@ -87,7 +87,7 @@ def adjust_linear(design_matrix, observations, *, constant=None,
                   priors: ParameterPrior | None = None) -> EstimationResult:
     """Linear Gauss–Markov model E(l) = A x + a, D(l) = Σ: estimate with full self-diagnosis.
     ``priors``: a Gaussian prior on some parameters, appended as one more observation group
-    (``engine.priors``; the estimate is the MAP one, seed (5.39))."""
+    (``engine.priors``; the estimate is the MAP one, Förstner (5.39))."""
     A = as_matrix(design_matrix, ("design_matrix",), "design_matrix")
     n, u = A.shape
     lvec = as_vector(observations, n, ("observations",), "observations")

@@ -1,4 +1,4 @@
-"""Observation groups: sets of observations tested together (DESIGN.md). The default is one
+"""Observation groups: sets of observations tested together (Förstner ch. 6). The default is one
 group per scalar observation. Groups partition the observations; per-group work is batched by
 group dimension so that 10⁶ scalar groups cost array operations, not a Python loop."""
 

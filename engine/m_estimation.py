@@ -8,17 +8,17 @@ units of the argument u:
                  at the normal distribution, Huber 1981; statsmodels ``HuberT``);
 - ``biweight``:  Tukey's ρ = c²/6 (1 − (1 − (u/c)²)³) (|u| ≤ c), c²/6 otherwise; default
                  c = 4.685 (95 % efficiency; statsmodels ``TukeyBiweight``);
-- ``truncated``: the truncated quadratic of seed (1.52), ρ = min(u², c²)/2, weights 1 or 0
+- ``truncated``: the truncated quadratic of Förstner (1.52), ρ = min(u², c²)/2, weights 1 or 0
                  (statsmodels ``TrimmedMean``). Default c: the critical value of the
                  one-dimensional outlier test at the request's α (3.29 at α = 0.001), so that
                  the norm keeps exactly what the test accepts; or derived from an outlier
-                 fraction by description length (``mdl_cutoff``, seed ch. 1.7).
+                 fraction by description length (``mdl_cutoff``, Förstner ch. 1.7).
 
 The argument u of group i:
 
 - ``normalised`` (default): the test statistic of the group against the estimate from all the
   *other* groups at their current weights, with the group's own original covariance Σ_ii —
-  z = −v/σ_v for a scalar test, sqrt(X/d) for a test of dimension d (DESIGN.md), so that one
+  z = −v/σ_v for a scalar test, sqrt(X/d) for a test of dimension d (Förstner ch. 6), so that one
   tuning constant means the same for every dimension (E(X/d) ≈ 1). At the least-squares
   estimate it is exactly the self-diagnosis' test statistic (Baarda's normalised residual).
   A group's own weight does not enter it: the test statistic of the reweighted problem (Σ_ii/w)
@@ -120,7 +120,7 @@ class Norm:
 
 
 def mdl_cutoff(outlier_fraction: float, outlier_range: float) -> float:
-    """Cut-off k of the truncated quadratic from description length, seed (1.50)–(1.52) (the
+    """Cut-off k of the truncated quadratic from description length, Förstner (1.50)–(1.52) (the
     seed leaves k to Exercise 4; derived in seed-notes part 1 and checked against Table 1.1):
     an observation is coded as an inlier (label −lb(1−ε), Gaussian residual) rather than as an
     outlier (label −lb ε, uniform over the range R) iff (u/σ)² < k² with

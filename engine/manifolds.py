@@ -1,4 +1,4 @@
-"""Parameter blocks and how they are updated (seed 7.5, (7.78)–(7.88)): additively in a vector
+"""Parameter blocks and how they are updated (Förstner 7.5, (7.78)–(7.88)): additively in a vector
 space, or through a tangent space for entities with fewer degrees of freedom than components.
 
 A block reports ``report_values`` with a covariance in ``report`` coordinates:

@@ -1,6 +1,6 @@
-"""Monte Carlo self-check of an estimation (seed 6.3.3; App. 28.8.3 = PCV 4.6.8).
+"""Monte Carlo self-check of an estimation (Förstner 6.3.3; App. 28.8.3 = PCV 4.6.8).
 
-Simulate K observation vectors from the model, l_k = l̃ + e_k with e_k ~ N(0, c²Σ_ll) (seed
+Simulate K observation vectors from the model, l_k = l̃ + e_k with e_k ~ N(0, c²Σ_ll) (Förstner
 (28.142), with v = −e), estimate each one through the same ``engine.problem.Problem`` the
 endpoints use, and test the three things an implementation must get right:
 
@@ -19,7 +19,7 @@ adjusted observations (Gauss–Helmert), which satisfy the model — or, where t
 evaluate its model (linear, explicit formula), l̃ = f(x̃) for given true parameters x̃. The
 theoretical covariance Σ_x̂x̂ is the one reported for the noise-free observations l̃ (the
 Cramér–Rao bound at the truth); the reported ones vary with the sample only to second order
-(seed 28.8.3.2) and their mean is reported as well."""
+(Förstner 28.8.3.2) and their mean is reported as well."""
 
 from __future__ import annotations
 
@@ -43,7 +43,7 @@ MAX_SAMPLE_OBSERVATIONS = 2_000_000
 """Default bounds: K ≤ MAX_SAMPLES and K·N ≤ MAX_SAMPLE_OBSERVATIONS."""
 
 
-# -- tests -------------------------------------------------------------------------------------
+# # -- tests -------------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class Check:
     """One statistical test: accepted iff p_value ≥ alpha; [lower, upper] is the acceptance
@@ -140,7 +140,7 @@ def _relative_sample_covariance(X: np.ndarray, Sigma: np.ndarray) -> tuple[np.nd
 
 
 def covariance_lr_test(X: np.ndarray, Sigma: np.ndarray, alpha: float = ALPHA) -> Check:
-    """PCV (4.358) = seed (28.147) (Koch 1999, (2.205)): the likelihood-ratio statistic for
+    """PCV (4.358) = Förstner (28.147) (Koch 1999, (2.205)): the likelihood-ratio statistic for
     H0: E(Σ̂) = Σ,
 
         X² = (K−1) [ln(det Σ / det Σ̂) − U + tr(Σ̂ Σ⁻¹)]  ~ χ²(U(U+1)/2)   (approximately),
@@ -148,7 +148,7 @@ def covariance_lr_test(X: np.ndarray, Sigma: np.ndarray, alpha: float = ALPHA) -
     computed from the eigenvalues of the relative matrix M = T Σ̂ Tᵀ (X² = n Σ (μ − ln μ − 1)).
     The χ² law holds for K → ∞; we apply Box's (1949) correction factor
     ρ = 1 − (2U² + 3U − 1) / (6 n (U+1)) (Anderson, Multivariate Analysis, 10.8), after which
-    ρX² follows χ² with an error O(n⁻²). Two-sided, as in the seed's example (6.33). Needs
+    ρX² follows χ² with an error O(n⁻²). Two-sided, as in Förstner's example (6.33). Needs
     K − 1 ≥ U (a regular Σ̂)."""
     M, n = _relative_sample_covariance(X, Sigma)
     U = M.shape[0]
@@ -177,7 +177,7 @@ def nagao_test(X: np.ndarray, Sigma: np.ndarray, alpha: float = ALPHA) -> Check:
 def bias_test(X: np.ndarray, truth: np.ndarray, Sigma: np.ndarray,
               alpha: float = ALPHA) -> Check:
     """Seed (28.148)–(28.149): the mean m of the K estimates is N(x̃, Σ/K) under H0, so its
-    Mahalanobis distance K (m − x̃)ᵀ Σ⁻¹ (m − x̃) ~ χ²(U). Two-sided as in the seed (6.34): an
+    Mahalanobis distance K (m − x̃)ᵀ Σ⁻¹ (m − x̃) ~ χ²(U). Two-sided as in the Förstner (6.34): an
     implausibly small distance means the estimates know the truth (e.g. start values returned)."""
     K = X.shape[0]
     dm = X.mean(axis=0) - truth
@@ -394,7 +394,7 @@ def monte_carlo_check(problem: Problem, samples: int, seed: int | None = None, *
     """Simulate ``samples`` (K) observation vectors l_k = l̃ + c·e_k, e_k ~ N(0, Σ) of
     ``problem`` (c = ``noise_scale``: c ≠ 1 simulates observations whose true σ is c times the
     one the estimator is told), estimate each and check variance factor, covariance and bias
-    at significance ``alpha`` (seed 28.8.3). ``truth``: true parameter values (by name or in
+    at significance ``alpha`` (Förstner 28.8.3). ``truth``: true parameter values (by name or in
     order) for problems that can evaluate their model (``Problem.model_observations``); default
     the problem's own estimate. ``seed``: of numpy's default generator (drawn when None;
     reported). ``deadline``: a ``time.monotonic()`` value; the simulation stops early (and

@@ -1,19 +1,19 @@
-"""Prior information on parameters (seed ch. 5.4.2 and ch. 9.4.3): a Gaussian prior
+"""Prior information on parameters (Förstner ch. 5.4.2 and ch. 9.4.3): a Gaussian prior
 x_P ~ N(μ, Σ_P) on some of the parameters, used as pseudo-observations
 
-    μ = x_P + e,   D(e) = Σ_P,   uncorrelated with the observations        seed (5.33), (9.1) B
+    μ = x_P + e,   D(e) = Σ_P,   uncorrelated with the observations        Förstner (5.33), (9.1) B
 
 appended as ONE more observation group after the data's (its id is the number of data
 groups), so the self-diagnosis tests the prior like any other group: redundancy share, test
 statistic, estimated error, MDB, sensitivity. For a linear model the estimate is the maximum a
-posteriori one, seed (5.39) (the printed (5.34) has Σ_yy for Σ_yy⁻¹):
+posteriori one, Förstner (5.39) (the printed (5.34) has Σ_yy for Σ_yy⁻¹):
 
     x̂ = (N + Eᵀ Σ_P⁻¹ E)⁻¹ (Aᵀ W l + Eᵀ Σ_P⁻¹ μ),   Σ_x̂x̂ = (N + Eᵀ Σ_P⁻¹ E)⁻¹
 
 with E the k×U selection of the prior's parameters. A prior determines what the data alone
-cannot (seed 5.5): rank-deficient data plus a prior give an estimate.
+cannot (Förstner 5.5): rank-deficient data plus a prior give an estimate.
 
-The comparison of seed ch. 9 (pre-calibration = the prior, in-situ self-calibration = the
+The comparison of Förstner ch. 9 (pre-calibration = the prior, in-situ self-calibration = the
 data alone, model A against model B): d = x̂_data − μ, D(d) = Σ_x̂x̂,data + Σ_P (theoretical,
 σ0² = 1), X = dᵀ D(d)⁻¹ d ~ χ²_k under H0. It is the test of the prior group predicted from
 the data; for a linear model it equals the prior group's test in the joint adjustment (the
@@ -226,7 +226,7 @@ def split_observations(cov: ObservationCovariance, groups: Groups
 
 def augment_linear(A: np.ndarray, l: np.ndarray, a: np.ndarray, cov: ObservationCovariance,
                    groups: Groups, prior: ParameterPrior, names: Sequence[str]):
-    """The linear model E(l) = A x + a with the prior's rows E x = μ appended (seed (5.33))."""
+    """The linear model E(l) = A x + a with the prior's rows E x = μ appended (Förstner (5.33))."""
     cov, groups = augment_observations(cov, groups, prior.covariance)
     return (np.vstack([A, prior.selection(names)]), np.concatenate([l, prior.mean]),
             np.concatenate([a, np.zeros(prior.size)]), cov, groups)
@@ -384,7 +384,7 @@ def prior_prediction(prior: ParameterPrior, names: Sequence[str],
     return z, p
 
 
-# -- the comparison of seed ch. 9 ------------------------------------------------------------------
+# -- the comparison of Förstner ch. 9 --------------------------------------------------------------
 @dataclass
 class Estimate:
     """The prior's parameters in one estimate: values and both covariances."""
@@ -396,7 +396,7 @@ class Estimate:
 
 @dataclass
 class PriorComparison:
-    """Pre-calibration (the prior) against in-situ self-calibration (the data alone), seed
+    """Pre-calibration (the prior) against in-situ self-calibration (the data alone), Förstner
     ch. 9: ``data_only`` (None with ``data_only_reason`` where the data alone do not determine
     the estimate), ``posterior`` (the MAP estimate; None where the prior is not in the
     estimate, e.g. removed by data snooping), and the χ²_k test of d = x̂_data − μ."""
@@ -429,7 +429,7 @@ def _part(result: EstimationResult, idx: np.ndarray) -> Estimate:
 
 def compare_prior(problem, result: EstimationResult, keep: np.ndarray | None = None,
                   variance_scale: np.ndarray | None = None) -> PriorComparison:
-    """The seed ch. 9 comparison for ``problem`` (with a prior) and its estimate ``result``
+    """The Förstner ch. 9 comparison for ``problem`` (with a prior) and its estimate ``result``
     from the groups ``keep`` (original ids; default all): the data-only estimate from the
     kept data groups, the MAP estimate, and the test of the prior against the data.
     ``variance_scale`` (per original group, as ``Problem.estimate``; e.g. estimated variance

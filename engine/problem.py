@@ -256,7 +256,7 @@ class _PointRows(Problem):
 
     def _point_test(self, result: EstimationResult, g: int, space, x: np.ndarray,
                     w: np.ndarray, B: np.ndarray, Jx: np.ndarray) -> tuple[float, float]:
-        """The test of point g's misclosure w = g(x̂, p_g) against ``result``, seed 6.5.1 for a
+        """The test of point g's misclosure w = g(x̂, p_g) against ``result``, Förstner 6.5.1 for a
         new point: D(w) = B Σ_g Bᵀ + A Σ_x̂x̂ Aᵀ (first order; B = ∂g/∂p at p_g, A = ∂g/∂x in
         the report coordinates of ``result.covariance_theoretical``: the ambient Jacobian
         ``Jx`` times ∂x/∂δ times (∂report/∂δ)⁺ at the ambient x̂ = ``x`` of ``space``)."""
@@ -393,7 +393,7 @@ class PointProblem(_PointRows):
         self.P = values.reshape(self.P.shape)
 
     def predict(self, result, g):
-        """The constraints of point g (not used in ``result``) against it, seed 6.5.1 for a
+        """The constraints of point g (not used in ``result``) against it, Förstner 6.5.1 for a
         new point: misclosure w = g(x̂, p_g), D(w) = B Σ_g Bᵀ + A Σ_x̂x̂ Aᵀ (first order; B =
         ∂g/∂p at p_g, A = ∂g/∂x in the report coordinates of ``result.covariance_theoretical``:
         the ambient Jacobian times ∂x/∂δ times (∂report/∂δ)⁺). None without a ``model``."""

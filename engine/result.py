@@ -12,7 +12,7 @@ import numpy as np
 
 @dataclass(frozen=True)
 class TestOptions:
-    """Significance and power of the tests (DESIGN.md: α0 = 0.001, β0 = 0.8, δ0 derived).
+    """Significance and power of the tests (Baarda's B-method: α0 = 0.001, β0 = 0.8, δ0 derived).
 
     ``alpha`` is the significance of one-dimensional outlier tests; groups of dimension d are
     tested with the α_d that gives the same δ0 at power β0 (Baarda's B-method).
@@ -53,12 +53,12 @@ class VarianceFactor:
 
 @dataclass
 class GroupDiagnostics:
-    """Self-diagnosis per observation group (seed ch. 6), one entry per group in each array.
+    """Self-diagnosis per observation group (Förstner ch. 6), one entry per group in each array.
 
     ``groups`` (an ``engine.groups.Groups``) says which observations form each group (for the
     Gauss–Helmert model: which constraints); ``residual`` and ``estimated_error`` are flattened
     group-major: group g owns ``residual[groups.offsets[g]:groups.offsets[g+1]]``. For the
-    Gauss–Helmert model these are the residuals of the constraints (seed 6.5.1).
+    Gauss–Helmert model these are the residuals of the constraints (Förstner 6.5.1).
     Entries of unavailable groups (zero redundancy) are NaN in the arrays; ``available`` says
     which, and ``reasons`` says why. The web layer emits ``null`` for them, never NaN.
     ``influence`` = δ0·``sensitivity``: the largest shift of any function of the parameters,
@@ -92,12 +92,12 @@ class GroupDiagnostics:
 
     @property
     def influence(self) -> np.ndarray:
-        """δ0 μ per group (seed (6.26)/(6.75) times δ0)."""
+        """δ0 μ per group (Förstner (6.26)/(6.75) times δ0)."""
         return self.delta0 * self.sensitivity
 
     @property
     def influence_of_interest(self) -> np.ndarray | None:
-        """δ0 μ_k per group for the parameters of interest (seed (6.27)/(6.76) times δ0)."""
+        """δ0 μ_k per group for the parameters of interest (Förstner (6.27)/(6.76) times δ0)."""
         s = self.sensitivity_of_interest
         return None if s is None else self.delta0 * s
 

@@ -1,4 +1,4 @@
-"""Data snooping (Baarda; seed ch. 6): estimate, test every observation group, remove the group
+"""Data snooping (Baarda; Förstner ch. 6): estimate, test every observation group, remove the group
 that the tests reject most clearly, re-estimate, re-test — until no group is rejected, a bound
 on the removals is reached, or every rejected group is needed to determine the parameters.
 

@@ -3,9 +3,9 @@ root finding through scipy.stats, the per-estimation values through the scipy.sp
 that scipy.stats.chi2 itself calls (same numbers, without the generic distribution machinery),
 critical values cached per level and dimension.
 
-Baarda's B-method (DESIGN.md): one-dimensional tests use significance α0 and power β0, which
+Baarda's B-method (Förstner ch. 6): one-dimensional tests use significance α0 and power β0, which
 fix the non-centrality δ0 (δ0(0.001, 0.8) = 4.13). A group of dimension d is tested with the
-significance α_d for which a χ²_d test has the same power β0 at the same δ0 — seed 6.4.2:
+significance α_d for which a χ²_d test has the same power β0 at the same δ0 — Förstner 6.4.2:
 d = 2 gives α ≈ 0.3 %."""
 
 from __future__ import annotations
@@ -134,7 +134,7 @@ def familywise_threshold(alpha: float, counts: dict[int, int]) -> float:
 
 
 def variance_factor_test(estimate: float, redundancy: int, alpha: float) -> StatisticalTest:
-    """Two-sided test of σ̂0² against σ0² = 1: under H0, σ̂0² ~ F(R, ∞) = χ²_R / R (seed 6.77)."""
+    """Two-sided test of σ̂0² against σ0² = 1: under H0, σ̂0² ~ F(R, ∞) = χ²_R / R (Förstner 6.77)."""
     lower, upper = _variance_factor_bounds(float(alpha), float(redundancy))
     omega = estimate * redundancy
     p_two_sided = float(min(1.0, 2 * min(special.chdtr(redundancy, omega),

@@ -1,22 +1,23 @@
-"""Variance component estimation (seed ch. 8) over any ``engine.problem.Problem`` (linear,
+"""Variance component estimation (Förstner ch. 8) over any ``engine.problem.Problem`` (linear,
 explicit and implicit formulas, point models): REML by Förstner's iteration, each step a full
 re-estimate with the current components (``Problem.estimate(variance_scale=c)``).
 
 Model: the covariance of group g is c_g Σ⁰_g with c_g = Σ_j σ_j² a_jg, i.e. Σ = Σ_j σ_j² V_j
-with V_j = Diag(a_jg Σ⁰_g) (seed (8.6), (8.7)). Two component models:
+with V_j = Diag(a_jg Σ⁰_g) (Förstner (8.6), (8.7)). Two component models:
 
 - ``per_group``: each named component owns a set of groups (a_jg = 1 if g ∈ j, else 0);
-- ``constant_plus_scale`` (seed (8.1)): D(y_g) = (σ_1² + σ_2² s_g²) Σ⁰_g (a_1g = 1, a_2g = s_g²).
+- ``constant_plus_scale`` (Förstner (8.1)): D(y_g) = (σ_1² + σ_2² s_g²) Σ⁰_g (a_1g = 1,
+  a_2g = s_g²).
 
-Iteration (seed (8.3), (8.5)): estimate with Σ(σ²), then f_j² = v̂ᵀWV_jWv̂ / tr(WV_jWΣ_v̂v̂) and
+Iteration (Förstner (8.3), (8.5)): estimate with Σ(σ²), then f_j² = v̂ᵀWV_jWv̂ / tr(WV_jWΣ_v̂v̂) and
 σ_j² ← f_j² σ_j². With Ω_g = v̂_gᵀ W_g v̂_g and r_g = tr R_gg of group g under the current
-weights (W_g = (c_g Σ⁰_g)⁻¹), both terms are sums over groups (seed (8.13)–(8.21), written with
+weights (W_g = (c_g Σ⁰_g)⁻¹), both terms are sums over groups (Förstner (8.13)–(8.21), written with
 the current c_g instead of the printed σ_01² factors, which cancel):
 
     v̂ᵀWV_jWv̂ = Σ_g a_jg Ω_g / c_g,      tr(WV_jWΣ_v̂v̂) = Σ_g a_jg r_g / c_g =: t_j.
 
 Component j's shares of Ω and of the redundancy are Ω_j = σ_j² Σ_g a_jg Ω_g/c_g and
-r_j = σ_j² t_j; they sum to Ω and R (seed (8.22), corrected; less a fixed prior's shares, see
+r_j = σ_j² t_j; they sum to Ω and R (Förstner (8.22), corrected; less a fixed prior's shares, see
 priors below), and f_j² = Ω_j / r_j (per group: Ω_j and r_j are plain sums over the
 component's groups). The fixed point f_j² = 1 is a zero of the REML score
 ½(v̂ᵀWV_jWv̂ − t_j): the REML estimate. At it Ω = R (without a fixed prior), so the final
@@ -44,7 +45,7 @@ pre-calibration's own precision, not something these data re-estimate, and it mu
 silently join a data component. The score and the information above hold unchanged (the
 fixed group enters only through W and Σ_v̂v̂). Naming the prior's group id as a ``per_group``
 component of its own estimates its own factor σ_P² (the in-situ check of the
-pre-calibration's precision, seed ch. 9: σ_P² ≫ 1 says the prior is too optimistic); it may
+pre-calibration's precision, Förstner ch. 9: σ_P² ≫ 1 says the prior is too optimistic); it may
 not share a component with data groups. ``constant_plus_scale`` takes one s per data group
 and keeps the prior fixed."""
 
@@ -279,7 +280,7 @@ def _precision(info: np.ndarray, names: list[str], messages: list[str]
 
 def _step(theta: np.ndarray, f2: np.ndarray, num: np.ndarray, t: np.ndarray,
           held: np.ndarray, floor: float, method: str, info: np.ndarray | None) -> np.ndarray:
-    """Next σ²: multiplicative σ_j² f_j² (seed (8.3)); or a Fisher scoring step on the REML
+    """Next σ²: multiplicative σ_j² f_j² (Förstner (8.3)); or a Fisher scoring step on the REML
     score ½(num − t) of the components not held at the floor (same fixed point), where a
     component would drop below a tenth of its value it goes to that tenth (positivity)."""
     if method != "scoring":
@@ -303,13 +304,13 @@ def estimate_variance_components(problem: Problem, model: str = "per_group", *,
                                  tolerance: float = 1e-6,
                                  path: tuple = ("options", "variance_components")
                                  ) -> VarianceComponentsResult:
-    """Variance components of ``problem`` (seed ch. 8; module doc): ``components`` (name →
+    """Variance components of ``problem`` (Förstner ch. 8; module doc): ``components`` (name →
     group ids, every group in exactly one) for ``per_group``, ``scale`` (s per group) for
     ``constant_plus_scale``. Iterates σ_j² ← f_j² σ_j² from σ_j² = 1 until |f_j² − 1| <
     ``tolerance`` for every component (a component held at the zero floor: until f_j² ≤ 1,
     the boundary optimum); not within ``max_iterations`` → ``NotConverged`` with history.
     ``method``: ``scoring`` (default; Fisher scoring on the REML score, a component falling
-    by at most a factor 10 per step) or ``multiplicative`` (seed (8.3) only: slow, linear
+    by at most a factor 10 per step) or ``multiplicative`` (Förstner (8.3) only: slow, linear
     convergence when the components are correlated); same fixed point."""
     if method not in METHODS:
         raise InvalidInput(f"unknown method '{method}' (methods: {', '.join(METHODS)})",

@@ -190,3 +190,16 @@ def test_singular_constraint_path_names_the_point():
     with pytest.raises(SingularConstraints) as e:
         fit_point_model(Circle2D(), [[1, 0], [0, 1], [-1, 0], [0, -1.1]], cov)
     assert e.value.path == ("points", 3)
+
+
+def test_http_statuses_are_mapped_in_the_app_not_the_engine():
+    import engine.errors as errors
+    from app.problems import engine_status
+
+    classes = [c for c in vars(errors).values()
+               if isinstance(c, type) and issubclass(c, errors.EngineError)]
+    assert len(classes) >= 10
+    for cls in classes:
+        assert not hasattr(cls, "status"), f"{cls.__name__} carries an HTTP status"
+        expected = 413 if cls.code == "limit_exceeded" else 422
+        assert engine_status(cls("x")) == expected, cls.__name__

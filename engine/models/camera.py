@@ -1,4 +1,4 @@
-"""DLT camera calibration from 3D–2D correspondences (Horn 6.1–6.2, corrected per the seed
+"""DLT camera calibration from 3D–2D correspondences (Horn 6.1–6.2, corrected
 notes), refined rigorously, and decomposed into calibration, rotation and projection centre.
 
 Model: x_i = π(P X̃_i), π(q) = (q1/q3, q2/q3), with P a general 3×4 projection matrix

@@ -1,4 +1,4 @@
-"""Circle in the plane, fitted geometrically (seed ch. 33, corrected per the seed notes).
+"""Circle in the plane, fitted geometrically (Förstner ch. 33, corrected).
 
 Constraint per point: g = |p − c| − r = 0 (the orthogonal distance; equivalent to (33.2) but
 well scaled), so the Gauss–Helmert estimate minimises the Mahalanobis distances of the points

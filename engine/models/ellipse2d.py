@@ -1,5 +1,5 @@
 """Ellipse in the plane, fitted geometrically (maximum likelihood), with its uncertainty in the
-representations of seed ch. 23 (corrected per the seed notes) and the conic-to-geometry
+representations of Förstner ch. 23 (corrected) and the conic-to-geometry
 conversion of Horn 3.5 (corrected).
 
 Parameters x = (cx, cy, ρ, e1, e2): the centre c and the symmetric "radius matrix"
@@ -124,7 +124,7 @@ def _shape_parts(x: np.ndarray):
 
 def spectral_conic(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The conic vech C = [a, b, c, d, e, f] (a x² + 2b xy + c y² + 2d x + 2e y + f = 0),
-    spectrally normalised (seed (23.7)/(23.8)): ac − b² = 1, a + c > 0, and inside the
+    spectrally normalised (Förstner (23.7)/(23.8)): ac − b² = 1, a + c > 0, and inside the
     ellipse negative; with its 6×5 Jacobian w.r.t. x."""
     c0 = np.asarray(x[:2], dtype=float)
     H, delta, dH, ddelta = _shape_parts(x)
@@ -197,7 +197,7 @@ def ellipse_from_conic(A: float, B: float, C: float, D: float, E: float, F: floa
     """Horn 3.5 (l.708–763), corrected: centre, semi-axes and angle (cx, cy, a, b, θ) of
     A x² + B xy + C y² + D x + E y + F = 0.
 
-    Corrections (seed notes): x0 = (2CD − BE)/(B² − 4AC) (printed with the wrong sign); the
+    Corrections (Förstner's notes): x0 = (2CD − BE)/(B² − 4AC) (printed with the wrong sign); the
     coefficients are first normalised to A + C > 0 (the axis formulas are not sign invariant);
     θ = ½ atan2(−B, C − A) fixes the major axis (tan 2θ alone only mod π/2); a² and b² need
     B² − 4AC < 0 and F' = F + (D x0 + E y0)/2 < 0, else there is no real ellipse."""

@@ -1,5 +1,5 @@
 """Straight line in the plane with errors in both coordinates (total least squares as a
-Gauss–Helmert model; Horn 1.1(e), corrected per the seed notes).
+Gauss–Helmert model; Horn 1.1(e), corrected).
 
 Parameters: the Hessian normal form n·p = d with n = (cos φ, sin φ): φ (radians) and d. This
 works for every direction, vertical lines included (φ = 0). Constraint per point: the signed

@@ -1,36 +1,36 @@
 """Plane through 3-D points with arbitrary (anisotropic, correlated) point covariances: the
-Gauss–Helmert model of seed ch. 19.3.2 / ch. 20, presented in the centroid form of ch. 19.2.
+Gauss–Helmert model of Förstner ch. 19.3.2 / ch. 20, presented in the centroid form of ch. 19.2.
 
 Constraint per point: g = n·(p − m) − q = 0 with the unit normal n (tangent-space update,
 ``UnitVector(3)``) and the offset q of the plane along n at a fixed reference point m (the
-weighted centroid of the observed points): the iteration is thereby conditioned as seed
+weighted centroid of the observed points): the iteration is thereby conditioned as Förstner
 (20.7)/(20.8) asks, without the contravariant back-transformation that (20.10) gets wrong. The
-parameters are reported in Hessian form [n, d] (plane {X : n·X = d}, d = q + n·m; seed (19.51)
+parameters are reported in Hessian form [n, d] (plane {X : n·X = d}, d = q + n·m; Förstner (19.51)
 writes NᵀX − D = 0); their 4×4 covariance is singular along [n; 0].
 
 The estimate minimises Σ (n·p_i − d)² / (nᵀ Σ_i n), the squared Mahalanobis distances of the
 points from the plane (the constraint is linear in p_i, so the Gauss–Helmert weights
-w_qi = 1/(nᵀ Σ_i n) of seed (19.61) are exact). Its redundancy is R = I − 3 (seed (20.21) prints
-I − 4: wrong). Direct start: weighted total least squares, the eigenvector of the smallest
-eigenvalue of the weighted centred moment matrix (seed (19.18)–(19.22), with N = Q e₃ and the
-weighted matrix, as the errata say).
+w_qi = 1/(nᵀ Σ_i n) of Förstner (19.61) are exact). Its redundancy is R = I − 3
+(Förstner (20.21) prints I − 4: wrong). Direct start: weighted total least squares, the
+eigenvector of the smallest eigenvalue of the weighted centred moment matrix (Förstner
+(19.18)–(19.22), with N = Q e₃ and the weighted matrix, as the errata say).
 
 Presentation (geometry blocks):
 - ``centroid`` (headline, well conditioned): the centroid X₀ — the point of the plane where the
-  offset across the plane has least variance, X₀ = d n + Σ_nn⁺ Σ_nd (seed (19.85)–(19.87)
+  offset across the plane has least variance, X₀ = d n + Σ_nn⁺ Σ_nd (Förstner (19.85)–(19.87)
   corrected: plus sign, D̂N̂, the rank-2 pseudo-inverse in the tangent space) — the in-plane axes
   q₁, q₂ (eigenvectors of Σ_nn, q₁ the best determined tilt direction = the major axis of the
   point cloud for isotropic points) and the covariance of [offset q, tilt φ = q₁·n, tilt
-  ψ = q₂·n], diagonal by construction: diag(σ_q², σ_φ², σ_ψ²) (seed (19.1), (19.12)/(19.13)).
+  ψ = q₂·n], diagonal by construction: diag(σ_q², σ_φ², σ_ψ²) (Förstner (19.1), (19.12)/(19.13)).
 - ``hessian``: [n, d] with the singular 4×4 covariance (null space [n; 0]).
-- ``homogeneous``: the spherically normalised 4-vector A = [n; −d]/√(1 + d²) (seed ch. 20,
+- ``homogeneous``: the spherically normalised 4-vector A = [n; −d]/√(1 + d²) (Förstner ch. 20,
   Aᵀ[X; 1] = 0), covariance of rank 3 with null space A, and the reduced 3×3 covariance
-  J_rᵀ Σ_AA J_r with J_r = null(Aᵀ) for tests (seed notes §9.1).
+  J_rᵀ Σ_AA J_r with J_r = null(Aᵀ) for tests (Förstner's notes §9.1).
 
-The planarity test (seed (19.94)–(19.99)) is the test of the variance factor against the stated
+The planarity test (Förstner (19.94)–(19.99)) is the test of the variance factor against the stated
 point precision: Ω = Σ (n·p_i − d)²/(nᵀΣ_i n) ~ χ²_R under H0, rejected when too large;
 ``planarity()`` adds the RMS orthogonal distance and the effect size σ̂₀ (with large R the test
-rejects even tiny model errors, l.11695)."""
+rejects even tiny model errors)."""
 
 from __future__ import annotations
 
@@ -127,7 +127,7 @@ class Plane3D(PointModel):
 
     def initial(self, points: np.ndarray, weights: np.ndarray) -> np.ndarray:
         """Weighted TLS: n = eigenvector of the smallest eigenvalue of the weighted centred
-        moment matrix Σ w_i (p_i − p̄)(p_i − p̄)ᵀ (seed (19.18)–(19.22), corrected)."""
+        moment matrix Σ w_i (p_i − p̄)(p_i − p̄)ᵀ (Förstner (19.18)–(19.22), corrected)."""
         return self.ambient(direct_plane(points, weights))
 
     def constraint(self, x: np.ndarray, Y: np.ndarray) -> np.ndarray:
@@ -181,7 +181,7 @@ def centroid_block(n: np.ndarray, d: float, T: np.ndarray, St: np.ndarray,
                    r0: np.ndarray) -> tuple[GeometryBlock, np.ndarray]:
     """The centroid form from the covariance ``St`` of tangent coordinates [α, β] of the plane
     (n = N(n̂ + Tα), β: offset along n̂ at the point r0): the centroid X₀ = r0 + (d − n̂·r0) n̂ +
-    T b with b = St_αα⁻¹ St_αβ (the point of least cross-plane variance; seed (19.87)
+    T b with b = St_αα⁻¹ St_αβ (the point of least cross-plane variance; Förstner (19.87)
     corrected), q₁ = T u₁ with u₁ the eigenvector of the smallest eigenvalue of St_αα, and the
     Jacobian of [offset, φ, ψ] w.r.t. [α, β]: offset = β − bᵀα, φ = u₁ᵀα, ψ = u₂ᵀα."""
     Saa = St[:2, :2]
@@ -260,7 +260,7 @@ def surface_test(omega: float, redundancy: int, distances: np.ndarray,
 
 def planarity(result: EstimationResult, points: np.ndarray, covariance: ObservationCovariance,
               alpha: float) -> dict:
-    """The planarity test (seed (19.94)–(19.99)): Ω = Σ (n·p_i − d)²/(nᵀΣ_i n) ~ χ²_R,
+    """The planarity test (Förstner (19.94)–(19.99)): Ω = Σ (n·p_i − d)²/(nᵀΣ_i n) ~ χ²_R,
     R = I − 3, with the orthogonal distances n·p_i − d of the observed points."""
     n, d = result.values[:3], result.values[3]
     S = covariance.group_blocks(Groups.uniform(len(points), 3))[3]

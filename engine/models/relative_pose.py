@@ -1,5 +1,5 @@
-"""Relative pose of two calibrated views from affine correspondences (seed ch. 29, with the
-corrected Jacobians of the seed notes), with zero-baseline detection (seed ch. 37).
+"""Relative pose of two calibrated views from affine correspondences (Förstner ch. 29, with the
+corrected Jacobians of Förstner's notes), with zero-baseline detection (Förstner ch. 37).
 
 Conventions. Camera 1 is [I | 0]; a point X (camera-1 frame) is X₂ = R (X − b) in camera 2,
 so b is the direction of the second projection centre in the camera-1 frame (|b| = 1: the
@@ -14,19 +14,19 @@ to image 2, dx₂ = A dx₁ (29.14). Pixel coordinates with calibration matrices
 [0, 0, 1] after scaling) are mapped linearly to normalised ones inside the constraints, so
 residuals and fitted values stay in the units given.
 
-General model: the three constraints per correspondence (Eichhardt–Chetverikov; seed
+General model: the three constraints per correspondence (Eichhardt–Chetverikov; Förstner
 (29.60)–(29.62)) c = Xᵀ E x̃₂ + Zᵀ Eᵀ x̃₁ = 0 with X = [[I₂, x₁], [0ᵀ, 1]],
 Z = [[A, x₂], [0ᵀ, 1]]: rows 1–2 (E x̃₂)₁:₂ + Aᵀ (Eᵀ x̃₁)₁:₂, row 3 twice the epipolar
 constraint. Parameters on manifolds: R ← exp(S(δr)) R (left small rotation, (29.102)) and
 b ← N(b + J_b δb), J_b = null(bᵀ) (29.103)–(29.105). Redundancy 3I − 5.
 
-Rotation-only model (b = 0, seed ch. 37.4: the ML model with the baseline removed, not the
+Rotation-only model (b = 0, Förstner ch. 37.4: the ML model with the baseline removed, not the
 E-based N_pp whose value depends on the arbitrary b): x̃₂ ≅ R x̃₁ and A = the local affinity
 of the homography H = R at x₁ (29.220), six constraints per correspondence, redundancy 6I − 3.
 
 Zero-baseline test: H0 "b = 0" is the rotation-only model; its weighted sum of squared
 residuals Ω₀ ~ χ²(6I − 3) under H0 (8 values per correspondence minus the 2 of its ray,
-minus the 3 of R). Ω₀ above the 1 − α quantile rejects H0. The seed's own indicator, the
+minus the 3 of R). Ω₀ above the 1 − α quantile rejects H0. The Förstner's own indicator, the
 singular values of the linear constraint matrix (three ≈ 0 for a pure rotation, (37.13)–
 (37.17) carried over to affine constraints), is reported beside it."""
 
@@ -267,7 +267,7 @@ def affine_constraints(p: np.ndarray, Yn: np.ndarray, parts=None) -> np.ndarray:
 
 
 def affine_jacobian_y(p: np.ndarray, Yn: np.ndarray) -> np.ndarray:
-    """∂c/∂y (I×3×8), y = [x₁, y₁, x₂, y₂, vec A]: the seed's (29.138) B_rᵀ for [vec A, x₂],
+    """∂c/∂y (I×3×8), y = [x₁, y₁, x₂, y₂, vec A]: Förstner's (29.138) B_rᵀ for [vec A, x₂],
     [[I₂ ⊗ l_hᵀ, E₁:₂,₁:₂], [0ᵀ, 2 l_hᵀ]] with l = Eᵀ x̃₁ (the printed (29.125) has l₂ for I₂),
     completed by the image-1 point: [[Aᵀ E₁:₂,₁:₂ᵀ], [2 (E x̃₂)₁:₂ᵀ]]."""
     x, z, A, _, _ = _parts(Yn)
@@ -287,7 +287,7 @@ def affine_jacobian_y(p: np.ndarray, Yn: np.ndarray) -> np.ndarray:
 
 def affine_jacobian_pose(p: np.ndarray, Yn: np.ndarray, parts=None) -> np.ndarray:
     """∂c/∂[δb, δr] (I×3×5) in tangent coordinates (b ← N(b + J_b δb), R ← exp(S(δr)) R):
-    seed (29.146), corrected (seed notes §5.1/§9, Alg. 6 lines 13/14):
+    Förstner (29.146), corrected (Förstner's notes §5.1/§9, Alg. 6 lines 13/14):
     D = [(Xᵀ Sᵀ(Rᵀ x̃₂) + Zᵀ R S(x̃₁)) J_b | Xᵀ E S(x̃₂) + Zᵀ Sᵀ(Eᵀ x̃₁)]
     (printed: Sᵀ(R x̃₂) and E Sᵀ(x̃₂), both wrong)."""
     x, z, _, X, Z = parts or _parts(Yn)
@@ -334,7 +334,7 @@ def _general_space() -> ParameterSpace:
 
 def rotation_constraints(R: np.ndarray, Yn: np.ndarray) -> np.ndarray:
     """g_i = [π(R x̃₁) − x₂; vec(J(x₁)) − vec A] (I×6), J = (R₁:₂,₁:₂ − π(Rx̃₁) R₃,₁:₂)/w,
-    w = (R x̃₁)₃: the local affinity of the homography R, seed (29.220)."""
+    w = (R x̃₁)₃: the local affinity of the homography R, Förstner (29.220)."""
     n = len(Yn)
     zp, J, _ = affinity_at(R, Yn[:, :2])
     return np.c_[zp - Yn[:, 2:4], J.transpose(0, 2, 1).reshape(n, 4) - Yn[:, 4:]]

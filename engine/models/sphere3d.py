@@ -8,7 +8,7 @@ solution |q|² = 2 a·q + k in centred, scaled coordinates q (linear in a, k; r�
 Presentation: ``sphere`` (centre and radius) and ``cap``, the sphere near the data — at the
 sphere point T0 nearest to the centroid of the fitted points: offset along the inward normal,
 two tilts of the normal and the curvature. On a small cap centre and radius are almost
-perfectly correlated; the cap quantities are not (as the circle segment of seed ch. 33).
+perfectly correlated; the cap quantities are not (as the circle segment of Förstner ch. 33).
 ``sphericity`` is the variance factor test against the stated point precision (Ω ~ χ²_R, one
 sided) with the RMS radial distance."""
 

@@ -1,5 +1,5 @@
-"""Plane transformations from point pairs: rigid, similarity (seed ch. 6.4–6.5), affine and
-homography (seed ch. 24, generalised from the minimal 4-pair case to a Gauss–Helmert fit).
+"""Plane transformations from point pairs: rigid, similarity (Förstner ch. 6.4–6.5), affine and
+homography (Förstner ch. 24, generalised from the minimal 4-pair case to a Gauss–Helmert fit).
 
 Each pair (s_i, t_i) is one group with the two constraints T(x; s_i) − t_i = 0
 (``transforms_common``). Parameters (report coordinates, in this order):
@@ -15,7 +15,7 @@ parameters in the given ones (``transforms_common``). The homography is in addit
 conditioned (Hartley: mean distance √2, for source and target separately, M₁ and M₂): the
 ambient parameter is the unit vector h̄ of H̄ = M₂ H M₁⁻¹, where the normal equations are well
 conditioned, while observations, residuals and diagnostics stay in the given units. The
-reported h = N(K h̄), K = M₂⁻¹ ⊗ M₁ᵀ (row-major vec; the seed's column-major M₁ᵀ ⊗ M₂⁻¹ of
+reported h = N(K h̄), K = M₂⁻¹ ⊗ M₁ᵀ (row-major vec; Förstner's column-major M₁ᵀ ⊗ M₂⁻¹ of
 Algorithm 4, step 5), gets its covariance through (I − h hᵀ) K J_⊥ / |K h̄| — the
 renormalisation the notes (ch. 24 pitfalls) ask for. Start: the normalised DLT."""
 
@@ -228,7 +228,7 @@ def _dW_dh(Ph: np.ndarray) -> np.ndarray:
 
 
 def dlt_rows(P: np.ndarray, Q: np.ndarray) -> np.ndarray:
-    """Rows of the DLT t̃ × H s̃ = 0 (first two rows of the skew matrix, seed (24.10)–(24.12)),
+    """Rows of the DLT t̃ × H s̃ = 0 (first two rows of the skew matrix, Förstner (24.10)–(24.12)),
     for row-major h: [s̃ᵀ, 0, −u s̃ᵀ], [0, s̃ᵀ, −v s̃ᵀ], (n, 2, 9)."""
     Ph = homogeneous(P)
     Z = np.zeros_like(Ph)

@@ -1,17 +1,17 @@
-"""Spatial transformations from point pairs — absolute orientation (Horn 6.6, corrected; seed
+"""Spatial transformations from point pairs — absolute orientation (Horn 6.6, corrected; Förstner
 ch. 18.6.1): rigid t = R s + τ, similarity t = λ R s + τ, affine t = A s + τ.
 
 Each pair is one group with the three constraints T(x; s_i) − t_i = 0 (``transforms_common``);
-with the source fixed this is seed (18.121) E(t_i) = M s_i. The rotation lives on SO(3)
+with the source fixed this is Förstner (18.121) E(t_i) = M s_i. The rotation lives on SO(3)
 (``Rotation3``): it is updated by a left-multiplied small rotation R ← exp(S(δr)) R, and the
-translation additively — the partially exponential representation ζ = (ρ, τ) of seed (18.4),
+translation additively — the partially exponential representation ζ = (ρ, τ) of Förstner (18.4),
 (18.142)–(18.143). The covariance of the rotation is that of δr in R̂ = exp(S(δr)) R̃ (left,
 in the target frame, radians), the parameters report the rotation vector of R̂ beside it.
 
 Start: weighted Kabsch / Umeyama (SVD of the cross-covariance with the determinant
 correction; LS-optimal, any n ≥ 3 non-collinear points) instead of Horn's 1972 four-point
-method, whose printed orthogonalisation R − ½(RᵀR − I) (l.1597) lacks the factor R
-(corrected: R − ½R(RᵀR − I)) and whose three-point claim (l.1611) fails without a cross
+method, whose printed orthogonalisation R − ½(RᵀR − I) lacks the factor R
+(corrected: R − ½R(RᵀR − I)) and whose three-point claim fails without a cross
 product; a reflection needed to fit is reported, not returned (``procrustes``). Affine: linear
 least squares."""
 
@@ -48,7 +48,7 @@ from .transforms_common import (
 
 def left_jacobian(r: np.ndarray) -> np.ndarray:
     """J_l(r) = I + (1 − cos θ)/θ² S + (θ − sin θ)/θ³ S², exp(S(r + dr)) ≈ exp(S(J_l dr))
-    exp(S(r)) (seed (18.58) with its erratum: (θ − sin θ)/θ³, not (1 − sin θ)/θ³)."""
+    exp(S(r)) (Förstner (18.58) with its erratum: (θ − sin θ)/θ³, not (1 − sin θ)/θ³)."""
     th = float(np.linalg.norm(r))
     S = skew(r)
     if th < 1e-6:
@@ -257,7 +257,7 @@ def model_for(kind: str) -> TransformModel:
     return MODELS[kind]()
 
 
-# -- plane pairs (seed ch. 19.5 / 21) ------------------------------------------------------------
+# -- plane pairs (Förstner ch. 19.5 / 21) ----------------------------------------------------------
 PLANE_REPRESENTATION = (
     "plane pairs in Hessian form n·x = d with unit normal n: one observation group of 8 values "
     "[nsx, nsy, nsz, ds, ntx, nty, ntz, dt] per pair (source plane, then target plane), with "
@@ -333,9 +333,9 @@ class PlaneConstraints:
         g₁,₂ = Qᵀ (R n̂_s − n̂_t)                       (Q: fixed basis ⟂ observed n_t)
         g₃   = λ (d_s − n̂_s·m_s) + (R n̂_s)·τ' − (d_t − n̂_t·m_t)
 
-    (seed (19.154)/(19.155) with a similarity; rotating only n_s, erratum of (21.28)). With n̂ =
+    (Förstner (19.154)/(19.155) with a similarity; rotating only n_s, erratum of (21.28)). With n̂ =
     n/|n| the constraints hold on the whole observation space, and B Σ Bᵀ is regular when the
-    tangent covariances of the normals and the variance of d are (seed 6.5.2)."""
+    tangent covariances of the normals and the variance of d are (Förstner 6.5.2)."""
 
     def __init__(self, model: _Orientation3D, L: np.ndarray) -> None:
         self.model = model
@@ -390,9 +390,9 @@ def plane_start(model: _Orientation3D, P: np.ndarray, Q: np.ndarray, w: np.ndarr
                 As: np.ndarray, At: np.ndarray, wn: np.ndarray, wd: np.ndarray,
                 alpha: float, length: float = 1.0) -> np.ndarray:
     """Direct solution from centred point pairs (P, Q) and centred plane pairs: R by weighted
-    Kabsch on C = Σ w_i q_i p_iᵀ + Σ w_n,j n'_j n_jᵀ (seed (19.156)–(19.158), corrected:
+    Kabsch on C = Σ w_i q_i p_iᵀ + Σ w_n,j n'_j n_jᵀ (Förstner (19.156)–(19.158), corrected:
     H = Σ n'ᵢnᵢᵀ, R = U diag(1, 1, det) Vᵀ), then τ' (and λ) by weighted linear least squares
-    on q_i = λ R p_i + τ' and d'_j = λ d_j + (R n_j)·τ' (seed (21.29)–(21.33) corrected:
+    on q_i = λ R p_i + τ' and d'_j = λ d_j + (R n_j)·τ' (Förstner (21.29)–(21.33) corrected:
     d' = λ d + n'·τ). ``length``: the magnitude of the given (uncentred) source coordinates,
     the reference for the rank of the scale. Raises ``DegenerateConfiguration`` naming what
     is undetermined."""

@@ -1,5 +1,5 @@
 """Transformations estimated from point pairs (source_i, target_i): what the 2-D and 3-D models
-share (seed ch. 6.4–6.5, 18.6; Horn 6.6 corrected).
+share (Förstner ch. 6.4–6.5, 18.6; Horn 6.6 corrected).
 
 Every pair is one observation group of 2d values [source_i, target_i] with the d constraints
 
@@ -7,7 +7,7 @@ Every pair is one observation group of 2d values [source_i, target_i] with the d
 
 Both point sets may be observed (Gauss–Helmert). Without a source covariance the source block
 of every group gets zero covariance: the source is held fixed, and the Gauss–Helmert iteration
-then gives exactly the Gauss–Markov estimate t_i + v_i = T(x; s_i) (seed 6.5.2; with this sign
+then gives exactly the Gauss–Markov estimate t_i + v_i = T(x; s_i) (Förstner 6.5.2; with this sign
 of g the constraint residuals v_g are the target residuals of the Gauss–Markov model, so the
 estimated errors keep their Gauss–Markov sign; tests/test_seed_similarity.py uses the opposite
 sign and has to flip them).
@@ -359,7 +359,7 @@ def fit_transform(model: TransformModel, source, target,
                   max_iterations: int = 100, tolerance: float = 1e-8) -> EstimationResult:
     """Rigorous estimate of ``model`` from the pairs (source_i, target_i): Gauss–Helmert with
     one group [s_i, t_i] per pair; without ``source_covariance`` the source is fixed (this is
-    the Gauss–Markov estimate, seed 6.5.2). ``target_covariance`` defaults to σ = 1.
+    the Gauss–Markov estimate, Förstner 6.5.2). ``target_covariance`` defaults to σ = 1.
     ``transfer`` points (with an optional covariance) are mapped with their covariance into
     ``extras["geometry"]["transfer"]``."""
     d = model.dim

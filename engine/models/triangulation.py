@@ -1,5 +1,5 @@
-"""Multi-view triangulation of a 3D point (seed ch. 39, corrected per the seed notes), with the
-precision predicted by the rule of thumb of seed ch. 38 beside the achieved one.
+"""Multi-view triangulation of a 3D point (Förstner ch. 39, corrected), with the
+precision predicted by the rule of thumb of Förstner ch. 38 beside the achieved one.
 
 Observations (each one group of two, tested together):
 
@@ -173,7 +173,7 @@ def _view(k: int, v: ViewObservation) -> _Obs:
     G = (np.eye(3) - np.outer(d, d)) / np.linalg.norm(y) @ np.linalg.inv(H)[:, :2]
     J = tangent_basis(d)
     Cd = J.T @ G @ C @ G.T @ J
-    # rule of thumb: σ_α = σ_x'/c with c the principal distance of P (seed 38.5.3)
+    # rule of thumb: σ_α = σ_x'/c with c the principal distance of P (Förstner 38.5.3)
     K = linalg.rq(H)[0]
     K = K / K[2, 2]
     c = float(np.sqrt(abs(K[0, 0] * K[1, 1])))
@@ -308,7 +308,7 @@ def _ratio(a: float, b: float | None) -> float | None:
 def rule_of_thumb(X: np.ndarray, centers: np.ndarray, sigma_angle: np.ndarray,
                   covariance: np.ndarray | None = None, empirical_factor: float | None = None
                   ) -> dict:
-    """The precision predicted by the rules of thumb of seed ch. 38 for the actual
+    """The precision predicted by the rules of thumb of Förstner ch. 38 for the actual
     configuration, in the frame of the viewing direction e = N(Z̄ − X) towards the weighted
     centroid Z̄ of the centres (weights w_k = 1/σ_α,k², (38.7)–(38.10); σ_α² = T/Σw):
 
@@ -319,7 +319,7 @@ def rule_of_thumb(X: np.ndarray, centers: np.ndarray, sigma_angle: np.ndarray,
     - ``cap`` (38.32)–(38.37), for centres evenly on a spherical cap around the point:
       Z² = Σw s_k²/Σw (s_k = |Z_k − X|), c = cos(δ/2) of the equivalent cap, whose mean
       sin²φ = (2 − c − c²)/3 (38.35) equals the weighted mean over the rays' angles φ_k to e;
-      σ_depth = √3/√T · Z σ_α / √(2 − c − c²) ((38.37) with the square root the seed omits),
+      σ_depth = √3/√T · Z σ_α / √(2 − c − c²) ((38.37) with the square root Förstner's notes omits),
       σ_lateral = √(6/(T(4 + c + c²))) Z σ_α (38.35).
 
     With ``covariance`` the achieved standard deviations along e and across it (RMS of the two
@@ -399,7 +399,7 @@ def triangulate(rays: Sequence[RayObservation] | None = None,
     """The maximum-likelihood point from ``rays`` and/or ``views`` (each one group of two
     observations) with covariance, self-diagnosis per ray, and ``extras["geometry"]``:
     the point, per-ray depths and distances, the parallax, and the rule-of-thumb precision
-    (seed ch. 38) beside the achieved one. Degenerate configurations (parallel rays, zero
+    (Förstner ch. 38) beside the achieved one. Degenerate configurations (parallel rays, zero
     baseline, a point behind a camera) raise ``DegenerateConfiguration``."""
     obs = ray_observations(rays, views)
     if len(obs) < 2:

@@ -1,5 +1,5 @@
 """First-order (and, for expressions, second-order) propagation of uncertainty through
-geometric operations: motions (seed ch. 18), rotation parametrisations (ch. 35, 40, 41),
+geometric operations: motions (Förstner ch. 18), rotation parametrisations (ch. 35, 40, 41),
 areas and volumes (ch. 25), the circularity test of four points (ch. 22), the inverse of an
 uncertain matrix (ch. 14) and user expressions (ch. 12).
 

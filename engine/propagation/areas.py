@@ -1,5 +1,5 @@
 """Area of a polygon and volume of a closed triangulated surface with their standard
-deviation from the vertex covariances (seed ch. 25, corrected per the notes).
+deviation from the vertex covariances (Förstner ch. 25, corrected per the notes).
 
 Polygon (25.1)/(25.3): A = ½ Σᵢ xᵢ (yᵢ₊₁ − yᵢ₋₁) (indices mod n; positive for
 counter-clockwise vertices). Gradient ∂A/∂xᵢ = ½(yᵢ₊₁ − yᵢ₋₁) (25.7) and

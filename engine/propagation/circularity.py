@@ -1,4 +1,4 @@
-"""The permutation-invariant test whether four points lie on one circle (seed ch. 22).
+"""The permutation-invariant test whether four points lie on one circle (Förstner ch. 22).
 
 With zᵢ = xᵢ + j yᵢ (22.1) the cross ratio c = [(z₁ − z₄)/(z₂ − z₄)] / [(z₁ − z₃)/(z₂ − z₃)]
 (22.2) is real iff the points are co-circular or collinear, so t = Im(c) = 0 (22.3). c is

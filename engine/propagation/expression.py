@@ -1,4 +1,4 @@
-"""Propagation through user formulas of uncertain inputs, first and second order (seed ch. 12
+"""Propagation through user formulas of uncertain inputs, first and second order (Förstner ch. 12
 with the corrections of the notes).
 
 The formulas are parsed by engine.expression.SafeExpression (the parser of

@@ -1,4 +1,4 @@
-"""The inverse of an uncertain matrix (seed ch. 14).
+"""The inverse of an uncertain matrix (Förstner ch. 14).
 
 B = A⁻¹, dB = −B dA B, so with column-major vec (stacking columns)
 vec(dB) = −(Bᵀ ⊗ B) vec(dA) and Σ_bb = (Bᵀ ⊗ B) Σ_aa (B ⊗ Bᵀ); with row-major vec (stacking

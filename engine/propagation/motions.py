@@ -1,4 +1,4 @@
-"""Uncertain motions (seed ch. 18, with the errata of the notes): inverse, concatenation,
+"""Uncertain motions (Förstner ch. 18, with the errata of the notes): inverse, concatenation,
 relative motion and the conversion between the two representations of the uncertainty.
 
 A motion is M = [[R, Z], [0ᵀ, 1]], x ↦ R x + Z. Its uncertainty is a 6-vector of small
@@ -205,7 +205,7 @@ def perturb(M: Motion, d: np.ndarray, representation: str) -> Motion:
 
 def deviation(estimate: Motion, M: Motion, representation: str) -> np.ndarray:
     """The deviation d of ``estimate`` from M with perturb(M, d) = estimate: the exact inverse
-    of ``perturb`` (seed (18.115) for s, (18.117)/(18.118) for ζ)."""
+    of ``perturb`` (Förstner (18.115) for s, (18.117)/(18.118) for ζ)."""
     if representation == EXPONENTIAL:
         dR = estimate.R @ M.R.T
         return log_motion(dR, estimate.Z - np.einsum("...ij,j->...i", dR, M.Z))

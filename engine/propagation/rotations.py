@@ -1,4 +1,4 @@
-"""Conversions between rotation parametrisations with the covariance (seed ch. 35, 40, 41).
+"""Conversions between rotation parametrisations with the covariance (Förstner ch. 35, 40, 41).
 
 Every parametrisation p is linked to the small left rotation δr of the rotation it describes,
 R̲ = exp(S(δr)) R (the global-frame perturbation of engine.manifolds.Rotation3 and of the

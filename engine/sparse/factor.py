@@ -1,6 +1,6 @@
 """Sparse normal equations for large networks: N = ÃᵀÃ of a whitened sparse design (never
 densified), column-scaled, ordered by AMD and factorised by qdldl as P N_s Pᵀ = (I+L) D (I+L)ᵀ;
-selected entries of N⁻¹ by the Takahashi recurrences (seed ch. 9 'sparseinv', ch. 17)."""
+selected entries of N⁻¹ by the Takahashi recurrences (Förstner ch. 9 'sparseinv', ch. 17)."""
 
 from __future__ import annotations
 

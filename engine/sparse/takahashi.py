@@ -1,4 +1,4 @@
-"""Selected inverse of a sparse LDLᵀ factor by the Takahashi recurrences (seed ch. 9
+"""Selected inverse of a sparse LDLᵀ factor by the Takahashi recurrences (Förstner ch. 9
 'sparseinv', ch. 17).
 
 With P N Pᵀ = (I + L) D (I + L)ᵀ (L strictly lower, CSC) the entries of Z = (P N Pᵀ)⁻¹ on the
