@@ -23,9 +23,10 @@ uncorrelated formulas with σ̄ = 1/√W̄_i (σ of l_i given the others) and r�
 When Σ is block diagonal along the groups these are exactly the formulas of Förstner ch. 6
 (R_ii = Σ_v_iv_i W_ii). Nothing N×N is formed: the factor supplies, through
 ``factor.projector(cov)``, the hat-matrix diagonal, the blocks P_i and the
-sensitivity-of-interest factor S (P^k_i = S_i S_iᵀ); the statistics below are one code path for the dense QR factor
-(``engine.linalg.DenseProjector``: K_i N⁻¹ K_iᵀ = Q'_i Q'_iᵀ, Q' = L⁻ᵀ Q) and the sparse LDLᵀ
-factor (``engine.sparse.SparseProjector``: entries of the selected inverse)."""
+sensitivity-of-interest factor S (P^k_i = S_i S_iᵀ); the statistics below are one code path for
+the dense QR factor (``engine.linalg.DenseProjector``: K_i N⁻¹ K_iᵀ = Q'_i Q'_iᵀ, Q' = L⁻ᵀ Q)
+and the sparse LDLᵀ factor (``engine.sparse.SparseProjector``: entries of the selected
+inverse)."""
 
 from __future__ import annotations
 
