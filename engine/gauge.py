@@ -49,7 +49,7 @@ GAUGE_TYPES: dict[str, dict[int, tuple[str, ...]]] = {
     "rigid": {2: FREEDOMS[2][:3], 3: FREEDOMS[3][:6]},
     "similarity": {2: FREEDOMS[2], 3: FREEDOMS[3]},
 }
-"""Shorthands of Förstner's notes: 1D height 1; 2D translation 2, rigid 3, similarity 4;
+"""Shorthands: 1D height 1; 2D translation 2, rigid 3, similarity 4;
 3D translation 3, rigid 6, similarity 7."""
 
 RANK_RTOL = 1e-9          # eigenvalue λ counts when λ > RANK_RTOL · λ_max

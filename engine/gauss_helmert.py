@@ -3,13 +3,13 @@
 Observations come in I independent groups l_i (d values each) and every group has its own c
 constraints g_i(x, y_i) = 0 (Förstner (7.15)). Each iteration linearises at the current parameters
 x^a and fitted observations y^a (7.95)–(7.96) and solves the quasi Gauss–Markov model
-c_g + v_g = X Δx, D(c_g) = Bᵀ Σ B (7.115) with, corrected from Förstner's notes,
+c_g + v_g = X Δx, D(c_g) = Bᵀ Σ B (7.115) with, corrected from Förstner,
 
     c_g = −(g(x^a, y^a) + B (l − y^a))          [Förstner (7.99) writes −g(x^a, l): that is only
                                                  right in the first iteration, where y^a = l]
     v   = Σ Bᵀ (B Σ Bᵀ)⁻¹ (c_g − X Δx),  y^a ← l + v               (7.103), (7.128)
 
-(with B = ∂g/∂y = Yᵀ of Förstner's notes, and the sign of (7.93) corrected: Δx = x − x^a). Σ may be
+(with B = ∂g/∂y = Yᵀ of Förstner, and the sign of (7.93) corrected: Δx = x − x^a). Σ may be
 singular — observations held fixed — as long as every B_i Σ_i B_iᵀ is regular (Förstner 6.5.2).
 Parameters may live on manifolds (``ParameterSpace``: tangent-space updates, (7.78)–(7.88)),
 and may obey constraints h(x) = 0, eliminated in each iteration through the null space of ∂h/∂x.

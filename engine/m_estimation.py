@@ -121,7 +121,7 @@ class Norm:
 
 def mdl_cutoff(outlier_fraction: float, outlier_range: float) -> float:
     """Cut-off k of the truncated quadratic from description length, Förstner (1.50)–(1.52) (the
-    seed leaves k to Exercise 4; derived in seed-notes part 1 and checked against Table 1.1):
+    notes leave k to Exercise 4; derived here and checked against Förstner's Table 1.1):
     an observation is coded as an inlier (label −lb(1−ε), Gaussian residual) rather than as an
     outlier (label −lb ε, uniform over the range R) iff (u/σ)² < k² with
     k² = 2 ln((1−ε)/ε) + 2 ln(R/(√(2π) σ)). ``outlier_range`` is R/σ, the width of the

@@ -1,7 +1,7 @@
 """Model selection: compare candidate models fitted to the *same* observations with the *same*
 covariance by correctly normalised Gaussian likelihoods — AIC, AICc, BIC — by Kanatani's
 geometric AIC / MDL for point models with latent true points, and by the description length of
-seed ch. 1.7 (1.48–1.50, generalised).
+Förstner ch. 1.7 (1.48–1.50, generalised).
 
 What is comparable with what: only candidates on identical observations l (same order) and
 identical Σ. Every number here is, up to a constant that depends on l and Σ alone, a penalised
@@ -10,8 +10,8 @@ identical Σ. Every number here is, up to a constant that depends on l and Σ al
 
 Gauss–Markov models (explicit formulas l + v = f(x)), N observations, U free parameters:
 
-* σ0² = 1 known (the theoretical Σ): −2 ln L = Ω + N ln 2π + ln det Σ, Ω = vᵀ Σ⁻¹ v (the seed's
-  (5.24) lacks the |Σ|^{−1/2}; seed-notes part 1, erratum 3); ln det Σ from the covariance's
+* σ0² = 1 known (the theoretical Σ): −2 ln L = Ω + N ln 2π + ln det Σ, Ω = vᵀ Σ⁻¹ v (Förstner's
+  (5.24) lacks the |Σ|^{−1/2}); ln det Σ from the covariance's
   own factor (σ's, Cholesky of the blocks or of the user's full matrix), never an N×N product.
   k = U parameters.
 * σ0² estimated: the profile likelihood at the ML estimate σ̂0² = Ω/N (not Ω/R):
@@ -35,16 +35,16 @@ parameters k): σ̂0² = Ω/R of that candidate, and every candidate is then sco
 σ̂0² Σ as known. (The ML σ̂0² = Ω/N is inconsistent when the latent points grow with N:
 Neyman–Scott.)
 
-Description length (bits), seed (1.50) without outliers (n_O = 0, so no labels Φ_idx):
-Φ = Φ_par + Φ_I. Φ_par = U lb(R/σ_p), σ_p = σ/√n as in the seed: each parameter coded over the
+Description length (bits), Förstner (1.50) without outliers (n_O = 0, so no labels Φ_idx):
+Φ = Φ_par + Φ_I. Φ_par = U lb(R/σ_p), σ_p = σ/√n (Förstner ch. 1.7): each parameter coded over the
 range R to the precision σ/√n of a mean of the n observations (n = N for explicit models, the
-number of points I for point models as in the seed's line; σ² the mean coordinate variance
-tr Σ / N, times σ0²). This is the BIC-type penalty (U/2) lb n plus a range term (seed-notes
-part 1, §1.7); the exact precision ½ lb det Σ_x̂x̂ is not used, because a parameter the data
+number of points I for point models as in Förstner's line; σ² the mean coordinate variance
+tr Σ / N, times σ0²). This is the BIC-type penalty (U/2) lb n plus a range term (Förstner
+ch. 1.7); the exact precision ½ lb det Σ_x̂x̂ is not used, because a parameter the data
 hardly determine (the radius of a circle through nearly collinear points) would then cost
 fewer bits than nothing. Φ_I codes each observation to the resolution ε given the model:
 Σ [(lb e/2) (v/σ)² + ½ lb 2π(σ/ε)²], generalised to −lb L − N lb ε with the normalised
-likelihood above. For point models the seed codes a point as its position along the line
+likelihood above. For point models Förstner codes a point as its position along the line
 (uniform over R, to ε: lb(R/ε)) plus its offset from the line (Gaussian, to ε); generalised:
 d lb(R/ε) per point for the foot point on the manifold plus the Gaussian of the c normal
 offsets with their normal-space covariance B Σ_i Bᵀ (B: orthonormal rows spanning the normals).
@@ -275,7 +275,7 @@ def _check_same(candidates, cov: ObservationCovariance) -> np.ndarray:
 
 def data_range(values: np.ndarray, point_dim: int = 1) -> float:
     """Default range R: the largest extent of the observed values (for points: of any one
-    coordinate), like the seed's image size."""
+    coordinate), like Förstner's image size."""
     v = np.asarray(values, dtype=float).reshape(-1, point_dim)
     r = float(np.max(np.ptp(v, axis=0))) if v.size else 0.0
     if not r > 0:

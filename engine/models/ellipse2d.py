@@ -197,7 +197,7 @@ def ellipse_from_conic(A: float, B: float, C: float, D: float, E: float, F: floa
     """Horn 3.5 (l.708–763), corrected: centre, semi-axes and angle (cx, cy, a, b, θ) of
     A x² + B xy + C y² + D x + E y + F = 0.
 
-    Corrections (Förstner's notes): x0 = (2CD − BE)/(B² − 4AC) (printed with the wrong sign); the
+    Corrections: x0 = (2CD − BE)/(B² − 4AC) (printed with the wrong sign); the
     coefficients are first normalised to A + C > 0 (the axis formulas are not sign invariant);
     θ = ½ atan2(−B, C − A) fixes the major axis (tan 2θ alone only mod π/2); a² and b² need
     B² − 4AC < 0 and F' = F + (D x0 + E y0)/2 < 0, else there is no real ellipse."""

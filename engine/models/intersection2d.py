@@ -1,5 +1,5 @@
-"""The point nearest to several uncertain lines in the plane (Horn 1.1(f) and 5.6, corrected
-per Förstner's notes), as a Gauss–Helmert model with one observation group per line.
+"""The point nearest to several uncertain lines in the plane (Horn 1.1(f) and 5.6,
+corrected), as a Gauss–Helmert model with one observation group per line.
 
 Every line is observed in centroid form: a fixed reference point x0_i (no uncertainty), the
 direction angle α_i of its direction t(α) = (cos α, sin α), and the offset q_i of the line

@@ -25,7 +25,7 @@ Presentation (geometry blocks):
 - ``hessian``: [n, d] with the singular 4×4 covariance (null space [n; 0]).
 - ``homogeneous``: the spherically normalised 4-vector A = [n; −d]/√(1 + d²) (Förstner ch. 20,
   Aᵀ[X; 1] = 0), covariance of rank 3 with null space A, and the reduced 3×3 covariance
-  J_rᵀ Σ_AA J_r with J_r = null(Aᵀ) for tests (Förstner's notes §9.1).
+  J_rᵀ Σ_AA J_r with J_r = null(Aᵀ) for tests.
 
 The planarity test (Förstner (19.94)–(19.99)) is the test of the variance factor against the stated
 point precision: Ω = Σ (n·p_i − d)²/(nᵀΣ_i n) ~ χ²_R under H0, rejected when too large;

@@ -1,5 +1,5 @@
-"""Relative pose of two calibrated views from affine correspondences (Förstner ch. 29, with the
-corrected Jacobians of Förstner's notes), with zero-baseline detection (Förstner ch. 37).
+"""Relative pose of two calibrated views from affine correspondences (Förstner ch. 29, with its
+Jacobians corrected), with zero-baseline detection (Förstner ch. 37).
 
 Conventions. Camera 1 is [I | 0]; a point X (camera-1 frame) is X₂ = R (X − b) in camera 2,
 so b is the direction of the second projection centre in the camera-1 frame (|b| = 1: the
@@ -287,7 +287,7 @@ def affine_jacobian_y(p: np.ndarray, Yn: np.ndarray) -> np.ndarray:
 
 def affine_jacobian_pose(p: np.ndarray, Yn: np.ndarray, parts=None) -> np.ndarray:
     """∂c/∂[δb, δr] (I×3×5) in tangent coordinates (b ← N(b + J_b δb), R ← exp(S(δr)) R):
-    Förstner (29.146), corrected (Förstner's notes §5.1/§9, Alg. 6 lines 13/14):
+    Förstner (29.146), corrected (Alg. 6 lines 13/14):
     D = [(Xᵀ Sᵀ(Rᵀ x̃₂) + Zᵀ R S(x̃₁)) J_b | Xᵀ E S(x̃₂) + Zᵀ Sᵀ(Eᵀ x̃₁)]
     (printed: Sᵀ(R x̃₂) and E Sᵀ(x̃₂), both wrong)."""
     x, z, _, X, Z = parts or _parts(Yn)

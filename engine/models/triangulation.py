@@ -319,7 +319,7 @@ def rule_of_thumb(X: np.ndarray, centers: np.ndarray, sigma_angle: np.ndarray,
     - ``cap`` (38.32)–(38.37), for centres evenly on a spherical cap around the point:
       Z² = Σw s_k²/Σw (s_k = |Z_k − X|), c = cos(δ/2) of the equivalent cap, whose mean
       sin²φ = (2 − c − c²)/3 (38.35) equals the weighted mean over the rays' angles φ_k to e;
-      σ_depth = √3/√T · Z σ_α / √(2 − c − c²) ((38.37) with the square root Förstner's notes omits),
+      σ_depth = √3/√T · Z σ_α / √(2 − c − c²) ((38.37) with the square root Förstner omits),
       σ_lateral = √(6/(T(4 + c + c²))) Z σ_α (38.35).
 
     With ``covariance`` the achieved standard deviations along e and across it (RMS of the two
