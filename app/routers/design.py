@@ -44,8 +44,6 @@ def _run(work: Callable[[], Design], settings: Settings):
 
 
 # -- linear and formulas --------------------------------------------------------------------------
-
-
 @router.post("/linear", response_model=DesignResponse, responses=ESTIMATION_ERRORS,
              summary="Design of a linear model: precision and reliability without "
                      "observations")
@@ -82,7 +80,7 @@ async def expression(
     return await _run(lambda: design.plan_expression(req), settings)
 
 
-# -- catalog point models -------------------------------------------------------------------------
+# -- catalog point models (generated from the registry, app/catalog.py) ----------------------------
 def _point_endpoint(entry: PointModelEntry) -> None:
     name, example = entry.name, entry.design_example
     async def endpoint(req, settings) -> ORJSONResponse:
@@ -109,8 +107,6 @@ for _entry in POINT_MODELS.values():
 
 
 # -- transformations ------------------------------------------------------------------------------
-
-
 _src2 = [[-7.0, 7.0], [1.0, 1.0], [2.0, 2.0], [-1.0, -2.0], [-2.0, -1.0]]
 TRANSFORM2D_EXAMPLE = {
     "kind": "similarity", "source": _src2,
@@ -174,8 +170,6 @@ async def design_transform3d(
 
 
 # -- basis, intersection, triangulation -----------------------------------------------------------
-
-
 BASIS_EXAMPLE = {"x": [1000.0 + k for k in range(11)],
                  "basis": {"kind": "polynomial", "degree": 6}, "covariance": {"sigma": 0.01}}
 
@@ -244,8 +238,6 @@ async def design_triangulation_endpoint(
 
 
 # -- camera calibration ---------------------------------------------------------------------------
-
-
 # the ten control points of /v1/fit/camera's example (Horn 6.5's arm-eye camera) and its DLT
 # camera rounded to 0.01 (depth-normalised), image points with σ = 0.5
 CAMERA_EXAMPLE = {
