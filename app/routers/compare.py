@@ -203,13 +203,13 @@ async def points(
                                 "value": POINTS_EXAMPLE}})],
     settings: Annotated[Settings, Depends(get_settings)],
 ) -> ORJSONResponse:
-    """Every candidate catalog model (line2d, circle2d, ellipse2d for 2-D points; plane3d,
-    sphere3d, cylinder3d for 3-D points) is fitted to the same points and covariance (as
-    /v1/fit/<model>). The true points are latent parameters (d per point, d = 1 for a curve in the plane, 2 for a
+    """Every candidate catalog model (line2d, circle2d, ellipse2d for 2-D points; plane3d, sphere3d,
+    cylinder3d for 3-D points) is fitted to the same points and covariance (as /v1/fit/<model>).
+    The true points are latent parameters (d per point, d = 1 for a curve in the plane, 2 for a
     surface in space), so the criteria are Kanatani's geometric AIC = Ω + 2(d·I + U) and
-    geometric MDL, `aic` (the same with the likelihood's constant) and the description length
-    of Förstner ch. 1.7 (a point coded by its foot on the model and its normal offset). With
-    `variance` = `estimated`, σ0² is estimated as Ω/R of the candidate with the most
-    parameters and used for all."""
+    geometric MDL, `aic` (the same with the likelihood's constant) and the description length of
+    Förstner ch. 1.7 (a point coded by its foot on the model and its normal offset). With
+    `variance` = `estimated`, σ0² is estimated as Ω/R of the candidate with the most parameters
+    and used for all."""
     return await estimate(lambda: solve_points(req), settings)
 
