@@ -10,17 +10,13 @@ from typing import Annotated, Any
 
 from fastapi import APIRouter, Body, Depends
 
-from engine.errors import EngineError, InvalidInput
+from engine.errors import EngineError
 from engine.model_selection import (
     EXPLICIT_CRITERIA,
     POINT_CRITERIA,
-    Comparison,
     compare_explicit,
     compare_points,
-    point_normals,
 )
-from engine.models.base import as_points
-from engine.problem import ExplicitProblem, PointProblem
 from schemas.compare import (
     EXPRESSION_EXAMPLE,
     POINTS_EXAMPLE,
@@ -29,30 +25,16 @@ from schemas.compare import (
     PointsCompareRequest,
 )
 
-from .. import convert, serialize
-from ..adapters.points import point_covariance, start_vector
-from ..catalog import catalog_model
+from .. import serialize
+from ..adapters.compare import expression_candidates, point_candidates
 from ..documents.catalog import geometry_document
+from ..documents.compare import comparison_document
 from ..problems import format_path, json_safe
 from ..responses import ORJSONResponse
 from ..settings import Settings, get_settings
 from .common import ESTIMATION_ERRORS, estimate
 
 router = APIRouter(prefix="/v1/compare", tags=["model selection"])
-
-CRITERIA_TEXT = {
-    "aic": "AIC = −2 ln L + 2k (points: Kanatani's G-AIC plus the likelihood constant "
-           "N ln 2π + ln det Σ, k = U + d·I)",
-    "aicc": "AICc = AIC + 2k(k+1)/(N−k−1) (null for N − k − 1 ≤ 0)",
-    "bic": "BIC = −2 ln L + k ln N",
-    "geometric_aic": "Kanatani's G-AIC = Ω + 2(d·I + U), d the dimension of the model manifold",
-    "geometric_mdl": "Kanatani's G-MDL = Ω + (d·I + U) ln(L/ε)², L = parameter_range, ε² the "
-                     "mean coordinate variance",
-    "description_length": "bits, Förstner (1.50) without outliers: each parameter over the range R "
-                          "to σ/√n, the observations (points: foot on the model and normal "
-                          "offset) to the resolution ε; a difference ΔΦ is a likelihood ratio "
-                          "2^ΔΦ",
-}
 
 
 def _moved(path: tuple, i: int) -> tuple:
@@ -88,89 +70,29 @@ def _fit_all(names: list[str], models: list[str], fits: list[Callable[[], Any]])
     return done, rows
 
 
-def _document(comparison: Comparison, done, rows, docs, criteria, include: bool) -> dict:
-    by_name = {s.name: s for s in comparison.scores}
-    for (i, name, _res), doc in zip(done, docs, strict=True):
-        s = by_name[name]
-        rows[i].update(
-            parameters=doc["parameters"], variance_factor=doc["variance_factor"],
-            verdict=doc["summary"]["verdict"], n_parameters=s.n_parameters,
-            n_latent=s.n_latent, k=s.k, omega=s.omega,
-            likelihood_variance_factor=s.variance_factor, log_likelihood=s.log_likelihood,
-            criteria={c: s.criteria.get(c) for c in criteria},
-            estimation=doc if include else None)
-    rankings = {c: {"criterion": r.criterion, "order": r.order, "values": r.values,
-                    "differences": r.differences, "weights": r.weights,
-                    "preferred": r.preferred} for c, r in comparison.rankings.items()}
-    return json_safe({
-        "kind": comparison.kind, "variance": comparison.variance,
-        "variance_source": comparison.variance_source,
-        "n_observations": comparison.scores[0].n_observations,
-        "parameter_range": comparison.parameter_range, "resolution": comparison.resolution,
-        "criteria": {c: CRITERIA_TEXT[c] for c in criteria},
-        "preferred": {c: r["preferred"] for c, r in rankings.items()},
-        "rankings": rankings, "candidates": rows})
-
-
 def solve_expression(req: ExpressionCompareRequest) -> dict[str, Any]:
     """Fit every explicit candidate (same observations, covariance, groups) and compare."""
-    n = len(req.observations)
-    grp = convert.groups(n, req.groups)
-    cov = convert.covariance(req.covariance, n, grp)
-    opts = convert.options(req.options)
-    names = [c.name for c in req.candidates]
-    if len(set(names)) != len(names):
-        raise InvalidInput("candidate names must be distinct", path=("candidates",))
-
-    def fitter(c):
-        return lambda: ExplicitProblem(c.model, req.variables or {}, req.observations,
-                                       c.parameters, covariance=cov, groups=grp, options=opts,
-                                       max_iterations=req.max_iterations,
-                                       tolerance=req.tolerance).estimate()
-
-    done, rows = _fit_all(names, [c.model for c in req.candidates],
-                          [fitter(c) for c in req.candidates])
+    names, fits, cov = expression_candidates(req)
+    done, rows = _fit_all(names, [c.model for c in req.candidates], fits)
     comparison = compare_explicit([(nm, r) for _i, nm, r in done], cov, variance=req.variance,
                                   parameter_range=req.parameter_range,
                                   resolution=req.resolution)
     docs = [serialize.estimation(r) for _i, _nm, r in done]
-    return _document(comparison, done, rows, docs, EXPLICIT_CRITERIA, req.include_estimation)
+    return comparison_document(comparison, done, rows, docs, EXPLICIT_CRITERIA,
+                               req.include_estimation)
 
 
 def solve_points(req: PointsCompareRequest) -> dict[str, Any]:
     """Fit every catalog candidate to the same points and compare (geometric criteria)."""
-    dim = len(req.points[0])
-    models = [catalog_model(c.model) for c in req.candidates]
-    for i, (c, (model, _fit)) in enumerate(zip(req.candidates, models, strict=True)):
-        if model.point_dim != dim:
-            raise InvalidInput(f"candidate '{c.model}' needs points of dimension "
-                               f"{model.point_dim}, the points have {dim}",
-                               path=("candidates", i, "model"))
-    P = as_points(req.points, dim)
-    cov = point_covariance(req.covariance, len(P), dim)
-    opts = convert.options(req.options)
-    names = [c.name or c.model for c in req.candidates]
-    if len(set(names)) != len(names):
-        raise InvalidInput("candidate names must be distinct (give `name` to candidates of the"
-                           " same model)", path=("candidates",))
-
-    def fitter(c, model, f):
-        def fit():
-            start = start_vector(model, c.start)
-            result = PointProblem(f, P, cov, start=start, options=opts,
-                                  max_iterations=req.max_iterations, model=model).estimate()
-            return result, point_normals(model, result, dim)
-        return fit
-
-    done, rows = _fit_all(names, [c.model for c in req.candidates],
-                          [fitter(c, m, f)
-                           for c, (m, f) in zip(req.candidates, models, strict=True)])
+    names, fits, cov, dim = point_candidates(req)
+    done, rows = _fit_all(names, [c.model for c in req.candidates], fits)
     comparison = compare_points([(nm, r, nr) for _i, nm, (r, nr) in done], cov, dim,
                                 variance=req.variance, parameter_range=req.parameter_range,
                                 resolution=req.resolution)
     docs = [geometry_document(r) for _i, _nm, (r, _nr) in done]
     done = [(i, nm, r) for i, nm, (r, _nr) in done]
-    return _document(comparison, done, rows, docs, POINT_CRITERIA, req.include_estimation)
+    return comparison_document(comparison, done, rows, docs, POINT_CRITERIA,
+                               req.include_estimation)
 
 
 @router.post("/expression", response_model=CompareResponse, responses=ESTIMATION_ERRORS,
