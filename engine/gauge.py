@@ -196,7 +196,7 @@ def _weights(weights: Any, U: int, path: Path) -> np.ndarray:
         return np.ones(U)
     w = finite_array(weights, path, "weights", (U,))
     if np.any((w < 0) | (w > 1)):
-        raise InvalidInput("weights must lie in [0, 1] (seed (15.5))",
+        raise InvalidInput("weights must lie in [0, 1] (Förstner (15.5))",
                            path=(*path, int(np.flatnonzero((w < 0) | (w > 1))[0])))
     return w
 
@@ -334,7 +334,7 @@ def _check_input(Sigma: np.ndarray, lam: np.ndarray, H: np.ndarray, input_weight
         out["input_gauge_residual"] = res
         if res > GAUGE_RTOL:
             raise InvalidInput(f"the covariance is not in the stated input gauge: "
-                               f"‖HᵀW_inΣ‖/(‖HᵀW_in‖‖Σ‖) = {res:.3g} > {GAUGE_RTOL:g} (seed "
+                               f"‖HᵀW_inΣ‖/(‖HᵀW_in‖‖Σ‖) = {res:.3g} > {GAUGE_RTOL:g} (Förstner "
                                "(15.11)); H does not span its null space or input_weights is "
                                "not its gauge", path=("input_weights",), residual=res)
     return out
@@ -427,7 +427,7 @@ def _regular_datum(datum_parameters, weights, U: int, k: int, path: Path) -> np.
     elif weights is not None:
         w = _weights(weights, U, path)
         if not np.all((w == 0) | (w == 1)):
-            raise InvalidInput("the regular S-transformation needs 0/1 weights (seed (15.13))",
+            raise InvalidInput("the regular S-transformation needs 0/1 weights (Förstner (15.13))",
                                path=path)
         d, where = np.flatnonzero(w == 1), path
     else:

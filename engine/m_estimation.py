@@ -125,7 +125,7 @@ def mdl_cutoff(outlier_fraction: float, outlier_range: float) -> float:
     an observation is coded as an inlier (label −lb(1−ε), Gaussian residual) rather than as an
     outlier (label −lb ε, uniform over the range R) iff (u/σ)² < k² with
     k² = 2 ln((1−ε)/ε) + 2 ln(R/(√(2π) σ)). ``outlier_range`` is R/σ, the width of the
-    outliers' uniform distribution in units of the argument's standard deviation; seed model A
+    outliers' uniform distribution in units of the argument's standard deviation; Förstner's model A
     (ε = 8/18, R = 256 px, σ = 5.8 px) gives k = 2.487."""
     eps, rng = float(outlier_fraction), float(outlier_range)
     if not 0.0 < eps < 1.0:

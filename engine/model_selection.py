@@ -51,7 +51,7 @@ offsets with their normal-space covariance B Σ_i Bᵀ (B: orthonormal rows span
 With σ0² estimated the variance factor, a dimensionless ratio, is one more parameter coded to
 its own relative precision √(2/N): ½ lb(N/2) bits (explicit models; for point models
 σ̂0² is Kanatani's and held fixed). The differences of Φ do not depend on ε; they depend on R
-through (ΔU + Δ(dI)) lb R. A difference of ΔΦ bits is a likelihood ratio 2^ΔΦ (seed l.582).
+through (ΔU + Δ(dI)) lb R. A difference of ΔΦ bits is a likelihood ratio 2^ΔΦ.
 
 Akaike weights: exp(−Δ/2) normalised over the ranked candidates (Δ = criterion − its minimum);
 for the description length 2^(−ΔΦ) normalised (the relative code probabilities)."""

@@ -371,7 +371,7 @@ def _check_bounds(samples: int, n_obs: int, n_params: int, max_samples: int,
         raise InvalidInput("samples must be an integer", path=("samples",))
     if samples < n_params + 2:
         raise InvalidInput(f"samples must be at least U + 2 = {n_params + 2} (U = {n_params} "
-                           "parameters) for the covariance test; the seed recommends K > 25 "
+                           "parameters) for the covariance test; Förstner recommends K > 25 "
                            "and more than U(U+1)/2", path=("samples",))
     if samples > max_samples:
         raise ComputeLimitExceeded(f"samples must not exceed {max_samples} (got {samples})",
@@ -552,7 +552,7 @@ def _conclude(rep: MonteCarloReport) -> None:
     U = 0 if rep.parameters is None else len(rep.parameters.names)
     if rep.parameters is not None and rep.samples_used <= U * (U + 1) // 2:
         m.append(f"K = {rep.samples_used} samples do not exceed the U(U+1)/2 = "
-                 f"{U * (U + 1) // 2} elements of the covariance matrix (seed 28.8.3): the "
+                 f"{U * (U + 1) // 2} elements of the covariance matrix (Förstner 28.8.3): the "
                  "covariance test is weak")
     fa = rep.false_alarms
     if fa is not None and fa.check is not None and not fa.check.accepted:

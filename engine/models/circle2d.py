@@ -85,6 +85,6 @@ class Circle2D(PointModel):
             "centroid of the fitted points, a fixed reference without uncertainty: offset q of "
             "the circle along the normal n = (centre − tangent point)/r (0 at the estimate), "
             "direction φ of the tangent (radians, centre on its left), curvature κ = 1/r; "
-            "covariance order [q, φ, κ] (seed ch. 33, corrected)",
+            "covariance order [q, φ, κ] (Förstner ch. 33, corrected)",
             extra={"tangent_point": t0, "normal": n0})
         return [circle, segment]

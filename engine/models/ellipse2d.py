@@ -405,7 +405,7 @@ class Ellipse2D(PointModel):
             J_e[4] = row * ANGLE_STD_CAP / np.sqrt(float(row @ Sxx @ row))
         ell = GeometryBlock(
             "ellipse", [("center", 2), ("semi_axes", 2), ("angle", 1)], e_vals, J_e,
-            "centroid form (seed (23.1)): centre (x, y), semi-axes a ≥ b, angle θ of the major "
+            "centroid form (Förstner (23.1)): centre (x, y), semi-axes a ≥ b, angle θ of the major "
             "axis from the x axis, counter-clockwise, radians in (−π/2, π/2]; covariance order "
             "[cx, cy, a, b, θ]. First order; near a circle a, b and θ are not Gaussian and θ "
             "is undetermined (when its standard deviation would exceed π/√12, that of an angle "
@@ -417,10 +417,10 @@ class Ellipse2D(PointModel):
         conic = GeometryBlock(
             "conic", [("coefficients", 6)], k, J_k,
             "conic vech C = [a, b, c, d, e, f] of a x² + 2b xy + c y² + 2d x + 2e y + f = 0 "
-            "(C = [[a, b, d], [b, c, e], [d, e, f]], seed (23.2)/(23.4)), spectrally normalised "
-            "(seed (23.7)/(23.8)): ac − b² = 1 with a + c > 0, negative inside the ellipse; "
-            "covariance 6×6 of rank 5, its null space the constraint gradient "
-            "[c, −2b, a, 0, 0, 0] (seed (23.39))",
+            "(C = [[a, b, d], [b, c, e], [d, e, f]], Förstner (23.2)/(23.4)), spectrally "
+            "normalised (Förstner (23.7)/(23.8)): ac − b² = 1 with a + c > 0, negative inside "
+            "the ellipse; covariance 6×6 of rank 5, its null space the constraint gradient "
+            "[c, −2b, a, 0, 0, 0] (Förstner (23.39))",
             extra={"null_space": grad / np.linalg.norm(grad),
                    "polynomial": np.array([k[0], 2 * k[1], k[2], 2 * k[3], 2 * k[4], k[5]]),
                    "polynomial_order": ["A (x²)", "B (xy)", "C (y²)", "D (x)", "E (y)",
@@ -428,9 +428,9 @@ class Ellipse2D(PointModel):
         cm, J_m = minimal_conic(x)
         minimal = GeometryBlock(
             "conic_minimal", [("coefficients", 5)], cm, J_m,
-            "minimal ellipse parameters of seed (23.10): [bσ, cᵐ, dσ, eσ, fσ] of the "
+            "minimal ellipse parameters of Förstner (23.10): [bσ, cᵐ, dσ, eσ, fσ] of the "
             "spectrally normalised conic with cᵐ = (cσ − aσ)/2; aσ = √(1 + bσ² + cᵐ²) − cᵐ and "
-            "cσ = √(1 + bσ² + cᵐ²) + cᵐ (seed (23.11)); full-rank 5×5 covariance")
+            "cσ = √(1 + bσ² + cᵐ²) + cᵐ (Förstner (23.11)); full-rank 5×5 covariance")
         sm, J_s = shape_matrix(x)
         shape = GeometryBlock(
             "shape_matrix", [("center", 2), ("matrix", 3)], sm, J_s,

@@ -169,7 +169,7 @@ class Plane3D(PointModel):
         homogeneous = GeometryBlock(
             "homogeneous", [("vector", 4)], A, JA,
             "spherically normalised homogeneous plane A = [n; −d]/√(1 + d²) with Aᵀ[X; 1] = 0 "
-            "for points X on the plane (seed ch. 20; in the units of the coordinates); "
+            "for points X on the plane (Förstner ch. 20; in the units of the coordinates); "
             "covariance order [A1, A2, A3, A4], rank 3 with null space A. 'reduced': the 3×3 "
             "covariance of the reduced coordinates J_rᵀ ΔA, J_r = null(Aᵀ) (rows of 'basis' = "
             "columns of J_r), the form to use in tests",
@@ -196,7 +196,7 @@ def centroid_block(n: np.ndarray, d: float, T: np.ndarray, St: np.ndarray,
     J[2, :2] = T.T @ q2
     block = GeometryBlock(
         "centroid", [("offset", 1), ("phi", 1), ("psi", 1)], np.zeros(3), J,
-        "centroid form (seed ch. 19): the plane through the centroid X0 (the point of the "
+        "centroid form (Förstner ch. 19): the plane through the centroid X0 (the point of the "
         "plane with the least variance across it, a fixed reference without uncertainty) "
         "with normal n and in-plane axes q1, q2 ([q1, q2, n] right-handed; q1 the best "
         "determined tilt direction, for isotropic points the major axis of the point "

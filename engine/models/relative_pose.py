@@ -9,7 +9,7 @@ OpenCV's convention X₂ = R X + t has the same R and t = −R b.
 
 An affine correspondence i is one observation group of 8 values
 y_i = [x₁, y₁, x₂, y₂, a₁₁, a₂₁, a₁₂, a₂₂]: the point in image 1, in image 2, and the local
-affinity A (column-wise vectorised, seed convention (29.19)) that maps image-1 neighbourhoods
+affinity A (column-wise vectorised, Förstner's convention (29.19)) that maps image-1 neighbourhoods
 to image 2, dx₂ = A dx₁ (29.14). Pixel coordinates with calibration matrices K₁, K₂ (last row
 [0, 0, 1] after scaling) are mapped linearly to normalised ones inside the constraints, so
 residuals and fitted values stay in the units given.
@@ -706,8 +706,8 @@ def fit_relative_pose(points1, points2, affinities, covariance: ObservationCovar
     seed_indicator = {"singular_values": sv / sv[0],
                       "description": "singular values (relative to the largest) of the 3I×9 "
                                      "linear constraint matrix of E (29.65): a pure rotation "
-                                     "leaves three ≈ 0 (every E = S(b)Rᵀ fits, seed (37.17)), a "
-                                     "general pose one; informative for I ≥ 3"}
+                                     "leaves three ≈ 0 (every E = S(b)Rᵀ fits, Förstner "
+                                     "(37.17)), a general pose one; informative for I ≥ 3"}
 
     R_rot = rotation_start(Yn, _weights(covariance, C.n))
     rot_result = None

@@ -97,7 +97,7 @@ class Similarity2D(TransformModel):
     dim = 2
     min_pairs = 2
     parameter_names = ("a", "b", "c", "d")
-    representation = ("similarity t = [a −b; b a] s + (c, d) of seed (6.62): a = λ cos φ, "
+    representation = ("similarity t = [a −b; b a] s + (c, d) of Förstner (6.62): a = λ cos φ, "
                       "b = λ sin φ (scale λ, angle φ), translation (c, d); order [a, b, c, d]")
 
     def initial(self, source, target, weights, alpha):
@@ -250,7 +250,7 @@ class Homography2D(TransformModel):
     representation = ("homography t̃ ≅ H s̃ (homogeneous, s̃ = [x, y, 1]), H as the unit vector "
                       "h = [h11, h12, h13, h21, …, h33] (row-major) with ‖H‖_F = 1 and "
                       "det H > 0; 8 degrees of freedom: the covariance (9×9) is of rank 8 with "
-                      "null space h (tangent space of the unit sphere, seed ch. 24)")
+                      "null space h (tangent space of the unit sphere, Förstner ch. 24)")
 
     def __init__(self) -> None:
         super().__init__()

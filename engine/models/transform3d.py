@@ -173,7 +173,7 @@ class _Orientation3D(TransformModel):
             "the estimate is 0 and its covariance is the uncertainty of R̂ in the target frame)"
             ", translation τ" + (" and scale λ" if self.scale else "") + " of t = "
             + ("λ" if self.scale else "") + "R s + τ (partially exponential representation ζ "
-            "of seed ch. 18); covariance order [δr1, δr2, δr3, tx, ty, tz"
+            "of Förstner ch. 18); covariance order [δr1, δr2, δr3, tx, ty, tz"
             + (", scale]" if self.scale else "]"),
             extra={"rotation_matrix": R})
         return [main, *rotation_blocks(R, lam, t, size, self.scale)]

@@ -343,7 +343,7 @@ def rule_of_thumb(X: np.ndarray, centers: np.ndarray, sigma_angle: np.ndarray,
     lat_p = Zp * sig / np.sqrt(T)
     planar = {"distance_Z": Zp, "spread_S": S, "lateral": float(lat_p),
               "depth": float(Zp / S * lat_p) if S > 0 else None,
-              "formula": "seed (38.14): sigma_lateral = Z sigma_angle/sqrt(T), sigma_depth = "
+              "formula": "Förstner (38.14): sigma_lateral = Z sigma_angle/sqrt(T), sigma_depth = "
                          "(Z/S) sigma_lateral; Z = RMS distance of the centres from the point "
                          "along depth_direction, S = RMS distance of the centres from their "
                          "centroid across it (38.12)"}
@@ -356,7 +356,7 @@ def rule_of_thumb(X: np.ndarray, centers: np.ndarray, sigma_angle: np.ndarray,
            else None,
            "lateral": float(Zc * sig / np.sqrt(T * (1.0 - m / 2.0))),
            "depth": float(Zc * sig / np.sqrt(T * m)) if m > 0 else None,
-           "formula": "seed (38.37) corrected (square root): sigma_depth = sqrt(3/T) Z "
+           "formula": "Förstner (38.37) corrected (square root): sigma_depth = sqrt(3/T) Z "
                       "sigma_angle / sqrt(2 - cos(delta/2) - cos^2(delta/2)), and from (38.35)"
                       " sigma_lateral = sqrt(6/(T (4 + cos(delta/2) + cos^2(delta/2)))) Z "
                       "sigma_angle; Z = RMS range of the centres, delta = the angular diameter "
@@ -364,7 +364,7 @@ def rule_of_thumb(X: np.ndarray, centers: np.ndarray, sigma_angle: np.ndarray,
                       "depth_direction, (2 - cos(delta/2) - cos^2(delta/2))/3, equals that of "
                       "the rays (null where no cap has it)"}
     out = {"depth_direction": e, "T": T, "sigma_angle": sig, "planar": planar, "cap": cap,
-           "description": "rules of thumb of seed ch. 38 beside the achieved precision: planar "
+           "description": "rules of thumb of Förstner ch. 38 beside the achieved precision: planar "
                           "for centres spread across the viewing direction, cap for centres "
                           "evenly on a sphere around the point; sigma_angle = RMS angular "
                           "precision (for views sigma_image / principal distance); lateral = "

@@ -25,9 +25,9 @@ COINCIDENCE = 1e-12    # relative distance below which two points are taken as c
 COLLINEAR = 1e-9       # relative smallest singular value below which points are collinear
 
 TEXT = ("value: t = Im(c) of the cross ratio c = [(z1 − z4)/(z2 − z4)] / [(z1 − z3)/(z2 − "
-        "z3)], zᵢ = xᵢ + j·yᵢ (seed (22.2)); t = 0 iff the four points are co-circular or "
+        "z3)], zᵢ = xᵢ + j·yᵢ (Förstner (22.2)); t = 0 iff the four points are co-circular or "
         "collinear. covariance [[σ_t²]] first order. jacobian: ∂t/∂(x1, y1, x2, y2, x3, y3, "
-        "x4, y4) (point-major). test: T = t/σ_t ~ N(0, 1) under co-circularity (seed (22.4)), "
+        "x4, y4) (point-major). test: T = t/σ_t ~ N(0, 1) under co-circularity (Förstner (22.4)), "
         "two-sided; |T| does not depend on the order of the points when each point's covariance "
         "is isotropic (with anisotropic covariances only near co-circularity).")
 

@@ -60,11 +60,11 @@ def matrix_inverse(matrix: Any, covariance: Any, *, vec_order: str,
             else "columns stacked: [B11, B21, …, Bn1, B12, …]")
     text = (f"value: B = A⁻¹ (n×n). covariance: of vec(B), {vec_order.replace('_', '-')} "
             f"({what}), first order. jacobian: ∂vec(B)/∂vec(A), both in the same order "
-            f"(= −(B ⊗ Bᵀ) row-major, −(Bᵀ ⊗ B) column-major; seed ch. 14).")
+            f"(= −(B ⊗ Bᵀ) row-major, −(Bᵀ ⊗ B) column-major; Förstner ch. 14).")
     std = np.sqrt(np.clip(np.diag(C), 0.0, None))
     return Propagation(B, C, J, text, extras={
         "vec_order": vec_order, "condition_number": condition,
         "std_matrix": std.reshape((n, n), order="F" if vec_order == "column_major" else "C"),
         "note": "first order only: when σ(A) is not small against the smallest singular value "
-                "of A, the inverse is biased and its moments may not exist (seed ch. 13)",
+                "of A, the inverse is biased and its moments may not exist (Förstner ch. 13)",
         "smallest_singular_value": float(s[-1])})

@@ -52,11 +52,11 @@ MOTION = ("a motion M = [[R, Z], [0ᵀ, 1]] maps a point x to R x + Z (R the rot
 DESCRIPTION = {
     EXPONENTIAL: "s = [r_x, r_y, r_z, t_x, t_y, t_z], the exponential representation: the "
                  "uncertain motion is exp(A(s)) M with A(s) = [[S(r), t], [0ᵀ, 0]] (a left, "
-                 "global-frame perturbation, seed (18.1)/(18.2)); exp(A(s)) = [[exp(S(r)), "
+                 "global-frame perturbation, Förstner (18.1)/(18.2)); exp(A(s)) = [[exp(S(r)), "
                  "V(r) t], [0ᵀ, 1]]; r in radians, t in the units of the translation",
     PARTIALLY_EXPONENTIAL: "ζ = [ρ_x, ρ_y, ρ_z, τ_x, τ_y, τ_z], the partially exponential "
                            "representation: the uncertain motion has rotation exp(S(ρ)) R (a "
-                           "left, global-frame small rotation) and translation Z + τ (seed "
+                           "left, global-frame small rotation) and translation Z + τ (Förstner "
                            "(18.4)); ρ in radians, τ in the units of the translation",
 }
 

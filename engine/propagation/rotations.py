@@ -95,7 +95,7 @@ class Parametrisation:
                     "q); an input quaternion is normalised (the Jacobian includes that)")
         if self.kind == "cayley":
             return ("Cayley (Gibbs) vector u = tan(θ/2)·axis = q_vec/q_w, [u_x, u_y, u_z], R = "
-                    "((1 − |u|²) I + 2 u uᵀ + 2 S(u)) / (1 + |u|²) (seed (41.13), (41.18)); "
+                    "((1 − |u|²) I + 2 u uᵀ + 2 S(u)) / (1 + |u|²) (Förstner (41.13), (41.18)); "
                     "undefined at θ = π")
         seq = self.sequence.upper() if self.sequence else "???"
         if self.frame == "intrinsic":
@@ -224,7 +224,7 @@ def gimbal_lock(p: Parametrisation, angles: np.ndarray) -> dict[str, Any]:
             "det_jacobian": det, "reciprocal_condition": float(s[-1] / s[0]),
             "condition_number": float(s[0] / s[-1]) if s[-1] > 0 else None,
             "near_gimbal_lock": bool(abs(det) < NEAR_GIMBAL_LOCK),
-            "description": "J = ∂δr/∂[a1, a2, a3] (seed (35.30)); |det J| = |cos a2| for "
+            "description": "J = ∂δr/∂[a1, a2, a3] (Förstner (35.30)); |det J| = |cos a2| for "
                            "Tait–Bryan, |sin a2| for proper Euler sequences, 0 at the gimbal "
                            f"lock; near_gimbal_lock when |det J| < {NEAR_GIMBAL_LOCK:g}, and "
                            "first-order propagation needs the angles' standard deviations "
