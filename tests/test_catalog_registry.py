@@ -62,3 +62,17 @@ def test_the_fit_routes_come_from_the_registry_alone():
     for n in POINT_MODELS:
         assert OWNERS[(f"/v1/fit/{n}", "POST")] == "point_models"
         assert OWNERS[(f"/v1/design/{n}", "POST")] == "design"
+
+
+@pytest.mark.parametrize("name", list(POINT_MODELS))
+def test_every_registered_model_is_a_monte_carlo_problem(name):
+    """The check route takes every registered model (its first worked example, a few
+    samples): the names of the check's schema are the registry's."""
+    from fastapi.testclient import TestClient
+
+    body = {"catalog": {"model": name, **POINT_MODELS[name].examples[0].value},
+            "samples": 12, "seed": 3}
+    r = TestClient(app).post("/v1/check/monte-carlo", json=body)
+    assert r.status_code == 200, r.text[:300]
+    samples = r.json()["samples"]
+    assert samples["done"] == 12 and samples["used"] + sum(samples["failed"].values()) == 12
