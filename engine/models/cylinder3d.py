@@ -36,7 +36,8 @@ from .plane3d import COLLINEAR, positive_sign, surface_test
 from .sphere3d import COPLANAR
 
 SEARCH_DIRECTIONS = 600     # axis directions of the start search on the half sphere
-REFINE_ROUNDS = 30          # local 3×3 refinements of the best direction, step halved each time
+REFINE_STEP = 1e-10         # local 3×3 refinement of the best direction down to this step
+REFINE_ROUNDS = 400         # (radians; halved whenever the centre is best), at most this often
 
 
 class AxisLine:
@@ -145,7 +146,7 @@ def _circle_residuals(P: np.ndarray, w: np.ndarray, dirs: np.ndarray
     across it, [c1, c2, k] (|s|² = 2 cᵀs + k, r² = k + |c|²), and its residual sum of
     squares."""
     D = len(dirs)
-    T = np.stack([tangent_basis(a) for a in dirs])              # D×3×2
+    T = _across(dirs)                                           # D×3×2
     S = np.einsum("ni,dij->dnj", P, T)                          # D×N×2
     A = np.concatenate([2 * S, np.ones((D, len(P), 1))], axis=2)
     b = (S ** 2).sum(axis=2)
@@ -154,6 +155,15 @@ def _circle_residuals(P: np.ndarray, w: np.ndarray, dirs: np.ndarray
     sol = np.linalg.solve(N, np.einsum("dni,dn->di", Aw, b)[..., None])[..., 0]
     res = b - np.einsum("dni,di->dn", A, sol)
     return sol, (w * res ** 2).sum(axis=1)
+
+
+def _across(dirs: np.ndarray) -> np.ndarray:
+    """An orthonormal basis (D×3×2) of the plane across each unit direction (D×3)."""
+    helper = np.zeros_like(dirs)
+    helper[np.arange(len(dirs)), np.argmin(np.abs(dirs), axis=1)] = 1.0
+    e1 = np.cross(dirs, helper)
+    e1 /= np.linalg.norm(e1, axis=1)[:, None]
+    return np.stack([e1, np.cross(dirs, e1)], axis=2)
 
 
 def _hemisphere(n: int) -> np.ndarray:
@@ -200,8 +210,10 @@ def direct_cylinder(points: np.ndarray, weights: np.ndarray | None = None) -> np
     best = dirs[int(np.argmin(cost))]
     step = np.pi / np.sqrt(SEARCH_DIRECTIONS)
     grid = np.array([(i, j) for i in (-1, 0, 1) for j in (-1, 0, 1)], dtype=float)
-    for _ in range(REFINE_ROUNDS):
-        cand = best + step * grid @ tangent_basis(best).T
+    for _ in range(REFINE_ROUNDS):       # to the algebraic minimum, whatever the path
+        if step < REFINE_STEP:
+            break
+        cand = best + step * grid @ _across(best[None, :])[0].T
         cand /= np.linalg.norm(cand, axis=1)[:, None]
         _, c = _circle_residuals(Q, w, cand)
         k = int(np.argmin(c))
@@ -214,7 +226,7 @@ def direct_cylinder(points: np.ndarray, weights: np.ndarray | None = None) -> np
     if not r2 > 0 or not np.isfinite(r2):
         raise DegenerateConfiguration("no real cylinder fits these points", path=("points",))
     d = positive_sign(best)
-    point = m + scale * (tangent_basis(best) @ c)
+    point = m + scale * (_across(best[None, :])[0] @ c)
     z = point - (point @ d) * d
     return np.r_[z, d, scale * np.sqrt(r2)]
 
