@@ -428,7 +428,7 @@ def _run(args: argparse.Namespace) -> int:
             if not args.json:
                 if bar is not None:
                     bar.close()
-                print(summary.render(doc, title))
+                print(summary.render(doc, title, body))
                 if batch and k + 1 < len(jobs):
                     print()
             if args.html:

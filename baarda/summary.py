@@ -7,7 +7,10 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterable, Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from schemas.units import ReportUnits
 
 MAX_ROWS = 20
 """At most this many flagged groups (or rejected points) are listed."""
@@ -35,6 +38,19 @@ def num(x: Any, digits: int = 6) -> str:
     if isinstance(x, (list, tuple)):
         return "[" + ", ".join(num(v, digits) for v in x) + "]"
     return str(x)
+
+
+def with_unit(text: str, unit: str | None) -> str:
+    """A formatted number and its unit (``options.units`` of the request); none invented."""
+    return f"{text} {unit}" if unit and text != "–" else text
+
+
+def _label(unit: str | None) -> str:
+    return f" [{unit}]" if unit else ""
+
+
+OBSERVATION_UNIT = frozenset({"max_residual", "max_mdb"})
+"""Extremes in the unit of the observations."""
 
 
 def flag(x: bool | None) -> str:
@@ -69,7 +85,8 @@ def _test_line(test: dict[str, Any] | None) -> str:
             f" at α = {num(test.get('alpha'), 3)}")
 
 
-def _parameters(p: dict[str, Any], empirical: bool = True) -> list[str]:
+def _parameters(p: dict[str, Any], empirical: bool = True,
+                units: ReportUnits | None = None) -> list[str]:
     names = p.get("names") or []
     if not names:               # a network: its points are the unknowns (_network_points)
         return []
@@ -81,21 +98,23 @@ def _parameters(p: dict[str, Any], empirical: bool = True) -> list[str]:
     rows = [header]
     emp = p.get("std_empirical") or [None] * len(names)
     for i, name in enumerate(names):
-        row = [name, num(values[i], 8), num(std[i], 4)]
+        unit = units.parameter(name) if units else None
+        row = [name, with_unit(num(values[i], 8), unit), with_unit(num(std[i], 4), unit)]
         if empirical:
-            row.append(num(emp[i], 4))
+            row.append(with_unit(num(emp[i], 4), unit))
         rows.append(row)
     return table(rows)
 
 
-def _extremes(summary: dict[str, Any]) -> list[str]:
+def _extremes(summary: dict[str, Any], units: ReportUnits | None = None) -> list[str]:
     rows = [["self-diagnosis", "value", "at group", "threshold", "acceptable"]]
     for key, label in EXTREMES:
         e = summary.get(key)
         if not e:
             continue
-        rows.append([label, num(e.get("value")), num(e.get("at")), num(e.get("threshold")),
-                     flag(e.get("acceptable"))])
+        unit = units.observations if units and key in OBSERVATION_UNIT else None
+        rows.append([label, with_unit(num(e.get("value")), unit), num(e.get("at")),
+                     with_unit(num(e.get("threshold")), unit), flag(e.get("acceptable"))])
     return table(rows) if len(rows) > 1 else []
 
 
@@ -110,9 +129,9 @@ def _test_levels(levels: dict[str, Any] | None) -> list[str]:
     return [f"test levels: δ0 = {num(levels.get('delta0'), 4)}; {dims}"]
 
 
-def _flagged(diagnostics: Iterable[dict[str, Any]]) -> list[str]:
-    rows = [["group", "observations", "residual v", "test statistic", "p-value",
-             "estimated error", "MDB"]]
+def _flagged(diagnostics: Iterable[dict[str, Any]], unit: str | None = None) -> list[str]:
+    rows = [["group", "observations", f"residual v{_label(unit)}", "test statistic", "p-value",
+             f"estimated error{_label(unit)}", f"MDB{_label(unit)}"]]
     untested = []
     for d in diagnostics:
         if d.get("outlier"):
@@ -207,8 +226,9 @@ def _network_points(points: list[dict[str, Any]] | None) -> list[str]:
     return out
 
 
-def estimation(doc: dict[str, Any], title: str = "") -> str:
-    """An estimation response (``EstimationResponse``, ``CatalogResponse``)."""
+def estimation(doc: dict[str, Any], title: str = "", units: ReportUnits | None = None) -> str:
+    """An estimation response (``EstimationResponse``, ``CatalogResponse``); ``units``: those
+    of the request (``schemas.units.request_units``), printed next to the values."""
     s = doc.get("summary") or {}
     vf = doc.get("variance_factor") or {}
     variance = [f"estimated variance factor σ̂0² = {num(vf.get('estimate'))} "
@@ -223,20 +243,22 @@ def estimation(doc: dict[str, Any], title: str = "") -> str:
     from schemas.result import diagnostic_rows  # lazily: `baarda --help` loads no pydantic
 
     return sections(title, _verdict(s.get("verdict"), s.get("messages")), variance,
-                    _parameters(doc.get("parameters") or {}), _geometry(doc.get("geometry")),
+                    _parameters(doc.get("parameters") or {}, units=units),
+                    _geometry(doc.get("geometry")),
                     _network_points(doc.get("points") if "dimension" in doc else None),
-                    _extremes(s) + _test_levels(doc.get("test_levels")),
-                    _flagged(diagnostic_rows(doc.get("diagnostics"))), _reports(doc))
+                    _extremes(s, units) + _test_levels(doc.get("test_levels")),
+                    _flagged(diagnostic_rows(doc.get("diagnostics")),
+                             units.observations if units else None), _reports(doc))
 
 
-def design(doc: dict[str, Any], title: str = "") -> str:
+def design(doc: dict[str, Any], title: str = "", units: ReportUnits | None = None) -> str:
     """A design response (``DesignResponse``): precision and reliability before measuring."""
     s = doc.get("summary") or {}
     return sections(title, _verdict(s.get("verdict"), s.get("messages"),
                                     " (planned configuration)"),
                     [f"redundancy R = {num(doc.get('redundancy'))}"],
-                    _parameters(doc.get("parameters") or {}, empirical=False),
-                    _extremes(s) + _test_levels(doc.get("test_levels")))
+                    _parameters(doc.get("parameters") or {}, empirical=False, units=units),
+                    _extremes(s, units) + _test_levels(doc.get("test_levels")))
 
 
 def monte_carlo(doc: dict[str, Any], title: str = "") -> str:
@@ -304,16 +326,22 @@ def propagation(doc: dict[str, Any], title: str = "") -> str:
                     [str(doc.get("representation"))])
 
 
-def render(doc: dict[str, Any], title: str = "") -> str:
-    """The summary for any response document, chosen by its fields."""
+def render(doc: dict[str, Any], title: str = "", request: dict[str, Any] | None = None) -> str:
+    """The summary for any response document, chosen by its fields; ``request``: the request
+    that produced it (its ``options.units`` are printed next to the values)."""
+    units = None
+    if request is not None:
+        from schemas.units import request_units  # lazily: `baarda --help` loads no pydantic
+
+        units = request_units(request) or None
     if "variance_factor" in doc and "diagnostics" in doc:
-        return estimation(doc, title)
+        return estimation(doc, title, units)
     if "samples" in doc and "tests" in doc:
         return monte_carlo(doc, title)
     if "rankings" in doc:
         return compare(doc, title)
     if "redundancy" in doc and "summary" in doc:
-        return design(doc, title)
+        return design(doc, title, units)
     if "value" in doc and "std" in doc:
         return propagation(doc, title)
     return str(doc)

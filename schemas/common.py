@@ -9,6 +9,8 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, PlainValidator, WithJsonSchema, model_validator
 
+from .units import Units
+
 MAX_MAGNITUDE = 1e50
 """Largest magnitude of a number in a request (app/strict_json.py also refuses nonzero
 magnitudes below 1e-50, which a JSON schema cannot say)."""
@@ -109,6 +111,11 @@ class TestOptions(StrictModel):
                                                  "largest test statistic over all tested "
                                                  "groups (familywise, Šidák; default 0.01): "
                                                  "below it the verdict is `suspect`.")
+    units: Units | None = Field(None, exclude=True,
+                                description="Units of the parameters and observations, shown "
+                                            "in the HTML report and the CLI summary next to "
+                                            "the values (labels only: not used in the "
+                                            "computation; docs/reports.md).")
 
     @model_validator(mode="after")
     def _alpha_or_delta0(self) -> TestOptions:

@@ -455,3 +455,25 @@ def test_help_is_fast_and_imports_no_heavy_module():
                           timeout=60, cwd=Path(__file__).resolve().parents[1])
     assert done.returncode == 0, done.stderr
     assert done.stdout.strip().splitlines()[-1] == "[]"
+
+
+def test_units_of_the_request_are_printed_next_to_the_values(capsys, tmp_path):
+    o = seed_oracle()
+    path = tmp_path / "units.json"
+    path.write_text(json.dumps({**DESIGN, "options": {**DESIGN["options"], "units": {
+        "parameters": {"intercept": "mm", "slope": "mm/K"}, "observations": "mm"}}}))
+    code, out, _ = run(capsys, "adjust", path)
+    assert code == 0
+    for i, (name, unit) in enumerate((("intercept", "mm"), ("slope", "mm/K"))):
+        u = re.escape(unit)
+        m = re.search(rf"^\s+{name}\s+{NUMBER} {u}\s+{NUMBER} {u}\s+{NUMBER} {u}$", out, re.M)
+        assert m, out
+        assert float(m.group(1)) == pytest.approx(o["x"][i], rel=1e-7)
+        assert float(m.group(2)) == pytest.approx(o["std"][i], rel=1e-3)
+    m = re.search(r"largest minimal detectable bias\s+" + NUMBER + " mm", out)
+    assert float(m.group(1)) == pytest.approx(o["mdb"].max(), rel=1e-5)
+    assert re.search(r"maximal test statistic \|z\|\s+" + NUMBER + r"\s+3\s", out)
+    design = tmp_path / "design.json"
+    design.write_text(json.dumps(DESIGN))
+    code, plain, _ = run(capsys, "adjust", design)
+    assert " mm" not in plain and "[mm]" not in plain

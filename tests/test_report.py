@@ -430,3 +430,66 @@ def test_several_rejections_from_one_blunder_suggest_snooping():
     snooped = parse(client.post("/v1/adjust/linear", headers=HTML, json={
         **req, "options": {"outliers": "snooping"}}).text)
     assert snooped.find(".//*[@id='spread']") is None
+
+
+# -- units: labels from options.units, next to the values; none invented -----------------------
+def test_units_of_the_request_appear_next_to_the_values_and_none_without_them():
+    xs = np.array([0.0, 1, 2, 3, 4, 5])
+    l = np.array([10.02, 10.49, 11.03, 11.48, 12.01, 12.52])          # mm, over °C
+    A = np.column_stack([np.ones(6), xs])
+    req = {"design_matrix": A.tolist(), "observations": l.tolist(),
+           "covariance": {"sigma": 0.02}, "parameter_names": ["length", "expansion"]}
+    units = {"parameters": {"length": "mm", "expansion": "mm/°C"}, "observations": "mm"}
+    x, std, std_emp, *_ = linear_oracle(A, l, 0.02)
+    page = client.post("/v1/adjust/linear", headers=HTML,
+                       json={**req, "options": {"units": units}}).text
+    root = parse(page)
+    params = section_table(root, "parameters")[1:]
+    for row, xi, si, ei, unit in zip(params, x, std, std_emp, ("mm", "mm/°C"), strict=True):
+        assert all(cell.endswith(f" {unit}") for cell in row[1:]), row
+        cut = len(unit) + 1
+        assert [float(c[:-cut]) for c in row[1:4]] == pytest.approx([xi, si, ei], rel=1e-5)
+        lo, hi = (float(v) for v in row[4][:-cut].strip("[]").split(","))
+        assert [lo, hi] == pytest.approx([xi - 1.959964 * si, xi + 1.959964 * si], rel=1e-6)
+    # residuals, estimated errors and MDBs in the unit of the observations; tests have none
+    head = [text(th) for th in root.find(".//table[@id='observation-table']").iter("th")]
+    assert head[2:9] == ["residual v [mm]", "redundancy r", "test statistic", "p-value",
+                         "estimated error [mm]", "MDB [mm]", "sensitivity"]
+    summary = {row[0]: row for row in section_table(root, "summary")}
+    assert summary["largest |residual|"][1].endswith(" mm")
+    v_max = float(summary["largest |residual|"][1][:-3])
+    assert v_max == pytest.approx(np.abs(A @ x - l).max(), rel=1e-5)
+    assert summary["largest minimal detectable bias"][1].endswith(" mm")
+    assert not summary["largest test statistic"][1].endswith("mm")
+    assert text(root.find(".//*[@id='key-figures']")).startswith("6 observations [mm] in 6")
+    # the same without units: bare numbers, no unit anywhere
+    plain = client.post("/v1/adjust/linear", headers=HTML, json=req).text
+    root = parse(plain)
+    for row in section_table(root, "parameters")[1:]:
+        float(row[1]), float(row[2])                     # bare numbers parse
+    assert " mm" not in plain and "[mm]" not in plain
+    head = [text(th) for th in root.find(".//table[@id='observation-table']").iter("th")]
+    assert head[2] == "residual v"
+    # a unit for a parameter the answer does not have is said, not silently dropped
+    misspelt = parse(client.post("/v1/adjust/linear", headers=HTML, json={
+        **req, "options": {"units": {"parameters": {"lenght": "mm"}}}}).text)
+    note = text(misspelt.find(".//p[@class='note unit-note']"))
+    assert "'lenght'" in note and "length, expansion" in note
+    # the JSON answer is the same with and without units (labels only)
+    a = client.post("/v1/adjust/linear", json={**req, "options": {"units": units}}).json()
+    assert a["parameters"]["values"] == client.post("/v1/adjust/linear", json=req).json()[
+        "parameters"]["values"]
+
+
+@pytest.mark.parametrize("units, path", [
+    ({"observations": ""}, ["options", "units", "observations"]),
+    ({"observations": "m\n"}, ["options", "units", "observations"]),
+    ({"length": "m"}, ["options", "units", "length"]),
+])
+def test_bad_units_are_problems_with_the_field_path(units, path):
+    r = client.post("/v1/adjust/linear", json={
+        "design_matrix": [[1.0], [1.0]], "observations": [1.0, 2.0],
+        "options": {"units": units}})
+    assert r.status_code == 422 and r.headers["content-type"] == "application/problem+json"
+    locs = [e.get("loc") for e in r.json().get("errors", [])]
+    assert any(loc[:len(path)] == path for loc in locs if loc), r.json()

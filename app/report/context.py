@@ -12,6 +12,7 @@ import numpy as np
 from scipy import stats
 
 from schemas.result import diagnostic_rows
+from schemas.units import ReportUnits
 
 MAX_ROWS = 300
 """Rows of the per-observation table: every flagged group and the first others up to this."""
@@ -76,6 +77,9 @@ class Context:
     n_unknowns: int | None = None
     sigma0: float | None = None
     spread: str | None = None
+    units: ReportUnits = field(default_factory=ReportUnits)
+    """``options.units`` of the request (labels shown next to the values; none without it)."""
+    unit_notes: list[str] = field(default_factory=list)
 
 
 def _list(value: Any) -> list:
@@ -111,7 +115,10 @@ def interval_factors(redundancy: Any) -> tuple[float, float | None]:
     return float(stats.norm.ppf(q)), (float(stats.t.ppf(q, r)) if r and r > 0 else None)
 
 
-def parameter_rows(doc: dict) -> list[dict]:
+def parameter_rows(doc: dict, units: ReportUnits | None = None) -> list[dict]:
+    """Name, value, both std, both intervals and the unit (None without one) per
+    parameter."""
+    units = units or ReportUnits()
     p = _dict(doc.get("parameters"))
     names = _list(p.get("names"))
     cols = {k: _list(p.get(k)) for k in ("values", "std", "std_empirical")}
@@ -122,6 +129,7 @@ def parameter_rows(doc: dict) -> list[dict]:
     for r in rows:
         r["interval"] = _interval(r["values"], r["std"], k_theoretical)
         r["interval_empirical"] = _interval(r["values"], r["std_empirical"], k_empirical)
+        r["unit"] = units.parameter(r["name"])
     return rows
 
 
@@ -204,9 +212,15 @@ def _dimension(d: dict) -> int:
     return len(v) if isinstance(v, list) and v else 1
 
 
+OBSERVATION_UNIT = frozenset({"max_residual", "max_mdb"})
+"""Extremes in the unit of the observations (the others are ratios or in units of σ)."""
+
+
 def summary_rows(summary: dict, levels: dict | None = None,
-                 diagnostics: list[dict] | None = None) -> list[dict]:
+                 diagnostics: list[dict] | None = None,
+                 units: ReportUnits | None = None) -> list[dict]:
     out = []
+    observation_unit = (units or ReportUnits()).observations
     by_group = {d.get("group"): d for d in diagnostics or []}
     for key, label, rule in EXTREMES:
         e = summary.get(key)
@@ -220,7 +234,8 @@ def summary_rows(summary: dict, levels: dict | None = None,
             threshold = test_threshold(levels, dim) if dim else None
             rule = "√(X/d) ≤ √(χ²_d critical value / d)" if threshold is not None else rule
         out.append({"label": label, "value": e.get("value"), "at": e.get("at"),
-                    "threshold": threshold, "rule": rule, "acceptable": e.get("acceptable")})
+                    "threshold": threshold, "rule": rule, "acceptable": e.get("acceptable"),
+                    "unit": observation_unit if key in OBSERVATION_UNIT else None})
     return out
 
 
@@ -265,7 +280,20 @@ def _test_levels(value: Any) -> dict | None:
             "critical_values": _dict(levels.get("critical_values"))}
 
 
-def build(doc: dict) -> Context:
+def unit_notes(units: ReportUnits, doc: dict) -> list[str]:
+    """What the report says about units it could not place (a misspelt parameter name)."""
+    names = _list(_dict(doc.get("parameters")).get("names"))
+    unknown = units.unknown(names)
+    if not unknown or not names:
+        return []
+    return [f"options.units.parameters names {', '.join(repr(n) for n in unknown)}, which "
+            f"{'is not a parameter' if len(unknown) == 1 else 'are not parameters'} of this "
+            f"answer ({', '.join(str(n) for n in names)}): shown without a unit."]
+
+
+def build(doc: dict, units: ReportUnits | None = None) -> Context:
+    """The report's content of response document ``doc``; ``units`` from the request."""
+    units = units or ReportUnits()
     summary = _dict(doc.get("summary"))
     diagnostics = [d for d in diagnostic_rows(doc.get("diagnostics")) if isinstance(d, dict)]
     removed = removals(doc)
@@ -286,8 +314,9 @@ def build(doc: dict) -> Context:
         messages=[str(m) for m in _list(summary.get("messages"))],
         variance_factor=doc.get("variance_factor") if isinstance(doc.get("variance_factor"),
                                                                  dict) else None,
-        parameters=parameter_rows(doc),
-        summary=summary_rows(summary, _dict(doc.get("test_levels")), diagnostics),
+        parameters=parameter_rows(doc, units),
+        summary=summary_rows(summary, _dict(doc.get("test_levels")), diagnostics, units),
+        units=units, unit_notes=unit_notes(units, doc),
         test_levels=_test_levels(doc.get("test_levels")),
         rows=rows, n_groups=len(diagnostics) + len(removed), n_flagged=flagged,
         removals=removed, geometry=geometry_rows(doc),

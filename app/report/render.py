@@ -12,6 +12,7 @@ from jinja2 import ChainableUndefined, Environment, FileSystemLoader, Undefined,
 
 from schemas.report import is_network_document
 from schemas.result import diagnostic_rows
+from schemas.units import request_units
 
 from . import charts, context, network, pictures
 
@@ -41,6 +42,21 @@ def number(value: Any, digits: int = 6) -> str:
 
 
 _env.filters["num"] = number
+
+
+def with_unit(text: str, unit: str | None) -> str:
+    """A formatted number followed by its unit (``options.units`` of the request); nothing
+    is added without a unit or to a missing number."""
+    return f"{text} {unit}" if unit and text != "—" else text
+
+
+def unit_label(unit: str | None) -> str:
+    """`` [unit]`` for a column heading; empty without a unit."""
+    return f" [{unit}]" if unit else ""
+
+
+_env.filters["unit"] = with_unit
+_env.filters["unit_label"] = unit_label
 
 
 def _flags(doc: dict, removed: list[context.Removal]) -> tuple[np.ndarray, np.ndarray]:
@@ -88,8 +104,8 @@ def render_report(doc: dict, *, title: str | None = None, request: dict | None =
     ``request``: the request that produced it (optional; catalog pictures need its points)."""
     doc = doc if isinstance(doc, dict) else {}
     if is_network_document(doc):
-        return render_network(doc, title=title)
-    ctx = context.build(doc)
+        return render_network(doc, title=title, request=request)
+    ctx = context.build(doc, request_units(request))
     per_entry, per_group = _flags(doc, ctx.removals)
     diagnostics = [d for d in diagnostic_rows(doc.get("diagnostics")) if isinstance(d, dict)]
     p = doc.get("parameters") if isinstance(doc.get("parameters"), dict) else {}
@@ -109,9 +125,10 @@ def render_report(doc: dict, *, title: str | None = None, request: dict | None =
         dense=charts.DENSE, probability=pictures.PROBABILITY)
 
 
-def render_network(doc: dict, *, title: str | None = None) -> str:
+def render_network(doc: dict, *, title: str | None = None, request: dict | None = None) -> str:
     """The quality report of a network answer (``POST /v1/adjust/network``): everything it
-    needs is in the answer (points, observations with their end points), not the request."""
+    needs is in the answer (points, observations with their end points), not the request
+    (whose ``options.units.parameters``, one string, names the unit of lengths)."""
     diagnostics = [d for d in diagnostic_rows(doc.get("diagnostics")) if isinstance(d, dict)]
     ctx = context.build({**doc, "diagnostics": []})       # its table rows are not used here
     ctx.n_groups = len(diagnostics)
@@ -129,7 +146,9 @@ def render_network(doc: dict, *, title: str | None = None) -> str:
 
     per_entry = np.array([flagged(i, d) for i, d in enumerate(diagnostics)], dtype=bool)
     panels = charts.diagnostics_panels(diagnostics, ctx.test_levels, per_entry)
-    model = f"geodetic network, {net.dimension}D, angles in {net.unit}"
+    length = request_units(request).every_parameter
+    model = (f"geodetic network, {net.dimension}D, angles in {net.unit}"
+             + (f", lengths in {length}" if length else ""))
     return _env.get_template("network.html").render(
         title=title or "baarda network quality report", model=model, c=ctx, net=net,
         panels=panels, plan=network.network_plan(doc, net), dense=charts.DENSE,
