@@ -8,7 +8,11 @@ A block reports ``report_values`` with a covariance in ``report`` coordinates:
   covariance is reported for the n components (singular, null space x).
 - ``Rotation3``: rotation matrix R (9 components, row-major), updated by left multiplication
   R ← exp(S(δr)) R (7.84). Reported as the rotation vector of R (axis·angle, radians) with the
-  covariance of the left small rotation δr (R̂ = exp(S(δr)) R_true)."""
+  covariance of the left small rotation δr (R̂ = exp(S(δr)) R_true).
+
+``minus(y, x)`` is the inverse of ``plus`` (Ceres' Manifold::Minus): the tangent vector δ at x
+with ``plus(x, δ) = y``, defined where the update is one-to-one (a unit vector y in the open
+hemisphere of x; a rotation Y with Y Xᵀ turning by less than π)."""
 
 from __future__ import annotations
 
@@ -41,6 +45,10 @@ class Euclidean:
     def plus(self, x: np.ndarray, delta: np.ndarray) -> np.ndarray:
         return x + delta
 
+    def minus(self, y: np.ndarray, x: np.ndarray) -> np.ndarray:
+        """δ with ``plus(x, δ) = y``."""
+        return y - x
+
     def ambient_jacobian(self, x: np.ndarray) -> np.ndarray:
         return np.eye(self.size)
 
@@ -68,6 +76,15 @@ class UnitVector(Euclidean):
     def plus(self, x: np.ndarray, delta: np.ndarray) -> np.ndarray:
         return self.normalise(x + tangent_basis(x) @ delta)
 
+    def minus(self, y: np.ndarray, x: np.ndarray) -> np.ndarray:
+        """δ with ``plus(x, δ) = y``: y = (x + J δ)/|x + J δ| with Jᵀx = 0, JᵀJ = I gives
+        Jᵀy = δ/|x + J δ| and xᵀy = 1/|x + J δ|, so δ = Jᵀy / xᵀy (y in the hemisphere of x)."""
+        c = float(x @ y)
+        if not c > 0:
+            raise ValueError("minus: y is not in the open hemisphere of x (x·y ≤ 0), which "
+                             "plus(x, ·) never reaches")
+        return tangent_basis(x).T @ y / c
+
     def ambient_jacobian(self, x: np.ndarray) -> np.ndarray:
         return tangent_basis(x)
 
@@ -91,6 +108,10 @@ class Rotation3(Euclidean):
 
     def plus(self, x: np.ndarray, delta: np.ndarray) -> np.ndarray:
         return (Rotation.from_rotvec(delta).as_matrix() @ x.reshape(3, 3)).ravel()
+
+    def minus(self, y: np.ndarray, x: np.ndarray) -> np.ndarray:
+        """δr with exp(S(δr)) X = Y: the rotation vector of Y Xᵀ (|δr| < π)."""
+        return Rotation.from_matrix(y.reshape(3, 3) @ x.reshape(3, 3).T).as_rotvec()
 
     def ambient_jacobian(self, x: np.ndarray) -> np.ndarray:
         R = x.reshape(3, 3)
@@ -130,6 +151,11 @@ class ParameterSpace:
     def plus(self, x: np.ndarray, delta: np.ndarray) -> np.ndarray:
         return np.concatenate([b.plus(p, d) for b, p, d in zip(
             self.blocks, self._split(x, self._amb), self._split(delta, self._tan), strict=True)])
+
+    def minus(self, y: np.ndarray, x: np.ndarray) -> np.ndarray:
+        """The tangent vector δ (``tangent_size``) with ``plus(x, δ) = y``, block by block."""
+        return np.concatenate([b.minus(q, p) for b, q, p in zip(
+            self.blocks, self._split(y, self._amb), self._split(x, self._amb), strict=True)])
 
     def _block_diag(self, x: np.ndarray, rows: np.ndarray, attr: str) -> np.ndarray:
         out = np.zeros((rows[-1], self.tangent_size))
