@@ -185,3 +185,16 @@ class EstimationResult:
         if self.covariance_empirical is None:
             return None
         return np.sqrt(np.clip(np.diag(self.covariance_empirical), 0.0, None))
+
+    def summary_text(self, *, title: str = "estimation", confidence: float = 0.95,
+                     max_rows: int = 20) -> str:
+        """The text summary (statsmodels' ``summary()``; ``summary`` is the field of the
+        extremes and the verdict): key figures, variance factor test, parameters with both
+        std and ``confidence`` intervals, extremes against their thresholds and the flagged
+        groups — what the HTML quality report shows (``engine.result_text``)."""
+        from .result_text import summary_text
+
+        return summary_text(self, title=title, confidence=confidence, max_rows=max_rows)
+
+    def __str__(self) -> str:
+        return self.summary_text()
