@@ -300,6 +300,18 @@ def _batched_lower_solve(L: np.ndarray, B: np.ndarray) -> np.ndarray:
     return X[..., 0] if vec else X
 
 
+def covariance_or_sigma(covariance: ObservationCovariance | None, sigma: float | None,
+                        n_obs: int) -> ObservationCovariance | None:
+    """The ``sigma=`` shortcut of the public fitters: one standard deviation σ for all ``n_obs``
+    observations (Σ = σ²I, ``build_covariance(n_obs, Groups(n_obs), sigma=σ)``) instead of a
+    ``covariance``; without ``sigma`` the ``covariance`` as given. Both given: an error."""
+    if sigma is None:
+        return covariance
+    if covariance is not None:
+        raise InvalidInput("give covariance or sigma, not both", path=("sigma",))
+    return build_covariance(n_obs, Groups(n_obs), sigma=sigma, path=())
+
+
 def build_covariance(n_obs: int, groups: Groups, *, sigma: float | None = None,
                      sigmas: Sequence[float] | None = None, matrix=None,
                      blocks: Sequence | None = None, allow_singular: bool = False,

@@ -8,12 +8,12 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from functools import lru_cache
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .covariance import ObservationCovariance
+from .covariance import ObservationCovariance, covariance_or_sigma
 from .errors import InvalidInput
-from .expression import SafeExpression, validate_names
 from .gauss_helmert import fit_gauss_helmert
 from .gauss_markov import as_vector, fit_nonlinear
 from .groups import Groups
@@ -21,11 +21,16 @@ from .manifolds import Euclidean, ParameterSpace, UnitVector
 from .priors import ParameterPrior
 from .result import EstimationResult, TestOptions
 
+if TYPE_CHECKING:
+    from .expression import SafeExpression
+
 
 @lru_cache(maxsize=512)
 def compiled(text: str, names: tuple[str, ...], path: tuple) -> SafeExpression:
     """A parsed formula, shared between requests (its lambdified functions are cached inside;
     parsing and compiling cost tens of milliseconds)."""
+    from .expression import SafeExpression  # lazily: sympy only for formulas
+
     return SafeExpression(text, names, path=path)
 
 
@@ -33,6 +38,8 @@ def start_values(parameters: Mapping[str, float]) -> tuple[list[str], np.ndarray
     """Parameter names and their (finite) start values, in the given order."""
     if not parameters:
         raise InvalidInput("give start values for at least one parameter", path=("parameters",))
+    from .expression import validate_names  # lazily: the parser loads sympy (formulas only)
+
     names = list(parameters)
     x0 = []
     for name in names:
@@ -49,6 +56,8 @@ def start_values(parameters: Mapping[str, float]) -> tuple[list[str], np.ndarray
 def columns(data: Mapping[str, Sequence[float]] | None, key: str,
             n: int | None) -> tuple[dict[str, np.ndarray], int | None]:
     """Named columns of equal length (``n`` if given) and that length (None: no columns)."""
+    from .expression import validate_names  # lazily: the parser loads sympy (formulas only)
+
     out = {}
     for name, values in (data or {}).items():
         validate_names([name], path=(key, name))
@@ -122,7 +131,7 @@ def explicit_model(model: str, variables: Mapping[str, Sequence[float]] | None,
 
 def fit_explicit(model: str, variables: Mapping[str, Sequence[float]] | None,
                  observations: Sequence[float], parameters: Mapping[str, float], *,
-                 covariance: ObservationCovariance | None = None,
+                 covariance: ObservationCovariance | None = None, sigma: float | None = None,
                  groups: Groups | None = None,
                  parameters_of_interest: Sequence[str | int] | None = None,
                  options: TestOptions | None = None, max_iterations: int = 500,
@@ -132,7 +141,7 @@ def fit_explicit(model: str, variables: Mapping[str, Sequence[float]] | None,
     ``priors``: a Gaussian prior on some parameters (``engine.priors``)."""
     lvec = as_vector(observations, None, ("observations",), "observations")
     m = explicit_model(model, variables, parameters, lvec.size, priors)
-    return fit_nonlinear(m.value, m.jacobian, m.start, lvec, covariance=covariance,
+    return fit_nonlinear(m.value, m.jacobian, m.start, lvec, covariance=covariance, sigma=sigma,
                          groups=groups, parameter_names=m.names,
                          parameters_of_interest=parameters_of_interest,
                          options=options, max_iterations=max_iterations, tolerance=tolerance,
@@ -227,7 +236,7 @@ def implicit_model(constraint: str | Sequence[str], observed: Mapping[str, Seque
 def fit_implicit(constraint: str | Sequence[str], observed: Mapping[str, Sequence[float]],
                  parameters: Mapping[str, float], *,
                  variables: Mapping[str, Sequence[float]] | None = None,
-                 covariance: ObservationCovariance | None = None,
+                 covariance: ObservationCovariance | None = None, sigma: float | None = None,
                  groups: Groups | None = None,
                  parameters_of_interest: Sequence[str | int] | None = None,
                  options: TestOptions | None = None, max_iterations: int = 100,
@@ -253,6 +262,7 @@ def fit_implicit(constraint: str | Sequence[str], observed: Mapping[str, Sequenc
                                    np.array_equal(groups.order, np.arange(n_obs))):
         raise InvalidInput("in an implicit model every point is one observation group; "
                            "custom groups are not supported", path=("groups",))
+    covariance = covariance_or_sigma(covariance, sigma, n_obs)
     if covariance is None:
         covariance = ObservationCovariance.identity(n_obs)
     return fit_gauss_helmert(m.constraint, m.jacobian_x, m.jacobian_y, m.start, m.points,

@@ -25,7 +25,7 @@ from scipy import linalg
 
 from . import linearity
 from .assemble import assemble_result, interest_indices, parameter_names_for
-from .covariance import ObservationCovariance, _batched_lower_solve
+from .covariance import ObservationCovariance, _batched_lower_solve, covariance_or_sigma
 from .deadline import check_deadline
 from .errors import (
     EngineError,
@@ -69,8 +69,8 @@ class ObservationBlock:
 
 
 def fit_gauss_helmert(constraint: Constraint, jacobian_x: Constraint, jacobian_y: Constraint,
-                      start, observations, *, covariance: ObservationCovariance,
-                      space: ParameterSpace | None = None,
+                      start, observations, *, covariance: ObservationCovariance | None = None,
+                      sigma: float | None = None, space: ParameterSpace | None = None,
                       parameter_names: Sequence[str] | None = None,
                       parameters_of_interest: Sequence[str | int] | None = None,
                       parameter_constraint: tuple[Callable, Callable] | None = None,
@@ -84,7 +84,13 @@ def fit_gauss_helmert(constraint: Constraint, jacobian_x: Constraint, jacobian_y
     I·d observations in point-major order, diagonal or in blocks per row (may be singular).
     ``parameter_constraint = (h, dh/dx)`` adds h(x) = 0 (H equations). ``observations_path``
     names the observations' field in errors (row i is ``(*observations_path, i)``).
-    The one-block case of ``fit_gauss_helmert_blocks``."""
+    The one-block case of ``fit_gauss_helmert_blocks``. ``sigma``: the same standard deviation
+    for every observed value instead of ``covariance`` (neither: σ = 1)."""
+    if covariance is None or sigma is not None:
+        n_obs = int(np.size(np.asarray(observations, dtype=float)))
+        covariance = covariance_or_sigma(covariance, sigma, n_obs)
+        if covariance is None:
+            covariance = ObservationCovariance.identity(n_obs)
     block = ObservationBlock(constraint, jacobian_x, jacobian_y, observations, covariance,
                              observations_path)
     return fit_gauss_helmert_blocks(

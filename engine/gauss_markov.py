@@ -12,7 +12,7 @@ import numpy as np
 
 from . import linearity
 from .assemble import assemble_result, interest_indices, parameter_names_for
-from .covariance import ObservationCovariance
+from .covariance import ObservationCovariance, covariance_or_sigma
 from .errors import InvalidInput, NonFiniteResult, NotEnoughObservations
 from .groups import Groups
 from .levenberg_marquardt import minimise
@@ -79,7 +79,7 @@ def setup_observations(n_obs: int, n_params: int, covariance, groups, names, int
 
 
 def adjust_linear(design_matrix, observations, *, constant=None,
-                  covariance: ObservationCovariance | None = None,
+                  covariance: ObservationCovariance | None = None, sigma: float | None = None,
                   groups: Groups | Sequence[Sequence[int]] | None = None,
                   parameter_names: Sequence[str] | None = None,
                   parameters_of_interest: Sequence[str | int] | None = None,
@@ -87,10 +87,12 @@ def adjust_linear(design_matrix, observations, *, constant=None,
                   priors: ParameterPrior | None = None) -> EstimationResult:
     """Linear Gauss–Markov model E(l) = A x + a, D(l) = Σ: estimate with full self-diagnosis.
     ``priors``: a Gaussian prior on some parameters, appended as one more observation group
-    (``engine.priors``; the estimate is the MAP one, seed (5.39))."""
+    (``engine.priors``; the estimate is the MAP one, seed (5.39)). ``sigma``: the same
+    standard deviation for every observation, instead of ``covariance``."""
     A = as_matrix(design_matrix, ("design_matrix",), "design_matrix")
     n, u = A.shape
     lvec = as_vector(observations, n, ("observations",), "observations")
+    covariance = covariance_or_sigma(covariance, sigma, n)
     a = np.zeros(n) if constant is None else as_vector(constant, n, ("constant",), "constant")
     if priors is not None:
         groups, covariance = setup_observations(n, 0, covariance, groups, None, None)[:2]
@@ -120,7 +122,7 @@ def _check_finite(value: np.ndarray, what: str, x: np.ndarray, names: list[str])
 
 def fit_nonlinear(model: Callable[[np.ndarray], np.ndarray],
                   jacobian: Callable[[np.ndarray], np.ndarray], start, observations, *,
-                  covariance: ObservationCovariance | None = None,
+                  covariance: ObservationCovariance | None = None, sigma: float | None = None,
                   groups: Groups | Sequence[Sequence[int]] | None = None,
                   parameter_names: Sequence[str] | None = None,
                   parameters_of_interest: Sequence[str | int] | None = None,
@@ -135,6 +137,7 @@ def fit_nonlinear(model: Callable[[np.ndarray], np.ndarray],
     x = as_vector(start, None, ("parameters",), "start values").copy()
     lvec = as_vector(observations, None, ("observations",), "observations")
     n, u = lvec.size, x.size
+    covariance = covariance_or_sigma(covariance, sigma, n)       # σ for all, if given
     if priors is not None:
         groups, covariance = setup_observations(n, 0, covariance, groups, None, None)[:2]
         model, jacobian, lvec = augment_model(model, jacobian, lvec, priors,

@@ -30,6 +30,8 @@ SLOW_MODULES = frozenset({
     "test_check_monte_carlo",       # POST /v1/check/monte-carlo
     "test_executors",               # process pools and Dask clusters started and killed
     "test_batch",                   # the same behind /v1/batch
+    "test_match_precision",         # Monte Carlo calibration of least squares matching
+    "test_lsm_textures",            # matching studies over real textures (rates of verdicts)
 })
 SLOW_NAMES = re.compile(
     r"monte_carlo|false_alarm|_is_calibrated|calibrated_for|calibrated_invariants|"
@@ -38,7 +40,9 @@ SLOW_NAMES = re.compile(
     r"console_script|lets_python_exit|"         # fresh interpreters importing everything
     r"large_network|/v1/batch|"                 # big renders, a batch's worker pool
     r"ten_thousand|many_observations|medium_network|generator_network|"   # scale
-    r"unbiased_where")                          # simulation studies of a bias
+    r"unbiased_where|"                          # simulation studies of a bias
+    r"suspect_about_as_often|as_often_as_the_familywise|found_with_its_chi2_power|"  # rates
+    r"first_order_covariance_holds")            # Monte Carlo of the linearity threshold
 
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:

@@ -9,7 +9,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from ..covariance import ObservationCovariance
+from ..covariance import ObservationCovariance, covariance_or_sigma
 from ..errors import InvalidInput, NotEnoughObservations
 from ..gauss_helmert import fit_gauss_helmert
 from ..manifolds import ParameterSpace
@@ -129,12 +129,14 @@ def point_weights(cov: ObservationCovariance, n_points: int, dim: int) -> np.nda
     return w / w.mean()
 
 
-def prepare_points(model: PointModel, points, covariance: ObservationCovariance | None
+def prepare_points(model: PointModel, points, covariance: ObservationCovariance | None,
+                   sigma: float | None = None
                    ) -> tuple[np.ndarray, ObservationCovariance, np.ndarray]:
-    """Validated points (I×d), their covariance (default σ = 1) and direct-solution weights;
-    too few points is ``NotEnoughObservations``."""
+    """Validated points (I×d), their covariance (default σ = 1; ``sigma``: σ for every
+    coordinate) and direct-solution weights; too few points is ``NotEnoughObservations``."""
     P = as_points(points, model.point_dim)
     n, d = P.shape
+    covariance = covariance_or_sigma(covariance, sigma, n * d)
     if n < model.min_points:
         raise NotEnoughObservations(f"{model.name}: at least {model.min_points} points are "
                                     f"needed, got {n}", path=("points",))
@@ -146,7 +148,7 @@ def prepare_points(model: PointModel, points, covariance: ObservationCovariance 
 
 
 def fit_point_model(model: PointModel, points, covariance: ObservationCovariance | None = None,
-                    *, start: Sequence[float] | None = None,
+                    *, sigma: float | None = None, start: Sequence[float] | None = None,
                     options: TestOptions | None = None,
                     parameters_of_interest: Sequence[str | int] | None = None,
                     max_iterations: int = 100, tolerance: float = 1e-8,
@@ -154,8 +156,9 @@ def fit_point_model(model: PointModel, points, covariance: ObservationCovariance
     """Rigorous (geometric, maximum-likelihood) fit of ``model`` to ``points`` with their
     covariance, started from the model's direct solution (or ``start``); the result carries
     ``extras["geometry"]`` and ``extras["initial"]``. ``priors``: a Gaussian prior on some of
-    the model's (Euclidean) parameters, one more group after the points (``engine.priors``)."""
-    P, cov, weights = prepare_points(model, points, covariance)
+    the model's (Euclidean) parameters, one more group after the points (``engine.priors``).
+    ``sigma``: the same standard deviation for every coordinate, instead of ``covariance``."""
+    P, cov, weights = prepare_points(model, points, covariance, sigma)
     x0 = model.initial(P, weights) if start is None else np.asarray(start, dtype=float)
     result = fit_gauss_helmert(model.constraint, model.jacobian_x, model.jacobian_y, x0, P,
                                covariance=cov, space=model.space(),

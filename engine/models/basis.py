@@ -28,7 +28,7 @@ import numpy as np
 from numpy.polynomial import chebyshev
 from scipy import stats
 
-from ..covariance import ObservationCovariance
+from ..covariance import ObservationCovariance, covariance_or_sigma
 from ..errors import InvalidInput, RankDeficient
 from ..gauss_markov import adjust_linear, as_vector
 from ..result import EstimationResult, TestOptions
@@ -327,6 +327,7 @@ def basis_design(basis: Basis, x: np.ndarray, where: str = "given") -> np.ndarra
 
 
 def fit_basis(x, y, basis: Basis, *, covariance: ObservationCovariance | None = None,
+              sigma: float | None = None,
               predict_at: Sequence[float] | None = None,
               new_observation_sigma: float | None = None, confidence: float = 0.95,
               options: TestOptions | None = None,
@@ -337,6 +338,7 @@ def fit_basis(x, y, basis: Basis, *, covariance: ObservationCovariance | None = 
     ``new_observation_sigma`` is given, the same for a new observation there)."""
     xv = as_vector(x, None, ("x",), "x")
     yv = as_vector(y, xv.size, ("y",), "y")
+    covariance = covariance_or_sigma(covariance, sigma, xv.size)   # σ for every y, if given
     if not 0 < confidence < 1:
         raise InvalidInput(f"confidence must lie in (0, 1), got {confidence}",
                            path=("confidence",))

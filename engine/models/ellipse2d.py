@@ -518,6 +518,7 @@ def _ellipse_of_conditioned(k: np.ndarray, m: np.ndarray, s: float) -> np.ndarra
 
 
 def fit_ellipse(points, covariance: ObservationCovariance | None = None, *,
+                sigma: float | None = None,
                 start: Sequence[float] | None = None, options: TestOptions | None = None,
                 parameters_of_interest: Sequence[str | int] | None = None,
                 max_iterations: int = 100, tolerance: float = 1e-8,
@@ -527,7 +528,7 @@ def fit_ellipse(points, covariance: ObservationCovariance | None = None, *,
     collinear, when the best conic is not an ellipse (hyperbola, parabola, lines), or when the
     minor axis is not resolved from the points' scatter (nearly collinear)."""
     model = Ellipse2D()
-    P, cov, weights = prepare_points(model, points, covariance)
+    P, cov, weights = prepare_points(model, points, covariance, sigma)
     n = len(P)
     m, s = conditioning(P, weights)
     q = (P - m) / s

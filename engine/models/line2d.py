@@ -141,6 +141,7 @@ class Line2D(PointModel):
 
 
 def fit_line2d(points, covariance: ObservationCovariance | None = None, *,
+               sigma: float | None = None,
                start: Sequence[float] | None = None, options: TestOptions | None = None,
                parameters_of_interest: Sequence[str | int] | None = None,
                max_iterations: int = 100, tolerance: float = 1e-8,
@@ -149,7 +150,7 @@ def fit_line2d(points, covariance: ObservationCovariance | None = None, *,
     covariance; adds Horn's principal moments and form factor e1/e2 to ``geometry.line``.
     Degenerate input (fewer than 2 distinct points, isotropic scatter) is refused even when
     ``start`` is given."""
-    P, cov, w = prepare_points(Line2D(), points, covariance)
+    P, cov, w = prepare_points(Line2D(), points, covariance, sigma)
     _m, e, _V = check_configuration(P, w)
     result = fit_point_model(Line2D(), P, cov, start=start, options=options,
                              parameters_of_interest=parameters_of_interest,

@@ -270,6 +270,7 @@ def planarity(result: EstimationResult, points: np.ndarray, covariance: Observat
 
 
 def fit_plane3d(points, covariance: ObservationCovariance | None = None, *,
+                sigma: float | None = None,
                 start: Sequence[float] | None = None, options: TestOptions | None = None,
                 parameters_of_interest: Sequence[str | int] | None = None,
                 max_iterations: int = 100, tolerance: float = 1e-8,
@@ -277,7 +278,7 @@ def fit_plane3d(points, covariance: ObservationCovariance | None = None, *,
     """ML plane through ``points`` (I×3) with their covariance (point-major; σ, per-coordinate
     σ or 3×3 blocks per point). ``start`` is a Hessian form [nx, ny, nz, d]. The result adds
     ``extras["planarity"]`` (see ``planarity``)."""
-    P, cov, w = prepare_points(Plane3D(), points, covariance)
+    P, cov, w = prepare_points(Plane3D(), points, covariance, sigma)
     n_pts = len(P)
     direct = direct_plane(P, w)                   # also when a start is given: degeneracies
     if start is not None:

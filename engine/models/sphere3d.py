@@ -146,13 +146,14 @@ def sphericity(result: EstimationResult, points: np.ndarray, covariance: Observa
 
 
 def fit_sphere3d(points, covariance: ObservationCovariance | None = None, *,
+                 sigma: float | None = None,
                  start: Sequence[float] | None = None, options: TestOptions | None = None,
                  parameters_of_interest: Sequence[str | int] | None = None,
                  max_iterations: int = 100, tolerance: float = 1e-8,
                  priors=None) -> EstimationResult:
     """ML sphere through ``points`` (I×3, I ≥ 4) with their covariance; ``start`` is
     [cx, cy, cz, r]. The result adds ``extras["sphericity"]``."""
-    P, cov, w = prepare_points(Sphere3D(), points, covariance)
+    P, cov, w = prepare_points(Sphere3D(), points, covariance, sigma)
     direct = direct_sphere(P, w)    # degeneracies, also with start
     if start is not None:
         start = np.asarray(start, dtype=float)

@@ -19,7 +19,6 @@ from ..linalg import (
     rank_defect_kind,
     rank_message,
 )
-from .takahashi import group_grams, lookup_pairs, supernodes, takahashi_csc
 
 PIVOT_RTOL = 1e-10     # pivots of the unit-diagonal scaled N below this: rank deficient
 _NULL_SHIFT = 1e-8     # shift of the regularised factor used to find null directions
@@ -342,22 +341,26 @@ class _Selected:
         self.Li = L.indices.astype(np.int64)
         self.iperm = iperm
         check_deadline()
-        self.Z = takahashi_csc(L.shape[0], self.Lp, self.Li, L.data, D,
-                               supernodes(self.Lp, self.Li))
+        from . import takahashi  # lazily: numba loads (and compiles) on the sparse path only
+
+        self._kernels = takahashi
+        self.Z = takahashi.takahashi_csc(L.shape[0], self.Lp, self.Li, L.data, D,
+                                         takahashi.supernodes(self.Lp, self.Li))
         check_deadline()
 
     def pairs(self, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Blocks Z[b, b] (B×d×d) of N_s⁻¹ and whether each block lies in the pattern."""
         B, d = idx.shape
         pi = self.iperm[idx]
-        vals, found = lookup_pairs(self.Lp, self.Li, *self.Z, np.repeat(pi, d, axis=1).ravel(),
-                                   np.tile(pi, (1, d)).ravel())
+        vals, found = self._kernels.lookup_pairs(self.Lp, self.Li, *self.Z,
+                                                 np.repeat(pi, d, axis=1).ravel(),
+                                                 np.tile(pi, (1, d)).ravel())
         return vals.reshape(B, d, d), found.reshape(B, d * d).all(axis=1)
 
     def grams(self, As: sp.csr_matrix, idx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """As_g N_s⁻¹ As_gᵀ for row groups ``idx`` of the scaled design, and whether found."""
-        return group_grams(As.indptr.astype(np.int64), self.iperm[As.indices], As.data,
-                           self.Lp, self.Li, *self.Z, idx)
+        return self._kernels.group_grams(As.indptr.astype(np.int64), self.iperm[As.indices],
+                                         As.data, self.Lp, self.Li, *self.Z, idx)
 
 
 class SparseProjector:
