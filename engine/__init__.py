@@ -1,8 +1,13 @@
 """baarda's estimation engine: numpy/scipy (and sympy for formulas) only, usable without HTTP.
 
-    from engine import adjust_linear, build_covariance, Groups
-    result = adjust_linear(A, l, covariance=build_covariance(len(l), Groups(len(l)), sigma=0.5))
+    from engine import adjust_linear
+    result = adjust_linear(A, l, sigma=0.5)      # or covariance=build_covariance(...)
     result.values, result.covariance_theoretical, result.summary.verdict
+    print(result)                                # the text summary (result.summary_text())
+
+The catalog's models and fitters are in ``engine.models``. Imports are cheap: sympy loads with
+the first formula (``engine.expression``), numba with the first sparse factor
+(``engine.sparse.takahashi``).
 """
 
 from .covariance import ObservationCovariance, build_covariance
