@@ -209,11 +209,15 @@ def _verdict(verdict: Any, messages: Iterable[str] | None, what: str = "") -> li
             *(f"  {m}" for m in messages or [])]
 
 
-def _network_points(points: list[dict[str, Any]] | None) -> list[str]:
-    """A network's points: coordinates, standard deviations and the standard error ellipse."""
+def _network_points(points: list[dict[str, Any]] | None, length: str | None = None
+                    ) -> list[str]:
+    """A network's points: coordinates, standard deviations and the standard error ellipse
+    (``length``: the unit of the coordinates, one ``options.units.parameters`` string)."""
     if not points:
         return []
-    rows = [["point", "fixed", "coordinates", "std", "ellipse a, b, azimuth"]]
+    unit = _label(length)
+    rows = [["point", "fixed", f"coordinates{unit}", f"std{unit}",
+             f"ellipse a, b{unit}, azimuth"]]
     for p in points[:MAX_ROWS]:
         e = p.get("ellipse") or {}
         rows.append([str(p.get("name")), "yes" if p.get("fixed") else "",
@@ -245,7 +249,8 @@ def estimation(doc: dict[str, Any], title: str = "", units: ReportUnits | None =
     return sections(title, _verdict(s.get("verdict"), s.get("messages")), variance,
                     _parameters(doc.get("parameters") or {}, units=units),
                     _geometry(doc.get("geometry")),
-                    _network_points(doc.get("points") if "dimension" in doc else None),
+                    _network_points(doc.get("points") if "dimension" in doc else None,
+                                    units.every_parameter if units else None),
                     _extremes(s, units) + _test_levels(doc.get("test_levels")),
                     _flagged(diagnostic_rows(doc.get("diagnostics")),
                              units.observations if units else None), _reports(doc))

@@ -477,3 +477,13 @@ def test_units_of_the_request_are_printed_next_to_the_values(capsys, tmp_path):
     design.write_text(json.dumps(DESIGN))
     code, plain, _ = run(capsys, "adjust", design)
     assert " mm" not in plain and "[mm]" not in plain
+
+
+def test_network_points_name_the_length_unit_only_when_given():
+    from baarda import summary
+
+    points = [{"name": "B", "coordinates": [101.5], "std": [0.0012]}]
+    assert summary._network_points(points, "m")[0].split() == [
+        "point", "fixed", "coordinates", "[m]", "std", "[m]", "ellipse", "a,", "b", "[m],",
+        "azimuth"]
+    assert "[" not in summary._network_points(points)[0]
