@@ -146,6 +146,12 @@ class Summary:
     conditioning: Conditioning = field(default_factory=lambda: Conditioning(None, None, None))
     linearity: Any = None           # engine.linearity.Linearity of an iterative estimate
 
+    def __call__(self, *args: Any, **kwargs: Any) -> str:
+        """Not the statsmodels ``summary()``: this is the field of the extremes and the verdict;
+        say where the text summary is."""
+        raise TypeError("result.summary holds the extremes and the verdict; the text summary "
+                        "is result.summary_text() (or print(result))")
+
 
 @dataclass
 class Convergence:

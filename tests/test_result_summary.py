@@ -85,3 +85,5 @@ def test_flagged_groups_are_listed_largest_first_with_their_numbers():
         assert lines[head + 3] == f"… and {rejected.size - 1} more"
     with pytest.raises(ValueError, match="confidence"):
         r.summary_text(confidence=1.5)
+    with pytest.raises(TypeError, match="summary_text"):
+        r.summary()                      # the statsmodels habit is pointed to the text
