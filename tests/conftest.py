@@ -4,8 +4,9 @@
   snapshots (every request of docs/ and of the OpenAPI examples posted and compared),
   comparisons with other libraries, and tests that start worker pools or fresh interpreters.
   Besides
-  explicit ``@pytest.mark.slow``, a test is slow when its module is in ``SLOW_MODULES`` or its
-  name says it is a Monte Carlo run (``SLOW_NAMES``).
+  explicit ``@pytest.mark.slow``, a test is slow when its module is in ``SLOW_MODULES``, its
+  name says it is a Monte Carlo run or a rate study (``SLOW_NAMES``), or it is a hypothesis
+  property test. The fast lane does not import the ``SLOW_MODULES`` at all.
 - ``browser``: drives headless Chromium (every test using the ``browser`` fixture).
 
 ``make test`` runs everything (CI's command); ``make test-fast`` runs
@@ -45,13 +46,30 @@ SLOW_NAMES = re.compile(
     r"first_order_covariance_holds")            # Monte Carlo of the linearity threshold
 
 
+def _deselects_slow(config: pytest.Config) -> bool:
+    """Whether the marker expression is a conjunction that excludes ``slow`` (``-m "not slow
+    and not browser"``, the fast lane)."""
+    expr = config.getoption("markexpr", "") or ""
+    return bool(re.search(r"\bnot\s+slow\b", expr)) and not re.search(r"\bor\b", expr)
+
+
+def pytest_ignore_collect(collection_path, config: pytest.Config) -> bool | None:
+    """The fast lane does not even import the modules that are slow as a whole (their imports
+    and module-level apps cost collection time in every xdist worker)."""
+    if collection_path.suffix == ".py" and collection_path.stem in SLOW_MODULES \
+            and _deselects_slow(config):
+        return True
+    return None
+
+
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
     for item in items:
         module = item.module.__name__.rsplit(".", 1)[-1] if item.module else ""
         if "browser" in getattr(item, "fixturenames", ()):
             item.add_marker(pytest.mark.browser)
-        if module in SLOW_MODULES or SLOW_NAMES.search(item.name):
-            item.add_marker(pytest.mark.slow)
+        if module in SLOW_MODULES or SLOW_NAMES.search(item.name) \
+                or getattr(getattr(item, "obj", None), "is_hypothesis_test", False):
+            item.add_marker(pytest.mark.slow)       # hypothesis property tests: fuzzing
 
 
 @pytest.fixture(scope="session")
