@@ -4,8 +4,9 @@
   snapshots (every request of docs/ and of the OpenAPI examples posted and compared),
   comparisons with other libraries, and tests that start worker pools or fresh interpreters.
   Besides
-  explicit ``@pytest.mark.slow``, a test is slow when its module is in ``SLOW_MODULES`` or its
-  name says it is a Monte Carlo run (``SLOW_NAMES``).
+  explicit ``@pytest.mark.slow``, a test is slow when its module is in ``SLOW_MODULES``, its
+  name says it is a Monte Carlo run or a rate study (``SLOW_NAMES``), or it is a hypothesis
+  property test. The fast lane does not import the ``SLOW_MODULES`` at all.
 - ``browser``: drives headless Chromium (every test using the ``browser`` fixture).
 
 ``make test`` runs everything (CI's command); ``make test-fast`` runs
@@ -30,6 +31,8 @@ SLOW_MODULES = frozenset({
     "test_check_monte_carlo",       # POST /v1/check/monte-carlo
     "test_executors",               # process pools and Dask clusters started and killed
     "test_batch",                   # the same behind /v1/batch
+    "test_match_precision",         # Monte Carlo calibration of least squares matching
+    "test_lsm_textures",            # matching studies over real textures (rates of verdicts)
 })
 SLOW_NAMES = re.compile(
     r"monte_carlo|false_alarm|_is_calibrated|calibrated_for|calibrated_invariants|"
@@ -38,7 +41,25 @@ SLOW_NAMES = re.compile(
     r"console_script|lets_python_exit|"         # fresh interpreters importing everything
     r"large_network|/v1/batch|"                 # big renders, a batch's worker pool
     r"ten_thousand|many_observations|medium_network|generator_network|"   # scale
-    r"unbiased_where")                          # simulation studies of a bias
+    r"unbiased_where|"                          # simulation studies of a bias
+    r"suspect_about_as_often|as_often_as_the_familywise|found_with_its_chi2_power|"  # rates
+    r"first_order_covariance_holds")            # Monte Carlo of the linearity threshold
+
+
+def _deselects_slow(config: pytest.Config) -> bool:
+    """Whether the marker expression is a conjunction that excludes ``slow`` (``-m "not slow
+    and not browser"``, the fast lane)."""
+    expr = config.getoption("markexpr", "") or ""
+    return bool(re.search(r"\bnot\s+slow\b", expr)) and not re.search(r"\bor\b", expr)
+
+
+def pytest_ignore_collect(collection_path, config: pytest.Config) -> bool | None:
+    """The fast lane does not even import the modules that are slow as a whole (their imports
+    and module-level apps cost collection time in every xdist worker)."""
+    if collection_path.suffix == ".py" and collection_path.stem in SLOW_MODULES \
+            and _deselects_slow(config):
+        return True
+    return None
 
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
@@ -46,8 +67,9 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
         module = item.module.__name__.rsplit(".", 1)[-1] if item.module else ""
         if "browser" in getattr(item, "fixturenames", ()):
             item.add_marker(pytest.mark.browser)
-        if module in SLOW_MODULES or SLOW_NAMES.search(item.name):
-            item.add_marker(pytest.mark.slow)
+        if module in SLOW_MODULES or SLOW_NAMES.search(item.name) \
+                or getattr(getattr(item, "obj", None), "is_hypothesis_test", False):
+            item.add_marker(pytest.mark.slow)       # hypothesis property tests: fuzzing
 
 
 @pytest.fixture(scope="session")
