@@ -171,10 +171,13 @@ Observation = Annotated[HeightDifference | Distance | SlopeDistance | Direction 
 
 class NetworkPoint(StrictModel):
     name: PointName = Field(description="Unique name of the point.")
-    coordinates: Vector = Field(description="1D: [h]; 2D: [x, y]; 3D: [x, y, z] (x east, "
-                                            "y north, z up). Fixed points: the given values; "
-                                            "free points: approximate values (the start of "
-                                            "the iteration).")
+    coordinates: list[FiniteFloat | None] | None = Field(
+        None, description="1D: [h]; 2D: [x, y]; 3D: [x, y, z] (x east, y north, z up). Fixed "
+                          "points: the given values; free points: approximate values (the "
+                          "start of the iteration). Omitted (or null), or a component null "
+                          "(e.g. [x, y, null]): computed from the observations (polar points, "
+                          "intersections, resections, traverses, levelling), reported in "
+                          "`points[].approximate`.")
     fixed: bool = Field(False, description="A fixed (control) point keeps its coordinates; "
                                            "a free one is estimated.")
 
@@ -341,6 +344,12 @@ class PointResult(BaseModel):
     covariance_empirical: list[list[Number]] | None
     ellipse: Ellipse | None = None
     ellipsoid: Ellipsoid | None = None
+    approximate: Literal["given", "computed"] = Field(
+        "given", description="Where the start of the iteration came from: the request "
+                             "(`given`) or computed from the observations (`computed`, some "
+                             "coordinate omitted or null).")
+    approximate_coordinates: list[Number] | None = Field(
+        None, description="With `approximate` = computed: the computed start values.")
 
 
 class OrientationResult(BaseModel):

@@ -93,6 +93,11 @@ def points_json(r: NetworkResult) -> list[dict[str, Any]]:
     if key is not None:
         for entry, shape in zip(out, _ellipses(r.ellipses, r.dimension), strict=True):
             entry[key] = shape
+    for entry in out:
+        start = r.approximate.get(entry["name"])
+        entry["approximate"] = "given" if start is None else "computed"
+        if start is not None:
+            entry["approximate_coordinates"] = json_safe(start)
     return out
 
 

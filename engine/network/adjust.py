@@ -28,7 +28,7 @@ from ..linalg import LeastSquaresFactor
 from ..result import Convergence, TestOptions
 from ..sparse import SparseNormalFactor
 from ..stats import TestLevels
-from . import datum
+from . import approximate, datum
 from .observations import NetworkModel, parse
 from .result import ErrorEllipses, GaugeInfo, NetworkResult
 
@@ -290,8 +290,12 @@ def adjust_network(spec: dict[str, Any], options: TestOptions | None = None, *,
     dimension, angle_unit, points, observations, std_models, datum, relative, solver) with
     the test levels ``options``; ``variance_scale`` (one factor per observation, optional)
     multiplies each observation's stated covariance (variance components,
-    ``engine.network.strategies``). Raises engine.errors with request paths."""
+    ``engine.network.strategies``). Missing coordinates are computed first
+    (``engine.network.approximate``). Raises engine.errors with request paths."""
     levels = TestLevels(options)
+    computed: dict[str, list[float]] = {}
+    if approximate.missing(spec):
+        spec, computed = approximate.approximate_coordinates(spec)
     model = parse(spec)
     if variance_scale is not None:
         scale = np.asarray(variance_scale, dtype=float).reshape(model.n_obs)
@@ -474,7 +478,7 @@ def adjust_network(spec: dict[str, Any], options: TestOptions | None = None, *,
         solver={"path": solver.path, "unknowns": int(keep.size), "observations": int(N),
                 "nnz_normal": solver.nnz_normal, "nnz_factor": solver.nnz_factor,
                 "ordering": "AMD" if solver.path == "sparse" else None},
-        covariance_blocks=blocks_of)
+        covariance_blocks=blocks_of, approximate=computed)
 
 
 def wrap_positive(a: np.ndarray) -> np.ndarray:

@@ -86,7 +86,8 @@ class NetworkResult:
     arrays into ``parameter_names``, internal units (coordinates, orientations in radians), in
     the reported datum — what ``engine.network.strategies`` needs to test a removed observation
     against the final estimate. ``parameters_of_interest``: always None (the strategies of
-    ``engine.robust`` read it)."""
+    ``engine.robust`` read it). ``approximate``: {point name: computed start coordinates} for
+    the points whose coordinates the request lacked (``engine.network.approximate``)."""
 
     dimension: int
     angle_unit: str
@@ -126,3 +127,4 @@ class NetworkResult:
     covariance_blocks: Callable[[list[np.ndarray]], list[np.ndarray]] | None = field(
         default=None, repr=False, compare=False)
     parameters_of_interest: list[str] | None = None
+    approximate: dict[str, list[float]] = field(default_factory=dict)
