@@ -25,12 +25,14 @@ from schemas.network import (
 )
 
 from .. import convert, serialize
+from ..gama_xml.route import GamaXMLRoute
 from ..problems import json_safe
 from ..responses import ORJSONResponse
 from ..settings import Settings, get_settings
 from .common import ESTIMATION_ERRORS, estimate
 
-router = APIRouter(prefix="/v1/adjust", tags=["adjustment"])
+# GNU Gama's input (Content-Type: application/xml) and output (Accept: application/xml)
+router = APIRouter(prefix="/v1/adjust", tags=["adjustment"], route_class=GamaXMLRoute)
 
 # which request keys name the points of each observation type, in the order of the answer
 POINT_KEYS = {"height_difference": ("from_", "to"), "distance": ("from_", "to"),

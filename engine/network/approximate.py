@@ -72,6 +72,7 @@ class _State:
     xy: np.ndarray                      # P×2 (NaN unknown); unused in 1D
     z: np.ndarray                       # P (NaN unknown); the height (1D: h)
     orient: dict[str, float] = field(default_factory=dict)
+    distances: bool = True              # False: a local frame of arbitrary scale
 
     def plan(self, p: int) -> bool:
         return self.dim > 1 and bool(np.all(np.isfinite(self.xy[p])))
@@ -320,9 +321,9 @@ def _constraints(st: _State, obs: _Observations, p: int):
             if s != p and other != p and st.plan(s) and st.plan(other):
                 t0 = _azimuth(st.xy[s], st.xy[other])
                 rays.append((s, t0 + v if kind == "ang_to" else t0 - v))
-        elif kind == "dist" and e[1] != p and st.plan(e[1]) and e[2] > 0:
+        elif kind == "dist" and st.distances and e[1] != p and st.plan(e[1]) and e[2] > 0:
             circles.append((e[1], e[2]))
-        elif kind == "slope" and e[1] != p and st.plan(e[1]):
+        elif kind == "slope" and st.distances and e[1] != p and st.plan(e[1]):
             r = _circle(st, obs, e)
             if r is not None and r > 0:
                 circles.append((e[1], r))
@@ -365,41 +366,62 @@ def _propagate(st: _State, obs: _Observations) -> bool:
         frontier = {q for p in located for q in obs.near[p] if not st.plan(q)}
 
 
-def _local_frames(st: _State, obs: _Observations) -> bool:
-    """Points reached only through stations whose orientation no known point gives (control
-    points not observed from each other): the network is built in a local frame from one
-    station (at the origin, its set oriented 0) and moved onto two or more known points by
-    the least-squares rotation and translation (Förstner's lecture notes, ch. 10, the
-    similarity transformation without scale: distances fix the scale). Without any point of
-    known plan position the local frame is the frame. True on progress."""
-    none_known = not any(st.plan(p) for p in range(len(st.names)))
+def _seeds(st: _State, obs: _Observations):
+    """Local frames to try: a set's station at the origin with the set oriented 0; a known
+    point at the origin and a neighbour due north at their horizontal distance (1 without
+    one: angles only, the scale comes from the control)."""
     tried: set[int] = set()
-    for name, (seed, _rows) in obs.sets.items():
-        if seed in tried:
-            continue
-        tried.add(seed)
+    for name, (s, _rows) in obs.sets.items():
+        if s not in tried:
+            tried.add(s)
+            yield s, name, None
+    for p in range(len(st.names)):
+        if st.plan(p):
+            for q in sorted(obs.near[p] - {p}):
+                if not st.plan(q):
+                    yield p, None, q
+                    break
+
+
+def _local_frames(st: _State, obs: _Observations, max_seeds: int = 50) -> bool:
+    """Points reached only through stations whose orientation no known point gives (control
+    points not observed from each other, angles without distances): the network is built in a
+    local frame (``_seeds``) and moved onto two or more known points by the least-squares
+    similarity transformation Z ↦ a·Z + b in complex numbers (Förstner's lecture notes,
+    ch. 10: rotation, scale, translation). Without any point of known plan position the
+    local frame is the frame. True on progress."""
+    none_known = not any(st.plan(p) for p in range(len(st.names)))
+    for n, (seed, set_name, other) in enumerate(_seeds(st, obs)):
+        if n >= max_seeds:
+            break
         loc = _State(st.dim, st.unit, st.names, np.full_like(st.xy, np.nan), st.z.copy())
         loc.xy[seed] = 0.0
-        loc.orient[name] = 0.0
+        if set_name is not None:
+            loc.orient[set_name] = 0.0
+        else:
+            d = [e[2] for e in obs.at[seed] if e[0] == "dist" and e[1] == other]
+            loc.xy[other] = (0.0, d[0] if d else 1.0)
+            loc.distances = bool(d)
         _propagate(loc, obs)
         cluster = np.flatnonzero(np.all(np.isfinite(loc.xy), axis=1))
         new = [p for p in cluster if not st.plan(p)]
         if not new:
             continue
-        known = [p for p in cluster if st.plan(p)]
         if none_known:
             st.xy[new] = loc.xy[new]
             return True
+        known = [p for p in cluster if st.plan(p)]
         if len(known) < 2:
             continue
-        A, B = loc.xy[known], st.xy[known]
-        ca, cb = A.mean(axis=0), B.mean(axis=0)
-        if float(np.abs(A - ca).max()) <= 0:
+        za = loc.xy[known, 0] + 1j * loc.xy[known, 1]
+        zb = st.xy[known, 0] + 1j * st.xy[known, 1]
+        ca, cb = za.mean(), zb.mean()
+        den = float(np.sum(np.abs(za - ca) ** 2))
+        if den <= 0:
             continue
-        H = (A - ca).T @ (B - cb)
-        theta = np.arctan2(H[0, 1] - H[1, 0], H[0, 0] + H[1, 1])
-        R = np.array([[np.cos(theta), np.sin(theta)], [-np.sin(theta), np.cos(theta)]])
-        st.xy[new] = (loc.xy[new] - ca) @ R + cb
+        a = complex(np.sum(np.conj(za - ca) * (zb - cb)) / den)
+        zn = a * (loc.xy[new, 0] + 1j * loc.xy[new, 1] - ca) + cb
+        st.xy[new] = np.column_stack([zn.real, zn.imag])
         return True
     return False
 
