@@ -1,0 +1,214 @@
+"""GNU Gama's input and output formats on POST /v1/adjust/network (issue 19, part 6), on
+networks of these tests' own: a braced quadrilateral written in Gama's eight axis frames with
+both angle handednesses from its physical (east, north) coordinates — exact observations
+adjust to the coordinates written, in Gama's frame, whatever the frame; Gama's units (mm, cc,
+d-m-s, km of levelling lines); the adjustment XML's statistics against the JSON answer (qrr =
+r/p, f = 100(1 − √(1 − r)), err-obs = −estimated error); refused documents."""
+
+from __future__ import annotations
+
+import math
+from xml.etree import ElementTree
+
+import numpy as np
+import pytest
+
+URL = "/v1/adjust/network"
+XML = {"Content-Type": "application/xml"}
+BOTH = {"Content-Type": "application/xml", "Accept": "application/xml"}
+
+# physical positions: east, north (metres)
+EN = {"A": (1000.0, 1000.0), "B": (1412.345, 1021.678), "C": (1398.765, 1387.654),
+      "D": (1015.432, 1402.211)}
+# the unit vectors of Gama's x and y axes in (east, north) for each axes-xy
+AXES = {"ne": ((0, 1), (1, 0)), "sw": ((0, -1), (-1, 0)), "es": ((1, 0), (0, -1)),
+        "wn": ((-1, 0), (0, 1)), "en": ((1, 0), (0, 1)), "nw": ((0, 1), (-1, 0)),
+        "se": ((0, -1), (1, 0)), "ws": ((-1, 0), (0, -1))}
+GON = math.pi / 200
+
+
+def _gama_xy(axes: str, p: str) -> tuple[float, float]:
+    ux, uy = AXES[axes]
+    e, n = EN[p]
+    return e * ux[0] + n * ux[1], e * uy[0] + n * uy[1]
+
+
+def _clockwise(a: str, b: str) -> float:
+    (ea, na), (eb, nb) = EN[a], EN[b]
+    return math.atan2(eb - ea, nb - na)
+
+
+def _quadrilateral(axes: str, angles: str, orientation: float = 0.7) -> str:
+    """A, B fixed, C, D free: directions at every station (readings in the frame's sense of
+    rotation, minus an orientation), all six distances; exact."""
+    sense = 1.0 if angles == "left-handed" else -1.0
+    pts = []
+    for p in EN:
+        x, y = _gama_xy(axes, p)
+        if p in "AB":
+            pts.append(f'<point id="{p}" x="{x:.6f}" y="{y:.6f}" fix="xy"/>')
+        else:
+            approx_x, approx_y = x + 0.05, y - 0.04
+            pts.append(f'<point id="{p}" x="{approx_x:.6f}" y="{approx_y:.6f}" adj="xy"/>')
+    obs = []
+    for s in EN:
+        rows = []
+        for t in EN:
+            if t != s:
+                g = (sense * _clockwise(s, t) - orientation) / GON % 400.0
+                rows.append(f'<direction to="{t}" val="{g:.10f}"/>')
+        for t in EN:
+            if t > s:
+                d = math.dist(EN[s], EN[t])
+                rows.append(f'<distance to="{t}" val="{d:.6f}"/>')
+        obs.append(f'<obs from="{s}">' + "".join(rows) + "</obs>")
+    return (f'<?xml version="1.0"?><gama-local xmlns="http://www.gnu.org/software/gama/'
+            f'gama-local"><network axes-xy="{axes}" angles="{angles}"><description>test'
+            f'</description><parameters sigma-apr="10" sigma-act="apriori"/>'
+            f'<points-observations distance-stdev="2.0" direction-stdev="5.0">'
+            + "".join(pts) + "".join(obs) + "</points-observations></network></gama-local>")
+
+
+def _adjusted(xml: bytes) -> dict[str, dict[str, float]]:
+    root = ElementTree.fromstring(xml)
+    ns = "{http://www.gnu.org/software/gama/gama-local-adjustment}"
+    out = {}
+    for p in root.find(f"{ns}coordinates").find(f"{ns}adjusted"):
+        out[p.find(f"{ns}id").text] = {c.tag.replace(ns, "").lower(): float(c.text)
+                                       for c in p if c.tag != f"{ns}id"}
+    return out
+
+
+@pytest.mark.parametrize("axes", sorted(AXES))
+@pytest.mark.parametrize("angles", ["left-handed", "right-handed"])
+def test_every_frame_adjusts_to_the_coordinates_written(client, axes, angles):
+    r = client.post(URL, content=_quadrilateral(axes, angles).encode(), headers=BOTH)
+    assert r.status_code == 200, r.text
+    assert r.headers["content-type"].startswith("application/xml")
+    got = _adjusted(r.content)
+    for p in "CD":
+        x, y = _gama_xy(axes, p)
+        assert got[p]["x"] == pytest.approx(x, abs=1e-6)
+        assert got[p]["y"] == pytest.approx(y, abs=1e-6)
+
+
+def test_units_and_defaults_of_the_request(client):
+    """direction-stdev 5 cc = 0.0005 gon, distance-stdev 2 mm; Gama (x, y) = baarda (y, x)
+    in the consistent frame ne."""
+    from app.gama_xml.reader import read_gama
+
+    spec, ctx = read_gama(_quadrilateral("ne", "left-handed").encode())
+    assert spec["dimension"] == 2 and spec["angle_unit"] == "gon"
+    a = next(p for p in spec["points"] if p["name"] == "B")
+    assert a["coordinates"] == pytest.approx(list(EN["B"]), abs=1e-6) and a["fixed"] is True
+    d = next(o for o in spec["observations"] if o["type"] == "direction")
+    assert d["std"] == pytest.approx(5e-4)
+    s = next(o for o in spec["observations"] if o["type"] == "distance")
+    assert s["std"] == pytest.approx(0.002)
+    assert ctx.sigma_act == "apriori" and ctx.sigma_apr == 10.0
+
+
+def test_statistics_of_the_xml_answer_against_the_json_answer(client):
+    """qrr = r/p with p = sigma-apr²/σ² (σ in mm, cc), f = 100(1 − √(1 − r)), err-obs = v/r
+    (adjusted − observed: −baarda's estimated error), stdev = σ√(1 − r) (a priori σ)."""
+    body = _quadrilateral("ne", "left-handed").replace("val=\"556.", "val=\"556.01")
+    js = client.post(URL, content=body.encode(), headers=XML).json()
+    xml = client.post(URL, content=body.encode(), headers=BOTH).content
+    root = ElementTree.fromstring(xml)
+    ns = "{http://www.gnu.org/software/gama/gama-local-adjustment}"
+    rows = list(root.find(f"{ns}observations"))
+    assert len(rows) == len(js["observations"])
+    dof = int(root.find(f"{ns}network-processing-summary").find(
+        f"{ns}project-equations").find(f"{ns}degrees-of-freedom").text)
+    assert dof == js["variance_factor"]["redundancy"] == 10
+    for el, o, dg in zip(rows, js["observations"], js["diagnostics"], strict=True):
+        angular = o["type"] == "direction"
+        unit = 1e4 if angular else 1e3          # gon → cc, m → mm
+        sigma = o["std"] * unit
+        r = dg["redundancy"]
+        assert float(el.find(f"{ns}qrr").text) == pytest.approx(r * sigma ** 2 / 100.0,
+                                                                abs=6e-4)
+        assert float(el.find(f"{ns}f").text) == pytest.approx(
+            100 * (1 - math.sqrt(1 - r)), abs=6e-4)
+        assert float(el.find(f"{ns}err-obs").text) == pytest.approx(
+            -dg["estimated_error"] * unit, abs=6e-4)
+        assert float(el.find(f"{ns}stdev").text) == pytest.approx(
+            sigma * math.sqrt(1 - r), rel=1e-9)
+        v = (float(el.find(f"{ns}adj").text) - float(el.find(f"{ns}obs").text))
+        assert v == pytest.approx(dg["residual"], abs=1e-9)
+
+
+def test_levelling_in_km_with_points_without_heights(client):
+    """<height-differences> with dist in km: σ = sigma-apr·√dist mm; B and C have no height
+    (computed along the line, reported as computed)."""
+    doc = ('<gama-local><network><parameters sigma-apr="2"/><points-observations>'
+           '<point id="A" z="100" fix="z"/><point id="B" adj="z"/><point id="C" adj="z"/>'
+           '<height-differences><dh from="A" to="B" val="1.2" dist="0.25"/>'
+           '<dh from="B" to="C" val="-0.7" dist="1.0"/><dh from="A" to="C" val="0.503" '
+           'dist="1.0"/></height-differences></points-observations></network></gama-local>')
+    from app.gama_xml.reader import read_gama
+
+    spec, _ctx = read_gama(doc.encode())
+    assert spec["dimension"] == 1
+    assert [o["std"] for o in spec["observations"]] == pytest.approx([1e-3, 2e-3, 2e-3])
+    r = client.post(URL, content=doc.encode(), headers=XML)
+    assert r.status_code == 200, r.text
+    pts = {p["name"]: p for p in r.json()["points"]}
+    assert pts["B"]["approximate"] == "computed"
+    assert pts["B"]["approximate_coordinates"] == pytest.approx([101.2])
+    # weighted closure of the loop (−0.003 m) spread by weights 1 : 4 : 4 over the lines
+    w = np.array([1.0, 4.0, 4.0])
+    misclosure = 1.2 - 0.7 - 0.503
+    v = -misclosure * w[:2] / w.sum() * np.array([1, 1])
+    assert pts["B"]["coordinates"][0] == pytest.approx(100 + 1.2 + v[0], abs=1e-9)
+
+
+def test_sexagesimal_values_and_their_seconds(client):
+    """An angle "d-m-s" and its stdev in sexagesimal seconds (1 cc = 0.324″)."""
+    from app.gama_xml.reader import read_gama
+
+    doc = ('<gama-local><network><points-observations>'
+           '<point id="S" x="0" y="0" fix="xy"/><point id="B" x="100" y="0" fix="xy"/>'
+           '<point id="F" x="0" y="100" adj="xy"/>'
+           '<obs from="S"><angle bs="B" fs="F" val="90-00-00" stdev="3.24"/>'
+           '<distance to="F" val="100" stdev="1"/></obs></points-observations></network>'
+           '</gama-local>')
+    spec, _ctx = read_gama(doc.encode())
+    a = spec["observations"][0]
+    assert a["value"] == pytest.approx(100.0) and a["std"] == pytest.approx(1e-3)
+    assert a["from"] == "B" and a["to"] == "F" and a["station"] == "S"
+
+
+@pytest.mark.parametrize("doc, code, named", [
+    ('<gama-local><network><points-observations><point id="A" x="1" y="2" fix="xy"/>'
+     '<levelling/></points-observations></network></gama-local>',
+     "unsupported_gama_element", "<levelling>"),
+    ('<gama-local><network><points-observations><point id="A" x="1" y="2" fix="xy" '
+     'colour="red"/></points-observations></network></gama-local>',
+     "unsupported_gama_element", "'colour'"),
+    ('<?xml version="1.0"?><!DOCTYPE lolz [<!ENTITY lol "lol"><!ENTITY lol2 '
+     '"&lol;&lol;&lol;">]><gama-local>&lol2;</gama-local>', "xml_forbidden", "DTD"),
+    ('<?xml version="1.0"?><!DOCTYPE x [<!ENTITY e SYSTEM "file:///etc/passwd">]>'
+     '<gama-local>&e;</gama-local>', "xml_forbidden", "external"),
+    ("<gama-local><network>", "invalid_xml", "line 1"),
+    ("<network/>", "invalid_gama_xml", "<gama-local>"),
+])
+def test_refused_documents(client, doc, code, named):
+    r = client.post(URL, content=doc.encode(), headers=XML)
+    assert r.status_code == 422, r.text
+    body = r.json()
+    assert body["code"] == code and named in body["detail"]
+
+
+def test_json_request_answered_in_gama_xml(client):
+    """A JSON request with Accept: application/xml: Gama's ne frame, Gama x = baarda y."""
+    from schemas.network import QUADRILATERAL_EXAMPLE
+
+    r = client.post(URL, json=QUADRILATERAL_EXAMPLE, headers={"Accept": "application/xml"})
+    assert r.status_code == 200 and r.headers["content-type"].startswith("application/xml")
+    js = client.post(URL, json=QUADRILATERAL_EXAMPLE).json()
+    got = _adjusted(r.content)
+    for p in js["points"]:
+        if not p["fixed"]:
+            assert got[p["name"]]["x"] == pytest.approx(p["coordinates"][1], abs=1e-9)
+            assert got[p["name"]]["y"] == pytest.approx(p["coordinates"][0], abs=1e-9)
