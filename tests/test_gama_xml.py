@@ -192,6 +192,9 @@ def test_sexagesimal_values_and_their_seconds(client):
      '<gama-local>&e;</gama-local>', "xml_forbidden", "external"),
     ("<gama-local><network>", "invalid_xml", "line 1"),
     ("<network/>", "invalid_gama_xml", "<gama-local>"),
+    ("<gama-local><network><description>" + "<b>" * 5000 + "</b>" * 5000
+     + "</description></network></gama-local>", "unsupported_gama_element",
+     "<description>: element <b>"),
 ])
 def test_refused_documents(client, doc, code, named):
     r = client.post(URL, content=doc.encode(), headers=XML)

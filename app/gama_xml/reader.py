@@ -180,7 +180,9 @@ class _Reader:
         for c in net:
             tag = _local(c.tag)
             if tag == "description":
-                self.ctx.description = "".join(c.itertext()).strip()
+                for sub in c:
+                    self._element(sub, "<description>")
+                self.ctx.description = (c.text or "").strip()
             elif tag == "parameters":
                 self._parameters(c)
             elif tag == "points-observations":
@@ -407,8 +409,10 @@ class _Reader:
             raise _refuse(f"{where} <cov-mat>: dim ≥ 1 and 0 ≤ band < dim (integers)",
                           "invalid_gama_xml")
         dim, band = int(dim), int(band)
+        for sub in el:
+            self._element(sub, f"{where} <cov-mat>")
         try:
-            values = [float(v) for v in "".join(el.itertext()).split()]
+            values = [float(v) for v in (el.text or "").split()]
         except ValueError:
             raise _refuse(f"{where} <cov-mat>: the elements are numbers",
                           "invalid_gama_xml") from None
@@ -661,4 +665,8 @@ def read_gama(body: bytes) -> tuple[dict[str, Any], GamaContext]:
     except ParseError as e:
         raise _refuse(f"the body is not well-formed XML: {e}", "invalid_xml") from None
     reader = _Reader()
-    return reader.read(root), reader.ctx
+    try:
+        return reader.read(root), reader.ctx
+    except RecursionError:
+        raise _refuse("the XML document nests elements too deeply", "invalid_gama_xml") \
+            from None

@@ -238,7 +238,12 @@ def _observations(doc, spec, ctx: GamaContext, to_gon: float, m0: float, scale: 
         kind = o["type"]
         obs_vals, fit_vals, stds = _rows(o["observed"]), _rows(o["fitted"]), _rows(o["std"])
         src = spec["observations"][g]
-        for k, row in enumerate(rows):
+        order = list(range(len(rows)))
+        if kind in ("gnss_baseline", "coordinates") and dim > 1:   # Gama's x (= y) first
+            order = [b + {0: 1, 1: 0}.get(a, a) for b in range(0, len(rows), dim)
+                     for a in range(dim)]
+        for k in order:
+            row = rows[k]
             v, r, w = per_row.get(row, (0.0, 0.0, 0.0))
             angular = kind in ANGULAR
             f_val = to_gon if angular else 1.0

@@ -95,12 +95,18 @@ def points_json(r: NetworkResult) -> list[dict[str, Any]]:
     if key is not None:
         for entry, shape in zip(out, _ellipses(r.ellipses, r.dimension), strict=True):
             entry[key] = shape
-    for entry in out:
+    return out
+
+
+def _with_approximate(points: list[dict[str, Any]], r: NetworkResult) -> list[dict[str, Any]]:
+    """Per point where the start came from: ``approximate`` given | computed (with the
+    computed ``approximate_coordinates``, engine.network.approximate)."""
+    for entry in points:
         start = r.approximate.get(entry["name"])
         entry["approximate"] = "given" if start is None else "computed"
         if start is not None:
             entry["approximate_coordinates"] = json_safe(start)
-    return out
+    return points
 
 
 def _orientations(r: NetworkResult) -> list[dict[str, Any]]:
@@ -218,7 +224,8 @@ def network_document(req: NetworkRequest, r: NetworkResult, kept: np.ndarray | N
     Built with the cyclic GC paused (10⁵ small containers, as ``serialize.diagnostics``).
     ``kept``/``misclosures``: data snooping (``_observations``)."""
     with serialize.gc_paused():
-        return {"dimension": r.dimension, "angle_unit": r.angle_unit, "points": points_json(r),
+        return {"dimension": r.dimension, "angle_unit": r.angle_unit,
+                "points": _with_approximate(points_json(r), r),
                 "orientations": _orientations(r), "relative": relative_json(r),
                 "gauge": _gauge(r), "observations": _observations(req, r, kept, misclosures),
                 **_self_diagnosis(r), "solver": json_safe(r.solver)}
