@@ -214,3 +214,19 @@ def test_api_reports_computed_start_values_and_unreachable_points(client):
     body = r.json()
     assert body["code"] == "approximate_coordinates_unreachable"
     assert body["points"] == ["Q"] and "'Q'" in body["detail"]
+
+
+def test_angles_only_between_control_that_is_not_intervisible():
+    """Triangles A-N-M and N-M-C of angles only: A and C (fixed) never sight each other, no
+    distance gives the scale; the local frame of a point pair is moved onto A and C by the
+    similarity with scale."""
+    def angle(s, b, f):
+        return {"type": "angle", "station": s, "from": b, "to": f,
+                "value": _gon(_az(TRUTH2[s], TRUTH2[f]) - _az(TRUTH2[s], TRUTH2[b]))}
+
+    obs = [angle("A", "N", "M"), angle("N", "M", "A"), angle("M", "A", "N"),
+           angle("N", "C", "M"), angle("M", "N", "C"), angle("C", "M", "N")]
+    pts = _points({k: TRUTH2[k] for k in ("A", "N", "M", "C")}, {"A", "C"}, {"A", "C"})
+    got = _computed(_request(pts, obs))
+    for n in ("N", "M"):
+        assert np.allclose(got[n], TRUTH2[n], atol=1e-6), n

@@ -27,6 +27,7 @@ east, y north, z up; azimuth atan2(Δx, Δy) clockwise from north (as ``observat
 from __future__ import annotations
 
 import copy
+import math
 from collections import deque
 from dataclasses import dataclass, field
 from typing import Any
@@ -73,12 +74,14 @@ class _State:
     z: np.ndarray                       # P (NaN unknown); the height (1D: h)
     orient: dict[str, float] = field(default_factory=dict)
     distances: bool = True              # False: a local frame of arbitrary scale
+    strict: bool = True                 # refuse positions their observations contradict
 
     def plan(self, p: int) -> bool:
-        return self.dim > 1 and bool(np.all(np.isfinite(self.xy[p])))
+        x, y = self.xy[p]
+        return self.dim > 1 and not (math.isnan(x) or math.isnan(y))
 
     def height(self, p: int) -> bool:
-        return self.dim != 2 and bool(np.isfinite(self.z[p]))
+        return self.dim != 2 and not math.isnan(self.z[p])
 
 
 def _azimuth(a: np.ndarray, b: np.ndarray) -> float:
@@ -343,7 +346,16 @@ def _locate(st: _State, obs: _Observations, p: int, ambiguous: bool) -> bool:
     if not cands:
         return False
     fits = [_misfit(st, c, rays, circles, sets) for c in cands]
-    st.xy[p] = cands[int(np.argmin(fits))]
+    best = int(np.argmin(fits))
+    if st.strict and n_constraints > 2:
+        # a position its own observations contradict (rms misfit above 1e-3 of the sight
+        # lengths) waits for better-placed neighbours rather than seed a chain of errors
+        sights = [float(np.hypot(*(cands[best] - st.xy[s]))) for s, _t in rays] + [
+            r for _q, r in circles]
+        scale = float(np.mean(sights)) if sights else 1.0
+        if math.sqrt(fits[best] / n_constraints) > 1e-3 * scale + 1e-3:
+            return False
+    st.xy[p] = cands[best]
     return True
 
 
@@ -390,9 +402,17 @@ def _local_frames(st: _State, obs: _Observations, max_seeds: int = 50) -> bool:
     similarity transformation Z ↦ a·Z + b in complex numbers (Förstner's lecture notes,
     ch. 10: rotation, scale, translation). Without any point of known plan position the
     local frame is the frame. True on progress."""
-    none_known = not any(st.plan(p) for p in range(len(st.names)))
-    for n, (seed, set_name, other) in enumerate(_seeds(st, obs)):
-        if n >= max_seeds:
+    unknown = [p for p in range(len(st.names)) if not st.plan(p)]
+    if not unknown:
+        return False
+    none_known = len(unknown) == len(st.names)
+    seen: set[int] = set()              # points of local frames tried in vain: same cluster
+    tries = 0
+    for seed, set_name, other in _seeds(st, obs):
+        if seed in seen:
+            continue
+        tries += 1
+        if tries > max_seeds:
             break
         loc = _State(st.dim, st.unit, st.names, np.full_like(st.xy, np.nan), st.z.copy())
         loc.xy[seed] = 0.0
@@ -405,6 +425,7 @@ def _local_frames(st: _State, obs: _Observations, max_seeds: int = 50) -> bool:
         _propagate(loc, obs)
         cluster = np.flatnonzero(np.all(np.isfinite(loc.xy), axis=1))
         new = [p for p in cluster if not st.plan(p)]
+        seen.update(int(p) for p in cluster)
         if not new:
             continue
         if none_known:
@@ -567,6 +588,9 @@ def approximate_coordinates(spec: dict[str, Any]) -> tuple[dict[str, Any], dict[
             progress = _propagate(st, obs) or progress
             if not progress:
                 progress = _local_frames(st, obs)
+            if not progress and st.strict:       # what is left: the best positions there are
+                st.strict = False
+                progress = True
         if not progress:
             break
     # partially given plan coordinates keep their given component
