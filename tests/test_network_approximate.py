@@ -230,3 +230,22 @@ def test_angles_only_between_control_that_is_not_intervisible():
     got = _computed(_request(pts, obs))
     for n in ("N", "M"):
         assert np.allclose(got[n], TRUTH2[n], atol=1e-6), n
+
+
+def test_data_snooping_with_computed_coordinates(client):
+    """A removed observation's std from its std model needs the (computed) coordinates."""
+    net = generate_network(30, dimension=2, seed=4)
+    spec = copy.deepcopy(net.request)
+    k = next(i for i, o in enumerate(spec["observations"]) if o["type"] == "distance")
+    spec["observations"][k]["value"] += 0.25                 # 125 σ
+    for p in spec["points"]:
+        if not p.get("fixed"):
+            p["coordinates"] = None
+    spec["options"] = {"outliers": "snooping"}
+    r = client.post("/v1/adjust/network", json=spec)
+    assert r.status_code == 200, r.text
+    removed = [o for o in r.json()["observations"] if o.get("removed")]
+    assert [o["observed"] for o in removed] == [spec["observations"][k]["value"]]
+    assert removed[0]["std"] == pytest.approx(0.002 + 2e-6 * removed[0]["observed"], rel=1e-9)
+    kinds = {p["approximate"] for p in r.json()["points"] if not p["fixed"]}
+    assert kinds == {"computed"}

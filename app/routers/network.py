@@ -11,6 +11,7 @@ from fastapi import APIRouter, Body, Depends
 
 from engine.errors import ComputeLimitExceeded
 from engine.network import ErrorEllipses, NetworkResult, adjust_network
+from engine.network.approximate import approximate_coordinates, missing
 from engine.network.observations import parse
 from engine.network.strategies import network_variance_components, snoop_network
 from schemas.network import (
@@ -194,7 +195,10 @@ def _scalar_std(req: NetworkRequest, o: Any) -> float | None:
     one-observation parse of the request, so the model's rules apply unchanged)."""
     if o.std is not None:
         return float(o.std)
-    model = parse({**req.spec(), "observations": [o.model_dump(by_alias=True)]})
+    spec = req.spec()
+    if missing(spec):                       # the std model's distances need coordinates
+        spec = approximate_coordinates(spec)[0]
+    model = parse({**spec, "observations": [o.model_dump(by_alias=True)]})
     unit = model.unit if model.row_angular[0] else 1.0
     return float(np.sqrt(model.blocks[0].cov[0, 0, 0]) / unit)
 
@@ -237,14 +241,20 @@ def solve_network(req: NetworkRequest, settings: Settings) -> dict[str, Any]:
     ``engine.network.strategies``, serialised as for every estimation endpoint."""
     check_size(req, settings)
     spec, options, o = req.spec(), convert.options(req.options), req.options
+    computed: dict[str, list[float]] = {}
+    if o is not None and (o.variance_components is not None or o.outliers == "snooping") \
+            and missing(spec):                  # one start for every re-adjustment
+        spec, computed = approximate_coordinates(spec)
     if o is not None and o.variance_components is not None:
         vc = o.variance_components
         v = network_variance_components(spec, options, components=vc.components,
                                         method=vc.method, max_iterations=vc.max_iterations,
                                         tolerance=vc.tolerance)
+        v.result.approximate = computed
         return serialize.variance_components(v, network_document(req, v.result))
     if o is not None and o.outliers == "snooping":
         s = snoop_network(spec, options, max_removals=o.max_removals)
+        s.result.approximate = computed
         doc = network_document(req, s.result, s.snooping.kept_groups, s.misclosures)
         return serialize.snooping(s.snooping, doc)
     result = adjust_network(spec, options)
@@ -276,5 +286,8 @@ async def network(
     (3D); per observation: observed, fitted and a priori std, and in `diagnostics` the full
     self-diagnosis (one group per observation, in request order; angular quantities in
     `angle_unit`). Large networks use the sparse solver (`solver`): sparse normal equations,
-    AMD ordering, sparse LDLᵀ and the selected inverse."""
+    AMD ordering, sparse LDLᵀ and the selected inverse. Points without coordinates get
+    approximate values computed from the observations (`points[].approximate`). GNU Gama:
+    `Content-Type: application/xml` takes a gama-local input document, `Accept:
+    application/xml` answers in gama-local's adjustment XML (docs/networks.md)."""
     return await estimate(lambda: solve_network(req, settings), settings)
