@@ -138,8 +138,8 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     client = TestClient(create_app())
     files = sorted(args.directory.rglob("*.gkf"))
-    print("| file | status | dof (baarda/Gama) | points | max Δ coordinate [m] | max abs(σ ratio − 1) "
-          "| max Δ residual [mm, cc] | max Δ qrr | max Δ f [%] |")
+    print("| file | status | dof (baarda/Gama) | points | max Δ coordinate [m] "
+          "| max abs(σ ratio − 1) | max Δ residual [mm, cc] | max Δ qrr | max Δ f [%] |")
     print("|---|---|---|---|---|---|---|---|---|")
     agree = 0
     for f in files:
