@@ -46,7 +46,8 @@ EPS = np.finfo(float).eps
 
 
 def _finite(a: np.ndarray, what: str) -> np.ndarray:
-    if not np.all(np.isfinite(a)):
+    # a finite sum has no inf/NaN term (one reduction); an overflowing sum is checked in full
+    if not np.isfinite(a.sum()) and not np.isfinite(a).all():
         raise NonFiniteResult(f"the {what} is not finite at the current parameters",
                               path=("parameters",))
     return a
@@ -113,24 +114,51 @@ class PreparedBlock:
                                f"in blocks per group of {d} observations", path=("covariance",))
         self.Sigma = covariance.group_blocks(Groups.uniform(n_pts, d))[d]     # I × d × d
         self.sd_obs = np.sqrt(np.einsum("ijj->ij", self.Sigma))
+        # Σ diagonal: B Σ by a broadcast product (no batched matmul)
+        self.variances = self.sd_obs ** 2 if covariance.kind == "diagonal" else None
+        self.sd_safe = np.where(self.sd_obs > 0, self.sd_obs, 1.0)
+        self.fixed = bool((self.sd_obs <= 0).any())
+
+    def change_over_sigma(self, Y_new: np.ndarray, Y: np.ndarray) -> float:
+        """max |ΔY| / σ over the observations with σ > 0."""
+        r = np.abs(Y_new - Y) / self.sd_safe
+        if self.fixed:
+            r[self.sd_obs <= 0] = 0.0
+        return float(r.max())
 
     def contradictions(self, x: np.ndarray, Y: np.ndarray):
-        """c_g, B = ∂g/∂y and Σ_gg = B Σ Bᵀ at (x, Y)."""
+        """c_g, B = ∂g/∂y, Σ_gg = B Σ Bᵀ and B Σ at (x, Y)."""
         b, n_pts, d = self.block, self.n, self.d
         g = _finite(np.asarray(b.constraint(x, Y), dtype=float).reshape(n_pts, -1), "constraint")
         By = _finite(np.asarray(b.jacobian_y(x, Y), dtype=float).reshape(n_pts, g.shape[1], d),
                      "Jacobian of the constraint")
         cg = -(g + np.einsum("icd,id->ic", By, self.L - Y))
-        return cg, By, By @ self.Sigma @ np.swapaxes(By, 1, 2)
+        BS = By * self.variances[:, None, :] if self.variances is not None else By @ self.Sigma
+        return cg, By, BS @ np.swapaxes(By, 1, 2), BS
+
+    def update(self, BS: np.ndarray, lam: np.ndarray) -> np.ndarray:
+        """The fitted observations l + Σ Bᵀ λ (7.103)."""
+        return self.L + np.einsum("icd,ic->id", BS, lam)
 
     def linearise(self, x: np.ndarray, Y: np.ndarray):
-        """c_g, B_x = ∂g/∂x (tangent coordinates), B_y, Σ_gg and its Cholesky factor at
+        """c_g, B_x = ∂g/∂x (tangent coordinates), B_y, Σ_gg, its Cholesky factor and B Σ at
         (x, Y)."""
         b, n_pts, space = self.block, self.n, self.space
-        cg, By, Sgg = self.contradictions(x, Y)
+        cg, By, Sgg, BS = self.contradictions(x, Y)
         c = cg.shape[1]
         Bx = _finite(np.asarray(b.jacobian_x(x, Y), dtype=float).reshape(n_pts, c, space.size),
-                     "Jacobian of the constraint") @ space.ambient_jacobian(x)
+                     "Jacobian of the constraint")
+        if not space.euclidean:
+            Bx = Bx @ space.ambient_jacobian(x)
+        if c == 1:
+            if not (Sgg > 0).all():
+                i = int(np.argmin(Sgg[:, 0, 0]))
+                raise SingularConstraints(
+                    f"the covariance B Σ Bᵀ of the constraints of group {i} is singular: its "
+                    "observations are held fixed (zero variance) in every direction the "
+                    "constraint depends on, or the constraint does not depend on them",
+                    path=(*self.path, i))
+            return cg, Bx, By, Sgg, np.sqrt(Sgg), BS
         try:
             Lgg = np.linalg.cholesky(Sgg)
         except np.linalg.LinAlgError:
@@ -141,7 +169,7 @@ class PreparedBlock:
                 "observations are held fixed (zero variance) in every direction the constraint"
                 " depends on, or the constraint does not depend on them",
                 path=(*self.path, i)) from None
-        return cg, Bx, By, Sgg, Lgg
+        return cg, Bx, By, Sgg, Lgg, BS
 
 
 def constraint_null_space(parameter_constraint: tuple[Callable, Callable], x: np.ndarray,
@@ -202,33 +230,36 @@ def fit_gauss_helmert_blocks(blocks: Sequence[ObservationBlock], start, *,
     def solve(x: np.ndarray, Ys: list[np.ndarray]):
         parts = [pb.linearise(x, Y) for pb, Y in zip(prepared, Ys, strict=True)]
         Xw = np.concatenate([_batched_lower_solve(Lgg, Bx).reshape(pb.n * cg.shape[1], -1)
-                             for pb, (cg, Bx, _, _, Lgg) in zip(prepared, parts, strict=True)])
+                             for pb, (cg, Bx, _, _, Lgg, _) in zip(prepared, parts, strict=True)])
         cw = np.concatenate([_batched_lower_solve(Lgg, cg).ravel()
-                             for cg, _, _, _, Lgg in parts])
+                             for cg, _, _, _, Lgg, _ in parts])
         dp = np.zeros(space.tangent_size)
         E = None
         if parameter_constraint is not None:
             h, Hx, E = constraint_null_space(parameter_constraint, x, space)
             dp = -np.linalg.pinv(Hx) @ h
         design = Xw if E is None else Xw @ E
-        rep = space.report_jacobian(x)
-        pmap = (rep if E is None else rep @ E) if not space.euclidean or E is not None else None
+        pmap = None
+        if not space.euclidean or E is not None:
+            rep = space.report_jacobian(x)
+            pmap = rep if E is None else rep @ E
         rhs = cw - Xw @ dp
         factor = LeastSquaresFactor(design, names, parameter_map=pmap, path=("parameters",),
                                     rhs=rhs)
         t = factor.solve(rhs)
         dx = dp + (t if E is None else E @ t)
-        us, vs, Sggs = [], [], []
+        us, Ynew, Sggs = [], [], []
         omega = 0.0
-        for pb, (cg, Bx, By, Sgg, _) in zip(prepared, parts, strict=True):
-            u = cg - np.einsum("icu,u->ic", Bx, dx)
+        for pb, (cg, Bx, _, Sgg, _, BS) in zip(prepared, parts, strict=True):
+            u = cg - Bx @ dx
             lam = _batched_lower_solve(Sgg, u)          # 1×1 blocks: a division
             us.append(u)
-            vs.append(np.einsum("idk,ick,ic->id", pb.Sigma, By, lam))
+            Ynew.append(pb.update(BS, lam))
             Sggs.append(Sgg)
-            omega += float(np.einsum("ic,ic->", u, lam))
-        return dict(factor=factor, dx=dx, u=us, v=vs, omega=omega, Sgg=Sggs,
-                    c=[cg.shape[1] for cg, *_ in parts], E=E)
+            omega += float(np.vdot(u, lam))
+        return dict(factor=factor, dx=dx, u=us, Y=Ynew, omega=omega, Sgg=Sggs,
+                    c=[cg.shape[1] for cg, *_ in parts], E=E, Xw=Xw,
+                    jacobians=[(Bx, By) for _, Bx, By, *_ in parts])
 
     def project(x: np.ndarray, Ys: list[np.ndarray]) -> tuple[list[np.ndarray], float]:
         """y*(x): the fitted observations nearest to l on g(x, y) = 0 (the update of the fitted
@@ -239,18 +270,17 @@ def fit_gauss_helmert_blocks(blocks: Sequence[ObservationBlock], start, *,
             omega, change, new = 0.0, 0.0, []
             for pb, Y in zip(prepared, Ys, strict=True):
                 try:
-                    cg, By, Sgg = pb.contradictions(x, Y)
+                    cg, _, Sgg, BS = pb.contradictions(x, Y)
                     with np.errstate(divide="ignore", invalid="ignore"):
                         lam = _batched_lower_solve(Sgg, cg)
                 except (np.linalg.LinAlgError, NonFiniteResult):
                     return Ys, np.inf          # not a usable point: the step is shortened
-                if not np.all(np.isfinite(lam)):
+                omega_b = float(np.vdot(cg, lam))
+                if not np.isfinite(omega_b) and not np.isfinite(lam).all():
                     return Ys, np.inf
-                Y_new = pb.L + np.einsum("idk,ick,ic->id", pb.Sigma, By, lam)
-                omega += float(np.einsum("ic,ic->", cg, lam))
-                sd = pb.sd_obs
-                change = max(change, float(np.max(np.where(
-                    sd > 0, np.abs(Y_new - Y) / np.where(sd > 0, sd, 1), 0))))
+                Y_new = pb.update(BS, lam)
+                omega += omega_b
+                change = max(change, pb.change_over_sigma(Y_new, Y))
                 new.append(Y_new)
             Ys = new
             if change < 1e-8:
@@ -262,7 +292,7 @@ def fit_gauss_helmert_blocks(blocks: Sequence[ObservationBlock], start, *,
         Yp, _ = project(x, Ys)
         m = np.zeros(space.tangent_size)
         for pb, Y in zip(prepared, Yp, strict=True):
-            cg, Bx, _, Sgg, _ = pb.linearise(x, Y)
+            cg, Bx, _, Sgg, *_ = pb.linearise(x, Y)
             lam = _batched_lower_solve(Sgg, cg)
             m += np.einsum("icu,ic->u", Bx, lam)
         return m
@@ -313,20 +343,17 @@ def fit_gauss_helmert_blocks(blocks: Sequence[ObservationBlock], start, *,
         sig = sig * float(np.clip(s0, 1e-4, 1.0))
         ratio_x = float(np.max(np.abs(s["dx"]) / np.where(sig > 0, sig, 1.0)))
         # steps at the rounding level of the parameters themselves also end the iteration
-        magnitude = np.abs(x) @ np.abs(space.ambient_jacobian(x))
+        magnitude = np.abs(x) if space.euclidean else \
+            np.abs(x) @ np.abs(space.ambient_jacobian(x))
         rounding = bool(np.all(np.abs(s["dx"]) <= 1e3 * EPS * np.maximum(magnitude, 1.0)))
         ratio_y = 0.0
         y_rounding = True
         Ys_new = []
-        for pb, Y, v in zip(prepared, Ys, s["v"], strict=True):
-            Y_new = pb.L + v
-            dy = np.abs(Y_new - Y)
-            sd = pb.sd_obs
-            ratio_y = max(ratio_y, float(np.max(np.where(sd > 0, dy / np.where(sd > 0, sd, 1),
-                                                         0))))
+        for pb, Y, Y_new in zip(prepared, Ys, s["Y"], strict=True):
+            ratio_y = max(ratio_y, pb.change_over_sigma(Y_new, Y))
             # fitted observations that change only at their own rounding level have converged
-            y_rounding = y_rounding and bool(np.all(dy <= 1e3 * EPS * np.maximum(np.abs(Y_new),
-                                                                                 1.0)))
+            y_rounding = y_rounding and bool(np.all(np.abs(Y_new - Y) <= 1e3 * EPS * np.maximum(
+                np.abs(Y_new), 1.0)))
             Ys_new.append(Y_new)
         # step-length control on the profile objective Ω*(x): the full step is taken unless it
         # increases Ω* (a Gauss–Helmert iteration may otherwise cycle), then it is halved
@@ -409,19 +436,27 @@ def fit_gauss_helmert_blocks(blocks: Sequence[ObservationBlock], start, *,
                              extras={**(extras or {}), "ambient_parameters": x})
     s0 = 1.0 if result.variance_factor.estimate is None else \
         float(np.sqrt(result.variance_factor.estimate))
+    def jacobian_y(k, xv, Y):
+        """∂g/∂y of block k at (xv, Y)."""
+        pb = prepared[k]
+        return np.asarray(pb.block.jacobian_y(xv, Y), dtype=float).reshape(pb.n, -1, pb.d)
+
     def jacobians(xv, Yv, with_x=True):
         """Per block (∂g/∂x in tangent coordinates or None, ∂g/∂y)."""
         out = []
-        for pb, Y in zip(prepared, Yv, strict=True):
-            b, shape = pb.block, (pb.n, -1)
-            By = np.asarray(b.jacobian_y(xv, Y), dtype=float).reshape(*shape, pb.d)
-            Bx = (np.asarray(b.jacobian_x(xv, Y), dtype=float).reshape(
-                *shape, space.size) @ space.ambient_jacobian(xv)) if with_x else None
-            out.append((Bx, By))
+        for k, (pb, Y) in enumerate(zip(prepared, Yv, strict=True)):
+            Bx = None
+            if with_x:
+                Bx = np.asarray(pb.block.jacobian_x(xv, Y), dtype=float).reshape(
+                    pb.n, -1, space.size)
+                if not space.euclidean:
+                    Bx = Bx @ space.ambient_jacobian(xv)
+            out.append((Bx, jacobian_y(k, xv, Y)))
         return out
 
     lin = linearity.gauss_helmert(jacobians, space.plus, x, Ys, [pb.Sigma for pb in prepared],
-                                  s0, s["E"])
+                                  s0, s["E"], base=s["jacobians"],
+                                  constraint_covariances=s["Sgg"], jacobian_y=jacobian_y)
     if not all(isinstance(b, Euclidean) for b in space.blocks):
         lin.bias = None                # tangent coordinates: not the reported parameters
     return linearity.attach(result, lin)

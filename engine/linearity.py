@@ -129,28 +129,47 @@ def gauss_markov(linearise: Callable[[np.ndarray], np.ndarray], x: np.ndarray,
 def gauss_helmert(jacobians: Callable[[np.ndarray, Sequence[np.ndarray]], list],
                   plus: Callable[[np.ndarray, np.ndarray], np.ndarray], x: np.ndarray,
                   Ys: Sequence[np.ndarray], sigmas: Sequence[np.ndarray], s0: float,
-                  null_space: np.ndarray | None = None, *, step: float = 1e-3) -> Linearity:
+                  null_space: np.ndarray | None = None, *, step: float = 1e-3,
+                  base: list | None = None, constraint_covariances: list | None = None,
+                  jacobian_y: Callable | None = None) -> Linearity:
     """Second-order bias of the Gauss–Helmert estimate (``_gauss_helmert``), or a value of
     None where the derivatives cannot be evaluated."""
     try:
         with np.errstate(all="ignore"):
-            return _gauss_helmert(jacobians, plus, x, Ys, sigmas, s0, null_space, step=step)
+            return _gauss_helmert(jacobians, plus, x, Ys, sigmas, s0, null_space, step=step,
+                                  base=base, Sggs=constraint_covariances,
+                                  jacobian_y=jacobian_y)
     except (EngineError, np.linalg.LinAlgError) as exc:
         return _not_computable(str(exc))
 
 
-def _gauss_helmert(jacobians, plus, x, Ys, sigmas, s0, null_space, *, step):
+def _inverse_blocks(S: np.ndarray) -> np.ndarray:
+    """Inverses of a stack of small symmetric matrices (1×1: a division)."""
+    return 1.0 / S if S.shape[-1] == 1 else np.linalg.inv(S)
+
+
+def _gauss_helmert(jacobians, plus, x, Ys, sigmas, s0, null_space, *, step, base=None,
+                   Sggs=None, jacobian_y=None):
     """Second-order bias of the Gauss–Helmert estimate. ``jacobians(x, Ys, with_x=True)``
     gives per block (A, B): ∂g/∂x in tangent coordinates (I×c×k; None unless ``with_x``) and
     ∂g/∂y (I×c×d) at the parameters x and
     fitted observations Ys (I×d per block); ``plus(x, δ)`` the tangent update; ``sigmas`` the
     d×d covariance per group (I×d×d per block); ``null_space`` E of the parameter
-    constraints' Jacobian (the free directions), if any."""
+    constraints' Jacobian (the free directions), if any. Optional: ``base`` the (A, B) at
+    the estimate and ``Sggs`` the B Σ Bᵀ per block (the final linearisation's, reused);
+    ``jacobian_y(b, x, Y)`` ∂g/∂y of block b alone (else from ``jacobians``)."""
     Ys = [np.asarray(Y, dtype=float) for Y in Ys]
-    base = jacobians(x, Ys)
+    if base is None:
+        base = jacobians(x, Ys)
+    if jacobian_y is None:
+        def jacobian_y(b, xv, Y):
+            shifted = list(Ys)
+            shifted[b] = Y
+            return jacobians(xv, shifted, with_x=False)[b][1]
     k = base[0][0].shape[2]
-    Ms = [np.linalg.inv(B @ S @ np.swapaxes(B, 1, 2)) for (_, B), S in
-          zip(base, sigmas, strict=True)]
+    if Sggs is None:
+        Sggs = [B @ S @ np.swapaxes(B, 1, 2) for (_, B), S in zip(base, sigmas, strict=True)]
+    Ms = [_inverse_blocks(Sgg) for Sgg in Sggs]
     N = sum(np.einsum("icu,icd,idv->uv", A, M, A) for (A, _), M in zip(base, Ms, strict=True))
     E = np.eye(k) if null_space is None else null_space
     Cxx = E @ np.linalg.inv(E.T @ N @ E) @ E.T
@@ -173,14 +192,12 @@ def _gauss_helmert(jacobians, plus, x, Ys, sigmas, s0, null_space, *, step):
         d = B.shape[2]
         sd = np.sqrt(np.clip(np.einsum("idd->id", S), 0.0, None))
         hy = step * np.where(sd > 0, sd, 1e-8 * (np.abs(Ys[b]) + 1.0))
-        G = np.zeros((*B.shape, d))                             # I×c×d×d: g_yy
+        G = np.empty((*B.shape, d))                             # I×c×d×d: g_yy
         for n in range(d):
-            shifted_hi = [Y.copy() for Y in Ys]
-            shifted_lo = [Y.copy() for Y in Ys]
-            shifted_hi[b][:, n] += hy[:, n]
-            shifted_lo[b][:, n] -= hy[:, n]
-            Bh = jacobians(x, shifted_hi, with_x=False)[b][1]
-            Bl = jacobians(x, shifted_lo, with_x=False)[b][1]
+            shifted_hi, shifted_lo = Ys[b].copy(), Ys[b].copy()
+            shifted_hi[:, n] += hy[:, n]
+            shifted_lo[:, n] -= hy[:, n]
+            Bh, Bl = jacobian_y(b, x, shifted_hi), jacobian_y(b, x, shifted_lo)
             G[..., n] = (Bh - Bl) / (2 * hy[:, n, None, None])
         dBy.append(0.5 * (G + np.swapaxes(G, 2, 3)))
     rhs_x = np.zeros(k)

@@ -48,11 +48,14 @@ class Circle2D(PointModel):
     def _unit(self, x: np.ndarray, Y: np.ndarray) -> np.ndarray:
         d = Y - x[:2]
         rho = np.hypot(d[:, 0], d[:, 1])
-        return d / np.where(rho > 0, rho, 1.0)[:, None]
+        rho[rho == 0] = 1.0
+        return d / rho[:, None]
 
     def jacobian_x(self, x: np.ndarray, Y: np.ndarray) -> np.ndarray:
-        e = self._unit(x, Y)
-        return np.c_[-e, -np.ones(len(Y))][:, None, :]
+        out = np.empty((len(Y), 1, 3))
+        np.negative(self._unit(x, Y), out=out[:, 0, :2])
+        out[:, 0, 2] = -1.0
+        return out
 
     def jacobian_y(self, x: np.ndarray, Y: np.ndarray) -> np.ndarray:
         return self._unit(x, Y)[:, None, :]
