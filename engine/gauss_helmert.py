@@ -144,10 +144,10 @@ class PreparedBlock:
         """c_g, B_x = ∂g/∂x (tangent coordinates), B_y, Σ_gg, its Cholesky factor and B Σ at
         (x, Y)."""
         b, n_pts, space = self.block, self.n, self.space
+        Bx = np.asarray(b.jacobian_x(x, Y), dtype=float)   # first: models may cache ∂g/∂y
         cg, By, Sgg, BS = self.contradictions(x, Y)
         c = cg.shape[1]
-        Bx = _finite(np.asarray(b.jacobian_x(x, Y), dtype=float).reshape(n_pts, c, space.size),
-                     "Jacobian of the constraint")
+        Bx = _finite(Bx.reshape(n_pts, c, space.size), "Jacobian of the constraint")
         if not space.euclidean:
             Bx = Bx @ space.ambient_jacobian(x)
         if c == 1:

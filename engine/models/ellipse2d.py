@@ -31,7 +31,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import numpy as np
-from scipy import linalg, stats
+from scipy import linalg, special, stats
 
 from ..covariance import ObservationCovariance
 from ..errors import (
@@ -55,6 +55,7 @@ from .base import (
 
 P_MAT = np.array([[1.0, 0.0], [0.0, -1.0]])
 Q_MAT = np.array([[0.0, 1.0], [1.0, 0.0]])
+_P_DIAG = np.array([1.0, -1.0])          # wᵀ P for a row w: w * _P_DIAG
 ANGLE_STD_CAP = np.pi / np.sqrt(12.0)      # std of an angle uniform over its range of π
 # an ellipse whose minor semi-axis b is at the noise level "wraps" noisy collinear points (those
 # on one side fitted by one long side, the others by the other): unresolved if b is below both
@@ -359,18 +360,18 @@ class Ellipse2D(PointModel):
         with np.errstate(divide="ignore", invalid="ignore"):
             return (s * (s - 1) / t)[:, None]
 
-    def _gradients(self, x: np.ndarray, Y: np.ndarray):
-        """∂g/∂p (I×2) and ∂g/∂(ρ, e1, e2) (I×3); dg = (2s − 1)/t ds − g/t dt (cached for
-        the pair of calls per linearisation)."""
+    def _gradients(self, x: np.ndarray, Y: np.ndarray, with_T: bool = True):
+        """∂g/∂p (I×2) and ∂g/∂(ρ, e1, e2) (I×3, None unless ``with_T``); dg = (2s − 1)/t ds
+        − g/t dt (cached for the pair of calls per linearisation)."""
         key = (x.tobytes(), Y.tobytes())
-        if self._cache[0] == key:
+        if self._cache[0] == key and (not with_T or self._cache[1][1] is not None):
             return self._cache[1]
         with np.errstate(divide="ignore", invalid="ignore"):
-            gp, gT = self._gradients_at(x, Y)
+            gp, gT = self._gradients_at(x, Y, with_T)
         self._cache = (key, (gp, gT))
         return gp, gT
 
-    def _gradients_at(self, x: np.ndarray, Y: np.ndarray):
+    def _gradients_at(self, x: np.ndarray, Y: np.ndarray, with_T: bool = True):
         Ti, w, u, s, t = self._parts(x, Y)
         g = s * (s - 1) / t
         alpha, beta = (2 * s - 1) / t, g / t
@@ -378,21 +379,27 @@ class Ellipse2D(PointModel):
         ds_dp = u / s[:, None]                       # wᵀ T⁻¹ / s
         dt_dp = (u @ Ti2) / t[:, None]               # uᵀ T⁻² / t
         gp = alpha[:, None] * ds_dp - beta[:, None] * dt_dp
-        gT = np.empty((len(Y), 3))
-        for j, G in enumerate((np.eye(2), P_MAT, Q_MAT)):
-            dw = -(w @ G) @ Ti                       # −T⁻¹ G w
-            du = dw @ Ti - (u @ G) @ Ti              # T⁻¹ dw − T⁻¹ G u
-            ds = np.einsum("ij,ij->i", w, dw) / s
-            dt = np.einsum("ij,ij->i", u, du) / t
-            gT[:, j] = alpha * ds - beta * dt
+        if not with_T:
+            return gp, None
+        # G = ∂T/∂(ρ, e1, e2) = I, P, Q all at once: wᵀG is w, (w₀, −w₁), (w₁, w₀)
+        WG = np.stack([w, w * _P_DIAG, w[:, ::-1]])        # 3 × I × 2
+        UG = np.stack([u, u * _P_DIAG, u[:, ::-1]])
+        dW = -(WG @ Ti)                              # −T⁻¹ G w
+        dU = dW @ Ti - UG @ Ti                       # T⁻¹ dw − T⁻¹ G u
+        ds = np.einsum("ij,gij->ig", w, dW) / s[:, None]
+        dt = np.einsum("ij,gij->ig", u, dU) / t[:, None]
+        gT = alpha[:, None] * ds - beta[:, None] * dt
         return gp, gT
 
     def jacobian_x(self, x: np.ndarray, Y: np.ndarray) -> np.ndarray:
         gp, gT = self._gradients(x, Y)
-        return np.c_[-gp, gT][:, None, :]
+        out = np.empty((len(Y), 1, 5))
+        np.negative(gp, out=out[:, 0, :2])
+        out[:, 0, 2:] = gT
+        return out
 
     def jacobian_y(self, x: np.ndarray, Y: np.ndarray) -> np.ndarray:
-        gp, _ = self._gradients(x, Y)
+        gp, _ = self._gradients(x, Y, with_T=False)
         return gp[:, None, :]
 
     def geometry(self, x: np.ndarray, result: EstimationResult) -> list[GeometryBlock]:
@@ -597,7 +604,7 @@ def fit_ellipse(points, covariance: ObservationCovariance | None = None, *,
     Se = result.covariance_theoretical[3:, 3:]
     X = float(x[3:] @ np.linalg.solve(Se, x[3:]))
     alpha = (options or TestOptions()).alpha
-    p = float(stats.chi2.sf(X, 2))
+    p = float(special.chdtrc(2, X))           # = scipy.stats.chi2.sf(X, 2)
     ell["circularity_test"] = {"statistic": X, "distribution": "chi2(2)", "p_value": p,
                                "alpha": alpha, "circle_accepted": p >= alpha,
                                "hypothesis": "a = b, i.e. e = (e1, e2) = 0; statistic eᵀ Σ_ee⁻¹ e "
