@@ -33,6 +33,7 @@ from .errors import (
     NonFiniteResult,
     NotConverged,
     NotEnoughObservations,
+    RankDeficient,
     SingularConstraints,
 )
 from .groups import Groups
@@ -227,7 +228,9 @@ def fit_gauss_helmert_blocks(blocks: Sequence[ObservationBlock], start, *,
     n_con = None
     redundancy = None
 
-    def solve(x: np.ndarray, Ys: list[np.ndarray]):
+    def solve(x: np.ndarray, Ys: list[np.ndarray], final: bool = False):
+        """One linearisation and its factor; the factor maps to the report coordinates
+        (for the covariance, and to name rank defects) only when ``final`` or on a defect."""
         parts = [pb.linearise(x, Y) for pb, Y in zip(prepared, Ys, strict=True)]
         Xw = np.concatenate([_batched_lower_solve(Lgg, Bx).reshape(pb.n * cg.shape[1], -1)
                              for pb, (cg, Bx, _, _, Lgg, _) in zip(prepared, parts, strict=True)])
@@ -239,13 +242,22 @@ def fit_gauss_helmert_blocks(blocks: Sequence[ObservationBlock], start, *,
             h, Hx, E = constraint_null_space(parameter_constraint, x, space)
             dp = -np.linalg.pinv(Hx) @ h
         design = Xw if E is None else Xw @ E
-        pmap = None
-        if not space.euclidean or E is not None:
+        def parameter_map():
+            if space.euclidean and E is None:
+                return None
             rep = space.report_jacobian(x)
-            pmap = rep if E is None else rep @ E
+            return rep if E is None else rep @ E
+
         rhs = cw - Xw @ dp
-        factor = LeastSquaresFactor(design, names, parameter_map=pmap, path=("parameters",),
-                                    rhs=rhs)
+        try:
+            factor = LeastSquaresFactor(design, names, path=("parameters",), rhs=rhs,
+                                        parameter_map=parameter_map() if final else None)
+        except RankDeficient:
+            if final:
+                raise
+            LeastSquaresFactor(design, names, path=("parameters",), rhs=rhs,
+                               parameter_map=parameter_map())
+            raise                 # pragma: no cover - the line above raises, with the names
         t = factor.solve(rhs)
         dx = dp + (t if E is None else E @ t)
         us, Ynew, Sggs = [], [], []
@@ -399,7 +411,7 @@ def fit_gauss_helmert_blocks(blocks: Sequence[ObservationBlock], start, *,
     if not converged:
         raise NotConverged(f"the Gauss–Helmert iteration did not converge within "
                            f"{len(history)} iterations", path=("parameters",), history=history)
-    s = solve(x, Ys)                     # final linearisation at the estimate, Δx ≈ 0
+    s = solve(x, Ys, final=True)         # final linearisation at the estimate, Δx ≈ 0
     cs = s["c"]
     counts = [pb.n for pb in prepared]
     n_groups = sum(counts)

@@ -204,27 +204,23 @@ def _gauss_helmert(jacobians, plus, x, Ys, sigmas, s0, null_space, *, step, base
     for (A, B), M, S, gxx, gxy, gyy in zip(base, Ms, sigmas, dAx, dBx, dBy, strict=True):
         gxx = 0.5 * (gxx + np.swapaxes(gxx, 2, 3))
         n_pts, _, d = B.shape
-        # first-order responses to the noise e of the group: δx = P e + (rest), δλ, δỹ
+        # first-order responses to the noise e of the group: δx = P e + (rest), δλ, δỹ, as
+        # linear maps T of z = [δx; e] with the joint covariance Z = [[Cxx, Cxe], [Cex, Σ]]
         G_ = np.einsum("icu,icj,ijd->iud", A, M, B)             # Aᵀ M B (I×k×d)
         P = -np.einsum("uv,ivd->iud", Cxx, G_)                   # Cov(δx, e) = P Σ
-        Lx, Le = M @ A, M @ B                                     # δλ = Lx δx + Le e
-        SBt = S @ np.swapaxes(B, 1, 2)                            # Σ Bᵀ (I×d×c)
-        Yx, Ye = -SBt @ Lx, np.eye(d) - SBt @ Le                  # δỹ = Yx δx + Ye e
-        Cxe = P @ S                                               # I×k×d
-        Cex = np.swapaxes(Cxe, 1, 2)
-
-        def cov(Ta_x, Ta_e, Tb_x, Tb_e, Cxe=Cxe, Cex=Cex, S=S):
-            """Cov(Ta [δx; e], Tb [δx; e]) per group."""
-            return (Ta_x @ Cxx @ np.swapaxes(Tb_x, 1, 2) + Ta_x @ Cxe @ np.swapaxes(Tb_e, 1, 2)
-                    + Ta_e @ Cex @ np.swapaxes(Tb_x, 1, 2)
-                    + Ta_e @ S @ np.swapaxes(Tb_e, 1, 2))
-
-        Ix = np.broadcast_to(np.eye(k), (n_pts, k, k))
-        Zx = np.zeros((n_pts, k, d))
-        C_xy = cov(Ix, Zx, Yx, Ye)                                # k×d
-        C_yy = cov(Yx, Ye, Yx, Ye)                                # d×d
-        C_lx = cov(Lx, Le, Ix, Zx)                                # c×k
-        C_ly = cov(Lx, Le, Yx, Ye)                                # c×d
+        Tl = M @ np.concatenate([A, B], axis=2)                   # δλ = Lx δx + Le e
+        Ty = -(S @ np.swapaxes(B, 1, 2)) @ Tl                     # δỹ = −Σ Bᵀ δλ + e
+        Ty[:, :, k:] += np.eye(d)
+        Z = np.empty((n_pts, k + d, k + d))
+        Z[:, :k, :k] = Cxx
+        Z[:, :k, k:] = P @ S                                      # Cov(δx, e)
+        Z[:, k:, :k] = np.swapaxes(Z[:, :k, k:], 1, 2)
+        Z[:, k:, k:] = S
+        ZTy = Z @ np.swapaxes(Ty, 1, 2)                           # Cov(z, δỹ)
+        C_xy = ZTy[:, :k]                                         # k×d
+        C_yy = Ty @ ZTy                                           # d×d
+        C_lx = Tl @ Z[:, :, :k]                                   # c×k
+        C_ly = Tl @ ZTy                                           # c×d
         s3 = (np.einsum("icuv,uv->ic", gxx, Cxx) + 2 * np.einsum("icud,iud->ic", gxy, C_xy)
               + np.einsum("icde,ide->ic", gyy, C_yy))
         s1 = 2 * (np.einsum("icud,icu->id", gxy, C_lx) + np.einsum("icde,ice->id", gyy, C_ly))

@@ -203,7 +203,10 @@ def hartley(P: np.ndarray) -> np.ndarray:
 
 
 def homogeneous(P: np.ndarray) -> np.ndarray:
-    return np.c_[P, np.ones(len(P))]
+    out = np.empty((len(P), P.shape[1] + 1))
+    out[:, :-1] = P
+    out[:, -1] = 1.0
+    return out
 
 
 def _project(W: np.ndarray) -> np.ndarray:
@@ -217,14 +220,6 @@ def _dproject(W: np.ndarray) -> np.ndarray:
     J[:, 0, 0] = J[:, 1, 1] = 1.0 / w3
     J[:, :, 2] = -W[:, :2] / w3[:, None] ** 2
     return J
-
-
-def _dW_dh(Ph: np.ndarray) -> np.ndarray:
-    """∂(H p̃)/∂h for row-major h, (n, 3, 9)."""
-    dW = np.zeros((len(Ph), 3, 9))
-    for j in range(3):
-        dW[:, j, 3 * j:3 * j + 3] = Ph
-    return dW
 
 
 def dlt_rows(P: np.ndarray, Q: np.ndarray) -> np.ndarray:
@@ -304,8 +299,10 @@ class Homography2D(TransformModel):
         return _project(self._W(x, P)[1]) / self.s2
 
     def jacobian_x(self, x, P):
+        """∂π(W)/∂W · ∂W/∂h: column 3j + k is ∂π/∂w_j · p̃_k (an outer product per point)."""
         Ph, W = self._W(x, P)
-        return _dproject(W) @ _dW_dh(Ph) / self.s2
+        n = len(Ph)
+        return (_dproject(W)[:, :, :, None] * Ph[:, None, None, :]).reshape(n, 2, 9) / self.s2
 
     def jacobian_p(self, x, P):
         _, W = self._W(x, P)
