@@ -33,7 +33,7 @@ from collections.abc import Sequence
 from typing import TYPE_CHECKING
 
 import numpy as np
-from scipy import special, stats
+from scipy import special
 
 from .covariance import ObservationCovariance
 from .groups import Groups
@@ -46,7 +46,7 @@ from .result import (
     TestStatisticExtreme,
     VarianceFactor,
 )
-from .stats import TestLevels, familywise_p_value, familywise_threshold
+from .stats import TestLevels, binomial_tail, familywise_p_value, familywise_threshold
 
 if TYPE_CHECKING:
     from .sparse import SparseNormalFactor
@@ -320,7 +320,7 @@ def _summarize(diag: GroupDiagnostics | None, vf: VarianceFactor, has_interest: 
         expected = float(sum(c * diag.alpha_by_dimension[d] for d, c in counts.items()))
         # more rejections than chance explains? (Poisson-binomial tail ≈ binomial at mean α)
         n_tested = int(diag.available.sum())
-        p_chance = float(stats.binom.sf(n_out - 1, n_tested, expected / max(n_tested, 1)))
+        p_chance = binomial_tail(n_out - 1, n_tested, expected / max(n_tested, 1))
         text = (f"{n_out} group(s) fail the outlier test; largest test statistics at groups "
                 f"{order}; {expected:.3g} expected by chance")
         if p_chance < COUNT_LEVEL_RATIO * diag.alpha_familywise:

@@ -133,17 +133,34 @@ class LeastSquaresFactor:
         scaled = np.divide(A, norms, order="C")              # the one N×U copy: becomes Q
         b = None if rhs is None else np.asarray(rhs, dtype=float).reshape(n)
         step = max(CHUNK_ROWS, 4 * (u + 1))
-        blocks = (np.array(scaled[i:i + step], order="F") if b is None else    # own copies:
-                  np.column_stack([scaled[i:i + step], b[i:i + step]])        # overwritten
-                  for i in range(0, n, step))
-        Raug = _triangular_factor(blocks)
-        R = np.ascontiguousarray(Raug[:u, :u])
+
+        def block(i: int) -> np.ndarray:
+            """Rows i… of [ÃD⁻¹ | b̃], a Fortran-ordered copy the QR overwrites."""
+            rows = scaled[i:i + step]
+            if b is None:
+                return np.array(rows, order="F")
+            out = np.empty((rows.shape[0], u + 1), order="F")
+            out[:, :u] = rows
+            out[:, u] = b[i:i + step]
+            return out
+
+        Raug = _triangular_factor(block(i) for i in range(0, n, step))
+        self.R = R = np.ascontiguousarray(Raug[:u, :u])
         self._rhs, self._qtb = (None, None) if b is None else (rhs, Raug[:u, u].copy())
-        s = np.linalg.svd(R, compute_uv=False)
-        self.singular_values = s
-        self.condition = float(s[0] / s[-1]) if s[-1] > 0 else np.inf
-        small = s <= RANK_RTOL * s[0]
+        # F = (R D)⁻¹ : N⁻¹ = F Fᵀ in the (reduced) parameters t
+        Rinv, info = lapack.dtrtri(R, lower=0)   # direct LAPACK: no per-call overhead
+        # rank: κ₂(R) ≤ U·κ₁(R) (norm equivalence); a κ₁ far from 1/RANK_RTOL needs no SVD
+        # here (the singular values are computed when asked for)
+        self._s: np.ndarray | None = None
+        kappa1 = np.abs(R).sum(axis=0).max() * np.abs(Rinv).sum(axis=0).max() \
+            if info == 0 else np.inf
+        if not u * kappa1 < 1e-3 / RANK_RTOL:
+            s = self.singular_values
+            small = s <= RANK_RTOL * s[0]
+        else:
+            small = np.zeros(u, dtype=bool)
         if small.any():
+            s = self.singular_values
             _, _, Vt = np.linalg.svd(R)
             combos = self._combos(Vt[small].T / norms[:, None])
             kind = rank_defect_kind(s[small] / s[0], A.shape[0])
@@ -151,15 +168,25 @@ class LeastSquaresFactor:
                                 null_space=combos, singular_values=s.tolist(),
                                 defect=kind, condition_number=_finite(self.condition),
                                 normal_condition_number=_finite(self.condition ** 2))
-        self.R = R
         self._design = A if b is None else None   # with rhs: Ã = Q R D, no copy kept alive
         self._scaled = scaled
         self._Q: np.ndarray | None = None
-        # F = (R D)⁻¹ : N⁻¹ = F Fᵀ in the (reduced) parameters t
-        Rinv, info = lapack.dtrtri(R, lower=0)   # direct LAPACK: no per-call overhead
         if info != 0:  # pragma: no cover - excluded by the rank test above
             raise RankDeficient("the normal equations are singular", path=path)
         self.F = Rinv / norms[:, None]
+
+    @property
+    def singular_values(self) -> np.ndarray:
+        """Singular values of R (of the column-scaled whitened design), descending."""
+        if self._s is None:
+            self._s = np.linalg.svd(self.R, compute_uv=False)
+        return self._s
+
+    @property
+    def condition(self) -> float:
+        """Condition number κ(R) of the column-scaled whitened design."""
+        s = self.singular_values
+        return float(s[0] / s[-1]) if s[-1] > 0 else np.inf
 
     @property
     def Q(self) -> np.ndarray:

@@ -108,6 +108,17 @@ def _exceedance(statistic: float, dimension: int) -> float:
     return float(special.chdtrc(dimension, dimension * statistic * statistic))
 
 
+def binomial_tail(k: int, n: int, p: float) -> float:
+    """P(K > k) for K ~ binomial(n, p): the regularised incomplete beta I_p(k + 1, n − k)
+    (scipy.special.bdtrc; scipy.stats.binom.sf to ~1e-10 relative, without its generic
+    machinery)."""
+    if k < 0:
+        return 1.0
+    if k >= n:
+        return 0.0
+    return float(special.bdtrc(k, n, p))
+
+
 def familywise_p_value(statistic: float, counts: dict[int, int]) -> float:
     """P(max_g T_g ≥ t) under H0 over ``counts[d]`` tested groups of dimension d, each
     through its own distribution (Šidák: 1 − Π_g (1 − P(T_g ≥ t)); for the |z| of correlated
