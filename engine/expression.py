@@ -606,17 +606,53 @@ class SafeExpression:
             result = self._value_fn(*values)
             return np.array(np.broadcast_to(np.asarray(result, dtype=np.float64), shape))
 
+    def _gradient_function(self, key: tuple[str, ...]) -> Callable[..., Any]:
+        function = self._gradient_fns.get(key)
+        if function is None:
+            exprs = self.derivative_expressions(key)
+            function = _compile([self.symbols[n] for n in self._args], exprs)
+            self._gradient_fns[key] = function
+        return function
+
+    def bound(self, fixed: Mapping[str, np.ndarray | float], free: Sequence[str], rows: int
+              ) -> tuple[Callable[[np.ndarray], np.ndarray], Callable[[np.ndarray], np.ndarray]]:
+        """``value(x)`` (rows) and ``gradient(x)`` (rows×len(free), ∂/∂ the ``free`` names)
+        of the formula with the ``free`` names taken from the vector x and the others from
+        ``fixed``: ``evaluate``/``gradient`` with the inputs validated once and the compiled
+        functions called directly (no per-call environment)."""
+        free = tuple(free)
+        values, _shape = self._inputs({**fixed, **{n: 0.0 for n in free}})
+        position = {n: j for j, n in enumerate(free)}
+        slots = [(position.get(n), v) for n, v in zip(self._args, values, strict=True)]
+        if self._value_fn is None:
+            self._value_fn = _compile([self.symbols[n] for n in self._args], self.expr)
+        value_fn, gradient_fn = self._value_fn, self._gradient_function(free)
+
+        def arguments(x: np.ndarray) -> list:
+            return [v if j is None else np.asarray(x[j], dtype=np.float64) for j, v in slots]
+
+        def value(x: np.ndarray) -> np.ndarray:
+            out = np.empty(rows)
+            with np.errstate(all="ignore"):
+                out[...] = value_fn(*arguments(x))
+            return out
+
+        def gradient(x: np.ndarray) -> np.ndarray:
+            out = np.empty((rows, len(free)))
+            with np.errstate(all="ignore"):
+                for j, column in enumerate(gradient_fn(*arguments(x))):
+                    out[:, j] = column
+            return out
+
+        return value, gradient
+
     def gradient(self, wrt: Sequence[str], env: Mapping[str, np.ndarray | float]) -> np.ndarray:
         """Partials ∂expr/∂name for each (declared) name in wrt, shape (n, len(wrt)); n is the
         common length of the arrays in env (1 if all are scalars). Names that do not occur
         give zeros; constant partials are broadcast to n rows."""
         key = tuple(wrt)
         values, shape = self._inputs(env)
-        function = self._gradient_fns.get(key)
-        if function is None:
-            exprs = self.derivative_expressions(key)
-            function = _compile([self.symbols[n] for n in self._args], exprs)
-            self._gradient_fns[key] = function
+        function = self._gradient_function(key)
         rows = shape[0] if shape else 1
         out = np.empty((rows, len(key)), dtype=np.float64)
         with np.errstate(all="ignore"):

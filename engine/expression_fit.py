@@ -93,17 +93,16 @@ class ExplicitModel:
     n: int
     expression: SafeExpression
 
-    def _env(self, x: np.ndarray) -> dict:
-        return {**self.variables, **dict(zip(self.names, x, strict=True))}
+    def __post_init__(self) -> None:
+        self._value, self._jacobian = self.expression.bound(self.variables, self.names, self.n)
 
     def value(self, x: np.ndarray) -> np.ndarray:
         """f(x) (n)."""
-        return np.broadcast_to(self.expression.evaluate(self._env(x)), (self.n,))
+        return self._value(x)
 
     def jacobian(self, x: np.ndarray) -> np.ndarray:
         """∂f/∂x (n×U)."""
-        return np.broadcast_to(self.expression.gradient(self.names, self._env(x)),
-                               (self.n, len(self.names)))
+        return self._jacobian(x)
 
 
 def explicit_model(model: str, variables: Mapping[str, Sequence[float]] | None,

@@ -15,6 +15,7 @@ otherwise ``NotConverged`` with the iteration history."""
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 
 import numpy as np
@@ -33,9 +34,11 @@ def _damped(s: np.ndarray, c: np.ndarray, V: np.ndarray, lam: float) -> np.ndarr
 
 def _lambda_for_radius(s: np.ndarray, c: np.ndarray, radius: float) -> float:
     """λ > 0 with ‖p(λ)‖ = radius (‖p‖ decreases in λ)."""
+    sc, s2, log_radius = s * c, s * s, math.log(radius)
+
     def gap(t: float) -> float:
-        lam = np.exp(t)
-        return np.log(np.linalg.norm(s * c / (s * s + lam)) + 1e-300) - np.log(radius)
+        v = sc / (s2 + math.exp(t))
+        return math.log(math.sqrt(float(v @ v)) + 1e-300) - log_radius
     lo = np.log(max(1e-8 * s[-1] ** 2, 1e-300))
     hi = np.log(max(s[0] ** 2, 1e-300) * 1e20 + 1.0)
     if gap(lo) <= 0:
