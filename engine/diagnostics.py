@@ -215,8 +215,14 @@ def summarize(diag: GroupDiagnostics | None, vf: VarianceFactor,
 
 def tested_counts(diag: GroupDiagnostics) -> dict[int, int]:
     """Number of tested (available) groups per dimension."""
-    dims, counts = np.unique(diag.groups.dimension[diag.available], return_counts=True)
-    return {int(d): int(c) for d, c in zip(dims, counts, strict=True)}
+    by_dimension = diag.groups.by_dimension
+    if len(by_dimension) == 1:                       # one dimension: no per-group indexing
+        (d, _), = by_dimension.items()
+        c = int(np.count_nonzero(diag.available))
+        return {int(d): c} if c else {}
+    counts = {int(d): int(np.count_nonzero(diag.available[by_dimension[d][0]]))
+              for d in sorted(by_dimension)}
+    return {d: c for d, c in counts.items() if c}
 
 
 def _max_test_statistic(diag: GroupDiagnostics) -> TestStatisticExtreme:

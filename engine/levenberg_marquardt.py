@@ -2,9 +2,10 @@
 the step minimises the linearised weighted sum of squares within ‖D h‖ ≤ Δ, D the running
 maximum of the column norms of the whitened Jacobian (Marquardt's scaling). The damping λ that
 puts the step on the trust-region boundary is found from the SVD of the scaled Jacobian's
-triangular factor, so each iteration costs one QR of N×U and work in U×U; after a rejected
-step the factor is reused. Each step gets the geodesic acceleration of Transtrum & Sethna
-(2012) (one more evaluation of the model), which lets the trust region grow in curved valleys
+triangular factor, so each iteration costs one Householder QR of N×U (Q not formed) and
+work in U×U; after a rejected step the factor is reused. Each step gets the geodesic
+acceleration of Transtrum & Sethna (2012) (one more evaluation of the model), which lets the
+trust region grow in curved valleys
 (NIST's Bennett5 and MGH09 converge in tens instead of hundreds of iterations).
 
 Convergence (Förstner's lecture notes, Algorithm 2, line 13): the undamped Gauss–Newton step
@@ -20,6 +21,7 @@ from collections.abc import Callable
 
 import numpy as np
 from scipy import optimize
+from scipy.linalg import lapack
 
 from .deadline import check_deadline
 from .errors import NonFiniteResult, NotConverged
@@ -48,13 +50,36 @@ def _lambda_for_radius(s: np.ndarray, c: np.ndarray, radius: float) -> float:
     return float(np.exp(optimize.brentq(gap, lo, hi, xtol=1e-6)))
 
 
+class _Householder:
+    """Householder QR of [J̃ D⁻¹ | r] (one LAPACK sweep, Q not formed): R, Qᵀr, and Qᵀb for
+    further vectors b from the stored reflectors."""
+
+    def __init__(self, Js: np.ndarray, r: np.ndarray) -> None:
+        n, u = Js.shape
+        aug = np.empty((n, u + 1), order="F")
+        aug[:, :u] = Js
+        aug[:, u] = r
+        qr, tau, _work, _info = lapack.dgeqrf(aug, overwrite_a=1)
+        self.R = np.triu(qr[:u, :u])
+        self.qtr = qr[:u, u].copy()
+        self._qr, self._tau, self._u = qr, tau, u
+
+    def qt(self, b: np.ndarray) -> np.ndarray:
+        """The first U entries of Qᵀ b."""
+        u = self._u
+        out, _work, _info = lapack.dormqr("L", "T", self._qr[:, :u], self._tau[:u],
+                                          np.asfortranarray(b[:, None]), 64)
+        return out[:u, 0]
+
+
 def _accelerated(evaluate: Callable, x, r, omega, J, Q, Ub, s, V, scale, p, lam, predicted,
                  h: float = 0.1, limit: float = 0.75):
     """The step p + q/2 with the geodesic acceleration q (Transtrum & Sethna 2012): the
-    damped least-squares solution of J̃ q = −f̃_vv, f̃_vv the second directional derivative
-    of the whitened model along the velocity p, by a finite difference of r along p. Kept
-    only where it is small against the velocity (2‖q‖ ≤ 0.75‖p‖) and the second-order model
-    predicts a reduction; returns (step, its predicted reduction)."""
+    damped least-squares solution of J̃ q = −f̃_vv (``Q``: the ``_Householder`` factor of J̃),
+    f̃_vv the second directional derivative of the whitened model along the velocity p, by a
+    finite difference of r along p. Kept only where it is small against the velocity
+    (2‖q‖ ≤ 0.75‖p‖) and the second-order model predicts a reduction; returns (step, its
+    predicted reduction)."""
     dx = p / scale
     try:
         _f, r_h, _om = evaluate(x + h * dx)
@@ -62,7 +87,7 @@ def _accelerated(evaluate: Callable, x, r, omega, J, Q, Ub, s, V, scale, p, lam,
         return p, predicted
     jv = J @ dx
     fvv = (2.0 / h) * ((r - r_h) / h - jv)        # r = l̃ − f̃: f̃(x+hv) − f̃(x) = r − r_h
-    q = _damped(s, -(Ub.T @ (Q.T @ fvv)), V, lam)
+    q = _damped(s, -(Ub.T @ Q.qt(fvv)), V, lam)
     pn = float(np.linalg.norm(p))
     if not np.all(np.isfinite(q)) or 2.0 * float(np.linalg.norm(q)) > limit * pn:
         return p, predicted
@@ -97,10 +122,10 @@ def minimise(evaluate: Callable, linearise: Callable, x0: np.ndarray, redundancy
             norms = np.sqrt(np.einsum("ij,ij->j", J, J))
             scale = norms if scale is None else np.maximum(scale, norms)
             scale = np.where(scale > 0, scale, 1.0)
-            Q, R = np.linalg.qr(J / scale, mode="reduced")
-            Ub, s, Vt = np.linalg.svd(R)
+            Q = _Householder(J / scale, r)
+            Ub, s, Vt = np.linalg.svd(Q.R)
             V = Vt.T
-            c = Ub.T @ (Q.T @ r)
+            c = Ub.T @ Q.qtr
             full_rank = s[-1] > 1e-13 * s[0]
             if full_rank:
                 p_gn = V @ (c / s)
