@@ -230,7 +230,10 @@ class Intersection2D:
     def jacobian_y(self, x: np.ndarray, Y: np.ndarray) -> np.ndarray:
         T = np.c_[np.cos(Y[:, 1]), np.sin(Y[:, 1])]
         s = np.einsum("ij,ij->i", T, x - self.points)
-        return np.c_[-np.ones(len(Y)), -s][:, None, :]
+        out = np.empty((len(Y), 1, 2))
+        out[:, 0, 0] = -1.0
+        out[:, 0, 1] = -s
+        return out
 
 
 def fit_intersection2d(lines: Sequence[LineObservation], *,

@@ -96,7 +96,10 @@ class Line2D(PointModel):
 
     def jacobian_x(self, x: np.ndarray, Y: np.ndarray) -> np.ndarray:
         c, s = np.cos(x[0]), np.sin(x[0])
-        return np.c_[-s * Y[:, 0] + c * Y[:, 1], -np.ones(len(Y))][:, None, :]
+        out = np.empty((len(Y), 1, 2))
+        out[:, 0, 0] = -s * Y[:, 0] + c * Y[:, 1]
+        out[:, 0, 1] = -1.0
+        return out
 
     def jacobian_y(self, x: np.ndarray, Y: np.ndarray) -> np.ndarray:
         row = np.array([np.cos(x[0]), np.sin(x[0])])

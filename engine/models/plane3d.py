@@ -134,7 +134,10 @@ class Plane3D(PointModel):
         return ((Y - self.reference) @ x[:3] - x[3])[:, None]
 
     def jacobian_x(self, x: np.ndarray, Y: np.ndarray) -> np.ndarray:
-        return np.c_[Y - self.reference, -np.ones(len(Y))][:, None, :]
+        out = np.empty((len(Y), 1, 4))
+        np.subtract(Y, self.reference, out=out[:, 0, :3])
+        out[:, 0, 3] = -1.0
+        return out
 
     def jacobian_y(self, x: np.ndarray, Y: np.ndarray) -> np.ndarray:
         return np.broadcast_to(x[:3], (len(Y), 3))[:, None, :].copy()

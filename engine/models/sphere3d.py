@@ -53,7 +53,10 @@ class Sphere3D(PointModel):
         return (np.linalg.norm(Y - x[:3], axis=1) - x[3])[:, None]
 
     def jacobian_x(self, x: np.ndarray, Y: np.ndarray) -> np.ndarray:
-        return np.c_[-self._unit(x, Y), -np.ones(len(Y))][:, None, :]
+        out = np.empty((len(Y), 1, 4))
+        np.negative(self._unit(x, Y), out=out[:, 0, :3])
+        out[:, 0, 3] = -1.0
+        return out
 
     def jacobian_y(self, x: np.ndarray, Y: np.ndarray) -> np.ndarray:
         return self._unit(x, Y)[:, None, :]
