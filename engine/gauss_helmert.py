@@ -232,10 +232,11 @@ def fit_gauss_helmert_blocks(blocks: Sequence[ObservationBlock], start, *,
         """One linearisation and its factor; the factor maps to the report coordinates
         (for the covariance, and to name rank defects) only when ``final`` or on a defect."""
         parts = [pb.linearise(x, Y) for pb, Y in zip(prepared, Ys, strict=True)]
-        Xw = np.concatenate([_batched_lower_solve(Lgg, Bx).reshape(pb.n * cg.shape[1], -1)
-                             for pb, (cg, Bx, _, _, Lgg, _) in zip(prepared, parts, strict=True)])
-        cw = np.concatenate([_batched_lower_solve(Lgg, cg).ravel()
-                             for cg, _, _, _, Lgg, _ in parts])
+        Xws = [_batched_lower_solve(Lgg, Bx).reshape(pb.n * cg.shape[1], -1)
+               for pb, (cg, Bx, _, _, Lgg, _) in zip(prepared, parts, strict=True)]
+        cws = [_batched_lower_solve(Lgg, cg).ravel() for cg, _, _, _, Lgg, _ in parts]
+        Xw, cw = (Xws[0], cws[0]) if len(parts) == 1 else (np.concatenate(Xws),
+                                                           np.concatenate(cws))
         dp = np.zeros(space.tangent_size)
         E = None
         if parameter_constraint is not None:

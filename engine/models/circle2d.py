@@ -31,12 +31,11 @@ class Circle2D(PointModel):
         q = (points - m) / scale
         A = np.c_[2 * q, np.ones(len(q))] * np.sqrt(weights)[:, None]
         b = (q ** 2).sum(axis=1) * np.sqrt(weights)
-        s = np.linalg.svd(A, compute_uv=False)
-        if s[-1] <= 1e-9 * s[0]:
+        (a, bb, c), _, _, s = np.linalg.lstsq(A, b, rcond=None)   # s: A's singular values
+        if not s[-1] > 1e-9 * s[0]:
             raise DegenerateConfiguration(
                 "the points are collinear: the best 'circle' through them is a straight line "
                 "(infinite radius); fit a line instead", path=("points",))
-        (a, bb, c), *_ = np.linalg.lstsq(A, b, rcond=None)
         r2 = c + a * a + bb * bb
         if not r2 > 0:
             raise DegenerateConfiguration("no real circle fits these points", path=("points",))
