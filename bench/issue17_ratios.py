@@ -10,7 +10,9 @@ scikit-image ``EllipseModel``; homography (source fixed, 50 points) vs skimage
 formula fits (NIST Misra1a, Thurber, a 10⁴-point decay) vs scipy ``least_squares`` with the
 analytic Jacobian and lmfit. BLAS is set to one thread. Asserts nothing.
 
-Run: .venv/bin/python bench/issue17_ratios.py [--before TREE] [--rounds 3]
+Run: .venv/bin/python bench/issue17_ratios.py [--before TREE] [--rounds 3] [--cpu]
+(``--cpu``: each side's least CPU time over 4× the runs — on a loaded machine the wall time
+mostly measures the other jobs)
 (TREE: a checkout of the base commit, e.g. ``git worktree add /tmp/before <base>``)."""
 
 from __future__ import annotations
@@ -31,14 +33,18 @@ CASES = ["linear 1e3", "linear 1e4", "linear 1e6", "circle 100", "circle 1000",
          "formula Thurber", "formula decay 1e4"]
 
 
+CPU = False   # --cpu: the least CPU time (process_time) of 4× the runs, not the median wall time
+
+
 def _median_time(fn, repeats: int) -> float:
     fn()
+    clock = time.process_time if CPU else time.perf_counter
     times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
+    for _ in range(max(4 * repeats, 20) if CPU else repeats):
+        t0 = clock()
         fn()
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times)
+        times.append(clock() - t0)
+    return min(times) if CPU else statistics.median(times)
 
 
 def _linear(n: int) -> dict[str, float]:
@@ -131,8 +137,8 @@ def _run(tree: Path, case: str) -> dict[str, float]:
     env = dict(os.environ, OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1", MKL_NUM_THREADS="1",
                PYTHONPATH=str(tree))
     out = subprocess.run([sys.executable, str(Path(__file__).resolve()), "--case", case,
-                          "--tree", str(tree)], env=env, capture_output=True, text=True,
-                         check=True, cwd=tree)
+                          "--tree", str(tree)] + (["--cpu"] if CPU else []), env=env,
+                         capture_output=True, text=True, check=True, cwd=tree)
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
@@ -143,7 +149,12 @@ def main() -> None:
     p.add_argument("--before")
     p.add_argument("--rounds", type=int, default=3)
     p.add_argument("--only", nargs="*")
+    p.add_argument("--cpu", action="store_true",
+                   help="least CPU time of each side instead of median wall time (a loaded "
+                        "machine's preemptions do not count)")
     a = p.parse_args()
+    global CPU
+    CPU = a.cpu
     if a.case:
         sys.path.insert(0, a.tree)
         import engine  # the tree's engine, before any bench module's path
@@ -157,8 +168,9 @@ def main() -> None:
         for case in cases:
             for label, tree in trees.items():
                 runs.setdefault((case, label), []).append(_run(tree, case))
-    print(f"ratios baarda / peer, medians of {a.rounds} interleaved rounds, one BLAS thread; "
-          f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
+    what = "least CPU time" if CPU else "median wall time"
+    print(f"ratios baarda / peer ({what} per call), medians of {a.rounds} interleaved rounds, "
+          f"one BLAS thread; load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
     for case in cases:
         for label in trees:
             rs = runs[(case, label)]
