@@ -165,10 +165,13 @@ def _extreme(values: np.ndarray, *, largest: bool, threshold: float | None,
     value equal to the threshold within ``TIE_RTOL`` is acceptable, for the same reason."""
     a = np.abs(values) if absolute else values
     finite = np.isfinite(a)
-    if not finite.any():
+    every = bool(finite.all())
+    if not every and not finite.any():
         return Extreme(value=None, at=None, acceptable=None, threshold=threshold)
-    best = float(np.max(a[finite]) if largest else np.min(a[finite]))
-    at = int(np.flatnonzero(finite & (np.abs(a - best) <= TIE_RTOL * abs(best)))[0])
+    af = a if every else a[finite]
+    best = float(af.max() if largest else af.min())
+    close = np.abs(a - best) <= TIE_RTOL * abs(best)     # False where a is not finite
+    at = int(close.argmax())                             # the first (lowest) group
     value = float(a[at])
     acceptable = None
     if threshold is not None:        # at the threshold within TIE_RTOL: acceptable, whatever

@@ -5,6 +5,7 @@ right singular vectors of the small ones name the undeterminable parameter combi
 from __future__ import annotations
 
 from collections.abc import Sequence
+from functools import lru_cache
 
 import numpy as np
 from scipy import linalg
@@ -87,6 +88,15 @@ def format_combination(combo: dict[str, float]) -> str:
 CHUNK_ROWS = 8192   # rows per block of the tall-skinny QR: a block and its R stay in cache
 
 
+@lru_cache(maxsize=64)
+def _strictly_lower(rows: int, cols: int) -> np.ndarray:
+    """Boolean mask of the entries below the diagonal of a rows×cols matrix (np.triu's
+    complement, cached per shape)."""
+    mask = np.tril(np.ones((rows, cols), dtype=bool), -1)
+    mask.flags.writeable = False
+    return mask
+
+
 def _triangular_factor(blocks) -> np.ndarray:
     """R of the stacked row blocks (each a copy the QR may overwrite) by a tall-skinny QR
     (TSQR: Demmel et al. 2012): each block's Householder R, then the R of the stacked Rs.
@@ -96,7 +106,9 @@ def _triangular_factor(blocks) -> np.ndarray:
     for block in blocks:
         qr, _tau, _work, _info = lapack.dgeqrf(block, overwrite_a=1)
         k = min(qr.shape)
-        Rs.append(np.triu(qr[:k]))
+        R = qr[:k].copy()
+        R[_strictly_lower(*R.shape)] = 0.0
+        Rs.append(R)
     if len(Rs) == 1:
         return Rs[0]
     return _triangular_factor([np.vstack(Rs)])
