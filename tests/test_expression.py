@@ -462,3 +462,19 @@ def test_random_formulas_compile_fast_or_fail_cleanly(seed, depth):
     grad = e.gradient(NAMES, env)
     assert value.shape == (3,) and grad.shape == (3, 3)
     assert time.perf_counter() - start < 1.5
+
+
+def test_bound_functions_equal_evaluate_and_gradient():
+    """``bound`` (variables fixed once, parameters from a vector) gives the numbers of
+    ``evaluate``/``gradient`` with the full environment, and the analytic partials."""
+    e = SafeExpression("b1*(1-exp(-b2*x)) + c", ["b1", "b2", "c", "x"])
+    x = np.linspace(0.0, 5.0, 7)
+    value, gradient = e.bound({"x": x}, ["b1", "b2", "c"], x.size)
+    p = np.array([2.0, 0.7, -0.3])
+    env = {"x": x, "b1": p[0], "b2": p[1], "c": p[2]}
+    np.testing.assert_allclose(value(p), e.evaluate(env), rtol=1e-15)
+    np.testing.assert_allclose(gradient(p), e.gradient(["b1", "b2", "c"], env), rtol=1e-15)
+    expected = np.column_stack([1 - np.exp(-p[1] * x), p[0] * x * np.exp(-p[1] * x),
+                                np.ones_like(x)])
+    np.testing.assert_allclose(gradient(p), expected, rtol=1e-13)
+    np.testing.assert_allclose(value(p), p[0] * (1 - np.exp(-p[1] * x)) + p[2], rtol=1e-13)

@@ -82,3 +82,20 @@ def test_hardest_starts_through_the_api_with_its_defaults(name, start):
     assert doc["parameters"]["names"] == d["parameters"]
     np.testing.assert_allclose(doc["parameters"]["values"], cert, rtol=1e-6)
     np.testing.assert_allclose(doc["parameters"]["std_empirical"], cert_se, rtol=1e-4)
+
+
+def test_householder_sweep_equals_explicit_qr():
+    """Levenberg–Marquardt's one Householder sweep of [J̃D⁻¹ | r]: R, Qᵀr and Qᵀb equal those
+    of numpy's explicit QR of J̃D⁻¹ (up to the signs of R's rows, here the same LAPACK)."""
+    import numpy as np
+
+    from engine.levenberg_marquardt import _Householder
+    rng = np.random.default_rng(5)
+    J = rng.normal(size=(40, 4)) * [1.0, 10.0, 1e-3, 1e3]
+    r, b = rng.normal(size=40), rng.normal(size=40)
+    h = _Householder(J, r)
+    Q, R = np.linalg.qr(J)
+    sign = np.sign(np.diag(h.R)) * np.sign(np.diag(R))
+    np.testing.assert_allclose(h.R, R * sign[:, None], rtol=1e-12, atol=1e-12 * np.abs(R).max())
+    np.testing.assert_allclose(h.qtr, sign * (Q.T @ r), rtol=1e-10, atol=1e-13)
+    np.testing.assert_allclose(h.qt(b), sign * (Q.T @ b), rtol=1e-10, atol=1e-13)

@@ -56,3 +56,21 @@ def test_either_memory_layout_of_the_design(order):
     f = LeastSquaresFactor(A, list("abc"))
     np.testing.assert_allclose(f.Q.T @ f.Q, np.eye(3), atol=1e-13)
     np.testing.assert_array_equal(A, before)
+
+
+@pytest.mark.parametrize("decay", [0.0, 6.0, 9.0, 10.5, 11.5, 13.0])
+def test_rank_decision_and_condition_equal_the_svd(decay):
+    """The κ₁ shortcut decides the rank as the singular values of R would: a defect exactly
+    when σ_min/σ_max ≤ RANK_RTOL (1e-11), and the condition number is that of the SVD."""
+    from engine.errors import RankDeficient
+    from engine.linalg import RANK_RTOL
+    A = _design(200, 6, decay)
+    D = np.sqrt((A ** 2).sum(axis=0))
+    s = np.linalg.svd(np.linalg.qr(A / D)[1], compute_uv=False)
+    names = [f"x{j}" for j in range(6)]
+    if s[-1] <= RANK_RTOL * s[0]:
+        with pytest.raises(RankDeficient):
+            LeastSquaresFactor(A, names)
+    else:
+        f = LeastSquaresFactor(A, names)
+        assert f.condition == pytest.approx(s[0] / s[-1], rel=1e-6)
