@@ -116,7 +116,8 @@ class PreparedBlock:
         self.Sigma = covariance.group_blocks(Groups.uniform(n_pts, d))[d]     # I × d × d
         self.sd_obs = np.sqrt(np.einsum("ijj->ij", self.Sigma))
         # Σ diagonal: B Σ by a broadcast product (no batched matmul)
-        self.variances = self.sd_obs ** 2 if covariance.kind == "diagonal" else None
+        self.variances = np.einsum("ijj->ij", self.Sigma).copy() \
+            if covariance.kind == "diagonal" else None
         self.sd_safe = np.where(self.sd_obs > 0, self.sd_obs, 1.0)
         self.fixed = bool((self.sd_obs <= 0).any())
 
