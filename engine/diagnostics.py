@@ -34,7 +34,7 @@ from collections.abc import Sequence
 from typing import TYPE_CHECKING
 
 import numpy as np
-from scipy import special, stats
+from scipy import special
 
 from .covariance import ObservationCovariance
 from .groups import Groups
@@ -47,7 +47,7 @@ from .result import (
     TestStatisticExtreme,
     VarianceFactor,
 )
-from .stats import TestLevels, familywise_p_value, familywise_threshold
+from .stats import TestLevels, binomial_tail, familywise_p_value, familywise_threshold
 
 if TYPE_CHECKING:
     from .sparse import SparseNormalFactor
@@ -166,10 +166,13 @@ def _extreme(values: np.ndarray, *, largest: bool, threshold: float | None,
     value equal to the threshold within ``TIE_RTOL`` is acceptable, for the same reason."""
     a = np.abs(values) if absolute else values
     finite = np.isfinite(a)
-    if not finite.any():
+    every = bool(finite.all())
+    if not every and not finite.any():
         return Extreme(value=None, at=None, acceptable=None, threshold=threshold)
-    best = float(np.max(a[finite]) if largest else np.min(a[finite]))
-    at = int(np.flatnonzero(finite & (np.abs(a - best) <= TIE_RTOL * abs(best)))[0])
+    af = a if every else a[finite]
+    best = float(af.max() if largest else af.min())
+    close = np.abs(a - best) <= TIE_RTOL * abs(best)     # False where a is not finite
+    at = int(close.argmax())                             # the first (lowest) group
     value = float(a[at])
     acceptable = None
     if threshold is not None:        # at the threshold within TIE_RTOL: acceptable, whatever
@@ -216,8 +219,14 @@ def summarize(diag: GroupDiagnostics | None, vf: VarianceFactor,
 
 def tested_counts(diag: GroupDiagnostics) -> dict[int, int]:
     """Number of tested (available) groups per dimension."""
-    dims, counts = np.unique(diag.groups.dimension[diag.available], return_counts=True)
-    return {int(d): int(c) for d, c in zip(dims, counts, strict=True)}
+    by_dimension = diag.groups.by_dimension
+    if len(by_dimension) == 1:                       # one dimension: no per-group indexing
+        (d, _), = by_dimension.items()
+        c = int(np.count_nonzero(diag.available))
+        return {int(d): c} if c else {}
+    counts = {int(d): int(np.count_nonzero(diag.available[by_dimension[d][0]]))
+              for d in sorted(by_dimension)}
+    return {d: c for d, c in counts.items() if c}
 
 
 def _max_test_statistic(diag: GroupDiagnostics) -> TestStatisticExtreme:
@@ -321,7 +330,7 @@ def _summarize(diag: GroupDiagnostics | None, vf: VarianceFactor, has_interest: 
         expected = float(sum(c * diag.alpha_by_dimension[d] for d, c in counts.items()))
         # more rejections than chance explains? (Poisson-binomial tail ≈ binomial at mean α)
         n_tested = int(diag.available.sum())
-        p_chance = float(stats.binom.sf(n_out - 1, n_tested, expected / max(n_tested, 1)))
+        p_chance = binomial_tail(n_out - 1, n_tested, expected / max(n_tested, 1))
         text = (f"{n_out} group(s) fail the outlier test; largest test statistics at groups "
                 f"{order}; {expected:.3g} expected by chance")
         if p_chance < COUNT_LEVEL_RATIO * diag.alpha_familywise:

@@ -31,12 +31,11 @@ class Circle2D(PointModel):
         q = (points - m) / scale
         A = np.c_[2 * q, np.ones(len(q))] * np.sqrt(weights)[:, None]
         b = (q ** 2).sum(axis=1) * np.sqrt(weights)
-        s = np.linalg.svd(A, compute_uv=False)
-        if s[-1] <= 1e-9 * s[0]:
+        (a, bb, c), _, _, s = np.linalg.lstsq(A, b, rcond=None)   # s: A's singular values
+        if not s[-1] > 1e-9 * s[0]:
             raise DegenerateConfiguration(
                 "the points are collinear: the best 'circle' through them is a straight line "
                 "(infinite radius); fit a line instead", path=("points",))
-        (a, bb, c), *_ = np.linalg.lstsq(A, b, rcond=None)
         r2 = c + a * a + bb * bb
         if not r2 > 0:
             raise DegenerateConfiguration("no real circle fits these points", path=("points",))
@@ -48,11 +47,14 @@ class Circle2D(PointModel):
     def _unit(self, x: np.ndarray, Y: np.ndarray) -> np.ndarray:
         d = Y - x[:2]
         rho = np.hypot(d[:, 0], d[:, 1])
-        return d / np.where(rho > 0, rho, 1.0)[:, None]
+        rho[rho == 0] = 1.0
+        return d / rho[:, None]
 
     def jacobian_x(self, x: np.ndarray, Y: np.ndarray) -> np.ndarray:
-        e = self._unit(x, Y)
-        return np.c_[-e, -np.ones(len(Y))][:, None, :]
+        out = np.empty((len(Y), 1, 3))
+        np.negative(self._unit(x, Y), out=out[:, 0, :2])
+        out[:, 0, 2] = -1.0
+        return out
 
     def jacobian_y(self, x: np.ndarray, Y: np.ndarray) -> np.ndarray:
         return self._unit(x, Y)[:, None, :]
