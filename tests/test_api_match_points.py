@@ -60,8 +60,12 @@ def test_keypoints_land_on_their_true_images_and_equal_single_lsm_answers():
         single = strict_json(client.post("/v1/match/lsm", json={
             "patch1": p1.tolist(), "patch2": p2.tolist(), "mode": "asymmetric",
             "sigma_n": 2.0, "approximate": {"shift": shift.tolist()}}))
-        assert single["values"] == p["match"]["values"]
-        assert single["covariance"] == p["match"]["covariance"]
+        # (the keypoints are matched together, vectorised: equal to rounding)
+        np.testing.assert_allclose(p["match"]["values"], single["values"], rtol=1e-8)
+        for kind in ("theoretical", "empirical"):
+            np.testing.assert_allclose(p["match"]["covariance"][kind],
+                                       single["covariance"][kind], rtol=1e-8,
+                                       atol=1e-8 * np.max(np.abs(single["covariance"][kind])))
         assert single["verdict"] == p["verdict"]
 
 

@@ -10,7 +10,8 @@ import numpy as np
 from fastapi import APIRouter, Body, Depends
 
 from engine.errors import EngineError, InvalidInput
-from engine.matching.lsm import MIN_SIZE, MatchResult, match
+from engine.matching.lsm import MIN_SIZE, MatchResult
+from engine.matching.lsm_batch import match_many
 from schemas.matching import Keypoint, MatchPointsRequest, MatchPointsResponse
 
 from ..images import patch_array
@@ -50,9 +51,9 @@ def point_jacobian(r: MatchResult, d: np.ndarray) -> np.ndarray:
     return J
 
 
-def match_keypoint(req: MatchPointsRequest, g1: np.ndarray, g2: np.ndarray, k: int,
-                   kp: Keypoint) -> tuple[dict[str, Any], MatchResult | None]:
-    """The patches of keypoint ``k``, their match and the keypoint's image."""
+def cut_keypoint(req: MatchPointsRequest, g1: np.ndarray, g2: np.ndarray, k: int,
+                 kp: Keypoint) -> dict[str, Any]:
+    """The patches of keypoint ``k`` and the approximation of their match."""
     size = kp.patch_size or req.patch_size
     size2 = size + (2 * req.search_margin if req.mode == "asymmetric" else 0)
     xi, yi = int(np.floor(kp.x + 0.5)), int(np.floor(kp.y + 0.5))
@@ -70,24 +71,34 @@ def match_keypoint(req: MatchPointsRequest, g1: np.ndarray, g2: np.ndarray, k: i
         A0, t_img = M[:, :2], M[:, 2]
     centre2 = np.array([kp.x, kp.y]) + t_img - A0 @ d   # image of the patch-1 centre
     cx2, cy2 = (int(np.floor(v + 0.5)) for v in centre2)
-    p1 = _cut(g1, xi, yi, size, "image 1", k)
-    p2 = _cut(g2, cx2, cy2, size2, "image 2", k)
-    r = match(p1, p2, mode=req.mode, parameters=req.parameters, radiometric=req.radiometric,
-              approximate_A=A0, approximate_t=centre2 - [cx2, cy2],
-              sigma_n=_sigma_pair(req.sigma_n), interpolation=req.interpolation,
-              coarse_to_fine=req.coarse_to_fine, search_start=req.ncc_start,
-              ambiguity=req.ambiguity)
+    return {"p1": _cut(g1, xi, yi, size, "image 1", k), "p2": _cut(g2, cx2, cy2, size2,
+                                                                  "image 2", k),
+            "A0": A0, "t0": centre2 - [cx2, cy2], "d": d, "c1": [xi, yi], "c2": [cx2, cy2]}
+
+
+def keypoint_entry(req: MatchPointsRequest, k: int, kp: Keypoint, cut: dict[str, Any],
+                   r: MatchResult) -> dict[str, Any]:
+    """The answer of keypoint ``k`` from its match ``r``: its image in image 2 (x2, y2) with
+    covariance, the verdict and (unless compact) the whole LSM answer."""
+    d = cut["d"]
     J = point_jacobian(r, d)
-    x2 = np.array([cx2, cy2]) + r.A @ d + r.t
+    x2 = np.array(cut["c2"]) + r.A @ d + r.t
     cov = J @ r.covariance_theoretical @ J.T
     entry = {"index": k, "x": kp.x, "y": kp.y, "x2": float(x2[0]), "y2": float(x2[1]),
              "std": np.sqrt(np.diag(cov)).tolist(), "verdict": r.summary.verdict}
     if not req.compact:
         entry.update(covariance={"theoretical": cov.tolist(),
                                  "empirical": (r.variance_factor * cov).tolist()},
-                     patch1_centre=[xi, yi], patch2_centre=[cx2, cy2],
-                     match=lsm_document(r, p1.shape, p2.shape))
-    return entry, r
+                     patch1_centre=cut["c1"], patch2_centre=cut["c2"],
+                     match=lsm_document(r, cut["p1"].shape, cut["p2"].shape))
+    return entry
+
+
+def _error(k: int, kp: Keypoint, exc: EngineError) -> dict[str, Any]:
+    error = {"code": exc.code, "detail": exc.detail, "path": ".".join(str(p) for p in exc.path)}
+    if "failed_check" in exc.extra:
+        error["failed_check"] = exc.extra["failed_check"]
+    return {"index": k, "x": kp.x, "y": kp.y, "error": error}
 
 
 def _image(value: Any, path: tuple) -> np.ndarray:
@@ -99,20 +110,35 @@ def _image(value: Any, path: tuple) -> np.ndarray:
 
 
 def solve_points(req: MatchPointsRequest) -> dict[str, Any]:
+    """All keypoints: cut, matched together (``engine.matching.lsm_batch.match_many``: the
+    answers of ``match`` one by one, vectorised over the keypoints), answered."""
     g1 = _image(req.image1, ("image1",))
     g2 = _image(req.image2, ("image2",))
-    points, verdicts = [], {}
+    points: list[dict[str, Any] | None] = [None] * len(req.keypoints)
+    cuts: dict[int, dict[str, Any]] = {}
     for k, kp in enumerate(req.keypoints):
         try:
-            entry, _ = match_keypoint(req, g1, g2, k, kp)
+            cuts[k] = cut_keypoint(req, g1, g2, k, kp)
         except EngineError as exc:
-            error = {"code": exc.code, "detail": exc.detail,
-                     "path": ".".join(str(p) for p in exc.path)}
-            if "failed_check" in exc.extra:
-                error["failed_check"] = exc.extra["failed_check"]
-            points.append({"index": k, "x": kp.x, "y": kp.y, "error": error})
+            points[k] = _error(k, kp, exc)
+    order = list(cuts)
+    results = match_many([cuts[k]["p1"] for k in order], [cuts[k]["p2"] for k in order],
+                         [cuts[k]["A0"] for k in order], [cuts[k]["t0"] for k in order],
+                         mode=req.mode, parameters=req.parameters, radiometric=req.radiometric,
+                         sigma_n=_sigma_pair(req.sigma_n), interpolation=req.interpolation,
+                         coarse_to_fine=req.coarse_to_fine, search_start=req.ncc_start,
+                         ambiguity=req.ambiguity)
+    verdicts: dict[str, int] = {}
+    for k, r in zip(order, results, strict=True):
+        kp = req.keypoints[k]
+        if isinstance(r, EngineError):
+            points[k] = _error(k, kp, r)
             continue
-        points.append(entry)
+        try:
+            points[k] = entry = keypoint_entry(req, k, kp, cuts[k], r)
+        except EngineError as exc:
+            points[k] = _error(k, kp, exc)
+            continue
         verdicts[entry["verdict"]] = verdicts.get(entry["verdict"], 0) + 1
     n_ok = sum("error" not in p for p in points)
     return {"points": points, "n_matched": n_ok, "n_failed": len(points) - n_ok,

@@ -52,23 +52,25 @@ class Ambiguity:
 
 def ncc_map(template: np.ndarray, image: np.ndarray) -> np.ndarray:
     """ρ of ``template`` at every position where it lies wholly inside ``image``
-    (valid correlation, (H−h+1)×(W−w+1)); 0 where a window is constant."""
-    win = sliding_window_view(image, template.shape)
-    t = template - template.mean()
-    tn = np.sqrt(np.sum(t * t))
-    wm = win.mean(axis=(2, 3), keepdims=True)
+    (valid correlation, (H−h+1)×(W−w+1)); 0 where a window is constant. Stacks (P×h×w
+    templates, P×H×W images): each pair on its own."""
+    win = sliding_window_view(image, template.shape[-2:], axis=(-2, -1))
+    t = template - template.mean(axis=(-2, -1), keepdims=True)
+    tn = np.sqrt(np.sum(t * t, axis=(-2, -1)))[..., None, None]
+    wm = win.mean(axis=(-2, -1), keepdims=True)
     wc = win - wm
-    num = np.einsum("ijkl,kl->ij", wc, t)
-    den = np.sqrt(np.einsum("ijkl,ijkl->ij", wc, wc)) * tn
+    num = np.einsum("...ijkl,...kl->...ij", wc, t)
+    den = np.sqrt(np.einsum("...ijkl,...ijkl->...ij", wc, wc)) * tn
     return np.where(den > 0, num / np.where(den > 0, den, 1.0), 0.0)
 
 
 def scan(g1: np.ndarray, g2: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The NCC map of the central part of patch 1 over patch 2 and, per map cell, the patch-2
     coordinate (x, y) at which the patch-1 centre then lies. The central part leaves patch 2
-    at least ±MIN_SEARCH px (± a fifth of its size) of search range in each axis."""
-    h2, w2 = g2.shape
-    h1, w1 = g1.shape
+    at least ±MIN_SEARCH px (± a fifth of its size) of search range in each axis. Stacks of
+    equal-sized patches (P×H×W): the maps P×I×J, the positions (I×J×2) common to all."""
+    h2, w2 = g2.shape[-2:]
+    h1, w1 = g1.shape[-2:]
     sizes = []
     for n1, n2 in ((h1, h2), (w1, w2)):
         r = max(MIN_SEARCH, n2 // 5)
@@ -77,12 +79,12 @@ def scan(g1: np.ndarray, g2: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         sizes.append(max(m, 3))
     mh, mw = sizes
     oy, ox = (h1 - mh) // 2, (w1 - mw) // 2
-    template = g1[oy:oy + mh, ox:ox + mw]
+    template = g1[..., oy:oy + mh, ox:ox + mw]
     rho = ncc_map(template, g2)
-    cx2, cy2 = pt.centre(g2.shape)
+    cx2, cy2 = pt.centre((h2, w2))
     # the template's centre (= patch-1 centre) at map cell (i, j) is at array (j + (mw−1)/2,
     # i + (mh−1)/2) of patch 2
-    ii, jj = np.mgrid[0:rho.shape[0], 0:rho.shape[1]]
+    ii, jj = np.mgrid[0:rho.shape[-2], 0:rho.shape[-1]]
     pos = np.stack([jj + (mw - 1) / 2 - cx2, ii + (mh - 1) / 2 - cy2], -1)
     return rho, pos
 

@@ -580,7 +580,9 @@ def pyramid_levels(shape: tuple[int, int]) -> list[float]:
 
 
 def _smooth(g: np.ndarray, sigma: float) -> np.ndarray:
-    return ndimage.gaussian_filter(g, sigma, mode="mirror", truncate=3.0)
+    """Gaussian smoothing of a patch or of each patch of a stack (P×H×W)."""
+    s = (*(0,) * (g.ndim - 2), sigma, sigma)
+    return ndimage.gaussian_filter(g, s, mode="mirror", truncate=3.0)
 
 
 def _coarse_to_fine(g1: np.ndarray, g2: np.ndarray, *, mode: str, radiometric: bool,
@@ -696,15 +698,9 @@ def match(patch1: Any, patch2: Any, *, mode: str = "symmetric", parameters: str 
     scanned = None
     if search_start and np.max(np.abs(A0 - np.eye(2))) < SEARCH_MAX_DISTORTION:
         from .ambiguity import scan
-        rho, pos = scanned = scan(g1, g2)
-        k = int(np.argmax(rho))
-        best, at = float(rho.ravel()[k]), pos.reshape(-1, 2)[k]
-        d = np.hypot(*(pos - t0).transpose(2, 0, 1))
-        here = float(rho[d <= SEARCH_RADIUS].max()) if (d <= SEARCH_RADIUS).any() else -1.0
-        start.update(ncc_best=best, ncc_best_at=at.tolist(), ncc_at_approximation=here)
-        if best > here + SEARCH_MARGIN and np.hypot(*(at - t0)) > SEARCH_RADIUS:
-            start["ncc_search"] = True
-            t0 = at.copy()
+        scanned = scan(g1, g2)
+        t0 = search_start_position(scanned, t0, start)
+        if start["ncc_search"]:
             c0 = np.linalg.solve(M0 + np.eye(2), t0) if mode == "symmetric" else t0.copy()
     if coarse_to_fine:
         c0, rad0 = _coarse_to_fine(g1, g2, mode=mode, radiometric=radiometric, M0=M0, c0=c0,
@@ -739,23 +735,48 @@ def match(patch1: Any, patch2: Any, *, mode: str = "symmetric", parameters: str 
                                        freeze_ratio=freeze_ratio)
     result.start = start
     if ambiguity:
-        from .ambiguity import assess
-        result.ambiguity = assess(result, g1, g2, alpha=alpha_ambiguity, scanned=scanned,
-                                  rerun=lambda A, t: match(
-            g1, g2, mode=mode, parameters=parameters, radiometric=radiometric,
-            approximate_A=A, approximate_t=t, approximate_radiometric=(result.contrast,
-                                                                       result.brightness),
-            sigma_n=result.sigma_n, interpolation=interpolation,
-            interpolation_aware=interpolation_aware, max_iterations=max_iterations,
-            stop_ratio=stop_ratio, freeze_ratio=freeze_ratio,
-            alpha_variance_factor=alpha_variance_factor, coarse_to_fine=False,
-            search_start=False, ambiguity=False))
-        if not result.ambiguity.acceptable and result.summary is not None:
-            sm = result.summary
-            sm.messages = [m for m in sm.messages if not m.startswith("no reason to doubt")]
-            sm.messages.append(result.ambiguity.message)
-            sm.verdict = "suspect"
+        assess_ambiguity(result, g1, g2, scanned, alpha=alpha_ambiguity, options=dict(
+            mode=mode, parameters=parameters, radiometric=radiometric,
+            interpolation=interpolation, interpolation_aware=interpolation_aware,
+            max_iterations=max_iterations, stop_ratio=stop_ratio, freeze_ratio=freeze_ratio,
+            alpha_variance_factor=alpha_variance_factor))
     return result
+
+
+def search_start_position(scanned: tuple[np.ndarray, np.ndarray], t0: np.ndarray,
+                          start: dict[str, Any]) -> np.ndarray:
+    """The NCC start: the best position of the scan ``scanned`` (``ambiguity.scan``) if it
+    correlates better than the approximation ``t0`` by SEARCH_MARGIN and lies more than
+    SEARCH_RADIUS px away, else ``t0``; ``start`` records the decision."""
+    rho, pos = scanned
+    k = int(np.argmax(rho))
+    best, at = float(rho.ravel()[k]), pos.reshape(-1, 2)[k]
+    d = np.hypot(*(pos - t0).transpose(2, 0, 1))
+    here = float(rho[d <= SEARCH_RADIUS].max()) if (d <= SEARCH_RADIUS).any() else -1.0
+    start.update(ncc_best=best, ncc_best_at=at.tolist(), ncc_at_approximation=here)
+    if best > here + SEARCH_MARGIN and np.hypot(*(at - t0)) > SEARCH_RADIUS:
+        start["ncc_search"] = True
+        return at.copy()
+    return t0
+
+
+def assess_ambiguity(result: MatchResult, g1: np.ndarray, g2: np.ndarray,
+                     scanned: tuple[np.ndarray, np.ndarray] | None, *, alpha: float,
+                     options: dict[str, Any]) -> None:
+    """``result.ambiguity`` (``engine.matching.ambiguity.assess``, restarts by ``match``
+    with ``options`` from the candidates) and the verdict ``suspect`` when ambiguous."""
+    from .ambiguity import assess
+    result.ambiguity = assess(result, g1, g2, alpha=alpha, scanned=scanned,
+                              rerun=lambda A, t: match(
+        g1, g2, approximate_A=A, approximate_t=t,
+        approximate_radiometric=(result.contrast, result.brightness),
+        sigma_n=result.sigma_n, coarse_to_fine=False, search_start=False, ambiguity=False,
+        **options))
+    if not result.ambiguity.acceptable and result.summary is not None:
+        sm = result.summary
+        sm.messages = [m for m in sm.messages if not m.startswith("no reason to doubt")]
+        sm.messages.append(result.ambiguity.message)
+        sm.verdict = "suspect"
 
 
 def _statistics(prob: _Problem, run: _Run, names: list[str], history: list, *,

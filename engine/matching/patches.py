@@ -86,7 +86,7 @@ def inside(image_shape: tuple[int, int], points: np.ndarray, kind: str) -> np.nd
     h, w = image_shape
     cx, cy = centre(image_shape)
     lo, hi = support_margin(kind)
-    u, v = points[:, 0] + cx, points[:, 1] + cy
+    u, v = points[..., 0] + cx, points[..., 1] + cy
     t = INSIDE_TOLERANCE
     return ((np.floor(u + t) - lo >= 0) & (np.floor(u - t) + hi <= w - 1)
             & (np.floor(v + t) - lo >= 0) & (np.floor(v - t) + hi <= h - 1))
@@ -136,18 +136,23 @@ class Samples:
 
 def sample(image: np.ndarray, points: np.ndarray, kind: str) -> Samples:
     """Interpolate ``image`` at patch-coordinate ``points`` (K×2, (x, y)). Points whose
-    support leaves the image use the nearest border pixels (callers select with ``inside``)."""
-    h, w = image.shape
-    cx, cy = centre(image.shape)
-    u = points[:, 0] + cx
-    v = points[:, 1] + cy
+    support leaves the image use the nearest border pixels (callers select with ``inside``).
+    A stack of images (P×H×W) with points P×K×2: the samples of all, image after image (P·K
+    rows, ``index`` into the flattened stack)."""
+    h, w = image.shape[-2:]
+    cx, cy = centre((h, w))
+    pts = points.reshape(-1, 2)
+    u = pts[:, 0] + cx
+    v = pts[:, 1] + cy
     iu, iv = np.floor(u), np.floor(v)
-    k = len(points)
+    k = len(pts)
     off, w_uv, dw_uv = kernel_1d(np.concatenate([u - iu, v - iv]), kind)   # both axes at once
     wu, wv, dwu, dwv = w_uv[:k], w_uv[k:], dw_uv[:k], dw_uv[k:]
     cols = np.minimum(np.maximum(iu.astype(int)[:, None] + off[None, :], 0), w - 1)   # K×S
     rows = np.minimum(np.maximum(iv.astype(int)[:, None] + off[None, :], 0), h - 1)
     flat = rows[:, :, None] * w + cols[:, None, :]                         # K×S(row)×S(col)
+    if image.ndim == 3:
+        flat += np.repeat(np.arange(image.shape[0]) * (h * w), points.shape[1])[:, None, None]
     vals = image.ravel()[flat]
     along = np.einsum("krc,kc->kr", vals, wu)          # interpolated along x, per support row
     along_d = np.einsum("krc,kc->kr", vals, dwu)
@@ -181,10 +186,12 @@ def smoothed_gradient_images(image: np.ndarray, sigma: float = GRADIENT_SMOOTHIN
                              ) -> tuple[np.ndarray, np.ndarray]:
     """(∂/∂x, ∂/∂y) of the Gaussian-smoothed image (scipy, σ px, borders mirrored). White
     noise of σ_n gives gradient noise of variance σ_n²/(8π σ⁴) (seed (28.135), (32.29)):
-    12.6× less than central differences at σ = 1."""
+    12.6× less than central differences at σ = 1. A stack (P×H×W): each image on its own."""
     g = np.asarray(image, dtype=float)
-    gx = ndimage.gaussian_filter(g, sigma, order=(0, 1), mode="mirror", truncate=3.0)
-    gy = ndimage.gaussian_filter(g, sigma, order=(1, 0), mode="mirror", truncate=3.0)
+    lead = (0,) * (g.ndim - 2)
+    s = (*lead, sigma, sigma)
+    gx = ndimage.gaussian_filter(g, s, order=(*lead, 0, 1), mode="mirror", truncate=3.0)
+    gy = ndimage.gaussian_filter(g, s, order=(*lead, 1, 0), mode="mirror", truncate=3.0)
     return gx, gy
 
 

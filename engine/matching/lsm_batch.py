@@ -1,0 +1,615 @@
+"""Least squares matching of many patch pairs at once (the keypoint list of
+``/v1/match/points``): the computation of ``engine.matching.lsm.match``, vectorised over the
+pairs.
+
+The pairs of one size are stacked (P×H×W) and every step of the single-pair algorithm runs on
+all of them at once: the NCC start (``ambiguity.scan`` on the stack), the coarse-to-fine
+levels (the stack smoothed at once), the Gauss–Newton and estimating-equation iterations
+(resampling by ``patches.sample`` on the stack, the P small normal equations U×U solved
+together), each pair with its own state (phase, frozen overlap, stopping rule: the pixels
+outside a pair's overlap get weight zero), and the statistics (sandwich covariance with the
+interpolation matrix of all pairs as one sparse block-diagonal matrix, effective redundancy,
+hat diagonal, the shared ``diagnose_groups``/``summarize`` per pair). A pair's answer is the
+one ``match`` gives, to rounding.
+
+Whatever is rare or not vectorised goes to ``match`` itself, pair by pair, so that the
+answer (or the error) is exactly its: the symmetric mode, a noise to be estimated, a pair
+whose iteration raises, does not converge, falls back to Gauss–Newton steps in the estimating
+equation phase or fails a consistency check, and any decision within a safety margin of its
+threshold (rank, positive definiteness). The ambiguity check is ``lsm.assess_ambiguity`` on
+the stacked NCC scan; its restarts are single matches (few pairs have a competing
+candidate)."""
+
+from __future__ import annotations
+
+import contextlib
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from scipy import sparse
+
+from ..covariance import build_covariance
+from ..deadline import check_deadline
+from ..diagnostics import diagnose_groups, summarize
+from ..errors import EngineError
+from ..groups import Groups
+from ..linalg import RANK_RTOL
+from ..result import Summary, VarianceFactor
+from ..stats import TestLevels, variance_factor_test
+from . import lsm
+from . import patches as pt
+
+SAFETY = 1 + 1e-6    # decisions within this factor of a threshold go to the single match
+RANK_SAFETY = 10.0   # (the rank test: within 10× of RANK_RTOL)
+
+
+def match_many(patches1: Sequence[np.ndarray], patches2: Sequence[np.ndarray],
+               approximate_A: Sequence[np.ndarray], approximate_t: Sequence[np.ndarray],
+               **options: Any) -> list[lsm.MatchResult | EngineError]:
+    """``lsm.match(patches1[i], patches2[i], approximate_A=…[i], approximate_t=…[i],
+    **options)`` for every i: its result, or the EngineError it raises."""
+    out: list[lsm.MatchResult | EngineError | None] = [None] * len(patches1)
+    groups: dict[tuple, list[int]] = {}
+    for i, (p1, p2) in enumerate(zip(patches1, patches2, strict=True)):
+        groups.setdefault((np.shape(p1), np.shape(p2)), []).append(i)
+    if _vectorised(options):
+        for idx in groups.values():
+            if len(idx) < 2:
+                continue
+            done = _match_stack([patches1[i] for i in idx], [patches2[i] for i in idx],
+                                [approximate_A[i] for i in idx],
+                                [approximate_t[i] for i in idx], options)
+            for i, r in zip(idx, done, strict=True):
+                out[i] = r
+    for i, r in enumerate(out):
+        if r is None:
+            out[i] = _single(patches1[i], patches2[i], approximate_A[i], approximate_t[i],
+                             options)
+    return out   # type: ignore[return-value]
+
+
+def _single(p1, p2, A0, t0, options) -> lsm.MatchResult | EngineError:
+    try:
+        return lsm.match(p1, p2, approximate_A=A0, approximate_t=t0, **options)
+    except EngineError as exc:
+        return exc
+
+
+DEFAULTS = dict(mode="symmetric", parameters="affine", radiometric=True,
+                approximate_radiometric=(1.0, 0.0), sigma_n=(None, None),
+                interpolation="bicubic", interpolation_aware=True, max_iterations=50,
+                stop_ratio=0.1, freeze_ratio=0.5, alpha_variance_factor=0.001,
+                coarse_to_fine=True, search_start=True, ambiguity=True, alpha_ambiguity=0.05)
+
+
+def _vectorised(options: dict[str, Any]) -> bool:
+    o = {**DEFAULTS, **options}
+    s = o["sigma_n"]
+    return (o["mode"] == "asymmetric" and o["parameters"] in lsm.GEOMETRIC
+            and o["interpolation"] in pt.INTERPOLATIONS
+            and all(v is not None and np.isfinite(v) and v >= 0 for v in s)
+            and max(s) > 0 and set(options) <= set(DEFAULTS))
+
+
+# -- the stack --------------------------------------------------------------------------------
+
+def _transforms(kind: str, P: np.ndarray, M0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``lsm._transform`` for P pairs (P×U_g parameters, P×2×2 M0): M (P×2×2), c (P×2)."""
+    if kind == "shift":
+        return M0.copy(), P[:, :2].copy()
+    if kind == "shift_scale":
+        return P[:, 2, None, None] * M0, P[:, :2].copy()
+    M = np.empty((len(P), 2, 2))
+    M[:, 0, 0], M[:, 1, 0], M[:, 0, 1], M[:, 1, 1] = P[:, 0], P[:, 1], P[:, 2], P[:, 3]
+    return M, P[:, 4:6].copy()
+
+
+class _Stack:
+    """P asymmetric matching problems of equal patch sizes (``lsm._Problem`` for each)."""
+
+    def __init__(self, G1: np.ndarray, G2: np.ndarray, *, kind: str, radiometric: bool,
+                 M0: np.ndarray, sigma: tuple[float, float], interpolation: str,
+                 interpolation_aware: bool) -> None:
+        self.G1, self.G2, self.kind, self.radiometric = G1, G2, kind, radiometric
+        self.M0, self.sigma, self.interpolation = M0, sigma, interpolation
+        self.interpolation_aware = interpolation_aware
+        self.ug = len(lsm.GEOMETRIC[kind])
+        self.u = self.ug + (2 if radiometric else 0)
+        self.X = pt.grid(G1.shape[1:])
+        gen = [lsm._generators(kind, m) for m in M0]
+        GM = np.stack([g[0] for g in gen])
+        Gc = np.stack([g[1] for g in gen])
+        self.dp2_grid = np.einsum("pkab,nb->pnka", GM, self.X) + Gc[:, None, :, :]
+        gx, gy = pt.smoothed_gradient_images(G1, pt.GRADIENT_SMOOTHING)
+        self.smooth1_grid = np.stack([gx.reshape(len(G1), -1), gy.reshape(len(G1), -1)], -1)
+
+    def evaluate(self, act: np.ndarray, theta: np.ndarray, frozen: np.ndarray
+                 ) -> dict[str, Any]:
+        """``lsm._Problem.evaluate`` for the pairs ``act`` at θ (P×U) with the overlap
+        ``frozen`` (P×N, all True when not frozen): every grid pixel, weight 0 outside the
+        overlap; ``bad``: where the single evaluation raises."""
+        ug, s1, s2 = self.ug, *self.sigma
+        M, c = _transforms(self.kind, theta[:, :ug], self.M0[act])
+        det = np.linalg.det(M)
+        bad = ~np.all(np.isfinite(theta), axis=1) | ~(np.abs(det) >= 1e-9)
+        M[bad], c[bad] = np.eye(2), 0.0
+        p2 = np.einsum("nb,pab->pna", self.X, M) + c[:, None, :]
+        unfrozen = pt.inside(self.G2.shape[1:], p2, self.interpolation)
+        valid = unfrozen & frozen
+        n = valid.sum(axis=1)
+        bad |= n < max(lsm.MIN_OVERLAP, self.u + 1)
+        smp = pt.sample(self.G2[act], p2, self.interpolation)
+        P, N = valid.shape
+        v2 = smp.value.reshape(P, N)
+        grad2 = smp.gradient.reshape(P, N, 2)
+        if self.radiometric:
+            al1, beta = theta[:, ug], theta[:, ug + 1]
+        else:
+            al1, beta = np.ones(P), np.zeros(P)
+        dp2 = self.dp2_grid[act]
+        Jn_g = np.einsum("pna,pnka->pnk", grad2, dp2)
+        Minv = np.linalg.inv(M)
+        grad1 = al1[:, None, None] * np.einsum("pna,pab->pnb", self.smooth1_grid[act], Minv)
+        Jg = np.einsum("pna,pnka->pnk", grad1, dp2)
+        v1 = self.G1[act].reshape(P, N)
+        e = v2 - al1[:, None] * v1 - beta[:, None]
+        if self.radiometric:
+            Jr = np.stack([-v1, -np.ones((P, N))], -1)
+            J = np.concatenate([Jg, Jr], -1)
+            Jn = np.concatenate([Jn_g, Jr], -1)
+        else:
+            J, Jn = Jg, Jn_g
+        if self.interpolation_aware:
+            var = s2 ** 2 * smp.q2.reshape(P, N) + (al1 ** 2 * s1 ** 2)[:, None]
+        else:
+            var = np.broadcast_to((s2 ** 2 + al1 ** 2 * s1 ** 2)[:, None], (P, N))
+        W = np.where(valid, 1 / var, 0.0)
+        return dict(valid=valid, unfrozen=unfrozen, n=n, bad=bad, e=e, J=J, Jn=Jn, var=var,
+                    W=W, al1=al1, smp=smp, v1=v1)
+
+
+def _normal(A: np.ndarray, W: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """Σ_i W_i A_i B_iᵀ per pair (P×U×V)."""
+    return np.einsum("pnu,pn,pnv->puv", A, W, B, optimize=True)
+
+
+def _rank_ok(N: np.ndarray) -> np.ndarray:
+    """The rank test of ``LeastSquaresFactor`` (singular values of the column-scaled whitened
+    design above RANK_RTOL × the largest), with the safety margin: λ(D⁻¹ N D⁻¹) = s²."""
+    d = np.sqrt(np.einsum("pii->pi", N))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        S = N / d[:, :, None] / d[:, None, :]
+        lam = np.linalg.eigvalsh(np.where(np.isfinite(S), S, 0.0))
+        ok = (d > 0).all(axis=1) & np.isfinite(S).all(axis=(1, 2))
+        return ok & (np.sqrt(np.clip(lam[:, 0], 0, None) / lam[:, -1]) > RANK_SAFETY * RANK_RTOL)
+
+
+def _relative_eigenvalue(B: np.ndarray, N: np.ndarray) -> np.ndarray:
+    """``lsm._relative_eigenvalue`` per pair (−inf where N is not positive definite)."""
+    out = np.full(len(B), -np.inf)
+    fin = np.isfinite(N).all(axis=(1, 2)) & np.isfinite(B).all(axis=(1, 2))
+    ok = fin.copy()
+    ok[fin] = np.linalg.eigvalsh(N[fin])[:, 0] > 0
+    if ok.any():
+        L = np.linalg.cholesky(N[ok])
+        S = 0.5 * (B[ok] + np.swapaxes(B[ok], 1, 2))
+        X = np.linalg.solve(L, S)
+        X = np.linalg.solve(L, np.swapaxes(X, 1, 2))
+        lam = np.linalg.eigvalsh(0.5 * (X + np.swapaxes(X, 1, 2)))[:, 0]
+        out[ok] = np.where(np.isfinite(lam), lam, -np.inf)
+    return out
+
+
+def _safe_inv(N: np.ndarray, ok: np.ndarray) -> np.ndarray:
+    """N⁻¹ where ``ok`` (NaN elsewhere, and where N is exactly singular)."""
+    out = np.full_like(N, np.nan)
+    idx = np.flatnonzero(ok)
+    if idx.size:
+        try:
+            out[idx] = np.linalg.inv(N[idx])
+        except np.linalg.LinAlgError:
+            for i in idx:
+                with contextlib.suppress(np.linalg.LinAlgError):
+                    out[i] = np.linalg.inv(N[i])
+    return out
+
+
+@dataclass
+class _Runs:
+    theta: np.ndarray          # P×U: the last evaluation's θ
+    frozen: np.ndarray         # P×N: its overlap mask
+    converged: np.ndarray
+    failed: np.ndarray         # where the single iteration raises (or a margin is hit)
+    phase_fallback: np.ndarray  # a Gauss–Newton step in the estimating-equation phase
+    last_gauss_newton: np.ndarray   # … as the last step (statistics with J_n: the single)
+    history: list[list[dict[str, Any]]]
+
+
+def _iterate(st: _Stack, theta0: np.ndarray, names: list[str], *, max_iterations: int,
+             stop_ratio: float, freeze_ratio: float, level: float = 0.0, refine: bool = True,
+             stop_shift: float | None = None) -> _Runs:
+    """``lsm._iterate`` for every pair of the stack, each with its own state."""
+    P, N = st.G1.shape[0], st.X.shape[0]
+    u = theta0.shape[1]
+    theta = theta0.copy()
+    frozen = np.ones((P, N), bool)
+    is_frozen = np.zeros(P, bool)
+    previous = np.ones((P, N), bool)
+    has_prev = np.zeros(P, bool)
+    ee = np.zeros(P, bool)
+    refrozen = np.zeros(P, int)
+    active = np.ones(P, bool)
+    converged = np.zeros(P, bool)
+    failed = np.zeros(P, bool)
+    fallback = np.zeros(P, bool)
+    last_gn = np.zeros(P, bool)
+    last_theta, last_frozen = theta.copy(), frozen.copy()
+    history: list[list[dict[str, Any]]] = [[] for _ in range(P)]
+    for it in range(max_iterations + 1):
+        act = np.flatnonzero(active)
+        if act.size == 0:
+            break
+        check_deadline()
+        th = theta[act]
+        ev = st.evaluate(act, th, frozen[act])
+        e, J, Jn, W = ev["e"], ev["J"], ev["Jn"], ev["W"]
+        Nn = _normal(Jn, W, Jn)
+        Ns = _normal(J, W, J)
+        bad = ev["bad"] | ~_rank_ok(Ns)       # the final LeastSquaresFactor of J
+        gn = ~ee[act]
+        bad |= gn & ~_rank_ok(Nn)
+        Nn_inv = _safe_inv(Nn, ~bad & gn)
+        delta = -np.einsum("puv,pv->pu", Nn_inv, np.einsum("pnu,pn->pu", Jn, W * e))
+        cov1 = Nn_inv.copy()
+        e_idx = np.flatnonzero(~gn & ~bad)
+        if e_idx.size:
+            Wd = W[e_idx]
+            grad = np.einsum("pnu,pn->pu", J[e_idx], Wd * e[e_idx])
+            if st.radiometric:      # E[J_s e] of the contrast column: a σ₁² (errors in g₁)
+                grad[:, st.ug] -= ev["al1"][e_idx] * st.sigma[0] ** 2 * Wd.sum(axis=1)
+            bread = _normal(J[e_idx], Wd, Jn[e_idx])
+            lam = _relative_eigenvalue(bread, Nn[e_idx])
+            pd = lam > lsm.INDEFINITE_TOL * SAFETY
+            unsure = ~pd & (lam > lsm.INDEFINITE_TOL / SAFETY)
+            bad[e_idx[unsure]] = True
+            # not positive definite: a Gauss–Newton step, as there
+            gn_here = e_idx[~pd & ~unsure]
+            if gn_here.size:
+                gn[gn_here] = True
+                rank = _rank_ok(Nn[gn_here])
+                bad[gn_here[~rank]] = True
+                fallback[act[gn_here]] = True
+                inv = _safe_inv(Nn[gn_here], rank)
+                Nn_inv[gn_here] = inv
+                delta[gn_here] = -np.einsum("puv,pv->pu", inv, np.einsum(
+                    "pnu,pn->pu", Jn[gn_here], W[gn_here] * e[gn_here]))
+                cov1[gn_here] = inv
+            ok = e_idx[pd]
+            Binv = np.linalg.inv(bread[pd])
+            delta[ok] = -np.einsum("puv,pv->pu", Binv, grad[pd])
+            cov1[ok] = Binv @ Ns[ok] @ np.swapaxes(Binv, 1, 2)
+        failed[act[bad]] = True
+        active[act[bad]] = False
+        std = np.sqrt(np.clip(np.einsum("pii->pi", cov1), 1e-300, None))
+        ratios = np.abs(delta) / std
+        kmax = np.argmax(np.where(np.isfinite(ratios), ratios, np.inf), axis=1)
+        rmax = ratios[np.arange(len(act)), kmax]
+        omega = np.einsum("pn,pn->p", W * e, e)
+        n = ev["n"]
+        last_theta[act], last_frozen[act] = th, frozen[act]
+        for j in np.flatnonzero(~bad):
+            history[act[j]].append({
+                "iteration": it, "level": level,
+                "step": "gauss_newton" if gn[j] else "estimating_equation",
+                "values": th[j].tolist(), "omega": float(omega[j]),
+                "variance_factor": float(omega[j]) / max(int(n[j]) - u, 1),
+                "n_observations": int(n[j]), "max_step_ratio": float(rmax[j]),
+                "max_step_parameter": names[kmax[j]], "overlap_frozen": bool(is_frozen[act[j]])})
+        last_gn[act] = gn
+        ok = ~bad
+        fin = ok & np.all(np.isfinite(delta), axis=1)
+        active[act[ok & ~fin]] = False
+        switch = fin & ~ee[act] & refine & (rmax < lsm.SWITCH_RATIO)
+        ee[act[switch]] = True
+        go = fin & ~switch
+        if stop_shift is None:
+            small = rmax < stop_ratio
+        else:
+            small = np.max(np.abs(delta[:, :2]), axis=1) < stop_shift
+        cand = go & small & (ee[act] | (not refine))
+        same = np.all(ev["unfrozen"] == ev["valid"], axis=1)
+        conv = cand & (same | (refrozen[act] >= lsm.MAX_REFREEZE))
+        converged[act[conv]] = True
+        active[act[conv]] = False
+        refr = cand & ~conv
+        frozen[act[refr]] = ev["unfrozen"][refr]
+        is_frozen[act[refr]] = True
+        refrozen[act[refr]] += 1
+        step = go & ~cand
+        if it == max_iterations:
+            active[act[step]] = False
+            continue
+        s = act[step]
+        theta[s] = th[step] + delta[step]
+        unf = rmax[step] >= lsm.UNFREEZE_RATIO
+        frz = ~unf & (rmax[step] < freeze_ratio)
+        flip = ~unf & ~frz & has_prev[s] & np.any(previous[s] != ev["valid"][step], axis=1)
+        frozen[s[unf]] = True
+        is_frozen[s[unf]] = False
+        vstep = ev["valid"][step]
+        frozen[s[frz]] = vstep[frz]
+        is_frozen[s[frz]] = True
+        frozen[s[flip]] = previous[s[flip]] & vstep[flip]
+        is_frozen[s[flip]] = True
+        previous[s] = vstep
+        has_prev[s] = True
+    return _Runs(theta=last_theta, frozen=last_frozen, converged=converged & ~failed,
+                 failed=failed, phase_fallback=fallback, last_gauss_newton=last_gn,
+                 history=history)
+
+
+def _coarse_to_fine(G1: np.ndarray, G2: np.ndarray, *, radiometric: bool, M0: np.ndarray,
+                    c0: np.ndarray, rad0: np.ndarray, sigma: tuple[float, float],
+                    interpolation: str, history: list[list[dict]]
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``lsm._coarse_to_fine`` (asymmetric) for the stack; a level whose single iteration
+    raises leaves the previous start, as there. Returns c, rad and where a decision was
+    within the safety margin (→ the single match)."""
+    names = lsm.GEOMETRIC["shift"] + (lsm.RADIOMETRIC if radiometric else [])
+    c, rad = c0.copy(), rad0.copy()
+    unsure = np.zeros(len(G1), bool)
+    for level in lsm.pyramid_levels(G1.shape[1:]):
+        f = 1 / (2 * np.sqrt(np.pi) * level)
+        st = _Stack(lsm._smooth(G1, level), lsm._smooth(G2, level), kind="shift",
+                    radiometric=radiometric, M0=M0, sigma=(sigma[0] * f, sigma[1] * f),
+                    interpolation=interpolation, interpolation_aware=False)
+        theta = np.concatenate([c, rad], 1) if radiometric else c.copy()
+        run = _iterate(st, theta, names, max_iterations=lsm.COARSE_ITERATIONS,
+                       stop_ratio=lsm.COARSE_STOP, freeze_ratio=0.5, level=level,
+                       refine=False, stop_shift=lsm.COARSE_STOP_SHIFT * level)
+        # a failed level: the single one raised (skipped there too) or hit a margin (unsure)
+        unsure |= run.failed
+        keep = ~run.failed
+        th = run.theta             # as there: the θ of the last evaluation
+        keep &= np.all(np.isfinite(th), axis=1)
+        for p in np.flatnonzero(keep):
+            history[p].extend(run.history[p])
+        c[keep] = th[keep, :2]
+        if radiometric:
+            rad[keep] = th[keep, 2:4]
+    return c, rad, unsure
+
+
+# -- one stack, start to end ------------------------------------------------------------------
+
+def _match_stack(patches1, patches2, As, ts, options) -> list[lsm.MatchResult | None]:
+    o = {**DEFAULTS, **options}
+    P = len(patches1)
+    out: list[lsm.MatchResult | None] = [None] * P
+    kind, radiometric = o["parameters"], o["radiometric"]
+    names = lsm.GEOMETRIC[kind] + (lsm.RADIOMETRIC if radiometric else [])
+    s1, s2 = (float(v) for v in o["sigma_n"])
+    ok = np.ones(P, bool)
+    G1 = np.zeros((P, *np.shape(patches1[0])))
+    G2 = np.zeros((P, *np.shape(patches2[0])))
+    A0 = np.tile(np.eye(2), (P, 1, 1))
+    t0 = np.zeros((P, 2))
+    for p in range(P):
+        try:     # the single match's input checks: a failing pair is matched singly
+            g1 = lsm.as_patch(patches1[p], ("patch1",))
+            g2 = lsm.as_patch(patches2[p], ("patch2",))
+            a = np.asarray(As[p], dtype=float)
+            t = np.asarray(ts[p], dtype=float)
+            lsm.texture_check(g1, s1 if s1 > 0 else s2, names, ("patch1",))
+        except (EngineError, TypeError, ValueError):
+            ok[p] = False
+            continue
+        if a.shape != (2, 2) or t.shape != (2,) or not (
+                np.all(np.isfinite(a)) and np.all(np.isfinite(t))
+                and abs(np.linalg.det(a)) >= 1e-12):
+            ok[p] = False
+            continue
+        G1[p], G2[p], A0[p], t0[p] = g1, g2, a, t
+    a0, b0 = map(float, o["approximate_radiometric"])
+    if radiometric and not a0 > 0:
+        return out
+    idx = np.flatnonzero(ok)
+    if idx.size == 0:
+        return out
+    G1, G2, A0, t0 = G1[idx], G2[idx], A0[idx], t0[idx]
+    K = len(idx)
+    info = [lsm.patch_noise(G1[0], s1, ("sigma_n", 0))[1],
+            lsm.patch_noise(G2[0], s2, ("sigma_n", 1))[1]]
+    starts = [{"approximate_t": t0[k].tolist(), "ncc_search": False} for k in range(K)]
+    scanned = None
+    c0 = t0.copy()
+    if o["search_start"]:
+        from .ambiguity import scan
+        rho, pos = scanned = scan(G1, G2)
+        near = np.max(np.abs(A0 - np.eye(2)), axis=(1, 2)) < lsm.SEARCH_MAX_DISTORTION
+        for k in np.flatnonzero(near):
+            c0[k] = lsm.search_start_position((rho[k], pos), t0[k], starts[k])
+    rad0 = np.tile([a0, b0], (K, 1))
+    history: list[list[dict]] = [[] for _ in range(K)]
+    unsure = np.zeros(K, bool)
+    if o["coarse_to_fine"]:
+        c0, rad0, unsure = _coarse_to_fine(G1, G2, radiometric=radiometric, M0=A0, c0=c0,
+                                           rad0=rad0, sigma=(s1, s2),
+                                           interpolation=o["interpolation"], history=history)
+    theta = np.stack([lsm._start_geometric(kind, A0[k], c0[k]) for k in range(K)])
+    if radiometric:
+        theta = np.concatenate([theta, rad0], 1)
+    st = _Stack(G1, G2, kind=kind, radiometric=radiometric, M0=A0, sigma=(s1, s2),
+                interpolation=o["interpolation"], interpolation_aware=o["interpolation_aware"])
+    run = _iterate(st, theta, names, max_iterations=o["max_iterations"],
+                   stop_ratio=o["stop_ratio"], freeze_ratio=o["freeze_ratio"])
+    good = run.converged & ~unsure
+    results = _statistics(st, run, np.flatnonzero(good), names, history, A0=A0, info=info,
+                          alpha=o["alpha_variance_factor"], stop_ratio=o["stop_ratio"])
+    for k, r in results.items():
+        r.start = starts[k]
+        if o["ambiguity"]:
+            lsm.assess_ambiguity(r, G1[k], G2[k], None if scanned is None else
+                                 (scanned[0][k], scanned[1]), alpha=o["alpha_ambiguity"],
+                                 options=dict(mode="asymmetric", parameters=kind,
+                                              radiometric=radiometric,
+                                              interpolation=o["interpolation"],
+                                              interpolation_aware=o["interpolation_aware"],
+                                              max_iterations=o["max_iterations"],
+                                              stop_ratio=o["stop_ratio"],
+                                              freeze_ratio=o["freeze_ratio"],
+                                              alpha_variance_factor=o["alpha_variance_factor"]))
+        out[int(idx[k])] = r
+    return out
+
+
+class _HatFactor:
+    """What ``diagnose_groups`` asks of a factor (``LeastSquaresFactor``), from the hat
+    diagonal h_i = w_i² J_i N⁻¹ J_iᵀ of scalar observations with a diagonal Σ computed for
+    the whole stack: ``projector(cov)`` with ``hat_diagonal`` and ``projection_blocks``,
+    and the condition number of the column-scaled normal equations."""
+
+    def __init__(self, h: np.ndarray, sigmas: np.ndarray, normal_condition: float) -> None:
+        self.h, self.sigmas, self.normal_condition = h, sigmas, normal_condition
+
+    def projector(self, cov: Any) -> _HatFactor:
+        return self
+
+    def hat_diagonal(self) -> np.ndarray:
+        return self.h
+
+    def projection_blocks(self, index: np.ndarray) -> np.ndarray:
+        i = index[:, 0]
+        return (self.h[i] / self.sigmas[i] ** 2)[:, None, None]
+
+
+def summary_from_hat(e: np.ndarray, var: np.ndarray, h: np.ndarray, normal_condition: float,
+                     vf: float, r_eff: float, test: Any) -> Summary:
+    """``lsm._summary`` from a hat diagonal computed elsewhere."""
+    n = len(e)
+    groups = Groups(n)
+    sig = np.sqrt(var)
+    cov = build_covariance(n, groups, sigmas=sig)
+    diag = diagnose_groups(_HatFactor(h, sig, normal_condition), cov, groups, e, TestLevels())
+    vfac = VarianceFactor(estimate=vf, redundancy=round(r_eff), omega=vf * r_eff, test=test)
+    return summarize(diag, vfac, False)
+
+
+def _statistics(st: _Stack, run: _Runs, good: np.ndarray, names: list[str],
+                history: list[list[dict]], *, A0: np.ndarray, info: list[dict], alpha: float,
+                stop_ratio: float) -> dict[int, lsm.MatchResult]:
+    """``lsm._statistics`` (asymmetric) for the converged pairs ``good``; a pair failing a
+    check is left to the single match (which raises the error)."""
+    if good.size == 0:
+        return {}
+    ev = st.evaluate(good, run.theta[good], run.frozen[good])
+    ug, u = st.ug, st.u
+    s1, s2 = st.sigma
+    e, J, Jn, W, valid, var = ev["e"], ev["J"], ev["Jn"], ev["W"], ev["valid"], ev["var"]
+    # a Gauss–Newton last step: the estimate is the least squares one with J_n, its
+    # statistics too (as there)
+    J = np.where(run.last_gauss_newton[good][:, None, None], Jn, J)
+    P, N = e.shape
+    n = ev["n"]
+    WJs, WJn = J * W[..., None], Jn * W[..., None]
+    bread = np.einsum("pnu,pnv->puv", J, WJn)
+    Ns = np.einsum("pnu,pnv->puv", J, WJs)
+    lam = _relative_eigenvalue(bread, Ns)
+    ok = (lam > lsm.INDEFINITE_TOL * SAFETY) & ~ev["bad"] & _rank_ok(Ns)
+    Binv = _safe_inv(bread, ok)
+    Bt = np.swapaxes(Binv, 1, 2)
+    if st.interpolation_aware:
+        both = np.concatenate([WJs, WJn], -1)                      # P×N×2U
+        smp = ev["smp"]
+        npix = st.G2[0].size
+        Phi = sparse.csr_matrix((smp.weights.ravel(), smp.index.ravel(),
+                                 np.arange(0, smp.index.size + 1, smp.index.shape[1])),
+                                shape=(P * N, P * npix))
+        B2 = (Phi.T @ both.reshape(P * N, 2 * u)).reshape(P, npix, 2 * u)
+        al1 = ev["al1"]
+        Mmat = s2 ** 2 * np.einsum("pxu,pxv->puv", B2, B2) \
+            + ((al1 * s1) ** 2)[:, None, None] * np.einsum("pnu,pnv->puv", both, both)
+        Mss, Msn = Mmat[:, :u, :u], Mmat[:, :u, u:]
+        cov = Binv @ Mss @ Bt
+        cov = 0.5 * (cov + np.swapaxes(cov, 1, 2))
+        Nn = np.einsum("pnu,pnv->puv", Jn, WJn)
+        r_eff = n - 2 * np.einsum("pii->p", Binv @ Msn) + np.einsum("pij,pji->p", Nn, cov)
+    else:
+        cov = Binv @ Ns @ Bt
+        cov = 0.5 * (cov + np.swapaxes(cov, 1, 2))
+        r_eff = (n - u).astype(float)
+    omega = np.einsum("pn,pn->p", W * e, e)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        vf = omega / r_eff
+    ok &= np.isfinite(r_eff) & (r_eff > 0) & np.isfinite(vf) & (vf >= 0)
+    Ninv = _safe_inv(Ns, ok)
+    w = np.sqrt(W)
+    Jw = J * w[..., None]
+    h = np.einsum("pnu,puv,pnv->pn", Jw, Ninv, Jw)
+    d = np.sqrt(np.einsum("pii->pi", Ns))
+    scaled = Ns / d[:, :, None] / d[:, None, :]
+    lam_s = np.linalg.eigvalsh(np.where(np.isfinite(scaled), scaled, 0.0))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        kappa = lam_s[:, -1] / lam_s[:, 0]
+    values = run.theta[good]
+    cov_full = 0.5 * (cov + np.swapaxes(cov, 1, 2))
+    out: dict[int, lsm.MatchResult] = {}
+    for j in np.flatnonzero(ok):
+        k = int(good[j])
+        vals = values[j]
+        cf = cov_full[j]
+        if st.kind == "affine":
+            A = np.array([[vals[0], vals[2]], [vals[1], vals[3]]])
+            t, it_t = vals[4:6].copy(), [4, 5]
+        else:
+            A = (vals[2] if st.kind == "shift_scale" else 1.0) * A0[k]
+            t, it_t = vals[:2].copy(), [0, 1]
+        a, b = (vals[ug], vals[ug + 1]) if st.radiometric else (1.0, 0.0)
+        if not (np.linalg.det(A) > 1e-6 * SAFETY and np.linalg.cond(A) < lsm.MAX_CONDITION
+                / SAFETY):        # (these checks fail in the single match: its error)
+            continue
+        if st.radiometric:
+            sa = float(np.sqrt(max(cf[ug, ug] * max(vf[j], 1.0), 0.0)))
+            if not a > SAFETY * lsm.CONTRAST_Z * sa:
+                continue
+        if not pt.inside(st.G2.shape[1:], t[None, :], st.interpolation)[0]:
+            continue
+        dg = np.diag(cf)
+        if not (np.all(dg >= 0) and np.all(np.isfinite(np.sqrt(dg)))
+                and np.all(np.isfinite(vals))):
+            continue
+        m = valid[j]
+        vj = float(vf[j])
+        test = variance_factor_test(vj, float(r_eff[j]), alpha)
+        r_i = np.clip(1 - h[j][m], 1e-12, None)
+        wj = w[j][m]
+        z = e[j][m] * wj / np.sqrt(r_i)
+        kz = int(np.argmax(np.abs(z)))
+        row, col = divmod(int(np.flatnonzero(m)[kz]), st.G1.shape[2])
+        residuals = {"rms_whitened": float(np.sqrt(np.mean((e[j][m] * wj) ** 2))),
+                     "max_abs_normalised": float(abs(z[kz])), "at": [row, col],
+                     "min_redundancy_number": float(r_i.min()),
+                     "mean_redundancy_number": float(r_i.mean())}
+        main = run.history[k]
+        hist = history[k] + main
+        pc = cf[np.ix_(it_t, it_t)]
+        summary = summary_from_hat(e[j][m], var[j][m], h[j][m], float(kappa[j]), vj,
+                                   float(r_eff[j]), test)
+        out[k] = lsm.MatchResult(
+            mode="asymmetric", parameter_set=st.kind, radiometric=st.radiometric,
+            interpolation=st.interpolation, interpolation_aware=st.interpolation_aware,
+            names=names, values=np.asarray(vals, dtype=float), covariance_theoretical=cf,
+            covariance_empirical=vj * cf, A=A, t=t, contrast=float(a), brightness=float(b),
+            variance_factor=vj, omega=float(omega[j]), redundancy=int(n[j]) - u,
+            redundancy_effective=float(r_eff[j]), variance_factor_test=test,
+            n_observations=int(n[j]), sigma_n=(s1, s2), noise=[dict(i) for i in info],
+            stopping={"criterion": "max_step_ratio", "rule": "max_u |delta_u|/sigma_u < "
+                      f"{stop_ratio} (seed ch. 28, Alg. 5 step 8) with the overlap unchanged",
+                      "threshold": stop_ratio, "max_step_ratio": hist[-1]["max_step_ratio"],
+                      "parameter": hist[-1]["max_step_parameter"],
+                      "iterations": len(main) - 1},
+            history=hist, half=None, point_covariance_theoretical=pc,
+            point_covariance_empirical=vj * pc, residuals=residuals, summary=summary)
+    return out
