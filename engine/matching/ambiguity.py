@@ -22,8 +22,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from numpy.lib.stride_tricks import sliding_window_view
-from scipy import ndimage, stats
+from scipy import fft, ndimage, stats
 
 from ..errors import EngineError
 from . import patches as pt
@@ -50,18 +49,35 @@ class Ambiguity:
     message: str = ""
 
 
+def _box_sums(g: np.ndarray, h: int, w: int) -> np.ndarray:
+    """Σ of g over every h×w window wholly inside (integral image)."""
+    c = np.zeros((*g.shape[:-2], g.shape[-2] + 1, g.shape[-1] + 1))
+    c[..., 1:, 1:] = g.cumsum(-2).cumsum(-1)
+    return c[..., h:, w:] - c[..., :-h, w:] - c[..., h:, :-w] + c[..., :-h, :-w]
+
+
+CONSTANT_WINDOW = 1e-10   # a window whose variance is below this × its mean square: constant
+
+
 def ncc_map(template: np.ndarray, image: np.ndarray) -> np.ndarray:
     """ρ of ``template`` at every position where it lies wholly inside ``image``
     (valid correlation, (H−h+1)×(W−w+1)); 0 where a window is constant. Stacks (P×h×w
-    templates, P×H×W images): each pair on its own."""
-    win = sliding_window_view(image, template.shape[-2:], axis=(-2, -1))
+    templates, P×H×W images): each pair on its own. The cross products by FFT, the window
+    variances from integral images of the image less its mean (ρ does not change with it)."""
+    h, w = template.shape[-2:]
     t = template - template.mean(axis=(-2, -1), keepdims=True)
     tn = np.sqrt(np.sum(t * t, axis=(-2, -1)))[..., None, None]
-    wm = win.mean(axis=(-2, -1), keepdims=True)
-    wc = win - wm
-    num = np.einsum("...ijkl,...kl->...ij", wc, t)
-    den = np.sqrt(np.einsum("...ijkl,...ijkl->...ij", wc, wc)) * tn
-    return np.where(den > 0, num / np.where(den > 0, den, 1.0), 0.0)
+    g = image - image.mean(axis=(-2, -1), keepdims=True)
+    H, W = g.shape[-2:]
+    size = (fft.next_fast_len(H, real=True), fft.next_fast_len(W, real=True))
+    # circular cross-correlation; no wrap-around at the valid positions (size ≥ image)
+    num = fft.irfft2(fft.rfft2(g, s=size) * np.conj(fft.rfft2(t, s=size)),
+                     s=size)[..., :H - h + 1, :W - w + 1]
+    s1, s2 = _box_sums(g, h, w), _box_sums(g * g, h, w)
+    var = s2 - s1 * s1 / (h * w)
+    den = np.sqrt(np.clip(var, 0.0, None)) * tn
+    ok = (var > CONSTANT_WINDOW * s2) & (den > 0)
+    return np.where(ok, num / np.where(ok, den, 1.0), 0.0)
 
 
 def scan(g1: np.ndarray, g2: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

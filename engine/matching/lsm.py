@@ -616,6 +616,16 @@ def _coarse_to_fine(g1: np.ndarray, g2: np.ndarray, *, mode: str, radiometric: b
     return c, rad
 
 
+def not_converged(history: list[dict[str, Any]], max_iterations: int, stop_ratio: float
+                  ) -> NotConverged:
+    """The error of a match that did not converge, with its iteration history."""
+    last = history[-1]
+    return NotConverged(f"least squares matching did not converge in {max_iterations} "
+                        f"iterations (last max |step|/sigma = {last['max_step_ratio']:.3g} "
+                        f"for {last['max_step_parameter']}, stop below {stop_ratio})",
+                        path=("max_iterations",), history=history)
+
+
 def _fail(detail: str, check: str, history: list, path: tuple = ("patch2",)) -> NoReturn:
     raise DegenerateConfiguration(detail, path=path, failed_check=check, history=history)
 
@@ -720,11 +730,7 @@ def match(patch1: Any, patch2: Any, *, mode: str = "symmetric", parameters: str 
         raise
     history.extend(run.history)
     if not run.converged:
-        last = history[-1]
-        raise NotConverged(f"least squares matching did not converge in {max_iterations} "
-                           f"iterations (last max |step|/sigma = {last['max_step_ratio']:.3g} "
-                           f"for {last['max_step_parameter']}, stop below {stop_ratio})",
-                           path=("max_iterations",), history=history)
+        raise not_converged(history, max_iterations, stop_ratio)
     result = _statistics(prob, run, names, history, A0=A0, info=(info1, info2),
                          alpha_variance_factor=alpha_variance_factor, stop_ratio=stop_ratio)
     if any(omitted):

@@ -135,7 +135,8 @@ class _Stack:
         det = np.linalg.det(M)
         bad = ~np.all(np.isfinite(theta), axis=1) | ~(np.abs(det) >= 1e-9)
         M[bad], c[bad] = np.eye(2), 0.0
-        p2 = np.einsum("nb,pab->pna", self.X, M) + c[:, None, :]
+        x, y = self.X[None, :, 0, None], self.X[None, :, 1, None]
+        p2 = x * M[:, None, :, 0] + y * M[:, None, :, 1] + c[:, None, :]     # X Mᵀ + c
         unfrozen = pt.inside(self.G2.shape[1:], p2, self.interpolation)
         valid = unfrozen & frozen
         n = valid.sum(axis=1)
@@ -149,10 +150,12 @@ class _Stack:
         else:
             al1, beta = np.ones(P), np.zeros(P)
         dp2 = self.dp2_grid[act]
-        Jn_g = np.einsum("pna,pnka->pnk", grad2, dp2)
+        Jn_g = _dot2(grad2, dp2)
         Minv = np.linalg.inv(M)
-        grad1 = al1[:, None, None] * np.einsum("pna,pab->pnb", self.smooth1_grid[act], Minv)
-        Jg = np.einsum("pna,pnka->pnk", grad1, dp2)
+        s1g = self.smooth1_grid[act]
+        grad1 = al1[:, None, None] * (s1g[..., 0, None] * Minv[:, None, 0, :]
+                                      + s1g[..., 1, None] * Minv[:, None, 1, :])
+        Jg = _dot2(grad1, dp2)
         v1 = self.G1[act].reshape(P, N)
         e = v2 - al1[:, None] * v1 - beta[:, None]
         if self.radiometric:
@@ -170,9 +173,19 @@ class _Stack:
                     W=W, al1=al1, smp=smp, v1=v1)
 
 
-def _normal(A: np.ndarray, W: np.ndarray, B: np.ndarray) -> np.ndarray:
+def _dot2(g: np.ndarray, dp: np.ndarray) -> np.ndarray:
+    """g · dp_k for every parameter k: P×N×2 gradients, P×N×U×2 → P×N×U."""
+    return g[..., None, 0] * dp[..., 0] + g[..., None, 1] * dp[..., 1]
+
+
+def _jt(J: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Jᵀ v per pair (P×N×U, P×N → P×U)."""
+    return np.matmul(np.swapaxes(J, 1, 2), v[..., None])[..., 0]
+
+
+def _normal(A: np.ndarray, W: np.ndarray | None, B: np.ndarray) -> np.ndarray:
     """Σ_i W_i A_i B_iᵀ per pair (P×U×V)."""
-    return np.einsum("pnu,pn,pnv->puv", A, W, B, optimize=True)
+    return np.matmul(np.swapaxes(A, 1, 2), B if W is None else W[..., None] * B)
 
 
 def _rank_ok(N: np.ndarray) -> np.ndarray:
@@ -261,12 +274,12 @@ def _iterate(st: _Stack, theta0: np.ndarray, names: list[str], *, max_iterations
         gn = ~ee[act]
         bad |= gn & ~_rank_ok(Nn)
         Nn_inv = _safe_inv(Nn, ~bad & gn)
-        delta = -np.einsum("puv,pv->pu", Nn_inv, np.einsum("pnu,pn->pu", Jn, W * e))
+        delta = -np.einsum("puv,pv->pu", Nn_inv, _jt(Jn, W * e))
         cov1 = Nn_inv.copy()
         e_idx = np.flatnonzero(~gn & ~bad)
         if e_idx.size:
             Wd = W[e_idx]
-            grad = np.einsum("pnu,pn->pu", J[e_idx], Wd * e[e_idx])
+            grad = _jt(J[e_idx], Wd * e[e_idx])
             if st.radiometric:      # E[J_s e] of the contrast column: a σ₁² (errors in g₁)
                 grad[:, st.ug] -= ev["al1"][e_idx] * st.sigma[0] ** 2 * Wd.sum(axis=1)
             bread = _normal(J[e_idx], Wd, Jn[e_idx])
@@ -283,8 +296,8 @@ def _iterate(st: _Stack, theta0: np.ndarray, names: list[str], *, max_iterations
                 fallback[act[gn_here]] = True
                 inv = _safe_inv(Nn[gn_here], rank)
                 Nn_inv[gn_here] = inv
-                delta[gn_here] = -np.einsum("puv,pv->pu", inv, np.einsum(
-                    "pnu,pn->pu", Jn[gn_here], W[gn_here] * e[gn_here]))
+                delta[gn_here] = -np.einsum("puv,pv->pu", inv, _jt(
+                    Jn[gn_here], W[gn_here] * e[gn_here]))
                 cov1[gn_here] = inv
             ok = e_idx[pd]
             Binv = np.linalg.inv(bread[pd])
@@ -446,8 +459,20 @@ def _match_stack(patches1, patches2, As, ts, options) -> list[lsm.MatchResult | 
     run = _iterate(st, theta, names, max_iterations=o["max_iterations"],
                    stop_ratio=o["stop_ratio"], freeze_ratio=o["freeze_ratio"])
     good = run.converged & ~unsure
-    results = _statistics(st, run, np.flatnonzero(good), names, history, A0=A0, info=info,
-                          alpha=o["alpha_variance_factor"], stop_ratio=o["stop_ratio"])
+    results: dict[int, lsm.MatchResult | EngineError] = dict(_statistics(
+        st, run, np.flatnonzero(good), names, history, A0=A0, info=info,
+        alpha=o["alpha_variance_factor"], stop_ratio=o["stop_ratio"]))
+    for k in np.flatnonzero(good):
+        if k not in results:    # a check failed or was close: the single statistics
+            results[k] = _single_statistics(st, run, int(k), names, history[k], A0=A0[k],
+                                            info=info, o=o)
+    for k in np.flatnonzero(~run.converged & ~run.failed & ~unsure):
+        results[k] = lsm.not_converged(history[k] + run.history[k], o["max_iterations"],
+                                       o["stop_ratio"])
+    for k, r in list(results.items()):
+        if isinstance(r, EngineError):
+            out[int(idx[k])] = r
+            del results[k]
     for k, r in results.items():
         r.start = starts[k]
         if o["ambiguity"]:
@@ -463,6 +488,29 @@ def _match_stack(patches1, patches2, As, ts, options) -> list[lsm.MatchResult | 
                                               alpha_variance_factor=o["alpha_variance_factor"]))
         out[int(idx[k])] = r
     return out
+
+
+def _single_statistics(st: _Stack, run: _Runs, k: int, names: list[str],
+                       history: list[dict], *, A0: np.ndarray, info: list[dict],
+                       o: dict[str, Any]) -> lsm.MatchResult | EngineError:
+    """``lsm._statistics`` itself for pair k of the converged stack (its result or error)."""
+    prob = lsm._Problem(st.G1[k], st.G2[k], mode="asymmetric", kind=st.kind,
+                        radiometric=st.radiometric, M0=A0, sigma=st.sigma,
+                        interpolation=st.interpolation,
+                        interpolation_aware=st.interpolation_aware)
+    try:
+        ev = prob.evaluate(run.theta[k], run.frozen[k])
+        w = 1 / np.sqrt(ev.var)
+        Ninv = lsm.LeastSquaresFactor(ev.J * w[:, None], names, path=("patch1",)).covariance()
+        rw = ev.e * w
+        r = lsm._Run(theta=run.theta[k], ev=ev, Ninv=Ninv, omega=float(rw @ rw),
+                     converged=True, history=run.history[k])
+        return lsm._statistics(prob, r, names, history + run.history[k], A0=A0,
+                               info=(info[0], info[1]),
+                               alpha_variance_factor=o["alpha_variance_factor"],
+                               stop_ratio=o["stop_ratio"])
+    except EngineError as exc:
+        return exc
 
 
 class _HatFactor:
@@ -514,8 +562,8 @@ def _statistics(st: _Stack, run: _Runs, good: np.ndarray, names: list[str],
     P, N = e.shape
     n = ev["n"]
     WJs, WJn = J * W[..., None], Jn * W[..., None]
-    bread = np.einsum("pnu,pnv->puv", J, WJn)
-    Ns = np.einsum("pnu,pnv->puv", J, WJs)
+    bread = _normal(J, None, WJn)
+    Ns = _normal(J, None, WJs)
     lam = _relative_eigenvalue(bread, Ns)
     ok = (lam > lsm.INDEFINITE_TOL * SAFETY) & ~ev["bad"] & _rank_ok(Ns)
     Binv = _safe_inv(bread, ok)
@@ -529,12 +577,12 @@ def _statistics(st: _Stack, run: _Runs, good: np.ndarray, names: list[str],
                                 shape=(P * N, P * npix))
         B2 = (Phi.T @ both.reshape(P * N, 2 * u)).reshape(P, npix, 2 * u)
         al1 = ev["al1"]
-        Mmat = s2 ** 2 * np.einsum("pxu,pxv->puv", B2, B2) \
-            + ((al1 * s1) ** 2)[:, None, None] * np.einsum("pnu,pnv->puv", both, both)
+        Mmat = s2 ** 2 * _normal(B2, None, B2) \
+            + ((al1 * s1) ** 2)[:, None, None] * _normal(both, None, both)
         Mss, Msn = Mmat[:, :u, :u], Mmat[:, :u, u:]
         cov = Binv @ Mss @ Bt
         cov = 0.5 * (cov + np.swapaxes(cov, 1, 2))
-        Nn = np.einsum("pnu,pnv->puv", Jn, WJn)
+        Nn = _normal(Jn, None, WJn)
         r_eff = n - 2 * np.einsum("pii->p", Binv @ Msn) + np.einsum("pij,pji->p", Nn, cov)
     else:
         cov = Binv @ Ns @ Bt
@@ -547,7 +595,7 @@ def _statistics(st: _Stack, run: _Runs, good: np.ndarray, names: list[str],
     Ninv = _safe_inv(Ns, ok)
     w = np.sqrt(W)
     Jw = J * w[..., None]
-    h = np.einsum("pnu,puv,pnv->pn", Jw, Ninv, Jw)
+    h = np.einsum("pnu,pnu->pn", Jw @ Ninv, Jw)
     d = np.sqrt(np.einsum("pii->pi", Ns))
     scaled = Ns / d[:, :, None] / d[:, None, :]
     lam_s = np.linalg.eigvalsh(np.where(np.isfinite(scaled), scaled, 0.0))
