@@ -118,12 +118,26 @@ class _Stack:
         self.ug = len(lsm.GEOMETRIC[kind])
         self.u = self.ug + (2 if radiometric else 0)
         self.X = pt.grid(G1.shape[1:])
-        gen = [lsm._generators(kind, m) for m in M0]
-        GM = np.stack([g[0] for g in gen])
-        Gc = np.stack([g[1] for g in gen])
-        self.dp2_grid = np.einsum("pkab,nb->pnka", GM, self.X) + Gc[:, None, :, :]
+        # ∂p2/∂p_k = G_M[k] x + G_c[k] (``lsm._generators``): shift_scale's scale column
+        self.M0x = np.einsum("pab,nb->pna", M0, self.X) if kind == "shift_scale" else None
         gx, gy = pt.smoothed_gradient_images(G1, pt.GRADIENT_SMOOTHING)
         self.smooth1_grid = np.stack([gx.reshape(len(G1), -1), gy.reshape(len(G1), -1)], -1)
+
+    def _geometric(self, out: np.ndarray, g: np.ndarray, act: np.ndarray, whole: bool
+                   ) -> None:
+        """The geometric columns g · ∂p2/∂p_k into ``out`` (P×N×U): shift (gx, gy),
+        shift_scale (gx, gy, g·M0x), affine (gx x, gy x, gx y, gy y, gx, gy)."""
+        gx, gy = g[..., 0], g[..., 1]
+        if self.kind == "affine":
+            x, y = self.X[:, 0], self.X[:, 1]
+            out[..., 0], out[..., 1] = gx * x, gy * x
+            out[..., 2], out[..., 3] = gx * y, gy * y
+            out[..., 4], out[..., 5] = gx, gy
+        else:
+            out[..., 0], out[..., 1] = gx, gy
+            if self.kind == "shift_scale":
+                m = self.M0x if whole else self.M0x[act]
+                out[..., 2] = gx * m[..., 0] + gy * m[..., 1]
 
     def evaluate(self, act: np.ndarray, theta: np.ndarray, frozen: np.ndarray
                  ) -> dict[str, Any]:
@@ -141,7 +155,8 @@ class _Stack:
         valid = unfrozen & frozen
         n = valid.sum(axis=1)
         bad |= n < max(lsm.MIN_OVERLAP, self.u + 1)
-        smp = pt.sample(self.G2[act], p2, self.interpolation)
+        whole = len(act) == len(self.G1)
+        smp = pt.sample(self.G2 if whole else self.G2[act], p2, self.interpolation)
         P, N = valid.shape
         v2 = smp.value.reshape(P, N)
         grad2 = smp.gradient.reshape(P, N, 2)
@@ -149,21 +164,20 @@ class _Stack:
             al1, beta = theta[:, ug], theta[:, ug + 1]
         else:
             al1, beta = np.ones(P), np.zeros(P)
-        dp2 = self.dp2_grid[act]
-        Jn_g = _dot2(grad2, dp2)
+        G1a = self.G1 if whole else self.G1[act]
         Minv = np.linalg.inv(M)
-        s1g = self.smooth1_grid[act]
+        s1g = self.smooth1_grid if whole else self.smooth1_grid[act]
         grad1 = al1[:, None, None] * (s1g[..., 0, None] * Minv[:, None, 0, :]
                                       + s1g[..., 1, None] * Minv[:, None, 1, :])
-        Jg = _dot2(grad1, dp2)
-        v1 = self.G1[act].reshape(P, N)
+        v1 = G1a.reshape(P, N)
         e = v2 - al1[:, None] * v1 - beta[:, None]
+        J = np.empty((P, N, self.u))
+        Jn = np.empty((P, N, self.u))
+        self._geometric(J, grad1, act, whole)
+        self._geometric(Jn, grad2, act, whole)
         if self.radiometric:
-            Jr = np.stack([-v1, -np.ones((P, N))], -1)
-            J = np.concatenate([Jg, Jr], -1)
-            Jn = np.concatenate([Jn_g, Jr], -1)
-        else:
-            J, Jn = Jg, Jn_g
+            J[..., ug] = Jn[..., ug] = -v1
+            J[..., ug + 1] = Jn[..., ug + 1] = -1.0
         if self.interpolation_aware:
             var = s2 ** 2 * smp.q2.reshape(P, N) + (al1 ** 2 * s1 ** 2)[:, None]
         else:
@@ -171,11 +185,6 @@ class _Stack:
         W = np.where(valid, 1 / var, 0.0)
         return dict(valid=valid, unfrozen=unfrozen, n=n, bad=bad, e=e, J=J, Jn=Jn, var=var,
                     W=W, al1=al1, smp=smp, v1=v1)
-
-
-def _dot2(g: np.ndarray, dp: np.ndarray) -> np.ndarray:
-    """g · dp_k for every parameter k: P×N×2 gradients, P×N×U×2 → P×N×U."""
-    return g[..., None, 0] * dp[..., 0] + g[..., None, 1] * dp[..., 1]
 
 
 def _jt(J: np.ndarray, v: np.ndarray) -> np.ndarray:

@@ -150,10 +150,11 @@ def sample(image: np.ndarray, points: np.ndarray, kind: str) -> Samples:
     wu, wv, dwu, dwv = w_uv[:k], w_uv[k:], dw_uv[:k], dw_uv[k:]
     cols = np.minimum(np.maximum(iu.astype(int)[:, None] + off[None, :], 0), w - 1)   # K×S
     rows = np.minimum(np.maximum(iv.astype(int)[:, None] + off[None, :], 0), h - 1)
-    flat = rows[:, :, None] * w + cols[:, None, :]                         # K×S(row)×S(col)
+    base = rows * w
     if image.ndim == 3:
-        flat += np.repeat(np.arange(image.shape[0]) * (h * w), points.shape[1])[:, None, None]
-    vals = image.ravel()[flat]
+        base += np.repeat(np.arange(image.shape[0]) * (h * w), points.shape[1])[:, None]
+    flat = base[:, :, None] + cols[:, None, :]                            # K×S(row)×S(col)
+    vals = np.take(image.ravel(), flat)
     along = np.einsum("krc,kc->kr", vals, wu)          # interpolated along x, per support row
     along_d = np.einsum("krc,kc->kr", vals, dwu)
     value = np.einsum("kr,kr->k", along, wv)
