@@ -91,6 +91,7 @@ COARSE_ITERATIONS = 10
 COARSE_STOP_SHIFT = 0.05     # a coarse level stops at steps below 0.05 σ_level px
 COARSE_STOP = 0.5
 SWITCH_RATIO = 1.0
+COARSE_SKIP_RADIUS = 1.0    # px: no coarse levels when the NCC peak is this near the start
 SEARCH_MAX_DISTORTION = 0.25
 SEARCH_RADIUS = 1.5
 SEARCH_MARGIN = 0.05
@@ -712,6 +713,8 @@ def match(patch1: Any, patch2: Any, *, mode: str = "symmetric", parameters: str 
         t0 = search_start_position(scanned, t0, start)
         if start["ncc_search"]:
             c0 = np.linalg.solve(M0 + np.eye(2), t0) if mode == "symmetric" else t0.copy()
+    if coarse_to_fine and not coarse_needed(scanned, t0, start):
+        coarse_to_fine = False
     if coarse_to_fine:
         c0, rad0 = _coarse_to_fine(g1, g2, mode=mode, radiometric=radiometric, M0=M0, c0=c0,
                                    rad0=rad0, sigma=(s1, s2), interpolation=interpolation,
@@ -764,6 +767,20 @@ def search_start_position(scanned: tuple[np.ndarray, np.ndarray], t0: np.ndarray
         start["ncc_search"] = True
         return at.copy()
     return t0
+
+
+def coarse_needed(scanned: tuple[np.ndarray, np.ndarray] | None, t0: np.ndarray,
+                  start: dict[str, Any]) -> bool:
+    """Coarse to fine only when the start may be off by more than about a pixel: not when
+    the NCC scan's best position lies within COARSE_SKIP_RADIUS px of the start (then the
+    coarse levels would move it by less than the scan's resolution); ``start`` records it."""
+    if scanned is None:
+        return True
+    rho, pos = scanned
+    at = pos.reshape(-1, 2)[int(np.argmax(rho))]
+    needed = bool(np.hypot(*(at - t0)) > COARSE_SKIP_RADIUS)
+    start["coarse_to_fine"] = needed
+    return needed
 
 
 def assess_ambiguity(result: MatchResult, g1: np.ndarray, g2: np.ndarray,

@@ -447,6 +447,7 @@ def _match_stack(patches1, patches2, As, ts, options) -> list[lsm.MatchResult | 
     starts = [{"approximate_t": t0[k].tolist(), "ncc_search": False} for k in range(K)]
     scanned = None
     c0 = t0.copy()
+    near = np.zeros(K, bool)
     if o["search_start"]:
         from .ambiguity import scan
         rho, pos = scanned = scan(G1, G2)
@@ -456,10 +457,18 @@ def _match_stack(patches1, patches2, As, ts, options) -> list[lsm.MatchResult | 
     rad0 = np.tile([a0, b0], (K, 1))
     history: list[list[dict]] = [[] for _ in range(K)]
     unsure = np.zeros(K, bool)
-    if o["coarse_to_fine"]:
-        c0, rad0, unsure = _coarse_to_fine(G1, G2, radiometric=radiometric, M0=A0, c0=c0,
-                                           rad0=rad0, sigma=(s1, s2),
-                                           interpolation=o["interpolation"], history=history)
+    coarse = np.full(K, bool(o["coarse_to_fine"]))
+    if o["coarse_to_fine"] and scanned is not None:
+        for k in np.flatnonzero(near):
+            coarse[k] = lsm.coarse_needed((scanned[0][k], scanned[1]), c0[k], starts[k])
+    cf = np.flatnonzero(coarse)
+    if cf.size:
+        sub: list[list[dict]] = [[] for _ in cf]
+        c0[cf], rad0[cf], unsure[cf] = _coarse_to_fine(
+            G1[cf], G2[cf], radiometric=radiometric, M0=A0[cf], c0=c0[cf], rad0=rad0[cf],
+            sigma=(s1, s2), interpolation=o["interpolation"], history=sub)
+        for k, h in zip(cf, sub, strict=True):
+            history[k] = h
     theta = np.stack([lsm._start_geometric(kind, A0[k], c0[k]) for k in range(K)])
     if radiometric:
         theta = np.concatenate([theta, rad0], 1)
