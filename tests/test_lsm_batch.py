@@ -1,0 +1,120 @@
+"""Least squares matching of many pairs at once (``engine.matching.lsm_batch``, the engine of
+/v1/match/points) gives, pair by pair, the answer of the single match (``lsm.match``) — the
+estimate, its covariance, variance factor, effective redundancy, verdict, ambiguity and
+iteration history, or the same error — to rounding (10⁻⁸ relative), on real textures with
+and without the coarse levels, for every parameter set; and the NCC map (by FFT) is the
+correlation coefficient computed directly."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from engine.errors import EngineError
+from engine.matching import lsm, lsm_batch
+from engine.matching.ambiguity import ncc_map
+from tests.textures import pairs
+
+RTOL = 1e-8
+
+
+def _scene():
+    """Real textured pairs (patch 2 under a random affinity, shifts up to 3 px: some need the
+    coarse levels), one unrelated pair (an error or a suspect match) and one pair of another
+    size (matched on its own)."""
+    ps = pairs("camera", 5, seed=3, size=21, search=31, shift=3.0) + \
+        pairs("brick", 4, seed=4, size=21, search=31, shift=1.0)
+    P1 = [p.patch1 for p in ps]
+    P2 = [p.patch2 for p in ps]
+    rng = np.random.default_rng(5)
+    P1.append(ps[0].patch1)
+    P2.append(100 + 30 * rng.standard_normal((31, 31)))          # unrelated: pure noise
+    q = pairs("grass", 1, seed=6, size=15, search=25)[0]
+    P1.append(q.patch1)
+    P2.append(q.patch2)
+    n = len(P1)
+    return P1, P2, [np.eye(2)] * n, [np.zeros(2)] * n
+
+
+def _same(batch, single) -> None:
+    if isinstance(single, EngineError):
+        assert isinstance(batch, EngineError), batch
+        assert (batch.code, batch.detail, batch.extra.get("failed_check")) == \
+            (single.code, single.detail, single.extra.get("failed_check"))
+        assert len(batch.extra.get("history") or []) == len(single.extra.get("history") or [])
+        return
+    assert not isinstance(batch, EngineError), batch.detail
+    np.testing.assert_allclose(batch.values, single.values, rtol=RTOL, atol=1e-12)
+    np.testing.assert_allclose(np.sqrt(np.diag(batch.covariance_theoretical)),
+                               np.sqrt(np.diag(single.covariance_theoretical)), rtol=RTOL)
+    np.testing.assert_allclose(batch.covariance_theoretical, single.covariance_theoretical,
+                               rtol=RTOL, atol=RTOL * np.max(np.abs(
+                                   single.covariance_theoretical)))
+    for name in ("variance_factor", "redundancy_effective", "omega"):
+        np.testing.assert_allclose(getattr(batch, name), getattr(single, name), rtol=RTOL)
+    assert batch.summary.verdict == single.summary.verdict
+    assert batch.summary.messages == single.summary.messages
+    assert batch.start == single.start
+    assert [h["step"] for h in batch.history] == [h["step"] for h in single.history]
+    assert [h["level"] for h in batch.history] == [h["level"] for h in single.history]
+    assert batch.residuals["at"] == single.residuals["at"]
+    np.testing.assert_allclose(batch.residuals["max_abs_normalised"],
+                               single.residuals["max_abs_normalised"], rtol=RTOL)
+    if single.ambiguity is None:
+        assert batch.ambiguity is None
+    else:
+        assert batch.ambiguity.acceptable == single.ambiguity.acceptable
+        assert (batch.ambiguity.value is None) == (single.ambiguity.value is None)
+
+
+@pytest.mark.parametrize("parameters, ambiguity", [("affine", True), ("shift", False),
+                                                   ("shift_scale", False)])
+def test_each_pair_gets_the_single_match_answer(parameters, ambiguity, monkeypatch):
+    P1, P2, As, ts = _scene()
+    opts = dict(mode="asymmetric", parameters=parameters, sigma_n=(2.0, 2.0),
+                ambiguity=ambiguity)
+    singles = []
+    single = lsm_batch._single
+    monkeypatch.setattr(lsm_batch, "_single", lambda *a: singles.append(a) or single(*a))
+    many = lsm_batch.match_many(P1, P2, As, ts, **opts)
+    # vectorised: only the pair of its own size and the rare paths are single matches
+    assert any(a[0] is P1[-1] for a in singles) and len(singles) <= 3
+    levels = 0
+    for k in range(len(P1)):
+        try:
+            single = lsm.match(P1[k], P2[k], approximate_A=As[k], approximate_t=ts[k], **opts)
+        except EngineError as exc:
+            single = exc
+        _same(many[k], single)
+        if not isinstance(single, EngineError):
+            levels += any(h["level"] > 0 for h in single.history)
+    assert levels >= 1          # the coarse levels were exercised
+    assert isinstance(many[-2], EngineError)        # the unrelated pair: the same error
+
+
+def test_modes_the_batch_does_not_vectorise_are_the_single_match():
+    P1, P2, As, ts = _scene()
+    P1, P2, As, ts = P1[:3], P2[:3], As[:3], ts[:3]
+    opts = dict(mode="asymmetric", parameters="shift", sigma_n=(None, None), ambiguity=False)
+    many = lsm_batch.match_many(P1, P2, As, ts, **opts)
+    for k in range(3):
+        single = lsm.match(P1[k], P2[k], approximate_A=As[k], approximate_t=ts[k], **opts)
+        assert np.array_equal(many[k].values, single.values)
+
+
+def test_ncc_map_is_the_correlation_coefficient():
+    """ρ at every valid position from np.corrcoef of the window and the template; a constant
+    window gives 0."""
+    rng = np.random.default_rng(7)
+    image = 100 + 20 * rng.standard_normal((2, 17, 15))
+    image[1, :9, :8] = 50.0                         # a constant window at (0, 0)
+    template = 100 + 20 * rng.standard_normal((2, 9, 8))
+    rho = ncc_map(template, image)
+    assert rho.shape == (2, 9, 8)
+    for p in range(2):
+        for i in range(9):
+            for j in range(8):
+                win = image[p, i:i + 9, j:j + 8]
+                want = 0.0 if np.ptp(win) == 0 else np.corrcoef(win.ravel(),
+                                                                template[p].ravel())[0, 1]
+                assert abs(rho[p, i, j] - want) < 1e-12, (p, i, j)
