@@ -17,7 +17,7 @@ fits about as well as the one found.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Generator
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -111,6 +111,25 @@ def assess(result: Any, g1: np.ndarray, g2: np.ndarray, *, alpha: float,
     """Ambiguity of ``result`` (an ``engine.matching.lsm.MatchResult``); ``rerun(A, t)``
     matches again from the approximation (A, t); ``scanned``: ``scan(g1, g2)`` if already
     computed (the NCC start)."""
+    steps = assess_steps(result, g1, g2, alpha=alpha, scanned=scanned)
+    try:
+        request = next(steps)
+        while True:
+            try:
+                other = rerun(*request)
+            except EngineError as exc:
+                other = exc
+            request = steps.send(other)
+    except StopIteration as done:
+        return done.value
+
+
+def assess_steps(result: Any, g1: np.ndarray, g2: np.ndarray, *, alpha: float,
+                 scanned: tuple[np.ndarray, np.ndarray] | None = None
+                 ) -> Generator[tuple[np.ndarray, np.ndarray], Any, Ambiguity]:
+    """``assess`` as a generator: yields each restart's approximation (A, t) and receives
+    its result (or EngineError), returns the Ambiguity — so that the restarts of many
+    matches can run together (``lsm_batch``)."""
     method = ("dense NCC scan of the central part of patch 1 over patch 2, local maxima "
               f"> {EXCLUSION:g} px from the match restarted by least squares matching (at most "
               f"{MAX_RESTARTS}); F-test of the variance factors, value = "
@@ -138,10 +157,9 @@ def assess(result: Any, g1: np.ndarray, g2: np.ndarray, *, alpha: float,
             entry["restarted"] = False      # the candidates are sorted: none competes
             break
         entry["restarted"] = True
-        try:
-            other = rerun(result.A, pos[i, j])
-        except EngineError as exc:
-            entry["outcome"] = exc.code
+        other = yield result.A, pos[i, j]
+        if isinstance(other, EngineError):
+            entry["outcome"] = other.code
             continue
         moved = float(np.hypot(*(other.t - result.t)))
         entry["outcome"] = "converged"

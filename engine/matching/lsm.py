@@ -787,20 +787,30 @@ def assess_ambiguity(result: MatchResult, g1: np.ndarray, g2: np.ndarray,
                      scanned: tuple[np.ndarray, np.ndarray] | None, *, alpha: float,
                      options: dict[str, Any]) -> None:
     """``result.ambiguity`` (``engine.matching.ambiguity.assess``, restarts by ``match``
-    with ``options`` from the candidates) and the verdict ``suspect`` when ambiguous."""
+    with ``restart_options``) and the verdict ``suspect`` when ambiguous."""
     from .ambiguity import assess
-    result.ambiguity = assess(result, g1, g2, alpha=alpha, scanned=scanned,
-                              rerun=lambda A, t: match(
+    apply_ambiguity(result, assess(result, g1, g2, alpha=alpha, scanned=scanned,
+                                   rerun=lambda A, t: match(
         g1, g2, approximate_A=A, approximate_t=t,
-        approximate_radiometric=(result.contrast, result.brightness),
-        sigma_n=result.sigma_n, coarse_to_fine=False, search_start=False, ambiguity=False,
-        **options))
-    if not result.ambiguity.acceptable and result.summary is not None:
+        **restart_options(result, options))))
+
+
+def restart_options(result: MatchResult, options: dict[str, Any]) -> dict[str, Any]:
+    """The options of an ambiguity restart of ``result`` (matched with ``options``): from
+    its radiometry and noise, no coarse levels, NCC start or ambiguity check."""
+    return dict(approximate_radiometric=(result.contrast, result.brightness),
+                sigma_n=result.sigma_n, coarse_to_fine=False, search_start=False,
+                ambiguity=False, **options)
+
+
+def apply_ambiguity(result: MatchResult, ambiguity: Any) -> None:
+    """Store the ambiguity; an ambiguous match is ``suspect``, with the reason."""
+    result.ambiguity = ambiguity
+    if not ambiguity.acceptable and result.summary is not None:
         sm = result.summary
         sm.messages = [m for m in sm.messages if not m.startswith("no reason to doubt")]
-        sm.messages.append(result.ambiguity.message)
+        sm.messages.append(ambiguity.message)
         sm.verdict = "suspect"
-
 
 def _statistics(prob: _Problem, run: _Run, names: list[str], history: list, *,
                 A0: np.ndarray, info: tuple[dict, dict], alpha_variance_factor: float,

@@ -47,9 +47,17 @@ RANK_SAFETY = 10.0   # (the rank test: within 10× of RANK_RTOL)
 
 def match_many(patches1: Sequence[np.ndarray], patches2: Sequence[np.ndarray],
                approximate_A: Sequence[np.ndarray], approximate_t: Sequence[np.ndarray],
+               radiometric_starts: Sequence[tuple[float, float]] | None = None,
                **options: Any) -> list[lsm.MatchResult | EngineError]:
     """``lsm.match(patches1[i], patches2[i], approximate_A=…[i], approximate_t=…[i],
-    **options)`` for every i: its result, or the EngineError it raises."""
+    **options)`` for every i: its result, or the EngineError it raises;
+    ``radiometric_starts[i]`` (if given) is pair i's ``approximate_radiometric``."""
+    if radiometric_starts is not None:
+        options = {**options, "approximate_radiometric": None}
+        rad = [tuple(map(float, r)) for r in radiometric_starts]
+    else:
+        rad = [tuple(map(float, options.get("approximate_radiometric", (1.0, 0.0))))] \
+            * len(patches1)
     out: list[lsm.MatchResult | EngineError | None] = [None] * len(patches1)
     groups: dict[tuple, list[int]] = {}
     for i, (p1, p2) in enumerate(zip(patches1, patches2, strict=True)):
@@ -60,13 +68,14 @@ def match_many(patches1: Sequence[np.ndarray], patches2: Sequence[np.ndarray],
                 continue
             done = _match_stack([patches1[i] for i in idx], [patches2[i] for i in idx],
                                 [approximate_A[i] for i in idx],
-                                [approximate_t[i] for i in idx], options)
+                                [approximate_t[i] for i in idx], [rad[i] for i in idx],
+                                options)
             for i, r in zip(idx, done, strict=True):
                 out[i] = r
     for i, r in enumerate(out):
         if r is None:
             out[i] = _single(patches1[i], patches2[i], approximate_A[i], approximate_t[i],
-                             options)
+                             {**options, "approximate_radiometric": rad[i]})
     return out   # type: ignore[return-value]
 
 
@@ -406,7 +415,7 @@ def _coarse_to_fine(G1: np.ndarray, G2: np.ndarray, *, radiometric: bool, M0: np
 
 # -- one stack, start to end ------------------------------------------------------------------
 
-def _match_stack(patches1, patches2, As, ts, options) -> list[lsm.MatchResult | None]:
+def _match_stack(patches1, patches2, As, ts, rads, options) -> list[lsm.MatchResult | None]:
     o = {**DEFAULTS, **options}
     P = len(patches1)
     out: list[lsm.MatchResult | None] = [None] * P
@@ -434,9 +443,9 @@ def _match_stack(patches1, patches2, As, ts, options) -> list[lsm.MatchResult | 
             ok[p] = False
             continue
         G1[p], G2[p], A0[p], t0[p] = g1, g2, a, t
-    a0, b0 = map(float, o["approximate_radiometric"])
-    if radiometric and not a0 > 0:
-        return out
+    rad_start = np.array(rads, dtype=float).reshape(P, 2)
+    if radiometric:
+        ok &= rad_start[:, 0] > 0      # else the single match's error
     idx = np.flatnonzero(ok)
     if idx.size == 0:
         return out
@@ -454,7 +463,7 @@ def _match_stack(patches1, patches2, As, ts, options) -> list[lsm.MatchResult | 
         near = np.max(np.abs(A0 - np.eye(2)), axis=(1, 2)) < lsm.SEARCH_MAX_DISTORTION
         for k in np.flatnonzero(near):
             c0[k] = lsm.search_start_position((rho[k], pos), t0[k], starts[k])
-    rad0 = np.tile([a0, b0], (K, 1))
+    rad0 = rad_start[idx]
     history: list[list[dict]] = [[] for _ in range(K)]
     unsure = np.zeros(K, bool)
     coarse = np.full(K, bool(o["coarse_to_fine"]))
@@ -491,21 +500,51 @@ def _match_stack(patches1, patches2, As, ts, options) -> list[lsm.MatchResult | 
         if isinstance(r, EngineError):
             out[int(idx[k])] = r
             del results[k]
+    restart = dict(mode="asymmetric", parameters=kind, radiometric=radiometric,
+                   interpolation=o["interpolation"],
+                   interpolation_aware=o["interpolation_aware"],
+                   max_iterations=o["max_iterations"], stop_ratio=o["stop_ratio"],
+                   freeze_ratio=o["freeze_ratio"],
+                   alpha_variance_factor=o["alpha_variance_factor"])
     for k, r in results.items():
         r.start = starts[k]
-        if o["ambiguity"]:
-            lsm.assess_ambiguity(r, G1[k], G2[k], None if scanned is None else
-                                 (scanned[0][k], scanned[1]), alpha=o["alpha_ambiguity"],
-                                 options=dict(mode="asymmetric", parameters=kind,
-                                              radiometric=radiometric,
-                                              interpolation=o["interpolation"],
-                                              interpolation_aware=o["interpolation_aware"],
-                                              max_iterations=o["max_iterations"],
-                                              stop_ratio=o["stop_ratio"],
-                                              freeze_ratio=o["freeze_ratio"],
-                                              alpha_variance_factor=o["alpha_variance_factor"]))
+    if o["ambiguity"]:
+        _ambiguity(results, G1, G2, scanned, alpha=o["alpha_ambiguity"], options=restart)
+    for k, r in results.items():
         out[int(idx[k])] = r
     return out
+
+
+def _ambiguity(results: dict[int, lsm.MatchResult], G1: np.ndarray, G2: np.ndarray,
+               scanned: tuple[np.ndarray, np.ndarray] | None, *, alpha: float,
+               options: dict[str, Any]) -> None:
+    """``lsm.assess_ambiguity`` for every result, the restarts of all matches together
+    (round by round: a second candidate is restarted when the first was not a different
+    solution)."""
+    from .ambiguity import assess_steps
+    steps = {k: assess_steps(r, G1[k], G2[k], alpha=alpha, scanned=None if scanned is None
+                             else (scanned[0][k], scanned[1])) for k, r in results.items()}
+    pending: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+
+    def advance(k: int, sent: Any) -> None:
+        try:
+            pending[k] = next(steps[k]) if sent is None else steps[k].send(sent)
+        except StopIteration as done:
+            lsm.apply_ambiguity(results[k], done.value)
+
+    for k in steps:
+        advance(k, None)
+    while pending:
+        keys = list(pending)
+        requests = [pending.pop(k) for k in keys]
+        others = match_many([G1[k] for k in keys], [G2[k] for k in keys],
+                            [a for a, _ in requests], [t for _, t in requests],
+                            radiometric_starts=[(results[k].contrast, results[k].brightness)
+                                                for k in keys],
+                            **{**lsm.restart_options(results[keys[0]], options),
+                               "approximate_radiometric": (1.0, 0.0)})
+        for k, other in zip(keys, others, strict=True):
+            advance(k, other)
 
 
 def _single_statistics(st: _Stack, run: _Runs, k: int, names: list[str],
