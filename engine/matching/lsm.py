@@ -92,6 +92,7 @@ COARSE_STOP_SHIFT = 0.05     # a coarse level stops at steps below 0.05 σ_level
 COARSE_STOP = 0.5
 SWITCH_RATIO = 1.0
 COARSE_SKIP_RADIUS = 1.0    # px: no coarse levels when the NCC peak is this near the start
+COARSE_SKIP_NCC = 0.5       # … and correlates better than this
 SEARCH_MAX_DISTORTION = 0.25
 SEARCH_RADIUS = 1.5
 SEARCH_MARGIN = 0.05
@@ -772,13 +773,16 @@ def search_start_position(scanned: tuple[np.ndarray, np.ndarray], t0: np.ndarray
 def coarse_needed(scanned: tuple[np.ndarray, np.ndarray] | None, t0: np.ndarray,
                   start: dict[str, Any]) -> bool:
     """Coarse to fine only when the start may be off by more than about a pixel: not when
-    the NCC scan's best position lies within COARSE_SKIP_RADIUS px of the start (then the
-    coarse levels would move it by less than the scan's resolution); ``start`` records it."""
+    the NCC scan's best position lies within COARSE_SKIP_RADIUS px of the start and
+    correlates by more than COARSE_SKIP_NCC (then the coarse levels would move it by less
+    than the scan's resolution); ``start`` records it."""
     if scanned is None:
         return True
     rho, pos = scanned
-    at = pos.reshape(-1, 2)[int(np.argmax(rho))]
-    needed = bool(np.hypot(*(at - t0)) > COARSE_SKIP_RADIUS)
+    k = int(np.argmax(rho))
+    at = pos.reshape(-1, 2)[k]
+    needed = bool(np.hypot(*(at - t0)) > COARSE_SKIP_RADIUS
+                  or not rho.ravel()[k] > COARSE_SKIP_NCC)
     start["coarse_to_fine"] = needed
     return needed
 
