@@ -12,13 +12,10 @@ tracker). Ours: asymmetric affine LSM with contrast and brightness, σ_n = 2 giv
 output, with (default) and without the ambiguity check. ECC: template = patch 1, input =
 patch 2, warp started at the same integer offset, 50 iterations or ε = 1e-6, gaussFiltSize 1.
 
-The keypoints are matched one after the other by the single-patch engine (not vectorised).
-On the shared 2-core test machine (load 4–6) the times vary ±50 % between runs, ECC's too: run
-it twice. Output of 2026-12-25 (load 5.9 → 5.2):
-
-    ours, ambiguity on   19.61 ms/keypoint (93.5× ECC)  answered 951/1000, within 0.5 px 945
-    ours, ambiguity off  14.23 ms/keypoint (67.9× ECC)  answered 951/1000, within 0.5 px 945
-    OpenCV ECC affine     0.21 ms/keypoint ( 1.0× ECC)  answered 1000/1000, within 0.5 px 993
+The keypoints are matched together (``engine.matching.lsm_batch``: the single-patch
+algorithm vectorised over the keypoints, each answer equal to the single one to rounding).
+On the shared 2-core test machine the times vary ±30 % between runs, ECC's too: run it
+twice. Output: see docs/matching.md (keypoint list).
 
 Run: .venv/bin/python bench/lsm_points_vs_ecc.py [n_keypoints]   (default 1000)"""
 
