@@ -43,6 +43,7 @@ from . import patches as pt
 
 SAFETY = 1 + 1e-6    # decisions within this factor of a threshold go to the single match
 RANK_SAFETY = 10.0   # (the rank test: within 10× of RANK_RTOL)
+CHUNK = 256          # pairs per stack: bounds the memory (≈ 1 MB per pair) and stays in cache
 
 
 def match_many(patches1: Sequence[np.ndarray], patches2: Sequence[np.ndarray],
@@ -63,15 +64,17 @@ def match_many(patches1: Sequence[np.ndarray], patches2: Sequence[np.ndarray],
     for i, (p1, p2) in enumerate(zip(patches1, patches2, strict=True)):
         groups.setdefault((np.shape(p1), np.shape(p2)), []).append(i)
     if _vectorised(options):
-        for idx in groups.values():
-            if len(idx) < 2:
+        for same_size in groups.values():
+            if len(same_size) < 2:
                 continue
-            done = _match_stack([patches1[i] for i in idx], [patches2[i] for i in idx],
-                                [approximate_A[i] for i in idx],
-                                [approximate_t[i] for i in idx], [rad[i] for i in idx],
-                                options)
-            for i, r in zip(idx, done, strict=True):
-                out[i] = r
+            for start in range(0, len(same_size), CHUNK):
+                idx = same_size[start:start + CHUNK]
+                done = _match_stack([patches1[i] for i in idx], [patches2[i] for i in idx],
+                                   [approximate_A[i] for i in idx],
+                                   [approximate_t[i] for i in idx], [rad[i] for i in idx],
+                                   options)
+                for i, r in zip(idx, done, strict=True):
+                    out[i] = r
     for i, r in enumerate(out):
         if r is None:
             out[i] = _single(patches1[i], patches2[i], approximate_A[i], approximate_t[i],
