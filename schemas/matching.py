@@ -113,7 +113,9 @@ class LsmRequest(StrictModel):
     coarse_to_fine: bool = Field(
         True, description="Refine the shift on Gaussian-smoothed copies of both patches "
                           "(σ = 4, 2, 1 px while σ ≤ size/5) before the full model: widens "
-                          "the basin of convergence from about a pixel to several.")
+                          "the basin of convergence from about a pixel to several. Skipped "
+                          "when the NCC scan's best position (correlation > 0.5) lies within "
+                          "1 px of the start (`start.coarse_to_fine`).")
     ncc_start: bool = Field(
         True, description="Start from the best position of a dense normalised "
                           "cross-correlation scan of patch 1 over patch 2 when it correlates "

@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from scipy import fft, ndimage, stats
+from scipy import fft, ndimage, special
 
 from ..errors import EngineError
 from . import patches as pt
@@ -47,6 +47,12 @@ class Ambiguity:
     second: dict[str, Any] | None = None
     candidates: list[dict[str, Any]] = field(default_factory=list)
     message: str = ""
+
+
+def _f_quantile(p: float, d1: float, d2: float) -> float:
+    """The F(d1, d2) quantile: ``scipy.stats.f.ppf``'s own kernel ``special.fdtri``, without
+    the distribution object's per-call overhead (100 µs, once per keypoint)."""
+    return float(special.fdtri(d1, d2, p))
 
 
 def _box_sums(g: np.ndarray, h: int, w: int) -> np.ndarray:
@@ -153,7 +159,7 @@ def assess_steps(result: Any, g1: np.ndarray, g2: np.ndarray, *, alpha: float,
         entry = {"position": pos[i, j].tolist(), "ncc": r, "ncc_match": rho_best,
                  "proxy": float(proxy)}
         listed.append(entry)
-        if proxy > PROXY_FACTOR * float(stats.f.ppf(1 - alpha, r1, r1)):
+        if proxy > PROXY_FACTOR * _f_quantile(1 - alpha, r1, r1):
             entry["restarted"] = False      # the candidates are sorted: none competes
             break
         entry["restarted"] = True
@@ -169,7 +175,7 @@ def assess_steps(result: Any, g1: np.ndarray, g2: np.ndarray, *, alpha: float,
             entry["outcome"] = "same solution"
             continue
         value = other.variance_factor / result.variance_factor
-        threshold = float(stats.f.ppf(1 - alpha, other.redundancy_effective, r1))
+        threshold = _f_quantile(1 - alpha, other.redundancy_effective, r1)
         acceptable = bool(value > threshold)
         second = {"t": other.t.tolist(), "A": other.A.tolist(),
                   "variance_factor": other.variance_factor,
