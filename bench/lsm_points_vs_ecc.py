@@ -17,7 +17,8 @@ algorithm vectorised over the keypoints, each answer equal to the single one to 
 On the shared 2-core test machine the times vary ±30 % between runs, ECC's too: run it
 twice. Output: see docs/matching.md (keypoint list).
 
-Run: .venv/bin/python bench/lsm_points_vs_ecc.py [n_keypoints]   (default 1000)"""
+Run: .venv/bin/python bench/lsm_points_vs_ecc.py [n_keypoints [repeats]]   (default 1000 3;
+the three methods interleaved, their order rotated, median times)"""
 
 from __future__ import annotations
 
@@ -96,26 +97,35 @@ def ecc(g1, g2, pts, truth):
 
 def main() -> None:
     n = int(sys.argv[1]) if len(sys.argv) > 1 else 1000
+    repeats = int(sys.argv[2]) if len(sys.argv) > 2 else 3
     g1, g2, pts, truth, _ = scene(n)
     n = len(pts)
     load0 = os.getloadavg()[0]
-    rows = []
-    for name, run in (("ours, ambiguity on", lambda: ours(g1, g2, pts, truth, True)),
-                      ("ours, ambiguity off", lambda: ours(g1, g2, pts, truth, False)),
-                      ("OpenCV ECC affine", lambda: (*ecc(g1, g2, pts, truth), None))):
-        dt, est, verdicts = run()
-        err = np.hypot(*(est - truth).T)
-        ok = np.isfinite(err)
-        good = ok & (err < 0.5)
-        rows.append((name, dt, ok.sum(), good.sum(), np.sqrt(np.mean(err[good] ** 2)),
-                     verdicts))
+    runs = (("ours, ambiguity on", lambda: ours(g1, g2, pts, truth, True)),
+            ("ours, ambiguity off", lambda: ours(g1, g2, pts, truth, False)),
+            ("OpenCV ECC affine", lambda: (*ecc(g1, g2, pts, truth), None)))
+    times: dict[str, list[float]] = {name: [] for name, _ in runs}
+    rows = {}
+    for rep in range(repeats):            # interleaved, the order rotated: a load change
+        for name, run in runs[rep % 3:] + runs[:rep % 3]:          # hits every method
+            dt, est, verdicts = run()
+            times[name].append(dt)
+            err = np.hypot(*(est - truth).T)
+            ok = np.isfinite(err)
+            good = ok & (err < 0.5)
+            rows[name] = (ok.sum(), good.sum(), np.sqrt(np.mean(err[good] ** 2)), verdicts)
     print(f"{n} keypoints, {SIZE}×{SIZE} patches in {SIZE + 2 * MARGIN}×{SIZE + 2 * MARGIN}, "
-          f"camera, affine 1.02·R(3°), noise σ = {SIGMA}; load average "
-          f"{load0:.2f} before, {os.getloadavg()[0]:.2f} after ({os.cpu_count()} CPUs)")
-    ecc_time = rows[-1][1]
-    for name, dt, ok, good, rms, verdicts in rows:
-        print(f"  {name:22s} {1e3 * dt / n:7.2f} ms/keypoint ({dt / ecc_time:5.1f}× ECC)  "
-              f"answered {ok}/{n}, within 0.5 px {good}, RMS there {rms:.3f} px"
+          f"camera, affine 1.02·R(3°), noise σ = {SIGMA}; {repeats} interleaved runs, median; "
+          f"load average {load0:.2f} before, {os.getloadavg()[0]:.2f} after "
+          f"({os.cpu_count()} CPUs)")
+    ecc_time = float(np.median(times["OpenCV ECC affine"]))
+    for name, _ in runs:
+        dt = float(np.median(times[name]))
+        ok, good, rms, verdicts = rows[name]
+        ratios = "/".join(f"{t / e:.1f}" for t, e in zip(times[name], times["OpenCV ECC affine"],
+                                                         strict=True))
+        print(f"  {name:22s} {1e3 * dt / n:7.2f} ms/keypoint ({dt / ecc_time:5.1f}× ECC; per "
+              f"run {ratios})  answered {ok}/{n}, within 0.5 px {good}, RMS there {rms:.3f} px"
               + (f"  verdicts {verdicts}" if verdicts else ""))
 
 

@@ -13,12 +13,14 @@ hat diagonal, the shared ``diagnose_groups``/``summarize`` per pair). A pair's a
 one ``match`` gives, to rounding.
 
 Whatever is rare or not vectorised goes to ``match`` itself, pair by pair, so that the
-answer (or the error) is exactly its: the symmetric mode, a noise to be estimated, a pair
-whose iteration raises, does not converge, falls back to Gauss–Newton steps in the estimating
-equation phase or fails a consistency check, and any decision within a safety margin of its
-threshold (rank, positive definiteness). The ambiguity check is ``lsm.assess_ambiguity`` on
-the stacked NCC scan; its restarts are single matches (few pairs have a competing
-candidate)."""
+answer (or the error) is exactly its: the symmetric mode, a noise to be estimated, a pair of
+a size of its own, a pair whose iteration would raise, and any decision within a safety
+margin of its threshold (rank, positive definiteness, the consistency checks). A converged
+pair that fails (or nearly fails) a consistency check gets ``lsm._statistics`` itself on the
+batch's converged state (its error, or its answer); a pair that does not converge gets the
+single match's NotConverged with the same history. The ambiguity check is
+``ambiguity.assess_steps`` per pair on the stacked NCC scan, its restarts of all pairs run
+together through ``match_many``, round by round."""
 
 from __future__ import annotations
 
