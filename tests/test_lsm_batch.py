@@ -2,7 +2,8 @@
 /v1/match/points) gives, pair by pair, the answer of the single match (``lsm.match``) — the
 estimate, its covariance, variance factor, effective redundancy, verdict, ambiguity and
 iteration history, or the same error — to rounding (10⁻⁸ relative), on real textures with
-and without the coarse levels, for every parameter set; and the NCC map (by FFT) is the
+and without the coarse levels, for every parameter set, with and without radiometry,
+bicubic and bilinear, with and without interpolation-aware weights; and the NCC map (by FFT) is the
 correlation coefficient computed directly."""
 
 from __future__ import annotations
@@ -67,12 +68,14 @@ def _same(batch, single) -> None:
         assert (batch.ambiguity.value is None) == (single.ambiguity.value is None)
 
 
-@pytest.mark.parametrize("parameters, ambiguity", [("affine", True), ("shift", False),
-                                                   ("shift_scale", False)])
-def test_each_pair_gets_the_single_match_answer(parameters, ambiguity, monkeypatch):
+@pytest.mark.parametrize("parameters, ambiguity, extra", [
+    ("affine", True, {}), ("shift", False, {}), ("shift_scale", False, {}),
+    ("affine", False, {"radiometric": False, "interpolation": "bilinear"}),
+    ("affine", False, {"interpolation_aware": False, "coarse_to_fine": False})])
+def test_each_pair_gets_the_single_match_answer(parameters, ambiguity, extra, monkeypatch):
     P1, P2, As, ts = _scene()
     opts = dict(mode="asymmetric", parameters=parameters, sigma_n=(2.0, 2.0),
-                ambiguity=ambiguity)
+                ambiguity=ambiguity, **extra)
     singles = []
     single = lsm_batch._single
     monkeypatch.setattr(lsm_batch, "_single", lambda *a: singles.append(a) or single(*a))
@@ -88,7 +91,7 @@ def test_each_pair_gets_the_single_match_answer(parameters, ambiguity, monkeypat
         _same(many[k], single)
         if not isinstance(single, EngineError):
             levels += any(h["level"] > 0 for h in single.history)
-    assert levels >= 1          # the coarse levels were exercised
+    assert levels >= 1 or not opts.get("coarse_to_fine", True)   # the coarse levels ran
     assert isinstance(many[-2], EngineError)        # the unrelated pair: the same error
 
 
