@@ -17,13 +17,12 @@ fits about as well as the one found.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Generator
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from numpy.lib.stride_tricks import sliding_window_view
-from scipy import ndimage, stats
+from scipy import fft, ndimage, special
 
 from ..errors import EngineError
 from . import patches as pt
@@ -50,25 +49,50 @@ class Ambiguity:
     message: str = ""
 
 
+def _f_quantile(p: float, d1: float, d2: float) -> float:
+    """The F(d1, d2) quantile: ``scipy.stats.f.ppf``'s own kernel ``special.fdtri``, without
+    the distribution object's per-call overhead (100 µs, once per keypoint)."""
+    return float(special.fdtri(d1, d2, p))
+
+
+def _box_sums(g: np.ndarray, h: int, w: int) -> np.ndarray:
+    """Σ of g over every h×w window wholly inside (integral image)."""
+    c = np.zeros((*g.shape[:-2], g.shape[-2] + 1, g.shape[-1] + 1))
+    c[..., 1:, 1:] = g.cumsum(-2).cumsum(-1)
+    return c[..., h:, w:] - c[..., :-h, w:] - c[..., h:, :-w] + c[..., :-h, :-w]
+
+
+CONSTANT_WINDOW = 1e-10   # a window whose variance is below this × its mean square: constant
+
+
 def ncc_map(template: np.ndarray, image: np.ndarray) -> np.ndarray:
     """ρ of ``template`` at every position where it lies wholly inside ``image``
-    (valid correlation, (H−h+1)×(W−w+1)); 0 where a window is constant."""
-    win = sliding_window_view(image, template.shape)
-    t = template - template.mean()
-    tn = np.sqrt(np.sum(t * t))
-    wm = win.mean(axis=(2, 3), keepdims=True)
-    wc = win - wm
-    num = np.einsum("ijkl,kl->ij", wc, t)
-    den = np.sqrt(np.einsum("ijkl,ijkl->ij", wc, wc)) * tn
-    return np.where(den > 0, num / np.where(den > 0, den, 1.0), 0.0)
+    (valid correlation, (H−h+1)×(W−w+1)); 0 where a window is constant. Stacks (P×h×w
+    templates, P×H×W images): each pair on its own. The cross products by FFT, the window
+    variances from integral images of the image less its mean (ρ does not change with it)."""
+    h, w = template.shape[-2:]
+    t = template - template.mean(axis=(-2, -1), keepdims=True)
+    tn = np.sqrt(np.sum(t * t, axis=(-2, -1)))[..., None, None]
+    g = image - image.mean(axis=(-2, -1), keepdims=True)
+    H, W = g.shape[-2:]
+    size = (fft.next_fast_len(H, real=True), fft.next_fast_len(W, real=True))
+    # circular cross-correlation; no wrap-around at the valid positions (size ≥ image)
+    num = fft.irfft2(fft.rfft2(g, s=size) * np.conj(fft.rfft2(t, s=size)),
+                     s=size)[..., :H - h + 1, :W - w + 1]
+    s1, s2 = _box_sums(g, h, w), _box_sums(g * g, h, w)
+    var = s2 - s1 * s1 / (h * w)
+    den = np.sqrt(np.clip(var, 0.0, None)) * tn
+    ok = (var > CONSTANT_WINDOW * s2) & (den > 0)
+    return np.where(ok, num / np.where(ok, den, 1.0), 0.0)
 
 
 def scan(g1: np.ndarray, g2: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The NCC map of the central part of patch 1 over patch 2 and, per map cell, the patch-2
     coordinate (x, y) at which the patch-1 centre then lies. The central part leaves patch 2
-    at least ±MIN_SEARCH px (± a fifth of its size) of search range in each axis."""
-    h2, w2 = g2.shape
-    h1, w1 = g1.shape
+    at least ±MIN_SEARCH px (± a fifth of its size) of search range in each axis. Stacks of
+    equal-sized patches (P×H×W): the maps P×I×J, the positions (I×J×2) common to all."""
+    h2, w2 = g2.shape[-2:]
+    h1, w1 = g1.shape[-2:]
     sizes = []
     for n1, n2 in ((h1, h2), (w1, w2)):
         r = max(MIN_SEARCH, n2 // 5)
@@ -77,12 +101,12 @@ def scan(g1: np.ndarray, g2: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         sizes.append(max(m, 3))
     mh, mw = sizes
     oy, ox = (h1 - mh) // 2, (w1 - mw) // 2
-    template = g1[oy:oy + mh, ox:ox + mw]
+    template = g1[..., oy:oy + mh, ox:ox + mw]
     rho = ncc_map(template, g2)
-    cx2, cy2 = pt.centre(g2.shape)
+    cx2, cy2 = pt.centre((h2, w2))
     # the template's centre (= patch-1 centre) at map cell (i, j) is at array (j + (mw−1)/2,
     # i + (mh−1)/2) of patch 2
-    ii, jj = np.mgrid[0:rho.shape[0], 0:rho.shape[1]]
+    ii, jj = np.mgrid[0:rho.shape[-2], 0:rho.shape[-1]]
     pos = np.stack([jj + (mw - 1) / 2 - cx2, ii + (mh - 1) / 2 - cy2], -1)
     return rho, pos
 
@@ -93,6 +117,25 @@ def assess(result: Any, g1: np.ndarray, g2: np.ndarray, *, alpha: float,
     """Ambiguity of ``result`` (an ``engine.matching.lsm.MatchResult``); ``rerun(A, t)``
     matches again from the approximation (A, t); ``scanned``: ``scan(g1, g2)`` if already
     computed (the NCC start)."""
+    steps = assess_steps(result, g1, g2, alpha=alpha, scanned=scanned)
+    try:
+        request = next(steps)
+        while True:
+            try:
+                other = rerun(*request)
+            except EngineError as exc:
+                other = exc
+            request = steps.send(other)
+    except StopIteration as done:
+        return done.value
+
+
+def assess_steps(result: Any, g1: np.ndarray, g2: np.ndarray, *, alpha: float,
+                 scanned: tuple[np.ndarray, np.ndarray] | None = None
+                 ) -> Generator[tuple[np.ndarray, np.ndarray], Any, Ambiguity]:
+    """``assess`` as a generator: yields each restart's approximation (A, t) and receives
+    its result (or EngineError), returns the Ambiguity — so that the restarts of many
+    matches can run together (``lsm_batch``)."""
     method = ("dense NCC scan of the central part of patch 1 over patch 2, local maxima "
               f"> {EXCLUSION:g} px from the match restarted by least squares matching (at most "
               f"{MAX_RESTARTS}); F-test of the variance factors, value = "
@@ -116,14 +159,13 @@ def assess(result: Any, g1: np.ndarray, g2: np.ndarray, *, alpha: float,
         entry = {"position": pos[i, j].tolist(), "ncc": r, "ncc_match": rho_best,
                  "proxy": float(proxy)}
         listed.append(entry)
-        if proxy > PROXY_FACTOR * float(stats.f.ppf(1 - alpha, r1, r1)):
+        if proxy > PROXY_FACTOR * _f_quantile(1 - alpha, r1, r1):
             entry["restarted"] = False      # the candidates are sorted: none competes
             break
         entry["restarted"] = True
-        try:
-            other = rerun(result.A, pos[i, j])
-        except EngineError as exc:
-            entry["outcome"] = exc.code
+        other = yield result.A, pos[i, j]
+        if isinstance(other, EngineError):
+            entry["outcome"] = other.code
             continue
         moved = float(np.hypot(*(other.t - result.t)))
         entry["outcome"] = "converged"
@@ -133,7 +175,7 @@ def assess(result: Any, g1: np.ndarray, g2: np.ndarray, *, alpha: float,
             entry["outcome"] = "same solution"
             continue
         value = other.variance_factor / result.variance_factor
-        threshold = float(stats.f.ppf(1 - alpha, other.redundancy_effective, r1))
+        threshold = _f_quantile(1 - alpha, other.redundancy_effective, r1)
         acceptable = bool(value > threshold)
         second = {"t": other.t.tolist(), "A": other.A.tolist(),
                   "variance_factor": other.variance_factor,

@@ -91,6 +91,8 @@ COARSE_ITERATIONS = 10
 COARSE_STOP_SHIFT = 0.05     # a coarse level stops at steps below 0.05 σ_level px
 COARSE_STOP = 0.5
 SWITCH_RATIO = 1.0
+COARSE_SKIP_RADIUS = 1.0    # px: no coarse levels when the NCC peak is this near the start
+COARSE_SKIP_NCC = 0.5       # … and correlates better than this
 SEARCH_MAX_DISTORTION = 0.25
 SEARCH_RADIUS = 1.5
 SEARCH_MARGIN = 0.05
@@ -580,7 +582,9 @@ def pyramid_levels(shape: tuple[int, int]) -> list[float]:
 
 
 def _smooth(g: np.ndarray, sigma: float) -> np.ndarray:
-    return ndimage.gaussian_filter(g, sigma, mode="mirror", truncate=3.0)
+    """Gaussian smoothing of a patch or of each patch of a stack (P×H×W)."""
+    s = (*(0,) * (g.ndim - 2), sigma, sigma)
+    return ndimage.gaussian_filter(g, s, mode="mirror", truncate=3.0)
 
 
 def _coarse_to_fine(g1: np.ndarray, g2: np.ndarray, *, mode: str, radiometric: bool,
@@ -612,6 +616,16 @@ def _coarse_to_fine(g1: np.ndarray, g2: np.ndarray, *, mode: str, radiometric: b
             if radiometric:
                 rad = run.theta[2:4]
     return c, rad
+
+
+def not_converged(history: list[dict[str, Any]], max_iterations: int, stop_ratio: float
+                  ) -> NotConverged:
+    """The error of a match that did not converge, with its iteration history."""
+    last = history[-1]
+    return NotConverged(f"least squares matching did not converge in {max_iterations} "
+                        f"iterations (last max |step|/sigma = {last['max_step_ratio']:.3g} "
+                        f"for {last['max_step_parameter']}, stop below {stop_ratio})",
+                        path=("max_iterations",), history=history)
 
 
 def _fail(detail: str, check: str, history: list, path: tuple = ("patch2",)) -> NoReturn:
@@ -696,16 +710,12 @@ def match(patch1: Any, patch2: Any, *, mode: str = "symmetric", parameters: str 
     scanned = None
     if search_start and np.max(np.abs(A0 - np.eye(2))) < SEARCH_MAX_DISTORTION:
         from .ambiguity import scan
-        rho, pos = scanned = scan(g1, g2)
-        k = int(np.argmax(rho))
-        best, at = float(rho.ravel()[k]), pos.reshape(-1, 2)[k]
-        d = np.hypot(*(pos - t0).transpose(2, 0, 1))
-        here = float(rho[d <= SEARCH_RADIUS].max()) if (d <= SEARCH_RADIUS).any() else -1.0
-        start.update(ncc_best=best, ncc_best_at=at.tolist(), ncc_at_approximation=here)
-        if best > here + SEARCH_MARGIN and np.hypot(*(at - t0)) > SEARCH_RADIUS:
-            start["ncc_search"] = True
-            t0 = at.copy()
+        scanned = scan(g1, g2)
+        t0 = search_start_position(scanned, t0, start)
+        if start["ncc_search"]:
             c0 = np.linalg.solve(M0 + np.eye(2), t0) if mode == "symmetric" else t0.copy()
+    if coarse_to_fine and not coarse_needed(scanned, t0, start):
+        coarse_to_fine = False
     if coarse_to_fine:
         c0, rad0 = _coarse_to_fine(g1, g2, mode=mode, radiometric=radiometric, M0=M0, c0=c0,
                                    rad0=rad0, sigma=(s1, s2), interpolation=interpolation,
@@ -724,11 +734,7 @@ def match(patch1: Any, patch2: Any, *, mode: str = "symmetric", parameters: str 
         raise
     history.extend(run.history)
     if not run.converged:
-        last = history[-1]
-        raise NotConverged(f"least squares matching did not converge in {max_iterations} "
-                           f"iterations (last max |step|/sigma = {last['max_step_ratio']:.3g} "
-                           f"for {last['max_step_parameter']}, stop below {stop_ratio})",
-                           path=("max_iterations",), history=history)
+        raise not_converged(history, max_iterations, stop_ratio)
     result = _statistics(prob, run, names, history, A0=A0, info=(info1, info2),
                          alpha_variance_factor=alpha_variance_factor, stop_ratio=stop_ratio)
     if any(omitted):
@@ -739,24 +745,76 @@ def match(patch1: Any, patch2: Any, *, mode: str = "symmetric", parameters: str 
                                        freeze_ratio=freeze_ratio)
     result.start = start
     if ambiguity:
-        from .ambiguity import assess
-        result.ambiguity = assess(result, g1, g2, alpha=alpha_ambiguity, scanned=scanned,
-                                  rerun=lambda A, t: match(
-            g1, g2, mode=mode, parameters=parameters, radiometric=radiometric,
-            approximate_A=A, approximate_t=t, approximate_radiometric=(result.contrast,
-                                                                       result.brightness),
-            sigma_n=result.sigma_n, interpolation=interpolation,
-            interpolation_aware=interpolation_aware, max_iterations=max_iterations,
-            stop_ratio=stop_ratio, freeze_ratio=freeze_ratio,
-            alpha_variance_factor=alpha_variance_factor, coarse_to_fine=False,
-            search_start=False, ambiguity=False))
-        if not result.ambiguity.acceptable and result.summary is not None:
-            sm = result.summary
-            sm.messages = [m for m in sm.messages if not m.startswith("no reason to doubt")]
-            sm.messages.append(result.ambiguity.message)
-            sm.verdict = "suspect"
+        assess_ambiguity(result, g1, g2, scanned, alpha=alpha_ambiguity, options=dict(
+            mode=mode, parameters=parameters, radiometric=radiometric,
+            interpolation=interpolation, interpolation_aware=interpolation_aware,
+            max_iterations=max_iterations, stop_ratio=stop_ratio, freeze_ratio=freeze_ratio,
+            alpha_variance_factor=alpha_variance_factor))
     return result
 
+
+def search_start_position(scanned: tuple[np.ndarray, np.ndarray], t0: np.ndarray,
+                          start: dict[str, Any]) -> np.ndarray:
+    """The NCC start: the best position of the scan ``scanned`` (``ambiguity.scan``) if it
+    correlates better than the approximation ``t0`` by SEARCH_MARGIN and lies more than
+    SEARCH_RADIUS px away, else ``t0``; ``start`` records the decision."""
+    rho, pos = scanned
+    k = int(np.argmax(rho))
+    best, at = float(rho.ravel()[k]), pos.reshape(-1, 2)[k]
+    d = np.hypot(*(pos - t0).transpose(2, 0, 1))
+    here = float(rho[d <= SEARCH_RADIUS].max()) if (d <= SEARCH_RADIUS).any() else -1.0
+    start.update(ncc_best=best, ncc_best_at=at.tolist(), ncc_at_approximation=here)
+    if best > here + SEARCH_MARGIN and np.hypot(*(at - t0)) > SEARCH_RADIUS:
+        start["ncc_search"] = True
+        return at.copy()
+    return t0
+
+
+def coarse_needed(scanned: tuple[np.ndarray, np.ndarray] | None, t0: np.ndarray,
+                  start: dict[str, Any]) -> bool:
+    """Coarse to fine only when the start may be off by more than about a pixel: not when
+    the NCC scan's best position lies within COARSE_SKIP_RADIUS px of the start and
+    correlates by more than COARSE_SKIP_NCC (then the coarse levels would move it by less
+    than the scan's resolution); ``start`` records it."""
+    if scanned is None:
+        return True
+    rho, pos = scanned
+    k = int(np.argmax(rho))
+    at = pos.reshape(-1, 2)[k]
+    needed = bool(np.hypot(*(at - t0)) > COARSE_SKIP_RADIUS
+                  or not rho.ravel()[k] > COARSE_SKIP_NCC)
+    start["coarse_to_fine"] = needed
+    return needed
+
+
+def assess_ambiguity(result: MatchResult, g1: np.ndarray, g2: np.ndarray,
+                     scanned: tuple[np.ndarray, np.ndarray] | None, *, alpha: float,
+                     options: dict[str, Any]) -> None:
+    """``result.ambiguity`` (``engine.matching.ambiguity.assess``, restarts by ``match``
+    with ``restart_options``) and the verdict ``suspect`` when ambiguous."""
+    from .ambiguity import assess
+    apply_ambiguity(result, assess(result, g1, g2, alpha=alpha, scanned=scanned,
+                                   rerun=lambda A, t: match(
+        g1, g2, approximate_A=A, approximate_t=t,
+        **restart_options(result, options))))
+
+
+def restart_options(result: MatchResult, options: dict[str, Any]) -> dict[str, Any]:
+    """The options of an ambiguity restart of ``result`` (matched with ``options``): from
+    its radiometry and noise, no coarse levels, NCC start or ambiguity check."""
+    return dict(approximate_radiometric=(result.contrast, result.brightness),
+                sigma_n=result.sigma_n, coarse_to_fine=False, search_start=False,
+                ambiguity=False, **options)
+
+
+def apply_ambiguity(result: MatchResult, ambiguity: Any) -> None:
+    """Store the ambiguity; an ambiguous match is ``suspect``, with the reason."""
+    result.ambiguity = ambiguity
+    if not ambiguity.acceptable and result.summary is not None:
+        sm = result.summary
+        sm.messages = [m for m in sm.messages if not m.startswith("no reason to doubt")]
+        sm.messages.append(ambiguity.message)
+        sm.verdict = "suspect"
 
 def _statistics(prob: _Problem, run: _Run, names: list[str], history: list, *,
                 A0: np.ndarray, info: tuple[dict, dict], alpha_variance_factor: float,
