@@ -42,6 +42,7 @@ from .result import (
 )
 
 AngleUnit = Literal["rad", "gon", "deg"]
+Axis = Literal["x", "y", "z"]
 PointName = Annotated[str, Field(min_length=1, max_length=200,
                                  description="A point name (as in `points[].name`).")]
 
@@ -175,8 +176,13 @@ class NetworkPoint(StrictModel):
                                             "y north, z up). Fixed points: the given values; "
                                             "free points: approximate values (the start of "
                                             "the iteration).")
-    fixed: bool = Field(False, description="A fixed (control) point keeps its coordinates; "
-                                           "a free one is estimated.")
+    fixed: bool | list[Axis] = Field(
+        False, description="A fixed (control) point keeps its coordinates; a free one is "
+                           "estimated. `true` every axis, `false` (or `[]`) none, or the list "
+                           "of fixed axes: `[\"x\", \"y\"]` a known plan position with the "
+                           "height estimated, `[\"z\"]` a known height with the plan "
+                           "estimated (GNU Gama's `fix=\"xy\"` / `fix=\"z\"`). In 1D the "
+                           "only axis is \"z\".")
 
 
 class LengthStdModel(StrictModel):
@@ -260,13 +266,24 @@ class NetworkOptions(TestOptions):
         return self
 
 
+class DatumAxes(StrictModel):
+    """Some axes of a point in the minimum-norm datum."""
+
+    point: PointName
+    axes: list[Axis] = Field(min_length=1, description="The point's free axes in the datum, "
+                                                       "e.g. `[\"x\", \"y\"]`.")
+
+
 class Datum(StrictModel):
     """The gauge of a free network (Förstner ch. 15): the minimum-norm condition (the
     S-transformation) on the datum points — their coordinates change as little as possible,
     in the least-squares sense, from the approximate coordinates."""
 
-    points: list[PointName] | None = Field(None, min_length=1,
-                                           description="Datum points (default: all points).")
+    points: list[PointName | DatumAxes] | None = Field(
+        None, min_length=1, description="Datum points (default: every free coordinate of every "
+                                        "point): a name puts every free axis of the point in "
+                                        "the datum, `{\"point\": \"B\", \"axes\": [\"x\", "
+                                        "\"y\"]}` only those axes.")
 
 
 class NetworkRequest(StrictModel):
@@ -331,7 +348,8 @@ class Ellipsoid(BaseModel):
 
 class PointResult(BaseModel):
     name: str
-    fixed: bool
+    fixed: bool | list[str] = Field(description="As in the request: `true`, `false` or the "
+                                                "fixed axes.")
     coordinates: list[Number]
     std: list[Number] = Field(description="Theoretical standard deviations (σ0² = 1); zeros "
                                           "for fixed points.")

@@ -46,11 +46,14 @@ class Reference:
         self.names = [str(p["name"]) for p in pts]
         index = {n: i for i, n in enumerate(self.names)}
         self.X_approx = np.array([p["coordinates"] for p in pts], dtype=float).reshape(-1, d)
-        self.fixed = np.array([bool(p.get("fixed", False)) for p in pts])
+        axes = ["z"] if d == 1 else ["x", "y", "z"][:d]
+        # per coordinate: fixed true / false, or the list of fixed axes
+        self.fixed = np.array([[p.get("fixed") is True or (isinstance(p.get("fixed"), list)
+                                                           and a in p["fixed"]) for a in axes]
+                               for p in pts]).reshape(len(pts), d)
         self.col = -np.ones((len(pts), d), dtype=int)
-        free = np.flatnonzero(~self.fixed)
-        self.col[free] = np.arange(free.size * d).reshape(-1, d)
-        self.n_coord = free.size * d
+        self.col[~self.fixed] = np.arange(int((~self.fixed).sum()))
+        self.n_coord = int((~self.fixed).sum())
         self.sets: dict[str, int] = {}
         self.obs = []
         for o in spec["observations"]:
@@ -92,7 +95,14 @@ class Reference:
         self.pairs = [tuple(p) for p in spec.get("relative") or []]
         dp = (spec.get("datum") or {}).get("points")
         self.datum_given = dp is not None
-        self.datum_points = [index[n] for n in dp] if dp is not None else list(free)
+        self.datum_mask = ~self.fixed if dp is None else np.zeros((len(pts), d), dtype=bool)
+        for item in dp or []:                          # a name, or {"point", "axes"}
+            if isinstance(item, dict):
+                self.datum_mask[index[item["point"]]] = [a in item["axes"] for a in axes]
+            else:
+                self.datum_mask[index[item]] = True
+        self.datum_mask &= ~self.fixed
+        self.datum_points = list(np.flatnonzero(self.datum_mask.any(axis=1)))
 
     # -- model ----------------------------------------------------------------------------------
     def unpack(self, x):
@@ -194,8 +204,6 @@ class Reference:
         d = self.dim
         X, _ = self.unpack(x)
         c = X[self.datum_points].mean(axis=0)
-        free = np.flatnonzero(~self.fixed)
-        fixed = np.flatnonzero(self.fixed)
         disp = []
         names = []
         if d == 1:
@@ -213,10 +221,10 @@ class Reference:
             for a, ax in enumerate("xyz"[:d]):
                 disp.append(lambda r, a=a: np.eye(d)[a])
                 names.append(f"translation {ax}")
-        Hf = np.array([np.concatenate([f(X[p] - c) for p in free]) for f in disp]).T
-        Fx = np.array([np.concatenate([f(X[p] - c) for p in fixed] or [np.zeros(0)])
-                       for f in disp]).T.reshape(fixed.size * d, len(disp))
-        return Hf, Fx, names
+        values = np.array([np.concatenate([f(X[p] - c) for p in range(len(X))])
+                           for f in disp]).T                   # P·d × fields
+        free = ~self.fixed.ravel()
+        return values[free], values[~free], names
 
     def classify(self, x, G):
         """Is the null space G (U×k) a datum freedom — on the free points the values of
@@ -303,8 +311,7 @@ class Reference:
 
     def weights(self):
         w = np.zeros(self.U)
-        for p in self.datum_points:
-            w[self.col[p][self.col[p] >= 0]] = 1.0
+        w[self.col[self.datum_mask]] = 1.0
         return w
 
     def adjust(self) -> dict:
@@ -374,9 +381,9 @@ class Reference:
         X, o = self.unpack(x)
         P, d = len(self.names), self.dim
         pcov = np.zeros((P, d, d))
-        for p in np.flatnonzero(~self.fixed):
-            c = self.col[p]
-            pcov[p] = Cov[np.ix_(c, c)]
+        for p in range(P):
+            live = np.flatnonzero(self.col[p] >= 0)
+            pcov[p][np.ix_(live, live)] = Cov[np.ix_(self.col[p][live], self.col[p][live])]
         ovar = np.diag(Cov)[self.n_coord:]
         return {"k": k, "freedoms": freedoms, "redundancy": redundancy, "coordinates": X,
                 "orientation": o, "covariance": pcov, "orientation_var": ovar,

@@ -50,10 +50,12 @@ def _smallest_angle(h: np.ndarray) -> float:
 
 
 def simulate(dim: int, n: int, n_fixed: int, types: list[str], density: float, n_sets: int,
-             datum: str, solver: str, unit: str, seed: int, min_angle: float = 5.0
-             ) -> tuple[dict, np.ndarray]:
+             datum: str, solver: str, unit: str, seed: int, min_angle: float = 5.0,
+             partial: bool = False) -> tuple[dict, np.ndarray]:
     """A network spec (observations simulated from the true coordinates with noise,
-    approximate coordinates within a few cm) and the true coordinates."""
+    approximate coordinates within a few cm) and the true coordinates. ``partial``: fixed
+    points of 2D and 3D networks fix some axes only (plan or height in 3D, one axis in 2D),
+    and datum subsets may name some axes of a point."""
     rng = np.random.default_rng(seed)
     while True:                                   # points at least 60 m apart (horizontally)
         if dim == 1:
@@ -130,15 +132,28 @@ def simulate(dim: int, n: int, n_fixed: int, types: list[str], density: float, n
                                      "value": float(np.hypot(*(T[1] - T[0]))), "std": 0.003})
     approx = T + np.where(np.isin(np.arange(n), list(fixed))[:, None], 0.0,
                           rng.normal(0, 0.03, size=T.shape))
+    axes = {2: [["x"], ["y"], ["x", "y"]], 3: [["x", "y"], ["z"], ["x", "y", "z"]]}.get(dim)
+    fixes = {p: (axes[int(rng.integers(len(axes)))] if partial and axes else True)
+             for p in fixed}
+    for p, f in fixes.items():                   # a fixed axis keeps its true value
+        approx[p] = np.where([a in f for a in "xyz"[:dim]] if f is not True else True,
+                             T[p], T[p] + rng.normal(0, 0.03, size=dim))
     spec = {"dimension": dim, "angle_unit": unit, "solver": solver,
             "points": [{"name": names[p], "coordinates": approx[p].tolist(),
-                        "fixed": p in fixed} for p in range(n)],
+                        "fixed": fixes.get(p, False)} for p in range(n)],
             "observations": obs}
-    free = [p for p in range(n) if p not in fixed]
+    free = [p for p in range(n) if fixes.get(p) is not True and len(fixes.get(p) or []) < dim]
     spec["relative"] = [[names[a], names[b]] for a, b in pairs if rng.random() < 0.3]
     if datum == "subset" and len(free) >= 2 and (not fixed or rng.random() < 0.2):
         size = int(rng.integers(2, len(free) + 1))
-        spec["datum"] = {"points": [names[p] for p in rng.choice(free, size, replace=False)]}
+        chosen = [names[p] for p in rng.choice(free, size, replace=False)]
+        if partial and dim > 1:
+            def free_axes(nm):
+                f = fixes.get(names.index(nm), [])
+                return [a for a in "xyz"[:dim] if a not in f]
+            chosen = [{"point": nm, "axes": free_axes(nm)[: int(rng.integers(1, len(
+                free_axes(nm)) + 1))]} if rng.random() < 0.4 else nm for nm in chosen]
+        spec["datum"] = {"points": chosen}
     return spec, T
 
 
@@ -152,7 +167,8 @@ def networks(draw):
             "n_sets": draw(st.integers(1, 2)), "datum": draw(st.sampled_from(["all", "subset"])),
             "solver": draw(st.sampled_from(["dense", "sparse"])),
             "unit": draw(st.sampled_from(["rad", "gon", "deg"])),
-            "seed": draw(st.integers(0, 2 ** 32 - 1))}
+            "seed": draw(st.integers(0, 2 ** 32 - 1)),
+            "partial": draw(st.booleans())}
 
 
 # -- the comparison -----------------------------------------------------------------------------

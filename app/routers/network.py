@@ -11,7 +11,7 @@ from fastapi import APIRouter, Body, Depends
 
 from engine.errors import ComputeLimitExceeded
 from engine.network import ErrorEllipses, NetworkResult, adjust_network
-from engine.network.observations import parse
+from engine.network.observations import axis_names, parse
 from engine.network.strategies import network_variance_components, snoop_network
 from schemas.network import (
     FREE_NETWORK_EXAMPLE,
@@ -83,10 +83,13 @@ def points_json(r: NetworkResult) -> list[dict[str, Any]]:
                else [None] * n)
     std_emp = (serialize.column(r.std_empirical) if r.std_empirical is not None
                else [None] * n)
-    out = [{"name": name, "fixed": bool(f), "coordinates": c, "std": s, "std_empirical": se,
+    axes = axis_names(r.dimension)
+    fixed = [f[0] if all(f) or not any(f) else [a for a, x in zip(axes, f, strict=True) if x]
+             for f in np.asarray(r.point_fixed, dtype=bool).tolist()]
+    out = [{"name": name, "fixed": f, "coordinates": c, "std": s, "std_empirical": se,
             "covariance": cv, "covariance_empirical": ce}
            for name, f, c, s, se, cv, ce in zip(
-               r.point_names, np.asarray(r.point_fixed).tolist(),
+               r.point_names, fixed,
                serialize.column(r.coordinates), serialize.column(r.std), std_emp,
                serialize.column(r.covariance), cov_emp, strict=True)]
     key = _shape_key(r.dimension)

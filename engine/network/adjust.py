@@ -29,7 +29,7 @@ from ..result import Convergence, TestOptions
 from ..sparse import SparseNormalFactor
 from ..stats import TestLevels
 from . import datum
-from .observations import NetworkModel, parse
+from .observations import NetworkModel, fixed_axes, parse
 from .result import ErrorEllipses, GaugeInfo, NetworkResult
 
 TOLERANCE = 1e-8
@@ -229,21 +229,43 @@ def _in_units(diag, model: NetworkModel):
                    mdb=diag.mdb * grp)
 
 
-def _datum_points(spec: dict, model: NetworkModel) -> tuple[np.ndarray, bool]:
+def _datum_coordinates(spec: dict, model: NetworkModel) -> tuple[np.ndarray, bool]:
+    """The coordinates of the minimum-norm datum (P×d bools; only free ones count) and
+    whether the request chose them: ``datum.points`` items are a point name (every free axis
+    of the point) or {"point": name, "axes": [...]} (only those axes)."""
     given = spec.get("datum")
     if not given or given.get("points") is None:
-        return np.flatnonzero(~model.fixed), False
+        return model.pcol >= 0, False
     index = {n: i for i, n in enumerate(model.names)}
-    out = []
-    for k, nm in enumerate(given["points"]):
+    out = np.zeros(model.pcol.shape, dtype=bool)
+    seen = set()
+    for k, item in enumerate(given["points"]):
+        path = ("datum", "points", k)
+        if isinstance(item, dict):
+            nm, axes = item.get("point"), item.get("axes")
+            path = (*path, "point")
+        else:
+            nm, axes = item, None
         if nm not in index:
-            raise InvalidInput(f"unknown point {nm!r}", path=("datum", "points", k))
-        out.append(index[nm])
-    if len(set(out)) != len(out):
-        raise InvalidInput("a datum point is named twice", path=("datum", "points"))
-    if not out:
+            raise InvalidInput(f"unknown point {nm!r}", path=path)
+        if nm in seen:
+            raise InvalidInput("a datum point is named twice", path=("datum", "points"))
+        seen.add(nm)
+        p = index[nm]
+        if axes is None:
+            out[p] = True
+        else:
+            want = fixed_axes(list(axes), model.dim, ("datum", "points", k, "axes"))
+            if not want.any():
+                raise InvalidInput("a datum point needs at least one axis",
+                                   path=("datum", "points", k, "axes"))
+            if np.any(want & (model.pcol[p] < 0)):
+                raise InvalidInput(f"point '{nm}': a fixed axis cannot be in the datum",
+                                   path=("datum", "points", k, "axes"))
+            out[p] = want
+    if not seen:
         raise InvalidInput("datum.points must name at least one point", path=("datum", "points"))
-    return np.asarray(out, dtype=np.int64), True
+    return out & (model.pcol >= 0), True
 
 
 def _pairs(spec: dict, model: NetworkModel) -> list[tuple[int, int]]:
@@ -298,7 +320,8 @@ def adjust_network(spec: dict[str, Any], options: TestOptions | None = None, *,
         for b in model.blocks:
             b.cov = b.cov * scale[b.obs][:, None, None]
     pairs = _pairs(spec, model)
-    dp, datum_given = _datum_points(spec, model)
+    dmask, datum_given = _datum_coordinates(spec, model)
+    dp = np.flatnonzero(dmask.any(axis=1))
     groups, cov, Linv = _stochastic(model)
     observed = model.observed()
     U, N = model.n_params, model.n_rows
@@ -320,7 +343,7 @@ def adjust_network(spec: dict[str, Any], options: TestOptions | None = None, *,
     if k == 0 and datum_given:
         raise InvalidInput("the fixed points (or coordinate observations) already fix the "
                            "datum; a datum cannot be chosen", path=("datum",))
-    w = datum.datum_weights(model, dp)
+    w = datum.datum_weights(model, dmask)
     degree = np.diff(Jw0.tocsc().indptr).astype(float)
     held = datum.hold(defect, w, degree) if k else np.zeros(0, np.int64)
     keep = np.setdiff1d(np.arange(U), held)
@@ -334,7 +357,7 @@ def adjust_network(spec: dict[str, Any], options: TestOptions | None = None, *,
         return (Linv @ model.evaluate(x_)[1]).tocsr()
 
     if k:
-        x = datum.align(model, x, defect, dp,
+        x = datum.align(model, x, defect, dmask,
                         jacobian=whitened_jacobian if held_by_observation else None)
         here = datum.refit(model, defect, whitened_jacobian(x), model.split(x)[0]) \
             if held_by_observation else defect
@@ -348,7 +371,7 @@ def adjust_network(spec: dict[str, Any], options: TestOptions | None = None, *,
             for _ in range(ALIGN_ROUNDS):
                 x_fit = _gauss_newton(model, Linv, observed, x, keep, solver_class,
                                       redundancy)[0]
-                x = datum.align(model, x_fit, defect, dp, jacobian=whitened_jacobian)
+                x = datum.align(model, x_fit, defect, dmask, jacobian=whitened_jacobian)
                 step = np.abs(x - x_fit)[: model.n_point_params]
                 if np.max(step, initial=0.0) <= 1e-12 * scale:
                     break
@@ -399,10 +422,17 @@ def adjust_network(spec: dict[str, Any], options: TestOptions | None = None, *,
         blocks_of = sigma0_blocks
 
     P, d = len(model.names), model.dim
-    free_pts = np.flatnonzero(~model.fixed)
     pt_cov = np.zeros((P, d, d))
-    if free_pts.size:
-        pt_cov[free_pts] = np.stack(blocks_of(list(model.pcol[free_pts])))
+    full = np.flatnonzero(np.all(model.pcol >= 0, axis=1))
+    if full.size:
+        pt_cov[full] = np.stack(blocks_of(list(model.pcol[full])))
+    part = np.flatnonzero(np.any(model.pcol >= 0, axis=1) & np.any(model.pcol < 0, axis=1))
+    if part.size:                              # partially fixed: the free axes' block
+        live = [np.flatnonzero(model.pcol[p] >= 0) for p in part]
+        for p, ax, blk in zip(part, live, blocks_of([model.pcol[p][a] for p, a in
+                                                     zip(part, live, strict=True)]),
+                              strict=True):
+            pt_cov[p][np.ix_(ax, ax)] = blk
     n_sets = len(model.set_names)
     if n_sets:
         ocols = model.n_point_params + np.arange(n_sets)
@@ -412,9 +442,8 @@ def adjust_network(spec: dict[str, Any], options: TestOptions | None = None, *,
     s2 = vf.estimate
     X, o = model.split(x)
     coords = X + model.origin
-    control = np.flatnonzero(model.fixed)       # fixed points exactly as given (no round trip
-    if control.size:                            # through the origin, which may cost an ulp)
-        coords[control] = [spec["points"][p]["coordinates"] for p in control]
+    for p, a in zip(*np.nonzero(model.fixed), strict=True):   # fixed coordinates exactly as
+        coords[p, a] = spec["points"][p]["coordinates"][a]   # given (no round trip via origin)
     std = np.sqrt(np.clip(np.einsum("pii->pi", pt_cov), 0.0, None))
     pt_emp = pt_cov * s2 if s2 is not None else None
 
@@ -447,7 +476,7 @@ def adjust_network(spec: dict[str, Any], options: TestOptions | None = None, *,
     gauge = None
     if k:
         gauge = GaugeInfo(defect=k, freedoms=list(defect.names),
-                          datum_points=[model.names[p] for p in dp if not model.fixed[p]],
+                          datum_points=[model.names[p] for p in dp],
                           method=METHOD, held_parameters=[model.parameter_names[j] for j in held])
     return NetworkResult(
         dimension=d, angle_unit=model.angle_unit, point_names=list(model.names),

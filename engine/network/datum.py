@@ -87,10 +87,10 @@ def field_columns(model: NetworkModel, fields: list[Candidate], X: np.ndarray,
     columns)."""
     U = model.n_params
     H = np.zeros((U, len(fields)))
-    pts = np.flatnonzero(~model.fixed)
+    free = model.pcol >= 0
     for k, fl in enumerate(fields):
-        vals = fl.t + (X[pts] - center) @ fl.M.T          # n×dim
-        H[model.pcol[pts].ravel(), k] = vals.ravel()
+        vals = fl.t + (X - center) @ fl.M.T                # P×dim
+        H[model.pcol[free], k] = vals[free]
     npp = model.n_point_params
     if npp < U:
         Ao = Jw[:, npp:]
@@ -213,11 +213,11 @@ def _null_space(model: NetworkModel, Jw: sp.csr_matrix, X: np.ndarray, center: n
     column norms S), or None: the null space of Â on the fields that leave the fixed points
     in place, by ``NULL_RTOL`` or (``k`` given) the k smallest."""
     cands = candidates(model.dim, radius)
-    free_pts = np.flatnonzero(~model.fixed)
-    fixed_pts = np.flatnonzero(model.fixed)
-    if free_pts.size == 0:
+    free = (model.pcol >= 0).ravel()          # per coordinate: partially fixed points
+    if not free.any():
         return None
-    E = _vanishing(_values(cands, X[free_pts], center), _values(cands, X[fixed_pts], center))
+    vals = _values(cands, X, center)
+    E = _vanishing(vals[free], vals[~free])
     if E.shape[1] == 0:
         return None
     H = field_columns(model, cands, X, center, Jw) @ E
@@ -285,9 +285,10 @@ def verify(model: NetworkModel, Jw: sp.csr_matrix, defect: Defect, S: np.ndarray
         g = defect.columns[:, j]
         size = float(np.max(np.abs(g * S)))
         change = float(np.max(np.abs(Jw @ g))) / size if size > 0 else np.inf
-        fl = [defect.fields[j]]
-        moved = float(np.max(np.abs(_values(fl, X[~model.fixed], defect.center))))
-        held = float(np.max(np.abs(_values(fl, X[model.fixed], defect.center)), initial=0.0))
+        vals = _values([defect.fields[j]], X, defect.center)[:, 0]
+        free = (model.pcol >= 0).ravel()
+        moved = float(np.max(np.abs(vals[free])))
+        held = float(np.max(np.abs(vals[~free]), initial=0.0))
         held = held / moved if moved > 0 else np.inf
         if change > STRUCTURAL_RTOL or held > STRUCTURAL_RTOL:
             bad.append((name, change, held))
@@ -309,10 +310,11 @@ def verify(model: NetworkModel, Jw: sp.csr_matrix, defect: Defect, S: np.ndarray
         freedoms=[n for n, _, _ in bad])
 
 
-def datum_weights(model: NetworkModel, datum_points: np.ndarray) -> np.ndarray:
-    """w (U): 1 on the free coordinates of the datum points, 0 elsewhere."""
+def datum_weights(model: NetworkModel, datum: np.ndarray) -> np.ndarray:
+    """w (U): 1 on the free coordinates of the datum (``datum``: P×d bools, the datum
+    coordinates), 0 elsewhere."""
     w = np.zeros(model.n_params)
-    cols = model.pcol[datum_points].ravel()
+    cols = model.pcol[datum]
     w[cols[cols >= 0]] = 1.0
     return w
 
@@ -375,18 +377,19 @@ def _omega(field: Candidate) -> float:
     return 0.5 * (field.M[0, 1] - field.M[1, 0])
 
 
-def align(model: NetworkModel, x: np.ndarray, defect: Defect, datum_points: np.ndarray,
+def align(model: NetworkModel, x: np.ndarray, defect: Defect, datum: np.ndarray,
           max_iterations: int = 50,
           jacobian: Callable[[np.ndarray], sp.csr_matrix] | None = None) -> np.ndarray:
     """Move the estimate along the defect's group (exact finite transformations) until the
-    datum points are closest to their approximate coordinates (the minimum-norm condition).
-    Gauge-invariant functions of x are unchanged (to rounding). With ``jacobian`` (whitened
+    datum coordinates (``datum``: P×d bools) are closest to their approximate values (the
+    minimum-norm condition). Gauge-invariant functions of x are unchanged (to rounding); fixed
+    coordinates stay (the defect's fields leave them in place). With ``jacobian`` (whitened
     Ã at x) the fields are refitted at every step (``refit``): needed when a freedom turns
     about a free point held by a coordinate observation."""
     x = x.copy()
     X, o = model.split(x)
-    free_pts = np.flatnonzero(~model.fixed)
-    dp = np.array([p for p in datum_points if not model.fixed[p]], dtype=np.int64)
+    free = model.pcol >= 0
+    sel = datum & free
     X0 = model.X0
     c = defect.center
     scale = max(np.abs(X0).max(), 1.0)
@@ -396,14 +399,13 @@ def align(model: NetworkModel, x: np.ndarray, defect: Defect, datum_points: np.n
             x[model.pcol[free]] = X[free]
             x[model.n_point_params:] = o
             defect = refit(model, defect, jacobian(x), X)
-        Xd = X[dp]
-        F = np.stack([(fl.t + (Xd - c) @ fl.M.T).ravel() for fl in defect.fields], axis=1)
-        r = (X0[dp] - Xd).ravel()
+        F = np.stack([(fl.t + (X - c) @ fl.M.T)[sel] for fl in defect.fields], axis=1)
+        r = (X0 - X)[sel]
         delta = np.linalg.lstsq(F, r, rcond=None)[0]
         comb = Candidate("", sum(dl * fl.t for dl, fl in zip(delta, defect.fields, strict=True)),
                          sum(dl * fl.M for dl, fl in zip(delta, defect.fields, strict=True)))
         E, e = _flow(comb, c)
-        X[free_pts] = X[free_pts] @ E.T + e
+        X = np.where(free, X @ E.T + e, X)
         o = o + _omega(comb)
         if np.max(np.abs(F @ delta)) <= 1e-15 * scale:
             break
@@ -421,16 +423,14 @@ def exact(model: NetworkModel, Linv: sp.csr_matrix, observed: np.ndarray, x: np.
     about the horizontal line of a distance keeps it to first order, not to second — whose
     minimum-norm move leaves the solutions and must be corrected (``adjust_network``)."""
     X, o = model.split(x)
-    free_pts = np.flatnonzero(~model.fixed)
+    free = model.pcol >= 0
     f0, _ = model.evaluate(x, jacobian=False)
     r0 = Linv @ model.residual(f0, observed)
     tau = turn * defect.radius               # a turn of ``turn``, a shift of turn × radius
     for fl in defect.fields:
         E, e = _flow(Candidate("", fl.t * tau, fl.M * tau), defect.center)
-        Xm = X.copy()
-        Xm[free_pts] = X[free_pts] @ E.T + e
+        Xm = np.where(free, X @ E.T + e, X)
         xm = x.copy()
-        free = model.pcol >= 0
         xm[model.pcol[free]] = Xm[free]
         xm[model.n_point_params:] = _orientations(model, Xm, o + _omega(fl) * tau)
         f1, _ = model.evaluate(xm, jacobian=False)

@@ -142,8 +142,10 @@ class NetworkModel:
     """The parsed network: points, parameters, observation blocks, stochastic model.
 
     Coordinates are held relative to ``origin`` (the centroid of the approximate
-    coordinates) for conditioning; ``pcol[p, k]`` is the parameter of coordinate k of point p
-    (−1 for fixed points); orientation set s is parameter ``n_point_params + s``."""
+    coordinates) for conditioning; ``fixed[p, k]`` whether coordinate k of point p is fixed
+    (per axis: a plan position known and its height free, or the reverse), ``pcol[p, k]`` the
+    parameter of a free coordinate (−1 for fixed ones); orientation set s is parameter
+    ``n_point_params + s``."""
 
     dim: int
     angle_unit: str
@@ -280,6 +282,31 @@ def _covariance(o: dict, m: int, path: tuple, scale: float) -> np.ndarray:
                        path=(*path, "covariance"))
 
 
+def axis_names(dim: int) -> list[str]:
+    """The axis names of the request ("x", "y", "z"; in 1D the only axis is "z")."""
+    return ["z"] if dim == 1 else ["x", "y", "z"][:dim]
+
+
+def fixed_axes(value: Any, dim: int, path: tuple) -> np.ndarray:
+    """Which axes of a point are fixed (d bools): ``true`` every axis, ``false`` / ``[]``
+    none, or a list of axis names (``axis_names``; 1D also accepts "h")."""
+    if value is None or isinstance(value, bool):
+        return np.full(dim, bool(value))
+    if not isinstance(value, (list, tuple)):
+        raise InvalidInput("fixed must be true, false or a list of axes", path=path)
+    names = axis_names(dim)
+    out = np.zeros(dim, dtype=bool)
+    for k, a in enumerate(value):
+        a = "z" if dim == 1 and a == "h" else a
+        if a not in names:
+            raise InvalidInput(f"unknown axis {a!r} for a {dim}D point (axes: "
+                               f"{', '.join(names)})", path=(*path, k))
+        if out[names.index(a)]:
+            raise InvalidInput(f"axis {a!r} is named twice", path=(*path, k))
+        out[names.index(a)] = True
+    return out
+
+
 def parse(spec: dict[str, Any]) -> NetworkModel:
     """Check the request and build the model (paths of errors as in the request)."""
     dim = spec.get("dimension", 2)
@@ -296,7 +323,7 @@ def parse(spec: dict[str, Any]) -> NetworkModel:
     names: list[str] = []
     index: dict[str, int] = {}
     X = np.empty((len(points), dim))
-    fixed = np.zeros(len(points), dtype=bool)
+    fixed = np.zeros((len(points), dim), dtype=bool)
     for p, pt in enumerate(points):
         name = str(pt.get("name", ""))
         if not name:
@@ -308,14 +335,14 @@ def parse(spec: dict[str, Any]) -> NetworkModel:
         names.append(name)
         X[p] = finite_array(pt.get("coordinates"), ("points", p, "coordinates"),
                             f"coordinates of a {dim}D point", (dim,))
-        fixed[p] = bool(pt.get("fixed", False))
+        fixed[p] = fixed_axes(pt.get("fixed", False), dim, ("points", p, "fixed"))
     origin = X.mean(axis=0)
     X0 = X - origin
     pcol = np.full((len(points), dim), -1, dtype=np.int64)
-    free = np.flatnonzero(~fixed)
-    pcol[free] = np.arange(free.size * dim).reshape(-1, dim)
+    free = ~fixed
+    pcol[free] = np.arange(int(free.sum()))
     axes = ["h"] if dim == 1 else ["x", "y", "z"][:dim]
-    pnames = [f"{names[p]}.{a}" for p in free for a in axes]
+    pnames = [f"{names[p]}.{axes[a]}" for p, a in zip(*np.nonzero(free), strict=True)]
 
     models = spec.get("std_models") or {}
     observations = spec.get("observations") or []
@@ -405,7 +432,7 @@ def parse(spec: dict[str, Any]) -> NetworkModel:
         blocks.append(b)
     set_names = list(set_index)
     model = NetworkModel(dim=dim, angle_unit=unit_name, unit=unit, names=names, fixed=fixed,
-                         origin=origin, X0=X0, pcol=pcol, n_point_params=free.size * dim,
+                         origin=origin, X0=X0, pcol=pcol, n_point_params=int(free.sum()),
                          set_names=set_names, set_station=np.asarray(set_station, np.int64),
                          blocks=blocks, n_rows=n_rows, n_obs=len(observations),
                          obs_rows=obs_rows, obs_kind=kinds,

@@ -93,7 +93,7 @@ class NetworkProblem(Problem):
         keep = np.asarray(keep, dtype=np.int64)
         gone = np.setdiff1d(np.arange(self.n_groups), keep)
         left = self.count - np.asarray(self.incidence[gone].sum(axis=0)).ravel()
-        lonely = np.flatnonzero((left == 0) & ~self.model.fixed)
+        lonely = np.flatnonzero((left == 0) & np.any(self.model.pcol >= 0, axis=1))
         if lonely.size:
             name = self.model.names[int(lonely[0])]
             raise RankDeficient(f"point '{name}' would have no observation left",

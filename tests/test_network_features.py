@@ -1,0 +1,110 @@
+"""Issue 19: networks as they come from the field — partially fixed points with per-axis
+datum membership, instrument and target heights, azimuths, correlated observations and what
+surveyors read. Each feature on small networks generated here (true coordinates, simulated
+observations) and checked against the independent dense reference of
+``tests/network_reference.py`` (``compare``) and against closed forms where there are."""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import pytest
+
+from engine.errors import InvalidInput
+from engine.network import adjust_network
+from tests.network_reference import Reference, azimuth
+from tests.test_network_crosscheck import compare
+
+RNG = np.random.default_rng(19)
+TRUE3 = {"A": [0.0, 0.0, 100.0], "B": [420.0, 35.0, 112.5], "C": [380.0, 410.0, 95.2],
+         "D": [-30.0, 350.0, 104.8], "E": [190.0, 180.0, 101.1]}
+
+
+def _plan_and_levelling(fixed: dict, sd=0.003, sh=0.002, sr=1e-5, seed=1) -> dict:
+    """3D: distances and directions between every pair, height differences along a loop."""
+    rng = np.random.default_rng(seed)
+    X = {n: np.array(c) for n, c in TRUE3.items()}
+    obs = []
+    for a, b in itertools.combinations(X, 2):
+        D = X[b] - X[a]
+        obs.append({"type": "distance", "from": a, "to": b, "std": sd,
+                    "value": float(np.hypot(D[0], D[1]) + rng.normal(0, sd))})
+    for a, b in itertools.permutations(X, 2):
+        obs.append({"type": "direction", "station": a, "to": b, "std": sr,
+                    "value": float(np.mod(azimuth(X[b] - X[a]) + 0.3 + rng.normal(0, sr),
+                                          2 * np.pi))})
+    for a, b in [("A", "B"), ("B", "C"), ("C", "D"), ("D", "A"), ("A", "E"), ("E", "C")]:
+        obs.append({"type": "height_difference", "from": a, "to": b, "std": sh,
+                    "value": float(X[b][2] - X[a][2] + rng.normal(0, sh))})
+    pts = [{"name": n, "coordinates": (np.array(c) + np.where(
+        [fixed.get(n) is True or a in (fixed.get(n) or []) for a in "xyz"], 0.0,
+        rng.normal(0, 0.05, 3))).tolist(), "fixed": fixed.get(n, False)}
+        for n, c in TRUE3.items()]
+    return {"dimension": 3, "points": pts, "observations": obs}
+
+
+# -- 1. partially fixed points -----------------------------------------------------------------
+@pytest.mark.parametrize("solver", ["dense", "sparse"])
+def test_known_heights_with_free_plan_leave_the_plan_datum(solver):
+    """Every height known (`fixed: ["z"]`), the plan free: the datum defect is that of the
+    plan alone (translations x, y and the rotation about z; the distances give the scale)."""
+    spec = {**_plan_and_levelling({n: ["z"] for n in TRUE3}), "solver": solver}
+    res = adjust_network(spec)
+    assert sorted(res.gauge.freedoms) == ["rotation about z", "translation x", "translation y"]
+    assert not any(n.endswith(".z") for n in res.parameter_names)
+    np.testing.assert_array_equal(res.coordinates[:, 2], [c[2] for c in TRUE3.values()])
+    np.testing.assert_array_equal(res.std[:, 2], 0.0)
+    assert compare(spec) == "adjusted"
+
+
+@pytest.mark.parametrize("solver", ["dense", "sparse"])
+def test_known_plan_with_free_heights_is_the_levelling_adjustment(solver):
+    """Plan positions known (`fixed: ["x", "y"]`), A's height known too: the heights are
+    those of the 1D levelling adjustment of the same height differences (the plan
+    observations carry no height information), by the independent reference in 1D."""
+    fixed = {n: ["x", "y"] for n in TRUE3}
+    fixed["A"] = True
+    spec = {**_plan_and_levelling(fixed), "solver": solver}
+    res = adjust_network(spec)
+    assert res.gauge is None
+    lev = {"dimension": 1, "points": [{"name": p["name"], "coordinates": [p["coordinates"][2]],
+                                       "fixed": p["name"] == "A"} for p in spec["points"]],
+           "observations": [o for o in spec["observations"]
+                            if o["type"] == "height_difference"]}
+    ref = Reference(lev).adjust()
+    np.testing.assert_allclose(res.coordinates[:, 2], ref["coordinates"][:, 0], atol=1e-9)
+    np.testing.assert_allclose(res.covariance[:, 2, 2], ref["covariance"][:, 0, 0],
+                               rtol=1e-8, atol=1e-14)
+    np.testing.assert_array_equal(res.coordinates[:, :2], [c[:2] for c in TRUE3.values()])
+    assert compare(spec) == "adjusted"
+
+
+def test_datum_on_some_axes_of_some_points():
+    """A free 3D network with a datum on the plan of A, C, E and the height of B only:
+    the minimum-norm condition on exactly those coordinates (the reference's W)."""
+    spec = _plan_and_levelling({})
+    spec["datum"] = {"points": [{"point": "A", "axes": ["x", "y"]}, {"point": "C",
+                                                                     "axes": ["x", "y"]},
+                                {"point": "E", "axes": ["x", "y"]},
+                                {"point": "B", "axes": ["z"]}]}
+    res = adjust_network(spec)
+    assert sorted(res.gauge.freedoms) == ["rotation about z", "translation x", "translation y",
+                                          "translation z"]
+    assert compare(spec) == "adjusted"
+    approx = np.array([p["coordinates"] for p in spec["points"]])
+    assert res.coordinates[1, 2] == pytest.approx(approx[1, 2], abs=1e-9)   # B's height
+    d = res.coordinates[[0, 2, 4], :2] - approx[[0, 2, 4], :2]
+    np.testing.assert_allclose(d.sum(axis=0), 0.0, atol=1e-8)              # plan translation
+
+
+def test_a_fixed_axis_cannot_be_a_datum_axis_and_axes_are_checked():
+    spec = _plan_and_levelling({"A": ["z"]})
+    spec["datum"] = {"points": [{"point": "A", "axes": ["z"]}]}
+    with pytest.raises(InvalidInput, match="fixed axis") as info:
+        adjust_network(spec)
+    assert info.value.path == ("datum", "points", 0, "axes")
+    spec = _plan_and_levelling({"A": ["w"]})
+    with pytest.raises(InvalidInput, match="unknown axis") as info:
+        adjust_network(spec)
+    assert info.value.path == ("points", 0, "fixed", 0)
