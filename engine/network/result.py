@@ -50,7 +50,8 @@ class GaugeInfo:
 class NetworkResult:
     """Result of ``adjust_network``.
 
-    Points (P, in the order of ``spec["points"]``): ``point_names``, ``point_fixed`` (bool P×d: per axis),
+    Points (P, in the order of ``spec["points"]``): ``point_names``, ``point_fixed``
+    (bool P×d: per axis),
     ``coordinates`` (P×d: [x, y], [x, y, z] or [h]), ``covariance`` (P×d×d, theoretical
     σ0² = 1; zeros for fixed coordinates), ``covariance_empirical`` (σ̂0²-scaled or None), ``std`` /
     ``std_empirical`` (P×d), ``ellipses`` (ErrorEllipses for 2D/3D, None in 1D).
