@@ -3,8 +3,9 @@ with levelling, distances, directions, angles, zenith angles, coordinate observa
 baselines (issue 7).
 
 Conventions: a local Cartesian frame with x east, y north, z up; the azimuth of A→B is
-atan2(Δx, Δy), counted clockwise from north (+y). No earth curvature, refraction, or
-instrument / target heights: the observations are reduced to the marks.
+atan2(Δx, Δy), counted clockwise from north (+y). No earth curvature or refraction; slope
+distances, zenith angles and height differences may carry instrument and target heights
+(`from_dh`, `to_dh`), the other observations are reduced to the marks.
 
 The schema checks types; everything else is checked once, by the engine (engine/network,
 a library in its own right), which names the JSON path of the offending field: coordinate
@@ -76,7 +77,19 @@ class _FromTo(_Observation):
     std: PositiveFloat | None = Field(None, description=SCALAR_STD)
 
 
-class HeightDifference(_FromTo):
+class _Heights(_FromTo):
+    """A line observation between the instrument above `from` and the target above `to`."""
+
+    from_dh: FiniteFloat | None = Field(None, description="Instrument height above the "
+                                                          "`from` mark (length units, "
+                                                          "default 0).")
+    to_dh: FiniteFloat | None = Field(None, description="Target height above the `to` mark "
+                                                        "(length units, default 0). The "
+                                                        "observed line runs from (from + "
+                                                        "from_dh·up) to (to + to_dh·up).")
+
+
+class HeightDifference(_Heights):
     """h_to − h_from: levelling (1D), or the z difference in 3D."""
 
     type: Literal["height_difference"]
@@ -95,7 +108,7 @@ class Distance(_FromTo):
     value: FiniteFloat = Field(description="Horizontal distance (length units).")
 
 
-class SlopeDistance(_FromTo):
+class SlopeDistance(_Heights):
     """Spatial distance sqrt(Δx² + Δy² + Δz²) (3D only)."""
 
     type: Literal["slope_distance"]
@@ -130,7 +143,7 @@ class Angle(_Observation):
     std: PositiveFloat | None = Field(None, description=SCALAR_STD)
 
 
-class ZenithAngle(_FromTo):
+class ZenithAngle(_Heights):
     """Zenith angle of from → to, counted from +z (up): atan2(horizontal distance, Δz)
     (3D only)."""
 

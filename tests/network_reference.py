@@ -78,6 +78,8 @@ class Reference:
                 key = str(o.get("set") or o["station"])
                 rec["set"] = self.sets.setdefault(key, len(self.sets))
             rec["value"], rec["cov"], rec["m"] = val, cov, m
+            # instrument height at from, target height at to: the line's height offset
+            rec["dh"] = float(o.get("to_dh") or 0.0) - float(o.get("from_dh") or 0.0)
             self.obs.append(rec)
         self.U = self.n_coord + len(self.sets)
         self.N = sum(r["m"] for r in self.obs)
@@ -151,6 +153,8 @@ class Reference:
                 a = r.get("station", r.get("from"))
                 b = r["to"]
                 D = X[b] - X[a]
+                if kind in ("height_difference", "slope_distance", "zenith_angle"):
+                    D[-1] += r["dh"]
                 g = np.zeros(d)
                 if kind == "height_difference":
                     f[row] = D[-1]

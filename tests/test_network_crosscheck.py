@@ -51,11 +51,13 @@ def _smallest_angle(h: np.ndarray) -> float:
 
 def simulate(dim: int, n: int, n_fixed: int, types: list[str], density: float, n_sets: int,
              datum: str, solver: str, unit: str, seed: int, min_angle: float = 5.0,
-             partial: bool = False) -> tuple[dict, np.ndarray]:
+             partial: bool = False, heights: bool = False) -> tuple[dict, np.ndarray]:
     """A network spec (observations simulated from the true coordinates with noise,
     approximate coordinates within a few cm) and the true coordinates. ``partial``: fixed
     points of 2D and 3D networks fix some axes only (plan or height in 3D, one axis in 2D),
-    and datum subsets may name some axes of a point."""
+    and datum subsets may name some axes of a point. ``heights``: slope distances, zenith
+    angles and height differences between an instrument and a target above the marks
+    (``from_dh``, ``to_dh`` of 1–2 m)."""
     rng = np.random.default_rng(seed)
     while True:                                   # points at least 60 m apart (horizontally)
         if dim == 1:
@@ -81,11 +83,14 @@ def simulate(dim: int, n: int, n_fixed: int, types: list[str], density: float, n
     for a, b in pairs:
         if rng.random() < 0.5:
             a, b = b, a
-        D = T[b] - T[a]
         for kind in types:
             if kind in ("direction", "angle", "coordinates") or rng.random() > density:
                 continue
             o = {"type": kind, "from": names[a], "to": names[b]}
+            D = T[b] - T[a]
+            if heights and kind in ("height_difference", "slope_distance", "zenith_angle"):
+                o["from_dh"], o["to_dh"] = rng.uniform(1.0, 2.0, 2).round(3).tolist()
+                D = D + (o["to_dh"] - o["from_dh"]) * np.eye(dim)[-1]
             if kind == "height_difference":
                 o.update(value=noisy(D[-1], STD[kind]), std=STD[kind])
             elif kind == "distance":
@@ -168,7 +173,7 @@ def networks(draw):
             "solver": draw(st.sampled_from(["dense", "sparse"])),
             "unit": draw(st.sampled_from(["rad", "gon", "deg"])),
             "seed": draw(st.integers(0, 2 ** 32 - 1)),
-            "partial": draw(st.booleans())}
+            "partial": draw(st.booleans()), "heights": draw(st.booleans())}
 
 
 # -- the comparison -----------------------------------------------------------------------------
@@ -304,7 +309,8 @@ def test_the_draws_mostly_adjust_and_cover_every_case():
 
 # -- the reference itself -----------------------------------------------------------------------
 def test_reference_partials_are_the_derivatives_of_its_observation_functions():
-    spec, _ = simulate(3, 5, 1, TYPES[3], 1.0, 2, "all", "dense", "rad", 7)
+    spec, _ = simulate(3, 5, 1, TYPES[3], 1.0, 2, "all", "dense", "rad", 7, heights=True)
+    assert any("from_dh" in o for o in spec["observations"])
     ref = Reference(spec)
     x = ref.start()
     _, J = ref.model(x)

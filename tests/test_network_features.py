@@ -108,3 +108,59 @@ def test_a_fixed_axis_cannot_be_a_datum_axis_and_axes_are_checked():
     with pytest.raises(InvalidInput, match="unknown axis") as info:
         adjust_network(spec)
     assert info.value.path == ("points", 0, "fixed", 0)
+
+
+# -- 2. instrument and target heights ----------------------------------------------------------
+def _station_heights(with_dh: bool, solver: str = "dense") -> dict:
+    """3D: A fixed, B, C, D free; slope distances, zenith angles and height differences
+    between instruments and targets above the marks (one height h_p per point, used as
+    instrument and target). ``with_dh`` False: the same network of the raised marks
+    X_p + h_p·up with the observations reduced to them — the same adjustment, shifted."""
+    h = {"A": 1.55, "B": 1.62, "C": 1.48, "D": 2.05}
+    X = {n: np.array(TRUE3[n]) for n in h}
+    rng = np.random.default_rng(5)
+    obs = []
+    for a, b in itertools.permutations(h, 2):
+        D = X[b] + h[b] * np.eye(3)[2] - X[a] - h[a] * np.eye(3)[2]
+        vals = {"slope_distance": (np.linalg.norm(D), 0.002),
+                "zenith_angle": (np.arccos(D[2] / np.linalg.norm(D)), 1.5e-5),
+                "height_difference": (D[2], 0.003)}
+        for kind, (v, sd) in vals.items():
+            o = {"type": kind, "from": a, "to": b, "std": sd, "value": float(v + rng.normal(0, sd))}
+            if with_dh:
+                o.update(from_dh=h[a], to_dh=h[b])
+            obs.append(o)
+    for a, b in itertools.permutations(h, 2):
+        obs.append({"type": "direction", "station": a, "to": b, "std": 1e-5,
+                    "value": float(np.mod(azimuth(X[b] - X[a]) + rng.normal(0, 1e-5),
+                                          2 * np.pi))})
+    lift = {n: 0.0 if with_dh else h[n] for n in h}
+    pts = [{"name": n, "fixed": n == "A", "coordinates": (X[n] + [0, 0, lift[n]] + (
+        0 if n == "A" else rng.normal(0, 0.05, 3))).tolist()} for n in h]
+    return {"dimension": 3, "points": pts, "observations": obs, "solver": solver}
+
+
+@pytest.mark.parametrize("solver", ["dense", "sparse"])
+def test_instrument_and_target_heights_are_the_network_of_the_raised_marks(solver):
+    """Reducing the observations to the marks by hand: with one height per point the
+    adjustment with from_dh / to_dh is the adjustment of the raised marks, moved down by
+    the heights — same σ̂0², covariances and redundancy numbers."""
+    res = adjust_network(_station_heights(True, solver))
+    raised = adjust_network(_station_heights(False, solver))
+    h = np.array([1.55, 1.62, 1.48, 2.05])
+    np.testing.assert_allclose(res.coordinates[:, 2], raised.coordinates[:, 2] - h, atol=1e-6)
+    np.testing.assert_allclose(res.coordinates[:, :2], raised.coordinates[:, :2], atol=1e-6)
+    assert res.variance_factor.estimate == pytest.approx(raised.variance_factor.estimate,
+                                                         rel=1e-6)
+    np.testing.assert_allclose(res.covariance, raised.covariance, rtol=1e-5, atol=1e-12)
+    np.testing.assert_allclose(res.diagnostics.redundancy, raised.diagnostics.redundancy,
+                               atol=1e-6)
+    assert compare(_station_heights(True, solver)) == "adjusted"
+
+
+def test_heights_only_on_the_types_that_take_them():
+    spec = _plan_and_levelling({"A": True})
+    spec["observations"][0]["to_dh"] = 1.5                # a horizontal distance
+    with pytest.raises(InvalidInput, match="to_dh") as info:
+        adjust_network(spec)
+    assert info.value.path == ("observations", 0, "to_dh")

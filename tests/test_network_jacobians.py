@@ -47,7 +47,13 @@ OBS = {
         _scalar("zenith_angle", **{"from": "P3", "to": "P1"}),
         {"type": "coordinates", "point": "P2", "value": [0, 0, 0], "std": [0.01] * 3},
         {"type": "gnss_baseline", "from": "P1", "to": "P0", "value": [1, 2, 3],
-         "covariance": np.diag([1e-4, 2e-4, 3e-4]).tolist()}],
+         "covariance": np.diag([1e-4, 2e-4, 3e-4]).tolist()},
+        # instrument and target heights (issue 19)
+        {**_scalar("slope_distance", **{"from": "P0", "to": "P2"}), "from_dh": 1.6,
+         "to_dh": 1.3},
+        {**_scalar("zenith_angle", **{"from": "P2", "to": "P1"}), "from_dh": 1.5,
+         "to_dh": 2.1},
+        {**_scalar("height_difference", **{"from": "P3", "to": "P2"}), "from_dh": 1.4}],
 }
 
 
@@ -110,3 +116,17 @@ def test_predicted_values_by_hand_3d():
                 {"type": "distance", "from": "A", "to": "B", "value": 0, "std": 1}]}
     f, _ = parse(spec).evaluate(parse(spec).start())
     np.testing.assert_allclose(f, [13.0, np.arctan2(5, 12), 12.0, 5.0], atol=1e-14)
+
+
+def test_instrument_and_target_heights_by_hand():
+    """The line from A + 1.5 up to B + 2.0 up: Δ = (3, 4, 12.5)."""
+    spec = {"dimension": 3, "angle_unit": "rad",
+            "points": [{"name": "A", "coordinates": [0, 0, 0]},
+                       {"name": "B", "coordinates": [3, 4, 12]}],
+            "observations": [
+                {"type": t, "from": "A", "to": "B", "value": 0, "std": 1, "from_dh": 1.5,
+                 "to_dh": 2.0} for t in ("slope_distance", "zenith_angle",
+                                         "height_difference")]}
+    f, _ = parse(spec).evaluate(parse(spec).start())
+    np.testing.assert_allclose(f, [np.sqrt(25 + 12.5 ** 2), np.arctan2(5, 12.5), 12.5],
+                               atol=1e-14)

@@ -1,8 +1,11 @@
 """Observation types of a geodetic network: parsing, predicted values and Jacobian rows,
 vectorised per type (one numpy pass per type, no loop over observations in the iteration).
 
-Frame: local Cartesian, x east, y north, z up (no earth curvature, refraction, instrument or
-target heights). Azimuth t = atan2(Δx, Δy), clockwise from +y. Angles in radians.
+Frame: local Cartesian, x east, y north, z up (no earth curvature or refraction). Azimuth
+t = atan2(Δx, Δy), clockwise from +y. Angles in radians. Instrument and target heights
+(``from_dh``, ``to_dh``) on slope distances, zenith angles and height differences: the observed
+line runs from X_i + from_dh·e_up to X_j + to_dh·e_up, i.e. Δ_up += to_dh − from_dh (the
+partials keep their form, evaluated at that Δ).
 
 Observation equations (i = from / station, j = to, Δ = X_j − X_i, s = √(Δx²+Δy²),
 S = √(s²+Δz²)):
@@ -37,6 +40,7 @@ TYPES = ("height_difference", "distance", "slope_distance", "direction", "angle"
 ALLOWED = {1: {"height_difference", "coordinates"},
            2: {"distance", "direction", "angle", "coordinates"},
            3: set(TYPES)}
+HEIGHTS = ("slope_distance", "zenith_angle", "height_difference")   # take from_dh / to_dh
 ROLES = {"height_difference": ("from", "to"), "distance": ("from", "to"),
          "slope_distance": ("from", "to"), "direction": ("station", "to"),
          "angle": ("station", "from", "to"), "zenith_angle": ("from", "to"),
@@ -62,6 +66,7 @@ class Block:
     value: np.ndarray
     cov: np.ndarray
     sets: np.ndarray | None = None
+    dh: np.ndarray | None = None         # to_dh − from_dh (lengths; HEIGHTS types)
 
     @property
     def angular(self) -> bool:
@@ -98,7 +103,7 @@ def evaluate_block(b: Block, X: np.ndarray, o: np.ndarray, dim: int
         return f, [("to", eye), ("from", -eye)], None
     if kind == "height_difference":
         h = dim - 1
-        f = (X[j, h] - X[i, h])[:, None]
+        f = (X[j, h] - X[i, h] + b.dh)[:, None]
         g = np.zeros((n, 1, dim))
         g[:, 0, h] = 1.0
         return f, [("to", g), ("from", -g)], None
@@ -111,6 +116,8 @@ def evaluate_block(b: Block, X: np.ndarray, o: np.ndarray, dim: int
         gc = _azimuth_partials(Dc, sc2, dim)[:, None, :]
         return f, [("to", gc), ("from", -gb), ("station", gb - gc)], None
     D, s2 = _leg(X, i, j)
+    if b.dh is not None:                 # the line from (from + from_dh·up) to (to + to_dh·up)
+        D[:, -1] += b.dh
     src = "station" if kind == "direction" else "from"
     if kind == "direction":
         f = (np.arctan2(D[:, 0], D[:, 1]) - o[b.sets])[:, None]
@@ -414,6 +421,7 @@ def parse(spec: dict[str, Any]) -> NetworkModel:
         rec["pts"].append(idx)
         rec["value"].append(value)
         rec.setdefault("dist", []).append(o.get("distance"))
+        rec.setdefault("dh", []).append(_heights(o, kind, path))
         kinds.append(kind)
     obs_rows = np.concatenate([[0], np.cumsum(n_rows_of)])
     n_rows = int(obs_rows[-1])
@@ -426,7 +434,8 @@ def parse(spec: dict[str, Any]) -> NetworkModel:
                   pts={r: P[:, c] for c, r in enumerate(ROLES[kind])},
                   value=np.asarray(rec["value"], dtype=float).reshape(-1, m),
                   cov=np.zeros((obs.size, m, m)),
-                  sets=np.asarray(rec["sets"], dtype=np.int64) if kind == "direction" else None)
+                  sets=np.asarray(rec["sets"], dtype=np.int64) if kind == "direction" else None,
+                  dh=np.asarray(rec["dh"], dtype=float) if kind in HEIGHTS else None)
         _check_geometry(b, X0, dim, names)
         _stochastic_model(b, rec, X0, dim, unit, models)
         blocks.append(b)
@@ -445,12 +454,29 @@ def parse(spec: dict[str, Any]) -> NetworkModel:
     return model
 
 
+def _heights(o: dict, kind: str, path: tuple) -> float:
+    """to_dh − from_dh: the target height at ``to`` minus the instrument height at ``from``
+    (lengths, default 0), on the types of ``HEIGHTS`` only."""
+    out = 0.0
+    for key, sign in (("from_dh", -1.0), ("to_dh", 1.0)):
+        v = o.get(key)
+        if v is None:
+            continue
+        if kind not in HEIGHTS:
+            raise InvalidInput(f"{key} (instrument / target height) applies to "
+                               f"{', '.join(HEIGHTS)} only, not to a {kind}",
+                               path=(*path, key))
+        out += sign * _number(v, (*path, key), key)
+    return out
+
+
 def _check_geometry(b: Block, X0: np.ndarray, dim: int, names: list[str]) -> None:
     """Coincident points (in the approximate coordinates) where the observation needs a
     direction: DegenerateConfiguration naming the observation."""
     if b.kind in ("coordinates", "gnss_baseline", "height_difference", "slope_distance"):
         if b.kind == "slope_distance":
             D = X0[b.pts["to"]] - X0[b.pts["from"]]
+            D[:, -1] += b.dh
             bad = np.sqrt((D ** 2).sum(axis=1)) <= 1e-12 * (np.abs(X0).max() + 1.0)
             _raise_degenerate(b, bad, "the two points coincide in the approximate coordinates")
         return
@@ -511,6 +537,7 @@ def _stochastic_model(b: Block, rec: dict, X0: np.ndarray, dim: int, unit: float
                                       ** 2)
     else:  # zenith_angle
         D = X0[b.pts["to"]] - X0[b.pts["from"]]
+        D[:, -1] += b.dh
         sig = a * unit + bb / np.sqrt((D ** 2).sum(axis=1))
     bad = need & ~(sig > 0)
     if bad.any():
