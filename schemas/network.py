@@ -10,9 +10,9 @@ distances, zenith angles and height differences may carry instrument and target 
 The schema checks types; everything else is checked once, by the engine (engine/network,
 a library in its own right), which names the JSON path of the offending field: coordinate
 lengths for the dimension, observation types the dimension allows (1D: height_difference,
-coordinates; 2D: distance, direction, angle, coordinates; 3D: all), covariance shapes, unique
-point names, unknown point names, degenerate geometry, the datum choice, standard deviations
-that are not positive."""
+coordinates; 2D: distance, direction, angle, azimuth, coordinates; 3D: all), covariance
+shapes, unique point names, unknown point names, degenerate geometry, the datum choice,
+standard deviations that are not positive."""
 
 from __future__ import annotations
 
@@ -143,6 +143,15 @@ class Angle(_Observation):
     std: PositiveFloat | None = Field(None, description=SCALAR_STD)
 
 
+class Azimuth(_FromTo):
+    """Observed azimuth of from → to: atan2(Δx, Δy), clockwise from north (+y), with no
+    orientation unknown (2D and 3D; e.g. gyro-theodolite or astronomic azimuths in the
+    local frame)."""
+
+    type: Literal["azimuth"]
+    value: FiniteFloat = Field(description="Azimuth in `angle_unit`.")
+
+
 class ZenithAngle(_Heights):
     """Zenith angle of from → to, counted from +z (up): atan2(horizontal distance, Δz)
     (3D only)."""
@@ -180,7 +189,7 @@ class GnssBaseline(_VectorObservation):
 
 
 Observation = Annotated[HeightDifference | Distance | SlopeDistance | Direction | Angle
-                        | ZenithAngle | CoordinateObservation | GnssBaseline,
+                        | ZenithAngle | Azimuth | CoordinateObservation | GnssBaseline,
                         Field(discriminator="type")]
 
 class NetworkPoint(StrictModel):
@@ -209,7 +218,7 @@ class LengthStdModel(StrictModel):
 
 
 class AngleStdModel(StrictModel):
-    """σ = a + b/d: d the horizontal distance (directions), the slope distance (zenith
+    """σ = a + b/d: d the horizontal distance (directions, azimuths), the slope distance (zenith
     angles), both from the approximate coordinates; for an angle 1/d = √(1/d₁² + 1/d₂²) of
     its two sights. b/d is in radians, converted to `angle_unit`."""
 
@@ -228,6 +237,7 @@ class StdModels(StrictModel):
     direction: AngleStdModel | None = None
     angle: AngleStdModel | None = None
     zenith_angle: AngleStdModel | None = None
+    azimuth: AngleStdModel | None = None
 
 
 class NetworkVarianceComponents(StrictModel):
@@ -303,7 +313,8 @@ class NetworkRequest(StrictModel):
     """A geodetic network: points, observations between them and their precision.
 
     Frame: local Cartesian, x east, y north, z up; azimuth = atan2(Δx, Δy), clockwise from
-    north. No earth curvature, refraction, or instrument / target heights. Every observation
+    north. No earth curvature or refraction; instrument and target heights on slope distances,
+    zenith angles and height differences (`from_dh`, `to_dh`). Every observation
     is one observation group (coordinates and GNSS baselines: a d-dimensional group).
     A network without enough fixed points is free: its datum defect (translations, rotation,
     scale as the observations leave them open) is detected and fixed by `datum`."""

@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 
 UNITS = {"rad": 1.0, "gon": np.pi / 200.0, "deg": np.pi / 180.0}
-ANGULAR = ("direction", "angle", "zenith_angle")
+ANGULAR = ("direction", "angle", "zenith_angle", "azimuth")
 RANK_RTOL = 1e-9          # singular values of the column-scaled design below this: null
 
 
@@ -177,6 +177,10 @@ class Reference:
                     f[row] = azimuth(D) - o[r["set"]]
                     g[:2] = [D[1] / s2, -D[0] / s2]
                     J[row, self.n_coord + r["set"]] = -1.0
+                elif kind == "azimuth":                  # no orientation unknown
+                    s2 = D[0] ** 2 + D[1] ** 2
+                    f[row] = azimuth(D)
+                    g[:2] = [D[1] / s2, -D[0] / s2]
                 elif kind == "angle":
                     Df = X[r["from"]] - X[a]
                     f[row] = azimuth(D) - azimuth(Df)

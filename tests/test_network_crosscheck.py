@@ -24,11 +24,12 @@ from tests.network_reference import UNITS, Reference, ReferenceRefusal, azimuth,
 
 DATA = Path(__file__).parent / "data"
 TYPES = {1: ["height_difference", "coordinates"],
-         2: ["distance", "direction", "angle", "coordinates"],
+         2: ["distance", "direction", "angle", "coordinates", "azimuth"],
          3: ["height_difference", "distance", "slope_distance", "direction", "angle",
-             "zenith_angle", "coordinates", "gnss_baseline"]}
+             "zenith_angle", "coordinates", "gnss_baseline", "azimuth"]}
 STD = {"height_difference": 0.002, "distance": 0.003, "slope_distance": 0.003,
-       "direction": 1e-5, "angle": 1.4e-5, "zenith_angle": 2e-5}      # lengths; angles in rad
+       "direction": 1e-5, "angle": 1.4e-5, "zenith_angle": 2e-5,
+       "azimuth": 1.5e-5}                                              # lengths; angles in rad
 
 
 def _spd(rng, m, sigma):
@@ -97,6 +98,9 @@ def simulate(dim: int, n: int, n_fixed: int, types: list[str], density: float, n
                 o.update(value=noisy(np.hypot(D[0], D[1]), STD[kind]), std=STD[kind])
             elif kind == "slope_distance":
                 o.update(value=noisy(np.linalg.norm(D), STD[kind]), std=STD[kind])
+            elif kind == "azimuth":
+                val = np.mod(noisy(azimuth(D), STD[kind]), 2 * np.pi)
+                o.update(value=val / u, std=STD[kind] / u)
             elif kind == "zenith_angle":
                 z = np.arccos(D[2] / np.linalg.norm(D))
                 o.update(value=noisy(z, STD[kind]) / u, std=STD[kind] / u)

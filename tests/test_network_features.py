@@ -164,3 +164,44 @@ def test_heights_only_on_the_types_that_take_them():
     with pytest.raises(InvalidInput, match="to_dh") as info:
         adjust_network(spec)
     assert info.value.path == ("observations", 0, "to_dh")
+
+
+# -- 3. azimuths -------------------------------------------------------------------------------
+def test_polar_point_from_an_azimuth_and_a_distance_in_closed_form():
+    """A fixed, B from an azimuth t (gon, clockwise from north) and a distance s: no
+    redundancy, B = A + s (sin t, cos t); σ of B across the line = s σ_t, along = σ_s."""
+    t, s = 63.2517, 412.338
+    tr = t * np.pi / 200
+    spec = {"dimension": 2, "angle_unit": "gon",
+            "points": [{"name": "A", "coordinates": [1000.0, 2000.0], "fixed": True},
+                       {"name": "B", "coordinates": [1340.0, 2230.0]}],
+            "observations": [{"type": "azimuth", "from": "A", "to": "B", "value": t,
+                              "std": 0.001},
+                             {"type": "distance", "from": "A", "to": "B", "value": s,
+                              "std": 0.002}]}
+    res = adjust_network(spec)
+    np.testing.assert_allclose(res.coordinates[1], [1000 + s * np.sin(tr), 2000 + s * np.cos(tr)],
+                               atol=1e-9)
+    e = res.ellipses
+    assert sorted(e.semi_axes[1]) == pytest.approx(sorted([0.002, s * 0.001 * np.pi / 200]),
+                                                   rel=1e-9)
+    assert res.variance_factor.redundancy == 0
+
+
+@pytest.mark.parametrize("solver", ["dense", "sparse"])
+def test_an_azimuth_removes_the_rotation_of_a_free_network(solver):
+    """A free 2D network of directions and distances has the defect translations and
+    rotation; one observed azimuth fixes the rotation, mixed with the direction sets."""
+    spec = _plan_and_levelling({})
+    obs = [o for o in spec["observations"] if o["type"] in ("distance", "direction")]
+    pts = [{"name": p["name"], "coordinates": p["coordinates"][:2]} for p in spec["points"]]
+    plane = {"dimension": 2, "points": pts, "observations": obs, "solver": solver}
+    assert sorted(adjust_network(plane).gauge.freedoms) == ["rotation", "translation x",
+                                                             "translation y"]
+    X = {n: np.array(c) for n, c in TRUE3.items()}
+    plane["observations"] = [*obs, {"type": "azimuth", "from": "B", "to": "D", "std": 1e-5,
+                                    "value": float(np.mod(azimuth(X["D"] - X["B"]) + 4e-6,
+                                                          2 * np.pi))}]
+    res = adjust_network(plane)
+    assert sorted(res.gauge.freedoms) == ["translation x", "translation y"]
+    assert compare(plane) == "adjusted"

@@ -37,7 +37,8 @@ OBS = {
         _scalar("direction", station="P1", to="P3"),
         {**_scalar("direction", station="P2", to="P0"), "set": "second"},
         _scalar("angle", station="P3", **{"from": "P0", "to": "P2"}),
-        {"type": "coordinates", "point": "P3", "value": [0.0, 0.0], "std": [0.01, 0.01]}],
+        {"type": "coordinates", "point": "P3", "value": [0.0, 0.0], "std": [0.01, 0.01]},
+        _scalar("azimuth", **{"from": "P2", "to": "P3"})],
     3: [_scalar("height_difference", **{"from": "P0", "to": "P1"}),
         _scalar("distance", **{"from": "P0", "to": "P2"}),
         _scalar("slope_distance", **{"from": "P1", "to": "P3"}),
@@ -53,7 +54,8 @@ OBS = {
          "to_dh": 1.3},
         {**_scalar("zenith_angle", **{"from": "P2", "to": "P1"}), "from_dh": 1.5,
          "to_dh": 2.1},
-        {**_scalar("height_difference", **{"from": "P3", "to": "P2"}), "from_dh": 1.4}],
+        {**_scalar("height_difference", **{"from": "P3", "to": "P2"}), "from_dh": 1.4},
+        _scalar("azimuth", **{"from": "P0", "to": "P3"})],
 }
 
 

@@ -36,7 +36,8 @@ router = APIRouter(prefix="/v1/adjust", tags=["adjustment"])
 POINT_KEYS = {"height_difference": ("from_", "to"), "distance": ("from_", "to"),
                "slope_distance": ("from_", "to"), "zenith_angle": ("from_", "to"),
                "gnss_baseline": ("from_", "to"), "direction": ("station", "to", "set"),
-               "angle": ("station", "from_", "to"), "coordinates": ("point",)}
+               "angle": ("station", "from_", "to"), "coordinates": ("point",),
+               "azimuth": ("from_", "to")}
 
 
 def check_size(req: NetworkRequest, settings: Settings) -> None:
@@ -258,7 +259,7 @@ async def network(
 ) -> ORJSONResponse:
     """Least-squares adjustment of a network of points in a local Cartesian frame (x east,
     y north, z up; azimuth = atan2(Δx, Δy), clockwise from north; no earth curvature,
-    refraction or instrument heights). Gauss–Newton from the given (approximate) coordinates;
+    refraction; instrument and target heights `from_dh`, `to_dh`). Gauss–Newton from the given (approximate) coordinates;
     one orientation unknown per direction set. Free networks: the datum defect is detected and
     fixed by the minimum-norm condition on the datum points (`gauge` in the answer).
     Per point: coordinates, both covariances, standard (1σ) error ellipse (2D) or ellipsoid

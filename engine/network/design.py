@@ -56,7 +56,8 @@ def planned_observations(spec: dict[str, Any]) -> dict[str, Any]:
         if model.obs_kind[g] == "coordinates":
             v = v + model.origin
         elif model.row_angular[a]:
-            v = (np.mod(v, 2 * np.pi) if model.obs_kind[g] == "direction" else v) / unit
+            v = (np.mod(v, 2 * np.pi) if model.obs_kind[g] in ("direction", "azimuth")
+                 else v) / unit
         o["value"] = float(v[0]) if isinstance(o["value"], int | float) else v.tolist()
     return plan
 

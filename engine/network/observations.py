@@ -14,6 +14,7 @@ S = √(s²+Δz²)):
 - distance           s                                 ∂/∂(Δx, Δy) = (Δx, Δy)/s
 - slope_distance     S                                 ∂/∂Δ = Δ/S
 - direction          t(i→j) − o_set                    ∂t/∂(Δx, Δy) = (Δy, −Δx)/s², ∂/∂o = −1
+- azimuth            t(i→j) (no orientation unknown)   ∂t/∂(Δx, Δy) = (Δy, −Δx)/s²
 - angle              t(i→to) − t(i→from)
 - zenith_angle       atan2(s, Δz)                      ∂/∂(Δx, Δy, Δz) = (Δx Δz/s, Δy Δz/s, −s)/S²
 - coordinates        X_p                                (d rows)
@@ -34,17 +35,17 @@ from ..errors import DegenerateConfiguration, InvalidCovariance, InvalidInput
 from ..propagation.common import finite_array
 
 ANGLE_UNITS = {"rad": 1.0, "gon": np.pi / 200.0, "deg": np.pi / 180.0}
-ANGULAR = {"direction", "angle", "zenith_angle"}
+ANGULAR = {"direction", "angle", "zenith_angle", "azimuth"}
 TYPES = ("height_difference", "distance", "slope_distance", "direction", "angle",
-         "zenith_angle", "coordinates", "gnss_baseline")
+         "zenith_angle", "coordinates", "gnss_baseline", "azimuth")
 ALLOWED = {1: {"height_difference", "coordinates"},
-           2: {"distance", "direction", "angle", "coordinates"},
+           2: {"distance", "direction", "angle", "coordinates", "azimuth"},
            3: set(TYPES)}
 HEIGHTS = ("slope_distance", "zenith_angle", "height_difference")   # take from_dh / to_dh
 ROLES = {"height_difference": ("from", "to"), "distance": ("from", "to"),
          "slope_distance": ("from", "to"), "direction": ("station", "to"),
          "angle": ("station", "from", "to"), "zenith_angle": ("from", "to"),
-         "coordinates": ("point",), "gnss_baseline": ("from", "to")}
+         "coordinates": ("point",), "gnss_baseline": ("from", "to"), "azimuth": ("from", "to")}
 
 
 def wrap(a: np.ndarray) -> np.ndarray:
@@ -123,6 +124,9 @@ def evaluate_block(b: Block, X: np.ndarray, o: np.ndarray, dim: int
         f = (np.arctan2(D[:, 0], D[:, 1]) - o[b.sets])[:, None]
         g = _azimuth_partials(D, s2, dim)[:, None, :]
         return f, [("to", g), (src, -g)], -np.ones((n, 1))
+    if kind == "azimuth":
+        g = _azimuth_partials(D, s2, dim)[:, None, :]
+        return np.arctan2(D[:, 0], D[:, 1])[:, None], [("to", g), (src, -g)], None
     if kind == "distance":
         s = np.sqrt(s2)
         g = np.zeros((n, 1, dim))
@@ -503,8 +507,9 @@ def _stochastic_model(b: Block, rec: dict, X0: np.ndarray, dim: int, unit: float
     """Covariances (internal units). Std models: lengths σ = a + b·d, angles σ = a + b/d (a in
     angle_unit, b a length, b/d in radians); d is the observed distance (distances), the
     horizontal distance of the approximate coordinates (height differences in 3D; in 1D the
-    observation's optional 'distance', else 0), the horizontal distance (directions), the slope
-    distance (zenith angles); for an angle 1/d = √(1/d₁² + 1/d₂²) of its two legs."""
+    observation's optional 'distance', else 0), the horizontal distance (directions,
+    azimuths), the slope distance (zenith angles); for an angle 1/d = √(1/d₁² + 1/d₂²) of
+    its two legs."""
     for n, C in enumerate(rec["cov"]):
         if C is not None:
             b.cov[n] = C
@@ -532,6 +537,8 @@ def _stochastic_model(b: Block, rec: dict, X0: np.ndarray, dim: int, unit: float
         sig = a + bb * np.abs(d)
     elif b.kind == "direction":
         sig = a * unit + bb / hz("station", "to")
+    elif b.kind == "azimuth":
+        sig = a * unit + bb / hz("from", "to")
     elif b.kind == "angle":
         sig = a * unit + bb * np.sqrt(1 / hz("station", "from") ** 2 + 1 / hz("station", "to")
                                       ** 2)
