@@ -261,7 +261,8 @@ async def network(
     y north, z up; azimuth = atan2(Δx, Δy), clockwise from north; no earth curvature or
     refraction; instrument and target heights `from_dh`, `to_dh`). Gauss–Newton from the
     given (approximate) coordinates; one orientation unknown per direction set. Free
-    networks: the datum defect is detected and fixed by the minimum-norm condition on the datum points (`gauge` in the answer).
+    networks: the datum defect is detected and fixed by the minimum-norm condition on the
+    datum points (`gauge` in the answer).
     Per point: coordinates, both covariances, standard (1σ) error ellipse (2D) or ellipsoid
     (3D); per observation: observed, fitted and a priori std, and in `diagnostics` the full
     self-diagnosis (one group per observation, in request order; angular quantities in
