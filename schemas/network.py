@@ -162,16 +162,27 @@ class ZenithAngle(_Heights):
 
 
 class CoordinateObservation(_VectorObservation):
-    """Observed coordinates of one point (all dimensions): one d-dimensional group."""
+    """Observed coordinates of one point (`point`), or of several points correlated with each
+    other (`points`; e.g. the coordinates of an earlier adjustment with their full
+    covariance), all dimensions: one group of d (k·d) values."""
 
     type: Literal["coordinates"]
-    point: PointName
+    point: PointName | None = Field(None, description="The point (or give `points`).")
+    points: list[PointName] | None = Field(None, min_length=1,
+                                           description="Several points: `value` holds their "
+                                                       "coordinates concatenated (d per "
+                                                       "point, in this order).")
     value: Vector = Field(description="The coordinates, as in `points[].coordinates` "
-                                      "(d values).")
-    covariance: Matrix | None = Field(None, description="d×d covariance (length units²); "
-                                                        "give this or `std`.")
-    std: list[PositiveFloat] | None = Field(None, description="d standard deviations "
+                                      "(d values; k·d for `points`).")
+    covariance: Matrix | None = Field(None, description="d×d (k·d × k·d) covariance (length "
+                                                        "units²); give this or `std`.")
+    std: list[PositiveFloat] | None = Field(None, description="d (k·d) standard deviations "
                                                               "(diagonal covariance).")
+
+    @model_validator(mode="after")
+    def _one_point_form(self) -> CoordinateObservation:
+        exactly_one(self, ("point", "points"), "a coordinates observation")
+        return self
 
 
 class GnssBaseline(_VectorObservation):
@@ -297,6 +308,20 @@ class DatumAxes(StrictModel):
                                                        "e.g. `[\"x\", \"y\"]`.")
 
 
+class CorrelatedObservations(StrictModel):
+    """A full covariance over several scalar observations; they form one observation group
+    (w-test of the group, its redundancy, MDB and sensitivity as for every group)."""
+
+    observations: list[Index] = Field(min_length=1, description="0-based indices into "
+                                                                "`observations` (scalar "
+                                                                "ones; each in at most one "
+                                                                "entry).")
+    covariance: Matrix = Field(description="k×k covariance in the order of `observations`; "
+                                           "it replaces their `std` (angles in `angle_unit`, "
+                                           "so variances in angle_unit²; mixed rows give "
+                                           "mixed units).")
+
+
 class Datum(StrictModel):
     """The gauge of a free network (Förstner ch. 15): the minimum-norm condition (the
     S-transformation) on the datum points — their coordinates change as little as possible,
@@ -331,6 +356,10 @@ class NetworkRequest(StrictModel):
                                                   "gauge. Omitted, a free network uses all "
                                                   "points; refused when fixed points already "
                                                   "fix the datum.")
+    correlated: list[CorrelatedObservations] | None = Field(
+        None, description="Scalar observations correlated with each other (the directions of "
+                          "one set, the height differences of one line): each entry one "
+                          "observation group of the self-diagnosis.")
     relative: list[Annotated[list[PointName], Field(min_length=2, max_length=2)]] | None = (
         Field(None, description="Point pairs [from, to] for relative error ellipses of "
                                 "to − from."))
@@ -429,6 +458,9 @@ class ObservationResult(BaseModel):
                                                    "rescaled by the component's σ̂_k).")
     removed: bool | None = Field(None, description="With data snooping only: whether data "
                                                    "snooping removed this observation.")
+    group: int | None = Field(None, description="With `correlated` entries only: the "
+                                                "`diagnostics` group of this observation "
+                                                "(without them, group g is observation g).")
 
 
 class Solver(BaseModel):
@@ -456,9 +488,12 @@ class NetworkResponse(BaseModel):
     observations: list[ObservationResult]
     diagnostics: list[GroupDiagnostic] = Field(description="One per observation (in request "
                                                            "order), as every estimation "
-                                                           "endpoint; angle residuals, "
-                                                           "estimated errors and MDBs in "
-                                                           "`angle_unit`.")
+                                                           "endpoint — except that a "
+                                                           "`correlated` entry is one group, "
+                                                           "at its first observation "
+                                                           "(`observations[].group`); angle "
+                                                           "residuals, estimated errors and "
+                                                           "MDBs in `angle_unit`.")
     variance_factor: VarianceFactor
     summary: Summary
     test_levels: TestLevels

@@ -56,14 +56,17 @@ class Reference:
         self.n_coord = int((~self.fixed).sum())
         self.sets: dict[str, int] = {}
         self.obs = []
-        for o in spec["observations"]:
+        correlated = {g for c in spec.get("correlated") or [] for g in c["observations"]}
+        for k, o in enumerate(spec["observations"]):
             kind = o["type"]
             rec = {"kind": kind}
             for role in ("station", "from", "to", "point"):
                 if role in o:
                     rec[role] = index[o[role]]
+            if o.get("points") is not None:           # coordinates of several points
+                rec["points"] = [index[n] for n in o["points"]]
             if kind in ("coordinates", "gnss_baseline"):
-                m = d if kind == "coordinates" else 3
+                m = d * len(rec.get("points", [0])) if kind == "coordinates" else 3
                 val = np.asarray(o["value"], dtype=float)
                 if "covariance" in o:
                     cov = np.asarray(o["covariance"], dtype=float)
@@ -73,7 +76,7 @@ class Reference:
                 m = 1
                 s = self.unit if kind in ANGULAR else 1.0
                 val = np.array([float(o["value"]) * s])
-                cov = np.array([[(float(o["std"]) * s) ** 2]])
+                cov = None if k in correlated else np.array([[(float(o["std"]) * s) ** 2]])
             if kind == "direction":
                 key = str(o.get("set") or o["station"])
                 rec["set"] = self.sets.setdefault(key, len(self.sets))
@@ -86,14 +89,24 @@ class Reference:
         self.angular = np.concatenate([np.full(r["m"], r["kind"] in ANGULAR)
                                        for r in self.obs])
         self.observed = np.concatenate([r["value"] for r in self.obs])
-        blocks = [np.linalg.cholesky(r["cov"]) for r in self.obs]
-        self.Lw = np.zeros((self.N, self.N))            # Σ = L Lᵀ, whitening L⁻¹
+        first = np.concatenate([[0], np.cumsum([r["m"] for r in self.obs])])
         self.Sigma = np.zeros((self.N, self.N))
-        k = 0
-        for r, L in zip(self.obs, blocks, strict=True):
-            self.Lw[k:k + r["m"], k:k + r["m"]] = np.linalg.inv(L)
-            self.Sigma[k:k + r["m"], k:k + r["m"]] = r["cov"]
-            k += r["m"]
+        for k, r in enumerate(self.obs):
+            if r["cov"] is not None:
+                self.Sigma[first[k]:first[k + 1], first[k]:first[k + 1]] = r["cov"]
+        # test groups: one per observation, a correlated entry one group at its first member
+        self.groups = {k: [k] for k in range(len(self.obs)) if k not in correlated}
+        for c in spec.get("correlated") or []:
+            ids = list(c["observations"])
+            s = np.array([self.unit if self.obs[g]["kind"] in ANGULAR else 1.0 for g in ids])
+            C = np.asarray(c["covariance"], dtype=float) * np.outer(s, s)
+            rows = first[ids]
+            self.Sigma[np.ix_(rows, rows)] = C
+            self.groups[min(ids)] = ids
+        self.groups = [self.groups[k] for k in sorted(self.groups)]
+        self.group_rows = [np.concatenate([np.arange(first[g], first[g + 1]) for g in ids])
+                           for ids in self.groups]
+        self.Lw = np.linalg.inv(np.linalg.cholesky(self.Sigma))   # Σ = L Lᵀ, whitening L⁻¹
         self.pairs = [tuple(p) for p in spec.get("relative") or []]
         dp = (spec.get("datum") or {}).get("points")
         self.datum_given = dp is not None
@@ -143,8 +156,9 @@ class Reference:
             kind, m = r["kind"], r["m"]
             rows = slice(row, row + m)
             if kind == "coordinates":
-                f[rows] = X[r["point"]]
-                put(r["point"], np.eye(d), rows)
+                for i, p in enumerate(r.get("points", [r.get("point")])):
+                    f[row + i * d: row + (i + 1) * d] = X[p]
+                    put(p, np.eye(d), slice(row + i * d, row + (i + 1) * d))
             elif kind == "gnss_baseline":
                 f[rows] = X[r["to"]] - X[r["from"]]
                 put(r["to"], np.eye(3), rows)
@@ -371,10 +385,9 @@ class Reference:
         s2 = float(vw @ vw) / redundancy if redundancy > 0 else None
         Qvv = self.Sigma - J @ Npinv @ J.T
         red, test = [], []
-        row = 0
-        for o in self.obs:
-            m = o["m"]
-            blk = slice(row, row + m)
+        for blk in self.group_rows:
+            m = blk.size
+            row = blk[0]
             Rw = np.eye(m) - (Jw[blk] @ Npinv @ Jw[blk].T)
             red.append(float(np.trace(Rw)))
             rmin = np.linalg.eigvalsh(0.5 * (Rw + Rw.T))[0]
@@ -383,9 +396,8 @@ class Reference:
             elif m == 1:
                 test.append(float(-v[row] / np.sqrt(Qvv[row, row])))
             else:
-                X2 = float(v[blk] @ np.linalg.solve(Qvv[blk, blk], v[blk]))
+                X2 = float(v[blk] @ np.linalg.solve(Qvv[np.ix_(blk, blk)], v[blk]))
                 test.append(np.sqrt(X2 / m))
-            row += m
         X, o = self.unpack(x)
         P, d = len(self.names), self.dim
         pcov = np.zeros((P, d, d))

@@ -52,13 +52,16 @@ def _smallest_angle(h: np.ndarray) -> float:
 
 def simulate(dim: int, n: int, n_fixed: int, types: list[str], density: float, n_sets: int,
              datum: str, solver: str, unit: str, seed: int, min_angle: float = 5.0,
-             partial: bool = False, heights: bool = False) -> tuple[dict, np.ndarray]:
+             partial: bool = False, heights: bool = False, correlated: bool = False
+             ) -> tuple[dict, np.ndarray]:
     """A network spec (observations simulated from the true coordinates with noise,
     approximate coordinates within a few cm) and the true coordinates. ``partial``: fixed
     points of 2D and 3D networks fix some axes only (plan or height in 3D, one axis in 2D),
     and datum subsets may name some axes of a point. ``heights``: slope distances, zenith
     angles and height differences between an instrument and a target above the marks
-    (``from_dh``, ``to_dh`` of 1–2 m)."""
+    (``from_dh``, ``to_dh`` of 1–2 m). ``correlated``: one or two ``correlated`` entries of
+    2–4 scalar observations with a random correlation (the diagonal their σ², some without
+    their own std), and the coordinate observations of two points as one observation."""
     rng = np.random.default_rng(seed)
     while True:                                   # points at least 60 m apart (horizontally)
         if dim == 1:
@@ -133,7 +136,31 @@ def simulate(dim: int, n: int, n_fixed: int, types: list[str], density: float, n
                 val = T[p] + np.linalg.cholesky(C) @ rng.normal(size=dim)
                 obs.append({"type": "coordinates", "point": names[p], "value": val.tolist(),
                             "covariance": C.tolist()})
+    if correlated and "coordinates" in types:      # two points' coordinates, correlated
+        pair = [p for p in range(n) if p not in fixed][:2]
+        if len(pair) == 2:
+            C = _spd(rng, 2 * dim, 0.02)
+            val = T[pair].ravel() + np.linalg.cholesky(C) @ rng.normal(size=2 * dim)
+            obs.append({"type": "coordinates", "points": [names[p] for p in pair],
+                        "value": val.tolist(), "covariance": C.tolist()})
     rng.shuffle(obs)
+    entries = []
+    scalar = [k for k, o in enumerate(obs) if o["type"] not in ("coordinates", "gnss_baseline")]
+    if correlated and len(scalar) >= 2:
+        rng.shuffle(scalar)
+        for _ in range(int(rng.integers(1, 3))):
+            size = min(int(rng.integers(2, 5)), len(scalar))
+            ids, scalar = sorted(scalar[:size], reverse=rng.random() < 0.5), scalar[size:]
+            if len(ids) < 2:
+                break
+            sd = np.array([obs[k]["std"] for k in ids])
+            R = _spd(rng, len(ids), 1.0)
+            R = R / np.sqrt(np.outer(np.diag(R), np.diag(R)))
+            entries.append({"observations": [int(k) for k in ids],
+                            "covariance": (R * np.outer(sd, sd)).tolist()})
+            for k in ids:
+                if rng.random() < 0.5:
+                    del obs[k]["std"]
     if not obs:
         obs.append({"type": TYPES[dim][0], "from": names[0], "to": names[1],
                     "value": float(T[1, -1] - T[0, -1]), "std": 0.002}
@@ -153,6 +180,8 @@ def simulate(dim: int, n: int, n_fixed: int, types: list[str], density: float, n
             "observations": obs}
     free = [p for p in range(n) if fixes.get(p) is not True and len(fixes.get(p) or []) < dim]
     spec["relative"] = [[names[a], names[b]] for a, b in pairs if rng.random() < 0.3]
+    if entries:
+        spec["correlated"] = entries
     if datum == "subset" and len(free) >= 2 and (not fixed or rng.random() < 0.2):
         size = int(rng.integers(2, len(free) + 1))
         chosen = [names[p] for p in rng.choice(free, size, replace=False)]
@@ -177,7 +206,8 @@ def networks(draw):
             "solver": draw(st.sampled_from(["dense", "sparse"])),
             "unit": draw(st.sampled_from(["rad", "gon", "deg"])),
             "seed": draw(st.integers(0, 2 ** 32 - 1)),
-            "partial": draw(st.booleans()), "heights": draw(st.booleans())}
+            "partial": draw(st.booleans()), "heights": draw(st.booleans()),
+            "correlated": draw(st.booleans())}
 
 
 # -- the comparison -----------------------------------------------------------------------------

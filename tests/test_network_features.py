@@ -11,7 +11,7 @@ import itertools
 import numpy as np
 import pytest
 
-from engine.errors import InvalidInput
+from engine.errors import EngineError, InvalidInput
 from engine.network import adjust_network
 from tests.network_reference import Reference, azimuth
 from tests.test_network_crosscheck import compare
@@ -205,3 +205,147 @@ def test_an_azimuth_removes_the_rotation_of_a_free_network(solver):
     res = adjust_network(plane)
     assert sorted(res.gauge.freedoms) == ["translation x", "translation y"]
     assert compare(plane) == "adjusted"
+
+
+# -- 4. correlated observations ----------------------------------------------------------------
+def _three_lines(correlated: list | None, solver="dense") -> dict:
+    spec = {"dimension": 1, "solver": solver,
+            "points": [{"name": "A", "coordinates": [10.0], "fixed": True},
+                       {"name": "B", "coordinates": [12.0]}],
+            "observations": [{"type": "height_difference", "from": "A", "to": "B",
+                              "value": v, "std": 0.002} for v in (2.0031, 1.9987, 2.0012)]}
+    if correlated is not None:
+        spec["correlated"] = correlated
+    return spec
+
+
+@pytest.mark.parametrize("solver", ["dense", "sparse"])
+def test_correlated_height_differences_are_the_generalised_least_squares_mean(solver):
+    """Three height differences A → B, the first two correlated (ρ = 0.6, σ 2 and 3 mm):
+    x̂ = (1ᵀΣ⁻¹l)/(1ᵀΣ⁻¹1), σ² = 1/(1ᵀΣ⁻¹1), Ω = vᵀΣ⁻¹v; the correlated pair is one group,
+    its redundancy tr(R_gg) with R = I − 1(1ᵀΣ⁻¹1)⁻¹1ᵀΣ⁻¹, its test √(X/2) with
+    X = v_gᵀ (Σ_vv)_gg⁻¹ v_g (Σ_vv = Σ − 1σ²1ᵀ)."""
+    C2 = np.array([[0.002 ** 2, 0.6 * 0.002 * 0.003], [0.6 * 0.002 * 0.003, 0.003 ** 2]])
+    spec = _three_lines([{"observations": [1, 0], "covariance": C2[::-1, ::-1].tolist()}],
+                        solver)
+    del spec["observations"][0]["std"]                 # the matrix replaces the std
+    res = adjust_network(spec)
+    Sigma = np.zeros((3, 3))
+    Sigma[:2, :2] = C2
+    Sigma[2, 2] = 0.002 ** 2
+    W = np.linalg.inv(Sigma)
+    one = np.ones(3)
+    l = np.array([2.0031, 1.9987, 2.0012])
+    var = 1 / (one @ W @ one)
+    x = var * (one @ W @ l)
+    assert res.coordinates[1, 0] == pytest.approx(10 + x, abs=1e-10)
+    assert res.covariance[1, 0, 0] == pytest.approx(var, rel=1e-9)
+    v = x - l
+    assert res.variance_factor.omega == pytest.approx(v @ W @ v, rel=1e-8)
+    diag = res.diagnostics
+    assert diag.n_groups == 2
+    R = np.eye(3) - np.outer(one, one @ W) * var
+    assert diag.redundancy[0] == pytest.approx(np.trace(R[:2, :2]), abs=1e-9)
+    assert diag.redundancy[1] == pytest.approx(R[2, 2], abs=1e-9)
+    Qvv = Sigma - var * np.outer(one, one)
+    X = v[:2] @ np.linalg.solve(Qvv[:2, :2], v[:2])
+    assert diag.test_statistic[0] == pytest.approx(np.sqrt(X / 2), rel=1e-7)
+    np.testing.assert_allclose(res.observation_std, [0.002, 0.003, 0.002], rtol=1e-12)
+    assert compare(spec) == "adjusted"
+
+
+def test_an_uncorrelated_entry_changes_only_the_grouping():
+    """A diagonal covariance in a correlated entry: the same estimate and residuals as the
+    observations on their own; the two are now one group with the sum of their redundancy
+    numbers."""
+    alone = adjust_network(_three_lines(None))
+    grouped = adjust_network(_three_lines([{"observations": [0, 2],
+                                            "covariance": [[4e-6, 0.0], [0.0, 4e-6]]}]))
+    np.testing.assert_allclose(grouped.coordinates, alone.coordinates, atol=1e-12)
+    np.testing.assert_allclose(grouped.residual, alone.residual, atol=1e-12)
+    r = alone.diagnostics.redundancy
+    np.testing.assert_allclose(grouped.diagnostics.redundancy, [r[0] + r[2], r[1]], atol=1e-12)
+
+
+@pytest.mark.parametrize("solver", ["dense", "sparse"])
+def test_coordinates_of_several_points_in_one_observation(solver):
+    """A free 2D distance network held by the coordinates of two points, given once as two
+    coordinate observations and once as one observation of both points with the
+    block-diagonal covariance: the same adjustment; with a correlation between the points
+    the reference agrees."""
+    spec = _plan_and_levelling({})
+    obs = [o for o in spec["observations"] if o["type"] == "distance"]
+    pts = [{"name": p["name"], "coordinates": p["coordinates"][:2]} for p in spec["points"]]
+    Ca = np.array([[4e-4, 1e-4], [1e-4, 3e-4]])
+    Cb = np.array([[2e-4, -5e-5], [-5e-5, 5e-4]])
+    a, b = [1.3e-3, -0.8e-3], [-0.4e-3, 1.1e-3]
+    va, vb = (np.array(TRUE3["A"][:2]) + a).tolist(), (np.array(TRUE3["C"][:2]) + b).tolist()
+    two = {"dimension": 2, "solver": solver, "points": pts, "observations": [
+        *obs, {"type": "coordinates", "point": "A", "value": va, "covariance": Ca.tolist()},
+        {"type": "coordinates", "point": "C", "value": vb, "covariance": Cb.tolist()}]}
+    C = np.zeros((4, 4))
+    C[:2, :2], C[2:, 2:] = Ca, Cb
+    one = {**two, "observations": [*obs, {"type": "coordinates", "points": ["A", "C"],
+                                          "value": va + vb, "covariance": C.tolist()}]}
+    r2, r1 = adjust_network(two), adjust_network(one)
+    assert r1.gauge is None and r2.gauge is None
+    np.testing.assert_allclose(r1.coordinates, r2.coordinates, atol=1e-9)
+    np.testing.assert_allclose(r1.covariance, r2.covariance, rtol=1e-7, atol=1e-14)
+    assert r1.diagnostics.redundancy[-1] == pytest.approx(
+        r2.diagnostics.redundancy[-2:].sum(), abs=1e-9)
+    C[:2, 2:] = C[2:, :2] = [[1e-4, 0.0], [0.0, 1e-4]]
+    one["observations"][-1]["covariance"] = C.tolist()
+    assert compare(one) == "adjusted"
+
+
+def test_correlated_entries_are_checked():
+    spec = _three_lines([{"observations": [0, 3], "covariance": np.eye(2).tolist()}])
+    with pytest.raises(InvalidInput, match="not an observation index") as info:
+        adjust_network(spec)
+    assert info.value.path == ("correlated", 0, "observations", 1)
+    spec = _three_lines([{"observations": [0, 1], "covariance": [[1.0, 2.0], [2.0, 1.0]]}])
+    with pytest.raises(EngineError, match="positive definite"):
+        adjust_network(spec)
+    spec = _three_lines([{"observations": [0, 1], "covariance": np.eye(2).tolist()},
+                         {"observations": [1, 2], "covariance": np.eye(2).tolist()}])
+    with pytest.raises(InvalidInput, match="at most one") as info:
+        adjust_network(spec)
+    assert info.value.path == ("correlated", 1, "observations", 0)
+
+
+def _client():
+    from fastapi.testclient import TestClient
+
+    from app.main import create_app
+    from app.settings import Settings
+    return TestClient(create_app(Settings()))
+
+
+def test_http_partial_fixes_correlated_groups_and_several_points():
+    """Through HTTP: `fixed` as a list of axes echoed, the correlated entry one diagnostics
+    group (`observations[].group`), a coordinates observation of several points, and data
+    snooping refused with correlated entries (a 422 naming `correlated`)."""
+    from tests.api import strict_json
+
+    client = _client()
+    spec = _three_lines([{"observations": [0, 2], "covariance": [[4e-6, 1e-6], [1e-6, 4e-6]]}])
+    r = client.post("/v1/adjust/network", json=spec)
+    assert r.status_code == 200, r.text
+    doc = strict_json(r)
+    assert [o["group"] for o in doc["observations"]] == [0, 1, 0]
+    assert len(doc["diagnostics"]) == 2
+    assert doc["diagnostics"][0]["indices"] == [0, 2]
+    r = client.post("/v1/adjust/network", json={**spec, "options": {"outliers": "snooping"}})
+    assert r.status_code == 422
+    assert strict_json(r)["errors"][0]["path"] == "correlated"
+    spec3 = _plan_and_levelling({"A": True, "B": ["x", "y"], "C": ["z"]})
+    spec3["observations"].append({"type": "coordinates", "points": ["D", "E"],
+                                  "value": TRUE3["D"] + TRUE3["E"], "std": [0.01] * 6})
+    r = client.post("/v1/adjust/network", json=spec3)
+    assert r.status_code == 200, r.text
+    doc = strict_json(r)
+    assert [p["fixed"] for p in doc["points"]] == [True, ["x", "y"], ["z"], False, False]
+    assert doc["points"][1]["std"][:2] == [0.0, 0.0] and doc["points"][1]["std"][2] > 0
+    assert doc["observations"][-1]["points"] == ["D", "E"]
+    assert len(doc["observations"][-1]["observed"]) == 6
+    assert "group" not in doc["observations"][0]

@@ -151,10 +151,16 @@ def _observations(req: NetworkRequest, r: NetworkResult, kept: np.ndarray | None
     position = {int(g): k for k, g in enumerate(np.arange(len(rows)) if kept is None
                                                else np.asarray(kept))}
     out = []
+    group_of = _group_of(req)
     for g, o in enumerate(req.observations):
         entry: dict[str, Any] = {"type": o.type}
         for key in POINT_KEYS[o.type]:
             entry["from" if key == "from_" else key] = getattr(o, key)
+        if o.type == "coordinates" and o.points is not None:
+            del entry["point"]
+            entry["points"] = list(o.points)
+        if group_of is not None:
+            entry["group"] = group_of[g]
         if o.type == "direction" and o.set is None:
             entry["set"] = o.station
         if g in position:
@@ -165,6 +171,27 @@ def _observations(req: NetworkRequest, r: NetworkResult, kept: np.ndarray | None
         if kept is not None:
             entry["removed"] = g not in position
         out.append(entry)
+    return out
+
+
+def _group_of(req: NetworkRequest) -> list[int] | None:
+    """With ``correlated`` entries: the diagnostics group of every observation (groups in the
+    order of their first observation), else None (group g = observation g)."""
+    if not req.correlated:
+        return None
+    entry_of = {g: e for e, c in enumerate(req.correlated) for g in c.observations}
+    out, first = [], {}
+    n = 0
+    for g in range(len(req.observations)):
+        e = entry_of.get(g)
+        if e is None:
+            out.append(n)
+            n += 1
+        else:
+            if e not in first:
+                first[e] = n
+                n += 1
+            out.append(first[e])
     return out
 
 

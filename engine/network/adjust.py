@@ -91,9 +91,28 @@ def _choose_solver(choice: str, n_rows: int, n_unknowns: int):
 
 
 # -- stochastic model -------------------------------------------------------------------------
+def observation_groups(model: NetworkModel) -> list[np.ndarray]:
+    """The observation groups (observation indices each): one per observation, except that
+    the observations of a ``correlated`` entry form one group, placed at its first
+    observation (groups ordered by their first observation)."""
+    entry_of = {int(g): e for e, (ids, _C) in enumerate(model.correlated) for g in ids}
+    out, done = [], set()
+    for k in range(model.n_obs):
+        e = entry_of.get(k)
+        if e is None:
+            out.append(np.array([k]))
+        elif e not in done:
+            done.add(e)
+            out.append(model.correlated[e][0])
+    return out
+
+
 def _stochastic(model: NetworkModel) -> tuple[Groups, ObservationCovariance, sp.csr_matrix]:
-    """One group per observation (consecutive rows), its covariance, and the sparse
-    block-diagonal whitening L⁻¹ (Σ = L Lᵀ, Cholesky per block as in ObservationCovariance)."""
+    """One group per observation (consecutive rows) — or per ``correlated`` entry
+    (``observation_groups``) —, its covariance, and the sparse block-diagonal whitening L⁻¹
+    (Σ = L Lᵀ, Cholesky per block as in ObservationCovariance)."""
+    if model.correlated:
+        return _correlated_stochastic(model)
     dims = np.diff(model.obs_rows)
     g = Groups.__new__(Groups)
     g.n_obs = model.n_rows
@@ -112,6 +131,35 @@ def _stochastic(model: NetworkModel) -> tuple[Groups, ObservationCovariance, sp.
         stacks[b.m][pos[b.obs]] = b.cov
     cov = ObservationCovariance("blocks", model.n_rows, blocks=stacks, groups=g,
                                 path=("observations",))
+    rows, cols, vals = [], [], []
+    for d, (_gids, idx) in g.by_dimension.items():
+        Li = np.linalg.inv(np.linalg.cholesky(stacks[d]))
+        rows.append(np.broadcast_to(idx[:, :, None], Li.shape).ravel())
+        cols.append(np.broadcast_to(idx[:, None, :], Li.shape).ravel())
+        vals.append(Li.ravel())
+    Linv = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+                         shape=(model.n_rows, model.n_rows))
+    return g, cov, Linv
+
+
+def _correlated_stochastic(model: NetworkModel
+                           ) -> tuple[Groups, ObservationCovariance, sp.csr_matrix]:
+    """``_stochastic`` with correlated entries: the groups' rows need not be consecutive."""
+    members = observation_groups(model)
+    own = {}
+    for b in model.blocks:
+        for n, k in enumerate(b.obs):
+            own[int(k)] = b.cov[n]
+    whole = {int(ids[0]): C for ids, C in model.correlated}
+    rows_of = [np.concatenate([np.arange(model.obs_rows[k], model.obs_rows[k + 1])
+                               for k in ids]) for ids in members]
+    g = Groups(model.n_rows, rows_of, path=("correlated",))
+    stacks = {}
+    for d, (gids, _idx) in g.by_dimension.items():
+        stacks[d] = np.stack([whole[int(members[j][0])] if int(members[j][0]) in whole
+                              else own[int(members[j][0])] for j in gids])
+    cov = ObservationCovariance("blocks", model.n_rows, blocks=stacks, groups=g,
+                                path=("correlated",))
     rows, cols, vals = [], [], []
     for d, (_gids, idx) in g.by_dimension.items():
         Li = np.linalg.inv(np.linalg.cholesky(stacks[d]))
@@ -224,7 +272,8 @@ def error_ellipses(cov: np.ndarray, cov_emp: np.ndarray | None, unit: float
 def _in_units(diag, model: NetworkModel):
     """Diagnostics with residuals, estimated errors and MDBs of angles in angle_unit."""
     row = np.where(model.row_angular, 1.0 / model.unit, 1.0)
-    grp = row[model.obs_rows[:-1]]
+    grp = row[[model.obs_rows[ids[0]] for ids in observation_groups(model)]
+              if model.correlated else model.obs_rows[:-1]]
     return replace(diag, residual=diag.residual * row, estimated_error=diag.estimated_error * row,
                    mdb=diag.mdb * grp)
 
@@ -319,6 +368,8 @@ def adjust_network(spec: dict[str, Any], options: TestOptions | None = None, *,
         scale = np.asarray(variance_scale, dtype=float).reshape(model.n_obs)
         for b in model.blocks:
             b.cov = b.cov * scale[b.obs][:, None, None]
+        model.correlated = [(ids, C * np.sqrt(np.outer(scale[ids], scale[ids])))
+                            for ids, C in model.correlated]
     pairs = _pairs(spec, model)
     dmask, datum_given = _datum_coordinates(spec, model)
     dp = np.flatnonzero(dmask.any(axis=1))
@@ -536,5 +587,5 @@ def _observed_in_units(model: NetworkModel, observed: np.ndarray) -> np.ndarray:
     for b in model.blocks:
         if b.kind == "coordinates":
             rows = b.row[:, None] + np.arange(b.m)
-            out[rows] += model.origin
+            out[rows] += np.tile(model.origin, b.m // model.dim)
     return out

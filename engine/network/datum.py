@@ -34,6 +34,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 from scipy import linalg
+from scipy.sparse.linalg import spsolve
 
 from ..errors import DegenerateConfiguration, InvalidInput
 from .observations import NetworkModel
@@ -449,6 +450,8 @@ def _orientations(model: NetworkModel, X: np.ndarray, o: np.ndarray) -> np.ndarr
     n_sets = o.size
     if n_sets == 0:
         return o
+    if any(model.obs_kind[int(g)] == "direction" for ids, _ in model.correlated for g in ids):
+        return _orientations_correlated(model, X, o)
     num = np.zeros(n_sets)
     den = np.zeros(n_sets)
     for b in model.blocks:
@@ -460,3 +463,50 @@ def _orientations(model: NetworkModel, X: np.ndarray, o: np.ndarray) -> np.ndarr
             num += np.bincount(b.sets, r * w, n_sets)
             den += np.bincount(b.sets, w, n_sets)
     return o + num / np.where(den > 0, den, 1.0)
+
+
+def _orientations_correlated(model: NetworkModel, X: np.ndarray, o: np.ndarray) -> np.ndarray:
+    """``_orientations`` when directions are correlated (``correlated`` entries): the
+    generalised least-squares fit of the orientations alone, (DᵀWD) δ = DᵀW r with D the
+    rows' set indicator, W = Σ⁻¹ per group and r the residuals at (X, o)."""
+    x = np.zeros(model.n_params)
+    free = model.pcol >= 0
+    x[model.pcol[free]] = X[free]
+    x[model.n_point_params:] = o
+    f, _ = model.evaluate(x, jacobian=False)
+    r = model.residual(f, model.observed())
+    n_sets = o.size
+    set_of_row = np.full(model.n_rows, -1, dtype=np.int64)
+    var = np.zeros(model.n_rows)
+    for b in model.blocks:
+        if b.kind == "direction":
+            set_of_row[b.row] = b.sets
+            var[b.row] = b.cov[:, 0, 0]
+    inside = np.zeros(model.n_rows, dtype=bool)
+    rows_a, cols_a, vals_a = [], [], []
+    rhs = np.zeros(n_sets)
+    for ids, C in model.correlated:
+        rows = model.obs_rows[ids]
+        inside[rows] = True
+        sel = set_of_row[rows] >= 0
+        if not sel.any():
+            continue
+        W = np.linalg.inv(C)
+        Dg = np.zeros((rows.size, n_sets))
+        Dg[np.flatnonzero(sel), set_of_row[rows[sel]]] = 1.0
+        used = np.unique(set_of_row[rows[sel]])
+        Ng = Dg[:, used].T @ W @ Dg[:, used]
+        rows_a.append(np.repeat(used, used.size))
+        cols_a.append(np.tile(used, used.size))
+        vals_a.append(Ng.ravel())
+        rhs[used] += Dg[:, used].T @ (W @ r[rows])
+    alone = (set_of_row >= 0) & ~inside
+    w = np.zeros(model.n_rows)
+    w[alone] = 1.0 / var[alone]
+    rows_a.append(set_of_row[alone])
+    cols_a.append(set_of_row[alone])
+    vals_a.append(w[alone])
+    rhs += np.bincount(set_of_row[alone], w[alone] * r[alone], n_sets)
+    A = sp.csc_matrix((np.concatenate(vals_a), (np.concatenate(rows_a),
+                                                np.concatenate(cols_a))), shape=(n_sets,) * 2)
+    return o + np.atleast_1d(spsolve(A, rhs))

@@ -43,7 +43,8 @@ def planned_observations(spec: dict[str, Any]) -> dict[str, Any]:
     plan = copy.deepcopy(spec)
     for o in plan.get("observations") or []:         # placeholders, so that parse accepts them
         if isinstance(o, dict) and o.get("value") is None:
-            m = {"coordinates": spec.get("dimension", 2), "gnss_baseline": 3}.get(o.get("type"))
+            m = {"coordinates": spec.get("dimension", 2) * len(o.get("points") or [0]),
+                 "gnss_baseline": 3}.get(o.get("type"))
             o["value"] = 0.0 if m is None else [0.0] * m
     model = parse(plan)
     x = model.start()
@@ -54,7 +55,7 @@ def planned_observations(spec: dict[str, Any]) -> dict[str, Any]:
         a, b = int(model.obs_rows[g]), int(model.obs_rows[g + 1])
         v = f[a:b].copy()
         if model.obs_kind[g] == "coordinates":
-            v = v + model.origin
+            v = v + np.tile(model.origin, v.size // model.dim)
         elif model.row_angular[a]:
             v = (np.mod(v, 2 * np.pi) if model.obs_kind[g] in ("direction", "azimuth")
                  else v) / unit

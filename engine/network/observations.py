@@ -94,9 +94,15 @@ def evaluate_block(b: Block, X: np.ndarray, o: np.ndarray, dim: int
     per role (n×m×dim) and the partial by the orientation unknown (n×m, directions)."""
     n = b.obs.size
     kind = b.kind
-    if kind == "coordinates":
-        f = X[b.pts["point"]]
-        return f, [("point", np.broadcast_to(np.eye(dim), (n, dim, dim)))], None
+    if kind == "coordinates":                # one point, or several points concatenated
+        roles = list(b.pts)
+        f = np.concatenate([X[b.pts[r]] for r in roles], axis=1)
+        parts = []
+        for c, r in enumerate(roles):
+            g = np.zeros((n, b.m, dim))
+            g[:, c * dim:(c + 1) * dim, :] = np.eye(dim)
+            parts.append((r, g))
+        return f, parts, None
     i, j = b.pts.get("from", b.pts.get("station")), b.pts["to"]
     if kind == "gnss_baseline":
         f = X[j] - X[i]
@@ -176,6 +182,8 @@ class NetworkModel:
     obs_kind: list[str]
     parameter_names: list[str] = field(default_factory=list)
     row_angular: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
+    # correlated scalar observations: (observation indices, covariance, internal units)
+    correlated: list[tuple[np.ndarray, np.ndarray]] = field(default_factory=list)
 
     @property
     def n_params(self) -> int:
@@ -359,6 +367,9 @@ def parse(spec: dict[str, Any]) -> NetworkModel:
     observations = spec.get("observations") or []
     if not observations:
         raise InvalidInput("a network needs observations", path=("observations",))
+    correlated = _correlated(spec, observations, unit)
+    correlated_of = {int(g): (e, i) for e, (ids, _C) in enumerate(correlated)
+                     for i, g in enumerate(ids)}
     per_type: dict[str, dict[str, list]] = {}
     set_index: dict[str, int] = {}
     set_station: list[int] = []
@@ -372,21 +383,22 @@ def parse(spec: dict[str, Any]) -> NetworkModel:
         if kind not in ALLOWED[dim]:
             raise InvalidInput(f"a {kind} observation is not possible in a {dim}D network",
                                path=(*path, "type"))
-        rec = per_type.setdefault(kind, {"obs": [], "pts": [], "value": [], "cov": [],
-                                         "sets": []})
+        roles, where = _roles(o, kind)
+        rec = per_type.setdefault((kind, tuple(roles)), {"obs": [], "pts": [], "value": [],
+                                                       "cov": [], "sets": [], "roles": roles})
         idx = []
-        for role in ROLES[kind]:
-            nm = o.get(role)
+        for role, at in zip(roles, where, strict=True):
+            nm = o.get(at[0]) if len(at) == 1 else o.get(at[0])[at[1]]
             if nm is None or str(nm) not in index:
                 raise InvalidInput(f"unknown point {nm!r}" if nm is not None else
                                    f"a {kind} observation needs '{role}'",
-                                   path=(*path, role))
+                                   path=(*path, *at))
             idx.append(index[str(nm)])
         if len(set(idx)) != len(idx):
             raise InvalidInput(f"a {kind} observation needs distinct points (got "
                                f"{', '.join(names[i] for i in idx)})",
-                               path=(*path, ROLES[kind][-1]))
-        m = dim if kind == "coordinates" else (3 if kind == "gnss_baseline" else 1)
+                               path=(*path, *where[-1]))
+        m = dim * len(roles) if kind == "coordinates" else (3 if kind == "gnss_baseline" else 1)
         n_rows_of[k] = m
         scale = unit if kind in ANGULAR else 1.0
         if kind not in ("coordinates", "gnss_baseline"):
@@ -400,6 +412,8 @@ def parse(spec: dict[str, Any]) -> NetworkModel:
                     raise InvalidCovariance(f"std must be positive, got {std}",
                                             path=(*path, "std"))
                 rec["cov"].append(np.array([[s * s]]))
+            elif k in correlated_of:
+                rec["cov"].append(np.zeros((1, 1)))          # set from the group's matrix
             else:
                 if kind not in models or models[kind] is None:
                     raise InvalidInput(f"a {kind} observation needs 'std' or a std model in "
@@ -408,7 +422,7 @@ def parse(spec: dict[str, Any]) -> NetworkModel:
         else:
             value = finite_array(o.get("value"), (*path, "value"), "value", (m,))
             if kind == "coordinates":
-                value = value - origin
+                value = value - np.tile(origin, m // dim)
             C = _covariance(o, m, path, 1.0)
             rec["cov"].append(C)
         if kind == "direction":
@@ -430,18 +444,22 @@ def parse(spec: dict[str, Any]) -> NetworkModel:
     obs_rows = np.concatenate([[0], np.cumsum(n_rows_of)])
     n_rows = int(obs_rows[-1])
     blocks = []
-    for kind, rec in per_type.items():
+    for (kind, _n), rec in per_type.items():
         obs = np.asarray(rec["obs"], dtype=np.int64)
         P = np.asarray(rec["pts"], dtype=np.int64)
         m = len(rec["value"][0])
         b = Block(kind=kind, obs=obs, row=obs_rows[obs], m=m,
-                  pts={r: P[:, c] for c, r in enumerate(ROLES[kind])},
+                  pts={r: P[:, c] for c, r in enumerate(rec["roles"])},
                   value=np.asarray(rec["value"], dtype=float).reshape(-1, m),
                   cov=np.zeros((obs.size, m, m)),
                   sets=np.asarray(rec["sets"], dtype=np.int64) if kind == "direction" else None,
                   dh=np.asarray(rec["dh"], dtype=float) if kind in HEIGHTS else None)
         _check_geometry(b, X0, dim, names)
         _stochastic_model(b, rec, X0, dim, unit, models)
+        for n, g in enumerate(b.obs):                    # correlated: the matrix's diagonal
+            if int(g) in correlated_of:
+                e, i = correlated_of[int(g)]
+                b.cov[n, 0, 0] = correlated[e][1][i, i]
         blocks.append(b)
     set_names = list(set_index)
     model = NetworkModel(dim=dim, angle_unit=unit_name, unit=unit, names=names, fixed=fixed,
@@ -449,13 +467,79 @@ def parse(spec: dict[str, Any]) -> NetworkModel:
                          set_names=set_names, set_station=np.asarray(set_station, np.int64),
                          blocks=blocks, n_rows=n_rows, n_obs=len(observations),
                          obs_rows=obs_rows, obs_kind=kinds,
-                         parameter_names=pnames + [f"o[{s}]" for s in set_names])
+                         parameter_names=pnames + [f"o[{s}]" for s in set_names],
+                         correlated=correlated)
     ang = np.zeros(n_rows, dtype=bool)
     for b in blocks:
         if b.angular:
             ang[b.row] = True
     model.row_angular = ang
     return model
+
+
+def _roles(o: dict, kind: str) -> tuple[list[str], list[tuple]]:
+    """The point roles of an observation and where each is named in it: a coordinate
+    observation of several points (``points``) has roles p0, p1, … (``("points", i)``)."""
+    if kind == "coordinates" and o.get("points") is not None:
+        pts = o.get("points")
+        if o.get("point") is not None:
+            raise InvalidInput("give 'point' or 'points', not both", path=("points",))
+        if not isinstance(pts, (list, tuple)) or not pts:
+            raise InvalidInput("'points' must list at least one point name", path=("points",))
+        return [f"p{i}" for i in range(len(pts))], [("points", i) for i in range(len(pts))]
+    return list(ROLES[kind]), [(r,) for r in ROLES[kind]]
+
+
+def _correlated(spec: dict, observations: list, unit: float) -> list[tuple[np.ndarray,
+                                                                           np.ndarray]]:
+    """``correlated`` entries: (observation indices, covariance in internal units). Scalar
+    observations only, each in at most one entry; the matrix (angles in angle_unit, so
+    variances in angle_unit²) replaces their individual std."""
+    out = []
+    seen: dict[int, int] = {}
+    for e, entry in enumerate(spec.get("correlated") or []):
+        path = ("correlated", e)
+        ids = entry.get("observations") if isinstance(entry, dict) else None
+        if not isinstance(ids, (list, tuple)) or not ids:
+            raise InvalidInput("a correlated entry lists its observations (0-based indices)",
+                               path=(*path, "observations"))
+        for i, g in enumerate(ids):
+            gpath = (*path, "observations", i)
+            if isinstance(g, bool) or not isinstance(g, (int, np.integer)) or not (
+                    0 <= g < len(observations)):
+                raise InvalidInput(f"{g!r} is not an observation index 0..{len(observations) - 1}",
+                                   path=gpath)
+            if int(g) in seen:
+                raise InvalidInput(f"observation {g} is in correlated entry {seen[int(g)]} "
+                                   f"and again in {e}: each observation in at most one",
+                                   path=gpath)
+            kind = observations[g].get("type")
+            if kind in ("coordinates", "gnss_baseline"):
+                raise InvalidInput(f"observation {g} is a {kind} (a vector with its own "
+                                   "covariance); correlated entries take scalar observations",
+                                   path=gpath)
+            seen[int(g)] = e
+        k = len(ids)
+        try:
+            C = np.asarray(entry.get("covariance"), dtype=float)
+        except (TypeError, ValueError) as exc:
+            raise InvalidInput("covariance must be a matrix of numbers",
+                               path=(*path, "covariance")) from exc
+        if C.shape != (k, k) or not np.all(np.isfinite(C)):
+            raise InvalidInput(f"covariance must be a finite {k}×{k} matrix (one row per "
+                               "listed observation)", path=(*path, "covariance"))
+        if not np.allclose(C, C.T, rtol=1e-10, atol=0.0):
+            raise InvalidCovariance("the covariance must be symmetric",
+                                    path=(*path, "covariance"))
+        s = np.array([unit if observations[g].get("type") in ANGULAR else 1.0 for g in ids])
+        C = 0.5 * (C + C.T) * np.outer(s, s)
+        try:
+            np.linalg.cholesky(C)
+        except np.linalg.LinAlgError as exc:
+            raise InvalidCovariance("the covariance must be positive definite",
+                                    path=(*path, "covariance")) from exc
+        out.append((np.asarray(ids, dtype=np.int64), C))
+    return out
 
 
 def _heights(o: dict, kind: str, path: tuple) -> float:

@@ -154,6 +154,17 @@ class NetworkProblem(Problem):
         return group_test(w, Sgg)
 
 
+def _no_correlated(spec: dict[str, Any], what: str) -> None:
+    """The strategies remove and rescale observations one by one: refused (InvalidInput)
+    with ``correlated`` entries, whose groups span several observations."""
+    if spec.get("correlated"):
+        raise InvalidInput(f"{what} is not available with correlated observations "
+                           "(`correlated`): its groups span several observations; adjust "
+                           "without options.outliers / options.variance_components (the "
+                           "answer tests every correlated group as one)",
+                           path=("correlated",))
+
+
 @dataclass
 class NetworkSnooping:
     """``snooping``: the ``engine.robust.SnoopingResult`` (``snooping.result`` is the
@@ -175,6 +186,7 @@ def snoop_network(spec: dict[str, Any], options: TestOptions | None = None, *,
     """Iterated data snooping of a network (Baarda; seed ch. 6; module doc): remove the
     rejected observation with the smallest p-value, re-adjust, re-test, until none is
     rejected or ``max_removals`` (default: a quarter of the observations, at most 10)."""
+    _no_correlated(spec, "data snooping")
     problem = NetworkProblem(spec, options)
     s = snoop(problem, max_removals=max_removals)
     return NetworkSnooping(snooping=s, misclosures={r.group: problem.misclosures[r.group]
@@ -243,6 +255,7 @@ def network_variance_components(spec: dict[str, Any], options: TestOptions | Non
     ``engine.variance_components`` whose ``result`` is the NetworkResult adjusted with the
     estimated components (``group_factors``: the factor of every observation's covariance).
     Not converged within ``max_iterations`` → ``NotConverged`` with the history."""
+    _no_correlated(spec, "variance components")
     if method == "scoring":
         raise InvalidInput("method 'scoring' is not available for networks: the REML "
                            "information it needs, tr(N⁻¹N_j N⁻¹N_k), takes dense U×U products "
