@@ -44,6 +44,13 @@ class RankDeficient(EngineError):
     code = "rank_deficient"
 
 
+class DisconnectedNetwork(RankDeficient):
+    """A network in parts that no observation connects, which one adjustment cannot give a
+    datum each; ``components`` (extra) lists the parts' point names."""
+
+    code = "disconnected_network"
+
+
 class SingularConstraints(EngineError):
     """The covariance of the constraints (Bᵀ Σ B in the Gauss–Helmert model) is singular."""
 

@@ -291,6 +291,15 @@ class NetworkOptions(TestOptions):
     variance_components: NetworkVarianceComponents | None = Field(
         None, description="Variance components per observation type (Förstner ch. 8), reported "
                           "in `variance_components`.")
+    confidence: Annotated[float, Field(strict=True, gt=0, lt=1)] = Field(
+        0.95, description="Probability of the confidence ellipses (`ellipse.confidence`, "
+                          "`ellipsoid.confidence`) given beside the standard ones: semi-axes "
+                          "× √χ²_d(p) (theoretical), × √(d·F_{d,R}(p)) (empirical, σ̂0).")
+    ignore_undeclared_points: bool = Field(
+        False, description="Observations naming points that are not in `points` are dropped "
+                           "and listed in `ignored_observations` (default: a 422 naming the "
+                           "point). The answer then covers the kept observations, renumbered "
+                           "in request order.")
 
     @model_validator(mode="after")
     def _one_strategy(self) -> NetworkOptions:
@@ -378,6 +387,22 @@ class NetworkRequest(StrictModel):
 # --- response (documentation of the contract; serialised in app/routers/network.py) ---------
 
 
+class ConfidenceEllipse(BaseModel):
+    """The confidence region of probability `options.confidence` (default 0.95) beside the
+    standard ellipse: semi-axes × `scale` = √χ²_d(p) (σ0 known), the empirical ones ×
+    `scale_empirical` = √(d·F_{d,R}(p)) (σ̂0 from the redundancy R; null without)."""
+
+    probability: Number
+    scale: Number
+    scale_empirical: Number | None = None
+    semi_major: Number | None = None
+    semi_minor: Number | None = None
+    semi_major_empirical: Number | None = None
+    semi_minor_empirical: Number | None = None
+    semi_axes: list[Number] | None = Field(None, description="3D: the ellipsoid's.")
+    semi_axes_empirical: list[Number] | None = None
+
+
 class Ellipse(BaseModel):
     """Standard (1σ) error ellipse of a 2D point (or of a 2D coordinate difference)."""
 
@@ -388,6 +413,7 @@ class Ellipse(BaseModel):
     semi_major_empirical: Number = Field(description="σ̂0-scaled; null when the redundancy "
                                                      "is 0.")
     semi_minor_empirical: Number
+    confidence: ConfidenceEllipse | None = None
 
 
 class Ellipsoid(BaseModel):
@@ -397,6 +423,7 @@ class Ellipsoid(BaseModel):
     axes: list[list[Number]] = Field(description="Unit axis vectors [x, y, z], one per "
                                                  "semi-axis, in the same order.")
     semi_axes_empirical: list[Number] | None = None
+    confidence: ConfidenceEllipse | None = None
 
 
 class PointResult(BaseModel):
@@ -412,6 +439,12 @@ class PointResult(BaseModel):
     covariance_empirical: list[list[Number]] | None
     ellipse: Ellipse | None = None
     ellipsoid: Ellipsoid | None = None
+    horizontal_ellipse: Ellipse | None = Field(None, description="3D: the standard ellipse "
+                                                                 "of the plan (x, y) block.")
+    mean_position_error: Number | None = Field(None, description="Helmert's √(tr Σ): 2D "
+                                                                 "√(σx² + σy²), 3D with σz², "
+                                                                 "1D σh (theoretical).")
+    mean_position_error_empirical: Number | None = None
 
 
 class OrientationResult(BaseModel):
@@ -472,6 +505,51 @@ class Solver(BaseModel):
     ordering: str | None = None
 
 
+class M0ByType(BaseModel):
+    m0_prime_over_m0: Number | None = Field(description="√(Ω_k / r_k): the a posteriori "
+                                                        "standard deviation of unit weight "
+                                                        "of the type over the a priori one "
+                                                        "(null without redundancy).")
+    count: int
+    redundancy: Number
+
+
+class M0Decrease(BaseModel):
+    observation: int = Field(description="The observation (its group's first) whose "
+                                         "elimination lowers σ̂0 most.")
+    group: int
+    m0: Number = Field(description="σ̂0 = √(Ω/R).")
+    m0_after: Number = Field(description="√((Ω − X_g)/(R − d_g)) without the group.")
+    ratio: Number | None
+
+
+class MeanPositionError(BaseModel):
+    max: Number
+    max_at: str
+    mean: Number
+    max_empirical: Number | None = None
+    mean_empirical: Number | None = None
+
+
+class NetworkSummary(Summary):
+    """The summary of every estimation endpoint, and what surveyors read."""
+
+    model_config = ConfigDict(extra="allow")
+
+    m0_by_type: dict[str, M0ByType] = Field(default_factory=dict, description="Per "
+                                            "observation type (`correlated` for an entry "
+                                            "of mixed types).")
+    largest_m0_decrease: M0Decrease | None = None
+    mean_position_error: MeanPositionError | None = Field(None, description="Over the points "
+                                                          "with a free coordinate.")
+
+
+class IgnoredObservation(BaseModel):
+    observation: int = Field(description="Index in the request.")
+    type: str
+    points: list[str] = Field(description="The undeclared point names.")
+
+
 class NetworkResponse(BaseModel):
     """Coordinates with both covariances and ellipses, orientations, the gauge and, per
     observation, the full self-diagnosis (Förstner ch. 6). Angles and angular residuals in
@@ -495,10 +573,12 @@ class NetworkResponse(BaseModel):
                                                            "residuals, estimated errors and "
                                                            "MDBs in `angle_unit`.")
     variance_factor: VarianceFactor
-    summary: Summary
+    summary: NetworkSummary
     test_levels: TestLevels
     convergence: Convergence | None
     solver: Solver
+    ignored_observations: list[IgnoredObservation] | None = Field(
+        None, description="With `options.ignore_undeclared_points`: the dropped observations.")
     outliers: OutlierReport | None = Field(None, description="With `options.outliers` = "
                                            "snooping: what data snooping did. Groups are "
                                            "observations (request order), `indices` their "

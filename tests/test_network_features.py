@@ -349,3 +349,171 @@ def test_http_partial_fixes_correlated_groups_and_several_points():
     assert doc["observations"][-1]["points"] == ["D", "E"]
     assert len(doc["observations"][-1]["observed"]) == 6
     assert "group" not in doc["observations"][0]
+
+
+# -- 7. what surveyors read --------------------------------------------------------------------
+def _plane2d(extra=(), solver="dense") -> dict:
+    spec = _plan_and_levelling({"A": True, "B": True})
+    obs = [o for o in spec["observations"] if o["type"] in ("distance", "direction")]
+    pts = [{"name": p["name"], "coordinates": p["coordinates"][:2], "fixed": p["fixed"]}
+           for p in spec["points"]]
+    return {"dimension": 2, "points": pts, "observations": [*obs, *extra], "solver": solver}
+
+
+def test_m0_per_type_is_the_types_share_of_omega_over_its_redundancy():
+    """m0′/m0 = √(Ω_k / r_k) per type, from the reference's residuals, Σ and redundancy
+    numbers; the counts per type."""
+    spec = _plane2d()
+    res = adjust_network(spec)
+    ref = Reference(spec)
+    out = ref.adjust()
+    w = ref.Lw @ out["residual"]
+    kinds = [o["type"] for o in spec["observations"]]
+    for kind in ("distance", "direction"):
+        sel = np.array([k == kind for k in kinds])
+        omega, r = float(np.sum(w[sel] ** 2)), float(out["redundancy_numbers"][sel].sum())
+        got = res.reading["m0_by_type"][kind]
+        assert got["count"] == sel.sum()
+        assert got["redundancy"] == pytest.approx(r, abs=1e-6)
+        assert got["m0_prime_over_m0"] == pytest.approx(np.sqrt(omega / r), rel=1e-6)
+
+
+def test_largest_decrease_of_m0_is_that_of_the_reduced_adjustment():
+    """A levelling network (linear): eliminating each observation in turn and adjusting
+    again (the reference) — the largest decrease of σ̂0 is the one reported, to rounding."""
+    rng = np.random.default_rng(4)
+    H = {"A": 10.0, "B": 11.3, "C": 9.2, "D": 12.8, "E": 10.5}
+    lines = [("A", "B"), ("B", "C"), ("C", "D"), ("D", "A"), ("A", "C"), ("B", "E"),
+             ("E", "D"), ("C", "E")]
+    obs = [{"type": "height_difference", "from": a, "to": b, "std": 0.002,
+            "value": H[b] - H[a] + rng.normal(0, 0.002) + (0.012 if (a, b) == ("E", "D")
+                                                             else 0.0)} for a, b in lines]
+    spec = {"dimension": 1, "observations": obs,
+            "points": [{"name": n, "coordinates": [h], "fixed": n == "A"} for n, h in H.items()]}
+    res = adjust_network(spec)
+    after = []
+    for k in range(len(obs)):
+        sub = Reference({**spec, "observations": obs[:k] + obs[k + 1:]}).adjust()
+        after.append(np.sqrt(sub["sigma0_squared"]))
+    got = res.reading["largest_m0_decrease"]
+    assert got["observation"] == int(np.argmin(after)) == 6
+    assert got["m0_after"] == pytest.approx(min(after), rel=1e-9)
+    assert got["m0"] == pytest.approx(np.sqrt(res.variance_factor.estimate), rel=1e-12)
+
+
+def test_confidence_ellipses_horizontal_ellipse_and_mean_position_error():
+    """2D: the 95 % ellipse is the standard one × √(−2 ln 0.05) (χ²₂ in closed form), its
+    empirical one × √(2 F₂,R(p)) with F₂,R(p) = (R/2)((1 − p)^(−2/R) − 1). 3D: the horizontal
+    ellipse is that of the x, y block of the reference covariance; the mean position error
+    is √(tr Σ)."""
+    from app.routers.network import network_document
+    from schemas.network import NetworkRequest
+
+    spec = {**_plane2d(), "options": {"confidence": 0.95}}
+    res = adjust_network(spec)
+    doc = network_document(NetworkRequest.model_validate(spec), res)
+    R = res.variance_factor.redundancy
+    k, ke = np.sqrt(-2 * np.log(0.05)), np.sqrt(2 * (R / 2) * (0.05 ** (-2 / R) - 1))
+    e = doc["points"][3]["ellipse"]
+    assert e["confidence"]["semi_major"] == pytest.approx(e["semi_major"] * k, rel=1e-12)
+    assert e["confidence"]["semi_minor_empirical"] == pytest.approx(
+        e["semi_minor_empirical"] * ke, rel=1e-9)
+    ref = Reference(spec).adjust()
+    np.testing.assert_allclose(res.mean_position_error,
+                               np.sqrt(np.einsum("pii->p", ref["covariance"])), rtol=1e-6)
+    mpe = doc["summary"]["mean_position_error"]
+    assert mpe["max"] == pytest.approx(res.mean_position_error[2:].max(), rel=1e-12)
+    assert mpe["mean"] == pytest.approx(res.mean_position_error[2:].mean(), rel=1e-12)
+    spec3 = _plan_and_levelling({"A": True, "B": ["x", "y"]})
+    res3 = adjust_network(spec3)
+    ref3 = Reference(spec3).adjust()
+    for p in range(1, 5):
+        lam = np.linalg.eigvalsh(ref3["covariance"][p][:2, :2])[::-1]
+        np.testing.assert_allclose(res3.horizontal_ellipses.semi_axes[p], np.sqrt(lam),
+                                   rtol=1e-6)
+
+
+def _two_islands(fixed=()) -> dict:
+    """Two 2D distance-and-direction networks, A–B–C and P–Q–R, 2 km apart, no observation
+    between them."""
+    rng = np.random.default_rng(8)
+    X = {"A": [0, 0], "B": [300, 40], "C": [120, 280], "P": [2000, 0], "Q": [2310, 60],
+         "R": [2100, 330]}
+    X = {n: np.array(c, dtype=float) for n, c in X.items()}
+    obs = []
+    for part in ("ABC", "PQR"):
+        for a, b in itertools.permutations(part, 2):
+            obs.append({"type": "direction", "station": a, "to": b, "std": 1e-5,
+                        "value": float(np.mod(azimuth(X[b] - X[a]) + rng.normal(0, 1e-5),
+                                              2 * np.pi))})
+        for a, b in itertools.combinations(part, 2):
+            obs.append({"type": "distance", "from": a, "to": b, "std": 0.002,
+                        "value": float(np.linalg.norm(X[b] - X[a]) + rng.normal(0, 0.002))})
+    pts = [{"name": n, "coordinates": (c + (0 if n in fixed else rng.normal(0, 0.02, 2))
+                                       ).tolist(), "fixed": n in fixed} for n, c in X.items()]
+    return {"dimension": 2, "points": pts, "observations": obs}
+
+
+def test_a_disconnected_network_is_refused_with_its_parts_and_advice_that_works():
+    """Two free parts: a 422 `disconnected_network` naming them; the advice — one request per
+    part — is accepted. With fixed points in both parts the network is adjusted as it is."""
+    client = _client()
+    spec = _two_islands()
+    r = client.post("/v1/adjust/network", json=spec)
+    assert r.status_code == 422
+    doc = r.json()
+    assert doc["code"] == "disconnected_network"
+    assert doc["components"] == [["A", "B", "C"], ["P", "Q", "R"]]
+    assert "own datum" in doc["detail"] and "request of its own" in doc["detail"]
+    for part in doc["components"]:
+        sub = {**spec, "points": [p for p in spec["points"] if p["name"] in part],
+               "observations": [o for o in spec["observations"]
+                                if (o.get("station") or o.get("from")) in part]}
+        r = client.post("/v1/adjust/network", json=sub)
+        assert r.status_code == 200, r.text
+        assert r.json()["gauge"]["defect"] == 3
+    r = client.post("/v1/adjust/network", json={**spec, "datum": {"points": ["A", "B"]}})
+    assert r.status_code == 422 and r.json()["code"] == "disconnected_network"
+    fixed = _two_islands(fixed=("A", "B", "P", "Q"))
+    r = client.post("/v1/adjust/network", json=fixed)
+    assert r.status_code == 200, r.text
+    assert compare(fixed) == "adjusted"
+
+
+def test_observations_to_undeclared_points_are_listed_and_ignored_on_request():
+    client = _client()
+    spec = _plane2d()
+    spec["observations"].insert(2, {"type": "distance", "from": "C", "to": "Z9",
+                                    "value": 100.0, "std": 0.002})
+    r = client.post("/v1/adjust/network", json=spec)
+    assert r.status_code == 422 and r.json()["errors"][0]["path"] == "observations[2].to"
+    r = client.post("/v1/adjust/network",
+                    json={**spec, "options": {"ignore_undeclared_points": True}})
+    assert r.status_code == 200, r.text
+    doc = r.json()
+    assert doc["ignored_observations"] == [{"observation": 2, "type": "distance",
+                                            "points": ["Z9"]}]
+    plain = adjust_network(_plane2d())
+    np.testing.assert_allclose([p["coordinates"] for p in doc["points"]], plain.coordinates,
+                               atol=1e-9)
+    assert len(doc["observations"]) == len(spec["observations"]) - 1
+
+
+@pytest.mark.parametrize("solver", ["dense", "sparse"])
+def test_single_direction_sets_determine_their_orientation_only(solver):
+    """Directions alone in their set (Gama's single-direction clusters): the coordinates are
+    those of the network without them (the reference), no zero-redundancy alarm, each
+    diagnosed as determining only its orientation."""
+    X = {n: np.array(c[:2]) for n, c in TRUE3.items()}
+    extra = [{"type": "direction", "station": a, "to": b, "set": f"{a}-single", "std": 1e-5,
+              "value": float(np.mod(azimuth(X[b] - X[a]) + 1.0 + 3e-5, 2 * np.pi))}
+             for a, b in (("C", "A"), ("D", "E"))]
+    res = adjust_network(_plane2d(extra, solver))
+    ref = Reference(_plane2d((), solver)).adjust()
+    np.testing.assert_allclose(res.coordinates, ref["coordinates"], atol=1e-7)
+    text = " ".join(res.summary.messages)
+    assert "unbounded" not in text and "single direction" in text
+    g = len(res.diagnostics.redundancy) - 1
+    assert res.diagnostics.reasons[g].startswith("the only direction of its set")
+    assert res.summary.verdict == adjust_network(_plane2d((), solver)).summary.verdict
+    assert compare(_plane2d(extra, solver)) == "adjusted"

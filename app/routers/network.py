@@ -11,7 +11,8 @@ from fastapi import APIRouter, Body, Depends
 
 from engine.errors import ComputeLimitExceeded
 from engine.network import ErrorEllipses, NetworkResult, adjust_network
-from engine.network.observations import axis_names, parse
+from engine.network.observations import axis_names, drop_undeclared, parse
+from engine.network.reading import Confidence
 from engine.network.strategies import network_variance_components, snoop_network
 from schemas.network import (
     FREE_NETWORK_EXAMPLE,
@@ -56,22 +57,47 @@ def check_size(req: NetworkRequest, settings: Settings) -> None:
                                    path=("points",), limit=limit)
 
 
-def _ellipses(e: ErrorEllipses | None, dimension: int) -> list[dict[str, Any] | None]:
-    """Per entry: the 2D ``ellipse`` or the 3D ``ellipsoid`` object (None in 1D)."""
+def _ellipses(e: ErrorEllipses | None, dimension: int, conf: Confidence | None = None
+              ) -> list[dict[str, Any] | None]:
+    """Per entry: the 2D ``ellipse`` or the 3D ``ellipsoid`` object (None in 1D), with the
+    ``confidence`` region of probability ``conf.probability`` (semi-axes scaled by √χ²_d(p),
+    the empirical ones by √(d·F_{d,R}(p)))."""
     if e is None:
         return []
     semi = serialize.column(e.semi_axes)
     semi_emp = (serialize.column(e.semi_axes_empirical) if e.semi_axes_empirical is not None
                 else [None] * len(semi))
+    k = ke = None
+    if conf is not None:
+        k = conf.scale[dimension]
+        ke = None if conf.scale_empirical is None else conf.scale_empirical[dimension]
+        c_semi = serialize.column(np.asarray(e.semi_axes) * k)
+        c_emp = (serialize.column(np.asarray(e.semi_axes_empirical) * ke)
+                 if e.semi_axes_empirical is not None and ke is not None
+                 else [None] * len(semi))
     if dimension == 2:
         azimuth = serialize.column(e.azimuth)
-        return [{"semi_major": s[0], "semi_minor": s[1], "azimuth": a,
-                 "semi_major_empirical": None if se is None else se[0],
-                 "semi_minor_empirical": None if se is None else se[1]}
-                for s, a, se in zip(semi, azimuth, semi_emp, strict=True)]
+        out = [{"semi_major": s[0], "semi_minor": s[1], "azimuth": a,
+                "semi_major_empirical": None if se is None else se[0],
+                "semi_minor_empirical": None if se is None else se[1]}
+               for s, a, se in zip(semi, azimuth, semi_emp, strict=True)]
+        if conf is not None:
+            for entry, cs, ce in zip(out, c_semi, c_emp, strict=True):
+                entry["confidence"] = {
+                    "probability": conf.probability, "scale": k, "semi_major": cs[0],
+                    "semi_minor": cs[1], "scale_empirical": ke,
+                    "semi_major_empirical": None if ce is None else ce[0],
+                    "semi_minor_empirical": None if ce is None else ce[1]}
+        return out
     axes = serialize.column(np.swapaxes(np.asarray(e.axes), 1, 2))    # columns → rows
-    return [{"semi_axes": s, "axes": ax, "semi_axes_empirical": se}
-            for s, ax, se in zip(semi, axes, semi_emp, strict=True)]
+    out = [{"semi_axes": s, "axes": ax, "semi_axes_empirical": se}
+           for s, ax, se in zip(semi, axes, semi_emp, strict=True)]
+    if conf is not None:
+        for entry, cs, ce in zip(out, c_semi, c_emp, strict=True):
+            entry["confidence"] = {"probability": conf.probability, "scale": k,
+                                   "semi_axes": cs, "scale_empirical": ke,
+                                   "semi_axes_empirical": ce}
+    return out
 
 
 def _shape_key(dimension: int) -> str | None:
@@ -93,11 +119,43 @@ def points_json(r: NetworkResult) -> list[dict[str, Any]]:
                r.point_names, fixed,
                serialize.column(r.coordinates), serialize.column(r.std), std_emp,
                serialize.column(r.covariance), cov_emp, strict=True)]
+    conf = r.reading.get("confidence")
     key = _shape_key(r.dimension)
     if key is not None:
-        for entry, shape in zip(out, _ellipses(r.ellipses, r.dimension), strict=True):
+        for entry, shape in zip(out, _ellipses(r.ellipses, r.dimension, conf), strict=True):
             entry[key] = shape
+    if r.horizontal_ellipses is not None:
+        for entry, shape in zip(out, _ellipses(r.horizontal_ellipses, 2, conf), strict=True):
+            entry["horizontal_ellipse"] = shape
+    if r.mean_position_error is not None:
+        mpe = serialize.column(r.mean_position_error)
+        mpe_e = (serialize.column(r.mean_position_error_empirical)
+                 if r.mean_position_error_empirical is not None else [None] * n)
+        for entry, m, me in zip(out, mpe, mpe_e, strict=True):
+            entry["mean_position_error"] = m
+            entry["mean_position_error_empirical"] = me
     return out
+
+
+def reading_json(r: NetworkResult) -> dict[str, Any]:
+    """The summary's additions of what surveyors read: m0′/m0 per type, the largest
+    decrease of m0 on eliminating one observation, the mean position errors (max, mean)."""
+    rd = r.reading
+    by_type = {k: {"m0_prime_over_m0": v["m0_prime_over_m0"], "count": v["count"],
+                   "redundancy": v["redundancy"]} for k, v in rd.get("m0_by_type", {}).items()}
+    free = np.flatnonzero(np.any(~np.asarray(r.point_fixed, dtype=bool), axis=1))
+    mpe = None
+    if r.mean_position_error is not None and free.size:
+        m = np.asarray(r.mean_position_error)[free]
+        at = int(free[int(np.argmax(m))])
+        me = (np.asarray(r.mean_position_error_empirical)[free]
+              if r.mean_position_error_empirical is not None else None)
+        mpe = {"max": float(m.max()), "max_at": r.point_names[at], "mean": float(m.mean()),
+               "max_empirical": None if me is None else float(me.max()),
+               "mean_empirical": None if me is None else float(me.mean())}
+    return {"m0_by_type": json_safe(by_type),
+            "largest_m0_decrease": json_safe(rd.get("largest_m0_decrease")),
+            "mean_position_error": mpe}
 
 
 def _orientations(r: NetworkResult) -> list[dict[str, Any]]:
@@ -123,7 +181,8 @@ def relative_json(r: NetworkResult) -> list[dict[str, Any]]:
                                        strict=True)]
     key = _shape_key(r.dimension)
     if key is not None:
-        for entry, shape in zip(out, _ellipses(r.relative_ellipses, r.dimension), strict=True):
+        for entry, shape in zip(out, _ellipses(r.relative_ellipses, r.dimension,
+                                               r.reading.get("confidence")), strict=True):
             entry[key] = shape
     return out
 
@@ -231,7 +290,7 @@ def _self_diagnosis(r: NetworkResult) -> dict[str, Any]:
     unknowns and coordinates are reported per point instead of as a parameter vector)."""
     return {"diagnostics": serialize.diagnostics(r.diagnostics),
             "variance_factor": serialize.variance_factor(r.variance_factor),
-            "summary": serialize.summary(r.summary),
+            "summary": {**serialize.summary(r.summary), **reading_json(r)},
             "test_levels": serialize.test_levels(r.diagnostics),
             "convergence": serialize.convergence(r.convergence)}
 
@@ -253,7 +312,19 @@ def solve_network(req: NetworkRequest, settings: Settings) -> dict[str, Any]:
     ``options.outliers`` = snooping or ``options.variance_components`` through
     ``engine.network.strategies``, serialised as for every estimation endpoint."""
     check_size(req, settings)
+    ignored: list[dict[str, Any]] = []
+    if req.options is not None and req.options.ignore_undeclared_points:
+        kept, ignored = drop_undeclared(req.spec())
+        if ignored:
+            req = NetworkRequest.model_validate(kept)
     spec, options, o = req.spec(), convert.options(req.options), req.options
+    doc = _solve(req, spec, options, o)
+    if ignored:
+        doc["ignored_observations"] = ignored
+    return doc
+
+
+def _solve(req: NetworkRequest, spec: dict[str, Any], options, o) -> dict[str, Any]:
     if o is not None and o.variance_components is not None:
         vc = o.variance_components
         v = network_variance_components(spec, options, components=vc.components,

@@ -10,7 +10,7 @@ QR ``LeastSquaresFactor`` for small problems, the sparse ``SparseNormalFactor`` 
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import replace
+from dataclasses import fields, replace
 from typing import Any
 
 import numpy as np
@@ -21,15 +21,22 @@ from ..assemble import variance_factor
 from ..covariance import ObservationCovariance
 from ..deadline import check_deadline
 from ..diagnostics import diagnose_groups, summarize
-from ..errors import InvalidInput, NotConverged
+from ..errors import (
+    DegenerateConfiguration,
+    DisconnectedNetwork,
+    EngineError,
+    InvalidInput,
+    NotConverged,
+    RankDeficient,
+)
 from ..gauge import GaugeCovariance
 from ..groups import Groups
 from ..linalg import LeastSquaresFactor
 from ..result import Convergence, TestOptions
 from ..sparse import SparseNormalFactor
 from ..stats import TestLevels
-from . import datum
-from .observations import NetworkModel, fixed_axes, parse
+from . import datum, reading
+from .observations import NetworkModel, fixed_axes, incidence, parse
 from .result import ErrorEllipses, GaugeInfo, NetworkResult
 
 TOLERANCE = 1e-8
@@ -358,10 +365,44 @@ def _linearity(model: NetworkModel, Linv, x: np.ndarray, keep: np.ndarray, vf):
 def adjust_network(spec: dict[str, Any], options: TestOptions | None = None, *,
                    variance_scale: np.ndarray | None = None) -> NetworkResult:
     """Adjust the network ``spec`` (the request of POST /v1/adjust/network as plain data:
-    dimension, angle_unit, points, observations, std_models, datum, relative, solver) with
-    the test levels ``options``; ``variance_scale`` (one factor per observation, optional)
-    multiplies each observation's stated covariance (variance components,
-    ``engine.network.strategies``). Raises engine.errors with request paths."""
+    dimension, angle_unit, points, observations, correlated, std_models, datum, relative,
+    solver, options.confidence) with the test levels ``options``; ``variance_scale`` (one
+    factor per observation, optional) multiplies each observation's stated covariance
+    (variance components, ``engine.network.strategies``). Raises engine.errors with request
+    paths; a network in parts that no observation connects, which one datum cannot hold,
+    is ``DisconnectedNetwork`` naming the parts."""
+    try:
+        return _adjust(spec, options, variance_scale)
+    except (RankDeficient, DegenerateConfiguration) as exc:
+        if isinstance(exc, DisconnectedNetwork):
+            raise
+        _refuse_disconnected(parse(spec), exc)
+        raise
+
+
+def _refuse_disconnected(model: NetworkModel, exc: EngineError) -> None:
+    """DisconnectedNetwork (from ``exc``) when the points fall into several components: each
+    needs a datum of its own. The advice is what an adjustment accepts: one request per part,
+    or observations that connect them."""
+    parts = reading.components(incidence(model))
+    if len(parts) < 2:
+        return
+    names = [[model.names[p] for p in c] for c in parts]
+    shown = "; ".join("[" + ", ".join(c[:8]) + (", …" if len(c) > 8 else "") + "]"
+                      for c in names[:6])
+    lonely = [c[0] for c in names if len(c) == 1]
+    raise DisconnectedNetwork(
+        f"the network falls into {len(parts)} parts that no observation connects: {shown}"
+        + ("" if len(parts) <= 6 else f" and {len(parts) - 6} more") + ". Each part needs its "
+        "own datum, which one adjustment cannot give: adjust each part as a request of its "
+        "own (its points and observations), or add observations that connect the parts"
+        + (f"; points without observations: {', '.join(lonely[:10])} (remove them)"
+           if lonely else "") + f". ({exc.detail})",
+        path=exc.path or ("observations",), **{**exc.extra, "components": names}) from exc
+
+
+def _adjust(spec: dict[str, Any], options: TestOptions | None,
+            variance_scale: np.ndarray | None) -> NetworkResult:
     levels = TestLevels(options)
     model = parse(spec)
     if variance_scale is not None:
@@ -436,8 +477,14 @@ def adjust_network(spec: dict[str, Any], options: TestOptions | None = None, *,
     vf = variance_factor(float(vw @ vw), redundancy, levels)
     diag = diagnose_groups(solver.factor, cov, groups, v, levels, None)
     diag = _in_units(diag, model)
-    summary = linearity.judged(summarize(diag, vf, False),
-                               _linearity(model, Linv, x, keep, vf))
+    single = _single_direction_groups(model)
+    if single.size:
+        summary = _summary_without(diag, vf, single, model)
+    else:
+        summary = summarize(diag, vf, False)
+    summary = linearity.judged(summary, _linearity(model, Linv, x, keep, vf))
+    members = observation_groups(model) if model.correlated else None
+    read = _reading(model, diag, vw, groups, members, redundancy, float(vw @ vw), spec)
     convergence = Convergence(converged=True, iterations=len(history) - 1, history=history,
                               method="gauss-newton", criterion=criterion)
 
@@ -535,6 +582,12 @@ def adjust_network(spec: dict[str, Any], options: TestOptions | None = None, *,
         covariance_empirical=pt_emp, std=std,
         std_empirical=std * np.sqrt(s2) if s2 is not None else None,
         ellipses=error_ellipses(pt_cov, pt_emp, unit) if d > 1 else None,
+        horizontal_ellipses=(error_ellipses(pt_cov[:, :2, :2], None if pt_emp is None else
+                                            pt_emp[:, :2, :2], unit) if d == 3 else None),
+        mean_position_error=reading.mean_position_error(pt_cov),
+        mean_position_error_empirical=(reading.mean_position_error(pt_emp)
+                                       if pt_emp is not None else None),
+        reading=read,
         set_names=list(model.set_names),
         set_stations=[model.names[s] for s in model.set_station],
         orientation=wrap_positive(o) / unit,
@@ -555,6 +608,90 @@ def adjust_network(spec: dict[str, Any], options: TestOptions | None = None, *,
                 "nnz_normal": solver.nnz_normal, "nnz_factor": solver.nnz_factor,
                 "ordering": "AMD" if solver.path == "sparse" else None},
         covariance_blocks=blocks_of)
+
+
+def _single_direction_groups(model: NetworkModel) -> np.ndarray:
+    """Groups of the directions that are alone in their set (and not in a correlated
+    entry): each determines its own orientation and nothing else."""
+    in_entry = {int(g) for ids, _ in model.correlated for g in ids}
+    out = []
+    for b in model.blocks:
+        if b.kind == "direction":
+            count = np.bincount(b.sets, minlength=len(model.set_names))
+            alone = b.obs[count[b.sets] == 1]
+            out.extend(int(k) for k in alone if int(k) not in in_entry)
+    if not out:
+        return np.zeros(0, np.int64)
+    if not model.correlated:
+        return np.asarray(sorted(out), dtype=np.int64)
+    group_of = {int(ids[0]): g for g, ids in enumerate(observation_groups(model))
+                if ids.size == 1}
+    return np.asarray(sorted(group_of[k] for k in out), dtype=np.int64)
+
+
+SINGLE_DIRECTION = ("the only direction of its set: it determines its own orientation and "
+                    "nothing else (no check, no effect on the coordinates)")
+
+
+def _summary_without(diag, vf, single: np.ndarray, model: NetworkModel):
+    """The summary of the groups other than the single directions of their sets (``single``;
+    labelled with their own numbers), which get their reason and one message instead of the
+    zero-redundancy alarm."""
+    n = diag.n_groups
+    keep = np.setdiff1d(np.arange(n), single)
+    g = diag.groups
+    sizes = g.dimension[keep]
+    rows = np.concatenate([np.arange(g.offsets[k], g.offsets[k + 1]) for k in keep]) \
+        if keep.size else np.zeros(0, np.int64)
+    sub = Groups.__new__(Groups)
+    sub.n_obs = int(rows.size)
+    sub.dimension = sizes
+    sub.order = np.arange(rows.size)
+    sub.offsets = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
+    sub.scalar = bool(np.all(sizes == 1))
+    sub.by_dimension = {}
+    per_group = {f.name for f in fields(diag) if isinstance(getattr(diag, f.name), np.ndarray)
+                 and getattr(diag, f.name).shape[:1] == (n,)}
+    changes = {name: getattr(diag, name)[keep] for name in per_group}
+    changes.update(groups=sub, residual=diag.residual[rows],
+                   estimated_error=diag.estimated_error[rows],
+                   reasons={i: diag.reasons[int(k)] for i, k in enumerate(keep)
+                            if int(k) in diag.reasons})
+    for k in single:
+        diag.reasons[int(k)] = SINGLE_DIRECTION
+    summary = summarize(replace(diag, **changes), vf, False, group_ids=keep)
+    summary.messages.append(f"{single.size} direction set(s) of a single direction (first: "
+                            f"group {int(single[0])}): each determines only its own "
+                            "orientation; not tested, no effect on the coordinates")
+    return summary
+
+
+def _reading(model: NetworkModel, diag, vw: np.ndarray, groups: Groups,
+             members: list[np.ndarray] | None, redundancy: int, omega: float,
+             spec: dict) -> dict[str, Any]:
+    """What surveyors read (``engine.network.reading``): m0′/m0 per type, the largest decrease
+    of m0, the confidence scales."""
+    omega_g = reading.group_omega(vw, groups.order, groups.offsets)
+    if members is None:
+        kinds, count = list(model.obs_kind), np.ones(model.n_obs, dtype=np.int64)
+    else:
+        kinds = []
+        for ids in members:
+            ks = {model.obs_kind[int(k)] for k in ids}
+            kinds.append(ks.pop() if len(ks) == 1 else "correlated")
+        count = np.array([ids.size for ids in members], dtype=np.int64)
+    dims = groups.dimension
+    X = np.where(diag.available, dims * np.square(diag.test_statistic), np.nan)
+    worst = reading.largest_m0_decrease(X, dims, np.asarray(diag.available, dtype=bool),
+                                        omega, redundancy)
+    if worst is not None:
+        g = worst["group"]
+        worst["observation"] = int(g) if members is None else int(min(members[g]))
+    p = (spec.get("options") or {}).get("confidence")
+    conf = reading.confidence(reading.DEFAULT_CONFIDENCE if p is None else float(p),
+                              redundancy)
+    return {"m0_by_type": reading.m0_by_type(kinds, count, omega_g, diag.redundancy),
+            "largest_m0_decrease": worst, "confidence": conf}
 
 
 def wrap_positive(a: np.ndarray) -> np.ndarray:

@@ -268,6 +268,60 @@ class NetworkModel:
         return v
 
 
+def drop_undeclared(spec: dict[str, Any]) -> tuple[dict[str, Any], list[dict[str, Any]]]:
+    """``options.ignore_undeclared_points``: the request without the observations that name
+    points not in ``points`` (``correlated`` entries renumbered, their dropped members' rows
+    and columns removed), and the dropped ones: {observation (request index), type,
+    points (the undeclared names)}."""
+    declared = {str(p.get("name")) for p in spec.get("points") or [] if isinstance(p, dict)}
+    kept, ignored, new = [], [], {}
+    for k, o in enumerate(spec.get("observations") or []):
+        kind = o.get("type") if isinstance(o, dict) else None
+        if kind not in TYPES:
+            new[k] = len(kept)
+            kept.append(o)
+            continue
+        _, where = _roles(o, kind)
+        named = [o.get(at[0]) if len(at) == 1 else o.get(at[0])[at[1]] for at in where]
+        missing = [str(n) for n in named if n is not None and str(n) not in declared]
+        if missing:
+            ignored.append({"observation": k, "type": kind, "points": missing})
+        else:
+            new[k] = len(kept)
+            kept.append(o)
+    if not ignored:
+        return spec, []
+    if not kept:
+        raise InvalidInput("every observation names a point that is not in points",
+                           path=("observations",))
+    entries = []
+    for entry in spec.get("correlated") or []:
+        ids = list(entry.get("observations") or [])
+        keep = [i for i, g in enumerate(ids) if g in new]
+        if keep:
+            C = np.asarray(entry.get("covariance"), dtype=float)
+            if C.shape == (len(ids), len(ids)):
+                C = C[np.ix_(keep, keep)]
+            entries.append({"observations": [new[ids[i]] for i in keep],
+                            "covariance": C.tolist()})
+    out = {**spec, "observations": kept}
+    if spec.get("correlated") is not None:
+        out["correlated"] = entries
+    return out, ignored
+
+
+def incidence(model: NetworkModel) -> sp.csr_matrix:
+    """Observations × points: 1 where an observation involves a point."""
+    rows, cols = [], []
+    for b in model.blocks:
+        for pts in b.pts.values():
+            rows.append(b.obs)
+            cols.append(pts)
+    r = np.concatenate(rows) if rows else np.zeros(0, np.int64)
+    c = np.concatenate(cols) if cols else np.zeros(0, np.int64)
+    return sp.csr_matrix((np.ones(r.size), (r, c)), shape=(model.n_obs, len(model.names)))
+
+
 # -- parsing ----------------------------------------------------------------------------------
 def _number(value, path: tuple, what: str) -> float:
     try:

@@ -83,6 +83,11 @@ class NetworkResult:
     "sparse", "unknowns": U, "observations": N (rows), "nnz_normal", "nnz_factor",
     "ordering": "AMD" | None}.
 
+    What surveyors read (``engine.network.reading``): ``horizontal_ellipses`` (3D: the
+    ellipses of the x, y blocks, else None), ``mean_position_error`` (P: √tr Σ_pp, and
+    ``_empirical``), ``reading`` {"m0_by_type", "largest_m0_decrease", "confidence"
+    (reading.Confidence)}.
+
     ``covariance_blocks(index_arrays)``: theoretical Σ_x̂x̂ blocks (list of m×m) for index
     arrays into ``parameter_names``, internal units (coordinates, orientations in radians), in
     the reported datum — what ``engine.network.strategies`` needs to test a removed observation
@@ -126,4 +131,8 @@ class NetworkResult:
     solver: dict[str, Any]
     covariance_blocks: Callable[[list[np.ndarray]], list[np.ndarray]] | None = field(
         default=None, repr=False, compare=False)
+    horizontal_ellipses: ErrorEllipses | None = None
+    mean_position_error: np.ndarray | None = None
+    mean_position_error_empirical: np.ndarray | None = None
+    reading: dict[str, Any] = field(default_factory=dict)
     parameters_of_interest: list[str] | None = None

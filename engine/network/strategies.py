@@ -45,24 +45,13 @@ from ..result import TestOptions
 from ..robust import SnoopingResult, snoop
 from ..variance_components import FLOOR, MIN_SHARE, VarianceComponent, VarianceComponentsResult
 from .adjust import _stochastic, adjust_network
-from .observations import parse, wrap
+from .observations import incidence, parse, wrap
 from .result import NetworkResult
 
 VC_PATH = ("options", "variance_components")
 PRECISION = ("approximate: var(σ̂_k²) ≈ 2σ̂_k⁴ / r_k per component (r_k its share of the "
              "redundancy); exact only for a single component, it ignores the correlation "
              "between the components' estimates, so no covariance matrix is given")
-
-
-def _incidence(model) -> sp.csr_matrix:
-    """Observations × points: 1 where an observation involves a point."""
-    rows, cols = [], []
-    for b in model.blocks:
-        for pts in b.pts.values():
-            rows.append(b.obs)
-            cols.append(pts)
-    r, c = np.concatenate(rows), np.concatenate(cols)
-    return sp.csr_matrix((np.ones(r.size), (r, c)), shape=(model.n_obs, len(model.names)))
 
 
 class NetworkProblem(Problem):
@@ -75,7 +64,7 @@ class NetworkProblem(Problem):
         self.options = options
         self.model = parse(spec)
         self.groups, self.cov, _ = _stochastic(self.model)
-        self.incidence = _incidence(self.model)
+        self.incidence = incidence(self.model)
         self.count = np.asarray(self.incidence.sum(axis=0)).ravel()
         self.gauge: tuple[str, ...] | None = None
         self.misclosures: dict[int, np.ndarray] = {}
