@@ -44,7 +44,8 @@ class DesignNetworkRequest(NetworkRequest):
         for o in data["observations"]:
             if isinstance(o, dict) and "value" not in o:
                 kind = o.get("type")            # the schema refuses a type of the wrong kind
-                m = {"coordinates": dim if isinstance(dim, int) else 2,
+                k = len(o["points"]) if isinstance(o.get("points"), list) else 1
+                m = {"coordinates": k * (dim if isinstance(dim, int) else 2),
                      "gnss_baseline": 3}.get(kind) if isinstance(kind, str) else None
                 o = {**o, "value": 0.0 if m is None else [0.0] * m}
             obs.append(o)

@@ -23,9 +23,15 @@ from ..problems import json_safe
 from ..responses import ORJSONResponse
 from ..settings import Settings, get_settings
 from .common import ESTIMATION_ERRORS, estimate
-from .network import POINT_KEYS, check_size, points_json, relative_json
+from .network import POINT_KEYS, check_size, group_of_observations, points_json, relative_json
 
 router = APIRouter(prefix="/v1/design", tags=["design"])
+
+
+def _theoretical(shape: dict[str, Any]) -> dict[str, Any]:
+    """An ellipse object with its empirical parts (and its confidence region's) null."""
+    return {k: (_theoretical(v) if isinstance(v, dict) else
+                None if k.endswith("_empirical") else v) for k, v in shape.items()}
 
 
 def design_document(req: DesignNetworkRequest, d: NetworkDesign) -> dict[str, Any]:
@@ -35,17 +41,16 @@ def design_document(req: DesignNetworkRequest, d: NetworkDesign) -> dict[str, An
     for p in points:
         p.pop("std_empirical", None)
         p.pop("covariance_empirical", None)
-        for key in ("ellipse", "ellipsoid"):
+        p.pop("mean_position_error_empirical", None)
+        for key in ("ellipse", "ellipsoid", "horizontal_ellipse"):
             if p.get(key) is not None:
-                p[key] = {k: None if k.endswith("_empirical") else v
-                          for k, v in p[key].items()}
+                p[key] = _theoretical(p[key])
     relative = relative_json(r)
     for p in relative:
         p.pop("covariance_empirical", None)
         for key in ("ellipse", "ellipsoid"):
             if p.get(key) is not None:
-                p[key] = {k: None if k.endswith("_empirical") else v
-                          for k, v in p[key].items()}
+                p[key] = _theoretical(p[key])
     diag = r.diagnostics
     offsets = [int(a) for a in r.observation_offsets]
     flat_obs = serialize.column(r.observed)
@@ -54,19 +59,24 @@ def design_document(req: DesignNetworkRequest, d: NetworkDesign) -> dict[str, An
     mdb, sens = serialize.column(diag.mdb), serialize.column(diag.sensitivity)
     infl = serialize.column(diag.influence)
     obs = []
+    group_of = group_of_observations(req) or range(len(req.observations))
     for g, o in enumerate(req.observations):
         a, b = offsets[g], offsets[g + 1]
+        gi = group_of[g]
         entry: dict[str, Any] = {"type": o.type}
         for key in POINT_KEYS[o.type]:
             entry["from" if key == "from_" else key] = getattr(o, key)
+        if o.type == "coordinates" and o.points is not None:
+            del entry["point"]
+            entry["points"] = list(o.points)
         if o.type == "direction" and o.set is None:
             entry["set"] = o.station
         one = b - a == 1
         entry.update(planned=flat_obs[a] if one else flat_obs[a:b],
                      std=flat_std[a] if one else flat_std[a:b],
-                     redundancy=red[g], redundancy_min=red_min[g], mdb=mdb[g],
-                     sensitivity=sens[g], influence=infl[g], available=bool(diag.available[g]),
-                     reason=diag.reasons.get(g))
+                     redundancy=red[gi], redundancy_min=red_min[gi], mdb=mdb[gi],
+                     sensitivity=sens[gi], influence=infl[gi], available=bool(diag.available[gi]),
+                     reason=diag.reasons.get(gi))
         obs.append(entry)
     s = r.summary
     gauge = r.gauge

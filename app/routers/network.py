@@ -210,7 +210,7 @@ def _observations(req: NetworkRequest, r: NetworkResult, kept: np.ndarray | None
     position = {int(g): k for k, g in enumerate(np.arange(len(rows)) if kept is None
                                                else np.asarray(kept))}
     out = []
-    group_of = _group_of(req)
+    group_of = group_of_observations(req)
     for g, o in enumerate(req.observations):
         entry: dict[str, Any] = {"type": o.type}
         for key in POINT_KEYS[o.type]:
@@ -233,7 +233,7 @@ def _observations(req: NetworkRequest, r: NetworkResult, kept: np.ndarray | None
     return out
 
 
-def _group_of(req: NetworkRequest) -> list[int] | None:
+def group_of_observations(req: NetworkRequest) -> list[int] | None:
     """With ``correlated`` entries: the diagnostics group of every observation (groups in the
     order of their first observation), else None (group g = observation g)."""
     if not req.correlated:
