@@ -85,7 +85,8 @@ def field_columns(model: NetworkModel, fields: list[Candidate], X: np.ndarray,
                   center: np.ndarray, Jw: sp.csr_matrix) -> np.ndarray:
     """Parameter columns (U×k) of the fields at coordinates X (relative to the model's origin)
     with the orientation components by projection on the whitened Jacobian Jw (all U
-    columns)."""
+    columns): least squares on the orientation columns (diagonal unless correlated entries
+    couple directions of several sets)."""
     U = model.n_params
     H = np.zeros((U, len(fields)))
     free = model.pcol >= 0
@@ -96,8 +97,12 @@ def field_columns(model: NetworkModel, fields: list[Candidate], X: np.ndarray,
     if npp < U:
         Ao = Jw[:, npp:]
         B = Jw[:, :npp] @ H[:npp]
-        d = np.asarray(Ao.multiply(Ao).sum(axis=0)).ravel()
-        H[npp:] = -(Ao.T @ B) / np.where(d > 0, d, 1.0)[:, None]
+        No = (Ao.T @ Ao).tocsc()
+        d = No.diagonal()
+        if No.count_nonzero() > np.count_nonzero(d):    # correlated directions: the exact
+            H[npp:] = -np.asarray(spsolve(No, Ao.T @ B)).reshape(U - npp, -1)  # projection
+        else:                                           # one set per row: orthogonal columns
+            H[npp:] = -(Ao.T @ B) / np.where(d > 0, d, 1.0)[:, None]
     return H
 
 
