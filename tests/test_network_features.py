@@ -517,3 +517,21 @@ def test_single_direction_sets_determine_their_orientation_only(solver):
     assert res.diagnostics.reasons[g].startswith("the only direction of its set")
     assert res.summary.verdict == adjust_network(_plane2d((), solver)).summary.verdict
     assert compare(_plane2d(extra, solver)) == "adjusted"
+
+
+def test_free_network_with_correlated_directions_keeps_its_rotation():
+    """Found by the cross-check: a free triangle whose directions of different sets are
+    correlated. The orientation part of the rotation field was projected column by column
+    (exact only when each row touches one set), so the rotation was missed and the answer
+    was 'rank deficient'."""
+    from tests.test_network_crosscheck import simulate
+
+    spec, _ = simulate(2, 3, 0, ["distance", "direction"], 1.0, 1, "all", "dense", "rad", 0,
+                       correlated=True)
+    sets = {spec["observations"][g]["station"] for c in spec["correlated"]
+            for g in c["observations"] if spec["observations"][g]["type"] == "direction"}
+    assert len(sets) >= 2
+    assert sorted(adjust_network(spec).gauge.freedoms) == ["rotation", "translation x",
+                                                            "translation y"]
+    for solver in ("dense", "sparse"):
+        assert compare({**spec, "solver": solver}) == "adjusted"
