@@ -229,7 +229,8 @@ def compare(spec: dict) -> str:
         res, error = None, exc
     if refusal == "diverged":
         if error is not None:           # both fail: baarda says why
-            assert error.code in {"not_converged", "rank_deficient"}, (error.code, error.detail)
+            assert error.code in {"not_converged", "rank_deficient", "disconnected_network"}, (
+                error.code, error.detail)
             return "both diverged"
         # baarda converged where the reference did not: its answer must be a stationary
         # point of the reference's own model, with the same Ω
@@ -242,7 +243,8 @@ def compare(spec: dict) -> str:
         return "checked stationary"
     if refusal is not None:
         assert error is not None, f"the reference refuses ({refusal}), baarda answers"
-        expected = {"rank": {"rank_deficient", "not_enough_observations"},
+        expected = {"rank": {"rank_deficient", "not_enough_observations",
+                             "disconnected_network"},
                     "datum": {"invalid_input"}, "datum_given": {"invalid_input"}}[refusal]
         if refusal == "rank" and "datum" in spec:    # either refusal may come first
             expected = expected | {"invalid_input"}
@@ -294,6 +296,23 @@ def compare(spec: dict) -> str:
             assert diag.available[g], g
             assert diag.test_statistic[g] == pytest.approx(t, rel=1e-5, abs=1e-6), g
     assert d == spec["dimension"]
+    # m0′/m0 per type: √(Ω_k / r_k) from the reference's whitened residuals per group
+    reference = Reference(spec)
+    w2 = (reference.Lw @ ref["residual"]) ** 2
+    per: dict[str, list[float]] = {}
+    for rows, ids, r in zip(reference.group_rows, reference.groups, ref["redundancy_numbers"],
+                            strict=True):
+        kinds = {reference.obs[g]["kind"] for g in ids}
+        e = per.setdefault(kinds.pop() if len(kinds) == 1 else "correlated", [0.0, 0.0])
+        e[0] += float(w2[rows].sum())
+        e[1] += float(r)
+    got = res.reading["m0_by_type"]
+    assert set(got) == set(per)
+    for kind, (omega, r) in per.items():
+        assert got[kind]["redundancy"] == pytest.approx(r, abs=1e-6)
+        if r > 1e-3:
+            assert got[kind]["m0_prime_over_m0"] ** 2 * r == pytest.approx(
+                omega, rel=1e-5, abs=1e-9 * max(1.0, ref["redundancy"]))
     return "adjusted"
 
 
