@@ -581,7 +581,8 @@ class NetworkResponse(BaseModel):
         None, description="With `options.ignore_undeclared_points`: the dropped observations.")
     outliers: OutlierReport | None = Field(None, description="With `options.outliers` = "
                                            "snooping: what data snooping did. Groups are "
-                                           "observations (request order), `indices` their "
+                                           "observations (request order; a `correlated` "
+                                           "entry one group, removed whole), `indices` their "
                                            "rows; `diagnostics` cover the kept observations, "
                                            "with their original numbers.")
     variance_components: VarianceComponentsReport | None = Field(

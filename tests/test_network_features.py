@@ -323,8 +323,8 @@ def _client():
 
 def test_http_partial_fixes_correlated_groups_and_several_points():
     """Through HTTP: `fixed` as a list of axes echoed, the correlated entry one diagnostics
-    group (`observations[].group`), a coordinates observation of several points, and data
-    snooping refused with correlated entries (a 422 naming `correlated`)."""
+    group (`observations[].group`), a coordinates observation of several points, and
+    variance components refused with correlated entries (a 422 naming `correlated`)."""
     from tests.api import strict_json
 
     client = _client()
@@ -335,7 +335,8 @@ def test_http_partial_fixes_correlated_groups_and_several_points():
     assert [o["group"] for o in doc["observations"]] == [0, 1, 0]
     assert len(doc["diagnostics"]) == 2
     assert doc["diagnostics"][0]["indices"] == [0, 2]
-    r = client.post("/v1/adjust/network", json={**spec, "options": {"outliers": "snooping"}})
+    r = client.post("/v1/adjust/network",
+                    json={**spec, "options": {"variance_components": {}}})
     assert r.status_code == 422
     assert strict_json(r)["errors"][0]["path"] == "correlated"
     spec3 = _plan_and_levelling({"A": True, "B": ["x", "y"], "C": ["z"]})
@@ -535,3 +536,37 @@ def test_free_network_with_correlated_directions_keeps_its_rotation():
                                                             "translation y"]
     for solver in ("dense", "sparse"):
         assert compare({**spec, "solver": solver}) == "adjusted"
+
+
+@pytest.mark.parametrize("solver", ["dense", "sparse"])
+def test_data_snooping_removes_a_correlated_group_as_one(solver):
+    """A levelling network whose two correlated sections E–D, D–A (one line) carry a 15 mm
+    blunder: snooping removes the pair as one group; the final estimate is the reference's
+    adjustment without both, and the answer marks both observations removed."""
+    rng = np.random.default_rng(11)
+    H = {"A": 10.0, "B": 11.3, "C": 9.2, "D": 12.8, "E": 10.5}
+    lines = [("A", "B"), ("B", "C"), ("C", "D"), ("E", "D"), ("D", "A"), ("A", "C"),
+             ("B", "E"), ("C", "E"), ("B", "D")]
+    obs = [{"type": "height_difference", "from": a, "to": b, "std": 0.002,
+            "value": H[b] - H[a] + rng.normal(0, 0.002) + (0.015 if (a, b) == ("E", "D")
+                                                             else 0.0)} for a, b in lines]
+    spec = {"dimension": 1, "solver": solver, "observations": obs,
+            "points": [{"name": n, "coordinates": [h], "fixed": n == "A"} for n, h in H.items()],
+            "correlated": [{"observations": [3, 4],
+                            "covariance": [[4e-6, 1.2e-6], [1.2e-6, 4e-6]]}]}
+    from engine.network.strategies import snoop_network
+
+    out = snoop_network(spec)
+    assert [r.group for r in out.snooping.removed] == [3]
+    np.testing.assert_array_equal(out.kept_observations, [0, 1, 2, 5, 6, 7, 8])
+    ref = Reference({**spec, "observations": [o for k, o in enumerate(obs) if k not in (3, 4)],
+                     "correlated": None}).adjust()
+    np.testing.assert_allclose(out.result.coordinates[:, 0], ref["coordinates"][:, 0],
+                               atol=1e-9)
+    assert set(out.misclosures) == {3, 4}
+    r = _client().post("/v1/adjust/network",
+                       json={**spec, "options": {"outliers": "snooping"}})
+    assert r.status_code == 200, r.text
+    doc = r.json()
+    assert [o["removed"] for o in doc["observations"]] == [k in (3, 4) for k in range(9)]
+    assert [o["group"] for o in doc["observations"]][3:5] == [3, 3]

@@ -333,7 +333,8 @@ def _solve(req: NetworkRequest, spec: dict[str, Any], options, o) -> dict[str, A
         return serialize.variance_components(v, network_document(req, v.result))
     if o is not None and o.outliers == "snooping":
         s = snoop_network(spec, options, max_removals=o.max_removals)
-        doc = network_document(req, s.result, s.snooping.kept_groups, s.misclosures)
+        kept = s.snooping.kept_groups if s.kept_observations is None else s.kept_observations
+        doc = network_document(req, s.result, kept, s.misclosures)
         return serialize.snooping(s.snooping, doc)
     result = adjust_network(spec, options)
     return network_document(req, result)

@@ -44,7 +44,7 @@ from ..problem import Problem, group_test
 from ..result import TestOptions
 from ..robust import SnoopingResult, snoop
 from ..variance_components import FLOOR, MIN_SHARE, VarianceComponent, VarianceComponentsResult
-from .adjust import _stochastic, adjust_network
+from .adjust import _stochastic, adjust_network, observation_groups
 from .observations import incidence, parse, wrap
 from .result import NetworkResult
 
@@ -55,15 +55,18 @@ PRECISION = ("approximate: var(σ̂_k²) ≈ 2σ̂_k⁴ / r_k per component (r_k
 
 
 class NetworkProblem(Problem):
-    """A network request as an ``engine.problem.Problem``: group g = observation g; its
-    members are the observation's rows (1, d for coordinates, 3 for a baseline).
-    ``estimate(keep)`` adjusts the request with the observations ``keep`` only."""
+    """A network request as an ``engine.problem.Problem``: group g = observation g — or, with
+    ``correlated`` entries, the groups of ``observation_groups`` —; its members are the
+    group's rows (1, d for coordinates, 3 for a baseline). ``estimate(keep)`` adjusts the
+    request with the observations of the groups ``keep`` only."""
 
     def __init__(self, spec: dict[str, Any], options: TestOptions | None = None) -> None:
         self.spec = spec
         self.options = options
         self.model = parse(spec)
         self.groups, self.cov, _ = _stochastic(self.model)
+        # correlated entries: group g holds several observations (else group g = observation g)
+        self.members = observation_groups(self.model) if self.model.correlated else None
         self.incidence = incidence(self.model)
         self.count = np.asarray(self.incidence.sum(axis=0)).ravel()
         self.gauge: tuple[str, ...] | None = None
@@ -75,12 +78,17 @@ class NetworkProblem(Problem):
                  variance_scale: np.ndarray | None = None) -> NetworkResult:
         """The adjustment from the observations ``keep`` (original ids, ascending; default
         all), each observation's covariance times ``variance_scale[g]`` (original ids)."""
+        if variance_scale is not None and self.members is not None:   # per group → per obs
+            per_obs = np.empty(self.model.n_obs)
+            for g, ids in enumerate(self.members):
+                per_obs[ids] = variance_scale[g]
+            variance_scale = per_obs
         if self._all(keep):
             out = adjust_network(self.spec, self.options, variance_scale=variance_scale)
             self.gauge = tuple(out.gauge.freedoms) if out.gauge is not None else ()
             return out
-        keep = np.asarray(keep, dtype=np.int64)
-        gone = np.setdiff1d(np.arange(self.n_groups), keep)
+        keep = self.observations_of_groups(keep)
+        gone = np.setdiff1d(np.arange(self.model.n_obs), keep)
         left = self.count - np.asarray(self.incidence[gone].sum(axis=0)).ravel()
         lonely = np.flatnonzero((left == 0) & np.any(self.model.pcol >= 0, axis=1))
         if lonely.size:
@@ -89,6 +97,11 @@ class NetworkProblem(Problem):
                                 path=("observations",))
         obs = self.spec["observations"]
         sub = {**self.spec, "observations": [obs[int(g)] for g in keep]}
+        if self.members is not None:                 # entries renumbered (kept or gone whole)
+            new = {int(k): i for i, k in enumerate(keep)}
+            sub["correlated"] = [{**c, "observations": [new[int(k)] for k in c["observations"]]}
+                                 for c in self.spec["correlated"]
+                                 if int(c["observations"][0]) in new]
         out = adjust_network(sub, self.options, variance_scale=None if variance_scale is None
                              else np.asarray(variance_scale, dtype=float)[keep])
         if self.gauge is None:
@@ -100,6 +113,14 @@ class NetworkProblem(Problem):
                                 + " (the datum defect would change from "
                                 f"{len(self.gauge)} to {len(now)})", path=("observations",))
         return out
+
+    def observations_of_groups(self, keep) -> np.ndarray:
+        """The observations (request ids, ascending) of the groups ``keep``."""
+        keep = np.asarray(keep, dtype=np.int64)
+        if self.members is None:
+            return keep
+        return np.sort(np.concatenate([self.members[int(g)] for g in keep])) if keep.size \
+            else np.zeros(0, np.int64)
 
     def _evaluate(self, result: NetworkResult):
         """f, J of the full model at the final estimate, and which parameters of the full
@@ -127,7 +148,7 @@ class NetworkProblem(Problem):
         units in ``misclosures[g]``."""
         m = self.model
         f, J, where = self._evaluate(result)
-        rows = np.arange(m.obs_rows[g], m.obs_rows[g + 1])
+        rows = self.groups.members(int(g))
         Ag = J[rows].toarray()
         cols = np.flatnonzero(np.any(Ag != 0, axis=0))
         if np.any(where[cols] < 0):
@@ -144,13 +165,13 @@ class NetworkProblem(Problem):
 
 
 def _no_correlated(spec: dict[str, Any], what: str) -> None:
-    """The strategies remove and rescale observations one by one: refused (InvalidInput)
-    with ``correlated`` entries, whose groups span several observations."""
+    """Variance components rescale observations one by one: refused (InvalidInput) with
+    ``correlated`` entries, whose groups span several observations (and types)."""
     if spec.get("correlated"):
         raise InvalidInput(f"{what} is not available with correlated observations "
                            "(`correlated`): its groups span several observations; adjust "
-                           "without options.outliers / options.variance_components (the "
-                           "answer tests every correlated group as one)",
+                           "without options.variance_components (the answer tests every "
+                           "correlated group as one; data snooping removes it as one)",
                            path=("correlated",))
 
 
@@ -160,10 +181,13 @@ class NetworkSnooping:
     NetworkResult of the kept observations, its diagnostics numbered over them; groups =
     observations, indices = observation rows); ``misclosures``: removed observation → its
     misclosure against the final estimate, predicted − observed, in request units (angles in
-    angle_unit), where it could be computed."""
+    angle_unit), where it could be computed; ``kept_observations``: with correlated entries
+    (groups of several observations) the request ids of the kept observations (else the kept
+    groups are the kept observations)."""
 
     snooping: SnoopingResult
     misclosures: dict[int, np.ndarray] = field(default_factory=dict)
+    kept_observations: np.ndarray | None = None
 
     @property
     def result(self) -> NetworkResult:
@@ -175,12 +199,16 @@ def snoop_network(spec: dict[str, Any], options: TestOptions | None = None, *,
     """Iterated data snooping of a network (Baarda; seed ch. 6; module doc): remove the
     rejected observation with the smallest p-value, re-adjust, re-test, until none is
     rejected or ``max_removals`` (default: a quarter of the observations, at most 10)."""
-    _no_correlated(spec, "data snooping")
     problem = NetworkProblem(spec, options)
     s = snoop(problem, max_removals=max_removals)
-    return NetworkSnooping(snooping=s, misclosures={r.group: problem.misclosures[r.group]
-                                                    for r in s.removed
-                                                    if r.group in problem.misclosures})
+    found = {r.group: problem.misclosures[r.group] for r in s.removed
+             if r.group in problem.misclosures}
+    if problem.members is None:
+        return NetworkSnooping(snooping=s, misclosures=found)
+    per_obs = {int(k): w[i:i + 1] for g, w in found.items()      # correlated: scalars
+               for i, k in enumerate(problem.members[g])} if found else {}
+    return NetworkSnooping(snooping=s, misclosures=per_obs,
+                           kept_observations=problem.observations_of_groups(s.kept_groups))
 
 
 # -- variance components ----------------------------------------------------------------------
