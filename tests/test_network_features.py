@@ -324,7 +324,7 @@ def _client():
 def test_http_partial_fixes_correlated_groups_and_several_points():
     """Through HTTP: `fixed` as a list of axes echoed, the correlated entry one diagnostics
     group (`observations[].group`), a coordinates observation of several points, and
-    variance components refused with correlated entries (a 422 naming `correlated`)."""
+    variance components refused for a correlated group split over two components."""
     from tests.api import strict_json
 
     client = _client()
@@ -335,10 +335,12 @@ def test_http_partial_fixes_correlated_groups_and_several_points():
     assert [o["group"] for o in doc["observations"]] == [0, 1, 0]
     assert len(doc["diagnostics"]) == 2
     assert doc["diagnostics"][0]["indices"] == [0, 2]
-    r = client.post("/v1/adjust/network",
-                    json={**spec, "options": {"variance_components": {}}})
-    assert r.status_code == 422
-    assert strict_json(r)["errors"][0]["path"] == "correlated"
+    mixed = {**spec, "observations": [*spec["observations"], {
+        "type": "coordinates", "point": "B", "value": [12.001], "std": [0.003]}],
+        "options": {"variance_components": {"components": {"a": [0, 1], "b": [2, 3]}}}}
+    r = client.post("/v1/adjust/network", json=mixed)
+    assert r.status_code == 422            # a correlated group split over two components
+    assert strict_json(r)["errors"][0]["path"] == "options.variance_components.components"
     spec3 = _plan_and_levelling({"A": True, "B": ["x", "y"], "C": ["z"]})
     spec3["observations"].append({"type": "coordinates", "points": ["D", "E"],
                                   "value": TRUE3["D"] + TRUE3["E"], "std": [0.01] * 6})
@@ -570,3 +572,35 @@ def test_data_snooping_removes_a_correlated_group_as_one(solver):
     doc = r.json()
     assert [o["removed"] for o in doc["observations"]] == [k in (3, 4) for k in range(9)]
     assert [o["group"] for o in doc["observations"]][3:5] == [3, 3]
+
+
+def test_variance_components_with_a_correlated_set_reach_the_fixed_point_of_the_reference():
+    """Variance components per type with the directions of one set correlated (one group):
+    at the answer, the reference adjustment with every covariance scaled by its component
+    gives Ω_k / r_k = 1 per type (Förstner (8.3)'s fixed point), the correlated group's
+    Ω = v_gᵀ(σ_k² C)⁻¹v_g counted once."""
+    from engine.network.strategies import network_variance_components
+
+    spec = _plane2d()
+    obs = spec["observations"]
+    sets = [k for k, o in enumerate(obs) if o["type"] == "direction" and o["station"] == "C"]
+    sd = np.array([obs[k]["std"] for k in sets])
+    R = 0.3 * np.ones((len(sets), len(sets))) + 0.7 * np.eye(len(sets))
+    spec["correlated"] = [{"observations": sets, "covariance": (R * np.outer(sd, sd)).tolist()}]
+    out = network_variance_components(spec, tolerance=1e-9)
+    var = {c.name: c.variance for c in out.components}
+    scaled = {**spec, "observations": [
+        {**o, "std": o["std"] * np.sqrt(var[o["type"]])} for o in obs],
+        "correlated": [{"observations": sets,
+                        "covariance": (R * np.outer(sd, sd) * var["direction"]).tolist()}]}
+    ref = Reference(scaled)
+    got = ref.adjust()
+    w2 = (ref.Lw @ got["residual"]) ** 2
+    for kind in ("direction", "distance"):
+        omega = r = 0.0
+        for rows, ids, rg in zip(ref.group_rows, ref.groups, got["redundancy_numbers"],
+                                 strict=True):
+            if obs[ids[0]]["type"] == kind:
+                omega += float(w2[rows].sum())
+                r += float(rg)
+        assert omega / r == pytest.approx(1.0, abs=1e-6), kind

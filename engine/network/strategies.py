@@ -164,17 +164,6 @@ class NetworkProblem(Problem):
         return group_test(w, Sgg)
 
 
-def _no_correlated(spec: dict[str, Any], what: str) -> None:
-    """Variance components rescale observations one by one: refused (InvalidInput) with
-    ``correlated`` entries, whose groups span several observations (and types)."""
-    if spec.get("correlated"):
-        raise InvalidInput(f"{what} is not available with correlated observations "
-                           "(`correlated`): its groups span several observations; adjust "
-                           "without options.variance_components (the answer tests every "
-                           "correlated group as one; data snooping removes it as one)",
-                           path=("correlated",))
-
-
 @dataclass
 class NetworkSnooping:
     """``snooping``: the ``engine.robust.SnoopingResult`` (``snooping.result`` is the
@@ -272,7 +261,6 @@ def network_variance_components(spec: dict[str, Any], options: TestOptions | Non
     ``engine.variance_components`` whose ``result`` is the NetworkResult adjusted with the
     estimated components (``group_factors``: the factor of every observation's covariance).
     Not converged within ``max_iterations`` → ``NotConverged`` with the history."""
-    _no_correlated(spec, "variance components")
     if method == "scoring":
         raise InvalidInput("method 'scoring' is not available for networks: the REML "
                            "information it needs, tr(N⁻¹N_j N⁻¹N_k), takes dense U×U products "
@@ -291,16 +279,33 @@ def network_variance_components(spec: dict[str, Any], options: TestOptions | Non
     names, owner, kind = _owners(model, components)
     J = len(names)
     omega0 = _stated_omega(model)
+    members = observation_groups(model) if model.correlated else None
+    gowner = owner if members is None else np.array([owner[int(ids[0])] for ids in members])
+    if members is not None:
+        for ids in members:
+            if np.any(owner[ids] != owner[int(ids[0])]):
+                raise InvalidInput(f"correlated observations {ids.tolist()} belong to different "
+                                   "components: a correlated group shares one component",
+                                   path=(*VC_PATH, "components") if kind == "per_group"
+                                   else ("correlated",))
+        winv = [(model.obs_rows[ids], np.linalg.inv(C)) for ids, C in model.correlated]
     to_internal = np.where(model.row_angular, model.unit, 1.0)
     theta = np.ones(J)
     history: list[dict] = []
     for it in range(1, max_iterations + 1):
         c = theta[owner]
         result = adjust_network(spec, options, variance_scale=c)
-        omega_g = omega0(np.asarray(result.residual) * to_internal) / c
+        v_int = np.asarray(result.residual) * to_internal
+        omega_g = omega0(v_int) / c
+        if members is not None:                 # per group: a correlated entry's v_gᵀC⁻¹v_g
+            whole = {int(model.correlated[e][0][0]): float(v_int[rows] @ W @ v_int[rows])
+                     for e, (rows, W) in enumerate(winv)}
+            omega_g = np.array([whole[int(ids[0])] if int(ids[0]) in whole else
+                                omega_g[int(ids[0])] * c[int(ids[0])] for ids in members]
+                               ) / theta[gowner]
         r_g = np.asarray(result.diagnostics.redundancy, dtype=float)
-        omega_k = np.bincount(owner, omega_g, J)
-        r_k = np.bincount(owner, r_g, J)
+        omega_k = np.bincount(gowner, omega_g, J)
+        r_k = np.bincount(gowner, r_g, J)
         tiny = 1e-9 * max(float(r_g.sum()), 1.0)
         if np.any(r_k <= tiny):
             j = int(np.argmax(r_k <= tiny))
