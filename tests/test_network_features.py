@@ -604,3 +604,20 @@ def test_variance_components_with_a_correlated_set_reach_the_fixed_point_of_the_
                 omega += float(w2[rows].sum())
                 r += float(rg)
         assert omega / r == pytest.approx(1.0, abs=1e-6), kind
+
+
+def test_dropping_undeclared_points_renumbers_the_correlated_entries():
+    from engine.network.observations import drop_undeclared
+
+    spec = _three_lines([{"observations": [2, 0], "covariance": [[4e-6, 1e-6], [1e-6, 9e-6]]}])
+    spec["observations"].insert(1, {"type": "height_difference", "from": "A", "to": "X",
+                                    "value": 1.0, "std": 0.002})
+    spec["correlated"][0]["observations"] = [3, 0]
+    spec["correlated"].append({"observations": [1, 2], "covariance": [[1.0, 0.5], [0.5, 2.0]]})
+    kept, ignored = drop_undeclared(spec)
+    assert ignored == [{"observation": 1, "type": "height_difference", "points": ["X"]}]
+    assert len(kept["observations"]) == 3
+    assert kept["correlated"] == [
+        {"observations": [2, 0], "covariance": [[4e-6, 1e-6], [1e-6, 9e-6]]},
+        {"observations": [1], "covariance": [[2.0]]}]
+    assert spec["observations"][1]["to"] == "X"            # the request is not changed
