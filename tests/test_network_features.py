@@ -621,3 +621,45 @@ def test_dropping_undeclared_points_renumbers_the_correlated_entries():
         {"observations": [2, 0], "covariance": [[4e-6, 1e-6], [1e-6, 9e-6]]},
         {"observations": [1], "covariance": [[2.0]]}]
     assert spec["observations"][1]["to"] == "X"            # the request is not changed
+
+
+def test_monte_carlo_of_a_correlated_levelling_line():
+    """Levelling (linear) with one line of three correlated sections: 300 samples of
+    N(0, Σ) with the full Σ. Exact under H0: K·R·mean(σ̂0²) ~ χ²(K·R); the correlated group's
+    X = d·T² (full-rank R_gg) summed ~ χ²(K·d); K·s²(h_C)/σ²(h_C) ~ χ²(K − 1) with the
+    reported σ(h_C). Two-sided at 0.001 (seed fixed)."""
+    from scipy import stats
+
+    H = {"A": 10.0, "B": 11.3, "C": 9.2, "D": 12.8}
+    lines = [("A", "B"), ("B", "C"), ("C", "D"), ("D", "A"), ("A", "C"), ("B", "D")]
+    C = np.array([[4.0, 1.5, 0.8], [1.5, 5.0, 2.0], [0.8, 2.0, 3.0]]) * 1e-6
+    Sigma = np.diag([4e-6] * 6)
+    Sigma[:3, :3] = C
+    L = np.linalg.cholesky(Sigma)
+    truth = np.array([H[b] - H[a] for a, b in lines])
+    rng = np.random.default_rng(1919)
+    K = 300
+    s2, X, hc = [], [], []
+    for _ in range(K):
+        val = truth + L @ rng.normal(size=6)
+        spec = {"dimension": 1, "solver": "dense",
+                "points": [{"name": n, "coordinates": [h], "fixed": n == "A"}
+                           for n, h in H.items()],
+                "observations": [{"type": "height_difference", "from": a, "to": b,
+                                  "value": float(v), **({} if k < 3 else {"std": 0.002})}
+                                 for k, ((a, b), v) in enumerate(zip(lines, val, strict=True))],
+                "correlated": [{"observations": [0, 1, 2], "covariance": C.tolist()}]}
+        res = adjust_network(spec)
+        s2.append(res.variance_factor.estimate)
+        X.append(3 * res.diagnostics.test_statistic[0] ** 2)
+        hc.append(res.coordinates[2, 0])
+        sigma_c = res.std[2, 0]
+    R = res.variance_factor.redundancy
+    assert R == 3 and res.diagnostics.redundancy_min[0] > 0.05
+
+    def accepted(total, dof):
+        return stats.chi2.ppf(0.0005, dof) < total < stats.chi2.ppf(0.9995, dof)
+
+    assert accepted(K * R * np.mean(s2), K * R)
+    assert accepted(float(np.sum(X)), K * 3)
+    assert accepted((K - 1) * np.var(hc, ddof=1) / sigma_c ** 2, K - 1)
