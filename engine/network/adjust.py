@@ -641,8 +641,9 @@ def _summary_without(diag, vf, single: np.ndarray, model: NetworkModel):
     keep = np.setdiff1d(np.arange(n), single)
     g = diag.groups
     sizes = g.dimension[keep]
-    rows = np.concatenate([np.arange(g.offsets[k], g.offsets[k + 1]) for k in keep]) \
-        if keep.size else np.zeros(0, np.int64)
+    mask = np.ones(n, dtype=bool)
+    mask[single] = False
+    rows = np.flatnonzero(np.repeat(mask, g.dimension))     # group-major rows of the kept
     sub = Groups.__new__(Groups)
     sub.n_obs = int(rows.size)
     sub.dimension = sizes
