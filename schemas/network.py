@@ -3,15 +3,16 @@ with levelling, distances, directions, angles, zenith angles, coordinate observa
 baselines (issue 7).
 
 Conventions: a local Cartesian frame with x east, y north, z up; the azimuth of A→B is
-atan2(Δx, Δy), counted clockwise from north (+y). No earth curvature, refraction, or
-instrument / target heights: the observations are reduced to the marks.
+atan2(Δx, Δy), counted clockwise from north (+y). No earth curvature or refraction; slope
+distances, zenith angles and height differences may carry instrument and target heights
+(`from_dh`, `to_dh`), the other observations are reduced to the marks.
 
 The schema checks types; everything else is checked once, by the engine (engine/network,
 a library in its own right), which names the JSON path of the offending field: coordinate
 lengths for the dimension, observation types the dimension allows (1D: height_difference,
-coordinates; 2D: distance, direction, angle, coordinates; 3D: all), covariance shapes, unique
-point names, unknown point names, degenerate geometry, the datum choice, standard deviations
-that are not positive."""
+coordinates; 2D: distance, direction, angle, azimuth, coordinates; 3D: all), covariance
+shapes, unique point names, unknown point names, degenerate geometry, the datum choice,
+standard deviations that are not positive."""
 
 from __future__ import annotations
 
@@ -42,6 +43,7 @@ from .result import (
 )
 
 AngleUnit = Literal["rad", "gon", "deg"]
+Axis = Literal["x", "y", "z"]
 PointName = Annotated[str, Field(min_length=1, max_length=200,
                                  description="A point name (as in `points[].name`).")]
 
@@ -75,7 +77,19 @@ class _FromTo(_Observation):
     std: PositiveFloat | None = Field(None, description=SCALAR_STD)
 
 
-class HeightDifference(_FromTo):
+class _Heights(_FromTo):
+    """A line observation between the instrument above `from` and the target above `to`."""
+
+    from_dh: FiniteFloat | None = Field(None, description="Instrument height above the "
+                                                          "`from` mark (length units, "
+                                                          "default 0).")
+    to_dh: FiniteFloat | None = Field(None, description="Target height above the `to` mark "
+                                                        "(length units, default 0). The "
+                                                        "observed line runs from (from + "
+                                                        "from_dh·up) to (to + to_dh·up).")
+
+
+class HeightDifference(_Heights):
     """h_to − h_from: levelling (1D), or the z difference in 3D."""
 
     type: Literal["height_difference"]
@@ -94,7 +108,7 @@ class Distance(_FromTo):
     value: FiniteFloat = Field(description="Horizontal distance (length units).")
 
 
-class SlopeDistance(_FromTo):
+class SlopeDistance(_Heights):
     """Spatial distance sqrt(Δx² + Δy² + Δz²) (3D only)."""
 
     type: Literal["slope_distance"]
@@ -129,7 +143,16 @@ class Angle(_Observation):
     std: PositiveFloat | None = Field(None, description=SCALAR_STD)
 
 
-class ZenithAngle(_FromTo):
+class Azimuth(_FromTo):
+    """Observed azimuth of from → to: atan2(Δx, Δy), clockwise from north (+y), with no
+    orientation unknown (2D and 3D; e.g. gyro-theodolite or astronomic azimuths in the
+    local frame)."""
+
+    type: Literal["azimuth"]
+    value: FiniteFloat = Field(description="Azimuth in `angle_unit`.")
+
+
+class ZenithAngle(_Heights):
     """Zenith angle of from → to, counted from +z (up): atan2(horizontal distance, Δz)
     (3D only)."""
 
@@ -139,16 +162,27 @@ class ZenithAngle(_FromTo):
 
 
 class CoordinateObservation(_VectorObservation):
-    """Observed coordinates of one point (all dimensions): one d-dimensional group."""
+    """Observed coordinates of one point (`point`), or of several points correlated with each
+    other (`points`; e.g. the coordinates of an earlier adjustment with their full
+    covariance), all dimensions: one group of d (k·d) values."""
 
     type: Literal["coordinates"]
-    point: PointName
+    point: PointName | None = Field(None, description="The point (or give `points`).")
+    points: list[PointName] | None = Field(None, min_length=1,
+                                           description="Several points: `value` holds their "
+                                                       "coordinates concatenated (d per "
+                                                       "point, in this order).")
     value: Vector = Field(description="The coordinates, as in `points[].coordinates` "
-                                      "(d values).")
-    covariance: Matrix | None = Field(None, description="d×d covariance (length units²); "
-                                                        "give this or `std`.")
-    std: list[PositiveFloat] | None = Field(None, description="d standard deviations "
+                                      "(d values; k·d for `points`).")
+    covariance: Matrix | None = Field(None, description="d×d (k·d × k·d) covariance (length "
+                                                        "units²); give this or `std`.")
+    std: list[PositiveFloat] | None = Field(None, description="d (k·d) standard deviations "
                                                               "(diagonal covariance).")
+
+    @model_validator(mode="after")
+    def _one_point_form(self) -> CoordinateObservation:
+        exactly_one(self, ("point", "points"), "a coordinates observation")
+        return self
 
 
 class GnssBaseline(_VectorObservation):
@@ -166,7 +200,7 @@ class GnssBaseline(_VectorObservation):
 
 
 Observation = Annotated[HeightDifference | Distance | SlopeDistance | Direction | Angle
-                        | ZenithAngle | CoordinateObservation | GnssBaseline,
+                        | ZenithAngle | Azimuth | CoordinateObservation | GnssBaseline,
                         Field(discriminator="type")]
 
 class NetworkPoint(StrictModel):
@@ -178,8 +212,13 @@ class NetworkPoint(StrictModel):
                           "(e.g. [x, y, null]): computed from the observations (polar points, "
                           "intersections, resections, traverses, levelling), reported in "
                           "`points[].approximate`.")
-    fixed: bool = Field(False, description="A fixed (control) point keeps its coordinates; "
-                                           "a free one is estimated.")
+    fixed: bool | list[Axis] = Field(
+        False, description="A fixed (control) point keeps its coordinates; a free one is "
+                           "estimated. `true` every axis, `false` (or `[]`) none, or the list "
+                           "of fixed axes: `[\"x\", \"y\"]` a known plan position with the "
+                           "height estimated, `[\"z\"]` a known height with the plan "
+                           "estimated (GNU Gama's `fix=\"xy\"` / `fix=\"z\"`). In 1D the "
+                           "only axis is \"z\".")
 
 
 class LengthStdModel(StrictModel):
@@ -193,7 +232,7 @@ class LengthStdModel(StrictModel):
 
 
 class AngleStdModel(StrictModel):
-    """σ = a + b/d: d the horizontal distance (directions), the slope distance (zenith
+    """σ = a + b/d: d the horizontal distance (directions, azimuths), the slope distance (zenith
     angles), both from the approximate coordinates; for an angle 1/d = √(1/d₁² + 1/d₂²) of
     its two sights. b/d is in radians, converted to `angle_unit`."""
 
@@ -212,6 +251,7 @@ class StdModels(StrictModel):
     direction: AngleStdModel | None = None
     angle: AngleStdModel | None = None
     zenith_angle: AngleStdModel | None = None
+    azimuth: AngleStdModel | None = None
 
 
 class NetworkVarianceComponents(StrictModel):
@@ -254,6 +294,15 @@ class NetworkOptions(TestOptions):
     variance_components: NetworkVarianceComponents | None = Field(
         None, description="Variance components per observation type (Förstner ch. 8), reported "
                           "in `variance_components`.")
+    confidence: Annotated[float, Field(strict=True, gt=0, lt=1)] = Field(
+        0.95, description="Probability of the confidence ellipses (`ellipse.confidence`, "
+                          "`ellipsoid.confidence`) given beside the standard ones: semi-axes "
+                          "× √χ²_d(p) (theoretical), × √(d·F_{d,R}(p)) (empirical, σ̂0).")
+    ignore_undeclared_points: bool = Field(
+        False, description="Observations naming points that are not in `points` are dropped "
+                           "and listed in `ignored_observations` (default: a 422 naming the "
+                           "point). The answer then covers the kept observations, renumbered "
+                           "in request order.")
 
     @model_validator(mode="after")
     def _one_strategy(self) -> NetworkOptions:
@@ -263,20 +312,46 @@ class NetworkOptions(TestOptions):
         return self
 
 
+class DatumAxes(StrictModel):
+    """Some axes of a point in the minimum-norm datum."""
+
+    point: PointName
+    axes: list[Axis] = Field(min_length=1, description="The point's free axes in the datum, "
+                                                       "e.g. `[\"x\", \"y\"]`.")
+
+
+class CorrelatedObservations(StrictModel):
+    """A full covariance over several scalar observations; they form one observation group
+    (w-test of the group, its redundancy, MDB and sensitivity as for every group)."""
+
+    observations: list[Index] = Field(min_length=1, description="0-based indices into "
+                                                                "`observations` (scalar "
+                                                                "ones; each in at most one "
+                                                                "entry).")
+    covariance: Matrix = Field(description="k×k covariance in the order of `observations`; "
+                                           "it replaces their `std` (angles in `angle_unit`, "
+                                           "so variances in angle_unit²; mixed rows give "
+                                           "mixed units).")
+
+
 class Datum(StrictModel):
     """The gauge of a free network (Förstner ch. 15): the minimum-norm condition (the
     S-transformation) on the datum points — their coordinates change as little as possible,
     in the least-squares sense, from the approximate coordinates."""
 
-    points: list[PointName] | None = Field(None, min_length=1,
-                                           description="Datum points (default: all points).")
+    points: list[PointName | DatumAxes] | None = Field(
+        None, min_length=1, description="Datum points (default: every free coordinate of every "
+                                        "point): a name puts every free axis of the point in "
+                                        "the datum, `{\"point\": \"B\", \"axes\": [\"x\", "
+                                        "\"y\"]}` only those axes.")
 
 
 class NetworkRequest(StrictModel):
     """A geodetic network: points, observations between them and their precision.
 
     Frame: local Cartesian, x east, y north, z up; azimuth = atan2(Δx, Δy), clockwise from
-    north. No earth curvature, refraction, or instrument / target heights. Every observation
+    north. No earth curvature or refraction; instrument and target heights on slope distances,
+    zenith angles and height differences (`from_dh`, `to_dh`). Every observation
     is one observation group (coordinates and GNSS baselines: a d-dimensional group).
     A network without enough fixed points is free: its datum defect (translations, rotation,
     scale as the observations leave them open) is detected and fixed by `datum`."""
@@ -293,6 +368,10 @@ class NetworkRequest(StrictModel):
                                                   "gauge. Omitted, a free network uses all "
                                                   "points; refused when fixed points already "
                                                   "fix the datum.")
+    correlated: list[CorrelatedObservations] | None = Field(
+        None, description="Scalar observations correlated with each other (the directions of "
+                          "one set, the height differences of one line): each entry one "
+                          "observation group of the self-diagnosis.")
     relative: list[Annotated[list[PointName], Field(min_length=2, max_length=2)]] | None = (
         Field(None, description="Point pairs [from, to] for relative error ellipses of "
                                 "to − from."))
@@ -311,6 +390,22 @@ class NetworkRequest(StrictModel):
 # --- response (documentation of the contract; serialised in app/routers/network.py) ---------
 
 
+class ConfidenceEllipse(BaseModel):
+    """The confidence region of probability `options.confidence` (default 0.95) beside the
+    standard ellipse: semi-axes × `scale` = √χ²_d(p) (σ0 known), the empirical ones ×
+    `scale_empirical` = √(d·F_{d,R}(p)) (σ̂0 from the redundancy R; null without)."""
+
+    probability: Number
+    scale: Number
+    scale_empirical: Number | None = None
+    semi_major: Number | None = None
+    semi_minor: Number | None = None
+    semi_major_empirical: Number | None = None
+    semi_minor_empirical: Number | None = None
+    semi_axes: list[Number] | None = Field(None, description="3D: the ellipsoid's.")
+    semi_axes_empirical: list[Number] | None = None
+
+
 class Ellipse(BaseModel):
     """Standard (1σ) error ellipse of a 2D point (or of a 2D coordinate difference)."""
 
@@ -321,6 +416,7 @@ class Ellipse(BaseModel):
     semi_major_empirical: Number = Field(description="σ̂0-scaled; null when the redundancy "
                                                      "is 0.")
     semi_minor_empirical: Number
+    confidence: ConfidenceEllipse | None = None
 
 
 class Ellipsoid(BaseModel):
@@ -330,11 +426,13 @@ class Ellipsoid(BaseModel):
     axes: list[list[Number]] = Field(description="Unit axis vectors [x, y, z], one per "
                                                  "semi-axis, in the same order.")
     semi_axes_empirical: list[Number] | None = None
+    confidence: ConfidenceEllipse | None = None
 
 
 class PointResult(BaseModel):
     name: str
-    fixed: bool
+    fixed: bool | list[str] = Field(description="As in the request: `true`, `false` or the "
+                                                "fixed axes.")
     coordinates: list[Number]
     std: list[Number] = Field(description="Theoretical standard deviations (σ0² = 1); zeros "
                                           "for fixed points.")
@@ -350,6 +448,12 @@ class PointResult(BaseModel):
                              "coordinate omitted or null).")
     approximate_coordinates: list[Number] | None = Field(
         None, description="With `approximate` = computed: the computed start values.")
+    horizontal_ellipse: Ellipse | None = Field(None, description="3D: the standard ellipse "
+                                                                 "of the plan (x, y) block.")
+    mean_position_error: Number | None = Field(None, description="Helmert's √(tr Σ): 2D "
+                                                                 "√(σx² + σy²), 3D with σz², "
+                                                                 "1D σh (theoretical).")
+    mean_position_error_empirical: Number | None = None
 
 
 class OrientationResult(BaseModel):
@@ -396,6 +500,9 @@ class ObservationResult(BaseModel):
                                                    "rescaled by the component's σ̂_k).")
     removed: bool | None = Field(None, description="With data snooping only: whether data "
                                                    "snooping removed this observation.")
+    group: int | None = Field(None, description="With `correlated` entries only: the "
+                                                "`diagnostics` group of this observation "
+                                                "(without them, group g is observation g).")
 
 
 class Solver(BaseModel):
@@ -405,6 +512,51 @@ class Solver(BaseModel):
     nnz_normal: int | None = None
     nnz_factor: int | None = None
     ordering: str | None = None
+
+
+class M0ByType(BaseModel):
+    m0_prime_over_m0: Number | None = Field(description="√(Ω_k / r_k): the a posteriori "
+                                                        "standard deviation of unit weight "
+                                                        "of the type over the a priori one "
+                                                        "(null without redundancy).")
+    count: int
+    redundancy: Number
+
+
+class M0Decrease(BaseModel):
+    observation: int = Field(description="The observation (its group's first) whose "
+                                         "elimination lowers σ̂0 most.")
+    group: int
+    m0: Number = Field(description="σ̂0 = √(Ω/R).")
+    m0_after: Number = Field(description="√((Ω − X_g)/(R − d_g)) without the group.")
+    ratio: Number | None
+
+
+class MeanPositionError(BaseModel):
+    max: Number
+    max_at: str
+    mean: Number
+    max_empirical: Number | None = None
+    mean_empirical: Number | None = None
+
+
+class NetworkSummary(Summary):
+    """The summary of every estimation endpoint, and what surveyors read."""
+
+    model_config = ConfigDict(extra="allow")
+
+    m0_by_type: dict[str, M0ByType] = Field(default_factory=dict, description="Per "
+                                            "observation type (`correlated` for an entry "
+                                            "of mixed types).")
+    largest_m0_decrease: M0Decrease | None = None
+    mean_position_error: MeanPositionError | None = Field(None, description="Over the points "
+                                                          "with a free coordinate.")
+
+
+class IgnoredObservation(BaseModel):
+    observation: int = Field(description="Index in the request.")
+    type: str
+    points: list[str] = Field(description="The undeclared point names.")
 
 
 class NetworkResponse(BaseModel):
@@ -423,17 +575,23 @@ class NetworkResponse(BaseModel):
     observations: list[ObservationResult]
     diagnostics: list[GroupDiagnostic] = Field(description="One per observation (in request "
                                                            "order), as every estimation "
-                                                           "endpoint; angle residuals, "
-                                                           "estimated errors and MDBs in "
-                                                           "`angle_unit`.")
+                                                           "endpoint — except that a "
+                                                           "`correlated` entry is one group, "
+                                                           "at its first observation "
+                                                           "(`observations[].group`); angle "
+                                                           "residuals, estimated errors and "
+                                                           "MDBs in `angle_unit`.")
     variance_factor: VarianceFactor
-    summary: Summary
+    summary: NetworkSummary
     test_levels: TestLevels
     convergence: Convergence | None
     solver: Solver
+    ignored_observations: list[IgnoredObservation] | None = Field(
+        None, description="With `options.ignore_undeclared_points`: the dropped observations.")
     outliers: OutlierReport | None = Field(None, description="With `options.outliers` = "
                                            "snooping: what data snooping did. Groups are "
-                                           "observations (request order), `indices` their "
+                                           "observations (request order; a `correlated` "
+                                           "entry one group, removed whole), `indices` their "
                                            "rows; `diagnostics` cover the kept observations, "
                                            "with their original numbers.")
     variance_components: VarianceComponentsReport | None = Field(

@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 
 UNITS = {"rad": 1.0, "gon": np.pi / 200.0, "deg": np.pi / 180.0}
-ANGULAR = ("direction", "angle", "zenith_angle")
+ANGULAR = ("direction", "angle", "zenith_angle", "azimuth")
 RANK_RTOL = 1e-9          # singular values of the column-scaled design below this: null
 
 
@@ -46,21 +46,27 @@ class Reference:
         self.names = [str(p["name"]) for p in pts]
         index = {n: i for i, n in enumerate(self.names)}
         self.X_approx = np.array([p["coordinates"] for p in pts], dtype=float).reshape(-1, d)
-        self.fixed = np.array([bool(p.get("fixed", False)) for p in pts])
+        axes = ["z"] if d == 1 else ["x", "y", "z"][:d]
+        # per coordinate: fixed true / false, or the list of fixed axes
+        self.fixed = np.array([[p.get("fixed") is True or (isinstance(p.get("fixed"), list)
+                                                           and a in p["fixed"]) for a in axes]
+                               for p in pts]).reshape(len(pts), d)
         self.col = -np.ones((len(pts), d), dtype=int)
-        free = np.flatnonzero(~self.fixed)
-        self.col[free] = np.arange(free.size * d).reshape(-1, d)
-        self.n_coord = free.size * d
+        self.col[~self.fixed] = np.arange(int((~self.fixed).sum()))
+        self.n_coord = int((~self.fixed).sum())
         self.sets: dict[str, int] = {}
         self.obs = []
-        for o in spec["observations"]:
+        correlated = {g for c in spec.get("correlated") or [] for g in c["observations"]}
+        for k, o in enumerate(spec["observations"]):
             kind = o["type"]
             rec = {"kind": kind}
             for role in ("station", "from", "to", "point"):
                 if role in o:
                     rec[role] = index[o[role]]
+            if o.get("points") is not None:           # coordinates of several points
+                rec["points"] = [index[n] for n in o["points"]]
             if kind in ("coordinates", "gnss_baseline"):
-                m = d if kind == "coordinates" else 3
+                m = d * len(rec.get("points", [0])) if kind == "coordinates" else 3
                 val = np.asarray(o["value"], dtype=float)
                 if "covariance" in o:
                     cov = np.asarray(o["covariance"], dtype=float)
@@ -70,29 +76,48 @@ class Reference:
                 m = 1
                 s = self.unit if kind in ANGULAR else 1.0
                 val = np.array([float(o["value"]) * s])
-                cov = np.array([[(float(o["std"]) * s) ** 2]])
+                cov = None if k in correlated else np.array([[(float(o["std"]) * s) ** 2]])
             if kind == "direction":
                 key = str(o.get("set") or o["station"])
                 rec["set"] = self.sets.setdefault(key, len(self.sets))
             rec["value"], rec["cov"], rec["m"] = val, cov, m
+            # instrument height at from, target height at to: the line's height offset
+            rec["dh"] = float(o.get("to_dh") or 0.0) - float(o.get("from_dh") or 0.0)
             self.obs.append(rec)
         self.U = self.n_coord + len(self.sets)
         self.N = sum(r["m"] for r in self.obs)
         self.angular = np.concatenate([np.full(r["m"], r["kind"] in ANGULAR)
                                        for r in self.obs])
         self.observed = np.concatenate([r["value"] for r in self.obs])
-        blocks = [np.linalg.cholesky(r["cov"]) for r in self.obs]
-        self.Lw = np.zeros((self.N, self.N))            # Σ = L Lᵀ, whitening L⁻¹
+        first = np.concatenate([[0], np.cumsum([r["m"] for r in self.obs])])
         self.Sigma = np.zeros((self.N, self.N))
-        k = 0
-        for r, L in zip(self.obs, blocks, strict=True):
-            self.Lw[k:k + r["m"], k:k + r["m"]] = np.linalg.inv(L)
-            self.Sigma[k:k + r["m"], k:k + r["m"]] = r["cov"]
-            k += r["m"]
+        for k, r in enumerate(self.obs):
+            if r["cov"] is not None:
+                self.Sigma[first[k]:first[k + 1], first[k]:first[k + 1]] = r["cov"]
+        # test groups: one per observation, a correlated entry one group at its first member
+        self.groups = {k: [k] for k in range(len(self.obs)) if k not in correlated}
+        for c in spec.get("correlated") or []:
+            ids = list(c["observations"])
+            s = np.array([self.unit if self.obs[g]["kind"] in ANGULAR else 1.0 for g in ids])
+            C = np.asarray(c["covariance"], dtype=float) * np.outer(s, s)
+            rows = first[ids]
+            self.Sigma[np.ix_(rows, rows)] = C
+            self.groups[min(ids)] = ids
+        self.groups = [self.groups[k] for k in sorted(self.groups)]
+        self.group_rows = [np.concatenate([np.arange(first[g], first[g + 1]) for g in ids])
+                           for ids in self.groups]
+        self.Lw = np.linalg.inv(np.linalg.cholesky(self.Sigma))   # Σ = L Lᵀ, whitening L⁻¹
         self.pairs = [tuple(p) for p in spec.get("relative") or []]
         dp = (spec.get("datum") or {}).get("points")
         self.datum_given = dp is not None
-        self.datum_points = [index[n] for n in dp] if dp is not None else list(free)
+        self.datum_mask = ~self.fixed if dp is None else np.zeros((len(pts), d), dtype=bool)
+        for item in dp or []:                          # a name, or {"point", "axes"}
+            if isinstance(item, dict):
+                self.datum_mask[index[item["point"]]] = [a in item["axes"] for a in axes]
+            else:
+                self.datum_mask[index[item]] = True
+        self.datum_mask &= ~self.fixed
+        self.datum_points = list(np.flatnonzero(self.datum_mask.any(axis=1)))
 
     # -- model ----------------------------------------------------------------------------------
     def unpack(self, x):
@@ -131,8 +156,9 @@ class Reference:
             kind, m = r["kind"], r["m"]
             rows = slice(row, row + m)
             if kind == "coordinates":
-                f[rows] = X[r["point"]]
-                put(r["point"], np.eye(d), rows)
+                for i, p in enumerate(r.get("points", [r.get("point")])):
+                    f[row + i * d: row + (i + 1) * d] = X[p]
+                    put(p, np.eye(d), slice(row + i * d, row + (i + 1) * d))
             elif kind == "gnss_baseline":
                 f[rows] = X[r["to"]] - X[r["from"]]
                 put(r["to"], np.eye(3), rows)
@@ -141,6 +167,8 @@ class Reference:
                 a = r.get("station", r.get("from"))
                 b = r["to"]
                 D = X[b] - X[a]
+                if kind in ("height_difference", "slope_distance", "zenith_angle"):
+                    D[-1] += r["dh"]
                 g = np.zeros(d)
                 if kind == "height_difference":
                     f[row] = D[-1]
@@ -163,6 +191,10 @@ class Reference:
                     f[row] = azimuth(D) - o[r["set"]]
                     g[:2] = [D[1] / s2, -D[0] / s2]
                     J[row, self.n_coord + r["set"]] = -1.0
+                elif kind == "azimuth":                  # no orientation unknown
+                    s2 = D[0] ** 2 + D[1] ** 2
+                    f[row] = azimuth(D)
+                    g[:2] = [D[1] / s2, -D[0] / s2]
                 elif kind == "angle":
                     Df = X[r["from"]] - X[a]
                     f[row] = azimuth(D) - azimuth(Df)
@@ -194,8 +226,6 @@ class Reference:
         d = self.dim
         X, _ = self.unpack(x)
         c = X[self.datum_points].mean(axis=0)
-        free = np.flatnonzero(~self.fixed)
-        fixed = np.flatnonzero(self.fixed)
         disp = []
         names = []
         if d == 1:
@@ -213,10 +243,10 @@ class Reference:
             for a, ax in enumerate("xyz"[:d]):
                 disp.append(lambda r, a=a: np.eye(d)[a])
                 names.append(f"translation {ax}")
-        Hf = np.array([np.concatenate([f(X[p] - c) for p in free]) for f in disp]).T
-        Fx = np.array([np.concatenate([f(X[p] - c) for p in fixed] or [np.zeros(0)])
-                       for f in disp]).T.reshape(fixed.size * d, len(disp))
-        return Hf, Fx, names
+        values = np.array([np.concatenate([f(X[p] - c) for p in range(len(X))])
+                           for f in disp]).T                   # P·d × fields
+        free = ~self.fixed.ravel()
+        return values[free], values[~free], names
 
     def classify(self, x, G):
         """Is the null space G (U×k) a datum freedom — on the free points the values of
@@ -303,8 +333,7 @@ class Reference:
 
     def weights(self):
         w = np.zeros(self.U)
-        for p in self.datum_points:
-            w[self.col[p][self.col[p] >= 0]] = 1.0
+        w[self.col[self.datum_mask]] = 1.0
         return w
 
     def adjust(self) -> dict:
@@ -356,10 +385,9 @@ class Reference:
         s2 = float(vw @ vw) / redundancy if redundancy > 0 else None
         Qvv = self.Sigma - J @ Npinv @ J.T
         red, test = [], []
-        row = 0
-        for o in self.obs:
-            m = o["m"]
-            blk = slice(row, row + m)
+        for blk in self.group_rows:
+            m = blk.size
+            row = blk[0]
             Rw = np.eye(m) - (Jw[blk] @ Npinv @ Jw[blk].T)
             red.append(float(np.trace(Rw)))
             rmin = np.linalg.eigvalsh(0.5 * (Rw + Rw.T))[0]
@@ -368,15 +396,14 @@ class Reference:
             elif m == 1:
                 test.append(float(-v[row] / np.sqrt(Qvv[row, row])))
             else:
-                X2 = float(v[blk] @ np.linalg.solve(Qvv[blk, blk], v[blk]))
+                X2 = float(v[blk] @ np.linalg.solve(Qvv[np.ix_(blk, blk)], v[blk]))
                 test.append(np.sqrt(X2 / m))
-            row += m
         X, o = self.unpack(x)
         P, d = len(self.names), self.dim
         pcov = np.zeros((P, d, d))
-        for p in np.flatnonzero(~self.fixed):
-            c = self.col[p]
-            pcov[p] = Cov[np.ix_(c, c)]
+        for p in range(P):
+            live = np.flatnonzero(self.col[p] >= 0)
+            pcov[p][np.ix_(live, live)] = Cov[np.ix_(self.col[p][live], self.col[p][live])]
         ovar = np.diag(Cov)[self.n_coord:]
         return {"k": k, "freedoms": freedoms, "redundancy": redundancy, "coordinates": X,
                 "orientation": o, "covariance": pcov, "orientation_var": ovar,

@@ -24,11 +24,12 @@ from tests.network_reference import UNITS, Reference, ReferenceRefusal, azimuth,
 
 DATA = Path(__file__).parent / "data"
 TYPES = {1: ["height_difference", "coordinates"],
-         2: ["distance", "direction", "angle", "coordinates"],
+         2: ["distance", "direction", "angle", "coordinates", "azimuth"],
          3: ["height_difference", "distance", "slope_distance", "direction", "angle",
-             "zenith_angle", "coordinates", "gnss_baseline"]}
+             "zenith_angle", "coordinates", "gnss_baseline", "azimuth"]}
 STD = {"height_difference": 0.002, "distance": 0.003, "slope_distance": 0.003,
-       "direction": 1e-5, "angle": 1.4e-5, "zenith_angle": 2e-5}      # lengths; angles in rad
+       "direction": 1e-5, "angle": 1.4e-5, "zenith_angle": 2e-5,
+       "azimuth": 1.5e-5}                                              # lengths; angles in rad
 
 
 def _spd(rng, m, sigma):
@@ -50,10 +51,17 @@ def _smallest_angle(h: np.ndarray) -> float:
 
 
 def simulate(dim: int, n: int, n_fixed: int, types: list[str], density: float, n_sets: int,
-             datum: str, solver: str, unit: str, seed: int, min_angle: float = 5.0
+             datum: str, solver: str, unit: str, seed: int, min_angle: float = 5.0,
+             partial: bool = False, heights: bool = False, correlated: bool = False
              ) -> tuple[dict, np.ndarray]:
     """A network spec (observations simulated from the true coordinates with noise,
-    approximate coordinates within a few cm) and the true coordinates."""
+    approximate coordinates within a few cm) and the true coordinates. ``partial``: fixed
+    points of 2D and 3D networks fix some axes only (plan or height in 3D, one axis in 2D),
+    and datum subsets may name some axes of a point. ``heights``: slope distances, zenith
+    angles and height differences between an instrument and a target above the marks
+    (``from_dh``, ``to_dh`` of 1–2 m). ``correlated``: one or two ``correlated`` entries of
+    2–4 scalar observations with a random correlation (the diagonal their σ², some without
+    their own std), and the coordinate observations of two points as one observation."""
     rng = np.random.default_rng(seed)
     while True:                                   # points at least 60 m apart (horizontally)
         if dim == 1:
@@ -79,17 +87,23 @@ def simulate(dim: int, n: int, n_fixed: int, types: list[str], density: float, n
     for a, b in pairs:
         if rng.random() < 0.5:
             a, b = b, a
-        D = T[b] - T[a]
         for kind in types:
             if kind in ("direction", "angle", "coordinates") or rng.random() > density:
                 continue
             o = {"type": kind, "from": names[a], "to": names[b]}
+            D = T[b] - T[a]
+            if heights and kind in ("height_difference", "slope_distance", "zenith_angle"):
+                o["from_dh"], o["to_dh"] = rng.uniform(1.0, 2.0, 2).round(3).tolist()
+                D = D + (o["to_dh"] - o["from_dh"]) * np.eye(dim)[-1]
             if kind == "height_difference":
                 o.update(value=noisy(D[-1], STD[kind]), std=STD[kind])
             elif kind == "distance":
                 o.update(value=noisy(np.hypot(D[0], D[1]), STD[kind]), std=STD[kind])
             elif kind == "slope_distance":
                 o.update(value=noisy(np.linalg.norm(D), STD[kind]), std=STD[kind])
+            elif kind == "azimuth":
+                val = np.mod(noisy(azimuth(D), STD[kind]), 2 * np.pi)
+                o.update(value=val / u, std=STD[kind] / u)
             elif kind == "zenith_angle":
                 z = np.arccos(D[2] / np.linalg.norm(D))
                 o.update(value=noisy(z, STD[kind]) / u, std=STD[kind] / u)
@@ -122,7 +136,31 @@ def simulate(dim: int, n: int, n_fixed: int, types: list[str], density: float, n
                 val = T[p] + np.linalg.cholesky(C) @ rng.normal(size=dim)
                 obs.append({"type": "coordinates", "point": names[p], "value": val.tolist(),
                             "covariance": C.tolist()})
+    if correlated and "coordinates" in types:      # two points' coordinates, correlated
+        pair = [p for p in range(n) if p not in fixed][:2]
+        if len(pair) == 2:
+            C = _spd(rng, 2 * dim, 0.02)
+            val = T[pair].ravel() + np.linalg.cholesky(C) @ rng.normal(size=2 * dim)
+            obs.append({"type": "coordinates", "points": [names[p] for p in pair],
+                        "value": val.tolist(), "covariance": C.tolist()})
     rng.shuffle(obs)
+    entries = []
+    scalar = [k for k, o in enumerate(obs) if o["type"] not in ("coordinates", "gnss_baseline")]
+    if correlated and len(scalar) >= 2:
+        rng.shuffle(scalar)
+        for _ in range(int(rng.integers(1, 3))):
+            size = min(int(rng.integers(2, 5)), len(scalar))
+            ids, scalar = sorted(scalar[:size], reverse=rng.random() < 0.5), scalar[size:]
+            if len(ids) < 2:
+                break
+            sd = np.array([obs[k]["std"] for k in ids])
+            R = _spd(rng, len(ids), 1.0)
+            R = R / np.sqrt(np.outer(np.diag(R), np.diag(R)))
+            entries.append({"observations": [int(k) for k in ids],
+                            "covariance": (R * np.outer(sd, sd)).tolist()})
+            for k in ids:
+                if rng.random() < 0.5:
+                    del obs[k]["std"]
     if not obs:
         obs.append({"type": TYPES[dim][0], "from": names[0], "to": names[1],
                     "value": float(T[1, -1] - T[0, -1]), "std": 0.002}
@@ -130,15 +168,30 @@ def simulate(dim: int, n: int, n_fixed: int, types: list[str], density: float, n
                                      "value": float(np.hypot(*(T[1] - T[0]))), "std": 0.003})
     approx = T + np.where(np.isin(np.arange(n), list(fixed))[:, None], 0.0,
                           rng.normal(0, 0.03, size=T.shape))
+    axes = {2: [["x"], ["y"], ["x", "y"]], 3: [["x", "y"], ["z"], ["x", "y", "z"]]}.get(dim)
+    fixes = {p: (axes[int(rng.integers(len(axes)))] if partial and axes else True)
+             for p in fixed}
+    for p, f in fixes.items():                   # a fixed axis keeps its true value
+        approx[p] = np.where([a in f for a in "xyz"[:dim]] if f is not True else True,
+                             T[p], T[p] + rng.normal(0, 0.03, size=dim))
     spec = {"dimension": dim, "angle_unit": unit, "solver": solver,
             "points": [{"name": names[p], "coordinates": approx[p].tolist(),
-                        "fixed": p in fixed} for p in range(n)],
+                        "fixed": fixes.get(p, False)} for p in range(n)],
             "observations": obs}
-    free = [p for p in range(n) if p not in fixed]
+    free = [p for p in range(n) if fixes.get(p) is not True and len(fixes.get(p) or []) < dim]
     spec["relative"] = [[names[a], names[b]] for a, b in pairs if rng.random() < 0.3]
+    if entries:
+        spec["correlated"] = entries
     if datum == "subset" and len(free) >= 2 and (not fixed or rng.random() < 0.2):
         size = int(rng.integers(2, len(free) + 1))
-        spec["datum"] = {"points": [names[p] for p in rng.choice(free, size, replace=False)]}
+        chosen = [names[p] for p in rng.choice(free, size, replace=False)]
+        if partial and dim > 1:
+            def free_axes(nm):
+                f = fixes.get(names.index(nm), [])
+                return [a for a in "xyz"[:dim] if a not in f]
+            chosen = [{"point": nm, "axes": free_axes(nm)[: int(rng.integers(1, len(
+                free_axes(nm)) + 1))]} if rng.random() < 0.4 else nm for nm in chosen]
+        spec["datum"] = {"points": chosen}
     return spec, T
 
 
@@ -152,7 +205,9 @@ def networks(draw):
             "n_sets": draw(st.integers(1, 2)), "datum": draw(st.sampled_from(["all", "subset"])),
             "solver": draw(st.sampled_from(["dense", "sparse"])),
             "unit": draw(st.sampled_from(["rad", "gon", "deg"])),
-            "seed": draw(st.integers(0, 2 ** 32 - 1))}
+            "seed": draw(st.integers(0, 2 ** 32 - 1)),
+            "partial": draw(st.booleans()), "heights": draw(st.booleans()),
+            "correlated": draw(st.booleans())}
 
 
 # -- the comparison -----------------------------------------------------------------------------
@@ -174,7 +229,8 @@ def compare(spec: dict) -> str:
         res, error = None, exc
     if refusal == "diverged":
         if error is not None:           # both fail: baarda says why
-            assert error.code in {"not_converged", "rank_deficient"}, (error.code, error.detail)
+            assert error.code in {"not_converged", "rank_deficient", "disconnected_network"}, (
+                error.code, error.detail)
             return "both diverged"
         # baarda converged where the reference did not: its answer must be a stationary
         # point of the reference's own model, with the same Ω
@@ -187,7 +243,8 @@ def compare(spec: dict) -> str:
         return "checked stationary"
     if refusal is not None:
         assert error is not None, f"the reference refuses ({refusal}), baarda answers"
-        expected = {"rank": {"rank_deficient", "not_enough_observations"},
+        expected = {"rank": {"rank_deficient", "not_enough_observations",
+                             "disconnected_network"},
                     "datum": {"invalid_input"}, "datum_given": {"invalid_input"}}[refusal]
         if refusal == "rank" and "datum" in spec:    # either refusal may come first
             expected = expected | {"invalid_input"}
@@ -239,6 +296,23 @@ def compare(spec: dict) -> str:
             assert diag.available[g], g
             assert diag.test_statistic[g] == pytest.approx(t, rel=1e-5, abs=1e-6), g
     assert d == spec["dimension"]
+    # m0′/m0 per type: √(Ω_k / r_k) from the reference's whitened residuals per group
+    reference = Reference(spec)
+    w2 = (reference.Lw @ ref["residual"]) ** 2
+    per: dict[str, list[float]] = {}
+    for rows, ids, r in zip(reference.group_rows, reference.groups, ref["redundancy_numbers"],
+                            strict=True):
+        kinds = {reference.obs[g]["kind"] for g in ids}
+        e = per.setdefault(kinds.pop() if len(kinds) == 1 else "correlated", [0.0, 0.0])
+        e[0] += float(w2[rows].sum())
+        e[1] += float(r)
+    got = res.reading["m0_by_type"]
+    assert set(got) == set(per)
+    for kind, (omega, r) in per.items():
+        assert got[kind]["redundancy"] == pytest.approx(r, abs=1e-6)
+        if r > 1e-3:
+            assert got[kind]["m0_prime_over_m0"] ** 2 * r == pytest.approx(
+                omega, rel=1e-5, abs=1e-9 * max(1.0, ref["redundancy"]))
     return "adjusted"
 
 
@@ -288,7 +362,8 @@ def test_the_draws_mostly_adjust_and_cover_every_case():
 
 # -- the reference itself -----------------------------------------------------------------------
 def test_reference_partials_are_the_derivatives_of_its_observation_functions():
-    spec, _ = simulate(3, 5, 1, TYPES[3], 1.0, 2, "all", "dense", "rad", 7)
+    spec, _ = simulate(3, 5, 1, TYPES[3], 1.0, 2, "all", "dense", "rad", 7, heights=True)
+    assert any("from_dh" in o for o in spec["observations"])
     ref = Reference(spec)
     x = ref.start()
     _, J = ref.model(x)

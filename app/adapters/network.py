@@ -2,6 +2,6 @@
 (another change reworks networks; until then ``design_network`` takes them from here, not
 from the router)."""
 
-from ..routers.network import POINT_KEYS, check_size
+from ..routers.network import POINT_KEYS, check_size, group_of_observations
 
-__all__ = ["POINT_KEYS", "check_size"]
+__all__ = ["POINT_KEYS", "check_size", "group_of_observations"]

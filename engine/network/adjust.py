@@ -10,7 +10,7 @@ QR ``LeastSquaresFactor`` for small problems, the sparse ``SparseNormalFactor`` 
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import replace
+from dataclasses import fields, replace
 from typing import Any
 
 import numpy as np
@@ -21,15 +21,22 @@ from ..assemble import variance_factor
 from ..covariance import ObservationCovariance
 from ..deadline import check_deadline
 from ..diagnostics import diagnose_groups, summarize
-from ..errors import InvalidInput, NotConverged
+from ..errors import (
+    DegenerateConfiguration,
+    DisconnectedNetwork,
+    EngineError,
+    InvalidInput,
+    NotConverged,
+    RankDeficient,
+)
 from ..gauge import GaugeCovariance
 from ..groups import Groups
 from ..linalg import LeastSquaresFactor
 from ..result import Convergence, TestOptions
 from ..sparse import SparseNormalFactor
 from ..stats import TestLevels
-from . import approximate, datum
-from .observations import NetworkModel, parse
+from . import approximate, datum, reading
+from .observations import NetworkModel, fixed_axes, incidence, parse
 from .result import ErrorEllipses, GaugeInfo, NetworkResult
 
 TOLERANCE = 1e-8
@@ -91,9 +98,28 @@ def _choose_solver(choice: str, n_rows: int, n_unknowns: int):
 
 
 # -- stochastic model -------------------------------------------------------------------------
+def observation_groups(model: NetworkModel) -> list[np.ndarray]:
+    """The observation groups (observation indices each): one per observation, except that
+    the observations of a ``correlated`` entry form one group, placed at its first
+    observation (groups ordered by their first observation)."""
+    entry_of = {int(g): e for e, (ids, _C) in enumerate(model.correlated) for g in ids}
+    out, done = [], set()
+    for k in range(model.n_obs):
+        e = entry_of.get(k)
+        if e is None:
+            out.append(np.array([k]))
+        elif e not in done:
+            done.add(e)
+            out.append(model.correlated[e][0])
+    return out
+
+
 def _stochastic(model: NetworkModel) -> tuple[Groups, ObservationCovariance, sp.csr_matrix]:
-    """One group per observation (consecutive rows), its covariance, and the sparse
-    block-diagonal whitening L⁻¹ (Σ = L Lᵀ, Cholesky per block as in ObservationCovariance)."""
+    """One group per observation (consecutive rows) — or per ``correlated`` entry
+    (``observation_groups``) —, its covariance, and the sparse block-diagonal whitening L⁻¹
+    (Σ = L Lᵀ, Cholesky per block as in ObservationCovariance)."""
+    if model.correlated:
+        return _correlated_stochastic(model)
     dims = np.diff(model.obs_rows)
     g = Groups.__new__(Groups)
     g.n_obs = model.n_rows
@@ -112,6 +138,35 @@ def _stochastic(model: NetworkModel) -> tuple[Groups, ObservationCovariance, sp.
         stacks[b.m][pos[b.obs]] = b.cov
     cov = ObservationCovariance("blocks", model.n_rows, blocks=stacks, groups=g,
                                 path=("observations",))
+    rows, cols, vals = [], [], []
+    for d, (_gids, idx) in g.by_dimension.items():
+        Li = np.linalg.inv(np.linalg.cholesky(stacks[d]))
+        rows.append(np.broadcast_to(idx[:, :, None], Li.shape).ravel())
+        cols.append(np.broadcast_to(idx[:, None, :], Li.shape).ravel())
+        vals.append(Li.ravel())
+    Linv = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+                         shape=(model.n_rows, model.n_rows))
+    return g, cov, Linv
+
+
+def _correlated_stochastic(model: NetworkModel
+                           ) -> tuple[Groups, ObservationCovariance, sp.csr_matrix]:
+    """``_stochastic`` with correlated entries: the groups' rows need not be consecutive."""
+    members = observation_groups(model)
+    own = {}
+    for b in model.blocks:
+        for n, k in enumerate(b.obs):
+            own[int(k)] = b.cov[n]
+    whole = {int(ids[0]): C for ids, C in model.correlated}
+    rows_of = [np.concatenate([np.arange(model.obs_rows[k], model.obs_rows[k + 1])
+                               for k in ids]) for ids in members]
+    g = Groups(model.n_rows, rows_of, path=("correlated",))
+    stacks = {}
+    for d, (gids, _idx) in g.by_dimension.items():
+        stacks[d] = np.stack([whole[int(members[j][0])] if int(members[j][0]) in whole
+                              else own[int(members[j][0])] for j in gids])
+    cov = ObservationCovariance("blocks", model.n_rows, blocks=stacks, groups=g,
+                                path=("correlated",))
     rows, cols, vals = [], [], []
     for d, (_gids, idx) in g.by_dimension.items():
         Li = np.linalg.inv(np.linalg.cholesky(stacks[d]))
@@ -224,26 +279,49 @@ def error_ellipses(cov: np.ndarray, cov_emp: np.ndarray | None, unit: float
 def _in_units(diag, model: NetworkModel):
     """Diagnostics with residuals, estimated errors and MDBs of angles in angle_unit."""
     row = np.where(model.row_angular, 1.0 / model.unit, 1.0)
-    grp = row[model.obs_rows[:-1]]
+    grp = row[[model.obs_rows[ids[0]] for ids in observation_groups(model)]
+              if model.correlated else model.obs_rows[:-1]]
     return replace(diag, residual=diag.residual * row, estimated_error=diag.estimated_error * row,
                    mdb=diag.mdb * grp)
 
 
-def _datum_points(spec: dict, model: NetworkModel) -> tuple[np.ndarray, bool]:
+def _datum_coordinates(spec: dict, model: NetworkModel) -> tuple[np.ndarray, bool]:
+    """The coordinates of the minimum-norm datum (P×d bools; only free ones count) and
+    whether the request chose them: ``datum.points`` items are a point name (every free axis
+    of the point) or {"point": name, "axes": [...]} (only those axes)."""
     given = spec.get("datum")
     if not given or given.get("points") is None:
-        return np.flatnonzero(~model.fixed), False
+        return model.pcol >= 0, False
     index = {n: i for i, n in enumerate(model.names)}
-    out = []
-    for k, nm in enumerate(given["points"]):
+    out = np.zeros(model.pcol.shape, dtype=bool)
+    seen = set()
+    for k, item in enumerate(given["points"]):
+        path = ("datum", "points", k)
+        if isinstance(item, dict):
+            nm, axes = item.get("point"), item.get("axes")
+            path = (*path, "point")
+        else:
+            nm, axes = item, None
         if nm not in index:
-            raise InvalidInput(f"unknown point {nm!r}", path=("datum", "points", k))
-        out.append(index[nm])
-    if len(set(out)) != len(out):
-        raise InvalidInput("a datum point is named twice", path=("datum", "points"))
-    if not out:
+            raise InvalidInput(f"unknown point {nm!r}", path=path)
+        if nm in seen:
+            raise InvalidInput("a datum point is named twice", path=("datum", "points"))
+        seen.add(nm)
+        p = index[nm]
+        if axes is None:
+            out[p] = True
+        else:
+            want = fixed_axes(list(axes), model.dim, ("datum", "points", k, "axes"))
+            if not want.any():
+                raise InvalidInput("a datum point needs at least one axis",
+                                   path=("datum", "points", k, "axes"))
+            if np.any(want & (model.pcol[p] < 0)):
+                raise InvalidInput(f"point '{nm}': a fixed axis cannot be in the datum",
+                                   path=("datum", "points", k, "axes"))
+            out[p] = want
+    if not seen:
         raise InvalidInput("datum.points must name at least one point", path=("datum", "points"))
-    return np.asarray(out, dtype=np.int64), True
+    return out & (model.pcol >= 0), True
 
 
 def _pairs(spec: dict, model: NetworkModel) -> list[tuple[int, int]]:
@@ -287,11 +365,49 @@ def _linearity(model: NetworkModel, Linv, x: np.ndarray, keep: np.ndarray, vf):
 def adjust_network(spec: dict[str, Any], options: TestOptions | None = None, *,
                    variance_scale: np.ndarray | None = None) -> NetworkResult:
     """Adjust the network ``spec`` (the request of POST /v1/adjust/network as plain data:
-    dimension, angle_unit, points, observations, std_models, datum, relative, solver) with
-    the test levels ``options``; ``variance_scale`` (one factor per observation, optional)
-    multiplies each observation's stated covariance (variance components,
-    ``engine.network.strategies``). Missing coordinates are computed first
-    (``engine.network.approximate``). Raises engine.errors with request paths."""
+    dimension, angle_unit, points, observations, correlated, std_models, datum, relative,
+    solver, options.confidence) with the test levels ``options``; ``variance_scale`` (one
+    factor per observation, optional) multiplies each observation's stated covariance
+    (variance components, ``engine.network.strategies``). Missing coordinates are computed
+    first (``engine.network.approximate``). Raises engine.errors with request paths; a
+    network in parts that no observation connects, which one datum cannot hold, is
+    ``DisconnectedNetwork`` naming the parts."""
+    try:
+        return _adjust(spec, options, variance_scale)
+    except (RankDeficient, DegenerateConfiguration) as exc:
+        if isinstance(exc, DisconnectedNetwork):
+            raise
+        try:
+            model = parse(spec)
+        except EngineError:     # coordinates the approximation computed: not in ``spec``
+            raise exc from None
+        _refuse_disconnected(model, exc)
+        raise
+
+
+def _refuse_disconnected(model: NetworkModel, exc: EngineError) -> None:
+    """DisconnectedNetwork (from ``exc``) when the points fall into several components: each
+    needs a datum of its own. The advice is what an adjustment accepts: one request per part,
+    or observations that connect them."""
+    parts = reading.components(incidence(model))
+    if len(parts) < 2:
+        return
+    names = [[model.names[p] for p in c] for c in parts]
+    shown = "; ".join("[" + ", ".join(c[:8]) + (", …" if len(c) > 8 else "") + "]"
+                      for c in names[:6])
+    lonely = [c[0] for c in names if len(c) == 1]
+    raise DisconnectedNetwork(
+        f"the network falls into {len(parts)} parts that no observation connects: {shown}"
+        + ("" if len(parts) <= 6 else f" and {len(parts) - 6} more") + ". Each part needs its "
+        "own datum, which one adjustment cannot give: adjust each part as a request of its "
+        "own (its points and observations), or add observations that connect the parts"
+        + (f"; points without observations: {', '.join(lonely[:10])} (remove them)"
+           if lonely else "") + f". ({exc.detail})",
+        path=exc.path or ("observations",), **{**exc.extra, "components": names}) from exc
+
+
+def _adjust(spec: dict[str, Any], options: TestOptions | None,
+            variance_scale: np.ndarray | None) -> NetworkResult:
     levels = TestLevels(options)
     computed: dict[str, list[float]] = {}
     if approximate.missing(spec):
@@ -301,8 +417,11 @@ def adjust_network(spec: dict[str, Any], options: TestOptions | None = None, *,
         scale = np.asarray(variance_scale, dtype=float).reshape(model.n_obs)
         for b in model.blocks:
             b.cov = b.cov * scale[b.obs][:, None, None]
+        model.correlated = [(ids, C * np.sqrt(np.outer(scale[ids], scale[ids])))
+                            for ids, C in model.correlated]
     pairs = _pairs(spec, model)
-    dp, datum_given = _datum_points(spec, model)
+    dmask, datum_given = _datum_coordinates(spec, model)
+    dp = np.flatnonzero(dmask.any(axis=1))
     groups, cov, Linv = _stochastic(model)
     observed = model.observed()
     U, N = model.n_params, model.n_rows
@@ -324,7 +443,7 @@ def adjust_network(spec: dict[str, Any], options: TestOptions | None = None, *,
     if k == 0 and datum_given:
         raise InvalidInput("the fixed points (or coordinate observations) already fix the "
                            "datum; a datum cannot be chosen", path=("datum",))
-    w = datum.datum_weights(model, dp)
+    w = datum.datum_weights(model, dmask)
     degree = np.diff(Jw0.tocsc().indptr).astype(float)
     held = datum.hold(defect, w, degree) if k else np.zeros(0, np.int64)
     keep = np.setdiff1d(np.arange(U), held)
@@ -338,7 +457,7 @@ def adjust_network(spec: dict[str, Any], options: TestOptions | None = None, *,
         return (Linv @ model.evaluate(x_)[1]).tocsr()
 
     if k:
-        x = datum.align(model, x, defect, dp,
+        x = datum.align(model, x, defect, dmask,
                         jacobian=whitened_jacobian if held_by_observation else None)
         here = datum.refit(model, defect, whitened_jacobian(x), model.split(x)[0]) \
             if held_by_observation else defect
@@ -352,7 +471,7 @@ def adjust_network(spec: dict[str, Any], options: TestOptions | None = None, *,
             for _ in range(ALIGN_ROUNDS):
                 x_fit = _gauss_newton(model, Linv, observed, x, keep, solver_class,
                                       redundancy)[0]
-                x = datum.align(model, x_fit, defect, dp, jacobian=whitened_jacobian)
+                x = datum.align(model, x_fit, defect, dmask, jacobian=whitened_jacobian)
                 step = np.abs(x - x_fit)[: model.n_point_params]
                 if np.max(step, initial=0.0) <= 1e-12 * scale:
                     break
@@ -366,8 +485,14 @@ def adjust_network(spec: dict[str, Any], options: TestOptions | None = None, *,
     vf = variance_factor(float(vw @ vw), redundancy, levels)
     diag = diagnose_groups(solver.factor, cov, groups, v, levels, None)
     diag = _in_units(diag, model)
-    summary = linearity.judged(summarize(diag, vf, False),
-                               _linearity(model, Linv, x, keep, vf))
+    single = _single_direction_groups(model)
+    if single.size:
+        summary = _summary_without(diag, vf, single, model)
+    else:
+        summary = summarize(diag, vf, False)
+    summary = linearity.judged(summary, _linearity(model, Linv, x, keep, vf))
+    members = observation_groups(model) if model.correlated else None
+    read = _reading(model, diag, vw, groups, members, redundancy, float(vw @ vw), spec)
     convergence = Convergence(converged=True, iterations=len(history) - 1, history=history,
                               method="gauss-newton", criterion=criterion)
 
@@ -403,10 +528,17 @@ def adjust_network(spec: dict[str, Any], options: TestOptions | None = None, *,
         blocks_of = sigma0_blocks
 
     P, d = len(model.names), model.dim
-    free_pts = np.flatnonzero(~model.fixed)
     pt_cov = np.zeros((P, d, d))
-    if free_pts.size:
-        pt_cov[free_pts] = np.stack(blocks_of(list(model.pcol[free_pts])))
+    full = np.flatnonzero(np.all(model.pcol >= 0, axis=1))
+    if full.size:
+        pt_cov[full] = np.stack(blocks_of(list(model.pcol[full])))
+    part = np.flatnonzero(np.any(model.pcol >= 0, axis=1) & np.any(model.pcol < 0, axis=1))
+    if part.size:                              # partially fixed: the free axes' block
+        live = [np.flatnonzero(model.pcol[p] >= 0) for p in part]
+        for p, ax, blk in zip(part, live, blocks_of([model.pcol[p][a] for p, a in
+                                                     zip(part, live, strict=True)]),
+                              strict=True):
+            pt_cov[p][np.ix_(ax, ax)] = blk
     n_sets = len(model.set_names)
     if n_sets:
         ocols = model.n_point_params + np.arange(n_sets)
@@ -416,9 +548,8 @@ def adjust_network(spec: dict[str, Any], options: TestOptions | None = None, *,
     s2 = vf.estimate
     X, o = model.split(x)
     coords = X + model.origin
-    control = np.flatnonzero(model.fixed)       # fixed points exactly as given (no round trip
-    if control.size:                            # through the origin, which may cost an ulp)
-        coords[control] = [spec["points"][p]["coordinates"] for p in control]
+    for p, a in zip(*np.nonzero(model.fixed), strict=True):   # fixed coordinates exactly as
+        coords[p, a] = spec["points"][p]["coordinates"][a]   # given (no round trip via origin)
     std = np.sqrt(np.clip(np.einsum("pii->pi", pt_cov), 0.0, None))
     pt_emp = pt_cov * s2 if s2 is not None else None
 
@@ -451,7 +582,7 @@ def adjust_network(spec: dict[str, Any], options: TestOptions | None = None, *,
     gauge = None
     if k:
         gauge = GaugeInfo(defect=k, freedoms=list(defect.names),
-                          datum_points=[model.names[p] for p in dp if not model.fixed[p]],
+                          datum_points=[model.names[p] for p in dp],
                           method=METHOD, held_parameters=[model.parameter_names[j] for j in held])
     return NetworkResult(
         dimension=d, angle_unit=model.angle_unit, point_names=list(model.names),
@@ -459,6 +590,12 @@ def adjust_network(spec: dict[str, Any], options: TestOptions | None = None, *,
         covariance_empirical=pt_emp, std=std,
         std_empirical=std * np.sqrt(s2) if s2 is not None else None,
         ellipses=error_ellipses(pt_cov, pt_emp, unit) if d > 1 else None,
+        horizontal_ellipses=(error_ellipses(pt_cov[:, :2, :2], None if pt_emp is None else
+                                            pt_emp[:, :2, :2], unit) if d == 3 else None),
+        mean_position_error=reading.mean_position_error(pt_cov),
+        mean_position_error_empirical=(reading.mean_position_error(pt_emp)
+                                       if pt_emp is not None else None),
+        reading=read,
         set_names=list(model.set_names),
         set_stations=[model.names[s] for s in model.set_station],
         orientation=wrap_positive(o) / unit,
@@ -479,6 +616,91 @@ def adjust_network(spec: dict[str, Any], options: TestOptions | None = None, *,
                 "nnz_normal": solver.nnz_normal, "nnz_factor": solver.nnz_factor,
                 "ordering": "AMD" if solver.path == "sparse" else None},
         covariance_blocks=blocks_of, approximate=computed)
+
+
+def _single_direction_groups(model: NetworkModel) -> np.ndarray:
+    """Groups of the directions that are alone in their set (and not in a correlated
+    entry): each determines its own orientation and nothing else."""
+    in_entry = {int(g) for ids, _ in model.correlated for g in ids}
+    out = []
+    for b in model.blocks:
+        if b.kind == "direction":
+            count = np.bincount(b.sets, minlength=len(model.set_names))
+            alone = b.obs[count[b.sets] == 1]
+            out.extend(int(k) for k in alone if int(k) not in in_entry)
+    if not out:
+        return np.zeros(0, np.int64)
+    if not model.correlated:
+        return np.asarray(sorted(out), dtype=np.int64)
+    group_of = {int(ids[0]): g for g, ids in enumerate(observation_groups(model))
+                if ids.size == 1}
+    return np.asarray(sorted(group_of[k] for k in out), dtype=np.int64)
+
+
+SINGLE_DIRECTION = ("the only direction of its set: it determines its own orientation and "
+                    "nothing else (no check, no effect on the coordinates)")
+
+
+def _summary_without(diag, vf, single: np.ndarray, model: NetworkModel):
+    """The summary of the groups other than the single directions of their sets (``single``;
+    labelled with their own numbers), which get their reason and one message instead of the
+    zero-redundancy alarm."""
+    n = diag.n_groups
+    keep = np.setdiff1d(np.arange(n), single)
+    g = diag.groups
+    sizes = g.dimension[keep]
+    mask = np.ones(n, dtype=bool)
+    mask[single] = False
+    rows = np.flatnonzero(np.repeat(mask, g.dimension))     # group-major rows of the kept
+    sub = Groups.__new__(Groups)
+    sub.n_obs = int(rows.size)
+    sub.dimension = sizes
+    sub.order = np.arange(rows.size)
+    sub.offsets = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
+    sub.scalar = bool(np.all(sizes == 1))
+    sub.by_dimension = {}
+    per_group = {f.name for f in fields(diag) if isinstance(getattr(diag, f.name), np.ndarray)
+                 and getattr(diag, f.name).shape[:1] == (n,)}
+    changes = {name: getattr(diag, name)[keep] for name in per_group}
+    changes.update(groups=sub, residual=diag.residual[rows],
+                   estimated_error=diag.estimated_error[rows],
+                   reasons={i: diag.reasons[int(k)] for i, k in enumerate(keep)
+                            if int(k) in diag.reasons})
+    for k in single:
+        diag.reasons[int(k)] = SINGLE_DIRECTION
+    summary = summarize(replace(diag, **changes), vf, False, group_ids=keep)
+    summary.messages.append(f"{single.size} direction set(s) of a single direction (first: "
+                            f"group {int(single[0])}): each determines only its own "
+                            "orientation; not tested, no effect on the coordinates")
+    return summary
+
+
+def _reading(model: NetworkModel, diag, vw: np.ndarray, groups: Groups,
+             members: list[np.ndarray] | None, redundancy: int, omega: float,
+             spec: dict) -> dict[str, Any]:
+    """What surveyors read (``engine.network.reading``): m0′/m0 per type, the largest decrease
+    of m0, the confidence scales."""
+    omega_g = reading.group_omega(vw, groups.order, groups.offsets)
+    if members is None:
+        kinds, count = list(model.obs_kind), np.ones(model.n_obs, dtype=np.int64)
+    else:
+        kinds = []
+        for ids in members:
+            ks = {model.obs_kind[int(k)] for k in ids}
+            kinds.append(ks.pop() if len(ks) == 1 else "correlated")
+        count = np.array([ids.size for ids in members], dtype=np.int64)
+    dims = groups.dimension
+    X = np.where(diag.available, dims * np.square(diag.test_statistic), np.nan)
+    worst = reading.largest_m0_decrease(X, dims, np.asarray(diag.available, dtype=bool),
+                                        omega, redundancy)
+    if worst is not None:
+        g = worst["group"]
+        worst["observation"] = int(g) if members is None else int(min(members[g]))
+    p = (spec.get("options") or {}).get("confidence")
+    conf = reading.confidence(reading.DEFAULT_CONFIDENCE if p is None else float(p),
+                              redundancy)
+    return {"m0_by_type": reading.m0_by_type(kinds, count, omega_g, diag.redundancy),
+            "largest_m0_decrease": worst, "confidence": conf}
 
 
 def wrap_positive(a: np.ndarray) -> np.ndarray:
@@ -511,5 +733,5 @@ def _observed_in_units(model: NetworkModel, observed: np.ndarray) -> np.ndarray:
     for b in model.blocks:
         if b.kind == "coordinates":
             rows = b.row[:, None] + np.arange(b.m)
-            out[rows] += model.origin
+            out[rows] += np.tile(model.origin, b.m // model.dim)
     return out

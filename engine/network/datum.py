@@ -34,6 +34,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 from scipy import linalg
+from scipy.sparse.linalg import spsolve
 
 from ..errors import DegenerateConfiguration, InvalidInput
 from .observations import NetworkModel
@@ -84,19 +85,24 @@ def field_columns(model: NetworkModel, fields: list[Candidate], X: np.ndarray,
                   center: np.ndarray, Jw: sp.csr_matrix) -> np.ndarray:
     """Parameter columns (U×k) of the fields at coordinates X (relative to the model's origin)
     with the orientation components by projection on the whitened Jacobian Jw (all U
-    columns)."""
+    columns): least squares on the orientation columns (diagonal unless correlated entries
+    couple directions of several sets)."""
     U = model.n_params
     H = np.zeros((U, len(fields)))
-    pts = np.flatnonzero(~model.fixed)
+    free = model.pcol >= 0
     for k, fl in enumerate(fields):
-        vals = fl.t + (X[pts] - center) @ fl.M.T          # n×dim
-        H[model.pcol[pts].ravel(), k] = vals.ravel()
+        vals = fl.t + (X - center) @ fl.M.T                # P×dim
+        H[model.pcol[free], k] = vals[free]
     npp = model.n_point_params
     if npp < U:
         Ao = Jw[:, npp:]
         B = Jw[:, :npp] @ H[:npp]
-        d = np.asarray(Ao.multiply(Ao).sum(axis=0)).ravel()
-        H[npp:] = -(Ao.T @ B) / np.where(d > 0, d, 1.0)[:, None]
+        No = (Ao.T @ Ao).tocsc()
+        d = No.diagonal()
+        if No.count_nonzero() > np.count_nonzero(d):    # correlated directions: the exact
+            H[npp:] = -np.asarray(spsolve(No, Ao.T @ B)).reshape(U - npp, -1)  # projection
+        else:                                           # one set per row: orthogonal columns
+            H[npp:] = -(Ao.T @ B) / np.where(d > 0, d, 1.0)[:, None]
     return H
 
 
@@ -213,11 +219,11 @@ def _null_space(model: NetworkModel, Jw: sp.csr_matrix, X: np.ndarray, center: n
     column norms S), or None: the null space of Â on the fields that leave the fixed points
     in place, by ``NULL_RTOL`` or (``k`` given) the k smallest."""
     cands = candidates(model.dim, radius)
-    free_pts = np.flatnonzero(~model.fixed)
-    fixed_pts = np.flatnonzero(model.fixed)
-    if free_pts.size == 0:
+    free = (model.pcol >= 0).ravel()          # per coordinate: partially fixed points
+    if not free.any():
         return None
-    E = _vanishing(_values(cands, X[free_pts], center), _values(cands, X[fixed_pts], center))
+    vals = _values(cands, X, center)
+    E = _vanishing(vals[free], vals[~free])
     if E.shape[1] == 0:
         return None
     H = field_columns(model, cands, X, center, Jw) @ E
@@ -285,9 +291,10 @@ def verify(model: NetworkModel, Jw: sp.csr_matrix, defect: Defect, S: np.ndarray
         g = defect.columns[:, j]
         size = float(np.max(np.abs(g * S)))
         change = float(np.max(np.abs(Jw @ g))) / size if size > 0 else np.inf
-        fl = [defect.fields[j]]
-        moved = float(np.max(np.abs(_values(fl, X[~model.fixed], defect.center))))
-        held = float(np.max(np.abs(_values(fl, X[model.fixed], defect.center)), initial=0.0))
+        vals = _values([defect.fields[j]], X, defect.center)[:, 0]
+        free = (model.pcol >= 0).ravel()
+        moved = float(np.max(np.abs(vals[free])))
+        held = float(np.max(np.abs(vals[~free]), initial=0.0))
         held = held / moved if moved > 0 else np.inf
         if change > STRUCTURAL_RTOL or held > STRUCTURAL_RTOL:
             bad.append((name, change, held))
@@ -309,10 +316,11 @@ def verify(model: NetworkModel, Jw: sp.csr_matrix, defect: Defect, S: np.ndarray
         freedoms=[n for n, _, _ in bad])
 
 
-def datum_weights(model: NetworkModel, datum_points: np.ndarray) -> np.ndarray:
-    """w (U): 1 on the free coordinates of the datum points, 0 elsewhere."""
+def datum_weights(model: NetworkModel, datum: np.ndarray) -> np.ndarray:
+    """w (U): 1 on the free coordinates of the datum (``datum``: P×d bools, the datum
+    coordinates), 0 elsewhere."""
     w = np.zeros(model.n_params)
-    cols = model.pcol[datum_points].ravel()
+    cols = model.pcol[datum]
     w[cols[cols >= 0]] = 1.0
     return w
 
@@ -375,18 +383,19 @@ def _omega(field: Candidate) -> float:
     return 0.5 * (field.M[0, 1] - field.M[1, 0])
 
 
-def align(model: NetworkModel, x: np.ndarray, defect: Defect, datum_points: np.ndarray,
+def align(model: NetworkModel, x: np.ndarray, defect: Defect, datum: np.ndarray,
           max_iterations: int = 50,
           jacobian: Callable[[np.ndarray], sp.csr_matrix] | None = None) -> np.ndarray:
     """Move the estimate along the defect's group (exact finite transformations) until the
-    datum points are closest to their approximate coordinates (the minimum-norm condition).
-    Gauge-invariant functions of x are unchanged (to rounding). With ``jacobian`` (whitened
+    datum coordinates (``datum``: P×d bools) are closest to their approximate values (the
+    minimum-norm condition). Gauge-invariant functions of x are unchanged (to rounding); fixed
+    coordinates stay (the defect's fields leave them in place). With ``jacobian`` (whitened
     Ã at x) the fields are refitted at every step (``refit``): needed when a freedom turns
     about a free point held by a coordinate observation."""
     x = x.copy()
     X, o = model.split(x)
-    free_pts = np.flatnonzero(~model.fixed)
-    dp = np.array([p for p in datum_points if not model.fixed[p]], dtype=np.int64)
+    free = model.pcol >= 0
+    sel = datum & free
     X0 = model.X0
     c = defect.center
     scale = max(np.abs(X0).max(), 1.0)
@@ -396,14 +405,13 @@ def align(model: NetworkModel, x: np.ndarray, defect: Defect, datum_points: np.n
             x[model.pcol[free]] = X[free]
             x[model.n_point_params:] = o
             defect = refit(model, defect, jacobian(x), X)
-        Xd = X[dp]
-        F = np.stack([(fl.t + (Xd - c) @ fl.M.T).ravel() for fl in defect.fields], axis=1)
-        r = (X0[dp] - Xd).ravel()
+        F = np.stack([(fl.t + (X - c) @ fl.M.T)[sel] for fl in defect.fields], axis=1)
+        r = (X0 - X)[sel]
         delta = np.linalg.lstsq(F, r, rcond=None)[0]
         comb = Candidate("", sum(dl * fl.t for dl, fl in zip(delta, defect.fields, strict=True)),
                          sum(dl * fl.M for dl, fl in zip(delta, defect.fields, strict=True)))
         E, e = _flow(comb, c)
-        X[free_pts] = X[free_pts] @ E.T + e
+        X = np.where(free, X @ E.T + e, X)
         o = o + _omega(comb)
         if np.max(np.abs(F @ delta)) <= 1e-15 * scale:
             break
@@ -421,16 +429,14 @@ def exact(model: NetworkModel, Linv: sp.csr_matrix, observed: np.ndarray, x: np.
     about the horizontal line of a distance keeps it to first order, not to second — whose
     minimum-norm move leaves the solutions and must be corrected (``adjust_network``)."""
     X, o = model.split(x)
-    free_pts = np.flatnonzero(~model.fixed)
+    free = model.pcol >= 0
     f0, _ = model.evaluate(x, jacobian=False)
     r0 = Linv @ model.residual(f0, observed)
     tau = turn * defect.radius               # a turn of ``turn``, a shift of turn × radius
     for fl in defect.fields:
         E, e = _flow(Candidate("", fl.t * tau, fl.M * tau), defect.center)
-        Xm = X.copy()
-        Xm[free_pts] = X[free_pts] @ E.T + e
+        Xm = np.where(free, X @ E.T + e, X)
         xm = x.copy()
-        free = model.pcol >= 0
         xm[model.pcol[free]] = Xm[free]
         xm[model.n_point_params:] = _orientations(model, Xm, o + _omega(fl) * tau)
         f1, _ = model.evaluate(xm, jacobian=False)
@@ -449,6 +455,8 @@ def _orientations(model: NetworkModel, X: np.ndarray, o: np.ndarray) -> np.ndarr
     n_sets = o.size
     if n_sets == 0:
         return o
+    if any(model.obs_kind[int(g)] == "direction" for ids, _ in model.correlated for g in ids):
+        return _orientations_correlated(model, X, o)
     num = np.zeros(n_sets)
     den = np.zeros(n_sets)
     for b in model.blocks:
@@ -460,3 +468,50 @@ def _orientations(model: NetworkModel, X: np.ndarray, o: np.ndarray) -> np.ndarr
             num += np.bincount(b.sets, r * w, n_sets)
             den += np.bincount(b.sets, w, n_sets)
     return o + num / np.where(den > 0, den, 1.0)
+
+
+def _orientations_correlated(model: NetworkModel, X: np.ndarray, o: np.ndarray) -> np.ndarray:
+    """``_orientations`` when directions are correlated (``correlated`` entries): the
+    generalised least-squares fit of the orientations alone, (DᵀWD) δ = DᵀW r with D the
+    rows' set indicator, W = Σ⁻¹ per group and r the residuals at (X, o)."""
+    x = np.zeros(model.n_params)
+    free = model.pcol >= 0
+    x[model.pcol[free]] = X[free]
+    x[model.n_point_params:] = o
+    f, _ = model.evaluate(x, jacobian=False)
+    r = model.residual(f, model.observed())
+    n_sets = o.size
+    set_of_row = np.full(model.n_rows, -1, dtype=np.int64)
+    var = np.zeros(model.n_rows)
+    for b in model.blocks:
+        if b.kind == "direction":
+            set_of_row[b.row] = b.sets
+            var[b.row] = b.cov[:, 0, 0]
+    inside = np.zeros(model.n_rows, dtype=bool)
+    rows_a, cols_a, vals_a = [], [], []
+    rhs = np.zeros(n_sets)
+    for ids, C in model.correlated:
+        rows = model.obs_rows[ids]
+        inside[rows] = True
+        sel = set_of_row[rows] >= 0
+        if not sel.any():
+            continue
+        W = np.linalg.inv(C)
+        Dg = np.zeros((rows.size, n_sets))
+        Dg[np.flatnonzero(sel), set_of_row[rows[sel]]] = 1.0
+        used = np.unique(set_of_row[rows[sel]])
+        Ng = Dg[:, used].T @ W @ Dg[:, used]
+        rows_a.append(np.repeat(used, used.size))
+        cols_a.append(np.tile(used, used.size))
+        vals_a.append(Ng.ravel())
+        rhs[used] += Dg[:, used].T @ (W @ r[rows])
+    alone = (set_of_row >= 0) & ~inside
+    w = np.zeros(model.n_rows)
+    w[alone] = 1.0 / var[alone]
+    rows_a.append(set_of_row[alone])
+    cols_a.append(set_of_row[alone])
+    vals_a.append(w[alone])
+    rhs += np.bincount(set_of_row[alone], w[alone] * r[alone], n_sets)
+    A = sp.csc_matrix((np.concatenate(vals_a), (np.concatenate(rows_a),
+                                                np.concatenate(cols_a))), shape=(n_sets,) * 2)
+    return o + np.atleast_1d(spsolve(A, rhs))

@@ -50,9 +50,10 @@ class GaugeInfo:
 class NetworkResult:
     """Result of ``adjust_network``.
 
-    Points (P, in the order of ``spec["points"]``): ``point_names``, ``point_fixed`` (bool P),
-    ``coordinates`` (P×d: [x, y], [x, y, z] or [h]), ``covariance`` (P×d×d, theoretical σ0² = 1;
-    zeros for fixed points), ``covariance_empirical`` (σ̂0²-scaled or None), ``std`` /
+    Points (P, in the order of ``spec["points"]``): ``point_names``, ``point_fixed``
+    (bool P×d: per axis),
+    ``coordinates`` (P×d: [x, y], [x, y, z] or [h]), ``covariance`` (P×d×d, theoretical
+    σ0² = 1; zeros for fixed coordinates), ``covariance_empirical`` (σ̂0²-scaled or None), ``std`` /
     ``std_empirical`` (P×d), ``ellipses`` (ErrorEllipses for 2D/3D, None in 1D).
 
     Orientation unknowns (S sets, in order of first appearance): ``set_names``,
@@ -81,6 +82,11 @@ class NetworkResult:
     coordinate observations) fix the datum, else GaugeInfo. ``solver``: {"path": "dense" |
     "sparse", "unknowns": U, "observations": N (rows), "nnz_normal", "nnz_factor",
     "ordering": "AMD" | None}.
+
+    What surveyors read (``engine.network.reading``): ``horizontal_ellipses`` (3D: the
+    ellipses of the x, y blocks, else None), ``mean_position_error`` (P: √tr Σ_pp, and
+    ``_empirical``), ``reading`` {"m0_by_type", "largest_m0_decrease", "confidence"
+    (reading.Confidence)}.
 
     ``covariance_blocks(index_arrays)``: theoretical Σ_x̂x̂ blocks (list of m×m) for index
     arrays into ``parameter_names``, internal units (coordinates, orientations in radians), in
@@ -126,5 +132,9 @@ class NetworkResult:
     solver: dict[str, Any]
     covariance_blocks: Callable[[list[np.ndarray]], list[np.ndarray]] | None = field(
         default=None, repr=False, compare=False)
+    horizontal_ellipses: ErrorEllipses | None = None
+    mean_position_error: np.ndarray | None = None
+    mean_position_error_empirical: np.ndarray | None = None
+    reading: dict[str, Any] = field(default_factory=dict)
     parameters_of_interest: list[str] | None = None
     approximate: dict[str, list[float]] = field(default_factory=dict)

@@ -44,8 +44,8 @@ from ..problem import Problem, group_test
 from ..result import TestOptions
 from ..robust import SnoopingResult, snoop
 from ..variance_components import FLOOR, MIN_SHARE, VarianceComponent, VarianceComponentsResult
-from .adjust import _stochastic, adjust_network
-from .observations import parse, wrap
+from .adjust import _stochastic, adjust_network, observation_groups
+from .observations import incidence, parse, wrap
 from .result import NetworkResult
 
 VC_PATH = ("options", "variance_components")
@@ -54,28 +54,20 @@ PRECISION = ("approximate: var(σ̂_k²) ≈ 2σ̂_k⁴ / r_k per component (r_k
              "between the components' estimates, so no covariance matrix is given")
 
 
-def _incidence(model) -> sp.csr_matrix:
-    """Observations × points: 1 where an observation involves a point."""
-    rows, cols = [], []
-    for b in model.blocks:
-        for pts in b.pts.values():
-            rows.append(b.obs)
-            cols.append(pts)
-    r, c = np.concatenate(rows), np.concatenate(cols)
-    return sp.csr_matrix((np.ones(r.size), (r, c)), shape=(model.n_obs, len(model.names)))
-
-
 class NetworkProblem(Problem):
-    """A network request as an ``engine.problem.Problem``: group g = observation g; its
-    members are the observation's rows (1, d for coordinates, 3 for a baseline).
-    ``estimate(keep)`` adjusts the request with the observations ``keep`` only."""
+    """A network request as an ``engine.problem.Problem``: group g = observation g — or, with
+    ``correlated`` entries, the groups of ``observation_groups`` —; its members are the
+    group's rows (1, d for coordinates, 3 for a baseline). ``estimate(keep)`` adjusts the
+    request with the observations of the groups ``keep`` only."""
 
     def __init__(self, spec: dict[str, Any], options: TestOptions | None = None) -> None:
         self.spec = spec
         self.options = options
         self.model = parse(spec)
         self.groups, self.cov, _ = _stochastic(self.model)
-        self.incidence = _incidence(self.model)
+        # correlated entries: group g holds several observations (else group g = observation g)
+        self.members = observation_groups(self.model) if self.model.correlated else None
+        self.incidence = incidence(self.model)
         self.count = np.asarray(self.incidence.sum(axis=0)).ravel()
         self.gauge: tuple[str, ...] | None = None
         self.misclosures: dict[int, np.ndarray] = {}
@@ -86,20 +78,30 @@ class NetworkProblem(Problem):
                  variance_scale: np.ndarray | None = None) -> NetworkResult:
         """The adjustment from the observations ``keep`` (original ids, ascending; default
         all), each observation's covariance times ``variance_scale[g]`` (original ids)."""
+        if variance_scale is not None and self.members is not None:   # per group → per obs
+            per_obs = np.empty(self.model.n_obs)
+            for g, ids in enumerate(self.members):
+                per_obs[ids] = variance_scale[g]
+            variance_scale = per_obs
         if self._all(keep):
             out = adjust_network(self.spec, self.options, variance_scale=variance_scale)
             self.gauge = tuple(out.gauge.freedoms) if out.gauge is not None else ()
             return out
-        keep = np.asarray(keep, dtype=np.int64)
-        gone = np.setdiff1d(np.arange(self.n_groups), keep)
+        keep = self.observations_of_groups(keep)
+        gone = np.setdiff1d(np.arange(self.model.n_obs), keep)
         left = self.count - np.asarray(self.incidence[gone].sum(axis=0)).ravel()
-        lonely = np.flatnonzero((left == 0) & ~self.model.fixed)
+        lonely = np.flatnonzero((left == 0) & np.any(self.model.pcol >= 0, axis=1))
         if lonely.size:
             name = self.model.names[int(lonely[0])]
             raise RankDeficient(f"point '{name}' would have no observation left",
                                 path=("observations",))
         obs = self.spec["observations"]
         sub = {**self.spec, "observations": [obs[int(g)] for g in keep]}
+        if self.members is not None:                 # entries renumbered (kept or gone whole)
+            new = {int(k): i for i, k in enumerate(keep)}
+            sub["correlated"] = [{**c, "observations": [new[int(k)] for k in c["observations"]]}
+                                 for c in self.spec["correlated"]
+                                 if int(c["observations"][0]) in new]
         out = adjust_network(sub, self.options, variance_scale=None if variance_scale is None
                              else np.asarray(variance_scale, dtype=float)[keep])
         if self.gauge is None:
@@ -111,6 +113,14 @@ class NetworkProblem(Problem):
                                 + " (the datum defect would change from "
                                 f"{len(self.gauge)} to {len(now)})", path=("observations",))
         return out
+
+    def observations_of_groups(self, keep) -> np.ndarray:
+        """The observations (request ids, ascending) of the groups ``keep``."""
+        keep = np.asarray(keep, dtype=np.int64)
+        if self.members is None:
+            return keep
+        return np.sort(np.concatenate([self.members[int(g)] for g in keep])) if keep.size \
+            else np.zeros(0, np.int64)
 
     def _evaluate(self, result: NetworkResult):
         """f, J of the full model at the final estimate, and which parameters of the full
@@ -138,7 +148,7 @@ class NetworkProblem(Problem):
         units in ``misclosures[g]``."""
         m = self.model
         f, J, where = self._evaluate(result)
-        rows = np.arange(m.obs_rows[g], m.obs_rows[g + 1])
+        rows = self.groups.members(int(g))
         Ag = J[rows].toarray()
         cols = np.flatnonzero(np.any(Ag != 0, axis=0))
         if np.any(where[cols] < 0):
@@ -160,10 +170,13 @@ class NetworkSnooping:
     NetworkResult of the kept observations, its diagnostics numbered over them; groups =
     observations, indices = observation rows); ``misclosures``: removed observation → its
     misclosure against the final estimate, predicted − observed, in request units (angles in
-    angle_unit), where it could be computed."""
+    angle_unit), where it could be computed; ``kept_observations``: with correlated entries
+    (groups of several observations) the request ids of the kept observations (else the kept
+    groups are the kept observations)."""
 
     snooping: SnoopingResult
     misclosures: dict[int, np.ndarray] = field(default_factory=dict)
+    kept_observations: np.ndarray | None = None
 
     @property
     def result(self) -> NetworkResult:
@@ -177,9 +190,14 @@ def snoop_network(spec: dict[str, Any], options: TestOptions | None = None, *,
     rejected or ``max_removals`` (default: a quarter of the observations, at most 10)."""
     problem = NetworkProblem(spec, options)
     s = snoop(problem, max_removals=max_removals)
-    return NetworkSnooping(snooping=s, misclosures={r.group: problem.misclosures[r.group]
-                                                    for r in s.removed
-                                                    if r.group in problem.misclosures})
+    found = {r.group: problem.misclosures[r.group] for r in s.removed
+             if r.group in problem.misclosures}
+    if problem.members is None:
+        return NetworkSnooping(snooping=s, misclosures=found)
+    per_obs = {int(k): w[i:i + 1] for g, w in found.items()      # correlated: scalars
+               for i, k in enumerate(problem.members[g])} if found else {}
+    return NetworkSnooping(snooping=s, misclosures=per_obs,
+                           kept_observations=problem.observations_of_groups(s.kept_groups))
 
 
 # -- variance components ----------------------------------------------------------------------
@@ -261,16 +279,33 @@ def network_variance_components(spec: dict[str, Any], options: TestOptions | Non
     names, owner, kind = _owners(model, components)
     J = len(names)
     omega0 = _stated_omega(model)
+    members = observation_groups(model) if model.correlated else None
+    gowner = owner if members is None else np.array([owner[int(ids[0])] for ids in members])
+    if members is not None:
+        for ids in members:
+            if np.any(owner[ids] != owner[int(ids[0])]):
+                raise InvalidInput(f"correlated observations {ids.tolist()} belong to different "
+                                   "components: a correlated group shares one component",
+                                   path=(*VC_PATH, "components") if kind == "per_group"
+                                   else ("correlated",))
+        winv = [(model.obs_rows[ids], np.linalg.inv(C)) for ids, C in model.correlated]
     to_internal = np.where(model.row_angular, model.unit, 1.0)
     theta = np.ones(J)
     history: list[dict] = []
     for it in range(1, max_iterations + 1):
         c = theta[owner]
         result = adjust_network(spec, options, variance_scale=c)
-        omega_g = omega0(np.asarray(result.residual) * to_internal) / c
+        v_int = np.asarray(result.residual) * to_internal
+        omega_g = omega0(v_int) / c
+        if members is not None:                 # per group: a correlated entry's v_gᵀC⁻¹v_g
+            whole = {int(model.correlated[e][0][0]): float(v_int[rows] @ W @ v_int[rows])
+                     for e, (rows, W) in enumerate(winv)}
+            omega_g = np.array([whole[int(ids[0])] if int(ids[0]) in whole else
+                                omega_g[int(ids[0])] * c[int(ids[0])] for ids in members]
+                               ) / theta[gowner]
         r_g = np.asarray(result.diagnostics.redundancy, dtype=float)
-        omega_k = np.bincount(owner, omega_g, J)
-        r_k = np.bincount(owner, r_g, J)
+        omega_k = np.bincount(gowner, omega_g, J)
+        r_k = np.bincount(gowner, r_g, J)
         tiny = 1e-9 * max(float(r_g.sum()), 1.0)
         if np.any(r_k <= tiny):
             j = int(np.argmax(r_k <= tiny))
