@@ -94,50 +94,35 @@ def diagnose_groups(factor: LeastSquaresFactor | SparseNormalFactor, cov: Observ
     crit = {}
     for d, (gids, idx) in groups.by_dimension.items():
         crit[d] = levels.chi2_critical(d)
+        if d == 1:
+            _scalar_groups(proj, w, Wbar[1][:, 0, 0], h, gids, idx, groups.offsets, delta0,
+                           crit[1], S, out, sens_k, est_err, outlier, available)
+            continue
         out["redundancy"][gids] = d - h[idx].sum(axis=1)
         pos = groups.offsets[gids][:, None] + np.arange(d)   # positions in group-major arrays
-        if d == 1:
-            i = idx[:, 0]
-            wb = Wbar[1][:, 0, 0]
-            m = wb - proj.projection_blocks(idx)[:, 0, 0]
-            r = m / wb
-            ok = r > REDUNDANCY_TOL
-            g, i, m, wb, wi = gids[ok], i[ok], m[ok], wb[ok], w[i[ok]]
-            out["redundancy_min"][gids] = np.clip(r, 0.0, 1.0)
-            X = wi * wi / m
-            out["chi2"][g] = X
-            out["test_statistic"][g] = -wi / np.sqrt(m)
-            out["p_value"][g] = special.erfc(np.sqrt(0.5 * X))   # = chdtrc(1, X), 100× faster
-            est_err[pos[ok, 0]] = -wi / m
-            out["mdb"][g] = delta0 / np.sqrt(m)
-            out["sensitivity"][g] = np.sqrt(np.clip(wb - m, 0.0, None) / m)
-            if S is not None:
-                Si = S[i]
-                sens_k[g] = np.sqrt(np.einsum("ij,ij->i", Si, Si) / m)
-        else:
-            P = proj.projection_blocks(idx)
-            Wb = Wbar[d]
-            M = Wb - P
-            M = 0.5 * (M + np.swapaxes(M, -1, -2))
-            Cb = np.linalg.cholesky(Wb)
-            rel = np.linalg.solve(Cb, np.swapaxes(np.linalg.solve(Cb, M), -1, -2))
-            r_eig = np.linalg.eigvalsh(0.5 * (rel + np.swapaxes(rel, -1, -2)))
-            out["redundancy_min"][gids] = np.clip(r_eig[:, 0], 0.0, 1.0)
-            ok = r_eig[:, 0] > REDUNDANCY_TOL
-            g, M, P, wi = gids[ok], M[ok], P[ok], w[idx[ok]]
-            C = np.linalg.cholesky(M)
-            Minv_w = np.linalg.solve(M, wi[..., None])[..., 0]
-            X = np.einsum("gi,gi->g", wi, Minv_w)
-            out["chi2"][g] = X
-            out["test_statistic"][g] = np.sqrt(X / d)
-            out["p_value"][g] = special.chdtrc(d, X)
-            est_err[pos[ok].ravel()] = (-Minv_w).ravel()
-            out["mdb"][g] = delta0 / np.sqrt(np.linalg.eigvalsh(M)[:, 0])
-            out["sensitivity"][g] = np.sqrt(np.clip(_lambda_max_pencil(P, C), 0.0, None))
-            if S is not None:
-                Sg = S[idx[ok]]
-                Pk = Sg @ np.swapaxes(Sg, -1, -2)
-                sens_k[g] = np.sqrt(np.clip(_lambda_max_pencil(Pk, C), 0.0, None))
+        P = proj.projection_blocks(idx)
+        Wb = Wbar[d]
+        M = Wb - P
+        M = 0.5 * (M + np.swapaxes(M, -1, -2))
+        Cb = np.linalg.cholesky(Wb)
+        rel = np.linalg.solve(Cb, np.swapaxes(np.linalg.solve(Cb, M), -1, -2))
+        r_eig = np.linalg.eigvalsh(0.5 * (rel + np.swapaxes(rel, -1, -2)))
+        out["redundancy_min"][gids] = np.clip(r_eig[:, 0], 0.0, 1.0)
+        ok = r_eig[:, 0] > REDUNDANCY_TOL
+        g, M, P, wi = gids[ok], M[ok], P[ok], w[idx[ok]]
+        C = np.linalg.cholesky(M)
+        Minv_w = np.linalg.solve(M, wi[..., None])[..., 0]
+        X = np.einsum("gi,gi->g", wi, Minv_w)
+        out["chi2"][g] = X
+        out["test_statistic"][g] = np.sqrt(X / d)
+        out["p_value"][g] = special.chdtrc(d, X)
+        est_err[pos[ok].ravel()] = (-Minv_w).ravel()
+        out["mdb"][g] = delta0 / np.sqrt(np.linalg.eigvalsh(M)[:, 0])
+        out["sensitivity"][g] = np.sqrt(np.clip(_lambda_max_pencil(P, C), 0.0, None))
+        if S is not None:
+            Sg = S[idx[ok]]
+            Pk = Sg @ np.swapaxes(Sg, -1, -2)
+            sens_k[g] = np.sqrt(np.clip(_lambda_max_pencil(Pk, C), 0.0, None))
         available[g] = True
         outlier[g] = out["chi2"][g] > crit[d]
 
@@ -145,7 +130,7 @@ def diagnose_groups(factor: LeastSquaresFactor | SparseNormalFactor, cov: Observ
                "observations, so an error in it can be neither detected nor estimated"
                for g in np.flatnonzero(~available)}
     return GroupDiagnostics(
-        groups=groups, residual=v[groups.order], estimated_error=est_err,
+        groups=groups, residual=v if groups.scalar else v[groups.order], estimated_error=est_err,
         redundancy=out["redundancy"], redundancy_min=out["redundancy_min"],
         test_statistic=out["test_statistic"], chi2=out["chi2"], p_value=out["p_value"],
         mdb=out["mdb"], sensitivity=out["sensitivity"], sensitivity_of_interest=sens_k,
@@ -153,6 +138,39 @@ def diagnose_groups(factor: LeastSquaresFactor | SparseNormalFactor, cov: Observ
         alpha_by_dimension={d: levels.alpha(d) for d in groups.by_dimension},
         delta0=delta0, alpha_familywise=levels.options.alpha_familywise,
         normal_condition=getattr(factor, "normal_condition", None))
+
+
+SCALAR_CHUNK = 1 << 16  # scalar groups per block: the temporaries stay O(chunk), not O(N)
+
+
+def _scalar_groups(proj, w, wbar, h, gids, idx, offsets, delta0, crit, S, out, sens_k,
+                   est_err, outlier, available) -> None:
+    """The scalar case of ``diagnose_groups`` (seed (6.48), (6.53), (6.25)–(6.27)), block by
+    block of ``SCALAR_CHUNK`` groups, written into the output arrays; the projections P_jj
+    too when the projector computes them per block (``blocks_by_chunk``)."""
+    P = None if getattr(proj, "blocks_by_chunk", False) else proj.projection_blocks(idx)[:, 0, 0]
+    for s in range(0, gids.size, SCALAR_CHUNK):
+        sl = slice(s, s + SCALAR_CHUNK)
+        gc, ic, wb = gids[sl], idx[sl, 0], wbar[sl]
+        out["redundancy"][gc] = 1.0 - h[ic]
+        m = wb - (proj.projection_blocks(idx[sl])[:, 0, 0] if P is None else P[sl])
+        r = m / wb
+        out["redundancy_min"][gc] = np.clip(r, 0.0, 1.0)
+        ok = r > REDUNDANCY_TOL
+        g, i, m, wb = gc[ok], ic[ok], m[ok], wb[ok]
+        wi = w[i]
+        X = wi * wi / m
+        out["chi2"][g] = X
+        out["test_statistic"][g] = -wi / np.sqrt(m)
+        out["p_value"][g] = special.erfc(np.sqrt(0.5 * X))   # = chdtrc(1, X), 100× faster
+        est_err[offsets[g]] = -wi / m
+        out["mdb"][g] = delta0 / np.sqrt(m)
+        out["sensitivity"][g] = np.sqrt(np.clip(wb - m, 0.0, None) / m)
+        if S is not None:
+            Si = S[i]
+            sens_k[g] = np.sqrt(np.einsum("ij,ij->i", Si, Si) / m)
+        available[g] = True
+        outlier[g] = crit < X
 
 
 TIE_RTOL = 1e-9  # extremes equal within this relative tolerance: the lowest group wins

@@ -100,14 +100,19 @@ def adjust_linear(design_matrix, observations, *, constant=None,
     groups, cov, names, interest = setup_observations(n, u, covariance, groups,
                                                       parameter_names, parameters_of_interest)
     bt = cov.whiten(lvec - a)
-    factor = LeastSquaresFactor(cov.whiten(A), names, rhs=bt)
+    At = cov.whiten(A)                    # a fresh N×U array unless Σ = I: scaled in place
+    factor = LeastSquaresFactor(At, names, rhs=bt, overwrite_design=not np.shares_memory(At, A))
     x = factor.solve(bt)
-    fitted = A @ x + a
+    del At, bt                            # N-sized temporaries not kept through the diagnostics
+    fitted = A @ x
+    fitted += a
     v = fitted - lvec
     vt = cov.whiten(v)
+    omega = float(vt @ vt)
+    del vt
     return linearity.attach(assemble_result(
         names=names, values=x, factor=factor, cov=cov, groups=groups, residual=v,
-        omega=float(vt @ vt), redundancy=n - u, options=options, interest=interest,
+        omega=omega, redundancy=n - u, options=options, interest=interest,
         fitted=fitted), linearity.linear())
 
 

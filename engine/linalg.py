@@ -4,6 +4,7 @@ right singular vectors of the small ones name the undeterminable parameter combi
 
 from __future__ import annotations
 
+import weakref
 from collections.abc import Sequence
 
 import numpy as np
@@ -109,12 +110,13 @@ class LeastSquaresFactor:
     only when asked for (``Q``, by a triangular solve in place). Given ``rhs`` (the whitened
     observations), Qᵀ rhs comes out of the same Householder sweep (R of [ÃD⁻¹ | rhs]), so
     ``solve(rhs)`` has the accuracy of a Householder QR whatever the conditioning.
+    ``overwrite_design``: the caller's whitened design (C-ordered) may become Q (no N×U copy).
     Gives the solution, N⁻¹ = (ÃᵀÃ)⁻¹ and the pieces the diagnostics need, in O(N·U²) time
     and O(N·U) memory. Raises ``RankDeficient`` naming the null-space directions."""
 
     def __init__(self, whitened_design: np.ndarray, names: Sequence[str],
                  parameter_map: np.ndarray | None = None, path: tuple = ("design_matrix",),
-                 rhs: np.ndarray | None = None) -> None:
+                 rhs: np.ndarray | None = None, overwrite_design: bool = False) -> None:
         A = np.asarray(whitened_design, dtype=float)
         n, u = A.shape
         if n < u:   # wide: QR would give a non-square R; U − N directions are free
@@ -130,7 +132,9 @@ class LeastSquaresFactor:
             raise RankDeficient(self._message(combos), path=path, null_space=combos,
                                 defect="structural")
         self.scale = norms
-        scaled = np.divide(A, norms, order="C")              # the one N×U copy: becomes Q
+        in_place = overwrite_design and A.flags.c_contiguous and A.flags.writeable
+        scaled = np.divide(A, norms, out=A) if in_place else \
+            np.divide(A, norms, order="C")                   # the one N×U copy: becomes Q
         b = None if rhs is None else np.asarray(rhs, dtype=float).reshape(n)
         step = max(CHUNK_ROWS, 4 * (u + 1))
         blocks = (np.array(scaled[i:i + step], order="F") if b is None else    # own copies:
@@ -138,7 +142,8 @@ class LeastSquaresFactor:
                   for i in range(0, n, step))
         Raug = _triangular_factor(blocks)
         R = np.ascontiguousarray(Raug[:u, :u])
-        self._rhs, self._qtb = (None, None) if b is None else (rhs, Raug[:u, u].copy())
+        self._rhs, self._qtb = (None, None) if b is None else \
+            (weakref.ref(rhs), Raug[:u, u].copy())    # a weak reference: no N-vector kept
         s = np.linalg.svd(R, compute_uv=False)
         self.singular_values = s
         self.condition = float(s[0] / s[-1]) if s[-1] > 0 else np.inf
@@ -152,7 +157,7 @@ class LeastSquaresFactor:
                                 defect=kind, condition_number=_finite(self.condition),
                                 normal_condition_number=_finite(self.condition ** 2))
         self.R = R
-        self._design = A if b is None else None   # with rhs: Ã = Q R D, no copy kept alive
+        self._design = A if b is None and not in_place else None   # else Ã = Q R D
         self._scaled = scaled
         self._Q: np.ndarray | None = None
         # F = (R D)⁻¹ : N⁻¹ = F Fᵀ in the (reduced) parameters t
@@ -192,7 +197,7 @@ class LeastSquaresFactor:
         """argmin ‖Ã t − b̃‖ in the reduced parameters t. For the ``rhs`` given at construction
         from the Householder sweep (t = F Qᵀb̃); otherwise from Qᵀb̃ with one step of
         refinement on the residual (corrected semi-normal equations, Björck 1987)."""
-        if self._qtb is not None and whitened_rhs is self._rhs:
+        if self._qtb is not None and whitened_rhs is self._rhs():
             return self.F @ self._qtb
         b = np.asarray(whitened_rhs, dtype=float)
         Q = self.Q
@@ -223,7 +228,10 @@ class DenseProjector:
     K N⁻¹ Kᵀ = Q' Q'ᵀ, never formed beyond the blocks asked for.
 
     The protocol (shared with ``engine.sparse.SparseProjector``): ``hat_diagonal()``,
-    ``projection_blocks(index)`` and ``interest_projection(interest)``."""
+    ``projection_blocks(index)`` and ``interest_projection(interest)``; ``blocks_by_chunk``:
+    ``projection_blocks`` costs O(rows asked for), so the diagnostics ask block by block."""
+
+    blocks_by_chunk = True
 
     def __init__(self, factor: LeastSquaresFactor, cov) -> None:
         self.factor = factor
