@@ -9,6 +9,7 @@ from contextlib import contextmanager
 from typing import Any
 
 import numpy as np
+from scipy import special
 
 from engine.m_estimation import RobustResult
 from engine.ransac import RansacResult
@@ -111,18 +112,22 @@ def group_indices(diag: GroupDiagnostics) -> list[list[int]]:
 def diagnostics(diag: GroupDiagnostics | None, which: str = "all",
                 layout: str = "rows") -> list[dict[str, Any]] | dict[str, list]:
     """The per-group diagnostics: one JSON row per group (``layout="rows"``) or one array per
-    field (``"columns"``, far smaller and faster for 10⁵+ groups), of every group
-    (``which="all"``), of the flagged ones only (``"flagged"``: outlier test rejects) or of
-    none. 10⁵ rows of fresh containers: the cyclic GC, which would rescan them again and
-    again, is paused meanwhile (1.5–2× faster)."""
+    field (``"columns"``: numpy arrays, compacted by ``compact_columns``; far smaller and
+    faster for 10⁵+ groups), of every group (``which="all"``), of the flagged ones only
+    (``"flagged"``: outlier test rejects) or of none. 10⁵ rows of fresh containers: the cyclic
+    GC, which would rescan them again and again, is paused meanwhile (1.5–2× faster)."""
+    if layout == "columns":
+        cols = _columns(diag, which, arrays=True)
+        crit = None if diag is None else diag.critical_values.get(1)
+        return compact_columns(cols, None if diag is None else diag.delta0, crit)
     with gc_paused():
-        cols = _columns(diag, which)
-        if layout == "columns":
-            return cols
-        return _rows(cols)
+        return _rows(_columns(diag, which))
 
 
-def _columns(diag: GroupDiagnostics | None, which: str = "all") -> dict[str, list]:
+def _columns(diag: GroupDiagnostics | None, which: str = "all",
+             arrays: bool = False) -> dict[str, Any]:
+    """The diagnostic fields of the groups ``which`` asks for, one list each (``arrays``:
+    numeric fields as float arrays, NaN for null, and scalar groups' indices as a G×1 array)."""
     if diag is None:
         return {k: [] for k in DIAGNOSTIC_FIELDS}
     n = diag.n_groups
@@ -133,25 +138,47 @@ def _columns(diag: GroupDiagnostics | None, which: str = "all") -> dict[str, lis
         keep = np.flatnonzero(np.asarray(diag.outlier, dtype=bool) & available)
     else:
         keep = None
+    scalar = set(diag.groups.by_dimension) == {1}
 
     def pick(values):
         return values if keep is None else [values[i] for i in keep.tolist()]
 
     def col(a):
-        return column(a if keep is None else np.asarray(a)[keep])
+        a = np.asarray(a, dtype=float) if keep is None else np.asarray(a, dtype=float)[keep]
+        return a if arrays else column(a)
 
-    outlier = [bool(o) if a else None for o, a in zip(np.asarray(diag.outlier).tolist(),
-                                                      available.tolist(), strict=True)]
-    reasons = [diag.reasons.get(g) for g in range(n)] if diag.reasons else [None] * n
+    def grouped(values, blank=None):
+        if arrays and scalar:
+            a = np.asarray(values, dtype=float)[diag.groups.offsets[:-1]]
+            if blank is not None:
+                a = np.where(blank, np.nan, a)
+            return a if keep is None else a[keep]
+        return pick(per_group(values, diag, blank=blank))
+
+    def indices():
+        if arrays and scalar:
+            idx = diag.groups.order[diag.groups.offsets[:-1]].reshape(-1, 1)
+            return idx if keep is None else idx[keep]
+        return pick(group_indices(diag))
+
+    if arrays:        # flags as arrays: null where not available (``flags`` makes the list)
+        outlier = np.asarray(diag.outlier, dtype=bool)
+        outlier = (outlier if keep is None else outlier[keep],
+                   available if keep is None else available[keep])
+    else:
+        outlier = [bool(o) if a else None for o, a in zip(np.asarray(diag.outlier).tolist(),
+                                                          available.tolist(), strict=True)]
+    reasons = [diag.reasons.get(g) for g in range(n)] if diag.reasons else None
     cols = {
-        "group": list(range(n)) if keep is None else keep.tolist(),
-        "indices": pick(group_indices(diag)),
-        "residual": pick(per_group(diag.residual, diag)),
+        "group": (range(n) if arrays else list(range(n))) if keep is None else
+        (keep if arrays else keep.tolist()),
+        "indices": indices(),
+        "residual": grouped(diag.residual),
         "redundancy": col(diag.redundancy),
         "redundancy_min": col(diag.redundancy_min),
         "test_statistic": col(diag.test_statistic),
         "p_value": col(diag.p_value),
-        "estimated_error": pick(per_group(diag.estimated_error, diag, blank=~available)),
+        "estimated_error": grouped(diag.estimated_error, blank=~available),
         "mdb": col(diag.mdb),
         "sensitivity": col(diag.sensitivity),
         "influence": col(diag.influence),
@@ -159,10 +186,182 @@ def _columns(diag: GroupDiagnostics | None, which: str = "all") -> dict[str, lis
     if diag.sensitivity_of_interest is not None:
         cols["sensitivity_of_interest"] = col(diag.sensitivity_of_interest)
         cols["influence_of_interest"] = col(diag.influence_of_interest)
+    if arrays:
+        cols["outlier"] = outlier
+        cols["available"] = (outlier[1], np.ones(outlier[1].size, dtype=bool))
+        cols["reason"] = None if reasons is None else pick(reasons)
+        return cols
     cols["outlier"] = pick(outlier)
     cols["available"] = pick(available.tolist())
-    cols["reason"] = pick(reasons)
+    cols["reason"] = pick([None] * n if reasons is None else reasons)
     return cols
+
+
+def _flags(v) -> tuple[np.ndarray, np.ndarray] | None:
+    """(value, known) boolean arrays of a flag column: a (value, known) pair already, or a
+    list of true / false / null; None if it holds anything else."""
+    if isinstance(v, tuple):
+        return v
+    if not all(x is None or isinstance(x, bool) for x in v):
+        return None
+    known = np.array([x is not None for x in v], dtype=bool)
+    return np.array([bool(x) for x in v], dtype=bool), known
+
+
+COLUMN_DIGITS = 7
+"""Significant digits of the diagnostics in ``layout: columns`` (relative 5·10⁻⁸: far below
+the uncertainty of any of these statistics, e.g. the relative standard deviation of an
+estimated residual or test statistic is of order 1); estimates and covariances keep full
+precision."""
+P_VALUE_RTOL = 1e-4   # a p-value is given by its test statistic when derivable to 4 digits
+DERIVED_RTOL = 1e-6   # other fields: derivable to 6 digits from the rounded ones
+DERIVED = {
+    "group": "k: the position in the arrays",
+    "indices": "[group]: each group is its observation",
+    "redundancy_min": "redundancy",
+    "p_value": "erfc(|test_statistic| / √2)",
+    "estimated_error": "test_statistic · mdb / delta0",
+    "sensitivity": "√((1 − redundancy_min) / redundancy_min)",
+    "influence": "delta0 · sensitivity",
+    "influence_of_interest": "delta0 · sensitivity_of_interest",
+    "outlier": "test_statistic² > chi2_critical (null where test_statistic is null)",
+}
+"""The fields a compact columns object may leave out, and how a reader restores them (the
+formulas of the scalar case, Förstner's lecture notes ch. 6, (6.48), (6.53), (6.26);
+``schemas.result.expand_columns`` implements them)."""
+
+
+_POW10 = 10.0 ** np.arange(23)           # exact powers of ten
+
+
+def significant(a, digits: int = COLUMN_DIGITS) -> np.ndarray:
+    """``a`` rounded to ``digits`` significant decimal digits (vectorised: the scaled value
+    rounded to an integer, divided by an exact power of ten, so the result is the double
+    nearest to the rounded decimal and JSON writes at most ``digits`` digits). NaN stays NaN;
+    magnitudes outside [10^(digits − 23), 10^(digits − 1)) keep full precision."""
+    a = np.asarray(a, dtype=float)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        q = np.log10(np.abs(a))
+        np.floor(q, out=q)
+        np.subtract(digits - 1, q, out=q)
+        ok = (q >= 0) & (q <= 22)
+    k = np.where(ok, q, 0.0).astype(np.int64)
+    scale = _POW10[k]
+    y = a * scale
+    np.round(y, out=y)
+    y /= scale
+    return np.where(ok, y, a)
+
+
+def _close(derived: np.ndarray, actual: np.ndarray, rtol: float) -> bool:
+    with np.errstate(invalid="ignore"):
+        return bool(np.all((np.isnan(derived) & np.isnan(actual))
+                           | (np.abs(derived - actual) <= rtol * np.abs(actual))))
+
+
+NUMERIC_FIELDS = ("residual", "redundancy", "redundancy_min", "test_statistic", "p_value",
+                  "estimated_error", "mdb", "sensitivity", "influence",
+                  "sensitivity_of_interest", "influence_of_interest")
+
+
+def _numbers(v) -> np.ndarray | None:
+    """A numeric column as a float array (null → NaN), None when ragged (groups of several)."""
+    try:
+        a = np.asarray([np.nan if x is None else x for x in v] if isinstance(v, list) else v,
+                       dtype=float)
+    except (TypeError, ValueError):
+        return None
+    return a if a.ndim == 1 else None
+
+
+def compact_columns(cols: dict[str, Any], delta0: float | None,
+                    chi2_critical: float | None) -> dict[str, Any]:
+    """The columns object of ``layout: columns``: numbers to ``COLUMN_DIGITS`` significant
+    digits, fields that are derivable from the others left out and named in ``derived``
+    (``DERIVED``: checked on the numbers sent, so a reader's derivation agrees to
+    ``DERIVED_RTOL``, p-values to ``P_VALUE_RTOL``), fields whose entries are all equal given
+    once in ``equal``; ``count``: the number of groups. ``delta0`` and ``chi2_critical`` (χ²₁
+    critical value) are the constants the derivations need."""
+    a = {k: _numbers(cols[k]) for k in NUMERIC_FIELDS if k in cols}
+    every = isinstance(cols["group"], range)             # 0 … G − 1, not materialised
+    group = np.arange(len(cols["group"])) if every else np.asarray(cols["group"], np.int64)
+    n = group.size
+    try:
+        idx = np.asarray(cols["indices"], dtype=np.int64).reshape(n, -1)
+    except (TypeError, ValueError):
+        idx = None
+    scalar = idx is not None and idx.shape[1] == 1 and all(
+        a.get(k) is not None for k in ("residual", "estimated_error"))
+    rounded: dict[str, np.ndarray] = {}
+
+    def r(name):
+        if name not in rounded:
+            rounded[name] = significant(a[name])
+        return rounded[name]
+
+    out: dict[str, Any] = {}
+    derived: dict[str, str] = {}
+
+    def derive(name, value, rtol=DERIVED_RTOL):
+        if a.get(name) is not None and _close(value, a[name], rtol):
+            derived[name] = DERIVED[name]
+
+    if every or np.array_equal(group, np.arange(n)):
+        derived["group"] = DERIVED["group"]
+    else:
+        out["group"] = group
+    if scalar and np.array_equal(idx[:, 0], group):
+        derived["indices"] = DERIVED["indices"]
+    else:
+        out["indices"] = idx if scalar else cols["indices"]
+    if a.get("redundancy_min") is not None and np.array_equal(
+            r("redundancy_min"), r("redundancy"), equal_nan=True):
+        derived["redundancy_min"] = DERIVED["redundancy_min"]
+    flags = {k: _flags(cols[k]) for k in ("outlier", "available") if cols.get(k) is not None}
+    with np.errstate(divide="ignore", invalid="ignore"):
+        if scalar and delta0:
+            z = r("test_statistic")
+            rmin = r("redundancy" if "redundancy_min" in derived else "redundancy_min")
+            derive("p_value", special.erfc(np.abs(z) / np.sqrt(2.0)), P_VALUE_RTOL)
+            derive("estimated_error", z * r("mdb") / delta0)
+            derive("sensitivity", np.where(rmin > 0, np.sqrt((1.0 - rmin) / rmin), np.nan))
+        if delta0:
+            for k, base in (("influence", "sensitivity"),
+                            ("influence_of_interest", "sensitivity_of_interest")):
+                if a.get(base) is not None and k in a:
+                    derived[k] = DERIVED[k]
+        if scalar and chi2_critical is not None and flags.get("outlier") is not None:
+            z = r("test_statistic")
+            value, known = flags["outlier"]
+            tested = np.isfinite(z)
+            if np.array_equal(tested, known) and np.array_equal(
+                    (z * z > chi2_critical)[tested], value[tested]):
+                derived["outlier"] = DERIVED["outlier"]
+    equal: dict[str, Any] = {}
+    for k, v in cols.items():
+        if k in derived or k in ("group", "indices"):
+            continue
+        if a.get(k) is not None:
+            out[k] = r(k)
+        elif k in flags and flags[k] is not None:
+            value, known = flags[k]
+            if n and known.all() and (value == value[0]).all():
+                equal[k] = bool(value[0])
+            elif n and not known.any():
+                equal[k] = None
+            else:
+                out[k] = [bool(x) if y else None for x, y in zip(value.tolist(), known.tolist(),
+                                                                 strict=True)]
+        elif k == "reason" and (v is None or all(x is None for x in v)):
+            equal[k] = None
+        else:
+            out[k] = v
+    out["derived"] = derived
+    out["equal"] = equal
+    out["count"] = n
+    out["delta0"] = None if delta0 is None else float(delta0)
+    out["chi2_critical"] = None if chi2_critical is None else float(chi2_critical)
+    return out
 
 
 DIAGNOSTIC_FIELDS = ("group", "indices", "residual", "redundancy", "redundancy_min",
@@ -201,9 +400,30 @@ def shape_diagnostics(doc: dict[str, Any], which: str = "all",
         rows = [r for r in rows if r.get("outlier")]
     if layout == "columns":
         keys = list(rows[0]) if rows else list(DIAGNOSTIC_FIELDS)
-        doc["diagnostics"] = {k: [r.get(k) for r in rows] for k in keys}
+        levels = doc.get("test_levels") or {}
+        crit = (levels.get("critical_values") or {}).get("1")
+        doc["diagnostics"] = compact_columns({k: [r.get(k) for r in rows] for k in keys},
+                                             levels.get("delta0"), crit)
+        compact_answer(doc)
     else:
         doc["diagnostics"] = rows
+    return doc
+
+
+def compact_answer(doc: dict[str, Any]) -> dict[str, Any]:
+    """The top level of a ``layout: columns`` answer: ``fitted`` left out (null: it is
+    observed + ``residuals``), and ``residuals`` too (null) when the diagnostics' ``residual``
+    column holds them, every group a single observation in order."""
+    cols = doc.get("diagnostics")
+    doc["fitted"] = None
+    res = doc.get("residuals")
+    if isinstance(cols, dict) and res is not None and "residual" in cols and \
+            {"group", "indices"} <= set(cols.get("derived", {})):
+        v = np.asarray(cols["residual"], dtype=float)
+        full = np.asarray([np.nan if x is None else x for x in res]
+                          if isinstance(res, list) else res, dtype=float)
+        if v.shape == full.shape and np.array_equal(v, significant(full), equal_nan=True):
+            doc["residuals"] = None
     return doc
 
 
@@ -278,8 +498,9 @@ def estimation(result: EstimationResult, *, which: str = "all",
                        "std": column(result.std), "std_empirical": column(result.std_empirical)},
         "covariance": {"theoretical": column(result.covariance_theoretical),
                        "empirical": column(result.covariance_empirical)},
-        "fitted": column(result.fitted),
-        "residuals": column(result.residuals),
+        "fitted": None if layout == "columns" else column(result.fitted),
+        "residuals": np.asarray(result.residuals, dtype=float) if layout == "columns" else
+        column(result.residuals),
         "variance_factor": variance_factor(result.variance_factor),
         "diagnostics": diagnostics(result.diagnostics, which, layout),
         "summary": summary(result.summary),
@@ -288,7 +509,7 @@ def estimation(result: EstimationResult, *, which: str = "all",
     }
     if result.extras:
         doc["extras"] = json_safe(result.extras)
-    return doc
+    return compact_answer(doc) if layout == "columns" else doc
 
 
 

@@ -225,8 +225,13 @@ class EstimationOptions(TestOptions):
                            "summary and the verdict always cover every group.")
     layout: Literal["rows", "columns"] = Field(
         "rows", description="`rows`: `diagnostics` is a list with one object per group; "
-                            "`columns`: one object with one array per field (same fields, "
-                            "same order of groups): smaller and faster for large problems.")
+                            "`columns`: one object with one array per field (same order of "
+                            "groups), compact for large problems: the diagnostics to 7 "
+                            "significant digits (estimates and covariances at full "
+                            "precision), fields that follow from the others named in "
+                            "`derived`, all-equal fields given once in `equal`, `fitted` "
+                            "null (observed + residuals) and `residuals` null when the "
+                            "`residual` column holds them (see `DiagnosticColumns`).")
 
     @model_validator(mode="after")
     def _one_strategy(self) -> EstimationOptions:

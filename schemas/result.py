@@ -4,6 +4,7 @@ do not exist (e.g. tests of a group with zero redundancy); responses never conta
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 from pydantic import BaseModel, Field
@@ -93,36 +94,113 @@ class GroupDiagnostic(BaseModel):
 
 class DiagnosticColumns(BaseModel):
     """The diagnostics with `options.layout` = `columns`: the fields of `GroupDiagnostic`, one
-    array each, entry k of every array belonging to the group `group[k]`."""
+    array each (entry k of every array belongs to the same group), compacted. Numbers carry
+    7 significant digits (relative 5·10⁻⁸, far below the uncertainty of these statistics;
+    the estimates and covariances elsewhere keep full precision). A field left out because it
+    follows from the others is named in `derived` with its formula (checked on the numbers
+    sent: the derivation agrees to 6 digits, p-values to 4); a field whose entries are all
+    equal is given once in `equal`. `schemas.result.expand_columns` (and the baarda client)
+    restore every field."""
 
-    group: list[int]
-    indices: list[list[int]]
-    residual: list[Number | list[Number]]
-    redundancy: list[Number]
-    redundancy_min: list[Number]
-    test_statistic: list[Number]
-    p_value: list[Number]
-    estimated_error: list[Number | list[Number]]
-    mdb: list[Number]
-    sensitivity: list[Number]
-    influence: list[Number] = Field(default_factory=list)
+    count: int = Field(description="Number of groups listed.")
+    group: list[int] | None = Field(None, description="Absent when 0 … count − 1.")
+    indices: list[list[int]] | None = Field(None, description="Absent when each group is "
+                                                              "the observation of its number.")
+    residual: list[Number | list[Number]] | None = None
+    redundancy: list[Number] | None = None
+    redundancy_min: list[Number] | None = Field(None, description="Absent when equal to "
+                                                                  "`redundancy`.")
+    test_statistic: list[Number] | None = None
+    p_value: list[Number] | None = Field(None, description="Scalar groups: erfc(|z|/√2).")
+    estimated_error: list[Number | list[Number]] | None = Field(
+        None, description="Scalar groups: test_statistic · mdb / delta0 (Förstner's lecture "
+                          "notes ch. 6, (6.53)).")
+    mdb: list[Number] | None = None
+    sensitivity: list[Number] | None = Field(None, description="Scalar groups: "
+                                                               "√((1 − r̄)/r̄), r̄ = "
+                                                               "redundancy_min (6.26).")
+    influence: list[Number] | None = Field(None, description="delta0 · sensitivity.")
     sensitivity_of_interest: list[Number] | None = None
     influence_of_interest: list[Number] | None = None
-    outlier: list[bool | None]
-    available: list[bool]
-    reason: list[str | None]
+    outlier: list[bool | None] | None = Field(None, description="Scalar groups: "
+                                                                "test_statistic² > "
+                                                                "chi2_critical.")
+    available: list[bool] | None = None
+    reason: list[str | None] | None = None
+    derived: dict[str, str] = Field(default_factory=dict, description="Fields left out, with "
+                                                                      "how they follow.")
+    equal: dict[str, Any] = Field(default_factory=dict, description="Fields whose entries "
+                                                                    "are all this value.")
+    delta0: float | None = Field(None, description="δ0 of the derivations.")
+    chi2_critical: float | None = Field(None, description="χ²₁ critical value of the "
+                                                          "derivations.")
+
+
+ROW_FIELDS = ("group", "indices", "residual", "redundancy", "redundancy_min", "test_statistic",
+              "p_value", "estimated_error", "mdb", "sensitivity", "influence",
+              "sensitivity_of_interest", "influence_of_interest", "outlier", "available",
+              "reason")
+"""The fields of a diagnostics row, in order (those of interest only when named)."""
+
+
+def _derive(name: str, c: dict[str, list], d0: float | None, crit: float | None) -> list:
+    """One derived column of a compact columns object (``DiagnosticColumns.derived``)."""
+    def each(f, *names):
+        return [None if any(x is None for x in xs) else f(*xs)
+                for xs in zip(*(c[k] for k in names), strict=True)]
+    if name == "group":
+        return list(range(c["#"]))
+    if name == "indices":
+        return [[g] for g in c["group"]]
+    if name == "redundancy_min":
+        return list(c["redundancy"])
+    if name == "p_value":
+        return each(lambda z: math.erfc(abs(z) / math.sqrt(2.0)), "test_statistic")
+    if name == "estimated_error":
+        return each(lambda z, m: z * m / d0, "test_statistic", "mdb")
+    if name == "sensitivity":
+        return each(lambda r: math.sqrt((1.0 - r) / r) if r > 0 else None, "redundancy_min")
+    if name in ("influence", "influence_of_interest"):
+        base = "sensitivity" if name == "influence" else "sensitivity_of_interest"
+        return each(lambda s: d0 * s, base)
+    if name == "outlier":
+        return each(lambda z: z * z > crit, "test_statistic")
+    raise ValueError(f"cannot derive {name}")
+
+
+def expand_columns(columns: dict[str, Any]) -> dict[str, list]:
+    """Every field of a columns object (``DiagnosticColumns``) as a full list: derived fields
+    computed, equal ones repeated; in the order of a row. Accepts the uncompacted form too."""
+    lists = {k: v.tolist() if hasattr(v, "tolist") else list(v) for k, v in columns.items()
+             if isinstance(v, (list, tuple)) or hasattr(v, "tolist")}
+    n = columns.get("count")
+    if not isinstance(n, int):
+        n = max((len(v) for v in lists.values()), default=0)
+    lists["#"] = n
+    for k, v in (columns.get("equal") or {}).items():
+        lists[k] = [v] * n
+    derived = columns.get("derived") or {}
+    d0, crit = columns.get("delta0"), columns.get("chi2_critical")
+    for k in ROW_FIELDS:                 # in row order: a derivation's inputs come first
+        if k in derived and k not in lists:
+            lists[k] = _derive(k, lists, d0, crit)
+    return {k: lists[k] for k in ROW_FIELDS if k in lists}
 
 
 def diagnostic_rows(diagnostics: list | dict | None) -> list[dict[str, Any]]:
     """The diagnostics of an answer as one dict per group, whichever ``options.layout`` it
-    has (rows are returned as they are, columns are zipped into rows)."""
+    has (rows are returned as they are, columns are expanded and zipped into rows)."""
     if isinstance(diagnostics, list):
         return diagnostics
     if not isinstance(diagnostics, dict):
         return []
-    keys = [k for k, v in diagnostics.items() if isinstance(v, list)]
+    try:
+        cols = expand_columns(diagnostics)
+    except (TypeError, ValueError, ZeroDivisionError):   # a malformed document: no rows
+        return []
+    keys = list(cols)
     return [dict(zip(keys, values, strict=True))       # a malformed (ragged) document: cut
-            for values in zip(*(diagnostics[k] for k in keys), strict=False)]
+            for values in zip(*cols.values(), strict=False)]
 
 
 class Extreme(BaseModel):
@@ -255,11 +333,14 @@ class EstimationResponse(BaseModel):
 
     parameters: Parameters
     covariance: ParameterCovariance
-    fitted: list[Number] = Field(description="f(x̂) per observation. With data snooping: "
-                                             "for the kept observations only, in the order of "
-                                             "`outliers.kept_indices`.")
-    residuals: list[Number] = Field(description="v = fitted − observed (with data snooping: "
-                                                "kept observations only, see `fitted`).")
+    fitted: list[Number] | None = Field(
+        description="f(x̂) per observation. With data snooping: for the kept observations "
+                    "only, in the order of `outliers.kept_indices`. Null with `options.layout`"
+                    " = `columns`: it is observed + `residuals`.")
+    residuals: list[Number] | None = Field(
+        description="v = fitted − observed (with data snooping: kept observations only, see "
+                    "`fitted`). Null with `options.layout` = `columns` when the diagnostics' "
+                    "`residual` column holds them (every group one observation, in order).")
     variance_factor: VarianceFactor
     diagnostics: list[GroupDiagnostic] | DiagnosticColumns = Field(
         description="Per group (`options.layout`: `rows`, the default) or per field "

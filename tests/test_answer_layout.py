@@ -4,15 +4,18 @@ model; the client's summary and the HTML report read both layouts alike."""
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 
 from app.main import create_app
 from app.report.render import render_report
+from app.serialize import significant
 from app.settings import Settings
 from baarda.summary import estimation as summary_text
-from schemas.result import EstimationResponse, diagnostic_rows
+from schemas.result import EstimationResponse, diagnostic_rows, expand_columns
 from tests.api import strict_json
 
 T = np.linspace(0.0, 10.0, 12)
@@ -49,31 +52,106 @@ def test_every_shape_gives_the_same_numbers(client, path, body, extra):
     assert isinstance(rows, list) and rows
     cols = answer(client, path, body, layout="columns", **extra)["diagnostics"]
     assert isinstance(cols, dict)
-    assert all(len(v) == len(rows) for v in cols.values())
-    assert diagnostic_rows(cols) == rows
+    assert cols["count"] == len(rows)
+    assert all(len(v) == len(rows) for v in cols.values() if isinstance(v, list))
+    same_rows(diagnostic_rows(cols), rows)
     flagged = [r for r in rows if r["outlier"]]
     assert bool(flagged) == (not extra)     # the planted error is found (snooping removes it)
     assert answer(client, path, body, diagnostics="flagged", **extra)["diagnostics"] == flagged
     fc = answer(client, path, body, diagnostics="flagged", layout="columns", **extra)
-    assert diagnostic_rows(fc["diagnostics"]) == flagged
+    same_rows(diagnostic_rows(fc["diagnostics"]), flagged)
     assert answer(client, path, body, diagnostics="none", **extra)["diagnostics"] == []
     none_cols = answer(client, path, body, diagnostics="none", layout="columns",
                        **extra)["diagnostics"]
-    assert none_cols["group"] == [] and none_cols["mdb"] == []
+    assert none_cols["count"] == 0 and diagnostic_rows(none_cols) == []
+
+
+RTOL = {"p_value": 1e-4}     # p-values derived from the 7-digit test statistic: 4 digits
+
+
+def same_rows(got: list[dict], want: list[dict]) -> None:
+    """Rows restored from a compact columns object equal the full-precision rows: numbers to
+    the 7 significant digits sent (1e-6 relative for the derived ones), the rest exactly."""
+    assert len(got) == len(want)
+    for g, w in zip(got, want, strict=True):
+        assert list(g) == list(w)
+        for k, x in w.items():
+            if isinstance(x, float) or isinstance(g[k], float):
+                np.testing.assert_allclose(g[k], x, rtol=RTOL.get(k, 1e-6), atol=0, err_msg=k)
+            elif isinstance(x, list) and x and isinstance(x[0], float):
+                np.testing.assert_allclose(g[k], x, rtol=1e-6, atol=0, err_msg=k)
+            else:
+                assert g[k] == x, k
 
 
 def test_columns_hold_the_textbook_redundancy_numbers(client):
     cols = answer(client, "/v1/adjust/linear", LINEAR, layout="columns")["diagnostics"]
     A = np.c_[np.ones_like(T), T]
     r = 1.0 - np.einsum("ij,ji->i", A, np.linalg.solve(A.T @ A, A.T))   # diag(I − H)
-    np.testing.assert_allclose(cols["redundancy"], r, rtol=1e-12)
-    assert cols["group"] == list(range(T.size))
-    assert 7 in [g for g, o in zip(cols["group"], cols["outlier"], strict=True) if o]
+    np.testing.assert_allclose(cols["redundancy"], r, rtol=1e-6)        # 7 digits sent
+    full = expand_columns(cols)
+    assert full["group"] == list(range(T.size))
+    assert 7 in [g for g, o in zip(full["group"], full["outlier"], strict=True) if o]
     assert int(np.argmax(np.abs(cols["test_statistic"]))) == 7
+
+
+def test_columns_are_compact_and_self_describing(client):
+    doc = answer(client, "/v1/adjust/linear", LINEAR, layout="columns")
+    cols = doc["diagnostics"]
+    # scalar uncorrelated groups: these follow from the others and are not sent
+    assert set(cols["derived"]) >= {"group", "indices", "redundancy_min", "p_value",
+                                    "estimated_error", "influence", "outlier"}
+    assert not set(cols["derived"]) & set(k for k, v in cols.items() if isinstance(v, list))
+    assert cols["equal"] == {"available": True, "reason": None}
+    assert doc["fitted"] is None and doc["residuals"] is None     # residual column holds them
+    rows = answer(client, "/v1/adjust/linear", LINEAR)
+    np.testing.assert_allclose(cols["residual"], rows["residuals"], rtol=1e-6)
+    np.testing.assert_allclose(np.array(rows["fitted"]) - Y, rows["residuals"], atol=1e-12)
+    for v in (x for c in cols.values() if isinstance(c, list) for x in c):
+        if isinstance(v, float):                                  # at most 7 digits written
+            digits = repr(v).lower().split("e")[0].replace("-", "").replace(".", "").strip("0")
+            assert len(digits) <= 7, v
+
+
+def test_significant_digits_match_decimal_rounding():
+    rng = np.random.default_rng(3)
+    x = rng.normal(size=4000) * 10.0 ** rng.integers(-12, 6, 4000)
+    got = significant(x, 7)
+    want = np.array([float(f"{v:.7g}") for v in x])   # Python's correctly rounded decimal
+    np.testing.assert_array_equal(got, want)
+    np.testing.assert_array_equal(significant(np.array([0.0, np.nan, 1e300]), 7),
+                                  np.array([0.0, np.nan, 1e300]))
+
+
+def test_expand_restores_the_scalar_formulas():
+    cols = {"count": 2, "redundancy": [0.5, 0.25], "test_statistic": [-2.0, None],
+            "mdb": [4.0, 8.0], "residual": [0.1, 0.2], "equal": {"available": True},
+            "derived": {k: "" for k in ("group", "indices", "redundancy_min", "p_value",
+                                        "estimated_error", "sensitivity", "influence",
+                                        "outlier")},
+            "delta0": 4.0, "chi2_critical": 3.0}
+    full = expand_columns(cols)
+    assert full["group"] == [0, 1] and full["indices"] == [[0], [1]]
+    assert full["redundancy_min"] == [0.5, 0.25]
+    np.testing.assert_allclose(full["p_value"][0], 0.04550026389635842, rtol=1e-14)  # 2σ
+    assert full["p_value"][1] is None and full["estimated_error"][1] is None
+    assert full["estimated_error"][0] == -2.0                  # z·mdb/δ0 = −w/m
+    np.testing.assert_allclose(full["sensitivity"], [1.0, np.sqrt(3.0)], rtol=1e-15)
+    np.testing.assert_allclose(full["influence"], [4.0, 4.0 * np.sqrt(3.0)], rtol=1e-15)
+    assert full["outlier"] == [True, None] and full["available"] == [True, True]
+
+
+def rounded(text: str) -> str:
+    """Every decimal number in ``text`` to 5 significant digits."""
+    return re.sub(r"\d+\.\d+", lambda m: f"{float(m.group()):.5g}", text)
 
 
 def test_summary_and_report_read_both_layouts(client):
     rows = answer(client, "/v1/adjust/linear", LINEAR)
     cols = answer(client, "/v1/adjust/linear", LINEAR, layout="columns")
     assert summary_text(cols) == summary_text(rows)
-    assert render_report(cols) == render_report(rows)
+    # columns send no `fitted` (observed + residuals): given back, the report is the same
+    assert rounded(render_report({**cols, "fitted": rows["fitted"],
+                                  "residuals": rows["residuals"]})) == rounded(
+        render_report(rows))                # up to the 7 digits sent (SVG coordinates)
+    assert render_report(cols).count("<svg") == render_report(rows).count("<svg")
