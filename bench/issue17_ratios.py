@@ -59,7 +59,42 @@ def _linear(n: int) -> dict[str, float]:
     def lstsq():
         np.linalg.lstsq(A / s[:, None], l / s, rcond=None)
     reps = 3 if n >= 10**6 else 15
-    return {"baarda": _median_time(ours, reps), "numpy lstsq": _median_time(lstsq, reps)}
+    out = {"baarda": _median_time(ours, reps), "numpy lstsq": _median_time(lstsq, reps)}
+    if n >= 10**6:
+        out.update(_large_answer(A, l, s))
+    return out
+
+
+def _large_answer(A, l, s) -> dict[str, float]:
+    """Issue 17 parts 1 and 4 (keys starting with '#': not times): the engine's peak memory
+    (tracemalloc) over the design's size, and the `layout: columns` answer (size, time to
+    build and dump it over the estimation's)."""
+    import tracemalloc
+
+    from engine.covariance import build_covariance
+    from engine.gauss_markov import adjust_linear
+    from engine.groups import Groups
+    n = A.shape[0]
+    g = Groups(n)
+    cov = build_covariance(n, g, sigmas=s)
+    tracemalloc.start()
+    adjust_linear(A, l, covariance=cov, groups=g)
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    out = {"# peak memory / design": peak / A.nbytes}
+    t0 = time.perf_counter()
+    result = adjust_linear(A, l, covariance=cov, groups=g)
+    t1 = time.perf_counter()
+    try:
+        from app.responses import dumps
+        from app.serialize import estimation
+        body = dumps(estimation(result, layout="columns"))
+    except TypeError:                                  # a tree without options.layout
+        return out
+    t2 = time.perf_counter()
+    out["# columns answer MB"] = len(body) / 1e6
+    out["# columns serialise / estimate"] = (t2 - t1) / (t1 - t0)
+    return out
 
 
 def _geometry(kind: str, n: int) -> dict[str, float]:
@@ -164,7 +199,8 @@ def main() -> None:
             rs = runs[(case, label)]
             med = {k: statistics.median(r[k] for r in rs) for k in rs[0]}
             ratios = "  ".join(f"{k} {med['baarda'] / v:5.2f}×" for k, v in med.items()
-                               if k != "baarda")
+                               if k != "baarda" and not k.startswith("#"))
+            ratios += "".join(f"  {k[2:]} {v:.2f}" for k, v in med.items() if k[0] == "#")
             print(f"{case:<20} {label:<6} baarda {med['baarda'] * 1e3:9.2f} ms  {ratios}")
 
 
