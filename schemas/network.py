@@ -295,8 +295,8 @@ class NetworkRequest(StrictModel):
                                 "to − from."))
     solver: Literal["auto", "dense", "sparse"] = Field(
         "auto", description="`auto`: dense QR for small networks (up to 300 unknowns), else "
-                            "sparse normal equations with AMD ordering, sparse LDLᵀ and the "
-                            "selected inverse. The answers agree to rounding.")
+                            "sparse normal equations with minimum-degree ordering, sparse "
+                            "LDLᵀ and the selected inverse. The answers agree to rounding.")
     options: NetworkOptions | None = None
 
     def spec(self) -> dict[str, Any]:

@@ -511,7 +511,7 @@ def test_generator_network_estimates_the_truth_within_4_sigma():
     net = generate_network(60, layout="random", fixed=3, seed=2)
     req = {**net.request, "solver": "sparse"}
     doc = post(req)
-    assert doc["solver"]["path"] == "sparse" and doc["solver"]["ordering"] == "AMD"
+    assert doc["solver"]["path"] == "sparse" and doc["solver"]["ordering"] == "MMD"
     assert doc["convergence"]["converged"]
     coords = np.array([p["coordinates"] for p in doc["points"]])
     std = np.array([p["std"] for p in doc["points"]])

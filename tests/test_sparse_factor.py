@@ -75,11 +75,29 @@ def test_takahashi_kernel_fill_and_supernodes():
     np.testing.assert_allclose(Zx, Zp[L.indices, cols], rtol=1e-10, atol=1e-13)
 
 
+def test_simplicial_fallback_gives_the_same_selected_inverse(monkeypatch):
+    """When SuperLU cannot be used (here: made to fail), qdldl (AMD) factorises; both give
+    N⁻¹ on their patterns to the dense inverse's digits, and solves agree."""
+    import engine.sparse.factor as factor
+    A = random_design(400, 150, 0.02, 7)
+    names = [f"x{k}" for k in range(150)]
+    supernodal, Ninv = assert_selected_inverse(A, names)
+
+    def refuse(*args, **kwargs):
+        raise RuntimeError("refused")
+    monkeypatch.setattr(factor, "splu", refuse)
+    simplicial, _ = assert_selected_inverse(A, names)
+    assert (supernodal.ordering, simplicial.ordering) == ("MMD", "AMD")
+    b = np.random.default_rng(1).normal(size=(150, 3))
+    np.testing.assert_allclose(supernodal.solve_normal(b), Ninv @ b, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(simplicial.solve_normal(b), Ninv @ b, rtol=1e-9, atol=1e-12)
+
+
 def test_selected_inverse_random_designs():
     for seed, (n, u, dens) in enumerate([(300, 100, 0.02), (500, 250, 0.01), (120, 60, 0.08)]):
         A = random_design(n, u, dens, seed)
         f, _ = assert_selected_inverse(A, [f"x{k}" for k in range(u)])
-        assert f.nnz_factor >= 0 and f.ordering == "AMD"
+        assert f.nnz_factor >= 0 and f.ordering == "MMD"      # supernodal SuperLU path
 
 
 def test_selected_inverse_grid_network():

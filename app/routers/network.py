@@ -262,5 +262,5 @@ async def network(
     (3D); per observation: observed, fitted and a priori std, and in `diagnostics` the full
     self-diagnosis (one group per observation, in request order; angular quantities in
     `angle_unit`). Large networks use the sparse solver (`solver`): sparse normal equations,
-    AMD ordering, sparse LDLᵀ and the selected inverse."""
+    minimum-degree ordering, sparse LDLᵀ and the selected inverse."""
     return await estimate(lambda: solve_network(req, settings), settings)

@@ -473,7 +473,7 @@ def adjust_network(spec: dict[str, Any], options: TestOptions | None = None, *,
         parameter_names=list(model.parameter_names), values=values, gauge=gauge,
         solver={"path": solver.path, "unknowns": int(keep.size), "observations": int(N),
                 "nnz_normal": solver.nnz_normal, "nnz_factor": solver.nnz_factor,
-                "ordering": "AMD" if solver.path == "sparse" else None},
+                "ordering": solver.factor.ordering if solver.path == "sparse" else None},
         covariance_blocks=blocks_of)
 
 

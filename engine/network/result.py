@@ -80,7 +80,7 @@ class NetworkResult:
     orientations in angle_unit) in internal order. ``gauge``: None when fixed points (or
     coordinate observations) fix the datum, else GaugeInfo. ``solver``: {"path": "dense" |
     "sparse", "unknowns": U, "observations": N (rows), "nnz_normal", "nnz_factor",
-    "ordering": "AMD" | None}.
+    "ordering": "MMD" | "AMD" | None}.
 
     ``covariance_blocks(index_arrays)``: theoretical Σ_x̂x̂ blocks (list of m×m) for index
     arrays into ``parameter_names``, internal units (coordinates, orientations in radians), in
