@@ -32,7 +32,8 @@ import numpy as np  # noqa: E402
 
 SIZES = (1_000, 3_000, 10_000)
 TIMED = defaultdict(float)
-COUNTS = defaultdict(int)
+CPU = defaultdict(float)       # process CPU time of the same phases (a loaded machine's wall
+COUNTS = defaultdict(int)      # time is mostly waiting for a core)
 
 
 def _timed(owner, attribute: str, label: str) -> None:
@@ -41,11 +42,12 @@ def _timed(owner, attribute: str, label: str) -> None:
     inner = getattr(owner, attribute)
 
     def wrapper(*args, **kwargs):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         try:
             return inner(*args, **kwargs)
         finally:
             TIMED[label] += time.perf_counter() - t0
+            CPU[label] += time.process_time() - c0
             COUNTS[label] += 1
 
     setattr(owner, attribute, wrapper)
@@ -66,9 +68,10 @@ def instrument() -> None:
 
 @contextmanager
 def clock(into: dict, key: str):
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     yield
     into[key] = time.perf_counter() - t0
+    into.setdefault("cpu", {})[key] = time.process_time() - c0
 
 
 def rss_mb() -> float:
@@ -93,6 +96,7 @@ def one(points: int, http: bool, trace: bool) -> dict:
         req = NetworkRequest.model_validate(net.request)
         spec = req.spec()
     TIMED.clear()
+    CPU.clear()
     COUNTS.clear()
     with clock(out, "engine"):
         result = adjust_network(spec)
@@ -101,6 +105,7 @@ def one(points: int, http: bool, trace: bool) -> dict:
     with clock(out, "dumps"):
         body = dumps(doc)
     out["phases"] = dict(TIMED)
+    out["phases_cpu"] = dict(CPU)
     out["counts"] = dict(COUNTS)
     out["iterations"] = result.convergence.iterations
     out["solver"] = result.solver
@@ -166,6 +171,14 @@ def report(rows: list[dict]) -> None:
               f"({r['counts'].get('selected inverse', 0)} of them, all phases)")
         print(f"  {'covariances, ellipses, rest':34s}{_seconds(other)} s")
         print(f"  {'engine total':34s}{_seconds(r['engine'])} s")
+        cpu, pc = r.get("cpu", {}), r.get("phases_cpu", {})
+        if cpu:
+            print(f"  {'  CPU time (engine / validation)':34s}{_seconds(cpu.get('engine', 0))} s"
+                  f"  / {cpu.get('validate', 0):.2f} s; factorisations "
+                  f"{pc.get('factorisation', 0):.2f} s, selected inverse "
+                  f"{pc.get('selected inverse', 0):.2f} s, diagnostics "
+                  f"{pc.get('diagnostics', 0):.2f} s, build {pc.get('build', 0):.2f} s, "
+                  f"serialisation {cpu.get('document', 0) + cpu.get('dumps', 0):.2f} s")
         print(f"  {'serialisation (document + JSON)':34s}"
               f"{_seconds(r['document'] + r['dumps'])} s  ({r['response_mb']:.1f} MB)")
         if "http" in r:
