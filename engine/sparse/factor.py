@@ -82,6 +82,21 @@ class _SupernodalSolver:
         return self._lu.solve(np.asarray(rhs, dtype=float))
 
 
+def _strictly_lower(L1: sp.csc_matrix) -> sp.csc_matrix:
+    """L of a unit lower triangular I + L (CSC): the diagonal dropped in place of the
+    columns (the first entry of each sorted column), without a COO round trip."""
+    L1 = sp.csc_matrix(L1)
+    L1.sort_indices()
+    n = L1.shape[0]
+    first = L1.indptr[:-1]
+    if not (np.all(np.diff(L1.indptr) > 0) and np.array_equal(L1.indices[first], np.arange(n))):
+        return sp.tril(L1, k=-1, format="csc")
+    keep = np.ones(L1.nnz, dtype=bool)
+    keep[first] = False
+    return sp.csc_matrix((L1.data[keep], L1.indices[keep], L1.indptr - np.arange(n + 1)),
+                         shape=L1.shape)
+
+
 def _ldl(Ns: sp.csc_matrix):
     """(solver, L, D, perm, ordering) of P N_s Pᵀ = (I + L) D (I + L)ᵀ (L strictly lower; row i of
     the factored matrix is row perm[i] of N_s), or D None at a zero pivot. Supernodal: SuperLU
@@ -95,7 +110,7 @@ def _ldl(Ns: sp.csc_matrix):
         lu = None
     if lu is not None and np.array_equal(lu.perm_r, lu.perm_c):
         D = lu.U.diagonal()
-        L = sp.tril(lu.L, k=-1, format="csc")
+        L = _strictly_lower(lu.L)
         perm = np.argsort(lu.perm_c)
         return _SupernodalSolver(lu), L, D, perm, "MMD"
     try:
