@@ -103,6 +103,14 @@ def _triangular_factor(blocks) -> np.ndarray:
     return _triangular_factor([np.vstack(Rs)])
 
 
+def _reference(x):
+    """A weak reference to ``x`` (a strong one for objects that allow none, e.g. lists)."""
+    try:
+        return weakref.ref(x)
+    except TypeError:
+        return lambda: x
+
+
 class LeastSquaresFactor:
     """QR factor of a whitened design Ã (N×U): Ã D⁻¹ = Q R with D the column norms.
 
@@ -143,7 +151,7 @@ class LeastSquaresFactor:
         Raug = _triangular_factor(blocks)
         R = np.ascontiguousarray(Raug[:u, :u])
         self._rhs, self._qtb = (None, None) if b is None else \
-            (weakref.ref(rhs), Raug[:u, u].copy())    # a weak reference: no N-vector kept
+            (_reference(rhs), Raug[:u, u].copy())     # a weak reference: no N-vector kept
         s = np.linalg.svd(R, compute_uv=False)
         self.singular_values = s
         self.condition = float(s[0] / s[-1]) if s[-1] > 0 else np.inf
