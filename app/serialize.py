@@ -314,9 +314,8 @@ def compact_columns(cols: dict[str, Any], delta0: float | None,
         derived["indices"] = DERIVED["indices"]
     else:
         out["indices"] = idx if scalar else cols["indices"]
-    if a.get("redundancy_min") is not None and np.array_equal(
-            r("redundancy_min"), r("redundancy"), equal_nan=True):
-        derived["redundancy_min"] = DERIVED["redundancy_min"]
+    if a.get("redundancy") is not None:
+        derive("redundancy_min", a["redundancy"])
     flags = {k: _flags(cols[k]) for k in ("outlier", "available") if cols.get(k) is not None}
     with np.errstate(divide="ignore", invalid="ignore"):
         if scalar and delta0:
