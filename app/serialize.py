@@ -244,6 +244,12 @@ def significant(a, digits: int = COLUMN_DIGITS) -> np.ndarray:
         q = np.log10(np.abs(a))
         np.floor(q, out=q)
         np.subtract(digits - 1, q, out=q)
+        if a.size and np.min(q) >= 0 and np.max(q) <= 22:   # all in range (NaN: not)
+            scale = _POW10[q.astype(np.int64)]
+            y = a * scale
+            np.round(y, out=y)
+            y /= scale
+            return y
         ok = (q >= 0) & (q <= 22)
     k = np.where(ok, q, 0.0).astype(np.int64)
     scale = _POW10[k]

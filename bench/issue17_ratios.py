@@ -82,18 +82,21 @@ def _large_answer(A, l, s) -> dict[str, float]:
     peak = tracemalloc.get_traced_memory()[1]
     tracemalloc.stop()
     out = {"# peak memory / design": peak / A.nbytes}
-    t0 = time.perf_counter()
-    result = adjust_linear(A, l, covariance=cov, groups=g)
-    t1 = time.perf_counter()
-    try:
-        from app.responses import dumps
-        from app.serialize import estimation
-        body = dumps(estimation(result, layout="columns"))
-    except TypeError:                                  # a tree without options.layout
-        return out
-    t2 = time.perf_counter()
+    from app.responses import dumps  # imported before timing
+    from app.serialize import estimation
+    ratios, body = [], b""
+    for _ in range(3):                                 # median of 3 pairs
+        t0 = time.perf_counter()
+        result = adjust_linear(A, l, covariance=cov, groups=g)
+        t1 = time.perf_counter()
+        try:
+            body = dumps(estimation(result, layout="columns"))
+        except TypeError:                              # a tree without options.layout
+            return out
+        ratios.append((time.perf_counter() - t1) / (t1 - t0))
+        del result
     out["# columns answer MB"] = len(body) / 1e6
-    out["# columns serialise / estimate"] = (t2 - t1) / (t1 - t0)
+    out["# columns serialise / estimate"] = statistics.median(ratios)
     return out
 
 
