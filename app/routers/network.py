@@ -391,7 +391,7 @@ async def network(
     (3D); per observation: observed, fitted and a priori std, and in `diagnostics` the full
     self-diagnosis (one group per observation, in request order; angular quantities in
     `angle_unit`). Large networks use the sparse solver (`solver`): sparse normal equations,
-    AMD ordering, sparse LDLᵀ and the selected inverse. Points without coordinates get
+    minimum-degree ordering, sparse LDLᵀ and the selected inverse. Points without coordinates get
     approximate values computed from the observations (`points[].approximate`). GNU Gama:
     `Content-Type: application/xml` takes a gama-local input document, `Accept:
     application/xml` answers in gama-local's adjustment XML (docs/networks.md)."""

@@ -81,7 +81,7 @@ class NetworkResult:
     orientations in angle_unit) in internal order. ``gauge``: None when fixed points (or
     coordinate observations) fix the datum, else GaugeInfo. ``solver``: {"path": "dense" |
     "sparse", "unknowns": U, "observations": N (rows), "nnz_normal", "nnz_factor",
-    "ordering": "AMD" | None}.
+    "ordering": "MMD" | "AMD" | None}.
 
     What surveyors read (``engine.network.reading``): ``horizontal_ellipses`` (3D: the
     ellipses of the x, y blocks, else None), ``mean_position_error`` (P: √tr Σ_pp, and
