@@ -29,8 +29,14 @@ $(DEV_STAMP): $(RUN_STAMP)
 	$(BIN)/python -m pip install --quiet -c constraints.txt -e '.[dev]'
 	touch $(DEV_STAMP)
 
+# uvicorn's serving processes (default: one per core); each starts a pool of computation
+# workers that share the cores with the others' (BAARDA_WORKERS, default cores / WORKERS,
+# app/settings.py), one BLAS thread each (BAARDA_BLAS_THREADS)
+WORKERS ?= $(shell nproc 2>/dev/null || echo 1)
+
 run: $(RUN_STAMP)
-	$(BIN)/uvicorn app.main:app --host $(HOST) --port $(PORT)
+	WEB_CONCURRENCY=$(WORKERS) $(BIN)/uvicorn app.main:app --host $(HOST) --port $(PORT) \
+		--workers $(WORKERS)
 
 $(CHROMIUM):
 	$(SUDO) apt-get update -q

@@ -129,7 +129,20 @@ async def run_limited(fn: Callable[[], T], settings: Settings, *, fast: bool = F
     (no internals in the response). In a worker process (app/workers.py) the thread is never
     abandoned: the cooperative deadline ends iterative work, and the supervisor kills the
     worker whose single long step outlasts the limit. ``fast``: the fast path of the serving
-    process (``FAST_PATH_*``); ``NeedsWorker`` when the request is not small after all."""
+    process (``FAST_PATH_*``), computed on the event loop itself (no thread hop: its cost is
+    predicted tiny before anything costly, and the cooperative deadline bounds it);
+    ``NeedsWorker`` when the request is not small after all."""
+    if fast and not in_worker():
+        try:
+            return _limited(fn, settings, fast=True)()
+        except (EngineError, ProblemError, NeedsWorker):
+            raise
+        except DeadlineExceeded:
+            raise NeedsWorker from None
+        except MemoryError:
+            raise memory_exhausted(settings) from None
+        except Exception as exc:
+            raise _internal(exc) from None
     if in_worker():
         try:                # one request at a time: the worker's own loop thread computes
             return _limited(fn, settings, WORKER_GRACE)()

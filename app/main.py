@@ -15,7 +15,7 @@ from .limits import BodySizeLimitMiddleware
 from .report.negotiation import advertise_html, remember_request
 from .responses import ORJSONResponse
 from .settings import Settings
-from .strict_json import StrictJSONMiddleware
+from .strict_json import StrictJSONMiddleware, install_openapi_bounds
 
 DESCRIPTION = """Estimation with self-diagnosis: post observations, their uncertainty and a
 model; get the estimated parameters with both covariance matrices (theoretical, σ0² = 1, and
@@ -78,6 +78,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         app.include_router(importlib.import_module(f"{routers.__name__}.{name}").router)
     advertise_html(app)         # text/html (the quality report) on every estimation route
     examples.install(app)       # stored example responses (schemas/examples/) in /openapi.json
+    install_openapi_bounds(app)     # app/strict_json.py's bounds in every request schema
     return app
 
 

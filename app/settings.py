@@ -19,6 +19,22 @@ DEFAULT_WORKER_MAX_TASKS = 1000
 DEFAULT_WORKER_RECYCLE_MB = 1536
 DEFAULT_MAX_GROUP_DIMENSION = 1000
 DEFAULT_MAX_PREDICTED_COST = 2e10
+DEFAULT_BLAS_THREADS = 1
+
+
+def serving_processes() -> int:
+    """uvicorn's worker processes (``--workers``, default ``WEB_CONCURRENCY``: ``make run
+    WORKERS=n`` sets it), each of which serves with a pool of its own."""
+    try:
+        return max(1, int(os.environ.get("WEB_CONCURRENCY", "1")))
+    except ValueError:
+        return 1
+
+
+def default_pool_size() -> int:
+    """Computation workers of one serving process: the cores shared among the serving
+    processes (one computation per core in all), at least one."""
+    return max(1, (os.cpu_count() or 1) // serving_processes())
 BATCH_EXECUTORS = ("process", "inline", "dask")
 
 
@@ -96,9 +112,12 @@ class Settings:
     cluster at ``dask_scheduler``).
 
     Workers (app/workers.py): ``workers`` supervised worker processes run every computation
-    of the served app and the ``process`` batches (None: one per core; 0: none, everything
-    runs in the serving process as in tests); ``queue_size``: computations that may wait for
-    a worker (None: four per worker; beyond it 503 with Retry-After); ``worker_memory_mb``:
+    of the served app and the ``process`` batches (None: the cores shared among uvicorn's
+    serving processes, ``default_pool_size``; 0: none, everything runs in the serving
+    process as in tests); ``blas_threads``: BLAS threads of every worker and of the serving
+    process (``BAARDA_BLAS_THREADS``, default 1: one computation per core; more BLAS threads
+    would compete for the cores); ``queue_size``: computations that may wait for a worker
+    (None: four per worker; beyond it 503 with Retry-After); ``worker_memory_mb``:
     address-space limit of a worker (a computation beyond it answers 413
     ``memory_limit_exceeded``); ``worker_max_tasks`` / ``worker_recycle_mb``: a worker is
     replaced after that many tasks or when its resident memory has grown above that;
@@ -124,6 +143,7 @@ class Settings:
     worker_recycle_mb: int = DEFAULT_WORKER_RECYCLE_MB
     max_group_dimension: int = DEFAULT_MAX_GROUP_DIMENSION
     max_predicted_cost: float = DEFAULT_MAX_PREDICTED_COST
+    blas_threads: int = DEFAULT_BLAS_THREADS
 
     def __post_init__(self) -> None:
         if self.batch_executor not in BATCH_EXECUTORS:
@@ -150,6 +170,7 @@ class Settings:
             max_batch_seconds=float(_env_number("BAARDA_MAX_BATCH_SECONDS",
                                                 DEFAULT_MAX_BATCH_SECONDS, float)),
             workers=_env_workers(),
+            blas_threads=int(_env_number("BAARDA_BLAS_THREADS", DEFAULT_BLAS_THREADS, int)),
             queue_size=_env_count("BAARDA_QUEUE_SIZE"),
             worker_memory_mb=int(_env_number("BAARDA_WORKER_MEMORY_MB",
                                              DEFAULT_WORKER_MEMORY_MB, int)),

@@ -267,3 +267,121 @@ def replayed(body: bytes, receive: Receive) -> Receive:
         return await receive()
 
     return replay
+
+
+# -- the same bounds in the OpenAPI document ------------------------------------------------------
+FORMULA_STRINGS = frozenset({"model", "expression", "expressions", "constraint",
+                             "parameter_constraints"})
+"""Keys whose strings are formulas: at most ``engine.expression.MAX_LENGTH`` characters."""
+NO_NUL = "^[^\\u0000]*$"
+"""JSON Schema (ECMA-262) pattern of a string without NUL characters."""
+_VALUES = frozenset({"examples", "example", "default", "const", "enum"})
+RULES = f"""
+
+Every request body is checked before its schema (the OpenAPI schemas state what JSON Schema
+can): object keys appear once; strings hold no NUL character and no lone UTF-16 surrogate and
+have at most {MAX_STRING_CHARS:,} characters (formulas {{formula}}, images: the body size);
+integers fit in 64 bits and are written without a fraction or exponent (`3`, not `3.0`);
+every number is 0 or of magnitude in [{MIN_MAGNITUDE:g}, {MAX_MAGNITUDE:g}] (the schemas
+state the upper bound; not in `POST /v1/report`, whose body is a result document). Rules
+between fields that JSON Schema cannot state (matching lengths, square or symmetric
+matrices, partitions) are in the field descriptions; a body that breaks one is answered
+with a 422 and the field's path."""
+
+
+def _bound(node: Any, key: str | None, magnitudes: bool) -> None:
+    """Write this module's bounds into one JSON schema (in place); ``key``: the property the
+    schema describes (formulas and images have their own string bounds)."""
+    if isinstance(node, list):
+        for item in node:
+            _bound(item, key, magnitudes)
+        return
+    if not isinstance(node, dict):
+        return
+    kind = node.get("type")
+    if kind == "number" and magnitudes:
+        if "minimum" not in node and "exclusiveMinimum" not in node:
+            node["minimum"] = -MAX_MAGNITUDE
+        if "maximum" not in node and "exclusiveMaximum" not in node:
+            node["maximum"] = MAX_MAGNITUDE
+    elif kind == "integer":
+        node["minimum"] = max(node.get("minimum", -MAX_INTEGER), -MAX_INTEGER)
+        node["maximum"] = min(node.get("maximum", MAX_INTEGER), MAX_INTEGER)
+    elif kind == "string" and key != "png_base64":
+        from engine.expression import MAX_LENGTH as FORMULA_CHARS
+
+        limit = FORMULA_CHARS if key in FORMULA_STRINGS else MAX_STRING_CHARS
+        node["maxLength"] = min(node.get("maxLength", limit), limit)
+        if "pattern" not in node and "enum" not in node and "const" not in node:
+            node["pattern"] = NO_NUL
+    elif kind == "object" and isinstance(node.get("additionalProperties"), dict):
+        node.setdefault("propertyNames", {"maxLength": MAX_STRING_CHARS, "pattern": NO_NUL})
+    for name, sub in node.items():
+        if name == "properties" and isinstance(sub, dict):
+            for prop, schema in sub.items():
+                _bound(schema, prop, magnitudes)
+        elif name not in _VALUES and name != "$ref":
+            _bound(sub, key, magnitudes)
+
+
+def _refs(node: Any, components: dict[str, Any], found: set[str]) -> None:
+    """The names of the components ``node`` refers to, directly or through others."""
+    if isinstance(node, dict):
+        ref = node.get("$ref")
+        if isinstance(ref, str) and ref.startswith("#/components/schemas/"):
+            name = ref.rsplit("/", 1)[1]
+            if name not in found:
+                found.add(name)
+                _refs(components.get(name), components, found)
+        for name, sub in node.items():
+            if name not in _VALUES:
+                _refs(sub, components, found)
+    elif isinstance(node, list):
+        for item in node:
+            _refs(item, components, found)
+
+
+def bound_request_schemas(doc: dict[str, Any]) -> dict[str, Any]:
+    """The OpenAPI document ``doc`` (changed in place) with the bounds ``check`` enforces
+    written into the schema of every request body: numbers within ±``MAX_MAGNITUDE``
+    (not in ``EXEMPT_MAGNITUDE``), integers within 64 bits, strings and object keys at most
+    ``MAX_STRING_CHARS`` characters (formulas: the parser's limit); the rules JSON Schema
+    cannot state go into the API description (``RULES``)."""
+    from engine.expression import MAX_LENGTH as FORMULA_CHARS
+
+    components = doc.get("components", {}).get("schemas", {})
+    bounded: dict[str, bool] = {}          # component → with magnitudes
+    for path, item in doc.get("paths", {}).items():
+        for operation in item.values():
+            body = operation.get("requestBody") if isinstance(operation, dict) else None
+            if not body:
+                continue
+            magnitudes = path not in EXEMPT_MAGNITUDE
+            for media in body.get("content", {}).values():
+                schema = media.get("schema", {})
+                _bound(schema, None, magnitudes)
+                found: set[str] = set()
+                _refs(schema, components, found)
+                for name in found:
+                    bounded[name] = bounded.get(name, False) or magnitudes
+    for name, magnitudes in bounded.items():
+        _bound(components[name], None, magnitudes)
+    info = doc.setdefault("info", {})
+    info["description"] = (info.get("description") or "") + RULES.format(
+        formula=f"{FORMULA_CHARS:,}")
+    return doc
+
+
+def install_openapi_bounds(app: Any) -> None:
+    """Wrap ``app.openapi`` so that its document states the bounds of the requests."""
+    generate = app.openapi
+    done: list[int] = []
+
+    def openapi() -> dict[str, Any]:
+        doc = generate()
+        if id(doc) not in done:
+            bound_request_schemas(doc)
+            done.append(id(doc))
+        return doc
+
+    app.openapi = openapi

@@ -35,8 +35,9 @@ from starlette.types import ASGIApp, Message, Receive, Scope, Send
 from engine.executors import LocalProcessExecutor, PoolBusy, WorkerLost
 
 from .problems import problem
-from .settings import Settings
+from .settings import Settings, default_pool_size
 from .strict_json import replayed
+from .worker_env import limit_blas
 
 logger = logging.getLogger("baarda")
 
@@ -62,6 +63,7 @@ def warm(settings: Settings) -> None:
     import or start-up."""
     from .batch import transport
 
+    limit_blas(settings.blas_threads)
     transport(settings).handle_request(httpx.Request("GET", _BASE_URL + "/v1/health"))
 
 
@@ -81,10 +83,12 @@ def serve(path: str, query: bytes, body: bytes, headers: list[tuple[bytes, bytes
 # -- service side -------------------------------------------------------------------------------
 def new_pool(settings: Settings) -> LocalProcessExecutor:
     """The supervised pool of ``settings`` (not started)."""
+    workers = default_pool_size() if settings.workers is None else settings.workers
     return LocalProcessExecutor(
-        settings.workers, preload=["app.worker_env", "app.main", "app.worker_app"],
+        workers, preload=["app.worker_env", "app.main", "app.worker_app"],
         queue_size=settings.queue_size, memory_bytes=settings.worker_memory_mb << 20,
         max_calls=settings.worker_max_tasks, recycle_bytes=settings.worker_recycle_mb << 20,
+        blas_threads=settings.blas_threads,
         initializer=warm, initargs=(worker_settings(settings),))
 
 
@@ -102,7 +106,10 @@ def serving(app: FastAPI) -> LocalProcessExecutor | None:
 
 
 def start(app: FastAPI) -> None:
-    """Lifespan start: the workers of ``settings.workers`` (none when it is 0)."""
+    """Lifespan start: the BLAS threads of ``settings.blas_threads`` in the serving process
+    (it computes the fast path, or everything without workers), then the workers of
+    ``settings.workers`` (none when it is 0)."""
+    limit_blas(app.state.settings.blas_threads)
     if app.state.settings.workers == 0:
         return
     pool_of(app).start()

@@ -80,6 +80,7 @@ def main() -> int:
                             if r.status_code != 503 or code not in LIMIT_CODES:
                                 failures.append(f"{case.operation.path} -> {r.status_code}: "
                                                 f"{str(case.body)[:300]}\n{r.text[:300]}")
+                                print("server error:", failures[-1], flush=True)
 
                     try:
                         run()
@@ -88,6 +89,8 @@ def main() -> int:
                             raise
                     if httpx.get(url + "/v1/health", timeout=30).status_code != 200:
                         failures.append(f"health failed after {op.path}")
+                print(f"  {sent} sent, {len(failures)} server errors, "
+                      f"{time.monotonic() - start:.0f} s, after {op.path}", flush=True)
             round_ += 1
     elapsed = time.monotonic() - start
     print(f"fuzz: {sent} requests over {len(operations)} operations in {elapsed:.0f} s "

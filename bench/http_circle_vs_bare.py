@@ -1,11 +1,14 @@
 """HTTP throughput and latency: POST /v1/fit/circle2d with 100 points (the full service: request
-validation, the fit with self-diagnosis in a worker thread under the compute-time limit,
+validation, the fit with self-diagnosis on the fast path or in a worker under the limits,
 serialisation, orjson) vs a bare FastAPI endpoint that reads the same request body and returns
 a fixed response of the same size (the framework's own limit). Each server is one uvicorn
-process on loopback; the driver is httpx (async, ``CONCURRENCY`` connections) for a fixed
+process on loopback; the driver is httpx (async, 1, 4 and 16 connections) for a fixed
 duration. On a 2-core machine server and driver share the CPU, so the bare figure is as much
 the driver's limit as the framework's. Prints figures; asserts nothing.
-Run: .venv/bin/python bench/http_circle_vs_bare.py [seconds per server, default 10]"""
+The three servers (workers, no workers, bare) run side by side and are driven in turn (same
+run, interleaved): the ratio workers / no workers is issue 15's "the small request does not
+get slower" check, workers / bare issue 17's serving row.
+Run: .venv/bin/python bench/http_circle_vs_bare.py [seconds per round, default 3] [rounds, 3]"""
 
 from __future__ import annotations
 
@@ -96,56 +99,69 @@ async def drive(url: str, body: bytes, seconds: float, concurrency: int = CONCUR
             "errors": errors, "size": size}
 
 
-def main(seconds: float = 10.0) -> None:
+CONCURRENCIES = (1, 4, 16)
+SERVERS = ("workers", "no workers", "bare")
+
+
+def main(seconds: float = 3.0, rounds: int = 3) -> None:
+    """Three servers at once — baarda with its supervised workers (the default), baarda
+    without them (``BAARDA_WORKERS=0``: every computation in the serving process, in a thread,
+    as before issue 15) and the bare endpoint — driven in turn, ``rounds`` times per
+    concurrency (the order rotating), ``seconds`` each; medians of the rounds."""
     import httpx
     import orjson
 
     body = orjson.dumps(request_body())
     env = {k: v for k, v in os.environ.items() if not k.startswith(("BAARDA_API_KEYS",
-                                                                      "BAARDA_WORKERS"))}
-    results = {}
+                                                                      "BAARDA_WORKERS",
+                                                                      "WEB_CONCURRENCY"))}
+    runs: dict[tuple[str, int], list[dict]] = {}
+    servers: dict[str, tuple[subprocess.Popen, str]] = {}
     with tempfile.TemporaryDirectory() as tmp:
         payload = Path(tmp) / "payload.json"
-        # before (BAARDA_WORKERS=0: computed in the serving process) and after (supervised
-        # worker processes, the default), in the same run
-        for label, workers in (("baarda, in-process", {"BAARDA_WORKERS": "0"}),
-                               ("baarda, workers", {})):
+        try:
+            for label, extra in (("workers", {}), ("no workers", {"BAARDA_WORKERS": "0"})):
+                port = free_port()
+                servers[label] = (start("app.main:app", port, {**env, **extra}, ROOT),
+                                  f"http://127.0.0.1:{port}/v1/fit/circle2d")
+            first = httpx.post(servers["workers"][1], content=body,
+                               headers={"content-type": "application/json"})
+            first.raise_for_status()
+            payload.write_bytes(first.content)
             port = free_port()
-            server = start("app.main:app", port, {**env, **workers}, ROOT)
-            try:
-                url = f"http://127.0.0.1:{port}/v1/fit/circle2d"
-                first = httpx.post(url, content=body,
-                                   headers={"content-type": "application/json"})
-                first.raise_for_status()
-                payload.write_bytes(first.content)
-                asyncio.run(drive(url, body, 1.0))                  # warm-up
-                results[label] = asyncio.run(drive(url, body, seconds))
-                results[label + ", 1 connection"] = asyncio.run(drive(url, body, seconds / 2,
-                                                                      1))
-            finally:
+            servers["bare"] = (start("http_circle_vs_bare:bare", port,
+                                     {**env, "BAARDA_BENCH_PAYLOAD": str(payload)},
+                                     ROOT / "bench"),
+                               f"http://127.0.0.1:{port}/v1/fit/circle2d")
+            for _, url in servers.values():
+                asyncio.run(drive(url, body, 1.0, 4))                      # warm-up
+            for concurrency in CONCURRENCIES:
+                for r in range(rounds):
+                    order = SERVERS[r % 3:] + SERVERS[:r % 3]
+                    for label in order:
+                        runs.setdefault((label, concurrency), []).append(asyncio.run(
+                            drive(servers[label][1], body, seconds, concurrency)))
+        finally:
+            for server, _ in servers.values():
                 server.terminate()
                 server.wait(10)
-        port = free_port()
-        server = start("http_circle_vs_bare:bare", port,
-                       {**env, "BAARDA_BENCH_PAYLOAD": str(payload)}, ROOT / "bench")
-        try:
-            url = f"http://127.0.0.1:{port}/v1/fit/circle2d"
-            results["bare FastAPI, same size"] = asyncio.run(drive(url, body, seconds))
-        finally:
-            server.terminate()
-            server.wait(10)
-    print(f"HTTP, 100-point circle fit, one uvicorn worker, httpx driver with {CONCURRENCY} "
-          f"connections, {seconds:g} s each; request {len(body):,} B")
-    for label, r in results.items():
-        print(f"   {label:<26} {r['rps']:8.1f} req/s  p50 {r['p50'] * 1e3:7.1f} ms  "
-              f"p99 {r['p99'] * 1e3:7.1f} ms  ({r['n']} requests, {r['errors']} errors, "
-              f"response {r['size']:,} B)")
-    before, before1, ours, ours1, bare_ = results.values()
-    print(f"   baarda reaches {ours['rps'] / bare_['rps']:.1%} of the bare endpoint's rate; "
-          f"workers vs in-process: {ours['rps'] / before['rps']:.1%} of the rate, p50 "
-          f"{ours['p50'] / before['p50']:.1%}; one connection: p50 "
-          f"{ours1['p50'] / before1['p50']:.1%}")
+    med = {key: {f: statistics.median(r[f] for r in rs) for f in ("rps", "p50", "p99")}
+           | {"n": sum(r["n"] for r in rs), "errors": sum(r["errors"] for r in rs),
+              "size": rs[-1]["size"]} for key, rs in runs.items()}
+    print(f"HTTP, 100-point circle fit (request {len(body):,} B, response "
+          f"{med[('workers', 1)]['size']:,} B), one uvicorn process per server, httpx driver; "
+          f"{rounds} interleaved rounds of {seconds:g} s per server and concurrency, medians")
+    for concurrency in CONCURRENCIES:
+        for label in SERVERS:
+            r = med[(label, concurrency)]
+            print(f"   c={concurrency:<3} {label:<11} {r['rps']:8.1f} req/s  p50 "
+                  f"{r['p50'] * 1e3:7.1f} ms  p99 {r['p99'] * 1e3:7.1f} ms  ({r['n']} requests, "
+                  f"{r['errors']} errors)")
+        w, o, b = (med[(label, concurrency)] for label in SERVERS)
+        print(f"   c={concurrency:<3} workers / bare: {w['rps'] / b['rps']:.1%} of the rate; "
+              f"workers / no workers: {w['rps'] / o['rps']:.1%} of the rate, p50 "
+              f"{w['p50'] / o['p50']:.1%}")
 
 
 if __name__ == "__main__":
-    main(*[float(a) for a in sys.argv[1:2]])
+    main(*[float(a) for a in sys.argv[1:2]], *[int(a) for a in sys.argv[2:3]])

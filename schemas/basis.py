@@ -6,7 +6,7 @@ from __future__ import annotations
 
 from typing import Annotated, Any, Literal
 
-from pydantic import Field, model_validator
+from pydantic import ConfigDict, Field, model_validator
 
 from .catalog import CatalogResponse
 from .common import (
@@ -17,6 +17,8 @@ from .common import (
     TestOptions,
     Vector,
     exactly_one,
+    one_of,
+    schema_rules,
 )
 
 
@@ -32,6 +34,9 @@ class PolynomialBasisSpec(StrictModel):
 class FourierBasisSpec(StrictModel):
     """Cosines and sines at given (not necessarily harmonic) frequencies, plus a constant:
     a0 + Σ a_j cos(ω_j (x − origin)) + b_j sin(ω_j (x − origin))."""
+
+    model_config = ConfigDict(extra="forbid", json_schema_extra=schema_rules(
+        one_of("frequencies", "angular_frequencies")))
 
     kind: Literal["fourier"]
     frequencies: Vector | None = Field(None, min_length=1, description="Frequencies f_j in "
@@ -62,6 +67,9 @@ BasisSpec = Annotated[PolynomialBasisSpec | FourierBasisSpec | ExponentialBasisS
 
 class ObservationCovarianceSpec(StrictModel):
     """Covariance of the observations y: exactly one form. Default σ = 1."""
+
+    model_config = ConfigDict(extra="forbid", json_schema_extra=schema_rules(
+        one_of("sigma", "sigmas", "matrix")))
 
     sigma: FiniteFloat | None = Field(None, description="One standard deviation for all y.")
     sigmas: Vector | None = Field(None, description="One standard deviation per y.")

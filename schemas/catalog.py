@@ -6,7 +6,7 @@ from __future__ import annotations
 
 from typing import Annotated, Any, Literal
 
-from pydantic import Field, model_validator
+from pydantic import ConfigDict, Field, model_validator
 
 from .common import (
     EstimationOptions,
@@ -16,6 +16,8 @@ from .common import (
     StrictModel,
     Vector,
     exactly_one,
+    one_of,
+    schema_rules,
 )
 from .priors import Priors
 from .result import EstimationResponse
@@ -26,6 +28,9 @@ CATALOG_POINT_MODEL_NAMES = ("circle2d", "ellipse2d", "line2d", "plane3d", "sphe
 
 class PointCovariance(StrictModel):
     """Uncertainty of the points: exactly one form. Default σ = 1 for every coordinate."""
+
+    model_config = ConfigDict(extra="forbid", json_schema_extra=schema_rules(
+        one_of("sigma", "sigmas", "blocks")))
 
     sigma: FiniteFloat | None = Field(None, description="Isotropic: one standard deviation "
                                                         "for every coordinate of every point.")

@@ -10,7 +10,13 @@ from typing import Annotated, Literal
 from pydantic import ConfigDict, Field, model_validator
 
 from .catalog import CATALOG_POINT_MODEL_NAMES, PointsRequest
-from .common import FiniteFloat, StrictModel, exactly_one
+from .common import (
+    FiniteFloat,
+    StrictModel,
+    exactly_one,
+    one_of,
+    schema_rules,
+)
 from .expression import ExpressionFitRequest
 from .linear import LINEAR_EXAMPLE, LinearAdjustmentRequest
 
@@ -46,8 +52,8 @@ class MonteCarloRequest(StrictModel):
     """Exactly one problem (``linear``, ``expression`` or ``catalog``: the request body of
     that endpoint) and the simulation settings."""
 
-    model_config = ConfigDict(extra="forbid", json_schema_extra={
-        "examples": [MONTE_CARLO_LINEAR_EXAMPLE]})
+    model_config = ConfigDict(extra="forbid", json_schema_extra=schema_rules(
+        one_of("linear", "expression", "catalog"), examples=[MONTE_CARLO_LINEAR_EXAMPLE]))
 
     linear: LinearAdjustmentRequest | None = Field(None, description="A `/v1/adjust/linear` "
                                                                      "request.")

@@ -60,6 +60,51 @@ class StrictModel(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
 
+def given(name: str, unset: dict[str, list[Any]] | None = None) -> dict[str, Any]:
+    """JSON Schema: property ``name`` is present and not null (nor one of its ``unset``
+    values: ``{"outliers": [None, "none"]}``)."""
+    values = (unset or {}).get(name, [None])
+    return {"required": [name], "properties": {name: {"not": {"enum": values}}}}
+
+
+def absent(name: str) -> dict[str, Any]:
+    """JSON Schema: property ``name`` is absent or null."""
+    return {"not": given(name)}
+
+
+def nested(name: str, rule: dict[str, Any]) -> dict[str, Any]:
+    """JSON Schema: property ``name``, where given, satisfies ``rule``."""
+    return {"properties": {name: {"anyOf": [{"type": "null"}, rule]}}}
+
+
+def one_of(*names: str) -> dict[str, Any]:
+    """JSON Schema of ``exactly_one``: exactly one of ``names`` is given (and not null)."""
+    return {"oneOf": [given(n) for n in names]}
+
+
+def at_most_one(*names: str, unset: dict[str, list[Any]] | None = None) -> dict[str, Any]:
+    """JSON Schema: at most one of ``names`` is given (and not null)."""
+    pairs = [(a, b) for i, a in enumerate(names) for b in names[i + 1:]]
+    return {"not": {"anyOf": [{"allOf": [given(a, unset), given(b, unset)]}
+                              for a, b in pairs]}}
+
+
+def any_of_nonempty(*names: str) -> dict[str, Any]:
+    """JSON Schema: at least one of the lists ``names`` is given and not empty."""
+    return {"anyOf": [{"required": [n], "properties": {n: {"type": "array", "minItems": 1}}}
+                      for n in names]}
+
+
+def schema_rules(*rules: dict[str, Any], **extra: Any) -> dict[str, Any]:
+    """``json_schema_extra`` of a model: its cross-field ``rules`` (``one_of``, ``at_most_one``,
+    ...) as one ``allOf``, plus ``extra`` (e.g. ``examples``)."""
+    return {"allOf": list(rules), **extra}
+
+
+UNSET_STRATEGY = {"outliers": [None, "none"]}
+"""Values of the strategy options that choose no strategy."""
+
+
 def exactly_one(model: BaseModel, names: tuple[str, ...], what: str) -> None:
     given = [n for n in names if getattr(model, n) is not None]
     if len(given) != 1:
@@ -70,6 +115,9 @@ def exactly_one(model: BaseModel, names: tuple[str, ...], what: str) -> None:
 class Covariance(StrictModel):
     """Covariance of the observations, D(l) = Σ. Exactly one of the four forms; omitted
     altogether it means σ = 1 for every observation."""
+
+    model_config = ConfigDict(extra="forbid", json_schema_extra=schema_rules(
+        one_of("sigma", "sigmas", "matrix", "blocks")))
 
     sigma: FiniteFloat | None = Field(None, description="One standard deviation for all "
                                                         "observations.")
@@ -90,6 +138,9 @@ class TestOptions(StrictModel):
     """Significance and power of the tests. Defaults: alpha = 0.001, beta0 = 0.8, hence
     delta0 = 4.13 (Baarda's B-method: the same delta0 for groups of every dimension). Give
     `alpha` or `delta0`, not both: the other one follows from beta0."""
+
+    model_config = ConfigDict(extra="forbid", json_schema_extra=schema_rules(
+        at_most_one("alpha", "delta0")))
 
     alpha: FiniteFloat | None = Field(None, ge=1e-12,
                                       description="Significance of one-dimensional "
@@ -123,6 +174,11 @@ class RobustOptions(StrictModel):
     response is least squares from the inliers the robust fit finds (groups with weight 0, and
     groups the outlier test rejects against the robust fit, are excluded), with honest
     diagnostics; `robust` reports the robust fit, the weights and the excluded groups."""
+
+    model_config = ConfigDict(extra="forbid", json_schema_extra=schema_rules({"anyOf": [
+        {"allOf": [absent("outlier_fraction"), absent("outlier_range")]},
+        {"allOf": [given("outlier_fraction"), given("outlier_range"), absent("tuning"),
+                   {"required": ["norm"], "properties": {"norm": {"const": "truncated"}}}]}]}))
 
     norm: Literal["huber", "biweight", "truncated"] = Field(
         description="`huber` (convex), `biweight` (Tukey, redescending) or `truncated` "
@@ -227,6 +283,10 @@ class EstimationOptions(TestOptions):
         "rows", description="`rows`: `diagnostics` is a list with one object per group; "
                             "`columns`: one object with one array per field (same fields, "
                             "same order of groups): smaller and faster for large problems.")
+
+    model_config = ConfigDict(extra="forbid", json_schema_extra=schema_rules(
+        at_most_one("alpha", "delta0"), at_most_one("outliers", "robust", "variance_components",
+                                                    "ransac", unset=UNSET_STRATEGY)))
 
     @model_validator(mode="after")
     def _one_strategy(self) -> EstimationOptions:

@@ -21,7 +21,13 @@ from .common import (
     StrictModel,
     TestOptions,
     Vector,
+    absent,
+    any_of_nonempty,
     exactly_one,
+    given,
+    nested,
+    one_of,
+    schema_rules,
 )
 from .expression import ExpressionCovariance
 from .intersection2d import LineInput
@@ -76,8 +82,17 @@ class DesignExpressionRequest(StrictModel):
     row of ``variables``) or implicit ``constraint`` (planned points in ``observed``, which
     should lie on the model)."""
 
-    model_config = ConfigDict(extra="forbid", json_schema_extra={
-        "examples": [EXPLICIT_DESIGN_EXAMPLE, IMPLICIT_DESIGN_EXAMPLE]})
+    model_config = ConfigDict(extra="forbid", json_schema_extra=schema_rules(
+        {"oneOf": [{"allOf": [given("model"), absent("constraint"), absent("observed"),
+                              absent("parameter_constraints"),
+                              absent("unit_vectors"),
+                              nested("covariance", absent("per_variable"))]},
+                   {"allOf": [given("constraint"), absent("model"), given("observed"),
+                              absent("n_observations"),
+                              absent("groups"),
+                              nested("covariance", {"allOf": [absent("sigmas"),
+                                                              absent("matrix")]})]}]},
+        examples=[EXPLICIT_DESIGN_EXAMPLE, IMPLICIT_DESIGN_EXAMPLE]))
 
     model: str | None = Field(None, description="Explicit model f(parameters, variables).")
     constraint: str | list[str] | None = Field(
@@ -163,6 +178,8 @@ class DesignTransform2DRequest(DesignTransformRequest):
 
 
 class DesignTransform3DRequest(DesignTransformRequest):
+    model_config = ConfigDict(extra="forbid", json_schema_extra=schema_rules(
+        any_of_nonempty("source", "planes")))
     kind: Literal["rigid", "similarity", "affine"]
     source: list[Vector] = Field(default_factory=list, description="Planned source points; "
                                                                    "may be empty with planes.")
@@ -202,6 +219,9 @@ class DesignIntersectionRequest(StrictModel):
 class DesignTriangulationRequest(StrictModel):
     """Planned rays and/or views pointing at the planned point."""
 
+    model_config = ConfigDict(extra="forbid", json_schema_extra=schema_rules(
+        any_of_nonempty("rays", "views")))
+
     rays: list[Ray] | None = Field(None, description="Planned rays: centre and the direction "
                                                      "towards the planned point.")
     views: list[View] | None = Field(None, description="Planned views: projection matrix and "
@@ -220,6 +240,9 @@ class DesignCameraRequest(StrictModel):
     """Planned control points of a DLT camera calibration and where the planned camera images
     them: the planned image points, or the planned projection matrix (then the image points
     are its projections π(P X̃))."""
+
+    model_config = ConfigDict(extra="forbid", json_schema_extra=schema_rules(
+        one_of("points_2d", "projection")))
 
     points_3d: list[Vector] = Field(min_length=1, description="Planned 3D control points "
                                                               "[X, Y, Z], not all coplanar.")

@@ -19,7 +19,12 @@ from .common import (
     ParametersOfInterest,
     StrictModel,
     Vector,
+    absent,
     exactly_one,
+    given,
+    nested,
+    one_of,
+    schema_rules,
 )
 from .priors import Priors
 
@@ -61,6 +66,9 @@ class VariableSigma(StrictModel):
     """Standard deviation of one observed variable: one value or one per point (0 allowed:
     the value is held fixed)."""
 
+    model_config = ConfigDict(extra="forbid", json_schema_extra=schema_rules(
+        one_of("sigma", "sigmas")))
+
     sigma: FiniteFloat | None = None
     sigmas: Vector | None = None
 
@@ -75,6 +83,9 @@ class ExpressionCovariance(Covariance):
     take sigma, sigmas, matrix or blocks; implicit models take sigma, per_variable or blocks
     (one d×d block per point, d = number of observed variables, in the order of `observed`)."""
 
+    model_config = ConfigDict(extra="forbid", json_schema_extra=schema_rules(
+        one_of("sigma", "sigmas", "matrix", "blocks", "per_variable")))
+
     per_variable: dict[str, VariableSigma] | None = Field(
         None, description="Implicit models: the standard deviation of each observed variable.")
 
@@ -87,8 +98,16 @@ class ExpressionCovariance(Covariance):
 class ExpressionFitRequest(StrictModel):
     """Fit a formula by least squares: ``model`` (explicit) or ``constraint`` (implicit)."""
 
-    model_config = ConfigDict(extra="forbid", json_schema_extra={
-        "examples": [EXPLICIT_EXAMPLE, IMPLICIT_EXAMPLE]})
+    model_config = ConfigDict(extra="forbid", json_schema_extra=schema_rules(
+        {"oneOf": [{"allOf": [given("model"), absent("constraint"), given("observations"),
+                              absent("observed"),
+                              absent("parameter_constraints"), absent("unit_vectors"),
+                              nested("covariance", absent("per_variable"))]},
+                   {"allOf": [given("constraint"), absent("model"), given("observed"),
+                              absent("observations"),
+                              nested("covariance", {"allOf": [absent("sigmas"),
+                                                              absent("matrix")]})]}]},
+        examples=[EXPLICIT_EXAMPLE, IMPLICIT_EXAMPLE]))
 
     model: str | None = Field(None, description="Explicit model f(parameters, variables) "
                                                 "predicting each observation.")

@@ -10,7 +10,17 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from .common import Matrix, StrictModel, Vector, exactly_one
+from .common import (
+    Matrix,
+    StrictModel,
+    Vector,
+    absent,
+    at_most_one,
+    exactly_one,
+    given,
+    one_of,
+    schema_rules,
+)
 
 Index = Annotated[int, Field(strict=True, ge=0)]
 PointRef = Annotated[str | int, Field(union_mode="left_to_right")]
@@ -67,10 +77,19 @@ COMPARE_DISTANCE_EXAMPLE: dict[str, Any] = {
 }
 
 
+GAUGE_RULE = {"allOf": [one_of("H", "gauge_type", "freedoms"),
+                        {"anyOf": [given("H"), given("coordinates")]},
+                        {"anyOf": [given("H"), absent("freedom_names")]}]}
+"""The gauge is given one way (the subclasses repeat it with their examples)."""
+
+
 class GaugeSpec(StrictModel):
     """The gauge freedom: exactly one of `H`, `gauge_type`, `freedoms`. With `gauge_type` or
     `freedoms` the parameters are the coordinates of `coordinates`, point-major
     ([x0, y0, x1, y1, …]), U = P·D."""
+
+    model_config = ConfigDict(extra="forbid", json_schema_extra=schema_rules(
+        GAUGE_RULE))
 
     H: Matrix | None = Field(None, description="U×k basis of the gauge freedoms (the null "
                                                "space of the normal matrix), one column per "
@@ -119,8 +138,11 @@ class GaugeCriterion(StrictModel):
 class STransformRequest(GaugeSpec):
     """A covariance moved to another gauge (datum) by an S-transformation."""
 
-    model_config = ConfigDict(extra="forbid", json_schema_extra={
-        "examples": [LEVELLING_EXAMPLE, NETWORK_EXAMPLE, REGULAR_EXAMPLE]})
+    model_config = ConfigDict(extra="forbid", json_schema_extra=schema_rules(
+        GAUGE_RULE, at_most_one("weights", "datum_points", "datum_parameters"),
+        {"anyOf": [absent("datum_parameters"),
+                   {"required": ["mode"], "properties": {"mode": {"const": "regular"}}}]},
+        examples=[LEVELLING_EXAMPLE, NETWORK_EXAMPLE, REGULAR_EXAMPLE]))
 
     covariance: Matrix = Field(description="Σ (U×U) of the parameters, possibly singular (a "
                                            "free network's pseudo-inverse, or a network "
@@ -162,8 +184,8 @@ class STransformRequest(GaugeSpec):
 class GaugeCompareRequest(GaugeSpec):
     """A covariance compared with a criterion matrix on the gauge-invariant functions."""
 
-    model_config = ConfigDict(extra="forbid", json_schema_extra={
-        "examples": [COMPARE_EXAMPLE, COMPARE_DISTANCE_EXAMPLE]})
+    model_config = ConfigDict(extra="forbid", json_schema_extra=schema_rules(
+        GAUGE_RULE, examples=[COMPARE_EXAMPLE, COMPARE_DISTANCE_EXAMPLE]))
 
     covariance: Matrix = Field(description="C (U×U), in any gauge (possibly singular).")
     criterion: Matrix | GaugeCriterion = Field(

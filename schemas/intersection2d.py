@@ -6,9 +6,19 @@ from __future__ import annotations
 
 from typing import Annotated
 
-from pydantic import Field, model_validator
+from pydantic import ConfigDict, Field, model_validator
 
-from .common import FiniteFloat, Matrix, ParametersOfInterest, StrictModel, TestOptions, Vector
+from .common import (
+    FiniteFloat,
+    Matrix,
+    ParametersOfInterest,
+    StrictModel,
+    TestOptions,
+    Vector,
+    absent,
+    given,
+    schema_rules,
+)
 
 
 class LineInput(StrictModel):
@@ -19,6 +29,13 @@ class LineInput(StrictModel):
     `/v1/fit/line2d` is used as `geometry.centroid`: point = `point`, direction =
     `direction_vector`, sigma_offset = `offset.std`, sigma_angle = `direction.std` (or
     `homogeneous.vector.value` with its covariance)."""
+
+    model_config = ConfigDict(extra="forbid", json_schema_extra=schema_rules({"oneOf": [
+        {"allOf": [given("point"), given("direction"), absent("homogeneous"),
+                   {"oneOf": [{"anyOf": [given("sigma_offset"), given("sigma_angle")]},
+                              given("covariance")]}]},
+        {"allOf": [given("homogeneous"), given("covariance"), absent("point"),
+                   absent("direction"), absent("sigma_offset"), absent("sigma_angle")]}]}))
 
     point: Vector | None = Field(None, description="A point [x, y] of the line (the point "
                                                    "where its uncertainty is given).")

@@ -17,7 +17,11 @@ from .common import (
     Probability,
     StrictModel,
     Vector,
+    at_most_one,
     exactly_one,
+    given,
+    one_of,
+    schema_rules,
 )
 from .matching import LSM_COVARIANCE_DESCRIPTION, LsmCovarianceChoice, LsmResult
 
@@ -42,6 +46,9 @@ class ChiSquareTest(BaseModel):
 # -- triplet closure (ch. 26) -------------------------------------------------------------------
 class TripletTransformation(StrictModel):
     """One pairwise matching result: `parameters` (with `covariance`), or `lsm`."""
+
+    model_config = ConfigDict(extra="forbid", json_schema_extra=schema_rules(
+        one_of("parameters", "lsm"), at_most_one("lsm", "covariance")))
 
     parameters: Vector | None = Field(None, description="shift: [p1, p2]; affine: [a11, a21, "
                                       "a12, a22, p1, p2] (column-wise, Förstner (26.2)); "
@@ -77,6 +84,12 @@ class TripletCrossCovariances(StrictModel):
 class TripletCheckRequest(StrictModel):
     """Three pairwise matching results of an image triplet that must compose to the identity
     (Förstner ch. 26)."""
+
+    model_config = ConfigDict(extra="forbid", json_schema_extra=schema_rules(
+        {"anyOf": [given("maps"), {"properties": {"transformations": {"items": given("lsm")}}}]},
+        {"not": {"required": ["maps", "transformations"], "properties": {
+            "maps": {"const": "second_to_first"},
+            "transformations": {"contains": given("lsm")}}}}))
 
     model: Literal["shift", "affine", "affine_radiometric"] = Field(
         description="Parameters per result: 2 (shift), 6 (affine) or 8 (affine + radiometric).")
@@ -242,6 +255,9 @@ class GeneralSlope(StrictModel):
 
 class SurfaceSlopeRequest(StrictModel):
     """Exactly one of `rectified` or `general`."""
+
+    model_config = ConfigDict(extra="forbid", json_schema_extra=schema_rules(
+        one_of("rectified", "general")))
 
     rectified: RectifiedSlope | None = None
     general: GeneralSlope | None = None

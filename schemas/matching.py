@@ -19,6 +19,8 @@ from .common import (
     Probability,
     StrictModel,
     Vector,
+    at_most_one,
+    schema_rules,
 )
 from .result import Summary
 
@@ -45,6 +47,13 @@ Patch = Annotated[
                       "errors point at the offending element: `patch1[3][7]`).")]
 
 
+SigmaPair = Annotated[list[NonNegativeFloat | None], Field(min_length=2, max_length=2)]
+"""[σ1, σ2]: the grey-value noise of patch (image) 1 and 2 (null: estimated)."""
+OddPatchSize = Annotated[int, Field(strict=True, ge=5, le=201,
+                                    json_schema_extra={"not": {"multipleOf": 2}})]
+"""An odd patch size in pixels (the keypoint's pixel is the centre)."""
+
+
 class Keypoints(StrictModel):
     """Scale and orientation of the two keypoints the patches are centred on: A ≈ (s₂/s₁)
     R(φ₂ − φ₁) (Förstner Part IV), t = 0. Angles in radians, measured in the patch coordinates
@@ -59,6 +68,9 @@ class Keypoints(StrictModel):
 class Approximation(StrictModel):
     """Approximate transformation (default: identity). Give at most one of `shift`, `affine`,
     `keypoints`; `contrast`/`brightness` start the radiometric parameters."""
+
+    model_config = ConfigDict(extra="forbid", json_schema_extra=schema_rules(
+        at_most_one("shift", "affine", "keypoints")))
 
     shift: Vector | None = Field(None, description="[tx, ty]: A = I.")
     affine: Matrix | None = Field(None, description="2×3 [[a11, a12, tx], [a21, a22, ty]].")
@@ -91,7 +103,7 @@ class LsmRequest(StrictModel):
     radiometric: bool = Field(True, description="Estimate contrast and brightness (else 1, "
                                                 "0).")
     approximate: Approximation | None = None
-    sigma_n: NonNegativeFloat | list[NonNegativeFloat | None] | None = Field(
+    sigma_n: NonNegativeFloat | SigmaPair | None = Field(
         None, description="Noise σ of the grey values: one number for both patches or "
                           "[σ₁, σ₂] (0 = noise-free template). Omitted (or one of the pair "
                           "null): estimated from the residuals of the match (Ω/R_eff = 1; one "
@@ -262,6 +274,9 @@ class Keypoint(StrictModel):
     centre of the top-left pixel, x to the right (column), y down (row); pixel (row r,
     column c) has its centre at (x, y) = (c, r)."""
 
+    model_config = ConfigDict(extra="forbid", json_schema_extra=schema_rules(
+        at_most_one("shift", "affine")))
+
     x: FiniteFloat
     y: FiniteFloat
     shift: Vector | None = Field(None, description="Approximate [dx, dy]: the point lies near "
@@ -270,7 +285,7 @@ class Keypoint(StrictModel):
         None, description="Approximate local affinity 2×3 [[a11, a12, dx], [a21, a22, dy]]: "
                           "a point u pixels from the keypoint in image 1 lies A·u from "
                           "(x + dx, y + dy) in image 2. At most one of shift, affine.")
-    patch_size: Annotated[int, Field(strict=True, ge=5, le=201)] | None = Field(
+    patch_size: OddPatchSize | None = Field(
         None, description="Odd patch size in pixels (default: the request's).")
 
     @model_validator(mode="after")
@@ -287,7 +302,7 @@ class MatchPointsRequest(StrictModel):
     image1: Patch
     image2: Patch
     keypoints: Annotated[list[Keypoint], Field(min_length=1, max_length=5000)]
-    patch_size: Annotated[int, Field(strict=True, ge=5, le=201)] = Field(
+    patch_size: OddPatchSize = Field(
         21, description="Odd size of patch 1 (the template) around each keypoint.")
     search_margin: Annotated[int, Field(strict=True, ge=0, le=100)] = Field(
         5, description="Asymmetric mode: patch 2 is larger by this many pixels on each side "
@@ -295,7 +310,7 @@ class MatchPointsRequest(StrictModel):
     mode: Literal["asymmetric", "symmetric"] = "asymmetric"
     parameters: Literal["shift", "shift_scale", "affine"] = "affine"
     radiometric: bool = True
-    sigma_n: NonNegativeFloat | list[NonNegativeFloat | None] | None = Field(
+    sigma_n: NonNegativeFloat | SigmaPair | None = Field(
         None, description="As in `/v1/match/lsm`: the grey-value noise of image 1 and 2.")
     interpolation: Literal["bilinear", "bicubic"] = "bicubic"
     coarse_to_fine: bool = True

@@ -20,6 +20,7 @@ from typing import Annotated, Any, Literal
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from .common import (
+    UNSET_STRATEGY,
     FiniteFloat,
     Index,
     Matrix,
@@ -28,7 +29,10 @@ from .common import (
     StrictModel,
     TestOptions,
     Vector,
+    at_most_one,
     exactly_one,
+    one_of,
+    schema_rules,
 )
 from .result import (
     Convergence,
@@ -55,6 +59,8 @@ class _Observation(StrictModel):
 
 
 class _VectorObservation(_Observation):
+    model_config = ConfigDict(extra="forbid", json_schema_extra=schema_rules(
+        one_of("covariance", "std")))
     covariance: Matrix | None = None
     std: list[PositiveFloat] | None = None
 
@@ -251,6 +257,10 @@ class NetworkOptions(TestOptions):
     variance_components: NetworkVarianceComponents | None = Field(
         None, description="Variance components per observation type (Förstner ch. 8), reported "
                           "in `variance_components`.")
+
+    model_config = ConfigDict(extra="forbid", json_schema_extra=schema_rules(
+        at_most_one("alpha", "delta0"),
+        at_most_one("outliers", "variance_components", unset=UNSET_STRATEGY)))
 
     @model_validator(mode="after")
     def _one_strategy(self) -> NetworkOptions:

@@ -5,13 +5,23 @@ which reports the JSON path of the offending field."""
 
 from __future__ import annotations
 
-from pydantic import Field, model_validator
+from pydantic import ConfigDict, Field, model_validator
 
-from .common import Matrix, StrictModel, Vector, exactly_one
+from .common import (
+    Matrix,
+    StrictModel,
+    Vector,
+    exactly_one,
+    one_of,
+    schema_rules,
+)
 
 
 class PriorCovariance(StrictModel):
     """Σ_P of the prior: standard deviations (uncorrelated) or a full k×k matrix."""
+
+    model_config = ConfigDict(extra="forbid", json_schema_extra=schema_rules(
+        one_of("sigmas", "matrix")))
 
     sigmas: Vector | None = Field(None, description="One standard deviation per prior "
                                                     "parameter (uncorrelated).")

@@ -10,7 +10,15 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from .common import FiniteFloat, Matrix, StrictModel, Vector, exactly_one
+from .common import (
+    FiniteFloat,
+    Matrix,
+    StrictModel,
+    Vector,
+    exactly_one,
+    one_of,
+    schema_rules,
+)
 
 Index = Annotated[int, Field(strict=True, ge=0)]
 
@@ -38,6 +46,9 @@ class VertexCovariance(StrictModel):
     """Uncertainty of the points (vertices): exactly one form. Coordinates are point-major:
     [x0, y0, (z0,) x1, …]."""
 
+    model_config = ConfigDict(extra="forbid", json_schema_extra=schema_rules(
+        one_of("sigma", "sigmas", "blocks", "matrix")))
+
     sigma: FiniteFloat | None = Field(None, description="One standard deviation for every "
                                                         "coordinate (i.i.d.).")
     sigmas: Vector | None = Field(None, description="One standard deviation per point "
@@ -60,6 +71,9 @@ MotionRepresentation = Literal["exponential", "partially_exponential"]
 
 class MotionInput(StrictModel):
     """A motion x ↦ R x + Z: its rotation (matrix or rotation vector) and translation."""
+
+    model_config = ConfigDict(extra="forbid", json_schema_extra=schema_rules(
+        one_of("rotation", "rotation_vector")))
 
     rotation: Matrix | None = Field(None, description="Rotation matrix R (3×3, rows).")
     rotation_vector: Vector | None = Field(None, description="Rotation vector (axis·angle, "
@@ -173,6 +187,9 @@ class MatrixInverseRequest(StrictModel):
 
 class ExpressionRequest(StrictModel):
     """Formulas of uncertain inputs (the safe formula language of `/v1/fit/expression`)."""
+
+    model_config = ConfigDict(extra="forbid", json_schema_extra=schema_rules(
+        one_of("expression", "expressions"), one_of("covariance", "sigmas")))
 
     expression: str | None = Field(None, description="One formula, e.g. \"sqrt(x**2+y**2)\".")
     expressions: list[str] | None = Field(None, description="Several formulas: the result "

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from typing import Annotated, Literal
 
-from pydantic import Field, model_validator
+from pydantic import ConfigDict, Field, model_validator
 
 from .common import (
     Matrix,
@@ -14,6 +14,10 @@ from .common import (
     StrictModel,
     TestOptions,
     Vector,
+    absent,
+    at_most_one,
+    given,
+    schema_rules,
 )
 from .matching import LSM_COVARIANCE_DESCRIPTION, LsmCovarianceChoice, LsmResult
 
@@ -22,6 +26,14 @@ class AffineCorrespondence(StrictModel):
     """One affine correspondence: one observation group of 8 values
     [x1, y1, x2, y2, a11, a21, a12, a22] (the affinity column-wise, Förstner's convention), tested
     together (3 constraints in the general model, 6 in the rotation-only model)."""
+
+    model_config = ConfigDict(extra="forbid", json_schema_extra=schema_rules(
+        {"oneOf": [{"allOf": [given("lsm"), given("patch1_centre"), given("patch2_centre"),
+                              absent("point1"), absent("point2"), absent("affinity")]},
+                   {"allOf": [given("point1"), given("point2"), given("affinity"), absent("lsm"),
+                              absent("patch1_centre"), absent("patch2_centre")]}]},
+        *(at_most_one("lsm", name) for name in ("covariance", "point1_covariance",
+                                                 "point2_covariance", "affinity_covariance"))))
 
     point1: Vector | None = Field(None, description="Point [x, y] in image 1 (normalised "
                                   "image coordinates, or pixels [u, v] when K1 is given).")

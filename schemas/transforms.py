@@ -5,10 +5,17 @@ from __future__ import annotations
 
 from typing import Annotated, Literal
 
-from pydantic import Field, model_validator
+from pydantic import ConfigDict, Field, model_validator
 
 from .catalog import CatalogOptions, PointCovariance
-from .common import Matrix, ParametersOfInterest, StrictModel, Vector
+from .common import (
+    Matrix,
+    ParametersOfInterest,
+    StrictModel,
+    Vector,
+    any_of_nonempty,
+    schema_rules,
+)
 
 
 class TransformRequest(StrictModel):
@@ -61,6 +68,8 @@ class PlanePair(StrictModel):
 
 
 class Transform3DRequest(TransformRequest):
+    model_config = ConfigDict(extra="forbid", json_schema_extra=schema_rules(
+        any_of_nonempty("source", "planes")))
     kind: Literal["rigid", "similarity", "affine"] = Field(
         description="rigid (rotation, translation); similarity (rotation, translation, "
                     "scale); affine (3×3 matrix and translation).")

@@ -5,14 +5,28 @@ from __future__ import annotations
 
 from typing import Annotated
 
-from pydantic import Field, model_validator
+from pydantic import ConfigDict, Field, model_validator
 
-from .common import FiniteFloat, Matrix, ParametersOfInterest, StrictModel, TestOptions, Vector
+from .common import (
+    FiniteFloat,
+    Matrix,
+    ParametersOfInterest,
+    StrictModel,
+    TestOptions,
+    Vector,
+    any_of_nonempty,
+    at_most_one,
+    one_of,
+    schema_rules,
+)
 
 
 class Ray(StrictModel):
     """A ray from a known centre in an observed direction; one observation group of two
     (the direction error across the direction, 2 degrees of freedom)."""
+
+    model_config = ConfigDict(extra="forbid", json_schema_extra=schema_rules(
+        one_of("sigma_angle", "direction_covariance")))
 
     center: Vector = Field(description="Projection centre [x, y, z] (fixed).")
     direction: Vector = Field(description="Observed direction [dx, dy, dz] from the centre "
@@ -35,6 +49,9 @@ class Ray(StrictModel):
 class View(StrictModel):
     """An image point observed by a camera with known projection matrix; one observation
     group of two (the image coordinates)."""
+
+    model_config = ConfigDict(extra="forbid", json_schema_extra=schema_rules(
+        at_most_one("sigma", "covariance")))
 
     P: Matrix = Field(description="3×4 projection matrix P = [H | h] (any scale and sign; "
                                   "the camera looks along the third row of sign(det H)·P, "
@@ -59,6 +76,9 @@ class View(StrictModel):
 class TriangulationRequest(StrictModel):
     """Rays and/or views of one 3D point (at least two in total). Diagnostics list the rays
     first, then the views, each as one group."""
+
+    model_config = ConfigDict(extra="forbid", json_schema_extra=schema_rules(
+        any_of_nonempty("rays", "views")))
 
     rays: list[Ray] | None = Field(None, description="Rays (centre, direction).")
     views: list[View] | None = Field(None, description="Views (projection matrix, image "

@@ -7,12 +7,17 @@ answers MemoryError and is replaced; the forwarded answer is the in-process one.
 
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
 import threading
 import time
+from pathlib import Path
 
 import httpx
 import numpy as np
 import psutil
+import pytest
 from fastapi.testclient import TestClient
 
 from app.main import create_app
@@ -180,3 +185,50 @@ def test_a_worker_recycles_after_its_task_count():
         pids = [pool.call(__import__("os").getpid, (), 30).value for _ in range(5)]
         assert pids[0] == pids[1] != pids[2] == pids[3] != pids[4]
         assert pool.stats["retired"] == 2
+
+
+def _blas_threads() -> int:
+    """Worker function: the BLAS threads of this process (threadpoolctl)."""
+    from threadpoolctl import threadpool_info
+
+    return max(i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas")
+
+
+@pytest.mark.slow
+def test_workers_and_serving_process_run_the_configured_blas_threads():
+    """BAARDA_BLAS_THREADS (settings.blas_threads) holds in each worker (set by the app
+    after numpy is loaded there) and in the serving process once the app starts."""
+    from app.workers import new_pool
+
+    pool = new_pool(Settings(workers=1, blas_threads=2))   # the fork server loaded one
+    try:
+        assert pool.call(_blas_threads, (), 60).value == 2
+    finally:
+        pool.close()
+    # the serving process: a fresh interpreter whose BLAS loads with two threads
+    script = ("from fastapi.testclient import TestClient\n"
+              "from app.main import create_app\nfrom app.settings import Settings\n"
+              "from tests.hostile.test_workers import _blas_threads\n"
+              "with TestClient(create_app(Settings(workers=0, blas_threads=1))):\n"
+              "    print(_blas_threads())\n")
+    env = {**os.environ, "OPENBLAS_NUM_THREADS": "2", "OMP_NUM_THREADS": "2",
+           "BAARDA_WARM_UP": "0"}
+    out = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True,
+                         text=True, timeout=300, cwd=Path(__file__).resolve().parents[2])
+    assert out.stdout.split()[-1] == "1", out.stderr[-2000:]
+
+
+def test_the_pool_shares_the_cores_among_uvicorns_serving_processes(monkeypatch):
+    """``make run WORKERS=n`` sets WEB_CONCURRENCY=n: each of the n serving processes starts
+    cores // n computation workers (at least one), so all of them together run one per core."""
+    from app.settings import default_pool_size
+
+    monkeypatch.setattr("os.cpu_count", lambda: 8)
+    monkeypatch.setenv("WEB_CONCURRENCY", "2")
+    assert default_pool_size() == 4
+    monkeypatch.setenv("WEB_CONCURRENCY", "16")
+    assert default_pool_size() == 1
+    monkeypatch.delenv("WEB_CONCURRENCY")
+    assert default_pool_size() == 8
+    monkeypatch.setenv("BAARDA_BLAS_THREADS", "2")
+    assert Settings.from_env().blas_threads == 2
