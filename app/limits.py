@@ -29,6 +29,9 @@ supervisor stops the worker at ``max_seconds`` itself (app/workers.py); the coop
 the backstop of batch items, which run under the batch deadline."""
 _settings: ContextVar[Settings | None] = ContextVar("baarda_settings", default=None)
 _fast: ContextVar[bool] = ContextVar("baarda_fast_path", default=False)
+inline: ContextVar[bool] = ContextVar("baarda_inline", default=False)
+"""Set by app/workers.py for a fast-path request that is the only request in flight: it is
+computed on the event loop itself (no thread hop; nothing else waits for the loop)."""
 FAST_PATH_MAX_COST = 1e7
 """Largest predicted cost (``predicted_cost``, operations: milliseconds) computed on the fast
 path in the serving process; above it the request goes to a worker."""
@@ -129,10 +132,11 @@ async def run_limited(fn: Callable[[], T], settings: Settings, *, fast: bool = F
     (no internals in the response). In a worker process (app/workers.py) the thread is never
     abandoned: the cooperative deadline ends iterative work, and the supervisor kills the
     worker whose single long step outlasts the limit. ``fast``: the fast path of the serving
-    process (``FAST_PATH_*``), computed on the event loop itself (no thread hop: its cost is
-    predicted tiny before anything costly, and the cooperative deadline bounds it);
-    ``NeedsWorker`` when the request is not small after all."""
-    if fast and not in_worker():
+    process (``FAST_PATH_*``), computed on the event loop itself when it is the only request
+    in flight (``inline``: no thread hop; its cost is predicted tiny before anything costly,
+    and the cooperative deadline bounds it), else in a thread, so that the loop keeps serving
+    the others; ``NeedsWorker`` when the request is not small after all."""
+    if fast and inline.get() and not in_worker():
         try:
             return _limited(fn, settings, fast=True)()
         except (EngineError, ProblemError, NeedsWorker):

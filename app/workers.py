@@ -34,6 +34,7 @@ from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from engine.executors import LocalProcessExecutor, PoolBusy, WorkerLost
 
+from .limits import inline
 from .problems import problem
 from .settings import Settings, default_pool_size
 from .strict_json import replayed
@@ -162,6 +163,7 @@ class WorkerMiddleware:
         self.fastapi_app = fastapi_app
         self._routes: list[Any] | None = None
         self._fast_running = 0
+        self._in_flight = 0
 
     def _forwards(self, path: str) -> bool:
         if self._routes is None:
@@ -173,6 +175,13 @@ class WorkerMiddleware:
         if pool is None or scope["method"] != "POST" or not self._forwards(scope["path"]):
             await self.app(scope, receive, send)
             return
+        self._in_flight += 1
+        try:
+            await self._computing(scope, receive, send)
+        finally:
+            self._in_flight -= 1
+
+    async def _computing(self, scope: Scope, receive: Receive, send: Send) -> None:
         body = await _read_body(receive)
         if body is None:
             return                                       # the client went away
@@ -180,9 +189,11 @@ class WorkerMiddleware:
                 and self._fast_running < FAST_PATH_CONCURRENCY):
             scope["baarda.fast_path"] = True
             self._fast_running += 1
+            token = inline.set(self._in_flight == 1)     # alone: computed on the loop
             try:
                 await self.app(scope, replayed(body, receive), send)
             finally:
+                inline.reset(token)
                 self._fast_running -= 1
             return
         response = await computed(scope, body, self.fastapi_app)

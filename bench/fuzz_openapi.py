@@ -53,7 +53,7 @@ def main() -> int:
         stop = None if args.seconds is None else time.monotonic() + args.seconds
         while sent < args.requests and (stop is None or time.monotonic() < stop):
             for op in operations:
-                if stop is not None and time.monotonic() > stop:
+                if sent >= args.requests or (stop is not None and time.monotonic() > stop):
                     break
                 for mode in modes:
                     @seed(args.seed + round_)
@@ -90,7 +90,8 @@ def main() -> int:
                     if httpx.get(url + "/v1/health", timeout=30).status_code != 200:
                         failures.append(f"health failed after {op.path}")
                 print(f"  {sent} sent, {len(failures)} server errors, "
-                      f"{time.monotonic() - start:.0f} s, after {op.path}", flush=True)
+                      f"{time.monotonic() - start:.0f} s, after {op.path}; statuses "
+                      f"{dict(sorted(statuses.items(), key=str))}", flush=True)
             round_ += 1
     elapsed = time.monotonic() - start
     print(f"fuzz: {sent} requests over {len(operations)} operations in {elapsed:.0f} s "

@@ -292,3 +292,26 @@ def test_schema_valid_bodies_pass_the_servers_validation() -> None:
             refused += found
     assert checked > 200, checked
     assert not refused, "\n".join(refused[:20])
+
+
+STRICTER_THAN_THE_SERVER = {
+    "/v1/design/network": "its observations share the adjustment's schemas, which require "
+                          "`value`; the server fills a placeholder where it is omitted",
+}
+"""Operations whose schema is stricter than the server (not looser): known, not fixed."""
+
+
+def test_every_request_example_is_valid_against_its_schema() -> None:
+    """The stored examples (posted by the docs tests, answered 200) satisfy the tightened
+    schemas: the rules state what the server accepts, not less."""
+    checked = 0
+    for method, path, _ in OPERATIONS:
+        if path in STRICTER_THAN_THE_SERVER:
+            continue
+        content = DOC["paths"][path][method]["requestBody"]["content"]["application/json"]
+        validator = _validator(path, method)
+        for name, example in (content.get("examples") or {}).items():
+            errors = list(validator.iter_errors(example["value"]))
+            assert not errors, (path, name, [str(e)[:300] for e in errors[:3]])
+            checked += 1
+    assert checked >= 40, checked

@@ -232,3 +232,25 @@ def test_the_pool_shares_the_cores_among_uvicorns_serving_processes(monkeypatch)
     assert default_pool_size() == 8
     monkeypatch.setenv("BAARDA_BLAS_THREADS", "2")
     assert Settings.from_env().blas_threads == 2
+
+
+def test_a_lone_fast_path_request_is_computed_on_the_event_loop():
+    """No thread hop for a fast-path computation when it is the only request in flight
+    (``limits.inline``, set by the worker middleware); with others in flight it runs in a
+    thread, so that the loop keeps serving them."""
+    import anyio
+
+    from app.limits import inline, run_limited
+
+    async def main() -> tuple[int, int, int]:
+        token = inline.set(True)
+        try:
+            alone = await run_limited(threading.get_ident, Settings(), fast=True)
+        finally:
+            inline.reset(token)
+        crowded = await run_limited(threading.get_ident, Settings(), fast=True)
+        return threading.get_ident(), alone, crowded
+
+    loop, alone, crowded = anyio.run(main)
+    assert alone == loop
+    assert crowded != loop
