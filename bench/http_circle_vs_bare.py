@@ -95,8 +95,8 @@ async def drive(url: str, body: bytes, seconds: float, concurrency: int = CONCUR
         await asyncio.gather(*(worker() for _ in range(concurrency)))
         elapsed = time.perf_counter() - t0
     q = statistics.quantiles(latencies, n=100)
-    return {"rps": (len(latencies) - errors) / elapsed,         # answered with a 200 "p50": q[49], "p99": q[98], "n": len(latencies),
-            "errors": errors, "size": size}
+    return {"rps": (len(latencies) - errors) / elapsed,         # answered with a 200
+            "p50": q[49], "p99": q[98], "n": len(latencies), "errors": errors, "size": size}
 
 
 CONCURRENCIES = (1, 4, 16)
@@ -156,7 +156,7 @@ def main(seconds: float = 3.0, rounds: int = 3) -> None:
             r = med[(label, concurrency)]
             print(f"   c={concurrency:<3} {label:<11} {r['rps']:8.1f} req/s (200s) p50 "
                   f"{r['p50'] * 1e3:7.1f} ms  p99 {r['p99'] * 1e3:7.1f} ms  ({r['n']} requests, "
-                  f"{r['errors']} errors)")
+                  f"{r['errors']} not 200)")
         w, o, b = (med[(label, concurrency)] for label in SERVERS)
         print(f"   c={concurrency:<3} workers / bare: {w['rps'] / b['rps']:.1%} of the rate; "
               f"workers / no workers: {w['rps'] / o['rps']:.1%} of the rate, p50 "
