@@ -102,7 +102,8 @@ class DesignExpressionRequest(StrictModel):
     n_observations: Annotated[int, Field(strict=True, ge=1)] | None = Field(
         None, description="Explicit models without variables: the number of planned "
                           "observations.")
-    observed: dict[str, Vector] | None = Field(None, description="Implicit models: the "
+    observed: dict[str, Annotated[Vector, Field(min_length=1)]] | None = Field(
+        None, min_length=1, description="Implicit models: the "
                                                                  "planned values of the "
                                                                  "observed variables, one "
                                                                  "list per name.")

@@ -118,7 +118,8 @@ class ExpressionFitRequest(StrictModel):
                                                                   "list per name (one value "
                                                                   "per observation or point).")
     observations: Vector | None = Field(None, description="Explicit models: the observations.")
-    observed: dict[str, Vector] | None = Field(None, description="Implicit models: the observed"
+    observed: dict[str, Annotated[Vector, Field(min_length=1)]] | None = Field(
+        None, min_length=1, description="Implicit models: the observed"
                                                                  " variables, one list per "
                                                                  "name (one value per point).")
     parameters: dict[str, FiniteFloat] = Field(description="Parameters with their start values.")

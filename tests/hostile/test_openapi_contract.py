@@ -315,3 +315,20 @@ def test_every_request_example_is_valid_against_its_schema() -> None:
             assert not errors, (path, name, [str(e)[:300] for e in errors[:3]])
             checked += 1
     assert checked >= 40, checked
+
+
+@pytest.mark.parametrize("path", ["/v1/design/expression", "/v1/fit/expression"])
+def test_an_implicit_model_without_points_is_refused_not_a_500(path: str) -> None:
+    """The fuzz run's find (a 500: no points, so no covariance block to stack): an observed
+    variable without values, or no observed variable, is a 422 at the field, and the schema
+    says so (minItems, minProperties)."""
+    validator = _validator(path)
+    for observed in ({"x": []}, {}):
+        body = {"constraint": "x - a", "observed": observed, "parameters": {"a": 0.0},
+                "covariance": {"blocks": []}}
+        response = CLIENT.post(path, json=body)
+        assert response.status_code == 422, response.text[:400]
+        doc = response.json()
+        assert doc["code"] == "validation_error", doc
+        assert doc["errors"][0]["path"].startswith("observed"), doc
+        assert not validator.is_valid(body)
