@@ -34,9 +34,11 @@ from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from engine.executors import LocalProcessExecutor, PoolBusy, WorkerLost
 
+from .limits import inline
 from .problems import problem
-from .settings import Settings
+from .settings import Settings, default_pool_size
 from .strict_json import replayed
+from .worker_env import limit_blas
 
 logger = logging.getLogger("baarda")
 
@@ -62,6 +64,7 @@ def warm(settings: Settings) -> None:
     import or start-up."""
     from .batch import transport
 
+    limit_blas(settings.blas_threads)
     transport(settings).handle_request(httpx.Request("GET", _BASE_URL + "/v1/health"))
 
 
@@ -81,10 +84,12 @@ def serve(path: str, query: bytes, body: bytes, headers: list[tuple[bytes, bytes
 # -- service side -------------------------------------------------------------------------------
 def new_pool(settings: Settings) -> LocalProcessExecutor:
     """The supervised pool of ``settings`` (not started)."""
+    workers = default_pool_size() if settings.workers is None else settings.workers
     return LocalProcessExecutor(
-        settings.workers, preload=["app.worker_env", "app.main", "app.worker_app"],
+        workers, preload=["app.worker_env", "app.main", "app.worker_app"],
         queue_size=settings.queue_size, memory_bytes=settings.worker_memory_mb << 20,
         max_calls=settings.worker_max_tasks, recycle_bytes=settings.worker_recycle_mb << 20,
+        blas_threads=settings.blas_threads,
         initializer=warm, initargs=(worker_settings(settings),))
 
 
@@ -102,7 +107,10 @@ def serving(app: FastAPI) -> LocalProcessExecutor | None:
 
 
 def start(app: FastAPI) -> None:
-    """Lifespan start: the workers of ``settings.workers`` (none when it is 0)."""
+    """Lifespan start: the BLAS threads of ``settings.blas_threads`` in the serving process
+    (it computes the fast path, or everything without workers), then the workers of
+    ``settings.workers`` (none when it is 0)."""
+    limit_blas(app.state.settings.blas_threads)
     if app.state.settings.workers == 0:
         return
     pool_of(app).start()
@@ -155,6 +163,7 @@ class WorkerMiddleware:
         self.fastapi_app = fastapi_app
         self._routes: list[Any] | None = None
         self._fast_running = 0
+        self._in_flight = 0
 
     def _forwards(self, path: str) -> bool:
         if self._routes is None:
@@ -166,6 +175,13 @@ class WorkerMiddleware:
         if pool is None or scope["method"] != "POST" or not self._forwards(scope["path"]):
             await self.app(scope, receive, send)
             return
+        self._in_flight += 1
+        try:
+            await self._computing(scope, receive, send)
+        finally:
+            self._in_flight -= 1
+
+    async def _computing(self, scope: Scope, receive: Receive, send: Send) -> None:
         body = await _read_body(receive)
         if body is None:
             return                                       # the client went away
@@ -173,9 +189,11 @@ class WorkerMiddleware:
                 and self._fast_running < FAST_PATH_CONCURRENCY):
             scope["baarda.fast_path"] = True
             self._fast_running += 1
+            token = inline.set(self._in_flight == 1)     # alone: computed on the loop
             try:
                 await self.app(scope, replayed(body, receive), send)
             finally:
+                inline.reset(token)
                 self._fast_running -= 1
             return
         response = await computed(scope, body, self.fastapi_app)

@@ -21,6 +21,7 @@ from typing import Annotated, Any, Literal
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from .common import (
+    UNSET_STRATEGY,
     FiniteFloat,
     Index,
     Matrix,
@@ -29,7 +30,10 @@ from .common import (
     StrictModel,
     TestOptions,
     Vector,
+    at_most_one,
     exactly_one,
+    one_of,
+    schema_rules,
 )
 from .result import (
     Convergence,
@@ -57,6 +61,8 @@ class _Observation(StrictModel):
 
 
 class _VectorObservation(_Observation):
+    model_config = ConfigDict(extra="forbid", json_schema_extra=schema_rules(
+        one_of("covariance", "std")))
     covariance: Matrix | None = None
     std: list[PositiveFloat] | None = None
 
@@ -303,6 +309,10 @@ class NetworkOptions(TestOptions):
                            "and listed in `ignored_observations` (default: a 422 naming the "
                            "point). The answer then covers the kept observations, renumbered "
                            "in request order.")
+
+    model_config = ConfigDict(extra="forbid", json_schema_extra=schema_rules(
+        at_most_one("alpha", "delta0"),
+        at_most_one("outliers", "variance_components", unset=UNSET_STRATEGY)))
 
     @model_validator(mode="after")
     def _one_strategy(self) -> NetworkOptions:
