@@ -22,7 +22,7 @@ from .covariance import ObservationCovariance
 from .diagnostics import conditioning_message, diagnose_groups, summarize
 from .errors import InvalidInput, NonFiniteResult, NotEnoughObservations, RankDeficient
 from .expression_fit import columns, explicit_model, implicit_model
-from .gauss_helmert import ObservationBlock, PreparedBlock, constraint_null_space
+from .gauss_helmert import PreparedBlock, constraint_covariance, constraint_null_space
 from .gauss_markov import as_matrix, as_vector, setup_observations
 from .groups import Groups
 from .linalg import LeastSquaresFactor
@@ -59,6 +59,7 @@ from .models.triangulation import (
     triangulate,
     triangulation_block,
 )
+from .observation_block import ObservationBlock
 from .result import Conditioning, Extreme, TestOptions, VarianceFactor
 from .stats import TestLevels
 
@@ -269,15 +270,6 @@ def design_explicit(model: str, variables: Mapping[str, Sequence[float]] | None,
 
 
 # -- Gauss–Helmert models ------------------------------------------------------------------------
-def _constraint_covariance(Sgg: np.ndarray) -> tuple[ObservationCovariance, Groups]:
-    """D(c_g) = B Σ Bᵀ of I groups of c constraints (as the Gauss–Helmert solver forms it)."""
-    n, c = Sgg.shape[:2]
-    groups = Groups.uniform(n, c)
-    if c == 1:
-        return ObservationCovariance("diagonal", n, sigmas=np.sqrt(Sgg[:, 0, 0])), groups
-    return ObservationCovariance("blocks", n * c, blocks={c: Sgg}, groups=groups), groups
-
-
 def design_gauss_helmert(block: ObservationBlock | Sequence[ObservationBlock], parameters, *,
                          space: ParameterSpace | None = None,
                          parameter_names: Sequence[str] | None = None,
@@ -308,12 +300,13 @@ def design_gauss_helmert(block: ObservationBlock | Sequence[ObservationBlock], p
     for b in blocks:
         prepared = PreparedBlock(b, space)
         parts.append(prepared.linearise(x, prepared.L))
-    if len({p[0].shape[1] for p in parts}) != 1:
+    if len({p.c for p in parts}) != 1:
         raise InvalidInput("the observation blocks of a design need the same number of "
                            "constraints per group", path=blocks[1].path)
-    cg, Bx, Sgg, Lgg = (np.concatenate([p[k] for p in parts]) for k in (0, 1, 3, 4))
+    cg, Bx, Lgg = (np.concatenate([getattr(p, k) for p in parts]) for k in ("cg", "Bx", "Lgg"))
     n_pts, c = cg.shape
-    cov_g, groups = _constraint_covariance(Sgg)
+    cov_g, groups = constraint_covariance([p.c for p in parts], [p.cg.shape[0] for p in parts],
+                                          [p.Sgg for p in parts])
     Xw = cov_g.whiten(Bx.reshape(n_pts * c, -1))
     E, H = None, 0
     if parameter_constraint is not None:

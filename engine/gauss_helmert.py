@@ -39,10 +39,14 @@ from .errors import (
 from .groups import Groups
 from .linalg import LeastSquaresFactor
 from .manifolds import Euclidean, ParameterSpace
+from .observation_block import Constraint, ObservationBlock
 from .priors import ParameterPrior, prior_block
 from .result import Convergence, EstimationResult, TestOptions
 
-Constraint = Callable[[np.ndarray, np.ndarray], np.ndarray]
+__all__ = ["BlockLinearisation", "GaussHelmertIteration", "Linearisation", "ObservationBlock",
+           "PreparedBlock", "constraint_covariance", "constraint_null_space", "fit_gauss_helmert",
+           "fit_gauss_helmert_blocks"]
+
 EPS = np.finfo(float).eps
 
 
@@ -52,22 +56,6 @@ def _finite(a: np.ndarray, what: str) -> np.ndarray:
         raise NonFiniteResult(f"the {what} is not finite at the current parameters",
                               path=("parameters",))
     return a
-
-
-@dataclass
-class ObservationBlock:
-    """One uniform block of observation groups: ``observations`` (I×d, one row per group),
-    ``covariance`` over its I·d values in point-major order (diagonal or d×d blocks per row;
-    may be singular), and c constraints per row: ``constraint(x, Y) -> (I, c)``,
-    ``jacobian_x(x, Y) -> (I, c, U)`` (ambient parameters), ``jacobian_y(x, Y) -> (I, c, d)``.
-    ``path`` names the block's field in errors (row i is ``(*path, i)``)."""
-
-    constraint: Constraint
-    jacobian_x: Constraint
-    jacobian_y: Constraint
-    observations: np.ndarray
-    covariance: ObservationCovariance
-    path: tuple = ("observed",)
 
 
 def fit_gauss_helmert(constraint: Constraint, jacobian_x: Constraint, jacobian_y: Constraint,
@@ -100,6 +88,26 @@ def fit_gauss_helmert(constraint: Constraint, jacobian_x: Constraint, jacobian_y
         parameters_of_interest=parameters_of_interest,
         parameter_constraint=parameter_constraint, options=options,
         max_iterations=max_iterations, tolerance=tolerance, extras=extras, priors=priors)
+
+
+@dataclass(frozen=True, slots=True)
+class BlockLinearisation:
+    """One block's quasi Gauss–Markov model at (x, Y) (Förstner 7.115): per group i the
+    contradictions ``cg`` (I×c, c_g = −(g + B (l − y))), ``Bx`` = A = ∂g/∂x in tangent
+    coordinates (I×c×k), ``By`` = B = ∂g/∂y (I×c×d), ``Sgg`` = Σ_gg = B Σ Bᵀ (I×c×c), its
+    lower Cholesky factor ``Lgg`` and ``BS`` = B Σ (I×c×d, for the update of y (7.103))."""
+
+    cg: np.ndarray
+    Bx: np.ndarray
+    By: np.ndarray
+    Sgg: np.ndarray
+    Lgg: np.ndarray
+    BS: np.ndarray
+
+    @property
+    def c(self) -> int:
+        """Constraints per group."""
+        return self.cg.shape[1]
 
 
 class PreparedBlock:
@@ -148,9 +156,8 @@ class PreparedBlock:
         """The fitted observations l + Σ Bᵀ λ (7.103)."""
         return self.L + np.einsum("icd,ic->id", BS, lam)
 
-    def linearise(self, x: np.ndarray, Y: np.ndarray):
-        """c_g, B_x = ∂g/∂x (tangent coordinates), B_y, Σ_gg, its Cholesky factor and B Σ at
-        (x, Y)."""
+    def linearise(self, x: np.ndarray, Y: np.ndarray) -> BlockLinearisation:
+        """The block's quasi Gauss–Markov model at (x, Y) (Förstner 7.115)."""
         b, n_pts, space = self.block, self.n, self.space
         Bx = np.asarray(b.jacobian_x(x, Y), dtype=float)   # first: models may cache ∂g/∂y
         cg, By, Sgg, BS = self.contradictions(x, Y)
@@ -166,7 +173,7 @@ class PreparedBlock:
                     "observations are held fixed (zero variance) in every direction the "
                     "constraint depends on, or the constraint does not depend on them",
                     path=(*self.path, i))
-            return cg, Bx, By, Sgg, np.sqrt(Sgg), BS
+            return BlockLinearisation(cg, Bx, By, Sgg, np.sqrt(Sgg), BS)
         try:
             Lgg = np.linalg.cholesky(Sgg)
         except np.linalg.LinAlgError:
@@ -177,7 +184,7 @@ class PreparedBlock:
                 "observations are held fixed (zero variance) in every direction the constraint"
                 " depends on, or the constraint does not depend on them",
                 path=(*self.path, i)) from None
-        return cg, Bx, By, Sgg, Lgg, BS
+        return BlockLinearisation(cg, Bx, By, Sgg, Lgg, BS)
 
 
 def constraint_null_space(parameter_constraint: tuple[Callable, Callable], x: np.ndarray,
@@ -192,6 +199,345 @@ def constraint_null_space(parameter_constraint: tuple[Callable, Callable], x: np
         raise InvalidInput("the parameter constraints are not independent",
                            path=("parameter_constraints",))
     return h, Hx, E
+
+
+@dataclass(frozen=True, slots=True)
+class Linearisation:
+    """The stacked quasi Gauss–Markov model of all blocks at (x, Y) and its solution: the
+    blocks' ``parts``, the whitened design ``Xw`` (before the null space ``E`` of the
+    parameter constraints, if any), its ``factor``, the tangent correction ``dx``, per block
+    u = c_g − A Δx (= −v_g (7.120)) and the updated fitted observations ``Y`` (7.103), and
+    Ω = Σ uᵀ Σ_gg⁻¹ u."""
+
+    parts: list[BlockLinearisation]
+    Xw: np.ndarray
+    E: np.ndarray | None
+    factor: LeastSquaresFactor
+    dx: np.ndarray
+    u: list[np.ndarray]
+    Y: list[np.ndarray]
+    omega: float
+
+    @property
+    def c(self) -> list[int]:
+        """Constraints per group, per block."""
+        return [p.c for p in self.parts]
+
+    @property
+    def Sgg(self) -> list[np.ndarray]:
+        """Σ_gg per block."""
+        return [p.Sgg for p in self.parts]
+
+    @property
+    def jacobians(self) -> list[tuple[np.ndarray, np.ndarray]]:
+        """(A, B) per block."""
+        return [(p.Bx, p.By) for p in self.parts]
+
+
+class GaussHelmertIteration:
+    """The iteration of Förstner's Algorithm 2 (ch. 7.5) over prepared blocks from the start
+    ``x``: ``step()`` linearises, solves and takes the (step-length controlled) correction;
+    ``converged``, ``stopped`` (a non-finite step) and ``history`` tell where it stands."""
+
+    def __init__(self, prepared: Sequence[PreparedBlock], space: ParameterSpace, x: np.ndarray,
+                 names: Sequence[str], *,
+                 parameter_constraint: tuple[Callable, Callable] | None = None,
+                 tolerance: float = 1e-8) -> None:
+        self.prepared, self.space, self.names = list(prepared), space, names
+        self.parameter_constraint, self.tolerance = parameter_constraint, tolerance
+        self.H = 0
+        if parameter_constraint is not None:
+            self.H = int(np.asarray(parameter_constraint[0](x)).size)
+        self.x = x
+        self.Ys = [pb.L.copy() for pb in self.prepared]
+        self.n_con: int | None = None
+        self.redundancy: int | None = None
+        self.history: list[dict] = []
+        self.converged = False
+        self.stopped = False
+        self.iteration = 0
+        self.merit: float | None = None
+        self.previous_ratio = np.inf
+
+    def solve(self, x: np.ndarray, Ys: list[np.ndarray], final: bool = False) -> Linearisation:
+        """One linearisation and its factor; the factor maps to the report coordinates
+        (for the covariance, and to name rank defects) only when ``final`` or on a defect."""
+        prepared, space, names = self.prepared, self.space, self.names
+        parameter_constraint = self.parameter_constraint
+        parts = [pb.linearise(x, Y) for pb, Y in zip(prepared, Ys, strict=True)]
+        Xws = [_batched_lower_solve(p.Lgg, p.Bx).reshape(pb.n * p.c, -1)
+               for pb, p in zip(prepared, parts, strict=True)]
+        cws = [_batched_lower_solve(p.Lgg, p.cg).ravel() for p in parts]
+        Xw, cw = (Xws[0], cws[0]) if len(parts) == 1 else (np.concatenate(Xws),
+                                                           np.concatenate(cws))
+        dp = np.zeros(space.tangent_size)
+        E = None
+        if parameter_constraint is not None:
+            h, Hx, E = constraint_null_space(parameter_constraint, x, space)
+            dp = -np.linalg.pinv(Hx) @ h
+        design = Xw if E is None else Xw @ E
+
+        def parameter_map():
+            if space.euclidean and E is None:
+                return None
+            rep = space.report_jacobian(x)
+            return rep if E is None else rep @ E
+
+        rhs = cw - Xw @ dp
+        try:
+            factor = LeastSquaresFactor(design, names, path=("parameters",), rhs=rhs,
+                                        parameter_map=parameter_map() if final else None)
+        except RankDeficient:
+            if final:
+                raise
+            LeastSquaresFactor(design, names, path=("parameters",), rhs=rhs,
+                               parameter_map=parameter_map())
+            raise                 # pragma: no cover - the line above raises, with the names
+        t = factor.solve(rhs)
+        dx = dp + (t if E is None else E @ t)
+        us, Ynew = [], []
+        omega = 0.0
+        for pb, p in zip(prepared, parts, strict=True):
+            u = p.cg - p.Bx @ dx
+            lam = _batched_lower_solve(p.Sgg, u)          # 1×1 blocks: a division
+            us.append(u)
+            Ynew.append(pb.update(p.BS, lam))
+            omega += float(np.vdot(u, lam))
+        return Linearisation(parts=parts, Xw=Xw, E=E, factor=factor, dx=dx, u=us, Y=Ynew,
+                             omega=omega)
+
+    def project(self, x: np.ndarray, Ys: list[np.ndarray]) -> tuple[list[np.ndarray], float]:
+        """y*(x): the fitted observations nearest to l on g(x, y) = 0 (the update of the fitted
+        observations with Δx = 0, repeated), and the profile objective Ω*(x) — the weighted sum
+        of squared residuals the parameters x allow. Used only to control the step length."""
+        omega = np.inf
+        for _ in range(10):
+            omega, change, new = 0.0, 0.0, []
+            for pb, Y in zip(self.prepared, Ys, strict=True):
+                try:
+                    cg, _, Sgg, BS = pb.contradictions(x, Y)
+                    with np.errstate(divide="ignore", invalid="ignore"):
+                        lam = _batched_lower_solve(Sgg, cg)
+                except (np.linalg.LinAlgError, NonFiniteResult):
+                    return Ys, np.inf          # not a usable point: the step is shortened
+                omega_b = float(np.vdot(cg, lam))
+                if not np.isfinite(omega_b) and not np.isfinite(lam).all():
+                    return Ys, np.inf
+                Y_new = pb.update(BS, lam)
+                omega += omega_b
+                change = max(change, pb.change_over_sigma(Y_new, Y))
+                new.append(Y_new)
+            Ys = new
+            if change < 1e-8:
+                break
+        return Ys, omega
+
+    def gradient(self, x: np.ndarray, Ys: list[np.ndarray]) -> np.ndarray:
+        """m(x) = Xᵀ W_gg c_g at the projected fitted observations: −½ ∂Ω*/∂δ."""
+        Yp, _ = self.project(x, Ys)
+        m = np.zeros(self.space.tangent_size)
+        for pb, Y in zip(self.prepared, Yp, strict=True):
+            p = pb.linearise(x, Y)
+            lam = _batched_lower_solve(p.Sgg, p.cg)
+            m += np.einsum("icu,ic->u", p.Bx, lam)
+        return m
+
+    def profile_newton(self, x: np.ndarray, Ys: list[np.ndarray],
+                       sig: np.ndarray) -> np.ndarray | None:
+        """Newton step δ = H⁻¹ m on Ω*, H = −∂m/∂δ by central differences (steps 1e-4 σ)."""
+        space = self.space
+        k = space.tangent_size
+        Hn = np.empty((k, k))
+        try:
+            m0 = self.gradient(x, Ys)
+            for j in range(k):
+                h = 1e-4 * (sig[j] if sig[j] > 0 else 1.0)
+                e = np.zeros(k)
+                e[j] = h
+                Hn[:, j] = -(self.gradient(space.plus(x, e), Ys)
+                             - self.gradient(space.plus(x, -e), Ys)) / (2 * h)
+        except (EngineError, np.linalg.LinAlgError):
+            return None
+        Hn = 0.5 * (Hn + Hn.T)
+        try:
+            C = np.linalg.cholesky(Hn)
+        except np.linalg.LinAlgError:
+            return None
+        step = np.linalg.solve(C.T, np.linalg.solve(C, m0))
+        return step if np.all(np.isfinite(step)) else None
+
+    def _count(self, s: Linearisation) -> None:
+        """Constraints and redundancy, from the first linearisation."""
+        space, prepared = self.space, self.prepared
+        self.n_con = sum(pb.n * c for pb, c in zip(prepared, s.c, strict=True))
+        self.redundancy = self.n_con - space.tangent_size + self.H
+        if self.redundancy < 0:
+            raise NotEnoughObservations(f"{self.n_con} constraints cannot determine "
+                                        f"{space.tangent_size - self.H} free parameters",
+                                        path=prepared[0].path)
+
+    def step(self) -> None:
+        """One iteration: linearise at (x, Y), solve, control the step length on Ω*, update
+        x and Y, append to ``history`` and set ``converged`` (or ``stopped``)."""
+        check_deadline()
+        self.iteration += 1
+        it, x, Ys, space = self.iteration, self.x, self.Ys, self.space
+        redundancy = self.redundancy
+        s = self.solve(x, Ys)
+        if self.n_con is None:
+            self._count(s)
+            redundancy = self.redundancy
+        # standard deviations of the tangent corrections (theoretical, or empirical if smaller,
+        # but not below 1e-4 of the theoretical: exact data would otherwise ask for steps below
+        # rounding)
+        EF = s.factor.F if s.E is None else s.E @ s.factor.F
+        sig = np.sqrt(np.einsum("ij,ij->i", EF, EF))
+        s0 = np.sqrt(s.omega / redundancy) if redundancy > 0 else 1.0
+        sig = sig * float(np.clip(s0, 1e-4, 1.0))
+        ratio_x = float(np.max(np.abs(s.dx) / np.where(sig > 0, sig, 1.0)))
+        # steps at the rounding level of the parameters themselves also end the iteration
+        magnitude = np.abs(x) if space.euclidean else \
+            np.abs(x) @ np.abs(space.ambient_jacobian(x))
+        rounding = bool(np.all(np.abs(s.dx) <= 1e3 * EPS * np.maximum(magnitude, 1.0)))
+        ratio_y = 0.0
+        y_rounding = True
+        Ys_new = []
+        for pb, Y, Y_new in zip(self.prepared, Ys, s.Y, strict=True):
+            ratio_y = max(ratio_y, pb.change_over_sigma(Y_new, Y))
+            # fitted observations that change only at their own rounding level have converged
+            y_rounding = y_rounding and bool(np.all(np.abs(Y_new - Y) <= 1e3 * EPS * np.maximum(
+                np.abs(Y_new), 1.0)))
+            Ys_new.append(Y_new)
+        # step-length control on the profile objective Ω*(x): the full step is taken unless it
+        # increases Ω* (a Gauss–Helmert iteration may otherwise cycle), then it is halved
+        if self.merit is None:
+            self.merit = self.project(x, Ys)[1]
+        merit = self.merit
+        step, method = s.dx, "gauss-newton"
+        slow = it > 3 and ratio_x > 0.5 * self.previous_ratio \
+            and self.parameter_constraint is None
+        if slow:
+            # linear convergence: the Gauss–Newton matrix misses the curvature of the
+            # constraints; take a Newton step on Ω* with its Hessian from differences of the
+            # analytic gradient (U extra projections), if it is positive definite and helps
+            newton = self.profile_newton(x, Ys, sig)
+            if newton is not None:
+                x_n = space.plus(x, newton)
+                Y_n, m_n = self.project(x_n, Ys)
+                if m_n <= merit + 1e-12 * max(merit, float(redundancy), 1.0):
+                    step, method = newton, "newton (profile)"
+        self.previous_ratio = ratio_x
+        if method != "gauss-newton":
+            x_try, Y_proj, m_try, Ys_new = x_n, Y_n, m_n, Y_n
+        else:
+            x_try = space.plus(x, step)
+            Y_proj, m_try = self.project(x_try, Ys_new)
+        alpha = 1.0
+        slack = 1e-12 * max(merit, float(redundancy), 1.0)
+        while not m_try <= merit + slack and alpha > 1 / 64:
+            alpha /= 2
+            x_try = space.plus(x, alpha * step)
+            Y_proj, m_try = self.project(x_try, Ys)
+            Ys_new = Y_proj
+        self.merit = m_try if np.isfinite(m_try) else merit
+        self.x = x_try
+        # continue from the projected observations (they satisfy g(x, y) = 0 more closely)
+        self.Ys = Y_proj if np.isfinite(m_try) else Ys_new
+        self.history.append({"iteration": it, "omega": s.omega, "max_step_over_sigma": ratio_x,
+                             "max_observation_change_over_sigma": ratio_y,
+                             "step_length": alpha, "step": method})
+        tolerance = self.tolerance
+        if (ratio_x < tolerance or rounding) and (ratio_y < tolerance or y_rounding):
+            self.converged = True
+        elif not np.isfinite(ratio_x):
+            self.stopped = True
+
+    def run(self, max_iterations: int) -> None:
+        """Step until converged; ``NotConverged`` (with the history) otherwise."""
+        for _ in range(max_iterations):
+            self.step()
+            if self.converged or self.stopped:
+                break
+        if not self.converged:
+            raise NotConverged(f"the Gauss–Helmert iteration did not converge within "
+                               f"{len(self.history)} iterations", path=("parameters",),
+                               history=self.history)
+
+    def jacobian_y(self, k: int, xv: np.ndarray, Y: np.ndarray) -> np.ndarray:
+        """∂g/∂y of block k at (xv, Y)."""
+        pb = self.prepared[k]
+        return np.asarray(pb.block.jacobian_y(xv, Y), dtype=float).reshape(pb.n, -1, pb.d)
+
+    def jacobians(self, xv: np.ndarray, Yv: Sequence[np.ndarray], with_x: bool = True) -> list:
+        """Per block (∂g/∂x in tangent coordinates or None, ∂g/∂y)."""
+        space = self.space
+        out = []
+        for k, (pb, Y) in enumerate(zip(self.prepared, Yv, strict=True)):
+            Bx = None
+            if with_x:
+                Bx = np.asarray(pb.block.jacobian_x(xv, Y), dtype=float).reshape(
+                    pb.n, -1, space.size)
+                if not space.euclidean:
+                    Bx = Bx @ space.ambient_jacobian(xv)
+            out.append((Bx, self.jacobian_y(k, xv, Y)))
+        return out
+
+    def result(self, *, options: TestOptions | None, interest, extras: dict | None
+               ) -> EstimationResult:
+        """The estimate with its diagnostics, from a final linearisation at the converged
+        (x, Y) (Δx ≈ 0): the constraint groups tested in the quasi Gauss–Markov model
+        (Förstner 6.5.1), and the second-order bias."""
+        prepared, space, x, Ys = self.prepared, self.space, self.x, self.Ys
+        s = self.solve(x, Ys, final=True)
+        cov_g, con_groups = constraint_covariance(s.c, [pb.n for pb in prepared], s.Sgg)
+        v_g = -np.concatenate([u.ravel() for u in s.u])   # v_g = X Δx − c_g (7.120)
+        convergence = Convergence(converged=True, iterations=len(self.history),
+                                  history=self.history, method="gauss-helmert")
+        fitted = np.concatenate([Y.ravel() for Y in Ys])
+        residuals = np.concatenate([(Y - pb.L).ravel()
+                                    for pb, Y in zip(prepared, Ys, strict=True)])
+        result = assemble_result(names=self.names, values=space.report_values(x),
+                                 factor=s.factor, cov=cov_g, groups=con_groups, residual=v_g,
+                                 omega=s.omega, redundancy=int(self.redundancy),
+                                 options=options, interest=interest, fitted=fitted,
+                                 observation_residuals=residuals, convergence=convergence,
+                                 extras={**(extras or {}), "ambient_parameters": x})
+        s0 = 1.0 if result.variance_factor.estimate is None else \
+            float(np.sqrt(result.variance_factor.estimate))
+        lin = linearity.gauss_helmert(self.jacobians, space.plus, x, Ys,
+                                      [pb.Sigma for pb in prepared], s0, s.E,
+                                      base=s.jacobians, constraint_covariances=s.Sgg,
+                                      jacobian_y=self.jacobian_y)
+        if not all(isinstance(b, Euclidean) for b in space.blocks):
+            lin.bias = None                # tangent coordinates: not the reported parameters
+        return linearity.attach(result, lin)
+
+
+def constraint_covariance(cs: list[int], counts: list[int], Sggs: list[np.ndarray]
+                           ) -> tuple[ObservationCovariance, Groups]:
+    """D(c_g) = B Σ Bᵀ over the constraint groups of all blocks (one group per row, in
+    block order; ``cs[b]`` constraints per group and ``counts[b]`` groups in block b, Σ_gg
+    per block ``Sggs``) and those groups (Förstner 7.115)."""
+    n_groups = sum(counts)
+    if len(set(cs)) == 1:
+        c = cs[0]
+        con_groups = Groups.uniform(n_groups, c)
+        Sgg = np.concatenate(Sggs)
+        if c == 1:
+            return ObservationCovariance("diagonal", n_groups,
+                                         sigmas=np.sqrt(Sgg[:, 0, 0])), con_groups
+        return ObservationCovariance("blocks", n_groups * c, blocks={c: Sgg},
+                                     groups=con_groups), con_groups
+    sizes = np.repeat(cs, counts)
+    offsets = np.concatenate([[0], np.cumsum(sizes)])
+    con_groups = Groups(int(offsets[-1]), [np.arange(offsets[g], offsets[g + 1])
+                                           for g in range(n_groups)])
+    stacks: dict[int, list[np.ndarray]] = {}
+    for c, Sgg in zip(cs, Sggs, strict=True):
+        stacks.setdefault(c, []).append(Sgg)          # group ids ascend with block order
+    return ObservationCovariance("blocks", int(offsets[-1]),
+                                 blocks={c: np.concatenate(v) for c, v in stacks.items()},
+                                 groups=con_groups), con_groups
 
 
 def fit_gauss_helmert_blocks(blocks: Sequence[ObservationBlock], start, *,
@@ -228,255 +574,8 @@ def fit_gauss_helmert_blocks(blocks: Sequence[ObservationBlock], start, *,
         raise InvalidInput(str(exc), path=("parameters",)) from exc
     names = parameter_names_for(space.report_size, parameter_names)
     interest = interest_indices(names, parameters_of_interest)
-
-    H = 0
-    if parameter_constraint is not None:
-        H = int(np.asarray(parameter_constraint[0](x)).size)
-    n_con = None
-    redundancy = None
-
-    def solve(x: np.ndarray, Ys: list[np.ndarray], final: bool = False):
-        """One linearisation and its factor; the factor maps to the report coordinates
-        (for the covariance, and to name rank defects) only when ``final`` or on a defect."""
-        parts = [pb.linearise(x, Y) for pb, Y in zip(prepared, Ys, strict=True)]
-        Xws = [_batched_lower_solve(Lgg, Bx).reshape(pb.n * cg.shape[1], -1)
-               for pb, (cg, Bx, _, _, Lgg, _) in zip(prepared, parts, strict=True)]
-        cws = [_batched_lower_solve(Lgg, cg).ravel() for cg, _, _, _, Lgg, _ in parts]
-        Xw, cw = (Xws[0], cws[0]) if len(parts) == 1 else (np.concatenate(Xws),
-                                                           np.concatenate(cws))
-        dp = np.zeros(space.tangent_size)
-        E = None
-        if parameter_constraint is not None:
-            h, Hx, E = constraint_null_space(parameter_constraint, x, space)
-            dp = -np.linalg.pinv(Hx) @ h
-        design = Xw if E is None else Xw @ E
-        def parameter_map():
-            if space.euclidean and E is None:
-                return None
-            rep = space.report_jacobian(x)
-            return rep if E is None else rep @ E
-
-        rhs = cw - Xw @ dp
-        try:
-            factor = LeastSquaresFactor(design, names, path=("parameters",), rhs=rhs,
-                                        parameter_map=parameter_map() if final else None)
-        except RankDeficient:
-            if final:
-                raise
-            LeastSquaresFactor(design, names, path=("parameters",), rhs=rhs,
-                               parameter_map=parameter_map())
-            raise                 # pragma: no cover - the line above raises, with the names
-        t = factor.solve(rhs)
-        dx = dp + (t if E is None else E @ t)
-        us, Ynew, Sggs = [], [], []
-        omega = 0.0
-        for pb, (cg, Bx, _, Sgg, _, BS) in zip(prepared, parts, strict=True):
-            u = cg - Bx @ dx
-            lam = _batched_lower_solve(Sgg, u)          # 1×1 blocks: a division
-            us.append(u)
-            Ynew.append(pb.update(BS, lam))
-            Sggs.append(Sgg)
-            omega += float(np.vdot(u, lam))
-        return dict(factor=factor, dx=dx, u=us, Y=Ynew, omega=omega, Sgg=Sggs,
-                    c=[cg.shape[1] for cg, *_ in parts], E=E, Xw=Xw,
-                    jacobians=[(Bx, By) for _, Bx, By, *_ in parts])
-
-    def project(x: np.ndarray, Ys: list[np.ndarray]) -> tuple[list[np.ndarray], float]:
-        """y*(x): the fitted observations nearest to l on g(x, y) = 0 (the update of the fitted
-        observations with Δx = 0, repeated), and the profile objective Ω*(x) — the weighted sum
-        of squared residuals the parameters x allow. Used only to control the step length."""
-        omega = np.inf
-        for _ in range(10):
-            omega, change, new = 0.0, 0.0, []
-            for pb, Y in zip(prepared, Ys, strict=True):
-                try:
-                    cg, _, Sgg, BS = pb.contradictions(x, Y)
-                    with np.errstate(divide="ignore", invalid="ignore"):
-                        lam = _batched_lower_solve(Sgg, cg)
-                except (np.linalg.LinAlgError, NonFiniteResult):
-                    return Ys, np.inf          # not a usable point: the step is shortened
-                omega_b = float(np.vdot(cg, lam))
-                if not np.isfinite(omega_b) and not np.isfinite(lam).all():
-                    return Ys, np.inf
-                Y_new = pb.update(BS, lam)
-                omega += omega_b
-                change = max(change, pb.change_over_sigma(Y_new, Y))
-                new.append(Y_new)
-            Ys = new
-            if change < 1e-8:
-                break
-        return Ys, omega
-
-    def gradient(x: np.ndarray, Ys: list[np.ndarray]) -> np.ndarray:
-        """m(x) = Xᵀ W_gg c_g at the projected fitted observations: −½ ∂Ω*/∂δ."""
-        Yp, _ = project(x, Ys)
-        m = np.zeros(space.tangent_size)
-        for pb, Y in zip(prepared, Yp, strict=True):
-            cg, Bx, _, Sgg, *_ = pb.linearise(x, Y)
-            lam = _batched_lower_solve(Sgg, cg)
-            m += np.einsum("icu,ic->u", Bx, lam)
-        return m
-
-    def profile_newton(x: np.ndarray, Ys: list[np.ndarray], sig: np.ndarray):
-        """Newton step δ = H⁻¹ m on Ω*, H = −∂m/∂δ by central differences (steps 1e-4 σ)."""
-        k = space.tangent_size
-        Hn = np.empty((k, k))
-        try:
-            m0 = gradient(x, Ys)
-            for j in range(k):
-                h = 1e-4 * (sig[j] if sig[j] > 0 else 1.0)
-                e = np.zeros(k)
-                e[j] = h
-                Hn[:, j] = -(gradient(space.plus(x, e), Ys) - gradient(space.plus(x, -e), Ys)
-                             ) / (2 * h)
-        except (EngineError, np.linalg.LinAlgError):
-            return None
-        Hn = 0.5 * (Hn + Hn.T)
-        try:
-            C = np.linalg.cholesky(Hn)
-        except np.linalg.LinAlgError:
-            return None
-        step = np.linalg.solve(C.T, np.linalg.solve(C, m0))
-        return step if np.all(np.isfinite(step)) else None
-
-    Ys = [pb.L.copy() for pb in prepared]
-    history: list[dict] = []
-    converged = False
-    merit = None
-    previous_ratio = np.inf
-    for it in range(1, max_iterations + 1):
-        check_deadline()
-        s = solve(x, Ys)
-        if n_con is None:
-            n_con = sum(pb.n * c for pb, c in zip(prepared, s["c"], strict=True))
-            redundancy = n_con - space.tangent_size + H
-            if redundancy < 0:
-                raise NotEnoughObservations(f"{n_con} constraints cannot determine "
-                                            f"{space.tangent_size - H} free parameters",
-                                            path=prepared[0].path)
-        # standard deviations of the tangent corrections (theoretical, or empirical if smaller,
-        # but not below 1e-4 of the theoretical: exact data would otherwise ask for steps below
-        # rounding)
-        EF = s["factor"].F if s["E"] is None else s["E"] @ s["factor"].F
-        sig = np.sqrt(np.einsum("ij,ij->i", EF, EF))
-        s0 = np.sqrt(s["omega"] / redundancy) if redundancy > 0 else 1.0
-        sig = sig * float(np.clip(s0, 1e-4, 1.0))
-        ratio_x = float(np.max(np.abs(s["dx"]) / np.where(sig > 0, sig, 1.0)))
-        # steps at the rounding level of the parameters themselves also end the iteration
-        magnitude = np.abs(x) if space.euclidean else \
-            np.abs(x) @ np.abs(space.ambient_jacobian(x))
-        rounding = bool(np.all(np.abs(s["dx"]) <= 1e3 * EPS * np.maximum(magnitude, 1.0)))
-        ratio_y = 0.0
-        y_rounding = True
-        Ys_new = []
-        for pb, Y, Y_new in zip(prepared, Ys, s["Y"], strict=True):
-            ratio_y = max(ratio_y, pb.change_over_sigma(Y_new, Y))
-            # fitted observations that change only at their own rounding level have converged
-            y_rounding = y_rounding and bool(np.all(np.abs(Y_new - Y) <= 1e3 * EPS * np.maximum(
-                np.abs(Y_new), 1.0)))
-            Ys_new.append(Y_new)
-        # step-length control on the profile objective Ω*(x): the full step is taken unless it
-        # increases Ω* (a Gauss–Helmert iteration may otherwise cycle), then it is halved
-        if merit is None:
-            merit = project(x, Ys)[1]
-        step, method = s["dx"], "gauss-newton"
-        slow = it > 3 and ratio_x > 0.5 * previous_ratio and parameter_constraint is None
-        if slow:
-            # linear convergence: the Gauss–Newton matrix misses the curvature of the
-            # constraints; take a Newton step on Ω* with its Hessian from differences of the
-            # analytic gradient (U extra projections), if it is positive definite and helps
-            newton = profile_newton(x, Ys, sig)
-            if newton is not None:
-                x_n = space.plus(x, newton)
-                Y_n, m_n = project(x_n, Ys)
-                if m_n <= merit + 1e-12 * max(merit, float(redundancy), 1.0):
-                    step, method = newton, "newton (profile)"
-        previous_ratio = ratio_x
-        if method != "gauss-newton":
-            x_try, Y_proj, m_try, Ys_new = x_n, Y_n, m_n, Y_n
-        else:
-            x_try = space.plus(x, step)
-            Y_proj, m_try = project(x_try, Ys_new)
-        alpha = 1.0
-        slack = 1e-12 * max(merit, float(redundancy), 1.0)
-        while not m_try <= merit + slack and alpha > 1 / 64:
-            alpha /= 2
-            x_try = space.plus(x, alpha * step)
-            Y_proj, m_try = project(x_try, Ys)
-            Ys_new = Y_proj
-        merit = m_try if np.isfinite(m_try) else merit
-        x = x_try
-        # continue from the projected observations (they satisfy g(x, y) = 0 more closely)
-        Ys = Y_proj if np.isfinite(m_try) else Ys_new
-        history.append({"iteration": it, "omega": s["omega"], "max_step_over_sigma": ratio_x,
-                        "max_observation_change_over_sigma": ratio_y, "step_length": alpha,
-                        "step": method})
-        if (ratio_x < tolerance or rounding) and (ratio_y < tolerance or y_rounding):
-            converged = True
-            break
-        if not np.isfinite(ratio_x):
-            break
-    if not converged:
-        raise NotConverged(f"the Gauss–Helmert iteration did not converge within "
-                           f"{len(history)} iterations", path=("parameters",), history=history)
-    s = solve(x, Ys, final=True)         # final linearisation at the estimate, Δx ≈ 0
-    cs = s["c"]
-    counts = [pb.n for pb in prepared]
-    n_groups = sum(counts)
-    if len(set(cs)) == 1:
-        c = cs[0]
-        con_groups = Groups.uniform(n_groups, c)
-        Sgg = np.concatenate(s["Sgg"])
-        if c == 1:
-            cov_g = ObservationCovariance("diagonal", n_groups, sigmas=np.sqrt(Sgg[:, 0, 0]))
-        else:
-            cov_g = ObservationCovariance("blocks", n_groups * c, blocks={c: Sgg},
-                                          groups=con_groups)
-    else:
-        sizes = np.repeat(cs, counts)
-        offsets = np.concatenate([[0], np.cumsum(sizes)])
-        con_groups = Groups(int(offsets[-1]), [np.arange(offsets[g], offsets[g + 1])
-                                               for g in range(n_groups)])
-        stacks: dict[int, list[np.ndarray]] = {}
-        for c, Sgg in zip(cs, s["Sgg"], strict=True):
-            stacks.setdefault(c, []).append(Sgg)          # group ids ascend with block order
-        cov_g = ObservationCovariance("blocks", int(offsets[-1]),
-                                      blocks={c: np.concatenate(v) for c, v in stacks.items()},
-                                      groups=con_groups)
-    v_g = -np.concatenate([u.ravel() for u in s["u"]])   # v_g = X Δx − c_g (7.120)
-    convergence = Convergence(converged=True, iterations=len(history), history=history,
-                              method="gauss-helmert")
-    fitted = np.concatenate([Y.ravel() for Y in Ys])
-    residuals = np.concatenate([(Y - pb.L).ravel() for pb, Y in zip(prepared, Ys, strict=True)])
-    result = assemble_result(names=names, values=space.report_values(x), factor=s["factor"],
-                             cov=cov_g, groups=con_groups, residual=v_g, omega=s["omega"],
-                             redundancy=int(redundancy), options=options, interest=interest,
-                             fitted=fitted, observation_residuals=residuals,
-                             convergence=convergence,
-                             extras={**(extras or {}), "ambient_parameters": x})
-    s0 = 1.0 if result.variance_factor.estimate is None else \
-        float(np.sqrt(result.variance_factor.estimate))
-    def jacobian_y(k, xv, Y):
-        """∂g/∂y of block k at (xv, Y)."""
-        pb = prepared[k]
-        return np.asarray(pb.block.jacobian_y(xv, Y), dtype=float).reshape(pb.n, -1, pb.d)
-
-    def jacobians(xv, Yv, with_x=True):
-        """Per block (∂g/∂x in tangent coordinates or None, ∂g/∂y)."""
-        out = []
-        for k, (pb, Y) in enumerate(zip(prepared, Yv, strict=True)):
-            Bx = None
-            if with_x:
-                Bx = np.asarray(pb.block.jacobian_x(xv, Y), dtype=float).reshape(
-                    pb.n, -1, space.size)
-                if not space.euclidean:
-                    Bx = Bx @ space.ambient_jacobian(xv)
-            out.append((Bx, jacobian_y(k, xv, Y)))
-        return out
-
-    lin = linearity.gauss_helmert(jacobians, space.plus, x, Ys, [pb.Sigma for pb in prepared],
-                                  s0, s["E"], base=s["jacobians"],
-                                  constraint_covariances=s["Sgg"], jacobian_y=jacobian_y)
-    if not all(isinstance(b, Euclidean) for b in space.blocks):
-        lin.bias = None                # tangent coordinates: not the reported parameters
-    return linearity.attach(result, lin)
+    iteration = GaussHelmertIteration(prepared, space, x, names,
+                                      parameter_constraint=parameter_constraint,
+                                      tolerance=tolerance)
+    iteration.run(max_iterations)
+    return iteration.result(options=options, interest=interest, extras=extras)

@@ -36,6 +36,7 @@ from .covariance import ObservationCovariance, check_symmetric, finite_array
 from .errors import EngineError, InvalidCovariance, InvalidInput, NotEnoughObservations
 from .groups import Groups
 from .manifolds import Euclidean, ParameterSpace
+from .observation_block import ObservationBlock
 from .result import EstimationResult, TestOptions
 from .stats import TestLevels
 
@@ -279,11 +280,10 @@ def ambient_indices(prior: ParameterPrior, names: Sequence[str],
     return np.array(out, dtype=np.int64)
 
 
-def prior_block(prior: ParameterPrior, names: Sequence[str], space: ParameterSpace):
+def prior_block(prior: ParameterPrior, names: Sequence[str],
+                space: ParameterSpace) -> ObservationBlock:
     """The prior as a Gauss–Helmert observation block: one row y = μ with the constraint
     x_P − y = 0 (B = −I, ∂g/∂x = E in ambient coordinates)."""
-    from .gauss_helmert import ObservationBlock
-
     idx = ambient_indices(prior, names, space)
     k = prior.size
     E = np.zeros((k, space.size))

@@ -16,7 +16,7 @@ from app.main import app
 from app.routers.transform3d import EXAMPLE_PLANES
 from engine.covariance import build_covariance
 from engine.errors import DegenerateConfiguration, InvalidInput
-from engine.gauss_helmert import ObservationBlock, fit_gauss_helmert, fit_gauss_helmert_blocks
+from engine.gauss_helmert import fit_gauss_helmert, fit_gauss_helmert_blocks
 from engine.groups import Groups
 from engine.models.transform3d import (
     AffinePlaneConstraints,
@@ -25,6 +25,7 @@ from engine.models.transform3d import (
     model_for,
 )
 from engine.models.transforms_common import fit_transform, pair_covariance
+from engine.observation_block import ObservationBlock
 
 RV = np.array([0.4, -1.2, 0.7])
 R_TRUE = Rotation.from_rotvec(RV).as_matrix()

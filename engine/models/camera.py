@@ -38,9 +38,10 @@ from ..errors import (
     InvalidInput,
     NotEnoughObservations,
 )
-from ..gauss_helmert import ObservationBlock, fit_gauss_helmert
+from ..gauss_helmert import fit_gauss_helmert
 from ..groups import Groups
 from ..manifolds import ParameterSpace, UnitVector
+from ..observation_block import ObservationBlock
 from ..result import EstimationResult, TestOptions
 from .base import GeometryBlock, as_points, point_weights, present
 

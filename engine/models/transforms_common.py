@@ -30,9 +30,10 @@ from scipy import stats
 
 from ..covariance import ObservationCovariance
 from ..errors import DegenerateConfiguration, InvalidInput
-from ..gauss_helmert import ObservationBlock, fit_gauss_helmert_blocks
+from ..gauss_helmert import fit_gauss_helmert_blocks
 from ..groups import Groups
 from ..manifolds import ParameterSpace
+from ..observation_block import ObservationBlock
 from ..result import EstimationResult, TestOptions
 from .base import GeometryBlock, as_points, present
 

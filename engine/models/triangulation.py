@@ -41,9 +41,10 @@ from ..errors import (
     InvalidInput,
     NotEnoughObservations,
 )
-from ..gauss_helmert import ObservationBlock, fit_gauss_helmert_blocks
+from ..gauss_helmert import fit_gauss_helmert_blocks
 from ..groups import Groups
 from ..manifolds import tangent_basis
+from ..observation_block import ObservationBlock
 from ..propagation.common import finite_array
 from ..result import EstimationResult, TestOptions
 from .base import GeometryBlock, present
