@@ -654,6 +654,44 @@ def match(patch1: Any, patch2: Any, *, mode: str = "symmetric", parameters: str 
     DegenerateConfiguration (overlap too small, the match left the search window, mirroring,
     non-positive contrast, an indefinite normal matrix, a negative variance factor, a
     non-finite standard deviation: ``failed_check`` says which), InvalidInput."""
+    _check_options(mode, parameters, interpolation)
+    g1, g2 = _patches(patch1, patch2, mode)
+    A0, t0 = _approximation(approximate_A, approximate_t)
+    names = GEOMETRIC[parameters] + (RADIOMETRIC if radiometric else [])
+    sigma, info, omitted = _noise(g1, g2, sigma_n, names, mode)
+    st = _start(g1, g2, A0, t0, approximate_radiometric, mode=mode, radiometric=radiometric,
+                search_start=search_start)
+    history: list[dict[str, Any]] = []
+    theta = _approach(g1, g2, st, mode=mode, parameters=parameters, radiometric=radiometric,
+                      sigma=sigma, interpolation=interpolation,
+                      coarse_to_fine=coarse_to_fine, history=history)
+    prob = _Problem(g1, g2, mode=mode, kind=parameters, radiometric=radiometric, M0=st.M0,
+                    sigma=sigma, interpolation=interpolation,
+                    interpolation_aware=interpolation_aware)
+    run = _fine(prob, theta, names, history, max_iterations=max_iterations,
+                stop_ratio=stop_ratio, freeze_ratio=freeze_ratio)
+    result = _statistics(prob, run, names, history, A0=A0, info=info,
+                         alpha_variance_factor=alpha_variance_factor, stop_ratio=stop_ratio)
+    if any(omitted):
+        result = _noise_from_residuals(prob, run, result, names, history, omitted,
+                                       homogeneous=info, A0=A0,
+                                       alpha_variance_factor=alpha_variance_factor,
+                                       max_iterations=max_iterations, stop_ratio=stop_ratio,
+                                       freeze_ratio=freeze_ratio)
+    result.start = st.record
+    if ambiguity:
+        assess_ambiguity(result, g1, g2, st.scanned, alpha=alpha_ambiguity, options=dict(
+            mode=mode, parameters=parameters, radiometric=radiometric,
+            interpolation=interpolation, interpolation_aware=interpolation_aware,
+            max_iterations=max_iterations, stop_ratio=stop_ratio, freeze_ratio=freeze_ratio,
+            alpha_variance_factor=alpha_variance_factor))
+    return result
+
+
+# -- the steps of ``match`` -------------------------------------------------------------------
+
+def _check_options(mode: str, parameters: str, interpolation: str) -> None:
+    """The matching mode, parameter set and interpolation are known ones."""
     if mode not in MODES:
         raise InvalidInput(f"mode must be one of {', '.join(MODES)}", path=("mode",))
     if parameters not in GEOMETRIC:
@@ -662,12 +700,22 @@ def match(patch1: Any, patch2: Any, *, mode: str = "symmetric", parameters: str 
     if interpolation not in pt.INTERPOLATIONS:
         raise InvalidInput(f"interpolation must be one of {', '.join(pt.INTERPOLATIONS)}",
                            path=("interpolation",))
+
+
+def _patches(patch1: Any, patch2: Any, mode: str) -> tuple[np.ndarray, np.ndarray]:
+    """Both patches as grey-value arrays (of equal size for symmetric matching)."""
     g1 = as_patch(patch1, ("patch1",))
     g2 = as_patch(patch2, ("patch2",))
     if mode == "symmetric" and g1.shape != g2.shape:
         raise InvalidInput(f"symmetric matching needs patches of equal size, got "
                            f"{g1.shape[0]}×{g1.shape[1]} and {g2.shape[0]}×{g2.shape[1]}",
                            path=("patch2",))
+    return g1, g2
+
+
+def _approximation(approximate_A: Any, approximate_t: Any) -> tuple[np.ndarray, np.ndarray]:
+    """The approximate affinity A_approx (identity if None) and shift (zero if None): a
+    finite, regular 2×2 matrix and a finite 2-vector."""
     try:
         A0 = np.eye(2) if approximate_A is None else np.asarray(approximate_A, dtype=float)
         t0 = np.zeros(2) if approximate_t is None else np.asarray(approximate_t, dtype=float)
@@ -681,7 +729,15 @@ def match(patch1: Any, patch2: Any, *, mode: str = "symmetric", parameters: str 
     if abs(np.linalg.det(A0)) < 1e-12:
         raise DegenerateConfiguration("the approximate affinity is singular",
                                       path=("approximate",))
-    names = GEOMETRIC[parameters] + (RADIOMETRIC if radiometric else [])
+    return A0, t0
+
+
+def _noise(g1: np.ndarray, g2: np.ndarray, sigma_n: tuple[float | None, float | None],
+           names: list[str], mode: str
+           ) -> tuple[tuple[float, float], tuple[dict, dict], tuple[bool, bool]]:
+    """σ_n of both patches (given, or the single-patch estimate; one common σ when both are
+    omitted), their descriptions, which were omitted, and the texture check of the patches
+    the parameters are estimated from."""
     s1, info1 = patch_noise(g1, sigma_n[0], ("sigma_n", 0))
     s2, info2 = patch_noise(g2, sigma_n[1], ("sigma_n", 1))
     omitted = (sigma_n[0] is None, sigma_n[1] is None)
@@ -693,7 +749,28 @@ def match(patch1: Any, patch2: Any, *, mode: str = "symmetric", parameters: str 
     texture_check(g1, s1 if s1 > 0 else s2, names, ("patch1",))
     if mode == "symmetric":
         texture_check(g2, s2 if s2 > 0 else s1, names, ("patch2",))
+    return (s1, s2), (info1, info2), omitted
 
+
+@dataclass
+class _Start:
+    """The start of a match: the fixed affinity M0 of the parametrisation, the shift c0 and
+    radiometry rad0 (in the mode's parameters), the NCC scan (if made) and the ``record``
+    of the decisions (``MatchResult.start``)."""
+
+    M0: np.ndarray
+    c0: np.ndarray
+    rad0: np.ndarray
+    t0: np.ndarray
+    scanned: tuple[np.ndarray, np.ndarray] | None
+    record: dict[str, Any]
+
+
+def _start(g1: np.ndarray, g2: np.ndarray, A0: np.ndarray, t0: np.ndarray,
+           approximate_radiometric: tuple[float, float], *, mode: str, radiometric: bool,
+           search_start: bool) -> _Start:
+    """The start from the approximation (halved for symmetric matching), or — when A_approx
+    is near the identity — from the NCC scan (``search_start_position``)."""
     a0, b0 = map(float, approximate_radiometric)
     if radiometric and not a0 > 0:
         raise InvalidInput("the approximate contrast must be positive",
@@ -705,27 +782,38 @@ def match(patch1: Any, patch2: Any, *, mode: str = "symmetric", parameters: str 
     else:
         M0, c0 = A0, t0
         rad0 = np.array([a0, b0])
-    history: list[dict[str, Any]] = []
-    start = {"approximate_t": t0.tolist(), "ncc_search": False}
+    record = {"approximate_t": t0.tolist(), "ncc_search": False}
     scanned = None
     if search_start and np.max(np.abs(A0 - np.eye(2))) < SEARCH_MAX_DISTORTION:
         from .ambiguity import scan
         scanned = scan(g1, g2)
-        t0 = search_start_position(scanned, t0, start)
-        if start["ncc_search"]:
+        t0 = search_start_position(scanned, t0, record)
+        if record["ncc_search"]:
             c0 = np.linalg.solve(M0 + np.eye(2), t0) if mode == "symmetric" else t0.copy()
-    if coarse_to_fine and not coarse_needed(scanned, t0, start):
-        coarse_to_fine = False
-    if coarse_to_fine:
-        c0, rad0 = _coarse_to_fine(g1, g2, mode=mode, radiometric=radiometric, M0=M0, c0=c0,
-                                   rad0=rad0, sigma=(s1, s2), interpolation=interpolation,
+    return _Start(M0, c0, rad0, t0, scanned, record)
+
+
+def _approach(g1: np.ndarray, g2: np.ndarray, st: _Start, *, mode: str, parameters: str,
+              radiometric: bool, sigma: tuple[float, float], interpolation: str,
+              coarse_to_fine: bool, history: list[dict[str, Any]]) -> np.ndarray:
+    """The approach phase: the shift (and radiometry) from the coarse levels when the start
+    may be off by more than about a pixel (``coarse_needed``, ``_coarse_to_fine``), and the
+    start parameters θ of the fine iteration."""
+    c0, rad0 = st.c0, st.rad0
+    if coarse_to_fine and coarse_needed(st.scanned, st.t0, st.record):
+        c0, rad0 = _coarse_to_fine(g1, g2, mode=mode, radiometric=radiometric, M0=st.M0,
+                                   c0=c0, rad0=rad0, sigma=sigma, interpolation=interpolation,
                                    history=history)
-    theta = _start_geometric(parameters, M0, c0)
+    theta = _start_geometric(parameters, st.M0, c0)
     if radiometric:
         theta = np.r_[theta, rad0]
-    prob = _Problem(g1, g2, mode=mode, kind=parameters, radiometric=radiometric, M0=M0,
-                    sigma=(s1, s2), interpolation=interpolation,
-                    interpolation_aware=interpolation_aware)
+    return theta
+
+
+def _fine(prob: _Problem, theta: np.ndarray, names: list[str], history: list[dict[str, Any]],
+          *, max_iterations: int, stop_ratio: float, freeze_ratio: float) -> _Run:
+    """The iteration on the original patches (``_iterate``) until the stopping rule, its
+    history appended to ``history``; NotConverged (with the history) otherwise."""
     try:
         run = _iterate(prob, theta, names, max_iterations=max_iterations,
                        stop_ratio=stop_ratio, freeze_ratio=freeze_ratio)
@@ -735,22 +823,7 @@ def match(patch1: Any, patch2: Any, *, mode: str = "symmetric", parameters: str 
     history.extend(run.history)
     if not run.converged:
         raise not_converged(history, max_iterations, stop_ratio)
-    result = _statistics(prob, run, names, history, A0=A0, info=(info1, info2),
-                         alpha_variance_factor=alpha_variance_factor, stop_ratio=stop_ratio)
-    if any(omitted):
-        result = _noise_from_residuals(prob, run, result, names, history, omitted,
-                                       homogeneous=(info1, info2), A0=A0,
-                                       alpha_variance_factor=alpha_variance_factor,
-                                       max_iterations=max_iterations, stop_ratio=stop_ratio,
-                                       freeze_ratio=freeze_ratio)
-    result.start = start
-    if ambiguity:
-        assess_ambiguity(result, g1, g2, scanned, alpha=alpha_ambiguity, options=dict(
-            mode=mode, parameters=parameters, radiometric=radiometric,
-            interpolation=interpolation, interpolation_aware=interpolation_aware,
-            max_iterations=max_iterations, stop_ratio=stop_ratio, freeze_ratio=freeze_ratio,
-            alpha_variance_factor=alpha_variance_factor))
-    return result
+    return run
 
 
 def search_start_position(scanned: tuple[np.ndarray, np.ndarray], t0: np.ndarray,
@@ -824,7 +897,7 @@ def _statistics(prob: _Problem, run: _Run, names: list[str], history: list, *,
     ev, theta, omega = run.ev, run.theta, run.omega
     mode, parameters, radiometric = prob.mode, prob.kind, prob.radiometric
     s1, s2 = prob.sigma
-    g1, g2, ug, M0 = prob.g1, prob.g2, prob.ug, prob.M0
+    g1, ug = prob.g1, prob.ug
     n, u = len(ev.e), len(theta)
     fallback = history[-1].get("step") == "gauss_newton"
     if fallback:
@@ -834,6 +907,49 @@ def _statistics(prob: _Problem, run: _Run, names: list[str], history: list, *,
         w = 1 / np.sqrt(ev.var)
         run = replace(run, ev=ev, Ninv=LeastSquaresFactor(
             ev.J * w[:, None], names, path=("patch1",)).covariance())
+    cov, r_eff = _sandwich(prob, ev, u, fallback, history)
+    vf = _variance_factor(omega, r_eff, history)
+    test = variance_factor_test(vf, r_eff, alpha_variance_factor)
+    Ninv = run.Ninv
+    residuals = _residual_summary(ev, Ninv, g1.shape)
+    if mode == "symmetric":
+        psi, Jpsi = full_parameters(parameters, radiometric, theta, prob.M0)
+        half = {"names": names, "values": theta, "covariance_theoretical": cov,
+                "covariance_empirical": vf * cov}
+        values, cov_full = psi, Jpsi @ cov @ Jpsi.T
+    else:
+        half, values, cov_full = None, theta, cov
+    cov_full = 0.5 * (cov_full + cov_full.T)
+    A, t, it_t = _affinity(parameters, values, A0)
+    a, b = (values[ug], values[ug + 1]) if radiometric else (1.0, 0.0)
+    _check_match(prob, A, t, a, values, cov_full, vf, history)
+    pc = cov_full[np.ix_(it_t, it_t)]
+    return MatchResult(
+        mode=mode, parameter_set=parameters, radiometric=radiometric,
+        interpolation=prob.interpolation, interpolation_aware=prob.interpolation_aware,
+        names=names,
+        values=np.asarray(values, dtype=float), covariance_theoretical=cov_full,
+        covariance_empirical=vf * cov_full, A=A, t=t, contrast=float(a), brightness=float(b),
+        variance_factor=vf, omega=omega, redundancy=n - u, redundancy_effective=r_eff,
+        variance_factor_test=test, n_observations=n, sigma_n=(s1, s2), noise=list(info),
+        stopping={"criterion": "max_step_ratio", "rule": "max_u |delta_u|/sigma_u < "
+                  f"{stop_ratio} (seed ch. 28, Alg. 5 step 8) with the overlap unchanged",
+                  "threshold": stop_ratio, "max_step_ratio": history[-1]["max_step_ratio"],
+                  "parameter": history[-1]["max_step_parameter"],
+                  "iterations": len(run.history) - 1},
+        history=history, half=half, point_covariance_theoretical=pc,
+        point_covariance_empirical=vf * pc, residuals=residuals,
+        summary=_summary(ev, Ninv, vf, r_eff, test))
+
+
+def _sandwich(prob: _Problem, ev: _Evaluation, u: int, fallback: bool, history: list
+              ) -> tuple[np.ndarray, float]:
+    """The theoretical covariance of θ̂ (the sandwich B⁻¹ (J_sᵀ W Σ_ee W J_s) B⁻ᵀ, B =
+    J_sᵀ W J_n less the noise's own contribution) of the u parameters and the effective
+    redundancy R_eff; ``indefinite_normal_matrix`` when B is not positive definite."""
+    s1, s2 = prob.sigma
+    g1, g2, ug = prob.g1, prob.g2, prob.ug
+    n = len(ev.e)
     WJs = ev.J / ev.var[:, None]
     WJn = ev.Jn / ev.var[:, None]
     bread = ev.J.T @ WJn                     # ∂(estimating equation)/∂θ = J_sᵀ W J_n
@@ -870,6 +986,11 @@ def _statistics(prob: _Problem, run: _Run, names: list[str], history: list, *,
         cov = Binv @ (ev.J.T @ WJs) @ Binv.T
         cov = 0.5 * (cov + cov.T)
         r_eff = float(n - u)
+    return cov, r_eff
+
+
+def _variance_factor(omega: float, r_eff: float, history: list) -> float:
+    """σ̂0² = Ω / R_eff; ``negative_variance_factor`` when R_eff or σ̂0² is not positive."""
     if not (np.isfinite(r_eff) and r_eff > 0):
         _fail(f"the effective redundancy {r_eff:.3g} is not positive: the overlap is too small "
               "for the parameters", "negative_variance_factor", history)
@@ -877,26 +998,25 @@ def _statistics(prob: _Problem, run: _Run, names: list[str], history: list, *,
     if not (np.isfinite(vf) and vf >= 0):
         _fail(f"the variance factor {vf:.3g} is negative or not finite",
               "negative_variance_factor", history)
-    test = variance_factor_test(vf, r_eff, alpha_variance_factor)
-    Ninv = run.Ninv
-    residuals = _residual_summary(ev, Ninv, g1.shape)
-    if mode == "symmetric":
-        psi, Jpsi = full_parameters(parameters, radiometric, theta, M0)
-        half = {"names": names, "values": theta, "covariance_theoretical": cov,
-                "covariance_empirical": vf * cov}
-        values, cov_full = psi, Jpsi @ cov @ Jpsi.T
-    else:
-        half, values, cov_full = None, theta, cov
-    cov_full = 0.5 * (cov_full + cov_full.T)
+    return vf
+
+
+def _affinity(parameters: str, values: np.ndarray, A0: np.ndarray
+              ) -> tuple[np.ndarray, np.ndarray, list[int]]:
+    """A and t of the full transformation from its parameters, and the indices of t."""
     if parameters == "affine":
         A = np.array([[values[0], values[2]], [values[1], values[3]]])
-        t = values[4:6].copy()
-        it_t = [4, 5]
-    else:
-        A = (values[2] if parameters == "shift_scale" else 1.0) * A0
-        t = values[:2].copy()
-        it_t = [0, 1]
-    a, b = (values[ug], values[ug + 1]) if radiometric else (1.0, 0.0)
+        return A, values[4:6].copy(), [4, 5]
+    A = (values[2] if parameters == "shift_scale" else 1.0) * A0
+    return A, values[:2].copy(), [0, 1]
+
+
+def _check_match(prob: _Problem, A: np.ndarray, t: np.ndarray, a: float, values: np.ndarray,
+                 cov_full: np.ndarray, vf: float, history: list) -> None:
+    """The consistency checks of a match (``DegenerateConfiguration`` with ``failed_check``):
+    a regular, not mirrored affinity, a significantly positive contrast, the matched point
+    inside the search window, finite standard deviations."""
+    ug, radiometric, g2 = prob.ug, prob.radiometric, prob.g2
     if not (np.linalg.det(A) > 1e-6 and np.linalg.cond(A) < MAX_CONDITION):
         _fail(f"the estimated affinity is singular or a mirror image (det A = "
               f"{np.linalg.det(A):.3g}): not a match", "singular_affinity", history)
@@ -916,23 +1036,6 @@ def _statistics(prob: _Problem, run: _Run, names: list[str], history: list, *,
     std = np.sqrt(np.diag(cov_full)) if np.all(np.diag(cov_full) >= 0) else None
     if std is None or not np.all(np.isfinite(std)) or not np.all(np.isfinite(values)):
         _fail("a standard deviation is not finite", "non_finite_std", history)
-    pc = cov_full[np.ix_(it_t, it_t)]
-    return MatchResult(
-        mode=mode, parameter_set=parameters, radiometric=radiometric,
-        interpolation=prob.interpolation, interpolation_aware=prob.interpolation_aware,
-        names=names,
-        values=np.asarray(values, dtype=float), covariance_theoretical=cov_full,
-        covariance_empirical=vf * cov_full, A=A, t=t, contrast=float(a), brightness=float(b),
-        variance_factor=vf, omega=omega, redundancy=n - u, redundancy_effective=r_eff,
-        variance_factor_test=test, n_observations=n, sigma_n=(s1, s2), noise=list(info),
-        stopping={"criterion": "max_step_ratio", "rule": "max_u |delta_u|/sigma_u < "
-                  f"{stop_ratio} (seed ch. 28, Alg. 5 step 8) with the overlap unchanged",
-                  "threshold": stop_ratio, "max_step_ratio": history[-1]["max_step_ratio"],
-                  "parameter": history[-1]["max_step_parameter"],
-                  "iterations": len(run.history) - 1},
-        history=history, half=half, point_covariance_theoretical=pc,
-        point_covariance_empirical=vf * pc, residuals=residuals,
-        summary=_summary(ev, Ninv, vf, r_eff, test))
 
 
 def _noise_from_residuals(prob: _Problem, run: _Run, result: MatchResult, names: list[str],
