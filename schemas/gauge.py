@@ -2,7 +2,7 @@
 matrix of U parameters with a gauge freedom (a free network's coordinates), the freedom as H
 (U×k) or as a gauge type with approximate coordinates, and the datum (Förstner ch. 15). The schema
 checks types and structure; shapes, symmetry, ranks and the regularity of HᵀWH are checked by
-the engine (engine/gauge.py), which names the offending field."""
+the engine (engine.gauge), which names the offending field."""
 
 from __future__ import annotations
 

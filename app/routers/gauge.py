@@ -1,6 +1,6 @@
 """``POST /v1/gauge/s-transform`` and ``POST /v1/gauge/compare``: a covariance with a gauge
 freedom moved to another datum (singular or regular S-transformation), and compared with a
-criterion matrix on the gauge-invariant functions (Förstner ch. 15, engine/gauge.py)."""
+criterion matrix on the gauge-invariant functions (Förstner ch. 15, engine.gauge)."""
 
 from __future__ import annotations
 
