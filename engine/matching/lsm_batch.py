@@ -42,6 +42,7 @@ from ..result import Summary, VarianceFactor
 from ..stats import TestLevels, variance_factor_test
 from . import lsm
 from . import patches as pt
+from .sampling import sample_stack
 
 SAFETY = 1 + 1e-6    # decisions within this factor of a threshold go to the single match
 RANK_SAFETY = 10.0   # (the rank test: within 10× of RANK_RTOL)
@@ -170,10 +171,8 @@ class _Stack:
         n = valid.sum(axis=1)
         bad |= n < max(lsm.MIN_OVERLAP, self.u + 1)
         whole = len(act) == len(self.G1)
-        smp = pt.sample(self.G2 if whole else self.G2[act], p2, self.interpolation)
+        v2, grad2, q2 = sample_stack(self.G2, p2, self.interpolation, act)
         P, N = valid.shape
-        v2 = smp.value.reshape(P, N)
-        grad2 = smp.gradient.reshape(P, N, 2)
         if self.radiometric:
             al1, beta = theta[:, ug], theta[:, ug + 1]
         else:
@@ -193,12 +192,12 @@ class _Stack:
             J[..., ug] = Jn[..., ug] = -v1
             J[..., ug + 1] = Jn[..., ug + 1] = -1.0
         if self.interpolation_aware:
-            var = s2 ** 2 * smp.q2.reshape(P, N) + (al1 ** 2 * s1 ** 2)[:, None]
+            var = s2 ** 2 * q2 + (al1 ** 2 * s1 ** 2)[:, None]
         else:
             var = np.broadcast_to((s2 ** 2 + al1 ** 2 * s1 ** 2)[:, None], (P, N))
         W = np.where(valid, 1 / var, 0.0)
         return dict(valid=valid, unfrozen=unfrozen, n=n, bad=bad, e=e, J=J, Jn=Jn, var=var,
-                    W=W, al1=al1, smp=smp, v1=v1)
+                    W=W, al1=al1, p2=p2, v1=v1)
 
 
 def _jt(J: np.ndarray, v: np.ndarray) -> np.ndarray:
@@ -632,7 +631,7 @@ def _statistics(st: _Stack, run: _Runs, good: np.ndarray, names: list[str],
     Bt = np.swapaxes(Binv, 1, 2)
     if st.interpolation_aware:
         both = np.concatenate([WJs, WJn], -1)                      # P×N×2U
-        smp = ev["smp"]
+        smp = pt.sample(st.G2[good], ev["p2"], st.interpolation)
         npix = st.G2[0].size
         Phi = sparse.csr_matrix((smp.weights.ravel(), smp.index.ravel(),
                                  np.arange(0, smp.index.size + 1, smp.index.shape[1])),
