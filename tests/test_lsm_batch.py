@@ -1,7 +1,7 @@
 """Least squares matching of many pairs at once (``engine.matching.lsm_batch``, the engine of
 /v1/match/points) gives, pair by pair, the answer of the single match (``lsm.match``) — the
 estimate, its covariance, variance factor, effective redundancy, verdict, ambiguity and
-iteration history, or the same error — to rounding (10⁻⁸ relative), on real textures with
+iteration history, the extremes of the self-diagnosis summary, or the same error — to rounding (10⁻⁸ relative), on real textures with
 and without the coarse levels, for every parameter set, with and without radiometry,
 bicubic and bilinear, with and without interpolation-aware weights; and the NCC map (by FFT) is the
 correlation coefficient computed directly."""
@@ -54,6 +54,14 @@ def _same(batch, single) -> None:
     for name in ("variance_factor", "redundancy_effective", "omega"):
         np.testing.assert_allclose(getattr(batch, name), getattr(single, name), rtol=RTOL)
     assert batch.summary.verdict == single.summary.verdict
+    for name in ("max_residual", "min_redundancy_number", "max_test_statistic", "max_mdb",
+                 "max_sensitivity", "max_influence", "conditioning"):
+        b, s = getattr(batch.summary, name), getattr(single.summary, name)
+        assert getattr(b, "at", None) == getattr(s, "at", None), name
+        assert b.acceptable == s.acceptable, name
+        np.testing.assert_allclose(b.value, s.value, rtol=RTOL, err_msg=name)
+    np.testing.assert_allclose(batch.summary.max_test_statistic.p_value_familywise,
+                               single.summary.max_test_statistic.p_value_familywise, rtol=RTOL)
     assert batch.summary.messages == single.summary.messages
     assert batch.start == single.start
     assert [h["step"] for h in batch.history] == [h["step"] for h in single.history]

@@ -30,15 +30,14 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from scipy import sparse
+from scipy import sparse, special
 
-from ..covariance import build_covariance
 from ..deadline import check_deadline
-from ..diagnostics import diagnose_groups, summarize
+from ..diagnostics import REDUNDANCY_TOL, summarize
 from ..errors import EngineError
 from ..groups import Groups
 from ..linalg import RANK_RTOL
-from ..result import Summary, VarianceFactor
+from ..result import GroupDiagnostics, VarianceFactor
 from ..stats import TestLevels, variance_factor_test
 from . import lsm
 from . import patches as pt
@@ -574,36 +573,51 @@ def _single_statistics(st: _Stack, run: _Runs, k: int, names: list[str],
         return exc
 
 
-class _HatFactor:
-    """What ``diagnose_groups`` asks of a factor (``LeastSquaresFactor``), from the hat
-    diagonal h_i = w_i² J_i N⁻¹ J_iᵀ of scalar observations with a diagonal Σ computed for
-    the whole stack: ``projector(cov)`` with ``hat_diagonal`` and ``projection_blocks``,
-    and the condition number of the column-scaled normal equations."""
+class _Diagnoses:
+    """``diagnose_groups`` for the scalar observations of every pair at once (Σ diagonal
+    with σ_i² = ``var``, hat diagonal h): its one-dimensional branch (Förstner ch. 6:
+    redundancy r_i = 1 − h_i, w-test −w_i/√m_i with m_i = (1 − h_i)/σ_i², MDB δ0/√m_i,
+    sensitivity √(h_i/(1 − h_i))) on the P×N arrays, the same operations in the same
+    order; ``of(j, mask, kappa)`` is pair j's ``GroupDiagnostics`` of its overlap pixels."""
 
-    def __init__(self, h: np.ndarray, sigmas: np.ndarray, normal_condition: float) -> None:
-        self.h, self.sigmas, self.normal_condition = h, sigmas, normal_condition
+    def __init__(self, e: np.ndarray, var: np.ndarray, h: np.ndarray) -> None:
+        levels = TestLevels()
+        self.delta0, self.crit = levels.delta0, levels.chi2_critical(1)
+        self.alpha1, self.alpha_familywise = levels.alpha(1), levels.options.alpha_familywise
+        with np.errstate(divide="ignore", invalid="ignore"):
+            sig = np.sqrt(var)
+            s2 = sig ** 2
+            wb = 1.0 / s2
+            m = wb - h / s2
+            r = m / wb
+            self.ok = r > REDUNDANCY_TOL
+            wi = e / sig / sig
+            chi2 = wi * wi / m
+            nan = np.where(self.ok, 1.0, np.nan)
+            self.chi2 = chi2 * nan
+            self.test = -wi / np.sqrt(m) * nan
+            self.p = special.erfc(np.sqrt(0.5 * chi2)) * nan
+            self.err = -wi / m * nan
+            self.mdb = self.delta0 / np.sqrt(m) * nan
+            self.sens = np.sqrt(np.clip(wb - m, 0.0, None) / m) * nan
+        self.e, self.red, self.red_min = e, 1 - h, np.clip(r, 0.0, 1.0)
 
-    def projector(self, cov: Any) -> _HatFactor:
-        return self
-
-    def hat_diagonal(self) -> np.ndarray:
-        return self.h
-
-    def projection_blocks(self, index: np.ndarray) -> np.ndarray:
-        i = index[:, 0]
-        return (self.h[i] / self.sigmas[i] ** 2)[:, None, None]
-
-
-def summary_from_hat(e: np.ndarray, var: np.ndarray, h: np.ndarray, normal_condition: float,
-                     vf: float, r_eff: float, test: Any) -> Summary:
-    """``lsm._summary`` from a hat diagonal computed elsewhere."""
-    n = len(e)
-    groups = Groups(n)
-    sig = np.sqrt(var)
-    cov = build_covariance(n, groups, sigmas=sig)
-    diag = diagnose_groups(_HatFactor(h, sig, normal_condition), cov, groups, e, TestLevels())
-    vfac = VarianceFactor(estimate=vf, redundancy=round(r_eff), omega=vf * r_eff, test=test)
-    return summarize(diag, vfac, False)
+    def of(self, j: int, mask: np.ndarray, kappa: float) -> GroupDiagnostics:
+        n = int(mask.sum())
+        ok = self.ok[j][mask]
+        chi2 = self.chi2[j][mask]
+        reasons = {int(g): "the redundancy of this group is zero: it is not controlled by the "
+                   "other observations, so an error in it can be neither detected nor "
+                   "estimated" for g in np.flatnonzero(~ok)}
+        return GroupDiagnostics(
+            groups=Groups(n), residual=self.e[j][mask], estimated_error=self.err[j][mask],
+            redundancy=self.red[j][mask], redundancy_min=self.red_min[j][mask],
+            test_statistic=self.test[j][mask], chi2=chi2, p_value=self.p[j][mask],
+            mdb=self.mdb[j][mask], sensitivity=self.sens[j][mask],
+            sensitivity_of_interest=None, outlier=ok & (chi2 > self.crit), available=ok,
+            reasons=reasons, critical_values={1: self.crit}, alpha_by_dimension={1: self.alpha1},
+            delta0=self.delta0, alpha_familywise=self.alpha_familywise,
+            normal_condition=kappa)
 
 
 def _statistics(st: _Stack, run: _Runs, good: np.ndarray, names: list[str],
@@ -665,6 +679,7 @@ def _statistics(st: _Stack, run: _Runs, good: np.ndarray, names: list[str],
     values = run.theta[good]
     cov_full = 0.5 * (cov + np.swapaxes(cov, 1, 2))
     out: dict[int, lsm.MatchResult] = {}
+    diagnoses = _Diagnoses(e, var, h)
     for j in np.flatnonzero(ok):
         k = int(good[j])
         vals = values[j]
@@ -704,8 +719,9 @@ def _statistics(st: _Stack, run: _Runs, good: np.ndarray, names: list[str],
         main = run.history[k]
         hist = history[k] + main
         pc = cf[np.ix_(it_t, it_t)]
-        summary = summary_from_hat(e[j][m], var[j][m], h[j][m], float(kappa[j]), vj,
-                                   float(r_eff[j]), test)
+        vfac = VarianceFactor(estimate=vj, redundancy=round(float(r_eff[j])),
+                              omega=vj * float(r_eff[j]), test=test)
+        summary = summarize(diagnoses.of(j, m, float(kappa[j])), vfac, False)
         out[k] = lsm.MatchResult(
             mode="asymmetric", parameter_set=st.kind, radiometric=st.radiometric,
             interpolation=st.interpolation, interpolation_aware=st.interpolation_aware,
