@@ -39,9 +39,9 @@ from ..groups import Groups
 from ..linalg import RANK_RTOL
 from ..result import GroupDiagnostics, VarianceFactor
 from ..stats import TestLevels, variance_factor_test
-from . import lsm
+from . import lsm, lsm_kernels
 from . import patches as pt
-from .sampling import sample_stack
+from .lsm_kernels import sample_stack
 
 SAFETY = 1 + 1e-6    # decisions within this factor of a threshold go to the single match
 RANK_SAFETY = 10.0   # (the rank test: within 10× of RANK_RTOL)
@@ -136,6 +136,9 @@ class _Stack:
         self.M0x = np.einsum("pab,nb->pna", M0, self.X) if kind == "shift_scale" else None
         gx, gy = pt.smoothed_gradient_images(G1, pt.GRADIENT_SMOOTHING)
         self.smooth1_grid = np.stack([gx.reshape(len(G1), -1), gy.reshape(len(G1), -1)], -1)
+        self.G1_flat = np.ascontiguousarray(G1.reshape(len(G1), -1), dtype=float)
+        self.G2 = np.ascontiguousarray(G2, dtype=float)
+        self.M0x_kernel = self.M0x if self.M0x is not None else np.zeros((len(G1), 1, 2))
 
     def _geometric(self, out: np.ndarray, g: np.ndarray, act: np.ndarray, whole: bool
                    ) -> None:
@@ -199,9 +202,37 @@ class _Stack:
                     W=W, al1=al1, p2=p2, v1=v1)
 
 
-def _jt(J: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """Jᵀ v per pair (P×N×U, P×N → P×U)."""
-    return np.matmul(np.swapaxes(J, 1, 2), v[..., None])[..., 0]
+    def normals(self, act: np.ndarray, theta: np.ndarray, frozen: np.ndarray
+                ) -> dict[str, Any]:
+        """The sums of one iteration (``lsm_kernels.normal_equations``) from the quantities
+        of ``evaluate`` (same arguments), without forming them: Nn = J_nᵀWJ_n, Ns = J_sᵀWJ_s,
+        B = J_sᵀWJ_n, gs = J_sᵀWe, gn = J_nᵀWe, omega, wsum = ΣW, valid, unfrozen, n, bad,
+        al1."""
+        ug = self.ug
+        M, c = _transforms(self.kind, theta[:, :ug], self.M0[act])
+        det = np.linalg.det(M)
+        bad = ~np.all(np.isfinite(theta), axis=1) | ~(np.abs(det) >= 1e-9)
+        M[bad], c[bad] = np.eye(2), 0.0
+        P = len(act)
+        if self.radiometric:
+            al1, beta = theta[:, ug].copy(), theta[:, ug + 1].copy()
+            al1[bad], beta[bad] = 1.0, 0.0
+        else:
+            al1, beta = np.ones(P), np.zeros(P)
+        lo, hi = pt.support_margin(self.interpolation)
+        Nn, Ns, B, gs, gn, omega, wsum, valid, unfrozen, n = lsm_kernels.normal_equations(
+            self.G1_flat, self.smooth1_grid, self.G2, self.X, self.M0x_kernel,
+            np.asarray(act, dtype=np.int64), np.ascontiguousarray(M), np.ascontiguousarray(c),
+            al1, beta, np.ascontiguousarray(frozen), float(self.sigma[0]),
+            float(self.sigma[1]), KIND_CODES[self.kind], self.radiometric,
+            self.interpolation == "bicubic", self.interpolation_aware, self.u, lo, hi,
+            pt.INSIDE_TOLERANCE)
+        bad |= n < max(lsm.MIN_OVERLAP, self.u + 1)
+        return dict(Nn=Nn, Ns=Ns, B=B, gs=gs, gn=gn, omega=omega, wsum=wsum, valid=valid,
+                    unfrozen=unfrozen, n=n, bad=bad, al1=al1)
+
+
+KIND_CODES = {"shift": 0, "shift_scale": 1, "affine": 2}
 
 
 def _normal(A: np.ndarray, W: np.ndarray | None, B: np.ndarray) -> np.ndarray:
@@ -287,23 +318,20 @@ def _iterate(st: _Stack, theta0: np.ndarray, names: list[str], *, max_iterations
             break
         check_deadline()
         th = theta[act]
-        ev = st.evaluate(act, th, frozen[act])
-        e, J, Jn, W = ev["e"], ev["J"], ev["Jn"], ev["W"]
-        Nn = _normal(Jn, W, Jn)
-        Ns = _normal(J, W, J)
+        ev = st.normals(act, th, frozen[act])
+        Nn, Ns = ev["Nn"], ev["Ns"]
         bad = ev["bad"] | ~_rank_ok(Ns)       # the final LeastSquaresFactor of J
         gn = ~ee[act]
         bad |= gn & ~_rank_ok(Nn)
         Nn_inv = _safe_inv(Nn, ~bad & gn)
-        delta = -np.einsum("puv,pv->pu", Nn_inv, _jt(Jn, W * e))
+        delta = -np.einsum("puv,pv->pu", Nn_inv, ev["gn"])
         cov1 = Nn_inv.copy()
         e_idx = np.flatnonzero(~gn & ~bad)
         if e_idx.size:
-            Wd = W[e_idx]
-            grad = _jt(J[e_idx], Wd * e[e_idx])
+            grad = ev["gs"][e_idx]
             if st.radiometric:      # E[J_s e] of the contrast column: a σ₁² (errors in g₁)
-                grad[:, st.ug] -= ev["al1"][e_idx] * st.sigma[0] ** 2 * Wd.sum(axis=1)
-            bread = _normal(J[e_idx], Wd, Jn[e_idx])
+                grad[:, st.ug] -= ev["al1"][e_idx] * st.sigma[0] ** 2 * ev["wsum"][e_idx]
+            bread = ev["B"][e_idx]
             lam = _relative_eigenvalue(bread, Nn[e_idx])
             pd = lam > lsm.INDEFINITE_TOL * SAFETY
             unsure = ~pd & (lam > lsm.INDEFINITE_TOL / SAFETY)
@@ -317,8 +345,7 @@ def _iterate(st: _Stack, theta0: np.ndarray, names: list[str], *, max_iterations
                 fallback[act[gn_here]] = True
                 inv = _safe_inv(Nn[gn_here], rank)
                 Nn_inv[gn_here] = inv
-                delta[gn_here] = -np.einsum("puv,pv->pu", inv, _jt(
-                    Jn[gn_here], W[gn_here] * e[gn_here]))
+                delta[gn_here] = -np.einsum("puv,pv->pu", inv, ev["gn"][gn_here])
                 cov1[gn_here] = inv
             ok = e_idx[pd]
             Binv = np.linalg.inv(bread[pd])
@@ -330,7 +357,7 @@ def _iterate(st: _Stack, theta0: np.ndarray, names: list[str], *, max_iterations
         ratios = np.abs(delta) / std
         kmax = np.argmax(np.where(np.isfinite(ratios), ratios, np.inf), axis=1)
         rmax = ratios[np.arange(len(act)), kmax]
-        omega = np.einsum("pn,pn->p", W * e, e)
+        omega = ev["omega"]
         n = ev["n"]
         last_theta[act], last_frozen[act] = th, frozen[act]
         for j in np.flatnonzero(~bad):
