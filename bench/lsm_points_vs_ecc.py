@@ -18,7 +18,8 @@ On the shared 2-core test machine the times vary ±30 % between runs, ECC's too:
 twice. Output: see docs/matching.md (keypoint list).
 
 Run: .venv/bin/python bench/lsm_points_vs_ecc.py [n_keypoints [repeats]]   (default 1000 3;
-the three methods interleaved, their order rotated, median times)"""
+the three methods interleaved, their order rotated, median wall and CPU (process) times: on a
+loaded machine the CPU times are the steadier ratio)"""
 
 from __future__ import annotations
 
@@ -105,10 +106,13 @@ def main() -> None:
             ("ours, ambiguity off", lambda: ours(g1, g2, pts, truth, False)),
             ("OpenCV ECC affine", lambda: (*ecc(g1, g2, pts, truth), None)))
     times: dict[str, list[float]] = {name: [] for name, _ in runs}
+    cpu: dict[str, list[float]] = {name: [] for name, _ in runs}
     rows = {}
     for rep in range(repeats):            # interleaved, the order rotated: a load change
         for name, run in runs[rep % 3:] + runs[:rep % 3]:          # hits every method
+            c0 = time.process_time()
             dt, est, verdicts = run()
+            cpu[name].append(time.process_time() - c0)
             times[name].append(dt)
             err = np.hypot(*(est - truth).T)
             ok = np.isfinite(err)
@@ -119,13 +123,15 @@ def main() -> None:
           f"load average {load0:.2f} before, {os.getloadavg()[0]:.2f} after "
           f"({os.cpu_count()} CPUs)")
     ecc_time = float(np.median(times["OpenCV ECC affine"]))
+    ecc_cpu = float(np.median(cpu["OpenCV ECC affine"]))
     for name, _ in runs:
-        dt = float(np.median(times[name]))
+        dt, dc = float(np.median(times[name])), float(np.median(cpu[name]))
         ok, good, rms, verdicts = rows[name]
         ratios = "/".join(f"{t / e:.1f}" for t, e in zip(times[name], times["OpenCV ECC affine"],
                                                          strict=True))
-        print(f"  {name:22s} {1e3 * dt / n:7.2f} ms/keypoint ({dt / ecc_time:5.1f}× ECC; per "
-              f"run {ratios})  answered {ok}/{n}, within 0.5 px {good}, RMS there {rms:.3f} px"
+        print(f"  {name:22s} wall {1e3 * dt / n:6.2f} ms/keypoint ({dt / ecc_time:5.1f}× ECC; "
+              f"per run {ratios}), CPU {1e3 * dc / n:6.2f} ms/keypoint ({dc / ecc_cpu:5.1f}× "
+              f"ECC)  answered {ok}/{n}, within 0.5 px {good}, RMS there {rms:.3f} px"
               + (f"  verdicts {verdicts}" if verdicts else ""))
 
 

@@ -1,10 +1,11 @@
 """Least squares matching of many pairs at once (``engine.matching.lsm_batch``, the engine of
 /v1/match/points) gives, pair by pair, the answer of the single match (``lsm.match``) — the
-estimate, its covariance, variance factor, effective redundancy, verdict, ambiguity and
-iteration history, the extremes of the self-diagnosis summary, or the same error — to rounding (10⁻⁸ relative), on real textures with
-and without the coarse levels, for every parameter set, with and without radiometry,
-bicubic and bilinear, with and without interpolation-aware weights; and the NCC map (by FFT) is the
-correlation coefficient computed directly."""
+estimate, its covariance, variance factor, effective redundancy, verdict, ambiguity,
+iteration history and the extremes of the self-diagnosis summary, or the same error — to
+rounding (10⁻⁸ relative), on real textures with and without the coarse levels, for every
+parameter set, with and without radiometry, bicubic and bilinear, with and without
+interpolation-aware weights; the compiled sampler equals ``patches.sample``; and the NCC map
+(by FFT) is the correlation coefficient computed directly."""
 
 from __future__ import annotations
 
@@ -129,3 +130,24 @@ def test_ncc_map_is_the_correlation_coefficient():
                 want = 0.0 if np.ptp(win) == 0 else np.corrcoef(win.ravel(),
                                                                 template[p].ravel())[0, 1]
                 assert abs(rho[p, i, j] - want) < 1e-12, (p, i, j)
+
+
+@pytest.mark.parametrize("kind", ["bilinear", "bicubic"])
+def test_compiled_sampler_is_the_interpolation_of_patches_sample(kind):
+    """``lsm_kernels.sample_stack`` (value, gradient, q²) equals ``patches.sample`` at points
+    inside, on pixel rows/columns and beyond the border (clipped support), image by image."""
+    from engine.matching import patches
+    from engine.matching.lsm_kernels import sample_stack
+    rng = np.random.default_rng(8)
+    images = rng.normal(100, 20, (3, 9, 11))
+    pts = rng.uniform(-7, 7, (3, 60, 2))
+    pts[:, :5] = np.round(pts[:, :5])                      # integer positions
+    want = patches.sample(images, pts, kind)
+    value, grad, q2 = sample_stack(images, pts, kind)
+    np.testing.assert_allclose(value.ravel(), want.value, rtol=1e-13, atol=1e-10)
+    np.testing.assert_allclose(grad.reshape(-1, 2), want.gradient, rtol=1e-13, atol=1e-10)
+    np.testing.assert_allclose(q2.ravel(), want.q2, rtol=1e-13)
+    value, _, _ = sample_stack(images, pts[[2, 0]], kind, np.array([2, 0]))
+    np.testing.assert_allclose(value.ravel(), patches.sample(images[[2, 0]], pts[[2, 0]],
+                                                             kind).value, rtol=1e-13,
+                               atol=1e-10)

@@ -30,7 +30,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from scipy import sparse, special
+from scipy import special
 
 from ..deadline import check_deadline
 from ..diagnostics import REDUNDANCY_TOL, summarize
@@ -661,7 +661,6 @@ def _statistics(st: _Stack, run: _Runs, good: np.ndarray, names: list[str],
     # a Gauss–Newton last step: the estimate is the least squares one with J_n, its
     # statistics too (as there)
     J = np.where(run.last_gauss_newton[good][:, None, None], Jn, J)
-    P, N = e.shape
     n = ev["n"]
     WJs, WJn = J * W[..., None], Jn * W[..., None]
     bread = _normal(J, None, WJn)
@@ -672,15 +671,14 @@ def _statistics(st: _Stack, run: _Runs, good: np.ndarray, names: list[str],
     Bt = np.swapaxes(Binv, 1, 2)
     if st.interpolation_aware:
         both = np.concatenate([WJs, WJn], -1)                      # P×N×2U
-        smp = pt.sample(st.G2[good], ev["p2"], st.interpolation)
-        npix = st.G2[0].size
-        Phi = sparse.csr_matrix((smp.weights.ravel(), smp.index.ravel(),
-                                 np.arange(0, smp.index.size + 1, smp.index.shape[1])),
-                                shape=(P * N, P * npix))
-        B2 = (Phi.T @ both.reshape(P * N, 2 * u)).reshape(P, npix, 2 * u)
+        cx, cy = pt.centre(st.G2.shape[1:])
+        p2 = ev["p2"]
+        gram = lsm_kernels.interpolation_gram(
+            st.G2.shape[1:], np.ascontiguousarray(p2[..., 0] + cx),
+            np.ascontiguousarray(p2[..., 1] + cy), np.ascontiguousarray(W),
+            np.ascontiguousarray(both), st.interpolation == "bicubic")   # (Φᵀ·)ᵀ(Φᵀ·)
         al1 = ev["al1"]
-        Mmat = s2 ** 2 * _normal(B2, None, B2) \
-            + ((al1 * s1) ** 2)[:, None, None] * _normal(both, None, both)
+        Mmat = s2 ** 2 * gram + ((al1 * s1) ** 2)[:, None, None] * _normal(both, None, both)
         Mss, Msn = Mmat[:, :u, :u], Mmat[:, :u, u:]
         cov = Binv @ Mss @ Bt
         cov = 0.5 * (cov + np.swapaxes(cov, 1, 2))

@@ -170,11 +170,64 @@ def normal_equations(G1: np.ndarray, smooth1: np.ndarray, G2: np.ndarray, X: np.
                 wjs, wjn = w * js[r], w * jn[r]
                 gs[q, r] += wjs * e
                 gn[q, r] += wjn * e
-                for t in range(u):
+                for t in range(r, u):
                     Ns[q, r, t] += wjs * js[t]
                     Nn[q, r, t] += wjn * jn[t]
+                for t in range(u):
                     B[q, r, t] += wjs * jn[t]
+        for r in range(u):
+            for t in range(r):
+                Ns[q, r, t] = Ns[q, t, r]
+                Nn[q, r, t] = Nn[q, t, r]
     return Nn, Ns, B, gs, gn, omega, wsum, valid, unfrozen, n
+
+
+@njit(cache=True)
+def interpolation_gram(shape: tuple[int, int], u: np.ndarray, v: np.ndarray, W: np.ndarray,
+                       rows: np.ndarray, cubic: bool) -> np.ndarray:
+    """Σ_pixels B_pᵀ B_p per pair with B_p = Φ_pᵀ X_p (npix×C): Φ_p the interpolation matrix
+    of pair p's K points at array positions u, v (P×K) in an image of ``shape``, X_p
+    (``rows``, P×K×C) its rows; points of weight W = 0 are skipped (their rows are zero).
+    The propagation of the noise of patch 2 through the interpolation (seed (27.223))."""
+    h, wd = shape
+    P, K, C = rows.shape
+    S = 4 if cubic else 2
+    lo = 1 if cubic else 0
+    out = np.zeros((P, C, C))
+    buf = np.zeros((h * wd, C))
+    used = np.zeros(h * wd, np.bool_)
+    wu, dwu, wv, dwv = np.empty(4), np.empty(4), np.empty(4), np.empty(4)
+    for p in range(P):
+        buf[:] = 0.0
+        used[:] = False
+        for k in range(K):
+            if W[p, k] == 0.0:
+                continue
+            x, y = u[p, k], v[p, k]
+            fx, fy = np.floor(x), np.floor(y)
+            _weights(x - fx, cubic, wu, dwu)
+            _weights(y - fy, cubic, wv, dwv)
+            ix = int(min(max(fx, -8.0), wd + 8.0)) if fx == fx else 0
+            iy = int(min(max(fy, -8.0), h + 8.0)) if fy == fy else 0
+            for a in range(S):
+                row = min(max(iy - lo + a, 0), h - 1)
+                for b in range(S):
+                    pix = row * wd + min(max(ix - lo + b, 0), wd - 1)
+                    wt = wv[a] * wu[b]
+                    used[pix] = True
+                    for c in range(C):
+                        buf[pix, c] += wt * rows[p, k, c]
+        for pix in range(h * wd):
+            if not used[pix]:
+                continue
+            for r in range(C):
+                br = buf[pix, r]
+                for c in range(r, C):
+                    out[p, r, c] += br * buf[pix, c]
+        for r in range(C):
+            for c in range(r):
+                out[p, r, c] = out[p, c, r]
+    return out
 
 
 def sample_stack(images: np.ndarray, points: np.ndarray, kind: str,
@@ -197,6 +250,8 @@ def warm_up() -> None:
     pts = np.zeros((1, 1, 2))
     for kind in ("bilinear", "bicubic"):
         sample_stack(g, pts, kind)
+    interpolation_gram((5, 5), np.zeros((1, 1)), np.zeros((1, 1)), np.ones((1, 1)),
+                       np.zeros((1, 1, 2)), True)
     X = np.zeros((1, 2))
     normal_equations(np.zeros((1, 1)), np.zeros((1, 1, 2)), g, X, np.zeros((1, 1, 2)),
                      np.zeros(1, np.int64), np.eye(2)[None], np.zeros((1, 2)), np.ones(1),
