@@ -151,3 +151,22 @@ def test_compiled_sampler_is_the_interpolation_of_patches_sample(kind):
     np.testing.assert_allclose(value.ravel(), patches.sample(images[[2, 0]], pts[[2, 0]],
                                                              kind).value, rtol=1e-13,
                                atol=1e-10)
+
+
+def test_warm_up_compiles_the_kernels_the_batch_calls():
+    """``lsm_kernels.warm_up`` (run by ``app.warmup`` at install and start) compiles every
+    kernel with the argument types of the real calls: a batch match afterwards adds no
+    signature (no compilation on the first request)."""
+    from engine.matching import lsm_kernels
+    kernels = (lsm_kernels.sample_stack_kernel, lsm_kernels.normal_equations,
+               lsm_kernels.interpolation_gram)
+    lsm_kernels.warm_up()
+    before = [len(k.signatures) for k in kernels]
+    assert all(before)
+    P1, P2, As, ts = _scene()
+    for extra in ({}, {"parameters": "shift_scale", "radiometric": False,
+                       "interpolation": "bilinear"}):
+        lsm_batch.match_many(P1[:3], P2[:3], As[:3], ts[:3], **{
+            "mode": "asymmetric", "parameters": "affine", "sigma_n": (2.0, 2.0),
+            "ambiguity": False, **extra})
+    assert [len(k.signatures) for k in kernels] == before
