@@ -141,6 +141,10 @@ def normal_equations(G1: np.ndarray, smooth1: np.ndarray, G2: np.ndarray, X: np.
         i00, i01, i10, i11 = m11 / det, -m01 / det, -m10 / det, m00 / det
         a, bb = al1[q], beta[q]
         s1a = a * a * s1 * s1
+        Ls, Ln, Lb = np.zeros((u, u)), np.zeros((u, u)), np.zeros((u, u))
+        ls, ln = np.zeros(u), np.zeros(u)
+        om = 0.0
+        ws = 0.0
         for i in range(N):
             x, y = X[i, 0], X[i, 1]
             px = x * m00 + y * m01 + c[q, 0] + cx
@@ -160,25 +164,30 @@ def normal_equations(G1: np.ndarray, smooth1: np.ndarray, G2: np.ndarray, X: np.
             g1x = a * (sx * i00 + sy * i10)
             g1y = a * (sx * i01 + sy * i11)
             e = v2 - a * v1 - bb
-            _rows(kind, radiometric, g1x, g1y, x, y, M0x[p, i, 0], M0x[p, i, 1], v1, js)
-            _rows(kind, radiometric, g2x, g2y, x, y, M0x[p, i, 0], M0x[p, i, 1], v1, jn)
+            m0x, m0y = (M0x[p, i, 0], M0x[p, i, 1]) if kind == 1 else (0.0, 0.0)
+            _rows(kind, radiometric, g1x, g1y, x, y, m0x, m0y, v1, js)
+            _rows(kind, radiometric, g2x, g2y, x, y, m0x, m0y, v1, jn)
             var = s2 * s2 * q2 + s1a if aware else s2 * s2 + s1a
             w = 1.0 / var
-            omega[q] += w * e * e
-            wsum[q] += w
+            om += w * e * e
+            ws += w
             for r in range(u):
                 wjs, wjn = w * js[r], w * jn[r]
-                gs[q, r] += wjs * e
-                gn[q, r] += wjn * e
+                ls[r] += wjs * e
+                ln[r] += wjn * e
                 for t in range(r, u):
-                    Ns[q, r, t] += wjs * js[t]
-                    Nn[q, r, t] += wjn * jn[t]
+                    Ls[r, t] += wjs * js[t]
+                    Ln[r, t] += wjn * jn[t]
                 for t in range(u):
-                    B[q, r, t] += wjs * jn[t]
+                    Lb[r, t] += wjs * jn[t]
+        omega[q], wsum[q] = om, ws
         for r in range(u):
-            for t in range(r):
-                Ns[q, r, t] = Ns[q, t, r]
-                Nn[q, r, t] = Nn[q, t, r]
+            gs[q, r], gn[q, r] = ls[r], ln[r]
+            for t in range(u):
+                B[q, r, t] = Lb[r, t]
+            for t in range(r, u):
+                Ns[q, r, t] = Ns[q, t, r] = Ls[r, t]
+                Nn[q, r, t] = Nn[q, t, r] = Ln[r, t]
     return Nn, Ns, B, gs, gn, omega, wsum, valid, unfrozen, n
 
 
