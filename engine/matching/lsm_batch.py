@@ -322,7 +322,9 @@ def _iterate(st: _Stack, theta0: np.ndarray, names: list[str], *, max_iterations
         Nn, Ns = ev["Nn"], ev["Ns"]
         bad = ev["bad"] | ~_rank_ok(Ns)       # the final LeastSquaresFactor of J
         gn = ~ee[act]
-        bad |= gn & ~_rank_ok(Nn)
+        g_idx = np.flatnonzero(gn)          # the rank of J_n matters in Gauss–Newton steps
+        if g_idx.size:
+            bad[g_idx[~_rank_ok(Nn[g_idx])]] = True
         Nn_inv = _safe_inv(Nn, ~bad & gn)
         delta = -np.einsum("puv,pv->pu", Nn_inv, ev["gn"])
         cov1 = Nn_inv.copy()
