@@ -5,12 +5,14 @@ pairs.
 The pairs of one size are stacked (P×H×W) and every step of the single-pair algorithm runs on
 all of them at once: the NCC start (``ambiguity.scan`` on the stack), the coarse-to-fine
 levels (the stack smoothed at once), the Gauss–Newton and estimating-equation iterations
-(resampling by ``patches.sample`` on the stack, the P small normal equations U×U solved
-together), each pair with its own state (phase, frozen overlap, stopping rule: the pixels
-outside a pair's overlap get weight zero), and the statistics (sandwich covariance with the
-interpolation matrix of all pairs as one sparse block-diagonal matrix, effective redundancy,
-hat diagonal, the shared ``diagnose_groups``/``summarize`` per pair). A pair's answer is the
-one ``match`` gives, to rounding.
+(the normal equations of all pairs from one compiled pass over their overlaps,
+``lsm_kernels.normal_equations``; the P small U×U systems solved together), each pair with
+its own state (phase, frozen overlap, stopping rule: the pixels outside a pair's overlap get
+weight zero), and the statistics (sandwich covariance with patch 2's noise propagated
+through each pair's interpolation weights by ``lsm_kernels.interpolation_gram``, effective
+redundancy, hat diagonal, the scalar self-diagnosis of all pairs in arrays (``_Diagnoses``)
+and the shared ``summarize`` per pair). A pair's answer is the one ``match`` gives, to
+rounding.
 
 Whatever is rare or not vectorised goes to ``match`` itself, pair by pair, so that the
 answer (or the error) is exactly its: the symmetric mode, a noise to be estimated, a pair of
