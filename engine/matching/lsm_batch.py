@@ -5,12 +5,14 @@ pairs.
 The pairs of one size are stacked (P×H×W) and every step of the single-pair algorithm runs on
 all of them at once: the NCC start (``ambiguity.scan`` on the stack), the coarse-to-fine
 levels (the stack smoothed at once), the Gauss–Newton and estimating-equation iterations
-(resampling by ``patches.sample`` on the stack, the P small normal equations U×U solved
-together), each pair with its own state (phase, frozen overlap, stopping rule: the pixels
-outside a pair's overlap get weight zero), and the statistics (sandwich covariance with the
-interpolation matrix of all pairs as one sparse block-diagonal matrix, effective redundancy,
-hat diagonal, the shared ``diagnose_groups``/``summarize`` per pair). A pair's answer is the
-one ``match`` gives, to rounding.
+(the normal equations of all pairs from one compiled pass over their overlaps,
+``lsm_kernels.normal_equations``; the P small U×U systems solved together), each pair with
+its own state (phase, frozen overlap, stopping rule: the pixels outside a pair's overlap get
+weight zero), and the statistics (sandwich covariance with patch 2's noise propagated
+through each pair's interpolation weights by ``lsm_kernels.interpolation_gram``, effective
+redundancy, hat diagonal, the scalar self-diagnosis of all pairs in arrays (``_Diagnoses``)
+and the shared ``summarize`` per pair). A pair's answer is the one ``match`` gives, to
+rounding.
 
 Whatever is rare or not vectorised goes to ``match`` itself, pair by pair, so that the
 answer (or the error) is exactly its: the symmetric mode, a noise to be estimated, a pair of
@@ -30,18 +32,18 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from scipy import sparse
+from scipy import special
 
-from ..covariance import build_covariance
 from ..deadline import check_deadline
-from ..diagnostics import diagnose_groups, summarize
+from ..diagnostics import REDUNDANCY_TOL, summarize
 from ..errors import EngineError
 from ..groups import Groups
 from ..linalg import RANK_RTOL
-from ..result import Summary, VarianceFactor
+from ..result import GroupDiagnostics, VarianceFactor
 from ..stats import TestLevels, variance_factor_test
-from . import lsm
+from . import lsm, lsm_kernels
 from . import patches as pt
+from .lsm_kernels import sample_stack
 
 SAFETY = 1 + 1e-6    # decisions within this factor of a threshold go to the single match
 RANK_SAFETY = 10.0   # (the rank test: within 10× of RANK_RTOL)
@@ -136,6 +138,9 @@ class _Stack:
         self.M0x = np.einsum("pab,nb->pna", M0, self.X) if kind == "shift_scale" else None
         gx, gy = pt.smoothed_gradient_images(G1, pt.GRADIENT_SMOOTHING)
         self.smooth1_grid = np.stack([gx.reshape(len(G1), -1), gy.reshape(len(G1), -1)], -1)
+        self.G1_flat = np.ascontiguousarray(G1.reshape(len(G1), -1), dtype=float)
+        self.G2 = np.ascontiguousarray(G2, dtype=float)
+        self.M0x_kernel = self.M0x if self.M0x is not None else np.zeros((len(G1), 1, 2))
 
     def _geometric(self, out: np.ndarray, g: np.ndarray, act: np.ndarray, whole: bool
                    ) -> None:
@@ -170,10 +175,8 @@ class _Stack:
         n = valid.sum(axis=1)
         bad |= n < max(lsm.MIN_OVERLAP, self.u + 1)
         whole = len(act) == len(self.G1)
-        smp = pt.sample(self.G2 if whole else self.G2[act], p2, self.interpolation)
+        v2, grad2, q2 = sample_stack(self.G2, p2, self.interpolation, act)
         P, N = valid.shape
-        v2 = smp.value.reshape(P, N)
-        grad2 = smp.gradient.reshape(P, N, 2)
         if self.radiometric:
             al1, beta = theta[:, ug], theta[:, ug + 1]
         else:
@@ -193,17 +196,45 @@ class _Stack:
             J[..., ug] = Jn[..., ug] = -v1
             J[..., ug + 1] = Jn[..., ug + 1] = -1.0
         if self.interpolation_aware:
-            var = s2 ** 2 * smp.q2.reshape(P, N) + (al1 ** 2 * s1 ** 2)[:, None]
+            var = s2 ** 2 * q2 + (al1 ** 2 * s1 ** 2)[:, None]
         else:
             var = np.broadcast_to((s2 ** 2 + al1 ** 2 * s1 ** 2)[:, None], (P, N))
         W = np.where(valid, 1 / var, 0.0)
         return dict(valid=valid, unfrozen=unfrozen, n=n, bad=bad, e=e, J=J, Jn=Jn, var=var,
-                    W=W, al1=al1, smp=smp, v1=v1)
+                    W=W, al1=al1, p2=p2, v1=v1)
 
 
-def _jt(J: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """Jᵀ v per pair (P×N×U, P×N → P×U)."""
-    return np.matmul(np.swapaxes(J, 1, 2), v[..., None])[..., 0]
+    def normals(self, act: np.ndarray, theta: np.ndarray, frozen: np.ndarray
+                ) -> dict[str, Any]:
+        """The sums of one iteration (``lsm_kernels.normal_equations``) from the quantities
+        of ``evaluate`` (same arguments), without forming them: Nn = J_nᵀWJ_n, Ns = J_sᵀWJ_s,
+        B = J_sᵀWJ_n, gs = J_sᵀWe, gn = J_nᵀWe, omega, wsum = ΣW, valid, unfrozen, n, bad,
+        al1."""
+        ug = self.ug
+        M, c = _transforms(self.kind, theta[:, :ug], self.M0[act])
+        det = np.linalg.det(M)
+        bad = ~np.all(np.isfinite(theta), axis=1) | ~(np.abs(det) >= 1e-9)
+        M[bad], c[bad] = np.eye(2), 0.0
+        P = len(act)
+        if self.radiometric:
+            al1, beta = theta[:, ug].copy(), theta[:, ug + 1].copy()
+            al1[bad], beta[bad] = 1.0, 0.0
+        else:
+            al1, beta = np.ones(P), np.zeros(P)
+        lo, hi = pt.support_margin(self.interpolation)
+        Nn, Ns, B, gs, gn, omega, wsum, valid, unfrozen, n = lsm_kernels.normal_equations(
+            self.G1_flat, self.smooth1_grid, self.G2, self.X, self.M0x_kernel,
+            np.asarray(act, dtype=np.int64), np.ascontiguousarray(M), np.ascontiguousarray(c),
+            al1, beta, np.ascontiguousarray(frozen), float(self.sigma[0]),
+            float(self.sigma[1]), KIND_CODES[self.kind], self.radiometric,
+            self.interpolation == "bicubic", self.interpolation_aware, self.u, lo, hi,
+            pt.INSIDE_TOLERANCE)
+        bad |= n < max(lsm.MIN_OVERLAP, self.u + 1)
+        return dict(Nn=Nn, Ns=Ns, B=B, gs=gs, gn=gn, omega=omega, wsum=wsum, valid=valid,
+                    unfrozen=unfrozen, n=n, bad=bad, al1=al1)
+
+
+KIND_CODES = {"shift": 0, "shift_scale": 1, "affine": 2}
 
 
 def _normal(A: np.ndarray, W: np.ndarray | None, B: np.ndarray) -> np.ndarray:
@@ -289,23 +320,22 @@ def _iterate(st: _Stack, theta0: np.ndarray, names: list[str], *, max_iterations
             break
         check_deadline()
         th = theta[act]
-        ev = st.evaluate(act, th, frozen[act])
-        e, J, Jn, W = ev["e"], ev["J"], ev["Jn"], ev["W"]
-        Nn = _normal(Jn, W, Jn)
-        Ns = _normal(J, W, J)
+        ev = st.normals(act, th, frozen[act])
+        Nn, Ns = ev["Nn"], ev["Ns"]
         bad = ev["bad"] | ~_rank_ok(Ns)       # the final LeastSquaresFactor of J
         gn = ~ee[act]
-        bad |= gn & ~_rank_ok(Nn)
+        g_idx = np.flatnonzero(gn)          # the rank of J_n matters in Gauss–Newton steps
+        if g_idx.size:
+            bad[g_idx[~_rank_ok(Nn[g_idx])]] = True
         Nn_inv = _safe_inv(Nn, ~bad & gn)
-        delta = -np.einsum("puv,pv->pu", Nn_inv, _jt(Jn, W * e))
+        delta = -np.einsum("puv,pv->pu", Nn_inv, ev["gn"])
         cov1 = Nn_inv.copy()
         e_idx = np.flatnonzero(~gn & ~bad)
         if e_idx.size:
-            Wd = W[e_idx]
-            grad = _jt(J[e_idx], Wd * e[e_idx])
+            grad = ev["gs"][e_idx]
             if st.radiometric:      # E[J_s e] of the contrast column: a σ₁² (errors in g₁)
-                grad[:, st.ug] -= ev["al1"][e_idx] * st.sigma[0] ** 2 * Wd.sum(axis=1)
-            bread = _normal(J[e_idx], Wd, Jn[e_idx])
+                grad[:, st.ug] -= ev["al1"][e_idx] * st.sigma[0] ** 2 * ev["wsum"][e_idx]
+            bread = ev["B"][e_idx]
             lam = _relative_eigenvalue(bread, Nn[e_idx])
             pd = lam > lsm.INDEFINITE_TOL * SAFETY
             unsure = ~pd & (lam > lsm.INDEFINITE_TOL / SAFETY)
@@ -319,8 +349,7 @@ def _iterate(st: _Stack, theta0: np.ndarray, names: list[str], *, max_iterations
                 fallback[act[gn_here]] = True
                 inv = _safe_inv(Nn[gn_here], rank)
                 Nn_inv[gn_here] = inv
-                delta[gn_here] = -np.einsum("puv,pv->pu", inv, _jt(
-                    Jn[gn_here], W[gn_here] * e[gn_here]))
+                delta[gn_here] = -np.einsum("puv,pv->pu", inv, ev["gn"][gn_here])
                 cov1[gn_here] = inv
             ok = e_idx[pd]
             Binv = np.linalg.inv(bread[pd])
@@ -332,7 +361,7 @@ def _iterate(st: _Stack, theta0: np.ndarray, names: list[str], *, max_iterations
         ratios = np.abs(delta) / std
         kmax = np.argmax(np.where(np.isfinite(ratios), ratios, np.inf), axis=1)
         rmax = ratios[np.arange(len(act)), kmax]
-        omega = np.einsum("pn,pn->p", W * e, e)
+        omega = ev["omega"]
         n = ev["n"]
         last_theta[act], last_frozen[act] = th, frozen[act]
         for j in np.flatnonzero(~bad):
@@ -575,36 +604,51 @@ def _single_statistics(st: _Stack, run: _Runs, k: int, names: list[str],
         return exc
 
 
-class _HatFactor:
-    """What ``diagnose_groups`` asks of a factor (``LeastSquaresFactor``), from the hat
-    diagonal h_i = w_i² J_i N⁻¹ J_iᵀ of scalar observations with a diagonal Σ computed for
-    the whole stack: ``projector(cov)`` with ``hat_diagonal`` and ``projection_blocks``,
-    and the condition number of the column-scaled normal equations."""
+class _Diagnoses:
+    """``diagnose_groups`` for the scalar observations of every pair at once (Σ diagonal
+    with σ_i² = ``var``, hat diagonal h): its one-dimensional branch (Förstner ch. 6:
+    redundancy r_i = 1 − h_i, w-test −w_i/√m_i with m_i = (1 − h_i)/σ_i², MDB δ0/√m_i,
+    sensitivity √(h_i/(1 − h_i))) on the P×N arrays, the same operations in the same
+    order; ``of(j, mask, kappa)`` is pair j's ``GroupDiagnostics`` of its overlap pixels."""
 
-    def __init__(self, h: np.ndarray, sigmas: np.ndarray, normal_condition: float) -> None:
-        self.h, self.sigmas, self.normal_condition = h, sigmas, normal_condition
+    def __init__(self, e: np.ndarray, var: np.ndarray, h: np.ndarray) -> None:
+        levels = TestLevels()
+        self.delta0, self.crit = levels.delta0, levels.chi2_critical(1)
+        self.alpha1, self.alpha_familywise = levels.alpha(1), levels.options.alpha_familywise
+        with np.errstate(divide="ignore", invalid="ignore"):
+            sig = np.sqrt(var)
+            s2 = sig ** 2
+            wb = 1.0 / s2
+            m = wb - h / s2
+            r = m / wb
+            self.ok = r > REDUNDANCY_TOL
+            wi = e / sig / sig
+            chi2 = wi * wi / m
+            nan = np.where(self.ok, 1.0, np.nan)
+            self.chi2 = chi2 * nan
+            self.test = -wi / np.sqrt(m) * nan
+            self.p = special.erfc(np.sqrt(0.5 * chi2)) * nan
+            self.err = -wi / m * nan
+            self.mdb = self.delta0 / np.sqrt(m) * nan
+            self.sens = np.sqrt(np.clip(wb - m, 0.0, None) / m) * nan
+        self.e, self.red, self.red_min = e, 1 - h, np.clip(r, 0.0, 1.0)
 
-    def projector(self, cov: Any) -> _HatFactor:
-        return self
-
-    def hat_diagonal(self) -> np.ndarray:
-        return self.h
-
-    def projection_blocks(self, index: np.ndarray) -> np.ndarray:
-        i = index[:, 0]
-        return (self.h[i] / self.sigmas[i] ** 2)[:, None, None]
-
-
-def summary_from_hat(e: np.ndarray, var: np.ndarray, h: np.ndarray, normal_condition: float,
-                     vf: float, r_eff: float, test: Any) -> Summary:
-    """``lsm._summary`` from a hat diagonal computed elsewhere."""
-    n = len(e)
-    groups = Groups(n)
-    sig = np.sqrt(var)
-    cov = build_covariance(n, groups, sigmas=sig)
-    diag = diagnose_groups(_HatFactor(h, sig, normal_condition), cov, groups, e, TestLevels())
-    vfac = VarianceFactor(estimate=vf, redundancy=round(r_eff), omega=vf * r_eff, test=test)
-    return summarize(diag, vfac, False)
+    def of(self, j: int, mask: np.ndarray, kappa: float) -> GroupDiagnostics:
+        n = int(mask.sum())
+        ok = self.ok[j][mask]
+        chi2 = self.chi2[j][mask]
+        reasons = {int(g): "the redundancy of this group is zero: it is not controlled by the "
+                   "other observations, so an error in it can be neither detected nor "
+                   "estimated" for g in np.flatnonzero(~ok)}
+        return GroupDiagnostics(
+            groups=Groups(n), residual=self.e[j][mask], estimated_error=self.err[j][mask],
+            redundancy=self.red[j][mask], redundancy_min=self.red_min[j][mask],
+            test_statistic=self.test[j][mask], chi2=chi2, p_value=self.p[j][mask],
+            mdb=self.mdb[j][mask], sensitivity=self.sens[j][mask],
+            sensitivity_of_interest=None, outlier=ok & (chi2 > self.crit), available=ok,
+            reasons=reasons, critical_values={1: self.crit}, alpha_by_dimension={1: self.alpha1},
+            delta0=self.delta0, alpha_familywise=self.alpha_familywise,
+            normal_condition=kappa)
 
 
 def _statistics(st: _Stack, run: _Runs, good: np.ndarray, names: list[str],
@@ -621,7 +665,6 @@ def _statistics(st: _Stack, run: _Runs, good: np.ndarray, names: list[str],
     # a Gauss–Newton last step: the estimate is the least squares one with J_n, its
     # statistics too (as there)
     J = np.where(run.last_gauss_newton[good][:, None, None], Jn, J)
-    P, N = e.shape
     n = ev["n"]
     WJs, WJn = J * W[..., None], Jn * W[..., None]
     bread = _normal(J, None, WJn)
@@ -632,15 +675,14 @@ def _statistics(st: _Stack, run: _Runs, good: np.ndarray, names: list[str],
     Bt = np.swapaxes(Binv, 1, 2)
     if st.interpolation_aware:
         both = np.concatenate([WJs, WJn], -1)                      # P×N×2U
-        smp = ev["smp"]
-        npix = st.G2[0].size
-        Phi = sparse.csr_matrix((smp.weights.ravel(), smp.index.ravel(),
-                                 np.arange(0, smp.index.size + 1, smp.index.shape[1])),
-                                shape=(P * N, P * npix))
-        B2 = (Phi.T @ both.reshape(P * N, 2 * u)).reshape(P, npix, 2 * u)
+        cx, cy = pt.centre(st.G2.shape[1:])
+        p2 = ev["p2"]
+        gram = lsm_kernels.interpolation_gram(
+            st.G2.shape[1:], np.ascontiguousarray(p2[..., 0] + cx),
+            np.ascontiguousarray(p2[..., 1] + cy), np.ascontiguousarray(W),
+            np.ascontiguousarray(both), st.interpolation == "bicubic")   # (Φᵀ·)ᵀ(Φᵀ·)
         al1 = ev["al1"]
-        Mmat = s2 ** 2 * _normal(B2, None, B2) \
-            + ((al1 * s1) ** 2)[:, None, None] * _normal(both, None, both)
+        Mmat = s2 ** 2 * gram + ((al1 * s1) ** 2)[:, None, None] * _normal(both, None, both)
         Mss, Msn = Mmat[:, :u, :u], Mmat[:, :u, u:]
         cov = Binv @ Mss @ Bt
         cov = 0.5 * (cov + np.swapaxes(cov, 1, 2))
@@ -666,6 +708,7 @@ def _statistics(st: _Stack, run: _Runs, good: np.ndarray, names: list[str],
     values = run.theta[good]
     cov_full = 0.5 * (cov + np.swapaxes(cov, 1, 2))
     out: dict[int, lsm.MatchResult] = {}
+    diagnoses = _Diagnoses(e, var, h)
     for j in np.flatnonzero(ok):
         k = int(good[j])
         vals = values[j]
@@ -705,8 +748,9 @@ def _statistics(st: _Stack, run: _Runs, good: np.ndarray, names: list[str],
         main = run.history[k]
         hist = history[k] + main
         pc = cf[np.ix_(it_t, it_t)]
-        summary = summary_from_hat(e[j][m], var[j][m], h[j][m], float(kappa[j]), vj,
-                                   float(r_eff[j]), test)
+        vfac = VarianceFactor(estimate=vj, redundancy=round(float(r_eff[j])),
+                              omega=vj * float(r_eff[j]), test=test)
+        summary = summarize(diagnoses.of(j, m, float(kappa[j])), vfac, False)
         out[k] = lsm.MatchResult(
             mode="asymmetric", parameter_set=st.kind, radiometric=st.radiometric,
             interpolation=st.interpolation, interpolation_aware=st.interpolation_aware,
