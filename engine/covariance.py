@@ -358,6 +358,8 @@ def build_covariance(n_obs: int, groups: Groups, *, sigma: float | None = None,
                            f"{len(blocks)}", path=(*path, "blocks"))
     stacks: dict[int, np.ndarray] = {}
     for d, (gids, _idx) in groups.by_dimension.items():
+        if len(gids) == 0:          # no observations: nothing to stack (refused downstream)
+            continue
         mats = []
         for g in gids:
             B = finite_array(blocks[g], (*path, "blocks", int(g)), "covariance block")

@@ -215,6 +215,14 @@ def test_schemathesis_finds_are_422():
         refused(post(path, body), 422, "invalid_input", "planes[0].target_covariance")
 
 
+def test_no_observations_with_an_empty_block_list_is_422_at_observations():
+    """The long fuzz run's find: no observations and ``covariance.blocks: []`` (one block per
+    group of nothing) reached an empty stack of blocks."""
+    body = {"model": "x - a", "observations": [], "parameters": {"a": 0.0},
+            "covariance": {"blocks": []}, "variables": {"x": []}}
+    refused(post("/v1/fit/expression", body), 422, "invalid_input", "observations")
+
+
 # -- the body itself ----------------------------------------------------------------------------
 def test_duplicate_keys_are_422_at_their_path():
     text = (b'{"design_matrix": [[1, 0], [1, 1], [1, 2]], "observations": [1, 2, 3],'
