@@ -8,7 +8,15 @@ from typing import Annotated
 
 from pydantic import Field, model_validator
 
-from .common import FiniteFloat, Matrix, ParametersOfInterest, StrictModel, TestOptions, Vector
+from .common import (
+    EstimationOptions,
+    FiniteFloat,
+    Matrix,
+    ParametersOfInterest,
+    StrictModel,
+    Vector,
+)
+from .priors import Priors
 
 
 class LineInput(StrictModel):
@@ -68,5 +76,14 @@ class IntersectionRequest(StrictModel):
         None, description="Start values {\"x\": …, \"y\": …} (default: the least-squares "
                           "point of the lines).")
     parameters_of_interest: ParametersOfInterest = None
-    options: TestOptions | None = None
+    priors: Priors | None = Field(None, description="Prior information (mean and covariance) "
+                                                   "on x and/or y, one more observation group "
+                                                   "after the lines; see `Priors`.")
+    options: EstimationOptions | None = Field(
+        None, description="Test options and the strategy: `outliers` (data snooping over the "
+                          "lines), `robust` or `variance_components` (groups = line indices). "
+                          "`ransac` is not offered (a 422 naming `options.ransac`): with two "
+                          "unknowns every pair of non-parallel lines is a minimal sample that "
+                          "fits exactly, and the dispatcher's RANSAC draws samples of points "
+                          "of a point model only; use `robust` (biweight) or `outliers`.")
     max_iterations: Annotated[int, Field(strict=True, ge=1, le=1000)] = 100

@@ -5,20 +5,14 @@ from __future__ import annotations
 
 from typing import Annotated, Any
 
-import numpy as np
 from fastapi import APIRouter, Body, Depends
 
-from engine.errors import InvalidInput
-from engine.models.intersection2d import (
-    Intersection2D,
-    fit_intersection2d,
-)
 from schemas.catalog import CatalogResponse
 from schemas.intersection2d import IntersectionRequest
 
-from .. import convert
-from ..adapters.intersection import uncertain_lines
+from ..adapters.intersection import intersection_problem
 from ..documents.catalog import geometry_document
+from ..estimation import run
 from ..responses import ORJSONResponse
 from ..settings import Settings, get_settings
 from .common import ESTIMATION_ERRORS, estimate
@@ -44,23 +38,17 @@ HOMOGENEOUS_EXAMPLE = {"lines": [
      "covariance": [[4e-4, 1e-5], [1e-5, 2.5e-5]]}]}
 
 
-def solve(req: IntersectionRequest) -> dict[str, Any]:
-    lines = uncertain_lines(req)
-    start = None
-    if req.start is not None:
-        names = list(Intersection2D.parameter_names)
-        unknown = [k for k in req.start if k not in names]
-        if unknown or len(req.start) != 2:
-            raise InvalidInput("start needs exactly x and y", path=("start",))
-        start = np.array([req.start["x"], req.start["y"]])
-    result = fit_intersection2d(lines, start=start, options=convert.options(req.options),
-                                parameters_of_interest=req.parameters_of_interest,
-                                max_iterations=req.max_iterations)
+def intersection_document(result) -> dict[str, Any]:
+    """The catalog answer plus the representation of the lines' observations."""
     reps = result.extras.pop("observation_representation")
     doc = geometry_document(result)
     doc["representation"]["observations"] = {"order": ["offset", "angle"],
                                              "description": reps}
     return doc
+
+
+def solve(req: IntersectionRequest) -> dict[str, Any]:
+    return run(intersection_problem(req), req.options, intersection_document)
 
 
 @router.post("/intersection2d", response_model=CatalogResponse, responses=ESTIMATION_ERRORS,
@@ -79,5 +67,9 @@ async def intersection2d(
     both covariances, the self-diagnosis per line (test of each line's distance from the
     point), and `geometry.point` with the error ellipse, the distances from the lines and the
     conditioning of the directions. (Nearly) parallel lines are a 422
-    `degenerate_configuration` that reports the angle between them."""
+    `degenerate_configuration` that reports the angle between them. Through the one
+    dispatcher: `options.outliers = "snooping"` removes rejected lines one by one,
+    `options.robust` downweights them, `options.variance_components` estimates one factor per
+    set of lines, `priors` adds prior knowledge of the point (`options.ransac` is refused:
+    see the schema)."""
     return await estimate(lambda: solve(req), settings)

@@ -36,6 +36,9 @@ from ..errors import (
 )
 from ..gauss_helmert import fit_gauss_helmert
 from ..groups import Groups
+from ..manifolds import ParameterSpace
+from ..priors import ParameterPrior, attach_prior, prior_group, prior_prediction, split_prior
+from ..problem import _PointRows
 from ..propagation.common import finite_array
 from ..result import EstimationResult, TestOptions
 from .base import GeometryBlock, present
@@ -236,16 +239,29 @@ class Intersection2D:
         return out
 
 
+def line_covariance(lines: Sequence[LineObservation]) -> ObservationCovariance:
+    """The 2×2 blocks of the lines' [q, α], one group per line."""
+    n = len(lines)
+    return ObservationCovariance("blocks", 2 * n, blocks={2: np.array([ln.covariance
+                                                                     for ln in lines])},
+                                 groups=Groups.uniform(n, 2), allow_singular=True,
+                                 path=("lines",))
+
+
 def fit_intersection2d(lines: Sequence[LineObservation], *,
                        start: Sequence[float] | None = None,
                        options: TestOptions | None = None,
                        parameters_of_interest: Sequence[str | int] | None = None,
                        max_iterations: int = 100, tolerance: float = 1e-8,
-                       parallel_condition: float = PARALLEL_CONDITION) -> EstimationResult:
+                       parallel_condition: float = PARALLEL_CONDITION,
+                       covariance: ObservationCovariance | None = None,
+                       priors: ParameterPrior | None = None) -> EstimationResult:
     """Rigorous point nearest to the ``lines`` (each one observation group) with its 2×2
     covariance, the self-diagnosis per line, and ``geometry.point`` (with the standard error
     ellipse, the distances of the point from the observed lines and the conditioning of the
-    directions)."""
+    directions). ``covariance``: that of the 2·I observations [q, α] per line instead of the
+    lines' own (a strategy's rescaled one); ``priors``: a prior on x and/or y, one more group
+    after the lines (``engine.priors``)."""
     lines = list(lines)
     if len(lines) < 2:
         raise NotEnoughObservations(f"an intersection needs at least 2 lines, got {len(lines)}",
@@ -253,17 +269,14 @@ def fit_intersection2d(lines: Sequence[LineObservation], *,
     conditioning = parallel_check(lines, parallel_condition)
     P = np.array([ln.point for ln in lines])
     Y = np.c_[[ln.offset for ln in lines], [ln.angle for ln in lines]]
-    n = len(lines)
-    cov = ObservationCovariance("blocks", 2 * n, blocks={2: np.array([ln.covariance
-                                                                      for ln in lines])},
-                                groups=Groups.uniform(n, 2), allow_singular=True,
-                                path=("lines",))
+    cov = line_covariance(lines) if covariance is None else covariance
     x0 = direct_solution(lines) if start is None else np.asarray(start, dtype=float)
     model = Intersection2D(P)
     result = fit_gauss_helmert(model.constraint, model.jacobian_x, model.jacobian_y, x0, Y,
                                covariance=cov, parameter_names=list(model.parameter_names),
                                parameters_of_interest=parameters_of_interest, options=options,
-                               max_iterations=max_iterations, tolerance=tolerance)
+                               max_iterations=max_iterations, tolerance=tolerance,
+                               priors=priors)
     X = result.values
     C = result.covariance_theoretical
     ev, evec = np.linalg.eigh(C)
@@ -293,3 +306,51 @@ def fit_intersection2d(lines: Sequence[LineObservation], *,
         "and `residuals` list [q, α] per line")
     result.extras["reference_points"] = P
     return result
+
+
+class Intersection2DProblem(_PointRows):
+    """The intersection as an ``engine.problem.Problem``: one group per line (its [q, α]), so
+    that data snooping, robust estimation, priors, variance components and the Monte Carlo
+    check of the dispatcher apply. Re-estimates start from the direct solution of the kept
+    lines (or ``start``)."""
+
+    def __init__(self, lines: Sequence[LineObservation], *,
+                 start: Sequence[float] | None = None, options: TestOptions | None = None,
+                 parameters_of_interest: Sequence[str | int] | None = None,
+                 max_iterations: int = 100, priors: ParameterPrior | None = None) -> None:
+        self.lines = list(lines)
+        n = len(self.lines)
+        if n < 2:
+            raise NotEnoughObservations(f"an intersection needs at least 2 lines, got {n}",
+                                        path=("lines",))
+        self.groups = Groups.uniform(n, 2)
+        self.cov = line_covariance(self.lines)
+        self.common = {"start": start, "options": options,
+                       "parameters_of_interest": parameters_of_interest,
+                       "max_iterations": max_iterations}
+        attach_prior(self, priors, list(Intersection2D.parameter_names), options)
+
+    def _estimate(self, cov, groups, obs):
+        cov, groups, obs, prior = split_prior(self, cov, groups, obs)
+        rows = range(len(self.lines)) if obs is None else obs[::2] // 2
+        lines = [self.lines[int(i)] for i in rows]
+        return self._remember(fit_intersection2d(lines, covariance=cov, priors=prior,
+                                                 **self.common), len(lines), prior)
+
+    def predict(self, result, g):
+        """Line g (not used in ``result``) against the point: w = ν(α_g)·(x̂ − x0_g) − q_g,
+        D(w) = b Σ_g bᵀ + ν Σ_x̂x̂ νᵀ with b = [−1, −s_g] (Förstner 6.5.1, first order)."""
+        if g == prior_group(self):
+            return prior_prediction(self.prior, self.prior_names, result)
+        ln = self.lines[int(g)]
+        model = Intersection2D(ln.point[None, :])
+        Y = np.array([[ln.offset, ln.angle]])
+        x = np.asarray(result.values, dtype=float)
+        return self._point_test(result, g, ParameterSpace.euclidean_space(2), x,
+                                model.constraint(x, Y)[0], model.jacobian_y(x, Y)[0],
+                                model.jacobian_x(x, Y)[0])
+
+    def _set_observations(self, values):
+        V = values.reshape(-1, 2)
+        self.lines = [LineObservation(ln.point, float(a), ln.covariance, float(q))
+                      for ln, (q, a) in zip(self.lines, V, strict=True)]

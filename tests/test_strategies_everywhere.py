@@ -1,0 +1,112 @@
+"""Every estimation endpoint goes through the one dispatcher (``app.estimation.run``): data
+snooping finds a planted blunder, robust estimation downweights it, priors and variance
+components apply, and a strategy that does not make sense is a 422 naming its field. The
+expected values come from independent computations (closed forms, numpy least squares
+without the blunder)."""
+
+import numpy as np
+import pytest
+from fastapi.testclient import TestClient
+
+from app.main import app
+
+client = TestClient(app)
+
+# ---------------------------------------------------------------- intersection2d
+
+X_TRUE = np.array([3.0, -2.0])
+SIGMA_Q = 0.01
+
+
+def _lines(blunder: float = 8.0, at: int = 3):
+    """Seven lines through X_TRUE, only their offsets uncertain (σ_q = 0.01, σ_α = 0: the
+    rigorous point is then the least-squares point of Horn 1.1(f), a closed form); line ``at``
+    moved by ``blunder`` σ across itself."""
+    rng = np.random.default_rng(11)
+    angles = np.linspace(0.0, np.pi, 7, endpoint=False) + 0.05
+    along = rng.uniform(-4, 4, 7)
+    e = rng.normal(0, SIGMA_Q, 7)
+    e[at] += blunder * SIGMA_Q
+    t = np.c_[np.cos(angles), np.sin(angles)]
+    nu = np.c_[-np.sin(angles), np.cos(angles)]
+    points = X_TRUE + along[:, None] * t + e[:, None] * nu
+    body = {"lines": [{"point": p.tolist(), "direction": d.tolist(), "sigma_offset": SIGMA_Q}
+                      for p, d in zip(points, t, strict=True)]}
+    return body, nu, points
+
+
+def _horn_point(nu, points, keep, prior=None):
+    """The least-squares point ν_i·X = ν_i·p_i over the lines ``keep`` (equal σ), with a
+    prior (index, mean, σ) as one more row."""
+    A, b = nu[keep] / SIGMA_Q, np.einsum("ij,ij->i", nu, points)[keep] / SIGMA_Q
+    if prior is not None:
+        j, mean, s = prior
+        A = np.vstack([A, np.eye(2)[j] / s])
+        b = np.append(b, mean / s)
+    x = np.linalg.lstsq(A, b, rcond=None)[0]
+    return x, np.linalg.inv(A.T @ A)
+
+
+def test_intersection2d_snooping_finds_an_8_sigma_line():
+    body, nu, points = _lines()
+    plain = client.post("/v1/fit/intersection2d", json=body).json()
+    x_all, _ = _horn_point(nu, points, np.arange(7))
+    np.testing.assert_allclose(plain["parameters"]["values"], x_all, atol=1e-9)
+    res = client.post("/v1/fit/intersection2d", json={**body, "options": {
+        "outliers": "snooping"}})
+    assert res.status_code == 200, res.text
+    doc = res.json()
+    assert [r["group"] for r in doc["outliers"]["removed"]] == [3]
+    keep = np.array([0, 1, 2, 4, 5, 6])
+    x, C = _horn_point(nu, points, keep)
+    np.testing.assert_allclose(doc["parameters"]["values"], x, atol=1e-9)
+    np.testing.assert_allclose(doc["covariance"]["theoretical"], C, rtol=1e-6, atol=1e-14)
+    assert doc["outliers"]["kept_indices"] == [i for g in keep for i in (2 * g, 2 * g + 1)]
+    # the removed line's test against the estimate without it: w = ν·(x̂ − p), σ_w² = σ_q² +
+    # ν C νᵀ (Förstner 6.5.1)
+    w = nu[3] @ (x - points[3])
+    z = -w / np.sqrt(SIGMA_Q ** 2 + nu[3] @ C @ nu[3])
+    assert doc["outliers"]["removed"][0]["final_test_statistic"] == pytest.approx(z, rel=1e-6)
+    assert abs(z) > 6
+
+
+def test_intersection2d_robust_downweights_the_line():
+    body, nu, points = _lines()
+    res = client.post("/v1/fit/intersection2d", json={**body, "options": {
+        "robust": {"norm": "biweight"}}})
+    assert res.status_code == 200, res.text
+    doc = res.json()
+    weights = doc["robust"]["weights"]
+    assert weights[3] < 0.05 and min(w for i, w in enumerate(weights) if i != 3) > 0.5
+    assert [e["group"] for e in doc["robust"]["excluded"]] == [3]
+    x, _ = _horn_point(nu, points, np.array([0, 1, 2, 4, 5, 6]))
+    np.testing.assert_allclose(doc["parameters"]["values"], x, atol=1e-9)
+
+
+def test_intersection2d_prior_and_variance_components():
+    body, nu, points = _lines(blunder=0.0)
+    res = client.post("/v1/fit/intersection2d", json={**body, "priors": {
+        "parameters": ["x"], "mean": [3.01], "covariance": {"sigmas": [0.002]}}})
+    assert res.status_code == 200, res.text
+    doc = res.json()
+    x, C = _horn_point(nu, points, np.arange(7), prior=(0, 3.01, 0.002))
+    np.testing.assert_allclose(doc["parameters"]["values"], x, atol=1e-9)
+    np.testing.assert_allclose(doc["covariance"]["theoretical"], C, rtol=1e-6, atol=1e-14)
+    assert "priors" in doc
+    # one component for all lines: its factor is the variance factor of the plain estimate
+    res = client.post("/v1/fit/intersection2d", json={**body, "options": {
+        "variance_components": {"components": {"all": list(range(7))}}}})
+    assert res.status_code == 200, res.text
+    x0, _ = _horn_point(nu, points, np.arange(7))
+    r = np.einsum("ij,ij->i", nu, points) - nu @ x0
+    s0 = float(r @ r) / SIGMA_Q ** 2 / 5
+    comp = res.json()["variance_components"]["components"]
+    assert comp[0]["variance"] == pytest.approx(s0, rel=1e-4)
+
+
+def test_intersection2d_refuses_ransac_naming_the_field():
+    body, _, _ = _lines()
+    res = client.post("/v1/fit/intersection2d", json={**body, "options": {
+        "ransac": {"seed": 1}}})
+    assert res.status_code == 422
+    assert any("ransac" in e["path"] for e in res.json()["errors"])
