@@ -10,14 +10,15 @@ from pydantic import Field, model_validator
 
 from .catalog import CatalogResponse
 from .common import (
+    EstimationOptions,
     FiniteFloat,
     Matrix,
     ParametersOfInterest,
     StrictModel,
-    TestOptions,
     Vector,
     exactly_one,
 )
+from .priors import Priors
 
 
 class PolynomialBasisSpec(StrictModel):
@@ -88,7 +89,17 @@ class BasisRequest(StrictModel):
                                 "covariance; none for sigmas/matrix).")
     confidence: FiniteFloat = Field(0.95, gt=0, lt=1, description="Level of the bands.")
     parameters_of_interest: ParametersOfInterest = None
-    options: TestOptions | None = None
+    priors: Priors | None = Field(None, description="Prior information (mean and covariance) "
+                                                   "on some coefficients (by name, e.g. `c0`, "
+                                                   "`a1`), one more observation group after "
+                                                   "the data; see `Priors`.")
+    options: EstimationOptions | None = Field(
+        None, description="Test options and the strategy: `outliers` (data snooping over the "
+                          "y_i), `robust` or `variance_components` (groups = observation "
+                          "indices). `ransac` is not offered (a 422 naming `options.ransac`): "
+                          "the model is linear, so least squares needs no start to find, and "
+                          "the dispatcher draws minimal samples only for point models; use "
+                          "`robust` or `outliers`.")
 
 
 class BasisResponse(CatalogResponse):

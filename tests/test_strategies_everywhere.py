@@ -110,3 +110,72 @@ def test_intersection2d_refuses_ransac_naming_the_field():
         "ransac": {"seed": 1}}})
     assert res.status_code == 422
     assert any("ransac" in e["path"] for e in res.json()["errors"])
+
+
+# ---------------------------------------------------------------- basis
+
+def _quadratic(blunder: float = 8.0, at: int = 5):
+    """y = 1 + 0.5 x − 0.2 x² at 12 abscissae, σ = 0.01, observation ``at`` off by
+    ``blunder`` σ."""
+    rng = np.random.default_rng(5)
+    x = np.linspace(-3.0, 4.0, 12)
+    y = 1 + 0.5 * x - 0.2 * x ** 2 + rng.normal(0, 0.01, 12)
+    y[at] += blunder * 0.01
+    return x, y, {"x": x.tolist(), "y": y.tolist(), "basis": {"kind": "polynomial",
+                                                             "degree": 2},
+                  "covariance": {"sigma": 0.01}, "predict_at": [-2.5, 0.0, 3.5]}
+
+
+def test_basis_snooping_finds_an_8_sigma_observation():
+    x, y, body = _quadratic()
+    res = client.post("/v1/fit/basis", json={**body, "options": {"outliers": "snooping"}})
+    assert res.status_code == 200, res.text
+    doc = res.json()
+    assert [r["group"] for r in doc["outliers"]["removed"]] == [5]
+    keep = np.delete(np.arange(12), 5)
+    p = np.polyfit(x[keep], y[keep], 2)                # numpy's own least squares
+    np.testing.assert_allclose(doc["prediction"]["value"], np.polyval(p, [-2.5, 0.0, 3.5]),
+                               atol=1e-10)
+    # the removed observation against the estimate without it: w = f(x5) − y5, σ_w² = σ² +
+    # a Σ aᵀ (Förstner 6.5.1), with Σ from the raw-power design of the kept points
+    V = np.vander(x[keep], 3)
+    C = 0.01 ** 2 * np.linalg.inv(V.T @ V)
+    a = np.vander(x[5:6], 3)[0]
+    z = -(a @ p - y[5]) / np.sqrt(0.01 ** 2 + a @ C @ a)
+    assert doc["outliers"]["removed"][0]["final_test_statistic"] == pytest.approx(z, rel=1e-6)
+
+
+def test_basis_robust_downweights_the_observation():
+    x, y, body = _quadratic()
+    res = client.post("/v1/fit/basis", json={**body, "options": {"robust": {
+        "norm": "biweight"}}})
+    assert res.status_code == 200, res.text
+    doc = res.json()
+    w = np.array(doc["robust"]["weights"])
+    assert w[5] < 0.05 and np.delete(w, 5).min() > 0.5
+    keep = np.delete(np.arange(12), 5)
+    p = np.polyfit(x[keep], y[keep], 2)
+    np.testing.assert_allclose(doc["prediction"]["value"], np.polyval(p, [-2.5, 0.0, 3.5]),
+                               atol=1e-10)
+
+
+def test_basis_prior_on_a_coefficient():
+    x = np.array([0, 0.5, 1, 1.5, 2, 3, 4, 5, 6, 8])
+    y = np.array([2.9946, 2.1137, 1.5564, 1.1842, 0.9473, 0.6548, 0.495, 0.3812, 0.3131, 0.198])
+    body = {"x": x.tolist(), "y": y.tolist(), "basis": {"kind": "exponential",
+                                                        "rates": [-1.0, -0.2]},
+            "covariance": {"sigma": 0.005},
+            "priors": {"parameters": ["a1"], "mean": [1.95], "covariance": {"sigmas": [0.01]}}}
+    res = client.post("/v1/fit/basis", json=body)
+    assert res.status_code == 200, res.text
+    A = np.c_[np.exp(-x), np.exp(-0.2 * x), ] / 0.005
+    A = np.vstack([A, [1 / 0.01, 0]])
+    b = np.append(y / 0.005, 1.95 / 0.01)
+    np.testing.assert_allclose(res.json()["parameters"]["values"],
+                               np.linalg.lstsq(A, b, rcond=None)[0], atol=1e-9)
+    np.testing.assert_allclose(res.json()["covariance"]["theoretical"],
+                               np.linalg.inv(A.T @ A), rtol=1e-8)
+    assert "priors" in res.json()
+    res = client.post("/v1/fit/basis", json={**body, "options": {"ransac": {"seed": 1}}})
+    assert res.status_code == 422
+    assert any("ransac" in e["path"] for e in res.json()["errors"])

@@ -8,15 +8,11 @@ from typing import Annotated, Any
 
 from fastapi import APIRouter, Body, Depends
 
-from engine.covariance import build_covariance
-from engine.gauss_markov import as_vector
-from engine.groups import Groups
-from engine.models.basis import fit_basis
 from schemas.basis import BasisRequest, BasisResponse
 
-from .. import convert
-from ..adapters.basis import basis_of
+from ..adapters.basis import basis_problem
 from ..documents.catalog import geometry_document
+from ..estimation import run
 from ..problems import json_safe
 from ..responses import ORJSONResponse
 from ..settings import Settings, get_settings
@@ -51,21 +47,8 @@ EXPONENTIAL_EXAMPLE = {
     "predict_at": [10.0]}
 
 
-def solve(req: BasisRequest) -> dict[str, Any]:
-    basis = basis_of(req.basis)
-    x = as_vector(req.x, None, ("x",), "x")
-    n = x.size
-    cov = None
-    if req.covariance is not None:
-        c = req.covariance
-        cov = build_covariance(n, Groups(n), sigma=c.sigma, sigmas=c.sigmas, matrix=c.matrix)
-    sigma_new = req.new_observation_sigma
-    if sigma_new is None:
-        sigma_new = 1.0 if req.covariance is None else req.covariance.sigma
-    result = fit_basis(x, req.y, basis, covariance=cov, predict_at=req.predict_at,
-                       new_observation_sigma=sigma_new, confidence=req.confidence,
-                       options=convert.options(req.options),
-                       parameters_of_interest=req.parameters_of_interest)
+def basis_document(result) -> dict[str, Any]:
+    """The catalog answer plus the predictions."""
     prediction = result.extras.pop("prediction", None)
     doc = geometry_document(result)
     if prediction is not None:
@@ -79,6 +62,10 @@ def solve(req: BasisRequest) -> dict[str, Any]:
                 "redundancy as degrees of freedom); `new_observation`: the same with the new "
                 "observation's variance σ² added (null when no σ is known)")}
     return doc
+
+
+def solve(req: BasisRequest) -> dict[str, Any]:
+    return run(basis_problem(req), req.options, basis_document)
 
 
 @router.post("/basis", response_model=BasisResponse, responses=ESTIMATION_ERRORS,
@@ -101,5 +88,8 @@ async def basis(
     with amplitudes and phases), `exponential` (given rates). `prediction` gives the function
     at `predict_at` with theoretical and empirical standard deviations and bands, and the
     prediction band of a new observation. A rank-deficient basis (a duplicate frequency or
-    rate, too few distinct x) is a 422 `rank_deficient` naming the coefficients."""
+    rate, too few distinct x) is a 422 `rank_deficient` naming the coefficients. Through the
+    one dispatcher: `options.outliers = "snooping"`, `options.robust`,
+    `options.variance_components` (groups = observation indices) and `priors` on
+    coefficients (`options.ransac` is refused: see the schema)."""
     return await estimate(lambda: solve(req), settings)

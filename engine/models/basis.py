@@ -31,6 +31,9 @@ from scipy import stats
 from ..covariance import ObservationCovariance, covariance_or_sigma
 from ..errors import InvalidInput, RankDeficient
 from ..gauss_markov import adjust_linear, as_vector
+from ..groups import Groups
+from ..priors import ParameterPrior, split_prior
+from ..problem import LinearProblem
 from ..result import EstimationResult, TestOptions
 from .base import GeometryBlock, present
 
@@ -331,11 +334,15 @@ def fit_basis(x, y, basis: Basis, *, covariance: ObservationCovariance | None = 
               predict_at: Sequence[float] | None = None,
               new_observation_sigma: float | None = None, confidence: float = 0.95,
               options: TestOptions | None = None,
-              parameters_of_interest: Sequence[str | int] | None = None) -> EstimationResult:
+              parameters_of_interest: Sequence[str | int] | None = None,
+              groups: Groups | None = None,
+              priors: ParameterPrior | None = None) -> EstimationResult:
     """Estimate the coefficients of ``basis`` from observations y(x) with ``covariance``;
     ``extras["prediction"]`` has the fitted function at ``predict_at`` with its theoretical
     and empirical standard deviations and bands at ``confidence`` (and, when
-    ``new_observation_sigma`` is given, the same for a new observation there)."""
+    ``new_observation_sigma`` is given, the same for a new observation there). ``groups``:
+    the observation groups (default one per y); ``priors``: a prior on some coefficients, one
+    more group after the data (``engine.priors``)."""
     xv = as_vector(x, None, ("x",), "x")
     yv = as_vector(y, xv.size, ("y",), "y")
     covariance = covariance_or_sigma(covariance, sigma, xv.size)   # σ for every y, if given
@@ -345,7 +352,8 @@ def fit_basis(x, y, basis: Basis, *, covariance: ObservationCovariance | None = 
     A = basis_design(basis, xv)
     names = basis.names
     try:
-        result = adjust_linear(A, yv, covariance=covariance, parameter_names=names,
+        result = adjust_linear(A, yv, covariance=covariance, groups=groups,
+                               parameter_names=names, priors=priors,
                                parameters_of_interest=parameters_of_interest, options=options)
     except RankDeficient as exc:
         raise explain_rank_deficiency(exc, basis) from None
@@ -422,6 +430,39 @@ def fit_basis(x, y, basis: Basis, *, covariance: ObservationCovariance | None = 
         result.extras["prediction"] = predict(basis, result, predict_at,
                                               new_observation_sigma, confidence)
     return result
+
+
+class BasisProblem(LinearProblem):
+    """A basis fit as an ``engine.problem.Problem``: the linear problem E(y) = A(x) c with
+    every y_i one group (``LinearProblem``: its tests of removed groups, Monte Carlo samples
+    and priors), each estimate by ``fit_basis`` (its geometry and predictions). The polynomial
+    domain is that of all x, so that re-estimates from a subset keep the coefficients'
+    meaning."""
+
+    def __init__(self, x, y, basis: Basis, *, covariance: ObservationCovariance | None = None,
+                 predict_at: Sequence[float] | None = None,
+                 new_observation_sigma: float | None = None, confidence: float = 0.95,
+                 options: TestOptions | None = None,
+                 parameters_of_interest: Sequence[str | int] | None = None,
+                 priors: ParameterPrior | None = None) -> None:
+        self.x = as_vector(x, None, ("x",), "x")
+        yv = as_vector(y, self.x.size, ("y",), "y")
+        if not 0 < confidence < 1:
+            raise InvalidInput(f"confidence must lie in (0, 1), got {confidence}",
+                               path=("confidence",))
+        self.basis = basis
+        super().__init__(basis_design(basis, self.x), yv, covariance=covariance,
+                         parameter_names=basis.names, options=options,
+                         parameters_of_interest=parameters_of_interest, priors=priors)
+        self.fit = {"predict_at": predict_at, "new_observation_sigma": new_observation_sigma,
+                    "confidence": confidence, "options": options,
+                    "parameters_of_interest": parameters_of_interest}
+
+    def _estimate(self, cov, groups, obs):
+        cov, groups, obs, prior = split_prior(self, cov, groups, obs)
+        sl = slice(None) if obs is None else obs
+        return fit_basis(self.x[sl], self.l[sl], self.basis, covariance=cov, groups=groups,
+                         priors=prior, **self.fit)
 
 
 def _amplitude_phase(basis: FourierBasis, c: np.ndarray) -> list[GeometryBlock]:
