@@ -82,8 +82,9 @@ class IntersectionRequest(StrictModel):
     options: EstimationOptions | None = Field(
         None, description="Test options and the strategy: `outliers` (data snooping over the "
                           "lines), `robust` or `variance_components` (groups = line indices). "
-                          "`ransac` is not offered (a 422 naming `options.ransac`): with two "
-                          "unknowns every pair of non-parallel lines is a minimal sample that "
-                          "fits exactly, and the dispatcher's RANSAC draws samples of points "
-                          "of a point model only; use `robust` (biweight) or `outliers`.")
+                          "`ransac` is not offered (a 422 naming `options.ransac`): the "
+                          "dispatcher draws minimal samples only through a point model's "
+                          "minimal solver, and the least-squares point of the lines (Horn "
+                          "1.1(f)) needs no start to be found; use `robust` (biweight) or "
+                          "`outliers`.")
     max_iterations: Annotated[int, Field(strict=True, ge=1, le=1000)] = 100

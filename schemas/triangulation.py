@@ -7,7 +7,15 @@ from typing import Annotated
 
 from pydantic import Field, model_validator
 
-from .common import FiniteFloat, Matrix, ParametersOfInterest, StrictModel, TestOptions, Vector
+from .common import (
+    EstimationOptions,
+    FiniteFloat,
+    Matrix,
+    ParametersOfInterest,
+    StrictModel,
+    Vector,
+)
+from .priors import Priors
 
 
 class Ray(StrictModel):
@@ -67,7 +75,18 @@ class TriangulationRequest(StrictModel):
         None, description="Start values {X, Y, Z} (default: the weighted ray midpoint, Förstner "
                           "(39.12) iterated with (39.21)).")
     parameters_of_interest: ParametersOfInterest = None
-    options: TestOptions | None = None
+    priors: Priors | None = Field(None, description="Prior information (mean and covariance) "
+                                                   "on X, Y and/or Z, one more observation "
+                                                   "group after the rays and views; see "
+                                                   "`Priors`.")
+    options: EstimationOptions | None = Field(
+        None, description="Test options and the strategy: `outliers` (data snooping over the "
+                          "rays and views), `robust` or `variance_components` (groups: the "
+                          "rays, then the views, numbered as in `diagnostics`). `ransac` is "
+                          "not offered (a 422 naming `options.ransac`): the dispatcher draws "
+                          "minimal samples only through a point model's minimal solver, and "
+                          "the weighted ray midpoint start converges from any consensus of "
+                          "rays; use `robust` (biweight) or `outliers`.")
     max_iterations: Annotated[int, Field(strict=True, ge=1, le=1000)] = 100
 
     @model_validator(mode="after")

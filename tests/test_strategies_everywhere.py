@@ -179,3 +179,97 @@ def test_basis_prior_on_a_coefficient():
     res = client.post("/v1/fit/basis", json={**body, "options": {"ransac": {"seed": 1}}})
     assert res.status_code == 422
     assert any("ransac" in e["path"] for e in res.json()["errors"])
+
+
+# ---------------------------------------------------------------- triangulation
+
+def _rot_y(a):
+    c, s = np.cos(a), np.sin(a)
+    return np.array([[c, 0, -s], [0, 1, 0], [s, 0, c]])
+
+
+def _views(blunder: float = 8.0, at: int = 2):
+    """Six cameras (f = 800 px) on an arc 5 m from X = (0.3, −0.2, 5), each looking at it;
+    image points with σ = 0.5 px noise, view ``at`` off by ``blunder`` σ in u."""
+    rng = np.random.default_rng(7)
+    K = np.array([[800.0, 0, 320], [0, 800, 240], [0, 0, 1]])
+    X = np.array([0.3, -0.2, 5.0])
+    Ps, pts = [], []
+    for k, a in enumerate(np.linspace(-0.5, 0.5, 6)):
+        R = _rot_y(a)
+        C = X - 5.0 * R.T @ np.array([0, 0, 1.0]) + np.array([0, 0.1 * k, 0])
+        P = K @ R @ np.c_[np.eye(3), -C]
+        q = P @ np.r_[X, 1]
+        x = q[:2] / q[2] + rng.normal(0, 0.5, 2)
+        if k == at:
+            x[0] += blunder * 0.5
+        Ps.append(P)
+        pts.append(x)
+    body = {"views": [{"P": P.tolist(), "point": x.tolist(), "sigma": 0.5}
+                      for P, x in zip(Ps, pts, strict=True)]}
+    return body, Ps, pts
+
+
+def _reprojection_fit(Ps, pts, keep):
+    """Maximum likelihood by scipy: min Σ |π(P_k X) − x_k|² over the views ``keep``."""
+    from scipy import optimize
+
+    def res(X):
+        out = []
+        for k in keep:
+            q = Ps[k] @ np.r_[X, 1]
+            out.append((q[:2] / q[2] - pts[k]) / 0.5)
+        return np.concatenate(out)
+
+    sol = optimize.least_squares(res, np.array([0.0, 0.0, 4.0]), xtol=1e-15, ftol=1e-15,
+                                 gtol=1e-15)
+    return sol.x, np.linalg.inv(sol.jac.T @ sol.jac)
+
+
+def test_triangulation_snooping_finds_an_8_sigma_view():
+    body, Ps, pts = _views()
+    res = client.post("/v1/fit/triangulation", json={**body, "options": {
+        "outliers": "snooping"}})
+    assert res.status_code == 200, res.text
+    doc = res.json()
+    assert [r["group"] for r in doc["outliers"]["removed"]] == [2]
+    X, C = _reprojection_fit(Ps, pts, [0, 1, 3, 4, 5])
+    np.testing.assert_allclose(doc["parameters"]["values"], X, atol=1e-8)
+    np.testing.assert_allclose(doc["covariance"]["theoretical"], C, rtol=1e-5)
+    # the removed view against the point without it (Förstner 6.5.1): d = π(P X̂) − x,
+    # D(d) = σ² I + J C Jᵀ, test statistic √(dᵀ D⁻¹ d / 2)
+    q = Ps[2] @ np.r_[X, 1]
+    d = q[:2] / q[2] - pts[2]
+    J = (Ps[2][:2, :3] - np.outer(q[:2] / q[2], Ps[2][2, :3])) / q[2]
+    S = 0.25 * np.eye(2) + J @ C @ J.T
+    t = np.sqrt(d @ np.linalg.solve(S, d) / 2)
+    assert doc["outliers"]["removed"][0]["final_test_statistic"] == pytest.approx(t, rel=1e-5)
+
+
+def test_triangulation_robust_downweights_the_view_and_a_prior_applies():
+    body, Ps, pts = _views()
+    res = client.post("/v1/fit/triangulation", json={**body, "options": {
+        "robust": {"norm": "biweight"}}})
+    assert res.status_code == 200, res.text
+    doc = res.json()
+    w = np.array(doc["robust"]["weights"])
+    assert w[2] < 0.05 and np.delete(w, 2).min() > 0.5
+    X, _ = _reprojection_fit(Ps, pts, [0, 1, 3, 4, 5])
+    np.testing.assert_allclose(doc["parameters"]["values"], X, atol=1e-8)
+    # a prior on Z: the ML point of the clean views with the prior as one more residual
+    body, Ps, pts = _views(blunder=0.0)
+    res = client.post("/v1/fit/triangulation", json={**body, "priors": {
+        "parameters": ["Z"], "mean": [5.01], "covariance": {"sigmas": [0.002]}}})
+    assert res.status_code == 200, res.text
+    from scipy import optimize
+
+    def r(X):
+        out = [(Ps[k] @ np.r_[X, 1])[:2] / (Ps[k] @ np.r_[X, 1])[2] - pts[k] for k in range(6)]
+        return np.r_[np.concatenate(out) / 0.5, (X[2] - 5.01) / 0.002]
+
+    sol = optimize.least_squares(r, np.array([0.0, 0.0, 4.0]), xtol=1e-15, ftol=1e-15,
+                                 gtol=1e-15)
+    np.testing.assert_allclose(res.json()["parameters"]["values"], sol.x, atol=1e-8)
+    bad = client.post("/v1/fit/triangulation", json={**body, "options": {"ransac": {}}})
+    assert bad.status_code == 422
+    assert any("ransac" in e["path"] for e in bad.json()["errors"])

@@ -8,18 +8,12 @@ from typing import Annotated, Any
 
 from fastapi import APIRouter, Body, Depends
 
-from engine.errors import InvalidInput
-from engine.models.triangulation import (
-    PARAMETER_NAMES,
-    RayObservation,
-    ViewObservation,
-    triangulate,
-)
 from schemas.catalog import CatalogResponse
 from schemas.triangulation import TriangulationRequest
 
-from .. import convert
+from ..adapters.triangulation import triangulation_problem
 from ..documents.catalog import geometry_document
+from ..estimation import run
 from ..responses import ORJSONResponse
 from ..settings import Settings, get_settings
 from .common import ESTIMATION_ERRORS, estimate
@@ -51,28 +45,8 @@ RAYS_EXAMPLE = {
     ]}
 
 
-def _start(start: dict[str, float] | None) -> list[float] | None:
-    if start is None:
-        return None
-    unknown = [k for k in start if k not in PARAMETER_NAMES]
-    if unknown:
-        raise InvalidInput(f"unknown parameter '{unknown[0]}' (parameters: X, Y, Z)",
-                           path=("start", unknown[0]))
-    missing = [k for k in PARAMETER_NAMES if k not in start]
-    if missing:
-        raise InvalidInput(f"start values needed for X, Y and Z; missing: {', '.join(missing)}",
-                           path=("start",))
-    return [start[k] for k in PARAMETER_NAMES]
-
-
-def run(req: TriangulationRequest) -> dict[str, Any]:
-    rays = [RayObservation(**r.model_dump()) for r in req.rays or []]
-    views = [ViewObservation(**v.model_dump()) for v in req.views or []]
-    result = triangulate(rays, views, start=_start(req.start),
-                         options=convert.options(req.options),
-                         parameters_of_interest=req.parameters_of_interest,
-                         max_iterations=req.max_iterations)
-    return geometry_document(result)
+def solve(req: TriangulationRequest) -> dict[str, Any]:
+    return run(triangulation_problem(req), req.options, geometry_document)
 
 
 @router.post("/triangulation", response_model=CatalogResponse, responses=ESTIMATION_ERRORS,
@@ -93,5 +67,8 @@ async def triangulation(
     matrix, and `precision`: the rule of thumb of Förstner (38.14) (predicted lateral and depth
     standard deviations) beside the achieved ones. Fewer than two rays, parallel rays (point
     at infinity, with the parallax angle), a zero baseline and a point behind a camera are
-    answered with 422."""
-    return await estimate(lambda: run(req), settings)
+    answered with 422. Through the one dispatcher: `options.outliers = "snooping"` removes
+    rejected rays or views one by one, `options.robust` downweights them,
+    `options.variance_components` estimates one factor per named set (e.g. rays and views),
+    `priors` adds prior knowledge of X, Y, Z (`options.ransac` is refused: see the schema)."""
+    return await estimate(lambda: solve(req), settings)

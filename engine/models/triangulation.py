@@ -29,7 +29,7 @@ relative to |f|, which is ≈ 0 for the reduced ray observations.)"""
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from scipy import linalg, stats
@@ -43,7 +43,9 @@ from ..errors import (
 )
 from ..gauss_helmert import ObservationBlock, fit_gauss_helmert_blocks
 from ..groups import Groups
-from ..manifolds import tangent_basis
+from ..manifolds import ParameterSpace, tangent_basis
+from ..priors import ParameterPrior, attach_prior, prior_group, prior_prediction, split_prior
+from ..problem import _PointRows
 from ..propagation.common import finite_array
 from ..result import EstimationResult, TestOptions
 from .base import GeometryBlock, present
@@ -228,14 +230,21 @@ def projection_model(obs: list[_Obs]):
     return f, jac
 
 
-def triangulation_block(obs: list[_Obs], path: tuple = ("observed",)) -> ObservationBlock:
+def observation_covariance(obs: list[_Obs]) -> ObservationCovariance:
+    """The 2×2 blocks of the rays' and views' observations, one group per ray or view."""
+    n = len(obs)
+    return ObservationCovariance("blocks", 2 * n, blocks={2: np.array([o.cov for o in obs])},
+                                 groups=Groups.uniform(n, 2))
+
+
+def triangulation_block(obs: list[_Obs], path: tuple = ("observed",),
+                        covariance: ObservationCovariance | None = None) -> ObservationBlock:
     """g_k(X, y_k) = f_k(X) − y_k = 0: a Gauss–Markov model written as Gauss–Helmert (B = −I),
     so that v_g = v = fitted − observed and the constraint groups are the observations (one
-    group of two per ray or view)."""
+    group of two per ray or view). ``covariance``: instead of the observations' own."""
     f, jac = projection_model(obs)
     n = len(obs)
-    cov = ObservationCovariance("blocks", 2 * n, blocks={2: np.array([o.cov for o in obs])},
-                                groups=Groups.uniform(n, 2))
+    cov = observation_covariance(obs) if covariance is None else covariance
     minus_identity = np.broadcast_to(-np.eye(2), (n, 2, 2))
     return ObservationBlock(lambda x, Y: f(x) - Y, lambda x, Y: jac(x),
                             lambda x, Y: minus_identity, np.array([o.observed for o in obs]),
@@ -401,10 +410,26 @@ def triangulate(rays: Sequence[RayObservation] | None = None,
     the point, per-ray depths and distances, the parallax, and the rule-of-thumb precision
     (Förstner ch. 38) beside the achieved one. Degenerate configurations (parallel rays, zero
     baseline, a point behind a camera) raise ``DegenerateConfiguration``."""
-    obs = ray_observations(rays, views)
+    return triangulate_observations(ray_observations(rays, views),
+                                    ("rays",) if rays else ("views",), start=start,
+                                    options=options,
+                                    parameters_of_interest=parameters_of_interest,
+                                    max_iterations=max_iterations, tolerance=tolerance)
+
+
+def triangulate_observations(obs: list[_Obs], path: tuple, *,
+                             start: Sequence[float] | None = None,
+                             options: TestOptions | None = None,
+                             parameters_of_interest: Sequence[str | int] | None = None,
+                             max_iterations: int = 100, tolerance: float = 1e-8,
+                             covariance: ObservationCovariance | None = None,
+                             priors: ParameterPrior | None = None) -> EstimationResult:
+    """``triangulate`` of prepared observations (``ray_observations``); ``path`` names them in
+    errors, ``covariance`` replaces theirs (a strategy's rescaled one), ``priors``: a prior on
+    X, Y and/or Z, one more group after the observations (``engine.priors``)."""
     if len(obs) < 2:
         raise NotEnoughObservations(f"a triangulation needs at least 2 rays or views, got "
-                                    f"{len(obs)}", path=("rays",) if rays else ("views",))
+                                    f"{len(obs)}", path=path)
     opts = options or TestOptions()
     par = _parallax(obs)
     k_crit = float(stats.norm.isf(opts.alpha / 2))
@@ -416,7 +441,7 @@ def triangulate(rays: Sequence[RayObservation] | None = None,
             f"zero baseline: all {len(obs)} projection centres coincide (at "
             f"{np.round(centers[0], 9).tolist()}), so only the direction of the point is "
             f"observed and its depth is undetermined (largest parallax angle "
-            f"{par['max_angle']:.3g} rad)", path=("rays",) if rays else ("views",),
+            f"{par['max_angle']:.3g} rad)", path=path,
             parallax_angle=par["max_angle"])
     if par["max_significance"] < k_crit:
         a, b = par["most_significant_between"]
@@ -427,7 +452,7 @@ def triangulate(rays: Sequence[RayObservation] | None = None,
             f"{par['angle_of_most_significant']:.3g} rad between {a} and {b}, is "
             f"{par['max_significance']:.3g} times its standard deviation "
             f"{par['std_of_most_significant']:.3g} rad (critical value {k_crit:.3g})",
-            path=("rays",) if rays else ("views",), parallax_angle=par["max_angle"],
+            path=path, parallax_angle=par["max_angle"],
             parallax_significance=par["max_significance"])
     X0 = _start(obs) if start is None else finite_array(start, ("start",), "start", (3,))
     depth0 = _depths(obs, X0)
@@ -438,11 +463,11 @@ def triangulate(rays: Sequence[RayObservation] | None = None,
             f"{_label(obs[i])} (depth {depth0[i]:.4g} along its viewing direction): the rays do "
             "not meet in front of their centres (diverging rays, or a direction pointing away "
             "from the point)", path=obs[i].path, depth=float(depth0[i]))
-    result = fit_gauss_helmert_blocks([triangulation_block(obs)], X0,
+    result = fit_gauss_helmert_blocks([triangulation_block(obs, covariance=covariance)], X0,
                                       parameter_names=list(PARAMETER_NAMES),
                                       parameters_of_interest=parameters_of_interest,
                                       options=options, max_iterations=max_iterations,
-                                      tolerance=tolerance)
+                                      tolerance=tolerance, priors=priors)
     depth = _depths(obs, result.values)
     if np.any(depth <= 0):
         i = int(np.argmin(depth))
@@ -487,3 +512,51 @@ def _geometry(obs: list[_Obs], X: np.ndarray, result: EstimationResult, par: dic
         "condition": float(ev[-1] / ev[0]), "precision": precision,
         "all_in_front": bool(np.all(depth > 0))})
     return [point]
+
+
+class TriangulationProblem(_PointRows):
+    """The triangulation as an ``engine.problem.Problem``: one group of two per ray or view
+    (rays first), so that data snooping, robust estimation, priors, variance components and
+    the Monte Carlo check of the dispatcher apply. Re-estimates start from the weighted ray
+    midpoint of the kept rays (or ``start``)."""
+
+    def __init__(self, rays: Sequence[RayObservation] | None = None,
+                 views: Sequence[ViewObservation] | None = None, *,
+                 start: Sequence[float] | None = None, options: TestOptions | None = None,
+                 parameters_of_interest: Sequence[str | int] | None = None,
+                 max_iterations: int = 100, priors: ParameterPrior | None = None) -> None:
+        self.obs = ray_observations(rays, views)
+        self.path = ("rays",) if rays else ("views",)
+        n = len(self.obs)
+        if n < 2:
+            raise NotEnoughObservations(f"a triangulation needs at least 2 rays or views, got "
+                                        f"{n}", path=self.path)
+        self.groups = Groups.uniform(n, 2)
+        self.cov = observation_covariance(self.obs)
+        self.common = {"start": start, "options": options,
+                       "parameters_of_interest": parameters_of_interest,
+                       "max_iterations": max_iterations}
+        attach_prior(self, priors, list(PARAMETER_NAMES), options)
+
+    def _estimate(self, cov, groups, obs):
+        cov, groups, obs, prior = split_prior(self, cov, groups, obs)
+        rows = range(len(self.obs)) if obs is None else obs[::2] // 2
+        kept = [self.obs[int(i)] for i in rows]
+        return self._remember(triangulate_observations(kept, self.path, covariance=cov,
+                                                       priors=prior, **self.common),
+                              len(kept), prior)
+
+    def predict(self, result, g):
+        """Ray or view g (not used in ``result``) against the point: w = f_g(X̂) − y_g, D(w) =
+        Σ_g + J Σ_X̂X̂ Jᵀ (Förstner 6.5.1, first order; J = ∂f_g/∂X)."""
+        if g == prior_group(self):
+            return prior_prediction(self.prior, self.prior_names, result)
+        o = self.obs[int(g)]
+        f, jac = projection_model([o])
+        X = np.asarray(result.values, dtype=float)
+        return self._point_test(result, g, ParameterSpace.euclidean_space(3), X,
+                                f(X)[0] - o.observed, -np.eye(2), jac(X)[0])
+
+    def _set_observations(self, values):
+        V = values.reshape(-1, 2)
+        self.obs = [replace(o, observed=v.copy()) for o, v in zip(self.obs, V, strict=True)]
