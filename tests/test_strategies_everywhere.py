@@ -273,3 +273,102 @@ def test_triangulation_robust_downweights_the_view_and_a_prior_applies():
     bad = client.post("/v1/fit/triangulation", json={**body, "options": {"ransac": {}}})
     assert bad.status_code == 422
     assert any("ransac" in e["path"] for e in bad.json()["errors"])
+
+
+# ---------------------------------------------------------------- camera
+
+def _camera(blunder: float = 8.0, at: int = 4):
+    """A camera (f = 900 px, principal point (330, 250)) 6 m from twelve points in a 2 m
+    box, image points with σ = 0.5 px, point ``at`` off by ``blunder`` σ in v."""
+    rng = np.random.default_rng(9)
+    K = np.array([[900.0, 0, 330], [0, 900, 250], [0, 0, 1]])
+    R = _rot_y(0.2)
+    C = np.array([0.5, -0.3, -6.0])
+    P = K @ R @ np.c_[np.eye(3), -C]
+    X = rng.uniform(-1, 1, (12, 3))
+    q = np.c_[X, np.ones(12)] @ P.T
+    x = q[:, :2] / q[:, 2:] + rng.normal(0, 0.5, (12, 2))
+    x[at, 1] += blunder * 0.5
+    return X, x, {"points_3d": X.tolist(), "points_2d": x.tolist(),
+                  "covariance": {"sigma": 0.5}}
+
+
+def _dlt_by_scipy(X, x, keep):
+    """Maximum likelihood by scipy with p34 = 1 (11 unknowns): the unit p with the points in
+    front, and the covariance of the projection of each point (gauge-free)."""
+    from scipy import optimize
+
+    def proj(theta, pts):
+        P = np.append(theta, 1.0).reshape(3, 4)
+        q = np.c_[pts, np.ones(len(pts))] @ P.T
+        return q[:, :2] / q[:, 2:]
+
+    A = []
+    for Xi, xi in zip(X[keep], x[keep], strict=True):
+        h = np.r_[Xi, 1]
+        A += [np.r_[h, 0 * h, -xi[0] * h], np.r_[0 * h, h, -xi[1] * h]]
+    p0 = np.linalg.svd(np.array(A))[2][-1]
+    sol = optimize.least_squares(lambda t: ((proj(t, X[keep]) - x[keep]) / 0.5).ravel(),
+                                 p0[:11] / p0[11], xtol=1e-15, ftol=1e-15, gtol=1e-15)
+    p = np.append(sol.x, 1.0)
+    p = p / np.linalg.norm(p)
+    if (np.c_[X, np.ones(len(X))] @ p.reshape(3, 4)[2]).sum() < 0:
+        p = -p
+    Ct = np.linalg.inv(sol.jac.T @ sol.jac)
+
+    def proj_cov(Xi):
+        J = np.array([(proj(sol.x + e, Xi[None])[0] - proj(sol.x - e, Xi[None])[0]) / 2e-7
+                      for e in np.eye(11) * 1e-7]).T          # central differences
+        return J @ Ct @ J.T, proj(sol.x, Xi[None])[0]
+
+    return p, proj_cov
+
+
+def test_camera_snooping_finds_an_8_sigma_point_and_robust_downweights_it():
+    X, x, body = _camera()
+    res = client.post("/v1/fit/camera", json={**body, "options": {"outliers": "snooping"}})
+    assert res.status_code == 200, res.text
+    doc = res.json()
+    assert [r["group"] for r in doc["outliers"]["removed"]] == [4]
+    keep = np.delete(np.arange(12), 4)
+    p, proj_cov = _dlt_by_scipy(X, x, keep)
+    np.testing.assert_allclose(doc["parameters"]["values"], p, atol=1e-9)
+    S, u = proj_cov(X[4])
+    d = u - x[4]
+    t = np.sqrt(d @ np.linalg.solve(0.25 * np.eye(2) + S, d) / 2)
+    assert doc["outliers"]["removed"][0]["final_test_statistic"] == pytest.approx(t, rel=1e-4)
+    res = client.post("/v1/fit/camera", json={**body, "options": {"robust": {
+        "norm": "biweight"}}})
+    assert res.status_code == 200, res.text
+    doc = res.json()
+    # 11 parameters from 12 points: redundancy numbers near 1/2 take the blunder's argument
+    # down to ≈ 8σ·√r / √2 per component; it gets the least weight and the outlier test
+    # against the robust fit excludes it
+    w = np.array(doc["robust"]["weights"])
+    assert int(np.argmin(w)) == 4 and w[4] < 0.4
+    assert [e["group"] for e in doc["robust"]["excluded"]] == [4]
+    np.testing.assert_allclose(doc["parameters"]["values"], p, atol=1e-9)
+
+
+def test_camera_refuses_priors_and_ransac_naming_the_field():
+    _, _, body = _camera()
+    for extra, field in (({"priors": {"parameters": ["p11"], "mean": [0.1],
+                                      "covariance": {"sigmas": [1.0]}}}, "priors"),
+                         ({"options": {"ransac": {}}}, "ransac")):
+        res = client.post("/v1/fit/camera", json={**body, **extra})
+        assert res.status_code == 422
+        assert any(field in e["path"] for e in res.json()["errors"])
+
+
+def test_camera_one_variance_component_is_the_variance_factor():
+    # with one component REML's fixed point is σ̂0² = Ω/R of the plain estimate (Förstner ch. 8)
+    X, x, body = _camera(blunder=0.0)
+    plain = client.post("/v1/fit/camera", json=body).json()
+    res = client.post("/v1/fit/camera", json={**body, "options": {"variance_components": {
+        "components": {"all": list(range(12))}}}})
+    assert res.status_code == 200, res.text
+    p, proj_cov = _dlt_by_scipy(X, x, np.arange(12))
+    omega = sum(float(np.sum((proj_cov(X[i])[1] - x[i]) ** 2)) for i in range(12)) / 0.25
+    assert plain["variance_factor"]["estimate"] == pytest.approx(omega / 13, rel=1e-6)
+    comp = res.json()["variance_components"]["components"][0]
+    assert comp["variance"] == pytest.approx(omega / 13, rel=1e-4)

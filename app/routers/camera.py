@@ -8,15 +8,12 @@ from typing import Annotated, Any
 
 from fastapi import APIRouter, Body, Depends
 
-from engine.errors import InvalidInput
-from engine.gauss_markov import as_matrix
-from engine.models.camera import calibrate_camera
 from schemas.camera import CameraRequest
 from schemas.catalog import CatalogResponse
 
-from .. import convert
-from ..adapters.points import point_covariance
+from ..adapters.camera import camera_problem
 from ..documents.catalog import geometry_document
+from ..estimation import run
 from ..responses import ORJSONResponse
 from ..settings import Settings, get_settings
 from .common import ESTIMATION_ERRORS, estimate
@@ -39,20 +36,8 @@ EXAMPLE = {
 }
 
 
-def run(req: CameraRequest) -> dict[str, Any]:
-    n = len(req.points_3d)
-    cov2 = point_covariance(req.covariance, n, 2, path=("covariance",))
-    cov3 = point_covariance(req.covariance_3d, n, 3, path=("covariance_3d",))
-    start = None
-    if req.start is not None:
-        start = as_matrix(req.start, ("start",), "start")
-        if start.shape != (3, 4):
-            raise InvalidInput(f"start must be a 3×4 matrix, got shape {start.shape}",
-                               path=("start",))
-    result = calibrate_camera(req.points_3d, req.points_2d, cov2, cov3, predict=req.predict,
-                              start=start, options=convert.options(req.options),
-                              max_iterations=req.max_iterations)
-    return geometry_document(result)
+def solve(req: CameraRequest) -> dict[str, Any]:
+    return run(camera_problem(req), req.options, geometry_document)
 
 
 @router.post("/camera", response_model=CatalogResponse, responses=ESTIMATION_ERRORS,
@@ -71,5 +56,8 @@ async def camera(
     rotation) and the projection centre C with their joint covariance; `geometry.projection`
     the depth-normalised P; `geometry.predicted` the projections of `predict` points with
     their covariance. Fewer than 6 points, coplanar or collinear 3D points are answered with
-    422."""
-    return await estimate(lambda: run(req), settings)
+    422. Through the one dispatcher: `options.outliers = "snooping"` removes rejected
+    correspondences one by one, `options.robust` downweights them,
+    `options.variance_components` estimates one factor per named set of correspondences
+    (`priors` and `options.ransac` are refused: see the schema)."""
+    return await estimate(lambda: solve(req), settings)

@@ -41,6 +41,7 @@ from ..errors import (
 from ..gauss_helmert import ObservationBlock, fit_gauss_helmert
 from ..groups import Groups
 from ..manifolds import ParameterSpace, UnitVector
+from ..problem import _PointRows, group_test
 from ..result import EstimationResult, TestOptions
 from .base import GeometryBlock, as_points, point_weights, present
 
@@ -311,11 +312,15 @@ def calibrate_camera(points_3d, points_2d, covariance_2d: ObservationCovariance 
                      covariance_3d: ObservationCovariance | None = None, *,
                      predict: Sequence[Sequence[float]] | None = None,
                      start: np.ndarray | None = None, options: TestOptions | None = None,
-                     max_iterations: int = 100, tolerance: float = 1e-8) -> EstimationResult:
+                     max_iterations: int = 100, tolerance: float = 1e-8,
+                     covariance: ObservationCovariance | None = None) -> EstimationResult:
     """Projection matrix from ≥ 6 correspondences (image points with their 2×2 covariances,
     default σ = 1; 3D points fixed, or observed with ``covariance_3d``), with full
     self-diagnosis per point and ``extras["geometry"]``: ``camera`` (K, R, C with their joint
-    covariance), ``projection`` (P/|m3|) and, for ``predict`` points, their projections."""
+    covariance), ``projection`` (P/|m3|) and, for ``predict`` points, their projections.
+    ``covariance``: the 5×5 blocks of [X, Y, Z, u, v] per point instead of the two covariances
+    (a strategy's rescaled ones; the 3D points count as observed where their block is not
+    zero)."""
     X = as_points(points_3d, 3, ("points_3d",))
     x = as_points(points_2d, 2, ("points_2d",))
     n = len(X)
@@ -325,8 +330,15 @@ def calibrate_camera(points_3d, points_2d, covariance_2d: ObservationCovariance 
         raise NotEnoughObservations(f"a DLT camera calibration needs at least {MIN_POINTS} "
                                     f"points (11 parameters, 2 equations per point), got {n}",
                                     path=("points_3d",))
-    S2 = _blocks(covariance_2d, n, 2) if covariance_2d is not None else \
-        np.broadcast_to(np.eye(2), (n, 2, 2)).copy()
+    if covariance is not None:
+        B5 = _blocks(covariance, n, 5)
+        S2, S3 = B5[:, 3:, 3:].copy(), B5[:, :3, :3].copy()
+        observed_3d = bool(np.any(S3))
+    else:
+        S2 = _blocks(covariance_2d, n, 2) if covariance_2d is not None else \
+            np.broadcast_to(np.eye(2), (n, 2, 2)).copy()
+        S3 = _blocks(covariance_3d, n, 3)
+        observed_3d = covariance_3d is not None
     bad = np.flatnonzero(np.linalg.eigvalsh(S2)[:, 0] <= 0)
     if bad.size:
         raise InvalidCovariance(f"the covariance of image point {int(bad[0])} is not positive "
@@ -336,9 +348,8 @@ def calibrate_camera(points_3d, points_2d, covariance_2d: ObservationCovariance 
                                             groups=Groups.uniform(n, 2), allow_singular=True),
                       n, 2)
     P0, info = dlt(X, x, w)
-    S3 = _blocks(covariance_3d, n, 3)
     opts = options or TestOptions()
-    if covariance_3d is not None:
+    if observed_3d:
         _planarity(X, S3, opts.alpha)
     T, U = info["T"], info["U"]
     if start is not None:
@@ -413,3 +424,60 @@ def _geometry(p: np.ndarray, Xfit: np.ndarray, predict) -> list[GeometryBlock]:
             "image points [u, v] of the requested 3D points (taken as exact) projected with "
             "the estimated P; covariance over all of them, order [u_0, v_0, u_1, …]"))
     return blocks
+
+
+class CameraProblem(_PointRows):
+    """The calibration as an ``engine.problem.Problem``: one group per correspondence (its
+    [X, Y, Z, u, v], the 3D part zero when the 3D points are fixed), so that data snooping,
+    robust estimation, variance components and the Monte Carlo check of the dispatcher apply.
+    Every re-estimate starts from the DLT of its points (or ``start``)."""
+
+    def __init__(self, points_3d, points_2d, covariance_2d: ObservationCovariance | None = None,
+                 covariance_3d: ObservationCovariance | None = None, *,
+                 predict: Sequence[Sequence[float]] | None = None,
+                 start: np.ndarray | None = None, options: TestOptions | None = None,
+                 max_iterations: int = 100) -> None:
+        self.X = as_points(points_3d, 3, ("points_3d",))
+        self.x = as_points(points_2d, 2, ("points_2d",))
+        n = len(self.X)
+        if len(self.x) != n:
+            raise InvalidInput(f"{n} 3D points but {len(self.x)} image points",
+                               path=("points_2d",))
+        S2 = _blocks(covariance_2d, n, 2) if covariance_2d is not None else \
+            np.broadcast_to(np.eye(2), (n, 2, 2)).copy()
+        Sigma = np.zeros((n, 5, 5))
+        Sigma[:, :3, :3] = _blocks(covariance_3d, n, 3)
+        Sigma[:, 3:, 3:] = S2
+        self.groups = Groups.uniform(n, 5)
+        self.cov = ObservationCovariance("blocks", 5 * n, blocks={5: Sigma},
+                                         groups=self.groups, allow_singular=True)
+        self.args = (covariance_2d, covariance_3d)
+        self.common = {"predict": predict, "start": start, "options": options,
+                       "max_iterations": max_iterations}
+
+    def _estimate(self, cov, groups, obs):
+        if obs is None and cov is self.cov:          # as asked: the request's own covariances
+            return self._remember(calibrate_camera(self.X, self.x, *self.args, **self.common),
+                                  len(self.X))
+        rows = slice(None) if obs is None else obs[::5] // 5
+        X, x = self.X[rows], self.x[rows]
+        return self._remember(calibrate_camera(X, x, covariance=cov, **self.common), len(X))
+
+    def predict(self, result, g):
+        """Correspondence g (not used in ``result``) against the camera: w = π(P̂ X̃_g) − x_g,
+        D(w) = B Σ_g Bᵀ + A Σ_p̂p̂ Aᵀ with B = [∂π/∂X, −I], A = ∂π/∂p (Förstner 6.5.1, first
+        order; Σ_p̂p̂ of the unit p in the original units)."""
+        P = np.asarray(result.values, dtype=float).reshape(3, 4)
+        Xg, xg = self.X[int(g)], self.x[int(g)]
+        q = P @ np.r_[Xg, 1.0]
+        w = q[:2] / q[2] - xg
+        Jpi = np.array([[1 / q[2], 0, -q[0] / q[2] ** 2], [0, 1 / q[2], -q[1] / q[2] ** 2]])
+        B = np.c_[Jpi @ P[:, :3], -np.eye(2)]
+        A = projection_jacobian(P, Xg)[0]
+        one, sub = self.cov.subset(self.groups, [int(g)])
+        S = one.group_blocks(sub)[5][0]
+        return group_test(w, B @ S @ B.T + A @ result.covariance_theoretical @ A.T)
+
+    def _set_observations(self, values):
+        V = values.reshape(-1, 5)
+        self.X, self.x = V[:, :3].copy(), V[:, 3:].copy()
