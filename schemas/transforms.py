@@ -73,7 +73,14 @@ class Transform3DRequest(TransformRequest):
             "Plane correspondences beside or instead of the points (rigid, similarity and "
             "affine; Förstner ch. 19.5/21). Each pair is one observation group with three "
             "constraints, listed after the point pairs in the diagnostics. An affinity needs "
-            "e.g. 4 planes in general position, or 3 points and 3 planes."))
+            "e.g. 4 planes in general position, or 3 points and 3 planes. With planes, "
+            "`options` offers `outliers`, `robust` and `variance_components` over the point "
+            "and plane pairs; `options.ransac` does not (a 422 naming `options.ransac`): its "
+            "minimal samples are drawn from point pairs through their minimal solver, which "
+            "plane pairs do not have. There is no `priors` field (a 422 naming `priors`): "
+            "the parameters are estimated on the rotation manifold and reported in the "
+            "original frame from the centred estimate, so a Gaussian on their components is "
+            "not a distribution of the estimated quantities."))
 
     @model_validator(mode="after")
     def _points_or_planes(self):

@@ -367,8 +367,89 @@ def test_camera_one_variance_component_is_the_variance_factor():
     res = client.post("/v1/fit/camera", json={**body, "options": {"variance_components": {
         "components": {"all": list(range(12))}}}})
     assert res.status_code == 200, res.text
-    p, proj_cov = _dlt_by_scipy(X, x, np.arange(12))
+    _, proj_cov = _dlt_by_scipy(X, x, np.arange(12))
     omega = sum(float(np.sum((proj_cov(X[i])[1] - x[i]) ** 2)) for i in range(12)) / 0.25
     assert plain["variance_factor"]["estimate"] == pytest.approx(omega / 13, rel=1e-6)
     comp = res.json()["variance_components"]["components"][0]
     assert comp["variance"] == pytest.approx(omega / 13, rel=1e-4)
+
+
+# ---------------------------------------------------------------- transform3d with planes
+
+_PLANE_SIGMA = [[2.5e-7, 0, 0, 0], [0, 2.5e-7, 0, 0], [0, 0, 2.5e-7, 0], [0, 0, 0, 4e-6]]
+
+
+def _planes_body(blunder: float = 12.0, at: int = 2):
+    """A rigid motion (rotation 0.6435 rad about z, translation (512.3, 1043.8, 97.2)) from
+    four point pairs (target σ = 3 mm) and four plane pairs (target normals σ = 0.5 mrad,
+    distances σ = 2 mm); plane ``at``'s distance off by ``blunder`` σ (12 σ: one of the
+    pair's three constraints, its redundancy well below 1, carries it, so that 8 σ is not
+    reliably detectable here; Baarda's δ0 = 4.13 applies to the normalised residual)."""
+    rng = np.random.default_rng(15)
+    c, s = 0.8, 0.6
+    R = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
+    t = np.array([512.3, 1043.8, 97.2])
+    src = np.array([[0, 0, 0], [10, 0, 0.5], [10, 8, 1.2], [0, 8, 0.3]])
+    tgt = src @ R.T + t + rng.normal(0, 0.003, (4, 3))
+    ns = np.array([[0, 0, 1.0], [1, 0, 0], [0, 1, 0], [0, 0.6, 0.8]])
+    ds = np.array([0.0, 10.0, 8.0, 4.0])
+    planes = []
+    for k, (n, d) in enumerate(zip(ns, ds, strict=True)):
+        nt = R @ n + rng.normal(0, 0.0005, 3)
+        nt /= np.linalg.norm(nt)
+        dt = d + (R @ n) @ t + rng.normal(0, 0.002) + (blunder * 0.002 if k == at else 0)
+        planes.append({"source": [*n.tolist(), d], "target": [*nt.tolist(), dt],
+                       "target_covariance": _PLANE_SIGMA})
+    return {"kind": "rigid", "source": src.tolist(), "target": tgt.tolist(),
+            "target_covariance": {"sigma": 0.003}, "planes": planes}
+
+
+def test_transform3d_planes_snooping_finds_an_8_sigma_plane():
+    body = _planes_body()
+    res = client.post("/v1/fit/transform3d", json={**body, "options": {
+        "outliers": "snooping"}})
+    assert res.status_code == 200, res.text
+    doc = res.json()
+    assert [r["group"] for r in doc["outliers"]["removed"]] == [4 + 2]   # points first
+    # re-fit without the blundered plane: the same endpoint on the other request
+    without = {**body, "planes": [p for k, p in enumerate(body["planes"]) if k != 2]}
+    ref = client.post("/v1/fit/transform3d", json=without).json()
+    np.testing.assert_allclose(doc["parameters"]["values"], ref["parameters"]["values"],
+                               atol=1e-9)
+    np.testing.assert_allclose(doc["covariance"]["theoretical"],
+                               ref["covariance"]["theoretical"], rtol=1e-6, atol=1e-15)
+    assert doc["variance_factor"]["redundancy"] == ref["variance_factor"]["redundancy"]
+
+
+def test_transform3d_planes_robust_downweights_the_plane():
+    body = _planes_body()
+    res = client.post("/v1/fit/transform3d", json={**body, "options": {"robust": {
+        "norm": "biweight"}}})
+    assert res.status_code == 200, res.text
+    doc = res.json()
+    w = np.array(doc["robust"]["weights"])
+    assert w[6] < 0.05 and np.delete(w, 6).min() > 0.3
+    assert [e["group"] for e in doc["robust"]["excluded"]] == [6]
+    without = {**body, "planes": [p for k, p in enumerate(body["planes"]) if k != 2]}
+    ref = client.post("/v1/fit/transform3d", json=without).json()
+    np.testing.assert_allclose(doc["parameters"]["values"], ref["parameters"]["values"],
+                               atol=1e-9)
+    bad = client.post("/v1/fit/transform3d", json={**body, "options": {"ransac": {}}})
+    assert bad.status_code == 422 and bad.json()["errors"][0]["path"] == "options.ransac"
+    bad = client.post("/v1/fit/transform3d", json={**body, "priors": {
+        "parameters": ["tx"], "mean": [1.0], "covariance": {"sigmas": [1.0]}}})
+    assert bad.status_code == 422 and bad.json()["errors"][0]["path"].startswith("priors")
+
+
+def test_transform3d_planes_variance_components_of_points_and_planes():
+    # one factor for the point pairs and one for the plane pairs: with one component each
+    # converged, the final estimate's variance factor is 1 (Förstner ch. 8, REML fixed point)
+    body = _planes_body(blunder=0.0)
+    res = client.post("/v1/fit/transform3d", json={**body, "options": {"variance_components": {
+        "components": {"points": [0, 1, 2, 3], "planes": [4, 5, 6, 7]}}}})
+    assert res.status_code == 200, res.text
+    doc = res.json()
+    assert doc["variance_components"]["converged"]
+    assert [c["name"] for c in doc["variance_components"]["components"]] == ["points",
+                                                                             "planes"]
+    assert doc["variance_factor"]["estimate"] == pytest.approx(1.0, abs=1e-4)

@@ -1,6 +1,7 @@
 """``/v1/fit/transform2d`` and ``/v1/fit/transform3d`` requests: point pairs as an engine
 ``PairProblem`` (every strategy of the dispatcher applies), and the plane pairs of a
-``transform3d`` request as the keywords of ``fit_transform3d`` and ``design_transform3d``."""
+``transform3d`` request as the keywords of ``fit_transform3d`` and ``design_transform3d`` or
+as a ``PlanePairsProblem``."""
 
 from __future__ import annotations
 
@@ -12,6 +13,7 @@ from engine.covariance import ObservationCovariance
 from engine.errors import InvalidInput
 from engine.gauss_markov import as_matrix
 from engine.models.pairs import PairProblem
+from engine.models.transform3d import PlanePairsProblem
 from engine.models.transforms_common import TransformModel, as_pairs
 from schemas.transforms import TransformRequest
 
@@ -69,3 +71,20 @@ def pairs_and_planes(req) -> dict[str, Any]:
                                               for i, p in enumerate(planes)]),
         "planes_target_covariance": np.array([matrix(p.target_covariance, i, "target_covariance")
                                               for i, p in enumerate(planes)])}}
+
+
+def plane_pairs_problem(model: TransformModel, req) -> PlanePairsProblem:
+    """A transform3d request with ``planes`` as an engine problem of ``model`` (point pairs,
+    then plane pairs, one group each)."""
+    inputs = pairs_and_planes(req)
+    if req.options is not None and req.options.ransac is not None:
+        raise InvalidInput("options.ransac is available for point pairs alone, not with "
+                           "planes: its minimal samples are drawn from point pairs through "
+                           "their minimal solver, which plane pairs do not have; use "
+                           "options.robust or options.outliers", path=("options", "ransac"))
+    return PlanePairsProblem(model, *inputs["pairs"], **inputs["planes"],
+                             transfer=req.transfer,
+                             transfer_covariance=transfer_covariance(req, 3),
+                             options=convert.options(req.options),
+                             parameters_of_interest=req.parameters_of_interest,
+                             max_iterations=req.max_iterations)

@@ -7,14 +7,11 @@ from typing import Annotated, Any
 
 from fastapi import APIRouter, Body, Depends
 
-from engine.errors import InvalidInput
 from engine.models import transform3d
 from schemas.catalog import CatalogResponse
-from schemas.common import STRATEGIES
 from schemas.transforms import Transform3DRequest
 
-from .. import convert
-from ..adapters.transforms import pairs_and_planes, pairs_problem, transfer_covariance
+from ..adapters.transforms import pairs_problem, plane_pairs_problem
 from ..documents.catalog import geometry_document
 from ..estimation import run
 from ..responses import ORJSONResponse
@@ -70,22 +67,12 @@ EXAMPLE_AFFINE_PLANES = {
 
 
 def fit_pairs3d(model, req: Transform3DRequest) -> dict[str, Any]:
-    """A transform3d request through ``model``: point pairs alone go through
-    the one dispatcher (``app.estimation.run``); with ``planes`` both blocks go through
-    ``transform3d.fit_transform3d`` (runs in a worker thread)."""
+    """A transform3d request through ``model`` and the one dispatcher
+    (``app.estimation.run``): point pairs alone as a ``PairProblem``, with ``planes`` as a
+    ``PlanePairsProblem`` (runs in a worker thread)."""
     if req.planes is None:
         return run(pairs_problem(model, req), req.options, geometry_document)
-    for name in STRATEGIES:
-        if getattr(req.options, name, None) not in (None, "none", False):
-            raise InvalidInput(f"options.{name} is available for point pairs alone, not with "
-                               "planes", path=("options", name))
-    inputs = pairs_and_planes(req)
-    trf = transfer_covariance(req, 3)
-    result = transform3d.fit_transform3d(
-        model, *inputs["pairs"], **inputs["planes"], transfer=req.transfer,
-        transfer_covariance=trf, options=convert.options(req.options),
-        parameters_of_interest=req.parameters_of_interest, max_iterations=req.max_iterations)
-    return geometry_document(result)
+    return run(plane_pairs_problem(model, req), req.options, geometry_document)
 
 
 @router.post("/transform3d", response_model=CatalogResponse, responses=ESTIMATION_ERRORS,
@@ -124,5 +111,8 @@ async def transform3d_endpoint(
     points and 3 planes with independent normals determine it (a plane adds only one equation
     across the plane of coplanar points); otherwise — decided by the rank of the direct
     linear solution — a 422 `degenerate_configuration` naming it, as for target normals
-    opposite to A⁻ᵀn_s."""
+    opposite to A⁻ᵀn_s. With planes too the request goes through the one dispatcher:
+    `options.outliers = "snooping"`, `options.robust` and `options.variance_components` over
+    the point and plane pairs (groups numbered points first); `options.ransac` is for point
+    pairs alone (a 422 with planes)."""
     return await estimate(lambda: fit_pairs3d(transform3d.model_for(req.kind), req), settings)
