@@ -8,11 +8,11 @@ from typing import Annotated, Literal
 from pydantic import Field, model_validator
 
 from .common import (
+    EstimationOptions,
     Matrix,
     ParametersOfInterest,
     PositiveFloat,
     StrictModel,
-    TestOptions,
     Vector,
 )
 from .matching import LSM_COVARIANCE_DESCRIPTION, LsmCovarianceChoice, LsmResult
@@ -100,7 +100,9 @@ class RelativePoseRequest(StrictModel):
     X₂ = R (X − b) with b the direction of the second projection centre (|b| = 1), E = S(b) Rᵀ,
     x̃1ᵀ E x̃2 = 0. Normalised image coordinates are x = X/Z, y = Y/Z of the camera frame
     (x right, y down, z the viewing direction); pixels [u, v] = (column, row) relate to them by
-    K = [[fx, s, cx], [0, fy, cy], [0, 0, 1]]."""
+    K = [[fx, s, cx], [0, fy, cy], [0, 0, 1]]. There is no `priors` field (a 422 naming
+    `priors`): the parameters are a rotation and a unit baseline direction, estimated on their
+    manifolds, where a Gaussian on the components is not a distribution."""
 
     correspondences: list[AffineCorrespondence] = Field(description="The affine "
                                                                     "correspondences (≥ 2).")
@@ -119,7 +121,15 @@ class RelativePoseRequest(StrictModel):
     start: PoseStart | None = Field(None, description="Start of the general model (default: "
                                                       "multi-start with cheirality).")
     parameters_of_interest: ParametersOfInterest = None
-    options: TestOptions | None = None
+    options: EstimationOptions | None = Field(
+        None, description="Test options and the strategy: `outliers` (data snooping over the "
+                          "correspondences), `robust` or `variance_components` (groups = "
+                          "correspondence indices); re-estimates keep the model that the "
+                          "estimate from all correspondences accepted (`model: auto`). "
+                          "`ransac` is not offered (a 422 naming `options.ransac`): the "
+                          "dispatcher draws minimal samples only through a point model's "
+                          "minimal solver, and the multi-start already searches the pose; use "
+                          "`robust` (biweight) or `outliers`.")
     max_iterations: Annotated[int, Field(strict=True, ge=1, le=1000)] = 100
     lsm_covariance: LsmCovarianceChoice = Field("theoretical",
                                                 description=LSM_COVARIANCE_DESCRIPTION)

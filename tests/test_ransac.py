@@ -443,7 +443,7 @@ def test_rigid3d_pairs_final_estimate_is_kabsch_of_the_inliers(client) -> None:
     got = doc["parameters"]["values"]
     assert np.allclose(got[:3], Rotation.from_matrix(Rk).as_rotvec(), atol=1e-9)
     assert np.allclose(got[3:], tk, atol=1e-8)
-    # with planes the strategies are refused
+    # with planes RANSAC is refused (no minimal solver for plane pairs)
     from app.routers.transform3d import EXAMPLE_PLANES
 
     r = client.post("/v1/fit/transform3d", json={**EXAMPLE_PLANES, "options": {"ransac": {}}})

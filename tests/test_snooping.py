@@ -446,11 +446,13 @@ def test_api_implicit_snooping_matches_refit_without_the_blunder(client: TestCli
                        rtol=1e-6)
 
 
-def test_api_snooping_option_not_offered_elsewhere(client: TestClient) -> None:
-    body = dict(INTERSECTION_EXAMPLE, options={"outliers": "snooping"})
+def test_api_a_strategy_not_offered_is_refused_naming_it(client: TestClient) -> None:
+    # intersection2d goes through the dispatcher (snooping offered) but has no RANSAC
+    body = dict(INTERSECTION_EXAMPLE, options={"ransac": {"seed": 1}})
     r = client.post("/v1/fit/intersection2d", json=body)
-    assert r.status_code == 422 and "outliers" in r.text
-    assert client.post("/v1/fit/intersection2d", json=INTERSECTION_EXAMPLE).status_code == 200
+    assert r.status_code == 422 and r.json()["errors"][0]["path"] == "options.ransac"
+    body = dict(INTERSECTION_EXAMPLE, options={"outliers": "snooping"})
+    assert "outliers" in ok(client.post("/v1/fit/intersection2d", json=body))
 
 
 @pytest.mark.parametrize("endpoint", ["circle2d", "ellipse2d"])

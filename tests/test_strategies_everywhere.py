@@ -453,3 +453,60 @@ def test_transform3d_planes_variance_components_of_points_and_planes():
     assert [c["name"] for c in doc["variance_components"]["components"]] == ["points",
                                                                              "planes"]
     assert doc["variance_factor"]["estimate"] == pytest.approx(1.0, abs=1e-4)
+
+
+# ---------------------------------------------------------------- relative pose
+
+def _pose_body(blunder: float = 8.0, at: int = 3):
+    """Eight affine correspondences of a general pose (points σ = 2e-4, affinities σ = 1e-3,
+    normalised coordinates; the scene of tests/test_relative_pose.py), correspondence ``at``'s
+    x₂ off by ``blunder`` σ across its epipolar line (along it a point error only shows in
+    the affinity constraints)."""
+    from engine.manifolds import skew
+    from tests.test_relative_pose import B_TRUE, R_TRUE, scene
+
+    rng = np.random.default_rng(21)
+    x1, x2, A = scene(8, rng)
+    x1 = x1 + rng.normal(0, 2e-4, x1.shape)
+    x2 = x2 + rng.normal(0, 2e-4, x2.shape)
+    A = A + rng.normal(0, 1e-3, A.shape)
+    line = (skew(B_TRUE) @ R_TRUE.T).T @ np.r_[x1[at], 1.0]      # l₂ = Eᵀ x̃₁
+    x2[at] += blunder * 2e-4 * line[:2] / np.linalg.norm(line[:2])
+    return {"correspondences": [{"point1": p.tolist(), "point2": q.tolist(),
+                                 "affinity": a.tolist()} for p, q, a in zip(x1, x2, A,
+                                                                            strict=True)],
+            "covariance": {"sigma_point": 2e-4, "sigma_affinity": 1e-3}}
+
+
+def test_relative_pose_snooping_finds_an_8_sigma_correspondence_and_robust_downweights_it():
+    body = _pose_body()
+    without = {**body, "correspondences": [c for k, c in enumerate(body["correspondences"])
+                                           if k != 3]}
+    ref = client.post("/v1/fit/relative-pose", json=without).json()
+    assert ref["extras"]["accepted_model"] == "general"
+    res = client.post("/v1/fit/relative-pose", json={**body, "options": {
+        "outliers": "snooping"}})
+    assert res.status_code == 200, res.text
+    doc = res.json()
+    assert [r["group"] for r in doc["outliers"]["removed"]] == [3]
+    np.testing.assert_allclose(doc["parameters"]["values"], ref["parameters"]["values"],
+                               atol=1e-9)
+    np.testing.assert_allclose(doc["covariance"]["theoretical"],
+                               ref["covariance"]["theoretical"], rtol=1e-6, atol=1e-15)
+    res = client.post("/v1/fit/relative-pose", json={**body, "options": {"robust": {
+        "norm": "biweight"}}})
+    assert res.status_code == 200, res.text
+    doc = res.json()
+    w = np.array(doc["robust"]["weights"])
+    # the blunder is in one of the group's three constraints, its argument √(Ω/r) diluted:
+    # the least weight by far, and the test against the robust fit excludes it
+    assert w[3] < 0.4 and np.delete(w, 3).min() > 0.8
+    assert [e["group"] for e in doc["robust"]["excluded"]] == [3]
+    np.testing.assert_allclose(doc["parameters"]["values"], ref["parameters"]["values"],
+                               atol=1e-9)
+    for extra, field in (({"priors": {"parameters": ["r1"], "mean": [0.0],
+                                      "covariance": {"sigmas": [1.0]}}}, "priors"),
+                         ({"options": {"ransac": {}}}, "options.ransac")):
+        bad = client.post("/v1/fit/relative-pose", json={**body, **extra})
+        assert bad.status_code == 422
+        assert bad.json()["errors"][0]["path"].startswith(field)

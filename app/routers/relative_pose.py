@@ -8,14 +8,12 @@ from typing import Annotated, Any
 
 from fastapi import APIRouter, Body, Depends
 
-from engine.errors import InvalidInput
-from engine.matching.pipeline import pose_correspondence
-from engine.models.relative_pose import correspondence_covariance, fit_relative_pose
 from schemas.catalog import CatalogResponse
 from schemas.relative_pose import RelativePoseRequest
 
-from .. import convert
+from ..adapters.relative_pose import relative_pose_problem
 from ..documents.catalog import geometry_document
+from ..estimation import run
 from ..responses import ORJSONResponse
 from ..settings import Settings, get_settings
 from .common import ESTIMATION_ERRORS, estimate
@@ -49,48 +47,13 @@ ROTATION_EXAMPLE = {
     "covariance": {"sigma_point": 0.0002, "sigma_affinity": 0.002}}
 
 
-def _observed(req: RelativePoseRequest) -> tuple[list, list, list, list, list[int]]:
-    """point1, point2, affinity and 8×8 blocks (None: from the covariance fields) per
-    correspondence, LSM answers converted (engine.matching.pipeline), and which were LSM."""
-    p1, p2, aff, blocks, from_lsm = [], [], [], [], []
-    for i, c in enumerate(req.correspondences):
-        if c.lsm is None:
-            p1.append(c.point1)
-            p2.append(c.point2)
-            aff.append(c.affinity)
-            blocks.append(c.covariance)
-            continue
-        if req.K1 is None:
-            raise InvalidInput("lsm correspondences are in pixels: give K1 (and K2 if the "
-                               "cameras differ)", path=("K1",))
-        x1, x2, A, S = pose_correspondence(
-            c.lsm.parameter_names, c.lsm.values, getattr(c.lsm.covariance, req.lsm_covariance),
-            c.patch1_centre, c.patch2_centre, ("correspondences", i, "lsm"))
-        p1.append(x1)
-        p2.append(x2)
-        aff.append(A)
-        blocks.append(S)
-        from_lsm.append(i)
-    return p1, p2, aff, blocks, from_lsm
+def solve(req: RelativePoseRequest) -> dict[str, Any]:
+    problem, from_lsm = relative_pose_problem(req)
+    return run(problem, req.options, lambda result: pose_document(result, req, from_lsm))
 
 
-def run(req: RelativePoseRequest) -> dict[str, Any]:
-    cs = req.correspondences
-    sigma = req.covariance
-    p1, p2, aff, blocks, from_lsm = _observed(req)
-    cov = correspondence_covariance(
-        len(cs), blocks=blocks, point1=[c.point1_covariance for c in cs],
-        point2=[c.point2_covariance for c in cs],
-        affinity=[c.affinity_covariance for c in cs],
-        sigma_point=None if sigma is None else sigma.sigma_point,
-        sigma_affinity=None if sigma is None else sigma.sigma_affinity)
-    start = None if req.start is None else (req.start.rotation_vector, req.start.baseline)
-    K2 = req.K2 if req.K2 is not None else req.K1
-    result = fit_relative_pose(p1, p2, aff, cov, K1=req.K1, K2=K2,
-                               model=req.model, start=start,
-                               options=convert.options(req.options),
-                               parameters_of_interest=req.parameters_of_interest,
-                               max_iterations=req.max_iterations)
+def pose_document(result, req: RelativePoseRequest, from_lsm: list[int]) -> dict[str, Any]:
+    """The catalog answer plus, for correspondences from LSM, how they were converted."""
     doc = geometry_document(result)
     if from_lsm:
         doc.setdefault("extras", {})["lsm_inputs"] = {
@@ -122,5 +85,9 @@ async def relative_pose(
     the rotation-only model with its covariance and `extras.baseline.determinable = false`.
     `extras.accepted_model` says which model answered. `geometry`: `pose` (5×5 tangent
     covariance of δr, δb), `baseline`, `rotation_vector`, `rotation_matrix`, `quaternion`,
-    `essential_matrix`, `translation` (OpenCV's t = −R b)."""
-    return await estimate(lambda: run(req), settings)
+    `essential_matrix`, `translation` (OpenCV's t = −R b). Through the one dispatcher:
+    `options.outliers = "snooping"` removes rejected correspondences one by one,
+    `options.robust` downweights them, `options.variance_components` estimates one factor per
+    named set of correspondences; re-estimates keep the model the estimate from all
+    correspondences accepted (`priors` and `options.ransac` are refused: see the schema)."""
+    return await estimate(lambda: solve(req), settings)

@@ -53,6 +53,7 @@ from ..gauss_helmert import ObservationBlock, fit_gauss_helmert_blocks
 from ..groups import Groups
 from ..manifolds import ParameterSpace, Rotation3, UnitVector, skew, tangent_basis
 from ..matching.affinity import affinity_at, affinity_dx
+from ..problem import _PointRows
 from ..propagation.common import finite_array
 from ..result import EstimationResult, TestOptions
 from .base import GeometryBlock, present
@@ -799,3 +800,45 @@ def fit_relative_pose(points1, points2, affinities, covariance: ObservationCovar
     result.extras["linear_constraints"] = seed_indicator
     result.extras["observation_order"] = list(OBSERVATION_ORDER)
     return result
+
+
+class RelativePoseProblem(_PointRows):
+    """The relative pose as an ``engine.problem.Problem``: one group of 8 observations per
+    correspondence, so that data snooping, robust estimation, variance components and the
+    Monte Carlo check of the dispatcher apply. With ``model="auto"`` the estimate from every
+    correspondence decides the model (the zero-baseline test); re-estimates keep it, so that
+    every estimate has the same parameters."""
+
+    def __init__(self, points1, points2, affinities, covariance: ObservationCovariance, *,
+                 K1=None, K2=None, model: str = "auto",
+                 start: tuple[Sequence[float], Sequence[float]] | None = None,
+                 options: TestOptions | None = None,
+                 parameters_of_interest: Sequence[str | int] | None = None,
+                 max_iterations: int = 100) -> None:
+        self.points1 = [np.asarray(p, dtype=float) for p in points1]
+        self.points2 = [np.asarray(p, dtype=float) for p in points2]
+        self.affinities = [np.asarray(a, dtype=float) for a in affinities]
+        n = len(self.points1)
+        self.groups = Groups.uniform(n, 8)
+        self.cov = covariance
+        self.model = model
+        self.common = {"K1": K1, "K2": K2, "start": start, "options": options,
+                       "parameters_of_interest": parameters_of_interest,
+                       "max_iterations": max_iterations}
+
+    def _estimate(self, cov, groups, obs):
+        rows = range(len(self.points1)) if obs is None else obs[::8] // 8
+        pick = [int(i) for i in rows]
+        result = fit_relative_pose([self.points1[i] for i in pick],
+                                   [self.points2[i] for i in pick],
+                                   [self.affinities[i] for i in pick], cov, model=self.model,
+                                   **self.common)
+        if obs is None and self.model == "auto":
+            self.model = result.extras["accepted_model"]
+        return self._remember(result, len(pick))
+
+    def _set_observations(self, values):
+        V = values.reshape(-1, 8)          # [x1, y1, x2, y2, a11, a21, a12, a22]
+        self.points1 = list(V[:, 0:2].copy())
+        self.points2 = list(V[:, 2:4].copy())
+        self.affinities = [v[4:8].reshape(2, 2).T.copy() for v in V]
