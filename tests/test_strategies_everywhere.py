@@ -510,3 +510,51 @@ def test_relative_pose_snooping_finds_an_8_sigma_correspondence_and_robust_downw
         bad = client.post("/v1/fit/relative-pose", json={**body, **extra})
         assert bad.status_code == 422
         assert bad.json()["errors"][0]["path"].startswith(field)
+
+
+# ---------------------------------------------------------------- transform2d (point pairs)
+
+def _similarity_rows(S):
+    """Design of t = [[a, −b], [b, a]] s + [c, d] (Förstner (6.62)), rows x then y per pair."""
+    A = np.zeros((2 * len(S), 4))
+    A[0::2] = np.c_[S[:, 0], -S[:, 1], np.ones(len(S)), np.zeros(len(S))]
+    A[1::2] = np.c_[S[:, 1], S[:, 0], np.zeros(len(S)), np.ones(len(S))]
+    return A
+
+
+def test_transform2d_rescaled_variances_reach_the_estimate():
+    # robust estimation and variance components rescale the pairs' covariance: the estimate
+    # with pair 0's variance ×100 is weighted least squares with that weight (closed form)
+    from engine.models import transform2d
+    from engine.models.pairs import PairProblem
+
+    rng = np.random.default_rng(1)
+    S = rng.uniform(0, 10, (8, 2))
+    T = S @ np.array([[0.9, -0.2], [0.2, 0.9]]).T + [100, 50] + rng.normal(0, 0.01, (8, 2))
+    p = PairProblem(transform2d.model_for("similarity"), S, T, None, None)
+    scale = np.r_[100.0, np.ones(7)]
+    got = p.estimate(variance_scale=scale)
+    w = np.repeat(1 / np.sqrt(scale), 2)
+    A = _similarity_rows(S)
+    x = np.linalg.lstsq(A * w[:, None], T.ravel() * w, rcond=None)[0]
+    np.testing.assert_allclose(got.values, x, atol=1e-9)
+    np.testing.assert_allclose(got.covariance_theoretical,
+                               np.linalg.inv((A * w[:, None]).T @ (A * w[:, None])), rtol=1e-8,
+                               atol=1e-14)
+
+
+def test_transform2d_robust_downweights_an_8_sigma_pair():
+    rng = np.random.default_rng(2)
+    S = rng.uniform(0, 10, (8, 2))
+    T = S @ np.array([[0.9, -0.2], [0.2, 0.9]]).T + [100, 50] + rng.normal(0, 0.01, (8, 2))
+    T[5, 1] += 0.08
+    body = {"kind": "similarity", "source": S.tolist(), "target": T.tolist(),
+            "target_covariance": {"sigma": 0.01}, "options": {"robust": {"norm": "biweight"}}}
+    res = client.post("/v1/fit/transform2d", json=body)
+    assert res.status_code == 200, res.text
+    doc = res.json()
+    w = np.array(doc["robust"]["weights"])
+    assert w[5] < 0.05 and np.delete(w, 5).min() > 0.5
+    keep = np.delete(np.arange(8), 5)
+    x = np.linalg.lstsq(_similarity_rows(S[keep]), T[keep].ravel(), rcond=None)[0]
+    np.testing.assert_allclose(doc["parameters"]["values"], x, atol=1e-9)

@@ -128,11 +128,33 @@ class PairProblem(PointProblem):
 
     def _fit(self, points, covariance, *, start=None, options=None,
              parameters_of_interest=None, max_iterations=100) -> EstimationResult:
-        return fit_transform(self.transform, self.S[self._rows], self.T[self._rows],
-                             self._subset(self.source_covariance),
-                             self._subset(self.target_covariance), **self.transfer,
-                             options=options, parameters_of_interest=parameters_of_interest,
+        if covariance is self.cov or self._unscaled(covariance):
+            src = self._subset(self.source_covariance)
+            tgt = self._subset(self.target_covariance)
+        else:                   # a strategy's rescaled blocks diag(Σ_s,i, Σ_t,i) of the pairs
+            d = self.S.shape[1]
+            k = self._rows.size
+            B = covariance.group_blocks(Groups.uniform(k, 2 * d))[2 * d]
+            one = Groups.uniform(k, d)
+            src = None if self.source_covariance is None else ObservationCovariance(
+                "blocks", k * d, blocks={d: B[:, :d, :d].copy()}, groups=one,
+                allow_singular=True, path=("source_covariance",))
+            tgt = ObservationCovariance("blocks", k * d, blocks={d: B[:, d:, d:].copy()},
+                                        groups=one, allow_singular=True,
+                                        path=("target_covariance",))
+        return fit_transform(self.transform, self.S[self._rows], self.T[self._rows], src, tgt,
+                             **self.transfer, options=options,
+                             parameters_of_interest=parameters_of_interest,
                              max_iterations=max_iterations)
+
+    def _unscaled(self, covariance: ObservationCovariance) -> bool:
+        """``covariance`` is the stated one of the kept pairs (no strategy rescaled it)."""
+        d2 = 2 * self.S.shape[1]
+        k = self._rows.size
+        mine = self.cov.subset(self.groups, self._rows)[0] if k < len(self.S) else self.cov
+        grp = Groups.uniform(k, d2)
+        return bool(np.array_equal(covariance.group_blocks(grp)[d2],
+                                   mine.group_blocks(grp)[d2]))
 
     def _estimate(self, cov, groups, obs):
         k = self.P.shape[1]
