@@ -493,6 +493,12 @@ def test_relative_pose_snooping_finds_an_8_sigma_correspondence_and_robust_downw
                                atol=1e-9)
     np.testing.assert_allclose(doc["covariance"]["theoretical"],
                                ref["covariance"]["theoretical"], rtol=1e-6, atol=1e-15)
+    # the removed group's test against the estimate without it equals, to first order, its
+    # test in the estimate with it (Baarda: w_gᵀ D(w_g)⁻¹ w_g = v_gᵀ Σ_vv,g⁻¹ v_g), which the
+    # diagnostics compute from the redundancy matrix, not from a prediction
+    removed = doc["outliers"]["removed"][0]
+    assert removed["final_test_statistic"] == pytest.approx(removed["test_statistic"],
+                                                            rel=0.02)
     res = client.post("/v1/fit/relative-pose", json={**body, "options": {"robust": {
         "norm": "biweight"}}})
     assert res.status_code == 200, res.text

@@ -837,6 +837,21 @@ class RelativePoseProblem(_PointRows):
             self.model = result.extras["accepted_model"]
         return self._remember(result, len(pick))
 
+    def predict(self, result, g):
+        """Correspondence g (not used in ``result``) against the pose, Förstner 6.5.1: its
+        constraints w = g(x̂, y_g) of the model that answered, D(w) = B Σ_g Bᵀ + A Σ_x̂x̂ Aᵀ
+        (first order, A in the report coordinates of ``result``)."""
+        C = correspondences(self.points1, self.points2, self.affinities, self.common["K1"],
+                            self.common["K2"])
+        Y = C.Y[int(g):int(g) + 1]
+        one = Correspondences(Y, C.T, C.t)
+        general = result.extras.get("accepted_model") == "general"
+        block = (_general_block if general else _rotation_block)(one, self.cov)
+        space = _general_space() if general else ParameterSpace([Rotation3()])
+        x = np.asarray(result.extras["ambient_parameters"], dtype=float)
+        return self._point_test(result, g, space, x, block.constraint(x, Y)[0],
+                                block.jacobian_y(x, Y)[0], block.jacobian_x(x, Y)[0])
+
     def _set_observations(self, values):
         V = values.reshape(-1, 8)          # [x1, y1, x2, y2, a11, a21, a12, a22]
         self.points1 = list(V[:, 0:2].copy())
