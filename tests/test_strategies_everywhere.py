@@ -564,3 +564,56 @@ def test_transform2d_robust_downweights_an_8_sigma_pair():
     keep = np.delete(np.arange(8), 5)
     x = np.linalg.lstsq(_similarity_rows(S[keep]), T[keep].ravel(), rcond=None)[0]
     np.testing.assert_allclose(doc["parameters"]["values"], x, atol=1e-9)
+
+
+# ---------------------------------------------------------------- Monte Carlo samples
+
+def _problems():
+    """Each converted endpoint's problem from its adapter, and its observations in the
+    problem's order (what ``with_observations`` takes)."""
+    from app.adapters.basis import basis_problem
+    from app.adapters.camera import camera_problem
+    from app.adapters.intersection import intersection_problem
+    from app.adapters.relative_pose import relative_pose_problem
+    from app.adapters.transforms import plane_pairs_problem
+    from app.adapters.triangulation import triangulation_problem
+    from engine.models import transform3d
+    from schemas.basis import BasisRequest
+    from schemas.camera import CameraRequest
+    from schemas.intersection2d import IntersectionRequest
+    from schemas.relative_pose import RelativePoseRequest
+    from schemas.transforms import Transform3DRequest
+    from schemas.triangulation import TriangulationRequest
+
+    body, _, _ = _lines()
+    p = intersection_problem(IntersectionRequest(**body))
+    yield p, np.concatenate([[ln.offset, ln.angle] for ln in p.lines])
+    x, y, body = _quadratic()
+    yield basis_problem(BasisRequest(**body)), y
+    body, _, pts = _views()
+    yield triangulation_problem(TriangulationRequest(**body)), np.concatenate(pts)
+    X, x, body = _camera()
+    yield camera_problem(CameraRequest(**body)), np.c_[X, x].ravel()
+    body = _planes_body()
+    req = Transform3DRequest(**body)
+    yield plane_pairs_problem(transform3d.model_for("rigid"), req), np.r_[
+        np.c_[req.source, req.target].ravel(),
+        np.concatenate([p.source + p.target for p in req.planes])]
+    body = _pose_body()
+    yield relative_pose_problem(RelativePoseRequest(**body))[0], np.concatenate([
+        [*c["point1"], *c["point2"], *np.asarray(c["affinity"]).T.ravel()]
+        for c in body["correspondences"]])
+
+
+@pytest.mark.parametrize("k", range(6))
+def test_with_observations_of_the_own_observations_gives_the_same_estimate(k):
+    # the Monte Carlo check's samples: the problem with its own observations re-estimates to
+    # the same values; shifted observations of the first group move the estimate
+    problem, values = list(_problems())[k]
+    ref = problem.estimate()
+    again = problem.with_observations(values).estimate()
+    np.testing.assert_allclose(again.values, ref.values, rtol=1e-9, atol=1e-12)
+    shifted = values.copy()
+    shifted[:2] += 1e-3 * (np.abs(values[:2]) + 1e-2)     # the first group's first values
+    moved = problem.with_observations(shifted).estimate()
+    assert np.max(np.abs(moved.values - ref.values)) > 1e-9
