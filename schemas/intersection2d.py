@@ -9,16 +9,17 @@ from typing import Annotated
 from pydantic import ConfigDict, Field, model_validator
 
 from .common import (
+    EstimationOptions,
     FiniteFloat,
     Matrix,
     ParametersOfInterest,
     StrictModel,
-    TestOptions,
     Vector,
     absent,
     given,
     schema_rules,
 )
+from .priors import Priors
 
 
 class LineInput(StrictModel):
@@ -85,5 +86,15 @@ class IntersectionRequest(StrictModel):
         None, description="Start values {\"x\": …, \"y\": …} (default: the least-squares "
                           "point of the lines).")
     parameters_of_interest: ParametersOfInterest = None
-    options: TestOptions | None = None
+    priors: Priors | None = Field(None, description="Prior information (mean and covariance) "
+                                                   "on x and/or y, one more observation group "
+                                                   "after the lines; see `Priors`.")
+    options: EstimationOptions | None = Field(
+        None, description="Test options and the strategy: `outliers` (data snooping over the "
+                          "lines), `robust` or `variance_components` (groups = line indices). "
+                          "`ransac` is not offered (a 422 naming `options.ransac`): the "
+                          "dispatcher draws minimal samples only through a point model's "
+                          "minimal solver, and the least-squares point of the lines (Horn "
+                          "1.1(f)) needs no start to be found; use `robust` (biweight) or "
+                          "`outliers`.")
     max_iterations: Annotated[int, Field(strict=True, ge=1, le=1000)] = 100
