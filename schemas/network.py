@@ -172,6 +172,8 @@ class CoordinateObservation(_VectorObservation):
     other (`points`; e.g. the coordinates of an earlier adjustment with their full
     covariance), all dimensions: one group of d (k·d) values."""
 
+    model_config = ConfigDict(extra="forbid", json_schema_extra=schema_rules(
+        one_of("covariance", "std"), one_of("point", "points")))
     type: Literal["coordinates"]
     point: PointName | None = Field(None, description="The point (or give `points`).")
     points: list[PointName] | None = Field(None, min_length=1,

@@ -49,10 +49,11 @@ from ..errors import (
     InvalidInput,
     NotEnoughObservations,
 )
-from ..gauss_helmert import ObservationBlock, fit_gauss_helmert_blocks
+from ..gauss_helmert import fit_gauss_helmert_blocks
 from ..groups import Groups
 from ..manifolds import ParameterSpace, Rotation3, UnitVector, skew, tangent_basis
 from ..matching.affinity import affinity_at, affinity_dx
+from ..observation_block import ObservationBlock
 from ..problem import _PointRows
 from ..propagation.common import finite_array
 from ..result import EstimationResult, TestOptions

@@ -25,9 +25,10 @@ from scipy.spatial.transform import Rotation
 
 from ..covariance import ObservationCovariance
 from ..errors import DegenerateConfiguration, InvalidInput, NotEnoughObservations
-from ..gauss_helmert import ObservationBlock, fit_gauss_helmert_blocks
+from ..gauss_helmert import fit_gauss_helmert_blocks
 from ..groups import Groups
 from ..manifolds import Euclidean, ParameterSpace, Rotation3, skew
+from ..observation_block import ObservationBlock
 from ..priors import ParameterPrior, attach_prior, prior_group, prior_prediction, split_prior
 from ..problem import _PointRows
 from ..result import EstimationResult, TestOptions
