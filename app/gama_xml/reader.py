@@ -36,6 +36,8 @@ CC = 1e-4                        # gon
 SEXAGESIMAL_SECOND_IN_CC = 1.0 / 0.324
 DMS = re.compile(r"^\s*([+-]?)(\d+)-(\d+)-(\d+(?:\.\d*)?)\s*$")
 MAX_ELEMENTS = 2_000_000
+VERTICAL = frozenset({"slope_distance", "zenith_angle", "height_difference", "gnss_baseline",
+                      "coordinates"})
 
 IGNORED = {"gama-local": {"version", "xmlns"}, "network": {"epoch"},
            "parameters": {"tol-abs", "update-constrained-coordinates", "algorithm",
@@ -55,6 +57,15 @@ class Frame:
     @property
     def mirror(self) -> bool:
         return (self.axes in LEFT_HANDED_AXES) != (self.angles == "left-handed")
+
+    @property
+    def north(self) -> float:
+        """Gama's ``xNorthAngle`` in gon: the bearing (from Gama's x towards its y, in the
+        frame Gama computes in, i.e. baarda's azimuth) of north. A Gama azimuth is measured
+        from north, so baarda's azimuth = Gama's value + north (GNU Gama manual, Azimuths)."""
+        quarter = {"ne": 0, "nw": 0, "en": 300, "es": 300, "se": 200, "sw": 200, "ws": 100,
+                   "wn": 100}[self.axes]
+        return float((400 - quarter) % 400 if self.angles == "right-handed" else quarter)
 
     def to_baarda(self, x: float | None, y: float | None) -> tuple[float | None, float | None]:
         """Gama (x, y) → baarda (x east-like, y north-like)."""
@@ -83,6 +94,7 @@ class GamaContext:
     dimension: int = 2
     points: list[str] = field(default_factory=list)
     constrained: set[str] = field(default_factory=set)
+    no_height: set[str] = field(default_factory=set)
     tags: list[str] = field(default_factory=list)
     ends: list[tuple[str, ...]] = field(default_factory=list)
     dms: list[bool] = field(default_factory=list)
@@ -375,7 +387,8 @@ class _Reader:
                 key = "direction"
                 self.plan = True
             elif tag == "azimuth":
-                o = {"type": "azimuth", "from": frm, "to": to, "value": value}
+                o = {"type": "azimuth", "from": frm, "to": to,
+                     "value": (value + self.ctx.frame.north) % 400.0}
                 key = "azimuth"
                 self.plan = True
             else:
@@ -613,6 +626,8 @@ class _Reader:
         for pts, cov, k in self._pending_coordinates:
             self.observations[k] = self._coordinate_observation(pts, cov, dim)
         points, datum, undeclared = [], [], []
+        vertical = {n for o in self.observations if o["type"] in VERTICAL
+                    for n in (o.get("points") or [o.get("point"), o.get("from"), o.get("to")])}
         axes_all = ["z"] if dim == 1 else ["x", "y", "z"][:dim]
         for pid, p in self.points.items():
             if p.get("undeclared"):
@@ -621,6 +636,11 @@ class _Reader:
             bx, by = self.ctx.frame.to_baarda(p["x"], p["y"])
             coords = [p["z"]] if dim == 1 else ([bx, by] + ([p["z"]] if dim == 3 else []))
             adj = p["adj"] - p["fix"]
+            if dim == 3 and p["z"] is None and "z" in adj and pid not in vertical:
+                # Gama: a height neither given nor observed is not an unknown (the point is
+                # reported with its plan coordinates only)
+                adj = adj - {"z"}
+                self.ctx.no_height.add(pid)
             free = [a for a in axes_all if a in adj]
             fixed = [a for a in axes_all if a not in adj]
             for k, a in enumerate(axes_all):
@@ -645,7 +665,7 @@ class _Reader:
             raise _refuse("the gama-local document has no observations", "invalid_gama_xml")
         req: dict[str, Any] = {"dimension": dim, "angle_unit": "gon", "points": points,
                                "observations": self.observations}
-        if datum and not any(p["fixed"] for p in points):   # constrained: free networks only
+        if datum and not any(p["fixed"] is True for p in points):   # constrained: the datum
             req["datum"] = {"points": datum}
         if self.correlated:
             req["correlated"] = self.correlated

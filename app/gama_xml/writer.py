@@ -137,7 +137,8 @@ def write_gama(doc: dict[str, Any], spec: dict[str, Any], ctx: GamaContext) -> s
     for p in points:
         if p["fixed"] is True:
             out.append(f"   <point> <id>{escape(p['name'])}</id> "
-                       f"{_xyz(ctx, p['coordinates'], dim)} </point>")
+                       f"{_xyz(ctx, p['coordinates'], 2 if p['name'] in ctx.no_height else dim)}"
+                       " </point>")
     out += ["</fixed>", "", "<approximate>"]
     for p in free:
         start = p.get("approximate_coordinates") or _given(spec, p["name"]) or p["coordinates"]
@@ -249,6 +250,10 @@ def _observations(doc, spec, ctx: GamaContext, to_gon: float, m0: float, scale: 
             f_val = to_gon if angular else 1.0
             f_sd = f_val * (1e4 if angular else 1e3)
             obs, adj, sd = obs_vals[k], fit_vals[k], stds[k]
+            if kind == "azimuth":                   # Gama's azimuth: from north
+                north = ctx.frame.north / to_gon
+                obs = (obs - north) % (400.0 / to_gon)
+                adj = None if adj is None else (adj - north) % (400.0 / to_gon)
             if kind in ("gnss_baseline", "coordinates"):
                 axis = k % dim if dim > 1 else 2
                 gk = {0: 1, 1: 0, 2: 2}[axis] if dim > 1 else 2

@@ -330,7 +330,24 @@ def _constraints(st: _State, obs: _Observations, p: int):
             r = _circle(st, obs, e)
             if r is not None and r > 0:
                 circles.append((e[1], r))
-    return rays, circles, sets
+    return rays + _back_rays(rays, sets), circles, sets
+
+
+def _back_rays(rays: list[tuple[int, float]], sets: list[tuple[list[int], list[float]]]
+               ) -> list[tuple[int, float]]:
+    """Rays towards p from the known targets of p's own sets, when a ray from one of those
+    targets orients the set: the ray (s, t) points from s to p, so p sees s at azimuth
+    t + π and the set's orientation is o = t + π − r_s; a target T read at r_T sees p at
+    r_T + o + π (an azimuth or oriented direction to p and an angle at p: an intersection)."""
+    out: list[tuple[int, float]] = []
+    for targets, readings in sets:
+        for s, t in rays:
+            if s in targets:
+                o = t + np.pi - readings[targets.index(s)]
+                out += [(q, r + o + np.pi) for q, r in zip(targets, readings, strict=True)
+                        if q != s]
+                break
+    return out
 
 
 def _locate(st: _State, obs: _Observations, p: int, ambiguous: bool) -> bool:
