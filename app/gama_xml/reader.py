@@ -665,7 +665,7 @@ class _Reader:
             raise _refuse("the gama-local document has no observations", "invalid_gama_xml")
         req: dict[str, Any] = {"dimension": dim, "angle_unit": "gon", "points": points,
                                "observations": self.observations}
-        if datum and not any(p["fixed"] is True for p in points):   # constrained: the datum
+        if datum:                  # constrained coordinates: the datum of what is left free
             req["datum"] = {"points": datum}
         if self.correlated:
             req["correlated"] = self.correlated

@@ -15,6 +15,8 @@ from fastapi.routing import APIRoute
 from starlette.requests import Request
 from starlette.responses import Response
 
+from engine.errors import InvalidInput
+
 from ..problems import ProblemError
 from ..strict_json import check, replayed
 from .reader import GamaContext, read_gama
@@ -47,13 +49,17 @@ async def _as_json(request: Request) -> tuple[Request, dict[str, Any], GamaConte
         raise ProblemError(422, "validation_error", f"the gama-local document converts to a "
                            f"request the service refuses: {first['path']}: {first['detail']}",
                            errors=errors)
+    return _json_request(request, spec), spec, ctx
+
+
+def _json_request(request: Request, spec: dict[str, Any]) -> Request:
     payload = orjson.dumps(spec)
     headers = [(k, v) for k, v in request.scope["headers"]
                if k not in (b"content-type", b"content-length")]
     headers += [(b"content-type", b"application/json"),
                 (b"content-length", str(len(payload)).encode())]
     scope = {**request.scope, "headers": headers, "baarda.json": spec}
-    return Request(scope, replayed(payload, request.receive)), spec, ctx
+    return Request(scope, replayed(payload, request.receive))
 
 
 class GamaXMLRoute(APIRoute):
@@ -74,7 +80,16 @@ class GamaXMLRoute(APIRoute):
                     spec = orjson.loads(await request.body())
                 except orjson.JSONDecodeError:
                     spec = None
-            response = await handler(request)
+            try:
+                response = await handler(request)
+            except InvalidInput as e:
+                if ctx is None or spec is None or "datum" not in spec or e.path != ("datum",):
+                    raise
+                # Gama's constrained coordinates define the datum of a free network only:
+                # where the fixed points leave no defect they are ordinary unknowns
+                spec = {k: v for k, v in spec.items() if k != "datum"}
+                ctx.constrained = set()
+                response = await handler(_json_request(request, spec))
             if not xml or response.status_code != 200 or spec is None or \
                     not response.media_type or "json" not in response.media_type:
                 return response
