@@ -215,3 +215,155 @@ def test_json_request_answered_in_gama_xml(client):
         if not p["fixed"]:
             assert got[p["name"]]["x"] == pytest.approx(p["coordinates"][1], abs=1e-9)
             assert got[p["name"]]["y"] == pytest.approx(p["coordinates"][0], abs=1e-9)
+
+
+def _doc(axes: str, angles: str, body: str, params: str = 'sigma-act="apriori"',
+         po: str = "") -> bytes:
+    return (f'<?xml version="1.0"?><gama-local xmlns="http://www.gnu.org/software/gama/'
+            f'gama-local"><network axes-xy="{axes}" angles="{angles}"><description>t'
+            f'</description><parameters {params}/><points-observations {po}>{body}'
+            "</points-observations></network></gama-local>").encode()
+
+
+@pytest.mark.parametrize("axes", sorted(AXES))
+@pytest.mark.parametrize("angles", ["left-handed", "right-handed"])
+def test_azimuths_are_from_north_in_every_frame(client, axes, angles):
+    """Gama's azimuth is measured from north (clockwise with left-handed angles, counter-
+    clockwise with right-handed ones) whatever the axes (GNU Gama manual, "Azimuths"): C and
+    D from azimuths and distances from A and B, exact, no approximate coordinates given;
+    they adjust to their written position and the azimuths are answered as observed."""
+    sense = 1.0 if angles == "left-handed" else -1.0
+    pts, obs, given = [], [], {}
+    for p in "AB":
+        x, y = _gama_xy(axes, p)
+        pts.append(f'<point id="{p}" x="{x:.6f}" y="{y:.6f}" fix="xy"/>')
+    for p in "CD":
+        pts.append(f'<point id="{p}" adj="xy"/>')
+    for s in "AB":
+        rows = []
+        for t in "CD":
+            az = (sense * _clockwise(s, t)) / GON % 400.0
+            given[(s, t)] = az
+            rows.append(f'<azimuth to="{t}" val="{az:.10f}"/>'
+                        f'<distance to="{t}" val="{math.dist(EN[s], EN[t]):.6f}"/>')
+        obs.append(f'<obs from="{s}">' + "".join(rows) + "</obs>")
+    body = _doc(axes, angles, "".join(pts) + "".join(obs),
+                po='distance-stdev="2.0" azimuth-stdev="5.0"')
+    r = client.post(URL, content=body, headers=BOTH)
+    assert r.status_code == 200, r.text
+    got = _adjusted(r.content)
+    for p in "CD":
+        x, y = _gama_xy(axes, p)
+        assert got[p]["x"] == pytest.approx(x, abs=1e-6)
+        assert got[p]["y"] == pytest.approx(y, abs=1e-6)
+    ns = "{http://www.gnu.org/software/gama/gama-local-adjustment}"
+    rows = ElementTree.fromstring(r.content).find(f"{ns}observations")
+    az = [el for el in rows if el.tag == f"{ns}azimuth"]
+    assert len(az) == 4
+    for el in az:
+        key = (el.find(f"{ns}from").text, el.find(f"{ns}to").text)
+        for tag in ("obs", "adj"):
+            d = (float(el.find(f"{ns}{tag}").text) - given[key] + 200.0) % 400.0 - 200.0
+            assert abs(d) < (1e-9 if tag == "obs" else 1e-5)    # distances to 1 µm
+
+
+def _reference_coordinates(spec: dict) -> dict[str, np.ndarray]:
+    from tests.network_reference import Reference
+
+    ref = Reference(spec).adjust()
+    return {p["name"]: ref["coordinates"][k] for k, p in enumerate(spec["points"])}
+
+
+def test_constrained_coordinates_beside_a_fixed_point(client):
+    """One fixed point and angles with distances leave the rotation about it free: Gama's
+    constrained point (adj="XY") is the minimum-norm datum of that rotation, though another
+    point is fixed; checked against the independent dense reference with that datum."""
+    from app.gama_xml.reader import read_gama
+
+    rng = np.random.default_rng(19)
+    pts = []
+    for p in EN:
+        x, y = _gama_xy("ne", p)
+        attr = 'fix="xy"' if p == "A" else ('adj="XY"' if p == "C" else 'adj="xy"')
+        pts.append(f'<point id="{p}" x="{x + 0.03 * (p != "A"):.6f}" y="{y:.6f}" {attr}/>')
+    obs = []
+    for s in EN:
+        rows = []
+        others = [t for t in EN if t != s]
+        for b, f in zip(others, others[1:], strict=False):
+            ang = (_clockwise(s, f) - _clockwise(s, b)) / GON % 400.0
+            rows.append(f'<angle bs="{b}" fs="{f}" val="{ang + rng.normal(0, 2e-4):.8f}"/>')
+        for t in EN:
+            if t > s:
+                d = math.dist(EN[s], EN[t]) + rng.normal(0, 0.002)
+                rows.append(f'<distance to="{t}" val="{d:.6f}"/>')
+        obs.append(f'<obs from="{s}">' + "".join(rows) + "</obs>")
+    body = _doc("ne", "left-handed", "".join(pts) + "".join(obs),
+                po='distance-stdev="2.0" angle-stdev="7.0"')
+    spec, _ctx = read_gama(body)
+    assert spec["datum"] == {"points": ["C"]}
+    want = _reference_coordinates(spec)
+    r = client.post(URL, content=body, headers=BOTH)
+    assert r.status_code == 200, r.text
+    got = _adjusted(r.content)
+    assert b"<X>" in r.content                    # capitals: constrained
+    for p in "BCD":
+        assert (got[p]["y"], got[p]["x"]) == pytest.approx(tuple(want[p]), abs=1e-7)
+
+
+def test_constrained_coordinates_without_a_defect_are_unknowns(client):
+    """A levelling line from a fixed height: no defect, so Gama's constrained heights
+    (adj="Z") are ordinary unknowns (not a refused datum): the heights are those of the
+    independent reference adjustment without a datum."""
+    from app.gama_xml.reader import read_gama
+
+    body = _doc("ne", "left-handed",
+                '<point id="1" z="100.0" fix="z"/><point id="2" z="101.0" adj="Z"/>'
+                '<point id="3" z="100.8" adj="z"/><height-differences>'
+                '<dh from="1" to="2" val="1.234" stdev="1.0"/>'
+                '<dh from="2" to="3" val="-0.456" stdev="1.0"/>'
+                '<dh from="3" to="1" val="-0.775" stdev="1.0"/></height-differences>')
+    spec, _ctx = read_gama(body)
+    assert spec["datum"] == {"points": ["2"]}
+    spec.pop("datum")
+    want = _reference_coordinates(spec)
+    r = client.post(URL, content=body, headers=BOTH)
+    assert r.status_code == 200, r.text
+    got = _adjusted(r.content)
+    for p in "23":
+        assert got[p]["z"] == pytest.approx(float(want[p][0]), abs=1e-9)
+    # the misclosure 3 mm spread equally: independent closed form
+    assert got["2"]["z"] == pytest.approx(100.0 + 1.234 - 0.001, abs=1e-9)
+
+
+def test_a_height_neither_given_nor_observed_is_no_unknown(client):
+    """3D: point P with fix="xy" adj="z", no z and only directions to it (horizontal): Gama
+    adjusts no height there; P is answered among the fixed points with its plan position."""
+    pts = ['<point id="A" x="0" y="0" z="10" fix="xyz"/>',
+           '<point id="B" x="0" y="500" z="12" fix="xyz"/>',
+           '<point id="P" x="400" y="300" fix="xy" adj="z"/>',
+           '<point id="N" x="300" y="100" z="11" adj="xyz"/>']
+    truth = {"A": (0, 0, 10), "B": (500, 0, 12), "P": (300, 400, 0), "N": (100, 300, 11.5)}
+
+    def bearing(s, t):       # baarda (x east = Gama y, y north = Gama x), clockwise
+        return math.atan2(truth[t][0] - truth[s][0], truth[t][1] - truth[s][1]) / GON % 400.0
+
+    obs = []
+    for s in "AB":
+        rows = [f'<direction to="{t}" val="{bearing(s, t):.10f}"/>' for t in "PN"]
+        hd = math.dist(truth[s][:2], truth["N"][:2])
+        dz = truth["N"][2] - truth[s][2]
+        rows.append(f'<s-distance to="N" val="{math.hypot(hd, dz):.6f}"/>'
+                    f'<z-angle to="N" val="{math.atan2(hd, dz) / GON:.10f}"/>')
+        obs.append(f'<obs from="{s}">' + "".join(rows) + "</obs>")
+    body = _doc("ne", "left-handed", "".join(pts) + "".join(obs),
+                po='distance-stdev="2.0" direction-stdev="5.0" zenith-angle-stdev="5.0"')
+    r = client.post(URL, content=body, headers=BOTH)
+    assert r.status_code == 200, r.text
+    ns = "{http://www.gnu.org/software/gama/gama-local-adjustment}"
+    fixed = ElementTree.fromstring(r.content).find(f"{ns}coordinates").find(f"{ns}fixed")
+    p = next(el for el in fixed if el.find(f"{ns}id").text == "P")
+    assert p.find(f"{ns}z") is None and float(p.find(f"{ns}x").text) == pytest.approx(400.0)
+    got = _adjusted(r.content)
+    assert got["N"]["x"] == pytest.approx(300.0, abs=1e-6)
+    assert got["N"]["z"] == pytest.approx(11.5, abs=1e-6)

@@ -249,3 +249,21 @@ def test_data_snooping_with_computed_coordinates(client):
     assert removed[0]["std"] == pytest.approx(0.002 + 2e-6 * removed[0]["observed"], rel=1e-9)
     kinds = {p["approximate"] for p in r.json()["points"] if not p["fixed"]}
     assert kinds == {"computed"}
+
+
+def test_azimuth_to_a_new_point_and_an_angle_there():
+    """N: an azimuth from A and N's own set to A and B, nothing else (no distance): the azimuth
+    orients N's set (N sees A at az + π), B's reading gives the ray B → N; intersection.
+    The computed point is the truth and the adjustment (no redundancy) stays there."""
+    obs = [{"type": "azimuth", "from": "A", "to": "N",
+            "value": _gon(_az(TRUTH2["A"], TRUTH2["N"]))},
+           _direction(TRUTH2, "N", "A", 1.9), _direction(TRUTH2, "N", "B", 1.9)]
+    for o in obs:
+        o["std"] = 0.0005
+    pts = [*_points(TRUTH2, {"A", "B"}, {"A", "B"})[:2], {"name": "N"}]
+    spec = _request(pts, obs)
+    got = _computed(spec)
+    assert np.allclose(got["N"], TRUTH2["N"], atol=1e-7)
+    res = adjust_network(approximate_coordinates(spec)[0])
+    n = list(res.point_names).index("N")
+    assert np.allclose(res.coordinates[n], TRUTH2["N"], atol=1e-7)
