@@ -7,6 +7,7 @@ r/p, f = 100(1 − √(1 − r)), err-obs = −estimated error); refused documen
 
 from __future__ import annotations
 
+import itertools
 import math
 from xml.etree import ElementTree
 
@@ -290,7 +291,7 @@ def test_constrained_coordinates_beside_a_fixed_point(client):
     for s in EN:
         rows = []
         others = [t for t in EN if t != s]
-        for b, f in zip(others, others[1:], strict=False):
+        for b, f in itertools.pairwise(others):
             ang = (_clockwise(s, f) - _clockwise(s, b)) / GON % 400.0
             rows.append(f'<angle bs="{b}" fs="{f}" val="{ang + rng.normal(0, 2e-4):.8f}"/>')
         for t in EN:
