@@ -11,7 +11,10 @@ mm and cc (10⁻⁴ gon); ellipse ``alpha`` in gon from Gama's x axis towards it
 r/p (not the redundancy number r); ``f`` = 100(1 − √(1 − r)) %; ``std-residual`` |w| (baarda's
 normalised residual, σ0 = 1); ``err-obs`` = v/r with v = adjusted − observed (the opposite sign
 of baarda's ``estimated_error``), ``err-adj`` = err-obs − v. Rows of a vector or coordinate
-observation share its group's redundancy: r of the row = tr(R_group)/rows."""
+observation, and the observations of a correlated entry, have Gama's per-row r
+(``row_redundancy``: of the rows decorrelated by the group's Cholesky factor, in baarda's row
+order — for vectors and coordinates Gama's order is (y, x, z) of baarda's, so their rows
+differ from Gama's by that order unless the covariance is diagonal)."""
 
 from __future__ import annotations
 
@@ -246,6 +249,8 @@ def _observations(doc, spec, ctx: GamaContext, to_gon: float, m0: float, scale: 
         for k in order:
             row = rows[k]
             v, r, w = per_row.get(row, (0.0, 0.0, 0.0))
+            if o.get("row_redundancy") is not None:        # Gama's per-row r
+                r = _rows(o["row_redundancy"])[k]
             angular = kind in ANGULAR
             f_val = to_gon if angular else 1.0
             f_sd = f_val * (1e4 if angular else 1e3)

@@ -221,6 +221,10 @@ def _observations(req: NetworkRequest, r: NetworkResult, kept: np.ndarray | None
     fitted = _per_observation(r.fitted, offsets, scalar)
     std = _per_observation(r.observation_std, offsets, scalar)
     rows = list(zip(observed, fitted, std, strict=True))
+    row_red = (None if r.row_redundancy is None else
+               _per_observation(r.row_redundancy, offsets, scalar))
+    in_entry = {g for c in req.correlated or [] if len(c.observations) > 1
+                for g in c.observations}
     position = {int(g): k for k, g in enumerate(np.arange(len(rows)) if kept is None
                                                else np.asarray(kept))}
     out = []
@@ -239,6 +243,8 @@ def _observations(req: NetworkRequest, r: NetworkResult, kept: np.ndarray | None
         if g in position:
             ob, f, s = rows[position[g]]
             entry.update(observed=ob, fitted=f, std=s)
+            if row_red is not None and (isinstance(ob, list) or g in in_entry):
+                entry["row_redundancy"] = row_red[position[g]]
         else:
             entry.update(_removed_entry(req, o, (misclosures or {}).get(g)))
         if kept is not None:

@@ -615,7 +615,8 @@ def _adjust(spec: dict[str, Any], options: TestOptions | None,
         solver={"path": solver.path, "unknowns": int(keep.size), "observations": int(N),
                 "nnz_normal": solver.nnz_normal, "nnz_factor": solver.nnz_factor,
                 "ordering": "AMD" if solver.path == "sparse" else None},
-        covariance_blocks=blocks_of, approximate=computed)
+        covariance_blocks=blocks_of, approximate=computed,
+        row_redundancy=reading.row_redundancy(solver.factor, cov, groups))
 
 
 def _single_direction_groups(model: NetworkModel) -> np.ndarray:

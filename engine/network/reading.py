@@ -22,6 +22,18 @@ from scipy.sparse.csgraph import connected_components
 DEFAULT_CONFIDENCE = 0.95
 
 
+def row_redundancy(factor, cov, groups) -> np.ndarray | None:
+    """Per row of the groups with several rows (correlated entries, baselines, coordinates):
+    r_i = 1 − h_ii of the rows decorrelated by the group's Cholesky factor (Σ_g = L Lᵀ, L
+    lower, rows in the group's order; h the hat diagonal of L⁻¹A; Förstner's lecture notes,
+    ch. 6, the redundancy numbers of whitened observations). They sum to the group's
+    redundancy tr R_gg but depend on the order of its rows (the group's own numbers are the
+    invariant ones); GNU Gama prints them per row. None when every group has one row."""
+    if all(d == 1 for d in groups.by_dimension) or cov.kind == "dense":
+        return None
+    return 1.0 - factor.projector(cov).hat_diagonal()
+
+
 def group_omega(vw: np.ndarray, order: np.ndarray, offsets: np.ndarray) -> np.ndarray:
     """Ω_g = ‖ṽ_g‖² per group from the whitened residuals (whitening block-diagonal along
     the groups: ``order`` the rows group-major, ``offsets`` their bounds)."""

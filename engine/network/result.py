@@ -138,3 +138,4 @@ class NetworkResult:
     reading: dict[str, Any] = field(default_factory=dict)
     parameters_of_interest: list[str] | None = None
     approximate: dict[str, list[float]] = field(default_factory=dict)
+    row_redundancy: np.ndarray | None = None
