@@ -254,6 +254,49 @@ def test_correlated_height_differences_are_the_generalised_least_squares_mean(so
     assert compare(spec) == "adjusted"
 
 
+@pytest.mark.parametrize("solver", ["dense", "sparse"])
+def test_per_row_redundancy_of_a_correlated_entry_and_of_a_baseline(client, solver):
+    """Rows of a group with several rows get r_i = 1 − h_ii of the rows decorrelated by the
+    group's lower Cholesky factor (GNU Gama's per-row numbers): three height differences
+    A → B, the first two correlated; independently Jw = L⁻¹·1 (Σ = L Lᵀ), h = diag(Jw
+    (JwᵀJw)⁻¹ Jwᵀ); the rows sum to the group's redundancy; a one-row observation has none.
+    And a GNSS baseline's three rows: 1 − diag of the whitened hat matrix of the dense
+    reference's design."""
+    C2 = np.array([[0.002 ** 2, 0.6 * 0.002 * 0.003], [0.6 * 0.002 * 0.003, 0.003 ** 2]])
+    spec = _three_lines([{"observations": [0, 1], "covariance": C2.tolist()}], solver)
+    del spec["observations"][0]["std"], spec["observations"][1]["std"]
+    Sigma = np.zeros((3, 3))
+    Sigma[:2, :2] = C2
+    Sigma[2, 2] = 0.002 ** 2
+    Jw = np.linalg.solve(np.linalg.cholesky(Sigma), np.ones(3))
+    h = Jw * Jw / (Jw @ Jw)
+    got = client.post("/v1/adjust/network", json=spec).json()
+    rows = [o.get("row_redundancy") for o in got["observations"]]
+    assert rows[2] is None
+    assert rows[:2] == pytest.approx(list(1 - h[:2]), abs=1e-12)
+    assert sum(rows[:2]) == pytest.approx(got["diagnostics"][0]["redundancy"], abs=1e-12)
+
+    X = {"A": np.array([0.0, 0.0, 100.0]), "B": np.array([420.0, 35.0, 112.5]),
+         "C": np.array([380.0, 410.0, 95.2])}
+    cov = (np.array([[4.0, 1.2, -0.8], [1.2, 3.0, 0.5], [-0.8, 0.5, 6.0]]) * 1e-6).tolist()
+    obs = [{"type": "gnss_baseline", "from": a, "to": b, "covariance": cov,
+            "value": (X[b] - X[a] + RNG.normal(0, 0.002, 3)).tolist()}
+           for a, b in [("A", "B"), ("B", "C"), ("A", "C")]]
+    net = {"dimension": 3, "solver": solver, "observations": obs,
+           "points": [{"name": "A", "coordinates": X["A"].tolist(), "fixed": True},
+                      *({"name": n, "coordinates": (X[n] + 0.01).tolist()} for n in "BC")]}
+    got = client.post("/v1/adjust/network", json=net).json()
+    ref = Reference(net)
+    x = ref._gn(ref.start(), 0)
+    _v, _J, Jw, _s = ref._linear(x)
+    H = Jw @ np.linalg.solve(Jw.T @ Jw, Jw.T)
+    want = 1 - np.diag(H)
+    for k, o in enumerate(got["observations"]):
+        assert o["row_redundancy"] == pytest.approx(list(want[3 * k:3 * k + 3]), abs=1e-9)
+        assert sum(o["row_redundancy"]) == pytest.approx(
+            got["diagnostics"][k]["redundancy"], abs=1e-9)
+
+
 def test_an_uncorrelated_entry_changes_only_the_grouping():
     """A diagonal covariance in a correlated entry: the same estimate and residuals as the
     observations on their own; the two are now one group with the sum of their redundancy
