@@ -209,6 +209,13 @@ def _verdict(verdict: Any, messages: Iterable[str] | None, what: str = "") -> li
             *(f"  {m}" for m in messages or [])]
 
 
+def _fixed(fixed: Any) -> str:
+    """"yes" for a fixed point, its fixed axes ("x, y") for a partly fixed one, else ""."""
+    if fixed is True:
+        return "yes"
+    return ", ".join(str(a) for a in fixed) if isinstance(fixed, list) else ""
+
+
 def _network_points(points: list[dict[str, Any]] | None, length: str | None = None
                     ) -> list[str]:
     """A network's points: coordinates, standard deviations and the standard error ellipse
@@ -220,7 +227,7 @@ def _network_points(points: list[dict[str, Any]] | None, length: str | None = No
              f"ellipse a, b{unit}, azimuth"]]
     for p in points[:MAX_ROWS]:
         e = p.get("ellipse") or {}
-        rows.append([str(p.get("name")), "yes" if p.get("fixed") else "",
+        rows.append([str(p.get("name")), _fixed(p.get("fixed")),
                      num(p.get("coordinates"), 10), num(p.get("std"), 3),
                      f"{num(e.get('semi_major'), 3)}, {num(e.get('semi_minor'), 3)}, "
                      f"{num(e.get('azimuth'), 4)}" if e else "–"])

@@ -488,3 +488,13 @@ def test_network_points_name_the_length_unit_only_when_given():
         "point", "fixed", "coordinates", "[m]", "std", "[m]", "ellipse", "a,", "b", "[m],",
         "azimuth"]
     assert "[" not in summary._network_points(points)[0]
+
+
+def test_network_points_show_the_fixed_axes_of_partly_fixed_points():
+    from baarda import summary
+
+    points = [{"name": n, "fixed": f, "coordinates": [1.0, 2.0, 3.0], "std": [0.0] * 3}
+              for n, f in (("A", True), ("B", ["x", "y"]), ("C", ["z"]), ("D", False))]
+    rows = [line.split()[:2] for line in summary._network_points(points)[1:]]
+    assert rows == [["A", "yes"], ["B", "x,"], ["C", "z"], ["D", "[1,"]]
+    assert "x, y" in summary._network_points(points)[2]

@@ -316,3 +316,27 @@ def test_snooped_network_rows_follow_the_observation_numbers():
     n_kept = len(doc["diagnostics"])
     note = text(root.find(".//section[@id='observations']/p"))
     assert str(n_kept + 1) in note or f"of {n_kept}" in note
+
+
+def test_partly_fixed_points_show_their_fixed_axes():
+    """A point with known plan and free height (["x", "y"]) and one with known height only
+    (["z"]) are neither "yes" nor free in the point table: their fixed axes are shown, and the
+    note counts them; the fully fixed point says "yes"."""
+    X = {"A": [0.0, 0.0, 100.0], "B": [400.0, 30.0, 101.0], "C": [200.0, 300.0, 99.0],
+         "D": [100.0, 200.0, 98.0]}
+    fixed = {"A": True, "B": ["x", "y"], "C": ["z"], "D": False}
+    obs = []
+    for a, b in ((a, b) for i, a in enumerate(X) for b in list(X)[i + 1:]):
+        d = np.subtract(X[b], X[a])
+        obs += [{"type": "distance", "from": a, "to": b, "std": 0.002,
+                 "value": float(np.hypot(d[0], d[1]))},
+                {"type": "height_difference", "from": a, "to": b, "std": 0.002,
+                 "value": float(d[2])}]
+    spec = {"dimension": 3, "observations": obs,
+            "points": [{"name": n, "coordinates": c, "fixed": fixed[n]} for n, c in X.items()]}
+    r = client.post(URL, json=spec, headers=HTML)
+    assert r.status_code == 200, r.text
+    root = parse(r.text)
+    shown = {cells[0]: (css, cells[1]) for css, cells in table(root, "point-table")}
+    assert shown == {"A": ("fixed", "yes"), "B": ("", "x, y"), "C": ("", "z"), "D": ("", "")}
+    assert "1 fixed, 2 with fixed axes: B (x, y), C (z)" in text(root)

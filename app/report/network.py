@@ -76,7 +76,7 @@ def _blocks(points: list[dict], key: str, dim: int) -> np.ndarray:
 @dataclass
 class PointRow:
     name: str
-    fixed: bool
+    fixed: bool | list                     # true, or the fixed axes of a partly fixed point
     coordinates: list
     std: list
     std_empirical: list
@@ -120,6 +120,7 @@ class Network:
     css: list[str]
     ellipses: tuple[np.ndarray, ...]
     by_type: dict[str, int] = field(default_factory=dict)
+    partly_fixed: list[str] = field(default_factory=list)   # "B (x, y)": fixed axes
 
 
 def observation_label(o: dict) -> str:
@@ -158,11 +159,19 @@ def _horizontal(points: list[dict], dim: int, key: str) -> np.ndarray:
     return _blocks(points, key, dim)[:, :2, :2]
 
 
+def _fixed(fixed: Any) -> bool | list:
+    """True for a fixed point, the list of its fixed axes for a partly fixed one (["x", "y"]:
+    plan known, height free), else False."""
+    if fixed is True:
+        return True
+    return [str(a) for a in fixed] if isinstance(fixed, list) and fixed else False
+
+
 def _point_rows(doc: dict, dim: int, unit: str, ellipses: tuple[np.ndarray, ...]
                 ) -> tuple[list[PointRow], str]:
     points = [p for p in _list(doc.get("points")) if isinstance(p, dict)]
     scale = HALF_TURN.get(unit, math.pi) / math.pi
-    rows = [PointRow(str(p.get("name")), p.get("fixed") is True, _list(p.get("coordinates")),
+    rows = [PointRow(str(p.get("name")), _fixed(p.get("fixed")), _list(p.get("coordinates")),
                      _list(p.get("std")), _list(p.get("std_empirical")) or [None] * dim)
             for p in points]
     if dim >= 2:
@@ -181,7 +190,7 @@ def _point_rows(doc: dict, dim: int, unit: str, ellipses: tuple[np.ndarray, ...]
     else:
         size = np.array([_float((r.std or [None])[0]) for r in rows])
     for row in rows:
-        row.css = "fixed" if row.fixed else ""
+        row.css = "fixed" if row.fixed is True else ""
     if len(rows) <= POINT_ROWS:
         return rows, f"all {len(rows)} points"
     order = np.argsort(-np.nan_to_num(size, nan=-1.0), kind="stable")[:POINT_ROWS]
@@ -239,6 +248,8 @@ def build(doc: dict) -> Network:
     unit = str(doc.get("angle_unit") or "rad")
     points = [p for p in _list(doc.get("points")) if isinstance(p, dict)]
     fixed = [str(p.get("name")) for p in points if p.get("fixed") is True]
+    partly = [f"{p.get('name')} ({', '.join(axes)})" for p in points
+              if (axes := _fixed(p.get("fixed"))) and axes is not True]
     solver = context.as_dict(doc.get("solver"))
     u, nnz_n, nnz_l = (solver.get(k) for k in ("unknowns", "nnz_normal", "nnz_factor"))
     fill = None
@@ -256,7 +267,7 @@ def build(doc: dict) -> Network:
     gauge = doc.get("gauge") if isinstance(doc.get("gauge"), dict) else None
     return Network(
         dimension=dim, unit=unit, n_points=len(points), n_fixed=len(fixed),
-        fixed_names=fixed, gauge=gauge, solver=solver, fill=fill, points=rows,
+        fixed_names=fixed, partly_fixed=partly, gauge=gauge, solver=solver, fill=fill, points=rows,
         points_note=note,
         orientations=[o for o in _list(doc.get("orientations")) if isinstance(o, dict)],
         relative=_relative_rows(doc, dim, unit),
