@@ -368,3 +368,53 @@ def test_a_height_neither_given_nor_observed_is_no_unknown(client):
     got = _adjusted(r.content)
     assert got["N"]["x"] == pytest.approx(300.0, abs=1e-6)
     assert got["N"]["z"] == pytest.approx(11.5, abs=1e-6)
+
+
+def test_partly_fixed_points_are_listed_as_gama_lists_them(client):
+    """fix="xy" adj="z": B's plan among the fixed coordinates, its height among the adjusted
+    (no ellipse, no plan variances); fix="z" adj="xy": C the other way round; the variances
+    in <cov-mat> are those of the free coordinates only (1 + 2 + 3 here)."""
+    pts = ['<point id="A" x="0" y="0" z="10" fix="xyz"/>',
+           '<point id="B" x="0" y="500" z="12" fix="xy" adj="z"/>',
+           '<point id="C" x="400" y="300" z="9" fix="z" adj="xy"/>',
+           '<point id="N" x="300" y="100" z="11" adj="xyz"/>']
+    g = {"A": (0.0, 0.0, 10.0), "B": (0.0, 500.0, 12.0), "C": (400.0, 300.0, 9.0),
+         "N": (300.0, 100.0, 11.0)}                 # Gama (x north, y east), z
+
+    def bearing(s_, t):
+        return math.atan2(g[t][1] - g[s_][1], g[t][0] - g[s_][0]) / GON % 400.0
+
+    obs = []
+    for s_ in "AB":
+        rows = [f'<direction to="{t}" val="{bearing(s_, t):.10f}"/>' for t in "ABCN" if t != s_]
+        rows += [f'<distance to="{t}" val="{math.dist(g[s_][:2], g[t][:2]):.6f}"/>'
+                 for t in "CN"]
+        obs.append(f'<obs from="{s_}">' + "".join(rows) + "</obs>")
+    obs.append("<height-differences>" + "".join(
+        f'<dh from="{a_}" to="{b_}" val="{g[b_][2] - g[a_][2] + e:.4f}" stdev="1"/>'
+        for a_, b_, e in (("A", "B", 0.001), ("B", "N", -0.001), ("A", "N", 0.0005),
+                          ("C", "N", 0.0))) + "</height-differences>")
+    body = _doc("ne", "left-handed", "".join(pts) + "".join(obs),
+                po='distance-stdev="2.0" direction-stdev="5.0"')
+    r = client.post(URL, content=body, headers=BOTH)
+    assert r.status_code == 200, r.text
+    js = client.post(URL, content=body, headers=XML).json()
+    ns = "{http://www.gnu.org/software/gama/gama-local-adjustment}"
+    coords = ElementTree.fromstring(r.content).find(f"{ns}coordinates")
+
+    def listed(section: str) -> dict[str, list[str]]:
+        return {el.find(f"{ns}id").text: [c.tag.replace(ns, "") for c in el
+                                          if c.tag != f"{ns}id"]
+                for el in coords.find(f"{ns}{section}")}
+
+    assert listed("fixed") == {"A": ["x", "y", "z"], "B": ["x", "y"], "C": ["z"]}
+    assert listed("adjusted") == {"B": ["z"], "C": ["x", "y"], "N": ["x", "y", "z"]}
+    ellipses = coords.find(f"{ns}std-error-ellipses")
+    assert sorted(e.find(f"{ns}id").text for e in ellipses) == ["C", "N"]
+    flt = [float(f.text) for f in coords.find(f"{ns}cov-mat") if f.tag == f"{ns}flt"]
+    n_orient = len(js["orientations"])
+    assert len(flt) == 6 + n_orient
+    by = {p["name"]: p for p in js["points"]}
+    zb = next(el for el in coords.find(f"{ns}adjusted") if el.find(f"{ns}id").text == "B")
+    assert float(zb.find(f"{ns}z").text) == pytest.approx(by["B"]["coordinates"][2], abs=1e-9)
+    assert flt[0] == pytest.approx(by["B"]["covariance"][2][2] * 1e6, rel=1e-6)   # apriori

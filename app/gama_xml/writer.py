@@ -56,16 +56,33 @@ def _e(v: float | None) -> str:
     return "0" if v is None or not math.isfinite(v) else f"{v:.7e}"
 
 
-def _xyz(ctx: GamaContext, c: list[float | None], dim: int, caps: bool = False) -> str:
-    """``<x>..</x> <y>..</y> <z>..</z>`` of baarda coordinates in Gama's frame."""
+def _xyz(ctx: GamaContext, c: list[float | None], dim: int, caps: bool = False,
+         parts: tuple[bool, bool] = (True, True)) -> str:
+    """``<x>..</x> <y>..</y> <z>..</z>`` of baarda coordinates in Gama's frame; ``parts``:
+    whether the plan (x, y) and the height (z) are written."""
     X, Y, Z = ("X", "Y", "Z") if caps else ("x", "y", "z")
     if dim == 1:
-        return f"<{Z.lower() if not caps else Z}>{_f(c[0])}</{Z.lower() if not caps else Z}>"
-    gx, gy = ctx.frame.to_gama(c[0], c[1])
-    out = f"<{X}>{_f(gx)}</{X}> <{Y}>{_f(gy)}</{Y}>"
-    if dim == 3:
-        out += f" <{Z}>{_f(c[2])}</{Z}>"
-    return out
+        return f"<{Z}>{_f(c[0])}</{Z}>"
+    out = []
+    if parts[0]:
+        gx, gy = ctx.frame.to_gama(c[0], c[1])
+        out.append(f"<{X}>{_f(gx)}</{X}> <{Y}>{_f(gy)}</{Y}>")
+    if dim == 3 and parts[1]:
+        out.append(f"<{Z}>{_f(c[2])}</{Z}>")
+    return " ".join(out)
+
+
+def _parts(p: dict[str, Any], dim: int, ctx: GamaContext, free: bool) -> tuple[bool, bool]:
+    """Which of a point's plan and height are free (``free``) or fixed, as Gama lists them:
+    a point with ``fixed`` ["x", "y"] is fixed in plan and adjusted in height."""
+    f = p["fixed"]
+    axes = set(["z"] if dim == 1 else ["x", "y", "z"][:dim]) if f is True else set(f or [])
+    plan_fixed, height_fixed = bool(axes & {"x", "y"}), "z" in axes
+    if not free and p["name"] in ctx.no_height:
+        return dim > 1, False
+    if dim == 1:
+        return False, height_fixed != free
+    return plan_fixed != free, dim == 3 and height_fixed != free
 
 
 def _rows(value: Any) -> list[float]:
@@ -92,14 +109,18 @@ def write_gama(doc: dict[str, Any], spec: dict[str, Any], ctx: GamaContext) -> s
                       f'   axes-xy="{ctx.frame.axes}"', f'   angles="{ctx.frame.angles}"',
                       "/>", "", "<network-processing-summary>", ""]
     points = doc["points"]
-    free = [p for p in points if p["fixed"] is not True]
+    free = [p for p in points if any(_parts(p, dim, ctx, True))]
+    held = [p for p in points if any(_parts(p, dim, ctx, False))]
     out += ["<coordinates-summary>"]
-    for label, pts in (("adjusted", free), ("constrained",
-                                             [p for p in free if p["name"] in ctx.constrained]),
-                       ("fixed", [p for p in points if p["fixed"] is True])):
-        xyz = len(pts) if dim == 3 else 0
-        xy = len(pts) if dim == 2 else 0
-        z = len(pts) if dim == 1 else 0
+    for label, pts, as_free in (("adjusted", free, True),
+                                ("constrained", [p for p in free if p["name"] in ctx.constrained],
+                                 True), ("fixed", held, False)):
+        kinds = [_parts(p, dim, ctx, as_free) for p in pts]
+        xyz = sum(1 for a, b in kinds if a and b)
+        xy = sum(1 for a, b in kinds if a and not b)
+        z = sum(1 for a, b in kinds if b and not a)
+        if dim == 1:
+            xyz, xy, z = 0, 0, len(pts)
         out.append(f"   <coordinates-summary-{label}> <count-xyz>{xyz}</count-xyz> "
                    f"<count-xy>{xy}</count-xy> <count-z>{z}</count-z> "
                    f"</coordinates-summary-{label}>")
@@ -137,25 +158,28 @@ def write_gama(doc: dict[str, Any], spec: dict[str, Any], ctx: GamaContext) -> s
         q = 0.0
     out += ["", f"   <confidence-scale>{_e(q)}</confidence-scale>", "</standard-deviation>",
             "", "</network-processing-summary>", "", "<coordinates>", "", "<fixed>"]
-    for p in points:
-        if p["fixed"] is True:
-            out.append(f"   <point> <id>{escape(p['name'])}</id> "
-                       f"{_xyz(ctx, p['coordinates'], 2 if p['name'] in ctx.no_height else dim)}"
-                       " </point>")
+    for p in held:
+        out.append(f"   <point> <id>{escape(p['name'])}</id> "
+                   f"{_xyz(ctx, p['coordinates'], dim, parts=_parts(p, dim, ctx, False))}"
+                   " </point>")
     out += ["</fixed>", "", "<approximate>"]
     for p in free:
         start = p.get("approximate_coordinates") or _given(spec, p["name"]) or p["coordinates"]
-        out.append(f"   <point> <id>{escape(p['name'])}</id> {_xyz(ctx, start, dim)} </point>")
+        out.append(f"   <point> <id>{escape(p['name'])}</id> "
+                   f"{_xyz(ctx, start, dim, parts=_parts(p, dim, ctx, True))} </point>")
     out += ["</approximate>", "", "<!-- capital X,Y,Z denote constrained coordinates -->",
             "<adjusted>"]
     for p in free:
         caps = p["name"] in ctx.constrained
         out.append(f"   <point> <id>{escape(p['name'])}</id> "
-                   f"{_xyz(ctx, p['coordinates'], dim, caps)} </point>")
+                   f"{_xyz(ctx, p['coordinates'], dim, caps, _parts(p, dim, ctx, True))}"
+                   " </point>")
     out += ["</adjusted>", "", "<std-error-ellipses>"]
     key_e = "_empirical" if apost else ""
     if dim > 1:
         for p in free:
+            if not _parts(p, dim, ctx, True)[0]:
+                continue                            # plan fixed: no ellipse (as Gama)
             e = p.get("ellipse") or {}
             if dim == 3:
                 e = p.get("horizontal_ellipse") or _ellipse_of(p, apost, unit)
@@ -181,6 +205,8 @@ def write_gama(doc: dict[str, Any], spec: dict[str, Any], ctx: GamaContext) -> s
         diag = [cov[k][k] for k in range(dim)]
         if dim > 1:
             diag[0], diag[1] = diag[1], diag[0]     # Gama's x = baarda's y
+            plan, height = _parts(p, dim, ctx, True)
+            diag = (diag[:2] if plan else []) + (diag[2:] if height else [])
         variances += [v * 1e6 for v in diag]
     for o in doc.get("orientations") or []:
         sd = o.get("std_empirical") if apost else o.get("std")
