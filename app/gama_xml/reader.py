@@ -10,7 +10,12 @@ Frames (``<network axes-xy angles>``, default ``ne`` and ``left-handed``): Gama 
 bearing atan2(Δy, Δx) from its x axis towards its y axis. When the axes' handedness agrees with
 the angles' ("consistent": ne, sw, es, wn with left-handed angles; en, nw, se, ws with
 right-handed) baarda's (x, y) = Gama's (y, x) and every angle is taken as it is; otherwise
-Gama mirrors y, and baarda's (x, y) = Gama's (−y, x). Heights (z) are up in both.
+Gama mirrors y, and baarda's (x, y) = Gama's (−y, x). Heights (z) are up in both. A Gama
+azimuth is measured from north (``Frame.north``), not from Gama's x axis.
+
+Constrained coordinates (capitals in ``adj``) become ``datum.points``; where the fixed points
+leave no defect the route drops that datum (Gama uses them in free networks only). A height
+neither given nor observed by a vertical observation is not an unknown (``no_height``).
 
 Units: lengths in metres; angles in gon, or sexagesimal ``d-m-s`` strings; standard deviations
 in mm and cc (1 cc = 10⁻⁴ gon; of a ``d-m-s`` value in sexagesimal seconds, 1 cc = 0.324″);
