@@ -52,7 +52,6 @@ TITLES = {
     "overloaded": "The service is busy",
     "cors_refused": "CORS preflight refused",
     "worker_lost": "The computation was lost",
-    "not_available": "Not available",
     "internal_error": "Internal server error",
 }
 

@@ -3,30 +3,24 @@
 
 from __future__ import annotations
 
-from dataclasses import asdict
 from typing import Annotated, Any
 
 import numpy as np
 from fastapi import APIRouter, Body, Depends
 
 from engine.errors import InvalidInput
-from engine.matching.lsm import MatchResult, affine_from_keypoints, match
+from engine.matching.lsm import affine_from_keypoints, match
 from engine.matching.precision import precision_potential
 from schemas.matching import LsmRequest, LsmResponse, PrecisionRequest, PrecisionResponse
 
+from ..adapters.matching import sigma_pair
+from ..documents.matching import CONVENTION, as_list, lsm_document
 from ..images import patch_array
 from ..responses import ORJSONResponse
-from ..serialize import summary
 from ..settings import Settings, get_settings
 from .common import ESTIMATION_ERRORS, estimate
 
 router = APIRouter(prefix="/v1/match", tags=["matching"])
-
-CONVENTION = ("patch = array[row][col]; x = col − (W−1)/2, y = row − (H−1)/2 (origin at the "
-              "patch centre, y down); T(x) = A x + t maps patch-1 coordinates into patch 2; "
-              "g2(T(x)) = contrast·g1(x) + brightness; affine parameters column-wise "
-              "[a11, a21, a12, a22, tx, ty]")
-
 
 def _texture(seed: int, shape: tuple[int, int], A: np.ndarray, t: np.ndarray,
              noise_seed: int) -> list:
@@ -55,18 +49,6 @@ EXAMPLE_PRECISION = {"patch": _texture(2, (15, 15), np.eye(2), np.zeros(2), 13),
                      "parameters": "affine", "radiometric": True, "sigma_n": 0.5}
 
 
-def _sigma_pair(value) -> tuple[float | None, float | None]:
-    if value is None:
-        return None, None
-    if isinstance(value, list):
-        return tuple(None if v is None else float(v) for v in value)
-    return float(value), float(value)
-
-
-def _m(a) -> list:
-    return np.asarray(a, dtype=float).tolist()
-
-
 def solve_lsm(req: LsmRequest) -> dict[str, Any]:
     g1 = patch_array(req.patch1, ("patch1",))
     g2 = patch_array(req.patch2, ("patch2",))
@@ -92,7 +74,7 @@ def solve_lsm(req: LsmRequest) -> dict[str, Any]:
                                        k.orientation2_rad)
     r = match(g1, g2, mode=req.mode, parameters=req.parameters, radiometric=req.radiometric,
               approximate_A=A0, approximate_t=t0, approximate_radiometric=rad0,
-              sigma_n=_sigma_pair(req.sigma_n), interpolation=req.interpolation,
+              sigma_n=sigma_pair(req.sigma_n), interpolation=req.interpolation,
               interpolation_aware=req.interpolation_aware,
               max_iterations=req.max_iterations, stop_ratio=req.stop_ratio,
               alpha_variance_factor=req.alpha_variance_factor,
@@ -101,54 +83,13 @@ def solve_lsm(req: LsmRequest) -> dict[str, Any]:
     return lsm_document(r, np.shape(g1), np.shape(g2))
 
 
-def lsm_document(r: MatchResult, shape1: tuple[int, int], shape2: tuple[int, int]
-                 ) -> dict[str, Any]:
-    """The answer of `/v1/match/lsm` for an engine result."""
-    h2, w2 = shape2
-    h1, w1 = shape1
-    half = None
-    if r.half is not None:
-        half = {"description": "the estimated half transformation B (B∘B = T) and half "
-                               "radiometry (s, τ): f = s·g1 + τ, g2 = s·f + τ (Förstner 28.2)",
-                "parameter_names": r.half["names"], "values": _m(r.half["values"]),
-                "covariance": {"theoretical": _m(r.half["covariance_theoretical"]),
-                               "empirical": _m(r.half["covariance_empirical"])}}
-    sm = summary(r.summary)
-    sm["ambiguity"] = None if r.ambiguity is None else asdict(r.ambiguity)
-    test = asdict(r.variance_factor_test)
-    test["distribution"] = f"F({r.redundancy_effective:.2f}, inf)"
-    return {
-        "parameter_names": r.names, "values": _m(r.values),
-        "std": _m(np.sqrt(np.diag(r.covariance_theoretical))),
-        "covariance": {"theoretical": _m(r.covariance_theoretical),
-                       "empirical": _m(r.covariance_empirical)},
-        "transformation": {"A": _m(r.A), "t": _m(r.t), "contrast": r.contrast,
-                           "brightness": r.brightness, "maps": "patch1 -> patch2"},
-        "point_pair": {"patch1": [0.0, 0.0], "patch2": _m(r.t),
-                       "patch1_array": [(w1 - 1) / 2, (h1 - 1) / 2],
-                       "patch2_array": [r.t[0] + (w2 - 1) / 2, r.t[1] + (h2 - 1) / 2],
-                       "array_order": "[col, row]",
-                       "covariance": {"theoretical": _m(r.point_covariance_theoretical),
-                                      "empirical": _m(r.point_covariance_empirical)}},
-        "variance_factor": {"estimate": r.variance_factor, "omega": r.omega,
-                            "redundancy": r.redundancy,
-                            "redundancy_effective": r.redundancy_effective,
-                            "test": test},
-        "redundancy": r.redundancy, "n_observations": r.n_observations,
-        "noise": r.noise, "stopping": r.stopping, "history": r.history, "half": half,
-        "residuals": r.residuals, "start": r.start, "summary": sm, "verdict": sm["verdict"],
-        "mode": r.mode, "parameter_set": r.parameter_set, "interpolation": r.interpolation,
-        "interpolation_aware": r.interpolation_aware, "convention": CONVENTION,
-    }
-
-
 def solve_precision(req: PrecisionRequest) -> dict[str, Any]:
     g = patch_array(req.patch, ("patch",))
     r = precision_potential(g, parameters=req.parameters, radiometric=req.radiometric,
                             sigma_n=req.sigma_n, second_patch_noise=req.second_patch_noise,
                             bias_corrected=req.bias_corrected, mode=req.mode,
                             interpolation=req.interpolation, whole_patch=req.whole_patch)
-    return {"parameter_names": r.names, "std": _m(r.std), "covariance": _m(r.covariance),
+    return {"parameter_names": r.names, "std": as_list(r.std), "covariance": as_list(r.covariance),
             "sigma_n": r.sigma_n, "second_patch_noise": r.second_patch_noise,
             "noise": r.noise, "closed_form": r.closed_form, "n_pixels": r.n_pixels,
             "gradient_std": r.gradient_std, "convention": CONVENTION}

@@ -14,11 +14,12 @@ from engine.matching.lsm import MIN_SIZE, MatchResult
 from engine.matching.lsm_batch import match_many
 from schemas.matching import Keypoint, MatchPointsRequest, MatchPointsResponse
 
+from ..adapters.matching import sigma_pair
+from ..documents.matching import lsm_document
 from ..images import patch_array
 from ..responses import ORJSONResponse
 from ..settings import Settings, get_settings
 from .common import ESTIMATION_ERRORS, estimate
-from .match import _sigma_pair, lsm_document
 
 router = APIRouter(prefix="/v1/match", tags=["matching"])
 
@@ -125,7 +126,7 @@ def solve_points(req: MatchPointsRequest) -> dict[str, Any]:
     results = match_many([cuts[k]["p1"] for k in order], [cuts[k]["p2"] for k in order],
                          [cuts[k]["A0"] for k in order], [cuts[k]["t0"] for k in order],
                          mode=req.mode, parameters=req.parameters, radiometric=req.radiometric,
-                         sigma_n=_sigma_pair(req.sigma_n), interpolation=req.interpolation,
+                         sigma_n=sigma_pair(req.sigma_n), interpolation=req.interpolation,
                          coarse_to_fine=req.coarse_to_fine, search_start=req.ncc_start,
                          ambiguity=req.ambiguity)
     verdicts: dict[str, int] = {}
