@@ -399,20 +399,73 @@ def shape_diagnostics(doc: dict[str, Any], which: str = "all",
     rows = doc.get("diagnostics")
     if not isinstance(rows, list) or (which == "all" and layout == "rows"):
         return doc
+    doc["diagnostics"] = shaped_rows(rows, which, layout, doc.get("test_levels"))
+    if layout == "columns":
+        compact_answer(doc)
+    return doc
+
+
+def shaped_rows(rows: list[dict[str, Any]], which: str, layout: str,
+                levels: dict[str, Any] | None) -> list[dict[str, Any]] | dict[str, Any]:
+    """Diagnostics rows reduced to ``which`` groups, as rows or as a compact columns object
+    (``levels``: the answer's ``test_levels``, for δ0 and the χ²₁ critical value)."""
     if which == "none":
         rows = []
     elif which == "flagged":
         rows = [r for r in rows if r.get("outlier")]
-    if layout == "columns":
-        keys = list(rows[0]) if rows else list(DIAGNOSTIC_FIELDS)
-        levels = doc.get("test_levels") or {}
-        crit = (levels.get("critical_values") or {}).get("1")
-        doc["diagnostics"] = compact_columns({k: [r.get(k) for r in rows] for k in keys},
-                                             levels.get("delta0"), crit)
-        compact_answer(doc)
-    else:
-        doc["diagnostics"] = rows
-    return doc
+    if layout != "columns":
+        return rows
+    keys = list(rows[0]) if rows else list(DIAGNOSTIC_FIELDS)
+    levels = levels or {}
+    crit = (levels.get("critical_values") or {}).get("1")
+    return compact_columns({k: [r.get(k) for r in rows] for k in keys},
+                           levels.get("delta0"), crit)
+
+
+def record_columns(rows: list[dict[str, Any]]) -> dict[str, Any]:
+    """Rows of any answer list (points, observations) → one columns object of the same
+    conventions as the diagnostics' (``schemas.result.RecordColumns``): one array per field
+    (entry k of every array belongs to row k), a field whose rows all hold dicts as a nested
+    columns object, fields whose entries are all equal given once in ``equal``, fields that
+    some rows lack named in ``absent`` (their nulls stand for the missing key); ``count``:
+    the number of rows. Numbers are sent as they are (estimates keep full precision)."""
+    n = len(rows)
+    keys: dict[str, None] = {}
+    for row in rows:
+        for k in row:
+            keys.setdefault(k)
+    cols = {k: [row.get(k) for row in rows] for k in keys}
+    absent = [k for k in keys if any(k not in row for row in rows)]
+    return columns_object(cols, n, absent)
+
+
+def columns_object(cols: dict[str, Any], n: int, absent: list[str] | tuple = ()
+                   ) -> dict[str, Any]:
+    """``cols`` (field → list or numpy array of ``n`` entries; None for a missing value)
+    compacted as ``record_columns`` describes."""
+    out: dict[str, Any] = {}
+    equal: dict[str, Any] = {}
+    for k, v in cols.items():
+        if isinstance(v, np.ndarray):
+            with np.errstate(invalid="ignore"):
+                same = n > 0 and v.ndim >= 1 and bool(np.all(v == v[0]))
+            if same:
+                equal[k] = column(v[0])
+            else:
+                out[k] = v
+            continue
+        first = v[0] if n else None
+        if n and all(isinstance(x, dict) for x in v):
+            out[k] = record_columns(v)
+        elif n and all(type(x) is type(first) and x == first for x in v):
+            equal[k] = first
+        else:
+            out[k] = v
+    out["count"] = n
+    out["equal"] = equal
+    out["absent"] = list(absent)
+    out["derived"] = {}
+    return out
 
 
 def compact_answer(doc: dict[str, Any]) -> dict[str, Any]:

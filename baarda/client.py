@@ -70,7 +70,7 @@ from schemas.matching import (
     PrecisionRequest,
     PrecisionResponse,
 )
-from schemas.network import NetworkRequest, NetworkResponse
+from schemas.network import NetworkRequest, NetworkResponse, network_rows
 from schemas.propagation import (
     AreaRequest,
     CircularityRequest,
@@ -288,9 +288,14 @@ class Client:
         """``POST /v1/adjust/linear``: linear Gauss–Markov adjustment."""
         return self._call("/v1/adjust/linear", request, EstimationResponse)
 
-    def adjust_network(self, request: NetworkRequest | Body) -> NetworkResponse:
-        """``POST /v1/adjust/network``: geodetic network adjustment (1D, 2D, 3D)."""
-        return self._call("/v1/adjust/network", request, NetworkResponse)
+    def adjust_network(self, request: NetworkRequest | Body, *,
+                       rows: bool = False) -> NetworkResponse:
+        """``POST /v1/adjust/network``: geodetic network adjustment (1D, 2D, 3D). An answer
+        asked for with ``options.layout`` = ``columns`` keeps its columns objects, or with
+        ``rows=True`` is restored to rows (``schemas.network.network_rows``: the numbers sent,
+        derived fields computed) as if asked for in rows."""
+        doc = self.post("/v1/adjust/network", request)
+        return NetworkResponse.model_validate(network_rows(doc) if rows else doc)
 
     def fit_expression(self, request: ExpressionFitRequest | Body) -> EstimationResponse:
         """``POST /v1/fit/expression``: explicit or implicit model formula."""

@@ -244,7 +244,11 @@ def estimation(doc: dict[str, Any], title: str = "", units: ReportUnits | None =
         c = doc["convergence"]
         variance.append(f"convergence: {'converged' if c.get('converged') else 'NOT converged'}"
                         f" after {c.get('iterations')} iterations ({c.get('method')})")
-    from schemas.result import diagnostic_rows  # lazily: `baarda --help` loads no pydantic
+    from schemas.network import network_rows  # lazily: `baarda --help` loads no pydantic
+    from schemas.result import diagnostic_rows
+
+    if "dimension" in doc:                      # a network answer in either layout
+        doc = network_rows(doc)
 
     return sections(title, _verdict(s.get("verdict"), s.get("messages")), variance,
                     _parameters(doc.get("parameters") or {}, units=units),

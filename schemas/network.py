@@ -33,13 +33,17 @@ from .common import (
 )
 from .result import (
     Convergence,
+    DiagnosticColumns,
     GroupDiagnostic,
     Number,
     OutlierReport,
+    RecordColumns,
     Summary,
     TestLevels,
     VarianceComponentsReport,
     VarianceFactor,
+    diagnostic_rows,
+    expand_records,
 )
 
 AngleUnit = Literal["rad", "gon", "deg"]
@@ -298,6 +302,22 @@ class NetworkOptions(TestOptions):
         0.95, description="Probability of the confidence ellipses (`ellipse.confidence`, "
                           "`ellipsoid.confidence`) given beside the standard ones: semi-axes "
                           "× √χ²_d(p) (theoretical), × √(d·F_{d,R}(p)) (empirical, σ̂0).")
+    diagnostics: Literal["all", "flagged", "none"] = Field(
+        "all", description="Which observations' diagnostics the answer lists: `all`, `flagged` "
+                           "(only those the outlier test rejects) or `none`. The estimate, the "
+                           "summary and the verdict always cover every observation.")
+    layout: Literal["rows", "columns"] = Field(
+        "rows", description="`rows`: `points`, `observations` and `diagnostics` are lists "
+                            "with one object per entry; `columns`: each one object with one "
+                            "array per field, compact for large networks (10⁵ points: a "
+                            "fraction of the rows' size and time). `diagnostics` as for every "
+                            "estimation endpoint (`DiagnosticColumns`: 7 significant digits, "
+                            "derived fields named in `derived`); `points` and `observations` "
+                            "as `RecordColumns` (estimates and observed values at full "
+                            "precision, a priori stds to 7 digits, `fitted` left out as "
+                            "observed + residual when the diagnostics hold every residual). "
+                            "`schemas.network.network_rows` (the baarda client) restores the "
+                            "rows.")
     ignore_undeclared_points: bool = Field(
         False, description="Observations naming points that are not in `points` are dropped "
                            "and listed in `ignored_observations` (default: a 422 naming the "
@@ -568,12 +588,13 @@ class NetworkResponse(BaseModel):
 
     dimension: int
     angle_unit: AngleUnit
-    points: list[PointResult]
+    points: list[PointResult] | RecordColumns
     orientations: list[OrientationResult]
     relative: list[RelativeResult]
     gauge: Gauge | None
-    observations: list[ObservationResult]
-    diagnostics: list[GroupDiagnostic] = Field(description="One per observation (in request "
+    observations: list[ObservationResult] | RecordColumns
+    diagnostics: list[GroupDiagnostic] | DiagnosticColumns = Field(description="One per "
+                                                           "observation (in request "
                                                            "order), as every estimation "
                                                            "endpoint — except that a "
                                                            "`correlated` entry is one group, "
@@ -694,3 +715,28 @@ GNSS_EXAMPLE: dict[str, Any] = {
                         ("G4", "G1", [312.3447, -2101.9833, -27.4950])]],
     "relative": [["G2", "G4"]],
 }
+
+
+def network_rows(doc: dict[str, Any]) -> dict[str, Any]:
+    """A network answer in `options.layout` = `rows`, whichever layout it has: `points` and
+    `observations` columns objects expanded (``expand_records``; `fitted` restored as observed
+    + the diagnostics' residual), the diagnostics as rows (``diagnostic_rows``). Rows are
+    returned as they are; the input is not changed."""
+    points, observations = doc.get("points"), doc.get("observations")
+    diagnostics = doc.get("diagnostics")
+    if not any(isinstance(x, dict) for x in (points, observations, diagnostics)):
+        return doc
+    out = dict(doc)
+    rows = diagnostic_rows(diagnostics)
+    out["diagnostics"] = rows
+    if isinstance(points, dict):
+        out["points"] = expand_records(points)
+    if isinstance(observations, dict):
+        obs = expand_records(observations)
+        if "fitted" in (observations.get("derived") or {}):
+            for o, d in zip(obs, rows, strict=True):
+                v = d.get("residual")
+                o["fitted"] = None if v is None or o.get("observed") is None else (
+                    o["observed"] + v)
+        out["observations"] = obs
+    return out

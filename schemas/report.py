@@ -8,6 +8,7 @@ from typing import Annotated, Any
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from .common import StrictModel
+from .network import network_rows
 
 
 class ReportRequest(StrictModel):
@@ -116,5 +117,5 @@ class ReportDocument(_Open):
     @classmethod
     def _network_variant(cls, data: Any, handler: Any) -> Any:
         if is_network_document(data):
-            return ReportNetworkDocument.model_validate(data)
+            return ReportNetworkDocument.model_validate(network_rows(data))  # either layout
         return handler(data)

@@ -7,7 +7,7 @@ from __future__ import annotations
 import math
 from typing import Any
 
-from pydantic import BaseModel, Field
+from pydantic import BaseModel, ConfigDict, Field
 
 Number = float | None
 
@@ -185,6 +185,57 @@ def expand_columns(columns: dict[str, Any]) -> dict[str, list]:
         if k in derived and k not in lists:
             lists[k] = _derive(k, lists, d0, crit)
     return {k: lists[k] for k in ROW_FIELDS if k in lists}
+
+
+class RecordColumns(BaseModel):
+    """A list of the answer (a network's `points`, `observations`) with `options.layout` =
+    `columns`: one array per field of its rows (entry k of every array belongs to row k), a
+    field holding an object in every row as a nested columns object, fields whose entries
+    are all equal given once in `equal`, fields some rows lack named in `absent` (a null there
+    means the row has no such key), fields that follow from others named in `derived`.
+    Numbers as in rows (estimates and covariances at full precision).
+    `schemas.result.expand_records` (and `schemas.network.network_rows`) restore the rows."""
+
+    model_config = ConfigDict(extra="allow")
+
+    count: int = Field(description="Number of rows.")
+    equal: dict[str, Any] = Field(default_factory=dict)
+    absent: list[str] = Field(default_factory=list)
+    derived: dict[str, str] = Field(default_factory=dict)
+
+
+RECORD_KEYS = ("count", "equal", "absent", "derived")
+"""The keys of a columns object that are not fields."""
+
+
+def expand_records(columns: dict[str, Any]) -> list[dict[str, Any]]:
+    """The rows of a columns object (``RecordColumns``): nested columns objects expanded,
+    equal fields repeated, absent nulls dropped (derived fields are the caller's)."""
+    n = columns.get("count")
+    fields: dict[str, list] = {}
+    for k, v in columns.items():
+        if k in RECORD_KEYS:
+            continue
+        if isinstance(v, dict) and "count" in v:
+            fields[k] = expand_records(v)
+        else:
+            fields[k] = v.tolist() if hasattr(v, "tolist") else list(v)
+    if not isinstance(n, int):
+        n = max((len(v) for v in fields.values()), default=0)
+    for k, v in (columns.get("equal") or {}).items():
+        fields[k] = [v] * n
+    absent = set(columns.get("absent") or ())
+    keys = list(fields)
+    rows = [dict(zip(keys, values, strict=True)) for values in zip(*fields.values(),
+                                                                   strict=True)]
+    if not keys:
+        rows = [{} for _ in range(n)]
+    if absent:
+        for row in rows:
+            for k in absent & row.keys():
+                if row[k] is None:
+                    del row[k]
+    return rows
 
 
 def diagnostic_rows(diagnostics: list | dict | None) -> list[dict[str, Any]]:

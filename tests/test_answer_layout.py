@@ -7,6 +7,7 @@ from __future__ import annotations
 import re
 
 import numpy as np
+import orjson
 import pytest
 from fastapi.testclient import TestClient
 
@@ -15,6 +16,13 @@ from app.report.render import render_report
 from app.serialize import significant
 from app.settings import Settings
 from baarda.summary import estimation as summary_text
+from schemas.network import (
+    GNSS_EXAMPLE,
+    LEVELLING_EXAMPLE,
+    QUADRILATERAL_EXAMPLE,
+    NetworkResponse,
+    network_rows,
+)
 from schemas.result import EstimationResponse, diagnostic_rows, expand_columns
 from tests.api import strict_json
 
@@ -155,3 +163,113 @@ def test_summary_and_report_read_both_layouts(client):
                                   "residuals": rows["residuals"]})) == rounded(
         render_report(rows))                # up to the 7 digits sent (SVG coordinates)
     assert render_report(cols).count("<svg") == render_report(rows).count("<svg")
+
+
+# --- the network endpoint (POST /v1/adjust/network) ------------------------------------------
+
+def network_answer(client, body, **options) -> dict:
+    r = client.post("/v1/adjust/network",
+                    json={**body, "options": {**(body.get("options") or {}), **options}})
+    assert r.status_code == 200, r.text
+    doc = strict_json(r)
+    NetworkResponse.model_validate(doc)
+    return doc
+
+
+def with_outlier(body: dict, k: int, delta: float) -> dict:
+    obs = [dict(o) for o in body["observations"]]
+    obs[k]["value"] = obs[k]["value"] + delta
+    return {**body, "observations": obs}
+
+
+QUAD_OUTLIER = with_outlier(QUADRILATERAL_EXAMPLE, 15, 0.012)    # a distance 6 σ off
+GNSS_OUTLIER = {**GNSS_EXAMPLE, "observations": [
+    {**GNSS_EXAMPLE["observations"][0],
+     "value": [v + (0.05 if i == 2 else 0.0)          # 5 cm up in the first baseline
+               for i, v in enumerate(GNSS_EXAMPLE["observations"][0]["value"])]},
+    *GNSS_EXAMPLE["observations"][1:]]}
+
+
+def same_observations(got: list[dict], want: list[dict], residuals: list[float | None]) -> None:
+    """Observations restored from columns equal the rows: names exactly, observed values
+    exactly, stds to the 7 digits sent, a derived fitted value to 10⁻⁶ of its residual."""
+    assert len(got) == len(want)
+    for g, w, v in zip(got, want, residuals, strict=True):
+        assert set(g) == set(w)
+        for k, x in w.items():
+            if k == "std":
+                np.testing.assert_allclose(g[k], x, rtol=1e-6, atol=0)
+            elif k == "fitted" and x is not None:
+                tol = 1e-6 * np.max(np.abs(v)) if v is not None else 0.0
+                np.testing.assert_allclose(g[k], x, rtol=0, atol=tol + 1e-9 * np.max(
+                    np.abs(x)))
+            else:
+                assert g[k] == x, k
+
+
+@pytest.mark.parametrize("body,extra", [
+    (QUADRILATERAL_EXAMPLE, {}),
+    (QUAD_OUTLIER, {}),
+    (QUAD_OUTLIER, {"outliers": "snooping"}),
+    (GNSS_EXAMPLE, {}),
+    (GNSS_OUTLIER, {"outliers": "snooping"}),
+    (LEVELLING_EXAMPLE, {}),
+    (QUAD_OUTLIER, {"variance_components": {}}),
+])
+def test_network_columns_expand_to_the_rows(client, body, extra):
+    rows = network_answer(client, body, **extra)
+    cols = network_answer(client, body, layout="columns", **extra)
+    for key in ("points", "observations", "diagnostics"):
+        assert isinstance(cols[key], dict) and isinstance(rows[key], list), key
+    back = network_rows(cols)
+    assert back["points"] == rows["points"]              # estimates: full precision
+    same_rows(back["diagnostics"], rows["diagnostics"])
+    by_group = {d["group"]: d["residual"] for d in rows["diagnostics"]}
+    same_observations(back["observations"], rows["observations"],
+                      [by_group.get(k) for k in range(len(rows["observations"]))])
+    rest = set(rows) - {"points", "observations", "diagnostics"}
+    assert {k: cols[k] for k in rest} == {k: rows[k] for k in rest}
+    if not extra and body is not GNSS_EXAMPLE:    # every (scalar) residual sent: fitted follows
+
+        assert "fitted" in cols["observations"]["derived"]
+        assert "fitted" not in cols["observations"]
+    if body is QUAD_OUTLIER and not extra:
+        assert [d["group"] for d in rows["diagnostics"] if d["outlier"]] == [15]
+
+
+def test_network_flagged_and_none(client):
+    rows = network_answer(client, QUAD_OUTLIER)["diagnostics"]
+    flagged = [d for d in rows if d["outlier"]]
+    assert [d["group"] for d in flagged] == [15]
+    assert network_answer(client, QUAD_OUTLIER, diagnostics="flagged")["diagnostics"] == \
+        flagged
+    fc = network_answer(client, QUAD_OUTLIER, diagnostics="flagged", layout="columns")
+    same_rows(diagnostic_rows(fc["diagnostics"]), flagged)
+    # not every residual listed: fitted is sent, and the observations are all there
+    assert "fitted" in fc["observations"] and fc["observations"]["count"] == 18
+    none = network_answer(client, QUAD_OUTLIER, diagnostics="none", layout="columns")
+    assert none["diagnostics"]["count"] == 0
+    assert network_rows(none)["observations"] == network_answer(
+        client, QUAD_OUTLIER)["observations"]
+    assert network_answer(client, QUAD_OUTLIER, diagnostics="none")["diagnostics"] == []
+
+
+def test_network_columns_are_smaller_and_read_alike(client):
+    from bench.network_generator import generate_network
+
+    body = generate_network(150, seed=3).request
+    rows = network_answer(client, body)
+    cols = network_answer(client, body, layout="columns")
+    size = {k: len(orjson.dumps(d)) for k, d in (("rows", rows), ("columns", cols))}
+    assert size["columns"] < 0.5 * size["rows"]
+    assert summary_text(cols) == summary_text(rows)
+    # the same report up to the digits sent (numbers at a 4-digit rounding boundary may
+    # print differently, so the page is compared without its numbers, and the rows it lists)
+    html = {k: render_report(d) for k, d in (("rows", rows), ("columns", cols))}
+    assert re.findall(r'data-group="(\d+)"', html["columns"]) == \
+        re.findall(r'data-group="(\d+)"', html["rows"])
+    assert skeleton(html["columns"]) == skeleton(html["rows"])
+
+
+def skeleton(text: str) -> str:
+    return re.sub(r"-?\d+(\.\d+)?(e-?\d+)?", "#", text)

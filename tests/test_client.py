@@ -223,3 +223,22 @@ def test_local_client_works_inside_a_running_loop_and_lets_python_exit(local):
     done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
                           timeout=60)           # an unclosed local client must not hang
     assert (done.returncode, done.stdout.strip()) == (0, "2"), done.stderr
+
+
+def test_network_columns_restored_to_rows(local):
+    """A columnar network answer: kept as columns objects, or restored to the rows of the
+    same request (points exactly; diagnostics to the 7 digits sent)."""
+    from schemas.network import QUADRILATERAL_EXAMPLE, NetworkResponse
+
+    rows = local.adjust_network(QUADRILATERAL_EXAMPLE)
+    body = {**QUADRILATERAL_EXAMPLE, "options": {"layout": "columns"}}
+    cols = local.adjust_network(body)
+    assert isinstance(rows, NetworkResponse) and cols.observations.count == 18
+    back = local.adjust_network(body, rows=True)
+    assert [p.model_dump() for p in back.points] == [p.model_dump() for p in rows.points]
+    for b, r in zip(back.diagnostics, rows.diagnostics, strict=True):
+        assert b.group == r.group and b.outlier == r.outlier
+        np.testing.assert_allclose(b.test_statistic, r.test_statistic, rtol=1e-6)
+    for b, r, d in zip(back.observations, rows.observations, rows.diagnostics, strict=True):
+        assert b.type == r.type and b.observed == r.observed     # fitted: observed + v (7 digits)
+        np.testing.assert_allclose(b.fitted, r.fitted, rtol=0, atol=1e-6 * abs(d.residual))

@@ -10,6 +10,7 @@ from typing import Any
 import numpy as np
 from jinja2 import ChainableUndefined, Environment, FileSystemLoader, Undefined, select_autoescape
 
+from schemas.network import network_rows
 from schemas.report import is_network_document
 from schemas.result import diagnostic_rows
 from schemas.units import request_units
@@ -128,7 +129,9 @@ def render_report(doc: dict, *, title: str | None = None, request: dict | None =
 def render_network(doc: dict, *, title: str | None = None, request: dict | None = None) -> str:
     """The quality report of a network answer (``POST /v1/adjust/network``): everything it
     needs is in the answer (points, observations with their end points), not the request
-    (whose ``options.units.parameters``, one string, names the unit of lengths)."""
+    (whose ``options.units.parameters``, one string, names the unit of lengths). Either
+    ``options.layout``: a columns answer is read as its rows (``network_rows``)."""
+    doc = network_rows(doc)
     diagnostics = [d for d in diagnostic_rows(doc.get("diagnostics")) if isinstance(d, dict)]
     ctx = context.build({**doc, "diagnostics": []})       # its table rows are not used here
     ctx.n_groups = len(diagnostics)

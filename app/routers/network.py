@@ -301,11 +301,84 @@ def _gauge(r: NetworkResult) -> dict[str, Any] | None:
             "datum_points": list(g.datum_points)}
 
 
-def _self_diagnosis(r: NetworkResult) -> dict[str, Any]:
+def _observation_columns(req: NetworkRequest, r: NetworkResult) -> dict[str, Any]:
+    """``_observations`` (without data snooping) in ``layout: columns``
+    (``serialize.columns_object``), built from the request and the engine's arrays without a
+    row per observation: scalar observations' observed / fitted values and stds as numpy
+    arrays; ``std`` to ``serialize.COLUMN_DIGITS`` significant digits (an a priori standard
+    deviation, like the diagnostics), observed and fitted at full precision."""
+    obs = req.observations
+    n = len(obs)
+    types = [o.type for o in obs]
+    cols: dict[str, Any] = {"type": types}
+    present: dict[str, list[bool]] = {}
+    for key, name in (("from_", "from"), ("to", "to"), ("station", "station"),
+                      ("set", "set"), ("point", "point")):
+        has = [key in POINT_KEYS[t] for t in types]
+        if not any(has):
+            continue
+        values = [getattr(o, key) if h else None for o, h in zip(obs, has, strict=True)]
+        if key == "set":
+            values = [(o.station if v is None else v) if h else None
+                      for o, v, h in zip(obs, values, has, strict=True)]
+        if key == "point":
+            has = [h and o.points is None for o, h in zip(obs, has, strict=True)]
+            values = [v if h else None for v, h in zip(values, has, strict=True)]
+        cols[name], present[name] = values, has
+    many = [t == "coordinates" and o.points is not None for o, t in zip(obs, types,
+                                                                        strict=True)]
+    if any(many):
+        cols["points"] = [list(o.points) if m else None for o, m in zip(obs, many,
+                                                                          strict=True)]
+        present["points"] = many
+    group_of = group_of_observations(req)
+    if group_of is not None:
+        cols["group"] = np.asarray(group_of, dtype=np.int64)
+    offsets = np.asarray(r.observation_offsets)
+    if np.array_equal(offsets, np.arange(len(offsets))):
+        cols["observed"] = np.asarray(r.observed, dtype=float)
+        cols["fitted"] = np.asarray(r.fitted, dtype=float)
+        cols["std"] = serialize.significant(r.observation_std)
+    else:
+        cols["observed"] = _per_observation(r.observed, offsets, False)
+        cols["fitted"] = _per_observation(r.fitted, offsets, False)
+        cols["std"] = _per_observation(serialize.significant(r.observation_std), offsets,
+                                       False)
+    absent = [k for k, h in present.items() if not all(h)]
+    return serialize.columns_object(cols, n, absent)
+
+
+def _derive_fitted(observations: dict[str, Any], diagnostics: Any) -> None:
+    """``fitted`` left out of a columns ``observations`` object (named in ``derived``) when
+    it is observed + the diagnostics' ``residual`` (every group one scalar observation, all
+    listed, in order) to 10⁻⁶ of the residual sent (angles: the engine wraps the fitted value
+    near the observed one, so the sum holds there too)."""
+    fitted = observations.get("fitted")
+    observed = observations.get("observed")
+    if not (isinstance(diagnostics, dict) and isinstance(fitted, np.ndarray)
+            and isinstance(observed, np.ndarray)
+            and {"group", "indices"} <= set(diagnostics.get("derived", {}))
+            and isinstance(diagnostics.get("residual"), np.ndarray)):
+        return
+    v = diagnostics["residual"]
+    if v.shape != fitted.shape:
+        return
+    with np.errstate(invalid="ignore"):
+        gap = np.abs(observed + v - fitted)
+        ok = (np.isnan(gap) & np.isnan(fitted)) | (
+            gap <= 1e-6 * np.abs(v) + 8 * np.finfo(float).eps * np.abs(fitted))
+    if ok.all():
+        del observations["fitted"]
+        observations["derived"]["fitted"] = "observed + residual (diagnostics)"
+
+
+def _self_diagnosis(r: NetworkResult, which: str = "all",
+                    layout: str = "rows") -> dict[str, Any]:
     """Diagnostics, variance factor, summary, convergence and test levels, serialised by
     the pieces of ``app.serialize.estimation`` as for every estimation endpoint (the network's
-    unknowns and coordinates are reported per point instead of as a parameter vector)."""
-    return {"diagnostics": serialize.diagnostics(r.diagnostics),
+    unknowns and coordinates are reported per point instead of as a parameter vector);
+    ``which`` / ``layout``: ``options.diagnostics`` / ``options.layout``."""
+    return {"diagnostics": serialize.diagnostics(r.diagnostics, which, layout),
             "variance_factor": serialize.variance_factor(r.variance_factor),
             "summary": {**serialize.summary(r.summary), **reading_json(r)},
             "test_levels": serialize.test_levels(r.diagnostics),
@@ -313,16 +386,33 @@ def _self_diagnosis(r: NetworkResult) -> dict[str, Any]:
 
 
 def network_document(req: NetworkRequest, r: NetworkResult, kept: np.ndarray | None = None,
-                     misclosures: dict[int, np.ndarray] | None = None) -> dict[str, Any]:
+                     misclosures: dict[int, np.ndarray] | None = None, which: str = "all",
+                     layout: str = "rows") -> dict[str, Any]:
     """The response document of ``POST /v1/adjust/network`` (schemas.network.NetworkResponse).
     Built with the cyclic GC paused (10⁵ small containers, as ``serialize.diagnostics``).
-    ``kept``/``misclosures``: data snooping (``_observations``)."""
+    ``kept``/``misclosures``: data snooping (``_observations``; its diagnostics stay rows,
+    shaped by the caller after the renumbering). ``which`` / ``layout``:
+    ``options.diagnostics`` / ``options.layout`` (columns: ``points``, ``observations`` and
+    ``diagnostics`` as columns objects)."""
+    columns = layout == "columns"
     with serialize.gc_paused():
-        return {"dimension": r.dimension, "angle_unit": r.angle_unit,
-                "points": _with_approximate(points_json(r), r),
+        points = _with_approximate(points_json(r), r)
+        if kept is not None:
+            observations: Any = _observations(req, r, kept, misclosures)
+            if columns:
+                observations = serialize.record_columns(observations)
+            diagnosis = _self_diagnosis(r)
+        else:
+            observations = (_observation_columns(req, r) if columns else
+                            _observations(req, r))
+            diagnosis = _self_diagnosis(r, which, layout)
+        if columns:
+            points = serialize.record_columns(points)
+            _derive_fitted(observations, diagnosis["diagnostics"])
+        return {"dimension": r.dimension, "angle_unit": r.angle_unit, "points": points,
                 "orientations": _orientations(r), "relative": relative_json(r),
-                "gauge": _gauge(r), "observations": _observations(req, r, kept, misclosures),
-                **_self_diagnosis(r), "solver": json_safe(r.solver)}
+                "gauge": _gauge(r), "observations": observations,
+                **diagnosis, "solver": json_safe(r.solver)}
 
 
 def solve_network(req: NetworkRequest, settings: Settings) -> dict[str, Any]:
@@ -348,21 +438,27 @@ def solve_network(req: NetworkRequest, settings: Settings) -> dict[str, Any]:
 
 def _solve(req: NetworkRequest, spec: dict[str, Any], options, o,
            computed: dict[str, list[float]]) -> dict[str, Any]:
+    which = "all" if o is None else o.diagnostics
+    layout = "rows" if o is None else o.layout
     if o is not None and o.variance_components is not None:
         vc = o.variance_components
         v = network_variance_components(spec, options, components=vc.components,
                                         method=vc.method, max_iterations=vc.max_iterations,
                                         tolerance=vc.tolerance)
         v.result.approximate = computed
-        return serialize.variance_components(v, network_document(req, v.result))
+        return serialize.variance_components(
+            v, network_document(req, v.result, which=which, layout=layout))
     if o is not None and o.outliers == "snooping":
         s = snoop_network(spec, options, max_removals=o.max_removals)
         s.result.approximate = computed
         kept = s.snooping.kept_groups if s.kept_observations is None else s.kept_observations
-        doc = network_document(req, s.result, kept, s.misclosures)
-        return serialize.snooping(s.snooping, doc)
+        doc = serialize.snooping(s.snooping, network_document(req, s.result, kept,
+                                                              s.misclosures, layout=layout))
+        doc["diagnostics"] = serialize.shaped_rows(doc["diagnostics"], which, layout,
+                                                   doc["test_levels"])
+        return doc
     result = adjust_network(spec, options)
-    return network_document(req, result)
+    return network_document(req, result, which=which, layout=layout)
 
 
 @router.post("/network", response_model=NetworkResponse, responses=ESTIMATION_ERRORS,
