@@ -9,7 +9,12 @@ normal matrix / covariance U²·8 bytes), and the growth exponents t ∝ P^k. As
 Each size runs in its own process (so that the peak RSS is that size's), after a warm-up on a
 small network (numba's JIT compilation of the selected inverse is not timed).
 
-Run: .venv/bin/python bench/network_scale.py [P ...] [--no-http] [--no-tracemalloc]"""
+``--end-to-end``: per size, the request bytes (``options.layout`` = columns, written by
+a separate process) posted through the app in a fresh process: wall and CPU time (the machine
+may be loaded: CPU is what a quiet core would take), peak RSS of that process, answer size.
+
+Run: .venv/bin/python bench/network_scale.py [P ...] [--no-http] [--no-tracemalloc]
+     .venv/bin/python bench/network_scale.py 100000 --end-to-end"""
 
 from __future__ import annotations
 
@@ -56,13 +61,14 @@ def _timed(owner, attribute: str, label: str) -> None:
 def instrument() -> None:
     import engine.network.adjust as adjust
     import engine.sparse.factor as factor
+    import engine.sparse.takahashi as takahashi
 
     _timed(adjust, "parse", "build")
     _timed(adjust, "_stochastic", "build")
     _timed(adjust.datum, "detect", "datum detection")
     _timed(adjust, "_gauss_newton", "gauss-newton")
     _timed(factor.SparseNormalFactor, "__init__", "factorisation")
-    _timed(factor, "takahashi_csc", "selected inverse")
+    _timed(takahashi, "takahashi_csc", "selected inverse")
     _timed(adjust, "diagnose_groups", "diagnostics")
 
 
@@ -140,6 +146,85 @@ def one(points: int, http: bool, trace: bool) -> dict:
     return out
 
 
+def cpu_seconds() -> float:
+    """CPU time of this process and its finished children (user + system)."""
+    own = resource.getrusage(resource.RUSAGE_SELF)
+    kids = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + kids.ru_utime + kids.ru_stime
+
+
+def write_payload(points: int, path: str) -> None:
+    """The request body of a P-point network with ``options.layout`` = columns, as bytes in
+    ``path`` (made in its own process, so that the measuring one never holds the generator's
+    objects)."""
+    import orjson
+
+    from bench.network_generator import generate_network
+
+    body = generate_network(points, seed=1).request
+    body["options"] = {**(body.get("options") or {}), "layout": "columns"}
+    Path(path).write_bytes(orjson.dumps(body))
+
+
+def end_to_end(path: str) -> dict:
+    """Request bytes → answer bytes through the app (in-process test client, the served
+    app's routing, validation, engine and serialisation): wall and CPU time, peak RSS, answer
+    size; after a warm-up request on a small network (numba JIT, pydantic: not timed)."""
+    import orjson
+    from fastapi.testclient import TestClient
+
+    from app.main import create_app
+    from app.settings import Settings
+    from bench.network_generator import generate_network
+
+    instrument()
+    client = TestClient(create_app(Settings(max_seconds=3600.0)))
+    warm = generate_network(60, seed=2).request
+    client.post("/v1/adjust/network", json={**warm, "solver": "sparse",
+                                             "options": {"layout": "columns"}})
+    payload = Path(path).read_bytes()
+    out: dict = {"request_mb": len(payload) / 1e6, "rss_start_mb": rss_mb()}
+    TIMED.clear()
+    CPU.clear()
+    COUNTS.clear()
+    t0, c0 = time.perf_counter(), cpu_seconds()
+    r = client.post("/v1/adjust/network", content=payload,
+                    headers={"Content-Type": "application/json"})
+    body = r.content
+    out["wall"] = time.perf_counter() - t0
+    out["cpu"] = cpu_seconds() - c0
+    out["status"] = r.status_code
+    out["answer_mb"] = len(body) / 1e6
+    out["rss_peak_mb"] = rss_mb()
+    out["phases_cpu"] = dict(CPU)
+    out["counts"] = dict(COUNTS)
+    doc = orjson.loads(body)
+    out["verdict"] = (doc.get("summary") or {}).get("verdict")
+    out["N"] = (doc.get("solver") or {}).get("observations")
+    out["U"] = (doc.get("solver") or {}).get("unknowns")
+    out["iterations"] = (doc.get("convergence") or {}).get("iterations")
+    out["layout"] = {k: type(doc.get(k)).__name__ for k in ("points", "observations",
+                                                           "diagnostics")}
+    out["load_average"] = os.getloadavg()
+    return out
+
+
+def report_end_to_end(points: int, r: dict) -> None:
+    pc = r["phases_cpu"]
+    print(f"\nend to end, P = {points} (layout columns; in-process test client): N = {r['N']}, "
+          f"U = {r['U']}, {r['iterations']} iterations, status {r['status']}, verdict "
+          f"{r['verdict']}")
+    print(f"  wall {r['wall']:.1f} s, CPU {r['cpu']:.1f} s (load average "
+          f"{', '.join(f'{x:.1f}' for x in r['load_average'])}); of the CPU: build "
+          f"{pc.get('build', 0):.1f} s, Gauss–Newton {pc.get('gauss-newton', 0):.1f} s, "
+          f"factorisations {pc.get('factorisation', 0):.1f} s "
+          f"({r['counts'].get('factorisation', 0)}), diagnostics {pc.get('diagnostics', 0):.1f}"
+          f" s (selected inverse {pc.get('selected inverse', 0):.1f} s)")
+    print(f"  request {r['request_mb']:.1f} MB, answer {r['answer_mb']:.1f} MB "
+          f"({', '.join(f'{k}: {v}' for k, v in r['layout'].items())}), peak RSS "
+          f"{r['rss_peak_mb']:.0f} MB (after the warm-up {r['rss_start_mb']:.0f} MB)")
+
+
 def _seconds(x: float) -> str:
     return f"{x:8.2f}"
 
@@ -212,6 +297,12 @@ def report(rows: list[dict]) -> None:
 
 
 def main(argv: list[str]) -> None:
+    if argv[:1] == ["--payload"]:
+        write_payload(int(argv[1]), argv[2])
+        return
+    if argv[:1] == ["--end-to-end-one"]:
+        print(json.dumps(end_to_end(argv[1])))
+        return
     if argv[:1] == ["--one"]:
         print(json.dumps(one(int(argv[1]), "--no-http" not in argv,
                              "--no-tracemalloc" not in argv)))
@@ -221,6 +312,21 @@ def main(argv: list[str]) -> None:
     rows = []
     env = {**os.environ, "PYTHONPATH": os.pathsep.join(
         [str(ROOT), *filter(None, [os.environ.get("PYTHONPATH")])])}
+    if "--end-to-end" in flags:
+        import tempfile
+        for p in sizes:
+            with tempfile.TemporaryDirectory() as tmp:
+                path = str(Path(tmp) / "request.json")
+                subprocess.run([sys.executable, __file__, "--payload", str(p), path],
+                               env=env, cwd=ROOT, check=True)
+                done = subprocess.run([sys.executable, __file__, "--end-to-end-one", path],
+                                      capture_output=True, text=True, env=env, cwd=ROOT,
+                                      check=False)
+            if done.returncode != 0:
+                print(f"P = {p} failed:\n{done.stderr[-2000:]}")
+                continue
+            report_end_to_end(p, json.loads(done.stdout.strip().splitlines()[-1]))
+        return
     for p in sizes:
         done = subprocess.run([sys.executable, __file__, "--one", str(p), *flags],
                               capture_output=True, text=True, env=env, cwd=ROOT, check=False)
