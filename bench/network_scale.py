@@ -178,7 +178,9 @@ def end_to_end(path: str) -> dict:
     from bench.network_generator import generate_network
 
     instrument()
-    client = TestClient(create_app(Settings(max_seconds=3600.0)))
+    client = TestClient(create_app(Settings(   # limits raised to the size asked for
+        max_seconds=3600.0, max_body_bytes=1 << 31, max_observations=10_000_000,
+        max_parameters=10_000_000, max_predicted_cost=float("inf"))))
     warm = generate_network(60, seed=2).request
     client.post("/v1/adjust/network", json={**warm, "solver": "sparse",
                                              "options": {"layout": "columns"}})
@@ -195,6 +197,8 @@ def end_to_end(path: str) -> dict:
     out["cpu"] = cpu_seconds() - c0
     out["status"] = r.status_code
     out["answer_mb"] = len(body) / 1e6
+    if r.status_code != 200:
+        raise SystemExit(body[:2000].decode(errors="replace"))
     out["rss_peak_mb"] = rss_mb()
     out["phases_cpu"] = dict(CPU)
     out["counts"] = dict(COUNTS)

@@ -190,6 +190,11 @@ GNSS_OUTLIER = {**GNSS_EXAMPLE, "observations": [
     *GNSS_EXAMPLE["observations"][1:]]}
 
 
+QUAD_CORRELATED = {**QUADRILATERAL_EXAMPLE, "correlated": [      # station A's set: one group
+    {"observations": [0, 1, 2], "covariance": [[2.5e-7, 1e-7, 1e-7], [1e-7, 2.5e-7, 1e-7],
+                                                [1e-7, 1e-7, 2.5e-7]]}]}
+
+
 def same_observations(got: list[dict], want: list[dict], residuals: list[float | None]) -> None:
     """Observations restored from columns equal the rows: names exactly, observed values
     exactly, stds to the 7 digits sent, a derived fitted value to 10⁻⁶ of its residual."""
@@ -215,6 +220,7 @@ def same_observations(got: list[dict], want: list[dict], residuals: list[float |
     (GNSS_OUTLIER, {"outliers": "snooping"}),
     (LEVELLING_EXAMPLE, {}),
     (QUAD_OUTLIER, {"variance_components": {}}),
+    (QUAD_CORRELATED, {}),
 ])
 def test_network_columns_expand_to_the_rows(client, body, extra):
     rows = network_answer(client, body, **extra)
@@ -229,10 +235,13 @@ def test_network_columns_expand_to_the_rows(client, body, extra):
                       [by_group.get(k) for k in range(len(rows["observations"]))])
     rest = set(rows) - {"points", "observations", "diagnostics"}
     assert {k: cols[k] for k in rest} == {k: rows[k] for k in rest}
-    if not extra and body is not GNSS_EXAMPLE:    # every (scalar) residual sent: fitted follows
-
+    if not extra and body not in (GNSS_EXAMPLE, QUAD_CORRELATED):
+        # every observation a scalar group, its residual sent: fitted follows from it
         assert "fitted" in cols["observations"]["derived"]
         assert "fitted" not in cols["observations"]
+    if body is QUAD_CORRELATED:       # a group of three: fitted sent, groups per observation
+        assert "fitted" in cols["observations"]
+        assert cols["observations"]["group"] == [0, 0, 0, *range(1, 16)]
     if body is QUAD_OUTLIER and not extra:
         assert [d["group"] for d in rows["diagnostics"] if d["outlier"]] == [15]
 
