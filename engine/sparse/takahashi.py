@@ -55,14 +55,19 @@ def takahashi_csc(n: int, Lp: np.ndarray, Li: np.ndarray, Lx: np.ndarray, D: np.
         for q in range(ns):
             pos[Li[s0 + q]] = q
         Zss = np.empty((ns, ns))
-        for q in range(ns):                          # gather Z_SS (later supernodes)
-            k = Li[s0 + q]
-            Zss[q, q] = Zd[k]
-            for t in range(Lp[k], Lp[k + 1]):
-                p = pos[Li[t]]
-                if p >= 0:
+        for q in range(ns):                          # gather Z_SS (later supernodes):
+            k = Li[s0 + q]                           # S_{>k} ⊆ struct(L[:, k]) (a clique of
+            Zss[q, q] = Zd[k]                        # the filled graph), both sorted — merge,
+            p = q + 1                                # stop when S is exhausted
+            t = Lp[k]
+            end = Lp[k + 1]
+            while p < ns and t < end:
+                r = Li[t]
+                if r == Li[s0 + p]:
                     Zss[p, q] = Zx[t]
                     Zss[q, p] = Zx[t]
+                    p += 1
+                t += 1
         Lsj = np.empty((ns, w))
         for t in range(w):                           # L_SJ
             off = Lp[f + t] + (w - t - 1)
