@@ -282,3 +282,18 @@ def test_network_columns_are_smaller_and_read_alike(client):
 
 def skeleton(text: str) -> str:
     return re.sub(r"-?\d+(\.\d+)?(e-?\d+)?", "#", text)
+
+
+def test_network_gama_xml_is_the_same_in_either_layout(client):
+    """`Accept: application/xml` (gama-local's adjustment XML) is written from the rows,
+    whichever `options.layout` the JSON request asks for."""
+    xml = {}
+    for layout in ("rows", "columns"):
+        r = client.post("/v1/adjust/network", headers={"Accept": "application/xml"},
+                        json={**QUADRILATERAL_EXAMPLE, "options": {"layout": layout}})
+        assert r.status_code == 200 and r.headers["content-type"].startswith(
+            "application/xml"), r.text[:300]
+        xml[layout] = r.text
+    # the fitted values restored from 7-digit residuals may differ in the last digits
+    assert skeleton(xml["columns"]) == skeleton(xml["rows"])
+    assert xml["columns"].count("<") == xml["rows"].count("<") > 100

@@ -15,6 +15,8 @@ from fastapi.routing import APIRoute
 from starlette.requests import Request
 from starlette.responses import Response
 
+from schemas.network import network_rows
+
 from ..problems import ProblemError
 from ..strict_json import check, replayed
 from .reader import GamaContext, read_gama
@@ -78,7 +80,7 @@ class GamaXMLRoute(APIRoute):
             if not xml or response.status_code != 200 or spec is None or \
                     not response.media_type or "json" not in response.media_type:
                 return response
-            doc = orjson.loads(response.body)
+            doc = network_rows(orjson.loads(response.body))     # either options.layout
             context = ctx or context_from_request(spec)
             text = await anyio.to_thread.run_sync(write_gama, doc, spec, context)
             return Response(text.encode("utf-8"), media_type="application/xml",

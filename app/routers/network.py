@@ -488,7 +488,9 @@ async def network(
     self-diagnosis (one group per observation, in request order; angular quantities in
     `angle_unit`). Large networks use the sparse solver (`solver`): sparse normal equations,
     minimum-degree ordering, sparse LDLᵀ and the selected inverse. Points without coordinates get
-    approximate values computed from the observations (`points[].approximate`). GNU Gama:
+    approximate values computed from the observations (`points[].approximate`). Large
+    networks: `options.layout` = `columns` answers `points`, `observations` and `diagnostics`
+    as one array per field (`options.diagnostics`: all | flagged | none). GNU Gama:
     `Content-Type: application/xml` takes a gama-local input document, `Accept:
     application/xml` answers in gama-local's adjustment XML (docs/networks.md)."""
     return await estimate(lambda: solve_network(req, settings), settings)
