@@ -16,6 +16,7 @@ from starlette.requests import Request
 from starlette.responses import Response
 
 from engine.errors import InvalidInput
+from schemas.network import network_rows
 
 from ..problems import ProblemError
 from ..strict_json import check, replayed
@@ -93,7 +94,7 @@ class GamaXMLRoute(APIRoute):
             if not xml or response.status_code != 200 or spec is None or \
                     not response.media_type or "json" not in response.media_type:
                 return response
-            doc = orjson.loads(response.body)
+            doc = network_rows(orjson.loads(response.body))     # either options.layout
             context = ctx or context_from_request(spec)
             text = await anyio.to_thread.run_sync(write_gama, doc, spec, context)
             return Response(text.encode("utf-8"), media_type="application/xml",
