@@ -350,6 +350,15 @@ def _observation_columns(req: NetworkRequest, r: NetworkResult) -> dict[str, Any
         cols["fitted"] = _per_observation(r.fitted, offsets, False)
         cols["std"] = _per_observation(serialize.significant(r.observation_std), offsets,
                                        False)
+    if r.row_redundancy is not None:        # as in ``_observations``: groups of several rows
+        in_entry = {g for c in req.correlated or [] if len(c.observations) > 1
+                    for g in c.observations}
+        per = _per_observation(r.row_redundancy, offsets,
+                               bool(np.array_equal(offsets, np.arange(len(offsets)))))
+        has = [isinstance(v, list) or g in in_entry for g, v in enumerate(per)]
+        if any(has):
+            cols["row_redundancy"] = [v if h else None for v, h in zip(per, has, strict=True)]
+            present["row_redundancy"] = has
     absent = [k for k, h in present.items() if not all(h)]
     return serialize.columns_object(cols, n, absent)
 
