@@ -35,7 +35,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import DegenerateConfiguration, InvalidInput
-from .observations import ANGLE_UNITS
+from .observations import ANGLE_UNITS, parse
 
 MIN_CROSSING = np.radians(2.0)     # rays crossing at a smaller angle do not intersect well
 
@@ -538,6 +538,19 @@ def _candidates(st: _State, rays, circles, sets, ambiguous: bool) -> list[np.nda
     return out
 
 
+def _placeholders(spec: dict[str, Any], dim: int) -> dict[str, Any]:
+    """``spec`` with every missing coordinate replaced by a distinct placeholder (point p on
+    the curve (p+1, (p+1)², (p+1)³): no two coincide), for the parser's checks of everything
+    but the coordinates."""
+    out = dict(spec)
+    out["points"] = []
+    for p, pt in enumerate(spec.get("points") or []):
+        c = list(pt.get("coordinates") or [None] * dim)
+        c = [float(p + 1) ** (k + 1) if v is None else v for k, v in enumerate(c)]
+        out["points"].append({**pt, "coordinates": c})
+    return out
+
+
 def approximate_coordinates(spec: dict[str, Any]) -> tuple[dict[str, Any], dict[str, list]]:
     """The request ``spec`` with every missing coordinate computed from the observations, and
     {point name: computed coordinates} for the points that had a missing one. Raises
@@ -575,6 +588,7 @@ def approximate_coordinates(spec: dict[str, Any]) -> tuple[dict[str, Any], dict[
                 z[p] = vals[2]
     if not todo:
         return spec, {}
+    parse(_placeholders(spec, dim))     # names, references and shapes checked first, with paths
     index = {n: i for i, n in enumerate(names)}
     obs = _Observations(spec, index, unit)
     st = _State(dim, unit, names, xy, z)

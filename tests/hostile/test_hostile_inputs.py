@@ -223,6 +223,25 @@ def test_no_observations_with_an_empty_block_list_is_422_at_observations():
     refused(post("/v1/fit/expression", body), 422, "invalid_input", "observations")
 
 
+@pytest.mark.parametrize("body, path", [
+    ({"dimension": 3, "points": [{"name": "A"}, {"name": "A"}],
+      "observations": [{"type": "gnss_baseline", "from": "A", "to": "A", "value": [1, 2, 3],
+                        "std": [0.01, 0.01, 0.01]}]}, "points[1].name"),
+    ({"dimension": 3, "points": [{"name": "A", "coordinates": [0, 0, 0], "fixed": True},
+                                 {"name": "B"}],
+      "observations": [{"type": "gnss_baseline", "from": "A", "to": "B", "value": [],
+                        "std": [0.01, 0.01, 0.01]}]}, "observations[0].value"),
+    ({"dimension": 2, "points": [{"name": "A", "coordinates": [0, 0], "fixed": True},
+                                 {"name": "B"}],
+      "observations": [{"type": "distance", "from": "A", "to": "C", "value": 3.0,
+                        "std": 0.01}]}, "observations[0].to"),
+])
+def test_networks_without_coordinates_are_checked_before_the_approximation(body, path):
+    """The long fuzz run's find: points without coordinates sent the request to the
+    approximation before the parser had checked names, references and shapes (500)."""
+    refused(post("/v1/adjust/network", body), 422, "invalid_input", path)
+
+
 # -- the body itself ----------------------------------------------------------------------------
 def test_duplicate_keys_are_422_at_their_path():
     text = (b'{"design_matrix": [[1, 0], [1, 1], [1, 2]], "observations": [1, 2, 3],'
