@@ -579,3 +579,15 @@ def test_a_freedom_of_the_linearisation_only_is_moved_along_the_solutions():
     assert res.gauge.defect == 5 and res.variance_factor.redundancy == 0
     assert res.variance_factor.omega < 1e-16
     assert compare(spec) == "adjusted"
+
+
+def test_sparse_selected_inverse_where_the_factor_drops_exact_zeros():
+    """A free 3D network whose SuperLU factor drops exact zeros of L: the pattern is not closed
+    under elimination, so the selected inverse falls back to the simplicial factor (the
+    Takahashi recurrences on the open pattern gave covariances 2.5× off)."""
+    spec = simulate(dim=3, n=3, n_fixed=0, types=["distance", "height_difference",
+                                                   "slope_distance", "direction", "angle",
+                                                   "coordinates", "gnss_baseline"],
+                    density=0.5, n_sets=1, datum="all", solver="sparse", unit="rad",
+                    seed=1)[0]
+    assert compare(spec) == "adjusted"

@@ -209,3 +209,20 @@ def test_relative_covariance_of_many_far_pairs(monkeypatch, max_solve):
     Ninv = np.linalg.inv(Ad.T @ Ad)
     np.testing.assert_allclose(f.covariance_blocks(idx), Ninv[idx[:, :, None], idx[:, None, :]],
                                rtol=1e-9, atol=1e-10 * np.diag(Ninv).max())
+
+
+def test_pattern_closure_of_the_factor_is_checked():
+    """Column 0 of L has rows {1, 2}; its parent, column 1, must hold row 2."""
+    import scipy.sparse as sp
+
+    from engine.sparse.takahashi import pattern_closed
+
+    def closed(rows_by_column):
+        indptr = np.cumsum([0] + [len(r) for r in rows_by_column]).astype(np.int64)
+        indices = np.asarray([i for r in rows_by_column for i in r], dtype=np.int64)
+        L = sp.csc_matrix((np.ones(indices.size), indices, indptr), shape=(3, 3))
+        return pattern_closed(3, L.indptr.astype(np.int64), L.indices.astype(np.int64))
+
+    assert not closed([[1, 2], [], []])
+    assert closed([[1, 2], [2], []])
+    assert closed([[2], [2], []])

@@ -101,17 +101,22 @@ def _ldl(Ns: sp.csc_matrix):
     the factored matrix is row perm[i] of N_s), or D None at a zero pivot. Supernodal: SuperLU
     on the symmetric pattern (minimum degree on N_s, no pivoting: N_s is positive definite
     when regular), where U = D (I + L)ᵀ — 3–4× faster than the simplicial qdldl at 3·10⁵
-    unknowns, with the same fill; qdldl (AMD) if SuperLU pivots off the diagonal or fails."""
+    unknowns, with the same fill; qdldl (AMD) if SuperLU pivots off the diagonal, fails, or
+    drops exact zeros so that the pattern of L is not closed (the selected inverse needs it)."""
     try:
         lu = splu(Ns, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
                   options={"SymmetricMode": True})
     except RuntimeError:                     # exactly singular: a zero pivot
         lu = None
     if lu is not None and np.array_equal(lu.perm_r, lu.perm_c):
-        D = lu.U.diagonal()
+        from . import takahashi  # lazily: numba loads on the sparse path only
+
         L = _strictly_lower(lu.L)
-        perm = np.argsort(lu.perm_c)
-        return _SupernodalSolver(lu), L, D, perm, "MMD"
+        L.sort_indices()
+        # SuperLU drops exact zeros of L: the selected inverse needs the closed pattern
+        if takahashi.pattern_closed(L.shape[0], L.indptr.astype(np.int64),
+                                    L.indices.astype(np.int64)):
+            return _SupernodalSolver(lu), L, lu.U.diagonal(), np.argsort(lu.perm_c), "MMD"
     try:
         solver = qdldl.Solver(_upper(Ns), upper=True)
         L, D, perm = solver.factors()

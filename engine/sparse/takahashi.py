@@ -29,6 +29,26 @@ def supernodes(Lp: np.ndarray, Li: np.ndarray) -> np.ndarray:
     return np.concatenate([[0], np.flatnonzero(~merge) + 1, [n]]).astype(np.int64)
 
 
+@njit(cache=True)
+def pattern_closed(n: int, Lp: np.ndarray, Li: np.ndarray) -> bool:
+    """Whether the pattern of a strictly lower L (CSC, sorted rows) is closed under elimination,
+    as the Takahashi recurrences need: the rows of column j other than its parent p (its first
+    row) lie in column p. A factorisation that drops numerically zero entries (SuperLU) can
+    leave it open; the recurrences would then give wrong entries of Z."""
+    mark = np.full(n, -1, dtype=np.int64)
+    for j in range(n):
+        a, b = Lp[j], Lp[j + 1]
+        if b - a <= 1:
+            continue
+        p = Li[a]
+        for k in range(Lp[p], Lp[p + 1]):
+            mark[Li[k]] = j
+        for k in range(a + 1, b):
+            if mark[Li[k]] != j:
+                return False
+    return True
+
+
 @njit(cache=True, fastmath=True)
 def takahashi_csc(n: int, Lp: np.ndarray, Li: np.ndarray, Lx: np.ndarray, D: np.ndarray,
                   starts: np.ndarray):
