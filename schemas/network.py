@@ -311,6 +311,18 @@ class NetworkOptions(TestOptions):
                            "and listed in `ignored_observations` (default: a 422 naming the "
                            "point). The answer then covers the kept observations, renumbered "
                            "in request order.")
+    tolerance_absolute: Annotated[float, Field(strict=True, gt=0, le=1e9)] | None = Field(
+        None, description="Before adjusting, observations whose misclosure |observed − "
+                          "computed| at the approximate coordinates exceeds this (request "
+                          "length unit; angles as the length they subtend at the "
+                          "observation's distance, as GNU Gama's `tol-abs`) are dropped and "
+                          "listed in `ignored_observations` with their misclosure (default: "
+                          "all kept).")
+    tolerance_angular_reference: Annotated[float, Field(strict=True, gt=0, le=1e6)] | None = \
+        Field(None, description="With `tolerance_absolute`: angular misclosures are first "
+                                "multiplied by this (angle unit) over the observation's "
+                                "standard deviation, as gama-local weights them with its "
+                                "`sigma-apr` (the Gama reader sets it; default: unweighted).")
 
     model_config = ConfigDict(extra="forbid", json_schema_extra=schema_rules(
         at_most_one("alpha", "delta0"),
@@ -573,7 +585,12 @@ class NetworkSummary(Summary):
 class IgnoredObservation(BaseModel):
     observation: int = Field(description="Index in the request.")
     type: str
-    points: list[str] = Field(description="The undeclared point names.")
+    points: list[str] = Field(description="The undeclared point names (`undeclared_point`) "
+                                          "or the observation's points.")
+    reason: Literal["undeclared_point", "tolerance_absolute"]
+    misclosure: float | None = Field(
+        None, description="`tolerance_absolute`: |observed − computed| at the approximate "
+                          "coordinates (length unit).")
 
 
 class NetworkResponse(BaseModel):
@@ -604,7 +621,8 @@ class NetworkResponse(BaseModel):
     convergence: Convergence | None
     solver: Solver
     ignored_observations: list[IgnoredObservation] | None = Field(
-        None, description="With `options.ignore_undeclared_points`: the dropped observations.")
+        None, description="With `options.ignore_undeclared_points` or "
+                    "`options.tolerance_absolute`: the dropped observations.")
     outliers: OutlierReport | None = Field(None, description="With `options.outliers` = "
                                            "snooping: what data snooping did. Groups are "
                                            "observations (request order; a `correlated` "

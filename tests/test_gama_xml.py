@@ -418,3 +418,47 @@ def test_partly_fixed_points_are_listed_as_gama_lists_them(client):
     zb = next(el for el in coords.find(f"{ns}adjusted") if el.find(f"{ns}id").text == "B")
     assert float(zb.find(f"{ns}z").text) == pytest.approx(by["B"]["coordinates"][2], abs=1e-9)
     assert flt[0] == pytest.approx(by["B"]["covariance"][2][2] * 1e6, rel=1e-6)   # apriori
+
+
+def _levelling_with_a_blunder(params: str = "", blunder: bool = True) -> bytes:
+    dh = [("A", "B", 1.2, 0.25), ("B", "C", -0.7, 1.0), ("A", "C", 0.503, 1.0),
+          ("C", "D", 2.1, 0.5), ("D", "A", -2.6, 0.5)]
+    if blunder:
+        dh.insert(2, ("B", "D", 1.4 + 1.5, 0.5))          # 1.5 m off at the start
+    rows = "".join(f'<dh from="{a}" to="{b}" val="{v}" dist="{d}"/>' for a, b, v, d in dh)
+    return ('<gama-local><network><parameters sigma-apr="2" ' + params + '/>'
+            '<points-observations><point id="A" z="100" fix="z"/><point id="B" z="101.2" '
+            'adj="z"/><point id="C" z="100.5" adj="z"/><point id="D" z="102.6" adj="z"/>'
+            f'<height-differences>{rows}</height-differences></points-observations>'
+            '</network></gama-local>').encode()
+
+
+def test_tol_abs_drops_the_observation_and_adjusts_the_rest(client):
+    """Gama's tol-abs (mm, default 1000 mm applied always): the height difference B→D 1.5 m
+    off at the approximate heights is dropped and listed; the heights are those of the same
+    document without it (independent request); tol-abs = 2000 mm keeps it."""
+    from app.gama_xml.reader import read_gama
+
+    spec, _ctx = read_gama(_levelling_with_a_blunder())
+    assert spec["options"] == {"tolerance_absolute": 1.0,
+                               "tolerance_angular_reference": pytest.approx(2e-4)}
+    r = client.post(URL, content=_levelling_with_a_blunder(), headers=XML)
+    assert r.status_code == 200, r.text
+    doc = r.json()
+    [ign] = doc["ignored_observations"]
+    assert (ign["observation"], ign["type"], ign["points"], ign["reason"]) == \
+        (2, "height_difference", ["B", "D"], "tolerance_absolute")
+    assert ign["misclosure"] == pytest.approx(abs(2.9 - (102.6 - 101.2)), abs=1e-9)
+    ref = client.post(URL, content=_levelling_with_a_blunder(blunder=False), headers=XML)
+    assert ref.status_code == 200 and "ignored_observations" not in ref.json()
+    got = {p["name"]: p["coordinates"] for p in doc["points"]}
+    want = {p["name"]: p["coordinates"] for p in ref.json()["points"]}
+    assert got.keys() == want.keys()
+    for k in want:
+        np.testing.assert_allclose(got[k], want[k], atol=1e-9)
+    xml = client.post(URL, content=_levelling_with_a_blunder(),
+                      headers={**XML, "Accept": "application/xml"})
+    assert xml.status_code == 200 and xml.text.count("<height-diff>") == 5
+    kept = client.post(URL, content=_levelling_with_a_blunder('tol-abs="2000"'), headers=XML)
+    assert kept.status_code == 200 and "ignored_observations" not in kept.json()
+    assert len(kept.json()["observations"]) == 6

@@ -538,11 +538,76 @@ def test_observations_to_undeclared_points_are_listed_and_ignored_on_request():
     assert r.status_code == 200, r.text
     doc = r.json()
     assert doc["ignored_observations"] == [{"observation": 2, "type": "distance",
-                                            "points": ["Z9"]}]
+                                            "points": ["Z9"], "reason": "undeclared_point"}]
     plain = adjust_network(_plane2d())
     np.testing.assert_allclose([p["coordinates"] for p in doc["points"]], plain.coordinates,
                                atol=1e-9)
     assert len(doc["observations"]) == len(spec["observations"]) - 1
+
+
+def _gross_misclosures() -> dict:
+    """The plane network with a distance 2.5 m long and a direction 0.004 rad off at the
+    start (extra observations 0 and 1 after the plane's)."""
+    X = {n: np.array(c[:2]) for n, c in TRUE3.items()}
+    D = X["C"] - X["A"]
+    extra = [{"type": "distance", "from": "A", "to": "C", "std": 0.003,
+              "value": float(np.hypot(*D) + 2.5)},
+             {"type": "direction", "station": "B", "to": "D", "std": 1e-5,
+              "value": float(np.mod(azimuth(X["D"] - X["B"]) + 0.3 + 0.004, 2 * np.pi))}]
+    return _plane2d(extra)
+
+
+def test_misclosures_at_the_start_are_lengths_angles_times_distance():
+    """Independent: |observed − computed| at the given coordinates for distances; for
+    directions the angle (orientation = circular mean of azimuth − direction of the set) times
+    the horizontal distance, as GNU Gama's tol-abs test."""
+    from engine.network.misclosure import misclosures
+    spec = _gross_misclosures()
+    X = {p["name"]: np.array(p["coordinates"]) for p in spec["points"]}
+    obs = spec["observations"]
+    sets: dict[str, list[float]] = {}
+    for o in obs:
+        if o["type"] == "direction":
+            sets.setdefault(o["station"], []).append(
+                azimuth(X[o["to"]] - X[o["station"]]) - o["value"])
+    orient = {k: np.arctan2(np.sin(v).sum(), np.cos(v).sum()) for k, v in sets.items()}
+    expected = []
+    for o in obs:
+        if o["type"] == "distance":
+            expected.append(abs(np.hypot(*(X[o["to"]] - X[o["from"]])) - o["value"]))
+        else:
+            D = X[o["to"]] - X[o["station"]]
+            a = azimuth(D) - orient[o["station"]] - o["value"]
+            expected.append(abs(np.angle(np.exp(1j * a))) * np.hypot(*D))
+    got = misclosures(spec)
+    np.testing.assert_allclose(got, expected, rtol=1e-9, atol=1e-9)
+    assert got[-2] > 2.4 and got[-1] > 1.0 and np.sort(got)[-3] < 0.5
+
+
+def test_tolerance_absolute_drops_the_gross_ones_and_adjusts_the_rest():
+    """options.tolerance_absolute = 1 m: the two gross observations are listed with their
+    misclosure, the coordinates are those of the same request without them."""
+    from engine.network.misclosure import misclosures
+    client = _client()
+    spec = _gross_misclosures()
+    n = len(spec["observations"])
+    w = misclosures(spec)
+    r = client.post("/v1/adjust/network", json={**spec, "options": {"tolerance_absolute": 1.0}})
+    assert r.status_code == 200, r.text
+    doc = r.json()
+    got = doc["ignored_observations"]
+    assert [(i["observation"], i["type"], i["points"], i["reason"]) for i in got] == [
+        (n - 2, "distance", ["A", "C"], "tolerance_absolute"),
+        (n - 1, "direction", ["B", "D"], "tolerance_absolute")]
+    assert [i["misclosure"] for i in got] == pytest.approx(w[-2:], rel=1e-9)
+    plain = adjust_network(_plane2d())
+    np.testing.assert_allclose([p["coordinates"] for p in doc["points"]], plain.coordinates,
+                               atol=1e-9)
+    assert len(doc["observations"]) == n - 2
+    r = client.post("/v1/adjust/network", json={**spec, "options": {"tolerance_absolute": 3.0}})
+    assert r.status_code == 200 and "ignored_observations" not in r.json()
+    r = client.post("/v1/adjust/network", json={**spec, "options": {"tolerance_absolute": -1}})
+    assert r.status_code == 422 and "tolerance_absolute" in r.text
 
 
 @pytest.mark.parametrize("solver", ["dense", "sparse"])
@@ -658,7 +723,8 @@ def test_dropping_undeclared_points_renumbers_the_correlated_entries():
     spec["correlated"][0]["observations"] = [3, 0]
     spec["correlated"].append({"observations": [1, 2], "covariance": [[1.0, 0.5], [0.5, 2.0]]})
     kept, ignored = drop_undeclared(spec)
-    assert ignored == [{"observation": 1, "type": "height_difference", "points": ["X"]}]
+    assert ignored == [{"observation": 1, "type": "height_difference", "points": ["X"],
+                        "reason": "undeclared_point"}]
     assert len(kept["observations"]) == 3
     assert kept["correlated"] == [
         {"observations": [2, 0], "covariance": [[4e-6, 1e-6], [1e-6, 9e-6]]},

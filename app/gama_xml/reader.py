@@ -45,7 +45,7 @@ VERTICAL = frozenset({"slope_distance", "zenith_angle", "height_difference", "gn
                       "coordinates"})
 
 IGNORED = {"gama-local": {"version", "xmlns"}, "network": {"epoch"},
-           "parameters": {"tol-abs", "update-constrained-coordinates", "algorithm",
+           "parameters": {"update-constrained-coordinates", "algorithm",
                           "cov-band", "latitude", "ellipsoid"},
            "obs": {"orientation"}, "*": {"extern"}}
 """Attributes accepted and not used: approximate orientations, numerical settings of Gama's
@@ -95,6 +95,7 @@ class GamaContext:
     sigma_apr: float = 10.0
     conf_pr: float = 0.95
     sigma_act: str = "aposteriori"
+    tol_abs: float = 1000.0          # mm; gama-local applies its default 1000 mm always
     degrees: bool = False
     dimension: int = 2
     points: list[str] = field(default_factory=list)
@@ -213,7 +214,11 @@ class _Reader:
         return self._request()
 
     def _parameters(self, el) -> None:
-        self._attributes(el, {"sigma-apr", "conf-pr", "sigma-act", "angles"}, "<parameters>")
+        self._attributes(el, {"sigma-apr", "conf-pr", "sigma-act", "angles", "tol-abs"},
+                         "<parameters>")
+        self.ctx.tol_abs = _number(el, "tol-abs", "<parameters>", 1000.0)
+        if self.ctx.tol_abs <= 0:
+            raise _refuse("<parameters>: tol-abs must be positive (mm)", "invalid_gama_xml")
         self.ctx.sigma_apr = _number(el, "sigma-apr", "<parameters>", 10.0)
         self.ctx.conf_pr = _number(el, "conf-pr", "<parameters>", 0.95)
         if self.ctx.sigma_apr <= 0 or not 0 < self.ctx.conf_pr < 1:
@@ -674,8 +679,12 @@ class _Reader:
             req["datum"] = {"points": datum}
         if self.correlated:
             req["correlated"] = self.correlated
+        # Gama's tol-abs (mm; its default when absent) → options.tolerance_absolute (m)
+        # and its angular terms weighted by sigma-apr (cc) over σ (network.cpp, test_abs_term)
+        req["options"] = {"tolerance_absolute": self.ctx.tol_abs / 1000.0,
+                          "tolerance_angular_reference": self.ctx.sigma_apr * CC}
         if undeclared:
-            req["options"] = {"ignore_undeclared_points": True}
+            req["options"]["ignore_undeclared_points"] = True
         return req
 
 

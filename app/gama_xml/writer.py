@@ -90,7 +90,12 @@ def _rows(value: Any) -> list[float]:
 
 
 def write_gama(doc: dict[str, Any], spec: dict[str, Any], ctx: GamaContext) -> str:
-    """The response document ``doc`` of the request ``spec`` as gama-local adjustment XML."""
+    """The response document ``doc`` of the request ``spec`` as gama-local adjustment XML
+    (observations listed in ``ignored_observations`` are left out, as Gama's passive ones)."""
+    gone = {i["observation"] for i in doc.get("ignored_observations") or []}
+    if gone:
+        spec = {**spec, "observations": [o for k, o in enumerate(spec["observations"])
+                                         if k not in gone]}
     dim = int(doc["dimension"])
     unit = RAD_PER[doc.get("angle_unit", "rad")]
     to_gon = unit / RAD_PER["gon"]

@@ -12,6 +12,7 @@ from fastapi import APIRouter, Body, Depends
 from engine.errors import ComputeLimitExceeded
 from engine.network import ErrorEllipses, NetworkResult, adjust_network
 from engine.network.approximate import approximate_coordinates, missing
+from engine.network.misclosure import drop_misclosed
 from engine.network.observations import axis_names, drop_undeclared, parse
 from engine.network.reading import Confidence
 from engine.network.strategies import network_variance_components, snoop_network
@@ -340,6 +341,14 @@ def solve_network(req: NetworkRequest, settings: Settings) -> dict[str, Any]:
     if req.options is not None and req.options.ignore_undeclared_points:
         kept, ignored = drop_undeclared(req.spec())
         if ignored:
+            req = NetworkRequest.model_validate(kept)
+    if req.options is not None and req.options.tolerance_absolute is not None:
+        kept, far = drop_misclosed(req.spec(), req.options.tolerance_absolute,
+                                   req.options.tolerance_angular_reference)
+        if far:                 # indices in the request as sent
+            sent = [k for k in range(len(req.observations) + len(ignored))
+                    if k not in {i["observation"] for i in ignored}]
+            ignored += [{**i, "observation": sent[i["observation"]]} for i in far]
             req = NetworkRequest.model_validate(kept)
     spec, options, o = req.spec(), convert.options(req.options), req.options
     computed: dict[str, list[float]] = {}
