@@ -582,6 +582,10 @@ def test_misclosures_at_the_start_are_lengths_angles_times_distance():
     got = misclosures(spec)
     np.testing.assert_allclose(got, expected, rtol=1e-9, atol=1e-9)
     assert got[-2] > 2.4 and got[-1] > 1.0 and np.sort(got)[-3] < 0.5
+    # gama-local's weighting of angular terms: × reference / σ (σ of directions 1e-5 rad)
+    weighted = misclosures(spec, angular_reference=3e-5)
+    scale = np.array([3.0 if o["type"] == "direction" else 1.0 for o in obs])
+    np.testing.assert_allclose(weighted, np.array(expected) * scale, rtol=1e-9, atol=1e-9)
 
 
 def test_tolerance_absolute_drops_the_gross_ones_and_adjusts_the_rest():
