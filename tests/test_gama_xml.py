@@ -462,3 +462,14 @@ def test_tol_abs_drops_the_observation_and_adjusts_the_rest(client):
     kept = client.post(URL, content=_levelling_with_a_blunder('tol-abs="2000"'), headers=XML)
     assert kept.status_code == 200 and "ignored_observations" not in kept.json()
     assert len(kept.json()["observations"]) == 6
+
+
+def test_openapi_lists_the_xml_content_types(client):
+    op = client.get("/openapi.json").json()["paths"][URL]["post"]
+    body = op["requestBody"]["content"]
+    assert "application/json" in body and body["application/xml"]["schema"]["type"] == "string"
+    assert body["application/xml"]["example"].startswith("<?xml")
+    ok = op["responses"]["200"]["content"]
+    assert "application/json" in ok and ok["application/xml"]["schema"]["type"] == "string"
+    r = client.post(URL, content=body["application/xml"]["example"].encode(), headers=XML)
+    assert r.status_code == 200, r.text

@@ -24,6 +24,22 @@ from .writer import context_from_request, write_gama
 
 XML_TYPES = frozenset({"application/xml", "text/xml"})
 
+GAMA_EXAMPLE = ('<?xml version="1.0"?><gama-local xmlns="http://www.gnu.org/software/gama/'
+                'gama-local"><network><parameters sigma-apr="2"/><points-observations>'
+                '<point id="A" z="100" fix="z"/><point id="B" adj="z"/><height-differences>'
+                '<dh from="A" to="B" val="1.2" dist="0.25"/><dh from="B" to="A" val="-1.203" '
+                'dist="0.25"/></height-differences></points-observations></network>'
+                '</gama-local>')
+OPENAPI_EXTRA = {
+    "requestBody": {"content": {"application/xml": {
+        "schema": {"type": "string", "maxLength": 50_000_000,
+                   "description": "A gama-local input document (GNU Gama's .gkf schema)."},
+        "example": GAMA_EXAMPLE}}},
+    "responses": {"200": {"content": {"application/xml": {
+        "schema": {"type": "string", "description": "With `Accept: application/xml`: the "
+                   "answer in gama-local's adjustment XML schema."}}}}}}
+"""The XML content types of the route in the OpenAPI document (``openapi_extra``)."""
+
 
 def _media(value: str | None) -> str:
     return (value or "").split(";")[0].strip().lower()

@@ -28,6 +28,7 @@ from schemas.network import (
 )
 
 from .. import convert, serialize
+from ..gama_xml.route import OPENAPI_EXTRA as GAMA_OPENAPI
 from ..gama_xml.route import GamaXMLRoute
 from ..problems import json_safe
 from ..responses import ORJSONResponse
@@ -382,7 +383,7 @@ def _solve(req: NetworkRequest, spec: dict[str, Any], options, o,
 
 @router.post("/network", response_model=NetworkResponse, responses=ESTIMATION_ERRORS,
              summary="Geodetic network adjustment (1D, 2D, 3D) with error ellipses, datum and "
-                     "self-diagnosis")
+                     "self-diagnosis", openapi_extra=GAMA_OPENAPI)
 async def network(
     req: Annotated[NetworkRequest, Body(openapi_examples={
         "levelling": {"summary": "A levelling loop of four benchmarks with a diagonal, one "
