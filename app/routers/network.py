@@ -12,6 +12,7 @@ from fastapi import APIRouter, Body, Depends
 from engine.errors import ComputeLimitExceeded
 from engine.network import ErrorEllipses, NetworkResult, adjust_network
 from engine.network.approximate import approximate_coordinates, missing
+from engine.network.misclosure import drop_misclosed
 from engine.network.observations import axis_names, drop_undeclared, parse
 from engine.network.reading import Confidence
 from engine.network.strategies import network_variance_components, snoop_network
@@ -27,6 +28,7 @@ from schemas.network import (
 )
 
 from .. import convert, serialize
+from ..gama_xml.route import OPENAPI_EXTRA as GAMA_OPENAPI
 from ..gama_xml.route import GamaXMLRoute
 from ..problems import json_safe
 from ..responses import ORJSONResponse
@@ -440,6 +442,14 @@ def solve_network(req: NetworkRequest, settings: Settings) -> dict[str, Any]:
         kept, ignored = drop_undeclared(req.spec())
         if ignored:
             req = NetworkRequest.model_validate(kept)
+    if req.options is not None and req.options.tolerance_absolute is not None:
+        kept, far = drop_misclosed(req.spec(), req.options.tolerance_absolute,
+                                   req.options.tolerance_angular_reference)
+        if far:                 # indices in the request as sent
+            sent = [k for k in range(len(req.observations) + len(ignored))
+                    if k not in {i["observation"] for i in ignored}]
+            ignored += [{**i, "observation": sent[i["observation"]]} for i in far]
+            req = NetworkRequest.model_validate(kept)
     spec, options, o = req.spec(), convert.options(req.options), req.options
     computed: dict[str, list[float]] = {}
     if o is not None and (o.variance_components is not None or o.outliers == "snooping") \
@@ -478,7 +488,7 @@ def _solve(req: NetworkRequest, spec: dict[str, Any], options, o,
 
 @router.post("/network", response_model=NetworkResponse, responses=ESTIMATION_ERRORS,
              summary="Geodetic network adjustment (1D, 2D, 3D) with error ellipses, datum and "
-                     "self-diagnosis")
+                     "self-diagnosis", openapi_extra=GAMA_OPENAPI)
 async def network(
     req: Annotated[NetworkRequest, Body(openapi_examples={
         "levelling": {"summary": "A levelling loop of four benchmarks with a diagonal, one "
