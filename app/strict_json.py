@@ -307,11 +307,12 @@ def _bound(node: Any, key: str | None, magnitudes: bool) -> None:
     elif kind == "integer":
         node["minimum"] = max(node.get("minimum", -MAX_INTEGER), -MAX_INTEGER)
         node["maximum"] = min(node.get("maximum", MAX_INTEGER), MAX_INTEGER)
-    elif kind == "string" and key != "png_base64":
+    elif kind == "string":
         from engine.expression import MAX_LENGTH as FORMULA_CHARS
 
-        limit = FORMULA_CHARS if key in FORMULA_STRINGS else MAX_STRING_CHARS
-        node["maxLength"] = min(node.get("maxLength", limit), limit)
+        if key != "png_base64":             # a PNG is bounded by the body size alone
+            limit = FORMULA_CHARS if key in FORMULA_STRINGS else MAX_STRING_CHARS
+            node["maxLength"] = min(node.get("maxLength", limit), limit)
         if "pattern" not in node and "enum" not in node and "const" not in node:
             node["pattern"] = NO_NUL
     elif kind == "object" and isinstance(node.get("additionalProperties"), dict):
