@@ -236,7 +236,7 @@ def test_report_rejects_a_broken_network_document_with_its_path():
 def test_openapi_advertises_html_for_the_network_route():
     paths = client.get("/openapi.json").json()["paths"]
     content = paths[URL]["post"]["responses"]["200"]["content"]
-    assert set(content) == {"application/json", "text/html"}
+    assert set(content) == {"application/json", "text/html", "application/xml"}   # + Gama XML
 
 
 # -- a large network ---------------------------------------------------------------------------
