@@ -138,15 +138,20 @@ def _stochastic(model: NetworkModel) -> tuple[Groups, ObservationCovariance, sp.
         stacks[b.m][pos[b.obs]] = b.cov
     cov = ObservationCovariance("blocks", model.n_rows, blocks=stacks, groups=g,
                                 path=("observations",))
+    return g, cov, _whitening(g, stacks, model.n_rows)
+
+
+def _whitening(g: Groups, stacks: dict[int, np.ndarray], n_rows: int) -> sp.csr_matrix:
+    """The sparse whitening L⁻¹ (block diagonal along the groups ``g``; Σ_g = L Lᵀ) of the
+    covariance blocks ``stacks`` (per dimension, in the order of ``g.by_dimension``)."""
     rows, cols, vals = [], [], []
     for d, (_gids, idx) in g.by_dimension.items():
         Li = np.linalg.inv(np.linalg.cholesky(stacks[d]))
         rows.append(np.broadcast_to(idx[:, :, None], Li.shape).ravel())
         cols.append(np.broadcast_to(idx[:, None, :], Li.shape).ravel())
         vals.append(Li.ravel())
-    Linv = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
-                         shape=(model.n_rows, model.n_rows))
-    return g, cov, Linv
+    return sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+                         shape=(n_rows, n_rows))
 
 
 def _correlated_stochastic(model: NetworkModel
@@ -167,15 +172,7 @@ def _correlated_stochastic(model: NetworkModel
                               else own[int(members[j][0])] for j in gids])
     cov = ObservationCovariance("blocks", model.n_rows, blocks=stacks, groups=g,
                                 path=("correlated",))
-    rows, cols, vals = [], [], []
-    for d, (_gids, idx) in g.by_dimension.items():
-        Li = np.linalg.inv(np.linalg.cholesky(stacks[d]))
-        rows.append(np.broadcast_to(idx[:, :, None], Li.shape).ravel())
-        cols.append(np.broadcast_to(idx[:, None, :], Li.shape).ravel())
-        vals.append(Li.ravel())
-    Linv = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
-                         shape=(model.n_rows, model.n_rows))
-    return g, cov, Linv
+    return g, cov, _whitening(g, stacks, model.n_rows)
 
 
 # -- estimation -------------------------------------------------------------------------------
