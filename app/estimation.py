@@ -27,18 +27,24 @@ Document = Callable[[EstimationResult], dict[str, Any]]
 
 
 def run(problem: Problem, spec: TestOptions | None,
-        document: Document = serialize.estimation) -> dict[str, Any]:
+        document: Document = serialize.estimation, *,
+        check: Callable[[Problem], None] | None = check_problem_size,
+        shape: Callable[[dict[str, Any], str, str], dict[str, Any]] =
+        serialize.shape_diagnostics) -> dict[str, Any]:
     """Estimate ``problem`` as ``spec`` (the request's ``options``) asks; its diagnostics as
-    ``options.diagnostics`` and ``options.layout`` ask."""
+    ``options.diagnostics`` and ``options.layout`` ask (``shape``). ``check``: the size
+    limits before anything is computed (None: the adapter checked them, as the network
+    adapter does in its own terms: its sparse cost is not the dense N·U² of
+    ``check_problem_size``)."""
     which = getattr(spec, "diagnostics", "all")
     layout = getattr(spec, "layout", "rows")
-    return serialize.shape_diagnostics(_run(problem, spec, document, which, layout), which,
-                                       layout)
+    if check is not None:
+        check(problem)          # BAARDA_MAX_OBSERVATIONS / BAARDA_MAX_PARAMETERS → 413
+    return shape(_run(problem, spec, document, which, layout), which, layout)
 
 
 def _run(problem: Problem, spec: TestOptions | None, document: Document, which: str,
          layout: str) -> dict[str, Any]:
-    check_problem_size(problem)     # BAARDA_MAX_OBSERVATIONS / BAARDA_MAX_PARAMETERS → 413
     _check_prior_strategy(problem, spec)
     if spec is not None and getattr(spec, "ransac", None) is not None:
         r = ransac(problem, **spec.ransac.model_dump())
@@ -54,8 +60,9 @@ def _run(problem: Problem, spec: TestOptions | None, document: Document, which: 
                            m.inliers)
     if spec is not None and getattr(spec, "variance_components", None) is not None:
         o = spec.variance_components
-        vc = estimate_variance_components(problem, o.model, components=o.components,
-                                          scale=o.scale, method=o.method,
+        vc = estimate_variance_components(problem, getattr(o, "model", "per_group"),
+                                          components=o.components,
+                                          scale=getattr(o, "scale", None), method=o.method,
                                           max_iterations=o.max_iterations,
                                           tolerance=o.tolerance)
         check_finite(vc.result)
@@ -77,8 +84,8 @@ def _run(problem: Problem, spec: TestOptions | None, document: Document, which: 
 def check_finite(result: EstimationResult) -> None:
     """422 ``non_finite_model`` when an estimate or its covariance overflowed: a 200 never
     carries a null where a number is promised."""
-    for name, value in (("values", result.values),
-                        ("covariance_theoretical", result.covariance_theoretical)):
+    for name in ("values", "covariance_theoretical"):      # networks: values only
+        value = getattr(result, name, None)
         if value is not None and not np.all(np.isfinite(value)):
             raise NonFiniteResult(
                 f"the estimate overflowed (non-finite {name.replace('_', ' ')}); rescale the "

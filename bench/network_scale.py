@@ -64,9 +64,9 @@ def instrument() -> None:
     import engine.sparse.takahashi as takahashi
 
     _timed(adjust, "parse", "build")
-    _timed(adjust, "_stochastic", "build")
+    _timed(adjust, "stochastic_model", "build")
     _timed(adjust.datum, "detect", "datum detection")
-    _timed(adjust, "_gauss_newton", "gauss-newton")
+    _timed(adjust, "gauss_newton", "gauss-newton")
     _timed(factor.SparseNormalFactor, "__init__", "factorisation")
     _timed(takahashi, "takahashi_csc", "selected inverse")
     _timed(adjust, "diagnose_groups", "diagnostics")
@@ -87,7 +87,7 @@ def rss_mb() -> float:
 def one(points: int, http: bool, trace: bool) -> dict:
     """Measure one size (in this process)."""
     from app.responses import dumps
-    from app.routers.network import network_document
+    from app.documents.network import network_document
     from bench.network_generator import generate_network
     from engine.network import adjust_network
     from schemas.network import NetworkRequest

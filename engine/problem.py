@@ -57,6 +57,12 @@ class Problem:
     groups: Groups
     cov: ObservationCovariance
     prior: ParameterPrior | None = None   # the last group, after the data's (engine.priors)
+    name = "this problem"
+    """What the problem is, for messages ("networks")."""
+    reml_information = True
+    """Whether its estimates carry the dense orthonormal factor (``result.factor.Q``, N×U)
+    from which variance components get the REML information (Fisher scoring, precision,
+    separability); a sparse factor (networks) does not."""
 
     @property
     def n_groups(self) -> int:
@@ -112,6 +118,21 @@ class Problem:
 
     def _set_observations(self, values: np.ndarray) -> None:
         raise NotImplementedError
+
+    def stated_residuals(self, result: EstimationResult) -> np.ndarray:
+        """The residuals of ``result`` (an estimate of all groups) in the units of ``cov``,
+        in the original order of the observations."""
+        return np.asarray(result.residuals, dtype=float)
+
+    def variance_component_groups(self, model: str, components, path: tuple):
+        """``(model, components)`` of a variance component request in group ids (the
+        problem's own numbering of components, e.g. observations, translated; identity)."""
+        return model, components
+
+    def reported_components(self, vc):
+        """The variance components ``vc`` (``engine.variance_components``) in the
+        problem's own numbering (identity)."""
+        return vc
 
     def model_observations(self, values: np.ndarray,
                            names: Sequence[str] | None = None) -> np.ndarray:

@@ -73,6 +73,12 @@ MIN_SHARE = 2.0
 deviation above 100 %)."""
 PRECISION = ("inverse of the REML (Fisher) information ½ tr(P V_j P V_k), P = W Σ_v̂v̂ W, at "
              "the estimate (for a single component: 2σ̂⁴/r)")
+APPROXIMATE_PRECISION = (
+    "approximate: var(σ̂_k²) ≈ 2σ̂_k⁴ / r_k per component (r_k its share of the redundancy); "
+    "exact only for a single component, it ignores the correlation between the components' "
+    "estimates, so no covariance matrix is given")
+"""The precision without the REML information (``Problem.reml_information`` False: a sparse
+factor, whose information tr(N⁻¹N_j N⁻¹N_k) would take dense U×U products)."""
 
 
 @dataclass
@@ -320,6 +326,14 @@ def estimate_variance_components(problem: Problem, model: str = "per_group", *,
                            path=(*path, "max_iterations"))
     if not (np.isfinite(tolerance) and tolerance > 0):
         raise InvalidInput("tolerance must be positive", path=(*path, "tolerance"))
+    dense = problem.reml_information
+    if method == "scoring" and not dense:
+        raise InvalidInput(f"method 'scoring' is not available for {problem.name}: the REML "
+                           "information it needs, tr(N⁻¹N_j N⁻¹N_k), takes dense U×U products "
+                           "of the normal matrix, which the sparse path never forms; use "
+                           "method 'multiplicative' (Förstner (8.3), same fixed point)",
+                           path=(*path, "method"))
+    model, components = problem.variance_component_groups(model, components, path)
     names, a, members = _coefficients(problem, model, components, scale, path)
     fixed = ~np.any(a != 0, axis=0)         # a prior keeping its stated covariance
     if model == "per_group":
@@ -335,10 +349,11 @@ def estimate_variance_components(problem: Problem, model: str = "per_group", *,
         c = theta @ a + fixed
         result = problem.estimate(variance_scale=c)
         diag = result.diagnostics
-        if diag is None or diag.n_groups != problem.n_groups or result.factor is None:
+        if diag is None or diag.n_groups != problem.n_groups or (
+                dense and getattr(result, "factor", None) is None):
             raise InvalidInput("variance components need one diagnosed group per observation "
                                "group; this model does not provide it", path=path)
-        v = np.asarray(result.residuals, dtype=float)
+        v = problem.stated_residuals(result)
         omega_g = omega0(v) / c if v.size == problem.groups.n_obs else np.full(c.size, np.nan)
         total = float(result.variance_factor.omega)
         if not abs(omega_g.sum() - total) <= 1e-4 * max(total, 1.0):   # pragma: no cover
@@ -372,17 +387,23 @@ def estimate_variance_components(problem: Problem, model: str = "per_group", *,
                            f"{max_iterations} iterations (largest |f² − 1| = "
                            f"{float(np.max(np.abs(f2 - 1.0))):.3g}, tolerance {tolerance:g})",
                            path=(*path, "max_iterations"), history=history)
-    messages: list[str] = []
+    messages: list[str] = [] if dense else [
+        f"separability is not diagnosed for {problem.name} (no information matrix): "
+        "components the data cannot tell apart show as a slow or failing convergence"]
     fixed_groups = np.flatnonzero(fixed).tolist()
     if fixed_groups:
         messages.append(f"the prior (group {fixed_groups[0]}) keeps its stated covariance: a "
                         "known component, the pre-calibration's own precision; name its group "
                         "as a component of its own to estimate its factor")
-    info = _information(result, a, c)
-    cov, corr, separable = _precision(info, names, messages)
+    if dense:
+        cov, corr, separable = _precision(_information(result, a, c), names, messages)
+    else:                                   # var(σ̂_k²) ≈ 2σ̂_k⁴/r_k (APPROXIMATE_PRECISION)
+        cov = corr = None
+        separable = True
     out = []
     for j, name in enumerate(names):
-        sd = None if cov is None else float(np.sqrt(cov[j, j]))
+        sd = (float(theta[j] * np.sqrt(2.0 / share[j])) if not dense else
+              None if cov is None else float(np.sqrt(cov[j, j])))
         comp = VarianceComponent(name=name, variance=float(theta[j]), std=sd,
                                  redundancy=float(share[j]), omega=float(theta[j] * num[j]),
                                  groups=None if members is None else members[j],
@@ -396,8 +417,8 @@ def estimate_variance_components(problem: Problem, model: str = "per_group", *,
             messages.append(f"component '{name}' is estimated from a redundancy of only "
                             f"{comp.redundancy:.3g}: its variance is poorly determined")
         out.append(comp)
-    return VarianceComponentsResult(
+    return problem.reported_components(VarianceComponentsResult(
         result=result, model=model, components=out, covariance=cov, correlation=corr,
         separable=separable, iterations=len(history), history=history, group_factors=c,
         tolerance=float(tolerance), method=method, messages=messages,
-        fixed_groups=fixed_groups)
+        precision=PRECISION if dense else APPROXIMATE_PRECISION, fixed_groups=fixed_groups))

@@ -654,7 +654,7 @@ def test_3d_datum_invariance_and_sparse_dense_equality():
 
 
 def test_not_converged_reports_the_history(monkeypatch):
-    import engine.network.adjust as adjust_module
+    import engine.network.gauss_newton as adjust_module
     from engine.errors import NotConverged
 
     monkeypatch.setattr(adjust_module, "MAX_ITERATIONS", 2)

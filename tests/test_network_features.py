@@ -452,7 +452,7 @@ def test_confidence_ellipses_horizontal_ellipse_and_mean_position_error():
     empirical one × √(2 F₂,R(p)) with F₂,R(p) = (R/2)((1 − p)^(−2/R) − 1). 3D: the horizontal
     ellipse is that of the x, y block of the reference covariance; the mean position error
     is √(tr Σ)."""
-    from app.routers.network import network_document
+    from app.documents.network import network_document
     from schemas.network import NetworkRequest
 
     spec = {**_plane2d(), "options": {"confidence": 0.95}}

@@ -90,7 +90,7 @@ class NetworkResult:
 
     ``covariance_blocks(index_arrays)``: theoretical Σ_x̂x̂ blocks (list of m×m) for index
     arrays into ``parameter_names``, internal units (coordinates, orientations in radians), in
-    the reported datum — what ``engine.network.strategies`` needs to test a removed observation
+    the reported datum — what ``engine.network.problem`` needs to test a removed observation
     against the final estimate. ``parameters_of_interest``: always None (the strategies of
     ``engine.robust`` read it). ``approximate``: {point name: computed start coordinates} for
     the points whose coordinates the request lacked (``engine.network.approximate``)."""
@@ -139,3 +139,6 @@ class NetworkResult:
     parameters_of_interest: list[str] | None = None
     approximate: dict[str, list[float]] = field(default_factory=dict)
     row_redundancy: np.ndarray | None = None
+    observation_ids: np.ndarray | None = None
+    """The request ids of the observations this result adjusted (ascending), when a strategy
+    re-adjusted a subset of them (``engine.network.problem``); None: all."""
