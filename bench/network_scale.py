@@ -86,8 +86,8 @@ def rss_mb() -> float:
 
 def one(points: int, http: bool, trace: bool) -> dict:
     """Measure one size (in this process)."""
-    from app.responses import dumps
     from app.documents.network import network_document
+    from app.responses import dumps
     from bench.network_generator import generate_network
     from engine.network import adjust_network
     from schemas.network import NetworkRequest

@@ -719,7 +719,7 @@ def test_variance_components_with_a_correlated_set_reach_the_fixed_point_of_the_
 
 
 def test_dropping_undeclared_points_renumbers_the_correlated_entries():
-    from engine.network.observations import drop_undeclared
+    from engine.network.request_edits import drop_undeclared
 
     spec = _three_lines([{"observations": [2, 0], "covariance": [[4e-6, 1e-6], [1e-6, 9e-6]]}])
     spec["observations"].insert(1, {"type": "height_difference", "from": "A", "to": "X",

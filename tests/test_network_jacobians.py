@@ -6,7 +6,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from engine.network.observations import parse, wrap
+from engine.network.equations import wrap
+from engine.network.parser import parse
 
 RNG = np.random.default_rng(7)
 

@@ -11,8 +11,8 @@ from typing import Any
 from engine.errors import ComputeLimitExceeded
 from engine.network.approximate import approximate_coordinates, missing
 from engine.network.misclosure import drop_misclosed
-from engine.network.observations import drop_undeclared
 from engine.network.problem import NetworkProblem
+from engine.network.request_edits import drop_undeclared
 from schemas.network import CoordinateObservation, GnssBaseline, NetworkRequest
 
 from .. import convert

@@ -12,7 +12,8 @@ import numpy as np
 
 from engine.network import ErrorEllipses, NetworkResult
 from engine.network.approximate import approximate_coordinates, missing
-from engine.network.observations import axis_names, parse
+from engine.network.observations import axis_names
+from engine.network.parser import parse
 from engine.network.problem import NetworkProblem
 from engine.network.reading import Confidence
 from schemas.network import CoordinateObservation, GnssBaseline, NetworkRequest

@@ -32,7 +32,8 @@ from .covariances import covariance_blocks, point_covariances, relative_covarian
 from .datum_choice import datum_coordinates, relative_pairs
 from .ellipses import error_ellipses
 from .gauss_newton import gauss_newton
-from .observations import NetworkModel, incidence, parse
+from .observations import NetworkModel, incidence
+from .parser import parse
 from .result import GaugeInfo, NetworkResult
 from .self_diagnosis import (
     in_units,

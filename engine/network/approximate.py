@@ -35,7 +35,8 @@ from typing import Any
 import numpy as np
 
 from ..errors import DegenerateConfiguration, InvalidInput
-from .observations import ANGLE_UNITS, parse
+from .observation_types import ANGLE_UNITS
+from .parser import parse
 
 MIN_CROSSING = np.radians(2.0)     # rays crossing at a smaller angle do not intersect well
 

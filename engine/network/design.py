@@ -18,7 +18,7 @@ import numpy as np
 from ..diagnostics import summarize
 from ..result import TestOptions, VarianceFactor
 from .adjust import adjust_network
-from .observations import parse
+from .parser import parse
 from .result import NetworkResult
 
 NO_TEST_REASON = ("design mode: there are no observations, so no variance factor can be "

@@ -12,7 +12,9 @@ from typing import Any
 import numpy as np
 
 from .approximate import approximate_coordinates, missing
-from .observations import ROLES, drop_observations, observation_points, parse
+from .observation_types import ROLES
+from .parser import parse
+from .request_edits import drop_observations, observation_points
 
 
 def misclosures(spec: dict[str, Any], angular_reference: float | None = None) -> np.ndarray:

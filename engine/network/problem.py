@@ -41,7 +41,9 @@ from ..problem import Problem, group_test
 from ..result import TestOptions
 from ..variance_components import VarianceComponentsResult
 from .adjust import adjust_network
-from .observations import NetworkModel, incidence, parse, wrap
+from .equations import wrap
+from .observations import NetworkModel, incidence
+from .parser import parse
 from .result import NetworkResult
 from .stochastic import observation_groups, stochastic_model
 
