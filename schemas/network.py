@@ -291,7 +291,11 @@ class NetworkVarianceComponents(StrictModel):
 
 class NetworkOptions(TestOptions):
     """Test options, and what to do about outliers or the precision of the observation
-    types (at most one of `outliers` = snooping and `variance_components`)."""
+    types (at most one of `outliers` = snooping and `variance_components`). Both run the
+    strategies every estimation endpoint shares. Not offered for networks: `robust` and
+    `ransac` (no minimal sample of a network determines its points; snooping removes
+    observations one at a time instead) and `priors` (the unknowns are coordinates in a datum
+    chosen after the fit; fixed or coordinate-observed points carry prior knowledge)."""
 
     outliers: Literal["none", "snooping"] = Field(
         "none", description="`snooping`: Baarda's iterated data snooping. Adjust, remove the "

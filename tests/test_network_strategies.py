@@ -289,3 +289,25 @@ def test_http_refused_options_are_422(options, path):
     if path is not None:
         assert doc["code"] == "invalid_input"
         assert path in [e["path"] for e in doc["errors"]] or doc.get("path") == path, doc
+
+
+def test_http_snooping_with_a_correlated_entry_reports_a_removed_observation_by_its_std_model():
+    """A correlated entry (directions 0 and 1) and a blunder on a distance whose std comes
+    from the std model σ = a + b·d: the removed distance is listed with that σ (its
+    one-observation parse must not carry the request's correlated entries along: it was a
+    422 naming correlated[0].observations[1])."""
+    spec = quad_with_blunder()
+    spec["std_models"] = {**spec["std_models"], "distance": {"a": 0.002, "b": 2e-6}}
+    sd = 0.0005                                             # gon (angle_unit)
+    spec["correlated"] = [{"observations": [0, 1],
+                           "covariance": [[sd ** 2, 0.3 * sd ** 2], [0.3 * sd ** 2, sd ** 2]]}]
+    r = CLIENT.post(URL, json={**spec, "options": {"outliers": "snooping"}})
+    assert r.status_code == 200, r.text[:400]
+    doc = strict_json(r)
+    # groups: the entry is group 0, observation k > 1 is group k − 1
+    assert [x["group"] for x in doc["outliers"]["removed"]] == [BLUNDER - 1]
+    removed = doc["observations"][BLUNDER]
+    value = spec["observations"][BLUNDER]["value"]
+    assert removed["removed"] and removed["std"] == pytest.approx(0.002 + 2e-6 * value,
+                                                                 rel=1e-12)
+    assert [o["group"] for o in doc["observations"]][:3] == [0, 0, 1]
