@@ -47,7 +47,13 @@ fixed group enters only through W and Σ_v̂v̂). Naming the prior's group id as
 component of its own estimates its own factor σ_P² (the in-situ check of the
 pre-calibration's precision, Förstner ch. 9: σ_P² ≫ 1 says the prior is too optimistic); it may
 not share a component with data groups. ``constant_plus_scale`` takes one s per data group
-and keeps the prior fixed."""
+and keeps the prior fixed.
+
+Sparse problems (``Problem.reml_information`` False: a network's sparse factor has no dense
+orthonormal basis Q) run the same multiplicative iteration; Fisher scoring is refused, the
+precision is var(σ̂_j²) ≈ 2σ̂_j⁴/r_j (``APPROXIMATE_PRECISION``) and separability is not
+diagnosed. ``Problem.variance_component_groups`` / ``reported_components`` translate a
+problem's own numbering of components (a network's: observations) to groups and back."""
 
 from __future__ import annotations
 
