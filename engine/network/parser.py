@@ -52,7 +52,47 @@ def parse(spec: dict[str, Any]) -> NetworkModel:
         raise InvalidInput(f"angle_unit must be one of {', '.join(ANGLE_UNITS)}",
                            path=("angle_unit",))
     unit = ANGLE_UNITS[unit_name]
-    points = spec.get("points") or []
+    names, index, X, fixed = _points(spec.get("points") or [], dim)
+    origin = X.mean(axis=0)
+    X0 = X - origin
+    pcol = np.full((len(names), dim), -1, dtype=np.int64)
+    free = ~fixed
+    pcol[free] = np.arange(int(free.sum()))
+    axes = ["h"] if dim == 1 else ["x", "y", "z"][:dim]
+    pnames = [f"{names[p]}.{axes[a]}" for p, a in zip(*np.nonzero(free), strict=True)]
+
+    models = spec.get("std_models") or {}
+    observations = spec.get("observations") or []
+    if not observations:
+        raise InvalidInput("a network needs observations", path=("observations",))
+    correlated = _correlated(spec, observations, unit)
+    correlated_of = {int(g): (e, i) for e, (ids, _C) in enumerate(correlated)
+                     for i, g in enumerate(ids)}
+    per_type, set_index, set_station, kinds, n_rows_of = _records(
+        observations, dim, unit, index, names, origin, models, correlated_of)
+    obs_rows = np.concatenate([[0], np.cumsum(n_rows_of)])
+    n_rows = int(obs_rows[-1])
+    blocks = _blocks(per_type, obs_rows, X0, dim, unit, names, models, correlated,
+                     correlated_of)
+    set_names = list(set_index)
+    model = NetworkModel(dim=dim, angle_unit=unit_name, unit=unit, names=names, fixed=fixed,
+                         origin=origin, X0=X0, pcol=pcol, n_point_params=int(free.sum()),
+                         set_names=set_names, set_station=np.asarray(set_station, np.int64),
+                         blocks=blocks, n_rows=n_rows, n_obs=len(observations),
+                         obs_rows=obs_rows, obs_kind=kinds,
+                         parameter_names=pnames + [f"o[{s}]" for s in set_names],
+                         correlated=correlated)
+    ang = np.zeros(n_rows, dtype=bool)
+    for b in blocks:
+        if b.angular:
+            ang[b.row] = True
+    model.row_angular = ang
+    return model
+
+
+def _points(points: list, dim: int) -> tuple[list[str], dict[str, int], np.ndarray,
+                                              np.ndarray]:
+    """The points' names, their index, approximate coordinates (P×d) and fixed axes."""
     if not points:
         raise InvalidInput("a network needs points", path=("points",))
     names: list[str] = []
@@ -71,21 +111,14 @@ def parse(spec: dict[str, Any]) -> NetworkModel:
         X[p] = finite_array(pt.get("coordinates"), ("points", p, "coordinates"),
                             f"coordinates of a {dim}D point", (dim,))
         fixed[p] = fixed_axes(pt.get("fixed", False), dim, ("points", p, "fixed"))
-    origin = X.mean(axis=0)
-    X0 = X - origin
-    pcol = np.full((len(points), dim), -1, dtype=np.int64)
-    free = ~fixed
-    pcol[free] = np.arange(int(free.sum()))
-    axes = ["h"] if dim == 1 else ["x", "y", "z"][:dim]
-    pnames = [f"{names[p]}.{axes[a]}" for p, a in zip(*np.nonzero(free), strict=True)]
+    return names, index, X, fixed
 
-    models = spec.get("std_models") or {}
-    observations = spec.get("observations") or []
-    if not observations:
-        raise InvalidInput("a network needs observations", path=("observations",))
-    correlated = _correlated(spec, observations, unit)
-    correlated_of = {int(g): (e, i) for e, (ids, _C) in enumerate(correlated)
-                     for i, g in enumerate(ids)}
+
+def _records(observations: list, dim: int, unit: float, index: dict[str, int],
+             names: list[str], origin: np.ndarray, models: dict, correlated_of: dict):
+    """The observations gathered per (type, roles): their points, values and stated
+    covariances (None: from the std model; zeros: from a correlated entry), direction sets;
+    with the orientation sets, their stations, the types and the rows of every observation."""
     per_type: dict[str, dict[str, list]] = {}
     set_index: dict[str, int] = {}
     set_station: list[int] = []
@@ -157,8 +190,13 @@ def parse(spec: dict[str, Any]) -> NetworkModel:
         rec.setdefault("dist", []).append(o.get("distance"))
         rec.setdefault("dh", []).append(_heights(o, kind, path))
         kinds.append(kind)
-    obs_rows = np.concatenate([[0], np.cumsum(n_rows_of)])
-    n_rows = int(obs_rows[-1])
+    return per_type, set_index, set_station, kinds, n_rows_of
+
+
+def _blocks(per_type: dict, obs_rows: np.ndarray, X0: np.ndarray, dim: int, unit: float,
+            names: list[str], models: dict, correlated: list, correlated_of: dict
+            ) -> list[Block]:
+    """One ``Block`` per (type, roles), its geometry checked and its covariance stated."""
     blocks = []
     for (kind, _n), rec in per_type.items():
         obs = np.asarray(rec["obs"], dtype=np.int64)
@@ -177,22 +215,7 @@ def parse(spec: dict[str, Any]) -> NetworkModel:
                 e, i = correlated_of[int(g)]
                 b.cov[n, 0, 0] = correlated[e][1][i, i]
         blocks.append(b)
-    set_names = list(set_index)
-    model = NetworkModel(dim=dim, angle_unit=unit_name, unit=unit, names=names, fixed=fixed,
-                         origin=origin, X0=X0, pcol=pcol, n_point_params=int(free.sum()),
-                         set_names=set_names, set_station=np.asarray(set_station, np.int64),
-                         blocks=blocks, n_rows=n_rows, n_obs=len(observations),
-                         obs_rows=obs_rows, obs_kind=kinds,
-                         parameter_names=pnames + [f"o[{s}]" for s in set_names],
-                         correlated=correlated)
-    ang = np.zeros(n_rows, dtype=bool)
-    for b in blocks:
-        if b.angular:
-            ang[b.row] = True
-    model.row_angular = ang
-    return model
-
-
+    return blocks
 
 
 def _correlated(spec: dict, observations: list, unit: float) -> list[tuple[np.ndarray,
