@@ -21,6 +21,9 @@ from engine.errors import (
 from engine.groups import Groups
 from engine.manifolds import ParameterSpace, Rotation3, UnitVector, skew, tangent_basis
 from engine.models import relative_pose as rp
+from engine.models.relative_pose.affine_epipolar import _general_block
+from engine.models.relative_pose.cheirality import _resolve_fourfold
+from engine.models.relative_pose.rotation_only import _rotation_block
 from tests.montecarlo import bias_test, covariance_lr_test, mean_variance_factor_test
 
 R_TRUE = Rotation.from_rotvec([0.05, -0.12, 0.03]).as_matrix()
@@ -184,7 +187,7 @@ def test_rotation_only_jacobian_and_the_solver_products_match_central_difference
     np.testing.assert_allclose(C.normalised(C.Y), Y, atol=1e-12)
     cov = diag_cov(len(Y))
     space = ParameterSpace([Rotation3(), UnitVector(3)])
-    blk = rp._general_block(C, cov)
+    blk = _general_block(C, cov)
     p = np.r_[R.ravel(), b]
 
     def c_tan(t):
@@ -199,7 +202,7 @@ def test_rotation_only_jacobian_and_the_solver_products_match_central_difference
             return blk.constraint(p, Z)[i]
         np.testing.assert_allclose(blk.jacobian_y(p, C.Y)[i], _central(c_y, C.Y[i], h=1e-4),
                                    atol=1e-7, rtol=1e-6)
-    rblk = rp._rotation_block(C, cov)
+    rblk = _rotation_block(C, cov)
     rspace = ParameterSpace([Rotation3()])
     np.testing.assert_allclose(rblk.jacobian_x(R.ravel(), C.Y) @ rspace.ambient_jacobian(R.ravel()),
                                _central(lambda t: rblk.constraint(rspace.plus(R.ravel(), t), C.Y),
@@ -373,7 +376,7 @@ def test_the_fourfold_ambiguity_is_resolved_by_cheirality():
     E = skew(B_TRUE) @ R_TRUE.T
     for R0, b0 in ((R_TRUE, -B_TRUE), (Rt, B_TRUE), (Rt, -B_TRUE)):
         assert np.allclose(np.abs(skew(b0) @ R0.T), np.abs(E))      # the same E up to sign
-        score, R, b = rp._resolve_fourfold(R0, b0, Y)
+        score, R, b = _resolve_fourfold(R0, b0, Y)
         assert score == 6 and angle(R, R_TRUE) < 1e-12 and b @ B_TRUE > 1 - 1e-12
     lam = rp.depths(R_TRUE, B_TRUE, Y)
     X = np.c_[Y[:, :2], np.ones(6)] * lam[:, :1]
