@@ -93,6 +93,7 @@ def diagnose_groups(factor: LeastSquaresFactor | SparseNormalFactor, cov: Observ
     est_err = np.full(groups.n_obs, np.nan)
     delta0 = levels.delta0
     crit = {}
+    blocks = {}
     for d, (gids, idx) in groups.by_dimension.items():
         crit[d] = levels.chi2_critical(d)
         if d == 1:
@@ -103,6 +104,7 @@ def diagnose_groups(factor: LeastSquaresFactor | SparseNormalFactor, cov: Observ
         pos = groups.offsets[gids][:, None] + np.arange(d)   # positions in group-major arrays
         P = proj.projection_blocks(idx)
         Wb = Wbar[d]
+        blocks[d] = (Wb, P)
         M = Wb - P
         M = 0.5 * (M + np.swapaxes(M, -1, -2))
         Cb = np.linalg.cholesky(Wb)
@@ -138,7 +140,7 @@ def diagnose_groups(factor: LeastSquaresFactor | SparseNormalFactor, cov: Observ
         outlier=outlier, available=available, reasons=reasons, critical_values=crit,
         alpha_by_dimension={d: levels.alpha(d) for d in groups.by_dimension},
         delta0=delta0, alpha_familywise=levels.options.alpha_familywise,
-        normal_condition=getattr(factor, "normal_condition", None))
+        normal_condition=getattr(factor, "normal_condition", None), group_blocks=blocks)
 
 
 SCALAR_CHUNK = 1 << 16  # scalar groups per block: the temporaries stay O(chunk), not O(N)

@@ -22,11 +22,10 @@ The argument u of group i:
   tuning constant means the same for every dimension (E(X/d) ≈ 1). At the least-squares
   estimate it is exactly the self-diagnosis' test statistic (Baarda's normalised residual).
   A group's own weight does not enter it: the test statistic of the reweighted problem (Σ_ii/w)
-  would shrink with the weight and let an outlier mask itself. It is computed from the
-  reweighted diagnostics (``_Arguments.normalised``: exact for scalar tests; for d > 1 exact
-  at w = 1, otherwise with the group's mean redundancy number), and for groups of weight below
-  ``PREDICT_BELOW`` = 1e-6 by ``problem.predict`` (exact) where the problem can; weight-0 groups
-  then leave the estimate (``keep``).
+  would shrink with the weight and let an outlier mask itself. It is computed exactly from the
+  reweighted diagnostics (``_Arguments.normalised``, ``reweighted_chi2`` for d > 1), and for
+  groups of weight below ``PREDICT_BELOW`` = 1e-6 by ``problem.predict`` (the same test of the
+  group left out) where the problem can; weight-0 groups then leave the estimate (``keep``).
 - ``whitened``: u_i = sqrt(v_iᵀ Σ_ii⁻¹ v_i), for a scalar −v/σ: what statsmodels RLM uses with
   a fixed scale (``update_scale=False, start_scale=1``) on the whitened model.
 
@@ -76,7 +75,7 @@ from .errors import (
     SingularConstraints,
 )
 from .problem import Problem
-from .result import EstimationResult
+from .result import EstimationResult, GroupDiagnostics
 from .stats import alpha_for_dimension
 
 NORMS = ("huber", "biweight", "truncated")
@@ -200,6 +199,34 @@ class RobustResult:
     messages: list[str] = field(default_factory=list)
 
 
+def reweighted_chi2(diag: GroupDiagnostics, w: np.ndarray) -> np.ndarray:
+    """X_i of each group of dimension d > 1 (NaN otherwise) against the estimate from the
+    others, with its own covariance Σ_ii, from the diagnostics of an estimate in which it had
+    the covariance Σ_ii/w_i. The estimated error ∇̂_i and its covariance M_i⁻¹ there
+    (Förstner (6.72)–(6.76)) differ from those without the group only by the group's own
+    covariance, M_i⁻¹ = Σ_ii/w_i + A_i Σ_x̂x̂⁽ⁱ⁾ A_iᵀ, so the test with Σ_ii reads
+    X_i = ∇̂ᵀ (M⁻¹ − (1 − w) W̄⁻¹)⁻¹ ∇̂ = (W̄∇̂)ᵀ (w W̄ + (1 − w) P)⁻¹ (M∇̂), W̄ = W̄_i = (Σ_ii/w)⁻¹
+    (Σ block diagonal along the groups; otherwise the conditional W̄_ii⁻¹ takes Σ_ii/w's place),
+    P = W̄ − M, the positive definite w W̄ + (1 − w) P without cancellation. At w = 1 it is
+    the group's test X_i^w; for every dimension it is what ``problem.predict`` computes for
+    the group left out (w → 0), so weights near 0 and groups dropped at weight 0 are tested
+    alike. A scalar group: X^w/(1 − (1 − w) r^w)."""
+    X = np.full(diag.n_groups, np.nan)
+    err = np.asarray(diag.estimated_error, dtype=float)
+    for d, (gids, _) in diag.groups.by_dimension.items():
+        if d == 1 or d not in diag.group_blocks:
+            continue
+        Wb, P = diag.group_blocks[d]
+        nabla = err[diag.groups.offsets[gids][:, None] + np.arange(d)]
+        ok = np.isfinite(nabla).all(axis=1)
+        wg = w[gids][ok][:, None, None]
+        Wn = np.einsum("gij,gj->gi", Wb[ok], nabla[ok])
+        Mn = Wn - np.einsum("gij,gj->gi", P[ok], nabla[ok])
+        D = wg * Wb[ok] + (1.0 - wg) * P[ok]
+        X[gids[ok]] = np.einsum("gi,gi->g", Wn, np.linalg.solve(D, Mn[..., None])[..., 0])
+    return X
+
+
 class _Arguments:
     """The arguments u per original group of an estimate ``result`` from the groups ``kept``
     (ascending) made with the weights ``w`` (module docstring)."""
@@ -235,24 +262,23 @@ class _Arguments:
 
     def normalised(self, result: EstimationResult, kept: np.ndarray,
                    w: np.ndarray) -> np.ndarray:
-        """Each group's test against the others at their weights, with its own Σ_ii: from
-        the weighted diagnostics (X^w, z^w with Σ_ii/w) by u² = (X^w/d)·d/(d − (1 − w) T^w),
-        T^w = tr R_ii^w; for a scalar u = z^w/sqrt(r^w (s^w² + w)), s^w the sensitivity (no
-        cancellation). Groups below ``PREDICT_BELOW`` (and those not in the estimate) are
-        tested by ``problem.predict`` where it can."""
+        """Each group's test against the others at their weights, with its own Σ_ii, from
+        the weighted diagnostics (Σ_ii/w): for a scalar u = z^w/sqrt(r^w (s^w² + w)), s^w
+        the sensitivity; for d > 1 ``reweighted_chi2`` (both exact, no cancellation).
+        Groups below ``PREDICT_BELOW`` (and those not in the estimate) are tested by
+        ``problem.predict`` where it can."""
         diag = result.diagnostics
         u = np.zeros(self.problem.n_groups)
         if diag is None:
             return u
-        wk = w[kept]
+        wk = np.maximum(w[kept], ZERO_WEIGHT)      # the weights the estimate used
         d = self.test_dim[kept].astype(float)
         T = np.asarray(diag.redundancy, dtype=float)
         z = np.asarray(diag.test_statistic, dtype=float)
-        X = np.asarray(diag.chi2, dtype=float)
         s = np.asarray(diag.sensitivity, dtype=float)
         with np.errstate(divide="ignore", invalid="ignore"):
             scalar = z / np.sqrt(T * (s * s + wk))
-            group = np.sqrt(X / (d - (1.0 - wk) * T))
+            group = np.sqrt(reweighted_chi2(diag, wk) / d)
         uk = np.where(d == 1, scalar, group)
         ok = np.asarray(diag.available, dtype=bool) & np.isfinite(uk)
         u[kept[ok]] = uk[ok]

@@ -85,6 +85,11 @@ class GroupDiagnostics:
     delta0: float = 4.13
     alpha_familywise: float = 0.01
     normal_condition: float | None = None
+    group_blocks: dict[int, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict,
+                                                                    repr=False)
+    """Per dimension d > 1: (W̄_i, P_i) of the groups ``groups.by_dimension[d]`` in that
+    order, W̄_i = (W)_ii and P_i = K_i N⁻¹ K_iᵀ (M_i = W̄_i − P_i, Förstner (6.72)–(6.76)):
+    what the exact test of a reweighted group needs (``engine.m_estimation``)."""
 
     @property
     def n_groups(self) -> int:

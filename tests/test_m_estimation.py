@@ -190,8 +190,9 @@ def test_normalised_argument_matches_dense_leave_out_irls() -> None:
 
 def test_normalised_argument_for_groups_with_full_blocks() -> None:
     """2-D groups with correlated 2×2 blocks: at least squares u = sqrt(X/2) exactly; at the
-    robust fit within 3 % of the exact leave-out test (measured: 2.7 % Huber, 1.3 % biweight;
-    the mean-redundancy approximation for 0 < w < 1), exact for weight-0 groups (predict)."""
+    robust fit the exact leave-out test for every weight (``reweighted_chi2`` for 0 < w < 1,
+    ``predict`` for weight-0 groups; the mean-redundancy approximation it replaces was off by
+    2.7 % Huber, 1.3 % biweight), so the IRLS is the dense leave-out IRLS."""
     rng = np.random.default_rng(8)
     n = 24
     t = np.linspace(0.0, 5.0, n)
@@ -213,12 +214,16 @@ def test_normalised_argument_for_groups_with_full_blocks() -> None:
     ls = prob.estimate()
     u0 = _Arguments(prob, ls, "normalised").values(ls, np.arange(12), np.ones(12))
     assert np.allclose(u0, leave_out(A, lv, Sigma, members, np.ones(12)), rtol=1e-9)
+    start = None
     for name in ("huber", "biweight"):
         r = m_estimate(prob, name, tolerance=1e-12, max_iterations=1000)
         exact = leave_out(A, lv, Sigma, members, r.weights)
-        assert np.allclose(r.arguments, exact, rtol=0.03), name
-        zero = r.weights == 0.0
-        assert np.allclose(r.arguments[zero], exact[zero], rtol=1e-9)
+        assert np.allclose(r.arguments, exact, rtol=1e-9), name
+        x, w = dense_irls(A, lv, Sigma, members, huber_w if name == "huber" else biweight_w,
+                          start=start)
+        assert np.allclose(r.robust_values, x, atol=1e-9), name
+        assert np.allclose(r.weights, w, atol=1e-9), name
+        start = w                       # the biweight starts from the Huber weights
     assert [e.group for e in r.excluded] == [3] and r.weights[3] == 0.0
 
 

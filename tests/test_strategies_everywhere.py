@@ -617,3 +617,65 @@ def test_with_observations_of_the_own_observations_gives_the_same_estimate(k):
     shifted[:2] += 1e-3 * (np.abs(values[:2]) + 1e-2)     # the first group's first values
     moved = problem.with_observations(shifted).estimate()
     assert np.max(np.abs(moved.values - ref.values)) > 1e-9
+
+
+def _plane_pair_test(values, cov, source, target, target_cov):
+    """The test of a plane pair against a rigid motion estimated without it, written out
+    independently: constraints [Uᵀ(R n_s − n̂_t), d_s + (R n_s)·τ − d_t] (U: any orthonormal
+    basis ⟂ the observed target normal; the test is invariant to that choice), R = exp(S(δr))
+    R̂, Jacobians by central differences, D(w) = B Σ_t Bᵀ + A Σ_x̂x̂ Aᵀ with the target plane's
+    covariance projected onto the tangent of its unit normal (the source plane fixed)."""
+    from scipy.linalg import null_space
+    from scipy.spatial.transform import Rotation
+
+    R0 = Rotation.from_rotvec(values[:3]).as_matrix()
+    ns, ds = np.asarray(source[:3]), source[3]
+    y0 = np.asarray(target, dtype=float)
+    U = null_space(y0[None, :3])
+
+    def f(p, y):
+        m = Rotation.from_rotvec(p[:3]).as_matrix() @ R0 @ ns
+        nt = y[:3] / np.linalg.norm(y[:3])
+        return np.r_[U.T @ (m - nt), ds + m @ p[3:] - y[3]]
+
+    def jac(fun, z, h=1e-6):
+        return np.column_stack([(fun(z + h * e) - fun(z - h * e)) / (2 * h)
+                                for e in np.eye(z.size)])
+
+    p0 = np.r_[np.zeros(3), values[3:6]]
+    A = jac(lambda p: f(p, y0), p0)
+    B = jac(lambda y: f(p0, y), y0)
+    P = np.eye(4)
+    P[:3, :3] -= np.outer(y0[:3], y0[:3])
+    w = f(p0, y0)
+    X = w @ np.linalg.solve(B @ P @ target_cov @ P @ B.T + A @ cov @ A.T, w)
+    return np.sqrt(X / 3), X
+
+
+@pytest.mark.parametrize(("blunder", "at"), [(12.0, 2), (20.0, 1)])
+def test_transform3d_planes_biweight_converges_and_tests_the_removed_plane(blunder, at):
+    """The biweight on plane pairs (three constraints per group) converges although weight-0
+    groups leave the estimate: their test (``predict``) and that of down-weighted groups
+    (``reweighted_chi2``) are the same exact leave-out test. The removed plane pair gets its
+    final test statistic, that of an independent re-fit without it."""
+    from scipy import stats
+
+    body = _planes_body(blunder, at)
+    res = client.post("/v1/fit/transform3d", json={**body, "options": {"robust": {
+        "norm": "biweight"}}})
+    assert res.status_code == 200, res.text
+    doc = res.json()
+    g = 4 + at
+    assert [e["group"] for e in doc["robust"]["excluded"]] == [g]
+    without = {**body, "planes": [p for k, p in enumerate(body["planes"]) if k != at]}
+    ref = client.post("/v1/fit/transform3d", json=without).json()
+    np.testing.assert_allclose(doc["parameters"]["values"], ref["parameters"]["values"],
+                               atol=1e-9)
+    plane = body["planes"][at]
+    stat, X = _plane_pair_test(np.array(ref["parameters"]["values"]),
+                               np.array(ref["covariance"]["theoretical"]), plane["source"],
+                               plane["target"], np.array(_PLANE_SIGMA))
+    ex = doc["robust"]["excluded"][0]
+    assert ex["final_test_statistic"] == pytest.approx(stat, rel=1e-6)
+    assert ex["final_p_value"] == pytest.approx(stats.chi2.sf(X, 3), rel=1e-5)
+    assert stat > 4.0            # a 12 σ / 20 σ distance error, seen through redundancy < 1

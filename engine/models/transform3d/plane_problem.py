@@ -13,9 +13,10 @@ from ...groups import Groups
 from ...priors import ParameterPrior, attach_prior, prior_group, prior_prediction, split_prior
 from ...problem import _PointRows
 from ...result import TestOptions
-from ..transforms_common import (
-    TransformModel,
-)
+from ..pairs import PairModel
+from ..transforms_common import TransformModel
+from .models import Affine3D
+from .plane_constraints import AffinePlaneConstraints, PlaneConstraints
 from .plane_pairs import fit_plane_pairs, fit_transform3d, plane_pair_inputs
 
 
@@ -94,11 +95,27 @@ class PlanePairsProblem(_PointRows):
         return self._remember(result, pts.size + pls.size, prior)
 
     def predict(self, result, g):
-        """The prior's test against an estimate without it; None for a point or plane pair
-        (their tests need the model's centring of that estimate)."""
+        """Group g (not used in ``result``) against it, Förstner 6.5.1: the three constraints
+        w of its point pair (``PairModel``) or plane pair (``PlaneConstraints``,
+        ``AffinePlaneConstraints``) at the reported parameters, written in the given
+        coordinates (no centring, so that they hold for any estimate's own centring),
+        D(w) = B Σ_g Bᵀ + A Σ_x̂x̂ Aᵀ (first order, A in the report coordinates)."""
         if g == prior_group(self):
             return prior_prediction(self.prior, self.prior_names, result)
-        return None
+        S, T, _, _, As, At, _, _ = self.inputs
+        given = PairModel(self.model)
+        space = given.space()
+        x = space.normalise(given.ambient(np.asarray(result.values, dtype=float)))
+        g, n = int(g), self.n_points
+        if g < n:
+            Y = np.c_[S[g:g + 1], T[g:g + 1]]
+            block = given
+        else:
+            Y = np.c_[As[g - n:g - n + 1], At[g - n:g - n + 1]]
+            block = (AffinePlaneConstraints if isinstance(given.t, Affine3D)
+                     else PlaneConstraints)(given.t, Y)
+        return self._point_test(result, g, space, x, block.constraint(x, Y)[0],
+                                block.jacobian_y(x, Y)[0], block.jacobian_x(x, Y)[0])
 
     def _set_observations(self, values):
         _, _, Ss, St, _, _, Cs, Ct = self.inputs
