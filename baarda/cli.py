@@ -87,6 +87,43 @@ def _count(minimum: int) -> Callable[[str], int]:
     return parse
 
 
+def _units(text: str) -> dict[str, Any]:
+    """argparse type: ``options.units`` from ``KEY=UNIT[,KEY=UNIT…]`` with KEY ``parameters``
+    (every parameter), ``parameters.NAME`` (one parameter) or ``observations``, or from the
+    JSON object itself (``{"parameters": {"r": "m"}, "observations": "m"}``)."""
+    text = text.strip()
+    if text.startswith("{"):
+        try:
+            units = json.loads(text)
+        except json.JSONDecodeError as exc:
+            raise argparse.ArgumentTypeError(f"not a JSON object: {exc.msg}") from None
+        if not isinstance(units, dict):
+            raise argparse.ArgumentTypeError("not a JSON object")
+        return units
+    units: dict[str, Any] = {}
+    names: dict[str, str] = {}
+    for item in filter(None, (part.strip() for part in text.split(","))):
+        key, sep, unit = (x.strip() for x in item.partition("="))
+        if not sep or not unit:
+            raise argparse.ArgumentTypeError(f"{item!r}: expected KEY=UNIT (KEY: parameters, "
+                                             "parameters.NAME or observations)")
+        if key in ("parameters", "observations"):
+            units[key] = unit
+        elif key.startswith("parameters.") and key[len("parameters."):]:
+            names[key[len("parameters."):]] = unit
+        else:
+            raise argparse.ArgumentTypeError(f"{key!r}: KEY is parameters, parameters.NAME or "
+                                             "observations")
+    if names:
+        if "parameters" in units:
+            raise argparse.ArgumentTypeError("give parameters=UNIT (every parameter) or "
+                                             "parameters.NAME=UNIT, not both")
+        units["parameters"] = names
+    if not units:
+        raise argparse.ArgumentTypeError("no unit given: expected KEY=UNIT")
+    return units
+
+
 def _point_dim(model: str) -> int:
     from app.catalog import catalog_model
     return catalog_model(model)[0].point_dim
@@ -115,7 +152,14 @@ def _parser() -> argparse.ArgumentParser:
     lev.add_argument("--alpha", type=_probability, help="significance of the outlier tests "
                                                         "(default 0.001)")
 
-    est = argparse.ArgumentParser(add_help=False, parents=[gate, levels])
+    units = argparse.ArgumentParser(add_help=False)
+    units.add_argument("--units", type=_units, metavar="KEY=UNIT,…",
+                       help="units printed next to the values (options.units; labels only): "
+                            "parameters=UNIT, parameters.NAME=UNIT, observations=UNIT, "
+                            "comma-separated, or the JSON object; replaces those of the "
+                            "request")
+
+    est = argparse.ArgumentParser(add_help=False, parents=[gate, levels, units])
     est.add_argument("--html", metavar="FILE", help="write the HTML quality report to FILE")
     g = est.add_argument_group("estimation options (override those of a JSON request)")
     sig = g.add_mutually_exclusive_group()
@@ -169,7 +213,7 @@ def _parser() -> argparse.ArgumentParser:
     c.add_argument("--sigma", type=_positive,
                    help="with --model and a CSV: σ of the coordinates")
 
-    n = sub.add_parser("network", parents=[common, gate, levels],
+    n = sub.add_parser("network", parents=[common, gate, levels, units],
                        help="geodetic network adjustment",
                        description="Adjust a geodetic network (/v1/adjust/network) from a "
                                    "NetworkRequest JSON: points, observations (levelling, "
@@ -185,7 +229,8 @@ def _parser() -> argparse.ArgumentParser:
     n.add_argument("--solver", choices=("auto", "dense", "sparse"),
                    help="dense QR or sparse normal equations (default auto)")
 
-    d = sub.add_parser("design", parents=[common, gate], help="plan precision and reliability",
+    d = sub.add_parser("design", parents=[common, gate, units],
+                       help="plan precision and reliability",
                        description="Precision and reliability of a planned configuration "
                                    "(/v1/design/<kind>) from a request JSON.")
     d.add_argument("kind", choices=DESIGN_KINDS, metavar="KIND",
@@ -251,7 +296,18 @@ def _options(args: argparse.Namespace, request: dict[str, Any]) -> dict[str, Any
         opts.pop("delta0", None)
     if opts:
         request = {**request, "options": opts}
-    return request
+    return _with_units(args, request)
+
+
+def _with_units(args: argparse.Namespace, request: dict[str, Any]) -> dict[str, Any]:
+    """The request with ``--units`` in ``options.units`` (its keys replace the request's)."""
+    units = getattr(args, "units", None)
+    if units is None:
+        return request
+    opts = dict(request.get("options") or {})
+    given = opts.get("units")
+    opts["units"] = {**(given if isinstance(given, dict) else {}), **units}
+    return {**request, "options": opts}
 
 
 def _points_request(path: str, model: str, sigma: float | None,
@@ -322,7 +378,7 @@ def _jobs(args: argparse.Namespace, progress: bool) -> list[Job]:
     # design, compare, propagate: a request document to /v1/<command>/<kind>
     kind = args.kind.replace("motion-", "motion/")
     path = f"/v1/{cmd}/{kind}"
-    body = _json_request(args.file, args)
+    body = _with_units(args, _json_request(args.file, args))
     return [(args.file, f"{cmd} {args.kind} {args.file}", body, _post(path, body))]
 
 

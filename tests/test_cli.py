@@ -498,3 +498,68 @@ def test_network_points_show_the_fixed_axes_of_partly_fixed_points():
     rows = [line.split()[:2] for line in summary._network_points(points)[1:]]
     assert rows == [["A", "yes"], ["B", "x,"], ["C", "z"], ["D", "[1,"]]
     assert "x, y" in summary._network_points(points)[2]
+
+
+def test_units_flag_prints_the_units_next_to_the_values(capsys, tmp_path, design_json):
+    """``--units`` puts ``options.units`` into the request: by parameter name, for every
+    parameter, or as the JSON object; its keys replace those of the request's units."""
+    o = seed_oracle()
+
+    def parameter_line(out, name, unit):
+        u = re.escape(unit)
+        m = re.search(rf"^\s+{name}\s+{NUMBER} {u}\s+{NUMBER} {u}\s+{NUMBER} {u}$", out, re.M)
+        assert m, out
+        return float(m.group(1)), float(m.group(2))
+
+    code, out, _ = run(capsys, "adjust", design_json, "--units",
+                       "parameters.intercept=mm, parameters.slope=mm/K,observations=mm")
+    assert code == 0
+    for i, (name, unit) in enumerate((("intercept", "mm"), ("slope", "mm/K"))):
+        x, std = parameter_line(out, name, unit)
+        assert (x, std) == (pytest.approx(o["x"][i], rel=1e-7), pytest.approx(o["std"][i],
+                                                                               rel=1e-3))
+    m = re.search(r"largest minimal detectable bias\s+" + NUMBER + " mm", out)
+    assert m and float(m.group(1)) == pytest.approx(o["mdb"].max(), rel=1e-5)
+    code, out, _ = run(capsys, "adjust", design_json, "--units",
+                       '{"parameters": "m", "observations": "m"}')
+    assert code == 0
+    assert parameter_line(out, "slope", "m")[0] == pytest.approx(o["x"][1], rel=1e-7)
+    # the request's own units: --units observations=m replaces only the observations' unit
+    own = tmp_path / "units.json"
+    own.write_text(json.dumps({**DESIGN, "options": {**DESIGN["options"], "units": {
+        "parameters": {"intercept": "mm", "slope": "mm/K"}, "observations": "mm"}}}))
+    code, out, _ = run(capsys, "adjust", own, "--units", "observations=m")
+    assert code == 0
+    parameter_line(out, "slope", "mm/K")
+    assert re.search(r"largest minimal detectable bias\s+" + NUMBER + " m ", out), out
+    # a catalog fit from CSV and a design take it too
+    csv = write_csv(tmp_path / "c.csv", POINTS)
+    code, out, _ = run(capsys, "fit", "circle2d", csv, "--sigma", "0.01", "--units",
+                       "parameters=m")
+    assert code == 0 and re.search(rf"^\s+r\s+{NUMBER} m\s", out, re.M), out
+    planned = tmp_path / "planned.json"
+    planned.write_text(json.dumps(LINEAR_DESIGN_EXAMPLE))
+    code, out, _ = run(capsys, "design", "linear", planned, "--units", "observations=cm")
+    assert code == 0 and re.search(r"largest minimal detectable bias\s+" + NUMBER + " cm",
+                                   out), out
+
+
+@pytest.mark.parametrize("spec, message", [
+    ("parameters", "expected KEY=UNIT"),
+    ("observations=", "expected KEY=UNIT"),
+    ("degrees=m", "KEY is parameters, parameters.NAME or observations"),
+    ("parameters=m,parameters.r=mm", "not both"),
+    ("{\"parameters\": ", "not a JSON object"),
+    ("[\"m\"]", "expected KEY=UNIT"),
+    (",", "no unit given"),
+])
+def test_bad_units_are_usage_errors_exit_2(capsys, spec, message):
+    code, out, err = run(capsys, "adjust", "d.json", "--units", spec)
+    assert (code, out) == (2, "")
+    assert "--units" in err and message in err
+
+
+@pytest.mark.parametrize("command", [["fit"], ["adjust"], ["network"], ["design"]])
+def test_units_flag_is_offered_where_a_summary_has_units(capsys, command):
+    code, out, _ = run(capsys, *command, "--help")
+    assert code == 0 and "--units KEY=UNIT" in out and "parameters.NAME=UNIT" in out
