@@ -1,6 +1,7 @@
 """Jacobians of rotations in 3-D (SO(3)) for the left-multiplied small rotation
-R ← exp(S(δr)) R of the manifolds (Förstner ch. 8.1.3, (18.58)): the left Jacobian of the
-rotation vector and the derivative of the unit quaternion."""
+R ← exp(S(δr)) R of the manifolds: the left Jacobian of the rotation vector (Förstner (18.58))
+and the derivative of the unit quaternion, shared by the 3-D transformations and the relative
+pose."""
 
 from __future__ import annotations
 

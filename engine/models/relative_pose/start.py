@@ -1,5 +1,5 @@
 """Start values of the relative pose: the rotation-only start (Wahba / Kabsch), the linear
-essential matrix (29.65), and the multi-start search for the general model with its
+essential matrix (Förstner (29.65)), and the multi-start search for the general model with its
 algebraic refinement and cheirality."""
 
 from __future__ import annotations
