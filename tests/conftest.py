@@ -2,7 +2,8 @@
 
 - ``slow``: Monte Carlo calibrations, fuzzing (schemathesis, hypothesis property tests), docs
   snapshots (every request of docs/ and of the OpenAPI examples posted and compared),
-  comparisons with other libraries, and tests that start worker pools or fresh interpreters.
+  comparisons with other libraries, with dense oracles or of two paths to the same answer,
+  and tests that start worker pools, live servers or fresh interpreters.
   Besides
   explicit ``@pytest.mark.slow``, a test is slow when its module is in ``SLOW_MODULES``, its
   name says it is a Monte Carlo run or a rate study (``SLOW_NAMES``), or it is a hypothesis
@@ -33,6 +34,7 @@ SLOW_MODULES = frozenset({
     "test_batch",                   # the same behind /v1/batch
     "test_match_precision",         # Monte Carlo calibration of least squares matching
     "test_lsm_textures",            # matching studies over real textures (rates of verdicts)
+    "test_event_loop",              # live servers with worker pools under large bodies
 })
 SLOW_NAMES = re.compile(
     r"monte_carlo|false_alarm|_is_calibrated|calibrated_for|calibrated_invariants|"

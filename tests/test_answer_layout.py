@@ -154,6 +154,7 @@ def rounded(text: str) -> str:
     return re.sub(r"\d+\.\d+", lambda m: f"{float(m.group()):.5g}", text)
 
 
+@pytest.mark.slow  # a comparison of two layouts
 def test_summary_and_report_read_both_layouts(client):
     rows = answer(client, "/v1/adjust/linear", LINEAR)
     cols = answer(client, "/v1/adjust/linear", LINEAR, layout="columns")
@@ -263,6 +264,7 @@ def test_network_flagged_and_none(client):
     assert network_answer(client, QUAD_OUTLIER, diagnostics="none")["diagnostics"] == []
 
 
+@pytest.mark.slow  # a comparison of two layouts (150-point network)
 def test_network_columns_are_smaller_and_read_alike(client):
     from bench.network_generator import generate_network
 

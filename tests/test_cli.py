@@ -296,6 +296,7 @@ def test_html_report(capsys, tmp_path):
     assert code == 0 and "<html" in again.read_text().lower()
 
 
+@pytest.mark.slow  # a live server with its worker pool
 def test_url_mode_gives_the_local_answers(capsys, tmp_path, design_json):
     csv = write_csv(tmp_path / "points.csv", POINTS)
     with live_server() as url:

@@ -337,6 +337,7 @@ def test_crosscheck_many(params):
     compare(simulate(**params)[0])
 
 
+@pytest.mark.slow  # 40 random networks adjusted
 def test_the_draws_mostly_adjust_and_cover_every_case():
     """The generator is informative: most draws are adjusted (not refused), and the sample
     covers free networks with and without datum subsets, fixed points, both solvers and every

@@ -134,6 +134,7 @@ def test_refusals_when_removal_would_leave_no_redundancy_or_a_point_undetermined
         q.estimate(np.array(no_distances))
 
 
+@pytest.mark.slow  # a comparison of two solvers
 def test_sparse_and_dense_paths_give_the_same_snooping_and_variance_components():
     spec = generate_network(25, seed=11).request
     k = next(i for i, o in enumerate(spec["observations"]) if o["type"] == "distance")
@@ -160,6 +161,7 @@ def test_sparse_and_dense_paths_give_the_same_snooping_and_variance_components()
 
 
 # -- variance components ----------------------------------------------------------------------
+@pytest.mark.slow  # a comparison with a dense oracle
 def test_variance_components_satisfy_the_reml_equations_of_a_dense_oracle():
     """At convergence Ω_k = r_k per component; checked with the oracle's own adjustment with
     the rescaled stds: dense hat matrix H = A (AᵀA)⁻¹ Aᵀ, r_n = 1 − H_nn, Ω_n = (v_n/σ_n)²."""
@@ -192,6 +194,7 @@ def test_variance_components_satisfy_the_reml_equations_of_a_dense_oracle():
         [theta["direction"], theta["distance"]], rel=1e-8)
 
 
+@pytest.mark.slow  # a 400-point network
 def test_distance_stds_stated_three_times_too_small_give_sigma2_about_9():
     net = generate_network(400, std_models={"distance": (0.006, 6e-6)}, seed=3)
     spec = net.request

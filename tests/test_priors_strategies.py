@@ -300,6 +300,7 @@ def test_variance_components_with_a_prior_bad_requests(vc, path):
     assert r.json()["errors"][0]["path"] == path
 
 
+@pytest.mark.slow  # a comparison with a dense REML oracle (scipy optimize)
 def test_variance_components_constant_plus_scale_with_a_fixed_prior():
     rng = np.random.default_rng(13)
     n = 40

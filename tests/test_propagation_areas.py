@@ -113,6 +113,7 @@ def test_correlated_x_y_monte_carlo_and_the_printed_25_8_fails():
     assert not variance_test(A, wrong)[0]
 
 
+@pytest.mark.slow  # a Monte Carlo run
 def test_second_order_variance_on_the_notes_circle():
     """Circle r = 10, n = 200, σ = 0.1: first order 0.444215 (25.11), exact Gaussian
     √(0.444215² + nσ⁴/2) = 0.4553 (the notes: MC 0.4567). Monte Carlo rejects the first-order

@@ -206,6 +206,7 @@ def test_3d_plan_uses_the_horizontal_block():
 
 
 # -- negotiation, /v1/report, OpenAPI ----------------------------------------------------------
+@pytest.mark.slow  # a comparison of two renderings
 def test_report_round_trip_equals_negotiated_page_and_json_is_unchanged():
     plain = client.post(URL, json=QUADRILATERAL_EXAMPLE)
     as_json = client.post(URL, json=QUADRILATERAL_EXAMPLE,

@@ -66,6 +66,7 @@ def test_gauss_helmert_sigma_equals_the_point_fit():
     assert r.std == pytest.approx(ref.std, rel=1e-9)
 
 
+@pytest.mark.slow  # a fresh interpreter
 def test_import_engine_loads_neither_sympy_nor_numba():
     """Formulas need sympy and the sparse path numba; ``import engine`` loads neither."""
     import subprocess

@@ -54,6 +54,7 @@ def ready(app, n: int, timeout: float = 60.0) -> list[int]:
     raise AssertionError("the workers did not start")
 
 
+@pytest.mark.slow  # starts and kills a worker pool
 def test_the_deadline_kills_and_replaces_the_worker():
     """A group of 3000 (a dense step of tens of seconds) under a 2.5 s limit: the worker is
     inside that step at the deadline, so only killing it stops it."""
@@ -79,6 +80,7 @@ def test_the_deadline_kills_and_replaces_the_worker():
         assert r.status_code == 200 and strict_json(r)["geometry"]["circle"]
 
 
+@pytest.mark.slow  # a live server with its worker pool
 def test_all_workers_busy_and_queue_full_is_503_with_retry_after_and_health_answers():
     app = create_app(Settings(workers=1, queue_size=0, max_seconds=4.0,
                               max_group_dimension=4000))
@@ -109,6 +111,7 @@ def test_all_workers_busy_and_queue_full_is_503_with_retry_after_and_health_answ
         assert answers[0].status_code == 503             # the heavy one: its own deadline
 
 
+@pytest.mark.slow  # a live server with its worker pool
 def test_a_heavy_batch_does_not_hold_a_small_request_behind_it():
     """One worker, a batch of four fits of about a second each (four chunks of one): a small
     request sent during the batch waits for at most the running chunk, not the batch."""
@@ -154,6 +157,7 @@ def test_the_fast_path_sends_a_request_that_is_not_small_to_a_worker():
         assert app.state.pool.stats["killed"] == 1
 
 
+@pytest.mark.slow  # a worker pool
 def test_the_forwarded_answer_is_the_in_process_one_and_errors_too():
     local = TestClient(create_app(Settings(workers=0)))
     with TestClient(create_app(Settings(workers=1))) as served:
