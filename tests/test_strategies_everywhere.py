@@ -419,6 +419,12 @@ def test_transform3d_planes_snooping_finds_an_8_sigma_plane():
     np.testing.assert_allclose(doc["covariance"]["theoretical"],
                                ref["covariance"]["theoretical"], rtol=1e-6, atol=1e-15)
     assert doc["variance_factor"]["redundancy"] == ref["variance_factor"]["redundancy"]
+    # the removed plane pair's test against the final estimate: an independent computation
+    stat, _ = _plane_pair_test(np.array(ref["parameters"]["values"]),
+                               np.array(ref["covariance"]["theoretical"]),
+                               body["planes"][2]["source"], body["planes"][2]["target"],
+                               np.array(_PLANE_SIGMA))
+    assert doc["outliers"]["removed"][0]["final_test_statistic"] == pytest.approx(stat, rel=1e-6)
 
 
 def test_transform3d_planes_robust_downweights_the_plane():
