@@ -199,36 +199,16 @@ def _gauss_helmert(jacobians, plus, x, Ys, sigmas, s0, null_space, *, step, base
             shifted_lo[:, n] -= hy[:, n]
             Bh, Bl = jacobian_y(b, x, shifted_hi), jacobian_y(b, x, shifted_lo)
             G[..., n] = (Bh - Bl) / (2 * hy[:, n, None, None])
-        dBy.append(0.5 * (G + np.swapaxes(G, 2, 3)))
+        dBy.append(G)                                          # symmetrised in bias_rhs
+    from .linearity_kernels import bias_rhs  # lazily: numba loads with the first fit
+
     rhs_x = np.zeros(k)
     for (A, B), M, S, gxx, gxy, gyy in zip(base, Ms, sigmas, dAx, dBx, dBy, strict=True):
-        gxx = 0.5 * (gxx + np.swapaxes(gxx, 2, 3))
-        n_pts, _, d = B.shape
         # first-order responses to the noise e of the group: δx = P e + (rest), δλ, δỹ, as
-        # linear maps T of z = [δx; e] with the joint covariance Z = [[Cxx, Cxe], [Cex, Σ]]
-        G_ = np.einsum("icu,icj,ijd->iud", A, M, B)             # Aᵀ M B (I×k×d)
-        P = -np.einsum("uv,ivd->iud", Cxx, G_)                   # Cov(δx, e) = P Σ
-        Tl = M @ np.concatenate([A, B], axis=2)                   # δλ = Lx δx + Le e
-        Ty = -(S @ np.swapaxes(B, 1, 2)) @ Tl                     # δỹ = −Σ Bᵀ δλ + e
-        Ty[:, :, k:] += np.eye(d)
-        Z = np.empty((n_pts, k + d, k + d))
-        Z[:, :k, :k] = Cxx
-        Z[:, :k, k:] = P @ S                                      # Cov(δx, e)
-        Z[:, k:, :k] = np.swapaxes(Z[:, :k, k:], 1, 2)
-        Z[:, k:, k:] = S
-        ZTy = Z @ np.swapaxes(Ty, 1, 2)                           # Cov(z, δỹ)
-        C_xy = ZTy[:, :k]                                         # k×d
-        C_yy = Ty @ ZTy                                           # d×d
-        C_lx = Tl @ Z[:, :, :k]                                   # c×k
-        C_ly = Tl @ ZTy                                           # c×d
-        s3 = (np.einsum("icuv,uv->ic", gxx, Cxx) + 2 * np.einsum("icud,iud->ic", gxy, C_xy)
-              + np.einsum("icde,ide->ic", gyy, C_yy))
-        s1 = 2 * (np.einsum("icud,icu->id", gxy, C_lx) + np.einsum("icde,ice->id", gyy, C_ly))
-        s2 = 2 * (np.einsum("icuv,icv->u", gxx, C_lx) + np.einsum("icud,icd->u", gxy, C_ly))
-        r1, r2, r3 = -0.5 * s1, -0.5 * s2, -0.5 * s3
-        # K Δ = r: N Δx = r2 − Σ Aᵀ M (B Σ r1 − r3)
-        t = np.einsum("icd,ide,ie->ic", B, S, r1) - r3
-        rhs_x += r2 - np.einsum("icu,icj,ij->u", A, M, t)
+        # linear maps of z = [δx; e] with the joint covariance Z = [[Cxx, Cxe], [Cex, Σ]],
+        # and the expected second-order terms, per group in one compiled pass
+        rhs_x += bias_rhs(*(np.ascontiguousarray(a, dtype=float)
+                            for a in (A, B, M, S, gxx, gxy, gyy, Cxx)))
     bias = Cxx @ rhs_x
     return _verdict(bias, N, s0)
 
