@@ -41,14 +41,28 @@ class Circle2D(PointModel):
             raise DegenerateConfiguration("no real circle fits these points", path=("points",))
         return np.array([m[0] + scale * a, m[1] + scale * bb, scale * np.sqrt(r2)])
 
+    def __init__(self) -> None:
+        self._cache: tuple = (None, None)
+
+    def _radial(self, x: np.ndarray, Y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """ρ = |p − c| per point and the unit vectors (p − c)/ρ ((1, 0)·0 at ρ = 0), cached for
+        the calls of one linearisation at the same (x, Y)."""
+        key = (x.tobytes(), Y.tobytes())
+        cached_key, value = self._cache
+        if cached_key != key:
+            d = Y - x[:2]
+            rho = np.sqrt(np.einsum("ij,ij->i", d, d))
+            unit = d / np.where(rho == 0, 1.0, rho)[:, None]
+            rho.flags.writeable = unit.flags.writeable = False    # shared by the callers
+            value = (rho, unit)
+            self._cache = (key, value)
+        return value
+
     def constraint(self, x: np.ndarray, Y: np.ndarray) -> np.ndarray:
-        return (np.hypot(Y[:, 0] - x[0], Y[:, 1] - x[1]) - x[2])[:, None]
+        return (self._radial(x, Y)[0] - x[2])[:, None]
 
     def _unit(self, x: np.ndarray, Y: np.ndarray) -> np.ndarray:
-        d = Y - x[:2]
-        rho = np.hypot(d[:, 0], d[:, 1])
-        rho[rho == 0] = 1.0
-        return d / rho[:, None]
+        return self._radial(x, Y)[1]
 
     def jacobian_x(self, x: np.ndarray, Y: np.ndarray) -> np.ndarray:
         out = np.empty((len(Y), 1, 3))
