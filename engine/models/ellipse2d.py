@@ -55,7 +55,6 @@ from .base import (
 
 P_MAT = np.array([[1.0, 0.0], [0.0, -1.0]])
 Q_MAT = np.array([[0.0, 1.0], [1.0, 0.0]])
-_P_DIAG = np.array([1.0, -1.0])          # wᵀ P for a row w: w * _P_DIAG
 ANGLE_STD_CAP = np.pi / np.sqrt(12.0)      # std of an angle uniform over its range of π
 # an ellipse whose minor semi-axis b is at the noise level "wraps" noisy collinear points (those
 # on one side fitted by one long side, the others by the other): unresolved if b is below both
@@ -343,64 +342,34 @@ class Ellipse2D(PointModel):
     def __init__(self) -> None:
         self._cache: tuple = (None, None)
 
-    @staticmethod
-    def _parts(x: np.ndarray, Y: np.ndarray):
-        rho, e1, e2 = x[2:]
-        with np.errstate(divide="ignore", invalid="ignore"):   # the solver rejects non-finite
-            Ti = np.array([[rho - e1, -e2], [-e2, rho + e1]]) / (rho * rho - e1 * e1 - e2 * e2)
-            d = Y - x[:2]
-            w = d @ Ti                          # T symmetric: rows are (T⁻¹ d_i)ᵀ
-            u = w @ Ti
-            s = np.sqrt(np.einsum("ij,ij->i", w, w))
-            t = np.sqrt(np.einsum("ij,ij->i", u, u))
-        return Ti, w, u, s, t
+    def _evaluate(self, x: np.ndarray, Y: np.ndarray):
+        """g (I), ∂g/∂p (I×2) and ∂g/∂(ρ, e1, e2) (I×3) with g = s (s − 1)/t, s = |T⁻¹ d|,
+        t = |T⁻² d|, d = p − c, dg = (2s − 1)/t ds − g/t dt, one compiled pass per point
+        (``ellipse2d_kernels``), cached for the calls of one linearisation at the same (x, Y)."""
+        key = (x.tobytes(), Y.tobytes())
+        cached_key, value = self._cache
+        if cached_key != key:
+            from .ellipse2d_kernels import constraint_and_gradients  # lazily: numba loads here
+
+            value = constraint_and_gradients(np.ascontiguousarray(x, dtype=float),
+                                             np.ascontiguousarray(Y, dtype=float))
+            for a in value:
+                a.flags.writeable = False                       # shared by the callers
+            self._cache = (key, value)
+        return value
 
     def constraint(self, x: np.ndarray, Y: np.ndarray) -> np.ndarray:
-        _, _, _, s, t = self._parts(x, Y)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            return (s * (s - 1) / t)[:, None]
-
-    def _gradients(self, x: np.ndarray, Y: np.ndarray, with_T: bool = True):
-        """∂g/∂p (I×2) and ∂g/∂(ρ, e1, e2) (I×3, None unless ``with_T``); dg = (2s − 1)/t ds
-        − g/t dt (cached for the pair of calls per linearisation)."""
-        key = (x.tobytes(), Y.tobytes())
-        if self._cache[0] == key and (not with_T or self._cache[1][1] is not None):
-            return self._cache[1]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            gp, gT = self._gradients_at(x, Y, with_T)
-        self._cache = (key, (gp, gT))
-        return gp, gT
-
-    def _gradients_at(self, x: np.ndarray, Y: np.ndarray, with_T: bool = True):
-        Ti, w, u, s, t = self._parts(x, Y)
-        g = s * (s - 1) / t
-        alpha, beta = (2 * s - 1) / t, g / t
-        Ti2 = Ti @ Ti
-        ds_dp = u / s[:, None]                       # wᵀ T⁻¹ / s
-        dt_dp = (u @ Ti2) / t[:, None]               # uᵀ T⁻² / t
-        gp = alpha[:, None] * ds_dp - beta[:, None] * dt_dp
-        if not with_T:
-            return gp, None
-        # G = ∂T/∂(ρ, e1, e2) = I, P, Q all at once: wᵀG is w, (w₀, −w₁), (w₁, w₀)
-        WG = np.stack([w, w * _P_DIAG, w[:, ::-1]])        # 3 × I × 2
-        UG = np.stack([u, u * _P_DIAG, u[:, ::-1]])
-        dW = -(WG @ Ti)                              # −T⁻¹ G w
-        dU = dW @ Ti - UG @ Ti                       # T⁻¹ dw − T⁻¹ G u
-        ds = np.einsum("ij,gij->ig", w, dW) / s[:, None]
-        dt = np.einsum("ij,gij->ig", u, dU) / t[:, None]
-        gT = alpha[:, None] * ds - beta[:, None] * dt
-        return gp, gT
+        return self._evaluate(x, Y)[0][:, None]
 
     def jacobian_x(self, x: np.ndarray, Y: np.ndarray) -> np.ndarray:
-        gp, gT = self._gradients(x, Y)
+        _, gp, gT = self._evaluate(x, Y)
         out = np.empty((len(Y), 1, 5))
         np.negative(gp, out=out[:, 0, :2])
         out[:, 0, 2:] = gT
         return out
 
     def jacobian_y(self, x: np.ndarray, Y: np.ndarray) -> np.ndarray:
-        gp, _ = self._gradients(x, Y, with_T=False)
-        return gp[:, None, :]
+        return self._evaluate(x, Y)[1][:, None, :]
 
     def geometry(self, x: np.ndarray, result: EstimationResult) -> list[GeometryBlock]:
         Sxx = result.covariance_theoretical
