@@ -58,6 +58,32 @@ def _finite(a: np.ndarray, what: str) -> np.ndarray:
     return a
 
 
+def _lower_solve(L: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """L_g X_g = B_g for the stack of lower triangular factors L_g of Σ_gg (B_g: vectors or
+    matrices): 2×2 by forward substitution in closed form, other sizes as in
+    ``_batched_lower_solve``."""
+    if L.shape[-1] != 2:
+        return _batched_lower_solve(L, B)
+    tail = (slice(None),) + (None,) * (B.ndim - 2)
+    X = np.empty(B.shape)
+    X[:, 0] = B[:, 0] / L[:, 0, 0][tail]
+    X[:, 1] = (B[:, 1] - L[:, 1, 0][tail] * X[:, 0]) / L[:, 1, 1][tail]
+    return X
+
+
+def _solve_blocks(S: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """S_g x_g = b_g for a stack of small symmetric matrices S_g (b_g: I×c vectors): 1×1 a
+    division, 2×2 by Cramer's rule (forward stable for 2×2), larger ones by LAPACK."""
+    if S.shape[-1] != 2:
+        return _batched_lower_solve(S, B)
+    s00, s01, s11 = S[:, 0, 0], S[:, 0, 1], S[:, 1, 1]
+    det = s00 * s11 - s01 * s01
+    X = np.empty(B.shape)
+    X[:, 0] = (s11 * B[:, 0] - s01 * B[:, 1]) / det
+    X[:, 1] = (s00 * B[:, 1] - s01 * B[:, 0]) / det
+    return X
+
+
 def fit_gauss_helmert(constraint: Constraint, jacobian_x: Constraint, jacobian_y: Constraint,
                       start, observations, *, covariance: ObservationCovariance | None = None,
                       sigma: float | None = None, space: ParameterSpace | None = None,
@@ -265,9 +291,9 @@ class GaussHelmertIteration:
         prepared, space, names = self.prepared, self.space, self.names
         parameter_constraint = self.parameter_constraint
         parts = [pb.linearise(x, Y) for pb, Y in zip(prepared, Ys, strict=True)]
-        Xws = [_batched_lower_solve(p.Lgg, p.Bx).reshape(pb.n * p.c, -1)
+        Xws = [_lower_solve(p.Lgg, p.Bx).reshape(pb.n * p.c, -1)
                for pb, p in zip(prepared, parts, strict=True)]
-        cws = [_batched_lower_solve(p.Lgg, p.cg).ravel() for p in parts]
+        cws = [_lower_solve(p.Lgg, p.cg).ravel() for p in parts]
         Xw, cw = (Xws[0], cws[0]) if len(parts) == 1 else (np.concatenate(Xws),
                                                            np.concatenate(cws))
         dp = np.zeros(space.tangent_size)
@@ -299,7 +325,7 @@ class GaussHelmertIteration:
         omega = 0.0
         for pb, p in zip(prepared, parts, strict=True):
             u = p.cg - p.Bx @ dx
-            lam = _batched_lower_solve(p.Sgg, u)          # 1×1 blocks: a division
+            lam = _solve_blocks(p.Sgg, u)
             us.append(u)
             Ynew.append(pb.update(p.BS, lam))
             omega += float(np.vdot(u, lam))
@@ -317,7 +343,7 @@ class GaussHelmertIteration:
                 try:
                     cg, _, Sgg, BS = pb.contradictions(x, Y)
                     with np.errstate(divide="ignore", invalid="ignore"):
-                        lam = _batched_lower_solve(Sgg, cg)
+                        lam = _solve_blocks(Sgg, cg)
                 except (np.linalg.LinAlgError, NonFiniteResult):
                     return Ys, np.inf          # not a usable point: the step is shortened
                 omega_b = float(np.vdot(cg, lam))
@@ -338,7 +364,7 @@ class GaussHelmertIteration:
         m = np.zeros(self.space.tangent_size)
         for pb, Y in zip(self.prepared, Yp, strict=True):
             p = pb.linearise(x, Y)
-            lam = _batched_lower_solve(p.Sgg, p.cg)
+            lam = _solve_blocks(p.Sgg, p.cg)
             m += np.einsum("icu,ic->u", p.Bx, lam)
         return m
 

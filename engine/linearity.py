@@ -144,7 +144,12 @@ def gauss_helmert(jacobians: Callable[[np.ndarray, Sequence[np.ndarray]], list],
 
 
 def _inverse_blocks(S: np.ndarray) -> np.ndarray:
-    """Inverses of a stack of small symmetric matrices (1×1: a division)."""
+    """Inverses of a stack of small symmetric matrices (1×1: a division, 2×2: the adjugate
+    over the determinant)."""
+    if S.shape[-1] == 2:
+        s00, s01, s11 = S[:, 0, 0], S[:, 0, 1], S[:, 1, 1]
+        adj = np.stack([np.stack([s11, -s01], axis=1), np.stack([-s01, s00], axis=1)], axis=1)
+        return adj / (s00 * s11 - s01 * s01)[:, None, None]
     return 1.0 / S if S.shape[-1] == 1 else np.linalg.inv(S)
 
 
@@ -207,7 +212,7 @@ def _gauss_helmert(jacobians, plus, x, Ys, sigmas, s0, null_space, *, step, base
         # first-order responses to the noise e of the group: δx = P e + (rest), δλ, δỹ, as
         # linear maps of z = [δx; e] with the joint covariance Z = [[Cxx, Cxe], [Cex, Σ]],
         # and the expected second-order terms, per group in one compiled pass
-        rhs_x += bias_rhs(*(np.ascontiguousarray(a, dtype=float)
+        rhs_x += bias_rhs(*(np.require(a, float, ["C", "W"])     # one compiled signature
                             for a in (A, B, M, S, gxx, gxy, gyy, Cxx)))
     bias = Cxx @ rhs_x
     return _verdict(bias, N, s0)

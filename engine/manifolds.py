@@ -66,6 +66,17 @@ class UnitVector(Euclidean):
     def __init__(self, size: int) -> None:
         super().__init__(size)
         self.tangent_size = size - 1
+        self._basis_at: tuple = (None, None)
+
+    def _basis(self, x: np.ndarray) -> np.ndarray:
+        """``tangent_basis(x)``, kept for the last x (an iteration asks for it many times)."""
+        key = x.tobytes()
+        cached = self._basis_at
+        if cached[0] != key:
+            J = tangent_basis(x)
+            J.flags.writeable = False                 # shared by the callers
+            cached = self._basis_at = (key, J)
+        return cached[1]
 
     def normalise(self, x: np.ndarray) -> np.ndarray:
         n = np.linalg.norm(x)
@@ -74,7 +85,7 @@ class UnitVector(Euclidean):
         return x / n
 
     def plus(self, x: np.ndarray, delta: np.ndarray) -> np.ndarray:
-        return self.normalise(x + tangent_basis(x) @ delta)
+        return self.normalise(x + self._basis(x) @ delta)
 
     def minus(self, y: np.ndarray, x: np.ndarray) -> np.ndarray:
         """δ with ``plus(x, δ) = y``: y = (x + J δ)/|x + J δ| with Jᵀx = 0, JᵀJ = I gives
@@ -83,13 +94,13 @@ class UnitVector(Euclidean):
         if not c > 0:
             raise ValueError("minus: y is not in the open hemisphere of x (x·y ≤ 0), which "
                              "plus(x, ·) never reaches")
-        return tangent_basis(x).T @ y / c
+        return self._basis(x).T @ y / c
 
     def ambient_jacobian(self, x: np.ndarray) -> np.ndarray:
-        return tangent_basis(x)
+        return self._basis(x)
 
     def report_jacobian(self, x: np.ndarray) -> np.ndarray:
-        return tangent_basis(x)
+        return self._basis(x)
 
 
 class Rotation3(Euclidean):

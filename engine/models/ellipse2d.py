@@ -351,8 +351,8 @@ class Ellipse2D(PointModel):
         if cached_key != key:
             from .ellipse2d_kernels import constraint_and_gradients  # lazily: numba loads here
 
-            value = constraint_and_gradients(np.ascontiguousarray(x, dtype=float),
-                                             np.ascontiguousarray(Y, dtype=float))
+            value = constraint_and_gradients(np.require(x, float, ["C", "W"]),
+                                             np.require(Y, float, ["C", "W"]))
             for a in value:
                 a.flags.writeable = False                       # shared by the callers
             self._cache = (key, value)
