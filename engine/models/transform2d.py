@@ -251,6 +251,7 @@ class Homography2D(TransformModel):
         super().__init__()
         self.s1 = self.s2 = 1.0
         self.dlt_condition = None
+        self._at: tuple = (None, None)
 
     def inner_space(self):
         return ParameterSpace([UnitVector(9)])
@@ -291,8 +292,18 @@ class Homography2D(TransformModel):
         return hb if np.linalg.det(hb.reshape(3, 3)) > 0 else -hb
 
     def _W(self, x, P):
-        Ph = homogeneous(self.s1 * P)
-        return Ph, Ph @ x.reshape(3, 3).T
+        """p̃ = [s₁ p, 1], w = H̄ p̃ and ∂π(w)/∂w per point, kept for the last (x, P) (the
+        constraint and both Jacobians of one linearisation share them; read-only)."""
+        key = (x.tobytes(), P.tobytes(), self.s1)
+        cached_key, value = self._at
+        if cached_key != key:
+            Ph = homogeneous(self.s1 * P)
+            W = Ph @ x.reshape(3, 3).T
+            value = (Ph, W, _dproject(W))
+            for a in value:
+                a.flags.writeable = False
+            self._at = (key, value)
+        return value
 
     def apply(self, x, P):
         """t' = π(H̄ [s₁ s', 1]) / s₂ (centred coordinates)."""
@@ -300,13 +311,13 @@ class Homography2D(TransformModel):
 
     def jacobian_x(self, x, P):
         """∂π(W)/∂W · ∂W/∂h: column 3j + k is ∂π/∂w_j · p̃_k (an outer product per point)."""
-        Ph, W = self._W(x, P)
+        Ph, _, D = self._W(x, P)
         n = len(Ph)
-        return (_dproject(W)[:, :, :, None] * Ph[:, None, None, :]).reshape(n, 2, 9) / self.s2
+        return (D[:, :, :, None] * Ph[:, None, None, :]).reshape(n, 2, 9) / self.s2
 
     def jacobian_p(self, x, P):
-        _, W = self._W(x, P)
-        return _dproject(W) @ x.reshape(3, 3)[:, :2] * (self.s1 / self.s2)
+        D = self._W(x, P)[2]
+        return D @ x.reshape(3, 3)[:, :2] * (self.s1 / self.s2)
 
     def report(self, x):
         h = self._K() @ x
