@@ -7,7 +7,7 @@
 
 The catalog's models and fitters are in ``engine.models``. Imports are cheap: sympy loads with
 the first formula (``engine.expression``), numba with the first sparse factor
-(``engine.sparse.takahashi``).
+(``engine.sparse.takahashi``) or Gauss–Helmert linearity check (``engine.linearity_kernels``).
 """
 
 from .covariance import ObservationCovariance, build_covariance
