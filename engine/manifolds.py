@@ -66,17 +66,20 @@ class UnitVector(Euclidean):
     def __init__(self, size: int) -> None:
         super().__init__(size)
         self.tangent_size = size - 1
-        self._basis_at: tuple = (None, None)
+        self._basis_at: tuple = ()
 
     def _basis(self, x: np.ndarray) -> np.ndarray:
-        """``tangent_basis(x)``, kept for the last x (an iteration asks for it many times)."""
+        """``tangent_basis(x)``, kept for the last two x (an iteration asks for it many times,
+        alternating between the estimate and a shifted point)."""
         key = x.tobytes()
         cached = self._basis_at
-        if cached[0] != key:
-            J = tangent_basis(x)
-            J.flags.writeable = False                 # shared by the callers
-            cached = self._basis_at = (key, J)
-        return cached[1]
+        for k, J in cached:
+            if k == key:
+                return J
+        J = tangent_basis(x)
+        J.flags.writeable = False                     # shared by the callers
+        self._basis_at = ((key, J), *cached[:1])
+        return J
 
     def normalise(self, x: np.ndarray) -> np.ndarray:
         n = np.linalg.norm(x)
