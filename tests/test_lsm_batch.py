@@ -158,7 +158,7 @@ def test_warm_up_compiles_the_kernels_the_batch_calls():
     kernel with the argument types of the real calls: a batch match afterwards adds no
     signature (no compilation on the first request)."""
     from engine.matching import lsm_kernels
-    kernels = (lsm_kernels.sample_stack_kernel, lsm_kernels.normal_equations,
+    kernels = (lsm_kernels.sample_stack_kernel, lsm_kernels.iterate_stack,
                lsm_kernels.interpolation_gram)
     lsm_kernels.warm_up()
     before = [len(k.signatures) for k in kernels]

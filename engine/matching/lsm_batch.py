@@ -204,36 +204,6 @@ class _Stack:
                     W=W, al1=al1, p2=p2, v1=v1)
 
 
-    def normals(self, act: np.ndarray, theta: np.ndarray, frozen: np.ndarray
-                ) -> dict[str, Any]:
-        """The sums of one iteration (``lsm_kernels.normal_equations``) from the quantities
-        of ``evaluate`` (same arguments), without forming them: Nn = J_nᵀWJ_n, Ns = J_sᵀWJ_s,
-        B = J_sᵀWJ_n, gs = J_sᵀWe, gn = J_nᵀWe, omega, wsum = ΣW, valid, unfrozen, n, bad,
-        al1."""
-        ug = self.ug
-        M, c = _transforms(self.kind, theta[:, :ug], self.M0[act])
-        det = np.linalg.det(M)
-        bad = ~np.all(np.isfinite(theta), axis=1) | ~(np.abs(det) >= 1e-9)
-        M[bad], c[bad] = np.eye(2), 0.0
-        P = len(act)
-        if self.radiometric:
-            al1, beta = theta[:, ug].copy(), theta[:, ug + 1].copy()
-            al1[bad], beta[bad] = 1.0, 0.0
-        else:
-            al1, beta = np.ones(P), np.zeros(P)
-        lo, hi = pt.support_margin(self.interpolation)
-        Nn, Ns, B, gs, gn, omega, wsum, valid, unfrozen, n = lsm_kernels.normal_equations(
-            self.G1_flat, self.smooth1_grid, self.G2, self.X, self.M0x_kernel,
-            np.asarray(act, dtype=np.int64), np.ascontiguousarray(M), np.ascontiguousarray(c),
-            al1, beta, np.ascontiguousarray(frozen), float(self.sigma[0]),
-            float(self.sigma[1]), KIND_CODES[self.kind], self.radiometric,
-            self.interpolation == "bicubic", self.interpolation_aware, self.u, lo, hi,
-            pt.INSIDE_TOLERANCE)
-        bad |= n < max(lsm.MIN_OVERLAP, self.u + 1)
-        return dict(Nn=Nn, Ns=Ns, B=B, gs=gs, gn=gn, omega=omega, wsum=wsum, valid=valid,
-                    unfrozen=unfrozen, n=n, bad=bad, al1=al1)
-
-
 KIND_CODES = {"shift": 0, "shift_scale": 1, "affine": 2}
 
 
@@ -297,122 +267,33 @@ class _Runs:
 def _iterate(st: _Stack, theta0: np.ndarray, names: list[str], *, max_iterations: int,
              stop_ratio: float, freeze_ratio: float, level: float = 0.0, refine: bool = True,
              stop_shift: float | None = None) -> _Runs:
-    """``lsm._iterate`` for every pair of the stack, each with its own state."""
-    P, N = st.G1.shape[0], st.X.shape[0]
+    """``lsm._iterate`` for every pair of the stack, each with its own state: one compiled
+    pass (``lsm_kernels.iterate_stack``), the history turned into the single match's."""
+    check_deadline()
+    lo, hi = pt.support_margin(st.interpolation)
+    (theta, frozen, converged, failed, fallback, last_gn, h_len, h_it, h_theta, h_omega, h_n,
+     h_rmax, h_kmax, h_gn, h_frozen) = lsm_kernels.iterate_stack(
+        st.G1_flat, st.smooth1_grid, st.G2, st.X, np.ascontiguousarray(st.M0, dtype=float),
+        st.M0x_kernel, np.ascontiguousarray(theta0, dtype=float), float(st.sigma[0]),
+        float(st.sigma[1]), KIND_CODES[st.kind], st.radiometric,
+        st.interpolation == "bicubic", st.interpolation_aware, st.ug, lo, hi,
+        pt.INSIDE_TOLERANCE, int(max_iterations), float(stop_ratio), float(freeze_ratio),
+        bool(refine), -1.0 if stop_shift is None else float(stop_shift), lsm.MIN_OVERLAP,
+        lsm.SWITCH_RATIO, lsm.UNFREEZE_RATIO, lsm.MAX_REFREEZE, lsm.INDEFINITE_TOL, SAFETY,
+        RANK_SAFETY * RANK_RTOL)
+    check_deadline()
     u = theta0.shape[1]
-    theta = theta0.copy()
-    frozen = np.ones((P, N), bool)
-    is_frozen = np.zeros(P, bool)
-    previous = np.ones((P, N), bool)
-    has_prev = np.zeros(P, bool)
-    ee = np.zeros(P, bool)
-    refrozen = np.zeros(P, int)
-    active = np.ones(P, bool)
-    converged = np.zeros(P, bool)
-    failed = np.zeros(P, bool)
-    fallback = np.zeros(P, bool)
-    last_gn = np.zeros(P, bool)
-    last_theta, last_frozen = theta.copy(), frozen.copy()
-    history: list[list[dict[str, Any]]] = [[] for _ in range(P)]
-    for it in range(max_iterations + 1):
-        act = np.flatnonzero(active)
-        if act.size == 0:
-            break
-        check_deadline()
-        th = theta[act]
-        ev = st.normals(act, th, frozen[act])
-        Nn, Ns = ev["Nn"], ev["Ns"]
-        bad = ev["bad"] | ~_rank_ok(Ns)       # the final LeastSquaresFactor of J
-        gn = ~ee[act]
-        g_idx = np.flatnonzero(gn)          # the rank of J_n matters in Gauss–Newton steps
-        if g_idx.size:
-            bad[g_idx[~_rank_ok(Nn[g_idx])]] = True
-        Nn_inv = _safe_inv(Nn, ~bad & gn)
-        delta = -np.einsum("puv,pv->pu", Nn_inv, ev["gn"])
-        cov1 = Nn_inv.copy()
-        e_idx = np.flatnonzero(~gn & ~bad)
-        if e_idx.size:
-            grad = ev["gs"][e_idx]
-            if st.radiometric:      # E[J_s e] of the contrast column: a σ₁² (errors in g₁)
-                grad[:, st.ug] -= ev["al1"][e_idx] * st.sigma[0] ** 2 * ev["wsum"][e_idx]
-            bread = ev["B"][e_idx]
-            lam = _relative_eigenvalue(bread, Nn[e_idx])
-            pd = lam > lsm.INDEFINITE_TOL * SAFETY
-            unsure = ~pd & (lam > lsm.INDEFINITE_TOL / SAFETY)
-            bad[e_idx[unsure]] = True
-            # not positive definite: a Gauss–Newton step, as there
-            gn_here = e_idx[~pd & ~unsure]
-            if gn_here.size:
-                gn[gn_here] = True
-                rank = _rank_ok(Nn[gn_here])
-                bad[gn_here[~rank]] = True
-                fallback[act[gn_here]] = True
-                inv = _safe_inv(Nn[gn_here], rank)
-                Nn_inv[gn_here] = inv
-                delta[gn_here] = -np.einsum("puv,pv->pu", inv, ev["gn"][gn_here])
-                cov1[gn_here] = inv
-            ok = e_idx[pd]
-            Binv = np.linalg.inv(bread[pd])
-            delta[ok] = -np.einsum("puv,pv->pu", Binv, grad[pd])
-            cov1[ok] = Binv @ Ns[ok] @ np.swapaxes(Binv, 1, 2)
-        failed[act[bad]] = True
-        active[act[bad]] = False
-        std = np.sqrt(np.clip(np.einsum("pii->pi", cov1), 1e-300, None))
-        ratios = np.abs(delta) / std
-        kmax = np.argmax(np.where(np.isfinite(ratios), ratios, np.inf), axis=1)
-        rmax = ratios[np.arange(len(act)), kmax]
-        omega = ev["omega"]
-        n = ev["n"]
-        last_theta[act], last_frozen[act] = th, frozen[act]
-        for j in np.flatnonzero(~bad):
-            history[act[j]].append({
-                "iteration": it, "level": level,
-                "step": "gauss_newton" if gn[j] else "estimating_equation",
-                "values": th[j].tolist(), "omega": float(omega[j]),
-                "variance_factor": float(omega[j]) / max(int(n[j]) - u, 1),
-                "n_observations": int(n[j]), "max_step_ratio": float(rmax[j]),
-                "max_step_parameter": names[kmax[j]], "overlap_frozen": bool(is_frozen[act[j]])})
-        last_gn[act] = gn
-        ok = ~bad
-        fin = ok & np.all(np.isfinite(delta), axis=1)
-        active[act[ok & ~fin]] = False
-        switch = fin & ~ee[act] & refine & (rmax < lsm.SWITCH_RATIO)
-        ee[act[switch]] = True
-        go = fin & ~switch
-        if stop_shift is None:
-            small = rmax < stop_ratio
-        else:
-            small = np.max(np.abs(delta[:, :2]), axis=1) < stop_shift
-        cand = go & small & (ee[act] | (not refine))
-        same = np.all(ev["unfrozen"] == ev["valid"], axis=1)
-        conv = cand & (same | (refrozen[act] >= lsm.MAX_REFREEZE))
-        converged[act[conv]] = True
-        active[act[conv]] = False
-        refr = cand & ~conv
-        frozen[act[refr]] = ev["unfrozen"][refr]
-        is_frozen[act[refr]] = True
-        refrozen[act[refr]] += 1
-        step = go & ~cand
-        if it == max_iterations:
-            active[act[step]] = False
-            continue
-        s = act[step]
-        theta[s] = th[step] + delta[step]
-        unf = rmax[step] >= lsm.UNFREEZE_RATIO
-        frz = ~unf & (rmax[step] < freeze_ratio)
-        flip = ~unf & ~frz & has_prev[s] & np.any(previous[s] != ev["valid"][step], axis=1)
-        frozen[s[unf]] = True
-        is_frozen[s[unf]] = False
-        vstep = ev["valid"][step]
-        frozen[s[frz]] = vstep[frz]
-        is_frozen[s[frz]] = True
-        frozen[s[flip]] = previous[s[flip]] & vstep[flip]
-        is_frozen[s[flip]] = True
-        previous[s] = vstep
-        has_prev[s] = True
-    return _Runs(theta=last_theta, frozen=last_frozen, converged=converged & ~failed,
-                 failed=failed, phase_fallback=fallback, last_gauss_newton=last_gn,
-                 history=history)
+    values = h_theta.tolist()
+    history = [[{"iteration": int(h_it[p, j]), "level": level,
+                 "step": "gauss_newton" if h_gn[p, j] else "estimating_equation",
+                 "values": values[p][j], "omega": float(h_omega[p, j]),
+                 "variance_factor": float(h_omega[p, j]) / max(int(h_n[p, j]) - u, 1),
+                 "n_observations": int(h_n[p, j]), "max_step_ratio": float(h_rmax[p, j]),
+                 "max_step_parameter": names[h_kmax[p, j]],
+                 "overlap_frozen": bool(h_frozen[p, j])} for j in range(h_len[p])]
+               for p in range(len(theta0))]
+    return _Runs(theta=theta, frozen=frozen, converged=converged, failed=failed,
+                 phase_fallback=fallback, last_gauss_newton=last_gn, history=history)
 
 
 def _coarse_to_fine(G1: np.ndarray, G2: np.ndarray, *, radiometric: bool, M0: np.ndarray,

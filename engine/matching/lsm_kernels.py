@@ -108,87 +108,309 @@ def _rows(kind: int, radiometric: bool, gx: float, gy: float, x: float, y: float
 
 
 @njit(cache=True)
-def normal_equations(G1: np.ndarray, smooth1: np.ndarray, G2: np.ndarray, X: np.ndarray,
-                     M0x: np.ndarray, which: np.ndarray, M: np.ndarray, c: np.ndarray,
-                     al1: np.ndarray, beta: np.ndarray, frozen: np.ndarray, s1: float,
-                     s2: float, kind: int, radiometric: bool, cubic: bool, aware: bool,
-                     u: int, inside_lo: int, inside_hi: int, tol: float):
-    """For the pairs ``which`` (patch 1 flattened P×N, its smoothed gradient P×N×2, patch 2
-    P×H×W, grid X N×2, M0 x P×N×2 (shift_scale), the transformations M (Q×2×2), c (Q×2),
-    contrast, brightness, overlap mask ``frozen`` Q×N): Nn, Ns, B (Q×U×U), gs, gn (Q×U),
-    omega, wsum (Q), valid, unfrozen (Q×N), n (Q). ``inside``: ``patches.inside``."""
-    Q = len(which)
+def _transform(kind: int, th: np.ndarray, M0: np.ndarray, M: np.ndarray, c: np.ndarray
+               ) -> None:
+    """``lsm_batch._transforms`` of one pair: M (2×2), c (2) from the geometric θ."""
+    if kind == 2:
+        M[0, 0], M[1, 0], M[0, 1], M[1, 1] = th[0], th[1], th[2], th[3]
+        c[0], c[1] = th[4], th[5]
+    else:
+        f = th[2] if kind == 1 else 1.0
+        for a in range(2):
+            for b in range(2):
+                M[a, b] = f * M0[a, b]
+        c[0], c[1] = th[0], th[1]
+
+
+@njit(cache=True)
+def _pair_normals(G1: np.ndarray, smooth1: np.ndarray, img: np.ndarray, X: np.ndarray,
+                  M0x: np.ndarray, M: np.ndarray, c: np.ndarray, a: float, bb: float,
+                  frozen: np.ndarray, s1: float, s2: float, kind: int, radiometric: bool,
+                  cubic: bool, aware: bool, u: int, inside_lo: int, inside_hi: int,
+                  tol: float, need_b: bool, Nn: np.ndarray, Ns: np.ndarray, B: np.ndarray,
+                  gs: np.ndarray, gn: np.ndarray, valid: np.ndarray, unfrozen: np.ndarray,
+                  work: np.ndarray) -> tuple[float, float, int]:
+    """One pair of ``normal_equations`` (patch 1 flattened G1 (N), its smoothed gradient N×2,
+    patch 2 ``img``, M0 x N×2): fills Nn, Ns, B (U×U; B only if ``need_b``), gs, gn (U),
+    valid, unfrozen (N); returns omega, wsum, n."""
     N = X.shape[0]
-    h, wd = G2.shape[1], G2.shape[2]
+    h, wd = img.shape
     cx, cy = (wd - 1) / 2.0, (h - 1) / 2.0
-    Nn = np.zeros((Q, u, u))
-    Ns = np.zeros((Q, u, u))
-    B = np.zeros((Q, u, u))
-    gs = np.zeros((Q, u))
-    gn = np.zeros((Q, u))
-    omega = np.zeros(Q)
-    wsum = np.zeros(Q)
-    n = np.zeros(Q, np.int64)
-    valid = np.zeros((Q, N), np.bool_)
-    unfrozen = np.zeros((Q, N), np.bool_)
-    wu, dwu, wv, dwv = np.empty(4), np.empty(4), np.empty(4), np.empty(4)
-    js, jn = np.empty(u), np.empty(u)
-    for q in range(Q):
-        p = which[q]
-        img = G2[p]
-        m00, m01, m10, m11 = M[q, 0, 0], M[q, 0, 1], M[q, 1, 0], M[q, 1, 1]
-        det = m00 * m11 - m01 * m10
-        i00, i01, i10, i11 = m11 / det, -m01 / det, -m10 / det, m00 / det
-        a, bb = al1[q], beta[q]
-        s1a = a * a * s1 * s1
-        Ls, Ln, Lb = np.zeros((u, u)), np.zeros((u, u)), np.zeros((u, u))
-        ls, ln = np.zeros(u), np.zeros(u)
-        om = 0.0
-        ws = 0.0
-        for i in range(N):
-            x, y = X[i, 0], X[i, 1]
-            px = x * m00 + y * m01 + c[q, 0] + cx
-            py = x * m10 + y * m11 + c[q, 1] + cy
-            ins = (np.floor(px + tol) - inside_lo >= 0) and (np.floor(px - tol) + inside_hi
-                                                             <= wd - 1) \
-                and (np.floor(py + tol) - inside_lo >= 0) and (np.floor(py - tol) + inside_hi
-                                                               <= h - 1)
-            unfrozen[q, i] = ins
-            if not (ins and frozen[q, i]):
-                continue
-            valid[q, i] = True
-            n[q] += 1
-            v2, g2x, g2y, q2 = _point(img, px, py, cubic, wu, dwu, wv, dwv)
-            v1 = G1[p, i]
-            sx, sy = smooth1[p, i, 0], smooth1[p, i, 1]
-            g1x = a * (sx * i00 + sy * i10)
-            g1y = a * (sx * i01 + sy * i11)
-            e = v2 - a * v1 - bb
-            m0x, m0y = (M0x[p, i, 0], M0x[p, i, 1]) if kind == 1 else (0.0, 0.0)
-            _rows(kind, radiometric, g1x, g1y, x, y, m0x, m0y, v1, js)
-            _rows(kind, radiometric, g2x, g2y, x, y, m0x, m0y, v1, jn)
-            var = s2 * s2 * q2 + s1a if aware else s2 * s2 + s1a
-            w = 1.0 / var
-            om += w * e * e
-            ws += w
-            for r in range(u):
-                wjs, wjn = w * js[r], w * jn[r]
-                ls[r] += wjs * e
-                ln[r] += wjn * e
-                for t in range(r, u):
-                    Ls[r, t] += wjs * js[t]
-                    Ln[r, t] += wjn * jn[t]
-                for t in range(u):
-                    Lb[r, t] += wjs * jn[t]
-        omega[q], wsum[q] = om, ws
+    m00, m01, m10, m11 = M[0, 0], M[0, 1], M[1, 0], M[1, 1]
+    det = m00 * m11 - m01 * m10
+    i00, i01, i10, i11 = m11 / det, -m01 / det, -m10 / det, m00 / det
+    s1a = a * a * s1 * s1
+    wu, dwu, wv, dwv = work[0], work[1], work[2], work[3]
+    js, jn = work[4], work[5]
+    Nn[:] = 0.0
+    Ns[:] = 0.0
+    B[:] = 0.0
+    gs[:] = 0.0
+    gn[:] = 0.0
+    om = 0.0
+    ws = 0.0
+    n = 0
+    for i in range(N):
+        x, y = X[i, 0], X[i, 1]
+        px = x * m00 + y * m01 + c[0] + cx
+        py = x * m10 + y * m11 + c[1] + cy
+        ins = (np.floor(px + tol) - inside_lo >= 0) and (np.floor(px - tol) + inside_hi
+                                                         <= wd - 1) \
+            and (np.floor(py + tol) - inside_lo >= 0) and (np.floor(py - tol) + inside_hi
+                                                           <= h - 1)
+        unfrozen[i] = ins
+        valid[i] = ins and frozen[i]
+        if not valid[i]:
+            continue
+        n += 1
+        v2, g2x, g2y, q2 = _point(img, px, py, cubic, wu, dwu, wv, dwv)
+        v1 = G1[i]
+        sx, sy = smooth1[i, 0], smooth1[i, 1]
+        g1x = a * (sx * i00 + sy * i10)
+        g1y = a * (sx * i01 + sy * i11)
+        e = v2 - a * v1 - bb
+        m0x, m0y = (M0x[i, 0], M0x[i, 1]) if kind == 1 else (0.0, 0.0)
+        _rows(kind, radiometric, g1x, g1y, x, y, m0x, m0y, v1, js)
+        _rows(kind, radiometric, g2x, g2y, x, y, m0x, m0y, v1, jn)
+        var = s2 * s2 * q2 + s1a if aware else s2 * s2 + s1a
+        w = 1.0 / var
+        om += w * e * e
+        ws += w
         for r in range(u):
-            gs[q, r], gn[q, r] = ls[r], ln[r]
-            for t in range(u):
-                B[q, r, t] = Lb[r, t]
+            wjs, wjn = w * js[r], w * jn[r]
+            gs[r] += wjs * e
+            gn[r] += wjn * e
             for t in range(r, u):
-                Ns[q, r, t] = Ns[q, t, r] = Ls[r, t]
-                Nn[q, r, t] = Nn[q, t, r] = Ln[r, t]
-    return Nn, Ns, B, gs, gn, omega, wsum, valid, unfrozen, n
+                Ns[r, t] += wjs * js[t]
+                Nn[r, t] += wjn * jn[t]
+            if need_b:
+                for t in range(u):
+                    B[r, t] += wjs * jn[t]
+    for r in range(u):
+        for t in range(r + 1, u):
+            Ns[t, r] = Ns[r, t]
+            Nn[t, r] = Nn[r, t]
+    return om, ws, n
+
+
+@njit(cache=True)
+def _all_finite(a: np.ndarray) -> bool:
+    return np.all(np.isfinite(a))
+
+
+@njit(cache=True)
+def rank_ok(N: np.ndarray, limit: float) -> bool:
+    """``lsm_batch._rank_ok`` of one matrix: the singular values of the column-scaled whitened
+    design (λ(D⁻¹ N D⁻¹) = s²) above ``limit`` × the largest."""
+    u = N.shape[0]
+    d = np.empty(u)
+    for i in range(u):
+        d[i] = np.sqrt(N[i, i])
+        if not d[i] > 0:
+            return False
+    S = np.empty((u, u))
+    for i in range(u):
+        for j in range(u):
+            S[i, j] = N[i, j] / d[i] / d[j]
+    if not _all_finite(S):
+        return False
+    lam = np.linalg.eigvalsh(S)
+    return np.sqrt(max(lam[0], 0.0) / lam[u - 1]) > limit
+
+
+@njit(cache=True)
+def relative_eigenvalue(B: np.ndarray, N: np.ndarray) -> float:
+    """``lsm_batch._relative_eigenvalue`` of one pair: the smallest eigenvalue of the
+    symmetric part of B relative to the positive definite N (−inf if not)."""
+    if not (_all_finite(N) and _all_finite(B)):
+        return -np.inf
+    if not np.linalg.eigvalsh(N)[0] > 0:
+        return -np.inf
+    L = np.linalg.cholesky(N)
+    S = 0.5 * (B + B.T)
+    Y = np.linalg.solve(L, S)
+    Y = np.linalg.solve(L, np.ascontiguousarray(Y.T))
+    lam = np.linalg.eigvalsh(0.5 * (Y + Y.T))[0]
+    return lam if np.isfinite(lam) else -np.inf
+
+
+@njit(cache=True)
+def _inverse(N: np.ndarray, out: np.ndarray) -> None:
+    """N⁻¹ into ``out`` (NaN where N is exactly singular)."""
+    try:
+        out[:] = np.linalg.inv(N)
+    except Exception:  # (numba: the LinAlgError of a singular matrix)
+        out[:] = np.nan
+
+
+@njit(cache=True)
+def iterate_stack(G1: np.ndarray, smooth1: np.ndarray, G2: np.ndarray, X: np.ndarray,
+                  M0: np.ndarray, M0x: np.ndarray, theta0: np.ndarray, s1: float, s2: float,
+                  kind: int, radiometric: bool, cubic: bool, aware: bool, ug: int,
+                  inside_lo: int, inside_hi: int, tol: float, max_iterations: int,
+                  stop_ratio: float, freeze_ratio: float, refine: bool, stop_shift: float,
+                  min_overlap: int, switch_ratio: float, unfreeze_ratio: float,
+                  max_refreeze: int, indefinite_tol: float, safety: float,
+                  rank_limit: float):
+    """``lsm_batch._iterate`` (the two-phase iteration of ``lsm._iterate``: Gauss–Newton, then
+    the estimating equation of Förstner's lecture notes, ch. 28, with its stopping rule and
+    overlap freezing) for every pair of the stack, each pair start to end in one pass.
+    ``stop_shift`` < 0: the stopping rule on the step ratios. Returns the last evaluation's
+    θ and overlap, converged, failed (where the single iteration raises or a decision is
+    within the safety margin), fallback (a Gauss–Newton step in the estimating-equation
+    phase), last_gn (the last step a Gauss–Newton one), and the history of each pair
+    (its length; per entry iteration, θ, Ω, n, max step ratio and its parameter, the step
+    a Gauss–Newton one, the overlap frozen)."""
+    P, u = theta0.shape
+    N = X.shape[0]
+    T = max_iterations + 1
+    last_theta = theta0.copy()
+    last_frozen = np.ones((P, N), np.bool_)
+    converged = np.zeros(P, np.bool_)
+    failed = np.zeros(P, np.bool_)
+    fallback = np.zeros(P, np.bool_)
+    last_gn = np.zeros(P, np.bool_)
+    h_len = np.zeros(P, np.int64)
+    h_it = np.zeros((P, T), np.int64)
+    h_theta = np.zeros((P, T, u))
+    h_omega = np.zeros((P, T))
+    h_n = np.zeros((P, T), np.int64)
+    h_rmax = np.zeros((P, T))
+    h_kmax = np.zeros((P, T), np.int64)
+    h_gn = np.zeros((P, T), np.bool_)
+    h_frozen = np.zeros((P, T), np.bool_)
+    Nn, Ns, B = np.empty((u, u)), np.empty((u, u)), np.empty((u, u))
+    gsv, gnv = np.empty(u), np.empty(u)
+    inv, cov1 = np.empty((u, u)), np.empty((u, u))
+    delta, grad = np.empty(u), np.empty(u)
+    theta, th = np.empty(u), np.empty(u)
+    valid, unfrozen = np.empty(N, np.bool_), np.empty(N, np.bool_)
+    frozen, previous = np.empty(N, np.bool_), np.empty(N, np.bool_)
+    M, c = np.empty((2, 2)), np.empty(2)
+    work = np.empty((6, max(u, 4)))
+    least = max(min_overlap, u + 1)
+    for p in range(P):
+        theta[:] = theta0[p]
+        frozen[:] = True
+        is_frozen = False
+        has_prev = False
+        ee = False
+        refrozen = 0
+        conv = False
+        bad = False
+        for it in range(max_iterations + 1):
+            th[:] = theta
+            _transform(kind, th, M0[p], M, c)
+            det = np.linalg.det(M)
+            bad = not (_all_finite(th) and abs(det) >= 1e-9)
+            a, bb = (th[ug], th[ug + 1]) if radiometric else (1.0, 0.0)
+            if bad:
+                M[:] = 0.0
+                M[0, 0] = M[1, 1] = 1.0
+                c[:] = 0.0
+                a, bb = 1.0, 0.0
+            omega, wsum, n = _pair_normals(
+                G1[p], smooth1[p], G2[p], X, M0x[p] if kind == 1 else M0x[0], M, c, a, bb,
+                frozen, s1, s2, kind, radiometric, cubic, aware, u, inside_lo, inside_hi,
+                tol, ee, Nn, Ns, B, gsv, gnv, valid, unfrozen, work)
+            bad = bad or n < least or not rank_ok(Ns, rank_limit)
+            gn = not ee
+            if gn and not bad:
+                bad = not rank_ok(Nn, rank_limit)
+            delta[:] = np.nan
+            cov1[:] = np.nan
+            if gn and not bad:
+                _inverse(Nn, inv)
+                delta[:] = -(inv @ gnv)
+                cov1[:] = inv
+            elif not bad:
+                grad[:] = gsv
+                if radiometric:     # E[J_s e] of the contrast column: a σ₁² (errors in g₁)
+                    grad[ug] -= a * s1 * s1 * wsum
+                lam = relative_eigenvalue(B, Nn)
+                if lam > indefinite_tol * safety:
+                    Binv = np.linalg.inv(B)
+                    delta[:] = -(Binv @ grad)
+                    cov1[:] = Binv @ Ns @ Binv.T
+                elif lam > indefinite_tol / safety:
+                    bad = True          # too near the threshold: the single match decides
+                else:                   # not positive definite: a Gauss–Newton step
+                    gn = True
+                    fallback[p] = True
+                    if rank_ok(Nn, rank_limit):
+                        _inverse(Nn, inv)
+                        delta[:] = -(inv @ gnv)
+                        cov1[:] = inv
+                    else:
+                        bad = True
+            kmax = 0
+            best = -1.0
+            rmax = np.nan
+            for k in range(u):
+                r = abs(delta[k]) / np.sqrt(max(cov1[k, k], 1e-300)) \
+                    if cov1[k, k] == cov1[k, k] else np.nan
+                key = r if np.isfinite(r) else np.inf
+                if k == 0 or key > best:
+                    best, kmax = key, k
+            r = abs(delta[kmax]) / np.sqrt(max(cov1[kmax, kmax], 1e-300)) \
+                if cov1[kmax, kmax] == cov1[kmax, kmax] else np.nan
+            rmax = r
+            last_theta[p] = th
+            last_frozen[p] = frozen
+            last_gn[p] = gn
+            if bad:
+                break
+            j = h_len[p]
+            h_it[p, j], h_theta[p, j], h_omega[p, j], h_n[p, j] = it, th, omega, n
+            h_rmax[p, j], h_kmax[p, j], h_gn[p, j], h_frozen[p, j] = rmax, kmax, gn, is_frozen
+            h_len[p] = j + 1
+            if not _all_finite(delta):
+                break
+            if gn and not ee and refine and rmax < switch_ratio:
+                ee = True
+                continue
+            if stop_shift < 0:
+                small = rmax < stop_ratio
+            else:
+                small = max(abs(delta[0]), abs(delta[1])) < stop_shift
+            if small and (ee or not refine):
+                same = True
+                for i in range(N):
+                    if unfrozen[i] != valid[i]:
+                        same = False
+                        break
+                if same or refrozen >= max_refreeze:
+                    conv = True
+                    break
+                frozen[:] = unfrozen
+                is_frozen = True
+                refrozen += 1
+                continue
+            if it == max_iterations:
+                break
+            theta[:] = th + delta
+            if rmax >= unfreeze_ratio:
+                frozen[:] = True
+                is_frozen = False
+            elif rmax < freeze_ratio:
+                frozen[:] = valid
+                is_frozen = True
+            elif has_prev:
+                flip = False
+                for i in range(N):
+                    if previous[i] != valid[i]:
+                        flip = True
+                        break
+                if flip:
+                    for i in range(N):
+                        frozen[i] = previous[i] and valid[i]
+                    is_frozen = True
+            previous[:] = valid
+            has_prev = True
+        failed[p] = bad
+        converged[p] = conv and not bad
+    return (last_theta, last_frozen, converged, failed, fallback, last_gn, h_len, h_it,
+            h_theta, h_omega, h_n, h_rmax, h_kmax, h_gn, h_frozen)
 
 
 @njit(cache=True)
@@ -261,8 +483,8 @@ def warm_up() -> None:
         sample_stack(g, pts, kind)
     interpolation_gram((5, 5), np.zeros((1, 1)), np.zeros((1, 1)), np.ones((1, 1)),
                        np.zeros((1, 1, 2)), True)
-    X = np.zeros((1, 2))
-    normal_equations(np.zeros((1, 1)), np.zeros((1, 1, 2)), g, X, np.zeros((1, 1, 2)),
-                     np.zeros(1, np.int64), np.eye(2)[None], np.zeros((1, 2)), np.ones(1),
-                     np.zeros(1), np.ones((1, 1), bool), 1.0, 1.0, 2, True, True, True, 8,
-                     1, 2, 1e-6)
+    X = np.zeros((25, 2))
+    iterate_stack(np.zeros((1, 25)), np.zeros((1, 25, 2)), g, X, np.eye(2)[None],
+                  np.zeros((1, 1, 2)), np.zeros((1, 8)), 1.0, 1.0, 2, True, True, True, 6,
+                  1, 2, 1e-6, 1, 0.1, 0.5, True, -1.0, 25, 1.0, 3.0, 3, 0.02, 1.000001,
+                  1e-10)
