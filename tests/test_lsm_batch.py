@@ -159,7 +159,7 @@ def test_warm_up_compiles_the_kernels_the_batch_calls():
     signature (no compilation on the first request)."""
     from engine.matching import lsm_kernels
     kernels = (lsm_kernels.sample_stack_kernel, lsm_kernels.iterate_stack,
-               lsm_kernels.interpolation_gram)
+               lsm_kernels.statistics_stack)
     lsm_kernels.warm_up()
     before = [len(k.signatures) for k in kernels]
     assert all(before)

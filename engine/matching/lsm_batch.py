@@ -26,7 +26,6 @@ together through ``match_many``, round by round."""
 
 from __future__ import annotations
 
-import contextlib
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -43,7 +42,6 @@ from ..result import GroupDiagnostics, VarianceFactor
 from ..stats import TestLevels, variance_factor_test
 from . import lsm, lsm_kernels
 from . import patches as pt
-from .lsm_kernels import sample_stack
 
 SAFETY = 1 + 1e-6    # decisions within this factor of a threshold go to the single match
 RANK_SAFETY = 10.0   # (the rank test: within 10× of RANK_RTOL)
@@ -142,115 +140,8 @@ class _Stack:
         self.G2 = np.ascontiguousarray(G2, dtype=float)
         self.M0x_kernel = self.M0x if self.M0x is not None else np.zeros((len(G1), 1, 2))
 
-    def _geometric(self, out: np.ndarray, g: np.ndarray, act: np.ndarray, whole: bool
-                   ) -> None:
-        """The geometric columns g · ∂p2/∂p_k into ``out`` (P×N×U): shift (gx, gy),
-        shift_scale (gx, gy, g·M0x), affine (gx x, gy x, gx y, gy y, gx, gy)."""
-        gx, gy = g[..., 0], g[..., 1]
-        if self.kind == "affine":
-            x, y = self.X[:, 0], self.X[:, 1]
-            out[..., 0], out[..., 1] = gx * x, gy * x
-            out[..., 2], out[..., 3] = gx * y, gy * y
-            out[..., 4], out[..., 5] = gx, gy
-        else:
-            out[..., 0], out[..., 1] = gx, gy
-            if self.kind == "shift_scale":
-                m = self.M0x if whole else self.M0x[act]
-                out[..., 2] = gx * m[..., 0] + gy * m[..., 1]
-
-    def evaluate(self, act: np.ndarray, theta: np.ndarray, frozen: np.ndarray
-                 ) -> dict[str, Any]:
-        """``lsm._Problem.evaluate`` for the pairs ``act`` at θ (P×U) with the overlap
-        ``frozen`` (P×N, all True when not frozen): every grid pixel, weight 0 outside the
-        overlap; ``bad``: where the single evaluation raises."""
-        ug, s1, s2 = self.ug, *self.sigma
-        M, c = _transforms(self.kind, theta[:, :ug], self.M0[act])
-        det = np.linalg.det(M)
-        bad = ~np.all(np.isfinite(theta), axis=1) | ~(np.abs(det) >= 1e-9)
-        M[bad], c[bad] = np.eye(2), 0.0
-        x, y = self.X[None, :, 0, None], self.X[None, :, 1, None]
-        p2 = x * M[:, None, :, 0] + y * M[:, None, :, 1] + c[:, None, :]     # X Mᵀ + c
-        unfrozen = pt.inside(self.G2.shape[1:], p2, self.interpolation)
-        valid = unfrozen & frozen
-        n = valid.sum(axis=1)
-        bad |= n < max(lsm.MIN_OVERLAP, self.u + 1)
-        whole = len(act) == len(self.G1)
-        v2, grad2, q2 = sample_stack(self.G2, p2, self.interpolation, act)
-        P, N = valid.shape
-        if self.radiometric:
-            al1, beta = theta[:, ug], theta[:, ug + 1]
-        else:
-            al1, beta = np.ones(P), np.zeros(P)
-        G1a = self.G1 if whole else self.G1[act]
-        Minv = np.linalg.inv(M)
-        s1g = self.smooth1_grid if whole else self.smooth1_grid[act]
-        grad1 = al1[:, None, None] * (s1g[..., 0, None] * Minv[:, None, 0, :]
-                                      + s1g[..., 1, None] * Minv[:, None, 1, :])
-        v1 = G1a.reshape(P, N)
-        e = v2 - al1[:, None] * v1 - beta[:, None]
-        J = np.empty((P, N, self.u))
-        Jn = np.empty((P, N, self.u))
-        self._geometric(J, grad1, act, whole)
-        self._geometric(Jn, grad2, act, whole)
-        if self.radiometric:
-            J[..., ug] = Jn[..., ug] = -v1
-            J[..., ug + 1] = Jn[..., ug + 1] = -1.0
-        if self.interpolation_aware:
-            var = s2 ** 2 * q2 + (al1 ** 2 * s1 ** 2)[:, None]
-        else:
-            var = np.broadcast_to((s2 ** 2 + al1 ** 2 * s1 ** 2)[:, None], (P, N))
-        W = np.where(valid, 1 / var, 0.0)
-        return dict(valid=valid, unfrozen=unfrozen, n=n, bad=bad, e=e, J=J, Jn=Jn, var=var,
-                    W=W, al1=al1, p2=p2, v1=v1)
-
 
 KIND_CODES = {"shift": 0, "shift_scale": 1, "affine": 2}
-
-
-def _normal(A: np.ndarray, W: np.ndarray | None, B: np.ndarray) -> np.ndarray:
-    """Σ_i W_i A_i B_iᵀ per pair (P×U×V)."""
-    return np.matmul(np.swapaxes(A, 1, 2), B if W is None else W[..., None] * B)
-
-
-def _rank_ok(N: np.ndarray) -> np.ndarray:
-    """The rank test of ``LeastSquaresFactor`` (singular values of the column-scaled whitened
-    design above RANK_RTOL × the largest), with the safety margin: λ(D⁻¹ N D⁻¹) = s²."""
-    d = np.sqrt(np.einsum("pii->pi", N))
-    with np.errstate(divide="ignore", invalid="ignore"):
-        S = N / d[:, :, None] / d[:, None, :]
-        lam = np.linalg.eigvalsh(np.where(np.isfinite(S), S, 0.0))
-        ok = (d > 0).all(axis=1) & np.isfinite(S).all(axis=(1, 2))
-        return ok & (np.sqrt(np.clip(lam[:, 0], 0, None) / lam[:, -1]) > RANK_SAFETY * RANK_RTOL)
-
-
-def _relative_eigenvalue(B: np.ndarray, N: np.ndarray) -> np.ndarray:
-    """``lsm._relative_eigenvalue`` per pair (−inf where N is not positive definite)."""
-    out = np.full(len(B), -np.inf)
-    fin = np.isfinite(N).all(axis=(1, 2)) & np.isfinite(B).all(axis=(1, 2))
-    ok = fin.copy()
-    ok[fin] = np.linalg.eigvalsh(N[fin])[:, 0] > 0
-    if ok.any():
-        L = np.linalg.cholesky(N[ok])
-        S = 0.5 * (B[ok] + np.swapaxes(B[ok], 1, 2))
-        X = np.linalg.solve(L, S)
-        X = np.linalg.solve(L, np.swapaxes(X, 1, 2))
-        lam = np.linalg.eigvalsh(0.5 * (X + np.swapaxes(X, 1, 2)))[:, 0]
-        out[ok] = np.where(np.isfinite(lam), lam, -np.inf)
-    return out
-
-
-def _safe_inv(N: np.ndarray, ok: np.ndarray) -> np.ndarray:
-    """N⁻¹ where ``ok`` (NaN elsewhere, and where N is exactly singular)."""
-    out = np.full_like(N, np.nan)
-    idx = np.flatnonzero(ok)
-    if idx.size:
-        try:
-            out[idx] = np.linalg.inv(N[idx])
-        except np.linalg.LinAlgError:
-            for i in idx:
-                with contextlib.suppress(np.linalg.LinAlgError):
-                    out[i] = np.linalg.inv(N[i])
-    return out
 
 
 @dataclass
@@ -485,6 +376,14 @@ def _single_statistics(st: _Stack, run: _Runs, k: int, names: list[str],
         return exc
 
 
+def _condition(A: np.ndarray, det: float) -> float:
+    """The 2-norm condition number of the 2×2 matrix A (det > 0): s_max / s_min from
+    s_max² + s_min² = ‖A‖_F², s_max s_min = det."""
+    f = float(np.sum(A * A))
+    s_max2 = 0.5 * (f + np.sqrt(max(f * f - 4 * det * det, 0.0)))
+    return s_max2 / det
+
+
 class _Diagnoses:
     """``diagnose_groups`` for the scalar observations of every pair at once (Σ diagonal
     with σ_i² = ``var``, hat diagonal h): its one-dimensional branch (Förstner ch. 6:
@@ -539,55 +438,22 @@ def _statistics(st: _Stack, run: _Runs, good: np.ndarray, names: list[str],
     check is left to the single match (which raises the error)."""
     if good.size == 0:
         return {}
-    ev = st.evaluate(good, run.theta[good], run.frozen[good])
     ug, u = st.ug, st.u
     s1, s2 = st.sigma
-    e, J, Jn, W, valid, var = ev["e"], ev["J"], ev["Jn"], ev["W"], ev["valid"], ev["var"]
+    lo, hi = pt.support_margin(st.interpolation)
     # a Gauss–Newton last step: the estimate is the least squares one with J_n, its
     # statistics too (as there)
-    J = np.where(run.last_gauss_newton[good][:, None, None], Jn, J)
-    n = ev["n"]
-    WJs, WJn = J * W[..., None], Jn * W[..., None]
-    bread = _normal(J, None, WJn)
-    Ns = _normal(J, None, WJs)
-    lam = _relative_eigenvalue(bread, Ns)
-    ok = (lam > lsm.INDEFINITE_TOL * SAFETY) & ~ev["bad"] & _rank_ok(Ns)
-    Binv = _safe_inv(bread, ok)
-    Bt = np.swapaxes(Binv, 1, 2)
-    if st.interpolation_aware:
-        both = np.concatenate([WJs, WJn], -1)                      # P×N×2U
-        cx, cy = pt.centre(st.G2.shape[1:])
-        p2 = ev["p2"]
-        gram = lsm_kernels.interpolation_gram(
-            st.G2.shape[1:], np.ascontiguousarray(p2[..., 0] + cx),
-            np.ascontiguousarray(p2[..., 1] + cy), np.ascontiguousarray(W),
-            np.ascontiguousarray(both), st.interpolation == "bicubic")   # (Φᵀ·)ᵀ(Φᵀ·)
-        al1 = ev["al1"]
-        Mmat = s2 ** 2 * gram + ((al1 * s1) ** 2)[:, None, None] * _normal(both, None, both)
-        Mss, Msn = Mmat[:, :u, :u], Mmat[:, :u, u:]
-        cov = Binv @ Mss @ Bt
-        cov = 0.5 * (cov + np.swapaxes(cov, 1, 2))
-        Nn = _normal(Jn, None, WJn)
-        r_eff = n - 2 * np.einsum("pii->p", Binv @ Msn) + np.einsum("pij,pji->p", Nn, cov)
-    else:
-        cov = Binv @ Ns @ Bt
-        cov = 0.5 * (cov + np.swapaxes(cov, 1, 2))
-        r_eff = (n - u).astype(float)
-    omega = np.einsum("pn,pn->p", W * e, e)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        vf = omega / r_eff
-    ok &= np.isfinite(r_eff) & (r_eff > 0) & np.isfinite(vf) & (vf >= 0)
-    Ninv = _safe_inv(Ns, ok)
+    ok, cov, r_eff, vf, omega, n, kappa, e, var, W, h, valid = lsm_kernels.statistics_stack(
+        st.G1_flat, st.smooth1_grid, st.G2, st.X, np.ascontiguousarray(st.M0, dtype=float),
+        st.M0x_kernel, np.asarray(good, dtype=np.int64),
+        np.ascontiguousarray(run.theta[good]), np.ascontiguousarray(run.frozen[good]),
+        np.ascontiguousarray(run.last_gauss_newton[good]), float(s1), float(s2),
+        KIND_CODES[st.kind], st.radiometric, st.interpolation == "bicubic",
+        st.interpolation_aware, ug, lo, hi, pt.INSIDE_TOLERANCE, lsm.MIN_OVERLAP,
+        lsm.INDEFINITE_TOL * SAFETY, RANK_SAFETY * RANK_RTOL)
     w = np.sqrt(W)
-    Jw = J * w[..., None]
-    h = np.einsum("pnu,pnu->pn", Jw @ Ninv, Jw)
-    d = np.sqrt(np.einsum("pii->pi", Ns))
-    scaled = Ns / d[:, :, None] / d[:, None, :]
-    lam_s = np.linalg.eigvalsh(np.where(np.isfinite(scaled), scaled, 0.0))
-    with np.errstate(divide="ignore", invalid="ignore"):
-        kappa = lam_s[:, -1] / lam_s[:, 0]
     values = run.theta[good]
-    cov_full = 0.5 * (cov + np.swapaxes(cov, 1, 2))
+    cov_full = cov
     out: dict[int, lsm.MatchResult] = {}
     diagnoses = _Diagnoses(e, var, h)
     for j in np.flatnonzero(ok):
@@ -596,14 +462,14 @@ def _statistics(st: _Stack, run: _Runs, good: np.ndarray, names: list[str],
         cf = cov_full[j]
         if st.kind == "affine":
             A = np.array([[vals[0], vals[2]], [vals[1], vals[3]]])
-            t, it_t = vals[4:6].copy(), [4, 5]
+            t, it_t = vals[4:6].copy(), 4
         else:
             A = (vals[2] if st.kind == "shift_scale" else 1.0) * A0[k]
-            t, it_t = vals[:2].copy(), [0, 1]
+            t, it_t = vals[:2].copy(), 0
         a, b = (vals[ug], vals[ug + 1]) if st.radiometric else (1.0, 0.0)
-        if not (np.linalg.det(A) > 1e-6 * SAFETY and np.linalg.cond(A) < lsm.MAX_CONDITION
-                / SAFETY):        # (these checks fail in the single match: its error)
-            continue
+        det = A[0, 0] * A[1, 1] - A[0, 1] * A[1, 0]
+        if not (det > 1e-6 * SAFETY and _condition(A, det) < lsm.MAX_CONDITION / SAFETY):
+            continue      # (these checks fail in the single match: its error)
         if st.radiometric:
             sa = float(np.sqrt(max(cf[ug, ug] * max(vf[j], 1.0), 0.0)))
             if not a > SAFETY * lsm.CONTRAST_Z * sa:
@@ -628,7 +494,7 @@ def _statistics(st: _Stack, run: _Runs, good: np.ndarray, names: list[str],
                      "mean_redundancy_number": float(r_i.mean())}
         main = run.history[k]
         hist = history[k] + main
-        pc = cf[np.ix_(it_t, it_t)]
+        pc = cf[it_t:it_t + 2, it_t:it_t + 2].copy()
         vfac = VarianceFactor(estimate=vj, redundancy=round(float(r_eff[j])),
                               omega=vj * float(r_eff[j]), test=test)
         summary = summarize(diagnoses.of(j, m, float(kappa[j])), vfac, False)

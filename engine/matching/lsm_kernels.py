@@ -414,51 +414,175 @@ def iterate_stack(G1: np.ndarray, smooth1: np.ndarray, G2: np.ndarray, X: np.nda
 
 
 @njit(cache=True)
-def interpolation_gram(shape: tuple[int, int], u: np.ndarray, v: np.ndarray, W: np.ndarray,
-                       rows: np.ndarray, cubic: bool) -> np.ndarray:
-    """Σ_pixels B_pᵀ B_p per pair with B_p = Φ_pᵀ X_p (npix×C): Φ_p the interpolation matrix
-    of pair p's K points at array positions u, v (P×K) in an image of ``shape``, X_p
-    (``rows``, P×K×C) its rows; points of weight W = 0 are skipped (their rows are zero).
-    The propagation of the noise of patch 2 through the interpolation (seed (27.223))."""
-    h, wd = shape
-    P, K, C = rows.shape
+def statistics_stack(G1: np.ndarray, smooth1: np.ndarray, G2: np.ndarray, X: np.ndarray,
+                     M0: np.ndarray, M0x: np.ndarray, which: np.ndarray, theta: np.ndarray,
+                     frozen: np.ndarray, use_jn: np.ndarray, s1: float, s2: float, kind: int,
+                     radiometric: bool, cubic: bool, aware: bool, ug: int, inside_lo: int,
+                     inside_hi: int, tol: float, min_overlap: int, indefinite_limit: float,
+                     rank_limit: float):
+    """The arrays of ``lsm._statistics`` (asymmetric) for the converged pairs ``which`` at θ
+    with the overlap ``frozen`` (J = J_n where ``use_jn``: a Gauss–Newton last step), one
+    pass per pair: the sandwich covariance B⁻¹ M B⁻ᵀ with B = JᵀWJ_n and M the covariance of
+    the estimating equation — with interpolation-aware weights the noise of patch 2
+    propagated through the interpolation weights Φ (Σ_pixels (Φᵀ W[J, J_n])ᵀ(Φᵀ W[J, J_n]),
+    seed (27.223)) plus patch 1's noise, effective redundancy n − 2 tr(B⁻¹ M_sn) +
+    tr(N_n C), else B⁻¹ N_s B⁻ᵀ and n − U —, Ω, the variance factor, the hat diagonal
+    h_i = w_i J_iᵀ N_s⁻¹ J_i and the condition number of the column-scaled N_s.
+    Returns ok (the positive-definiteness, rank and redundancy checks passed, with the
+    safety margin), cov, r_eff, vf, omega, n, kappa, and per pixel e, var, W, h (0, 1, 0, 0
+    outside the overlap), valid."""
+    Q, u = theta.shape
+    N = X.shape[0]
+    h2, wd = G2.shape[1], G2.shape[2]
+    cx, cy = (wd - 1) / 2.0, (h2 - 1) / 2.0
     S = 4 if cubic else 2
     lo = 1 if cubic else 0
-    out = np.zeros((P, C, C))
-    buf = np.zeros((h * wd, C))
-    used = np.zeros(h * wd, np.bool_)
+    C = 2 * u
+    ok = np.zeros(Q, np.bool_)
+    cov = np.full((Q, u, u), np.nan)
+    r_eff = np.full(Q, np.nan)
+    vf = np.full(Q, np.nan)
+    omega = np.zeros(Q)
+    n = np.zeros(Q, np.int64)
+    kappa = np.full(Q, np.nan)
+    e = np.zeros((Q, N))
+    var = np.ones((Q, N))
+    W = np.zeros((Q, N))
+    hat = np.zeros((Q, N))
+    valid = np.zeros((Q, N), np.bool_)
+    Jrows = np.zeros((N, u))
+    js, jn, row = np.empty(max(u, 4)), np.empty(max(u, 4)), np.empty(C)
     wu, dwu, wv, dwv = np.empty(4), np.empty(4), np.empty(4), np.empty(4)
-    for p in range(P):
+    buf = np.zeros((h2 * wd, C))
+    used = np.zeros(h2 * wd, np.bool_)
+    M, c = np.empty((2, 2)), np.empty(2)
+    least = max(min_overlap, u + 1)
+    for q in range(Q):
+        p = which[q]
+        img = G2[p]
+        th = theta[q]
+        _transform(kind, th, M0[p], M, c)
+        det = np.linalg.det(M)
+        if not (_all_finite(th) and abs(det) >= 1e-9):
+            continue
+        m00, m01, m10, m11 = M[0, 0], M[0, 1], M[1, 0], M[1, 1]
+        i00, i01, i10, i11 = m11 / det, -m01 / det, -m10 / det, m00 / det
+        a, bb = (th[ug], th[ug + 1]) if radiometric else (1.0, 0.0)
+        s1a = a * a * s1 * s1
+        jn_only = use_jn[q]
+        Ns, Nn, Bm = np.zeros((u, u)), np.zeros((u, u)), np.zeros((u, u))
+        Mb = np.zeros((C, C))
         buf[:] = 0.0
         used[:] = False
-        for k in range(K):
-            if W[p, k] == 0.0:
+        om = 0.0
+        nq = 0
+        for i in range(N):
+            x, y = X[i, 0], X[i, 1]
+            px = x * m00 + y * m01 + c[0] + cx
+            py = x * m10 + y * m11 + c[1] + cy
+            ins = (np.floor(px + tol) - inside_lo >= 0) and (np.floor(px - tol) + inside_hi
+                                                             <= wd - 1) \
+                and (np.floor(py + tol) - inside_lo >= 0) and (np.floor(py - tol) + inside_hi
+                                                               <= h2 - 1)
+            if not (ins and frozen[q, i]):
                 continue
-            x, y = u[p, k], v[p, k]
-            fx, fy = np.floor(x), np.floor(y)
-            _weights(x - fx, cubic, wu, dwu)
-            _weights(y - fy, cubic, wv, dwv)
-            ix = int(min(max(fx, -8.0), wd + 8.0)) if fx == fx else 0
-            iy = int(min(max(fy, -8.0), h + 8.0)) if fy == fy else 0
-            for a in range(S):
-                row = min(max(iy - lo + a, 0), h - 1)
-                for b in range(S):
-                    pix = row * wd + min(max(ix - lo + b, 0), wd - 1)
-                    wt = wv[a] * wu[b]
-                    used[pix] = True
-                    for c in range(C):
-                        buf[pix, c] += wt * rows[p, k, c]
-        for pix in range(h * wd):
-            if not used[pix]:
-                continue
+            valid[q, i] = True
+            nq += 1
+            v2, g2x, g2y, q2 = _point(img, px, py, cubic, wu, dwu, wv, dwv)
+            v1 = G1[p, i]
+            m0x, m0y = (M0x[p, i, 0], M0x[p, i, 1]) if kind == 1 else (0.0, 0.0)
+            _rows(kind, radiometric, g2x, g2y, x, y, m0x, m0y, v1, jn)
+            if jn_only:
+                js[:u] = jn[:u]
+            else:
+                sx, sy = smooth1[p, i, 0], smooth1[p, i, 1]
+                _rows(kind, radiometric, a * (sx * i00 + sy * i10), a * (sx * i01 + sy * i11),
+                      x, y, m0x, m0y, v1, js)
+            ei = v2 - a * v1 - bb
+            vi = s2 * s2 * q2 + s1a if aware else s2 * s2 + s1a
+            w = 1.0 / vi
+            e[q, i], var[q, i], W[q, i] = ei, vi, w
+            om += w * ei * ei
+            for r in range(u):
+                Jrows[i, r] = js[r]
+                wjs, wjn = w * js[r], w * jn[r]
+                for t in range(u):
+                    Ns[r, t] += wjs * js[t]
+                    Nn[r, t] += wjn * jn[t]
+                    Bm[r, t] += wjs * jn[t]
+            if aware:
+                for r in range(u):
+                    row[r], row[u + r] = w * js[r], w * jn[r]
+                for r in range(C):
+                    for t in range(r, C):
+                        Mb[r, t] += row[r] * row[t]
+                # the interpolation weights of this point, scattered onto patch 2's pixels
+                fx, fy = np.floor(px), np.floor(py)
+                ix = int(min(max(fx, -8.0), wd + 8.0))
+                iy = int(min(max(fy, -8.0), h2 + 8.0))
+                for aa in range(S):
+                    rr = min(max(iy - lo + aa, 0), h2 - 1)
+                    for b in range(S):
+                        pix = rr * wd + min(max(ix - lo + b, 0), wd - 1)
+                        wt = wv[aa] * wu[b]
+                        used[pix] = True
+                        for k in range(C):
+                            buf[pix, k] += wt * row[k]
+        omega[q], n[q] = om, nq
+        if nq < least or not rank_ok(Ns, rank_limit):
+            continue
+        if not relative_eigenvalue(Bm, Ns) > indefinite_limit:
+            continue
+        Binv = np.linalg.inv(Bm)
+        if aware:
+            gram = np.zeros((C, C))
+            for pix in range(h2 * wd):
+                if not used[pix]:
+                    continue
+                for r in range(C):
+                    br = buf[pix, r]
+                    for t in range(r, C):
+                        gram[r, t] += br * buf[pix, t]
+            Mm = np.empty((C, C))
             for r in range(C):
-                br = buf[pix, r]
-                for c in range(r, C):
-                    out[p, r, c] += br * buf[pix, c]
-        for r in range(C):
-            for c in range(r):
-                out[p, r, c] = out[p, c, r]
-    return out
+                for t in range(r, C):
+                    Mm[r, t] = Mm[t, r] = s2 * s2 * gram[r, t] + s1a * Mb[r, t]
+            cq = Binv @ np.ascontiguousarray(Mm[:u, :u]) @ Binv.T
+            cq = 0.5 * (cq + cq.T)
+            BM = Binv @ np.ascontiguousarray(Mm[:u, u:])
+            re = float(nq)
+            for r in range(u):
+                re -= 2 * BM[r, r]
+                for t in range(u):
+                    re += Nn[r, t] * cq[t, r]
+        else:
+            cq = Binv @ Ns @ Binv.T
+            cq = 0.5 * (cq + cq.T)
+            re = float(nq - u)
+        v = om / re if re != 0 else np.nan
+        cov[q], r_eff[q], vf[q] = cq, re, v
+        if not (np.isfinite(re) and re > 0 and np.isfinite(v) and v >= 0):
+            continue
+        Ninv = np.empty((u, u))
+        _inverse(Ns, Ninv)
+        for i in range(N):
+            if valid[q, i]:
+                s = 0.0
+                for r in range(u):
+                    t_ = 0.0
+                    for t in range(u):
+                        t_ += Jrows[i, t] * Ninv[t, r]
+                    s += t_ * Jrows[i, r]
+                hat[q, i] = W[q, i] * s
+        d = np.sqrt(np.diag(Ns))
+        Sc = np.empty((u, u))
+        for r in range(u):
+            for t in range(u):
+                Sc[r, t] = Ns[r, t] / d[r] / d[t]
+        lam = np.linalg.eigvalsh(Sc)
+        kappa[q] = lam[u - 1] / lam[0]
+        ok[q] = True
+    return ok, cov, r_eff, vf, omega, n, kappa, e, var, W, hat, valid
 
 
 def sample_stack(images: np.ndarray, points: np.ndarray, kind: str,
@@ -481,10 +605,12 @@ def warm_up() -> None:
     pts = np.zeros((1, 1, 2))
     for kind in ("bilinear", "bicubic"):
         sample_stack(g, pts, kind)
-    interpolation_gram((5, 5), np.zeros((1, 1)), np.zeros((1, 1)), np.ones((1, 1)),
-                       np.zeros((1, 1, 2)), True)
     X = np.zeros((25, 2))
     iterate_stack(np.zeros((1, 25)), np.zeros((1, 25, 2)), g, X, np.eye(2)[None],
                   np.zeros((1, 1, 2)), np.zeros((1, 8)), 1.0, 1.0, 2, True, True, True, 6,
                   1, 2, 1e-6, 1, 0.1, 0.5, True, -1.0, 25, 1.0, 3.0, 3, 0.02, 1.000001,
                   1e-10)
+    statistics_stack(np.zeros((1, 25)), np.zeros((1, 25, 2)), g, X, np.eye(2)[None],
+                     np.zeros((1, 1, 2)), np.zeros(1, np.int64), np.zeros((1, 8)),
+                     np.ones((1, 25), bool), np.zeros(1, bool), 1.0, 1.0, 2, True, True,
+                     True, 6, 1, 2, 1e-6, 25, 0.02, 1e-10)
