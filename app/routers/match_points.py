@@ -18,6 +18,7 @@ from ..adapters.matching import sigma_pair
 from ..documents.matching import lsm_document
 from ..images import patch_array
 from ..responses import ORJSONResponse
+from ..serialize import gc_paused
 from ..settings import Settings, get_settings
 from .common import ESTIMATION_ERRORS, estimate
 
@@ -123,12 +124,14 @@ def solve_points(req: MatchPointsRequest) -> dict[str, Any]:
         except EngineError as exc:
             points[k] = _error(k, kp, exc)
     order = list(cuts)
-    results = match_many([cuts[k]["p1"] for k in order], [cuts[k]["p2"] for k in order],
-                         [cuts[k]["A0"] for k in order], [cuts[k]["t0"] for k in order],
-                         mode=req.mode, parameters=req.parameters, radiometric=req.radiometric,
-                         sigma_n=sigma_pair(req.sigma_n), interpolation=req.interpolation,
-                         coarse_to_fine=req.coarse_to_fine, search_start=req.ncc_start,
-                         ambiguity=req.ambiguity)
+    with gc_paused():     # thousands of small answers: no collector passes over them
+        results = match_many(
+            [cuts[k]["p1"] for k in order], [cuts[k]["p2"] for k in order],
+            [cuts[k]["A0"] for k in order], [cuts[k]["t0"] for k in order], mode=req.mode,
+            parameters=req.parameters, radiometric=req.radiometric,
+            sigma_n=sigma_pair(req.sigma_n), interpolation=req.interpolation,
+            coarse_to_fine=req.coarse_to_fine, search_start=req.ncc_start,
+            ambiguity=req.ambiguity)
     verdicts: dict[str, int] = {}
     for k, r in zip(order, results, strict=True):
         kp = req.keypoints[k]

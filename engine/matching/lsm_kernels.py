@@ -129,10 +129,12 @@ def _pair_normals(G1: np.ndarray, smooth1: np.ndarray, img: np.ndarray, X: np.nd
                   cubic: bool, aware: bool, u: int, inside_lo: int, inside_hi: int,
                   tol: float, need_b: bool, Nn: np.ndarray, Ns: np.ndarray, B: np.ndarray,
                   gs: np.ndarray, gn: np.ndarray, valid: np.ndarray, unfrozen: np.ndarray,
-                  work: np.ndarray) -> tuple[float, float, int]:
+                  work: np.ndarray, rows: np.ndarray, ev: np.ndarray
+                  ) -> tuple[float, float, int]:
     """One pair of ``normal_equations`` (patch 1 flattened G1 (N), its smoothed gradient N×2,
     patch 2 ``img``, M0 x N×2): fills Nn, Ns, B (U×U; B only if ``need_b``), gs, gn (U),
-    valid, unfrozen (N); returns omega, wsum, n."""
+    valid, unfrozen (N) (scratch: work 6×max(U, 4), rows 4×N×U, ev N); returns omega, wsum,
+    n."""
     N = X.shape[0]
     h, wd = img.shape
     cx, cy = (wd - 1) / 2.0, (h - 1) / 2.0
@@ -142,11 +144,7 @@ def _pair_normals(G1: np.ndarray, smooth1: np.ndarray, img: np.ndarray, X: np.nd
     s1a = a * a * s1 * s1
     wu, dwu, wv, dwv = work[0], work[1], work[2], work[3]
     js, jn = work[4], work[5]
-    Nn[:] = 0.0
-    Ns[:] = 0.0
-    B[:] = 0.0
-    gs[:] = 0.0
-    gn[:] = 0.0
+    Js, Jn_, WJs, WJn = rows[0], rows[1], rows[2], rows[3]
     om = 0.0
     ws = 0.0
     n = 0
@@ -177,19 +175,17 @@ def _pair_normals(G1: np.ndarray, smooth1: np.ndarray, img: np.ndarray, X: np.nd
         om += w * e * e
         ws += w
         for r in range(u):
-            wjs, wjn = w * js[r], w * jn[r]
-            gs[r] += wjs * e
-            gn[r] += wjn * e
-            for t in range(r, u):
-                Ns[r, t] += wjs * js[t]
-                Nn[r, t] += wjn * jn[t]
-            if need_b:
-                for t in range(u):
-                    B[r, t] += wjs * jn[t]
-    for r in range(u):
-        for t in range(r + 1, u):
-            Ns[t, r] = Ns[r, t]
-            Nn[t, r] = Nn[r, t]
+            Js[n - 1, r], Jn_[n - 1, r] = js[r], jn[r]
+            WJs[n - 1, r], WJn[n - 1, r] = w * js[r], w * jn[r]
+        ev[n - 1] = e
+    # the sums over the overlap as products of the n×U row blocks
+    a_s, a_n, w_s, w_n, e_ = Js[:n], Jn_[:n], WJs[:n], WJn[:n], ev[:n]
+    Ns[:] = w_s.T @ a_s
+    Nn[:] = w_n.T @ a_n
+    if need_b:
+        B[:] = w_s.T @ a_n
+    gs[:] = w_s.T @ e_
+    gn[:] = w_n.T @ e_
     return om, ws, n
 
 
@@ -288,6 +284,8 @@ def iterate_stack(G1: np.ndarray, smooth1: np.ndarray, G2: np.ndarray, X: np.nda
     frozen, previous = np.empty(N, np.bool_), np.empty(N, np.bool_)
     M, c = np.empty((2, 2)), np.empty(2)
     work = np.empty((6, max(u, 4)))
+    rows = np.empty((4, N, u))
+    evec = np.empty(N)
     least = max(min_overlap, u + 1)
     for p in range(P):
         theta[:] = theta0[p]
@@ -309,10 +307,11 @@ def iterate_stack(G1: np.ndarray, smooth1: np.ndarray, G2: np.ndarray, X: np.nda
                 M[0, 0] = M[1, 1] = 1.0
                 c[:] = 0.0
                 a, bb = 1.0, 0.0
+            m0x = M0x[p] if kind == 1 else M0x[0]
             omega, wsum, n = _pair_normals(
-                G1[p], smooth1[p], G2[p], X, M0x[p] if kind == 1 else M0x[0], M, c, a, bb,
+                G1[p], smooth1[p], G2[p], X, m0x, M, c, a, bb,
                 frozen, s1, s2, kind, radiometric, cubic, aware, u, inside_lo, inside_hi,
-                tol, ee, Nn, Ns, B, gsv, gnv, valid, unfrozen, work)
+                tol, ee, Nn, Ns, B, gsv, gnv, valid, unfrozen, work, rows, evec)
             bad = bad or n < least or not rank_ok(Ns, rank_limit)
             gn = not ee
             if gn and not bad:
@@ -451,10 +450,11 @@ def statistics_stack(G1: np.ndarray, smooth1: np.ndarray, G2: np.ndarray, X: np.
     hat = np.zeros((Q, N))
     valid = np.zeros((Q, N), np.bool_)
     Jrows = np.zeros((N, u))
+    Js, Jn_, WJ = np.empty((N, u)), np.empty((N, u)), np.empty((N, C))
+    WJs, WJn = np.empty((N, u)), np.empty((N, u))
     js, jn, row = np.empty(max(u, 4)), np.empty(max(u, 4)), np.empty(C)
     wu, dwu, wv, dwv = np.empty(4), np.empty(4), np.empty(4), np.empty(4)
     buf = np.zeros((h2 * wd, C))
-    used = np.zeros(h2 * wd, np.bool_)
     M, c = np.empty((2, 2)), np.empty(2)
     least = max(min_overlap, u + 1)
     for q in range(Q):
@@ -470,10 +470,7 @@ def statistics_stack(G1: np.ndarray, smooth1: np.ndarray, G2: np.ndarray, X: np.
         a, bb = (th[ug], th[ug + 1]) if radiometric else (1.0, 0.0)
         s1a = a * a * s1 * s1
         jn_only = use_jn[q]
-        Ns, Nn, Bm = np.zeros((u, u)), np.zeros((u, u)), np.zeros((u, u))
-        Mb = np.zeros((C, C))
         buf[:] = 0.0
-        used[:] = False
         om = 0.0
         nq = 0
         for i in range(N):
@@ -503,19 +500,14 @@ def statistics_stack(G1: np.ndarray, smooth1: np.ndarray, G2: np.ndarray, X: np.
             w = 1.0 / vi
             e[q, i], var[q, i], W[q, i] = ei, vi, w
             om += w * ei * ei
+            k_ = nq - 1
             for r in range(u):
                 Jrows[i, r] = js[r]
-                wjs, wjn = w * js[r], w * jn[r]
-                for t in range(u):
-                    Ns[r, t] += wjs * js[t]
-                    Nn[r, t] += wjn * jn[t]
-                    Bm[r, t] += wjs * jn[t]
+                Js[k_, r], Jn_[k_, r] = js[r], jn[r]
+                row[r], row[u + r] = w * js[r], w * jn[r]
+                WJ[k_, r], WJ[k_, u + r] = row[r], row[u + r]
+                WJs[k_, r], WJn[k_, r] = row[r], row[u + r]
             if aware:
-                for r in range(u):
-                    row[r], row[u + r] = w * js[r], w * jn[r]
-                for r in range(C):
-                    for t in range(r, C):
-                        Mb[r, t] += row[r] * row[t]
                 # the interpolation weights of this point, scattered onto patch 2's pixels
                 fx, fy = np.floor(px), np.floor(py)
                 ix = int(min(max(fx, -8.0), wd + 8.0))
@@ -525,24 +517,21 @@ def statistics_stack(G1: np.ndarray, smooth1: np.ndarray, G2: np.ndarray, X: np.
                     for b in range(S):
                         pix = rr * wd + min(max(ix - lo + b, 0), wd - 1)
                         wt = wv[aa] * wu[b]
-                        used[pix] = True
                         for k in range(C):
                             buf[pix, k] += wt * row[k]
         omega[q], n[q] = om, nq
+        # the sums over the overlap as products of the n×U row blocks
+        Ns = WJs[:nq].T @ Js[:nq]
+        Nn = WJn[:nq].T @ Jn_[:nq]
+        Bm = WJs[:nq].T @ Jn_[:nq]
         if nq < least or not rank_ok(Ns, rank_limit):
             continue
         if not relative_eigenvalue(Bm, Ns) > indefinite_limit:
             continue
         Binv = np.linalg.inv(Bm)
         if aware:
-            gram = np.zeros((C, C))
-            for pix in range(h2 * wd):
-                if not used[pix]:
-                    continue
-                for r in range(C):
-                    br = buf[pix, r]
-                    for t in range(r, C):
-                        gram[r, t] += br * buf[pix, t]
+            gram = buf.T @ buf          # (the rows of unused pixels are zero)
+            Mb = WJ[:nq].T @ WJ[:nq]
             Mm = np.empty((C, C))
             for r in range(C):
                 for t in range(r, C):
@@ -565,14 +554,12 @@ def statistics_stack(G1: np.ndarray, smooth1: np.ndarray, G2: np.ndarray, X: np.
             continue
         Ninv = np.empty((u, u))
         _inverse(Ns, Ninv)
+        JN = Jrows @ Ninv
         for i in range(N):
             if valid[q, i]:
                 s = 0.0
                 for r in range(u):
-                    t_ = 0.0
-                    for t in range(u):
-                        t_ += Jrows[i, t] * Ninv[t, r]
-                    s += t_ * Jrows[i, r]
+                    s += JN[i, r] * Jrows[i, r]
                 hat[q, i] = W[q, i] * s
         d = np.sqrt(np.diag(Ns))
         Sc = np.empty((u, u))
