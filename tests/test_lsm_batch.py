@@ -104,14 +104,28 @@ def test_each_pair_gets_the_single_match_answer(parameters, ambiguity, extra, mo
     assert isinstance(many[-2], EngineError)        # the unrelated pair: the same error
 
 
-def test_modes_the_batch_does_not_vectorise_are_the_single_match():
-    P1, P2, As, ts = _scene()
-    P1, P2, As, ts = P1[:3], P2[:3], As[:3], ts[:3]
-    opts = dict(mode="asymmetric", parameters="shift", sigma_n=(None, None), ambiguity=False)
+@pytest.mark.parametrize("opts", [
+    dict(mode="asymmetric", parameters="shift", sigma_n=(None, None), ambiguity=False),
+    dict(mode="asymmetric", parameters="affine", sigma_n=(None, None), ambiguity=True),
+    dict(mode="symmetric", parameters="affine", sigma_n=(2.0, 2.0), ambiguity=True),
+    dict(mode="symmetric", parameters="shift", sigma_n=(None, None), ambiguity=False)])
+def test_modes_the_batch_does_not_vectorise_are_the_single_match(opts):
+    """Symmetric mode and an omitted noise (estimated from the patches): pair by pair the
+    single match's answer or error (the symmetric pairs: patch 2 of patch 1's size)."""
+    ps = pairs("camera", 3, seed=3, size=21, search=31 if opts["mode"] == "asymmetric"
+               else 21, shift=1.0)
+    P1, P2 = [p.patch1 for p in ps], [p.patch2 for p in ps]
+    As, ts = [np.eye(2)] * 3, [np.zeros(2)] * 3
     many = lsm_batch.match_many(P1, P2, As, ts, **opts)
+    answered = 0
     for k in range(3):
-        single = lsm.match(P1[k], P2[k], approximate_A=As[k], approximate_t=ts[k], **opts)
-        assert np.array_equal(many[k].values, single.values)
+        try:
+            single = lsm.match(P1[k], P2[k], approximate_A=As[k], approximate_t=ts[k], **opts)
+        except EngineError as exc:
+            single = exc
+        _same(many[k], single)
+        answered += not isinstance(single, EngineError)
+    assert answered >= 2
 
 
 def test_ncc_map_is_the_correlation_coefficient():

@@ -456,6 +456,8 @@ def _statistics(st: _Stack, run: _Runs, good: np.ndarray, names: list[str],
     cov_full = cov
     out: dict[int, lsm.MatchResult] = {}
     diagnoses = _Diagnoses(e, var, h)
+    t_inside = pt.inside(st.G2.shape[1:], values[:, 4:6] if st.kind == "affine"
+                         else values[:, :2], st.interpolation)
     for j in np.flatnonzero(ok):
         k = int(good[j])
         vals = values[j]
@@ -474,7 +476,7 @@ def _statistics(st: _Stack, run: _Runs, good: np.ndarray, names: list[str],
             sa = float(np.sqrt(max(cf[ug, ug] * max(vf[j], 1.0), 0.0)))
             if not a > SAFETY * lsm.CONTRAST_Z * sa:
                 continue
-        if not pt.inside(st.G2.shape[1:], t[None, :], st.interpolation)[0]:
+        if not t_inside[j]:
             continue
         dg = np.diag(cf)
         if not (np.all(dg >= 0) and np.all(np.isfinite(np.sqrt(dg)))
