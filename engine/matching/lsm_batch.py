@@ -4,14 +4,14 @@ pairs.
 
 The pairs of one size are stacked (P×H×W) and every step of the single-pair algorithm runs on
 all of them at once: the NCC start (``ambiguity.scan`` on the stack), the coarse-to-fine
-levels (the stack smoothed at once), the Gauss–Newton and estimating-equation iterations
-(the normal equations of all pairs from one compiled pass over their overlaps,
-``lsm_kernels.normal_equations``; the P small U×U systems solved together), each pair with
-its own state (phase, frozen overlap, stopping rule: the pixels outside a pair's overlap get
-weight zero), and the statistics (sandwich covariance with patch 2's noise propagated
-through each pair's interpolation weights by ``lsm_kernels.interpolation_gram``, effective
-redundancy, hat diagonal, the scalar self-diagnosis of all pairs in arrays (``_Diagnoses``)
-and the shared ``summarize`` per pair). A pair's answer is the one ``match`` gives, to
+levels (the stack smoothed at once), the Gauss–Newton and estimating-equation iterations —
+each pair start to end in one compiled pass (``lsm_kernels.iterate_stack``: normal
+equations, rank and positive-definiteness tests, solve, update, stopping rule and overlap
+freezing, the history in arrays) —, and the statistics (``lsm_kernels.statistics_stack``:
+sandwich covariance with patch 2's noise propagated through each pair's interpolation
+weights, effective redundancy, hat diagonal, condition; then the scalar self-diagnosis of
+all pairs in arrays (``_Diagnoses``) and the shared ``summarize`` per pair). Python touches
+a pair once per phase, to build its answer. A pair's answer is the one ``match`` gives, to
 rounding.
 
 Whatever is rare or not vectorised goes to ``match`` itself, pair by pair, so that the

@@ -6,11 +6,18 @@ index and weight arrays. Same kernels as ``patches.kernel_1d`` (bilinear (27.212
 a = −½ cubic convolution (27.243)–(27.246) with its exact derivative), same border rule
 (support pixels outside the image clipped to the nearest one), the same sums up to rounding.
 
-``normal_equations``: one iteration's sums of ``lsm_batch._Stack.evaluate`` for every pair
-without forming the P×N×U Jacobians: per pixel of the overlap the residual, the rows of J_s
-(smoothed gradients of patch 1) and J_n (interpolated gradients of patch 2) and the weight,
-accumulated into J_nᵀWJ_n, J_sᵀWJ_s, J_sᵀWJ_n, J_sᵀWe, J_nᵀWe, eᵀWe and ΣW (Förstner's
-lecture notes, ch. 28, the asymmetric model with the estimating equation)."""
+``sample_stack`` exposes the interpolation ``_point`` that the other kernels use (tested
+against ``patches.sample``).
+
+``iterate_stack``: ``lsm._iterate`` (asymmetric) for every pair of a stack, each pair start
+to end in one compiled loop. Per iteration ``_pair_normals`` evaluates the overlap without
+forming the P×N×U Jacobians in numpy: per pixel the residual, the rows of J_s (smoothed
+gradients of patch 1) and J_n (interpolated gradients of patch 2) and the weight, then
+J_nᵀWJ_n, J_sᵀWJ_s, J_sᵀWJ_n, J_sᵀWe, J_nᵀWe as products of the row blocks (Förstner's
+lecture notes, ch. 28, the asymmetric model with the estimating equation); then the rank
+and positive-definiteness tests, the step, the stopping rule and the overlap freezing.
+
+``statistics_stack``: the arrays of ``lsm._statistics`` for the converged pairs."""
 
 from __future__ import annotations
 
