@@ -111,6 +111,13 @@ def scan(g1: np.ndarray, g2: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return rho, pos
 
 
+def local_maxima(rho: np.ndarray) -> np.ndarray:
+    """Where the NCC map (or each map of a stack ·×h×w) equals the maximum of its 3×3
+    neighbourhood (outside the map: −inf)."""
+    size = (1,) * (rho.ndim - 2) + (3, 3)
+    return rho == ndimage.maximum_filter(rho, size=size, mode="constant", cval=-np.inf)
+
+
 def assess(result: Any, g1: np.ndarray, g2: np.ndarray, *, alpha: float,
            rerun: Callable[[np.ndarray, np.ndarray], Any],
            scanned: tuple[np.ndarray, np.ndarray] | None = None) -> Ambiguity:
@@ -131,11 +138,13 @@ def assess(result: Any, g1: np.ndarray, g2: np.ndarray, *, alpha: float,
 
 
 def assess_steps(result: Any, g1: np.ndarray, g2: np.ndarray, *, alpha: float,
-                 scanned: tuple[np.ndarray, np.ndarray] | None = None
+                 scanned: tuple[np.ndarray, np.ndarray] | None = None,
+                 peaks: np.ndarray | None = None
                  ) -> Generator[tuple[np.ndarray, np.ndarray], Any, Ambiguity]:
     """``assess`` as a generator: yields each restart's approximation (A, t) and receives
     its result (or EngineError), returns the Ambiguity — so that the restarts of many
-    matches can run together (``lsm_batch``)."""
+    matches can run together (``lsm_batch``, which passes the local maxima of the NCC map,
+    ``local_maxima``, of all matches computed at once)."""
     method = ("dense NCC scan of the central part of patch 1 over patch 2, local maxima "
               f"> {EXCLUSION:g} px from the match restarted by least squares matching (at most "
               f"{MAX_RESTARTS}); F-test of the variance factors, value = "
@@ -147,7 +156,8 @@ def assess_steps(result: Any, g1: np.ndarray, g2: np.ndarray, *, alpha: float,
         return Ambiguity(None, None, True, alpha, method,
                          message="the search window leaves no other position to compare")
     rho_best = float(rho[near].max()) if near.any() else float(rho.max())
-    peaks = (rho == ndimage.maximum_filter(rho, size=3, mode="constant", cval=-np.inf))
+    if peaks is None:
+        peaks = local_maxima(rho)
     cand = np.flatnonzero((peaks & ~near).ravel())
     cand = cand[np.argsort(-rho.ravel()[cand])]
     r1 = result.redundancy_effective

@@ -219,6 +219,28 @@ def _coarse_to_fine(G1: np.ndarray, G2: np.ndarray, *, radiometric: bool, M0: np
     return c, rad, unsure
 
 
+def _textured(patches1: Sequence[Any], sigma: float) -> np.ndarray:
+    """Where ``lsm.texture_check`` passes for sure (both eigenvalues of the structure tensor
+    of the central-difference gradients above its threshold by the safety factor), for all
+    patches at once; elsewhere (or if the patches do not stack as finite numbers) the check
+    itself decides."""
+    try:
+        G = np.asarray(patches1, dtype=float)
+    except (TypeError, ValueError):
+        return np.zeros(len(patches1), bool)
+    if G.ndim != 3 or min(G.shape[1:]) < 2 or not np.all(np.isfinite(G)):
+        return np.zeros(len(patches1), bool)
+    gy, gx = np.gradient(G, axis=(1, 2))
+    S = np.empty((len(G), 2, 2))
+    S[:, 0, 0] = np.einsum("pij,pij->p", gx, gx)
+    S[:, 1, 1] = np.einsum("pij,pij->p", gy, gy)
+    S[:, 0, 1] = S[:, 1, 0] = np.einsum("pij,pij->p", gx, gy)
+    n = G.shape[1] * G.shape[2]
+    noise = lsm.TEXTURE_FACTOR * n * sigma * sigma * pt.CENTRAL_DIFFERENCE_NOISE
+    tiny = 1e-12 * np.maximum(1.0, np.max(np.abs(G), axis=(1, 2))) ** 2 * n
+    return np.linalg.eigvalsh(S)[:, 0] > SAFETY * np.maximum(noise, tiny)
+
+
 # -- one stack, start to end ------------------------------------------------------------------
 
 def _match_stack(patches1, patches2, As, ts, rads, options) -> list[lsm.MatchResult | None]:
@@ -233,13 +255,16 @@ def _match_stack(patches1, patches2, As, ts, rads, options) -> list[lsm.MatchRes
     G2 = np.zeros((P, *np.shape(patches2[0])))
     A0 = np.tile(np.eye(2), (P, 1, 1))
     t0 = np.zeros((P, 2))
+    s_texture = s1 if s1 > 0 else s2
+    textured = _textured(patches1, s_texture)
     for p in range(P):
         try:     # the single match's input checks: a failing pair is matched singly
             g1 = lsm.as_patch(patches1[p], ("patch1",))
             g2 = lsm.as_patch(patches2[p], ("patch2",))
             a = np.asarray(As[p], dtype=float)
             t = np.asarray(ts[p], dtype=float)
-            lsm.texture_check(g1, s1 if s1 > 0 else s2, names, ("patch1",))
+            if not textured[p]:
+                lsm.texture_check(g1, s_texture, names, ("patch1",))
         except (EngineError, TypeError, ValueError):
             ok[p] = False
             continue
@@ -327,9 +352,12 @@ def _ambiguity(results: dict[int, lsm.MatchResult], G1: np.ndarray, G2: np.ndarr
     """``lsm.assess_ambiguity`` for every result, the restarts of all matches together
     (round by round: a second candidate is restarted when the first was not a different
     solution)."""
-    from .ambiguity import assess_steps
-    steps = {k: assess_steps(r, G1[k], G2[k], alpha=alpha, scanned=None if scanned is None
-                             else (scanned[0][k], scanned[1])) for k, r in results.items()}
+    from .ambiguity import assess_steps, local_maxima, scan
+    if results and scanned is None:
+        scanned = scan(G1, G2)
+    peaks = local_maxima(scanned[0]) if results else None
+    steps = {k: assess_steps(r, G1[k], G2[k], alpha=alpha, scanned=(scanned[0][k], scanned[1]),
+                             peaks=peaks[k]) for k, r in results.items()}
     pending: dict[int, tuple[np.ndarray, np.ndarray]] = {}
 
     def advance(k: int, sent: Any) -> None:
