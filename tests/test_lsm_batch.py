@@ -15,7 +15,7 @@ import pytest
 from engine.errors import EngineError
 from engine.matching import lsm, lsm_batch
 from engine.matching.ambiguity import ncc_map
-from tests.textures import pairs
+from tests.textures import image, pairs, warp
 
 RTOL = 1e-8
 
@@ -126,6 +126,57 @@ def test_modes_the_batch_does_not_vectorise_are_the_single_match(opts):
         _same(many[k], single)
         answered += not isinstance(single, EngineError)
     assert answered >= 2
+
+
+def _keypoint_pairs():
+    """The scene of bench/lsm_points_vs_ecc.py (camera, affinity 1.02·R(3°), t = (1.3, −0.7)
+    px about the image centre, noise σ = 2 in both images) at three of its keypoints whose
+    coarse level σ = 2 leaves the search window (the single match skips that level): patch
+    1 21×21 around the keypoint, patch 2 31×31 around its integer prediction."""
+    rng = np.random.default_rng(0)
+    g = image("camera")
+    h, w = g.shape
+    c = np.array([(w - 1) / 2, (h - 1) / 2])
+    phi = np.radians(3.0)
+    A = 1.02 * np.array([[np.cos(phi), -np.sin(phi)], [np.sin(phi), np.cos(phi)]])
+    g1 = g + rng.normal(0, 2.0, g.shape)
+    g2 = warp("camera", tuple(c), g.shape, A, np.array([1.3, -0.7])) + rng.normal(0, 2.0,
+                                                                                 g.shape)
+    P1, P2 = [], []
+    for x, y in ((211.60905028677803, 286.9573470051659), (52.2406856540244, 176.1683968352861),
+                 (51.67164074483015, 176.36816330070803)):
+        p = np.array([x, y])
+        s = np.round(c + A @ (p - c) + [1.3, -0.7] - p).astype(int)
+        xi, yi = int(np.floor(x + 0.5)), int(np.floor(y + 0.5))
+        P1.append(g1[yi - 10:yi + 11, xi - 10:xi + 11])
+        P2.append(g2[yi + s[1] - 15:yi + s[1] + 16, xi + s[0] - 15:xi + s[0] + 16])
+    return P1, P2
+
+
+def test_a_coarse_level_the_single_match_skips_is_skipped_in_the_batch(monkeypatch):
+    """A coarse level whose single iteration surely raises (the overlap leaves the window) is
+    skipped by the batch as by the single match — no single match is run — and the answers
+    (or errors) are the single ones."""
+    P1, P2 = _keypoint_pairs()
+    As, ts = [np.eye(2)] * 3, [np.zeros(2)] * 3
+    opts = dict(mode="asymmetric", parameters="affine", sigma_n=(2.0, 2.0), ambiguity=True)
+    singles = []
+    single = lsm_batch._single
+    monkeypatch.setattr(lsm_batch, "_single", lambda *a: singles.append(a) or single(*a))
+    many = lsm_batch.match_many(P1, P2, As, ts, **opts)
+    assert not singles
+    skipped = 0
+    for k in range(3):
+        try:
+            one = lsm.match(P1[k], P2[k], approximate_A=As[k], approximate_t=ts[k], **opts)
+        except EngineError as exc:
+            one = exc
+        _same(many[k], one)
+        hist = one.history if not isinstance(one, EngineError) else \
+            one.extra.get("history") or []
+        levels = {h["level"] for h in hist}
+        skipped += 4.0 in levels and 2.0 not in levels
+    assert skipped >= 1
 
 
 def test_ncc_map_is_the_correlation_coefficient():

@@ -150,6 +150,7 @@ class _Runs:
     frozen: np.ndarray         # P×N: its overlap mask
     converged: np.ndarray
     failed: np.ndarray         # where the single iteration raises (or a margin is hit)
+    raises: np.ndarray         # … and where it surely raises
     phase_fallback: np.ndarray  # a Gauss–Newton step in the estimating-equation phase
     last_gauss_newton: np.ndarray   # … as the last step (statistics with J_n: the single)
     history: list[list[dict[str, Any]]]
@@ -162,8 +163,8 @@ def _iterate(st: _Stack, theta0: np.ndarray, names: list[str], *, max_iterations
     pass (``lsm_kernels.iterate_stack``), the history turned into the single match's."""
     check_deadline()
     lo, hi = pt.support_margin(st.interpolation)
-    (theta, frozen, converged, failed, fallback, last_gn, h_len, h_it, h_theta, h_omega, h_n,
-     h_rmax, h_kmax, h_gn, h_frozen) = lsm_kernels.iterate_stack(
+    (theta, frozen, converged, failed, reason, fallback, last_gn, h_len, h_it, h_theta,
+     h_omega, h_n, h_rmax, h_kmax, h_gn, h_frozen) = lsm_kernels.iterate_stack(
         st.G1_flat, st.smooth1_grid, st.G2, st.X, np.ascontiguousarray(st.M0, dtype=float),
         st.M0x_kernel, np.ascontiguousarray(theta0, dtype=float), float(st.sigma[0]),
         float(st.sigma[1]), KIND_CODES[st.kind], st.radiometric,
@@ -184,7 +185,8 @@ def _iterate(st: _Stack, theta0: np.ndarray, names: list[str], *, max_iterations
                  "overlap_frozen": bool(h_frozen[p, j])} for j in range(h_len[p])]
                for p in range(len(theta0))]
     return _Runs(theta=theta, frozen=frozen, converged=converged, failed=failed,
-                 phase_fallback=fallback, last_gauss_newton=last_gn, history=history)
+                 raises=np.isin(reason, (1, 2)), phase_fallback=fallback,
+                 last_gauss_newton=last_gn, history=history)
 
 
 def _coarse_to_fine(G1: np.ndarray, G2: np.ndarray, *, radiometric: bool, M0: np.ndarray,
@@ -206,8 +208,9 @@ def _coarse_to_fine(G1: np.ndarray, G2: np.ndarray, *, radiometric: bool, M0: np
         run = _iterate(st, theta, names, max_iterations=lsm.COARSE_ITERATIONS,
                        stop_ratio=lsm.COARSE_STOP, freeze_ratio=0.5, level=level,
                        refine=False, stop_shift=lsm.COARSE_STOP_SHIFT * level)
-        # a failed level: the single one raised (skipped there too) or hit a margin (unsure)
-        unsure |= run.failed
+        # a failed level: the single one surely raises (skipped there too), or a margin
+        # was hit (unsure: the single match decides)
+        unsure |= run.failed & ~run.raises
         keep = ~run.failed
         th = run.theta             # as there: the θ of the last evaluation
         keep &= np.all(np.isfinite(th), axis=1)

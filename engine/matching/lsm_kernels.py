@@ -246,6 +246,14 @@ def _inverse(N: np.ndarray, out: np.ndarray) -> None:
         out[:] = np.nan
 
 
+FAILURES = {1: "singular_affinity", 2: "outside_search_window", 3: "rank_deficient",
+            4: "near_threshold", 5: "rank_deficient_final", 9: "near_threshold"}
+"""Why ``iterate_stack`` stopped a pair: 1, 2 the single evaluation raises for sure (the
+affinity became singular, the overlap is too small); 3, 5 a rank test (J_n in a
+Gauss–Newton step, J_s at the last evaluation) within the safety margin or failed; 4, 9 a
+decision within the safety margin of its threshold."""
+
+
 @njit(cache=True)
 def iterate_stack(G1: np.ndarray, smooth1: np.ndarray, G2: np.ndarray, X: np.ndarray,
                   M0: np.ndarray, M0x: np.ndarray, theta0: np.ndarray, s1: float, s2: float,
@@ -260,10 +268,10 @@ def iterate_stack(G1: np.ndarray, smooth1: np.ndarray, G2: np.ndarray, X: np.nda
     overlap freezing) for every pair of the stack, each pair start to end in one pass.
     ``stop_shift`` < 0: the stopping rule on the step ratios. Returns the last evaluation's
     θ and overlap, converged, failed (where the single iteration raises or a decision is
-    within the safety margin), fallback (a Gauss–Newton step in the estimating-equation
-    phase), last_gn (the last step a Gauss–Newton one), and the history of each pair
-    (its length; per entry iteration, θ, Ω, n, max step ratio and its parameter, the step
-    a Gauss–Newton one, the overlap frozen)."""
+    within the safety margin) and why (``FAILURES``), fallback (a Gauss–Newton step in the
+    estimating-equation phase), last_gn (the last step a Gauss–Newton one), and the
+    history of each pair (its length; per entry iteration, θ, Ω, n, max step ratio and its
+    parameter, the step a Gauss–Newton one, the overlap frozen)."""
     P, u = theta0.shape
     N = X.shape[0]
     T = max_iterations + 1
@@ -274,6 +282,7 @@ def iterate_stack(G1: np.ndarray, smooth1: np.ndarray, G2: np.ndarray, X: np.nda
     fallback = np.zeros(P, np.bool_)
     last_gn = np.zeros(P, np.bool_)
     h_len = np.zeros(P, np.int64)
+    reason = np.zeros(P, np.int64)
     h_it = np.zeros((P, T), np.int64)
     h_theta = np.zeros((P, T, u))
     h_omega = np.zeros((P, T))
@@ -308,6 +317,8 @@ def iterate_stack(G1: np.ndarray, smooth1: np.ndarray, G2: np.ndarray, X: np.nda
             _transform(kind, th, M0[p], M, c)
             det = np.linalg.det(M)
             bad = not (_all_finite(th) and abs(det) >= 1e-9)
+            if bad:   # the single evaluation raises (singular affinity), unless det ≈ 1e-9
+                reason[p] = 1 if not (abs(det) * safety >= 1e-9) else 9
             a, bb = (th[ug], th[ug + 1]) if radiometric else (1.0, 0.0)
             if bad:
                 M[:] = 0.0
@@ -319,10 +330,13 @@ def iterate_stack(G1: np.ndarray, smooth1: np.ndarray, G2: np.ndarray, X: np.nda
                 G1[p], smooth1[p], G2[p], X, m0x, M, c, a, bb,
                 frozen, s1, s2, kind, radiometric, cubic, aware, u, inside_lo, inside_hi,
                 tol, ee, Nn, Ns, B, gsv, gnv, valid, unfrozen, work, rows, evec)
-            bad = bad or n < least or not rank_ok(Ns, rank_limit)
+            if not bad and n < least:
+                bad = True      # the single evaluation raises (overlap too small)
+                reason[p] = 2
             gn = not ee
             if gn and not bad:
                 bad = not rank_ok(Nn, rank_limit)
+                reason[p] = 3 if bad else 0
             delta[:] = np.nan
             cov1[:] = np.nan
             if gn and not bad:
@@ -340,6 +354,7 @@ def iterate_stack(G1: np.ndarray, smooth1: np.ndarray, G2: np.ndarray, X: np.nda
                     cov1[:] = Binv @ Ns @ Binv.T
                 elif lam > indefinite_tol / safety:
                     bad = True          # too near the threshold: the single match decides
+                    reason[p] = 4
                 else:                   # not positive definite: a Gauss–Newton step
                     gn = True
                     fallback[p] = True
@@ -349,6 +364,7 @@ def iterate_stack(G1: np.ndarray, smooth1: np.ndarray, G2: np.ndarray, X: np.nda
                         cov1[:] = inv
                     else:
                         bad = True
+                        reason[p] = 3
             kmax = 0
             best = -1.0
             rmax = np.nan
@@ -413,10 +429,14 @@ def iterate_stack(G1: np.ndarray, smooth1: np.ndarray, G2: np.ndarray, X: np.nda
                     is_frozen = True
             previous[:] = valid
             has_prev = True
+        # the rank of J_s matters at the last evaluation only (the final factorisation)
+        if not bad and not rank_ok(Ns, rank_limit):
+            bad = True
+            reason[p] = 5
         failed[p] = bad
         converged[p] = conv and not bad
-    return (last_theta, last_frozen, converged, failed, fallback, last_gn, h_len, h_it,
-            h_theta, h_omega, h_n, h_rmax, h_kmax, h_gn, h_frozen)
+    return (last_theta, last_frozen, converged, failed, reason, fallback, last_gn, h_len,
+            h_it, h_theta, h_omega, h_n, h_rmax, h_kmax, h_gn, h_frozen)
 
 
 @njit(cache=True)
