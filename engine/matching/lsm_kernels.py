@@ -217,6 +217,14 @@ def rank_ok(N: np.ndarray, limit: float) -> bool:
             S[i, j] = N[i, j] / d[i] / d[j]
     if not _all_finite(S):
         return False
+    # κ₂(S) ≤ U κ₁(S): a κ₁ far below 1/limit² needs no eigenvalues (λ_min/λ_max = 1/κ₂)
+    try:
+        Sinv = np.linalg.inv(S)
+        k1 = np.abs(S).sum(axis=0).max() * np.abs(Sinv).sum(axis=0).max()
+        if np.isfinite(k1) and u * k1 < 1e-3 / (limit * limit):
+            return True
+    except Exception:  # (numba: the LinAlgError of a singular matrix)
+        pass
     lam = np.linalg.eigvalsh(S)
     return np.sqrt(max(lam[0], 0.0) / lam[u - 1]) > limit
 
@@ -227,9 +235,10 @@ def relative_eigenvalue(B: np.ndarray, N: np.ndarray) -> float:
     symmetric part of B relative to the positive definite N (−inf if not)."""
     if not (_all_finite(N) and _all_finite(B)):
         return -np.inf
-    if not np.linalg.eigvalsh(N)[0] > 0:
+    try:    # (N not positive definite: no Cholesky factor, as in scipy's eigh(B, N))
+        L = np.linalg.cholesky(N)
+    except Exception:  # (numba: the LinAlgError of a matrix that is not positive definite)
         return -np.inf
-    L = np.linalg.cholesky(N)
     S = 0.5 * (B + B.T)
     Y = np.linalg.solve(L, S)
     Y = np.linalg.solve(L, np.ascontiguousarray(Y.T))
