@@ -134,12 +134,12 @@ def _pair_normals(G1: np.ndarray, smooth1: np.ndarray, img: np.ndarray, X: np.nd
                   M0x: np.ndarray, M: np.ndarray, c: np.ndarray, a: float, bb: float,
                   frozen: np.ndarray, s1: float, s2: float, kind: int, radiometric: bool,
                   cubic: bool, aware: bool, u: int, inside_lo: int, inside_hi: int,
-                  tol: float, need_b: bool, Nn: np.ndarray, Ns: np.ndarray, B: np.ndarray,
+                  tol: float, need_s: bool, Nn: np.ndarray, Ns: np.ndarray, B: np.ndarray,
                   gs: np.ndarray, gn: np.ndarray, valid: np.ndarray, unfrozen: np.ndarray,
                   work: np.ndarray, rows: np.ndarray, ev: np.ndarray
                   ) -> tuple[float, float, int]:
     """One pair of ``normal_equations`` (patch 1 flattened G1 (N), its smoothed gradient N×2,
-    patch 2 ``img``, M0 x N×2): fills Nn, Ns, B (U×U; B only if ``need_b``), gs, gn (U),
+    patch 2 ``img``, M0 x N×2): fills Nn, gn, and (if ``need_s``) Ns, B, gs (U×U, U),
     valid, unfrozen (N) (scratch: work 6×max(U, 4), rows 4×N×U, ev N); returns omega, wsum,
     n."""
     N = X.shape[0]
@@ -170,29 +170,31 @@ def _pair_normals(G1: np.ndarray, smooth1: np.ndarray, img: np.ndarray, X: np.nd
         n += 1
         v2, g2x, g2y, q2 = _point(img, px, py, cubic, wu, dwu, wv, dwv)
         v1 = G1[i]
-        sx, sy = smooth1[i, 0], smooth1[i, 1]
-        g1x = a * (sx * i00 + sy * i10)
-        g1y = a * (sx * i01 + sy * i11)
         e = v2 - a * v1 - bb
         m0x, m0y = (M0x[i, 0], M0x[i, 1]) if kind == 1 else (0.0, 0.0)
-        _rows(kind, radiometric, g1x, g1y, x, y, m0x, m0y, v1, js)
         _rows(kind, radiometric, g2x, g2y, x, y, m0x, m0y, v1, jn)
         var = s2 * s2 * q2 + s1a if aware else s2 * s2 + s1a
         w = 1.0 / var
         om += w * e * e
         ws += w
         for r in range(u):
-            Js[n - 1, r], Jn_[n - 1, r] = js[r], jn[r]
-            WJs[n - 1, r], WJn[n - 1, r] = w * js[r], w * jn[r]
+            Jn_[n - 1, r], WJn[n - 1, r] = jn[r], w * jn[r]
         ev[n - 1] = e
+        if need_s:
+            sx, sy = smooth1[i, 0], smooth1[i, 1]
+            _rows(kind, radiometric, a * (sx * i00 + sy * i10), a * (sx * i01 + sy * i11),
+                  x, y, m0x, m0y, v1, js)
+            for r in range(u):
+                Js[n - 1, r], WJs[n - 1, r] = js[r], w * js[r]
     # the sums over the overlap as products of the n×U row blocks
-    a_s, a_n, w_s, w_n, e_ = Js[:n], Jn_[:n], WJs[:n], WJn[:n], ev[:n]
-    Ns[:] = w_s.T @ a_s
+    a_n, w_n, e_ = Jn_[:n], WJn[:n], ev[:n]
     Nn[:] = w_n.T @ a_n
-    if need_b:
-        B[:] = w_s.T @ a_n
-    gs[:] = w_s.T @ e_
     gn[:] = w_n.T @ e_
+    if need_s:
+        a_s, w_s = Js[:n], WJs[:n]
+        Ns[:] = w_s.T @ a_s
+        B[:] = w_s.T @ a_n
+        gs[:] = w_s.T @ e_
     return om, ws, n
 
 
@@ -321,6 +323,8 @@ def iterate_stack(G1: np.ndarray, smooth1: np.ndarray, G2: np.ndarray, X: np.nda
         refrozen = 0
         conv = False
         bad = False
+        with_s = False
+        m0x = M0x[p] if kind == 1 else M0x[0]
         for it in range(max_iterations + 1):
             th[:] = theta
             _transform(kind, th, M0[p], M, c)
@@ -334,11 +338,11 @@ def iterate_stack(G1: np.ndarray, smooth1: np.ndarray, G2: np.ndarray, X: np.nda
                 M[0, 0] = M[1, 1] = 1.0
                 c[:] = 0.0
                 a, bb = 1.0, 0.0
-            m0x = M0x[p] if kind == 1 else M0x[0]
+            with_s = ee         # J_s is needed in the estimating-equation phase only
             omega, wsum, n = _pair_normals(
                 G1[p], smooth1[p], G2[p], X, m0x, M, c, a, bb,
                 frozen, s1, s2, kind, radiometric, cubic, aware, u, inside_lo, inside_hi,
-                tol, ee, Nn, Ns, B, gsv, gnv, valid, unfrozen, work, rows, evec)
+                tol, with_s, Nn, Ns, B, gsv, gnv, valid, unfrozen, work, rows, evec)
             if not bad and n < least:
                 bad = True      # the single evaluation raises (overlap too small)
                 reason[p] = 2
@@ -439,6 +443,14 @@ def iterate_stack(G1: np.ndarray, smooth1: np.ndarray, G2: np.ndarray, X: np.nda
             previous[:] = valid
             has_prev = True
         # the rank of J_s matters at the last evaluation only (the final factorisation)
+        if not bad and not with_s:      # (its J_s not formed yet: once more, with it)
+            _transform(kind, last_theta[p], M0[p], M, c)
+            th[:] = last_theta[p]
+            a, bb = (th[ug], th[ug + 1]) if radiometric else (1.0, 0.0)
+            frozen[:] = last_frozen[p]
+            _pair_normals(G1[p], smooth1[p], G2[p], X, m0x, M, c, a, bb, frozen, s1, s2,
+                          kind, radiometric, cubic, aware, u, inside_lo, inside_hi, tol,
+                          True, Nn, Ns, B, gsv, gnv, valid, unfrozen, work, rows, evec)
         if not bad and not rank_ok(Ns, rank_limit):
             bad = True
             reason[p] = 5
