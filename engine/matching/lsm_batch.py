@@ -4,14 +4,14 @@ pairs.
 
 The pairs of one size are stacked (P×H×W) and every step of the single-pair algorithm runs on
 all of them at once: the NCC start (``ambiguity.scan`` on the stack), the coarse-to-fine
-levels (the stack smoothed at once), the Gauss–Newton and estimating-equation iterations
-(the normal equations of all pairs from one compiled pass over their overlaps,
-``lsm_kernels.normal_equations``; the P small U×U systems solved together), each pair with
-its own state (phase, frozen overlap, stopping rule: the pixels outside a pair's overlap get
-weight zero), and the statistics (sandwich covariance with patch 2's noise propagated
-through each pair's interpolation weights by ``lsm_kernels.interpolation_gram``, effective
-redundancy, hat diagonal, the scalar self-diagnosis of all pairs in arrays (``_Diagnoses``)
-and the shared ``summarize`` per pair). A pair's answer is the one ``match`` gives, to
+levels (the stack smoothed at once), the Gauss–Newton and estimating-equation iterations —
+each pair start to end in one compiled pass (``lsm_kernels.iterate_stack``: normal
+equations, rank and positive-definiteness tests, solve, update, stopping rule and overlap
+freezing, the history in arrays) —, and the statistics (``lsm_kernels.statistics_stack``:
+sandwich covariance with patch 2's noise propagated through each pair's interpolation
+weights, effective redundancy, hat diagonal, condition; then the scalar self-diagnosis of
+all pairs in arrays (``_Diagnoses``) and the shared ``summarize`` per pair). Python touches
+a pair once per phase, to build its answer. A pair's answer is the one ``match`` gives, to
 rounding.
 
 Whatever is rare or not vectorised goes to ``match`` itself, pair by pair, so that the
@@ -26,7 +26,6 @@ together through ``match_many``, round by round."""
 
 from __future__ import annotations
 
-import contextlib
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -43,7 +42,6 @@ from ..result import GroupDiagnostics, VarianceFactor
 from ..stats import TestLevels, variance_factor_test
 from . import lsm, lsm_kernels
 from . import patches as pt
-from .lsm_kernels import sample_stack
 
 SAFETY = 1 + 1e-6    # decisions within this factor of a threshold go to the single match
 RANK_SAFETY = 10.0   # (the rank test: within 10× of RANK_RTOL)
@@ -142,145 +140,8 @@ class _Stack:
         self.G2 = np.ascontiguousarray(G2, dtype=float)
         self.M0x_kernel = self.M0x if self.M0x is not None else np.zeros((len(G1), 1, 2))
 
-    def _geometric(self, out: np.ndarray, g: np.ndarray, act: np.ndarray, whole: bool
-                   ) -> None:
-        """The geometric columns g · ∂p2/∂p_k into ``out`` (P×N×U): shift (gx, gy),
-        shift_scale (gx, gy, g·M0x), affine (gx x, gy x, gx y, gy y, gx, gy)."""
-        gx, gy = g[..., 0], g[..., 1]
-        if self.kind == "affine":
-            x, y = self.X[:, 0], self.X[:, 1]
-            out[..., 0], out[..., 1] = gx * x, gy * x
-            out[..., 2], out[..., 3] = gx * y, gy * y
-            out[..., 4], out[..., 5] = gx, gy
-        else:
-            out[..., 0], out[..., 1] = gx, gy
-            if self.kind == "shift_scale":
-                m = self.M0x if whole else self.M0x[act]
-                out[..., 2] = gx * m[..., 0] + gy * m[..., 1]
-
-    def evaluate(self, act: np.ndarray, theta: np.ndarray, frozen: np.ndarray
-                 ) -> dict[str, Any]:
-        """``lsm._Problem.evaluate`` for the pairs ``act`` at θ (P×U) with the overlap
-        ``frozen`` (P×N, all True when not frozen): every grid pixel, weight 0 outside the
-        overlap; ``bad``: where the single evaluation raises."""
-        ug, s1, s2 = self.ug, *self.sigma
-        M, c = _transforms(self.kind, theta[:, :ug], self.M0[act])
-        det = np.linalg.det(M)
-        bad = ~np.all(np.isfinite(theta), axis=1) | ~(np.abs(det) >= 1e-9)
-        M[bad], c[bad] = np.eye(2), 0.0
-        x, y = self.X[None, :, 0, None], self.X[None, :, 1, None]
-        p2 = x * M[:, None, :, 0] + y * M[:, None, :, 1] + c[:, None, :]     # X Mᵀ + c
-        unfrozen = pt.inside(self.G2.shape[1:], p2, self.interpolation)
-        valid = unfrozen & frozen
-        n = valid.sum(axis=1)
-        bad |= n < max(lsm.MIN_OVERLAP, self.u + 1)
-        whole = len(act) == len(self.G1)
-        v2, grad2, q2 = sample_stack(self.G2, p2, self.interpolation, act)
-        P, N = valid.shape
-        if self.radiometric:
-            al1, beta = theta[:, ug], theta[:, ug + 1]
-        else:
-            al1, beta = np.ones(P), np.zeros(P)
-        G1a = self.G1 if whole else self.G1[act]
-        Minv = np.linalg.inv(M)
-        s1g = self.smooth1_grid if whole else self.smooth1_grid[act]
-        grad1 = al1[:, None, None] * (s1g[..., 0, None] * Minv[:, None, 0, :]
-                                      + s1g[..., 1, None] * Minv[:, None, 1, :])
-        v1 = G1a.reshape(P, N)
-        e = v2 - al1[:, None] * v1 - beta[:, None]
-        J = np.empty((P, N, self.u))
-        Jn = np.empty((P, N, self.u))
-        self._geometric(J, grad1, act, whole)
-        self._geometric(Jn, grad2, act, whole)
-        if self.radiometric:
-            J[..., ug] = Jn[..., ug] = -v1
-            J[..., ug + 1] = Jn[..., ug + 1] = -1.0
-        if self.interpolation_aware:
-            var = s2 ** 2 * q2 + (al1 ** 2 * s1 ** 2)[:, None]
-        else:
-            var = np.broadcast_to((s2 ** 2 + al1 ** 2 * s1 ** 2)[:, None], (P, N))
-        W = np.where(valid, 1 / var, 0.0)
-        return dict(valid=valid, unfrozen=unfrozen, n=n, bad=bad, e=e, J=J, Jn=Jn, var=var,
-                    W=W, al1=al1, p2=p2, v1=v1)
-
-
-    def normals(self, act: np.ndarray, theta: np.ndarray, frozen: np.ndarray
-                ) -> dict[str, Any]:
-        """The sums of one iteration (``lsm_kernels.normal_equations``) from the quantities
-        of ``evaluate`` (same arguments), without forming them: Nn = J_nᵀWJ_n, Ns = J_sᵀWJ_s,
-        B = J_sᵀWJ_n, gs = J_sᵀWe, gn = J_nᵀWe, omega, wsum = ΣW, valid, unfrozen, n, bad,
-        al1."""
-        ug = self.ug
-        M, c = _transforms(self.kind, theta[:, :ug], self.M0[act])
-        det = np.linalg.det(M)
-        bad = ~np.all(np.isfinite(theta), axis=1) | ~(np.abs(det) >= 1e-9)
-        M[bad], c[bad] = np.eye(2), 0.0
-        P = len(act)
-        if self.radiometric:
-            al1, beta = theta[:, ug].copy(), theta[:, ug + 1].copy()
-            al1[bad], beta[bad] = 1.0, 0.0
-        else:
-            al1, beta = np.ones(P), np.zeros(P)
-        lo, hi = pt.support_margin(self.interpolation)
-        Nn, Ns, B, gs, gn, omega, wsum, valid, unfrozen, n = lsm_kernels.normal_equations(
-            self.G1_flat, self.smooth1_grid, self.G2, self.X, self.M0x_kernel,
-            np.asarray(act, dtype=np.int64), np.ascontiguousarray(M), np.ascontiguousarray(c),
-            al1, beta, np.ascontiguousarray(frozen), float(self.sigma[0]),
-            float(self.sigma[1]), KIND_CODES[self.kind], self.radiometric,
-            self.interpolation == "bicubic", self.interpolation_aware, self.u, lo, hi,
-            pt.INSIDE_TOLERANCE)
-        bad |= n < max(lsm.MIN_OVERLAP, self.u + 1)
-        return dict(Nn=Nn, Ns=Ns, B=B, gs=gs, gn=gn, omega=omega, wsum=wsum, valid=valid,
-                    unfrozen=unfrozen, n=n, bad=bad, al1=al1)
-
 
 KIND_CODES = {"shift": 0, "shift_scale": 1, "affine": 2}
-
-
-def _normal(A: np.ndarray, W: np.ndarray | None, B: np.ndarray) -> np.ndarray:
-    """Σ_i W_i A_i B_iᵀ per pair (P×U×V)."""
-    return np.matmul(np.swapaxes(A, 1, 2), B if W is None else W[..., None] * B)
-
-
-def _rank_ok(N: np.ndarray) -> np.ndarray:
-    """The rank test of ``LeastSquaresFactor`` (singular values of the column-scaled whitened
-    design above RANK_RTOL × the largest), with the safety margin: λ(D⁻¹ N D⁻¹) = s²."""
-    d = np.sqrt(np.einsum("pii->pi", N))
-    with np.errstate(divide="ignore", invalid="ignore"):
-        S = N / d[:, :, None] / d[:, None, :]
-        lam = np.linalg.eigvalsh(np.where(np.isfinite(S), S, 0.0))
-        ok = (d > 0).all(axis=1) & np.isfinite(S).all(axis=(1, 2))
-        return ok & (np.sqrt(np.clip(lam[:, 0], 0, None) / lam[:, -1]) > RANK_SAFETY * RANK_RTOL)
-
-
-def _relative_eigenvalue(B: np.ndarray, N: np.ndarray) -> np.ndarray:
-    """``lsm._relative_eigenvalue`` per pair (−inf where N is not positive definite)."""
-    out = np.full(len(B), -np.inf)
-    fin = np.isfinite(N).all(axis=(1, 2)) & np.isfinite(B).all(axis=(1, 2))
-    ok = fin.copy()
-    ok[fin] = np.linalg.eigvalsh(N[fin])[:, 0] > 0
-    if ok.any():
-        L = np.linalg.cholesky(N[ok])
-        S = 0.5 * (B[ok] + np.swapaxes(B[ok], 1, 2))
-        X = np.linalg.solve(L, S)
-        X = np.linalg.solve(L, np.swapaxes(X, 1, 2))
-        lam = np.linalg.eigvalsh(0.5 * (X + np.swapaxes(X, 1, 2)))[:, 0]
-        out[ok] = np.where(np.isfinite(lam), lam, -np.inf)
-    return out
-
-
-def _safe_inv(N: np.ndarray, ok: np.ndarray) -> np.ndarray:
-    """N⁻¹ where ``ok`` (NaN elsewhere, and where N is exactly singular)."""
-    out = np.full_like(N, np.nan)
-    idx = np.flatnonzero(ok)
-    if idx.size:
-        try:
-            out[idx] = np.linalg.inv(N[idx])
-        except np.linalg.LinAlgError:
-            for i in idx:
-                with contextlib.suppress(np.linalg.LinAlgError):
-                    out[i] = np.linalg.inv(N[i])
-    return out
 
 
 @dataclass
@@ -289,6 +150,7 @@ class _Runs:
     frozen: np.ndarray         # P×N: its overlap mask
     converged: np.ndarray
     failed: np.ndarray         # where the single iteration raises (or a margin is hit)
+    raises: np.ndarray         # … and where it surely raises
     phase_fallback: np.ndarray  # a Gauss–Newton step in the estimating-equation phase
     last_gauss_newton: np.ndarray   # … as the last step (statistics with J_n: the single)
     history: list[list[dict[str, Any]]]
@@ -297,122 +159,34 @@ class _Runs:
 def _iterate(st: _Stack, theta0: np.ndarray, names: list[str], *, max_iterations: int,
              stop_ratio: float, freeze_ratio: float, level: float = 0.0, refine: bool = True,
              stop_shift: float | None = None) -> _Runs:
-    """``lsm._iterate`` for every pair of the stack, each with its own state."""
-    P, N = st.G1.shape[0], st.X.shape[0]
+    """``lsm._iterate`` for every pair of the stack, each with its own state: one compiled
+    pass (``lsm_kernels.iterate_stack``), the history turned into the single match's."""
+    check_deadline()
+    lo, hi = pt.support_margin(st.interpolation)
+    (theta, frozen, converged, failed, reason, fallback, last_gn, h_len, h_it, h_theta,
+     h_omega, h_n, h_rmax, h_kmax, h_gn, h_frozen) = lsm_kernels.iterate_stack(
+        st.G1_flat, st.smooth1_grid, st.G2, st.X, np.ascontiguousarray(st.M0, dtype=float),
+        st.M0x_kernel, np.ascontiguousarray(theta0, dtype=float), float(st.sigma[0]),
+        float(st.sigma[1]), KIND_CODES[st.kind], st.radiometric,
+        st.interpolation == "bicubic", st.interpolation_aware, st.ug, lo, hi,
+        pt.INSIDE_TOLERANCE, int(max_iterations), float(stop_ratio), float(freeze_ratio),
+        bool(refine), -1.0 if stop_shift is None else float(stop_shift), lsm.MIN_OVERLAP,
+        lsm.SWITCH_RATIO, lsm.UNFREEZE_RATIO, lsm.MAX_REFREEZE, lsm.INDEFINITE_TOL, SAFETY,
+        RANK_SAFETY * RANK_RTOL)
+    check_deadline()
     u = theta0.shape[1]
-    theta = theta0.copy()
-    frozen = np.ones((P, N), bool)
-    is_frozen = np.zeros(P, bool)
-    previous = np.ones((P, N), bool)
-    has_prev = np.zeros(P, bool)
-    ee = np.zeros(P, bool)
-    refrozen = np.zeros(P, int)
-    active = np.ones(P, bool)
-    converged = np.zeros(P, bool)
-    failed = np.zeros(P, bool)
-    fallback = np.zeros(P, bool)
-    last_gn = np.zeros(P, bool)
-    last_theta, last_frozen = theta.copy(), frozen.copy()
-    history: list[list[dict[str, Any]]] = [[] for _ in range(P)]
-    for it in range(max_iterations + 1):
-        act = np.flatnonzero(active)
-        if act.size == 0:
-            break
-        check_deadline()
-        th = theta[act]
-        ev = st.normals(act, th, frozen[act])
-        Nn, Ns = ev["Nn"], ev["Ns"]
-        bad = ev["bad"] | ~_rank_ok(Ns)       # the final LeastSquaresFactor of J
-        gn = ~ee[act]
-        g_idx = np.flatnonzero(gn)          # the rank of J_n matters in Gauss–Newton steps
-        if g_idx.size:
-            bad[g_idx[~_rank_ok(Nn[g_idx])]] = True
-        Nn_inv = _safe_inv(Nn, ~bad & gn)
-        delta = -np.einsum("puv,pv->pu", Nn_inv, ev["gn"])
-        cov1 = Nn_inv.copy()
-        e_idx = np.flatnonzero(~gn & ~bad)
-        if e_idx.size:
-            grad = ev["gs"][e_idx]
-            if st.radiometric:      # E[J_s e] of the contrast column: a σ₁² (errors in g₁)
-                grad[:, st.ug] -= ev["al1"][e_idx] * st.sigma[0] ** 2 * ev["wsum"][e_idx]
-            bread = ev["B"][e_idx]
-            lam = _relative_eigenvalue(bread, Nn[e_idx])
-            pd = lam > lsm.INDEFINITE_TOL * SAFETY
-            unsure = ~pd & (lam > lsm.INDEFINITE_TOL / SAFETY)
-            bad[e_idx[unsure]] = True
-            # not positive definite: a Gauss–Newton step, as there
-            gn_here = e_idx[~pd & ~unsure]
-            if gn_here.size:
-                gn[gn_here] = True
-                rank = _rank_ok(Nn[gn_here])
-                bad[gn_here[~rank]] = True
-                fallback[act[gn_here]] = True
-                inv = _safe_inv(Nn[gn_here], rank)
-                Nn_inv[gn_here] = inv
-                delta[gn_here] = -np.einsum("puv,pv->pu", inv, ev["gn"][gn_here])
-                cov1[gn_here] = inv
-            ok = e_idx[pd]
-            Binv = np.linalg.inv(bread[pd])
-            delta[ok] = -np.einsum("puv,pv->pu", Binv, grad[pd])
-            cov1[ok] = Binv @ Ns[ok] @ np.swapaxes(Binv, 1, 2)
-        failed[act[bad]] = True
-        active[act[bad]] = False
-        std = np.sqrt(np.clip(np.einsum("pii->pi", cov1), 1e-300, None))
-        ratios = np.abs(delta) / std
-        kmax = np.argmax(np.where(np.isfinite(ratios), ratios, np.inf), axis=1)
-        rmax = ratios[np.arange(len(act)), kmax]
-        omega = ev["omega"]
-        n = ev["n"]
-        last_theta[act], last_frozen[act] = th, frozen[act]
-        for j in np.flatnonzero(~bad):
-            history[act[j]].append({
-                "iteration": it, "level": level,
-                "step": "gauss_newton" if gn[j] else "estimating_equation",
-                "values": th[j].tolist(), "omega": float(omega[j]),
-                "variance_factor": float(omega[j]) / max(int(n[j]) - u, 1),
-                "n_observations": int(n[j]), "max_step_ratio": float(rmax[j]),
-                "max_step_parameter": names[kmax[j]], "overlap_frozen": bool(is_frozen[act[j]])})
-        last_gn[act] = gn
-        ok = ~bad
-        fin = ok & np.all(np.isfinite(delta), axis=1)
-        active[act[ok & ~fin]] = False
-        switch = fin & ~ee[act] & refine & (rmax < lsm.SWITCH_RATIO)
-        ee[act[switch]] = True
-        go = fin & ~switch
-        if stop_shift is None:
-            small = rmax < stop_ratio
-        else:
-            small = np.max(np.abs(delta[:, :2]), axis=1) < stop_shift
-        cand = go & small & (ee[act] | (not refine))
-        same = np.all(ev["unfrozen"] == ev["valid"], axis=1)
-        conv = cand & (same | (refrozen[act] >= lsm.MAX_REFREEZE))
-        converged[act[conv]] = True
-        active[act[conv]] = False
-        refr = cand & ~conv
-        frozen[act[refr]] = ev["unfrozen"][refr]
-        is_frozen[act[refr]] = True
-        refrozen[act[refr]] += 1
-        step = go & ~cand
-        if it == max_iterations:
-            active[act[step]] = False
-            continue
-        s = act[step]
-        theta[s] = th[step] + delta[step]
-        unf = rmax[step] >= lsm.UNFREEZE_RATIO
-        frz = ~unf & (rmax[step] < freeze_ratio)
-        flip = ~unf & ~frz & has_prev[s] & np.any(previous[s] != ev["valid"][step], axis=1)
-        frozen[s[unf]] = True
-        is_frozen[s[unf]] = False
-        vstep = ev["valid"][step]
-        frozen[s[frz]] = vstep[frz]
-        is_frozen[s[frz]] = True
-        frozen[s[flip]] = previous[s[flip]] & vstep[flip]
-        is_frozen[s[flip]] = True
-        previous[s] = vstep
-        has_prev[s] = True
-    return _Runs(theta=last_theta, frozen=last_frozen, converged=converged & ~failed,
-                 failed=failed, phase_fallback=fallback, last_gauss_newton=last_gn,
-                 history=history)
+    values = h_theta.tolist()
+    history = [[{"iteration": int(h_it[p, j]), "level": level,
+                 "step": "gauss_newton" if h_gn[p, j] else "estimating_equation",
+                 "values": values[p][j], "omega": float(h_omega[p, j]),
+                 "variance_factor": float(h_omega[p, j]) / max(int(h_n[p, j]) - u, 1),
+                 "n_observations": int(h_n[p, j]), "max_step_ratio": float(h_rmax[p, j]),
+                 "max_step_parameter": names[h_kmax[p, j]],
+                 "overlap_frozen": bool(h_frozen[p, j])} for j in range(h_len[p])]
+               for p in range(len(theta0))]
+    return _Runs(theta=theta, frozen=frozen, converged=converged, failed=failed,
+                 raises=np.isin(reason, (1, 2)), phase_fallback=fallback,
+                 last_gauss_newton=last_gn, history=history)
 
 
 def _coarse_to_fine(G1: np.ndarray, G2: np.ndarray, *, radiometric: bool, M0: np.ndarray,
@@ -434,8 +208,9 @@ def _coarse_to_fine(G1: np.ndarray, G2: np.ndarray, *, radiometric: bool, M0: np
         run = _iterate(st, theta, names, max_iterations=lsm.COARSE_ITERATIONS,
                        stop_ratio=lsm.COARSE_STOP, freeze_ratio=0.5, level=level,
                        refine=False, stop_shift=lsm.COARSE_STOP_SHIFT * level)
-        # a failed level: the single one raised (skipped there too) or hit a margin (unsure)
-        unsure |= run.failed
+        # a failed level: the single one surely raises (skipped there too), or a margin
+        # was hit (unsure: the single match decides)
+        unsure |= run.failed & ~run.raises
         keep = ~run.failed
         th = run.theta             # as there: the θ of the last evaluation
         keep &= np.all(np.isfinite(th), axis=1)
@@ -445,6 +220,28 @@ def _coarse_to_fine(G1: np.ndarray, G2: np.ndarray, *, radiometric: bool, M0: np
         if radiometric:
             rad[keep] = th[keep, 2:4]
     return c, rad, unsure
+
+
+def _textured(patches1: Sequence[Any], sigma: float) -> np.ndarray:
+    """Where ``lsm.texture_check`` passes for sure (both eigenvalues of the structure tensor
+    of the central-difference gradients above its threshold by the safety factor), for all
+    patches at once; elsewhere (or if the patches do not stack as finite numbers) the check
+    itself decides."""
+    try:
+        G = np.asarray(patches1, dtype=float)
+    except (TypeError, ValueError):
+        return np.zeros(len(patches1), bool)
+    if G.ndim != 3 or min(G.shape[1:]) < 2 or not np.all(np.isfinite(G)):
+        return np.zeros(len(patches1), bool)
+    gy, gx = np.gradient(G, axis=(1, 2))
+    S = np.empty((len(G), 2, 2))
+    S[:, 0, 0] = np.einsum("pij,pij->p", gx, gx)
+    S[:, 1, 1] = np.einsum("pij,pij->p", gy, gy)
+    S[:, 0, 1] = S[:, 1, 0] = np.einsum("pij,pij->p", gx, gy)
+    n = G.shape[1] * G.shape[2]
+    noise = lsm.TEXTURE_FACTOR * n * sigma * sigma * pt.CENTRAL_DIFFERENCE_NOISE
+    tiny = 1e-12 * np.maximum(1.0, np.max(np.abs(G), axis=(1, 2))) ** 2 * n
+    return np.linalg.eigvalsh(S)[:, 0] > SAFETY * np.maximum(noise, tiny)
 
 
 # -- one stack, start to end ------------------------------------------------------------------
@@ -461,13 +258,16 @@ def _match_stack(patches1, patches2, As, ts, rads, options) -> list[lsm.MatchRes
     G2 = np.zeros((P, *np.shape(patches2[0])))
     A0 = np.tile(np.eye(2), (P, 1, 1))
     t0 = np.zeros((P, 2))
+    s_texture = s1 if s1 > 0 else s2
+    textured = _textured(patches1, s_texture)
     for p in range(P):
         try:     # the single match's input checks: a failing pair is matched singly
             g1 = lsm.as_patch(patches1[p], ("patch1",))
             g2 = lsm.as_patch(patches2[p], ("patch2",))
             a = np.asarray(As[p], dtype=float)
             t = np.asarray(ts[p], dtype=float)
-            lsm.texture_check(g1, s1 if s1 > 0 else s2, names, ("patch1",))
+            if not textured[p]:
+                lsm.texture_check(g1, s_texture, names, ("patch1",))
         except (EngineError, TypeError, ValueError):
             ok[p] = False
             continue
@@ -555,9 +355,12 @@ def _ambiguity(results: dict[int, lsm.MatchResult], G1: np.ndarray, G2: np.ndarr
     """``lsm.assess_ambiguity`` for every result, the restarts of all matches together
     (round by round: a second candidate is restarted when the first was not a different
     solution)."""
-    from .ambiguity import assess_steps
-    steps = {k: assess_steps(r, G1[k], G2[k], alpha=alpha, scanned=None if scanned is None
-                             else (scanned[0][k], scanned[1])) for k, r in results.items()}
+    from .ambiguity import assess_steps, local_maxima, scan
+    if results and scanned is None:
+        scanned = scan(G1, G2)
+    peaks = local_maxima(scanned[0]) if results else None
+    steps = {k: assess_steps(r, G1[k], G2[k], alpha=alpha, scanned=(scanned[0][k], scanned[1]),
+                             peaks=peaks[k]) for k, r in results.items()}
     pending: dict[int, tuple[np.ndarray, np.ndarray]] = {}
 
     def advance(k: int, sent: Any) -> None:
@@ -602,6 +405,14 @@ def _single_statistics(st: _Stack, run: _Runs, k: int, names: list[str],
                                stop_ratio=o["stop_ratio"])
     except EngineError as exc:
         return exc
+
+
+def _condition(A: np.ndarray, det: float) -> float:
+    """The 2-norm condition number of the 2×2 matrix A (det > 0): s_max / s_min from
+    s_max² + s_min² = ‖A‖_F², s_max s_min = det."""
+    f = float(np.sum(A * A))
+    s_max2 = 0.5 * (f + np.sqrt(max(f * f - 4 * det * det, 0.0)))
+    return s_max2 / det
 
 
 class _Diagnoses:
@@ -658,76 +469,45 @@ def _statistics(st: _Stack, run: _Runs, good: np.ndarray, names: list[str],
     check is left to the single match (which raises the error)."""
     if good.size == 0:
         return {}
-    ev = st.evaluate(good, run.theta[good], run.frozen[good])
     ug, u = st.ug, st.u
     s1, s2 = st.sigma
-    e, J, Jn, W, valid, var = ev["e"], ev["J"], ev["Jn"], ev["W"], ev["valid"], ev["var"]
+    lo, hi = pt.support_margin(st.interpolation)
     # a Gauss–Newton last step: the estimate is the least squares one with J_n, its
     # statistics too (as there)
-    J = np.where(run.last_gauss_newton[good][:, None, None], Jn, J)
-    n = ev["n"]
-    WJs, WJn = J * W[..., None], Jn * W[..., None]
-    bread = _normal(J, None, WJn)
-    Ns = _normal(J, None, WJs)
-    lam = _relative_eigenvalue(bread, Ns)
-    ok = (lam > lsm.INDEFINITE_TOL * SAFETY) & ~ev["bad"] & _rank_ok(Ns)
-    Binv = _safe_inv(bread, ok)
-    Bt = np.swapaxes(Binv, 1, 2)
-    if st.interpolation_aware:
-        both = np.concatenate([WJs, WJn], -1)                      # P×N×2U
-        cx, cy = pt.centre(st.G2.shape[1:])
-        p2 = ev["p2"]
-        gram = lsm_kernels.interpolation_gram(
-            st.G2.shape[1:], np.ascontiguousarray(p2[..., 0] + cx),
-            np.ascontiguousarray(p2[..., 1] + cy), np.ascontiguousarray(W),
-            np.ascontiguousarray(both), st.interpolation == "bicubic")   # (Φᵀ·)ᵀ(Φᵀ·)
-        al1 = ev["al1"]
-        Mmat = s2 ** 2 * gram + ((al1 * s1) ** 2)[:, None, None] * _normal(both, None, both)
-        Mss, Msn = Mmat[:, :u, :u], Mmat[:, :u, u:]
-        cov = Binv @ Mss @ Bt
-        cov = 0.5 * (cov + np.swapaxes(cov, 1, 2))
-        Nn = _normal(Jn, None, WJn)
-        r_eff = n - 2 * np.einsum("pii->p", Binv @ Msn) + np.einsum("pij,pji->p", Nn, cov)
-    else:
-        cov = Binv @ Ns @ Bt
-        cov = 0.5 * (cov + np.swapaxes(cov, 1, 2))
-        r_eff = (n - u).astype(float)
-    omega = np.einsum("pn,pn->p", W * e, e)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        vf = omega / r_eff
-    ok &= np.isfinite(r_eff) & (r_eff > 0) & np.isfinite(vf) & (vf >= 0)
-    Ninv = _safe_inv(Ns, ok)
+    ok, cov, r_eff, vf, omega, n, kappa, e, var, W, h, valid = lsm_kernels.statistics_stack(
+        st.G1_flat, st.smooth1_grid, st.G2, st.X, np.ascontiguousarray(st.M0, dtype=float),
+        st.M0x_kernel, np.asarray(good, dtype=np.int64),
+        np.ascontiguousarray(run.theta[good]), np.ascontiguousarray(run.frozen[good]),
+        np.ascontiguousarray(run.last_gauss_newton[good]), float(s1), float(s2),
+        KIND_CODES[st.kind], st.radiometric, st.interpolation == "bicubic",
+        st.interpolation_aware, ug, lo, hi, pt.INSIDE_TOLERANCE, lsm.MIN_OVERLAP,
+        lsm.INDEFINITE_TOL * SAFETY, RANK_SAFETY * RANK_RTOL)
     w = np.sqrt(W)
-    Jw = J * w[..., None]
-    h = np.einsum("pnu,pnu->pn", Jw @ Ninv, Jw)
-    d = np.sqrt(np.einsum("pii->pi", Ns))
-    scaled = Ns / d[:, :, None] / d[:, None, :]
-    lam_s = np.linalg.eigvalsh(np.where(np.isfinite(scaled), scaled, 0.0))
-    with np.errstate(divide="ignore", invalid="ignore"):
-        kappa = lam_s[:, -1] / lam_s[:, 0]
     values = run.theta[good]
-    cov_full = 0.5 * (cov + np.swapaxes(cov, 1, 2))
+    cov_full = cov
     out: dict[int, lsm.MatchResult] = {}
     diagnoses = _Diagnoses(e, var, h)
+    t_inside = pt.inside(st.G2.shape[1:], values[:, 4:6] if st.kind == "affine"
+                         else values[:, :2], st.interpolation)
     for j in np.flatnonzero(ok):
         k = int(good[j])
         vals = values[j]
         cf = cov_full[j]
         if st.kind == "affine":
             A = np.array([[vals[0], vals[2]], [vals[1], vals[3]]])
-            t, it_t = vals[4:6].copy(), [4, 5]
+            t, it_t = vals[4:6].copy(), 4
         else:
             A = (vals[2] if st.kind == "shift_scale" else 1.0) * A0[k]
-            t, it_t = vals[:2].copy(), [0, 1]
+            t, it_t = vals[:2].copy(), 0
         a, b = (vals[ug], vals[ug + 1]) if st.radiometric else (1.0, 0.0)
-        if not (np.linalg.det(A) > 1e-6 * SAFETY and np.linalg.cond(A) < lsm.MAX_CONDITION
-                / SAFETY):        # (these checks fail in the single match: its error)
-            continue
+        det = A[0, 0] * A[1, 1] - A[0, 1] * A[1, 0]
+        if not (det > 1e-6 * SAFETY and _condition(A, det) < lsm.MAX_CONDITION / SAFETY):
+            continue      # (these checks fail in the single match: its error)
         if st.radiometric:
             sa = float(np.sqrt(max(cf[ug, ug] * max(vf[j], 1.0), 0.0)))
             if not a > SAFETY * lsm.CONTRAST_Z * sa:
                 continue
-        if not pt.inside(st.G2.shape[1:], t[None, :], st.interpolation)[0]:
+        if not t_inside[j]:
             continue
         dg = np.diag(cf)
         if not (np.all(dg >= 0) and np.all(np.isfinite(np.sqrt(dg)))
@@ -747,7 +527,7 @@ def _statistics(st: _Stack, run: _Runs, good: np.ndarray, names: list[str],
                      "mean_redundancy_number": float(r_i.mean())}
         main = run.history[k]
         hist = history[k] + main
-        pc = cf[np.ix_(it_t, it_t)]
+        pc = cf[it_t:it_t + 2, it_t:it_t + 2].copy()
         vfac = VarianceFactor(estimate=vj, redundancy=round(float(r_eff[j])),
                               omega=vj * float(r_eff[j]), test=test)
         summary = summarize(diagnoses.of(j, m, float(kappa[j])), vfac, False)
