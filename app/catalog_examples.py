@@ -129,7 +129,7 @@ DESIGN_EXAMPLES: dict[str, tuple[str, dict]] = {
     "line2d": ("Line: five planned points 1 m apart, planned φ and d",
                {"points": rounded(np.c_[np.arange(5.0), 0.5 * np.arange(5.0) + 1]),
                 "covariance": {"sigma": 0.01},
-                "parameters": {"phi": float(np.arctan2(1, -0.5)),
+                "start": {"phi": float(np.arctan2(1, -0.5)),
                                "d": float(1 / np.hypot(1, 0.5))}}),
     "ellipse2d": ("Ellipse: ten planned points over 270°",
                   {"points": rounded(np.c_[412 + 86 * np.cos(np.linspace(0, 4.7, 10)),

@@ -261,7 +261,7 @@ def design_explicit(model: str, variables: Mapping[str, Sequence[float]] | None,
     for what, a in (("model", f), ("Jacobian of the model", J)):
         if not np.all(np.isfinite(a)):
             raise NonFiniteResult(f"the {what} is not finite at the planned parameters",
-                                  path=("parameters",))
+                                  path=("start",))
     factor = LeastSquaresFactor(cov.whiten(np.array(J, dtype=float)), names,
                                 path=("parameters",))
     return design_from_factor(factor, cov, groups, names=names, values=x,
@@ -289,11 +289,11 @@ def design_gauss_helmert(block: ObservationBlock | Sequence[ObservationBlock], p
     space = space or ParameterSpace.euclidean_space(x.size)
     if x.size != space.size:
         raise InvalidInput(f"{x.size} planned values for {space.size} parameter components",
-                           path=("parameters",))
+                           path=("start",))
     try:
         x = space.normalise(x)
     except ValueError as exc:
-        raise InvalidInput(str(exc), path=("parameters",)) from exc
+        raise InvalidInput(str(exc), path=("start",)) from exc
     names = parameter_names_for(space.report_size, parameter_names)
     interest = interest_indices(names, parameters_of_interest)
     parts = []
@@ -315,7 +315,7 @@ def design_gauss_helmert(block: ObservationBlock | Sequence[ObservationBlock], p
         if np.max(np.abs(h)) > 1e-8 * max(1.0, float(np.max(np.abs(x)))):
             raise InvalidInput("the planned parameters violate the parameter constraints "
                                f"(largest |h| = {np.max(np.abs(h)):.3g})",
-                               path=("parameters",))
+                               path=("start",))
     redundancy = n_pts * c - space.tangent_size + H
     if redundancy < 0:
         raise NotEnoughObservations(f"{n_pts * c} constraints cannot determine "

@@ -29,7 +29,7 @@ MONTE_CARLO_IMPLICIT_EXAMPLE = {
         "constraint": "(x-xc)**2+(y-yc)**2-r**2",
         "observed": {"x": [4.954, 3.032, -0.127, -0.972, 0.965, 3.909],
                      "y": [1.522, 3.846, 3.111, 0.467, -1.809, -1.291]},
-        "parameters": {"xc": 2, "yc": 1, "r": 3},
+        "start": {"xc": 2, "yc": 1, "r": 3},
         "covariance": {"sigma": 0.02}},
     "samples": 100, "seed": 7}
 MONTE_CARLO_CATALOG_EXAMPLE = {

@@ -5,9 +5,18 @@ reports the JSON path of the offending field."""
 
 from __future__ import annotations
 
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any, ClassVar, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, PlainValidator, WithJsonSchema, model_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    GetJsonSchemaHandler,
+    PlainValidator,
+    WithJsonSchema,
+    model_validator,
+)
+from pydantic_core import CoreSchema, PydanticCustomError
 
 from .units import Units
 
@@ -60,6 +69,65 @@ class StrictModel(BaseModel):
     """Request models reject unknown fields, so typos are reported instead of ignored."""
 
     model_config = ConfigDict(extra="forbid")
+
+
+REMOVED_IN = "0.3.0"
+"""The version that drops the deprecated field names of 0.2.0 (docs/api-conventions.md:
+a renamed field keeps its old name as an accepted alias for one minor version)."""
+
+
+class Renamed(StrictModel):
+    """A request model some of whose fields were renamed: ``RENAMED`` maps each deprecated
+    name to its canonical name. The old name is still accepted (and listed in the schema as a
+    ``deprecated`` property) for one minor version; a body giving both names is refused with a
+    422. The old name also reads the new field as a Python attribute, for the callers in
+    ``app/`` not yet moved to the new name."""
+
+    RENAMED: ClassVar[dict[str, str]] = {}
+
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        super().__init_subclass__(**kwargs)
+        for old, new in cls.__dict__.get("RENAMED", {}).items():
+            setattr(cls, old, property(lambda self, new=new: getattr(self, new),
+                                       doc=f"Deprecated: `{new}`."))
+
+    @model_validator(mode="before")
+    @classmethod
+    def _deprecated_names(cls, data: Any) -> Any:
+        if not isinstance(data, dict) or not any(old in data for old in cls.RENAMED):
+            return data
+        data = dict(data)
+        for old, new in cls.RENAMED.items():
+            if old not in data:
+                continue
+            if new in data:
+                raise PydanticCustomError(
+                    "renamed_field_twice", "`{old}` is the deprecated name of `{new}` (until "
+                    "{removed}): give `{new}` only, not both",
+                    {"old": old, "new": new, "removed": REMOVED_IN})
+            data[new] = data.pop(old)
+        return data
+
+    @classmethod
+    def __get_pydantic_json_schema__(cls, core_schema: CoreSchema,
+                                     handler: GetJsonSchemaHandler) -> dict[str, Any]:
+        schema = handler(core_schema)
+        target = handler.resolve_ref_schema(schema)
+        properties = target.get("properties", {})
+        for old, new in cls.RENAMED.items():
+            if new not in properties or old in properties:
+                continue
+            properties[old] = {**properties[new], "deprecated": True,
+                               "description": f"Deprecated name of `{new}` (accepted until "
+                                              f"{REMOVED_IN}; give one of the two)."}
+            properties[old].pop("title", None)
+            properties[old].pop("default", None)
+            rules = target.setdefault("allOf", [])
+            rules.append(at_most_one(old, new))
+            if new in target.get("required", []):
+                target["required"].remove(new)
+                rules.append({"anyOf": [{"required": [new]}, {"required": [old]}]})
+        return schema
 
 
 def given(name: str, unset: dict[str, list[Any]] | None = None) -> dict[str, Any]:

@@ -4,7 +4,7 @@ AIC / MDL and the description length of Förstner ch. 1.7 (``engine.model_select
 
 from __future__ import annotations
 
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any, ClassVar, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
@@ -13,6 +13,7 @@ from .common import (
     Covariance,
     FiniteFloat,
     Groups,
+    Renamed,
     StrictModel,
     TestOptions,
     Vector,
@@ -31,11 +32,11 @@ EXPRESSION_EXAMPLE = {
     "observations": [1.0, 1.365, 1.886, 2.605, 3.577, 4.7, 6.103, 7.717, 9.375, 11.319],
     "covariance": {"sigma": 0.05},
     "candidates": [
-        {"name": "line", "model": "a + b*t", "parameters": {"a": 0, "b": 1}},
+        {"name": "line", "model": "a + b*t", "start": {"a": 0, "b": 1}},
         {"name": "parabola", "model": "a + b*t + c*t**2",
-         "parameters": {"a": 0, "b": 1, "c": 0}},
+         "start": {"a": 0, "b": 1, "c": 0}},
         {"name": "cubic", "model": "a + b*t + c*t**2 + d*t**3",
-         "parameters": {"a": 0, "b": 1, "c": 0, "d": 0}},
+         "start": {"a": 0, "b": 1, "c": 0, "d": 0}},
     ],
 }
 
@@ -71,11 +72,13 @@ class _CompareOptions(StrictModel):
                                                         "estimation document.")
 
 
-class ExpressionCandidate(StrictModel):
+class ExpressionCandidate(Renamed):
+    RENAMED: ClassVar[dict[str, str]] = {"parameters": "start"}
+
     name: Name = Field(description="Distinct name of the candidate.")
     model: Annotated[str, Field(min_length=1, max_length=2000)] = Field(
         description="Explicit model f(parameters, variables) predicting each observation.")
-    parameters: dict[str, FiniteFloat] = Field(description="Parameters with start values.")
+    start: dict[str, FiniteFloat] = Field(description="Parameters with start values.")
 
 
 class ExpressionCompareRequest(_CompareOptions):

@@ -6,7 +6,7 @@ variance factor: they need observations."""
 
 from __future__ import annotations
 
-from typing import Annotated, Literal
+from typing import Annotated, ClassVar, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
@@ -18,6 +18,7 @@ from .common import (
     Groups,
     Matrix,
     ParametersOfInterest,
+    Renamed,
     StrictModel,
     TestOptions,
     Vector,
@@ -47,7 +48,7 @@ LINEAR_DESIGN_EXAMPLE = {
 EXPLICIT_DESIGN_EXAMPLE = {
     "model": "b1*(1-exp(-b2*x))",
     "variables": {"x": [77.6, 141.1, 239.9, 332.8, 434.8, 536.8, 689.1]},
-    "parameters": {"b1": 240, "b2": 5.5e-4},
+    "start": {"b1": 240, "b2": 5.5e-4},
     "covariance": {"sigma": 0.1},
 }
 
@@ -56,7 +57,7 @@ IMPLICIT_DESIGN_EXAMPLE = {
     "constraint": "(x-xc)**2+(y-yc)**2-r**2",
     "observed": {"x": [5.0, 3.5, 0.5, -1.0, 0.5, 3.5],
                  "y": [1.0, 3.598076, 3.598076, 1.0, -1.598076, -1.598076]},
-    "parameters": {"xc": 2, "yc": 1, "r": 3},
+    "start": {"xc": 2, "yc": 1, "r": 3},
     "covariance": {"sigma": 0.02},
 }
 
@@ -77,10 +78,12 @@ class DesignLinearRequest(StrictModel):
     options: TestOptions | None = None
 
 
-class DesignExpressionRequest(StrictModel):
+class DesignExpressionRequest(Renamed):
     """A formula at planned parameter values: explicit ``model`` (one planned observation per
     row of ``variables``) or implicit ``constraint`` (planned points in ``observed``, which
     should lie on the model)."""
+
+    RENAMED: ClassVar[dict[str, str]] = {"parameters": "start"}
 
     model_config = ConfigDict(extra="forbid", json_schema_extra=schema_rules(
         {"oneOf": [{"allOf": [given("model"), absent("constraint"), absent("observed"),
@@ -107,8 +110,8 @@ class DesignExpressionRequest(StrictModel):
                                                                  "planned values of the "
                                                                  "observed variables, one "
                                                                  "list per name.")
-    parameters: dict[str, FiniteFloat] = Field(description="Parameters with their planned "
-                                                           "values (the linearisation point).")
+    start: dict[str, FiniteFloat] = Field(description="Parameters with their planned values "
+                                                      "(the linearisation point).")
     covariance: ExpressionCovariance | None = None
     groups: Groups = None
     parameters_of_interest: ParametersOfInterest = None
@@ -147,13 +150,15 @@ class DesignExpressionRequest(StrictModel):
         return self
 
 
-class DesignPointsRequest(StrictModel):
+class DesignPointsRequest(Renamed):
     """Planned points on a catalog model, with their uncertainty."""
+
+    RENAMED: ClassVar[dict[str, str]] = {"parameters": "start"}
 
     points: list[Vector] = Field(min_length=1, description="Planned points, each [x, y] (or "
                                                            "[x, y, z]), lying on the model.")
     covariance: PointCovariance | None = None
-    parameters: dict[str, FiniteFloat] | None = Field(
+    start: dict[str, FiniteFloat] | None = Field(
         None, description="Planned parameters by name (all of them). Omitted: the fit of the "
                           "planned points (which lie on the model, so the fit reproduces "
                           "them); `extras.parameters_from` says which.")
@@ -161,7 +166,7 @@ class DesignPointsRequest(StrictModel):
     options: TestOptions | None = None
 
 
-class DesignTransformRequest(StrictModel):
+class DesignTransformRequest(Renamed):
     """Planned pairs: source points and where the planned transformation maps them."""
 
     source: list[Vector] = Field(min_length=1, description="Planned source points.")
@@ -175,13 +180,17 @@ class DesignTransformRequest(StrictModel):
 
 
 class DesignTransform2DRequest(DesignTransformRequest):
-    kind: Literal["rigid", "similarity", "affine", "homography"]
+    RENAMED: ClassVar[dict[str, str]] = {"kind": "model"}
+
+    model: Literal["rigid", "similarity", "affine", "homography"]
 
 
 class DesignTransform3DRequest(DesignTransformRequest):
     model_config = ConfigDict(extra="forbid", json_schema_extra=schema_rules(
         any_of_nonempty("source", "planes")))
-    kind: Literal["rigid", "similarity", "affine"]
+    RENAMED: ClassVar[dict[str, str]] = {"kind": "model"}
+
+    model: Literal["rigid", "similarity", "affine"]
     source: list[Vector] = Field(default_factory=list, description="Planned source points; "
                                                                    "may be empty with planes.")
     target: list[Vector] = Field(default_factory=list, description="Their images under the "

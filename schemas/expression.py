@@ -7,7 +7,7 @@ observation vector is point-major, l = [x_0, y_0, x_1, y_1, …] for ``observed 
 
 from __future__ import annotations
 
-from typing import Annotated
+from typing import Annotated, ClassVar
 
 from pydantic import ConfigDict, Field, model_validator
 
@@ -17,6 +17,7 @@ from .common import (
     FiniteFloat,
     Groups,
     ParametersOfInterest,
+    Renamed,
     StrictModel,
     Vector,
     absent,
@@ -35,7 +36,7 @@ EXPLICIT_EXAMPLE = {
     "model": "b1*(1-exp(-b2*x))",
     "variables": {"x": [77.6, 141.1, 239.9, 332.8, 434.8, 536.8, 689.1]},
     "observations": [10.07, 17.94, 29.61, 40.02, 50.76, 61.01, 75.47],
-    "parameters": {"b1": 500, "b2": 1e-4},
+    "start": {"b1": 500, "b2": 1e-4},
     "covariance": {"sigma": 0.1},
 }
 
@@ -44,7 +45,7 @@ IMPLICIT_EXAMPLE = {
     "constraint": "(x-xc)**2+(y-yc)**2-r**2",
     "observed": {"x": [4.954, 3.032, -0.127, -0.972, 0.965, 3.909],
                  "y": [1.522, 3.846, 3.111, 0.467, -1.809, -1.291]},
-    "parameters": {"xc": 1.5, "yc": 0.5, "r": 2.5},
+    "start": {"xc": 1.5, "yc": 0.5, "r": 2.5},
     "covariance": {"per_variable": {"x": {"sigma": 0.02}, "y": {"sigma": 0.02}}},
 }
 
@@ -56,7 +57,7 @@ IMPLICIT_SNOOPING_EXAMPLE = {
                        3.1242, 4.3054, 5.6767, 6.8862, 7.6932],
                  "y": [1.9915, 2.6535, 3.1773, 3.4597, 3.6151, 3.1722, 2.6464, 1.9955, 1.3391,
                        0.8307, 0.5385, 0.5363, 0.84, 1.3611]},
-    "parameters": {"xc": 4.8, "yc": 2.1, "a": 2.8, "b": 1.6},
+    "start": {"xc": 4.8, "yc": 2.1, "a": 2.8, "b": 1.6},
     "covariance": {"per_variable": {"x": {"sigma": 0.01}, "y": {"sigma": 0.01}}},
     "options": {"outliers": "snooping"},
 }
@@ -95,8 +96,10 @@ class ExpressionCovariance(Covariance):
         return self
 
 
-class ExpressionFitRequest(StrictModel):
+class ExpressionFitRequest(Renamed):
     """Fit a formula by least squares: ``model`` (explicit) or ``constraint`` (implicit)."""
+
+    RENAMED: ClassVar[dict[str, str]] = {"parameters": "start"}
 
     model_config = ConfigDict(extra="forbid", json_schema_extra=schema_rules(
         {"oneOf": [{"allOf": [given("model"), absent("constraint"), given("observations"),
@@ -122,7 +125,7 @@ class ExpressionFitRequest(StrictModel):
         None, min_length=1, description="Implicit models: the observed"
                                                                  " variables, one list per "
                                                                  "name (one value per point).")
-    parameters: dict[str, FiniteFloat] = Field(description="Parameters with their start values.")
+    start: dict[str, FiniteFloat] = Field(description="Parameters with their start values.")
     covariance: ExpressionCovariance | None = None
     groups: Groups = None
     parameters_of_interest: ParametersOfInterest = None

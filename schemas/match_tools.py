@@ -6,7 +6,7 @@ engine, which names the offending field."""
 
 from __future__ import annotations
 
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any, ClassVar, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
@@ -15,6 +15,7 @@ from .common import (
     Matrix,
     PositiveFloat,
     Probability,
+    Renamed,
     StrictModel,
     Vector,
     at_most_one,
@@ -285,8 +286,10 @@ class SurfaceSlopeResponse(_Response):
 
 
 # -- noise suppression (ch. 32) -----------------------------------------------------------------
-class NoiseSuppressionRequest(StrictModel):
+class NoiseSuppressionRequest(Renamed):
     """A smoothing or derivative filter applied to white noise."""
+
+    RENAMED: ClassVar[dict[str, str]] = {"sigma_noise": "sigma_n"}
 
     filter: Literal["box", "binomial", "gaussian", "kernel"] = Field(
         description="box R_m (m taps), binomial B_m (order m: m + 1 taps), gaussian (sampled, "
@@ -302,7 +305,7 @@ class NoiseSuppressionRequest(StrictModel):
                                                    "(as scipy.ndimage).")
     kernel: Vector | Matrix | None = Field(None, description="filter = kernel: the kernel "
                                                              "(vector for 1D, matrix for 2D).")
-    sigma_noise: FiniteFloat | None = Field(None, description="σ_n of the white noise; the "
+    sigma_n: FiniteFloat | None = Field(None, description="σ_n of the white noise; the "
                                                               "answer adds σ_n̄ = c σ_n.")
 
 
@@ -323,7 +326,9 @@ class NoiseSuppressionResponse(_Response):
     width: float | None = Field(description="Spatial standard deviation of the kernel (σ_R, "
                                             "σ_B or σ).")
     approximation: NoiseApproximation | None = None
-    sigma_noise: float | None = None
+    sigma_n: float | None = Field(None, description="σ_n of the request (given there).")
+    sigma_noise: float | None = Field(None, deprecated=True,
+                                      description="Deprecated name of `sigma_n` (until 0.3.0).")
     sigma_filtered: float | None = None
     kernel_1d: list[list[float]] | None = Field(None, description="The 1D kernel factor(s) "
                                                                   "(up to 1001 taps).")
@@ -366,7 +371,7 @@ SLOPE_GENERAL_EXAMPLE: dict[str, Any] = {"general": {
     "base": [1.0, 0.05, 0.0], "point1": [0.05, -0.02], "point2": [-0.149091, -0.027158],
     "covariance": _diag([1e-6, 1e-6, 1e-6, 1e-6])}}
 NOISE_GAUSS_EXAMPLE: dict[str, Any] = {"filter": "gaussian", "dimension": 2, "sigma": 1.7,
-                                       "derivative": "laplacian", "sigma_noise": 2.0}
+                                       "derivative": "laplacian", "sigma_n": 2.0}
 NOISE_BINOMIAL_EXAMPLE: dict[str, Any] = {"filter": "binomial", "dimension": 1, "size": 4}
 NOISE_KERNEL_EXAMPLE: dict[str, Any] = {"filter": "kernel", "dimension": 2, "kernel": [
     [3 / 32, 10 / 32, 3 / 32], [0.0, 0.0, 0.0], [-3 / 32, -10 / 32, -3 / 32]]}

@@ -7,7 +7,7 @@ coordinates into patch 2: T(x) = A x + t; grey values g₂(T(x)) = contrast·g�
 
 from __future__ import annotations
 
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any, ClassVar, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, WithJsonSchema, model_validator
 
@@ -17,6 +17,7 @@ from .common import (
     NonNegativeFloat,
     PositiveFloat,
     Probability,
+    Renamed,
     StrictModel,
     Vector,
     at_most_one,
@@ -87,7 +88,9 @@ class Approximation(StrictModel):
         return self
 
 
-class LsmRequest(StrictModel):
+class LsmRequest(Renamed):
+    RENAMED: ClassVar[dict[str, str]] = {"parameters": "model"}
+
     patch1: Patch
     patch2: Patch
     mode: Literal["asymmetric", "symmetric"] = Field(
@@ -96,7 +99,7 @@ class LsmRequest(StrictModel):
                                  "differ in size. `symmetric`: both patches move half-way "
                                  "(Sym-LSM, Förstner ch. 28); equal sizes; swapping the patches "
                                  "gives the inverse transformation.")
-    parameters: Literal["shift", "shift_scale", "affine"] = Field(
+    model: Literal["shift", "shift_scale", "affine"] = Field(
         "affine", description="`shift`: tx, ty (A fixed at the approximation); `shift_scale`:"
                               " tx, ty, scale (A = scale·A_approx); `affine`: a11, a21, a12, "
                               "a22, tx, ty (column-wise).")
@@ -148,9 +151,11 @@ class LsmRequest(StrictModel):
         return self
 
 
-class PrecisionRequest(StrictModel):
+class PrecisionRequest(Renamed):
+    RENAMED: ClassVar[dict[str, str]] = {"parameters": "model"}
+
     patch: Patch
-    parameters: Literal["shift", "shift_scale", "affine"] = "shift"
+    model: Literal["shift", "shift_scale", "affine"] = "shift"
     radiometric: bool = True
     sigma_n: NonNegativeFloat | None = Field(
         None, description="Noise σ of this patch (omitted: estimated from it).")
@@ -297,9 +302,11 @@ class Keypoint(StrictModel):
         return self
 
 
-class MatchPointsRequest(StrictModel):
+class MatchPointsRequest(Renamed):
     """Least squares matching of many keypoints of an image pair, each exactly as
     `POST /v1/match/lsm` would match the two patches cut around it."""
+
+    RENAMED: ClassVar[dict[str, str]] = {"parameters": "model"}
 
     image1: Patch
     image2: Patch
@@ -310,7 +317,7 @@ class MatchPointsRequest(StrictModel):
         5, description="Asymmetric mode: patch 2 is larger by this many pixels on each side "
                        "(the search window). Symmetric mode: patch 2 has the size of patch 1.")
     mode: Literal["asymmetric", "symmetric"] = "asymmetric"
-    parameters: Literal["shift", "shift_scale", "affine"] = "affine"
+    model: Literal["shift", "shift_scale", "affine"] = "affine"
     radiometric: bool = True
     sigma_n: NonNegativeFloat | SigmaPair | None = Field(
         None, description="As in `/v1/match/lsm`: the grey-value noise of image 1 and 2.")

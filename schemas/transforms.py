@@ -3,7 +3,7 @@ point pairs with the uncertainty of both point sets, and optional points to tran
 
 from __future__ import annotations
 
-from typing import Annotated, Literal
+from typing import Annotated, ClassVar, Literal
 
 from pydantic import ConfigDict, Field, model_validator
 
@@ -11,6 +11,7 @@ from .catalog import CatalogOptions, PointCovariance
 from .common import (
     Matrix,
     ParametersOfInterest,
+    Renamed,
     StrictModel,
     Vector,
     any_of_nonempty,
@@ -18,7 +19,7 @@ from .common import (
 )
 
 
-class TransformRequest(StrictModel):
+class TransformRequest(Renamed):
     """Pairs (source_i, target_i) with target_i = T(source_i); each pair is one observation
     group of the self-diagnosis."""
 
@@ -45,7 +46,9 @@ class TransformRequest(StrictModel):
 
 
 class Transform2DRequest(TransformRequest):
-    kind: Literal["rigid", "similarity", "affine", "homography"] = Field(
+    RENAMED: ClassVar[dict[str, str]] = {"kind": "model"}
+
+    model: Literal["rigid", "similarity", "affine", "homography"] = Field(
         description="rigid (angle, tx, ty); similarity (a, b, c, d of Förstner (6.62)); affine "
                     "(a11, a12, a21, a22, tx, ty); homography (unit 3×3 H, 8 degrees of "
                     "freedom).")
@@ -70,7 +73,9 @@ class PlanePair(StrictModel):
 class Transform3DRequest(TransformRequest):
     model_config = ConfigDict(extra="forbid", json_schema_extra=schema_rules(
         any_of_nonempty("source", "planes")))
-    kind: Literal["rigid", "similarity", "affine"] = Field(
+    RENAMED: ClassVar[dict[str, str]] = {"kind": "model"}
+
+    model: Literal["rigid", "similarity", "affine"] = Field(
         description="rigid (rotation, translation); similarity (rotation, translation, "
                     "scale); affine (3×3 matrix and translation).")
     source: list[Vector] = Field(default_factory=list, description=(

@@ -132,7 +132,7 @@ def _kernel2d(r):
 def test_exact_factor_against_filtered_white_noise(request_kw, dim):
     rng = np.random.default_rng(32)
     sigma_n = 2.0
-    r = noise_suppression(dimension=dim, sigma_noise=sigma_n, **request_kw)
+    r = noise_suppression(dimension=dim, sigma_n=sigma_n, **request_kw)
     K = _kernel2d(r) if dim == 2 else np.asarray(r["kernel_1d"][0])
     noise = rng.normal(0, sigma_n, (400, 400) if dim == 2 else 200_000)
     out = signal.fftconvolve(noise, K, mode="valid")
@@ -178,7 +178,7 @@ def test_errors():
         (dict(filter="box", dimension=1, size=0), ("size",)),
         (dict(filter="kernel", dimension=2, kernel=[1.0, 2.0]), ("kernel",)),
         (dict(filter="gaussian", dimension=1, sigma=1.0, truncate=0.1), ("truncate",)),
-        (dict(filter="box", dimension=1, size=3, sigma_noise=-1.0), ("sigma_noise",)),
+        (dict(filter="box", dimension=1, size=3, sigma_n=-1.0), ("sigma_n",)),
     ]
     for kw, path in cases:
         with pytest.raises(InvalidInput) as info:

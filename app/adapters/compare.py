@@ -32,7 +32,7 @@ def expression_candidates(req: ExpressionCompareRequest
 
     def fitter(c):
         return lambda: ExplicitProblem(c.model, req.variables or {}, req.observations,
-                                       c.parameters, covariance=cov, groups=grp, options=opts,
+                                       c.start, covariance=cov, groups=grp, options=opts,
                                        max_iterations=req.max_iterations,
                                        tolerance=req.tolerance).estimate()
 

@@ -61,13 +61,13 @@ def plan_expression(req: DesignExpressionRequest) -> Design:
              else req.n_observations)
         grp = convert.groups(n, req.groups) if n is not None else None
         cov = convert.covariance(req.covariance, n, grp) if n is not None else None
-        return design_explicit(req.model, req.variables, req.parameters,
+        return design_explicit(req.model, req.variables, req.start,
                                n_observations=req.n_observations, covariance=cov, groups=grp,
                                **common)
     names, n_points = convert.implicit_layout(req.observed)
     grp = Groups.uniform(n_points, len(names))
     cov = convert.implicit_covariance(req.covariance, names, n_points, grp)
-    return design_implicit(req.constraint, req.observed, req.parameters,
+    return design_implicit(req.constraint, req.observed, req.start,
                            variables=req.variables, covariance=cov,
                            parameter_constraints=req.parameter_constraints,
                            unit_vectors=req.unit_vectors, **common)
@@ -78,7 +78,7 @@ def plan_points(name: str, req: DesignPointsRequest) -> Design:
     model, fit = catalog_model(name)
     P = as_points(req.points, model.point_dim)
     cov = point_covariance(req.covariance, len(P), model.point_dim)
-    planned = by_name(model, req.parameters, "parameters", "planned values")
+    planned = by_name(model, req.start, "start", "planned values")
     return design_point_model(model, P, cov, parameters=planned,
                               fit=fit, options=convert.options(req.options),
                               parameters_of_interest=req.parameters_of_interest)
@@ -95,7 +95,7 @@ def plan_pairs(model, req: DesignTransformRequest) -> Design:
 
 
 def plan_pairs3d(req: DesignTransform3DRequest) -> Design:
-    model = transform3d.model_for(req.kind)
+    model = transform3d.model_for(req.model)
     if req.planes is None:
         return plan_pairs(model, req)
     inputs = pairs_and_planes(req)

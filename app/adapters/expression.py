@@ -21,13 +21,13 @@ def expression_problem(req: ExpressionFitRequest) -> ExplicitProblem | ImplicitP
         grp = convert.groups(n, req.groups)
         cov = convert.covariance(req.covariance, n, grp)
         return ExplicitProblem(req.model, req.variables or {}, req.observations,
-                               req.parameters, covariance=cov, groups=grp, **common)
+                               req.start, covariance=cov, groups=grp, **common)
     names, n_points = convert.implicit_layout(req.observed)
     n_obs = n_points * len(names)
     grp = (convert.groups(n_obs, req.groups) if req.groups is not None
            else Groups.uniform(n_points, len(names)))
     cov = convert.implicit_covariance(req.covariance, names, n_points, grp)
-    return ImplicitProblem(req.constraint, req.observed, req.parameters,
+    return ImplicitProblem(req.constraint, req.observed, req.start,
                            variables=req.variables, covariance=cov, groups=grp,
                            parameter_constraints=req.parameter_constraints,
                            unit_vectors=req.unit_vectors, **common)

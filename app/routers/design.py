@@ -109,13 +109,13 @@ for _entry in POINT_MODELS.values():
 # -- transformations ------------------------------------------------------------------------------
 _src2 = [[-7.0, 7.0], [1.0, 1.0], [2.0, 2.0], [-1.0, -2.0], [-2.0, -1.0]]
 TRANSFORM2D_EXAMPLE = {
-    "kind": "similarity", "source": _src2,
+    "model": "similarity", "source": _src2,
     "target": rounded(np.asarray(_src2) @ np.array([[1.5, -1.0], [1.0, 1.5]]).T + [2.0, -1.0]),
     "target_covariance": {"sigma": 0.01}, "parameters_of_interest": ["c", "d"]}
 _src3 = [[0, 0, 0], [10, 0, 0.5], [10, 8, 1.2], [0, 8, 0.3], [5, 4, 6.0]]
 _c, _s = np.cos(0.3), np.sin(0.3)
 TRANSFORM3D_EXAMPLE = {
-    "kind": "rigid", "source": _src3,
+    "model": "rigid", "source": _src3,
     "target": rounded(np.asarray(_src3, dtype=float) @ np.array([[_c, -_s, 0], [_s, _c, 0],
                                                              [0, 0, 1]]).T + [512, 1043, 97]),
     "target_covariance": {"sigma": 0.003}}
@@ -146,7 +146,7 @@ async def design_transform2d(
     (source fixed without `source_covariance`): the parameters are those of the fit of the
     planned pairs, which reproduces the planned transformation. Per pair: redundancy, MDB (in
     target units), its effect on the parameters, sensitivity."""
-    return await _run(lambda: design.plan_pairs(transform2d.model_for(req.kind), req), settings)
+    return await _run(lambda: design.plan_pairs(transform2d.model_for(req.model), req), settings)
 
 
 @router.post("/transform3d", response_model=DesignResponse, responses=ESTIMATION_ERRORS,

@@ -43,10 +43,10 @@ def _texture(seed: int, shape: tuple[int, int], A: np.ndarray, t: np.ndarray,
 EXAMPLE_A = np.array([[1.03, 0.02], [-0.03, 0.98]])
 EXAMPLE = {"patch1": _texture(1, (15, 15), np.eye(2), np.zeros(2), 11),
            "patch2": _texture(1, (15, 15), EXAMPLE_A, np.array([0.35, -0.45]), 12),
-           "mode": "symmetric", "parameters": "affine", "radiometric": False,
+           "mode": "symmetric", "model": "affine", "radiometric": False,
            "sigma_n": 0.5}
 EXAMPLE_PRECISION = {"patch": _texture(2, (15, 15), np.eye(2), np.zeros(2), 13),
-                     "parameters": "affine", "radiometric": True, "sigma_n": 0.5}
+                     "model": "affine", "radiometric": True, "sigma_n": 0.5}
 
 
 def solve_lsm(req: LsmRequest) -> dict[str, Any]:
@@ -72,7 +72,7 @@ def solve_lsm(req: LsmRequest) -> dict[str, Any]:
             k = ap.keypoints
             A0 = affine_from_keypoints(k.scale1, k.orientation1_rad, k.scale2,
                                        k.orientation2_rad)
-    r = match(g1, g2, mode=req.mode, parameters=req.parameters, radiometric=req.radiometric,
+    r = match(g1, g2, mode=req.mode, parameters=req.model, radiometric=req.radiometric,
               approximate_A=A0, approximate_t=t0, approximate_radiometric=rad0,
               sigma_n=sigma_pair(req.sigma_n), interpolation=req.interpolation,
               interpolation_aware=req.interpolation_aware,
@@ -85,7 +85,7 @@ def solve_lsm(req: LsmRequest) -> dict[str, Any]:
 
 def solve_precision(req: PrecisionRequest) -> dict[str, Any]:
     g = patch_array(req.patch, ("patch",))
-    r = precision_potential(g, parameters=req.parameters, radiometric=req.radiometric,
+    r = precision_potential(g, parameters=req.model, radiometric=req.radiometric,
                             sigma_n=req.sigma_n, second_patch_noise=req.second_patch_noise,
                             bias_corrected=req.bias_corrected, mode=req.mode,
                             interpolation=req.interpolation, whole_patch=req.whole_patch)

@@ -125,7 +125,7 @@ def solve_points(req: MatchPointsRequest) -> dict[str, Any]:
     order = list(cuts)
     results = match_many([cuts[k]["p1"] for k in order], [cuts[k]["p2"] for k in order],
                          [cuts[k]["A0"] for k in order], [cuts[k]["t0"] for k in order],
-                         mode=req.mode, parameters=req.parameters, radiometric=req.radiometric,
+                         mode=req.mode, parameters=req.model, radiometric=req.radiometric,
                          sigma_n=sigma_pair(req.sigma_n), interpolation=req.interpolation,
                          coarse_to_fine=req.coarse_to_fine, search_start=req.ncc_start,
                          ambiguity=req.ambiguity)
@@ -160,7 +160,7 @@ def _example() -> dict[str, Any]:
     return {"image1": render(0, 0), "image2": render(1.3, -0.6),
             "keypoints": [{"x": 20, "y": 20}, {"x": 40.5, "y": 30.25, "patch_size": 15},
                           {"x": 2, "y": 2}],
-            "parameters": "shift", "sigma_n": 1.0, "compact": True}
+            "model": "shift", "sigma_n": 1.0, "compact": True}
 
 
 EXAMPLE = _example()

@@ -185,7 +185,11 @@ async def noise_suppression_endpoint(
     approximation in the kernel width (Table 32.2, (32.25)–(32.31), the Laplacian of Gaussian
     corrected to 1/(2πσ⁶)) with its relative difference; the approximations hold for large
     kernels only."""
-    return await estimate(lambda: json_safe(noise_suppression(
-        req.filter, dimension=req.dimension, size=req.size, sigma=req.sigma,
-        derivative=req.derivative, truncate=req.truncate, kernel=req.kernel,
-        sigma_noise=req.sigma_noise)), settings)
+    def run() -> dict:
+        out = json_safe(noise_suppression(
+            req.filter, dimension=req.dimension, size=req.size, sigma=req.sigma,
+            derivative=req.derivative, truncate=req.truncate, kernel=req.kernel,
+            sigma_n=req.sigma_n))
+        out["sigma_noise"] = out.get("sigma_n")     # its deprecated name (until 0.3.0)
+        return out
+    return await estimate(run, settings)

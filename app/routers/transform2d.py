@@ -22,7 +22,7 @@ from .common import ESTIMATION_ERRORS, estimate
 router = APIRouter(prefix="/v1/fit", tags=["catalog"])
 
 # Förstner ch. 6.4 (Example 6.4.23/24): five points, fixed source, target σ = 0.01
-EXAMPLE = {"kind": "similarity",
+EXAMPLE = {"model": "similarity",
            "source": [[-7.0, 7.0], [1.0, 1.0], [2.0, 2.0], [-1.0, -2.0], [-2.0, -1.0]],
            "target": [[-14.4841, 8.5003], [4.5033, 0.5121], [6.0026, 3.0038],
                       [2.0108, -6.4928], [-0.5082, -4.9796]],
@@ -31,7 +31,7 @@ EXAMPLE = {"kind": "similarity",
 
 # an image-to-image homography, both point sets measured with σ = 0.3 px
 EXAMPLE_HOMOGRAPHY = {
-    "kind": "homography",
+    "model": "homography",
     "source": [[100, 100], [600, 120], [620, 450], [90, 470], [350, 300], [200, 380]],
     "target": [[105.37, 97.63], [503.06, 91.08], [548.74, 429.37], [120.03, 521.47],
                [328.09, 296.95], [210.56, 402.23]],
@@ -42,7 +42,7 @@ EXAMPLE_HOMOGRAPHY = {
 
 # eight control points, two of them mismatched: MSAC finds and tests them
 EXAMPLE_RANSAC = {
-    "kind": "similarity",
+    "model": "similarity",
     "source": [[0, 0], [10, 0], [10, 10], [0, 10], [5, 5], [2, 8], [8, 3], [4, 1]],
     "target": [[100.003, 50.008], [109.003, 52.987], [106.809, 61.504], [96.995, 59.006],
                [103.004, 56.003], [99.4, 57.805], [105.093, 55.498], [103.295, 52.106]],
@@ -81,4 +81,4 @@ async def transform2d_endpoint(
     mirror image (rigid, similarity) are a 422 `degenerate_configuration`.
     `options.outliers = "snooping"` removes rejected pairs one by one; `options.ransac` finds
     the consensus of minimal samples first (RANSAC / MSAC, `ransac` in the response)."""
-    return await estimate(lambda: fit_pairs(transform2d.model_for(req.kind), req), settings)
+    return await estimate(lambda: fit_pairs(transform2d.model_for(req.model), req), settings)

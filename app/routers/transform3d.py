@@ -21,7 +21,7 @@ from .common import ESTIMATION_ERRORS, estimate
 router = APIRouter(prefix="/v1/fit", tags=["catalog"])
 
 # six control points in a local frame (fixed) and as measured in a survey frame, σ = 3 mm
-EXAMPLE = {"kind": "similarity",
+EXAMPLE = {"model": "similarity",
            "source": [[0, 0, 0], [10, 0, 0.5], [10, 8, 1.2], [0, 8, 0.3], [5, 4, 6.0],
                       [2, 6, 3.1]],
            "target": [[512.3, 1043.8009, 97.1992], [520.567, 1049.4463, 97.1145],
@@ -34,7 +34,7 @@ EXAMPLE = {"kind": "similarity",
 # σ = 0.5 mrad, distances σ = 2 mm), beside three of the control points above
 _SIG = [[2.5e-7, 0, 0, 0], [0, 2.5e-7, 0, 0], [0, 0, 2.5e-7, 0], [0, 0, 0, 4e-6]]
 EXAMPLE_PLANES = {
-    "kind": "rigid",
+    "model": "rigid",
     "source": [[0, 0, 0], [10, 0, 0.5], [10, 8, 1.2]],
     "target": [[512.2976, 1043.796, 97.1993], [520.3013, 1049.8034, 97.7003],
                [515.4983, 1056.1976, 98.4022]],
@@ -49,7 +49,7 @@ EXAMPLE_PLANES = {
 # a slightly sheared survey frame (affine): three control points and four reference planes
 # (floor, two walls, a roof face), normals σ = 0.5 mrad, distances σ = 2 mm
 EXAMPLE_AFFINE_PLANES = {
-    "kind": "affine",
+    "model": "affine",
     "source": [[0, 0, 0], [10, 0, 0.5], [10, 8, 1.2]],
     "target": [[512.3, 1043.8, 97.2], [520.3022, 1049.7978, 97.703],
                [515.5018, 1056.1999, 98.4047]],
@@ -115,4 +115,4 @@ async def transform3d_endpoint(
     `options.outliers = "snooping"`, `options.robust` and `options.variance_components` over
     the point and plane pairs (groups numbered points first); `options.ransac` is for point
     pairs alone (a 422 with planes)."""
-    return await estimate(lambda: fit_pairs3d(transform3d.model_for(req.kind), req), settings)
+    return await estimate(lambda: fit_pairs3d(transform3d.model_for(req.model), req), settings)

@@ -256,7 +256,7 @@ function buildRequest() {
       body.variables[name] = csv.rows.map((r) => r[j]);
     });
     body.observations = csv.rows.map((r) => r[r.length - 1]);
-    body.parameters = parseStart($("start").value);
+    body.start = parseStart($("start").value);
     if (cov) body.covariance = cov;
   }
   const options = strategyOptions();

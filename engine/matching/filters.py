@@ -80,9 +80,9 @@ def _gauss_continuous(sigma: float, derivative: str, dimension: int) -> tuple[fl
 def noise_suppression(filter: str, *, dimension: int, size: int | None = None,
                       sigma: float | None = None, derivative: str = "none",
                       truncate: float = 4.0, kernel: Any = None,
-                      sigma_noise: float | None = None) -> dict[str, Any]:
+                      sigma_n: float | None = None) -> dict[str, Any]:
     """c² exact (Σ H²) and, for box, binomial and Gaussian filters, the continuous
-    approximation, with σ_n̄ = c σ_n when ``sigma_noise`` is given."""
+    approximation, with σ_n̄ = c σ_n when ``sigma_n`` is given."""
     if filter not in FILTERS:
         raise InvalidInput(f"filter must be one of {', '.join(FILTERS)}", path=("filter",))
     if dimension not in (1, 2):
@@ -177,13 +177,13 @@ def noise_suppression(filter: str, *, dimension: int, size: int | None = None,
                                 "formula": formula,
                                 "relative_difference": float(approx / c2 - 1.0)
                                 if c2 > 0 else None}
-    if sigma_noise is not None:
-        if not (np.isfinite(sigma_noise) and sigma_noise >= 0):
-            raise InvalidInput("sigma_noise must be ≥ 0", path=("sigma_noise",))
-        out["sigma_noise"] = float(sigma_noise)
-        out["sigma_filtered"] = float(np.sqrt(c2) * sigma_noise)
+    if sigma_n is not None:
+        if not (np.isfinite(sigma_n) and sigma_n >= 0):
+            raise InvalidInput("sigma_n must be ≥ 0", path=("sigma_n",))
+        out["sigma_n"] = float(sigma_n)
+        out["sigma_filtered"] = float(np.sqrt(c2) * sigma_n)
         if not np.isfinite(out["sigma_filtered"]):
-            raise InvalidInput("sigma_noise is too large", path=("sigma_noise",))
+            raise InvalidInput("sigma_n is too large", path=("sigma_n",))
     if factors is not None and len(factors[0]) <= SHOW_KERNEL:
         out["kernel_1d"] = factors
     out["representation"] = _representation(filter, dimension, derivative)

@@ -1,0 +1,253 @@
+"""One vocabulary across the API (docs/api-conventions.md): the OpenAPI document is walked
+schema by schema and property by property; it fails on a second name for one concept, on a
+covariance form beside the two covariance specs, and on a response field a generated client
+could not give a class (untyped, or an open object without a typed value)."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from typing import Any
+
+import pytest
+from fastapi.testclient import TestClient
+
+from app.main import app
+
+DOC = app.openapi()
+COMPONENTS: dict[str, dict[str, Any]] = DOC["components"]["schemas"]
+client = TestClient(app)
+
+SYNONYMS = {
+    # image noise σ_n (the grey-value noise of a patch, the white noise a filter smooths)
+    "sigma_noise": "sigma_n", "noise_sigma": "sigma_n", "sigma_image": "sigma_n",
+    # start values of an iteration (and the planned values a design linearises at)
+    "start_values": "start", "initial": "start", "initial_values": "start", "x0": "start",
+    "approximate_parameters": "start",
+    # standard deviations and covariances
+    "sd": "std", "stddev": "std", "std_dev": "std", "standard_deviation": "std",
+    "sigma_theoretical": "std", "cov": "covariance", "covariance_matrix": "covariance",
+    "vcv": "covariance", "cofactor": "covariance",
+    # tests and iterations
+    "pvalue": "p_value", "p": "p_value", "significance": "alpha",
+    "max_iter": "max_iterations", "maxiter": "max_iterations", "iterations_max":
+    "max_iterations", "tol": "tolerance", "seed_value": "seed",
+}
+"""A deprecated or foreign name → the API's one name for the concept."""
+
+CHOICE_TAGS = {
+    ("GaugeCriterion", "kind"): "the form of the criterion matrix (a tag of its fields), "
+                                "not an estimated model",
+    ("RotationParametrisation", "kind"): "a representation of a rotation (a tag of its "
+                                         "fields), not an estimated model",
+    ("CompareResponse", "kind"): "which comparison answered (explicit formulas or point "
+                                 "models), not a model",
+}
+"""Properties named `kind` that choose a form, not the model: the model is `model`."""
+
+MAPS_OF_NUMBERS = {"start", "truth"}
+"""Request maps parameter name → number: `start` (start or planned values), `truth`
+(the true values of a Monte Carlo check)."""
+
+COVARIANCE_SPECS = {"Covariance", "PointCovariance"}
+"""The two covariance specs: of observations (a vector) and of points."""
+COVARIANCE_FORMS = {"sigma", "sigmas", "matrix", "blocks", "per_variable"}
+
+OPEN_RESPONSE_FIELDS = {
+    ("BatchItemResult", "result"): "the answer of the item's endpoint, which has its own "
+                                   "response class (the item's `path`)",
+}
+"""Response fields that hold another endpoint's document (typed there)."""
+
+
+def _refs(node: Any, found: set[str]) -> set[str]:
+    if isinstance(node, dict):
+        if "$ref" in node:
+            found.add(node["$ref"].rsplit("/", 1)[-1])
+        for value in node.values():
+            _refs(value, found)
+    elif isinstance(node, list):
+        for value in node:
+            _refs(value, found)
+    return found
+
+
+def _closure(names: set[str]) -> set[str]:
+    todo, seen = list(names), set(names)
+    while todo:
+        for name in _refs(COMPONENTS.get(todo.pop(), {}), set()) - seen:
+            seen.add(name)
+            todo.append(name)
+    return seen
+
+
+def _bodies(kind: str) -> set[str]:
+    found: set[str] = set()
+    for ops in DOC["paths"].values():
+        for op in ops.values():
+            if kind == "request":
+                _refs(op.get("requestBody", {}), found)
+            else:
+                for response in op.get("responses", {}).values():
+                    _refs(response.get("content", {}), found)
+    return _closure(found)
+
+
+REQUESTS, RESPONSES = _bodies("request"), _bodies("response")
+
+
+def _properties(names: set[str] | None = None) -> Iterator[tuple[str, str, dict[str, Any]]]:
+    """(schema, property, its schema) of every current (not deprecated) property."""
+    for schema, body in COMPONENTS.items():
+        if names is not None and schema not in names:
+            continue
+        for name, prop in (body.get("properties") or {}).items():
+            if not prop.get("deprecated"):
+                yield schema, name, prop
+
+
+def _alternatives(prop: dict[str, Any]) -> list[dict[str, Any]]:
+    """The non-null alternatives of a property schema."""
+    options = prop.get("anyOf") or prop.get("oneOf") or [prop]
+    return [o for o in options if o.get("type") != "null"]
+
+
+def test_the_walker_sees_the_whole_api() -> None:
+    # the test fails loudly if the document it walks shrinks (a walker over nothing passes)
+    assert len(COMPONENTS) > 150 and len(REQUESTS) > 80 and len(RESPONSES) > 80
+    assert sum(1 for _ in _properties()) > 1000
+
+
+def test_no_synonym_of_a_canonical_name() -> None:
+    found = [f"{schema}.{name}: say `{SYNONYMS[name]}`" for schema, name, _ in _properties()
+             if name in SYNONYMS]
+    assert not found, found
+
+
+def test_the_model_choice_is_called_model() -> None:
+    """`kind` choosing among several values, and `parameters` as a choice of parameter set,
+    are the model: `model` (`transform2d`, `lsm`, `triplet-check`, variance components)."""
+    found = []
+    for schema, name, prop in _properties():
+        enums = [o for o in _alternatives(prop) if "enum" in o and len(o["enum"]) > 1]
+        if name == "kind" and enums and (schema, name) not in CHOICE_TAGS:
+            found.append(f"{schema}.kind: say `model`")
+        if name == "parameters" and enums:
+            found.append(f"{schema}.parameters (a choice of {enums[0]['enum']}): say `model`")
+    assert not found, found
+
+
+def test_parameter_values_in_a_request_are_start_or_truth() -> None:
+    found = []
+    for schema, name, prop in _properties(REQUESTS):
+        for o in _alternatives(prop):
+            value = o.get("additionalProperties")
+            if (o.get("type") == "object" and isinstance(value, dict)
+                    and value.get("type") == "number" and name not in MAPS_OF_NUMBERS):
+                found.append(f"{schema}.{name}: parameter values are `start`")
+    assert not found, found
+
+
+def test_two_covariance_specs_at_most() -> None:
+    specs = {schema for schema in REQUESTS
+             if len(COVARIANCE_FORMS & set(COMPONENTS[schema].get("properties", {}))) >= 2}
+    assert specs <= COVARIANCE_SPECS, sorted(specs - COVARIANCE_SPECS)
+    assert specs == COVARIANCE_SPECS     # both are in use (the walker found them)
+
+
+def _typed(node: Any) -> bool:
+    """A generated client gives ``node`` a class or a primitive type."""
+    if not isinstance(node, dict) or not node:
+        return False
+    if "$ref" in node or "const" in node or "enum" in node:
+        return True
+    for key in ("anyOf", "oneOf", "allOf"):
+        if key in node:
+            return all(_typed(o) for o in node[key])
+    kind = node.get("type")
+    if kind is None:
+        return False
+    if isinstance(kind, list):
+        return all(k != "object" and k != "array" for k in kind)
+    if kind == "array":
+        items = node.get("items")
+        return items is not None and (_typed(items) if not isinstance(items, list)
+                                      else all(_typed(i) for i in items))
+    if kind == "object":
+        extra = node.get("additionalProperties")
+        if node.get("properties"):
+            return extra in (None, False) or _typed(extra)
+        return isinstance(extra, dict) and _typed(extra)
+    return True
+
+
+def test_every_response_field_is_typed() -> None:
+    found = [f"{schema}.{name}: {str(prop)[:120]}" for schema, name, prop in
+             _properties(RESPONSES)
+             if not _typed(prop) and (schema, name) not in OPEN_RESPONSE_FIELDS]
+    assert not found, "\n".join(found)
+
+
+@pytest.mark.parametrize("untyped", [
+    {"type": "object", "additionalProperties": True},
+    {"type": "object"},
+    {"type": "array", "items": {}},
+    {"title": "Value"},
+    {"anyOf": [{"type": "object", "additionalProperties": True}, {"type": "null"}]},
+])
+def test_the_type_check_catches_untyped_fields(untyped: dict[str, Any]) -> None:
+    assert not _typed(untyped)
+
+
+def test_every_deprecated_name_is_accepted_and_refused_beside_its_new_name() -> None:
+    """A renamed request field keeps its old name for one minor version: listed as a
+    `deprecated` property of the schema, accepted alone, refused (422) beside the new one."""
+    from schemas.common import Renamed
+
+    renamed = {}
+
+    def walk(cls: type) -> None:
+        for sub in cls.__subclasses__():
+            for old, new in sub.__dict__.get("RENAMED", {}).items():
+                renamed[(sub.__name__, old)] = new
+            walk(sub)
+    walk(Renamed)
+    assert len(renamed) >= 8, renamed
+    for (schema, old), new in renamed.items():
+        props = COMPONENTS[schema]["properties"]
+        assert props[old].get("deprecated") is True, (schema, old)
+        assert new in props and not props[new].get("deprecated"), (schema, new)
+
+
+# one request of each renamed field, sent with its old name, its new name and both
+BODIES = [
+    ("/v1/fit/transform2d", "kind", "model",
+     {"kind": "similarity", "source": [[0, 0], [1, 0], [0, 1], [1, 1]],
+      "target": [[2, 3], [3.01, 3], [2, 4.01], [3.0, 4.0]],
+      "target_covariance": {"sigma": 0.01}}),
+    ("/v1/fit/expression", "parameters", "start",
+     {"model": "a + b*t", "variables": {"t": [0, 1, 2, 3]},
+      "observations": [1.0, 3.1, 4.9, 7.05], "parameters": {"a": 0, "b": 1}}),
+    ("/v1/filters/noise-suppression", "sigma_noise", "sigma_n",
+     {"filter": "box", "dimension": 1, "size": 3, "sigma_noise": 2.0}),
+]
+
+
+@pytest.mark.parametrize("path, old, new, body", BODIES, ids=[b[0] for b in BODIES])
+def test_old_and_new_names_give_the_same_answer(path: str, old: str, new: str,
+                                                body: dict[str, Any]) -> None:
+    with_old = client.post(path, json=body)
+    renamed = {(new if k == old else k): v for k, v in body.items()}
+    with_new = client.post(path, json=renamed)
+    assert with_old.status_code == with_new.status_code == 200, with_old.text[:300]
+    assert with_old.json() == with_new.json()
+    both = client.post(path, json={**renamed, old: body[old]})
+    assert both.status_code == 422, both.text[:300]
+    assert old in both.json()["detail"] and new in both.json()["detail"]
+
+
+def test_noise_suppression_answers_sigma_n_and_its_deprecated_name() -> None:
+    r = client.post("/v1/filters/noise-suppression",
+                    json={"filter": "box", "dimension": 1, "size": 3, "sigma_n": 2.0}).json()
+    # box R_3: H = [1, 1, 1]/3, Σ H² = 1/3, so σ_n̄ = 2/√3 (Förstner's lecture notes, (32.25))
+    assert r["sigma_n"] == r["sigma_noise"] == 2.0
+    assert r["sigma_filtered"] == pytest.approx(2.0 / 3 ** 0.5, rel=1e-12)
