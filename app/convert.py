@@ -13,7 +13,6 @@ from engine.groups import Groups
 from engine.priors import ParameterPrior
 from engine.result import TestOptions as EngineTestOptions
 from schemas.common import Covariance, TestOptions
-from schemas.expression import ExpressionCovariance
 from schemas.priors import Priors
 
 OUTLIER_FIELDS = ("outliers", "max_removals")
@@ -33,9 +32,14 @@ def groups(n_obs: int, members: list[list[int]] | None) -> Groups:
 
 def covariance(spec: Covariance | None, n_obs: int, grp: Groups, *,
                allow_singular: bool = False) -> ObservationCovariance | None:
-    """Σ from one of sigma / sigmas / matrix / blocks; None means σ = 1."""
+    """Σ from one of sigma / sigmas / matrix / blocks; None means σ = 1 (``per_variable`` is
+    for implicit models: ``implicit_covariance``)."""
     if spec is None:
         return None
+    if spec.per_variable is not None:
+        raise InvalidInput("covariance.per_variable is for implicit models (a `constraint` "
+                           "with `observed` variables); give sigma, sigmas, matrix or blocks",
+                           path=("covariance", "per_variable"))
     return build_covariance(n_obs, grp, sigma=spec.sigma, sigmas=spec.sigmas, matrix=spec.matrix,
                             blocks=spec.blocks, allow_singular=allow_singular)
 
@@ -55,7 +59,7 @@ def implicit_layout(observed: dict[str, list[float]]) -> tuple[list[str], int]:
     return names, n_points
 
 
-def implicit_covariance(spec: ExpressionCovariance | None, names: list[str], n_points: int,
+def implicit_covariance(spec: Covariance | None, names: list[str], n_points: int,
                         grp: Groups) -> ObservationCovariance | None:
     """Σ of the point-major observations [x_0, y_0, x_1, y_1, …] of an implicit model. Zero
     standard deviations are allowed (those values are held fixed)."""
@@ -115,5 +119,10 @@ def prior(spec: Priors | None) -> ParameterPrior | None:
     """The request's ``priors`` as an engine prior (validated there, with paths)."""
     if spec is None:
         return None
-    return ParameterPrior.build(spec.parameters, spec.mean, sigmas=spec.covariance.sigmas,
-                                matrix=spec.covariance.matrix)
+    c = spec.covariance
+    for form in ("blocks", "per_variable"):
+        if getattr(c, form) is not None:
+            raise InvalidInput(f"priors.covariance takes sigma, sigmas or matrix, not {form}",
+                               path=("priors", "covariance", form))
+    sigmas = [c.sigma] * len(spec.mean) if c.sigma is not None else c.sigmas
+    return ParameterPrior.build(spec.parameters, spec.mean, sigmas=sigmas, matrix=c.matrix)

@@ -20,6 +20,7 @@ from fastapi.exceptions import RequestValidationError
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from engine.errors import EngineError
+from schemas.common import SENT_AS
 
 from .responses import ProblemResponse
 
@@ -117,7 +118,21 @@ def json_safe(value: Any) -> Any:
     return str(value)
 
 
+def as_sent(loc: Sequence[str | int]) -> list[str | int]:
+    """``loc`` naming a renamed field as the request sent it: a request that used a
+    deprecated name (schemas.common.Renamed) reads its errors under that name."""
+    sent = SENT_AS.get()
+    parts = list(loc)
+    if sent:
+        for i, part in enumerate(parts):
+            if isinstance(part, str) and part in sent:
+                parts[i] = sent[part]
+                break
+    return parts
+
+
 def field_error(loc: Sequence[str | int], detail: str, **more: Any) -> dict[str, Any]:
+    loc = as_sent(loc)
     return {"path": format_path(loc), "loc": list(loc), "detail": detail, **more}
 
 

@@ -37,18 +37,18 @@ def compiled(text: str, names: tuple[str, ...], path: tuple) -> SafeExpression:
 def start_values(parameters: Mapping[str, float]) -> tuple[list[str], np.ndarray]:
     """Parameter names and their (finite) start values, in the given order."""
     if not parameters:
-        raise InvalidInput("give start values for at least one parameter", path=("parameters",))
+        raise InvalidInput("give start values for at least one parameter", path=("start",))
     from .expression import validate_names  # lazily: the parser loads sympy (formulas only)
 
     names = list(parameters)
     x0 = []
     for name in names:
-        validate_names([name], path=("parameters", name))   # the path names the parameter
+        validate_names([name], path=("start", name))   # the path names the parameter
         value = parameters[name]
         if isinstance(value, bool) or not isinstance(value, (int, float)) or \
                 not np.isfinite(value):
             raise InvalidInput(f"start value of '{name}' must be a finite number",
-                               path=("parameters", name))
+                               path=("start", name))
         x0.append(float(value))
     return names, np.array(x0)
 
@@ -87,7 +87,7 @@ def check_used(expressions: Sequence[SafeExpression], names: Sequence[str],
     for name in names:
         if name not in used:
             raise InvalidInput(f"parameter '{name}' does not occur in the model, so the data "
-                               "cannot determine it", path=("parameters", name))
+                               "cannot determine it", path=("start", name))
 
 
 @dataclass

@@ -10,9 +10,9 @@ from pydantic import ConfigDict, Field, model_validator
 
 from .catalog import CatalogResponse
 from .common import (
+    Covariance,
     EstimationOptions,
     FiniteFloat,
-    Matrix,
     ParametersOfInterest,
     StrictModel,
     Vector,
@@ -66,20 +66,8 @@ BasisSpec = Annotated[PolynomialBasisSpec | FourierBasisSpec | ExponentialBasisS
                       Field(discriminator="kind")]
 
 
-class ObservationCovarianceSpec(StrictModel):
-    """Covariance of the observations y: exactly one form. Default σ = 1."""
-
-    model_config = ConfigDict(extra="forbid", json_schema_extra=schema_rules(
-        one_of("sigma", "sigmas", "matrix")))
-
-    sigma: FiniteFloat | None = Field(None, description="One standard deviation for all y.")
-    sigmas: Vector | None = Field(None, description="One standard deviation per y.")
-    matrix: Matrix | None = Field(None, description="Full N×N covariance matrix of y.")
-
-    @model_validator(mode="after")
-    def _one_form(self) -> ObservationCovarianceSpec:
-        exactly_one(self, ("sigma", "sigmas", "matrix"), "covariance")
-        return self
+ObservationCovarianceSpec = Covariance
+"""Deprecated name (until 0.3.0) of ``Covariance`` (one group per y_i: `blocks` are 1×1)."""
 
 
 class BasisRequest(StrictModel):
@@ -88,7 +76,7 @@ class BasisRequest(StrictModel):
     x: Vector = Field(min_length=1, description="Abscissae x_i (exact).")
     y: Vector = Field(min_length=1, description="Observations y_i.")
     basis: BasisSpec
-    covariance: ObservationCovarianceSpec | None = None
+    covariance: Covariance | None = None
     predict_at: list[FiniteFloat] | None = Field(None, max_length=10000, description="Abscissae"
                                                  " at which to predict the function.")
     new_observation_sigma: FiniteFloat | None = Field(

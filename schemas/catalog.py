@@ -28,11 +28,18 @@ CATALOG_POINT_MODEL_NAMES = ("circle2d", "ellipse2d", "line2d", "plane3d", "sphe
 ``app.catalog.POINT_MODELS`` (checked there at import; the schemas import no app module)."""
 
 
+POINT_COVARIANCE_FORMS = ("sigma", "sigmas", "blocks", "matrix")
+
+
 class PointCovariance(StrictModel):
-    """Uncertainty of the points: exactly one form. Default σ = 1 for every coordinate."""
+    """Uncertainty of points: the one covariance spec of a list of points (observations that
+    are not points have `Covariance`). Exactly one form; default σ = 1 for every coordinate.
+    Coordinates are point-major: [x0, y0, (z0,) x1, …]. `matrix` (correlations between
+    points) is taken by the propagation of areas and circularity only; elsewhere it is a 422
+    naming it (the estimation treats the points as independent groups)."""
 
     model_config = ConfigDict(extra="forbid", json_schema_extra=schema_rules(
-        one_of("sigma", "sigmas", "blocks")))
+        one_of(*POINT_COVARIANCE_FORMS)))
 
     sigma: FiniteFloat | None = Field(None, description="Isotropic: one standard deviation "
                                                         "for every coordinate of every point.")
@@ -41,10 +48,14 @@ class PointCovariance(StrictModel):
                                                     "coordinates).")
     blocks: list[Matrix] | None = Field(None, description="One d×d covariance matrix per "
                                                           "point (correlated coordinates).")
+    matrix: Matrix | None = Field(None, description="Propagation of areas and circularity "
+                                                    "only: the full (n·d)×(n·d) covariance, "
+                                                    "point-major (correlations between points "
+                                                    "allowed).")
 
     @model_validator(mode="after")
     def _one_form(self) -> PointCovariance:
-        exactly_one(self, ("sigma", "sigmas", "blocks"), "covariance")
+        exactly_one(self, POINT_COVARIANCE_FORMS, "covariance")
         return self
 
 

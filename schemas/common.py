@@ -5,6 +5,7 @@ reports the JSON path of the offending field."""
 
 from __future__ import annotations
 
+from contextvars import ContextVar
 from typing import Annotated, Any, ClassVar, Literal
 
 from pydantic import (
@@ -71,6 +72,10 @@ class StrictModel(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
 
+SENT_AS: ContextVar[dict[str, str] | None] = ContextVar("baarda_sent_as", default=None)
+"""Canonical field name → the deprecated name the current request used for it (set while the
+request is validated; ``app/problems.py`` names the field as it was sent in error paths)."""
+
 REMOVED_IN = "0.3.0"
 """The version that drops the deprecated field names of 0.2.0 (docs/api-conventions.md:
 a renamed field keeps its old name as an accepted alias for one minor version)."""
@@ -100,12 +105,16 @@ class Renamed(StrictModel):
         for old, new in cls.RENAMED.items():
             if old not in data:
                 continue
-            if new in data:
+            if data[old] is None:       # null is absent (as in the schema's rules)
+                del data[old]
+                continue
+            if data.get(new) is not None:
                 raise PydanticCustomError(
                     "renamed_field_twice", "`{old}` is the deprecated name of `{new}` (until "
                     "{removed}): give `{new}` only, not both",
                     {"old": old, "new": new, "removed": REMOVED_IN})
             data[new] = data.pop(old)
+            SENT_AS.set({**(SENT_AS.get() or {}), new: old})
         return data
 
     @classmethod
@@ -182,12 +191,34 @@ def exactly_one(model: BaseModel, names: tuple[str, ...], what: str) -> None:
         raise ValueError(f"{what}: give exactly one of {', '.join(names)} ({found})")
 
 
-class Covariance(StrictModel):
-    """Covariance of the observations, D(l) = Σ. Exactly one of the four forms; omitted
-    altogether it means σ = 1 for every observation."""
+class VariableSigma(StrictModel):
+    """Standard deviation of one observed variable: one value or one per point (0 allowed:
+    the value is held fixed)."""
 
     model_config = ConfigDict(extra="forbid", json_schema_extra=schema_rules(
-        one_of("sigma", "sigmas", "matrix", "blocks")))
+        one_of("sigma", "sigmas")))
+
+    sigma: FiniteFloat | None = None
+    sigmas: Vector | None = None
+
+    @model_validator(mode="after")
+    def _one_form(self) -> VariableSigma:
+        exactly_one(self, ("sigma", "sigmas"), "per_variable entry")
+        return self
+
+
+COVARIANCE_FORMS = ("sigma", "sigmas", "matrix", "blocks", "per_variable")
+
+
+class Covariance(StrictModel):
+    """Covariance of observations, D(l) = Σ: the one covariance spec of a vector of
+    observations (points have `PointCovariance`). Exactly one form; omitted altogether it
+    means σ = 1 for every observation. Where a form does not apply the answer is a 422 naming
+    it: `per_variable` is for implicit formulas only; a prior (`priors.covariance`) takes
+    `sigma`, `sigmas` or `matrix`."""
+
+    model_config = ConfigDict(extra="forbid", json_schema_extra=schema_rules(
+        one_of(*COVARIANCE_FORMS)))
 
     sigma: FiniteFloat | None = Field(None, description="One standard deviation for all "
                                                         "observations.")
@@ -196,11 +227,17 @@ class Covariance(StrictModel):
                                                     "across groups allowed; N ≤ 4000).")
     blocks: list[Matrix] | None = Field(None, description="One d×d covariance block per "
                                                           "observation group, in the order of "
-                                                          "`groups`.")
+                                                          "`groups` (implicit formulas: one "
+                                                          "d×d block per point, d observed "
+                                                          "variables in the order of "
+                                                          "`observed`).")
+    per_variable: dict[str, VariableSigma] | None = Field(
+        None, description="Implicit formulas only: the standard deviation of each observed "
+                          "variable.")
 
     @model_validator(mode="after")
     def _one_form(self) -> Covariance:
-        exactly_one(self, ("sigma", "sigmas", "matrix", "blocks"), "covariance")
+        exactly_one(self, COVARIANCE_FORMS, "covariance")
         return self
 
 

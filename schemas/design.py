@@ -10,7 +10,7 @@ from typing import Annotated, ClassVar, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from .basis import BasisSpec, ObservationCovarianceSpec
+from .basis import BasisSpec
 from .catalog import PointCovariance
 from .common import (
     Covariance,
@@ -30,7 +30,6 @@ from .common import (
     one_of,
     schema_rules,
 )
-from .expression import ExpressionCovariance
 from .intersection2d import LineInput
 from .result import Conditioning, Extreme, TestLevels
 from .transforms import PlanePair
@@ -112,7 +111,7 @@ class DesignExpressionRequest(Renamed):
                                                                  "list per name.")
     start: dict[str, FiniteFloat] = Field(description="Parameters with their planned values "
                                                       "(the linearisation point).")
-    covariance: ExpressionCovariance | None = None
+    covariance: Covariance | None = None
     groups: Groups = None
     parameters_of_interest: ParametersOfInterest = None
     options: TestOptions | None = None
@@ -212,7 +211,7 @@ class DesignBasisRequest(StrictModel):
 
     x: Vector = Field(min_length=1, description="Planned abscissae x_i (exact).")
     basis: BasisSpec
-    covariance: ObservationCovarianceSpec | None = None
+    covariance: Covariance | None = None
     parameters_of_interest: ParametersOfInterest = None
     options: TestOptions | None = None
 

@@ -18,13 +18,11 @@ from .common import (
     Groups,
     ParametersOfInterest,
     Renamed,
-    StrictModel,
     Vector,
     absent,
     exactly_one,
     given,
     nested,
-    one_of,
     schema_rules,
 )
 from .priors import Priors
@@ -63,37 +61,8 @@ IMPLICIT_SNOOPING_EXAMPLE = {
 }
 
 
-class VariableSigma(StrictModel):
-    """Standard deviation of one observed variable: one value or one per point (0 allowed:
-    the value is held fixed)."""
-
-    model_config = ConfigDict(extra="forbid", json_schema_extra=schema_rules(
-        one_of("sigma", "sigmas")))
-
-    sigma: FiniteFloat | None = None
-    sigmas: Vector | None = None
-
-    @model_validator(mode="after")
-    def _one_form(self) -> VariableSigma:
-        exactly_one(self, ("sigma", "sigmas"), "per_variable entry")
-        return self
-
-
-class ExpressionCovariance(Covariance):
-    """As for the linear endpoint, plus ``per_variable`` for implicit models. Explicit models
-    take sigma, sigmas, matrix or blocks; implicit models take sigma, per_variable or blocks
-    (one d×d block per point, d = number of observed variables, in the order of `observed`)."""
-
-    model_config = ConfigDict(extra="forbid", json_schema_extra=schema_rules(
-        one_of("sigma", "sigmas", "matrix", "blocks", "per_variable")))
-
-    per_variable: dict[str, VariableSigma] | None = Field(
-        None, description="Implicit models: the standard deviation of each observed variable.")
-
-    @model_validator(mode="after")
-    def _one_form(self) -> ExpressionCovariance:
-        exactly_one(self, ("sigma", "sigmas", "matrix", "blocks", "per_variable"), "covariance")
-        return self
+ExpressionCovariance = Covariance
+"""Deprecated name (until 0.3.0) of ``Covariance``, which took over ``per_variable``."""
 
 
 class ExpressionFitRequest(Renamed):
@@ -126,7 +95,7 @@ class ExpressionFitRequest(Renamed):
                                                                  " variables, one list per "
                                                                  "name (one value per point).")
     start: dict[str, FiniteFloat] = Field(description="Parameters with their start values.")
-    covariance: ExpressionCovariance | None = None
+    covariance: Covariance | None = None
     groups: Groups = None
     parameters_of_interest: ParametersOfInterest = None
     priors: Priors | None = Field(None, description="Prior information (mean and "

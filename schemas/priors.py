@@ -5,34 +5,16 @@ which reports the JSON path of the offending field."""
 
 from __future__ import annotations
 
-from pydantic import ConfigDict, Field, model_validator
+from pydantic import Field
 
 from .common import (
-    Matrix,
+    Covariance,
     StrictModel,
     Vector,
-    exactly_one,
-    one_of,
-    schema_rules,
 )
 
-
-class PriorCovariance(StrictModel):
-    """Σ_P of the prior: standard deviations (uncorrelated) or a full k×k matrix."""
-
-    model_config = ConfigDict(extra="forbid", json_schema_extra=schema_rules(
-        one_of("sigmas", "matrix")))
-
-    sigmas: Vector | None = Field(None, description="One standard deviation per prior "
-                                                    "parameter (uncorrelated).")
-    matrix: Matrix | None = Field(None, description="Full k×k covariance matrix, symmetric "
-                                                    "positive definite, in the order of "
-                                                    "`parameters`.")
-
-    @model_validator(mode="after")
-    def _one_form(self) -> PriorCovariance:
-        exactly_one(self, ("sigmas", "matrix"), "priors.covariance")
-        return self
+PriorCovariance = Covariance
+"""Deprecated name (until 0.3.0) of ``Covariance``; a prior takes sigma, sigmas or matrix."""
 
 
 class Priors(StrictModel):
@@ -46,4 +28,8 @@ class Priors(StrictModel):
     parameters: list[str] = Field(min_length=1, description="Names of the parameters the "
                                                             "prior is about (each once).")
     mean: Vector = Field(description="Prior values μ, one per parameter.")
-    covariance: PriorCovariance = Field(description="Covariance Σ_P of the prior values.")
+    covariance: Covariance = Field(description="Covariance Σ_P of the prior values: `sigma` "
+                                               "(one for all), `sigmas` (one per parameter, "
+                                               "uncorrelated) or `matrix` (k×k, symmetric "
+                                               "positive definite, in the order of "
+                                               "`parameters`).")

@@ -10,6 +10,7 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
+from .catalog import PointCovariance
 from .common import (
     FiniteFloat,
     Matrix,
@@ -42,27 +43,8 @@ class PropagationResponse(BaseModel):
                                             "model, units.")
 
 
-class VertexCovariance(StrictModel):
-    """Uncertainty of the points (vertices): exactly one form. Coordinates are point-major:
-    [x0, y0, (z0,) x1, …]."""
-
-    model_config = ConfigDict(extra="forbid", json_schema_extra=schema_rules(
-        one_of("sigma", "sigmas", "blocks", "matrix")))
-
-    sigma: FiniteFloat | None = Field(None, description="One standard deviation for every "
-                                                        "coordinate (i.i.d.).")
-    sigmas: Vector | None = Field(None, description="One standard deviation per point "
-                                                    "(isotropic).")
-    blocks: list[Matrix] | None = Field(None, description="One d×d covariance per point "
-                                                          "(points uncorrelated).")
-    matrix: Matrix | None = Field(None, description="Full (n·d)×(n·d) covariance, "
-                                                    "point-major (correlations between points "
-                                                    "allowed).")
-
-    @model_validator(mode="after")
-    def _one_form(self) -> VertexCovariance:
-        exactly_one(self, ("sigma", "sigmas", "blocks", "matrix"), "covariance")
-        return self
+VertexCovariance = PointCovariance
+"""Deprecated name (until 0.3.0) of ``PointCovariance``, which took over ``matrix``."""
 
 
 # -- motions ------------------------------------------------------------------------------------
@@ -163,14 +145,14 @@ class AreaRequest(StrictModel):
                                             "vertex index triples, counter-clockwise seen "
                                             "from outside; every edge shared by exactly two "
                                             "faces.")
-    covariance: VertexCovariance
+    covariance: PointCovariance
 
 
 class CircularityRequest(StrictModel):
     """Four points and their uncertainty."""
 
     points: list[Vector] = Field(min_length=4, max_length=4, description="[[x, y], …] × 4.")
-    covariance: VertexCovariance
+    covariance: PointCovariance
     alpha: FiniteFloat = Field(0.001, description="Significance of the two-sided test.")
 
 

@@ -266,9 +266,9 @@ def test_unsafe_expression(client: TestClient) -> None:
 
 def test_unused_parameter(client: TestClient) -> None:
     doc = problem(client.post(URL, json={**EXPLICIT_EXAMPLE,
-                                         "parameters": {"b1": 500, "b2": 1e-4, "b3": 1}}), 422,
+                                         "start": {"b1": 500, "b2": 1e-4, "b3": 1}}), 422,
                   "invalid_input")
-    assert doc["errors"][0]["path"] == "parameters.b3"
+    assert doc["errors"][0]["path"] == "start.b3"
 
 
 def test_not_converged_carries_history(client: TestClient) -> None:

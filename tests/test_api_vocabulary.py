@@ -51,6 +51,7 @@ MAPS_OF_NUMBERS = {"start", "truth"}
 COVARIANCE_SPECS = {"Covariance", "PointCovariance"}
 """The two covariance specs: of observations (a vector) and of points."""
 COVARIANCE_FORMS = {"sigma", "sigmas", "matrix", "blocks", "per_variable"}
+COVARIANCE_PARTS = {"VariableSigma": "an entry of `Covariance.per_variable`"}
 
 OPEN_RESPONSE_FIELDS = {
     ("BatchItemResult", "result"): "the answer of the item's endpoint, which has its own "
@@ -148,7 +149,7 @@ def test_parameter_values_in_a_request_are_start_or_truth() -> None:
 
 
 def test_two_covariance_specs_at_most() -> None:
-    specs = {schema for schema in REQUESTS
+    specs = {schema for schema in REQUESTS - set(COVARIANCE_PARTS)
              if len(COVARIANCE_FORMS & set(COMPONENTS[schema].get("properties", {}))) >= 2}
     assert specs <= COVARIANCE_SPECS, sorted(specs - COVARIANCE_SPECS)
     assert specs == COVARIANCE_SPECS     # both are in use (the walker found them)
@@ -251,3 +252,54 @@ def test_noise_suppression_answers_sigma_n_and_its_deprecated_name() -> None:
     # box R_3: H = [1, 1, 1]/3, Σ H² = 1/3, so σ_n̄ = 2/√3 (Förstner's lecture notes, (32.25))
     assert r["sigma_n"] == r["sigma_noise"] == 2.0
     assert r["sigma_filtered"] == pytest.approx(2.0 / 3 ** 0.5, rel=1e-12)
+
+
+def test_an_error_names_the_field_as_the_request_sent_it() -> None:
+    """A request that uses a deprecated name reads its errors under that name; one that uses
+    the canonical name under the canonical name."""
+    points = {"points": [[1, 0], [0, 1], [-1, 0], [0, -1]]}
+    for name in ("parameters", "start"):
+        r = client.post("/v1/design/circle2d", json={**points, name: {"cx": 0, "cy": 0,
+                                                                      "rr": 1}})
+        assert r.status_code == 422, r.text
+        assert r.json()["errors"][0]["loc"] == [name, "rr"]
+    for name in ("kind", "model"):
+        body = {k: v for k, v in BODIES[0][3].items() if k != "kind"}
+        r = client.post("/v1/fit/transform2d", json={**body, name: "warp"})
+        assert r.status_code == 422, r.text
+        assert r.json()["errors"][0]["loc"][0] == name, r.json()
+
+
+def test_a_deprecated_covariance_form_elsewhere_is_a_422_naming_it() -> None:
+    """The two covariance specs carry forms some endpoints do not take: the answer names the
+    form (never a silent fallback)."""
+    square = [[0, 0], [1, 0], [1, 1], [0, 1]]
+    r = client.post("/v1/fit/circle2d", json={
+        "points": [[1, 0], [0, 1], [-1, 0], [0, -1], [0.7071, 0.7071]],
+        "covariance": {"matrix": [[1.0 if i == j else 0.0 for j in range(10)]
+                                  for i in range(10)]}})
+    assert r.status_code == 422 and r.json()["errors"][0]["path"] == "covariance.matrix"
+    r = client.post("/v1/fit/expression", json={
+        "model": "a + b*t", "variables": {"t": [0, 1, 2, 3]},
+        "observations": [1.0, 3.1, 4.9, 7.05], "start": {"a": 0, "b": 1},
+        "covariance": {"per_variable": {"t": {"sigma": 0.1}}}})
+    assert r.status_code == 422, r.text
+    r = client.post("/v1/adjust/linear", json={
+        "design_matrix": [[1, 0], [0, 1], [1, 1]], "observations": [1, 2, 3.1],
+        "covariance": {"per_variable": {"x": {"sigma": 0.1}}}})
+    assert r.status_code == 422 and r.json()["errors"][0]["path"] == "covariance.per_variable"
+    # the propagation takes the full matrix: the unit square with σ = 0.01 per coordinate has
+    # σ_A² = σ²/4 Σ_i d_i² (d_i the diagonal opposite vertex i, √2) = 2σ² = 2e-4
+    by_sigma = client.post("/v1/propagate/area", json={"vertices": square,
+                                                       "covariance": {"sigma": 0.01}})
+    by_matrix = client.post("/v1/propagate/area", json={"vertices": square, "covariance": {
+        "matrix": [[1e-4 if i == j else 0.0 for j in range(8)] for i in range(8)]}})
+    for r in (by_sigma, by_matrix):
+        assert r.status_code == 200, r.text
+        assert r.json()["covariance"][0][0] == pytest.approx(2e-4, rel=1e-12)
+
+
+def test_a_null_deprecated_name_is_absent() -> None:
+    body = {k: v for k, v in BODIES[0][3].items() if k != "kind"}
+    r = client.post("/v1/fit/transform2d", json={**body, "kind": None, "model": "similarity"})
+    assert r.status_code == 200, r.text

@@ -26,7 +26,7 @@ LIN = {"design_matrix": [[1, -1], [1, 1], [1, 2], [1, 14]],
 EXP = {"model": "b1*(1-exp(-b2*x))",
        "variables": {"x": [77.6, 141.1, 239.9, 332.8, 434.8, 536.8, 689.1]},
        "observations": [10.07, 17.94, 29.61, 40.02, 50.76, 61.01, 75.47],
-       "parameters": {"b1": 500, "b2": 0.0001}, "covariance": {"sigma": 0.1}}
+       "start": {"b1": 500, "b2": 0.0001}, "covariance": {"sigma": 0.1}}
 X = [4.954, 3.032, -0.127, -0.972, 0.965, 3.909]
 Y = [1.522, 3.846, 3.111, 0.467, -1.809, -1.291]
 IMP = {"constraint": "(x-xc)**2+(y-yc)**2-r**2", "observed": {"x": X, "y": Y},
@@ -176,19 +176,19 @@ CASES: list[tuple[str, str, str, Any, int, str, str | None, str | None]] = [
     ("exp-unknown-name", "POST", "/v1/fit/expression", {**EXP, "model": "b1*(1-exp(-b2*z))"},
      422, "invalid_expression", "model", "'z'"),
     ("exp-parameter-not-in-model", "POST", "/v1/fit/expression",
-     {**EXP, "parameters": {"b1": 500, "b2": 0.0001, "b3": 1}}, 422, "invalid_input",
-     "parameters.b3", None),
+     {**EXP, "start": {"b1": 500, "b2": 0.0001, "b3": 1}}, 422, "invalid_input",
+     "start.b3", None),
     ("exp-dunder-parameter-name", "POST", "/v1/fit/expression",
-     {**EXP, "model": "__b1*(1-exp(-b2*x))", "parameters": {"__b1": 500, "b2": 0.0001}},
-     422, "invalid_expression", "parameters.__b1", None),
+     {**EXP, "model": "__b1*(1-exp(-b2*x))", "start": {"__b1": 500, "b2": 0.0001}},
+     422, "invalid_expression", "start.__b1", None),
     ("exp-name-both-parameter-and-variable", "POST", "/v1/fit/expression",
-     {**EXP, "parameters": {"b1": 500, "b2": 0.0001, "x": 1}}, 422, "invalid_input",
+     {**EXP, "start": {"b1": 500, "b2": 0.0001, "x": 1}}, 422, "invalid_input",
      "variables.x", None),
     ("exp-variable-length", "POST", "/v1/fit/expression", {**EXP, "observations": [1, 2, 3]},
      422, "invalid_input", "variables.x", None),
     ("exp-string-start-value", "POST", "/v1/fit/expression",
-     {**EXP, "parameters": {"b1": "500", "b2": 0.0001}}, 422, "validation_error",
-     "parameters.b1", None),
+     {**EXP, "start": {"b1": "500", "b2": 0.0001}}, 422, "validation_error",
+     "start.b1", None),
     ("exp-not-finite-at-start", "POST", "/v1/fit/expression",
      {**EXP, "model": "b1*log(b2-x)"}, 422, "non_finite_model", "parameters", None),
     ("exp-model-and-constraint", "POST", "/v1/fit/expression", {**EXP, "constraint": "x-b1"},
@@ -388,7 +388,7 @@ def test_rank_deficiency_names_the_undetermined_combination() -> None:
 
 def test_non_convergence_carries_the_history() -> None:
     r = CLIENT.post("/v1/fit/expression", json={**EXP, "model": "b1*exp(b2*x)",
-                                                "parameters": {"b1": 1, "b2": 1}})
+                                                "start": {"b1": 1, "b2": 1}})
     assert r.status_code == 422
     doc = strict_json(r)
     assert doc["code"] == "not_converged"

@@ -154,7 +154,7 @@ def test_non_finite_model_is_named():
 def test_unused_parameter_and_name_clash():
     with pytest.raises(InvalidInput) as e:
         fit_explicit("a*x", {"x": [1.0, 2.0, 3.0]}, [1.0, 2.0, 3.0], {"a": 1.0, "b": 2.0})
-    assert e.value.path == ("parameters", "b")
+    assert e.value.path == ("start", "b")
     with pytest.raises(InvalidInput):
         fit_explicit("a*x", {"x": [1.0, 2.0, 3.0], "a": [1, 2, 3]}, [1.0, 2.0, 3.0], {"a": 1.0})
 

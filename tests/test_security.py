@@ -278,7 +278,7 @@ def test_cpu_heavy_request_does_not_block_the_event_loop(monkeypatch: pytest.Mon
 
 def test_deadline_stops_the_engine_iteration() -> None:
     problem = ExplicitProblem(EXPLICIT_EXAMPLE["model"], EXPLICIT_EXAMPLE["variables"],
-                              EXPLICIT_EXAMPLE["observations"], EXPLICIT_EXAMPLE["parameters"])
+                              EXPLICIT_EXAMPLE["observations"], EXPLICIT_EXAMPLE["start"])
     with deadline_after(0.0):
         time.sleep(0.001)
         with pytest.raises(DeadlineExceeded):
@@ -325,5 +325,5 @@ def test_timeout_answers_503_and_the_worker_is_fine_afterwards(
 
 def test_check_problem_size_outside_a_request_uses_defaults() -> None:
     problem = ExplicitProblem(EXPLICIT_EXAMPLE["model"], EXPLICIT_EXAMPLE["variables"],
-                              EXPLICIT_EXAMPLE["observations"], EXPLICIT_EXAMPLE["parameters"])
+                              EXPLICIT_EXAMPLE["observations"], EXPLICIT_EXAMPLE["start"])
     limits.check_problem_size(problem)                    # 7 observations, 2 parameters: fine

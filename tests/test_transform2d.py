@@ -441,14 +441,14 @@ def test_api_transform2d():
     bad = client.post("/v1/fit/transform2d", json={**EXAMPLE, "source": EXAMPLE["source"][:4]})
     assert bad.status_code == 422 and bad.json()["code"] == "invalid_input"
     assert bad.json()["errors"][0]["path"] == "target"
-    bad = client.post("/v1/fit/transform2d", json={**EXAMPLE, "kind": "projective"})
+    bad = client.post("/v1/fit/transform2d", json={**EXAMPLE, "model": "projective"})
     assert bad.status_code == 422 and bad.json()["code"] == "validation_error"
     bad = client.post("/v1/fit/transform2d", json={
         "kind": "affine", "source": [[0, 0], [1, 1], [2, 2], [3, 3]],
         "target": [[0, 0], [1, 2], [2, 4], [3, 6]]})
     assert bad.status_code == 422 and bad.json()["code"] == "degenerate_configuration"
     assert "collinear" in bad.json()["detail"]
-    bad = client.post("/v1/fit/transform2d", json={**EXAMPLE, "kind": "homography",
+    bad = client.post("/v1/fit/transform2d", json={**EXAMPLE, "model": "homography",
                                                    "source": EXAMPLE["source"][:3],
                                                    "target": EXAMPLE["target"][:3]})
     assert bad.json()["code"] == "degenerate_configuration"

@@ -347,13 +347,13 @@ def test_api_transform3d():
         body = {"kind": kind, "source": SRC.tolist(), "target": mapped(kind, SRC).tolist(),
                 "source_covariance": {"sigma": 0.01}, "target_covariance": {"sigma": 0.01}}
         assert client.post("/v1/fit/transform3d", json=body).status_code == 200
-    bad = client.post("/v1/fit/transform3d", json={**EXAMPLE, "kind": "homography"})
+    bad = client.post("/v1/fit/transform3d", json={**EXAMPLE, "model": "homography"})
     assert bad.status_code == 422 and bad.json()["code"] == "validation_error"
     mirror = (T * [1, 1, -1]).tolist()
     bad = client.post("/v1/fit/transform3d", json={**EXAMPLE, "target": mirror})
     assert bad.status_code == 422 and bad.json()["code"] == "degenerate_configuration"
     assert "reflection" in bad.json()["detail"]
-    bad = client.post("/v1/fit/transform3d", json={**EXAMPLE, "kind": "rigid",
+    bad = client.post("/v1/fit/transform3d", json={**EXAMPLE, "model": "rigid",
                                                    "source": [[0, 0, 0], [1, 1, 1], [2, 2, 2]],
                                                    "target": [[0, 0, 0], [1, 1, 1], [2, 2, 2]]})
     assert bad.json()["code"] == "degenerate_configuration"

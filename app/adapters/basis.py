@@ -3,7 +3,6 @@ and a ``/v1/fit/basis`` request as an engine ``Problem``."""
 
 from __future__ import annotations
 
-from engine.covariance import build_covariance
 from engine.gauss_markov import as_vector
 from engine.groups import Groups
 from engine.models.basis import BasisProblem, ExponentialBasis, FourierBasis, PolynomialBasis
@@ -27,10 +26,7 @@ def basis_problem(req: BasisRequest) -> BasisProblem:
     basis = basis_of(req.basis)
     x = as_vector(req.x, None, ("x",), "x")
     n = x.size
-    cov = None
-    if req.covariance is not None:
-        c = req.covariance
-        cov = build_covariance(n, Groups(n), sigma=c.sigma, sigmas=c.sigmas, matrix=c.matrix)
+    cov = convert.covariance(req.covariance, n, Groups(n))
     sigma_new = req.new_observation_sigma
     if sigma_new is None:
         sigma_new = 1.0 if req.covariance is None else req.covariance.sigma

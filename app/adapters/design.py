@@ -4,7 +4,6 @@ triangulation, camera) with its covariance, linearised without observations."""
 
 from __future__ import annotations
 
-from engine.covariance import build_covariance
 from engine.design import (
     Design,
     design_basis,
@@ -107,9 +106,7 @@ def plan_pairs3d(req: DesignTransform3DRequest) -> Design:
 def plan_basis(req: DesignBasisRequest) -> Design:
     basis = basis_of(req.basis)
     n = len(req.x)
-    c = req.covariance
-    cov = None if c is None else build_covariance(n, Groups(n), sigma=c.sigma, sigmas=c.sigmas,
-                                                  matrix=c.matrix)
+    cov = convert.covariance(req.covariance, n, Groups(n))
     return design_basis(req.x, basis, covariance=cov, options=convert.options(req.options),
                         parameters_of_interest=req.parameters_of_interest)
 

@@ -22,6 +22,11 @@ def point_covariance(spec: PointCovariance | None, n_points: int, dim: int,
     """Σ of the point-major coordinates from σ, σ per point (isotropic) or d×d blocks."""
     if spec is None:
         return None
+    if spec.matrix is not None:
+        raise InvalidInput("a full covariance across points (matrix) is taken by "
+                           "/v1/propagate/area and /v1/propagate/circularity only; the "
+                           "estimation treats every point as one group: give sigma, sigmas or "
+                           "one d×d block per point", path=(*path, "matrix"))
     groups = Groups.uniform(n_points, dim)
     if spec.sigmas is not None:
         if len(spec.sigmas) != n_points:
