@@ -4,9 +4,9 @@ given rates), with predictions and their bands."""
 
 from __future__ import annotations
 
-from typing import Annotated, Any, Literal
+from typing import Annotated, Literal
 
-from pydantic import ConfigDict, Field, model_validator
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from .catalog import CatalogResponse
 from .common import (
@@ -98,10 +98,39 @@ class BasisRequest(StrictModel):
                           "`robust` or `outliers`.")
 
 
+Numbers = list[float | None]
+
+
+class PredictionBand(BaseModel):
+    """Standard deviation and confidence band at each prediction abscissa: theoretical (the
+    normal quantile) and empirical (σ̂0 and Student's t; null without redundancy)."""
+
+    std: Numbers
+    lower: Numbers
+    upper: Numbers
+    std_empirical: Numbers | None = None
+    lower_empirical: Numbers | None = None
+    upper_empirical: Numbers | None = None
+    sigma: float | None = Field(None, description="`new_observation`: its σ, added in "
+                                                  "quadrature.")
+
+
+class Prediction(BaseModel):
+    x: Numbers
+    value: Numbers = Field(description="The fitted function at `x`.")
+    confidence: float
+    function: PredictionBand = Field(description="Of the function value.")
+    normal_quantile: float
+    t_quantile: float | None = None
+    degrees_of_freedom: int
+    new_observation: PredictionBand | None = Field(
+        None, description="Of a new observation at `x` (the function's band with σ added).")
+
+
 class BasisResponse(CatalogResponse):
     """The catalog response plus the predictions."""
 
-    prediction: dict[str, Any] | None = Field(
+    prediction: Prediction | None = Field(
         None, description="At `predict_at`: `x`, `value`, `function` (std, lower, upper; "
                           "theoretical with the normal quantile, empirical with σ̂0 and "
                           "Student's t) and `new_observation` (the same with the new "

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 from typing import Annotated, Any, Literal
 
-from pydantic import ConfigDict, Field, model_validator
+from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from .common import (
     EstimationOptions,
@@ -20,7 +20,7 @@ from .common import (
     schema_rules,
 )
 from .priors import Priors
-from .result import EstimationResponse
+from .result import ColumnValue, EstimationResponse, ParameterCovariance
 
 CATALOG_POINT_MODEL_NAMES = ("circle2d", "ellipse2d", "line2d", "plane3d", "sphere3d",
                              "cylinder3d")
@@ -112,14 +112,51 @@ class PointsRequest(StrictModel):
 EstimationResponse.model_rebuild()      # its report fields name classes defined after it
 
 
+Numbers = float | list[float | None] | None
+
+
+class Quantity(BaseModel):
+    """A derived quantity with its theoretical (σ0 = 1) and empirical (σ̂0) standard
+    deviations; the covariance of its block's quantities is the block's `covariance`."""
+
+    value: Numbers | list[list[float | None]]
+    std: Numbers
+    std_empirical: Numbers = None
+
+
+class PointCovariances(BaseModel):
+    """One covariance block per point (e.g. `geometry.transfer`)."""
+
+    theoretical: list[list[list[float | None]]]
+    empirical: list[list[list[float | None]]] | None = None
+
+
+class GeometryBlock(BaseModel):
+    """One representation of the result (e.g. `circle`, `segment`): its quantities (each a
+    `Quantity`) with their joint `covariance` in `order`. Some blocks add model-specific
+    entries (tests, conditioning) beside the quantities."""
+
+    model_config = ConfigDict(extra="allow")
+    __pydantic_extra__: dict[str, Quantity | ColumnValue | dict[str, Any] | list[Any]]
+
+    order: list[str] | None = Field(None, description="Components of `covariance`.")
+    covariance: ParameterCovariance | PointCovariances | None = Field(
+        None, description="Of the quantities in `order` (a block per point for point lists).")
+    representation: str | None = Field(None, description="What the quantities mean.")
+
+
+class RepresentationEntry(BaseModel):
+    order: list[str] = Field(description="Component order of the covariance.")
+    description: str
+
+
 class CatalogResponse(EstimationResponse):
     """The estimation skeleton plus the model's natural quantities with their uncertainty."""
 
-    geometry: dict[str, Any] = Field(description="Per representation (e.g. `circle`, "
+    geometry: dict[str, GeometryBlock] = Field(description="Per representation (e.g. `circle`, "
                                                  "`segment`): each quantity with `value`, "
                                                  "`std`, `std_empirical`; `order`, "
                                                  "`covariance` (theoretical, empirical) and "
                                                  "`representation`.")
-    representation: dict[str, Any] = Field(description="What every uncertain quantity "
-                                                       "returned means, and its component "
-                                                       "order.")
+    representation: dict[str, RepresentationEntry] = Field(
+        description="What every uncertain quantity returned means, and its component order.")

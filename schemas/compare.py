@@ -8,7 +8,7 @@ from typing import Annotated, Any, ClassVar, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
-from .catalog import CATALOG_POINT_MODEL_NAMES, PointCovariance
+from .catalog import CATALOG_POINT_MODEL_NAMES, CatalogResponse, PointCovariance
 from .common import (
     Covariance,
     FiniteFloat,
@@ -18,7 +18,7 @@ from .common import (
     TestOptions,
     Vector,
 )
-from .result import Parameters, VarianceFactor
+from .result import EstimationResponse, Parameters, VarianceFactor
 
 Number = float | None
 Name = Annotated[str, Field(min_length=1, max_length=100)]
@@ -149,8 +149,9 @@ class CandidateResult(BaseModel):
     criteria: dict[str, Number] | None = Field(None, description="Criterion values (smaller "
                                                                  "is better); null where a "
                                                                  "criterion is undefined.")
-    estimation: dict[str, Any] | None = Field(None, description="With `include_estimation`: "
-                                                                "the full estimation document.")
+    estimation: CatalogResponse | EstimationResponse | None = Field(
+        None, description="With `include_estimation`: the full estimation document (point "
+                          "models: with `geometry`).")
 
 
 class RankingResult(BaseModel):

@@ -23,7 +23,7 @@ from .common import (
     at_most_one,
     schema_rules,
 )
-from .result import Summary
+from .result import StatisticalTest, Summary
 
 
 class PngPatch(StrictModel):
@@ -178,6 +178,122 @@ class Covariances(BaseModel):
     empirical: list[list[float]] = Field(description="theoretical × σ̂0².")
 
 
+class CompetingSolution(BaseModel):
+    """The best other position the matching restarted at (Förstner ch. 27.4)."""
+
+    t: list[float] = Field(description="Its shift.")
+    A: list[list[float]] = Field(description="Its affinity (2×2).")
+    variance_factor: float
+    redundancy_effective: float
+
+
+class AmbiguityCandidate(BaseModel):
+    """An NCC peak away from the match, and what the restart of the matching there gave."""
+
+    position: list[float] = Field(description="Its position (shift) in patch 2.")
+    ncc: float = Field(description="Normalised cross-correlation ρ at the peak.")
+    ncc_match: float = Field(description="ρ at the match.")
+    proxy: float = Field(description="(1 − ρ²)/(1 − ρ²_match): the variance factor ratio the "
+                                     "peak predicts.")
+    restarted: bool = Field(description="Close enough to compete: the matching was restarted "
+                                        "there.")
+    outcome: str | None = Field(None, description="`converged`, `same solution` or the "
+                                                  "engine error code of the restart.")
+    t: list[float] | None = Field(None, description="The restart's shift.")
+    variance_factor: float | None = None
+
+
+class NoiseEstimate(BaseModel):
+    """The grey-value noise σ_n of one patch: given, estimated from the patch, or estimated
+    from the residuals of the match."""
+
+    sigma: float
+    estimated: bool
+    method: str
+    start: float | None = Field(None, description="Estimated from the patch: the iteration's "
+                                                  "start value.")
+    iterations: int | None = None
+    n_values: int | None = Field(None, description="Grey values the estimate used.")
+    std: float | None = Field(None, description="From the residuals: std of the estimate.")
+    relative_std: float | None = None
+    reliable: bool | None = None
+    why_unreliable: list[str] | None = None
+    single_patch_estimate: NoiseEstimate | None = Field(
+        None, description="From the residuals: the estimate from the patch alone.")
+
+
+class LsmTransformation(BaseModel):
+    """T(x) = A x + t maps patch 1 into patch 2; g₂(T x) = contrast·g₁(x) + brightness."""
+
+    A: list[list[float]]
+    t: list[float]
+    contrast: float
+    brightness: float
+    maps: str
+
+
+class PointPair(BaseModel):
+    """The patch-1 centre and its image in patch 2, with the 2×2 covariance of the latter."""
+
+    patch1: list[float]
+    patch2: list[float]
+    patch1_array: list[float]
+    patch2_array: list[float]
+    array_order: str
+    covariance: Covariances
+
+
+class LsmVarianceFactor(BaseModel):
+    estimate: float
+    omega: float
+    redundancy: int
+    redundancy_effective: float = Field(description="Redundancy corrected for the "
+                                                    "correlation the interpolation makes.")
+    test: StatisticalTest
+
+
+class LsmStopping(BaseModel):
+    criterion: str
+    rule: str
+    threshold: float
+    max_step_ratio: float
+    parameter: str
+    iterations: int
+
+
+class LsmStep(BaseModel):
+    """One iteration of the matching."""
+
+    iteration: int
+    level: float = Field(description="Pyramid level (0: full resolution).")
+    step: str
+    values: list[float]
+    omega: float
+    variance_factor: float
+    n_observations: int
+    max_step_ratio: float | None = None
+    max_step_parameter: str | None = None
+    overlap_frozen: bool
+
+
+class HalfTransformation(BaseModel):
+    description: str
+    parameter_names: list[str]
+    values: list[float]
+    covariance: Covariances
+
+
+class PrecisionClosedForm(BaseModel):
+    """Förstner's lecture notes (29.46)–(29.51): the closed-form precision of a square
+    window."""
+
+    window: float
+    gradient_std: float
+    kappa: float | None = None
+    std_shift: float | None = None
+    std_affine: float | None = None
+
+
 class Ambiguity(BaseModel):
     model_config = ConfigDict(extra="allow")
 
@@ -190,10 +306,10 @@ class Ambiguity(BaseModel):
                              " false makes the verdict `suspect`.")
     alpha: float
     method: str
-    second: dict[str, Any] | None = Field(None, description="The second-best solution (t, A, "
-                                                            "its variance factor).")
-    candidates: list[dict[str, Any]] = Field(default_factory=list, description="NCC peaks "
-                                             "examined and what their restart gave.")
+    second: CompetingSolution | None = Field(None, description="The second-best solution.")
+    candidates: list[AmbiguityCandidate] = Field(default_factory=list, description="NCC "
+                                                 "peaks examined and what their restart "
+                                                 "gave.")
     message: str
 
 
@@ -218,18 +334,15 @@ class LsmResponse(BaseModel):
     values: list[float]
     std: list[float] = Field(description="From the theoretical covariance.")
     covariance: Covariances
-    transformation: dict[str, Any] = Field(description="A (2×2), t, contrast, brightness; "
-                                                       "T(x) = A x + t maps patch 1 into "
-                                                       "patch 2.")
-    point_pair: dict[str, Any] = Field(description="The patch-1 centre and its image in patch "
-                                                   "2, with the 2×2 covariance of the latter.")
-    variance_factor: dict[str, Any]
+    transformation: LsmTransformation
+    point_pair: PointPair
+    variance_factor: LsmVarianceFactor
     redundancy: int
     n_observations: int
-    noise: list[dict[str, Any]]
-    stopping: dict[str, Any]
-    history: list[dict[str, Any]]
-    half: dict[str, Any] | None = None
+    noise: list[NoiseEstimate]
+    stopping: LsmStopping
+    history: list[LsmStep]
+    half: HalfTransformation | None = None
     convention: str
 
 
@@ -241,8 +354,8 @@ class PrecisionResponse(BaseModel):
     covariance: list[list[float]]
     sigma_n: float
     second_patch_noise: float
-    noise: dict[str, Any]
-    closed_form: dict[str, Any]
+    noise: NoiseEstimate
+    closed_form: PrecisionClosedForm
     convention: str
 
 
@@ -338,10 +451,35 @@ class MatchPointsRequest(Renamed):
         return self
 
 
+class KeypointError(BaseModel):
+    code: str
+    detail: str
+    path: str
+    failed_check: str | None = None
+
+
+class MatchedPoint(BaseModel):
+    """One keypoint's answer: its image (x2, y2) in image 2, or the `error` of its match."""
+
+    index: int
+    x: float
+    y: float
+    x2: float | None = None
+    y2: float | None = None
+    std: list[float] | None = None
+    verdict: str | None = None
+    covariance: Covariances | None = Field(None, description="Not compact: 2×2 of (x2, y2).")
+    patch1_centre: list[float] | None = None
+    patch2_centre: list[float] | None = None
+    match: LsmResponse | None = Field(None, description="Not compact: the whole "
+                                                        "`/v1/match/lsm` answer.")
+    error: KeypointError | None = None
+
+
 class MatchPointsResponse(BaseModel):
     model_config = ConfigDict(extra="allow")
 
-    points: list[dict[str, Any]] = Field(
+    points: list[MatchedPoint] = Field(
         description="One entry per keypoint, in order: `x2, y2` (the keypoint's image in "
                     "image 2, OpenCV pixel coordinates) with its 2×2 `covariance` and `std`, "
                     "`verdict`, and unless compact the whole `/v1/match/lsm` answer of its "

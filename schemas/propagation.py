@@ -6,7 +6,7 @@ checked by the engine, which names the offending field."""
 
 from __future__ import annotations
 
-from typing import Annotated, Any, Literal
+from typing import Annotated, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
@@ -24,14 +24,21 @@ from .common import (
 Index = Annotated[int, Field(strict=True, ge=0)]
 
 
+class MotionValue(BaseModel):
+    rotation: list[list[float]]
+    rotation_vector: list[float]
+    translation: list[float]
+    matrix: list[list[float]] = Field(description="[R | Z] (3×4).")
+
+
 class PropagationResponse(BaseModel):
     """Value with covariance; every endpoint adds its own fields (documented per endpoint)."""
 
     model_config = ConfigDict(extra="allow")
 
-    value: Any = Field(description="The result (number, vector, matrix or, for motions, an "
-                                   "object with rotation, rotation_vector, translation and "
-                                   "matrix).")
+    value: float | list[float] | list[list[float]] | MotionValue = Field(
+        description="The result (number, vector, matrix or, for motions, an object with "
+                    "rotation, rotation_vector, translation and matrix).")
     covariance: list[list[float]] = Field(description="Covariance of the result in the "
                                                       "coordinates stated in "
                                                       "`representation`.")

@@ -21,6 +21,49 @@ class Parameters(BaseModel):
                                                            "when the redundancy is 0.")
 
 
+class ParameterValues(BaseModel):
+    """Parameter values by name, without their uncertainty (e.g. the robust IRLS estimate)."""
+
+    names: list[str]
+    values: list[Number]
+
+
+JsonScalar = bool | int | float | str | None
+ColumnValue = JsonScalar | list[JsonScalar] | list[list[JsonScalar]]
+"""The value of one field of a row (a number, a string, a flag, a vector or a matrix)."""
+
+
+class IterationStep(BaseModel):
+    """One iteration of the estimation; which fields are given depends on the method
+    (`convergence.method`): Levenberg–Marquardt `damping` and `accepted`; Gauss–Helmert
+    `max_observation_change_over_sigma`, `step_length` and `step` (its kind); networks `step`
+    (the step length taken) and `refactorised`."""
+
+    iteration: int
+    omega: Number = Field(None, description="vᵀWv after the iteration.")
+    max_step_over_sigma: Number = Field(None, description="Largest |Δx_u|/σ_u of the step.")
+    damping: Number = Field(None, description="Levenberg–Marquardt damping λ.")
+    accepted: bool | None = Field(None, description="The step lowered Ω and was taken.")
+    max_observation_change_over_sigma: Number = Field(
+        None, description="Gauss–Helmert: largest change of a fitted observation in units of "
+                          "its standard deviation.")
+    step_length: Number = Field(None, description="Gauss–Helmert: the line-search factor.")
+    step: str | float | None = Field(None, description="Gauss–Helmert: the kind of step "
+                                                       "(e.g. `gauss-newton`); networks: the "
+                                                       "step length taken (0: rejected).")
+    refactorised: bool | None = Field(None, description="Networks: the normal matrix was "
+                                                        "factorised afresh.")
+
+
+class VarianceComponentsStep(BaseModel):
+    """One iteration of the variance component estimation (Förstner ch. 8)."""
+
+    iteration: int
+    variances: list[Number] = Field(description="σ_j² used in this iteration.")
+    factors: list[Number] = Field(description="f_j² = Ω_j / r_j, the update factors.")
+    redundancy: list[Number] = Field(description="r_j, each component's redundancy share.")
+
+
 class ParameterCovariance(BaseModel):
     theoretical: list[list[Number]] = Field(description="Σ_x̂x̂ = N⁻¹ (σ0² = 1), U×U.")
     empirical: list[list[Number]] | None = Field(description="σ̂0² N⁻¹; null when the "
@@ -129,8 +172,8 @@ class DiagnosticColumns(BaseModel):
     reason: list[str | None] | None = None
     derived: dict[str, str] = Field(default_factory=dict, description="Fields left out, with "
                                                                       "how they follow.")
-    equal: dict[str, Any] = Field(default_factory=dict, description="Fields whose entries "
-                                                                    "are all this value.")
+    equal: dict[str, bool | float | str | None] = Field(
+        default_factory=dict, description="Fields whose entries are all this value.")
     delta0: float | None = Field(None, description="δ0 of the derivations.")
     chi2_critical: float | None = Field(None, description="χ²₁ critical value of the "
                                                           "derivations.")
@@ -199,7 +242,8 @@ class RecordColumns(BaseModel):
     model_config = ConfigDict(extra="allow")
 
     count: int = Field(description="Number of rows.")
-    equal: dict[str, Any] = Field(default_factory=dict)
+    equal: dict[str, ColumnValue] = Field(default_factory=dict, description="Fields whose "
+                                          "entries are all this value.")
     absent: list[str] = Field(default_factory=list)
     derived: dict[str, str] = Field(default_factory=dict)
 
@@ -328,7 +372,7 @@ class Convergence(BaseModel):
     iterations: int
     method: str
     criterion: str = Field("", description="The convergence criterion that was met.")
-    history: list[dict[str, Any]]
+    history: list[IterationStep]
 
 
 class TestLevels(BaseModel):
@@ -508,8 +552,7 @@ class RobustReport(BaseModel):
                                       "(sqrt(Ω_i)).")
     start: str = Field(description="Where the iteration started.")
     iterations: int
-    parameters: dict[str, Any] = Field(description="The robust (IRLS) estimate: `names`, "
-                                                   "`values`.")
+    parameters: ParameterValues = Field(description="The robust (IRLS) estimate.")
     weights: list[Number] = Field(description="Final weight per original group.")
     arguments: list[Number] = Field(description="Argument u per original group at the robust "
                                                 "fit (signed as z = −v/σ_v for scalars).")
@@ -552,7 +595,7 @@ class VarianceComponentsReport(BaseModel):
     converged: bool
     iterations: int
     tolerance: float
-    history: list[dict[str, Any]] = Field(description="Per iteration: `variances` used, "
+    history: list[VarianceComponentsStep] = Field(description="Per iteration: `variances` used, "
                                                       "update `factors` f_j², `redundancy` "
                                                       "shares.")
     group_factors: list[float] = Field(description="Factor of the stated covariance of each "

@@ -56,6 +56,13 @@ COVARIANCE_PARTS = {"VariableSigma": "an entry of `Covariance.per_variable`"}
 OPEN_RESPONSE_FIELDS = {
     ("BatchItemResult", "result"): "the answer of the item's endpoint, which has its own "
                                    "response class (the item's `path`)",
+    ("CandidateError", "extra"): "the extension members of the candidate's engine error, as "
+                                 "in a problem document (RFC 9457: open by design)",
+    **{(schema, "extras"): "model-specific additions; issue 16 item 4 replaces them by typed "
+                           "geometry blocks (until then open, and listed here so that no other "
+                           "field joins them)"
+       for schema in ("BasisResponse", "CatalogResponse", "DesignResponse",
+                      "EstimationResponse")},
 }
 """Response fields that hold another endpoint's document (typed there)."""
 
