@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import importlib
-import importlib.metadata
 import pkgutil
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
@@ -39,10 +38,8 @@ ROUTER_MODULES = sorted(
 
 
 def _version() -> str:
-    try:
-        return importlib.metadata.version("baarda")
-    except importlib.metadata.PackageNotFoundError:
-        return "0.1.0"
+    from baarda.version import __version__  # the one place (pyproject.toml reads it too)
+    return __version__
 
 
 @asynccontextmanager

@@ -218,11 +218,8 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def _version() -> str:
-    import importlib.metadata
-    try:
-        return importlib.metadata.version("baarda")
-    except importlib.metadata.PackageNotFoundError:
-        return "0.1.0"
+    from .version import __version__
+    return __version__
 
 
 # -- requests from the command line ----------------------------------------------------------
