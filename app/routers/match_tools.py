@@ -190,6 +190,7 @@ async def noise_suppression_endpoint(
             req.filter, dimension=req.dimension, size=req.size, sigma=req.sigma,
             derivative=req.derivative, truncate=req.truncate, kernel=req.kernel,
             sigma_n=req.sigma_n))
-        out["sigma_noise"] = out.get("sigma_n")     # its deprecated name (until 0.3.0)
+        if "sigma_n" in out:
+            out["sigma_noise"] = out["sigma_n"]     # its deprecated name (until 0.3.0)
         return out
     return await estimate(run, settings)
