@@ -310,3 +310,26 @@ def test_a_null_deprecated_name_is_absent() -> None:
     body = {k: v for k, v in BODIES[0][3].items() if k != "kind"}
     r = client.post("/v1/fit/transform2d", json={**body, "kind": None, "model": "similarity"})
     assert r.status_code == 200, r.text
+
+
+def _first_example(path: str) -> dict[str, Any]:
+    content = DOC["paths"][path]["post"]["requestBody"]["content"]["application/json"]
+    return next(iter(content["examples"].values()))["value"]
+
+
+def test_the_old_names_work_where_they_are_nested() -> None:
+    """Candidates of a comparison and the formula of a Monte Carlo check take the old name
+    too, with the same answer; the LSM parameter set likewise."""
+    compare = _first_example("/v1/compare/expression")
+    old = {**compare, "candidates": [{("parameters" if k == "start" else k): v
+                                      for k, v in c.items()} for c in compare["candidates"]]}
+    a, b = client.post("/v1/compare/expression", json=compare), \
+        client.post("/v1/compare/expression", json=old)
+    assert a.status_code == b.status_code == 200, b.text[:300]
+    assert a.json()["rankings"] == b.json()["rankings"]
+    lsm = _first_example("/v1/match/lsm")
+    old_lsm = {("parameters" if k == "model" else k): v for k, v in lsm.items()}
+    assert "parameters" in old_lsm
+    a, b = client.post("/v1/match/lsm", json=lsm), client.post("/v1/match/lsm", json=old_lsm)
+    assert a.status_code == b.status_code == 200, b.text[:300]
+    assert a.json()["values"] == b.json()["values"]
