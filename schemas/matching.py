@@ -267,9 +267,9 @@ class LsmStep(BaseModel):
     iteration: int
     level: float = Field(description="Pyramid level (0: full resolution).")
     step: str
-    values: list[float]
-    omega: float
-    variance_factor: float
+    values: list[float | None]
+    omega: float | None
+    variance_factor: float | None
     n_observations: int
     max_step_ratio: float | None = None
     max_step_parameter: str | None = None

@@ -16,6 +16,7 @@ from engine.propagation.expression import propagate_expression
 from engine.propagation.matrix_inverse import matrix_inverse
 from engine.propagation.motions import motion, propagate_motion
 from engine.propagation.rotations import Parametrisation, convert_rotation
+from schemas.catalog import PointCovariance
 from schemas.propagation import (
     CIRCULARITY_EXAMPLE,
     EXPRESSION_BIAS_EXAMPLE,
@@ -33,7 +34,6 @@ from schemas.propagation import (
     MotionRequest,
     PropagationResponse,
     RotationRequest,
-    VertexCovariance,
 )
 
 from ..problems import json_safe
@@ -48,7 +48,7 @@ def _document(result: Propagation) -> dict[str, Any]:
     return json_safe(result.as_dict())
 
 
-def _vertex_covariance(spec: VertexCovariance, n: int, d: int):
+def _vertex_covariance(spec: PointCovariance, n: int, d: int):
     return point_covariance(n, d, sigma=spec.sigma, sigmas=spec.sigmas, blocks=spec.blocks,
                             matrix=spec.matrix, path=("covariance",))
 
