@@ -333,3 +333,32 @@ def test_the_old_names_work_where_they_are_nested() -> None:
     a, b = client.post("/v1/match/lsm", json=lsm), client.post("/v1/match/lsm", json=old_lsm)
     assert a.status_code == b.status_code == 200, b.text[:300]
     assert a.json()["values"] == b.json()["values"]
+
+
+def test_the_merged_specs_take_the_forms_of_their_spec() -> None:
+    """A prior's covariance as `sigma` (one for both parameters) is `sigmas` repeated; the
+    observations of a basis fit as 1×1 `blocks` are `sigmas` (one group per y_i)."""
+    linear = _first_example("/v1/adjust/linear")
+    prior = {"parameters": ["intercept", "slope"], "mean": [0.5, 1.0]}
+    by_sigma = client.post("/v1/adjust/linear", json={
+        **linear, "priors": {**prior, "covariance": {"sigma": 0.3}}})
+    by_sigmas = client.post("/v1/adjust/linear", json={
+        **linear, "priors": {**prior, "covariance": {"sigmas": [0.3, 0.3]}}})
+    assert by_sigma.status_code == by_sigmas.status_code == 200, by_sigma.text[:300]
+    assert by_sigma.json()["parameters"] == by_sigmas.json()["parameters"]
+    # and a prior's blocks are a 422 naming them
+    blocks = client.post("/v1/adjust/linear", json={
+        **linear, "priors": {**prior, "covariance": {"blocks": [[[0.09]], [[0.09]]]}}})
+    assert blocks.status_code == 422
+    assert blocks.json()["errors"][0]["path"] == "priors.covariance.blocks"
+    basis = _first_example("/v1/fit/basis")
+    n = len(basis["x"])
+    sigmas = [0.01 * (1 + i % 3) for i in range(n)]
+    a = client.post("/v1/fit/basis", json={**basis, "covariance": {"sigmas": sigmas}})
+    b = client.post("/v1/fit/basis", json={**basis, "covariance": {
+        "blocks": [[[s * s]] for s in sigmas]}})
+    assert a.status_code == b.status_code == 200, b.text[:300]
+    assert b.json()["parameters"]["values"] == pytest.approx(a.json()["parameters"]["values"],
+                                                            rel=1e-12, abs=1e-15)
+    assert b.json()["parameters"]["std"] == pytest.approx(a.json()["parameters"]["std"],
+                                                         rel=1e-12)
