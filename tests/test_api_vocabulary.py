@@ -362,3 +362,14 @@ def test_the_merged_specs_take_the_forms_of_their_spec() -> None:
                                                             rel=1e-12, abs=1e-15)
     assert b.json()["parameters"]["std"] == pytest.approx(a.json()["parameters"]["std"],
                                                          rel=1e-12)
+
+
+def test_a_deprecated_name_does_not_leak_into_the_next_request() -> None:
+    """Which names a request used is forgotten at the next request, even when the old name
+    was validated in this very thread (the test client's portal copies its context)."""
+    from schemas.transforms import Transform2DRequest
+
+    body = {k: v for k, v in BODIES[0][3].items() if k != "kind"}
+    Transform2DRequest.model_validate({**body, "kind": "rigid"})
+    r = TestClient(app).post("/v1/fit/transform2d", json={**body, "model": "warp"})
+    assert r.status_code == 422 and r.json()["errors"][0]["loc"][0] == "model", r.json()

@@ -327,7 +327,7 @@ def test_expression_endpoint_matches_statsmodels():
         assert c.criteria["aic"] == pytest.approx(ref.aic + 2, rel=1e-8)
         assert c.criteria["bic"] == pytest.approx(ref.bic + np.log(n), rel=1e-8)
         assert c.parameters.values == pytest.approx(ref.params, rel=1e-6, abs=1e-9)
-        assert c.estimation is not None and "diagnostics" in c.estimation
+        assert c.estimation is not None and c.estimation.diagnostics   # a typed document
     assert set(doc.preferred) == {"aic", "aicc", "bic", "description_length"}
     best = min(doc.candidates, key=lambda c: c.criteria["bic"]).name
     assert doc.preferred["bic"] == best

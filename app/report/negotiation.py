@@ -16,6 +16,7 @@ from typing import Any
 from fastapi import FastAPI, Request
 from fastapi.routing import APIRoute
 
+from schemas.common import SENT_AS
 from schemas.network import NetworkResponse
 from schemas.result import EstimationResponse
 
@@ -32,8 +33,11 @@ _request: ContextVar[Request | None] = ContextVar("baarda_request", default=None
 
 async def remember_request(request: Request) -> None:
     """App-wide dependency: the current request for ``estimate`` (an async dependency runs
-    in the endpoint's own context, so the variable is visible there)."""
+    in the endpoint's own context, so the variable is visible there). It also forgets the
+    deprecated field names of an earlier request (``schemas.common.SENT_AS``): the body is
+    validated after the dependencies, in this context."""
     _request.set(request)
+    SENT_AS.set(None)
 
 
 def current_request() -> Request | None:
