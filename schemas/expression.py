@@ -25,6 +25,7 @@ from .common import (
     nested,
     schema_rules,
 )
+from .common import VariableSigma as VariableSigma  # moved to schemas.common (re-exported)
 from .priors import Priors
 
 MAX_ITERATIONS = 10_000
