@@ -195,6 +195,26 @@ def test_every_response_field_is_typed() -> None:
     assert not found, "\n".join(found)
 
 
+OPEN_RESPONSE_CLASSES = {
+    "AffinityDecomposition", "AffinityWindow", "Ambiguity", "DesignNetworkObservation",
+    "LocalAffinityPoint", "LocalAffinityResponse", "LsmResponse", "MatchPointsResponse",
+    "MatchSummary", "MonteCarloResponse", "NetworkResponse", "NetworkSummary",
+    "NoiseSuppressionResponse", "ObservationResult", "PrecisionResponse", "Problem",
+    "PropagationResponse", "RecordColumns", "SurfaceSlopeResponse", "TripletCheckResponse",
+}
+"""Response classes that answer more members than they declare (``extra="allow"``: e.g. the
+fields each propagation adds; `Problem`'s RFC 9457 extension members). The list may only
+shrink: a new response class declares its fields."""
+
+
+def test_no_new_open_response_class() -> None:
+    open_classes = {schema for schema in RESPONSES
+                    if COMPONENTS[schema].get("additionalProperties") is True}
+    assert open_classes <= OPEN_RESPONSE_CLASSES, sorted(open_classes - OPEN_RESPONSE_CLASSES)
+    assert open_classes == OPEN_RESPONSE_CLASSES, "declared now, drop from the list: " + str(
+        sorted(OPEN_RESPONSE_CLASSES - open_classes))
+
+
 @pytest.mark.parametrize("untyped", [
     {"type": "object", "additionalProperties": True},
     {"type": "object"},
