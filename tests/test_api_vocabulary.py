@@ -193,6 +193,9 @@ def test_every_response_field_is_typed() -> None:
              _properties(RESPONSES)
              if not _typed(prop) and (schema, name) not in OPEN_RESPONSE_FIELDS]
     assert not found, "\n".join(found)
+    # the open fields listed are still there and still open (else drop them from the list)
+    for schema, name in OPEN_RESPONSE_FIELDS:
+        assert not _typed(COMPONENTS[schema]["properties"][name]), (schema, name)
 
 
 OPEN_RESPONSE_CLASSES = {
