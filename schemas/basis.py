@@ -6,7 +6,7 @@ from __future__ import annotations
 
 from typing import Annotated, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import ConfigDict, Field, model_validator
 
 from .catalog import CatalogResponse
 from .common import (
@@ -21,6 +21,7 @@ from .common import (
     schema_rules,
 )
 from .priors import Priors
+from .result import Typed
 
 
 class PolynomialBasisSpec(StrictModel):
@@ -101,7 +102,7 @@ class BasisRequest(StrictModel):
 Numbers = list[float | None]
 
 
-class PredictionBand(BaseModel):
+class PredictionBand(Typed):
     """Standard deviation and confidence band at each prediction abscissa: theoretical (the
     normal quantile) and empirical (σ̂0 and Student's t; null without redundancy)."""
 
@@ -115,7 +116,7 @@ class PredictionBand(BaseModel):
                                                   "quadrature.")
 
 
-class Prediction(BaseModel):
+class Prediction(Typed):
     x: Numbers
     value: Numbers = Field(description="The fitted function at `x`.")
     confidence: float

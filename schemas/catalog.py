@@ -6,7 +6,7 @@ from __future__ import annotations
 
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import ConfigDict, Field, model_validator
 
 from .common import (
     EstimationOptions,
@@ -20,7 +20,7 @@ from .common import (
     schema_rules,
 )
 from .priors import Priors
-from .result import ColumnValue, EstimationResponse, ParameterCovariance
+from .result import ColumnValue, EstimationResponse, ParameterCovariance, Typed
 
 CATALOG_POINT_MODEL_NAMES = ("circle2d", "ellipse2d", "line2d", "plane3d", "sphere3d",
                              "cylinder3d")
@@ -115,7 +115,7 @@ EstimationResponse.model_rebuild()      # its report fields name classes defined
 Numbers = float | list[float | None] | None
 
 
-class Quantity(BaseModel):
+class Quantity(Typed):
     """A derived quantity with its theoretical (σ0 = 1) and empirical (σ̂0) standard
     deviations; the covariance of its block's quantities is the block's `covariance`."""
 
@@ -124,14 +124,14 @@ class Quantity(BaseModel):
     std_empirical: Numbers = None
 
 
-class PointCovariances(BaseModel):
+class PointCovariances(Typed):
     """One covariance block per point (e.g. `geometry.transfer`)."""
 
     theoretical: list[list[list[float | None]]]
     empirical: list[list[list[float | None]]] | None = None
 
 
-class GeometryBlock(BaseModel):
+class GeometryBlock(Typed):
     """One representation of the result (e.g. `circle`, `segment`): its quantities (each a
     `Quantity`) with their joint `covariance` in `order`. Some blocks add model-specific
     entries (tests, conditioning) beside the quantities."""
@@ -145,7 +145,7 @@ class GeometryBlock(BaseModel):
     representation: str | None = Field(None, description="What the quantities mean.")
 
 
-class RepresentationEntry(BaseModel):
+class RepresentationEntry(Typed):
     order: list[str] = Field(description="Component order of the covariance.")
     description: str
 

@@ -23,7 +23,7 @@ from .common import (
     at_most_one,
     schema_rules,
 )
-from .result import StatisticalTest, Summary
+from .result import StatisticalTest, Summary, Typed
 
 
 class PngPatch(StrictModel):
@@ -178,7 +178,7 @@ class Covariances(BaseModel):
     empirical: list[list[float]] = Field(description="theoretical × σ̂0².")
 
 
-class CompetingSolution(BaseModel):
+class CompetingSolution(Typed):
     """The best other position the matching restarted at (Förstner ch. 27.4)."""
 
     t: list[float] = Field(description="Its shift.")
@@ -187,7 +187,7 @@ class CompetingSolution(BaseModel):
     redundancy_effective: float
 
 
-class AmbiguityCandidate(BaseModel):
+class AmbiguityCandidate(Typed):
     """An NCC peak away from the match, and what the restart of the matching there gave."""
 
     position: list[float] = Field(description="Its position (shift) in patch 2.")
@@ -203,7 +203,7 @@ class AmbiguityCandidate(BaseModel):
     variance_factor: float | None = None
 
 
-class NoiseEstimate(BaseModel):
+class NoiseEstimate(Typed):
     """The grey-value noise σ_n of one patch: given, estimated from the patch, or estimated
     from the residuals of the match."""
 
@@ -222,7 +222,7 @@ class NoiseEstimate(BaseModel):
         None, description="From the residuals: the estimate from the patch alone.")
 
 
-class LsmTransformation(BaseModel):
+class LsmTransformation(Typed):
     """T(x) = A x + t maps patch 1 into patch 2; g₂(T x) = contrast·g₁(x) + brightness."""
 
     A: list[list[float]]
@@ -232,7 +232,7 @@ class LsmTransformation(BaseModel):
     maps: str
 
 
-class PointPair(BaseModel):
+class PointPair(Typed):
     """The patch-1 centre and its image in patch 2, with the 2×2 covariance of the latter."""
 
     patch1: list[float]
@@ -243,7 +243,7 @@ class PointPair(BaseModel):
     covariance: Covariances
 
 
-class LsmVarianceFactor(BaseModel):
+class LsmVarianceFactor(Typed):
     estimate: float
     omega: float
     redundancy: int
@@ -252,7 +252,7 @@ class LsmVarianceFactor(BaseModel):
     test: StatisticalTest
 
 
-class LsmStopping(BaseModel):
+class LsmStopping(Typed):
     criterion: str
     rule: str
     threshold: float
@@ -261,7 +261,7 @@ class LsmStopping(BaseModel):
     iterations: int
 
 
-class LsmStep(BaseModel):
+class LsmStep(Typed):
     """One iteration of the matching."""
 
     iteration: int
@@ -276,14 +276,14 @@ class LsmStep(BaseModel):
     overlap_frozen: bool
 
 
-class HalfTransformation(BaseModel):
+class HalfTransformation(Typed):
     description: str
     parameter_names: list[str]
     values: list[float]
     covariance: Covariances
 
 
-class PrecisionClosedForm(BaseModel):
+class PrecisionClosedForm(Typed):
     """Förstner's lecture notes (29.46)–(29.51): the closed-form precision of a square
     window."""
 
@@ -451,14 +451,14 @@ class MatchPointsRequest(Renamed):
         return self
 
 
-class KeypointError(BaseModel):
+class KeypointError(Typed):
     code: str
     detail: str
     path: str
     failed_check: str | None = None
 
 
-class MatchedPoint(BaseModel):
+class MatchedPoint(Typed):
     """One keypoint's answer: its image (x2, y2) in image 2, or the `error` of its match."""
 
     index: int

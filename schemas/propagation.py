@@ -20,11 +20,12 @@ from .common import (
     one_of,
     schema_rules,
 )
+from .result import Typed
 
 Index = Annotated[int, Field(strict=True, ge=0)]
 
 
-class MotionValue(BaseModel):
+class MotionValue(Typed):
     rotation: list[list[float]]
     rotation_vector: list[float]
     translation: list[float]

@@ -21,7 +21,30 @@ class Parameters(BaseModel):
                                                            "when the redundancy is 0.")
 
 
-class ParameterValues(BaseModel):
+class Typed(BaseModel):
+    """A response class that replaced a plain object (0.2.0): its members can still be read
+    as items (``block["value"]``), deprecated until 0.3.0; read attributes instead."""
+
+    def __getitem__(self, key: str) -> Any:
+        extra = self.__pydantic_extra__ or {}
+        if key in extra:
+            return extra[key]
+        if key in type(self).model_fields:
+            return getattr(self, key)
+        raise KeyError(key)
+
+    def __contains__(self, key: object) -> bool:
+        return key in (self.__pydantic_extra__ or {}) or (
+            key in type(self).model_fields and getattr(self, key) is not None)
+
+    def get(self, key: str, default: Any = None) -> Any:
+        try:
+            return self[key]
+        except KeyError:
+            return default
+
+
+class ParameterValues(Typed):
     """Parameter values by name, without their uncertainty (e.g. the robust IRLS estimate)."""
 
     names: list[str]
@@ -33,7 +56,7 @@ ColumnValue = JsonScalar | list[JsonScalar] | list[list[JsonScalar]]
 """The value of one field of a row (a number, a string, a flag, a vector or a matrix)."""
 
 
-class IterationStep(BaseModel):
+class IterationStep(Typed):
     """One iteration of the estimation; which fields are given depends on the method
     (`convergence.method`): Levenberg–Marquardt `damping` and `accepted`; Gauss–Helmert
     `max_observation_change_over_sigma`, `step_length` and `step` (its kind); networks `step`
@@ -55,7 +78,7 @@ class IterationStep(BaseModel):
                                                         "factorised afresh.")
 
 
-class VarianceComponentsStep(BaseModel):
+class VarianceComponentsStep(Typed):
     """One iteration of the variance component estimation (Förstner ch. 8)."""
 
     iteration: int
