@@ -4,15 +4,15 @@ given rates), with predictions and their bands."""
 
 from __future__ import annotations
 
-from typing import Annotated, Any, Literal
+from typing import Annotated, Literal
 
 from pydantic import ConfigDict, Field, model_validator
 
 from .catalog import CatalogResponse
 from .common import (
+    Covariance,
     EstimationOptions,
     FiniteFloat,
-    Matrix,
     ParametersOfInterest,
     StrictModel,
     Vector,
@@ -21,6 +21,7 @@ from .common import (
     schema_rules,
 )
 from .priors import Priors
+from .result import Typed
 
 
 class PolynomialBasisSpec(StrictModel):
@@ -66,20 +67,8 @@ BasisSpec = Annotated[PolynomialBasisSpec | FourierBasisSpec | ExponentialBasisS
                       Field(discriminator="kind")]
 
 
-class ObservationCovarianceSpec(StrictModel):
-    """Covariance of the observations y: exactly one form. Default σ = 1."""
-
-    model_config = ConfigDict(extra="forbid", json_schema_extra=schema_rules(
-        one_of("sigma", "sigmas", "matrix")))
-
-    sigma: FiniteFloat | None = Field(None, description="One standard deviation for all y.")
-    sigmas: Vector | None = Field(None, description="One standard deviation per y.")
-    matrix: Matrix | None = Field(None, description="Full N×N covariance matrix of y.")
-
-    @model_validator(mode="after")
-    def _one_form(self) -> ObservationCovarianceSpec:
-        exactly_one(self, ("sigma", "sigmas", "matrix"), "covariance")
-        return self
+ObservationCovarianceSpec = Covariance
+"""Deprecated name (until 0.3.0) of ``Covariance`` (one group per y_i: `blocks` are 1×1)."""
 
 
 class BasisRequest(StrictModel):
@@ -88,7 +77,7 @@ class BasisRequest(StrictModel):
     x: Vector = Field(min_length=1, description="Abscissae x_i (exact).")
     y: Vector = Field(min_length=1, description="Observations y_i.")
     basis: BasisSpec
-    covariance: ObservationCovarianceSpec | None = None
+    covariance: Covariance | None = None
     predict_at: list[FiniteFloat] | None = Field(None, max_length=10000, description="Abscissae"
                                                  " at which to predict the function.")
     new_observation_sigma: FiniteFloat | None = Field(
@@ -110,10 +99,39 @@ class BasisRequest(StrictModel):
                           "`robust` or `outliers`.")
 
 
+Numbers = list[float | None]
+
+
+class PredictionBand(Typed):
+    """Standard deviation and confidence band at each prediction abscissa: theoretical (the
+    normal quantile) and empirical (σ̂0 and Student's t; null without redundancy)."""
+
+    std: Numbers
+    lower: Numbers
+    upper: Numbers
+    std_empirical: Numbers | None = None
+    lower_empirical: Numbers | None = None
+    upper_empirical: Numbers | None = None
+    sigma: float | None = Field(None, description="`new_observation`: its σ, added in "
+                                                  "quadrature.")
+
+
+class Prediction(Typed):
+    x: Numbers
+    value: Numbers = Field(description="The fitted function at `x`.")
+    confidence: float
+    function: PredictionBand = Field(description="Of the function value.")
+    normal_quantile: float
+    t_quantile: float | None = None
+    degrees_of_freedom: int
+    new_observation: PredictionBand | None = Field(
+        None, description="Of a new observation at `x` (the function's band with σ added).")
+
+
 class BasisResponse(CatalogResponse):
     """The catalog response plus the predictions."""
 
-    prediction: dict[str, Any] | None = Field(
+    prediction: Prediction | None = Field(
         None, description="At `predict_at`: `x`, `value`, `function` (std, lower, upper; "
                           "theoretical with the normal quantile, empirical with σ̂0 and "
                           "Student's t) and `new_observation` (the same with the new "

@@ -20,7 +20,7 @@ from .common import (
     schema_rules,
 )
 from .priors import Priors
-from .result import EstimationResponse
+from .result import ColumnValue, EstimationResponse, ParameterCovariance, Typed
 
 CATALOG_POINT_MODEL_NAMES = ("circle2d", "ellipse2d", "line2d", "plane3d", "sphere3d",
                              "cylinder3d")
@@ -28,11 +28,18 @@ CATALOG_POINT_MODEL_NAMES = ("circle2d", "ellipse2d", "line2d", "plane3d", "sphe
 ``app.catalog.POINT_MODELS`` (checked there at import; the schemas import no app module)."""
 
 
+POINT_COVARIANCE_FORMS = ("sigma", "sigmas", "blocks", "matrix")
+
+
 class PointCovariance(StrictModel):
-    """Uncertainty of the points: exactly one form. Default σ = 1 for every coordinate."""
+    """Uncertainty of points: the one covariance spec of a list of points (observations that
+    are not points have `Covariance`). Exactly one form; default σ = 1 for every coordinate.
+    Coordinates are point-major: [x0, y0, (z0,) x1, …]. `matrix` (correlations between
+    points) is taken by the propagation of areas and circularity only; elsewhere it is a 422
+    naming it (the estimation treats the points as independent groups)."""
 
     model_config = ConfigDict(extra="forbid", json_schema_extra=schema_rules(
-        one_of("sigma", "sigmas", "blocks")))
+        one_of(*POINT_COVARIANCE_FORMS)))
 
     sigma: FiniteFloat | None = Field(None, description="Isotropic: one standard deviation "
                                                         "for every coordinate of every point.")
@@ -41,10 +48,14 @@ class PointCovariance(StrictModel):
                                                     "coordinates).")
     blocks: list[Matrix] | None = Field(None, description="One d×d covariance matrix per "
                                                           "point (correlated coordinates).")
+    matrix: Matrix | None = Field(None, description="Propagation of areas and circularity "
+                                                    "only: the full (n·d)×(n·d) covariance, "
+                                                    "point-major (correlations between points "
+                                                    "allowed).")
 
     @model_validator(mode="after")
     def _one_form(self) -> PointCovariance:
-        exactly_one(self, ("sigma", "sigmas", "blocks"), "covariance")
+        exactly_one(self, POINT_COVARIANCE_FORMS, "covariance")
         return self
 
 
@@ -101,14 +112,51 @@ class PointsRequest(StrictModel):
 EstimationResponse.model_rebuild()      # its report fields name classes defined after it
 
 
+Numbers = float | list[float | None] | None
+
+
+class Quantity(Typed):
+    """A derived quantity with its theoretical (σ0 = 1) and empirical (σ̂0) standard
+    deviations; the covariance of its block's quantities is the block's `covariance`."""
+
+    value: Numbers | list[list[float | None]]
+    std: Numbers
+    std_empirical: Numbers = None
+
+
+class PointCovariances(Typed):
+    """One covariance block per point (e.g. `geometry.transfer`)."""
+
+    theoretical: list[list[list[float | None]]]
+    empirical: list[list[list[float | None]]] | None = None
+
+
+class GeometryBlock(Typed):
+    """One representation of the result (e.g. `circle`, `segment`): its quantities (each a
+    `Quantity`) with their joint `covariance` in `order`. Some blocks add model-specific
+    entries (tests, conditioning) beside the quantities."""
+
+    model_config = ConfigDict(extra="allow")
+    __pydantic_extra__: dict[str, Quantity | ColumnValue | dict[str, Any] | list[Any]]
+
+    order: list[str] | None = Field(None, description="Components of `covariance`.")
+    covariance: ParameterCovariance | PointCovariances | None = Field(
+        None, description="Of the quantities in `order` (a block per point for point lists).")
+    representation: str | None = Field(None, description="What the quantities mean.")
+
+
+class RepresentationEntry(Typed):
+    order: list[str] = Field(description="Component order of the covariance.")
+    description: str
+
+
 class CatalogResponse(EstimationResponse):
     """The estimation skeleton plus the model's natural quantities with their uncertainty."""
 
-    geometry: dict[str, Any] = Field(description="Per representation (e.g. `circle`, "
+    geometry: dict[str, GeometryBlock] = Field(description="Per representation (e.g. `circle`, "
                                                  "`segment`): each quantity with `value`, "
                                                  "`std`, `std_empirical`; `order`, "
                                                  "`covariance` (theoretical, empirical) and "
                                                  "`representation`.")
-    representation: dict[str, Any] = Field(description="What every uncertain quantity "
-                                                       "returned means, and its component "
-                                                       "order.")
+    representation: dict[str, RepresentationEntry] = Field(
+        description="What every uncertain quantity returned means, and its component order.")

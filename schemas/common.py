@@ -5,9 +5,19 @@ reports the JSON path of the offending field."""
 
 from __future__ import annotations
 
-from typing import Annotated, Any, Literal
+from contextvars import ContextVar
+from typing import Annotated, Any, ClassVar, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, PlainValidator, WithJsonSchema, model_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    GetJsonSchemaHandler,
+    PlainValidator,
+    WithJsonSchema,
+    model_validator,
+)
+from pydantic_core import CoreSchema, PydanticCustomError
 
 from .units import Units
 
@@ -62,6 +72,73 @@ class StrictModel(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
 
+SENT_AS: ContextVar[dict[str, str] | None] = ContextVar("baarda_sent_as", default=None)
+"""Canonical field name → the deprecated name the current request used for it (set while the
+request is validated; ``app/problems.py`` names the field as it was sent in error paths)."""
+
+REMOVED_IN = "0.3.0"
+"""The version that drops the deprecated field names of 0.2.0 (docs/api-conventions.md:
+a renamed field keeps its old name as an accepted alias for one minor version)."""
+
+
+class Renamed(StrictModel):
+    """A request model some of whose fields were renamed: ``RENAMED`` maps each deprecated
+    name to its canonical name. The old name is still accepted (and listed in the schema as a
+    ``deprecated`` property) for one minor version; a body giving both names is refused with a
+    422. The old name also reads the new field as a Python attribute, for the callers in
+    ``app/`` not yet moved to the new name."""
+
+    RENAMED: ClassVar[dict[str, str]] = {}
+
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        super().__init_subclass__(**kwargs)
+        for old, new in cls.__dict__.get("RENAMED", {}).items():
+            setattr(cls, old, property(lambda self, new=new: getattr(self, new),
+                                       doc=f"Deprecated: `{new}`."))
+
+    @model_validator(mode="before")
+    @classmethod
+    def _deprecated_names(cls, data: Any) -> Any:
+        if not isinstance(data, dict) or not any(old in data for old in cls.RENAMED):
+            return data
+        data = dict(data)
+        for old, new in cls.RENAMED.items():
+            if old not in data:
+                continue
+            if data[old] is None:       # null is absent (as in the schema's rules)
+                del data[old]
+                continue
+            if data.get(new) is not None:
+                raise PydanticCustomError(
+                    "renamed_field_twice", "`{old}` is the deprecated name of `{new}` (until "
+                    "{removed}): give `{new}` only, not both",
+                    {"old": old, "new": new, "removed": REMOVED_IN})
+            data[new] = data.pop(old)
+            SENT_AS.set({**(SENT_AS.get() or {}), new: old})
+        return data
+
+    @classmethod
+    def __get_pydantic_json_schema__(cls, core_schema: CoreSchema,
+                                     handler: GetJsonSchemaHandler) -> dict[str, Any]:
+        schema = handler(core_schema)
+        target = handler.resolve_ref_schema(schema)
+        properties = target.get("properties", {})
+        for old, new in cls.RENAMED.items():
+            if new not in properties or old in properties:
+                continue
+            properties[old] = {**properties[new], "deprecated": True,
+                               "description": f"Deprecated name of `{new}` (accepted until "
+                                              f"{REMOVED_IN}; give one of the two)."}
+            properties[old].pop("title", None)
+            properties[old].pop("default", None)
+            rules = target.setdefault("allOf", [])
+            rules.append(at_most_one(old, new))
+            if new in target.get("required", []):
+                target["required"].remove(new)
+                rules.append({"anyOf": [{"required": [new]}, {"required": [old]}]})
+        return schema
+
+
 def given(name: str, unset: dict[str, list[Any]] | None = None) -> dict[str, Any]:
     """JSON Schema: property ``name`` is present and not null (nor one of its ``unset``
     values: ``{"outliers": [None, "none"]}``)."""
@@ -114,12 +191,34 @@ def exactly_one(model: BaseModel, names: tuple[str, ...], what: str) -> None:
         raise ValueError(f"{what}: give exactly one of {', '.join(names)} ({found})")
 
 
-class Covariance(StrictModel):
-    """Covariance of the observations, D(l) = Σ. Exactly one of the four forms; omitted
-    altogether it means σ = 1 for every observation."""
+class VariableSigma(StrictModel):
+    """Standard deviation of one observed variable: one value or one per point (0 allowed:
+    the value is held fixed)."""
 
     model_config = ConfigDict(extra="forbid", json_schema_extra=schema_rules(
-        one_of("sigma", "sigmas", "matrix", "blocks")))
+        one_of("sigma", "sigmas")))
+
+    sigma: FiniteFloat | None = None
+    sigmas: Vector | None = None
+
+    @model_validator(mode="after")
+    def _one_form(self) -> VariableSigma:
+        exactly_one(self, ("sigma", "sigmas"), "per_variable entry")
+        return self
+
+
+COVARIANCE_FORMS = ("sigma", "sigmas", "matrix", "blocks", "per_variable")
+
+
+class Covariance(StrictModel):
+    """Covariance of observations, D(l) = Σ: the one covariance spec of a vector of
+    observations (points have `PointCovariance`). Exactly one form; omitted altogether it
+    means σ = 1 for every observation. Where a form does not apply the answer is a 422 naming
+    it: `per_variable` is for implicit formulas only; a prior (`priors.covariance`) takes
+    `sigma`, `sigmas` or `matrix`."""
+
+    model_config = ConfigDict(extra="forbid", json_schema_extra=schema_rules(
+        one_of(*COVARIANCE_FORMS)))
 
     sigma: FiniteFloat | None = Field(None, description="One standard deviation for all "
                                                         "observations.")
@@ -128,11 +227,17 @@ class Covariance(StrictModel):
                                                     "across groups allowed; N ≤ 4000).")
     blocks: list[Matrix] | None = Field(None, description="One d×d covariance block per "
                                                           "observation group, in the order of "
-                                                          "`groups`.")
+                                                          "`groups` (implicit formulas: one "
+                                                          "d×d block per point, d observed "
+                                                          "variables in the order of "
+                                                          "`observed`).")
+    per_variable: dict[str, VariableSigma] | None = Field(
+        None, description="Implicit formulas only: the standard deviation of each observed "
+                          "variable.")
 
     @model_validator(mode="after")
     def _one_form(self) -> Covariance:
-        exactly_one(self, ("sigma", "sigmas", "matrix", "blocks"), "covariance")
+        exactly_one(self, COVARIANCE_FORMS, "covariance")
         return self
 
 

@@ -4,20 +4,21 @@ AIC / MDL and the description length of Förstner ch. 1.7 (``engine.model_select
 
 from __future__ import annotations
 
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any, ClassVar, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
-from .catalog import CATALOG_POINT_MODEL_NAMES, PointCovariance
+from .catalog import CATALOG_POINT_MODEL_NAMES, CatalogResponse, PointCovariance
 from .common import (
     Covariance,
     FiniteFloat,
     Groups,
+    Renamed,
     StrictModel,
     TestOptions,
     Vector,
 )
-from .result import Parameters, VarianceFactor
+from .result import EstimationResponse, Parameters, VarianceFactor
 
 Number = float | None
 Name = Annotated[str, Field(min_length=1, max_length=100)]
@@ -31,11 +32,11 @@ EXPRESSION_EXAMPLE = {
     "observations": [1.0, 1.365, 1.886, 2.605, 3.577, 4.7, 6.103, 7.717, 9.375, 11.319],
     "covariance": {"sigma": 0.05},
     "candidates": [
-        {"name": "line", "model": "a + b*t", "parameters": {"a": 0, "b": 1}},
+        {"name": "line", "model": "a + b*t", "start": {"a": 0, "b": 1}},
         {"name": "parabola", "model": "a + b*t + c*t**2",
-         "parameters": {"a": 0, "b": 1, "c": 0}},
+         "start": {"a": 0, "b": 1, "c": 0}},
         {"name": "cubic", "model": "a + b*t + c*t**2 + d*t**3",
-         "parameters": {"a": 0, "b": 1, "c": 0, "d": 0}},
+         "start": {"a": 0, "b": 1, "c": 0, "d": 0}},
     ],
 }
 
@@ -71,11 +72,13 @@ class _CompareOptions(StrictModel):
                                                         "estimation document.")
 
 
-class ExpressionCandidate(StrictModel):
+class ExpressionCandidate(Renamed):
+    RENAMED: ClassVar[dict[str, str]] = {"parameters": "start"}
+
     name: Name = Field(description="Distinct name of the candidate.")
     model: Annotated[str, Field(min_length=1, max_length=2000)] = Field(
         description="Explicit model f(parameters, variables) predicting each observation.")
-    parameters: dict[str, FiniteFloat] = Field(description="Parameters with start values.")
+    start: dict[str, FiniteFloat] = Field(description="Parameters with start values.")
 
 
 class ExpressionCompareRequest(_CompareOptions):
@@ -146,8 +149,9 @@ class CandidateResult(BaseModel):
     criteria: dict[str, Number] | None = Field(None, description="Criterion values (smaller "
                                                                  "is better); null where a "
                                                                  "criterion is undefined.")
-    estimation: dict[str, Any] | None = Field(None, description="With `include_estimation`: "
-                                                                "the full estimation document.")
+    estimation: CatalogResponse | EstimationResponse | None = Field(
+        None, description="With `include_estimation`: the full estimation document (point "
+                          "models: with `geometry`).")
 
 
 class RankingResult(BaseModel):
