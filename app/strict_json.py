@@ -159,11 +159,16 @@ _MALFORMED = object()
 
 def _decode_and_check(body: bytes, magnitudes: bool
                       ) -> tuple[Any, list[dict[str, Any]], int]:
-    try:
-        value = json.loads(body, object_pairs_hook=_pairs, parse_int=_integer)
-    except (ValueError, RecursionError, UnicodeDecodeError):
-        return _MALFORMED, [], 0    # malformed: FastAPI's own decoder answers it (400)
-    return (value, *check(value, magnitudes=magnitudes))
+    from .serialize import gc_paused  # lazily: the serving process imports this module
+
+    # 10⁶ small acyclic containers: without the pause, the cyclic collector's full passes
+    # over the growing heap cost about as much as the decoding itself
+    with gc_paused():
+        try:
+            value = json.loads(body, object_pairs_hook=_pairs, parse_int=_integer)
+        except (ValueError, RecursionError, UnicodeDecodeError):
+            return _MALFORMED, [], 0    # malformed: FastAPI's own decoder answers it (400)
+        return (value, *check(value, magnitudes=magnitudes))
 
 
 class PreparsedRequest(Request):

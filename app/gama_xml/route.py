@@ -19,7 +19,8 @@ from engine.errors import InvalidInput
 from schemas.network import network_rows
 
 from ..problems import ProblemError
-from ..strict_json import check, replayed
+from ..serialize import gc_paused
+from ..strict_json import OFF_LOOP_BYTES, PreparsedRequest, check, replayed
 from .reader import GamaContext, read_gama
 from .writer import context_from_request, write_gama
 
@@ -76,7 +77,7 @@ def _json_request(request: Request, spec: dict[str, Any]) -> Request:
     headers += [(b"content-type", b"application/json"),
                 (b"content-length", str(len(payload)).encode())]
     scope = {**request.scope, "headers": headers, "baarda.json": spec}
-    return Request(scope, replayed(payload, request.receive))
+    return PreparsedRequest(scope, replayed(payload, request.receive))
 
 
 class GamaXMLRoute(APIRoute):
@@ -86,6 +87,16 @@ class GamaXMLRoute(APIRoute):
         handler = super().get_route_handler()
 
         async def route(request: Request) -> Response:
+            # the body StrictJSONMiddleware decoded (not a second decode); a large one
+            # validated, computed and serialised with the cyclic GC paused (its 10⁶ small
+            # containers are acyclic: the collector's full passes would cost as much again)
+            request = PreparsedRequest(request.scope, request.receive)
+            if int(request.headers.get("content-length") or 0) > OFF_LOOP_BYTES:
+                with gc_paused():
+                    return await _route(request)
+            return await _route(request)
+
+        async def _route(request: Request) -> Response:
             spec: dict[str, Any] | None = None
             ctx: GamaContext | None = None
             if request.method == "POST" and _media(request.headers.get("content-type")) \

@@ -76,7 +76,10 @@ class _Sparse:
     def __init__(self, Jw: sp.csr_matrix, names: Sequence[str]) -> None:
         self.factor = SparseNormalFactor(Jw, names, path=("points",))
         self.nnz_normal = self.factor.nnz_normal
-        self.nnz_factor = self.factor.nnz_factor
+
+    @property
+    def nnz_factor(self) -> int:       # a property: a Gauss–Newton factor never exports its L
+        return self.factor.nnz_factor
 
     def solve(self, rhs: np.ndarray) -> np.ndarray:
         return self.factor.solve(rhs)

@@ -96,33 +96,44 @@ def _strictly_lower(L1: sp.csc_matrix) -> sp.csc_matrix:
                          shape=L1.shape)
 
 
-def _ldl(Ns: sp.csc_matrix):
-    """(solver, L, D, perm, ordering) of P N_s Pᵀ = (I + L) D (I + L)ᵀ (L strictly lower; row i of
-    the factored matrix is row perm[i] of N_s), or D None at a zero pivot. Supernodal: SuperLU
-    on the symmetric pattern (minimum degree on N_s, no pivoting: N_s is positive definite
-    when regular), where U = D (I + L)ᵀ — 3–4× faster than the simplicial qdldl at 3·10⁵
-    unknowns, with the same fill; qdldl (AMD) if SuperLU pivots off the diagonal, fails, or
-    drops exact zeros so that the pattern of L is not closed (the selected inverse needs it)."""
+def _supernodal(Ns: sp.csc_matrix):
+    """SuperLU's factor of N_s on the symmetric pattern (minimum degree on N_s, no pivoting:
+    N_s is positive definite when regular), where P N_s Pᵀ = (I + L) U with U = D (I + L)ᵀ —
+    3–4× faster than the simplicial qdldl at 3·10⁵ unknowns, with the same fill; None if it
+    pivots off the diagonal or meets a zero pivot. Its L is exported only when the selected
+    inverse needs it (``SparseNormalFactor._export``): solves use the factor as it is."""
     try:
         lu = splu(Ns, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
                   options={"SymmetricMode": True})
     except RuntimeError:                     # exactly singular: a zero pivot
-        lu = None
-    if lu is not None and np.array_equal(lu.perm_r, lu.perm_c):
-        from . import takahashi  # lazily: numba loads on the sparse path only
+        return None
+    return lu if np.array_equal(lu.perm_r, lu.perm_c) else None
 
-        L = _strictly_lower(lu.L)
-        L.sort_indices()
-        # SuperLU drops exact zeros of L: the selected inverse needs the closed pattern
-        if takahashi.pattern_closed(L.shape[0], L.indptr.astype(np.int64),
-                                    L.indices.astype(np.int64)):
-            return _SupernodalSolver(lu), L, lu.U.diagonal(), np.argsort(lu.perm_c), "MMD"
+
+def _supernodal_lower(lu) -> sp.csc_matrix | None:
+    """The strictly lower L of a ``_supernodal`` factor (sorted CSC), or None if its pattern
+    is not closed under elimination: SuperLU drops exact zeros of L, and the Takahashi
+    recurrences need the closed pattern."""
+    from . import takahashi  # lazily: numba loads on the sparse path only
+
+    L = _strictly_lower(lu.L)
+    L.sort_indices()
+    if takahashi.pattern_closed(L.shape[0], L.indptr.astype(np.int64),
+                                L.indices.astype(np.int64)):
+        return L
+    return None
+
+
+def _simplicial(Ns: sp.csc_matrix):
+    """(solver, L, D, perm) of qdldl's AMD + up-looking LDLᵀ, P N_s Pᵀ = (I + L) D (I + L)ᵀ (L
+    strictly lower; row i of the factored matrix is row perm[i] of N_s), or D None at a zero
+    pivot (qdldl refuses)."""
     try:
         solver = qdldl.Solver(_upper(Ns), upper=True)
         L, D, perm = solver.factors()
-    except RuntimeError:    # a zero pivot: qdldl refuses
-        return None, None, None, None, "AMD"
-    return solver, L, D, perm, "AMD"
+    except RuntimeError:
+        return None, None, None, None
+    return solver, L, D, perm
 
 
 class SparseNormalFactor:
@@ -134,8 +145,6 @@ class SparseNormalFactor:
     lower L; ``min_pivot``: smallest pivot of the unit-diagonal scaled N. Rank deficiency is
     a pivot ≤ ``PIVOT_RTOL`` (1e-10): the normal equations square the condition number, so
     this is stricter than the dense QR test (singular values ≤ 1e-11 relative)."""
-
-    ordering = "AMD"     # of the factor: "MMD" (SuperLU's minimum degree) or "AMD" (qdldl)
 
     def __init__(self, whitened_design, names: Sequence[str],
                  path: tuple = ("parameters",)) -> None:
@@ -168,33 +177,98 @@ class SparseNormalFactor:
         Ns = (As.T @ As).tocsc()
         Ns.sort_indices()
         self.nnz_normal = int(Ns.nnz)
-        solver, L, D, perm, self.ordering = _ldl(Ns)
-        if D is None or not np.all(D > PIVOT_RTOL):
-            combos = self._null_combinations(Ns)
-            # pivots of the unit-diagonal N_s at the rounding level of forming it: structural
-            kind = "structural" if D is None else rank_defect_kind(
-                np.clip(D[D <= PIVOT_RTOL], 0.0, None) / max(float(np.max(D)), 1.0), n)
-            kappa = None if D is None else float(np.max(D) / max(float(np.min(D)), 1e-300))
-            raise RankDeficient(
-                rank_message(combos, kind, np.sqrt(kappa) if kappa else np.inf),
-                path=path, null_space=combos, defect=kind,
-                min_pivot=None if D is None else float(np.min(D)),
-                normal_condition_number=kappa)
-        L = sp.csc_matrix(L)
-        L.sort_indices()
+        lu = _supernodal(Ns)
+        if lu is not None:
+            solver, L, D, perm = _SupernodalSolver(lu), None, lu.U.diagonal(), \
+                np.argsort(lu.perm_c)
+        else:
+            solver, L, D, perm = _simplicial(Ns)
+        self._path = path
+        self._check_pivots(Ns, D)
         self._solver = solver
-        self.L = L
-        self.D = np.asarray(D, dtype=float)
-        self.perm = np.asarray(perm, dtype=np.int64)
-        self.iperm = np.empty_like(self.perm)
-        self.iperm[self.perm] = np.arange(u)
-        self.nnz_factor = int(L.nnz)
-        self.min_pivot = float(self.D.min())
+        self._lu = lu                                     # L not exported yet (SuperLU)
+        self._factors = None if lu is not None else self._exported(L, D, perm, "AMD")
         self._design_scaled = As                          # Ã S⁻¹ (CSR)
         self._normal = Ns                                 # N_s = S⁻¹ N S⁻¹ (CSC)
         self._sel: _Selected | None = None
         self._selected: sp.csc_matrix | None = None
         self._condition: float | None = None
+
+    def _check_pivots(self, Ns: sp.csc_matrix, D: np.ndarray | None) -> None:
+        """RankDeficient (with the null combinations) at a zero pivot (D None) or a pivot of
+        the unit-diagonal N_s ≤ PIVOT_RTOL."""
+        if D is not None and np.all(D > PIVOT_RTOL):
+            return
+        combos = self._null_combinations(Ns)
+        # pivots of the unit-diagonal N_s at the rounding level of forming it: structural
+        kind = "structural" if D is None else rank_defect_kind(
+            np.clip(D[D <= PIVOT_RTOL], 0.0, None) / max(float(np.max(D)), 1.0), self.n_obs)
+        kappa = None if D is None else float(np.max(D) / max(float(np.min(D)), 1e-300))
+        raise RankDeficient(
+            rank_message(combos, kind, np.sqrt(kappa) if kappa else np.inf),
+            path=self._path, null_space=combos, defect=kind,
+            min_pivot=None if D is None else float(np.min(D)),
+            normal_condition_number=kappa)
+
+    # -- the factor's arrays (exported on first use) -------------------------------------------
+    @staticmethod
+    def _exported(L, D, perm, ordering: str) -> tuple:
+        L = sp.csc_matrix(L)
+        L.sort_indices()
+        perm = np.asarray(perm, dtype=np.int64)
+        iperm = np.empty_like(perm)
+        iperm[perm] = np.arange(perm.size)
+        return L, np.asarray(D, dtype=float), perm, iperm, ordering
+
+    def _export(self) -> tuple:
+        """(L, D, perm, iperm, ordering) of the factor the selected inverse uses: SuperLU's L
+        once exported (a Gauss–Newton step only solves, so its factor never pays for the
+        copy); if SuperLU dropped exact zeros so that its pattern is not closed, N_s is
+        factorised again by qdldl (AMD), which then also does the solves."""
+        if self._factors is None:
+            lu = self._lu
+            L = _supernodal_lower(lu)
+            if L is not None:
+                self._factors = self._exported(L, lu.U.diagonal(), np.argsort(lu.perm_c),
+                                               "MMD")
+            else:
+                solver, L, D, perm = _simplicial(self._normal)
+                self._check_pivots(self._normal, D)
+                self._solver = solver
+                self._factors = self._exported(L, D, perm, "AMD")
+            self._lu = None
+        return self._factors
+
+    @property
+    def L(self) -> sp.csc_matrix:
+        """Strictly lower L of P N_s Pᵀ = (I + L) D (I + L)ᵀ (CSC, sorted rows)."""
+        return self._export()[0]
+
+    @property
+    def D(self) -> np.ndarray:
+        return self._export()[1]
+
+    @property
+    def perm(self) -> np.ndarray:
+        """Row i of the factored matrix is row perm[i] of N_s."""
+        return self._export()[2]
+
+    @property
+    def iperm(self) -> np.ndarray:
+        return self._export()[3]
+
+    @property
+    def ordering(self) -> str:
+        """Of the factor: "MMD" (SuperLU's minimum degree) or "AMD" (qdldl)."""
+        return self._export()[4]
+
+    @property
+    def nnz_factor(self) -> int:
+        return int(self.L.nnz)
+
+    @property
+    def min_pivot(self) -> float:
+        return float(self.D.min())
 
     @property
     def normal_condition(self) -> float:

@@ -60,7 +60,6 @@ def takahashi_csc(n: int, Lp: np.ndarray, Li: np.ndarray, Lx: np.ndarray, D: np.
     Z_tt = 1/D_t − Σ_{k>t} L_kt Z_kt − Σ_q L_{S_q t} Z_{S_q t}."""
     Zx = np.empty_like(Lx)
     Zd = np.empty(n)
-    pos = np.full(n, -1, dtype=np.int64)
     n_super = starts.shape[0] - 1
     wmax = 1
     for b in range(n_super):
@@ -72,8 +71,6 @@ def takahashi_csc(n: int, Lp: np.ndarray, Li: np.ndarray, Lx: np.ndarray, D: np.
         w = last - f + 1
         s0 = Lp[last]
         ns = Lp[last + 1] - s0                       # S = struct(L[:, last])
-        for q in range(ns):
-            pos[Li[s0 + q]] = q
         Zss = np.empty((ns, ns))
         for q in range(ns):                          # gather Z_SS (later supernodes):
             k = Li[s0 + q]                           # S_{>k} ⊆ struct(L[:, k]) (a clique of
@@ -127,8 +124,6 @@ def takahashi_csc(n: int, Lp: np.ndarray, Li: np.ndarray, Lx: np.ndarray, D: np.
                 Zx[off + q] = Zsj[q, t]
             Zjj[t, t] = djj
             Zd[f + t] = djj
-        for q in range(ns):
-            pos[Li[s0 + q]] = -1
     return Zx, Zd
 
 
