@@ -226,3 +226,43 @@ def test_pattern_closure_of_the_factor_is_checked():
     assert not closed([[1, 2], [], []])
     assert closed([[1, 2], [2], []])
     assert closed([[2], [2], []])
+
+
+def test_solves_never_export_the_supernodal_factor(monkeypatch):
+    """A Gauss–Newton step only solves: SuperLU's L is not exported for it (made to fail
+    here), and the solve agrees with the dense one; the selected inverse exports it."""
+    import engine.sparse.factor as factor
+    A, names = grid_network(9, 8, seed=3)
+    Ad = A.toarray()
+    Ninv = np.linalg.inv(Ad.T @ Ad)
+    b = np.random.default_rng(4).normal(size=A.shape[1])
+    exported = factor._supernodal_lower
+
+    def refuse(lu):
+        raise AssertionError("L exported for a solve")
+    monkeypatch.setattr(factor, "_supernodal_lower", refuse)
+    f = SparseNormalFactor(A, names)
+    np.testing.assert_allclose(f.solve_normal(b), Ninv @ b, rtol=1e-9, atol=1e-12)
+    monkeypatch.setattr(factor, "_supernodal_lower", exported)
+    assert f.ordering == "MMD"
+    np.testing.assert_allclose(f.variances(), np.diag(Ninv), rtol=1e-10)
+
+
+def test_open_supernodal_pattern_falls_back_when_the_selected_inverse_is_needed(monkeypatch):
+    """If SuperLU's L turns out open (dropped exact zeros; simulated), the factor is redone by
+    qdldl when the selected inverse is first needed: solves before and after, and N⁻¹ on
+    the new pattern, agree with the dense inverse."""
+    import engine.sparse.factor as factor
+    monkeypatch.setattr(factor, "_supernodal_lower", lambda lu: None)
+    A = random_design(400, 150, 0.02, 11)
+    names = [f"x{k}" for k in range(150)]
+    Ad = A.toarray()
+    Ninv = np.linalg.inv(Ad.T @ Ad)
+    b = np.random.default_rng(2).normal(size=(150, 2))
+    f = SparseNormalFactor(A, names)
+    np.testing.assert_allclose(f.solve_normal(b), Ninv @ b, rtol=1e-9, atol=1e-12)
+    assert f.ordering == "AMD"
+    Z = f.selected_inverse().tocoo()
+    scale = np.sqrt(np.diag(Ninv))
+    assert (np.abs(Z.data - Ninv[Z.row, Z.col]) / (scale[Z.row] * scale[Z.col])).max() < 1e-10
+    np.testing.assert_allclose(f.solve_normal(b), Ninv @ b, rtol=1e-9, atol=1e-12)
