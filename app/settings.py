@@ -186,6 +186,8 @@ class Settings:
         )
 
 
-def get_settings(request: Request) -> Settings:
-    """Dependency: the settings of the running app (override in tests if needed)."""
+async def get_settings(request: Request) -> Settings:
+    """Dependency: the settings of the running app (override in tests if needed); async, so
+    that FastAPI calls it on the event loop, not through its thread pool (a thread hop per
+    request)."""
     return request.app.state.settings

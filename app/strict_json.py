@@ -108,6 +108,19 @@ def _number_problem(x: Any, magnitudes: bool) -> str | None:
     return None
 
 
+def _plain_float(x: Any, magnitudes: bool) -> bool:
+    return type(x) is float and (not magnitudes or x == 0.0 or MIN_MAGNITUDE <= abs(x) <=
+                                 MAX_MAGNITUDE or x != x or abs(x) == math.inf)
+
+
+def _plain(item: Any, magnitudes: bool) -> bool:
+    """Whether ``item`` is a float that ``_number_problem`` accepts, or a list of them (the
+    walk's shortcut for arrays of numbers)."""
+    if type(item) is list:
+        return all(_plain_float(x, magnitudes) for x in item)
+    return _plain_float(item, magnitudes)
+
+
 def check(value: Any, *, magnitudes: bool = True) -> tuple[list[dict[str, Any]], int]:
     """The first ``MAX_ERRORS`` field errors of decoded JSON ``value`` and how many more
     there are (counted up to ten times ``MAX_ERRORS``, then the walk stops)."""
@@ -138,7 +151,10 @@ def check(value: Any, *, magnitudes: bool = True) -> tuple[list[dict[str, Any]],
                     continue
                 stack.append(((*loc, key), item))
         elif isinstance(node, list):
-            stack.extend(((*loc, i), item) for i, item in reversed(list(enumerate(node))))
+            # floats within the bounds and lists of them (nearly all of a large body: points,
+            # rows) are accepted here, without a stack entry or a path; the rest is walked
+            rest = [(i, item) for i, item in enumerate(node) if not _plain(item, magnitudes)]
+            stack.extend(((*loc, i), item) for i, item in reversed(rest))
         elif isinstance(node, str):
             why = _string_problem(node)
             if why is None and len(node) > MAX_STRING_CHARS and not (
