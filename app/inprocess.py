@@ -8,6 +8,7 @@ from __future__ import annotations
 import asyncio
 import threading
 from typing import Any
+from urllib.parse import unquote
 
 import httpx
 
@@ -20,6 +21,8 @@ class LocalTransport(httpx.BaseTransport):
     def __init__(self, app: Any, *, thread_name: str = "baarda-local") -> None:
         # an unhandled error answers 500 (problem+json) as the server would, not a traceback
         self._asgi = httpx.ASGITransport(app=app, raise_app_exceptions=False)
+        self._app = app
+        self._own_loop: asyncio.AbstractEventLoop | None = None
         self._thread_name = thread_name
         self._loop: asyncio.AbstractEventLoop | None = None
         self._thread: threading.Thread | None = None
@@ -44,6 +47,59 @@ class LocalTransport(httpx.BaseTransport):
         forwarded = httpx.Request(request.method, request.url, headers=request.headers,
                                   content=body)
         return asyncio.run_coroutine_threadsafe(self._send(forwarded), self._started()).result()
+
+    def post(self, raw_path: bytes, query: bytes, headers: list[tuple[bytes, bytes]],
+             body: bytes) -> tuple[int, list[tuple[str, str]], bytes]:
+        """``body`` POSTed to ``raw_path`` (percent-encoded) straight through the ASGI app:
+        the status, headers and body of its answer. No httpx request or response objects;
+        without an event loop running in the calling thread (a worker process's), the app
+        runs on a private loop of this thread — no hop to the loop thread."""
+        try:
+            asyncio.get_running_loop()
+        except RuntimeError:
+            if self._own_loop is None:
+                self._own_loop = asyncio.new_event_loop()
+            return self._own_loop.run_until_complete(self._post(raw_path, query, headers, body))
+        return asyncio.run_coroutine_threadsafe(self._post(raw_path, query, headers, body),
+                                                self._started()).result()
+
+    async def _post(self, raw_path: bytes, query: bytes, headers: list[tuple[bytes, bytes]],
+                    body: bytes) -> tuple[int, list[tuple[str, str]], bytes]:
+        path = unquote(raw_path.decode("latin-1"))
+        scope = {"type": "http", "asgi": {"version": "3.0"}, "http_version": "1.1",
+                 "method": "POST", "scheme": "http", "path": path, "raw_path": raw_path,
+                 "query_string": query, "root_path": "", "client": ("127.0.0.1", 123),
+                 "server": ("baarda.worker", 80), "state": {},
+                 "headers": [(b"host", b"baarda.worker"),
+                             (b"content-length", str(len(body)).encode("ascii")),
+                             *((k.lower(), v) for k, v in headers
+                               if k.lower() not in (b"host", b"content-length"))]}
+        sent = False
+        status, out_headers, chunks = 500, [], []
+
+        async def receive() -> dict[str, Any]:
+            nonlocal sent
+            if not sent:
+                sent = True
+                return {"type": "http.request", "body": body, "more_body": False}
+            await asyncio.Event().wait()         # the client never disconnects
+            return {"type": "http.disconnect"}  # pragma: no cover
+
+        async def send(message: dict[str, Any]) -> None:
+            nonlocal status, out_headers
+            if message["type"] == "http.response.start":
+                status = message["status"]
+                out_headers = [(k.decode("latin-1"), v.decode("latin-1"))
+                               for k, v in message.get("headers", ())]
+            elif message["type"] == "http.response.body":
+                chunks.append(message.get("body", b""))
+
+        try:
+            await self._app(scope, receive, send)
+        except Exception:      # the app's ServerErrorMiddleware answered 500 already
+            if not chunks:
+                status, out_headers = 500, []
+        return status, out_headers, b"".join(chunks)
 
     def close(self) -> None:
         with self._lock:

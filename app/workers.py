@@ -74,11 +74,7 @@ def serve(path: str, query: bytes, body: bytes, headers: list[tuple[bytes, bytes
     ``settings`` in this process; the status, headers and body of its answer."""
     from .batch import transport
 
-    url = _BASE_URL + path + (("?" + query.decode("latin-1")) if query else "")
-    response = transport(settings).handle_request(httpx.Request(
-        "POST", url, content=body, headers=[(k.decode("latin-1"), v.decode("latin-1"))
-                                             for k, v in headers]))
-    return response.status_code, list(response.headers.items()), response.content
+    return transport(settings).post(path.encode("latin-1"), query, headers, body)
 
 
 # -- service side -------------------------------------------------------------------------------
