@@ -119,7 +119,9 @@ def adjust_linear(design_matrix, observations, *, constant=None,
 
 
 def _check_finite(value: np.ndarray, what: str, x: np.ndarray, names: list[str]) -> None:
-    if not np.all(np.isfinite(value)):
+    with np.errstate(over="ignore", invalid="ignore"):
+        total = np.add.reduce(value, axis=None)   # finite sum: all finite, no N-sized mask
+    if not np.isfinite(total) and not np.all(np.isfinite(value)):
         at = ", ".join(f"{k}={v:.6g}" for k, v in zip(names, x, strict=True))
         raise NonFiniteResult(f"the {what} is not finite at the parameters {at}",
                               path=("parameters",))

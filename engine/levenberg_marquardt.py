@@ -54,10 +54,13 @@ class _Householder:
     """Householder QR of [J̃ D⁻¹ | r] (one LAPACK sweep, Q not formed): R, Qᵀr, and Qᵀb for
     further vectors b from the stored reflectors."""
 
-    def __init__(self, Js: np.ndarray, r: np.ndarray) -> None:
-        n, u = Js.shape
-        aug = np.empty((n, u + 1), order="F")
-        aug[:, :u] = Js
+    def __init__(self, J: np.ndarray, scale: np.ndarray, r: np.ndarray,
+                 buffer: np.ndarray | None = None) -> None:
+        """``J`` / ``scale`` and ``r`` are written into ``buffer`` (N×(U+1), Fortran order;
+        default a new one), which the QR overwrites: one buffer serves every iteration."""
+        n, u = J.shape
+        aug = np.empty((n, u + 1), order="F") if buffer is None else buffer
+        np.divide(J, scale, out=aug[:, :u])
         aug[:, u] = r
         qr, tau, _work, _info = lapack.dgeqrf(aug, overwrite_a=1)
         self.R = np.triu(qr[:u, :u])
@@ -112,6 +115,7 @@ def minimise(evaluate: Callable, linearise: Callable, x0: np.ndarray, redundancy
     history: list[dict] = [{"iteration": 0, "omega": omega, "damping": None,
                             "max_step_over_sigma": None, "accepted": True}]
     scale = None
+    buffer = None               # the Householder sweep's N×(U+1) array, reused
     radius = None
     ratio = float("inf")
     moved = True
@@ -122,7 +126,9 @@ def minimise(evaluate: Callable, linearise: Callable, x0: np.ndarray, redundancy
             norms = np.sqrt(np.einsum("ij,ij->j", J, J))
             scale = norms if scale is None else np.maximum(scale, norms)
             scale = np.where(scale > 0, scale, 1.0)
-            Q = _Householder(J / scale, r)
+            if buffer is None:
+                buffer = np.empty((J.shape[0], J.shape[1] + 1), order="F")
+            Q = _Householder(J, scale, r, buffer)
             Ub, s, Vt = np.linalg.svd(Q.R)
             V = Vt.T
             c = Ub.T @ Q.qtr

@@ -93,7 +93,9 @@ def test_householder_sweep_equals_explicit_qr():
     rng = np.random.default_rng(5)
     J = rng.normal(size=(40, 4)) * [1.0, 10.0, 1e-3, 1e3]
     r, b = rng.normal(size=40), rng.normal(size=40)
-    h = _Householder(J, r)
+    scale = np.array([2.0, 0.5, 4.0, 1.0])
+    buffer = np.full((40, 5), np.nan, order="F")      # reused across iterations
+    h = _Householder(J * scale, scale, r, buffer)
     Q, R = np.linalg.qr(J)
     sign = np.sign(np.diag(h.R)) * np.sign(np.diag(R))
     np.testing.assert_allclose(h.R, R * sign[:, None], rtol=1e-12, atol=1e-12 * np.abs(R).max())
