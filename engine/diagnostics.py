@@ -97,7 +97,9 @@ def diagnose_groups(factor: LeastSquaresFactor | SparseNormalFactor, cov: Observ
         crit[d] = levels.chi2_critical(d)
         if d == 1:
             _scalar_groups(proj, w, Wbar[1][:, 0, 0], h, gids, idx, groups.offsets, delta0,
-                           crit[1], S, out, sens_k, est_err, outlier, available)
+                           crit[1], S, out, sens_k, est_err, outlier, available,
+                           plain=gids.size == n_groups == groups.n_obs
+                           and bool(np.array_equal(idx[:, 0], gids)))
             continue
         out["redundancy"][gids] = d - h[idx].sum(axis=1)
         pos = groups.offsets[gids][:, None] + np.arange(d)   # positions in group-major arrays
@@ -145,26 +147,33 @@ SCALAR_CHUNK = 1 << 16  # scalar groups per block: the temporaries stay O(chunk)
 
 
 def _scalar_groups(proj, w, wbar, h, gids, idx, offsets, delta0, crit, S, out, sens_k,
-                   est_err, outlier, available) -> None:
+                   est_err, outlier, available, plain: bool = False) -> None:
     """The scalar case of ``diagnose_groups`` (seed (6.48), (6.53), (6.25)–(6.27)), block by
     block of ``SCALAR_CHUNK`` groups, written into the output arrays; the projections P_jj
-    too when the projector computes them per block (``blocks_by_chunk``)."""
+    too when the projector computes them per block (``blocks_by_chunk``). ``plain``: every
+    group is scalar and group g is observation g, so blocks are slices, not gathers."""
     P = None if getattr(proj, "blocks_by_chunk", False) else proj.projection_blocks(idx)[:, 0, 0]
     for s in range(0, gids.size, SCALAR_CHUNK):
         sl = slice(s, s + SCALAR_CHUNK)
-        gc, ic, wb = gids[sl], idx[sl, 0], wbar[sl]
+        gc, ic, wb = (sl, sl, wbar[sl]) if plain else (gids[sl], idx[sl, 0], wbar[sl])
         out["redundancy"][gc] = 1.0 - h[ic]
         m = wb - (proj.projection_blocks(idx[sl])[:, 0, 0] if P is None else P[sl])
         r = m / wb
         out["redundancy_min"][gc] = np.clip(r, 0.0, 1.0)
         ok = r > REDUNDANCY_TOL
-        g, i, m, wb = gc[ok], ic[ok], m[ok], wb[ok]
+        if ok.all():                   # the usual case: no compress of the block
+            g, i, e = gc, ic, (sl if plain else offsets[gc])
+        else:
+            if plain:
+                gc = ic = np.arange(s, s + r.size)
+            g, i, m, wb = gc[ok], ic[ok], m[ok], wb[ok]
+            e = offsets[g]
         wi = w[i]
         X = wi * wi / m
         out["chi2"][g] = X
         out["test_statistic"][g] = -wi / np.sqrt(m)
         out["p_value"][g] = special.erfc(np.sqrt(0.5 * X))   # = chdtrc(1, X), 100× faster
-        est_err[offsets[g]] = -wi / m
+        est_err[e] = -wi / m
         out["mdb"][g] = delta0 / np.sqrt(m)
         out["sensitivity"][g] = np.sqrt(np.clip(wb - m, 0.0, None) / m)
         if S is not None:
