@@ -21,6 +21,14 @@ from .priors import ParameterPrior, augment_linear, augment_model, augment_obser
 from .result import Convergence, EstimationResult, TestOptions
 
 
+def _all_finite(value: np.ndarray) -> bool:
+    """Whether every entry is finite: a finite sum says so without an N-sized mask (the mask
+    only when the sum is not finite, e.g. by overflow)."""
+    with np.errstate(over="ignore", invalid="ignore"):
+        total = np.add.reduce(value, axis=None)
+    return bool(np.isfinite(total)) or bool(np.all(np.isfinite(value)))
+
+
 def as_matrix(value, path: tuple, name: str) -> np.ndarray:
     try:
         A = np.asarray(value, dtype=float)
@@ -28,9 +36,8 @@ def as_matrix(value, path: tuple, name: str) -> np.ndarray:
         raise InvalidInput(f"{name} must be a rectangular array of numbers", path=path) from exc
     if A.ndim != 2 or A.shape[0] == 0 or A.shape[1] == 0:
         raise InvalidInput(f"{name} must be a non-empty 2-D array, got shape {A.shape}", path=path)
-    bad = ~np.isfinite(A)
-    if bad.any():
-        i, j = map(int, np.argwhere(bad)[0])
+    if not _all_finite(A):
+        i, j = map(int, np.argwhere(~np.isfinite(A))[0])
         raise InvalidInput(f"{name} contains a non-finite number", path=(*path, i, j))
     return A
 
@@ -44,10 +51,9 @@ def as_vector(value, n: int | None, path: tuple, name: str) -> np.ndarray:
         raise InvalidInput(f"{name} must be a non-empty list of numbers", path=path)
     if n is not None and v.size != n:
         raise InvalidInput(f"{name} must have {n} entries, got {v.size}", path=path)
-    bad = ~np.isfinite(v)
-    if bad.any():
+    if not _all_finite(v):
         raise InvalidInput(f"{name} contains a non-finite number",
-                           path=(*path, int(np.argmax(bad))))
+                           path=(*path, int(np.argmax(~np.isfinite(v)))))
     return v
 
 
@@ -93,21 +99,23 @@ def adjust_linear(design_matrix, observations, *, constant=None,
     n, u = A.shape
     lvec = as_vector(observations, n, ("observations",), "observations")
     covariance = covariance_or_sigma(covariance, sigma, n)
-    a = np.zeros(n) if constant is None else as_vector(constant, n, ("constant",), "constant")
+    a = None if constant is None else as_vector(constant, n, ("constant",), "constant")
     if priors is not None:
+        a = np.zeros(n) if a is None else a
         groups, covariance = setup_observations(n, 0, covariance, groups, None, None)[:2]
         A, lvec, a, covariance, groups = augment_linear(
             A, lvec, a, covariance, groups, priors, parameter_names_for(u, parameter_names))
         n = A.shape[0]
     groups, cov, names, interest = setup_observations(n, u, covariance, groups,
                                                       parameter_names, parameters_of_interest)
-    bt = cov.whiten(lvec - a)
+    bt = cov.whiten(lvec if a is None else lvec - a)
     At = cov.whiten(A)                    # a fresh N×U array unless Σ = I: scaled in place
     factor = LeastSquaresFactor(At, names, rhs=bt, overwrite_design=not np.shares_memory(At, A))
     x = factor.solve(bt)
     del At, bt                            # N-sized temporaries not kept through the diagnostics
     fitted = A @ x
-    fitted += a
+    if a is not None:
+        fitted += a
     v = fitted - lvec
     vt = cov.whiten(v)
     omega = float(vt @ vt)
@@ -119,9 +127,7 @@ def adjust_linear(design_matrix, observations, *, constant=None,
 
 
 def _check_finite(value: np.ndarray, what: str, x: np.ndarray, names: list[str]) -> None:
-    with np.errstate(over="ignore", invalid="ignore"):
-        total = np.add.reduce(value, axis=None)   # finite sum: all finite, no N-sized mask
-    if not np.isfinite(total) and not np.all(np.isfinite(value)):
+    if not _all_finite(value):
         at = ", ".join(f"{k}={v:.6g}" for k, v in zip(names, x, strict=True))
         raise NonFiniteResult(f"the {what} is not finite at the parameters {at}",
                               path=("parameters",))
