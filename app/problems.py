@@ -99,6 +99,11 @@ def format_path(loc: Iterable[str | int]) -> str:
 
 def json_safe(value: Any) -> Any:
     """A JSON-ready copy of small nested data: numpy → Python, non-finite floats → None."""
+    kind = type(value)                  # the common leaves first, by exact type
+    if kind is float:
+        return value if math.isfinite(value) else None
+    if kind is str or kind is int or kind is bool or value is None:
+        return value
     if isinstance(value, dict):
         return {str(k): json_safe(v) for k, v in value.items()}
     if isinstance(value, (list, tuple, set)):
