@@ -49,8 +49,9 @@ class LocalTransport(httpx.BaseTransport):
         return asyncio.run_coroutine_threadsafe(self._send(forwarded), self._started()).result()
 
     def post(self, raw_path: bytes, query: bytes, headers: list[tuple[bytes, bytes]],
-             body: bytes) -> tuple[int, list[tuple[str, str]], bytes]:
-        """``body`` POSTed to ``raw_path`` (percent-encoded) straight through the ASGI app:
+             body: bytes, method: str = "POST") -> tuple[int, list[tuple[str, str]], bytes]:
+        """``body`` POSTed (or sent with ``method``) to ``raw_path`` (percent-encoded)
+        straight through the ASGI app:
         the status, headers and body of its answer. No httpx request or response objects;
         without an event loop running in the calling thread (a worker process's), the app
         runs on a private loop of this thread — no hop to the loop thread."""
@@ -59,15 +60,16 @@ class LocalTransport(httpx.BaseTransport):
         except RuntimeError:
             if self._own_loop is None:
                 self._own_loop = asyncio.new_event_loop()
-            return self._own_loop.run_until_complete(self._post(raw_path, query, headers, body))
-        return asyncio.run_coroutine_threadsafe(self._post(raw_path, query, headers, body),
-                                                self._started()).result()
+            return self._own_loop.run_until_complete(
+                self._post(raw_path, query, headers, body, method))
+        return asyncio.run_coroutine_threadsafe(self._post(raw_path, query, headers, body,
+                                                           method), self._started()).result()
 
     async def _post(self, raw_path: bytes, query: bytes, headers: list[tuple[bytes, bytes]],
-                    body: bytes) -> tuple[int, list[tuple[str, str]], bytes]:
+                    body: bytes, method: str) -> tuple[int, list[tuple[str, str]], bytes]:
         path = unquote(raw_path.decode("latin-1"))
         scope = {"type": "http", "asgi": {"version": "3.0"}, "http_version": "1.1",
-                 "method": "POST", "scheme": "http", "path": path, "raw_path": raw_path,
+                 "method": method, "scheme": "http", "path": path, "raw_path": raw_path,
                  "query_string": query, "root_path": "", "client": ("127.0.0.1", 123),
                  "server": ("baarda.worker", 80), "state": {},
                  "headers": [(b"host", b"baarda.worker"),

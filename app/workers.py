@@ -26,7 +26,6 @@ from typing import Any
 from urllib.parse import quote
 
 import anyio
-import httpx
 from fastapi import FastAPI
 from starlette.requests import Request
 from starlette.responses import Response
@@ -43,7 +42,6 @@ from .worker_env import limit_blas
 logger = logging.getLogger("baarda")
 
 BATCH_PATH = "/v1/batch"
-_BASE_URL = "http://baarda.worker"
 FORWARDED_HEADERS = frozenset({b"content-type", b"accept", b"content-encoding"})
 """Request headers a worker sees (the API key and CORS are the serving process's)."""
 _OWN_HEADERS = frozenset({"content-length", "x-content-type-options", "referrer-policy",
@@ -65,7 +63,7 @@ def warm(settings: Settings) -> None:
     from .batch import transport
 
     limit_blas(settings.blas_threads)
-    transport(settings).handle_request(httpx.Request("GET", _BASE_URL + "/v1/health"))
+    transport(settings).post(b"/v1/health", b"", [], b"", "GET")   # the loop of ``serve``
 
 
 def serve(path: str, query: bytes, body: bytes, headers: list[tuple[bytes, bytes]],
