@@ -160,6 +160,10 @@ def fit_nonlinear(model: Callable[[np.ndarray], np.ndarray],
     groups, cov, names, interest = setup_observations(n, u, covariance, groups,
                                                       parameter_names, parameters_of_interest)
     redundancy = n - u
+    # Σ = I (no covariance given): whitening divides by ones, so it is skipped (same numbers;
+    # the model's and the Jacobian's arrays are fresh on every call)
+    whiten = (lambda M: M) if cov.kind == "diagonal" and bool(np.all(cov.sigmas == 1.0)) \
+        else cov.whiten
 
     def evaluate(xv):
         f = np.asarray(model(xv), dtype=float).reshape(-1)
@@ -167,18 +171,18 @@ def fit_nonlinear(model: Callable[[np.ndarray], np.ndarray],
             raise InvalidInput(f"the model gives {f.size} values for {n} observations",
                                path=("model",))
         _check_finite(f, "model", xv, names)
-        r = cov.whiten(lvec - f)
+        r = whiten(lvec - f)
         with np.errstate(over="ignore"):
             return f, r, float(r @ r)
 
     def linearise(xv):
         J = np.asarray(jacobian(xv), dtype=float).reshape(n, u)
         _check_finite(J, "Jacobian of the model", xv, names)
-        return cov.whiten(J)
+        return whiten(J)
 
     x, f, _r, omega, history, criterion = minimise(
         evaluate, linearise, x, redundancy, max_iterations=max_iterations, tolerance=tolerance,
-        whitened_observations=cov.whiten(lvec))
+        whitened_observations=whiten(lvec))
     Jt = linearise(x)
     factor = LeastSquaresFactor(Jt, names, path=("parameters",))
     v = f - lvec

@@ -29,6 +29,11 @@ from .errors import NonFiniteResult, NotConverged
 EPS = np.finfo(float).eps
 
 
+def _norm(v: np.ndarray) -> float:
+    """‖v‖₂ of a vector, as ``np.linalg.norm`` computes it (√(v·v)), without its overhead."""
+    return math.sqrt(float(v @ v))
+
+
 def _damped(s: np.ndarray, c: np.ndarray, V: np.ndarray, lam: float) -> np.ndarray:
     """Scaled step p(λ) = V diag(s/(s²+λ)) c."""
     return V @ (s * c / (s * s + lam))
@@ -91,8 +96,8 @@ def _accelerated(evaluate: Callable, x, r, omega, J, Q, Ub, s, V, scale, p, lam,
     jv = J @ dx
     fvv = (2.0 / h) * ((r - r_h) / h - jv)        # r = l̃ − f̃: f̃(x+hv) − f̃(x) = r − r_h
     q = _damped(s, -(Ub.T @ Q.qt(fvv)), V, lam)
-    pn = float(np.linalg.norm(p))
-    if not np.all(np.isfinite(q)) or 2.0 * float(np.linalg.norm(q)) > limit * pn:
+    pn = _norm(p)
+    if not np.all(np.isfinite(q)) or 2.0 * _norm(q) > limit * pn:
         return p, predicted
     step = p + 0.5 * q
     model = r - J @ (step / scale) - 0.5 * fvv      # second-order model of the residuals
@@ -109,7 +114,13 @@ def minimise(evaluate: Callable, linearise: Callable, x0: np.ndarray, redundancy
     ``linearise(x) -> J̃`` (whitened ∂f/∂x); ``whitened_observations`` (l̃) sets the rounding
     level of Ω. ``acceleration``: add the geodesic acceleration to each step. Returns
     (x, f, r, Ω, history, criterion)."""
-    l_norm = float(np.linalg.norm(whitened_observations))
+    l_norm = _norm(whitened_observations)
+
+    def level() -> float:
+        """The rounding level of Ω: that of the whitened observations and model values
+        (l̃ − r, at the current r); computed only where a test needs it."""
+        return l_norm + _norm(whitened_observations - r)
+
     x = np.array(x0, dtype=float)
     f, r, omega = evaluate(x)
     history: list[dict] = [{"iteration": 0, "omega": omega, "damping": None,
@@ -138,7 +149,7 @@ def minimise(evaluate: Callable, linearise: Callable, x0: np.ndarray, redundancy
                 sigma = np.sqrt(np.einsum("ij,j->i", V ** 2, 1 / s ** 2)) / scale
                 # empirical σ if smaller, but not below 1e-4 of the theoretical one (exact data)
                 s0 = np.sqrt(omega / redundancy) if redundancy > 0 else 1.0
-                sigma = sigma * float(np.clip(s0, 1e-4, 1.0))
+                sigma = sigma * min(max(float(s0), 1e-4), 1.0)
                 ratio = float(np.max(np.abs(p_gn / scale) / sigma))
                 if ratio < tolerance:
                     x_try = x + p_gn / scale
@@ -156,12 +167,12 @@ def minimise(evaluate: Callable, linearise: Callable, x0: np.ndarray, redundancy
             xn = np.linalg.norm(scale * x)
             radius = 100.0 * xn if xn > 0 else 100.0
         # step: Gauss–Newton if it fits in the trust region, else damped onto its boundary
-        if p_gn is not None and np.linalg.norm(p_gn) <= 1.1 * radius:
+        if p_gn is not None and _norm(p_gn) <= 1.1 * radius:
             lam, p = 0.0, p_gn
         else:
             lam = _lambda_for_radius(s, c, radius)
             p = _damped(s, c, V, lam) if lam > 0 or p_gn is None else p_gn
-        pnorm = float(np.linalg.norm(p))
+        pnorm = _norm(p)
         if it == 1:
             radius = min(radius, pnorm)
         a = s * (Vt @ p)                                  # rotated J̃ h
@@ -193,21 +204,19 @@ def minimise(evaluate: Callable, linearise: Callable, x0: np.ndarray, redundancy
             x, f, r, omega = x_try, f_try, r_try, om_try
         history.append({"iteration": it, "omega": omega, "damping": lam,
                         "max_step_over_sigma": ratio, "accepted": accepted})
-        # rounding level: that of the whitened observations and model values (l̃ − r)
-        level = l_norm + float(np.linalg.norm(whitened_observations - r))
         if not accepted and lam == 0.0 and full_rank and \
-                float(c @ c) <= 1e3 * EPS * omega + (1e3 * EPS * level) ** 2:
+                float(c @ c) <= 1e3 * EPS * omega + (1e3 * EPS * level()) ** 2:
             # the full Gauss–Newton step failed although it promised less than rounding:
             # take it if Ω rose only by rounding (as on convergence)
             history[-1]["predicted_reduction"] = float(c @ c)
             if om_try <= omega * (1 + 1e-12) + 1e-300:
                 x, f, r, omega = x_try, f_try, r_try, om_try
             return x, f, r, omega, history, "stationary within rounding"
-        if radius <= 1e-14 * max(np.linalg.norm(scale * x), 1e-300):
+        if radius <= 1e-14 * max(_norm(scale * x), 1e-300):
             # the trust region has collapsed: stationary to working precision?
             predicted_gn = float(c @ c) if full_rank else float(c[s > 1e-13 * s[0]] @ c[
                 s > 1e-13 * s[0]])
-            floor = 1e-10 * omega + (1e3 * EPS * level) ** 2 + 1e-300
+            floor = 1e-10 * omega + (1e3 * EPS * level()) ** 2 + 1e-300
             history[-1]["predicted_reduction"] = predicted_gn
             if full_rank and predicted_gn <= floor:
                 return x, f, r, omega, history, "stationary within rounding"
