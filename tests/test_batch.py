@@ -250,6 +250,7 @@ def test_inline_batch_deadline_gives_per_item_503s():
     settings = Settings(batch_executor="inline", max_seconds=1.0, max_batch_seconds=0.5)
     client = TestClient(create_app(settings))
     items = [{"path": "/v1/fit/circle2d", "body": b} for b in (CIRCLE, SLOW, CIRCLE, SLOW)]
+    post_batch(client, items[:1])  # the batch's own app and the compiled kernels loaded: not timed
     start = time.perf_counter()
     doc = post_batch(client, items)
     assert time.perf_counter() - start < 3.0
