@@ -6,31 +6,21 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..errors import InvalidCovariance, InvalidInput
+from ..errors import InvalidCovariance
 from .equations import Block
-from .request_fields import number
+from .inputs import StdModel
 
 
-def block_covariance(b: Block, rec: dict, X0: np.ndarray, dim: int, unit: float,
-                      models: dict) -> None:
-    """Covariances (internal units). Std models: lengths σ = a + b·d, angles σ = a + b/d (a in
+def block_covariance(b: Block, need: np.ndarray, distance: np.ndarray | None, X0: np.ndarray,
+                     dim: int, unit: float, model: StdModel) -> None:
+    """Covariances (internal units) of the observations ``need`` of block ``b`` from the std
+    model (``NetworkInput.std_models``, checked). Lengths σ = a + b·d, angles σ = a + b/d (a in
     angle_unit, b a length, b/d in radians); d is the observed distance (distances), the
     horizontal distance of the approximate coordinates (height differences in 3D; in 1D the
     observation's optional 'distance', else 0), the horizontal distance (directions,
     azimuths), the slope distance (zenith angles); for an angle 1/d = √(1/d₁² + 1/d₂²) of
     its two legs."""
-    for n, C in enumerate(rec["cov"]):
-        if C is not None:
-            b.cov[n] = C
-    need = np.array([C is None for C in rec["cov"]])
-    if not need.any():
-        return
-    mdl = models[b.kind]
-    a = number(mdl.get("a", 0.0), ("std_models", b.kind, "a"), "a")
-    bb = number(mdl.get("b", 0.0), ("std_models", b.kind, "b"), "b")
-    if a < 0 or bb < 0:
-        raise InvalidInput("std model coefficients must not be negative",
-                           path=("std_models", b.kind))
+    a, bb = model.a, model.b
 
     def hz(c1, c2):
         D = X0[b.pts[c2]] - X0[b.pts[c1]]
@@ -39,10 +29,7 @@ def block_covariance(b: Block, rec: dict, X0: np.ndarray, dim: int, unit: float,
     if b.kind in ("distance", "slope_distance"):
         sig = a + bb * np.abs(b.value[:, 0])
     elif b.kind == "height_difference":
-        if dim == 3:
-            d = hz("from", "to")
-        else:
-            d = np.array([0.0 if x is None else float(x) for x in rec["dist"]])
+        d = hz("from", "to") if dim == 3 else np.where(np.isnan(distance), 0.0, distance)
         sig = a + bb * np.abs(d)
     elif b.kind == "direction":
         sig = a * unit + bb / hz("station", "to")

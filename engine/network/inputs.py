@@ -1,0 +1,93 @@
+"""The typed inputs of the network engine: ``NetworkInput``, the checked request of ``POST
+/v1/adjust/network`` (same field names, request units: lengths as given, angles in
+``angle_unit``). Columns, not one object per observation: the observations are gathered per
+type and point roles (``ObservationsOfType``, arrays in request order), so a network of 10⁶
+observations costs a few arrays, not 10⁶ objects. Built from plain data by
+``engine.network.request_input.network_input`` (the one place that checks shapes and types,
+with the request's field paths); ``engine.network.parser`` turns it into the ``NetworkModel``."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class NetworkPoints:
+    """``points``: names, approximate coordinates (P×d, request frame) and fixed axes (P×d)."""
+
+    names: tuple[str, ...]
+    coordinates: np.ndarray
+    fixed: np.ndarray
+    index: Mapping[str, int] = field(repr=False, compare=False)
+
+
+@dataclass(frozen=True)
+class ObservationsOfType:
+    """The observations of one ``type`` naming points in the roles ``roles`` (``ROLES``;
+    coordinates of several points: p0, p1, …), in request order. ``observation`` their
+    indices in ``observations``; ``points`` (n×roles) point indices; ``value`` (n×m, m = 1
+    for scalars, 3 for baselines, d·points for coordinates); ``std`` (scalars: n, NaN where
+    the observation gives none); ``covariance`` (vectors: n×m×m, from ``covariance`` or
+    ``std``; None for scalars); ``set`` (directions: index into ``NetworkInput.set_names``);
+    ``distance`` (height differences: the optional length, NaN without); ``from_dh`` /
+    ``to_dh`` (instrument / target heights, 0 without)."""
+
+    type: str
+    roles: tuple[str, ...]
+    observation: np.ndarray
+    points: np.ndarray
+    value: np.ndarray
+    std: np.ndarray | None
+    covariance: np.ndarray | None
+    set: np.ndarray | None
+    distance: np.ndarray | None
+    from_dh: np.ndarray
+    to_dh: np.ndarray
+
+
+@dataclass(frozen=True)
+class CorrelatedGroup:
+    """A ``correlated`` entry: scalar observations (indices) and their joint covariance
+    (request units: angles in angle_unit², checked symmetric positive definite)."""
+
+    observations: np.ndarray
+    covariance: np.ndarray
+
+
+@dataclass(frozen=True)
+class StdModel:
+    """``std_models.<type>``: σ = a + b·d (lengths) or a + b/d (angles; a in angle_unit)."""
+
+    a: float = 0.0
+    b: float = 0.0
+
+
+@dataclass(frozen=True)
+class NetworkInput:
+    """The network request, checked (module doc). ``observation_type`` is the type of every
+    observation in request order; ``set_names`` the orientation sets of the directions (in
+    order of first appearance) and ``set_station`` their stations (point indices).
+    ``datum`` / ``relative`` are the request's own (checked by ``engine.network.datum_choice``
+    against the model), ``confidence`` is ``options.confidence``."""
+
+    dimension: int
+    angle_unit: str
+    points: NetworkPoints
+    observations: tuple[ObservationsOfType, ...]
+    observation_type: tuple[str, ...]
+    set_names: tuple[str, ...]
+    set_station: np.ndarray
+    correlated: tuple[CorrelatedGroup, ...] = ()
+    std_models: Mapping[str, StdModel] = field(default_factory=dict)
+    datum: Any = None
+    relative: Any = None
+    solver: str = "auto"
+    confidence: float | None = None
+
+    @property
+    def n_observations(self) -> int:
+        return len(self.observation_type)
