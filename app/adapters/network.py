@@ -13,6 +13,7 @@ from engine.network.approximate import approximate_coordinates, missing
 from engine.network.misclosure import drop_misclosed
 from engine.network.problem import NetworkProblem
 from engine.network.request_edits import drop_undeclared
+from engine.network.request_input import network_input
 from schemas.network import CoordinateObservation, GnssBaseline, NetworkRequest
 
 from .. import convert
@@ -84,13 +85,17 @@ def without_ignored(req: NetworkRequest) -> tuple[NetworkRequest, list[dict[str,
 
 
 def network_problem(req: NetworkRequest) -> NetworkProblem:
-    """The network as a ``Problem``; with a strategy (``outliers`` = snooping,
-    ``variance_components``) the missing coordinates are computed once here, so that every
-    re-adjustment starts from the same approximate coordinates."""
+    """The network as a ``Problem`` on its typed inputs (``NetworkInput``, checked once
+    here by the engine's converter: the request model mirrors its fields); with a strategy
+    (``outliers`` = snooping, ``variance_components``) the missing coordinates are computed
+    once here, so that every re-adjustment starts from the same approximate coordinates.
+    Without a strategy a request that lacks coordinates goes as plain data: the adjustment
+    computes them (and knows that they were not given)."""
     spec, o = req.spec(), req.options
     computed = None
     if o is not None and (o.variance_components is not None or o.outliers == "snooping"):
         computed = {}
         if missing(spec):
             spec, computed = approximate_coordinates(spec)
-    return NetworkProblem(spec, convert.options(req.options), approximate=computed)
+    typed = spec if missing(spec) else network_input(spec)
+    return NetworkProblem(typed, convert.options(req.options), approximate=computed)

@@ -32,8 +32,10 @@ from .covariances import covariance_blocks, point_covariances, relative_covarian
 from .datum_choice import datum_coordinates, relative_pairs
 from .ellipses import error_ellipses
 from .gauss_newton import gauss_newton
+from .inputs import NetworkInput
 from .observations import NetworkModel, incidence
 from .parser import parse
+from .request_input import network_input
 from .result import GaugeInfo, NetworkResult
 from .self_diagnosis import (
     in_units,
@@ -50,15 +52,17 @@ METHOD = "minimum norm on the datum points (S-transformation, seed (15.6))"
 
 
 # -- the entry point --------------------------------------------------------------------------
-def adjust_network(spec: dict[str, Any], options: TestOptions | None = None, *,
+def adjust_network(spec: dict[str, Any] | NetworkInput, options: TestOptions | None = None, *,
                    variance_scale: np.ndarray | None = None) -> NetworkResult:
-    """Adjust the network ``spec`` (the request of POST /v1/adjust/network as plain data:
-    dimension, angle_unit, points, observations, correlated, std_models, datum, relative,
-    solver, options.confidence) with the test levels ``options``; ``variance_scale`` (one
-    factor per observation, optional) multiplies each observation's stated covariance
-    (variance components, ``engine.network.problem``). Missing coordinates are computed
-    first (``engine.network.approximate``). Raises engine.errors with request paths; a
-    network in parts that no observation connects, which one datum cannot hold, is
+    """Adjust the network ``spec`` (the typed ``NetworkInput``, or the request of POST
+    /v1/adjust/network as plain data: dimension, angle_unit, points, observations,
+    correlated, std_models, datum, relative, solver, options.confidence, checked and typed
+    by ``engine.network.request_input.network_input``) with the test levels ``options``;
+    ``variance_scale`` (one factor per observation, optional) multiplies each observation's
+    stated covariance (variance components, ``engine.network.problem``). Missing
+    coordinates (plain data only: a ``NetworkInput`` has them all) are computed first
+    (``engine.network.approximate``). Raises engine.errors with request paths; a network in
+    parts that no observation connects, which one datum cannot hold, is
     ``DisconnectedNetwork`` naming the parts."""
     try:
         return _adjust(spec, options, variance_scale)
@@ -93,19 +97,20 @@ def _refuse_disconnected(model: NetworkModel, exc: EngineError) -> None:
            if lonely else "") + f". ({exc.detail})",
         path=exc.path or ("observations",), **{**exc.extra, "components": names}) from exc
 
-def _adjust(spec: dict[str, Any], options: TestOptions | None,
+def _adjust(spec: dict[str, Any] | NetworkInput, options: TestOptions | None,
             variance_scale: np.ndarray | None) -> NetworkResult:
     levels = TestLevels(options)
     computed: dict[str, list[float]] = {}
-    if approximate.missing(spec):
+    if not isinstance(spec, NetworkInput) and approximate.missing(spec):
         spec, computed = approximate.approximate_coordinates(spec)
-    model = parse(spec)
+    inp = network_input(spec)
+    model = parse(inp)
     if variance_scale is not None:
         _scale_covariances(model, variance_scale)
-    pairs = relative_pairs(spec, model)
-    dmask, datum_given = datum_coordinates(spec, model)
+    pairs = relative_pairs(inp.relative, model)
+    dmask, datum_given = datum_coordinates(inp.datum, model)
     groups, cov, Linv = stochastic_model(model)
-    fit = _fit(model, Linv, dmask, datum_given, spec.get("solver") or "auto")
+    fit = _fit(model, Linv, dmask, datum_given, inp.solver)
     x, keep, defect = fit["x"], fit["keep"], fit["defect"]
     k, redundancy = defect.k, fit["redundancy"]
     check_deadline()
@@ -127,7 +132,7 @@ def _adjust(spec: dict[str, Any], options: TestOptions | None,
     summary = linearity.judged(summary, linearity_check(model, Linv, x, keep, vf))
     members = observation_groups(model) if model.correlated else None
     read = surveyors_reading(model, diag, vw, groups, members, redundancy, float(vw @ vw),
-                             (spec.get("options") or {}).get("confidence"))
+                             inp.confidence)
     convergence = Convergence(converged=True, iterations=len(fit["history"]) - 1,
                               history=fit["history"], method="gauss-newton",
                               criterion=fit["criterion"])
@@ -144,7 +149,7 @@ def _adjust(spec: dict[str, Any], options: TestOptions | None,
     rel_cov, diff = relative_covariances(model, pairs, blocks_of, X)
     coords = X + model.origin
     for p, a in zip(*np.nonzero(model.fixed), strict=True):   # fixed coordinates exactly as
-        coords[p, a] = spec["points"][p]["coordinates"][a]   # given (no round trip via origin)
+        coords[p, a] = inp.points.coordinates[p, a]   # given (no round trip via origin)
     gauge = None
     if k:
         gauge = GaugeInfo(defect=k, freedoms=list(defect.names),

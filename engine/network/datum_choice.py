@@ -4,17 +4,19 @@ covariance the answer reports."""
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 from ..errors import InvalidInput
 from .observations import NetworkModel, fixed_axes
 
 
-def datum_coordinates(spec: dict, model: NetworkModel) -> tuple[np.ndarray, bool]:
+def datum_coordinates(given: Any, model: NetworkModel) -> tuple[np.ndarray, bool]:
     """The coordinates of the minimum-norm datum (P×d bools; only free ones count) and
-    whether the request chose them: ``datum.points`` items are a point name (every free axis
-    of the point) or {"point": name, "axes": [...]} (only those axes)."""
-    given = spec.get("datum")
+    whether the request chose them (``given``: the request's ``datum``): ``datum.points``
+    items are a point name (every free axis of the point) or {"point": name, "axes": [...]}
+    (only those axes)."""
     if not given or given.get("points") is None:
         return model.pcol >= 0, False
     index = {n: i for i, n in enumerate(model.names)}
@@ -49,10 +51,11 @@ def datum_coordinates(spec: dict, model: NetworkModel) -> tuple[np.ndarray, bool
     return out & (model.pcol >= 0), True
 
 
-def relative_pairs(spec: dict, model: NetworkModel) -> list[tuple[int, int]]:
+def relative_pairs(relative: Any, model: NetworkModel) -> list[tuple[int, int]]:
+    """The point indices of the request's ``relative`` pairs, checked against the model."""
     index = {n: i for i, n in enumerate(model.names)}
     out = []
-    for k, pair in enumerate(spec.get("relative") or []):
+    for k, pair in enumerate(relative or []):
         if len(pair) != 2:
             raise InvalidInput("a relative pair names two points", path=("relative", k))
         ij = []

@@ -9,7 +9,7 @@ with the request's field paths); ``engine.network.parser`` turns it into the ``N
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -91,3 +91,45 @@ class NetworkInput:
     @property
     def n_observations(self) -> int:
         return len(self.observation_type)
+
+    def subset(self, keep: np.ndarray) -> NetworkInput:
+        """The input with the observations ``keep`` only (request indices, ascending),
+        renumbered 0…; as checking the request without the others would give it: the
+        types and the orientation sets in order of their first kept observation, the
+        correlated entries kept whole (or dropped whole) and renumbered."""
+        keep = np.asarray(keep, dtype=np.int64)
+        new = np.full(self.n_observations, -1, dtype=np.int64)
+        new[keep] = np.arange(keep.size)
+        parts = []
+        for o in self.observations:
+            rows = np.flatnonzero(new[o.observation] >= 0)
+            if rows.size:
+                parts.append((int(new[o.observation[rows[0]]]), o, rows))
+        parts.sort(key=lambda t: t[0])
+        first: dict[int, int] = {}                      # old set → first kept observation
+        for _f, o, rows in parts:
+            if o.set is not None:
+                for s, k in zip(o.set[rows], new[o.observation[rows]], strict=True):
+                    first[int(s)] = min(first.get(int(s), k), int(k))
+        sets = sorted(first, key=first.__getitem__)
+        set_of = np.full(len(self.set_names), -1, dtype=np.int64)
+        set_of[sets] = np.arange(len(sets))
+
+        def cut(a: np.ndarray | None, rows: np.ndarray) -> np.ndarray | None:
+            return None if a is None else a[rows]
+
+        observations = tuple(ObservationsOfType(
+            type=o.type, roles=o.roles, observation=new[o.observation[rows]],
+            points=o.points[rows], value=o.value[rows], std=cut(o.std, rows),
+            covariance=cut(o.covariance, rows),
+            set=None if o.set is None else set_of[o.set[rows]],
+            distance=cut(o.distance, rows), from_dh=o.from_dh[rows], to_dh=o.to_dh[rows])
+            for _f, o, rows in parts)
+        correlated = tuple(CorrelatedGroup(observations=new[g.observations],
+                                           covariance=g.covariance)
+                           for g in self.correlated if new[g.observations[0]] >= 0)
+        return replace(self, observations=observations,
+                       observation_type=tuple(self.observation_type[int(k)] for k in keep),
+                       set_names=tuple(self.set_names[s] for s in sets),
+                       set_station=self.set_station[np.asarray(sets, dtype=np.int64)],
+                       correlated=correlated)
