@@ -2,9 +2,13 @@
 unknowns, datum defect detection and the minimum-norm gauge (seed ch. 15–17).
 
 Entry point: ``adjust_network(spec, options) -> NetworkResult`` with ``spec`` the request of
-``POST /v1/adjust/network`` as plain Python data (/docs: the network format)."""
+``POST /v1/adjust/network`` as plain Python data (/docs: the network format) or typed
+(``NetworkInput``, built from plain data by ``network_input``)."""
 
 from .adjust import adjust_network
+from .inputs import NetworkInput
+from .request_input import network_input
 from .result import ErrorEllipses, GaugeInfo, NetworkResult
 
-__all__ = ["ErrorEllipses", "GaugeInfo", "NetworkResult", "adjust_network"]
+__all__ = ["ErrorEllipses", "GaugeInfo", "NetworkInput", "NetworkResult", "adjust_network",
+           "network_input"]

@@ -68,6 +68,8 @@ def _blocks(inp: NetworkInput, obs_rows: np.ndarray, X0: np.ndarray, origin: np.
     """One ``Block`` per (type, roles) in internal units (angles in radians, coordinates
     about ``origin``), its geometry checked and its covariance stated."""
     dim, names = inp.dimension, list(inp.points.names)
+    in_group = np.zeros(inp.n_observations, dtype=bool)
+    in_group[list(correlated_of)] = True
     blocks = []
     for o in inp.observations:
         kind, n, m = o.type, o.observation.size, o.value.shape[1]
@@ -88,7 +90,7 @@ def _blocks(inp: NetworkInput, obs_rows: np.ndarray, X0: np.ndarray, origin: np.
         else:
             s = o.std * scale
             b.cov[:, 0, 0] = np.where(np.isnan(s), 0.0, s * s)
-            grouped = np.array([int(g) in correlated_of for g in o.observation], dtype=bool)
+            grouped = in_group[o.observation]
             need = np.isnan(s) & ~grouped
             if need.any():
                 block_covariance(b, need, o.distance, X0, dim, unit, inp.std_models[kind])
