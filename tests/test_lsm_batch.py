@@ -235,3 +235,75 @@ def test_warm_up_compiles_the_kernels_the_batch_calls():
             "mode": "asymmetric", "parameters": "affine", "sigma_n": (2.0, 2.0),
             "ambiguity": False, **extra})
     assert [len(k.signatures) for k in kernels] == before
+
+
+def _ramp_pair(delta: float, t: tuple[float, float]) -> tuple[np.ndarray, np.ndarray]:
+    """A patch that varies in y (a sum of sines) on a ramp 4x in x, plus δ·k(x, y): the x
+    gradient is 4 + δ·∂k/∂x, so the shift-x column of J_n is the brightness column up to
+    δ (relative singular value ≈ 8e-2·δ); patch 2 the same function shifted by integer t
+    (its bicubic interpolation exact)."""
+    def g(x, y):
+        return (100 + 4.0 * x + 20 * np.sin(0.9 * y) + 12 * np.sin(2.1 * y + 1)
+                + 7 * np.sin(0.37 * y + 2) + delta * (np.sin(1.3 * x + 0.7 * y)
+                                                      + np.cos(0.5 * x - 1.1 * y)))
+    y1, x1 = np.mgrid[-10:11, -10:11].astype(float)
+    y2, x2 = np.mgrid[-15:16, -15:16].astype(float)
+    return g(x1, y1), g(x2 - t[0], y2 - t[1])
+
+
+def _design_ratio(p1: np.ndarray, p2: np.ndarray, t: tuple[float, float]) -> float:
+    """s_min/s_max of the column-scaled whitened J_n at the truth, by an SVD of the design."""
+    ev = lsm._Problem(p1, p2, mode="asymmetric", kind="shift", radiometric=True,
+                      M0=np.eye(2), sigma=(1.0, 1.0), interpolation="bicubic",
+                      interpolation_aware=True).evaluate(np.array([*t, 1.0, 0.0]), None)
+    A = ev.Jn / np.sqrt(ev.var)[:, None]
+    s = np.linalg.svd(A / np.linalg.norm(A, axis=0), compute_uv=False)
+    return float(s[-1] / s[0])
+
+
+def test_a_nearly_rank_deficient_pair_gets_the_single_match_rank_decision(monkeypatch):
+    """Relative singular values of J_n from 1e-7 down to 1e-12, around the single match's
+    RANK_RTOL = 1e-11 (which the eigenvalues of the normal matrix cannot resolve: there the
+    batch once answered where the single match refuses): each pair goes to the single match
+    and gets its answer or its rank_deficient error."""
+    from engine.linalg import RANK_RTOL
+    opts = dict(mode="asymmetric", parameters="shift", sigma_n=(1.0, 1.0), ambiguity=False,
+                coarse_to_fine=False, search_start=False)
+    cases = [(d, t) for d in (1e-6, 1e-9, 1e-10) for t in ((0.0, 0.0), (1.0, 0.0))]
+    P = [_ramp_pair(d, t) for d, t in cases]
+    ratios = [_design_ratio(p1, p2, t) for (p1, p2), (_, t) in zip(P, cases, strict=True)]
+    assert max(ratios) < lsm_batch.RANK_ROUTE / 10          # all below the routing limit
+    assert min(ratios) < RANK_RTOL < max(ratios)            # on both sides of the single test
+    singles = []
+    single = lsm_batch._single
+    monkeypatch.setattr(lsm_batch, "_single", lambda *a: singles.append(a) or single(*a))
+    many = lsm_batch.match_many([p[0] for p in P], [p[1] for p in P], [np.eye(2)] * len(P),
+                                [np.zeros(2)] * len(P), **opts)
+    assert len(singles) == len(P)                            # the slow route, every one
+    refused = 0
+    for (p1, p2), r, b in zip(P, ratios, many, strict=True):
+        try:
+            one = lsm.match(p1, p2, approximate_A=np.eye(2), approximate_t=np.zeros(2), **opts)
+        except EngineError as exc:
+            one = exc
+        _same(b, one)
+        if r < RANK_RTOL / 2:
+            assert isinstance(b, EngineError) and b.code == "rank_deficient"
+        refused += isinstance(one, EngineError)
+    assert 0 < refused < len(P)
+
+
+def test_ordinary_textured_pairs_never_take_the_rank_route(monkeypatch):
+    """Real textures (affine, radiometry, coarse levels): the rank test of the batch passes
+    for sure on every pair (no single match is run)."""
+    ps = pairs("camera", 4, seed=11, size=21, search=31, shift=1.0) + \
+        pairs("brick", 4, seed=12, size=21, search=31, shift=1.0)
+    singles = []
+    single = lsm_batch._single
+    monkeypatch.setattr(lsm_batch, "_single", lambda *a: singles.append(a) or single(*a))
+    many = lsm_batch.match_many([p.patch1 for p in ps], [p.patch2 for p in ps],
+                                [np.eye(2)] * len(ps), [np.zeros(2)] * len(ps),
+                                mode="asymmetric", parameters="affine", sigma_n=(2.0, 2.0),
+                                ambiguity=False)
+    assert not singles
+    assert sum(not isinstance(r, EngineError) for r in many) >= 6

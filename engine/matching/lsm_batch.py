@@ -37,14 +37,16 @@ from ..deadline import check_deadline
 from ..diagnostics import REDUNDANCY_TOL, summarize
 from ..errors import EngineError
 from ..groups import Groups
-from ..linalg import RANK_RTOL
 from ..result import GroupDiagnostics, VarianceFactor
 from ..stats import TestLevels, variance_factor_test
 from . import lsm, lsm_kernels
 from . import patches as pt
 
 SAFETY = 1 + 1e-6    # decisions within this factor of a threshold go to the single match
-RANK_SAFETY = 10.0   # (the rank test: within 10× of RANK_RTOL)
+RANK_ROUTE = 1e-6     # relative singular values of the column-scaled design below this (from
+# the eigenvalues of the normal matrix, which resolve ratios only down to ≈ √eps ≈ 1e-8, far
+# above RANK_RTOL = 1e-11 of the single match's QR test) send the pair to the single match:
+# the rank decision is always that of ``LeastSquaresFactor`` on the design itself
 CHUNK = 256          # pairs per stack: bounds the memory (≈ 1 MB per pair) and stays in cache
 
 
@@ -172,7 +174,7 @@ def _iterate(st: _Stack, theta0: np.ndarray, names: list[str], *, max_iterations
         pt.INSIDE_TOLERANCE, int(max_iterations), float(stop_ratio), float(freeze_ratio),
         bool(refine), -1.0 if stop_shift is None else float(stop_shift), lsm.MIN_OVERLAP,
         lsm.SWITCH_RATIO, lsm.UNFREEZE_RATIO, lsm.MAX_REFREEZE, lsm.INDEFINITE_TOL, SAFETY,
-        RANK_SAFETY * RANK_RTOL)
+        RANK_ROUTE)
     check_deadline()
     u = theta0.shape[1]
     values = h_theta.tolist()
@@ -481,7 +483,7 @@ def _statistics(st: _Stack, run: _Runs, good: np.ndarray, names: list[str],
         np.ascontiguousarray(run.last_gauss_newton[good]), float(s1), float(s2),
         KIND_CODES[st.kind], st.radiometric, st.interpolation == "bicubic",
         st.interpolation_aware, ug, lo, hi, pt.INSIDE_TOLERANCE, lsm.MIN_OVERLAP,
-        lsm.INDEFINITE_TOL * SAFETY, RANK_SAFETY * RANK_RTOL)
+        lsm.INDEFINITE_TOL * SAFETY, RANK_ROUTE)
     w = np.sqrt(W)
     values = run.theta[good]
     cov_full = cov

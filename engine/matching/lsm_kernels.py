@@ -205,8 +205,10 @@ def _all_finite(a: np.ndarray) -> bool:
 
 @njit(cache=True)
 def rank_ok(N: np.ndarray, limit: float) -> bool:
-    """``lsm_batch._rank_ok`` of one matrix: the singular values of the column-scaled whitened
-    design (λ(D⁻¹ N D⁻¹) = s²) above ``limit`` × the largest."""
+    """The relative singular values of the column-scaled whitened design (λ(D⁻¹ N D⁻¹) = s²)
+    above ``limit`` for sure. From the normal matrix a ratio s_min/s_max is resolved only
+    down to ≈ √eps ≈ 1e-8, so ``limit`` (``lsm_batch.RANK_ROUTE``) is far above the single
+    match's RANK_RTOL: False sends the pair to the single match's own test on the design."""
     u = N.shape[0]
     d = np.empty(u)
     for i in range(u):
@@ -356,6 +358,9 @@ def iterate_stack(G1: np.ndarray, smooth1: np.ndarray, G2: np.ndarray, X: np.nda
                 _inverse(Nn, inv)
                 delta[:] = -(inv @ gnv)
                 cov1[:] = inv
+            elif not bad and not rank_ok(Nn, rank_limit):
+                bad = True      # J_n nearly rank-deficient: the single match decides
+                reason[p] = 3
             elif not bad:
                 grad[:] = gsv
                 if radiometric:     # E[J_s e] of the contrast column: a σ₁² (errors in g₁)
