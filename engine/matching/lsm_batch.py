@@ -126,7 +126,7 @@ class _Stack:
     """P asymmetric matching problems of equal patch sizes (``lsm._Problem`` for each)."""
 
     def __init__(self, G1: np.ndarray, G2: np.ndarray, *, kind: str, radiometric: bool,
-                 M0: np.ndarray, sigma: tuple[float, float], interpolation: str,
+                 M0: np.ndarray, sigma: tuple[np.ndarray, np.ndarray], interpolation: str,
                  interpolation_aware: bool) -> None:
         self.G1, self.G2, self.kind, self.radiometric = G1, G2, kind, radiometric
         self.M0, self.sigma, self.interpolation = M0, sigma, interpolation
@@ -168,8 +168,9 @@ def _iterate(st: _Stack, theta0: np.ndarray, names: list[str], *, max_iterations
     (theta, frozen, converged, failed, reason, fallback, last_gn, h_len, h_it, h_theta,
      h_omega, h_n, h_rmax, h_kmax, h_gn, h_frozen) = lsm_kernels.iterate_stack(
         st.G1_flat, st.smooth1_grid, st.G2, st.X, np.ascontiguousarray(st.M0, dtype=float),
-        st.M0x_kernel, np.ascontiguousarray(theta0, dtype=float), float(st.sigma[0]),
-        float(st.sigma[1]), KIND_CODES[st.kind], st.radiometric,
+        st.M0x_kernel, np.ascontiguousarray(theta0, dtype=float),
+        np.ascontiguousarray(st.sigma[0], dtype=float),
+        np.ascontiguousarray(st.sigma[1], dtype=float), KIND_CODES[st.kind], st.radiometric,
         st.interpolation == "bicubic", st.interpolation_aware, st.ug, lo, hi,
         pt.INSIDE_TOLERANCE, int(max_iterations), float(stop_ratio), float(freeze_ratio),
         bool(refine), -1.0 if stop_shift is None else float(stop_shift), lsm.MIN_OVERLAP,
@@ -192,7 +193,7 @@ def _iterate(st: _Stack, theta0: np.ndarray, names: list[str], *, max_iterations
 
 
 def _coarse_to_fine(G1: np.ndarray, G2: np.ndarray, *, radiometric: bool, M0: np.ndarray,
-                    c0: np.ndarray, rad0: np.ndarray, sigma: tuple[float, float],
+                    c0: np.ndarray, rad0: np.ndarray, sigma: tuple[np.ndarray, np.ndarray],
                     interpolation: str, history: list[list[dict]]
                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``lsm._coarse_to_fine`` (asymmetric) for the stack; a level whose single iteration
@@ -224,7 +225,7 @@ def _coarse_to_fine(G1: np.ndarray, G2: np.ndarray, *, radiometric: bool, M0: np
     return c, rad, unsure
 
 
-def _textured(patches1: Sequence[Any], sigma: float) -> np.ndarray:
+def _textured(patches1: Sequence[Any], sigma: np.ndarray) -> np.ndarray:
     """Where ``lsm.texture_check`` passes for sure (both eigenvalues of the structure tensor
     of the central-difference gradients above its threshold by the safety factor), for all
     patches at once; elsewhere (or if the patches do not stack as finite numbers) the check
@@ -254,31 +255,44 @@ def _match_stack(patches1, patches2, As, ts, rads, options) -> list[lsm.MatchRes
     out: list[lsm.MatchResult | None] = [None] * P
     kind, radiometric = o["parameters"], o["radiometric"]
     names = lsm.GEOMETRIC[kind] + (lsm.RADIOMETRIC if radiometric else [])
-    s1, s2 = (float(v) for v in o["sigma_n"])
+    given = tuple(o["sigma_n"])
+    omitted = (given[0] is None, given[1] is None)
     ok = np.ones(P, bool)
     G1 = np.zeros((P, *np.shape(patches1[0])))
     G2 = np.zeros((P, *np.shape(patches2[0])))
     A0 = np.tile(np.eye(2), (P, 1, 1))
     t0 = np.zeros((P, 2))
-    s_texture = s1 if s1 > 0 else s2
-    textured = _textured(patches1, s_texture)
+    S1, S2 = np.zeros(P), np.zeros(P)
+    infos: list[list[dict]] = [[] for _ in range(P)]
     for p in range(P):
         try:     # the single match's input checks: a failing pair is matched singly
             g1 = lsm.as_patch(patches1[p], ("patch1",))
             g2 = lsm.as_patch(patches2[p], ("patch2",))
             a = np.asarray(As[p], dtype=float)
             t = np.asarray(ts[p], dtype=float)
-            if not textured[p]:
-                lsm.texture_check(g1, s_texture, names, ("patch1",))
+            # the noise of each pair (``lsm._noise``: given, or the single-patch estimate,
+            # one common σ when both are omitted)
+            S1[p], i1 = lsm.patch_noise(g1, given[0], ("sigma_n", 0))
+            S2[p], i2 = lsm.patch_noise(g2, given[1], ("sigma_n", 1))
         except (EngineError, TypeError, ValueError):
             ok[p] = False
             continue
+        infos[p] = [i1, i2]
+        if all(omitted):
+            S1[p] = S2[p] = min(S1[p], S2[p])
         if a.shape != (2, 2) or t.shape != (2,) or not (
                 np.all(np.isfinite(a)) and np.all(np.isfinite(t))
-                and abs(np.linalg.det(a)) >= 1e-12):
+                and abs(np.linalg.det(a)) >= 1e-12) or not (S1[p] > 0 or S2[p] > 0):
             ok[p] = False
             continue
         G1[p], G2[p], A0[p], t0[p] = g1, g2, a, t
+    s_texture = np.where(S1 > 0, S1, S2)
+    textured = _textured(patches1, s_texture)
+    for p in np.flatnonzero(ok & ~textured):
+        try:
+            lsm.texture_check(G1[p], float(s_texture[p]), names, ("patch1",))
+        except EngineError:
+            ok[p] = False
     rad_start = np.array(rads, dtype=float).reshape(P, 2)
     if radiometric:
         ok &= rad_start[:, 0] > 0      # else the single match's error
@@ -287,8 +301,8 @@ def _match_stack(patches1, patches2, As, ts, rads, options) -> list[lsm.MatchRes
         return out
     G1, G2, A0, t0 = G1[idx], G2[idx], A0[idx], t0[idx]
     K = len(idx)
-    info = [lsm.patch_noise(G1[0], s1, ("sigma_n", 0))[1],
-            lsm.patch_noise(G2[0], s2, ("sigma_n", 1))[1]]
+    s1, s2 = S1[idx], S2[idx]
+    info = [infos[i] for i in idx]
     starts = [{"approximate_t": t0[k].tolist(), "ncc_search": False} for k in range(K)]
     scanned = None
     c0 = t0.copy()
@@ -387,11 +401,12 @@ def _ambiguity(results: dict[int, lsm.MatchResult], G1: np.ndarray, G2: np.ndarr
 
 
 def _single_statistics(st: _Stack, run: _Runs, k: int, names: list[str],
-                       history: list[dict], *, A0: np.ndarray, info: list[dict],
+                       history: list[dict], *, A0: np.ndarray, info: list[list[dict]],
                        o: dict[str, Any]) -> lsm.MatchResult | EngineError:
     """``lsm._statistics`` itself for pair k of the converged stack (its result or error)."""
     prob = lsm._Problem(st.G1[k], st.G2[k], mode="asymmetric", kind=st.kind,
-                        radiometric=st.radiometric, M0=A0, sigma=st.sigma,
+                        radiometric=st.radiometric, M0=A0,
+                        sigma=(float(st.sigma[0][k]), float(st.sigma[1][k])),
                         interpolation=st.interpolation,
                         interpolation_aware=st.interpolation_aware)
     try:
@@ -402,7 +417,7 @@ def _single_statistics(st: _Stack, run: _Runs, k: int, names: list[str],
         r = lsm._Run(theta=run.theta[k], ev=ev, Ninv=Ninv, omega=float(rw @ rw),
                      converged=True, history=run.history[k])
         return lsm._statistics(prob, r, names, history + run.history[k], A0=A0,
-                               info=(info[0], info[1]),
+                               info=(info[k][0], info[k][1]),
                                alpha_variance_factor=o["alpha_variance_factor"],
                                stop_ratio=o["stop_ratio"])
     except EngineError as exc:
@@ -465,7 +480,8 @@ class _Diagnoses:
 
 
 def _statistics(st: _Stack, run: _Runs, good: np.ndarray, names: list[str],
-                history: list[list[dict]], *, A0: np.ndarray, info: list[dict], alpha: float,
+                history: list[list[dict]], *, A0: np.ndarray, info: list[list[dict]],
+                alpha: float,
                 stop_ratio: float) -> dict[int, lsm.MatchResult]:
     """``lsm._statistics`` (asymmetric) for the converged pairs ``good``; a pair failing a
     check is left to the single match (which raises the error)."""
@@ -480,7 +496,8 @@ def _statistics(st: _Stack, run: _Runs, good: np.ndarray, names: list[str],
         st.G1_flat, st.smooth1_grid, st.G2, st.X, np.ascontiguousarray(st.M0, dtype=float),
         st.M0x_kernel, np.asarray(good, dtype=np.int64),
         np.ascontiguousarray(run.theta[good]), np.ascontiguousarray(run.frozen[good]),
-        np.ascontiguousarray(run.last_gauss_newton[good]), float(s1), float(s2),
+        np.ascontiguousarray(run.last_gauss_newton[good]),
+        np.ascontiguousarray(s1, dtype=float), np.ascontiguousarray(s2, dtype=float),
         KIND_CODES[st.kind], st.radiometric, st.interpolation == "bicubic",
         st.interpolation_aware, ug, lo, hi, pt.INSIDE_TOLERANCE, lsm.MIN_OVERLAP,
         lsm.INDEFINITE_TOL * SAFETY, RANK_ROUTE)
@@ -540,7 +557,8 @@ def _statistics(st: _Stack, run: _Runs, good: np.ndarray, names: list[str],
             covariance_empirical=vj * cf, A=A, t=t, contrast=float(a), brightness=float(b),
             variance_factor=vj, omega=float(omega[j]), redundancy=int(n[j]) - u,
             redundancy_effective=float(r_eff[j]), variance_factor_test=test,
-            n_observations=int(n[j]), sigma_n=(s1, s2), noise=[dict(i) for i in info],
+            n_observations=int(n[j]), sigma_n=(float(s1[k]), float(s2[k])),
+            noise=[dict(i) for i in info[k]],
             stopping={"criterion": "max_step_ratio", "rule": "max_u |delta_u|/sigma_u < "
                       f"{stop_ratio} (seed ch. 28, Alg. 5 step 8) with the overlap unchanged",
                       "threshold": stop_ratio, "max_step_ratio": hist[-1]["max_step_ratio"],

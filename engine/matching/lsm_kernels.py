@@ -269,7 +269,8 @@ decision within the safety margin of its threshold."""
 
 @njit(cache=True)
 def iterate_stack(G1: np.ndarray, smooth1: np.ndarray, G2: np.ndarray, X: np.ndarray,
-                  M0: np.ndarray, M0x: np.ndarray, theta0: np.ndarray, s1: float, s2: float,
+                  M0: np.ndarray, M0x: np.ndarray, theta0: np.ndarray, s1v: np.ndarray,
+                  s2v: np.ndarray,
                   kind: int, radiometric: bool, cubic: bool, aware: bool, ug: int,
                   inside_lo: int, inside_hi: int, tol: float, max_iterations: int,
                   stop_ratio: float, freeze_ratio: float, refine: bool, stop_shift: float,
@@ -279,7 +280,8 @@ def iterate_stack(G1: np.ndarray, smooth1: np.ndarray, G2: np.ndarray, X: np.nda
     """``lsm_batch._iterate`` (the two-phase iteration of ``lsm._iterate``: Gauss–Newton, then
     the estimating equation of Förstner's lecture notes, ch. 28, with its stopping rule and
     overlap freezing) for every pair of the stack, each pair start to end in one pass.
-    ``stop_shift`` < 0: the stopping rule on the step ratios. Returns the last evaluation's
+    ``s1v``, ``s2v``: each pair's noise σ of patch 1, 2. ``stop_shift`` < 0: the stopping rule
+    on the step ratios. Returns the last evaluation's
     θ and overlap, converged, failed (where the single iteration raises or a decision is
     within the safety margin) and why (``FAILURES``), fallback (a Gauss–Newton step in the
     estimating-equation phase), last_gn (the last step a Gauss–Newton one), and the
@@ -327,6 +329,7 @@ def iterate_stack(G1: np.ndarray, smooth1: np.ndarray, G2: np.ndarray, X: np.nda
         bad = False
         with_s = False
         m0x = M0x[p] if kind == 1 else M0x[0]
+        s1, s2 = s1v[p], s2v[p]
         for it in range(max_iterations + 1):
             th[:] = theta
             _transform(kind, th, M0[p], M, c)
@@ -468,21 +471,22 @@ def iterate_stack(G1: np.ndarray, smooth1: np.ndarray, G2: np.ndarray, X: np.nda
 @njit(cache=True)
 def statistics_stack(G1: np.ndarray, smooth1: np.ndarray, G2: np.ndarray, X: np.ndarray,
                      M0: np.ndarray, M0x: np.ndarray, which: np.ndarray, theta: np.ndarray,
-                     frozen: np.ndarray, use_jn: np.ndarray, s1: float, s2: float, kind: int,
+                     frozen: np.ndarray, use_jn: np.ndarray, s1v: np.ndarray, s2v: np.ndarray,
+                     kind: int,
                      radiometric: bool, cubic: bool, aware: bool, ug: int, inside_lo: int,
                      inside_hi: int, tol: float, min_overlap: int, indefinite_limit: float,
                      rank_limit: float):
     """The arrays of ``lsm._statistics`` (asymmetric) for the converged pairs ``which`` at θ
-    with the overlap ``frozen`` (J = J_n where ``use_jn``: a Gauss–Newton last step), one
-    pass per pair: the sandwich covariance B⁻¹ M B⁻ᵀ with B = JᵀWJ_n and M the covariance of
-    the estimating equation — with interpolation-aware weights the noise of patch 2
-    propagated through the interpolation weights Φ (Σ_pixels (Φᵀ W[J, J_n])ᵀ(Φᵀ W[J, J_n]),
-    seed (27.223)) plus patch 1's noise, effective redundancy n − 2 tr(B⁻¹ M_sn) +
-    tr(N_n C), else B⁻¹ N_s B⁻ᵀ and n − U —, Ω, the variance factor, the hat diagonal
-    h_i = w_i J_iᵀ N_s⁻¹ J_i and the condition number of the column-scaled N_s.
-    Returns ok (the positive-definiteness, rank and redundancy checks passed, with the
-    safety margin), cov, r_eff, vf, omega, n, kappa, and per pixel e, var, W, h (0, 1, 0, 0
-    outside the overlap), valid."""
+    with the overlap ``frozen`` and pair p's noise σ ``s1v[p]``, ``s2v[p]`` (J = J_n where
+    ``use_jn``: a Gauss–Newton last step), one pass per pair: the sandwich covariance B⁻¹ M B⁻ᵀ
+    with B = JᵀWJ_n and M the covariance of the estimating equation — with interpolation-aware
+    weights the noise of patch 2 propagated through the interpolation weights Φ (Σ_pixels (Φᵀ
+    W[J, J_n])ᵀ(Φᵀ W[J, J_n]), seed (27.223)) plus patch 1's noise, effective redundancy n − 2
+    tr(B⁻¹ M_sn) + tr(N_n C), else B⁻¹ N_s B⁻ᵀ and n − U —, Ω, the variance factor, the hat
+    diagonal h_i = w_i J_iᵀ N_s⁻¹ J_i and the condition number of the column-scaled N_s.
+    Returns ok (the positive-definiteness, rank and redundancy checks passed, with the safety
+    margin), cov, r_eff, vf, omega, n, kappa, and per pixel e, var, W, h (0, 1, 0, 0 outside the
+    overlap), valid."""
     Q, u = theta.shape
     N = X.shape[0]
     h2, wd = G2.shape[1], G2.shape[2]
@@ -512,6 +516,7 @@ def statistics_stack(G1: np.ndarray, smooth1: np.ndarray, G2: np.ndarray, X: np.
     least = max(min_overlap, u + 1)
     for q in range(Q):
         p = which[q]
+        s1, s2 = s1v[p], s2v[p]
         img = G2[p]
         th = theta[q]
         _transform(kind, th, M0[p], M, c)
@@ -647,10 +652,12 @@ def warm_up() -> None:
         sample_stack(g, pts, kind)
     X = np.zeros((25, 2))
     iterate_stack(np.zeros((1, 25)), np.zeros((1, 25, 2)), g, X, np.eye(2)[None],
-                  np.zeros((1, 1, 2)), np.zeros((1, 8)), 1.0, 1.0, 2, True, True, True, 6,
+                  np.zeros((1, 1, 2)), np.zeros((1, 8)), np.ones(1), np.ones(1), 2, True, True,
+                  True, 6,
                   1, 2, 1e-6, 1, 0.1, 0.5, True, -1.0, 25, 1.0, 3.0, 3, 0.02, 1.000001,
                   1e-10)
     statistics_stack(np.zeros((1, 25)), np.zeros((1, 25, 2)), g, X, np.eye(2)[None],
                      np.zeros((1, 1, 2)), np.zeros(1, np.int64), np.zeros((1, 8)),
-                     np.ones((1, 25), bool), np.zeros(1, bool), 1.0, 1.0, 2, True, True,
+                     np.ones((1, 25), bool), np.zeros(1, bool), np.ones(1), np.ones(1), 2, True,
+                     True,
                      True, 6, 1, 2, 1e-6, 25, 0.02, 1e-10)
