@@ -68,6 +68,12 @@ def _same(batch, single) -> None:
     assert [h["step"] for h in batch.history] == [h["step"] for h in single.history]
     assert [h["level"] for h in batch.history] == [h["level"] for h in single.history]
     assert batch.residuals["at"] == single.residuals["at"]
+    np.testing.assert_allclose(batch.sigma_n, single.sigma_n, rtol=RTOL)
+    assert batch.noise_from_residuals == single.noise_from_residuals
+    for nb, ns in zip(batch.noise, single.noise, strict=True):
+        np.testing.assert_allclose(nb["sigma"], ns["sigma"], rtol=RTOL)
+        assert (nb.get("reliable"), nb.get("why_unreliable") is None) == \
+            (ns.get("reliable"), ns.get("why_unreliable") is None)
     np.testing.assert_allclose(batch.residuals["max_abs_normalised"],
                                single.residuals["max_abs_normalised"], rtol=RTOL)
     if single.ambiguity is None:
@@ -105,13 +111,12 @@ def test_each_pair_gets_the_single_match_answer(parameters, ambiguity, extra, mo
 
 
 @pytest.mark.parametrize("opts", [
-    dict(mode="asymmetric", parameters="shift", sigma_n=(None, None), ambiguity=False),
-    dict(mode="asymmetric", parameters="affine", sigma_n=(None, None), ambiguity=True),
+    dict(mode="asymmetric", parameters="shift", sigma_n=(None, 2.0), ambiguity=False),
     dict(mode="symmetric", parameters="affine", sigma_n=(2.0, 2.0), ambiguity=True),
     dict(mode="symmetric", parameters="shift", sigma_n=(None, None), ambiguity=False)])
 def test_modes_the_batch_does_not_vectorise_are_the_single_match(opts):
-    """Symmetric mode and an omitted noise (estimated from the patches): pair by pair the
-    single match's answer or error (the symmetric pairs: patch 2 of patch 1's size)."""
+    """Symmetric mode and one noise omitted, the other given: pair by pair the single
+    match's answer or error (the symmetric pairs: patch 2 of patch 1's size)."""
     ps = pairs("camera", 3, seed=3, size=21, search=31 if opts["mode"] == "asymmetric"
                else 21, shift=1.0)
     P1, P2 = [p.patch1 for p in ps], [p.patch2 for p in ps]
@@ -126,6 +131,31 @@ def test_modes_the_batch_does_not_vectorise_are_the_single_match(opts):
         _same(many[k], single)
         answered += not isinstance(single, EngineError)
     assert answered >= 2
+
+
+@pytest.mark.parametrize("parameters, ambiguity", [("affine", True), ("shift", False)])
+def test_an_omitted_noise_is_estimated_in_the_batch(parameters, ambiguity, monkeypatch):
+    """Both noises omitted (the single-patch estimates, then σ̂ from the residuals and the
+    iteration again, twice): vectorised — only the pair of its own size and rare paths are
+    single matches — and pair by pair the single match's answer (its noise estimate, its
+    reliability, the messages and verdict) or error."""
+    P1, P2, As, ts = _scene()
+    opts = dict(mode="asymmetric", parameters=parameters, sigma_n=(None, None),
+                ambiguity=ambiguity)
+    singles = []
+    single = lsm_batch._single
+    monkeypatch.setattr(lsm_batch, "_single", lambda *a: singles.append(a) or single(*a))
+    many = lsm_batch.match_many(P1, P2, As, ts, **opts)
+    assert any(a[0] is P1[-1] for a in singles) and len(singles) <= 3
+    estimated = 0
+    for k in range(len(P1)):
+        try:
+            one = lsm.match(P1[k], P2[k], approximate_A=As[k], approximate_t=ts[k], **opts)
+        except EngineError as exc:
+            one = exc
+        _same(many[k], one)
+        estimated += not isinstance(one, EngineError) and one.noise_from_residuals
+    assert estimated >= 6
 
 
 def _keypoint_pairs():

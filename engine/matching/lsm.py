@@ -1087,6 +1087,14 @@ def _noise_from_residuals(prob: _Problem, run: _Run, result: MatchResult, names:
         result = _statistics(prob, run, names, history + run.history, A0=A0,
                              info=homogeneous, alpha_variance_factor=alpha_variance_factor,
                              stop_ratio=stop_ratio)
+    return noise_report(result, sig, omitted, homogeneous)
+
+
+def noise_report(result: MatchResult, sig: list[float], omitted: tuple[bool, bool],
+                 homogeneous: tuple[dict, dict] | list[dict]) -> MatchResult:
+    """The end of ``_noise_from_residuals`` (also of the batch's): the noise σ̂ estimated from
+    the residuals ``sig``, its precision (relative std 1/√(2 R_eff)) and reliability, in
+    ``result.noise``, and the summary's messages and verdict."""
     r_eff = result.redundancy_effective
     rel = 1 / np.sqrt(2 * r_eff)
     noise = []

@@ -103,10 +103,14 @@ DEFAULTS = dict(mode="symmetric", parameters="affine", radiometric=True,
 def _vectorised(options: dict[str, Any]) -> bool:
     o = {**DEFAULTS, **options}
     s = o["sigma_n"]
+    try:
+        given = all(v is not None and np.isfinite(v) and v >= 0 for v in s) and max(s) > 0
+        omitted = tuple(s) == (None, None)    # (one omitted, one given: the single match)
+    except (TypeError, ValueError):
+        return False
     return (o["mode"] == "asymmetric" and o["parameters"] in lsm.GEOMETRIC
-            and o["interpolation"] in pt.INTERPOLATIONS
-            and all(v is not None and np.isfinite(v) and v >= 0 for v in s)
-            and max(s) > 0 and set(options) <= set(DEFAULTS))
+            and o["interpolation"] in pt.INTERPOLATIONS and (given or omitted)
+            and set(options) <= set(DEFAULTS))
 
 
 # -- the stack --------------------------------------------------------------------------------
@@ -350,6 +354,10 @@ def _match_stack(patches1, patches2, As, ts, rads, options) -> list[lsm.MatchRes
         if isinstance(r, EngineError):
             out[int(idx[k])] = r
             del results[k]
+    if all(omitted):
+        for k in _noise_from_residuals(results, st, run, names, history, A0=A0, info=info,
+                                       o=o):
+            del results[k]      # (matched singly)
     restart = dict(mode="asymmetric", parameters=kind, radiometric=radiometric,
                    interpolation=o["interpolation"],
                    interpolation_aware=o["interpolation_aware"],
@@ -363,6 +371,59 @@ def _match_stack(patches1, patches2, As, ts, rads, options) -> list[lsm.MatchRes
     for k, r in results.items():
         out[int(idx[k])] = r
     return out
+
+
+def _noise_from_residuals(results: dict[int, lsm.MatchResult], st: _Stack, run: _Runs,
+                          names: list[str], history: list[list[dict]], *, A0: np.ndarray,
+                          info: list[list[dict]], o: dict[str, Any]) -> list[int]:
+    """``lsm._noise_from_residuals`` with both noises omitted, for the stack's results: the
+    common σ scaled by √σ̂0², the iteration and statistics again, twice at most, all pairs of
+    a round together. Returns the pairs for the single match (an iteration that would raise,
+    a decision within the safety margin, a check failed, a σ̂ not positive)."""
+    keys = np.array(sorted(results), dtype=np.int64)
+    sig = np.array([results[int(k)].sigma_n[0] for k in keys])   # (s1 = s2: one common σ)
+    theta = run.theta[keys]
+    prefix = [history[k] + run.history[k] for k in keys]
+    single: list[int] = []
+    live = np.ones(len(keys), bool)      # still in the rounds
+    for _ in range(2):
+        act = np.flatnonzero(live)
+        if act.size == 0:
+            break
+        sig[act] *= np.sqrt([results[int(keys[j])].variance_factor for j in act])
+        bad = act[~(sig[act] > 0) | ~np.isfinite(sig[act])]
+        single += [int(keys[j]) for j in bad]
+        live[bad] = False
+        act = np.flatnonzero(live)
+        if act.size == 0:
+            break
+        sel = keys[act]
+        sub = _Stack(st.G1[sel], st.G2[sel], kind=st.kind, radiometric=st.radiometric,
+                     M0=A0[sel], sigma=(sig[act], sig[act]), interpolation=st.interpolation,
+                     interpolation_aware=st.interpolation_aware)
+        r2 = _iterate(sub, theta[act], names, max_iterations=o["max_iterations"],
+                      stop_ratio=o["stop_ratio"], freeze_ratio=o["freeze_ratio"])
+        for j in np.flatnonzero(r2.failed):       # the single iteration raises, or unsure
+            single.append(int(sel[j]))
+            live[act[j]] = False
+        for j in np.flatnonzero(~r2.converged & ~r2.failed):
+            live[act[j]] = False                  # as there: the previous round's answer
+        conv = np.flatnonzero(r2.converged)
+        done = _statistics(sub, r2, conv, names, [prefix[j] for j in act], A0=A0[sel],
+                           info=[info[k] for k in sel], alpha=o["alpha_variance_factor"],
+                           stop_ratio=o["stop_ratio"])
+        for j in conv:
+            if j in done:
+                results[int(sel[j])] = done[j]
+                theta[act[j]] = r2.theta[j]
+            else:                                 # a check failed or was close
+                single.append(int(sel[j]))
+                live[act[j]] = False
+    for j, k in enumerate(keys):
+        if int(k) not in single:
+            lsm.noise_report(results[int(k)], [float(sig[j])] * 2, (True, True),
+                             info[int(k)])
+    return single
 
 
 def _ambiguity(results: dict[int, lsm.MatchResult], G1: np.ndarray, G2: np.ndarray,
