@@ -17,9 +17,11 @@ algorithm vectorised over the keypoints, each answer equal to the single one to 
 On the shared 2-core test machine the times vary ±30 % between runs, ECC's too: run it
 twice. Output: see docs/matching.md (keypoint list).
 
-Run: .venv/bin/python bench/lsm_points_vs_ecc.py [n_keypoints [repeats]]   (default 1000 3;
-the three methods interleaved, their order rotated, median wall and CPU (process) times: on a
-loaded machine the CPU times are the steadier ratio)"""
+Run: .venv/bin/python bench/lsm_points_vs_ecc.py [n_keypoints [repeats]] [--noise-omitted]
+(default 1000 3; the three methods interleaved, their order rotated, median wall and CPU
+(process) times: on a loaded machine the CPU times are the steadier ratio).
+``--noise-omitted``: ours without ``sigma_n`` (estimated from the patches, then from the
+residuals of each match)."""
 
 from __future__ import annotations
 
@@ -39,6 +41,7 @@ from schemas.matching import MatchPointsRequest
 from tests.textures import image, textured_centres, warp
 
 SIZE, MARGIN, SIGMA = 21, 5, 2.0
+NOISE_GIVEN = "--noise-omitted" not in sys.argv
 
 
 def scene(n: int, seed: int = 0):
@@ -62,7 +65,7 @@ def ours(g1, g2, pts, truth, ambiguity: bool):
     req = MatchPointsRequest.model_validate({
         "image1": g1.tolist(), "image2": g2.tolist(), "patch_size": SIZE,
         "search_margin": MARGIN, "mode": "asymmetric", "parameters": "affine",
-        "sigma_n": SIGMA, "compact": True, "ambiguity": ambiguity,
+        "sigma_n": SIGMA if NOISE_GIVEN else None, "compact": True, "ambiguity": ambiguity,
         "keypoints": [{"x": float(x), "y": float(y), "shift": s.tolist()}
                       for (x, y), s in zip(pts, shift, strict=True)]})
     t0 = time.perf_counter()
@@ -97,8 +100,9 @@ def ecc(g1, g2, pts, truth):
 
 
 def main() -> None:
-    n = int(sys.argv[1]) if len(sys.argv) > 1 else 1000
-    repeats = int(sys.argv[2]) if len(sys.argv) > 2 else 3
+    args = [a for a in sys.argv[1:] if not a.startswith("--")]
+    n = int(args[0]) if args else 1000
+    repeats = int(args[1]) if len(args) > 1 else 3
     g1, g2, pts, truth, _ = scene(n)
     n = len(pts)
     load0 = os.getloadavg()[0]
@@ -119,7 +123,9 @@ def main() -> None:
             good = ok & (err < 0.5)
             rows[name] = (ok.sum(), good.sum(), np.sqrt(np.mean(err[good] ** 2)), verdicts)
     print(f"{n} keypoints, {SIZE}×{SIZE} patches in {SIZE + 2 * MARGIN}×{SIZE + 2 * MARGIN}, "
-          f"camera, affine 1.02·R(3°), noise σ = {SIGMA}; {repeats} interleaved runs, median; "
+          f"camera, affine 1.02·R(3°), noise σ = {SIGMA} "
+          f"({'given' if NOISE_GIVEN else 'omitted: estimated'}); "
+          f"{repeats} interleaved runs, median; "
           f"load average {load0:.2f} before, {os.getloadavg()[0]:.2f} after "
           f"({os.cpu_count()} CPUs)")
     ecc_time = float(np.median(times["OpenCV ECC affine"]))
