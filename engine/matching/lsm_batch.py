@@ -26,6 +26,7 @@ together through ``match_many``, round by round."""
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -340,13 +341,16 @@ def _match_stack(patches1, patches2, As, ts, rads, options) -> list[lsm.MatchRes
     run = _iterate(st, theta, names, max_iterations=o["max_iterations"],
                    stop_ratio=o["stop_ratio"], freeze_ratio=o["freeze_ratio"])
     good = run.converged & ~unsure
-    results: dict[int, lsm.MatchResult | EngineError] = dict(_statistics(
+    lazy = all(omitted)     # (the answers of the noise's last round only)
+    results: dict[int, Any] = dict(_statistics(
         st, run, np.flatnonzero(good), names, history, A0=A0, info=info,
-        alpha=o["alpha_variance_factor"], stop_ratio=o["stop_ratio"]))
+        alpha=o["alpha_variance_factor"], stop_ratio=o["stop_ratio"], lazy=lazy))
     for k in np.flatnonzero(good):
         if k not in results:    # a check failed or was close: the single statistics
-            results[k] = _single_statistics(st, run, int(k), names, history[k], A0=A0[k],
-                                            info=info, o=o)
+            r = _single_statistics(st, run, int(k), names, history[k], A0=A0[k], info=info,
+                                   o=o)
+            results[k] = (r.variance_factor, lambda r=r: r) \
+                if lazy and not isinstance(r, EngineError) else r
     for k in np.flatnonzero(~run.converged & ~run.failed & ~unsure):
         results[k] = lsm.not_converged(history[k] + run.history[k], o["max_iterations"],
                                        o["stop_ratio"])
@@ -373,15 +377,17 @@ def _match_stack(patches1, patches2, As, ts, rads, options) -> list[lsm.MatchRes
     return out
 
 
-def _noise_from_residuals(results: dict[int, lsm.MatchResult], st: _Stack, run: _Runs,
+def _noise_from_residuals(results: dict[int, Any], st: _Stack, run: _Runs,
                           names: list[str], history: list[list[dict]], *, A0: np.ndarray,
                           info: list[list[dict]], o: dict[str, Any]) -> list[int]:
-    """``lsm._noise_from_residuals`` with both noises omitted, for the stack's results: the
-    common σ scaled by √σ̂0², the iteration and statistics again, twice at most, all pairs of
-    a round together. Returns the pairs for the single match (an iteration that would raise,
-    a decision within the safety margin, a check failed, a σ̂ not positive)."""
+    """``lsm._noise_from_residuals`` with both noises omitted, for the stack's results
+    (``_statistics``' lazy ones: the variance factor, the answer's builder): the common σ
+    scaled by √σ̂0², the iteration and statistics again, twice at most, all pairs of a round
+    together; the answers built at the end. Returns the pairs for the single match (an
+    iteration that would raise, a decision within the safety margin, a check failed, a σ̂
+    not positive)."""
     keys = np.array(sorted(results), dtype=np.int64)
-    sig = np.array([results[int(k)].sigma_n[0] for k in keys])   # (s1 = s2: one common σ)
+    sig = st.sigma[0][keys].astype(float)       # (s1 = s2: one common σ)
     theta = run.theta[keys]
     prefix = [history[k] + run.history[k] for k in keys]
     single: list[int] = []
@@ -390,7 +396,7 @@ def _noise_from_residuals(results: dict[int, lsm.MatchResult], st: _Stack, run: 
         act = np.flatnonzero(live)
         if act.size == 0:
             break
-        sig[act] *= np.sqrt([results[int(keys[j])].variance_factor for j in act])
+        sig[act] *= np.sqrt([results[int(keys[j])][0] for j in act])
         bad = act[~(sig[act] > 0) | ~np.isfinite(sig[act])]
         single += [int(keys[j]) for j in bad]
         live[bad] = False
@@ -411,7 +417,7 @@ def _noise_from_residuals(results: dict[int, lsm.MatchResult], st: _Stack, run: 
         conv = np.flatnonzero(r2.converged)
         done = _statistics(sub, r2, conv, names, [prefix[j] for j in act], A0=A0[sel],
                            info=[info[k] for k in sel], alpha=o["alpha_variance_factor"],
-                           stop_ratio=o["stop_ratio"])
+                           stop_ratio=o["stop_ratio"], lazy=True)
         for j in conv:
             if j in done:
                 results[int(sel[j])] = done[j]
@@ -421,8 +427,8 @@ def _noise_from_residuals(results: dict[int, lsm.MatchResult], st: _Stack, run: 
                 live[act[j]] = False
     for j, k in enumerate(keys):
         if int(k) not in single:
-            lsm.noise_report(results[int(k)], [float(sig[j])] * 2, (True, True),
-                             info[int(k)])
+            results[int(k)] = lsm.noise_report(results[int(k)][1](), [float(sig[j])] * 2,
+                                               (True, True), info[int(k)])
     return single
 
 
@@ -542,10 +548,11 @@ class _Diagnoses:
 
 def _statistics(st: _Stack, run: _Runs, good: np.ndarray, names: list[str],
                 history: list[list[dict]], *, A0: np.ndarray, info: list[list[dict]],
-                alpha: float,
-                stop_ratio: float) -> dict[int, lsm.MatchResult]:
+                alpha: float, stop_ratio: float, lazy: bool = False) -> dict[int, Any]:
     """``lsm._statistics`` (asymmetric) for the converged pairs ``good``; a pair failing a
-    check is left to the single match (which raises the error)."""
+    check is left to the single match (which raises the error). ``lazy``: per pair its
+    variance factor and a function that builds its answer (the rounds of an omitted noise
+    need the variance factor only)."""
     if good.size == 0:
         return {}
     ug, u = st.ug, st.u
@@ -565,10 +572,49 @@ def _statistics(st: _Stack, run: _Runs, good: np.ndarray, names: list[str],
     w = np.sqrt(W)
     values = run.theta[good]
     cov_full = cov
-    out: dict[int, lsm.MatchResult] = {}
+    out: dict[int, Any] = {}
     diagnoses = _Diagnoses(e, var, h)
     t_inside = pt.inside(st.G2.shape[1:], values[:, 4:6] if st.kind == "affine"
                          else values[:, :2], st.interpolation)
+
+    def build(j: int, k: int, vals: np.ndarray, cf: np.ndarray, A: np.ndarray,
+              t: np.ndarray, it_t: int, a: float, b: float) -> lsm.MatchResult:
+        """Pair k's answer (row j of the arrays)."""
+        m = valid[j]
+        vj = float(vf[j])
+        test = variance_factor_test(vj, float(r_eff[j]), alpha)
+        r_i = np.clip(1 - h[j][m], 1e-12, None)
+        wj = w[j][m]
+        z = e[j][m] * wj / np.sqrt(r_i)
+        kz = int(np.argmax(np.abs(z)))
+        row, col = divmod(int(np.flatnonzero(m)[kz]), st.G1.shape[2])
+        residuals = {"rms_whitened": float(np.sqrt(np.mean((e[j][m] * wj) ** 2))),
+                     "max_abs_normalised": float(abs(z[kz])), "at": [row, col],
+                     "min_redundancy_number": float(r_i.min()),
+                     "mean_redundancy_number": float(r_i.mean())}
+        main = run.history[k]
+        hist = history[k] + main
+        pc = cf[it_t:it_t + 2, it_t:it_t + 2].copy()
+        vfac = VarianceFactor(estimate=vj, redundancy=round(float(r_eff[j])),
+                              omega=vj * float(r_eff[j]), test=test)
+        summary = summarize(diagnoses.of(j, m, float(kappa[j])), vfac, False)
+        return lsm.MatchResult(
+            mode="asymmetric", parameter_set=st.kind, radiometric=st.radiometric,
+            interpolation=st.interpolation, interpolation_aware=st.interpolation_aware,
+            names=names, values=np.asarray(vals, dtype=float), covariance_theoretical=cf,
+            covariance_empirical=vj * cf, A=A, t=t, contrast=float(a), brightness=float(b),
+            variance_factor=vj, omega=float(omega[j]), redundancy=int(n[j]) - u,
+            redundancy_effective=float(r_eff[j]), variance_factor_test=test,
+            n_observations=int(n[j]), sigma_n=(float(s1[k]), float(s2[k])),
+            noise=[dict(i) for i in info[k]],
+            stopping={"criterion": "max_step_ratio", "rule": "max_u |delta_u|/sigma_u < "
+                      f"{stop_ratio} (seed ch. 28, Alg. 5 step 8) with the overlap unchanged",
+                      "threshold": stop_ratio, "max_step_ratio": hist[-1]["max_step_ratio"],
+                      "parameter": hist[-1]["max_step_parameter"],
+                      "iterations": len(main) - 1},
+            history=hist, half=None, point_covariance_theoretical=pc,
+            point_covariance_empirical=vj * pc, residuals=residuals, summary=summary)
+
     for j in np.flatnonzero(ok):
         k = int(good[j])
         vals = values[j]
@@ -593,38 +639,6 @@ def _statistics(st: _Stack, run: _Runs, good: np.ndarray, names: list[str],
         if not (np.all(dg >= 0) and np.all(np.isfinite(np.sqrt(dg)))
                 and np.all(np.isfinite(vals))):
             continue
-        m = valid[j]
-        vj = float(vf[j])
-        test = variance_factor_test(vj, float(r_eff[j]), alpha)
-        r_i = np.clip(1 - h[j][m], 1e-12, None)
-        wj = w[j][m]
-        z = e[j][m] * wj / np.sqrt(r_i)
-        kz = int(np.argmax(np.abs(z)))
-        row, col = divmod(int(np.flatnonzero(m)[kz]), st.G1.shape[2])
-        residuals = {"rms_whitened": float(np.sqrt(np.mean((e[j][m] * wj) ** 2))),
-                     "max_abs_normalised": float(abs(z[kz])), "at": [row, col],
-                     "min_redundancy_number": float(r_i.min()),
-                     "mean_redundancy_number": float(r_i.mean())}
-        main = run.history[k]
-        hist = history[k] + main
-        pc = cf[it_t:it_t + 2, it_t:it_t + 2].copy()
-        vfac = VarianceFactor(estimate=vj, redundancy=round(float(r_eff[j])),
-                              omega=vj * float(r_eff[j]), test=test)
-        summary = summarize(diagnoses.of(j, m, float(kappa[j])), vfac, False)
-        out[k] = lsm.MatchResult(
-            mode="asymmetric", parameter_set=st.kind, radiometric=st.radiometric,
-            interpolation=st.interpolation, interpolation_aware=st.interpolation_aware,
-            names=names, values=np.asarray(vals, dtype=float), covariance_theoretical=cf,
-            covariance_empirical=vj * cf, A=A, t=t, contrast=float(a), brightness=float(b),
-            variance_factor=vj, omega=float(omega[j]), redundancy=int(n[j]) - u,
-            redundancy_effective=float(r_eff[j]), variance_factor_test=test,
-            n_observations=int(n[j]), sigma_n=(float(s1[k]), float(s2[k])),
-            noise=[dict(i) for i in info[k]],
-            stopping={"criterion": "max_step_ratio", "rule": "max_u |delta_u|/sigma_u < "
-                      f"{stop_ratio} (seed ch. 28, Alg. 5 step 8) with the overlap unchanged",
-                      "threshold": stop_ratio, "max_step_ratio": hist[-1]["max_step_ratio"],
-                      "parameter": hist[-1]["max_step_parameter"],
-                      "iterations": len(main) - 1},
-            history=hist, half=None, point_covariance_theoretical=pc,
-            point_covariance_empirical=vj * pc, residuals=residuals, summary=summary)
+        args = (j, k, vals, cf, A, t, it_t, a, b)
+        out[k] = (float(vf[j]), functools.partial(build, *args)) if lazy else build(*args)
     return out
