@@ -68,6 +68,12 @@ def _same(batch, single) -> None:
     assert [h["step"] for h in batch.history] == [h["step"] for h in single.history]
     assert [h["level"] for h in batch.history] == [h["level"] for h in single.history]
     assert batch.residuals["at"] == single.residuals["at"]
+    np.testing.assert_allclose(batch.sigma_n, single.sigma_n, rtol=RTOL)
+    assert batch.noise_from_residuals == single.noise_from_residuals
+    for nb, ns in zip(batch.noise, single.noise, strict=True):
+        np.testing.assert_allclose(nb["sigma"], ns["sigma"], rtol=RTOL)
+        assert (nb.get("reliable"), nb.get("why_unreliable") is None) == \
+            (ns.get("reliable"), ns.get("why_unreliable") is None)
     np.testing.assert_allclose(batch.residuals["max_abs_normalised"],
                                single.residuals["max_abs_normalised"], rtol=RTOL)
     if single.ambiguity is None:
@@ -105,13 +111,12 @@ def test_each_pair_gets_the_single_match_answer(parameters, ambiguity, extra, mo
 
 
 @pytest.mark.parametrize("opts", [
-    dict(mode="asymmetric", parameters="shift", sigma_n=(None, None), ambiguity=False),
-    dict(mode="asymmetric", parameters="affine", sigma_n=(None, None), ambiguity=True),
+    dict(mode="asymmetric", parameters="shift", sigma_n=(None, 2.0), ambiguity=False),
     dict(mode="symmetric", parameters="affine", sigma_n=(2.0, 2.0), ambiguity=True),
     dict(mode="symmetric", parameters="shift", sigma_n=(None, None), ambiguity=False)])
 def test_modes_the_batch_does_not_vectorise_are_the_single_match(opts):
-    """Symmetric mode and an omitted noise (estimated from the patches): pair by pair the
-    single match's answer or error (the symmetric pairs: patch 2 of patch 1's size)."""
+    """Symmetric mode and one noise omitted, the other given: pair by pair the single
+    match's answer or error (the symmetric pairs: patch 2 of patch 1's size)."""
     ps = pairs("camera", 3, seed=3, size=21, search=31 if opts["mode"] == "asymmetric"
                else 21, shift=1.0)
     P1, P2 = [p.patch1 for p in ps], [p.patch2 for p in ps]
@@ -126,6 +131,31 @@ def test_modes_the_batch_does_not_vectorise_are_the_single_match(opts):
         _same(many[k], single)
         answered += not isinstance(single, EngineError)
     assert answered >= 2
+
+
+@pytest.mark.parametrize("parameters, ambiguity", [("affine", True), ("shift", False)])
+def test_an_omitted_noise_is_estimated_in_the_batch(parameters, ambiguity, monkeypatch):
+    """Both noises omitted (the single-patch estimates, then σ̂ from the residuals and the
+    iteration again, twice): vectorised — only the pair of its own size and rare paths are
+    single matches — and pair by pair the single match's answer (its noise estimate, its
+    reliability, the messages and verdict) or error."""
+    P1, P2, As, ts = _scene()
+    opts = dict(mode="asymmetric", parameters=parameters, sigma_n=(None, None),
+                ambiguity=ambiguity)
+    singles = []
+    single = lsm_batch._single
+    monkeypatch.setattr(lsm_batch, "_single", lambda *a: singles.append(a) or single(*a))
+    many = lsm_batch.match_many(P1, P2, As, ts, **opts)
+    assert any(a[0] is P1[-1] for a in singles) and len(singles) <= 3
+    estimated = 0
+    for k in range(len(P1)):
+        try:
+            one = lsm.match(P1[k], P2[k], approximate_A=As[k], approximate_t=ts[k], **opts)
+        except EngineError as exc:
+            one = exc
+        _same(many[k], one)
+        estimated += not isinstance(one, EngineError) and one.noise_from_residuals
+    assert estimated >= 6
 
 
 def _keypoint_pairs():
@@ -235,3 +265,75 @@ def test_warm_up_compiles_the_kernels_the_batch_calls():
             "mode": "asymmetric", "parameters": "affine", "sigma_n": (2.0, 2.0),
             "ambiguity": False, **extra})
     assert [len(k.signatures) for k in kernels] == before
+
+
+def _ramp_pair(delta: float, t: tuple[float, float]) -> tuple[np.ndarray, np.ndarray]:
+    """A patch that varies in y (a sum of sines) on a ramp 4x in x, plus δ·k(x, y): the x
+    gradient is 4 + δ·∂k/∂x, so the shift-x column of J_n is the brightness column up to
+    δ (relative singular value ≈ 8e-2·δ); patch 2 the same function shifted by integer t
+    (its bicubic interpolation exact)."""
+    def g(x, y):
+        return (100 + 4.0 * x + 20 * np.sin(0.9 * y) + 12 * np.sin(2.1 * y + 1)
+                + 7 * np.sin(0.37 * y + 2) + delta * (np.sin(1.3 * x + 0.7 * y)
+                                                      + np.cos(0.5 * x - 1.1 * y)))
+    y1, x1 = np.mgrid[-10:11, -10:11].astype(float)
+    y2, x2 = np.mgrid[-15:16, -15:16].astype(float)
+    return g(x1, y1), g(x2 - t[0], y2 - t[1])
+
+
+def _design_ratio(p1: np.ndarray, p2: np.ndarray, t: tuple[float, float]) -> float:
+    """s_min/s_max of the column-scaled whitened J_n at the truth, by an SVD of the design."""
+    ev = lsm._Problem(p1, p2, mode="asymmetric", kind="shift", radiometric=True,
+                      M0=np.eye(2), sigma=(1.0, 1.0), interpolation="bicubic",
+                      interpolation_aware=True).evaluate(np.array([*t, 1.0, 0.0]), None)
+    A = ev.Jn / np.sqrt(ev.var)[:, None]
+    s = np.linalg.svd(A / np.linalg.norm(A, axis=0), compute_uv=False)
+    return float(s[-1] / s[0])
+
+
+def test_a_nearly_rank_deficient_pair_gets_the_single_match_rank_decision(monkeypatch):
+    """Relative singular values of J_n from 1e-7 down to 1e-12, around the single match's
+    RANK_RTOL = 1e-11 (which the eigenvalues of the normal matrix cannot resolve: there the
+    batch once answered where the single match refuses): each pair goes to the single match
+    and gets its answer or its rank_deficient error."""
+    from engine.linalg import RANK_RTOL
+    opts = dict(mode="asymmetric", parameters="shift", sigma_n=(1.0, 1.0), ambiguity=False,
+                coarse_to_fine=False, search_start=False)
+    cases = [(d, t) for d in (1e-6, 1e-9, 1e-10) for t in ((0.0, 0.0), (1.0, 0.0))]
+    P = [_ramp_pair(d, t) for d, t in cases]
+    ratios = [_design_ratio(p1, p2, t) for (p1, p2), (_, t) in zip(P, cases, strict=True)]
+    assert max(ratios) < lsm_batch.RANK_ROUTE / 10          # all below the routing limit
+    assert min(ratios) < RANK_RTOL < max(ratios)            # on both sides of the single test
+    singles = []
+    single = lsm_batch._single
+    monkeypatch.setattr(lsm_batch, "_single", lambda *a: singles.append(a) or single(*a))
+    many = lsm_batch.match_many([p[0] for p in P], [p[1] for p in P], [np.eye(2)] * len(P),
+                                [np.zeros(2)] * len(P), **opts)
+    assert len(singles) == len(P)                            # the slow route, every one
+    refused = 0
+    for (p1, p2), r, b in zip(P, ratios, many, strict=True):
+        try:
+            one = lsm.match(p1, p2, approximate_A=np.eye(2), approximate_t=np.zeros(2), **opts)
+        except EngineError as exc:
+            one = exc
+        _same(b, one)
+        if r < RANK_RTOL / 2:
+            assert isinstance(b, EngineError) and b.code == "rank_deficient"
+        refused += isinstance(one, EngineError)
+    assert 0 < refused < len(P)
+
+
+def test_ordinary_textured_pairs_never_take_the_rank_route(monkeypatch):
+    """Real textures (affine, radiometry, coarse levels): the rank test of the batch passes
+    for sure on every pair (no single match is run)."""
+    ps = pairs("camera", 4, seed=11, size=21, search=31, shift=1.0) + \
+        pairs("brick", 4, seed=12, size=21, search=31, shift=1.0)
+    singles = []
+    single = lsm_batch._single
+    monkeypatch.setattr(lsm_batch, "_single", lambda *a: singles.append(a) or single(*a))
+    many = lsm_batch.match_many([p.patch1 for p in ps], [p.patch2 for p in ps],
+                                [np.eye(2)] * len(ps), [np.zeros(2)] * len(ps),
+                                mode="asymmetric", parameters="affine", sigma_n=(2.0, 2.0),
+                                ambiguity=False)
+    assert not singles
+    assert sum(not isinstance(r, EngineError) for r in many) >= 6

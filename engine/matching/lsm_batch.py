@@ -26,6 +26,7 @@ together through ``match_many``, round by round."""
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -37,14 +38,16 @@ from ..deadline import check_deadline
 from ..diagnostics import REDUNDANCY_TOL, summarize
 from ..errors import EngineError
 from ..groups import Groups
-from ..linalg import RANK_RTOL
 from ..result import GroupDiagnostics, VarianceFactor
 from ..stats import TestLevels, variance_factor_test
 from . import lsm, lsm_kernels
 from . import patches as pt
 
 SAFETY = 1 + 1e-6    # decisions within this factor of a threshold go to the single match
-RANK_SAFETY = 10.0   # (the rank test: within 10× of RANK_RTOL)
+RANK_ROUTE = 1e-6     # relative singular values of the column-scaled design below this (from
+# the eigenvalues of the normal matrix, which resolve ratios only down to ≈ √eps ≈ 1e-8, far
+# above RANK_RTOL = 1e-11 of the single match's QR test) send the pair to the single match:
+# the rank decision is always that of ``LeastSquaresFactor`` on the design itself
 CHUNK = 256          # pairs per stack: bounds the memory (≈ 1 MB per pair) and stays in cache
 
 
@@ -101,10 +104,14 @@ DEFAULTS = dict(mode="symmetric", parameters="affine", radiometric=True,
 def _vectorised(options: dict[str, Any]) -> bool:
     o = {**DEFAULTS, **options}
     s = o["sigma_n"]
+    try:
+        given = all(v is not None and np.isfinite(v) and v >= 0 for v in s) and max(s) > 0
+        omitted = tuple(s) == (None, None)    # (one omitted, one given: the single match)
+    except (TypeError, ValueError):
+        return False
     return (o["mode"] == "asymmetric" and o["parameters"] in lsm.GEOMETRIC
-            and o["interpolation"] in pt.INTERPOLATIONS
-            and all(v is not None and np.isfinite(v) and v >= 0 for v in s)
-            and max(s) > 0 and set(options) <= set(DEFAULTS))
+            and o["interpolation"] in pt.INTERPOLATIONS and (given or omitted)
+            and set(options) <= set(DEFAULTS))
 
 
 # -- the stack --------------------------------------------------------------------------------
@@ -124,7 +131,7 @@ class _Stack:
     """P asymmetric matching problems of equal patch sizes (``lsm._Problem`` for each)."""
 
     def __init__(self, G1: np.ndarray, G2: np.ndarray, *, kind: str, radiometric: bool,
-                 M0: np.ndarray, sigma: tuple[float, float], interpolation: str,
+                 M0: np.ndarray, sigma: tuple[np.ndarray, np.ndarray], interpolation: str,
                  interpolation_aware: bool) -> None:
         self.G1, self.G2, self.kind, self.radiometric = G1, G2, kind, radiometric
         self.M0, self.sigma, self.interpolation = M0, sigma, interpolation
@@ -166,13 +173,14 @@ def _iterate(st: _Stack, theta0: np.ndarray, names: list[str], *, max_iterations
     (theta, frozen, converged, failed, reason, fallback, last_gn, h_len, h_it, h_theta,
      h_omega, h_n, h_rmax, h_kmax, h_gn, h_frozen) = lsm_kernels.iterate_stack(
         st.G1_flat, st.smooth1_grid, st.G2, st.X, np.ascontiguousarray(st.M0, dtype=float),
-        st.M0x_kernel, np.ascontiguousarray(theta0, dtype=float), float(st.sigma[0]),
-        float(st.sigma[1]), KIND_CODES[st.kind], st.radiometric,
+        st.M0x_kernel, np.ascontiguousarray(theta0, dtype=float),
+        np.ascontiguousarray(st.sigma[0], dtype=float),
+        np.ascontiguousarray(st.sigma[1], dtype=float), KIND_CODES[st.kind], st.radiometric,
         st.interpolation == "bicubic", st.interpolation_aware, st.ug, lo, hi,
         pt.INSIDE_TOLERANCE, int(max_iterations), float(stop_ratio), float(freeze_ratio),
         bool(refine), -1.0 if stop_shift is None else float(stop_shift), lsm.MIN_OVERLAP,
         lsm.SWITCH_RATIO, lsm.UNFREEZE_RATIO, lsm.MAX_REFREEZE, lsm.INDEFINITE_TOL, SAFETY,
-        RANK_SAFETY * RANK_RTOL)
+        RANK_ROUTE)
     check_deadline()
     u = theta0.shape[1]
     values = h_theta.tolist()
@@ -190,7 +198,7 @@ def _iterate(st: _Stack, theta0: np.ndarray, names: list[str], *, max_iterations
 
 
 def _coarse_to_fine(G1: np.ndarray, G2: np.ndarray, *, radiometric: bool, M0: np.ndarray,
-                    c0: np.ndarray, rad0: np.ndarray, sigma: tuple[float, float],
+                    c0: np.ndarray, rad0: np.ndarray, sigma: tuple[np.ndarray, np.ndarray],
                     interpolation: str, history: list[list[dict]]
                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``lsm._coarse_to_fine`` (asymmetric) for the stack; a level whose single iteration
@@ -222,7 +230,7 @@ def _coarse_to_fine(G1: np.ndarray, G2: np.ndarray, *, radiometric: bool, M0: np
     return c, rad, unsure
 
 
-def _textured(patches1: Sequence[Any], sigma: float) -> np.ndarray:
+def _textured(patches1: Sequence[Any], sigma: np.ndarray) -> np.ndarray:
     """Where ``lsm.texture_check`` passes for sure (both eigenvalues of the structure tensor
     of the central-difference gradients above its threshold by the safety factor), for all
     patches at once; elsewhere (or if the patches do not stack as finite numbers) the check
@@ -252,31 +260,44 @@ def _match_stack(patches1, patches2, As, ts, rads, options) -> list[lsm.MatchRes
     out: list[lsm.MatchResult | None] = [None] * P
     kind, radiometric = o["parameters"], o["radiometric"]
     names = lsm.GEOMETRIC[kind] + (lsm.RADIOMETRIC if radiometric else [])
-    s1, s2 = (float(v) for v in o["sigma_n"])
+    given = tuple(o["sigma_n"])
+    omitted = (given[0] is None, given[1] is None)
     ok = np.ones(P, bool)
     G1 = np.zeros((P, *np.shape(patches1[0])))
     G2 = np.zeros((P, *np.shape(patches2[0])))
     A0 = np.tile(np.eye(2), (P, 1, 1))
     t0 = np.zeros((P, 2))
-    s_texture = s1 if s1 > 0 else s2
-    textured = _textured(patches1, s_texture)
+    S1, S2 = np.zeros(P), np.zeros(P)
+    infos: list[list[dict]] = [[] for _ in range(P)]
     for p in range(P):
         try:     # the single match's input checks: a failing pair is matched singly
             g1 = lsm.as_patch(patches1[p], ("patch1",))
             g2 = lsm.as_patch(patches2[p], ("patch2",))
             a = np.asarray(As[p], dtype=float)
             t = np.asarray(ts[p], dtype=float)
-            if not textured[p]:
-                lsm.texture_check(g1, s_texture, names, ("patch1",))
+            # the noise of each pair (``lsm._noise``: given, or the single-patch estimate,
+            # one common σ when both are omitted)
+            S1[p], i1 = lsm.patch_noise(g1, given[0], ("sigma_n", 0))
+            S2[p], i2 = lsm.patch_noise(g2, given[1], ("sigma_n", 1))
         except (EngineError, TypeError, ValueError):
             ok[p] = False
             continue
+        infos[p] = [i1, i2]
+        if all(omitted):
+            S1[p] = S2[p] = min(S1[p], S2[p])
         if a.shape != (2, 2) or t.shape != (2,) or not (
                 np.all(np.isfinite(a)) and np.all(np.isfinite(t))
-                and abs(np.linalg.det(a)) >= 1e-12):
+                and abs(np.linalg.det(a)) >= 1e-12) or not (S1[p] > 0 or S2[p] > 0):
             ok[p] = False
             continue
         G1[p], G2[p], A0[p], t0[p] = g1, g2, a, t
+    s_texture = np.where(S1 > 0, S1, S2)
+    textured = _textured(patches1, s_texture)
+    for p in np.flatnonzero(ok & ~textured):
+        try:
+            lsm.texture_check(G1[p], float(s_texture[p]), names, ("patch1",))
+        except EngineError:
+            ok[p] = False
     rad_start = np.array(rads, dtype=float).reshape(P, 2)
     if radiometric:
         ok &= rad_start[:, 0] > 0      # else the single match's error
@@ -285,8 +306,8 @@ def _match_stack(patches1, patches2, As, ts, rads, options) -> list[lsm.MatchRes
         return out
     G1, G2, A0, t0 = G1[idx], G2[idx], A0[idx], t0[idx]
     K = len(idx)
-    info = [lsm.patch_noise(G1[0], s1, ("sigma_n", 0))[1],
-            lsm.patch_noise(G2[0], s2, ("sigma_n", 1))[1]]
+    s1, s2 = S1[idx], S2[idx]
+    info = [infos[i] for i in idx]
     starts = [{"approximate_t": t0[k].tolist(), "ncc_search": False} for k in range(K)]
     scanned = None
     c0 = t0.copy()
@@ -320,13 +341,16 @@ def _match_stack(patches1, patches2, As, ts, rads, options) -> list[lsm.MatchRes
     run = _iterate(st, theta, names, max_iterations=o["max_iterations"],
                    stop_ratio=o["stop_ratio"], freeze_ratio=o["freeze_ratio"])
     good = run.converged & ~unsure
-    results: dict[int, lsm.MatchResult | EngineError] = dict(_statistics(
+    lazy = all(omitted)     # (the answers of the noise's last round only)
+    results: dict[int, Any] = dict(_statistics(
         st, run, np.flatnonzero(good), names, history, A0=A0, info=info,
-        alpha=o["alpha_variance_factor"], stop_ratio=o["stop_ratio"]))
+        alpha=o["alpha_variance_factor"], stop_ratio=o["stop_ratio"], lazy=lazy))
     for k in np.flatnonzero(good):
         if k not in results:    # a check failed or was close: the single statistics
-            results[k] = _single_statistics(st, run, int(k), names, history[k], A0=A0[k],
-                                            info=info, o=o)
+            r = _single_statistics(st, run, int(k), names, history[k], A0=A0[k], info=info,
+                                   o=o)
+            results[k] = (r.variance_factor, lambda r=r: r) \
+                if lazy and not isinstance(r, EngineError) else r
     for k in np.flatnonzero(~run.converged & ~run.failed & ~unsure):
         results[k] = lsm.not_converged(history[k] + run.history[k], o["max_iterations"],
                                        o["stop_ratio"])
@@ -334,6 +358,10 @@ def _match_stack(patches1, patches2, As, ts, rads, options) -> list[lsm.MatchRes
         if isinstance(r, EngineError):
             out[int(idx[k])] = r
             del results[k]
+    if all(omitted):
+        for k in _noise_from_residuals(results, st, run, names, history, A0=A0, info=info,
+                                       o=o):
+            del results[k]      # (matched singly)
     restart = dict(mode="asymmetric", parameters=kind, radiometric=radiometric,
                    interpolation=o["interpolation"],
                    interpolation_aware=o["interpolation_aware"],
@@ -347,6 +375,61 @@ def _match_stack(patches1, patches2, As, ts, rads, options) -> list[lsm.MatchRes
     for k, r in results.items():
         out[int(idx[k])] = r
     return out
+
+
+def _noise_from_residuals(results: dict[int, Any], st: _Stack, run: _Runs,
+                          names: list[str], history: list[list[dict]], *, A0: np.ndarray,
+                          info: list[list[dict]], o: dict[str, Any]) -> list[int]:
+    """``lsm._noise_from_residuals`` with both noises omitted, for the stack's results
+    (``_statistics``' lazy ones: the variance factor, the answer's builder): the common σ
+    scaled by √σ̂0², the iteration and statistics again, twice at most, all pairs of a round
+    together; the answers built at the end. Returns the pairs for the single match (an
+    iteration that would raise, a decision within the safety margin, a check failed, a σ̂
+    not positive)."""
+    keys = np.array(sorted(results), dtype=np.int64)
+    sig = st.sigma[0][keys].astype(float)       # (s1 = s2: one common σ)
+    theta = run.theta[keys]
+    prefix = [history[k] + run.history[k] for k in keys]
+    single: list[int] = []
+    live = np.ones(len(keys), bool)      # still in the rounds
+    for _ in range(2):
+        act = np.flatnonzero(live)
+        if act.size == 0:
+            break
+        sig[act] *= np.sqrt([results[int(keys[j])][0] for j in act])
+        bad = act[~(sig[act] > 0) | ~np.isfinite(sig[act])]
+        single += [int(keys[j]) for j in bad]
+        live[bad] = False
+        act = np.flatnonzero(live)
+        if act.size == 0:
+            break
+        sel = keys[act]
+        sub = _Stack(st.G1[sel], st.G2[sel], kind=st.kind, radiometric=st.radiometric,
+                     M0=A0[sel], sigma=(sig[act], sig[act]), interpolation=st.interpolation,
+                     interpolation_aware=st.interpolation_aware)
+        r2 = _iterate(sub, theta[act], names, max_iterations=o["max_iterations"],
+                      stop_ratio=o["stop_ratio"], freeze_ratio=o["freeze_ratio"])
+        for j in np.flatnonzero(r2.failed):       # the single iteration raises, or unsure
+            single.append(int(sel[j]))
+            live[act[j]] = False
+        for j in np.flatnonzero(~r2.converged & ~r2.failed):
+            live[act[j]] = False                  # as there: the previous round's answer
+        conv = np.flatnonzero(r2.converged)
+        done = _statistics(sub, r2, conv, names, [prefix[j] for j in act], A0=A0[sel],
+                           info=[info[k] for k in sel], alpha=o["alpha_variance_factor"],
+                           stop_ratio=o["stop_ratio"], lazy=True)
+        for j in conv:
+            if j in done:
+                results[int(sel[j])] = done[j]
+                theta[act[j]] = r2.theta[j]
+            else:                                 # a check failed or was close
+                single.append(int(sel[j]))
+                live[act[j]] = False
+    for j, k in enumerate(keys):
+        if int(k) not in single:
+            results[int(k)] = lsm.noise_report(results[int(k)][1](), [float(sig[j])] * 2,
+                                               (True, True), info[int(k)])
+    return single
 
 
 def _ambiguity(results: dict[int, lsm.MatchResult], G1: np.ndarray, G2: np.ndarray,
@@ -385,11 +468,12 @@ def _ambiguity(results: dict[int, lsm.MatchResult], G1: np.ndarray, G2: np.ndarr
 
 
 def _single_statistics(st: _Stack, run: _Runs, k: int, names: list[str],
-                       history: list[dict], *, A0: np.ndarray, info: list[dict],
+                       history: list[dict], *, A0: np.ndarray, info: list[list[dict]],
                        o: dict[str, Any]) -> lsm.MatchResult | EngineError:
     """``lsm._statistics`` itself for pair k of the converged stack (its result or error)."""
     prob = lsm._Problem(st.G1[k], st.G2[k], mode="asymmetric", kind=st.kind,
-                        radiometric=st.radiometric, M0=A0, sigma=st.sigma,
+                        radiometric=st.radiometric, M0=A0,
+                        sigma=(float(st.sigma[0][k]), float(st.sigma[1][k])),
                         interpolation=st.interpolation,
                         interpolation_aware=st.interpolation_aware)
     try:
@@ -400,7 +484,7 @@ def _single_statistics(st: _Stack, run: _Runs, k: int, names: list[str],
         r = lsm._Run(theta=run.theta[k], ev=ev, Ninv=Ninv, omega=float(rw @ rw),
                      converged=True, history=run.history[k])
         return lsm._statistics(prob, r, names, history + run.history[k], A0=A0,
-                               info=(info[0], info[1]),
+                               info=(info[k][0], info[k][1]),
                                alpha_variance_factor=o["alpha_variance_factor"],
                                stop_ratio=o["stop_ratio"])
     except EngineError as exc:
@@ -463,10 +547,12 @@ class _Diagnoses:
 
 
 def _statistics(st: _Stack, run: _Runs, good: np.ndarray, names: list[str],
-                history: list[list[dict]], *, A0: np.ndarray, info: list[dict], alpha: float,
-                stop_ratio: float) -> dict[int, lsm.MatchResult]:
+                history: list[list[dict]], *, A0: np.ndarray, info: list[list[dict]],
+                alpha: float, stop_ratio: float, lazy: bool = False) -> dict[int, Any]:
     """``lsm._statistics`` (asymmetric) for the converged pairs ``good``; a pair failing a
-    check is left to the single match (which raises the error)."""
+    check is left to the single match (which raises the error). ``lazy``: per pair its
+    variance factor and a function that builds its answer (the rounds of an omitted noise
+    need the variance factor only)."""
     if good.size == 0:
         return {}
     ug, u = st.ug, st.u
@@ -478,17 +564,57 @@ def _statistics(st: _Stack, run: _Runs, good: np.ndarray, names: list[str],
         st.G1_flat, st.smooth1_grid, st.G2, st.X, np.ascontiguousarray(st.M0, dtype=float),
         st.M0x_kernel, np.asarray(good, dtype=np.int64),
         np.ascontiguousarray(run.theta[good]), np.ascontiguousarray(run.frozen[good]),
-        np.ascontiguousarray(run.last_gauss_newton[good]), float(s1), float(s2),
+        np.ascontiguousarray(run.last_gauss_newton[good]),
+        np.ascontiguousarray(s1, dtype=float), np.ascontiguousarray(s2, dtype=float),
         KIND_CODES[st.kind], st.radiometric, st.interpolation == "bicubic",
         st.interpolation_aware, ug, lo, hi, pt.INSIDE_TOLERANCE, lsm.MIN_OVERLAP,
-        lsm.INDEFINITE_TOL * SAFETY, RANK_SAFETY * RANK_RTOL)
+        lsm.INDEFINITE_TOL * SAFETY, RANK_ROUTE)
     w = np.sqrt(W)
     values = run.theta[good]
     cov_full = cov
-    out: dict[int, lsm.MatchResult] = {}
+    out: dict[int, Any] = {}
     diagnoses = _Diagnoses(e, var, h)
     t_inside = pt.inside(st.G2.shape[1:], values[:, 4:6] if st.kind == "affine"
                          else values[:, :2], st.interpolation)
+
+    def build(j: int, k: int, vals: np.ndarray, cf: np.ndarray, A: np.ndarray,
+              t: np.ndarray, it_t: int, a: float, b: float) -> lsm.MatchResult:
+        """Pair k's answer (row j of the arrays)."""
+        m = valid[j]
+        vj = float(vf[j])
+        test = variance_factor_test(vj, float(r_eff[j]), alpha)
+        r_i = np.clip(1 - h[j][m], 1e-12, None)
+        wj = w[j][m]
+        z = e[j][m] * wj / np.sqrt(r_i)
+        kz = int(np.argmax(np.abs(z)))
+        row, col = divmod(int(np.flatnonzero(m)[kz]), st.G1.shape[2])
+        residuals = {"rms_whitened": float(np.sqrt(np.mean((e[j][m] * wj) ** 2))),
+                     "max_abs_normalised": float(abs(z[kz])), "at": [row, col],
+                     "min_redundancy_number": float(r_i.min()),
+                     "mean_redundancy_number": float(r_i.mean())}
+        main = run.history[k]
+        hist = history[k] + main
+        pc = cf[it_t:it_t + 2, it_t:it_t + 2].copy()
+        vfac = VarianceFactor(estimate=vj, redundancy=round(float(r_eff[j])),
+                              omega=vj * float(r_eff[j]), test=test)
+        summary = summarize(diagnoses.of(j, m, float(kappa[j])), vfac, False)
+        return lsm.MatchResult(
+            mode="asymmetric", parameter_set=st.kind, radiometric=st.radiometric,
+            interpolation=st.interpolation, interpolation_aware=st.interpolation_aware,
+            names=names, values=np.asarray(vals, dtype=float), covariance_theoretical=cf,
+            covariance_empirical=vj * cf, A=A, t=t, contrast=float(a), brightness=float(b),
+            variance_factor=vj, omega=float(omega[j]), redundancy=int(n[j]) - u,
+            redundancy_effective=float(r_eff[j]), variance_factor_test=test,
+            n_observations=int(n[j]), sigma_n=(float(s1[k]), float(s2[k])),
+            noise=[dict(i) for i in info[k]],
+            stopping={"criterion": "max_step_ratio", "rule": "max_u |delta_u|/sigma_u < "
+                      f"{stop_ratio} (seed ch. 28, Alg. 5 step 8) with the overlap unchanged",
+                      "threshold": stop_ratio, "max_step_ratio": hist[-1]["max_step_ratio"],
+                      "parameter": hist[-1]["max_step_parameter"],
+                      "iterations": len(main) - 1},
+            history=hist, half=None, point_covariance_theoretical=pc,
+            point_covariance_empirical=vj * pc, residuals=residuals, summary=summary)
+
     for j in np.flatnonzero(ok):
         k = int(good[j])
         vals = values[j]
@@ -513,37 +639,6 @@ def _statistics(st: _Stack, run: _Runs, good: np.ndarray, names: list[str],
         if not (np.all(dg >= 0) and np.all(np.isfinite(np.sqrt(dg)))
                 and np.all(np.isfinite(vals))):
             continue
-        m = valid[j]
-        vj = float(vf[j])
-        test = variance_factor_test(vj, float(r_eff[j]), alpha)
-        r_i = np.clip(1 - h[j][m], 1e-12, None)
-        wj = w[j][m]
-        z = e[j][m] * wj / np.sqrt(r_i)
-        kz = int(np.argmax(np.abs(z)))
-        row, col = divmod(int(np.flatnonzero(m)[kz]), st.G1.shape[2])
-        residuals = {"rms_whitened": float(np.sqrt(np.mean((e[j][m] * wj) ** 2))),
-                     "max_abs_normalised": float(abs(z[kz])), "at": [row, col],
-                     "min_redundancy_number": float(r_i.min()),
-                     "mean_redundancy_number": float(r_i.mean())}
-        main = run.history[k]
-        hist = history[k] + main
-        pc = cf[it_t:it_t + 2, it_t:it_t + 2].copy()
-        vfac = VarianceFactor(estimate=vj, redundancy=round(float(r_eff[j])),
-                              omega=vj * float(r_eff[j]), test=test)
-        summary = summarize(diagnoses.of(j, m, float(kappa[j])), vfac, False)
-        out[k] = lsm.MatchResult(
-            mode="asymmetric", parameter_set=st.kind, radiometric=st.radiometric,
-            interpolation=st.interpolation, interpolation_aware=st.interpolation_aware,
-            names=names, values=np.asarray(vals, dtype=float), covariance_theoretical=cf,
-            covariance_empirical=vj * cf, A=A, t=t, contrast=float(a), brightness=float(b),
-            variance_factor=vj, omega=float(omega[j]), redundancy=int(n[j]) - u,
-            redundancy_effective=float(r_eff[j]), variance_factor_test=test,
-            n_observations=int(n[j]), sigma_n=(s1, s2), noise=[dict(i) for i in info],
-            stopping={"criterion": "max_step_ratio", "rule": "max_u |delta_u|/sigma_u < "
-                      f"{stop_ratio} (seed ch. 28, Alg. 5 step 8) with the overlap unchanged",
-                      "threshold": stop_ratio, "max_step_ratio": hist[-1]["max_step_ratio"],
-                      "parameter": hist[-1]["max_step_parameter"],
-                      "iterations": len(main) - 1},
-            history=hist, half=None, point_covariance_theoretical=pc,
-            point_covariance_empirical=vj * pc, residuals=residuals, summary=summary)
+        args = (j, k, vals, cf, A, t, it_t, a, b)
+        out[k] = (float(vf[j]), functools.partial(build, *args)) if lazy else build(*args)
     return out
