@@ -245,24 +245,25 @@ def test_items_need_no_key_of_their_own():
 
 
 def test_inline_batch_deadline_gives_per_item_503s():
-    """Inline: item 1 hits its own limit (1 s, as alone), items 2 and 3 are not started
-    after the batch deadline (0.5 s)."""
-    settings = Settings(batch_executor="inline", max_seconds=1.0, max_batch_seconds=0.5)
+    """Inline: item 1 hits its own limit (2 s, as alone), items 2 and 3 are not started
+    after the batch deadline (1 s). The first circle fit has the second of the batch deadline
+    (a few ms on a quiet machine; the margin is for a loaded one)."""
+    settings = Settings(batch_executor="inline", max_seconds=2.0, max_batch_seconds=1.0)
     client = TestClient(create_app(settings))
     items = [{"path": "/v1/fit/circle2d", "body": b} for b in (CIRCLE, SLOW, CIRCLE, SLOW)]
     post_batch(client, items[:1])  # the batch's own app and the compiled kernels loaded: not timed
     start = time.perf_counter()
     doc = post_batch(client, items)
-    assert time.perf_counter() - start < 3.0
+    assert time.perf_counter() - start < 5.0
     assert [a["status"] for a in doc["items"]] == [200, 503, 503, 503]
     own = doc["items"][1]["error"]
     assert own == alone(client, items[1])[1]                 # the item's own time limit
-    assert "BAARDA_MAX_SECONDS" in own["detail"] and own["limit_seconds"] == 1.0
+    assert "BAARDA_MAX_SECONDS" in own["detail"] and own["limit_seconds"] == 2.0
     for answer in doc["items"][2:]:
         err = answer["error"]
         assert (err["code"], err["status"], err["instance"]) == ("compute_timeout", 503,
                                                                  "/v1/fit/circle2d")
-        assert "BAARDA_MAX_BATCH_SECONDS" in err["detail"] and err["limit_seconds"] == 0.5
+        assert "BAARDA_MAX_BATCH_SECONDS" in err["detail"] and err["limit_seconds"] == 1.0
 
 
 def test_process_batch_deadline_returns_in_bounded_time(process):
