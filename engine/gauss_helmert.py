@@ -419,7 +419,7 @@ class GaussHelmertIteration:
         EF = s.factor.F if s.E is None else s.E @ s.factor.F
         sig = np.sqrt(np.einsum("ij,ij->i", EF, EF))
         s0 = np.sqrt(s.omega / redundancy) if redundancy > 0 else 1.0
-        sig = sig * float(np.clip(s0, 1e-4, 1.0))
+        sig = sig * min(max(float(s0), 1e-4), 1.0)   # (a scalar: no np.clip)
         ratio_x = float(np.max(np.abs(s.dx) / np.where(sig > 0, sig, 1.0)))
         # steps at the rounding level of the parameters themselves also end the iteration
         magnitude = np.abs(x) if space.euclidean else \

@@ -176,10 +176,13 @@ def _gauss_helmert(jacobians, plus, x, Ys, sigmas, s0, null_space, *, step, base
         Sggs = [B @ S @ np.swapaxes(B, 1, 2) for (_, B), S in zip(base, sigmas, strict=True)]
     Ms = [_inverse_blocks(Sgg) for Sgg in Sggs]
     N = sum(np.einsum("icu,icd,idv->uv", A, M, A) for (A, _), M in zip(base, Ms, strict=True))
-    E = np.eye(k) if null_space is None else null_space
-    Cxx = E @ np.linalg.inv(E.T @ N @ E) @ E.T
-    step = step * float(np.clip(s0, 1e-6, 1.0))     # ~1e-3 actual standard deviations
-    hx = step * np.sqrt(np.clip(np.diag(Cxx), 0.0, None))
+    if null_space is None:
+        Cxx = np.linalg.inv(N)
+    else:
+        E = null_space
+        Cxx = E @ np.linalg.inv(E.T @ N @ E) @ E.T
+    step = step * min(max(float(s0), 1e-6), 1.0)     # ~1e-3 actual standard deviations
+    hx = step * np.sqrt(np.maximum(Cxx.diagonal(), 0.0))
     hx = np.where(hx > 0, hx, step * 1e-8)
     # ∂A/∂x_m, ∂B/∂x_m by central differences along the tangent coordinates (shared by all
     # groups), ∂B/∂y_n along the observation coordinates (per group its own step)
@@ -195,7 +198,7 @@ def _gauss_helmert(jacobians, plus, x, Ys, sigmas, s0, null_space, *, step, base
     dBy = []
     for b, ((_, B), S) in enumerate(zip(base, sigmas, strict=True)):
         d = B.shape[2]
-        sd = np.sqrt(np.clip(np.einsum("idd->id", S), 0.0, None))
+        sd = np.sqrt(np.maximum(np.einsum("idd->id", S), 0.0))
         hy = step * np.where(sd > 0, sd, 1e-8 * (np.abs(Ys[b]) + 1.0))
         G = np.empty((*B.shape, d))                             # I×c×d×d: g_yy
         for n in range(d):

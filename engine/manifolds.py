@@ -16,6 +16,8 @@ hemisphere of x; a rotation Y with Y Xᵀ turning by less than π)."""
 
 from __future__ import annotations
 
+from itertools import accumulate
+
 import numpy as np
 from scipy.spatial.transform import Rotation
 
@@ -146,9 +148,9 @@ class ParameterSpace:
         self.size = sum(b.size for b in blocks)
         self.tangent_size = sum(b.tangent_size for b in blocks)
         self.report_size = sum(b.report_size for b in blocks)
-        self._amb = np.cumsum([0] + [b.size for b in blocks])
-        self._tan = np.cumsum([0] + [b.tangent_size for b in blocks])
-        self._rep = np.cumsum([0] + [b.report_size for b in blocks])
+        self._amb = list(accumulate([b.size for b in blocks], initial=0))
+        self._tan = list(accumulate([b.tangent_size for b in blocks], initial=0))
+        self._rep = list(accumulate([b.report_size for b in blocks], initial=0))
         self.euclidean = all(type(b) is Euclidean for b in blocks)
 
     @classmethod
@@ -159,10 +161,14 @@ class ParameterSpace:
         return [v[offsets[k]:offsets[k + 1]] for k in range(len(self.blocks))]
 
     def normalise(self, x: np.ndarray) -> np.ndarray:
+        if self.euclidean:               # (a new array, as from the blocks)
+            return np.array(x, dtype=float)
         return np.concatenate([b.normalise(p) for b, p in zip(self.blocks, self._split(
             x, self._amb), strict=True)])
 
     def plus(self, x: np.ndarray, delta: np.ndarray) -> np.ndarray:
+        if self.euclidean:
+            return x + delta
         return np.concatenate([b.plus(p, d) for b, p, d in zip(
             self.blocks, self._split(x, self._amb), self._split(delta, self._tan), strict=True)])
 
@@ -185,5 +191,7 @@ class ParameterSpace:
         return self._block_diag(x, self._rep, "report_jacobian")
 
     def report_values(self, x: np.ndarray) -> np.ndarray:
+        if self.euclidean:
+            return np.array(x, dtype=float)
         return np.concatenate([b.report_values(p) for b, p in zip(
             self.blocks, self._split(x, self._amb), strict=True)])

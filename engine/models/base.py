@@ -41,8 +41,8 @@ def present(blocks: Sequence[GeometryBlock], result: EstimationResult) -> dict:
         C = J @ result.covariance_theoretical @ J.T
         C = 0.5 * (C + C.T)
         Ce = None if result.covariance_empirical is None else C * result.variance_factor.estimate
-        std = np.sqrt(np.clip(np.diag(C), 0, None))
-        std_e = None if Ce is None else np.sqrt(np.clip(np.diag(Ce), 0, None))
+        std = np.sqrt(np.maximum(C.diagonal(), 0.0))
+        std_e = None if Ce is None else np.sqrt(np.maximum(Ce.diagonal(), 0.0))
         parts = {}
         k = 0
         order = []

@@ -29,7 +29,7 @@ class Circle2D(PointModel):
             raise DegenerateConfiguration("all points coincide: no circle is determined",
                                           path=("points",))
         q = (points - m) / scale
-        A = np.c_[2 * q, np.ones(len(q))] * np.sqrt(weights)[:, None]
+        A = np.column_stack([2 * q, np.ones(len(q))]) * np.sqrt(weights)[:, None]
         b = (q ** 2).sum(axis=1) * np.sqrt(weights)
         (a, bb, c), _, _, s = np.linalg.lstsq(A, b, rcond=None)   # s: A's singular values
         if not s[-1] > 1e-9 * s[0]:
