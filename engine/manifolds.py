@@ -16,6 +16,7 @@ hemisphere of x; a rotation Y with Y Xᵀ turning by less than π)."""
 
 from __future__ import annotations
 
+from functools import lru_cache
 from itertools import accumulate
 
 import numpy as np
@@ -37,7 +38,15 @@ def tangent_basis(x: np.ndarray) -> np.ndarray:
     s = 1.0 if x[k] >= 0 else -1.0
     u = x + s * e
     H = np.eye(dim) - 2.0 * np.outer(u, u) / (u @ u)   # H x = −s e_k
-    return np.delete(H, k, axis=1)
+    return H[:, _other_columns(dim, k)]
+
+
+@lru_cache(maxsize=256)
+def _other_columns(dim: int, k: int) -> np.ndarray:
+    """The column indices 0…dim−1 without k (``np.delete``'s selection, cached)."""
+    cols = np.delete(np.arange(dim), k)
+    cols.flags.writeable = False
+    return cols
 
 
 class Euclidean:

@@ -346,7 +346,10 @@ def pair_block(model: TransformModel, S: np.ndarray, T: np.ndarray,
 
     def jac_y(x, Y):
         Jp = model.jacobian_p(x, Y[:, :d] - ms)
-        return np.concatenate([Jp, -np.broadcast_to(np.eye(d), Jp.shape)], axis=2)
+        out = np.empty((*Jp.shape[:2], 2 * d))     # [∂T/∂s, −I]
+        out[:, :, :d] = Jp
+        out[:, :, d:] = -np.eye(d)
+        return out
 
     return ObservationBlock(constraint, jac_x, jac_y, np.c_[S, T], covariance, path)
 
