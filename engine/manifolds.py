@@ -178,6 +178,8 @@ class ParameterSpace:
     def plus(self, x: np.ndarray, delta: np.ndarray) -> np.ndarray:
         if self.euclidean:
             return x + delta
+        if len(self.blocks) == 1:        # one block: its own update (a new array)
+            return self.blocks[0].plus(x[:self.size], delta[:self.tangent_size])
         return np.concatenate([b.plus(p, d) for b, p, d in zip(
             self.blocks, self._split(x, self._amb), self._split(delta, self._tan), strict=True)])
 
@@ -186,7 +188,9 @@ class ParameterSpace:
         return np.concatenate([b.minus(q, p) for b, q, p in zip(
             self.blocks, self._split(y, self._amb), self._split(x, self._amb), strict=True)])
 
-    def _block_diag(self, x: np.ndarray, rows: np.ndarray, attr: str) -> np.ndarray:
+    def _block_diag(self, x: np.ndarray, rows: list[int], attr: str) -> np.ndarray:
+        if len(self.blocks) == 1:        # one block: a copy of its own matrix
+            return np.array(getattr(self.blocks[0], attr)(x[:self.size]), dtype=float)
         out = np.zeros((rows[-1], self.tangent_size))
         for k, (b, p) in enumerate(zip(self.blocks, self._split(x, self._amb), strict=True)):
             out[rows[k]:rows[k + 1], self._tan[k]:self._tan[k + 1]] = getattr(b, attr)(p)
