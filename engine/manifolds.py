@@ -16,6 +16,9 @@ hemisphere of x; a rotation Y with Y Xᵀ turning by less than π)."""
 
 from __future__ import annotations
 
+from functools import lru_cache
+from itertools import accumulate
+
 import numpy as np
 from scipy.spatial.transform import Rotation
 
@@ -35,7 +38,15 @@ def tangent_basis(x: np.ndarray) -> np.ndarray:
     s = 1.0 if x[k] >= 0 else -1.0
     u = x + s * e
     H = np.eye(dim) - 2.0 * np.outer(u, u) / (u @ u)   # H x = −s e_k
-    return np.delete(H, k, axis=1)
+    return H[:, _other_columns(dim, k)]
+
+
+@lru_cache(maxsize=256)
+def _other_columns(dim: int, k: int) -> np.ndarray:
+    """The column indices 0…dim−1 without k (``np.delete``'s selection, cached)."""
+    cols = np.delete(np.arange(dim), k)
+    cols.flags.writeable = False
+    return cols
 
 
 class Euclidean:
@@ -146,9 +157,9 @@ class ParameterSpace:
         self.size = sum(b.size for b in blocks)
         self.tangent_size = sum(b.tangent_size for b in blocks)
         self.report_size = sum(b.report_size for b in blocks)
-        self._amb = np.cumsum([0] + [b.size for b in blocks])
-        self._tan = np.cumsum([0] + [b.tangent_size for b in blocks])
-        self._rep = np.cumsum([0] + [b.report_size for b in blocks])
+        self._amb = list(accumulate([b.size for b in blocks], initial=0))
+        self._tan = list(accumulate([b.tangent_size for b in blocks], initial=0))
+        self._rep = list(accumulate([b.report_size for b in blocks], initial=0))
         self.euclidean = all(type(b) is Euclidean for b in blocks)
 
     @classmethod
@@ -159,10 +170,16 @@ class ParameterSpace:
         return [v[offsets[k]:offsets[k + 1]] for k in range(len(self.blocks))]
 
     def normalise(self, x: np.ndarray) -> np.ndarray:
+        if self.euclidean:               # (a new array, as from the blocks)
+            return np.array(x, dtype=float)
         return np.concatenate([b.normalise(p) for b, p in zip(self.blocks, self._split(
             x, self._amb), strict=True)])
 
     def plus(self, x: np.ndarray, delta: np.ndarray) -> np.ndarray:
+        if self.euclidean:
+            return x + delta
+        if len(self.blocks) == 1:        # one block: its own update (a new array)
+            return self.blocks[0].plus(x[:self.size], delta[:self.tangent_size])
         return np.concatenate([b.plus(p, d) for b, p, d in zip(
             self.blocks, self._split(x, self._amb), self._split(delta, self._tan), strict=True)])
 
@@ -171,7 +188,9 @@ class ParameterSpace:
         return np.concatenate([b.minus(q, p) for b, q, p in zip(
             self.blocks, self._split(y, self._amb), self._split(x, self._amb), strict=True)])
 
-    def _block_diag(self, x: np.ndarray, rows: np.ndarray, attr: str) -> np.ndarray:
+    def _block_diag(self, x: np.ndarray, rows: list[int], attr: str) -> np.ndarray:
+        if len(self.blocks) == 1:        # one block: a copy of its own matrix
+            return np.array(getattr(self.blocks[0], attr)(x[:self.size]), dtype=float)
         out = np.zeros((rows[-1], self.tangent_size))
         for k, (b, p) in enumerate(zip(self.blocks, self._split(x, self._amb), strict=True)):
             out[rows[k]:rows[k + 1], self._tan[k]:self._tan[k + 1]] = getattr(b, attr)(p)
@@ -185,5 +204,7 @@ class ParameterSpace:
         return self._block_diag(x, self._rep, "report_jacobian")
 
     def report_values(self, x: np.ndarray) -> np.ndarray:
+        if self.euclidean:
+            return np.array(x, dtype=float)
         return np.concatenate([b.report_values(p) for b, p in zip(
             self.blocks, self._split(x, self._amb), strict=True)])
