@@ -234,7 +234,7 @@ function buildRequest() {
       throw new InputError(`each line needs the source and the target point (x,y,X,Y), got ` +
                            `${csv.rows[0].length} values`);
     }
-    body.kind = $("kind").value;
+    body.model = $("kind").value;
     body.source = csv.rows.map((r) => r.slice(0, r.length / 2));
     body.target = csv.rows.map((r) => r.slice(r.length / 2));
     if (cov) body.target_covariance = cov;
@@ -342,8 +342,8 @@ function applyExample(name, value) {
     header = model.columns;
   } else if (model.kind === "pairs") {
     rows = rest.source.map((s, i) => [...s, ...rest.target[i]]);
-    $("kind").value = rest.kind || "similarity";
-    delete rest.source; delete rest.target; delete rest.kind;
+    $("kind").value = rest.model || rest.kind || "similarity";
+    delete rest.source; delete rest.target; delete rest.model; delete rest.kind;
     sig = setSigma(rest.target_covariance); delete rest.target_covariance;
     if (sig.rest) rest.target_covariance = sig.rest;
     header = model.columns;
@@ -365,9 +365,10 @@ function applyExample(name, value) {
     header = [...names, names.includes("l") ? "obs" : "l"];
     rows = rest.observations.map((l, i) => [...names.map((n) => rest.variables[n][i]), l]);
     $("formula").value = rest.model;
-    $("start").value = Object.entries(rest.parameters).map(([k, v]) => `${k}=${v}`)
-      .join(", ");
-    delete rest.variables; delete rest.observations; delete rest.model; delete rest.parameters;
+    $("start").value = Object.entries(rest.start || rest.parameters || {})
+      .map(([k, v]) => `${k}=${v}`).join(", ");
+    delete rest.variables; delete rest.observations; delete rest.model; delete rest.start;
+    delete rest.parameters;
     sig = setSigma(rest.covariance); delete rest.covariance;
     if (sig.rest) rest.covariance = sig.rest;
   }
