@@ -54,7 +54,8 @@ def _plane_summary(plane: np.ndarray, C: np.ndarray | None) -> dict[str, Any]:
         Jn = np.vstack([np.eye(2), np.zeros((1, 2))]) / s - np.outer(
             [g[0], g[1], -1.0], g) / s**3
         out["normal_covariance"] = Jn @ Cg @ Jn.T
-        if norm > 1e-12 * (1.0 + float(np.abs(plane[0]))):
+        # slopes are dimensionless: the depth A0 (a length) does not enter the threshold
+        if norm > 1e-12:
             js = g / norm / (1.0 + norm * norm)
             ja = np.array([-g[1], g[0]]) / (norm * norm)
             out["slope_std"] = float(np.sqrt(max(js @ Cg @ js, 0.0)))
@@ -91,7 +92,7 @@ def slope_rectified(affinity: Any, *, principal_distance: float, base: float,
         raise InvalidInput("maps must be left_to_right (x'' = a0 + a1 x' + a2 y') or "
                            "right_to_left (x' = a0 + a1 x'' + a2 y'')", path=("maps",))
     a0, a1, a2 = a
-    if not abs(a0) > 1e-15 * abs(c * B):
+    if not abs(a0) > 1e-15 * abs(c):          # |a0/c| = B_X/A0: the base-to-depth ratio
         raise DegenerateConfiguration("a0 = 0: no parallax at the principal point, the plane "
                                       "is at infinity (A0 = −c B_X/a0)", path=("affinity", 0))
     with np.errstate(all="ignore"):

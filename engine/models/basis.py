@@ -366,7 +366,10 @@ def fit_basis(x, y, basis: Basis, *, covariance: ObservationCovariance | None = 
                             extra=extra)]
     if isinstance(basis, PolynomialBasis):
         raw = basis.raw_power_design(xv)
-        raw_cond = _condition(cov.whiten(raw)) if np.all(np.isfinite(raw)) else None
+        with np.errstate(all="ignore"):
+            raw_cond = _condition(cov.whiten(raw)) if np.all(np.isfinite(raw)) else None
+        if raw_cond is not None and not np.isfinite(raw_cond):
+            raw_cond = None                                      # overflow: reported as ∞
         extra["raw_power_condition_number"] = raw_cond
         extra["condition_note"] = (
             "condition numbers of the column-scaled whitened design: condition_number for the "
@@ -384,7 +387,14 @@ def fit_basis(x, y, basis: Basis, *, covariance: ObservationCovariance | None = 
             bound = basis.monomial_error_bound(result.values, cov.whiten(A),
                                                cov.whiten(result.residuals))
             relative = bound / np.abs(mono)
-        finite = bool(np.all(np.isfinite(mono)) and np.all(np.isfinite(bound)))
+            # their covariances M Σ Mᵀ (and its empirical multiple) must be finite too: raw
+            # powers of tiny |x| have huge coefficients whose variances overflow
+            mono_cov = M @ result.covariance_theoretical @ M.T
+            vf = result.variance_factor.estimate if result.covariance_empirical is not None \
+                else 1.0
+            spread = np.abs(np.diag(mono_cov)) * max(float(vf), 1.0)
+        finite = bool(np.all(np.isfinite(mono)) and np.all(np.isfinite(bound))
+                      and np.all(np.isfinite(mono_cov)) and np.all(np.isfinite(spread)))
         worst = int(np.argmax(np.where(np.isnan(relative), np.inf, relative))) if finite else 0
         digits = float(-np.log10(relative[worst])) if finite and relative[worst] > 0 \
             else (16.0 if finite else 0.0)
@@ -418,7 +428,8 @@ def fit_basis(x, y, basis: Basis, *, covariance: ObservationCovariance | None = 
                 + (f"{bound[worst]:.3g} in m{worst} (relative error bound "
                    f"{relative[worst]:.3g}: {max(digits, 0.0):.1f} correct digits guaranteed, "
                    f"fewer than {MONOMIAL_DIGITS:.0f})" if finite
-                   else "more than their values (overflow)")
+                   else "an unknown amount (their values, error bounds or covariances overflow "
+                         "double precision)")
                 + f"; the raw-power design has condition {raw}. Use the Chebyshev or "
                 "scaled-power form")
     elif isinstance(basis, FourierBasis):
@@ -493,9 +504,10 @@ def predict(basis: Basis, result: EstimationResult, predict_at: Sequence[float],
     theoretical band uses the normal quantile, the empirical one σ̂0 and Student's t with the
     redundancy as degrees of freedom."""
     xp = as_vector(predict_at, None, ("predict_at",), "predict_at")
-    Ap = basis.design(xp)
-    value = Ap @ result.values
-    var = np.einsum("ij,jk,ik->i", Ap, result.covariance_theoretical, Ap)
+    with np.errstate(all="ignore"):
+        Ap = basis.design(xp)
+        value = Ap @ result.values
+        var = np.einsum("ij,jk,ik->i", Ap, result.covariance_theoretical, Ap)
     var = np.clip(var, 0.0, None)
     s0sq = result.variance_factor.estimate
     R = result.variance_factor.redundancy
@@ -503,13 +515,14 @@ def predict(basis: Basis, result: EstimationResult, predict_at: Sequence[float],
     tq = float(stats.t.ppf(0.5 + confidence / 2, R)) if R > 0 else None
 
     def band(v: np.ndarray) -> dict:
-        sd = np.sqrt(v)
-        out = {"std": sd, "lower": value - z * sd, "upper": value + z * sd,
-               "std_empirical": None, "lower_empirical": None, "upper_empirical": None}
-        if s0sq is not None:
-            sde = np.sqrt(s0sq * v)
-            out.update(std_empirical=sde, lower_empirical=value - tq * sde,
-                       upper_empirical=value + tq * sde)
+        with np.errstate(all="ignore"):
+            sd = np.sqrt(v)
+            out = {"std": sd, "lower": value - z * sd, "upper": value + z * sd,
+                   "std_empirical": None, "lower_empirical": None, "upper_empirical": None}
+            if s0sq is not None:
+                sde = np.sqrt(s0sq * v)
+                out.update(std_empirical=sde, lower_empirical=value - tq * sde,
+                           upper_empirical=value + tq * sde)
         return out
 
     out = {"x": xp, "value": value, "confidence": confidence, "function": band(var),
@@ -522,4 +535,23 @@ def predict(basis: Basis, result: EstimationResult, predict_at: Sequence[float],
                                   **band(var + float(new_observation_sigma) ** 2)}
     else:
         out["new_observation"] = None
+    _require_finite_prediction(xp, out)
     return out
+
+
+def _require_finite_prediction(xp: np.ndarray, out: dict) -> None:
+    """Refuse abscissae where the prediction, its standard deviations or bands overflow
+    (a polynomial of degree k grows as |x|^k, its variance as |x|^2k): a 200 carries no null
+    where a number is promised."""
+    finite = np.isfinite(out["value"])
+    for band in (out["function"], out["new_observation"] or {}):
+        for v in band.values():
+            if isinstance(v, np.ndarray):
+                finite &= np.isfinite(v)
+    bad = np.flatnonzero(~finite)
+    if bad.size:
+        i = int(bad[0])
+        raise InvalidInput(
+            f"predict_at[{i}] = {xp[i]:g} lies so far from the data that the fitted function, "
+            "its standard deviation or its band there overflows double precision; predict "
+            "nearer the data", path=("predict_at", i))

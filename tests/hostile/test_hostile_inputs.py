@@ -153,6 +153,69 @@ def test_data_scaled_within_the_range_are_computed_correctly(k):
             [d[key] for d in a["diagnostics"]], rel=1e-9)
 
 
+def _nulls(node: Any, loc: str = "") -> list[str]:
+    """Paths of the nulls in a decoded answer."""
+    if node is None:
+        return [loc]
+    if isinstance(node, dict):
+        return [p for k, v in node.items() for p in _nulls(v, f"{loc}.{k}")]
+    if isinstance(node, list):
+        return [p for i, v in enumerate(node) for p in _nulls(v, f"{loc}[{i}]")]
+    return []
+
+
+def test_a_basis_fit_on_tiny_abscissae_leaves_out_the_overflowing_raw_powers():
+    """x scaled by 10⁻⁴⁰ (y kept): the Chebyshev basis lives on the data's own interval, so
+    its coefficients and their standard deviations are those of the unscaled fit; the raw
+    powers x^j get coefficients ~10¹⁸² whose variances overflow — that block is left out with
+    a note (it was a 200 with null standard deviations)."""
+    base = example("/v1/fit/basis")
+    tiny = copy.deepcopy(base)
+    tiny["x"] = [v * 1e-40 for v in base["x"]]
+    tiny["predict_at"] = [v * 1e-40 for v in base["predict_at"]]
+    a, b = strict_json(post("/v1/fit/basis", base)), strict_json(post("/v1/fit/basis", tiny))
+    ca, cb = (d["geometry"]["coefficients"]["coefficients"] for d in (a, b))
+    np.testing.assert_allclose(cb["value"], ca["value"], rtol=1e-7, atol=1e-12)
+    np.testing.assert_allclose(cb["std"], ca["std"], rtol=1e-7)
+    assert "monomial" in a["geometry"] and "monomial" not in b["geometry"]
+    assert "overflow" in b["geometry"]["coefficients"]["monomial"]
+    assert not [p for p in _nulls(b["geometry"]) if "raw_power_condition_number" not in p]
+    np.testing.assert_allclose(b["prediction"]["value"], a["prediction"]["value"], rtol=1e-7)
+
+
+@pytest.mark.parametrize("far", [1e50, -1e50, 1e30])
+def test_a_prediction_that_overflows_is_422_at_its_abscissa(far):
+    """A degree-6 polynomial at |x| ≥ 10³⁰ (its variance grows as |x|¹²): 422 at
+    predict_at[i], not a 200 with null standard deviations; nearer abscissae still answer."""
+    body = example("/v1/fit/basis")
+    body["predict_at"] = [1005.0, far]
+    doc = refused(post("/v1/fit/basis", body), 422, "invalid_input", "predict_at[1]")
+    assert "overflows" in doc["detail"]
+    body["predict_at"] = [1005.0, 1e6]
+    r = post("/v1/fit/basis", body)
+    assert r.status_code == 200 and not _nulls(strict_json(r)["prediction"]["function"])
+
+
+@pytest.mark.parametrize("k", [1.0, 1e13, 1e40])
+def test_surface_slope_does_not_depend_on_the_length_unit_of_the_base(k):
+    """Rectified pair (30.8): A0 = −c B_X/a0, A1 = −c (a1 − 1)/a0, A2 = −c a2/a0. A base
+    scaled by k scales the depth A0 by k and leaves the slopes and their standard deviations
+    alone (the thresholds compared the dimensionless slope, and the parallax a0, with
+    lengths: a null slope_std at k = 10¹³ and a 'plane at infinity' 422 at k = 10⁴⁰)."""
+    body = example("/v1/match/surface-slope")
+    rect = body["rectified"]
+    (a0, a1, a2), c = rect["affinity"], rect["principal_distance"]
+    unit = strict_json(post("/v1/match/surface-slope", body))
+    rect["base"] *= k
+    r = post("/v1/match/surface-slope", body)
+    assert r.status_code == 200, r.text[:300]
+    doc = strict_json(r)
+    np.testing.assert_allclose(doc["plane"], [-c * rect["base"] / a0, -c * (a1 - 1) / a0,
+                                              -c * a2 / a0], rtol=1e-12)
+    for key in ("slope", "aspect", "slope_std", "aspect_std"):
+        assert doc[key] == pytest.approx(unit[key], rel=1e-12), key
+
+
 # -- PNG bombs ----------------------------------------------------------------------------------
 def _chunk(kind: bytes, data: bytes) -> bytes:
     return (struct.pack(">I", len(data)) + kind + data
