@@ -6,6 +6,7 @@ from __future__ import annotations
 from engine.errors import InvalidInput
 from engine.matching.pipeline import pose_correspondence
 from engine.models.relative_pose import RelativePoseProblem, correspondence_covariance
+from engine.propagation.common import finite_array
 from schemas.relative_pose import RelativePoseRequest
 
 from .. import convert
@@ -17,9 +18,11 @@ def observed_correspondences(req: RelativePoseRequest) -> tuple[list, list, list
     p1, p2, aff, blocks, from_lsm = [], [], [], [], []
     for i, c in enumerate(req.correspondences):
         if c.lsm is None:
-            p1.append(c.point1)
-            p2.append(c.point2)
-            aff.append(c.affinity)
+            at = ("correspondences", i)
+            p1.append(finite_array(c.point1, (*at, "point1"), "point1 [x, y]", (2,)))
+            p2.append(finite_array(c.point2, (*at, "point2"), "point2 [x, y]", (2,)))
+            aff.append(finite_array(c.affinity, (*at, "affinity"), "the affinity (2×2, rows)",
+                                    (2, 2)))
             blocks.append(c.covariance)
             continue
         if req.K1 is None:

@@ -90,11 +90,8 @@ def line_from_point_direction(point, direction, *, covariance=None,
         if sigma_offset is not None or sigma_angle is not None:
             raise InvalidInput("give covariance or sigma_offset/sigma_angle, not both",
                                path=path)
-        C = np.asarray(covariance, dtype=float)
-        if C.shape != (2, 2):
-            raise InvalidInput(f"the covariance of a line given by point and direction is 2×2 "
-                               f"(offset, angle), got shape {C.shape}",
-                               path=(*path, "covariance"))
+        C = finite_array(covariance, (*path, "covariance"), "the covariance of a line given "
+                         "by point and direction (offset, angle)", (2, 2))
         C = _psd(C, (*path, "covariance"), "the line's covariance")
     else:
         if sigma_offset is None and sigma_angle is None:
@@ -136,12 +133,10 @@ def line_from_homogeneous(line, covariance, *, path: tuple = ()) -> LineObservat
         raise DegenerateConfiguration("the homogeneous line has a = b = 0: it is the line at "
                                       "infinity, with no position in the plane",
                                       path=(*path, "homogeneous"))
-    C3 = np.asarray(covariance, dtype=float) if covariance is not None else None
-    if C3 is None:
+    if covariance is None:
         raise InvalidInput("a homogeneous line needs its 3×3 covariance", path=path)
-    if C3.shape != (3, 3):
-        raise InvalidInput(f"the covariance of a homogeneous line is 3×3 (a, b, c), got shape "
-                           f"{C3.shape}", path=(*path, "covariance"))
+    C3 = finite_array(covariance, (*path, "covariance"), "the covariance of a homogeneous line "
+                      "(a, b, c)", (3, 3))
     C3 = _psd(C3, (*path, "covariance"), "the line's covariance")
     n = np.array([a, b]) / h
     foot = -c / h * n
