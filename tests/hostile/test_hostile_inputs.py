@@ -216,6 +216,32 @@ def test_surface_slope_does_not_depend_on_the_length_unit_of_the_base(k):
         assert doc[key] == pytest.approx(unit[key], rel=1e-12), key
 
 
+RAGGED = [
+    ("/v1/fit/relative-pose", lambda b: b["correspondences"][1].update(
+        affinity=[[1.0, 0.0], []]), "correspondences[1].affinity"),
+    ("/v1/fit/relative-pose", lambda b: b["correspondences"][0].update(point2=[0.1]),
+     "correspondences[0].point2"),
+    ("/v1/fit/intersection2d", lambda b: b["lines"][0]["covariance"].__setitem__(1, []),
+     "lines[0].covariance"),
+    ("/v1/fit/intersection2d", lambda b: b["lines"][2]["covariance"].__setitem__(1, [4e-4]),
+     "lines[2].covariance"),
+]
+
+
+@pytest.mark.parametrize(("path", "change", "where"), RAGGED,
+                         ids=[f"{c[0]}:{c[2]}" for c in RAGGED])
+def test_ragged_matrices_are_422_at_their_path(path, change, where):
+    """A matrix with rows of different lengths (the mutation probe's find: np.asarray raised
+    inside the engine, a 500) is an invalid input at its field."""
+    body = example(path)
+    if path.endswith("intersection2d"):
+        body = copy.deepcopy(next(
+            ex["value"] for name, ex in SPEC["paths"][path]["post"]["requestBody"]["content"][
+                "application/json"]["examples"].items() if name == "homogeneous"))
+    change(body)
+    refused(post(path, body), 422, "invalid_input", where)
+
+
 # -- PNG bombs ----------------------------------------------------------------------------------
 def _chunk(kind: bytes, data: bytes) -> bytes:
     return (struct.pack(">I", len(data)) + kind + data
