@@ -151,7 +151,11 @@ def _critical_values(diagnostics: list[dict], test_levels: dict | None) -> list[
 def correlation_heatmap(names: list[str], covariance: list[list[float | None]]) -> str | None:
     """Heat map of the parameter correlations ρ_ij = Σ_ij / sqrt(Σ_ii Σ_jj) (the same for the
     theoretical and the empirical covariance, which differ by the factor σ̂0²)."""
-    C = np.array([[np.nan if v is None else v for v in row] for row in covariance], dtype=float)
+    try:
+        C = np.array([[np.nan if v is None else v for v in row] for row in covariance],
+                     dtype=float)
+    except (TypeError, ValueError):  # ragged rows or non-numbers: a document, no heat map
+        return None
     if C.ndim != 2 or C.shape[0] != C.shape[1] or C.shape[0] < 2:
         return None
     s = np.sqrt(np.diag(C))
@@ -168,8 +172,9 @@ def correlation_heatmap(names: list[str], covariance: list[list[float | None]]) 
         ax.set_aspect("equal")
         ax.invert_yaxis()
         if u <= 30:
-            ax.set_xticks(range(u), [str(n) for n in names], rotation=60, ha="right")
-            ax.set_yticks(range(u), [str(n) for n in names])
+            labels = [str(n) for n in names] if len(names) == u else [str(i) for i in range(u)]
+            ax.set_xticks(range(u), labels, rotation=60, ha="right")
+            ax.set_yticks(range(u), labels)
         if u <= 12:
             for i in range(u):
                 for j in range(u):

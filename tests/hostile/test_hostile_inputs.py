@@ -287,6 +287,22 @@ def test_report_with_strings_where_numbers_belong_is_never_a_500(where):
     assert r.status_code in (200, 422), r.text[:300]
 
 
+@pytest.mark.parametrize("change", [
+    lambda r: r["parameters"].update(names=r["parameters"]["names"][:1]),
+    lambda r: r["covariance"]["theoretical"].__setitem__(0, r["covariance"]["theoretical"][0][:1]),
+    lambda r: r["covariance"]["theoretical"].__setitem__(1, []),
+], ids=["fewer-names-than-rows", "ragged-covariance", "empty-covariance-row"])
+def test_report_of_an_inconsistent_document_is_rendered_not_a_500(change):
+    """/v1/report renders documents (the mutation probe's find: a covariance with ragged rows,
+    or fewer names than rows, raised in the correlation heat map): the page is drawn with
+    what can be drawn."""
+    body = example("/v1/report")
+    change(body["result"])
+    r = post("/v1/report", body)
+    assert r.status_code == 200, r.text[:300]
+    assert r.headers["content-type"].startswith("text/html")
+
+
 # -- schemathesis finds -------------------------------------------------------------------------
 def test_schemathesis_finds_are_422():
     body = example("/v1/design/network")
