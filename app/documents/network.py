@@ -172,6 +172,21 @@ def _per_observation(values: np.ndarray, offsets: np.ndarray, scalar: bool) -> l
             for a, b in zip(offsets[:-1].tolist(), offsets[1:].tolist(), strict=True)]
 
 
+def observation_identity(o: Any) -> dict[str, Any]:
+    """An observation's entry in an answer before its numbers: type, point names (``from``
+    for ``from_``; ``points`` for a coordinates observation of several points) and the set
+    of a direction (its station when the request names none)."""
+    entry: dict[str, Any] = {"type": o.type}
+    for key in POINT_KEYS[o.type]:
+        entry["from" if key == "from_" else key] = getattr(o, key)
+    if o.type == "coordinates" and o.points is not None:
+        del entry["point"]
+        entry["points"] = list(o.points)
+    if o.type == "direction" and o.set is None:
+        entry["set"] = o.station
+    return entry
+
+
 def _observations(req: NetworkRequest, r: NetworkResult, kept: np.ndarray | None = None,
                   misclosures: dict[int, np.ndarray] | None = None) -> list[dict[str, Any]]:
     """One entry per request observation. With data snooping (``kept``: the original numbers
@@ -193,16 +208,9 @@ def _observations(req: NetworkRequest, r: NetworkResult, kept: np.ndarray | None
     out = []
     group_of = group_of_observations(req)
     for g, o in enumerate(req.observations):
-        entry: dict[str, Any] = {"type": o.type}
-        for key in POINT_KEYS[o.type]:
-            entry["from" if key == "from_" else key] = getattr(o, key)
-        if o.type == "coordinates" and o.points is not None:
-            del entry["point"]
-            entry["points"] = list(o.points)
+        entry = observation_identity(o)
         if group_of is not None:
             entry["group"] = group_of[g]
-        if o.type == "direction" and o.set is None:
-            entry["set"] = o.station
         if g in position:
             ob, f, s = rows[position[g]]
             entry.update(observed=ob, fitted=f, std=s)

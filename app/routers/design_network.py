@@ -19,8 +19,8 @@ from schemas.design_network import (
 )
 
 from .. import convert, serialize
-from ..adapters.network import POINT_KEYS, check_size, group_of_observations
-from ..documents.network import points_json, relative_json
+from ..adapters.network import check_size, group_of_observations
+from ..documents.network import observation_identity, points_json, relative_json
 from ..problems import json_safe
 from ..responses import ORJSONResponse
 from ..settings import Settings, get_settings
@@ -64,14 +64,7 @@ def design_document(req: DesignNetworkRequest, d: NetworkDesign) -> dict[str, An
     for g, o in enumerate(req.observations):
         a, b = offsets[g], offsets[g + 1]
         gi = group_of[g]
-        entry: dict[str, Any] = {"type": o.type}
-        for key in POINT_KEYS[o.type]:
-            entry["from" if key == "from_" else key] = getattr(o, key)
-        if o.type == "coordinates" and o.points is not None:
-            del entry["point"]
-            entry["points"] = list(o.points)
-        if o.type == "direction" and o.set is None:
-            entry["set"] = o.station
+        entry = observation_identity(o)
         one = b - a == 1
         entry.update(planned=flat_obs[a] if one else flat_obs[a:b],
                      std=flat_std[a] if one else flat_std[a:b],
