@@ -130,6 +130,18 @@ def _transform(kind: int, th: np.ndarray, M0: np.ndarray, M: np.ndarray, c: np.n
 
 
 @njit(cache=True)
+def _inside(px: float, py: float, tol: float, inside_lo: int, inside_hi: int, width: int,
+            height: int) -> bool:
+    """Whether the interpolation stencil at (px, py) lies inside a width × height image (the
+    floor taken ± ``tol`` so that a position within rounding of a pixel counts on both
+    sides): ``inside_lo`` pixels needed before it, ``inside_hi`` after it."""
+    return (np.floor(px + tol) - inside_lo >= 0) and (np.floor(px - tol) + inside_hi
+                                                      <= width - 1) \
+        and (np.floor(py + tol) - inside_lo >= 0) and (np.floor(py - tol) + inside_hi
+                                                       <= height - 1)
+
+
+@njit(cache=True)
 def _pair_normals(G1: np.ndarray, smooth1: np.ndarray, img: np.ndarray, X: np.ndarray,
                   M0x: np.ndarray, M: np.ndarray, c: np.ndarray, a: float, bb: float,
                   frozen: np.ndarray, s1: float, s2: float, kind: int, radiometric: bool,
@@ -159,10 +171,7 @@ def _pair_normals(G1: np.ndarray, smooth1: np.ndarray, img: np.ndarray, X: np.nd
         x, y = X[i, 0], X[i, 1]
         px = x * m00 + y * m01 + c[0] + cx
         py = x * m10 + y * m11 + c[1] + cy
-        ins = (np.floor(px + tol) - inside_lo >= 0) and (np.floor(px - tol) + inside_hi
-                                                         <= wd - 1) \
-            and (np.floor(py + tol) - inside_lo >= 0) and (np.floor(py - tol) + inside_hi
-                                                           <= h - 1)
+        ins = _inside(px, py, tol, inside_lo, inside_hi, wd, h)
         unfrozen[i] = ins
         valid[i] = ins and frozen[i]
         if not valid[i]:
@@ -535,10 +544,7 @@ def statistics_stack(G1: np.ndarray, smooth1: np.ndarray, G2: np.ndarray, X: np.
             x, y = X[i, 0], X[i, 1]
             px = x * m00 + y * m01 + c[0] + cx
             py = x * m10 + y * m11 + c[1] + cy
-            ins = (np.floor(px + tol) - inside_lo >= 0) and (np.floor(px - tol) + inside_hi
-                                                             <= wd - 1) \
-                and (np.floor(py + tol) - inside_lo >= 0) and (np.floor(py - tol) + inside_hi
-                                                               <= h2 - 1)
+            ins = _inside(px, py, tol, inside_lo, inside_hi, wd, h2)
             if not (ins and frozen[q, i]):
                 continue
             valid[q, i] = True
