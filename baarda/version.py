@@ -2,4 +2,4 @@
 reports it in ``/openapi.json`` and ``GET /v1/version``, the command line in ``--version``).
 docs/api-conventions.md says what a minor version may change; CHANGELOG.md lists it."""
 
-__version__ = "0.2.0"
+__version__ = "0.3.0"

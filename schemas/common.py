@@ -76,7 +76,7 @@ SENT_AS: ContextVar[dict[str, str] | None] = ContextVar("baarda_sent_as", defaul
 """Canonical field name → the deprecated name the current request used for it (set while the
 request is validated; ``app/problems.py`` names the field as it was sent in error paths)."""
 
-REMOVED_IN = "0.3.0"
+REMOVED_IN = "0.4.0"
 """The version that drops the deprecated field names of 0.2.0 (docs/api-conventions.md:
 a renamed field keeps its old name as an accepted alias for one minor version)."""
 

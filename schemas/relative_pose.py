@@ -3,7 +3,7 @@ views (points and local affinities with their uncertainty)."""
 
 from __future__ import annotations
 
-from typing import Annotated, Literal
+from typing import Annotated, ClassVar, Literal
 
 from pydantic import ConfigDict, Field, model_validator
 
@@ -12,6 +12,7 @@ from .common import (
     Matrix,
     ParametersOfInterest,
     PositiveFloat,
+    Renamed,
     StrictModel,
     Vector,
     absent,
@@ -107,7 +108,7 @@ class PoseStart(StrictModel):
                                          "length > 0).")
 
 
-class RelativePoseRequest(StrictModel):
+class RelativePoseRequest(Renamed):
     """Two or more affine correspondences between two calibrated views. Camera 1 is [I | 0];
     X₂ = R (X − b) with b the direction of the second projection centre (|b| = 1), E = S(b) Rᵀ,
     x̃1ᵀ E x̃2 = 0. Normalised image coordinates are x = X/Z, y = Y/Z of the camera frame
@@ -116,14 +117,17 @@ class RelativePoseRequest(StrictModel):
     `priors`): the parameters are a rotation and a unit baseline direction, estimated on their
     manifolds, where a Gaussian on the components is not a distribution."""
 
+    RENAMED: ClassVar[dict[str, str]] = {"covariance": "std_model"}
+
     correspondences: list[AffineCorrespondence] = Field(description="The affine "
                                                                     "correspondences (≥ 2).")
     K1: Matrix | None = Field(None, description="Calibration matrix of camera 1 (3×3, last row "
                                                 "[0, 0, 1]): the points and affinities are in "
                                                 "pixels. Omitted: normalised coordinates.")
     K2: Matrix | None = Field(None, description="Calibration matrix of camera 2 (default: K1).")
-    covariance: SigmaModel | None = Field(
-        None, description="Default uncertainty for correspondences without their own. Every "
+    std_model: SigmaModel | None = Field(
+        None, description="Default standard deviations for correspondences without their own "
+                          "covariance (not a covariance form: `SigmaModel`). Every "
                           "correspondence needs one: the zero-baseline test and the variance "
                           "factor test rest on it.")
     model: Literal["auto", "general", "rotation_only"] = Field(

@@ -80,7 +80,7 @@ def test_pixel_coordinates_with_calibration_matrices_give_the_same_pose():
     for c in body["correspondences"]:
         c["point1"] = (800 * np.array(c["point1"]) + [320, 240]).tolist()
         c["point2"] = (800 * np.array(c["point2"]) + [320, 240]).tolist()
-    body["covariance"] = {"sigma_point": 800 * 0.0002, "sigma_affinity": 0.002}
+    body["std_model"] = {"sigma_point": 800 * 0.0002, "sigma_affinity": 0.002}
     pix = ok(post({**body, "K1": K.tolist()}))             # K2 defaults to K1
     ref = ok(post(GENERAL_EXAMPLE))
     np.testing.assert_allclose(pix["parameters"]["values"], ref["parameters"]["values"],
@@ -93,7 +93,7 @@ def test_pixel_coordinates_with_calibration_matrices_give_the_same_pose():
 
 def test_start_and_per_correspondence_covariances():
     body = copy.deepcopy(GENERAL_EXAMPLE)
-    body.pop("covariance")
+    body.pop("std_model")
     for c in body["correspondences"]:
         c["point1_covariance"] = (4e-8 * np.eye(2)).tolist()
         c["point2_covariance"] = (4e-8 * np.eye(2)).tolist()
@@ -126,7 +126,7 @@ def test_start_and_per_correspondence_covariances():
     (lambda b: b["correspondences"][3].update(affinity_covariance=[[1, 2, 0, 0], [2, 1, 0, 0],
                                                                   [0, 0, 1, 0], [0, 0, 0, 1]]),
      "invalid_covariance", "correspondences[3].affinity_covariance"),
-    (lambda b: b.pop("covariance"), "invalid_input", "correspondences[0].point1_covariance"),
+    (lambda b: b.pop("std_model"), "invalid_input", "correspondences[0].point1_covariance"),
     (lambda b: b.update(K1=[[800, 0, 320], [0, 800, 240], [0, 1, 1]]), "invalid_input", "K1"),
     (lambda b: b.update(start={"rotation_vector": [0, 0, 0], "baseline": [0, 0, 0]}),
      "invalid_input", "start.baseline"),
@@ -142,5 +142,5 @@ def test_bad_input_is_a_problem_with_its_path(change, code, path):
 def test_schema_errors():
     assert problem({**GENERAL_EXAMPLE, "model": "planar"})["code"] == "validation_error"
     assert problem({"correspondences": [{"point1": [0, 0]}]})["code"] == "validation_error"
-    bad = {**GENERAL_EXAMPLE, "covariance": {"sigma_point": -1.0, "sigma_affinity": 0.1}}
+    bad = {**GENERAL_EXAMPLE, "std_model": {"sigma_point": -1.0, "sigma_affinity": 0.1}}
     assert problem(bad)["code"] == "validation_error"

@@ -260,6 +260,11 @@ BODIES = [
       "observations": [1.0, 3.1, 4.9, 7.05], "parameters": {"a": 0, "b": 1}}),
     ("/v1/filters/noise-suppression", "sigma_noise", "sigma_n",
      {"filter": "box", "dimension": 1, "size": 3, "sigma_noise": 2.0}),
+    ("/v1/fit/relative-pose", "covariance", "std_model",
+     {"model": "rotation_only",
+      "correspondences": [{"point1": [0.1 * i, -0.05 * i], "point2": [0.1 * i, -0.05 * i],
+                           "affinity": [[1.0, 0.0], [0.0, 1.0]]} for i in range(3)],
+      "covariance": {"sigma_point": 1e-3, "sigma_affinity": 1e-2}}),
 ]
 
 

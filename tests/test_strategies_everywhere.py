@@ -481,7 +481,7 @@ def _pose_body(blunder: float = 8.0, at: int = 3):
     return {"correspondences": [{"point1": p.tolist(), "point2": q.tolist(),
                                  "affinity": a.tolist()} for p, q, a in zip(x1, x2, A,
                                                                             strict=True)],
-            "covariance": {"sigma_point": 2e-4, "sigma_affinity": 1e-3}}
+            "std_model": {"sigma_point": 2e-4, "sigma_affinity": 1e-3}}
 
 
 def test_relative_pose_snooping_finds_an_8_sigma_correspondence_and_robust_downweights_it():

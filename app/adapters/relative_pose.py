@@ -43,7 +43,7 @@ def relative_pose_problem(req: RelativePoseRequest) -> tuple[RelativePoseProblem
     """A relative-pose request as an engine problem, and the correspondences that came from
     LSM answers."""
     cs = req.correspondences
-    sigma = req.covariance
+    sigma = req.std_model
     p1, p2, aff, blocks, from_lsm = observed_correspondences(req)
     cov = correspondence_covariance(
         len(cs), blocks=blocks, point1=[c.point1_covariance for c in cs],

@@ -32,7 +32,7 @@ GENERAL_EXAMPLE = {
          "affinity": [[1.0712, -0.0637], [-0.0464, 1.0807]]},
         {"point1": [-0.49504, 0.32113], "point2": [-0.95311, 0.32708],
          "affinity": [[1.2718, -0.1267], [-0.0462, 1.1431]]}],
-    "covariance": {"sigma_point": 0.0002, "sigma_affinity": 0.002}}
+    "std_model": {"sigma_point": 0.0002, "sigma_affinity": 0.002}}
 
 # the same camera turned by the same rotation without moving: the zero-baseline hypothesis
 # is accepted and the rotation-only model answers
@@ -44,7 +44,7 @@ ROTATION_EXAMPLE = {
          "affinity": [[0.9492, -0.0151], [0.0499, 0.9829]]},
         {"point1": [-0.20009, 0.37361], "point2": [-0.36361, 0.36353],
          "affinity": [[1.0788, -0.0049], [-0.0473, 1.028]]}],
-    "covariance": {"sigma_point": 0.0002, "sigma_affinity": 0.002}}
+    "std_model": {"sigma_point": 0.0002, "sigma_affinity": 0.002}}
 
 
 def solve(req: RelativePoseRequest) -> dict[str, Any]:

@@ -113,7 +113,7 @@ def correspondence_covariance(n: int, *, blocks: Sequence | None = None,
 
     for name, s in (("sigma_point", sigma_point), ("sigma_affinity", sigma_affinity)):
         if s is not None and not (np.isfinite(s) and s > 0):
-            raise InvalidInput(f"{name} must be positive, got {s}", path=("covariance", name))
+            raise InvalidInput(f"{name} must be positive, got {s}", path=("std_model", name))
     for i in range(n):
         p = (*path, i)
         full = item(blocks, i)
@@ -134,7 +134,7 @@ def correspondence_covariance(n: int, *, blocks: Sequence | None = None,
             else:
                 raise InvalidInput(f"correspondence {i} has no uncertainty for its {name[:-11]}:"
                                    f" give {name} (or covariance) or the request's "
-                                   f"covariance.{default}", path=(*p, name))
+                                   f"std_model.{default}", path=(*p, name))
     for i, S in enumerate(out):
         where = (*path, i, _cov_field(blocks, point1, point2, affinity, i, S))
         if np.max(np.abs(S - S.T)) > 1e-9 * (np.max(np.abs(S)) + 1e-300):
