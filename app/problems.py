@@ -154,7 +154,9 @@ def problem(request: Request | None, status: int, code: str, detail: str, *,
     }
     if errors is not None:
         doc["errors"] = errors
-    for key, value in extra.items():
+    from .serialize import extension_members  # serialize imports this module
+
+    for key, value in extension_members(extra).items():
         doc[key if key not in _RESERVED else f"extra_{key}"] = json_safe(value)
     return ProblemResponse(doc, status_code=status, headers=headers)
 

@@ -539,12 +539,29 @@ def linearity(lin) -> dict[str, Any] | None:
             "bias": None if lin.bias is None else json_safe(np.asarray(lin.bias))}
 
 
+def _iteration(step: dict[str, Any]) -> dict[str, Any]:
+    """An engine iteration record as answered: its ``step`` is `step_kind` when it names the
+    kind of step (Gauss–Helmert), `step_length` when it is the length taken (networks)."""
+    if "step" not in step:
+        return step
+    kind = "step_kind" if isinstance(step["step"], str) else "step_length"
+    return {(kind if k == "step" else k): v for k, v in step.items()}
+
+
+def extension_members(extra: dict[str, Any]) -> dict[str, Any]:
+    """An engine error's extension members as answered (its `history` as iterations are)."""
+    if isinstance(extra.get("history"), list):
+        return {**extra, "history": [_iteration(h) if isinstance(h, dict) else h
+                                     for h in extra["history"]]}
+    return extra
+
+
 def convergence(conv: Convergence | None) -> dict[str, Any] | None:
     if conv is None:
         return None
     return {"converged": bool(conv.converged), "iterations": int(conv.iterations),
             "method": conv.method, "criterion": getattr(conv, "criterion", ""),
-            "history": json_safe(conv.history)}
+            "history": json_safe([_iteration(h) for h in conv.history])}
 
 
 def estimation(result: EstimationResult, *, which: str = "all",
@@ -684,12 +701,13 @@ def variance_components(v: VarianceComponentsResult,
     return doc
 
 
-def _prior_estimate(e) -> dict[str, Any] | None:
+def _prior_estimate(e, names) -> dict[str, Any] | None:
+    """An estimate of the prior's parameters as an ``Estimate`` (schemas/result.py)."""
     if e is None:
         return None
     std = np.sqrt(np.clip(np.diag(e.covariance_theoretical), 0.0, None))
     emp = e.covariance_empirical
-    return {"values": column(e.values), "std": column(std),
+    return {"names": list(names), "values": column(e.values), "std": column(std),
             "std_empirical": None if emp is None else column(
                 np.sqrt(np.clip(np.diag(emp), 0.0, None))),
             "covariance": {"theoretical": column(e.covariance_theoretical),
@@ -710,7 +728,7 @@ def prior_comparison(c) -> dict[str, Any]:
         "prior": {"values": column(c.mean),
                   "std": column(np.sqrt(np.diag(c.covariance))),
                   "covariance": column(c.covariance)},
-        "posterior": _prior_estimate(c.posterior),
-        "data_only": _prior_estimate(c.data_only),
+        "posterior": _prior_estimate(c.posterior, c.parameters),
+        "data_only": _prior_estimate(c.data_only, c.parameters),
         "data_only_reason": c.data_only_reason,
         "test": test, "verdict": c.verdict, "message": c.message}

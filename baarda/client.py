@@ -73,12 +73,17 @@ from schemas.matching import (
 from schemas.network import NetworkRequest, NetworkResponse, network_rows
 from schemas.propagation import (
     AreaRequest,
+    AreaResponse,
     CircularityRequest,
+    CircularityResponse,
+    ExpressionPropagationResponse,
     ExpressionRequest,
     MatrixInverseRequest,
+    MatrixInverseResponse,
     MotionRequest,
-    PropagationResponse,
+    MotionResponse,
     RotationRequest,
+    RotationResponse,
 )
 from schemas.relative_pose import RelativePoseRequest
 from schemas.result import EstimationResponse
@@ -143,16 +148,16 @@ ENDPOINTS: tuple[Endpoint, ...] = (
     Endpoint("/v1/design/triangulation", "design_triangulation", DesignTriangulationRequest,
              DesignResponse),
     Endpoint("/v1/propagate/motion/{operation}", "propagate_motion", MotionRequest,
-             PropagationResponse),
+             MotionResponse),
     Endpoint("/v1/propagate/rotation", "propagate_rotation", RotationRequest,
-             PropagationResponse),
-    Endpoint("/v1/propagate/area", "propagate_area", AreaRequest, PropagationResponse),
+             RotationResponse),
+    Endpoint("/v1/propagate/area", "propagate_area", AreaRequest, AreaResponse),
     Endpoint("/v1/propagate/circularity", "propagate_circularity", CircularityRequest,
-             PropagationResponse),
+             CircularityResponse),
     Endpoint("/v1/propagate/matrix-inverse", "propagate_matrix_inverse", MatrixInverseRequest,
-             PropagationResponse),
+             MatrixInverseResponse),
     Endpoint("/v1/propagate/expression", "propagate_expression", ExpressionRequest,
-             PropagationResponse),
+             ExpressionPropagationResponse),
     Endpoint("/v1/match/triplet-check", "match_triplet_check", TripletCheckRequest,
              TripletCheckResponse),
     Endpoint("/v1/match/local-affinity", "match_local_affinity", LocalAffinityRequest,
@@ -172,6 +177,17 @@ ENDPOINTS: tuple[Endpoint, ...] = (
 )
 """Every POST endpoint of the service and the method that calls it (tests/test_client.py
 checks the list against the app's routes)."""
+
+
+def answer_class(path: str) -> type[BaseModel] | None:
+    """The response class of an endpoint path (``/v1/fit/circle2d``,
+    ``/v1/propagate/motion/compose``), None for an unknown path."""
+    for e in ENDPOINTS:
+        head, brace, _ = e.path.partition("{")
+        if path == e.path or (brace and path.startswith(head) and "/" not in path[len(head):]
+                              and len(path) > len(head)):
+            return e.response
+    return None
 
 
 class BaardaError(Exception):
@@ -408,29 +424,30 @@ class Client:
 
     # -- propagation --------------------------------------------------------------------------
     def propagate_motion(self, operation: str, request: MotionRequest | Body
-                         ) -> PropagationResponse:
+                         ) -> MotionResponse:
         """``POST /v1/propagate/motion/<operation>``: compose, invert, relative or convert."""
         if operation not in MOTION_OPERATIONS:
             raise ValueError(f"operation must be one of {', '.join(MOTION_OPERATIONS)}, "
                              f"got {operation!r}")
-        return self._call(f"/v1/propagate/motion/{operation}", request, PropagationResponse)
+        return self._call(f"/v1/propagate/motion/{operation}", request, MotionResponse)
 
-    def propagate_rotation(self, request: RotationRequest | Body) -> PropagationResponse:
-        return self._call("/v1/propagate/rotation", request, PropagationResponse)
+    def propagate_rotation(self, request: RotationRequest | Body) -> RotationResponse:
+        return self._call("/v1/propagate/rotation", request, RotationResponse)
 
-    def propagate_area(self, request: AreaRequest | Body) -> PropagationResponse:
-        return self._call("/v1/propagate/area", request, PropagationResponse)
+    def propagate_area(self, request: AreaRequest | Body) -> AreaResponse:
+        return self._call("/v1/propagate/area", request, AreaResponse)
 
     def propagate_circularity(self, request: CircularityRequest | Body
-                              ) -> PropagationResponse:
-        return self._call("/v1/propagate/circularity", request, PropagationResponse)
+                              ) -> CircularityResponse:
+        return self._call("/v1/propagate/circularity", request, CircularityResponse)
 
     def propagate_matrix_inverse(self, request: MatrixInverseRequest | Body
-                                 ) -> PropagationResponse:
-        return self._call("/v1/propagate/matrix-inverse", request, PropagationResponse)
+                                 ) -> MatrixInverseResponse:
+        return self._call("/v1/propagate/matrix-inverse", request, MatrixInverseResponse)
 
-    def propagate_expression(self, request: ExpressionRequest | Body) -> PropagationResponse:
-        return self._call("/v1/propagate/expression", request, PropagationResponse)
+    def propagate_expression(self, request: ExpressionRequest | Body
+                             ) -> ExpressionPropagationResponse:
+        return self._call("/v1/propagate/expression", request, ExpressionPropagationResponse)
 
     # -- matching tools (Förstner ch. 26, 30, 31, 32) ---------------------------------------------
     def match_triplet_check(self, request: TripletCheckRequest | Body) -> TripletCheckResponse:
@@ -465,7 +482,12 @@ class Client:
         """``POST /v1/batch``: many requests in one (``{"items": [{"id", "path", "body"}]}``);
         per item its ``status`` and the endpoint's ``result`` or its problem ``error``. A
         failing item does not raise; a batch of the wrong shape does (422)."""
-        return self._call("/v1/batch", request, BatchResponse)
+        answer = self._call("/v1/batch", request, BatchResponse)
+        for item in answer.items:
+            cls = answer_class(item.path)
+            if item.result is not None and cls is not None:
+                item.result = cls.model_validate(item.result)
+        return answer
 
     # -- matching -----------------------------------------------------------------------------
     def match_lsm(self, request: LsmRequest | Body) -> LsmResponse:

@@ -68,7 +68,7 @@ BasisSpec = Annotated[PolynomialBasisSpec | FourierBasisSpec | ExponentialBasisS
 
 
 ObservationCovarianceSpec = Covariance
-"""Deprecated name (until 0.3.0) of ``Covariance`` (one group per y_i: `blocks` are 1×1)."""
+"""Deprecated name (until 0.4.0) of ``Covariance`` (one group per y_i: `blocks` are 1×1)."""
 
 
 class BasisRequest(StrictModel):
@@ -112,8 +112,10 @@ class PredictionBand(Typed):
     std_empirical: Numbers | None = None
     lower_empirical: Numbers | None = None
     upper_empirical: Numbers | None = None
-    sigma: float | None = Field(None, description="`new_observation`: its σ, added in "
-                                                  "quadrature.")
+    observation_std: float | None = Field(None, description="`new_observation`: its σ "
+                                                            "(the request's "
+                                                            "`new_observation_sigma`), added "
+                                                            "in quadrature.")
 
 
 class Prediction(Typed):

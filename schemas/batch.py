@@ -4,11 +4,35 @@ from __future__ import annotations
 
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, Field
+from pydantic import BaseModel, Field, WithJsonSchema
 
+from .basis import BasisResponse
+from .catalog import CatalogResponse
+from .check import MonteCarloResponse
 from .common import StrictModel
+from .compare import CompareResponse
+from .design import DesignResponse
+from .design_network import DesignNetworkResponse
+from .gauge import GaugeCompareResponse, STransformResponse
 from .linear import LINEAR_EXAMPLE
+from .match_tools import (
+    LocalAffinityResponse,
+    NoiseSuppressionResponse,
+    SurfaceSlopeResponse,
+    TripletCheckResponse,
+)
+from .matching import LsmResponse, MatchPointsResponse, PrecisionResponse
+from .network import NetworkResponse
 from .problem import Problem
+from .propagation import (
+    AreaResponse,
+    CircularityResponse,
+    ExpressionPropagationResponse,
+    MatrixInverseResponse,
+    MotionResponse,
+    RotationResponse,
+)
+from .result import EstimationResponse
 
 ClientId = Annotated[str, Field(strict=True, max_length=200)] | Annotated[
     int, Field(strict=True)]
@@ -47,6 +71,24 @@ class BatchRequest(StrictModel):
                                                              "1000).")
 
 
+ITEM_ANSWERS: tuple[type[BaseModel], ...] = (
+    EstimationResponse, CatalogResponse, BasisResponse, NetworkResponse, DesignResponse,
+    DesignNetworkResponse, CompareResponse, MonteCarloResponse, LsmResponse,
+    MatchPointsResponse, PrecisionResponse, TripletCheckResponse, LocalAffinityResponse,
+    SurfaceSlopeResponse, NoiseSuppressionResponse, AreaResponse, CircularityResponse,
+    ExpressionPropagationResponse, MatrixInverseResponse, MotionResponse, RotationResponse,
+    GaugeCompareResponse, STransformResponse)
+"""The response classes of the endpoints a batch item may name (tests/test_api_vocabulary.py
+checks that they are those of every JSON POST endpoint but `/v1/batch`)."""
+
+ItemAnswer = Annotated[dict[str, Any] | None, WithJsonSchema({"anyOf": [
+    *({"$ref": f"#/components/schemas/{cls.__name__}"} for cls in ITEM_ANSWERS),
+    {"type": "null"}]})]
+"""The answer of an item: the response class of its `path` (one of ``ITEM_ANSWERS``). Kept
+as plain data when validated (the class follows from the sibling `path`, not from the
+answer); ``baarda.client`` parses it into that class."""
+
+
 class BatchItemResult(BaseModel):
     """The answer to one item: what the endpoint would have answered alone."""
 
@@ -56,7 +98,8 @@ class BatchItemResult(BaseModel):
     status: int = Field(description="The HTTP status the item would have had alone (200, "
                                     "422, 413, 503 …).")
     ok: bool = Field(description="Whether status is 200.")
-    result: dict[str, Any] | None = Field(description="The endpoint's JSON answer (ok items).")
+    result: ItemAnswer = Field(description="The endpoint's JSON answer (ok items): the "
+                                           "response class of the item's `path`.")
     error: Problem | None = Field(description="The endpoint's problem+json document (failed "
                                               "items); 503 `compute_timeout` for items the "
                                               "batch deadline left unfinished.")

@@ -170,8 +170,6 @@ class FalseAlarmCheck(StrictModel):
 
 
 class MonteCarloResponse(StrictModel):
-    model_config = ConfigDict(extra="allow")
-
     verdict: Literal["passed", "failed", "inconclusive"]
     messages: list[str]
     seed: int

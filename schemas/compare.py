@@ -4,7 +4,7 @@ AIC / MDL and the description length of Förstner ch. 1.7 (``engine.model_select
 
 from __future__ import annotations
 
-from typing import Annotated, Any, ClassVar, Literal
+from typing import Annotated, ClassVar, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
@@ -18,7 +18,7 @@ from .common import (
     TestOptions,
     Vector,
 )
-from .result import EstimationResponse, Parameters, VarianceFactor
+from .result import EstimationResponse, IterationStep, Parameters, Typed, VarianceFactor
 
 Number = float | None
 Name = Annotated[str, Field(min_length=1, max_length=100)]
@@ -118,11 +118,27 @@ class PointsCompareRequest(_CompareOptions):
     max_iterations: Annotated[int, Field(strict=True, ge=1, le=1000)] = 100
 
 
+class ErrorMembers(Typed):
+    """The extension members of an engine error, as its problem document carries them (each
+    only with its `code`)."""
+
+    null_space: list[dict[str, float]] | None = Field(None, description="rank_deficient: the "
+                                                      "undeterminable directions, parameter "
+                                                      "name → coefficient.")
+    components: list[list[str]] | None = Field(None, description="disconnected_network: the "
+                                                                 "parts' point names.")
+    history: list[IterationStep] | None = Field(None, description="not_converged: the "
+                                                                  "iterations.")
+    token: str | None = Field(None, description="invalid_expression: the offending token.")
+    position: int | None = None
+    failed_check: str | None = None
+
+
 class CandidateError(BaseModel):
     code: str
     detail: str
     path: str | None = Field(description="JSON path of the offending field, if any.")
-    extra: dict[str, Any] | None = None
+    extra: ErrorMembers | None = None
 
 
 class CandidateResult(BaseModel):

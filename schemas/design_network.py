@@ -7,7 +7,7 @@ from __future__ import annotations
 import copy
 from typing import Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import BaseModel, Field, model_validator
 
 from .design import DesignSummary
 from .network import (
@@ -18,6 +18,7 @@ from .network import (
     Ellipsoid,
     Gauge,
     NetworkRequest,
+    ObservationIdentity,
     RelativeResult,
     Solver,
 )
@@ -62,12 +63,11 @@ class DesignNetworkPoint(BaseModel):
     covariance: list[list[Number]] = Field(description="d×d theoretical covariance.")
     ellipse: Ellipse | None = None
     ellipsoid: Ellipsoid | None = None
+    mean_position_error: Number | None = Field(None, description="Helmert's √(tr Σ) "
+                                               "(theoretical).")
 
 
-class DesignNetworkObservation(BaseModel):
-    model_config = ConfigDict(extra="allow")
-
-    type: str
+class DesignNetworkObservation(ObservationIdentity):
     planned: Number | list[Number] = Field(description="The observation at the approximate "
                                                        "coordinates (directions: azimuth, "
                                                        "orientation 0; angles in "

@@ -63,7 +63,7 @@ IMPLICIT_SNOOPING_EXAMPLE = {
 
 
 ExpressionCovariance = Covariance
-"""Deprecated name (until 0.3.0) of ``Covariance``, which took over ``per_variable``."""
+"""Deprecated name (until 0.4.0) of ``Covariance``, which took over ``per_variable``."""
 
 
 class ExpressionFitRequest(Renamed):

@@ -194,7 +194,8 @@ class GaugeCompareRequest(GaugeSpec):
 
 
 class GaugeDescription(BaseModel):
-    type: str | None = Field(description="The gauge_type, or null for freedoms / H.")
+    gauge_type: str | None = Field(description="The request's `gauge_type`, or null for "
+                                              "freedoms / H.")
     freedoms: list[str] = Field(description="Names of the columns of H.")
     k: int = Field(description="Number of gauge freedoms.")
     dimension: int | None = Field(description="Point dimension D (null for a bare H).")
@@ -239,8 +240,8 @@ class WorstFunction(BaseModel):
     coefficients: list[float] = Field(description="f (U, unit norm) of the gauge-invariant "
                                                   "function fᵀx with the largest variance "
                                                   "ratio (the eigenvector of λ_max).")
-    sigma: float = Field(description="√(fᵀCf).")
-    sigma_criterion: float = Field(description="√(fᵀQf).")
+    std: float = Field(description="√(fᵀCf).")
+    std_criterion: float = Field(description="√(fᵀQf).")
     multiplicity: int = Field(description="How many eigenvalues equal λ_max (to 1e-9): above "
                                           "1, any combination of their eigenvectors is as bad "
                                           "and `coefficients` is one of them.")

@@ -25,10 +25,11 @@ from .common import (
     schema_rules,
 )
 from .matching import LSM_COVARIANCE_DESCRIPTION, LsmCovarianceChoice, LsmResult
+from .result import Typed
 
 
-class _Response(BaseModel):
-    model_config = ConfigDict(extra="allow")
+class _Response(Typed):
+    """A matching tool's answer (its members declared)."""
 
 
 class ChiSquareTest(BaseModel):
@@ -36,7 +37,7 @@ class ChiSquareTest(BaseModel):
     critical value and the decision)."""
 
     statistic: float | None
-    dof: int
+    degrees_of_freedom: int
     distribution: str | None = None
     p_value: float | None
     alpha: float | None = None
@@ -131,6 +132,12 @@ class TripletCheckRequest(StrictModel):
         return self
 
 
+class LsmInputs(Typed):
+    transformations: list[int] = Field(description="The transformations given as `lsm`.")
+    covariance: str = Field(description="The LSM covariance used (`lsm_covariance`).")
+    mapping: str
+
+
 class TripletCheckResponse(_Response):
     """The misclosure with its covariance and the χ² closure test."""
 
@@ -143,11 +150,14 @@ class TripletCheckResponse(_Response):
                                                        "σ_ck = 0).")
     composed: dict[str, list[list[float]]] = Field(description="The composed transformation: "
                                                    "geometric 3×3 (and radiometric 2×2).")
-    test: ChiSquareTest = Field(description="X = cᵀ Σ_cc⁻¹ c ~ χ²(dof) (26.27); accepted "
-                                            "when X ≤ the critical value at alpha.")
+    test: ChiSquareTest = Field(description="X = cᵀ Σ_cc⁻¹ c ~ χ²(degrees_of_freedom) "
+                                            "(26.27); accepted when X ≤ the critical value "
+                                            "at alpha.")
     jacobian: list[list[float]]
     representation: str
     warnings: list[str]
+    lsm_inputs: LsmInputs | None = Field(None, description="With `lsm` transformations: which "
+                                         "they were and how they were converted.")
 
 
 # -- local affinity of a homography (ch. 31) ----------------------------------------------------
@@ -283,6 +293,17 @@ class SurfaceSlopeResponse(_Response):
     jacobian: list[list[float]] | None = None
     consistency_test: ChiSquareTest | None = None
     representation: str
+    affinity_left_to_right: list[float] | None = Field(None, description="Rectified: the "
+                                                       "affinity as x'' = a0 + a1 x' + a2 y' "
+                                                       "(inverted when given right to left).")
+    point: list[float] | None = Field(None, description="General: the triangulated "
+                                                        "[X, Y, Z] (camera 1).")
+    ray_angle: float | None = Field(None, description="General: the angle between the ray "
+                                                      "of camera 2 and the direction to the "
+                                                      "point (radians).")
+    residual: list[float] | None = Field(None, description="General: the affinity's "
+                                                           "inconsistency with the pose, "
+                                                           "column-wise 2×2.")
 
 
 # -- noise suppression (ch. 32) -----------------------------------------------------------------
@@ -328,10 +349,15 @@ class NoiseSuppressionResponse(_Response):
     approximation: NoiseApproximation | None = None
     sigma_n: float | None = Field(None, description="σ_n of the request (given there).")
     sigma_noise: float | None = Field(None, deprecated=True,
-                                      description="Deprecated name of `sigma_n` (until 0.3.0).")
+                                      description="Deprecated name of `sigma_n` (until 0.4.0).")
     sigma_filtered: float | None = None
     kernel_1d: list[list[float]] | None = Field(None, description="The 1D kernel factor(s) "
                                                                   "(up to 1001 taps).")
+    kernel_shape: list[int] | None = Field(None, description="An explicit kernel: its shape.")
+    closed_form_c2_1d: float | None = Field(None, description="Binomial: the closed form "
+                                            "of c² of the 1D kernel.")
+    radius: int | None = Field(None, description="Gaussian filters: the truncation radius "
+                                                 "(pixels).")
     representation: str
 
 

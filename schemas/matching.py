@@ -23,7 +23,7 @@ from .common import (
     at_most_one,
     schema_rules,
 )
-from .result import StatisticalTest, Summary, Typed
+from .result import Estimate, ParameterCovariance, StatisticalTest, Summary, Typed
 
 
 class PngPatch(StrictModel):
@@ -172,10 +172,9 @@ class PrecisionRequest(Renamed):
     whole_patch: bool = Field(False, description="Use every pixel of the patch instead.")
 
 
-class Covariances(BaseModel):
-    theoretical: list[list[float]] = Field(description="From the stated (or estimated) noise,"
-                                                       " σ0² = 1.")
-    empirical: list[list[float]] = Field(description="theoretical × σ̂0².")
+Covariances = ParameterCovariance
+"""The theoretical (from the stated or estimated noise, σ0² = 1) and empirical (× σ̂0²)
+covariance: the one pair of every answer (docs/api-conventions.md)."""
 
 
 class CompetingSolution(Typed):
@@ -207,7 +206,7 @@ class NoiseEstimate(Typed):
     """The grey-value noise σ_n of one patch: given, estimated from the patch, or estimated
     from the residuals of the match."""
 
-    sigma: float
+    sigma_n: float
     estimated: bool
     method: str
     start: float | None = Field(None, description="Estimated from the patch: the iteration's "
@@ -266,7 +265,8 @@ class LsmStep(Typed):
 
     iteration: int
     level: float = Field(description="Pyramid level (0: full resolution).")
-    step: str
+    step_kind: str = Field(description="`gauss_newton`, or `estimating_equation` when the "
+                                       "Gauss–Newton step failed its checks.")
     values: list[float | None]
     omega: float | None
     variance_factor: float | None
@@ -276,11 +276,10 @@ class LsmStep(Typed):
     overlap_frozen: bool
 
 
-class HalfTransformation(Typed):
+class HalfTransformation(Estimate):
+    """The half transformation of symmetric matching, an `Estimate` with its `description`."""
+
     description: str
-    parameter_names: list[str]
-    values: list[float]
-    covariance: Covariances
 
 
 class PrecisionClosedForm(Typed):
@@ -295,8 +294,6 @@ class PrecisionClosedForm(Typed):
 
 
 class Ambiguity(BaseModel):
-    model_config = ConfigDict(extra="allow")
-
     value: float | None = Field(description="σ̂0²(second-best position) / σ̂0²(match): how "
                                             "much worse the best other position within the "
                                             "search window fits; null when none competes.")
@@ -319,14 +316,32 @@ class MatchSummary(Summary):
     test rejects, more pixels fail their outlier test than chance explains, or the match is
     ambiguous."""
 
-    model_config = ConfigDict(extra="allow")
-
     ambiguity: Ambiguity | None = None
 
 
-class LsmResponse(BaseModel):
-    model_config = ConfigDict(extra="allow")
+class LsmStart(Typed):
+    """Where the iteration started: the approximation, and what the NCC scan decided."""
 
+    approximate_t: list[float]
+    ncc_search: bool = Field(description="The NCC scan's best position replaced the "
+                                         "approximation.")
+    ncc_best: float | None = None
+    ncc_best_at: list[float] | None = None
+    ncc_at_approximation: float | None = None
+    coarse_to_fine: bool | None = None
+
+
+class LsmResiduals(Typed):
+    """The residuals of the match in brief (pixel [row, col] of the largest)."""
+
+    rms_whitened: float
+    max_abs_normalised: float
+    at: list[int]
+    min_redundancy_number: float
+    mean_redundancy_number: float
+
+
+class LsmResponse(BaseModel):
     summary: MatchSummary
     verdict: str = Field(description="= summary.verdict: ok, weak, suspect.")
 
@@ -343,12 +358,18 @@ class LsmResponse(BaseModel):
     stopping: LsmStopping
     history: list[LsmStep]
     half: HalfTransformation | None = None
+    residuals: LsmResiduals
+    start: LsmStart
+    mode: Literal["asymmetric", "symmetric"]
+    model: Literal["shift", "shift_scale", "affine"] = Field(description="The parameter set "
+                                                                          "matched (the "
+                                                                          "request's `model`).")
+    interpolation: Literal["bilinear", "bicubic"]
+    interpolation_aware: bool
     convention: str
 
 
 class PrecisionResponse(BaseModel):
-    model_config = ConfigDict(extra="allow")
-
     parameter_names: list[str]
     std: list[float]
     covariance: list[list[float]]
@@ -356,6 +377,8 @@ class PrecisionResponse(BaseModel):
     second_patch_noise: float
     noise: NoiseEstimate
     closed_form: PrecisionClosedForm
+    n_pixels: int
+    gradient_std: float
     convention: str
 
 
@@ -477,8 +500,6 @@ class MatchedPoint(Typed):
 
 
 class MatchPointsResponse(BaseModel):
-    model_config = ConfigDict(extra="allow")
-
     points: list[MatchedPoint] = Field(
         description="One entry per keypoint, in order: `x2, y2` (the keypoint's image in "
                     "image 2, OpenCV pixel coordinates) with its 2×2 `covariance` and `std`, "

@@ -533,10 +533,24 @@ class Gauge(BaseModel):
     datum_points: list[str]
 
 
-class ObservationResult(BaseModel):
-    model_config = ConfigDict(extra="allow")
+class ObservationIdentity(BaseModel):
+    """Which observation a row of the answer is: its type and point names as in the request
+    (`points` for a coordinates observation of several points; a direction's `set` is its
+    station when the request names none)."""
+
+    model_config = ConfigDict(validate_by_name=True, validate_by_alias=True,
+                              serialize_by_alias=True)
 
     type: str
+    from_: str | None = Field(None, alias="from")
+    to: str | None = None
+    station: str | None = None
+    set: str | None = None
+    point: str | None = None
+    points: list[str] | None = None
+
+
+class ObservationResult(ObservationIdentity):
     observed: Number | list[Number]
     fitted: Number | list[Number] = Field(description="f(x̂). With data snooping, for a "
                                                       "removed observation: its value "
@@ -596,8 +610,6 @@ class MeanPositionError(BaseModel):
 class NetworkSummary(Summary):
     """The summary of every estimation endpoint, and what surveyors read."""
 
-    model_config = ConfigDict(extra="allow")
-
     m0_by_type: dict[str, M0ByType] = Field(default_factory=dict, description="Per "
                                             "observation type (`correlated` for an entry "
                                             "of mixed types).")
@@ -621,8 +633,6 @@ class NetworkResponse(BaseModel):
     """Coordinates with both covariances and ellipses, orientations, the gauge and, per
     observation, the full self-diagnosis (Förstner ch. 6). Angles and angular residuals in
     `angle_unit`."""
-
-    model_config = ConfigDict(extra="allow")
 
     dimension: int
     angle_unit: AngleUnit

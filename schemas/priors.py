@@ -14,7 +14,7 @@ from .common import (
 )
 
 PriorCovariance = Covariance
-"""Deprecated name (until 0.3.0) of ``Covariance``; a prior takes sigma, sigmas or matrix."""
+"""Deprecated name (until 0.4.0) of ``Covariance``; a prior takes sigma, sigmas or matrix."""
 
 
 class Priors(StrictModel):

@@ -33,9 +33,7 @@ class MotionValue(Typed):
 
 
 class PropagationResponse(BaseModel):
-    """Value with covariance; every endpoint adds its own fields (documented per endpoint)."""
-
-    model_config = ConfigDict(extra="allow")
+    """Value with covariance; each endpoint answers a subclass with its own fields."""
 
     value: float | list[float] | list[list[float]] | MotionValue = Field(
         description="The result (number, vector, matrix or, for motions, an object with "
@@ -51,8 +49,151 @@ class PropagationResponse(BaseModel):
                                             "model, units.")
 
 
+class MotionAlternative(Typed):
+    representation_name: str
+    covariance: list[list[float]]
+    representation: str
+
+
+class MotionResponse(PropagationResponse):
+    value: MotionValue
+    operation: Literal["compose", "invert", "relative", "convert"]
+    representation_name: MotionRepresentation = Field(description="The representation of "
+                                                                  "`covariance`.")
+    alternative: MotionAlternative = Field(description="The same covariance in the other "
+                                                       "representation.")
+
+
+class SmallRotation(Typed):
+    covariance: list[list[float]]
+    std: list[float]
+    representation: str
+
+
+class RotationJacobians(Typed):
+    input_to_left_small_rotation: list[list[float]]
+    left_small_rotation_to_target: list[list[float]]
+
+
+class GimbalLock(Typed):
+    """The gimbal-lock measure of Euler angles (Förstner's lecture notes, (35.31))."""
+
+    sequence: str
+    frame: str
+    middle_angle: float
+    det_jacobian: float
+    reciprocal_condition: float
+    condition_number: float | None
+    near_gimbal_lock: bool
+    description: str
+
+
+class GimbalLocks(Typed):
+    source: GimbalLock | None = None
+    target: GimbalLock | None = None
+
+
+class CayleySingularity(Typed):
+    cos_half_angle: float
+    description: str
+
+
+class RotationResponse(PropagationResponse):
+    value: list[float] | list[list[float]]
+    rotation_angle: float
+    left_small_rotation: SmallRotation
+    jacobians: RotationJacobians
+    gimbal_lock: GimbalLocks | None = Field(None, description="Euler angles only.")
+    cayley_singularity: CayleySingularity | None = Field(None, description="Cayley "
+                                                                           "vectors only.")
+
+
+class SecondOrder(Typed):
+    mean: float
+    bias: float
+    variance: float
+    std: float
+
+
+class AreaResponse(PropagationResponse):
+    """A polygon's area (with `area`, `perimeter`, `second_order`) or a closed surface's
+    volume (with `volume`, `surface_area`, `closed`, `vertices_used`)."""
+
+    value: float
+    orientation: str
+    area: float | None = None
+    perimeter: float | None = None
+    second_order: SecondOrder | None = None
+    volume: float | None = None
+    surface_area: float | None = None
+    closed: bool | None = None
+    vertices_used: int | None = None
+    approximations: dict[str, float | str] | None = Field(
+        None, description="Isotropic σ only: σ of the closed-form approximations by equation "
+                          "number, and their `description`.")
+
+
+class CrossRatio(Typed):
+    re: float
+    im: float
+
+
+class CircularityTest(Typed):
+    statistic: float
+    distribution: str
+    p_value: float
+    alpha: float
+    critical_value: float
+    rejected: bool
+    decision: str
+
+
+class CircularityResponse(PropagationResponse):
+    value: float
+    cross_ratio: CrossRatio
+    test: CircularityTest
+    collinear: bool
+    collinearity: float
+    note: str
+
+
+class MatrixInverseResponse(PropagationResponse):
+    value: list[list[float]]
+    vec_order: Literal["row_major", "column_major"]
+    condition_number: float | None
+    std_matrix: list[list[float]]
+    note: str
+    smallest_singular_value: float
+
+
+class FirstOrder(Typed):
+    covariance: list[list[float]]
+    std: list[float]
+    mean: list[float] | None = None
+
+
+class Linearization(Typed):
+    relative_bias: list[float | None]
+    relative_variance_term: list[float | None]
+    adequate: bool
+    description: str
+
+
+class ExpressionPropagationResponse(PropagationResponse):
+    value: list[float]
+    order: Literal[1, 2]
+    names: list[str]
+    mean: list[float]
+    first_order: FirstOrder
+    bias: list[float] | None = Field(None, description="Second order only: ½ tr(HᵢΣ).")
+    hessians: list[list[list[float]]] | None = None
+    hessian_method: str | None = None
+    hessian_steps: list[float] | None = None
+    linearization: Linearization | None = None
+
+
 VertexCovariance = PointCovariance
-"""Deprecated name (until 0.3.0) of ``PointCovariance``, which took over ``matrix``."""
+"""Deprecated name (until 0.4.0) of ``PointCovariance``, which took over ``matrix``."""
 
 
 # -- motions ------------------------------------------------------------------------------------

@@ -23,7 +23,7 @@ class Parameters(BaseModel):
 
 class Typed(BaseModel):
     """A response class that replaced a plain object (0.2.0): its members can still be read
-    as items (``block["value"]``), deprecated until 0.3.0; read attributes instead."""
+    as items (``block["value"]``), deprecated until 0.4.0; read attributes instead."""
 
     def __getitem__(self, key: str) -> Any:
         extra = self.__pydantic_extra__ or {}
@@ -59,8 +59,8 @@ ColumnValue = JsonScalar | list[JsonScalar] | list[list[JsonScalar]]
 class IterationStep(Typed):
     """One iteration of the estimation; which fields are given depends on the method
     (`convergence.method`): Levenberg–Marquardt `damping` and `accepted`; Gauss–Helmert
-    `max_observation_change_over_sigma`, `step_length` and `step` (its kind); networks `step`
-    (the step length taken) and `refactorised`."""
+    `max_observation_change_over_sigma`, `step_length` and `step_kind`; networks
+    `step_length` and `refactorised`."""
 
     iteration: int
     omega: Number = Field(None, description="vᵀWv after the iteration.")
@@ -70,10 +70,11 @@ class IterationStep(Typed):
     max_observation_change_over_sigma: Number = Field(
         None, description="Gauss–Helmert: largest change of a fitted observation in units of "
                           "its standard deviation.")
-    step_length: Number = Field(None, description="Gauss–Helmert: the line-search factor.")
-    step: str | float | None = Field(None, description="Gauss–Helmert: the kind of step "
-                                                       "(e.g. `gauss-newton`); networks: the "
-                                                       "step length taken (0: rejected).")
+    step_length: Number = Field(None, description="The fraction of the computed step taken "
+                                                  "(Gauss–Helmert: the line-search factor; "
+                                                  "networks: 0 when the step was rejected).")
+    step_kind: str | None = Field(None, description="Gauss–Helmert: the kind of step (e.g. "
+                                                    "`gauss-newton`).")
     refactorised: bool | None = Field(None, description="Networks: the normal matrix was "
                                                         "factorised afresh.")
 
@@ -88,9 +89,26 @@ class VarianceComponentsStep(Typed):
 
 
 class ParameterCovariance(BaseModel):
-    theoretical: list[list[Number]] = Field(description="Σ_x̂x̂ = N⁻¹ (σ0² = 1), U×U.")
-    empirical: list[list[Number]] | None = Field(description="σ̂0² N⁻¹; null when the "
-                                                             "redundancy is 0.")
+    """The theoretical and the empirical covariance of an estimate (of the parameters:
+    Σ_x̂x̂ = N⁻¹, U×U)."""
+
+    theoretical: list[list[Number]] = Field(description="σ0² = 1 (the stated precision "
+                                                        "taken as right), e.g. N⁻¹.")
+    empirical: list[list[Number]] | None = Field(description="× σ̂0² (e.g. σ̂0² N⁻¹); null "
+                                                             "when the redundancy is 0.")
+
+
+class Estimate(Typed):
+    """A value with its standard deviations and covariance (docs/api-conventions.md): its
+    components' `names`, `values`, the theoretical (σ0² = 1) `std` and the empirical
+    (× σ̂0²) `std_empirical`, and both covariances, in the order of `names`."""
+
+    names: list[str]
+    values: list[Number]
+    std: list[Number] = Field(description="Theoretical standard deviations (σ0² = 1).")
+    std_empirical: list[Number] | None = Field(description="Scaled by the estimate's σ̂0²; "
+                                                           "null when its redundancy is 0.")
+    covariance: ParameterCovariance
 
 
 class StatisticalTest(BaseModel):
@@ -263,6 +281,8 @@ class RecordColumns(BaseModel):
     `schemas.result.expand_records` (and `schemas.network.network_rows`) restore the rows."""
 
     model_config = ConfigDict(extra="allow")
+    __pydantic_extra__: dict[str, list[ColumnValue] | RecordColumns] = Field(init=False)
+    """Every other member is a field of the rows: its array, or a nested columns object."""
 
     count: int = Field(description="Number of rows.")
     equal: dict[str, ColumnValue] = Field(default_factory=dict, description="Fields whose "
@@ -629,14 +649,8 @@ class VarianceComponentsReport(BaseModel):
     messages: list[str]
 
 
-class PriorEstimate(BaseModel):
-    """The prior's parameters in one estimate (in the order of `priors.parameters`)."""
-
-    values: list[Number]
-    std: list[Number] = Field(description="Theoretical standard deviations (σ0² = 1).")
-    std_empirical: list[Number] | None = Field(description="Scaled by that estimate's σ̂0²; "
-                                                           "null when its redundancy is 0.")
-    covariance: ParameterCovariance
+PriorEstimate = Estimate
+"""The prior's parameters in one estimate (`names` = `priors.parameters`)."""
 
 
 class PriorValues(BaseModel):

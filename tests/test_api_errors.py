@@ -366,7 +366,8 @@ def test_engine_error_extras_are_json_safe() -> None:
 
     c = TestClient(app)
     doc = problem(c.get("/not-converged"), 422, "not_converged")
-    assert doc["history"] == [{"iteration": 1, "omega": None, "step": None, "x": [1.0, None]}]
+    assert doc["history"] == [{"iteration": 1, "omega": None, "step_length": None,
+                              "x": [1.0, None]}]
     assert first_error(doc)["path"] == "parameters"
     doc = problem(c.get("/bad-token"), 422, "invalid_expression")
     assert doc["token"] == "open"

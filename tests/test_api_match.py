@@ -66,7 +66,9 @@ def test_json_and_png_give_the_same_answer_and_the_engine_s():
     np.testing.assert_allclose(np.array(a["covariance"]["empirical"]),
                                vf["estimate"] * np.array(a["covariance"]["theoretical"]),
                                rtol=1e-12)
-    assert a["half"]["parameter_names"] == a["parameter_names"]
+    assert a["half"]["names"] == a["parameter_names"]
+    np.testing.assert_allclose(a["half"]["std"], np.sqrt(np.diag(
+        a["half"]["covariance"]["theoretical"])), rtol=1e-12)
 
 
 def test_asymmetric_keypoints_and_shift_only():

@@ -62,7 +62,7 @@ def test_answers_carry_the_seed_vectors():
     # Σ_cc = Σ1 + Σ2 + Σ3 + 2 Cov(1, 2)
     np.testing.assert_allclose(doc["covariance"], [[0.0015, 0.0001], [0.0001, 0.002]],
                                atol=1e-15)
-    assert doc["test"]["dof"] == 2 and doc["test"]["accepted"]
+    assert doc["test"]["degrees_of_freedom"] == 2 and doc["test"]["accepted"]
 
 
 def _problem(path, body, code, loc):
@@ -115,7 +115,7 @@ def test_bad_input_names_the_field():
 def test_client_methods():
     with Client() as c:
         r = c.match_triplet_check(m.TRIPLET_EXAMPLE)
-        assert isinstance(r, m.TripletCheckResponse) and r.test.dof == 6
+        assert isinstance(r, m.TripletCheckResponse) and r.test.degrees_of_freedom == 6
         assert isinstance(c.match_local_affinity(m.LOCAL_AFFINITY_EXAMPLE),
                           m.LocalAffinityResponse)
         assert isinstance(c.match_surface_slope(m.SLOPE_GENERAL_EXAMPLE), m.SurfaceSlopeResponse)

@@ -37,7 +37,7 @@ def test_general_example_recovers_the_scene_within_its_covariance():
     ex = doc["extras"]
     assert ex["accepted_model"] == "general" and ex["baseline"]["determinable"]
     assert not ex["zero_baseline_test"]["accepted"]
-    assert ex["zero_baseline_test"]["dof"] == 6 * 4 - 3
+    assert ex["zero_baseline_test"]["degrees_of_freedom"] == 6 * 4 - 3
     assert doc["variance_factor"]["redundancy"] == 3 * 4 - 5
     assert [len(g["indices"]) for g in doc["diagnostics"]] == [3, 3, 3, 3]
     assert sum(g["redundancy"] for g in doc["diagnostics"]) == pytest.approx(7, abs=1e-8)

@@ -31,8 +31,34 @@ SYNONYMS = {
     "pvalue": "p_value", "p": "p_value", "significance": "alpha",
     "max_iter": "max_iterations", "maxiter": "max_iterations", "iterations_max":
     "max_iterations", "tol": "tolerance", "seed_value": "seed",
+    # degrees of freedom of a test distribution; the redundancy of an adjustment (or of a
+    # part of it) is `redundancy`, an observation group's share `redundancy` in its row
+    # (docs/api-conventions.md)
+    "dof": "degrees_of_freedom", "df": "degrees_of_freedom",
+    # the parameter set of a match is its model (as in the request)
+    "parameter_set": "model",
+    # an iteration's step: its length (fraction of the computed step) or its kind
+    "step": "step_length or step_kind", "line_search": "step_length",
+    # the gauge's type as the request names it
+    "gauge_kind": "gauge_type",
 }
 """A deprecated or foreign name → the API's one name for the concept."""
+
+RESPONSE_SYNONYMS = {
+    "sigma": "std (or sigma_n for image noise)",
+    "sigma_criterion": "std_criterion",
+    "type": "`kind` for a tag choosing a form, `gauge_type` for the gauge's type; `type` is "
+            "a network observation's",
+}
+"""Names answers do not use (requests may: `sigma` is a covariance form and a filter's σ)."""
+
+TYPE_TAGS = {
+    "ObservationResult": "a network observation's type (GNU Gama's names), as requested",
+    "DesignNetworkObservation": "a planned network observation's type, as requested",
+    "IgnoredObservation": "the dropped network observation's type",
+    "Problem": "RFC 9457: the URI of the problem type",
+}
+"""The answers' properties named `type`: network observation types and RFC 9457's."""
 
 CHOICE_TAGS = {
     ("GaugeCriterion", "kind"): "the form of the criterion matrix (a tag of its fields), "
@@ -54,17 +80,13 @@ COVARIANCE_FORMS = {"sigma", "sigmas", "matrix", "blocks", "per_variable"}
 COVARIANCE_PARTS = {"VariableSigma": "an entry of `Covariance.per_variable`"}
 
 OPEN_RESPONSE_FIELDS = {
-    ("BatchItemResult", "result"): "the answer of the item's endpoint, which has its own "
-                                   "response class (the item's `path`)",
-    ("CandidateError", "extra"): "the extension members of the candidate's engine error, as "
-                                 "in a problem document (RFC 9457: open by design)",
     **{(schema, "extras"): "model-specific additions; issue 16 item 4 replaces them by typed "
                            "geometry blocks (until then open, and listed here so that no other "
                            "field joins them)"
        for schema in ("BasisResponse", "CatalogResponse", "DesignResponse",
                       "EstimationResponse")},
 }
-"""Response fields that hold another endpoint's document (typed there)."""
+"""Response fields without a type (the list may only shrink)."""
 
 
 def _refs(node: Any, found: set[str]) -> set[str]:
@@ -129,6 +151,15 @@ def test_no_synonym_of_a_canonical_name() -> None:
     found = [f"{schema}.{name}: say `{SYNONYMS[name]}`" for schema, name, _ in _properties()
              if name in SYNONYMS]
     assert not found, found
+
+
+def test_no_synonym_in_an_answer() -> None:
+    found = [f"{schema}.{name}: say `{RESPONSE_SYNONYMS[name]}`"
+             for schema, name, _ in _properties(RESPONSES)
+             if name in RESPONSE_SYNONYMS and (name != "type" or schema not in TYPE_TAGS)]
+    assert not found, found
+    # the tags named `type` are still there (else drop them from the list)
+    assert all("type" in COMPONENTS[s]["properties"] for s in TYPE_TAGS)
 
 
 def test_the_model_choice_is_called_model() -> None:
@@ -198,16 +229,11 @@ def test_every_response_field_is_typed() -> None:
         assert not _typed(COMPONENTS[schema]["properties"][name]), (schema, name)
 
 
-OPEN_RESPONSE_CLASSES = {
-    "AffinityDecomposition", "AffinityWindow", "Ambiguity", "DesignNetworkObservation",
-    "LocalAffinityPoint", "LocalAffinityResponse", "LsmResponse", "MatchPointsResponse",
-    "MatchSummary", "MonteCarloResponse", "NetworkResponse", "NetworkSummary",
-    "NoiseSuppressionResponse", "ObservationResult", "PrecisionResponse", "Problem",
-    "PropagationResponse", "RecordColumns", "SurfaceSlopeResponse", "TripletCheckResponse",
-}
-"""Response classes that answer more members than they declare (``extra="allow"``: e.g. the
-fields each propagation adds; `Problem`'s RFC 9457 extension members). The list may only
-shrink: a new response class declares its fields."""
+OPEN_RESPONSE_CLASSES = {"Problem"}
+"""Response classes that answer more members than they declare (``extra="allow"``): only the
+RFC 9457 problem document, whose extension members depend on its `code` (open by design).
+A columns object (`RecordColumns`) answers one member per field of its rows, typed by its
+`additionalProperties`."""
 
 
 def test_no_new_open_response_class() -> None:
@@ -401,3 +427,148 @@ def test_a_deprecated_name_does_not_leak_into_the_next_request() -> None:
     Transform2DRequest.model_validate({**body, "kind": "rigid"})
     r = TestClient(app).post("/v1/fit/transform2d", json={**body, "model": "warp"})
     assert r.status_code == 422 and r.json()["errors"][0]["loc"][0] == "model", r.json()
+
+
+def _resolve(node: dict[str, Any]) -> dict[str, Any]:
+    while "$ref" in node:
+        node = COMPONENTS[node["$ref"].rsplit("/", 1)[-1]]
+    return node
+
+
+def _misfit(value: Any, node: dict[str, Any]) -> int:
+    """How badly ``value`` fits ``node`` at its top level (to pick an `anyOf` alternative)."""
+    node = _resolve(node)
+    options = node.get("anyOf") or node.get("oneOf")
+    if options:
+        return min(_misfit(value, o) for o in options)
+    kind = node.get("type")
+    if isinstance(value, dict):
+        return 0 if kind in (None, "object") and all(k in (node.get("properties") or value)
+                                                     for k in value) else 1
+    if isinstance(value, list):
+        return 0 if kind in (None, "array") else 1
+    return 0 if value is None or kind != "null" else 1
+
+
+def _undeclared(value: Any, node: dict[str, Any], where: str, found: list[str]) -> None:
+    """Members of ``value`` that its schema ``node`` does not declare (recursively)."""
+    name = node.get("$ref", "").rsplit("/", 1)[-1]
+    node = _resolve(node)
+    options = node.get("anyOf") or node.get("oneOf")
+    if options:
+        return _undeclared(value, min(options, key=lambda o: _misfit(value, o)), where, found)
+    if name in UNDECLARED_BY_DESIGN:
+        return None
+    if isinstance(value, dict):
+        props = node.get("properties") or {}
+        extra = node.get("additionalProperties")
+        for key, member in value.items():
+            if key in props:
+                _undeclared(member, props[key], f"{where}.{key}", found)
+            elif isinstance(extra, dict):
+                _undeclared(member, extra, f"{where}.{key}", found)
+            elif props:
+                found.append(f"{where}.{key} ({name or node.get('title')})")
+    elif isinstance(value, list) and isinstance(node.get("items"), dict):
+        for i, member in enumerate(value):
+            _undeclared(member, node["items"], f"{where}[{i}]", found)
+    return None
+
+
+UNDECLARED_BY_DESIGN = {
+    "Problem": "RFC 9457 extension members (open by design)",
+    "GeometryBlock": "issue 16 item 4 (typed geometry blocks) declares its members",
+}
+"""Schemas whose answers may carry members they do not name."""
+
+
+def test_every_stored_answer_has_only_declared_members() -> None:
+    """The stored answer to every request example (schemas/examples) carries only members
+    its response class declares (a generated client would drop the others)."""
+    from schemas import examples as stored
+
+    found: list[str] = []
+    checked = 0
+    for path, by_name in stored.load().items():
+        schema = DOC["paths"][path]["post"]["responses"]["200"]["content"][
+            "application/json"]["schema"]
+        for name, example in by_name.items():
+            _undeclared(example["value"], schema, f"{path}:{name}", found)
+            checked += 1
+    assert checked > 80
+    assert not found, "\n".join(found[:40])
+
+
+def test_the_member_check_catches_an_undeclared_member() -> None:
+    found: list[str] = []
+    _undeclared({"value": 1.0, "surplus": 2}, {"$ref": "#/components/schemas/Quantity"},
+                "x", found)
+    assert found == ["x.surplus (Quantity)"]
+
+
+def test_a_batch_item_answers_the_response_class_of_its_path() -> None:
+    """`BatchItemResult.result` lists the response classes of every JSON POST endpoint (the
+    paths an item may name), no more."""
+    answers = set()
+    for path, ops in DOC["paths"].items():
+        op = ops.get("post")
+        content = (op or {}).get("responses", {}).get("200", {}).get("content", {})
+        ref = content.get("application/json", {}).get("schema", {}).get("$ref")
+        if ref and path != "/v1/batch":
+            answers.add(ref.rsplit("/", 1)[-1])
+    listed = {o["$ref"].rsplit("/", 1)[-1] for o in _alternatives(
+        COMPONENTS["BatchItemResult"]["properties"]["result"])}
+    assert listed == answers, sorted(listed ^ answers)
+
+
+ONE_ESTIMATE = "Estimate"
+"""The one class of a value with its std and covariance (docs/api-conventions.md)."""
+
+PROPAGATED = ("propagated or given, with no variance factor: one covariance (`covariance`, "
+              "`std`), no empirical members")
+DIFFERENT_VALUE_SHAPES = {
+    "Parameters": "an estimation answer's `parameters`: the members of an `Estimate` whose "
+                  "`covariance` is answered beside it (`EstimationResponse.covariance`, the "
+                  "same `ParameterCovariance`), so that the table reads without the U×U "
+                  "matrices",
+    "DesignParameters": "a design: nothing is observed, so there is no σ̂0 and no empirical "
+                        "member (`covariance.theoretical` only)",
+    "DesignNetworkPoint": "a network design: theoretical only (nothing observed)",
+    "PrecisionResponse": "the precision potential of a patch (a design): theoretical only",
+    "PointResult": "a network point as GNU Gama lists it: d coordinates with a d×d "
+                   "`covariance` and `covariance_empirical` beside (one array per member in "
+                   "the columns layout)",
+    "OrientationResult": "one scalar unknown per direction set: `value`, `std`, "
+                         "`std_empirical` (its covariances with the points are not answered)",
+    "Quantity": "one component of a geometry block; the block holds the joint covariance",
+    "LsmResponse": "also the input `lsm` of relative pose and the triplet check "
+                   "(`parameter_names`, `values`, `covariance` as `LsmResult` reads them)",
+    "MatchedPoint": "a keypoint's image `x2`, `y2` beside the keypoint `x`, `y`: `std` and "
+                    "`covariance` are those of (x2, y2)",
+    **{name: PROPAGATED for name in (
+        "AreaResponse", "CircularityResponse", "ExpressionPropagationResponse",
+        "MatrixInverseResponse", "MotionResponse", "RotationResponse", "FirstOrder",
+        "SmallRotation", "STransformResponse", "TripletCheckResponse",
+        "SurfaceSlopeResponse", "PriorValues")},
+}
+"""Answers of a value with its std (and covariance) that are not an `Estimate`, and why."""
+
+
+def test_a_value_with_std_and_covariance_is_an_estimate() -> None:
+    """A response class with `std` beside a `value(s)` or a `covariance` is an `Estimate`
+    (or extends it), or is listed with the reason it differs."""
+    members = set(COMPONENTS[ONE_ESTIMATE]["properties"])
+    assert members == {"names", "values", "std", "std_empirical", "covariance"}
+    shapes = {}
+    for schema in RESPONSES:
+        props = set(COMPONENTS[schema].get("properties") or {})
+        if "std" in props and props & {"covariance", "value", "values"}:
+            shapes[schema] = members <= props
+    unexplained = sorted(s for s, one in shapes.items()
+                         if not one and s not in DIFFERENT_VALUE_SHAPES)
+    assert not unexplained, unexplained
+    # the listed ones are still there and still differ (else drop them from the list)
+    assert all(shapes.get(s) is False for s in DIFFERENT_VALUE_SHAPES), [
+        s for s in DIFFERENT_VALUE_SHAPES if shapes.get(s) is not False]
+    # the Estimate is answered (prior estimates, the half transformation of LSM)
+    assert {s for s, one in shapes.items() if one} >= {"Estimate", "HalfTransformation"}

@@ -312,7 +312,7 @@ def test_api_basis():
     assert mono["correct_digits"] >= 8 and mono["evaluation_digits_lost"] > 14
     assert len(mono["error_bound"]) == 7 and "correct significant digits" in mono["note"]
     assert doc["geometry"]["coefficients"]["raw_power_condition_number"] > 1e15
-    assert doc["prediction"]["new_observation"]["sigma"] == 0.01
+    assert doc["prediction"]["new_observation"]["observation_std"] == 0.01
     assert len(doc["diagnostics"]) == 11
     assert "prediction" in doc["representation"]
     assert "prediction" not in doc.get("extras", {})

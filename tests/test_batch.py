@@ -345,7 +345,12 @@ def test_client_batch_method():
                                                          ("arc", 200, True),
                                                          ("too-few", 422, False)]
     assert r.items[2].error.code == "not_enough_observations"
-    assert r.items[0].result["parameters"]["names"] == ["intercept", "slope"]
+    # each answer is the response class of its item's path
+    from schemas.catalog import CatalogResponse
+    from schemas.result import EstimationResponse
+    assert type(r.items[0].result) is EstimationResponse
+    assert type(r.items[1].result) is CatalogResponse and r.items[2].result is None
+    assert r.items[0].result.parameters.names == ["intercept", "slope"]
 
 
 def test_sigterm_to_the_server_stops_its_batch_workers():

@@ -149,7 +149,7 @@ def test_general_jacobian_covariance_and_consistency_by_monte_carlo():
                   bias_test(P, r["plane"], C)):
         assert check.accepted, str(check)
     X = np.array([o["consistency_test"]["statistic"] for o in out])
-    assert all(o["consistency_test"]["dof"] == 2 for o in out)
+    assert all(o["consistency_test"]["degrees_of_freedom"] == 2 for o in out)
     assert uniformity_test(stats.chi2.sf(X, 2)).accepted
 
 

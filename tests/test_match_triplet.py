@@ -206,7 +206,7 @@ def test_rank_deficient_misclosure_uses_fewer_degrees_of_freedom():
     th = consistent_triplet(rng, 8, "first_to_second", "cyclic")
     r = triplet_check(triplet_input(list(th), blocks, "affine_radiometric"),
                       "affine_radiometric", maps="first_to_second", chain="cyclic")
-    assert r["test"]["dof"] == 6
+    assert r["test"]["degrees_of_freedom"] == 6
     assert "rank 6" in r["warnings"][0]
     assert np.isnan(r["normalised"][6])
 

@@ -309,7 +309,8 @@ def test_lsm_triplet_closes_for_consistent_data(scene):
                 R[0, 1]]
     for model, d in (("affine", 6), ("affine_radiometric", 8)):
         doc = _triplet(item, model)
-        assert doc["test"]["dof"] == d and doc["test"]["accepted"], (model, doc["test"])
+        test = doc["test"]
+        assert test["degrees_of_freedom"] == d and test["accepted"], (model, test)
         assert doc["lsm_inputs"]["transformations"] == [0, 1, 2]
         assert np.allclose(doc["misclosure"], expected[:d], rtol=0, atol=1e-9)
     assert np.max(np.abs(doc["normalised"])) < 3

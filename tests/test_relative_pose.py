@@ -301,7 +301,7 @@ def test_zero_baseline_is_detected_and_the_rotation_only_model_is_calibrated():
         vf.append(r.variance_factor.estimate)
         covs.append(r.covariance_theoretical)
         t = r.extras["zero_baseline_test"]
-        assert t["dof"] == 6 * 5 - 3 and t["accepted"]
+        assert t["degrees_of_freedom"] == 6 * 5 - 3 and t["accepted"]
         assert t["critical_value"] == pytest.approx(stats.chi2.isf(0.001, 27))
     assert accepted >= 78                  # P(≥ 3 false alarms of 80 at α = 0.001) ≈ 1e-4
     X = np.array(X)

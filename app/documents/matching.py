@@ -23,6 +23,14 @@ def as_list(a) -> list:
     return np.asarray(a, dtype=float).tolist()
 
 
+def noise_document(noise: dict[str, Any]) -> dict[str, Any]:
+    """An engine noise record as answered: its σ is `sigma_n` (docs/api-conventions.md)."""
+    out = {("sigma_n" if k == "sigma" else k): v for k, v in noise.items()}
+    if out.get("single_patch_estimate"):
+        out["single_patch_estimate"] = noise_document(out["single_patch_estimate"])
+    return out
+
+
 def lsm_document(r: MatchResult, shape1: tuple[int, int], shape2: tuple[int, int]
                  ) -> dict[str, Any]:
     """The answer of `/v1/match/lsm` for an engine result."""
@@ -32,7 +40,9 @@ def lsm_document(r: MatchResult, shape1: tuple[int, int], shape2: tuple[int, int
     if r.half is not None:
         half = {"description": "the estimated half transformation B (B∘B = T) and half "
                                "radiometry (s, τ): f = s·g1 + τ, g2 = s·f + τ (Förstner 28.2)",
-                "parameter_names": r.half["names"], "values": as_list(r.half["values"]),
+                "names": r.half["names"], "values": as_list(r.half["values"]),
+                "std": as_list(np.sqrt(np.diag(r.half["covariance_theoretical"]))),
+                "std_empirical": as_list(np.sqrt(np.diag(r.half["covariance_empirical"]))),
                 "covariance": {"theoretical": as_list(r.half["covariance_theoretical"]),
                                "empirical": as_list(r.half["covariance_empirical"])}}
     sm = summary(r.summary)
@@ -57,8 +67,10 @@ def lsm_document(r: MatchResult, shape1: tuple[int, int], shape2: tuple[int, int
                             "redundancy_effective": r.redundancy_effective,
                             "test": test},
         "redundancy": r.redundancy, "n_observations": r.n_observations,
-        "noise": r.noise, "stopping": r.stopping, "history": r.history, "half": half,
+        "noise": [noise_document(n) for n in r.noise], "stopping": r.stopping,
+        "history": [{("step_kind" if k == "step" else k): v for k, v in h.items()}
+                    for h in r.history], "half": half,
         "residuals": r.residuals, "start": r.start, "summary": sm, "verdict": sm["verdict"],
-        "mode": r.mode, "parameter_set": r.parameter_set, "interpolation": r.interpolation,
+        "mode": r.mode, "model": r.parameter_set, "interpolation": r.interpolation,
         "interpolation_aware": r.interpolation_aware, "convention": CONVENTION,
     }

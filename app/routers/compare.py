@@ -47,7 +47,7 @@ def _moved(path: tuple, i: int) -> tuple:
 def _failure(exc: EngineError, i: int) -> dict[str, Any]:
     path = _moved(exc.path, i)
     return {"code": exc.code, "detail": exc.detail, "path": format_path(path) if path else None,
-            "extra": json_safe(exc.extra) or None}
+            "extra": json_safe(serialize.extension_members(exc.extra)) or None}
 
 
 def _fit_all(names: list[str], models: list[str], fits: list[Callable[[], Any]]):

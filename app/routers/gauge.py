@@ -132,7 +132,7 @@ def _point_parameters(req: STransformRequest, U: int) -> tuple[np.ndarray, list[
 def _description(H: np.ndarray, names: list[str], g: Gauge | None, req: GaugeSpec,
                  weights: np.ndarray | None = None, datum: np.ndarray | None = None
                  ) -> dict[str, Any]:
-    out: dict[str, Any] = {"type": req.gauge_type, "freedoms": names, "k": H.shape[1],
+    out: dict[str, Any] = {"gauge_type": req.gauge_type, "freedoms": names, "k": H.shape[1],
                            "dimension": g.dimension if g else None,
                            "centroid": g.centroid if g else None,
                            "scale": g.scale if g else None, "H": H}
@@ -198,8 +198,8 @@ def solve_compare(req: GaugeCompareRequest, settings: Settings) -> dict[str, Any
         "lambda_max": res.lambda_max, "lambda_min": res.lambda_min,
         "eigenvalues": res.eigenvalues, "precise_enough": res.precise_enough,
         "verdict": verdict,
-        "worst_function": {"coefficients": res.worst_function, "sigma": res.worst_sigma,
-                           "sigma_criterion": res.worst_sigma_criterion,
+        "worst_function": {"coefficients": res.worst_function, "std": res.worst_sigma,
+                           "std_criterion": res.worst_sigma_criterion,
                            "multiplicity": res.multiplicity},
         "n_functions": res.n_functions, "gauge": _description(H, names, g, req),
         "note": COMPARE_NOTE})

@@ -14,7 +14,7 @@ from engine.matching.precision import precision_potential
 from schemas.matching import LsmRequest, LsmResponse, PrecisionRequest, PrecisionResponse
 
 from ..adapters.matching import sigma_pair
-from ..documents.matching import CONVENTION, as_list, lsm_document
+from ..documents.matching import CONVENTION, as_list, lsm_document, noise_document
 from ..images import patch_array
 from ..responses import ORJSONResponse
 from ..settings import Settings, get_settings
@@ -91,7 +91,8 @@ def solve_precision(req: PrecisionRequest) -> dict[str, Any]:
                             interpolation=req.interpolation, whole_patch=req.whole_patch)
     return {"parameter_names": r.names, "std": as_list(r.std), "covariance": as_list(r.covariance),
             "sigma_n": r.sigma_n, "second_patch_noise": r.second_patch_noise,
-            "noise": r.noise, "closed_form": r.closed_form, "n_pixels": r.n_pixels,
+            "noise": noise_document(r.noise), "closed_form": r.closed_form,
+            "n_pixels": r.n_pixels,
             "gradient_std": r.gradient_std, "convention": CONVENTION}
 
 

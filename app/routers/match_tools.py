@@ -191,6 +191,6 @@ async def noise_suppression_endpoint(
             derivative=req.derivative, truncate=req.truncate, kernel=req.kernel,
             sigma_n=req.sigma_n))
         if "sigma_n" in out:
-            out["sigma_noise"] = out["sigma_n"]     # its deprecated name (until 0.3.0)
+            out["sigma_noise"] = out["sigma_n"]     # its deprecated name (until 0.4.0)
         return out
     return await estimate(run, settings)

@@ -28,12 +28,17 @@ from schemas.propagation import (
     ROTATION_TANGENT_EXAMPLE,
     VOLUME_EXAMPLE,
     AreaRequest,
+    AreaResponse,
     CircularityRequest,
+    CircularityResponse,
+    ExpressionPropagationResponse,
     ExpressionRequest,
     MatrixInverseRequest,
+    MatrixInverseResponse,
     MotionRequest,
-    PropagationResponse,
+    MotionResponse,
     RotationRequest,
+    RotationResponse,
 )
 
 from ..problems import json_safe
@@ -124,7 +129,7 @@ def solve_expression(req: ExpressionRequest) -> dict[str, Any]:
                                           expression_paths=paths))
 
 
-@router.post("/motion/{operation}", response_model=PropagationResponse,
+@router.post("/motion/{operation}", response_model=MotionResponse,
              responses=ESTIMATION_ERRORS, summary="Uncertain motions: compose, invert, "
                                                   "relative, convert (Förstner ch. 18)")
 async def propagate_motions(
@@ -145,7 +150,7 @@ async def propagate_motions(
     return await estimate(lambda: solve_motion(operation, req), settings)
 
 
-@router.post("/rotation", response_model=PropagationResponse, responses=ESTIMATION_ERRORS,
+@router.post("/rotation", response_model=RotationResponse, responses=ESTIMATION_ERRORS,
              summary="Rotation parametrisations with covariance (Förstner ch. 35, 40, 41)")
 async def propagate_rotation(
     req: Annotated[RotationRequest, Body(openapi_examples={
@@ -168,7 +173,7 @@ async def propagate_rotation(
         covariance_of=req.covariance_of)), settings)
 
 
-@router.post("/area", response_model=PropagationResponse, responses=ESTIMATION_ERRORS,
+@router.post("/area", response_model=AreaResponse, responses=ESTIMATION_ERRORS,
              summary="Area of a polygon or volume of a closed surface with σ (Förstner ch. 25)")
 async def propagate_area(
     req: Annotated[AreaRequest, Body(openapi_examples={
@@ -187,7 +192,7 @@ async def propagate_area(
     return await estimate(lambda: solve_area(req), settings)
 
 
-@router.post("/circularity", response_model=PropagationResponse, responses=ESTIMATION_ERRORS,
+@router.post("/circularity", response_model=CircularityResponse, responses=ESTIMATION_ERRORS,
              summary="Test whether four points lie on a circle (Förstner ch. 22)")
 async def propagate_circularity(
     req: Annotated[CircularityRequest, Body(openapi_examples={
@@ -203,7 +208,7 @@ async def propagate_circularity(
         req.points, _vertex_covariance(req.covariance, 4, 2), alpha=req.alpha)), settings)
 
 
-@router.post("/matrix-inverse", response_model=PropagationResponse,
+@router.post("/matrix-inverse", response_model=MatrixInverseResponse,
              responses=ESTIMATION_ERRORS,
              summary="Inverse of an uncertain matrix (Förstner ch. 14)")
 async def propagate_matrix_inverse(
@@ -220,7 +225,8 @@ async def propagate_matrix_inverse(
         req.matrix, req.covariance, vec_order=req.vec_order)), settings)
 
 
-@router.post("/expression", response_model=PropagationResponse, responses=ESTIMATION_ERRORS,
+@router.post("/expression", response_model=ExpressionPropagationResponse,
+             responses=ESTIMATION_ERRORS,
              summary="Formulas of uncertain inputs, first or second order (Förstner ch. 12)")
 async def propagate_expression_endpoint(
     req: Annotated[ExpressionRequest, Body(openapi_examples={

@@ -277,10 +277,10 @@ def _shear_test(shear: np.ndarray, C: np.ndarray) -> dict[str, Any]:
     keep = w > 1e-10 * max(w[-1], 1e-300)
     dof = int(keep.sum())
     if dof == 0:
-        return {"statistic": None, "dof": 0, "p_value": None}
+        return {"statistic": None, "degrees_of_freedom": 0, "p_value": None}
     z = V[:, keep].T @ shear
     X = float(np.sum(z * z / w[keep]))
-    return {"statistic": X, "dof": dof, "distribution": f"chi2({dof})",
+    return {"statistic": X, "degrees_of_freedom": dof, "distribution": f"chi2({dof})",
             "p_value": float(stats.chi2.sf(X, dof))}
 
 

@@ -204,7 +204,7 @@ def slope_general(affinity: Any, *, rotation: Any, base: Any, point1: Any, point
         if dof:
             z = V[:, keep].T @ residual.ravel(order="F")
             X = float(np.sum(z * z / w[keep]))
-            out["consistency_test"] = {"statistic": X, "dof": dof,
+            out["consistency_test"] = {"statistic": X, "degrees_of_freedom": dof,
                                        "distribution": f"chi2({dof})",
                                        "p_value": float(stats.chi2.sf(X, dof))}
     else:

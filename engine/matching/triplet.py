@@ -218,7 +218,7 @@ def triplet_check(inp: TripletInput, model: str, *, maps: str, chain: str,
         "composed": {"geometric": composed[:3, :3],
                      **({"radiometric": composed[3:, 3:]}
                         if model == "affine_radiometric" else {})},
-        "test": {"statistic": X, "dof": dof, "distribution": f"chi2({dof})",
+        "test": {"statistic": X, "degrees_of_freedom": dof, "distribution": f"chi2({dof})",
                  "p_value": p_value, "alpha": alpha, "critical_value": critical,
                  "accepted": bool(critical >= X)},
         "jacobian": J,

@@ -531,7 +531,7 @@ def predict(basis: Basis, result: EstimationResult, predict_at: Sequence[float],
         if not np.isfinite(new_observation_sigma) or new_observation_sigma < 0:
             raise InvalidInput("new_observation_sigma must be a non-negative number",
                                path=("new_observation_sigma",))
-        out["new_observation"] = {"sigma": float(new_observation_sigma),
+        out["new_observation"] = {"observation_std": float(new_observation_sigma),
                                   **band(var + float(new_observation_sigma) ** 2)}
     else:
         out["new_observation"] = None

@@ -55,7 +55,7 @@ def _zero_baseline_test(omega: float, n: int, alpha: float) -> dict:
     crit = float(stats.chi2.isf(alpha, dof))
     return {"hypothesis": "zero baseline: the correspondences are explained by the rotation "
                           "alone (x̃₂ ≅ R x̃₁, A = local affinity of the homography H = R)",
-            "statistic": float(omega), "distribution": f"chi2({dof})", "dof": dof,
+            "statistic": float(omega), "distribution": f"chi2({dof})", "degrees_of_freedom": dof,
             "critical_value": crit, "p_value": float(stats.chi2.sf(omega, dof)),
             "alpha": alpha, "accepted": bool(omega <= crit),
             "description": "Ω₀ = weighted sum of squared residuals of the rotation-only model "
