@@ -1,7 +1,10 @@
 """One vocabulary across the API (docs/api-conventions.md): the OpenAPI document is walked
-schema by schema and property by property; it fails on a second name for one concept, on a
-covariance form beside the two covariance specs, and on a response field a generated client
-could not give a class (untyped, or an open object without a typed value)."""
+schema by schema and property by property; it fails on a second name for one concept (in
+requests and answers), on a covariance form beside the two covariance specs, on a response
+field a generated client could not give a class (untyped, or an open object without a typed
+value), on a response class answering members it does not declare (every stored answer is
+walked against its schema), and on a value with its std that is not an `Estimate` and not
+listed with its reason."""
 
 from __future__ import annotations
 
