@@ -39,7 +39,7 @@ from .errors import (
 from .groups import Groups
 from .linalg import LeastSquaresFactor
 from .manifolds import Euclidean, ParameterSpace
-from .observation_block import Constraint, ObservationBlock
+from .observation_block import Constraint, ConstraintKernel, ObservationBlock
 from .priors import ParameterPrior, prior_block
 from .result import Convergence, EstimationResult, TestOptions
 
@@ -93,7 +93,8 @@ def fit_gauss_helmert(constraint: Constraint, jacobian_x: Constraint, jacobian_y
                       options: TestOptions | None = None, max_iterations: int = 100,
                       tolerance: float = 1e-8, extras: dict | None = None,
                       observations_path: tuple = ("observed",),
-                      priors: ParameterPrior | None = None) -> EstimationResult:
+                      priors: ParameterPrior | None = None,
+                      kernel: ConstraintKernel | None = None) -> EstimationResult:
     """Estimate x from ``observations`` (I×d: one row per group) with constraints
     ``constraint(x, Y) -> (I, c)``, Jacobians ``jacobian_x(x, Y) -> (I, c, U)`` (w.r.t. the
     ambient parameter vector) and ``jacobian_y(x, Y) -> (I, c, d)``. ``covariance`` is over the
@@ -101,14 +102,15 @@ def fit_gauss_helmert(constraint: Constraint, jacobian_x: Constraint, jacobian_y
     ``parameter_constraint = (h, dh/dx)`` adds h(x) = 0 (H equations). ``observations_path``
     names the observations' field in errors (row i is ``(*observations_path, i)``).
     The one-block case of ``fit_gauss_helmert_blocks``. ``sigma``: the same standard deviation
-    for every observed value instead of ``covariance`` (neither: σ = 1)."""
+    for every observed value instead of ``covariance`` (neither: σ = 1). ``kernel``: the same
+    constraint compiled (one constraint per row, ``ConstraintKernel``)."""
     if covariance is None or sigma is not None:
         n_obs = int(np.size(np.asarray(observations, dtype=float)))
         covariance = covariance_or_sigma(covariance, sigma, n_obs)
         if covariance is None:
             covariance = ObservationCovariance.identity(n_obs)
     block = ObservationBlock(constraint, jacobian_x, jacobian_y, observations, covariance,
-                             observations_path)
+                             observations_path, kernel)
     return fit_gauss_helmert_blocks(
         [block], start, space=space, parameter_names=parameter_names,
         parameters_of_interest=parameters_of_interest,
@@ -160,6 +162,48 @@ class PreparedBlock:
             if covariance.kind == "diagonal" else None
         self.sd_safe = np.where(self.sd_obs > 0, self.sd_obs, 1.0)
         self.fixed = bool((self.sd_obs <= 0).any())
+        self.kernel = block.kernel          # compiled c = 1 passes (gauss_helmert_kernels)
+        if self.kernel is not None:
+            self.L = np.ascontiguousarray(L)     # one compiled signature
+            self.S = np.ascontiguousarray(self.Sigma)
+            self.free = self.sd_obs > 0
+
+    def values(self, x: np.ndarray, Y: np.ndarray, with_x: bool = True):
+        """g (I), A = ∂g/∂x (I×U, ambient; None unless ``with_x``) and B = ∂g/∂y (I×d) from the
+        block's compiled kernel, checked finite."""
+        g, A, B = self.kernel.values(x, Y)
+        if not np.isfinite(g.sum()):
+            _finite(g, "constraint")
+        if not np.isfinite(B.sum()):
+            _finite(B, "Jacobian of the constraint")
+        if with_x:
+            if not np.isfinite(A.sum()):
+                _finite(A, "Jacobian of the constraint")
+            return g, A, B
+        return g, None, B
+
+    def projection(self, x: np.ndarray, Y: np.ndarray):
+        """One pass of ``GaussHelmertIteration.project`` on this block (compiled kernel):
+        (new fitted observations, Ω of the block, max |Δy|/σ), or None where a value is not
+        finite."""
+        from .gauss_helmert_kernels import scalar_projection
+        try:
+            g, _, B = self.values(x, Y, with_x=False)
+        except NonFiniteResult:
+            return None
+        Y_new, omega, change = scalar_projection(g, B, self.L, Y, self.S, self.sd_safe,
+                                                 self.free)
+        return None if np.isnan(omega) else (Y_new, omega, change)
+
+    def observation_change(self, Y_new: np.ndarray, Y: np.ndarray) -> tuple[float, bool]:
+        """max |ΔY|/σ over the observations with σ > 0, and whether every change is at the
+        observations' own rounding level (|ΔY| ≤ 10³ ε max(|Y_new|, 1))."""
+        if self.kernel is not None:
+            from .gauss_helmert_kernels import observation_change
+            change, rounding = observation_change(Y_new, Y, self.sd_safe, self.free, 1e3 * EPS)
+            return float(change), bool(rounding)
+        return self.change_over_sigma(Y_new, Y), bool(np.all(
+            np.abs(Y_new - Y) <= 1e3 * EPS * np.maximum(np.abs(Y_new), 1.0)))
 
     def change_over_sigma(self, Y_new: np.ndarray, Y: np.ndarray) -> float:
         """max |ΔY| / σ over the observations with σ > 0."""
@@ -171,6 +215,11 @@ class PreparedBlock:
     def contradictions(self, x: np.ndarray, Y: np.ndarray):
         """c_g, B = ∂g/∂y, Σ_gg = B Σ Bᵀ and B Σ at (x, Y)."""
         b, n_pts, d = self.block, self.n, self.d
+        if self.kernel is not None:
+            from .gauss_helmert_kernels import scalar_contradictions
+            g, _, By = self.values(x, Y, with_x=False)
+            cg, sgg, BS = scalar_contradictions(g, By, self.L, Y, self.S)
+            return cg[:, None], By[:, None, :], sgg[:, None, None], BS[:, None, :]
         g = _finite(np.asarray(b.constraint(x, Y), dtype=float).reshape(n_pts, -1), "constraint")
         By = _finite(np.asarray(b.jacobian_y(x, Y), dtype=float).reshape(n_pts, g.shape[1], d),
                      "Jacobian of the constraint")
@@ -185,12 +234,22 @@ class PreparedBlock:
     def linearise(self, x: np.ndarray, Y: np.ndarray) -> BlockLinearisation:
         """The block's quasi Gauss–Markov model at (x, Y) (Förstner 7.115)."""
         b, n_pts, space = self.block, self.n, self.space
-        Bx = np.asarray(b.jacobian_x(x, Y), dtype=float)   # first: models may cache ∂g/∂y
-        cg, By, Sgg, BS = self.contradictions(x, Y)
-        c = cg.shape[1]
-        Bx = _finite(Bx.reshape(n_pts, c, space.size), "Jacobian of the constraint")
-        if not space.euclidean:
-            Bx = Bx @ space.ambient_jacobian(x)
+        if self.kernel is not None:
+            from .gauss_helmert_kernels import scalar_contradictions
+            g, A, By = self.values(x, Y)
+            cg1, sgg, BS = scalar_contradictions(g, By, self.L, Y, self.S)
+            if not space.euclidean:
+                A = A @ space.ambient_jacobian(x)
+            cg, Bx, By, Sgg, BS = (cg1[:, None], A[:, None, :], By[:, None, :],
+                                   sgg[:, None, None], BS[:, None, :])
+            c = 1
+        else:
+            Bx = np.asarray(b.jacobian_x(x, Y), dtype=float)  # first: models may cache ∂g/∂y
+            cg, By, Sgg, BS = self.contradictions(x, Y)
+            c = cg.shape[1]
+            Bx = _finite(Bx.reshape(n_pts, c, space.size), "Jacobian of the constraint")
+            if not space.euclidean:
+                Bx = Bx @ space.ambient_jacobian(x)
         if c == 1:
             if not (Sgg > 0).all():
                 i = int(np.argmin(Sgg[:, 0, 0]))
@@ -291,9 +350,17 @@ class GaussHelmertIteration:
         prepared, space, names = self.prepared, self.space, self.names
         parameter_constraint = self.parameter_constraint
         parts = [pb.linearise(x, Y) for pb, Y in zip(prepared, Ys, strict=True)]
-        Xws = [_lower_solve(p.Lgg, p.Bx).reshape(pb.n * p.c, -1)
-               for pb, p in zip(prepared, parts, strict=True)]
-        cws = [_lower_solve(p.Lgg, p.cg).ravel() for p in parts]
+        Xws, cws = [], []
+        for pb, p in zip(prepared, parts, strict=True):
+            if pb.kernel is not None:
+                from .gauss_helmert_kernels import scalar_whiten
+                Xw_b, cw_b, _ = scalar_whiten(p.Bx.reshape(pb.n, -1), p.cg.reshape(pb.n),
+                                              p.Sgg.reshape(pb.n))
+            else:
+                Xw_b = _lower_solve(p.Lgg, p.Bx).reshape(pb.n * p.c, -1)
+                cw_b = _lower_solve(p.Lgg, p.cg).ravel()
+            Xws.append(Xw_b)
+            cws.append(cw_b)
         Xw, cw = (Xws[0], cws[0]) if len(parts) == 1 else (np.concatenate(Xws),
                                                            np.concatenate(cws))
         dp = np.zeros(space.tangent_size)
@@ -324,6 +391,15 @@ class GaussHelmertIteration:
         us, Ynew = [], []
         omega = 0.0
         for pb, p in zip(prepared, parts, strict=True):
+            if pb.kernel is not None:
+                from .gauss_helmert_kernels import scalar_update
+                u1, Y_b, omega_b = scalar_update(p.cg.reshape(pb.n), p.Bx.reshape(pb.n, -1),
+                                                 dx, p.Sgg.reshape(pb.n),
+                                                 p.BS.reshape(pb.n, -1), pb.L)
+                us.append(u1[:, None])
+                Ynew.append(Y_b)
+                omega += omega_b
+                continue
             u = p.cg - p.Bx @ dx
             lam = _solve_blocks(p.Sgg, u)
             us.append(u)
@@ -340,6 +416,15 @@ class GaussHelmertIteration:
         for _ in range(10):
             omega, change, new = 0.0, 0.0, []
             for pb, Y in zip(self.prepared, Ys, strict=True):
+                if pb.kernel is not None:
+                    projected = pb.projection(x, Y)
+                    if projected is None:
+                        return Ys, np.inf
+                    Y_new, omega_b, change_b = projected
+                    omega += omega_b
+                    change = max(change, change_b)
+                    new.append(Y_new)
+                    continue
                 try:
                     cg, _, Sgg, BS = pb.contradictions(x, Y)
                     with np.errstate(divide="ignore", invalid="ignore"):
@@ -429,10 +514,10 @@ class GaussHelmertIteration:
         y_rounding = True
         Ys_new = []
         for pb, Y, Y_new in zip(self.prepared, Ys, s.Y, strict=True):
-            ratio_y = max(ratio_y, pb.change_over_sigma(Y_new, Y))
             # fitted observations that change only at their own rounding level have converged
-            y_rounding = y_rounding and bool(np.all(np.abs(Y_new - Y) <= 1e3 * EPS * np.maximum(
-                np.abs(Y_new), 1.0)))
+            change, at_rounding = pb.observation_change(Y_new, Y)
+            ratio_y = max(ratio_y, change)
+            y_rounding = y_rounding and at_rounding
             Ys_new.append(Y_new)
         # step-length control on the profile objective Ω*(x): the full step is taken unless it
         # increases Ω* (a Gauss–Helmert iteration may otherwise cycle), then it is halved
@@ -492,6 +577,8 @@ class GaussHelmertIteration:
     def jacobian_y(self, k: int, xv: np.ndarray, Y: np.ndarray) -> np.ndarray:
         """∂g/∂y of block k at (xv, Y)."""
         pb = self.prepared[k]
+        if pb.kernel is not None:                  # unchecked, as the callables below
+            return pb.kernel.values(xv, Y)[2][:, None, :]
         return np.asarray(pb.block.jacobian_y(xv, Y), dtype=float).reshape(pb.n, -1, pb.d)
 
     def jacobians(self, xv: np.ndarray, Yv: Sequence[np.ndarray], with_x: bool = True) -> list:
@@ -499,6 +586,13 @@ class GaussHelmertIteration:
         space = self.space
         out = []
         for k, (pb, Y) in enumerate(zip(self.prepared, Yv, strict=True)):
+            if pb.kernel is not None:
+                _, A, B = pb.kernel.values(xv, Y)
+                A = A if with_x else None
+                if A is not None and not space.euclidean:
+                    A = A @ space.ambient_jacobian(xv)
+                out.append((None if A is None else A[:, None, :], B[:, None, :]))
+                continue
             Bx = None
             if with_x:
                 Bx = np.asarray(pb.block.jacobian_x(xv, Y), dtype=float).reshape(

@@ -13,13 +13,26 @@ from .covariance import ObservationCovariance
 Constraint = Callable[[np.ndarray, np.ndarray], np.ndarray]
 
 
+@dataclass(frozen=True)
+class ConstraintKernel:
+    """A compiled evaluation of a block with one constraint per group, supplied by a model:
+    ``values(x, Y) -> (g (I,), A (I×U), B (I×d))`` — the constraint, ∂g/∂x (ambient
+    parameters) and ∂g/∂y in one pass, the same numbers as the block's three callables (C-
+    contiguous float64 x and Y). The Gauss–Helmert iteration and its linearity check then
+    run their compiled per-group passes (``engine.gauss_helmert_kernels``); blocks without a
+    kernel take the generic path, the reference."""
+
+    values: Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray, np.ndarray]]
+
+
 @dataclass
 class ObservationBlock:
     """One uniform block of observation groups: ``observations`` (I×d, one row per group),
     ``covariance`` over its I·d values in point-major order (diagonal or d×d blocks per row;
     may be singular), and c constraints per row: ``constraint(x, Y) -> (I, c)``,
     ``jacobian_x(x, Y) -> (I, c, U)`` (ambient parameters), ``jacobian_y(x, Y) -> (I, c, d)``.
-    ``path`` names the block's field in errors (row i is ``(*path, i)``)."""
+    ``path`` names the block's field in errors (row i is ``(*path, i)``); ``kernel``
+    optionally the same constraint compiled (c = 1, ``ConstraintKernel``)."""
 
     constraint: Constraint
     jacobian_x: Constraint
@@ -27,3 +40,4 @@ class ObservationBlock:
     observations: np.ndarray
     covariance: ObservationCovariance
     path: tuple = ("observed",)
+    kernel: ConstraintKernel | None = None

@@ -13,6 +13,7 @@ from ..covariance import ObservationCovariance, covariance_or_sigma
 from ..errors import InvalidInput, NotEnoughObservations
 from ..gauss_helmert import fit_gauss_helmert
 from ..manifolds import ParameterSpace
+from ..observation_block import ConstraintKernel
 from ..priors import ParameterPrior
 from ..result import EstimationResult, TestOptions
 
@@ -69,7 +70,7 @@ class PointModel:
     Subclasses set ``parameter_names`` (report coordinates), ``point_dim``, ``min_points`` and
     implement ``constraint``, ``jacobian_x`` (w.r.t. the ambient parameter vector),
     ``jacobian_y``, ``initial`` (direct solution, raising ``DegenerateConfiguration``) and
-    ``geometry``."""
+    ``geometry``; optionally ``kernel`` (the same constraint compiled)."""
 
     name = "model"
     representation = ""        # what the parameters are, in their order
@@ -78,6 +79,11 @@ class PointModel:
     parameter_names: tuple[str, ...] = ()
 
     def space(self) -> ParameterSpace | None:
+        return None
+
+    def kernel(self) -> ConstraintKernel | None:
+        """The constraint compiled (one constraint per point, ``ConstraintKernel``), or None:
+        the fit then takes the generic Gauss–Helmert path."""
         return None
 
     def ambient(self, report: np.ndarray) -> np.ndarray:
@@ -165,7 +171,8 @@ def fit_point_model(model: PointModel, points, covariance: ObservationCovariance
                                parameter_names=list(model.parameter_names),
                                parameters_of_interest=parameters_of_interest, options=options,
                                max_iterations=max_iterations, tolerance=tolerance,
-                               observations_path=("points",), priors=priors)
+                               observations_path=("points",), priors=priors,
+                               kernel=model.kernel())
     x = result.extras["ambient_parameters"]
     points_only = result if priors is None else replace(result, fitted=result.fitted[:P.size])
     result.extras["geometry"] = present(model.geometry(x, points_only), result)

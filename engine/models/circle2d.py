@@ -12,6 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import DegenerateConfiguration
+from ..observation_block import ConstraintKernel
 from .base import GeometryBlock, PointModel
 
 
@@ -60,6 +61,11 @@ class Circle2D(PointModel):
 
     def constraint(self, x: np.ndarray, Y: np.ndarray) -> np.ndarray:
         return (self._radial(x, Y)[0] - x[2])[:, None]
+
+    def kernel(self) -> ConstraintKernel:
+        from .circle2d_kernels import radial_values  # lazily: numba loads here
+
+        return ConstraintKernel(radial_values)
 
     def _unit(self, x: np.ndarray, Y: np.ndarray) -> np.ndarray:
         return self._radial(x, Y)[1]

@@ -45,6 +45,7 @@ from ..errors import (
 from ..gauss_helmert import fit_gauss_helmert
 from ..groups import Groups
 from ..manifolds import Euclidean, ParameterSpace, UnitVector
+from ..observation_block import ConstraintKernel
 from ..result import EstimationResult, TestOptions
 from .base import (
     GeometryBlock,
@@ -360,6 +361,11 @@ class Ellipse2D(PointModel):
 
     def constraint(self, x: np.ndarray, Y: np.ndarray) -> np.ndarray:
         return self._evaluate(x, Y)[0][:, None]
+
+    def kernel(self) -> ConstraintKernel:
+        from .ellipse2d_kernels import ellipse_values  # lazily: numba loads here
+
+        return ConstraintKernel(ellipse_values)
 
     def jacobian_x(self, x: np.ndarray, Y: np.ndarray) -> np.ndarray:
         _, gp, gT = self._evaluate(x, Y)

@@ -54,6 +54,21 @@ def constraint_and_gradients(x: np.ndarray, Y: np.ndarray):
     return g, gp, gT
 
 
+@njit(cache=True, error_model="numpy")
+def ellipse_values(x: np.ndarray, Y: np.ndarray):
+    """g (I), ∂g/∂x (I×5: −∂g/∂p, ∂g/∂(ρ, e1, e2)) and ∂g/∂p (I×2): the model's constraint
+    and Jacobians for the Gauss–Helmert kernels (``engine.gauss_helmert_kernels``)."""
+    g, gp, gT = constraint_and_gradients(x, Y)
+    n = Y.shape[0]
+    A = np.empty((n, 5))
+    for i in range(n):
+        A[i, 0], A[i, 1] = -gp[i, 0], -gp[i, 1]
+        A[i, 2], A[i, 3], A[i, 4] = gT[i, 0], gT[i, 1], gT[i, 2]
+    return g, A, gp
+
+
 def warm_up() -> None:
-    """Compile (or load from numba's cache) the kernel (one signature)."""
-    constraint_and_gradients(np.array([0.0, 0.0, 2.0, 0.5, 0.1]), np.ones((1, 2)))
+    """Compile (or load from numba's cache) the kernels (one signature each)."""
+    x, Y = np.array([0.0, 0.0, 2.0, 0.5, 0.1]), np.ones((1, 2))
+    constraint_and_gradients(x, Y)
+    ellipse_values(x, Y)

@@ -1,0 +1,131 @@
+"""The compiled Gauss–Helmert path of the point models (a model's ``ConstraintKernel`` with the
+passes of ``engine.gauss_helmert_kernels``) against the generic path, the reference: the same
+estimate, both covariances, fitted points, every diagnostic column, the variance factor, the
+iteration history and the linearity check, on circles and ellipses with isotropic, weighted
+and correlated point covariances (and held-fixed points)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from engine.covariance import build_covariance
+from engine.groups import Groups
+from engine.models.base import fit_point_model
+from engine.models.circle2d import Circle2D
+from engine.models.circle2d_kernels import radial_values
+from engine.models.ellipse2d import Ellipse2D, fit_ellipse
+from engine.models.ellipse2d_kernels import ellipse_values
+
+RTOL = 1e-12
+
+
+class _GenericCircle(Circle2D):
+    def kernel(self):
+        return None
+
+
+class _GenericEllipse(Ellipse2D):
+    def kernel(self):
+        return None
+
+
+def _points(kind: str, n: int, seed: int) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    t = rng.uniform(0, 2 * np.pi if kind == "circle" else 4.0, n)
+    if kind == "circle":
+        P = np.column_stack([2 + 5 * np.cos(t), -1 + 5 * np.sin(t)])
+    else:
+        a, b, th = 4.0, 2.0, 0.3
+        P = np.column_stack([1 + a * np.cos(t) * np.cos(th) - b * np.sin(t) * np.sin(th),
+                             2 + a * np.cos(t) * np.sin(th) + b * np.sin(t) * np.cos(th)])
+    return P + rng.normal(0, 0.05, P.shape)
+
+
+def _covariance(case: str, n: int, seed: int):
+    rng = np.random.default_rng(seed + 100)
+    g = Groups.uniform(n, 2)
+    if case == "isotropic":
+        return build_covariance(2 * n, g, sigma=0.05)
+    if case == "weighted":
+        return build_covariance(2 * n, g, sigmas=rng.uniform(0.02, 0.1, 2 * n))
+    blocks = []
+    for i in range(n):
+        s = rng.uniform(0.02, 0.08, 2)
+        r = rng.uniform(-0.8, 0.8)
+        C = np.array([[s[0] ** 2, r * s[0] * s[1]], [r * s[0] * s[1], s[1] ** 2]])
+        if case == "fixed" and i % 7 == 3:
+            C = np.zeros((2, 2))
+            C[0, 0] = s[0] ** 2                       # held fixed across: singular Σ_i
+        blocks.append(C)
+    return build_covariance(2 * n, g, blocks=blocks, allow_singular=case == "fixed")
+
+
+def _close(a, b, what):
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    scale = max(float(np.max(np.abs(b), initial=0.0)), 1e-300)
+    np.testing.assert_allclose(a, b, rtol=RTOL, atol=RTOL * scale, err_msg=what)
+
+
+def _compare(fast, ref):
+    _close(fast.values, ref.values, "values")
+    _close(fast.covariance_theoretical, ref.covariance_theoretical, "theoretical covariance")
+    _close(fast.covariance_empirical, ref.covariance_empirical, "empirical covariance")
+    _close(fast.fitted, ref.fitted, "fitted")
+    _close(fast.residuals, ref.residuals, "residuals")
+    vf, vr = fast.variance_factor, ref.variance_factor
+    _close([vf.estimate, vf.omega], [vr.estimate, vr.omega], "variance factor")
+    assert vf.redundancy == vr.redundancy
+    assert vf.test.accepted == vr.test.accepted
+    df, dr = fast.diagnostics, ref.diagnostics
+    for name in ("residual", "redundancy", "redundancy_min", "test_statistic", "p_value",
+                 "estimated_error", "mdb", "sensitivity"):
+        _close(getattr(df, name), getattr(dr, name), name)
+    np.testing.assert_array_equal(df.outlier, dr.outlier)
+    np.testing.assert_array_equal(df.available, dr.available)
+    assert fast.summary.verdict == ref.summary.verdict
+    assert fast.convergence.iterations == ref.convergence.iterations
+    for hf, hr in zip(fast.convergence.history, ref.convergence.history, strict=True):
+        assert hf["step"] == hr["step"] and hf["step_length"] == hr["step_length"]
+        np.testing.assert_allclose(hf["omega"], hr["omega"], rtol=1e-10)
+    lf, lr = fast.summary.linearity, ref.summary.linearity
+    assert lf.acceptable == lr.acceptable
+    np.testing.assert_allclose(lf.value, lr.value, rtol=1e-9)
+    np.testing.assert_allclose(lf.bias, lr.bias, rtol=1e-9,
+                               atol=1e-9 * np.abs(lr.bias).max())
+    for name, block in ref.extras["geometry"].items():
+        other = fast.extras["geometry"][name]
+        _close(other["covariance"]["theoretical"], block["covariance"]["theoretical"], name)
+
+
+@pytest.mark.parametrize("case", ["isotropic", "weighted", "correlated", "fixed"])
+@pytest.mark.parametrize("n", [12, 200])
+def test_circle_compiled_path_equals_the_generic_path(case, n):
+    P, seed = _points("circle", n, n), n
+    cov = _covariance(case, n, seed)
+    _compare(fit_point_model(Circle2D(), P, cov), fit_point_model(_GenericCircle(), P, cov))
+
+
+@pytest.mark.parametrize("case", ["isotropic", "weighted", "correlated", "fixed"])
+@pytest.mark.parametrize("n", [15, 200])
+def test_ellipse_compiled_path_equals_the_generic_path(case, n, monkeypatch):
+    P, seed = _points("ellipse", n, n), n
+    cov = _covariance(case, n, seed)
+    fast = fit_ellipse(P, cov)
+    import engine.models.ellipse2d as e2d
+    monkeypatch.setattr(e2d, "Ellipse2D", _GenericEllipse)
+    ref = fit_ellipse(P, cov)
+    _compare(fast, ref)
+
+
+def test_kernels_equal_the_models_callables():
+    """The kernels' g, ∂g/∂x, ∂g/∂y are the models' constraint and Jacobians."""
+    rng = np.random.default_rng(3)
+    Y = rng.normal(size=(30, 2)) * 3
+    for model, values, x in ((Circle2D(), radial_values, np.array([0.3, -0.2, 2.0])),
+                             (Ellipse2D(), ellipse_values,
+                              np.array([0.3, -0.2, 2.0, 0.4, -0.3]))):
+        g, A, B = values(x, Y)
+        _close(g, model.constraint(x, Y)[:, 0], "g")
+        _close(A, model.jacobian_x(x, Y)[:, 0], "∂g/∂x")
+        _close(B, model.jacobian_y(x, Y)[:, 0], "∂g/∂y")
