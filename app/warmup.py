@@ -1,7 +1,8 @@
 """Start-up work that would otherwise fall on the first request: the compiled selected
 inversion of the sparse network solver (numba, ``engine/sparse/takahashi.py``), the
 compiled kernels of the keypoint matching (``engine/matching/lsm_kernels.py``) and those of the
-point-model fits (``engine/linearity_kernels.py``, ``engine/models/ellipse2d_kernels.py``).
+point-model fits (``engine/linearity_kernels.py``, ``engine/gauss_helmert_kernels.py``,
+``engine/models/circle2d_kernels.py``, ``engine/models/ellipse2d_kernels.py``).
 
 numba compiles on first call and keeps the machine code in its on-disk cache
 (``__pycache__`` beside the source, or ``NUMBA_CACHE_DIR``): the first call ever compiles
@@ -23,9 +24,9 @@ def warm_up() -> float:
     """Solve the quadrilateral example network on the sparse path (every compiled kernel of
     the selected inversion runs once) and run the matching and point-model kernels once;
     returns the seconds it took."""
-    from engine import linearity_kernels
+    from engine import gauss_helmert_kernels, linearity_kernels
     from engine.matching import lsm_kernels
-    from engine.models import ellipse2d_kernels
+    from engine.models import circle2d_kernels, ellipse2d_kernels
 
     from .routers.network import solve_network  # lazily: the router imports the engine
     from .settings import Settings
@@ -34,6 +35,8 @@ def warm_up() -> float:
     lsm_kernels.warm_up()
     linearity_kernels.warm_up()
     ellipse2d_kernels.warm_up()
+    circle2d_kernels.warm_up()
+    gauss_helmert_kernels.warm_up()
     request = NetworkRequest.model_validate({**QUADRILATERAL_EXAMPLE, "solver": "sparse"})
     doc = solve_network(request, Settings())
     if doc["solver"]["path"] != "sparse":            # the warm-up must reach the kernels

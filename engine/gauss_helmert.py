@@ -164,6 +164,9 @@ class PreparedBlock:
         self.fixed = bool((self.sd_obs <= 0).any())
         self.kernel = block.kernel          # compiled c = 1 passes (gauss_helmert_kernels)
         if self.kernel is not None:
+            from . import gauss_helmert_kernels  # lazily: numba loads here
+
+            self.passes = gauss_helmert_kernels
             self.L = np.ascontiguousarray(L)     # one compiled signature
             self.S = np.ascontiguousarray(self.Sigma)
             self.free = self.sd_obs > 0
@@ -186,22 +189,21 @@ class PreparedBlock:
         """One pass of ``GaussHelmertIteration.project`` on this block (compiled kernel):
         (new fitted observations, Ω of the block, max |Δy|/σ), or None where a value is not
         finite."""
-        from .gauss_helmert_kernels import scalar_projection
         try:
             g, _, B = self.values(x, Y, with_x=False)
         except NonFiniteResult:
             return None
-        Y_new, omega, change = scalar_projection(g, B, self.L, Y, self.S, self.sd_safe,
-                                                 self.free)
+        Y_new, omega, change = self.passes.scalar_projection(g, B, self.L, Y, self.S,
+                                                             self.sd_safe, self.free)
         return None if np.isnan(omega) else (Y_new, omega, change)
 
     def observation_change(self, Y_new: np.ndarray, Y: np.ndarray) -> tuple[float, bool]:
         """max |ΔY|/σ over the observations with σ > 0, and whether every change is at the
         observations' own rounding level (|ΔY| ≤ 10³ ε max(|Y_new|, 1))."""
         if self.kernel is not None:
-            from .gauss_helmert_kernels import observation_change
-            change, rounding = observation_change(Y_new, Y, self.sd_safe, self.free, 1e3 * EPS)
-            return float(change), bool(rounding)
+            change, rounding = self.passes.observation_change(Y_new, Y, self.sd_safe,
+                                                              self.free, 1e3 * EPS)
+            return change, rounding
         return self.change_over_sigma(Y_new, Y), bool(np.all(
             np.abs(Y_new - Y) <= 1e3 * EPS * np.maximum(np.abs(Y_new), 1.0)))
 
@@ -216,9 +218,8 @@ class PreparedBlock:
         """c_g, B = ∂g/∂y, Σ_gg = B Σ Bᵀ and B Σ at (x, Y)."""
         b, n_pts, d = self.block, self.n, self.d
         if self.kernel is not None:
-            from .gauss_helmert_kernels import scalar_contradictions
             g, _, By = self.values(x, Y, with_x=False)
-            cg, sgg, BS = scalar_contradictions(g, By, self.L, Y, self.S)
+            cg, sgg, BS = self.passes.scalar_contradictions(g, By, self.L, Y, self.S)
             return cg[:, None], By[:, None, :], sgg[:, None, None], BS[:, None, :]
         g = _finite(np.asarray(b.constraint(x, Y), dtype=float).reshape(n_pts, -1), "constraint")
         By = _finite(np.asarray(b.jacobian_y(x, Y), dtype=float).reshape(n_pts, g.shape[1], d),
@@ -235,9 +236,8 @@ class PreparedBlock:
         """The block's quasi Gauss–Markov model at (x, Y) (Förstner 7.115)."""
         b, n_pts, space = self.block, self.n, self.space
         if self.kernel is not None:
-            from .gauss_helmert_kernels import scalar_contradictions
             g, A, By = self.values(x, Y)
-            cg1, sgg, BS = scalar_contradictions(g, By, self.L, Y, self.S)
+            cg1, sgg, BS = self.passes.scalar_contradictions(g, By, self.L, Y, self.S)
             if not space.euclidean:
                 A = A @ space.ambient_jacobian(x)
             cg, Bx, By, Sgg, BS = (cg1[:, None], A[:, None, :], By[:, None, :],
@@ -353,9 +353,8 @@ class GaussHelmertIteration:
         Xws, cws = [], []
         for pb, p in zip(prepared, parts, strict=True):
             if pb.kernel is not None:
-                from .gauss_helmert_kernels import scalar_whiten
-                Xw_b, cw_b, _ = scalar_whiten(p.Bx.reshape(pb.n, -1), p.cg.reshape(pb.n),
-                                              p.Sgg.reshape(pb.n))
+                Xw_b, cw_b, _ = pb.passes.scalar_whiten(p.Bx.reshape(pb.n, -1),
+                                                        p.cg.reshape(pb.n), p.Sgg.reshape(pb.n))
             else:
                 Xw_b = _lower_solve(p.Lgg, p.Bx).reshape(pb.n * p.c, -1)
                 cw_b = _lower_solve(p.Lgg, p.cg).ravel()
@@ -392,10 +391,9 @@ class GaussHelmertIteration:
         omega = 0.0
         for pb, p in zip(prepared, parts, strict=True):
             if pb.kernel is not None:
-                from .gauss_helmert_kernels import scalar_update
-                u1, Y_b, omega_b = scalar_update(p.cg.reshape(pb.n), p.Bx.reshape(pb.n, -1),
-                                                 dx, p.Sgg.reshape(pb.n),
-                                                 p.BS.reshape(pb.n, -1), pb.L)
+                u1, Y_b, omega_b = pb.passes.scalar_update(
+                    p.cg.reshape(pb.n), p.Bx.reshape(pb.n, -1), dx, p.Sgg.reshape(pb.n),
+                    p.BS.reshape(pb.n, -1), pb.L)
                 us.append(u1[:, None])
                 Ynew.append(Y_b)
                 omega += omega_b
@@ -602,6 +600,17 @@ class GaussHelmertIteration:
             out.append((Bx, self.jacobian_y(k, xv, Y)))
         return out
 
+    def second_derivatives(self) -> Callable | None:
+        """The models' analytic (g_xx, g_xy, g_yy) per block for the linearity check, when
+        every block's kernel has them and the parameters have no manifold (tangent = ambient
+        coordinates); else None (central differences of the Jacobians)."""
+        prepared = self.prepared
+        if not all(pb.kernel is not None and pb.kernel.second is not None for pb in prepared) \
+                or not all(isinstance(b, Euclidean) for b in self.space.blocks):
+            return None
+        return lambda xv, Ys: [pb.kernel.second(xv, Y)
+                               for pb, Y in zip(prepared, Ys, strict=True)]
+
     def result(self, *, options: TestOptions | None, interest, extras: dict | None
                ) -> EstimationResult:
         """The estimate with its diagnostics, from a final linearisation at the converged
@@ -627,7 +636,8 @@ class GaussHelmertIteration:
         lin = linearity.gauss_helmert(self.jacobians, space.plus, x, Ys,
                                       [pb.Sigma for pb in prepared], s0, s.E,
                                       base=s.jacobians, constraint_covariances=s.Sgg,
-                                      jacobian_y=self.jacobian_y)
+                                      jacobian_y=self.jacobian_y,
+                                      second_derivatives=self.second_derivatives())
         if not all(isinstance(b, Euclidean) for b in space.blocks):
             lin.bias = None                # tangent coordinates: not the reported parameters
         return linearity.attach(result, lin)

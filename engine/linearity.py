@@ -29,9 +29,10 @@ confidence regions are then too optimistic. Linear models have value 0.
   equations, as in one Gauss–Helmert step.
 
 Second derivatives come from central differences of the analytic Jacobians: U directions for
-Gauss–Markov (O(N·U²)), U + d coordinate directions for Gauss–Helmert (O(N·(U + d)²)); no
-N×N matrix. The covariance is the theoretical one scaled by σ̂0² (empirical, when there is
-redundancy): the bias grows with the actual noise.
+Gauss–Markov (O(N·U²)), U + d coordinate directions for Gauss–Helmert (O(N·(U + d)²)), or,
+for Gauss–Helmert models that supply them (``ConstraintKernel.second``: the circle), in
+closed form; no N×N matrix. The covariance is the theoretical one scaled by σ̂0²
+(empirical, when there is redundancy): the bias grows with the actual noise.
 
 Default threshold 0.3 (tests/test_linearity.py): the predicted bias vector matches the Monte
 Carlo mean on three models; an ellipse arc at value 0.17 has χ²_U-like squared Mahalanobis
@@ -131,14 +132,15 @@ def gauss_helmert(jacobians: Callable[[np.ndarray, Sequence[np.ndarray]], list],
                   Ys: Sequence[np.ndarray], sigmas: Sequence[np.ndarray], s0: float,
                   null_space: np.ndarray | None = None, *, step: float = 1e-3,
                   base: list | None = None, constraint_covariances: list | None = None,
-                  jacobian_y: Callable | None = None) -> Linearity:
+                  jacobian_y: Callable | None = None,
+                  second_derivatives: Callable | None = None) -> Linearity:
     """Second-order bias of the Gauss–Helmert estimate (``_gauss_helmert``), or a value of
     None where the derivatives cannot be evaluated."""
     try:
         with np.errstate(all="ignore"):
             return _gauss_helmert(jacobians, plus, x, Ys, sigmas, s0, null_space, step=step,
                                   base=base, Sggs=constraint_covariances,
-                                  jacobian_y=jacobian_y)
+                                  jacobian_y=jacobian_y, second=second_derivatives)
     except (EngineError, np.linalg.LinAlgError) as exc:
         return _not_computable(str(exc))
 
@@ -154,7 +156,7 @@ def _inverse_blocks(S: np.ndarray) -> np.ndarray:
 
 
 def _gauss_helmert(jacobians, plus, x, Ys, sigmas, s0, null_space, *, step, base=None,
-                   Sggs=None, jacobian_y=None):
+                   Sggs=None, jacobian_y=None, second=None):
     """Second-order bias of the Gauss–Helmert estimate. ``jacobians(x, Ys, with_x=True)``
     gives per block (A, B): ∂g/∂x in tangent coordinates (I×c×k; None unless ``with_x``) and
     ∂g/∂y (I×c×d) at the parameters x and
@@ -162,7 +164,9 @@ def _gauss_helmert(jacobians, plus, x, Ys, sigmas, s0, null_space, *, step, base
     d×d covariance per group (I×d×d per block); ``null_space`` E of the parameter
     constraints' Jacobian (the free directions), if any. Optional: ``base`` the (A, B) at
     the estimate and ``Sggs`` the B Σ Bᵀ per block (the final linearisation's, reused);
-    ``jacobian_y(b, x, Y)`` ∂g/∂y of block b alone (else from ``jacobians``)."""
+    ``jacobian_y(b, x, Y)`` ∂g/∂y of block b alone (else from ``jacobians``);
+    ``second(x, Ys)`` per block the analytic (g_xx, g_xy, g_yy) (I×c×k×k, I×c×k×d,
+    I×c×d×d) instead of the central differences."""
     Ys = [np.asarray(Y, dtype=float) for Y in Ys]
     if base is None:
         base = jacobians(x, Ys)
@@ -181,7 +185,28 @@ def _gauss_helmert(jacobians, plus, x, Ys, sigmas, s0, null_space, *, step, base
     else:
         E = null_space
         Cxx = E @ np.linalg.inv(E.T @ N @ E) @ E.T
-    step = step * min(max(float(s0), 1e-6), 1.0)     # ~1e-3 actual standard deviations
+    if second is not None:
+        dAx, dBx, dBy = zip(*second(x, Ys), strict=True)
+    else:
+        dAx, dBx, dBy = _second_differences(jacobians, jacobian_y, plus, x, Ys, sigmas, base,
+                                            Cxx, step * min(max(float(s0), 1e-6), 1.0))
+    from .linearity_kernels import bias_rhs  # lazily: numba loads with the first fit
+
+    rhs_x = np.zeros(k)
+    for (A, B), M, S, gxx, gxy, gyy in zip(base, Ms, sigmas, dAx, dBx, dBy, strict=True):
+        # first-order responses to the noise e of the group: δx = P e + (rest), δλ, δỹ, as
+        # linear maps of z = [δx; e] with the joint covariance Z = [[Cxx, Cxe], [Cex, Σ]],
+        # and the expected second-order terms, per group in one compiled pass
+        rhs_x += bias_rhs(*(np.require(a, float, ["C", "W"])     # one compiled signature
+                            for a in (A, B, M, S, gxx, gxy, gyy, Cxx)))
+    bias = Cxx @ rhs_x
+    return _verdict(bias, N, s0)
+
+
+def _second_differences(jacobians, jacobian_y, plus, x, Ys, sigmas, base, Cxx, step):
+    """Per block g_xx, g_xy, g_yy by central differences of the analytic Jacobians, steps
+    ``step`` standard deviations of the parameters and the observations."""
+    k = base[0][0].shape[2]
     hx = step * np.sqrt(np.maximum(Cxx.diagonal(), 0.0))
     hx = np.where(hx > 0, hx, step * 1e-8)
     # ∂A/∂x_m, ∂B/∂x_m by central differences along the tangent coordinates (shared by all
@@ -208,17 +233,7 @@ def _gauss_helmert(jacobians, plus, x, Ys, sigmas, s0, null_space, *, step, base
             Bh, Bl = jacobian_y(b, x, shifted_hi), jacobian_y(b, x, shifted_lo)
             G[..., n] = (Bh - Bl) / (2 * hy[:, n, None, None])
         dBy.append(G)                                          # symmetrised in bias_rhs
-    from .linearity_kernels import bias_rhs  # lazily: numba loads with the first fit
-
-    rhs_x = np.zeros(k)
-    for (A, B), M, S, gxx, gxy, gyy in zip(base, Ms, sigmas, dAx, dBx, dBy, strict=True):
-        # first-order responses to the noise e of the group: δx = P e + (rest), δλ, δỹ, as
-        # linear maps of z = [δx; e] with the joint covariance Z = [[Cxx, Cxe], [Cex, Σ]],
-        # and the expected second-order terms, per group in one compiled pass
-        rhs_x += bias_rhs(*(np.require(a, float, ["C", "W"])     # one compiled signature
-                            for a in (A, B, M, S, gxx, gxy, gyy, Cxx)))
-    bias = Cxx @ rhs_x
-    return _verdict(bias, N, s0)
+    return dAx, dBx, dBy
 
 
 def judged(summary, linearity: Linearity | None):

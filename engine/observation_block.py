@@ -20,9 +20,14 @@ class ConstraintKernel:
     parameters) and ∂g/∂y in one pass, the same numbers as the block's three callables (C-
     contiguous float64 x and Y). The Gauss–Helmert iteration and its linearity check then
     run their compiled per-group passes (``engine.gauss_helmert_kernels``); blocks without a
-    kernel take the generic path, the reference."""
+    kernel take the generic path, the reference. Optionally ``second(x, Y) -> (g_xx
+    (I×1×U×U), g_xy (I×1×U×d), g_yy (I×1×d×d))``, the analytic second derivatives for the
+    linearity check (used for parameters without a manifold: tangent = ambient; otherwise,
+    and without ``second``, central differences of the Jacobians)."""
 
     values: Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray, np.ndarray]]
+    second: Callable[[np.ndarray, np.ndarray],
+                     tuple[np.ndarray, np.ndarray, np.ndarray]] | None = None
 
 
 @dataclass

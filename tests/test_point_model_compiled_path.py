@@ -2,7 +2,9 @@
 passes of ``engine.gauss_helmert_kernels``) against the generic path, the reference: the same
 estimate, both covariances, fitted points, every diagnostic column, the variance factor, the
 iteration history and the linearity check, on circles and ellipses with isotropic, weighted
-and correlated point covariances (and held-fixed points)."""
+and correlated point covariances (and held-fixed points). The circle's linearity check uses
+closed-form second derivatives (checked against central differences of its Jacobians), the
+generic path central differences: those agree to their rounding level (≈ 1e-10)."""
 
 from __future__ import annotations
 
@@ -13,7 +15,7 @@ from engine.covariance import build_covariance
 from engine.groups import Groups
 from engine.models.base import fit_point_model
 from engine.models.circle2d import Circle2D
-from engine.models.circle2d_kernels import radial_values
+from engine.models.circle2d_kernels import radial_second, radial_values
 from engine.models.ellipse2d import Ellipse2D, fit_ellipse
 from engine.models.ellipse2d_kernels import ellipse_values
 
@@ -129,3 +131,48 @@ def test_kernels_equal_the_models_callables():
         _close(g, model.constraint(x, Y)[:, 0], "g")
         _close(A, model.jacobian_x(x, Y)[:, 0], "∂g/∂x")
         _close(B, model.jacobian_y(x, Y)[:, 0], "∂g/∂y")
+
+
+def test_warm_up_compiles_the_compiled_path():
+    """After the warm-up (``app.warmup`` calls these) circle and ellipse fits, also with
+    correlated covariances and held-fixed points, add no signature to the compiled path."""
+    from engine import gauss_helmert_kernels as ghk
+    from engine.models import circle2d_kernels, ellipse2d_kernels
+    for module in (ghk, circle2d_kernels, ellipse2d_kernels):
+        module.warm_up()
+    kernels = (ghk.scalar_contradictions, ghk.scalar_whiten, ghk.scalar_update,
+               ghk.scalar_projection, ghk.observation_change, radial_values, radial_second,
+               ellipse_values)
+    before = [len(k.signatures) for k in kernels]
+    assert all(before)
+    for case in ("isotropic", "fixed"):
+        fit_point_model(Circle2D(), _points("circle", 12, 1), _covariance(case, 12, 1))
+        fit_ellipse(_points("ellipse", 15, 2), _covariance(case, 15, 2))
+    fit_point_model(Circle2D(), np.asfortranarray(_points("circle", 12, 1)), sigma=0.05)
+    assert [len(k.signatures) for k in kernels] == before
+
+
+def test_circle_second_derivatives_match_central_differences():
+    """g_xx, g_xy, g_yy of the circle against central differences of its (independently
+    tested) Jacobians A = ∂g/∂x, B = ∂g/∂p."""
+    rng = np.random.default_rng(8)
+    Y = rng.normal(size=(25, 2)) * 3
+    x = np.array([0.4, -0.7, 2.5])
+    gxx, gxy, gyy = radial_second(x, Y)
+    h = 1e-6
+    for m in range(3):
+        e = np.zeros(3)
+        e[m] = h
+        (_, Ah, Bh), (_, Al, Bl) = radial_values(x + e, Y), radial_values(x - e, Y)
+        np.testing.assert_allclose(gxx[:, 0, :, m], (Ah - Al) / (2 * h), atol=1e-8)
+        np.testing.assert_allclose(gxy[:, 0, m, :], (Bh - Bl) / (2 * h), atol=1e-8)
+    for n in range(2):
+        e = np.zeros(2)
+        e[n] = h
+        (_, _, Bh), (_, _, Bl) = radial_values(x, Y + e), radial_values(x, Y - e)
+        np.testing.assert_allclose(gyy[:, 0, :, n], (Bh - Bl) / (2 * h), atol=1e-8)
+    # the closed form itself at one point: (I − u uᵀ)/ρ
+    d = Y[0] - x[:2]
+    rho = np.hypot(*d)
+    u = d / rho
+    np.testing.assert_allclose(gyy[0, 0], (np.eye(2) - np.outer(u, u)) / rho, rtol=1e-14)

@@ -63,9 +63,9 @@ class Circle2D(PointModel):
         return (self._radial(x, Y)[0] - x[2])[:, None]
 
     def kernel(self) -> ConstraintKernel:
-        from .circle2d_kernels import radial_values  # lazily: numba loads here
+        from .circle2d_kernels import radial_second, radial_values  # lazily: numba loads
 
-        return ConstraintKernel(radial_values)
+        return ConstraintKernel(radial_values, radial_second)
 
     def _unit(self, x: np.ndarray, Y: np.ndarray) -> np.ndarray:
         return self._radial(x, Y)[1]
