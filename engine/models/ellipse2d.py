@@ -253,8 +253,8 @@ def halir_flusser(q: np.ndarray, weights: np.ndarray) -> np.ndarray | None:
     the polynomial coefficients (A..F) or None when no ellipse solves it."""
     sw = np.sqrt(weights)[:, None]
     x, y = q[:, 0], q[:, 1]
-    D1 = np.c_[x * x, x * y, y * y] * sw
-    D2 = np.c_[x, y, np.ones_like(x)] * sw
+    D1 = np.column_stack([x * x, x * y, y * y]) * sw
+    D2 = np.column_stack([x, y, np.ones_like(x)]) * sw
     S1, S2, S3 = D1.T @ D1, D1.T @ D2, D2.T @ D2
     try:
         Tm = -np.linalg.solve(S3, S2.T)
@@ -271,7 +271,7 @@ def halir_flusser(q: np.ndarray, weights: np.ndarray) -> np.ndarray | None:
     if ok.size == 0:
         return None
     a1 = V[:, ok[np.argmax(cond[ok])]]
-    return np.r_[a1, Tm @ a1]
+    return np.concatenate([a1, Tm @ a1])
 
 
 def taubin(q: np.ndarray, weights: np.ndarray) -> np.ndarray:
@@ -279,26 +279,31 @@ def taubin(q: np.ndarray, weights: np.ndarray) -> np.ndarray:
     Σ w |∇F|², as vech C (unit norm). Used to classify the data and to start the ML conic."""
     x, y = q[:, 0], q[:, 1]
     w = weights / weights.sum()
-    Z = np.c_[x * x, 2 * x * y, y * y, 2 * x, 2 * y]
+    Z = np.column_stack([x * x, 2 * x * y, y * y, 2 * x, 2 * y])
     zbar = w @ Z
     Zc = Z - zbar
     Mz = (Zc * w[:, None]).T @ Zc
     one, zero = np.ones_like(x), np.zeros_like(x)
-    Gx = np.c_[2 * x, 2 * y, zero, 2 * one, zero]
-    Gy = np.c_[zero, 2 * x, 2 * y, zero, 2 * one]
+    Gx = np.column_stack([2 * x, 2 * y, zero, 2 * one, zero])
+    Gy = np.column_stack([zero, 2 * x, 2 * y, zero, 2 * one])
     Nz = (Gx * w[:, None]).T @ Gx + (Gy * w[:, None]).T @ Gy
-    _, V = linalg.eigh(Mz, Nz)
-    k5 = V[:, 0]
-    k = np.r_[k5, -zbar @ k5]
+    k5 = linalg.eigh(Mz, Nz, check_finite=False)[1][:, 0]    # (finite: built from q)
+    k = np.append(k5, -zbar @ k5)
     return k / np.linalg.norm(k)
 
 
-def direct_ellipse(points: np.ndarray, weights: np.ndarray) -> np.ndarray:
+def direct_ellipse(points: np.ndarray, weights: np.ndarray,
+                   conditioned: tuple[np.ndarray, float, np.ndarray] | None = None
+                   ) -> np.ndarray:
     """Start values (cx, cy, ρ, e1, e2) from the Halíř–Flusser ellipse on conditioned points,
-    converted by Horn 3.5 (corrected) and unconditioned."""
-    m, s = conditioning(points, weights)
-    q = (points - m) / s
-    check_not_collinear(q, weights)
+    converted by Horn 3.5 (corrected) and unconditioned. ``conditioned``: (m, s, q) of
+    ``conditioning`` already computed, q = (p − m)/s checked not collinear."""
+    if conditioned is None:
+        m, s = conditioning(points, weights)
+        q = (points - m) / s
+        check_not_collinear(q, weights)
+    else:
+        m, s, q = conditioned
     coef = halir_flusser(q, weights)
     if coef is None:
         kind = conic_type(taubin(q, weights))
@@ -525,7 +530,7 @@ def fit_ellipse(points, covariance: ObservationCovariance | None = None, *,
             raise InvalidInput("start needs five finite values (cx, cy, rho, e1, e2)",
                                path=("start",))
     try:
-        x0 = direct_ellipse(P, weights) if start is None else canonical(start)
+        x0 = direct_ellipse(P, weights, (m, s, q)) if start is None else canonical(start)
         result = fit_point_model(model, P, cov, start=x0, **kw)
     except (*DIVERGED, DegenerateConfiguration) as failure:
         kind, omega_c, _, k, (mc, sc) = _conic_diagnosis(P, cov, weights)
