@@ -58,6 +58,13 @@ def _finite(a: np.ndarray, what: str) -> np.ndarray:
     return a
 
 
+def _flat(space: ParameterSpace) -> bool:
+    """Whether the tangent coordinates are the ambient ones (every block Euclidean, also with
+    its own normalisation, e.g. the ellipse's): ∂x/∂δ = I, no product needed."""
+    return all(isinstance(b, Euclidean) and type(b).ambient_jacobian is Euclidean.ambient_jacobian
+               for b in space.blocks)
+
+
 def _lower_solve(L: np.ndarray, B: np.ndarray) -> np.ndarray:
     """L_g X_g = B_g for the stack of lower triangular factors L_g of Σ_gg (B_g: vectors or
     matrices): 2×2 by forward substitution in closed form, other sizes as in
@@ -167,6 +174,7 @@ class PreparedBlock:
             from . import gauss_helmert_kernels  # lazily: numba loads here
 
             self.passes = gauss_helmert_kernels
+            self.flat = _flat(space)
             self.L = np.ascontiguousarray(L)     # one compiled signature
             self.S = np.ascontiguousarray(self.Sigma)
             self.free = self.sd_obs > 0
@@ -175,15 +183,11 @@ class PreparedBlock:
         """g (I), A = ∂g/∂x (I×U, ambient; None unless ``with_x``) and B = ∂g/∂y (I×d) from the
         block's compiled kernel, checked finite."""
         g, A, B = self.kernel.values(x, Y)
-        if not np.isfinite(g.sum()):
-            _finite(g, "constraint")
-        if not np.isfinite(B.sum()):
-            _finite(B, "Jacobian of the constraint")
-        if with_x:
-            if not np.isfinite(A.sum()):
-                _finite(A, "Jacobian of the constraint")
-            return g, A, B
-        return g, None, B
+        bad = self.passes.first_non_finite(g, A, B, with_x)
+        if bad:
+            _finite(g if bad == 1 else (B if bad == 2 else A),
+                    "constraint" if bad == 1 else "Jacobian of the constraint")
+        return g, (A if with_x else None), B
 
     def projection(self, x: np.ndarray, Y: np.ndarray):
         """One pass of ``GaussHelmertIteration.project`` on this block (compiled kernel):
@@ -238,7 +242,7 @@ class PreparedBlock:
         if self.kernel is not None:
             g, A, By = self.values(x, Y)
             cg1, sgg, BS = self.passes.scalar_contradictions(g, By, self.L, Y, self.S)
-            if not space.euclidean:
+            if not self.flat:
                 A = A @ space.ambient_jacobian(x)
             cg, Bx, By, Sgg, BS = (cg1[:, None], A[:, None, :], By[:, None, :],
                                    sgg[:, None, None], BS[:, None, :])
@@ -330,6 +334,7 @@ class GaussHelmertIteration:
                  tolerance: float = 1e-8) -> None:
         self.prepared, self.space, self.names = list(prepared), space, names
         self.parameter_constraint, self.tolerance = parameter_constraint, tolerance
+        self.flat = _flat(space)
         self.H = 0
         if parameter_constraint is not None:
             self.H = int(np.asarray(parameter_constraint[0](x)).size)
@@ -362,7 +367,7 @@ class GaussHelmertIteration:
             cws.append(cw_b)
         Xw, cw = (Xws[0], cws[0]) if len(parts) == 1 else (np.concatenate(Xws),
                                                            np.concatenate(cws))
-        dp = np.zeros(space.tangent_size)
+        dp = None
         E = None
         if parameter_constraint is not None:
             h, Hx, E = constraint_null_space(parameter_constraint, x, space)
@@ -375,7 +380,7 @@ class GaussHelmertIteration:
             rep = space.report_jacobian(x)
             return rep if E is None else rep @ E
 
-        rhs = cw - Xw @ dp
+        rhs = cw if dp is None else cw - Xw @ dp          # (no constraints: dp = 0)
         try:
             factor = LeastSquaresFactor(design, names, path=("parameters",), rhs=rhs,
                                         parameter_map=parameter_map() if final else None)
@@ -386,7 +391,7 @@ class GaussHelmertIteration:
                                parameter_map=parameter_map())
             raise                 # pragma: no cover - the line above raises, with the names
         t = factor.solve(rhs)
-        dx = dp + (t if E is None else E @ t)
+        dx = t if dp is None else dp + (t if E is None else E @ t)
         us, Ynew = [], []
         omega = 0.0
         for pb, p in zip(prepared, parts, strict=True):
@@ -505,8 +510,7 @@ class GaussHelmertIteration:
         sig = sig * min(max(float(s0), 1e-4), 1.0)   # (a scalar: no np.clip)
         ratio_x = float(np.max(np.abs(s.dx) / np.where(sig > 0, sig, 1.0)))
         # steps at the rounding level of the parameters themselves also end the iteration
-        magnitude = np.abs(x) if space.euclidean else \
-            np.abs(x) @ np.abs(space.ambient_jacobian(x))
+        magnitude = np.abs(x) if self.flat else np.abs(x) @ np.abs(space.ambient_jacobian(x))
         rounding = bool(np.all(np.abs(s.dx) <= 1e3 * EPS * np.maximum(magnitude, 1.0)))
         ratio_y = 0.0
         y_rounding = True
@@ -587,7 +591,7 @@ class GaussHelmertIteration:
             if pb.kernel is not None:
                 _, A, B = pb.kernel.values(xv, Y)
                 A = A if with_x else None
-                if A is not None and not space.euclidean:
+                if A is not None and not pb.flat:
                     A = A @ space.ambient_jacobian(xv)
                 out.append((None if A is None else A[:, None, :], B[:, None, :]))
                 continue

@@ -18,6 +18,25 @@ from numba import njit
 
 
 @njit(cache=True)
+def first_non_finite(g: np.ndarray, A: np.ndarray, B: np.ndarray, with_x: bool) -> int:
+    """0 when g (I), B (I×d) and, ``with_x``, A (I×k) are finite; else 1, 2 or 3 for the first
+    of g, B, A that is not."""
+    for i in range(g.shape[0]):
+        if not math.isfinite(g[i]):
+            return 1
+    for i in range(B.shape[0]):
+        for e in range(B.shape[1]):
+            if not math.isfinite(B[i, e]):
+                return 2
+    if with_x:
+        for i in range(A.shape[0]):
+            for j in range(A.shape[1]):
+                if not math.isfinite(A[i, j]):
+                    return 3
+    return 0
+
+
+@njit(cache=True)
 def scalar_contradictions(g: np.ndarray, B: np.ndarray, L: np.ndarray, Y: np.ndarray,
                           S: np.ndarray):
     """c_g (I), σ_g² = B Σ Bᵀ (I) and B Σ (I×d) at the fitted observations Y (I×d) for the
@@ -143,6 +162,7 @@ def observation_change(Ynew: np.ndarray, Y: np.ndarray, sd_safe: np.ndarray,
 def warm_up() -> None:
     """Compile (or load from numba's cache) the passes (one signature each)."""
     g, L, B, S = np.zeros(1), np.ones((1, 2)), np.ones((1, 2)), np.ones((1, 2, 2))
+    first_non_finite(g, np.ones((1, 3)), B, True)
     cg, sgg, BS = scalar_contradictions(g, B, L, L, S)
     scalar_whiten(np.ones((1, 3)), cg, sgg)
     scalar_update(cg, np.ones((1, 3)), np.zeros(3), sgg, BS, L)
