@@ -335,6 +335,8 @@ class GaussHelmertIteration:
         self.prepared, self.space, self.names = list(prepared), space, names
         self.parameter_constraint, self.tolerance = parameter_constraint, tolerance
         self.flat = _flat(space)
+        # the compiled passes when a block has a kernel (gauss_helmert_kernels), else None
+        self.passes = next((pb.passes for pb in self.prepared if pb.kernel is not None), None)
         self.H = 0
         if parameter_constraint is not None:
             self.H = int(np.asarray(parameter_constraint[0](x)).size)
@@ -505,13 +507,16 @@ class GaussHelmertIteration:
         # but not below 1e-4 of the theoretical: exact data would otherwise ask for steps below
         # rounding)
         EF = s.factor.F if s.E is None else s.E @ s.factor.F
-        sig = np.sqrt(np.einsum("ij,ij->i", EF, EF))
         s0 = np.sqrt(s.omega / redundancy) if redundancy > 0 else 1.0
-        sig = sig * min(max(float(s0), 1e-4), 1.0)   # (a scalar: no np.clip)
-        ratio_x = float(np.max(np.abs(s.dx) / np.where(sig > 0, sig, 1.0)))
+        scale = min(max(float(s0), 1e-4), 1.0)    # (a scalar: no np.clip)
         # steps at the rounding level of the parameters themselves also end the iteration
         magnitude = np.abs(x) if self.flat else np.abs(x) @ np.abs(space.ambient_jacobian(x))
-        rounding = bool(np.all(np.abs(s.dx) <= 1e3 * EPS * np.maximum(magnitude, 1.0)))
+        if self.passes is not None:                # the same in one compiled pass
+            ratio_x, rounding = self.passes.step_ratio(EF, s.dx, scale, magnitude, 1e3 * EPS)
+        else:
+            sig = np.sqrt(np.einsum("ij,ij->i", EF, EF)) * scale   # (also in profile_newton)
+            ratio_x = float(np.max(np.abs(s.dx) / np.where(sig > 0, sig, 1.0)))
+            rounding = bool(np.all(np.abs(s.dx) <= 1e3 * EPS * np.maximum(magnitude, 1.0)))
         ratio_y = 0.0
         y_rounding = True
         Ys_new = []
@@ -533,7 +538,7 @@ class GaussHelmertIteration:
             # linear convergence: the Gauss–Newton matrix misses the curvature of the
             # constraints; take a Newton step on Ω* with its Hessian from differences of the
             # analytic gradient (U extra projections), if it is positive definite and helps
-            newton = self.profile_newton(x, Ys, sig)
+            newton = self.profile_newton(x, Ys, np.sqrt(np.einsum("ij,ij->i", EF, EF)) * scale)
             if newton is not None:
                 x_n = space.plus(x, newton)
                 Y_n, m_n = self.project(x_n, Ys)

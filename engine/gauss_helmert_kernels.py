@@ -159,6 +159,26 @@ def observation_change(Ynew: np.ndarray, Y: np.ndarray, sd_safe: np.ndarray,
     return change, at_rounding
 
 
+@njit(cache=True)
+def step_ratio(EF: np.ndarray, dx: np.ndarray, scale: float, magnitude: np.ndarray,
+               rounding: float):
+    """max |Δx_j|/σ_j with σ_j = ``scale``·‖row j of E F‖ (1 where σ_j = 0), and whether every
+    |Δx_j| ≤ ``rounding``·max(magnitude_j, 1) (steps at the parameters' rounding level)."""
+    ratio = 0.0
+    at_rounding = True
+    for j in range(EF.shape[0]):
+        acc = 0.0
+        for i in range(EF.shape[1]):
+            acc += EF[j, i] * EF[j, i]
+        sig = math.sqrt(acc) * scale
+        r = abs(dx[j]) / (sig if sig > 0 else 1.0)
+        if math.isnan(r) or r > ratio:         # NaN propagates, as in np.max
+            ratio = r if not math.isnan(ratio) else ratio
+        if not abs(dx[j]) <= rounding * max(magnitude[j], 1.0):
+            at_rounding = False
+    return ratio, at_rounding
+
+
 def warm_up() -> None:
     """Compile (or load from numba's cache) the passes (one signature each)."""
     g, L, B, S = np.zeros(1), np.ones((1, 2)), np.ones((1, 2)), np.ones((1, 2, 2))
@@ -169,3 +189,4 @@ def warm_up() -> None:
     free = np.ones((1, 2), dtype=np.bool_)
     scalar_projection(g, B, L, L, S, L, free)
     observation_change(L, L, L, free, 1e-13)
+    step_ratio(np.eye(3), np.zeros(3), 1.0, np.ones(3), 1e-13)

@@ -197,8 +197,9 @@ def _gauss_helmert(jacobians, plus, x, Ys, sigmas, s0, null_space, *, step, base
         # first-order responses to the noise e of the group: δx = P e + (rest), δλ, δỹ, as
         # linear maps of z = [δx; e] with the joint covariance Z = [[Cxx, Cxe], [Cex, Σ]],
         # and the expected second-order terms, per group in one compiled pass
-        rhs_x += bias_rhs(*(np.require(a, float, ["C", "W"])     # one compiled signature
-                            for a in (A, B, M, S, gxx, gxy, gyy, Cxx)))
+        rhs_x += bias_rhs(*(a if a.flags.c_contiguous and a.flags.writeable
+                            and a.dtype == np.float64 else np.require(a, float, ["C", "W"])
+                            for a in (A, B, M, S, gxx, gxy, gyy, Cxx)))  # one signature
     bias = Cxx @ rhs_x
     return _verdict(bias, N, s0)
 
