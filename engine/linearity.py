@@ -30,7 +30,7 @@ confidence regions are then too optimistic. Linear models have value 0.
 
 Second derivatives come from central differences of the analytic Jacobians: U directions for
 Gauss–Markov (O(N·U²)), U + d coordinate directions for Gauss–Helmert (O(N·(U + d)²)), or,
-for Gauss–Helmert models that supply them (``ConstraintKernel.second``: the circle), in
+for Gauss–Helmert models that supply them (``ConstraintKernel.second``: circle, ellipse), in
 closed form; no N×N matrix. The covariance is the theoretical one scaled by σ̂0²
 (empirical, when there is redundancy): the bias grows with the actual noise.
 

@@ -2,9 +2,10 @@
 passes of ``engine.gauss_helmert_kernels``) against the generic path, the reference: the same
 estimate, both covariances, fitted points, every diagnostic column, the variance factor, the
 iteration history and the linearity check, on circles and ellipses with isotropic, weighted
-and correlated point covariances (and held-fixed points). The circle's linearity check uses
-closed-form second derivatives (checked against central differences of its Jacobians), the
-generic path central differences: those agree to their rounding level (≈ 1e-10)."""
+and correlated point covariances (and held-fixed points). The compiled path's linearity
+check uses closed-form second derivatives (checked here against central differences of the
+independently tested Jacobians), the generic path central differences: the two agree to the
+differences' rounding level (≈ 1e-9 relative)."""
 
 from __future__ import annotations
 
@@ -17,7 +18,7 @@ from engine.models.base import fit_point_model
 from engine.models.circle2d import Circle2D
 from engine.models.circle2d_kernels import radial_second, radial_values
 from engine.models.ellipse2d import Ellipse2D, fit_ellipse
-from engine.models.ellipse2d_kernels import ellipse_values
+from engine.models.ellipse2d_kernels import ellipse_second, ellipse_values
 
 RTOL = 1e-12
 
@@ -92,9 +93,11 @@ def _compare(fast, ref):
         np.testing.assert_allclose(hf["omega"], hr["omega"], rtol=1e-10)
     lf, lr = fast.summary.linearity, ref.summary.linearity
     assert lf.acceptable == lr.acceptable
-    np.testing.assert_allclose(lf.value, lr.value, rtol=1e-9)
-    np.testing.assert_allclose(lf.bias, lr.bias, rtol=1e-9,
-                               atol=1e-9 * np.abs(lr.bias).max())
+    # closed-form second derivatives against the reference's central differences (steps of
+    # 1e-3 σ: rounding errors of ≈ 1e-9 relative in the differences)
+    np.testing.assert_allclose(lf.value, lr.value, rtol=1e-8)
+    np.testing.assert_allclose(lf.bias, lr.bias, rtol=1e-8,
+                               atol=1e-8 * np.abs(lr.bias).max())
     for name, block in ref.extras["geometry"].items():
         other = fast.extras["geometry"][name]
         _close(other["covariance"]["theoretical"], block["covariance"]["theoretical"], name)
@@ -141,8 +144,8 @@ def test_warm_up_compiles_the_compiled_path():
     for module in (ghk, circle2d_kernels, ellipse2d_kernels):
         module.warm_up()
     kernels = (ghk.scalar_contradictions, ghk.scalar_whiten, ghk.scalar_update,
-               ghk.scalar_projection, ghk.observation_change, radial_values, radial_second,
-               ellipse_values)
+               ghk.scalar_projection, ghk.observation_change, ghk.first_non_finite,
+               ghk.step_ratio, radial_values, radial_second, ellipse_values, ellipse_second)
     before = [len(k.signatures) for k in kernels]
     assert all(before)
     for case in ("isotropic", "fixed"):
@@ -152,27 +155,43 @@ def test_warm_up_compiles_the_compiled_path():
     assert [len(k.signatures) for k in kernels] == before
 
 
-def test_circle_second_derivatives_match_central_differences():
-    """g_xx, g_xy, g_yy of the circle against central differences of its (independently
-    tested) Jacobians A = ∂g/∂x, B = ∂g/∂p."""
+@pytest.mark.parametrize("values, second, x", [
+    (radial_values, radial_second, np.array([0.4, -0.7, 2.5])),
+    (ellipse_values, ellipse_second, np.array([0.4, -0.7, 2.5, 0.6, -0.3])),
+    (ellipse_values, ellipse_second, np.array([0.4, -0.7, 2.5, 0.0, 0.0]))])   # a circle
+def test_second_derivatives_match_central_differences(values, second, x):
+    """g_xx, g_xy, g_yy against central differences of the (independently tested, see
+    tests/test_point_model_kernels.py) Jacobians A = ∂g/∂x, B = ∂g/∂p: symmetric, and equal
+    to the differences to their truncation and rounding level (h = 1e-6: ≈ 1e-9)."""
     rng = np.random.default_rng(8)
     Y = rng.normal(size=(25, 2)) * 3
-    x = np.array([0.4, -0.7, 2.5])
-    gxx, gxy, gyy = radial_second(x, Y)
-    h = 1e-6
-    for m in range(3):
-        e = np.zeros(3)
+    gxx, gxy, gyy = second(x, Y)
+    np.testing.assert_allclose(gxx, np.swapaxes(gxx, 2, 3), rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(gyy, np.swapaxes(gyy, 2, 3), rtol=1e-12, atol=1e-12)
+    h, k = 1e-6, x.size
+    for m in range(k):
+        e = np.zeros(k)
         e[m] = h
-        (_, Ah, Bh), (_, Al, Bl) = radial_values(x + e, Y), radial_values(x - e, Y)
+        (_, Ah, Bh), (_, Al, Bl) = values(x + e, Y), values(x - e, Y)
         np.testing.assert_allclose(gxx[:, 0, :, m], (Ah - Al) / (2 * h), atol=1e-8)
         np.testing.assert_allclose(gxy[:, 0, m, :], (Bh - Bl) / (2 * h), atol=1e-8)
     for n in range(2):
         e = np.zeros(2)
         e[n] = h
-        (_, _, Bh), (_, _, Bl) = radial_values(x, Y + e), radial_values(x, Y - e)
+        (_, _, Bh), (_, _, Bl) = values(x, Y + e), values(x, Y - e)
         np.testing.assert_allclose(gyy[:, 0, :, n], (Bh - Bl) / (2 * h), atol=1e-8)
-    # the closed form itself at one point: (I − u uᵀ)/ρ
+
+
+def test_circle_second_derivatives_closed_form():
+    """At one point the circle's g_pp = (I − u uᵀ)/ρ, g_cp = −g_pp, nothing along r."""
+    Y = np.array([[3.0, 1.0]])
+    x = np.array([0.5, -1.0, 2.0])
+    gxx, gxy, gyy = radial_second(x, Y)
     d = Y[0] - x[:2]
     rho = np.hypot(*d)
     u = d / rho
-    np.testing.assert_allclose(gyy[0, 0], (np.eye(2) - np.outer(u, u)) / rho, rtol=1e-14)
+    Pm = (np.eye(2) - np.outer(u, u)) / rho
+    np.testing.assert_allclose(gyy[0, 0], Pm, rtol=1e-14)
+    np.testing.assert_allclose(gxy[0, 0, :2], -Pm, rtol=1e-14)
+    np.testing.assert_allclose(gxx[0, 0, :2, :2], Pm, rtol=1e-14)
+    assert not gxx[0, 0, 2].any() and not gxy[0, 0, 2].any()

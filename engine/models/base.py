@@ -136,10 +136,11 @@ def point_weights(cov: ObservationCovariance, n_points: int, dim: int) -> np.nda
 
 
 def prepare_points(model: PointModel, points, covariance: ObservationCovariance | None,
-                   sigma: float | None = None
-                   ) -> tuple[np.ndarray, ObservationCovariance, np.ndarray]:
+                   sigma: float | None = None, *, weights: bool = True
+                   ) -> tuple[np.ndarray, ObservationCovariance, np.ndarray | None]:
     """Validated points (I×d), their covariance (default σ = 1; ``sigma``: σ for every
-    coordinate) and direct-solution weights; too few points is ``NotEnoughObservations``."""
+    coordinate) and direct-solution weights (None unless ``weights``); too few points is
+    ``NotEnoughObservations``."""
     P = as_points(points, model.point_dim)
     n, d = P.shape
     covariance = covariance_or_sigma(covariance, sigma, n * d)
@@ -150,7 +151,7 @@ def prepare_points(model: PointModel, points, covariance: ObservationCovariance 
     if cov.n_obs != n * d:
         raise InvalidInput(f"the covariance is for {cov.n_obs} coordinates, the points have "
                            f"{n * d}", path=("covariance",))
-    return P, cov, point_weights(cov, n, d)
+    return P, cov, point_weights(cov, n, d) if weights else None
 
 
 def fit_point_model(model: PointModel, points, covariance: ObservationCovariance | None = None,
@@ -164,7 +165,7 @@ def fit_point_model(model: PointModel, points, covariance: ObservationCovariance
     ``extras["geometry"]`` and ``extras["initial"]``. ``priors``: a Gaussian prior on some of
     the model's (Euclidean) parameters, one more group after the points (``engine.priors``).
     ``sigma``: the same standard deviation for every coordinate, instead of ``covariance``."""
-    P, cov, weights = prepare_points(model, points, covariance, sigma)
+    P, cov, weights = prepare_points(model, points, covariance, sigma, weights=start is None)
     x0 = model.initial(P, weights) if start is None else np.asarray(start, dtype=float)
     result = fit_gauss_helmert(model.constraint, model.jacobian_x, model.jacobian_y, x0, P,
                                covariance=cov, space=model.space(),

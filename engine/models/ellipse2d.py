@@ -54,6 +54,8 @@ from .base import (
     prepare_points,
 )
 
+I_MAT = np.eye(2)
+I_MAT.flags.writeable = False
 P_MAT = np.array([[1.0, 0.0], [0.0, -1.0]])
 Q_MAT = np.array([[0.0, 1.0], [1.0, 0.0]])
 ANGLE_STD_CAP = np.pi / np.sqrt(12.0)      # std of an angle uniform over its range of π
@@ -68,7 +70,7 @@ FAILURES = (*DIVERGED, SingularConstraints)
 # -- conversions ----------------------------------------------------------------------------
 def radius_matrix(x: np.ndarray) -> np.ndarray:
     """T = ρ I + e1 P + e2 Q of the parameters (cx, cy, ρ, e1, e2)."""
-    return x[2] * np.eye(2) + x[3] * P_MAT + x[4] * Q_MAT
+    return x[2] * I_MAT + x[3] * P_MAT + x[4] * Q_MAT
 
 
 def canonical(x: np.ndarray) -> np.ndarray:
@@ -115,11 +117,11 @@ def _shape_parts(x: np.ndarray):
     s2 = rho * rho + e1 * e1 + e2 * e2
     delta = rho * rho - e1 * e1 - e2 * e2
     E = e1 * P_MAT + e2 * Q_MAT
-    H = (s2 * np.eye(2) - 2 * rho * E) / delta
+    H = (s2 * I_MAT - 2 * rho * E) / delta
     ddelta = np.array([2 * rho, -2 * e1, -2 * e2])
-    dH = np.stack([(2 * rho * np.eye(2) - 2 * E) / delta - H * ddelta[0] / delta,
-                   (2 * e1 * np.eye(2) - 2 * rho * P_MAT) / delta - H * ddelta[1] / delta,
-                   (2 * e2 * np.eye(2) - 2 * rho * Q_MAT) / delta - H * ddelta[2] / delta])
+    dH = np.stack([(2 * rho * I_MAT - 2 * E) / delta - H * ddelta[0] / delta,
+                   (2 * e1 * I_MAT - 2 * rho * P_MAT) / delta - H * ddelta[1] / delta,
+                   (2 * e2 * I_MAT - 2 * rho * Q_MAT) / delta - H * ddelta[2] / delta])
     return H, delta, dH, ddelta
 
 
@@ -368,9 +370,9 @@ class Ellipse2D(PointModel):
         return self._evaluate(x, Y)[0][:, None]
 
     def kernel(self) -> ConstraintKernel:
-        from .ellipse2d_kernels import ellipse_values  # lazily: numba loads here
+        from .ellipse2d_kernels import ellipse_second, ellipse_values  # lazily: numba loads
 
-        return ConstraintKernel(ellipse_values)
+        return ConstraintKernel(ellipse_values, ellipse_second)
 
     def jacobian_x(self, x: np.ndarray, Y: np.ndarray) -> np.ndarray:
         _, gp, gT = self._evaluate(x, Y)
