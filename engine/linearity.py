@@ -190,14 +190,16 @@ def _gauss_helmert(jacobians, plus, x, Ys, sigmas, s0, null_space, *, step, base
     else:
         dAx, dBx, dBy = _second_differences(jacobians, jacobian_y, plus, x, Ys, sigmas, base,
                                             Cxx, step * min(max(float(s0), 1e-6), 1.0))
-    from .linearity_kernels import bias_rhs  # lazily: numba loads with the first fit
+    from .linearity_kernels import bias_rhs, bias_rhs_scalar  # lazily: numba loads here
 
     rhs_x = np.zeros(k)
     for (A, B), M, S, gxx, gxy, gyy in zip(base, Ms, sigmas, dAx, dBx, dBy, strict=True):
         # first-order responses to the noise e of the group: δx = P e + (rest), δλ, δỹ, as
         # linear maps of z = [δx; e] with the joint covariance Z = [[Cxx, Cxe], [Cex, Σ]],
-        # and the expected second-order terms, per group in one compiled pass
-        rhs_x += bias_rhs(*(a if a.flags.c_contiguous and a.flags.writeable
+        # and the expected second-order terms, per group in one compiled pass (c = 1: the
+        # products written out)
+        kernel = bias_rhs_scalar if A.shape[1] == 1 else bias_rhs
+        rhs_x += kernel(*(a if a.flags.c_contiguous and a.flags.writeable
                             and a.dtype == np.float64 else np.require(a, float, ["C", "W"])
                             for a in (A, B, M, S, gxx, gxy, gyy, Cxx)))  # one signature
     bias = Cxx @ rhs_x

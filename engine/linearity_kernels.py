@@ -154,8 +154,87 @@ def bias_rhs(A: np.ndarray, B: np.ndarray, M: np.ndarray, S: np.ndarray, gxx: np
     return rhs
 
 
+@njit(cache=True)
+def bias_rhs_scalar(A: np.ndarray, B: np.ndarray, M: np.ndarray, S: np.ndarray,
+                    gxx: np.ndarray, gxy: np.ndarray, gyy: np.ndarray,
+                    Cxx: np.ndarray) -> np.ndarray:
+    """``bias_rhs`` for one constraint per group (c = 1, the same arguments), with the
+    products written out: with a = A_i, b = B_i, m = M_i, s_b = Σ b, δλ = Tl z, Tl = m [a; b],
+    the joint covariance Z = [[C_xx, −m C_xx a s_bᵀ], [·ᵀ, Σ]] enters only through ζ = Z Tl and
+    q = Tlᵀ ζ: Cov(z, δỹ_e) = Z_{·,k+e} − s_b,e ζ, Cov(δλ, δx) = ζ_x,
+    Cov(δλ, δỹ) = ζ_y − q s_b, Cov(δỹ) = Σ − s_b ζ_yᵀ − ζ_y s_bᵀ + q s_b s_bᵀ."""
+    n_pts, _, k = A.shape
+    d = B.shape[2]
+    rhs = np.zeros(k)
+    ca = np.empty(k)
+    sb = np.empty(d)
+    zx = np.empty(k)
+    zy = np.empty(d)
+    cly = np.empty(d)
+    for i in range(n_pts):
+        m = M[i, 0, 0]
+        for u in range(k):
+            acc = 0.0
+            for v in range(k):
+                acc += Cxx[u, v] * A[i, 0, v]
+            ca[u] = acc
+        beta = 0.0
+        for e in range(d):
+            acc = 0.0
+            for f in range(d):
+                acc += S[i, e, f] * B[i, 0, f]
+            sb[e] = acc
+            beta += acc * B[i, 0, e]
+        # ζ = Z Tl: ζ_x = m C_xx a − m² (b·Σb) C_xx a, ζ_y = −m² (a·C_xx a) s_b + m Σ b
+        aca = 0.0
+        for u in range(k):
+            aca += A[i, 0, u] * ca[u]
+        for u in range(k):
+            zx[u] = m * ca[u] - m * m * beta * ca[u]
+        for e in range(d):
+            zy[e] = -m * m * aca * sb[e] + m * sb[e]
+        q = 0.0
+        for u in range(k):
+            q += m * A[i, 0, u] * zx[u]
+        for e in range(d):
+            q += m * B[i, 0, e] * zy[e]
+        for e in range(d):
+            cly[e] = zy[e] - q * sb[e]
+        # r3 = −½ (g_xx : C_xx + 2 g_xy : Cov(δx, δỹ) + g_yy : Cov(δỹ))
+        acc = 0.0
+        for u in range(k):
+            for v in range(k):
+                acc += 0.5 * (gxx[i, 0, u, v] + gxx[i, 0, v, u]) * Cxx[u, v]
+            for e in range(d):
+                acc += 2.0 * gxy[i, 0, u, e] * (-m * ca[u] * sb[e] - sb[e] * zx[u])
+        for e in range(d):
+            for f in range(d):
+                cyy = S[i, e, f] - sb[e] * zy[f] - zy[e] * sb[f] + q * sb[e] * sb[f]
+                acc += 0.5 * (gyy[i, 0, e, f] + gyy[i, 0, f, e]) * cyy
+        r3 = -0.5 * acc
+        # t = b Σ r1 − r3 with r1 = −(g_xyᵀ ζ_x + g_yy Cov(δλ, δỹ))
+        t = -r3
+        for e in range(d):
+            acc = 0.0
+            for u in range(k):
+                acc += gxy[i, 0, u, e] * zx[u]
+            for f in range(d):
+                acc += 0.5 * (gyy[i, 0, e, f] + gyy[i, 0, f, e]) * cly[f]
+            t -= sb[e] * acc
+        for u in range(k):
+            acc = 0.0
+            for v in range(k):
+                acc += 0.5 * (gxx[i, 0, u, v] + gxx[i, 0, v, u]) * zx[v]
+            for e in range(d):
+                acc += gxy[i, 0, u, e] * cly[e]
+            rhs[u] -= acc + m * A[i, 0, u] * t
+    return rhs
+
+
 def warm_up() -> None:
-    """Compile (or load from numba's cache) the kernel (one signature)."""
+    """Compile (or load from numba's cache) the kernels (one signature each)."""
     z = np.zeros
+    bias_rhs_scalar(z((1, 1, 1)), z((1, 1, 1)), np.ones((1, 1, 1)), np.ones((1, 1, 1)),
+                    z((1, 1, 1, 1)), z((1, 1, 1, 1)), z((1, 1, 1, 1)), np.ones((1, 1)))
     bias_rhs(z((1, 1, 1)), z((1, 1, 1)), np.ones((1, 1, 1)), np.ones((1, 1, 1)),
              z((1, 1, 1, 1)), z((1, 1, 1, 1)), z((1, 1, 1, 1)), np.ones((1, 1)))

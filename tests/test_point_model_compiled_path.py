@@ -14,11 +14,13 @@ import pytest
 
 from engine.covariance import build_covariance
 from engine.groups import Groups
+from engine.linearity_kernels import bias_rhs, bias_rhs_scalar
 from engine.models.base import fit_point_model
 from engine.models.circle2d import Circle2D
 from engine.models.circle2d_kernels import radial_second, radial_values
 from engine.models.ellipse2d import Ellipse2D, fit_ellipse
 from engine.models.ellipse2d_kernels import ellipse_second, ellipse_values
+from tests.test_point_model_kernels import _bias_rhs_batched, _spd
 
 RTOL = 1e-12
 
@@ -140,12 +142,14 @@ def test_warm_up_compiles_the_compiled_path():
     """After the warm-up (``app.warmup`` calls these) circle and ellipse fits, also with
     correlated covariances and held-fixed points, add no signature to the compiled path."""
     from engine import gauss_helmert_kernels as ghk
+    from engine import linearity_kernels
     from engine.models import circle2d_kernels, ellipse2d_kernels
-    for module in (ghk, circle2d_kernels, ellipse2d_kernels):
+    for module in (ghk, linearity_kernels, circle2d_kernels, ellipse2d_kernels):
         module.warm_up()
     kernels = (ghk.scalar_contradictions, ghk.scalar_whiten, ghk.scalar_update,
                ghk.scalar_projection, ghk.observation_change, ghk.first_non_finite,
-               ghk.step_ratio, radial_values, radial_second, ellipse_values, ellipse_second)
+               ghk.step_ratio, radial_values, radial_second, ellipse_values, ellipse_second,
+               bias_rhs_scalar)
     before = [len(k.signatures) for k in kernels]
     assert all(before)
     for case in ("isotropic", "fixed"):
@@ -195,3 +199,22 @@ def test_circle_second_derivatives_closed_form():
     np.testing.assert_allclose(gxy[0, 0, :2], -Pm, rtol=1e-14)
     np.testing.assert_allclose(gxx[0, 0, :2, :2], Pm, rtol=1e-14)
     assert not gxx[0, 0, 2].any() and not gxy[0, 0, 2].any()
+
+
+@pytest.mark.parametrize("n, k, d, exact_inverse", [(40, 3, 2, True), (7, 5, 2, True),
+                                                    (5, 4, 3, True), (9, 3, 2, False)])
+def test_scalar_bias_kernel_matches_the_batched_products(n, k, d, exact_inverse):
+    """The c = 1 bias pass (products written out) against the batched products and the
+    general kernel, also for an M that is not (B Σ Bᵀ)⁻¹ (the algebra does not use it)."""
+    rng = np.random.default_rng(n + k + d)
+    A, B = rng.normal(size=(n, 1, k)), rng.normal(size=(n, 1, d))
+    S = _spd(rng, n, d)
+    M = np.linalg.inv(B @ S @ np.swapaxes(B, 1, 2)) if exact_inverse else \
+        rng.uniform(0.5, 2.0, (n, 1, 1))
+    gxx, gxy, gyy = (rng.normal(size=(n, 1, *s)) for s in ((k, k), (k, d), (d, d)))
+    args = (A, B, M, S, gxx, gxy, gyy, _spd(rng, 1, k)[0])
+    expected = _bias_rhs_batched(*args)
+    scale = np.abs(expected).max()
+    np.testing.assert_allclose(bias_rhs_scalar(*args), expected, rtol=1e-12, atol=1e-12 * scale)
+    np.testing.assert_allclose(bias_rhs_scalar(*args), bias_rhs(*args), rtol=1e-12,
+                               atol=1e-12 * scale)
