@@ -163,10 +163,10 @@ class PreparedBlock:
             raise InvalidInput("the Gauss–Helmert model needs the covariance per observation or "
                                f"in blocks per group of {d} observations", path=("covariance",))
         self.Sigma = covariance.group_blocks(Groups.uniform(n_pts, d))[d]     # I × d × d
-        self.sd_obs = np.sqrt(np.einsum("ijj->ij", self.Sigma))
+        variances = np.einsum("ijj->ij", self.Sigma)
+        self.sd_obs = np.sqrt(variances)
         # Σ diagonal: B Σ by a broadcast product (no batched matmul)
-        self.variances = np.einsum("ijj->ij", self.Sigma).copy() \
-            if covariance.kind == "diagonal" else None
+        self.variances = variances.copy() if covariance.kind == "diagonal" else None
         self.sd_safe = np.where(self.sd_obs > 0, self.sd_obs, 1.0)
         self.fixed = bool((self.sd_obs <= 0).any())
         self.kernel = block.kernel          # compiled c = 1 passes (gauss_helmert_kernels)
