@@ -218,3 +218,30 @@ def test_scalar_bias_kernel_matches_the_batched_products(n, k, d, exact_inverse)
     np.testing.assert_allclose(bias_rhs_scalar(*args), expected, rtol=1e-12, atol=1e-12 * scale)
     np.testing.assert_allclose(bias_rhs_scalar(*args), bias_rhs(*args), rtol=1e-12,
                                atol=1e-12 * scale)
+
+
+@pytest.mark.parametrize("bad, what", [(0, "constraint"), (1, "Jacobian of the constraint"),
+                                       (2, "Jacobian of the constraint")])
+def test_kernel_path_names_non_finite_values_as_the_generic_path(bad, what):
+    """A kernel returning a non-finite g, ∂g/∂y or ∂g/∂x is a NonFiniteResult naming it (the
+    generic path's error); in the step-length projection it only shortens the step."""
+    from engine.errors import NonFiniteResult
+    from engine.gauss_helmert import PreparedBlock
+    from engine.manifolds import ParameterSpace
+    from engine.observation_block import ConstraintKernel, ObservationBlock
+
+    def values(x, Y):
+        out = list(radial_values(x, Y))
+        out[(0, 2, 1)[bad]][3] = np.nan
+        return tuple(out)
+
+    m = Circle2D()
+    P = _points("circle", 12, 1)
+    block = ObservationBlock(m.constraint, m.jacobian_x, m.jacobian_y, P,
+                             _covariance("isotropic", 12, 1), ("points",),
+                             ConstraintKernel(values))
+    pb = PreparedBlock(block, ParameterSpace.euclidean_space(3))
+    x = np.array([2.0, -1.0, 5.0])
+    with pytest.raises(NonFiniteResult, match=f"^the {what} is not finite"):
+        pb.linearise(x, pb.L.copy())
+    assert (pb.projection(x, pb.L.copy()) is None) == (bad != 2)
