@@ -39,7 +39,7 @@ from .errors import (
 from .groups import Groups
 from .linalg import LeastSquaresFactor
 from .manifolds import Euclidean, ParameterSpace
-from .observation_block import Constraint, ObservationBlock
+from .observation_block import Constraint, ConstraintKernel, ObservationBlock
 from .priors import ParameterPrior, prior_block
 from .result import Convergence, EstimationResult, TestOptions
 
@@ -56,6 +56,13 @@ def _finite(a: np.ndarray, what: str) -> np.ndarray:
         raise NonFiniteResult(f"the {what} is not finite at the current parameters",
                               path=("parameters",))
     return a
+
+
+def _flat(space: ParameterSpace) -> bool:
+    """Whether the tangent coordinates are the ambient ones (every block Euclidean, also with
+    its own normalisation, e.g. the ellipse's): ∂x/∂δ = I, no product needed."""
+    return all(isinstance(b, Euclidean) and type(b).ambient_jacobian is Euclidean.ambient_jacobian
+               for b in space.blocks)
 
 
 def _lower_solve(L: np.ndarray, B: np.ndarray) -> np.ndarray:
@@ -93,7 +100,8 @@ def fit_gauss_helmert(constraint: Constraint, jacobian_x: Constraint, jacobian_y
                       options: TestOptions | None = None, max_iterations: int = 100,
                       tolerance: float = 1e-8, extras: dict | None = None,
                       observations_path: tuple = ("observed",),
-                      priors: ParameterPrior | None = None) -> EstimationResult:
+                      priors: ParameterPrior | None = None,
+                      kernel: ConstraintKernel | None = None) -> EstimationResult:
     """Estimate x from ``observations`` (I×d: one row per group) with constraints
     ``constraint(x, Y) -> (I, c)``, Jacobians ``jacobian_x(x, Y) -> (I, c, U)`` (w.r.t. the
     ambient parameter vector) and ``jacobian_y(x, Y) -> (I, c, d)``. ``covariance`` is over the
@@ -101,14 +109,15 @@ def fit_gauss_helmert(constraint: Constraint, jacobian_x: Constraint, jacobian_y
     ``parameter_constraint = (h, dh/dx)`` adds h(x) = 0 (H equations). ``observations_path``
     names the observations' field in errors (row i is ``(*observations_path, i)``).
     The one-block case of ``fit_gauss_helmert_blocks``. ``sigma``: the same standard deviation
-    for every observed value instead of ``covariance`` (neither: σ = 1)."""
+    for every observed value instead of ``covariance`` (neither: σ = 1). ``kernel``: the same
+    constraint compiled (one constraint per row, ``ConstraintKernel``)."""
     if covariance is None or sigma is not None:
         n_obs = int(np.size(np.asarray(observations, dtype=float)))
         covariance = covariance_or_sigma(covariance, sigma, n_obs)
         if covariance is None:
             covariance = ObservationCovariance.identity(n_obs)
     block = ObservationBlock(constraint, jacobian_x, jacobian_y, observations, covariance,
-                             observations_path)
+                             observations_path, kernel)
     return fit_gauss_helmert_blocks(
         [block], start, space=space, parameter_names=parameter_names,
         parameters_of_interest=parameters_of_interest,
@@ -154,12 +163,53 @@ class PreparedBlock:
             raise InvalidInput("the Gauss–Helmert model needs the covariance per observation or "
                                f"in blocks per group of {d} observations", path=("covariance",))
         self.Sigma = covariance.group_blocks(Groups.uniform(n_pts, d))[d]     # I × d × d
-        self.sd_obs = np.sqrt(np.einsum("ijj->ij", self.Sigma))
+        variances = np.einsum("ijj->ij", self.Sigma)
+        self.sd_obs = np.sqrt(variances)
         # Σ diagonal: B Σ by a broadcast product (no batched matmul)
-        self.variances = np.einsum("ijj->ij", self.Sigma).copy() \
-            if covariance.kind == "diagonal" else None
+        self.variances = variances.copy() if covariance.kind == "diagonal" else None
         self.sd_safe = np.where(self.sd_obs > 0, self.sd_obs, 1.0)
         self.fixed = bool((self.sd_obs <= 0).any())
+        self.kernel = block.kernel          # compiled c = 1 passes (gauss_helmert_kernels)
+        if self.kernel is not None:
+            from . import gauss_helmert_kernels  # lazily: numba loads here
+
+            self.passes = gauss_helmert_kernels
+            self.flat = _flat(space)
+            self.L = np.ascontiguousarray(L)     # one compiled signature
+            self.S = np.ascontiguousarray(self.Sigma)
+            self.free = self.sd_obs > 0
+
+    def values(self, x: np.ndarray, Y: np.ndarray, with_x: bool = True):
+        """g (I), A = ∂g/∂x (I×U, ambient; None unless ``with_x``) and B = ∂g/∂y (I×d) from the
+        block's compiled kernel, checked finite."""
+        g, A, B = self.kernel.values(x, Y)
+        bad = self.passes.first_non_finite(g, A, B, with_x)
+        if bad:
+            _finite(g if bad == 1 else (B if bad == 2 else A),
+                    "constraint" if bad == 1 else "Jacobian of the constraint")
+        return g, (A if with_x else None), B
+
+    def projection(self, x: np.ndarray, Y: np.ndarray):
+        """One pass of ``GaussHelmertIteration.project`` on this block (compiled kernel):
+        (new fitted observations, Ω of the block, max |Δy|/σ), or None where a value is not
+        finite."""
+        try:
+            g, _, B = self.values(x, Y, with_x=False)
+        except NonFiniteResult:
+            return None
+        Y_new, omega, change = self.passes.scalar_projection(g, B, self.L, Y, self.S,
+                                                             self.sd_safe, self.free)
+        return None if np.isnan(omega) else (Y_new, omega, change)
+
+    def observation_change(self, Y_new: np.ndarray, Y: np.ndarray) -> tuple[float, bool]:
+        """max |ΔY|/σ over the observations with σ > 0, and whether every change is at the
+        observations' own rounding level (|ΔY| ≤ 10³ ε max(|Y_new|, 1))."""
+        if self.kernel is not None:
+            change, rounding = self.passes.observation_change(Y_new, Y, self.sd_safe,
+                                                              self.free, 1e3 * EPS)
+            return change, rounding
+        return self.change_over_sigma(Y_new, Y), bool(np.all(
+            np.abs(Y_new - Y) <= 1e3 * EPS * np.maximum(np.abs(Y_new), 1.0)))
 
     def change_over_sigma(self, Y_new: np.ndarray, Y: np.ndarray) -> float:
         """max |ΔY| / σ over the observations with σ > 0."""
@@ -171,6 +221,10 @@ class PreparedBlock:
     def contradictions(self, x: np.ndarray, Y: np.ndarray):
         """c_g, B = ∂g/∂y, Σ_gg = B Σ Bᵀ and B Σ at (x, Y)."""
         b, n_pts, d = self.block, self.n, self.d
+        if self.kernel is not None:
+            g, _, By = self.values(x, Y, with_x=False)
+            cg, sgg, BS = self.passes.scalar_contradictions(g, By, self.L, Y, self.S)
+            return cg[:, None], By[:, None, :], sgg[:, None, None], BS[:, None, :]
         g = _finite(np.asarray(b.constraint(x, Y), dtype=float).reshape(n_pts, -1), "constraint")
         By = _finite(np.asarray(b.jacobian_y(x, Y), dtype=float).reshape(n_pts, g.shape[1], d),
                      "Jacobian of the constraint")
@@ -185,12 +239,21 @@ class PreparedBlock:
     def linearise(self, x: np.ndarray, Y: np.ndarray) -> BlockLinearisation:
         """The block's quasi Gauss–Markov model at (x, Y) (Förstner 7.115)."""
         b, n_pts, space = self.block, self.n, self.space
-        Bx = np.asarray(b.jacobian_x(x, Y), dtype=float)   # first: models may cache ∂g/∂y
-        cg, By, Sgg, BS = self.contradictions(x, Y)
-        c = cg.shape[1]
-        Bx = _finite(Bx.reshape(n_pts, c, space.size), "Jacobian of the constraint")
-        if not space.euclidean:
-            Bx = Bx @ space.ambient_jacobian(x)
+        if self.kernel is not None:
+            g, A, By = self.values(x, Y)
+            cg1, sgg, BS = self.passes.scalar_contradictions(g, By, self.L, Y, self.S)
+            if not self.flat:
+                A = A @ space.ambient_jacobian(x)
+            cg, Bx, By, Sgg, BS = (cg1[:, None], A[:, None, :], By[:, None, :],
+                                   sgg[:, None, None], BS[:, None, :])
+            c = 1
+        else:
+            Bx = np.asarray(b.jacobian_x(x, Y), dtype=float)  # first: models may cache ∂g/∂y
+            cg, By, Sgg, BS = self.contradictions(x, Y)
+            c = cg.shape[1]
+            Bx = _finite(Bx.reshape(n_pts, c, space.size), "Jacobian of the constraint")
+            if not space.euclidean:
+                Bx = Bx @ space.ambient_jacobian(x)
         if c == 1:
             if not (Sgg > 0).all():
                 i = int(np.argmin(Sgg[:, 0, 0]))
@@ -271,6 +334,9 @@ class GaussHelmertIteration:
                  tolerance: float = 1e-8) -> None:
         self.prepared, self.space, self.names = list(prepared), space, names
         self.parameter_constraint, self.tolerance = parameter_constraint, tolerance
+        self.flat = _flat(space)
+        # the compiled passes when a block has a kernel (gauss_helmert_kernels), else None
+        self.passes = next((pb.passes for pb in self.prepared if pb.kernel is not None), None)
         self.H = 0
         if parameter_constraint is not None:
             self.H = int(np.asarray(parameter_constraint[0](x)).size)
@@ -291,12 +357,19 @@ class GaussHelmertIteration:
         prepared, space, names = self.prepared, self.space, self.names
         parameter_constraint = self.parameter_constraint
         parts = [pb.linearise(x, Y) for pb, Y in zip(prepared, Ys, strict=True)]
-        Xws = [_lower_solve(p.Lgg, p.Bx).reshape(pb.n * p.c, -1)
-               for pb, p in zip(prepared, parts, strict=True)]
-        cws = [_lower_solve(p.Lgg, p.cg).ravel() for p in parts]
+        Xws, cws = [], []
+        for pb, p in zip(prepared, parts, strict=True):
+            if pb.kernel is not None:
+                Xw_b, cw_b, _ = pb.passes.scalar_whiten(p.Bx.reshape(pb.n, -1),
+                                                        p.cg.reshape(pb.n), p.Sgg.reshape(pb.n))
+            else:
+                Xw_b = _lower_solve(p.Lgg, p.Bx).reshape(pb.n * p.c, -1)
+                cw_b = _lower_solve(p.Lgg, p.cg).ravel()
+            Xws.append(Xw_b)
+            cws.append(cw_b)
         Xw, cw = (Xws[0], cws[0]) if len(parts) == 1 else (np.concatenate(Xws),
                                                            np.concatenate(cws))
-        dp = np.zeros(space.tangent_size)
+        dp = None
         E = None
         if parameter_constraint is not None:
             h, Hx, E = constraint_null_space(parameter_constraint, x, space)
@@ -309,7 +382,7 @@ class GaussHelmertIteration:
             rep = space.report_jacobian(x)
             return rep if E is None else rep @ E
 
-        rhs = cw - Xw @ dp
+        rhs = cw if dp is None else cw - Xw @ dp          # (no constraints: dp = 0)
         try:
             factor = LeastSquaresFactor(design, names, path=("parameters",), rhs=rhs,
                                         parameter_map=parameter_map() if final else None)
@@ -320,10 +393,18 @@ class GaussHelmertIteration:
                                parameter_map=parameter_map())
             raise                 # pragma: no cover - the line above raises, with the names
         t = factor.solve(rhs)
-        dx = dp + (t if E is None else E @ t)
+        dx = t if dp is None else dp + (t if E is None else E @ t)
         us, Ynew = [], []
         omega = 0.0
         for pb, p in zip(prepared, parts, strict=True):
+            if pb.kernel is not None:
+                u1, Y_b, omega_b = pb.passes.scalar_update(
+                    p.cg.reshape(pb.n), p.Bx.reshape(pb.n, -1), dx, p.Sgg.reshape(pb.n),
+                    p.BS.reshape(pb.n, -1), pb.L)
+                us.append(u1[:, None])
+                Ynew.append(Y_b)
+                omega += omega_b
+                continue
             u = p.cg - p.Bx @ dx
             lam = _solve_blocks(p.Sgg, u)
             us.append(u)
@@ -340,6 +421,15 @@ class GaussHelmertIteration:
         for _ in range(10):
             omega, change, new = 0.0, 0.0, []
             for pb, Y in zip(self.prepared, Ys, strict=True):
+                if pb.kernel is not None:
+                    projected = pb.projection(x, Y)
+                    if projected is None:
+                        return Ys, np.inf
+                    Y_new, omega_b, change_b = projected
+                    omega += omega_b
+                    change = max(change, change_b)
+                    new.append(Y_new)
+                    continue
                 try:
                     cg, _, Sgg, BS = pb.contradictions(x, Y)
                     with np.errstate(divide="ignore", invalid="ignore"):
@@ -417,22 +507,24 @@ class GaussHelmertIteration:
         # but not below 1e-4 of the theoretical: exact data would otherwise ask for steps below
         # rounding)
         EF = s.factor.F if s.E is None else s.E @ s.factor.F
-        sig = np.sqrt(np.einsum("ij,ij->i", EF, EF))
         s0 = np.sqrt(s.omega / redundancy) if redundancy > 0 else 1.0
-        sig = sig * min(max(float(s0), 1e-4), 1.0)   # (a scalar: no np.clip)
-        ratio_x = float(np.max(np.abs(s.dx) / np.where(sig > 0, sig, 1.0)))
+        scale = min(max(float(s0), 1e-4), 1.0)    # (a scalar: no np.clip)
         # steps at the rounding level of the parameters themselves also end the iteration
-        magnitude = np.abs(x) if space.euclidean else \
-            np.abs(x) @ np.abs(space.ambient_jacobian(x))
-        rounding = bool(np.all(np.abs(s.dx) <= 1e3 * EPS * np.maximum(magnitude, 1.0)))
+        magnitude = np.abs(x) if self.flat else np.abs(x) @ np.abs(space.ambient_jacobian(x))
+        if self.passes is not None:                # the same in one compiled pass
+            ratio_x, rounding = self.passes.step_ratio(EF, s.dx, scale, magnitude, 1e3 * EPS)
+        else:
+            sig = np.sqrt(np.einsum("ij,ij->i", EF, EF)) * scale   # (also in profile_newton)
+            ratio_x = float(np.max(np.abs(s.dx) / np.where(sig > 0, sig, 1.0)))
+            rounding = bool(np.all(np.abs(s.dx) <= 1e3 * EPS * np.maximum(magnitude, 1.0)))
         ratio_y = 0.0
         y_rounding = True
         Ys_new = []
         for pb, Y, Y_new in zip(self.prepared, Ys, s.Y, strict=True):
-            ratio_y = max(ratio_y, pb.change_over_sigma(Y_new, Y))
             # fitted observations that change only at their own rounding level have converged
-            y_rounding = y_rounding and bool(np.all(np.abs(Y_new - Y) <= 1e3 * EPS * np.maximum(
-                np.abs(Y_new), 1.0)))
+            change, at_rounding = pb.observation_change(Y_new, Y)
+            ratio_y = max(ratio_y, change)
+            y_rounding = y_rounding and at_rounding
             Ys_new.append(Y_new)
         # step-length control on the profile objective Ω*(x): the full step is taken unless it
         # increases Ω* (a Gauss–Helmert iteration may otherwise cycle), then it is halved
@@ -446,7 +538,7 @@ class GaussHelmertIteration:
             # linear convergence: the Gauss–Newton matrix misses the curvature of the
             # constraints; take a Newton step on Ω* with its Hessian from differences of the
             # analytic gradient (U extra projections), if it is positive definite and helps
-            newton = self.profile_newton(x, Ys, sig)
+            newton = self.profile_newton(x, Ys, np.sqrt(np.einsum("ij,ij->i", EF, EF)) * scale)
             if newton is not None:
                 x_n = space.plus(x, newton)
                 Y_n, m_n = self.project(x_n, Ys)
@@ -492,6 +584,8 @@ class GaussHelmertIteration:
     def jacobian_y(self, k: int, xv: np.ndarray, Y: np.ndarray) -> np.ndarray:
         """∂g/∂y of block k at (xv, Y)."""
         pb = self.prepared[k]
+        if pb.kernel is not None:                  # unchecked, as the callables below
+            return pb.kernel.values(xv, Y)[2][:, None, :]
         return np.asarray(pb.block.jacobian_y(xv, Y), dtype=float).reshape(pb.n, -1, pb.d)
 
     def jacobians(self, xv: np.ndarray, Yv: Sequence[np.ndarray], with_x: bool = True) -> list:
@@ -499,6 +593,13 @@ class GaussHelmertIteration:
         space = self.space
         out = []
         for k, (pb, Y) in enumerate(zip(self.prepared, Yv, strict=True)):
+            if pb.kernel is not None:
+                _, A, B = pb.kernel.values(xv, Y)
+                A = A if with_x else None
+                if A is not None and not pb.flat:
+                    A = A @ space.ambient_jacobian(xv)
+                out.append((None if A is None else A[:, None, :], B[:, None, :]))
+                continue
             Bx = None
             if with_x:
                 Bx = np.asarray(pb.block.jacobian_x(xv, Y), dtype=float).reshape(
@@ -507,6 +608,17 @@ class GaussHelmertIteration:
                     Bx = Bx @ space.ambient_jacobian(xv)
             out.append((Bx, self.jacobian_y(k, xv, Y)))
         return out
+
+    def second_derivatives(self) -> Callable | None:
+        """The models' analytic (g_xx, g_xy, g_yy) per block for the linearity check, when
+        every block's kernel has them and the parameters have no manifold (tangent = ambient
+        coordinates); else None (central differences of the Jacobians)."""
+        prepared = self.prepared
+        if not all(pb.kernel is not None and pb.kernel.second is not None for pb in prepared) \
+                or not all(isinstance(b, Euclidean) for b in self.space.blocks):
+            return None
+        return lambda xv, Ys: [pb.kernel.second(xv, Y)
+                               for pb, Y in zip(prepared, Ys, strict=True)]
 
     def result(self, *, options: TestOptions | None, interest, extras: dict | None
                ) -> EstimationResult:
@@ -533,7 +645,8 @@ class GaussHelmertIteration:
         lin = linearity.gauss_helmert(self.jacobians, space.plus, x, Ys,
                                       [pb.Sigma for pb in prepared], s0, s.E,
                                       base=s.jacobians, constraint_covariances=s.Sgg,
-                                      jacobian_y=self.jacobian_y)
+                                      jacobian_y=self.jacobian_y,
+                                      second_derivatives=self.second_derivatives())
         if not all(isinstance(b, Euclidean) for b in space.blocks):
             lin.bias = None                # tangent coordinates: not the reported parameters
         return linearity.attach(result, lin)

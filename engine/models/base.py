@@ -13,6 +13,7 @@ from ..covariance import ObservationCovariance, covariance_or_sigma
 from ..errors import InvalidInput, NotEnoughObservations
 from ..gauss_helmert import fit_gauss_helmert
 from ..manifolds import ParameterSpace
+from ..observation_block import ConstraintKernel
 from ..priors import ParameterPrior
 from ..result import EstimationResult, TestOptions
 
@@ -69,7 +70,7 @@ class PointModel:
     Subclasses set ``parameter_names`` (report coordinates), ``point_dim``, ``min_points`` and
     implement ``constraint``, ``jacobian_x`` (w.r.t. the ambient parameter vector),
     ``jacobian_y``, ``initial`` (direct solution, raising ``DegenerateConfiguration``) and
-    ``geometry``."""
+    ``geometry``; optionally ``kernel`` (the same constraint compiled)."""
 
     name = "model"
     representation = ""        # what the parameters are, in their order
@@ -78,6 +79,11 @@ class PointModel:
     parameter_names: tuple[str, ...] = ()
 
     def space(self) -> ParameterSpace | None:
+        return None
+
+    def kernel(self) -> ConstraintKernel | None:
+        """The constraint compiled (one constraint per point, ``ConstraintKernel``), or None:
+        the fit then takes the generic Gauss–Helmert path."""
         return None
 
     def ambient(self, report: np.ndarray) -> np.ndarray:
@@ -130,10 +136,11 @@ def point_weights(cov: ObservationCovariance, n_points: int, dim: int) -> np.nda
 
 
 def prepare_points(model: PointModel, points, covariance: ObservationCovariance | None,
-                   sigma: float | None = None
-                   ) -> tuple[np.ndarray, ObservationCovariance, np.ndarray]:
+                   sigma: float | None = None, *, weights: bool = True
+                   ) -> tuple[np.ndarray, ObservationCovariance, np.ndarray | None]:
     """Validated points (I×d), their covariance (default σ = 1; ``sigma``: σ for every
-    coordinate) and direct-solution weights; too few points is ``NotEnoughObservations``."""
+    coordinate) and direct-solution weights (None unless ``weights``); too few points is
+    ``NotEnoughObservations``."""
     P = as_points(points, model.point_dim)
     n, d = P.shape
     covariance = covariance_or_sigma(covariance, sigma, n * d)
@@ -144,7 +151,7 @@ def prepare_points(model: PointModel, points, covariance: ObservationCovariance 
     if cov.n_obs != n * d:
         raise InvalidInput(f"the covariance is for {cov.n_obs} coordinates, the points have "
                            f"{n * d}", path=("covariance",))
-    return P, cov, point_weights(cov, n, d)
+    return P, cov, point_weights(cov, n, d) if weights else None
 
 
 def fit_point_model(model: PointModel, points, covariance: ObservationCovariance | None = None,
@@ -158,14 +165,15 @@ def fit_point_model(model: PointModel, points, covariance: ObservationCovariance
     ``extras["geometry"]`` and ``extras["initial"]``. ``priors``: a Gaussian prior on some of
     the model's (Euclidean) parameters, one more group after the points (``engine.priors``).
     ``sigma``: the same standard deviation for every coordinate, instead of ``covariance``."""
-    P, cov, weights = prepare_points(model, points, covariance, sigma)
+    P, cov, weights = prepare_points(model, points, covariance, sigma, weights=start is None)
     x0 = model.initial(P, weights) if start is None else np.asarray(start, dtype=float)
     result = fit_gauss_helmert(model.constraint, model.jacobian_x, model.jacobian_y, x0, P,
                                covariance=cov, space=model.space(),
                                parameter_names=list(model.parameter_names),
                                parameters_of_interest=parameters_of_interest, options=options,
                                max_iterations=max_iterations, tolerance=tolerance,
-                               observations_path=("points",), priors=priors)
+                               observations_path=("points",), priors=priors,
+                               kernel=model.kernel())
     x = result.extras["ambient_parameters"]
     points_only = result if priors is None else replace(result, fitted=result.fitted[:P.size])
     result.extras["geometry"] = present(model.geometry(x, points_only), result)

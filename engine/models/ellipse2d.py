@@ -45,6 +45,7 @@ from ..errors import (
 from ..gauss_helmert import fit_gauss_helmert
 from ..groups import Groups
 from ..manifolds import Euclidean, ParameterSpace, UnitVector
+from ..observation_block import ConstraintKernel
 from ..result import EstimationResult, TestOptions
 from .base import (
     GeometryBlock,
@@ -53,6 +54,8 @@ from .base import (
     prepare_points,
 )
 
+I_MAT = np.eye(2)
+I_MAT.flags.writeable = False
 P_MAT = np.array([[1.0, 0.0], [0.0, -1.0]])
 Q_MAT = np.array([[0.0, 1.0], [1.0, 0.0]])
 ANGLE_STD_CAP = np.pi / np.sqrt(12.0)      # std of an angle uniform over its range of π
@@ -67,7 +70,7 @@ FAILURES = (*DIVERGED, SingularConstraints)
 # -- conversions ----------------------------------------------------------------------------
 def radius_matrix(x: np.ndarray) -> np.ndarray:
     """T = ρ I + e1 P + e2 Q of the parameters (cx, cy, ρ, e1, e2)."""
-    return x[2] * np.eye(2) + x[3] * P_MAT + x[4] * Q_MAT
+    return x[2] * I_MAT + x[3] * P_MAT + x[4] * Q_MAT
 
 
 def canonical(x: np.ndarray) -> np.ndarray:
@@ -114,11 +117,11 @@ def _shape_parts(x: np.ndarray):
     s2 = rho * rho + e1 * e1 + e2 * e2
     delta = rho * rho - e1 * e1 - e2 * e2
     E = e1 * P_MAT + e2 * Q_MAT
-    H = (s2 * np.eye(2) - 2 * rho * E) / delta
+    H = (s2 * I_MAT - 2 * rho * E) / delta
     ddelta = np.array([2 * rho, -2 * e1, -2 * e2])
-    dH = np.stack([(2 * rho * np.eye(2) - 2 * E) / delta - H * ddelta[0] / delta,
-                   (2 * e1 * np.eye(2) - 2 * rho * P_MAT) / delta - H * ddelta[1] / delta,
-                   (2 * e2 * np.eye(2) - 2 * rho * Q_MAT) / delta - H * ddelta[2] / delta])
+    dH = np.stack([(2 * rho * I_MAT - 2 * E) / delta - H * ddelta[0] / delta,
+                   (2 * e1 * I_MAT - 2 * rho * P_MAT) / delta - H * ddelta[1] / delta,
+                   (2 * e2 * I_MAT - 2 * rho * Q_MAT) / delta - H * ddelta[2] / delta])
     return H, delta, dH, ddelta
 
 
@@ -252,8 +255,8 @@ def halir_flusser(q: np.ndarray, weights: np.ndarray) -> np.ndarray | None:
     the polynomial coefficients (A..F) or None when no ellipse solves it."""
     sw = np.sqrt(weights)[:, None]
     x, y = q[:, 0], q[:, 1]
-    D1 = np.c_[x * x, x * y, y * y] * sw
-    D2 = np.c_[x, y, np.ones_like(x)] * sw
+    D1 = np.column_stack([x * x, x * y, y * y]) * sw
+    D2 = np.column_stack([x, y, np.ones_like(x)]) * sw
     S1, S2, S3 = D1.T @ D1, D1.T @ D2, D2.T @ D2
     try:
         Tm = -np.linalg.solve(S3, S2.T)
@@ -270,7 +273,7 @@ def halir_flusser(q: np.ndarray, weights: np.ndarray) -> np.ndarray | None:
     if ok.size == 0:
         return None
     a1 = V[:, ok[np.argmax(cond[ok])]]
-    return np.r_[a1, Tm @ a1]
+    return np.concatenate([a1, Tm @ a1])
 
 
 def taubin(q: np.ndarray, weights: np.ndarray) -> np.ndarray:
@@ -278,26 +281,31 @@ def taubin(q: np.ndarray, weights: np.ndarray) -> np.ndarray:
     Σ w |∇F|², as vech C (unit norm). Used to classify the data and to start the ML conic."""
     x, y = q[:, 0], q[:, 1]
     w = weights / weights.sum()
-    Z = np.c_[x * x, 2 * x * y, y * y, 2 * x, 2 * y]
+    Z = np.column_stack([x * x, 2 * x * y, y * y, 2 * x, 2 * y])
     zbar = w @ Z
     Zc = Z - zbar
     Mz = (Zc * w[:, None]).T @ Zc
     one, zero = np.ones_like(x), np.zeros_like(x)
-    Gx = np.c_[2 * x, 2 * y, zero, 2 * one, zero]
-    Gy = np.c_[zero, 2 * x, 2 * y, zero, 2 * one]
+    Gx = np.column_stack([2 * x, 2 * y, zero, 2 * one, zero])
+    Gy = np.column_stack([zero, 2 * x, 2 * y, zero, 2 * one])
     Nz = (Gx * w[:, None]).T @ Gx + (Gy * w[:, None]).T @ Gy
-    _, V = linalg.eigh(Mz, Nz)
-    k5 = V[:, 0]
-    k = np.r_[k5, -zbar @ k5]
+    k5 = linalg.eigh(Mz, Nz, check_finite=False)[1][:, 0]    # (finite: built from q)
+    k = np.append(k5, -zbar @ k5)
     return k / np.linalg.norm(k)
 
 
-def direct_ellipse(points: np.ndarray, weights: np.ndarray) -> np.ndarray:
+def direct_ellipse(points: np.ndarray, weights: np.ndarray,
+                   conditioned: tuple[np.ndarray, float, np.ndarray] | None = None
+                   ) -> np.ndarray:
     """Start values (cx, cy, ρ, e1, e2) from the Halíř–Flusser ellipse on conditioned points,
-    converted by Horn 3.5 (corrected) and unconditioned."""
-    m, s = conditioning(points, weights)
-    q = (points - m) / s
-    check_not_collinear(q, weights)
+    converted by Horn 3.5 (corrected) and unconditioned. ``conditioned``: (m, s, q) of
+    ``conditioning`` already computed, q = (p − m)/s checked not collinear."""
+    if conditioned is None:
+        m, s = conditioning(points, weights)
+        q = (points - m) / s
+        check_not_collinear(q, weights)
+    else:
+        m, s, q = conditioned
     coef = halir_flusser(q, weights)
     if coef is None:
         kind = conic_type(taubin(q, weights))
@@ -360,6 +368,11 @@ class Ellipse2D(PointModel):
 
     def constraint(self, x: np.ndarray, Y: np.ndarray) -> np.ndarray:
         return self._evaluate(x, Y)[0][:, None]
+
+    def kernel(self) -> ConstraintKernel:
+        from .ellipse2d_kernels import ellipse_second, ellipse_values  # lazily: numba loads
+
+        return ConstraintKernel(ellipse_values, ellipse_second)
 
     def jacobian_x(self, x: np.ndarray, Y: np.ndarray) -> np.ndarray:
         _, gp, gT = self._evaluate(x, Y)
@@ -519,7 +532,7 @@ def fit_ellipse(points, covariance: ObservationCovariance | None = None, *,
             raise InvalidInput("start needs five finite values (cx, cy, rho, e1, e2)",
                                path=("start",))
     try:
-        x0 = direct_ellipse(P, weights) if start is None else canonical(start)
+        x0 = direct_ellipse(P, weights, (m, s, q)) if start is None else canonical(start)
         result = fit_point_model(model, P, cov, start=x0, **kw)
     except (*DIVERGED, DegenerateConfiguration) as failure:
         kind, omega_c, _, k, (mc, sc) = _conic_diagnosis(P, cov, weights)
