@@ -619,7 +619,8 @@ class SafeExpression:
         """``value(x)`` (rows) and ``gradient(x)`` (rows×len(free), ∂/∂ the ``free`` names)
         of the formula with the ``free`` names taken from the vector x and the others from
         ``fixed``: ``evaluate``/``gradient`` with the inputs validated once and the compiled
-        functions called directly (no per-call environment)."""
+        functions called directly (no per-call environment); the gradient in column-major
+        order (each partial one contiguous column, as a least-squares factorisation reads it)."""
         free = tuple(free)
         values, _shape = self._inputs({**fixed, **{n: 0.0 for n in free}})
         position = {n: j for j, n in enumerate(free)}
@@ -638,7 +639,7 @@ class SafeExpression:
             return out
 
         def gradient(x: np.ndarray) -> np.ndarray:
-            out = np.empty((rows, len(free)))
+            out = np.empty((rows, len(free)), order="F")    # columns contiguous: the QR's
             with np.errstate(all="ignore"):
                 for j, column in enumerate(gradient_fn(*arguments(x))):
                     out[:, j] = column

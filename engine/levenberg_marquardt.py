@@ -9,18 +9,20 @@ trust region grow in curved valleys
 (NIST's Bennett5 and MGH09 converge in tens instead of hundreds of iterations).
 
 Convergence (Förstner's lecture notes, Algorithm 2, line 13): the undamped Gauss–Newton step
-is below ``tolerance`` times the standard deviation of every parameter (the smaller of the
-theoretical and the empirical one at the current point). A run whose trust region collapses is
-converged only if even the full Gauss–Newton step could not reduce Ω beyond rounding;
-otherwise ``NotConverged`` with the iteration history."""
+is below ``tolerance`` times the empirical standard deviation of every parameter at the current
+point (σ̂0 = √(Ω/R) times the theoretical one: a common scale of the observations' σs changes
+neither it nor the estimate), or it would reduce Ω by less than rounding (exact data, where
+σ̂0 is rounding). A run whose trust region collapses is converged only if even the full
+Gauss–Newton step could not reduce Ω beyond rounding; otherwise ``NotConverged`` with the
+iteration history."""
 
 from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from functools import lru_cache
 
 import numpy as np
-from scipy import optimize
 from scipy.linalg import lapack
 
 from .deadline import check_deadline
@@ -40,19 +42,46 @@ def _damped(s: np.ndarray, c: np.ndarray, V: np.ndarray, lam: float) -> np.ndarr
 
 
 def _lambda_for_radius(s: np.ndarray, c: np.ndarray, radius: float) -> float:
-    """λ > 0 with ‖p(λ)‖ = radius (‖p‖ decreases in λ)."""
-    sc, s2, log_radius = s * c, s * s, math.log(radius)
+    """λ > 0 with ‖p(λ)‖ = radius (‖p‖ decreases in λ), by Newton's method on
+    1/‖p(λ)‖ − 1/radius (Hebden's iteration, as in MINPACK's lmpar; Moré 1978, (5.5)): with
+    the SVD the derivative is exact, d‖p‖²/dλ = −2 Σ p̂ⱼ²/(sⱼ² + λ) (p̂ⱼ = sⱼcⱼ/(sⱼ² + λ)), and
+    from below the root the iteration increases monotonically to it (‖p(λ)‖ is convex)."""
+    sc, s2 = (s * c).tolist(), (s * s).tolist()      # U is small: scalar arithmetic
+    lo = max(1e-8 * s2[-1], 1e-300)
+    hi = max(s2[0], 1e-300) * 1e20 + 1.0
+    lam = lo
+    for _ in range(100):
+        pn2 = slope = 0.0
+        for a, b in zip(sc, s2, strict=True):
+            w2 = (a / (b + lam)) ** 2
+            pn2 += w2
+            slope += w2 / (b + lam)
+        pn = math.sqrt(pn2)
+        if lam == lo and pn <= radius:
+            return 0.0
+        gap = pn / radius - 1.0
+        if abs(gap) <= 1e-10 or lam >= hi:
+            break
+        step = gap * pn2 / slope
+        if not step > 1e-14 * lam:       # converged to rounding (or rounding made it ≤ 0)
+            break
+        lam = min(lam + step, hi)
+    return lam
 
-    def gap(t: float) -> float:
-        v = sc / (s2 + math.exp(t))
-        return math.log(math.sqrt(float(v @ v)) + 1e-300) - log_radius
-    lo = np.log(max(1e-8 * s[-1] ** 2, 1e-300))
-    hi = np.log(max(s[0] ** 2, 1e-300) * 1e20 + 1.0)
-    if gap(lo) <= 0:
-        return 0.0
-    if gap(hi) >= 0:
-        return float(np.exp(hi))
-    return float(np.exp(optimize.brentq(gap, lo, hi, xtol=1e-6)))
+
+@lru_cache(maxsize=64)
+def _upper(u: int) -> np.ndarray:
+    """The U×U mask of the upper triangle (np.triu costs more than the QR of a small J)."""
+    return np.triu(np.ones((u, u)))
+
+
+def _svd(R: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """U, s, Vᵀ of a small square matrix (LAPACK's dgesdd as ``np.linalg.svd`` calls it,
+    without its per-call overhead)."""
+    u, s, vt, info = lapack.dgesdd(R)
+    if info != 0:
+        return np.linalg.svd(R)      # raises LinAlgError as before
+    return u, s, vt
 
 
 class _Householder:
@@ -68,7 +97,7 @@ class _Householder:
         np.divide(J, scale, out=aug[:, :u])
         aug[:, u] = r
         qr, tau, _work, _info = lapack.dgeqrf(aug, overwrite_a=1)
-        self.R = np.triu(qr[:u, :u])
+        self.R = qr[:u, :u] * _upper(u)
         self.qtr = qr[:u, u].copy()
         self._qr, self._tau, self._u = qr, tau, u
 
@@ -118,8 +147,10 @@ def minimise(evaluate: Callable, linearise: Callable, x0: np.ndarray, redundancy
 
     def level() -> float:
         """The rounding level of Ω: that of the whitened observations and model values
-        (l̃ − r, at the current r); computed only where a test needs it."""
-        return l_norm + _norm(whitened_observations - r)
+        (l̃ − r, at the current r) and of the model's terms, which carry the rounding of x
+        (Σⱼ ‖∂f̃/∂xⱼ‖ |xⱼ|: model values near zero can be differences of large terms);
+        computed only where a test needs it."""
+        return l_norm + _norm(whitened_observations - r) + terms
 
     x = np.array(x0, dtype=float)
     f, r, omega = evaluate(x)
@@ -135,30 +166,38 @@ def minimise(evaluate: Callable, linearise: Callable, x0: np.ndarray, redundancy
         if moved:      # after a rejected step x, J and its factors are those of the last one
             J = linearise(x)
             norms = np.sqrt(np.einsum("ij,ij->j", J, J))
+            terms = float(norms @ np.abs(x))
             scale = norms if scale is None else np.maximum(scale, norms)
             scale = np.where(scale > 0, scale, 1.0)
             if buffer is None:
                 buffer = np.empty((J.shape[0], J.shape[1] + 1), order="F")
             Q = _Householder(J, scale, r, buffer)
-            Ub, s, Vt = np.linalg.svd(Q.R)
+            Ub, s, Vt = _svd(Q.R)
             V = Vt.T
             c = Ub.T @ Q.qtr
             full_rank = s[-1] > 1e-13 * s[0]
             if full_rank:
                 p_gn = V @ (c / s)
-                sigma = np.sqrt(np.einsum("ij,j->i", V ** 2, 1 / s ** 2)) / scale
-                # empirical σ if smaller, but not below 1e-4 of the theoretical one (exact data)
-                s0 = np.sqrt(omega / redundancy) if redundancy > 0 else 1.0
-                sigma = sigma * min(max(float(s0), 1e-4), 1.0)
-                ratio = float(np.max(np.abs(p_gn / scale) / sigma))
-                if ratio < tolerance:
+                # the empirical σ (σ̂0 × the theoretical): invariant to a common scale of the
+                # observations' σs, as the estimate is; for exact data Ω is floored at its
+                # rounding level, where also the Gauss–Newton step's reduction ‖c‖² ends it
+                gn_reduction = float(c @ c)
+                floor = (1e3 * EPS * (2 * l_norm + math.sqrt(omega) + terms)) ** 2
+                if gn_reduction <= floor or omega <= floor:   # a bound: the exact level
+                    floor = (1e3 * EPS * level()) ** 2
+                s0 = math.sqrt(max(omega, floor) / max(redundancy, 1))
+                sigma = np.sqrt((V * V) @ (1 / (s * s)))                    # of the scaled x
+                ratio = float(np.max(np.abs(p_gn) / sigma)) / s0 if s0 > 0 else float("inf")
+                within_rounding = gn_reduction <= floor
+                if ratio < tolerance or within_rounding:
                     x_try = x + p_gn / scale
                     f_try, r_try, om_try = evaluate(x_try)
                     if om_try <= omega * (1 + 1e-12) + 1e-300:
                         x, f, r, omega = x_try, f_try, r_try, om_try
                     history.append({"iteration": it, "omega": omega, "damping": 0.0,
                                     "max_step_over_sigma": ratio, "accepted": True})
-                    return x, f, r, omega, history, \
+                    return x, f, r, omega, history, "stationary within rounding" if \
+                        within_rounding and not ratio < tolerance else \
                         f"undamped step below {tolerance:g} standard deviations"
             else:
                 p_gn = None

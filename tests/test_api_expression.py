@@ -115,6 +115,22 @@ def test_explicit_sigma_scales_covariance(client: TestClient) -> None:
                                rtol=1e-6)
 
 
+
+@pytest.mark.parametrize("sigma", [1e-20, 1e20])
+def test_misra1a_with_extreme_sigma_has_the_certified_values(client: TestClient,
+                                                             sigma: float) -> None:
+    """A common σ of 1e±20 only scales the theoretical covariance (by σ²): the iteration
+    still reaches NIST's certified values (it once stopped at the start values at 1e20)."""
+    out = ok(client.post(URL, json={"model": "b1*(1-exp(-b2*x))", "variables": {"x": MISRA_X},
+                                    "observations": MISRA_Y, "covariance": {"sigma": sigma},
+                                    "parameters": {"b1": 500, "b2": 1e-4}}))
+    p = out["parameters"]
+    assert p["values"] == pytest.approx(MISRA_B, rel=1e-7)
+    assert p["std_empirical"] == pytest.approx(MISRA_SD, rel=1e-6)
+    assert out["convergence"]["iterations"] > 1
+    rss = out["variance_factor"]["estimate"] * 12 * sigma**2
+    assert rss == pytest.approx(MISRA_RSS, rel=1e-8)
+
 # -- implicit ----------------------------------------------------------------------------------
 def test_implicit_example_is_the_orthogonal_fit(client: TestClient,
                                                 orthogonal_fit: np.ndarray) -> None:

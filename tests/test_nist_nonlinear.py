@@ -101,3 +101,43 @@ def test_householder_sweep_equals_explicit_qr():
     np.testing.assert_allclose(h.R, R * sign[:, None], rtol=1e-12, atol=1e-12 * np.abs(R).max())
     np.testing.assert_allclose(h.qtr, sign * (Q.T @ r), rtol=1e-10, atol=1e-13)
     np.testing.assert_allclose(h.qt(b), sign * (Q.T @ b), rtol=1e-10, atol=1e-13)
+
+
+SCALES = [10.0 ** k for k in range(-20, 21, 5)]
+
+
+@pytest.mark.parametrize("name, start, within", [
+    ("Misra1a", "start1", 1e-7),    # converges quadratically: the same estimate
+    ("Thurber", "start1", 2e-6),    # linear convergence to Ω's rounding floor (~5e-7 σ)
+])
+def test_estimate_does_not_depend_on_a_common_scale_of_the_sigmas(name, start, within):
+    """σ → kσ for all observations (k = 1e-20 … 1e20) scales the theoretical covariance by k²
+    and leaves the estimate and the empirical covariance as they are: so must the stopping
+    rule (it once compared the step with a σ floored at 1e-4 of the theoretical one, and at
+    k = 1e20 stopped at the start values)."""
+    d, variables, y = load(name)
+    names = d["parameters"]
+    cert = np.array([d["certified_values"][p] for p in names])
+    cert_se = np.array([d["certified_std_errors"][p] for p in names])
+    fits = {k: fit_explicit(d["model"], variables, y, d[start], sigma=k) for k in SCALES}
+    ref = fits[1.0]
+    for k, r in fits.items():
+        assert r.convergence.converged
+        assert np.all(np.abs(r.values - ref.values) <= within * ref.std_empirical), k
+        assert np.all(np.abs(r.values - cert) <= 1e-5 * cert_se), k       # NIST's digits
+        np.testing.assert_allclose(r.std_empirical, ref.std_empirical, rtol=1e-6)
+        np.testing.assert_allclose(r.std, k * ref.std, rtol=1e-6)
+        assert r.variance_factor.estimate == pytest.approx(ref.variance_factor.estimate / k**2,
+                                                           rel=1e-8)
+
+
+def test_exact_data_stop_at_rounding_for_every_scale_of_the_sigmas():
+    """Noise-free Misra1a-type data: σ̂0 is rounding, the Gauss–Newton step's reduction of Ω
+    falls below rounding and ends the iteration at the true values, whatever the σs' scale."""
+    x = np.array(load("Misra1a")[1]["x"], dtype=float)
+    truth = np.array([240.0, 5.5e-4])
+    y = truth[0] * (1 - np.exp(-truth[1] * x))
+    for k in SCALES:
+        r = fit_explicit("b1*(1-exp(-b2*x))", {"x": x}, y, {"b1": 500, "b2": 1e-4}, sigma=k)
+        assert r.convergence.converged
+        np.testing.assert_allclose(r.values, truth, rtol=1e-12)
