@@ -629,13 +629,21 @@ class SafeExpression:
             self._value_fn = _compile([self.symbols[n] for n in self._args], self.expr)
         value_fn, gradient_fn = self._value_fn, self._gradient_function(free)
 
+        inputs = [v for j, v in slots if j is None]
+
         def arguments(x: np.ndarray) -> list:
-            return [v if j is None else np.asarray(x[j], dtype=np.float64) for j, v in slots]
+            x = np.asarray(x, dtype=np.float64)
+            return [v if j is None else x[j] for j, v in slots]
 
         def value(x: np.ndarray) -> np.ndarray:
-            out = np.empty(rows)
             with np.errstate(all="ignore"):
-                out[...] = value_fn(*arguments(x))
+                result = value_fn(*arguments(x))
+            if type(result) is np.ndarray and result.shape == (rows,) and \
+                    result.dtype == np.float64 and result.base is None and \
+                    not any(result is v for v in inputs):
+                return result                 # a new array already: no copy
+            out = np.empty(rows)
+            out[...] = result
             return out
 
         def gradient(x: np.ndarray) -> np.ndarray:

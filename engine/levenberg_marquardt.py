@@ -125,8 +125,7 @@ def _accelerated(evaluate: Callable, x, r, omega, J, Q, Ub, s, V, scale, p, lam,
     jv = J @ dx
     fvv = (2.0 / h) * ((r - r_h) / h - jv)        # r = l̃ − f̃: f̃(x+hv) − f̃(x) = r − r_h
     q = _damped(s, -(Ub.T @ Q.qt(fvv)), V, lam)
-    pn = _norm(p)
-    if not np.all(np.isfinite(q)) or 2.0 * _norm(q) > limit * pn:
+    if not 2.0 * _norm(q) <= limit * _norm(p):     # also when q is not finite
         return p, predicted
     step = p + 0.5 * q
     model = r - J @ (step / scale) - 0.5 * fvv      # second-order model of the residuals
@@ -187,7 +186,7 @@ def minimise(evaluate: Callable, linearise: Callable, x0: np.ndarray, redundancy
                     floor = (1e3 * EPS * level()) ** 2
                 s0 = math.sqrt(max(omega, floor) / max(redundancy, 1))
                 sigma = np.sqrt((V * V) @ (1 / (s * s)))                    # of the scaled x
-                ratio = float(np.max(np.abs(p_gn) / sigma)) / s0 if s0 > 0 else float("inf")
+                ratio = float((np.abs(p_gn) / sigma).max()) / s0 if s0 > 0 else float("inf")
                 within_rounding = gn_reduction <= floor
                 if ratio < tolerance or within_rounding:
                     x_try = x + p_gn / scale
@@ -206,17 +205,21 @@ def minimise(evaluate: Callable, linearise: Callable, x0: np.ndarray, redundancy
             xn = np.linalg.norm(scale * x)
             radius = 100.0 * xn if xn > 0 else 100.0
         # step: Gauss–Newton if it fits in the trust region, else damped onto its boundary
-        if p_gn is not None and _norm(p_gn) <= 1.1 * radius:
-            lam, p = 0.0, p_gn
-        else:
+        lam = 0.0
+        if p_gn is None or _norm(p_gn) > 1.1 * radius:
             lam = _lambda_for_radius(s, c, radius)
-            p = _damped(s, c, V, lam) if lam > 0 or p_gn is None else p_gn
+        if lam > 0 or p_gn is None:
+            y = s * c / (s * s + lam)                     # the step p = V y (rotated)
+            p = V @ y
+            a = s * y                                     # rotated J̃ h
+        else:
+            p, a = p_gn, c
         pnorm = _norm(p)
         if it == 1:
             radius = min(radius, pnorm)
-        a = s * (Vt @ p)                                  # rotated J̃ h
-        predicted = float(2 * c @ a - a @ a)              # ‖r‖² − ‖r − J̃h‖²
-        dirder = -float(a @ a + lam * pnorm ** 2)         # MINPACK's directional derivative
+        aa = float(a @ a)
+        predicted = 2 * float(c @ a) - aa                 # ‖r‖² − ‖r − J̃h‖²
+        dirder = -(aa + lam * pnorm ** 2)                 # MINPACK's directional derivative
         step = p
         if acceleration and lam > 0:     # damped: far from the solution, curvature matters
             step, predicted = _accelerated(evaluate, x, r, omega, J, Q, Ub, s, V, scale, p,
