@@ -478,3 +478,23 @@ def test_bound_functions_equal_evaluate_and_gradient():
                                 np.ones_like(x)])
     np.testing.assert_allclose(gradient(p), expected, rtol=1e-13)
     np.testing.assert_allclose(value(p), p[0] * (1 - np.exp(-p[1] * x)) + p[2], rtol=1e-13)
+
+
+def test_bound_value_is_a_new_array_and_the_gradient_column_major():
+    """The value is returned without a copy only when it is a new array: a formula that is
+    a variable itself (with a parameter held by a prior) must not hand out the variable's
+    array; the gradient's columns are contiguous (what the least-squares sweep reads)."""
+    x = np.linspace(0.0, 1.0, 5)
+    e = SafeExpression("x + 0*b", ["b", "x"])
+    value, gradient = e.bound({"x": x}, ["b"], x.size)
+    v = value(np.array([3.0]))
+    assert v is not x and not np.shares_memory(v, x)
+    np.testing.assert_array_equal(v, x)
+    e = SafeExpression("b1*exp(-b2*x)", ["b1", "b2", "x"])
+    value, gradient = e.bound({"x": x}, ["b1", "b2"], x.size)
+    v1, v2 = value(np.array([1.0, 2.0])), value(np.array([1.0, 2.0]))
+    assert v1 is not v2
+    G = gradient(np.array([1.0, 2.0]))
+    assert G.flags.f_contiguous
+    np.testing.assert_allclose(G, np.column_stack([np.exp(-2 * x), -x * np.exp(-2 * x)]),
+                               rtol=1e-14)

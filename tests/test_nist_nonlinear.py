@@ -141,3 +141,29 @@ def test_exact_data_stop_at_rounding_for_every_scale_of_the_sigmas():
         r = fit_explicit("b1*(1-exp(-b2*x))", {"x": x}, y, {"b1": 500, "b2": 1e-4}, sigma=k)
         assert r.convergence.converged
         np.testing.assert_allclose(r.values, truth, rtol=1e-12)
+
+
+def test_damping_on_the_trust_region_boundary_is_the_root_of_the_secular_equation():
+    """Newton's iteration on 1/‖p(λ)‖ (p(λ) = V diag(s/(s² + λ)) c) against brentq on the same
+    equation: ‖p(λ)‖ equals the radius, from well- and ill-conditioned singular values; 0 when
+    the Gauss–Newton step fits."""
+    from scipy.optimize import brentq
+
+    from engine.levenberg_marquardt import _lambda_for_radius
+    rng = np.random.default_rng(3)
+    for k in range(300):
+        u = int(rng.integers(1, 8))
+        s = np.sort(10.0 ** rng.uniform(-10 if k % 2 else -3, 3, u))[::-1]
+        c = rng.normal(size=u) * 10.0 ** rng.uniform(-5, 5)
+
+        def norm(lam, s=s, c=c):
+            return float(np.linalg.norm(s * c / (s * s + lam)))
+        radius = norm(0.0) * 10.0 ** rng.uniform(-6, -0.05)
+        lam = _lambda_for_radius(s, c, radius)
+        assert norm(lam) == pytest.approx(radius, rel=1e-9)
+        ref = brentq(lambda t, radius=radius, norm=norm: np.log(norm(np.exp(t)) / radius),
+                     np.log(1e-300), np.log(s[0] ** 2 * 1e20), xtol=1e-12)
+        assert lam == pytest.approx(np.exp(ref), rel=1e-6)
+    s, c = np.array([2.0, 1.0]), np.array([1.0, 1.0])
+    assert _lambda_for_radius(s, c, 1.2) == 0.0          # ‖p(0)‖ = √(1/4 + 1) ≈ 1.118
+    assert _lambda_for_radius(s, c, 1.1) > 0.0
