@@ -1,9 +1,12 @@
 """Levenberg–Marquardt as a trust-region method (Moré 1978, the algorithm of MINPACK's lmder):
 the step minimises the linearised weighted sum of squares within ‖D h‖ ≤ Δ, D the running
-maximum of the column norms of the whitened Jacobian (Marquardt's scaling). The damping λ that
-puts the step on the trust-region boundary is found from the SVD of the scaled Jacobian's
-triangular factor, so each iteration costs one Householder QR of N×U (Q not formed) and
-work in U×U; after a rejected step the factor is reused. Each step gets the geodesic
+maximum of the column norms of the whitened Jacobian (Marquardt's scaling; a column without
+influence gets the largest norm), Δ first 100 ‖D x‖ (100 ‖D h_GN‖ at x = 0): no constant that
+would tie the path to the scale of the σs. The damping λ that puts the step on the
+trust-region boundary comes from the SVD of the scaled Jacobian's triangular factor by
+Newton's iteration on the secular equation (MINPACK's lmpar), so each iteration costs one
+Householder QR of N×U (Q not formed) and work in U×U; after a rejected step the factor is
+reused. Each step gets the geodesic
 acceleration of Transtrum & Sethna (2012) (one more evaluation of the model), which lets the
 trust region grow in curved valleys
 (NIST's Bennett5 and MGH09 converge in tens instead of hundreds of iterations).
@@ -167,7 +170,9 @@ def minimise(evaluate: Callable, linearise: Callable, x0: np.ndarray, redundancy
             norms = np.sqrt(np.einsum("ij,ij->j", J, J))
             terms = float(norms @ np.abs(x))
             scale = norms if scale is None else np.maximum(scale, norms)
-            scale = np.where(scale > 0, scale, 1.0)
+            if not np.all(scale > 0):   # a column without influence (yet): the largest norm
+                top = float(scale.max())    # (not 1, which depends on the scale of the σs)
+                scale = np.where(scale > 0, scale, top if top > 0 else 1.0)
             if buffer is None:
                 buffer = np.empty((J.shape[0], J.shape[1] + 1), order="F")
             Q = _Householder(J, scale, r, buffer)
@@ -201,15 +206,19 @@ def minimise(evaluate: Callable, linearise: Callable, x0: np.ndarray, redundancy
             else:
                 p_gn = None
                 ratio = float("inf")
-        if radius is None:
-            xn = np.linalg.norm(scale * x)
+        if radius is None:      # MINPACK's 100 ‖D x‖; at x = 0 the step's own scale (not 100:
+            xn = _norm(scale * x)   # that would depend on the scale of the σs)
+            if not xn > 0:
+                xn = _norm(p_gn) if p_gn is not None else _norm(c) / float(s[0]) \
+                    if s[0] > 0 else 1.0
             radius = 100.0 * xn if xn > 0 else 100.0
         # step: Gauss–Newton if it fits in the trust region, else damped onto its boundary
         lam = 0.0
         if p_gn is None or _norm(p_gn) > 1.1 * radius:
             lam = _lambda_for_radius(s, c, radius)
         if lam > 0 or p_gn is None:
-            y = s * c / (s * s + lam)                     # the step p = V y (rotated)
+            y = s * c / (s * s + lam) if lam > 0 else \
+                np.where(s > 1e-13 * s[0], c / np.where(s > 0, s, 1.0), 0.0)   # minimum norm
             p = V @ y
             a = s * y                                     # rotated J̃ h
         else:

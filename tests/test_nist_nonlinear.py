@@ -167,3 +167,21 @@ def test_damping_on_the_trust_region_boundary_is_the_root_of_the_secular_equatio
     s, c = np.array([2.0, 1.0]), np.array([1.0, 1.0])
     assert _lambda_for_radius(s, c, 1.2) == 0.0          # ‖p(0)‖ = √(1/4 + 1) ≈ 1.118
     assert _lambda_for_radius(s, c, 1.1) > 0.0
+
+
+@pytest.mark.parametrize("model, start", [("a*exp(-b*x)", {"a": 0.0, "b": 0.0}),
+                                          ("a*sin(b*x)", {"a": 0.0, "b": 1.0})])
+def test_start_at_zero_takes_the_same_path_for_every_scale_of_the_sigmas(model, start):
+    """At a = 0 the Jacobian has a zero column and ‖D x‖ may be 0: the column scale and the
+    first trust radius come from the Jacobian and the step (not from constants, which would
+    make the path depend on the σs' scale: 10 iterations at σ = 1, none converging at
+    1e±30)."""
+    x = np.linspace(0.0, 1.0, 8)
+    truth = {"a": 3.0, "b": 2.0}
+    exact = truth["a"] * (np.exp(-2 * x) if model.startswith("a*exp") else np.sin(2 * x))
+    y = exact + 1e-2 * np.sin(40 * x)
+    fits = [fit_explicit(model, {"x": x}, y, start, sigma=k) for k in (1e-30, 1.0, 1e30)]
+    assert len({r.convergence.iterations for r in fits}) == 1
+    for r in fits:
+        np.testing.assert_allclose(r.values, fits[1].values, rtol=1e-10)
+        np.testing.assert_allclose(r.values, [3.0, 2.0], rtol=1e-2)
