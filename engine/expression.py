@@ -619,7 +619,8 @@ class SafeExpression:
         """``value(x)`` (rows) and ``gradient(x)`` (rows×len(free), ∂/∂ the ``free`` names)
         of the formula with the ``free`` names taken from the vector x and the others from
         ``fixed``: ``evaluate``/``gradient`` with the inputs validated once and the compiled
-        functions called directly (no per-call environment)."""
+        functions called directly (no per-call environment); the gradient in column-major
+        order (each partial one contiguous column, as a least-squares factorisation reads it)."""
         free = tuple(free)
         values, _shape = self._inputs({**fixed, **{n: 0.0 for n in free}})
         position = {n: j for j, n in enumerate(free)}
@@ -628,17 +629,25 @@ class SafeExpression:
             self._value_fn = _compile([self.symbols[n] for n in self._args], self.expr)
         value_fn, gradient_fn = self._value_fn, self._gradient_function(free)
 
+        inputs = [v for j, v in slots if j is None]
+
         def arguments(x: np.ndarray) -> list:
-            return [v if j is None else np.asarray(x[j], dtype=np.float64) for j, v in slots]
+            x = np.asarray(x, dtype=np.float64)
+            return [v if j is None else x[j] for j, v in slots]
 
         def value(x: np.ndarray) -> np.ndarray:
-            out = np.empty(rows)
             with np.errstate(all="ignore"):
-                out[...] = value_fn(*arguments(x))
+                result = value_fn(*arguments(x))
+            if type(result) is np.ndarray and result.shape == (rows,) and \
+                    result.dtype == np.float64 and result.base is None and \
+                    not any(result is v for v in inputs):
+                return result                 # a new array already: no copy
+            out = np.empty(rows)
+            out[...] = result
             return out
 
         def gradient(x: np.ndarray) -> np.ndarray:
-            out = np.empty((rows, len(free)))
+            out = np.empty((rows, len(free)), order="F")    # columns contiguous: the QR's
             with np.errstate(all="ignore"):
                 for j, column in enumerate(gradient_fn(*arguments(x))):
                     out[:, j] = column

@@ -101,3 +101,87 @@ def test_householder_sweep_equals_explicit_qr():
     np.testing.assert_allclose(h.R, R * sign[:, None], rtol=1e-12, atol=1e-12 * np.abs(R).max())
     np.testing.assert_allclose(h.qtr, sign * (Q.T @ r), rtol=1e-10, atol=1e-13)
     np.testing.assert_allclose(h.qt(b), sign * (Q.T @ b), rtol=1e-10, atol=1e-13)
+
+
+SCALES = [10.0 ** k for k in range(-20, 21, 5)]
+
+
+@pytest.mark.parametrize("name, start, within", [
+    ("Misra1a", "start1", 1e-7),    # converges quadratically: the same estimate
+    ("Thurber", "start1", 2e-6),    # linear convergence to Ω's rounding floor (~5e-7 σ)
+])
+def test_estimate_does_not_depend_on_a_common_scale_of_the_sigmas(name, start, within):
+    """σ → kσ for all observations (k = 1e-20 … 1e20) scales the theoretical covariance by k²
+    and leaves the estimate and the empirical covariance as they are: so must the stopping
+    rule (it once compared the step with a σ floored at 1e-4 of the theoretical one, and at
+    k = 1e20 stopped at the start values)."""
+    d, variables, y = load(name)
+    names = d["parameters"]
+    cert = np.array([d["certified_values"][p] for p in names])
+    cert_se = np.array([d["certified_std_errors"][p] for p in names])
+    fits = {k: fit_explicit(d["model"], variables, y, d[start], sigma=k) for k in SCALES}
+    ref = fits[1.0]
+    for k, r in fits.items():
+        assert r.convergence.converged
+        assert np.all(np.abs(r.values - ref.values) <= within * ref.std_empirical), k
+        assert np.all(np.abs(r.values - cert) <= 1e-5 * cert_se), k       # NIST's digits
+        np.testing.assert_allclose(r.std_empirical, ref.std_empirical, rtol=1e-6)
+        np.testing.assert_allclose(r.std, k * ref.std, rtol=1e-6)
+        assert r.variance_factor.estimate == pytest.approx(ref.variance_factor.estimate / k**2,
+                                                           rel=1e-8)
+
+
+def test_exact_data_stop_at_rounding_for_every_scale_of_the_sigmas():
+    """Noise-free Misra1a-type data: σ̂0 is rounding, the Gauss–Newton step's reduction of Ω
+    falls below rounding and ends the iteration at the true values, whatever the σs' scale."""
+    x = np.array(load("Misra1a")[1]["x"], dtype=float)
+    truth = np.array([240.0, 5.5e-4])
+    y = truth[0] * (1 - np.exp(-truth[1] * x))
+    for k in SCALES:
+        r = fit_explicit("b1*(1-exp(-b2*x))", {"x": x}, y, {"b1": 500, "b2": 1e-4}, sigma=k)
+        assert r.convergence.converged
+        np.testing.assert_allclose(r.values, truth, rtol=1e-12)
+
+
+def test_damping_on_the_trust_region_boundary_is_the_root_of_the_secular_equation():
+    """Newton's iteration on 1/‖p(λ)‖ (p(λ) = V diag(s/(s² + λ)) c) against brentq on the same
+    equation: ‖p(λ)‖ equals the radius, from well- and ill-conditioned singular values; 0 when
+    the Gauss–Newton step fits."""
+    from scipy.optimize import brentq
+
+    from engine.levenberg_marquardt import _lambda_for_radius
+    rng = np.random.default_rng(3)
+    for k in range(300):
+        u = int(rng.integers(1, 8))
+        s = np.sort(10.0 ** rng.uniform(-10 if k % 2 else -3, 3, u))[::-1]
+        c = rng.normal(size=u) * 10.0 ** rng.uniform(-5, 5)
+
+        def norm(lam, s=s, c=c):
+            return float(np.linalg.norm(s * c / (s * s + lam)))
+        radius = norm(0.0) * 10.0 ** rng.uniform(-6, -0.05)
+        lam = _lambda_for_radius(s, c, radius)
+        assert norm(lam) == pytest.approx(radius, rel=1e-9)
+        ref = brentq(lambda t, radius=radius, norm=norm: np.log(norm(np.exp(t)) / radius),
+                     np.log(1e-300), np.log(s[0] ** 2 * 1e20), xtol=1e-12)
+        assert lam == pytest.approx(np.exp(ref), rel=1e-6)
+    s, c = np.array([2.0, 1.0]), np.array([1.0, 1.0])
+    assert _lambda_for_radius(s, c, 1.2) == 0.0          # ‖p(0)‖ = √(1/4 + 1) ≈ 1.118
+    assert _lambda_for_radius(s, c, 1.1) > 0.0
+
+
+@pytest.mark.parametrize("model, start", [("a*exp(-b*x)", {"a": 0.0, "b": 0.0}),
+                                          ("a*sin(b*x)", {"a": 0.0, "b": 1.0})])
+def test_start_at_zero_takes_the_same_path_for_every_scale_of_the_sigmas(model, start):
+    """At a = 0 the Jacobian has a zero column and ‖D x‖ may be 0: the column scale and the
+    first trust radius come from the Jacobian and the step (not from constants, which would
+    make the path depend on the σs' scale: 10 iterations at σ = 1, none converging at
+    1e±30)."""
+    x = np.linspace(0.0, 1.0, 8)
+    truth = {"a": 3.0, "b": 2.0}
+    exact = truth["a"] * (np.exp(-2 * x) if model.startswith("a*exp") else np.sin(2 * x))
+    y = exact + 1e-2 * np.sin(40 * x)
+    fits = [fit_explicit(model, {"x": x}, y, start, sigma=k) for k in (1e-30, 1.0, 1e30)]
+    assert len({r.convergence.iterations for r in fits}) == 1
+    for r in fits:
+        np.testing.assert_allclose(r.values, fits[1].values, rtol=1e-10)
+        np.testing.assert_allclose(r.values, [3.0, 2.0], rtol=1e-2)
