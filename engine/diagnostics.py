@@ -30,6 +30,7 @@ inverse)."""
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from typing import TYPE_CHECKING
 
@@ -63,10 +64,64 @@ DOUBLE_DIGITS = 53 * np.log10(2.0)  # significant decimal digits of a double (15
 
 def _lambda_max_pencil(P: np.ndarray, C: np.ndarray) -> np.ndarray:
     """Largest eigenvalue of P u = λ M u for stacks, with C = chol(M)."""
+    if P.shape[-1] == 2:
+        return _eigvalsh2(_congruence2(C, P))[1]
     X = np.linalg.solve(C, P)
     X = np.linalg.solve(C, np.swapaxes(X, -1, -2))
     X = 0.5 * (X + np.swapaxes(X, -1, -2))
     return np.linalg.eigvalsh(X)[..., -1]
+
+
+# -- 2×2 stacks in closed form (the usual group of a 2-D point: no LAPACK call per stack) ------
+def _cholesky2(S: np.ndarray) -> np.ndarray:
+    """Lower Cholesky factors of a stack of 2×2 symmetric positive definite matrices
+    (``LinAlgError`` otherwise, like ``np.linalg.cholesky``)."""
+    l00 = np.sqrt(S[:, 0, 0])
+    l10 = S[:, 1, 0] / l00
+    d = S[:, 1, 1] - l10 * l10
+    if not (np.all(S[:, 0, 0] > 0) and np.all(d > 0)):
+        raise np.linalg.LinAlgError("Matrix is not positive definite")
+    L = np.zeros_like(S)
+    L[:, 0, 0], L[:, 1, 0], L[:, 1, 1] = l00, l10, np.sqrt(d)
+    return L
+
+
+def _congruence2(C: np.ndarray, P: np.ndarray) -> np.ndarray:
+    """C⁻¹ P C⁻ᵀ (symmetrised) for stacks of 2×2 lower triangular C and symmetric P, as
+    (x00, x01, x11)."""
+    c00, c10, c11 = C[:, 0, 0], C[:, 1, 0], C[:, 1, 1]
+    y00, y01 = P[:, 0, 0] / c00, P[:, 0, 1] / c00              # Y = C⁻¹ P
+    y10 = (P[:, 1, 0] - c10 * y00) / c11
+    y11 = (P[:, 1, 1] - c10 * y01) / c11
+    x00 = y00 / c00                                            # X = Y C⁻ᵀ = (C⁻¹ Yᵀ)ᵀ
+    x01 = (y01 - c10 * x00) / c11
+    x10 = y10 / c00
+    x11 = (y11 - c10 * x10) / c11
+    return x00, 0.5 * (x01 + x10), x11
+
+
+def _eigvalsh2(X: tuple[np.ndarray, np.ndarray, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """(smallest, largest) eigenvalues of symmetric 2×2 matrices (a, b, c) = [[a, b], [b, c]]:
+    LAPACK's dlae2 (the larger in modulus from the half-sum and the hypotenuse, the other as
+    det / it, without cancellation)."""
+    a, b, c = X
+    sm = a + c
+    rt = np.hypot(a - c, 2.0 * b)
+    big = np.where(np.abs(a) > np.abs(c), a, c)
+    small = np.where(np.abs(a) > np.abs(c), c, a)
+    rt1 = 0.5 * np.where(sm < 0, sm - rt, sm + rt)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        rt2 = np.where(sm != 0, (big / rt1) * small - (b / rt1) * b, -0.5 * rt)
+    rt1 = np.where(sm != 0, rt1, 0.5 * rt)
+    return np.minimum(rt1, rt2), np.maximum(rt1, rt2)
+
+
+def _solve2(S: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """S_g x_g = w_g for a stack of symmetric 2×2 S_g (Cramer's rule)."""
+    s00, s01, s11 = S[:, 0, 0], S[:, 0, 1], S[:, 1, 1]
+    det = s00 * s11 - s01 * s01
+    return np.stack([(s11 * w[:, 0] - s01 * w[:, 1]) / det,
+                     (s00 * w[:, 1] - s01 * w[:, 0]) / det], axis=1)
 
 
 def diagnose_groups(factor: LeastSquaresFactor | SparseNormalFactor, cov: ObservationCovariance,
@@ -109,20 +164,27 @@ def diagnose_groups(factor: LeastSquaresFactor | SparseNormalFactor, cov: Observ
         blocks[d] = (Wb, P)
         M = Wb - P
         M = 0.5 * (M + np.swapaxes(M, -1, -2))
-        Cb = np.linalg.cholesky(Wb)
-        rel = np.linalg.solve(Cb, np.swapaxes(np.linalg.solve(Cb, M), -1, -2))
-        r_eig = np.linalg.eigvalsh(0.5 * (rel + np.swapaxes(rel, -1, -2)))
-        out["redundancy_min"][gids] = np.clip(r_eig[:, 0], 0.0, 1.0)
-        ok = r_eig[:, 0] > REDUNDANCY_TOL
-        g, M, P, wi = gids[ok], M[ok], P[ok], w[idx[ok]]
-        C = np.linalg.cholesky(M)
-        Minv_w = np.linalg.solve(M, wi[..., None])[..., 0]
+        two = d == 2                                  # 2×2 stacks in closed form
+        Cb = _cholesky2(Wb) if two else np.linalg.cholesky(Wb)
+        if two:
+            r_min = _eigvalsh2(_congruence2(Cb, M))[0]
+        else:
+            rel = np.linalg.solve(Cb, np.swapaxes(np.linalg.solve(Cb, M), -1, -2))
+            r_min = np.linalg.eigvalsh(0.5 * (rel + np.swapaxes(rel, -1, -2)))[:, 0]
+        out["redundancy_min"][gids] = np.clip(r_min, 0.0, 1.0)
+        ok = r_min > REDUNDANCY_TOL
+        every = bool(ok.all())
+        g, M, P, wi = (gids, M, P, w[idx]) if every else (gids[ok], M[ok], P[ok], w[idx[ok]])
+        C = _cholesky2(M) if two else np.linalg.cholesky(M)
+        Minv_w = _solve2(M, wi) if two else np.linalg.solve(M, wi[..., None])[..., 0]
         X = np.einsum("gi,gi->g", wi, Minv_w)
         out["chi2"][g] = X
         out["test_statistic"][g] = np.sqrt(X / d)
         out["p_value"][g] = special.chdtrc(d, X)
         est_err[pos[ok].ravel()] = (-Minv_w).ravel()
-        out["mdb"][g] = delta0 / np.sqrt(np.linalg.eigvalsh(M)[:, 0])
+        m_min = _eigvalsh2((M[:, 0, 0], M[:, 0, 1], M[:, 1, 1]))[0] if two else \
+            np.linalg.eigvalsh(M)[:, 0]
+        out["mdb"][g] = delta0 / np.sqrt(m_min)
         out["sensitivity"][g] = np.sqrt(np.clip(_lambda_max_pencil(P, C), 0.0, None))
         if S is not None:
             Sg = S[idx[ok]]
@@ -194,6 +256,13 @@ def _extreme(values: np.ndarray, *, largest: bool, threshold: float | None,
     to the lowest group, so that ``at`` does not depend on the last bits of a computation; a
     value equal to the threshold within ``TIE_RTOL`` is acceptable, for the same reason."""
     a = np.abs(values) if absolute else values
+    if a.size:                           # the usual case, all finite: no masks
+        first = int(a.argmax() if largest else a.argmin())      # (a NaN would be found)
+        best = float(a[first])
+        if math.isfinite(best):
+            gap = (best - a) if largest else (a - best)      # = |a − best|, exactly
+            at = int((gap <= TIE_RTOL * abs(best)).argmax())  # the first (lowest) group
+            return _judged(float(a[at]), at, threshold, acceptable_if_below)
     finite = np.isfinite(a)
     every = bool(finite.all())
     if not every and not finite.any():
@@ -202,10 +271,16 @@ def _extreme(values: np.ndarray, *, largest: bool, threshold: float | None,
     best = float(af.max() if largest else af.min())
     close = np.abs(a - best) <= TIE_RTOL * abs(best)     # False where a is not finite
     at = int(close.argmax())                             # the first (lowest) group
-    value = float(a[at])
+    return _judged(float(a[at]), at, threshold, acceptable_if_below)
+
+
+def _judged(value: float, at: int, threshold: float | None,
+            acceptable_if_below: bool) -> Extreme:
+    """The extreme ``value`` at group ``at``, acceptable against ``threshold`` (equal to it
+    within ``TIE_RTOL``: acceptable, whatever the last bits of the value)."""
     acceptable = None
-    if threshold is not None:        # at the threshold within TIE_RTOL: acceptable, whatever
-        slack = TIE_RTOL * abs(threshold)                      # the last bits of the value
+    if threshold is not None:
+        slack = TIE_RTOL * abs(threshold)
         acceptable = value <= threshold + slack if acceptable_if_below else \
             value >= threshold - slack
     return Extreme(value=value, at=at, acceptable=acceptable, threshold=threshold)
@@ -222,6 +297,8 @@ def _descending(values: np.ndarray, index: np.ndarray) -> np.ndarray:
 
 def group_residual_norms(diag: GroupDiagnostics) -> np.ndarray:
     """|v_i| per group (the residual itself for scalars, its length for groups)."""
+    if diag.groups.scalar:
+        return np.abs(diag.residual)
     sq = np.add.reduceat(diag.residual ** 2, diag.groups.offsets[:-1]) \
         if diag.groups.n_obs else np.zeros(0)
     return np.sqrt(sq)

@@ -252,6 +252,7 @@ class Homography2D(TransformModel):
         self.s1 = self.s2 = 1.0
         self.dlt_condition = None
         self._at: tuple = (None, None)
+        self._K_at: tuple = (None, None)
 
     def inner_space(self):
         return ParameterSpace([UnitVector(9)])
@@ -265,8 +266,15 @@ class Homography2D(TransformModel):
         return M1, M2
 
     def _K(self) -> np.ndarray:
-        M1, M2 = self.conditioning()
-        return np.kron(np.linalg.inv(M2), M1.T)
+        """K = M₂⁻¹ ⊗ M₁ᵀ, kept for the last conditioning (read-only)."""
+        key = (self.s1, self.s2, self.m_s.tobytes(), self.m_t.tobytes())
+        cached_key, K = self._K_at
+        if cached_key != key:
+            M1, M2 = self.conditioning()
+            K = np.kron(np.linalg.inv(M2), M1.T)
+            K.flags.writeable = False
+            self._K_at = (key, K)
+        return K
 
     def initial(self, source, target, weights, alpha):
         check_spread(source, weights, 2, "source", self.kind,
@@ -277,7 +285,7 @@ class Homography2D(TransformModel):
         self.s2 = np.sqrt(2.0) / np.mean(np.hypot(*target.T))
         A = (np.sqrt(weights / weights.mean())[:, None, None]
              * dlt_rows(self.s1 * source, self.s2 * target)).reshape(-1, 9)
-        _, sv, Vt = np.linalg.svd(A)
+        _, sv, Vt = np.linalg.svd(A, full_matrices=A.shape[0] < 9)    # Vt: 9×9
         if sv[7] <= DLT_RTOL * sv[0]:
             raise DegenerateConfiguration(
                 "the point pairs do not determine a homography (the DLT system has a "
@@ -290,6 +298,12 @@ class Homography2D(TransformModel):
             raise DegenerateConfiguration("the direct solution is a singular homography: the "
                                           "target points are degenerate", path=("target",))
         return hb if np.linalg.det(hb.reshape(3, 3)) > 0 else -hb
+
+    def fit_fixed_source(self, source, target, target_blocks, start, **kwargs):
+        """``homography_fit.fit_fixed_source``: the fixed-source Gauss–Helmert iteration with
+        vectorised per-pair blocks."""
+        from .homography_fit import fit_fixed_source
+        return fit_fixed_source(self, source, target, target_blocks, start, **kwargs)
 
     def _W(self, x, P):
         """p̃ = [s₁ p, 1], w = H̄ p̃ and ∂π(w)/∂w per point, kept for the last (x, P) (the

@@ -97,6 +97,12 @@ class TransformModel:
     def geometry(self, x: np.ndarray, result: EstimationResult) -> list[GeometryBlock]:
         return []
 
+    def fit_fixed_source(self, source: np.ndarray, target: np.ndarray, target_blocks: np.ndarray,
+                         start: np.ndarray, **kwargs) -> EstimationResult | None:
+        """The estimate with the source fixed by a model's own specialised iteration (the
+        same result as the general Gauss–Helmert fit), or ``None``: the general fit runs."""
+        return None
+
     # -- derived ------------------------------------------------------------------------------
     def space(self) -> ParameterSpace:
         return ParameterSpace([_Reported(self)])
@@ -377,12 +383,17 @@ def fit_transform(model: TransformModel, source, target,
     model.m_s, model.m_t = S.mean(axis=0), T.mean(axis=0)
     ms, mt = model.m_s, model.m_t
     x0 = model.initial(S - ms, T - mt, w, alpha)
-    cov = pair_covariance(Ss, St)
-    result = fit_gauss_helmert_blocks([pair_block(model, S, T, cov)], x0, space=model.space(),
-                                      parameter_names=list(model.parameter_names),
-                                      parameters_of_interest=parameters_of_interest,
-                                      options=options, max_iterations=max_iterations,
-                                      tolerance=tolerance)
+    result = None if source_covariance is not None else model.fit_fixed_source(
+        S, T, St, x0, options=options, parameters_of_interest=parameters_of_interest,
+        max_iterations=max_iterations, tolerance=tolerance)
+    cov = pair_covariance(Ss, St) if result is None or transfer is not None else None
+    if result is None:
+        result = fit_gauss_helmert_blocks([pair_block(model, S, T, cov)], x0,
+                                          space=model.space(),
+                                          parameter_names=list(model.parameter_names),
+                                          parameters_of_interest=parameters_of_interest,
+                                          options=options, max_iterations=max_iterations,
+                                          tolerance=tolerance)
     x = result.extras["ambient_parameters"]
     geometry = present(model.geometry(x, result), result)
     if transfer is not None:
