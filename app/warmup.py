@@ -1,7 +1,8 @@
 """Start-up work that would otherwise fall on the first request: the compiled selected
 inversion of the sparse network solver (numba, ``engine/sparse/takahashi.py``), the
 compiled kernels of the keypoint matching (``engine/matching/lsm_kernels.py``) and those of the
-point-model fits (``engine/linearity_kernels.py``, ``engine/models/ellipse2d_kernels.py``).
+point-model fits (``engine/linearity_kernels.py``, ``engine/models/ellipse2d_kernels.py``,
+``engine/models/homography_kernels.py``).
 
 numba compiles on first call and keeps the machine code in its on-disk cache
 (``__pycache__`` beside the source, or ``NUMBA_CACHE_DIR``): the first call ever compiles
@@ -25,7 +26,7 @@ def warm_up() -> float:
     returns the seconds it took."""
     from engine import linearity_kernels
     from engine.matching import lsm_kernels
-    from engine.models import ellipse2d_kernels
+    from engine.models import ellipse2d_kernels, homography_kernels
 
     from .routers.network import solve_network  # lazily: the router imports the engine
     from .settings import Settings
@@ -34,6 +35,7 @@ def warm_up() -> float:
     lsm_kernels.warm_up()
     linearity_kernels.warm_up()
     ellipse2d_kernels.warm_up()
+    homography_kernels.warm_up()
     request = NetworkRequest.model_validate({**QUADRILATERAL_EXAMPLE, "solver": "sparse"})
     doc = solve_network(request, Settings())
     if doc["solver"]["path"] != "sparse":            # the warm-up must reach the kernels

@@ -56,7 +56,7 @@ class FixedSourceHomography:
         Ph[:, :2] = model.s1 * (S - model.m_s)        # p̃ = [s₁ (s − m_s), 1], fixed
         Ph[:, 2] = 1.0
         self.Ph = Ph
-        self.Tc = T - model.m_t
+        self.Tc = np.ascontiguousarray(T - model.m_t)          # (the kernels take C order)
         a, b, c = St[:, 0, 0], St[:, 0, 1], St[:, 1, 1]
         if not (np.all(a > 0) and np.array_equal(St[:, 1, 0], b)):
             raise _Leave

@@ -270,8 +270,10 @@ class Homography2D(TransformModel):
         key = (self.s1, self.s2, self.m_s.tobytes(), self.m_t.tobytes())
         cached_key, K = self._K_at
         if cached_key != key:
-            M1, M2 = self.conditioning()
-            K = np.kron(np.linalg.inv(M2), M1.T)
+            M1, _ = self.conditioning()
+            M2inv = np.array([[1 / self.s2, 0, self.m_t[0]], [0, 1 / self.s2, self.m_t[1]],
+                              [0, 0, 1.0]])
+            K = (M2inv[:, None, :, None] * M1.T[None, :, None, :]).reshape(9, 9)   # ⊗
             K.flags.writeable = False
             self._K_at = (key, K)
         return K
