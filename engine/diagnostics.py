@@ -101,18 +101,15 @@ def _congruence2(C: np.ndarray, P: np.ndarray) -> np.ndarray:
 
 
 def _eigvalsh2(X: tuple[np.ndarray, np.ndarray, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
-    """(smallest, largest) eigenvalues of symmetric 2×2 matrices (a, b, c) = [[a, b], [b, c]]:
-    LAPACK's dlae2 (the larger in modulus from the half-sum and the hypotenuse, the other as
-    det / it, without cancellation)."""
+    """(smallest, largest) eigenvalues of symmetric 2×2 matrices (a, b, c) = [[a, b], [b, c]]
+    as LAPACK's dlae2 finds them: the one larger in modulus from the half-sum and the
+    hypotenuse, the other as det / it (no cancellation)."""
     a, b, c = X
     sm = a + c
     rt = np.hypot(a - c, 2.0 * b)
-    big = np.where(np.abs(a) > np.abs(c), a, c)
-    small = np.where(np.abs(a) > np.abs(c), c, a)
-    rt1 = 0.5 * np.where(sm < 0, sm - rt, sm + rt)
+    rt1 = 0.5 * (sm + np.copysign(rt, sm))
     with np.errstate(divide="ignore", invalid="ignore"):
-        rt2 = np.where(sm != 0, (big / rt1) * small - (b / rt1) * b, -0.5 * rt)
-    rt1 = np.where(sm != 0, rt1, 0.5 * rt)
+        rt2 = np.where(rt1 != 0, (a * c - b * b) / rt1, 0.0)
     return np.minimum(rt1, rt2), np.maximum(rt1, rt2)
 
 

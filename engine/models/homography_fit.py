@@ -233,10 +233,9 @@ def _second_order_bias(p: FixedSourceHomography, x: np.ndarray, A: np.ndarray,
     """``linearity._gauss_helmert`` for the fixed source (module docstring): the central
     differences of A along the tangent coordinates m, steps h_m = 1e-3 σ̂0 σ_δm, in one
     compiled pass (``homography_kernels.bias_rhs``)."""
-    M = np.empty((p.n, 2, 2))
-    M[:, 0, 0], M[:, 0, 1], M[:, 1, 1] = p.w00, p.w01, p.w11
-    M[:, 1, 0] = p.w01
-    MA = M @ A
+    MA = np.empty_like(A)                             # Σ_t⁻¹ A per pair
+    MA[:, 0] = p.w00[:, None] * A[:, 0] + p.w01[:, None] * A[:, 1]
+    MA[:, 1] = p.w01[:, None] * A[:, 0] + p.w11[:, None] * A[:, 1]
     N = np.einsum("icu,icv->uv", A, MA)
     Cxx = np.linalg.inv(N)
     step = step * min(max(float(s0), 1e-6), 1.0)
