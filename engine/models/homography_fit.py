@@ -37,8 +37,6 @@ from ..result import Convergence, EstimationResult, TestOptions
 from . import homography_kernels as kernels
 from .homography_kernels import tangent_basis
 
-EPS = np.finfo(float).eps
-
 
 class _Leave(Exception):
     """The fixed-source path does not apply here: the general iteration takes over."""
@@ -49,7 +47,7 @@ class FixedSourceHomography:
     whose centroids m_s, m_t and Hartley scales s₁, s₂ are set (``initial`` ran)."""
 
     def __init__(self, model, S: np.ndarray, T: np.ndarray, St: np.ndarray) -> None:
-        self.model, self.S, self.T = model, S, T
+        self.model, self.S, self.T = model, S, np.ascontiguousarray(T)
         self.n = n = len(S)
         self.s2 = float(model.s2)
         Ph = np.empty((n, 3))
@@ -69,7 +67,7 @@ class FixedSourceHomography:
         self.l00, self.l10, self.l11 = l00, l10, np.sqrt(d)
         det = a * c - b * b
         self.w00, self.w01, self.w11 = c / det, -b / det, a / det      # Σ_t⁻¹
-        self.sd = np.sqrt(np.c_[a, c])
+        self.sd = np.sqrt(np.stack([a, c], axis=1))
         self.diagonal = not b.any()
 
     # -- the model, per pair in compiled kernels ----------------------------------------------
@@ -109,8 +107,9 @@ class FixedSourceHomography:
         dx, var = np.empty(8), np.empty(8)
         if not kernels.gauss_newton_step(Xw, cw, dx, var) < 1e-3 / RANK_RTOL:
             raise _Leave                  # (nearly) rank deficient: the general fit names it
-        u = c - A @ dx
-        return dx, var, float(np.vdot(u, self.weight(u))), self.T - u, J
+        Y_lin = np.empty((self.n, 2))
+        omega = kernels.linearised_update(c, A, dx, self.w00, self.w01, self.w11, self.T, Y_lin)
+        return dx, var, omega, Y_lin, J
 
     def final(self, x: np.ndarray, names: Sequence[str]):
         """A, the factor (parameter map to the reported h), u = c_g − A Δx and Ω of the final
@@ -152,15 +151,8 @@ def _iterate(p: FixedSourceHomography, x: np.ndarray, names: list[str], max_iter
     for it in range(1, max_iterations + 1):
         check_deadline()
         dx, var, omega, Y_lin, J = p.step(x)
-        sig = np.sqrt(var)
-        s0 = np.sqrt(omega / redundancy) if redundancy > 0 else 1.0
-        sig = sig * min(max(float(s0), 1e-4), 1.0)
-        ratio_x = float(np.max(np.abs(dx) / np.where(sig > 0, sig, 1.0)))
-        rounding = bool(np.all(np.abs(dx) <= 1e3 * EPS * np.maximum(np.abs(x) @ np.abs(J),
-                                                                       1.0)))
-        change = np.abs(Y_lin - Y)
-        ratio_y = float(np.max(change / p.sd))
-        y_rounding = bool(np.all(change <= 1e3 * EPS * np.maximum(np.abs(Y_lin), 1.0)))
+        ratio_x, rounding, ratio_y, y_rounding = kernels.step_measures(
+            x, J, dx, var, omega, redundancy, Y_lin, Y, p.sd)
         if merit is None:
             merit = p.merit(x)[1]
         if it > 3 and ratio_x > 0.5 * previous_ratio:
@@ -208,7 +200,8 @@ def _result(p: FixedSourceHomography, x: np.ndarray, Y: np.ndarray, history: lis
         cov_g = ObservationCovariance("diagonal", 2 * n, sigmas=p.sd.ravel())
     else:
         cov_g, groups = constraint_covariance([2], [n], [p.St])
-    fitted = np.c_[p.S, Y]
+    fitted = np.empty((n, 4))
+    fitted[:, :2], fitted[:, 2:] = p.S, Y
     residuals = np.zeros((n, 4))
     residuals[:, 2:] = Y - p.T
     result = assemble_result(

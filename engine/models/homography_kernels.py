@@ -202,6 +202,56 @@ def gauss_newton_step(Xw: np.ndarray, cw: np.ndarray, dx: np.ndarray,
     return k * n1 * n2
 
 
+@njit(cache=True)
+def linearised_update(c: np.ndarray, A: np.ndarray, dx: np.ndarray, w00: np.ndarray,
+                      w01: np.ndarray, w11: np.ndarray, T: np.ndarray,
+                      Y: np.ndarray) -> float:
+    """u = c − A Δx per pair, the fitted targets of the linearised step Y = t − u (in place)
+    and Ω = Σ uᵀ Σ_t⁻¹ u."""
+    omega = 0.0
+    for i in range(c.shape[0]):
+        u0, u1 = c[i, 0], c[i, 1]
+        for j in range(dx.size):
+            u0 -= A[i, 0, j] * dx[j]
+            u1 -= A[i, 1, j] * dx[j]
+        Y[i, 0], Y[i, 1] = T[i, 0] - u0, T[i, 1] - u1
+        omega += u0 * (w00[i] * u0 + w01[i] * u1) + u1 * (w01[i] * u0 + w11[i] * u1)
+    return omega
+
+
+@njit(cache=True)
+def step_measures(x: np.ndarray, J: np.ndarray, dx: np.ndarray, var: np.ndarray,
+                  omega: float, redundancy: int, Y_new: np.ndarray, Y: np.ndarray,
+                  sd: np.ndarray) -> tuple[float, bool, float, bool]:
+    """The convergence measures of ``GaussHelmertIteration.step``: max |Δx| / σ (σ of the
+    tangent corrections, scaled by σ̂0 within [1e-4, 1]), whether Δx is at the rounding level
+    of x, max |ΔY| / σ_t and whether ΔY is at the rounding level of Y (NaN propagates)."""
+    eps = 2.220446049250313e-16
+    s0 = np.sqrt(omega / redundancy) if redundancy > 0 else 1.0
+    f = min(max(s0, 1e-4), 1.0)
+    ratio_x, rounding, nan = 0.0, True, False
+    for j in range(dx.size):
+        sig = np.sqrt(var[j]) * f
+        r = abs(dx[j]) / (sig if sig > 0 else 1.0)
+        nan = nan or r != r
+        ratio_x = max(ratio_x, r)
+        mag = 0.0
+        for q in range(x.size):
+            mag += abs(x[q]) * abs(J[q, j])
+        rounding = rounding and abs(dx[j]) <= 1e3 * eps * max(mag, 1.0)
+    ratio_y, y_rounding = 0.0, True
+    for i in range(Y.shape[0]):
+        for a in range(2):
+            ch = abs(Y_new[i, a] - Y[i, a])
+            r = ch / sd[i, a]
+            nan = nan or r != r
+            ratio_y = max(ratio_y, r)
+            y_rounding = y_rounding and ch <= 1e3 * eps * max(abs(Y_new[i, a]), 1.0)
+    if nan:
+        return np.nan, False, np.nan, False
+    return ratio_x, rounding, ratio_y, y_rounding
+
+
 def warm_up() -> None:
     """Compile (or load from numba's cache) the kernels (one signature each)."""
     n, k = 4, 8
@@ -215,3 +265,6 @@ def warm_up() -> None:
     merit(Ph, np.zeros((n, 2)), h, 1.0, one, one * 0.0, one, c)
     bias_rhs(Ph, h, J, np.full(k, 1e-6), np.eye(k), 1.0, np.zeros((n, 2, k)))
     gauss_newton_step(np.eye(2 * n, k), np.ones(2 * n), np.empty(k), np.empty(k))
+    Y = np.zeros((n, 2))
+    linearised_update(c, np.zeros((n, 2, k)), np.zeros(k), one, one * 0.0, one, Y, Y.copy())
+    step_measures(h, J, np.zeros(k), np.ones(k), 1.0, 1, Y, Y.copy(), np.ones((n, 2)))

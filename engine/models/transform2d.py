@@ -226,10 +226,11 @@ def dlt_rows(P: np.ndarray, Q: np.ndarray) -> np.ndarray:
     """Rows of the DLT t̃ × H s̃ = 0 (first two rows of the skew matrix, Förstner (24.10)–(24.12)),
     for row-major h: [s̃ᵀ, 0, −u s̃ᵀ], [0, s̃ᵀ, −v s̃ᵀ], (n, 2, 9)."""
     Ph = homogeneous(P)
-    Z = np.zeros_like(Ph)
-    r1 = np.c_[Ph, Z, -Q[:, :1] * Ph]
-    r2 = np.c_[Z, Ph, -Q[:, 1:2] * Ph]
-    return np.stack([r1, r2], axis=1)
+    rows = np.zeros((len(P), 2, 9))
+    rows[:, 0, :3] = rows[:, 1, 3:6] = Ph
+    rows[:, 0, 6:] = -Q[:, :1] * Ph
+    rows[:, 1, 6:] = -Q[:, 1:2] * Ph
+    return rows
 
 
 class Homography2D(TransformModel):
