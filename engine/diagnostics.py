@@ -168,7 +168,7 @@ def diagnose_groups(factor: LeastSquaresFactor | SparseNormalFactor, cov: Observ
         else:
             rel = np.linalg.solve(Cb, np.swapaxes(np.linalg.solve(Cb, M), -1, -2))
             r_min = np.linalg.eigvalsh(0.5 * (rel + np.swapaxes(rel, -1, -2)))[:, 0]
-        out["redundancy_min"][gids] = np.clip(r_min, 0.0, 1.0)
+        out["redundancy_min"][gids] = np.minimum(np.maximum(r_min, 0.0), 1.0)
         ok = r_min > REDUNDANCY_TOL
         every = bool(ok.all())
         g, M, P, wi = (gids, M, P, w[idx]) if every else (gids[ok], M[ok], P[ok], w[idx[ok]])
@@ -182,11 +182,11 @@ def diagnose_groups(factor: LeastSquaresFactor | SparseNormalFactor, cov: Observ
         m_min = _eigvalsh2((M[:, 0, 0], M[:, 0, 1], M[:, 1, 1]))[0] if two else \
             np.linalg.eigvalsh(M)[:, 0]
         out["mdb"][g] = delta0 / np.sqrt(m_min)
-        out["sensitivity"][g] = np.sqrt(np.clip(_lambda_max_pencil(P, C), 0.0, None))
+        out["sensitivity"][g] = np.sqrt(np.maximum(_lambda_max_pencil(P, C), 0.0))
         if S is not None:
             Sg = S[idx[ok]]
             Pk = Sg @ np.swapaxes(Sg, -1, -2)
-            sens_k[g] = np.sqrt(np.clip(_lambda_max_pencil(Pk, C), 0.0, None))
+            sens_k[g] = np.sqrt(np.maximum(_lambda_max_pencil(Pk, C), 0.0))
         available[g] = True
         outlier[g] = out["chi2"][g] > crit[d]
 
@@ -220,7 +220,7 @@ def _scalar_groups(proj, w, wbar, h, gids, idx, offsets, delta0, crit, S, out, s
         out["redundancy"][gc] = 1.0 - h[ic]
         m = wb - (proj.projection_blocks(idx[sl])[:, 0, 0] if P is None else P[sl])
         r = m / wb
-        out["redundancy_min"][gc] = np.clip(r, 0.0, 1.0)
+        out["redundancy_min"][gc] = np.minimum(np.maximum(r, 0.0), 1.0)    # (np.clip, faster)
         ok = r > REDUNDANCY_TOL
         if ok.all():                   # the usual case: no compress of the block
             g, i, e = gc, ic, (sl if plain else offsets[gc])
@@ -232,11 +232,12 @@ def _scalar_groups(proj, w, wbar, h, gids, idx, offsets, delta0, crit, S, out, s
         wi = w[i]
         X = wi * wi / m
         out["chi2"][g] = X
-        out["test_statistic"][g] = -wi / np.sqrt(m)
+        root_m = np.sqrt(m)
+        out["test_statistic"][g] = -wi / root_m
         out["p_value"][g] = special.erfc(np.sqrt(0.5 * X))   # = chdtrc(1, X), 100× faster
         est_err[e] = -wi / m
-        out["mdb"][g] = delta0 / np.sqrt(m)
-        out["sensitivity"][g] = np.sqrt(np.clip(wb - m, 0.0, None) / m)
+        out["mdb"][g] = delta0 / root_m
+        out["sensitivity"][g] = np.sqrt(np.maximum(wb - m, 0.0) / m)
         if S is not None:
             Si = S[i]
             sens_k[g] = np.sqrt(np.einsum("ij,ij->i", Si, Si) / m)
@@ -346,9 +347,9 @@ def _max_test_statistic(diag: GroupDiagnostics) -> TestStatisticExtreme:
 
 
 def _conditioning(kappa: float | None) -> Conditioning:
-    if kappa is None or not np.isfinite(kappa):
+    if kappa is None or not math.isfinite(kappa):
         return Conditioning(value=None, digits_lost=None, acceptable=None)
-    digits = float(np.log10(max(kappa, 1.0)))
+    digits = math.log10(max(kappa, 1.0))
     return Conditioning(value=float(kappa), digits_lost=digits,
                         acceptable=bool(digits <= 0.5 * DOUBLE_DIGITS))
 
