@@ -182,7 +182,7 @@ def _iterate(p: FixedSourceHomography, x: np.ndarray, names: list[str], max_iter
 def _plus(x: np.ndarray, delta: np.ndarray, J: np.ndarray) -> np.ndarray:
     """The unit-vector update N(x + J δ) (``UnitVector.plus``)."""
     y = x + J @ delta
-    n = np.linalg.norm(y)
+    n = np.sqrt(y @ y)                     # (what np.linalg.norm computes)
     if not np.isfinite(n) or n == 0:
         raise _Leave
     return y / n
