@@ -2,7 +2,8 @@
 inversion of the sparse network solver (numba, ``engine/sparse/takahashi.py``), the
 compiled kernels of the keypoint matching (``engine/matching/lsm_kernels.py``) and those of the
 point-model fits (``engine/linearity_kernels.py``, ``engine/gauss_helmert_kernels.py``,
-``engine/models/circle2d_kernels.py``, ``engine/models/ellipse2d_kernels.py``).
+``engine/models/circle2d_kernels.py``, ``engine/models/ellipse2d_kernels.py``,
+``engine/models/homography_kernels.py``).
 
 numba compiles on first call and keeps the machine code in its on-disk cache
 (``__pycache__`` beside the source, or ``NUMBA_CACHE_DIR``): the first call ever compiles
@@ -26,7 +27,7 @@ def warm_up() -> float:
     returns the seconds it took."""
     from engine import gauss_helmert_kernels, linearity_kernels
     from engine.matching import lsm_kernels
-    from engine.models import circle2d_kernels, ellipse2d_kernels
+    from engine.models import circle2d_kernels, ellipse2d_kernels, homography_kernels
 
     from .routers.network import solve_network  # lazily: the router imports the engine
     from .settings import Settings
@@ -37,6 +38,7 @@ def warm_up() -> float:
     ellipse2d_kernels.warm_up()
     circle2d_kernels.warm_up()
     gauss_helmert_kernels.warm_up()
+    homography_kernels.warm_up()
     request = NetworkRequest.model_validate({**QUADRILATERAL_EXAMPLE, "solver": "sparse"})
     doc = solve_network(request, Settings())
     if doc["solver"]["path"] != "sparse":            # the warm-up must reach the kernels
