@@ -719,21 +719,30 @@ def test_variance_components_with_a_correlated_set_reach_the_fixed_point_of_the_
 
 
 def test_dropping_undeclared_points_renumbers_the_correlated_entries():
-    from engine.network.request_edits import drop_undeclared
+    from app.adapters.network import without_ignored
+    from engine.network.request_input import network_input
+    from schemas.network import NetworkRequest
 
     spec = _three_lines([{"observations": [2, 0], "covariance": [[4e-6, 1e-6], [1e-6, 9e-6]]}])
     spec["observations"].insert(1, {"type": "height_difference", "from": "A", "to": "X",
                                     "value": 1.0, "std": 0.002})
     spec["correlated"][0]["observations"] = [3, 0]
     spec["correlated"].append({"observations": [1, 2], "covariance": [[1.0, 0.5], [0.5, 2.0]]})
-    kept, ignored = drop_undeclared(spec)
+    req = NetworkRequest.model_validate({**spec, "options": {"ignore_undeclared_points": True}})
+    kept, _typed, ignored = without_ignored(req)
     assert ignored == [{"observation": 1, "type": "height_difference", "points": ["X"],
                         "reason": "undeclared_point"}]
-    assert len(kept["observations"]) == 3
-    assert kept["correlated"] == [
+    assert len(kept.observations) == 3
+    assert [c.model_dump() for c in kept.correlated] == [
         {"observations": [2, 0], "covariance": [[4e-6, 1e-6], [1e-6, 9e-6]]},
         {"observations": [1], "covariance": [[2.0]]}]
-    assert spec["observations"][1]["to"] == "X"            # the request is not changed
+    assert req.observations[1].to == "X"                   # the request is not changed
+    # the typed input of the rest: NetworkInput.subset of the same request without them
+    spec["observations"][1]["to"] = "B"
+    sub = network_input(spec).subset(np.array([0, 2, 3]))
+    typed = network_input(kept)
+    assert [(g.observations.tolist(), g.covariance.tolist()) for g in sub.correlated] == \
+        [(g.observations.tolist(), g.covariance.tolist()) for g in typed.correlated]
 
 
 def test_monte_carlo_of_a_correlated_levelling_line():

@@ -12,10 +12,16 @@ import pytest
 
 from engine.errors import InvalidCovariance, InvalidInput
 from engine.network.adjust import adjust_network
-from engine.network.inputs import NetworkInput
+from engine.network.inputs import DatumChoice, DatumPoint, NetworkInput, RelativePair
 from engine.network.problem import NetworkProblem
 from engine.network.request_input import network_input
-from schemas.network import QUADRILATERAL_EXAMPLE
+from schemas.network import (
+    FREE_NETWORK_EXAMPLE,
+    GNSS_EXAMPLE,
+    LEVELLING_EXAMPLE,
+    QUADRILATERAL_EXAMPLE,
+    NetworkRequest,
+)
 
 GON = np.pi / 200.0
 
@@ -67,7 +73,8 @@ def test_the_converter_gathers_the_observations_per_type_in_request_units():
     assert by_type["angle"].points.tolist() == [[1, 0, 3]]
     assert inp.correlated[0].observations.tolist() == [6, 7]
     assert inp.std_models["distance"].a == 0.001 and inp.std_models["distance"].b == 2e-6
-    assert inp.relative == [["C", "D"]] and inp.solver == "auto"
+    assert inp.relative == (RelativePair(from_="C", to="D"),) and inp.solver == "auto"
+    assert inp.datum is None
     assert network_input(inp) is inp
 
 
@@ -123,13 +130,16 @@ def _fields(inp: NetworkInput) -> dict:
     [1, 2, 3, 4, 5, 6, 7, 8, 9],      # the first direction (set A's first) dropped
     [1, 3, 4, 5, 8, 9],               # set A gone, the correlated pair gone whole
     [2, 3, 4, 6, 7, 8],               # distances first seen later: the type order changes
+    [0, 1, 2, 3, 4, 5, 7, 8, 9],      # one of the correlated pair: its row and column kept
 ])
 def test_the_subset_is_the_converted_smaller_request(keep):
     sub = copy.deepcopy(NET)
     sub["observations"] = [NET["observations"][k] for k in keep]
-    sub["correlated"] = ([{"observations": [keep.index(6), keep.index(7)],
-                           "covariance": NET["correlated"][0]["covariance"]}]
-                         if 6 in keep else [])
+    C = np.array(NET["correlated"][0]["covariance"])
+    members = [i for i, k in enumerate([6, 7]) if k in keep]
+    sub["correlated"] = ([{"observations": [keep.index([6, 7][i]) for i in members],
+                           "covariance": C[np.ix_(members, members)].tolist()}]
+                         if members else [])
     assert _fields(network_input(NET).subset(np.array(keep))) == _fields(network_input(sub))
 
 
@@ -147,3 +157,61 @@ def test_the_typed_input_adjusts_as_the_plain_request():
     assert np.array_equal(a.coordinates, b.coordinates)
     assert a.variance_factor.redundancy == b.variance_factor.redundancy \
         == plain.variance_factor.redundancy - 1
+
+
+def _typed(inp: NetworkInput) -> dict:
+    """Every field of a NetworkInput (arrays as lists)."""
+    return {**_fields(inp), "dimension": inp.dimension, "unit": inp.angle_unit,
+            "names": inp.points.names, "coordinates": _plain(inp.points.coordinates),
+            "fixed": inp.points.fixed.tolist(), "std_models": dict(inp.std_models),
+            "datum": inp.datum, "relative": inp.relative, "solver": inp.solver,
+            "confidence": inp.confidence}
+
+
+@pytest.mark.parametrize("spec", [
+    NET, {**NET, "datum": {"points": ["C", {"point": "D", "axes": ["x"]}]}},
+    QUADRILATERAL_EXAMPLE, FREE_NETWORK_EXAMPLE, GNSS_EXAMPLE, LEVELLING_EXAMPLE,
+    {**LEVELLING_EXAMPLE, "points": [{**p, "coordinates": None} if not p.get("fixed") else p
+                                     for p in LEVELLING_EXAMPLE["points"]]}])
+def test_the_request_objects_convert_as_their_plain_data(spec):
+    """The converter reads the request model's objects (``from_`` for ``from``) as it reads
+    the same request as plain data (the HTTP road takes no dict)."""
+    req = NetworkRequest.model_validate(spec)
+    assert _typed(network_input(req)) == _typed(network_input(req.model_dump(by_alias=True)))
+
+
+def test_datum_and_relative_are_typed_and_checked_with_their_paths():
+    inp = network_input({**NET, "datum": {"points": ["C", {"point": "D", "axes": ["x"]}]}})
+    assert inp.datum == DatumChoice(points=(DatumPoint("C"),
+                                            DatumPoint("D", ("x",), as_object=True)))
+    assert network_input({**NET, "datum": {"points": None}}).datum is None
+    free = copy.deepcopy(FREE_NETWORK_EXAMPLE)
+    for datum, path in [({"points": ["Q"]}, ("datum", "points", 0)),
+                        ({"points": [{"point": "Q", "axes": ["x"]}]},
+                         ("datum", "points", 0, "point")),
+                        ({"points": ["P1", "P1"]}, ("datum", "points")),
+                        ({"points": [{"point": "P1", "axes": ["x", "x"]}]},
+                         ("datum", "points", 0, "axes", 1))]:
+        with pytest.raises(InvalidInput) as e:
+            adjust_network({**free, "datum": datum})
+        assert e.value.path == path, datum
+    for relative, path in [([["C", "Q"]], ("relative", 0, 1)), ([["C", "C"]], ("relative", 0, 1)),
+                           ([["C", "D", "A"]], ("relative", 0))]:
+        with pytest.raises(InvalidInput) as e:
+            adjust_network({**NET, "relative": relative})
+        assert e.value.path == path, relative
+
+
+def test_missing_coordinates_are_nan_and_a_fixed_one_is_refused_first():
+    spec = copy.deepcopy(NET)
+    spec["points"][2]["coordinates"] = None
+    spec["points"][3]["coordinates"] = [None, 100.0]
+    inp = network_input(spec)
+    assert inp.missing and inp.points.missing.tolist() == [[False, False], [False, False],
+                                                           [True, True], [True, False]]
+    assert inp.points.coordinates[3, 1] == 100.0
+    spec["points"][1]["coordinates"] = [100.0, None]          # B's y is fixed
+    spec["angle_unit"] = "grad"                               # named after the fixed one
+    with pytest.raises(InvalidInput) as e:
+        network_input(spec)
+    assert e.value.path == ("points", 1, "coordinates", 1)

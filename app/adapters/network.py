@@ -2,19 +2,28 @@
 ``NetworkProblem`` (``engine.network.problem``) for the one dispatcher (``app.estimation.run``):
 the size limits, the observations the options drop before the adjustment (undeclared points,
 misclosures beyond a tolerance), and the start coordinates that every re-adjustment of a
-strategy shares."""
+strategy shares. The engine's typed input (``NetworkInput``) is read from the request model's
+objects as they are (``engine.network.request_input.network_input``), never from a dict."""
 
 from __future__ import annotations
 
 from typing import Any
 
-from engine.errors import ComputeLimitExceeded
-from engine.network.approximate import approximate_coordinates, missing
+import numpy as np
+
+from engine.errors import ComputeLimitExceeded, InvalidInput
+from engine.network.approximate import approximate_coordinates
+from engine.network.inputs import NetworkInput
 from engine.network.misclosure import drop_misclosed
 from engine.network.problem import NetworkProblem
-from engine.network.request_edits import drop_undeclared
+from engine.network.request_edits import undeclared_observations
 from engine.network.request_input import network_input
-from schemas.network import CoordinateObservation, GnssBaseline, NetworkRequest
+from schemas.network import (
+    CoordinateObservation,
+    CorrelatedObservations,
+    GnssBaseline,
+    NetworkRequest,
+)
 
 from .. import convert
 from ..settings import Settings
@@ -64,38 +73,67 @@ def group_of_observations(req: NetworkRequest) -> list[int] | None:
     return out
 
 
-def without_ignored(req: NetworkRequest) -> tuple[NetworkRequest, list[dict[str, Any]]]:
+def without_observations(req: NetworkRequest, drop: set[int]) -> NetworkRequest:
+    """The request without the observations ``drop`` (request indices): the ``correlated``
+    entries renumbered, the rows and columns of their dropped observations removed (an entry
+    left without any is dropped), as ``NetworkInput.subset`` leaves them out."""
+    new: dict[int, int] = {}
+    kept = []
+    for k, o in enumerate(req.observations):
+        if k not in drop:
+            new[k] = len(kept)
+            kept.append(o)
+    correlated = None
+    if req.correlated is not None:
+        correlated = []
+        for entry in req.correlated:
+            ids = entry.observations
+            keep = [i for i, g in enumerate(ids) if g in new]
+            if keep:
+                C = np.asarray(entry.covariance, dtype=float)
+                if C.shape == (len(ids), len(ids)):
+                    C = C[np.ix_(keep, keep)]
+                correlated.append(CorrelatedObservations(
+                    observations=[new[ids[i]] for i in keep], covariance=C.tolist()))
+    return req.model_copy(update={"observations": kept, "correlated": correlated})
+
+
+def without_ignored(req: NetworkRequest
+                    ) -> tuple[NetworkRequest, NetworkInput | None, list[dict[str, Any]]]:
     """The request without the observations ``options`` asks to ignore
-    (``ignore_undeclared_points``, ``tolerance_absolute``), and those (indices in the request
+    (``ignore_undeclared_points``, ``tolerance_absolute``), its typed input when the
+    tolerance needed it (else None), and the ignored observations (indices in the request
     as sent)."""
     ignored: list[dict[str, Any]] = []
-    if req.options is not None and req.options.ignore_undeclared_points:
-        kept, ignored = drop_undeclared(req.spec())
+    o = req.options
+    if o is not None and o.ignore_undeclared_points:
+        ignored = undeclared_observations(req)
+        if len(ignored) == len(req.observations):
+            raise InvalidInput("every observation names a point that is not in points",
+                               path=("observations",))
         if ignored:
-            req = NetworkRequest.model_validate(kept)
-    if req.options is not None and req.options.tolerance_absolute is not None:
-        kept, far = drop_misclosed(req.spec(), req.options.tolerance_absolute,
-                                   req.options.tolerance_angular_reference)
+            req = without_observations(req, {i["observation"] for i in ignored})
+    typed = None
+    if o is not None and o.tolerance_absolute is not None:
+        typed, far = drop_misclosed(req, o.tolerance_absolute, o.tolerance_angular_reference)
         if far:                 # indices in the request as sent
             sent = [k for k in range(len(req.observations) + len(ignored))
                     if k not in {i["observation"] for i in ignored}]
             ignored += [{**i, "observation": sent[i["observation"]]} for i in far]
-            req = NetworkRequest.model_validate(kept)
-    return req, ignored
+            req = without_observations(req, {i["observation"] for i in far})
+    return req, typed, ignored
 
 
-def network_problem(req: NetworkRequest) -> NetworkProblem:
-    """The network as a ``Problem`` on its typed inputs (``NetworkInput``, checked once
-    here by the engine's converter: the request model mirrors its fields); with a strategy
+def network_problem(req: NetworkRequest, typed: NetworkInput | None = None) -> NetworkProblem:
+    """The network as a ``Problem`` on its typed inputs (``typed``, else read from ``req``
+    by the engine's converter: the request model mirrors its fields); with a strategy
     (``outliers`` = snooping, ``variance_components``) the missing coordinates are computed
     once here, so that every re-adjustment starts from the same approximate coordinates.
-    Without a strategy a request that lacks coordinates goes as plain data: the adjustment
-    computes them (and knows that they were not given)."""
-    spec, o = req.spec(), req.options
+    Without a strategy the adjustment computes them (and reports that they were not
+    given)."""
+    inp = network_input(req) if typed is None else typed
+    o = req.options
     computed = None
     if o is not None and (o.variance_components is not None or o.outliers == "snooping"):
-        computed = {}
-        if missing(spec):
-            spec, computed = approximate_coordinates(spec)
-    typed = spec if missing(spec) else network_input(spec)
-    return NetworkProblem(typed, convert.options(req.options), approximate=computed)
+        inp, computed = approximate_coordinates(inp)
+    return NetworkProblem(inp, convert.options(o), approximate=computed)

@@ -11,11 +11,12 @@ from typing import Any
 import numpy as np
 
 from engine.network import ErrorEllipses, NetworkResult
-from engine.network.approximate import approximate_coordinates, missing
+from engine.network.approximate import approximate_coordinates
 from engine.network.observations import axis_names
 from engine.network.parser import parse
 from engine.network.problem import NetworkProblem
 from engine.network.reading import Confidence
+from engine.network.request_input import network_input
 from schemas.network import CoordinateObservation, GnssBaseline, NetworkRequest
 
 from .. import serialize
@@ -243,10 +244,9 @@ def _scalar_std(req: NetworkRequest, o: Any) -> float | None:
     one-observation parse of the request, so the model's rules apply unchanged)."""
     if o.std is not None:
         return float(o.std)
-    spec = req.spec()
-    if missing(spec):                       # the std model's distances need coordinates
-        spec = approximate_coordinates(spec)[0]
-    model = parse({**spec, "observations": [o.model_dump(by_alias=True)], "correlated": None})
+    full, _ = approximate_coordinates(req)  # the std model's distances need coordinates
+    one = network_input(req.model_copy(update={"observations": [o], "correlated": None}))
+    model = parse(one.with_coordinates(full.points.coordinates))
     unit = model.unit if model.row_angular[0] else 1.0
     return float(np.sqrt(model.blocks[0].cov[0, 0, 0]) / unit)
 

@@ -101,7 +101,7 @@ def plan_network(req: DesignNetworkRequest, settings: Settings) -> dict[str, Any
     if o is not None and o.variance_components is not None:
         raise InvalidInput("design mode has no observations to estimate variance components "
                            "from", path=("options", "variance_components"))
-    return design_document(req, design_network(req.spec(), convert.options(o)))
+    return design_document(req, design_network(req, convert.options(o)))
 
 
 @router.post("/network", response_model=DesignNetworkResponse, responses=ESTIMATION_ERRORS,

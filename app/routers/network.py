@@ -37,8 +37,8 @@ def solve_network(req: NetworkRequest, settings: Settings) -> dict[str, Any]:
     adjustment, data snooping or variance components) → response document; runs in a worker
     thread."""
     check_size(req, settings)
-    req, ignored = without_ignored(req)
-    problem = network_problem(req)
+    req, typed, ignored = without_ignored(req)
+    problem = network_problem(req, typed)
     doc = run(problem, req.options, document_for(req, problem), check=None,
               shape=shape_diagnostics)
     if ignored:

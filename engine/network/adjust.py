@@ -48,7 +48,8 @@ from .solvers import choose_solver
 from .stochastic import observation_groups, stochastic_model
 
 ALIGN_ROUNDS = 20        # fit / minimum-norm move alternations for linearised freedoms
-METHOD = "minimum norm on the datum points (S-transformation, seed (15.6))"
+METHOD = ("minimum norm on the datum points (S-transformation, Förstner's lecture notes, "
+          "ch. 15, (15.6))")
 
 
 # -- the entry point --------------------------------------------------------------------------
@@ -60,8 +61,8 @@ def adjust_network(spec: dict[str, Any] | NetworkInput, options: TestOptions | N
     by ``engine.network.request_input.network_input``) with the test levels ``options``;
     ``variance_scale`` (one factor per observation, optional) multiplies each observation's
     stated covariance (variance components, ``engine.network.problem``). Missing
-    coordinates (plain data only: a ``NetworkInput`` has them all) are computed first
-    (``engine.network.approximate``). Raises engine.errors with request paths; a network in
+    coordinates are computed first (``engine.network.approximate``) and reported in
+    ``NetworkResult.approximate``. Raises engine.errors with request paths; a network in
     parts that no observation connects, which one datum cannot hold, is
     ``DisconnectedNetwork`` naming the parts."""
     try:
@@ -100,10 +101,7 @@ def _refuse_disconnected(model: NetworkModel, exc: EngineError) -> None:
 def _adjust(spec: dict[str, Any] | NetworkInput, options: TestOptions | None,
             variance_scale: np.ndarray | None) -> NetworkResult:
     levels = TestLevels(options)
-    computed: dict[str, list[float]] = {}
-    if not isinstance(spec, NetworkInput) and approximate.missing(spec):
-        spec, computed = approximate.approximate_coordinates(spec)
-    inp = network_input(spec)
+    inp, computed = approximate.approximate_coordinates(network_input(spec))
     model = parse(inp)
     if variance_scale is not None:
         _scale_covariances(model, variance_scale)

@@ -26,7 +26,6 @@ east, y north, z up; azimuth atan2(Δx, Δy) clockwise from north (as ``observat
 
 from __future__ import annotations
 
-import copy
 import math
 from collections import deque
 from dataclasses import dataclass, field
@@ -34,9 +33,11 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import DegenerateConfiguration, InvalidInput
+from ..errors import DegenerateConfiguration
+from .inputs import NetworkInput, ObservationsOfType
 from .observation_types import ANGLE_UNITS
 from .parser import parse
+from .request_input import network_input
 
 MIN_CROSSING = np.radians(2.0)     # rays crossing at a smaller angle do not intersect well
 
@@ -45,25 +46,6 @@ class ApproximationUnreachable(DegenerateConfiguration):
     """Points whose approximate coordinates cannot be computed from the observations."""
 
     code = "approximate_coordinates_unreachable"
-
-
-def _axes_fixed(pt: dict, dim: int) -> list[bool]:
-    """Per coordinate: is it fixed (``fixed`` true, or its axis listed)."""
-    f = pt.get("fixed", False)
-    axes = ["z"] if dim == 1 else ["x", "y", "z"][:dim]
-    if isinstance(f, list | tuple):
-        return [a in f for a in axes]
-    return [bool(f)] * dim
-
-
-def missing(spec: dict[str, Any]) -> bool:
-    """Whether some point of ``spec`` lacks a coordinate (omitted, null or a null
-    component)."""
-    for pt in spec.get("points") or []:
-        c = pt.get("coordinates") if isinstance(pt, dict) else None
-        if c is None or (isinstance(c, list | tuple) and any(v is None for v in c)):
-            return True
-    return False
 
 
 @dataclass
@@ -139,21 +121,12 @@ def _trilaterate(centres: np.ndarray, radii: np.ndarray) -> np.ndarray | None:
     return np.linalg.lstsq(A, rhs, rcond=None)[0]
 
 
-def _value(o: dict, unit: float, angular: bool) -> float:
-    v = float(o["value"])
-    return v * unit if angular else v
-
-
-def _dh(o: dict) -> tuple[float, float]:
-    return float(o.get("from_dh") or 0.0), float(o.get("to_dh") or 0.0)
-
-
 class _Observations:
     """The observations of a request grouped for the approximation (angles in radians), with
     per point the entries that can locate it (``at``) and its neighbours (``near``)."""
 
-    def __init__(self, spec: dict, index: dict[str, int], unit: float) -> None:
-        P = len(index)
+    def __init__(self, inp: NetworkInput, unit: float) -> None:
+        P = len(inp.points.names)
         self.sets: dict[str, tuple[int, list[tuple[int, float]]]] = {}
         self.zeniths: dict[tuple[int, int], tuple[float, float, float]] = {}
         self.dhs: list[tuple[int, int, float, float, float]] = []
@@ -162,17 +135,14 @@ class _Observations:
         self.coordinates: list[tuple[int, np.ndarray]] = []
         self.at: list[list[tuple]] = [[] for _ in range(P)]
         self.near: list[set[int]] = [set() for _ in range(P)]
-        for o in spec.get("observations") or []:
-            if not isinstance(o, dict):
-                continue
-            try:
-                self._add(o, index, unit)
-            except (KeyError, TypeError, ValueError):
-                continue                 # malformed: the parser names it
-        for name, (s, rows) in self.sets.items():
-            members = {s} | {t for t, _r in rows}
+        rows = sorted(((int(k), o, r) for o in inp.observations
+                       for r, k in enumerate(o.observation)), key=lambda t: t[0])
+        for _k, o, r in rows:                       # in request order
+            self._add(o, r, inp.set_names, unit)
+        for name, (s, rows_) in self.sets.items():
+            members = {s} | {t for t, _r in rows_}
             self.at[s].append(("own", name))
-            for t, r in rows:
+            for t, r in rows_:
                 self.at[t].append(("set", name, s, r))
             for m in members:
                 self.near[m] |= members
@@ -184,48 +154,50 @@ class _Observations:
         for p in pts:
             self.near[p].update(pts)
 
-    def _add(self, o: dict, ix: dict[str, int], unit: float) -> None:
-        kind = o.get("type")
+    def _add(self, o: ObservationsOfType, r: int, set_names: tuple[str, ...],
+             unit: float) -> None:
+        """Row ``r`` of the observations ``o``."""
+        kind = o.type
+        pt = dict(zip(o.roles, (int(i) for i in o.points[r]), strict=True))
+        v = float(o.value[r, 0])
+        dh = (float(o.from_dh[r]), float(o.to_dh[r]))
         if kind == "direction":
-            name = str(o.get("set") or o["station"])
-            st, to = ix[o["station"]], ix[o["to"]]
-            rows = self.sets.setdefault(name, (st, []))[1]
-            rows.append((to, _value(o, unit, True)))
+            rows = self.sets.setdefault(set_names[int(o.set[r])], (pt["station"], []))[1]
+            rows.append((pt["to"], v * unit))
         elif kind == "angle":
-            s, f, t, v = ix[o["station"]], ix[o["from"]], ix[o["to"]], _value(o, unit, True)
+            s, f, t, v = pt["station"], pt["from"], pt["to"], v * unit
             self.at[t].append(("ang_to", s, f, v))
             self.at[f].append(("ang_from", s, t, v))
             self._link(s, f, t)
         elif kind == "azimuth":
-            a, b, v = ix[o["from"]], ix[o["to"]], _value(o, unit, True)
+            a, b, v = pt["from"], pt["to"], v * unit
             self.at[b].append(("az_to", a, v))
             self.at[a].append(("az_from", b, v))
             self._link(a, b)
         elif kind == "distance":
-            a, b, v = ix[o["from"]], ix[o["to"]], float(o["value"])
+            a, b = pt["from"], pt["to"]
             self.at[b].append(("dist", a, v))
             self.at[a].append(("dist", b, v))
             self._link(a, b)
         elif kind == "slope_distance":
-            a, b = ix[o["from"]], ix[o["to"]]
-            self.slopes.append((a, b, float(o["value"]), *_dh(o)))
+            a, b = pt["from"], pt["to"]
+            self.slopes.append((a, b, v, *dh))
             self._link(a, b)
         elif kind == "zenith_angle":
-            a, b = ix[o["from"]], ix[o["to"]]
-            self.zeniths.setdefault((a, b), (_value(o, unit, True), *_dh(o)))
+            a, b = pt["from"], pt["to"]
+            self.zeniths.setdefault((a, b), (v * unit, *dh))
             self._link(a, b)
         elif kind == "height_difference":
-            self.dhs.append((ix[o["from"]], ix[o["to"]], float(o["value"]), *_dh(o)))
+            self.dhs.append((pt["from"], pt["to"], v, *dh))
         elif kind == "gnss_baseline":
-            a, b = ix[o["from"]], ix[o["to"]]
-            self.baselines.append((a, b, np.asarray(o["value"], dtype=float)))
+            a, b = pt["from"], pt["to"]
+            self.baselines.append((a, b, o.value[r].copy()))
             self._link(a, b)
         elif kind == "coordinates":
-            pts = o.get("points") or [o["point"]]
-            value = np.asarray(o["value"], dtype=float)
-            d = value.size // len(pts)
-            for k, nm in enumerate(pts):
-                self.coordinates.append((ix[nm], value[k * d:(k + 1) * d]))
+            value = o.value[r]
+            d = value.size // len(o.roles)
+            for k, p in enumerate(o.points[r]):
+                self.coordinates.append((int(p), value[k * d:(k + 1) * d].copy()))
 
     def zenith(self, a: int, b: int) -> tuple[float, float, float, bool] | None:
         """The zenith angle of the line a → b (or b → a, flagged reversed)."""
@@ -539,59 +511,41 @@ def _candidates(st: _State, rays, circles, sets, ambiguous: bool) -> list[np.nda
     return out
 
 
-def _placeholders(spec: dict[str, Any], dim: int) -> dict[str, Any]:
-    """``spec`` with every missing coordinate replaced by a distinct placeholder (point p on
+def _placeholders(inp: NetworkInput) -> NetworkInput:
+    """``inp`` with every missing coordinate replaced by a distinct placeholder (point p on
     the curve (p+1, (p+1)², (p+1)³): no two coincide), for the parser's checks of everything
     but the coordinates."""
-    out = dict(spec)
-    out["points"] = []
-    for p, pt in enumerate(spec.get("points") or []):
-        c = list(pt.get("coordinates") or [None] * dim)
-        c = [float(p + 1) ** (k + 1) if v is None else v for k, v in enumerate(c)]
-        out["points"].append({**pt, "coordinates": c})
-    return out
+    X = inp.points.coordinates.copy()
+    for p, k in np.argwhere(inp.points.missing):
+        X[p, k] = float(p + 1) ** (k + 1)
+    return inp.with_coordinates(X)
 
 
-def approximate_coordinates(spec: dict[str, Any]) -> tuple[dict[str, Any], dict[str, list]]:
-    """The request ``spec`` with every missing coordinate computed from the observations, and
-    {point name: computed coordinates} for the points that had a missing one. Raises
-    ``ApproximationUnreachable`` naming the points that cannot be reached, ``InvalidInput``
-    for a fixed coordinate without its value."""
-    dim = spec.get("dimension", 2)
-    points = spec.get("points") or []
-    if dim not in (1, 2, 3) or not all(isinstance(p, dict) for p in points):
-        return spec, {}
-    unit = ANGLE_UNITS.get(spec.get("angle_unit", "rad"), 1.0)
-    names = [str(p.get("name", "")) for p in points]
-    P = len(points)
+def approximate_coordinates(spec: Any) -> tuple[NetworkInput, dict[str, list]]:
+    """The request ``spec`` (a ``NetworkInput``, or the request ``network_input`` checks)
+    with every missing coordinate computed from the observations, and {point name: computed
+    coordinates} for the points that had a missing one. Raises ``ApproximationUnreachable``
+    naming the points that cannot be reached (a fixed coordinate without its value is
+    refused by ``network_input``)."""
+    inp = network_input(spec)
+    if not inp.missing:
+        return inp, {}
+    dim = inp.dimension
+    unit = ANGLE_UNITS[inp.angle_unit]
+    names = list(inp.points.names)
+    P = len(names)
+    X = inp.points.coordinates
+    todo = [int(p) for p in np.flatnonzero(inp.points.missing.any(axis=1))]
     xy = np.full((P, 2), np.nan)
     z = np.full(P, np.nan)
-    todo: list[int] = []
-    for p, pt in enumerate(points):
-        c = pt.get("coordinates")
-        if c is None:
-            c = [None] * dim
-        if not isinstance(c, list | tuple) or len(c) != dim:
-            return spec, {}                          # the parser names the wrong length
-        fixed = _axes_fixed(pt, dim)
-        for k, v in enumerate(c):
-            if v is None and fixed[k]:
-                raise InvalidInput(f"point {names[p]!r}: a fixed coordinate needs its value",
-                                   path=("points", p, "coordinates", k))
-        if any(v is None for v in c):
-            todo.append(p)
-        vals = np.array([np.nan if v is None else float(v) for v in c])
-        if dim == 1:
-            z[p] = vals[0]
-        else:
-            xy[p] = vals[:2]
-            if dim == 3:
-                z[p] = vals[2]
-    if not todo:
-        return spec, {}
-    parse(_placeholders(spec, dim))     # names, references and shapes checked first, with paths
-    index = {n: i for i, n in enumerate(names)}
-    obs = _Observations(spec, index, unit)
+    if dim == 1:
+        z[:] = X[:, 0]
+    else:
+        xy[:] = X[:, :2]
+        if dim == 3:
+            z[:] = X[:, 2]
+    parse(_placeholders(inp))       # names, references and shapes checked first, with paths
+    obs = _Observations(inp, unit)
     st = _State(dim, unit, names, xy, z)
     given_xy, given_z = xy.copy(), z.copy()
     for p, value in obs.coordinates:                 # observed coordinates: taken as they are
@@ -640,12 +594,9 @@ def approximate_coordinates(spec: dict[str, Any]) -> tuple[dict[str, Any], dict[
             "coordinates; give their approximate coordinates or observe them",
             path=("points", unreachable[0], "coordinates"),
             points=[names[p] for p in unreachable])
-    out = copy.copy(spec)
-    out["points"] = [dict(pt) for pt in points]
+    out = X.copy()
     computed: dict[str, list] = {}
     for p in todo:
-        value = [float(v) for v in full[p]]
-        out["points"][p]["coordinates"] = value
-        computed[names[p]] = value
-    return out, computed
-
+        out[p] = full[p]
+        computed[names[p]] = [float(v) for v in full[p]]
+    return inp.with_coordinates(out), computed

@@ -4,31 +4,31 @@ covariance the answer reports."""
 
 from __future__ import annotations
 
-from typing import Any
+from collections.abc import Sequence
 
 import numpy as np
 
 from ..errors import InvalidInput
+from .inputs import DatumChoice, RelativePair
 from .observations import NetworkModel, fixed_axes
 
 
-def datum_coordinates(given: Any, model: NetworkModel) -> tuple[np.ndarray, bool]:
+def datum_coordinates(given: DatumChoice | None, model: NetworkModel
+                      ) -> tuple[np.ndarray, bool]:
     """The coordinates of the minimum-norm datum (P×d bools; only free ones count) and
     whether the request chose them (``given``: the request's ``datum``): ``datum.points``
     items are a point name (every free axis of the point) or {"point": name, "axes": [...]}
     (only those axes)."""
-    if not given or given.get("points") is None:
+    if given is None:
         return model.pcol >= 0, False
     index = {n: i for i, n in enumerate(model.names)}
     out = np.zeros(model.pcol.shape, dtype=bool)
     seen = set()
-    for k, item in enumerate(given["points"]):
+    for k, item in enumerate(given.points):
         path = ("datum", "points", k)
-        if isinstance(item, dict):
-            nm, axes = item.get("point"), item.get("axes")
+        nm, axes = item.point, item.axes
+        if item.as_object:
             path = (*path, "point")
-        else:
-            nm, axes = item, None
         if nm not in index:
             raise InvalidInput(f"unknown point {nm!r}", path=path)
         if nm in seen:
@@ -38,7 +38,7 @@ def datum_coordinates(given: Any, model: NetworkModel) -> tuple[np.ndarray, bool
         if axes is None:
             out[p] = True
         else:
-            want = fixed_axes(list(axes), model.dim, ("datum", "points", k, "axes"))
+            want = fixed_axes(axes, model.dim, ("datum", "points", k, "axes"))
             if not want.any():
                 raise InvalidInput("a datum point needs at least one axis",
                                    path=("datum", "points", k, "axes"))
@@ -51,15 +51,14 @@ def datum_coordinates(given: Any, model: NetworkModel) -> tuple[np.ndarray, bool
     return out & (model.pcol >= 0), True
 
 
-def relative_pairs(relative: Any, model: NetworkModel) -> list[tuple[int, int]]:
+def relative_pairs(relative: Sequence[RelativePair], model: NetworkModel
+                   ) -> list[tuple[int, int]]:
     """The point indices of the request's ``relative`` pairs, checked against the model."""
     index = {n: i for i, n in enumerate(model.names)}
     out = []
-    for k, pair in enumerate(relative or []):
-        if len(pair) != 2:
-            raise InvalidInput("a relative pair names two points", path=("relative", k))
+    for k, pair in enumerate(relative):
         ij = []
-        for c, nm in enumerate(pair):
+        for c, nm in enumerate((pair.from_, pair.to)):
             if nm not in index:
                 raise InvalidInput(f"unknown point {nm!r}", path=("relative", k, c))
             ij.append(index[nm])

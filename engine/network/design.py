@@ -9,8 +9,7 @@ MDBs and sensitivity factors — they depend on the geometry and the stochastic 
 
 from __future__ import annotations
 
-import copy
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -18,7 +17,10 @@ import numpy as np
 from ..diagnostics import summarize
 from ..result import TestOptions, VarianceFactor
 from .adjust import adjust_network
+from .inputs import NetworkInput
+from .observation_types import ANGULAR
 from .parser import parse
+from .request_input import network_input
 from .result import NetworkResult
 
 NO_TEST_REASON = ("design mode: there are no observations, so no variance factor can be "
@@ -36,37 +38,34 @@ class NetworkDesign:
     messages: list[str]
 
 
-def planned_observations(spec: dict[str, Any]) -> dict[str, Any]:
-    """A copy of ``spec`` whose observation values are those of the approximate coordinates
-    (any given values are ignored): f(X0) with the orientations 0, angles in angle_unit
-    (directions in [0, a turn)), coordinates absolute."""
-    plan = copy.deepcopy(spec)
-    for o in plan.get("observations") or []:         # placeholders, so that parse accepts them
-        if isinstance(o, dict) and o.get("value") is None:
-            m = {"coordinates": spec.get("dimension", 2) * len(o.get("points") or [0]),
-                 "gnss_baseline": 3}.get(o.get("type"))
-            o["value"] = 0.0 if m is None else [0.0] * m
-    model = parse(plan)
+def planned_observations(spec: Any) -> NetworkInput:
+    """The typed request ``spec`` (``network_input``, observation values optional) with the
+    observation values of the approximate coordinates (any given values are ignored): f(X0)
+    with the orientations 0, angles in angle_unit (directions in [0, a turn)), coordinates
+    absolute."""
+    inp = network_input(spec, planned=True)
+    model = parse(inp)
     x = model.start()
     x[model.n_point_params:] = 0.0
     f, _ = model.evaluate(x, jacobian=False)
     unit = model.unit
-    for g, o in enumerate(plan["observations"]):
-        a, b = int(model.obs_rows[g]), int(model.obs_rows[g + 1])
-        v = f[a:b].copy()
-        if model.obs_kind[g] == "coordinates":
-            v = v + np.tile(model.origin, v.size // model.dim)
-        elif model.row_angular[a]:
-            v = (np.mod(v, 2 * np.pi) if model.obs_kind[g] in ("direction", "azimuth")
-                 else v) / unit
-        o["value"] = float(v[0]) if isinstance(o["value"], int | float) else v.tolist()
-    return plan
+    planned = []
+    for o in inp.observations:
+        rows = model.obs_rows[o.observation][:, None] + np.arange(o.value.shape[1])
+        v = f[rows]
+        if o.type == "coordinates":
+            v = v + np.tile(model.origin, o.value.shape[1] // model.dim)
+        elif o.type in ANGULAR:
+            v = (np.mod(v, 2 * np.pi) if o.type in ("direction", "azimuth") else v) / unit
+        planned.append(replace(o, value=v))
+    return replace(inp, observations=tuple(planned))
 
 
-def design_network(spec: dict[str, Any], options: TestOptions | None = None) -> NetworkDesign:
-    """Design of the network ``spec`` (the request of POST /v1/adjust/network, observation
-    values optional and ignored): ``adjust_network`` of the planned observations; the
-    verdict judges the geometry only (redundancy numbers ≥ 0.1, sensitivity ≤ 10; seed ch. 6),
+def design_network(spec: Any, options: TestOptions | None = None) -> NetworkDesign:
+    """Design of the network ``spec`` (the request of POST /v1/adjust/network, typed or as
+    ``network_input`` reads it, observation values optional and ignored): ``adjust_network``
+    of the planned observations; the verdict judges the geometry only (redundancy numbers
+    ≥ 0.1, sensitivity ≤ 10; Förstner's lecture notes, ch. 6),
     as ``engine.design.design_from_factor``. Empirical quantities are meaningless here (σ̂0 of
     exact data is rounding) and are dropped by the caller."""
     result = adjust_network(planned_observations(spec), options)

@@ -10,19 +10,24 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
-from typing import Any
 
 import numpy as np
 
 
 @dataclass(frozen=True)
 class NetworkPoints:
-    """``points``: names, approximate coordinates (P×d, request frame) and fixed axes (P×d)."""
+    """``points``: names, approximate coordinates (P×d, request frame; NaN where the request
+    gives none: computed by ``engine.network.approximate``) and fixed axes (P×d)."""
 
     names: tuple[str, ...]
     coordinates: np.ndarray
     fixed: np.ndarray
     index: Mapping[str, int] = field(repr=False, compare=False)
+
+    @property
+    def missing(self) -> np.ndarray:
+        """P×d: which coordinates the request leaves to the approximation."""
+        return np.isnan(self.coordinates)
 
 
 @dataclass(frozen=True)
@@ -67,12 +72,39 @@ class StdModel:
 
 
 @dataclass(frozen=True)
+class DatumPoint:
+    """A ``datum.points`` item: the point's name and the axes in the datum (None: every free
+    axis); ``as_object`` when the request gave it as {"point", "axes"} (its error paths end
+    in ``point``)."""
+
+    point: str
+    axes: tuple[str, ...] | None = None
+    as_object: bool = False
+
+
+@dataclass(frozen=True)
+class DatumChoice:
+    """``datum``: the points of the minimum-norm condition (checked against the points by
+    ``engine.network.datum_choice``)."""
+
+    points: tuple[DatumPoint, ...]
+
+
+@dataclass(frozen=True)
+class RelativePair:
+    """A ``relative`` pair: the covariance of ``to`` − ``from`` is reported."""
+
+    from_: str
+    to: str
+
+
+@dataclass(frozen=True)
 class NetworkInput:
     """The network request, checked (module doc). ``observation_type`` is the type of every
     observation in request order; ``set_names`` the orientation sets of the directions (in
     order of first appearance) and ``set_station`` their stations (point indices).
-    ``datum`` / ``relative`` are the request's own (checked by ``engine.network.datum_choice``
-    against the model), ``confidence`` is ``options.confidence``."""
+    ``datum`` (None: every free coordinate) and ``relative`` are checked against the points
+    by ``engine.network.datum_choice``; ``confidence`` is ``options.confidence``."""
 
     dimension: int
     angle_unit: str
@@ -83,8 +115,8 @@ class NetworkInput:
     set_station: np.ndarray
     correlated: tuple[CorrelatedGroup, ...] = ()
     std_models: Mapping[str, StdModel] = field(default_factory=dict)
-    datum: Any = None
-    relative: Any = None
+    datum: DatumChoice | None = None
+    relative: tuple[RelativePair, ...] = ()
     solver: str = "auto"
     confidence: float | None = None
 
@@ -92,11 +124,21 @@ class NetworkInput:
     def n_observations(self) -> int:
         return len(self.observation_type)
 
+    @property
+    def missing(self) -> bool:
+        """Whether some point lacks a coordinate (``NetworkPoints.missing``)."""
+        return bool(self.points.missing.any())
+
+    def with_coordinates(self, coordinates: np.ndarray) -> NetworkInput:
+        """The input with the points' coordinates ``coordinates`` (P×d)."""
+        return replace(self, points=replace(self.points, coordinates=coordinates))
+
     def subset(self, keep: np.ndarray) -> NetworkInput:
         """The input with the observations ``keep`` only (request indices, ascending),
         renumbered 0…; as checking the request without the others would give it: the
         types and the orientation sets in order of their first kept observation, the
-        correlated entries kept whole (or dropped whole) and renumbered."""
+        correlated entries renumbered, with the rows and columns of their kept observations
+        (an entry without any is dropped)."""
         keep = np.asarray(keep, dtype=np.int64)
         new = np.full(self.n_observations, -1, dtype=np.int64)
         new[keep] = np.arange(keep.size)
@@ -125,11 +167,17 @@ class NetworkInput:
             set=None if o.set is None else set_of[o.set[rows]],
             distance=cut(o.distance, rows), from_dh=o.from_dh[rows], to_dh=o.to_dh[rows])
             for _f, o, rows in parts)
-        correlated = tuple(CorrelatedGroup(observations=new[g.observations],
-                                           covariance=g.covariance)
-                           for g in self.correlated if new[g.observations[0]] >= 0)
+        correlated = []
+        for g in self.correlated:
+            kept = np.flatnonzero(new[g.observations] >= 0)
+            if kept.size == g.observations.size:
+                correlated.append(CorrelatedGroup(observations=new[g.observations],
+                                                  covariance=g.covariance))
+            elif kept.size:
+                correlated.append(CorrelatedGroup(observations=new[g.observations[kept]],
+                                                  covariance=g.covariance[np.ix_(kept, kept)]))
         return replace(self, observations=observations,
                        observation_type=tuple(self.observation_type[int(k)] for k in keep),
                        set_names=tuple(self.set_names[s] for s in sets),
                        set_station=self.set_station[np.asarray(sets, dtype=np.int64)],
-                       correlated=correlated)
+                       correlated=tuple(correlated))

@@ -11,20 +11,22 @@ from typing import Any
 
 import numpy as np
 
-from .approximate import approximate_coordinates, missing
+from ..errors import InvalidInput
+from .approximate import approximate_coordinates
+from .inputs import NetworkInput
 from .observation_types import ROLES
 from .parser import parse
-from .request_edits import drop_observations, observation_points
+from .request_input import network_input
 
 
-def misclosures(spec: dict[str, Any], angular_reference: float | None = None) -> np.ndarray:
-    """Per observation (request order): the largest |observed − computed| over its rows at
-    the approximate coordinates (computed when points lack them) and the approximate
+def misclosures(spec: Any, angular_reference: float | None = None) -> np.ndarray:
+    """Per observation (request order) of ``spec`` (a ``NetworkInput``, or the request
+    ``network_input`` checks): the largest |observed − computed| over its rows at the
+    approximate coordinates (computed when points lack them) and the approximate
     orientations, in the request's length unit (angles × distance, see the module; with
     ``angular_reference`` (angle unit) angles first × reference/σ)."""
-    if missing(spec):
-        spec, _ = approximate_coordinates(spec)
-    model = parse(spec)
+    inp, _ = approximate_coordinates(spec)
+    model = parse(inp)
     x = model.start()
     f, _ = model.evaluate(x, jacobian=False)
     w = np.abs(model.residual(f, model.observed()))
@@ -45,21 +47,27 @@ def misclosures(spec: dict[str, Any], angular_reference: float | None = None) ->
     return out
 
 
-def drop_misclosed(spec: dict[str, Any], tolerance: float,
-                   angular_reference: float | None = None
-                   ) -> tuple[dict[str, Any], list[dict[str, Any]]]:
-    """The request without the observations whose misclosure (``misclosures``) exceeds
-    ``tolerance``, and the dropped ones: {observation (request index), type, points, reason,
-    misclosure}."""
-    w = misclosures(spec, angular_reference)
-    obs = spec.get("observations") or []
-    drop = {}
-    for k in np.flatnonzero(w > tolerance):
-        o = obs[k]
-        names = [str(n) for n in observation_points(o, o["type"]) if n is not None]
-        drop[int(k)] = {"observation": int(k), "type": o["type"], "points": names,
-                        "reason": "tolerance_absolute", "misclosure": float(w[k])}
-    if not drop:
-        return spec, []
-    return drop_observations(spec, drop, "every observation exceeds tolerance_absolute"), \
-        list(drop.values())
+def drop_misclosed(spec: Any, tolerance: float, angular_reference: float | None = None
+                   ) -> tuple[NetworkInput, list[dict[str, Any]]]:
+    """The typed request (``NetworkInput.subset``, coordinates as the request gives them)
+    without the observations whose misclosure (``misclosures``) exceeds ``tolerance``, and
+    the dropped ones: {observation (request index), type, points, reason, misclosure}."""
+    inp = network_input(spec)
+    w = misclosures(inp, angular_reference)
+    far = np.flatnonzero(w > tolerance)
+    if not far.size:
+        return inp, []
+    if far.size == inp.n_observations:
+        raise InvalidInput("every observation exceeds tolerance_absolute",
+                           path=("observations",))
+    names = inp.points.names
+    where = {int(k): (o, r) for o in inp.observations
+             for r in np.flatnonzero(np.isin(o.observation, far))
+             for k in (o.observation[r],)}
+    dropped = []
+    for k in far.tolist():
+        o, r = where[k]
+        dropped.append({"observation": k, "type": o.type,
+                        "points": [names[int(p)] for p in o.points[r]],
+                        "reason": "tolerance_absolute", "misclosure": float(w[k])})
+    return inp.subset(np.setdiff1d(np.arange(inp.n_observations), far)), dropped

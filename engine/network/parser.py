@@ -1,5 +1,5 @@
-"""The network's typed inputs (``NetworkInput``; plain data, the schema of ``POST
-/v1/adjust/network``, is checked and typed by ``engine.network.request_input``) → the
+"""The network's typed inputs (``NetworkInput``; the request of ``POST /v1/adjust/network``
+is checked and typed by ``engine.network.request_input``) → the
 ``NetworkModel``: points, observation blocks per type in internal units, the stated
 covariances (own ``std`` / ``covariance``, else the std models, ``engine.network.std_models``),
 correlated entries and the geometric checks of the approximate coordinates."""
@@ -10,7 +10,7 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import DegenerateConfiguration
+from ..errors import DegenerateConfiguration, InvalidInput
 from .equations import Block
 from .inputs import NetworkInput
 from .observation_types import ANGLE_UNITS, ANGULAR, HEIGHTS, ROLES
@@ -22,9 +22,12 @@ from .std_models import block_covariance
 
 
 def parse(spec: dict[str, Any] | NetworkInput) -> NetworkModel:
-    """Build the model of the request (plain data: checked first by ``network_input``, errors
-    with the request's paths) or of a ``NetworkInput``."""
+    """Build the model of a ``NetworkInput`` (or of the request, checked first by
+    ``network_input``, errors with the request's paths); every coordinate needed (missing
+    ones are computed first, ``engine.network.approximate``)."""
     inp = network_input(spec)
+    if inp.missing:
+        _refuse_missing(inp)
     dim, unit = inp.dimension, ANGLE_UNITS[inp.angle_unit]
     names = list(inp.points.names)
     X, fixed = inp.points.coordinates, inp.points.fixed
@@ -61,6 +64,18 @@ def parse(spec: dict[str, Any] | NetworkInput) -> NetworkModel:
             ang[b.row] = True
     model.row_angular = ang
     return model
+
+
+def _refuse_missing(inp: NetworkInput) -> None:
+    """The first point without (some of) its coordinates, named as the converter names a
+    point without coordinates (none) or with a non-finite one (some)."""
+    p, k = (int(i) for i in np.argwhere(inp.points.missing)[0])
+    what = f"coordinates of a {inp.dimension}D point"
+    if inp.points.missing[p].all():
+        raise InvalidInput(f"{what} must be {inp.dimension}, got a scalar",
+                           path=("points", p, "coordinates"))
+    raise InvalidInput(f"{what} contains a non-finite number",
+                       path=("points", p, "coordinates", k))
 
 
 def _blocks(inp: NetworkInput, obs_rows: np.ndarray, X0: np.ndarray, origin: np.ndarray,

@@ -45,6 +45,7 @@ from .equations import wrap
 from .inputs import NetworkInput
 from .observations import NetworkModel, incidence
 from .parser import parse
+from .request_input import network_input
 from .result import NetworkResult
 from .stochastic import observation_groups, stochastic_model
 
@@ -53,9 +54,10 @@ VC_PATH = ("options", "variance_components")
 
 class NetworkProblem(Problem):
     """A network request (module doc). ``spec``: the request (typed ``NetworkInput``, or
-    plain data), with every coordinate when a strategy re-adjusts it (``approximate``: the
-    start coordinates computed for it, reported in every estimate); a plain ``estimate()``
-    takes one without too (its adjustment computes them) and parses nothing else."""
+    the request ``network_input`` checks), with every coordinate when a strategy re-adjusts
+    it (``approximate``: the start coordinates computed for it, reported in every estimate);
+    a plain ``estimate()`` takes one without too (its adjustment computes them) and parses
+    nothing else."""
 
     name = "networks"
     reml_information = False
@@ -63,7 +65,7 @@ class NetworkProblem(Problem):
     def __init__(self, spec: dict[str, Any] | NetworkInput, options: TestOptions | None = None,
                  *,
                  approximate: dict[str, list[float]] | None = None) -> None:
-        self.spec = spec
+        self.spec = network_input(spec)
         self.options = options
         self.approximate = approximate
         self.gauge: tuple[str, ...] | None = None
@@ -104,7 +106,7 @@ class NetworkProblem(Problem):
     def count(self) -> np.ndarray:
         return np.asarray(self.incidence.sum(axis=0)).ravel()
 
-    def _adjusted(self, spec: dict[str, Any] | NetworkInput, variance_scale: np.ndarray | None,
+    def _adjusted(self, spec: NetworkInput, variance_scale: np.ndarray | None,
                   observation_ids: np.ndarray | None = None) -> NetworkResult:
         out = adjust_network(spec, self.options, variance_scale=variance_scale)
         if self.approximate is not None:
@@ -133,11 +135,7 @@ class NetworkProblem(Problem):
             name = self.model.names[int(lonely[0])]
             raise RankDeficient(f"point '{name}' would have no observation left",
                                 path=("observations",))
-        if isinstance(self.spec, NetworkInput):
-            sub: dict[str, Any] | NetworkInput = self.spec.subset(keep)
-        else:
-            sub = self._without(keep)
-        out = self._adjusted(sub, None if variance_scale is None
+        out = self._adjusted(self.spec.subset(keep), None if variance_scale is None
                              else np.asarray(variance_scale, dtype=float)[keep], keep)
         if self.gauge is None:
             self.estimate()
@@ -148,17 +146,6 @@ class NetworkProblem(Problem):
                                 + " (the datum defect would change from "
                                 f"{len(self.gauge)} to {len(now)})", path=("observations",))
         return out
-
-    def _without(self, keep: np.ndarray) -> dict[str, Any]:
-        """The plain request with the observations ``keep`` only (``NetworkInput.subset``)."""
-        obs = self.spec["observations"]
-        sub = {**self.spec, "observations": [obs[int(g)] for g in keep]}
-        if self.members is not None:                 # entries renumbered (kept or gone whole)
-            new = {int(k): i for i, k in enumerate(keep)}
-            sub["correlated"] = [{**c, "observations": [new[int(k)] for k in c["observations"]]}
-                                 for c in self.spec["correlated"]
-                                 if int(c["observations"][0]) in new]
-        return sub
 
     def observations_of_groups(self, keep) -> np.ndarray:
         """The observations (request ids, ascending) of the groups ``keep``."""

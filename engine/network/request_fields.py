@@ -1,12 +1,27 @@
-"""The fields of a request observation: a finite number, and the points it names in
-role order (``ROLES``; ``coordinates`` take ``point`` or ``points``)."""
+"""The fields of a network request: read from plain data (dicts) or from objects with the
+same attribute names (``from_`` for ``from``, as the request models of ``schemas.network``),
+a finite number, and the points an observation names in role order (``ROLES``;
+``coordinates`` take ``point`` or ``points``)."""
 
 from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
 
 import numpy as np
 
 from ..errors import InvalidInput
 from .observation_types import ROLES
+
+ATTRIBUTES = {"from": "from_"}       # request keys that are Python keywords
+
+
+def field(o: Any, key: str, default: Any = None) -> Any:
+    """The request field ``key`` of ``o``: a mapping's item, else the attribute (``default``
+    when absent)."""
+    if isinstance(o, Mapping):
+        return o.get(key, default)
+    return getattr(o, ATTRIBUTES.get(key, key), default)
 
 
 def number(value, path: tuple, what: str) -> float:
@@ -19,14 +34,20 @@ def number(value, path: tuple, what: str) -> float:
     return x
 
 
-def observation_roles(o: dict, kind: str) -> tuple[list[str], list[tuple]]:
+def observation_roles(o: Any, kind: str) -> tuple[list[str], list[tuple]]:
     """The point roles of an observation and where each is named in it: a coordinate
     observation of several points (``points``) has roles p0, p1, … (``("points", i)``)."""
-    if kind == "coordinates" and o.get("points") is not None:
-        pts = o.get("points")
-        if o.get("point") is not None:
+    if kind == "coordinates" and field(o, "points") is not None:
+        pts = field(o, "points")
+        if field(o, "point") is not None:
             raise InvalidInput("give 'point' or 'points', not both", path=("points",))
         if not isinstance(pts, (list, tuple)) or not pts:
             raise InvalidInput("'points' must list at least one point name", path=("points",))
         return [f"p{i}" for i in range(len(pts))], [("points", i) for i in range(len(pts))]
     return list(ROLES[kind]), [(r,) for r in ROLES[kind]]
+
+
+def named_point(o: Any, at: tuple) -> Any:
+    """The point name at ``at`` (``observation_roles``) of observation ``o`` (None if absent)."""
+    v = field(o, at[0])
+    return v if len(at) == 1 or v is None else v[at[1]]

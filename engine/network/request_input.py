@@ -1,9 +1,12 @@
-"""Plain data (the request of ``POST /v1/adjust/network`` as a dict) → ``NetworkInput``: the
-one place that checks the request's shapes and types, names and references, each error with
-the request's field path (in the order the fields are read: dimension, angle_unit, points,
-observations, correlated, then each observation, then the std models it needs). Library
-callers that pass a dict go through it; the geometry of the approximate coordinates is
-checked by the parser (``engine.network.parser``)."""
+"""The request of ``POST /v1/adjust/network`` → ``NetworkInput``: the one place that checks
+the request's shapes and types, names and references, each error with the request's field
+path (in the order the fields are read: dimension, the fixed coordinates without a value,
+angle_unit, points, observations, correlated, then each observation, then the std models it
+needs, datum and relative). The request is plain data (dicts, for library callers) or objects
+with the same attribute names (the request models of ``schemas.network``, read as they are:
+``engine.network.request_fields.field``). Missing coordinates (omitted, null, or a null
+component) become NaN, for ``engine.network.approximate``; the geometry of the approximate
+coordinates is checked by the parser (``engine.network.parser``)."""
 
 from __future__ import annotations
 
@@ -13,43 +16,94 @@ import numpy as np
 
 from ..errors import InvalidCovariance, InvalidInput
 from ..propagation.common import finite_array
-from .inputs import CorrelatedGroup, NetworkInput, NetworkPoints, ObservationsOfType, StdModel
+from .inputs import (
+    CorrelatedGroup,
+    DatumChoice,
+    DatumPoint,
+    NetworkInput,
+    NetworkPoints,
+    ObservationsOfType,
+    RelativePair,
+    StdModel,
+)
 from .observation_types import ALLOWED, ANGLE_UNITS, ANGULAR, HEIGHTS, TYPES
 from .observations import fixed_axes
-from .request_fields import number, observation_roles
+from .request_fields import field, named_point, number, observation_roles
 
 VECTORS = ("coordinates", "gnss_baseline")
 
 
-def network_input(spec: dict[str, Any] | NetworkInput) -> NetworkInput:
-    """Check the request ``spec`` and return it typed (a ``NetworkInput`` passes through)."""
+def network_input(spec: Any, *, planned: bool = False) -> NetworkInput:
+    """Check the request ``spec`` (module doc) and return it typed (a ``NetworkInput``
+    passes through). ``planned`` (design mode): observations without a value get 0 (the
+    planned values are computed, ``engine.network.design``)."""
     if isinstance(spec, NetworkInput):
         return spec
-    dim = spec.get("dimension", 2)
+    dim = field(spec, "dimension", 2)
     if dim not in (1, 2, 3):
         raise InvalidInput("dimension must be 1, 2 or 3", path=("dimension",))
-    unit_name = spec.get("angle_unit", "rad")
+    raw_points = field(spec, "points") or []
+    _fixed_without_value(raw_points, dim)
+    unit_name = field(spec, "angle_unit", "rad")
     if unit_name not in ANGLE_UNITS:
         raise InvalidInput(f"angle_unit must be one of {', '.join(ANGLE_UNITS)}",
                            path=("angle_unit",))
-    points = _points(spec.get("points") or [], dim)
-    observations = spec.get("observations") or []
+    points = _points(raw_points, dim)
+    observations = field(spec, "observations") or []
     if not observations:
         raise InvalidInput("a network needs observations", path=("observations",))
-    correlated = _correlated(spec, observations, ANGLE_UNITS[unit_name])
+    correlated = _correlated(field(spec, "correlated") or [], observations,
+                             ANGLE_UNITS[unit_name])
     in_group = {int(g) for c in correlated for g in c.observations}
-    models = spec.get("std_models") or {}
+    models = field(spec, "std_models") or {}
     per_type, kinds, set_names, set_station = _records(observations, dim,
                                                        ANGLE_UNITS[unit_name], points,
-                                                       models, in_group)
-    options = spec.get("options") or {}
+                                                       models, in_group, planned)
+    options = field(spec, "options")
     return NetworkInput(
         dimension=dim, angle_unit=unit_name, points=points, observations=per_type,
         observation_type=tuple(kinds), set_names=tuple(set_names),
         set_station=np.asarray(set_station, dtype=np.int64), correlated=correlated,
-        std_models=_std_models(models, per_type, in_group), datum=spec.get("datum"),
-        relative=spec.get("relative"), solver=spec.get("solver") or "auto",
-        confidence=options.get("confidence") if isinstance(options, dict) else None)
+        std_models=_std_models(models, per_type, in_group), datum=_datum(field(spec, "datum")),
+        relative=_relative(field(spec, "relative")), solver=field(spec, "solver") or "auto",
+        confidence=None if options is None else field(options, "confidence"))
+
+
+def _axes_fixed(f: Any, dim: int) -> list[bool]:
+    """Per coordinate: is it fixed (``fixed`` true, or its axis listed; unchecked)."""
+    axes = ["z"] if dim == 1 else ["x", "y", "z"][:dim]
+    if isinstance(f, list | tuple):
+        return [a in f for a in axes]
+    return [bool(f)] * dim
+
+
+def _fixed_without_value(points: list, dim: int) -> None:
+    """A fixed coordinate that the request leaves to the approximation (null): refused
+    first, naming the coordinate (the checks of the points follow in ``_points``)."""
+    for p, pt in enumerate(points):
+        c = field(pt, "coordinates")
+        if c is None:
+            c = [None] * dim
+        if not isinstance(c, list | tuple) or len(c) != dim:
+            return                                  # ``_points`` names the wrong length
+        fixed = _axes_fixed(field(pt, "fixed", False), dim)
+        for k, v in enumerate(c):
+            if v is None and fixed[k]:
+                name = str(field(pt, "name", ""))
+                raise InvalidInput(f"point {name!r}: a fixed coordinate needs its value",
+                                   path=("points", p, "coordinates", k))
+
+
+def _coordinates(c: Any, dim: int, path: tuple) -> np.ndarray:
+    """A point's d coordinates, NaN where the request gives none (omitted or null)."""
+    what = f"coordinates of a {dim}D point"
+    if c is None:
+        return np.full(dim, np.nan)
+    if isinstance(c, list | tuple) and any(v is None for v in c):
+        x = finite_array([0.0 if v is None else v for v in c], path, what, (dim,))
+        x[[v is None for v in c]] = np.nan
+        return x
+    return finite_array(c, path, what, (dim,))
 
 
 def _points(points: list, dim: int) -> NetworkPoints:
@@ -61,7 +115,7 @@ def _points(points: list, dim: int) -> NetworkPoints:
     X = np.empty((len(points), dim))
     fixed = np.zeros((len(points), dim), dtype=bool)
     for p, pt in enumerate(points):
-        name = str(pt.get("name", ""))
+        name = str(field(pt, "name", ""))
         if not name:
             raise InvalidInput("a point needs a name", path=("points", p, "name"))
         if name in index:
@@ -69,16 +123,44 @@ def _points(points: list, dim: int) -> NetworkPoints:
                                path=("points", p, "name"))
         index[name] = p
         names.append(name)
-        X[p] = finite_array(pt.get("coordinates"), ("points", p, "coordinates"),
-                            f"coordinates of a {dim}D point", (dim,))
-        fixed[p] = fixed_axes(pt.get("fixed", False), dim, ("points", p, "fixed"))
+        X[p] = _coordinates(field(pt, "coordinates"), dim, ("points", p, "coordinates"))
+        fixed[p] = fixed_axes(field(pt, "fixed", False), dim, ("points", p, "fixed"))
     return NetworkPoints(names=tuple(names), coordinates=X, fixed=fixed, index=index)
 
 
-def _vector_covariance(o: dict, m: int, path: tuple) -> np.ndarray:
+def _datum(given: Any) -> DatumChoice | None:
+    """``datum``: None (every free coordinate) when it names no points; items a point name
+    or {"point", "axes"} (the names are checked against the points by
+    ``engine.network.datum_choice``)."""
+    items = None if not given else field(given, "points")
+    if items is None:
+        return None
+    out = []
+    for item in items:
+        if isinstance(item, str) or not (isinstance(item, dict) or hasattr(item, "point")):
+            out.append(DatumPoint(point=item))
+        else:
+            axes = field(item, "axes")
+            out.append(DatumPoint(point=field(item, "point"),
+                                  axes=None if axes is None else tuple(axes), as_object=True))
+    return DatumChoice(points=tuple(out))
+
+
+def _relative(pairs: Any) -> tuple[RelativePair, ...]:
+    """``relative``: pairs of two point names (checked against the points by
+    ``engine.network.datum_choice``)."""
+    out = []
+    for k, pair in enumerate(pairs or []):
+        if len(pair) != 2:
+            raise InvalidInput("a relative pair names two points", path=("relative", k))
+        out.append(RelativePair(from_=pair[0], to=pair[1]))
+    return tuple(out)
+
+
+def _vector_covariance(o: Any, kind: str, m: int, path: tuple) -> np.ndarray:
     """A vector observation's m×m covariance: its ``covariance``, else diag(``std``²)."""
-    cov = o.get("covariance")
-    std = o.get("std")
+    cov = field(o, "covariance")
+    std = field(o, "std")
     if cov is not None:
         try:
             C = np.asarray(cov, dtype=float)
@@ -94,12 +176,12 @@ def _vector_covariance(o: dict, m: int, path: tuple) -> np.ndarray:
         if not np.all(s > 0):
             raise InvalidCovariance("std must be positive", path=(*path, "std"))
         return np.diag(s ** 2)
-    raise InvalidInput(f"a {o.get('type')} observation needs a covariance (or std)",
+    raise InvalidInput(f"a {kind} observation needs a covariance (or std)",
                        path=(*path, "covariance"))
 
 
 def _records(observations: list, dim: int, unit: float, points: NetworkPoints,
-             models: dict, in_group: set[int]):
+             models: Any, in_group: set[int], planned: bool = False):
     """The observations gathered per (type, roles) (``ObservationsOfType``), the type of
     every observation, and the orientation sets with their stations."""
     index, names = points.index, points.names
@@ -109,7 +191,7 @@ def _records(observations: list, dim: int, unit: float, points: NetworkPoints,
     kinds: list[str] = []
     for k, o in enumerate(observations):
         path = ("observations", k)
-        kind = o.get("type")
+        kind = field(o, "type")
         if kind not in TYPES:
             raise InvalidInput(f"unknown observation type {kind!r}", path=(*path, "type"))
         if kind not in ALLOWED[dim]:
@@ -123,7 +205,7 @@ def _records(observations: list, dim: int, unit: float, points: NetworkPoints,
                 "dist": [], "from_dh": [], "to_dh": [], "roles": tuple(roles)}
         idx = []
         for role, at in zip(roles, where, strict=True):
-            nm = o.get(at[0]) if len(at) == 1 else o.get(at[0])[at[1]]
+            nm = named_point(o, at)
             if nm is None or str(nm) not in index:
                 raise InvalidInput(f"unknown point {nm!r}" if nm is not None else
                                    f"a {kind} observation needs '{role}'",
@@ -133,9 +215,11 @@ def _records(observations: list, dim: int, unit: float, points: NetworkPoints,
             raise InvalidInput(f"a {kind} observation needs distinct points (got "
                                f"{', '.join(names[i] for i in idx)})",
                                path=(*path, *where[-1]))
+        value = field(o, "value")
         if kind not in VECTORS:
-            rec["value"].append(number(o.get("value"), (*path, "value"), "value"))
-            std = o.get("std")
+            rec["value"].append(0.0 if planned and value is None else
+                                number(value, (*path, "value"), "value"))
+            std = field(o, "std")
             if std is not None:
                 if isinstance(std, (list, tuple)):
                     std = finite_array(std, (*path, "std"), "std", (1,))[0]
@@ -145,16 +229,17 @@ def _records(observations: list, dim: int, unit: float, points: NetworkPoints,
                                             path=(*path, "std"))
                 rec["std"].append(s)
             else:
-                if k not in in_group and (kind not in models or models[kind] is None):
+                if k not in in_group and field(models, kind) is None:
                     raise InvalidInput(f"a {kind} observation needs 'std' or a std model in "
                                        f"std_models.{kind}", path=(*path, "std"))
                 rec["std"].append(np.nan)
         else:
             m = dim * len(roles) if kind == "coordinates" else 3
-            rec["value"].append(finite_array(o.get("value"), (*path, "value"), "value", (m,)))
-            rec["cov"].append(_vector_covariance(o, m, path))
+            rec["value"].append(np.zeros(m) if planned and value is None else
+                                finite_array(value, (*path, "value"), "value", (m,)))
+            rec["cov"].append(_vector_covariance(o, kind, m, path))
         if kind == "direction":
-            key = str(o.get("set") or o.get("station"))
+            key = str(field(o, "set") or field(o, "station"))
             if key not in set_index:
                 set_index[key] = len(set_index)
                 set_station.append(idx[0])
@@ -166,7 +251,7 @@ def _records(observations: list, dim: int, unit: float, points: NetworkPoints,
         rec["obs"].append(k)
         rec["pts"].append(idx)
         if kind == "height_difference":
-            d = o.get("distance")
+            d = field(o, "distance")
             rec["dist"].append(np.nan if d is None else number(d, (*path, "distance"),
                                                                "distance"))
         fdh, tdh = _heights(o, kind, path)
@@ -195,12 +280,12 @@ def _columns(kind: str, rec: dict[str, Any]) -> ObservationsOfType:
         to_dh=np.asarray(rec["to_dh"], dtype=float))
 
 
-def _heights(o: dict, kind: str, path: tuple) -> tuple[float, float]:
+def _heights(o: Any, kind: str, path: tuple) -> tuple[float, float]:
     """(from_dh, to_dh): the instrument height at ``from`` and the target height at ``to``
     (lengths, default 0), on the types of ``HEIGHTS`` only."""
     out = [0.0, 0.0]
     for c, key in enumerate(("from_dh", "to_dh")):
-        v = o.get(key)
+        v = field(o, key)
         if v is None:
             continue
         if kind not in HEIGHTS:
@@ -211,15 +296,16 @@ def _heights(o: dict, kind: str, path: tuple) -> tuple[float, float]:
     return out[0], out[1]
 
 
-def _correlated(spec: dict, observations: list, unit: float) -> tuple[CorrelatedGroup, ...]:
+def _correlated(entries: list, observations: list, unit: float
+                ) -> tuple[CorrelatedGroup, ...]:
     """``correlated`` entries: scalar observations only, each in at most one entry; the
     matrix (angles in angle_unit, so variances in angle_unit²) replaces their individual
     std; symmetric and positive definite (checked in internal units)."""
     out = []
     seen: dict[int, int] = {}
-    for e, entry in enumerate(spec.get("correlated") or []):
+    for e, entry in enumerate(entries):
         path = ("correlated", e)
-        ids = entry.get("observations") if isinstance(entry, dict) else None
+        ids = field(entry, "observations")
         if not isinstance(ids, (list, tuple)) or not ids:
             raise InvalidInput("a correlated entry lists its observations (0-based indices)",
                                path=(*path, "observations"))
@@ -233,7 +319,7 @@ def _correlated(spec: dict, observations: list, unit: float) -> tuple[Correlated
                 raise InvalidInput(f"observation {g} is in correlated entry {seen[int(g)]} "
                                    f"and again in {e}: each observation in at most one",
                                    path=gpath)
-            kind = observations[g].get("type")
+            kind = field(observations[g], "type")
             if kind in VECTORS:
                 raise InvalidInput(f"observation {g} is a {kind} (a vector with its own "
                                    "covariance); correlated entries take scalar observations",
@@ -241,7 +327,7 @@ def _correlated(spec: dict, observations: list, unit: float) -> tuple[Correlated
             seen[int(g)] = e
         k = len(ids)
         try:
-            C = np.asarray(entry.get("covariance"), dtype=float)
+            C = np.asarray(field(entry, "covariance"), dtype=float)
         except (TypeError, ValueError) as exc:
             raise InvalidInput("covariance must be a matrix of numbers",
                                path=(*path, "covariance")) from exc
@@ -263,7 +349,7 @@ def _correlated(spec: dict, observations: list, unit: float) -> tuple[Correlated
 
 
 def observations_types(observations: list, ids) -> list:
-    return [observations[g].get("type") for g in ids]
+    return [field(observations[g], "type") for g in ids]
 
 
 def group_covariance(group: CorrelatedGroup, kinds, unit: float) -> np.ndarray:
@@ -274,7 +360,7 @@ def group_covariance(group: CorrelatedGroup, kinds, unit: float) -> np.ndarray:
     return 0.5 * (C + C.T) * np.outer(s, s)
 
 
-def _std_models(models: dict, per_type: tuple[ObservationsOfType, ...], in_group: set[int]
+def _std_models(models: Any, per_type: tuple[ObservationsOfType, ...], in_group: set[int]
                 ) -> dict[str, StdModel]:
     """The std models of the types with observations that need one (no std, in no
     correlated entry: NaN std), checked: coefficients finite numbers, not negative."""
@@ -286,11 +372,11 @@ def _std_models(models: dict, per_type: tuple[ObservationsOfType, ...], in_group
         need = np.isnan(obs.std) & ~np.isin(obs.observation, list(in_group))
         if not need.any():
             continue
-        mdl = models[kind]
-        if not isinstance(mdl, dict):
+        mdl = field(models, kind)
+        if not (isinstance(mdl, dict) or hasattr(mdl, "a")):
             raise InvalidInput("a std model is {a, b}", path=("std_models", kind))
-        a = number(mdl.get("a", 0.0), ("std_models", kind, "a"), "a")
-        b = number(mdl.get("b", 0.0), ("std_models", kind, "b"), "b")
+        a = number(field(mdl, "a", 0.0), ("std_models", kind, "a"), "a")
+        b = number(field(mdl, "b", 0.0), ("std_models", kind, "b"), "b")
         if a < 0 or b < 0:
             raise InvalidInput("std model coefficients must not be negative",
                                path=("std_models", kind))
