@@ -1,6 +1,6 @@
 """``POST /v1/adjust/network``: geodetic networks of points in 1D (heights), 2D (plane) or 3D
 with levelling, distances, directions, angles, zenith angles, coordinate observations and GNSS
-baselines (issue 7).
+baselines.
 
 Conventions: a local Cartesian frame with x east, y north, z up; the azimuth of A→B is
 atan2(Δx, Δy), counted clockwise from north (+y). No earth curvature or refraction; slope

@@ -1,4 +1,4 @@
-"""GNU Gama's input format (gama-local ``.gkf``, issue 19) → the JSON request of
+"""GNU Gama's input format (gama-local ``.gkf``) → the JSON request of
 ``POST /v1/adjust/network``.
 
 Parsed with defusedxml: document type declarations, entities and external references are

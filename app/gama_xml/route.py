@@ -1,4 +1,4 @@
-"""GNU Gama's formats on ``POST /v1/adjust/network`` (issue 19): a request with
+"""GNU Gama's formats on ``POST /v1/adjust/network``: a request with
 ``Content-Type: application/xml`` (or ``text/xml``) is a gama-local input document, converted
 (``reader.read_gama``) into the JSON request, checked as every JSON body (``strict_json``) and
 validated by the route's schema as it is; ``Accept: application/xml`` answers a 200 in

@@ -1,5 +1,5 @@
 """The answer of ``POST /v1/adjust/network`` in gama-local's adjustment XML
-(``<gama-local-adjustment>``, issue 19), for tools that read Gama's output.
+(``<gama-local-adjustment>``), for tools that read Gama's output.
 
 Conventions (Gama's): coordinates in Gama's frame (``GamaContext.frame``: baarda's (x, y) back
 to Gama's axes); angles in gon; standard deviations, ellipse axes, residual-like quantities in

@@ -1,5 +1,5 @@
-"""Geodetic networks (issue 7): points in 1D, 2D or 3D, typed observations, orientation
-unknowns, datum defect detection and the minimum-norm gauge (seed ch. 15–17).
+"""Geodetic networks: points in 1D, 2D or 3D, typed observations, orientation unknowns,
+datum defect detection and the minimum-norm gauge (Förstner's lecture notes, ch. 15–17).
 
 Entry point: ``adjust_network(spec, options) -> NetworkResult`` with ``spec`` the request of
 ``POST /v1/adjust/network`` as plain Python data (/docs: the network format) or typed

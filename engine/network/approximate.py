@@ -1,4 +1,4 @@
-"""Approximate coordinates computed from the observations (issue 19), as a surveyor computes
+"""Approximate coordinates computed from the observations, as a surveyor computes
 them by hand and gama-local's ``acord`` does: for points without coordinates (or with ``null``
 components) in a network request, repeated until no further point can be reached:
 

@@ -1,4 +1,4 @@
-"""Datum (gauge) of a free network, seed ch. 15 (corrected as in the seed notes).
+"""Datum (gauge) of a free network (Förstner's lecture notes, ch. 15, (15.4)–(15.11)).
 
 Candidate gauge freedoms are affine vector fields X ↦ t + M (X − c) on the free points
 (translations: M = 0; rotations: M skew; scale: M = I), c the centroid of the datum points.
@@ -18,12 +18,12 @@ The estimate is computed in a gauge-fixed reduced problem (k parameters held, ch
 QR on the datum points' rows of the gauge basis G), then moved to the minimum-norm datum:
 coordinates by the exact (finite) transformation of the defect's group that brings the datum
 points closest to their approximate coordinates (so that distances, angles and residuals stay
-exactly those of the reduced solution), covariance blocks by the S-transformation (15.6), (15.9)
-S = I − G (GᵀWG)⁻¹ GᵀW, W = 1 on the datum points' coordinates, with low-rank corrections
-(``engine.gauge.GaugeCovariance``: Σ₀ W G by k solves) — no dense U×U. The orientations are
-re-fitted after the move (``_orientations``); fields that turn about a free point held by a
-coordinate observation are refitted where they act (``refit``), and freedoms of the
-linearisation only (``exact`` fails) are followed by alternating fit and move
+exactly those of the reduced solution), covariance blocks by the S-transformation
+S = I − G (GᵀWG)⁻¹ GᵀW (ch. 15, (15.6), (15.9)), W = 1 on the datum points' coordinates, with
+low-rank corrections (``engine.gauge.GaugeCovariance``: Σ₀ W G by k solves) — no dense U×U.
+The orientations are re-fitted after the move (``_orientations``); fields that turn about a
+free point held by a coordinate observation are refitted where they act (``refit``), and
+freedoms of the linearisation only (``exact`` fails) are followed by alternating fit and move
 (``engine.network.adjust``)."""
 
 from __future__ import annotations

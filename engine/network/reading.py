@@ -1,4 +1,4 @@
-"""What surveyors read in a network adjustment (issue 19, as GNU Gama, JAG3D and Star*Net
+"""What surveyors read in a network adjustment (as GNU Gama, JAG3D and Star*Net
 print it): m0′/m0 per observation type, the largest decrease of m0 on eliminating one
 observation, confidence scales for error ellipses, mean position errors, the connected
 components of the network and the sets of a single direction.

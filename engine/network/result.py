@@ -1,4 +1,4 @@
-"""What a network adjustment returns (issue 7): columnar per point / orientation set /
+"""What a network adjustment returns: columnar per point / orientation set /
 observation, so that 10⁴ points and 10⁵ observations stay cheap. Lengths in the units of the
 request, angles in ``angle_unit`` (the engine computes in radians and converts at the end)."""
 
@@ -32,8 +32,8 @@ class ErrorEllipses:
 
 @dataclass
 class GaugeInfo:
-    """The datum of a free network (seed ch. 15). ``defect``: number of datum freedoms;
-    ``freedoms``: their names ("translation x", "translation y", "translation z",
+    """The datum of a free network (Förstner's lecture notes, ch. 15). ``defect``: number of
+    datum freedoms; ``freedoms``: their names ("translation x", "translation y", "translation z",
     "height" (1D translation), "rotation" (2D) / "rotation about z", "rotation about x",
     "rotation about y" (3D), "scale"); ``datum_points``: the points of the minimum-norm
     condition; ``method``: a sentence; ``held_parameters``: the parameters held at their
