@@ -94,18 +94,17 @@ def one(points: int, http: bool, trace: bool) -> dict:
 
     instrument()
     warm = generate_network(60, seed=2).request            # numba JIT, pydantic: not timed
-    adjust_network(NetworkRequest.model_validate({**warm, "solver": "sparse"}).spec())
+    adjust_network(NetworkRequest.model_validate({**warm, "solver": "sparse"}))
     out: dict = {"P": points, "rss_start_mb": rss_mb()}
     with clock(out, "generate"):
         net = generate_network(points, seed=1)
     with clock(out, "validate"):
         req = NetworkRequest.model_validate(net.request)
-        spec = req.spec()
     TIMED.clear()
     CPU.clear()
     COUNTS.clear()
     with clock(out, "engine"):
-        result = adjust_network(spec)
+        result = adjust_network(req)     # the request objects, as the service passes them
     with clock(out, "document"):
         doc = network_document(req, result)
     with clock(out, "dumps"):
@@ -124,7 +123,7 @@ def one(points: int, http: bool, trace: bool) -> dict:
     del doc, body
     if trace:
         tracemalloc.start()
-        adjust_network(spec)
+        adjust_network(req)
         out["tracemalloc_engine_mb"] = tracemalloc.get_traced_memory()[1] / 1e6
         tracemalloc.stop()
     del result

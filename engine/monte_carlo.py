@@ -83,9 +83,10 @@ def _upper(name: str, statistic: float, dist, alpha: float, detail: str = "",
 
 
 def mean_variance_factor_test(vf: np.ndarray, redundancy: int, alpha: float = ALPHA) -> Check:
-    """Seed (28.143)–(28.144): s² = mean of the K σ̂0²; K·R·s² = Σ_k Ω_k ~ χ²(K·R) (the Ω_k are
-    independent χ²_R), i.e. s² ~ F(K·R, ∞): the variance factor test of one estimate
-    (``stats.variance_factor_test``) with redundancy K·R. Two-sided."""
+    """Förstner's lecture notes, ch. 28, (28.143)–(28.144): s² = mean of the K σ̂0²;
+    K·R·s² = Σ_k Ω_k ~ χ²(K·R) (the Ω_k are independent χ²_R), i.e. s² ~ F(K·R, ∞): the
+    variance factor test of one estimate (``stats.variance_factor_test``) with redundancy K·R.
+    Two-sided."""
     vf = np.asarray(vf, dtype=float)
     kr = int(vf.size * redundancy)
     t = variance_factor_test(float(vf.mean()), kr, alpha)
@@ -176,9 +177,10 @@ def nagao_test(X: np.ndarray, Sigma: np.ndarray, alpha: float = ALPHA) -> Check:
 
 def bias_test(X: np.ndarray, truth: np.ndarray, Sigma: np.ndarray,
               alpha: float = ALPHA) -> Check:
-    """Seed (28.148)–(28.149): the mean m of the K estimates is N(x̃, Σ/K) under H0, so its
-    Mahalanobis distance K (m − x̃)ᵀ Σ⁻¹ (m − x̃) ~ χ²(U). Two-sided as in the Förstner (6.34): an
-    implausibly small distance means the estimates know the truth (e.g. start values returned)."""
+    """Förstner's lecture notes, ch. 28, (28.148)–(28.149): the mean m of the K estimates is
+    N(x̃, Σ/K) under H0, so its Mahalanobis distance K (m − x̃)ᵀ Σ⁻¹ (m − x̃) ~ χ²(U).
+    Two-sided as Förstner's (6.34): an implausibly small distance means the estimates know the
+    truth (e.g. start values returned)."""
     K = X.shape[0]
     dm = X.mean(axis=0) - truth
     z = _whiten(dm[None, :], Sigma)[0]

@@ -34,7 +34,7 @@ EXAMPLES = {
     "seed_6_3": {"summary": "The result of the Förstner ch. 6.3 regression (four observations) "
                             "with its request",
                  "value": {"result": SEED_63_RESULT, "request": LINEAR_EXAMPLE,
-                           "title": "Seed ch. 6.3: straight line through four points"}},
+                           "title": "Förstner ch. 6.3: straight line through four points"}},
     "bare": {"summary": "A bare result document (the response of /v1/adjust/linear)",
              "value": SEED_63_RESULT},
 }

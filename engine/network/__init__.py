@@ -2,8 +2,9 @@
 datum defect detection and the minimum-norm gauge (Förstner's lecture notes, ch. 15–17).
 
 Entry point: ``adjust_network(spec, options) -> NetworkResult`` with ``spec`` the request of
-``POST /v1/adjust/network`` as plain Python data (/docs: the network format) or typed
-(``NetworkInput``, built from plain data by ``network_input``)."""
+``POST /v1/adjust/network`` as plain Python data (/docs: the network format), as objects with
+the same attribute names (the request models), or typed (``NetworkInput``, which
+``network_input`` builds from either)."""
 
 from .adjust import adjust_network
 from .inputs import NetworkInput
