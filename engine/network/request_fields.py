@@ -16,12 +16,42 @@ from .observation_types import ROLES
 ATTRIBUTES = {"from": "from_"}       # request keys that are Python keywords
 
 
+class _Attributes(Mapping):
+    """The attributes of an object without ``__dict__`` as a read-only mapping."""
+
+    def __init__(self, o: Any) -> None:
+        self._o = o
+
+    def __getitem__(self, key: str) -> Any:
+        try:
+            return getattr(self._o, ATTRIBUTES.get(key, key))
+        except AttributeError:
+            raise KeyError(key) from None
+
+    def __iter__(self):
+        return iter(())
+
+    def __len__(self) -> int:
+        return 0
+
+
+def record(o: Any) -> Mapping:
+    """``o`` as a mapping of its request keys: a mapping itself, else the instance's
+    ``__dict__`` (where the request models keep their fields; ``from_`` also as ``from``),
+    else its attributes."""
+    if isinstance(o, dict | Mapping):
+        return o
+    values = getattr(o, "__dict__", None)
+    if values is None:
+        return _Attributes(o)
+    if "from_" in values:
+        return {**values, "from": values["from_"]}
+    return values
+
+
 def field(o: Any, key: str, default: Any = None) -> Any:
-    """The request field ``key`` of ``o``: a mapping's item, else the attribute (``default``
-    when absent)."""
-    if isinstance(o, Mapping):
-        return o.get(key, default)
-    return getattr(o, ATTRIBUTES.get(key, key), default)
+    """The request field ``key`` of ``o`` (``record``; ``default`` when absent)."""
+    return record(o).get(key, default)
 
 
 def number(value, path: tuple, what: str) -> float:

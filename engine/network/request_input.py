@@ -10,6 +10,7 @@ coordinates is checked by the parser (``engine.network.parser``)."""
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
@@ -28,7 +29,7 @@ from .inputs import (
 )
 from .observation_types import ALLOWED, ANGLE_UNITS, ANGULAR, HEIGHTS, TYPES
 from .observations import fixed_axes
-from .request_fields import field, named_point, number, observation_roles
+from .request_fields import field, number, observation_roles, record
 
 VECTORS = ("coordinates", "gnss_baseline")
 
@@ -81,15 +82,16 @@ def _fixed_without_value(points: list, dim: int) -> None:
     """A fixed coordinate that the request leaves to the approximation (null): refused
     first, naming the coordinate (the checks of the points follow in ``_points``)."""
     for p, pt in enumerate(points):
-        c = field(pt, "coordinates")
+        pt = record(pt)
+        c = pt.get("coordinates")
         if c is None:
             c = [None] * dim
         if not isinstance(c, list | tuple) or len(c) != dim:
             return                                  # ``_points`` names the wrong length
-        fixed = _axes_fixed(field(pt, "fixed", False), dim)
+        fixed = _axes_fixed(pt.get("fixed", False), dim)
         for k, v in enumerate(c):
             if v is None and fixed[k]:
-                name = str(field(pt, "name", ""))
+                name = str(pt.get("name", ""))
                 raise InvalidInput(f"point {name!r}: a fixed coordinate needs its value",
                                    path=("points", p, "coordinates", k))
 
@@ -115,7 +117,8 @@ def _points(points: list, dim: int) -> NetworkPoints:
     X = np.empty((len(points), dim))
     fixed = np.zeros((len(points), dim), dtype=bool)
     for p, pt in enumerate(points):
-        name = str(field(pt, "name", ""))
+        pt = record(pt)
+        name = str(pt.get("name", ""))
         if not name:
             raise InvalidInput("a point needs a name", path=("points", p, "name"))
         if name in index:
@@ -123,8 +126,8 @@ def _points(points: list, dim: int) -> NetworkPoints:
                                path=("points", p, "name"))
         index[name] = p
         names.append(name)
-        X[p] = _coordinates(field(pt, "coordinates"), dim, ("points", p, "coordinates"))
-        fixed[p] = fixed_axes(field(pt, "fixed", False), dim, ("points", p, "fixed"))
+        X[p] = _coordinates(pt.get("coordinates"), dim, ("points", p, "coordinates"))
+        fixed[p] = fixed_axes(pt.get("fixed", False), dim, ("points", p, "fixed"))
     return NetworkPoints(names=tuple(names), coordinates=X, fixed=fixed, index=index)
 
 
@@ -157,10 +160,10 @@ def _relative(pairs: Any) -> tuple[RelativePair, ...]:
     return tuple(out)
 
 
-def _vector_covariance(o: Any, kind: str, m: int, path: tuple) -> np.ndarray:
+def _vector_covariance(o: Mapping, kind: str, m: int, path: tuple) -> np.ndarray:
     """A vector observation's m×m covariance: its ``covariance``, else diag(``std``²)."""
-    cov = field(o, "covariance")
-    std = field(o, "std")
+    cov = o.get("covariance")
+    std = o.get("std")
     if cov is not None:
         try:
             C = np.asarray(cov, dtype=float)
@@ -191,7 +194,8 @@ def _records(observations: list, dim: int, unit: float, points: NetworkPoints,
     kinds: list[str] = []
     for k, o in enumerate(observations):
         path = ("observations", k)
-        kind = field(o, "type")
+        o = record(o)
+        kind = o.get("type")
         if kind not in TYPES:
             raise InvalidInput(f"unknown observation type {kind!r}", path=(*path, "type"))
         if kind not in ALLOWED[dim]:
@@ -205,7 +209,7 @@ def _records(observations: list, dim: int, unit: float, points: NetworkPoints,
                 "dist": [], "from_dh": [], "to_dh": [], "roles": tuple(roles)}
         idx = []
         for role, at in zip(roles, where, strict=True):
-            nm = named_point(o, at)
+            nm = o.get(at[0]) if len(at) == 1 else o.get(at[0])[at[1]]
             if nm is None or str(nm) not in index:
                 raise InvalidInput(f"unknown point {nm!r}" if nm is not None else
                                    f"a {kind} observation needs '{role}'",
@@ -215,11 +219,11 @@ def _records(observations: list, dim: int, unit: float, points: NetworkPoints,
             raise InvalidInput(f"a {kind} observation needs distinct points (got "
                                f"{', '.join(names[i] for i in idx)})",
                                path=(*path, *where[-1]))
-        value = field(o, "value")
+        value = o.get("value")
         if kind not in VECTORS:
             rec["value"].append(0.0 if planned and value is None else
                                 number(value, (*path, "value"), "value"))
-            std = field(o, "std")
+            std = o.get("std")
             if std is not None:
                 if isinstance(std, (list, tuple)):
                     std = finite_array(std, (*path, "std"), "std", (1,))[0]
@@ -239,7 +243,7 @@ def _records(observations: list, dim: int, unit: float, points: NetworkPoints,
                                 finite_array(value, (*path, "value"), "value", (m,)))
             rec["cov"].append(_vector_covariance(o, kind, m, path))
         if kind == "direction":
-            key = str(field(o, "set") or field(o, "station"))
+            key = str(o.get("set") or o.get("station"))
             if key not in set_index:
                 set_index[key] = len(set_index)
                 set_station.append(idx[0])
@@ -251,7 +255,7 @@ def _records(observations: list, dim: int, unit: float, points: NetworkPoints,
         rec["obs"].append(k)
         rec["pts"].append(idx)
         if kind == "height_difference":
-            d = field(o, "distance")
+            d = o.get("distance")
             rec["dist"].append(np.nan if d is None else number(d, (*path, "distance"),
                                                                "distance"))
         fdh, tdh = _heights(o, kind, path)
@@ -280,12 +284,12 @@ def _columns(kind: str, rec: dict[str, Any]) -> ObservationsOfType:
         to_dh=np.asarray(rec["to_dh"], dtype=float))
 
 
-def _heights(o: Any, kind: str, path: tuple) -> tuple[float, float]:
+def _heights(o: Mapping, kind: str, path: tuple) -> tuple[float, float]:
     """(from_dh, to_dh): the instrument height at ``from`` and the target height at ``to``
     (lengths, default 0), on the types of ``HEIGHTS`` only."""
     out = [0.0, 0.0]
     for c, key in enumerate(("from_dh", "to_dh")):
-        v = field(o, key)
+        v = o.get(key)
         if v is None:
             continue
         if kind not in HEIGHTS:

@@ -15,6 +15,7 @@ import numpy as np
 from ..result import TestOptions
 from ..robust import SnoopingResult, snoop
 from ..variance_components import VarianceComponentsResult, estimate_variance_components
+from .inputs import NetworkInput
 from .problem import VC_PATH, NetworkProblem
 from .result import NetworkResult
 
@@ -40,7 +41,7 @@ class NetworkSnooping:
         return self.snooping.result
 
 
-def snoop_network(spec: dict[str, Any], options: TestOptions | None = None, *,
+def snoop_network(spec: dict[str, Any] | NetworkInput, options: TestOptions | None = None, *,
                   max_removals: int | None = None) -> NetworkSnooping:
     """Iterated data snooping of a network (Baarda; Förstner ch. 6; ``engine.robust.snoop``):
     remove the rejected observation with the smallest p-value, re-adjust, re-test, until none
@@ -52,7 +53,8 @@ def snoop_network(spec: dict[str, Any], options: TestOptions | None = None, *,
                            problem.observations_of_groups(s.kept_groups))
 
 
-def network_variance_components(spec: dict[str, Any], options: TestOptions | None = None, *,
+def network_variance_components(spec: dict[str, Any] | NetworkInput,
+                                options: TestOptions | None = None, *,
                                 components: Mapping[str, Sequence[int]] | None = None,
                                 method: str = "multiplicative", max_iterations: int = 100,
                                 tolerance: float = 1e-6) -> VarianceComponentsResult:
