@@ -215,3 +215,33 @@ def test_missing_coordinates_are_nan_and_a_fixed_one_is_refused_first():
     with pytest.raises(InvalidInput) as e:
         network_input(spec)
     assert e.value.path == ("points", 1, "coordinates", 1)
+
+
+def test_the_http_road_takes_no_dict(monkeypatch):
+    """POST /v1/adjust/network (with the request edits and a strategy) and /v1/design/network
+    hand the request objects to the engine: ``NetworkRequest.spec`` (the dict dump) is never
+    called; the answer is the library's answer to the plain request."""
+    from fastapi.testclient import TestClient
+
+    from app.main import app
+    from schemas.design_network import QUADRILATERAL_DESIGN_EXAMPLE
+
+    def refuse(self):
+        raise AssertionError("the request was dumped to a dict")
+
+    monkeypatch.setattr(NetworkRequest, "spec", refuse)
+    client = TestClient(app)
+    body = copy.deepcopy(QUADRILATERAL_EXAMPLE)
+    body["observations"].insert(1, {"type": "distance", "from": "A", "to": "Z", "value": 1.0,
+                                    "std": 0.01})
+    body["options"] = {"ignore_undeclared_points": True, "tolerance_absolute": 1.0,
+                       "outliers": "snooping"}
+    r = client.post("/v1/adjust/network", json=body)
+    assert r.status_code == 200, r.text
+    doc = r.json()
+    assert [(i["observation"], i["points"]) for i in doc["ignored_observations"]] == [(1, ["Z"])]
+    plain = adjust_network(copy.deepcopy(QUADRILATERAL_EXAMPLE))
+    assert doc["outliers"]["removed"] == []
+    np.testing.assert_array_equal([p["coordinates"] for p in doc["points"]], plain.coordinates)
+    r = client.post("/v1/design/network", json=QUADRILATERAL_DESIGN_EXAMPLE)
+    assert r.status_code == 200, r.text
