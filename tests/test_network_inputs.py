@@ -245,3 +245,18 @@ def test_the_http_road_takes_no_dict(monkeypatch):
     np.testing.assert_array_equal([p["coordinates"] for p in doc["points"]], plain.coordinates)
     r = client.post("/v1/design/network", json=QUADRILATERAL_DESIGN_EXAMPLE)
     assert r.status_code == 200, r.text
+
+
+@pytest.mark.parametrize(("coordinates", "path"), [
+    (None, ("points", 2, "coordinates")), ([None, None], ("points", 2, "coordinates", 0)),
+    ([None, 5.0], ("points", 2, "coordinates", 0))])
+def test_design_mode_needs_every_coordinate_named_as_the_converter_names_it(coordinates, path):
+    """Design mode computes no approximate coordinates: a point without them is refused
+    with the path the converter gives an omitted (none) or null (the component) coordinate."""
+    from engine.network.design import design_network
+
+    spec = copy.deepcopy(NET)
+    spec["points"][2]["coordinates"] = coordinates
+    with pytest.raises(InvalidInput) as e:
+        design_network(spec)
+    assert e.value.path == path

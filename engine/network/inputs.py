@@ -23,6 +23,7 @@ class NetworkPoints:
     coordinates: np.ndarray
     fixed: np.ndarray
     index: Mapping[str, int] = field(repr=False, compare=False)
+    omitted: frozenset[int] = frozenset()       # points given without any coordinates
 
     @property
     def missing(self) -> np.ndarray:

@@ -68,10 +68,10 @@ def parse(spec: dict[str, Any] | NetworkInput) -> NetworkModel:
 
 def _refuse_missing(inp: NetworkInput) -> None:
     """The first point without (some of) its coordinates, named as the converter names a
-    point without coordinates (none) or with a non-finite one (some)."""
+    point without coordinates (omitted or null) or with a non-finite one (null components)."""
     p, k = (int(i) for i in np.argwhere(inp.points.missing)[0])
     what = f"coordinates of a {inp.dimension}D point"
-    if inp.points.missing[p].all():
+    if p in inp.points.omitted:
         raise InvalidInput(f"{what} must be {inp.dimension}, got a scalar",
                            path=("points", p, "coordinates"))
     raise InvalidInput(f"{what} contains a non-finite number",

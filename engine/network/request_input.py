@@ -128,7 +128,10 @@ def _points(points: list, dim: int) -> NetworkPoints:
         names.append(name)
         X[p] = _coordinates(pt.get("coordinates"), dim, ("points", p, "coordinates"))
         fixed[p] = fixed_axes(pt.get("fixed", False), dim, ("points", p, "fixed"))
-    return NetworkPoints(names=tuple(names), coordinates=X, fixed=fixed, index=index)
+    omitted = frozenset(int(p) for p in np.flatnonzero(np.isnan(X).all(axis=1))
+                        if record(points[p]).get("coordinates") is None)
+    return NetworkPoints(names=tuple(names), coordinates=X, fixed=fixed, index=index,
+                         omitted=omitted)
 
 
 def _datum(given: Any) -> DatumChoice | None:
