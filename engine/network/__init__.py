@@ -1,9 +1,10 @@
-"""Geodetic networks (issue 7): points in 1D, 2D or 3D, typed observations, orientation
-unknowns, datum defect detection and the minimum-norm gauge (seed ch. 15–17).
+"""Geodetic networks: points in 1D, 2D or 3D, typed observations, orientation unknowns,
+datum defect detection and the minimum-norm gauge (Förstner's lecture notes, ch. 15–17).
 
 Entry point: ``adjust_network(spec, options) -> NetworkResult`` with ``spec`` the request of
-``POST /v1/adjust/network`` as plain Python data (/docs: the network format) or typed
-(``NetworkInput``, built from plain data by ``network_input``)."""
+``POST /v1/adjust/network`` as plain Python data (/docs: the network format), as objects with
+the same attribute names (the request models), or typed (``NetworkInput``, which
+``network_input`` builds from either)."""
 
 from .adjust import adjust_network
 from .inputs import NetworkInput
