@@ -8,7 +8,8 @@ the driver's limit as the framework's. Prints figures; asserts nothing.
 The three servers (workers, no workers, bare) run side by side and are driven in turn (same
 run, interleaved): the ratio workers / no workers is issue 15's "the small request does not
 get slower" check, workers / bare issue 17's serving row.
-Run: .venv/bin/python bench/http_circle_vs_bare.py [seconds per round, default 3] [rounds, 3]"""
+Run: .venv/bin/python bench/http_circle_vs_bare.py [seconds per round, default 3] [rounds, 3]
+[baseline: also the workers server and the bare endpoint on uvicorn's pure-Python loop/parser]"""
 
 from __future__ import annotations
 
@@ -53,14 +54,15 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-def start(app: str, port: int, env: dict, app_dir: Path) -> subprocess.Popen:
+def start(app: str, port: int, env: dict, app_dir: Path,
+          options: tuple[str, ...] = ()) -> subprocess.Popen:
     p = subprocess.Popen([sys.executable, "-m", "uvicorn", app, "--host", "127.0.0.1",
                           "--port", str(port), "--log-level", "warning", "--no-access-log",
-                          "--app-dir", str(app_dir)], cwd=ROOT, env=env,
+                          "--app-dir", str(app_dir), *options], cwd=ROOT, env=env,
                          stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     import httpx
 
-    for _ in range(300):
+    for _ in range(1200):          # 2 minutes: a loaded machine starts the pools slowly
         try:
             httpx.get(f"http://127.0.0.1:{port}/docs", timeout=1)
             return p
@@ -101,13 +103,18 @@ async def drive(url: str, body: bytes, seconds: float, concurrency: int = CONCUR
 
 CONCURRENCIES = (1, 4, 16)
 SERVERS = ("workers", "no workers", "bare")
+BASELINE = ("--loop", "asyncio", "--http", "h11")
+"""uvicorn's pure-Python event loop and HTTP parser (what it picks without uvloop and
+httptools installed): the ``baseline`` server, to show what the compiled ones bring."""
 
 
-def main(seconds: float = 3.0, rounds: int = 3) -> None:
+def main(seconds: float = 3.0, rounds: int = 3, baseline: bool = False) -> None:
     """Three servers at once — baarda with its supervised workers (the default), baarda
     without them (``BAARDA_WORKERS=0``: every computation in the serving process, in a thread,
     as before issue 15) and the bare endpoint — driven in turn, ``rounds`` times per
-    concurrency (the order rotating), ``seconds`` each; medians of the rounds."""
+    concurrency (the order rotating), ``seconds`` each; medians of the rounds. ``baseline``:
+    two more, the workers server and the bare endpoint on uvicorn's pure-Python loop and
+    parser (``BASELINE``)."""
     import httpx
     import orjson
 
@@ -115,30 +122,37 @@ def main(seconds: float = 3.0, rounds: int = 3) -> None:
     env = {k: v for k, v in os.environ.items() if not k.startswith(("BAARDA_API_KEYS",
                                                                       "BAARDA_WORKERS",
                                                                       "WEB_CONCURRENCY"))}
+    labels = SERVERS + (("workers h11", "bare h11") if baseline else ())
     runs: dict[tuple[str, int], list[dict]] = {}
     servers: dict[str, tuple[subprocess.Popen, str]] = {}
     with tempfile.TemporaryDirectory() as tmp:
         payload = Path(tmp) / "payload.json"
         try:
-            for label, extra in (("workers", {}), ("no workers", {"BAARDA_WORKERS": "0"})):
-                port = free_port()
-                servers[label] = (start("app.main:app", port, {**env, **extra}, ROOT),
-                                  f"http://127.0.0.1:{port}/v1/fit/circle2d")
+            for label, extra, options in (("workers", {}, ()),
+                                          ("no workers", {"BAARDA_WORKERS": "0"}, ()),
+                                          ("workers h11", {}, BASELINE)):
+                if label in labels:
+                    port = free_port()
+                    servers[label] = (start("app.main:app", port, {**env, **extra}, ROOT,
+                                            options),
+                                      f"http://127.0.0.1:{port}/v1/fit/circle2d")
             first = httpx.post(servers["workers"][1], content=body,
                                headers={"content-type": "application/json"})
             first.raise_for_status()
             payload.write_bytes(first.content)
-            port = free_port()
-            servers["bare"] = (start("http_circle_vs_bare:bare", port,
-                                     {**env, "BAARDA_BENCH_PAYLOAD": str(payload)},
-                                     ROOT / "bench"),
-                               f"http://127.0.0.1:{port}/v1/fit/circle2d")
+            for label, options in (("bare", ()), ("bare h11", BASELINE)):
+                if label in labels:
+                    port = free_port()
+                    servers[label] = (start("http_circle_vs_bare:bare", port,
+                                            {**env, "BAARDA_BENCH_PAYLOAD": str(payload)},
+                                            ROOT / "bench", options),
+                                      f"http://127.0.0.1:{port}/v1/fit/circle2d")
             for _, url in servers.values():
                 asyncio.run(drive(url, body, 1.0, 4))                      # warm-up
             for concurrency in CONCURRENCIES:
                 for r in range(rounds):
-                    order = SERVERS[r % 3:] + SERVERS[:r % 3]
-                    for label in order:
+                    k = r % len(labels)
+                    for label in labels[k:] + labels[:k]:
                         runs.setdefault((label, concurrency), []).append(asyncio.run(
                             drive(servers[label][1], body, seconds, concurrency)))
         finally:
@@ -152,7 +166,7 @@ def main(seconds: float = 3.0, rounds: int = 3) -> None:
           f"{med[('workers', 1)]['size']:,} B), one uvicorn process per server, httpx driver; "
           f"{rounds} interleaved rounds of {seconds:g} s per server and concurrency, medians")
     for concurrency in CONCURRENCIES:
-        for label in SERVERS:
+        for label in labels:
             r = med[(label, concurrency)]
             print(f"   c={concurrency:<3} {label:<11} {r['rps']:8.1f} req/s (200s) p50 "
                   f"{r['p50'] * 1e3:7.1f} ms  p99 {r['p99'] * 1e3:7.1f} ms  ({r['n']} requests, "
@@ -161,7 +175,13 @@ def main(seconds: float = 3.0, rounds: int = 3) -> None:
         print(f"   c={concurrency:<3} workers / bare: {w['rps'] / b['rps']:.1%} of the rate; "
               f"workers / no workers: {w['rps'] / o['rps']:.1%} of the rate, p50 "
               f"{w['p50'] / o['p50']:.1%}")
+        if baseline:
+            h, hb = med[("workers h11", concurrency)], med[("bare h11", concurrency)]
+            print(f"   c={concurrency:<3} workers / workers h11: {w['rps'] / h['rps']:.1%} of "
+                  f"the rate, p99 {w['p99'] / h['p99']:.1%}; workers h11 / bare h11: "
+                  f"{h['rps'] / hb['rps']:.1%}")
 
 
 if __name__ == "__main__":
-    main(*[float(a) for a in sys.argv[1:2]], *[int(a) for a in sys.argv[2:3]])
+    main(*[float(a) for a in sys.argv[1:2]], *[int(a) for a in sys.argv[2:3]],
+         baseline="baseline" in sys.argv[3:])

@@ -13,7 +13,7 @@ from __future__ import annotations
 from functools import lru_cache
 
 import numpy as np
-from scipy import optimize, special, stats
+from scipy import special
 
 from .errors import InvalidInput
 from .result import StatisticalTest, TestOptions
@@ -33,6 +33,8 @@ def delta0_for(alpha: float, beta0: float, dimension: int = 1) -> float:
     _check_probability(beta0, "beta0")
     if beta0 <= alpha:
         raise InvalidInput("beta0 (power) must exceed alpha (significance)", path=("options",))
+    from scipy import optimize, stats  # lazily: 0.5–1 s of import, once per level
+
     critical = stats.chi2.isf(alpha, dimension)
     return float(optimize.brentq(lambda d: stats.ncx2.sf(critical, dimension, d * d) - beta0,
                                  1e-6, 1e3, xtol=1e-12))
@@ -44,6 +46,7 @@ def alpha_for_dimension(delta0: float, beta0: float, dimension: int) -> float:
     _check_probability(beta0, "beta0")
     if not (np.isfinite(delta0) and delta0 > 0):
         raise InvalidInput(f"delta0 must be positive, got {delta0}", path=("options", "delta0"))
+    from scipy import optimize, stats  # lazily: 0.5–1 s of import, once per level
 
     def power_minus_beta(log_alpha: float) -> float:
         critical = stats.chi2.isf(np.exp(log_alpha), dimension)
@@ -137,6 +140,8 @@ def familywise_threshold(alpha: float, counts: dict[int, int]) -> float:
         (d, n), = counts.items()
         each = -np.expm1(np.log1p(-alpha) / n)
         return float(np.sqrt(chi2_isf(float(each), d) / d))
+    from scipy import optimize
+
     hi = 1.0
     while familywise_p_value(hi, counts) > alpha:
         hi *= 2.0
