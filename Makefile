@@ -34,9 +34,10 @@ $(DEV_STAMP): $(RUN_STAMP)
 # app/settings.py), one BLAS thread each (BAARDA_BLAS_THREADS)
 WORKERS ?= $(shell nproc 2>/dev/null || echo 1)
 
+# uvloop and httptools: uvicorn's compiled event loop and HTTP parser (runtime dependencies)
 run: $(RUN_STAMP)
 	WEB_CONCURRENCY=$(WORKERS) $(BIN)/uvicorn app.main:app --host $(HOST) --port $(PORT) \
-		--workers $(WORKERS)
+		--workers $(WORKERS) --loop uvloop --http httptools
 
 $(CHROMIUM):
 	$(SUDO) apt-get update -q

@@ -65,6 +65,18 @@ class LocalTransport(httpx.BaseTransport):
         return asyncio.run_coroutine_threadsafe(self._post(raw_path, query, headers, body,
                                                            method), self._started()).result()
 
+    @property
+    def app(self) -> Any:
+        """The ASGI app served."""
+        return self._app
+
+    async def post_async(self, raw_path: bytes, query: bytes,
+                         headers: list[tuple[bytes, bytes]], body: bytes,
+                         method: str = "POST") -> tuple[int, list[tuple[str, str]], bytes]:
+        """``post`` from a coroutine on the caller's own event loop (e.g. the app's
+        lifespan): no loop or thread of this transport."""
+        return await self._post(raw_path, query, headers, body, method)
+
     async def _post(self, raw_path: bytes, query: bytes, headers: list[tuple[bytes, bytes]],
                     body: bytes, method: str) -> tuple[int, list[tuple[str, str]], bytes]:
         path = unquote(raw_path.decode("latin-1"))

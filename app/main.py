@@ -48,6 +48,9 @@ async def lifespan(app: FastAPI) -> AsyncIterator[None]:
     the batch executors (uvicorn re-raises SIGTERM after its shutdown, so ``atexit`` alone
     would leave them orphaned)."""
     workers.start(app)
+    if warmup.enabled():        # the fast paths' first request as fast as the next ones
+        await warmup.serve_examples(app)
+        warmup.freeze_heap()
     if workers.serving(app) is None:   # no workers: numba's sparse kernels warm up here
         warmup.start_in_background()   # (app/warmup.py); the workers' fork server warms them itself
     try:

@@ -59,11 +59,17 @@ def worker_settings(settings: Settings) -> Settings:
 def warm(settings: Settings) -> None:
     """Worker initializer: the app of ``settings`` built (unless the fork server built it
     already, app/worker_app.py) and one request served, so the first real request pays no
-    import or start-up."""
+    import or start-up; with the warm-up on, the fast paths' examples too (every route's
+    state built, app/warmup.py) and the heap frozen."""
+    from . import warmup
     from .batch import transport
 
     limit_blas(settings.blas_threads)
-    transport(settings).post(b"/v1/health", b"", [], b"", "GET")   # the loop of ``serve``
+    served = transport(settings)
+    served.post(b"/v1/health", b"", [], b"", "GET")   # the loop of ``serve``
+    if warmup.enabled():
+        warmup.serve_examples_sync(served)
+        warmup.freeze_heap()
 
 
 def serve(path: str, query: bytes, body: bytes, headers: list[tuple[bytes, bytes]],
