@@ -44,9 +44,10 @@ def _version() -> str:
 
 @asynccontextmanager
 async def lifespan(app: FastAPI) -> AsyncIterator[None]:
-    """Start the supervised computation workers (app/workers.py); on shutdown stop them and
-    the batch executors (uvicorn re-raises SIGTERM after its shutdown, so ``atexit`` alone
-    would leave them orphaned)."""
+    """Start the supervised computation workers (app/workers.py) and serve the fast paths'
+    examples once (app/warmup.py: the first request is as fast as the next); on shutdown stop
+    the workers and the batch executors (uvicorn re-raises SIGTERM after its shutdown, so
+    ``atexit`` alone would leave them orphaned)."""
     workers.start(app)
     if warmup.enabled():        # the fast paths' first request as fast as the next ones
         await warmup.serve_examples(app)
