@@ -44,10 +44,14 @@ def _version() -> str:
 
 @asynccontextmanager
 async def lifespan(app: FastAPI) -> AsyncIterator[None]:
-    """Start the supervised computation workers (app/workers.py); on shutdown stop them and
-    the batch executors (uvicorn re-raises SIGTERM after its shutdown, so ``atexit`` alone
-    would leave them orphaned)."""
+    """Start the supervised computation workers (app/workers.py) and serve the fast paths'
+    examples once (app/warmup.py: the first request is as fast as the next); on shutdown stop
+    the workers and the batch executors (uvicorn re-raises SIGTERM after its shutdown, so
+    ``atexit`` alone would leave them orphaned)."""
     workers.start(app)
+    if warmup.enabled():        # the fast paths' first request as fast as the next ones
+        await warmup.serve_examples(app)
+        warmup.freeze_heap()
     if workers.serving(app) is None:   # no workers: numba's sparse kernels warm up here
         warmup.start_in_background()   # (app/warmup.py); the workers' fork server warms them itself
     try:
