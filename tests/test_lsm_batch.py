@@ -46,6 +46,8 @@ def _same(batch, single) -> None:
         assert len(batch.extra.get("history") or []) == len(single.extra.get("history") or [])
         return
     assert not isinstance(batch, EngineError), batch.detail
+    # the verdict before the summary is built (a deferred one: certified ``ok``), then after
+    assert batch.verdict == single.summary.verdict
     np.testing.assert_allclose(batch.values, single.values, rtol=RTOL, atol=1e-12)
     np.testing.assert_allclose(np.sqrt(np.diag(batch.covariance_theoretical)),
                                np.sqrt(np.diag(single.covariance_theoretical)), rtol=RTOL)
@@ -246,6 +248,32 @@ def test_compiled_sampler_is_the_interpolation_of_patches_sample(kind):
     np.testing.assert_allclose(value.ravel(), patches.sample(images[[2, 0]], pts[[2, 0]],
                                                              kind).value, rtol=1e-13,
                                atol=1e-10)
+
+
+def test_definiteness_by_cholesky_decides_as_the_generalised_eigenvalue():
+    """``lsm_kernels.definite_above(B, N, τ)`` (two Cholesky factorisations) says whether the
+    smallest eigenvalue of sym(B) relative to N — scipy's generalised ``eigh``, as the single
+    match computes it — exceeds τ: random 8×8 problems with λ_min spread around τ = 0.02
+    (none within 1e-6 of it), a non-positive-definite N and a non-finite B are False."""
+    from scipy import linalg
+
+    from engine.matching.lsm_kernels import definite_above
+    rng = np.random.default_rng(11)
+    seen = set()
+    for _ in range(300):
+        X = rng.standard_normal((40, 8)) * rng.uniform(0.1, 30, 8)
+        N = X.T @ X
+        B = N * rng.uniform(-0.05, 0.1) + 0.01 * rng.standard_normal((8, 8)) * np.sqrt(
+            np.outer(np.diag(N), np.diag(N)))
+        lam = linalg.eigh(0.5 * (B + B.T), N, eigvals_only=True)[0]
+        if abs(lam - 0.02) < 1e-6:
+            continue
+        seen.add(bool(lam > 0.02))
+        assert definite_above(B, N, 0.02) == (lam > 0.02), lam
+    assert seen == {True, False}
+    N = np.diag([1.0, 2.0, -1e-3])
+    assert not definite_above(np.eye(3), N, 0.0)
+    assert not definite_above(np.full((3, 3), np.nan), np.eye(3), 0.0)
 
 
 def test_warm_up_compiles_the_kernels_the_batch_calls():

@@ -87,7 +87,7 @@ def keypoint_entry(req: MatchPointsRequest, k: int, kp: Keypoint, cut: dict[str,
     x2 = np.array(cut["c2"]) + r.A @ d + r.t
     cov = J @ r.covariance_theoretical @ J.T
     entry = {"index": k, "x": kp.x, "y": kp.y, "x2": float(x2[0]), "y2": float(x2[1]),
-             "std": np.sqrt(np.diag(cov)).tolist(), "verdict": r.summary.verdict}
+             "std": np.sqrt(np.diag(cov)).tolist(), "verdict": r.verdict}
     if not req.compact:
         entry.update(covariance={"theoretical": cov.tolist(),
                                  "empirical": (r.variance_factor * cov).tolist()},

@@ -259,6 +259,11 @@ class MatchResult:
     start: dict[str, Any] = field(default_factory=dict)
     noise_from_residuals: bool = False
 
+    @property
+    def verdict(self) -> str | None:
+        """The summary's verdict (None without a summary)."""
+        return None if self.summary is None else self.summary.verdict
+
 
 def as_patch(value: Any, path: tuple) -> np.ndarray:
     """A grey-value patch as a finite 2-D float array (rows × columns), size-checked."""

@@ -35,11 +35,17 @@ import numpy as np
 from scipy import special
 
 from ..deadline import check_deadline
-from ..diagnostics import REDUNDANCY_TOL, summarize
+from ..diagnostics import (
+    COUNT_LEVEL_RATIO,
+    MAX_SENSITIVITY,
+    MIN_REDUNDANCY,
+    REDUNDANCY_TOL,
+    summarize,
+)
 from ..errors import EngineError
 from ..groups import Groups
-from ..result import GroupDiagnostics, VarianceFactor
-from ..stats import TestLevels, variance_factor_test
+from ..result import GroupDiagnostics, Summary, VarianceFactor
+from ..stats import TestLevels, binomial_tail, familywise_p_value, variance_factor_test
 from . import lsm, lsm_kernels
 from . import patches as pt
 
@@ -499,6 +505,34 @@ def _condition(A: np.ndarray, det: float) -> float:
     return s_max2 / det
 
 
+class DeferredSummary(lsm.MatchResult):
+    """A ``MatchResult`` whose ``summary`` is built on first access (``defer``): a batch
+    pair whose verdict is ``ok`` for sure (``_Diagnoses.ok_for_sure``) answers its verdict
+    without the thousand-pixel summary, which the compact keypoint answer does not show."""
+
+    _later: Any = None
+    _summary: Summary | None = None
+    _verdict: str | None = None
+
+    @property  # type: ignore[override]
+    def summary(self) -> Summary | None:
+        if self._later is not None:
+            later, self._later = self._later, None
+            self._summary = later()
+        return self._summary
+
+    @summary.setter
+    def summary(self, value: Summary | None) -> None:
+        self._later, self._summary = None, value
+
+    def defer(self, later: Any, verdict: str) -> None:
+        self._later, self._verdict = later, verdict
+
+    @property
+    def verdict(self) -> str | None:
+        return self._verdict if self._later is not None else super().verdict
+
+
 class _Diagnoses:
     """``diagnose_groups`` for the scalar observations of every pair at once (Σ diagonal
     with σ_i² = ``var``, hat diagonal h): its one-dimensional branch (Förstner ch. 6:
@@ -527,6 +561,42 @@ class _Diagnoses:
             self.mdb = self.delta0 / np.sqrt(m) * nan
             self.sens = np.sqrt(np.clip(wb - m, 0.0, None) / m) * nan
         self.e, self.red, self.red_min = e, 1 - h, np.clip(r, 0.0, 1.0)
+
+    def plain(self, valid: np.ndarray) -> tuple[np.ndarray, ...]:
+        """Per pair (the overlap ``valid``): whether every pixel is tested and every value
+        finite, the largest |w-test|, the smallest redundancy number, the largest sensitivity,
+        the number of pixels failing the outlier test and of pixels tested — what
+        ``summarize`` bases the verdict on (``ok_for_sure``)."""
+        with np.errstate(invalid="ignore"):
+            finite = np.all((self.ok & np.isfinite(self.test) & np.isfinite(self.red_min)
+                             & np.isfinite(self.sens)) | ~valid, axis=1)
+            max_test = np.where(valid, np.abs(self.test), -np.inf).max(axis=1)
+            min_red = np.where(valid, self.red_min, np.inf).min(axis=1)
+            max_sens = np.where(valid, self.sens, -np.inf).max(axis=1)
+            n_out = np.sum(valid & self.ok & (self.chi2 > self.crit), axis=1)
+        return finite, max_test, min_red, max_sens, n_out, valid.sum(axis=1)
+
+    def ok_for_sure(self, test_accepted: bool, finite: bool, max_test: float,
+                    min_red: float, max_sens: float, n_out: int, n_tested: int) -> bool:
+        """Whether ``summarize`` of this pair surely gives the verdict ``ok``: the variance
+        factor test accepts, every pixel is tested, the familywise p of the largest w-test
+        (at the maximum: the summary's extreme is within ``TIE_RTOL`` below it, its p not
+        smaller) is above ``alpha_familywise`` with the safety margin, the count of
+        rejections is not more than chance explains (the summary's own expression), the
+        smallest redundancy number and the largest sensitivity are within their limits.
+        False: the summary itself decides."""
+        if not (test_accepted and finite and n_tested > 0 and min_red >= MIN_REDUNDANCY
+                and max_sens <= MAX_SENSITIVITY):
+            return False
+        if not familywise_p_value(float(max_test), {1: int(n_tested)}) \
+                >= SAFETY * self.alpha_familywise:
+            return False
+        if n_out:
+            expected = float(int(n_tested) * self.alpha1)
+            if not binomial_tail(int(n_out) - 1, int(n_tested), expected / int(n_tested)) \
+                    >= COUNT_LEVEL_RATIO * self.alpha_familywise * SAFETY:
+                return False
+        return True
 
     def of(self, j: int, mask: np.ndarray, kappa: float) -> GroupDiagnostics:
         n = int(mask.sum())
@@ -574,6 +644,7 @@ def _statistics(st: _Stack, run: _Runs, good: np.ndarray, names: list[str],
     cov_full = cov
     out: dict[int, Any] = {}
     diagnoses = _Diagnoses(e, var, h)
+    plain = diagnoses.plain(valid)
     t_inside = pt.inside(st.G2.shape[1:], values[:, 4:6] if st.kind == "affine"
                          else values[:, :2], st.interpolation)
 
@@ -597,8 +668,12 @@ def _statistics(st: _Stack, run: _Runs, good: np.ndarray, names: list[str],
         pc = cf[it_t:it_t + 2, it_t:it_t + 2].copy()
         vfac = VarianceFactor(estimate=vj, redundancy=round(float(r_eff[j])),
                               omega=vj * float(r_eff[j]), test=test)
-        summary = summarize(diagnoses.of(j, m, float(kappa[j])), vfac, False)
-        return lsm.MatchResult(
+        def later() -> Summary:
+            return summarize(diagnoses.of(j, m, float(kappa[j])), vfac, False)
+
+        sure = diagnoses.ok_for_sure(test.accepted, bool(plain[0][j]), *(
+            c[j] for c in plain[1:]))
+        result = DeferredSummary(
             mode="asymmetric", parameter_set=st.kind, radiometric=st.radiometric,
             interpolation=st.interpolation, interpolation_aware=st.interpolation_aware,
             names=names, values=np.asarray(vals, dtype=float), covariance_theoretical=cf,
@@ -613,7 +688,11 @@ def _statistics(st: _Stack, run: _Runs, good: np.ndarray, names: list[str],
                       "parameter": hist[-1]["max_step_parameter"],
                       "iterations": len(main) - 1},
             history=hist, half=None, point_covariance_theoretical=pc,
-            point_covariance_empirical=vj * pc, residuals=residuals, summary=summary)
+            point_covariance_empirical=vj * pc, residuals=residuals,
+            summary=None if sure else later())
+        if sure:
+            result.defer(later, "ok")
+        return result
 
     for j in np.flatnonzero(ok):
         k = int(good[j])

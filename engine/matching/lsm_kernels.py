@@ -243,20 +243,23 @@ def rank_ok(N: np.ndarray, limit: float) -> bool:
 
 
 @njit(cache=True)
-def relative_eigenvalue(B: np.ndarray, N: np.ndarray) -> float:
-    """``lsm_batch._relative_eigenvalue`` of one pair: the smallest eigenvalue of the
-    symmetric part of B relative to the positive definite N (−inf if not)."""
+def definite_above(B: np.ndarray, N: np.ndarray, tau: float) -> bool:
+    """Whether the smallest eigenvalue of the symmetric part S of B relative to the positive
+    definite N (λ_min of L⁻¹ S L⁻ᵀ, N = L Lᵀ: ``lsm._relative_eigenvalue``) exceeds ``tau``:
+    S − τ N has a Cholesky factor (False also where N has none or a value is not finite).
+    Two Cholesky factorisations instead of the eigenvalues (4× cheaper); it decides as the
+    eigenvalue does up to rounding, far inside the safety margin of the thresholds."""
     if not (_all_finite(N) and _all_finite(B)):
-        return -np.inf
+        return False
     try:    # (N not positive definite: no Cholesky factor, as in scipy's eigh(B, N))
-        L = np.linalg.cholesky(N)
+        np.linalg.cholesky(N)
     except Exception:  # (numba: the LinAlgError of a matrix that is not positive definite)
-        return -np.inf
-    S = 0.5 * (B + B.T)
-    Y = np.linalg.solve(L, S)
-    Y = np.linalg.solve(L, np.ascontiguousarray(Y.T))
-    lam = np.linalg.eigvalsh(0.5 * (Y + Y.T))[0]
-    return lam if np.isfinite(lam) else -np.inf
+        return False
+    try:
+        np.linalg.cholesky(0.5 * (B + B.T) - tau * N)
+    except Exception:  # (numba: the LinAlgError of a matrix that is not positive definite)
+        return False
+    return True
 
 
 @njit(cache=True)
@@ -377,12 +380,11 @@ def iterate_stack(G1: np.ndarray, smooth1: np.ndarray, G2: np.ndarray, X: np.nda
                 grad[:] = gsv
                 if radiometric:     # E[J_s e] of the contrast column: a σ₁² (errors in g₁)
                     grad[ug] -= a * s1 * s1 * wsum
-                lam = relative_eigenvalue(B, Nn)
-                if lam > indefinite_tol * safety:
+                if definite_above(B, Nn, indefinite_tol * safety):
                     Binv = np.linalg.inv(B)
                     delta[:] = -(Binv @ grad)
                     cov1[:] = Binv @ Ns @ Binv.T
-                elif lam > indefinite_tol / safety:
+                elif definite_above(B, Nn, indefinite_tol / safety):
                     bad = True          # too near the threshold: the single match decides
                     reason[p] = 4
                 else:                   # not positive definite: a Gauss–Newton step
@@ -590,7 +592,7 @@ def statistics_stack(G1: np.ndarray, smooth1: np.ndarray, G2: np.ndarray, X: np.
         Bm = WJs[:nq].T @ Jn_[:nq]
         if nq < least or not rank_ok(Ns, rank_limit):
             continue
-        if not relative_eigenvalue(Bm, Ns) > indefinite_limit:
+        if not definite_above(Bm, Ns, indefinite_limit):
             continue
         Binv = np.linalg.inv(Bm)
         if aware:
