@@ -76,8 +76,10 @@ def _same(batch, single) -> None:
         np.testing.assert_allclose(nb["sigma"], ns["sigma"], rtol=RTOL)
         assert (nb.get("reliable"), nb.get("why_unreliable") is None) == \
             (ns.get("reliable"), ns.get("why_unreliable") is None)
-    np.testing.assert_allclose(batch.residuals["max_abs_normalised"],
-                               single.residuals["max_abs_normalised"], rtol=RTOL)
+    for name in ("max_abs_normalised", "rms_whitened", "min_redundancy_number",
+                 "mean_redundancy_number"):
+        np.testing.assert_allclose(batch.residuals[name], single.residuals[name], rtol=RTOL,
+                                   err_msg=name)
     if single.ambiguity is None:
         assert batch.ambiguity is None
     else:
@@ -110,6 +112,27 @@ def test_each_pair_gets_the_single_match_answer(parameters, ambiguity, extra, mo
             levels += any(h["level"] > 0 for h in single.history)
     assert levels >= 1 or not opts.get("coarse_to_fine", True)   # the coarse levels ran
     assert isinstance(many[-2], EngineError)        # the unrelated pair: the same error
+
+
+def test_a_bad_patch_in_the_stack_gets_the_single_match_error():
+    """A NaN in one patch 1, a grey value beyond ±1e12 in one patch 2 (the stack's patches
+    are checked at once; where that fails each on its own): those pairs get the single
+    match's input error (code, detail, pixel path), the others their answer."""
+    ps = pairs("camera", 4, seed=3, size=21, search=31, shift=1.0)
+    P1, P2 = [p.patch1.copy() for p in ps], [p.patch2.copy() for p in ps]
+    P1[1][3, 4] = np.nan
+    P2[2][5, 6] = 2e12
+    As, ts = [np.eye(2)] * 4, [np.zeros(2)] * 4
+    opts = dict(mode="asymmetric", parameters="affine", sigma_n=(2.0, 2.0), ambiguity=False)
+    many = lsm_batch.match_many(P1, P2, As, ts, **opts)
+    for k in range(4):
+        try:
+            single = lsm.match(P1[k], P2[k], approximate_A=As[k], approximate_t=ts[k], **opts)
+        except EngineError as exc:
+            single = exc
+        _same(many[k], single)
+    assert [isinstance(r, EngineError) for r in many] == [False, True, True, False]
+    assert many[1].path == ("patch1", 3, 4) and many[2].path == ("patch2", 5, 6)
 
 
 @pytest.mark.parametrize("opts", [

@@ -258,6 +258,24 @@ def _textured(patches1: Sequence[Any], sigma: np.ndarray) -> np.ndarray:
     return np.linalg.eigvalsh(S)[:, 0] > SAFETY * np.maximum(noise, tiny)
 
 
+def _checked_stacks(patches1: Sequence[Any], patches2: Sequence[Any]
+                    ) -> tuple[np.ndarray, np.ndarray] | None:
+    """Both patch lists as float stacks when every patch passes ``lsm.as_patch`` (finite,
+    within ±MAX_GREY, of an admissible size), checked at once; None: some patch may not
+    (then each is checked on its own, for its own error)."""
+    try:
+        S1 = np.asarray(patches1, dtype=float)
+        S2 = np.asarray(patches2, dtype=float)
+    except (TypeError, ValueError):
+        return None
+    for S in (S1, S2):
+        if not (S.ndim == 3 and min(S.shape[1:]) >= lsm.MIN_SIZE
+                and S.shape[1] * S.shape[2] <= lsm.MAX_PIXELS
+                and np.all(np.abs(S) <= lsm.MAX_GREY)):     # (False for NaN, ±inf)
+            return None
+    return S1, S2
+
+
 # -- one stack, start to end ------------------------------------------------------------------
 
 def _match_stack(patches1, patches2, As, ts, rads, options) -> list[lsm.MatchResult | None]:
@@ -275,10 +293,14 @@ def _match_stack(patches1, patches2, As, ts, rads, options) -> list[lsm.MatchRes
     t0 = np.zeros((P, 2))
     S1, S2 = np.zeros(P), np.zeros(P)
     infos: list[list[dict]] = [[] for _ in range(P)]
+    stacked = _checked_stacks(patches1, patches2)
     for p in range(P):
         try:     # the single match's input checks: a failing pair is matched singly
-            g1 = lsm.as_patch(patches1[p], ("patch1",))
-            g2 = lsm.as_patch(patches2[p], ("patch2",))
+            if stacked is not None:    # (all passed ``lsm.as_patch``'s checks at once)
+                g1, g2 = stacked[0][p], stacked[1][p]
+            else:
+                g1 = lsm.as_patch(patches1[p], ("patch1",))
+                g2 = lsm.as_patch(patches2[p], ("patch2",))
             a = np.asarray(As[p], dtype=float)
             t = np.asarray(ts[p], dtype=float)
             # the noise of each pair (``lsm._noise``: given, or the single-patch estimate,
@@ -645,6 +667,17 @@ def _statistics(st: _Stack, run: _Runs, good: np.ndarray, names: list[str],
     out: dict[int, Any] = {}
     diagnoses = _Diagnoses(e, var, h)
     plain = diagnoses.plain(valid)
+    # ``lsm._residual_summary`` of every pair, in columns over its overlap pixels
+    with np.errstate(divide="ignore", invalid="ignore"):
+        n_valid = np.maximum(valid.sum(axis=1), 1)
+        r_all = np.clip(1 - h, 1e-12, None)
+        ew = e * w
+        z_abs = np.where(valid, np.abs(ew / np.sqrt(r_all)), -1.0)
+        at = z_abs.argmax(axis=1)
+        z_max = z_abs[np.arange(len(at)), at]
+        rms = np.sqrt(np.where(valid, ew * ew, 0.0).sum(axis=1) / n_valid)
+        r_min = np.where(valid, r_all, np.inf).min(axis=1)
+        r_mean = np.where(valid, r_all, 0.0).sum(axis=1) / n_valid
     t_inside = pt.inside(st.G2.shape[1:], values[:, 4:6] if st.kind == "affine"
                          else values[:, :2], st.interpolation)
 
@@ -654,15 +687,10 @@ def _statistics(st: _Stack, run: _Runs, good: np.ndarray, names: list[str],
         m = valid[j]
         vj = float(vf[j])
         test = variance_factor_test(vj, float(r_eff[j]), alpha)
-        r_i = np.clip(1 - h[j][m], 1e-12, None)
-        wj = w[j][m]
-        z = e[j][m] * wj / np.sqrt(r_i)
-        kz = int(np.argmax(np.abs(z)))
-        row, col = divmod(int(np.flatnonzero(m)[kz]), st.G1.shape[2])
-        residuals = {"rms_whitened": float(np.sqrt(np.mean((e[j][m] * wj) ** 2))),
-                     "max_abs_normalised": float(abs(z[kz])), "at": [row, col],
-                     "min_redundancy_number": float(r_i.min()),
-                     "mean_redundancy_number": float(r_i.mean())}
+        row, col = divmod(int(at[j]), st.G1.shape[2])
+        residuals = {"rms_whitened": float(rms[j]), "max_abs_normalised": float(z_max[j]),
+                     "at": [row, col], "min_redundancy_number": float(r_min[j]),
+                     "mean_redundancy_number": float(r_mean[j])}
         main = run.history[k]
         hist = history[k] + main
         pc = cf[it_t:it_t + 2, it_t:it_t + 2].copy()
