@@ -101,6 +101,13 @@ def test_each_pair_gets_the_single_match_answer(parameters, ambiguity, extra, mo
     many = lsm_batch.match_many(P1, P2, As, ts, **opts)
     # vectorised: only the pair of its own size and the rare paths are single matches
     assert any(a[0] is P1[-1] for a in singles) and len(singles) <= 3
+    # sure-ok pairs answer their verdict with the summary not yet built (``_same`` checks it
+    # against the single match's summary before and after building it); with the full
+    # model most pairs are ok (shift or shift_scale under an affinity: the variance factor
+    # test rejects)
+    deferred = sum(isinstance(r, lsm_batch.DeferredSummary) and r._later is not None
+                   for r in many)
+    assert deferred >= 3 or parameters != "affine" or extra
     levels = 0
     for k in range(len(P1)):
         try:
