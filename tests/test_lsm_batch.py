@@ -46,6 +46,8 @@ def _same(batch, single) -> None:
         assert len(batch.extra.get("history") or []) == len(single.extra.get("history") or [])
         return
     assert not isinstance(batch, EngineError), batch.detail
+    # the verdict before the summary is built (a deferred one: certified ``ok``), then after
+    assert batch.verdict == single.summary.verdict
     np.testing.assert_allclose(batch.values, single.values, rtol=RTOL, atol=1e-12)
     np.testing.assert_allclose(np.sqrt(np.diag(batch.covariance_theoretical)),
                                np.sqrt(np.diag(single.covariance_theoretical)), rtol=RTOL)
@@ -74,8 +76,10 @@ def _same(batch, single) -> None:
         np.testing.assert_allclose(nb["sigma"], ns["sigma"], rtol=RTOL)
         assert (nb.get("reliable"), nb.get("why_unreliable") is None) == \
             (ns.get("reliable"), ns.get("why_unreliable") is None)
-    np.testing.assert_allclose(batch.residuals["max_abs_normalised"],
-                               single.residuals["max_abs_normalised"], rtol=RTOL)
+    for name in ("max_abs_normalised", "rms_whitened", "min_redundancy_number",
+                 "mean_redundancy_number"):
+        np.testing.assert_allclose(batch.residuals[name], single.residuals[name], rtol=RTOL,
+                                   err_msg=name)
     if single.ambiguity is None:
         assert batch.ambiguity is None
     else:
@@ -97,6 +101,13 @@ def test_each_pair_gets_the_single_match_answer(parameters, ambiguity, extra, mo
     many = lsm_batch.match_many(P1, P2, As, ts, **opts)
     # vectorised: only the pair of its own size and the rare paths are single matches
     assert any(a[0] is P1[-1] for a in singles) and len(singles) <= 3
+    # sure-ok pairs answer their verdict with the summary not yet built (``_same`` checks it
+    # against the single match's summary before and after building it); with the full
+    # model most pairs are ok (shift or shift_scale under an affinity: the variance factor
+    # test rejects)
+    deferred = sum(isinstance(r, lsm_batch.DeferredSummary) and r._later is not None
+                   for r in many)
+    assert deferred >= 3 or parameters != "affine" or extra
     levels = 0
     for k in range(len(P1)):
         try:
@@ -108,6 +119,27 @@ def test_each_pair_gets_the_single_match_answer(parameters, ambiguity, extra, mo
             levels += any(h["level"] > 0 for h in single.history)
     assert levels >= 1 or not opts.get("coarse_to_fine", True)   # the coarse levels ran
     assert isinstance(many[-2], EngineError)        # the unrelated pair: the same error
+
+
+def test_a_bad_patch_in_the_stack_gets_the_single_match_error():
+    """A NaN in one patch 1, a grey value beyond ±1e12 in one patch 2 (the stack's patches
+    are checked at once; where that fails each on its own): those pairs get the single
+    match's input error (code, detail, pixel path), the others their answer."""
+    ps = pairs("camera", 4, seed=3, size=21, search=31, shift=1.0)
+    P1, P2 = [p.patch1.copy() for p in ps], [p.patch2.copy() for p in ps]
+    P1[1][3, 4] = np.nan
+    P2[2][5, 6] = 2e12
+    As, ts = [np.eye(2)] * 4, [np.zeros(2)] * 4
+    opts = dict(mode="asymmetric", parameters="affine", sigma_n=(2.0, 2.0), ambiguity=False)
+    many = lsm_batch.match_many(P1, P2, As, ts, **opts)
+    for k in range(4):
+        try:
+            single = lsm.match(P1[k], P2[k], approximate_A=As[k], approximate_t=ts[k], **opts)
+        except EngineError as exc:
+            single = exc
+        _same(many[k], single)
+    assert [isinstance(r, EngineError) for r in many] == [False, True, True, False]
+    assert many[1].path == ("patch1", 3, 4) and many[2].path == ("patch2", 5, 6)
 
 
 @pytest.mark.parametrize("opts", [
@@ -246,6 +278,32 @@ def test_compiled_sampler_is_the_interpolation_of_patches_sample(kind):
     np.testing.assert_allclose(value.ravel(), patches.sample(images[[2, 0]], pts[[2, 0]],
                                                              kind).value, rtol=1e-13,
                                atol=1e-10)
+
+
+def test_definiteness_by_cholesky_decides_as_the_generalised_eigenvalue():
+    """``lsm_kernels.definite_above(B, N, τ)`` (two Cholesky factorisations) says whether the
+    smallest eigenvalue of sym(B) relative to N — scipy's generalised ``eigh``, as the single
+    match computes it — exceeds τ: random 8×8 problems with λ_min spread around τ = 0.02
+    (none within 1e-6 of it), a non-positive-definite N and a non-finite B are False."""
+    from scipy import linalg
+
+    from engine.matching.lsm_kernels import definite_above
+    rng = np.random.default_rng(11)
+    seen = set()
+    for _ in range(300):
+        X = rng.standard_normal((40, 8)) * rng.uniform(0.1, 30, 8)
+        N = X.T @ X
+        B = N * rng.uniform(-0.05, 0.1) + 0.01 * rng.standard_normal((8, 8)) * np.sqrt(
+            np.outer(np.diag(N), np.diag(N)))
+        lam = linalg.eigh(0.5 * (B + B.T), N, eigvals_only=True)[0]
+        if abs(lam - 0.02) < 1e-6:
+            continue
+        seen.add(bool(lam > 0.02))
+        assert definite_above(B, N, 0.02) == (lam > 0.02), lam
+    assert seen == {True, False}
+    N = np.diag([1.0, 2.0, -1e-3])
+    assert not definite_above(np.eye(3), N, 0.0)
+    assert not definite_above(np.full((3, 3), np.nan), np.eye(3), 0.0)
 
 
 def test_warm_up_compiles_the_kernels_the_batch_calls():
