@@ -80,6 +80,21 @@ def inline() -> TestClient:
     return TestClient(create_app(Settings(batch_executor="inline")))
 
 
+def warm_pool(client: TestClient) -> None:
+    """Let the app's worker processes import the app and load the compiled point-model
+    kernels of a circle fit (the tests' environment turns the service's own warm-up off), so
+    that a deadline test times fits, not the loading of numba's cache. The app's own batch
+    deadline may end the first tries (the workers start and load); abandoned fits end at
+    their own limit before the next try."""
+    for _ in range(5):
+        doc = post_batch(client, [{"path": "/v1/fit/circle2d", "body": CIRCLE}] * 12)
+        assert doc["executor"] == "process"
+        if doc["ok"] == 12:
+            return
+        time.sleep(2.5)
+    raise AssertionError(f"the pool did not warm up: {doc['ok']} of 12 circle fits")
+
+
 @pytest.fixture(scope="module")
 def process() -> TestClient:
     """The default executor (a process pool, one worker per core), warmed up: every worker
@@ -273,6 +288,7 @@ def test_process_batch_deadline_returns_in_bounded_time(process):
     client = TestClient(create_app(settings))
     items = [{"id": k, "path": "/v1/fit/circle2d", "body": b}
              for k, b in enumerate([CIRCLE, SLOW, SLOW, SLOW, SLOW])]
+    warm_pool(client)
     start = time.perf_counter()
     doc = post_batch(client, items)
     assert time.perf_counter() - start < 1.5 + 1.0
@@ -294,6 +310,7 @@ def test_chunked_batch_deadline_gives_per_item_503s_in_bounded_time(process):
     client = TestClient(create_app(settings))
     items = [{"id": k, "path": "/v1/fit/circle2d", "body": CIRCLE if k < 8 else SLOW}
              for k in range(20)]
+    warm_pool(client)
     start = time.perf_counter()
     doc = post_batch(client, items)
     assert time.perf_counter() - start < 1.5 + 1.0
