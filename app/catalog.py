@@ -13,7 +13,7 @@ A new point model is one engine module (a ``PointModel`` and, if it needs more t
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import partial
 from typing import Any
 
@@ -25,7 +25,8 @@ from engine.models.line2d import Line2D, fit_line2d
 from engine.models.plane3d import Plane3D, fit_plane3d
 from engine.models.sphere3d import Sphere3D, fit_sphere3d
 from engine.result import EstimationResult
-from schemas.catalog import CATALOG_POINT_MODEL_NAMES, CatalogResponse, PointsRequest
+from schemas import geometry as geo
+from schemas.catalog import CATALOG_POINT_MODEL_NAMES, PointsRequest, point_model_response
 from schemas.design import DesignPointsRequest, DesignResponse
 
 from . import catalog_examples as ex
@@ -53,10 +54,14 @@ class PointModelEntry:
     description: str                    # its docs
     examples: tuple[Example, ...]       # of /v1/fit/<name> (stored answers: schemas/examples)
     design_example: Example             # planned points of /v1/design/<name>
+    geometry: type                      # its schemas.geometry class (engine: model's geometry_type)
     request: type = PointsRequest
-    response: type = CatalogResponse
+    response: type = field(init=False)  # CatalogResponse with this model's geometry
     design_request: type = DesignPointsRequest
     design_response: type = DesignResponse
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "response", point_model_response(self.name))
 
 
 def _design(name: str) -> Example:
@@ -78,7 +83,7 @@ POINT_MODELS: dict[str, PointModelEntry] = {e.name: e for e in (
         (Example("short_arc", "A short arc (0.6 rad): centre and radius are correlated "
                               "−0.999, the segment representation is not", ex.CIRCLE2D_EXAMPLE),
          Example("ransac", RANSAC_SUMMARY, ex.CIRCLE2D_RANSAC_EXAMPLE)),
-        _design("circle2d")),
+        _design("circle2d"), geo.Circle2dGeometry),
     PointModelEntry(
         "ellipse2d", Ellipse2D, fit_ellipse, "Ellipse through 2-D points (geometric fit)",
         """Geometric (maximum-likelihood: Mahalanobis distances of the points to the curve)
@@ -92,7 +97,7 @@ POINT_MODELS: dict[str, PointModelEntry] = {e.name: e for e in (
     degeneracy (`conic_type`).""",
         (Example("image_edge", "Edge points of an ellipse in an image (σ = 0.5 px)",
                  ex.ELLIPSE2D_EXAMPLE),),
-        _design("ellipse2d")),
+        _design("ellipse2d"), geo.Ellipse2dGeometry),
     PointModelEntry(
         "line2d", Line2D, fit_line2d,
         "Straight line through 2-D points with errors in both coordinates",
@@ -108,7 +113,7 @@ POINT_MODELS: dict[str, PointModelEntry] = {e.name: e for e in (
         (Example("vertical_edge", "A vertical edge x ≈ 2 (φ = 0): the normal form has no "
                                   "singularity there, unlike y = m x + c", ex.LINE2D_EXAMPLE),
          Example("ransac", RANSAC_SUMMARY, ex.LINE2D_RANSAC_EXAMPLE)),
-        _design("line2d")),
+        _design("line2d"), geo.Line2dGeometry),
     PointModelEntry(
         "plane3d", Plane3D, fit_plane3d,
         "Plane through 3-D points (centroid form, planarity test)",
@@ -120,14 +125,14 @@ POINT_MODELS: dict[str, PointModelEntry] = {e.name: e for e in (
     centroid (point of least cross-plane variance), the in-plane axes q1, q2 and the diagonal
     covariance of [offset, phi, psi]; `geometry.hessian` and `geometry.homogeneous` (the
     spherically normalised 4-vector with its rank-3 and reduced covariance) follow.
-    `extras.planarity`: the planarity test Ω ~ χ²(I − 3) against the stated point precision
+    `geometry.planarity`: the planarity test Ω ~ χ²(I − 3) against the stated point precision
     (one-sided), the RMS and largest orthogonal distance, and σ̂₀. Fewer than 3 points,
     coincident or collinear points are a 422.""",
         (Example("roof", "A roof patch, isotropic σ = 3 mm", ex.PLANE3D_EXAMPLE),
          Example("scanner", "The same points with laser-scanner covariances (5 mm along "
                             "the line of sight, 2 mm across: correlated coordinates)",
                  ex.PLANE3D_SCANNER_EXAMPLE)),
-        _design("plane3d")),
+        _design("plane3d"), geo.Plane3dGeometry),
     PointModelEntry(
         "sphere3d", Sphere3D, fit_sphere3d,
         "Sphere through 3-D points (geometric fit, sphericity test)",
@@ -135,12 +140,12 @@ POINT_MODELS: dict[str, PointModelEntry] = {e.name: e for e in (
     |p − c| − r = 0 per point, each point one observation group with its own 3×3 covariance.
     Returns centre and radius (`geometry.sphere`) and the cap at the sphere point nearest to
     the data (`geometry.cap`: offset along the normal, two tilts, curvature), well conditioned
-    where centre and radius are almost perfectly correlated (small caps). `extras.sphericity`:
+    where centre and radius are almost perfectly correlated (small caps). `geometry.sphericity`:
     Ω ~ χ²(I − 4) against the stated point precision, RMS and largest radial distance, σ̂₀.
     Fewer than 4 points, coincident, collinear or coplanar points are a 422.""",
         (Example("reference_sphere", "A reference sphere scanned from one side (a 70° cap), "
                                      "σ = 0.5 mm", ex.SPHERE3D_EXAMPLE),),
-        _design("sphere3d")),
+        _design("sphere3d"), geo.Sphere3dGeometry),
     PointModelEntry(
         "cylinder3d", Cylinder3D, fit_cylinder3d,
         "Circular cylinder through 3-D points (geometric fit, cylindricity test)",
@@ -153,12 +158,12 @@ POINT_MODELS: dict[str, PointModelEntry] = {e.name: e for e in (
     (`start` takes them by name and projects them onto |d| = 1, Zᵀd = 0). `geometry`:
     `cylinder` (Z, d, r), `axis` (the axis point nearest to the centroid of the data, well
     conditioned far from the origin, with d and r) and `plucker` ([d; Z × d], rank 4).
-    `extras.cylindricity`: Ω ~ χ²(I − 5) against the stated point precision, RMS and largest
+    `geometry.cylindricity`: Ω ~ χ²(I − 5) against the stated point precision, RMS and largest
     radial distance, σ̂₀. Fewer than 5 points, coincident, collinear or coplanar points are a
     422 `degenerate_configuration`.""",
         (Example("pipe", "A pipe (r = 0.15 m) scanned from above: sixteen points on its upper "
                          "half, σ = 1 mm", ex.CYLINDER3D_EXAMPLE),),
-        _design("cylinder3d")),
+        _design("cylinder3d"), geo.Cylinder3dGeometry),
 )}
 """Catalog name → entry: the one registry of ``/v1/fit/<name>``, ``/v1/design/<name>``,
 ``/v1/check/monte-carlo`` and ``/v1/compare/points``."""
@@ -166,6 +171,11 @@ POINT_MODELS: dict[str, PointModelEntry] = {e.name: e for e in (
 if tuple(POINT_MODELS) != CATALOG_POINT_MODEL_NAMES:
     raise ImportError(f"schemas.catalog.CATALOG_POINT_MODEL_NAMES {CATALOG_POINT_MODEL_NAMES} "
                       f"must list the registered point models {tuple(POINT_MODELS)}")
+for _e in POINT_MODELS.values():
+    if _e.model.geometry_type.model != _e.name or geo.GEOMETRY_BY_MODEL.get(_e.name) \
+            is not _e.geometry:
+        raise ImportError(f"{_e.name}: the engine's geometry_type and the schema's geometry "
+                          "class must carry the model's name")
 if set(ex.DESIGN_EXAMPLES) != set(POINT_MODELS):
     raise ImportError("every registered point model needs its planned points in "
                       "app.catalog_examples.DESIGN_EXAMPLES, and only those")

@@ -565,8 +565,9 @@ def estimation(result: EstimationResult, *, which: str = "all",
         "convergence": convergence(result.convergence),
         "test_levels": test_levels(result.diagnostics),
     }
-    if result.extras:
-        doc["extras"] = json_safe(result.extras)
+    if result.geometry is not None:
+        from .documents.catalog import model_geometry_document
+        doc["geometry"] = model_geometry_document(result.geometry)
     return compact_answer(doc) if layout == "columns" else doc
 
 

@@ -27,7 +27,12 @@ from pydantic import BaseModel, ValidationError
 from schemas.basis import BasisRequest, BasisResponse
 from schemas.batch import BatchRequest, BatchResponse
 from schemas.camera import CameraRequest
-from schemas.catalog import CATALOG_POINT_MODEL_NAMES, CatalogResponse, PointsRequest
+from schemas.catalog import (
+    CATALOG_POINT_MODEL_NAMES,
+    CatalogResponse,
+    PointsRequest,
+    point_model_response,
+)
 from schemas.check import MonteCarloRequest, MonteCarloResponse
 from schemas.compare import CompareResponse, ExpressionCompareRequest, PointsCompareRequest
 from schemas.design import (
@@ -108,7 +113,7 @@ ENDPOINTS: tuple[Endpoint, ...] = (
     Endpoint("/v1/adjust/linear", "adjust_linear", LinearAdjustmentRequest, EstimationResponse),
     Endpoint("/v1/adjust/network", "adjust_network", NetworkRequest, NetworkResponse),
     Endpoint("/v1/fit/expression", "fit_expression", ExpressionFitRequest, EstimationResponse),
-    *(Endpoint(f"/v1/fit/{m}", "fit", PointsRequest, CatalogResponse)
+    *(Endpoint(f"/v1/fit/{m}", "fit", PointsRequest, point_model_response(m))
       for m in CATALOG_POINT_MODEL_NAMES),
     Endpoint("/v1/fit/basis", "fit_basis", BasisRequest, BasisResponse),
     Endpoint("/v1/fit/camera", "fit_camera", CameraRequest, CatalogResponse),
@@ -303,8 +308,10 @@ class Client:
 
     def fit(self, model: str, request: PointsRequest | Body) -> CatalogResponse:
         """``POST /v1/fit/<model>``: a catalog point model (circle2d, ellipse2d, line2d,
-        plane3d, sphere3d)."""
-        return self._call(f"/v1/fit/{_point_model(model)}", request, CatalogResponse)
+        plane3d, sphere3d, cylinder3d): its response class has the model's geometry class
+        (``schemas.geometry``)."""
+        name = _point_model(model)
+        return self._call(f"/v1/fit/{name}", request, point_model_response(name))
 
     def fit_basis(self, request: BasisRequest | Body) -> BasisResponse:
         return self._call("/v1/fit/basis", request, BasisResponse)

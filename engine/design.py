@@ -495,7 +495,7 @@ def design_camera(points_3d, points_2d=None, *, projection=None,
         source = "calibration of the image points projected by the planned P"
     fitted = calibrate_camera(X, points_2d, covariance_2d, covariance_3d, start=start,
                               options=options)
-    T, U = fitted.extras["conditioning"]["T"], fitted.extras["conditioning"]["U"]
+    T, U = fitted.geometry.conditioning["T"], fitted.geometry.conditioning["U"]
     pb = (T @ fitted.values.reshape(3, 4) @ np.linalg.inv(U)).ravel()
     pb /= np.linalg.norm(pb)
     x = np.asarray(points_2d, dtype=float)
@@ -556,5 +556,5 @@ def design_transform3d(model, source, target,
         parameters_of_interest=parameters_of_interest, options=options,
         extras={"model": model.name, "parameters_from": "fit of the planned pairs",
                 "source_observed": source_covariance is not None,
-                "observation_blocks": fitted.extras["observation_blocks"],
+                "observation_blocks": list(fitted.geometry.observation_blocks),
                 "parameter_representation": model.representation})

@@ -16,6 +16,7 @@ from .covariance import ObservationCovariance, covariance_or_sigma
 from .errors import InvalidInput
 from .gauss_helmert import fit_gauss_helmert
 from .gauss_markov import as_vector, fit_nonlinear
+from .geometry import ExpressionGeometry, ImplicitExpressionGeometry
 from .groups import Groups
 from .manifolds import Euclidean, ParameterSpace, UnitVector
 from .priors import ParameterPrior
@@ -140,11 +141,12 @@ def fit_explicit(model: str, variables: Mapping[str, Sequence[float]] | None,
     ``priors``: a Gaussian prior on some parameters (``engine.priors``)."""
     lvec = as_vector(observations, None, ("observations",), "observations")
     m = explicit_model(model, variables, parameters, lvec.size, priors)
-    return fit_nonlinear(m.value, m.jacobian, m.start, lvec, covariance=covariance, sigma=sigma,
-                         groups=groups, parameter_names=m.names,
-                         parameters_of_interest=parameters_of_interest,
-                         options=options, max_iterations=max_iterations, tolerance=tolerance,
-                         extras={"model": model}, priors=priors)
+    result = fit_nonlinear(m.value, m.jacobian, m.start, lvec, covariance=covariance,
+                           sigma=sigma, groups=groups, parameter_names=m.names,
+                           parameters_of_interest=parameters_of_interest, options=options,
+                           max_iterations=max_iterations, tolerance=tolerance, priors=priors)
+    result.geometry = ExpressionGeometry(blocks={}, parameter_representation="", formula=model)
+    return result
 
 
 @dataclass
@@ -264,13 +266,15 @@ def fit_implicit(constraint: str | Sequence[str], observed: Mapping[str, Sequenc
     covariance = covariance_or_sigma(covariance, sigma, n_obs)
     if covariance is None:
         covariance = ObservationCovariance.identity(n_obs)
-    return fit_gauss_helmert(m.constraint, m.jacobian_x, m.jacobian_y, m.start, m.points,
-                             covariance=covariance, space=m.space, parameter_names=m.names,
-                             parameters_of_interest=parameters_of_interest, options=options,
-                             max_iterations=max_iterations, tolerance=tolerance,
-                             parameter_constraint=m.parameter_constraint,
-                             extras={"constraint": m.texts, "observed": m.observed},
-                             priors=priors)
+    result = fit_gauss_helmert(m.constraint, m.jacobian_x, m.jacobian_y, m.start, m.points,
+                               covariance=covariance, space=m.space, parameter_names=m.names,
+                               parameters_of_interest=parameters_of_interest, options=options,
+                               max_iterations=max_iterations, tolerance=tolerance,
+                               parameter_constraint=m.parameter_constraint, priors=priors)
+    result.geometry = ImplicitExpressionGeometry(
+        blocks={}, parameter_representation="", constraint=tuple(m.texts),
+        observed=tuple(m.observed), ambient_parameters=result.extras["ambient_parameters"])
+    return result
 
 
 def parameter_space(names: list[str], unit_vectors: Sequence[Sequence[str]] | None

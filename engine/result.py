@@ -182,7 +182,12 @@ class EstimationResult:
     summary: Summary
     convergence: Convergence | None = None
     parameters_of_interest: list[int] | None = None
+    geometry: Any = None
+    """The model's typed geometry (an ``engine.geometry.ModelGeometry``: e.g. a circle's centre
+    and radius with their covariance), None for models without one."""
     extras: dict[str, Any] = field(default_factory=dict)
+    """Internal to the engine, never part of an answer: the ambient parameter vector of a
+    manifold estimate (``ambient_parameters``), for the strategies that re-linearise."""
     factor: Any = field(default=None, repr=False, compare=False)
     """The ``LeastSquaresFactor`` of the whitened (linearised) design at the estimate, for
     strategies that need more than the diagnostics (variance components' information)."""

@@ -69,7 +69,7 @@ def _key_figures(r: EstimationResult) -> list[str]:
     lines = [f"observations N = {n}" + (f" in G = {groups} groups" if groups else "")
              + f", unknowns U = {len(r.parameter_names)}, redundancy R = {vf.redundancy}",
              f"σ̂0 = {_num(s0, 4)} (σ̂0² = {_num(vf.estimate, 4)}), verdict: {r.summary.verdict}"]
-    model = r.extras.get("model") if isinstance(r.extras, dict) else None
+    model = getattr(r.geometry, "model", None)
     if model:
         lines.insert(0, f"model: {model}")
     if r.convergence is not None:

@@ -20,6 +20,7 @@ from .common import (
     one_of,
     schema_rules,
 )
+from .geometry import BasisGeometry
 from .priors import Priors
 from .result import Typed
 
@@ -130,6 +131,11 @@ class Prediction(Typed):
 
 class BasisResponse(CatalogResponse):
     """The catalog response plus the predictions."""
+
+    geometry: BasisGeometry = Field(description="The basis fit's representations: "
+                                                "`coefficients` and, by basis, "
+                                                "`scaled_power`, `monomial` or "
+                                                "`amplitude_phase`.")
 
     prediction: Prediction | None = Field(
         None, description="At `predict_at`: `x`, `value`, `function` (std, lower, upper; "

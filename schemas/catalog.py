@@ -4,9 +4,10 @@ the estimation skeleton."""
 
 from __future__ import annotations
 
-from typing import Annotated, Any, Literal
+from functools import cache
+from typing import Annotated, Literal
 
-from pydantic import ConfigDict, Field, model_validator
+from pydantic import ConfigDict, Field, create_model, model_validator
 
 from .common import (
     EstimationOptions,
@@ -19,8 +20,15 @@ from .common import (
     one_of,
     schema_rules,
 )
+from .geometry import (
+    GEOMETRY_BY_MODEL,
+    CatalogGeometry,
+    GeometryBlock,
+    PointCovariances,
+    Quantity,
+)
 from .priors import Priors
-from .result import ColumnValue, EstimationResponse, ParameterCovariance, Typed
+from .result import EstimationResponse, Typed
 
 CATALOG_POINT_MODEL_NAMES = ("circle2d", "ellipse2d", "line2d", "plane3d", "sphere3d",
                              "cylinder3d")
@@ -111,38 +119,21 @@ class PointsRequest(StrictModel):
 
 EstimationResponse.model_rebuild()      # its report fields name classes defined after it
 
-
-Numbers = float | list[float | None] | None
-
-
-class Quantity(Typed):
-    """A derived quantity with its theoretical (σ0 = 1) and empirical (σ̂0) standard
-    deviations; the covariance of its block's quantities is the block's `covariance`."""
-
-    value: Numbers | list[list[float | None]]
-    std: Numbers
-    std_empirical: Numbers = None
+__all__ = ["GeometryBlock", "PointCovariances", "Quantity"]    # moved to schemas.geometry
 
 
-class PointCovariances(Typed):
-    """One covariance block per point (e.g. `geometry.transfer`)."""
-
-    theoretical: list[list[list[float | None]]]
-    empirical: list[list[list[float | None]]] | None = None
-
-
-class GeometryBlock(Typed):
-    """One representation of the result (e.g. `circle`, `segment`): its quantities (each a
-    `Quantity`) with their joint `covariance` in `order`. Some blocks add model-specific
-    entries (tests, conditioning) beside the quantities."""
-
-    model_config = ConfigDict(extra="allow")
-    __pydantic_extra__: dict[str, Quantity | ColumnValue | dict[str, Any] | list[Any]]
-
-    order: list[str] | None = Field(None, description="Components of `covariance`.")
-    covariance: ParameterCovariance | PointCovariances | None = Field(
-        None, description="Of the quantities in `order` (a block per point for point lists).")
-    representation: str | None = Field(None, description="What the quantities mean.")
+@cache
+def point_model_response(name: str) -> type[CatalogResponse]:
+    """The response class of ``/v1/fit/<name>``: ``CatalogResponse`` with the model's geometry
+    class (``schemas.geometry.GEOMETRY_BY_MODEL[name]``), e.g. ``Circle2dResponse``."""
+    geometry = GEOMETRY_BY_MODEL[name]
+    return create_model(
+        f"{geometry.__name__.removesuffix('Geometry')}Response", __base__=CatalogResponse,
+        __module__=CatalogResponse.__module__, __doc__=CatalogResponse.__doc__,
+        geometry=(geometry, Field(description=(
+            f"The {name} geometry (`{geometry.__name__}`): its representations, each quantity "
+            "with `value`, `std`, `std_empirical`; `order`, `covariance`, `representation`; "
+            "and the model's own members."))))
 
 
 class RepresentationEntry(Typed):
@@ -153,10 +144,10 @@ class RepresentationEntry(Typed):
 class CatalogResponse(EstimationResponse):
     """The estimation skeleton plus the model's natural quantities with their uncertainty."""
 
-    geometry: dict[str, GeometryBlock] = Field(description="Per representation (e.g. `circle`, "
-                                                 "`segment`): each quantity with `value`, "
-                                                 "`std`, `std_empirical`; `order`, "
-                                                 "`covariance` (theoretical, empirical) and "
-                                                 "`representation`.")
+    geometry: CatalogGeometry = Field(
+        description="The model's geometry (`schemas.geometry`, by `model`): per representation "
+                    "(e.g. `circle`, `segment`) each quantity with `value`, `std`, "
+                    "`std_empirical`; `order`, `covariance` (theoretical, empirical) and "
+                    "`representation`; and the model's own members (`initial`, tests, …).")
     representation: dict[str, RepresentationEntry] = Field(
         description="What every uncertain quantity returned means, and its component order.")

@@ -30,6 +30,7 @@ from .common import (
     one_of,
     schema_rules,
 )
+from .geometry import DesignGeometry
 from .intersection2d import LineInput
 from .result import Conditioning, Extreme, TestLevels
 from .transforms import PlanePair
@@ -345,5 +346,6 @@ class DesignResponse(BaseModel):
     diagnostics: list[DesignGroup]
     summary: DesignSummary
     test_levels: TestLevels
-    extras: dict | None = Field(None, description="Model-specific additions (e.g. "
-                                                  "`parameters_from`).")
+    geometry: DesignGeometry | None = Field(
+        None, description="The planned model: `model`, `parameters_from`, "
+                          "`parameter_representation` and the model's additions.")

@@ -466,7 +466,9 @@ class EstimationResponse(BaseModel):
     summary: Summary
     convergence: Convergence | None
     test_levels: TestLevels
-    extras: dict[str, Any] | None = Field(None, description="Model-specific additions.")
+    geometry: EstimationGeometry | None = Field(
+        None, description="The model's geometry (`schemas.geometry`, by `model`): of a "
+                          "formula fit its formula; null for a linear adjustment.")
     outliers: OutlierReport | None = Field(None, description="Only with `options.outliers`: "
                                                              "the data snooping report.")
     priors: PriorReport | None = Field(None, description="Only with `priors`: the prior "
@@ -682,3 +684,7 @@ class PriorReport(BaseModel):
     test: PriorTest | None = Field(description="Null when there is no data-only estimate.")
     verdict: str = Field(description="consistent, contradicts or untestable.")
     message: str
+
+from .geometry import EstimationGeometry  # noqa: E402  (it builds on the classes above)
+
+__all__ = ["EstimationGeometry"]

@@ -34,8 +34,8 @@ def problem(body, status=422):
 
 def test_general_example_recovers_the_scene_within_its_covariance():
     doc = ok(post(GENERAL_EXAMPLE))
-    ex = doc["extras"]
-    assert ex["accepted_model"] == "general" and ex["baseline"]["determinable"]
+    ex = doc["geometry"]
+    assert ex["accepted_model"] == "general" and ex["baseline_status"]["determinable"]
     assert not ex["zero_baseline_test"]["accepted"]
     assert ex["zero_baseline_test"]["dof"] == 6 * 4 - 3
     assert doc["variance_factor"]["redundancy"] == 3 * 4 - 5
@@ -60,8 +60,8 @@ def test_general_example_recovers_the_scene_within_its_covariance():
 
 def test_rotation_example_is_answered_by_the_rotation_only_model():
     doc = ok(post(ROTATION_EXAMPLE))
-    ex = doc["extras"]
-    assert ex["accepted_model"] == "rotation_only" and not ex["baseline"]["determinable"]
+    ex = doc["geometry"]
+    assert ex["accepted_model"] == "rotation_only" and not ex["baseline_status"]["determinable"]
     assert ex["zero_baseline_test"]["accepted"]
     assert doc["parameters"]["names"] == ["rx", "ry", "rz"]
     assert doc["variance_factor"]["redundancy"] == 6 * 3 - 3
@@ -71,7 +71,7 @@ def test_rotation_example_is_answered_by_the_rotation_only_model():
     assert e @ np.linalg.solve(C, e) < stats.chi2.isf(0.001, 3)
     assert "essential_matrix" not in doc["geometry"]
     general = ok(post({**ROTATION_EXAMPLE, "model": "general"}))
-    assert general["extras"]["accepted_model"] == "general"
+    assert general["geometry"]["accepted_model"] == "general"
 
 
 def test_pixel_coordinates_with_calibration_matrices_give_the_same_pose():
@@ -107,7 +107,7 @@ def test_start_and_per_correspondence_covariances():
                                      "baseline": [2.0, 0.0, 0.0]}}))
     np.testing.assert_allclose(doc["parameters"]["values"], ref["parameters"]["values"],
                                atol=1e-9)
-    assert doc["extras"]["start"]["method"] == "given"
+    assert doc["geometry"]["start"]["method"] == "given"
 
 
 @pytest.mark.parametrize(("change", "code", "path"), [

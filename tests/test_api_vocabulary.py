@@ -58,11 +58,6 @@ OPEN_RESPONSE_FIELDS = {
                                    "response class (the item's `path`)",
     ("CandidateError", "extra"): "the extension members of the candidate's engine error, as "
                                  "in a problem document (RFC 9457: open by design)",
-    **{(schema, "extras"): "model-specific additions; issue 16 item 4 replaces them by typed "
-                           "geometry blocks (until then open, and listed here so that no other "
-                           "field joins them)"
-       for schema in ("BasisResponse", "CatalogResponse", "DesignResponse",
-                      "EstimationResponse")},
 }
 """Response fields that hold another endpoint's document (typed there)."""
 

@@ -40,8 +40,8 @@ def test_degree_6_on_badly_scaled_x_where_raw_normal_equations_fail():
     # independent: the Chebyshev coefficients of the same polynomial in t = (x − 1005)/5
     c_true = chebyshev.poly2cheb(truth.coef * 5.0 ** np.arange(7))
     np.testing.assert_allclose(r.values, c_true, atol=1e-12)
-    assert r.extras["prediction"]["value"][0] == pytest.approx(truth(1003.3 - 1005), abs=1e-12)
-    coef = r.extras["geometry"]["coefficients"]
+    assert r.geometry.prediction.value[0] == pytest.approx(truth(1003.3 - 1005), abs=1e-12)
+    coef = r.geometry["coefficients"]
     # Horn 2.4 with raw powers: normal equations VᵀV p = Vᵀy
     V = np.vander(x, 7, increasing=True)
     with np.errstate(all="ignore"):
@@ -59,16 +59,16 @@ def test_degree_6_on_badly_scaled_x_where_raw_normal_equations_fail():
     # exact expansion of truth(x − 1005) in rational arithmetic
     exact = np.array([float(sum(Fraction(truth.coef[k]) * math.comb(k, j) * (-1005) ** (k - j)
                                 for k in range(j, 7))) for j in range(7)])
-    mono = r.extras["geometry"]["monomial"]
+    mono = r.geometry["monomial"]
     assert "monomial" not in coef
-    err = np.abs(np.array(mono["coefficients"]["value"]) - exact)
+    err = np.abs(np.array(mono["coefficients"].value) - exact)
     assert np.all(err <= np.array(mono["error_bound"])) and mono["correct_digits"] >= 8
     assert np.all(err <= 1e-13 * np.abs(exact))
     # … but evaluating them in double precision cancels ~15.5 digits: Σ|m_j| x^j / max|y|
     lost = np.log10(np.max(np.abs(V) @ np.abs(exact)) / np.max(np.abs(y)))
     assert mono["evaluation_digits_lost"] == pytest.approx(lost, abs=0.01) and lost > 15
     # the scaled-power form is exact and well conditioned: p_j = truth_j · 5^j
-    sp = r.extras["geometry"]["scaled_power"]["coefficients"]["value"]
+    sp = r.geometry["scaled_power"]["coefficients"].value
     np.testing.assert_allclose(sp, truth.coef * 5.0 ** np.arange(7), atol=1e-11)
 
 
@@ -80,17 +80,17 @@ def test_agrees_with_numpy_polyfit_and_the_dense_formulas():
     xp = np.array([-2.5, 0.1, 3.5])
     r = fit_basis(x, y, PolynomialBasis(3), covariance=sig(30, sigmas=s), predict_at=xp,
                   new_observation_sigma=0.02)
-    mono = r.extras["geometry"]["monomial"]
+    mono = r.geometry["monomial"]
     ref = npoly.polyfit(x, y, 3, w=1 / s)               # minimises Σ (w_i (y_i − p(x_i)))²
-    np.testing.assert_allclose(mono["coefficients"]["value"], ref, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(mono["coefficients"].value, ref, rtol=1e-9, atol=1e-12)
     V = np.vander(x, 4, increasing=True)
     Cm = np.linalg.inv(V.T @ (V / s[:, None] ** 2))
-    np.testing.assert_allclose(mono["covariance"]["theoretical"], Cm, rtol=1e-8)
+    np.testing.assert_allclose(mono.covariance, Cm, rtol=1e-8)
     cheb = chebyshev.chebfit((2 * x - (x.min() + x.max())) / (x.max() - x.min()), y, 3, w=1 / s)
     np.testing.assert_allclose(r.values, cheb, rtol=1e-9, atol=1e-12)
     # predictions: value and standard deviations from the dense monomial formulas
     Vp = np.vander(xp, 4, increasing=True)
-    pred = r.extras["prediction"]
+    pred = r.geometry.prediction
     np.testing.assert_allclose(pred["value"], Vp @ ref, rtol=1e-9)
     sd = np.sqrt(np.einsum("ij,jk,ik->i", Vp, Cm, Vp))
     np.testing.assert_allclose(pred["function"]["std"], sd, rtol=1e-7)
@@ -104,9 +104,9 @@ def test_agrees_with_numpy_polyfit_and_the_dense_formulas():
                                                                          matrix=S))
     Wi = np.linalg.inv(S)
     Cg = np.linalg.inv(V.T @ Wi @ V)
-    np.testing.assert_allclose(rg.extras["geometry"]["monomial"]["coefficients"]["value"],
+    np.testing.assert_allclose(rg.geometry["monomial"]["coefficients"].value,
                                Cg @ V.T @ Wi @ y, rtol=1e-8, atol=1e-12)
-    np.testing.assert_allclose(rg.extras["geometry"]["monomial"]["covariance"]["theoretical"],
+    np.testing.assert_allclose(rg.geometry["monomial"].covariance,
                                Cg, rtol=1e-7)
     # badly scaled x: numpy's Polynomial.fit (domain scaling) gives the same fitted values
     xb = 1000 + 10 * (x + 2) / 5
@@ -130,7 +130,7 @@ def test_monte_carlo_coverage_of_the_confidence_and_prediction_bands():
     for k in range(K):
         r = fit_basis(x, f + rng.normal(0, s), basis, covariance=cov, predict_at=xp,
                       new_observation_sigma=sigma_new)
-        p = r.extras["prediction"]
+        p = r.geometry.prediction
         j = k % xp.size                          # one abscissa per sample: independent trials
         fj = truth(xp[j])
         ynew = fj + rng.normal(0, sigma_new)
@@ -196,9 +196,9 @@ def test_non_harmonic_frequencies():
                                                                           strict=True))
     r = fit_basis(x, y, FourierBasis(f), covariance=sig(50, 0.01))
     np.testing.assert_allclose(r.fitted, y, atol=1e-11)
-    ap = r.extras["geometry"]["amplitude_phase"]
-    np.testing.assert_allclose(ap["amplitude"]["value"], amp, atol=1e-10)
-    np.testing.assert_allclose(ap["phase"]["value"], ph, atol=1e-10)
+    ap = r.geometry["amplitude_phase"]
+    np.testing.assert_allclose(ap["amplitude"].value, amp, atol=1e-10)
+    np.testing.assert_allclose(ap["phase"].value, ph, atol=1e-10)
     # the amplitude/phase Jacobian by finite differences
     c = r.values
     h = 1e-7
@@ -209,7 +209,7 @@ def test_non_harmonic_frequencies():
 
     J = np.stack([(aph(c + h * e) - aph(c - h * e)) / (2 * h) for e in np.eye(5)], 1)
     C = r.covariance_theoretical
-    np.testing.assert_allclose(ap["covariance"]["theoretical"], J @ C @ J.T, rtol=1e-6,
+    np.testing.assert_allclose(ap.covariance, J @ C @ J.T, rtol=1e-6,
                                atol=1e-14)
     # an independent least-squares solution of the noisy problem
     yn = y + rng.normal(0, 0.01, 50)
@@ -306,7 +306,7 @@ def test_api_basis():
     np.testing.assert_allclose(doc["prediction"]["value"], fit(POLYNOMIAL_EXAMPLE[
         "predict_at"]), atol=1e-9)
     assert doc["parameters"]["names"] == [f"c{k}" for k in range(7)]
-    assert set(doc["geometry"]) == {"coefficients", "scaled_power", "monomial"}
+    assert set(doc["geometry"]) == {"model", "basis", "coefficients", "scaled_power", "monomial"}
     mono = doc["geometry"]["monomial"]
     np.testing.assert_allclose(mono["coefficients"]["value"], fit.convert().coef, rtol=1e-6)
     assert mono["correct_digits"] >= 8 and mono["evaluation_digits_lost"] > 14
@@ -315,7 +315,7 @@ def test_api_basis():
     assert doc["prediction"]["new_observation"]["sigma"] == 0.01
     assert len(doc["diagnostics"]) == 11
     assert "prediction" in doc["representation"]
-    assert "prediction" not in doc.get("extras", {})
+    assert "prediction" not in doc["geometry"]
     for ex in (FOURIER_EXAMPLE, EXPONENTIAL_EXAMPLE):
         res = client.post("/v1/fit/basis", json=ex)
         assert res.status_code == 200
@@ -373,17 +373,17 @@ def test_filip_monomial_coefficients_against_nist_certified_values():
     # the transcribed data reproduce the certified values (to the 15 digits printed)
     np.testing.assert_allclose(exact, cert, rtol=1e-14)
     r = fit_basis(x, y, PolynomialBasis(10))
-    coef = r.extras["geometry"]["coefficients"]
+    coef = r.geometry["coefficients"]
     assert coef["raw_power_condition_number"] == pytest.approx(5.2e9, rel=0.01)
-    mono = r.extras["geometry"]["monomial"]
-    value = np.array(mono["coefficients"]["value"])
+    mono = r.geometry["monomial"]
+    value = np.array(mono["coefficients"].value)
     bound = np.array(mono["error_bound"])
     assert np.all(np.abs(value - exact) <= bound)
     lre = -np.log10(np.abs(value - cert) / np.abs(cert))
     assert lre.min() >= 12.5 and mono["correct_digits"] >= 12
     assert lre.min() >= mono["correct_digits"] - 0.3        # the bound is not far off
     assert "5.21e+09" in mono["note"] and "correct significant digits" in mono["note"]
-    np.testing.assert_allclose(mono["coefficients"]["std_empirical"],
+    np.testing.assert_allclose(mono["coefficients"].std_empirical,
                                FILIP["certified_std_errors"], rtol=1e-10)
     assert r.variance_factor.omega == pytest.approx(FILIP["residual_sum_of_squares"],
                                                     rel=1e-12)
@@ -396,8 +396,8 @@ def test_monomials_withheld_when_the_bound_says_the_digits_are_gone():
     digits survive (the withheld message says so with the bound)."""
     x = np.linspace(-1.0, 1.0, 200)
     r = fit_basis(x, np.exp(x), PolynomialBasis(12))
-    assert "monomial" not in r.extras["geometry"]
-    msg = r.extras["geometry"]["coefficients"]["monomial"]
+    assert "monomial" not in r.geometry
+    msg = r.geometry["coefficients"]["monomial"]
     assert "not reported" in msg and "can err by up to" in msg and "m12" in msg
     # the digits are really gone: the high Chebyshev coefficient's rounding alone
     c = r.values
@@ -405,4 +405,4 @@ def test_monomials_withheld_when_the_bound_says_the_digits_are_gone():
     assert floor > 1e-8
     # at degree 6 the same data keep ≥ 8 digits in every monomial coefficient
     r6 = fit_basis(x, np.exp(x), PolynomialBasis(6))
-    assert r6.extras["geometry"]["monomial"]["correct_digits"] >= 8
+    assert r6.geometry["monomial"]["correct_digits"] >= 8

@@ -81,7 +81,7 @@ def test_exact_data_recover_horns_camera_and_its_decomposition():
     p = r.values.reshape(3, 4)
     np.testing.assert_allclose(p / p[2, 3], P / P[2, 3], rtol=1e-9, atol=1e-12)
     assert np.all(np.c_[X, np.ones(20)] @ p[2] > 0)            # sign: points in front
-    cam = r.extras["geometry"]["camera"]
+    cam = r.geometry["camera"]
     # det A = −1 (notes 6.5): with R ∈ SO(3) and the points in front the v axis is mirrored
     assert cam["mirrored"]
     F = np.diag([1.0, -1.0, 1.0])
@@ -89,12 +89,12 @@ def test_exact_data_recover_horns_camera_and_its_decomposition():
     np.testing.assert_allclose(cam["R"], F @ A, atol=1e-12)
     C = np.array([X0_ARM + np.cos(np.pi / 6) * ELL, 0.0, 0.5 * ELL])      # −Aᵀ t
     np.testing.assert_allclose(C, -A.T @ t, atol=1e-12)
-    np.testing.assert_allclose(cam["center"]["value"], C, atol=1e-9)
-    np.testing.assert_allclose(r.extras["initial"] / np.linalg.norm(r.extras["initial"]),
+    np.testing.assert_allclose(cam["center"].value, C, atol=1e-9)
+    np.testing.assert_allclose(r.geometry.start / np.linalg.norm(r.geometry.start),
                                r.values, atol=1e-10)
     # the same camera with the v axis reversed (v' = 1024 − v) is right-handed
     Pr = np.array([[1.0, 0, 0], [0, -1, 1024], [0, 0, 1]]) @ P
-    cam = calibrate_camera(X, project(Pr, X)).extras["geometry"]["camera"]
+    cam = calibrate_camera(X, project(Pr, X)).geometry["camera"]
     assert not cam["mirrored"]
     np.testing.assert_allclose(cam["K"], K, atol=1e-8)
     np.testing.assert_allclose(cam["R"], F @ A, atol=1e-12)
@@ -124,9 +124,9 @@ def test_object_origin_in_the_principal_plane_defeats_a34_equal_1():
     ours = np.sqrt(np.mean((project(r.values.reshape(3, 4), X) - x) ** 2))
     horn = np.sqrt(np.mean((project(plain_dlt(X, x), X) - x) ** 2))
     assert ours < 0.6 and horn > 2 * ours
-    cam = r.extras["geometry"]["camera"]
-    dC = cam["center"]["value"] - (dec["C"] - origin)
-    assert dC @ np.linalg.solve(cam["covariance"]["theoretical"][8:, 8:], dC) < 16.3
+    cam = r.geometry["camera"]
+    dC = cam["center"].value - (dec["C"] - origin)
+    assert dC @ np.linalg.solve(cam.covariance[8:, 8:], dC) < 16.3
     exact = calibrate_camera(X, project(Pshift, X))
     assert same_up_to_scale(exact.values, Pshift) < 1e-12
 
@@ -181,10 +181,10 @@ def test_decomposition_agrees_with_scipy_rq_and_its_jacobian_with_central_differ
 
 
 def camera_vector(result, R_true):
-    cam = result.extras["geometry"]["camera"]
+    cam = result.geometry["camera"]
     K = cam["K"]
     dr = Rotation.from_matrix(cam["R"] @ R_true.T).as_rotvec()
-    return np.r_[K[0, 0], K[0, 1], K[0, 2], K[1, 2], K[1, 1], dr, cam["center"]["value"]]
+    return np.r_[K[0, 0], K[0, 1], K[0, 2], K[1, 2], K[1, 1], dr, cam["center"].value]
 
 
 def correlated_blocks(rng, n, lo, hi):
@@ -207,21 +207,21 @@ def test_monte_carlo_calibration_of_the_centre_and_of_reprojected_points():
     cov = cov2(n, blocks=blocks)
     predict = [CENTER_OF_VIEW, CENTER_OF_VIEW + np.array([6.0, 6.0, 4.0])]
     ref = calibrate_camera(X, x, cov, predict=predict)
-    geo = ref.extras["geometry"]
-    S_C = geo["camera"]["covariance"]["theoretical"][8:, 8:]
-    C0 = geo["camera"]["center"]["value"]
-    S_pred = geo["predicted"]["covariance"]["theoretical"]
-    pred0 = np.r_[geo["predicted"]["point_0"]["value"], geo["predicted"]["point_1"]["value"]]
+    geo = ref.geometry
+    S_C = geo["camera"].covariance[8:, 8:]
+    C0 = geo["camera"]["center"].value
+    S_pred = geo["predicted"].covariance
+    pred0 = np.r_[geo["predicted"]["point_0"].value, geo["predicted"]["point_1"].value]
     L = np.linalg.cholesky(blocks)
     K = 200
     Cs, preds, vf, err_ours, err_plain = [], [], [], [], []
     for _ in range(K):
         xn = x + np.einsum("nij,nj->ni", L, rng.normal(size=(n, 2)))
         r = calibrate_camera(X, xn, cov, predict=predict)
-        g = r.extras["geometry"]
-        Cs.append(g["camera"]["center"]["value"])
-        preds.append(np.r_[g["predicted"]["point_0"]["value"],
-                           g["predicted"]["point_1"]["value"]])
+        g = r.geometry
+        Cs.append(g["camera"]["center"].value)
+        preds.append(np.r_[g["predicted"]["point_0"].value,
+                           g["predicted"]["point_1"].value])
         vf.append(r.variance_factor.estimate)
         dc = Cs[-1] - C0
         err_ours.append(dc @ np.linalg.solve(S_C, dc))
@@ -250,8 +250,8 @@ def test_monte_carlo_calibration_of_the_joint_covariance_of_k_r_and_c():
     blocks = correlated_blocks(rng, n, 0.03, 0.08)
     cov = cov2(n, blocks=blocks)
     ref = calibrate_camera(X, x, cov)
-    R_true = ref.extras["geometry"]["camera"]["R"]
-    S_cam = ref.extras["geometry"]["camera"]["covariance"]["theoretical"]
+    R_true = ref.geometry["camera"]["R"]
+    S_cam = ref.geometry["camera"].covariance
     truth = camera_vector(ref, R_true)
     L = np.linalg.cholesky(blocks)
     cams = np.array([camera_vector(calibrate_camera(
@@ -271,10 +271,10 @@ def test_monte_carlo_with_observed_3d_points():
     cov3 = build_covariance(3 * n, Groups.uniform(n, 3), blocks=[S3] * n)
     cov = cov2(n, sigma=0.5)
     ref = calibrate_camera(X, x, cov, cov3)
-    S_C = ref.extras["geometry"]["camera"]["covariance"]["theoretical"][8:, 8:]
-    C0 = ref.extras["geometry"]["camera"]["center"]["value"]
+    S_C = ref.geometry["camera"].covariance[8:, 8:]
+    C0 = ref.geometry["camera"]["center"].value
     # the 3D uncertainty enlarges the covariance of C compared with fixed points
-    S_fixed = calibrate_camera(X, x, cov).extras["geometry"]["camera"]["covariance"][
+    S_fixed = calibrate_camera(X, x, cov).geometry["camera"]["covariance"][
         "theoretical"][8:, 8:]
     assert np.all(np.linalg.eigvalsh(S_C - S_fixed) > -1e-12)
     assert np.trace(S_C) > 1.05 * np.trace(S_fixed)
@@ -283,7 +283,7 @@ def test_monte_carlo_with_observed_3d_points():
     for _ in range(K):
         Xn = X + rng.normal(size=(n, 3)) * np.sqrt(np.diag(S3))
         r = calibrate_camera(Xn, x + rng.normal(0, 0.5, (n, 2)), cov, cov3)
-        Cs.append(r.extras["geometry"]["camera"]["center"]["value"])
+        Cs.append(r.geometry["camera"]["center"].value)
         vf.append(r.variance_factor.estimate)
     Cs = np.array(Cs)
     for check in (mean_variance_factor_test(np.array(vf), 2 * n - 11),
@@ -342,7 +342,7 @@ def test_agrees_with_an_independent_least_squares_fit(observed_3d):
 
     G = np.array([(centre(sol.x[:11] + h) - centre(sol.x[:11] - h)) / 2e-7
                   for h in 1e-7 * np.eye(11)]).T
-    S_C = r.extras["geometry"]["camera"]["covariance"]["theoretical"][8:, 8:]
+    S_C = r.geometry["camera"].covariance[8:, 8:]
     np.testing.assert_allclose(S_C, G @ Sz @ G.T, rtol=1e-4)
 
 
@@ -359,10 +359,10 @@ def test_a_similarity_of_the_object_frame_acts_on_centre_and_rotation(rotvec, sc
     t = np.array(shift)
     a = calibrate_camera(X, x, cov2(10, sigma=0.5))
     b = calibrate_camera(scale * X @ Q.T + t, x, cov2(10, sigma=0.5))
-    ca, cb = a.extras["geometry"]["camera"], b.extras["geometry"]["camera"]
+    ca, cb = a.geometry["camera"], b.geometry["camera"]
     np.testing.assert_allclose(cb["K"], ca["K"], rtol=1e-6, atol=1e-6)
     np.testing.assert_allclose(cb["R"], ca["R"] @ Q.T, atol=1e-7)
-    np.testing.assert_allclose(cb["center"]["value"], scale * Q @ ca["center"]["value"] + t,
+    np.testing.assert_allclose(cb["center"].value, scale * Q @ ca["center"].value + t,
                                atol=1e-6 * (1 + scale * 100 + np.abs(t).max()))
     assert b.variance_factor.estimate == pytest.approx(a.variance_factor.estimate, rel=1e-6)
     np.testing.assert_allclose(b.diagnostics.test_statistic, a.diagnostics.test_statistic,

@@ -42,11 +42,11 @@ def test_exact_data_and_the_reference_precision_of_a_short_arc():
     std = np.sqrt(np.diag(S))
     np.testing.assert_allclose(r.std, [0.133906, 0.073887, 0.149937], atol=1e-6)
     assert S[0, 2] / std[0] / std[2] == pytest.approx(-0.99890, abs=1e-5)
-    seg = r.extras["geometry"]["segment"]
-    C = seg["covariance"]["theoretical"]
+    seg = r.geometry["segment"]
+    C = seg.covariance
     corr = C / np.sqrt(np.outer(np.diag(C), np.diag(C)))
     assert np.max(np.abs(corr - np.eye(3))) < 0.75          # well conditioned, unlike (c, r)
-    assert seg["curvature"]["value"] == pytest.approx(0.2)
+    assert seg["curvature"].value == pytest.approx(0.2)
 
 
 def test_monte_carlo_calibration_of_circle_and_segment():
@@ -55,9 +55,9 @@ def test_monte_carlo_calibration_of_circle_and_segment():
     P0 = arc_points()
     ref = fit(P0)
     C_circle = ref.covariance_theoretical
-    seg0 = ref.extras["geometry"]["segment"]
+    seg0 = ref.geometry["segment"]
     t0, n0 = seg0["tangent_point"], seg0["normal"]
-    C_seg = seg0["covariance"]["theoretical"]
+    C_seg = seg0.covariance
     K = 300
     est, segs, vf = [], [], []
     for _ in range(K):

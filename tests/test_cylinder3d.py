@@ -145,7 +145,7 @@ def test_isotropic_fit_agrees_with_an_independent_orthogonal_distance_fit():
     C = F @ (sigma ** 2 * np.linalg.inv(sol.jac.T @ sol.jac)) @ F.T
     np.testing.assert_allclose(r.covariance_theoretical, C, rtol=2e-4, atol=1e-12)
     dist = np.linalg.norm(np.cross(P - x[:3], x[3:6]), axis=1) - x[6]
-    cyl = r.extras["cylindricity"]
+    cyl = r.geometry.cylindricity
     assert cyl["rms_distance"] == pytest.approx(np.sqrt(np.mean(dist ** 2)), rel=1e-7)
     assert cyl["redundancy"] == 15
 
@@ -165,7 +165,7 @@ def test_geometry_blocks_by_finite_differences():
     S = random_blocks(20, seed=4)
     P = noisy(surface_points(seed=4), S, np.random.default_rng(4))
     r = fit_cylinder3d(P, cov_blocks(S))
-    g = r.extras["geometry"]
+    g = r.geometry
     x, C = r.values, r.covariance_theoretical
     ref = g["axis"]["reference"]
     np.testing.assert_allclose(ref, r.fitted.reshape(-1, 3).mean(axis=0), atol=1e-12)
@@ -173,10 +173,10 @@ def test_geometry_blocks_by_finite_differences():
                     ("plucker", plucker_quantities)):
         fd = np.stack([(f(x + H * e) - f(x - H * e)) / (2 * H) for e in np.eye(7)], axis=1)
         # along the manifold only: C's range lies in the tangent space
-        np.testing.assert_allclose(g[name]["covariance"]["theoretical"], fd @ C @ fd.T,
+        np.testing.assert_allclose(g[name].covariance, fd @ C @ fd.T,
                                    rtol=1e-5, atol=1e-13)
-    np.testing.assert_allclose(g["plucker"]["moment"]["value"], np.cross(x[:3], x[3:6]), atol=1e-14)
-    np.testing.assert_allclose(skew(x[3:6]) @ x[:3], -g["plucker"]["moment"]["value"], atol=1e-14)
+    np.testing.assert_allclose(g["plucker"]["moment"].value, np.cross(x[:3], x[3:6]), atol=1e-14)
+    np.testing.assert_allclose(skew(x[3:6]) @ x[:3], -g["plucker"]["moment"].value, atol=1e-14)
 
 
 @pytest.mark.slow      # ~9 s on a loaded 2-core machine
@@ -227,8 +227,8 @@ def test_api_fit_design_and_check_of_cylinder3d():
     assert resp.status_code == 200, resp.text
     doc = resp.json()
     assert doc["parameters"]["names"] == list(Cylinder3D.parameter_names)
-    assert set(doc["geometry"]) == {"cylinder", "axis", "plucker"}
-    assert doc["extras"]["cylindricity"]["redundancy"] == len(example["points"]) - 5
+    assert set(doc["geometry"]) == {"model", "cylinder", "axis", "plucker", "start", "cylindricity"}
+    assert doc["geometry"]["cylindricity"]["redundancy"] == len(example["points"]) - 5
     design = client.post("/v1/design/cylinder3d",
                          json=POINT_MODELS["cylinder3d"].design_example.value)
     assert design.status_code == 200, design.text

@@ -206,7 +206,7 @@ def test_circle2d_design_equals_estimation_on_exact_points():
     des = client.post("/v1/design/circle2d", json=req)
     assert des.status_code == 200, des.text
     des = des.json()
-    assert des["extras"]["parameters_from"] == "fit of the planned points"
+    assert des["geometry"]["parameters_from"] == "fit of the planned points"
     np.testing.assert_allclose(des["parameters"]["values"], [2.0, -1.0, 5.0], atol=1e-9)
     np.testing.assert_allclose(des["parameters"]["std"], fit["parameters"]["std"], rtol=1e-7)
     np.testing.assert_allclose(des["covariance"]["theoretical"],
@@ -218,7 +218,7 @@ def test_circle2d_design_equals_estimation_on_exact_points():
     # constraint |p − c| − r has B = unit radial, X = [−e, −1])
     given = client.post("/v1/design/circle2d", json={
         **req, "parameters": {"cx": 2.0, "cy": -1.0, "r": 5.0}}).json()
-    assert given["extras"]["parameters_from"] == "given"
+    assert given["geometry"]["parameters_from"] == "given"
     np.testing.assert_allclose([g["mdb"] for g in given["diagnostics"]],
                                [g["mdb"] for g in des["diagnostics"]], rtol=1e-7)
     e = (P - [2.0, -1.0]) / 5.0
@@ -492,8 +492,8 @@ def test_camera_design_equals_dense_oracle_and_calibration_of_exact_points():
                                atol=1e-6 * np.abs(r.covariance_theoretical).max())
     # the camera's planned precision equals the calibration's (K, R, C by propagation)
     for part in ("focal_u", "focal_v", "skew"):
-        assert d.extras["geometry"]["camera"][part]["std"] == pytest.approx(
-            r.extras["geometry"]["camera"][part]["std"], rel=1e-6)
+        assert d.extras["geometry"]["camera"][part].std == pytest.approx(
+            r.geometry["camera"][part].std, rel=1e-6)
 
 
 def test_camera_design_api_image_points_observed_3d_and_coplanar_plan():
@@ -507,7 +507,7 @@ def test_camera_design_api_image_points_observed_3d_and_coplanar_plan():
     des = client.post("/v1/design/camera", json=body)
     assert des.status_code == 200, des.text
     des = des.json()
-    assert des["extras"]["parameters_from"] == "calibration of the planned image points"
+    assert des["geometry"]["parameters_from"] == "calibration of the planned image points"
     fit = client.post("/v1/fit/camera", json=body).json()
     assert des["redundancy"] == fit["variance_factor"]["redundancy"] == 9
     np.testing.assert_allclose(des["parameters"]["std"], fit["parameters"]["std"], rtol=1e-6)

@@ -266,15 +266,15 @@ def test_direct_solutions_on_exact_data():
 def test_exact_recovery_and_the_reference_precision(c, a, b, th):
     P = ellipse_points(c, a, b, th, t=np.linspace(0, 2 * np.pi, 16, endpoint=False) + 0.3)
     r = fit_ellipse(P, iso(16, 0.01))
-    ell = r.extras["geometry"]["ellipse"]
-    np.testing.assert_allclose(ell["center"]["value"], c, rtol=1e-10, atol=1e-9 * a)
-    np.testing.assert_allclose(ell["semi_axes"]["value"], [a, b], rtol=1e-10)
+    ell = r.geometry["ellipse"]
+    np.testing.assert_allclose(ell["center"].value, c, rtol=1e-10, atol=1e-9 * a)
+    np.testing.assert_allclose(ell["semi_axes"].value, [a, b], rtol=1e-10)
     th_n = (th + np.pi / 2) % np.pi - np.pi / 2
-    assert ell["angle"]["value"] == pytest.approx(th_n, abs=1e-9)
+    assert ell["angle"].value == pytest.approx(th_n, abs=1e-9)
     # independent: Σ = σ² (JᵀJ)⁻¹ with J = ∂(orthogonal distance)/∂(cx, cy, a, b, θ)
     J = orthogonal_residuals([*c, a, b, th_n], P, jac=True)
     S = 1e-4 * np.linalg.inv(J.T @ J)
-    np.testing.assert_allclose(ell["covariance"]["theoretical"], S, rtol=1e-6,
+    np.testing.assert_allclose(ell.covariance, S, rtol=1e-6,
                                atol=1e-9 * np.abs(S).max())
     assert ell["angle_determined"] is (a - b > 0.1)
 
@@ -293,8 +293,8 @@ def test_agrees_with_an_independent_orthogonal_distance_fit():
         if q[3] > q[2]:
             q[2], q[3], q[4] = q[3], q[2], q[4] + np.pi / 2
         q[4] = (q[4] + np.pi / 2) % np.pi - np.pi / 2
-        ell = r.extras["geometry"]["ellipse"]
-        got = np.r_[ell["center"]["value"], ell["semi_axes"]["value"], ell["angle"]["value"]]
+        ell = r.geometry["ellipse"]
+        got = np.r_[ell["center"].value, ell["semi_axes"].value, ell["angle"].value]
         np.testing.assert_allclose(got, q, atol=1e-8)
         assert r.variance_factor.omega == pytest.approx(2 * ind.cost / 0.03 ** 2, rel=1e-8)
         # the fitted points are the foot points
@@ -316,19 +316,19 @@ def test_monte_carlo_calibration_with_correlated_point_covariances():
     cov = build_covariance(2 * n, Groups.uniform(n, 2), blocks=list(blocks))
     Lb = np.linalg.cholesky(blocks)
     ref = fit_ellipse(P0, cov)
-    C_ell = ref.extras["geometry"]["ellipse"]["covariance"]["theoretical"]
-    C_min = ref.extras["geometry"]["conic_minimal"]["covariance"]["theoretical"]
-    m_true = ref.extras["geometry"]["conic_minimal"]["coefficients"]["value"]
+    C_ell = ref.geometry["ellipse"].covariance
+    C_min = ref.geometry["conic_minimal"].covariance
+    m_true = ref.geometry["conic_minimal"]["coefficients"].value
     K = 300
     est, mins, vf = [], [], []
     for _ in range(K):
         P = P0 + np.einsum("nij,nj->ni", Lb, rng.normal(size=(n, 2)))
         r = fit_ellipse(P, cov)
-        g = r.extras["geometry"]
+        g = r.geometry
         ell = g["ellipse"]
-        est.append(np.r_[ell["center"]["value"], ell["semi_axes"]["value"],
-                         ell["angle"]["value"]])
-        mins.append(g["conic_minimal"]["coefficients"]["value"])
+        est.append(np.r_[ell["center"].value, ell["semi_axes"].value,
+                         ell["angle"].value])
+        mins.append(g["conic_minimal"]["coefficients"].value)
         vf.append(r.variance_factor.estimate)
     est, mins = np.array(est), np.array(mins)
     R = 2 * n - n - 5
@@ -356,7 +356,7 @@ def test_nearly_circular_no_crash_no_nan_and_calibrated_invariants():
         est, X, determined = [], [], []
         for k in range(K):
             r = fit_ellipse(P0 + rng.normal(0, sigma, P0.shape), iso(n, sigma))
-            ell = r.extras["geometry"]["ellipse"]
+            ell = r.geometry["ellipse"]
             est.append(r.values[:3])
             X.append(ell["circularity_test"]["statistic"])
             determined.append(ell["angle_determined"])
@@ -364,7 +364,7 @@ def test_nearly_circular_no_crash_no_nan_and_calibrated_invariants():
                 doc = response(r)
                 text = json.dumps(doc["geometry"])
                 assert "NaN" not in text and "Infinity" not in text
-                assert ell["angle"]["std"] <= E.ANGLE_STD_CAP + 1e-12
+                assert ell["angle"].std <= E.ANGLE_STD_CAP + 1e-12
                 assert any("circle" in m for m in doc["summary"]["messages"])
         est = np.array(est)
         z = np.linalg.solve(np.linalg.cholesky(C), (est - truth).T)
@@ -376,12 +376,12 @@ def test_nearly_circular_no_crash_no_nan_and_calibrated_invariants():
         assert lo < np.sum(X) < hi
         assert np.mean(determined) < 0.05
     # the exact circle: the angle is capped, not NaN, and the flag says so
-    ell = ref.extras["geometry"]["ellipse"]
+    ell = ref.geometry["ellipse"]
     r = fit_ellipse(ellipse_points((2.0, 1.0), 3.0, 3.0, 0.0, n=n), iso(n, sigma))
-    ell = r.extras["geometry"]["ellipse"]
+    ell = r.geometry["ellipse"]
     assert ell["angle_determined"] is False
-    assert ell["angle"]["std"] == pytest.approx(E.ANGLE_STD_CAP)
-    assert np.isfinite(ell["covariance"]["theoretical"]).all()
+    assert ell["angle"].std == pytest.approx(E.ANGLE_STD_CAP)
+    assert np.isfinite(ell.covariance).all()
 
 
 def test_short_arc_geometric_fit_unbiased_where_the_algebraic_one_is_not():
@@ -390,14 +390,14 @@ def test_short_arc_geometric_fit_unbiased_where_the_algebraic_one_is_not():
     P0 = ellipse_points((0.0, 0.0), 5.0, 2.0, 0.0, t=t)
     sigma = 0.02
     truth = np.array([0.0, 0.0, 5.0, 2.0])
-    C = fit_ellipse(P0, iso(20, sigma)).extras["geometry"]["ellipse"]["covariance"][
+    C = fit_ellipse(P0, iso(20, sigma)).geometry["ellipse"]["covariance"][
         "theoretical"][:4, :4]
     K = 150
     geo, alg = [], []
     for _ in range(K):
         P = P0 + rng.normal(0, sigma, P0.shape)
-        ell = fit_ellipse(P, iso(20, sigma)).extras["geometry"]["ellipse"]
-        geo.append(np.r_[ell["center"]["value"], ell["semi_axes"]["value"]])
+        ell = fit_ellipse(P, iso(20, sigma)).geometry["ellipse"]
+        geo.append(np.r_[ell["center"].value, ell["semi_axes"].value])
         alg.append(E.centroid_form(E.direct_ellipse(P, np.ones(20)))[0][:4])
     geo, alg = np.array(geo), np.array(alg)
     bias = geo.mean(axis=0) - truth
@@ -418,16 +418,16 @@ def test_a_similarity_of_the_points_moves_the_ellipse_alike(angle, scale, shift,
     Rm = rot(angle)
     Q = scale * P @ Rm.T + np.array(shift)
     a, b = fit_ellipse(P, iso(14, 0.01)), fit_ellipse(Q, iso(14, 0.01 * scale))
-    ea, eb = a.extras["geometry"]["ellipse"], b.extras["geometry"]["ellipse"]
-    np.testing.assert_allclose(eb["center"]["value"], scale * Rm @ ea["center"]["value"] + shift,
+    ea, eb = a.geometry["ellipse"], b.geometry["ellipse"]
+    np.testing.assert_allclose(eb["center"].value, scale * Rm @ ea["center"].value + shift,
                                atol=1e-7 * (1 + scale * 10))
-    np.testing.assert_allclose(eb["semi_axes"]["value"], scale * ea["semi_axes"]["value"],
+    np.testing.assert_allclose(eb["semi_axes"].value, scale * ea["semi_axes"].value,
                                rtol=1e-8)
-    assert np.cos(2 * (eb["angle"]["value"] - ea["angle"]["value"] - angle)) == pytest.approx(
+    assert np.cos(2 * (eb["angle"].value - ea["angle"].value - angle)) == pytest.approx(
         1, abs=1e-10)
-    np.testing.assert_allclose(eb["semi_axes"]["std"], scale * ea["semi_axes"]["std"],
+    np.testing.assert_allclose(eb["semi_axes"].std, scale * ea["semi_axes"].std,
                                rtol=1e-6)
-    assert eb["angle"]["std"] == pytest.approx(ea["angle"]["std"], rel=1e-6)
+    assert eb["angle"].std == pytest.approx(ea["angle"].std, rel=1e-6)
     # the ellipticity vector turns by 2φ, ρ scales
     e2 = np.array([[np.cos(2 * angle), -np.sin(2 * angle)], [np.sin(2 * angle),
                                                              np.cos(2 * angle)]])
@@ -472,7 +472,7 @@ def test_degenerate_inputs_are_named():
     # a thin ellipse well above the noise is an ellipse, not a line
     P = ellipse_points((0, 0), 10.0, 0.2, 0.3, n=30) + rng.normal(0, 0.005, (30, 2))
     r = fit_ellipse(P, iso(30, 0.005))
-    assert r.extras["geometry"]["ellipse"]["semi_axes"]["value"][1] == pytest.approx(0.2,
+    assert r.geometry["ellipse"]["semi_axes"].value[1] == pytest.approx(0.2,
                                                                                       abs=0.01)
 
 

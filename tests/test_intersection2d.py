@@ -75,7 +75,7 @@ def test_exact_recovery_and_textbook_covariance():
     r = fit_intersection2d(star(C))
     np.testing.assert_allclose(r.values, X_TRUE, atol=1e-12)
     np.testing.assert_allclose(r.covariance_theoretical, reference_covariance(C), rtol=1e-9)
-    g = r.extras["geometry"]["point"]
+    g = r.geometry["point"]
     np.testing.assert_allclose(g["distances"], 0, atol=1e-12)
     ev = np.linalg.eigvalsh(reference_covariance(C))
     np.testing.assert_allclose(g["error_ellipse"]["semi_axes"], np.sqrt(ev[::-1]), rtol=1e-8)
@@ -147,7 +147,7 @@ def test_agrees_with_an_independent_maximum_likelihood_fit():
     noise = np.array([rng.multivariate_normal([0, 0], Ci) for Ci in C])
     lines = star(C, noise=noise)
     r = fit_intersection2d(lines)
-    sol, Cx = ml_fit(lines, r.extras["initial"])
+    sol, Cx = ml_fit(lines, r.geometry.start)
     np.testing.assert_allclose(r.values, sol.x[:2], atol=1e-9)
     assert r.variance_factor.omega == pytest.approx(2 * sol.cost, rel=1e-8)
     np.testing.assert_allclose(r.covariance_theoretical, Cx, rtol=1e-5)
@@ -234,16 +234,15 @@ def test_lines_from_line2d_in_both_output_forms_give_the_same_point():
     for a in (0.2, 1.3, 2.4):
         s = np.linspace(-4, 4, 10)
         P = X_TRUE + 3 * t_of(a) + s[:, None] * t_of(a) + rng.normal(0, 0.01, (10, 2))
-        g = fit_line2d(P, build_covariance(20, Groups.uniform(10, 2), sigma=0.01)).extras[
-            "geometry"]
+        g = fit_line2d(P, build_covariance(20, Groups.uniform(10, 2), sigma=0.01)).geometry
         cen, hom = g["centroid"], g["homogeneous"]
         obs_c.append(line_from_point_direction(
-            cen["point"], cen["direction_vector"], sigma_offset=cen["offset"]["std"],
-            sigma_angle=cen["direction"]["std"]))
-        obs_h.append(line_from_homogeneous(hom["vector"]["value"],
-                                           hom["covariance"]["theoretical"]))
+            cen["point"], cen["direction_vector"], sigma_offset=cen["offset"].std,
+            sigma_angle=cen["direction"].std))
+        obs_h.append(line_from_homogeneous(hom["vector"].value,
+                                           hom.covariance))
         np.testing.assert_allclose(obs_h[-1].point, cen["point"], atol=1e-9)
-        np.testing.assert_allclose(obs_h[-1].covariance, cen["covariance"]["theoretical"],
+        np.testing.assert_allclose(obs_h[-1].covariance, cen.covariance,
                                    rtol=1e-7, atol=1e-15)
     a, b = fit_intersection2d(obs_c), fit_intersection2d(obs_h)
     np.testing.assert_allclose(a.values, b.values, atol=1e-10)
@@ -279,7 +278,7 @@ def test_parallel_and_other_bad_lines_are_named():
     ok = [LineObservation(np.zeros(2), 0.3, C), LineObservation(np.array([0.0, 1.0]),
                                                                 0.3 + 1e-3, C)]
     r = fit_intersection2d(ok)                       # 1 mrad apart: far, but determined
-    assert r.extras["geometry"]["point"]["conditioning"]["max_crossing_angle"] == \
+    assert r.geometry["point"]["conditioning"]["max_crossing_angle"] == \
         pytest.approx(1e-3, rel=1e-6)
     with pytest.raises(NotEnoughObservations):
         fit_intersection2d(par[:1])

@@ -57,8 +57,8 @@ def test_ellipse_at_least_as_accurate_as_scikit_image_and_opencv(arc):
     err = {"ours": [], "skimage": [], "opencv": []}
     for _ in range(60):
         P = P0 + rng.normal(0, 0.03, P0.shape)
-        g = fit_ellipse(P, iso(30, 0.03)).extras["geometry"]["ellipse"]
-        err["ours"].append(np.r_[g["center"]["value"], g["semi_axes"]["value"]] - truth[:4])
+        g = fit_ellipse(P, iso(30, 0.03)).geometry["ellipse"]
+        err["ours"].append(np.r_[g["center"].value, g["semi_axes"].value] - truth[:4])
         m = EllipseModel.from_estimate(P)
         ax = sorted(m.axis_lengths, reverse=True)
         err["skimage"].append(np.r_[m.center, ax] - truth[:4])

@@ -74,17 +74,17 @@ def test_vertical_line_exact_recovery_and_closed_form_precision():
     expected = np.array([[vphi, y.mean() * vphi], [y.mean() * vphi,
                                                    sigma ** 2 / 9 + y.mean() ** 2 * vphi]])
     np.testing.assert_allclose(r.covariance_theoretical, expected, rtol=1e-10)
-    g = r.extras["geometry"]
-    np.testing.assert_allclose(g["homogeneous"]["vector"]["value"], [1, 0, -2], atol=1e-12)
+    g = r.geometry
+    np.testing.assert_allclose(g["homogeneous"]["vector"].value, [1, 0, -2], atol=1e-12)
     cen = g["centroid"]
     np.testing.assert_allclose(cen["point"], [2.0, y.mean()], atol=1e-10)
     np.testing.assert_allclose(np.abs(cen["direction_vector"]), [0, 1], atol=1e-12)
-    np.testing.assert_allclose(np.diag(cen["covariance"]["theoretical"]),
+    np.testing.assert_allclose(np.diag(cen.covariance),
                                [sigma ** 2 / 9, vphi], rtol=1e-10)
-    assert abs(cen["covariance"]["theoretical"][0, 1]) < 1e-12 * vphi
+    assert abs(cen.covariance[0, 1]) < 1e-12 * vphi
     assert g["line"]["form_factor"] == pytest.approx(0.0, abs=1e-7)
     # the homogeneous covariance has rank 2 with null space (a, b, 0)
-    H = g["homogeneous"]["covariance"]["theoretical"]
+    H = g["homogeneous"].covariance
     assert np.linalg.norm(H @ [1.0, 0.0, 0.0]) < 1e-15
     assert r.variance_factor.redundancy == 7
 
@@ -125,7 +125,7 @@ def test_equal_isotropic_sigma_is_the_closed_form_tls_with_horns_precision():
     nH = np.array([np.sin(theta), -np.cos(theta)])
     phi, d = r.values
     same_line(homogeneous(phi, d), np.array([*nH, rho]), 1e-10)
-    line = r.extras["geometry"]["line"]
+    line = r.geometry["line"]
     np.testing.assert_allclose(line["principal_moments"], [e1, e2], rtol=1e-9)
     assert line["form_factor"] == pytest.approx(np.sqrt(e1 / e2), rel=1e-9)
     # Ω = e1²/σ² (Horn's minimum sum of squares)
@@ -159,7 +159,7 @@ def test_correlated_covariances_agree_with_an_independent_mahalanobis_fit():
     P0 = np.c_[3 + np.cos(0.3) * t, -1 + np.sin(0.3) * t]
     P = P0 + np.array([rng.multivariate_normal([0, 0], B) for B in blocks])
     r = fit_line2d(P, cov_blocks(blocks))
-    sol, C = mahalanobis_fit(P, blocks, r.extras["initial"])
+    sol, C = mahalanobis_fit(P, blocks, r.geometry.start)
     np.testing.assert_allclose(r.values, sol.x, atol=1e-10)
     assert r.variance_factor.omega == pytest.approx(2 * sol.cost, rel=1e-9)
     np.testing.assert_allclose(r.covariance_theoretical, C, rtol=1e-5)
@@ -171,7 +171,7 @@ def test_correlated_covariances_agree_with_an_independent_mahalanobis_fit():
     Y = r.fitted.reshape(-1, 2)
     np.testing.assert_allclose(Y @ nn, d, atol=1e-10)             # fitted points on the line
     m = w @ Y / w.sum()
-    cen = r.extras["geometry"]["centroid"]
+    cen = r.geometry["centroid"]
     np.testing.assert_allclose(cen["point"], m - (m @ nn - d) * nn, atol=1e-9)
 
 
@@ -252,8 +252,8 @@ def test_monte_carlo_calibration_with_correlated_anisotropic_points():
     ref = fit_line2d(P0, cov)
     np.testing.assert_allclose(ref.values, truth, atol=1e-12)
     np.testing.assert_allclose(ref.covariance_theoretical, C_ref, rtol=1e-9)
-    cen0 = ref.extras["geometry"]["centroid"]
-    x0, C_cen = cen0["point"], cen0["covariance"]["theoretical"]
+    cen0 = ref.geometry["centroid"]
+    x0, C_cen = cen0["point"], cen0.covariance
     L = np.stack([np.linalg.cholesky(B) for B in blocks])
     K = 300
     est, cen, vf = [], [], []
@@ -297,8 +297,8 @@ def test_a_similarity_of_the_points_moves_the_line_alike(angle, scale, shift, se
     assert b.variance_factor.estimate == pytest.approx(a.variance_factor.estimate, rel=1e-6)
     np.testing.assert_allclose(np.abs(b.diagnostics.test_statistic),
                                np.abs(a.diagnostics.test_statistic), rtol=1e-5, atol=1e-8)
-    assert b.extras["geometry"]["line"]["form_factor"] == pytest.approx(
-        a.extras["geometry"]["line"]["form_factor"], rel=1e-6)
+    assert b.geometry["line"]["form_factor"] == pytest.approx(
+        a.geometry["line"]["form_factor"], rel=1e-6)
     p = rng.permutation(n)
     c = fit_line2d(P[p], cov_blocks(blocks[p]))
     np.testing.assert_allclose(c.diagnostics.redundancy, a.diagnostics.redundancy[p], rtol=1e-8)
@@ -336,7 +336,7 @@ def test_api_line2d():
     np.testing.assert_allclose(doc["covariance"]["theoretical"], C, rtol=1e-5)
     assert doc["parameters"]["names"] == ["phi", "d"]
     assert abs(doc["parameters"]["values"][0]) < 0.01            # vertical: φ ≈ 0
-    assert set(doc["geometry"]) == {"line", "homogeneous", "centroid"}
+    assert set(doc["geometry"]) == {"model", "line", "homogeneous", "centroid", "start"}
     assert set(doc["representation"]) == {"parameters", "line", "homogeneous", "centroid"}
     assert 0 < doc["geometry"]["line"]["form_factor"] < 0.01
     assert doc["geometry"]["centroid"]["order"] == ["offset", "direction"]

@@ -158,8 +158,8 @@ def test_lsm_into_relative_pose_recovers_rotation_and_baseline(scene):
     error against the truth within the reported 5×5 pose covariance (χ²(5) at α = 0.001 and
     each of δr within 4σ); the variance factor of the pose is accepted."""
     doc = ok(client.post("/v1/fit/relative-pose", json=pose_request(scene)))
-    assert doc["extras"]["accepted_model"] == "general"
-    assert doc["extras"]["lsm_inputs"]["correspondences"] == list(range(len(POINTS)))
+    assert doc["geometry"]["accepted_model"] == "general"
+    assert doc["geometry"]["lsm_inputs"]["correspondences"] == list(range(len(POINTS)))
     values = np.array(doc["parameters"]["values"])
     R_hat = Rotation.from_rotvec(values[:3]).as_matrix()
     b_hat = values[3:]
@@ -367,7 +367,7 @@ def test_empirical_lsm_covariance_scales_the_pose_covariance(scene):
     the weights, its reported covariance by about the mean LSM σ̂0² (0.9–1.1 here)."""
     th = ok(client.post("/v1/fit/relative-pose", json=pose_request(scene)))
     em = ok(client.post("/v1/fit/relative-pose", json=pose_request(scene, "empirical")))
-    assert em["extras"]["lsm_inputs"]["covariance"] == "empirical"
+    assert em["geometry"]["lsm_inputs"]["covariance"] == "empirical"
     vf = [item["lsm12"]["variance_factor"]["estimate"] for item in scene]
     ratio = np.array(em["parameters"]["std"]) / np.array(th["parameters"]["std"])
     assert np.all((ratio > np.sqrt(min(vf)) * 0.9) & (ratio < np.sqrt(max(vf)) * 1.1))

@@ -84,7 +84,7 @@ def test_geometry_jacobians_by_finite_differences():
                     cov_blocks(random_blocks(20)))
     n, d = r.values[:3], r.values[3]
     T = tangent_basis(n)
-    g = r.extras["geometry"]
+    g = r.geometry
     X0, q1, q2 = (g["centroid"][k] for k in ("centroid", "q1", "q2"))
 
     def centroid_form(h):
@@ -102,7 +102,7 @@ def test_geometry_jacobians_by_finite_differences():
     J_tan[:3, :2], J_tan[3, 2] = T, 1.0
     for name, f in (("centroid", centroid_form), ("homogeneous", homogeneous)):
         fd = np.stack([(f(h0 + H * s) - f(h0 - H * s)) / (2 * H) for s in steps], axis=1)
-        C = g[name]["covariance"]["theoretical"]
+        C = g[name].covariance
         Cfd = fd @ np.linalg.pinv(J_tan) @ r.covariance_theoretical @ np.linalg.pinv(J_tan).T \
             @ fd.T
         np.testing.assert_allclose(C, Cfd, rtol=1e-5, atol=1e-7 * np.abs(C).max())
@@ -118,22 +118,22 @@ def test_exact_data_with_correlated_covariances():
     np.testing.assert_allclose(direct_plane(P), np.r_[N_TRUE, D_TRUE], atol=1e-12)
     assert r.variance_factor.omega < 1e-20
     assert r.variance_factor.redundancy == len(P) - 3           # not I − 4 (seed (20.21))
-    c = r.extras["geometry"]["centroid"]
+    c = r.geometry["centroid"]
     assert c["centroid"] @ N_TRUE == pytest.approx(D_TRUE, abs=1e-12)
-    C = c["covariance"]["theoretical"]
+    C = c.covariance
     np.testing.assert_allclose(C, np.diag(np.diag(C)), atol=1e-14 * np.abs(C).max())
-    assert c["phi"]["std"] <= c["psi"]["std"]
+    assert c["phi"].std <= c["psi"].std
     Q = np.c_[c["q1"], c["q2"], c["normal"]]
     np.testing.assert_allclose(Q.T @ Q, np.eye(3), atol=1e-14)
     assert np.linalg.det(Q) == pytest.approx(1.0)
     # the Hessian covariance is singular along [n; 0]; the homogeneous one along A
-    hess = r.extras["geometry"]["hessian"]["covariance"]["theoretical"]
+    hess = r.geometry["hessian"].covariance
     np.testing.assert_allclose(hess @ np.r_[N_TRUE, 0], 0, atol=1e-15)
-    hom = r.extras["geometry"]["homogeneous"]
-    A = hom["vector"]["value"]
+    hom = r.geometry["homogeneous"]
+    A = hom["vector"].value
     np.testing.assert_allclose(A, np.r_[N_TRUE, -D_TRUE] / np.sqrt(1 + D_TRUE ** 2),
                                atol=1e-12)
-    CA = hom["covariance"]["theoretical"]
+    CA = hom.covariance
     np.testing.assert_allclose(CA @ A, 0, atol=1e-15)
     Jr = hom["reduced"]["basis"].T
     np.testing.assert_allclose(Jr.T @ Jr, np.eye(3), atol=1e-14)
@@ -153,10 +153,10 @@ def test_isotropic_points_reproduce_the_closed_forms_of_ch19():
     lam, V = np.linalg.eigh((P - m).T @ (P - m))
     n = aligned(V[:, 0], N_TRUE)
     np.testing.assert_allclose(r.values, np.r_[n, n @ m], atol=1e-10)
-    c = r.extras["geometry"]["centroid"]
+    c = r.geometry["centroid"]
     np.testing.assert_allclose(c["centroid"], m, atol=1e-10)
     assert abs(c["q1"] @ V[:, 2]) == pytest.approx(1.0, abs=1e-10)    # the major axis
-    np.testing.assert_allclose([c["offset"]["std"], c["phi"]["std"], c["psi"]["std"]],
+    np.testing.assert_allclose([c["offset"].std, c["phi"].std, c["psi"].std],
                                sigma / np.sqrt([I, lam[2], lam[1]]), rtol=1e-9)
     assert r.variance_factor.estimate == pytest.approx(lam[0] / sigma ** 2 / (I - 3), rel=1e-9)
     J = np.zeros((4, 3))
@@ -179,9 +179,9 @@ def test_weights_per_point_and_the_weighted_moment_matrix():
     lam, V = np.linalg.eigh((w[:, None] * (P - m)).T @ (P - m))
     np.testing.assert_allclose(r.values[:3], aligned(V[:, 0], N_TRUE), atol=1e-10)
     np.testing.assert_allclose(direct_plane(P, w)[:3], aligned(V[:, 0], N_TRUE), atol=1e-12)
-    c = r.extras["geometry"]["centroid"]
+    c = r.geometry["centroid"]
     np.testing.assert_allclose(c["centroid"], m, atol=1e-10)
-    np.testing.assert_allclose([c["offset"]["std"], c["phi"]["std"], c["psi"]["std"]],
+    np.testing.assert_allclose([c["offset"].std, c["phi"].std, c["psi"].std],
                                1 / np.sqrt([w.sum(), lam[2], lam[1]]), rtol=1e-9)
 
 
@@ -243,9 +243,9 @@ def test_monte_carlo_calibration_of_parameters_and_centroid_form():
     Lt = np.zeros((3, 4))
     Lt[:2, :3], Lt[2, 3] = T.T, 1.0
     C_par = Lt @ ref.covariance_theoretical @ Lt.T          # tangent coordinates at the truth
-    c = ref.extras["geometry"]["centroid"]
+    c = ref.geometry["centroid"]
     X0, q1, q2 = c["centroid"], c["q1"], c["q2"]
-    C_cen = c["covariance"]["theoretical"]
+    C_cen = c.covariance
     par, cen, vf, rejected = [], [], [], 0
     for _ in range(K):
         P = P0 + np.einsum("iab,ib->ia", L, rng.normal(size=(I, 3)))
@@ -254,7 +254,7 @@ def test_monte_carlo_calibration_of_parameters_and_centroid_form():
         par.append([*(T.T @ n), d - D_TRUE])
         cen.append([(d - n @ X0) / (n @ N_TRUE), q1 @ n, q2 @ n])
         vf.append(r.variance_factor.estimate)
-        rejected += not r.extras["planarity"]["test"]["accepted"]
+        rejected += not r.geometry.planarity["test"]["accepted"]
     par, cen = np.array(par), np.array(cen)
     R = I - 3
     lo, hi = stats.chi2.ppf([0.0005, 0.9995], K * R) / (K * R)
@@ -293,11 +293,11 @@ def test_a_rigid_motion_moves_the_plane_alike(rotvec, shift, seed):
     np.testing.assert_allclose(s * b.diagnostics.test_statistic, a.diagnostics.test_statistic,
                                rtol=1e-5, atol=1e-7)
     np.testing.assert_allclose(b.diagnostics.redundancy, a.diagnostics.redundancy, atol=1e-8)
-    ca, cb = a.extras["geometry"]["centroid"], b.extras["geometry"]["centroid"]
+    ca, cb = a.geometry["centroid"], b.geometry["centroid"]
     np.testing.assert_allclose(cb["centroid"], Rm @ ca["centroid"] + t,
                                atol=1e-8 * (1 + abs(t).max()))
     for k in ("offset", "phi", "psi"):
-        assert cb[k]["std"] == pytest.approx(ca[k]["std"], rel=1e-6)
+        assert cb[k].std == pytest.approx(ca[k].std, rel=1e-6)
     p = rng.permutation(I)
     c = fit_plane3d(P[p], cov_blocks(S[p]))
     np.testing.assert_allclose(c.values, a.values, atol=1e-10)
@@ -305,7 +305,7 @@ def test_a_rigid_motion_moves_the_plane_alike(rotvec, shift, seed):
                                rtol=1e-8)
     np.testing.assert_allclose(c.diagnostics.test_statistic, a.diagnostics.test_statistic[p],
                                rtol=1e-6, atol=1e-9)
-    assert c.extras["planarity"]["max_at"] == p.tolist().index(a.extras["planarity"]["max_at"])
+    assert c.geometry.planarity["max_at"] == p.tolist().index(a.geometry.planarity["max_at"])
 
 
 def test_far_from_the_origin_the_centroid_form_keeps_its_precision():
@@ -316,8 +316,8 @@ def test_far_from_the_origin_the_centroid_form_keeps_its_precision():
     r = fit_plane3d(P, cov_sigma(I, sigma))
     m = P.mean(axis=0)
     lam = np.linalg.eigvalsh((P - m).T @ (P - m))
-    c = r.extras["geometry"]["centroid"]
-    np.testing.assert_allclose([c["offset"]["std"], c["phi"]["std"], c["psi"]["std"]],
+    c = r.geometry["centroid"]
+    np.testing.assert_allclose([c["offset"].std, c["phi"].std, c["psi"].std],
                                sigma / np.sqrt([I, lam[2], lam[1]]), rtol=1e-9)
     np.testing.assert_allclose(c["centroid"], m, atol=1e-6)
 
@@ -330,9 +330,9 @@ def test_planarity_test_rejects_a_curved_surface():
     uv = rng.uniform(-1, 1, (I, 2))
     flat = np.c_[uv, np.zeros(I)] + rng.normal(0, sigma, (I, 3))
     curved = np.c_[uv, 0.01 * (uv ** 2).sum(axis=1)] + rng.normal(0, sigma, (I, 3))  # bulge 2 cm
-    ok = fit_plane3d(flat, cov_sigma(I, sigma)).extras["planarity"]
+    ok = fit_plane3d(flat, cov_sigma(I, sigma)).geometry.planarity
     bad_fit = fit_plane3d(curved, cov_sigma(I, sigma))
-    bad = bad_fit.extras["planarity"]
+    bad = bad_fit.geometry.planarity
     assert ok["test"]["accepted"] and not bad["test"]["accepted"]
     assert bad["test"]["p_value"] < 1e-10
     n, d = bad_fit.values[:3], bad_fit.values[3]
@@ -357,7 +357,7 @@ def test_degenerate_inputs_are_named():
     with pytest.raises(NotEnoughObservations):
         fit_plane3d(plane_points()[:2])
     r = fit_plane3d(plane_points()[:3])                   # minimal: exact, no test possible
-    assert r.variance_factor.redundancy == 0 and r.extras["planarity"]["test"] is None
+    assert r.variance_factor.redundancy == 0 and r.geometry.planarity["test"] is None
 
 
 # -- API ----------------------------------------------------------------------------------
@@ -381,11 +381,12 @@ def test_api_plane3d():
         np.testing.assert_allclose(doc["parameters"]["values"],
                                    np.r_[spherical(ind.x), ind.x[2]], atol=1e-8)
         assert doc["variance_factor"]["omega"] == pytest.approx(2 * ind.cost, rel=1e-6)
-        assert set(doc["geometry"]) == {"centroid", "hessian", "homogeneous"}
+        assert set(doc["geometry"]) == {"model", "centroid", "hessian", "homogeneous", "start",
+                                        "planarity"}
         assert set(doc["representation"]) == {"parameters", "centroid", "hessian",
                                               "homogeneous"}
         assert doc["geometry"]["centroid"]["order"] == ["offset", "phi", "psi"]
-        assert doc["extras"]["planarity"]["test"]["distribution"] == "chi2(7)"
+        assert doc["geometry"]["planarity"]["test"]["distribution"] == "chi2(7)"
         assert len(doc["diagnostics"]) == len(P)
     start = dict(zip(("nx", "ny", "nz", "d"), doc["parameters"]["values"], strict=True))
     again = client.post("/v1/fit/plane3d", json={**SCANNER_EXAMPLE, "start": start}).json()

@@ -216,21 +216,21 @@ def test_exact_correspondences_give_the_true_pose(n):
     x1, x2, A = scene(n, np.random.default_rng(10 + n))
     r = fit(observations(x1, x2, A))
     R, b = pose_of(r)
-    assert r.extras["accepted_model"] == "general"
+    assert r.geometry.accepted_model == "general"
     assert angle(R, R_TRUE) < 1e-7 and np.arccos(min(1.0, b @ B_TRUE)) < 1e-7
     assert r.variance_factor.redundancy == 3 * n - 5
     assert r.variance_factor.omega < 1e-8
     assert len(r.diagnostics.redundancy) == n          # one 3-dim group per correspondence
     np.testing.assert_allclose(np.sum(r.diagnostics.redundancy), 3 * n - 5, atol=1e-8)
-    geo = r.extras["geometry"]
-    E = np.reshape(geo["essential_matrix"]["matrix"]["value"], (3, 3))
+    geo = r.geometry
+    E = np.reshape(geo["essential_matrix"]["matrix"].value, (3, 3))
     np.testing.assert_allclose(E, skew(B_TRUE) @ R_TRUE.T, atol=1e-7)
-    np.testing.assert_allclose(geo["translation"]["direction"]["value"], -R_TRUE @ B_TRUE,
+    np.testing.assert_allclose(geo["translation"]["direction"].value, -R_TRUE @ B_TRUE,
                                atol=1e-7)
-    C5 = geo["pose"]["covariance"]["theoretical"]
+    C5 = geo["pose"].covariance
     assert C5.shape == (5, 5) and np.linalg.eigvalsh(C5)[0] > 0
     assert geo["pose"]["in_front"].all()
-    assert r.extras["zero_baseline_test"]["accepted"] is False
+    assert r.geometry.zero_baseline_test["accepted"] is False
 
 
 def test_two_noisy_correspondences_recover_the_pose_within_their_precision():
@@ -239,13 +239,13 @@ def test_two_noisy_correspondences_recover_the_pose_within_their_precision():
     Y = observations(x1, x2, A) + rng.normal(size=(2, 8)) * SIG
     r = fit(Y)
     R, b = pose_of(r)
-    C5 = r.extras["geometry"]["pose"]["covariance"]["theoretical"]
+    C5 = r.geometry["pose"].covariance
     e = np.r_[Rotation.from_matrix(R @ R_TRUE.T).as_rotvec(), tangent_basis(b).T @ B_TRUE]
     # the error in the tangent coordinates of the estimate: Mahalanobis within χ²₅(0.999)
     e[3:] = -e[3:]
     assert e @ np.linalg.solve(C5, e) < stats.chi2.isf(0.001, 5)
     assert r.variance_factor.redundancy == 1
-    assert r.extras["start"]["alternatives"] == []
+    assert r.geometry.start["alternatives"] == []
 
 
 def test_one_correspondence_is_refused():
@@ -270,8 +270,8 @@ def test_monte_carlo_calibration_of_the_general_model():
         vf.append(r.variance_factor.estimate)
         # the reported 5×5 covariance, with δb taken in the basis of the true baseline
         J = np.eye(5)
-        J[3:, 3:] = Jb.T @ r.extras["geometry"]["pose"]["baseline_tangent_basis"]
-        covs.append(J @ r.extras["geometry"]["pose"]["covariance"]["theoretical"] @ J.T)
+        J[3:, 3:] = Jb.T @ r.geometry["pose"]["baseline_tangent_basis"]
+        covs.append(J @ r.geometry["pose"].covariance @ J.T)
     X = np.array(X)
     Sigma = np.mean(covs, axis=0)
     ratio = X.std(axis=0, ddof=1) / np.sqrt(np.diag(Sigma))
@@ -291,16 +291,16 @@ def test_zero_baseline_is_detected_and_the_rotation_only_model_is_calibrated():
     X, vf, covs, accepted = [], [], [], 0
     for _ in range(80):
         r = fit(Y0 + rng.normal(size=Y0.shape) * SIG)
-        accepted += r.extras["accepted_model"] == "rotation_only"
-        if r.extras["accepted_model"] != "rotation_only":
+        accepted += r.geometry.accepted_model == "rotation_only"
+        if r.geometry.accepted_model != "rotation_only":
             continue
-        assert r.extras["baseline"]["determinable"] is False
+        assert r.geometry.baseline_status["determinable"] is False
         assert r.parameter_names == ["rx", "ry", "rz"]
         R = r.extras["ambient_parameters"].reshape(3, 3)
         X.append(Rotation.from_matrix(R @ R_TRUE.T).as_rotvec())
         vf.append(r.variance_factor.estimate)
         covs.append(r.covariance_theoretical)
-        t = r.extras["zero_baseline_test"]
+        t = r.geometry.zero_baseline_test
         assert t["dof"] == 6 * 5 - 3 and t["accepted"]
         assert t["critical_value"] == pytest.approx(stats.chi2.isf(0.001, 27))
     assert accepted >= 78                  # P(≥ 3 false alarms of 80 at α = 0.001) ≈ 1e-4
@@ -310,15 +310,15 @@ def test_zero_baseline_is_detected_and_the_rotation_only_model_is_calibrated():
     assert covariance_lr_test(X, Sigma).accepted
     assert mean_variance_factor_test(np.array(vf), 27).accepted
     # the seed's indicator: three ≈ 0 singular values of the linear constraint matrix
-    sv = r.extras["linear_constraints"]["singular_values"]
+    sv = r.geometry.linear_constraints["singular_values"]
     assert np.all(sv[-3:] < 1e-2) and sv[-4] > 0.05
     # a general scene: Ω₀ far beyond the critical value
     x1, x2, A = scene(5, rng)
     g = fit(observations(x1, x2, A) + rng.normal(size=(5, 8)) * SIG)
-    t = g.extras["zero_baseline_test"]
-    assert g.extras["accepted_model"] == "general" and not t["accepted"]
+    t = g.geometry.zero_baseline_test
+    assert g.geometry.accepted_model == "general" and not t["accepted"]
     assert t["statistic"] > 100 * t["critical_value"]
-    sv = g.extras["linear_constraints"]["singular_values"]
+    sv = g.geometry.linear_constraints["singular_values"]
     assert sv[-2] > 1e-2 > sv[-1]
 
 
@@ -327,17 +327,17 @@ def test_small_baseline_below_the_noise_is_not_determinable_but_forcing_the_mode
     x1, x2, A = scene(5, rng, baseline=1e-5)
     Y = observations(x1, x2, A) + rng.normal(size=(5, 8)) * SIG
     auto = fit(Y)
-    assert auto.extras["accepted_model"] == "rotation_only"
+    assert auto.geometry.accepted_model == "rotation_only"
     forced = fit(Y, model="rotation_only")
     np.testing.assert_allclose(forced.values, auto.values)
     exact = observations(*scene(5, np.random.default_rng(3), baseline=0.0))
     with pytest.raises((DegenerateConfiguration, RankDeficient)) as err:
         fit(exact, model="general")           # every b fits: no baseline, parallel rays
     assert err.value.path[0] in ("correspondences", "parameters")
-    assert fit(exact).extras["accepted_model"] == "rotation_only"
+    assert fit(exact).geometry.accepted_model == "rotation_only"
     big = fit(observations(*scene(5, rng)), model="general")
-    assert big.extras["zero_baseline_test"] is None
-    assert big.extras["accepted_model"] == "general"
+    assert big.geometry.zero_baseline_test is None
+    assert big.geometry.accepted_model == "general"
 
 
 def test_pixel_coordinates_give_the_same_pose_and_covariance():

@@ -73,11 +73,11 @@ def cap_quantities(x, cap):
 def test_cap_jacobian_by_finite_differences():
     P = noisy(cap_points(seed=4), random_blocks(25, seed=4), np.random.default_rng(4))
     r = fit_sphere3d(P, cov_blocks(random_blocks(25, seed=4)))
-    cap = r.extras["geometry"]["cap"]
+    cap = r.geometry["cap"]
     x = r.values
     fd = np.stack([(cap_quantities(x + H * e, cap) - cap_quantities(x - H * e, cap)) / (2 * H)
                    for e in np.eye(4)], axis=1)
-    np.testing.assert_allclose(cap["covariance"]["theoretical"],
+    np.testing.assert_allclose(cap.covariance,
                                fd @ r.covariance_theoretical @ fd.T, rtol=1e-5, atol=1e-12)
     np.testing.assert_allclose(cap_quantities(x, cap), [0, 0, 0, 1 / x[3]], atol=1e-12)
 
@@ -94,7 +94,7 @@ def test_exact_data_and_the_algebraic_start():
     rc = fit_sphere3d(Pc, cov_sigma(len(Pc), 0.01))
     corr = lambda C: C / np.sqrt(np.outer(np.diag(C), np.diag(C)))  # noqa: E731
     assert abs(corr(rc.covariance_theoretical)[0, 3]) > 0.99
-    assert np.max(np.abs(corr(rc.extras["geometry"]["cap"]["covariance"]["theoretical"])
+    assert np.max(np.abs(corr(rc.geometry["cap"].covariance)
                          - np.eye(4))) < 0.9
 
 
@@ -110,7 +110,7 @@ def test_isotropic_fit_agrees_with_an_independent_orthogonal_distance_fit():
     np.testing.assert_allclose(r.covariance_theoretical,
                                sigma ** 2 * np.linalg.inv(ind.jac.T @ ind.jac), rtol=1e-3)
     dist = np.linalg.norm(P - ind.x[:3], axis=1) - ind.x[3]
-    sph = r.extras["sphericity"]
+    sph = r.geometry.sphericity
     assert sph["rms_distance"] == pytest.approx(np.sqrt(np.mean(dist ** 2)), rel=1e-7)
 
 
@@ -144,7 +144,7 @@ def test_monte_carlo_calibration_of_sphere_and_cap():
     cov = cov_blocks(S)
     P0 = cap_points(I, half_angle=0.8, seed=25)
     ref = fit_sphere3d(P0, cov)
-    cap = ref.extras["geometry"]["cap"]
+    cap = ref.geometry["cap"]
     truth = np.r_[C_TRUE, R_TRUE]
     est, caps, vf = [], [], []
     for _ in range(K):
@@ -157,7 +157,7 @@ def test_monte_carlo_calibration_of_sphere_and_cap():
     lo, hi = stats.chi2.ppf([0.0005, 0.9995], K * R) / (K * R)
     assert lo < np.mean(vf) < hi
     lo, hi = stats.chi2.ppf([0.0005, 0.9995], 4 * K)
-    for X, C in ((est, ref.covariance_theoretical), (caps, cap["covariance"]["theoretical"])):
+    for X, C in ((est, ref.covariance_theoretical), (caps, cap.covariance)):
         assert lo < whitened_sum(X, C) < hi
         bias = X.mean(axis=0)
         assert K * bias @ np.linalg.solve(C, bias) < stats.chi2.ppf(0.999, 4)
@@ -199,8 +199,8 @@ def test_sphericity_test_rejects_an_ellipsoid():
     u /= np.linalg.norm(u, axis=1)[:, None]
     sphere = u + rng.normal(0, sigma, (I, 3))
     ellipsoid = u * [1.0, 1.0, 1.02] + rng.normal(0, sigma, (I, 3))
-    ok = fit_sphere3d(sphere, cov_sigma(I, sigma)).extras["sphericity"]
-    bad = fit_sphere3d(ellipsoid, cov_sigma(I, sigma)).extras["sphericity"]
+    ok = fit_sphere3d(sphere, cov_sigma(I, sigma)).geometry.sphericity
+    bad = fit_sphere3d(ellipsoid, cov_sigma(I, sigma)).geometry.sphericity
     assert ok["test"]["accepted"] and not bad["test"]["accepted"]
     assert bad["test"]["p_value"] < 1e-10 and bad["redundancy"] == I - 4
     assert bad["sigma0"] > 3
@@ -231,7 +231,7 @@ def test_api_sphere3d():
     assert sphere["order"] == ["center[0]", "center[1]", "center[2]", "radius"]
     assert sphere["radius"]["value"] == pytest.approx(ind.x[3], abs=1e-9)
     assert set(doc["representation"]) == {"parameters", "sphere", "cap"}
-    assert doc["extras"]["sphericity"]["test"]["distribution"] == "chi2(8)"
+    assert doc["geometry"]["sphericity"]["test"]["distribution"] == "chi2(8)"
     assert len(doc["diagnostics"]) == len(P)
     bad = client.post("/v1/fit/sphere3d", json={"points": [[0, 0, 0], [1, 0, 0], [0, 1, 0],
                                                            [1, 1, 0], [2, 3, 0]]})

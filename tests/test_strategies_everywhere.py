@@ -489,7 +489,7 @@ def test_relative_pose_snooping_finds_an_8_sigma_correspondence_and_robust_downw
     without = {**body, "correspondences": [c for k, c in enumerate(body["correspondences"])
                                            if k != 3]}
     ref = client.post("/v1/fit/relative-pose", json=without).json()
-    assert ref["extras"]["accepted_model"] == "general"
+    assert ref["geometry"]["accepted_model"] == "general"
     res = client.post("/v1/fit/relative-pose", json={**body, "options": {
         "outliers": "snooping"}})
     assert res.status_code == 200, res.text

@@ -162,13 +162,13 @@ def test_homography_agrees_with_independent_least_squares_fits():
     ind = optimize.least_squares(lambda h: ((_reprojection(h, P) - Q) / 0.5).ravel(),
                                  (Hp / Hp[2, 2]).ravel()[:8], x_scale="jac", xtol=1e-15,
                                  ftol=1e-15, gtol=1e-15)
-    h33 = r.extras["geometry"]["homography_h33"]
+    h33 = r.geometry["homography_h33"]
     # agreement far below the precision (least_squares stops ~1e-6 σ short: our Ω is lower)
-    assert np.max(np.abs(h33["matrix"]["value"][:8] - ind.x) / h33["matrix"]["std"][:8]) < 1e-4
+    assert np.max(np.abs(h33["matrix"].value[:8] - ind.x) / h33["matrix"].std[:8]) < 1e-4
     assert r.variance_factor.omega == pytest.approx(2 * ind.cost, rel=1e-9)
     assert r.variance_factor.omega <= 2 * ind.cost * (1 + 1e-12)
     C = np.linalg.inv(ind.jac.T @ ind.jac)
-    np.testing.assert_allclose(h33["covariance"]["theoretical"][:8, :8], C, rtol=1e-5,
+    np.testing.assert_allclose(h33.covariance[:8, :8], C, rtol=1e-5,
                                atol=1e-6 * np.abs(C).max())
     # both observed: the gold-standard bundle over H and the fitted source points
     r2 = fit_transform(Homography2D(), P, Q, iso(n, 0.3), iso(n, 0.5))
@@ -179,13 +179,13 @@ def test_homography_agrees_with_independent_least_squares_fits():
 
     ind2 = optimize.least_squares(res, np.r_[ind.x, P.ravel()], x_scale="jac", xtol=1e-15,
                                   ftol=1e-15, gtol=1e-15)
-    h33 = r2.extras["geometry"]["homography_h33"]
-    assert np.max(np.abs(h33["matrix"]["value"][:8] - ind2.x[:8]) / h33["matrix"]["std"][:8]) \
+    h33 = r2.geometry["homography_h33"]
+    assert np.max(np.abs(h33["matrix"].value[:8] - ind2.x[:8]) / h33["matrix"].std[:8]) \
         < 1e-4
     assert r2.variance_factor.omega == pytest.approx(2 * ind2.cost, rel=1e-8)
     assert r2.variance_factor.omega <= 2 * ind2.cost * (1 + 1e-12)
     C2 = np.linalg.inv(ind2.jac.T @ ind2.jac)[:8, :8]
-    np.testing.assert_allclose(h33["covariance"]["theoretical"][:8, :8], C2, rtol=1e-4,
+    np.testing.assert_allclose(h33.covariance[:8, :8], C2, rtol=1e-4,
                                atol=1e-5 * np.abs(C2).max())
     np.testing.assert_allclose(r2.fitted.reshape(n, 4)[:, :2], ind2.x[8:].reshape(n, 2),
                                atol=1e-6)
@@ -311,8 +311,8 @@ def test_monte_carlo_of_the_transferred_point_covariance_of_a_homography():
     q_true = w_new[0, :2] / w_new[0, 2]
     cs, ct, cp = iso(n, 0.3), iso(n, 0.5), iso(1, 0.1)
     ref = fit_transform(Homography2D(), P, Q, cs, ct, transfer=x_new, transfer_covariance=cp)
-    C = ref.extras["geometry"]["transfer"]["covariance"]["theoretical"][0]
-    np.testing.assert_allclose(ref.extras["geometry"]["transfer"]["points"][0], q_true,
+    C = ref.geometry["transfer"].covariance[0]
+    np.testing.assert_allclose(ref.geometry["transfer"].points[0], q_true,
                                rtol=1e-10)
     out, vf = [], []
     for _ in range(K):
@@ -329,7 +329,7 @@ def test_monte_carlo_of_the_transferred_point_covariance_of_a_homography():
     # the transformation's part alone: J_h Σ_hh J_hᵀ from the reported covariance of h, and
     # the point's part J_p Σ_pp J_pᵀ (J by finite differences of the mapping)
     ref0 = fit_transform(Homography2D(), P, Q, cs, ct, transfer=x_new)
-    C0 = ref0.extras["geometry"]["transfer"]["covariance"]["theoretical"][0]
+    C0 = ref0.geometry["transfer"].covariance[0]
     h, eps = ref0.values, 1e-7
     Jh = np.stack([(_apply_h(h + eps * e, x_new) - _apply_h(h - eps * e, x_new))[0] / (2 * eps)
                    for e in np.eye(9)], axis=1)
@@ -359,10 +359,10 @@ def test_a_rigid_motion_of_the_target_composes_with_the_estimate(kind, observed,
     probe = np.array([[0.5, 0.5], [3.0, -1.0]])
     a = fit_transform(model_for(kind), S, T, cs, iso(n, 0.01), transfer=probe)
     b = fit_transform(model_for(kind), S, T2, cs, iso(n, 0.01), transfer=probe)
-    ta, tb = a.extras["geometry"]["transfer"], b.extras["geometry"]["transfer"]
+    ta, tb = a.geometry["transfer"], b.geometry["transfer"]
     np.testing.assert_allclose(tb["points"], ta["points"] @ Rm.T + shift, atol=1e-7)
-    np.testing.assert_allclose(tb["covariance"]["theoretical"],
-                               Rm @ ta["covariance"]["theoretical"] @ Rm.T, rtol=1e-5,
+    np.testing.assert_allclose(tb.covariance,
+                               Rm @ ta.covariance @ Rm.T, rtol=1e-5,
                                atol=1e-12)
     assert b.variance_factor.omega == pytest.approx(a.variance_factor.omega, rel=1e-5, abs=1e-9)
     np.testing.assert_allclose(b.diagnostics.test_statistic, a.diagnostics.test_statistic,
@@ -387,11 +387,11 @@ def test_far_off_coordinates(kind):
     probe = np.array([[0.5, 0.5], [3.0, -1.0]])
     a = fit_transform(model_for(kind), S, T, c, c, transfer=probe)
     b = fit_transform(model_for(kind), S + o_s, T + o_t, c, c, transfer=probe + o_s)
-    np.testing.assert_allclose(b.extras["geometry"]["transfer"]["points"],
-                               a.extras["geometry"]["transfer"]["points"] + o_t, rtol=0,
+    np.testing.assert_allclose(b.geometry["transfer"].points,
+                               a.geometry["transfer"].points + o_t, rtol=0,
                                atol=1e-7)
-    np.testing.assert_allclose(b.extras["geometry"]["transfer"]["covariance"]["theoretical"],
-                               a.extras["geometry"]["transfer"]["covariance"]["theoretical"],
+    np.testing.assert_allclose(b.geometry["transfer"].covariance,
+                               a.geometry["transfer"].covariance,
                                rtol=1e-5, atol=1e-15)
     assert b.variance_factor.omega == pytest.approx(a.variance_factor.omega, rel=1e-6)
 

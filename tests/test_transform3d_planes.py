@@ -357,7 +357,7 @@ def test_api_planes():
     assert doc["diagnostics"][3]["indices"] == [9, 10, 11]
     assert len(doc["fitted"]) == 6 * 3 + 8 * 2
     assert "transfer" in doc["geometry"]
-    assert "Hessian form" in doc["extras"]["observation_blocks"][1]["representation"]
+    assert "Hessian form" in doc["geometry"]["observation_blocks"][1]["representation"]
     # planes only (three planes fix a motion), source fixed
     A, At = PLANES[:3], map_planes("rigid", PLANES[:3])
     cov = np.diag([1e-6, 1e-6, 1e-6, 1e-4]).tolist()
@@ -486,9 +486,9 @@ def test_affine_exact_recovery(n_points, n_planes, source_observed):
     r = fit_affine(S, A, At, Cs=C if source_observed else None,
                    Sp=iso(n_points, 0.01) if source_observed and n_points else None)
     np.testing.assert_allclose(r.values, X_AFF, atol=1e-9)
-    np.testing.assert_allclose(r.extras["initial"], X_AFF, atol=1e-9)   # the direct solution
+    np.testing.assert_allclose(r.geometry.start, X_AFF, atol=1e-9)   # the direct solution
     assert r.variance_factor.redundancy == 3 * (n_points + n_planes) - 12
-    assert "A⁻ᵀ" in r.extras["observation_blocks"][1]["representation"]
+    assert "A⁻ᵀ" in r.geometry.observation_blocks[1].representation
     np.testing.assert_allclose(r.fitted[6 * n_points:].reshape(-1, 8)[:, 4:], At, atol=1e-9)
 
 

@@ -70,7 +70,7 @@ def test_exact_rays_recover_the_point_with_the_closed_form_covariance():
         rays3.append(RayObservation(Z, d, direction_covariance=S + 0.3 * np.outer(n, n)))
     r3 = triangulate(rays3)
     np.testing.assert_allclose(r3.covariance_theoretical, ref, rtol=1e-7)
-    geo = r.extras["geometry"]["point"]
+    geo = r.geometry["point"]
     for ray, Z in zip(geo["rays"], CENTERS, strict=True):
         assert ray["in_front"] and ray["range"] == pytest.approx(np.linalg.norm(POINT - Z))
         assert ray["distance_to_ray"] < 1e-9
@@ -91,7 +91,7 @@ def test_exact_views_recover_the_point_with_the_reprojection_covariance():
                       for h in 1e-6 * np.eye(3)]).T
         N += J.T @ np.linalg.solve(B, J)
     np.testing.assert_allclose(r.covariance_theoretical, np.linalg.inv(N), rtol=1e-6)
-    geo = r.extras["geometry"]["point"]
+    geo = r.geometry["point"]
     np.testing.assert_allclose([g["center"] for g in geo["rays"]], centers, atol=1e-10)
     assert all(g["in_front"] for g in geo["rays"])
 
@@ -125,7 +125,7 @@ def test_rule_of_thumb_of_nadir_blocks_matches_the_notes_and_the_achieved_precis
     r = triangulate(views=nadir_views(xy))
     np.testing.assert_allclose(r.values, 0.0, atol=1e-9)
     assert r.std[2] == pytest.approx(sigma_w, rel=1e-5)
-    prec = r.extras["geometry"]["point"]["precision"]
+    prec = r.geometry["point"]["precision"]
     np.testing.assert_allclose(np.abs(prec["depth_direction"]), [0, 0, 1], atol=1e-12)
     assert prec["planar"]["depth"] == pytest.approx(sigma_w, rel=1e-5)
     assert prec["achieved"]["depth"] == pytest.approx(sigma_w, rel=1e-5)
@@ -166,7 +166,7 @@ def test_rule_of_thumb_on_a_spherical_cap_needs_the_square_root(delta, expected)
     assert corrected == pytest.approx(expected, rel=5e-4)
     assert r.std[2] == pytest.approx(corrected, rel=1e-3)      # achieved (sum vs integral)
     assert abs(printed / corrected - 1) > 0.5
-    prec = r.extras["geometry"]["point"]["precision"]
+    prec = r.geometry["point"]["precision"]
     assert prec["cap"]["depth"] == pytest.approx(corrected, rel=1e-3)
     assert prec["cap"]["angular_diameter"] == pytest.approx(delta, rel=1e-3)
     assert prec["achieved"]["depth"] == pytest.approx(r.std[2], rel=1e-6)
@@ -395,7 +395,7 @@ def test_mirrored_cameras_look_the_other_way():
         triangulate(views=[ViewObservation(P, project(P, X)) for P in Ps])
     r = triangulate(views=[ViewObservation(P, project(P, X), mirrored=True) for P in Ps])
     np.testing.assert_allclose(r.values, X, atol=1e-9)
-    assert all(g["in_front"] for g in r.extras["geometry"]["point"]["rays"])
+    assert all(g["in_front"] for g in r.geometry["point"]["rays"])
 
 
 def test_api_triangulation():

@@ -12,6 +12,7 @@ from engine.design import Design
 
 from ..problems import json_safe
 from ..serialize import column, conditioning, extreme, group_indices, per_group, test_levels
+from .catalog import block_document
 
 
 def design_document(d: Design) -> dict[str, Any]:
@@ -39,7 +40,6 @@ def design_document(d: Design) -> dict[str, Any]:
     cols["reason"] = [diag.reasons.get(g) for g in range(n)]
     keys = list(cols)
     s = d.summary
-    extras = {k: v for k, v in d.extras.items() if k != "ambient_parameters"}
     doc: dict[str, Any] = {
         "parameters": {"names": list(d.parameter_names), "values": column(d.values),
                        "std": column(d.std)},
@@ -56,6 +56,18 @@ def design_document(d: Design) -> dict[str, Any]:
                     "verdict": s.verdict, "messages": list(s.messages)},
         "test_levels": test_levels(diag),
     }
-    if extras:
-        doc["extras"] = json_safe(extras)
+    geometry = design_geometry_document(d)
+    if geometry:
+        doc["geometry"] = geometry
     return doc
+
+
+def design_geometry_document(d: Design) -> dict[str, Any]:
+    """The planned model (``schemas.geometry.DesignGeometry``): its name, where the planned
+    parameters come from, what they are, and the model's additions (a camera's planned
+    geometry blocks, the planned observations of a formula, …)."""
+    info = {k: v for k, v in d.extras.items() if k != "ambient_parameters"}
+    blocks = info.pop("geometry", None)
+    if blocks is not None:
+        info.update({name: block_document(b) for name, b in blocks.items()})
+    return json_safe(info)

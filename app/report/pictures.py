@@ -349,6 +349,9 @@ def _n_points(request: dict) -> int:
 
 
 PLANAR: dict[str, Callable] = {"circle": _circle2d, "ellipse": _ellipse2d}
+PICTURED = {"circle2d": "circle", "ellipse2d": "ellipse", "line2d": "line", "plane3d": "plane",
+            "sphere3d": "sphere"}
+"""The picture of a catalog model (``geometry.model``) by its drawing's name."""
 
 
 def geometry_picture(doc: dict, request: dict | None, flagged: np.ndarray) -> Picture | None:
@@ -356,21 +359,21 @@ def geometry_picture(doc: dict, request: dict | None, flagged: np.ndarray) -> Pi
     the points) is missing. ``flagged[g]``: point / line g is flagged or was removed."""
     if not isinstance(request, dict):
         return None
-    extras, geometry = doc.get("extras"), doc.get("geometry")
-    model = str((extras if isinstance(extras, dict) else {}).get("model") or "")
+    geometry = doc.get("geometry")
     if not isinstance(geometry, dict):
         return None
+    model = str(geometry.get("model") or "")
+    model = PICTURED.get(model, model)
     if model in ("plane", "sphere"):
         return _view3d(doc, request, flagged, model)
-    if model not in ("circle", "ellipse", "line", "intersection2d") \
-            and not model.endswith("transformation (2-D)"):
+    if model not in ("circle", "ellipse", "line", "intersection2d", "transform2d"):
         return None
     with style("picture"):
         fig = Figure(figsize=(6.4, 5.4))
         ax = fig.subplots()
         if model == "intersection2d":
             what = _intersection2d(ax, geometry, request, flagged)
-        elif model.endswith("(2-D)"):
+        elif model == "transform2d":
             what = _transform2d(ax, doc, request, flagged)
         else:
             P = _points(request, "points", 2)

@@ -116,7 +116,8 @@ def render_report(doc: dict, *, title: str | None = None, request: dict | None =
     heatmap = (charts.correlation_heatmap(list(p.get("names") or []), cov["theoretical"])
                if isinstance(cov.get("theoretical"), list) else None)
     picture = pictures.geometry_picture(doc, request, per_group)
-    model = context.as_dict(doc.get("extras")).get("model")
+    geometry = context.as_dict(doc.get("geometry"))
+    model = geometry.get("transformation") or geometry.get("formula") or geometry.get("model")
     k_normal, k_student = context.interval_factors(
         (ctx.variance_factor or {}).get("redundancy"))
     return _env.get_template("report.html").render(

@@ -49,8 +49,9 @@ EXPONENTIAL_EXAMPLE = {
 
 def basis_document(result) -> dict[str, Any]:
     """The catalog answer plus the predictions."""
-    prediction = result.extras.pop("prediction", None)
+    prediction = result.geometry.prediction
     doc = geometry_document(result)
+    doc["geometry"].pop("prediction", None)
     if prediction is not None:
         doc["prediction"] = json_safe(prediction)
         doc["representation"]["prediction"] = {

@@ -40,8 +40,9 @@ HOMOGENEOUS_EXAMPLE = {"lines": [
 
 def intersection_document(result) -> dict[str, Any]:
     """The catalog answer plus the representation of the lines' observations."""
-    reps = result.extras.pop("observation_representation")
+    reps = result.geometry.observation_representation
     doc = geometry_document(result)
+    doc["geometry"].pop("observation_representation")
     doc["representation"]["observations"] = {"order": ["offset", "angle"],
                                              "description": reps}
     return doc

@@ -56,7 +56,7 @@ def pose_document(result, req: RelativePoseRequest, from_lsm: list[int]) -> dict
     """The catalog answer plus, for correspondences from LSM, how they were converted."""
     doc = geometry_document(result)
     if from_lsm:
-        doc.setdefault("extras", {})["lsm_inputs"] = {
+        doc["geometry"]["lsm_inputs"] = {
             "correspondences": from_lsm, "covariance": req.lsm_covariance,
             "mapping": "point1 = patch1_centre, point2 = patch2_centre + [tx, ty], affinity = "
                        "[[a11, a12], [a21, a22]] (pixels); Σ of [x1, y1, x2, y2, a11, a21, a12,"

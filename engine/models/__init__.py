@@ -8,7 +8,7 @@ The models and their fitters are importable from here (loaded on first use, so t
 
     from engine.models import Circle2D, fit_point_model
     result = fit_point_model(Circle2D(), points, sigma=0.01)
-    print(result)                       # the text summary; result.extras["geometry"]
+    print(result)                       # the text summary; result.geometry
 """
 
 from __future__ import annotations

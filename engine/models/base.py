@@ -12,6 +12,7 @@ import numpy as np
 from ..covariance import ObservationCovariance, covariance_or_sigma
 from ..errors import InvalidInput, NotEnoughObservations
 from ..gauss_helmert import fit_gauss_helmert
+from ..geometry import Block, ModelGeometry, Quantity
 from ..manifolds import ParameterSpace
 from ..priors import ParameterPrior
 from ..result import EstimationResult, TestOptions
@@ -32,10 +33,10 @@ class GeometryBlock:
     extra: dict = field(default_factory=dict)
 
 
-def present(blocks: Sequence[GeometryBlock], result: EstimationResult) -> dict:
-    """Each block's values with theoretical and empirical standard deviations and covariance
-    (first-order propagation Σ_q = J Σ_x Jᵀ)."""
-    out = {}
+def present(blocks: Sequence[GeometryBlock], result: EstimationResult) -> dict[str, Block]:
+    """Each block's quantities with theoretical and empirical standard deviations and
+    covariance (first-order propagation Σ_q = J Σ_x Jᵀ), by block name."""
+    out: dict[str, Block] = {}
     for b in blocks:
         J = np.atleast_2d(b.jacobian)
         C = J @ result.covariance_theoretical @ J.T
@@ -43,24 +44,29 @@ def present(blocks: Sequence[GeometryBlock], result: EstimationResult) -> dict:
         Ce = None if result.covariance_empirical is None else C * result.variance_factor.estimate
         std = np.sqrt(np.maximum(C.diagonal(), 0.0))
         std_e = None if Ce is None else np.sqrt(np.maximum(Ce.diagonal(), 0.0))
-        parts = {}
+        quantities = {}
         k = 0
-        order = []
+        order: list[str] = []
         for name, size in b.parts:
             sl = slice(k, k + size)
             scalar = size == 1
-            parts[name] = {
-                "value": float(b.values[k]) if scalar else b.values[sl],
-                "std": float(std[k]) if scalar else std[sl],
-                "std_empirical": None if std_e is None else (float(std_e[k]) if scalar
-                                                             else std_e[sl]),
-            }
+            quantities[name] = Quantity(
+                value=float(b.values[k]) if scalar else b.values[sl],
+                std=float(std[k]) if scalar else std[sl],
+                std_empirical=None if std_e is None else (float(std_e[k]) if scalar
+                                                          else std_e[sl]))
             order += [name] if scalar else [f"{name}[{j}]" for j in range(size)]
             k += size
-        out[b.name] = {**parts, "order": order,
-                       "covariance": {"theoretical": C, "empirical": Ce},
-                       "representation": b.representation, **b.extra}
+        out[b.name] = Block(quantities, tuple(order), C, Ce, b.representation, dict(b.extra))
     return out
+
+
+@dataclass(frozen=True)
+class PointModelGeometry(ModelGeometry):
+    """The geometry of a point model's estimate: its blocks and the start (``start``, the
+    direct solution or the given start, in report coordinates)."""
+
+    start: np.ndarray
 
 
 class PointModel:
@@ -69,9 +75,11 @@ class PointModel:
     Subclasses set ``parameter_names`` (report coordinates), ``point_dim``, ``min_points`` and
     implement ``constraint``, ``jacobian_x`` (w.r.t. the ambient parameter vector),
     ``jacobian_y``, ``initial`` (direct solution, raising ``DegenerateConfiguration``) and
-    ``geometry``."""
+    ``geometry``; ``geometry_type`` is the model's ``PointModelGeometry`` that holds the
+    blocks of ``geometry`` on the result."""
 
     name = "model"
+    geometry_type: type[PointModelGeometry]
     representation = ""        # what the parameters are, in their order
     point_dim = 2
     min_points = 1
@@ -155,8 +163,9 @@ def fit_point_model(model: PointModel, points, covariance: ObservationCovariance
                     priors: ParameterPrior | None = None) -> EstimationResult:
     """Rigorous (geometric, maximum-likelihood) fit of ``model`` to ``points`` with their
     covariance, started from the model's direct solution (or ``start``); the result carries
-    ``extras["geometry"]`` and ``extras["initial"]``. ``priors``: a Gaussian prior on some of
-    the model's (Euclidean) parameters, one more group after the points (``engine.priors``).
+    ``geometry`` (the model's ``geometry_type``, with the start in ``start``). ``priors``: a
+    Gaussian prior on some of the model's (Euclidean) parameters, one more group after the
+    points (``engine.priors``).
     ``sigma``: the same standard deviation for every coordinate, instead of ``covariance``."""
     P, cov, weights = prepare_points(model, points, covariance, sigma)
     x0 = model.initial(P, weights) if start is None else np.asarray(start, dtype=float)
@@ -168,8 +177,7 @@ def fit_point_model(model: PointModel, points, covariance: ObservationCovariance
                                observations_path=("points",), priors=priors)
     x = result.extras["ambient_parameters"]
     points_only = result if priors is None else replace(result, fitted=result.fitted[:P.size])
-    result.extras["geometry"] = present(model.geometry(x, points_only), result)
-    result.extras["initial"] = np.asarray(x0, dtype=float)
-    result.extras["model"] = model.name
-    result.extras["parameter_representation"] = model.representation
+    result.geometry = model.geometry_type(
+        blocks=present(model.geometry(x, points_only), result),
+        parameter_representation=model.representation, start=np.asarray(x0, dtype=float))
     return result

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import numpy as np
 from numpy.polynomial import chebyshev
@@ -31,11 +32,24 @@ from scipy import stats
 from ..covariance import ObservationCovariance, covariance_or_sigma
 from ..errors import InvalidInput, RankDeficient
 from ..gauss_markov import adjust_linear, as_vector
+from ..geometry import ModelGeometry
 from ..groups import Groups
 from ..priors import ParameterPrior, split_prior
 from ..problem import LinearProblem
 from ..result import EstimationResult, TestOptions
 from .base import GeometryBlock, present
+
+
+@dataclass(frozen=True)
+class BasisGeometry(ModelGeometry):
+    """A basis-function fit: ``coefficients`` (with the condition numbers), for polynomials
+    ``scaled_power`` and ``monomial``, for Fourier series ``amplitude_phase``; ``basis``: the
+    kind of basis; ``prediction``: the fitted function at ``predict_at`` (see ``predict``)."""
+
+    model = "basis"
+    block_names = ("coefficients", "scaled_power", "monomial", "amplitude_phase")
+    basis: str
+    prediction: dict | None = None
 
 # the monomial coefficients of x are reported when their error bound guarantees at least this
 # many correct significant digits in every coefficient (half of double precision's 16)
@@ -338,7 +352,7 @@ def fit_basis(x, y, basis: Basis, *, covariance: ObservationCovariance | None = 
               groups: Groups | None = None,
               priors: ParameterPrior | None = None) -> EstimationResult:
     """Estimate the coefficients of ``basis`` from observations y(x) with ``covariance``;
-    ``extras["prediction"]`` has the fitted function at ``predict_at`` with its theoretical
+    ``geometry.prediction`` has the fitted function at ``predict_at`` with its theoretical
     and empirical standard deviations and bands at ``confidence`` (and, when
     ``new_observation_sigma`` is given, the same for a new observation there). ``groups``:
     the observation groups (default one per y); ``priors``: a prior on some coefficients, one
@@ -434,12 +448,11 @@ def fit_basis(x, y, basis: Basis, *, covariance: ObservationCovariance | None = 
                 "scaled-power form")
     elif isinstance(basis, FourierBasis):
         blocks += _amplitude_phase(basis, result.values)
-    result.extras["geometry"] = present(blocks, result)
-    result.extras["parameter_representation"] = basis.description()
-    result.extras["basis"] = basis.kind
-    if predict_at is not None:
-        result.extras["prediction"] = predict(basis, result, predict_at,
-                                              new_observation_sigma, confidence)
+    result.geometry = BasisGeometry(
+        blocks=present(blocks, result), parameter_representation=basis.description(),
+        basis=basis.kind,
+        prediction=None if predict_at is None else predict(
+            basis, result, predict_at, new_observation_sigma, confidence))
     return result
 
 

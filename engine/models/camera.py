@@ -25,6 +25,7 @@ lies near the camera's principal plane (a34 ≈ 0, notes 6.1); here P is a unit 
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 from types import SimpleNamespace
 
 import numpy as np
@@ -39,12 +40,26 @@ from ..errors import (
     NotEnoughObservations,
 )
 from ..gauss_helmert import fit_gauss_helmert
+from ..geometry import Block, ModelGeometry
 from ..groups import Groups
 from ..manifolds import ParameterSpace, UnitVector
 from ..observation_block import ObservationBlock
 from ..problem import _PointRows, group_test
 from ..result import EstimationResult, TestOptions
 from .base import GeometryBlock, as_points, point_weights, present
+
+
+@dataclass(frozen=True)
+class CameraGeometry(ModelGeometry):
+    """A calibrated camera: ``camera`` (K, R, C with their joint covariance), ``projection``
+    (P scaled to a metric third row) and ``predicted`` (image points of requested 3-D
+    points); ``start``: the DLT start; ``conditioning``: the conditioning matrices T, U and
+    the DLT's singular values."""
+
+    model = "camera"
+    block_names = ("camera", "projection", "predicted")
+    start: np.ndarray
+    conditioning: dict
 
 PARAMETER_NAMES = tuple(f"p{r}{c}" for r in (1, 2, 3) for c in (1, 2, 3, 4))
 REPRESENTATION = ("projection matrix P (3×4) row-major [p11, p12, p13, p14, p21, …, p34] as a "
@@ -302,8 +317,8 @@ def original_units_map(pb: np.ndarray, T: np.ndarray, U: np.ndarray,
 
 
 def camera_geometry(p: np.ndarray, X: np.ndarray, predict,
-                    covariance: np.ndarray) -> dict:
-    """``extras["geometry"]`` of P = p (camera K, R, C; projection; predicted) with the
+                    covariance: np.ndarray) -> dict[str, Block]:
+    """The geometry blocks of P = p (camera K, R, C; projection; predicted) with the
     theoretical covariances propagated from ``covariance`` (12×12 of p; no empirical one)."""
     return present(_geometry(p, X, predict),
                    SimpleNamespace(covariance_theoretical=covariance, covariance_empirical=None))
@@ -374,12 +389,11 @@ def calibrate_camera(points_3d, points_2d, covariance_2d: ObservationCovariance 
             setattr(result, attr, 0.5 * (C + C.T))
     result.values = p
     result.extras["ambient_parameters"] = p
-    result.extras["geometry"] = present(_geometry(p, Xfit, predict), result)
-    result.extras["initial"] = P0.ravel() * (1.0 if P0.ravel() @ p >= 0 else -1.0)
-    result.extras["conditioning"] = {"T": T, "U": U,
-                                     "dlt_singular_values": info["singular_values"]}
-    result.extras["model"] = "camera"
-    result.extras["parameter_representation"] = REPRESENTATION
+    result.geometry = CameraGeometry(
+        blocks=present(_geometry(p, Xfit, predict), result),
+        parameter_representation=REPRESENTATION,
+        start=P0.ravel() * (1.0 if P0.ravel() @ p >= 0 else -1.0),
+        conditioning={"T": T, "U": U, "dlt_singular_values": info["singular_values"]})
     return result
 
 

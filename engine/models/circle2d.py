@@ -9,14 +9,26 @@ well conditioned on short arcs, where centre and radius are almost perfectly cor
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from ..errors import DegenerateConfiguration
-from .base import GeometryBlock, PointModel
+from .base import GeometryBlock, PointModel, PointModelGeometry
+
+
+@dataclass(frozen=True)
+class Circle2dGeometry(PointModelGeometry):
+    """A circle's estimate: ``circle`` (centre, radius) and ``segment`` (offset, direction,
+    curvature at the tangent point nearest to the data)."""
+
+    model = "circle2d"
+    block_names = ("circle", "segment")
 
 
 class Circle2D(PointModel):
     name = "circle"
+    geometry_type = Circle2dGeometry
     representation = "centre (cx, cy) and radius r"
     point_dim = 2
     min_points = 3

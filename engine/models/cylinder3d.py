@@ -23,6 +23,7 @@ centroid of the fitted points, a fixed reference: well conditioned far from the 
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -31,7 +32,7 @@ from ..errors import DegenerateConfiguration, InvalidInput
 from ..groups import Groups
 from ..manifolds import Euclidean, ParameterSpace, UnitVector, skew, tangent_basis
 from ..result import EstimationResult, TestOptions
-from .base import GeometryBlock, PointModel, fit_point_model, prepare_points
+from .base import GeometryBlock, PointModel, PointModelGeometry, fit_point_model, prepare_points
 from .plane3d import COLLINEAR, positive_sign, surface_test
 from .sphere3d import COPLANAR
 
@@ -82,8 +83,23 @@ def _radial(x: np.ndarray, Y: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.nd
     return w, u, np.linalg.norm(u, axis=1)
 
 
+@dataclass(frozen=True)
+class Cylinder3dGeometry(PointModelGeometry):
+    """A cylinder's estimate: ``cylinder`` (axis point Z closest to the origin, unit direction d,
+    radius r), ``axis`` (the axis point nearest to the centroid of the data, d, r) and
+    ``plucker`` ([d; Z × d]); ``cylindricity``: the cylindricity test
+    (Ω ~ χ²(I − 5) against the stated point precision, RMS and largest
+    distance, σ̂₀)."""
+
+    model = "cylinder3d"
+    block_names = ("cylinder", "axis", "plucker")
+
+    cylindricity: dict | None = None
+
+
 class Cylinder3D(PointModel):
     name = "cylinder"
+    geometry_type = Cylinder3dGeometry
     representation = ("axis point Z closest to the origin (px, py, pz), unit axis direction "
                       "d (dx, dy, dz; Zᵀd = 0) and radius r; the 7×7 covariance has rank 5")
     point_dim = 3
@@ -251,7 +267,7 @@ def fit_cylinder3d(points, covariance: ObservationCovariance | None = None, *,
                    priors=None) -> EstimationResult:
     """ML cylinder through ``points`` (I×3, I ≥ 5) with their covariance; ``start`` is
     [px, py, pz, dx, dy, dz, r] (normalised onto |d| = 1, Zᵀd = 0). The result adds
-    ``extras["cylindricity"]``."""
+    ``geometry.cylindricity``."""
     model = Cylinder3D()
     P, cov, w = prepare_points(model, points, covariance)
     if start is None:
@@ -267,5 +283,6 @@ def fit_cylinder3d(points, covariance: ObservationCovariance | None = None, *,
                              max_iterations=max_iterations, tolerance=tolerance,
                              priors=priors)
     alpha = (options or TestOptions()).alpha_variance_factor
-    result.extras["cylindricity"] = cylindricity(result, P, cov, alpha)
+    result.geometry = replace(result.geometry,
+                              cylindricity=cylindricity(result, P, cov, alpha))
     return result

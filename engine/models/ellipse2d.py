@@ -29,6 +29,7 @@ whose minor axis is not resolved from the scatter of the points (nearly collinea
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass, replace
 
 import numpy as np
 from scipy import linalg, special, stats
@@ -49,6 +50,7 @@ from ..result import EstimationResult, TestOptions
 from .base import (
     GeometryBlock,
     PointModel,
+    PointModelGeometry,
     fit_point_model,
     prepare_points,
 )
@@ -322,8 +324,21 @@ class _EllipseParameters(Euclidean):
         return canonical(x + delta)
 
 
+@dataclass(frozen=True)
+class Ellipse2dGeometry(PointModelGeometry):
+    """An ellipse's estimate: ``ellipse`` (centre, semi-axes a ≥ b, major-axis angle), ``conic``,
+    ``conic_minimal`` and ``shape_matrix``; ``algebraic_conic_type``: the type of the direct
+    (algebraic) conic fit."""
+
+    model = "ellipse2d"
+    block_names = ("ellipse", "conic", "conic_minimal", "shape_matrix")
+
+    algebraic_conic_type: str | None = None
+
+
 class Ellipse2D(PointModel):
     name = "ellipse"
+    geometry_type = Ellipse2dGeometry
     representation = (
         "centre (cx, cy) and the symmetric radius matrix T = [[ρ + e1, e2], [e2, ρ − e1]] that "
         "maps the unit circle onto the ellipse (p = c + T u, |u| = 1): ρ = (a + b)/2 is the "
@@ -556,9 +571,9 @@ def fit_ellipse(points, covariance: ObservationCovariance | None = None, *,
                             "better than the ellipse: the conic type is weakly determined "
                             "(short arc or nearly degenerate conic)")
     # is the minor axis resolved from the scatter of the points across it?
-    ell = result.extras["geometry"]["ellipse"]
-    a, b = ell["semi_axes"]["value"]
-    theta = ell["angle"]["value"]
+    ell = result.geometry["ellipse"]
+    a, b = ell["semi_axes"].value
+    theta = ell["angle"].value
     nb = np.array([-np.sin(theta), np.cos(theta)])
     S = cov.group_blocks(Groups.uniform(n, 2))[2]
     spread = float(np.sqrt(np.mean(np.einsum("i,nij,j->n", nb, S, nb))))
@@ -575,17 +590,17 @@ def fit_ellipse(points, covariance: ObservationCovariance | None = None, *,
     X = float(x[3:] @ np.linalg.solve(Se, x[3:]))
     alpha = (options or TestOptions()).alpha
     p = float(special.chdtrc(2, X))           # = scipy.stats.chi2.sf(X, 2)
-    ell["circularity_test"] = {"statistic": X, "distribution": "chi2(2)", "p_value": p,
+    ell.extra["circularity_test"] = {"statistic": X, "distribution": "chi2(2)", "p_value": p,
                                "alpha": alpha, "circle_accepted": p >= alpha,
                                "hypothesis": "a = b, i.e. e = (e1, e2) = 0; statistic eᵀ Σ_ee⁻¹ e "
                                              "with the theoretical covariance"}
     if p >= alpha:
-        ell["angle_determined"] = False
+        ell.extra["angle_determined"] = False
         messages.append(f"the ellipse is consistent with a circle (a − b = {a - b:.3g}, "
                         f"circularity test p = {p:.3g}): its orientation θ is undetermined "
-                        f"(σ_θ = {ell['angle']['std']:.3g} rad); use centre and ρ = (a + b)/2")
+                        f"(σ_θ = {ell['angle'].std:.3g} rad); use centre and ρ = (a + b)/2")
     if messages:
-        ell["messages"] = messages
+        ell.extra["messages"] = messages
         result.summary.messages.extend(messages)
-    result.extras["algebraic_conic_type"] = algebraic_type
+    result.geometry = replace(result.geometry, algebraic_conic_type=algebraic_type)
     return result

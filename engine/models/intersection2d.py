@@ -35,6 +35,7 @@ from ..errors import (
     NotEnoughObservations,
 )
 from ..gauss_helmert import fit_gauss_helmert
+from ..geometry import ModelGeometry
 from ..groups import Groups
 from ..manifolds import ParameterSpace
 from ..priors import ParameterPrior, attach_prior, prior_group, prior_prediction, split_prior
@@ -42,6 +43,19 @@ from ..problem import _PointRows
 from ..propagation.common import finite_array
 from ..result import EstimationResult, TestOptions
 from .base import GeometryBlock, present
+
+
+@dataclass(frozen=True)
+class Intersection2dGeometry(ModelGeometry):
+    """An intersection point: ``point`` (with its error ellipse, the distances from the lines and
+    the conditioning); ``start``: the start; ``observation_representation``: what the
+    observations of a line are; ``reference_points``: each line's reference point."""
+
+    model = "intersection2d"
+    block_names = ("point",)
+    start: np.ndarray
+    observation_representation: str
+    reference_points: np.ndarray
 
 # λmax/λmin of the mean of ν νᵀ above which the lines count as parallel: for two lines
 # crossing at γ it is cot²(γ/2), so 1e8 means γ < 2e-4 rad (0.011°)
@@ -291,15 +305,14 @@ def fit_intersection2d(lines: Sequence[LineObservation], *,
                                         "(along its left normal ν = (−sin α, cos α)), in the "
                                         "order of the lines",
                "conditioning": conditioning})
-    result.extras["geometry"] = present([block], result)
-    result.extras["initial"] = np.asarray(x0, dtype=float)
-    result.extras["model"] = "intersection2d"
-    result.extras["parameter_representation"] = model.representation
-    result.extras["observation_representation"] = (
-        "observations per line (one group each): offset q of the line at its reference point "
-        "along the left normal ν = (−sin α, cos α) and direction angle α (radians); `fitted` "
-        "and `residuals` list [q, α] per line")
-    result.extras["reference_points"] = P
+    result.geometry = Intersection2dGeometry(
+        blocks=present([block], result), parameter_representation=model.representation,
+        start=np.asarray(x0, dtype=float),
+        observation_representation=(
+            "observations per line (one group each): offset q of the line at its reference "
+            "point along the left normal ν = (−sin α, cos α) and direction angle α (radians); "
+            "`fitted` and `residuals` list [q, α] per line"),
+        reference_points=P)
     return result
 
 

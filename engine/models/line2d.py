@@ -17,6 +17,7 @@ are Horn's principal moments e1² ≤ e2² (l.232–242); their ratio gives the 
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -26,6 +27,7 @@ from ..result import EstimationResult, TestOptions
 from .base import (
     GeometryBlock,
     PointModel,
+    PointModelGeometry,
     fit_point_model,
     prepare_points,
 )
@@ -71,8 +73,19 @@ def check_configuration(points: np.ndarray, weights: np.ndarray) -> tuple[np.nda
     return m, e, V
 
 
+@dataclass(frozen=True)
+class Line2dGeometry(PointModelGeometry):
+    """A line's estimate: ``line`` (normal angle φ and distance d, with the normal, direction,
+    principal moments and form factor), ``homogeneous`` (a, b, c) and ``centroid`` (offset
+    and direction angle at the point nearest to the weighted centroid)."""
+
+    model = "line2d"
+    block_names = ("line", "homogeneous", "centroid")
+
+
 class Line2D(PointModel):
     name = "line"
+    geometry_type = Line2dGeometry
     representation = ("Hessian normal form n·p = d of the line: φ (radians) is the direction "
                       "of the unit normal n = (cos φ, sin φ), d the signed distance of the line "
                       "from the origin along n; order [phi, d]. The direct solution is taken "
@@ -160,7 +173,7 @@ def fit_line2d(points, covariance: ObservationCovariance | None = None, *,
                              max_iterations=max_iterations, tolerance=tolerance,
                              priors=priors)
     result.values = np.array([wrap_angle(result.values[0]), result.values[1]])
-    result.extras["geometry"]["line"].update({
+    result.geometry["line"].extra.update({
         "form_factor": float(np.sqrt(e[0] / e[1])),
         "principal_moments": e,
         "form_factor_definition": (

@@ -35,6 +35,7 @@ rejects even tiny model errors)."""
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass, replace
 from types import SimpleNamespace
 
 import numpy as np
@@ -48,6 +49,7 @@ from ..result import EstimationResult, TestOptions
 from .base import (
     GeometryBlock,
     PointModel,
+    PointModelGeometry,
     fit_point_model,
     prepare_points,
     present,
@@ -100,12 +102,26 @@ class CentredPlane:
         return J
 
 
+@dataclass(frozen=True)
+class Plane3dGeometry(PointModelGeometry):
+    """A plane's estimate: ``centroid`` (offset, tilts φ, ψ at the centroid, with the in-plane
+    axes), ``hessian`` (unit normal n and distance d) and ``homogeneous`` (the spherically
+    normalised 4-vector); ``planarity``: the planarity test (Ω ~ χ²(I − 3) against the stated
+    point precision, RMS and largest distance, σ̂₀)."""
+
+    model = "plane3d"
+    block_names = ("centroid", "hessian", "homogeneous")
+
+    planarity: dict | None = None
+
+
 class Plane3D(PointModel):
     """The plane model; ``reference`` is the point m of the offset parameter (default the
     origin, where the ambient parameters are the Hessian form itself; ``fit_plane3d`` uses the
     weighted centroid)."""
 
     name = "plane"
+    geometry_type = Plane3dGeometry
     representation = ("Hessian normal form: unit normal n = (nx, ny, nz) and distance d of the "
                       "plane {X : n·X = d}; the covariance is singular along [n; 0] (n has two "
                       "degrees of freedom). Sign: n points from the origin towards the plane "
@@ -280,7 +296,7 @@ def fit_plane3d(points, covariance: ObservationCovariance | None = None, *,
                 priors=None) -> EstimationResult:
     """ML plane through ``points`` (I×3) with their covariance (point-major; σ, per-coordinate
     σ or 3×3 blocks per point). ``start`` is a Hessian form [nx, ny, nz, d]. The result adds
-    ``extras["planarity"]`` (see ``planarity``)."""
+    ``geometry.planarity`` (see ``planarity``)."""
     P, cov, w = prepare_points(Plane3D(), points, covariance, sigma)
     n_pts = len(P)
     direct = direct_plane(P, w)                   # also when a start is given: degeneracies
@@ -295,7 +311,6 @@ def fit_plane3d(points, covariance: ObservationCovariance | None = None, *,
                              parameters_of_interest=parameters_of_interest,
                              max_iterations=max_iterations, tolerance=tolerance,
                              priors=priors)
-    result.extras["initial"] = direct if start is None else start
     # the headline centroid form from the covariance of the centred tangent coordinates
     # (N⁻¹ of the final linearisation): the report covariance of [n, d] loses ~ε·(|m|/spread)²
     # of the offset variance for planes far from the origin
@@ -310,7 +325,9 @@ def fit_plane3d(points, covariance: ObservationCovariance | None = None, *,
     view = SimpleNamespace(covariance_theoretical=St, variance_factor=result.variance_factor,
                            covariance_empirical=None if result.covariance_empirical is None
                            else St * result.variance_factor.estimate)
-    result.extras["geometry"].update(present([block], view))
     alpha = (options or TestOptions()).alpha_variance_factor
-    result.extras["planarity"] = planarity(result, P, cov, alpha)
+    result.geometry = replace(
+        result.geometry, blocks={**result.geometry.blocks, **present([block], view)},
+        start=direct if start is None else start,
+        planarity=planarity(result, P, cov, alpha))
     return result

@@ -15,6 +15,7 @@ sided) with the RMS radial distance."""
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -26,6 +27,7 @@ from ..result import EstimationResult, TestOptions
 from .base import (
     GeometryBlock,
     PointModel,
+    PointModelGeometry,
     fit_point_model,
     prepare_points,
 )
@@ -34,8 +36,22 @@ from .plane3d import COLLINEAR, positive_sign, surface_test
 COPLANAR = 1e-9            # σ₃/σ₁ of the weighted centred points below this: coplanar
 
 
+@dataclass(frozen=True)
+class Sphere3dGeometry(PointModelGeometry):
+    """A sphere's estimate: ``sphere`` (centre, radius) and ``cap`` (offset, tilts, curvature at
+    the sphere point nearest to the data); ``sphericity``: the sphericity test
+    (Ω ~ χ²(I − 4) against the stated point precision, RMS and largest
+    distance, σ̂₀)."""
+
+    model = "sphere3d"
+    block_names = ("sphere", "cap")
+
+    sphericity: dict | None = None
+
+
 class Sphere3D(PointModel):
     name = "sphere"
+    geometry_type = Sphere3dGeometry
     representation = "centre (cx, cy, cz) and radius r"
     point_dim = 3
     min_points = 4
@@ -155,7 +171,7 @@ def fit_sphere3d(points, covariance: ObservationCovariance | None = None, *,
                  max_iterations: int = 100, tolerance: float = 1e-8,
                  priors=None) -> EstimationResult:
     """ML sphere through ``points`` (I×3, I ≥ 4) with their covariance; ``start`` is
-    [cx, cy, cz, r]. The result adds ``extras["sphericity"]``."""
+    [cx, cy, cz, r]. The result adds ``geometry.sphericity``."""
     P, cov, w = prepare_points(Sphere3D(), points, covariance, sigma)
     direct = direct_sphere(P, w)    # degeneracies, also with start
     if start is not None:
@@ -167,5 +183,5 @@ def fit_sphere3d(points, covariance: ObservationCovariance | None = None, *,
                              max_iterations=max_iterations, tolerance=tolerance,
                              priors=priors)
     alpha = (options or TestOptions()).alpha_variance_factor
-    result.extras["sphericity"] = sphericity(result, P, cov, alpha)
+    result.geometry = replace(result.geometry, sphericity=sphericity(result, P, cov, alpha))
     return result

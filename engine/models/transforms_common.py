@@ -24,6 +24,7 @@ determinant correction) or linear least squares; a configuration that needs a re
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import numpy as np
 from scipy import stats
@@ -31,11 +32,45 @@ from scipy import stats
 from ..covariance import ObservationCovariance
 from ..errors import DegenerateConfiguration, InvalidInput
 from ..gauss_helmert import fit_gauss_helmert_blocks
+from ..geometry import ModelGeometry, PointsBlock
 from ..groups import Groups
 from ..manifolds import ParameterSpace
 from ..observation_block import ObservationBlock
 from ..result import EstimationResult, TestOptions
 from .base import GeometryBlock, as_points, present
+
+
+@dataclass(frozen=True)
+class TransformGeometry(ModelGeometry):
+    """A transformation's estimate: its representations (the kind's own block, ``matrix``,
+    for 3-D ``quaternion`` and ``rotation_vector``, for a homography ``homography`` and
+    ``homography_h33``, and ``transfer``: the given transfer points mapped with their
+    covariance); ``transformation``: which one (e.g. "similarity transformation (2-D)");
+    ``start``: the direct solution; ``source_observed``: whether the source points had a
+    covariance; ``observation_blocks``: the kinds of observation (point and plane pairs)."""
+
+    start: np.ndarray
+    transformation: str
+    source_observed: bool
+    observation_blocks: tuple[dict, ...] | None = None
+
+
+@dataclass(frozen=True)
+class Transform2dGeometry(TransformGeometry):
+    model = "transform2d"
+    block_names = ("rigid", "similarity", "matrix", "homography", "homography_h33", "transfer")
+
+
+@dataclass(frozen=True)
+class Transform3dGeometry(TransformGeometry):
+    model = "transform3d"
+    block_names = ("rigid", "similarity", "quaternion", "rotation_vector", "matrix", "transfer")
+
+
+def transform_geometry(model: TransformModel, **members) -> TransformGeometry:
+    """The geometry dataclass of ``model``'s dimension."""
+    return (Transform2dGeometry if model.dim == 2 else Transform3dGeometry)(
+        transformation=model.name, parameter_representation=model.representation, **members)
 
 DEGENERATE_RTOL = 1e-9       # relative singular value below which a point set has lost a dimension
 
@@ -283,7 +318,7 @@ def tangent_covariance(model: TransformModel, x: np.ndarray, Y: np.ndarray,
 
 def transfer_block(model: TransformModel, x: np.ndarray, result: EstimationResult,
                     tangent_cov: np.ndarray, points: np.ndarray,
-                    cov_blocks: np.ndarray | None) -> dict:
+                    cov_blocks: np.ndarray | None) -> PointsBlock:
     """T(x̂; p_j) with Σ_q = J_δ Σ_δδ J_δᵀ + J_p Σ_pp J_pᵀ per point (first order, in the
     tangent space of the centred parameters; the empirical version scales both terms by
     σ̂0²)."""
@@ -299,20 +334,20 @@ def transfer_block(model: TransformModel, x: np.ndarray, result: EstimationResul
     Ce = None if vf is None else C * vf
     std = np.sqrt(np.clip(np.einsum("ijj->ij", C), 0, None))
     axes = ["x", "y", "z"][:d]
-    return {
-        "points": q,
-        "std": std,
-        "std_empirical": None if Ce is None else std * np.sqrt(vf),
-        "covariance": {"theoretical": C, "empirical": Ce},
-        "order": axes,
-        "representation": (
+    return PointsBlock(
+        points=q,
+        std=std,
+        std_empirical=None if Ce is None else std * np.sqrt(vf),
+        covariance=C,
+        covariance_empirical=Ce,
+        order=tuple(axes),
+        representation=(
             "the given transfer points mapped by the estimated transformation, one entry per "
             f"point with coordinates [{', '.join(axes)}] and a {d}×{d} covariance block each: "
             "the uncertainty of the estimated transformation"
             + (" plus that of the given point (its stated covariance)" if cov_blocks is not None
                else " (the points themselves taken as exact)")
-            + "; first-order propagation; the empirical blocks scale every term by σ̂0²"),
-    }
+            + "; first-order propagation; the empirical blocks scale every term by σ̂0²"))
 
 
 def pair_inputs(model: TransformModel, source, target,
@@ -365,7 +400,7 @@ def fit_transform(model: TransformModel, source, target,
     one group [s_i, t_i] per pair; without ``source_covariance`` the source is fixed (this is
     the Gauss–Markov estimate, Förstner 6.5.2). ``target_covariance`` defaults to σ = 1.
     ``transfer`` points (with an optional covariance) are mapped with their covariance into
-    ``extras["geometry"]["transfer"]``."""
+    ``geometry["transfer"]``."""
     d = model.dim
     if transfer is None and transfer_covariance is not None:
         raise InvalidInput("transfer_covariance needs transfer points", path=(
@@ -392,10 +427,8 @@ def fit_transform(model: TransformModel, source, target,
         Ct = tangent_covariance(model, x, result.fitted.reshape(n, 2 * d),
                                 cov.group_blocks(Groups.uniform(n, 2 * d))[2 * d])
         geometry["transfer"] = transfer_block(model, x, result, Ct, P, Cp)
-    result.extras["geometry"] = geometry
-    result.extras["initial"] = model.report(model.inner_space().normalise(
-        np.asarray(x0, dtype=float)))
-    result.extras["model"] = model.name
-    result.extras["source_observed"] = source_covariance is not None
-    result.extras["parameter_representation"] = model.representation
+    result.geometry = transform_geometry(
+        model, blocks=geometry,
+        start=model.report(model.inner_space().normalise(np.asarray(x0, dtype=float))),
+        source_observed=source_covariance is not None)
     return result

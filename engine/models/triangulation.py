@@ -42,6 +42,7 @@ from ..errors import (
     NotEnoughObservations,
 )
 from ..gauss_helmert import fit_gauss_helmert_blocks
+from ..geometry import ModelGeometry
 from ..groups import Groups
 from ..manifolds import ParameterSpace, tangent_basis
 from ..observation_block import ObservationBlock
@@ -50,6 +51,16 @@ from ..problem import _PointRows
 from ..propagation.common import finite_array
 from ..result import EstimationResult, TestOptions
 from .base import GeometryBlock, present
+
+
+@dataclass(frozen=True)
+class TriangulationGeometry(ModelGeometry):
+    """A triangulated point: ``point`` (position, per-ray depths and distances, the parallax,
+    the rule-of-thumb precision beside the achieved one); ``start``: the start."""
+
+    model = "triangulation"
+    block_names = ("point",)
+    start: np.ndarray
 
 PARAMETER_NAMES = ("X", "Y", "Z")
 REPRESENTATION = ("Cartesian coordinates (X, Y, Z) of the point in the frame of the projection "
@@ -407,7 +418,7 @@ def triangulate(rays: Sequence[RayObservation] | None = None,
                 parameters_of_interest: Sequence[str | int] | None = None,
                 max_iterations: int = 100, tolerance: float = 1e-8) -> EstimationResult:
     """The maximum-likelihood point from ``rays`` and/or ``views`` (each one group of two
-    observations) with covariance, self-diagnosis per ray, and ``extras["geometry"]``:
+    observations) with covariance, self-diagnosis per ray, and ``geometry``:
     the point, per-ray depths and distances, the parallax, and the rule-of-thumb precision
     (Förstner ch. 38) beside the achieved one. Degenerate configurations (parallel rays, zero
     baseline, a point behind a camera) raise ``DegenerateConfiguration``."""
@@ -477,10 +488,9 @@ def triangulate_observations(obs: list[_Obs], path: tuple, *,
             f"{_label(obs[i])} (depth {depth[i]:.4g}): the rays do not meet in front of their "
             "centres", path=obs[i].path, depth=float(depth[i]))
     X = result.values
-    result.extras["geometry"] = present(_geometry(obs, X, result, par), result)
-    result.extras["initial"] = X0
-    result.extras["model"] = "triangulation"
-    result.extras["parameter_representation"] = REPRESENTATION
+    result.geometry = TriangulationGeometry(
+        blocks=present(_geometry(obs, X, result, par), result),
+        parameter_representation=REPRESENTATION, start=np.asarray(X0, dtype=float))
     return result
 
 

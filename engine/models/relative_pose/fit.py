@@ -5,6 +5,7 @@ representations it reports."""
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import numpy as np
 from scipy import stats
@@ -17,6 +18,7 @@ from ...errors import (
     InvalidInput,
 )
 from ...gauss_helmert import fit_gauss_helmert_blocks
+from ...geometry import ModelGeometry
 from ...groups import Groups
 from ...manifolds import ParameterSpace, Rotation3
 from ...propagation.common import finite_array
@@ -28,6 +30,27 @@ from .correspondences import Correspondences, correspondences
 from .geometry import _general_geometry, _rotation_geometry
 from .rotation_only import _rotation_block
 from .start import _weights, general_start, linear_constraint_matrix, rotation_start
+
+
+@dataclass(frozen=True)
+class RelativePoseGeometry(ModelGeometry):
+    """A relative pose's estimate: the representations of the model that answered
+    (``accepted_model``: ``general``: ``pose``, ``baseline``, ``baseline_tangent``, the rotation
+    as ``rotation_vector``, ``rotation_matrix``, ``quaternion``, ``essential_matrix``,
+    ``translation``; ``rotation_only``: the rotation and its ``homography``), whether the
+    baseline is determinable (``baseline_status``), the zero-baseline test, the singular values
+    of the linear constraints, the start (general model) and the order of the observations of
+    a correspondence."""
+
+    model = "relative_pose"
+    block_names = ("pose", "baseline", "baseline_tangent", "rotation_vector", "rotation_matrix",
+                   "quaternion", "essential_matrix", "translation", "homography")
+    accepted_model: str
+    baseline_status: dict
+    zero_baseline_test: dict | None
+    linear_constraints: dict
+    observation_order: tuple[str, ...]
+    start: dict | None = None
 
 GENERAL_NAMES = ("rx", "ry", "rz", "bx", "by", "bz")
 ROTATION_NAMES = ("rx", "ry", "rz")
@@ -77,7 +100,8 @@ def fit_relative_pose(points1, points2, affinities, covariance: ObservationCovar
     the general one), ``general`` or ``rotation_only``. ``start``: (rotation vector, baseline)
     for the general model (default: ``general_start``). Gauss–Helmert estimate with the full
     self-diagnosis (one 3-dim (general) or 6-dim (rotation-only) constraint group per
-    correspondence); ``extras`` carry the geometry, the zero-baseline test and the start."""
+    correspondence); ``geometry`` (``RelativePoseGeometry``) carries the representations, the
+    zero-baseline test and the start."""
     if model not in MODELS:
         raise InvalidInput(f"model must be one of {', '.join(MODELS)}, got {model!r}",
                            path=("model",))
@@ -129,11 +153,9 @@ def fit_relative_pose(points1, points2, affinities, covariance: ObservationCovar
         geo.append(GeometryBlock(
             "homography", [("matrix", 9)], R.ravel(), geo[1].jacobian,
             "the homography x̃₂ ≅ H x̃₁ of a pure rotation, H = R (normalised coordinates)"))
-        result.extras["geometry"] = present(geo, result)
-        result.extras["model"] = "relative_pose_rotation_only"
-        result.extras["parameter_representation"] = ROTATION_REPRESENTATION
-        result.extras["accepted_model"] = "rotation_only"
-        result.extras["baseline"] = {
+        blocks = present(geo, result)
+        representation, accepted, pose_start = ROTATION_REPRESENTATION, "rotation_only", None
+        baseline = {
             "determinable": False,
             "reason": ("the zero-baseline hypothesis is accepted: the correspondences are "
                        "explained by the rotation alone, the baseline direction is not "
@@ -170,18 +192,17 @@ def fit_relative_pose(points1, points2, affinities, covariance: ObservationCovar
             raise DegenerateConfiguration(
                 "no correspondence lies in front of both cameras for the estimated pose",
                 path=("correspondences",))
-        result.extras["geometry"] = present(_general_geometry(x, C), result)
-        result.extras["model"] = "relative_pose_general"
-        result.extras["parameter_representation"] = GENERAL_REPRESENTATION
-        result.extras["accepted_model"] = "general"
-        result.extras["start"] = {"rotation_vector": Rotation.from_matrix(init["R"]).as_rotvec(),
-                                  **{k: v for k, v in init.items() if k != "R"}}
-        for a in result.extras["start"].get("alternatives", []):
+        blocks = present(_general_geometry(x, C), result)
+        representation, accepted = GENERAL_REPRESENTATION, "general"
+        pose_start = {"rotation_vector": Rotation.from_matrix(init["R"]).as_rotvec(),
+                      **{k: v for k, v in init.items() if k != "R"}}
+        for a in pose_start.get("alternatives", []):
             a.pop("R")
-        result.extras["baseline"] = {"determinable": True, "in_front": int(front.sum()),
-                                     "ambiguous": bool(init.get("alternatives")),
-                                     "behind": [int(i) for i in np.flatnonzero(~front)]}
-    result.extras["zero_baseline_test"] = test
-    result.extras["linear_constraints"] = seed_indicator
-    result.extras["observation_order"] = list(OBSERVATION_ORDER)
+        baseline = {"determinable": True, "in_front": int(front.sum()),
+                    "ambiguous": bool(init.get("alternatives")),
+                    "behind": [int(i) for i in np.flatnonzero(~front)]}
+    result.geometry = RelativePoseGeometry(
+        blocks=blocks, parameter_representation=representation, accepted_model=accepted,
+        baseline_status=baseline, zero_baseline_test=test, linear_constraints=seed_indicator,
+        observation_order=tuple(OBSERVATION_ORDER), start=pose_start)
     return result

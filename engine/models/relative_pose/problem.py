@@ -50,7 +50,7 @@ class RelativePoseProblem(_PointRows):
                                    [self.affinities[i] for i in pick], cov, model=self.model,
                                    **self.common)
         if obs is None and self.model == "auto":
-            self.model = result.extras["accepted_model"]
+            self.model = result.geometry.accepted_model
         return self._remember(result, len(pick))
 
     def predict(self, result, g):
@@ -61,7 +61,7 @@ class RelativePoseProblem(_PointRows):
                             self.common["K2"])
         Y = C.Y[int(g):int(g) + 1]
         one = Correspondences(Y, C.T, C.t)
-        general = result.extras.get("accepted_model") == "general"
+        general = result.geometry.accepted_model == "general"
         block = (_general_block if general else _rotation_block)(one, self.cov)
         space = _general_space() if general else ParameterSpace([Rotation3()])
         x = np.asarray(result.extras["ambient_parameters"], dtype=float)

@@ -24,6 +24,7 @@ from ..transforms_common import (
     pair_covariance,
     rms_scale,
     transfer_block,
+    transform_geometry,
 )
 from .models import Affine3D, _Orientation3D
 from .plane_constraints import (
@@ -195,15 +196,12 @@ def fit_plane_pairs(model: TransformModel, S: np.ndarray, T: np.ndarray, Ss: np.
             transfer_covariance, len(Pq), 3, 0.0, ("transfer_covariance",))
         geometry["transfer"] = transfer_block(model, x, result,
                                                _tangent_covariance(model, x, blocks, Ys), Pq, Cp)
-    result.extras["geometry"] = geometry
-    result.extras["initial"] = model.report(model.inner_space().normalise(x0))
-    result.extras["model"] = model.name
-    result.extras["source_observed"] = source_observed
-    result.extras["observation_blocks"] = [
+    result.geometry = transform_geometry(
+        model, blocks=geometry, start=model.report(model.inner_space().normalise(x0)),
+        source_observed=source_observed, observation_blocks=(
         {"name": "point pairs", "groups": n, "values": ["sx", "sy", "sz", "tx", "ty", "tz"],
          "constraints": 3},
         {"name": "plane pairs", "groups": len(As),
          "values": ["nsx", "nsy", "nsz", "ds", "ntx", "nty", "ntz", "dt"], "constraints": 3,
-         "representation": AFFINE_PLANE_REPRESENTATION if affine else PLANE_REPRESENTATION}]
-    result.extras["parameter_representation"] = model.representation
+         "representation": AFFINE_PLANE_REPRESENTATION if affine else PLANE_REPRESENTATION}))
     return result
