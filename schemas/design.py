@@ -161,7 +161,7 @@ class DesignPointsRequest(Renamed):
     start: dict[str, FiniteFloat] | None = Field(
         None, description="Planned parameters by name (all of them). Omitted: the fit of the "
                           "planned points (which lie on the model, so the fit reproduces "
-                          "them); `extras.parameters_from` says which.")
+                          "them); `geometry.parameters_from` says which.")
     parameters_of_interest: ParametersOfInterest = None
     options: TestOptions | None = None
 

@@ -97,7 +97,7 @@ def _point_endpoint(entry: PointModelEntry) -> None:
         f"covariance, as `/v1/fit/{name}` linearises its estimate: theoretical covariance and "
         "per point (constraint group) redundancy, MDB (in the units of the constraint), its "
         "effect on the parameters and sensitivity. `parameters` (planned values by name) are "
-        "optional: omitted, they are the fit of the planned points (`extras.parameters_from`).")
+        "optional: omitted, they are the fit of the planned points (`geometry.parameters_from`).")
     router.post(f"/{name}", response_model=entry.design_response, responses=ESTIMATION_ERRORS,
                 summary=f"Design of the {name} model at planned points")(endpoint)
 
@@ -263,9 +263,9 @@ async def design_camera_endpoint(
     projection of the points) or a planned projection matrix (`projection`: the image points
     are then π(P X̃)), as `/v1/fit/camera` models them (3D points exact without
     `covariance_3d`). The parameters are the calibration of the planned correspondences,
-    which reproduces the planned camera (`extras.parameters_from`). Per control point (a
+    which reproduces the planned camera (`geometry.parameters_from`). Per control point (a
     group of two reprojection constraints): redundancy, MDB (pixels), its effect on p,
-    sensitivity; `extras.geometry` gives the planned precision of K, R, C (and of the
+    sensitivity; `geometry` gives the planned precision of K, R, C (and of the
     projections of `predict` points). Coplanar or collinear control points: 422 (the DLT
     cannot determine P)."""
     return await _run(lambda: design.plan_camera(req), settings)

@@ -82,8 +82,8 @@ async def relative_pose(
     cheirality, with the full self-diagnosis per correspondence (one 3-dim group).
     `model: auto` first tests the zero-baseline hypothesis (Förstner ch. 37; rotation-only model
     x̃₂ ≅ R x̃₁, A = local affinity of H = R; Ω₀ against χ²(6I − 3)): accepted, the answer is
-    the rotation-only model with its covariance and `extras.baseline.determinable = false`.
-    `extras.accepted_model` says which model answered. `geometry`: `pose` (5×5 tangent
+    the rotation-only model with its covariance and `geometry.baseline_status.determinable = false`.
+    `geometry.accepted_model` says which model answered. `geometry`: `pose` (5×5 tangent
     covariance of δr, δb), `baseline`, `rotation_vector`, `rotation_matrix`, `quaternion`,
     `essential_matrix`, `translation` (OpenCV's t = −R b). Through the one dispatcher:
     `options.outliers = "snooping"` removes rejected correspondences one by one,
