@@ -85,8 +85,8 @@ def ellipse_fitters(P):
     P32 = P.astype(np.float32)
 
     def ours():
-        g = fit_ellipse(P, covariance(n)).extras["geometry"]["ellipse"]
-        return np.array([*g["center"]["value"], *g["semi_axes"]["value"]])
+        g = fit_ellipse(P, covariance(n)).geometry["ellipse"]
+        return np.array([*g["center"].value, *g["semi_axes"].value])
 
     def sk():
         m = skm.EllipseModel.from_estimate(P)

@@ -114,9 +114,32 @@ class DesignSummary:
     conditioning: Conditioning | None = None
 
 
+@dataclass(frozen=True)
+class PlannedModel:
+    """What a design planned (the typed ``Design.geometry``): the model's name, where the
+    planned parameters come from (``given`` or the fit of the planned observations), what
+    they are, and the model's additions: whether a transformation's source is observed and
+    its kinds of observation, whether a camera's 3-D points are, a camera's planned geometry
+    ``blocks`` (K, R, C; projection; predicted points with their theoretical covariance),
+    the planned observations f(x) of a formula, an implicit formula's constraints and
+    observed variables."""
+
+    model: str | None = None
+    parameters_from: str | None = None
+    parameter_representation: str | None = None
+    source_observed: bool | None = None
+    observation_blocks: tuple[dict, ...] | None = None
+    points_3d_observed: bool | None = None
+    planned_observations: np.ndarray | None = None
+    constraint: tuple[str, ...] | None = None
+    observed: tuple[str, ...] | None = None
+    blocks: Mapping[str, Any] = field(default_factory=dict)
+
+
 @dataclass
 class Design:
-    """Precision and reliability of a planned configuration (σ0² = 1)."""
+    """Precision and reliability of a planned configuration (σ0² = 1); ``geometry``: what was
+    planned (``PlannedModel``; None for a linear model)."""
 
     parameter_names: list[str]
     values: np.ndarray | None               # planned parameters (None: a linear model)
@@ -125,7 +148,9 @@ class Design:
     diagnostics: DesignDiagnostics
     summary: DesignSummary
     parameters_of_interest: list[int] | None = None
+    geometry: PlannedModel | None = None
     extras: dict[str, Any] = field(default_factory=dict)
+    """Internal to the engine, never answered: the ambient planned parameters."""
 
     @property
     def std(self) -> np.ndarray:
@@ -188,6 +213,7 @@ def _least_detectable_direction(M: np.ndarray) -> np.ndarray:
 def design_from_factor(factor: LeastSquaresFactor, cov: ObservationCovariance, groups: Groups,
                        *, names: list[str], values: np.ndarray | None, redundancy: int,
                        options: TestOptions | None = None, interest: list[int] | None = None,
+                       planned: PlannedModel | None = None,
                        extras: dict | None = None) -> Design:
     """The design of a linearised Gauss–Markov model whose whitened design is ``factor``
     (for a Gauss–Helmert model: the quasi Gauss–Markov model of its constraints)."""
@@ -217,7 +243,7 @@ def design_from_factor(factor: LeastSquaresFactor, cov: ObservationCovariance, g
                   values=None if values is None else np.asarray(values, dtype=float),
                   covariance_theoretical=factor.covariance(), redundancy=int(redundancy),
                   diagnostics=dd, summary=summary, parameters_of_interest=interest,
-                  extras=extras or {})
+                  geometry=planned, extras=extras or {})
 
 
 # -- Gauss–Markov models -------------------------------------------------------------------------
@@ -266,7 +292,8 @@ def design_explicit(model: str, variables: Mapping[str, Sequence[float]] | None,
                                 path=("parameters",))
     return design_from_factor(factor, cov, groups, names=names, values=x,
                               redundancy=n - len(names), options=options, interest=interest,
-                              extras={"model": model, "planned_observations": np.array(f)})
+                              planned=PlannedModel(model=model,
+                                                   planned_observations=np.array(f)))
 
 
 # -- Gauss–Helmert models ------------------------------------------------------------------------
@@ -276,7 +303,7 @@ def design_gauss_helmert(block: ObservationBlock | Sequence[ObservationBlock], p
                          parameters_of_interest: Sequence[str | int] | None = None,
                          parameter_constraint: tuple | None = None,
                          options: TestOptions | None = None,
-                         extras: dict | None = None) -> Design:
+                         planned: PlannedModel | None = None) -> Design:
     """Design of g(x, y_i) = 0 per planned point y_i (the rows of ``block.observations``, I×d),
     linearised at the planned (ambient) parameters and points as ``fit_gauss_helmert``
     linearises at its estimate: the quasi Gauss–Markov model c_g + v_g = X Δx, D(c_g) =
@@ -330,7 +357,7 @@ def design_gauss_helmert(block: ObservationBlock | Sequence[ObservationBlock], p
     design = design_from_factor(factor, cov_g, groups, names=names,
                                 values=space.report_values(x), redundancy=redundancy,
                                 options=options, interest=interest,
-                                extras={**(extras or {}), "ambient_parameters": x})
+                                planned=planned, extras={"ambient_parameters": x})
     worst = int(np.argmax(off)) if off.size else 0
     if off.size and off[worst] > OFF_MODEL_SIGMA:
         design.summary.messages.append(
@@ -359,7 +386,7 @@ def design_implicit(constraint: str | Sequence[str], observed: Mapping[str, Sequ
         block, m.start, space=m.space, parameter_names=m.names,
         parameters_of_interest=parameters_of_interest,
         parameter_constraint=m.parameter_constraint, options=options,
-        extras={"constraint": m.texts, "observed": m.observed})
+        planned=PlannedModel(constraint=tuple(m.texts), observed=tuple(m.observed)))
 
 
 def design_point_model(model, points, covariance: ObservationCovariance | None = None, *,
@@ -381,8 +408,8 @@ def design_point_model(model, points, covariance: ObservationCovariance | None =
     return design_gauss_helmert(
         block, parameters, space=model.space(), parameter_names=list(model.parameter_names),
         parameters_of_interest=parameters_of_interest, options=options,
-        extras={"model": model.name, "parameters_from": source,
-                "parameter_representation": model.representation})
+        planned=PlannedModel(model=model.name, parameters_from=source,
+                             parameter_representation=model.representation))
 
 
 def design_transform(model, source, target,
@@ -401,9 +428,9 @@ def design_transform(model, source, target,
         pair_block(model, S, T, pair_covariance(Ss, St), ("source",)), x,
         space=model.space(), parameter_names=list(model.parameter_names),
         parameters_of_interest=parameters_of_interest, options=options,
-        extras={"model": model.name, "parameters_from": "fit of the planned pairs",
-                "source_observed": source_covariance is not None,
-                "parameter_representation": model.representation})
+        planned=PlannedModel(model=model.name, parameters_from="fit of the planned pairs",
+                             source_observed=source_covariance is not None,
+                             parameter_representation=model.representation))
 
 
 def design_basis(x, basis, *, covariance: ObservationCovariance | None = None,
@@ -418,8 +445,8 @@ def design_basis(x, basis, *, covariance: ObservationCovariance | None = None,
                           parameters_of_interest=parameters_of_interest, options=options)
     except RankDeficient as exc:
         raise explain_rank_deficiency(exc, basis) from None
-    d.extras.update({"model": f"{basis.kind} basis",
-                     "parameter_representation": basis.description()})
+    d.geometry = PlannedModel(model=f"{basis.kind} basis",
+                              parameter_representation=basis.description())
     return d
 
 
@@ -441,8 +468,8 @@ def design_intersection2d(lines, *, options: TestOptions | None = None,
     return design_gauss_helmert(
         block, X, parameter_names=list(model.parameter_names),
         parameters_of_interest=parameters_of_interest, options=options,
-        extras={"model": "intersection2d", "parameters_from": "fit of the planned lines",
-                "parameter_representation": model.representation})
+        planned=PlannedModel(model="intersection2d", parameters_from="fit of the planned lines",
+                             parameter_representation=model.representation))
 
 
 def design_triangulation(rays=None, views=None, *, options: TestOptions | None = None,
@@ -456,8 +483,9 @@ def design_triangulation(rays=None, views=None, *, options: TestOptions | None =
     return design_gauss_helmert(
         block, X, parameter_names=list(PARAMETER_NAMES),
         parameters_of_interest=parameters_of_interest, options=options,
-        extras={"model": "triangulation", "parameters_from": "fit of the planned rays/views",
-                "parameter_representation": REPRESENTATION})
+        planned=PlannedModel(model="triangulation",
+                             parameters_from="fit of the planned rays/views",
+                             parameter_representation=REPRESENTATION))
 
 
 def design_camera(points_3d, points_2d=None, *, projection=None,
@@ -472,7 +500,7 @@ def design_camera(points_3d, points_2d=None, *, projection=None,
     which reproduces the planned camera; the design is linearised there in the calibration's
     conditioned parameters p̄ and reported, like the calibration, for p (unit 12-vector,
     covariance J Σ_p̄ Jᵀ, MDB effects J ∇p̄), with the camera's K, R, C and their
-    theoretical covariance in ``extras["geometry"]``. Coplanar or collinear control points
+    theoretical covariance in ``geometry.blocks``. Coplanar or collinear control points
     raise ``DegenerateConfiguration`` (the DLT cannot determine P)."""
     X = as_points(points_3d, 3, ("points_3d",))
     if (points_2d is None) == (projection is None):
@@ -512,10 +540,10 @@ def design_camera(points_3d, points_2d=None, *, projection=None,
     d.covariance_theoretical = 0.5 * (C + C.T)
     d.values = p
     d.diagnostics.mdb_effect = d.diagnostics.mdb_effect @ J.T
-    d.extras = {"model": "camera", "parameters_from": source,
-                "points_3d_observed": covariance_3d is not None,
-                "parameter_representation": CAMERA_REPRESENTATION,
-                "geometry": camera_geometry(p, X, predict, d.covariance_theoretical)}
+    d.geometry = PlannedModel(
+        model="camera", parameters_from=source, points_3d_observed=covariance_3d is not None,
+        parameter_representation=CAMERA_REPRESENTATION,
+        blocks=camera_geometry(p, X, predict, d.covariance_theoretical))
     return d
 
 
@@ -554,7 +582,7 @@ def design_transform3d(model, source, target,
     return design_gauss_helmert(
         blocks, x, space=model.space(), parameter_names=list(model.parameter_names),
         parameters_of_interest=parameters_of_interest, options=options,
-        extras={"model": model.name, "parameters_from": "fit of the planned pairs",
-                "source_observed": source_covariance is not None,
-                "observation_blocks": list(fitted.geometry.observation_blocks),
-                "parameter_representation": model.representation})
+        planned=PlannedModel(model=model.name, parameters_from="fit of the planned pairs",
+                             source_observed=source_covariance is not None,
+                             observation_blocks=fitted.geometry.observation_blocks,
+                             parameter_representation=model.representation))

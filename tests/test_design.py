@@ -492,7 +492,7 @@ def test_camera_design_equals_dense_oracle_and_calibration_of_exact_points():
                                atol=1e-6 * np.abs(r.covariance_theoretical).max())
     # the camera's planned precision equals the calibration's (K, R, C by propagation)
     for part in ("focal_u", "focal_v", "skew"):
-        assert d.extras["geometry"]["camera"][part].std == pytest.approx(
+        assert d.geometry.blocks["camera"][part].std == pytest.approx(
             r.geometry["camera"][part].std, rel=1e-6)
 
 

@@ -4,6 +4,7 @@ sensitivity, and the summary — everything that needs no observations."""
 
 from __future__ import annotations
 
+from dataclasses import fields
 from typing import Any
 
 import numpy as np
@@ -63,11 +64,12 @@ def design_document(d: Design) -> dict[str, Any]:
 
 
 def design_geometry_document(d: Design) -> dict[str, Any]:
-    """The planned model (``schemas.geometry.DesignGeometry``): its name, where the planned
-    parameters come from, what they are, and the model's additions (a camera's planned
-    geometry blocks, the planned observations of a formula, …)."""
-    info = {k: v for k, v in d.extras.items() if k != "ambient_parameters"}
-    blocks = info.pop("geometry", None)
-    if blocks is not None:
-        info.update({name: block_document(b) for name, b in blocks.items()})
+    """The planned model (``schemas.geometry.DesignGeometry``) of ``d.geometry``
+    (``engine.design.PlannedModel``): its set members, a camera's blocks beside them."""
+    g = d.geometry
+    if g is None:
+        return {}
+    info = {f.name: getattr(g, f.name) for f in fields(g)
+            if f.name != "blocks" and getattr(g, f.name) is not None}
+    info.update({name: block_document(b) for name, b in g.blocks.items()})
     return json_safe(info)
