@@ -11,7 +11,7 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
-from .result import ColumnValue, JsonScalar, ParameterCovariance, Typed
+from .result import ColumnValue, ParameterCovariance, Typed
 
 Numbers = float | list[float | None] | None
 
@@ -75,6 +75,7 @@ class SurfaceTest(_Closed):
     omega: float | None = None
     sigma0: float | None = None
     test: ChiSquareTest | None = None
+    reason: str | None = Field(None, description="Why there is no test (no redundancy).")
 
 
 Block = Annotated[GeometryBlock, Field(description="A representation: each quantity with "
@@ -228,6 +229,13 @@ class LinearConstraints(_Closed):
     description: str
 
 
+class PoseAlternative(_Closed):
+    rotation_vector: Vector
+    b: Vector
+    first_order_chi2: float
+    in_front: int
+
+
 class PoseStart(_Closed):
     rotation_vector: Vector
     b: Vector
@@ -235,7 +243,7 @@ class PoseStart(_Closed):
     first_order_chi2: float | None = None
     starts_tried: int | None = None
     in_front: int | None = None
-    alternatives: list[dict[str, JsonScalar | list[float]]] | None = None
+    alternatives: list[PoseAlternative] | None = None
     alternatives_description: str | None = None
 
 

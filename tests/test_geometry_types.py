@@ -85,3 +85,15 @@ def test_design_and_formula_answers_have_typed_geometry():
     e = client.post("/v1/fit/expression", json=body)
     assert e.status_code == 200, e.text
     assert e.json()["geometry"] == {"model": "expression", "formula": "b1*(1-exp(-b2*x))"}
+
+
+def test_planarity_without_redundancy_validates():
+    """A rarer shape of a member: the planarity test without redundancy (three points: no
+    test, a reason) is still its class."""
+    body = {"points": [[0, 0, 1], [1, 0, 1.1], [0, 1, 0.9]], "covariance": {"sigma": 0.01}}
+    r = client.post("/v1/fit/plane3d", json=body)
+    assert r.status_code == 200, r.text
+    doc = r.json()
+    planarity = doc["geometry"]["planarity"]
+    assert planarity["redundancy"] == 0 and planarity["test"] is None and planarity["reason"]
+    point_model_response("plane3d").model_validate(doc)
