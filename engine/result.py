@@ -9,6 +9,8 @@ from typing import Any
 
 import numpy as np
 
+from .geometry import ModelGeometry
+
 
 @dataclass(frozen=True)
 class TestOptions:
@@ -182,7 +184,7 @@ class EstimationResult:
     summary: Summary
     convergence: Convergence | None = None
     parameters_of_interest: list[int] | None = None
-    geometry: Any = None
+    geometry: ModelGeometry | None = None
     """The model's typed geometry (an ``engine.geometry.ModelGeometry``: e.g. a circle's centre
     and radius with their covariance), None for models without one."""
     extras: dict[str, Any] = field(default_factory=dict)

@@ -274,8 +274,7 @@ def test_monte_carlo_with_observed_3d_points():
     S_C = ref.geometry["camera"].covariance[8:, 8:]
     C0 = ref.geometry["camera"]["center"].value
     # the 3D uncertainty enlarges the covariance of C compared with fixed points
-    S_fixed = calibrate_camera(X, x, cov).geometry["camera"]["covariance"][
-        "theoretical"][8:, 8:]
+    S_fixed = calibrate_camera(X, x, cov).geometry["camera"].covariance[8:, 8:]
     assert np.all(np.linalg.eigvalsh(S_C - S_fixed) > -1e-12)
     assert np.trace(S_C) > 1.05 * np.trace(S_fixed)
     K = 120

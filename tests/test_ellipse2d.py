@@ -390,8 +390,7 @@ def test_short_arc_geometric_fit_unbiased_where_the_algebraic_one_is_not():
     P0 = ellipse_points((0.0, 0.0), 5.0, 2.0, 0.0, t=t)
     sigma = 0.02
     truth = np.array([0.0, 0.0, 5.0, 2.0])
-    C = fit_ellipse(P0, iso(20, sigma)).geometry["ellipse"]["covariance"][
-        "theoretical"][:4, :4]
+    C = fit_ellipse(P0, iso(20, sigma)).geometry["ellipse"].covariance[:4, :4]
     K = 150
     geo, alg = [], []
     for _ in range(K):
