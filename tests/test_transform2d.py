@@ -360,7 +360,7 @@ def test_a_rigid_motion_of_the_target_composes_with_the_estimate(kind, observed,
     a = fit_transform(model_for(kind), S, T, cs, iso(n, 0.01), transfer=probe)
     b = fit_transform(model_for(kind), S, T2, cs, iso(n, 0.01), transfer=probe)
     ta, tb = a.geometry["transfer"], b.geometry["transfer"]
-    np.testing.assert_allclose(tb["points"], ta["points"] @ Rm.T + shift, atol=1e-7)
+    np.testing.assert_allclose(tb.points, ta.points @ Rm.T + shift, atol=1e-7)
     np.testing.assert_allclose(tb.covariance,
                                Rm @ ta.covariance @ Rm.T, rtol=1e-5,
                                atol=1e-12)
