@@ -20,13 +20,7 @@ from .common import (
     one_of,
     schema_rules,
 )
-from .geometry import (
-    GEOMETRY_BY_MODEL,
-    CatalogGeometry,
-    GeometryBlock,
-    PointCovariances,
-    Quantity,
-)
+from .geometry import GEOMETRY_BY_MODEL, CatalogGeometry
 from .priors import Priors
 from .result import EstimationResponse, Typed
 
@@ -118,8 +112,6 @@ class PointsRequest(StrictModel):
 
 
 EstimationResponse.model_rebuild()      # its report fields name classes defined after it
-
-__all__ = ["GeometryBlock", "PointCovariances", "Quantity"]    # moved to schemas.geometry
 
 
 @cache

@@ -686,5 +686,3 @@ class PriorReport(BaseModel):
     message: str
 
 from .geometry import EstimationGeometry  # noqa: E402  (it builds on the classes above)
-
-__all__ = ["EstimationGeometry"]
