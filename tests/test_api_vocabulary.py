@@ -83,11 +83,6 @@ COVARIANCE_FORMS = {"sigma", "sigmas", "matrix", "blocks", "per_variable"}
 COVARIANCE_PARTS = {"VariableSigma": "an entry of `Covariance.per_variable`"}
 
 OPEN_RESPONSE_FIELDS = {
-    **{(schema, "extras"): "model-specific additions; issue 16 item 4 replaces them by typed "
-                           "geometry blocks (until then open, and listed here so that no other "
-                           "field joins them)"
-       for schema in ("BasisResponse", "CatalogResponse", "DesignResponse",
-                      "EstimationResponse")},
 }
 """Response fields without a type (the list may only shrink)."""
 

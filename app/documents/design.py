@@ -4,6 +4,7 @@ sensitivity, and the summary — everything that needs no observations."""
 
 from __future__ import annotations
 
+from dataclasses import fields
 from typing import Any
 
 import numpy as np
@@ -12,6 +13,7 @@ from engine.design import Design
 
 from ..problems import json_safe
 from ..serialize import column, conditioning, extreme, group_indices, per_group, test_levels
+from .catalog import block_document
 
 
 def design_document(d: Design) -> dict[str, Any]:
@@ -39,7 +41,6 @@ def design_document(d: Design) -> dict[str, Any]:
     cols["reason"] = [diag.reasons.get(g) for g in range(n)]
     keys = list(cols)
     s = d.summary
-    extras = {k: v for k, v in d.extras.items() if k != "ambient_parameters"}
     doc: dict[str, Any] = {
         "parameters": {"names": list(d.parameter_names), "values": column(d.values),
                        "std": column(d.std)},
@@ -56,6 +57,19 @@ def design_document(d: Design) -> dict[str, Any]:
                     "verdict": s.verdict, "messages": list(s.messages)},
         "test_levels": test_levels(diag),
     }
-    if extras:
-        doc["extras"] = json_safe(extras)
+    geometry = design_geometry_document(d)
+    if geometry:
+        doc["geometry"] = geometry
     return doc
+
+
+def design_geometry_document(d: Design) -> dict[str, Any]:
+    """The planned model (``schemas.geometry.DesignGeometry``) of ``d.geometry``
+    (``engine.design.PlannedModel``): its set members, a camera's blocks beside them."""
+    g = d.geometry
+    if g is None:
+        return {}
+    info = {f.name: getattr(g, f.name) for f in fields(g)
+            if f.name != "blocks" and getattr(g, f.name) is not None}
+    info.update({name: block_document(b) for name, b in g.blocks.items()})
+    return json_safe(info)

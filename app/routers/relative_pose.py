@@ -56,7 +56,7 @@ def pose_document(result, req: RelativePoseRequest, from_lsm: list[int]) -> dict
     """The catalog answer plus, for correspondences from LSM, how they were converted."""
     doc = geometry_document(result)
     if from_lsm:
-        doc.setdefault("extras", {})["lsm_inputs"] = {
+        doc["geometry"]["lsm_inputs"] = {
             "correspondences": from_lsm, "covariance": req.lsm_covariance,
             "mapping": "point1 = patch1_centre, point2 = patch2_centre + [tx, ty], affinity = "
                        "[[a11, a12], [a21, a22]] (pixels); Σ of [x1, y1, x2, y2, a11, a21, a12,"
@@ -82,8 +82,8 @@ async def relative_pose(
     cheirality, with the full self-diagnosis per correspondence (one 3-dim group).
     `model: auto` first tests the zero-baseline hypothesis (Förstner ch. 37; rotation-only model
     x̃₂ ≅ R x̃₁, A = local affinity of H = R; Ω₀ against χ²(6I − 3)): accepted, the answer is
-    the rotation-only model with its covariance and `extras.baseline.determinable = false`.
-    `extras.accepted_model` says which model answered. `geometry`: `pose` (5×5 tangent
+    the rotation-only model with its covariance and `geometry.baseline_status.determinable = false`.
+    `geometry.accepted_model` says which model answered. `geometry`: `pose` (5×5 tangent
     covariance of δr, δb), `baseline`, `rotation_vector`, `rotation_matrix`, `quaternion`,
     `essential_matrix`, `translation` (OpenCV's t = −R b). Through the one dispatcher:
     `options.outliers = "snooping"` removes rejected correspondences one by one,
