@@ -218,7 +218,7 @@ class ZeroBaselineTest(_Closed):
     description: str
     hypothesis: str | None = None
     distribution: str | None = None
-    dof: int | None = None
+    degrees_of_freedom: int | None = None
     critical_value: float | None = None
     p_value: float | None = None
     alpha: float | None = None

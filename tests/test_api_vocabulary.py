@@ -14,6 +14,7 @@ from typing import Any
 import pytest
 from fastapi.testclient import TestClient
 
+from app.catalog import POINT_MODELS
 from app.main import app
 
 DOC = app.openapi()
@@ -506,14 +507,18 @@ def test_the_member_check_catches_an_undeclared_member() -> None:
 
 def test_a_batch_item_answers_the_response_class_of_its_path() -> None:
     """`BatchItemResult.result` lists the response classes of every JSON POST endpoint (the
-    paths an item may name), no more."""
+    paths an item may name), no more. A point model's route answers `CatalogResponse` with
+    its own geometry class (`Circle2dResponse`, …): the batch lists their base, whose
+    `geometry` is the union of those classes on `model`."""
+    per_model = {e.response.__name__: "CatalogResponse" for e in POINT_MODELS.values()}
     answers = set()
     for path, ops in DOC["paths"].items():
         op = ops.get("post")
         content = (op or {}).get("responses", {}).get("200", {}).get("content", {})
         ref = content.get("application/json", {}).get("schema", {}).get("$ref")
         if ref and path != "/v1/batch":
-            answers.add(ref.rsplit("/", 1)[-1])
+            name = ref.rsplit("/", 1)[-1]
+            answers.add(per_model.get(name, name))
     listed = {o["$ref"].rsplit("/", 1)[-1] for o in _alternatives(
         COMPONENTS["BatchItemResult"]["properties"]["result"])}
     assert listed == answers, sorted(listed ^ answers)
