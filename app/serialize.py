@@ -174,8 +174,8 @@ def _columns(diag: GroupDiagnostics | None, which: str = "all",
         (keep if arrays else keep.tolist()),
         "indices": indices(),
         "residual": grouped(diag.residual),
-        "redundancy": col(diag.redundancy),
-        "redundancy_min": col(diag.redundancy_min),
+        "redundancy_number": col(diag.redundancy),
+        "redundancy_number_min": col(diag.redundancy_min),
         "test_statistic": col(diag.test_statistic),
         "p_value": col(diag.p_value),
         "estimated_error": grouped(diag.estimated_error, blank=~available),
@@ -218,10 +218,10 @@ DERIVED_RTOL = 1e-6   # other fields: derivable to 6 digits from the rounded one
 DERIVED = {
     "group": "k: the position in the arrays",
     "indices": "[group]: each group is its observation",
-    "redundancy_min": "redundancy",
+    "redundancy_number_min": "redundancy_number",
     "p_value": "erfc(|test_statistic| / √2)",
     "estimated_error": "test_statistic · mdb / delta0",
-    "sensitivity": "√((1 − redundancy_min) / redundancy_min)",
+    "sensitivity": "√((1 − redundancy_number_min) / redundancy_number_min)",
     "influence": "delta0 · sensitivity",
     "influence_of_interest": "delta0 · sensitivity_of_interest",
     "outlier": "test_statistic² > chi2_critical (null where test_statistic is null)",
@@ -265,8 +265,8 @@ def _close(derived: np.ndarray, actual: np.ndarray, rtol: float) -> bool:
                            | (np.abs(derived - actual) <= rtol * np.abs(actual))))
 
 
-NUMERIC_FIELDS = ("residual", "redundancy", "redundancy_min", "test_statistic", "p_value",
-                  "estimated_error", "mdb", "sensitivity", "influence",
+NUMERIC_FIELDS = ("residual", "redundancy_number", "redundancy_number_min",
+                  "test_statistic", "p_value", "estimated_error", "mdb", "sensitivity", "influence",
                   "sensitivity_of_interest", "influence_of_interest")
 
 
@@ -320,13 +320,14 @@ def compact_columns(cols: dict[str, Any], delta0: float | None,
         derived["indices"] = DERIVED["indices"]
     else:
         out["indices"] = idx if scalar else cols["indices"]
-    if a.get("redundancy") is not None:
-        derive("redundancy_min", a["redundancy"])
+    if a.get("redundancy_number") is not None:
+        derive("redundancy_number_min", a["redundancy_number"])
     flags = {k: _flags(cols[k]) for k in ("outlier", "available") if cols.get(k) is not None}
     with np.errstate(divide="ignore", invalid="ignore"):
         if scalar and delta0:
             z = r("test_statistic")
-            rmin = r("redundancy" if "redundancy_min" in derived else "redundancy_min")
+            rmin = r("redundancy_number" if "redundancy_number_min" in derived
+                     else "redundancy_number_min")
             derive("p_value", special.erfc(np.abs(z) / np.sqrt(2.0)), P_VALUE_RTOL)
             derive("estimated_error", z * r("mdb") / delta0)
             derive("sensitivity", np.where(rmin > 0, np.sqrt((1.0 - rmin) / rmin), np.nan))
@@ -369,21 +370,21 @@ def compact_columns(cols: dict[str, Any], delta0: float | None,
     return out
 
 
-DIAGNOSTIC_FIELDS = ("group", "indices", "residual", "redundancy", "redundancy_min",
+DIAGNOSTIC_FIELDS = ("group", "indices", "residual", "redundancy_number", "redundancy_number_min",
                      "test_statistic", "p_value", "estimated_error", "mdb", "sensitivity",
                      "influence", "outlier", "available", "reason")
 
 
 def _rows(cols: dict[str, list]) -> list[dict[str, Any]]:
     if "sensitivity_of_interest" not in cols:      # dict literals: 2× faster than dict(zip())
-        return [{"group": g, "indices": i, "residual": v, "redundancy": r,
-                 "redundancy_min": rm, "test_statistic": z, "p_value": p,
+        return [{"group": g, "indices": i, "residual": v, "redundancy_number": r,
+                 "redundancy_number_min": rm, "test_statistic": z, "p_value": p,
                  "estimated_error": e, "mdb": m, "sensitivity": s, "influence": f,
                  "outlier": o, "available": a, "reason": why}
                 for g, i, v, r, rm, z, p, e, m, s, f, o, a, why
                 in zip(*cols.values(), strict=True)]
-    return [{"group": g, "indices": i, "residual": v, "redundancy": r,
-             "redundancy_min": rm, "test_statistic": z, "p_value": p,
+    return [{"group": g, "indices": i, "residual": v, "redundancy_number": r,
+             "redundancy_number_min": rm, "test_statistic": z, "p_value": p,
              "estimated_error": e, "mdb": m, "sensitivity": s, "influence": f,
              "sensitivity_of_interest": sk, "influence_of_interest": fk, "outlier": o,
              "available": a, "reason": why}

@@ -293,8 +293,8 @@ class DesignGroup(BaseModel):
     group: int
     indices: list[int] = Field(description="Observations (Gauss–Helmert: constraints) of the "
                                            "group.")
-    redundancy: Number = Field(description="tr R_ii (sums to the total redundancy).")
-    redundancy_min: Number = Field(description="Smallest eigenvalue of R_ii (r_i for a "
+    redundancy_number: Number = Field(description="tr R_ii (sums to the total redundancy).")
+    redundancy_number_min: Number = Field(description="Smallest eigenvalue of R_ii (r_i for a "
                                                "scalar).")
     mdb: Number = Field(description="Minimal detectable bias at δ0: δ0 σ/√r for a scalar, "
                                     "δ0 √λmax(M_i⁻¹) for a group.")

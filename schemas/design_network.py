@@ -73,8 +73,8 @@ class DesignNetworkObservation(ObservationIdentity):
                                                        "orientation 0; angles in "
                                                        "`angle_unit`).")
     std: Number | list[Number] = Field(description="A priori standard deviation.")
-    redundancy: Number = Field(description="Redundancy number (tr R_ii for a vector).")
-    redundancy_min: Number
+    redundancy_number: Number = Field(description="Redundancy number (tr R_ii for a vector).")
+    redundancy_number_min: Number
     mdb: Number = Field(description="Minimal detectable bias in the observation's unit "
                                     "(angles in `angle_unit`): δ0 σ/√r for a scalar.")
     sensitivity: Number = Field(description="Sensitivity factor μ: an undetectable "

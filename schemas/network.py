@@ -562,11 +562,11 @@ class ObservationResult(ObservationIdentity):
                                                    "rescaled by the component's σ̂_k).")
     removed: bool | None = Field(None, description="With data snooping only: whether data "
                                                    "snooping removed this observation.")
-    row_redundancy: Number | list[Number] | None = Field(
+    row_redundancy_number: Number | list[Number] | None = Field(
         None, description="Observations in a group of several rows (a `correlated` entry, a "
         "baseline, coordinates) only: per row r_i = 1 − h_ii of the rows decorrelated by the "
         "group's Cholesky factor (Σ_g = L Lᵀ, rows in the group's order), as GNU Gama prints "
-        "them; they sum to the group's `redundancy` but depend on the order of its rows.")
+        "them; they sum to the group's `redundancy_number` but depend on the order of its rows.")
     group: int | None = Field(None, description="With `correlated` entries only: the "
                                                 "`diagnostics` group of this observation "
                                                 "(without them, group g is observation g).")

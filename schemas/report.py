@@ -48,8 +48,8 @@ class ReportGroup(_Open):
     group: int
     indices: list[int]
     residual: Num | list[Num] = None
-    redundancy: Num = None
-    redundancy_min: Num = None
+    redundancy_number: Num = None
+    redundancy_number_min: Num = None
     test_statistic: Num = None
     p_value: Num = None
     estimated_error: Num | list[Num] = None

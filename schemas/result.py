@@ -135,17 +135,16 @@ class GroupDiagnostic(BaseModel):
     indices: list[int] = Field(description="Observations (or constraints) of the group.")
     residual: Number | list[Number] = Field(description="v = fitted − observed; a number for "
                                                         "a scalar group, a list for d > 1.")
-    redundancy: Number = Field(description="tr R_ii of R = Σ_v̂v̂ W (the redundancy numbers "
-                                           "sum to R). With observations correlated across "
-                                           "groups R is not symmetric and a group's share "
-                                           "may exceed 1 (or be negative): use "
-                                           "`redundancy_min`, which lies in [0, 1].")
-    redundancy_min: Number = Field(description="Smallest eigenvalue of the pencil (Σ_ww, W_ii)"
-                                               " with w = Wv: for uncorrelated groups the "
-                                               "smallest eigenvalue of R_ii (r_i for a "
-                                               "scalar); with correlations the decorrelated "
-                                               "redundancy, always in [0, 1]; the MDB, the "
-                                               "test and the sensitivity use it.")
+    redundancy_number: Number = Field(
+        description="tr R_ii of R = Σ_v̂v̂ W (the redundancy numbers sum to R). With "
+                    "observations correlated across groups R is not symmetric and a "
+                    "group's share may exceed 1 (or be negative): use "
+                    "`redundancy_number_min`, which lies in [0, 1].")
+    redundancy_number_min: Number = Field(
+        description="Smallest eigenvalue of the pencil (Σ_ww, W_ii) with w = Wv: for "
+                    "uncorrelated groups the smallest eigenvalue of R_ii (r_i for a "
+                    "scalar); with correlations the decorrelated redundancy, always in "
+                    "[0, 1]; the MDB, the test and the sensitivity use it.")
     test_statistic: Number = Field(description="z = −w/σ_w with w = Σ⁻¹v (= −v/σ_v for "
                                                "uncorrelated observations) for a scalar, "
                                                "sqrt(X/d) with X = wᵢᵀ Σ_wᵢwᵢ⁻¹ wᵢ for a "
@@ -191,9 +190,9 @@ class DiagnosticColumns(BaseModel):
     indices: list[list[int]] | None = Field(None, description="Absent when each group is "
                                                               "the observation of its number.")
     residual: list[Number | list[Number]] | None = None
-    redundancy: list[Number] | None = None
-    redundancy_min: list[Number] | None = Field(None, description="Absent when equal to "
-                                                                  "`redundancy`.")
+    redundancy_number: list[Number] | None = None
+    redundancy_number_min: list[Number] | None = Field(None, description="Absent when equal to "
+                                                                  "`redundancy_number`.")
     test_statistic: list[Number] | None = None
     p_value: list[Number] | None = Field(None, description="Scalar groups: erfc(|z|/√2).")
     estimated_error: list[Number | list[Number]] | None = Field(
@@ -202,7 +201,7 @@ class DiagnosticColumns(BaseModel):
     mdb: list[Number] | None = None
     sensitivity: list[Number] | None = Field(None, description="Scalar groups: "
                                                                "√((1 − r̄)/r̄), r̄ = "
-                                                               "redundancy_min (6.26).")
+                                                               "redundancy_number_min (6.26).")
     influence: list[Number] | None = Field(None, description="delta0 · sensitivity.")
     sensitivity_of_interest: list[Number] | None = None
     influence_of_interest: list[Number] | None = None
@@ -220,8 +219,8 @@ class DiagnosticColumns(BaseModel):
                                                           "derivations.")
 
 
-ROW_FIELDS = ("group", "indices", "residual", "redundancy", "redundancy_min", "test_statistic",
-              "p_value", "estimated_error", "mdb", "sensitivity", "influence",
+ROW_FIELDS = ("group", "indices", "residual", "redundancy_number", "redundancy_number_min",
+              "test_statistic", "p_value", "estimated_error", "mdb", "sensitivity", "influence",
               "sensitivity_of_interest", "influence_of_interest", "outlier", "available",
               "reason")
 """The fields of a diagnostics row, in order (those of interest only when named)."""
@@ -236,14 +235,14 @@ def _derive(name: str, c: dict[str, list], d0: float | None, crit: float | None)
         return list(range(c["#"]))
     if name == "indices":
         return [[g] for g in c["group"]]
-    if name == "redundancy_min":
-        return list(c["redundancy"])
+    if name == "redundancy_number_min":
+        return list(c["redundancy_number"])
     if name == "p_value":
         return each(lambda z: math.erfc(abs(z) / math.sqrt(2.0)), "test_statistic")
     if name == "estimated_error":
         return each(lambda z, m: z * m / d0, "test_statistic", "mdb")
     if name == "sensitivity":
-        return each(lambda r: math.sqrt((1.0 - r) / r) if r > 0 else None, "redundancy_min")
+        return each(lambda r: math.sqrt((1.0 - r) / r) if r > 0 else None, "redundancy_number_min")
     if name in ("influence", "influence_of_interest"):
         base = "sensitivity" if name == "influence" else "sensitivity_of_interest"
         return each(lambda s: d0 * s, base)

@@ -96,7 +96,7 @@ def test_columns_hold_the_textbook_redundancy_numbers(client):
     cols = answer(client, "/v1/adjust/linear", LINEAR, layout="columns")["diagnostics"]
     A = np.c_[np.ones_like(T), T]
     r = 1.0 - np.einsum("ij,ji->i", A, np.linalg.solve(A.T @ A, A.T))   # diag(I − H)
-    np.testing.assert_allclose(cols["redundancy"], r, rtol=1e-6)        # 7 digits sent
+    np.testing.assert_allclose(cols["redundancy_number"], r, rtol=1e-6)        # 7 digits sent
     full = expand_columns(cols)
     assert full["group"] == list(range(T.size))
     assert 7 in [g for g, o in zip(full["group"], full["outlier"], strict=True) if o]
@@ -107,7 +107,7 @@ def test_columns_are_compact_and_self_describing(client):
     doc = answer(client, "/v1/adjust/linear", LINEAR, layout="columns")
     cols = doc["diagnostics"]
     # scalar uncorrelated groups: these follow from the others and are not sent
-    assert set(cols["derived"]) >= {"group", "indices", "redundancy_min", "p_value",
+    assert set(cols["derived"]) >= {"group", "indices", "redundancy_number_min", "p_value",
                                     "estimated_error", "influence", "outlier"}
     assert not set(cols["derived"]) & set(k for k, v in cols.items() if isinstance(v, list))
     assert cols["equal"] == {"available": True, "reason": None}
@@ -132,15 +132,15 @@ def test_significant_digits_match_decimal_rounding():
 
 
 def test_expand_restores_the_scalar_formulas():
-    cols = {"count": 2, "redundancy": [0.5, 0.25], "test_statistic": [-2.0, None],
+    cols = {"count": 2, "redundancy_number": [0.5, 0.25], "test_statistic": [-2.0, None],
             "mdb": [4.0, 8.0], "residual": [0.1, 0.2], "equal": {"available": True},
-            "derived": {k: "" for k in ("group", "indices", "redundancy_min", "p_value",
+            "derived": {k: "" for k in ("group", "indices", "redundancy_number_min", "p_value",
                                         "estimated_error", "sensitivity", "influence",
                                         "outlier")},
             "delta0": 4.0, "chi2_critical": 3.0}
     full = expand_columns(cols)
     assert full["group"] == [0, 1] and full["indices"] == [[0], [1]]
-    assert full["redundancy_min"] == [0.5, 0.25]
+    assert full["redundancy_number_min"] == [0.5, 0.25]
     np.testing.assert_allclose(full["p_value"][0], 0.04550026389635842, rtol=1e-14)  # 2σ
     assert full["p_value"][1] is None and full["estimated_error"][1] is None
     assert full["estimated_error"][0] == -2.0                  # z·mdb/δ0 = −w/m

@@ -82,7 +82,7 @@ def test_misra1a_certified_values(client: TestClient) -> None:
     b1, b2 = p["values"]
     np.testing.assert_allclose(out["fitted"], b1 * (1 - np.exp(-b2 * np.array(MISRA_X))),
                                rtol=1e-10)
-    assert sum(g["redundancy"] for g in out["diagnostics"]) == pytest.approx(12, abs=1e-8)
+    assert sum(g["redundancy_number"] for g in out["diagnostics"]) == pytest.approx(12, abs=1e-8)
     EstimationResponse.model_validate(out)
 
 

@@ -86,9 +86,10 @@ def test_seed_diagnostics(seed: dict) -> None:
     def col(k):
         return [g[k] for g in d]
 
-    assert col("redundancy") == pytest.approx([0.56884, 0.68478, 0.72101, 0.025362], rel=1e-4)
-    assert col("redundancy_min") == pytest.approx(col("redundancy"), rel=1e-12)
-    assert sum(col("redundancy")) == pytest.approx(2.0, abs=1e-12)
+    assert col("redundancy_number") == pytest.approx([0.56884, 0.68478, 0.72101, 0.025362],
+                                                  rel=1e-4)
+    assert col("redundancy_number_min") == pytest.approx(col("redundancy_number"), rel=1e-12)
+    assert sum(col("redundancy_number")) == pytest.approx(2.0, abs=1e-12)
     assert col("test_statistic") == pytest.approx([-0.97536, -0.0077550, 1.0911, -1.1582],
                                                   rel=1e-4)
     assert col("estimated_error") == pytest.approx([-0.64660, -0.0046857, 0.64249, -3.6361],
@@ -99,7 +100,7 @@ def test_seed_diagnostics(seed: dict) -> None:
     v = np.array(seed["fitted"]) - np.array(Y)
     np.testing.assert_allclose(seed["residuals"], v, atol=1e-12)
     np.testing.assert_allclose(col("residual"), v, atol=1e-12)
-    r = np.array(col("redundancy"))
+    r = np.array(col("redundancy_number"))
     np.testing.assert_allclose(col("test_statistic"), -v / (0.5 * np.sqrt(r)), rtol=1e-9)
     assert col("outlier") == [False] * 4
     assert col("available") == [True] * 4
@@ -153,7 +154,7 @@ def test_default_delta0_is_4_13(client: TestClient) -> None:
     assert out["test_levels"]["delta0"] == pytest.approx(4.13, abs=0.005)
     assert out["test_levels"]["alpha_by_dimension"]["1"] == 0.001
     # MDB scales with delta0: δ0 σ / √r
-    r = np.array([g["redundancy"] for g in out["diagnostics"]])
+    r = np.array([g["redundancy_number"] for g in out["diagnostics"]])
     np.testing.assert_allclose([g["mdb"] for g in out["diagnostics"]],
                                out["test_levels"]["delta0"] * 0.5 / np.sqrt(r), rtol=1e-9)
 
@@ -210,7 +211,7 @@ def test_correlated_matrix_against_oracle(client: TestClient) -> None:
     np.testing.assert_allclose(out["parameters"]["values"], x, rtol=1e-9)
     np.testing.assert_allclose(out["covariance"]["theoretical"], Ninv, rtol=1e-9)
     np.testing.assert_allclose(out["residuals"], v, atol=1e-10)
-    np.testing.assert_allclose([g["redundancy"] for g in out["diagnostics"]], np.diag(R),
+    np.testing.assert_allclose([g["redundancy_number"] for g in out["diagnostics"]], np.diag(R),
                                rtol=1e-9)
     assert out["variance_factor"]["estimate"] == pytest.approx(v @ W @ v / 4, rel=1e-9)
 
@@ -247,7 +248,7 @@ def test_group_diagnostics_against_oracle(client: TestClient) -> None:
         Rii = R[np.ix_(g, g)]
         Svv_ii = Svv[np.ix_(g, g)]
         S_ii = Sigma[np.ix_(g, g)]
-        assert e["redundancy"] == pytest.approx(np.trace(Rii), rel=1e-8)
+        assert e["redundancy_number"] == pytest.approx(np.trace(Rii), rel=1e-8)
         X = v[g] @ np.linalg.solve(Svv_ii, v[g])
         assert e["test_statistic"] == pytest.approx(np.sqrt(X / 2), rel=1e-8)
         np.testing.assert_allclose(e["estimated_error"],
@@ -256,7 +257,7 @@ def test_group_diagnostics_against_oracle(client: TestClient) -> None:
         assert e["mdb"] == pytest.approx(delta0 * np.sqrt(lam), rel=1e-8)
         mu2 = np.linalg.eigvals(np.linalg.inv(Rii) - np.eye(2)).real.max()
         assert e["sensitivity"] == pytest.approx(np.sqrt(mu2), rel=1e-7)
-    assert sum(e["redundancy"] for e in diag) == pytest.approx(n - u, abs=1e-9)
+    assert sum(e["redundancy_number"] for e in diag) == pytest.approx(n - u, abs=1e-9)
     assert "2" in out["test_levels"]["alpha_by_dimension"]
     assert out["test_levels"]["alpha_by_dimension"]["2"] > 0.001  # B-method: α_2 ≈ 0.3 %
 
@@ -266,7 +267,8 @@ def test_permuting_observations_permutes_diagnostics(client: TestClient, seed: d
     body = {**SEED, "design_matrix": [DESIGN[i] for i in perm],
             "observations": [Y[i] for i in perm]}
     out = strict_json(client.post("/v1/adjust/linear", json=body))
-    for k in ("redundancy", "test_statistic", "mdb", "sensitivity", "estimated_error"):
+    for k in ("redundancy_number", "test_statistic", "mdb", "sensitivity",
+              "estimated_error"):
         np.testing.assert_allclose([g[k] for g in out["diagnostics"]],
                                    [seed["diagnostics"][i][k] for i in perm], rtol=1e-9)
     assert out["summary"]["min_redundancy_number"]["at"] == perm.index(3)
@@ -315,7 +317,7 @@ def test_zero_redundancy_is_200_unchecked(client: TestClient) -> None:
         for key in ("test_statistic", "p_value", "estimated_error", "mdb", "sensitivity",
                     "outlier"):
             assert g[key] is None, key
-        assert g["redundancy"] == pytest.approx(0.0, abs=1e-12)
+        assert g["redundancy_number"] == pytest.approx(0.0, abs=1e-12)
     assert out["summary"]["verdict"] == "unchecked"
     assert out["summary"]["min_redundancy_number"]["acceptable"] is False
     EstimationResponse.model_validate(out)
@@ -335,5 +337,5 @@ def test_many_observations(client: TestClient) -> None:
     assert len(out["diagnostics"]) == n and len(out["residuals"]) == n
     x = np.linalg.lstsq(A, l, rcond=None)[0]
     np.testing.assert_allclose(out["parameters"]["values"], x, rtol=1e-9)
-    assert sum(g["redundancy"] for g in out["diagnostics"]) == pytest.approx(n - 2, rel=1e-9)
+    assert sum(g["redundancy_number"] for g in out["diagnostics"]) == pytest.approx(n - 2, rel=1e-9)
     assert out["diagnostics"][-1]["indices"] == [n - 1]

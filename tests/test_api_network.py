@@ -372,7 +372,7 @@ def test_self_diagnosis_matches_the_dense_hat_matrix(quad):
                                    rtol=1e-6, atol=1e-10)
         np.testing.assert_allclose(np.subtract(ob["fitted"], ob["observed"]),
                                    entry["residual"], rtol=1e-6, atol=1e-9)
-        np.testing.assert_allclose(entry["redundancy"], ref["redundancy"], atol=1e-9)
+        np.testing.assert_allclose(entry["redundancy_number"], ref["redundancy"], atol=1e-9)
         np.testing.assert_allclose(entry["test_statistic"], ref["test_statistic"], rtol=1e-6,
                                    atol=1e-8)
         if len(rows) == 1:
@@ -381,8 +381,9 @@ def test_self_diagnosis_matches_the_dense_hat_matrix(quad):
             np.testing.assert_allclose(entry["mdb"], ref["mdb"] / scale, rtol=1e-6)
             np.testing.assert_allclose(ob["std"], np.sqrt(o.cov[g][0, 0]) / scale, rtol=1e-12)
         else:
-            np.testing.assert_allclose(entry["redundancy_min"], ref["redundancy_min"], atol=1e-9)
-        total += entry["redundancy"]
+            np.testing.assert_allclose(entry["redundancy_number_min"], ref["redundancy_min"],
+                                       atol=1e-9)
+        total += entry["redundancy_number"]
     np.testing.assert_allclose(total, o.redundancy, atol=1e-8)
 
 
@@ -458,7 +459,7 @@ def test_3d_network_with_gnss_baselines_matches_the_oracle():
             assert abs(abs(major @ V[:, -1]) - 1) < 1e-6
     for g, entry in enumerate(doc["diagnostics"]):
         ref = o.group(g)
-        np.testing.assert_allclose(entry["redundancy"], ref["redundancy"], atol=1e-9)
+        np.testing.assert_allclose(entry["redundancy_number"], ref["redundancy"], atol=1e-9)
         np.testing.assert_allclose(entry["test_statistic"], ref["test_statistic"], rtol=1e-6,
                                    atol=1e-8)
     types = {ob["type"] for ob in doc["observations"]}
@@ -489,7 +490,7 @@ def test_free_network_minimum_norm_datum_matches_the_bordered_normal_equations(d
             shift.append(np.subtract(p["coordinates"], o.X0[i]))
     np.testing.assert_allclose(np.mean(shift, axis=0), 0.0, atol=1e-9)   # no net translation
     for entry, k in zip(doc["diagnostics"], range(o.N), strict=True):
-        np.testing.assert_allclose(entry["redundancy"], o.R[k, k], atol=1e-9)
+        np.testing.assert_allclose(entry["redundancy_number"], o.R[k, k], atol=1e-9)
     assert doc["variance_factor"]["redundancy"] == o.N - (o.U - 3)
 
 
@@ -500,7 +501,7 @@ def test_residuals_do_not_depend_on_the_datum():
     b = post(req)
     for x, y in zip(a["diagnostics"], b["diagnostics"], strict=True):
         np.testing.assert_allclose(x["residual"], y["residual"], atol=1e-9)
-        np.testing.assert_allclose(x["redundancy"], y["redundancy"], atol=1e-10)
+        np.testing.assert_allclose(x["redundancy_number"], y["redundancy_number"], atol=1e-10)
     assert a["points"][0]["coordinates"] != b["points"][0]["coordinates"]
 
 
@@ -525,8 +526,8 @@ def test_generator_network_estimates_the_truth_within_4_sigma():
     assert dense["solver"]["path"] == "dense"
     np.testing.assert_allclose(coords, [p["coordinates"] for p in dense["points"]], atol=1e-9)
     np.testing.assert_allclose(std, [p["std"] for p in dense["points"]], rtol=1e-9)
-    np.testing.assert_allclose([d["redundancy"] for d in doc["diagnostics"]],
-                               [d["redundancy"] for d in dense["diagnostics"]], atol=1e-9)
+    np.testing.assert_allclose([d["redundancy_number"] for d in doc["diagnostics"]],
+                               [d["redundancy_number"] for d in dense["diagnostics"]], atol=1e-9)
 
 
 # --- bad input --------------------------------------------------------------------------------

@@ -40,7 +40,7 @@ def test_general_example_recovers_the_scene_within_its_covariance():
     assert ex["zero_baseline_test"]["degrees_of_freedom"] == 6 * 4 - 3
     assert doc["variance_factor"]["redundancy"] == 3 * 4 - 5
     assert [len(g["indices"]) for g in doc["diagnostics"]] == [3, 3, 3, 3]
-    assert sum(g["redundancy"] for g in doc["diagnostics"]) == pytest.approx(7, abs=1e-8)
+    assert sum(g["redundancy_number"] for g in doc["diagnostics"]) == pytest.approx(7, abs=1e-8)
     pose = doc["geometry"]["pose"]
     C5 = np.array(pose["covariance"]["theoretical"])
     R = np.array(doc["geometry"]["rotation_matrix"]["matrix"]["value"]).reshape(3, 3)

@@ -34,10 +34,11 @@ SYNONYMS = {
     "pvalue": "p_value", "p": "p_value", "significance": "alpha",
     "max_iter": "max_iterations", "maxiter": "max_iterations", "iterations_max":
     "max_iterations", "tol": "tolerance", "seed_value": "seed",
-    # degrees of freedom of a test distribution; the redundancy of an adjustment (or of a
-    # part of it) is `redundancy`, an observation group's share `redundancy` in its row
-    # (docs/api-conventions.md)
+    # degrees of freedom of a test distribution; the redundancy R of an adjustment (or of a
+    # part of it) is `redundancy`, an observation group's redundancy number r_i = tr R_ii
+    # `redundancy_number` (docs/api-conventions.md; `test_an_observations_redundancy_...`)
     "dof": "degrees_of_freedom", "df": "degrees_of_freedom",
+    "redundancy_min": "redundancy_number_min", "row_redundancy": "row_redundancy_number",
     # the parameter set of a match is its model (as in the request)
     "parameter_set": "model",
     # an iteration's step: its length (fraction of the computed step) or its kind
@@ -163,6 +164,47 @@ def test_no_synonym_in_an_answer() -> None:
     assert not found, found
     # the tags named `type` are still there (else drop them from the list)
     assert all("type" in COMPONENTS[s]["properties"] for s in TYPE_TAGS)
+
+
+PER_OBSERVATION = {"mdb", "test_statistic"}
+"""Members that make a class one observation group's self-diagnosis (a diagnostics row, its
+columns, a design group, a planned network observation)."""
+
+
+def _redundancy_misnamed(components: dict[str, dict[str, Any]], names: set[str]) -> list[str]:
+    """Per-observation classes among ``names`` whose redundancy number is named `redundancy`
+    (that name is the redundancy R of an adjustment or of a part of it)."""
+    return [f"{schema}.redundancy: an observation's r_i is `redundancy_number`"
+            for schema in sorted(names)
+            if PER_OBSERVATION & set(components[schema].get("properties") or {})
+            and "redundancy" in components[schema]["properties"]]
+
+
+def test_an_observations_redundancy_number_is_redundancy_number() -> None:
+    """Two concepts, two names: R = N − U (+ constraints) is `redundancy` (variance factor,
+    designs, Monte Carlo, LSM, `m0_by_type`, variance components); an observation group's
+    r_i = (Σ_v̂v̂ W)_ii is `redundancy_number` (Förstner's lecture notes, ch. 6, (6.24))."""
+    assert not _redundancy_misnamed(COMPONENTS, RESPONSES | REQUESTS)
+    rows = {"GroupDiagnostic", "DiagnosticColumns", "DesignGroup", "DesignNetworkObservation"}
+    for schema in rows:           # the walker sees them, and they answer the new names
+        props = COMPONENTS[schema]["properties"]
+        assert PER_OBSERVATION & set(props), schema
+        assert {"redundancy_number", "redundancy_number_min"} <= set(props), schema
+    assert "row_redundancy_number" in COMPONENTS["ObservationResult"]["properties"]
+    # and R keeps its name where it is R
+    for schema in ("VarianceFactor", "DesignResponse", "DesignNetworkResponse",
+                   "MonteCarloResponse", "LsmResponse", "M0ByType",
+                   "VarianceComponentEstimate"):
+        assert "redundancy" in COMPONENTS[schema]["properties"], schema
+
+
+def test_the_redundancy_check_catches_a_row_named_redundancy() -> None:
+    fake = {"Row": {"properties": {"redundancy": {"type": "number"},
+                                   "mdb": {"type": "number"}}},
+            "Total": {"properties": {"redundancy": {"type": "integer"},
+                                     "omega": {"type": "number"}}}}
+    assert _redundancy_misnamed(fake, {"Row", "Total"}) == [
+        "Row.redundancy: an observation's r_i is `redundancy_number`"]
 
 
 def test_the_model_choice_is_called_model() -> None:

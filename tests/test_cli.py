@@ -122,7 +122,7 @@ def test_adjust_json_is_the_response_document(capsys, design_json):
     doc = json.loads(out)
     o = seed_oracle()
     np.testing.assert_allclose(doc["parameters"]["values"], o["x"], rtol=1e-12)
-    np.testing.assert_allclose([d["redundancy"] for d in doc["diagnostics"]], o["r"],
+    np.testing.assert_allclose([d["redundancy_number"] for d in doc["diagnostics"]], o["r"],
                                rtol=1e-10)
     np.testing.assert_allclose([d["test_statistic"] for d in doc["diagnostics"]], o["z"],
                                rtol=1e-10)

@@ -211,7 +211,8 @@ def test_circle2d_design_equals_estimation_on_exact_points():
     np.testing.assert_allclose(des["parameters"]["std"], fit["parameters"]["std"], rtol=1e-7)
     np.testing.assert_allclose(des["covariance"]["theoretical"],
                                fit["covariance"]["theoretical"], rtol=1e-7, atol=1e-14)
-    for key in ("redundancy", "redundancy_min", "mdb", "sensitivity", "sensitivity_of_interest"):
+    for key in ("redundancy_number", "redundancy_number_min", "mdb", "sensitivity",
+                "sensitivity_of_interest"):
         np.testing.assert_allclose([g[key] for g in des["diagnostics"]],
                                    [g[key] for g in fit["diagnostics"]], rtol=1e-7, err_msg=key)
     # with the planned parameters given: the same design; and the dense oracle (the circle
@@ -262,7 +263,8 @@ def test_linear_example_is_weak_at_the_leverage_point_and_square_design_undeterm
     r = client.post("/v1/design/linear", json={"design_matrix": A.tolist(),
                                                "covariance": {"sigma": 0.5}}).json()
     h = np.diag(A @ np.linalg.inv(A.T @ A) @ A.T)
-    np.testing.assert_allclose([g["redundancy"] for g in r["diagnostics"]], 1 - h, rtol=1e-10)
+    np.testing.assert_allclose([g["redundancy_number"] for g in r["diagnostics"]], 1 - h,
+                               rtol=1e-10)
     np.testing.assert_allclose([g["mdb"] for g in r["diagnostics"]],
                                DELTA0 * 0.5 / np.sqrt(1 - h), rtol=1e-9)
     assert r["summary"]["verdict"] == "weak"
@@ -383,7 +385,7 @@ def _design_equals_fit(path: str, body: dict) -> None:
         np.testing.assert_allclose(des["parameters"]["values"], fit["parameters"]["values"],
                                    rtol=1e-6, atol=1e-6)
     assert des["redundancy"] == fit["variance_factor"]["redundancy"]
-    for key in ("redundancy", "redundancy_min", "mdb", "sensitivity"):
+    for key in ("redundancy_number", "redundancy_number_min", "mdb", "sensitivity"):
         np.testing.assert_allclose([g[key] for g in des["diagnostics"]],
                                    [g[key] for g in fit["diagnostics"]], rtol=rtol, atol=1e-9,
                                    err_msg=key)
@@ -511,7 +513,7 @@ def test_camera_design_api_image_points_observed_3d_and_coplanar_plan():
     fit = client.post("/v1/fit/camera", json=body).json()
     assert des["redundancy"] == fit["variance_factor"]["redundancy"] == 9
     np.testing.assert_allclose(des["parameters"]["std"], fit["parameters"]["std"], rtol=1e-6)
-    for key in ("redundancy", "redundancy_min", "mdb", "sensitivity"):
+    for key in ("redundancy_number", "redundancy_number_min", "mdb", "sensitivity"):
         np.testing.assert_allclose([g[key] for g in des["diagnostics"]],
                                    [g[key] for g in fit["diagnostics"]], rtol=1e-6, err_msg=key)
     # from the planned P: the same design as from its exact image points
@@ -606,7 +608,7 @@ def test_transform3d_planes_design_api_and_undetermined_plan():
     assert des["diagnostics"][3]["indices"] == [9, 10, 11]
     fit = client.post("/v1/fit/transform3d", json=body).json()
     assert des["redundancy"] == fit["variance_factor"]["redundancy"] == 3 * 5 - 6
-    for key in ("redundancy", "mdb", "sensitivity"):
+    for key in ("redundancy_number", "mdb", "sensitivity"):
         np.testing.assert_allclose([g[key] for g in des["diagnostics"]],
                                    [g[key] for g in fit["diagnostics"]], rtol=1e-6, err_msg=key)
     # planes alone with parallel normals (and no points): the rotation is undetermined

@@ -86,7 +86,7 @@ def test_quadrilateral_design_matches_the_independent_dense_computation():
     doc = _design(spec)
     orc = _oracle(spec)
     assert orc["delta0"] == pytest.approx(4.13, abs=5e-3)          # Baarda: λ0 = 17.07
-    r = np.array([o["redundancy"] for o in doc["observations"]])
+    r = np.array([o["redundancy_number"] for o in doc["observations"]])
     mdb = np.array([o["mdb"] for o in doc["observations"]])
     np.testing.assert_allclose(r, orc["r"], atol=1e-7)
     np.testing.assert_allclose(mdb, orc["mdb"], rtol=1e-6)
@@ -149,8 +149,8 @@ def test_design_equals_the_adjustment_of_noise_free_observations(example):
     NetworkResponse.model_validate(adj)
     for p, q in zip(doc["points"], adj["points"], strict=True):
         np.testing.assert_allclose(p["covariance"], q["covariance"], rtol=1e-9, atol=1e-15)
-    np.testing.assert_allclose([o["redundancy"] for o in doc["observations"]],
-                               [g["redundancy"] for g in adj["diagnostics"]], atol=1e-9)
+    np.testing.assert_allclose([o["redundancy_number"] for o in doc["observations"]],
+                               [g["redundancy_number"] for g in adj["diagnostics"]], atol=1e-9)
     np.testing.assert_allclose([o["mdb"] for o in doc["observations"]],
                                [g["mdb"] for g in adj["diagnostics"]], rtol=1e-9)
     # given values are ignored: the design of the measured request is the same
@@ -166,13 +166,13 @@ def test_free_network_design_reports_the_gauge_and_sparse_equals_dense():
     assert g["datum_points"] == ["P1", "P2", "P3", "P4"]
     # 20 directions + 10 distances, 10 coordinates + 5 orientations − 3 datum freedoms
     assert doc["redundancy"] == 30 - (15 - 3)
-    assert sum(o["redundancy"] for o in doc["observations"]) == pytest.approx(18, abs=1e-9)
+    assert sum(o["redundancy_number"] for o in doc["observations"]) == pytest.approx(18, abs=1e-9)
     sparse = _design({**FREE_NETWORK_DESIGN_EXAMPLE, "solver": "sparse"})
     assert sparse["solver"]["path"] == "sparse"
     for p, q in zip(doc["points"], sparse["points"], strict=True):
         np.testing.assert_allclose(p["covariance"], q["covariance"], rtol=1e-8, atol=1e-15)
-    np.testing.assert_allclose([o["redundancy"] for o in doc["observations"]],
-                               [o["redundancy"] for o in sparse["observations"]], atol=1e-9)
+    np.testing.assert_allclose([o["redundancy_number"] for o in doc["observations"]],
+                               [o["redundancy_number"] for o in sparse["observations"]], atol=1e-9)
 
 
 def test_gnss_design_in_3d():
@@ -182,7 +182,7 @@ def test_gnss_design_in_3d():
     doc = _design(spec)
     n_free = sum(not p.get("fixed") for p in spec["points"])
     assert doc["redundancy"] == 3 * len(spec["observations"]) - 3 * n_free
-    assert sum(o["redundancy"] for o in doc["observations"]) == pytest.approx(
+    assert sum(o["redundancy_number"] for o in doc["observations"]) == pytest.approx(
         doc["redundancy"], abs=1e-9)
     assert all(len(o["planned"]) == 3 for o in doc["observations"])
     assert all("ellipsoid" in p for p in doc["points"])
@@ -218,7 +218,7 @@ def test_levelling_loop_design_is_the_closed_form():
             "observations": [{"type": "height_difference", "from": a, "to": b, "std": float(s)}
                              for (a, b), s in zip(legs, sig, strict=True)]}
     doc = _design(spec)
-    r = np.array([o["redundancy"] for o in doc["observations"]])
+    r = np.array([o["redundancy_number"] for o in doc["observations"]])
     np.testing.assert_allclose(r, sig**2 / np.sum(sig**2), atol=1e-12)
     delta0 = _oracle(QUADRILATERAL_DESIGN_EXAMPLE)["delta0"]
     np.testing.assert_allclose([o["mdb"] for o in doc["observations"]],

@@ -134,10 +134,10 @@ def test_correlated_observations_follow_the_documented_general_forms(client):
     d = doc["diagnostics"]
     col = {k: np.array([g[k] for g in d]) for k in d[0] if k not in ("indices", "reason")}
     assert col["residual"] == pytest.approx(v, rel=1e-9)
-    assert col["redundancy"] == pytest.approx(np.diag(R), rel=1e-9)
-    assert col["redundancy"].sum() == pytest.approx(len(lv) - 2, rel=1e-12)
-    assert col["redundancy"].max() > 1          # the example shows the case the docs explain
-    assert col["redundancy_min"] == pytest.approx(r_bar, rel=1e-9)
+    assert col["redundancy_number"] == pytest.approx(np.diag(R), rel=1e-9)
+    assert col["redundancy_number"].sum() == pytest.approx(len(lv) - 2, rel=1e-12)
+    assert col["redundancy_number"].max() > 1          # the example shows the case the docs explain
+    assert col["redundancy_number_min"] == pytest.approx(r_bar, rel=1e-9)
     assert np.all((r_bar >= 0) & (r_bar <= 1))
     z = -w / np.sqrt(np.diag(Sww))
     assert col["test_statistic"] == pytest.approx(z, rel=1e-9)

@@ -126,7 +126,7 @@ def test_statistics_of_the_xml_answer_against_the_json_answer(client):
         angular = o["type"] == "direction"
         unit = 1e4 if angular else 1e3          # gon → cc, m → mm
         sigma = o["std"] * unit
-        r = dg["redundancy"]
+        r = dg["redundancy_number"]
         assert float(el.find(f"{ns}qrr").text) == pytest.approx(r * sigma ** 2 / 100.0,
                                                                 abs=6e-4)
         assert float(el.find(f"{ns}f").text) == pytest.approx(

@@ -271,10 +271,10 @@ def test_per_row_redundancy_of_a_correlated_entry_and_of_a_baseline(client, solv
     Jw = np.linalg.solve(np.linalg.cholesky(Sigma), np.ones(3))
     h = Jw * Jw / (Jw @ Jw)
     got = client.post("/v1/adjust/network", json=spec).json()
-    rows = [o.get("row_redundancy") for o in got["observations"]]
+    rows = [o.get("row_redundancy_number") for o in got["observations"]]
     assert rows[2] is None
     assert rows[:2] == pytest.approx(list(1 - h[:2]), abs=1e-12)
-    assert sum(rows[:2]) == pytest.approx(got["diagnostics"][0]["redundancy"], abs=1e-12)
+    assert sum(rows[:2]) == pytest.approx(got["diagnostics"][0]["redundancy_number"], abs=1e-12)
 
     X = {"A": np.array([0.0, 0.0, 100.0]), "B": np.array([420.0, 35.0, 112.5]),
          "C": np.array([380.0, 410.0, 95.2])}
@@ -292,9 +292,9 @@ def test_per_row_redundancy_of_a_correlated_entry_and_of_a_baseline(client, solv
     H = Jw @ np.linalg.solve(Jw.T @ Jw, Jw.T)
     want = 1 - np.diag(H)
     for k, o in enumerate(got["observations"]):
-        assert o["row_redundancy"] == pytest.approx(list(want[3 * k:3 * k + 3]), abs=1e-9)
-        assert sum(o["row_redundancy"]) == pytest.approx(
-            got["diagnostics"][k]["redundancy"], abs=1e-9)
+        assert o["row_redundancy_number"] == pytest.approx(list(want[3 * k:3 * k + 3]), abs=1e-9)
+        assert sum(o["row_redundancy_number"]) == pytest.approx(
+            got["diagnostics"][k]["redundancy_number"], abs=1e-9)
 
 
 def test_an_uncorrelated_entry_changes_only_the_grouping():

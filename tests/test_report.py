@@ -178,8 +178,8 @@ def test_line_with_planted_blunder_is_flagged_in_table_and_plots():
     assert text(root.find(".//*[@id='verdict']")) == "verdict: suspect"
     # the Fig. 6.2 panels circle the flagged group in every panel that has a value for it
     page = r.text
-    for key in ("observation", "residual", "test_statistic", "redundancy", "estimated_error", "mdb",
-                "sensitivity"):
+    for key in ("observation", "residual", "test_statistic", "redundancy_number", "estimated_error",
+                "mdb", "sensitivity"):
         assert f'id="flagged-{key}"' in page, key
 
 

@@ -23,8 +23,8 @@ def design_document(d: Design) -> dict[str, Any]:
     cols: dict[str, Any] = {
         "group": range(n),
         "indices": group_indices(diag),
-        "redundancy": column(diag.redundancy),
-        "redundancy_min": column(diag.redundancy_min),
+        "redundancy_number": column(diag.redundancy),
+        "redundancy_number_min": column(diag.redundancy_min),
         "mdb": column(diag.mdb),
         "mdb_direction": per_group(diag.mdb_direction, diag, blank=~available),
         "mdb_effect": [e if a else None for e, a in zip(effect, available.tolist(),

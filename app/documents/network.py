@@ -216,7 +216,7 @@ def _observations(req: NetworkRequest, r: NetworkResult, kept: np.ndarray | None
             ob, f, s = rows[position[g]]
             entry.update(observed=ob, fitted=f, std=s)
             if row_red is not None and (isinstance(ob, list) or g in in_entry):
-                entry["row_redundancy"] = row_red[position[g]]
+                entry["row_redundancy_number"] = row_red[position[g]]
         else:
             entry.update(_removed_entry(req, o, (misclosures or {}).get(g)))
         if kept is not None:
@@ -309,8 +309,9 @@ def _observation_columns(req: NetworkRequest, r: NetworkResult) -> dict[str, Any
                                bool(np.array_equal(offsets, np.arange(len(offsets)))))
         has = [isinstance(v, list) or g in in_entry for g, v in enumerate(per)]
         if any(has):
-            cols["row_redundancy"] = [v if h else None for v, h in zip(per, has, strict=True)]
-            present["row_redundancy"] = has
+            cols["row_redundancy_number"] = [v if h else None
+                                            for v, h in zip(per, has, strict=True)]
+            present["row_redundancy_number"] = has
     absent = [k for k, h in present.items() if not all(h)]
     return serialize.columns_object(cols, n, absent)
 

@@ -12,7 +12,7 @@ r/p (not the redundancy number r); ``f`` = 100(1 − √(1 − r)) %; ``std-resi
 normalised residual, σ0 = 1); ``err-obs`` = v/r with v = adjusted − observed (the opposite sign
 of baarda's ``estimated_error``), ``err-adj`` = err-obs − v. Rows of a vector or coordinate
 observation, and the observations of a correlated entry, have Gama's per-row r
-(``row_redundancy``: of the rows decorrelated by the group's Cholesky factor, in baarda's row
+(``row_redundancy_number``: of the rows decorrelated by the group's Cholesky factor, in baarda's row
 order — for vectors and coordinates Gama's order is (y, x, z) of baarda's, so their rows
 differ from Gama's by that order unless the covariance is diagonal)."""
 
@@ -260,7 +260,7 @@ def _observations(doc, spec, ctx: GamaContext, to_gon: float, m0: float, scale: 
     for d in doc["diagnostics"]:
         idx = d["indices"]
         res = _rows(d["residual"])
-        red = d.get("redundancy") or 0.0
+        red = d.get("redundancy_number") or 0.0
         w = d.get("test_statistic")
         for k, row in enumerate(idx):
             per_row[row] = (res[k] if k < len(res) else 0.0, red / max(len(idx), 1),
@@ -280,8 +280,8 @@ def _observations(doc, spec, ctx: GamaContext, to_gon: float, m0: float, scale: 
         for k in order:
             row = rows[k]
             v, r, w = per_row.get(row, (0.0, 0.0, 0.0))
-            if o.get("row_redundancy") is not None:        # Gama's per-row r
-                r = _rows(o["row_redundancy"])[k]
+            if o.get("row_redundancy_number") is not None:        # Gama's per-row r
+                r = _rows(o["row_redundancy_number"])[k]
             angular = kind in ANGULAR
             f_val = to_gon if angular else 1.0
             f_sd = f_val * (1e4 if angular else 1e3)

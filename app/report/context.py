@@ -38,7 +38,7 @@ class Row:
     group: Any
     indices: str
     residual: Any
-    redundancy: Any
+    redundancy_number: Any
     test_statistic: Any
     p_value: Any
     estimated_error: Any
@@ -163,7 +163,8 @@ def _status(d: dict) -> tuple[str, str]:
         return "outlier: test rejects", "flagged"
     if d.get("available") is False:
         return str(d.get("reason") or "not testable"), "weak"
-    r, s = _finite(d.get("redundancy_min", d.get("redundancy"))), _finite(d.get("sensitivity"))
+    r = _finite(d.get("redundancy_number_min", d.get("redundancy_number")))
+    s = _finite(d.get("sensitivity"))
     notes = []
     if r is not None and r < REDUNDANCY_MIN:
         notes.append(f"redundancy < {REDUNDANCY_MIN:g}")
@@ -182,7 +183,7 @@ def observation_rows(diagnostics: list[dict], removed: list[Removal]) -> tuple[l
         idx = _list(d.get("indices"))
         rows.append(Row(d.get("group"), ", ".join(str(i) for i in idx[:6])
                         + (" …" if len(idx) > 6 else ""), d.get("residual"),
-                        d.get("redundancy"), d.get("test_statistic"), d.get("p_value"),
+                        d.get("redundancy_number"), d.get("test_statistic"), d.get("p_value"),
                         d.get("estimated_error"), d.get("mdb"), d.get("sensitivity"),
                         status, css))
     for r in removed:

@@ -68,7 +68,7 @@ def design_document(req: DesignNetworkRequest, d: NetworkDesign) -> dict[str, An
         one = b - a == 1
         entry.update(planned=flat_obs[a] if one else flat_obs[a:b],
                      std=flat_std[a] if one else flat_std[a:b],
-                     redundancy=red[gi], redundancy_min=red_min[gi], mdb=mdb[gi],
+                     redundancy_number=red[gi], redundancy_number_min=red_min[gi], mdb=mdb[gi],
                      sensitivity=sens[gi], influence=infl[gi], available=bool(diag.available[gi]),
                      reason=diag.reasons.get(gi))
         obs.append(entry)

@@ -148,7 +148,7 @@ def test_data_scaled_within_the_range_are_computed_correctly(k):
                                rtol=1e-9)
     assert b["variance_factor"]["estimate"] == pytest.approx(
         a["variance_factor"]["estimate"], rel=1e-9)
-    for key in ("redundancy", "test_statistic"):
+    for key in ("redundancy_number", "test_statistic"):
         assert [d[key] for d in b["diagnostics"]] == pytest.approx(
             [d[key] for d in a["diagnostics"]], rel=1e-9)
 
