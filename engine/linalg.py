@@ -145,56 +145,73 @@ class LeastSquaresFactor:
         self.names = list(names)
         self.parameter_map = parameter_map  # E: x = E t (None: identity)
         norms = np.sqrt(np.einsum("ij,ij->j", A, A))
-        zero = norms == 0
-        if zero.any():
+        if not norms.all():                                  # a zero column (NaN is not zero)
+            zero = norms == 0
             combos = [{self._names_full()[j]: 1.0} for j in np.flatnonzero(zero)] \
                 if parameter_map is None else self._combos(np.eye(u)[:, zero])
             raise RankDeficient(self._message(combos), path=path, null_space=combos,
                                 defect="structural")
         self.scale = norms
         in_place = overwrite_design and A.flags.c_contiguous and A.flags.writeable
-        scaled = np.divide(A, norms, out=A) if in_place else \
-            np.divide(A, norms, order="C")                   # the one N×U copy: becomes Q
         b = None if rhs is None else np.asarray(rhs, dtype=float).reshape(n)
         step = max(CHUNK_ROWS, 4 * (u + 1))
+        if in_place:
+            scaled = np.divide(A, norms, out=A)              # becomes Q: no N×U copy
+        if n <= step:
+            # one block: [ÃD⁻¹ | b̃] scaled straight into the Fortran-ordered array the QR
+            # overwrites; the C-ordered ÃD⁻¹ that becomes Q is formed only when Q is asked for
+            aug = np.empty((n, u + (b is not None)), order="F")
+            if in_place:
+                aug[:, :u] = scaled
+            else:
+                np.divide(A, norms, out=aug[:, :u])
+            if b is not None:
+                aug[:, u] = b
+            qr = lapack.dgeqrf(aug, overwrite_a=1)[0]
+            R = qr[:u, :u].copy()                            # C-ordered
+            R[_strictly_lower(u, u)] = 0.0
+            qtb = None if b is None else qr[:u, u].copy()
+        else:
+            if not in_place:
+                scaled = np.divide(A, norms, order="C")      # the one N×U copy: becomes Q
 
-        def block(i: int) -> np.ndarray:
-            """Rows i… of [ÃD⁻¹ | b̃], a Fortran-ordered copy the QR overwrites."""
-            rows = scaled[i:i + step]
-            if b is None:
-                return np.array(rows, order="F")
-            out = np.empty((rows.shape[0], u + 1), order="F")
-            out[:, :u] = rows
-            out[:, u] = b[i:i + step]
-            return out
+            def block(i: int) -> np.ndarray:
+                """Rows i… of [ÃD⁻¹ | b̃], a Fortran-ordered copy the QR overwrites."""
+                rows = scaled[i:i + step]
+                if b is None:
+                    return np.array(rows, order="F")
+                out = np.empty((rows.shape[0], u + 1), order="F")
+                out[:, :u] = rows
+                out[:, u] = b[i:i + step]
+                return out
 
-        Raug = _triangular_factor(block(i) for i in range(0, n, step))
-        self.R = R = np.ascontiguousarray(Raug[:u, :u])
-        self._rhs, self._qtb = (None, None) if b is None else \
-            (_reference(rhs), Raug[:u, u].copy())     # a weak reference: no N-vector kept
+            Raug = _triangular_factor(block(i) for i in range(0, n, step))
+            R = np.ascontiguousarray(Raug[:u, :u])
+            qtb = None if b is None else Raug[:u, u].copy()
+        self.R = R
+        self._rhs, self._qtb = (None, None) if b is None else (_reference(rhs), qtb)
+        # (a weak reference: no N-vector kept)
         # F = (R D)⁻¹ : N⁻¹ = F Fᵀ in the (reduced) parameters t
         Rinv, info = lapack.dtrtri(R, lower=0)   # direct LAPACK: no per-call overhead
         # rank: κ₂(R) ≤ U·κ₁(R) (norm equivalence); a κ₁ far from 1/RANK_RTOL needs no SVD
         # here (the singular values are computed when asked for)
         self._s: np.ndarray | None = None
-        kappa1 = np.abs(R).sum(axis=0).max() * np.abs(Rinv).sum(axis=0).max() \
-            if info == 0 else np.inf
+        kappa1 = lapack.dlange("1", R) * lapack.dlange("1", Rinv) if info == 0 else np.inf
         if not u * kappa1 < 1e-3 / RANK_RTOL:
             s = self.singular_values
             small = s <= RANK_RTOL * s[0]
-        else:
-            small = np.zeros(u, dtype=bool)
-        if small.any():
-            s = self.singular_values
-            _, _, Vt = np.linalg.svd(R)
-            combos = self._combos(Vt[small].T / norms[:, None])
-            kind = rank_defect_kind(s[small] / s[0], A.shape[0])
-            raise RankDeficient(rank_message(combos, kind, self.condition), path=path,
-                                null_space=combos, singular_values=s.tolist(),
-                                defect=kind, condition_number=_finite(self.condition),
-                                normal_condition_number=_finite(self.condition ** 2))
+            if small.any():
+                _, _, Vt = np.linalg.svd(R)
+                combos = self._combos(Vt[small].T / norms[:, None])
+                kind = rank_defect_kind(s[small] / s[0], A.shape[0])
+                raise RankDeficient(rank_message(combos, kind, self.condition), path=path,
+                                    null_space=combos, singular_values=s.tolist(),
+                                    defect=kind, condition_number=_finite(self.condition),
+                                    normal_condition_number=_finite(self.condition ** 2))
         self._design = A if b is None and not in_place else None   # else Ã = Q R D
-        self._scaled = scaled
+        # ÃD⁻¹ (C-ordered, becomes Q), or the design it is formed from on first use of Q
+        self._scaled = scaled if in_place or n > step else None
+        self._unscaled = A if self._scaled is None else None
         self._Q: np.ndarray | None = None
         if info != 0:  # pragma: no cover - excluded by the rank test above
             raise RankDeficient("the normal equations are singular", path=path)
@@ -218,9 +235,10 @@ class LeastSquaresFactor:
         """The orthonormal factor Q = Ã D⁻¹ R⁻¹ (N×U), by one in-place triangular solve on the
         scaled copy of the design (its rows: Rᵀ qⱼ = ãⱼ / D)."""
         if self._Q is None:
-            Qt = blas.dtrsm(1.0, self.R, self._scaled.T, side=0, lower=0, trans_a=1,
-                            overwrite_b=1)
-            self._Q, self._scaled = Qt.T, None
+            scaled = self._scaled if self._scaled is not None else \
+                np.divide(self._unscaled, self.scale, order="C")
+            Qt = blas.dtrsm(1.0, self.R, scaled.T, side=0, lower=0, trans_a=1, overwrite_b=1)
+            self._Q, self._scaled, self._unscaled = Qt.T, None, None
         return self._Q
 
     @property
