@@ -99,8 +99,8 @@ def diagnose_groups(factor: LeastSquaresFactor | SparseNormalFactor, cov: Observ
         if d == 1:
             _scalar_groups(proj, w, Wbar[1][:, 0, 0], h, gids, idx, groups.offsets, delta0,
                            crit[1], S, out, sens_k, est_err, outlier, available,
-                           plain=gids.size == n_groups == groups.n_obs
-                           and bool(np.array_equal(idx[:, 0], gids)))
+                           plain=groups.scalar or (gids.size == n_groups == groups.n_obs
+                                                   and bool(np.array_equal(idx[:, 0], gids))))
             continue
         out["redundancy"][gids] = d - h[idx].sum(axis=1)
         pos = groups.offsets[gids][:, None] + np.arange(d)   # positions in group-major arrays
@@ -133,7 +133,7 @@ def diagnose_groups(factor: LeastSquaresFactor | SparseNormalFactor, cov: Observ
 
     reasons = {int(g): "the redundancy of this group is zero: it is not controlled by the other "
                "observations, so an error in it can be neither detected nor estimated"
-               for g in np.flatnonzero(~available)}
+               for g in np.flatnonzero(~available)} if not available.all() else {}
     return GroupDiagnostics(
         groups=groups, residual=v if groups.scalar else v[groups.order], estimated_error=est_err,
         redundancy=out["redundancy"], redundancy_min=out["redundancy_min"],

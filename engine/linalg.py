@@ -220,8 +220,9 @@ class LeastSquaresFactor:
     @property
     def singular_values(self) -> np.ndarray:
         """Singular values of R (of the column-scaled whitened design), descending."""
-        if self._s is None:
-            self._s = np.linalg.svd(self.R, compute_uv=False)
+        if self._s is None:        # LAPACK's dgesdd directly (numpy's svd: the same values)
+            _, s, _, info = lapack.dgesdd(self.R, compute_uv=0)
+            self._s = s if info == 0 else np.linalg.svd(self.R, compute_uv=False)
         return self._s
 
     @property
