@@ -74,3 +74,46 @@ def test_rank_decision_and_condition_equal_the_svd(decay):
     else:
         f = LeastSquaresFactor(A, names)
         assert f.condition == pytest.approx(s[0] / s[-1], rel=1e-6)
+
+
+@pytest.mark.parametrize("overwrite", [False, True])
+@pytest.mark.parametrize("with_rhs", [False, True])
+def test_one_block_paths_agree_with_explicit_householder(overwrite, with_rhs):
+    """The one-block path (the design scaled straight into the QR's array, the copy that
+    becomes Q formed only when Q is asked for), with and without overwriting the design and
+    a right-hand side: R, N⁻¹, Q and the solution of an explicit Householder QR (numpy)."""
+    A = _design(60, 4, 4.0)
+    b = A @ np.arange(1.0, 5.0) + np.random.default_rng(2).normal(size=60)
+    D = np.sqrt((A ** 2).sum(axis=0))
+    Q0, R0 = np.linalg.qr(A / D)
+    kappa = np.linalg.cond(R0)
+    tol = 50 * kappa * EPS * np.sqrt(60)
+    work = A.copy()
+    f = LeastSquaresFactor(work, list("abcd"), rhs=b if with_rhs else None,
+                           overwrite_design=overwrite)
+    if not overwrite:
+        np.testing.assert_array_equal(work, A)
+    sign = np.sign(np.diag(f.R)) * np.sign(np.diag(R0))
+    np.testing.assert_allclose(f.R * sign[:, None], R0, atol=tol * np.abs(R0).max())
+    np.testing.assert_allclose(f.Q * sign, Q0, atol=tol)
+    Ninv = np.linalg.inv((A / D).T @ (A / D)) / np.outer(D, D)
+    np.testing.assert_allclose(f.covariance(), Ninv, rtol=tol * kappa)
+    x0 = np.linalg.solve(R0, Q0.T @ b) / D
+    np.testing.assert_allclose(f.solve(b), x0, atol=tol * kappa * np.abs(x0).max())
+    s = np.linalg.svd(R0, compute_uv=False)
+    np.testing.assert_allclose(f.singular_values, s, rtol=tol)
+
+
+def test_singular_values_of_a_non_finite_factor_raise():
+    """LAPACK's dgesdd flags a NaN argument and returns zeros; the factor then falls back to
+    numpy's SVD, which raises: never singular values of zero (a false rank defect)."""
+    f = LeastSquaresFactor(_design(30, 3, 0.0), list("abc"))
+    f.R = f.R.copy()
+    f.R[0, 1] = np.nan
+    f._s = None
+    with pytest.raises(np.linalg.LinAlgError):
+        _ = f.singular_values
+    A = _design(30, 3, 0.0)
+    A[4, 1] = np.nan
+    with pytest.raises(np.linalg.LinAlgError):
+        LeastSquaresFactor(A, list("abc"))
