@@ -131,6 +131,8 @@ class LeastSquaresFactor:
     observations), Qᵀ rhs comes out of the same Householder sweep (R of [ÃD⁻¹ | rhs]), so
     ``solve(rhs)`` has the accuracy of a Householder QR whatever the conditioning.
     ``overwrite_design``: the caller's whitened design (C-ordered) may become Q (no N×U copy).
+    Otherwise a one-block design (N ≤ ``CHUNK_ROWS``) is referenced, not copied, until Q is
+    first asked for: the caller must not change it before (as for ``solve`` without ``rhs``).
     Gives the solution, N⁻¹ = (ÃᵀÃ)⁻¹ and the pieces the diagnostics need, in O(N·U²) time
     and O(N·U) memory. Raises ``RankDeficient`` naming the null-space directions."""
 
