@@ -40,7 +40,7 @@ def test_degree_6_on_badly_scaled_x_where_raw_normal_equations_fail():
     # independent: the Chebyshev coefficients of the same polynomial in t = (x − 1005)/5
     c_true = chebyshev.poly2cheb(truth.coef * 5.0 ** np.arange(7))
     np.testing.assert_allclose(r.values, c_true, atol=1e-12)
-    assert r.geometry.prediction.value[0] == pytest.approx(truth(1003.3 - 1005), abs=1e-12)
+    assert r.geometry.prediction["value"][0] == pytest.approx(truth(1003.3 - 1005), abs=1e-12)
     coef = r.geometry["coefficients"]
     # Horn 2.4 with raw powers: normal equations VᵀV p = Vᵀy
     V = np.vander(x, 7, increasing=True)

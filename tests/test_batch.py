@@ -363,10 +363,11 @@ def test_client_batch_method():
                                                          ("too-few", 422, False)]
     assert r.items[2].error.code == "not_enough_observations"
     # each answer is the response class of its item's path
-    from schemas.catalog import CatalogResponse
+    from schemas.catalog import point_model_response
     from schemas.result import EstimationResponse
     assert type(r.items[0].result) is EstimationResponse
-    assert type(r.items[1].result) is CatalogResponse and r.items[2].result is None
+    assert type(r.items[1].result) is point_model_response("circle2d")
+    assert r.items[2].result is None
     assert r.items[0].result.parameters.names == ["intercept", "slope"]
 
 

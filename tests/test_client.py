@@ -138,7 +138,7 @@ def test_circle_both_modes_agree_with_scipy(local, remote):
         np.testing.assert_allclose(r.parameters.values, ref, atol=1e-9)
         omega = np.sum(distances(ref) ** 2) / 0.01**2
         assert r.variance_factor.omega == pytest.approx(omega, rel=1e-6)
-        assert r.geometry["circle"]["radius"]["value"] == pytest.approx(ref[2], abs=1e-9)
+        assert r.geometry.circle.radius.value == pytest.approx(ref[2], abs=1e-9)
     assert results[0] == results[1]
 
 

@@ -98,10 +98,9 @@ def test_the_fixed_source_fit_is_the_general_gauss_helmert_fit(case):
     # the second-order bias: central differences of the same Jacobians, whose rounding
     # (ε / step, steps of 1e-3 σ) limits both to about 1e-9
     assert fast.summary.linearity.value == pytest.approx(ref.summary.linearity.value, rel=1e-7)
-    geo, geo_ref = fast.extras["geometry"], ref.extras["geometry"]
-    close(geo["transfer"]["covariance"]["theoretical"],
-          geo_ref["transfer"]["covariance"]["theoretical"])
-    close(geo["homography_h33"]["matrix"]["value"], geo_ref["homography_h33"]["matrix"]["value"])
+    geo, geo_ref = fast.geometry.blocks, ref.geometry.blocks
+    close(geo["transfer"].covariance, geo_ref["transfer"].covariance)
+    close(geo["homography_h33"]["matrix"].value, geo_ref["homography_h33"]["matrix"].value)
 
 
 def test_few_pairs_and_zero_redundancy_agree_with_the_general_fit():

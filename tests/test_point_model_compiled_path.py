@@ -100,9 +100,10 @@ def _compare(fast, ref):
     np.testing.assert_allclose(lf.value, lr.value, rtol=1e-8)
     np.testing.assert_allclose(lf.bias, lr.bias, rtol=1e-8,
                                atol=1e-8 * np.abs(lr.bias).max())
-    for name, block in ref.extras["geometry"].items():
-        other = fast.extras["geometry"][name]
-        _close(other["covariance"]["theoretical"], block["covariance"]["theoretical"], name)
+    for name, block in ref.geometry.blocks.items():
+        other = fast.geometry.blocks[name]
+        _close(other.covariance, block.covariance, name)
+        _close(other.covariance_empirical, block.covariance_empirical, name)
 
 
 @pytest.mark.parametrize("case", ["isotropic", "weighted", "correlated", "fixed"])
