@@ -488,7 +488,7 @@ def test_affine_exact_recovery(n_points, n_planes, source_observed):
     np.testing.assert_allclose(r.values, X_AFF, atol=1e-9)
     np.testing.assert_allclose(r.geometry.start, X_AFF, atol=1e-9)   # the direct solution
     assert r.variance_factor.redundancy == 3 * (n_points + n_planes) - 12
-    assert "A⁻ᵀ" in r.geometry.observation_blocks[1].representation
+    assert "A⁻ᵀ" in r.geometry.observation_blocks[1]["representation"]
     np.testing.assert_allclose(r.fitted[6 * n_points:].reshape(-1, 8)[:, 4:], At, atol=1e-9)
 
 
