@@ -295,8 +295,9 @@ class Linearisation:
     """The stacked quasi Gauss–Markov model of all blocks at (x, Y) and its solution: the
     blocks' ``parts``, the whitened design ``Xw`` (before the null space ``E`` of the
     parameter constraints, if any), its ``factor``, the tangent correction ``dx``, per block
-    u = c_g − A Δx (= −v_g (7.120)) and the updated fitted observations ``Y`` (7.103), and
-    Ω = Σ uᵀ Σ_gg⁻¹ u."""
+    u = c_g − A Δx (= −v_g (7.120)) and the updated fitted observations ``Y`` (7.103),
+    Ω = Σ uᵀ Σ_gg⁻¹ u and the ``reduction`` of the linearised Ω by the step, ‖X̃ Δx‖² (of the
+    correction within the parameter constraints)."""
 
     parts: list[BlockLinearisation]
     Xw: np.ndarray
@@ -306,6 +307,7 @@ class Linearisation:
     u: list[np.ndarray]
     Y: list[np.ndarray]
     omega: float
+    reduction: float = 0.0
 
     @property
     def c(self) -> list[int]:
@@ -350,6 +352,11 @@ class GaussHelmertIteration:
         self.iteration = 0
         self.merit: float | None = None
         self.previous_ratio = np.inf
+        self.sigma0 = 1.0          # σ̂0 of the last linearisation (the projection's tolerance)
+        # the fitted observations' rounding level in σs: where the projection's change ends
+        self.y_rounding = 1e3 * EPS * max(
+            float(np.max(np.abs(pb.L) / pb.sd_safe, initial=0.0, where=pb.sd_obs > 0))
+            for pb in self.prepared)
 
     def solve(self, x: np.ndarray, Ys: list[np.ndarray], final: bool = False) -> Linearisation:
         """One linearisation and its factor; the factor maps to the report coordinates
@@ -394,6 +401,7 @@ class GaussHelmertIteration:
             raise                 # pragma: no cover - the line above raises, with the names
         t = factor.solve(rhs)
         dx = t if dp is None else dp + (t if E is None else E @ t)
+        reduced = factor.R @ (factor.scale * t)          # X̃ t = Q R D t: ‖X̃ t‖ in U×U
         us, Ynew = [], []
         omega = 0.0
         for pb, p in zip(prepared, parts, strict=True):
@@ -411,7 +419,7 @@ class GaussHelmertIteration:
             Ynew.append(pb.update(p.BS, lam))
             omega += float(np.vdot(u, lam))
         return Linearisation(parts=parts, Xw=Xw, E=E, factor=factor, dx=dx, u=us, Y=Ynew,
-                             omega=omega)
+                             omega=omega, reduction=float(reduced @ reduced))
 
     def project(self, x: np.ndarray, Ys: list[np.ndarray]) -> tuple[list[np.ndarray], float]:
         """y*(x): the fitted observations nearest to l on g(x, y) = 0 (the update of the fitted
@@ -444,7 +452,8 @@ class GaussHelmertIteration:
                 change = max(change, pb.change_over_sigma(Y_new, Y))
                 new.append(Y_new)
             Ys = new
-            if change < 1e-8:
+            # 1e-8 empirical σs (invariant to a common scale of the σs), or rounding
+            if change < max(1e-8 * self.sigma0, self.y_rounding):
                 break
         return Ys, omega
 
@@ -458,16 +467,19 @@ class GaussHelmertIteration:
             m += np.einsum("icu,ic->u", p.Bx, lam)
         return m
 
-    def profile_newton(self, x: np.ndarray, Ys: list[np.ndarray],
-                       sig: np.ndarray) -> np.ndarray | None:
-        """Newton step δ = H⁻¹ m on Ω*, H = −∂m/∂δ by central differences (steps 1e-4 σ)."""
+    def profile_newton(self, x: np.ndarray, Ys: list[np.ndarray], sig: np.ndarray,
+                       magnitude: np.ndarray) -> np.ndarray | None:
+        """Newton step δ = H⁻¹ m on Ω*, H = −∂m/∂δ by central differences: steps 1e-4 of the
+        empirical σ ``sig`` (invariant to a common scale of the σs), at least 1e-8 of the
+        coordinate's ``magnitude`` (above its rounding)."""
         space = self.space
         k = space.tangent_size
         Hn = np.empty((k, k))
+        steps = np.maximum(1e-4 * sig, 1e-8 * magnitude)
         try:
             m0 = self.gradient(x, Ys)
             for j in range(k):
-                h = 1e-4 * (sig[j] if sig[j] > 0 else 1.0)
+                h = steps[j] if steps[j] > 0 else 1e-8 * max(float(magnitude.max()), 1.0)
                 e = np.zeros(k)
                 e[j] = h
                 Hn[:, j] = -(self.gradient(space.plus(x, e), Ys)
@@ -481,6 +493,22 @@ class GaussHelmertIteration:
             return None
         step = np.linalg.solve(C.T, np.linalg.solve(C, m0))
         return step if np.all(np.isfinite(step)) else None
+
+    def magnitude(self, x: np.ndarray) -> np.ndarray:
+        """|x| in tangent coordinates (|x| |∂x/∂δ|): the size of each correction's rounding."""
+        return np.abs(x) if self.flat else np.abs(x) @ np.abs(self.space.ambient_jacobian(x))
+
+    def omega_level(self, parts: Sequence[BlockLinearisation], magnitude: np.ndarray) -> float:
+        """The rounding level of √Ω at a linearisation: the whitened size of the terms of the
+        contradictions c_g = −(g + B (l − y)), which carry the rounding of l and y through B
+        (2 |B| |l|) and that of x through A (|A| |x|: a constraint's value near zero can be
+        the difference of large terms); Σ_gg's diagonal whitens."""
+        total = 0.0
+        for pb, p in zip(self.prepared, parts, strict=True):
+            terms = 2.0 * np.einsum("icd,id->ic", np.abs(p.By), np.abs(pb.L)) \
+                + np.abs(p.Bx) @ magnitude
+            total += float(np.sum(terms * terms / np.einsum("icc->ic", p.Sgg)))
+        return float(np.sqrt(total))
 
     def _count(self, s: Linearisation) -> None:
         """Constraints and redundancy, from the first linearisation."""
@@ -503,18 +531,21 @@ class GaussHelmertIteration:
         if self.n_con is None:
             self._count(s)
             redundancy = self.redundancy
-        # standard deviations of the tangent corrections (theoretical, or empirical if smaller,
-        # but not below 1e-4 of the theoretical: exact data would otherwise ask for steps below
-        # rounding)
+        # the step against the empirical standard deviations (σ̂0 times the theoretical ones):
+        # invariant to a common scale of the observations' σs, as the estimate is; σ̂0 is
+        # floored at the rounding level of Ω (exact data), where also a Gauss–Newton step that
+        # reduces Ω by less than that level ends the iteration
         EF = s.factor.F if s.E is None else s.E @ s.factor.F
-        s0 = np.sqrt(s.omega / redundancy) if redundancy > 0 else 1.0
-        scale = min(max(float(s0), 1e-4), 1.0)    # (a scalar: no np.clip)
+        magnitude = self.magnitude(x)
+        floor = (1e3 * EPS * self.omega_level(s.parts, magnitude)) ** 2
+        s0 = float(np.sqrt(max(s.omega, floor) / max(redundancy, 1)))
+        self.sigma0 = s0
+        within_rounding = s.reduction <= floor
         # steps at the rounding level of the parameters themselves also end the iteration
-        magnitude = np.abs(x) if self.flat else np.abs(x) @ np.abs(space.ambient_jacobian(x))
         if self.passes is not None:                # the same in one compiled pass
-            ratio_x, rounding = self.passes.step_ratio(EF, s.dx, scale, magnitude, 1e3 * EPS)
+            ratio_x, rounding = self.passes.step_ratio(EF, s.dx, s0, magnitude, 1e3 * EPS)
         else:
-            sig = np.sqrt(np.einsum("ij,ij->i", EF, EF)) * scale   # (also in profile_newton)
+            sig = np.sqrt(np.einsum("ij,ij->i", EF, EF)) * s0   # (also in profile_newton)
             ratio_x = float(np.max(np.abs(s.dx) / np.where(sig > 0, sig, 1.0)))
             rounding = bool(np.all(np.abs(s.dx) <= 1e3 * EPS * np.maximum(magnitude, 1.0)))
         ratio_y = 0.0
@@ -523,7 +554,7 @@ class GaussHelmertIteration:
         for pb, Y, Y_new in zip(self.prepared, Ys, s.Y, strict=True):
             # fitted observations that change only at their own rounding level have converged
             change, at_rounding = pb.observation_change(Y_new, Y)
-            ratio_y = max(ratio_y, change)
+            ratio_y = max(ratio_y, change / s0)         # in empirical σs, as ratio_x
             y_rounding = y_rounding and at_rounding
             Ys_new.append(Y_new)
         # step-length control on the profile objective Ω*(x): the full step is taken unless it
@@ -538,11 +569,12 @@ class GaussHelmertIteration:
             # linear convergence: the Gauss–Newton matrix misses the curvature of the
             # constraints; take a Newton step on Ω* with its Hessian from differences of the
             # analytic gradient (U extra projections), if it is positive definite and helps
-            newton = self.profile_newton(x, Ys, np.sqrt(np.einsum("ij,ij->i", EF, EF)) * scale)
+            newton = self.profile_newton(x, Ys, np.sqrt(np.einsum("ij,ij->i", EF, EF)) * s0,
+                                         magnitude)
             if newton is not None:
                 x_n = space.plus(x, newton)
                 Y_n, m_n = self.project(x_n, Ys)
-                if m_n <= merit + 1e-12 * max(merit, float(redundancy), 1.0):
+                if m_n <= merit + 1e-12 * merit + floor:
                     step, method = newton, "newton (profile)"
         self.previous_ratio = ratio_x
         if method != "gauss-newton":
@@ -551,7 +583,7 @@ class GaussHelmertIteration:
             x_try = space.plus(x, step)
             Y_proj, m_try = self.project(x_try, Ys_new)
         alpha = 1.0
-        slack = 1e-12 * max(merit, float(redundancy), 1.0)
+        slack = 1e-12 * merit + floor      # relative, and Ω's rounding: invariant to the σs' scale
         while not m_try <= merit + slack and alpha > 1 / 64:
             alpha /= 2
             x_try = space.plus(x, alpha * step)
@@ -565,7 +597,8 @@ class GaussHelmertIteration:
                              "max_observation_change_over_sigma": ratio_y,
                              "step_length": alpha, "step": method})
         tolerance = self.tolerance
-        if (ratio_x < tolerance or rounding) and (ratio_y < tolerance or y_rounding):
+        if (ratio_x < tolerance or rounding or within_rounding) \
+                and (ratio_y < tolerance or y_rounding):
             self.converged = True
         elif not np.isfinite(ratio_x):
             self.stopped = True
@@ -646,7 +679,8 @@ class GaussHelmertIteration:
                                       [pb.Sigma for pb in prepared], s0, s.E,
                                       base=s.jacobians, constraint_covariances=s.Sgg,
                                       jacobian_y=self.jacobian_y,
-                                      second_derivatives=self.second_derivatives())
+                                      second_derivatives=self.second_derivatives(),
+                                      magnitude=self.magnitude(x))
         if not all(isinstance(b, Euclidean) for b in space.blocks):
             lin.bias = None                # tangent coordinates: not the reported parameters
         return linearity.attach(result, lin)

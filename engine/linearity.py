@@ -51,6 +51,7 @@ import numpy as np
 from .errors import EngineError
 
 THRESHOLD = 0.3
+STEP_FLOOR = 1e-8    # difference steps: at least this fraction of the parameters' magnitudes
 MEASURE = ("second-order bias of the estimate (Box 1971) in standard deviations: its "
            "Mahalanobis norm √(bᵀ Σ⁻¹ b), empirical covariance (σ̂0²-scaled)")
 LINEAR = "linear model: no second-order bias (value 0)"
@@ -109,17 +110,32 @@ def _not_computable(why: str) -> Linearity:
     return Linearity(None, THRESHOLD, None, f"{MEASURE}; not computable here ({why})")
 
 
+def _direction_step(step: float, s0: float, x: np.ndarray, u: np.ndarray) -> float:
+    """The difference step h along the direction u (a column of a factor of the theoretical
+    covariance): ``step`` empirical standard deviations (h = step·σ̂0, invariant to a common
+    scale of the σs), but h u at least ``STEP_FLOOR`` of |x_j| in the component it moves
+    most relative to its size (above the parameters' rounding, e.g. for exact data)."""
+    h = step * s0
+    moved = x != 0
+    if moved.any():
+        relative = float(np.max(np.abs(u[moved]) / np.abs(x[moved])))
+        if relative > 0:
+            h = max(h, STEP_FLOOR / relative)
+    return h if h > 0 and np.isfinite(h) else step
+
+
 def gauss_markov(linearise: Callable[[np.ndarray], np.ndarray], x: np.ndarray,
                  J: np.ndarray, s0: float, *, step: float = 1e-3) -> Linearity:
     """Box's second-order bias of l + v = f(x): ``linearise(x) -> J̃`` the whitened Jacobian,
-    ``J`` = J̃ at the estimate ``x``, ``s0`` = σ̂0 (1 when unknown)."""
+    ``J`` = J̃ at the estimate ``x``, ``s0`` = σ̂0 (1 when unknown); the second derivatives
+    by central differences of J̃ along the factor's columns, steps ``_direction_step``."""
     N = J.T @ J
-    h = step * float(np.clip(s0, 1e-6, 1.0))     # steps of ~1e-3 actual standard deviations
     try:
         C = np.linalg.inv(N)
         d = np.zeros(J.shape[0])
         for u in _factor(C).T:
             if np.any(u):
+                h = _direction_step(step, s0, x, u)
                 d += (linearise(x + h * u) - linearise(x - h * u)) @ u / (2 * h)
     except (EngineError, np.linalg.LinAlgError) as exc:
         return _not_computable(str(exc))
@@ -133,14 +149,17 @@ def gauss_helmert(jacobians: Callable[[np.ndarray, Sequence[np.ndarray]], list],
                   null_space: np.ndarray | None = None, *, step: float = 1e-3,
                   base: list | None = None, constraint_covariances: list | None = None,
                   jacobian_y: Callable | None = None,
-                  second_derivatives: Callable | None = None) -> Linearity:
+                  second_derivatives: Callable | None = None,
+                  magnitude: np.ndarray | None = None) -> Linearity:
     """Second-order bias of the Gauss–Helmert estimate (``_gauss_helmert``), or a value of
-    None where the derivatives cannot be evaluated."""
+    None where the derivatives cannot be evaluated. ``magnitude``: |x| in the tangent
+    coordinates (the floor of the difference steps; default |x| when they are x's)."""
     try:
         with np.errstate(all="ignore"):
             return _gauss_helmert(jacobians, plus, x, Ys, sigmas, s0, null_space, step=step,
                                   base=base, Sggs=constraint_covariances,
-                                  jacobian_y=jacobian_y, second=second_derivatives)
+                                  jacobian_y=jacobian_y, second=second_derivatives,
+                                  magnitude=magnitude)
     except (EngineError, np.linalg.LinAlgError) as exc:
         return _not_computable(str(exc))
 
@@ -156,7 +175,7 @@ def _inverse_blocks(S: np.ndarray) -> np.ndarray:
 
 
 def _gauss_helmert(jacobians, plus, x, Ys, sigmas, s0, null_space, *, step, base=None,
-                   Sggs=None, jacobian_y=None, second=None):
+                   Sggs=None, jacobian_y=None, second=None, magnitude=None):
     """Second-order bias of the Gauss–Helmert estimate. ``jacobians(x, Ys, with_x=True)``
     gives per block (A, B): ∂g/∂x in tangent coordinates (I×c×k; None unless ``with_x``) and
     ∂g/∂y (I×c×d) at the parameters x and
@@ -166,7 +185,8 @@ def _gauss_helmert(jacobians, plus, x, Ys, sigmas, s0, null_space, *, step, base
     the estimate and ``Sggs`` the B Σ Bᵀ per block (the final linearisation's, reused);
     ``jacobian_y(b, x, Y)`` ∂g/∂y of block b alone (else from ``jacobians``);
     ``second(x, Ys)`` per block the analytic (g_xx, g_xy, g_yy) (I×c×k×k, I×c×k×d,
-    I×c×d×d) instead of the central differences."""
+    I×c×d×d) instead of the central differences (``_second_differences``, tangent
+    magnitudes ``magnitude``)."""
     Ys = [np.asarray(Y, dtype=float) for Y in Ys]
     if base is None:
         base = jacobians(x, Ys)
@@ -188,8 +208,10 @@ def _gauss_helmert(jacobians, plus, x, Ys, sigmas, s0, null_space, *, step, base
     if second is not None:
         dAx, dBx, dBy = zip(*second(x, Ys), strict=True)
     else:
+        if magnitude is None:
+            magnitude = np.abs(x) if x.size == k else np.zeros(k)
         dAx, dBx, dBy = _second_differences(jacobians, jacobian_y, plus, x, Ys, sigmas, base,
-                                            Cxx, step * min(max(float(s0), 1e-6), 1.0))
+                                            Cxx, step * float(s0), magnitude)
     from .linearity_kernels import bias_rhs, bias_rhs_scalar  # lazily: numba loads here
 
     rhs_x = np.zeros(k)
@@ -206,12 +228,15 @@ def _gauss_helmert(jacobians, plus, x, Ys, sigmas, s0, null_space, *, step, base
     return _verdict(bias, N, s0)
 
 
-def _second_differences(jacobians, jacobian_y, plus, x, Ys, sigmas, base, Cxx, step):
+def _second_differences(jacobians, jacobian_y, plus, x, Ys, sigmas, base, Cxx, step,
+                        magnitude):
     """Per block g_xx, g_xy, g_yy by central differences of the analytic Jacobians, steps
-    ``step`` standard deviations of the parameters and the observations."""
+    ``step`` theoretical standard deviations of the parameters and the observations (``step``
+    = 1e-3 σ̂0: 1e-3 empirical ones, invariant to a common scale of the σs), at least
+    ``STEP_FLOOR`` of the coordinates' magnitudes (|x| in tangent coordinates, |y|)."""
     k = base[0][0].shape[2]
-    hx = step * np.sqrt(np.maximum(Cxx.diagonal(), 0.0))
-    hx = np.where(hx > 0, hx, step * 1e-8)
+    hx = np.maximum(step * np.sqrt(np.maximum(Cxx.diagonal(), 0.0)), STEP_FLOOR * magnitude)
+    hx = np.where(hx > 0, hx, STEP_FLOOR * max(float(np.max(magnitude, initial=0.0)), 1.0))
     # ∂A/∂x_m, ∂B/∂x_m by central differences along the tangent coordinates (shared by all
     # groups), ∂B/∂y_n along the observation coordinates (per group its own step)
     dAx = [np.zeros((*A.shape, k)) for A, _ in base]           # I×c×k×k: g_xx
@@ -227,7 +252,8 @@ def _second_differences(jacobians, jacobian_y, plus, x, Ys, sigmas, base, Cxx, s
     for b, ((_, B), S) in enumerate(zip(base, sigmas, strict=True)):
         d = B.shape[2]
         sd = np.sqrt(np.maximum(np.einsum("idd->id", S), 0.0))
-        hy = step * np.where(sd > 0, sd, 1e-8 * (np.abs(Ys[b]) + 1.0))
+        hy = np.maximum(step * sd, STEP_FLOOR * np.abs(Ys[b]))
+        hy = np.where(hy > 0, hy, STEP_FLOOR * (np.abs(Ys[b]) + 1.0))
         G = np.empty((*B.shape, d))                             # I×c×d×d: g_yy
         for n in range(d):
             shifted_hi, shifted_lo = Ys[b].copy(), Ys[b].copy()
