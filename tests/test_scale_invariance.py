@@ -123,3 +123,20 @@ def test_the_cases_are_not_trivial(fits):
         assert r.summary.linearity.value > 1e-3, case
         assert r.variance_factor.estimate > 1e-3, case
     assert _cached(fits, "linear", 1.0).summary.linearity.value == 0.0
+
+
+@pytest.mark.parametrize("points", [slice(None), [0, 9, 19]], ids=["20 points", "3 points"])
+def test_exact_data_end_at_rounding_for_every_scale_of_the_sigmas(points):
+    """Noise-free points on a circle from a start off by ~0.5: σ̂0 is rounding, so the steps
+    are measured against Ω's rounding level; the iteration ends at the true circle after the
+    same number of steps for every k (also without redundancy, 3 points)."""
+    t = np.linspace(0.2, 1.4, 20)
+    P = np.c_[2.0 + 5.0 * np.cos(t), -1.0 + 5.0 * np.sin(t)][points]
+    n = len(P)
+    iterations = set()
+    for k in SCALES:
+        cov = build_covariance(2 * n, Groups.uniform(n, 2), sigma=0.01 * k)
+        r = fit_point_model(Circle2D(), P, cov, start=[2.3, -0.6, 5.5])
+        np.testing.assert_allclose(r.values, [2.0, -1.0, 5.0], rtol=0, atol=1e-12)
+        iterations.add(r.convergence.iterations)
+    assert len(iterations) == 1
