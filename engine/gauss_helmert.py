@@ -537,7 +537,8 @@ class GaussHelmertIteration:
         # reduces Ω by less than that level ends the iteration
         EF = s.factor.F if s.E is None else s.E @ s.factor.F
         magnitude = self.magnitude(x)
-        floor = (1e3 * EPS * self.omega_level(s.parts, magnitude)) ** 2
+        level = self.omega_level(s.parts, magnitude)
+        floor = (1e3 * EPS * level) ** 2
         s0 = float(np.sqrt(max(s.omega, floor) / max(redundancy, 1)))
         self.sigma0 = s0
         within_rounding = s.reduction <= floor
@@ -562,6 +563,9 @@ class GaussHelmertIteration:
         if self.merit is None:
             self.merit = self.project(x, Ys)[1]
         merit = self.merit
+        # Ω* is accepted up to its rounding (2 √Ω* ε level, with a margin) and 1e-12 of it:
+        # both scale with Ω*, as a common scale of the σs does
+        slack = 1e-12 * merit + 20 * EPS * level * float(np.sqrt(max(merit, 0.0))) + floor
         step, method = s.dx, "gauss-newton"
         slow = it > 3 and ratio_x > 0.5 * self.previous_ratio \
             and self.parameter_constraint is None
@@ -574,7 +578,7 @@ class GaussHelmertIteration:
             if newton is not None:
                 x_n = space.plus(x, newton)
                 Y_n, m_n = self.project(x_n, Ys)
-                if m_n <= merit + 1e-12 * merit + floor:
+                if m_n <= merit + slack:
                     step, method = newton, "newton (profile)"
         self.previous_ratio = ratio_x
         if method != "gauss-newton":
@@ -583,7 +587,6 @@ class GaussHelmertIteration:
             x_try = space.plus(x, step)
             Y_proj, m_try = self.project(x_try, Ys_new)
         alpha = 1.0
-        slack = 1e-12 * merit + floor      # relative, and Ω's rounding: invariant to the σs' scale
         while not m_try <= merit + slack and alpha > 1 / 64:
             alpha /= 2
             x_try = space.plus(x, alpha * step)
