@@ -328,7 +328,11 @@ class Linearisation:
 class GaussHelmertIteration:
     """The iteration of Förstner's Algorithm 2 (ch. 7.5) over prepared blocks from the start
     ``x``: ``step()`` linearises, solves and takes the (step-length controlled) correction;
-    ``converged``, ``stopped`` (a non-finite step) and ``history`` tell where it stands."""
+    ``converged``, ``stopped`` (a non-finite step) and ``history`` tell where it stands.
+    Converged when the corrections of the parameters and of the fitted observations are below
+    ``tolerance`` empirical standard deviations (σ̂0 times the theoretical ones, σ̂0 floored at
+    Ω's rounding level), or at their rounding level, or when the Gauss–Newton step reduces Ω by
+    less than its rounding: nothing depends on a common scale of the observations' σs."""
 
     def __init__(self, prepared: Sequence[PreparedBlock], space: ParameterSpace, x: np.ndarray,
                  names: Sequence[str], *,

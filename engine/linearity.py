@@ -31,7 +31,9 @@ confidence regions are then too optimistic. Linear models have value 0.
 Second derivatives come from central differences of the analytic Jacobians: U directions for
 Gauss–Markov (O(N·U²)), U + d coordinate directions for Gauss–Helmert (O(N·(U + d)²)), or,
 for Gauss–Helmert models that supply them (``ConstraintKernel.second``: circle, ellipse), in
-closed form; no N×N matrix. The covariance is the theoretical one scaled by σ̂0²
+closed form; no N×N matrix. The difference steps are 1e-3 empirical standard deviations (at
+least ``STEP_FLOOR`` of the magnitudes): the value does not depend on a common scale of the
+observations' σs. The covariance is the theoretical one scaled by σ̂0²
 (empirical, when there is redundancy): the bias grows with the actual noise.
 
 Default threshold 0.3 (tests/test_linearity.py): the predicted bias vector matches the Monte
