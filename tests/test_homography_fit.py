@@ -200,3 +200,24 @@ def test_the_general_fit_takes_over_where_the_fast_path_leaves(monkeypatch):
     np.testing.assert_array_equal(r.values, ref.values)
     np.testing.assert_array_equal(r.diagnostics.mdb, ref.diagnostics.mdb)
     assert r.summary.linearity.value == ref.summary.linearity.value
+
+
+@pytest.mark.parametrize("k", [1e-20, 1e-10, 1e10, 1e20])
+def test_a_common_scale_of_the_sigmas_changes_only_what_it_must(k):
+    """The fixed-source path keeps the general iteration's invariance to a common scale k of
+    the σs (empirical σ in the stopping rule and the linearity steps): the same estimate and
+    iterations, empirical covariance and linearity value; theoretical covariance × k²; and it
+    is still the general fit at every k."""
+    P, Q = pairs(40, 11)
+    one = fit_transform(Homography2D(), P, Q, None, iso(40, 0.5))
+    fast = fit_transform(Homography2D(), P, Q, None, iso(40, 0.5 * k))
+    ref = fit_transform(General(), P, Q, None, iso(40, 0.5 * k))
+    std = np.sqrt(np.diag(one.covariance_empirical))
+    assert np.max(np.abs(fast.values - one.values) / std) < 1e-9
+    assert fast.convergence.iterations == one.convergence.iterations
+    close(fast.covariance_empirical, one.covariance_empirical, 1e-8)
+    close(fast.covariance_theoretical, one.covariance_theoretical * k * k, 1e-8)
+    assert fast.summary.linearity.value == pytest.approx(one.summary.linearity.value, rel=1e-6)
+    assert np.max(np.abs(fast.values - ref.values) / std) < 1e-9
+    assert [h["step_length"] for h in fast.convergence.history] == \
+        [h["step_length"] for h in ref.convergence.history]

@@ -30,7 +30,7 @@ from ..assemble import assemble_result, interest_indices
 from ..covariance import ObservationCovariance
 from ..deadline import check_deadline
 from ..errors import EngineError
-from ..gauss_helmert import constraint_covariance
+from ..gauss_helmert import EPS, constraint_covariance
 from ..groups import Groups
 from ..linalg import RANK_RTOL, LeastSquaresFactor
 from ..result import Convergence, EstimationResult, TestOptions
@@ -109,7 +109,8 @@ class FixedSourceHomography:
             raise _Leave                  # (nearly) rank deficient: the general fit names it
         Y_lin = np.empty((self.n, 2))
         omega = kernels.linearised_update(c, A, dx, self.w00, self.w01, self.w11, self.T, Y_lin)
-        return dx, var, omega, Y_lin, J
+        reduced = Xw @ dx                  # the linearised Ω's reduction by the step, ‖X̃ Δx‖²
+        return dx, var, omega, Y_lin, J, float(reduced @ reduced)
 
     def final(self, x: np.ndarray, names: Sequence[str]):
         """A, the factor (parameter map to the reported h), u = c_g − A Δx and Ω of the final
@@ -148,9 +149,17 @@ def _iterate(p: FixedSourceHomography, x: np.ndarray, names: list[str], max_iter
     merit: float | None = None
     previous_ratio = np.inf
     history: list[dict] = []
+    # Ω's rounding level, bounded from above (the general iteration's ``omega_level``: the
+    # whitened terms 2 |t| and |A| |x| of the contradictions, here ≤ 2 (|t| + |T(x)|) ≈ 4 |t|):
+    # where Ω or a step's reduction of it comes within 100× of it (exact data), the general
+    # iteration decides, with its own floor
+    level = 4.0 * float(np.sqrt(np.sum(p.T * p.T / (p.sd * p.sd))))
+    near_rounding = (1e5 * EPS * level) ** 2
     for it in range(1, max_iterations + 1):
         check_deadline()
-        dx, var, omega, Y_lin, J = p.step(x)
+        dx, var, omega, Y_lin, J, reduction = p.step(x)
+        if omega <= near_rounding or reduction <= near_rounding:
+            raise _Leave
         ratio_x, rounding, ratio_y, y_rounding = kernels.step_measures(
             x, J, dx, var, omega, redundancy, Y_lin, Y, p.sd)
         if merit is None:
@@ -161,7 +170,9 @@ def _iterate(p: FixedSourceHomography, x: np.ndarray, names: list[str], max_iter
         x_try = _plus(x, dx, J)
         Y_proj, m_try = p.merit(x_try)
         alpha = 1.0
-        slack = 1e-12 * max(merit, float(redundancy), 1.0)
+        # as the general iteration: 1e-12 of Ω* and its rounding (scale with Ω*); the floor
+        # term there is below near_rounding here
+        slack = 1e-12 * merit + 20 * EPS * level * float(np.sqrt(max(merit, 0.0)))
         while not m_try <= merit + slack and alpha > 1 / 64:
             alpha /= 2
             x_try = _plus(x, alpha * dx, J)
@@ -231,9 +242,12 @@ def _second_order_bias(p: FixedSourceHomography, x: np.ndarray, A: np.ndarray,
     MA[:, 1] = p.w01[:, None] * A[:, 0] + p.w11[:, None] * A[:, 1]
     N = np.einsum("icu,icv->uv", A, MA)
     Cxx = np.linalg.inv(N)
-    step = step * min(max(float(s0), 1e-6), 1.0)
-    hx = step * np.sqrt(np.maximum(Cxx.diagonal(), 0.0))
-    hx = np.where(hx > 0, hx, step * 1e-8)
-    rhs = kernels.bias_rhs(p.Ph, x, tangent_basis(x), hx, Cxx, p.s2, MA)
+    # steps of 1e-3 empirical σ, at least 1e-8 of the tangent coordinate's magnitude
+    # (``linearity.gauss_helmert``: invariant to a common scale of the σs)
+    J = tangent_basis(x)
+    magnitude = np.abs(x) @ np.abs(J)
+    hx = np.maximum(step * s0 * np.sqrt(np.maximum(Cxx.diagonal(), 0.0)), 1e-8 * magnitude)
+    hx = np.where(hx > 0, hx, 1e-8 * max(float(magnitude.max()), 1.0))
+    rhs = kernels.bias_rhs(p.Ph, x, J, hx, Cxx, p.s2, MA)
     bias = Cxx @ rhs
     return linearity._verdict(bias, N, s0)

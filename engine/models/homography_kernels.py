@@ -223,12 +223,13 @@ def linearised_update(c: np.ndarray, A: np.ndarray, dx: np.ndarray, w00: np.ndar
 def step_measures(x: np.ndarray, J: np.ndarray, dx: np.ndarray, var: np.ndarray,
                   omega: float, redundancy: int, Y_new: np.ndarray, Y: np.ndarray,
                   sd: np.ndarray) -> tuple[float, bool, float, bool]:
-    """The convergence measures of ``GaussHelmertIteration.step``: max |Δx| / σ (σ of the
-    tangent corrections, scaled by σ̂0 within [1e-4, 1]), whether Δx is at the rounding level
-    of x, max |ΔY| / σ_t and whether ΔY is at the rounding level of Y (NaN propagates)."""
+    """The convergence measures of ``GaussHelmertIteration.step``: max |Δx| / σ and max |ΔY| /
+    σ_t in empirical standard deviations (σ̂0 = √(Ω / max(R, 1)) times the theoretical ones:
+    invariant to a common scale of the σs), whether Δx is at the rounding level of x and
+    whether ΔY is at the rounding level of Y (NaN propagates). The caller hands Ω at its
+    rounding level (exact data) to the general iteration, which floors σ̂0 there."""
     eps = 2.220446049250313e-16
-    s0 = np.sqrt(omega / redundancy) if redundancy > 0 else 1.0
-    f = min(max(s0, 1e-4), 1.0)
+    f = np.sqrt(omega / max(redundancy, 1))
     ratio_x, rounding, nan = 0.0, True, False
     for j in range(dx.size):
         sig = np.sqrt(var[j]) * f
@@ -243,7 +244,7 @@ def step_measures(x: np.ndarray, J: np.ndarray, dx: np.ndarray, var: np.ndarray,
     for i in range(Y.shape[0]):
         for a in range(2):
             ch = abs(Y_new[i, a] - Y[i, a])
-            r = ch / sd[i, a]
+            r = ch / (sd[i, a] * f)
             nan = nan or r != r
             ratio_y = max(ratio_y, r)
             y_rounding = y_rounding and ch <= 1e3 * eps * max(abs(Y_new[i, a]), 1.0)
