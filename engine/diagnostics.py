@@ -209,7 +209,7 @@ SCALAR_CHUNK = 1 << 16  # scalar groups per block: the temporaries stay O(chunk)
 
 def _scalar_groups(proj, w, wbar, h, gids, idx, offsets, delta0, crit, S, out, sens_k,
                    est_err, outlier, available, plain: bool = False) -> None:
-    """The scalar case of ``diagnose_groups`` (seed (6.48), (6.53), (6.25)–(6.27)), block by
+    """The scalar case of ``diagnose_groups`` (Förstner (6.48), (6.53), (6.25)–(6.27)), block by
     block of ``SCALAR_CHUNK`` groups, written into the output arrays; the projections P_jj
     too when the projector computes them per block (``blocks_by_chunk``). ``plain``: every
     group is scalar and group g is observation g, so blocks are slices, not gathers."""

@@ -105,7 +105,7 @@ class CheckResult(StrictModel):
 
 
 class VarianceFactorCheck(CheckResult):
-    """Seed (28.143)–(28.144): K·R·s² ~ χ²(K·R) with s² the mean of the K σ̂0²."""
+    """Förstner (28.143)–(28.144): K·R·s² ~ χ²(K·R) with s² the mean of the K σ̂0²."""
 
     mean: float | None = Field(description="s², the mean estimated variance factor.")
     interval: list[float | None] = Field(description="1 − alpha confidence interval of the "
@@ -113,7 +113,7 @@ class VarianceFactorCheck(CheckResult):
 
 
 class CovarianceCheck(CheckResult):
-    """Seed (28.147): Box-corrected likelihood-ratio test of Σ̂ against Σ_x̂x̂; ``scatter``:
+    """Förstner (28.147): Box-corrected likelihood-ratio test of Σ̂ against Σ_x̂x̂; ``scatter``:
     the exact trace test Σ_k |z_k − z̄|² ~ χ²((K−1)U)."""
 
     scatter: CheckResult
@@ -122,7 +122,7 @@ class CovarianceCheck(CheckResult):
 class MonteCarloTests(StrictModel):
     variance_factor: VarianceFactorCheck | None
     covariance: CovarianceCheck | None
-    bias: CheckResult | None = Field(description="Seed (28.149): K (m − x̃)ᵀ Σ⁻¹ (m − x̃) ~ "
+    bias: CheckResult | None = Field(description="Förstner (28.149): K (m − x̃)ᵀ Σ⁻¹ (m − x̃) ~ "
                                                  "χ²(U).")
     reasons: dict[str, str] = Field(description="Why a test is missing (null).")
 

@@ -29,7 +29,7 @@ Freedom = Literal["height", "translation x", "translation y", "translation z", "
                   "rotation about x", "rotation about y", "rotation about z", "scale"]
 Positive = Annotated[float, Field(strict=True, gt=0, allow_inf_nan=False)]
 
-# Seed ch. 15 notes: levelling triangle, three unit-weight height differences; N = K3
+# Förstner ch. 15: levelling triangle, three unit-weight height differences; N = K3
 # Laplacian, Σ = pinv(N) = (1/9)[[2, −1, −1], [−1, 2, −1], [−1, −1, 2]], moved to point 1.
 LEVELLING_EXAMPLE: dict[str, Any] = {
     "covariance": [[2 / 9, -1 / 9, -1 / 9], [-1 / 9, 2 / 9, -1 / 9], [-1 / 9, -1 / 9, 2 / 9]],

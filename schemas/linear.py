@@ -15,7 +15,7 @@ from .common import (
 )
 from .priors import Priors
 
-# Seed ch. 6.3: straight line y = x1 + x2 t through four points, sigma = 0.5.
+# Förstner ch. 6.3: straight line y = x1 + x2 t through four points, sigma = 0.5.
 LINEAR_EXAMPLE = {
     "design_matrix": [[1, -1], [1, 1], [1, 2], [1, 14]],
     "observations": [0.1271, 1.8932, 3.0604, 10.9139],

@@ -1,10 +1,10 @@
 """Local affinity of a homography, its decomposition and its approximation quality over a
-window (seed ch. 31, corrected per the notes).
+window (Förstner ch. 31, corrected per the notes).
 
 y = H x (homogeneous), H = [[A_H, t], [pᵀ, s]]. At the point x, with y = H [x; 1] = [y0; y_h]
 and y = y0 / y_h, the Jacobian is A = ∂y/∂x = (y_h A_H − y0 pᵀ) / y_h² (31.6) = (A_H − y pᵀ)/y_h
 (31.9); the local affine map is x' ↦ A x' + a with a = y − A x, parameters column-wise
-[a11, a21, a12, a22, a1, a2] (seed (26.2) order).
+[a11, a21, a12, a22, a1, a2] (Förstner (26.2) order).
 
 Decomposition (31.16)–(31.33) for det A > 0: scale √det A (= e^{p1}); rotation from the SVD,
 R = U Vᵀ (31.21), whose angle is atan2(a21 − a12, a11 + a22) (the closest rotation); from the
@@ -12,13 +12,13 @@ QR decomposition A = R S with S upper triangular and positive diagonal (31.17), 
 from A = S R with S lower triangular (QR of Aᵀ, (31.19)), atan2(−a12, a11); and the exponential
 form A = exp(Σ pᵢ Bᵢ) with B1 = I, B2 = [[0, −1], [1, 0]], B3 = [[0, 1], [1, 0]],
 B4 = Diag(1, −1) (31.22)–(31.26): p = (½(B11 + B22), ½(B21 − B12), ½(B12 + B21),
-½(B11 − B22)) of B = log A; e^{p1} is the scale (the seed's "log p1" is wrong), p2 the rotation
+½(B11 − B22)) of B = log A; e^{p1} is the scale (the notes' "log p1" is wrong), p2 the rotation
 (31.32), p3, p4 the shears, d_s = |[p3, p4]| (31.33). Corrected: cond(A) ≈ e^{2 d_s}, not
 d_s² (31.34); exp of a symmetric shear is [[cosh p, sinh p], [sinh p, cosh p]], not the
 e^{±p/2} sums of (31.29)/(31.30). A is treated as a scaled rotation when cond(A) ≤ 1.5
 (ch. 31.6).
 
-Approximation over a window (not in the seed; exact): for an offset d from x,
+Approximation over a window (not in Förstner's notes; exact): for an offset d from x,
 y(x + d) − y(x) − A d = −A d · ε/(1 + ε) with ε = pᵀd / y_h, so over the square |dᵢ| ≤ w the
 relative error is at most ρ/(1 − ρ), ρ = w (|p1| + |p2|)/|y_h|.
 
@@ -285,7 +285,7 @@ def _shear_test(shear: np.ndarray, C: np.ndarray) -> dict[str, Any]:
 
 
 REPRESENTATION = (
-    "Per point x: image y = H(x) (Euclidean), A = ∂y/∂x (2×2, seed (31.6)/(31.9)), affine = "
+    "Per point x: image y = H(x) (Euclidean), A = ∂y/∂x (2×2, Förstner (31.6)/(31.9)), affine = "
     "[A | a] with a = y − A x, so that x' ↦ A x' + a approximates H near x. affine_covariance: "
     "of [a11, a21, a12, a22, a1, a2] (column-wise) from the covariance of vec(H) (row-major; "
     "8×8: H33 fixed), first order. decomposition (det A > 0): scale √det A; rotations in "

@@ -1,5 +1,5 @@
 """Noise suppression factors of box, binomial and Gaussian filters and of Gaussian derivatives
-(seed ch. 32, corrected per the notes).
+(Förstner ch. 32, corrected per the notes).
 
 White noise of standard deviation σ_n filtered with the kernel H has σ_n̄ = c·σ_n with
 c² = Σ_k H(k)² (discrete, exact) or ∫ H² (continuous) (32.1)–(32.3). 2D filters are separable
@@ -191,8 +191,8 @@ def noise_suppression(filter: str, *, dimension: int, size: int | None = None,
 
 
 def _representation(filter: str, dimension: int, derivative: str) -> str:
-    head = ("c2 = σ_n̄²/σ_n² = Σ H² of the discrete kernel (exact for white noise, seed "
-            "(32.3)); c = √c2; approximation: the seed's continuous expression in the kernel "
+    head = ("c2 = σ_n̄²/σ_n² = Σ H² of the discrete kernel (exact for white noise, Förstner "
+            "(32.3)); c = √c2; approximation: the notes' continuous expression in the kernel "
             "width (σ_R, σ_B or σ), valid for large kernels. ")
     if filter == "kernel":
         return head + "The kernel is the one given."

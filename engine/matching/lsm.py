@@ -1,11 +1,11 @@
-"""Least squares matching of two image patches (seed ch. 27, 28) with an honest covariance.
+"""Least squares matching of two image patches (Förstner ch. 27, 28) with an honest covariance.
 
 Model, in the patch coordinates of ``engine.matching.patches`` (x = col, y = row, origin at
 the patch centre), T maps patch-1 coordinates into patch 2: T(x) = A x + t.
 
-* ``asymmetric`` (ALSM, seed (27.12)–(27.13), (27.53)–(27.74)): on the pixel grid x_i of
+* ``asymmetric`` (ALSM, Förstner (27.12)–(27.13), (27.53)–(27.74)): on the pixel grid x_i of
   patch 1, e_i = g₂(T(x_i)) − (a g₁(x_i) + b) = 0 + noise; patch 2 is interpolated.
-* ``symmetric`` (Sym-LSM, seed ch. 28, (28.1)–(28.13)): both patches move half-way. The
+* ``symmetric`` (Sym-LSM, Förstner ch. 28, (28.1)–(28.13)): both patches move half-way. The
   half transformation B(x) = M x + c with B∘B = T (A = M², t = (M + I) c, (28.26)) and the
   half radiometry f = s g + τ (a = s², b = τ(1 + s), (28.27)). On the pixel grid x_i of the
   middle frame, e_i = (g₂(B x_i) − τ)/s − (s g₁(B⁻¹ x_i) + τ): the unknown mean signal f of
@@ -14,7 +14,7 @@ the patch centre), T maps patch-1 coordinates into patch 2: T(x) = A x + t.
   exactly the inverse estimate.
 
 Parameter sets: ``shift`` (tx, ty; A fixed at the approximation A₀), ``shift_scale``
-(tx, ty, scale: A = scale·A₀), ``affine`` (a11, a21, a12, a22, tx, ty: column-wise vec, seed
+(tx, ty, scale: A = scale·A₀), ``affine`` (a11, a21, a12, a22, tx, ty: column-wise vec, Förstner
 (26.2)/(28.4)); plus ``contrast`` a and ``brightness`` b unless radiometry is off (a = 1, b = 0).
 In symmetric mode the estimated parameters are the half ones; the result reports the full ones
 with the covariance propagated through the squaring (28.28)–(28.29).
@@ -34,7 +34,7 @@ exact solution whatever J_s is.
 Interpolation-aware variances (ch. 27.7, with the errata): interpolating white noise of σ²
 gives variance q² σ² (q² = Σ w², (27.140), (28.102)) and correlations between neighbouring
 interpolated values (27.223). The weights use D(e_i) = α₂² σ₂² q²₂ᵢ + α₁² σ₁² q²₁ᵢ (27.74), so
-that σ̂0² is unbiased; the correlations (≤ ½, neglected by the seed) are kept in the covariance
+that σ̂0² is unbiased; the correlations (≤ ½, neglected in the notes) are kept in the covariance
 of the estimate by the sandwich Σ = B⁻¹ (J_sᵀ W Σ_ee W J_s) B⁻ᵀ with Σ_ee = Σ_k α_k² σ_k² Φ_k Φ_kᵀ
 (Φ_k the sparse interpolation matrix, never formed densely; O(K·S·U)), and in the effective
 redundancy R_eff = E(Ω) = K − 2 tr(B⁻¹ J_sᵀWΣ_eeWJ_n) + tr(J_nᵀWJ_n Σ) of σ̂0² = Ω / R_eff.
@@ -105,7 +105,7 @@ MAX_CONDITION = 1e6
 
 def affine_from_keypoints(scale1: float, orientation1: float, scale2: float,
                           orientation2: float) -> np.ndarray:
-    """Approximate A = (s₂/s₁) R(φ₂ − φ₁) from two keypoints (seed l.17889), R(φ) =
+    """Approximate A = (s₂/s₁) R(φ₂ − φ₁) from two keypoints (Förstner ch. 29.7), R(φ) =
     [[cos φ, −sin φ], [sin φ, cos φ]] in the patch coordinates (x right, y down: a positive
     angle turns x towards y). The patches are centred on the keypoints, so t = 0."""
     for v, name in ((scale1, "scale1"), (scale2, "scale2")):
@@ -157,8 +157,8 @@ def smooth_gradient(images: tuple[np.ndarray, np.ndarray], smp: pt.Samples) -> n
 
 
 def half_transformation(A: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """B with B∘B = T: M = A^{1/2} (principal root, real), c = (M + I)⁻¹ t (seed Alg. 5,
-    step 1; the requirement is det A > 0 and a real root, errata (28.6.5))."""
+    """B with B∘B = T: M = A^{1/2} (principal root, real), c = (M + I)⁻¹ t (Förstner ch. 28,
+    Algorithm 5, step 1; the requirement is det A > 0 and a real root, errata (28.6.5))."""
     if np.linalg.det(A) <= 0:
         raise DegenerateConfiguration("the approximate affinity has det(A) <= 0 (a mirror "
                                       "image): no symmetric half transformation",
@@ -175,7 +175,7 @@ def half_transformation(A: np.ndarray, t: np.ndarray) -> tuple[np.ndarray, np.nd
 def full_parameters(kind: str, radiometric: bool, theta: np.ndarray, M0: np.ndarray
                     ) -> tuple[np.ndarray, np.ndarray]:
     """Symmetric mode: the full parameters ψ (same names as the half ones θ) and J = ∂ψ/∂θ,
-    seed (28.26)–(28.28): A = M², t = (M + I) c, scale = σ², a = s², b = τ(1 + s)."""
+    Förstner (28.26)–(28.28): A = M², t = (M + I) c, scale = σ², a = s², b = τ(1 + s)."""
     ug = len(GEOMETRIC[kind])
     M, c = _transform(kind, theta[:ug], M0)
     GM, Gc = _generators(kind, M0)
@@ -311,7 +311,7 @@ def texture_check(patch: np.ndarray, sigma: float, names: list[str], path: tuple
 
 
 def patch_noise(patch: np.ndarray, given: float | None, path: tuple) -> tuple[float, dict]:
-    """The patch's noise σ_n (given, or estimated robustly, seed ch. 28.8.2) and how."""
+    """The patch's noise σ_n (given, or estimated robustly, Förstner ch. 28.8.2) and how."""
     if given is not None:
         if not (np.isfinite(given) and given >= 0):
             raise InvalidInput("sigma_n must be finite and non-negative", path=path)
@@ -425,7 +425,7 @@ class _Problem:
             # p1 = M⁻¹(x − c): ∂p1/∂p_k = −M⁻¹(G_M[k] p1 + G_c[k])
             dp1 = -(np.einsum("kab,nb->nka", GM, p1v) + Gc[None, :, :]) @ Minv.T
             Jn = Jn - al1 * np.einsum("na,nka->nk", smp1.gradient, dp1)
-            # mean-signal gradient in the middle frame (seed (27.69), (28.18)):
+            # mean-signal gradient in the middle frame (Förstner (27.69), (28.18)):
             # ∇f̂ = ½(α₂ Mᵀ∇g₂(Bx) + α₁ M⁻ᵀ∇g₁(B⁻¹x)); ∂e/∂p_k ≈ (M⁻ᵀ∇f̂)·dp2_k − (Mᵀ∇f̂)·dp1_k
             fa = al2 * smooth_gradient(self.smooth2, smp2) @ M
             fb = al1 * smooth_gradient(self.smooth1, smp1) @ Minv
@@ -488,7 +488,7 @@ def _iterate(prob: _Problem, theta: np.ndarray, names: list[str], *, max_iterati
     is positive definite there; should its symmetric part not be, the step is the
     Gauss–Newton one. Stopping rule of ch. 28 in phase 2 (max_u |Δθ_u|/σ_θu < ``stop_ratio``,
     overlap unchanged; phase 1 alone with ``refine=False``); the overlap is frozen while the
-    steps are below ``freeze_ratio`` σ (l.15975)."""
+    steps are below ``freeze_ratio`` σ (Förstner ch. 28, Algorithm 5)."""
     history: list[dict[str, Any]] = []
     frozen: np.ndarray | None = None
     converged = False
@@ -548,9 +548,9 @@ def _iterate(prob: _Problem, theta: np.ndarray, names: list[str], *, max_iterati
         if it == max_iterations:
             break
         theta = theta + delta
-        # the overlap is frozen once the steps are below freeze_ratio σ (l.15975), or when it
-        # flips between two sets near the estimate (then their intersection); a large step
-        # releases it
+        # the overlap is frozen once the steps are below freeze_ratio σ (Förstner ch. 28,
+        # Algorithm 5), or when it flips between two sets near the estimate (then their
+        # intersection); a large step releases it
         if ratios[k] >= UNFREEZE_RATIO:
             frozen = None
         elif ratios[k] < freeze_ratio:
@@ -651,10 +651,11 @@ def match(patch1: Any, patch2: Any, *, mode: str = "symmetric", parameters: str 
     near the identity — the best position of a dense NCC scan of patch 1 over patch 2 if it
     correlates better by SEARCH_MARGIN and lies > SEARCH_RADIUS px away. Coarse to fine
     (``coarse_to_fine``: the shift on smoothed copies first), then Gauss–Newton on the
-    original patches until the stopping rule of ch. 28 (Alg. 5 step 8): max_u |Δθ_u|/σ_θu <
-    ``stop_ratio`` and the overlap at the estimate is the one used; the overlap is frozen
-    while the steps are below ``freeze_ratio`` σ (l.15975). ``ambiguity``: look for a
-    second, different position that fits about as well (``engine.matching.ambiguity``).
+    original patches until the stopping rule of Förstner ch. 28 (Algorithm 5, step 8):
+    max_u |Δθ_u|/σ_θu < ``stop_ratio`` and the overlap at the estimate is the one used; the
+    overlap is frozen while the steps are below ``freeze_ratio`` σ (Förstner ch. 28,
+    Algorithm 5). ``ambiguity``: look for a second, different position that fits about as
+    well (``engine.matching.ambiguity``).
     Raises NotConverged (with ``history``), RankDeficient (too little texture),
     DegenerateConfiguration (overlap too small, the match left the search window, mirroring,
     non-positive contrast, an indefinite normal matrix, a negative variance factor, a
@@ -938,7 +939,8 @@ def _statistics(prob: _Problem, run: _Run, names: list[str], history: list, *,
         variance_factor=vf, omega=omega, redundancy=n - u, redundancy_effective=r_eff,
         variance_factor_test=test, n_observations=n, sigma_n=(s1, s2), noise=list(info),
         stopping={"criterion": "max_step_ratio", "rule": "max_u |delta_u|/sigma_u < "
-                  f"{stop_ratio} (seed ch. 28, Alg. 5 step 8) with the overlap unchanged",
+                  f"{stop_ratio} (Förstner ch. 28, Algorithm 5, step 8) with the overlap "
+                  "unchanged",
                   "threshold": stop_ratio, "max_step_ratio": history[-1]["max_step_ratio"],
                   "parameter": history[-1]["max_step_parameter"],
                   "iterations": len(run.history) - 1},
@@ -1193,7 +1195,7 @@ def _summary(ev: _Evaluation, Ninv: np.ndarray, vf: float, r_eff: float,
 
 def _residual_summary(ev: _Evaluation, Ninv: np.ndarray, shape: tuple[int, int]
                       ) -> dict[str, Any]:
-    """The extremes of the pixel residuals (seed ch. 6, per pixel, O(K·U²)): redundancy
+    """The extremes of the pixel residuals (Förstner ch. 6, per pixel, O(K·U²)): redundancy
     numbers r_i = 1 − w_i J_i N⁻¹ J_iᵀ and normalised residuals z_i = e_i/(σ_e,i √r_i) (the
     correlation of interpolated neighbours neglected: a screening value), with the pixel
     ([row, col] of the reference grid: patch 1 (asymmetric) or the middle frame)."""

@@ -711,7 +711,8 @@ def _statistics(st: _Stack, run: _Runs, good: np.ndarray, names: list[str],
             n_observations=int(n[j]), sigma_n=(float(s1[k]), float(s2[k])),
             noise=[dict(i) for i in info[k]],
             stopping={"criterion": "max_step_ratio", "rule": "max_u |delta_u|/sigma_u < "
-                      f"{stop_ratio} (seed ch. 28, Alg. 5 step 8) with the overlap unchanged",
+                      f"{stop_ratio} (Förstner ch. 28, Algorithm 5, step 8) with the overlap "
+                      "unchanged",
                       "threshold": stop_ratio, "max_step_ratio": hist[-1]["max_step_ratio"],
                       "parameter": hist[-1]["max_step_parameter"],
                       "iterations": len(main) - 1},

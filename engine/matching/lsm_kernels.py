@@ -492,7 +492,7 @@ def statistics_stack(G1: np.ndarray, smooth1: np.ndarray, G2: np.ndarray, X: np.
     ``use_jn``: a Gauss–Newton last step), one pass per pair: the sandwich covariance B⁻¹ M B⁻ᵀ
     with B = JᵀWJ_n and M the covariance of the estimating equation — with interpolation-aware
     weights the noise of patch 2 propagated through the interpolation weights Φ (Σ_pixels (Φᵀ
-    W[J, J_n])ᵀ(Φᵀ W[J, J_n]), seed (27.223)) plus patch 1's noise, effective redundancy n − 2
+    W[J, J_n])ᵀ(Φᵀ W[J, J_n]), Förstner (27.223)) plus patch 1's noise, effective redundancy n − 2
     tr(B⁻¹ M_sn) + tr(N_n C), else B⁻¹ N_s B⁻ᵀ and n − U —, Ω, the variance factor, the hat
     diagonal h_i = w_i J_iᵀ N_s⁻¹ J_i and the condition number of the column-scaled N_s.
     Returns ok (the positive-definiteness, rank and redundancy checks passed, with the safety

@@ -5,10 +5,10 @@ Axis convention (used throughout ``engine.matching``): a patch is ``array[row][c
 patch coordinates are x = col − (W−1)/2, y = row − (H−1)/2, i.e. the origin is the patch
 centre (the centre of the middle pixel for odd sizes), x to the right, y downwards.
 
-Interpolation is local and explicit (seed 27.7): bilinear (27.212–27.214) or cubic convolution
-(Keys a = −½, Catmull–Rom, seed (27.231)/(28.86)) with its exact derivative (M₁ = D M₀,
-(27.242)/(28.96)). Each interpolated value is Σ_s w_s g_s over a 2×2 or 4×4 support, so the
-noise of the interpolated values is known exactly: variance factor q² = Σ w_s² (bilinear
+Interpolation is local and explicit (Förstner ch. 27.7): bilinear (27.212–27.214) or cubic
+convolution (Keys a = −½, Catmull–Rom, Förstner (27.231)/(28.86)) with its exact derivative (M₁
+= D M₀, (27.242)/(28.96)). Each interpolated value is Σ_s w_s g_s over a 2×2 or 4×4 support, so
+the noise of the interpolated values is known exactly: variance factor q² = Σ w_s² (bilinear
 (27.140); cubic (28.102), *not* the printed (27.248), see the errata) and the correlations
 between neighbouring interpolated values (27.223) follow from the shared support.
 (scipy's ``map_coordinates(order=3)`` is a prefiltered B-spline with unbounded support, which
@@ -186,7 +186,7 @@ GRADIENT_SMOOTHING = 1.0
 def smoothed_gradient_images(image: np.ndarray, sigma: float = GRADIENT_SMOOTHING
                              ) -> tuple[np.ndarray, np.ndarray]:
     """(∂/∂x, ∂/∂y) of the Gaussian-smoothed image (scipy, σ px, borders mirrored). White
-    noise of σ_n gives gradient noise of variance σ_n²/(8π σ⁴) (seed (28.135), (32.29)):
+    noise of σ_n gives gradient noise of variance σ_n²/(8π σ⁴) (Förstner (28.135), (32.29)):
     12.6× less than central differences at σ = 1. A stack (P×H×W): each image on its own."""
     g = np.asarray(image, dtype=float)
     lead = (0,) * (g.ndim - 2)
@@ -253,9 +253,9 @@ class NoiseEstimate:
 
 
 def estimate_noise(image: np.ndarray, path: tuple = ("patch",)) -> NoiseEstimate:
-    """σ_n of white noise from one patch, seed ch. 28.8.2 (Förstner 2000) in the robust form the
-    notes recommend: the homogeneity measure is the high-pass response r = H ∗ g (Immerkær
-    mask, Σ H² = 36, instead of |∇g|², which textured patches inflate); start
+    """σ_n of white noise from one patch (Förstner ch. 28.8.2, after Förstner 2000) in the
+    robust form the notes recommend: the homogeneity measure is the high-pass response
+    r = H ∗ g (Immerkær mask, Σ H² = 36, instead of |∇g|², which textured patches inflate); start
     σ⁰ = 1.4826·median|r| / 6 (MAD, robust); then the fixed point of the truncated second
     moment, σ² ← mean(r² | |r| < k·6σ) / (36 c(k)), k = 2.5, c(k) = E[z² | |z| < k] (the ch. 28
     iteration (28.140)–(28.141) with the consistency factor of a truncated normal instead of
@@ -284,5 +284,5 @@ def estimate_noise(image: np.ndarray, path: tuple = ("patch",)) -> NoiseEstimate
             break
     return NoiseEstimate(sigma=sigma, start=start, iterations=it, n_values=int(r.size),
                          method=("MAD of the Immerkaer high-pass (sum H^2 = 36) as start, then "
-                                 "the truncated second moment (k = 2.5, seed ch. 28.8.2 "
+                                 "the truncated second moment (k = 2.5, Förstner ch. 28.8.2 "
                                  "iteration with a normal consistency factor)"))

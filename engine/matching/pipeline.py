@@ -7,11 +7,11 @@ optionally followed by ``contrast, brightness``, and the covariance in that orde
 maps patch-1 coordinates into patch 2 (x = col − (W−1)/2, y = row − (H−1)/2: origin at the patch
 centre, y down) and g₂(T x) = contrast·g₁(x) + brightness.
 
-* Triplet (seed ch. 26, ``engine.matching.triplet``): θ = [a11, a21, a12, a22, p1, p2, s, t] with
-  x_j = G x_i and g_j = s g_i + t for the pair i→j (``maps = first_to_second``) — LSM of
+* Triplet (Förstner ch. 26, ``engine.matching.triplet``): θ = [a11, a21, a12, a22, p1, p2, s, t]
+  with x_j = G x_i and g_j = s g_i + t for the pair i→j (``maps = first_to_second``) — LSM of
   patch 1 = image i, patch 2 = image j gives p = t, s = contrast, t = brightness: a selection,
   no sign or transpose.
-* Relative pose (seed ch. 29, ``engine.models.relative_pose``): y = [x1, y1, x2, y2, a11, a21,
+* Relative pose (Förstner ch. 29, ``engine.models.relative_pose``): y = [x1, y1, x2, y2, a11, a21,
   a12, a22] with point1 = the patch-1 centre c₁ in image 1 and point2 = c₂ + t, c₂ the
   image position of the patch-2 centre (both exact: they are where the patches were cut),
   and dx₂ = A dx₁ in pixels. Σ_y = J Σ_θ Jᵀ with J the 8×U selection: x1, y1 have zero
@@ -74,7 +74,7 @@ def _select(index: dict[str, int], wanted: tuple[str, ...], u: int) -> np.ndarra
 
 def triplet_parameters(names: Any, values: Any, covariance: Any, model: str, path: tuple
                        ) -> tuple[np.ndarray, np.ndarray]:
-    """θ and Σ_θθ of an LSM result in the order of the triplet ``model`` (seed (26.2)/(26.3)):
+    """θ and Σ_θθ of an LSM result in the order of the triplet ``model`` (Förstner (26.2)/(26.3)):
     ``shift`` [p1, p2] = [tx, ty]; ``affine`` [a11, a21, a12, a22, p1, p2]; ``affine_radiometric``
     also [s, t] = [contrast, brightness]. The model's parameters must all have been estimated:
     ``affine`` needs LSM's ``affine`` set (``shift``/``shift_scale`` hold the shape of A fixed),
@@ -104,7 +104,7 @@ def triplet_parameters(names: Any, values: Any, covariance: Any, model: str, pat
 def pose_correspondence(names: Any, values: Any, covariance: Any, centre1: Any, centre2: Any,
                         path: tuple) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """point1, point2, A (2×2) and the 8×8 covariance of [x1, y1, x2, y2, a11, a21, a12, a22]
-    (seed (29.19) order) of an affine LSM result between patches centred at ``centre1`` (image
+    (Förstner (29.19) order) of an affine LSM result between patches centred at ``centre1`` (image
     1) and ``centre2`` (image 2), pixels [u, v] = (column, row): point1 = c₁, point2 = c₂ + t,
     A as estimated (pixels to pixels). c₁, c₂ are exact; Σ from LSM's covariance by the
     selection J (zero rows for x1, y1; Σ_tt, Σ_tA, Σ_AA)."""

@@ -1,10 +1,10 @@
-"""Precision potential of least squares matching for one patch (seed ch. 28.6, (28.79); ch. 29
+"""Precision potential of least squares matching for one patch (Förstner ch. 28.6, (28.79); ch. 29
 (29.46)–(29.51)): the covariance the matching of this patch with a second one would achieve,
 from the patch's gradients and the noise, without the second patch (for planning).
 
 Σ = (σ₁² + σ₂²) (Σ_i a_i a_iᵀ − E_noise)⁻¹, with a_i the row of the design at pixel i for the
 identity approximation: shift [g_x, g_y]; shift_scale [g_x, g_y, x g_x + y g_y]; affine
-[x g_x, x g_y, y g_x, y g_y, g_x, g_y] (column-wise order a11, a21, a12, a22, tx, ty, seed
+[x g_x, x g_y, y g_x, y g_y, g_x, g_y] (column-wise order a11, a21, a12, a22, tx, ty, Förstner
 (28.4); the text's (28.79) orders the gradients differently, errata §4.3); radiometric [g, 1].
 σ₁ is the noise of this patch, σ₂ that of the second one (``second_patch_noise``; 0 for
 template matching with a noise-free template). The noise of the measured gradients inflates
@@ -92,7 +92,7 @@ def precision_potential(patch, *, parameters: str = "shift", radiometric: bool =
                         bias_corrected: bool = True, mode: str = "symmetric",
                         interpolation: str = "bicubic", whole_patch: bool = False
                         ) -> PrecisionResult:
-    """Predicted covariance of matching ``patch`` (seed (28.79) generalised to the patch's own
+    """Predicted covariance of matching ``patch`` (Förstner (28.79) generalised to the patch's own
     gradients) over the window ``window_mask`` of the matching (``whole_patch``: every
     pixel). ``second_patch_noise``: σ of the other patch (default: the same as this one)."""
     g = as_patch(patch, ("patch",))

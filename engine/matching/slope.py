@@ -1,4 +1,4 @@
-"""Surface slope from an affine match (seed ch. 30, corrected per the notes).
+"""Surface slope from an affine match (Förstner ch. 30, corrected per the notes).
 
 The plane is Z = A0 + A1 X + A2 Y in the frame of camera 1 (camera 1 at the origin looking
 along +Z, image coordinates x = c·[X/Z, Y/Z], c the principal distance).
@@ -108,7 +108,7 @@ def slope_rectified(affinity: Any, *, principal_distance: float, base: float,
     out = _plane_summary(plane, C)
     out.update(mode="rectified", affinity_left_to_right=a, jacobian=J,
                representation=PLANE + " jacobian: ∂[A0, A1, A2]/∂[a0, a1, a2] as given "
-                                      "(seed (30.9), with the inversion when right_to_left).")
+                                      "(Förstner (30.9), with the inversion when right_to_left).")
     return out
 
 

@@ -1,4 +1,4 @@
-"""Closure test of three pairwise matching results in an image triplet (seed ch. 26, corrected).
+"""Closure test of three pairwise matching results in an image triplet (Förstner ch. 26, corrected).
 
 Each pairwise result is an affine geometric transformation, optionally with an affine
 radiometric one, written as the 5×5 block matrix M = Diag(G, R) of (26.7):
@@ -7,7 +7,7 @@ G = [[θ1, θ3, θ5], [θ2, θ4, θ6], [0, 0, 1]] (26.2, column-wise order) and 
 ``affine`` θ = [a11, a21, a12, a22, p1, p2], ``affine_radiometric`` θ = [affine; s, t].
 
 Direction (``maps``): ``first_to_second``: the result of pair (i, j) maps image i into image j,
-x_j = G x_i; ``second_to_first``: x_i = G x_j — the seed's convention ((27.34); G_i maps
+x_j = G x_i; ``second_to_first``: x_i = G x_j — Förstner's convention ((27.34); G_i maps
 image i+1 into image i, so that (26.6) reads G1 G2 G3 = I). Chain: ``cyclic`` pairs (1,2),
 (2,3), (3,1), the closure M = T31 T23 T12 (first_to_second) or T12 T23 T31 (second_to_first)
 must be the identity; ``open`` pairs (1,2), (2,3), (1,3), the composed T23 T12 (resp.
@@ -198,14 +198,14 @@ def triplet_check(inp: TripletInput, model: str, *, maps: str, chain: str,
     if cond is not None and cond > 1e8 and dof == len(c):
         warnings.append(f"the covariance of the misclosure is ill-conditioned (condition "
                         f"number {cond:.3g}): the statistic is unreliable; with the ρ = −½ "
-                        f"model of seed (26.25) this happens for near-identity transformations")
+                        f"model of Förstner (26.25) this happens for near-identity transformations")
     std = np.sqrt(np.clip(np.diag(C), 0.0, None))
     normalised = np.where(std > 0, c / np.where(std > 0, std, 1.0), np.nan)
     p_value = float(stats.chi2.sf(X, dof))
     critical = float(stats.chi2.isf(alpha, dof))
     pairs = PAIRS[chain]
     direction = ("x_j = G x_i for the pair i→j" if maps == "first_to_second"
-                 else "x_i = G x_j for the pair i→j (seed ch. 26)")
+                 else "x_i = G x_j for the pair i→j (Förstner ch. 26)")
     if chain == "cyclic":
         order = "T31·T23·T12" if maps == "first_to_second" else "T12·T23·T31"
         meaning = f"θ({order}) − θ(identity)"
@@ -224,7 +224,7 @@ def triplet_check(inp: TripletInput, model: str, *, maps: str, chain: str,
         "jacobian": J,
         "representation": (
             f"misclosure c = {meaning} in the parameter order [{', '.join(names)}] (geometric "
-            f"part column-wise, seed (26.2); radiometric g ↦ s·g + t); transformations "
+            f"part column-wise, Förstner (26.2); radiometric g ↦ s·g + t); transformations "
             f"{', '.join(pairs)}, {direction}. covariance: Σ_cc = J Σ_θθ Jᵀ (first order); "
             f"jacobian: ∂c/∂[θ(1→2); θ(2→3); θ({pairs[2]})]."),
         "warnings": warnings,

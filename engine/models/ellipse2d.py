@@ -148,7 +148,7 @@ def spectral_conic(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def minimal_conic(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Seed (23.10): cᵐ = [bσ, cᵐ, dσ, eσ, fσ] with cᵐ = (1 − aσ² + bσ²)/(2aσ) = (cσ − aσ)/2
+    """Förstner (23.10): cᵐ = [bσ, cᵐ, dσ, eσ, fσ] with cᵐ = (1 − aσ² + bσ²)/(2aσ) = (cσ − aσ)/2
     (on ac − b² = 1), and its 5×5 Jacobian w.r.t. x."""
     k, J = spectral_conic(x)
     S = np.zeros((5, 6))
