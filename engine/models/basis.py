@@ -11,7 +11,7 @@ predictions and their confidence and prediction bands.
   least 8 correct digits in each, are reported with their covariance (exact linear maps).
 - Sines and cosines at given, not necessarily harmonic, frequencies (Horn 2.6), with an
   optional constant: a0 + Σ a_j cos(ω_j (x − x_o)) + b_j sin(ω_j (x − x_o)); amplitudes and
-  phases follow. Horn's closed-form sums (l.526–534, brackets missing as printed) are not
+  phases follow. Horn's closed-form sums (brackets missing as printed) are not
   needed: the design matrix is factorised directly.
 - Exponentials with given rates (Horn 2.5, bases s_j = e^{r_j}): Σ a_j exp(r_j (x − x_o)).
 

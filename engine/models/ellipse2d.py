@@ -199,7 +199,7 @@ def conic_type(k: np.ndarray, rtol: float = 1e-9) -> str:
 
 def ellipse_from_conic(A: float, B: float, C: float, D: float, E: float, F: float
                        ) -> np.ndarray:
-    """Horn 3.5 (l.708–763), corrected: centre, semi-axes and angle (cx, cy, a, b, θ) of
+    """Horn 3.5, corrected: centre, semi-axes and angle (cx, cy, a, b, θ) of
     A x² + B xy + C y² + D x + E y + F = 0.
 
     Corrections: x0 = (2CD − BE)/(B² − 4AC) (printed with the wrong sign); the

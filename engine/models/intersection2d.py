@@ -13,7 +13,7 @@ distance along the line from its reference point: a line's lateral uncertainty g
 distance from where it was measured. A homogeneous line (a, b, c) with a 3×3 covariance is
 converted to this form at its point of smallest lateral uncertainty.
 
-Direct start: the (weighted) least-squares point of Horn 1.1(f). As printed (l.262–265) the
+Direct start: the (weighted) least-squares point of Horn 1.1(f). As printed there the
 solution has the sign of every ρ·sinθ term wrong; the corrected form is
 x = (−Σc²·Σρs + Σsc·Σρc)/Δ, y = (−Σsc·Σρs + Σs²·Σρc)/Δ, Δ = Σs²Σc² − (Σsc)²
 = Σ_{i<j} sin²(θ_i − θ_j); here it is solved as a 2×2 least-squares problem. Δ = 0 (all lines

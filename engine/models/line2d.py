@@ -9,9 +9,9 @@ orthogonal distance g = cos φ·x + sin φ·y − d = 0, so the Gauss–Helmert 
 
 Direct start: weighted TLS, the eigenvector of the smallest eigenvalue of the weighted centred
 scatter M = Σ w_i (p_i − m)(p_i − m)ᵀ. Horn's closed form θ = ½·atan2(a, b) is the same; as
-printed it is wrong twice: b must use *centred* sums (l.198) and weighting multiplies the
-moment sums by w_i, not the coordinates (l.244, which would weight by w_i²). The eigenvalues
-are Horn's principal moments e1² ≤ e2² (l.232–242); their ratio gives the form factor e1/e2
+printed (Horn 1.1(e)) it is wrong twice: b must use *centred* sums and weighting multiplies
+the moment sums by w_i, not the coordinates (which would weight by w_i²). The eigenvalues
+are Horn's principal moments e1² ≤ e2² (Horn 1.1(e)); their ratio gives the form factor e1/e2
 (0: collinear, 1: isotropic scatter without a direction)."""
 
 from __future__ import annotations
@@ -46,7 +46,7 @@ def wrap_angle(a: float) -> float:
 def principal_moments(points: np.ndarray, weights: np.ndarray) -> tuple[np.ndarray, np.ndarray,
                                                                          np.ndarray]:
     """Weighted centroid m, eigenvalues (e1², e2², ascending) and eigenvectors (columns) of the
-    weighted centred scatter Σ w_i (p_i − m)(p_i − m)ᵀ (Horn 1.1, l.232–244 corrected)."""
+    weighted centred scatter Σ w_i (p_i − m)(p_i − m)ᵀ (Horn 1.1(e), corrected)."""
     w = np.asarray(weights, dtype=float)
     m = w @ points / w.sum()
     Q = points - m
