@@ -46,7 +46,9 @@ class GeometryBlock(Typed):
     representation: str | None = Field(None, description="What the quantities mean.")
 
 
-class _Closed(BaseModel):
+class _Closed(Typed):
+    """A geometry class: declared members only; readable as items until 0.4.0 (``Typed``)."""
+
     model_config = ConfigDict(extra="forbid")
 
 
