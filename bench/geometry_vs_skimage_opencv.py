@@ -85,7 +85,11 @@ def ellipse_fitters(P):
     P32 = P.astype(np.float32)
 
     def ours():
-        g = fit_ellipse(P, covariance(n)).geometry["ellipse"]
+        r = fit_ellipse(P, covariance(n))
+        if not hasattr(r, "geometry"):          # a tree before 0.3.0 (--before in issue17_ratios)
+            g = r.extras["geometry"]["ellipse"]
+            return np.array([*g["center"]["value"], *g["semi_axes"]["value"]])
+        g = r.geometry["ellipse"]
         return np.array([*g["center"].value, *g["semi_axes"].value])
 
     def sk():

@@ -203,11 +203,15 @@ def test_the_general_fit_takes_over_where_the_fast_path_leaves(monkeypatch):
 
 
 @pytest.mark.parametrize("k", [1e-20, 1e-10, 1e10, 1e20])
-def test_a_common_scale_of_the_sigmas_changes_only_what_it_must(k):
+def test_a_common_scale_of_the_sigmas_changes_only_what_it_must(k, monkeypatch):
     """The fixed-source path keeps the general iteration's invariance to a common scale k of
     the σs (empirical σ in the stopping rule and the linearity steps): the same estimate and
     iterations, empirical covariance and linearity value; theoretical covariance × k²; and it
     is still the general fit at every k."""
+    from engine.models import homography_fit
+    taken = []
+    monkeypatch.setattr(homography_fit, "_result",
+                        lambda *a, _r=homography_fit._result: taken.append(1) or _r(*a))
     P, Q = pairs(40, 11)
     one = fit_transform(Homography2D(), P, Q, None, iso(40, 0.5))
     fast = fit_transform(Homography2D(), P, Q, None, iso(40, 0.5 * k))
@@ -221,3 +225,4 @@ def test_a_common_scale_of_the_sigmas_changes_only_what_it_must(k):
     assert np.max(np.abs(fast.values - ref.values) / std) < 1e-9
     assert [h["step_length"] for h in fast.convergence.history] == \
         [h["step_length"] for h in ref.convergence.history]
+    assert len(taken) == 2                # both fits of Homography2D took the fixed-source path

@@ -109,8 +109,7 @@ class FixedSourceHomography:
             raise _Leave                  # (nearly) rank deficient: the general fit names it
         Y_lin = np.empty((self.n, 2))
         omega = kernels.linearised_update(c, A, dx, self.w00, self.w01, self.w11, self.T, Y_lin)
-        reduced = Xw @ dx                  # the linearised Ω's reduction by the step, ‖X̃ Δx‖²
-        return dx, var, omega, Y_lin, J, float(reduced @ reduced)
+        return dx, var, omega, Y_lin, J
 
     def final(self, x: np.ndarray, names: Sequence[str]):
         """A, the factor (parameter map to the reported h), u = c_g − A Δx and Ω of the final
@@ -151,17 +150,21 @@ def _iterate(p: FixedSourceHomography, x: np.ndarray, names: list[str], max_iter
     history: list[dict] = []
     # Ω's rounding level, bounded from above (the general iteration's ``omega_level``: the
     # whitened terms 2 |t| and |A| |x| of the contradictions, here ≤ 2 (|t| + |T(x)|) ≈ 4 |t|):
-    # where Ω or a step's reduction of it comes within 100× of it (exact data), the general
-    # iteration decides, with its own floor
+    # where Ω comes within 100× of it (exact data), the general iteration decides, with its
+    # own floor of σ̂0
     level = 4.0 * float(np.sqrt(np.sum(p.T * p.T / (p.sd * p.sd))))
     near_rounding = (1e5 * EPS * level) ** 2
     for it in range(1, max_iterations + 1):
         check_deadline()
-        dx, var, omega, Y_lin, J, reduction = p.step(x)
-        if omega <= near_rounding or reduction <= near_rounding:
+        dx, var, omega, Y_lin, J = p.step(x)
+        if omega <= near_rounding:
             raise _Leave
         ratio_x, rounding, ratio_y, y_rounding = kernels.step_measures(
             x, J, dx, var, omega, redundancy, Y_lin, Y, p.sd)
+        # (the general iteration also ends when the step reduces Ω by less than Ω's rounding
+        # level; away from exact data that is a step at rounding, which this path takes one
+        # iteration later at most: the estimate agrees to rounding)
+        converged = (ratio_x < tolerance or rounding) and (ratio_y < tolerance or y_rounding)
         if merit is None:
             merit = p.merit(x)[1]
         if it > 3 and ratio_x > 0.5 * previous_ratio:
@@ -183,7 +186,7 @@ def _iterate(p: FixedSourceHomography, x: np.ndarray, names: list[str], max_iter
         history.append({"iteration": it, "omega": omega, "max_step_over_sigma": ratio_x,
                         "max_observation_change_over_sigma": ratio_y, "step_length": alpha,
                         "step": "gauss-newton"})
-        if (ratio_x < tolerance or rounding) and (ratio_y < tolerance or y_rounding):
+        if converged:
             return x, Y, history
         if not np.isfinite(ratio_x):
             break
