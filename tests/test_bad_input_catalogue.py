@@ -1,9 +1,10 @@
-"""The bad-input catalogue (issue 6, item 1): garbage posted to every kind of endpoint is answered
+"""The bad-input catalogue: garbage posted to every kind of endpoint is answered
 with a 4xx ``application/problem+json`` document carrying a stable ``code`` and, where the fault
 lies in one field, that field's path (``errors[].path``, the JSON path into the request body).
 
 The expected status, code and path are what the contract (app/problems.py, engine/errors.py,
-DESIGN.md) promises a careful user — never a 500, never a NaN, never a 200 for garbage."""
+docs/api-conventions.md) promises a careful user — never a 500, never a NaN, never a 200 for
+garbage."""
 
 from __future__ import annotations
 

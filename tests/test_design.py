@@ -1,9 +1,9 @@
-"""Design mode (issue 4 item 6): precision and reliability without observations.
+"""Design mode: precision and reliability without observations.
 
-Oracles: dense numpy (R = I − A N⁻¹ Aᵀ W, Q_vv = Σ − A N⁻¹ Aᵀ, DESIGN.md's group formulas
-MDB = δ0 √λmax(R_ii⁻¹Σ_ii), sensitivity = √λmax(R_ii⁻¹ − I)), the full estimation of
-noise-free observations, and a Monte Carlo of the outlier test with a blunder of the reported
-MDB (exact binomial test against β0 = 0.8)."""
+Oracles: dense numpy (R = I − A N⁻¹ Aᵀ W, Q_vv = Σ − A N⁻¹ Aᵀ, the group formulas of
+docs/reading-the-self-diagnosis.md: MDB = δ0 √λmax(R_ii⁻¹Σ_ii), sensitivity =
+√λmax(R_ii⁻¹ − I)), the full estimation of noise-free observations, and a Monte Carlo of
+the outlier test with a blunder of the reported MDB (exact binomial test against β0 = 0.8)."""
 
 from __future__ import annotations
 
